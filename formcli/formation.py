@@ -1,0 +1,65 @@
+"""Leader-follower geometry (paper §II.A, DESIGN.md §4).
+
+A follower keeps distance ``L`` (m) and angle ``Psi`` (rad) to its leader, both measured in
+the leader's body frame (x forward, y to the left), angles counter-clockwise:
+
+``convention="lateral"`` (default)
+    ``Psi`` from the leader's left lateral axis: offset ``L (-sin Psi, cos Psi)``. The paper's
+    16.7 and 163.3 deg make a symmetric wedge, 0.6 m behind and 2.0 m to either side.
+``convention="heading"``
+    ``Psi`` from the leader's heading: offset ``L (cos Psi, sin Psi)``. The paper's angles then
+    put the followers 2.0 m ahead and 2.0 m behind, 0.6 m to the left.
+
+The follower's desired heading is its leader's heading.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+from .angles import wrap
+
+Convention = Literal["lateral", "heading"]
+_OFFSET_ANGLE = {"heading": 0.0, "lateral": np.pi / 2}
+
+
+def desired_poses(
+    leader: np.ndarray, distance: float, angle: float, convention: Convention
+) -> np.ndarray:
+    """Follower poses that keep the formation with leader poses ``leader`` (k, 3) -> (k, 3)."""
+    leader = np.atleast_2d(leader)
+    bearing = leader[:, 2] + angle + _OFFSET_ANGLE[convention]
+    out = leader.copy()
+    out[:, 0] += distance * np.cos(bearing)
+    out[:, 1] += distance * np.sin(bearing)
+    return out
+
+
+def measure(
+    leader: np.ndarray, follower: np.ndarray, convention: Convention
+) -> tuple[float, float]:
+    """Actual ``(distance m, angle rad)`` of pose ``follower`` (3,) relative to ``leader`` (3,)."""
+    dx, dy = follower[0] - leader[0], follower[1] - leader[1]
+    bearing = np.arctan2(dy, dx) - leader[2] - _OFFSET_ANGLE[convention]
+    return float(np.hypot(dx, dy)), float(wrap(bearing))
+
+
+def predict_leader(current: np.ndarray, previous: np.ndarray, dt: float, steps: int) -> np.ndarray:
+    """Leader poses at the next ``steps`` samples, from its two last measured poses (3,) each.
+
+    Positions only, as in the paper: the leader's speed and turn rate are estimated by finite
+    differences of its measured poses over the last sample and held constant (a constant-twist
+    extrapolation, integrated with the plant's own forward-Euler kinematics). Returns (steps, 3).
+    """
+    delta = current[:2] - previous[:2]
+    heading = np.array([np.cos(previous[2]), np.sin(previous[2])])
+    speed = float(delta @ heading) / dt
+    turn_rate = float(wrap(current[2] - previous[2])) / dt
+    out = np.empty((steps, 3))
+    x, y, psi = current
+    for j in range(steps):
+        x, y, psi = x + dt * speed * np.cos(psi), y + dt * speed * np.sin(psi), psi + dt * turn_rate
+        out[j] = x, y, psi
+    return out

@@ -1,0 +1,228 @@
+"""The MPC quadratic program for one robot (paper eqs. 8-13 as corrected by DESIGN.md §2).
+
+At step k the controller knows the state ``s(k)`` and the input ``u(k-1)`` applied during the
+previous step, and chooses the increments ``du(k), ..., du(k+Nu-1)`` (the input is held after
+the control horizon). Cost (9)::
+
+    sum_{j=1..N} ||r(k+j) - y(k+j|k)||_Q^2 + sum_{i=0..Nu-1} ||du(k+i|k)||_R^2
+
+The prediction is linearised about a nominal input sequence (successive linearisation):
+
+``linearise="shifted"`` (default)
+    The previous step's optimal increments shifted by one step (real-time iteration). The QP's
+    variable ``v`` is the change of the increments against that nominal ``du0``; the penalty
+    still applies to the whole increment ``du0 + v``.
+``linearise="hold"``
+    ``u(k-1)`` held over the horizon, as the paper writes it (``du0 = 0``).
+
+The nominal trajectory ``s0_j`` is propagated with the nonlinear plant; with
+``A_j = d step/d s`` and ``B = d step/d tau`` at ``s0_j`` the predicted outputs are
+``y_bar = y0 + Phi v``, block (j, i) of ``Phi`` summing ``C A_{j-1} ... A_{t+1} B`` over the
+input steps t at which increment i is applied. The QP, in the solver's form::
+
+    minimise 1/2 v'Wv + c'v  s.t.  l <= E v <= h
+    W = 2 (Phi' Q~ Phi + R~),    c = -2 Phi' Q~ (r_bar - y0) + 2 R~ du0
+
+``E`` stacks the cumulative-input rows (torque limits), the output rows (pose limits) and the
+increment rows (increment limits), two-sided; a group whose limits are all infinite is left
+out, so the network has no neuron that can never act.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from solvers import QP, Result
+
+from .angles import unwrap_near
+from .robot import INPUT_SIZE, OUTPUT_SIZE, STATE_SIZE, RobotParams, step, step_jacobians
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Horizons, weights and limits of one robot's MPC.
+
+    Parameters
+    ----------
+    horizon : int
+        Prediction horizon N (steps).
+    control_horizon : int
+        Control horizon Nu (steps), ``1 <= Nu <= N``.
+    Q : ndarray, shape (3,)
+        Diagonal output weight on ``[x, y, psi]`` errors (1/m², 1/m², 1/rad²).
+    R : ndarray, shape (2,)
+        Diagonal weight on torque increments (1/(N·m)²).
+    tau_min, tau_max : ndarray, shape (2,)
+        Torque limits (N·m), may be infinite.
+    dtau_min, dtau_max : ndarray, shape (2,)
+        Torque increment limits per step (N·m), may be infinite.
+    y_min, y_max : ndarray, shape (3,)
+        Pose limits (m, m, rad), may be infinite.
+    linearise : {"shifted", "hold"}
+        Nominal input sequence for the linearisation.
+    """
+
+    horizon: int
+    control_horizon: int
+    Q: np.ndarray
+    R: np.ndarray
+    tau_min: np.ndarray
+    tau_max: np.ndarray
+    dtau_min: np.ndarray
+    dtau_max: np.ndarray
+    y_min: np.ndarray
+    y_max: np.ndarray
+    linearise: str = "shifted"
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """The QP of one step and what it was built from.
+
+    Attributes
+    ----------
+    qp : QP
+    du0 : ndarray, shape (Nu*2,)
+        Nominal increments the QP's ``v`` is measured against.
+    y0 : ndarray, shape (N*3,)
+        Nominal predicted outputs.
+    Phi : ndarray, shape (N*3, Nu*2)
+        Sensitivity of the predicted outputs to ``v``.
+    """
+
+    qp: QP
+    du0: np.ndarray
+    y0: np.ndarray
+    Phi: np.ndarray
+
+
+def predict(
+    params: RobotParams,
+    settings: MPCSettings,
+    dt: float,
+    state: np.ndarray,
+    u_prev: np.ndarray,
+    du0: np.ndarray,
+    reference: np.ndarray,
+) -> Prediction:
+    """Build the MPC QP at ``state`` (5,).
+
+    Parameters
+    ----------
+    params, settings, dt
+        Robot, MPC settings and sample time (s).
+    state : ndarray, shape (5,)
+    u_prev : ndarray, shape (2,)
+        Torques applied during the previous step.
+    du0 : ndarray, shape (Nu*2,)
+        Nominal increments (zeros for ``linearise="hold"``).
+    reference : ndarray, shape (N, 3)
+        Poses to track at steps k+1 .. k+N.
+    """
+    N, Nu, m = settings.horizon, settings.control_horizon, INPUT_SIZE
+    nominal_inputs = u_prev + np.cumsum(du0.reshape(Nu, m), axis=0)  # (Nu, 2)
+    # cumulative[t] maps v to the input change at input step t: increments i <= min(t, Nu-1)
+    sens = np.zeros((STATE_SIZE, Nu * m))
+    Phi = np.empty((N * OUTPUT_SIZE, Nu * m))
+    y0 = np.empty(N * OUTPUT_SIZE)
+    s = np.asarray(state, dtype=float)
+    for t in range(N):
+        A, B = step_jacobians(params, s, dt)
+        applied = min(t, Nu - 1)
+        sens = A @ sens
+        sens[:, : (applied + 1) * m] += np.tile(B, (1, applied + 1))
+        s = step(params, s, nominal_inputs[applied], dt)
+        rows = slice(t * OUTPUT_SIZE, (t + 1) * OUTPUT_SIZE)
+        Phi[rows] = sens[:OUTPUT_SIZE]
+        y0[rows] = s[:OUTPUT_SIZE]
+    r = np.asarray(reference, dtype=float).copy()
+    r[:, 2] = unwrap_near(r[:, 2], y0[2::OUTPUT_SIZE])
+    error = r.reshape(-1) - y0
+    q_diag = np.tile(settings.Q, N)
+    r_diag = np.tile(settings.R, Nu)
+    Phi_q = Phi * q_diag[:, None]
+    W = 2.0 * (Phi.T @ Phi_q + np.diag(r_diag))
+    c = -2.0 * (Phi_q.T @ error) + 2.0 * r_diag * du0
+    E, lower, upper = _constraints(settings, u_prev, du0, y0, Phi)
+    return Prediction(QP(W=W, c=c, E=E, l=lower, h=upper), du0, y0, Phi)
+
+
+def _constraints(
+    settings: MPCSettings, u_prev: np.ndarray, du0: np.ndarray, y0: np.ndarray, Phi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    N, Nu, m = settings.horizon, settings.control_horizon, INPUT_SIZE
+    rows, lower, upper = [], [], []
+    if np.any(np.isfinite(settings.tau_min)) or np.any(np.isfinite(settings.tau_max)):
+        cumulative = np.kron(np.tril(np.ones((Nu, Nu))), np.eye(m))
+        nominal = np.tile(u_prev, Nu) + cumulative @ du0
+        rows.append(cumulative)
+        lower.append(np.tile(settings.tau_min, Nu) - nominal)
+        upper.append(np.tile(settings.tau_max, Nu) - nominal)
+    if np.any(np.isfinite(settings.y_min)) or np.any(np.isfinite(settings.y_max)):
+        rows.append(Phi)
+        lower.append(np.tile(settings.y_min, N) - y0)
+        upper.append(np.tile(settings.y_max, N) - y0)
+    if np.any(np.isfinite(settings.dtau_min)) or np.any(np.isfinite(settings.dtau_max)):
+        rows.append(np.eye(Nu * m))
+        lower.append(np.tile(settings.dtau_min, Nu) - du0)
+        upper.append(np.tile(settings.dtau_max, Nu) - du0)
+    if not rows:
+        return np.zeros((0, Nu * m)), np.zeros(0), np.zeros(0)
+    return np.vstack(rows), np.concatenate(lower), np.concatenate(upper)
+
+
+class MPCController:
+    """One robot's receding-horizon controller.
+
+    ``prepare`` builds the step's QP; ``apply`` takes the solver's answer, returns the torques
+    to apply and remembers the plan for the next step's linearisation and warm start.
+    """
+
+    def __init__(
+        self,
+        params: RobotParams,
+        settings: MPCSettings,
+        dt: float,
+        u_initial: np.ndarray | None = None,
+    ) -> None:
+        self.params = params
+        self.settings = settings
+        self.dt = dt
+        self.u_prev = np.zeros(INPUT_SIZE) if u_initial is None else np.asarray(u_initial, float)
+        self.plan = np.zeros(settings.control_horizon * INPUT_SIZE)  # last optimal increments
+        self.last_result: Result | None = None
+
+    def nominal_increments(self) -> np.ndarray:
+        """``du0``, shape (Nu*2,): the last plan shifted by one step, or zeros for "hold"."""
+        if self.settings.linearise == "hold":
+            return np.zeros_like(self.plan)
+        shifted = np.zeros_like(self.plan)
+        shifted[:-INPUT_SIZE] = self.plan[INPUT_SIZE:]
+        return shifted
+
+    def prepare(self, state: np.ndarray, reference: np.ndarray) -> Prediction:
+        """The QP at ``state`` (5,) for ``reference`` poses (N, 3) at steps k+1..k+N."""
+        return predict(
+            self.params,
+            self.settings,
+            self.dt,
+            state,
+            self.u_prev,
+            self.nominal_increments(),
+            reference,
+        )
+
+    def apply(self, prediction: Prediction, result: Result) -> np.ndarray:
+        """Torques (2,) for this step from the solver's ``result`` for ``prediction``."""
+        increments = prediction.du0 + result.x
+        self.plan = increments
+        self.u_prev = self.u_prev + increments[:INPUT_SIZE]
+        self.last_result = result
+        return self.u_prev.copy()
+
+    def hold(self) -> np.ndarray:
+        """Keep the previous torques (2,) and drop the plan (used when no answer is applied)."""
+        self.plan = np.zeros_like(self.plan)
+        return self.u_prev.copy()

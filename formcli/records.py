@@ -1,0 +1,99 @@
+"""Plain records of one closed-loop run: what the loop produces and the log stores.
+
+Angles are radians, positions metres, speeds m/s and rad/s, torques N·m, times seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .angles import wrap
+
+
+@dataclass(frozen=True)
+class RobotInfo:
+    """Static description of one robot in the run."""
+
+    name: str
+    role: str  # "leader" or "follower"
+    leader: str | None  # name of the robot it follows; None for the root leader
+    mass: float  # kg
+    wheel_radius: float  # m
+    half_axle: float  # m
+    inertia: float  # kg m^2
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What is known before the first step."""
+
+    scenario_name: str
+    scenario_text: str  # the scenario file as loaded (YAML text)
+    scenario_path: str
+    solver: str
+    solver_options: dict
+    dt: float  # s, sample time
+    steps: int  # planned number of control steps
+    robots: tuple[RobotInfo, ...]
+    versions: dict  # package -> version string
+
+
+@dataclass(frozen=True)
+class SolveRecord:
+    """The solver's report for one robot's QP at one step."""
+
+    status: str
+    converged: bool
+    iterations: int
+    residual: float
+    solve_time: float  # s, wall clock (not deterministic)
+
+
+@dataclass(frozen=True)
+class RobotStep:
+    """One robot at one control step.
+
+    ``state`` is the state at the start of the step, ``torque`` the input applied during it.
+    Formation fields are NaN for the root leader.
+    """
+
+    name: str
+    state: np.ndarray  # shape (5,): x, y, psi, u, omega
+    torque: np.ndarray  # shape (2,): tau_r, tau_l
+    reference: np.ndarray  # shape (3,): x, y, psi the robot tracks at this step
+    distance: float  # m, actual distance to its leader
+    desired_distance: float  # m
+    angle: float  # rad, actual formation angle to its leader (same convention as desired)
+    desired_angle: float  # rad
+    solve: SolveRecord
+
+    @property
+    def distance_error(self) -> float:
+        """Actual minus desired distance (m)."""
+        return self.distance - self.desired_distance
+
+    @property
+    def angle_error(self) -> float:
+        """Actual minus desired angle (rad), wrapped to (-pi, pi]."""
+        return float(wrap(self.angle - self.desired_angle))
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """Every robot at one control step."""
+
+    index: int  # step number k, from 0
+    time: float  # s, k * dt
+    robots: tuple[RobotStep, ...]
+
+
+@dataclass
+class RunSummary:
+    """How a run ended."""
+
+    status: str  # "completed", "interrupted", "aborted"
+    steps: int
+    message: str = ""
+    extra: dict = field(default_factory=dict)

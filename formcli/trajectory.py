@@ -1,0 +1,121 @@
+"""Reference trajectories for the root leader: pose as a function of time.
+
+Each model is also a scenario section (``leader_reference`` in the YAML), told apart by its
+``type``. ``poses(t)`` takes times in seconds, shape (k,), and returns poses ``[x, y, psi]``
+(m, m, rad), shape (k, 3), with ``psi`` the direction of travel, continuous in time.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, model_validator
+
+from .angles import wrap
+
+
+class _Reference(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+    def poses(self, t: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+def _poses(x: np.ndarray, y: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+    return np.column_stack([x, y, np.unwrap(np.arctan2(dy, dx))])
+
+
+class StraightQuadratic(_Reference):
+    """The paper's path: a straight section along x, then ``y = y0 + a (x - x1)^2``.
+
+    The reference moves at ``speed_x`` m/s along x throughout, so its speed grows on the curve
+    and its turn rate peaks at ``2 a speed_x`` rad/s where the curve starts.
+    """
+
+    type: Literal["straight_quadratic"] = "straight_quadratic"
+    start: tuple[float, float] = (0.0, 0.0)  # m, (x0, y0)
+    speed_x: PositiveFloat = 1.0  # m/s along x
+    curve_start_x: float = 5.0  # m, x1
+    curvature: float = 0.00625  # 1/m, a
+
+    def poses(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        x = self.start[0] + self.speed_x * t
+        s = np.maximum(x - self.curve_start_x, 0.0)
+        y = self.start[1] + self.curvature * s**2
+        return _poses(x, y, np.full_like(x, self.speed_x), 2 * self.curvature * s * self.speed_x)
+
+
+class StraightLine(_Reference):
+    """Constant speed along a fixed heading."""
+
+    type: Literal["line"] = "line"
+    start: tuple[float, float] = (0.0, 0.0)  # m
+    heading_deg: float = 0.0  # deg, from the x axis, counter-clockwise
+    speed: PositiveFloat = 1.0  # m/s
+
+    def poses(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        psi = np.deg2rad(self.heading_deg)
+        x = self.start[0] + self.speed * t * np.cos(psi)
+        y = self.start[1] + self.speed * t * np.sin(psi)
+        return np.column_stack([x, y, np.full_like(t, psi)])
+
+
+class Circle(_Reference):
+    """Constant speed around a circle; ``clockwise`` picks the direction."""
+
+    type: Literal["circle"] = "circle"
+    center: tuple[float, float] = (0.0, 0.0)  # m
+    radius: PositiveFloat = 5.0  # m
+    speed: PositiveFloat = 1.0  # m/s
+    start_angle_deg: float = -90.0  # deg, polar angle of the start point about the centre
+    clockwise: bool = False
+
+    def poses(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        sign = -1.0 if self.clockwise else 1.0
+        theta = np.deg2rad(self.start_angle_deg) + sign * self.speed * t / self.radius
+        x = self.center[0] + self.radius * np.cos(theta)
+        y = self.center[1] + self.radius * np.sin(theta)
+        psi = theta + sign * np.pi / 2
+        psi0 = float(wrap(psi[0])) if psi.size else 0.0
+        return np.column_stack([x, y, psi - (psi[0] - psi0 if psi.size else 0.0)])
+
+
+class Waypoints(_Reference):
+    """Straight segments through ``points`` at constant ``speed``; it stops at the last one.
+
+    The heading is that of the current segment (it turns in a step at each corner) and stays
+    at the last segment's heading once the path is finished.
+    """
+
+    type: Literal["waypoints"] = "waypoints"
+    points: list[tuple[float, float]] = Field(min_length=2)  # m
+    speed: PositiveFloat = 1.0  # m/s
+
+    @model_validator(mode="after")
+    def _distinct(self) -> Waypoints:
+        pts = np.asarray(self.points)
+        if np.any(np.linalg.norm(np.diff(pts, axis=0), axis=1) == 0):
+            raise ValueError("consecutive waypoints must differ")
+        return self
+
+    def poses(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        pts = np.asarray(self.points, dtype=float)
+        seg = np.diff(pts, axis=0)
+        lengths = np.linalg.norm(seg, axis=1)
+        arc = np.concatenate([[0.0], np.cumsum(lengths)])
+        s = np.clip(self.speed * t, 0.0, arc[-1])
+        i = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
+        frac = (s - arc[i]) / lengths[i]
+        xy = pts[i] + frac[:, None] * seg[i]
+        heading = np.unwrap(np.arctan2(seg[:, 1], seg[:, 0]))
+        return np.column_stack([xy, heading[i]])
+
+
+LeaderReference = Annotated[
+    StraightQuadratic | StraightLine | Circle | Waypoints, Field(discriminator="type")
+]

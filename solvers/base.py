@@ -1,0 +1,76 @@
+"""The base class every solver backend derives from."""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar, Protocol
+
+import numpy as np
+
+from .problem import QP, Result
+
+
+class WarmStart(Protocol):
+    """Anything with a primal ``x`` (shape (n,)) and multipliers ``z`` (shape (p,))."""
+
+    x: np.ndarray
+    z: np.ndarray
+
+
+class Solver:
+    """A QP solver behind the common interface.
+
+    Subclasses set ``name`` and ``supports_warm_start``, take their options as keyword
+    arguments in ``__init__`` and implement ``_solve``. ``solve`` times ``_solve`` with
+    ``time.perf_counter`` and stores the seconds in ``Result.solve_time``; what lies inside
+    the timer is the backend's set-up or update for this QP plus the solve itself, not the
+    conversion of the result back to the SDN's multiplier convention.
+    """
+
+    name: ClassVar[str] = ""
+    supports_warm_start: ClassVar[bool] = False
+
+    def __init__(self, **options: Any) -> None:
+        self.options = options
+
+    def solve(self, qp: QP, warm_start: WarmStart | None = None) -> Result:
+        """Solve ``qp``, optionally starting from a previous solution.
+
+        Parameters
+        ----------
+        qp : QP
+            The problem.
+        warm_start : object with ``x`` and ``z``, optional
+            A previous ``Result`` (or anything with ``x`` and ``z`` of matching shapes).
+            Ignored by solvers without warm-start support, and when the shapes differ.
+
+        Returns
+        -------
+        Result
+        """
+        if warm_start is not None and not _fits(qp, warm_start):
+            warm_start = None
+        start = time.perf_counter()
+        result = self._solve(qp, warm_start)
+        result.solve_time = time.perf_counter() - start
+        return result
+
+    def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        opts = ", ".join(f"{k}={v!r}" for k, v in self.options.items())
+        return f"{type(self).__name__}({opts})"
+
+
+def _fits(qp: QP, warm_start: WarmStart) -> bool:
+    x = getattr(warm_start, "x", None)
+    z = getattr(warm_start, "z", None)
+    return (
+        x is not None
+        and z is not None
+        and np.shape(x) == (qp.n,)
+        and np.shape(z) == (qp.p,)
+        and bool(np.all(np.isfinite(x)))
+        and bool(np.all(np.isfinite(z)))
+    )

@@ -1,0 +1,71 @@
+"""OSQP (operator-splitting QP solver) through its own Python interface, osqp >= 1.0.
+
+Supports: warm start (primal and dual), equality rows, one-sided and infinite bounds.
+The solver keeps its set-up between calls: a QP with the same shapes and sparsity pattern as
+the previous one is handled with ``update`` (new W, E values and vectors) instead of a new
+``setup``, the pattern an MPC loop wants. OSQP's multipliers ``y`` are returned as
+``z = -y`` (the SDN convention). ``residual`` is the larger of OSQP's primal and dual
+residuals; ``converged`` is True only for OSQP's status "solved".
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from .base import Solver, WarmStart
+from .problem import QP, Result
+
+_DEFAULTS = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 100_000, "polishing": False}
+
+
+class OSQPSolver(Solver):
+    """OSQP with set-up reuse across calls.
+
+    Parameters
+    ----------
+    **settings
+        OSQP settings (``eps_abs``, ``eps_rel``, ``max_iter``, ``polishing`` ...).
+        ``verbose`` is always False. Defaults: eps_abs = eps_rel = 1e-8, polishing off (OSQP prints a line on stdout per polish).
+    """
+
+    name = "osqp"
+    supports_warm_start = True
+
+    def __init__(self, **settings) -> None:
+        merged = {**_DEFAULTS, **settings}
+        super().__init__(**merged)
+        self.settings = merged
+        self._solver: osqp.OSQP | None = None
+        self._pattern: tuple | None = None
+
+    def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
+        P = sp.triu(sp.csc_matrix(qp.W), format="csc")
+        A = sp.csc_matrix(qp.E)
+        pattern = (P.shape, A.shape, P.indices.tobytes(), A.indices.tobytes(),
+                   P.indptr.tobytes(), A.indptr.tobytes())
+        if self._solver is None or pattern != self._pattern:
+            self._solver = osqp.OSQP()
+            self._solver.setup(P=P, q=qp.c, A=A, l=qp.l, u=qp.h, verbose=False, **self.settings)
+            self._pattern = pattern
+        else:
+            self._solver.update(q=qp.c, l=qp.l, u=qp.h, Px=P.data, Ax=A.data)
+        if warm_start is not None:
+            self._solver.warm_start(x=warm_start.x, y=-np.asarray(warm_start.z))
+        res = self._solver.solve()
+        status = str(res.info.status)
+        converged = status == "solved"
+        x = np.asarray(res.x, dtype=float)
+        z = -np.asarray(res.y, dtype=float)
+        residual = max(float(res.info.prim_res), float(res.info.dual_res))
+        return Result(
+            x=x,
+            z=z,
+            converged=converged,
+            status="solved" if converged else status.replace(" ", "_"),
+            iterations=int(res.info.iter),
+            residual=residual,
+            solve_time=0.0,
+            info={"osqp_status": status, "polished": int(getattr(res.info, "status_polish", 0))},
+        )

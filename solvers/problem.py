@@ -1,0 +1,140 @@
+"""The QP that every solver takes and the result that every solver returns.
+
+The problem is the simplified dual network's form (paper eq. 13, DESIGN.md §2)::
+
+    minimise    1/2 x' W x + c' x
+    subject to  l <= E x <= h
+
+with two-sided rows: ``l[i] = -inf`` or ``h[i] = +inf`` drops that side of row ``i`` and
+``l[i] == h[i]`` makes it an equality row.
+
+Multiplier convention (the SDN's, used by every backend): ``z`` is the network's state at
+equilibrium, so that ``W x + c = E' z``. A row at its lower bound has ``z[i] >= 0``, a row at
+its upper bound ``z[i] <= 0``, an inactive row ``z[i] == 0``. OSQP's ``y`` is ``-z``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class QP:
+    """A strictly convex QP ``min 1/2 x'Wx + c'x  s.t.  l <= Ex <= h``.
+
+    Parameters
+    ----------
+    W : ndarray, shape (n, n)
+        Symmetric positive definite Hessian.
+    c : ndarray, shape (n,)
+        Linear cost.
+    E : ndarray, shape (p, n)
+        Constraint matrix, one row per neuron of the network.
+    l, h : ndarray, shape (p,)
+        Lower and upper row bounds; entries may be ``-inf`` / ``+inf``.
+    """
+
+    W: np.ndarray
+    c: np.ndarray
+    E: np.ndarray
+    l: np.ndarray
+    h: np.ndarray
+
+    def __post_init__(self) -> None:
+        W = np.asarray(self.W, dtype=float)
+        c = np.asarray(self.c, dtype=float).reshape(-1)
+        n = c.size
+        E = np.asarray(self.E, dtype=float).reshape(-1, n)
+        p = E.shape[0]
+        l = np.broadcast_to(np.asarray(self.l, dtype=float), (p,)).copy()
+        h = np.broadcast_to(np.asarray(self.h, dtype=float), (p,)).copy()
+        if W.shape != (n, n):
+            raise ValueError(f"W must have shape ({n}, {n}) to match c, got {W.shape}")
+        if np.any(l > h):
+            raise ValueError("every lower bound l must be <= its upper bound h")
+        if not (np.all(np.isfinite(W)) and np.all(np.isfinite(c)) and np.all(np.isfinite(E))):
+            raise ValueError("W, c and E must be finite")
+        if np.any(np.isnan(l)) or np.any(np.isnan(h)):
+            raise ValueError("l and h must not contain NaN")
+        object.__setattr__(self, "W", W)
+        object.__setattr__(self, "c", c)
+        object.__setattr__(self, "E", E)
+        object.__setattr__(self, "l", l)
+        object.__setattr__(self, "h", h)
+
+    @property
+    def n(self) -> int:
+        """Number of decision variables."""
+        return self.c.size
+
+    @property
+    def p(self) -> int:
+        """Number of constraint rows (neurons)."""
+        return self.E.shape[0]
+
+    def objective(self, x: np.ndarray) -> float:
+        """Cost ``1/2 x'Wx + c'x`` at ``x`` (shape (n,))."""
+        return float(0.5 * x @ self.W @ x + self.c @ x)
+
+
+@dataclass
+class Result:
+    """What a solver returns for one QP.
+
+    Attributes
+    ----------
+    x : ndarray, shape (n,)
+        Primal solution (the network's output ``v``).
+    z : ndarray, shape (p,)
+        Row multipliers in the SDN convention (see module docstring).
+    converged : bool
+        True only when ``residual`` is within the solver's stated tolerance.
+    status : str
+        ``"solved"``, ``"max_iter"``, ``"infeasible"``, ``"error"`` ... (backend specific
+        beyond ``"solved"``).
+    iterations : int
+        Solver iterations (network integration steps for the SDN).
+    residual : float
+        The optimality residual the solver's stopping test used (see the solver's docstring).
+    solve_time : float
+        Wall-clock seconds spent inside ``solve``.
+    info : dict
+        Backend-specific extras.
+    """
+
+    x: np.ndarray
+    z: np.ndarray
+    converged: bool
+    status: str
+    iterations: int
+    residual: float
+    solve_time: float
+    info: dict = field(default_factory=dict)
+
+
+def primal_residual(qp: QP, x: np.ndarray) -> float:
+    """Largest bound violation ``max_i dist(E_i x, [l_i, h_i])`` (row units)."""
+    Ex = qp.E @ x
+    return float(np.max(np.maximum(qp.l - Ex, 0.0) + np.maximum(Ex - qp.h, 0.0), initial=0.0))
+
+
+def dual_residual(qp: QP, x: np.ndarray, z: np.ndarray) -> float:
+    """Stationarity error ``||W x + c - E' z||_inf`` (cost units per variable unit)."""
+    return float(np.max(np.abs(qp.W @ x + qp.c - qp.E.T @ z), initial=0.0))
+
+
+def duality_gap(qp: QP, x: np.ndarray, z: np.ndarray) -> float:
+    """``|x'Wx + c'x - (l'z+ - h'z-)|``, with ``z+ = max(z, 0)`` and ``z- = max(-z, 0)``.
+
+    This is qpbenchmark's duality gap written for two-sided rows. An infinite bound with a
+    zero multiplier contributes nothing; with a nonzero one the gap is infinite.
+    """
+    zp = np.maximum(z, 0.0)
+    zm = np.maximum(-z, 0.0)
+    with np.errstate(invalid="ignore"):
+        lower = np.where(zp > 0, qp.l * zp, 0.0)
+        upper = np.where(zm > 0, qp.h * zm, 0.0)
+    dual_bound = float(np.sum(lower) - np.sum(upper))
+    return float(abs(x @ qp.W @ x + qp.c @ x - dual_bound))

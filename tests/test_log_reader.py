@@ -1,0 +1,226 @@
+"""Tests of formcli.log_reader: round trip, unfinished files, errors and summary."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.writer import Writer
+
+from formcli.log_reader import LogError, read_log, summarize
+from formcli.log_writer import RunLogWriter, partial_path
+from formcli.records import RobotInfo, RobotStep, RunInfo, RunSummary, SolveRecord, StepRecord
+
+DT = 0.05
+NAN = float("nan")
+
+
+def make_info(steps: int) -> RunInfo:
+    """Three robots in a chain: leader <- follower1 <- follower2."""
+    robots = (
+        RobotInfo("leader", "leader", None, 10.0, 0.05, 0.15, 0.20),
+        RobotInfo("follower1", "follower", "leader", 9.5, 0.05, 0.15, 0.19),
+        RobotInfo("follower2", "follower", "follower1", 9.0, 0.06, 0.16, 0.18),
+    )
+    return RunInfo(
+        scenario_name="chain",
+        scenario_text="name: chain\ndt: 0.05\n",
+        scenario_path="scenarios/chain.yaml",
+        solver="sdnn",
+        solver_options={"max_iter": 200, "tol": 1e-6, "warm_start": True},
+        dt=DT,
+        steps=steps,
+        robots=robots,
+        versions={"formcli": "0.1.0", "numpy": np.__version__},
+    )
+
+
+def make_step(k: int, info: RunInfo) -> StepRecord:
+    robots = []
+    for i, r in enumerate(info.robots):
+        root = r.leader is None
+        robots.append(
+            RobotStep(
+                name=r.name,
+                state=np.array(
+                    [i + 0.1 * k, -0.5 * i + 0.01 * k, 0.2 * k - i, 0.5 + 0.01 * k, -0.1 * i]
+                ),
+                torque=np.array([0.3 * math.sin(k + i), -0.2 * math.cos(k)]),
+                reference=np.array([i + 0.1 * k + 0.05, -0.5 * i, 0.2 * k]),
+                distance=NAN if root else 1.0 + 0.5 / (k + 1),
+                desired_distance=NAN if root else 1.0,
+                angle=NAN if root else 3.1,
+                desired_angle=NAN if root else -3.1 + 0.001 * k,
+                solve=SolveRecord(
+                    status="solved" if k % 5 else "max_iter",
+                    converged=k % 5 != 0,
+                    iterations=5 + (k + i) % 4,
+                    residual=1e-7 * (k + 1),
+                    solve_time=1e-3 * (1 + (3 * k + i) % 5),
+                ),
+            )
+        )
+    return StepRecord(index=k, time=k * DT, robots=tuple(robots))
+
+
+def write_log(path: Path, n: int, snapshot: Path | None = None) -> tuple[RunInfo, list[StepRecord]]:
+    """Write n synthetic steps; ``snapshot`` gets a copy of the partial file before close."""
+    info = make_info(n)
+    steps = [make_step(k, info) for k in range(n)]
+    w = RunLogWriter(path, info)
+    for s in steps:
+        w.write_step(s)
+    if snapshot is not None:  # what a run killed at this point leaves behind
+        snapshot.write_bytes(partial_path(path).read_bytes())
+    w.close(RunSummary("completed", n, "all steps", extra={"wall_s": 1.5}))
+    return info, steps
+
+
+def check_steps(log, steps: list[StepRecord]) -> None:
+    """Every logged field equals the record it came from, for the first len(log) steps."""
+    k = log.steps
+    for i, info in enumerate(log.info.robots):
+        r = log.robots[info.name]
+        recs = [s.robots[i] for s in steps[:k]]
+        assert r.info == info
+        np.testing.assert_array_equal(r.step, np.arange(k))
+        np.testing.assert_array_equal(r.time, [s.time for s in steps[:k]])
+        np.testing.assert_array_equal(r.state, np.array([x.state for x in recs]).reshape(k, 5))
+        np.testing.assert_array_equal(r.torque, np.array([x.torque for x in recs]).reshape(k, 2))
+        np.testing.assert_array_equal(
+            r.reference, np.array([x.reference for x in recs]).reshape(k, 3)
+        )
+        np.testing.assert_array_equal(r.distance, [x.distance for x in recs])
+        np.testing.assert_array_equal(r.desired_distance, [x.desired_distance for x in recs])
+        np.testing.assert_array_equal(r.distance_error, [x.distance_error for x in recs])
+        np.testing.assert_allclose(r.angle_deg, [math.degrees(x.angle) for x in recs])
+        np.testing.assert_allclose(
+            r.desired_angle_deg, [math.degrees(x.desired_angle) for x in recs]
+        )
+        np.testing.assert_allclose(
+            r.angle_error_deg, [math.degrees(x.angle_error) for x in recs], atol=1e-12
+        )
+        np.testing.assert_array_equal(r.converged, [x.solve.converged for x in recs])
+        np.testing.assert_array_equal(r.iterations, [x.solve.iterations for x in recs])
+        np.testing.assert_array_equal(r.residual, [x.solve.residual for x in recs])
+        np.testing.assert_allclose(r.solve_time_ms, [x.solve.solve_time * 1e3 for x in recs])
+        assert r.status == [x.solve.status for x in recs]
+        assert r.state.dtype == float and r.iterations.dtype == np.int64
+
+
+def test_round_trip(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    info, steps = write_log(path, 20)
+    log = read_log(path)
+    assert log.finished
+    assert log.info == info
+    assert log.result == RunSummary("completed", 20, "all steps", extra={"wall_s": 1.5})
+    assert log.steps == 20
+    assert list(log.robots) == ["leader", "follower1", "follower2"]
+    assert log.topics["/scene"] == "foxglove.SceneUpdate"
+    assert log.topics["/tf"] == "foxglove.FrameTransforms"
+    assert log.topics["/robots/follower2/state"] == "formcli.RobotStep"
+    assert log.topics["/robots/follower2/solver"] == "formcli.SolverStep"
+    check_steps(log, steps)
+    # the angle error wraps: 3.1 - (-3.1) is about -0.083 rad, not 6.2
+    assert abs(log.robots["follower1"].angle_error_deg[0]) < 10
+
+
+def test_truncated_file_reads_what_it_can(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    _, steps = write_log(path, 300)  # several 64 KiB chunks
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    log = read_log(cut)
+    assert not log.finished and log.result is None
+    assert 0 < log.steps < 300
+    assert log.info.scenario_text == "name: chain\ndt: 0.05\n"
+    check_steps(log, steps)
+    assert summarize(log)["status"] == "unfinished"
+
+
+def test_unclosed_partial_file(tmp_path: Path) -> None:
+    killed = tmp_path / ".killed.mcap.partial"
+    _, steps = write_log(tmp_path / "run.mcap", 300, snapshot=killed)
+    log = read_log(killed)
+    assert not log.finished and 0 < log.steps <= 300
+    check_steps(log, steps)
+
+
+def test_not_mcap(tmp_path: Path) -> None:
+    path = tmp_path / "notes.mcap"
+    path.write_text("hello\n")
+    with pytest.raises(LogError, match="not an MCAP file"):
+        read_log(path)
+
+
+def test_mcap_but_not_formcli(tmp_path: Path) -> None:
+    path = tmp_path / "other.mcap"
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        w.add_metadata("something", {"a": "b"})
+        w.finish()
+    with pytest.raises(LogError, match="not a formcli run log"):
+        read_log(path)
+    assert issubclass(LogError, ValueError)
+
+
+def test_summarize(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    info, steps = write_log(path, 20)
+    s = summarize(read_log(path))
+    json.dumps(s)  # JSON-able
+    assert set(s) == {
+        "scenario",
+        "solver",
+        "steps",
+        "dt",
+        "status",
+        "finished",
+        "robots",
+        "solver_stats",
+    }
+    assert (s["scenario"], s["solver"], s["steps"], s["dt"]) == ("chain", "sdnn", 20, DT)
+    assert (s["status"], s["finished"]) == ("completed", True)
+    assert list(s["robots"]) == ["leader", "follower1", "follower2"]
+    keys = {
+        "role",
+        "leader",
+        "tau_r",
+        "tau_l",
+        "speed",
+        "omega",
+        "final_distance_error_m",
+        "final_angle_error_deg",
+    }
+    for i, r in enumerate(info.robots):
+        got = s["robots"][r.name]
+        assert set(got) == keys
+        assert (got["role"], got["leader"]) == (r.role, r.leader)
+        recs = [st.robots[i] for st in steps]
+        tau = np.array([x.torque for x in recs])
+        state = np.array([x.state for x in recs])
+        assert got["tau_r"] == [tau[:, 0].min(), tau[:, 0].max()]
+        assert got["tau_l"] == [tau[:, 1].min(), tau[:, 1].max()]
+        assert got["speed"] == [state[:, 3].min(), state[:, 3].max()]
+        assert got["omega"] == [state[:, 4].min(), state[:, 4].max()]
+        if r.leader is None:
+            assert got["final_distance_error_m"] is None
+            assert got["final_angle_error_deg"] is None
+        else:
+            assert got["final_distance_error_m"] == pytest.approx(recs[-1].distance_error)
+            assert got["final_angle_error_deg"] == pytest.approx(math.degrees(recs[-1].angle_error))
+    solves = [x.solve for st in steps for x in st.robots]
+    times = np.array([x.solve_time * 1e3 for x in solves])
+    iters = np.array([x.iterations for x in solves])
+    stats = s["solver_stats"]
+    assert stats["solve_time_ms"]["median"] == pytest.approx(np.median(times))
+    assert stats["solve_time_ms"]["p99"] == pytest.approx(np.percentile(times, 99))
+    assert stats["solve_time_ms"]["max"] == pytest.approx(times.max())
+    assert stats["iterations"] == {"median": np.median(iters), "max": int(iters.max())}
+    assert stats["not_converged"] == sum(not x.converged for x in solves) == 12
