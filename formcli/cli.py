@@ -193,7 +193,7 @@ def _fmt_range(pair: list) -> str:
 def _print_summary(summary: dict, path: Path) -> None:
     table = Table(title=f"{summary['scenario']} / {summary['solver']}: {summary['steps']} steps")
     for column in ("robot", "role", "tau_r (N·m)", "tau_l (N·m)", "speed (m/s)", "omega (rad/s)"):
-        table.add_column(column)
+        table.add_column(column, no_wrap=True)
     table.add_column("dist. err (m)", justify="right")
     table.add_column("angle err (deg)", justify="right")
     for name, robot in summary["robots"].items():

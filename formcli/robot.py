@@ -72,9 +72,7 @@ def step(params: RobotParams, s: np.ndarray, tau: np.ndarray, dt: float) -> np.n
     return s + dt * derivative(params, s, tau)
 
 
-def step_jacobians(
-    params: RobotParams, s: np.ndarray, dt: float
-) -> tuple[np.ndarray, np.ndarray]:
+def step_jacobians(params: RobotParams, s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Jacobians of ``step`` at ``s``: ``A = d s(k+1)/d s`` (5, 5), ``B = d s(k+1)/d tau`` (5, 2).
 
     The step is affine in ``tau``, so neither depends on the torque.

@@ -43,8 +43,14 @@ class OSQPSolver(Solver):
     def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
         P = sp.triu(sp.csc_matrix(qp.W), format="csc")
         A = sp.csc_matrix(qp.E)
-        pattern = (P.shape, A.shape, P.indices.tobytes(), A.indices.tobytes(),
-                   P.indptr.tobytes(), A.indptr.tobytes())
+        pattern = (
+            P.shape,
+            A.shape,
+            P.indices.tobytes(),
+            A.indices.tobytes(),
+            P.indptr.tobytes(),
+            A.indptr.tobytes(),
+        )
         if self._solver is None or pattern != self._pattern:
             self._solver = osqp.OSQP()
             self._solver.setup(P=P, q=qp.c, A=A, l=qp.l, u=qp.h, verbose=False, **self.settings)
@@ -53,7 +59,7 @@ class OSQPSolver(Solver):
             self._solver.update(q=qp.c, l=qp.l, u=qp.h, Px=P.data, Ax=A.data)
         if warm_start is not None:
             self._solver.warm_start(x=warm_start.x, y=-np.asarray(warm_start.z))
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         status = str(res.info.status)
         converged = status == "solved"
         x = np.asarray(res.x, dtype=float)

@@ -1,0 +1,77 @@
+"""The closed formation loop on the shipped paper scenario."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from paths import PAPER
+
+from formcli.closed_loop import ClosedLoop
+from formcli.scenario import Scenario, load_scenario
+
+
+@pytest.fixture(scope="module")
+def paper_run() -> list:
+    scenario, _ = load_scenario(PAPER)
+    return list(ClosedLoop(scenario).run())
+
+
+def test_paper_run_with_sdn_converges_on_every_qp_and_keeps_the_formation(paper_run):
+    assert len(paper_run) == 400
+    statuses = {r.solve.status for step in paper_run for r in step.robots}
+    assert statuses == {"solved"}
+    assert all(r.solve.converged for step in paper_run for r in step.robots)
+    final = {r.name: r for r in paper_run[-1].robots}
+    for name in ("follower1", "follower2"):
+        assert abs(final[name].distance_error) < 0.05
+        assert abs(np.degrees(final[name].angle_error)) < 2.0
+
+
+def test_paper_run_torques_stay_in_the_papers_magnitudes(paper_run):
+    torques = np.array([[r.torque for r in step.robots] for step in paper_run])
+    assert np.max(np.abs(torques)) < 0.35  # the paper reports |tau| <= 0.23 N m
+
+
+def test_leader_tracks_its_reference(paper_run):
+    errors = [
+        np.hypot(*(step.robots[0].state[:2] - step.robots[0].reference[:2]))
+        for step in paper_run[100:]
+    ]
+    assert max(errors) < 0.01
+
+
+def test_same_scenario_and_solver_give_the_same_trajectory():
+    scenario, _ = load_scenario(PAPER)
+    runs = [list(ClosedLoop(scenario).run(30)) for _ in range(2)]
+    for a, b in zip(*runs, strict=True):
+        for ra, rb in zip(a.robots, b.robots, strict=True):
+            np.testing.assert_array_equal(ra.state, rb.state)
+            np.testing.assert_array_equal(ra.torque, rb.torque)
+
+
+def test_sdn_and_osqp_drive_the_loop_to_the_same_place():
+    scenario, _ = load_scenario(PAPER)
+    sdn = list(ClosedLoop(scenario, solver="sdn").run(60))
+    osqp = list(ClosedLoop(scenario, solver="osqp").run(60))
+    for a, b in zip(sdn[-1].robots, osqp[-1].robots, strict=True):
+        np.testing.assert_allclose(a.state, b.state, atol=1e-5)
+
+
+def test_active_torque_limits_are_respected(paper_data):
+    paper_data["mpc"]["torque_limits"] = {"min": [-0.05, -0.05], "max": [0.05, 0.05]}
+    paper_data["robots"][0]["initial_state"]["speed"] = 0.5  # must accelerate: limits bind
+    scenario = Scenario.model_validate(paper_data)
+    steps = list(ClosedLoop(scenario).run(40))
+    torques = np.array([[r.torque for r in s.robots] for s in steps])
+    assert np.max(np.abs(torques)) <= 0.05 + 1e-7
+    assert np.isclose(np.max(torques), 0.05, atol=1e-6)  # the limit was reached
+    assert all(r.solve.converged for s in steps for r in s.robots)
+
+
+def test_hold_linearisation_runs_the_paper_path(paper_data):
+    paper_data["mpc"]["linearise"] = "hold"
+    scenario = Scenario.model_validate(paper_data)
+    steps = list(ClosedLoop(scenario).run(100))
+    assert all(r.solve.converged for s in steps for r in s.robots)
+    leader = steps[-1].robots[0]
+    assert np.hypot(*(leader.state[:2] - leader.reference[:2])) < 0.05
