@@ -27,7 +27,8 @@ class OSQPSolver(Solver):
     ----------
     **settings
         OSQP settings (``eps_abs``, ``eps_rel``, ``max_iter``, ``polishing`` ...).
-        ``verbose`` is always False. Defaults: eps_abs = eps_rel = 1e-8, polishing off (OSQP prints a line on stdout per polish).
+        ``verbose`` is always False. Defaults: eps_abs = eps_rel = 1e-8, polishing off
+        (OSQP prints a line on stdout each time it polishes).
     """
 
     name = "osqp"
