@@ -8,34 +8,55 @@ The network has one neuron per row of ``E``::
 
 and is globally convergent to the optimum of any strictly convex QP; its equilibrium ``z*`` is
 the QP's dual solution in the SDN convention (``W v + c = E' z``, ``z_i >= 0`` on a row at its
-lower bound, ``<= 0`` at its upper bound). Solving a QP means simulating this ODE until it is
-at an equilibrium.
+lower bound, ``<= 0`` at its upper bound). Solving a QP means finding an equilibrium of this
+ODE. With ``M = E W^-1 E'`` and ``q = E W^-1 c``, ``E v = M z - q`` and ``z + F(z)`` is the
+forward-backward (projected-gradient, unit step) map of the dual problem
+``min 1/2 z'Mz - q'z + sigma(z)``; its fixed points are the network's equilibria.
 
-Two integrators of the same ODE (time in units of ``eps``):
+Two ways of computing the equilibrium (time in units of ``eps``):
 
 ``method="implicit"`` (default)
-    Linearly implicit (Rosenbrock-Euler) steps with adaptive step size. ``F`` is piecewise
-    linear: within one activation pattern ``D`` (rows with ``l < E v - z < h``) its Jacobian
-    is ``J = -(I - D) M - D`` with ``M = E W^{-1} E'``. A step solves
-    ``(I - dt J) dz = dt F(z)``, which is exact for the linear piece; ``dt`` grows while the
-    equilibrium residual falls (pseudo-transient continuation) and shrinks when a step would
-    raise it, so far from the optimum the iterate follows the network's trajectory and near it
-    the steps become the piece's exact equilibrium. Typically 2-10 steps per MPC QP.
+    Accelerated fixed-point iteration of the network's forward-Euler map (PANOC-type, Stella,
+    Themelis, Sopasakis & Patrinos 2017), in row-scaled coordinates. The rows are scaled
+    (Jacobi, then a common factor) so that ``lambda_max(M) <= 0.9``; then the unit forward
+    Euler step ``z + F(z)`` strictly decreases the forward-backward envelope ``phi(z)`` (a
+    Lyapunov function of the network, minimised exactly at its equilibria). Each iteration
+    computes a *linearly implicit Euler step* of the network with step ``dt = 1/mu``: ``F``
+    is piecewise linear, and within one activation pattern (saturated rows ``S``, linear rows
+    ``D``) the step solves ``(mu I - J) d = F`` with ``J = -[M_S: ; I_D:]``, i.e. ``d_D =
+    -z_D/(1 + mu)`` and ``(M_SS + mu I) d_S = F_S - M_SD d_D`` (one Cholesky of ``|S| x |S|``).
+    For ``mu -> 0`` this step lands exactly on the equilibrium of that linear piece. The
+    pattern used for this step is read off ``E v - rho z`` with a small ``rho`` (1e-3 in scaled
+    units: a row is dropped when its multiplier has the wrong sign rather than flipped to the
+    other bound; ``rho`` only changes which piece is tried, not the equilibrium). The iterate
+    moves to ``z + (1 - tau) F(z) + tau d`` with the largest ``tau`` in ``{1, 1/2, ..., 2^-11}``
+    that decreases ``phi`` by ``sigma ||F||^2``, else takes the plain Euler step (``tau = 0``),
+    which always does: globally convergent for every feasible QP. ``mu`` adapts: divided by
+    100 after a full implicit step, multiplied by 10 otherwise (clipped to [1e-12, 1]). A
+    warm start that already has the right activation pattern converges in one step. The loop
+    is compiled with numba when it is installed.
 ``method="euler"``
     Plain forward-Euler steps ``z += dt F(z)`` with ``dt = 1 / (1 + lambda_max(M))``, the
     textbook simulation. Slow and, on ill-conditioned QPs, often short of the tolerance within
     ``max_iter``: it is kept for comparison, and says so in its status.
 
-Stopping test (both methods): ``residual = ||F(z)||_inf = ||E v - g(E v - z)||_inf``, which
-is zero exactly at the optimum (it measures the bound violation on saturated rows and the
-multiplier of rows that should be inactive). The network has converged when
-``residual <= atol + rtol * max(1, ||E v||_inf)``; ``converged`` is never True
-otherwise, and ``status`` is then ``"max_iter"``.
+Stopping test (both methods), always in the original (unscaled) units: ``residual =
+||F(z)||_inf = ||E v - g(E v - z)||_inf``, which is zero exactly at the optimum (it measures
+the bound violation on saturated rows and the multiplier of rows that should be inactive). The
+network has converged when ``residual <= atol + rtol * max(1, ||E v||_inf)``; the returned
+residual is recomputed from the returned ``z`` (with ``E v = E x``), ``converged`` is never
+True otherwise, and ``status`` is then ``"max_iter"`` (or, ``implicit`` only, ``"stalled"``
+when no step changes ``z`` any more, or ``"primal_infeasible"``).
+
+Infeasible constraints leave the network without an equilibrium (the envelope is unbounded
+below and ``z`` diverges). ``implicit`` reports ``"primal_infeasible"`` when the last step
+``dz`` is a Farkas direction to working precision: ``kappa = l'dz+ - h'dz- > 0`` and
+``kappa / ||E'dz||_{W^-1} > 1e6 (1 + ||W^-1 c||_W + ||x||_W)`` (so no feasible point exists
+with ``||x||_W`` below that bound); otherwise it stops at ``max_iter``. Never ``"solved"``.
 
 Supports: warm start (from a previous ``z``), equality rows (``l == h``), one-sided and
-infinite bounds. Needs ``W`` symmetric positive definite (status ``"not_strictly_convex"``
-otherwise). Infeasible constraints leave the network without an equilibrium: it reports
-``"max_iter"`` with the residual it reached, never ``"solved"``.
+infinite bounds, ``p = 0``. Needs ``W`` symmetric positive definite (status
+``"not_strictly_convex"`` otherwise).
 """
 
 from __future__ import annotations
@@ -46,23 +67,50 @@ import scipy.linalg
 from .base import Solver, WarmStart
 from .problem import QP, Result, dual_residual, primal_residual
 
+try:
+    from numba import njit as _numba_njit
+
+    def _njit(fn):
+        return _numba_njit(cache=True)(fn)
+
+except ImportError:  # pragma: no cover - numba is optional; pure Python is slow but correct
+
+    def _njit(fn):
+        return fn
+
+
 METHODS = ("implicit", "euler")
+
+_LMAX = 0.9  # lambda_max of the scaled M is at most this
+_RHO = 1e-3  # weight of z in the activation pattern of the implicit step (scaled units)
+_MU_MIN, _MU_MAX = 1e-12, 1.0
+_LINE_SEARCH = 12
+_INFEASIBLE_RATIO = 1e6
+
+# status codes of the compiled loop
+_SOLVED, _MAX_ITER, _NOT_CONVEX, _INFEASIBLE, _STALLED = range(5)
+_STATUS = {
+    _SOLVED: "solved",
+    _MAX_ITER: "max_iter",
+    _NOT_CONVEX: "not_strictly_convex",
+    _INFEASIBLE: "primal_infeasible",
+    _STALLED: "stalled",
+}
 
 
 class SDNSolver(Solver):
-    """Simplified dual network simulated to equilibrium.
+    """Simplified dual network driven to its equilibrium.
 
     Parameters
     ----------
     method : {"implicit", "euler"}
-        Integrator of the network's ODE (see module docstring).
+        How the equilibrium is computed (see module docstring).
     atol, rtol : float
         Absolute and relative tolerance on the equilibrium residual.
     max_iter : int, optional
-        Integration steps before giving up; 500 for ``implicit``, 100000 for ``euler``.
+        Steps before giving up; 500 for ``implicit``, 100000 for ``euler``.
     dt0 : float
-        ``implicit`` only: first step size, in units of ``eps / lambda`` where ``lambda`` is
-        the mean diagonal of ``M`` (so that the saturated rows' time scale is 1).
+        ``implicit`` only: first linearly implicit step size ``1/mu`` (scaled time units).
     """
 
     name = "sdn"
@@ -74,46 +122,54 @@ class SDNSolver(Solver):
         atol: float = 1e-9,
         rtol: float = 1e-9,
         max_iter: int | None = None,
-        dt0: float = 1.0,
-        max_newton: int = 30,
+        dt0: float = 1e8,
     ) -> None:
         if method not in METHODS:
             raise ValueError(f"unknown SDN method '{method}'; choose one of {', '.join(METHODS)}")
         if max_iter is None:
             max_iter = 500 if method == "implicit" else 100_000
-        super().__init__(
-            method=method, atol=atol, rtol=rtol, max_iter=max_iter, dt0=dt0, max_newton=max_newton
-        )
+        super().__init__(method=method, atol=atol, rtol=rtol, max_iter=max_iter, dt0=dt0)
         self.method = method
         self.atol = float(atol)
         self.rtol = float(rtol)
         self.max_iter = int(max_iter)
         self.dt0 = float(dt0)
-        self.max_newton = int(max_newton)
 
     def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
-        try:
-            factor = scipy.linalg.cho_factor(qp.W, lower=True, check_finite=False)
-        except np.linalg.LinAlgError:
-            return _failed(qp, "not_strictly_convex")
-        W_inv_Et = scipy.linalg.cho_solve(factor, qp.E.T, check_finite=False)  # (n, p)
-        W_inv_c = scipy.linalg.cho_solve(factor, qp.c, check_finite=False)  # (n,)
-        network = _Network(qp, qp.E @ W_inv_Et, qp.E @ W_inv_c)
         z0 = np.zeros(qp.p) if warm_start is None else np.array(warm_start.z, dtype=float)
         if self.method == "implicit":
-            z, iterations = self._integrate_implicit(network, z0)
+            mu0 = min(max(1.0 / self.dt0, _MU_MIN), _MU_MAX)
+            x, z, iterations, code = _implicit(
+                qp.W, qp.c, qp.E, qp.l, qp.h, z0, self.atol, self.rtol, self.max_iter, mu0
+            )
+            if code == _NOT_CONVEX:
+                return _failed(qp, "not_strictly_convex")
         else:
+            try:
+                factor = scipy.linalg.cho_factor(qp.W, lower=True, check_finite=False)
+            except np.linalg.LinAlgError:
+                return _failed(qp, "not_strictly_convex")
+            W_inv_Et = scipy.linalg.cho_solve(factor, qp.E.T, check_finite=False)  # (n, p)
+            W_inv_c = scipy.linalg.cho_solve(factor, qp.c, check_finite=False)  # (n,)
+            network = _Network(qp, qp.E @ W_inv_Et, qp.E @ W_inv_c)
             z, iterations = self._integrate_euler(network, z0)
-        residual, Ev = network.residual(z)
-        x = W_inv_Et @ z - W_inv_c
+            x = W_inv_Et @ z - W_inv_c
+            code = _MAX_ITER
+        # The verdict, always from the returned point in the original units.
+        Ev = qp.E @ x
+        residual = _norm(Ev - np.clip(Ev - z, qp.l, qp.h))
         threshold = self.tolerance(Ev, z)
         converged = bool(residual <= threshold)
+        if converged:
+            status = "solved"
+        else:
+            status = _STATUS[code] if code != _SOLVED else "max_iter"
         return Result(
             x=x,
             z=z,
             converged=converged,
-            status="solved" if converged else "max_iter",
-            iterations=iterations,
+            status=status,
+            iterations=int(iterations),
             residual=residual,
             solve_time=0.0,
             info={
@@ -139,37 +195,6 @@ class SDNSolver(Solver):
             z = z + dt * F
         return z, self.max_iter
 
-    def _integrate_implicit(self, net: _Network, z: np.ndarray) -> tuple[np.ndarray, int]:
-        if net.p == 0:
-            return z, 0
-        # Row scaling E -> S E (the same QP; z -> S^-1 z): first unit diagonal of M, then a
-        # common factor that brings lambda_max(M) <= 1. Then z -> z + F(z) is an averaged map,
-        # -F is monotone, and each implicit-Euler step is the resolvent (I - dt F)^-1: well
-        # defined and convergent for every dt > 0 (the proximal-point method), so dt can grow
-        # without bound and the last steps land on the equilibrium.
-        diag = np.diag(net.M)
-        S = 1.0 / np.sqrt(np.where(diag > 1e-300, diag, 1.0))
-        M_jacobi = S[:, None] * net.M * S[None, :]
-        bound = min(float(np.trace(M_jacobi)), float(np.max(np.sum(np.abs(M_jacobi), axis=1))))
-        S = S / np.sqrt(max(bound, 1e-300))
-        scaled = net.scaled(S)
-        s = S
-        y = z / s
-        dt = self.dt0
-        steps = 0
-        while steps < self.max_iter:
-            F, Ev, _ = net.rhs(s * y)
-            if _norm(F) <= self.tolerance(Ev, s * y):
-                break
-            y_next, newton = scaled.implicit_euler_step(y, dt, self.max_newton)
-            steps += newton
-            if y_next is None:  # Newton cycled between pieces: a shorter step always converges
-                dt = max(dt / 10.0, 1e-3)
-                continue
-            y = y_next
-            dt = min(dt * 10.0, 1e300)
-        return s * y, steps
-
 
 class _Network:
     """The network's right-hand side for one QP, with ``M = E W^-1 E'`` and ``q = E W^-1 c``."""
@@ -187,73 +212,6 @@ class _Network:
         w = Ev - z
         return np.clip(w, self.l, self.h) - Ev, Ev, w
 
-    def residual(self, z: np.ndarray) -> tuple[float, np.ndarray]:
-        F, Ev, _ = self.rhs(z)
-        return _norm(F), Ev
-
-    def scaled(self, s: np.ndarray) -> _Network:
-        """The same network for rows scaled by ``s`` (p,): ``E -> diag(s) E``, ``l, h -> s l, s h``."""
-        net = object.__new__(_Network)
-        net.M = s[:, None] * self.M * s[None, :]
-        net.q, net.l, net.h, net.p = s * self.q, s * self.l, s * self.h, self.p
-        return net
-
-    def implicit_euler_step(
-        self, z: np.ndarray, dt: float, max_newton: int
-    ) -> tuple[np.ndarray | None, int]:
-        """One implicit-Euler step ``y = z + dt F(y)``, solved by Newton's method.
-
-        ``F`` is piecewise linear, so Newton's iterate is exact as soon as it stays in one
-        activation pattern. Returns ``(y, newton_iterations)``, or ``(None, iterations)`` when
-        Newton has not settled within ``max_newton`` iterations.
-        """
-        y = z.copy()
-        tol = 1e-13 * (1.0 + _norm(z)) * (1.0 + dt)
-        F, _, w = self.rhs(y)
-        H = y - dt * F - z
-        size = float(np.linalg.norm(H))
-        for iteration in range(1, max_newton + 1):
-            if _norm(H) <= tol:
-                return y, iteration
-            linear = (w > self.l) & (w < self.h)
-            d = self._newton_direction(H, linear, dt)
-            # Newton on a piecewise-linear map can cycle between pieces; backtracking on
-            # ||H|| (the direction is a descent direction of it) prevents that.
-            t = 1.0
-            while True:
-                y_try = y + t * d
-                F, _, w_try = self.rhs(y_try)
-                H_try = y_try - dt * F - z
-                size_try = float(np.linalg.norm(H_try))
-                if size_try <= (1.0 - 1e-4 * t) * size or t < 1e-6:
-                    break
-                t *= 0.5
-            if t < 1e-6 and size_try >= size:
-                break
-            y, w, H, size = y_try, w_try, H_try, size_try
-        if _norm(H) <= tol:
-            return y, max_newton
-        return None, max_newton
-
-    def _newton_direction(self, H: np.ndarray, linear: np.ndarray, dt: float) -> np.ndarray:
-        """Solve ``(I + dt ((I - D) M + D)) d = -H`` for ``d`` (shape (p,)).
-
-        Rows in the linear region decouple (``d_D = -H_D / (1 + dt)``); the saturated rows
-        then need ``(I/dt + M_SS) d_S = -H_S/dt - M_SD d_D``.
-        """
-        d = np.empty_like(H)
-        d[linear] = -H[linear] / (1.0 + dt)
-        sat = ~linear
-        if np.any(sat):
-            M_ss = self.M[np.ix_(sat, sat)]
-            rhs = -H[sat] / dt - self.M[np.ix_(sat, linear)] @ d[linear]
-            lhs = M_ss + np.eye(M_ss.shape[0]) / dt
-            try:
-                d[sat] = scipy.linalg.solve(lhs, rhs, assume_a="pos", check_finite=False)
-            except (np.linalg.LinAlgError, ValueError):
-                d[sat] = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
-        return d
-
 
 def _norm(a: np.ndarray) -> float:
     return float(np.max(np.abs(a), initial=0.0))
@@ -262,3 +220,232 @@ def _norm(a: np.ndarray) -> float:
 def _failed(qp: QP, status: str) -> Result:
     nan = np.full(qp.n, np.nan)
     return Result(nan, np.full(qp.p, np.nan), False, status, 0, float("inf"), 0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# The compiled loop of method "implicit". Small dense linear algebra written out so that numba
+# compiles it without LAPACK call overhead; every function also runs as plain Python.
+
+
+@_njit
+def _chol(A, m):  # pragma: no cover - compiled
+    """In-place lower Cholesky factor of ``A[:m, :m]``; False if not numerically PD."""
+    for j in range(m):
+        s = A[j, j]
+        for k in range(j):
+            s -= A[j, k] * A[j, k]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        A[j, j] = d
+        for i in range(j + 1, m):
+            t = A[i, j]
+            for k in range(j):
+                t -= A[i, k] * A[j, k]
+            A[i, j] = t / d
+    return True
+
+
+@_njit
+def _forward(L, m, b):  # pragma: no cover - compiled
+    for i in range(m):
+        t = b[i]
+        for k in range(i):
+            t -= L[i, k] * b[k]
+        b[i] = t / L[i, i]
+
+
+@_njit
+def _backward(L, m, b):  # pragma: no cover - compiled
+    for i in range(m - 1, -1, -1):
+        t = b[i]
+        for k in range(i + 1, m):
+            t -= L[k, i] * b[k]
+        b[i] = t / L[i, i]
+
+
+@_njit
+def _envelope(y, My, q, l, h):  # pragma: no cover - compiled
+    """Forward-backward envelope (unit step) of the scaled dual at ``y``, and ``||F(y)||_2^2``.
+
+    ``phi = 1/2 y'My - q'y + Ev'F + 1/2 ||F||^2 + sigma(y + F)`` with ``sigma(y + F) =
+    -g'(g - w)`` (``g = clip(w, l, h)``, ``w = Ev - y``; finite even for infinite bounds).
+    """
+    val = 0.0
+    ff = 0.0
+    for i in range(y.size):
+        ev = My[i] - q[i]
+        w = ev - y[i]
+        g = min(max(w, l[i]), h[i])
+        f = g - ev
+        val += 0.5 * y[i] * (ev - q[i]) + ev * f + 0.5 * f * f - g * (g - w)
+        ff += f * f
+    return val, ff
+
+
+@_njit
+def _converged(y, My, q, s, lo, ho, atol, rtol):  # pragma: no cover - compiled
+    """Is ``z = s y`` within tolerance, measured in the original units?"""
+    res = 0.0
+    evmax = 0.0
+    for i in range(y.size):
+        ev = (My[i] - q[i]) / s[i]
+        f = min(max(ev - s[i] * y[i], lo[i]), ho[i]) - ev
+        res = max(res, abs(f))
+        evmax = max(evmax, abs(ev))
+    return res <= atol + rtol * max(1.0, evmax)
+
+
+@_njit
+def _implicit(W, c, E, lo, ho, z0, atol, rtol, max_iter, mu0):  # pragma: no cover - compiled
+    """Returns ``(x, z, iterations, status code)``."""
+    n = c.size
+    p = E.shape[0]
+    Lw = W.copy()
+    if not _chol(Lw, n):
+        return np.zeros(n), z0.copy(), 0, _NOT_CONVEX
+    # B = L^-1 E', M = B'B = E W^-1 E', q = B'L^-1 c, x = L^-T (B z - L^-1 c)
+    B = np.empty((n, p))
+    col = np.empty(n)
+    for j in range(p):
+        for i in range(n):
+            col[i] = E[j, i]
+        _forward(Lw, n, col)
+        for i in range(n):
+            B[i, j] = col[i]
+    cb = c.copy()
+    _forward(Lw, n, cb)
+    if p == 0:
+        x = -cb
+        _backward(Lw, n, x)
+        return x, z0.copy(), 0, _SOLVED
+    M = B.T @ B
+    q = B.T @ cb
+    # Row scaling s: unit diagonal, then lambda_max <= min(||.||_F, max row sum) <= _LMAX.
+    s = np.ones(p)
+    for i in range(p):
+        if M[i, i] > 1e-300:
+            s[i] = 1.0 / np.sqrt(M[i, i])
+    frob = 0.0
+    rowsum = 0.0
+    for i in range(p):
+        r = 0.0
+        for j in range(p):
+            v = s[i] * M[i, j] * s[j]
+            frob += v * v
+            r += abs(v)
+        rowsum = max(rowsum, r)
+    factor = np.sqrt(_LMAX / max(min(np.sqrt(frob), rowsum), 1e-300))
+    for i in range(p):
+        s[i] *= factor
+    for i in range(p):
+        for j in range(p):
+            M[i, j] *= s[i] * s[j]
+    q = q * s
+    l = lo * s
+    h = ho * s
+    y = z0 / s
+    x_free = np.sqrt(cb @ cb)  # ||W^-1 c||_W
+    sigma = 0.95 * (1.0 - _LMAX) / 2.0
+
+    A = np.empty((p, p))
+    idx = np.empty(p, np.int64)
+    sat = np.zeros(p, np.bool_)
+    F = np.empty(p)
+    d = np.empty(p)
+    rhs = np.empty(p)
+    mu = mu0
+    code = _MAX_ITER
+    it = 0
+    while it < max_iter:
+        My = M @ y
+        if _converged(y, My, q, s, lo, ho, atol, rtol):
+            code = _SOLVED
+            break
+        it += 1
+        m = 0
+        for i in range(p):
+            ev = My[i] - q[i]
+            F[i] = min(max(ev - y[i], l[i]), h[i]) - ev
+            wr = ev - _RHO * y[i]
+            sat[i] = not (l[i] < wr < h[i])
+            if sat[i]:
+                idx[m] = i
+                m += 1
+        phi, ff = _envelope(y, My, q, l, h)
+        # Linearly implicit Euler step (dt = 1/mu) on the piece with pattern `sat`.
+        while True:
+            for i in range(p):
+                d[i] = 0.0 if sat[i] else -y[i] / (1.0 + mu)
+            for a in range(m):
+                ia = idx[a]
+                ev = My[ia] - q[ia]
+                t = min(max(ev - _RHO * y[ia], l[ia]), h[ia]) - ev
+                for j in range(p):
+                    if not sat[j]:
+                        t -= M[ia, j] * d[j]
+                rhs[a] = t
+                for b in range(a + 1):
+                    A[a, b] = M[ia, idx[b]]
+                A[a, a] += mu
+            if _chol(A, m):
+                break
+            mu = min(mu * 100.0, 1e300)
+        _forward(A, m, rhs)
+        _backward(A, m, rhs)
+        for a in range(m):
+            d[idx[a]] = rhs[a]
+        MF = M @ F
+        Md = M @ d
+        # Mix with the Euler step until the envelope decreases enough (tau = 0 always does).
+        tau = 1.0
+        accepted = False
+        slack = 1e-13 * max(1.0, abs(phi))
+        y_new = y + F
+        for ls in range(_LINE_SEARCH):
+            y_try = y + (1.0 - tau) * F + tau * d
+            My_try = My + (1.0 - tau) * MF + tau * Md
+            if ls == 0 and _converged(y_try, My_try, q, s, lo, ho, atol, rtol):
+                accepted = True
+            else:
+                phi_try, _ = _envelope(y_try, My_try, q, l, h)
+                accepted = phi_try <= phi - sigma * ff + slack
+            if accepted:
+                y_new = y_try
+                break
+            tau *= 0.5
+        if not accepted:
+            tau = 0.0
+        step = y_new - y
+        y = y_new
+        if tau == 1.0:
+            mu = max(mu * 0.01, _MU_MIN)
+        else:
+            mu = min(mu * 10.0, _MU_MAX)
+        # Stalled, or a Farkas certificate of infeasibility (in the original units)?
+        big = 0.0
+        for i in range(p):
+            big = max(big, abs(step[i]))
+        if big == 0.0:
+            code = _STALLED
+            break
+        if it >= 3:
+            kappa = 0.0
+            for i in range(p):
+                di = step[i] / big
+                if di > 0.0:
+                    kappa += l[i] * di
+                elif di < 0.0:
+                    kappa -= h[i] * di
+            if kappa > 0.0:  # (-inf when a needed bound is infinite)
+                u = step / big
+                quad = max(u @ (M @ u), 0.0)
+                xk = B @ (s * y) - cb
+                bound = _INFEASIBLE_RATIO * (1.0 + x_free + np.sqrt(xk @ xk))
+                if kappa > bound * np.sqrt(quad):
+                    code = _INFEASIBLE
+                    break
+    z = s * y
+    x = B @ z - cb
+    _backward(Lw, n, x)
+    return x, z, it, code

@@ -8,62 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from log_records import DT, make_info, make_step  # noqa: E402
 from mcap.writer import Writer
 
 from formcli.log_reader import LogError, read_log, summarize
 from formcli.log_writer import RunLogWriter, partial_path
-from formcli.records import RobotInfo, RobotStep, RunInfo, RunSummary, SolveRecord, StepRecord
-
-DT = 0.05
-NAN = float("nan")
-
-
-def make_info(steps: int) -> RunInfo:
-    """Three robots in a chain: leader <- follower1 <- follower2."""
-    robots = (
-        RobotInfo("leader", "leader", None, 10.0, 0.05, 0.15, 0.20),
-        RobotInfo("follower1", "follower", "leader", 9.5, 0.05, 0.15, 0.19),
-        RobotInfo("follower2", "follower", "follower1", 9.0, 0.06, 0.16, 0.18),
-    )
-    return RunInfo(
-        scenario_name="chain",
-        scenario_text="name: chain\ndt: 0.05\n",
-        scenario_path="scenarios/chain.yaml",
-        solver="sdnn",
-        solver_options={"max_iter": 200, "tol": 1e-6, "warm_start": True},
-        dt=DT,
-        steps=steps,
-        robots=robots,
-        versions={"formcli": "0.1.0", "numpy": np.__version__},
-    )
-
-
-def make_step(k: int, info: RunInfo) -> StepRecord:
-    robots = []
-    for i, r in enumerate(info.robots):
-        root = r.leader is None
-        robots.append(
-            RobotStep(
-                name=r.name,
-                state=np.array(
-                    [i + 0.1 * k, -0.5 * i + 0.01 * k, 0.2 * k - i, 0.5 + 0.01 * k, -0.1 * i]
-                ),
-                torque=np.array([0.3 * math.sin(k + i), -0.2 * math.cos(k)]),
-                reference=np.array([i + 0.1 * k + 0.05, -0.5 * i, 0.2 * k]),
-                distance=NAN if root else 1.0 + 0.5 / (k + 1),
-                desired_distance=NAN if root else 1.0,
-                angle=NAN if root else 3.1,
-                desired_angle=NAN if root else -3.1 + 0.001 * k,
-                solve=SolveRecord(
-                    status="solved" if k % 5 else "max_iter",
-                    converged=k % 5 != 0,
-                    iterations=5 + (k + i) % 4,
-                    residual=1e-7 * (k + 1),
-                    solve_time=1e-3 * (1 + (3 * k + i) % 5),
-                ),
-            )
-        )
-    return StepRecord(index=k, time=k * DT, robots=tuple(robots))
+from formcli.records import RunInfo, RunSummary, StepRecord
 
 
 def write_log(path: Path, n: int, snapshot: Path | None = None) -> tuple[RunInfo, list[StepRecord]]:
