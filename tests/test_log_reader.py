@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from log_records import DT, make_info, make_step  # noqa: E402
+from log_records import DT, make_info, make_step
 from mcap.writer import Writer
 
 from formcli.log_reader import LogError, read_log, summarize

@@ -6,7 +6,7 @@ import math
 from pathlib import Path
 
 import pytest
-from log_records import DT, make_info, make_step  # noqa: E402
+from log_records import DT, make_info, make_step
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
