@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from pydantic import ValidationError
+
+_FIELD_PREFIX = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*): (.*)$", re.DOTALL)
 
 
 class UserError(Exception):
@@ -34,6 +37,12 @@ class ScenarioError(UserError):
         for err in exc.errors():
             location = ".".join(str(part) for part in err["loc"]) or "(top level)"
             message = err["msg"].removeprefix("Value error, ")
+            # A model-level check names its field first ("control_horizon: ..."): move it
+            # into the location so every message reads "section.field: problem".
+            named = _FIELD_PREFIX.match(message) if err["type"] == "value_error" else None
+            if named:
+                location = f"{location}.{named[1]}" if err["loc"] else named[1]
+                message = named[2]
             if err["type"] == "extra_forbidden":
                 message = "unknown key; remove it or check its spelling against `formcli schema`"
             elif err["type"] == "missing":

@@ -110,9 +110,11 @@ class MPC(_Model):
     @model_validator(mode="after")
     def _check(self) -> MPC:
         if self.control_horizon > self.horizon:
-            raise ValueError("control_horizon (Nu) must be <= horizon (N)")
-        if min(self.Q) < 0 or min(self.R) <= 0:
-            raise ValueError("Q must be >= 0 and R > 0 (R > 0 keeps the QP strictly convex)")
+            raise ValueError("control_horizon: must be <= horizon (N)")
+        if min(self.Q) < 0:
+            raise ValueError("Q: every weight must be >= 0")
+        if min(self.R) <= 0:
+            raise ValueError("R: every weight must be > 0 (R > 0 keeps the QP strictly convex)")
         for label, limits, size in (
             ("torque_limits", self.torque_limits, 2),
             ("torque_increment_limits", self.torque_increment_limits, 2),

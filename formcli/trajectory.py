@@ -79,9 +79,11 @@ class Circle(_Reference):
         theta = np.deg2rad(self.start_angle_deg) + sign * self.speed * t / self.radius
         x = self.center[0] + self.radius * np.cos(theta)
         y = self.center[1] + self.radius * np.sin(theta)
-        psi = theta + sign * np.pi / 2
-        psi0 = float(wrap(psi[0])) if psi.size else 0.0
-        return np.column_stack([x, y, psi - (psi[0] - psi0 if psi.size else 0.0)])
+        # Whole turns are removed by a constant of the circle, not of the batch, so the
+        # heading at a given time is the same whichever times are asked for together.
+        start = np.deg2rad(self.start_angle_deg) + sign * np.pi / 2
+        psi = theta + sign * np.pi / 2 - (start - wrap(start))
+        return np.column_stack([x, y, psi])
 
 
 class Waypoints(_Reference):

@@ -65,7 +65,7 @@ import numpy as np
 import scipy.linalg
 
 from .base import Solver, WarmStart
-from .problem import QP, Result, dual_residual, primal_residual
+from .problem import QP, Result
 
 try:
     from numba import njit as _numba_njit
@@ -136,7 +136,10 @@ class SDNSolver(Solver):
         self.dt0 = float(dt0)
 
     def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
-        z0 = np.zeros(qp.p) if warm_start is None else np.array(warm_start.z, dtype=float)
+        if warm_start is None:
+            z0 = np.zeros(qp.p)
+        else:
+            z0 = np.ascontiguousarray(warm_start.z, dtype=float)
         if self.method == "implicit":
             mu0 = min(max(1.0 / self.dt0, _MU_MIN), _MU_MAX)
             x, z, iterations, code = _implicit(
@@ -155,10 +158,9 @@ class SDNSolver(Solver):
             z, iterations = self._integrate_euler(network, z0)
             x = W_inv_Et @ z - W_inv_c
             code = _MAX_ITER
-        # The verdict, always from the returned point in the original units.
-        Ev = qp.E @ x
-        residual = _norm(Ev - np.clip(Ev - z, qp.l, qp.h))
-        threshold = self.tolerance(Ev, z)
+        # The verdict, always recomputed from the returned point in the original units.
+        residual, ev_norm, primal, dual = _verdict(qp.W, qp.c, qp.E, qp.l, qp.h, x, z)
+        threshold = self.atol + self.rtol * max(1.0, ev_norm)  # == self.tolerance(E x, z)
         converged = bool(residual <= threshold)
         if converged:
             status = "solved"
@@ -175,8 +177,8 @@ class SDNSolver(Solver):
             info={
                 "method": self.method,
                 "tolerance": threshold,
-                "primal_residual": primal_residual(qp, x),
-                "dual_residual": dual_residual(qp, x, z),
+                "primal_residual": primal,  # == problem.primal_residual(qp, x)
+                "dual_residual": dual,  # == problem.dual_residual(qp, x, z)
             },
         )
 
@@ -225,6 +227,30 @@ def _failed(qp: QP, status: str) -> Result:
 # ---------------------------------------------------------------------------------------------
 # The compiled loop of method "implicit". Small dense linear algebra written out so that numba
 # compiles it without LAPACK call overhead; every function also runs as plain Python.
+
+
+@_njit
+def _verdict(W, c, E, lo, ho, x, z):  # pragma: no cover - compiled
+    """``||E x - clip(E x - z, l, h)||_inf``, ``||E x||_inf``, primal and dual residuals."""
+    res = 0.0
+    ev_norm = 0.0
+    primal = 0.0
+    for i in range(E.shape[0]):
+        ev = 0.0
+        for j in range(x.size):
+            ev += E[i, j] * x[j]
+        res = max(res, abs(ev - min(max(ev - z[i], lo[i]), ho[i])))
+        ev_norm = max(ev_norm, abs(ev))
+        primal = max(primal, lo[i] - ev, ev - ho[i])
+    dual = 0.0
+    for j in range(x.size):
+        t = c[j]
+        for k in range(x.size):
+            t += W[j, k] * x[k]
+        for i in range(E.shape[0]):
+            t -= E[i, j] * z[i]
+        dual = max(dual, abs(t))
+    return res, ev_norm, primal, dual
 
 
 @_njit
@@ -355,6 +381,7 @@ def _implicit(W, c, E, lo, ho, z0, atol, rtol, max_iter, mu0):  # pragma: no cov
     d = np.empty(p)
     rhs = np.empty(p)
     mu = mu0
+    last_certificate = False
     code = _MAX_ITER
     it = 0
     while it < max_iter:
@@ -436,15 +463,17 @@ def _implicit(W, c, E, lo, ho, z0, atol, rtol, max_iter, mu0):  # pragma: no cov
                 if di > 0.0:
                     kappa += l[i] * di
                 elif di < 0.0:
-                    kappa -= h[i] * di
+                    kappa += h[i] * di
+            certificate = False
             if kappa > 0.0:  # (-inf when a needed bound is infinite)
-                u = step / big
-                quad = max(u @ (M @ u), 0.0)
+                Etu = B @ (s * step / big)  # W^-1/2 E' dz, without cancellation
                 xk = B @ (s * y) - cb
                 bound = _INFEASIBLE_RATIO * (1.0 + x_free + np.sqrt(xk @ xk))
-                if kappa > bound * np.sqrt(quad):
-                    code = _INFEASIBLE
-                    break
+                certificate = kappa > bound * np.sqrt(Etu @ Etu)
+            if certificate and last_certificate:  # two steps in a row
+                code = _INFEASIBLE
+                break
+            last_certificate = certificate
     z = s * y
     x = B @ z - cb
     _backward(Lw, n, x)

@@ -58,7 +58,12 @@ def fd_phi(state, u_prev, du0, N, Nu, eps=1e-6):
 
 def random_case(rng, Nu):
     state = np.array(
-        [*rng.uniform(-3, 3, 2), rng.uniform(-np.pi, np.pi), rng.uniform(-1.5, 1.5), rng.uniform(-1, 1)]
+        [
+            *rng.uniform(-3, 3, 2),
+            rng.uniform(-np.pi, np.pi),
+            rng.uniform(-1.5, 1.5),
+            rng.uniform(-1, 1),
+        ]
     )
     u_prev = rng.uniform(-0.3, 0.3, 2)
     du0 = rng.uniform(-0.1, 0.1, 2 * Nu)

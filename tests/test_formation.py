@@ -1,0 +1,160 @@
+"""Tests of formcli.formation: the paper's formation slots, measure, leader prediction."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from formcli.angles import wrap
+from formcli.formation import desired_poses, measure, predict_leader
+
+L = 2.1
+PSI1, PSI2 = np.deg2rad(16.7), np.deg2rad(163.3)
+BACK = L * np.sin(PSI1)  # 0.6034 m
+SIDE = L * np.cos(PSI1)  # 2.0115 m
+
+
+def rot(theta):
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def test_paper_numbers():
+    assert BACK == pytest.approx(0.6034, abs=1e-4)
+    assert SIDE == pytest.approx(2.0115, abs=1e-4)
+
+
+@pytest.mark.parametrize(
+    ("convention", "angle", "offset"),
+    [
+        ("lateral", PSI1, (-BACK, SIDE)),  # behind, to the left
+        ("lateral", PSI2, (-BACK, -SIDE)),  # behind, to the right
+        ("heading", PSI1, (SIDE, BACK)),  # ahead, left
+        ("heading", PSI2, (-SIDE, BACK)),  # behind, left
+    ],
+)
+@pytest.mark.parametrize("leader_heading", [0.0, 0.7, np.pi / 2, -2.5, np.pi])
+def test_desired_poses_paper_numbers(convention, angle, offset, leader_heading):
+    leader = np.array([[3.0, -1.0, leader_heading], [0.0, 0.0, leader_heading]])
+    out = desired_poses(leader, L, angle, convention)
+    assert out.shape == (2, 3)
+    expected_xy = leader[:, :2] + rot(leader_heading) @ np.array(offset)
+    np.testing.assert_allclose(out[:, :2], expected_xy, atol=1e-12)
+    np.testing.assert_allclose(out[:, 2], leader_heading, atol=0)  # leader's heading kept
+    np.testing.assert_allclose(np.hypot(*(out[:, :2] - leader[:, :2]).T), L, rtol=1e-12)
+
+
+def test_desired_poses_rounded_paper_values_at_heading_zero():
+    leader = np.array([0.0, 0.0, 0.0])
+    np.testing.assert_allclose(
+        desired_poses(leader, L, PSI1, "lateral")[0], [-0.60, 2.01, 0.0], atol=0.005
+    )
+    np.testing.assert_allclose(
+        desired_poses(leader, L, PSI2, "lateral")[0], [-0.60, -2.01, 0.0], atol=0.005
+    )
+    np.testing.assert_allclose(
+        desired_poses(leader, L, PSI1, "heading")[0], [2.01, 0.60, 0.0], atol=0.005
+    )
+    np.testing.assert_allclose(
+        desired_poses(leader, L, PSI2, "heading")[0], [-2.01, 0.60, 0.0], atol=0.005
+    )
+
+
+def test_desired_poses_does_not_modify_leader():
+    leader = np.array([[1.0, 2.0, 0.3]])
+    desired_poses(leader, L, PSI1, "lateral")
+    np.testing.assert_array_equal(leader, [[1.0, 2.0, 0.3]])
+
+
+def test_lateral_wedge_is_symmetric():
+    leader = np.array([[0.0, 0.0, 0.4]])
+    a = desired_poses(leader, L, PSI1, "lateral")[0, :2]
+    b = desired_poses(leader, L, PSI2, "lateral")[0, :2]
+    # mirror images about the leader's heading axis
+    ax = np.array([np.cos(0.4), np.sin(0.4)])
+    assert a @ ax == pytest.approx(b @ ax)
+    assert a @ ax == pytest.approx(-BACK)
+
+
+angles = st.floats(-10.0, 10.0, allow_nan=False)
+coords = st.floats(-100.0, 100.0, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    x=coords,
+    y=coords,
+    heading=angles,
+    distance=st.floats(0.05, 20.0),
+    angle=angles,
+    convention=st.sampled_from(["lateral", "heading"]),
+)
+def test_measure_inverts_desired_poses(x, y, heading, distance, angle, convention):
+    leader = np.array([x, y, heading])
+    follower = desired_poses(leader, distance, angle, convention)[0]
+    d, a = measure(leader, follower, convention)
+    assert d == pytest.approx(distance, rel=1e-9, abs=1e-9)
+    assert -np.pi < a <= np.pi
+    assert abs(wrap(a - angle)) < 1e-8
+
+
+@pytest.mark.parametrize("convention", ["lateral", "heading"])
+def test_measure_paper_slots(convention):
+    leader = np.array([1.0, 1.0, 0.2])
+    for psi in (PSI1, PSI2):
+        d, a = measure(leader, desired_poses(leader, L, psi, convention)[0], convention)
+        assert d == pytest.approx(L)
+        assert a == pytest.approx(psi)
+
+
+def euler_unicycle(pose, speed, turn_rate, dt, steps):
+    out = []
+    x, y, psi = pose
+    for _ in range(steps):
+        x, y, psi = x + dt * speed * np.cos(psi), y + dt * speed * np.sin(psi), psi + dt * turn_rate
+        out.append((x, y, psi))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("heading", [0.0, 1.0, -2.0, np.pi])
+def test_predict_leader_straight_line(heading):
+    dt, speed = 0.05, 1.3
+    previous = np.array([2.0, -1.0, heading])
+    direction = np.array([np.cos(heading), np.sin(heading)])
+    current = np.array([*(previous[:2] + dt * speed * direction), heading])
+    out = predict_leader(current, previous, dt, 10)
+    assert out.shape == (10, 3)
+    j = np.arange(1, 11)[:, None]
+    np.testing.assert_allclose(out[:, :2], current[:2] + j * dt * speed * direction, atol=1e-12)
+    np.testing.assert_allclose(out[:, 2], heading, atol=1e-12)
+
+
+@pytest.mark.parametrize(("speed", "turn_rate"), [(1.0, 0.3), (0.5, -1.2), (2.0, 0.0125)])
+def test_predict_leader_constant_twist_circle(speed, turn_rate):
+    dt = 0.05
+    start = np.array([0.5, 0.2, 0.4])
+    path = euler_unicycle(start, speed, turn_rate, dt, 25)
+    previous, current = path[3], path[4]
+    out = predict_leader(current, previous, dt, 20)
+    np.testing.assert_allclose(out, path[5:25], atol=1e-10)
+
+
+def test_predict_leader_heading_across_pi():
+    """Measured headings wrapped to (-pi, pi]: the turn rate is not off by 2 pi / dt."""
+    dt, speed, turn_rate = 0.05, 1.0, 0.4
+    start = np.array([0.0, 0.0, np.pi - 0.01])
+    path = euler_unicycle(start, speed, turn_rate, dt, 6)
+    previous = start
+    current = path[0].copy()
+    current[2] = wrap(current[2])  # now near -pi
+    out = predict_leader(current, previous, dt, 5)
+    np.testing.assert_allclose(out[:, :2], path[1:6, :2], atol=1e-10)
+    np.testing.assert_allclose(wrap(out[:, 2] - path[1:6, 2]), 0.0, atol=1e-10)
+
+
+def test_predict_leader_standing_still():
+    pose = np.array([1.0, 2.0, 0.5])
+    out = predict_leader(pose, pose, 0.05, 4)
+    np.testing.assert_allclose(out, np.tile(pose, (4, 1)))

@@ -1,0 +1,169 @@
+"""The SDN solver against OSQP at 1e-10 on the generated QPs, its residual and its statuses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from qp_cases import generated_set, random_qp
+
+from solvers import QP, get_solver
+
+CASES = generated_set()
+CHEAP = [(name, qp) for name, qp in CASES if name.startswith(("cond1e+00-n4", "cond1e+02-n4"))]
+
+
+@pytest.fixture(scope="module")
+def reference():
+    osqp = get_solver("osqp", eps_abs=1e-10, eps_rel=1e-10)
+    return {name: osqp.solve(qp) for name, qp in CASES}
+
+
+def _residual(qp: QP, x: np.ndarray, z: np.ndarray) -> float:
+    Ev = qp.E @ x
+    return float(np.max(np.abs(Ev - np.clip(Ev - z, qp.l, qp.h)), initial=0.0))
+
+
+def _same_residual(qp, r):
+    # independent recomputation; only the summation order of E @ x differs
+    scale = max(1.0, float(np.max(np.abs(qp.E @ r.x), initial=0.0)))
+    assert abs(r.residual - _residual(qp, r.x, r.z)) <= 1e-13 * scale
+
+
+def _close(x, x_ref, rel=1e-5) -> bool:
+    return float(np.max(np.abs(x - x_ref))) <= rel * max(1.0, float(np.max(np.abs(x_ref))))
+
+
+def _check(qp, r, ref):
+    assert r.converged and r.status == "solved"
+    assert _close(r.x, ref.x), np.max(np.abs(r.x - ref.x))
+    _same_residual(qp, r)
+    assert r.residual <= r.info["tolerance"]
+    assert set(r.info) >= {"method", "tolerance", "primal_residual", "dual_residual"}
+    assert r.info["dual_residual"] <= 1e-6 * max(1.0, float(np.max(np.abs(qp.c))))
+
+
+@pytest.mark.parametrize("name, qp", CASES, ids=[n for n, _ in CASES])
+def test_implicit_matches_osqp(name, qp, reference):
+    ref = reference[name]
+    r = get_solver("sdn").solve(qp)
+    _check(qp, r, ref)
+    # multipliers: unique here (active rows are independent), SDN z == -OSQP y
+    assert _close(r.z, ref.z, rel=1e-4)
+
+
+@pytest.mark.parametrize("name, qp", CHEAP, ids=[n for n, _ in CHEAP])
+def test_euler_matches_osqp_on_cheap_cases(name, qp, reference):
+    r = get_solver("sdn", method="euler", max_iter=400_000).solve(qp)
+    _check(qp, r, reference[name])
+
+
+def test_euler_with_few_steps_is_not_solved():
+    _, qp = CASES[-1]  # cond 1e6
+    r = get_solver("sdn", method="euler", max_iter=50).solve(qp)
+    assert not r.converged and r.status != "solved"
+    assert r.residual > r.info["tolerance"]
+    _same_residual(qp, r)
+
+
+def test_implicit_with_one_step_is_not_solved():
+    _, qp = CASES[-1]
+    r = get_solver("sdn", max_iter=1).solve(qp)
+    assert not r.converged and r.status == "max_iter" and r.iterations == 1
+    assert r.residual > r.info["tolerance"]
+
+
+@pytest.mark.parametrize("method", ["implicit", "euler"])
+def test_contradicting_equality_rows(method):
+    E = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    qp = QP(W=np.eye(3), c=np.ones(3), E=E, l=[1.0, 2.0, -1.0], h=[1.0, 2.0, 1.0])
+    r = get_solver("sdn", method=method, max_iter=None if method == "implicit" else 2000).solve(qp)
+    assert not r.converged and r.status != "solved"
+    assert r.solve_time < 1.0
+    if method == "implicit":
+        assert r.status == "primal_infeasible"
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_empty_box(seed):
+    rng = np.random.default_rng(seed)
+    qp0 = random_qp(rng, n=5, p=8, condition=1e3)
+    # x1 + x2 >= 1, x1 <= 0, x2 <= 0 cannot hold together
+    E = np.vstack([qp0.E, [[1, 1, 0, 0, 0], [1, 0, 0, 0, 0], [0, 1, 0, 0, 0]]])
+    l = np.concatenate([qp0.l, [1.0, -np.inf, -np.inf]])
+    h = np.concatenate([qp0.h, [np.inf, 0.0, 0.0]])
+    qp = QP(W=qp0.W, c=qp0.c, E=E, l=l, h=h)
+    r = get_solver("sdn").solve(qp)
+    assert not r.converged and r.status != "solved"
+    assert r.solve_time < 1.0
+
+
+@pytest.mark.parametrize("name, qp", CASES[::5], ids=[n for n, _ in CASES[::5]])
+def test_warm_start_from_solution(name, qp):
+    sdn = get_solver("sdn")
+    r = sdn.solve(qp)
+    again = sdn.solve(qp, warm_start=r)
+    assert again.converged and again.iterations <= 2
+    assert _close(again.x, r.x, rel=1e-8)
+
+
+def test_warm_start_after_small_change():
+    rng = np.random.default_rng(7)
+    sdn = get_solver("sdn")
+    for _, qp in CASES[::4]:
+        r = sdn.solve(qp)
+        qp2 = QP(W=qp.W, c=qp.c * (1 + 1e-3 * rng.standard_normal(qp.n)), E=qp.E, l=qp.l, h=qp.h)
+        warm, cold = sdn.solve(qp2, warm_start=r), sdn.solve(qp2)
+        assert warm.converged and cold.converged
+        assert warm.iterations <= cold.iterations
+        assert _close(warm.x, cold.x, rel=1e-7)
+
+
+@pytest.mark.parametrize("method", ["implicit", "euler"])
+def test_no_constraints(method):
+    W = np.array([[4.0, 1.0], [1.0, 3.0]])
+    c = np.array([1.0, -2.0])
+    qp = QP(W=W, c=c, E=np.zeros((0, 2)), l=np.zeros(0), h=np.zeros(0))
+    r = get_solver("sdn", method=method).solve(qp)
+    assert r.converged and r.z.shape == (0,)
+    np.testing.assert_allclose(r.x, np.linalg.solve(W, -c), rtol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["implicit", "euler"])
+def test_only_infinite_bounds(method):
+    W = np.diag([1.0, 10.0])
+    c = np.array([1.0, 1.0])
+    qp = QP(W=W, c=c, E=np.eye(2), l=[-np.inf, -np.inf], h=[np.inf, np.inf])
+    r = get_solver("sdn", method=method).solve(qp)
+    assert r.converged
+    np.testing.assert_allclose(r.x, [-1.0, -0.1], rtol=1e-9)
+    np.testing.assert_array_equal(r.z, 0.0)
+
+
+def test_equality_rows_and_sign_convention():
+    # min 1/2 |x|^2 - x1 - x2 + x3  s.t.  x1 + x2 + x3 = 1,  x1 <= 0.2 (upper active),
+    # x3 >= 0.1 (lower active), -5 <= x2 <= 5 (inactive)
+    E = np.array([[1.0, 1.0, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    qp = QP(
+        W=np.eye(3), c=[-1.0, -1.0, 1.0], E=E, l=[1.0, -np.inf, 0.1, -5.0], h=[1.0, 0.2, np.inf, 5]
+    )
+    r = get_solver("sdn").solve(qp)
+    assert r.converged
+    np.testing.assert_allclose(r.x, [0.2, 0.7, 0.1], atol=1e-9)
+    np.testing.assert_allclose(qp.W @ r.x + qp.c, qp.E.T @ r.z, atol=1e-9)  # W v + c = E'z
+    assert r.z[1] < 0  # upper bound active
+    assert r.z[2] > 0  # lower bound active
+    assert r.z[3] == pytest.approx(0.0, abs=1e-12)  # inactive
+    ref = get_solver("osqp", eps_abs=1e-10, eps_rel=1e-10).solve(qp)
+    np.testing.assert_allclose(r.z, ref.z, atol=1e-6)
+
+
+def test_not_strictly_convex():
+    qp = QP(W=np.diag([1.0, -1.0]), c=np.zeros(2), E=np.eye(2), l=-np.ones(2), h=np.ones(2))
+    for method in ("implicit", "euler"):
+        r = get_solver("sdn", method=method).solve(qp)
+        assert not r.converged and r.status == "not_strictly_convex"
+
+
+def test_unknown_method():
+    with pytest.raises(ValueError):
+        get_solver("sdn", method="rk4")
