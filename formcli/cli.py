@@ -138,6 +138,12 @@ def run(
         writer.close(RunSummary(status="completed", steps=total))
     summary = summarize(read_log(out))
     _print_summary(summary, out)
+    compile_time = getattr(loop.agents[0].solver, "compile_time", 0.0)
+    if compile_time:
+        console.print(
+            f"solver kernel compiled or loaded once in {compile_time:.2f} s (not in solve times)",
+            highlight=False,
+        )
     if summary["solver_stats"]["not_converged"]:
         err_console.print(
             f"[bold yellow]warning:[/] {summary['solver_stats']['not_converged']} QPs did not "

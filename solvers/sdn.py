@@ -61,6 +61,8 @@ infinite bounds, ``p = 0``. Needs ``W`` symmetric positive definite (status
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import scipy.linalg
 
@@ -134,6 +136,13 @@ class SDNSolver(Solver):
         self.rtol = float(rtol)
         self.max_iter = int(max_iter)
         self.dt0 = float(dt0)
+        if method == "implicit":
+            compile_kernel()
+
+    @property
+    def compile_time(self) -> float:
+        """Seconds this process spent compiling (or loading) the numba kernel, once."""
+        return _COMPILE_TIME[0]
 
     def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
         if warm_start is None:
@@ -143,7 +152,11 @@ class SDNSolver(Solver):
         if self.method == "implicit":
             mu0 = min(max(1.0 / self.dt0, _MU_MIN), _MU_MAX)
             x, z, iterations, code = _implicit(
-                qp.W, qp.c, qp.E, qp.l, qp.h, z0, self.atol, self.rtol, self.max_iter, mu0
+                *(np.ascontiguousarray(a) for a in (qp.W, qp.c, qp.E, qp.l, qp.h, z0)),
+                self.atol,
+                self.rtol,
+                self.max_iter,
+                mu0,
             )
             if code == _NOT_CONVEX:
                 return _failed(qp, "not_strictly_convex")
@@ -213,6 +226,27 @@ class _Network:
         Ev = self.M @ z - self.q
         w = Ev - z
         return np.clip(w, self.l, self.h) - Ev, Ev, w
+
+
+_COMPILE_TIME = [0.0]
+_COMPILED = [False]
+
+
+def compile_kernel() -> float:
+    """Compile (or load from numba's cache) the ``implicit`` kernel; seconds it took.
+
+    Called when the first ``SDNSolver`` is made, so that compilation is never inside a
+    solve's timer; later calls return the time of the first.
+    """
+    if not _COMPILED[0]:
+        start = time.perf_counter()
+        W = np.eye(2)
+        E = np.array([[1.0, 0.0]])
+        bounds = np.array([0.0]), np.array([1.0])
+        _implicit(W, np.ones(2), E, *bounds, np.zeros(1), 1e-9, 1e-9, 50, 1e-8)
+        _COMPILE_TIME[0] = time.perf_counter() - start
+        _COMPILED[0] = True
+    return _COMPILE_TIME[0]
 
 
 def _norm(a: np.ndarray) -> float:
