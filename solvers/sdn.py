@@ -239,13 +239,12 @@ def compile_kernel() -> float:
     solve's timer; later calls return the time of the first.
     """
     if not _COMPILED[0]:
+        _COMPILED[0] = True  # before the solver below is made: it calls this function
         start = time.perf_counter()
-        W = np.eye(2)
-        E = np.array([[1.0, 0.0]])
-        bounds = np.array([0.0]), np.array([1.0])
-        _implicit(W, np.ones(2), E, *bounds, np.zeros(1), 1e-9, 1e-9, 50, 1e-8)
+        qp = QP(W=np.eye(2), c=np.ones(2), E=np.eye(2), l=[0.0, -np.inf], h=[1.0, np.inf])
+        solver = SDNSolver()
+        solver._solve(qp, solver._solve(qp, None))  # every compiled path a solve takes
         _COMPILE_TIME[0] = time.perf_counter() - start
-        _COMPILED[0] = True
     return _COMPILE_TIME[0]
 
 
