@@ -8,6 +8,18 @@ import numpy as np
 
 from formcli.records import RobotInfo, RobotStep, RunInfo, SolveRecord, StepRecord
 
+#: Keys of each robot in ``formcli inspect --json`` (a public interface).
+INSPECT_ROBOT_KEYS = {
+    "role",
+    "leader",
+    "tau_r",
+    "tau_l",
+    "speed",
+    "omega",
+    "final_distance_error_m",
+    "final_angle_error_deg",
+}
+
 DT = 0.05
 NAN = float("nan")
 

@@ -6,23 +6,13 @@ import json
 from pathlib import Path
 
 import pytest
+from log_records import INSPECT_ROBOT_KEYS
 from paths import PAPER
 from typer.testing import CliRunner
 
 from formcli.cli import app
 
 runner = CliRunner()
-
-INSPECT_ROBOT_KEYS = {
-    "role",
-    "leader",
-    "tau_r",
-    "tau_l",
-    "speed",
-    "omega",
-    "final_distance_error_m",
-    "final_angle_error_deg",
-}
 
 
 def invoke(*args: str):

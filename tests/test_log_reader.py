@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from log_records import DT, make_info, make_step
+from log_records import DT, INSPECT_ROBOT_KEYS, make_info, make_step
 from mcap.writer import Writer
 
 from formcli.log_reader import LogError, read_log, summarize
@@ -138,16 +138,7 @@ def test_summarize(tmp_path: Path) -> None:
     assert (s["scenario"], s["solver"], s["steps"], s["dt"]) == ("chain", "sdnn", 20, DT)
     assert (s["status"], s["finished"]) == ("completed", True)
     assert list(s["robots"]) == ["leader", "follower1", "follower2"]
-    keys = {
-        "role",
-        "leader",
-        "tau_r",
-        "tau_l",
-        "speed",
-        "omega",
-        "final_distance_error_m",
-        "final_angle_error_deg",
-    }
+    keys = INSPECT_ROBOT_KEYS
     for i, r in enumerate(info.robots):
         got = s["robots"][r.name]
         assert set(got) == keys
