@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -22,6 +21,7 @@ from solvers import SolverUnavailable, UnknownSolver, get_solver
 
 from . import __version__
 from .closed_loop import ClosedLoop
+from .console import console, err_console, fail
 from .errors import UserError
 from .log_reader import LogError, read_log, summarize
 from .log_writer import RunLogWriter
@@ -34,17 +34,7 @@ app = typer.Typer(
     help="Model predictive control of leader-follower robot formations, solved by a "
     "simplified dual neural network.",
 )
-console = Console()
-if not console.is_terminal:  # pipes and CI logs: keep the table on one line per robot
-    console = Console(width=140)
-err_console = Console(stderr=True)
-
 _VERSIONED_PACKAGES = ("formcli", "numpy", "scipy", "osqp", "qpsolvers", "mcap", "pydantic")
-
-
-def _fail(message: str, code: int = 2) -> typer.Exit:
-    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
-    return typer.Exit(code)
 
 
 def _versions() -> dict[str, str]:
@@ -105,23 +95,23 @@ def run(
         scenario, text = load_scenario(scenario_path)
         loop = ClosedLoop(scenario, solver=solver)
     except UserError as exc:
-        raise _fail(str(exc)) from None
+        raise fail(str(exc)) from None
     except (UnknownSolver, SolverUnavailable) as exc:
-        raise _fail(f"--solver / solver.name: {exc}") from None
+        raise fail(f"--solver / solver.name: {exc}") from None
     except (TypeError, ValueError) as exc:  # solver options the backend rejects
-        raise _fail(f"{scenario_path}: solver.options: {exc}") from None
+        raise fail(f"{scenario_path}: solver.options: {exc}") from None
     total = scenario.simulation.steps if steps is None else steps
     if out is None:
         out = Path(f"{scenario_path.stem}-{loop.solver_name}.mcap")
     if out.exists() and not force:
-        raise _fail(f"{out} exists; pass --force to overwrite it or choose --out PATH")
+        raise fail(f"{out} exists; pass --force to overwrite it or choose --out PATH")
     if out.is_dir():
-        raise _fail(f"--out {out} is a directory; give a file name such as {out}/run.mcap")
+        raise fail(f"--out {out} is a directory; give a file name such as {out}/run.mcap")
     info = _run_info(scenario, text, scenario_path, loop, total)
     try:
         writer = RunLogWriter(out, info, force=force)
     except OSError as exc:
-        raise _fail(f"--out {out}: cannot write the log ({exc})") from None
+        raise fail(f"--out {out}: cannot write the log ({exc})") from None
     with writer:
         with Progress(
             TextColumn("[bold]{task.description}"),
@@ -158,11 +148,11 @@ def inspect(
 ) -> None:
     """Summarise a run log: ranges per robot, formation errors, solver statistics."""
     if not log.exists():
-        raise _fail(f"{log}: the file does not exist; check the path")
+        raise fail(f"{log}: the file does not exist; check the path")
     try:
         summary = summarize(read_log(log))
     except LogError as exc:
-        raise _fail(f"{log}: {exc}") from None
+        raise fail(f"{log}: {exc}") from None
     if as_json:
         typer.echo(json.dumps(summary, indent=2, allow_nan=False, default=_json_default))
     else:
@@ -181,7 +171,7 @@ def check_solver(name: str) -> None:
     try:
         get_solver(name)
     except (UnknownSolver, SolverUnavailable) as exc:
-        raise _fail(str(exc)) from None
+        raise fail(str(exc)) from None
 
 
 def _json_default(value: object) -> object:
@@ -226,6 +216,10 @@ def _print_summary(summary: dict, path: Path) -> None:
             highlight=False,
         )
     console.print(f"status: {summary['status']}; log: {path}", highlight=False)
+
+
+# Commands that live in modules of their own register here, one line each:
+# app.command("name")(module.function)
 
 
 def main() -> None:

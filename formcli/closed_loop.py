@@ -17,12 +17,12 @@ residual are logged for every QP and counted in the summary, so nothing is hidde
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
-from solvers import Result, Solver, get_solver
+from solvers import QP, Result, Solver, get_solver
 
 from . import formation
 from .mpc import MPCController, Prediction
@@ -54,6 +54,9 @@ class ClosedLoop:
         Solver name; defaults to the scenario's.
     solver_options : dict, optional
         Solver options; defaults to the scenario's (only when the solver is the scenario's).
+    on_qp : callable, optional
+        Called as ``on_qp(robot_name, step, qp, result)`` after each QP is solved, before its
+        answer is applied (``formcli compare`` solves the same QP with other solvers there).
     """
 
     def __init__(
@@ -61,6 +64,7 @@ class ClosedLoop:
         scenario: Scenario,
         solver: str | None = None,
         solver_options: dict | None = None,
+        on_qp: Callable[[str, int, QP, Result], None] | None = None,
     ) -> None:
         self.scenario = scenario
         self.solver_name = solver or scenario.solver.name
@@ -68,6 +72,7 @@ class ClosedLoop:
             same = self.solver_name == scenario.solver.name
             solver_options = dict(scenario.solver.options) if same else {}
         self.solver_options = solver_options
+        self.on_qp = on_qp
         self.dt = scenario.simulation.dt
         self.convention = scenario.formation.convention
         settings = scenario.mpc.settings()
@@ -120,6 +125,8 @@ class ClosedLoop:
             reference_now, reference = self.references(agent)
             prediction = agent.controller.prepare(agent.state, reference)
             result = agent.solver.solve(prediction.qp, warm_start=_warm(agent, prediction))
+            if self.on_qp is not None:
+                self.on_qp(agent.name, self.k, prediction.qp, result)
             tau = agent.controller.apply(prediction, result)
             torques.append(tau)
             records.append(self._record(agent, tau, reference_now, result))

@@ -1,0 +1,17 @@
+"""Terminal output shared by the CLI's commands: consoles and the user-error exit."""
+
+from __future__ import annotations
+
+import typer
+from rich.console import Console
+
+console = Console()
+if not console.is_terminal:  # pipes and CI logs: keep a table on one line per robot
+    console = Console(width=140)
+err_console = Console(stderr=True)
+
+
+def fail(message: str, code: int = 2) -> typer.Exit:
+    """Print ``message`` as one ``error:`` paragraph on stderr; return the Exit to raise."""
+    err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    return typer.Exit(code)
