@@ -49,6 +49,7 @@ class SolveRecord:
     iterations: int
     residual: float
     solve_time: float  # s, wall clock (not deterministic)
+    policy: str = ""  # failure policy used at this step: "", "hold", "fallback:NAME", "abort"
 
 
 @dataclass(frozen=True)
