@@ -37,7 +37,8 @@ import numpy as np
 from solvers import QP, Result
 
 from .angles import unwrap_near
-from .robot import INPUT_SIZE, OUTPUT_SIZE, STATE_SIZE, RobotParams, step, step_jacobians
+from .robot import INPUT_SIZE, OUTPUT_SIZE, RobotParams
+from .rollout import rollout
 
 
 @dataclass(frozen=True)
@@ -75,6 +76,28 @@ class MPCSettings:
     y_min: np.ndarray
     y_max: np.ndarray
     linearise: str = "shifted"
+
+    def __post_init__(self) -> None:
+        # Everything of the QP that depends on the settings alone, built once: the per-step
+        # builder then only fills in vectors (it runs for every robot at every step).
+        N, Nu, m = self.horizon, self.control_horizon, INPUT_SIZE
+        derived = {
+            "q_diag": np.tile(self.Q, N),
+            "r_diag": np.tile(self.R, Nu),
+            "cumulative": np.kron(np.tril(np.ones((Nu, Nu))), np.eye(m)),
+            "tau_rows": bool(np.any(np.isfinite(self.tau_min) | np.isfinite(self.tau_max))),
+            "y_rows": bool(np.any(np.isfinite(self.y_min) | np.isfinite(self.y_max))),
+            "dtau_rows": bool(np.any(np.isfinite(self.dtau_min) | np.isfinite(self.dtau_max))),
+            "tau_bounds": (np.tile(self.tau_min, Nu), np.tile(self.tau_max, Nu)),
+            "y_bounds": (np.tile(self.y_min, N), np.tile(self.y_max, N)),
+            "dtau_bounds": (np.tile(self.dtau_min, Nu), np.tile(self.dtau_max, Nu)),
+        }
+        object.__setattr__(self, "_derived", derived)
+
+    @property
+    def derived(self) -> dict:
+        """Settings-only parts of the QP (weights tiled over the horizons, constant rows)."""
+        return self._derived
 
 
 @dataclass(frozen=True)
@@ -123,25 +146,21 @@ def predict(
     """
     N, Nu, m = settings.horizon, settings.control_horizon, INPUT_SIZE
     nominal_inputs = u_prev + np.cumsum(du0.reshape(Nu, m), axis=0)  # (Nu, 2)
-    # cumulative[t] maps v to the input change at input step t: increments i <= min(t, Nu-1)
-    sens = np.zeros((STATE_SIZE, Nu * m))
-    Phi = np.empty((N * OUTPUT_SIZE, Nu * m))
-    y0 = np.empty(N * OUTPUT_SIZE)
-    s = np.asarray(state, dtype=float)
-    for t in range(N):
-        A, B = step_jacobians(params, s, dt)
-        applied = min(t, Nu - 1)
-        sens = A @ sens
-        sens[:, : (applied + 1) * m] += np.tile(B, (1, applied + 1))
-        s = step(params, s, nominal_inputs[applied], dt)
-        rows = slice(t * OUTPUT_SIZE, (t + 1) * OUTPUT_SIZE)
-        Phi[rows] = sens[:OUTPUT_SIZE]
-        y0[rows] = s[:OUTPUT_SIZE]
+    Phi, y0 = rollout(
+        params.mass,
+        params.wheel_radius,
+        params.half_axle,
+        params.inertia,
+        dt,
+        np.ascontiguousarray(state, dtype=float),
+        nominal_inputs,
+        N,
+    )
     r = np.asarray(reference, dtype=float).copy()
     r[:, 2] = unwrap_near(r[:, 2], y0[2::OUTPUT_SIZE])
     error = r.reshape(-1) - y0
-    q_diag = np.tile(settings.Q, N)
-    r_diag = np.tile(settings.R, Nu)
+    q_diag = settings.derived["q_diag"]
+    r_diag = settings.derived["r_diag"]
     Phi_q = Phi * q_diag[:, None]
     W = 2.0 * (Phi.T @ Phi_q + np.diag(r_diag))
     c = -2.0 * (Phi_q.T @ error) + 2.0 * r_diag * du0
@@ -152,22 +171,22 @@ def predict(
 def _constraints(
     settings: MPCSettings, u_prev: np.ndarray, du0: np.ndarray, y0: np.ndarray, Phi: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    N, Nu, m = settings.horizon, settings.control_horizon, INPUT_SIZE
+    Nu, m = settings.control_horizon, INPUT_SIZE
+    d = settings.derived
     rows, lower, upper = [], [], []
-    if np.any(np.isfinite(settings.tau_min)) or np.any(np.isfinite(settings.tau_max)):
-        cumulative = np.kron(np.tril(np.ones((Nu, Nu))), np.eye(m))
-        nominal = np.tile(u_prev, Nu) + cumulative @ du0
-        rows.append(cumulative)
-        lower.append(np.tile(settings.tau_min, Nu) - nominal)
-        upper.append(np.tile(settings.tau_max, Nu) - nominal)
-    if np.any(np.isfinite(settings.y_min)) or np.any(np.isfinite(settings.y_max)):
+    if d["tau_rows"]:
+        nominal = np.tile(u_prev, Nu) + d["cumulative"] @ du0
+        rows.append(d["cumulative"])
+        lower.append(d["tau_bounds"][0] - nominal)
+        upper.append(d["tau_bounds"][1] - nominal)
+    if d["y_rows"]:
         rows.append(Phi)
-        lower.append(np.tile(settings.y_min, N) - y0)
-        upper.append(np.tile(settings.y_max, N) - y0)
-    if np.any(np.isfinite(settings.dtau_min)) or np.any(np.isfinite(settings.dtau_max)):
+        lower.append(d["y_bounds"][0] - y0)
+        upper.append(d["y_bounds"][1] - y0)
+    if d["dtau_rows"]:
         rows.append(np.eye(Nu * m))
-        lower.append(np.tile(settings.dtau_min, Nu) - du0)
-        upper.append(np.tile(settings.dtau_max, Nu) - du0)
+        lower.append(d["dtau_bounds"][0] - du0)
+        upper.append(d["dtau_bounds"][1] - du0)
     if not rows:
         return np.zeros((0, Nu * m)), np.zeros(0), np.zeros(0)
     return np.vstack(rows), np.concatenate(lower), np.concatenate(upper)
