@@ -62,6 +62,7 @@ infinite bounds, ``p = 0``. Needs ``W`` symmetric positive definite (status
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 
 import numpy as np
 import scipy.linalg
@@ -172,7 +173,20 @@ class SDNSolver(Solver):
             x = W_inv_Et @ z - W_inv_c
             code = _MAX_ITER
         # The verdict, always recomputed from the returned point in the original units.
-        residual, ev_norm, primal, dual = _verdict(qp.W, qp.c, qp.E, qp.l, qp.h, x, z)
+        verdict = _verdict(qp.W, qp.c, qp.E, qp.l, qp.h, x, z)
+        return self._result(x, z, int(iterations), int(code), *verdict)
+
+    def _result(
+        self,
+        x: np.ndarray,
+        z: np.ndarray,
+        iterations: int,
+        code: int,
+        residual: float,
+        ev_norm: float,
+        primal: float,
+        dual: float,
+    ) -> Result:
         threshold = self.atol + self.rtol * max(1.0, ev_norm)  # == self.tolerance(E x, z)
         converged = bool(residual <= threshold)
         if converged:
@@ -184,16 +198,66 @@ class SDNSolver(Solver):
             z=z,
             converged=converged,
             status=status,
-            iterations=int(iterations),
-            residual=residual,
+            iterations=iterations,
+            residual=float(residual),
             solve_time=0.0,
             info={
                 "method": self.method,
                 "tolerance": threshold,
-                "primal_residual": primal,  # == problem.primal_residual(qp, x)
-                "dual_residual": dual,  # == problem.dual_residual(qp, x, z)
+                "primal_residual": float(primal),  # == problem.primal_residual(qp, x)
+                "dual_residual": float(dual),  # == problem.dual_residual(qp, x, z)
             },
         )
+
+    def solve_batch(
+        self, qps: Sequence[QP], warm_starts: Sequence[WarmStart | None] | None = None
+    ) -> list[Result]:
+        """Solve many QPs of one shape in one compiled call (``implicit`` only).
+
+        The robots of one control step have QPs of equal shapes; solving them together
+        removes the per-call Python overhead that dominates small QPs. Each QP is the same
+        network simulated exactly as by ``solve``, with the same stopping test, so results
+        equal ``[solve(qp, ws) for ...]`` to the last bit. QPs of different shapes, or the
+        ``euler`` method, are solved one by one.
+
+        Returns one ``Result`` per QP; each ``solve_time`` is the batch's wall time divided
+        by the number of QPs (seconds).
+        """
+        if warm_starts is None:
+            warm_starts = [None] * len(qps)
+        shapes = {(qp.n, qp.p) for qp in qps}
+        if self.method != "implicit" or len(shapes) != 1 or not qps:
+            return [self.solve(qp, ws) for qp, ws in zip(qps, warm_starts, strict=True)]
+        start = time.perf_counter()
+        (n, p) = shapes.pop()
+        z0 = np.zeros((len(qps), p))
+        for i, ws in enumerate(warm_starts):
+            if ws is not None and np.shape(ws.z) == (p,) and np.all(np.isfinite(ws.z)):
+                z0[i] = ws.z
+        mu0 = min(max(1.0 / self.dt0, _MU_MIN), _MU_MAX)
+        out = _implicit_batch(
+            np.stack([qp.W for qp in qps]),
+            np.stack([qp.c for qp in qps]),
+            np.stack([qp.E for qp in qps]).reshape(len(qps), p, n),
+            np.stack([qp.l for qp in qps]).reshape(len(qps), p),
+            np.stack([qp.h for qp in qps]).reshape(len(qps), p),
+            z0,
+            self.atol,
+            self.rtol,
+            self.max_iter,
+            mu0,
+        )
+        X, Z, its, codes, verdicts = out
+        results = []
+        for i, qp in enumerate(qps):
+            if codes[i] == _NOT_CONVEX:
+                results.append(_failed(qp, "not_strictly_convex"))
+            else:
+                results.append(self._result(X[i], Z[i], int(its[i]), int(codes[i]), *verdicts[i]))
+        elapsed = (time.perf_counter() - start) / len(qps)
+        for result in results:
+            result.solve_time = elapsed
+        return results
 
     def tolerance(self, Ev: np.ndarray, z: np.ndarray) -> float:
         """Residual threshold at a point with row values ``Ev`` (p,) and state ``z`` (p,)."""
@@ -244,6 +308,7 @@ def compile_kernel() -> float:
         qp = QP(W=np.eye(2), c=np.ones(2), E=np.eye(2), l=[0.0, -np.inf], h=[1.0, np.inf])
         solver = SDNSolver()
         solver._solve(qp, solver._solve(qp, None))  # every compiled path a solve takes
+        solver.solve_batch([qp, qp])
         _COMPILE_TIME[0] = time.perf_counter() - start
     return _COMPILE_TIME[0]
 
@@ -511,3 +576,29 @@ def _implicit(W, c, E, lo, ho, z0, atol, rtol, max_iter, mu0):  # pragma: no cov
     x = B @ z - cb
     _backward(Lw, n, x)
     return x, z, it, code
+
+
+@_njit
+def _implicit_batch(W, c, E, lo, ho, z0, atol, rtol, max_iter, mu0):  # pragma: no cover
+    """``_implicit`` and ``_verdict`` for each of B stacked QPs (leading axis)."""
+    count, n = c.shape
+    p = E.shape[1]
+    X = np.empty((count, n))
+    Z = np.empty((count, p))
+    its = np.zeros(count, dtype=np.int64)
+    codes = np.zeros(count, dtype=np.int64)
+    verdicts = np.zeros((count, 4))
+    for b in range(count):
+        x, z, it, code = _implicit(
+            W[b], c[b], E[b], lo[b], ho[b], z0[b].copy(), atol, rtol, max_iter, mu0
+        )
+        X[b] = x
+        Z[b] = z
+        its[b] = it
+        codes[b] = code
+        res, ev_norm, primal, dual = _verdict(W[b], c[b], E[b], lo[b], ho[b], x, z)
+        verdicts[b, 0] = res
+        verdicts[b, 1] = ev_norm
+        verdicts[b, 2] = primal
+        verdicts[b, 3] = dual
+    return X, Z, its, codes, verdicts

@@ -167,3 +167,26 @@ def test_not_strictly_convex():
 def test_unknown_method():
     with pytest.raises(ValueError):
         get_solver("sdn", method="rk4")
+
+
+def test_solve_batch_equals_solving_one_by_one():
+    rng = np.random.default_rng(7)
+    qps = [random_qp(rng, n=6, p=12, condition=1e4, equality_rows=1) for _ in range(8)]
+    solver = get_solver("sdn")
+    single = [solver.solve(qp) for qp in qps]
+    warm = [solver.solve(qp, r) for qp, r in zip(qps, single, strict=True)]
+    batch = solver.solve_batch(qps)
+    batch_warm = solver.solve_batch(qps, single)
+    for a, b in zip(single + warm, batch + batch_warm, strict=True):
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.z, b.z)
+        assert (a.status, a.iterations, a.converged) == (b.status, b.iterations, b.converged)
+        assert a.residual == b.residual
+
+
+def test_solve_batch_with_mixed_shapes_falls_back_to_single_solves():
+    rng = np.random.default_rng(8)
+    qps = [random_qp(rng, n=4, p=6), random_qp(rng, n=5, p=7)]
+    results = get_solver("sdn").solve_batch(qps)
+    assert [r.x.shape for r in results] == [(4,), (5,)]
+    assert all(r.converged for r in results)
