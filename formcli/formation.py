@@ -57,9 +57,10 @@ def predict_leader(current: np.ndarray, previous: np.ndarray, dt: float, steps: 
     heading = np.array([np.cos(previous[2]), np.sin(previous[2])])
     speed = float(delta @ heading) / dt
     turn_rate = float(wrap(current[2] - previous[2])) / dt
+    j = np.arange(steps)
+    headings = current[2] + dt * turn_rate * j  # heading during sample j
     out = np.empty((steps, 3))
-    x, y, psi = current
-    for j in range(steps):
-        x, y, psi = x + dt * speed * np.cos(psi), y + dt * speed * np.sin(psi), psi + dt * turn_rate
-        out[j] = x, y, psi
+    out[:, 0] = current[0] + dt * speed * np.cumsum(np.cos(headings))
+    out[:, 1] = current[1] + dt * speed * np.cumsum(np.sin(headings))
+    out[:, 2] = headings + dt * turn_rate
     return out
