@@ -7,17 +7,20 @@
 from .base import Solver
 from .problem import QP, Result, dual_residual, duality_gap, primal_residual
 from .registry import (
+    SolverInfo,
     SolverUnavailable,
     UnknownSolver,
     available_solvers,
     get_solver,
     registered_solvers,
+    solver_infos,
 )
 
 __all__ = [
     "QP",
     "Result",
     "Solver",
+    "SolverInfo",
     "SolverUnavailable",
     "UnknownSolver",
     "available_solvers",
@@ -26,4 +29,5 @@ __all__ = [
     "get_solver",
     "primal_residual",
     "registered_solvers",
+    "solver_infos",
 ]

@@ -21,10 +21,17 @@ class Solver:
     """A QP solver behind the common interface.
 
     Subclasses set ``name`` and ``supports_warm_start``, take their options as keyword
-    arguments in ``__init__`` and implement ``_solve``. ``solve`` times ``_solve`` with
-    ``time.perf_counter`` and stores the seconds in ``Result.solve_time``; what lies inside
-    the timer is the backend's set-up or update for this QP plus the solve itself, not the
-    conversion of the result back to the SDN's multiplier convention.
+    arguments in ``__init__`` and implement ``_solve``; they may implement ``_check``.
+
+    Timing, the same for every backend: ``solve`` times the call to ``_solve`` with
+    ``time.perf_counter`` and stores the seconds in ``Result.solve_time``. Inside the timer is
+    everything ``_solve`` does: converting the QP to the backend's form (matrix formats, the
+    split of two-sided rows), the backend's set-up or update for this QP, the solve with the
+    backend's own stopping test, and mapping its multipliers back to the SDN's convention.
+    Outside it: the check of the warm start's shapes, and ``_check``, an audit run after the
+    timer stops (the reference backends recompute the KKT residuals there to decide
+    ``converged``; see ``solvers.reference``). One-off costs paid when a solver is made (the
+    SDN's kernel compilation, reported as its ``compile_time``) are never inside the timer.
     """
 
     name: ClassVar[str] = ""
@@ -53,10 +60,14 @@ class Solver:
         start = time.perf_counter()
         result = self._solve(qp, warm_start)
         result.solve_time = time.perf_counter() - start
-        return result
+        return self._check(qp, result)
 
     def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
         raise NotImplementedError
+
+    def _check(self, qp: QP, result: Result) -> Result:
+        """Post-solve audit, outside the timer; returns ``result`` unchanged by default."""
+        return result
 
     def __repr__(self) -> str:
         opts = ", ".join(f"{k}={v!r}" for k, v in self.options.items())

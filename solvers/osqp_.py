@@ -1,11 +1,14 @@
 """OSQP (operator-splitting QP solver) through its own Python interface, osqp >= 1.0.
 
-Supports: warm start (primal and dual), equality rows, one-sided and infinite bounds.
+Supports: warm start (primal and dual), equality rows, one-sided and infinite bounds (OSQP
+takes the two-sided rows ``l <= E x <= h`` as they are, infinite sides included).
 The solver keeps its set-up between calls: a QP with the same shapes and sparsity pattern as
 the previous one is handled with ``update`` (new W, E values and vectors) instead of a new
 ``setup``, the pattern an MPC loop wants. OSQP's multipliers ``y`` are returned as
-``z = -y`` (the SDN convention). ``residual`` is the larger of OSQP's primal and dual
-residuals; ``converged`` is True only for OSQP's status "solved".
+``z = -y`` (the SDN convention). Tolerances: ``eps_abs = eps_rel = 1e-9``. Iterations:
+OSQP's ``info.iter`` (a multiple of its termination-check interval, 25). ``converged`` is
+True only for OSQP's status "solved" and a passed KKT audit (``solvers.reference``);
+``residual`` is the audit's ``max(primal, dual)`` residual (OSQP's own are in ``info``).
 """
 
 from __future__ import annotations
@@ -14,30 +17,30 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from .base import Solver, WarmStart
+from .base import WarmStart
 from .problem import QP, Result
+from .reference import ReferenceSolver
 
-_DEFAULTS = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 100_000, "polishing": False}
 
-
-class OSQPSolver(Solver):
+class OSQPSolver(ReferenceSolver):
     """OSQP with set-up reuse across calls.
 
     Parameters
     ----------
+    audit_tol : float
+        Relative tolerance of the KKT audit (``solvers.reference``).
     **settings
         OSQP settings (``eps_abs``, ``eps_rel``, ``max_iter``, ``polishing`` ...).
-        ``verbose`` is always False. Defaults: eps_abs = eps_rel = 1e-8, polishing off
+        ``verbose`` is always False. Defaults: eps_abs = eps_rel = 1e-9, polishing off
         (OSQP prints a line on stdout each time it polishes).
     """
 
     name = "osqp"
     supports_warm_start = True
+    defaults = {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 100_000, "polishing": False}
 
     def __init__(self, **settings) -> None:
-        merged = {**_DEFAULTS, **settings}
-        super().__init__(**merged)
-        self.settings = merged
+        super().__init__(**settings)
         self._solver: osqp.OSQP | None = None
         self._pattern: tuple | None = None
 
@@ -65,7 +68,7 @@ class OSQPSolver(Solver):
         converged = status == "solved"
         x = np.asarray(res.x, dtype=float)
         z = -np.asarray(res.y, dtype=float)
-        residual = max(float(res.info.prim_res), float(res.info.dual_res))
+        residual = max(float(res.info.prim_res), float(res.info.dual_res))  # audited later
         return Result(
             x=x,
             z=z,
@@ -74,5 +77,10 @@ class OSQPSolver(Solver):
             iterations=int(res.info.iter),
             residual=residual,
             solve_time=0.0,
-            info={"osqp_status": status, "polished": int(getattr(res.info, "status_polish", 0))},
+            info={
+                "backend_status": status,
+                "osqp_status": status,
+                "osqp_residual": residual,
+                "polished": int(getattr(res.info, "status_polish", 0)),
+            },
         )

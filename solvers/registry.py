@@ -8,14 +8,22 @@ entry-point group ``formcli.solvers``::
 
 Backends are imported only when asked for, so a missing optional dependency costs nothing
 until that solver is requested, and then raises ``SolverUnavailable`` with the fix.
+
+Built in (each in a module of its own, listed whether installed or not): ``sdn``; ``osqp`` and
+``proxsuite`` (their own interfaces, set-up kept between calls); ``cvxpy`` (a parametrised
+problem, canonicalised once); and through qpsolvers ``daqp``, ``clarabel``, ``highs``, ``scs``,
+``piqp``, ``quadprog``. Any other qpsolvers backend whose Python package is importable here
+is registered under its qpsolvers name (``ecos``, ``cvxopt``, ``qpalm``, ...) with the
+backend's default settings (``solvers.qpsolvers_.generic``).
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.util
 from collections.abc import Callable
 from dataclasses import dataclass
-from importlib.metadata import entry_points
+from importlib.metadata import PackageNotFoundError, entry_points, version
 from typing import Any
 
 from .base import Solver
@@ -24,8 +32,37 @@ ENTRY_POINT_GROUP = "formcli.solvers"
 
 # name -> ("module:attribute", pip package that provides the backend)
 _BUILTIN: dict[str, tuple[str, str]] = {
-    "sdn": ("solvers.sdn:SDNSolver", "numpy"),
+    "sdn": ("solvers.sdn:SDNSolver", "formcli"),
     "osqp": ("solvers.osqp_:OSQPSolver", "osqp"),
+    "proxsuite": ("solvers.proxsuite_:ProxsuiteSolver", "proxsuite"),
+    "cvxpy": ("solvers.cvxpy_:CvxpySolver", "cvxpy"),
+    "daqp": ("solvers.daqp_:DAQPSolver", "daqp"),
+    "clarabel": ("solvers.clarabel_:ClarabelSolver", "clarabel"),
+    "highs": ("solvers.highs_:HiGHSSolver", "highspy"),
+    "scs": ("solvers.scs_:SCSSolver", "scs"),
+    "piqp": ("solvers.piqp_:PIQPSolver", "piqp"),
+    "quadprog": ("solvers.quadprog_:QuadprogSolver", "quadprog"),
+}
+# The other qpsolvers (4.13) backends: qpsolvers name -> the module qpsolvers imports for it.
+# Registered only when that module is importable (checked without importing it).
+_QPSOLVERS_OTHERS: dict[str, str] = {
+    "copt": "coptpy",
+    "cvxopt": "cvxopt",
+    "ecos": "ecos",
+    "gurobi": "gurobipy",
+    "hpipm": "hpipm_python",
+    "jaxopt_osqp": "jaxopt",
+    "kvxopt": "kvxopt",
+    "mosek": "mosek",
+    "nppro": "nppro",
+    "pdhcg": "pdhcg",
+    "pyqpmad": "pyqpmad",
+    "qpalm": "qpalm",
+    "qpax": "qpax",
+    "qpoases": "qpoases",
+    "qpswift": "qpSWIFT",
+    "qtqp": "qtqp",
+    "sip": "sip_qp_python",
 }
 
 
@@ -47,18 +84,50 @@ class SolverEntry:
     name: str
     target: str
     package: str
-    source: str  # "builtin" or "plugin"
+    source: str  # "builtin", "qpsolvers" (another qpsolvers backend) or "plugin"
+    argument: str | None = None  # the target is a factory called with this argument
 
     def load(self) -> Callable[..., Solver]:
+        """The solver class (or factory taking ``**options``).
+
+        Raises
+        ------
+        SolverUnavailable
+            The backend's package cannot be imported here.
+        """
         module_name, _, attr = self.target.partition(":")
         try:
             module = importlib.import_module(module_name)
+            factory = getattr(module, attr)
+            if self.argument is not None:
+                factory = factory(self.argument)
         except ImportError as exc:
+            install = self.package if self.source != "qpsolvers" else f"qpsolvers[{self.name}]"
             raise SolverUnavailable(
                 f"solver '{self.name}' needs the Python package '{self.package}', which could "
-                f"not be imported ({exc}); install it with `pip install {self.package}`"
+                f"not be imported ({exc}); install it with `pip install {install}`"
             ) from exc
-        return getattr(module, attr)
+        return factory
+
+    def version(self) -> str | None:
+        """Installed version of the distribution behind the solver, or None."""
+        try:
+            return version(self.package)
+        except (PackageNotFoundError, ValueError):
+            return None
+
+
+@dataclass(frozen=True)
+class SolverInfo:
+    """What `formcli solvers` shows for one registered solver."""
+
+    name: str
+    source: str  # "builtin", "qpsolvers" or "plugin"
+    package: str  # distribution that provides the backend
+    available: bool
+    version: str | None
+    warm_start: bool | None  # None: unknown (the backend could not be loaded)
+    reason: str  # why it is unavailable; "" when available
 
 
 def _entries() -> dict[str, SolverEntry]:
@@ -66,6 +135,11 @@ def _entries() -> dict[str, SolverEntry]:
         name: SolverEntry(name, target, package, "builtin")
         for name, (target, package) in _BUILTIN.items()
     }
+    for name, module in _QPSOLVERS_OTHERS.items():
+        if _importable(module) and _importable("qpsolvers"):
+            found[name] = SolverEntry(
+                name, "solvers.qpsolvers_:generic", module, "qpsolvers", argument=name
+            )
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name not in found:
             package = ep.dist.name if ep.dist is not None else ep.value.split(".")[0]
@@ -76,6 +150,41 @@ def _entries() -> dict[str, SolverEntry]:
 def registered_solvers() -> dict[str, SolverEntry]:
     """Every registered solver, available or not, by name."""
     return _entries()
+
+
+def solver_infos() -> list[SolverInfo]:
+    """Every registered solver with its availability, version and warm-start support.
+
+    Imports every backend (slow: a second or two), for listings only.
+    """
+    infos = []
+    for name, entry in _entries().items():
+        try:
+            factory = entry.load()
+        except Exception as exc:  # a broken plugin must not break the listing
+            reason = str(exc) if isinstance(exc, SolverUnavailable) else f"{entry.target}: {exc!r}"
+            infos.append(SolverInfo(name, entry.source, entry.package, False, None, None, reason))
+            continue
+        warm = getattr(factory, "supports_warm_start", None)
+        infos.append(
+            SolverInfo(
+                name,
+                entry.source,
+                entry.package,
+                True,
+                entry.version(),
+                None if warm is None else bool(warm),
+                "",
+            )
+        )
+    return infos
+
+
+def _importable(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
 
 
 def available_solvers() -> list[str]:

@@ -1,0 +1,645 @@
+"""``formcli compare``: the SDN against reference QP solvers on a scenario's own QPs.
+
+Two views.
+
+**Same QPs.** The closed loop is driven by the reference solver (``--reference``, default
+``osqp``). At every step, for every robot, each listed solver solves the identical QP (the
+``on_qp`` hook of ``ClosedLoop``, before the reference's answer is applied). Each solver has
+one instance per robot, warm-started from its own previous result exactly as the loop
+warm-starts its solver (``x = 0``, the shifted plan, and the previous ``z``). Accuracy against
+the reference's answer ``x_ref`` on the same QP: ``max_input_diff`` is the largest
+``||x - x_ref||_inf`` (N·m, the torque increments), ``max_objective_gap`` the largest
+``|f(x) - f(x_ref)|``; the residuals are qpbenchmark's (``solvers.problem``): primal (bound
+violation, row units), dual (``||W x + c - E' z||_inf``) and the duality gap, all computed here
+the same way for every solver from the ``x`` and ``z`` it returned.
+
+**Closed loop.** The whole scenario is run again with each solver driving
+(``ClosedLoop(scenario, solver=NAME)``): final formation errors per follower, torque ranges,
+and ``max_position_deviation_m``, the largest distance between a robot's position and its
+position in the reference solver's run at the same step.
+
+Timing is the same for every solver: ``Solver.solve``'s ``perf_counter`` around the backend
+call (``solvers.base.Solver`` documents what is inside), in this process, interleaved per QP
+with the solver order rotated at every QP, garbage collection paused during the solves
+(collected between QPs, outside the timers). Warm-up: each solver instance first solves its
+robot's first QP once; that solve is not counted (it pays one-off costs such as CVXPY's
+canonicalisation or OSQP's set-up) and is reported as ``warmup_time_ms``. The SDN's kernel is
+compiled (or loaded from numba's cache) when the solver is made, never inside a timer, and
+reported as ``compile_time_s``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import inspect
+import json
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from solvers import (
+    QP,
+    Result,
+    Solver,
+    SolverUnavailable,
+    UnknownSolver,
+    dual_residual,
+    duality_gap,
+    get_solver,
+    primal_residual,
+)
+
+from . import errors
+from .closed_loop import ClosedLoop
+from .console import console, err_console, fail
+from .errors import UserError
+from .log_writer import RunLogWriter
+from .records import RunSummary, StepRecord
+from .scenario import Scenario, load_scenario
+
+# A run stopped by the loop (a failed QP under ``on_failure: abort``, a non-finite value).
+_ABORTED: tuple[type[BaseException], ...] = tuple(
+    e for e in (getattr(errors, "RunAborted", None),) if e is not None
+)
+
+
+@dataclass
+class SolverTally:
+    """What one solver did on the same QPs as the reference (every robot pooled)."""
+
+    name: str
+    times: list[float] = field(default_factory=list)  # s, per counted QP
+    iterations: list[int] = field(default_factory=list)
+    iterations_reported: bool = True
+    not_converged: int = 0
+    max_input_diff: float = 0.0
+    max_primal_residual: float = 0.0
+    max_dual_residual: float = 0.0
+    max_duality_gap: float = 0.0
+    max_objective_gap: float = 0.0
+    warmup_times: list[float] = field(default_factory=list)  # s, one per robot
+    compile_time: float | None = None  # s
+
+    def add(self, qp: QP, result: Result, reference: Result) -> None:
+        """Count one QP's ``result`` against the reference solver's answer."""
+        self.times.append(result.solve_time)
+        self.iterations.append(int(result.iterations))
+        if not result.info.get("iterations_reported", True):
+            self.iterations_reported = False
+        self.not_converged += not result.converged
+        x, z = np.asarray(result.x, dtype=float), np.asarray(result.z, dtype=float)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(z))):
+            self.max_input_diff = self.max_primal_residual = math.inf
+            self.max_dual_residual = self.max_duality_gap = self.max_objective_gap = math.inf
+            return
+        self.max_input_diff = max(self.max_input_diff, _inf(x - reference.x))
+        self.max_primal_residual = max(self.max_primal_residual, primal_residual(qp, x))
+        self.max_dual_residual = max(self.max_dual_residual, dual_residual(qp, x, z))
+        self.max_duality_gap = max(self.max_duality_gap, duality_gap(qp, x, z))
+        gap = abs(qp.objective(x) - qp.objective(reference.x))
+        self.max_objective_gap = max(self.max_objective_gap, gap)
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON block of this solver's same-QP statistics."""
+        ms = np.asarray(self.times) * 1e3
+        its = np.asarray(self.iterations)
+        stats = ms.size > 0
+        reported = self.iterations_reported and stats
+        return {
+            "solve_time_ms": {
+                "median": float(np.median(ms)) if stats else None,
+                "p99": float(np.percentile(ms, 99)) if stats else None,
+                "max": float(ms.max()) if stats else None,
+            },
+            "iterations": {
+                "median": float(np.median(its)) if reported else None,
+                "max": int(its.max()) if reported else None,
+            },
+            "iterations_reported": self.iterations_reported,
+            "qps": int(ms.size),
+            "not_converged": int(self.not_converged),
+            "max_input_diff": self.max_input_diff,
+            "max_primal_residual": self.max_primal_residual,
+            "max_dual_residual": self.max_dual_residual,
+            "max_duality_gap": self.max_duality_gap,
+            "max_objective_gap": self.max_objective_gap,
+            "warmup_time_ms": 1e3 * max(self.warmup_times) if self.warmup_times else None,
+            "compile_time_s": self.compile_time,
+        }
+
+
+class SameQPs:
+    """The ``on_qp`` hook that solves every QP of the reference's loop with each solver.
+
+    Parameters
+    ----------
+    solvers : dict
+        Solver name -> backend options.
+    """
+
+    def __init__(self, solvers: dict[str, dict]) -> None:
+        self.options = solvers
+        self.names = list(solvers)
+        self.tallies = {name: SolverTally(name) for name in self.names}
+        self._instances: dict[tuple[str, str], Solver] = {}
+        self._last: dict[tuple[str, str], Result] = {}
+        self._count = 0
+
+    def instance(self, name: str, robot: str) -> Solver:
+        """The solver ``name`` of ``robot`` (made on first use)."""
+        key = (name, robot)
+        if key not in self._instances:
+            solver = get_solver(name, **self.options[name])
+            self._instances[key] = solver
+            compile_time = getattr(solver, "compile_time", None)
+            if compile_time is not None:
+                self.tallies[name].compile_time = float(compile_time)
+        return self._instances[key]
+
+    def __call__(self, robot: str, step: int, qp: QP, reference: Result) -> None:
+        shift = self._count % len(self.names)
+        self._count += 1
+        for name in self.names[shift:] + self.names[:shift]:
+            key = (name, robot)
+            solver = self.instance(name, robot)
+            if key not in self._last:  # warm-up, not counted
+                self.tallies[name].warmup_times.append(_solve(solver, qp, None).solve_time)
+            result = _solve(solver, qp, _warm(solver, qp, self._last.get(key)))
+            self._last[key] = result
+            self.tallies[name].add(qp, result, reference)
+        gc.collect(0)
+
+
+@dataclass
+class Trajectory:
+    """One closed-loop run: positions per robot and step, torques, final errors."""
+
+    solver: str
+    positions: dict[str, list[np.ndarray]] = field(default_factory=dict)  # m, (2,) per step
+    torques: dict[str, list[np.ndarray]] = field(default_factory=dict)  # N·m, (2,) per step
+    final_distance_error: dict[str, float] = field(default_factory=dict)  # m, followers
+    final_angle_error: dict[str, float] = field(default_factory=dict)  # deg, followers
+    not_converged: int = 0
+    log: str | None = None
+    status: str = "completed"  # or "aborted"
+    message: str = ""
+
+    def add(self, record: StepRecord) -> None:
+        """Record one step."""
+        for robot in record.robots:
+            self.positions.setdefault(robot.name, []).append(robot.state[:2].copy())
+            self.torques.setdefault(robot.name, []).append(robot.torque.copy())
+            if not math.isnan(robot.desired_distance):
+                self.final_distance_error[robot.name] = float(robot.distance_error)
+                self.final_angle_error[robot.name] = float(np.rad2deg(robot.angle_error))
+            self.not_converged += not robot.solve.converged
+
+    def deviation(self, reference: Trajectory) -> dict[str, float]:
+        """Largest position distance (m) per robot from ``reference`` at the same step."""
+        out = {}
+        for name, positions in self.positions.items():
+            a = np.asarray(positions)
+            b = np.asarray(reference.positions[name])
+            k = min(len(a), len(b))
+            out[name] = float(np.max(np.linalg.norm(a[:k] - b[:k], axis=1), initial=0.0))
+        return out
+
+    def summary(self, reference: Trajectory) -> dict[str, Any]:
+        """The JSON block ``closed_loop`` of this run."""
+        deviation = self.deviation(reference)
+        ranges = {}
+        for name, torques in self.torques.items():
+            t = np.asarray(torques)
+            ranges[name] = {
+                "tau_r": [float(t[:, 0].min()), float(t[:, 0].max())],
+                "tau_l": [float(t[:, 1].min()), float(t[:, 1].max())],
+            }
+        return {
+            "final_distance_error_m": dict(self.final_distance_error),
+            "final_angle_error_deg": dict(self.final_angle_error),
+            "max_position_deviation_m": max(deviation.values(), default=0.0),
+            "position_deviation_m": deviation,
+            "torque_range_nm": ranges,
+            "not_converged": int(self.not_converged),
+            "steps": len(next(iter(self.positions.values()), [])),
+            "status": self.status,
+            "message": self.message,
+            "log": self.log,
+        }
+
+
+def solver_options(scenario: Scenario, name: str) -> dict:
+    """The options ``name`` runs with: the scenario's when it is the scenario's solver."""
+    return dict(scenario.solver.options) if name == scenario.solver.name else {}
+
+
+def same_qps(
+    scenario: Scenario,
+    names: list[str],
+    reference: str,
+    steps: int,
+    advance: Callable[[], None] = lambda: None,
+) -> tuple[dict[str, SolverTally], Trajectory]:
+    """Run view 1: the reference drives, every listed solver solves the same QPs.
+
+    Returns
+    -------
+    tallies : dict
+        Solver name -> its ``SolverTally``.
+    trajectory : Trajectory
+        The reference's closed loop (the trajectory of view 2's deviations).
+    """
+    hook = SameQPs({name: solver_options(scenario, name) for name in names})
+    loop = make_loop(scenario, reference, on_qp=hook)
+    trajectory = Trajectory(reference)
+    gc.collect()
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for record in loop.run(steps):
+            trajectory.add(record)
+            advance()
+    finally:
+        if enabled:
+            gc.enable()
+    return hook.tallies, trajectory
+
+
+def closed_loop(
+    scenario: Scenario,
+    name: str,
+    steps: int,
+    log: tuple[Path, str, Path] | None = None,
+    advance: Callable[[], None] = lambda: None,
+) -> Trajectory:
+    """Run view 2 for one solver; with ``log = (path, scenario_text, scenario_path)``, log it.
+
+    A run the loop stops (``RunAborted``: a non-finite answer) ends there, with
+    ``Trajectory.status`` "aborted" and the loop's message; its log is closed as aborted.
+    """
+    loop = make_loop(scenario, name)
+    trajectory = Trajectory(name)
+    with contextlib.ExitStack() as stack:  # the log is finalised even on Ctrl-C
+        writer = None
+        if log is not None:
+            from .cli import _run_info  # here: cli imports this module
+
+            path, text, scenario_path = log
+            info = _run_info(scenario, text, scenario_path, loop, steps)
+            writer = stack.enter_context(RunLogWriter(path, info, force=True))
+            trajectory.log = str(path)
+        try:
+            for record in loop.run(steps):
+                if writer is not None:
+                    writer.write_step(record)
+                trajectory.add(record)
+                advance()
+        except _ABORTED as exc:
+            trajectory.status, trajectory.message = "aborted", str(exc)
+        if writer is not None:
+            done = len(next(iter(trajectory.positions.values()), []))
+            writer.close(RunSummary(trajectory.status, done, trajectory.message))
+    return trajectory
+
+
+def make_loop(
+    scenario: Scenario, name: str, on_qp: Callable[[str, int, QP, Result], None] | None = None
+) -> ClosedLoop:
+    """The closed loop driven by ``name``, applying a finite answer that did not converge.
+
+    A comparison runs to the end whatever the scenario's ``solver.on_failure`` says: such an
+    answer is applied and counted in ``not_converged`` (``on_failure="apply"``, where the
+    loop has failure policies).
+    """
+    if "on_failure" in inspect.signature(ClosedLoop).parameters:
+        return ClosedLoop(scenario, solver=name, on_qp=on_qp, on_failure="apply")
+    return ClosedLoop(scenario, solver=name, on_qp=on_qp)
+
+
+def compare(
+    scenario: Scenario,
+    names: list[str],
+    reference: str,
+    steps: int,
+    logs: dict[str, Path] | None = None,
+    scenario_text: str = "",
+    scenario_path: Path = Path("scenario.yaml"),
+    advance: Callable[[], None] = lambda: None,
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Both views: the dictionary ``--json`` prints, and each solver's solve times.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    names : list of str
+        Solvers to compare (each under its registry name).
+    reference : str
+        Solver that drives view 1 and whose run is view 2's reference trajectory.
+    steps : int
+        Control steps of every run.
+    logs : dict, optional
+        Solver name -> MCAP path for its closed-loop run.
+    advance : callable
+        Called once per step of every run (progress display).
+
+    Returns
+    -------
+    results : dict
+        As printed by ``--json`` (see the README).
+    times_ms : dict
+        Solver name -> solve time of each counted QP of view 1 (ms), shape (steps * robots,).
+    """
+    tallies, reference_run = same_qps(scenario, names, reference, steps, advance)
+    out: dict[str, Any] = {
+        "reference": reference,
+        "scenario": scenario.name,
+        "steps": steps,
+        "robots": len(scenario.robots),
+        "solvers": {},
+    }
+    for name in names:
+        log = None if logs is None else (logs[name], scenario_text, scenario_path)
+        run = closed_loop(scenario, name, steps, log, advance)
+        entry = tallies[name].summary()
+        entry["closed_loop"] = run.summary(reference_run)
+        out["solvers"][name] = entry
+    return out, {name: 1e3 * np.asarray(tallies[name].times) for name in names}
+
+
+def compare_command(
+    scenario_path: Annotated[Path, typer.Argument(metavar="SCENARIO", help="Scenario YAML file.")],
+    solvers: Annotated[
+        str,
+        typer.Option("--solvers", help="Comma-separated solver names, e.g. sdn,osqp,proxsuite."),
+    ] = "sdn,osqp",
+    reference: Annotated[
+        str, typer.Option("--reference", help="Solver that drives the same-QP loop.")
+    ] = "osqp",
+    as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
+    out_dir: Annotated[
+        Path | None,
+        typer.Option("--out-dir", help="Write each closed-loop MCAP log and a PNG here."),
+    ] = None,
+    steps: Annotated[
+        int | None, typer.Option("--steps", min=1, help="Run only this many control steps.")
+    ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Overwrite existing files in --out-dir.")
+    ] = False,
+) -> None:
+    """Compare QP solvers on the scenario's QPs: same QPs, then each solver's closed loop."""
+    names = _names(solvers)
+    if not names:
+        raise fail("--solvers: give at least one solver name, e.g. --solvers sdn,osqp")
+    try:
+        scenario, text = load_scenario(scenario_path)
+    except UserError as exc:
+        raise fail(str(exc)) from None
+    for flag, checked in (("--solvers", names), ("--reference", [reference])):
+        for name in checked:
+            try:
+                get_solver(name, **solver_options(scenario, name))
+            except (UnknownSolver, SolverUnavailable) as exc:
+                raise fail(f"{flag}: {exc}") from None
+            except (TypeError, ValueError) as exc:
+                raise fail(f"{flag}: {name}: {scenario_path}: solver.options: {exc}") from None
+    total = scenario.simulation.steps if steps is None else steps
+    logs = None
+    if out_dir is not None:
+        if out_dir.exists() and not out_dir.is_dir():
+            raise fail(f"--out-dir {out_dir} is a file; give a directory")
+        logs = {name: out_dir / f"{scenario_path.stem}-{name}.mcap" for name in names}
+        existing = [str(p) for p in [*logs.values(), _png_path(out_dir, scenario_path)]]
+        existing = [p for p in existing if Path(p).exists()]
+        if existing and not force:
+            raise fail(f"--out-dir: {', '.join(existing)} exist; pass --force to overwrite")
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=err_console,
+        transient=True,
+    ) as progress:
+        task = progress.add_task(f"{scenario.name}: compare", total=total * (1 + len(names)))
+        try:
+            results, times_ms = compare(
+                scenario,
+                names,
+                reference,
+                total,
+                logs,
+                text,
+                scenario_path,
+                lambda: progress.advance(task),
+            )
+        except OSError as exc:
+            raise fail(f"--out-dir {out_dir}: cannot write ({exc})") from None
+        except _ABORTED as exc:  # only the reference's run (view 1) stops the comparison
+            raise fail(f"--reference {reference}: its run stopped: {exc}", 3) from None
+    if out_dir is not None:
+        results["plot"] = str(plot(results, times_ms, _png_path(out_dir, scenario_path)))
+    if as_json:
+        typer.echo(json.dumps(_finite(results), indent=2, allow_nan=False))
+    else:
+        print_tables(results)
+
+
+def _names(text: str) -> list[str]:
+    names: list[str] = []
+    for name in (part.strip() for part in text.split(",")):
+        if name and name not in names:
+            names.append(name)
+    return names
+
+
+def _png_path(out_dir: Path, scenario_path: Path) -> Path:
+    return out_dir / f"{scenario_path.stem}-compare.png"
+
+
+def _solve(solver: Solver, qp: QP, warm_start: _WarmStart | None) -> Result:
+    """``solver.solve``; an exception (a third-party backend's) becomes a failed result."""
+    try:
+        return solver.solve(qp, warm_start=warm_start)
+    except Exception as exc:  # a broken plugin must not end the comparison
+        info = {"error": str(exc)}
+        return Result(
+            np.full(qp.n, np.nan), np.full(qp.p, np.nan), False, "error", 0, math.inf, 0.0, info
+        )
+
+
+def _warm(solver: Solver, qp: QP, last: Result | None) -> _WarmStart | None:
+    # the loop's warm start (closed_loop._warm): zero change of the shifted plan, last z
+    if last is None or not solver.supports_warm_start or np.shape(last.z) != (qp.p,):
+        return None
+    return _WarmStart(np.zeros(qp.n), last.z)
+
+
+@dataclass(frozen=True)
+class _WarmStart:
+    x: np.ndarray
+    z: np.ndarray
+
+
+def _inf(a: np.ndarray) -> float:
+    return float(np.max(np.abs(a), initial=0.0))
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with non-finite floats as None (JSON has no inf or NaN)."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _g(value: float | None, fmt: str = ".2e") -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float) and not math.isfinite(value):
+        return "inf"
+    return format(value, fmt)
+
+
+def print_tables(results: dict[str, Any]) -> None:
+    """The two views as rich tables on standard output."""
+    ref = results["reference"]
+    solvers = results["solvers"]
+    same = Table(
+        title=f"{results['scenario']}: same QPs as {ref} ({results['steps']} steps, "
+        f"{results['robots']} robots); times in ms"
+    )
+    for column in ("solver", "median", "p99", "max", "iters med/max", "not conv."):
+        same.add_column(column, justify="right" if column != "solver" else "left", no_wrap=True)
+    for column in ("max |x-x_ref|", "primal res.", "dual res.", "duality gap", "obj. gap"):
+        same.add_column(column, justify="right", no_wrap=True)
+    for name, s in solvers.items():
+        t, it = s["solve_time_ms"], s["iterations"]
+        iters = "n/a" if it["median"] is None else f"{it['median']:g}/{it['max']}"
+        same.add_row(
+            name,
+            _g(t["median"], ".3f"),
+            _g(t["p99"], ".3f"),
+            _g(t["max"], ".3f"),
+            iters,
+            str(s["not_converged"]),
+            _g(s["max_input_diff"]),
+            _g(s["max_primal_residual"]),
+            _g(s["max_dual_residual"]),
+            _g(s["max_duality_gap"]),
+            _g(s["max_objective_gap"]),
+        )
+    console.print(same)
+    loop = Table(title=f"closed loop with each solver; deviation from {ref}'s run")
+    loop.add_column("solver", no_wrap=True)
+    followers = _followers(solvers)
+    for follower in followers:
+        loop.add_column(f"{follower} dist. err (m)", justify="right", no_wrap=True)
+    loop.add_column("max pos. dev. (m)", justify="right", no_wrap=True)
+    loop.add_column("tau_r (N·m)", no_wrap=True)
+    loop.add_column("tau_l (N·m)", no_wrap=True)
+    loop.add_column("not conv.", justify="right", no_wrap=True)
+    for name, s in solvers.items():
+        c = s["closed_loop"]
+        if c["status"] != "completed":
+            name = f"{name} ({c['status']} after {c['steps']} steps)"
+        tau_r = _span(r["tau_r"] for r in c["torque_range_nm"].values())
+        tau_l = _span(r["tau_l"] for r in c["torque_range_nm"].values())
+        loop.add_row(
+            name,
+            *(_g(c["final_distance_error_m"].get(f), "+.2e") for f in followers),
+            _g(c["max_position_deviation_m"]),
+            tau_r,
+            tau_l,
+            str(c["not_converged"]),
+        )
+    console.print(loop)
+    notes = []
+    for name, s in solvers.items():
+        if s["compile_time_s"]:
+            notes.append(f"{name} kernel compiled or loaded once in {s['compile_time_s']:.2f} s")
+        if not s["iterations_reported"]:
+            notes.append(f"{name} does not report iterations")
+    warm = ", ".join(f"{n} {_g(s['warmup_time_ms'], '.1f')}" for n, s in solvers.items())
+    notes.append(f"warm-up solve (not counted), ms: {warm}")
+    console.print("; ".join(notes) + ".", highlight=False)
+    if "plot" in results:
+        console.print(f"plot: {results['plot']}", highlight=False)
+
+
+def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -> Path:
+    """Write the PNG: solve-time distributions (left) and accuracy per solver (right).
+
+    Parameters
+    ----------
+    results : dict
+        What ``compare`` returns first.
+    times_ms : dict
+        Solver name -> solve times (ms), shape (qps,).
+    path : Path
+        PNG to write (its directory is created).
+    """
+    from matplotlib.figure import Figure  # Agg canvas, no pyplot state; imported when asked
+
+    names = list(results["solvers"])
+    fig = Figure(figsize=(11, 4.5), layout="constrained")
+    left, right = fig.subplots(1, 2)
+    data = [np.maximum(times_ms[name], 1e-6) for name in names]
+    left.boxplot(data, whis=(1, 99), showfliers=True, flierprops={"markersize": 2})
+    left.set_xticks(range(1, len(names) + 1), names)
+    left.set_yscale("log")
+    left.set_ylabel("solve time per QP (ms)")
+    left.set_title(f"solve times, {results['steps']} steps x {results['robots']} robots")
+    left.grid(True, which="both", axis="y", alpha=0.3)
+    metrics = (
+        ("max_input_diff", "max |x - x_ref|"),
+        ("max_primal_residual", "primal residual"),
+        ("max_dual_residual", "dual residual"),
+        ("max_duality_gap", "duality gap"),
+    )
+    floor = 1e-18
+    width = 0.8 / len(metrics)
+    for i, (key, label) in enumerate(metrics):
+        values = []
+        for name in names:
+            v = results["solvers"][name][key]
+            values.append(floor if v is None or not math.isfinite(v) or v <= floor else v)
+        positions = np.arange(len(names)) + (i - (len(metrics) - 1) / 2) * width
+        right.bar(positions, values, width, label=label)
+    right.set_xticks(range(len(names)), names)
+    right.set_yscale("log")
+    right.set_ylim(bottom=floor)
+    right.set_title(f"accuracy on the same QPs (reference {results['reference']})")
+    right.set_ylabel(f"largest over the QPs (zero drawn as {floor:g})")
+    right.legend(fontsize="small")
+    right.grid(True, which="both", axis="y", alpha=0.3)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def _followers(solvers: dict[str, Any]) -> list[str]:
+    names: list[str] = []
+    for s in solvers.values():
+        for name in s["closed_loop"]["final_distance_error_m"]:
+            if name not in names:
+                names.append(name)
+    return names
+
+
+def _span(pairs: Iterable[list[float]]) -> str:
+    pairs = list(pairs)
+    if not pairs:
+        return "-"
+    return f"[{min(p[0] for p in pairs):+.4f}, {max(p[1] for p in pairs):+.4f}]"

@@ -1,0 +1,38 @@
+"""``formcli solvers``: every registered solver, its availability, version and warm start."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from solvers.registry import solver_infos
+
+from .console import console
+
+
+def solvers_command(
+    as_json: Annotated[bool, typer.Option("--json", help="Print the list as JSON.")] = False,
+) -> None:
+    """List the registered QP solvers (built in, qpsolvers backends, plugins)."""
+    infos = solver_infos()
+    if as_json:
+        typer.echo(json.dumps({"solvers": [asdict(info) for info in infos]}, indent=2))
+        return
+    table = Table(title="QP solvers (use with --solver NAME or compare --solvers A,B)")
+    for column in ("name", "source", "available", "version", "warm start", "note"):
+        table.add_column(column, no_wrap=column != "note")
+    for info in infos:
+        warm = "?" if info.warm_start is None else ("yes" if info.warm_start else "no")
+        table.add_row(
+            info.name,
+            info.source,
+            "yes" if info.available else "[red]no[/]",
+            info.version or "-",
+            warm,
+            info.reason if not info.available else "",
+        )
+    console.print(table)

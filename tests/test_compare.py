@@ -1,0 +1,160 @@
+"""`formcli compare`: both views on a short paper run, the JSON keys, logs and plot, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from paths import PAPER
+from typer.testing import CliRunner
+
+from formcli.cli import app
+from formcli.compare import SameQPs, _warm
+from formcli.log_reader import read_log, summarize
+from solvers import QP, get_solver
+
+runner = CliRunner()
+SOLVERS = "sdn,osqp,proxsuite,cvxpy"
+STEPS = 20
+
+
+def invoke(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def assert_user_error(result, *fragments: str) -> None:
+    assert result.exit_code == 2, result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+    assert "Traceback" not in result.output
+    for fragment in fragments:
+        assert fragment in result.output, result.output
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory):
+    out_dir = tmp_path_factory.mktemp("compare")
+    result = invoke(
+        "compare", PAPER, "--solvers", SOLVERS, "--steps", STEPS, "--json", "--out-dir", out_dir
+    )
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout), out_dir
+
+
+def test_json_has_the_documented_keys(compared):
+    data, _ = compared
+    assert data["reference"] == "osqp"
+    assert list(data["solvers"]) == SOLVERS.split(",")
+    for s in data["solvers"].values():
+        assert set(s["solve_time_ms"]) == {"median", "p99", "max"}
+        assert set(s["iterations"]) == {"median", "max"}
+        for key in (
+            "not_converged",
+            "max_input_diff",
+            "max_primal_residual",
+            "max_dual_residual",
+            "max_duality_gap",
+        ):
+            assert key in s
+        loop = s["closed_loop"]
+        assert set(loop["final_distance_error_m"]) == {"follower1", "follower2"}
+        assert "max_position_deviation_m" in loop
+        assert s["qps"] == STEPS * 3
+
+
+def test_every_solver_converges_and_agrees_with_the_reference(compared):
+    data, _ = compared
+    for name, s in data["solvers"].items():
+        assert s["not_converged"] == 0, name
+        assert s["closed_loop"]["not_converged"] == 0, name
+        assert s["max_input_diff"] < 1e-6, name
+        assert s["max_primal_residual"] < 1e-9, name
+        assert s["closed_loop"]["max_position_deviation_m"] < 1e-6, name
+        t = s["solve_time_ms"]
+        assert 0 < t["median"] <= t["p99"] <= t["max"]
+    osqp = data["solvers"]["osqp"]
+    assert osqp["closed_loop"]["max_position_deviation_m"] == 0.0  # the reference run itself
+    assert data["solvers"]["sdn"]["compile_time_s"] is not None
+    assert data["solvers"]["cvxpy"]["warmup_time_ms"] > 0
+
+
+def test_out_dir_has_a_log_per_solver_and_the_plot(compared):
+    data, out_dir = compared
+    for name in SOLVERS.split(","):
+        log = out_dir / f"paper-{name}.mcap"
+        assert data["solvers"][name]["closed_loop"]["log"] == str(log)
+        summary = summarize(read_log(log))
+        assert summary["solver"] == name and summary["steps"] == STEPS
+        final = summary["robots"]["follower1"]["final_distance_error_m"]
+        expected = data["solvers"][name]["closed_loop"]["final_distance_error_m"]["follower1"]
+        assert final == pytest.approx(expected, abs=1e-12)
+    png = out_dir / "paper-compare.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the files exist now: a second run needs --force
+    again = invoke("compare", PAPER, "--solvers", "sdn", "--steps", 2, "--out-dir", out_dir)
+    assert_user_error(again, "--out-dir", "--force")
+
+
+def test_table_output():
+    result = invoke("compare", PAPER, "--solvers", "sdn,osqp", "--steps", 3)
+    assert result.exit_code == 0, result.output
+    for fragment in ("same QPs as osqp", "closed loop", "sdn", "osqp", "max |x-x_ref|"):
+        assert fragment in result.stdout
+
+
+def test_other_reference():
+    result = invoke(
+        "compare", PAPER, "--solvers", "osqp", "--reference", "sdn", "--steps", 3, "--json"
+    )
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert data["reference"] == "sdn" and list(data["solvers"]) == ["osqp"]
+
+
+@pytest.mark.parametrize(
+    "args, fragments",
+    [
+        (("--solvers", "sdn,nosuch"), ("--solvers", "nosuch", "osqp")),
+        (("--solvers", ","), ("--solvers",)),
+        (("--reference", "nosuch"), ("--reference", "nosuch")),
+    ],
+)
+def test_bad_solver_names_exit_2(args, fragments):
+    assert_user_error(invoke("compare", PAPER, "--steps", 1, *args), *fragments)
+
+
+def test_missing_scenario_exits_2(tmp_path):
+    missing = tmp_path / "none.yaml"
+    assert_user_error(invoke("compare", missing, "--solvers", "sdn"), str(missing))
+
+
+def test_same_qps_rotates_warms_up_and_warm_starts():
+    hook = SameQPs({"sdn": {}, "osqp": {}})
+    qp = QP(W=np.eye(2), c=[-3.0, 1.0], E=np.eye(2), l=[-1.0, -1.0], h=[1.0, 1.0])
+    ref = get_solver("osqp").solve(qp)
+    for step in range(3):
+        for robot in ("a", "b"):
+            hook(robot, step, qp, ref)
+    for tally in hook.tallies.values():
+        assert len(tally.times) == 6 and len(tally.warmup_times) == 2
+        assert tally.not_converged == 0 and tally.max_input_diff < 1e-8
+    assert hook.instance("sdn", "a") is not hook.instance("sdn", "b")
+    warm = _warm(hook.instance("osqp", "a"), qp, ref)
+    np.testing.assert_array_equal(warm.x, 0.0)
+    np.testing.assert_array_equal(warm.z, ref.z)
+    assert _warm(get_solver("cvxpy"), qp, ref) is None  # no warm-start support
+
+
+def test_a_solver_that_does_not_converge_is_counted_not_fatal(write_scenario, paper_data):
+    # the scenario's own solver options apply to that solver: a one-step SDN, and torque
+    # limits that bind at the start (the leader accelerates)
+    paper_data["solver"] = {"name": "sdn", "options": {"method": "euler", "max_iter": 1}}
+    paper_data["mpc"]["torque_limits"] = {"min": [-0.1, -0.1], "max": [0.1, 0.1]}
+    path = write_scenario(paper_data)
+    result = invoke("compare", path, "--solvers", "sdn,osqp", "--steps", 3, "--json")
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    sdn = data["solvers"]["sdn"]
+    assert sdn["not_converged"] > 0 and sdn["closed_loop"]["not_converged"] > 0
+    assert sdn["closed_loop"]["status"] == "completed" and sdn["closed_loop"]["steps"] == 3
+    assert data["solvers"]["osqp"]["not_converged"] == 0

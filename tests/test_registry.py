@@ -1,0 +1,136 @@
+"""The solver registry: built-in names, other qpsolvers backends, plugins, `formcli solvers`."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import qpsolvers
+from paths import PAPER
+from typer.testing import CliRunner
+
+import solvers.registry as registry
+from formcli.cli import app
+from formcli.log_reader import read_log, summarize
+from solvers import QP, SolverUnavailable, UnknownSolver, available_solvers, get_solver
+
+PLUGIN_DIR = Path(__file__).parent / "plugin_example"
+runner = CliRunner()
+
+
+@pytest.fixture
+def plugin(monkeypatch):
+    """The example plugin "installed": its directory (with a dist-info) on sys.path."""
+    monkeypatch.syspath_prepend(str(PLUGIN_DIR))
+    importlib.invalidate_caches()
+    yield importlib.import_module("formcli_example_plugin")
+    sys.modules.pop("formcli_example_plugin", None)
+
+
+def test_built_in_names_are_registered():
+    names = set(registry.registered_solvers())
+    assert {"sdn", "osqp", "proxsuite", "cvxpy"} <= names
+    assert {"daqp", "clarabel", "highs", "scs", "piqp", "quadprog"} <= names
+    assert {"sdn", "osqp", "proxsuite", "cvxpy"} <= set(available_solvers())
+
+
+def test_every_installed_qpsolvers_backend_has_a_name():
+    own_name = {"proxqp": "proxsuite"}  # qpsolvers' name -> ours
+    names = set(registry.registered_solvers())
+    for backend in qpsolvers.available_solvers:
+        assert own_name.get(backend, backend) in names, backend
+
+
+def test_unknown_name():
+    with pytest.raises(UnknownSolver, match="unknown solver 'nosuch'.*osqp"):
+        get_solver("nosuch")
+
+
+def test_missing_backend_is_unavailable_not_an_import_error(monkeypatch):
+    builtin = dict(registry._BUILTIN)
+    builtin["ghost"] = ("solvers.ghost_backend_:GhostSolver", "ghost-qp")
+    monkeypatch.setattr(registry, "_BUILTIN", builtin)
+    with pytest.raises(SolverUnavailable) as info:
+        get_solver("ghost")
+    assert not isinstance(info.value, ImportError)
+    assert "'ghost-qp'" in str(info.value) and "pip install ghost-qp" in str(info.value)
+    assert "ghost" not in available_solvers()
+    listed = {i.name: i for i in registry.solver_infos()}
+    assert not listed["ghost"].available and "pip install ghost-qp" in listed["ghost"].reason
+
+
+def test_other_qpsolvers_backends_register_only_when_importable(monkeypatch):
+    # "json" stands for an importable package qpsolvers does not know: registered, unavailable
+    monkeypatch.setattr(
+        registry, "_QPSOLVERS_OTHERS", {"fakeqp": "json", "absent": "no_such_module_xyz"}
+    )
+    entries = registry.registered_solvers()
+    assert "absent" not in entries
+    assert entries["fakeqp"].source == "qpsolvers"
+    with pytest.raises(SolverUnavailable, match=r"qpsolvers\[fakeqp\]"):
+        get_solver("fakeqp")
+
+
+def test_generic_qpsolvers_backend_solves():
+    from solvers.qpsolvers_ import generic
+
+    solver = generic("daqp")()  # as if daqp had no module of its own
+    qp = QP(W=np.eye(2), c=[-3.0, 1.0], E=np.eye(2), l=[-1.0, -1.0], h=[1.0, 1.0])
+    r = solver.solve(qp)
+    assert r.converged and r.status == "solved"
+    np.testing.assert_allclose(r.x, [1.0, -1.0], atol=1e-9)
+    np.testing.assert_allclose(r.z, [-2.0, 0.0], atol=1e-9)
+    assert r.iterations == 0 and r.info["iterations_reported"] is False
+
+
+def test_plugin_is_discovered(plugin):
+    entry = registry.registered_solvers()["example"]
+    assert entry.source == "plugin" and entry.package == "formcli-example-plugin"
+    info = {i.name: i for i in registry.solver_infos()}["example"]
+    assert info.available and info.version == "0.1.0" and info.warm_start is True
+    qp = QP(W=np.eye(2), c=[1.0, 1.0], E=np.eye(2), l=[0.0, 0.0], h=[1.0, 1.0])
+    r = get_solver("example").solve(qp)
+    assert r.converged and r.info["plugin"] == "formcli-example-plugin"
+
+
+def test_plugin_runs_from_the_command_line(plugin, tmp_path):
+    out = tmp_path / "plugin.mcap"
+    before = plugin.ExampleSolver.calls
+    result = runner.invoke(
+        app,
+        ["run", str(PAPER), "--solver", "example", "--steps", "5"]
+        + [
+            "--out",
+            str(out),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert plugin.ExampleSolver.calls - before >= 5 * 3  # one QP per robot per step at least
+    summary = summarize(read_log(out))
+    assert summary["solver"] == "example"
+    assert summary["solver_stats"]["not_converged"] == 0
+
+
+def test_solvers_command_lists_every_solver(plugin):
+    result = runner.invoke(app, ["solvers"])
+    assert result.exit_code == 0, result.output
+    for name in ("sdn", "osqp", "proxsuite", "cvxpy", "example"):
+        assert name in result.output
+    for header in ("available", "version", "warm start"):
+        assert header in result.output
+
+
+def test_solvers_command_json(plugin):
+    result = runner.invoke(app, ["solvers", "--json"])
+    assert result.exit_code == 0, result.output
+    listed = {s["name"]: s for s in json.loads(result.stdout)["solvers"]}
+    assert {"sdn", "osqp", "proxsuite", "cvxpy", "example"} <= set(listed)
+    for s in listed.values():
+        assert set(s) >= {"name", "source", "available", "version", "warm_start", "reason"}
+    assert listed["osqp"]["available"] and listed["osqp"]["warm_start"] is True
+    assert listed["cvxpy"]["warm_start"] is False
+    assert listed["example"]["source"] == "plugin" and listed["example"]["version"] == "0.1.0"
