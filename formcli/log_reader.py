@@ -62,6 +62,9 @@ class RobotLog:
         Shape (k,), metres; NaN for the root leader.
     angle_deg, desired_angle_deg, angle_error_deg : np.ndarray
         Shape (k,), degrees; NaN for the root leader.
+    tracking_error : np.ndarray
+        Shape (k,), metres: distance from the position to the reference position (for a
+        follower its formation position error); NaN in logs written before the field existed.
     converged : np.ndarray
         Shape (k,), bool.
     iterations : np.ndarray
@@ -72,6 +75,8 @@ class RobotLog:
         Shape (k,), wall-clock solve time (ms).
     status : list[str]
         Length k, solver status text.
+    policy : list[str]
+        Length k, failure policy used at each step ("" when none).
     """
 
     info: RobotInfo
@@ -86,11 +91,13 @@ class RobotLog:
     angle_deg: np.ndarray
     desired_angle_deg: np.ndarray
     angle_error_deg: np.ndarray
+    tracking_error: np.ndarray
     converged: np.ndarray
     iterations: np.ndarray
     residual: np.ndarray
     solve_time_ms: np.ndarray
     status: list[str]
+    policy: list[str]
 
     @property
     def name(self) -> str:
@@ -126,6 +133,9 @@ class RunLog:
         Per-robot arrays, in the order of ``info.robots``.
     topics : dict[str, str]
         Topic -> schema name, for every channel in the file.
+    torque_limits : tuple[np.ndarray, np.ndarray] | None
+        ``(min, max)`` wheel torque limits (N·m, shape (2,): right, left; ``-inf``/``inf``
+        when unbounded) from the ``formcli.run`` metadata; None when the log does not say.
     """
 
     path: Path
@@ -134,6 +144,7 @@ class RunLog:
     finished: bool
     robots: dict[str, RobotLog]
     topics: dict[str, str]
+    torque_limits: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def steps(self) -> int:
@@ -312,12 +323,35 @@ def _robot_log(info: RobotInfo, steps: list[int], states: dict, solves: dict) ->
         angle_deg=col(st, "angle_deg"),
         desired_angle_deg=col(st, "desired_angle_deg"),
         angle_error_deg=col(st, "angle_error_deg"),
+        tracking_error=_tracking_error(st),
         converged=np.array([bool(m.converged) for m in so], dtype=bool),
         iterations=np.array([int(m.iterations) for m in so], dtype=np.int64),
         residual=col(so, "residual"),
         solve_time_ms=col(so, "solve_time_ms"),
         status=[str(m.status) for m in so],
+        policy=[str(getattr(m, "policy", "")) for m in so],
     )
+
+
+def _tracking_error(msgs: list[Any]) -> np.ndarray:
+    if msgs and not any(f.name == "tracking_error" for f in msgs[0].DESCRIPTOR.fields):
+        return np.full(len(msgs), np.nan)
+    return np.array([float(m.tracking_error) for m in msgs], dtype=float)
+
+
+def _torque_limits(col: _Collected) -> tuple[np.ndarray, np.ndarray] | None:
+    text = col.metadata.get(RUN_METADATA, {}).get("torque_limits")
+    if not text:
+        return None
+    try:
+        limits = json.loads(text)
+        if limits is None:
+            return None
+        lo = np.array([-np.inf if v is None else float(v) for v in limits["min"]], dtype=float)
+        hi = np.array([np.inf if v is None else float(v) for v in limits["max"]], dtype=float)
+    except (KeyError, TypeError, ValueError):
+        return None
+    return lo, hi
 
 
 def read_log(path: str | Path) -> RunLog:
@@ -365,7 +399,13 @@ def read_log(path: str | Path) -> RunLog:
     steps = sorted(common or ())
     robots = {r.name: _robot_log(r, steps, *per_robot[r.name]) for r in info.robots}
     return RunLog(
-        path=path, info=info, result=result, finished=finished, robots=robots, topics=col.topics
+        path=path,
+        info=info,
+        result=result,
+        finished=finished,
+        robots=robots,
+        topics=col.topics,
+        torque_limits=_torque_limits(col),
     )
 
 

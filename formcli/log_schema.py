@@ -31,6 +31,8 @@ distance_error       double   distance - desired_distance (m); NaN for the root 
 angle_deg            double   actual formation angle to its leader (deg); NaN for root
 desired_angle_deg    double   desired formation angle (deg); NaN for the root leader
 angle_error_deg      double   angle - desired angle wrapped to (-180, 180] (deg); NaN for root
+tracking_error       double   distance from (x, y) to (ref_x, ref_y) (m); for a follower its
+                              formation position error, for the root leader its path error
 ==================== ======== =========================================================
 
 ``formcli.SolverStep`` (topic ``/robots/<name>/solver``), the report of the robot's QP:
@@ -44,7 +46,12 @@ converged            bool     whether the solver reports convergence (-)
 iterations           uint64   iterations used (-)
 residual             double   final residual reported by the solver (solver units)
 solve_time_ms        double   wall-clock solve time (ms); the only non-deterministic field
+policy               string   failure policy used at this step: "" (none), "hold",
+                              "fallback:NAME" or "abort"
 ==================== ======== =========================================================
+
+Fields are only ever appended (numbers 1, 2, ... in the order of the tables), so a reader
+of a newer log still decodes an older one: a field the older log lacks reads as its default.
 """
 
 from __future__ import annotations
@@ -79,6 +86,7 @@ ROBOT_STEP_FIELDS: tuple[tuple[str, int], ...] = (
     ("angle_deg", _DOUBLE),
     ("desired_angle_deg", _DOUBLE),
     ("angle_error_deg", _DOUBLE),
+    ("tracking_error", _DOUBLE),
 )
 """Fields of ``formcli.RobotStep`` as (name, protobuf type), numbered 1, 2, ... in order."""
 
@@ -89,6 +97,7 @@ SOLVER_STEP_FIELDS: tuple[tuple[str, int], ...] = (
     ("iterations", _UINT64),
     ("residual", _DOUBLE),
     ("solve_time_ms", _DOUBLE),
+    ("policy", _STRING),
 )
 """Fields of ``formcli.SolverStep`` as (name, protobuf type), numbered 1, 2, ... in order."""
 

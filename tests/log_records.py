@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 
 from formcli.records import RobotInfo, RobotStep, RunInfo, SolveRecord, StepRecord
 
@@ -24,8 +29,12 @@ DT = 0.05
 NAN = float("nan")
 
 
-def make_info(steps: int = 12) -> RunInfo:
-    """Three robots in a chain: leader <- follower1 <- follower2."""
+def make_info(steps: int = 12, scenario_text: str = "name: chain\ndt: 0.05\n") -> RunInfo:
+    """Three robots in a chain: leader <- follower1 <- follower2.
+
+    The default scenario text is not a valid scenario (the scene then has no reference path
+    and there are no torque-limit events); pass a real scenario's text to have them.
+    """
     robots = (
         RobotInfo("leader", "leader", None, 10.0, 0.05, 0.15, 0.20),
         RobotInfo("follower1", "follower", "leader", 9.5, 0.05, 0.15, 0.19),
@@ -33,7 +42,7 @@ def make_info(steps: int = 12) -> RunInfo:
     )
     return RunInfo(
         scenario_name="chain",
-        scenario_text="name: chain\ndt: 0.05\n",
+        scenario_text=scenario_text,
         scenario_path="scenarios/chain.yaml",
         solver="sdnn",
         solver_options={"max_iter": 200, "tol": 1e-6, "warm_start": True},
@@ -71,3 +80,40 @@ def make_step(k: int, info: RunInfo, solve_time: float | None = None) -> StepRec
             )
         )
     return StepRecord(index=k, time=k * DT, robots=tuple(robots))
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """One message of a log, decoded with the schema stored in the file."""
+
+    topic: str
+    schema: str
+    log_time: int
+    publish_time: int
+    sequence: int
+    message: Any
+
+
+def decode_all(path: Path) -> list[Decoded]:
+    """Every message of an MCAP file, in file order, decoded from the file's own schemas.
+
+    Uses the ``mcap`` reader and ``mcap_protobuf``'s decoder, which builds the message classes
+    from the ``FileDescriptorSet`` stored in each schema record (never the writer's classes);
+    fails when a message has no decoder.
+    """
+    out = []
+    with Path(path).open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
+            assert schema is not None, f"{channel.topic} has no schema"
+            out.append(
+                Decoded(
+                    channel.topic,
+                    schema.name,
+                    message.log_time,
+                    message.publish_time,
+                    message.sequence,
+                    decoded,
+                )
+            )
+    return out

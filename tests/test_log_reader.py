@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 from log_records import DT, INSPECT_ROBOT_KEYS, make_info, make_step
 from mcap.writer import Writer
+from paths import PAPER
 
 from formcli.log_reader import LogError, read_log, summarize
 from formcli.log_writer import RunLogWriter, partial_path
@@ -58,6 +60,10 @@ def check_steps(log, steps: list[StepRecord]) -> None:
         np.testing.assert_array_equal(r.residual, [x.solve.residual for x in recs])
         np.testing.assert_allclose(r.solve_time_ms, [x.solve.solve_time * 1e3 for x in recs])
         assert r.status == [x.solve.status for x in recs]
+        assert r.policy == [x.solve.policy for x in recs]
+        np.testing.assert_allclose(
+            r.tracking_error, [math.hypot(*(x.state[:2] - x.reference[:2])) for x in recs]
+        )
         assert r.state.dtype == float and r.iterations.dtype == np.int64
 
 
@@ -77,6 +83,26 @@ def test_round_trip(tmp_path: Path) -> None:
     check_steps(log, steps)
     # the angle error wraps: 3.1 - (-3.1) is about -0.083 rad, not 6.2
     assert abs(log.robots["follower1"].angle_error_deg[0]) < 10
+    assert log.topics["/events"] == "foxglove.Log"
+    assert log.torque_limits is None  # the synthetic scenario text is not a scenario
+
+
+def test_torque_limits_and_policy_round_trip(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    info = make_info(3, scenario_text=PAPER.read_text())
+    steps = [make_step(k, info) for k in range(3)]
+    r = steps[1].robots[2]
+    robots = (*steps[1].robots[:2], replace(r, solve=replace(r.solve, policy="fallback:osqp")))
+    steps[1] = replace(steps[1], robots=robots)
+    with RunLogWriter(path, info) as w:
+        for s in steps:
+            w.write_step(s)
+    log = read_log(path)
+    lo, hi = log.torque_limits
+    np.testing.assert_array_equal(lo, [-0.5, -0.5])
+    np.testing.assert_array_equal(hi, [0.5, 0.5])
+    assert log.robots["follower2"].policy == ["", "fallback:osqp", ""]
+    check_steps(log, steps)
 
 
 def test_truncated_file_reads_what_it_can(tmp_path: Path) -> None:

@@ -1,0 +1,124 @@
+"""``formcli plot``: the paper's figures from a log, as PNG files with labelled axes and units."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from log_records import make_info, make_step
+from matplotlib.figure import Figure
+from typer.testing import CliRunner
+
+from formcli.cli import app
+from formcli.golden import CASES
+from formcli.log_writer import RunLogWriter
+from formcli.plot import FIGURES, default_out_dir, plot_log
+from formcli.records import RunSummary
+
+runner = CliRunner()
+PNG = b"\x89PNG\r\n\x1a\n"
+PAPER_LOG = CASES[0].golden_path()  # a short run of scenarios/paper.yaml
+
+
+def invoke(*args: object):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def synthetic_log(path: Path, n: int = 10) -> Path:
+    info = make_info(n)
+    with RunLogWriter(path, info) as w:
+        for k in range(n):
+            w.write_step(make_step(k, info))
+        w.close(RunSummary("completed", n))
+    return path
+
+
+def test_plot_writes_the_figures_beside_the_log(tmp_path: Path) -> None:
+    log = tmp_path / "paper-sdn.mcap"
+    log.write_bytes(PAPER_LOG.read_bytes())
+    result = invoke("plot", log)
+    assert result.exit_code == 0, result.output
+    out = tmp_path / "paper-sdn-plots"
+    assert default_out_dir(log) == out
+    assert sorted(p.name for p in out.iterdir()) == sorted(FIGURES)
+    for name in FIGURES:
+        data = (out / name).read_bytes()
+        assert data.startswith(PNG) and len(data) > 10_000, name
+        assert str(out / name) in result.output
+
+
+def test_the_paper_figures_are_named_as_in_the_paper() -> None:
+    assert FIGURES[:5] == (
+        "fig2_trajectories.png",
+        "fig3_right_torques.png",
+        "fig4_left_torques.png",
+        "fig5_angular_speeds.png",
+        "fig6_linear_speeds.png",
+    )
+
+
+def test_axes_are_labelled_with_units(tmp_path: Path, monkeypatch) -> None:
+    figures: dict[str, Figure] = {}
+    save = Figure.savefig
+
+    def keep(self: Figure, path, *args, **kwargs):
+        figures[Path(path).name] = self
+        return save(self, path, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", keep)
+    written = plot_log(PAPER_LOG, tmp_path / "figs")
+    assert [p.name for p in written] == list(FIGURES)
+    units = {
+        "fig2_trajectories.png": ["(m)"],
+        "fig3_right_torques.png": ["(N·m)"],
+        "fig4_left_torques.png": ["(N·m)"],
+        "fig5_angular_speeds.png": ["(rad/s)"],
+        "fig6_linear_speeds.png": ["(m/s)"],
+        "formation_errors.png": ["(m)", "(deg)"],
+        "solver_stats.png": ["(-)", "residual", "(ms)"],
+    }
+    for name, fig in figures.items():
+        axes = fig.get_axes()
+        ylabels = [ax.get_ylabel() for ax in axes]
+        for unit, label in zip(units[name], ylabels, strict=False):
+            assert unit in label, (name, ylabels)
+        xlabel = axes[-1].get_xlabel()
+        assert xlabel == ("x (m)" if name == "fig2_trajectories.png" else "time (s)"), name
+        assert "paper" in fig.get_suptitle()
+    # every robot is drawn in the paper's figures 3-6
+    for name in FIGURES[1:5]:
+        labels = figures[name].get_axes()[0].get_legend_handles_labels()[1]
+        assert labels == ["leader", "follower1", "follower2"], name
+
+
+def test_out_dir_and_overwrite(tmp_path: Path) -> None:
+    log = synthetic_log(tmp_path / "run.mcap")
+    out = tmp_path / "figs" / "nested"
+    assert invoke("plot", log, "--out", out).exit_code == 0
+    first = (out / "fig3_right_torques.png").stat().st_mtime_ns
+    (out / "notes.txt").write_text("mine")
+    result = invoke("plot", log, "--out", out)  # figures are regenerable: overwritten
+    assert result.exit_code == 0, result.output
+    assert (out / "fig3_right_torques.png").stat().st_mtime_ns >= first
+    assert (out / "notes.txt").read_text() == "mine"
+
+
+@pytest.mark.parametrize(
+    ("content", "fragment"),
+    [(None, "does not exist"), (b"hello\n", "not an MCAP file")],
+)
+def test_bad_log_exits_2(tmp_path: Path, content: bytes | None, fragment: str) -> None:
+    log = tmp_path / "x.mcap"
+    if content is not None:
+        log.write_bytes(content)
+    result = invoke("plot", log)
+    assert result.exit_code == 2, result.output
+    assert fragment in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "x-plots").exists()
+
+
+def test_out_that_is_a_file_exits_2(tmp_path: Path) -> None:
+    log = synthetic_log(tmp_path / "run.mcap")
+    (tmp_path / "taken").write_text("")
+    result = invoke("plot", log, "--out", tmp_path / "taken")
+    assert result.exit_code == 2 and "is a file" in result.output
