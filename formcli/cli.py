@@ -2,13 +2,20 @@
 
 Every error a user can fix (missing file, bad YAML, failed validation, unknown solver, an
 output file that exists) is printed as one paragraph on stderr with exit code 2, no traceback.
+A run that stops early exits 3 (aborted: a QP not solved under ``on_failure: abort``, or a
+non-finite number), 130 (SIGINT) or 143 (SIGTERM), with its log finalised.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import signal
 import sys
+import tempfile
+import threading
+from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Annotated
@@ -17,16 +24,17 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from solvers import SolverUnavailable, UnknownSolver, get_solver
+from solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
 
-from . import __version__
+from . import __version__, compare, plot, solvers_command
 from .closed_loop import ClosedLoop
+from .closed_loop import check_solver as probe_solver
 from .console import console, err_console, fail
-from .errors import UserError
+from .errors import RunAborted, SolverSetupError, UserError
 from .log_reader import LogError, read_log, summarize
-from .log_writer import RunLogWriter
+from .log_writer import RunLogWriter, partial_path
 from .records import RobotInfo, RunInfo, RunSummary
-from .scenario import Scenario, load_scenario
+from .scenario import Scenario, read_scenario
 
 app = typer.Typer(
     add_completion=False,
@@ -90,29 +98,142 @@ def run(
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing log.")] = False,
 ) -> None:
-    """Close the formation loop over the scenario and log every step to MCAP."""
+    """Close the formation loop over the scenario and log every step to MCAP.
+
+    Exit codes: 0 completed; 2 bad input (nothing run); 3 aborted (a QP not solved under
+    ``on_failure: abort``, or a non-finite number); 130 / 143 stopped by SIGINT / SIGTERM at
+    the end of a step, the log finalised as "interrupted".
+    """
+    with _StopSignals() as stop:
+        try:
+            file = read_scenario(scenario_path, check_solvers=True, solver_override=solver)
+        except UserError as exc:
+            raise fail(str(exc)) from None
+        scenario = file.scenario
+        if solver is not None and solver not in registered_solvers():
+            known = ", ".join(sorted(registered_solvers()))
+            raise fail(f"--solver {solver}: unknown solver; registered solvers: {known}")
+        total = scenario.simulation.steps if steps is None else steps
+        if out is None:
+            out = Path(f"{scenario_path.stem}-{solver or scenario.solver.name}.mcap")
+        target = _check_output(out, scenario_path, force)
+        try:
+            loop = ClosedLoop(scenario, solver=solver)
+        except SolverSetupError as exc:
+            if exc.loc is None:
+                raise fail(f"--solver {solver}: {exc.message}") from None
+            raise fail(str(file.error(exc.loc, exc.message))) from None
+        except KeyboardInterrupt:
+            raise fail("stopped before the first step; no log was written", 130) from None
+        if stop.signum is not None:
+            raise fail(
+                f"stopped by {stop.name} before the first step; no log was written",
+                stop.exit_code,
+            )
+        info = _run_info(scenario, file.text, scenario_path, loop, total)
+        try:
+            writer = RunLogWriter(target, info, force=force)
+        except OSError as exc:
+            raise fail(f"--out {out}: cannot write the log ({exc})") from None
+        outcome = _drive(loop, writer, total, stop)
+    summary = summarize(read_log(target))
+    _print_summary(summary, out)
+    _print_policy(loop, summary)
+    compile_time = getattr(loop.agents[0].solver, "compile_time", 0.0)
+    if compile_time:
+        console.print(
+            f"solver kernel compiled or loaded once in {compile_time:.2f} s (not in solve times)",
+            highlight=False,
+        )
+    if outcome.code == 3:
+        raise fail(
+            f"run aborted: {outcome.message} The log {out} holds the run up to this step.", 3
+        )
+    if outcome.code:
+        err_console.print(f"{outcome.message}; the log {out} holds them", highlight=False)
+        raise typer.Exit(outcome.code)
+
+
+def validate(
+    scenario_path: Annotated[Path, typer.Argument(metavar="SCENARIO", help="Scenario YAML file.")],
+) -> None:
+    """Check a scenario file without running it: one line OK (exit 0), or every problem (exit 2).
+
+    Checks the whole schema and its rules, that the solvers it names are installed and that
+    they accept their options.
+    """
     try:
-        scenario, text = load_scenario(scenario_path)
-        loop = ClosedLoop(scenario, solver=solver)
+        file = read_scenario(scenario_path, check_solvers=True)
+        choice = file.scenario.solver
+        probe_solver(choice.name, dict(choice.options), ("solver", "name"), ("solver", "options"))
+        if choice.fallback is not None:
+            where = ("solver", "on_failure")
+            fallback = choice.fallback
+            probe_solver(
+                fallback.fallback, dict(fallback.options), (*where, "fallback"), (*where, "options")
+            )
+    except SolverSetupError as exc:
+        raise fail(str(file.error(exc.loc, exc.message))) from None
     except UserError as exc:
         raise fail(str(exc)) from None
-    except (UnknownSolver, SolverUnavailable) as exc:
-        raise fail(f"--solver / solver.name: {exc}") from None
-    except (TypeError, ValueError) as exc:  # solver options the backend rejects
-        raise fail(f"{scenario_path}: solver.options: {exc}") from None
-    total = scenario.simulation.steps if steps is None else steps
-    if out is None:
-        out = Path(f"{scenario_path.stem}-{loop.solver_name}.mcap")
-    if out.exists() and not force:
-        raise fail(f"{out} exists; pass --force to overwrite it or choose --out PATH")
-    if out.is_dir():
-        raise fail(f"--out {out} is a directory; give a file name such as {out}/run.mcap")
-    info = _run_info(scenario, text, scenario_path, loop, total)
+    scenario = file.scenario
+    sim = scenario.simulation
+    typer.echo(
+        f"OK: {scenario_path}: scenario '{scenario.name}', {len(scenario.robots)} robots (root "
+        f"leader '{scenario.root}'), {sim.steps} steps of {sim.dt:g} s, solver "
+        f"{scenario.solver.name}, on_failure {scenario.solver.policy_name()}"
+    )
+
+
+class _StopSignals:
+    """SIGINT and SIGTERM during ``run``: the first asks the loop to stop at the end of the
+    current step (``signum`` is set); a second one stops at once (``KeyboardInterrupt``),
+    leaving the unfinished ``.NAME.partial`` log. Handlers are installed in the main thread
+    only, and the previous ones restored on exit."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict[int, object] = {}
+
+    def __enter__(self) -> _StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.getsignal(sig)
+                signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)  # type: ignore[arg-type]
+        self._previous.clear()
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    @property
+    def name(self) -> str:
+        return "" if self.signum is None else signal.Signals(self.signum).name
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal number: 130 for SIGINT, 143 for SIGTERM."""
+        return 0 if self.signum is None else 128 + self.signum
+
+
+@dataclass(frozen=True)
+class _Outcome:
+    status: str
+    message: str
+    code: int
+
+
+def _drive(loop: ClosedLoop, writer: RunLogWriter, total: int, stop: _StopSignals) -> _Outcome:
+    """Run up to ``total`` steps into ``writer`` and finalise the log; stop between steps when
+    a signal came, at once for a second one (the log then stays ``.NAME.partial``)."""
+    outcome = _Outcome("completed", "", 0)
     try:
-        writer = RunLogWriter(out, info, force=force)
-    except OSError as exc:
-        raise fail(f"--out {out}: cannot write the log ({exc})") from None
-    with writer:
         with Progress(
             TextColumn("[bold]{task.description}"),
             BarColumn(),
@@ -121,23 +242,97 @@ def run(
             console=err_console,
             transient=True,
         ) as progress:
-            task = progress.add_task(f"{scenario.name} / {loop.solver_name}", total=total)
-            for record in loop.run(total):
-                writer.write_step(record)
+            task = progress.add_task(f"{loop.scenario.name} / {loop.solver_name}", total=total)
+            for _ in range(total):
+                if stop.signum is not None:
+                    break
+                writer.write_step(loop.step())
                 progress.advance(task)
-        writer.close(RunSummary(status="completed", steps=total))
-    summary = summarize(read_log(out))
-    _print_summary(summary, out)
-    compile_time = getattr(loop.agents[0].solver, "compile_time", 0.0)
-    if compile_time:
+    except RunAborted as exc:
+        if exc.record is not None:
+            writer.write_step(exc.record)
+        outcome = _Outcome("aborted", str(exc), exc.exit_code)
+    except KeyboardInterrupt:
+        raise fail(
+            f"stopped at once by a second {stop.name or 'SIGINT'}; the unfinished log is "
+            f"{writer.partial_path} (`formcli inspect` reads it)",
+            stop.exit_code or 130,
+        ) from None
+    except BaseException as exc:  # a bug: keep what was logged, then let it surface
+        writer.close(RunSummary("aborted", writer.steps_written, f"{type(exc).__name__}: {exc}"))
+        raise
+    if outcome.code == 0 and stop.signum is not None and writer.steps_written < total:
+        message = f"interrupted by {stop.name} after {writer.steps_written} of {total} steps"
+        outcome = _Outcome("interrupted", message, stop.exit_code)
+    writer.close(
+        RunSummary(outcome.status, writer.steps_written, outcome.message, extra=loop.summary())
+    )
+    return outcome
+
+
+def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
+    """The log's resolved path, checked before anything runs: its directory exists and is
+    writable, it is not a directory, not the scenario, and neither it nor its ``.partial``
+    file exists unless ``force``."""
+    try:
+        target = out.expanduser().resolve()
+    except (OSError, RuntimeError) as exc:
+        raise fail(f"--out {out}: cannot resolve the path ({exc})") from None
+    if target.is_dir():
+        raise fail(f"--out {out} is a directory; give a file name such as {out / 'run.mcap'}")
+    parent = target.parent
+    if not parent.exists():
+        raise fail(
+            f"--out {out}: the directory {parent} does not exist; create it first (formcli "
+            "does not create directories)"
+        )
+    if not parent.is_dir():
+        raise fail(f"--out {out}: {parent} is not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise fail(f"--out {out}: the directory {parent} is not writable")
+    try:
+        with tempfile.NamedTemporaryFile(dir=parent, prefix=".formcli-probe-"):
+            pass
+    except OSError as exc:
+        raise fail(f"--out {out}: cannot create files in {parent} ({exc})") from None
+    if target == scenario_path.expanduser().resolve():
+        raise fail(f"--out {out} is the scenario file itself; choose another log name")
+    if target.exists():
+        if not force:
+            raise fail(f"{out} exists; pass --force to overwrite it or choose --out PATH")
+        if not target.is_file():
+            raise fail(f"--out {out} exists and is not a regular file; formcli replaces files only")
+    partial = partial_path(target)
+    if partial.exists() and not force:
+        raise fail(
+            f"{partial} exists: the unfinished log of a run that was killed or is still "
+            f"running (`formcli inspect {partial}` reads it); remove it, or pass --force to "
+            "replace it"
+        )
+    return target
+
+
+def _print_policy(loop: ClosedLoop, summary: dict) -> None:
+    """One line on the failure policy and what it did; one on soft output limits if used."""
+    uses = loop.policy_uses
+    failures = sum(loop.failures.values())
+    if failures:
+        statuses = ", ".join(f"{s} {n}" for s, n in sorted(loop.failures.items()))
+        used = ", ".join(f"{p} {n}" for p, n in sorted(uses.items()))
         console.print(
-            f"solver kernel compiled or loaded once in {compile_time:.2f} s (not in solve times)",
+            f"failure policy {loop.policy_name}: {failures} QPs not solved by "
+            f"{loop.solver_name} ({statuses}); policy used: {used}",
             highlight=False,
         )
-    if summary["solver_stats"]["not_converged"]:
-        err_console.print(
-            f"[bold yellow]warning:[/] {summary['solver_stats']['not_converged']} QPs did not "
-            "converge; their answers were applied (see the solver topics in the log)."
+    else:
+        console.print(
+            f"failure policy {loop.policy_name}: not needed (every QP solved)", highlight=False
+        )
+    if loop.scenario.mpc.soft_output_limits is not None:
+        console.print(
+            f"soft output limits exceeded at {loop.slack_exceeded} robot-steps (largest slack "
+            f"{loop.max_slack:.3g})",
+            highlight=False,
         )
 
 
@@ -220,6 +415,10 @@ def _print_summary(summary: dict, path: Path) -> None:
 
 # Commands that live in modules of their own register here, one line each:
 # app.command("name")(module.function)
+app.command("compare")(compare.compare_command)
+app.command("solvers")(solvers_command.solvers_command)
+app.command("validate")(validate)
+app.command("plot")(plot.plot_command)
 
 
 def main() -> None:

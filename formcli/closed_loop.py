@@ -11,24 +11,48 @@ forward-Euler step. References:
   constant over the horizon (``formation.predict_leader``). At k = 0, with one measurement
   only, the follower assumes its leader moves at the follower's own speed and turn rate.
 
-The solver's answer is applied whether or not it converged; its status, iterations and
-residual are logged for every QP and counted in the summary, so nothing is hidden.
+A QP the solver did not solve (``converged`` False, a non-finite answer, or an exception in a
+third-party backend) is handled by the scenario's ``solver.on_failure`` policy, and every use
+is recorded in ``SolveRecord.policy`` and counted (``ClosedLoop.policy_uses``):
+
+``abort`` (default)
+    Stop: ``step`` raises ``SolverFailed`` naming the robot, the step and the solver's status.
+    Its ``record`` is the failed step as far as it went (every robot's state at the start of
+    the step; the failing robot's solver report with policy ``"abort"``; robots after it in
+    control order ``"skipped"``; torques are the previous ones, nothing of the step applied).
+``hold``
+    Apply the previous torques (``MPCController.hold``) and go on; policy ``"hold"``.
+``{fallback: NAME, options, then}``
+    Solve the same QP with solver NAME (one instance per robot, warm-started like the
+    primary); its answer is applied and recorded (status, iterations, residual; the solve
+    time is both solvers'), policy ``"fallback:NAME"``. If the fallback fails too, ``then``
+    (``abort`` or ``hold``) decides.
+
+Numerical guards: a non-finite state, reference, QP entry or torque raises ``NonFiniteValue``
+naming the robot and the step, before anything non-finite is applied or logged.
 """
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
-from solvers import QP, Result, Solver, get_solver
+from solvers import QP, Result, Solver, SolverUnavailable, UnknownSolver, get_solver
 
 from . import formation
+from .errors import NonFiniteValue, SolverFailed, SolverSetupError
 from .mpc import MPCController, Prediction
 from .records import RobotStep, SolveRecord, StepRecord
 from .robot import RobotParams, step
-from .scenario import Scenario
+from .scenario import FallbackPolicy, Scenario
+
+SLACK_TOLERANCE = 1e-9
+"""A soft output limit counts as exceeded when its slack is above this (m or rad)."""
+
+_STATE_NAMES = ("x", "y", "psi", "u", "omega")
 
 
 @dataclass
@@ -37,6 +61,7 @@ class _Agent:
     params: RobotParams
     controller: MPCController
     solver: Solver
+    fallback: Solver | None
     state: np.ndarray
     previous_pose: np.ndarray
     leader: str | None
@@ -55,8 +80,18 @@ class ClosedLoop:
     solver_options : dict, optional
         Solver options; defaults to the scenario's (only when the solver is the scenario's).
     on_qp : callable, optional
-        Called as ``on_qp(robot_name, step, qp, result)`` after each QP is solved, before its
-        answer is applied (``formcli compare`` solves the same QP with other solvers there).
+        Called as ``on_qp(robot_name, step, qp, result)`` after each QP is solved by the
+        primary solver, before the failure policy or the answer is applied (``formcli
+        compare`` solves the same QP with other solvers there).
+    on_failure : {"abort", "hold", "apply"} or FallbackPolicy, optional
+        Overrides the scenario's ``solver.on_failure``. ``"apply"`` (for comparisons only,
+        not a scenario value) applies an answer that did not converge, as long as it is
+        finite, and records policy ``"apply"``.
+
+    Raises
+    ------
+    SolverSetupError
+        A solver (or the fallback) is unknown, not installed, or rejects its options.
     """
 
     def __init__(
@@ -65,14 +100,26 @@ class ClosedLoop:
         solver: str | None = None,
         solver_options: dict | None = None,
         on_qp: Callable[[str, int, QP, Result], None] | None = None,
+        on_failure: str | FallbackPolicy | None = None,
     ) -> None:
         self.scenario = scenario
         self.solver_name = solver or scenario.solver.name
+        from_file = solver is None or solver == scenario.solver.name
         if solver_options is None:
-            same = self.solver_name == scenario.solver.name
-            solver_options = dict(scenario.solver.options) if same else {}
+            solver_options = dict(scenario.solver.options) if from_file else {}
         self.solver_options = solver_options
         self.on_qp = on_qp
+        self.on_failure = scenario.solver.on_failure if on_failure is None else on_failure
+        fallback = self.on_failure if isinstance(self.on_failure, FallbackPolicy) else None
+        primary_locs = (("solver", "name"), ("solver", "options")) if from_file else (None, None)
+        fallback_locs = (("solver", "on_failure", "fallback"), ("solver", "on_failure", "options"))
+        check_solver(self.solver_name, self.solver_options, *primary_locs)
+        if fallback is not None:
+            check_solver(fallback.fallback, dict(fallback.options), *fallback_locs)
+        self.policy_uses: Counter[str] = Counter()  # policy -> robot-steps it was used at
+        self.failures: Counter[str] = Counter()  # primary solver status -> robot-steps
+        self.slack_exceeded = 0  # robot-steps whose soft output limits were exceeded
+        self.max_slack = 0.0  # largest slack applied (m or rad)
         self.dt = scenario.simulation.dt
         self.convention = scenario.formation.convention
         settings = scenario.mpc.settings()
@@ -89,7 +136,10 @@ class ClosedLoop:
                         robot.params(), settings, self.dt, np.array(robot.initial_torque)
                     ),
                     # one solver per robot: a backend may keep its set-up between steps
-                    solver=get_solver(self.solver_name, **self.solver_options),
+                    solver=_make_solver(self.solver_name, self.solver_options, *primary_locs),
+                    fallback=None
+                    if fallback is None
+                    else _make_solver(fallback.fallback, dict(fallback.options), *fallback_locs),
                     state=state,
                     previous_pose=state[:3].copy(),
                     leader=None if follower is None else follower.leader,
@@ -117,25 +167,157 @@ class ClosedLoop:
         desired = formation.desired_poses(ahead, agent.distance, agent.angle, self.convention)
         return desired_now[0], desired
 
+    @property
+    def policy_name(self) -> str:
+        """The failure policy in force: ``"abort"``, ``"hold"``, ``"fallback:NAME"``..."""
+        policy = self.on_failure
+        return f"fallback:{policy.fallback}" if isinstance(policy, FallbackPolicy) else policy
+
+    def summary(self) -> dict:
+        """Failure-policy and soft-limit counts of the steps so far (JSON-able)."""
+        return {
+            "on_failure": self.policy_name,
+            "policy_uses": dict(sorted(self.policy_uses.items())),
+            "solver_failures": dict(sorted(self.failures.items())),
+            "soft_output_limits_exceeded": self.slack_exceeded,
+            "max_slack": self.max_slack,
+        }
+
     def step(self) -> StepRecord:
-        """Solve every robot's QP, apply the torques, advance the plants one sample."""
+        """Solve every robot's QP, apply the torques, advance the plants one sample.
+
+        Raises
+        ------
+        SolverFailed
+            A QP was not solved and the policy is ``abort`` (or the fallback failed too).
+        NonFiniteValue
+            A state, reference, QP entry or torque is not finite.
+        """
         records = []
         torques = []
-        for agent in self.agents:
+        for index, agent in enumerate(self.agents):
+            self._guard(agent, "state", agent.state, _STATE_NAMES)
             reference_now, reference = self.references(agent)
-            prediction = agent.controller.prepare(agent.state, reference)
-            result = agent.solver.solve(prediction.qp, warm_start=_warm(agent, prediction))
+            self._guard(agent, "reference", reference, ("x", "y", "psi"))
+            try:
+                with np.errstate(over="ignore", invalid="ignore"):  # guarded just below
+                    prediction = agent.controller.prepare(agent.state, reference)
+            except (ValueError, FloatingPointError) as exc:  # QP() refuses non-finite entries
+                raise NonFiniteValue(
+                    f"{self._where(agent)}: its QP has entries that are not finite numbers "
+                    f"({exc}) at the state {_show(agent.state, _STATE_NAMES)}; the run stops "
+                    "here. Check the robot's constants, initial state and the MPC weights.",
+                    agent.name,
+                    self.k,
+                ) from None
+            result = _solve(agent.solver, prediction, agent)
             if self.on_qp is not None:
                 self.on_qp(agent.name, self.k, prediction.qp, result)
-            tau = agent.controller.apply(prediction, result)
+            policy = ""
+            if _usable(result, prediction):
+                tau = agent.controller.apply(prediction, result)
+            else:
+                tau, result, policy = self._on_failure(agent, prediction, result, index, records)
+            self._guard(agent, "torque", tau, ("tau_r", "tau_l"))
+            if policy:
+                self.policy_uses[policy] += 1
+            if policy in ("", "apply") or policy.startswith("fallback:"):
+                self._count_slack(prediction, result)
             torques.append(tau)
-            records.append(self._record(agent, tau, reference_now, result))
+            records.append(self._record(agent, tau, reference_now, result, policy))
         record = StepRecord(index=self.k, time=self.k * self.dt, robots=tuple(records))
         for agent, tau in zip(self.agents, torques, strict=True):
             agent.previous_pose = agent.state[:3].copy()
-            agent.state = step(agent.params, agent.state, tau, self.dt)
+            with np.errstate(over="ignore", invalid="ignore"):  # guarded at the next step
+                agent.state = step(agent.params, agent.state, tau, self.dt)
         self.k += 1
         return record
+
+    def _on_failure(
+        self,
+        agent: _Agent,
+        prediction: Prediction,
+        result: Result,
+        index: int,
+        records: list[RobotStep],
+    ) -> tuple[np.ndarray, Result, str]:
+        """Apply the failure policy to a QP the primary solver did not solve."""
+        self.failures[result.status] += 1
+        action = self.on_failure
+        failed = f"{self.solver_name} did not solve the QP ({_report(result)})"
+        if isinstance(action, FallbackPolicy):
+            second = _solve(agent.fallback, prediction, agent)
+            second.solve_time += result.solve_time
+            if _usable(second, prediction):
+                tau = agent.controller.apply(prediction, second)
+                return tau, second, f"fallback:{action.fallback}"
+            self.policy_uses[f"fallback:{action.fallback} failed"] += 1
+            failed += f", nor did the fallback {action.fallback} ({_report(second)})"
+            result, action = second, action.then
+        if action == "hold":
+            return agent.controller.hold(), result, "hold"
+        if action == "apply" and np.all(np.isfinite(prediction.increments(result))):
+            return agent.controller.apply(prediction, result), result, "apply"
+        self.policy_uses["abort"] += 1
+        hint = (
+            " Let the run go on with solver.on_failure: hold or {fallback: osqp}."
+            if not isinstance(self.on_failure, FallbackPolicy)
+            else ""
+        )
+        limits = agent.controller.settings
+        has_output_limits = np.any(np.isfinite(limits.y_min) | np.isfinite(limits.y_max))
+        if has_output_limits and "infeasible" in result.status:
+            hint += (
+                " The constraints cannot all be met at this step: mpc.soft_output_limits "
+                "{penalty: ...} keeps the QP feasible when the output limits conflict."
+            )
+        abort_record = self._record(
+            agent, agent.controller.u_prev.copy(), self.references(agent)[0], result, "abort"
+        )
+        rest = [self._skipped(other) for other in self.agents[index + 1 :]]
+        raise SolverFailed(
+            f"{self._where(agent)}: {failed}; solver.on_failure is abort, so the run stops "
+            f"and nothing of this step is applied.{hint}",
+            agent.name,
+            self.k,
+            StepRecord(index=self.k, time=self.k * self.dt, robots=(*records, abort_record, *rest)),
+        )
+
+    def _skipped(self, agent: _Agent) -> RobotStep:
+        skipped = Result(
+            x=np.zeros(0),
+            z=np.zeros(0),
+            converged=False,
+            status="skipped",
+            iterations=0,
+            residual=float("nan"),
+            solve_time=0.0,
+        )
+        return self._record(
+            agent, agent.controller.u_prev.copy(), self.references(agent)[0], skipped, "abort"
+        )
+
+    def _count_slack(self, prediction: Prediction, result: Result) -> None:
+        slack = prediction.slack(result)
+        if slack.size:
+            largest = float(np.max(slack))
+            self.max_slack = max(self.max_slack, largest)
+            if largest > SLACK_TOLERANCE:
+                self.slack_exceeded += 1
+
+    def _where(self, agent: _Agent) -> str:
+        return f"step {self.k} (t = {self.k * self.dt:g} s), robot '{agent.name}'"
+
+    def _guard(self, agent: _Agent, what: str, values: np.ndarray, names: tuple[str, ...]) -> None:
+        if np.all(np.isfinite(values)):
+            return
+        shown = _show(values, names) if np.ndim(values) == 1 else "(over the horizon)"
+        raise NonFiniteValue(
+            f"{self._where(agent)}: its {what} is not finite {shown}; the run stops here. "
+            "Check the robot's constants, initial state and the MPC weights and limits.",
+            agent.name,
+            self.k,
+        )
 
     def run(self, steps: int | None = None) -> Iterator[StepRecord]:
         """Yield a record per step for ``steps`` steps (default: the scenario's duration)."""
@@ -144,7 +326,12 @@ class ClosedLoop:
             yield self.step()
 
     def _record(
-        self, agent: _Agent, tau: np.ndarray, reference: np.ndarray, result: Result
+        self,
+        agent: _Agent,
+        tau: np.ndarray,
+        reference: np.ndarray,
+        result: Result,
+        policy: str = "",
     ) -> RobotStep:
         if agent.leader is None:
             distance = angle = np.nan
@@ -166,8 +353,80 @@ class ClosedLoop:
                 iterations=result.iterations,
                 residual=result.residual,
                 solve_time=result.solve_time,
+                policy=policy,
             ),
         )
+
+
+def _make_solver(
+    name: str, options: dict, name_loc: tuple | None, options_loc: tuple | None
+) -> Solver:
+    try:
+        return get_solver(name, **options)
+    except (UnknownSolver, SolverUnavailable) as exc:
+        raise SolverSetupError(str(exc), name_loc) from None
+    except (TypeError, ValueError) as exc:  # options the backend rejects
+        message = f"solver '{name}' rejects these options ({exc})"
+        raise SolverSetupError(message, options_loc) from None
+
+
+#: A one-variable QP that any solver must solve (x = 0.5).
+PROBE_QP = QP(W=np.eye(1), c=np.array([-1.0]), E=np.eye(1), l=np.array([-1.0]), h=np.array([1.0]))
+
+
+def check_solver(
+    name: str, options: dict, name_loc: tuple | None = None, options_loc: tuple | None = None
+) -> None:
+    """Make a solver and solve :data:`PROBE_QP` with it, in an instance of its own: some
+    backends only read their options when they first solve.
+
+    Raises
+    ------
+    SolverSetupError
+        Unknown or unavailable solver, or options it rejects (now or at its first solve).
+    """
+    solver = _make_solver(name, options, name_loc, options_loc)
+    try:
+        solver.solve(PROBE_QP)
+    except Exception as exc:
+        message = f"solver '{name}' fails on a one-variable QP with these options ({exc})"
+        raise SolverSetupError(message, options_loc) from None
+
+
+def _solve(solver: Solver | None, prediction: Prediction, agent: _Agent) -> Result:
+    """The solver's result; an exception inside a backend is a failed result, not a crash."""
+    qp = prediction.qp
+    if solver is None:  # pragma: no cover - a fallback policy always has its solver
+        raise RuntimeError(f"robot '{agent.name}' has no fallback solver")
+    try:
+        return solver.solve(qp, warm_start=_warm(agent, prediction, solver))
+    except Exception as exc:  # a third-party backend's bug must not lose the run
+        text = f"{type(exc).__name__}: {exc}"
+        return Result(
+            x=np.full(qp.n, np.nan),
+            z=np.full(qp.p, np.nan),
+            converged=False,
+            status=f"error ({text[:200]})",
+            iterations=0,
+            residual=float("inf"),
+            solve_time=0.0,
+        )
+
+
+def _usable(result: Result, prediction: Prediction) -> bool:
+    x = np.asarray(result.x)
+    return bool(result.converged) and x.shape == (prediction.qp.n,) and bool(np.all(np.isfinite(x)))
+
+
+def _report(result: Result) -> str:
+    return (
+        f"status {result.status}, residual {result.residual:.3g} after {result.iterations} "
+        "iterations"
+    )
+
+
+def _show(values: np.ndarray, names: tuple[str, ...]) -> str:
+    return "(" + ", ".join(f"{n} = {v:g}" for n, v in zip(names, values, strict=False)) + ")"
 
 
 def _pose_before(pose: np.ndarray, speed: float, turn_rate: float, dt: float) -> np.ndarray:
@@ -176,13 +435,13 @@ def _pose_before(pose: np.ndarray, speed: float, turn_rate: float, dt: float) ->
     return np.array([pose[0] - dt * speed * np.cos(psi), pose[1] - dt * speed * np.sin(psi), psi])
 
 
-def _warm(agent: _Agent, prediction: Prediction) -> Result | None:
+def _warm(agent: _Agent, prediction: Prediction, solver: Solver) -> Result | None:
     last = agent.controller.last_result
-    if last is None or not agent.solver.supports_warm_start:
+    if last is None or not solver.supports_warm_start:
         return None
     # The new QP's v is measured against the shifted plan, so the old solution maps to zero
     # change; its multipliers are the useful part of the warm start.
-    if last.z.shape != (prediction.qp.p,):
+    if last.z.shape != (prediction.qp.p,) or not np.all(np.isfinite(last.z)):
         return None
     return _WarmStart(np.zeros(prediction.qp.n), last.z)
 

@@ -1,13 +1,33 @@
-"""User-facing errors: the CLI prints them as one paragraph and exits 2, without a traceback."""
+"""Errors the CLI reports without a traceback.
+
+``UserError`` (exit 2): bad input a user can fix before a run starts; ``ScenarioError`` lists
+every problem of a scenario file as ``FILE:LINE:COLUMN: field.path: what is wrong (found ...)``.
+``RunAborted`` (exit 3): a run that started and had to stop (a QP the solver did not solve
+under ``on_failure: abort``, a non-finite number); the log is finalised with status
+``"aborted"``.
+"""
 
 from __future__ import annotations
 
+import difflib
 import re
+from collections.abc import Callable, Hashable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from pydantic import ValidationError
 
+if TYPE_CHECKING:
+    from .records import StepRecord
+    from .yaml_positions import Located
+
 _FIELD_PREFIX = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*): (.*)$", re.DOTALL)
+
+#: Error type of the scenario's own cross-field rules (their messages are complete).
+RULE_ERROR = "scenario_rule"
+
+KnownKeys = Callable[[tuple[Hashable, ...]], Sequence[str] | None]
 
 
 class UserError(Exception):
@@ -16,40 +36,209 @@ class UserError(Exception):
     exit_code = 2
 
 
+class SolverSetupError(UserError):
+    """A solver that cannot be made: unknown, not installed, or its options rejected.
+
+    ``loc`` is the scenario field it comes from (``("solver", "options")`` ...), or None when
+    it comes from the command line (``--solver``).
+    """
+
+    def __init__(self, message: str, loc: tuple[Hashable, ...] | None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.loc = loc
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One problem of a scenario file.
+
+    Attributes
+    ----------
+    message : str
+        What is wrong, what was expected and what was found.
+    location : str
+        Dotted path of the field in the file (``mpc.horizon``, ``robots.1.mass``); "" for
+        the file as a whole.
+    line, column : int or None
+        1-based position of the field's key (or of the offending text) in the file.
+    """
+
+    message: str
+    location: str = ""
+    line: int | None = None
+    column: int | None = None
+
+    def format(self, path: Path | str) -> str:
+        """``FILE:LINE:COLUMN: location: message`` (the parts that are known)."""
+        where = str(path) if self.line is None else f"{path}:{self.line}:{self.column}"
+        return (
+            f"{where}: {self.location}: {self.message}"
+            if self.location
+            else (f"{where}: {self.message}")
+        )
+
+    def sort_key(self) -> tuple[int, int]:
+        return (self.line or 0, self.column or 0)
+
+
 class ScenarioError(UserError):
     """A scenario file that cannot be used, with every problem found in it."""
 
-    def __init__(self, path: Path | str, problems: list[str]) -> None:
+    def __init__(self, path: Path | str, problems: Sequence[Problem | str]) -> None:
         self.path = Path(path)
-        self.problems = problems
+        items = [p if isinstance(p, Problem) else Problem(p) for p in problems]
+        self.problems: list[Problem] = sorted(items, key=Problem.sort_key)
         super().__init__(self._format())
 
     def _format(self) -> str:
         if len(self.problems) == 1:
-            return f"{self.path}: {self.problems[0]}"
+            return self.problems[0].format(self.path)
         lines = [f"{self.path}: {len(self.problems)} problems:"]
-        lines += [f"  - {p}" for p in self.problems]
+        lines += [f"  {p.format(self.path)}" for p in self.problems]
         return "\n".join(lines)
 
     @classmethod
-    def from_validation(cls, path: Path | str, exc: ValidationError) -> ScenarioError:
-        problems = []
-        for err in exc.errors():
-            location = ".".join(str(part) for part in err["loc"]) or "(top level)"
-            message = err["msg"].removeprefix("Value error, ")
-            # A model-level check names its field first ("control_horizon: ..."): move it
-            # into the location so every message reads "section.field: problem".
-            named = _FIELD_PREFIX.match(message) if err["type"] == "value_error" else None
-            if named:
-                location = f"{location}.{named[1]}" if err["loc"] else named[1]
-                message = named[2]
-            if err["type"] == "extra_forbidden":
-                message = "unknown key; remove it or check its spelling against `formcli schema`"
-            elif err["type"] == "missing":
-                message = "required field is missing"
-            elif "input" in err and err["type"] not in ("model_type",):
-                found = repr(err["input"])
-                if len(found) <= 60:
-                    message += f" (found {found})"
-            problems.append(f"{location}: {message}")
-        return cls(path, problems)
+    def from_validation(
+        cls,
+        path: Path | str,
+        exc: ValidationError,
+        located: Located | None = None,
+        known_keys: KnownKeys | None = None,
+    ) -> ScenarioError:
+        """Every error of a Pydantic validation, located in the file when ``located`` is given.
+
+        Parameters
+        ----------
+        path : Path or str
+            The scenario file.
+        exc : ValidationError
+        located : yaml_positions.Located, optional
+            The parsed file with the positions of its keys.
+        known_keys : callable, optional
+            ``known_keys(path)`` -> the keys allowed in the mapping at ``path`` (for the
+            message of an unknown key).
+        """
+        return cls(path, problems_from_validation(exc, located, known_keys))
+
+
+def problems_from_validation(
+    exc: ValidationError, located: Located | None = None, known_keys: KnownKeys | None = None
+) -> list[Problem]:
+    """The problems of a Pydantic ``ValidationError``, one per field (see ``from_validation``).
+
+    Errors of the members of one union at one field (``float | int | str | bool``) are merged
+    into one problem that lists what each member expected.
+    """
+    merged: dict[tuple, Problem] = {}
+    for err in exc.errors():
+        loc = tuple(err["loc"])
+        message = err["msg"].removeprefix("Value error, ")
+        # A model-level check may name its field first ("control_horizon: ..."): move it into
+        # the location so every message reads "section.field: problem".
+        named = _FIELD_PREFIX.match(message) if err["type"] == "value_error" else None
+        if named:
+            loc = (*loc, named[1])
+            message = named[2]
+        if located is not None:
+            file_path, position = located.resolve(loc)
+        else:
+            file_path, position = loc, None
+        location = ".".join(str(part) for part in file_path) or "(top level)"
+        if named:  # the input is the whole model's, not this field's
+            err = {**err, "type": RULE_ERROR}
+        message = _describe(err, message, file_path, known_keys)
+        key = (location, err["type"] == RULE_ERROR)
+        if key in merged and err["type"] != RULE_ERROR:
+            previous = merged[key]
+            if message not in previous.message:
+                merged[key] = Problem(f"{previous.message}; or {message}", *_rest(previous))
+            continue
+        if key in merged:  # two rules on one field: keep both
+            key = (location, len(merged))
+        line = None if position is None else position.line
+        column = None if position is None else position.column
+        merged[key] = Problem(message, location, line, column)
+    return list(merged.values())
+
+
+def _rest(problem: Problem) -> tuple[str, int | None, int | None]:
+    return problem.location, problem.line, problem.column
+
+
+def _describe(err: Any, message: str, file_path: tuple, known_keys: KnownKeys | None) -> str:
+    kind = err["type"]
+    if kind == RULE_ERROR:
+        return message
+    if kind == "extra_forbidden":
+        text = "unknown key; remove it or check its spelling against `formcli schema`"
+        allowed = known_keys(tuple(file_path[:-1])) if known_keys else None
+        if allowed:
+            close = difflib.get_close_matches(str(file_path[-1]), list(allowed), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            text = f"unknown key{hint}; expected one of: {', '.join(allowed)}"
+        return text
+    if kind == "missing":
+        return "required field is missing"
+    if kind == "union_tag_invalid":
+        ctx = err.get("ctx", {})
+        return (
+            f"unknown {ctx.get('discriminator', 'type')} {ctx.get('tag', '')!r}; expected one of: "
+            f"{ctx.get('expected_tags', '')}"
+        )
+    if kind == "union_tag_not_found":
+        ctx = err.get("ctx", {})
+        return f"the key {ctx.get('discriminator', 'type')} is missing (it names the variant)"
+    if kind == "model_type":
+        found = _yaml_kind(type(err.get("input")).__name__)
+        return f"should be a mapping of `key: value` entries (found a {found})"
+    message = message.replace("Input should be", "should be", 1)
+    if "input" in err:
+        found = repr(err["input"])
+        if len(found) <= 60:
+            message += f" (found {found})"
+    return message
+
+
+def _yaml_kind(python_type: str) -> str:
+    return {
+        "list": "list",
+        "str": "string",
+        "int": "number",
+        "float": "number",
+        "bool": "boolean",
+        "NoneType": "null",
+    }.get(python_type, python_type)
+
+
+class RunAborted(Exception):
+    """A run that had to stop before its end; the log is finalised with status "aborted".
+
+    Attributes
+    ----------
+    robot : str
+        The robot concerned.
+    step : int
+        The control step (from 0).
+    record : StepRecord or None
+        A record of the failed step to log, when it has one (the solver failure's: every
+        robot's state at the start of the step; nothing of the step was applied).
+    """
+
+    exit_code = 3
+
+    def __init__(
+        self, message: str, robot: str, step: int, record: StepRecord | None = None
+    ) -> None:
+        super().__init__(message)
+        self.robot = robot
+        self.step = step
+        self.record = record
+
+
+class SolverFailed(RunAborted):
+    """A QP the solver did not solve, under ``on_failure: abort`` (or a failed fallback)."""
+
+
+class NonFiniteValue(RunAborted):
+    """A state, input, reference or QP entry that is not a finite number."""

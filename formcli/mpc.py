@@ -26,6 +26,22 @@ input steps t at which increment i is applied. The QP, in the solver's form::
 ``E`` stacks the cumulative-input rows (torque limits), the output rows (pose limits) and the
 increment rows (increment limits), two-sided; a group whose limits are all infinite is left
 out, so the network has no neuron that can never act.
+
+Soft output limits (``MPCSettings.slack_penalty`` set): limits on the pose that no input can
+meet make the QP infeasible, and the network then has no equilibrium. With a penalty, every
+output ``j`` with a finite limit gets one slack variable ``s_j`` shared by the whole horizon
+(the largest violation of that output over it), and the QP's variable becomes ``[v, s]``::
+
+    y_min_j - s_j <= y_j(k+i|k) <= y_max_j + s_j   (i = 1..N),   s >= 0
+    cost += rho s's + rho_1 sum(s)     (rho = slack_penalty, rho_1 = slack_linear_penalty)
+
+The quadratic term keeps the QP strictly convex (``W`` gains ``2 rho I``) and the rows can
+always be met, so the network always has its unique equilibrium. ``s_j = 0`` whenever the
+hard limits can be met and ``rho_1`` exceeds the sum of the multipliers of output ``j``'s rows
+in the hard QP (an exact penalty); with ``rho_1 = 0`` an active limit is exceeded by about
+that sum over ``2 rho``, so ``rho`` sets how soft the limit is. The soft
+output rows are one-sided (the lower and upper rows differ in the sign of ``s``) and the
+``s >= 0`` rows come last.
 """
 
 from __future__ import annotations
@@ -63,6 +79,11 @@ class MPCSettings:
         Pose limits (m, m, rad), may be infinite.
     linearise : {"shifted", "hold"}
         Nominal input sequence for the linearisation.
+    slack_penalty : float or None
+        None: the pose limits are hard. A positive value makes them soft, with this weight
+        on the squared slack (see the module docstring).
+    slack_linear_penalty : float
+        Weight on the sum of the slacks (soft limits only), >= 0.
     """
 
     horizon: int
@@ -76,6 +97,8 @@ class MPCSettings:
     y_min: np.ndarray
     y_max: np.ndarray
     linearise: str = "shifted"
+    slack_penalty: float | None = None
+    slack_linear_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         # Everything of the QP that depends on the settings alone, built once: the per-step
@@ -92,6 +115,11 @@ class MPCSettings:
             "y_bounds": (np.tile(self.y_min, N), np.tile(self.y_max, N)),
             "dtau_bounds": (np.tile(self.dtau_min, Nu), np.tile(self.dtau_max, Nu)),
         }
+        derived["soft"] = (
+            np.zeros(0, dtype=int)
+            if self.slack_penalty is None
+            else np.flatnonzero(np.isfinite(self.y_min) | np.isfinite(self.y_max))
+        )
         object.__setattr__(self, "_derived", derived)
 
     @property
@@ -113,12 +141,22 @@ class Prediction:
         Nominal predicted outputs.
     Phi : ndarray, shape (N*3, Nu*2)
         Sensitivity of the predicted outputs to ``v``.
+
+    The QP's variable is ``v`` (Nu*2,), followed by the slacks of soft output limits.
     """
 
     qp: QP
     du0: np.ndarray
     y0: np.ndarray
     Phi: np.ndarray
+
+    def increments(self, result: Result) -> np.ndarray:
+        """The change ``v`` of the increments (Nu*2,) in a solver's ``result``."""
+        return result.x[: self.du0.size]
+
+    def slack(self, result: Result) -> np.ndarray:
+        """The slacks of the soft output limits in ``result`` (empty for hard limits)."""
+        return result.x[self.du0.size :]
 
 
 def predict(
@@ -165,6 +203,16 @@ def predict(
     W = 2.0 * (Phi.T @ Phi_q + np.diag(r_diag))
     c = -2.0 * (Phi_q.T @ error) + 2.0 * r_diag * du0
     E, lower, upper = _constraints(settings, u_prev, du0, y0, Phi)
+    ns = settings.derived["soft"].size
+    if ns:  # slack variables of the soft output limits
+        n = W.shape[0]
+        W = np.block(
+            [
+                [W, np.zeros((n, ns))],
+                [np.zeros((ns, n)), 2.0 * float(settings.slack_penalty) * np.eye(ns)],
+            ]
+        )
+        c = np.concatenate([c, np.full(ns, float(settings.slack_linear_penalty))])
     return Prediction(QP(W=W, c=c, E=E, l=lower, h=upper), du0, y0, Phi)
 
 
@@ -179,7 +227,10 @@ def _constraints(
         rows.append(d["cumulative"])
         lower.append(d["tau_bounds"][0] - nominal)
         upper.append(d["tau_bounds"][1] - nominal)
-    if d["y_rows"]:
+    soft = d["soft"]
+    if soft.size:
+        _soft_output_rows(settings, soft, y0, Phi, rows, lower, upper)
+    elif d["y_rows"]:
         rows.append(Phi)
         lower.append(d["y_bounds"][0] - y0)
         upper.append(d["y_bounds"][1] - y0)
@@ -188,8 +239,39 @@ def _constraints(
         lower.append(d["dtau_bounds"][0] - du0)
         upper.append(d["dtau_bounds"][1] - du0)
     if not rows:
-        return np.zeros((0, Nu * m)), np.zeros(0), np.zeros(0)
+        return np.zeros((0, Nu * m + soft.size)), np.zeros(0), np.zeros(0)
+    if soft.size:  # the slack columns: zero on the other rows, then s >= 0
+        rows = [r if r.shape[1] > Nu * m else np.pad(r, ((0, 0), (0, soft.size))) for r in rows]
+        rows.append(np.hstack([np.zeros((soft.size, Nu * m)), np.eye(soft.size)]))
+        lower.append(np.zeros(soft.size))
+        upper.append(np.full(soft.size, np.inf))
     return np.vstack(rows), np.concatenate(lower), np.concatenate(upper)
+
+
+def _soft_output_rows(
+    settings: MPCSettings,
+    soft: np.ndarray,
+    y0: np.ndarray,
+    Phi: np.ndarray,
+    rows: list,
+    lower: list,
+    upper: list,
+) -> None:
+    """Append the one-sided rows ``Phi_j v + s_j >= y_min_j - y0_j`` and
+    ``Phi_j v - s_j <= y_max_j - y0_j`` of every soft output ``j`` over the horizon."""
+    N = settings.horizon
+    for slot, j in enumerate(soft):
+        out = np.arange(N) * OUTPUT_SIZE + j
+        unit = np.zeros((N, soft.size))
+        unit[:, slot] = 1.0
+        if np.isfinite(settings.y_min[j]):
+            rows.append(np.hstack([Phi[out], unit]))
+            lower.append(settings.y_min[j] - y0[out])
+            upper.append(np.full(N, np.inf))
+        if np.isfinite(settings.y_max[j]):
+            rows.append(np.hstack([Phi[out], -unit]))
+            lower.append(np.full(N, -np.inf))
+            upper.append(settings.y_max[j] - y0[out])
 
 
 class MPCController:
@@ -235,7 +317,7 @@ class MPCController:
 
     def apply(self, prediction: Prediction, result: Result) -> np.ndarray:
         """Torques (2,) for this step from the solver's ``result`` for ``prediction``."""
-        increments = prediction.du0 + result.x
+        increments = prediction.du0 + prediction.increments(result)
         self.plan = increments
         self.u_prev = self.u_prev + increments[:INPUT_SIZE]
         self.last_result = result

@@ -3,31 +3,88 @@
 Units: metres, seconds, kilograms, newton-metres; angles in degrees in the file (``*_deg``
 fields), radians inside the program. Unknown keys and non-finite numbers are errors; an
 unbounded limit is written ``null``. ``formcli schema`` prints the JSON Schema.
+
+Files are read with a safe YAML loader only (no tags that build Python objects, nothing is
+evaluated), keeping the line and column of every key, so that each problem is reported as
+``FILE:LINE:COLUMN: field.path: what is wrong (found ...)``, every problem of a file at once.
+
+Rules beyond the field types (each error names the field it is about):
+
+- robots: unique names; mass, wheel radius, half axle and inertia > 0; initial torques
+  inside ``mpc.torque_limits``;
+- formation: each follower is a robot, listed once, whose leader is another robot; no cycles;
+  exactly one robot, the root leader, follows nobody (several roots are an error: add the
+  others to ``formation.followers``);
+- mpc: ``1 <= control_horizon <= horizon``; Q >= 0 and not all zero, R > 0; each limit has
+  one value per input or output, every ``min`` below its ``max``; the increment limits allow a
+  zero increment; ``soft_output_limits`` needs a finite output limit;
+- simulation: ``dt`` and ``duration`` > 0, the duration a whole number of steps (at most
+  10,000,000 steps);
+- leader_reference: finite poses over the whole run, horizon included. A ``waypoints`` path
+  shorter than ``duration * speed`` is allowed: the reference stops at the last point and
+  holds it, at the last segment's heading;
+- solver: ``on_failure`` is ``abort`` (default), ``hold`` or ``{fallback: NAME, options:
+  {...}, then: abort | hold}``. Whether the solvers are installed is checked when the file is
+  used (:meth:`ScenarioFile.solver_problems`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import copy
+import math
+import types
+from collections.abc import Callable, Hashable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import numpy as np
-import yaml
 from pydantic import (
     BaseModel,
     ConfigDict,
+    Discriminator,
     Field,
+    NonNegativeFloat,
     PositiveFloat,
     PositiveInt,
+    Tag,
+    TypeAdapter,
     ValidationError,
     model_validator,
 )
+from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from .errors import ScenarioError
+from . import yaml_positions
+from .errors import RULE_ERROR, Problem, ScenarioError, problems_from_validation
 from .formation import Convention
 from .mpc import MPCSettings
 from .robot import RobotParams
 from .trajectory import LeaderReference, StraightQuadratic
+
+MAX_STEPS = 10_000_000
+"""Most control steps a scenario may ask for (duration / dt)."""
+
+Loc = tuple[Hashable, ...]
+Issue = tuple[Loc, str]
+
+
+def _raise(title: str, issues: list[Issue]) -> None:
+    """Raise every issue at once as a ``ValidationError`` (one line error per field)."""
+    if not issues:
+        return
+    details = [
+        InitErrorDetails(
+            type=PydanticCustomError(RULE_ERROR, "{message}", {"message": message}),
+            loc=loc,
+            input=None,
+        )
+        for loc, message in issues
+    ]
+    raise ValidationError.from_exception_data(title, details)
+
+
+def _num(value: float) -> str:
+    return f"{value:g}"
 
 
 class _Model(BaseModel):
@@ -90,9 +147,52 @@ class Limits(_Model):
         hi = np.array([np.inf if v is None else v for v in self.max], dtype=float)
         return lo, hi
 
+    def issues(self, label: str, names: Sequence[str]) -> list[Issue]:
+        """Problems of these limits for values ``names`` (one per input or output)."""
+        size = len(names)
+        found = []
+        for side in ("min", "max"):
+            values = getattr(self, side)
+            if len(values) != size:
+                found.append(
+                    (
+                        (label, side),
+                        f"needs {size} values ({', '.join(names)}), null for no limit "
+                        f"(found {len(values)})",
+                    )
+                )
+        if found:
+            return found
+        for i, (lo, hi) in enumerate(zip(self.min, self.max, strict=True)):
+            if lo is not None and hi is not None and not lo < hi:
+                found.append(
+                    (
+                        (label, "min", i),
+                        f"must be below {label}.max.{i} = {_num(hi)} ({names[i]}; found "
+                        f"{_num(lo)})",
+                    )
+                )
+        return found
+
 
 def _unbounded(size: int) -> Limits:
     return Limits(min=[None] * size, max=[None] * size)
+
+
+class SoftOutputLimits(_Model):
+    """Output limits as soft constraints: slack ``s >= 0`` per output, over the horizon.
+
+    The rows become ``y_min - s <= y <= y_max + s`` and the cost gains
+    ``penalty * ||s||^2 + linear_penalty * sum(s)`` (units of the cost per m² or rad²,
+    compare with Q).
+    """
+
+    penalty: PositiveFloat  # quadratic weight on the slack
+    linear_penalty: NonNegativeFloat = 0.0  # linear weight on the slack
+
+
+_TORQUES = ("right", "left")
+_POSE = ("x", "y", "psi")
 
 
 class MPC(_Model):
@@ -105,30 +205,69 @@ class MPC(_Model):
     torque_limits: Limits = Limits(min=[-0.5, -0.5], max=[0.5, 0.5])  # N m (right, left)
     torque_increment_limits: Limits = _unbounded(2)  # N m per step
     output_limits: Limits = _unbounded(3)  # m, m, rad on the pose
+    soft_output_limits: SoftOutputLimits | None = None  # None: output limits are hard
     linearise: Literal["shifted", "hold"] = "shifted"
 
     @model_validator(mode="after")
     def _check(self) -> MPC:
+        issues: list[Issue] = []
         if self.control_horizon > self.horizon:
-            raise ValueError("control_horizon: must be <= horizon (N)")
-        if min(self.Q) < 0:
-            raise ValueError("Q: every weight must be >= 0")
-        if min(self.R) <= 0:
-            raise ValueError("R: every weight must be > 0 (R > 0 keeps the QP strictly convex)")
-        for label, limits, size in (
-            ("torque_limits", self.torque_limits, 2),
-            ("torque_increment_limits", self.torque_increment_limits, 2),
-            ("output_limits", self.output_limits, 3),
-        ):
-            lo, hi = limits.arrays(size, label)
-            if np.any(lo > hi):
-                raise ValueError(f"{label}: every min must be <= its max")
+            issues.append(
+                (
+                    ("control_horizon",),
+                    f"must be <= horizon (N = {self.horizon}; found {self.control_horizon})",
+                )
+            )
+        for i, q in enumerate(self.Q):
+            if q < 0:
+                issues.append((("Q", i), f"every weight must be >= 0 (found {_num(q)})"))
+        if max(self.Q) <= 0:
+            issues.append((("Q",), "at least one weight must be > 0, or nothing is tracked"))
+        for i, r in enumerate(self.R):
+            if r <= 0:
+                issues.append(
+                    (
+                        ("R", i),
+                        f"every weight must be > 0 (R > 0 keeps the QP strictly convex; "
+                        f"found {_num(r)})",
+                    )
+                )
+        issues += self.torque_limits.issues("torque_limits", _TORQUES)
+        increments = self.torque_increment_limits.issues("torque_increment_limits", _TORQUES)
+        issues += increments
+        if not increments:
+            lo, hi = self.torque_increment_limits.arrays(2, "torque_increment_limits")
+            for i in range(2):
+                for side, bad in (("min", lo[i] > 0), ("max", hi[i] < 0)):
+                    if bad:
+                        value = lo[i] if side == "min" else hi[i]
+                        issues.append(
+                            (
+                                ("torque_increment_limits", side, i),
+                                "must allow a zero increment (min <= 0 <= max), or holding "
+                                f"the torque is infeasible (found {_num(value)})",
+                            )
+                        )
+        outputs = self.output_limits.issues("output_limits", _POSE)
+        issues += outputs
+        if not outputs and self.soft_output_limits is not None:
+            lo, hi = self.output_limits.arrays(3, "output_limits")
+            if not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))):
+                issues.append(
+                    (
+                        ("soft_output_limits",),
+                        "has no effect: every output limit is null; set mpc.output_limits "
+                        "or remove soft_output_limits",
+                    )
+                )
+        _raise("MPC", issues)
         return self
 
     def settings(self) -> MPCSettings:
         tau_lo, tau_hi = self.torque_limits.arrays(2, "torque_limits")
         dtau_lo, dtau_hi = self.torque_increment_limits.arrays(2, "torque_increment_limits")
         y_lo, y_hi = self.output_limits.arrays(3, "output_limits")
+        soft = self.soft_output_limits
         return MPCSettings(
             horizon=self.horizon,
             control_horizon=self.control_horizon,
@@ -141,6 +280,8 @@ class MPC(_Model):
             y_min=y_lo,
             y_max=y_hi,
             linearise=self.linearise,
+            slack_penalty=None if soft is None else soft.penalty,
+            slack_linear_penalty=0.0 if soft is None else soft.linear_penalty,
         )
 
 
@@ -148,14 +289,310 @@ class Simulation(_Model):
     dt: PositiveFloat = 0.05  # s, sample time h
     duration: PositiveFloat = 20.0  # s
 
+    @model_validator(mode="after")
+    def _check(self) -> Simulation:
+        ratio = self.duration / self.dt
+        issues: list[Issue] = []
+        if ratio < 0.5:
+            issues.append(
+                (
+                    ("duration",),
+                    f"must be at least one step of dt = {_num(self.dt)} s "
+                    f"(found {_num(self.duration)})",
+                )
+            )
+        elif abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
+            below = math.floor(ratio) * self.dt
+            issues.append(
+                (
+                    ("duration",),
+                    f"must be a whole number of steps of dt = {_num(self.dt)} s: "
+                    f"{_num(self.duration)} s is {ratio:.4g} steps; use {_num(below)} or "
+                    f"{_num(below + self.dt)}",
+                )
+            )
+        elif round(ratio) > MAX_STEPS:
+            issues.append(
+                (
+                    ("duration",),
+                    f"asks for {round(ratio):,} steps of dt = {_num(self.dt)} s; at most "
+                    f"{MAX_STEPS:,}",
+                )
+            )
+        _raise("Simulation", issues)
+        return self
+
     @property
     def steps(self) -> int:
         return int(round(self.duration / self.dt))
 
 
+SolverOptions = dict[str, float | int | str | bool]
+
+
+class FallbackPolicy(_Model):
+    """Solve a failed step's QP again with another solver (one instance per robot)."""
+
+    fallback: str = Field(min_length=1)  # solver name
+    options: SolverOptions = {}  # the fallback solver's options
+    then: Literal["abort", "hold"] = "abort"  # when the fallback fails too
+
+
+def _policy_variant(value: Any) -> str:
+    return "fallback_mapping" if isinstance(value, dict | FallbackPolicy) else "abort_or_hold"
+
+
+OnFailure = Annotated[
+    Union[  # noqa: UP007 - tagged members need the Union form
+        Annotated[Literal["abort", "hold"], Tag("abort_or_hold")],
+        Annotated[FallbackPolicy, Tag("fallback_mapping")],
+    ],
+    Discriminator(_policy_variant),
+]
+
+
 class SolverChoice(_Model):
     name: str = "sdn"
-    options: dict[str, float | int | str | bool] = {}
+    options: SolverOptions = {}
+    on_failure: OnFailure = "abort"
+
+    @property
+    def fallback(self) -> FallbackPolicy | None:
+        """The fallback policy, or None for ``abort`` and ``hold``."""
+        return self.on_failure if isinstance(self.on_failure, FallbackPolicy) else None
+
+    def policy_name(self) -> str:
+        """``"abort"``, ``"hold"`` or ``"fallback:NAME"``."""
+        fallback = self.fallback
+        return str(self.on_failure) if fallback is None else f"fallback:{fallback.fallback}"
+
+
+# ----------------------------------------------------------------- cross-section rules
+
+
+def _listing(names: set[str], most: int = 8) -> str:
+    """``robots: a, b, c`` (sorted; the first ``most`` and a count of the others)."""
+    ordered = sorted(names)
+    shown = ", ".join(ordered[:most])
+    more = len(ordered) - most
+    return f"robots: {shown}" + (f" and {more} more" if more > 0 else "")
+
+
+def _graph_issues(robot_names: list[str], formation: list[Follower]) -> list[Issue]:
+    """Unique names, followers that are robots with a leader that is one, no cycles, one root."""
+    issues: list[Issue] = []
+    first: dict[str, int] = {}
+    for i, name in enumerate(robot_names):
+        if name in first:
+            issues.append(
+                (
+                    ("robots", i, "name"),
+                    f"robot names must be unique: '{name}' is also robots.{first[name]}.name",
+                )
+            )
+        else:
+            first[name] = i
+    names = set(first)
+    followers: dict[str, int] = {}
+    for j, f in enumerate(formation):
+        where = ("formation", "followers", j)
+        if f.name not in names:
+            issues.append(
+                (
+                    (*where, "name"),
+                    f"follower '{f.name}' is not one of the robots ({_listing(names)})",
+                )
+            )
+        elif f.name in followers:
+            issues.append(
+                (
+                    (*where, "name"),
+                    f"'{f.name}' is listed twice as a follower (also formation.followers."
+                    f"{followers[f.name]}); a robot follows one leader",
+                )
+            )
+        else:
+            followers[f.name] = j
+        if f.leader not in names:
+            issues.append(
+                (
+                    (*where, "leader"),
+                    f"follower '{f.name}' follows '{f.leader}', which is not a robot "
+                    f"({_listing(names)})",
+                )
+            )
+    leader_of = {
+        f.name: f.leader
+        for j, f in enumerate(formation)
+        if followers.get(f.name) == j and f.leader in names
+    }
+    reported: set[str] = set()
+    for name, j in followers.items():
+        chain = [name]
+        current = name
+        while current in leader_of and current not in reported:
+            current = leader_of[current]
+            if current in chain:
+                loop = chain[chain.index(current) :] + [current]
+                reported.update(loop)
+                issues.append(
+                    (
+                        ("formation", "followers", j, "leader"),
+                        "the leader chain loops back on itself: "
+                        + " -> ".join(f"'{n}'" for n in loop)
+                        + "; every chain must end at the root leader",
+                    )
+                )
+                break
+            chain.append(current)
+    roots = [i for i, n in enumerate(robot_names) if n not in followers and first[n] == i]
+    if not roots:
+        issues.append(
+            (
+                ("formation", "followers"),
+                "exactly one robot must be the root leader (not listed as a follower); found 0",
+            )
+        )
+    for i in roots[1:]:
+        issues.append(
+            (
+                ("robots", i, "name"),
+                f"exactly one robot must be the root leader (not listed as a follower); found "
+                f"{len(roots)}: {', '.join(robot_names[k] for k in roots)}. Add "
+                f"'{robot_names[i]}' to formation.followers with its leader, distance and "
+                "angle_deg",
+            )
+        )
+    return issues
+
+
+def _torque_issues(torques: list[tuple[float, float]], limits: Limits) -> list[Issue]:
+    """Every robot's initial torques inside the torque limits."""
+    if limits.issues("torque_limits", _TORQUES):
+        return []
+    lo, hi = limits.arrays(2, "torque_limits")
+    issues: list[Issue] = []
+    for i, torque in enumerate(torques):
+        for j, tau in enumerate(torque):
+            if not lo[j] <= tau <= hi[j]:
+                issues.append(
+                    (
+                        ("robots", i, "initial_torque", j),
+                        f"must be inside mpc.torque_limits [{_num(lo[j])}, {_num(hi[j])}] N·m "
+                        f"({_TORQUES[j]} wheel; found {_num(tau)})",
+                    )
+                )
+    return issues
+
+
+def _reference_issues(reference: Any, simulation: Simulation, horizon: int) -> list[Issue]:
+    """Finite reference poses at every time the run and its horizon look at."""
+    last = simulation.steps + horizon  # the horizon looks past the last step
+    if last <= 100_000:
+        k = np.arange(last + 1)
+    else:
+        k = np.unique(np.linspace(0, last, 100_001).round())
+    with np.errstate(all="ignore"):
+        poses = reference.poses(k * simulation.dt)
+    bad = ~np.all(np.isfinite(poses), axis=1)
+    if not np.any(bad):
+        return []
+    t = float(k[np.argmax(bad)] * simulation.dt)
+    return [
+        (
+            ("leader_reference",),
+            f"the reference pose is not a finite number at t = {t:g} s (the run and its "
+            f"horizon reach {last * simulation.dt:g} s); reduce its parameters or the duration",
+        )
+    ]
+
+
+class _Unusable(Exception):
+    """The raw data a rule reads is not valid on its own."""
+
+
+_ADAPTERS: dict[Any, TypeAdapter] = {}
+
+
+def _valid(annotation: Any, value: Any) -> Any:
+    if annotation not in _ADAPTERS:
+        _ADAPTERS[annotation] = TypeAdapter(annotation)
+    try:
+        return _ADAPTERS[annotation].validate_python(value)
+    except ValidationError:
+        raise _Unusable from None
+
+
+def _raw(data: Any, *path: Hashable, default: Any = None) -> Any:
+    for part in path:
+        if isinstance(data, dict) and part in data:
+            data = data[part]
+        elif isinstance(data, dict):
+            return default
+        else:
+            raise _Unusable
+    return data
+
+
+_Name = Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+_Finite = Annotated[float, Field(allow_inf_nan=False)]
+_Torque = tuple[_Finite, _Finite]
+
+
+def _raw_robots(data: Any) -> list:
+    robots = _raw(data, "robots")
+    if not isinstance(robots, list) or not all(isinstance(r, dict) for r in robots):
+        raise _Unusable
+    return robots
+
+
+def _graph_inputs_from_data(data: Any) -> tuple:
+    names = [_valid(_Name, r.get("name")) for r in _raw_robots(data)]
+    followers = _valid(list[Follower], _raw(data, "formation", "followers", default=[]))
+    return names, followers
+
+
+def _torque_inputs_from_data(data: Any) -> tuple:
+    torques = [_valid(_Torque, r.get("initial_torque", (0.0, 0.0))) for r in _raw_robots(data)]
+    limits = _raw(data, "mpc", "torque_limits", default=MPC.model_fields["torque_limits"].default)
+    return torques, _valid(Limits, limits)
+
+
+def _reference_inputs_from_data(data: Any) -> tuple:
+    reference = _valid(LeaderReference, _raw(data, "leader_reference", default={}))
+    simulation = _valid(Simulation, _raw(data, "simulation", default={}))
+    horizon = _valid(PositiveInt, _raw(data, "mpc", "horizon", default=MPC().horizon))
+    return reference, simulation, horizon
+
+
+@dataclass(frozen=True)
+class _Rule:
+    """A rule across sections: ``check(*inputs)``, with its inputs read from a valid scenario
+    or, when the scenario as a whole is not valid, from the raw data (``_Unusable`` when the
+    parts it reads are not valid either)."""
+
+    check: Callable[..., list[Issue]]
+    from_model: Callable[[Any], tuple]
+    from_data: Callable[[Any], tuple]
+
+
+_CROSS_RULES = (
+    _Rule(
+        _graph_issues,
+        lambda s: ([r.name for r in s.robots], s.formation.followers),
+        _graph_inputs_from_data,
+    ),
+    _Rule(
+        _torque_issues,
+        lambda s: ([r.initial_torque for r in s.robots], s.mpc.torque_limits),
+        _torque_inputs_from_data,
+    ),
+    _Rule(
+        _reference_issues,
+        lambda s: (s.leader_reference, s.simulation, s.mpc.horizon),
+        _reference_inputs_from_data,
+    ),
+)
 
 
 class Scenario(_Model):
@@ -171,30 +608,11 @@ class Scenario(_Model):
     solver: SolverChoice = SolverChoice()
 
     @model_validator(mode="after")
-    def _check_graph(self) -> Scenario:
-        names = [r.name for r in self.robots]
-        if len(set(names)) != len(names):
-            raise ValueError("robot names must be unique")
-        followers = {f.name: f for f in self.formation.followers}
-        for f in self.formation.followers:
-            if f.name not in names:
-                raise ValueError(f"follower '{f.name}' is not one of the robots")
-            if f.leader not in names:
-                raise ValueError(f"follower '{f.name}' follows '{f.leader}', which is not a robot")
-        roots = [n for n in names if n not in followers]
-        if len(roots) != 1:
-            raise ValueError(
-                "exactly one robot must be the root leader (not listed as a follower); "
-                f"found {len(roots)}: {', '.join(roots) or 'none'}"
-            )
-        for name in followers:
-            seen = {name}
-            current = name
-            while current in followers:
-                current = followers[current].leader
-                if current in seen:
-                    raise ValueError(f"the leader chain from '{name}' loops back on itself")
-                seen.add(current)
+    def _check_sections(self) -> Scenario:
+        issues: list[Issue] = []
+        for rule in _CROSS_RULES:
+            issues += rule.check(*rule.from_model(self))
+        _raise("Scenario", issues)
         return self
 
     @property
@@ -223,6 +641,148 @@ class Scenario(_Model):
                     break
 
 
+# ------------------------------------------------------------------------ reading files
+
+
+@dataclass(frozen=True)
+class ScenarioFile:
+    """A scenario file read and validated, with the positions of its keys.
+
+    Attributes
+    ----------
+    path : Path
+    text : str
+        The file's text, as read.
+    scenario : Scenario
+    located : yaml_positions.Located
+        The parsed document with the line and column of every key.
+    """
+
+    path: Path
+    text: str
+    scenario: Scenario
+    located: yaml_positions.Located
+
+    def problem(self, loc: Sequence[Hashable], message: str) -> Problem:
+        """A problem about the field at ``loc`` (a path in the file), located in the file."""
+        loc = tuple(loc)
+        position = self.located.position(loc)
+        return Problem(
+            message,
+            ".".join(str(p) for p in loc),
+            None if position is None else position.line,
+            None if position is None else position.column,
+        )
+
+    def error(self, loc: Sequence[Hashable], message: str) -> ScenarioError:
+        """A ``ScenarioError`` with one problem about the field at ``loc``."""
+        return ScenarioError(self.path, [self.problem(loc, message)])
+
+    def solver_problems(self, override: str | None = None) -> list[Problem]:
+        """Solver names of the file that no installed solver has (built in or entry point).
+
+        ``override`` replaces ``solver.name`` (the ``--solver`` option); it is not a key of
+        the file and is not checked here.
+        """
+        return _solver_name_problems(self.located, override)
+
+
+def _solver_name_problems(located: yaml_positions.Located, override: str | None) -> list[Problem]:
+    """Unknown solver names at ``solver.name`` and ``solver.on_failure.fallback`` (raw data)."""
+    from solvers import registered_solvers
+
+    known = registered_solvers()
+    listing = ", ".join(sorted(known))
+    solver = located.data.get("solver") if isinstance(located.data, dict) else None
+    if not isinstance(solver, dict):
+        return []
+    policy = solver.get("on_failure")
+    names = [] if override is not None else [(("solver", "name"), solver.get("name", "sdn"))]
+    if isinstance(policy, dict):
+        names.append((("solver", "on_failure", "fallback"), policy.get("fallback")))
+    problems = []
+    for loc, name in names:
+        if isinstance(name, str) and name and name not in known:
+            position = located.position(loc)
+            problems.append(
+                Problem(
+                    f"unknown solver '{name}'; registered solvers: {listing}",
+                    ".".join(loc),
+                    None if position is None else position.line,
+                    None if position is None else position.column,
+                )
+            )
+    return problems
+
+
+def read_scenario(
+    path: str | Path, check_solvers: bool = False, solver_override: str | None = None
+) -> ScenarioFile:
+    """Read and validate a scenario file, keeping the positions of its keys.
+
+    Parameters
+    ----------
+    path : str or Path
+    check_solvers : bool
+        Also report solver names (``solver.name``, ``solver.on_failure.fallback``) that no
+        installed solver has, with the other problems of the file.
+    solver_override : str, optional
+        The solver that replaces ``solver.name`` (``--solver``): its name is then not checked.
+
+    Raises
+    ------
+    ScenarioError
+        The file is missing, not YAML, or fails validation (every problem of the file, each
+        with its line and column).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(path, ["the file does not exist; check the path"]) from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError, OSError) as exc:
+        raise ScenarioError(path, [f"cannot be read as a text file ({exc})"]) from None
+    try:
+        located = yaml_positions.load(text)
+    except yaml_positions.YAMLSyntaxError as exc:
+        line = None if exc.position is None else exc.position.line
+        column = None if exc.position is None else exc.position.column
+        raise ScenarioError(
+            path, [Problem(f"is not valid YAML: {exc.message}", "", line, column)]
+        ) from None
+    except yaml_positions.TooLargeError as exc:
+        raise ScenarioError(path, [str(exc)]) from None
+    data = located.data
+    if not isinstance(data, dict):
+        raise ScenarioError(
+            path,
+            [
+                Problem(
+                    "must be a YAML mapping with keys such as robots, mpc (found "
+                    f"{'an empty file' if data is None else type(data).__name__})",
+                    "",
+                    1,
+                    1,
+                )
+            ],
+        )
+    problems = [
+        Problem(
+            f"duplicate key (first at line {d.first.line}); YAML would keep only the last one",
+            ".".join(str(p) for p in d.path),
+            d.again.line,
+            d.again.column,
+        )
+        for d in located.duplicates
+    ]
+    problems += _validation_problems(data, located)
+    if check_solvers:
+        problems += _solver_name_problems(located, solver_override)
+    if problems:
+        raise ScenarioError(path, problems)
+    return ScenarioFile(path, text, Scenario.model_validate(data), located)
+
+
 def load_scenario(path: str | Path) -> tuple[Scenario, str]:
     """Read and validate a scenario file; returns the model and the file's text.
 
@@ -231,20 +791,122 @@ def load_scenario(path: str | Path) -> tuple[Scenario, str]:
     ScenarioError
         The file is missing, not YAML, or fails validation (every error of the file).
     """
-    path = Path(path)
+    file = read_scenario(path)
+    return file.scenario, file.text
+
+
+def _validation_problems(data: dict, located: yaml_positions.Located) -> list[Problem]:
+    """Every problem Pydantic and the rules find in ``data``, or [] when it is valid.
+
+    Pydantic skips a model's own checks when one of its fields fails, so two more passes
+    keep a file's problems together: the data is validated again without its unknown keys
+    (so that an unknown key does not hide the checks of its section), and each rule across
+    sections runs on whatever parts of the raw data it reads that are valid on their own.
+    """
+    known = _known_keys(data)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(path, ["the file does not exist; check the path"]) from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
-        raise ScenarioError(path, [f"cannot be read as a text file ({exc})"]) from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(path, [f"is not valid YAML: {exc}"]) from None
-    if not isinstance(data, dict):
-        raise ScenarioError(path, ["must be a YAML mapping with keys such as robots, mpc"])
-    try:
-        return Scenario.model_validate(data), text
+        Scenario.model_validate(data)
     except ValidationError as exc:
-        raise ScenarioError.from_validation(path, exc) from None
+        first = exc
+    else:
+        return []
+    problems = problems_from_validation(first, located, known)
+    extra = [e for e in first.errors() if e["type"] == "extra_forbidden"]
+    if extra:
+        stripped = copy.deepcopy(data)
+        for err in extra:
+            _delete(stripped, located.resolve(err["loc"])[0])
+        try:
+            Scenario.model_validate(stripped)
+        except ValidationError as again:
+            problems += [
+                p
+                for p in problems_from_validation(again, located, known)
+                if p.location and not p.message.startswith("unknown key")
+            ]
+    else:
+        stripped = data
+    issues: list[Issue] = []
+    for rule in _CROSS_RULES:
+        try:
+            inputs = rule.from_data(stripped)
+        except _Unusable:
+            continue
+        issues += rule.check(*inputs)
+    try:
+        _raise("Scenario", issues)
+    except ValidationError as rules:
+        problems += problems_from_validation(rules, located, known)
+    unique: dict[tuple, Problem] = {}
+    for p in problems:
+        unique.setdefault((p.location, p.message), p)
+    return list(unique.values())
+
+
+def _delete(data: Any, path: Loc) -> None:
+    for part in path[:-1]:
+        try:
+            data = data[part]
+        except (KeyError, IndexError, TypeError):
+            return
+    if isinstance(data, dict):
+        data.pop(path[-1], None)
+
+
+# ------------------------------------------------------------------ keys of the schema
+
+
+def _known_keys(data: Any) -> Callable[[Loc], list[str] | None]:
+    """``keys(path)``: the keys allowed in the mapping at ``path`` of the file ``data``."""
+
+    def keys(path: Loc) -> list[str] | None:
+        annotation: Any = Scenario
+        value = data
+        for part in path:
+            if isinstance(part, int):
+                annotation = _element(annotation)
+            else:
+                model = _model_of(annotation, value)
+                if model is None or part not in model.model_fields:
+                    return None
+                annotation = model.model_fields[part].annotation
+            try:
+                value = value[part]
+            except (KeyError, IndexError, TypeError):
+                value = None
+        model = _model_of(annotation, value)
+        return None if model is None else list(model.model_fields)
+
+    return keys
+
+
+def _element(annotation: Any) -> Any:
+    origin = get_origin(annotation)
+    if origin is Annotated:
+        return _element(get_args(annotation)[0])
+    if origin in (list, tuple):
+        return get_args(annotation)[0]
+    if origin in (Union, types.UnionType):
+        for member in get_args(annotation):
+            element = _element(member)
+            if element is not None:
+                return element
+    return None
+
+
+def _model_of(annotation: Any, value: Any) -> type[BaseModel] | None:
+    origin = get_origin(annotation)
+    if origin is Annotated:
+        return _model_of(get_args(annotation)[0], value)
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    if origin in (Union, types.UnionType):
+        models = [m for a in get_args(annotation) if (m := _model_of(a, value)) is not None]
+        if len(models) == 1:
+            return models[0]
+        kind = value.get("type") if isinstance(value, dict) else None
+        for model in models:
+            field = model.model_fields.get("type")
+            if field is not None and field.default == kind:
+                return model
+    return None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -129,3 +130,124 @@ def test_schema_is_json_schema_of_the_scenario():
     schema = json.loads(result.output)
     assert schema["title"] == "Scenario"
     assert {"robots", "formation", "mpc", "simulation", "solver"} <= set(schema["properties"])
+
+
+# ------------------------------------------------------------------ validate, output paths
+
+
+def test_validate_ok_is_one_line():
+    result = invoke("validate", PAPER)
+    assert result.exit_code == 0, result.output
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"OK: {PAPER}: scenario 'paper'")
+    assert "400 steps of 0.05 s" in lines[0] and "on_failure abort" in lines[0]
+
+
+def test_validate_reports_every_problem_with_its_line(write_scenario):
+    text = (
+        PAPER.read_text()
+        .replace("mass: 2.0 ", "mass: -2.0 ")
+        .replace("control_horizon: 3", "control_horizon: 30")
+    )
+    path = write_scenario(text)
+    result = invoke("validate", path)
+    assert_user_error(result, "2 problems", f"{path}:")
+    lines = text.splitlines()
+    mass_line = next(i + 1 for i, t in enumerate(lines) if "mass: -2.0" in t)
+    nu_line = next(i + 1 for i, t in enumerate(lines) if "control_horizon: 30" in t)
+    assert f"{path}:{mass_line}:5: robots.0.mass:" in result.output
+    assert f"{path}:{nu_line}:3: mpc.control_horizon:" in result.output
+
+
+def test_validate_checks_solver_names_and_options(write_scenario):
+    text = PAPER.read_text()
+    path = write_scenario(text.replace("name: sdn", "name: nosuch"))
+    assert_user_error(invoke("validate", path), "solver.name:", "unknown solver 'nosuch'")
+    path = write_scenario(text.replace("name: sdn", "name: sdn\n  options: {method: magic}"))
+    result = invoke("validate", path)
+    assert_user_error(result, "solver.options:", "rejects these options", "magic")
+    assert f"{path}:" in result.output
+    bad = "name: sdn\n  on_failure: {fallback: osqp, options: {no_such_setting: 1}}"
+    path = write_scenario(text.replace("name: sdn", bad))
+    result = invoke("validate", path)
+    assert_user_error(result, "solver.on_failure.options:", "no_such_setting")
+    path = write_scenario(text.replace("name: sdn", "name: sdn\n  on_failure: {fallback: nope}"))
+    assert_user_error(invoke("validate", path), "solver.on_failure.fallback:", "'nope'")
+
+
+def test_run_names_the_solver_field_of_the_file(tmp_path, write_scenario):
+    path = write_scenario(PAPER.read_text().replace("name: sdn", "name: sdn\n  options: {atol: x}"))
+    result = invoke("run", path, "--out", tmp_path / "x.mcap", "--steps", "2")
+    assert_user_error(result, "solver.options:", f"{path}:")
+    assert not list(tmp_path.glob("*.mcap")) and not list(tmp_path.glob(".*.partial"))
+
+
+def test_missing_output_directory_is_an_error_and_not_created(tmp_path):
+    out = tmp_path / "no" / "such" / "run.mcap"
+    result = invoke("run", PAPER, "--out", out, "--steps", "2")
+    assert_user_error(result, "does not exist", "create it first")
+    assert not (tmp_path / "no").exists()
+
+
+def test_output_that_is_a_directory(tmp_path):
+    assert_user_error(invoke("run", PAPER, "--out", tmp_path, "--steps", "2"), "is a directory")
+
+
+def test_output_in_a_file_instead_of_a_directory(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    result = invoke("run", PAPER, "--out", blocker / "run.mcap", "--steps", "2")
+    assert_user_error(result, "is not a directory")
+
+
+def test_output_that_is_the_scenario(tmp_path, write_scenario):
+    path = write_scenario(PAPER.read_text())
+    before = path.read_text()
+    result = invoke("run", path, "--out", path, "--steps", "2", "--force")
+    assert_user_error(result, "is the scenario file itself")
+    assert path.read_text() == before
+
+
+def test_unfinished_log_is_not_replaced_without_force(tmp_path):
+    out = tmp_path / "run.mcap"
+    partial = tmp_path / ".run.mcap.partial"
+    partial.write_bytes(b"left by a killed run")
+    assert_user_error(invoke("run", PAPER, "--out", out, "--steps", "2"), "unfinished log")
+    assert partial.read_bytes() == b"left by a killed run"
+    result = invoke("run", PAPER, "--out", out, "--steps", "2", "--force")
+    assert result.exit_code == 0, result.output
+    assert out.exists() and not partial.exists()
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
+def test_output_directory_not_writable(tmp_path):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        result = invoke("run", PAPER, "--out", locked / "run.mcap", "--steps", "2")
+        assert_user_error(result, "not writable")
+    finally:
+        locked.chmod(0o700)
+
+
+def test_unknown_solver_on_the_command_line(tmp_path):
+    result = invoke("run", PAPER, "--solver", "nosuch", "--out", tmp_path / "x.mcap")
+    assert_user_error(result, "--solver nosuch", "registered solvers")
+
+
+def test_output_directory_not_writable_by_this_user(tmp_path, monkeypatch):
+    import formcli.cli as cli
+
+    access = os.access
+    monkeypatch.setattr(cli.os, "access", lambda p, mode: not mode & os.W_OK and access(p, mode))
+    result = invoke("run", PAPER, "--out", tmp_path / "run.mcap", "--steps", "2")
+    assert_user_error(result, "not writable")
+    assert not list(tmp_path.iterdir())
+
+
+def test_unknown_solver_is_reported_with_the_other_problems(write_scenario):
+    text = PAPER.read_text().replace("name: sdn", "name: sdm").replace("horizon: 20", "horizn: 20")
+    path = write_scenario(text)
+    result = invoke("validate", path)
+    assert_user_error(result, "2 problems", "solver.name:", "unknown solver 'sdm'", "mpc.horizn:")

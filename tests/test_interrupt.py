@@ -1,0 +1,138 @@
+"""Runs stopped from outside: SIGINT and SIGTERM finalise the log; SIGKILL leaves a readable
+``.NAME.partial`` file that ``formcli inspect`` reports as unfinished.
+
+Each test starts ``python -m formcli.cli run`` on a scenario far too long to finish, waits
+until the log has grown past its header (at least one chunk of steps is on disk), and then
+sends the signal.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from formcli.log_reader import read_log
+
+LONG = {
+    "name": "long",
+    "robots": [
+        {"name": "leader", "initial_state": {"speed": 1.0}},
+        {"name": "f1", "initial_state": {"x": -0.6, "y": 2.01, "speed": 1.0}},
+    ],
+    "formation": {
+        "followers": [{"name": "f1", "leader": "leader", "distance": 2.1, "angle_deg": 16.7}]
+    },
+    "leader_reference": {"type": "line", "speed": 1.0},
+    "mpc": {"horizon": 10, "control_horizon": 3},
+    "simulation": {"dt": 0.05, "duration": 5000.0},  # 100,000 steps: minutes
+}
+TOTAL = 100_000
+TIMEOUT = 120.0
+
+
+def _start(tmp_path: Path) -> tuple[subprocess.Popen, Path, Path, Path]:
+    scenario = tmp_path / "long.yaml"
+    scenario.write_text(yaml.safe_dump(LONG))
+    out = tmp_path / "long.mcap"
+    partial = tmp_path / ".long.mcap.partial"
+    stderr = tmp_path / "stderr.txt"
+    with stderr.open("wb") as err:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "formcli.cli", "run", str(scenario), "--out", str(out)],
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            cwd=tmp_path,
+        )
+    _wait_for_steps(process, partial, stderr)
+    return process, out, partial, stderr
+
+
+def _wait_for_steps(process: subprocess.Popen, partial: Path, stderr: Path) -> None:
+    """Until the partial log is larger than its header: some chunks of steps are written."""
+    deadline = time.monotonic() + TIMEOUT
+    header = None
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            pytest.fail(f"the run ended early ({process.returncode}): {stderr.read_text()}")
+        size = partial.stat().st_size if partial.exists() else 0
+        if size and header is None:
+            header = size
+        elif header is not None and size > header:
+            return
+        time.sleep(0.02)
+    process.kill()
+    pytest.fail("no step was written in time")
+
+
+def _finish(process: subprocess.Popen) -> int:
+    try:
+        return process.wait(timeout=TIMEOUT)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        raise
+
+
+@pytest.mark.parametrize(
+    ("sig", "code", "name"), [(signal.SIGINT, 130, "SIGINT"), (signal.SIGTERM, 143, "SIGTERM")]
+)
+def test_signal_stops_at_the_end_of_a_step_and_finalises_the_log(tmp_path, sig, code, name):
+    process, out, partial, stderr = _start(tmp_path)
+    process.send_signal(sig)
+    assert _finish(process) == code
+    message = stderr.read_text()
+    assert "Traceback" not in message
+    assert f"interrupted by {name} after" in message
+    assert out.exists() and not partial.exists()
+    log = read_log(out)
+    assert log.finished and log.result is not None and log.result.status == "interrupted"
+    assert 0 < log.steps < TOTAL
+    assert log.result.steps == log.steps
+    assert f"interrupted by {name}" in log.result.message
+    for robot in log.robots.values():  # every step logged whole, in order
+        assert list(robot.step) == list(range(log.steps))
+
+
+def test_killed_run_leaves_a_readable_partial_log(tmp_path):
+    process, out, partial, stderr = _start(tmp_path)
+    process.send_signal(signal.SIGKILL)
+    assert _finish(process) == -signal.SIGKILL
+    assert not out.exists()  # never a half-written file under the target name
+    assert partial.exists()
+    log = read_log(partial)
+    assert not log.finished and log.result is None
+    assert log.steps > 0
+    inspect = subprocess.run(
+        [sys.executable, "-m", "formcli.cli", "inspect", str(partial), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT,
+    )
+    assert inspect.returncode == 0, inspect.stderr
+    summary = json.loads(inspect.stdout)
+    assert summary["status"] == "unfinished" and summary["finished"] is False
+    assert summary["steps"] == log.steps
+    assert set(summary["robots"]) == {"leader", "f1"}
+    # a new run refuses to replace the unfinished log without --force
+    again = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "formcli.cli",
+            "run",
+            str(tmp_path / "long.yaml"),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT,
+    )
+    assert again.returncode == 2 and "unfinished log" in again.stderr
+    assert "Traceback" not in again.stderr
