@@ -8,6 +8,7 @@ non-finite number), 130 (SIGINT) or 143 (SIGTERM), with its log finalised.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -31,6 +32,7 @@ from .closed_loop import ClosedLoop
 from .closed_loop import check_solver as probe_solver
 from .console import console, err_console, fail
 from .errors import RunAborted, SolverSetupError, UserError
+from .live import LiveServer
 from .log_reader import LogError, read_log, summarize
 from .log_writer import RunLogWriter, partial_path
 from .records import RobotInfo, RunInfo, RunSummary
@@ -97,6 +99,21 @@ def run(
         int | None, typer.Option("--steps", min=1, help="Run only this many control steps.")
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing log.")] = False,
+    live: Annotated[
+        bool,
+        typer.Option(
+            "--live", help="Also serve the run over the Foxglove WebSocket protocol (127.0.0.1)."
+        ),
+    ] = False,
+    live_port: Annotated[
+        int, typer.Option("--live-port", min=0, max=65535, help="Port for --live (0: any free).")
+    ] = 8765,
+    live_speed: Annotated[
+        float,
+        typer.Option(
+            "--live-speed", min=0.0, help="With --live: simulated s per wall s (0: no pacing)."
+        ),
+    ] = 1.0,
 ) -> None:
     """Close the formation loop over the scenario and log every step to MCAP.
 
@@ -135,7 +152,23 @@ def run(
             writer = RunLogWriter(target, info, force=force)
         except OSError as exc:
             raise fail(f"--out {out}: cannot write the log ({exc})") from None
-        outcome = _drive(loop, writer, total, stop)
+        with contextlib.ExitStack() as stack:
+            server = None
+            if live:
+                try:
+                    server = stack.enter_context(
+                        LiveServer(info, port=live_port, speed=live_speed or None)
+                    )
+                except RuntimeError as exc:
+                    writer.close(RunSummary("aborted", 0, f"--live: {exc}"))
+                    target.unlink(missing_ok=True)
+                    raise fail(f"--live-port {live_port}: cannot serve the run ({exc})") from None
+                err_console.print(
+                    f"live: Foxglove can connect to {server.url} (Open connection -> Foxglove "
+                    "WebSocket)",
+                    highlight=False,
+                )
+            outcome = _drive(loop, writer, total, stop, server)
     summary = summarize(read_log(target))
     _print_summary(summary, out)
     _print_policy(loop, summary)
@@ -229,7 +262,13 @@ class _Outcome:
     code: int
 
 
-def _drive(loop: ClosedLoop, writer: RunLogWriter, total: int, stop: _StopSignals) -> _Outcome:
+def _drive(
+    loop: ClosedLoop,
+    writer: RunLogWriter,
+    total: int,
+    stop: _StopSignals,
+    live: LiveServer | None = None,
+) -> _Outcome:
     """Run up to ``total`` steps into ``writer`` and finalise the log; stop between steps when
     a signal came, at once for a second one (the log then stays ``.NAME.partial``)."""
     outcome = _Outcome("completed", "", 0)
@@ -246,7 +285,10 @@ def _drive(loop: ClosedLoop, writer: RunLogWriter, total: int, stop: _StopSignal
             for _ in range(total):
                 if stop.signum is not None:
                     break
-                writer.write_step(loop.step())
+                record = loop.step()
+                writer.write_step(record)
+                if live is not None:
+                    live.publish(record)
                 progress.advance(task)
     except RunAborted as exc:
         if exc.record is not None:

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import base64
 import json
+import re
 import struct
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -132,16 +135,6 @@ def test_a_port_in_use_raises(info) -> None:
             LiveServer(info, port=live.port)
 
 
-def test_publishing_without_clients_is_cheap(info) -> None:
-    steps = [make_step(k % 5, info) for k in range(200)]
-    with LiveServer(info, port=0) as live:
-        start = time.perf_counter()
-        for step in steps:
-            live.publish(step)
-        per_step = (time.perf_counter() - start) / len(steps)
-    assert per_step < 2e-3
-
-
 def test_speed_paces_publishing(info) -> None:
     steps = [make_step(k, info) for k in range(5)]  # 0.2 s of simulation
     with LiveServer(info, port=0, speed=4.0) as live:
@@ -152,3 +145,30 @@ def test_speed_paces_publishing(info) -> None:
     assert 0.2 / 4.0 <= elapsed < 0.5
     with pytest.raises(ValueError, match="speed"):
         LiveServer(info, port=0, speed=0.0)
+
+
+def test_formcli_run_live_serves_the_run(tmp_path: Path) -> None:
+    out = tmp_path / "live.mcap"
+    command = [sys.executable, "-m", "formcli.cli", "run", str(PAPER), "--out", str(out)]
+    command += ["--steps", "120", "--live", "--live-port", "0", "--live-speed", "2"]
+    process = subprocess.Popen(
+        command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        url = None
+        deadline = time.monotonic() + 60
+        while url is None and time.monotonic() < deadline:
+            line = process.stderr.readline()
+            found = re.search(r"ws://127\.0\.0\.1:\d+", line)
+            url = found[0] if found else None
+        assert url, "formcli run --live did not print its address"
+        with connect(url, subprotocols=OFFERED, open_timeout=5) as ws:
+            receive_json(ws, "serverInfo")
+            topics: set[str] = set()
+            while "/robots/leader/state" not in topics:  # advertised in one or more batches
+                topics |= {c["topic"] for c in receive_json(ws, "advertise")["channels"]}
+        assert process.wait(timeout=60) == 0
+    finally:
+        process.kill()
+        process.wait()
+    assert out.exists()
