@@ -13,11 +13,9 @@ import json
 import math
 import os
 import signal
-import sys
 import tempfile
 import threading
 from dataclasses import dataclass
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Annotated
 
@@ -27,7 +25,7 @@ from rich.table import Table
 
 from solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
 
-from . import __version__, compare, plot, solvers_command
+from . import compare, plot, solvers_command
 from .closed_loop import ClosedLoop
 from .closed_loop import check_solver as probe_solver
 from .console import console, err_console, fail
@@ -35,7 +33,8 @@ from .errors import RunAborted, SolverSetupError, UserError
 from .live import LiveServer
 from .log_reader import LogError, read_log, summarize
 from .log_writer import RunLogWriter, partial_path
-from .records import RobotInfo, RunInfo, RunSummary
+from .records import RunSummary
+from .run_info import run_info
 from .scenario import Scenario, read_scenario
 
 app = typer.Typer(
@@ -44,45 +43,6 @@ app = typer.Typer(
     help="Model predictive control of leader-follower robot formations, solved by a "
     "simplified dual neural network.",
 )
-_VERSIONED_PACKAGES = ("formcli", "numpy", "scipy", "osqp", "qpsolvers", "mcap", "pydantic")
-
-
-def _versions() -> dict[str, str]:
-    found = {"python": sys.version.split()[0]}
-    for package in _VERSIONED_PACKAGES:
-        try:
-            found[package] = version(package)
-        except PackageNotFoundError:
-            found[package] = __version__ if package == "formcli" else "not installed"
-    return found
-
-
-def _run_info(scenario: Scenario, text: str, path: Path, loop: ClosedLoop, steps: int) -> RunInfo:
-    robots = []
-    for robot in scenario.robots:
-        follower = scenario.follower(robot.name)
-        robots.append(
-            RobotInfo(
-                name=robot.name,
-                role="leader" if follower is None else "follower",
-                leader=None if follower is None else follower.leader,
-                mass=robot.mass,
-                wheel_radius=robot.wheel_radius,
-                half_axle=robot.half_axle,
-                inertia=robot.inertia,
-            )
-        )
-    return RunInfo(
-        scenario_name=scenario.name,
-        scenario_text=text,
-        scenario_path=str(path),
-        solver=loop.solver_name,
-        solver_options=dict(loop.solver_options),
-        dt=scenario.simulation.dt,
-        steps=steps,
-        robots=tuple(robots),
-        versions=_versions(),
-    )
 
 
 @app.command()
@@ -147,7 +107,7 @@ def run(
                 f"stopped by {stop.name} before the first step; no log was written",
                 stop.exit_code,
             )
-        info = _run_info(scenario, file.text, scenario_path, loop, total)
+        info = run_info(scenario, file.text, scenario_path, loop, total)
         try:
             writer = RunLogWriter(target, info, force=force)
         except OSError as exc:

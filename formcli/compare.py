@@ -63,6 +63,7 @@ from .console import console, err_console, fail
 from .errors import UserError
 from .log_writer import RunLogWriter
 from .records import RunSummary, StepRecord
+from .run_info import run_info
 from .scenario import Scenario, load_scenario
 
 # A run stopped by the loop (a failed QP under ``on_failure: abort``, a non-finite value).
@@ -290,10 +291,8 @@ def closed_loop(
     with contextlib.ExitStack() as stack:  # the log is finalised even on Ctrl-C
         writer = None
         if log is not None:
-            from .cli import _run_info  # here: cli imports this module
-
             path, text, scenario_path = log
-            info = _run_info(scenario, text, scenario_path, loop, steps)
+            info = run_info(scenario, text, scenario_path, loop, steps)
             writer = stack.enter_context(RunLogWriter(path, info, force=True))
             trajectory.log = str(path)
         try:
