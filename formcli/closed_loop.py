@@ -34,6 +34,7 @@ naming the robot and the step, before anything non-finite is applied or logged.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -162,10 +163,9 @@ class ClosedLoop:
             previous = _pose_before(now, agent.state[3], agent.state[4], self.dt)
         else:
             previous = leader.previous_pose
-        ahead = formation.predict_leader(now, previous, self.dt, self.horizon)
-        desired_now = formation.desired_poses(now, agent.distance, agent.angle, self.convention)
-        desired = formation.desired_poses(ahead, agent.distance, agent.angle, self.convention)
-        return desired_now[0], desired
+        return formation.follower_references(
+            now, previous, self.dt, self.horizon, agent.distance, agent.angle, self.convention
+        )
 
     @property
     def policy_name(self) -> str:
@@ -309,8 +309,8 @@ class ClosedLoop:
         return f"step {self.k} (t = {self.k * self.dt:g} s), robot '{agent.name}'"
 
     def _guard(self, agent: _Agent, what: str, values: np.ndarray, names: tuple[str, ...]) -> None:
-        if np.all(np.isfinite(values)):
-            return
+        if math.isfinite(float(np.sum(values))) or np.all(np.isfinite(values)):
+            return  # (a NaN or an infinity makes the sum non-finite; overflow is caught twice)
         shown = _show(values, names) if np.ndim(values) == 1 else "(over the horizon)"
         raise NonFiniteValue(
             f"{self._where(agent)}: its {what} is not finite {shown}; the run stops here. "

@@ -64,3 +64,32 @@ def predict_leader(current: np.ndarray, previous: np.ndarray, dt: float, steps: 
     out[:, 1] = current[1] + dt * speed * np.cumsum(np.sin(headings))
     out[:, 2] = headings + dt * turn_rate
     return out
+
+
+def follower_references(
+    leader_now: np.ndarray,
+    leader_previous: np.ndarray,
+    dt: float,
+    steps: int,
+    distance: float,
+    angle: float,
+    convention: Convention,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A follower's desired pose now (3,) and over the next ``steps`` samples (steps, 3).
+
+    ``desired_poses`` of the leader's measured pose and of ``predict_leader``'s extrapolation,
+    computed in one pass (this runs for every follower at every step).
+    """
+    delta = leader_now[:2] - leader_previous[:2]
+    speed = (delta[0] * np.cos(leader_previous[2]) + delta[1] * np.sin(leader_previous[2])) / dt
+    turn_rate = float(wrap(leader_now[2] - leader_previous[2])) / dt
+    headings = leader_now[2] + dt * turn_rate * np.arange(steps + 1)  # [0]: now
+    poses = np.empty((steps + 1, 3))
+    poses[0] = leader_now
+    poses[1:, 0] = leader_now[0] + dt * speed * np.cumsum(np.cos(headings[:-1]))
+    poses[1:, 1] = leader_now[1] + dt * speed * np.cumsum(np.sin(headings[:-1]))
+    poses[1:, 2] = headings[1:]
+    bearing = poses[:, 2] + angle + _OFFSET_ANGLE[convention]
+    poses[:, 0] += distance * np.cos(bearing)
+    poses[:, 1] += distance * np.sin(bearing)
+    return poses[0], poses[1:]

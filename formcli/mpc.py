@@ -52,9 +52,8 @@ import numpy as np
 
 from solvers import QP, Result
 
-from .angles import unwrap_near
 from .robot import INPUT_SIZE, OUTPUT_SIZE, RobotParams
-from .rollout import rollout
+from .rollout import rollout, tracking_cost
 
 
 @dataclass(frozen=True)
@@ -120,6 +119,11 @@ class MPCSettings:
             if self.slack_penalty is None
             else np.flatnonzero(np.isfinite(self.y_min) | np.isfinite(self.y_max))
         )
+        # Without output rows E does not change between steps; shared by every QP built from
+        # these settings (solvers treat QP arrays as read-only).
+        static = [derived["cumulative"]] if derived["tau_rows"] else []
+        static += [np.eye(Nu * m)] if derived["dtau_rows"] else []
+        derived["static_E"] = np.vstack(static) if static else np.zeros((0, Nu * m))
         object.__setattr__(self, "_derived", derived)
 
     @property
@@ -194,14 +198,14 @@ def predict(
         nominal_inputs,
         N,
     )
-    r = np.asarray(reference, dtype=float).copy()
-    r[:, 2] = unwrap_near(r[:, 2], y0[2::OUTPUT_SIZE])
-    error = r.reshape(-1) - y0
-    q_diag = settings.derived["q_diag"]
-    r_diag = settings.derived["r_diag"]
-    Phi_q = Phi * q_diag[:, None]
-    W = 2.0 * (Phi.T @ Phi_q + np.diag(r_diag))
-    c = -2.0 * (Phi_q.T @ error) + 2.0 * r_diag * du0
+    W, c = tracking_cost(
+        Phi,
+        y0,
+        np.ascontiguousarray(reference, dtype=float),
+        settings.derived["q_diag"],
+        settings.derived["r_diag"],
+        du0,
+    )
     E, lower, upper = _constraints(settings, u_prev, du0, y0, Phi)
     ns = settings.derived["soft"].size
     if ns:  # slack variables of the soft output limits
@@ -240,6 +244,8 @@ def _constraints(
         upper.append(d["dtau_bounds"][1] - du0)
     if not rows:
         return np.zeros((0, Nu * m + soft.size)), np.zeros(0), np.zeros(0)
+    if not soft.size and not d["y_rows"]:  # E is then the same at every step
+        return d["static_E"], np.concatenate(lower), np.concatenate(upper)
     if soft.size:  # the slack columns: zero on the other rows, then s >= 0
         rows = [r if r.shape[1] > Nu * m else np.pad(r, ((0, 0), (0, soft.size))) for r in rows]
         rows.append(np.hstack([np.zeros((soft.size, Nu * m)), np.eye(soft.size)]))

@@ -13,6 +13,7 @@ The plant is the forward-Euler step ``s(k+1) = s(k) + h s'(k)``: the paper's
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,7 +70,19 @@ def derivative(params: RobotParams, s: np.ndarray, tau: np.ndarray) -> np.ndarra
 
 def step(params: RobotParams, s: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
     """Forward-Euler plant step: ``s + dt * s'``, shape (5,)."""
-    return s + dt * derivative(params, s, tau)
+    x, y, psi, u, omega = (float(v) for v in s)
+    tau_r, tau_l = float(tau[0]), float(tau[1])
+    m, r, b, iz = params.mass, params.wheel_radius, params.half_axle, params.inertia
+    # the same arithmetic as derivative(), on floats: it runs for every robot at every step
+    return np.array(
+        [
+            x + dt * (u * math.cos(psi)),
+            y + dt * (u * math.sin(psi)),
+            psi + dt * omega,
+            u + dt * ((tau_r + tau_l) / (m * r)),
+            omega + dt * (b * (tau_r - tau_l) / (r * iz)),
+        ]
+    )
 
 
 def step_jacobians(params: RobotParams, s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -96,3 +96,43 @@ def rollout(
         y0[3 * t + 1] = y
         y0[3 * t + 2] = psi
     return Phi, y0
+
+
+@njit(cache=True)
+def tracking_cost(
+    Phi: np.ndarray,
+    y0: np.ndarray,
+    reference: np.ndarray,
+    q_diag: np.ndarray,
+    r_diag: np.ndarray,
+    du0: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """``W = 2 (Phi' Q Phi + R)`` and ``c = -2 Phi' Q (r - y0) + 2 R du0`` of cost (9).
+
+    ``reference`` (N, 3) headings are first shifted by whole turns to lie within pi of the
+    predicted headings, so that a wrapped reference does not ask for a full turn.
+    """
+    rows, n = Phi.shape
+    error = np.empty(rows)
+    for t in range(rows // 3):
+        error[3 * t] = reference[t, 0] - y0[3 * t]
+        error[3 * t + 1] = reference[t, 1] - y0[3 * t + 1]
+        d = reference[t, 2] - y0[3 * t + 2]
+        error[3 * t + 2] = np.pi - np.mod(np.pi - d, 2 * np.pi)
+    W = np.zeros((n, n))
+    c = np.zeros(n)
+    for k in range(rows):
+        qk = q_diag[k]
+        if qk == 0.0:
+            continue
+        for i in range(n):
+            a = qk * Phi[k, i]
+            c[i] -= 2.0 * a * error[k]
+            for j in range(i, n):
+                W[i, j] += 2.0 * a * Phi[k, j]
+    for i in range(n):
+        W[i, i] += 2.0 * r_diag[i]
+        c[i] += 2.0 * r_diag[i] * du0[i]
+        for j in range(i):
+            W[i, j] = W[j, i]
+    return W, c

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, ClassVar, Protocol
 
@@ -82,6 +83,5 @@ def _fits(qp: QP, warm_start: WarmStart) -> bool:
         and z is not None
         and np.shape(x) == (qp.n,)
         and np.shape(z) == (qp.p,)
-        and bool(np.all(np.isfinite(x)))
-        and bool(np.all(np.isfinite(z)))
+        and math.isfinite(float(np.sum(x)) + float(np.sum(z)))  # NaN/inf make it non-finite
     )

@@ -48,16 +48,21 @@ class QP:
         n = c.size
         E = np.asarray(self.E, dtype=float).reshape(-1, n)
         p = E.shape[0]
-        l = np.broadcast_to(np.asarray(self.l, dtype=float), (p,)).copy()
-        h = np.broadcast_to(np.asarray(self.h, dtype=float), (p,)).copy()
+        l = _vector(self.l, p)
+        h = _vector(self.h, p)
         if W.shape != (n, n):
             raise ValueError(f"W must have shape ({n}, {n}) to match c, got {W.shape}")
-        if np.any(l > h):
-            raise ValueError("every lower bound l must be <= its upper bound h")
-        if not (np.all(np.isfinite(W)) and np.all(np.isfinite(c)) and np.all(np.isfinite(E))):
+        # One reduction per array (this runs for every robot at every step): a NaN anywhere
+        # makes the sum NaN, an infinity makes it infinite (or NaN).
+        if not np.isfinite(W.sum() + c.sum() + E.sum()) and not (
+            np.all(np.isfinite(W)) and np.all(np.isfinite(c)) and np.all(np.isfinite(E))
+        ):
             raise ValueError("W, c and E must be finite")
-        if np.any(np.isnan(l)) or np.any(np.isnan(h)):
+        gap = l - h  # NaN only where one is NaN, or both are the same infinity
+        if np.isnan(gap).any() and (np.isnan(l).any() or np.isnan(h).any()):
             raise ValueError("l and h must not contain NaN")
+        if (gap > 0).any():
+            raise ValueError("every lower bound l must be <= its upper bound h")
         object.__setattr__(self, "W", W)
         object.__setattr__(self, "c", c)
         object.__setattr__(self, "E", E)
@@ -77,6 +82,13 @@ class QP:
     def objective(self, x: np.ndarray) -> float:
         """Cost ``1/2 x'Wx + c'x`` at ``x`` (shape (n,))."""
         return float(0.5 * x @ self.W @ x + self.c @ x)
+
+
+def _vector(values: object, size: int) -> np.ndarray:
+    """``values`` as a float vector of ``size`` (a scalar is broadcast), never shared."""
+    if isinstance(values, np.ndarray) and values.shape == (size,) and values.dtype == float:
+        return values.copy()
+    return np.broadcast_to(np.asarray(values, dtype=float), (size,)).copy()
 
 
 @dataclass
