@@ -412,7 +412,18 @@ def _print_summary(summary: dict, path: Path) -> None:
             f"not converged: {stats['not_converged']}",
             highlight=False,
         )
-    console.print(f"status: {summary['status']}; log: {path}", highlight=False)
+    if stats.get("policy_uses"):
+        uses = ", ".join(f"{name} x{count}" for name, count in stats["policy_uses"].items())
+        console.print(f"failure policy used: {uses}", highlight=False)
+    status = summary["status"]
+    if status == "unfinished":
+        status = (
+            f"unfinished (the run was killed or is still running); showing the "
+            f"{summary['steps']} steps it holds"
+        )
+    elif summary.get("message"):
+        status += f" ({summary['message']})"
+    console.print(f"status: {status}; log: {path}", highlight=False)
 
 
 # Commands that live in modules of their own register here, one line each:

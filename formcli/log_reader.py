@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import io
 import json
+from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -482,7 +483,11 @@ def summarize(log: RunLog) -> dict:
                 "max": int(iters.max()) if iters.size else None,
             },
             "not_converged": int(np.count_nonzero(~converged)),
+            "policy_uses": dict(
+                sorted(Counter(p for r in all_robots for p in r.policy if p).items())
+            ),
         },
+        "message": log.result.message if log.result is not None else "",
     }
 
 

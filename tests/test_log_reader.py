@@ -160,7 +160,11 @@ def test_summarize(tmp_path: Path) -> None:
         "finished",
         "robots",
         "solver_stats",
+        "message",
     }
+    assert s["message"] == "all steps"  # the run's closing message
+    policies = [r.solve.policy for step in steps for r in step.robots if r.solve.policy]
+    assert policies and s["solver_stats"]["policy_uses"] == {"hold": len(policies)}
     assert (s["scenario"], s["solver"], s["steps"], s["dt"]) == ("chain", "sdnn", 20, DT)
     assert (s["status"], s["finished"]) == ("completed", True)
     assert list(s["robots"]) == ["leader", "follower1", "follower2"]
