@@ -76,7 +76,6 @@ def make_step(k: int, info: RunInfo, solve_time: float | None = None) -> StepRec
                     iterations=5 + (k + i) % 4,
                     residual=1e-7 * (k + 1),
                     solve_time=1e-3 * (1 + (3 * k + i) % 5) if solve_time is None else solve_time,
-                    policy="" if k % 5 else "hold",  # what a hold policy logs for max_iter
                 ),
             )
         )

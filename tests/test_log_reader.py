@@ -163,8 +163,8 @@ def test_summarize(tmp_path: Path) -> None:
         "message",
     }
     assert s["message"] == "all steps"  # the run's closing message
-    policies = [r.solve.policy for step in steps for r in step.robots if r.solve.policy]
-    assert policies and s["solver_stats"]["policy_uses"] == {"hold": len(policies)}
+    assert s["solver_stats"]["policy_uses"] == {}  # no step used a failure policy
+
     assert (s["scenario"], s["solver"], s["steps"], s["dt"]) == ("chain", "sdnn", 20, DT)
     assert (s["status"], s["finished"]) == ("completed", True)
     assert list(s["robots"]) == ["leader", "follower1", "follower2"]
@@ -195,3 +195,22 @@ def test_summarize(tmp_path: Path) -> None:
     assert stats["solve_time_ms"]["max"] == pytest.approx(times.max())
     assert stats["iterations"] == {"median": np.median(iters), "max": int(iters.max())}
     assert stats["not_converged"] == sum(not x.converged for x in solves) == 12
+
+
+def test_summarize_counts_failure_policy_uses(tmp_path: Path) -> None:
+    info = make_info(6)
+    steps = []
+    for k in range(6):
+        step = make_step(k, info)
+        policy = {1: "hold", 2: "hold", 4: "fallback:osqp"}.get(k, "")
+        robots = tuple(
+            replace(r, solve=replace(r.solve, policy=policy)) if i == 1 else r
+            for i, r in enumerate(step.robots)
+        )
+        steps.append(replace(step, robots=robots))
+    path = tmp_path / "policies.mcap"
+    with RunLogWriter(path, info) as writer:
+        for step in steps:
+            writer.write_step(step)
+    uses = summarize(read_log(path))["solver_stats"]["policy_uses"]
+    assert uses == {"fallback:osqp": 1, "hold": 2}
