@@ -54,3 +54,4 @@ simulation:
 
 solver:
   name: sdn
+  on_failure: abort   # an unsolved QP stops the run (exit 3): its answer is not applied
