@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
@@ -28,7 +27,7 @@ from solvers import SolverUnavailable, UnknownSolver, get_solver, registered_sol
 from . import compare, plot, solvers_command
 from .closed_loop import ClosedLoop
 from .closed_loop import check_solver as probe_solver
-from .console import console, err_console, fail
+from .console import console, err_console, fail, progress_bar
 from .errors import RunAborted, SolverSetupError, UserError
 from .live import LiveServer
 from .log_reader import LogError, read_log, summarize
@@ -233,14 +232,7 @@ def _drive(
     a signal came, at once for a second one (the log then stays ``.NAME.partial``)."""
     outcome = _Outcome("completed", "", 0)
     try:
-        with Progress(
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeRemainingColumn(),
-            console=err_console,
-            transient=True,
-        ) as progress:
+        with progress_bar() as progress:
             task = progress.add_task(f"{loop.scenario.name} / {loop.solver_name}", total=total)
             for _ in range(total):
                 if stop.signum is not None:

@@ -42,7 +42,6 @@ from typing import Annotated, Any
 
 import numpy as np
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from solvers import (
@@ -59,7 +58,7 @@ from solvers import (
 
 from . import errors
 from .closed_loop import ClosedLoop
-from .console import console, err_console, fail
+from .console import console, fail, progress_bar
 from .errors import UserError
 from .log_writer import RunLogWriter
 from .records import RunSummary, StepRecord
@@ -420,14 +419,7 @@ def compare_command(
         existing = [p for p in existing if Path(p).exists()]
         if existing and not force:
             raise fail(f"--out-dir: {', '.join(existing)} exist; pass --force to overwrite")
-    with Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        console=err_console,
-        transient=True,
-    ) as progress:
+    with progress_bar() as progress:
         task = progress.add_task(f"{scenario.name}: compare", total=total * (1 + len(names)))
         try:
             results, times_ms = compare(

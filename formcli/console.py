@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import typer
 from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 console = Console()
 if not console.is_terminal:  # pipes and CI logs: keep a table on one line per robot
@@ -15,3 +16,15 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     """Print ``message`` as one ``error:`` paragraph on stderr; return the Exit to raise."""
     err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
     return typer.Exit(code)
+
+
+def progress_bar() -> Progress:
+    """The progress bar of long commands: on stderr, gone when done (stdout stays clean)."""
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=err_console,
+        transient=True,
+    )

@@ -4,28 +4,13 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 
 import pytest
+from cli_helpers import assert_user_error, invoke
 from log_records import INSPECT_ROBOT_KEYS
 from paths import PAPER
-from typer.testing import CliRunner
-
-from formcli.cli import app
-
-runner = CliRunner()
-
-
-def invoke(*args: str):
-    return runner.invoke(app, [str(a) for a in args])
-
-
-def assert_user_error(result, *fragments: str) -> None:
-    assert result.exit_code == 2, result.output
-    assert result.exception is None or isinstance(result.exception, SystemExit)
-    assert "Traceback" not in result.output
-    for fragment in fragments:
-        assert fragment in result.output, result.output
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +145,7 @@ def test_validate_reports_every_problem_with_its_line(write_scenario):
 
 
 def test_validate_checks_solver_names_and_options(write_scenario):
-    text = PAPER.read_text()
+    text = re.sub(r"\n  on_failure:[^\n]*", "", PAPER.read_text())  # each case sets its own
     path = write_scenario(text.replace("name: sdn", "name: nosuch"))
     assert_user_error(invoke("validate", path), "solver.name:", "unknown solver 'nosuch'")
     path = write_scenario(text.replace("name: sdn", "name: sdn\n  options: {method: magic}"))

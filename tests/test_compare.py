@@ -6,29 +6,15 @@ import json
 
 import numpy as np
 import pytest
+from cli_helpers import assert_user_error, invoke
 from paths import PAPER
-from typer.testing import CliRunner
 
-from formcli.cli import app
 from formcli.compare import SameQPs, _warm
 from formcli.log_reader import read_log, summarize
 from solvers import QP, get_solver
 
-runner = CliRunner()
 SOLVERS = "sdn,osqp,proxsuite,cvxpy"
 STEPS = 20
-
-
-def invoke(*args):
-    return runner.invoke(app, [str(a) for a in args])
-
-
-def assert_user_error(result, *fragments: str) -> None:
-    assert result.exit_code == 2, result.output
-    assert result.exception is None or isinstance(result.exception, SystemExit)
-    assert "Traceback" not in result.output
-    for fragment in fragments:
-        assert fragment in result.output, result.output
 
 
 @pytest.fixture(scope="module")

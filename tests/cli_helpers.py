@@ -1,0 +1,23 @@
+"""Running the CLI in tests, and what a user error must look like."""
+
+from __future__ import annotations
+
+from typer.testing import CliRunner
+
+from formcli.cli import app
+
+runner = CliRunner()
+
+
+def invoke(*args: object):
+    """Run ``formcli ARGS...`` in-process; returns typer's ``Result``."""
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def assert_user_error(result, *fragments: str) -> None:
+    """Exit 2, no traceback, and every fragment in the message."""
+    assert result.exit_code == 2, result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+    assert "Traceback" not in result.output
+    for fragment in fragments:
+        assert fragment in result.output, result.output
