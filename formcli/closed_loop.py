@@ -41,13 +41,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solvers import QP, Result, Solver, SolverUnavailable, UnknownSolver, get_solver
+from solvers import (
+    QP,
+    Result,
+    Solver,
+    SolverUnavailable,
+    UnknownSolver,
+    get_solver,
+    registered_solvers,
+)
+from solvers.sdn import SDNSolver
 
 from . import formation
 from .errors import NonFiniteValue, SolverFailed, SolverSetupError
-from .mpc import MPCController, Prediction
+from .mpc import MPCController, MPCSettings, Prediction, nominal_increments
 from .records import RobotStep, SolveRecord, StepRecord
-from .robot import RobotParams, step
+from .robot import INPUT_SIZE, RobotParams, step
+from .rollout import plant_steps, step_qps
 from .scenario import FallbackPolicy, Scenario
 
 SLACK_TOLERANCE = 1e-9
@@ -114,9 +124,11 @@ class ClosedLoop:
         fallback = self.on_failure if isinstance(self.on_failure, FallbackPolicy) else None
         primary_locs = (("solver", "name"), ("solver", "options")) if from_file else (None, None)
         fallback_locs = (("solver", "on_failure", "fallback"), ("solver", "on_failure", "options"))
-        check_solver(self.solver_name, self.solver_options, *primary_locs)
+        primary = _solver_factory(self.solver_name, primary_locs[0])
+        check_solver(self.solver_name, self.solver_options, *primary_locs, factory=primary)
         if fallback is not None:
-            check_solver(fallback.fallback, dict(fallback.options), *fallback_locs)
+            second = _solver_factory(fallback.fallback, fallback_locs[0])
+            check_solver(fallback.fallback, dict(fallback.options), *fallback_locs, factory=second)
         self.policy_uses: Counter[str] = Counter()  # policy -> robot-steps it was used at
         self.failures: Counter[str] = Counter()  # primary solver status -> robot-steps
         self.slack_exceeded = 0  # robot-steps whose soft output limits were exceeded
@@ -137,10 +149,14 @@ class ClosedLoop:
                         robot.params(), settings, self.dt, np.array(robot.initial_torque)
                     ),
                     # one solver per robot: a backend may keep its set-up between steps
-                    solver=_make_solver(self.solver_name, self.solver_options, *primary_locs),
+                    solver=_make_solver(
+                        self.solver_name, self.solver_options, *primary_locs, factory=primary
+                    ),
                     fallback=None
                     if fallback is None
-                    else _make_solver(fallback.fallback, dict(fallback.options), *fallback_locs),
+                    else _make_solver(
+                        fallback.fallback, dict(fallback.options), *fallback_locs, factory=second
+                    ),
                     state=state,
                     previous_pose=state[:3].copy(),
                     leader=None if follower is None else follower.leader,
@@ -150,12 +166,15 @@ class ClosedLoop:
             )
         self._by_name = {a.name: a for a in self.agents}
         self.k = 0
+        self._table = scenario.leader_reference.pose_table(
+            np.arange(scenario.simulation.steps + self.horizon + 1) * self.dt
+        )
+        self._batch = _Batch.make(self.agents, settings, self.convention)
 
     def references(self, agent: _Agent) -> tuple[np.ndarray, np.ndarray]:
         """``(now, horizon)``: the pose to be at now (3,) and over steps k+1..k+N (N, 3)."""
         if agent.leader is None:
-            times = (self.k + np.arange(self.horizon + 1)) * self.dt
-            poses = self.scenario.leader_reference.poses(times)
+            poses = self._leader_poses()
             return poses[0], poses[1:]
         leader = self._by_name[agent.leader]
         now = leader.state[:3]
@@ -166,6 +185,16 @@ class ClosedLoop:
         return formation.follower_references(
             now, previous, self.dt, self.horizon, agent.distance, agent.angle, self.convention
         )
+
+    def _leader_poses(self) -> np.ndarray:
+        """The root leader's reference poses at steps k..k+N, (N + 1, 3)."""
+        end = self.k + self.horizon + 1
+        reference = self.scenario.leader_reference
+        if self._table is not None and end > len(self._table):  # run past the duration
+            self._table = reference.pose_table(np.arange(2 * end) * self.dt)
+        if self._table is None:
+            return reference.poses((self.k + np.arange(self.horizon + 1)) * self.dt)
+        return self._table[self.k : end]
 
     @property
     def policy_name(self) -> str:
@@ -193,6 +222,10 @@ class ClosedLoop:
         NonFiniteValue
             A state, reference, QP entry or torque is not finite.
         """
+        if self._batch is not None:
+            record = self._step_batched(self._batch)
+            if record is not None:
+                return record
         records = []
         torques = []
         for index, agent in enumerate(self.agents):
@@ -211,20 +244,7 @@ class ClosedLoop:
                     self.k,
                 ) from None
             result = _solve(agent.solver, prediction, agent)
-            if self.on_qp is not None:
-                self.on_qp(agent.name, self.k, prediction.qp, result)
-            policy = ""
-            if _usable(result, prediction):
-                tau = agent.controller.apply(prediction, result)
-            else:
-                tau, result, policy = self._on_failure(agent, prediction, result, index, records)
-            self._guard(agent, "torque", tau, ("tau_r", "tau_l"))
-            if policy:
-                self.policy_uses[policy] += 1
-            if policy in ("", "apply") or policy.startswith("fallback:"):
-                self._count_slack(prediction, result)
-            torques.append(tau)
-            records.append(self._record(agent, tau, reference_now, result, policy))
+            torques.append(self._conclude(agent, index, prediction, result, reference_now, records))
         record = StepRecord(index=self.k, time=self.k * self.dt, robots=tuple(records))
         for agent, tau in zip(self.agents, torques, strict=True):
             agent.previous_pose = agent.state[:3].copy()
@@ -232,6 +252,104 @@ class ClosedLoop:
                 agent.state = step(agent.params, agent.state, tau, self.dt)
         self.k += 1
         return record
+
+    def _step_batched(self, batch: _Batch) -> StepRecord | None:
+        """``step`` with every robot's QP built in one compiled call (and, for the SDN,
+        solved in one), then concluded robot by robot in control order as ``step`` does.
+
+        Every QP of step k depends on the states measured at k only, so building (and
+        solving) them all first changes no number. Returns None, having changed nothing,
+        when a state, reference or QP entry is not finite: ``step``'s own path then raises
+        for the right robot, after concluding the robots before it.
+        """
+        agents = self.agents
+        states = np.array([a.state for a in agents], dtype=float)
+        controllers = [a.controller for a in agents]
+        u_prev = np.array([ctl.u_prev for ctl in controllers], dtype=float)
+        plans = np.array([ctl.plan for ctl in controllers], dtype=float)
+        du0 = nominal_increments(plans, controllers[0].settings.linearise)
+        references = batch.references
+        for index in batch.roots:
+            references[index] = self._leader_poses()
+        previous = None if self.k == 0 else np.array([a.previous_pose for a in agents])
+        formation.step_references(
+            states,
+            batch.no_previous if previous is None else previous,
+            batch.leaders,
+            batch.distances,
+            batch.angles,
+            batch.offset,
+            previous is None,
+            self.dt,
+            references,
+        )
+        W, c, lower, upper, y0, Phi, finite = step_qps(
+            batch.consts, self.dt, states, u_prev, du0, references, *batch.cost_and_bounds
+        )
+        if not finite:
+            return None
+        results = self._solve_batched(batch, W, c, lower, upper)
+        measured = formation.step_measures(states, batch.leaders, batch.offset).tolist()
+        records: list[RobotStep] = []
+        torques = np.empty((len(agents), 2))
+        for index, agent in enumerate(agents):
+            qp = QP.trusted(W[index], c[index], batch.E, lower[index], upper[index])
+            prediction = Prediction(qp, du0[index], y0[index], Phi[index])
+            result = _solve(agent.solver, prediction, agent) if results is None else results[index]
+            reference_now = references[index, 0].copy()
+            torques[index] = self._conclude(
+                agent, index, prediction, result, reference_now, records, measured[index]
+            )
+        record = StepRecord(index=self.k, time=self.k * self.dt, robots=tuple(records))
+        new_states = plant_steps(batch.consts, states, torques, self.dt)
+        for index, agent in enumerate(agents):
+            agent.previous_pose = states[index, :3]
+            agent.state = new_states[index]
+        self.k += 1
+        return record
+
+    def _solve_batched(
+        self, batch: _Batch, W: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndarray
+    ) -> list[Result] | None:
+        """Every robot's SDN result in one call, or None when the robots' solvers are not
+        plain SDN solvers of one configuration (they then solve one by one)."""
+        solvers = [a.solver for a in self.agents]
+        if not batch.sdn or any("solve" in vars(s) for s in solvers):
+            return None  # (a solve replaced on an instance, as tests do, must be called)
+        z0 = np.zeros(lower.shape)
+        for index, agent in enumerate(self.agents):
+            last = agent.controller.last_result  # the warm start of ``_warm``
+            if last is not None and last.z.shape == z0.shape[1:] and _finite(last.z):
+                z0[index] = last.z
+        return solvers[0].solve_stacked(W, c, batch.E_stack, lower, upper, z0)
+
+    def _conclude(
+        self,
+        agent: _Agent,
+        index: int,
+        prediction: Prediction,
+        result: Result,
+        reference_now: np.ndarray,
+        records: list[RobotStep],
+        measured: list[float] | None = None,
+    ) -> np.ndarray:
+        """Hook, failure policy, torque guard and counts of one solved robot; appends its
+        record and returns its torques (2,). ``measured``: its formation distance and angle
+        when already computed."""
+        if self.on_qp is not None:
+            self.on_qp(agent.name, self.k, prediction.qp, result)
+        policy = ""
+        if _usable(result, prediction):
+            tau = agent.controller.apply(prediction, result)
+        else:
+            tau, result, policy = self._on_failure(agent, prediction, result, index, records)
+        self._guard(agent, "torque", tau, ("tau_r", "tau_l"))
+        if policy:
+            self.policy_uses[policy] += 1
+        if policy in ("", "apply") or policy.startswith("fallback:"):
+            self._count_slack(prediction, result)
+        records.append(self._record(agent, tau, reference_now, result, policy, measured))
+        return tau
 
     def _on_failure(
         self,
@@ -309,8 +427,8 @@ class ClosedLoop:
         return f"step {self.k} (t = {self.k * self.dt:g} s), robot '{agent.name}'"
 
     def _guard(self, agent: _Agent, what: str, values: np.ndarray, names: tuple[str, ...]) -> None:
-        if math.isfinite(float(np.sum(values))) or np.all(np.isfinite(values)):
-            return  # (a NaN or an infinity makes the sum non-finite; overflow is caught twice)
+        if _finite(values):
+            return
         shown = _show(values, names) if np.ndim(values) == 1 else "(over the horizon)"
         raise NonFiniteValue(
             f"{self._where(agent)}: its {what} is not finite {shown}; the run stops here. "
@@ -332,8 +450,11 @@ class ClosedLoop:
         reference: np.ndarray,
         result: Result,
         policy: str = "",
+        measured: list[float] | None = None,
     ) -> RobotStep:
-        if agent.leader is None:
+        if measured is not None:
+            distance, angle = measured
+        elif agent.leader is None:
             distance = angle = np.nan
         else:
             leader_pose = self._by_name[agent.leader].state[:3]
@@ -358,11 +479,27 @@ class ClosedLoop:
         )
 
 
+def _solver_factory(name: str, name_loc: tuple | None) -> Callable[..., Solver]:
+    """What ``get_solver(name, **options)`` calls, looked up once: the lookup scans the
+    installed packages' entry points, milliseconds that every instance would pay again."""
+    try:
+        entries = registered_solvers()
+        if name not in entries:
+            get_solver(name)  # raises UnknownSolver with the registry's message
+        return entries[name].load()
+    except (UnknownSolver, SolverUnavailable) as exc:
+        raise SolverSetupError(str(exc), name_loc) from None
+
+
 def _make_solver(
-    name: str, options: dict, name_loc: tuple | None, options_loc: tuple | None
+    name: str,
+    options: dict,
+    name_loc: tuple | None,
+    options_loc: tuple | None,
+    factory: Callable[..., Solver] | None = None,
 ) -> Solver:
     try:
-        return get_solver(name, **options)
+        return get_solver(name, **options) if factory is None else factory(**options)
     except (UnknownSolver, SolverUnavailable) as exc:
         raise SolverSetupError(str(exc), name_loc) from None
     except (TypeError, ValueError) as exc:  # options the backend rejects
@@ -375,17 +512,22 @@ PROBE_QP = QP(W=np.eye(1), c=np.array([-1.0]), E=np.eye(1), l=np.array([-1.0]), 
 
 
 def check_solver(
-    name: str, options: dict, name_loc: tuple | None = None, options_loc: tuple | None = None
+    name: str,
+    options: dict,
+    name_loc: tuple | None = None,
+    options_loc: tuple | None = None,
+    factory: Callable[..., Solver] | None = None,
 ) -> None:
     """Make a solver and solve :data:`PROBE_QP` with it, in an instance of its own: some
-    backends only read their options when they first solve.
+    backends only read their options when they first solve. ``factory``, when given, is the
+    registry's factory of ``name`` (``get_solver`` looks it up otherwise).
 
     Raises
     ------
     SolverSetupError
         Unknown or unavailable solver, or options it rejects (now or at its first solve).
     """
-    solver = _make_solver(name, options, name_loc, options_loc)
+    solver = _make_solver(name, options, name_loc, options_loc, factory)
     try:
         solver.solve(PROBE_QP)
     except Exception as exc:
@@ -415,7 +557,14 @@ def _solve(solver: Solver | None, prediction: Prediction, agent: _Agent) -> Resu
 
 def _usable(result: Result, prediction: Prediction) -> bool:
     x = np.asarray(result.x)
-    return bool(result.converged) and x.shape == (prediction.qp.n,) and bool(np.all(np.isfinite(x)))
+    return bool(result.converged) and x.shape == (prediction.qp.n,) and _finite(x)
+
+
+def _finite(values: np.ndarray) -> bool:
+    """Every entry finite: a NaN or an infinity makes the sum non-finite (and an overflowing
+    sum of finite entries is caught by the second test)."""
+    values = np.asarray(values)
+    return math.isfinite(np.add.reduce(values, axis=None)) or bool(np.all(np.isfinite(values)))
 
 
 def _report(result: Result) -> str:
@@ -450,3 +599,60 @@ def _warm(agent: _Agent, prediction: Prediction, solver: Solver) -> Result | Non
 class _WarmStart:
     x: np.ndarray
     z: np.ndarray
+
+
+@dataclass
+class _Batch:
+    """What ``ClosedLoop._step_batched`` needs that does not change between steps."""
+
+    consts: np.ndarray  # (R, 4): mass, wheel radius, half axle, inertia
+    leaders: np.ndarray  # (R,) index of each robot's leader, -1 for a root leader
+    roots: list[int]  # indices of the root leaders
+    distances: np.ndarray  # (R,) m
+    angles: np.ndarray  # (R,) rad
+    offset: float  # rad, formation.offset_angle
+    cost_and_bounds: tuple  # the trailing arguments of rollout.step_qps
+    E: np.ndarray  # (p, n), the settings' static_E, shared by every QP
+    E_stack: np.ndarray  # (R, p, n)
+    sdn: bool  # every robot's solver is an "implicit" SDN of one configuration
+    references: np.ndarray  # (R, N + 1, 3), rewritten at every step
+    no_previous: np.ndarray  # (R, 3), stands for the previous poses at step 0
+
+    @classmethod
+    def make(cls, agents: list[_Agent], settings: MPCSettings, convention: str) -> _Batch | None:
+        """The batch of ``agents``, or None when their QPs have output rows (``E`` then
+        changes at every step)."""
+        d = settings.derived
+        if d["y_rows"] or d["soft"].size:
+            return None
+        index = {a.name: i for i, a in enumerate(agents)}
+        count, n = len(agents), settings.control_horizon * INPUT_SIZE
+        first = agents[0].solver
+        sdn = all(
+            type(a.solver) is SDNSolver
+            and a.solver.method == "implicit"
+            and a.solver.options == first.options
+            for a in agents
+        )
+        bounds = np.array([*d["tau_bounds"], *d["dtau_bounds"]], dtype=float).reshape(4, n)
+        E = d["static_E"]
+        return cls(
+            consts=np.array(
+                [
+                    [a.params.mass, a.params.wheel_radius, a.params.half_axle, a.params.inertia]
+                    for a in agents
+                ],
+                dtype=float,
+            ),
+            leaders=np.array([-1 if a.leader is None else index[a.leader] for a in agents]),
+            roots=[i for i, a in enumerate(agents) if a.leader is None],
+            distances=np.array([a.distance for a in agents], dtype=float),
+            angles=np.array([a.angle for a in agents], dtype=float),
+            offset=formation.offset_angle(convention),
+            cost_and_bounds=(d["q_diag"], d["r_diag"], bounds, d["tau_rows"], d["dtau_rows"]),
+            E=E,
+            E_stack=np.ascontiguousarray(np.broadcast_to(E, (count, *E.shape)), dtype=float),
+            sdn=sdn,
+            references=np.empty((count, settings.horizon + 1, 3)),
+            no_previous=np.zeros((count, 3)),
+        )

@@ -20,9 +20,15 @@ from typing import Literal
 import numpy as np
 
 from .angles import wrap
+from .rollout import njit
 
 Convention = Literal["lateral", "heading"]
 _OFFSET_ANGLE = {"heading": 0.0, "lateral": np.pi / 2}
+
+
+def offset_angle(convention: Convention) -> float:
+    """Angle (rad) from the leader's heading to the axis ``Psi`` is measured from."""
+    return _OFFSET_ANGLE[convention]
 
 
 def desired_poses(
@@ -93,3 +99,92 @@ def follower_references(
     poses[:, 0] += distance * np.cos(bearing)
     poses[:, 1] += distance * np.sin(bearing)
     return poses[0], poses[1:]
+
+
+@njit(cache=True)
+def step_references(
+    states: np.ndarray,
+    previous: np.ndarray,
+    leaders: np.ndarray,
+    distances: np.ndarray,
+    angles: np.ndarray,
+    offset: float,
+    first: bool,
+    dt: float,
+    out: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """``follower_references`` of every follower of one step, written into ``out``.
+
+    Parameters
+    ----------
+    states : ndarray, shape (R, 5)
+        Every robot's measured state.
+    previous : ndarray, shape (R, 3)
+        Every robot's pose one sample before (ignored when ``first``).
+    leaders : ndarray of int, shape (R,)
+        Index of each robot's leader; negative for a root leader, whose rows of ``out`` are
+        left as they are.
+    distances, angles : ndarray, shape (R,)
+        Formation geometry (m, rad).
+    offset : float
+        ``offset_angle`` of the convention (rad).
+    first : bool
+        Step 0: the leader's previous pose is that of a leader at the follower's own speed
+        and turn rate (``closed_loop``).
+    dt : float
+        Sample time (s).
+    out : ndarray, shape (R, N + 1, 3)
+        Row 0 the desired pose now, rows 1..N over the horizon.
+    """
+    steps = out.shape[1] - 1
+    for b in range(states.shape[0]):
+        lead = leaders[b]
+        if lead < 0:
+            continue
+        now0, now1, now2 = states[lead, 0], states[lead, 1], states[lead, 2]
+        if first:  # the same arithmetic as closed_loop._pose_before
+            before2 = now2 - dt * states[b, 4]
+            before0 = now0 - dt * states[b, 3] * np.cos(before2)
+            before1 = now1 - dt * states[b, 3] * np.sin(before2)
+        else:
+            before0, before1, before2 = previous[lead, 0], previous[lead, 1], previous[lead, 2]
+        delta0, delta1 = now0 - before0, now1 - before1
+        speed = (delta0 * np.cos(before2) + delta1 * np.sin(before2)) / dt
+        turn = now2 - before2
+        turn_rate = (np.pi - np.mod(np.pi - turn, 2 * np.pi)) / dt
+        poses = out[b]
+        poses[0, 0], poses[0, 1], poses[0, 2] = now0, now1, now2
+        sum_cos = 0.0
+        sum_sin = 0.0
+        for j in range(steps):
+            heading = now2 + dt * turn_rate * j  # heading during sample j
+            if j:
+                sum_cos += np.cos(heading)
+                sum_sin += np.sin(heading)
+            else:
+                sum_cos, sum_sin = np.cos(heading), np.sin(heading)
+            poses[j + 1, 0] = now0 + dt * speed * sum_cos
+            poses[j + 1, 1] = now1 + dt * speed * sum_sin
+            poses[j + 1, 2] = now2 + dt * turn_rate * (j + 1)
+        for j in range(steps + 1):
+            bearing = poses[j, 2] + angles[b] + offset
+            poses[j, 0] += distances[b] * np.cos(bearing)
+            poses[j, 1] += distances[b] * np.sin(bearing)
+
+
+@njit(cache=True)
+def step_measures(
+    states: np.ndarray, leaders: np.ndarray, offset: float
+) -> np.ndarray:  # pragma: no cover - compiled
+    """``measure`` of every robot against its leader, (R, 2): distance (m) and angle (rad);
+    NaN for a root leader (negative ``leaders`` entry)."""
+    out = np.full((states.shape[0], 2), np.nan)
+    for b in range(states.shape[0]):
+        lead = leaders[b]
+        if lead < 0:
+            continue
+        dx, dy = states[b, 0] - states[lead, 0], states[b, 1] - states[lead, 1]
+        bearing = np.arctan2(dy, dx) - states[lead, 2] - offset
+        out[b, 0] = np.hypot(dx, dy)
+        out[b, 1] = np.pi - np.mod(np.pi - bearing, 2 * np.pi)
+    return out

@@ -280,6 +280,14 @@ def _soft_output_rows(
             upper.append(settings.y_max[j] - y0[out])
 
 
+def nominal_increments(plans: np.ndarray, linearise: str) -> np.ndarray:
+    """``du0`` of plans (..., Nu*2): each shifted by one step, or zeros for "hold"."""
+    shifted = np.zeros_like(plans)
+    if linearise != "hold":
+        shifted[..., :-INPUT_SIZE] = plans[..., INPUT_SIZE:]
+    return shifted
+
+
 class MPCController:
     """One robot's receding-horizon controller.
 
@@ -303,11 +311,7 @@ class MPCController:
 
     def nominal_increments(self) -> np.ndarray:
         """``du0``, shape (Nu*2,): the last plan shifted by one step, or zeros for "hold"."""
-        if self.settings.linearise == "hold":
-            return np.zeros_like(self.plan)
-        shifted = np.zeros_like(self.plan)
-        shifted[:-INPUT_SIZE] = self.plan[INPUT_SIZE:]
-        return shifted
+        return nominal_increments(self.plan, self.settings.linearise)
 
     def prepare(self, state: np.ndarray, reference: np.ndarray) -> Prediction:
         """The QP at ``state`` (5,) for ``reference`` poses (N, 3) at steps k+1..k+N."""

@@ -136,3 +136,115 @@ def tracking_cost(
         for j in range(i):
             W[i, j] = W[j, i]
     return W, c
+
+
+@njit(cache=True)
+def step_qps(
+    consts: np.ndarray,
+    dt: float,
+    states: np.ndarray,
+    u_prev: np.ndarray,
+    du0: np.ndarray,
+    references: np.ndarray,
+    q_diag: np.ndarray,
+    r_diag: np.ndarray,
+    bounds: np.ndarray,
+    tau_rows: bool,
+    dtau_rows: bool,
+) -> tuple:  # pragma: no cover - compiled
+    """Every robot's QP of one step when ``E`` is the same at every step (no output rows).
+
+    The arithmetic of ``mpc.predict`` (rollout, tracking cost, then the torque and increment
+    bounds in that row order), robot by robot.
+
+    Parameters
+    ----------
+    consts : ndarray, shape (R, 4)
+        Mass, wheel radius, half axle and inertia of each robot.
+    dt : float
+        Sample time (s).
+    states : ndarray, shape (R, 5)
+    u_prev : ndarray, shape (R, 2)
+        Torques applied during the previous step.
+    du0 : ndarray, shape (R, 2Nu)
+        Nominal increments.
+    references : ndarray, shape (R, N + 1, 3)
+        Row 0 is the pose to be at now (unused here), rows 1..N the poses to track.
+    q_diag, r_diag : ndarray, shape (3N,), (2Nu,)
+        Tiled weights (``MPCSettings.derived``).
+    bounds : ndarray, shape (4, 2Nu)
+        Tiled torque lower/upper and increment lower/upper limits.
+    tau_rows, dtau_rows : bool
+        Whether the torque and increment row groups are present.
+
+    Returns
+    -------
+    W, c, lower, upper, y0, Phi : ndarray
+        Shapes (R, 2Nu, 2Nu), (R, 2Nu), (R, p), (R, p), (R, 3N), (R, 3N, 2Nu).
+    finite : bool
+        True when every state, reference, ``W`` and ``c`` entry is finite, no bound is NaN
+        and every lower bound is at most its upper bound (``QP``'s checks).
+    """
+    count, nv = du0.shape
+    control_horizon = nv // 2
+    horizon = references.shape[1] - 1
+    p = (nv if tau_rows else 0) + (nv if dtau_rows else 0)
+    W = np.empty((count, nv, nv))
+    c = np.empty((count, nv))
+    lower = np.empty((count, p))
+    upper = np.empty((count, p))
+    y0s = np.empty((count, 3 * horizon))
+    Phis = np.empty((count, 3 * horizon, nv))
+    finite = np.all(np.isfinite(states)) and np.all(np.isfinite(references))
+    nominal = np.empty((control_horizon, 2))
+    for b in range(count):
+        # u_prev + cumsum(du0): the nominal inputs, also the nominal of the torque rows
+        acc_r, acc_l = du0[b, 0], du0[b, 1]
+        for i in range(control_horizon):
+            if i:
+                acc_r += du0[b, 2 * i]
+                acc_l += du0[b, 2 * i + 1]
+            nominal[i, 0] = u_prev[b, 0] + acc_r
+            nominal[i, 1] = u_prev[b, 1] + acc_l
+        Phi, y0 = rollout(
+            consts[b, 0], consts[b, 1], consts[b, 2], consts[b, 3], dt, states[b], nominal, horizon
+        )
+        Wb, cb = tracking_cost(Phi, y0, references[b, 1:], q_diag, r_diag, du0[b])
+        W[b] = Wb
+        c[b] = cb
+        y0s[b] = y0
+        Phis[b] = Phi
+        row = 0
+        if tau_rows:
+            for i in range(nv):
+                lower[b, i] = bounds[0, i] - nominal[i // 2, i % 2]
+                upper[b, i] = bounds[1, i] - nominal[i // 2, i % 2]
+            row = nv
+        if dtau_rows:
+            for i in range(nv):
+                lower[b, row + i] = bounds[2, i] - du0[b, i]
+                upper[b, row + i] = bounds[3, i] - du0[b, i]
+        finite = finite and np.all(np.isfinite(Wb)) and np.all(np.isfinite(cb))
+    for b in range(count):
+        for i in range(p):
+            if not lower[b, i] <= upper[b, i]:  # NaN, or crossed bounds
+                finite = False
+    return W, c, lower, upper, y0s, Phis, finite
+
+
+@njit(cache=True)
+def plant_steps(
+    consts: np.ndarray, states: np.ndarray, torques: np.ndarray, dt: float
+) -> np.ndarray:  # pragma: no cover - compiled
+    """``robot.step`` of every robot, (R, 5), with the same arithmetic."""
+    out = np.empty_like(states)
+    for b in range(states.shape[0]):
+        x, y, psi, u, omega = states[b, 0], states[b, 1], states[b, 2], states[b, 3], states[b, 4]
+        tau_r, tau_l = torques[b, 0], torques[b, 1]
+        m, r, half, iz = consts[b, 0], consts[b, 1], consts[b, 2], consts[b, 3]
+        out[b, 0] = x + dt * (u * np.cos(psi))
+        out[b, 1] = y + dt * (u * np.sin(psi))
+        out[b, 2] = psi + dt * omega
+        out[b, 3] = u + dt * ((tau_r + tau_l) / (m * r))
+        out[b, 4] = omega + dt * (half * (tau_r - tau_l) / (r * iz))
+    return out

@@ -21,6 +21,16 @@ class _Reference(BaseModel):
     def poses(self, t: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def pose_table(self, t: np.ndarray) -> np.ndarray | None:
+        """Poses at times ``t`` (k,), (k, 3), such that every run of consecutive rows equals,
+        bit for bit, ``poses`` of those times alone; None when no such table exists.
+
+        The closed loop looks up its horizon windows in one table instead of calling
+        ``poses`` at every step. The default holds for models whose poses are computed time
+        by time.
+        """
+        return self.poses(t)
+
 
 def _poses(x: np.ndarray, y: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
     return np.column_stack([x, y, np.unwrap(np.arctan2(dy, dx))])
@@ -40,11 +50,23 @@ class StraightQuadratic(_Reference):
     curvature: float = 0.00625  # 1/m, a
 
     def poses(self, t: np.ndarray) -> np.ndarray:
+        return _poses(*self._path(t))
+
+    def pose_table(self, t: np.ndarray) -> np.ndarray | None:
+        x, y, dx, dy = self._path(t)
+        # np.unwrap (in ``_poses``) leaves a heading alone when it is within pi of the one
+        # before; with no such step anywhere, the unwrap of any window changes nothing either.
+        if np.any(np.abs(np.diff(np.arctan2(dy, dx))) >= np.pi):
+            return None
+        return _poses(x, y, dx, dy)
+
+    def _path(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Positions ``x, y`` (m) and velocities ``dx, dy`` (m/s) at times ``t`` (s)."""
         t = np.asarray(t, dtype=float)
         x = self.start[0] + self.speed_x * t
         s = np.maximum(x - self.curve_start_x, 0.0)
         y = self.start[1] + self.curvature * s**2
-        return _poses(x, y, np.full_like(x, self.speed_x), 2 * self.curvature * s * self.speed_x)
+        return x, y, np.full_like(x, self.speed_x), 2 * self.curvature * s * self.speed_x
 
 
 class StraightLine(_Reference):

@@ -69,6 +69,20 @@ class QP:
         object.__setattr__(self, "l", l)
         object.__setattr__(self, "h", h)
 
+    @classmethod
+    def trusted(
+        cls, W: np.ndarray, c: np.ndarray, E: np.ndarray, l: np.ndarray, h: np.ndarray
+    ) -> QP:
+        """A QP of arrays its caller has already checked, kept as given (no validation).
+
+        For builders that produce float arrays of consistent shapes and have made the
+        checks of ``QP(...)`` themselves (the closed loop's batched MPC); anything else
+        should call ``QP(...)``.
+        """
+        qp = object.__new__(cls)
+        object.__setattr__(qp, "__dict__", {"W": W, "c": c, "E": E, "l": l, "h": h})
+        return qp
+
     @property
     def n(self) -> int:
         """Number of decision variables."""

@@ -234,27 +234,53 @@ class SDNSolver(Solver):
         for i, ws in enumerate(warm_starts):
             if ws is not None and np.shape(ws.z) == (p,) and np.all(np.isfinite(ws.z)):
                 z0[i] = ws.z
-        mu0 = min(max(1.0 / self.dt0, _MU_MIN), _MU_MAX)
-        out = _implicit_batch(
+        return self.solve_stacked(
             np.stack([qp.W for qp in qps]),
             np.stack([qp.c for qp in qps]),
             np.stack([qp.E for qp in qps]).reshape(len(qps), p, n),
             np.stack([qp.l for qp in qps]).reshape(len(qps), p),
             np.stack([qp.h for qp in qps]).reshape(len(qps), p),
             z0,
-            self.atol,
-            self.rtol,
-            self.max_iter,
-            mu0,
+            start,
         )
-        X, Z, its, codes, verdicts = out
+
+    def solve_stacked(
+        self,
+        W: np.ndarray,
+        c: np.ndarray,
+        E: np.ndarray,
+        l: np.ndarray,
+        h: np.ndarray,
+        z0: np.ndarray,
+        start: float | None = None,
+    ) -> list[Result]:
+        """``solve_batch`` of QPs already stacked along a leading axis (``implicit`` only).
+
+        Parameters
+        ----------
+        W, c, E, l, h : ndarray
+            Shapes (B, n, n), (B, n), (B, p, n), (B, p), (B, p), C-contiguous floats, each
+            slice a valid ``QP`` (not checked here).
+        z0 : ndarray, shape (B, p)
+            Finite warm starts of the multipliers (zeros for a cold start).
+        start : float, optional
+            ``time.perf_counter()`` the solve times count from; now by default.
+        """
+        if start is None:
+            start = time.perf_counter()
+        mu0 = min(max(1.0 / self.dt0, _MU_MIN), _MU_MAX)
+        X, Z, its, codes, verdicts = _implicit_batch(
+            W, c, E, l, h, z0, self.atol, self.rtol, self.max_iter, mu0
+        )
         results = []
-        for i, qp in enumerate(qps):
-            if codes[i] == _NOT_CONVEX:
-                results.append(_failed(qp, "not_strictly_convex"))
+        for i, (it, code, verdict) in enumerate(
+            zip(its.tolist(), codes.tolist(), verdicts.tolist(), strict=True)
+        ):
+            if code == _NOT_CONVEX:
+                results.append(_failed_shape(c.shape[1], l.shape[1], "not_strictly_convex"))
             else:
-                results.append(self._result(X[i], Z[i], int(its[i]), int(codes[i]), *verdicts[i]))
-        elapsed = (time.perf_counter() - start) / len(qps)
+                results.append(self._result(X[i], Z[i], it, code, *verdict))
+        elapsed = (time.perf_counter() - start) / max(len(results), 1)
         for result in results:
             result.solve_time = elapsed
         return results
@@ -318,8 +344,11 @@ def _norm(a: np.ndarray) -> float:
 
 
 def _failed(qp: QP, status: str) -> Result:
-    nan = np.full(qp.n, np.nan)
-    return Result(nan, np.full(qp.p, np.nan), False, status, 0, float("inf"), 0.0)
+    return _failed_shape(qp.n, qp.p, status)
+
+
+def _failed_shape(n: int, p: int, status: str) -> Result:
+    return Result(np.full(n, np.nan), np.full(p, np.nan), False, status, 0, float("inf"), 0.0)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -98,7 +98,8 @@ def test_chain_of_followers_is_valid(tmp_path):
 
 
 def test_policies_and_soft_limits_are_read(tmp_path):
-    text = PAPER_TEXT.replace(
+    text = re.sub(r"\n  on_failure:[^\n]*", "", PAPER_TEXT)  # replaced by the case below
+    text = text.replace(
         "  name: sdn\n",
         "  name: sdn\n  on_failure: {fallback: osqp, options: {eps_abs: 1e-9}, then: hold}\n",
     ).replace(
@@ -117,7 +118,7 @@ def test_policies_and_soft_limits_are_read(tmp_path):
     assert settings.slack_penalty == 1e4  # `1e4` is a number (YAML 1.2), not the text "1e4"
     assert settings.slack_linear_penalty == 0.0
     for word in ("hold", "abort"):
-        path.write_text(PAPER_TEXT.replace("  name: sdn\n", f"  name: sdn\n  on_failure: {word}\n"))
+        path.write_text(re.sub(r"\n  on_failure:[^\n]*", f"\n  on_failure: {word}", PAPER_TEXT))
         assert load_scenario(path)[0].solver.policy_name() == word
 
 
