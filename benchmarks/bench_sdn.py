@@ -1,18 +1,21 @@
 """Benchmark the SDN against OSQP, ProxQP and DAQP on the QPs the closed loop meets.
 
-    python benchmarks/bench_sdn.py                  # paper scenario, all sections
+    python benchmarks/bench_sdn.py                  # all sections (about 3 minutes)
+    python benchmarks/bench_sdn.py --max-steps 100  # section 1 on the first 100 steps only
     python benchmarks/bench_sdn.py --json out.json  # also write the figures as JSON
 
 Sections, all in one process:
 
-1. **Per-QP time.** The paper scenario's closed loop (driven by the SDN) is run once and every
-   robot's QP is kept, in order. Each solver then solves the same sequence as an MPC user would
-   run it: one solver instance per robot (OSQP keeps its set-up and updates it), each
-   warm-started from its own previous answer, interleaved QP by QP with the solver order
-   rotated, after one untimed warm-up pass over the whole sequence. The time is
-   ``Result.solve_time`` (``time.perf_counter`` around the backend's set-up/update and solve,
-   the same wrapper for every solver). Accuracy is the same for all: a QP counts as solved only
-   if the solver says converged AND qpbenchmark's primal and dual residuals are <= 1e-6.
+1. **Per-QP time.** Each shipped scenario's closed loop (driven by the SDN; the paper scenario
+   its variant with binding torque limits and the
+   100-follower grid by default) is run once and every robot's QP is kept, in order.
+   Each solver then solves the same sequence as an MPC user would run it: one solver instance
+   per robot (OSQP keeps its set-up and updates it), each warm-started from its own previous
+   answer, interleaved QP by QP with the solver order rotated, after one untimed warm-up pass
+   over the whole sequence. The time is ``Result.solve_time`` (``time.perf_counter`` around
+   the backend's set-up/update and solve, the same wrapper for every solver). Accuracy is the
+   same for all: a QP counts as solved only if the solver says converged AND qpbenchmark's
+   primal and dual residuals are <= 1e-6.
 2. **Closed loop.** ``formcli run``'s work (closed loop + MCAP log written to a temporary
    file) on the paper scenario: simulated seconds per wall second.
 3. **Many robots.** One control step of the grid scenario with 10, 30 and 100 followers
@@ -28,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import tempfile
@@ -66,14 +70,15 @@ SOLVERS: dict[str, dict] = {
 }
 
 
-def collect_qps(scenario: Scenario) -> dict[str, list[QP]]:
-    """Every robot's QPs of the SDN-driven closed loop, in order."""
+def collect_qps(scenario: Scenario, max_steps: int) -> dict[str, list[QP]]:
+    """Every robot's QPs of the SDN-driven closed loop, in order (first ``max_steps``)."""
     qps: dict[str, list[QP]] = {}
 
     def keep(name: str, step: int, qp: QP, result: object) -> None:
         qps.setdefault(name, []).append(qp)
 
-    for _ in ClosedLoop(scenario, solver="sdn", on_qp=keep).run():
+    steps = min(scenario.simulation.steps, max_steps)
+    for _ in ClosedLoop(scenario, solver="sdn", on_qp=keep).run(steps):
         pass
     return qps
 
@@ -200,16 +205,32 @@ def many_robots(counts: tuple[int, ...], repeat: int = 20) -> list[dict]:
     return rows
 
 
+def _cpu() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper.yaml"))
     parser.add_argument("--solvers", default="sdn,osqp,proxsuite,daqp")
+    parser.add_argument(
+        "--qp-scenarios",
+        default="scenarios/paper.yaml,scenarios/paper-tight.yaml,scenarios/grid100.yaml",
+        help="shipped scenarios whose QPs section 1 times",
+    )
+    parser.add_argument("--max-steps", type=int, default=400, help="per scenario, section 1")
     parser.add_argument("--robots", default="10,30,100")
     parser.add_argument("--json", type=Path, default=None, help="write the figures here")
     args = parser.parse_args()
     print(
-        f"machine: {platform.machine()}, {platform.processor() or '?'}, python "
-        f"{platform.python_version()}, numpy {np.__version__}"
+        f"machine: {_cpu()}, {os.cpu_count()} cores, python {platform.python_version()}, "
+        f"numpy {np.__version__}"
     )
 
     start = time.perf_counter()
@@ -221,23 +242,29 @@ def main() -> None:
         f"included): {time.perf_counter() - start:.2f} s"
     )
 
-    qps = collect_qps(scenario)
-    print(
-        f"\n1. per-QP time, {args.scenario}: {sum(map(len, qps.values()))} QPs, "
-        f"accuracy {ACCURACY:g} on primal and dual residuals"
-    )
-    per_qp = time_per_qp(qps, args.solvers.split(","))
-    ref = per_qp["sdn"]["median_us"]
-    print(
-        f"  {'solver':<10} {'median us':>10} {'p99 us':>10} {'median / sdn':>13} "
-        f"{'converged':>10} {'accurate':>9}"
-    )
-    for name, row in per_qp.items():
+    per_qp = {}
+    for path in args.qp_scenarios.split(","):
+        path = str(ROOT / path) if not Path(path).is_absolute() else path
+        qp_scenario, _ = load_scenario(path)
+        qps = collect_qps(qp_scenario, args.max_steps)
+        count = sum(map(len, qps.values()))
         print(
-            f"  {name:<10} {row['median_us']:>10.1f} {row['p99_us']:>10.1f} "
-            f"{row['median_us'] / ref:>13.2f} {row['converged_rate']:>10.1%} "
-            f"{row['accurate_rate']:>9.1%}"
+            f"\n1. per-QP time, {Path(path).name} (first {args.max_steps} steps at most): "
+            f"{count} QPs, accuracy {ACCURACY:g} on primal and dual residuals"
         )
+        rows = time_per_qp(qps, args.solvers.split(","))
+        per_qp[Path(path).stem] = rows
+        ref = rows["sdn"]["median_us"]
+        print(
+            f"  {'solver':<10} {'median us':>10} {'p99 us':>10} {'median / sdn':>13} "
+            f"{'converged':>10} {'accurate':>9}"
+        )
+        for name, row in rows.items():
+            print(
+                f"  {name:<10} {row['median_us']:>10.1f} {row['p99_us']:>10.1f} "
+                f"{row['median_us'] / ref:>13.2f} {row['converged_rate']:>10.1%} "
+                f"{row['accurate_rate']:>9.1%}"
+            )
 
     loop = closed_loop_real_time_factor(scenario, text)
     print(
@@ -248,7 +275,8 @@ def main() -> None:
 
     counts = tuple(int(c) for c in args.robots.split(","))
     rows = many_robots(counts)
-    print("\n3. one control step, grid scenario (batched SDN vs looping OSQP per robot)")
+    print("\n3. one control step, grid scenario (batched SDN vs looping OSQP per robot);")
+    print("   robots = followers + the leader, one QP each")
     print(
         f"  {'robots':>6} {'sdn batch ms':>13} {'osqp loop ms':>13} {'speedup':>8} "
         f"{'sdn us/robot':>13} {'peak KiB':>9}"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from paths import PAPER
+from paths import PAPER, SCENARIOS
 
 from formcli.closed_loop import ClosedLoop
 from formcli.scenario import Scenario, load_scenario
@@ -75,3 +75,19 @@ def test_hold_linearisation_runs_the_paper_path(paper_data):
     assert all(r.solve.converged for s in steps for r in s.robots)
     leader = steps[-1].robots[0]
     assert np.hypot(*(leader.state[:2] - leader.reference[:2])) < 0.05
+
+
+@pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.yaml")), ids=lambda p: p.name)
+def test_every_shipped_scenario_validates_and_runs(path):
+    scenario, _ = load_scenario(path)
+    steps = list(ClosedLoop(scenario).run(10))
+    assert all(r.solve.converged for s in steps for r in s.robots)
+
+
+def test_tight_paper_scenario_keeps_its_binding_limits():
+    scenario, _ = load_scenario(SCENARIOS / "paper-tight.yaml")
+    steps = list(ClosedLoop(scenario).run(60))
+    torques = np.array([[r.torque for r in s.robots] for s in steps])
+    assert np.max(np.abs(torques)) <= 0.12 + 1e-7
+    assert np.isclose(np.max(torques), 0.12, atol=1e-6)  # the limit binds at the start
+    assert max(r.solve.iterations for s in steps for r in s.robots) >= 1
