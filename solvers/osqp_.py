@@ -42,25 +42,28 @@ class OSQPSolver(ReferenceSolver):
     def __init__(self, **settings) -> None:
         super().__init__(**settings)
         self._solver: osqp.OSQP | None = None
-        self._pattern: tuple | None = None
+        self._shape: tuple[int, int] | None = None
+        self._upper: tuple[np.ndarray, np.ndarray] = (np.zeros(0, int), np.zeros(0, int))
 
     def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
-        P = sp.triu(sp.csc_matrix(qp.W), format="csc")
-        A = sp.csc_matrix(qp.E)
-        pattern = (
-            P.shape,
-            A.shape,
-            P.indices.tobytes(),
-            A.indices.tobytes(),
-            P.indptr.tobytes(),
-            A.indptr.tobytes(),
-        )
-        if self._solver is None or pattern != self._pattern:
+        # The MPC's W and E are dense and keep their shapes, so the set-up uses their full
+        # dense pattern (explicit zeros included) and each later QP only refreshes the values
+        # in CSC order: no sparse conversion per solve, as an MPC user of OSQP would write it.
+        n, p = qp.n, qp.p
+        if self._solver is None or (n, p) != self._shape:
+            rows = np.concatenate([np.arange(j + 1) for j in range(n)])
+            cols = np.concatenate([np.full(j + 1, j) for j in range(n)])
+            self._upper = (rows, cols)  # the upper triangle, column by column (CSC order)
+            indptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
+            P = sp.csc_matrix((qp.W[self._upper], rows, indptr), shape=(n, n))
+            A = _dense_csc(qp.E)
             self._solver = osqp.OSQP()
             self._solver.setup(P=P, q=qp.c, A=A, l=qp.l, u=qp.h, verbose=False, **self.settings)
-            self._pattern = pattern
+            self._shape = (n, p)
         else:
-            self._solver.update(q=qp.c, l=qp.l, u=qp.h, Px=P.data, Ax=A.data)
+            self._solver.update(
+                q=qp.c, l=qp.l, u=qp.h, Px=qp.W[self._upper], Ax=qp.E.ravel(order="F")
+            )
         if warm_start is not None:
             self._solver.warm_start(x=warm_start.x, y=-np.asarray(warm_start.z))
         res = self._solver.solve(raise_error=False)
@@ -84,3 +87,11 @@ class OSQPSolver(ReferenceSolver):
                 "polished": int(getattr(res.info, "status_polish", 0)),
             },
         )
+
+
+def _dense_csc(E: np.ndarray) -> sp.csc_matrix:
+    """``E`` (p, n) as a CSC matrix that stores every entry, zeros included."""
+    p, n = E.shape
+    indptr = np.arange(0, (n + 1) * p, p)
+    indices = np.tile(np.arange(p), n)
+    return sp.csc_matrix((E.ravel(order="F"), indices, indptr), shape=(p, n))

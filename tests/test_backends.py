@@ -223,7 +223,15 @@ def test_set_up_is_kept_for_the_same_row_split(name):
     assert (solver.__dict__.get("_solver") or solver.__dict__.get("_model")) is kept
     np.testing.assert_allclose(r.x, get_solver("sdn").solve(moved).x, atol=1e-7)
     E = KNOWN.E.copy()
-    E[5, 2] = 1.0  # another sparsity pattern (OSQP) and another row split (the others)
+    E[5, 2] = 1.0  # another zero pattern and another row split
     other = QP(W=np.eye(5), c=KNOWN.c, E=E, l=KNOWN.l, h=np.full(6, np.inf))
-    assert solver.solve(other).converged
-    assert (solver.__dict__.get("_solver") or solver.__dict__.get("_model")) is not kept
+    result = solver.solve(other)
+    assert result.converged
+    np.testing.assert_allclose(result.x, get_solver("sdn").solve(other).x, atol=1e-7)
+    current = solver.__dict__.get("_solver") or solver.__dict__.get("_model")
+    if name == "osqp":  # set up on the dense pattern: new zeros are still an update
+        assert current is kept
+        fewer = QP(W=np.eye(5), c=KNOWN.c, E=E[:4], l=KNOWN.l[:4], h=KNOWN.h[:4])
+        assert solver.solve(fewer).converged
+        current = solver.__dict__.get("_solver")  # another shape needs a new set-up
+    assert current is not kept
