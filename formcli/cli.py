@@ -90,6 +90,13 @@ def run(
             known = ", ".join(sorted(registered_solvers()))
             raise fail(f"--solver {solver}: unknown solver; registered solvers: {known}")
         total = scenario.simulation.steps if steps is None else steps
+        if total > scenario.simulation.steps:
+            sim = scenario.simulation
+            raise fail(
+                f"--steps {steps}: the scenario has {sim.steps} steps (simulation.duration "
+                f"{sim.duration:g} s / dt {sim.dt:g} s); use at most {sim.steps}, or lengthen "
+                f"simulation.duration in {scenario_path}"
+            )
         if out is None:
             out = Path(f"{scenario_path.stem}-{solver or scenario.solver.name}.mcap")
         target = _check_output(out, scenario_path, force)

@@ -6,18 +6,34 @@ import sys
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
+from solvers import registered_solvers
+
 from . import __version__
 from .closed_loop import ClosedLoop
 from .records import RobotInfo, RunInfo
 from .scenario import Scenario
 
-VERSIONED_PACKAGES = ("formcli", "numpy", "scipy", "osqp", "qpsolvers", "mcap", "pydantic")
+#: Packages whose versions can change a run's numbers or its log, stored in every log. The
+#: solver's own package is added by ``run_info``.
+VERSIONED_PACKAGES = (
+    "formcli",
+    "numpy",
+    "scipy",
+    "numba",
+    "osqp",
+    "qpsolvers",
+    "pydantic",
+    "mcap",
+    "mcap-protobuf-support",
+    "protobuf",
+    "foxglove-schemas-protobuf",
+)
 
 
-def versions() -> dict[str, str]:
-    """Python's and the main packages' versions, stored in every log."""
+def versions(extra: tuple[str, ...] = ()) -> dict[str, str]:
+    """Python's and the main packages' versions (and ``extra`` packages'), for the log."""
     found = {"python": sys.version.split()[0]}
-    for package in VERSIONED_PACKAGES:
+    for package in (*VERSIONED_PACKAGES, *extra):
         try:
             found[package] = version(package)
         except PackageNotFoundError:
@@ -50,5 +66,17 @@ def run_info(scenario: Scenario, text: str, path: Path, loop: ClosedLoop, steps:
         dt=scenario.simulation.dt,
         steps=steps,
         robots=tuple(robots),
-        versions=versions(),
+        versions=versions(_solver_packages(loop)),
+    )
+
+
+def _solver_packages(loop: ClosedLoop) -> tuple[str, ...]:
+    """The packages behind the loop's solver (and its fallback), from the solver registry."""
+    entries = registered_solvers()
+    names = [loop.solver_name]
+    fallback = getattr(loop.on_failure, "fallback", None)
+    if fallback:
+        names.append(fallback)
+    return tuple(
+        sorted({entries[n].package for n in names if n in entries} - set(VERSIONED_PACKAGES))
     )

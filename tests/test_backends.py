@@ -119,7 +119,8 @@ def test_known_solution_and_multiplier_signs(name):
     assert r.z[1] > 0  # at a lower bound
     assert r.z[0] < 0 and r.z[2] < 0  # at an upper bound
     assert r.solve_time > 0
-    assert r.iterations >= 0
+    assert isinstance(r.iterations, int)
+    assert r.iterations > 0 or not type(get_solver(name)).iterations_reported
 
 
 @pytest.mark.parametrize("name", BACKENDS)

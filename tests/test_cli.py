@@ -236,3 +236,18 @@ def test_unknown_solver_is_reported_with_the_other_problems(write_scenario):
     path = write_scenario(text)
     result = invoke("validate", path)
     assert_user_error(result, "2 problems", "solver.name:", "unknown solver 'sdm'", "mpc.horizn:")
+
+
+def test_steps_beyond_the_scenarios_duration_is_an_error(tmp_path):
+    out = tmp_path / "x.mcap"
+    result = invoke("run", PAPER, "--steps", "401", "--out", out)
+    assert_user_error(result, "--steps 401", "400 steps", "simulation.duration")
+    assert not out.exists()
+
+
+def test_the_log_records_the_versions_that_shape_its_numbers(paper_log):
+    from formcli.log_reader import read_log
+
+    recorded = read_log(paper_log).info.versions
+    assert {"python", "formcli", "numpy", "numba", "osqp", "protobuf"} <= set(recorded)
+    assert all(value and value != "not installed" for value in recorded.values())

@@ -53,7 +53,9 @@ def test_every_message_of_a_paper_log_decodes_from_its_schemas(case, reruns) -> 
         assert schemas["/robots/follower1/solver"] == "formcli.SolverStep"
         counts = {t: sum(d.topic == t for d in messages) for t in schemas}
         assert counts["/robots/leader/state"] == counts["/tf"] == counts["/scene"] == case.steps
-        assert all(d.message.ByteSize() >= 0 for d in messages)
+        # every message decoded into its schema's class, with its fields set
+        assert all(d.message.DESCRIPTOR.full_name == d.schema for d in messages)
+        assert all(d.message.ByteSize() > 0 for d in messages if d.topic != "/events")
 
 
 def test_a_changed_model_constant_fails_and_names_where(tmp_path: Path, reruns) -> None:

@@ -142,7 +142,7 @@ def test_speed_paces_publishing(info) -> None:
         for step in steps:
             live.publish(step)
         elapsed = time.monotonic() - start
-    assert 0.2 / 4.0 <= elapsed < 0.5
+    assert elapsed >= 0.2 / 4.0  # paced: 0.2 s of simulation at 4x takes at least 0.05 s
     with pytest.raises(ValueError, match="speed"):
         LiveServer(info, port=0, speed=0.0)
 

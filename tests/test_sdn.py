@@ -72,15 +72,20 @@ def test_implicit_with_one_step_is_not_solved():
     assert r.residual > r.info["tolerance"]
 
 
+def r_limit(method: str) -> int:
+    """The SDN's default iteration limit for ``method``."""
+    return get_solver("sdn", method=method).max_iter
+
+
 @pytest.mark.parametrize("method", ["implicit", "euler"])
 def test_contradicting_equality_rows(method):
     E = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     qp = QP(W=np.eye(3), c=np.ones(3), E=E, l=[1.0, 2.0, -1.0], h=[1.0, 2.0, 1.0])
     r = get_solver("sdn", method=method, max_iter=None if method == "implicit" else 2000).solve(qp)
     assert not r.converged and r.status != "solved"
-    assert r.solve_time < 1.0
-    if method == "implicit":
-        assert r.status == "primal_infeasible"
+    assert r.residual > r.info["tolerance"]
+    if method == "implicit":  # detected, not run to the iteration limit
+        assert r.status == "primal_infeasible" and r.iterations < r_limit("implicit")
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -94,7 +99,8 @@ def test_empty_box(seed):
     qp = QP(W=qp0.W, c=qp0.c, E=E, l=l, h=h)
     r = get_solver("sdn").solve(qp)
     assert not r.converged and r.status != "solved"
-    assert r.solve_time < 1.0
+    assert r.residual > r.info["tolerance"]
+    assert r.status == "primal_infeasible" or r.iterations == r_limit("implicit")
 
 
 @pytest.mark.parametrize("name, qp", CASES[::5], ids=[n for n, _ in CASES[::5]])
@@ -190,3 +196,17 @@ def test_solve_batch_with_mixed_shapes_falls_back_to_single_solves():
     results = get_solver("sdn").solve_batch(qps)
     assert [r.x.shape for r in results] == [(4,), (5,)]
     assert all(r.converged for r in results)
+
+
+@pytest.mark.parametrize("name, qp", CASES, ids=[n for n, _ in CASES])
+def test_euler_is_right_or_says_it_is_not(name, qp, reference):
+    """On every generated QP the plain simulation either reaches the optimum (and says
+    "solved") or stops at max_iter with a residual above its tolerance: never a
+    half-converged answer reported as solved."""
+    r = get_solver("sdn", method="euler", max_iter=3_000).solve(qp)
+    _same_residual(qp, r)
+    if r.converged:
+        _check(qp, r, reference[name])
+    else:
+        assert r.status == "max_iter" and r.iterations == 3_000
+        assert r.residual > r.info["tolerance"]
