@@ -19,7 +19,10 @@ is recorded in ``SolveRecord.policy`` and counted (``ClosedLoop.policy_uses``):
     Stop: ``step`` raises ``SolverFailed`` naming the robot, the step and the solver's status.
     Its ``record`` is the failed step as far as it went (every robot's state at the start of
     the step; the failing robot's solver report with policy ``"abort"``; robots after it in
-    control order ``"skipped"``; torques are the previous ones, nothing of the step applied).
+    control order, whose QPs were not solved, with status ``"skipped"`` and policy ``""``
+    (``converged`` False, 0 iterations, NaN residual, 0 solve time: no solver ran for them, so
+    the log summary, its solver statistics and ``/events`` leave them out and ``abort`` is
+    counted once); torques are the previous ones, nothing of the step applied).
 ``hold``
     Apply the previous torques (``MPCController.hold``) and go on; policy ``"hold"``.
 ``{fallback: NAME, options, then}``
@@ -402,6 +405,10 @@ class ClosedLoop:
         )
 
     def _skipped(self, agent: _Agent) -> RobotStep:
+        """The record of a robot whose QP an abort before it left unsolved.
+
+        Status ``"skipped"`` and no policy: the policy was used by the robot that failed.
+        """
         skipped = Result(
             x=np.zeros(0),
             z=np.zeros(0),
@@ -412,7 +419,7 @@ class ClosedLoop:
             solve_time=0.0,
         )
         return self._record(
-            agent, agent.controller.u_prev.copy(), self.references(agent)[0], skipped, "abort"
+            agent, agent.controller.u_prev.copy(), self.references(agent)[0], skipped
         )
 
     def _count_slack(self, prediction: Prediction, result: Result) -> None:
@@ -505,6 +512,9 @@ def _make_solver(
     except (TypeError, ValueError) as exc:  # options the backend rejects
         message = f"solver '{name}' rejects these options ({exc})"
         raise SolverSetupError(message, options_loc) from None
+    except Exception as exc:  # a broken third-party backend: not a crash either
+        message = f"solver '{name}' cannot be created ({type(exc).__name__}: {exc})"
+        raise SolverSetupError(message, name_loc) from None
 
 
 #: A one-variable QP that any solver must solve (x = 0.5).

@@ -409,6 +409,11 @@ def compare_command(
                 raise fail(f"{flag}: {exc}") from None
             except (TypeError, ValueError) as exc:
                 raise fail(f"{flag}: {name}: {scenario_path}: solver.options: {exc}") from None
+            except Exception as exc:  # a plugin's constructor: its bug, reported, not a crash
+                raise fail(
+                    f"{flag}: solver '{name}' failed to start ({type(exc).__name__}: {exc}); "
+                    "fix or uninstall the package that provides it"
+                ) from None
     total = scenario.simulation.steps if steps is None else steps
     logs = None
     if out_dir is not None:

@@ -28,6 +28,7 @@ from formcli.log_writer import (
     RESULT_METADATA,
     RUN_METADATA,
     SCENARIO_ATTACHMENT,
+    SKIPPED,
     VERSIONS_METADATA,
     solver_topic,
     state_topic,
@@ -444,8 +445,10 @@ def summarize(log: RunLog) -> dict:
         ``speed`` [min, max] (m/s), ``omega`` [min, max] (rad/s), ``final_distance_error_m``,
         ``final_angle_error_deg``; the final errors are None for the root leader) and
         ``solver_stats`` pooled over every robot's QP of every step (``solve_time_ms``:
-        ``median``, ``p99``, ``max``; ``iterations``: ``median``, ``max``; ``not_converged``).
-        Statistics of an empty log are None.
+        ``median``, ``p99``, ``max``; ``iterations``: ``median``, ``max``; ``not_converged``;
+        ``policy_uses``: policy -> robot-steps). Robots a solver did not run for (status
+        ``"skipped"``: after the robot whose failure aborted the run) are left out of
+        ``solver_stats``. Statistics of an empty log are None.
     """
     robots: dict[str, dict] = {}
     for name, r in log.robots.items():
@@ -461,9 +464,16 @@ def summarize(log: RunLog) -> dict:
             "final_angle_error_deg": None if root else _last(r.angle_error_deg),
         }
     all_robots = list(log.robots.values())
-    times = np.concatenate([r.solve_time_ms for r in all_robots] or [np.zeros(0)])
-    iters = np.concatenate([r.iterations for r in all_robots] or [np.zeros(0, dtype=np.int64)])
-    converged = np.concatenate([r.converged for r in all_robots] or [np.zeros(0, dtype=bool)])
+    solved = [np.array([s != SKIPPED for s in r.status], dtype=bool) for r in all_robots]
+
+    def pooled(values: list[np.ndarray], dtype: type) -> np.ndarray:
+        """One robot field of every QP a solver ran for, all robots in a row."""
+        kept = [v[m] for v, m in zip(values, solved, strict=True)]
+        return np.concatenate(kept or [np.zeros(0, dtype=dtype)])
+
+    times = pooled([r.solve_time_ms for r in all_robots], float)
+    iters = pooled([r.iterations for r in all_robots], np.int64)
+    converged = pooled([r.converged for r in all_robots], bool)
     return {
         "scenario": log.info.scenario_name,
         "solver": log.info.solver,
@@ -484,7 +494,14 @@ def summarize(log: RunLog) -> dict:
             },
             "not_converged": int(np.count_nonzero(~converged)),
             "policy_uses": dict(
-                sorted(Counter(p for r in all_robots for p in r.policy if p).items())
+                sorted(
+                    Counter(
+                        p
+                        for r in all_robots
+                        for p, status in zip(r.policy, r.status, strict=True)
+                        if p and status != SKIPPED  # older logs gave skipped robots "abort"
+                    ).items()
+                )
             ),
         },
         "message": log.result.message if log.result is not None else "",

@@ -45,7 +45,8 @@ every message of a topic holds all of that topic's entities, so seeking shows th
 
 ``/events`` messages (``name`` is the robot): ``WARNING`` when a QP did not converge or a
 failure policy (``hold``, ``fallback:NAME``) was used, ``ERROR`` for ``abort``, ``INFO`` when
-a wheel torque reaches a torque limit and when it leaves it (within ``LIMIT_TOLERANCE``). The
+a wheel torque reaches a torque limit and when it leaves it (within ``LIMIT_TOLERANCE``); none
+for a robot ``SKIPPED`` by an abort (only the robot that failed has its events). The
 torque limits come from the scenario text of the run info and are stored in the ``formcli.run``
 metadata (``torque_limits``); when the text cannot be read there are no limit events.
 
@@ -120,6 +121,11 @@ SCENE_TOPIC = "/scene"
 TRAILS_TOPIC = "/scene/trails"
 STATIC_SCENE_TOPIC = "/scene/static"
 EVENTS_TOPIC = "/events"
+
+SKIPPED = "skipped"
+"""Solver status of a robot whose QP was not solved because an ``abort`` of a robot before it
+stopped the step (its policy is ""). Such a record has no ``/events`` message and is left out
+of the log summary's solver statistics (:func:`formcli.log_reader.summarize`)."""
 
 BODY_SIZE = (0.2, 0.15, 0.1)
 """Body cube size (m): length along heading, width, height."""
@@ -571,6 +577,8 @@ class StepEncoder:
             out.append((r.solver_topic, sm.SerializeToString()))
             r.position = (x, y)
             seen.append((r, psi, ref_x, ref_y, ref_psi, error))
+            if s.status == SKIPPED:  # no solver ran: only the robot that failed has events
+                continue
             if limits is None:
                 if not s.converged or policy:
                     self._robot_events(events, r, robot, index, step.time, tau_r, tau_l, None)
@@ -971,6 +979,7 @@ __all__ = [
     "CHUNK_SIZE",
     "EVENTS_TOPIC",
     "SCENE_TOPIC",
+    "SKIPPED",
     "STATIC_SCENE_TOPIC",
     "TF_TOPIC",
     "TRAILS_TOPIC",

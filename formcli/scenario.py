@@ -25,7 +25,14 @@ Rules beyond the field types (each error names the field it is about):
   holds it, at the last segment's heading;
 - solver: ``on_failure`` is ``abort`` (default), ``hold`` or ``{fallback: NAME, options:
   {...}, then: abort | hold}``. Whether the solvers are installed is checked when the file is
-  used (:meth:`ScenarioFile.solver_problems`).
+  used (:meth:`ScenarioFile.solver_problems`); with ``read_scenario(check_solvers=True)``, a
+  file rejected for any problem also has its known solvers' options checked, so that an
+  option a solver rejects is reported with the rest.
+
+The ``mpc`` rules are field validators, not a check after the whole section: Pydantic skips
+such a check when any field of the section fails, which would hide a problem behind another
+(the ``simulation`` rule reads ``dt`` and ``duration`` only; the rules across sections run on
+the raw data when the file is not valid).
 """
 
 from __future__ import annotations
@@ -50,6 +57,8 @@ from pydantic import (
     Tag,
     TypeAdapter,
     ValidationError,
+    ValidationInfo,
+    field_validator,
     model_validator,
 )
 from pydantic_core import InitErrorDetails, PydanticCustomError
@@ -175,6 +184,11 @@ class Limits(_Model):
         return found
 
 
+def _below(issues: list[Issue]) -> list[Issue]:
+    """``issues`` located below their field: the field's name (the first part) dropped."""
+    return [(loc[1:], message) for loc, message in issues]
+
+
 def _unbounded(size: int) -> Limits:
     return Limits(min=[None] * size, max=[None] * size)
 
@@ -208,60 +222,92 @@ class MPC(_Model):
     soft_output_limits: SoftOutputLimits | None = None  # None: output limits are hard
     linearise: Literal["shifted", "hold"] = "shifted"
 
-    @model_validator(mode="after")
-    def _check(self) -> MPC:
-        issues: list[Issue] = []
-        if self.control_horizon > self.horizon:
-            issues.append(
+    # Field validators, not one after-model check: Pydantic skips a model's own checks when
+    # any of its fields fails, and each problem of a file must be reported with the others.
+    # Each raises the problems of its field (locations below the field) at once.
+
+    @field_validator("control_horizon")
+    @classmethod
+    def _check_control_horizon(cls, value: int, info: ValidationInfo) -> int:
+        horizon = info.data.get("horizon")  # absent when the horizon is not valid itself
+        if horizon is not None and value > horizon:
+            _raise("MPC", [((), f"must be <= horizon (N = {horizon}; found {value})")])
+        return value
+
+    @field_validator("Q")
+    @classmethod
+    def _check_Q(cls, value: tuple[float, float, float]) -> tuple[float, float, float]:
+        issues: list[Issue] = [
+            ((i,), f"every weight must be >= 0 (found {_num(q)})")
+            for i, q in enumerate(value)
+            if q < 0
+        ]
+        if max(value) <= 0:
+            issues.append(((), "at least one weight must be > 0, or nothing is tracked"))
+        _raise("MPC", issues)
+        return value
+
+    @field_validator("R")
+    @classmethod
+    def _check_R(cls, value: tuple[float, float]) -> tuple[float, float]:
+        _raise(
+            "MPC",
+            [
                 (
-                    ("control_horizon",),
-                    f"must be <= horizon (N = {self.horizon}; found {self.control_horizon})",
+                    (i,),
+                    "every weight must be > 0 (R > 0 keeps the QP strictly convex; found "
+                    f"{_num(r)})",
                 )
-            )
-        for i, q in enumerate(self.Q):
-            if q < 0:
-                issues.append((("Q", i), f"every weight must be >= 0 (found {_num(q)})"))
-        if max(self.Q) <= 0:
-            issues.append((("Q",), "at least one weight must be > 0, or nothing is tracked"))
-        for i, r in enumerate(self.R):
-            if r <= 0:
-                issues.append(
-                    (
-                        ("R", i),
-                        f"every weight must be > 0 (R > 0 keeps the QP strictly convex; "
-                        f"found {_num(r)})",
-                    )
-                )
-        issues += self.torque_limits.issues("torque_limits", _TORQUES)
-        increments = self.torque_increment_limits.issues("torque_increment_limits", _TORQUES)
-        issues += increments
-        if not increments:
-            lo, hi = self.torque_increment_limits.arrays(2, "torque_increment_limits")
+                for i, r in enumerate(value)
+                if r <= 0
+            ],
+        )
+        return value
+
+    @field_validator("torque_limits", "output_limits")
+    @classmethod
+    def _check_limits(cls, value: Limits, info: ValidationInfo) -> Limits:
+        names = _TORQUES if info.field_name == "torque_limits" else _POSE
+        _raise("MPC", _below(value.issues(str(info.field_name), names)))
+        return value
+
+    @field_validator("torque_increment_limits")
+    @classmethod
+    def _check_increment_limits(cls, value: Limits) -> Limits:
+        label = "torque_increment_limits"
+        issues = value.issues(label, _TORQUES)
+        if not issues:
+            lo, hi = value.arrays(2, label)
             for i in range(2):
                 for side, bad in (("min", lo[i] > 0), ("max", hi[i] < 0)):
                     if bad:
-                        value = lo[i] if side == "min" else hi[i]
+                        found = lo[i] if side == "min" else hi[i]
                         issues.append(
                             (
-                                ("torque_increment_limits", side, i),
+                                (label, side, i),
                                 "must allow a zero increment (min <= 0 <= max), or holding "
-                                f"the torque is infeasible (found {_num(value)})",
+                                f"the torque is infeasible (found {_num(found)})",
                             )
                         )
-        outputs = self.output_limits.issues("output_limits", _POSE)
-        issues += outputs
-        if not outputs and self.soft_output_limits is not None:
-            lo, hi = self.output_limits.arrays(3, "output_limits")
-            if not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))):
-                issues.append(
-                    (
-                        ("soft_output_limits",),
-                        "has no effect: every output limit is null; set mpc.output_limits "
-                        "or remove soft_output_limits",
-                    )
-                )
-        _raise("MPC", issues)
-        return self
+        _raise("MPC", _below(issues))
+        return value
+
+    @field_validator("soft_output_limits")
+    @classmethod
+    def _check_soft_output_limits(
+        cls, value: SoftOutputLimits | None, info: ValidationInfo
+    ) -> SoftOutputLimits | None:
+        limits = info.data.get("output_limits")  # absent when the output limits are not valid
+        if value is None or limits is None:
+            return value
+        lo, hi = limits.arrays(3, "output_limits")
+        if not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))):
+            message = (
+                "has no effect: every output limit is null; set mpc.output_limits or remove "
+                "soft_output_limits"
+            )
+            _raise("MPC", [((), message)])
+        return value
 
     def settings(self) -> MPCSettings:
         tau_lo, tau_hi = self.torque_limits.arrays(2, "torque_limits")
@@ -715,6 +761,56 @@ def _solver_name_problems(located: yaml_positions.Located, override: str | None)
     return problems
 
 
+def _solver_option_problems(located: yaml_positions.Located, override: str | None) -> list[Problem]:
+    """Options that the file's known solvers reject (``solver.options`` and
+    ``solver.on_failure.options``, from the raw data), or that make them fail at a first
+    solve; solvers the file names that cannot be loaded here are reported at their name.
+
+    Makes each named solver and solves a one-variable QP with it, so it is only called for a
+    file that is rejected anyway: a valid file's solvers are checked when the run sets them up.
+    """
+    from solvers import registered_solvers
+
+    from .closed_loop import check_solver
+    from .errors import SolverSetupError
+
+    solver = located.data.get("solver") if isinstance(located.data, dict) else None
+    if not isinstance(solver, dict):
+        return []
+    checks: list[tuple[Any, Any, Loc, Loc]] = []
+    if override is None:
+        name = solver.get("name", "sdn")
+        checks.append((name, solver.get("options", {}), ("solver", "name"), ("solver", "options")))
+    policy = solver.get("on_failure")
+    if isinstance(policy, dict):
+        where = ("solver", "on_failure")
+        name, options = policy.get("fallback"), policy.get("options", {})
+        checks.append((name, options, (*where, "fallback"), (*where, "options")))
+    known = registered_solvers()
+    problems = []
+    for name, options, name_loc, options_loc in checks:
+        if not isinstance(name, str) or name not in known:
+            continue  # an unknown name is reported by _solver_name_problems
+        try:
+            valid = _valid(SolverOptions, options)
+        except _Unusable:
+            continue  # reported by the validation
+        try:
+            check_solver(name, dict(valid), name_loc, options_loc)
+        except SolverSetupError as exc:
+            loc = name_loc if exc.loc is None else exc.loc
+            position = located.position(loc)
+            problems.append(
+                Problem(
+                    exc.message,
+                    ".".join(str(p) for p in loc),
+                    None if position is None else position.line,
+                    None if position is None else position.column,
+                )
+            )
+    return problems
+
+
 def read_scenario(
     path: str | Path, check_solvers: bool = False, solver_override: str | None = None
 ) -> ScenarioFile:
@@ -725,7 +821,9 @@ def read_scenario(
     path : str or Path
     check_solvers : bool
         Also report solver names (``solver.name``, ``solver.on_failure.fallback``) that no
-        installed solver has, with the other problems of the file.
+        installed solver has, with the other problems of the file; when the file has any
+        problem, also the options its known solvers reject (``solver.options``,
+        ``solver.on_failure.options``), so that no problem hides another.
     solver_override : str, optional
         The solver that replaces ``solver.name`` (``--solver``): its name is then not checked.
 
@@ -778,6 +876,8 @@ def read_scenario(
     problems += _validation_problems(data, located)
     if check_solvers:
         problems += _solver_name_problems(located, solver_override)
+        if problems:  # rejected anyway: the options of its known solvers go with the rest
+            problems += _solver_option_problems(located, solver_override)
     if problems:
         raise ScenarioError(path, problems)
     return ScenarioFile(path, text, Scenario.model_validate(data), located)

@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 from rich.table import Table
+from rich.text import Text
 
 from solvers.registry import solver_infos
 
@@ -25,14 +26,14 @@ def solvers_command(
     table = Table(title="QP solvers (use with --solver NAME or compare --solvers A,B)")
     for column in ("name", "source", "available", "version", "warm start", "note"):
         table.add_column(column, no_wrap=column != "note")
-    for info in infos:
+    for info in infos:  # plain Text: names and reasons come from plugins, never markup
         warm = "?" if info.warm_start is None else ("yes" if info.warm_start else "no")
         table.add_row(
-            info.name,
+            Text(info.name),
             info.source,
-            "yes" if info.available else "[red]no[/]",
-            info.version or "-",
+            "yes" if info.available else Text("no", style="red"),
+            Text(info.version or "-"),
             warm,
-            info.reason if not info.available else "",
+            Text(info.reason if not info.available else ""),
         )
     console.print(table)

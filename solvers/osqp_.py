@@ -92,6 +92,6 @@ class OSQPSolver(ReferenceSolver):
 def _dense_csc(E: np.ndarray) -> sp.csc_matrix:
     """``E`` (p, n) as a CSC matrix that stores every entry, zeros included."""
     p, n = E.shape
-    indptr = np.arange(0, (n + 1) * p, p)
+    indptr = np.arange(n + 1) * p
     indices = np.tile(np.arange(p), n)
     return sp.csc_matrix((E.ravel(order="F"), indices, indptr), shape=(p, n))

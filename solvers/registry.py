@@ -67,7 +67,8 @@ _QPSOLVERS_OTHERS: dict[str, str] = {
 
 
 class SolverUnavailable(RuntimeError):
-    """The named solver is registered but cannot be imported here."""
+    """The named solver is registered but cannot be loaded here: its package is missing, or
+    the backend is broken (a plugin whose module raises on import, say)."""
 
 
 class UnknownSolver(KeyError):
@@ -93,7 +94,10 @@ class SolverEntry:
         Raises
         ------
         SolverUnavailable
-            The backend's package cannot be imported here.
+            The backend's package cannot be imported here, or the backend is broken: its
+            module raises on import, lacks the attribute, or the attribute is not callable.
+            The message names the solver, where it comes from (a plugin's entry point) and
+            the original error.
         """
         module_name, _, attr = self.target.partition(":")
         try:
@@ -102,12 +106,32 @@ class SolverEntry:
             if self.argument is not None:
                 factory = factory(self.argument)
         except ImportError as exc:
+            if self.source == "plugin":
+                raise SolverUnavailable(self._broken(exc)) from exc
             install = self.package if self.source != "qpsolvers" else f"qpsolvers[{self.name}]"
             raise SolverUnavailable(
                 f"solver '{self.name}' needs the Python package '{self.package}', which could "
                 f"not be imported ({exc}); install it with `pip install {install}`"
             ) from exc
+        except Exception as exc:  # a broken backend: raises on import, attribute missing...
+            raise SolverUnavailable(self._broken(exc)) from exc
+        if not callable(factory):
+            problem = TypeError(f"{self.target} is a {type(factory).__name__}, not callable")
+            raise SolverUnavailable(self._broken(problem))
         return factory
+
+    def _broken(self, exc: BaseException) -> str:
+        """The message of a backend that fails to load: who, from where, what went wrong."""
+        if self.source == "plugin":
+            where = (
+                f"plugin solver '{self.name}' (entry point '{self.name} = {self.target}', "
+                f"package '{self.package}')"
+            )
+            fix = f"fix or uninstall the package '{self.package}'"
+        else:
+            where = f"solver '{self.name}' ({self.target}, package '{self.package}')"
+            fix = f"reinstall it with `pip install --force-reinstall {self.package}`"
+        return f"{where} cannot be loaded: {type(exc).__name__}: {exc}; {fix}"
 
     def version(self) -> str | None:
         """Installed version of the distribution behind the solver, or None."""
@@ -142,7 +166,8 @@ def _entries() -> dict[str, SolverEntry]:
             )
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name not in found:
-            package = ep.dist.name if ep.dist is not None else ep.value.split(".")[0]
+            module = ep.value.partition(":")[0].strip()
+            package = ep.dist.name if ep.dist is not None else module.split(".")[0]
             found[ep.name] = SolverEntry(ep.name, ep.value, package, "plugin")
     return found
 
@@ -162,7 +187,7 @@ def solver_infos() -> list[SolverInfo]:
         try:
             factory = entry.load()
         except Exception as exc:  # a broken plugin must not break the listing
-            reason = str(exc) if isinstance(exc, SolverUnavailable) else f"{entry.target}: {exc!r}"
+            reason = str(exc) if isinstance(exc, SolverUnavailable) else entry._broken(exc)
             infos.append(SolverInfo(name, entry.source, entry.package, False, None, None, reason))
             continue
         warm = getattr(factory, "supports_warm_start", None)
@@ -193,7 +218,7 @@ def available_solvers() -> list[str]:
     for name, entry in _entries().items():
         try:
             entry.load()
-        except (SolverUnavailable, AttributeError):
+        except SolverUnavailable:
             continue
         names.append(name)
     return names
@@ -207,7 +232,8 @@ def get_solver(name: str = "sdn", **options: Any) -> Solver:
     UnknownSolver
         No solver has that name.
     SolverUnavailable
-        The solver's backend package is not installed.
+        The solver's backend package is not installed, or the backend is broken (see
+        ``SolverEntry.load``).
     """
     entries = _entries()
     if name not in entries:

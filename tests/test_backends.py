@@ -236,3 +236,13 @@ def test_set_up_is_kept_for_the_same_row_split(name):
         assert solver.solve(fewer).converged
         current = solver.__dict__.get("_solver")  # another shape needs a new set-up
     assert current is not kept
+
+
+@pytest.mark.parametrize("name", BACKENDS)
+def test_a_qp_without_rows(name):
+    """No constraint rows at all (p = 0): the unconstrained optimum -W^-1 c."""
+    W = np.array([[4.0, 1.0], [1.0, 3.0]])
+    qp = QP(W=W, c=np.array([1.0, -2.0]), E=np.zeros((0, 2)), l=np.zeros(0), h=np.zeros(0))
+    r = get_solver(name).solve(qp)
+    assert r.converged and r.z.shape == (0,)
+    np.testing.assert_allclose(r.x, -np.linalg.solve(W, qp.c), atol=1e-7)

@@ -79,9 +79,17 @@ def test_hold_linearisation_runs_the_paper_path(paper_data):
 
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.yaml")), ids=lambda p: p.name)
 def test_every_shipped_scenario_validates_and_runs(path):
+    """Each shipped scenario in full (paper and paper-tight 400 steps, grid100 200; about 2 s
+    in all): every QP converged, every follower in its slot at the end."""
     scenario, _ = load_scenario(path)
-    steps = list(ClosedLoop(scenario).run(10))
+    steps = list(ClosedLoop(scenario).run())
+    assert len(steps) == scenario.simulation.steps
     assert all(r.solve.converged for s in steps for r in s.robots)
+    followers = [r for r in steps[-1].robots if scenario.follower(r.name) is not None]
+    assert len(followers) == len(scenario.formation.followers)
+    for robot in followers:  # paper: 1.8e-5 m, 6.9e-4 deg; grid100 starts in formation
+        assert abs(robot.distance_error) < 0.05, robot.name
+        assert abs(np.degrees(robot.angle_error)) < 2.0, robot.name
 
 
 def test_tight_paper_scenario_keeps_its_binding_limits():

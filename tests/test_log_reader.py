@@ -214,3 +214,32 @@ def test_summarize_counts_failure_policy_uses(tmp_path: Path) -> None:
             writer.write_step(step)
     uses = summarize(read_log(path))["solver_stats"]["policy_uses"]
     assert uses == {"fallback:osqp": 1, "hold": 2}
+
+
+@pytest.mark.parametrize("skipped_policy", ["", "abort"])  # "abort": logs of formcli <= 0.1.0
+def test_summarize_leaves_out_robots_skipped_by_an_abort(
+    tmp_path: Path, skipped_policy: str
+) -> None:
+    info = make_info(3)
+    steps = [make_step(k, info) for k in range(1, 3)]  # steps 1, 2: every QP converged
+    last = steps[-1]
+    failed = replace(last.robots[0].solve, status="max_iter", converged=False, policy="abort")
+    skipped = replace(failed, status="skipped", iterations=0, residual=math.nan, solve_time=0.0)
+    robots = (
+        replace(last.robots[0], solve=failed),
+        *(replace(r, solve=replace(skipped, policy=skipped_policy)) for r in last.robots[1:]),
+    )
+    steps[-1] = replace(last, robots=robots)
+    path = tmp_path / "aborted.mcap"
+    with RunLogWriter(path, info) as writer:
+        for step in steps:
+            writer.write_step(step)
+    stats = summarize(read_log(path))["solver_stats"]
+    assert stats["not_converged"] == 1
+    assert stats["policy_uses"] == {"abort": 1}
+    solved = [r.solve for s in steps for r in s.robots if r.solve.status != "skipped"]
+    assert len(solved) == 4
+    assert stats["iterations"]["median"] == np.median([s.iterations for s in solved])
+    times = [s.solve_time * 1e3 for s in solved]
+    assert stats["solve_time_ms"]["median"] == pytest.approx(np.median(times))
+    assert stats["solve_time_ms"]["max"] == pytest.approx(max(times))

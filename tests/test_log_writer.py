@@ -9,7 +9,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -437,8 +436,11 @@ def test_fast_message_writer_writes_the_same_bytes_as_mcaps(tmp_path: Path) -> N
         assert make_reader(f).get_summary().statistics.chunk_count > 2
 
 
-def test_encoder_and_writer_cost_per_step(tmp_path: Path) -> None:
-    """Writing a step of three robots costs well under a millisecond (about 0.1 ms here)."""
+def test_encoder_and_writer_write_a_run_of_converged_steps(tmp_path: Path) -> None:
+    """400 converged steps of the paper's three robots are encoded and written, no events.
+
+    Their cost (about 0.1 ms a step) is measured by the benchmark, not here.
+    """
     n = 400
     info = make_info(n, scenario_text=PAPER.read_text())
     steps = [make_step(k, info, solve_time=0.002) for k in range(n)]
@@ -447,17 +449,12 @@ def test_encoder_and_writer_cost_per_step(tmp_path: Path) -> None:
             s = _with_solve(s, i, solve=dataclasses.replace(r.solve, converged=True))
         steps[k] = s
     encoder = StepEncoder(info)
-    start = time.perf_counter()
-    for s in steps:
-        encoder.encode(s)
-    encode = (time.perf_counter() - start) / n
+    topics = {topic for s in steps for topic, _ in encoder.encode(s)}
+    assert "/events" not in topics and "/tf" in topics
     with RunLogWriter(tmp_path / "run.mcap", info) as w:
-        start = time.perf_counter()
         for s in steps:
             w.write_step(s)
-        write = (time.perf_counter() - start) / n
-    print(f"encode {encode * 1e6:.0f} us/step, encode + write {write * 1e6:.0f} us/step")
-    assert write < 1e-3  # a loose bound against a regression, not a benchmark
+        assert w.steps_written == n
 
 
 def _panels(node: object) -> list[str]:

@@ -11,12 +11,14 @@ import copy
 import numpy as np
 import pytest
 import yaml
+from log_records import decode_all
 from typer.testing import CliRunner
 
 from formcli.cli import app
 from formcli.closed_loop import ClosedLoop
 from formcli.errors import NonFiniteValue, SolverFailed
-from formcli.log_reader import read_log
+from formcli.log_reader import read_log, summarize
+from formcli.log_writer import EVENTS_TOPIC
 from formcli.mpc import predict
 from formcli.robot import RobotParams
 from formcli.scenario import Scenario
@@ -83,7 +85,8 @@ def test_abort_records_later_robots_as_skipped():
         loop.step()
     solo, mate = info.value.record.robots
     assert (solo.name, mate.name) == ("solo", "mate")
-    assert solo.solve.policy == mate.solve.policy == "abort"
+    assert solo.solve.policy == "abort"
+    assert mate.solve.policy == ""  # the policy was used once, by solo
     assert mate.solve.status == "skipped" and mate.solve.iterations == 0
     assert np.isfinite(mate.distance)  # its measured state is real
 
@@ -258,6 +261,28 @@ def test_cli_abort_exits_3_with_the_log_finalised(tmp_path):
     assert log.robots["solo"].policy == ["abort"]
     assert log.result.extra["policy_uses"] == {"abort": 1}
     assert not list(tmp_path.glob(".*.partial"))
+
+
+def test_cli_abort_counts_only_the_failed_qp_not_the_skipped_robots(tmp_path):
+    # the leader cannot meet 1 <= y <= 2 at once: its QP fails, the two followers are skipped
+    data = two_robots()
+    data["robots"].append({"name": "third", "initial_state": {"x": -0.6, "y": -2.0}})
+    data["formation"]["followers"].append(
+        {"name": "third", "leader": "solo", "distance": 2.1, "angle_deg": -16.7}
+    )
+    result, out = _run(tmp_path, data)
+    assert result.exit_code == 3, result.output
+    log = read_log(out)
+    assert [log.robots[n].status[0] for n in ("mate", "third")] == ["skipped", "skipped"]
+    stats = summarize(log)["solver_stats"]
+    assert stats["not_converged"] == 1
+    assert stats["policy_uses"] == {"abort": 1}
+    assert stats["iterations"]["max"] == log.robots["solo"].iterations[0] > 0
+    assert stats["solve_time_ms"]["median"] == log.robots["solo"].solve_time_ms[0] > 0
+    assert "not converged: 1" in result.output and "failure policy used: abort x1" in result.output
+    events = [d.message.message for d in decode_all(out) if d.topic == EVENTS_TOPIC]
+    assert len(events) == 2 and all(e.startswith("solo: ") for e in events)
+    assert "QP not converged" in events[0] and "failure policy 'abort'" in events[1]
 
 
 def test_cli_hold_counts_the_policy_in_the_summary(tmp_path):

@@ -151,10 +151,11 @@ def test_random_valid_scenarios_run(tmp_path_factory, data):
     result = _cli("validate", path)
     assert result.exit_code == 0, result.output
     out = folder / "s.mcap"
-    result = _cli("run", path, "--out", out, "--steps", "3")
+    steps = min(3, round(data["simulation"]["duration"] / data["simulation"]["dt"]))
+    result = _cli("run", path, "--out", out, "--steps", str(steps))
     assert result.exit_code == 0, result.output
     log = read_log(out)
-    assert log.finished and log.result.status == "completed" and log.steps == 3
+    assert log.finished and log.result.status == "completed" and log.steps == steps
     assert not list(folder.glob(".*.partial"))
 
 

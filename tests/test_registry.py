@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
 import json
 import sys
 from pathlib import Path
@@ -134,3 +135,107 @@ def test_solvers_command_json(plugin):
     assert listed["osqp"]["available"] and listed["osqp"]["warm_start"] is True
     assert listed["cvxpy"]["warm_start"] is False
     assert listed["example"]["source"] == "plugin" and listed["example"]["version"] == "0.1.0"
+
+
+# ------------------------------------------------------------------------- broken plugins
+
+BROKEN_MODULES = {
+    "formcli_broken_import": 'raise RuntimeError("plugin bug :x: [red]not markup")\n',
+    "formcli_broken_attr": "NOT_A_SOLVER = 1\n",
+    "formcli_broken_init": (
+        "class Solver:\n"
+        "    supports_warm_start = False\n"
+        "    def __init__(self, **options):\n"
+        "        raise RuntimeError('no licence')\n"
+    ),
+}
+BROKEN_PLUGINS = {  # entry-point name -> value
+    "broken": "formcli_broken_import:Solver",  # the module raises on import
+    "noattr": "formcli_broken_attr:Solver",  # the attribute is missing
+    "notcallable": "formcli_broken_attr:NOT_A_SOLVER",  # the attribute is no solver
+    "badinit": "formcli_broken_init:Solver",  # the solver raises when made
+}
+
+
+@pytest.fixture
+def broken_plugins(monkeypatch, tmp_path):
+    """Entry points of broken plugins, "installed" in the registry's entry-point lookup."""
+    for module, text in BROKEN_MODULES.items():
+        (tmp_path / f"{module}.py").write_text(text)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    importlib.invalidate_caches()
+    fake = [
+        importlib.metadata.EntryPoint(name, value, registry.ENTRY_POINT_GROUP)
+        for name, value in BROKEN_PLUGINS.items()
+    ]
+    real = registry.entry_points
+    monkeypatch.setattr(
+        registry,
+        "entry_points",
+        lambda group: fake if group == registry.ENTRY_POINT_GROUP else real(group=group),
+    )
+    yield
+    for module in BROKEN_MODULES:
+        sys.modules.pop(module, None)
+
+
+@pytest.mark.parametrize(
+    ("name", "error"),
+    [
+        ("broken", "RuntimeError: plugin bug :x: [red]not markup"),
+        ("noattr", "AttributeError: module 'formcli_broken_attr' has no attribute 'Solver'"),
+        ("notcallable", "TypeError: formcli_broken_attr:NOT_A_SOLVER is a int, not callable"),
+    ],
+)
+def test_a_broken_plugin_is_unavailable_with_its_entry_point_and_error(broken_plugins, name, error):
+    with pytest.raises(SolverUnavailable) as info:
+        get_solver(name)
+    message = str(info.value)
+    assert f"plugin solver '{name}'" in message
+    assert f"entry point '{name} = {BROKEN_PLUGINS[name]}'" in message
+    assert error in message
+    assert name not in available_solvers()
+    listed = {i.name: i for i in registry.solver_infos()}[name]
+    assert not listed.available and listed.reason == message
+
+
+def test_run_with_a_broken_plugin_exits_2_naming_it(broken_plugins, tmp_path):
+    for name, error in (("broken", "RuntimeError"), ("noattr", "AttributeError")):
+        out = tmp_path / f"{name}.mcap"
+        args = ["run", str(PAPER), "--solver", name, "--steps", "2", "--out", str(out)]
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, result.output
+        assert "Traceback" not in result.output and isinstance(result.exception, SystemExit)
+        assert f"plugin solver '{name}'" in result.output and error in result.output
+        assert not out.exists()
+
+
+def test_run_with_a_plugin_that_raises_when_made_exits_2(broken_plugins, tmp_path):
+    out = tmp_path / "badinit.mcap"
+    args = ["run", str(PAPER), "--solver", "badinit", "--steps", "2", "--out", str(out)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output and isinstance(result.exception, SystemExit)
+    assert "solver 'badinit' cannot be created (RuntimeError: no licence)" in result.output
+
+
+def test_compare_with_a_broken_plugin_exits_2_naming_it(broken_plugins):
+    for name in ("broken", "noattr"):
+        result = runner.invoke(app, ["compare", str(PAPER), "--solvers", f"sdn,{name}"])
+        assert result.exit_code == 2, result.output
+        assert "Traceback" not in result.output and isinstance(result.exception, SystemExit)
+        assert f"plugin solver '{name}'" in result.output
+
+
+def test_solvers_command_lists_broken_plugins_verbatim(broken_plugins):
+    result = runner.invoke(app, ["solvers"])
+    assert result.exit_code == 0, result.output
+    rows = {line.split("│")[1].strip(): line for line in result.output.splitlines() if "│" in line}
+    for name in ("broken", "noattr", "notcallable"):
+        assert " no " in rows[name] and "plugin" in rows[name]
+    # the reason is plain text: no emoji for ":x:", no style eaten for "[red]"
+    assert ":x:" in result.output and "[red]not" in result.output and "❌" not in result.output
+    result = runner.invoke(app, ["solvers", "--json"])
+    listed = {s["name"]: s for s in json.loads(result.stdout)["solvers"]}
+    assert not listed["broken"]["available"]
+    assert "RuntimeError: plugin bug :x: [red]not markup" in listed["broken"]["reason"]

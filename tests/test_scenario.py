@@ -536,6 +536,42 @@ def test_several_problems_are_all_reported_in_line_order(tmp_path):
     assert positions == sorted(positions)
 
 
+def test_every_mpc_and_solver_problem_is_reported_at_once(tmp_path):
+    # Pydantic alone stops at control_horizon: 0 (a field error skips the model's own checks),
+    # and an unknown fallback used to hide the options the primary solver rejects.
+    def mutate(data):
+        data["mpc"]["control_horizon"] = 0
+        data["mpc"]["Q"] = [0.0, 0.0, 0.0]
+        data["mpc"]["R"] = [0.1, -1.0]
+        data["mpc"]["torque_limits"] = {"min": [-0.5, 0.75], "max": [0.5, 0.5]}
+        data["mpc"]["torque_increment_limits"] = {"min": [0.25, -1.0], "max": [1.0, 1.0]}
+        data["mpc"]["soft_output_limits"] = {"penalty": 10.0}
+        data["solver"] = {
+            "name": "sdn",
+            "options": {"no_such_option": 1},
+            "on_failure": {"fallback": "nosuch"},
+        }
+
+    path = _write(tmp_path, mutate)
+    with pytest.raises(ScenarioError) as info:
+        read_scenario(path, check_solvers=True)
+    message = str(info.value)
+    expected = [  # location, words of its message, its line
+        ("mpc.control_horizon", "greater than 0", _line(path, "control_horizon: 0")),
+        ("mpc.Q", "nothing is tracked", _line(path, "Q:")),
+        ("mpc.R.1", "every weight must be > 0", _line(path, "- -1.0", after="R:")),
+        ("mpc.torque_limits.min.1", "must be below", _line(path, "- 0.75")),
+        ("mpc.torque_increment_limits.min.0", "zero increment", _line(path, "- 0.25")),
+        ("mpc.soft_output_limits", "no effect", _line(path, "soft_output_limits:")),
+        ("solver.options", "no_such_option", _line(path, "options:", after="solver:")),
+        ("solver.on_failure.fallback", "unknown solver 'nosuch'", _line(path, "fallback:")),
+    ]
+    assert f"{len(expected)} problems" in message, message
+    for location, words, line in expected:
+        _assert_at(message, path, location, line)
+        assert re.search(rf"{re.escape(location)}: [^\n]*{re.escape(words)}", message), location
+
+
 def test_missing_file(tmp_path):
     path = tmp_path / "nowhere" / "missing.yaml"
     message = _error(path)
