@@ -35,6 +35,7 @@ from .log_writer import RunLogWriter, partial_path
 from .records import RunSummary
 from .run_info import run_info
 from .scenario import Scenario, read_scenario
+from .sweep.command import sweep_command
 
 app = typer.Typer(
     add_completion=False,
@@ -431,6 +432,7 @@ app.command("compare")(compare.compare_command)
 app.command("solvers")(solvers_command.solvers_command)
 app.command("validate")(validate)
 app.command("plot")(plot.plot_command)
+app.command("sweep")(sweep_command)
 
 
 def main() -> None:

@@ -1,0 +1,214 @@
+"""One case of a sweep, run where a Dask worker runs it: the closed loop and its figures.
+
+:func:`run_case` is the task every worker runs. It closes the loop over the case's scenario
+exactly as ``formcli run`` does (``ClosedLoop.step`` until the duration or an abort) and
+keeps, while the run goes, the few numbers of a results row (:class:`CaseMetrics`): memory
+does not grow with the steps, except for the solve times kept for their median and p99.
+A case that aborts (exit 3 of ``formcli run``) or raises is a row with its status and
+message; nothing escapes the task.
+
+The figures are those ``formcli inspect`` reads from the log of ``formcli run`` on the same
+scenario: the final errors are those of the last step logged (the failed step of an aborted
+run), torques and solver statistics pool every robot of every step that a solver ran for.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+import traceback
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+
+from ..closed_loop import ClosedLoop
+from ..errors import RunAborted
+from ..log_writer import SKIPPED
+from ..records import RunSummary, StepRecord
+from ..scenario import Scenario
+from ..verdict import Tolerance, VerdictTracker
+
+LogPolicy = Literal["none", "failed", "all"]
+
+#: Result columns a case produces (after ``case``, the varied paths and ``seed``).
+METRIC_COLUMNS = (
+    "status",
+    "message",
+    "formation_reached",
+    "max_abs_final_distance_error_m",
+    "max_abs_final_angle_error_deg",
+    "settle_time_s",
+    "max_abs_torque",
+    "solve_time_ms_median",
+    "solve_time_ms_p99",
+    "not_converged",
+    "wall_s",
+)
+
+
+def tolerance_of(scenario: Scenario) -> Tolerance:
+    """The scenario's formation tolerance (the defaults for a scenario without one)."""
+    tolerance = getattr(scenario.formation, "tolerance", None)
+    return Tolerance() if tolerance is None else tolerance.to_tolerance()
+
+
+class CaseMetrics:
+    """The figures of one run, fed one step record at a time.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The case's scenario (its followers and formation tolerance).
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.followers = [f.name for f in scenario.formation.followers]
+        self.tracker = VerdictTracker(self.followers, tolerance_of(scenario))
+        self.last: StepRecord | None = None
+        self.max_abs_torque = -math.inf
+        self.solve_times_ms: list[float] = []
+        self.not_converged = 0
+
+    def add(self, record: StepRecord) -> None:
+        """Take one step's record (every robot)."""
+        self.last = record
+        self.tracker.add_step(record)
+        for robot in record.robots:
+            torque = float(np.max(np.abs(robot.torque)))
+            if torque > self.max_abs_torque:
+                self.max_abs_torque = torque
+            if robot.solve.status != SKIPPED:
+                self.solve_times_ms.append(robot.solve.solve_time * 1e3)
+                self.not_converged += not robot.solve.converged
+
+    def row(self) -> dict[str, Any]:
+        """The metric columns of the results row (None where the run gives no value)."""
+        followers = set(self.followers)
+        last = self.last
+        finals = [] if last is None else [r for r in last.robots if r.name in followers]
+        end_s = 0.0 if last is None else last.time
+        verdict = self.tracker.verdict(end_s)
+        settled = [v.settled_at_s for v in verdict.robots.values()]
+        times = np.asarray(self.solve_times_ms)
+        return {
+            "formation_reached": None if last is None else bool(verdict.reached),
+            "max_abs_final_distance_error_m": _max([abs(r.distance_error) for r in finals]),
+            "max_abs_final_angle_error_deg": _max(
+                [abs(math.degrees(r.angle_error)) for r in finals]
+            ),
+            "settle_time_s": None
+            if not settled or any(s is None for s in settled)
+            else float(max(settled)),
+            "max_abs_torque": None if last is None else self.max_abs_torque,
+            "solve_time_ms_median": float(np.median(times)) if times.size else None,
+            "solve_time_ms_p99": float(np.percentile(times, 99)) if times.size else None,
+            "not_converged": self.not_converged,
+        }
+
+
+def _max(values: list[float]) -> float | None:
+    finite = [v for v in values if math.isfinite(v)]
+    return max(finite) if finite else None
+
+
+def run_case(index: int, text: str, logs: LogPolicy = "none") -> dict[str, Any]:
+    """Run one case; the Dask task.
+
+    Parameters
+    ----------
+    index : int
+        Case number (names its log).
+    text : str
+        The case's scenario as YAML text (a valid scenario: the sweep validated it).
+    logs : {"none", "failed", "all"}
+        Which runs return their MCAP log: ``failed`` runs a case that did not complete
+        again, with the log (a run is deterministic, so it is the same run).
+
+    Returns
+    -------
+    dict
+        :data:`METRIC_COLUMNS` and ``log``: the MCAP file's bytes, or None.
+    """
+    start = time.perf_counter()
+    row: dict[str, Any] = {c: None for c in METRIC_COLUMNS}
+    log: bytes | None = None
+    try:
+        scenario = Scenario.model_validate(yaml.safe_load(text))
+        status, message, metrics = _run(scenario, text, index, logs == "all")
+        row.update(metrics.row())
+        log = metrics.log
+        if status != "completed" and logs == "failed":
+            log = _run(scenario, text, index, True)[2].log
+    except Exception as exc:  # the sweep goes on: the row says what happened
+        status = "error"
+        message = f"{type(exc).__name__}: {exc}"
+        last = traceback.extract_tb(exc.__traceback__)[-1:]
+        if last:
+            message += f" (at {Path(last[0].filename).name}:{last[0].lineno})"
+    row.update(status=status, message=message, wall_s=time.perf_counter() - start)
+    row["log"] = log
+    return row
+
+
+class _Metrics(CaseMetrics):
+    log: bytes | None = None
+
+
+def _run(scenario: Scenario, text: str, index: int, with_log: bool) -> tuple[str, str, _Metrics]:
+    """Close the loop over ``scenario`` as ``formcli run`` does; ``(status, message,
+    metrics)``, the metrics holding the log's bytes when ``with_log``."""
+    loop = ClosedLoop(scenario)
+    metrics = _Metrics(scenario)
+    total = scenario.simulation.steps
+    status, message = "completed", ""
+    with tempfile.TemporaryDirectory(prefix="formcli-case-") as tmp:
+        writer = _writer(scenario, text, index, loop, total, Path(tmp)) if with_log else None
+        try:
+            for _ in range(total):
+                record = loop.step()
+                metrics.add(record)
+                if writer is not None:
+                    writer.write_step(record)
+        except RunAborted as exc:
+            if exc.record is not None:
+                metrics.add(exc.record)
+                if writer is not None:
+                    writer.write_step(exc.record)
+            status, message = "aborted", str(exc)
+        if writer is not None:
+            steps = writer.steps_written
+            path = writer.close(RunSummary(status, steps, message, extra=loop.summary()))
+            metrics.log = Path(path).read_bytes()
+    return status, message, metrics
+
+
+def _writer(scenario: Scenario, text: str, index: int, loop: ClosedLoop, total: int, tmp: Path):
+    from ..log_writer import RunLogWriter
+    from ..run_info import run_info
+
+    name = f"case-{index:04d}"
+    info = run_info(scenario, text, Path(f"{name}.yaml"), loop, total)
+    return RunLogWriter(tmp / f"{name}.mcap", info)
+
+
+def probe() -> str:
+    """What a worker answers before cases are sent to it: formcli's version (the import of
+    this module proves that the worker has formcli and its dependencies)."""
+    from .. import __version__
+
+    return __version__
+
+
+def warm_up() -> float:
+    """Load the SDN's compiled kernels in this process (numba's cache, or a compile), so
+    that no case's ``wall_s`` pays for them; returns the seconds it took."""
+    from solvers import get_solver
+
+    from ..closed_loop import PROBE_QP
+
+    start = time.perf_counter()
+    get_solver("sdn").solve(PROBE_QP)
+    return time.perf_counter() - start

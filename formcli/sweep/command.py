@@ -1,0 +1,195 @@
+"""``formcli sweep SWEEP.yaml --out DIR``: every case of a sweep file on Dask, rows in Parquet.
+
+Exit codes: 0 the sweep ran (cases that aborted or raised are rows with their status); 2 bad
+input (nothing run, nothing written: an invalid sweep file, base scenario or case, an
+existing DIR without ``--resume`` or ``--force``, an unreachable scheduler); 130 / 143
+stopped by SIGINT / SIGTERM, every finished row kept (``--resume`` runs the rest).
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from ..console import console, err_console, fail
+from ..errors import UserError
+from .layout import LOGS, RESULTS, SWEEP_COPY
+from .spec import Sweep, read_sweep
+
+if TYPE_CHECKING:
+    import pyarrow as pa
+
+    from .runner import SweepOutcome
+
+
+QUANTILES = (0.0, 0.1, 0.5, 0.9, 1.0)
+SUMMARY_METRICS = (
+    "max_abs_final_distance_error_m",
+    "max_abs_final_angle_error_deg",
+    "settle_time_s",
+    "max_abs_torque",
+    "solve_time_ms_median",
+    "solve_time_ms_p99",
+    "not_converged",
+    "wall_s",
+)
+
+
+def sweep_command(
+    sweep_path: Annotated[Path, typer.Argument(metavar="SWEEP.yaml", help="Sweep file.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Directory of the results.")],
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            metavar="ADDRESS",
+            help="Dask scheduler to use (tcp://HOST:PORT); default: a local cluster.",
+        ),
+    ] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            "--workers", min=1, help="Worker processes of the local cluster [default: cores]."
+        ),
+    ] = None,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Run only the cases missing from DIR's results.")
+    ] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace the results of an existing DIR.")
+    ] = False,
+    logs: Annotated[
+        str,
+        typer.Option(
+            "--logs", metavar="none|failed|all", help="Which cases keep an MCAP log in DIR/logs."
+        ),
+    ] = "none",
+) -> None:
+    """Run every case of a sweep file (grid and samples of a scenario) on Dask distributed.
+
+    Writes DIR/results.parquet (one row per case, as cases finish), DIR/sweep.yaml and, per
+    --logs, DIR/logs/case-NNNN.mcap; prints a summary table.
+    """
+    from ..cli import _StopSignals
+    from .results import read_results
+    from .runner import run_sweep  # pyarrow and distributed: imported when a sweep runs
+
+    if logs not in ("none", "failed", "all"):
+        raise fail(f"--logs {logs}: expected none, failed or all")
+    if scheduler is not None and workers is not None:
+        raise fail(
+            "--workers sets the size of the local cluster; with --scheduler the cluster's own "
+            "workers run the cases: give one of the two"
+        )
+    if resume and force:
+        raise fail("--resume keeps DIR's results and --force replaces them: give one of the two")
+    try:
+        sweep = read_sweep(sweep_path)
+    except UserError as exc:
+        raise fail(str(exc)) from None
+    todo = _prepare(out, sweep, resume, force)
+    with _StopSignals() as stop:
+        try:
+            outcome = run_sweep(
+                sweep,
+                out,
+                todo,
+                scheduler=scheduler,
+                workers=workers,
+                resume=resume,
+                logs=logs,  # type: ignore[arg-type]
+                stopped=lambda: stop.signum is not None,
+            )
+        except UserError as exc:
+            raise fail(str(exc)) from None
+        except KeyboardInterrupt:
+            raise fail(
+                f"stopped at once by a second signal; the finished rows are in {out / RESULTS}",
+                130,
+            ) from None
+    print_summary(read_results(out), outcome, out)
+    if outcome.interrupted:
+        err_console.print(
+            f"sweep stopped by {stop.name or 'a signal'}: {outcome.ran} cases run now; "
+            f"`formcli sweep {sweep_path} --out {out} --resume` runs the rest",
+            highlight=False,
+        )
+        raise typer.Exit(stop.exit_code or 130)
+
+
+def _prepare(out: Path, sweep: Sweep, resume: bool, force: bool) -> list[int]:
+    """Check and make DIR; returns the cases to run. Nothing is written before the sweep is
+    valid, and an existing DIR's results are replaced only with ``force``."""
+    from .results import ResultsError, finished_cases
+
+    if out.exists() and not out.is_dir():
+        raise fail(f"--out {out} is a file; give a directory for the sweep's results")
+    if not out.parent.is_dir():
+        raise fail(
+            f"--out {out}: the directory {out.parent} does not exist; create it first "
+            "(formcli does not create parent directories)"
+        )
+    done: set[int] = set()
+    if out.is_dir() and any(out.iterdir()):
+        if resume:
+            try:
+                done = finished_cases(out, sweep)
+            except ResultsError as exc:
+                raise fail(str(exc)) from None
+        elif force:
+            for name in (RESULTS, f".{RESULTS}.partial", SWEEP_COPY):
+                (out / name).unlink(missing_ok=True)
+            if (out / LOGS).is_dir():
+                shutil.rmtree(out / LOGS)
+        else:
+            raise fail(
+                f"--out {out} exists and is not empty; pass --resume to run the cases missing "
+                "from its results, --force to replace them, or choose another --out"
+            )
+    out.mkdir(exist_ok=True)
+    (out / SWEEP_COPY).write_text(sweep.text, encoding="utf-8")
+    return [c.index for c in sweep.cases if c.index not in done]
+
+
+def print_summary(table: pa.Table, outcome: SweepOutcome, out: Path) -> None:
+    """Counts by status, the share of completed cases that formed, metric quantiles."""
+    statuses = table.column("status").to_pylist()
+    counts = Table(title=f"sweep {out}: {table.num_rows} cases")
+    counts.add_column("status")
+    counts.add_column("cases", justify="right")
+    for status in sorted(set(statuses)):
+        counts.add_row(status, str(statuses.count(status)))
+    console.print(counts)
+    reached = table.column("formation_reached").to_pylist()
+    completed = [r for r, s in zip(reached, statuses, strict=True) if s == "completed"]
+    formed = sum(bool(r) for r in completed)
+    if completed:
+        console.print(
+            f"formation reached: {formed} of {len(completed)} completed cases "
+            f"({100 * formed / len(completed):.1f} %)",
+            highlight=False,
+        )
+    quantiles = Table(title="metrics over completed cases")
+    quantiles.add_column("metric")
+    for q in QUANTILES:
+        quantiles.add_column({0.0: "min", 1.0: "max"}.get(q, f"p{round(q * 100)}"), justify="right")
+    mask = np.array([s == "completed" for s in statuses], dtype=bool)
+    for name in SUMMARY_METRICS:
+        values = np.array(table.column(name).to_pylist(), dtype=object)[mask]
+        numbers = np.array([v for v in values if v is not None], dtype=float)
+        if numbers.size == 0:
+            quantiles.add_row(name, *["-"] * len(QUANTILES))
+            continue
+        quantiles.add_row(name, *(f"{v:.4g}" for v in np.quantile(numbers, QUANTILES)))
+    console.print(quantiles)
+    console.print(
+        f"ran {outcome.ran} cases in {outcome.elapsed_s:.1f} s on {outcome.workers} workers"
+        + (f" ({outcome.skipped} already done)" if outcome.skipped else "")
+        + f"; results: {out / RESULTS}",
+        highlight=False,
+    )

@@ -1,0 +1,218 @@
+"""Run a sweep's cases on Dask distributed and stream their rows to the results file.
+
+The client submits at most a window of cases at a time (a few per worker thread), takes each
+result as it comes, writes its row (:class:`results.ResultsWriter`) and its log when one is
+kept, and submits the next: the client's memory is bounded by the window and one row group,
+whatever the number of cases. Workers are a local cluster of worker processes (one thread
+each) or those of an existing scheduler (``--scheduler tcp://HOST:PORT``), which must have
+formcli installed: a task names ``formcli.sweep.case.run_case``, it does not carry code.
+
+A task that fails on the cluster (a worker that died running it) is a row of status
+``error``; a signal (Ctrl-C, SIGTERM) stops submitting, cancels what is running and keeps
+every finished row.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..console import progress_bar
+from ..errors import UserError
+from . import case as case_module
+from .layout import log_path
+from .results import ResultsWriter, make_row, schema
+from .spec import Sweep
+
+WORKER_WAIT_S = 60.0
+"""How long to wait for a first worker of an external scheduler."""
+
+
+@dataclass
+class SweepOutcome:
+    """What a run of the sweep did.
+
+    Attributes
+    ----------
+    ran : int
+        Cases run now.
+    skipped : int
+        Cases already in the results (``--resume``).
+    statuses : Counter
+        Status -> cases run now.
+    interrupted : bool
+        A signal stopped the sweep before every case ran.
+    elapsed_s : float
+        Wall time from the first submission to the last row.
+    workers : int
+        Worker threads of the cluster.
+    """
+
+    ran: int = 0
+    skipped: int = 0
+    statuses: Counter = field(default_factory=Counter)
+    interrupted: bool = False
+    elapsed_s: float = 0.0
+    workers: int = 0
+
+
+def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
+    """``(client, cluster)``: a client of ``scheduler``, or of a new local cluster of
+    ``workers`` processes (the number of cores by default; ``cluster`` None otherwise)."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is None:
+        count = workers or os.cpu_count() or 1
+        cluster = LocalCluster(
+            n_workers=count,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
+        return Client(cluster), cluster
+    try:
+        client = Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise UserError(
+            f"--scheduler {scheduler}: cannot connect ({exc}); start it with `dask scheduler` "
+            "and give its tcp://HOST:PORT address"
+        ) from None
+    try:
+        client.wait_for_workers(1, timeout=WORKER_WAIT_S)
+    except TimeoutError:
+        client.close()
+        raise UserError(
+            f"--scheduler {scheduler}: no worker joined within {WORKER_WAIT_S:g} s; start "
+            f"workers with `dask worker {scheduler}` where formcli is installed"
+        ) from None
+    try:
+        client.submit(case_module.probe, pure=False).result(timeout=WORKER_WAIT_S)
+    except Exception as exc:
+        client.close()
+        raise UserError(
+            f"--scheduler {scheduler}: a worker cannot run formcli cases ({type(exc).__name__}: "
+            f"{exc}); install formcli (the same version) where the workers run"
+        ) from None
+    return client, None
+
+
+def _warm_up(client: Any) -> None:
+    """Every worker loads the solver's compiled kernels before the first case (a worker
+    that joins later loads them in its first case)."""
+    client.run(case_module.warm_up)
+
+
+def run_sweep(
+    sweep: Sweep,
+    directory: Path,
+    todo: list[int],
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    resume: bool = False,
+    logs: case_module.LogPolicy = "none",
+    stopped: Callable[[], bool] = lambda: False,
+) -> SweepOutcome:
+    """Run the cases ``todo`` (indices) of ``sweep``, writing ``DIR/results.parquet``.
+
+    Parameters
+    ----------
+    stopped : callable
+        Polled twice a second; True stops the sweep (finished rows are kept).
+
+    Raises
+    ------
+    UserError
+        The scheduler cannot be reached, has no worker, or its workers lack formcli.
+    """
+    from distributed import wait
+
+    outcome = SweepOutcome(skipped=len(sweep.cases) - len(todo))
+    kinds = schema(sweep)
+    client, cluster = _connect(scheduler, workers)
+    try:
+        _warm_up(client)
+    except BaseException:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+        raise
+    writer = ResultsWriter(directory, kinds, keep_previous=resume)
+    start = time.perf_counter()
+    pending: dict[Any, int] = {}
+    queue = iter(todo)
+    try:
+        outcome.workers = sum(client.nthreads().values())
+        window = max(4, 4 * outcome.workers)
+        failed = 0
+        with progress_bar() as progress:
+            task = progress.add_task(f"sweep: {failed} failed", total=len(todo))
+
+            def submit() -> None:
+                while len(pending) < window:
+                    index = next(queue, None)
+                    if index is None:
+                        return
+                    text = sweep.case_text(sweep.cases[index])
+                    future = client.submit(
+                        case_module.run_case, index, text, logs, pure=False, key=f"case-{index}"
+                    )
+                    pending[future] = index
+
+            submit()
+            while pending:
+                if stopped():
+                    outcome.interrupted = True
+                    break
+                try:
+                    done = wait(list(pending), timeout=0.5, return_when="FIRST_COMPLETED").done
+                except TimeoutError:
+                    continue
+                for future in done:
+                    index = pending.pop(future)
+                    result = _result(future)
+                    log = result.pop("log", None)
+                    if log is not None:
+                        path = log_path(directory, index)
+                        path.parent.mkdir(exist_ok=True)
+                        path.write_bytes(log)
+                    writer.add(make_row(sweep, index, result, kinds))
+                    outcome.ran += 1
+                    outcome.statuses[result["status"]] += 1
+                    if result["status"] != "completed":
+                        failed += 1
+                    progress.update(task, advance=1, description=f"sweep: {failed} failed")
+                if not stopped():
+                    submit()
+            if pending:
+                outcome.interrupted = True
+    finally:
+        outcome.elapsed_s = time.perf_counter() - start
+        for future in pending:
+            future.cancel()
+        writer.close()
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return outcome
+
+
+def _result(future: Any) -> dict[str, Any]:
+    """The task's outcome; a task the cluster failed to run is a row of status ``error``."""
+    if future.status == "finished":
+        return future.result()
+    try:
+        exc = future.exception()
+        message = f"the cluster could not run this case ({type(exc).__name__}: {exc})"
+    except Exception as err:  # cancelled
+        message = f"the cluster could not run this case ({type(err).__name__})"
+    row = {c: None for c in case_module.METRIC_COLUMNS}
+    row.update(status="error", message=message)
+    return row
