@@ -119,6 +119,7 @@ def run_sweep(
     resume: bool = False,
     logs: case_module.LogPolicy = "none",
     stopped: Callable[[], bool] = lambda: False,
+    on_row: Callable[[dict], None] | None = None,
 ) -> SweepOutcome:
     """Run the cases ``todo`` (indices) of ``sweep``, writing ``DIR/results.parquet``.
 
@@ -126,6 +127,8 @@ def run_sweep(
     ----------
     stopped : callable
         Polled twice a second; True stops the sweep (finished rows are kept).
+    on_row : callable, optional
+        Called with each row once it is handed to the writer.
 
     Raises
     ------
@@ -183,7 +186,10 @@ def run_sweep(
                         path = log_path(directory, index)
                         path.parent.mkdir(exist_ok=True)
                         path.write_bytes(log)
-                    writer.add(make_row(sweep, index, result, kinds))
+                    row = make_row(sweep, index, result, kinds)
+                    writer.add(row)
+                    if on_row is not None:
+                        on_row(row)
                     outcome.ran += 1
                     outcome.statuses[result["status"]] += 1
                     if result["status"] != "completed":

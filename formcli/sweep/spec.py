@@ -239,7 +239,16 @@ def _show(value: Any) -> str:
 
 
 class SweepError(ScenarioError):
-    """A sweep file that cannot be run (every problem of the file, or its invalid cases)."""
+    """A sweep file that cannot be run (every problem of the file, or its invalid cases);
+    ``note`` ends the message."""
+
+    def __init__(self, path: Path | str, problems: list, note: str = "") -> None:
+        self.note = note
+        super().__init__(path, problems)
+
+    def _format(self) -> str:
+        text = super()._format()
+        return f"{text}\n  {self.note}" if self.note else text
 
 
 def read_sweep(path: str | Path, check_solvers: bool = True) -> Sweep:
@@ -406,14 +415,10 @@ def _check_cases(sweep: Sweep, located: yaml_positions.Located, check_solvers: b
                 problem = Problem(message, "solver")
                 problems.append(_case_problem(sweep, located, case, problem, index_form))
     if problems:
+        note = f"{invalid} of the {len(sweep.cases)} cases are invalid"
         if invalid > len(problems):
-            problems.append(
-                Problem(
-                    f"{invalid - len(problems)} more of the {len(sweep.cases)} cases are "
-                    "invalid; nothing was run"
-                )
-            )
-        raise SweepError(sweep.path, problems)
+            note += f" ({len(problems)} shown)"
+        raise SweepError(sweep.path, problems, note + "; nothing was run")
 
 
 def _case_problem(
@@ -426,15 +431,16 @@ def _case_problem(
     """``problem`` of ``case``'s scenario, located at the key of the varied path it is about
     (at the sweep's ``scenario`` key otherwise)."""
     loc: tuple = ("scenario",)
+    where = problem.location
     for varied_path, indexed in index_form.items():
-        if varied_path in case.values and (
-            problem.location == indexed or problem.location.startswith(indexed + ".")
-        ):
-            loc = _key_loc(sweep.spec, varied_path)
+        if where == indexed or where.startswith(indexed + "."):
+            where = varied_path + where[len(indexed) :]  # robots.1.mass: robots.follower1.mass
+            if varied_path in case.values:
+                loc = _key_loc(sweep.spec, varied_path)
             break
     position = located.position(loc)
     return Problem(
-        f"case {case.index} ({describe(case.values)}): {problem.location}: {problem.message}",
+        f"case {case.index} ({describe(case.values)}): {where}: {problem.message}",
         ".".join(str(p) for p in loc),
         None if position is None else position.line,
         None if position is None else position.column,

@@ -1,0 +1,42 @@
+"""Sweep files over a short paper scenario, shared by the sweep tests."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import yaml
+from cli_helpers import invoke
+from paths import PAPER
+
+SHORT_S = 4.0  # s: 80 steps, longer than the verdict's default hold of 2 s
+
+
+def short_paper(directory: Path, **changes: object) -> Path:
+    """The paper scenario cut to ``SHORT_S`` seconds, written as ``DIR/base.yaml``."""
+    data = yaml.safe_load(PAPER.read_text())
+    data["simulation"]["duration"] = SHORT_S
+    data.update(changes)
+    path = directory / "base.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def write_sweep(directory: Path, body: dict, **changes: object) -> Path:
+    """``DIR/sweep.yaml`` over ``short_paper``; ``body`` is the rest of the sweep file."""
+    short_paper(directory, **changes)
+    path = directory / "sweep-file.yaml"
+    path.write_text(yaml.safe_dump({"scenario": "base.yaml", **body}, sort_keys=False))
+    return path
+
+
+def direct_figures(directory: Path, scenario_text: str, name: str) -> dict:
+    """``formcli run`` on a scenario then ``formcli inspect --json`` of its log."""
+    scenario = directory / f"{name}.yaml"
+    scenario.write_text(scenario_text)
+    log = directory / f"{name}.mcap"
+    result = invoke("run", scenario, "--out", log)
+    assert result.exit_code in (0, 3), result.output
+    summary = invoke("inspect", log, "--json")
+    assert summary.exit_code == 0, summary.output
+    return json.loads(summary.output)

@@ -1,0 +1,75 @@
+"""One sweep case run in-process: the figures of `formcli run`, abort and error rows."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from sweep_helpers import direct_figures, write_sweep
+
+from formcli.log_reader import read_log
+from formcli.sweep.case import METRIC_COLUMNS, run_case
+from formcli.sweep.spec import read_sweep
+
+REL = 1e-9  # same code, other process: equal up to this relative tolerance
+
+
+def assert_matches_direct_run(row: dict, figures: dict) -> None:
+    """The row's figures are those `formcli inspect` reads from `formcli run`'s log."""
+    followers = [r for r in figures["robots"].values() if r["leader"] is not None]
+    finals = [abs(r["final_distance_error_m"]) for r in followers]
+    angles = [abs(r["final_angle_error_deg"]) for r in followers]
+    torques = [abs(v) for r in figures["robots"].values() for v in (*r["tau_r"], *r["tau_l"])]
+    assert row["max_abs_final_distance_error_m"] == pytest.approx(max(finals), rel=REL)
+    assert row["max_abs_final_angle_error_deg"] == pytest.approx(max(angles), rel=REL, abs=1e-12)
+    assert row["max_abs_torque"] == pytest.approx(max(torques), rel=REL)
+    assert row["not_converged"] == figures["solver_stats"]["not_converged"]
+    assert row["status"] == figures["status"]
+    verdict = figures.get("formation")  # `inspect --json` has it once main's verdict is in
+    if verdict is not None:
+        assert row["formation_reached"] == verdict["reached"]
+        settled = [v["settled_at_s"] for v in verdict["robots"].values()]
+        expected = None if None in settled else max(settled)
+        assert row["settle_time_s"] == pytest.approx(expected)
+
+
+def test_a_case_has_the_figures_of_formcli_run(tmp_path):
+    sweep = read_sweep(
+        write_sweep(tmp_path, {"grid": {"robots.follower1.initial_state.x": [-1.2, -0.6]}})
+    )
+    rows = []
+    for case in sweep.cases:
+        text = sweep.case_text(case)
+        row = run_case(case.index, text)
+        assert set(METRIC_COLUMNS) <= set(row) and row["log"] is None
+        assert_matches_direct_run(row, direct_figures(tmp_path, text, f"case{case.index}"))
+        rows.append(row)
+    assert rows[0]["status"] == rows[1]["status"] == "completed"
+    # a start 0.6 m behind the slot is a transient, not the base case's figures
+    assert rows[0]["max_abs_torque"] > rows[1]["max_abs_torque"]
+    assert rows[1]["formation_reached"] is True and rows[1]["settle_time_s"] == 0.0
+    assert rows[0]["settle_time_s"] > 0.0
+    assert (
+        rows[0]["wall_s"] > 0.0 and rows[0]["solve_time_ms_p99"] >= rows[0]["solve_time_ms_median"]
+    )
+
+
+def test_an_aborting_case_is_a_row_with_its_log_when_asked(tmp_path):
+    sweep = read_sweep(write_sweep(tmp_path, {"grid": {"robots.follower1.mass": [1e-8]}}))
+    text = sweep.case_text(sweep.cases[0])
+    row = run_case(0, text, logs="failed")
+    assert row["status"] == "aborted"
+    assert "robot 'follower1'" in row["message"] and "did not solve the QP" in row["message"]
+    assert_matches_direct_run(row, direct_figures(tmp_path, text, "aborting"))
+    log = tmp_path / "kept.mcap"
+    log.write_bytes(row["log"])
+    kept = read_log(log)
+    assert kept.result is not None and kept.result.status == "aborted"
+    assert run_case(0, text, logs="none")["log"] is None
+
+
+def test_a_case_that_raises_is_an_error_row():
+    row = run_case(3, "robots: 3")
+    assert row["status"] == "error"
+    assert row["message"].startswith("ValidationError")
+    assert row["formation_reached"] is None and math.isfinite(row["wall_s"])

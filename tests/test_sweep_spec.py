@@ -1,0 +1,130 @@
+"""Sweep files: dotted paths, grid and samples, every case validated before anything runs."""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+from cli_helpers import assert_user_error, invoke
+from sweep_helpers import write_sweep
+
+from formcli.sweep import paths
+from formcli.sweep.spec import SweepError, read_sweep
+
+GRID = {
+    "grid": {
+        "robots.follower1.initial_state.x": [-2.0, -1.4, -0.8],
+        "mpc.horizon": [20, 40],
+    }
+}
+
+
+def test_paths_address_named_items_indices_and_create_mappings(paper_data):
+    data = paths.with_values(
+        paper_data,
+        {
+            "robots.follower1.initial_state.x": -3.0,
+            "formation.followers.follower2.distance": 1.5,
+            "mpc.Q.0": 7.0,
+            "newsection.value": 1,
+        },
+    )
+    assert data["robots"][1]["initial_state"]["x"] == -3.0
+    assert data["formation"]["followers"][1]["distance"] == 1.5
+    assert data["mpc"]["Q"][0] == 7.0
+    assert data["newsection"] == {"value": 1}
+    assert paper_data["robots"][1]["initial_state"]["x"] == -0.6  # the base is not changed
+    assert paths.get_path(paper_data, "noise.seed") is paths.MISSING
+    with pytest.raises(paths.PathError, match="no item named 'nobody'.*leader, follower1"):
+        paths.get_path(paper_data, "robots.nobody.mass")
+    with pytest.raises(paths.PathError, match="should be an index from 0 to 2"):
+        paths.set_path(paper_data, "mpc.Q.5", 1.0)
+    with pytest.raises(paths.PathError, match="not a dotted path"):
+        paths.split("mpc..horizon")
+
+
+def test_grid_is_every_combination_last_path_fastest(tmp_path):
+    sweep = read_sweep(write_sweep(tmp_path, GRID))
+    assert sweep.varied == ["robots.follower1.initial_state.x", "mpc.horizon"]
+    assert [tuple(c.values.values()) for c in sweep.cases] == [
+        (-2.0, 20),
+        (-2.0, 40),
+        (-1.4, 20),
+        (-1.4, 40),
+        (-0.8, 20),
+        (-0.8, 40),
+    ]
+    data = sweep.case_data(sweep.cases[3])
+    assert data["robots"][1]["initial_state"]["x"] == -1.4
+    assert data["mpc"]["horizon"] == 40
+    assert yaml.safe_load(sweep.case_text(sweep.cases[3]))["mpc"]["horizon"] == 40
+
+
+def test_samples_are_seeded_crossed_or_added(tmp_path):
+    body = {
+        **GRID,
+        "samples": {
+            "n": 4,
+            "seed": 7,
+            "params": {
+                "robots.follower2.initial_state.y": {"uniform": [-2.6, -1.4]},
+                "mpc.control_horizon": {"choice": [1, 2, 3]},
+            },
+        },
+    }
+    crossed = read_sweep(write_sweep(tmp_path, body))
+    assert len(crossed.cases) == 6 * 4
+    again = read_sweep(write_sweep(tmp_path, body))
+    assert [c.values for c in crossed.cases] == [c.values for c in again.cases]
+    ys = [c.values["robots.follower2.initial_state.y"] for c in crossed.cases]
+    assert all(-2.6 <= y < -1.4 for y in ys)
+    assert ys[:4] == ys[4:8]  # the same draws at every grid point
+    assert {c.values["mpc.control_horizon"] for c in crossed.cases} <= {1, 2, 3}
+    body["samples"]["combine"] = "add"
+    added = read_sweep(write_sweep(tmp_path, body))
+    assert len(added.cases) == 6 + 4
+    assert "mpc.horizon" not in added.cases[7].values
+    assert added.column_value(added.cases[7], "mpc.horizon") == 20  # the base's value
+    body["samples"]["seed"] = 8
+    other = read_sweep(write_sweep(tmp_path, body))
+    assert [c.values for c in other.cases] != [c.values for c in added.cases]
+
+
+def test_an_invalid_case_names_the_case_its_values_and_the_problem(tmp_path):
+    path = write_sweep(tmp_path, {"grid": {"mpc.horizon": [20, 0], "robots.follower1.mass": [2.0]}})
+    with pytest.raises(SweepError) as caught:
+        read_sweep(path)
+    text = str(caught.value)
+    assert (
+        f"{path}:3:3: grid.mpc.horizon: case 1 (mpc.horizon = 0, robots.follower1.mass = 2): "
+        "mpc.horizon: should be greater than 0 (found 0)"
+    ) in text
+    assert "1 of the 2 cases are invalid; nothing was run" in text
+
+
+def test_file_problems_are_located(tmp_path):
+    path = write_sweep(
+        tmp_path,
+        {
+            "grid": {"robots.nobody.mass": [1.0]},
+            "samples": {"n": 2, "params": {"mpc.Q.0": {"uniform": [2.0, 1.0]}}},
+        },
+    )
+    with pytest.raises(SweepError, match=r":9:7: samples.params.mpc.Q.0.uniform: the low"):
+        read_sweep(path)
+    path.write_text("scenario: base.yaml\ngrid:\n  robots.nobody.mass: [1.0]\n")
+    with pytest.raises(SweepError, match=r":3:3: grid.robots.nobody.mass: robots has no item"):
+        read_sweep(path)
+    path.write_text("scenario: base.yaml\ngird: {}\n")
+    with pytest.raises(SweepError, match=r":2:1: gird: unknown key"):
+        read_sweep(path)
+    path.write_text("scenario: missing.yaml\ngrid: {mpc.horizon: [5]}\n")
+    with pytest.raises(SweepError, match=r":1:1: scenario: .*missing.yaml is not a file"):
+        read_sweep(path)
+
+
+def test_cli_refuses_an_invalid_sweep_and_writes_nothing(tmp_path):
+    path = write_sweep(tmp_path, {"grid": {"robots.follower1.mass": [2.0, -1.0]}})
+    out = tmp_path / "out"
+    result = invoke("sweep", path, "--out", out, "--workers", "1")
+    assert_user_error(result, "case 1 (robots.follower1.mass = -1)", "should be greater than 0")
+    assert not out.exists()
