@@ -44,14 +44,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "examples"))
 
-from make_grid_formation import grid_formation  # noqa: E402
-
-from formcli.closed_loop import ClosedLoop  # noqa: E402
-from formcli.log_writer import RunLogWriter  # noqa: E402
-from formcli.records import RunSummary  # noqa: E402
-from formcli.run_info import run_info  # noqa: E402
-from formcli.scenario import Scenario, load_scenario  # noqa: E402
-from solvers import (  # noqa: E402
+from formcli.solvers import (  # noqa: E402
     QP,
     SolverUnavailable,
     UnknownSolver,
@@ -59,6 +52,13 @@ from solvers import (  # noqa: E402
     get_solver,
     primal_residual,
 )
+from make_grid_formation import grid_formation  # noqa: E402
+
+from formcli.closed_loop import ClosedLoop  # noqa: E402
+from formcli.log_writer import RunLogWriter  # noqa: E402
+from formcli.records import RunSummary  # noqa: E402
+from formcli.run_info import run_info  # noqa: E402
+from formcli.scenario import Scenario, load_scenario  # noqa: E402
 
 ACCURACY = 1e-6
 #: Options that make each backend stop at (or below) the common accuracy.

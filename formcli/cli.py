@@ -22,11 +22,8 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
-
 from . import compare, plot, solvers_command
 from .closed_loop import ClosedLoop
-from .closed_loop import check_solver as probe_solver
 from .console import console, err_console, fail, progress_bar
 from .errors import RunAborted, SolverSetupError, UserError
 from .live import LiveServer
@@ -35,6 +32,8 @@ from .log_writer import RunLogWriter, partial_path
 from .records import RunSummary
 from .run_info import run_info
 from .scenario import Scenario, read_scenario
+from .solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
+from .solvers.registry import check_solver as probe_solver
 
 app = typer.Typer(
     add_completion=False,

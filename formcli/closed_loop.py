@@ -44,24 +44,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solvers import (
-    QP,
-    Result,
-    Solver,
-    SolverUnavailable,
-    UnknownSolver,
-    get_solver,
-    registered_solvers,
-)
-from solvers.sdn import SDNSolver
-
 from . import formation
-from .errors import NonFiniteValue, SolverFailed, SolverSetupError
+from .errors import NonFiniteValue, SolverFailed
 from .mpc import MPCController, MPCSettings, Prediction, nominal_increments
 from .records import RobotStep, SolveRecord, StepRecord
 from .robot import INPUT_SIZE, RobotParams, step
 from .rollout import plant_steps, step_qps
 from .scenario import FallbackPolicy, Scenario
+from .solvers import QP, Result, Solver
+from .solvers.registry import check_solver, make_solver, solver_factory
+from .solvers.sdn import SDNSolver
 
 SLACK_TOLERANCE = 1e-9
 """A soft output limit counts as exceeded when its slack is above this (m or rad)."""
@@ -127,10 +119,10 @@ class ClosedLoop:
         fallback = self.on_failure if isinstance(self.on_failure, FallbackPolicy) else None
         primary_locs = (("solver", "name"), ("solver", "options")) if from_file else (None, None)
         fallback_locs = (("solver", "on_failure", "fallback"), ("solver", "on_failure", "options"))
-        primary = _solver_factory(self.solver_name, primary_locs[0])
+        primary = solver_factory(self.solver_name, primary_locs[0])
         check_solver(self.solver_name, self.solver_options, *primary_locs, factory=primary)
         if fallback is not None:
-            second = _solver_factory(fallback.fallback, fallback_locs[0])
+            second = solver_factory(fallback.fallback, fallback_locs[0])
             check_solver(fallback.fallback, dict(fallback.options), *fallback_locs, factory=second)
         self.policy_uses: Counter[str] = Counter()  # policy -> robot-steps it was used at
         self.failures: Counter[str] = Counter()  # primary solver status -> robot-steps
@@ -152,12 +144,12 @@ class ClosedLoop:
                         robot.params(), settings, self.dt, np.array(robot.initial_torque)
                     ),
                     # one solver per robot: a backend may keep its set-up between steps
-                    solver=_make_solver(
+                    solver=make_solver(
                         self.solver_name, self.solver_options, *primary_locs, factory=primary
                     ),
                     fallback=None
                     if fallback is None
-                    else _make_solver(
+                    else make_solver(
                         fallback.fallback, dict(fallback.options), *fallback_locs, factory=second
                     ),
                     state=state,
@@ -484,65 +476,6 @@ class ClosedLoop:
                 policy=policy,
             ),
         )
-
-
-def _solver_factory(name: str, name_loc: tuple | None) -> Callable[..., Solver]:
-    """What ``get_solver(name, **options)`` calls, looked up once: the lookup scans the
-    installed packages' entry points, milliseconds that every instance would pay again."""
-    try:
-        entries = registered_solvers()
-        if name not in entries:
-            get_solver(name)  # raises UnknownSolver with the registry's message
-        return entries[name].load()
-    except (UnknownSolver, SolverUnavailable) as exc:
-        raise SolverSetupError(str(exc), name_loc) from None
-
-
-def _make_solver(
-    name: str,
-    options: dict,
-    name_loc: tuple | None,
-    options_loc: tuple | None,
-    factory: Callable[..., Solver] | None = None,
-) -> Solver:
-    try:
-        return get_solver(name, **options) if factory is None else factory(**options)
-    except (UnknownSolver, SolverUnavailable) as exc:
-        raise SolverSetupError(str(exc), name_loc) from None
-    except (TypeError, ValueError) as exc:  # options the backend rejects
-        message = f"solver '{name}' rejects these options ({exc})"
-        raise SolverSetupError(message, options_loc) from None
-    except Exception as exc:  # a broken third-party backend: not a crash either
-        message = f"solver '{name}' cannot be created ({type(exc).__name__}: {exc})"
-        raise SolverSetupError(message, name_loc) from None
-
-
-#: A one-variable QP that any solver must solve (x = 0.5).
-PROBE_QP = QP(W=np.eye(1), c=np.array([-1.0]), E=np.eye(1), l=np.array([-1.0]), h=np.array([1.0]))
-
-
-def check_solver(
-    name: str,
-    options: dict,
-    name_loc: tuple | None = None,
-    options_loc: tuple | None = None,
-    factory: Callable[..., Solver] | None = None,
-) -> None:
-    """Make a solver and solve :data:`PROBE_QP` with it, in an instance of its own: some
-    backends only read their options when they first solve. ``factory``, when given, is the
-    registry's factory of ``name`` (``get_solver`` looks it up otherwise).
-
-    Raises
-    ------
-    SolverSetupError
-        Unknown or unavailable solver, or options it rejects (now or at its first solve).
-    """
-    solver = _make_solver(name, options, name_loc, options_loc, factory)
-    try:
-        solver.solve(PROBE_QP)
-    except Exception as exc:
-        message = f"solver '{name}' fails on a one-variable QP with these options ({exc})"
-        raise SolverSetupError(message, options_loc) from None
 
 
 def _solve(solver: Solver | None, prediction: Prediction, agent: _Agent) -> Result:

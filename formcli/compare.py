@@ -9,7 +9,7 @@ one instance per robot, warm-started from its own previous result exactly as the
 warm-starts its solver (``x = 0``, the shifted plan, and the previous ``z``). Accuracy against
 the reference's answer ``x_ref`` on the same QP: ``max_input_diff`` is the largest
 ``||x - x_ref||_inf`` (N·m, the torque increments), ``max_objective_gap`` the largest
-``|f(x) - f(x_ref)|``; the residuals are qpbenchmark's (``solvers.problem``): primal (bound
+``|f(x) - f(x_ref)|``; the residuals are qpbenchmark's (``formcli.solvers.problem``): primal (bound
 violation, row units), dual (``||W x + c - E' z||_inf``) and the duality gap, all computed here
 the same way for every solver from the ``x`` and ``z`` it returned.
 
@@ -19,7 +19,7 @@ and ``max_position_deviation_m``, the largest distance between a robot's positio
 position in the reference solver's run at the same step.
 
 Timing is the same for every solver: ``Solver.solve``'s ``perf_counter`` around the backend
-call (``solvers.base.Solver`` documents what is inside), in this process, interleaved per QP
+call (``formcli.solvers.base.Solver`` documents what is inside), in this process, interleaved per QP
 with the solver order rotated at every QP, garbage collection paused during the solves
 (collected between QPs, outside the timers). Warm-up: each solver instance first solves its
 robot's first QP once; that solve is not counted (it pays one-off costs such as CVXPY's
@@ -44,7 +44,15 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from solvers import (
+from . import errors
+from .closed_loop import ClosedLoop
+from .console import console, fail, progress_bar
+from .errors import UserError
+from .log_writer import RunLogWriter
+from .records import RunSummary, StepRecord
+from .run_info import run_info
+from .scenario import Scenario, load_scenario
+from .solvers import (
     QP,
     Result,
     Solver,
@@ -55,15 +63,6 @@ from solvers import (
     get_solver,
     primal_residual,
 )
-
-from . import errors
-from .closed_loop import ClosedLoop
-from .console import console, fail, progress_bar
-from .errors import UserError
-from .log_writer import RunLogWriter
-from .records import RunSummary, StepRecord
-from .run_info import run_info
-from .scenario import Scenario, load_scenario
 
 # A run stopped by the loop (a failed QP under ``on_failure: abort``, a non-finite value).
 _ABORTED: tuple[type[BaseException], ...] = tuple(

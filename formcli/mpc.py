@@ -50,10 +50,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solvers import QP, Result
-
 from .robot import INPUT_SIZE, OUTPUT_SIZE, RobotParams
 from .rollout import rollout, tracking_cost
+from .solvers import QP, Result
 
 
 @dataclass(frozen=True)

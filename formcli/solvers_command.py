@@ -10,9 +10,8 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from solvers.registry import solver_infos
-
 from .console import console
+from .solvers.registry import solver_infos
 
 
 def solvers_command(

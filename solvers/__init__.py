@@ -1,6 +1,6 @@
 """QP solvers for formcli: the simplified dual network and reference backends.
 
->>> from solvers import QP, get_solver, available_solvers
+>>> from formcli.solvers import QP, get_solver, available_solvers
 >>> result = get_solver("sdn").solve(QP(W=..., c=..., E=..., l=..., h=...))
 """
 

@@ -31,7 +31,7 @@ class Solver:
     backend's own stopping test, and mapping its multipliers back to the SDN's convention.
     Outside it: the check of the warm start's shapes, and ``_check``, an audit run after the
     timer stops (the reference backends recompute the KKT residuals there to decide
-    ``converged``; see ``solvers.reference``). One-off costs paid when a solver is made (the
+    ``converged``; see ``reference``). One-off costs paid when a solver is made (the
     SDN's kernel compilation, reported as its ``compile_time``) are never inside the timer.
     """
 

@@ -5,7 +5,7 @@ size and row split (which rows are equalities, which sides are finite) match the
 one only updates the parameters, so CVXPY canonicalises once per solver instance, on its
 first QP (that first solve is slow; ``formcli compare`` counts it as warm-up). The cost is
 ``1/2 ||L' x||^2 + c' x`` with ``W = L L'`` (Cholesky, so ``W`` must be positive definite),
-the constraints ``G x <= g`` and ``A x = b`` of ``solvers.convert`` (equality rows, each
+the constraints ``G x <= g`` and ``A x = b`` of ``convert`` (equality rows, each
 finite side of the other rows; infinite sides dropped).
 
 Supports: equality rows, one-sided and infinite bounds. No warm start (Clarabel is an interior
@@ -13,7 +13,7 @@ point method). Tolerances of the default Clarabel: ``tol_gap_abs``, ``tol_gap_re
 ``tol_feas`` 1e-9; another ``solver`` (``"OSQP"``, ``"PROXQP"`` ...) gets its own settings
 from ``**settings`` only. Iterations: ``solver_stats.num_iters`` (0 when the solver does not
 report it). Multipliers: CVXPY's dual of ``G x <= g`` is ``u >= 0`` and that of ``A x == b``
-is ``y`` with ``W x + c + G' u + A' y = 0``; ``z`` follows by ``solvers.convert``.
+is ``y`` with ``W x + c + G' u + A' y = 0``; ``z`` follows by ``convert``.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ class CvxpySolver(ReferenceSolver):
     solver : str
         CVXPY solver name (default ``"CLARABEL"``).
     audit_tol : float
-        Relative tolerance of the KKT audit (``solvers.reference``).
+        Relative tolerance of the KKT audit (``reference``).
     **settings
         Options for that solver, passed to ``Problem.solve``.
     """

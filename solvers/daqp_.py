@@ -7,7 +7,7 @@ sides are passed as infinities. Supports: warm start (DAQP's ``dual_start``, fro
 Needs a positive definite ``W``. Tolerances: ``primal_tol`` 1e-9 (DAQP's ``dual_tol`` default
 1e-12 kept). Iterations: DAQP's ``info["iterations"]``. Multipliers: DAQP's ``lam`` satisfies
 ``W x + c + E' lam = 0``, so ``z = -lam``. ``converged`` needs DAQP's exit flag 1 (optimal)
-and the KKT audit (``solvers.reference``).
+and the KKT audit (``reference``).
 """
 
 from __future__ import annotations

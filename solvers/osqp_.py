@@ -7,7 +7,7 @@ the previous one is handled with ``update`` (new W, E values and vectors) instea
 ``setup``, the pattern an MPC loop wants. OSQP's multipliers ``y`` are returned as
 ``z = -y`` (the SDN convention). Tolerances: ``eps_abs = eps_rel = 1e-9``. Iterations:
 OSQP's ``info.iter`` (a multiple of its termination-check interval, 25). ``converged`` is
-True only for OSQP's status "solved" and a passed KKT audit (``solvers.reference``);
+True only for OSQP's status "solved" and a passed KKT audit (``reference``);
 ``residual`` is the audit's ``max(primal, dual)`` residual (OSQP's own are in ``info``).
 """
 
@@ -28,7 +28,7 @@ class OSQPSolver(ReferenceSolver):
     Parameters
     ----------
     audit_tol : float
-        Relative tolerance of the KKT audit (``solvers.reference``).
+        Relative tolerance of the KKT audit (``reference``).
     **settings
         OSQP settings (``eps_abs``, ``eps_rel``, ``max_iter``, ``polishing`` ...).
         ``verbose`` is always False. Defaults: eps_abs = eps_rel = 1e-9, polishing off

@@ -14,7 +14,7 @@ infeasibility test at ``eps_primal_inf`` 1e-12 (its default, 1e-4, stopped one o
 generated feasible test QPs as infeasible). A cold start begins from zero
 (``NO_INITIAL_GUESS``). Iterations: ``info.iter``.
 Multipliers: ProxQP's ``y``, ``z`` satisfy ``W x + c + A' y + C' z = 0``, so ``z_sdn = -z``
-and ``-y`` on equality rows. ``converged`` is audited (``solvers.reference``).
+and ``-y`` on equality rows. ``converged`` is audited (``reference``).
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ class ProxsuiteSolver(ReferenceSolver):
     Parameters
     ----------
     audit_tol : float
-        Relative tolerance of the KKT audit (``solvers.reference``).
+        Relative tolerance of the KKT audit (``reference``).
     **settings
         Attributes of ``proxsuite.proxqp.Settings`` (``eps_abs``, ``max_iter``, ...).
     """

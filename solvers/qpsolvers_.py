@@ -1,10 +1,10 @@
 """Reference backends through qpsolvers (>= 4.4): the shared machinery, and any other backend.
 
 Every qpsolvers backend gets the QP as a ``qpsolvers.Problem`` with ``G x <= g`` and
-``A x = b`` (``solvers.convert``: equality rows to ``A``, each finite side of the other rows to
+``A x = b`` (``convert``: equality rows to ``A``, each finite side of the other rows to
 a row of ``G``, infinite sides dropped), dense or CSC as the backend prefers, and is called
 through ``qpsolvers.solve_problem``. Its multipliers come back as ``z`` in the SDN convention
-and ``converged`` is audited (``solvers.reference``). Inside the solve timer: the conversion,
+and ``converged`` is audited (``reference``). Inside the solve timer: the conversion,
 qpsolvers' own conversion to the backend's format, the backend's set-up and solve.
 
 The backends with their own module (``daqp_``, ``clarabel_``, ``highs_``, ``scs_``, ``piqp_``,
@@ -41,7 +41,7 @@ class QpsolversSolver(ReferenceSolver):
     Parameters
     ----------
     audit_tol : float
-        Relative tolerance of the KKT audit (``solvers.reference``).
+        Relative tolerance of the KKT audit (``reference``).
     **settings
         Backend settings forwarded to ``qpsolvers.solve_problem``.
     """

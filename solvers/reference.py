@@ -4,7 +4,7 @@ A backend's own verdict ("solved", "found", "optimal") is measured in its own un
 after preconditioning, and some backends say "found" with no tolerance at all. So every
 reference backend's ``converged`` is True only when the backend says it solved the QP **and**
 the point it returned passes this audit, in the QP's own units and the SDN's multiplier
-convention (the qpbenchmark residuals of ``solvers.problem``)::
+convention (the qpbenchmark residuals of ``problem``)::
 
     primal_residual(x)    <= audit_tol * max(1, ||E x||_inf)
     dual_residual(x, z)   <= audit_tol * max(1, ||W x||_inf, ||c||_inf, ||E' z||_inf)

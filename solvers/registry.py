@@ -14,7 +14,7 @@ Built in (each in a module of its own, listed whether installed or not): ``sdn``
 problem, canonicalised once); and through qpsolvers ``daqp``, ``clarabel``, ``highs``, ``scs``,
 ``piqp``, ``quadprog``. Any other qpsolvers backend whose Python package is importable here
 is registered under its qpsolvers name (``ecos``, ``cvxopt``, ``qpalm``, ...) with the
-backend's default settings (``solvers.qpsolvers_.generic``).
+backend's default settings (``qpsolvers_.generic``).
 """
 
 from __future__ import annotations
@@ -26,22 +26,26 @@ from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, entry_points, version
 from typing import Any
 
+import numpy as np
+
+from ..errors import SolverSetupError
 from .base import Solver
+from .problem import QP
 
 ENTRY_POINT_GROUP = "formcli.solvers"
 
 # name -> ("module:attribute", pip package that provides the backend)
 _BUILTIN: dict[str, tuple[str, str]] = {
-    "sdn": ("solvers.sdn:SDNSolver", "formcli"),
-    "osqp": ("solvers.osqp_:OSQPSolver", "osqp"),
-    "proxsuite": ("solvers.proxsuite_:ProxsuiteSolver", "proxsuite"),
-    "cvxpy": ("solvers.cvxpy_:CvxpySolver", "cvxpy"),
-    "daqp": ("solvers.daqp_:DAQPSolver", "daqp"),
-    "clarabel": ("solvers.clarabel_:ClarabelSolver", "clarabel"),
-    "highs": ("solvers.highs_:HiGHSSolver", "highspy"),
-    "scs": ("solvers.scs_:SCSSolver", "scs"),
-    "piqp": ("solvers.piqp_:PIQPSolver", "piqp"),
-    "quadprog": ("solvers.quadprog_:QuadprogSolver", "quadprog"),
+    "sdn": ("formcli.solvers.sdn:SDNSolver", "formcli"),
+    "osqp": ("formcli.solvers.osqp_:OSQPSolver", "osqp"),
+    "proxsuite": ("formcli.solvers.proxsuite_:ProxsuiteSolver", "proxsuite"),
+    "cvxpy": ("formcli.solvers.cvxpy_:CvxpySolver", "cvxpy"),
+    "daqp": ("formcli.solvers.daqp_:DAQPSolver", "daqp"),
+    "clarabel": ("formcli.solvers.clarabel_:ClarabelSolver", "clarabel"),
+    "highs": ("formcli.solvers.highs_:HiGHSSolver", "highspy"),
+    "scs": ("formcli.solvers.scs_:SCSSolver", "scs"),
+    "piqp": ("formcli.solvers.piqp_:PIQPSolver", "piqp"),
+    "quadprog": ("formcli.solvers.quadprog_:QuadprogSolver", "quadprog"),
 }
 # The other qpsolvers (4.13) backends: qpsolvers name -> the module qpsolvers imports for it.
 # Registered only when that module is importable (checked without importing it).
@@ -162,7 +166,7 @@ def _entries() -> dict[str, SolverEntry]:
     for name, module in _QPSOLVERS_OTHERS.items():
         if _importable(module) and _importable("qpsolvers"):
             found[name] = SolverEntry(
-                name, "solvers.qpsolvers_:generic", module, "qpsolvers", argument=name
+                name, "formcli.solvers.qpsolvers_:generic", module, "qpsolvers", argument=name
             )
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name not in found:
@@ -240,3 +244,67 @@ def get_solver(name: str = "sdn", **options: Any) -> Solver:
         known = ", ".join(sorted(entries))
         raise UnknownSolver(f"unknown solver '{name}'; registered solvers: {known}")
     return entries[name].load()(**options)
+
+
+# ----------------------------------------------------------- making and checking a solver
+# The errors below name the scenario field a solver comes from (``loc``), so that a file's
+# problems are reported at their line; ``None`` means the command line (``--solver``).
+
+
+def solver_factory(name: str, name_loc: tuple | None) -> Callable[..., Solver]:
+    """What ``get_solver(name, **options)`` calls, looked up once: the lookup scans the
+    installed packages' entry points, milliseconds that every instance would pay again."""
+    try:
+        entries = registered_solvers()
+        if name not in entries:
+            get_solver(name)  # raises UnknownSolver with the registry's message
+        return entries[name].load()
+    except (UnknownSolver, SolverUnavailable) as exc:
+        raise SolverSetupError(str(exc), name_loc) from None
+
+
+def make_solver(
+    name: str,
+    options: dict,
+    name_loc: tuple | None,
+    options_loc: tuple | None,
+    factory: Callable[..., Solver] | None = None,
+) -> Solver:
+    try:
+        return get_solver(name, **options) if factory is None else factory(**options)
+    except (UnknownSolver, SolverUnavailable) as exc:
+        raise SolverSetupError(str(exc), name_loc) from None
+    except (TypeError, ValueError) as exc:  # options the backend rejects
+        message = f"solver '{name}' rejects these options ({exc})"
+        raise SolverSetupError(message, options_loc) from None
+    except Exception as exc:  # a broken third-party backend: not a crash either
+        message = f"solver '{name}' cannot be created ({type(exc).__name__}: {exc})"
+        raise SolverSetupError(message, name_loc) from None
+
+
+#: A one-variable QP that any solver must solve (x = 0.5).
+PROBE_QP = QP(W=np.eye(1), c=np.array([-1.0]), E=np.eye(1), l=np.array([-1.0]), h=np.array([1.0]))
+
+
+def check_solver(
+    name: str,
+    options: dict,
+    name_loc: tuple | None = None,
+    options_loc: tuple | None = None,
+    factory: Callable[..., Solver] | None = None,
+) -> None:
+    """Make a solver and solve :data:`PROBE_QP` with it, in an instance of its own: some
+    backends only read their options when they first solve. ``factory``, when given, is the
+    registry's factory of ``name`` (``get_solver`` looks it up otherwise).
+
+    Raises
+    ------
+    SolverSetupError
+        Unknown or unavailable solver, or options it rejects (now or at its first solve).
+    """
+    solver = make_solver(name, options, name_loc, options_loc, factory)
+    try:
+        solver.solve(PROBE_QP)
+    except Exception as exc:
+        message = f"solver '{name}' fails on a one-variable QP with these options ({exc})"
+        raise SolverSetupError(message, options_loc) from None

@@ -7,8 +7,7 @@ Every QP is feasible by construction: the bounds are placed around ``E x0`` for 
 from __future__ import annotations
 
 import numpy as np
-
-from solvers import QP
+from formcli.solvers import QP
 
 
 def random_qp(

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from formcli.solvers import QP, Result, dual_residual, get_solver, primal_residual
+from formcli.solvers.convert import Rows, inequality_form, multipliers_from_z, z_from_multipliers
+from formcli.solvers.reference import ReferenceSolver, audit
+from formcli.solvers.registry import SolverUnavailable, registered_solvers
 from qp_cases import generated_set, random_qp
-
-from solvers import QP, Result, dual_residual, get_solver, primal_residual
-from solvers.convert import Rows, inequality_form, multipliers_from_z, z_from_multipliers
-from solvers.reference import ReferenceSolver, audit
-from solvers.registry import SolverUnavailable, registered_solvers
 
 REFERENCES = ["osqp", "proxsuite", "cvxpy", "daqp", "clarabel", "highs", "scs", "piqp", "quadprog"]
 

@@ -9,6 +9,7 @@ import copy
 import numpy as np
 import pytest
 import yaml
+from formcli.solvers import QP, get_solver
 from paths import PAPER, SCENARIOS
 
 from formcli import formation
@@ -18,7 +19,6 @@ from formcli.robot import RobotParams, step
 from formcli.rollout import plant_steps
 from formcli.scenario import Scenario
 from formcli.trajectory import Circle, StraightLine, StraightQuadratic, Waypoints
-from solvers import QP, get_solver
 
 PAPER_DATA = yaml.safe_load(PAPER.read_text(encoding="utf-8"))
 

@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 from cli_helpers import assert_user_error, invoke
+from formcli.solvers import QP, get_solver
 from paths import PAPER
 
 from formcli.compare import SameQPs, _warm
 from formcli.log_reader import read_log, summarize
-from solvers import QP, get_solver
 
 SOLVERS = "sdn,osqp,proxsuite,cvxpy"
 STEPS = 20

@@ -6,10 +6,10 @@ from __future__ import annotations
 import cvxpy as cp
 import numpy as np
 import pytest
+from formcli.solvers import get_solver
 
 from formcli.mpc import MPCController, MPCSettings, predict
 from formcli.robot import RobotParams, step, step_jacobians
-from solvers import get_solver
 
 PARAMS = RobotParams()
 DT = 0.05

@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from formcli.solvers import QP, get_solver
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from formcli.cli import app
 from formcli.log_reader import read_log
-from solvers import QP, get_solver
 
 runner = CliRunner()
 FAST = settings(

@@ -8,16 +8,16 @@ import json
 import sys
 from pathlib import Path
 
+import formcli.solvers.registry as registry
 import numpy as np
 import pytest
 import qpsolvers
+from formcli.solvers import QP, SolverUnavailable, UnknownSolver, available_solvers, get_solver
 from paths import PAPER
 from typer.testing import CliRunner
 
-import solvers.registry as registry
 from formcli.cli import app
 from formcli.log_reader import read_log, summarize
-from solvers import QP, SolverUnavailable, UnknownSolver, available_solvers, get_solver
 
 PLUGIN_DIR = Path(__file__).parent / "plugin_example"
 runner = CliRunner()
@@ -53,7 +53,7 @@ def test_unknown_name():
 
 def test_missing_backend_is_unavailable_not_an_import_error(monkeypatch):
     builtin = dict(registry._BUILTIN)
-    builtin["ghost"] = ("solvers.ghost_backend_:GhostSolver", "ghost-qp")
+    builtin["ghost"] = ("formcli.solvers.ghost_backend_:GhostSolver", "ghost-qp")
     monkeypatch.setattr(registry, "_BUILTIN", builtin)
     with pytest.raises(SolverUnavailable) as info:
         get_solver("ghost")
@@ -77,7 +77,7 @@ def test_other_qpsolvers_backends_register_only_when_importable(monkeypatch):
 
 
 def test_generic_qpsolvers_backend_solves():
-    from solvers.qpsolvers_ import generic
+    from formcli.solvers.qpsolvers_ import generic
 
     solver = generic("daqp")()  # as if daqp had no module of its own
     qp = QP(W=np.eye(2), c=[-3.0, 1.0], E=np.eye(2), l=[-1.0, -1.0], h=[1.0, 1.0])

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from formcli.solvers import QP, get_solver
 from qp_cases import generated_set, random_qp
-
-from solvers import QP, get_solver
 
 CASES = generated_set()
 CHEAP = [(name, qp) for name, qp in CASES if name.startswith(("cond1e+00-n4", "cond1e+02-n4"))]

@@ -8,7 +8,7 @@ backend under its own name and counts its calls.
 
 from __future__ import annotations
 
-from solvers import QP, Result, Solver, get_solver
+from formcli.solvers import QP, Result, Solver, get_solver
 
 
 class ExampleSolver(Solver):

@@ -1,0 +1,76 @@
+"""Scenario files: YAML validated by Pydantic v2 models.
+
+Units: metres, seconds, kilograms, newton-metres; angles in degrees in the file (``*_deg``
+fields), radians inside the program. Unknown keys and non-finite numbers are errors; an
+unbounded limit is written ``null``. ``formcli schema`` prints the JSON Schema.
+
+Files are read with a safe YAML loader only (no tags that build Python objects, nothing is
+evaluated), keeping the line and column of every key, so that each problem is reported as
+``FILE:LINE:COLUMN: field.path: what is wrong (found ...)``, every problem of a file at once.
+
+Rules beyond the field types (each error names the field it is about):
+
+- robots: unique names; mass, wheel radius, half axle and inertia > 0; initial torques
+  inside ``mpc.torque_limits``;
+- formation: each follower is a robot, listed once, whose leader is another robot; no cycles;
+  exactly one robot, the root leader, follows nobody (several roots are an error: add the
+  others to ``formation.followers``);
+- mpc: ``1 <= control_horizon <= horizon``; Q >= 0 and not all zero, R > 0; each limit has
+  one value per input or output, every ``min`` below its ``max``; the increment limits allow a
+  zero increment; ``soft_output_limits`` needs a finite output limit;
+- simulation: ``dt`` and ``duration`` > 0, the duration a whole number of steps (at most
+  10,000,000 steps);
+- leader_reference: finite poses over the whole run, horizon included. A ``waypoints`` path
+  shorter than ``duration * speed`` is allowed: the reference stops at the last point and
+  holds it, at the last segment's heading;
+- solver: ``on_failure`` is ``abort`` (default), ``hold`` or ``{fallback: NAME, options:
+  {...}, then: abort | hold}``. Whether the solvers are installed is checked when the file is
+  used (:meth:`ScenarioFile.solver_problems`); with ``read_scenario(check_solvers=True)``, a
+  file rejected for any problem also has its known solvers' options checked, so that an
+  option a solver rejects is reported with the rest.
+
+The ``mpc`` rules are field validators, not a check after the whole section: Pydantic skips
+such a check when any field of the section fails, which would hide a problem behind another
+(the ``simulation`` rule reads ``dt`` and ``duration`` only; the rules across sections run on
+the raw data when the file is not valid).
+
+The package, by concern: ``models`` (the Pydantic models and their field rules), ``checks``
+(the rules across sections, on validated or raw inputs) and ``load`` (reading a file, every
+problem with its line and column, and the solver names and options it asks for).
+"""
+
+from .checks import MAX_STEPS
+from .load import ScenarioFile, load_scenario, read_scenario
+from .models import (
+    MPC,
+    FallbackPolicy,
+    Follower,
+    Formation,
+    InitialState,
+    Limits,
+    Robot,
+    Scenario,
+    Simulation,
+    SoftOutputLimits,
+    SolverChoice,
+    SolverOptions,
+)
+
+__all__ = [
+    "MAX_STEPS",
+    "MPC",
+    "FallbackPolicy",
+    "Follower",
+    "Formation",
+    "InitialState",
+    "Limits",
+    "Robot",
+    "Scenario",
+    "ScenarioFile",
+    "Simulation",
+    "SoftOutputLimits",
+    "SolverChoice",
+    "SolverOptions",
+    "load_scenario",
+    "read_scenario",
+]

@@ -1,0 +1,424 @@
+"""Reading a scenario file: safe YAML with key positions, every problem of the file at once.
+
+Files are read with a safe YAML loader only (no tags that build Python objects, nothing is
+evaluated), keeping the line and column of every key, so that each problem is reported as
+``FILE:LINE:COLUMN: field.path: what is wrong (found ...)``. Pydantic skips a model's own
+checks when one of its fields fails, so the file is validated again without its unknown keys,
+and each rule across sections (``checks``) runs on the parts of the raw data it reads that
+are valid on their own. Solver names are checked against the registry here; the options of
+the file's solvers are checked (``formcli.solvers.registry.check_solver``) when the file is
+rejected anyway, so that they are reported with the rest.
+"""
+
+from __future__ import annotations
+
+import copy
+import types
+from collections.abc import Callable, Hashable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Union, get_args, get_origin
+
+from pydantic import BaseModel, Field, PositiveInt, TypeAdapter, ValidationError
+
+from .. import yaml_positions
+from ..errors import Problem, ScenarioError, problems_from_validation
+from ..trajectory import LeaderReference
+from .checks import Issue, Loc, _raise, graph_issues, reference_issues, torque_issues
+from .models import MPC, Follower, Limits, Scenario, Simulation, SolverOptions
+
+
+class _Unusable(Exception):
+    """The raw data a rule reads is not valid on its own."""
+
+
+_ADAPTERS: dict[Any, TypeAdapter] = {}
+
+
+def _valid(annotation: Any, value: Any) -> Any:
+    if annotation not in _ADAPTERS:
+        _ADAPTERS[annotation] = TypeAdapter(annotation)
+    try:
+        return _ADAPTERS[annotation].validate_python(value)
+    except ValidationError:
+        raise _Unusable from None
+
+
+def _raw(data: Any, *path: Hashable, default: Any = None) -> Any:
+    for part in path:
+        if isinstance(data, dict) and part in data:
+            data = data[part]
+        elif isinstance(data, dict):
+            return default
+        else:
+            raise _Unusable
+    return data
+
+
+_Name = Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+_Finite = Annotated[float, Field(allow_inf_nan=False)]
+_Torque = tuple[_Finite, _Finite]
+
+
+def _raw_robots(data: Any) -> list:
+    robots = _raw(data, "robots")
+    if not isinstance(robots, list) or not all(isinstance(r, dict) for r in robots):
+        raise _Unusable
+    return robots
+
+
+def _graph_inputs_from_data(data: Any) -> tuple:
+    names = [_valid(_Name, r.get("name")) for r in _raw_robots(data)]
+    followers = _valid(list[Follower], _raw(data, "formation", "followers", default=[]))
+    return names, followers
+
+
+def _torque_inputs_from_data(data: Any) -> tuple:
+    torques = [_valid(_Torque, r.get("initial_torque", (0.0, 0.0))) for r in _raw_robots(data)]
+    limits = _raw(data, "mpc", "torque_limits", default=MPC.model_fields["torque_limits"].default)
+    return torques, _valid(Limits, limits)
+
+
+def _reference_inputs_from_data(data: Any) -> tuple:
+    reference = _valid(LeaderReference, _raw(data, "leader_reference", default={}))
+    simulation = _valid(Simulation, _raw(data, "simulation", default={}))
+    horizon = _valid(PositiveInt, _raw(data, "mpc", "horizon", default=MPC().horizon))
+    return reference, simulation, horizon
+
+
+@dataclass(frozen=True)
+class _Rule:
+    """A rule across sections (``checks``): ``check(*inputs)``, its inputs read from the raw
+    data of a file that is not valid as a whole (``_Unusable`` when the parts it reads are
+    not valid either; ``models.Scenario`` runs the same checks on a valid scenario)."""
+
+    check: Callable[..., list[Issue]]
+    from_data: Callable[[Any], tuple]
+
+
+_CROSS_RULES = (
+    _Rule(graph_issues, _graph_inputs_from_data),
+    _Rule(torque_issues, _torque_inputs_from_data),
+    _Rule(reference_issues, _reference_inputs_from_data),
+)
+
+
+@dataclass(frozen=True)
+class ScenarioFile:
+    """A scenario file read and validated, with the positions of its keys.
+
+    Attributes
+    ----------
+    path : Path
+    text : str
+        The file's text, as read.
+    scenario : Scenario
+    located : yaml_positions.Located
+        The parsed document with the line and column of every key.
+    """
+
+    path: Path
+    text: str
+    scenario: Scenario
+    located: yaml_positions.Located
+
+    def problem(self, loc: Sequence[Hashable], message: str) -> Problem:
+        """A problem about the field at ``loc`` (a path in the file), located in the file."""
+        loc = tuple(loc)
+        position = self.located.position(loc)
+        return Problem(
+            message,
+            ".".join(str(p) for p in loc),
+            None if position is None else position.line,
+            None if position is None else position.column,
+        )
+
+    def error(self, loc: Sequence[Hashable], message: str) -> ScenarioError:
+        """A ``ScenarioError`` with one problem about the field at ``loc``."""
+        return ScenarioError(self.path, [self.problem(loc, message)])
+
+    def solver_problems(self, override: str | None = None) -> list[Problem]:
+        """Solver names of the file that no installed solver has (built in or entry point).
+
+        ``override`` replaces ``solver.name`` (the ``--solver`` option); it is not a key of
+        the file and is not checked here.
+        """
+        return _solver_name_problems(self.located, override)
+
+
+def _solver_name_problems(located: yaml_positions.Located, override: str | None) -> list[Problem]:
+    """Unknown solver names at ``solver.name`` and ``solver.on_failure.fallback`` (raw data)."""
+    from ..solvers import registered_solvers
+
+    known = registered_solvers()
+    listing = ", ".join(sorted(known))
+    solver = located.data.get("solver") if isinstance(located.data, dict) else None
+    if not isinstance(solver, dict):
+        return []
+    policy = solver.get("on_failure")
+    names = [] if override is not None else [(("solver", "name"), solver.get("name", "sdn"))]
+    if isinstance(policy, dict):
+        names.append((("solver", "on_failure", "fallback"), policy.get("fallback")))
+    problems = []
+    for loc, name in names:
+        if isinstance(name, str) and name and name not in known:
+            position = located.position(loc)
+            problems.append(
+                Problem(
+                    f"unknown solver '{name}'; registered solvers: {listing}",
+                    ".".join(loc),
+                    None if position is None else position.line,
+                    None if position is None else position.column,
+                )
+            )
+    return problems
+
+
+def _solver_option_problems(located: yaml_positions.Located, override: str | None) -> list[Problem]:
+    """Options that the file's known solvers reject (``solver.options`` and
+    ``solver.on_failure.options``, from the raw data), or that make them fail at a first
+    solve; solvers the file names that cannot be loaded here are reported at their name.
+
+    Makes each named solver and solves a one-variable QP with it, so it is only called for a
+    file that is rejected anyway: a valid file's solvers are checked when the run sets them up.
+    """
+    from ..errors import SolverSetupError
+    from ..solvers import registered_solvers
+    from ..solvers.registry import check_solver
+
+    solver = located.data.get("solver") if isinstance(located.data, dict) else None
+    if not isinstance(solver, dict):
+        return []
+    checks: list[tuple[Any, Any, Loc, Loc]] = []
+    if override is None:
+        name = solver.get("name", "sdn")
+        checks.append((name, solver.get("options", {}), ("solver", "name"), ("solver", "options")))
+    policy = solver.get("on_failure")
+    if isinstance(policy, dict):
+        where = ("solver", "on_failure")
+        name, options = policy.get("fallback"), policy.get("options", {})
+        checks.append((name, options, (*where, "fallback"), (*where, "options")))
+    known = registered_solvers()
+    problems = []
+    for name, options, name_loc, options_loc in checks:
+        if not isinstance(name, str) or name not in known:
+            continue  # an unknown name is reported by _solver_name_problems
+        try:
+            valid = _valid(SolverOptions, options)
+        except _Unusable:
+            continue  # reported by the validation
+        try:
+            check_solver(name, dict(valid), name_loc, options_loc)
+        except SolverSetupError as exc:
+            loc = name_loc if exc.loc is None else exc.loc
+            position = located.position(loc)
+            problems.append(
+                Problem(
+                    exc.message,
+                    ".".join(str(p) for p in loc),
+                    None if position is None else position.line,
+                    None if position is None else position.column,
+                )
+            )
+    return problems
+
+
+def read_scenario(
+    path: str | Path, check_solvers: bool = False, solver_override: str | None = None
+) -> ScenarioFile:
+    """Read and validate a scenario file, keeping the positions of its keys.
+
+    Parameters
+    ----------
+    path : str or Path
+    check_solvers : bool
+        Also report solver names (``solver.name``, ``solver.on_failure.fallback``) that no
+        installed solver has, with the other problems of the file; when the file has any
+        problem, also the options its known solvers reject (``solver.options``,
+        ``solver.on_failure.options``), so that no problem hides another.
+    solver_override : str, optional
+        The solver that replaces ``solver.name`` (``--solver``): its name is then not checked.
+
+    Raises
+    ------
+    ScenarioError
+        The file is missing, not YAML, or fails validation (every problem of the file, each
+        with its line and column).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(path, ["the file does not exist; check the path"]) from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError, OSError) as exc:
+        raise ScenarioError(path, [f"cannot be read as a text file ({exc})"]) from None
+    try:
+        located = yaml_positions.load(text)
+    except yaml_positions.YAMLSyntaxError as exc:
+        line = None if exc.position is None else exc.position.line
+        column = None if exc.position is None else exc.position.column
+        raise ScenarioError(
+            path, [Problem(f"is not valid YAML: {exc.message}", "", line, column)]
+        ) from None
+    except yaml_positions.TooLargeError as exc:
+        raise ScenarioError(path, [str(exc)]) from None
+    data = located.data
+    if not isinstance(data, dict):
+        raise ScenarioError(
+            path,
+            [
+                Problem(
+                    "must be a YAML mapping with keys such as robots, mpc (found "
+                    f"{'an empty file' if data is None else type(data).__name__})",
+                    "",
+                    1,
+                    1,
+                )
+            ],
+        )
+    problems = [
+        Problem(
+            f"duplicate key (first at line {d.first.line}); YAML would keep only the last one",
+            ".".join(str(p) for p in d.path),
+            d.again.line,
+            d.again.column,
+        )
+        for d in located.duplicates
+    ]
+    problems += _validation_problems(data, located)
+    if check_solvers:
+        problems += _solver_name_problems(located, solver_override)
+        if problems:  # rejected anyway: the options of its known solvers go with the rest
+            problems += _solver_option_problems(located, solver_override)
+    if problems:
+        raise ScenarioError(path, problems)
+    return ScenarioFile(path, text, Scenario.model_validate(data), located)
+
+
+def load_scenario(path: str | Path) -> tuple[Scenario, str]:
+    """Read and validate a scenario file; returns the model and the file's text.
+
+    Raises
+    ------
+    ScenarioError
+        The file is missing, not YAML, or fails validation (every error of the file).
+    """
+    file = read_scenario(path)
+    return file.scenario, file.text
+
+
+def _validation_problems(data: dict, located: yaml_positions.Located) -> list[Problem]:
+    """Every problem Pydantic and the rules find in ``data``, or [] when it is valid.
+
+    Pydantic skips a model's own checks when one of its fields fails, so two more passes
+    keep a file's problems together: the data is validated again without its unknown keys
+    (so that an unknown key does not hide the checks of its section), and each rule across
+    sections runs on whatever parts of the raw data it reads that are valid on their own.
+    """
+    known = _known_keys(data)
+    try:
+        Scenario.model_validate(data)
+    except ValidationError as exc:
+        first = exc
+    else:
+        return []
+    problems = problems_from_validation(first, located, known)
+    extra = [e for e in first.errors() if e["type"] == "extra_forbidden"]
+    if extra:
+        stripped = copy.deepcopy(data)
+        for err in extra:
+            _delete(stripped, located.resolve(err["loc"])[0])
+        try:
+            Scenario.model_validate(stripped)
+        except ValidationError as again:
+            problems += [
+                p
+                for p in problems_from_validation(again, located, known)
+                if p.location and not p.message.startswith("unknown key")
+            ]
+    else:
+        stripped = data
+    issues: list[Issue] = []
+    for rule in _CROSS_RULES:
+        try:
+            inputs = rule.from_data(stripped)
+        except _Unusable:
+            continue
+        issues += rule.check(*inputs)
+    try:
+        _raise("Scenario", issues)
+    except ValidationError as rules:
+        problems += problems_from_validation(rules, located, known)
+    unique: dict[tuple, Problem] = {}
+    for p in problems:
+        unique.setdefault((p.location, p.message), p)
+    return list(unique.values())
+
+
+def _delete(data: Any, path: Loc) -> None:
+    for part in path[:-1]:
+        try:
+            data = data[part]
+        except (KeyError, IndexError, TypeError):
+            return
+    if isinstance(data, dict):
+        data.pop(path[-1], None)
+
+
+# ------------------------------------------------------------------ keys of the schema
+
+
+def _known_keys(data: Any) -> Callable[[Loc], list[str] | None]:
+    """``keys(path)``: the keys allowed in the mapping at ``path`` of the file ``data``."""
+
+    def keys(path: Loc) -> list[str] | None:
+        annotation: Any = Scenario
+        value = data
+        for part in path:
+            if isinstance(part, int):
+                annotation = _element(annotation)
+            else:
+                model = _model_of(annotation, value)
+                if model is None or part not in model.model_fields:
+                    return None
+                annotation = model.model_fields[part].annotation
+            try:
+                value = value[part]
+            except (KeyError, IndexError, TypeError):
+                value = None
+        model = _model_of(annotation, value)
+        return None if model is None else list(model.model_fields)
+
+    return keys
+
+
+def _element(annotation: Any) -> Any:
+    origin = get_origin(annotation)
+    if origin is Annotated:
+        return _element(get_args(annotation)[0])
+    if origin in (list, tuple):
+        return get_args(annotation)[0]
+    if origin in (Union, types.UnionType):
+        for member in get_args(annotation):
+            element = _element(member)
+            if element is not None:
+                return element
+    return None
+
+
+def _model_of(annotation: Any, value: Any) -> type[BaseModel] | None:
+    origin = get_origin(annotation)
+    if origin is Annotated:
+        return _model_of(get_args(annotation)[0], value)
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    if origin in (Union, types.UnionType):
+        models = [m for a in get_args(annotation) if (m := _model_of(a, value)) is not None]
+        if len(models) == 1:
+            return models[0]
+        kind = value.get("type") if isinstance(value, dict) else None
+        for model in models:
+            field = model.model_fields.get("type")
+            if field is not None and field.default == kind:
+                return model
+    return None
