@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from . import compare, plot, solvers_command
@@ -34,6 +35,7 @@ from .run_info import run_info
 from .scenario import Scenario, read_scenario
 from .solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
 from .solvers.registry import check_solver as probe_solver
+from .verdict import FormationVerdict, VerdictTracker
 
 app = typer.Typer(
     add_completion=False,
@@ -72,12 +74,21 @@ def run(
             "--live-speed", min=0.0, help="With --live: simulated s per wall s (0: no pacing)."
         ),
     ] = 1.0,
+    strict: Annotated[
+        bool,
+        typer.Option(
+            "--strict",
+            help="Exit 4 when the run completes but the formation was not reached and held "
+            "(formation.tolerance).",
+        ),
+    ] = False,
 ) -> None:
     """Close the formation loop over the scenario and log every step to MCAP.
 
     Exit codes: 0 completed; 2 bad input (nothing run); 3 aborted (a QP not solved under
-    ``on_failure: abort``, or a non-finite number); 130 / 143 stopped by SIGINT / SIGTERM at
-    the end of a step, the log finalised as "interrupted".
+    ``on_failure: abort``, or a non-finite number); 4 with --strict, completed but the
+    formation not reached; 130 / 143 stopped by SIGINT / SIGTERM at the end of a step, the
+    log finalised as "interrupted".
     """
     with _StopSignals() as stop:
         try:
@@ -150,6 +161,16 @@ def run(
     if outcome.code:
         err_console.print(f"{outcome.message}; the log {out} holds them", highlight=False)
         raise typer.Exit(outcome.code)
+    if strict and not summary["formation"]["reached"]:
+        raise fail(
+            f"--strict: the formation was not reached and held (formation.tolerance); the log "
+            f"{out} holds the run",
+            STRICT_EXIT,
+        )
+
+
+#: Exit code of ``run --strict`` when the run completed but the formation was not reached.
+STRICT_EXIT = 4
 
 
 def validate(
@@ -237,6 +258,9 @@ def _drive(
     """Run up to ``total`` steps into ``writer`` and finalise the log; stop between steps when
     a signal came, at once for a second one (the log then stays ``.NAME.partial``)."""
     outcome = _Outcome("completed", "", 0)
+    scenario = loop.scenario
+    followers = [f.name for f in scenario.formation.followers]
+    verdict = VerdictTracker(followers, scenario.formation.tolerance.to_tolerance())
     try:
         with progress_bar() as progress:
             task = progress.add_task(f"{loop.scenario.name} / {loop.solver_name}", total=total)
@@ -245,12 +269,14 @@ def _drive(
                     break
                 record = loop.step()
                 writer.write_step(record)
+                verdict.add_step(record)
                 if live is not None:
                     live.publish(record)
                 progress.advance(task)
     except RunAborted as exc:
         if exc.record is not None:
             writer.write_step(exc.record)
+            verdict.add_step(exc.record)
         outcome = _Outcome("aborted", str(exc), exc.exit_code)
     except KeyboardInterrupt:
         raise fail(
@@ -264,9 +290,8 @@ def _drive(
     if outcome.code == 0 and stop.signum is not None and writer.steps_written < total:
         message = f"interrupted by {stop.name} after {writer.steps_written} of {total} steps"
         outcome = _Outcome("interrupted", message, stop.exit_code)
-    writer.close(
-        RunSummary(outcome.status, writer.steps_written, outcome.message, extra=loop.summary())
-    )
+    extra = {**loop.summary(), "formation": verdict.verdict().to_json()}
+    writer.close(RunSummary(outcome.status, writer.steps_written, outcome.message, extra=extra))
     return outcome
 
 
@@ -381,6 +406,11 @@ def _fmt_range(pair: list) -> str:
     return f"[{pair[0]:.4f}, {pair[1]:.4f}]"
 
 
+def _end_time(summary: dict) -> float:
+    """Time of the last step a summary covers (s)."""
+    return (summary["steps"] - 1) * summary["dt"] if summary["steps"] else 0.0
+
+
 def _print_summary(summary: dict, path: Path) -> None:
     table = Table(title=f"{summary['scenario']} / {summary['solver']}: {summary['steps']} steps")
     for column in ("robot", "role", "tau_r (N·m)", "tau_l (N·m)", "speed (m/s)", "omega (rad/s)"):
@@ -413,6 +443,10 @@ def _print_summary(summary: dict, path: Path) -> None:
     if stats.get("policy_uses"):
         uses = ", ".join(f"{name} x{count}" for name, count in stats["policy_uses"].items())
         console.print(f"failure policy used: {uses}", highlight=False)
+    formation = summary.get("formation")
+    if formation is not None:
+        verdict = FormationVerdict.from_json(formation, _end_time(summary))
+        console.print(escape(verdict.line()), highlight=False)
     status = summary["status"]
     if status == "unfinished":
         status = (

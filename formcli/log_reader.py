@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import io
 import json
+import math
 from collections import Counter
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import IO, Any
 
@@ -34,6 +35,7 @@ from formcli.log_writer import (
     state_topic,
 )
 from formcli.records import RobotInfo, RunInfo, RunSummary
+from formcli.verdict import FormationVerdict, Tolerance, VerdictTracker
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -282,9 +284,33 @@ def _run_info(col: _Collected, path: Path) -> RunInfo:
             steps=int(run["planned_steps"]),
             robots=robots,
             versions=dict(col.metadata.get(VERSIONS_METADATA, {})),
+            tolerance=_tolerance(run),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise LogError(f"{path}: malformed {RUN_METADATA} metadata ({exc!r})") from exc
+
+
+def _tolerance(run: dict) -> Tolerance:
+    """The run's formation tolerance; the defaults for logs written before it was recorded."""
+    if "formation_tolerance" not in run:
+        return Tolerance()
+    values = json.loads(run["formation_tolerance"])
+    tolerance = Tolerance(**{k: float(values[k]) for k in asdict(Tolerance())})
+    if not all(math.isfinite(v) and v >= 0 for v in asdict(tolerance).values()):
+        raise ValueError(f"formation_tolerance {values} is not a set of finite values >= 0")
+    return tolerance
+
+
+def _verdict(log: RunLog) -> FormationVerdict:
+    """The formation verdict of the steps the log holds (``formcli.verdict``)."""
+    followers = [name for name, r in log.robots.items() if r.leader is not None]
+    tracker = VerdictTracker(followers, log.info.tolerance)
+    for name in followers:
+        r = log.robots[name]
+        for t, d, a in zip(r.time, r.distance_error, r.angle_error_deg, strict=True):
+            tracker.add(float(t), name, float(d), float(a))
+    end = max((float(r.time[-1]) for r in log.robots.values() if r.time.size), default=0.0)
+    return tracker.verdict(end)
 
 
 def _run_summary(col: _Collected, path: Path) -> RunSummary | None:
@@ -448,7 +474,10 @@ def summarize(log: RunLog) -> dict:
         ``median``, ``p99``, ``max``; ``iterations``: ``median``, ``max``; ``not_converged``;
         ``policy_uses``: policy -> robot-steps). Robots a solver did not run for (status
         ``"skipped"``: after the robot whose failure aborted the run) are left out of
-        ``solver_stats``. Statistics of an empty log are None.
+        ``solver_stats``. Statistics of an empty log are None. ``formation`` is the formation
+        verdict of the steps read (``FormationVerdict.to_json``: ``reached``,
+        ``tolerance``, per follower ``settled_at_s``, ``max_distance_error_after_m``,
+        ``max_angle_error_after_deg``).
     """
     robots: dict[str, dict] = {}
     for name, r in log.robots.items():
@@ -505,6 +534,7 @@ def summarize(log: RunLog) -> dict:
             ),
         },
         "message": log.result.message if log.result is not None else "",
+        "formation": _verdict(log).to_json(),
     }
 
 

@@ -275,6 +275,7 @@ def run_metadata(info: RunInfo, limits: tuple[list[float], list[float]] | None) 
         "robots": json.dumps(robots),
         "torque_limits": _limits_json(limits),
         "scene": json.dumps(scene, sort_keys=True),
+        "formation_tolerance": json.dumps(asdict(info.tolerance), sort_keys=True),
     }
 
 

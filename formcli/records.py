@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .angles import wrap
+from .verdict import Tolerance
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,7 @@ class RunInfo:
     steps: int  # planned number of control steps
     robots: tuple[RobotInfo, ...]
     versions: dict  # package -> version string
+    tolerance: Tolerance = Tolerance()  # the formation verdict's (formation.tolerance)
 
 
 @dataclass(frozen=True)

@@ -66,6 +66,7 @@ def run_info(scenario: Scenario, text: str, path: Path, loop: ClosedLoop, steps:
         steps=steps,
         robots=tuple(robots),
         versions=versions(_solver_packages(loop)),
+        tolerance=scenario.formation.tolerance.to_tolerance(),
     )
 
 

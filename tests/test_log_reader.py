@@ -161,7 +161,10 @@ def test_summarize(tmp_path: Path) -> None:
         "robots",
         "solver_stats",
         "message",
+        "formation",
     }
+    assert set(s["formation"]) == {"reached", "tolerance", "robots"}
+    assert list(s["formation"]["robots"]) == ["follower1", "follower2"]  # not the root leader
     assert s["message"] == "all steps"  # the run's closing message
     assert s["solver_stats"]["policy_uses"] == {}  # no step used a failure policy
 

@@ -34,6 +34,7 @@ from ..formation import Convention
 from ..mpc import MPCSettings
 from ..robot import RobotParams
 from ..trajectory import LeaderReference, StraightQuadratic
+from ..verdict import Tolerance
 from .checks import (
     MAX_STEPS,
     POSE,
@@ -89,9 +90,21 @@ class Follower(_Model):
     angle_deg: float  # deg, Psi_d, measured as the formation's convention says
 
 
+class FormationTolerance(_Model):
+    """When a follower counts as in its slot, for the run's verdict (``formcli.verdict``)."""
+
+    distance_m: PositiveFloat = 0.01  # m, largest |distance error| to its leader
+    angle_deg: PositiveFloat = 0.5  # deg, largest |angle error|
+    hold_s: NonNegativeFloat = 2.0  # s, how long before the end it must have settled
+
+    def to_tolerance(self) -> Tolerance:
+        return Tolerance(self.distance_m, self.angle_deg, self.hold_s)
+
+
 class Formation(_Model):
     convention: Convention = "lateral"
     followers: list[Follower] = []
+    tolerance: FormationTolerance = FormationTolerance()
 
 
 class Limits(_Model):

@@ -1,0 +1,209 @@
+"""The formation verdict: was the formation reached, and held to the end of the run?
+
+A follower is *within tolerance* at a step when its distance error and its angle error to its
+leader are both within the scenario's ``formation.tolerance`` (``distance_m``, ``angle_deg``;
+a non-finite error is outside). Its ``settled_at_s`` is the time of the first step of the run
+of steps, lasting to the end, in which it stays within tolerance (``None`` when the last step
+is outside). The formation is *reached* when every follower settled at least ``hold_s``
+before the end of the run (the time of the last step recorded): a follower that only passes
+through its slot, or enters it in the last moments, does not count.
+
+The judgement streams: :class:`VerdictTracker` keeps a few numbers per follower, whatever the
+number of steps, so that ``formcli run`` judges as it goes and ``formcli inspect`` judges a
+log of any length in constant memory.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .records import StepRecord
+
+#: Slack on ``hold_s`` for times that are sums of ``dt`` (s).
+_TIME_SLACK = 1e-9
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """How close a follower must stay to its slot, and for how long.
+
+    Attributes
+    ----------
+    distance_m : float
+        Largest ``|distance - desired distance|`` to its leader (m).
+    angle_deg : float
+        Largest ``|angle - desired angle|`` (deg, wrapped to (-180, 180]).
+    hold_s : float
+        How long before the end of the run it must have settled (s).
+    """
+
+    distance_m: float = 0.01
+    angle_deg: float = 0.5
+    hold_s: float = 2.0
+
+
+@dataclass(frozen=True)
+class FollowerVerdict:
+    """One follower's judgement.
+
+    Attributes
+    ----------
+    settled_at_s : float or None
+        Time (s) from which it stays within tolerance to the end; None if it never does.
+    max_distance_error_after_m, max_angle_error_after_deg : float or None
+        Largest ``|distance error|`` (m) and ``|angle error|`` (deg) from ``settled_at_s``
+        on; None when it did not settle.
+    """
+
+    settled_at_s: float | None
+    max_distance_error_after_m: float | None
+    max_angle_error_after_deg: float | None
+
+
+@dataclass(frozen=True)
+class FormationVerdict:
+    """Whether the formation was reached and held.
+
+    Attributes
+    ----------
+    reached : bool
+        Every follower settled at least ``tolerance.hold_s`` before ``end_s``.
+    tolerance : Tolerance
+    robots : dict of str to FollowerVerdict
+        Per follower, in control order.
+    end_s : float
+        Time of the last step judged (s).
+    """
+
+    reached: bool
+    tolerance: Tolerance
+    robots: dict[str, FollowerVerdict]
+    end_s: float
+
+    def held_s(self, name: str) -> float:
+        """How long follower ``name`` stayed within tolerance up to the end (s); 0 if never."""
+        settled = self.robots[name].settled_at_s
+        return 0.0 if settled is None else self.end_s - settled
+
+    def unsettled(self) -> list[str]:
+        """Followers that did not settle ``hold_s`` before the end, in control order."""
+        return [
+            name
+            for name in self.robots
+            if self.held_s(name) + _TIME_SLACK < self.tolerance.hold_s
+            or self.robots[name].settled_at_s is None
+        ]
+
+    def to_json(self) -> dict:
+        """``{"reached", "tolerance": {...}, "robots": {NAME: {...}}}`` (JSON-able)."""
+        return {
+            "reached": self.reached,
+            "tolerance": asdict(self.tolerance),
+            "robots": {name: asdict(v) for name, v in self.robots.items()},
+        }
+
+    def line(self) -> str:
+        """One line for a person: reached, or which followers did not settle and how close."""
+        tol = self.tolerance
+        within = f"{tol.distance_m:g} m / {tol.angle_deg:g} deg"
+        if not self.robots:
+            return "formation: no followers to judge"
+        if self.reached:
+            last = max(v.settled_at_s or 0.0 for v in self.robots.values())
+            return (
+                f"formation reached: every follower within {within} from t = {last:.2f} s "
+                f"to the end ({self.end_s:.2f} s)"
+            )
+        parts = []
+        for name in self.unsettled():
+            settled = self.robots[name].settled_at_s
+            if settled is None:
+                parts.append(f"{name} (not within tolerance at the end)")
+            else:
+                parts.append(f"{name} (settled only at t = {settled:.2f} s)")
+        return (
+            f"formation NOT reached: {', '.join(parts)}; tolerance {within} held for "
+            f"{tol.hold_s:g} s before the end ({self.end_s:.2f} s)"
+        )
+
+    @classmethod
+    def from_json(cls, data: dict, end_s: float = math.nan) -> FormationVerdict:
+        """The verdict written by :meth:`to_json` (as stored in a log's metadata)."""
+        return cls(
+            reached=bool(data["reached"]),
+            tolerance=Tolerance(**data["tolerance"]),
+            robots={name: FollowerVerdict(**v) for name, v in data["robots"].items()},
+            end_s=end_s,
+        )
+
+
+class VerdictTracker:
+    """Judges a run step by step in constant memory.
+
+    Parameters
+    ----------
+    followers : sequence of str
+        The followers to judge (the root leader has no formation error).
+    tolerance : Tolerance
+    """
+
+    def __init__(self, followers: Sequence[str], tolerance: Tolerance) -> None:
+        self.tolerance = tolerance
+        self._settled: dict[str, float | None] = {name: None for name in followers}
+        self._max_distance: dict[str, float] = {name: 0.0 for name in followers}
+        self._max_angle: dict[str, float] = {name: 0.0 for name in followers}
+        self._end = math.nan
+
+    def add(
+        self, time_s: float, name: str, distance_error_m: float, angle_error_deg: float
+    ) -> None:
+        """One follower's errors at one step (times in increasing order)."""
+        if name not in self._settled:
+            return
+        self._end = time_s if math.isnan(self._end) else max(self._end, time_s)
+        d, a = abs(distance_error_m), abs(angle_error_deg)
+        tol = self.tolerance
+        if not (d <= tol.distance_m and a <= tol.angle_deg):  # NaN is outside too
+            self._settled[name] = None
+            return
+        if self._settled[name] is None:
+            self._settled[name] = time_s
+            self._max_distance[name] = d
+            self._max_angle[name] = a
+        else:
+            self._max_distance[name] = max(self._max_distance[name], d)
+            self._max_angle[name] = max(self._max_angle[name], a)
+
+    def add_step(self, record: StepRecord) -> None:
+        """Every follower of one closed-loop step (robots skipped by an abort included: their
+        state at the start of the step is measured like the others')."""
+        for robot in record.robots:
+            if robot.name in self._settled:
+                self.add(
+                    record.time,
+                    robot.name,
+                    robot.distance_error,
+                    math.degrees(robot.angle_error),
+                )
+
+    def verdict(self, end_s: float | None = None) -> FormationVerdict:
+        """The verdict at ``end_s`` (s; default: the last step added)."""
+        end = self._end if end_s is None else end_s
+        robots = {}
+        for name, settled in self._settled.items():
+            if settled is None:
+                robots[name] = FollowerVerdict(None, None, None)
+            else:
+                robots[name] = FollowerVerdict(
+                    settled, self._max_distance[name], self._max_angle[name]
+                )
+        hold = self.tolerance.hold_s
+        reached = all(
+            v.settled_at_s is not None and end - v.settled_at_s + _TIME_SLACK >= hold
+            for v in robots.values()
+        )
+        return FormationVerdict(reached, self.tolerance, robots, end)

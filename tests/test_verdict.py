@@ -1,0 +1,129 @@
+"""Tests of formcli.verdict: when a formation counts as reached, and how run/inspect say it."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import yaml
+from cli_helpers import invoke
+from paths import PAPER
+
+from formcli.log_reader import read_log
+from formcli.verdict import FormationVerdict, Tolerance, VerdictTracker
+
+TOL = Tolerance(distance_m=0.01, angle_deg=0.5, hold_s=1.0)
+
+
+def _judge(errors: list[tuple[float, float]], dt: float = 0.25) -> FormationVerdict:
+    tracker = VerdictTracker(["f"], TOL)
+    for k, (d, a) in enumerate(errors):
+        tracker.add(k * dt, "f", d, a)
+    return tracker.verdict()
+
+
+def test_settled_at_is_the_start_of_the_last_run_within_tolerance():
+    verdict = _judge([(0.5, 0), (0.001, 0.1), (0.02, 0), (0.005, -0.4), (0.0, 0.2)] + [(0, 0)] * 4)
+    f = verdict.robots["f"]
+    assert f.settled_at_s == 0.75  # step 3: step 2 was outside (0.02 m)
+    assert f.max_distance_error_after_m == 0.005
+    assert f.max_angle_error_after_deg == 0.4
+    assert verdict.end_s == 2.0
+    assert verdict.reached  # held 1.25 s >= 1 s
+
+
+def test_a_follower_that_settles_too_late_or_leaves_is_not_reached():
+    late = _judge([(1.0, 0)] * 6 + [(0, 0)] * 3)  # settles at 1.5 s, ends at 2.0 s
+    assert late.robots["f"].settled_at_s == 1.5 and not late.reached
+    assert late.unsettled() == ["f"]
+    assert "settled only at t = 1.50 s" in late.line()
+    gone = _judge([(0, 0)] * 8 + [(0.0, 0.6)])  # leaves at the last step
+    assert gone.robots["f"] == gone.robots["f"].__class__(None, None, None)
+    assert not gone.reached
+    assert "f (not within tolerance at the end)" in gone.line()
+
+
+def test_exactly_hold_s_counts_and_nan_is_outside():
+    exact = _judge([(1, 0)] + [(0, 0)] * 5)  # settled at 0.25 s, end 1.25 s: held 1.0 s
+    assert exact.reached
+    nan = _judge([(0, 0)] * 5 + [(math.nan, 0)])
+    assert not nan.reached and nan.robots["f"].settled_at_s is None
+
+
+def test_every_follower_must_settle_and_json_round_trips():
+    tracker = VerdictTracker(["a", "b"], TOL)
+    for k in range(10):
+        tracker.add(k * 0.5, "a", 0.0, 0.0)
+        tracker.add(k * 0.5, "b", 0.0 if k < 9 else 0.5, 0.0)
+    verdict = tracker.verdict()
+    assert not verdict.reached and verdict.unsettled() == ["b"]
+    data = json.loads(json.dumps(verdict.to_json()))
+    assert set(data) == {"reached", "tolerance", "robots"}
+    assert set(data["robots"]["a"]) == {
+        "settled_at_s",
+        "max_distance_error_after_m",
+        "max_angle_error_after_deg",
+    }
+    again = FormationVerdict.from_json(data, verdict.end_s)
+    assert again == verdict
+
+
+def test_a_run_without_followers_has_nothing_to_miss():
+    verdict = VerdictTracker([], TOL).verdict(3.0)
+    assert verdict.reached and verdict.robots == {}
+
+
+@pytest.fixture
+def unreachable(write_scenario, paper_data):
+    """A follower 6 m off its slot with torques of +-0.05 N m for 4 s: it cannot get there."""
+    data = paper_data
+    data["simulation"]["duration"] = 4.0
+    data["mpc"]["torque_limits"] = {"min": [-0.05, -0.05], "max": [0.05, 0.05]}
+    for robot in data["robots"]:
+        robot["initial_torque"] = [0.0, 0.0]
+        if robot["name"] == "follower2":
+            robot["initial_state"]["y"] -= 6.0
+    return write_scenario(data)
+
+
+def test_an_unreachable_formation_is_judged_not_reached(unreachable, tmp_path):
+    out = tmp_path / "far.mcap"
+    result = invoke("run", unreachable, "--out", out)
+    assert result.exit_code == 0, result.output  # without --strict: as before
+    assert "formation NOT reached: follower2" in result.output
+    summary = json.loads(invoke("inspect", out, "--json").output)
+    assert summary["formation"]["reached"] is False
+    assert summary["formation"]["robots"]["follower2"]["settled_at_s"] is None
+    # the run's own verdict, stored in the log, is the one inspect recomputes from the steps
+    assert read_log(out).result.extra["formation"] == summary["formation"]
+    strict = invoke("run", unreachable, "--out", out, "--force", "--strict")
+    assert strict.exit_code == 4, strict.output
+    assert "--strict" in strict.output and "Traceback" not in strict.output
+
+
+def test_the_paper_formation_is_reached_and_strict_passes(tmp_path):
+    out = tmp_path / "paper.mcap"
+    result = invoke("run", PAPER, "--out", out, "--steps", "60", "--strict")
+    assert result.exit_code == 0, result.output
+    assert "formation reached" in result.output
+    inspected = invoke("inspect", out)
+    assert "formation reached" in inspected.output
+    summary = json.loads(invoke("inspect", out, "--json").output)
+    tolerance = yaml.safe_load(PAPER.read_text())["formation"].get("tolerance", {})
+    assert summary["formation"]["tolerance"] == {**Tolerance().__dict__, **tolerance}
+    for follower in ("follower1", "follower2"):
+        assert summary["formation"]["robots"][follower]["settled_at_s"] == 0.0
+
+
+def test_a_scenario_tolerance_is_used_and_validated(write_scenario, paper_data, tmp_path):
+    paper_data["formation"]["tolerance"] = {"distance_m": 1e-6, "angle_deg": 1e-4}
+    out = tmp_path / "tight.mcap"
+    result = invoke("run", write_scenario(paper_data), "--out", out, "--steps", "60")
+    assert result.exit_code == 0, result.output
+    assert "formation NOT reached" in result.output
+    paper_data["formation"]["tolerance"] = {"distance_m": -1, "hold": 2}
+    bad = invoke("validate", write_scenario(paper_data, "bad.yaml"))
+    assert bad.exit_code == 2
+    assert "formation.tolerance.distance_m" in bad.output
+    assert "formation.tolerance.hold" in bad.output
