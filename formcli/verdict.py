@@ -1,27 +1,45 @@
-"""Whether a run's formation was reached: each follower's errors settle within a tolerance.
+"""The formation verdict: was the formation reached, and held to the end of the run?
 
-Stand-in written on the sweep branch against the interface the lead is building on main
-(issue 9); main's module replaces this one when it lands.
+A follower is *within tolerance* at a step when its distance error and its angle error to its
+leader are both within the scenario's ``formation.tolerance`` (``distance_m``, ``angle_deg``;
+a non-finite error is outside). Its ``settled_at_s`` is the time of the first step of the run
+of steps, lasting to the end, in which it stays within tolerance (``None`` when the last step
+is outside). The formation is *reached* when every follower settled at least ``hold_s``
+before the end of the run (the time of the last step recorded): a follower that only passes
+through its slot, or enters it in the last moments, does not count.
 
-A follower is *settled* from the first sample of the last stretch of samples whose distance
-and angle errors are all within the tolerance to the end of the run. The formation is
-*reached* when every follower settled at least ``hold_s`` before the end. Streaming: the
-tracker keeps a few numbers per follower, whatever the number of steps.
+The judgement streams: :class:`VerdictTracker` keeps a few numbers per follower, whatever the
+number of steps, so that ``formcli run`` judges as it goes and ``formcli inspect`` judges a
+log of any length in constant memory.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:
+    from .records import StepRecord
 
-from .records import StepRecord
+#: Slack on ``hold_s`` for times that are sums of ``dt`` (s).
+_TIME_SLACK = 1e-9
 
 
 @dataclass(frozen=True)
 class Tolerance:
-    """Tolerance of the verdict (scenario: ``formation.tolerance``)."""
+    """How close a follower must stay to its slot, and for how long.
+
+    Attributes
+    ----------
+    distance_m : float
+        Largest ``|distance - desired distance|`` to its leader (m).
+    angle_deg : float
+        Largest ``|angle - desired angle|`` (deg, wrapped to (-180, 180]).
+    hold_s : float
+        How long before the end of the run it must have settled (s).
+    """
 
     distance_m: float = 0.01
     angle_deg: float = 0.5
@@ -30,6 +48,17 @@ class Tolerance:
 
 @dataclass(frozen=True)
 class FollowerVerdict:
+    """One follower's judgement.
+
+    Attributes
+    ----------
+    settled_at_s : float or None
+        Time (s) from which it stays within tolerance to the end; None if it never does.
+    max_distance_error_after_m, max_angle_error_after_deg : float or None
+        Largest ``|distance error|`` (m) and ``|angle error|`` (deg) from ``settled_at_s``
+        on; None when it did not settle.
+    """
+
     settled_at_s: float | None
     max_distance_error_after_m: float | None
     max_angle_error_after_deg: float | None
@@ -37,95 +66,144 @@ class FollowerVerdict:
 
 @dataclass(frozen=True)
 class FormationVerdict:
+    """Whether the formation was reached and held.
+
+    Attributes
+    ----------
+    reached : bool
+        Every follower settled at least ``tolerance.hold_s`` before ``end_s``.
+    tolerance : Tolerance
+    robots : dict of str to FollowerVerdict
+        Per follower, in control order.
+    end_s : float
+        Time of the last step judged (s).
+    """
+
     reached: bool
     tolerance: Tolerance
     robots: dict[str, FollowerVerdict]
     end_s: float
 
+    def held_s(self, name: str) -> float:
+        """How long follower ``name`` stayed within tolerance up to the end (s); 0 if never."""
+        settled = self.robots[name].settled_at_s
+        return 0.0 if settled is None else self.end_s - settled
+
     def unsettled(self) -> list[str]:
-        """Followers that did not settle and hold for ``hold_s`` before the end."""
-        hold = self.tolerance.hold_s
+        """Followers that did not settle ``hold_s`` before the end, in control order."""
         return [
             name
-            for name, v in self.robots.items()
-            if v.settled_at_s is None or self.end_s - v.settled_at_s < hold
+            for name in self.robots
+            if self.held_s(name) + _TIME_SLACK < self.tolerance.hold_s
+            or self.robots[name].settled_at_s is None
         ]
 
     def to_json(self) -> dict:
-        t = self.tolerance
+        """``{"reached", "tolerance": {...}, "robots": {NAME: {...}}}`` (JSON-able)."""
         return {
             "reached": self.reached,
-            "tolerance": {"distance_m": t.distance_m, "angle_deg": t.angle_deg, "hold_s": t.hold_s},
-            "robots": {
-                name: {
-                    "settled_at_s": v.settled_at_s,
-                    "max_distance_error_after_m": v.max_distance_error_after_m,
-                    "max_angle_error_after_deg": v.max_angle_error_after_deg,
-                }
-                for name, v in self.robots.items()
-            },
+            "tolerance": asdict(self.tolerance),
+            "robots": {name: asdict(v) for name, v in self.robots.items()},
         }
 
     def line(self) -> str:
+        """One line for a person: reached, or which followers did not settle and how close."""
+        tol = self.tolerance
+        within = f"{tol.distance_m:g} m / {tol.angle_deg:g} deg"
+        if not self.robots:
+            return "formation: no followers to judge"
         if self.reached:
-            return "formation reached: every follower settled within tolerance"
-        return f"formation not reached: {', '.join(self.unsettled())} did not settle"
+            last = max(v.settled_at_s or 0.0 for v in self.robots.values())
+            return (
+                f"formation reached: every follower within {within} from t = {last:.2f} s "
+                f"to the end ({self.end_s:.2f} s)"
+            )
+        parts = []
+        for name in self.unsettled():
+            settled = self.robots[name].settled_at_s
+            if settled is None:
+                parts.append(f"{name} (not within tolerance at the end)")
+            else:
+                parts.append(f"{name} (settled only at t = {settled:.2f} s)")
+        return (
+            f"formation NOT reached: {', '.join(parts)}; tolerance {within} held for "
+            f"{tol.hold_s:g} s before the end ({self.end_s:.2f} s)"
+        )
 
-
-@dataclass
-class _Follower:
-    since: float | None = None  # time of the first sample of the current stretch inside
-    max_distance: float = 0.0
-    max_angle: float = 0.0
-    seen: bool = field(default=False)
+    @classmethod
+    def from_json(cls, data: dict, end_s: float = math.nan) -> FormationVerdict:
+        """The verdict written by :meth:`to_json` (as stored in a log's metadata)."""
+        return cls(
+            reached=bool(data["reached"]),
+            tolerance=Tolerance(**data["tolerance"]),
+            robots={name: FollowerVerdict(**v) for name, v in data["robots"].items()},
+            end_s=end_s,
+        )
 
 
 class VerdictTracker:
-    """Feeds on a run's samples; ``verdict(end_s)`` at any time."""
+    """Judges a run step by step in constant memory.
+
+    Parameters
+    ----------
+    followers : sequence of str
+        The followers to judge (the root leader has no formation error).
+    tolerance : Tolerance
+    """
 
     def __init__(self, followers: Sequence[str], tolerance: Tolerance) -> None:
         self.tolerance = tolerance
-        self._followers = {name: _Follower() for name in followers}
+        self._settled: dict[str, float | None] = {name: None for name in followers}
+        self._max_distance: dict[str, float] = {name: 0.0 for name in followers}
+        self._max_angle: dict[str, float] = {name: 0.0 for name in followers}
+        self._end = math.nan
 
     def add(
         self, time_s: float, name: str, distance_error_m: float, angle_error_deg: float
     ) -> None:
-        state = self._followers[name]
-        d, a = abs(distance_error_m), abs(angle_error_deg)
-        inside = bool(np.isfinite(d) and np.isfinite(a)) and (
-            d <= self.tolerance.distance_m and a <= self.tolerance.angle_deg
-        )
-        state.seen = True
-        if not inside:
-            state.since = None
+        """One follower's errors at one step (times in increasing order)."""
+        if name not in self._settled:
             return
-        if state.since is None:
-            state.since, state.max_distance, state.max_angle = time_s, d, a
+        self._end = time_s if math.isnan(self._end) else max(self._end, time_s)
+        d, a = abs(distance_error_m), abs(angle_error_deg)
+        tol = self.tolerance
+        if not (d <= tol.distance_m and a <= tol.angle_deg):  # NaN is outside too
+            self._settled[name] = None
+            return
+        if self._settled[name] is None:
+            self._settled[name] = time_s
+            self._max_distance[name] = d
+            self._max_angle[name] = a
         else:
-            state.max_distance = max(state.max_distance, d)
-            state.max_angle = max(state.max_angle, a)
+            self._max_distance[name] = max(self._max_distance[name], d)
+            self._max_angle[name] = max(self._max_angle[name], a)
 
     def add_step(self, record: StepRecord) -> None:
+        """Every follower of one closed-loop step (robots skipped by an abort included: their
+        state at the start of the step is measured like the others')."""
         for robot in record.robots:
-            if robot.name in self._followers:
+            if robot.name in self._settled:
                 self.add(
                     record.time,
                     robot.name,
                     robot.distance_error,
-                    float(np.rad2deg(robot.angle_error)),
+                    math.degrees(robot.angle_error),
                 )
 
-    def verdict(self, end_s: float) -> FormationVerdict:
-        robots = {
-            name: FollowerVerdict(
-                s.since,
-                None if s.since is None else s.max_distance,
-                None if s.since is None else s.max_angle,
-            )
-            for name, s in self._followers.items()
-        }
+    def verdict(self, end_s: float | None = None) -> FormationVerdict:
+        """The verdict at ``end_s`` (s; default: the last step added)."""
+        end = self._end if end_s is None else end_s
+        robots = {}
+        for name, settled in self._settled.items():
+            if settled is None:
+                robots[name] = FollowerVerdict(None, None, None)
+            else:
+                robots[name] = FollowerVerdict(
+                    settled, self._max_distance[name], self._max_angle[name]
+                )
         hold = self.tolerance.hold_s
         reached = all(
-            v.settled_at_s is not None and end_s - v.settled_at_s >= hold for v in robots.values()
+            v.settled_at_s is not None and end - v.settled_at_s + _TIME_SLACK >= hold
+            for v in robots.values()
         )
-        return FormationVerdict(reached, self.tolerance, robots, end_s)
+        return FormationVerdict(reached, self.tolerance, robots, end)

@@ -29,7 +29,7 @@ from ..errors import RunAborted
 from ..log_writer import SKIPPED
 from ..records import RunSummary, StepRecord
 from ..scenario import Scenario
-from ..verdict import Tolerance, VerdictTracker
+from ..verdict import VerdictTracker
 
 LogPolicy = Literal["none", "failed", "all"]
 
@@ -49,12 +49,6 @@ METRIC_COLUMNS = (
 )
 
 
-def tolerance_of(scenario: Scenario) -> Tolerance:
-    """The scenario's formation tolerance (the defaults for a scenario without one)."""
-    tolerance = getattr(scenario.formation, "tolerance", None)
-    return Tolerance() if tolerance is None else tolerance.to_tolerance()
-
-
 class CaseMetrics:
     """The figures of one run, fed one step record at a time.
 
@@ -66,7 +60,7 @@ class CaseMetrics:
 
     def __init__(self, scenario: Scenario) -> None:
         self.followers = [f.name for f in scenario.formation.followers]
-        self.tracker = VerdictTracker(self.followers, tolerance_of(scenario))
+        self.tracker = VerdictTracker(self.followers, scenario.formation.tolerance.to_tolerance())
         self.last: StepRecord | None = None
         self.max_abs_torque = -math.inf
         self.solve_times_ms: list[float] = []
@@ -89,8 +83,7 @@ class CaseMetrics:
         followers = set(self.followers)
         last = self.last
         finals = [] if last is None else [r for r in last.robots if r.name in followers]
-        end_s = 0.0 if last is None else last.time
-        verdict = self.tracker.verdict(end_s)
+        verdict = self.tracker.verdict()  # at the last step recorded, as `formcli run` judges
         settled = [v.settled_at_s for v in verdict.robots.values()]
         times = np.asarray(self.solve_times_ms)
         return {
@@ -180,7 +173,8 @@ def _run(scenario: Scenario, text: str, index: int, with_log: bool) -> tuple[str
             status, message = "aborted", str(exc)
         if writer is not None:
             steps = writer.steps_written
-            path = writer.close(RunSummary(status, steps, message, extra=loop.summary()))
+            extra = {**loop.summary(), "formation": metrics.tracker.verdict().to_json()}
+            path = writer.close(RunSummary(status, steps, message, extra=extra))
             metrics.log = Path(path).read_bytes()
     return status, message, metrics
 
@@ -205,9 +199,7 @@ def probe() -> str:
 def warm_up() -> float:
     """Load the SDN's compiled kernels in this process (numba's cache, or a compile), so
     that no case's ``wall_s`` pays for them; returns the seconds it took."""
-    from solvers import get_solver
-
-    from ..closed_loop import PROBE_QP
+    from ..solvers.registry import PROBE_QP, get_solver
 
     start = time.perf_counter()
     get_solver("sdn").solve(PROBE_QP)

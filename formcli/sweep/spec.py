@@ -472,9 +472,7 @@ def _index_path(base: dict, varied_path: str) -> str:
 
 def _solver_problem(choice: Any) -> str | None:
     """Why the solver configuration cannot be used, or None."""
-    from solvers import registered_solvers
-
-    from ..closed_loop import check_solver
+    from ..solvers.registry import check_solver, registered_solvers
 
     known = registered_solvers()
     checks = [(choice.name, dict(choice.options))]
