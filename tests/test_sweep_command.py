@@ -8,7 +8,7 @@ from cli_helpers import assert_user_error, invoke
 from sweep_helpers import write_sweep
 
 from formcli.sweep.layout import RESULTS
-from formcli.sweep.runner import run_sweep
+from formcli.sweep.runner import connect, run_sweep
 from formcli.sweep.spec import read_sweep
 
 COLUMNS = [
@@ -71,14 +71,10 @@ def test_a_stopped_sweep_keeps_its_rows_and_resume_runs_the_rest(tmp_path, sweep
     out.mkdir()
     sweep = read_sweep(sweep_file)
     seen: list[dict] = []
-    outcome = run_sweep(
-        sweep,
-        out,
-        [0, 1, 2, 3],
-        workers=1,
-        stopped=lambda: len(seen) >= 1,
-        on_row=seen.append,
-    )
+    with connect(None, 1) as client:
+        outcome = run_sweep(
+            client, sweep, out, [0, 1, 2, 3], stopped=lambda: len(seen) >= 1, on_row=seen.append
+        )
     assert outcome.interrupted
     kept = pq.read_table(out / RESULTS).column("case").to_pylist()
     assert 1 <= len(kept) < 4 and len(kept) == outcome.ran

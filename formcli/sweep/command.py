@@ -77,7 +77,7 @@ def sweep_command(
     """
     from ..cli import _StopSignals
     from .results import read_results
-    from .runner import run_sweep  # pyarrow and distributed: imported when a sweep runs
+    from .runner import connect, run_sweep  # pyarrow, distributed: imported for a sweep only
 
     if logs not in ("none", "failed", "all"):
         raise fail(f"--logs {logs}: expected none, failed or all")
@@ -92,19 +92,20 @@ def sweep_command(
         sweep = read_sweep(sweep_path)
     except UserError as exc:
         raise fail(str(exc)) from None
-    todo = _prepare(out, sweep, resume, force)
+    done = _check_out(out, sweep, resume, force)
     with _StopSignals() as stop:
         try:
-            outcome = run_sweep(
-                sweep,
-                out,
-                todo,
-                scheduler=scheduler,
-                workers=workers,
-                resume=resume,
-                logs=logs,  # type: ignore[arg-type]
-                stopped=lambda: stop.signum is not None,
-            )
+            with connect(scheduler, workers) as client:
+                todo = _prepare(out, sweep, done, force)
+                outcome = run_sweep(
+                    client,
+                    sweep,
+                    out,
+                    todo,
+                    resume=resume,
+                    logs=logs,  # type: ignore[arg-type]
+                    stopped=lambda: stop.signum is not None,
+                )
         except UserError as exc:
             raise fail(str(exc)) from None
         except KeyboardInterrupt:
@@ -122,9 +123,9 @@ def sweep_command(
         raise typer.Exit(stop.exit_code or 130)
 
 
-def _prepare(out: Path, sweep: Sweep, resume: bool, force: bool) -> list[int]:
-    """Check and make DIR; returns the cases to run. Nothing is written before the sweep is
-    valid, and an existing DIR's results are replaced only with ``force``."""
+def _check_out(out: Path, sweep: Sweep, resume: bool, force: bool) -> set[int]:
+    """DIR can hold the results (checked before the cluster starts); returns the cases it
+    holds already with ``resume``."""
     from .results import ResultsError, finished_cases
 
     if out.exists() and not out.is_dir():
@@ -134,23 +135,27 @@ def _prepare(out: Path, sweep: Sweep, resume: bool, force: bool) -> list[int]:
             f"--out {out}: the directory {out.parent} does not exist; create it first "
             "(formcli does not create parent directories)"
         )
-    done: set[int] = set()
-    if out.is_dir() and any(out.iterdir()):
-        if resume:
-            try:
-                done = finished_cases(out, sweep)
-            except ResultsError as exc:
-                raise fail(str(exc)) from None
-        elif force:
-            for name in (RESULTS, f".{RESULTS}.partial", SWEEP_COPY):
-                (out / name).unlink(missing_ok=True)
-            if (out / LOGS).is_dir():
-                shutil.rmtree(out / LOGS)
-        else:
-            raise fail(
-                f"--out {out} exists and is not empty; pass --resume to run the cases missing "
-                "from its results, --force to replace them, or choose another --out"
-            )
+    if out.is_dir() and any(out.iterdir()) and not (resume or force):
+        raise fail(
+            f"--out {out} exists and is not empty; pass --resume to run the cases missing "
+            "from its results, --force to replace them, or choose another --out"
+        )
+    if not (resume and out.is_dir()):
+        return set()
+    try:
+        return finished_cases(out, sweep)
+    except ResultsError as exc:
+        raise fail(str(exc)) from None
+
+
+def _prepare(out: Path, sweep: Sweep, done: set[int], force: bool) -> list[int]:
+    """Make DIR (once the cluster is up: nothing is written before); returns the cases to
+    run, those not ``done``. An existing DIR's results are replaced only with ``force``."""
+    if out.is_dir() and force:
+        for name in (RESULTS, f".{RESULTS}.partial", SWEEP_COPY):
+            (out / name).unlink(missing_ok=True)
+        if (out / LOGS).is_dir():
+            shutil.rmtree(out / LOGS)
     out.mkdir(exist_ok=True)
     (out / SWEEP_COPY).write_text(sweep.text, encoding="utf-8")
     return [c.index for c in sweep.cases if c.index not in done]

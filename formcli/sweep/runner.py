@@ -14,11 +14,12 @@ every finished row.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -62,21 +63,41 @@ class SweepOutcome:
     workers: int = 0
 
 
-def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
-    """``(client, cluster)``: a client of ``scheduler``, or of a new local cluster of
-    ``workers`` processes (the number of cores by default; ``cluster`` None otherwise)."""
+@contextlib.contextmanager
+def connect(scheduler: str | None, workers: int | None) -> Iterator[Any]:
+    """A Dask client of ``scheduler``, or of a new local cluster of ``workers`` processes of
+    one thread each (the number of cores by default), closed on exit. Every worker has loaded
+    the solver's compiled kernels (a worker that joins later loads them in its first case).
+
+    Raises
+    ------
+    UserError
+        The scheduler cannot be reached, has no worker, or its workers lack formcli.
+    """
     from distributed import Client, LocalCluster
 
-    if scheduler is None:
-        count = workers or os.cpu_count() or 1
-        cluster = LocalCluster(
-            n_workers=count,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
-        return Client(cluster), cluster
+    with contextlib.ExitStack() as stack:
+        if scheduler is None:
+            cluster = stack.enter_context(
+                LocalCluster(
+                    n_workers=workers or os.cpu_count() or 1,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
+            )
+            client = stack.enter_context(Client(cluster))
+        else:
+            client = stack.enter_context(_remote(scheduler))
+        client.run(case_module.warm_up)
+        yield client
+
+
+def _remote(scheduler: str) -> Any:
+    """A client of an existing scheduler with at least one worker that can run cases."""
+    from distributed import Client
+
     try:
         client = Client(scheduler, timeout="10s")
     except (OSError, TimeoutError, ValueError) as exc:
@@ -100,53 +121,38 @@ def _connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
             f"--scheduler {scheduler}: a worker cannot run formcli cases ({type(exc).__name__}: "
             f"{exc}); install formcli (the same version) where the workers run"
         ) from None
-    return client, None
-
-
-def _warm_up(client: Any) -> None:
-    """Every worker loads the solver's compiled kernels before the first case (a worker
-    that joins later loads them in its first case)."""
-    client.run(case_module.warm_up)
+    return client
 
 
 def run_sweep(
+    client: Any,
     sweep: Sweep,
     directory: Path,
     todo: list[int],
     *,
-    scheduler: str | None = None,
-    workers: int | None = None,
     resume: bool = False,
     logs: case_module.LogPolicy = "none",
     stopped: Callable[[], bool] = lambda: False,
     on_row: Callable[[dict], None] | None = None,
 ) -> SweepOutcome:
-    """Run the cases ``todo`` (indices) of ``sweep``, writing ``DIR/results.parquet``.
+    """Run the cases ``todo`` (indices) of ``sweep`` on ``client``'s cluster, writing
+    ``DIR/results.parquet``.
 
     Parameters
     ----------
+    client : distributed.Client
+        As :func:`connect` gives it.
+    resume : bool
+        Keep the rows already in ``DIR/results.parquet``.
     stopped : callable
         Polled twice a second; True stops the sweep (finished rows are kept).
     on_row : callable, optional
         Called with each row once it is handed to the writer.
-
-    Raises
-    ------
-    UserError
-        The scheduler cannot be reached, has no worker, or its workers lack formcli.
     """
     from distributed import wait
 
     outcome = SweepOutcome(skipped=len(sweep.cases) - len(todo))
     kinds = schema(sweep)
-    client, cluster = _connect(scheduler, workers)
-    try:
-        _warm_up(client)
-    except BaseException:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-        raise
     writer = ResultsWriter(directory, kinds, keep_previous=resume)
     start = time.perf_counter()
     pending: dict[Any, int] = {}
@@ -204,9 +210,6 @@ def run_sweep(
         for future in pending:
             future.cancel()
         writer.close()
-        client.close()
-        if cluster is not None:
-            cluster.close()
     return outcome
 
 
