@@ -23,7 +23,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from . import compare, plot, solvers_command
+from . import compare, plot_command, solvers_command
 from .closed_loop import ClosedLoop
 from .console import console, err_console, fail, progress_bar
 from .errors import RunAborted, SolverSetupError, UserError
@@ -464,7 +464,7 @@ def _print_summary(summary: dict, path: Path) -> None:
 app.command("compare")(compare.compare_command)
 app.command("solvers")(solvers_command.solvers_command)
 app.command("validate")(validate)
-app.command("plot")(plot.plot_command)
+app.command("plot")(plot_command.plot_command)
 app.command("sweep")(sweep_command)
 
 

@@ -164,7 +164,7 @@ def _prepare(out: Path, sweep: Sweep, done: set[int], force: bool) -> list[int]:
 def print_summary(table: pa.Table, outcome: SweepOutcome, out: Path) -> None:
     """Counts by status, the share of completed cases that formed, metric quantiles."""
     statuses = table.column("status").to_pylist()
-    counts = Table(title=f"sweep {out}: {table.num_rows} cases")
+    counts = Table(title=f"{table.num_rows} cases")
     counts.add_column("status")
     counts.add_column("cases", justify="right")
     for status in sorted(set(statuses)):

@@ -1,0 +1,64 @@
+"""``formcli plot PATH``: a run log's figures (:mod:`formcli.plot`), or a sweep directory's
+(:mod:`formcli.sweep.plot`) when PATH is a directory with ``results.parquet``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from . import plot
+from .console import console, fail
+from .sweep.layout import RESULTS, is_sweep_dir
+
+
+def plot_command(
+    path: Annotated[
+        Path,
+        typer.Argument(
+            metavar="LOG|DIR", help="MCAP log of `formcli run`, or a `formcli sweep` directory."
+        ),
+    ],
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            "-o",
+            help="Directory for the PNG files [default: LOG-STEM-plots/ beside LOG; DIR/plots].",
+        ),
+    ] = None,
+    metric: Annotated[
+        str | None,
+        typer.Option(
+            "--metric",
+            help="Sweep directories: the results column of the map and line "
+            "[default: formation_reached, the region of attraction].",
+        ),
+    ] = None,
+) -> None:
+    """Draw a run log's figures (the paper's Figs. 2-6, formation errors, solver stats), or a
+    sweep's: a map over two grid parameters, a line with quantile bands over one, histograms
+    of sampled parameters."""
+    if not is_sweep_dir(path):
+        if path.is_dir():
+            raise fail(
+                f"{path} is a directory without {RESULTS}; give an MCAP log written by "
+                "`formcli run` or a directory written by `formcli sweep`"
+            )
+        if metric is not None:
+            raise fail("--metric applies to sweep directories; a log's figures are fixed")
+        plot.plot_command(path, out)
+        return
+    from .sweep.plot import DEFAULT_METRIC, SweepPlotError, plot_sweep
+
+    if out is not None and out.exists() and not out.is_dir():
+        raise fail(f"--out {out} is a file; give a directory for the figures")
+    try:
+        written = plot_sweep(path, out, metric or DEFAULT_METRIC)
+    except SweepPlotError as exc:
+        raise fail(str(exc)) from None
+    except OSError as exc:
+        raise fail(f"cannot draw the sweep {path} ({exc})") from None
+    for file in written:
+        console.print(str(file), highlight=False)
