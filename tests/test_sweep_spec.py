@@ -128,3 +128,21 @@ def test_cli_refuses_an_invalid_sweep_and_writes_nothing(tmp_path):
     result = invoke("sweep", path, "--out", out, "--workers", "1")
     assert_user_error(result, "case 1 (robots.follower1.mass = -1)", "should be greater than 0")
     assert not out.exists()
+
+
+def test_a_sweep_seed_sets_each_case_s_perturbation_seeds(tmp_path):
+    body = {"grid": {"noise.position_m": [0.0, 0.01]}, "seed": 100}
+    sweep = read_sweep(write_sweep(tmp_path, body))
+    data = [sweep.case_data(c) for c in sweep.cases]
+    assert [d["noise"] for d in data] == [
+        {"seed": 100, "position_m": 0.0},
+        {"seed": 101, "position_m": 0.01},
+    ]
+    assert [d["disturbance"]["seed"] for d in data] == [100, 101]
+    assert [sweep.case_seed(c) for c in sweep.cases] == [100, 101]
+    unseeded = read_sweep(write_sweep(tmp_path, {"grid": {"noise.position_m": [0.01]}}))
+    assert unseeded.case_seed(unseeded.cases[0]) is None
+    varied = read_sweep(write_sweep(tmp_path, {"grid": {"noise.seed": [3, 4]}, "seed": 9}))
+    assert [varied.case_data(c)["noise"]["seed"] for c in varied.cases] == [3, 4]
+    assert [varied.case_data(c)["disturbance"]["seed"] for c in varied.cases] == [9, 10]
+    assert [varied.case_seed(c) for c in varied.cases] == [3, 4]

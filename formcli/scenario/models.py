@@ -66,6 +66,16 @@ class InitialState(_Model):
         return np.array([self.x, self.y, np.deg2rad(self.heading_deg), self.speed, self.omega])
 
 
+class Plant(_Model):
+    """Model mismatch: the constants of the simulated robot where they differ from the
+    robot's nominal ones, which its controller keeps (``null``: the nominal value)."""
+
+    mass: PositiveFloat | None = None  # kg
+    wheel_radius: PositiveFloat | None = None  # m
+    half_axle: PositiveFloat | None = None  # m
+    inertia: PositiveFloat | None = None  # kg m^2
+
+
 class Robot(_Model):
     """One differential-drive robot (defaults: the paper's robot)."""
 
@@ -76,9 +86,21 @@ class Robot(_Model):
     inertia: PositiveFloat = 1.0  # kg m^2
     initial_state: InitialState = InitialState()
     initial_torque: tuple[float, float] = (0.0, 0.0)  # N m, (right, left) before t = 0
+    plant: Plant = Plant()  # the simulated robot, if it differs (the controller keeps the above)
 
     def params(self) -> RobotParams:
+        """The nominal constants: the controller's model."""
         return RobotParams(self.mass, self.wheel_radius, self.half_axle, self.inertia)
+
+    def plant_params(self) -> RobotParams:
+        """The simulated robot's constants (``plant``, else the nominal ones)."""
+        p = self.plant
+        return RobotParams(
+            self.mass if p.mass is None else p.mass,
+            self.wheel_radius if p.wheel_radius is None else p.wheel_radius,
+            self.half_axle if p.half_axle is None else p.half_axle,
+            self.inertia if p.inertia is None else p.inertia,
+        )
 
 
 class Follower(_Model):
@@ -376,6 +398,26 @@ class SolverChoice(_Model):
 # ----------------------------------------------------------------- cross-section rules
 
 
+class Noise(_Model):
+    """Measurement noise: what each robot measures of its own pose and of its leader's is the
+    true pose plus Gaussian noise, independent per robot, step and coordinate, drawn from
+    ``seed`` (0: off)."""
+
+    position_m: NonNegativeFloat = 0.0  # m, standard deviation of x and of y
+    heading_deg: NonNegativeFloat = 0.0  # deg, standard deviation of the heading
+    seed: int = Field(default=0, ge=0)
+
+
+class Disturbance(_Model):
+    """Torque disturbances: added to each wheel's torque in the plant, unknown to the
+    controller: a constant ``bias_nm`` (right, left) and Gaussian white noise of standard
+    deviation ``torque_nm``, independent per robot, step and wheel, drawn from ``seed``."""
+
+    torque_nm: NonNegativeFloat = 0.0  # N m
+    bias_nm: tuple[float, float] = (0.0, 0.0)  # N m, (right, left)
+    seed: int = Field(default=0, ge=0)
+
+
 class Scenario(_Model):
     """A whole run: robots, formation, leader reference, MPC, simulation and solver."""
 
@@ -387,6 +429,8 @@ class Scenario(_Model):
     mpc: MPC = MPC()
     simulation: Simulation = Simulation()
     solver: SolverChoice = SolverChoice()
+    noise: Noise = Noise()  # off by default
+    disturbance: Disturbance = Disturbance()  # off by default
 
     @model_validator(mode="after")
     def _check_sections(self) -> Scenario:

@@ -178,10 +178,8 @@ class Sweep:
     cases: list[Case]
 
     def case_seed(self, case: Case) -> int | None:
-        """The perturbation seed of ``case``: ``seed + index`` when the sweep has a seed,
-        else the scenario's ``noise.seed`` (None when it has none)."""
-        if self.spec.seed is not None:
-            return self.spec.seed + case.index
+        """The case's ``noise.seed``: ``seed + index`` when the sweep has a seed (and does
+        not vary ``noise.seed`` itself), else the scenario's; None when it sets none."""
         value = paths.get_path(self.case_data(case), "noise.seed")
         return None if value is paths.MISSING or value is None else int(value)
 

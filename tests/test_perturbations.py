@@ -1,0 +1,66 @@
+"""Perturbations: off by default, deterministic from their seeds, one independent of another."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from formcli.perturbations import Perturbations, perturbations
+from formcli.scenario import Scenario
+
+
+def scenario(paper_data, **changes) -> Scenario:
+    return Scenario.model_validate({**paper_data, **changes})
+
+
+def states(count: int = 3) -> np.ndarray:
+    return np.tile(np.array([1.0, 2.0, 0.3, 0.8, 0.01]), (count, 1))
+
+
+def test_off_by_default(paper_data):
+    s = scenario(paper_data)
+    assert perturbations(s, s.robots) is None
+
+
+def test_noise_is_seeded_gaussian_and_leaves_speeds_alone(paper_data):
+    s = scenario(paper_data, noise={"position_m": 0.05, "heading_deg": 2.0, "seed": 4})
+    a, b = Perturbations(s, s.robots), Perturbations(s, s.robots)
+    own, seen = a.measure(states())
+    own2, seen2 = b.measure(states())
+    np.testing.assert_array_equal(own, own2)
+    np.testing.assert_array_equal(seen, seen2)
+    assert not np.allclose(own[:, :3], seen[:, :3])  # independent draws
+    np.testing.assert_array_equal(own[:, 3:], states()[:, 3:])
+    many = np.concatenate([a.measure(states(100))[0] - states(100) for _ in range(50)])
+    assert np.std(many[:, 0]) == pytest.approx(0.05, rel=0.05)
+    assert np.rad2deg(np.std(many[:, 2])) == pytest.approx(2.0, rel=0.05)
+    other = Perturbations(scenario(paper_data, noise={"position_m": 0.05, "seed": 5}), s.robots)
+    assert not np.allclose(other.measure(states())[0], own2)
+    summary = a.summary()["noise"]
+    assert summary["seed"] == 4 and 0.05 < summary["max_position_noise_m"] < 0.5
+
+
+def test_disturbance_and_noise_draw_from_their_own_seeds(paper_data):
+    noise = {"position_m": 0.01, "seed": 1}
+    s1 = scenario(paper_data, noise=noise)
+    s2 = scenario(paper_data, noise=noise, disturbance={"torque_nm": 0.01, "bias_nm": [0.1, -0.1]})
+    p1, p2 = Perturbations(s1, s1.robots), Perturbations(s2, s2.robots)
+    torques = np.zeros((3, 2))
+    assert p1.applied(torques) is torques
+    disturbed = p2.applied(torques)
+    assert np.mean(disturbed[:, 0]) == pytest.approx(0.1, abs=0.05)
+    assert np.mean(disturbed[:, 1]) == pytest.approx(-0.1, abs=0.05)
+    np.testing.assert_array_equal(p1.measure(states())[0], p2.measure(states())[0])
+
+
+def test_plant_mismatch_changes_the_plant_not_the_model(paper_data):
+    paper_data["robots"][1]["plant"] = {"mass": 2.4, "inertia": 0.8}
+    s = scenario(paper_data)
+    p = perturbations(s, s.robots)
+    assert p is not None
+    np.testing.assert_array_equal(p.plant_consts[1], [2.4, 0.05, 0.05, 0.8])
+    np.testing.assert_array_equal(p.plant_consts[0], [2.0, 0.05, 0.05, 1.0])
+    assert s.robots[1].params().mass == 2.0
+    assert p.summary() == {"plant": {"follower1": {"mass": 2.4, "inertia": 0.8}}}
+    own, seen = p.measure(states())
+    assert own is seen  # no noise: the true states
