@@ -83,6 +83,7 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[Any]:
                     n_workers=workers or os.cpu_count() or 1,
                     threads_per_worker=1,
                     processes=True,
+                    host="127.0.0.1",
                     dashboard_address=None,
                     silence_logs=logging.ERROR,
                 )
