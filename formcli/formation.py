@@ -1,4 +1,4 @@
-"""Leader-follower geometry (paper §II.A, DESIGN.md §4).
+"""Leader-follower geometry (paper §II.A, docs/DESIGN.md §4).
 
 A follower keeps distance ``L`` (m) and angle ``Psi`` (rad) to its leader, both measured in
 the leader's body frame (x forward, y to the left), angles counter-clockwise:

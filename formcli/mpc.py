@@ -1,4 +1,4 @@
-"""The MPC quadratic program for one robot (paper eqs. 8-13 as corrected by DESIGN.md §2).
+"""The MPC quadratic program for one robot (paper eqs. 8-13 as corrected by docs/DESIGN.md §2).
 
 At step k the controller knows the state ``s(k)`` and the input ``u(k-1)`` applied during the
 previous step, and chooses the increments ``du(k), ..., du(k+Nu-1)`` (the input is held after

@@ -1,4 +1,4 @@
-"""Differential-drive robot driven by its wheel torques (paper §II.B, DESIGN.md §1).
+"""Differential-drive robot driven by its wheel torques (paper §II.B, docs/DESIGN.md §1).
 
 State ``s = [x, y, psi, u, omega]`` (m, m, rad, m/s, rad/s), input ``tau = [tau_r, tau_l]``
 (N·m). Continuous dynamics::

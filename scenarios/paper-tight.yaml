@@ -1,6 +1,6 @@
 # The paper's experiment (§IV, Table I) with torque limits that bind: |tau| <= 0.12 N m.
 # Everything else as scenarios/paper.yaml; the leader's start (0.161 N m there) is limited.
-# Choices the paper leaves open are marked CHOICE; DESIGN.md §4-5 explains the readings.
+# Choices the paper leaves open are marked CHOICE; docs/DESIGN.md §4-5 explains the readings.
 name: paper-tight
 description: >
   Leader-follower formation of three torque-driven robots; the leader tracks a straight

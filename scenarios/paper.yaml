@@ -1,5 +1,5 @@
 # The paper's experiment (§IV, Table I): one leader, two followers, same robot.
-# Choices the paper leaves open are marked CHOICE; DESIGN.md §4-5 explains the readings.
+# Choices the paper leaves open are marked CHOICE; docs/DESIGN.md §4-5 explains the readings.
 name: paper
 description: >
   Leader-follower formation of three torque-driven robots; the leader tracks a straight

@@ -1,6 +1,6 @@
 """The QP that every solver takes and the result that every solver returns.
 
-The problem is the simplified dual network's form (paper eq. 13, DESIGN.md §2)::
+The problem is the simplified dual network's form (paper eq. 13, docs/DESIGN.md §2)::
 
     minimise    1/2 x' W x + c' x
     subject to  l <= E x <= h

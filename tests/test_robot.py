@@ -1,4 +1,4 @@
-"""Tests of formcli.robot: the equations of DESIGN.md §1, the Euler step and its Jacobians."""
+"""Tests of formcli.robot: the equations of docs/DESIGN.md §1, the Euler step and its Jacobians."""
 
 from __future__ import annotations
 
@@ -92,7 +92,7 @@ def test_step_jacobians_match_finite_differences(params, seed):
 
 
 def test_torques_do_not_move_the_pose_within_one_step():
-    """C B = 0: the reason the paper's literal prediction matrix C~ G is zero (DESIGN.md §2)."""
+    """C B = 0: why the paper's literal prediction matrix C~ G is zero (docs/DESIGN.md §2)."""
     rng = np.random.default_rng(42)
     for _ in range(5):
         s = rng.normal(size=5)

@@ -62,7 +62,7 @@ def test_straight_quadratic_peak_turn_rate(a, speed_x):
 
 
 def test_straight_quadratic_prototype_hint():
-    """DESIGN.md §5: a = 0.00625 at 1 m/s along x peaks at 0.0125 rad/s."""
+    """docs/DESIGN.md §5: a = 0.00625 at 1 m/s along x peaks at 0.0125 rad/s."""
     dt = 1e-3
     t = np.arange(0.0, 20.0, dt)
     psi = StraightQuadratic().poses(t)[:, 2]
