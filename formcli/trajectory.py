@@ -43,11 +43,21 @@ class StraightQuadratic(_Reference):
     and its turn rate peaks at ``2 a speed_x`` rad/s where the curve starts.
     """
 
-    type: Literal["straight_quadratic"] = "straight_quadratic"
-    start: tuple[float, float] = (0.0, 0.0)  # m, (x0, y0)
-    speed_x: PositiveFloat = 1.0  # m/s along x
-    curve_start_x: float = 5.0  # m, x1
-    curvature: float = 0.00625  # 1/m, a
+    type: Literal["straight_quadratic"] = Field(
+        "straight_quadratic",
+        description="The paper's path: straight along x, then y = y0 + a (x - x1)^2.",
+    )
+    start: tuple[float, float] = Field(
+        (0.0, 0.0), description="Position [x0, y0] at t = 0; heading along +x there (m)."
+    )
+    speed_x: PositiveFloat = Field(
+        1.0, description="Speed along x throughout, > 0; the speed grows on the curve (m/s)."
+    )
+    curve_start_x: float = Field(5.0, description="x1, where the curve begins (m).")
+    curvature: float = Field(
+        0.00625,
+        description="a of y = y0 + a (x - x1)^2; the turn rate peaks at 2 a speed_x (1/m).",
+    )
 
     def poses(self, t: np.ndarray) -> np.ndarray:
         return _poses(*self._path(t))
@@ -72,10 +82,12 @@ class StraightQuadratic(_Reference):
 class StraightLine(_Reference):
     """Constant speed along a fixed heading."""
 
-    type: Literal["line"] = "line"
-    start: tuple[float, float] = (0.0, 0.0)  # m
-    heading_deg: float = 0.0  # deg, from the x axis, counter-clockwise
-    speed: PositiveFloat = 1.0  # m/s
+    type: Literal["line"] = Field("line", description="A straight line at constant speed.")
+    start: tuple[float, float] = Field((0.0, 0.0), description="Position [x, y] at t = 0 (m).")
+    heading_deg: float = Field(
+        0.0, description="Direction, counter-clockwise from the world x axis (deg)."
+    )
+    speed: PositiveFloat = Field(1.0, description="Constant speed, > 0 (m/s).")
 
     def poses(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)
@@ -88,12 +100,20 @@ class StraightLine(_Reference):
 class Circle(_Reference):
     """Constant speed around a circle; ``clockwise`` picks the direction."""
 
-    type: Literal["circle"] = "circle"
-    center: tuple[float, float] = (0.0, 0.0)  # m
-    radius: PositiveFloat = 5.0  # m
-    speed: PositiveFloat = 1.0  # m/s
-    start_angle_deg: float = -90.0  # deg, polar angle of the start point about the centre
-    clockwise: bool = False
+    type: Literal["circle"] = Field("circle", description="A circle at constant speed.")
+    center: tuple[float, float] = Field((0.0, 0.0), description="Centre [x, y] (m).")
+    radius: PositiveFloat = Field(5.0, description="Radius, > 0 (m).")
+    speed: PositiveFloat = Field(1.0, description="Constant speed along the circle, > 0 (m/s).")
+    start_angle_deg: float = Field(
+        -90.0,
+        description="Where the path starts: polar angle of the start point seen from the "
+        "centre, counter-clockwise from the world x axis; -90 is south of the centre (deg).",
+    )
+    clockwise: bool = Field(
+        False,
+        description="Direction of travel; the heading at the start is start_angle_deg + 90 "
+        "deg counter-clockwise, - 90 clockwise.",
+    )
 
     def poses(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)
@@ -115,9 +135,16 @@ class Waypoints(_Reference):
     at the last segment's heading once the path is finished.
     """
 
-    type: Literal["waypoints"] = "waypoints"
-    points: list[tuple[float, float]] = Field(min_length=2)  # m
-    speed: PositiveFloat = 1.0  # m/s
+    type: Literal["waypoints"] = Field(
+        "waypoints",
+        description="Straight segments through points; it stops and holds the last point.",
+    )
+    points: list[tuple[float, float]] = Field(
+        min_length=2,
+        description="[[x, y], ...], at least 2, consecutive points distinct; the path starts "
+        "at the first (m). Required.",
+    )
+    speed: PositiveFloat = Field(1.0, description="Constant speed along the segments, > 0 (m/s).")
 
     @model_validator(mode="after")
     def _distinct(self) -> Waypoints:

@@ -125,3 +125,15 @@ def test_nothing_refers_outside_the_repository() -> None:
             if any(outside in line for outside in OUTSIDE):
                 offenders.append(f"{path.relative_to(ROOT)}:{number}: {line.strip()}")
     assert offenders == []
+
+
+def test_the_scenario_examples_of_the_docs_are_valid(tmp_path: Path) -> None:
+    from formcli.scenario import read_scenario
+
+    text = (ROOT / "docs" / "SCENARIOS.md").read_text(encoding="utf-8")
+    examples = re.findall(r"^```yaml\n(.*?)^```", text, re.DOTALL | re.MULTILINE)
+    assert examples
+    for i, example in enumerate(examples):
+        path = tmp_path / f"example{i}.yaml"
+        path.write_text(example, encoding="utf-8")
+        read_scenario(path, check_solvers=True)  # raises ScenarioError with every problem

@@ -54,11 +54,13 @@ class _Model(BaseModel):
 class InitialState(_Model):
     """Robot state at t = 0."""
 
-    x: float = 0.0  # m
-    y: float = 0.0  # m
-    heading_deg: float = 0.0  # deg, counter-clockwise from the x axis
-    speed: float = 0.0  # m/s
-    omega: float = 0.0  # rad/s
+    x: float = Field(0.0, description="Position x in the world frame at t = 0 (m).")
+    y: float = Field(0.0, description="Position y in the world frame at t = 0 (m).")
+    heading_deg: float = Field(
+        0.0, description="Heading at t = 0, counter-clockwise from the world x axis (deg)."
+    )
+    speed: float = Field(0.0, description="Forward speed u at t = 0 (m/s).")
+    omega: float = Field(0.0, description="Turn rate at t = 0, counter-clockwise (rad/s).")
 
     def vector(self) -> np.ndarray:
         """``[x, y, psi, u, omega]`` (5,), psi in rad."""
@@ -68,13 +70,30 @@ class InitialState(_Model):
 class Robot(_Model):
     """One differential-drive robot (defaults: the paper's robot)."""
 
-    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
-    mass: PositiveFloat = 2.0  # kg
-    wheel_radius: PositiveFloat = 0.05  # m
-    half_axle: PositiveFloat = 0.05  # m
-    inertia: PositiveFloat = 1.0  # kg m^2
-    initial_state: InitialState = InitialState()
-    initial_torque: tuple[float, float] = (0.0, 0.0)  # N m, (right, left) before t = 0
+    name: str = Field(
+        min_length=1,
+        pattern=r"^[A-Za-z0-9_.-]+$",
+        description="Unique robot name (letters, digits, _ . -), used in topics and in "
+        "formation. Required.",
+    )
+    mass: PositiveFloat = Field(2.0, description="Mass m, > 0 (kg).")
+    wheel_radius: PositiveFloat = Field(0.05, description="Wheel radius r, > 0 (m).")
+    half_axle: PositiveFloat = Field(
+        0.05, description="Half the distance between the wheels b, > 0 (m)."
+    )
+    inertia: PositiveFloat = Field(
+        1.0, description="Moment of inertia I_z about the centre of mass, > 0 (kg·m²)."
+    )
+    initial_state: InitialState = Field(
+        InitialState(),
+        description="State at t = 0; need not lie on the leader's path or in the follower's "
+        "slot (an offset is a transient the MPC closes).",
+    )
+    initial_torque: tuple[float, float] = Field(
+        (0.0, 0.0),
+        description="Torques [right, left] applied before t = 0, the MPC's u(k-1) at the "
+        "first step; inside mpc.torque_limits (N·m).",
+    )
 
     def params(self) -> RobotParams:
         return RobotParams(self.mass, self.wheel_radius, self.half_axle, self.inertia)
@@ -83,22 +102,45 @@ class Robot(_Model):
 class Follower(_Model):
     """A follower keeps ``distance`` and ``angle_deg`` to its ``leader``."""
 
-    name: str
-    leader: str
-    distance: PositiveFloat  # m, L_d
-    angle_deg: float  # deg, Psi_d, measured as the formation's convention says
+    name: str = Field(description="The follower: one of the robots, listed once. Required.")
+    leader: str = Field(
+        description="The robot it follows: the root leader or another follower. Required."
+    )
+    distance: PositiveFloat = Field(
+        description="Desired distance L_d to its leader, > 0 (m). Required."
+    )
+    angle_deg: float = Field(
+        description="Desired angle Psi_d to its leader, counter-clockwise from the axis that "
+        "formation.convention names (deg). Required."
+    )
 
 
 class Formation(_Model):
-    convention: Convention = "lateral"
-    followers: list[Follower] = []
+    """Who follows whom, at which distance and angle."""
+
+    convention: Convention = Field(
+        "lateral",
+        description="Axis the followers' angle_deg is measured from, in the leader's frame: "
+        "'lateral' from its left axis (the paper's 16.7 and 163.3 deg are a symmetric wedge), "
+        "'heading' from its heading.",
+    )
+    followers: list[Follower] = Field(
+        [],
+        description="One entry per follower; every robot but the root leader is listed.",
+    )
 
 
 class Limits(_Model):
     """Lower and upper limits; ``null`` leaves that side unbounded."""
 
-    min: list[float | None]
-    max: list[float | None]
+    min: list[float | None] = Field(
+        description="Lower limits, one per input or output, null for none (unit of the "
+        "limited quantity). Required."
+    )
+    max: list[float | None] = Field(
+        description="Upper limits, one per input or output, null for none (unit of the "
+        "limited quantity). Required."
+    )
 
     def arrays(self, size: int, label: str) -> tuple[np.ndarray, np.ndarray]:
         if len(self.min) != size or len(self.max) != size:
@@ -152,22 +194,58 @@ class SoftOutputLimits(_Model):
     compare with Q).
     """
 
-    penalty: PositiveFloat  # quadratic weight on the slack
-    linear_penalty: NonNegativeFloat = 0.0  # linear weight on the slack
+    penalty: PositiveFloat = Field(
+        description="Weight rho of the squared slack, > 0; compare with Q (cost per m² or "
+        "rad²). Required."
+    )
+    linear_penalty: NonNegativeFloat = Field(
+        0.0,
+        description="Weight of the slack itself, >= 0; large enough, a limit that can be met "
+        "is met exactly (cost per m or rad).",
+    )
 
 
 class MPC(_Model):
     """MPC settings shared by every robot."""
 
-    horizon: PositiveInt = 10  # N, steps
-    control_horizon: PositiveInt = 3  # Nu, steps
-    Q: tuple[float, float, float] = (100.0, 500.0, 0.1)  # weights on x, y, psi errors
-    R: tuple[float, float] = (0.1, 0.1)  # weights on torque increments
-    torque_limits: Limits = Limits(min=[-0.5, -0.5], max=[0.5, 0.5])  # N m (right, left)
-    torque_increment_limits: Limits = _unbounded(2)  # N m per step
-    output_limits: Limits = _unbounded(3)  # m, m, rad on the pose
-    soft_output_limits: SoftOutputLimits | None = None  # None: output limits are hard
-    linearise: Literal["shifted", "hold"] = "shifted"
+    horizon: PositiveInt = Field(10, description="Prediction horizon N, >= 1 (steps).")
+    control_horizon: PositiveInt = Field(
+        3,
+        description="Control horizon Nu, 1 <= Nu <= N: torque increments chosen, the "
+        "torques held after (steps).",
+    )
+    Q: tuple[float, float, float] = Field(
+        (100.0, 500.0, 0.1),
+        description="Diagonal weight of the [x, y, psi] tracking errors, each >= 0, not all 0 "
+        "(1/m², 1/m², 1/rad²).",
+    )
+    R: tuple[float, float] = Field(
+        (0.1, 0.1),
+        description="Diagonal weight of the [right, left] torque increments, each > 0 (1/(N·m)²).",
+    )
+    torque_limits: Limits = Field(
+        Limits(min=[-0.5, -0.5], max=[0.5, 0.5]),
+        description="Wheel torque limits {min: [right, left], max: [right, left]} (N·m).",
+    )
+    torque_increment_limits: Limits = Field(
+        _unbounded(2),
+        description="Limits on each step's torque change [right, left]; must allow 0 (N·m "
+        "per step).",
+    )
+    output_limits: Limits = Field(
+        _unbounded(3),
+        description="Limits on the predicted pose [x, y, psi] over the horizon (m, m, rad).",
+    )
+    soft_output_limits: SoftOutputLimits | None = Field(
+        None,
+        description="null: output_limits are hard constraints; a mapping makes them soft, "
+        "with one slack per limited output.",
+    )
+    linearise: Literal["shifted", "hold"] = Field(
+        "shifted",
+        description="Nominal trajectory the QP is linearised about: 'shifted', the previous "
+        "plan shifted by one step; 'hold', u(k-1) held as the paper writes.",
+    )
 
     # Field validators, not one after-model check: Pydantic skips a model's own checks when
     # any of its fields fails, and each problem of a file must be reported with the others.
@@ -279,8 +357,14 @@ class MPC(_Model):
 
 
 class Simulation(_Model):
-    dt: PositiveFloat = 0.05  # s, sample time h
-    duration: PositiveFloat = 20.0  # s
+    """Sample time and length of the run."""
+
+    dt: PositiveFloat = Field(
+        0.05, description="Sample time h of the MPC and of the plant's Euler step, > 0 (s)."
+    )
+    duration: PositiveFloat = Field(
+        20.0, description="Length of the run, a whole number of steps of dt, > 0 (s)."
+    )
 
     @model_validator(mode="after")
     def _check(self) -> Simulation:
@@ -326,9 +410,13 @@ SolverOptions = dict[str, float | int | str | bool]
 class FallbackPolicy(_Model):
     """Solve a failed step's QP again with another solver (one instance per robot)."""
 
-    fallback: str = Field(min_length=1)  # solver name
-    options: SolverOptions = {}  # the fallback solver's options
-    then: Literal["abort", "hold"] = "abort"  # when the fallback fails too
+    fallback: str = Field(
+        min_length=1, description="Solver that solves the failed QP again. Required."
+    )
+    options: SolverOptions = Field({}, description="The fallback solver's options.")
+    then: Literal["abort", "hold"] = Field(
+        "abort", description="What happens when the fallback fails too: 'abort' or 'hold'."
+    )
 
 
 def _policy_variant(value: Any) -> str:
@@ -345,9 +433,22 @@ OnFailure = Annotated[
 
 
 class SolverChoice(_Model):
-    name: str = "sdn"
-    options: SolverOptions = {}
-    on_failure: OnFailure = "abort"
+    """The QP solver and what happens when a QP is not solved."""
+
+    name: str = Field(
+        "sdn",
+        description="QP solver: sdn, osqp, proxsuite, cvxpy, a qpsolvers backend or a plugin "
+        "(formcli solvers lists them); run --solver overrides it.",
+    )
+    options: SolverOptions = Field(
+        {},
+        description="Options passed to the solver (for sdn: method, atol, rtol, max_iter, dt0).",
+    )
+    on_failure: OnFailure = Field(
+        "abort",
+        description="When a QP is not solved: 'abort' stops the run (exit 3), 'hold' applies "
+        "the previous torques, {fallback: NAME, options, then} solves it again with NAME.",
+    )
 
     @property
     def fallback(self) -> FallbackPolicy | None:
@@ -366,14 +467,30 @@ class SolverChoice(_Model):
 class Scenario(_Model):
     """A whole run: robots, formation, leader reference, MPC, simulation and solver."""
 
-    name: str = "scenario"
-    description: str = ""
-    robots: list[Robot] = Field(min_length=1)
-    formation: Formation = Formation()
-    leader_reference: LeaderReference = StraightQuadratic()
-    mpc: MPC = MPC()
-    simulation: Simulation = Simulation()
-    solver: SolverChoice = SolverChoice()
+    name: str = Field(
+        "scenario",
+        description="The scenario's name: shown in titles and the progress bar, stored in "
+        "the log; the default log file is named after the file, not this.",
+    )
+    description: str = Field(
+        "", description="Free text for people; kept in the scenario copy attached to the log."
+    )
+    robots: list[Robot] = Field(
+        min_length=1, description="Every robot of the run, at least one. Required."
+    )
+    formation: Formation = Field(
+        Formation(), description="Who follows whom; exactly one robot follows nobody."
+    )
+    leader_reference: LeaderReference = Field(
+        StraightQuadratic(),
+        description="The root leader's path, chosen by type: straight_quadratic (default), "
+        "line, circle or waypoints.",
+    )
+    mpc: MPC = Field(MPC(), description="Horizons, weights and limits, the same for every robot.")
+    simulation: Simulation = Field(Simulation(), description="Sample time and duration.")
+    solver: SolverChoice = Field(
+        SolverChoice(), description="QP solver, its options and the failure policy."
+    )
 
     @model_validator(mode="after")
     def _check_sections(self) -> Scenario:
