@@ -1,3 +1,29 @@
-"""formcli: model predictive control of leader-follower robot formations."""
+"""formcli: model predictive control of leader-follower robot formations.
+
+The Python API (``formcli.api``, documented in docs/API.md) is available from the package:
+``formcli.load``, ``formcli.run``, ``formcli.read_run``, ``formcli.Run``,
+``formcli.SolverStats`` and ``formcli.ScenarioError``. They are imported on first use, so that
+``import formcli`` (and the CLI) does not load the solvers and pandas.
+"""
+
+from __future__ import annotations
+
+from typing import Any
 
 __version__ = "0.1.0"
+
+_API = ("Run", "ScenarioError", "SolverStats", "load", "read_run", "run")
+
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _API:
+        from . import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'formcli' has no attribute '{name}'")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_API])

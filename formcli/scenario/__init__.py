@@ -40,7 +40,7 @@ problem with its line and column, and the solver names and options it asks for).
 """
 
 from .checks import MAX_STEPS
-from .load import ScenarioFile, load_scenario, read_scenario
+from .load import ScenarioFile, load_scenario, read_scenario, scenario_from_data
 from .models import (
     MPC,
     FallbackPolicy,
@@ -73,4 +73,5 @@ __all__ = [
     "SolverOptions",
     "load_scenario",
     "read_scenario",
+    "scenario_from_data",
 ]

@@ -13,12 +13,15 @@ rejected anyway, so that they are reported with the rest.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import types
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Union, get_args, get_origin
 
+import numpy as np
+import yaml
 from pydantic import BaseModel, Field, PositiveInt, TypeAdapter, ValidationError
 
 from .. import yaml_positions
@@ -262,6 +265,74 @@ def read_scenario(
         ) from None
     except yaml_positions.TooLargeError as exc:
         raise ScenarioError(path, [str(exc)]) from None
+    return _checked(path, text, located, check_solvers, solver_override)
+
+
+def scenario_from_data(
+    data: Mapping[str, Any],
+    name: str = "<dict>",
+    check_solvers: bool = False,
+    solver_override: str | None = None,
+) -> ScenarioFile:
+    """Validate a scenario given as Python data (what a scenario file's YAML reads as).
+
+    The data goes through the very checks of :func:`read_scenario`, and its problems are
+    reported the same way, by field path but without a line and column:
+    ``<dict>: mpc.horizon: ...``. Tuples and numpy arrays and scalars are taken as lists and
+    numbers.
+
+    Parameters
+    ----------
+    data : mapping
+        The scenario's sections, as in a file (``{"robots": [{"name": "leader"}], ...}``).
+    name : str
+        What the error messages and ``ScenarioFile.path`` call the data.
+    check_solvers, solver_override
+        As for :func:`read_scenario`.
+
+    Returns
+    -------
+    ScenarioFile
+        Its ``text`` is the data written as YAML (what a log attaches as ``scenario.yaml``).
+
+    Raises
+    ------
+    ScenarioError
+        Every problem of the data.
+    """
+    path = Path(name)
+    try:
+        text = yaml.safe_dump(_plain(data), sort_keys=False, allow_unicode=True)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(path, [f"holds a value that is not plain data ({exc})"]) from None
+    located = yaml_positions.load(text)
+    # The field paths stay (error locations are resolved through them); the positions are
+    # those of the text written here, which the user never saw, so they are dropped.
+    located = dataclasses.replace(
+        located, keys=dict.fromkeys(located.keys), values={}, duplicates=[]
+    )
+    return _checked(path, text, located, check_solvers, solver_override)
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with mappings as dicts, sequences as lists and numpy scalars as numbers."""
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _checked(
+    path: Path,
+    text: str,
+    located: yaml_positions.Located,
+    check_solvers: bool,
+    solver_override: str | None,
+) -> ScenarioFile:
+    """Every problem of a parsed scenario at once (``ScenarioError``), or the valid file."""
     data = located.data
     if not isinstance(data, dict):
         raise ScenarioError(

@@ -1,0 +1,428 @@
+"""The Python API, for notebooks and scripts: load a scenario, run it, read a run back.
+
+::
+
+    import formcli
+
+    run = formcli.run("scenarios/paper.yaml", steps=100)   # or a dict, or formcli.load(...)
+    run.final_errors()                    # {"follower1": (m, deg), ...}
+    run.robots["follower1"].state[:, 0]   # x (m), shape (k,)
+    df = run.frame()                      # pandas: one row per robot and step
+    run.solver_stats.solve_time_ms_median # the numbers of `formcli inspect --json`
+    again = formcli.read_run("paper-sdn.mcap")  # the same object, from a log
+
+A run always goes through a log: ``run`` writes the MCAP log that ``formcli run`` writes (to
+``log``, or to a temporary file removed afterwards) and reads it back, so a ``Run`` holds the
+very numbers ``formcli inspect`` and Foxglove show, whether it comes from ``run`` or from
+``read_run``. Scenarios are validated as by the CLI, and bad input raises the CLI's errors:
+``ScenarioError`` (a ``UserError``) with every problem of the file or dict.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import warnings
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .closed_loop import ClosedLoop
+from .errors import RunAborted, ScenarioError, SolverSetupError, UserError
+from .log_reader import RobotLog, RunLog, read_log, summarize
+from .log_writer import RunLogWriter, partial_path
+from .records import RunSummary
+from .run_info import run_info
+from .scenario import ScenarioFile, read_scenario, scenario_from_data
+
+if TYPE_CHECKING:  # pandas is imported when a frame is asked for, not with formcli
+    import pandas as pd
+
+ScenarioSource = str | os.PathLike | Mapping[str, Any] | ScenarioFile
+"""A scenario file's path, the scenario as a dict (the file's YAML as Python data), or the
+result of :func:`load`."""
+
+#: Columns of :meth:`Run.frame` after ``robot``, ``step`` and ``time``: the log's field
+#: names (units in ``formcli/log_schema.py`` and docs/API.md) and how to get each from a
+#: ``RobotLog``.
+_COLUMNS: tuple[tuple[str, Any], ...] = (
+    ("x", lambda r: r.state[:, 0]),
+    ("y", lambda r: r.state[:, 1]),
+    ("psi", lambda r: r.state[:, 2]),
+    ("u", lambda r: r.state[:, 3]),
+    ("omega", lambda r: r.state[:, 4]),
+    ("tau_r", lambda r: r.torque[:, 0]),
+    ("tau_l", lambda r: r.torque[:, 1]),
+    ("ref_x", lambda r: r.reference[:, 0]),
+    ("ref_y", lambda r: r.reference[:, 1]),
+    ("ref_psi", lambda r: r.reference[:, 2]),
+    ("distance", lambda r: r.distance),
+    ("desired_distance", lambda r: r.desired_distance),
+    ("distance_error", lambda r: r.distance_error),
+    ("angle_deg", lambda r: r.angle_deg),
+    ("desired_angle_deg", lambda r: r.desired_angle_deg),
+    ("angle_error_deg", lambda r: r.angle_error_deg),
+    ("tracking_error", lambda r: r.tracking_error),
+    ("converged", lambda r: r.converged),
+    ("iterations", lambda r: r.iterations),
+    ("residual", lambda r: r.residual),
+    ("solve_time_ms", lambda r: r.solve_time_ms),
+    ("status", lambda r: np.array(r.status, dtype=object)),
+    ("policy", lambda r: np.array(r.policy, dtype=object)),
+)
+
+
+def load(source: ScenarioSource, solver: str | None = None) -> ScenarioFile:
+    """Read and validate a scenario, with the checks and errors of ``formcli run``.
+
+    Parameters
+    ----------
+    source : str, PathLike, mapping or ScenarioFile
+        A scenario file, or its content as Python data (``{"robots": [...], "mpc": {...}}``;
+        tuples and numpy values are taken as lists and numbers). A ``ScenarioFile`` is
+        returned as it is.
+    solver : str, optional
+        The solver that will replace the scenario's ``solver.name`` (as ``--solver``): the
+        scenario's own name is then not checked.
+
+    Returns
+    -------
+    ScenarioFile
+        ``.scenario`` is the validated model (``.scenario.mpc.horizon``, ...), ``.text`` the
+        YAML a log attaches, ``.path`` the file (``<dict>`` for data).
+
+    Raises
+    ------
+    ScenarioError
+        Every problem of the file or data at once, each as ``FILE:LINE:COLUMN: field.path:
+        what is wrong (found ...)`` (``<dict>: field.path: ...`` for data).
+    """
+    if isinstance(source, ScenarioFile):
+        return source
+    if isinstance(source, Mapping):
+        return scenario_from_data(source, check_solvers=True, solver_override=solver)
+    return read_scenario(source, check_solvers=True, solver_override=solver)
+
+
+@dataclass(frozen=True)
+class SolverStats:
+    """Solver statistics of a run, pooled over every robot's QP of every step.
+
+    The numbers of ``formcli inspect --json``'s ``solver_stats``; robots a solver did not run
+    for (status ``skipped``, after an abort) are left out. None for a run without steps.
+
+    Attributes
+    ----------
+    solve_time_ms_median, solve_time_ms_p99, solve_time_ms_max : float or None
+        Wall-clock solve time per QP (ms); the only numbers of a run that are not
+        deterministic.
+    iterations_median : float or None
+        Solver iterations per QP (-).
+    iterations_max : int or None
+        Most iterations of one QP (-).
+    not_converged : int
+        QPs the solver did not solve (-).
+    policy_uses : dict[str, int]
+        Failure policy (``hold``, ``fallback:NAME``, ``abort``) -> robot-steps it was used at.
+    """
+
+    solve_time_ms_median: float | None
+    solve_time_ms_p99: float | None
+    solve_time_ms_max: float | None
+    iterations_median: float | None
+    iterations_max: int | None
+    not_converged: int
+    policy_uses: dict[str, int] = field(default_factory=dict)
+
+    @classmethod
+    def from_summary(cls, stats: Mapping[str, Any]) -> SolverStats:
+        """From the ``solver_stats`` of :func:`formcli.log_reader.summarize`."""
+        times, iterations = stats["solve_time_ms"], stats["iterations"]
+        return cls(
+            solve_time_ms_median=times["median"],
+            solve_time_ms_p99=times["p99"],
+            solve_time_ms_max=times["max"],
+            iterations_median=iterations["median"],
+            iterations_max=iterations["max"],
+            not_converged=int(stats["not_converged"]),
+            policy_uses=dict(stats.get("policy_uses", {})),
+        )
+
+
+@dataclass(frozen=True)
+class Run:
+    """One closed-loop run: every robot's time series and the run's statistics.
+
+    Made by :func:`run` or :func:`read_run`, both from the run's log.
+
+    Attributes
+    ----------
+    scenario : str
+        The scenario's ``name``.
+    solver : str
+        The solver that drove the loop.
+    dt : float
+        Sample time (s).
+    steps : int
+        Control steps recorded, ``k`` (every array below has length ``k``).
+    status : str
+        ``"completed"``, ``"aborted"`` (a QP not solved under ``on_failure: abort``, or a
+        non-finite value: ``message`` says which robot and step), ``"interrupted"`` or
+        ``"unfinished"`` (a log whose run was killed or is still going).
+    message : str
+        The run's closing message ("" when it completed).
+    robots : dict[str, RobotLog]
+        Name -> that robot's numpy arrays, in the scenario's order: ``time`` (k,) s,
+        ``state`` (k, 5) x m, y m, psi rad, u m/s, omega rad/s, ``torque`` (k, 2) N·m,
+        ``reference`` (k, 3), ``distance_error`` (k,) m and ``angle_error_deg`` (k,) deg
+        (NaN for the root leader), the solver's ``converged``, ``iterations``, ``residual``,
+        ``solve_time_ms`` (k,), and its ``role`` and ``leader``. See docs/API.md.
+    solver_stats : SolverStats
+        As ``formcli inspect --json`` reports them.
+    summary : dict
+        ``formcli inspect --json``'s whole summary of the log.
+    log_path : Path or None
+        The log the run was read from; None when :func:`run` wrote it to a temporary file.
+    log : RunLog
+        Everything read from the log (metadata, versions, the scenario text).
+    """
+
+    scenario: str
+    solver: str
+    dt: float
+    steps: int
+    status: str
+    message: str
+    robots: dict[str, RobotLog]
+    solver_stats: SolverStats
+    summary: dict
+    log_path: Path | None
+    log: RunLog
+
+    @classmethod
+    def from_log(cls, log: RunLog, log_path: Path | None) -> Run:
+        """The ``Run`` of a log read by :func:`formcli.log_reader.read_log`."""
+        summary = summarize(log)
+        return cls(
+            scenario=summary["scenario"],
+            solver=summary["solver"],
+            dt=summary["dt"],
+            steps=summary["steps"],
+            status=summary["status"],
+            message=summary["message"],
+            robots=dict(log.robots),
+            solver_stats=SolverStats.from_summary(summary["solver_stats"]),
+            summary=summary,
+            log_path=log_path,
+            log=log,
+        )
+
+    @property
+    def completed(self) -> bool:
+        """True when the run went through every step it was asked for."""
+        return self.status == "completed"
+
+    @property
+    def time(self) -> np.ndarray:
+        """Times of the recorded steps, shape (k,), s (the same for every robot)."""
+        first = next(iter(self.robots.values()), None)
+        return np.zeros(0) if first is None else first.time
+
+    @property
+    def followers(self) -> list[str]:
+        """Names of the robots that follow a leader, in the scenario's order."""
+        return [name for name, r in self.robots.items() if r.leader is not None]
+
+    def final_errors(self) -> dict[str, tuple[float, float]]:
+        """Each follower's formation errors at the last step: ``(distance m, angle deg)``.
+
+        The ``final_distance_error_m`` and ``final_angle_error_deg`` of ``formcli inspect
+        --json``; NaN where the log has no finite value.
+        """
+        robots = self.summary["robots"]
+        out = {}
+        for name in self.followers:
+            d, a = robots[name]["final_distance_error_m"], robots[name]["final_angle_error_deg"]
+            out[name] = (math.nan if d is None else d, math.nan if a is None else a)
+        return out
+
+    def frame(self, robot: str | None = None) -> pd.DataFrame:
+        """The time series as a pandas DataFrame.
+
+        Parameters
+        ----------
+        robot : str, optional
+            One robot: a frame indexed by ``time`` (s), one row per step. None: every
+            robot, one row per robot and step, with columns ``robot``, ``step`` and ``time``
+            first (``frame().groupby("robot")`` splits it again).
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns named as the log's fields, in its units: ``x``, ``y`` (m), ``psi`` (rad),
+            ``u`` (m/s), ``omega`` (rad/s), ``tau_r``, ``tau_l`` (N·m), ``ref_x``, ``ref_y``
+            (m), ``ref_psi`` (rad), ``distance``, ``desired_distance``, ``distance_error``
+            (m), ``angle_deg``, ``desired_angle_deg``, ``angle_error_deg`` (deg),
+            ``tracking_error`` (m), ``converged``, ``iterations``, ``residual``,
+            ``solve_time_ms`` (ms), ``status``, ``policy``. Formation columns are NaN for the
+            root leader.
+
+        Raises
+        ------
+        KeyError
+            ``robot`` is not a robot of the run (the message lists them).
+        """
+        import pandas as pd
+
+        if robot is not None:
+            if robot not in self.robots:
+                raise KeyError(f"no robot '{robot}' in this run; robots: {', '.join(self.robots)}")
+            log = self.robots[robot]
+            data = {"step": log.step, **{name: get(log) for name, get in _COLUMNS}}
+            return pd.DataFrame(data, index=pd.Index(log.time, name="time"))
+        frames = [self.frame(name).reset_index().assign(robot=name) for name in self.robots]
+        whole = pd.concat(frames, ignore_index=True)
+        first = ["robot", "step", "time"]
+        return whole[first + [c for c in whole.columns if c not in first]]
+
+
+def run(
+    source: ScenarioSource,
+    *,
+    solver: str | None = None,
+    steps: int | None = None,
+    log: str | os.PathLike | None = None,
+    force: bool = False,
+) -> Run:
+    """Run a scenario in closed loop, as ``formcli run`` does, and return its time series.
+
+    Parameters
+    ----------
+    source : str, PathLike, mapping or ScenarioFile
+        The scenario (see :func:`load`).
+    solver : str, optional
+        Solver name, replacing the scenario's ``solver.name`` (``--solver``).
+    steps : int, optional
+        Run only this many control steps (at most the scenario's ``duration / dt``).
+    log : str or PathLike, optional
+        Keep the MCAP log here (``formcli inspect``, ``plot`` and Foxglove read it). Without
+        it the log goes to a temporary file that is removed once read.
+    force : bool
+        Replace an existing ``log`` (and its ``.NAME.partial``); otherwise that is an error.
+
+    Returns
+    -------
+    Run
+        Read back from the log. A run stopped by an unsolved QP under ``on_failure: abort``
+        or by a non-finite value returns with ``status == "aborted"`` and a
+        ``RuntimeWarning`` carrying its message, holding every step up to the failed one.
+
+    Raises
+    ------
+    ScenarioError, UserError
+        Bad input, as ``formcli run`` reports it (exit code 2 there): the scenario's
+        problems, an unknown solver or options it rejects, ``steps`` beyond the duration,
+        a log path that exists (without ``force``) or cannot be written. Nothing has run.
+    KeyboardInterrupt
+        Re-raised after the log, if kept, is finalised with status ``"interrupted"``.
+    """
+    file = load(source, solver)
+    scenario = file.scenario
+    available = scenario.simulation.steps
+    total = available if steps is None else int(steps)
+    if not 1 <= total <= available:
+        sim = scenario.simulation
+        raise UserError(
+            f"steps={steps}: the scenario has {available} steps (simulation.duration "
+            f"{sim.duration:g} s / dt {sim.dt:g} s); use 1 to {available}, or lengthen "
+            f"simulation.duration in {file.path}"
+        )
+    try:
+        loop = ClosedLoop(scenario, solver=solver)
+    except SolverSetupError as exc:
+        if exc.loc is None:
+            raise UserError(f"solver={solver!r}: {exc.message}") from None
+        raise file.error(exc.loc, exc.message) from None
+    with _log_target(log, force, file.path) as target:
+        try:
+            info = run_info(scenario, file.text, file.path, loop, total)
+            writer = RunLogWriter(target, info, force)
+        except OSError as exc:
+            raise UserError(f"log={log}: cannot write the log ({exc})") from None
+        summary = _drive(loop, writer, total)
+        result = Run.from_log(read_log(target), None if log is None else target)
+    if summary.status == "aborted":
+        warnings.warn(f"the run aborted: {summary.message}", RuntimeWarning, stacklevel=2)
+    return result
+
+
+def read_run(path: str | os.PathLike) -> Run:
+    """Read a log written by ``formcli run`` (or :func:`run`) into a :class:`Run`.
+
+    Unfinished logs (``.NAME.partial`` of a killed run) are read as far as they go, with
+    ``status == "unfinished"``.
+
+    Raises
+    ------
+    UserError
+        The file does not exist.
+    LogError
+        It is not an MCAP file, or not a formcli run log.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"{path}: the file does not exist; check the path")
+    return Run.from_log(read_log(path), path)
+
+
+def _drive(loop: ClosedLoop, writer: RunLogWriter, total: int) -> RunSummary:
+    """Run ``total`` steps into ``writer`` and finalise the log; the summary it closed with."""
+    status, message = "completed", ""
+    try:
+        for _ in range(total):
+            writer.write_step(loop.step())
+    except RunAborted as exc:
+        if exc.record is not None:
+            writer.write_step(exc.record)
+        status, message = "aborted", str(exc)
+    except KeyboardInterrupt:
+        done = writer.steps_written
+        writer.close(RunSummary("interrupted", done, f"interrupted after {done} of {total} steps"))
+        raise
+    except BaseException as exc:  # a bug: keep what was logged, then let it surface
+        writer.close(RunSummary("aborted", writer.steps_written, f"{type(exc).__name__}: {exc}"))
+        raise
+    summary = RunSummary(status, writer.steps_written, message, extra=loop.summary())
+    writer.close(summary)
+    return summary
+
+
+@contextmanager
+def _log_target(log: str | os.PathLike | None, force: bool, scenario: Path) -> Iterator[Path]:
+    """The path to write the log to: ``log``, checked as ``formcli run`` checks ``--out``
+    (never the ``scenario`` file itself), or a file in a temporary directory removed on
+    exit."""
+    if log is None:
+        with tempfile.TemporaryDirectory(prefix="formcli-run-") as folder:
+            yield Path(folder) / "run.mcap"
+        return
+    target = Path(log).expanduser().resolve()
+    if target.is_dir():
+        example = Path(log) / "run.mcap"
+        raise UserError(f"log={log} is a directory; give a file name such as {example}")
+    if not target.parent.is_dir():
+        raise UserError(f"log={log}: the directory {target.parent} does not exist; create it first")
+    if target == scenario.expanduser().resolve():
+        raise UserError(f"log={log} is the scenario file itself; choose another log name")
+    for existing in (target, partial_path(target)):
+        if existing.exists() and not force:
+            raise UserError(f"log={log}: {existing} exists; pass force=True to replace it")
+    yield target
+
+
+__all__ = ["Run", "ScenarioError", "ScenarioSource", "SolverStats", "load", "read_run", "run"]
