@@ -34,6 +34,7 @@ from ..formation import Convention
 from ..mpc import MPCSettings
 from ..robot import RobotParams
 from ..trajectory import LeaderReference, StraightQuadratic
+from ..verdict import Tolerance
 from .checks import (
     MAX_STEPS,
     POSE,
@@ -115,6 +116,25 @@ class Follower(_Model):
     )
 
 
+class FormationTolerance(_Model):
+    """When a follower counts as in its slot, for the run's verdict (``formcli.verdict``)."""
+
+    distance_m: PositiveFloat = Field(
+        0.01, description="Largest |distance error| to its leader that counts as in slot (m)."
+    )
+    angle_deg: PositiveFloat = Field(
+        0.5, description="Largest |angle error| to its leader that counts as in slot (deg)."
+    )
+    hold_s: NonNegativeFloat = Field(
+        2.0,
+        description="How long before the end of the run a follower must have settled for "
+        "the formation to count as reached (s).",
+    )
+
+    def to_tolerance(self) -> Tolerance:
+        return Tolerance(self.distance_m, self.angle_deg, self.hold_s)
+
+
 class Formation(_Model):
     """Who follows whom, at which distance and angle."""
 
@@ -127,6 +147,10 @@ class Formation(_Model):
     followers: list[Follower] = Field(
         [],
         description="One entry per follower; every robot but the root leader is listed.",
+    )
+    tolerance: FormationTolerance = Field(
+        FormationTolerance(),
+        description="When a follower counts as in its slot, for the run's formation verdict.",
     )
 
 
