@@ -2,8 +2,8 @@
 
 The Python API (``formcli.api``, documented in docs/API.md) is available from the package:
 ``formcli.load``, ``formcli.run``, ``formcli.read_run``, ``formcli.Run``,
-``formcli.SolverStats`` and ``formcli.ScenarioError``. They are imported on first use, so that
-``import formcli`` (and the CLI) does not load the solvers and pandas.
+``formcli.SolverStats``, ``formcli.FormationVerdict`` and ``formcli.ScenarioError``. They are
+imported on first use, so that ``import formcli`` alone loads neither the solvers nor pandas.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from typing import Any
 
 __version__ = "0.1.0"
 
-_API = ("Run", "ScenarioError", "SolverStats", "load", "read_run", "run")
+_API = ("FormationVerdict", "Run", "ScenarioError", "SolverStats", "load", "read_run", "run")
 
 __all__ = ["__version__", *_API]
 

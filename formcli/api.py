@@ -9,6 +9,7 @@
     run.robots["follower1"].state[:, 0]   # x (m), shape (k,)
     df = run.frame()                      # pandas: one row per robot and step
     run.solver_stats.solve_time_ms_median # the numbers of `formcli inspect --json`
+    run.verdict.reached                   # the formation verdict (formation.tolerance)
     again = formcli.read_run("paper-sdn.mcap")  # the same object, from a log
 
 A run always goes through a log: ``run`` writes the MCAP log that ``formcli run`` writes (to
@@ -39,6 +40,7 @@ from .log_writer import RunLogWriter, partial_path
 from .records import RunSummary
 from .run_info import run_info
 from .scenario import ScenarioFile, read_scenario, scenario_from_data
+from .verdict import FormationVerdict, VerdictTracker
 
 if TYPE_CHECKING:  # pandas is imported when a frame is asked for, not with formcli
     import pandas as pd
@@ -184,6 +186,10 @@ class Run:
         ``solve_time_ms`` (k,), and its ``role`` and ``leader``. See docs/API.md.
     solver_stats : SolverStats
         As ``formcli inspect --json`` reports them.
+    verdict : FormationVerdict
+        Whether the formation was reached and held (``formation.tolerance``): ``reached``,
+        per follower ``settled_at_s`` (s) and the largest errors after it (m, deg), ``line()``
+        for a person; judged from the steps recorded, as ``formcli inspect`` does.
     summary : dict
         ``formcli inspect --json``'s whole summary of the log.
     log_path : Path or None
@@ -200,6 +206,7 @@ class Run:
     message: str
     robots: dict[str, RobotLog]
     solver_stats: SolverStats
+    verdict: FormationVerdict
     summary: dict
     log_path: Path | None
     log: RunLog
@@ -208,6 +215,7 @@ class Run:
     def from_log(cls, log: RunLog, log_path: Path | None) -> Run:
         """The ``Run`` of a log read by :func:`formcli.log_reader.read_log`."""
         summary = summarize(log)
+        end_s = max((float(r.time[-1]) for r in log.robots.values() if r.time.size), default=0.0)
         return cls(
             scenario=summary["scenario"],
             solver=summary["solver"],
@@ -217,6 +225,7 @@ class Run:
             message=summary["message"],
             robots=dict(log.robots),
             solver_stats=SolverStats.from_summary(summary["solver_stats"]),
+            verdict=FormationVerdict.from_json(summary["formation"], end_s),
             summary=summary,
             log_path=log_path,
             log=log,
@@ -381,14 +390,22 @@ def read_run(path: str | os.PathLike) -> Run:
 
 
 def _drive(loop: ClosedLoop, writer: RunLogWriter, total: int) -> RunSummary:
-    """Run ``total`` steps into ``writer`` and finalise the log; the summary it closed with."""
+    """Run ``total`` steps into ``writer`` and finalise the log as ``formcli run`` does (its
+    ``formcli.result`` with the loop's counts and the formation verdict); the summary."""
     status, message = "completed", ""
+    formation = loop.scenario.formation
+    verdict = VerdictTracker(
+        [f.name for f in formation.followers], formation.tolerance.to_tolerance()
+    )
     try:
         for _ in range(total):
-            writer.write_step(loop.step())
+            record = loop.step()
+            writer.write_step(record)
+            verdict.add_step(record)
     except RunAborted as exc:
         if exc.record is not None:
             writer.write_step(exc.record)
+            verdict.add_step(exc.record)
         status, message = "aborted", str(exc)
     except KeyboardInterrupt:
         done = writer.steps_written
@@ -397,7 +414,8 @@ def _drive(loop: ClosedLoop, writer: RunLogWriter, total: int) -> RunSummary:
     except BaseException as exc:  # a bug: keep what was logged, then let it surface
         writer.close(RunSummary("aborted", writer.steps_written, f"{type(exc).__name__}: {exc}"))
         raise
-    summary = RunSummary(status, writer.steps_written, message, extra=loop.summary())
+    extra = {**loop.summary(), "formation": verdict.verdict().to_json()}
+    summary = RunSummary(status, writer.steps_written, message, extra=extra)
     writer.close(summary)
     return summary
 
@@ -425,4 +443,13 @@ def _log_target(log: str | os.PathLike | None, force: bool, scenario: Path) -> I
     yield target
 
 
-__all__ = ["Run", "ScenarioError", "ScenarioSource", "SolverStats", "load", "read_run", "run"]
+__all__ = [
+    "FormationVerdict",
+    "Run",
+    "ScenarioError",
+    "ScenarioSource",
+    "SolverStats",
+    "load",
+    "read_run",
+    "run",
+]
