@@ -37,10 +37,11 @@ from .closed_loop import ClosedLoop
 from .errors import RunAborted, ScenarioError, SolverSetupError, UserError
 from .log_reader import RobotLog, RunLog, read_log, summarize
 from .log_writer import RunLogWriter, partial_path
+from .recording import RunRecorder
 from .records import RunSummary
 from .run_info import run_info
 from .scenario import ScenarioFile, read_scenario, scenario_from_data
-from .verdict import FormationVerdict, VerdictTracker
+from .verdict import FormationVerdict
 
 if TYPE_CHECKING:  # pandas is imported when a frame is asked for, not with formcli
     import pandas as pd
@@ -390,34 +391,23 @@ def read_run(path: str | os.PathLike) -> Run:
 
 
 def _drive(loop: ClosedLoop, writer: RunLogWriter, total: int) -> RunSummary:
-    """Run ``total`` steps into ``writer`` and finalise the log as ``formcli run`` does (its
-    ``formcli.result`` with the loop's counts and the formation verdict); the summary."""
-    status, message = "completed", ""
-    formation = loop.scenario.formation
-    verdict = VerdictTracker(
-        [f.name for f in formation.followers], formation.tolerance.to_tolerance()
-    )
+    """Run ``total`` steps into ``writer`` and finalise the log as ``formcli run`` does; the
+    summary it closed with."""
+    recorder = RunRecorder(loop, writer)
     try:
         for _ in range(total):
-            record = loop.step()
-            writer.write_step(record)
-            verdict.add_step(record)
+            recorder.step()
     except RunAborted as exc:
-        if exc.record is not None:
-            writer.write_step(exc.record)
-            verdict.add_step(exc.record)
-        status, message = "aborted", str(exc)
+        recorder.aborted(exc)
+        return recorder.close("aborted", str(exc))
     except KeyboardInterrupt:
-        done = writer.steps_written
-        writer.close(RunSummary("interrupted", done, f"interrupted after {done} of {total} steps"))
+        done = recorder.steps_written
+        recorder.close("interrupted", f"interrupted after {done} of {total} steps")
         raise
     except BaseException as exc:  # a bug: keep what was logged, then let it surface
         writer.close(RunSummary("aborted", writer.steps_written, f"{type(exc).__name__}: {exc}"))
         raise
-    extra = {**loop.summary(), "formation": verdict.verdict().to_json()}
-    summary = RunSummary(status, writer.steps_written, message, extra=extra)
-    writer.close(summary)
-    return summary
+    return recorder.close("completed")
 
 
 @contextmanager

@@ -30,12 +30,13 @@ from .errors import RunAborted, SolverSetupError, UserError
 from .live import LiveServer
 from .log_reader import LogError, read_log, summarize
 from .log_writer import RunLogWriter, partial_path
+from .recording import RunRecorder
 from .records import RunSummary
 from .run_info import run_info
 from .scenario import Scenario, read_scenario
 from .solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
 from .solvers.registry import check_solver as probe_solver
-from .verdict import FormationVerdict, VerdictTracker
+from .verdict import FormationVerdict
 
 app = typer.Typer(
     add_completion=False,
@@ -258,25 +259,19 @@ def _drive(
     """Run up to ``total`` steps into ``writer`` and finalise the log; stop between steps when
     a signal came, at once for a second one (the log then stays ``.NAME.partial``)."""
     outcome = _Outcome("completed", "", 0)
-    scenario = loop.scenario
-    followers = [f.name for f in scenario.formation.followers]
-    verdict = VerdictTracker(followers, scenario.formation.tolerance.to_tolerance())
+    recorder = RunRecorder(loop, writer)
     try:
         with progress_bar() as progress:
             task = progress.add_task(f"{loop.scenario.name} / {loop.solver_name}", total=total)
             for _ in range(total):
                 if stop.signum is not None:
                     break
-                record = loop.step()
-                writer.write_step(record)
-                verdict.add_step(record)
+                record = recorder.step()
                 if live is not None:
                     live.publish(record)
                 progress.advance(task)
     except RunAborted as exc:
-        if exc.record is not None:
-            writer.write_step(exc.record)
-            verdict.add_step(exc.record)
+        recorder.aborted(exc)
         outcome = _Outcome("aborted", str(exc), exc.exit_code)
     except KeyboardInterrupt:
         raise fail(
@@ -290,8 +285,7 @@ def _drive(
     if outcome.code == 0 and stop.signum is not None and writer.steps_written < total:
         message = f"interrupted by {stop.name} after {writer.steps_written} of {total} steps"
         outcome = _Outcome("interrupted", message, stop.exit_code)
-    extra = {**loop.summary(), "formation": verdict.verdict().to_json()}
-    writer.close(RunSummary(outcome.status, writer.steps_written, outcome.message, extra=extra))
+    recorder.close(outcome.status, outcome.message)
     return outcome
 
 

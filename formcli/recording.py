@@ -1,0 +1,58 @@
+"""Recording a closed loop into its log: every step written and judged, the log finalised
+with the loop's counts and the formation verdict. ``formcli run`` and ``formcli.api.run``
+record through this one class, so their logs say the same things."""
+
+from __future__ import annotations
+
+from .closed_loop import ClosedLoop
+from .errors import RunAborted
+from .log_writer import RunLogWriter
+from .records import RunSummary, StepRecord
+from .verdict import VerdictTracker
+
+
+class RunRecorder:
+    """Writes the steps of ``loop`` to ``writer`` and judges the formation as they come.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+    writer : RunLogWriter
+        An open log; :meth:`close` finalises it.
+    """
+
+    def __init__(self, loop: ClosedLoop, writer: RunLogWriter) -> None:
+        self.loop = loop
+        self.writer = writer
+        formation = loop.scenario.formation
+        followers = [f.name for f in formation.followers]
+        self.verdict = VerdictTracker(followers, formation.tolerance.to_tolerance())
+
+    @property
+    def steps_written(self) -> int:
+        """Steps in the log so far."""
+        return self.writer.steps_written
+
+    def step(self) -> StepRecord:
+        """Run one step of the loop and record it (``ClosedLoop.step``'s errors pass)."""
+        record = self.loop.step()
+        self.record(record)
+        return record
+
+    def record(self, record: StepRecord) -> None:
+        """Write one step to the log and add it to the verdict."""
+        self.writer.write_step(record)
+        self.verdict.add_step(record)
+
+    def aborted(self, exc: RunAborted) -> None:
+        """Record the failed step an abort carries, when it has one."""
+        if exc.record is not None:
+            self.record(exc.record)
+
+    def close(self, status: str, message: str = "") -> RunSummary:
+        """Finalise the log: ``formcli.result`` with the status, the message, the loop's
+        policy counts and the formation verdict of the steps written. Returns what it wrote."""
+        extra = {**self.loop.summary(), "formation": self.verdict.verdict().to_json()}
+        summary = RunSummary(status, self.writer.steps_written, message, extra=extra)
+        self.writer.close(summary)
+        return summary
