@@ -40,15 +40,15 @@ from .log_writer import RunLogWriter, partial_path
 from .recording import RunRecorder
 from .records import RunSummary
 from .run_info import run_info
-from .scenario import ScenarioFile, read_scenario, scenario_from_data
+from .scenario import Scenario, ScenarioFile, read_scenario, scenario_from_data
 from .verdict import FormationVerdict
 
 if TYPE_CHECKING:  # pandas is imported when a frame is asked for, not with formcli
     import pandas as pd
 
-ScenarioSource = str | os.PathLike | Mapping[str, Any] | ScenarioFile
-"""A scenario file's path, the scenario as a dict (the file's YAML as Python data), or the
-result of :func:`load`."""
+ScenarioSource = str | os.PathLike | Mapping[str, Any] | Scenario | ScenarioFile
+"""A scenario file's path, the scenario as a dict (the file's YAML as Python data), a
+``Scenario`` model, or the result of :func:`load`."""
 
 #: Columns of :meth:`Run.frame` after ``robot``, ``step`` and ``time``: the log's field
 #: names (units in ``formcli/log_schema.py`` and docs/API.md) and how to get each from a
@@ -85,10 +85,11 @@ def load(source: ScenarioSource, solver: str | None = None) -> ScenarioFile:
 
     Parameters
     ----------
-    source : str, PathLike, mapping or ScenarioFile
+    source : str, PathLike, mapping, Scenario or ScenarioFile
         A scenario file, or its content as Python data (``{"robots": [...], "mpc": {...}}``;
-        tuples and numpy values are taken as lists and numbers). A ``ScenarioFile`` is
-        returned as it is.
+        tuples and numpy values are taken as lists and numbers). A ``Scenario`` model (for
+        example one changed with ``model_copy(update=...)``, which does not validate) is
+        validated again as its data. A ``ScenarioFile`` is returned as it is.
     solver : str, optional
         The solver that will replace the scenario's ``solver.name`` (as ``--solver``): the
         scenario's own name is then not checked.
@@ -107,6 +108,8 @@ def load(source: ScenarioSource, solver: str | None = None) -> ScenarioFile:
     """
     if isinstance(source, ScenarioFile):
         return source
+    if isinstance(source, Scenario):
+        source = source.model_dump(mode="json")
     if isinstance(source, Mapping):
         return scenario_from_data(source, check_solvers=True, solver_override=solver)
     return read_scenario(source, check_solvers=True, solver_override=solver)
@@ -313,7 +316,7 @@ def run(
 
     Parameters
     ----------
-    source : str, PathLike, mapping or ScenarioFile
+    source : str, PathLike, mapping, Scenario or ScenarioFile
         The scenario (see :func:`load`).
     solver : str, optional
         Solver name, replacing the scenario's ``solver.name`` (``--solver``).

@@ -48,6 +48,15 @@ def test_load_a_file_and_the_same_dict(paper_data) -> None:
     assert formcli.load(from_file) is from_file
 
 
+def test_a_changed_model_is_validated_again() -> None:
+    scenario = formcli.load(PAPER).scenario
+    shorter = scenario.model_copy(update={"name": "short"})
+    assert formcli.load(shorter).scenario == shorter
+    broken = scenario.model_copy(update={"robots": []})  # model_copy does not validate
+    with pytest.raises(ScenarioError, match="robots: List should have at least 1 item"):
+        formcli.load(broken)
+
+
 def test_a_dict_takes_tuples_and_numpy_values(paper_data) -> None:
     paper_data["mpc"]["Q"] = np.array([100.0, 500.0, 0.1])
     paper_data["robots"][0]["mass"] = np.float64(2.0)
