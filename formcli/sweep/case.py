@@ -18,6 +18,7 @@ import math
 import tempfile
 import time
 import traceback
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
@@ -107,15 +108,17 @@ def _max(values: list[float]) -> float | None:
     return max(finite) if finite else None
 
 
-def run_case(index: int, text: str, logs: LogPolicy = "none") -> dict[str, Any]:
+def run_case(index: int, scenario: Mapping | str, logs: LogPolicy = "none") -> dict[str, Any]:
     """Run one case; the Dask task.
 
     Parameters
     ----------
     index : int
         Case number (names its log).
-    text : str
-        The case's scenario as YAML text (a valid scenario: the sweep validated it).
+    scenario : mapping or str
+        The case's scenario as raw data (what a sweep sends: quicker to ship than YAML) or
+        as YAML text; a valid scenario (the sweep validated it). Its log, when kept,
+        attaches it as YAML.
     logs : {"none", "failed", "all"}
         Which runs return their MCAP log: ``failed`` runs a case that did not complete
         again, with the log (a run is deterministic, so it is the same run).
@@ -129,12 +132,14 @@ def run_case(index: int, text: str, logs: LogPolicy = "none") -> dict[str, Any]:
     row: dict[str, Any] = {c: None for c in METRIC_COLUMNS}
     log: bytes | None = None
     try:
-        scenario = Scenario.model_validate(yaml.safe_load(text))
-        status, message, metrics = _run(scenario, text, index, logs == "all")
+        data = yaml.safe_load(scenario) if isinstance(scenario, str) else scenario
+        model = Scenario.model_validate(data)
+        text = scenario if isinstance(scenario, str) else None
+        status, message, metrics = _run(model, data, text, index, logs == "all")
         row.update(metrics.row())
         log = metrics.log
         if status != "completed" and logs == "failed":
-            log = _run(scenario, text, index, True)[2].log
+            log = _run(model, data, text, index, True)[2].log
     except Exception as exc:  # the sweep goes on: the row says what happened
         status = "error"
         message = f"{type(exc).__name__}: {exc}"
@@ -150,15 +155,21 @@ class _Metrics(CaseMetrics):
     log: bytes | None = None
 
 
-def _run(scenario: Scenario, text: str, index: int, with_log: bool) -> tuple[str, str, _Metrics]:
+def _run(
+    scenario: Scenario, data: Any, text: str | None, index: int, with_log: bool
+) -> tuple[str, str, _Metrics]:
     """Close the loop over ``scenario`` as ``formcli run`` does; ``(status, message,
-    metrics)``, the metrics holding the log's bytes when ``with_log``."""
+    metrics)``, the metrics holding the log's bytes when ``with_log`` (the log attaches
+    ``text``, or ``data`` as YAML)."""
     loop = ClosedLoop(scenario)
     metrics = _Metrics(scenario)
     total = scenario.simulation.steps
     status, message = "completed", ""
     with tempfile.TemporaryDirectory(prefix="formcli-case-") as tmp:
-        writer = _writer(scenario, text, index, loop, total, Path(tmp)) if with_log else None
+        writer = None
+        if with_log:
+            text = dump_yaml(data) if text is None else text
+            writer = _writer(scenario, text, index, loop, total, Path(tmp))
         try:
             for _ in range(total):
                 record = loop.step()
@@ -177,6 +188,12 @@ def _run(scenario: Scenario, text: str, index: int, with_log: bool) -> tuple[str
             path = writer.close(RunSummary(status, steps, message, extra=extra))
             metrics.log = Path(path).read_bytes()
     return status, message, metrics
+
+
+def dump_yaml(data: Any) -> str:
+    """``data`` as YAML text, keys in their order (libyaml's dumper when available)."""
+    dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+    return yaml.dump(data, Dumper=dumper, sort_keys=False, allow_unicode=True)
 
 
 def _writer(scenario: Scenario, text: str, index: int, loop: ClosedLoop, total: int, tmp: Path):

@@ -18,6 +18,7 @@ import contextlib
 import logging
 import os
 import time
+import uuid
 from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -157,6 +158,8 @@ def run_sweep(
     writer = ResultsWriter(directory, kinds, keep_previous=resume)
     start = time.perf_counter()
     pending: dict[Any, int] = {}
+    # keys unique to this run: another client's sweep on the same scheduler has its own
+    run_id = f"formcli-sweep-{uuid.uuid4().hex[:12]}"
     queue = iter(todo)
     try:
         outcome.workers = sum(client.nthreads().values())
@@ -170,9 +173,9 @@ def run_sweep(
                     index = next(queue, None)
                     if index is None:
                         return
-                    text = sweep.case_text(sweep.cases[index])
+                    data = sweep.case_data(sweep.cases[index])
                     future = client.submit(
-                        case_module.run_case, index, text, logs, pure=False, key=f"case-{index}"
+                        case_module.run_case, index, data, logs, key=f"{run_id}-case-{index}"
                     )
                     pending[future] = index
 

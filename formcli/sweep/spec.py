@@ -35,7 +35,6 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-import yaml
 from pydantic import (
     BaseModel,
     ConfigDict,
@@ -220,7 +219,9 @@ class Sweep:
 
 def case_yaml(sweep: Sweep, case: Case) -> str:
     header = f"# case {case.index} of sweep {sweep.path.name}: {describe(case.values)}\n"
-    return header + yaml.safe_dump(sweep.case_data(case), sort_keys=False)
+    from .case import dump_yaml
+
+    return header + dump_yaml(sweep.case_data(case))
 
 
 def describe(values: Mapping[str, Any]) -> str:
