@@ -169,7 +169,10 @@ def many_robots(counts: tuple[int, ...], repeat: int = 20) -> list[dict]:
         loop = ClosedLoop(scenario)
         for _ in range(20):
             loop.step()
-        predictions = [a.controller.prepare(a.state, loop.references(a)[1]) for a in loop.agents]
+        references = loop.references()
+        predictions = [
+            a.controller.prepare(a.state, references[i, 1:]) for i, a in enumerate(loop.agents)
+        ]
         qps = [p.qp for p in predictions]
         warm = [a.controller.last_result for a in loop.agents]
         sdn = get_solver("sdn", **SOLVERS["sdn"])

@@ -33,6 +33,14 @@ is recorded in ``SolveRecord.policy`` and counted (``ClosedLoop.policy_uses``):
 
 Numerical guards: a non-finite state, reference, QP entry or torque raises ``NonFiniteValue``
 naming the robot and the step, before anything non-finite is applied or logged.
+
+One step path for every scenario and solver: the references of every robot come from one
+compiled call (``formation.step_references``), their QPs from another (``mpc.predict_many``,
+which also builds a single robot's QP), the SDN solves them in one call when every robot has
+the same plain SDN (``SDNSolver.solve_stacked``, else each robot's solver in turn), each robot
+is then concluded in control order, and every plant steps (``rollout.plant_steps``). Every QP
+of step k depends on the states measured at k only, so building and solving them together
+changes no number.
 """
 
 from __future__ import annotations
@@ -41,6 +49,7 @@ import math
 from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -57,10 +66,10 @@ from solvers.sdn import SDNSolver
 
 from . import formation
 from .errors import NonFiniteValue, SolverFailed, SolverSetupError
-from .mpc import MPCController, MPCSettings, Prediction, nominal_increments
+from .mpc import MPCController, MPCSettings, Prediction, StepQPs, nominal_increments, predict_many
 from .records import RobotStep, SolveRecord, StepRecord
-from .robot import INPUT_SIZE, RobotParams, step
-from .rollout import plant_steps, step_qps
+from .robot import INPUT_SIZE, RobotParams
+from .rollout import plant_steps
 from .scenario import FallbackPolicy, Scenario
 
 SLACK_TOLERANCE = 1e-9
@@ -167,27 +176,35 @@ class ClosedLoop:
                     angle=np.nan if follower is None else np.deg2rad(follower.angle_deg),
                 )
             )
-        self._by_name = {a.name: a for a in self.agents}
         self.k = 0
         self._table = scenario.leader_reference.pose_table(
             np.arange(scenario.simulation.steps + self.horizon + 1) * self.dt
         )
-        self._batch = _Batch.make(self.agents, settings, self.convention)
+        self._fleet = _Fleet.make(self.agents, settings, self.convention)
 
-    def references(self, agent: _Agent) -> tuple[np.ndarray, np.ndarray]:
-        """``(now, horizon)``: the pose to be at now (3,) and over steps k+1..k+N (N, 3)."""
-        if agent.leader is None:
-            poses = self._leader_poses()
-            return poses[0], poses[1:]
-        leader = self._by_name[agent.leader]
-        now = leader.state[:3]
-        if self.k == 0:
-            previous = _pose_before(now, agent.state[3], agent.state[4], self.dt)
-        else:
-            previous = leader.previous_pose
-        return formation.follower_references(
-            now, previous, self.dt, self.horizon, agent.distance, agent.angle, self.convention
+    def references(self) -> np.ndarray:
+        """Every robot's references of step k, (R, N + 1, 3) in control order: row 0 the pose
+        to be at now, rows 1..N the poses to track over steps k+1..k+N."""
+        return self._references(np.array([a.state for a in self.agents], dtype=float))
+
+    def _references(self, states: np.ndarray) -> np.ndarray:
+        fleet = self._fleet
+        out = np.empty((len(self.agents), self.horizon + 1, 3))
+        for index in fleet.roots:
+            out[index] = self._leader_poses()
+        first = self.k == 0
+        formation.step_references(
+            states,
+            fleet.no_previous if first else np.array([a.previous_pose for a in self.agents]),
+            fleet.leaders,
+            fleet.distances,
+            fleet.angles,
+            fleet.offset,
+            first,
+            self.dt,
+            out,
         )
+        return out
 
     def _leader_poses(self) -> np.ndarray:
         """The root leader's reference poses at steps k..k+N, (N + 1, 3)."""
@@ -218,151 +235,118 @@ class ClosedLoop:
     def step(self) -> StepRecord:
         """Solve every robot's QP, apply the torques, advance the plants one sample.
 
+        Every QP of step k depends on the states measured at k only, so all are built in one
+        compiled call (``mpc.predict_many``) and, when every robot has the same SDN, solved in
+        one (``SDNSolver.solve_stacked``); then each robot is concluded in control order
+        (hook, failure policy, guards, record) and every plant takes its step.
+
         Raises
         ------
         SolverFailed
             A QP was not solved and the policy is ``abort`` (or the fallback failed too).
         NonFiniteValue
-            A state, reference, QP entry or torque is not finite.
+            A state, reference, QP entry or torque is not finite; the robots before it in
+            control order are concluded first, and nothing of the step is applied.
         """
-        if self._batch is not None:
-            record = self._step_batched(self._batch)
-            if record is not None:
-                return record
-        records = []
-        torques = []
-        for index, agent in enumerate(self.agents):
-            self._guard(agent, "state", agent.state, _STATE_NAMES)
-            reference_now, reference = self.references(agent)
-            self._guard(agent, "reference", reference, ("x", "y", "psi"))
-            try:
-                with np.errstate(over="ignore", invalid="ignore"):  # guarded just below
-                    prediction = agent.controller.prepare(agent.state, reference)
-            except (ValueError, FloatingPointError) as exc:  # QP() refuses non-finite entries
-                raise NonFiniteValue(
-                    f"{self._where(agent)}: its QP has entries that are not finite numbers "
-                    f"({exc}) at the state {_show(agent.state, _STATE_NAMES)}; the run stops "
-                    "here. Check the robot's constants, initial state and the MPC weights.",
-                    agent.name,
-                    self.k,
-                ) from None
-            result = _solve(agent.solver, prediction, agent)
-            torques.append(self._conclude(agent, index, prediction, result, reference_now, records))
-        record = StepRecord(index=self.k, time=self.k * self.dt, robots=tuple(records))
-        for agent, tau in zip(self.agents, torques, strict=True):
-            agent.previous_pose = agent.state[:3].copy()
-            with np.errstate(over="ignore", invalid="ignore"):  # guarded at the next step
-                agent.state = step(agent.params, agent.state, tau, self.dt)
-        self.k += 1
-        return record
-
-    def _step_batched(self, batch: _Batch) -> StepRecord | None:
-        """``step`` with every robot's QP built in one compiled call (and, for the SDN,
-        solved in one), then concluded robot by robot in control order as ``step`` does.
-
-        Every QP of step k depends on the states measured at k only, so building (and
-        solving) them all first changes no number. Returns None, having changed nothing,
-        when a state, reference or QP entry is not finite: ``step``'s own path then raises
-        for the right robot, after concluding the robots before it.
-        """
-        agents = self.agents
+        agents, fleet = self.agents, self._fleet
         states = np.array([a.state for a in agents], dtype=float)
-        controllers = [a.controller for a in agents]
-        u_prev = np.array([ctl.u_prev for ctl in controllers], dtype=float)
-        plans = np.array([ctl.plan for ctl in controllers], dtype=float)
-        du0 = nominal_increments(plans, controllers[0].settings.linearise)
-        references = batch.references
-        for index in batch.roots:
-            references[index] = self._leader_poses()
-        previous = None if self.k == 0 else np.array([a.previous_pose for a in agents])
-        formation.step_references(
-            states,
-            batch.no_previous if previous is None else previous,
-            batch.leaders,
-            batch.distances,
-            batch.angles,
-            batch.offset,
-            previous is None,
-            self.dt,
-            references,
+        references = self._references(states)
+        u_prev = np.array([a.controller.u_prev for a in agents], dtype=float)
+        plans = np.array([a.controller.plan for a in agents], dtype=float)
+        du0 = nominal_increments(plans, fleet.settings.linearise)
+        qps = predict_many(fleet.consts, fleet.settings, self.dt, states, u_prev, du0, references)
+        ready = len(agents) if qps.finite.all() else int(np.argmin(qps.finite))
+        results = self._solve(qps, ready)
+        context = _StepContext(
+            references, formation.step_measures(states, fleet.leaders, fleet.offset).tolist()
         )
-        W, c, lower, upper, y0, Phi, finite = step_qps(
-            batch.consts, self.dt, states, u_prev, du0, references, *batch.cost_and_bounds
-        )
-        if not finite:
-            return None
-        results = self._solve_batched(batch, W, c, lower, upper)
-        measured = formation.step_measures(states, batch.leaders, batch.offset).tolist()
         records: list[RobotStep] = []
-        torques = np.empty((len(agents), 2))
-        for index, agent in enumerate(agents):
-            qp = QP.trusted(W[index], c[index], batch.E, lower[index], upper[index])
-            prediction = Prediction(qp, du0[index], y0[index], Phi[index])
-            result = _solve(agent.solver, prediction, agent) if results is None else results[index]
-            reference_now = references[index, 0].copy()
-            torques[index] = self._conclude(
-                agent, index, prediction, result, reference_now, records, measured[index]
-            )
+        torques = np.empty((len(agents), INPUT_SIZE))
+        for index in range(ready):
+            prediction = qps.predictions[index]
+            torques[index] = self._conclude(index, prediction, results[index], context, records)
+        if ready < len(agents):
+            self._refuse(agents[ready], states[ready], references[ready], qps.predictions[ready])
         record = StepRecord(index=self.k, time=self.k * self.dt, robots=tuple(records))
-        new_states = plant_steps(batch.consts, states, torques, self.dt)
+        new_states = plant_steps(fleet.consts, states, torques, self.dt)
         for index, agent in enumerate(agents):
             agent.previous_pose = states[index, :3]
             agent.state = new_states[index]
         self.k += 1
         return record
 
-    def _solve_batched(
-        self, batch: _Batch, W: np.ndarray, c: np.ndarray, lower: np.ndarray, upper: np.ndarray
-    ) -> list[Result] | None:
-        """Every robot's SDN result in one call, or None when the robots' solvers are not
-        plain SDN solvers of one configuration (they then solve one by one)."""
-        solvers = [a.solver for a in self.agents]
-        if not batch.sdn or any("solve" in vars(s) for s in solvers):
-            return None  # (a solve replaced on an instance, as tests do, must be called)
+    def _solve(self, qps: StepQPs, count: int) -> list[Result]:
+        """The primary solver's results of the first ``count`` robots: in one call when they
+        all have the same plain SDN, else robot by robot."""
+        agents = self.agents[:count]
+        if not (count and self._fleet.sdn) or any("solve" in vars(a.solver) for a in agents):
+            # (a solve replaced on an instance, as tests do, must be called)
+            return [_solve(a.solver, qps.predictions[i], a) for i, a in enumerate(agents)]
+        W, c, E, lower, upper = qps.stacked(count)
         z0 = np.zeros(lower.shape)
-        for index, agent in enumerate(self.agents):
+        for index, agent in enumerate(agents):
             last = agent.controller.last_result  # the warm start of ``_warm``
             if last is not None and last.z.shape == z0.shape[1:] and _finite(last.z):
                 z0[index] = last.z
-        return solvers[0].solve_stacked(W, c, batch.E_stack, lower, upper, z0)
+        return agents[0].solver.solve_stacked(W, c, E, lower, upper, z0)
+
+    def _refuse(
+        self, agent: _Agent, state: np.ndarray, reference: np.ndarray, prediction: Prediction
+    ) -> None:
+        """Raise ``NonFiniteValue`` for the robot whose state, reference or QP is not finite."""
+        self._guard(agent, "state", state, _STATE_NAMES)
+        self._guard(agent, "reference", reference, ("x", "y", "psi"))
+        qp = prediction.qp
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):  # sums of infinities
+                QP(W=qp.W, c=qp.c, E=qp.E, l=qp.l, h=qp.h)
+            problem = "not all finite"  # pragma: no cover - QP checks what step_qps checks
+        except ValueError as exc:
+            problem = str(exc)
+        raise NonFiniteValue(
+            f"{self._where(agent)}: its QP has entries that are not finite numbers "
+            f"({problem}) at the state {_show(state, _STATE_NAMES)}; the run stops "
+            "here. Check the robot's constants, initial state and the MPC weights.",
+            agent.name,
+            self.k,
+        )
 
     def _conclude(
         self,
-        agent: _Agent,
         index: int,
         prediction: Prediction,
         result: Result,
-        reference_now: np.ndarray,
+        context: _StepContext,
         records: list[RobotStep],
-        measured: list[float] | None = None,
     ) -> np.ndarray:
-        """Hook, failure policy, torque guard and counts of one solved robot; appends its
-        record and returns its torques (2,). ``measured``: its formation distance and angle
-        when already computed."""
+        """Hook, failure policy, torque guard and counts of robot ``index`` (control order);
+        appends its record and returns its torques (2,)."""
+        agent = self.agents[index]
         if self.on_qp is not None:
             self.on_qp(agent.name, self.k, prediction.qp, result)
         policy = ""
         if _usable(result, prediction):
             tau = agent.controller.apply(prediction, result)
         else:
-            tau, result, policy = self._on_failure(agent, prediction, result, index, records)
+            tau, result, policy = self._on_failure(index, prediction, result, context, records)
         self._guard(agent, "torque", tau, ("tau_r", "tau_l"))
         if policy:
             self.policy_uses[policy] += 1
         if policy in ("", "apply") or policy.startswith("fallback:"):
             self._count_slack(prediction, result)
-        records.append(self._record(agent, tau, reference_now, result, policy, measured))
+        records.append(self._record(index, tau, result, context, policy))
         return tau
 
     def _on_failure(
         self,
-        agent: _Agent,
+        index: int,
         prediction: Prediction,
         result: Result,
-        index: int,
+        context: _StepContext,
         records: list[RobotStep],
     ) -> tuple[np.ndarray, Result, str]:
         """Apply the failure policy to a QP the primary solver did not solve."""
+        agent = self.agents[index]
         self.failures[result.status] += 1
         action = self.on_failure
         failed = f"{self.solver_name} did not solve the QP ({_report(result)})"
@@ -392,10 +376,8 @@ class ClosedLoop:
                 " The constraints cannot all be met at this step: mpc.soft_output_limits "
                 "{penalty: ...} keeps the QP feasible when the output limits conflict."
             )
-        abort_record = self._record(
-            agent, agent.controller.u_prev.copy(), self.references(agent)[0], result, "abort"
-        )
-        rest = [self._skipped(other) for other in self.agents[index + 1 :]]
+        abort_record = self._record(index, agent.controller.u_prev.copy(), result, context, "abort")
+        rest = [self._skipped(other, context) for other in range(index + 1, len(self.agents))]
         raise SolverFailed(
             f"{self._where(agent)}: {failed}; solver.on_failure is abort, so the run stops "
             f"and nothing of this step is applied.{hint}",
@@ -404,7 +386,7 @@ class ClosedLoop:
             StepRecord(index=self.k, time=self.k * self.dt, robots=(*records, abort_record, *rest)),
         )
 
-    def _skipped(self, agent: _Agent) -> RobotStep:
+    def _skipped(self, index: int, context: _StepContext) -> RobotStep:
         """The record of a robot whose QP an abort before it left unsolved.
 
         Status ``"skipped"`` and no policy: the policy was used by the robot that failed.
@@ -418,9 +400,8 @@ class ClosedLoop:
             residual=float("nan"),
             solve_time=0.0,
         )
-        return self._record(
-            agent, agent.controller.u_prev.copy(), self.references(agent)[0], skipped
-        )
+        u_prev = self.agents[index].controller.u_prev.copy()
+        return self._record(index, u_prev, skipped, context)
 
     def _count_slack(self, prediction: Prediction, result: Result) -> None:
         slack = prediction.slack(result)
@@ -452,25 +433,21 @@ class ClosedLoop:
 
     def _record(
         self,
-        agent: _Agent,
+        index: int,
         tau: np.ndarray,
-        reference: np.ndarray,
         result: Result,
+        context: _StepContext,
         policy: str = "",
-        measured: list[float] | None = None,
     ) -> RobotStep:
-        if measured is not None:
-            distance, angle = measured
-        elif agent.leader is None:
-            distance = angle = np.nan
-        else:
-            leader_pose = self._by_name[agent.leader].state[:3]
-            distance, angle = formation.measure(leader_pose, agent.state[:3], self.convention)
+        """Robot ``index``'s record of the step: its state at the start of the step, the
+        torques ``tau`` (2,), its reference now and measured formation geometry."""
+        agent = self.agents[index]
+        distance, angle = context.measured[index]
         return RobotStep(
             name=agent.name,
             state=agent.state.copy(),
             torque=tau.copy(),
-            reference=np.asarray(reference, dtype=float).copy(),
+            reference=context.references[index, 0].copy(),
             distance=distance,
             desired_distance=agent.distance,
             angle=angle,
@@ -588,12 +565,6 @@ def _show(values: np.ndarray, names: tuple[str, ...]) -> str:
     return "(" + ", ".join(f"{n} = {v:g}" for n, v in zip(names, values, strict=False)) + ")"
 
 
-def _pose_before(pose: np.ndarray, speed: float, turn_rate: float, dt: float) -> np.ndarray:
-    """The pose (3,) one sample before ``pose`` for a robot at ``speed`` and ``turn_rate``."""
-    psi = pose[2] - dt * turn_rate
-    return np.array([pose[0] - dt * speed * np.cos(psi), pose[1] - dt * speed * np.sin(psi), psi])
-
-
 def _warm(agent: _Agent, prediction: Prediction, solver: Solver) -> Result | None:
     last = agent.controller.last_result
     if last is None or not solver.supports_warm_start:
@@ -611,32 +582,30 @@ class _WarmStart:
     z: np.ndarray
 
 
-@dataclass
-class _Batch:
-    """What ``ClosedLoop._step_batched`` needs that does not change between steps."""
+class _StepContext(NamedTuple):
+    """What every robot's record of the step in progress reads."""
 
-    consts: np.ndarray  # (R, 4): mass, wheel radius, half axle, inertia
+    references: np.ndarray  # (R, N + 1, 3), ClosedLoop.references()
+    measured: list  # R pairs: formation distance (m) and angle (rad), NaN for a root
+
+
+@dataclass
+class _Fleet:
+    """What ``ClosedLoop.step`` needs that does not change between steps."""
+
+    settings: MPCSettings  # every robot's (the scenario's mpc section)
+    consts: np.ndarray  # (R, 4): RobotParams.constants() of each robot
     leaders: np.ndarray  # (R,) index of each robot's leader, -1 for a root leader
     roots: list[int]  # indices of the root leaders
     distances: np.ndarray  # (R,) m
     angles: np.ndarray  # (R,) rad
     offset: float  # rad, formation.offset_angle
-    cost_and_bounds: tuple  # the trailing arguments of rollout.step_qps
-    E: np.ndarray  # (p, n), the settings' static_E, shared by every QP
-    E_stack: np.ndarray  # (R, p, n)
     sdn: bool  # every robot's solver is an "implicit" SDN of one configuration
-    references: np.ndarray  # (R, N + 1, 3), rewritten at every step
     no_previous: np.ndarray  # (R, 3), stands for the previous poses at step 0
 
     @classmethod
-    def make(cls, agents: list[_Agent], settings: MPCSettings, convention: str) -> _Batch | None:
-        """The batch of ``agents``, or None when their QPs have output rows (``E`` then
-        changes at every step)."""
-        d = settings.derived
-        if d["y_rows"] or d["soft"].size:
-            return None
+    def make(cls, agents: list[_Agent], settings: MPCSettings, convention: str) -> _Fleet:
         index = {a.name: i for i, a in enumerate(agents)}
-        count, n = len(agents), settings.control_horizon * INPUT_SIZE
         first = agents[0].solver
         sdn = all(
             type(a.solver) is SDNSolver
@@ -644,25 +613,14 @@ class _Batch:
             and a.solver.options == first.options
             for a in agents
         )
-        bounds = np.array([*d["tau_bounds"], *d["dtau_bounds"]], dtype=float).reshape(4, n)
-        E = d["static_E"]
         return cls(
-            consts=np.array(
-                [
-                    [a.params.mass, a.params.wheel_radius, a.params.half_axle, a.params.inertia]
-                    for a in agents
-                ],
-                dtype=float,
-            ),
+            settings=settings,
+            consts=np.array([a.params.constants() for a in agents], dtype=float),
             leaders=np.array([-1 if a.leader is None else index[a.leader] for a in agents]),
             roots=[i for i, a in enumerate(agents) if a.leader is None],
             distances=np.array([a.distance for a in agents], dtype=float),
             angles=np.array([a.angle for a in agents], dtype=float),
             offset=formation.offset_angle(convention),
-            cost_and_bounds=(d["q_diag"], d["r_diag"], bounds, d["tau_rows"], d["dtau_rows"]),
-            E=E,
-            E_stack=np.ascontiguousarray(np.broadcast_to(E, (count, *E.shape)), dtype=float),
             sdn=sdn,
-            references=np.empty((count, settings.horizon + 1, 3)),
-            no_previous=np.zeros((count, 3)),
+            no_previous=np.zeros((len(agents), 3)),
         )

@@ -24,6 +24,7 @@ from .rollout import njit
 
 Convention = Literal["lateral", "heading"]
 _OFFSET_ANGLE = {"heading": 0.0, "lateral": np.pi / 2}
+_PAIR = np.array([-1, 0])  # ``leaders`` of step_measures for a leader and its follower
 
 
 def offset_angle(convention: Convention) -> float:
@@ -46,10 +47,14 @@ def desired_poses(
 def measure(
     leader: np.ndarray, follower: np.ndarray, convention: Convention
 ) -> tuple[float, float]:
-    """Actual ``(distance m, angle rad)`` of pose ``follower`` (3,) relative to ``leader`` (3,)."""
-    dx, dy = follower[0] - leader[0], follower[1] - leader[1]
-    bearing = np.arctan2(dy, dx) - leader[2] - _OFFSET_ANGLE[convention]
-    return float(np.hypot(dx, dy)), float(wrap(bearing))
+    """Actual ``(distance m, angle rad)`` of pose ``follower`` (3,) relative to ``leader`` (3,).
+
+    ``step_measures`` of the pair (the closed loop's own computation, on every CPU)."""
+    states = np.zeros((2, 5))
+    states[0, :3] = leader
+    states[1, :3] = follower
+    distance, angle = step_measures(states, _PAIR, _OFFSET_ANGLE[convention])[1]
+    return float(distance), float(angle)
 
 
 def predict_leader(current: np.ndarray, previous: np.ndarray, dt: float, steps: int) -> np.ndarray:
@@ -72,35 +77,6 @@ def predict_leader(current: np.ndarray, previous: np.ndarray, dt: float, steps: 
     return out
 
 
-def follower_references(
-    leader_now: np.ndarray,
-    leader_previous: np.ndarray,
-    dt: float,
-    steps: int,
-    distance: float,
-    angle: float,
-    convention: Convention,
-) -> tuple[np.ndarray, np.ndarray]:
-    """A follower's desired pose now (3,) and over the next ``steps`` samples (steps, 3).
-
-    ``desired_poses`` of the leader's measured pose and of ``predict_leader``'s extrapolation,
-    computed in one pass (this runs for every follower at every step).
-    """
-    delta = leader_now[:2] - leader_previous[:2]
-    speed = (delta[0] * np.cos(leader_previous[2]) + delta[1] * np.sin(leader_previous[2])) / dt
-    turn_rate = float(wrap(leader_now[2] - leader_previous[2])) / dt
-    headings = leader_now[2] + dt * turn_rate * np.arange(steps + 1)  # [0]: now
-    poses = np.empty((steps + 1, 3))
-    poses[0] = leader_now
-    poses[1:, 0] = leader_now[0] + dt * speed * np.cumsum(np.cos(headings[:-1]))
-    poses[1:, 1] = leader_now[1] + dt * speed * np.cumsum(np.sin(headings[:-1]))
-    poses[1:, 2] = headings[1:]
-    bearing = poses[:, 2] + angle + _OFFSET_ANGLE[convention]
-    poses[:, 0] += distance * np.cos(bearing)
-    poses[:, 1] += distance * np.sin(bearing)
-    return poses[0], poses[1:]
-
-
 @njit(cache=True)
 def step_references(
     states: np.ndarray,
@@ -113,7 +89,9 @@ def step_references(
     dt: float,
     out: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
-    """``follower_references`` of every follower of one step, written into ``out``.
+    """Every follower's desired pose now and over the horizon at one step, written into
+    ``out``: ``desired_poses`` of the leader's measured pose and of ``predict_leader``'s
+    extrapolation, computed in one pass (``tests/test_batched_step.py`` holds it to them).
 
     Parameters
     ----------
@@ -142,7 +120,7 @@ def step_references(
         if lead < 0:
             continue
         now0, now1, now2 = states[lead, 0], states[lead, 1], states[lead, 2]
-        if first:  # the same arithmetic as closed_loop._pose_before
+        if first:  # one sample before, for a leader at the follower's speed and turn rate
             before2 = now2 - dt * states[b, 4]
             before0 = now0 - dt * states[b, 3] * np.cos(before2)
             before1 = now1 - dt * states[b, 3] * np.sin(before2)

@@ -42,6 +42,11 @@ in the hard QP (an exact penalty); with ``rho_1 = 0`` an active limit is exceede
 that sum over ``2 rho``, so ``rho`` sets how soft the limit is. The soft
 output rows are one-sided (the lower and upper rows differ in the sign of ``s``) and the
 ``s >= 0`` rows come last.
+
+Every QP, of one robot (``predict``) or of a whole formation at one step (``predict_many``),
+is built by the compiled ``rollout.step_qps`` (rollout, cost, torque and increment rows) and,
+when there are output limits, the output rows added here from its ``y0`` and ``Phi``: one
+piece of code, so a robot's QP is the same to the last bit however it is built.
 """
 
 from __future__ import annotations
@@ -53,7 +58,7 @@ import numpy as np
 from solvers import QP, Result
 
 from .robot import INPUT_SIZE, OUTPUT_SIZE, RobotParams
-from .rollout import rollout, tracking_cost
+from .rollout import step_qps
 
 
 @dataclass(frozen=True)
@@ -124,6 +129,9 @@ class MPCSettings:
         static = [derived["cumulative"]] if derived["tau_rows"] else []
         static += [np.eye(Nu * m)] if derived["dtau_rows"] else []
         derived["static_E"] = np.vstack(static) if static else np.zeros((0, Nu * m))
+        # the torque and increment limits as rollout.step_qps takes them, (4, Nu*m)
+        derived["bounds"] = np.array([*derived["tau_bounds"], *derived["dtau_bounds"]], float)
+        derived["static_E_stacks"] = {}  # R -> static_E stacked R times (predict_many)
         object.__setattr__(self, "_derived", derived)
 
     @property
@@ -172,7 +180,7 @@ def predict(
     du0: np.ndarray,
     reference: np.ndarray,
 ) -> Prediction:
-    """Build the MPC QP at ``state`` (5,).
+    """Build the MPC QP at ``state`` (5,): ``predict_many`` of one robot, its QP checked.
 
     Parameters
     ----------
@@ -185,73 +193,177 @@ def predict(
         Nominal increments (zeros for ``linearise="hold"``).
     reference : ndarray, shape (N, 3)
         Poses to track at steps k+1 .. k+N.
+
+    Raises
+    ------
+    ValueError
+        The QP has entries that are not finite (``QP``'s checks).
     """
-    N, Nu, m = settings.horizon, settings.control_horizon, INPUT_SIZE
-    nominal_inputs = u_prev + np.cumsum(du0.reshape(Nu, m), axis=0)  # (Nu, 2)
-    Phi, y0 = rollout(
-        params.mass,
-        params.wheel_radius,
-        params.half_axle,
-        params.inertia,
+    references = np.zeros((1, settings.horizon + 1, OUTPUT_SIZE))
+    references[0, 1:] = reference
+    (prediction,) = predict_many(
+        np.array([params.constants()]),
+        settings,
         dt,
-        np.ascontiguousarray(state, dtype=float),
-        nominal_inputs,
-        N,
-    )
-    W, c = tracking_cost(
-        Phi,
-        y0,
-        np.ascontiguousarray(reference, dtype=float),
-        settings.derived["q_diag"],
-        settings.derived["r_diag"],
+        np.array([state], dtype=float),
+        np.array([u_prev], dtype=float),
+        np.array([du0], dtype=float),
+        references,
+    ).predictions
+    qp = prediction.qp
+    checked = QP(W=qp.W, c=qp.c, E=qp.E, l=qp.l, h=qp.h)
+    return Prediction(checked, prediction.du0, prediction.y0, prediction.Phi)
+
+
+def predict_many(
+    consts: np.ndarray,
+    settings: MPCSettings,
+    dt: float,
+    states: np.ndarray,
+    u_prev: np.ndarray,
+    du0: np.ndarray,
+    references: np.ndarray,
+) -> StepQPs:
+    """The MPC QPs of R robots of one settings at one step, built by one compiled call.
+
+    Every QP, one robot's (``predict``) or a whole formation's (``closed_loop``), is built
+    here, so that both give the same numbers on every CPU.
+
+    Parameters
+    ----------
+    consts : ndarray, shape (R, 4)
+        ``RobotParams.constants()`` of each robot.
+    settings, dt
+        MPC settings and sample time (s).
+    states : ndarray, shape (R, 5)
+    u_prev : ndarray, shape (R, 2)
+        Torques applied during the previous step.
+    du0 : ndarray, shape (R, Nu*2)
+        Nominal increments.
+    references : ndarray, shape (R, N + 1, 3)
+        Row 0 the pose to be at now (only checked to be finite), rows 1..N the poses to
+        track at steps k+1 .. k+N.
+
+    Returns
+    -------
+    StepQPs
+        One prediction per robot, their QPs not checked (``QP.trusted``) but flagged.
+    """
+    d = settings.derived
+    W, c, lower, upper, y0, Phi, finite = step_qps(
+        consts,
+        dt,
+        states,
+        u_prev,
         du0,
+        references,
+        d["q_diag"],
+        d["r_diag"],
+        d["bounds"],
+        d["tau_rows"],
+        d["dtau_rows"],
     )
-    E, lower, upper = _constraints(settings, u_prev, du0, y0, Phi)
-    ns = settings.derived["soft"].size
-    if ns:  # slack variables of the soft output limits
-        n = W.shape[0]
+    if not d["y_rows"] and not d["soft"].size:  # E is the same at every step
+        E = d["static_E"]
+        predictions = [
+            Prediction(QP.trusted(W[i], c[i], E, lower[i], upper[i]), du0[i], y0[i], Phi[i])
+            for i in range(len(W))
+        ]
+        stacks = d["static_E_stacks"]
+        if len(W) not in stacks:
+            stacks[len(W)] = np.ascontiguousarray(np.broadcast_to(E, (len(W), *E.shape)))
+        return StepQPs(predictions, finite, (W, c, stacks[len(W)], lower, upper))
+    predictions = []
+    with np.errstate(invalid="ignore"):  # inf - inf of a robot that is not finite
+        for i in range(len(W)):
+            qp = _with_output_rows(settings, W[i], c[i], lower[i], upper[i], y0[i], Phi[i])
+            finite[i] = finite[i] and _valid_rows(qp)
+            predictions.append(Prediction(qp, du0[i], y0[i], Phi[i]))
+    return StepQPs(predictions, finite, None)
+
+
+@dataclass
+class StepQPs:
+    """The QPs of R robots at one step (``predict_many``).
+
+    Attributes
+    ----------
+    predictions : list of Prediction
+        One per robot, in the order of the inputs; their QPs are not checked.
+    finite : ndarray of bool, shape (R,)
+        Whether each robot's state, references and QP are finite (its QP valid): the QP of a
+        robot with False must not be solved.
+    """
+
+    predictions: list[Prediction]
+    finite: np.ndarray
+    _arrays: tuple | None  # W, c, E, l, h already stacked (when E is static)
+
+    def stacked(self, count: int) -> tuple[np.ndarray, ...]:
+        """``(W, c, E, l, h)`` of the first ``count`` QPs stacked along a leading axis
+        (C-contiguous: ``SDNSolver.solve_stacked``'s input)."""
+        if self._arrays is not None:
+            W, c, E, lower, upper = self._arrays
+            if count == len(W):
+                return W, c, E, lower, upper
+            return W[:count], c[:count], E[:count], lower[:count], upper[:count]
+        qps = [p.qp for p in self.predictions[:count]]
+        return tuple(np.stack([getattr(q, f) for q in qps]) for f in ("W", "c", "E", "l", "h"))
+
+
+def _valid_rows(qp: QP) -> bool:
+    """``QP``'s checks of the rows: finite ``E``, no NaN bound, ``l <= h``."""
+    return bool(
+        np.all(np.isfinite(qp.E))
+        and not np.any(np.isnan(qp.l) | np.isnan(qp.h))
+        and np.all(qp.l <= qp.h)
+    )
+
+
+def _with_output_rows(
+    settings: MPCSettings,
+    W: np.ndarray,
+    c: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    y0: np.ndarray,
+    Phi: np.ndarray,
+) -> QP:
+    """The QP of ``step_qps``'s ``W``, ``c`` and torque/increment bounds with the output rows
+    (hard, or soft with their slack variables) added between the torque and increment rows."""
+    nv = c.size
+    d = settings.derived
+    tau_count = nv if d["tau_rows"] else 0
+    rows, lo, hi = [], [], []
+    if d["tau_rows"]:
+        rows.append(d["cumulative"])
+        lo.append(lower[:nv])
+        hi.append(upper[:nv])
+    soft = d["soft"]
+    if soft.size:
+        _soft_output_rows(settings, soft, y0, Phi, rows, lo, hi)
+    else:
+        rows.append(Phi)
+        lo.append(d["y_bounds"][0] - y0)
+        hi.append(d["y_bounds"][1] - y0)
+    if d["dtau_rows"]:
+        rows.append(np.eye(nv))
+        lo.append(lower[tau_count:])
+        hi.append(upper[tau_count:])
+    if soft.size:  # the slack columns: zero on the other rows, then s >= 0
+        ns = soft.size
+        rows = [r if r.shape[1] > nv else np.pad(r, ((0, 0), (0, ns))) for r in rows]
+        rows.append(np.hstack([np.zeros((ns, nv)), np.eye(ns)]))
+        lo.append(np.zeros(ns))
+        hi.append(np.full(ns, np.inf))
         W = np.block(
             [
-                [W, np.zeros((n, ns))],
-                [np.zeros((ns, n)), 2.0 * float(settings.slack_penalty) * np.eye(ns)],
+                [W, np.zeros((nv, ns))],
+                [np.zeros((ns, nv)), 2.0 * float(settings.slack_penalty) * np.eye(ns)],
             ]
         )
         c = np.concatenate([c, np.full(ns, float(settings.slack_linear_penalty))])
-    return Prediction(QP(W=W, c=c, E=E, l=lower, h=upper), du0, y0, Phi)
-
-
-def _constraints(
-    settings: MPCSettings, u_prev: np.ndarray, du0: np.ndarray, y0: np.ndarray, Phi: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    Nu, m = settings.control_horizon, INPUT_SIZE
-    d = settings.derived
-    rows, lower, upper = [], [], []
-    if d["tau_rows"]:
-        nominal = np.tile(u_prev, Nu) + d["cumulative"] @ du0
-        rows.append(d["cumulative"])
-        lower.append(d["tau_bounds"][0] - nominal)
-        upper.append(d["tau_bounds"][1] - nominal)
-    soft = d["soft"]
-    if soft.size:
-        _soft_output_rows(settings, soft, y0, Phi, rows, lower, upper)
-    elif d["y_rows"]:
-        rows.append(Phi)
-        lower.append(d["y_bounds"][0] - y0)
-        upper.append(d["y_bounds"][1] - y0)
-    if d["dtau_rows"]:
-        rows.append(np.eye(Nu * m))
-        lower.append(d["dtau_bounds"][0] - du0)
-        upper.append(d["dtau_bounds"][1] - du0)
-    if not rows:
-        return np.zeros((0, Nu * m + soft.size)), np.zeros(0), np.zeros(0)
-    if not soft.size and not d["y_rows"]:  # E is then the same at every step
-        return d["static_E"], np.concatenate(lower), np.concatenate(upper)
-    if soft.size:  # the slack columns: zero on the other rows, then s >= 0
-        rows = [r if r.shape[1] > Nu * m else np.pad(r, ((0, 0), (0, soft.size))) for r in rows]
-        rows.append(np.hstack([np.zeros((soft.size, Nu * m)), np.eye(soft.size)]))
-        lower.append(np.zeros(soft.size))
-        upper.append(np.full(soft.size, np.inf))
-    return np.vstack(rows), np.concatenate(lower), np.concatenate(upper)
+    return QP.trusted(W, c, np.vstack(rows), np.concatenate(lo), np.concatenate(hi))
 
 
 def _soft_output_rows(

@@ -9,14 +9,19 @@ State ``s = [x, y, psi, u, omega]`` (m, m, rad, m/s, rad/s), input ``tau = [tau_
 
 The plant is the forward-Euler step ``s(k+1) = s(k) + h s'(k)``: the paper's
 ``x(k+1) = f(x(k)) + g(x(k)) u(k)`` with output ``y = C s = [x, y, psi]``.
+
+The equations are written once, as compiled functions in ``rollout`` (``rates``,
+``rate_jacobian``, ``euler_step``); the functions here call them, as do the MPC prediction and
+the closed loop's plant, so every path computes the same numbers on every CPU.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from .rollout import euler_step, rate_jacobian, rates
 
 STATE_SIZE = 5
 INPUT_SIZE = 2
@@ -47,41 +52,38 @@ class RobotParams:
     half_axle: float = 0.05
     inertia: float = 1.0
 
+    def constants(self) -> tuple[float, float, float, float]:
+        """``(mass, wheel_radius, half_axle, inertia)``, the order of the compiled kernels."""
+        return (
+            float(self.mass),
+            float(self.wheel_radius),
+            float(self.half_axle),
+            float(self.inertia),
+        )
+
     def input_matrix(self) -> np.ndarray:
         """``d s'/d tau``, shape (5, 2): only the speeds respond to the torques."""
-        m, r, b, iz = self.mass, self.wheel_radius, self.half_axle, self.inertia
+        *_, gain_speed, gain_turn = rate_jacobian(*self.constants(), 0.0, 0.0)
         B = np.zeros((STATE_SIZE, INPUT_SIZE))
-        B[3, :] = 1.0 / (m * r)
-        B[4, 0] = b / (r * iz)
-        B[4, 1] = -b / (r * iz)
+        B[3, :] = gain_speed
+        B[4, 0] = gain_turn
+        B[4, 1] = -gain_turn
         return B
 
 
 def derivative(params: RobotParams, s: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """Continuous-time ``s'`` (shape (5,)) at state ``s`` (5,) under torques ``tau`` (2,)."""
-    _, _, psi, u, omega = s
-    ds = np.empty(STATE_SIZE)
-    ds[0] = u * np.cos(psi)
-    ds[1] = u * np.sin(psi)
-    ds[2] = omega
-    ds[3:] = params.input_matrix()[3:] @ tau
-    return ds
+    _, _, psi, u, omega = (float(v) for v in s)
+    return np.array(rates(*params.constants(), psi, u, omega, float(tau[0]), float(tau[1])))
 
 
 def step(params: RobotParams, s: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
     """Forward-Euler plant step: ``s + dt * s'``, shape (5,)."""
     x, y, psi, u, omega = (float(v) for v in s)
-    tau_r, tau_l = float(tau[0]), float(tau[1])
-    m, r, b, iz = params.mass, params.wheel_radius, params.half_axle, params.inertia
-    # the same arithmetic as derivative(), on floats: it runs for every robot at every step
     return np.array(
-        [
-            x + dt * (u * math.cos(psi)),
-            y + dt * (u * math.sin(psi)),
-            psi + dt * omega,
-            u + dt * ((tau_r + tau_l) / (m * r)),
-            omega + dt * (b * (tau_r - tau_l) / (r * iz)),
-        ]
+        euler_step(
+            *params.constants(), float(dt), x, y, psi, u, omega, float(tau[0]), float(tau[1])
+        )
     )
 
 
@@ -90,12 +92,11 @@ def step_jacobians(params: RobotParams, s: np.ndarray, dt: float) -> tuple[np.nd
 
     The step is affine in ``tau``, so neither depends on the torque.
     """
-    _, _, psi, u, _ = s
-    cos_psi, sin_psi = np.cos(psi), np.sin(psi)
+    dxdpsi, dxdu, dydpsi, dydu, _, _ = rate_jacobian(*params.constants(), float(s[2]), float(s[3]))
     A = np.eye(STATE_SIZE)
-    A[0, 2] = -dt * u * sin_psi
-    A[0, 3] = dt * cos_psi
-    A[1, 2] = dt * u * cos_psi
-    A[1, 3] = dt * sin_psi
+    A[0, 2] = dt * dxdpsi
+    A[0, 3] = dt * dxdu
+    A[1, 2] = dt * dydpsi
+    A[1, 3] = dt * dydu
     A[2, 4] = dt
     return A, dt * params.input_matrix()

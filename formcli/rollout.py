@@ -1,11 +1,18 @@
-"""Compiled nominal rollout and output sensitivities of the MPC prediction (numba).
+"""The robot model and the compiled kernels of the closed loop (numba).
 
-The MPC builds, at every step and for every robot, the nominal trajectory of the forward-Euler
-plant and the sensitivity ``Phi`` of its predicted poses to the increments (``mpc.predict``).
-Written with numpy per sample this was 90 % of a closed-loop step; this kernel does the same
-arithmetic (``robot.step`` and ``robot.step_jacobians`` with the structure of ``A`` written
-out) in one compiled loop. ``tests/test_mpc.py`` holds it to finite differences of the
-nonlinear model.
+The forward-Euler plant is written once, here: ``rates`` (the continuous dynamics of
+``robot``'s docstring), its Jacobian ``rate_jacobian`` next to it, and ``euler_step``. Every
+user calls these compiled functions: ``robot.step`` and ``robot.step_jacobians`` (Python), the
+MPC prediction ``rollout`` (through ``step_qps``, which builds every robot's QP of a control
+step, ``mpc.predict_many``) and the plant of every robot ``plant_steps`` (``closed_loop``). A
+change of the model is an edit of ``rates`` and ``rate_jacobian``. They live in this file, not
+in ``robot.py``, because numba's cache notices changes of the file a kernel is written in but
+not of functions it imports from other files.
+
+``rollout`` builds the nominal trajectory of the plant and the sensitivity ``Phi`` of its
+predicted poses to the increments (``mpc.predict``); written with numpy per sample this was
+90 % of a closed-loop step. ``tests/test_mpc.py`` holds it to finite differences of the
+nonlinear model, ``tests/test_robot.py`` the Jacobian to finite differences of the step.
 """
 
 from __future__ import annotations
@@ -18,6 +25,73 @@ except ImportError:  # pragma: no cover - numba is a dependency; pure Python is 
 
     def njit(*args, **kwargs):
         return (lambda fn: fn) if not args or not callable(args[0]) else args[0]
+
+
+@njit(cache=True, inline="always")
+def rates(
+    mass: float,
+    wheel_radius: float,
+    half_axle: float,
+    inertia: float,
+    psi: float,
+    u: float,
+    omega: float,
+    tau_r: float,
+    tau_l: float,
+) -> tuple[float, float, float, float, float]:  # pragma: no cover - compiled
+    """The continuous dynamics ``s' = (x', y', psi', u', omega')`` (m/s, m/s, rad/s, m/s²,
+    rad/s²) of a robot of constants (kg, m, m, kg·m²) at heading ``psi``, speed ``u`` and turn
+    rate ``omega`` under wheel torques ``tau_r``, ``tau_l`` (N·m)."""
+    return (
+        u * np.cos(psi),
+        u * np.sin(psi),
+        omega,
+        (tau_r + tau_l) / (mass * wheel_radius),
+        half_axle * (tau_r - tau_l) / (wheel_radius * inertia),
+    )
+
+
+@njit(cache=True, inline="always")
+def rate_jacobian(
+    mass: float, wheel_radius: float, half_axle: float, inertia: float, psi: float, u: float
+) -> tuple[float, float, float, float, float, float]:  # pragma: no cover - compiled
+    """The non-constant entries of ``d s'/d s`` and ``d s'/d tau`` of ``rates``.
+
+    Returns ``(dx'/dpsi, dx'/du, dy'/dpsi, dy'/du, du'/dtau_r, domega'/dtau_r)``; besides
+    these ``dpsi'/domega = 1``, ``du'/dtau_l = du'/dtau_r`` and
+    ``domega'/dtau_l = -domega'/dtau_r``, every other entry is zero.
+    """
+    cos_psi, sin_psi = np.cos(psi), np.sin(psi)
+    return (
+        -u * sin_psi,
+        cos_psi,
+        u * cos_psi,
+        sin_psi,
+        1.0 / (mass * wheel_radius),
+        half_axle / (wheel_radius * inertia),
+    )
+
+
+@njit(cache=True, inline="always")
+def euler_step(
+    mass: float,
+    wheel_radius: float,
+    half_axle: float,
+    inertia: float,
+    dt: float,
+    x: float,
+    y: float,
+    psi: float,
+    u: float,
+    omega: float,
+    tau_r: float,
+    tau_l: float,
+) -> tuple[float, float, float, float, float]:  # pragma: no cover - compiled
+    """The plant's forward-Euler step ``s + dt s'`` over ``dt`` (s): the next state."""
+    dx, dy, dpsi, du, domega = rates(
+        mass, wheel_radius, half_axle, inertia, psi, u, omega, tau_r, tau_l
+    )
+    return x + dt * dx, y + dt * dy, psi + dt * dpsi, u + dt * du, omega + dt * domega
 
 
 @njit(cache=True)
@@ -55,14 +129,15 @@ def rollout(
     """
     control_horizon = nominal_inputs.shape[0]
     m = 2 * control_horizon
-    b_speed = dt / (mass * wheel_radius)
-    b_turn = dt * half_axle / (wheel_radius * inertia)
-    sens = np.zeros((5, m))
+    sens = np.zeros((5, m))  # d s(k+t) / d v, propagated by A = I + dt d s'/d s, B = dt d s'/d tau
     Phi = np.empty((3 * horizon, m))
     y0 = np.empty(3 * horizon)
     x, y, psi, u, omega = state[0], state[1], state[2], state[3], state[4]
     for t in range(horizon):
-        cos_psi, sin_psi = np.cos(psi), np.sin(psi)
+        dxdpsi, dxdu, dydpsi, dydu, gain_speed, gain_turn = rate_jacobian(
+            mass, wheel_radius, half_axle, inertia, psi, u
+        )
+        b_speed, b_turn = dt * gain_speed, dt * gain_turn
         applied = min(t, control_horizon - 1)
         for col in range(m):
             s0, s1, s2, s3, s4 = (
@@ -72,22 +147,27 @@ def rollout(
                 sens[3, col],
                 sens[4, col],
             )
-            sens[0, col] = s0 + dt * (-u * sin_psi * s2 + cos_psi * s3)
-            sens[1, col] = s1 + dt * (u * cos_psi * s2 + sin_psi * s3)
+            sens[0, col] = s0 + dt * (dxdpsi * s2 + dxdu * s3)
+            sens[1, col] = s1 + dt * (dydpsi * s2 + dydu * s3)
             sens[2, col] = s2 + dt * s4
         for block in range(applied + 1):
             sens[3, 2 * block] += b_speed
             sens[3, 2 * block + 1] += b_speed
             sens[4, 2 * block] += b_turn
             sens[4, 2 * block + 1] -= b_turn
-        tau_r = nominal_inputs[applied, 0]
-        tau_l = nominal_inputs[applied, 1]
-        x, y, psi, u, omega = (
-            x + dt * u * cos_psi,
-            y + dt * u * sin_psi,
-            psi + dt * omega,
-            u + b_speed * (tau_r + tau_l),
-            omega + b_turn * (tau_r - tau_l),
+        x, y, psi, u, omega = euler_step(
+            mass,
+            wheel_radius,
+            half_axle,
+            inertia,
+            dt,
+            x,
+            y,
+            psi,
+            u,
+            omega,
+            nominal_inputs[applied, 0],
+            nominal_inputs[applied, 1],
         )
         for row in range(3):
             for col in range(m):
@@ -152,10 +232,9 @@ def step_qps(
     tau_rows: bool,
     dtau_rows: bool,
 ) -> tuple:  # pragma: no cover - compiled
-    """Every robot's QP of one step when ``E`` is the same at every step (no output rows).
-
-    The arithmetic of ``mpc.predict`` (rollout, tracking cost, then the torque and increment
-    bounds in that row order), robot by robot.
+    """Every robot's QP of one step but its output rows: ``rollout``, the tracking cost, then
+    the torque and increment bounds in that row order, robot by robot (``mpc.predict_many``
+    adds the output rows, which ``y0`` and ``Phi`` give).
 
     Parameters
     ----------
@@ -181,9 +260,9 @@ def step_qps(
     -------
     W, c, lower, upper, y0, Phi : ndarray
         Shapes (R, 2Nu, 2Nu), (R, 2Nu), (R, p), (R, p), (R, 3N), (R, 3N, 2Nu).
-    finite : bool
-        True when every state, reference, ``W`` and ``c`` entry is finite, no bound is NaN
-        and every lower bound is at most its upper bound (``QP``'s checks).
+    finite : ndarray of bool, shape (R,)
+        True for a robot whose state, references, ``W`` and ``c`` are finite, whose bounds
+        are not NaN and whose every lower bound is at most its upper bound (``QP``'s checks).
     """
     count, nv = du0.shape
     control_horizon = nv // 2
@@ -195,7 +274,7 @@ def step_qps(
     upper = np.empty((count, p))
     y0s = np.empty((count, 3 * horizon))
     Phis = np.empty((count, 3 * horizon, nv))
-    finite = np.all(np.isfinite(states)) and np.all(np.isfinite(references))
+    finite = np.empty(count, dtype=np.bool_)
     nominal = np.empty((control_horizon, 2))
     for b in range(count):
         # u_prev + cumsum(du0): the nominal inputs, also the nominal of the torque rows
@@ -224,27 +303,44 @@ def step_qps(
             for i in range(nv):
                 lower[b, row + i] = bounds[2, i] - du0[b, i]
                 upper[b, row + i] = bounds[3, i] - du0[b, i]
-        finite = finite and np.all(np.isfinite(Wb)) and np.all(np.isfinite(cb))
-    for b in range(count):
+        ok = _finite(states[b]) and _finite(references[b]) and _finite(Wb) and _finite(cb)
         for i in range(p):
             if not lower[b, i] <= upper[b, i]:  # NaN, or crossed bounds
-                finite = False
+                ok = False
+        finite[b] = ok
     return W, c, lower, upper, y0s, Phis, finite
+
+
+@njit(cache=True, inline="always")
+def _finite(values: np.ndarray) -> bool:  # pragma: no cover - compiled
+    """Every entry finite (without the temporary arrays of ``np.isfinite``)."""
+    for value in values.flat:
+        if not np.isfinite(value):
+            return False
+    return True
 
 
 @njit(cache=True)
 def plant_steps(
     consts: np.ndarray, states: np.ndarray, torques: np.ndarray, dt: float
 ) -> np.ndarray:  # pragma: no cover - compiled
-    """``robot.step`` of every robot, (R, 5), with the same arithmetic."""
+    """``euler_step`` of every robot: constants (R, 4), states (R, 5), torques (R, 2) -> (R, 5)."""
     out = np.empty_like(states)
     for b in range(states.shape[0]):
-        x, y, psi, u, omega = states[b, 0], states[b, 1], states[b, 2], states[b, 3], states[b, 4]
-        tau_r, tau_l = torques[b, 0], torques[b, 1]
-        m, r, half, iz = consts[b, 0], consts[b, 1], consts[b, 2], consts[b, 3]
-        out[b, 0] = x + dt * (u * np.cos(psi))
-        out[b, 1] = y + dt * (u * np.sin(psi))
-        out[b, 2] = psi + dt * omega
-        out[b, 3] = u + dt * ((tau_r + tau_l) / (m * r))
-        out[b, 4] = omega + dt * (half * (tau_r - tau_l) / (r * iz))
+        step = euler_step(
+            consts[b, 0],
+            consts[b, 1],
+            consts[b, 2],
+            consts[b, 3],
+            dt,
+            states[b, 0],
+            states[b, 1],
+            states[b, 2],
+            states[b, 3],
+            states[b, 4],
+            torques[b, 0],
+            torques[b, 1],
+        )
+        for i in range(5):
+            out[b, i] = step[i]
     return out

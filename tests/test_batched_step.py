@@ -1,10 +1,22 @@
-"""The closed loop's batched step: every robot's QP built (and, for the SDN, solved) in one
-compiled call must give exactly the numbers of the per-robot path, and its kernels exactly
-the numbers of the Python functions they stand for."""
+"""The closed loop's one step path: every robot's QP built (and, for the SDN, solved) in one
+compiled call.
+
+Two kinds of check, chosen per pair of computations:
+
+- *The same compiled code* (a robot's QP built alone or with the formation, both by
+  ``rollout.step_qps``; ``robot.step`` and ``rollout.plant_steps``, both ``euler_step``; the
+  stacked SDN and the one-by-one SDN, both ``sdn._implicit``): equal to the last bit on every
+  CPU, asserted bit for bit.
+- *Different code* (the loop against a robot-by-robot loop written here from the numpy
+  formulas of ``formation`` and ``trajectory``; the compiled kernels against those formulas):
+  numpy's transcendental functions (AVX-512 ``arctan2``, ``cos``, ``sin``) and numba's may
+  differ in the last place, so these compare with a stated tolerance.
+"""
 
 from __future__ import annotations
 
 import copy
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -12,7 +24,7 @@ import yaml
 from paths import PAPER, SCENARIOS
 
 from formcli import formation
-from formcli.closed_loop import ClosedLoop, _pose_before
+from formcli.closed_loop import ClosedLoop
 from formcli.errors import NonFiniteValue
 from formcli.robot import RobotParams, step
 from formcli.rollout import plant_steps
@@ -21,6 +33,12 @@ from formcli.trajectory import Circle, StraightLine, StraightQuadratic, Waypoint
 from solvers import QP, get_solver
 
 PAPER_DATA = yaml.safe_load(PAPER.read_text(encoding="utf-8"))
+
+#: The loop and the robot-by-robot loop below differ only in the last bits of the references
+#: (numpy against numba transcendental functions); the MPC loop is contracting, so states and
+#: torques stay within this of each other (they differ by about 1e-15; the golden logs are
+#: compared at 1e-7 relative).
+LOOP_RTOL, LOOP_ATOL = 1e-9, 1e-11
 
 
 def _fields(record) -> list:
@@ -34,6 +52,7 @@ def _fields(record) -> list:
 
 
 def _assert_same(a: list, b: list) -> None:
+    """Bit for bit, for records of the same compiled code."""
     assert len(a) == len(b)
     for ra, rb in zip(a, b, strict=True):
         for fa, fb in zip(_fields(ra), _fields(rb), strict=True):
@@ -43,11 +62,102 @@ def _assert_same(a: list, b: list) -> None:
                 assert fa == fb or (fa != fa and fb != fb), (fa, fb)
 
 
-def _run(scenario: Scenario, steps: int, batched: bool, **options) -> list:
-    loop = ClosedLoop(scenario, **options)
-    if not batched:
-        loop._batch = None  # the per-robot path
-    return list(loop.run(steps))
+def _assert_close(loop: list, expected: list) -> None:
+    """Within ``LOOP_RTOL``/``LOOP_ATOL`` for the numbers of the robots' motion and formation;
+    names, statuses, convergence and policies exactly."""
+    assert len(loop) == len(expected)
+    for ra, rb in zip(loop, expected, strict=True):
+        assert (ra.index, ra.time) == (rb.index, rb.time)
+        for a, b in zip(ra.robots, rb.robots, strict=True):
+            assert (a.name, a.solve.status, a.solve.converged, a.solve.policy) == (
+                b.name,
+                b.solve.status,
+                b.solve.converged,
+                b.solve.policy,
+            )
+            for field in ("state", "torque", "reference", "distance", "angle"):
+                np.testing.assert_allclose(
+                    getattr(a, field),
+                    getattr(b, field),
+                    rtol=LOOP_RTOL,
+                    atol=LOOP_ATOL,
+                    err_msg=f"step {ra.index}, {a.name}.{field}",
+                )
+
+
+@dataclass(frozen=True)
+class _Warm:
+    x: np.ndarray
+    z: np.ndarray
+
+
+def _robot_by_robot(scenario: Scenario, steps: int, solver: str | None = None) -> list:
+    """The closed loop as its module docstring states it, one robot after the other, from the
+    single-robot pieces and numpy formulas (``MPCController.prepare``/``apply``,
+    ``Solver.solve``, ``robot.step``, ``formation.predict_leader``/``desired_poses``/
+    ``measure``, ``trajectory.poses``): what ``ClosedLoop`` must compute."""
+    from formcli.records import RobotStep, SolveRecord, StepRecord
+
+    loop = ClosedLoop(scenario, solver=solver)  # its robots only; never stepped
+    agents, dt, N = loop.agents, loop.dt, loop.horizon
+    convention = scenario.formation.convention
+    by_name = {a.name: a for a in agents}
+    previous = {a.name: a.state[:3].copy() for a in agents}
+    records = []
+    for k in range(steps):
+        robots, torques = [], []
+        for agent in agents:
+            if agent.leader is None:
+                reference = scenario.leader_reference.poses((k + np.arange(N + 1)) * dt)
+                distance = angle = np.nan
+            else:
+                lead = by_name[agent.leader].state[:3]
+                if k == 0:  # a leader at the follower's own speed and turn rate
+                    psi = lead[2] - dt * agent.state[4]
+                    speed = agent.state[3]
+                    before = lead - [dt * speed * np.cos(psi), dt * speed * np.sin(psi), 0]
+                    before[2] = psi
+                else:
+                    before = previous[agent.leader]
+                poses = np.vstack([lead, formation.predict_leader(lead, before, dt, N)])
+                reference = formation.desired_poses(poses, agent.distance, agent.angle, convention)
+                distance, angle = formation.measure(lead, agent.state[:3], convention)
+            ctl = agent.controller
+            prediction = ctl.prepare(agent.state, reference[1:])
+            last = ctl.last_result
+            warm = None
+            if last is not None and agent.solver.supports_warm_start:
+                if last.z.shape == (prediction.qp.p,) and np.all(np.isfinite(last.z)):
+                    warm = _Warm(np.zeros(prediction.qp.n), last.z)
+            result = agent.solver.solve(prediction.qp, warm_start=warm)
+            assert result.converged
+            tau = ctl.apply(prediction, result)
+            torques.append(tau)
+            robots.append(
+                RobotStep(
+                    name=agent.name,
+                    state=agent.state.copy(),
+                    torque=tau.copy(),
+                    reference=reference[0].copy(),
+                    distance=distance,
+                    desired_distance=agent.distance,
+                    angle=angle,
+                    desired_angle=agent.angle,
+                    solve=SolveRecord(
+                        result.status,
+                        result.converged,
+                        result.iterations,
+                        result.residual,
+                        result.solve_time,
+                        "",
+                    ),
+                )
+            )
+        records.append(StepRecord(index=k, time=k * dt, robots=tuple(robots)))
+        for agent, tau in zip(agents, torques, strict=True):
+            previous[agent.name] = agent.state[:3].copy()
+            agent.state = step(agent.params, agent.state, tau, dt)
+    return records
 
 
 def _paper(**mpc) -> Scenario:
@@ -56,55 +166,69 @@ def _paper(**mpc) -> Scenario:
     return Scenario.model_validate(data)
 
 
-@pytest.mark.parametrize(
-    "mpc",
-    [
-        {},
-        {"linearise": "hold"},
-        {"torque_increment_limits": {"min": [-0.01, -0.01], "max": [0.01, 0.01]}},
-        {"torque_limits": {"min": [None, None], "max": [None, None]}},
-    ],
-    ids=["paper", "hold", "increment-limits", "no-rows"],
-)
-def test_batched_sdn_step_is_the_per_robot_step_bit_for_bit(mpc):
+VARIANTS = {
+    "paper": {},
+    "hold": {"linearise": "hold"},
+    "increment-limits": {"torque_increment_limits": {"min": [-0.01, -0.01], "max": [0.01, 0.01]}},
+    "no-rows": {"torque_limits": {"min": [None, None], "max": [None, None]}},
+    "output-limits": {"output_limits": {"min": [None, -10.0, None], "max": [None, 10.0, None]}},
+    "soft-output-limits": {
+        "output_limits": {"min": [None, -10.0, None], "max": [None, 10.0, None]},
+        "soft_output_limits": {"penalty": 1e4},
+    },
+}
+
+
+@pytest.mark.parametrize("mpc", VARIANTS.values(), ids=VARIANTS.keys())
+def test_the_loop_is_the_robot_by_robot_loop(mpc):
     scenario = _paper(**mpc)
     loop = ClosedLoop(scenario)
-    assert loop._batch is not None and loop._batch.sdn
-    _assert_same(_run(scenario, 120, True), _run(scenario, 120, False))
+    assert loop._fleet.sdn  # every robot's QP solved in one stacked call
+    _assert_close(list(loop.run(120)), _robot_by_robot(scenario, 120))
 
 
-def test_batched_build_with_another_solver_is_the_per_robot_step():
+def test_the_loop_with_another_solver_is_the_robot_by_robot_loop():
     scenario = _paper()
-    _assert_same(_run(scenario, 40, True, solver="osqp"), _run(scenario, 40, False, solver="osqp"))
+    _assert_close(
+        list(ClosedLoop(scenario, solver="osqp").run(40)), _robot_by_robot(scenario, 40, "osqp")
+    )
 
 
-def test_batched_step_with_chained_followers():
+def test_the_loop_with_chained_followers_is_the_robot_by_robot_loop():
     scenario = Scenario.model_validate(yaml.safe_load((SCENARIOS / "grid100.yaml").read_text()))
-    _assert_same(_run(scenario, 3, True), _run(scenario, 3, False))
+    _assert_close(list(ClosedLoop(scenario).run(3)), _robot_by_robot(scenario, 3))
 
 
-def test_output_limits_take_the_per_robot_path():
-    scenario = _paper(output_limits={"min": [None, -10.0, None], "max": [None, 10.0, None]})
-    assert ClosedLoop(scenario)._batch is None
+@pytest.mark.parametrize("mpc", VARIANTS.values(), ids=VARIANTS.keys())
+def test_stacked_sdn_solve_is_the_one_by_one_solve_bit_for_bit(mpc):
+    """``solve_stacked`` and ``solve`` both run ``sdn._implicit``: the same compiled code."""
+    scenario = _paper(**mpc)
+    one_by_one = ClosedLoop(scenario)
+    for agent in one_by_one.agents:  # an instance's own solve is always called robot by robot
+        agent.solver.solve = agent.solver.solve
+    _assert_same(list(ClosedLoop(scenario).run(60)), list(one_by_one.run(60)))
 
 
-def test_on_qp_sees_every_robot_in_order_with_the_qp_of_the_per_robot_path():
-    seen: dict[bool, list] = {True: [], False: []}
-    for batched in (True, False):
-        loop = ClosedLoop(_paper(), on_qp=lambda *args, b=batched: seen[b].append(args))
-        if not batched:
-            loop._batch = None
-        list(loop.run(3))
-    assert [(name, k) for name, k, _, _ in seen[True]] == [
-        (name, k) for k in range(3) for name in ("leader", "follower1", "follower2")
-    ]
-    for (_, _, qp, result), (_, _, expected, solved) in zip(seen[True], seen[False], strict=True):
+@pytest.mark.parametrize("mpc", VARIANTS.values(), ids=VARIANTS.keys())
+def test_on_qp_sees_every_robot_in_order_with_its_controllers_qp_bit_for_bit(mpc):
+    """The loop's QPs and ``MPCController.prepare``'s are built by the same compiled call
+    (``mpc.predict_many``), for a formation or for one robot."""
+    seen = []
+
+    def check(name: str, k: int, qp: QP, result) -> None:
+        index = [a.name for a in loop.agents].index(name)
+        agent = loop.agents[index]
+        alone = agent.controller.prepare(agent.state, loop.references()[index, 1:]).qp
         for field in ("W", "c", "E", "l", "h"):
-            np.testing.assert_array_equal(getattr(qp, field), getattr(expected, field))
-        np.testing.assert_array_equal(result.x, solved.x)
+            np.testing.assert_array_equal(getattr(qp, field), getattr(alone, field))
+        seen.append((name, k))
+
+    loop = ClosedLoop(_paper(**mpc), on_qp=check)
+    list(loop.run(3))
+    assert seen == [(name, k) for k in range(3) for name in ("leader", "follower1", "follower2")]
 
 
-def test_a_non_finite_state_stops_the_batched_run_after_the_robots_before_it():
+def test_a_non_finite_state_stops_the_run_after_the_robots_before_it():
     seen = []
     loop = ClosedLoop(_paper(), on_qp=lambda name, k, qp, result: seen.append((name, k)))
     loop.step()
@@ -113,13 +237,17 @@ def test_a_non_finite_state_stops_the_batched_run_after_the_robots_before_it():
         loop.step()
     assert (info.value.robot, info.value.step) == ("follower2", 1)
     assert "state is not finite" in str(info.value)
-    assert seen[3:] == [("leader", 1), ("follower1", 1)]  # concluded as the per-robot path
+    assert seen[3:] == [("leader", 1), ("follower1", 1)]  # concluded in control order
 
 
 # ------------------------------------------------------------------------------ kernels
 
+#: The kernels against numpy's formulas: the same arithmetic but numpy's transcendental
+#: functions (and a dot product) round differently in the last place; poses of a few metres.
+KERNEL_ATOL = 1e-12
 
-def test_step_references_are_follower_references():
+
+def test_step_references_are_the_formation_formulas():
     rng = np.random.default_rng(3)
     count, horizon, dt = 6, 20, 0.05
     leaders = np.array([-1, 0, 0, 1, 2, 1])
@@ -143,21 +271,21 @@ def test_step_references_are_follower_references():
                     out,
                 )
                 for b in range(1, count):
-                    lead = leaders[b]
-                    before = (
-                        _pose_before(states[lead, :3], states[b, 3], states[b, 4], dt)
-                        if first
-                        else previous[lead]
-                    )
-                    now, ahead = formation.follower_references(
-                        states[lead, :3], before, dt, horizon, distances[b], angles[b], convention
-                    )
-                    np.testing.assert_array_equal(out[b, 0], now)
-                    np.testing.assert_array_equal(out[b, 1:], ahead)
+                    lead = states[leaders[b], :3]
+                    if first:  # the leader at this follower's speed and turn rate
+                        psi = lead[2] - dt * states[b, 4]
+                        before = lead - dt * states[b, 3] * np.array([np.cos(psi), np.sin(psi), 0])
+                        before[2] = psi
+                    else:
+                        before = previous[leaders[b]]
+                    poses = np.vstack([lead, formation.predict_leader(lead, before, dt, horizon)])
+                    expected = formation.desired_poses(poses, distances[b], angles[b], convention)
+                    np.testing.assert_allclose(out[b], expected, rtol=0, atol=KERNEL_ATOL)
                 np.testing.assert_array_equal(out[0], 0.0)  # a root's rows are left alone
 
 
 def test_step_measures_are_measure():
+    """``measure`` is ``step_measures`` of one pair: the same compiled code."""
     rng = np.random.default_rng(4)
     leaders = np.array([-1, 0, 1, 0])
     for _ in range(200):
@@ -171,9 +299,10 @@ def test_step_measures_are_measure():
 
 
 def test_plant_steps_are_robot_step():
+    """Both are ``rollout.euler_step``: the same compiled code."""
     rng = np.random.default_rng(5)
     params = [RobotParams(), RobotParams(mass=3.0, wheel_radius=0.07, inertia=0.5)]
-    consts = np.array([[p.mass, p.wheel_radius, p.half_axle, p.inertia] for p in params])
+    consts = np.array([p.constants() for p in params])
     for _ in range(100):
         states = rng.normal(size=(2, 5)) * [5, 5, 4, 1, 1]
         torques = rng.normal(size=(2, 2))
