@@ -55,10 +55,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solvers import QP, Result
-
 from .robot import INPUT_SIZE, OUTPUT_SIZE, RobotParams
 from .rollout import step_qps
+from .solvers import QP, Result
 
 
 @dataclass(frozen=True)
