@@ -34,6 +34,11 @@ is recorded in ``SolveRecord.policy`` and counted (``ClosedLoop.policy_uses``):
 Numerical guards: a non-finite state, reference, QP entry or torque raises ``NonFiniteValue``
 naming the robot and the step, before anything non-finite is applied or logged.
 
+Perturbations (``formcli.perturbations``: measurement noise, torque disturbances, a plant
+that differs from the model), when the scenario has any: the MPC and the references see the
+measured states, the plants step with their own constants and the disturbed torques; the
+records keep the true states and the commanded torques.
+
 One step path for every scenario and solver: the references of every robot come from one
 compiled call (``formation.step_references``), their QPs from another (``mpc.predict_many``,
 which also builds a single robot's QP), the SDN solves them in one call when every robot has
@@ -56,6 +61,7 @@ import numpy as np
 from . import formation
 from .errors import NonFiniteValue, SolverFailed
 from .mpc import MPCController, MPCSettings, Prediction, StepQPs, nominal_increments, predict_many
+from .perturbations import perturbations
 from .records import RobotStep, SolveRecord, StepRecord
 from .robot import INPUT_SIZE, RobotParams
 from .rollout import plant_steps
@@ -78,7 +84,7 @@ class _Agent:
     solver: Solver
     fallback: Solver | None
     state: np.ndarray
-    previous_pose: np.ndarray
+    previous_pose: np.ndarray  # as its followers measured it one sample before
     leader: str | None
     distance: float
     angle: float
@@ -173,6 +179,10 @@ class ClosedLoop:
             np.arange(scenario.simulation.steps + self.horizon + 1) * self.dt
         )
         self._fleet = _Fleet.make(self.agents, settings, self.convention)
+        self._perturb = perturbations(scenario, list(scenario.control_order()))
+        self._plant_consts = (
+            self._fleet.consts if self._perturb is None else self._perturb.plant_consts
+        )
 
     def references(self) -> np.ndarray:
         """Every robot's references of step k, (R, N + 1, 3) in control order: row 0 the pose
@@ -215,14 +225,18 @@ class ClosedLoop:
         return f"fallback:{policy.fallback}" if isinstance(policy, FallbackPolicy) else policy
 
     def summary(self) -> dict:
-        """Failure-policy and soft-limit counts of the steps so far (JSON-able)."""
-        return {
+        """Failure-policy and soft-limit counts of the steps so far, and the perturbations
+        when the scenario has any (JSON-able)."""
+        summary = {
             "on_failure": self.policy_name,
             "policy_uses": dict(sorted(self.policy_uses.items())),
             "solver_failures": dict(sorted(self.failures.items())),
             "soft_output_limits_exceeded": self.slack_exceeded,
             "max_slack": self.max_slack,
         }
+        if self._perturb is not None:
+            summary["perturbations"] = self._perturb.summary()
+        return summary
 
     def step(self) -> StepRecord:
         """Solve every robot's QP, apply the torques, advance the plants one sample.
@@ -242,11 +256,12 @@ class ClosedLoop:
         """
         agents, fleet = self.agents, self._fleet
         states = np.array([a.state for a in agents], dtype=float)
-        references = self._references(states)
+        own, seen = (states, states) if self._perturb is None else self._perturb.measure(states)
+        references = self._references(seen)
         u_prev = np.array([a.controller.u_prev for a in agents], dtype=float)
         plans = np.array([a.controller.plan for a in agents], dtype=float)
         du0 = nominal_increments(plans, fleet.settings.linearise)
-        qps = predict_many(fleet.consts, fleet.settings, self.dt, states, u_prev, du0, references)
+        qps = predict_many(fleet.consts, fleet.settings, self.dt, own, u_prev, du0, references)
         ready = len(agents) if qps.finite.all() else int(np.argmin(qps.finite))
         results = self._solve(qps, ready)
         context = _StepContext(
@@ -260,9 +275,10 @@ class ClosedLoop:
         if ready < len(agents):
             self._refuse(agents[ready], states[ready], references[ready], qps.predictions[ready])
         record = StepRecord(index=self.k, time=self.k * self.dt, robots=tuple(records))
-        new_states = plant_steps(fleet.consts, states, torques, self.dt)
+        applied = torques if self._perturb is None else self._perturb.applied(torques)
+        new_states = plant_steps(self._plant_consts, states, applied, self.dt)
         for index, agent in enumerate(agents):
-            agent.previous_pose = states[index, :3]
+            agent.previous_pose = seen[index, :3]
             agent.state = new_states[index]
         self.k += 1
         return record

@@ -59,9 +59,7 @@ class Perturbations:
         self._torque_rng = np.random.default_rng(disturbance.seed)
         plants = [r.plant_params() for r in robots]
         #: (R, 4): mass, wheel radius, half axle, inertia of the simulated robots
-        self.plant_consts = np.array(
-            [[p.mass, p.wheel_radius, p.half_axle, p.inertia] for p in plants], dtype=float
-        )
+        self.plant_consts = np.array([p.constants() for p in plants], dtype=float)
         self.mismatch = {
             r.name: r.plant.model_dump(exclude_none=True)
             for r in robots

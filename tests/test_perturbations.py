@@ -64,3 +64,52 @@ def test_plant_mismatch_changes_the_plant_not_the_model(paper_data):
     assert p.summary() == {"plant": {"follower1": {"mass": 2.4, "inertia": 0.8}}}
     own, seen = p.measure(states())
     assert own is seen  # no noise: the true states
+
+
+# ------------------------------------------------------------------ in the closed loop
+
+
+def run(data: dict, steps: int = 30) -> tuple[list, dict]:
+    from formcli.closed_loop import ClosedLoop
+
+    loop = ClosedLoop(Scenario.model_validate(data))
+    return [loop.step() for _ in range(steps)], loop.summary()
+
+
+def positions(records: list, name: str) -> np.ndarray:
+    return np.array([[r.state[:2] for r in rec.robots if r.name == name][0] for rec in records])
+
+
+def test_noise_perturbs_the_run_deterministically_and_the_records_stay_true(paper_data):
+    nominal, summary = run(paper_data)
+    assert "perturbations" not in summary
+    noisy_data = {**paper_data, "noise": {"position_m": 0.02, "heading_deg": 0.5, "seed": 1}}
+    noisy, summary = run(noisy_data)
+    again, _ = run(noisy_data)
+    other, _ = run({**noisy_data, "noise": {**noisy_data["noise"], "seed": 2}})
+    np.testing.assert_array_equal(positions(noisy, "follower1"), positions(again, "follower1"))
+    deviation = np.abs(positions(noisy, "follower1") - positions(nominal, "follower1")).max()
+    assert 1e-4 < deviation < 0.5
+    assert not np.array_equal(positions(noisy, "follower1"), positions(other, "follower1"))
+    # step 0's record is the true initial state, not a measurement
+    np.testing.assert_array_equal(noisy[0].robots[0].state, nominal[0].robots[0].state)
+    assert summary["perturbations"]["noise"]["seed"] == 1
+    assert summary["perturbations"]["noise"]["max_position_noise_m"] > 0.02
+
+
+def test_the_plant_steps_with_its_own_constants_and_disturbed_torques(paper_data):
+    from formcli.robot import step
+
+    paper_data["robots"][1]["plant"] = {"mass": 2.6, "inertia": 0.7}
+    data = {**paper_data, "disturbance": {"bias_nm": [0.02, -0.01]}}
+    records, summary = run(data, steps=3)
+    s = Scenario.model_validate(data)
+    for k in range(2):
+        for robot in s.robots:
+            now = next(r for r in records[k].robots if r.name == robot.name)
+            then = next(r for r in records[k + 1].robots if r.name == robot.name)
+            applied = now.torque + np.array([0.02, -0.01])  # the record keeps the command
+            expected = step(robot.plant_params(), now.state, applied, s.simulation.dt)
+            np.testing.assert_allclose(then.state, expected, rtol=1e-12, atol=1e-15)
+    assert summary["perturbations"]["plant"] == {"follower1": {"mass": 2.6, "inertia": 0.7}}
+    assert summary["perturbations"]["disturbance"]["bias_nm"] == [0.02, -0.01]
