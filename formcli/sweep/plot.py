@@ -7,10 +7,12 @@ From ``DIR/results.parquet`` and ``DIR/sweep.yaml`` (which paths are a grid, whi
   attraction. Other varied paths are pooled (the mean over them is drawn). Cases that
   aborted or raised are crossed out;
 - one grid path: ``line_METRIC.png``, the metric's median against it with 10-90 % and
-  25-75 % quantile bands over the other varied paths;
+  25-75 % quantile bands over the other varied paths (for ``formation_reached``, the share
+  of cases that formed);
 - no grid path and two or more sampled paths: ``map_METRIC.png`` as a scatter of the cases;
 - sampled paths: ``hist_PATH.png`` for each (cases that formed, did not form, or failed,
-  stacked), and ``hist_METRIC.png`` for a numeric metric.
+  stacked; not for seeds), and ``hist_METRIC.png`` for a metric other than
+  ``formation_reached``.
 
 Axis labels carry the units of the scenario field (``robots.follower1.initial_state.x
 (m)``).
@@ -170,6 +172,8 @@ def plot_sweep(
         fig = _scatter_map(columns, x, y, metric, values, failed)
         written.append(_save(fig, out / f"map_{metric}.png"))
     for path in sampled:
+        if path.rsplit(".", 1)[-1] == "seed":
+            continue  # seeds drawn for replicates: their histogram says nothing
         fig = _histogram(columns, path, failed)
         written.append(_save(fig, out / f"hist_{path}.png"))
     if sampled and metric != "formation_reached":
@@ -275,21 +279,43 @@ def _edges(centres: np.ndarray) -> np.ndarray:
 
 
 def _line(columns: dict, x: str, metric: str, values: np.ndarray, failed: np.ndarray) -> Figure:
-    """Median of the metric against ``x``, with 10-90 % and 25-75 % bands."""
+    """Median of the metric against ``x``, with 10-90 % and 25-75 % bands; for
+    ``formation_reached``, the share of cases that formed. Axes spanning more than two
+    decades are logarithmic (symmetric-log for x when it includes 0)."""
     xs = _floats(columns[x])
     ux = np.unique(xs)
     quantiles = np.full((ux.size, 5), np.nan)
+    share = np.full(ux.size, np.nan)
     for j, xv in enumerate(ux):
         ok = (xs == xv) & ~failed & np.isfinite(values)
         if np.any(ok):
             quantiles[j] = np.quantile(values[ok], [0.1, 0.25, 0.5, 0.75, 0.9])
+            share[j] = float(np.mean(values[ok]))
     fig, ax = _figure()
-    ax.fill_between(ux, quantiles[:, 0], quantiles[:, 4], alpha=0.2, color="C0", label="10-90 %")
-    ax.fill_between(ux, quantiles[:, 1], quantiles[:, 3], alpha=0.35, color="C0", label="25-75 %")
-    ax.plot(ux, quantiles[:, 2], "o-", color="C0", label="median")
+    if metric == "formation_reached":
+        ax.plot(ux, share, "o-", color="C2", label="share of completed cases that formed")
+        ax.set_ylim(-0.05, 1.05)
+    else:
+        ax.fill_between(
+            ux, quantiles[:, 0], quantiles[:, 4], alpha=0.2, color="C0", label="10-90 %"
+        )
+        ax.fill_between(
+            ux, quantiles[:, 1], quantiles[:, 3], alpha=0.35, color="C0", label="25-75 %"
+        )
+        ax.plot(ux, quantiles[:, 2], "o-", color="C0", label="median")
+        finite = quantiles[np.isfinite(quantiles)]
+        if finite.size and finite.min() > 0 and finite.max() / finite.min() > 100:
+            ax.set_yscale("log")
     dead = [xv for xv in ux if np.all(failed[xs == xv])]
     if dead:
         ax.plot(dead, np.zeros(len(dead)), "kx", markersize=10, label="aborted or error")
+    positive = ux[ux > 0]
+    if positive.size >= 2 and positive.max() / positive.min() >= 50:
+        if ux.min() > 0:
+            ax.set_xscale("log")
+        elif ux.min() == 0:
+            ax.set_xscale("symlog", linthresh=float(positive.min()))
+            ax.set_xlim(0.0, float(ux.max()) * 1.3)
     ax.set_xlabel(axis_label(x))
     ax.set_ylabel(_metric_label(metric))
     ax.legend(fontsize=8)
