@@ -12,7 +12,9 @@ apart. The best and the median of the repeats are reported (the machine is share
 the ratios).
 
 - speed-up = sweep time on 1 worker / sweep time on 2 workers (goal >= 1.7 on 2 cores);
-- overhead = sweep time on 1 worker / in-process time - 1 (goal <= 10 %).
+- overhead = sweep time on 1 worker / in-process time - 1 (goal <= 10 %), and the same
+  ratio of CPU times (``time.process_time`` of every process involved), which the other
+  users of a shared machine disturb much less than wall times.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ GRID = {
 }
 
 
-def in_process(path: Path) -> float:
+def in_process(path: Path) -> tuple[float, float]:
     """The cases one after another in a fresh Python process without Dask (this process
     holds the clusters' clients, whose threads would share its interpreter), with the
     environment Dask gives its workers (one BLAS/OpenMP thread)."""
@@ -57,7 +59,8 @@ def in_process(path: Path) -> float:
         text=True,
         env={**os.environ, **environ},
     )
-    return float(result.stdout.split()[-1])
+    wall, cpu = result.stdout.split()[-2:]
+    return float(wall), float(cpu)
 
 
 def _in_process_main(path: Path) -> None:
@@ -65,21 +68,28 @@ def _in_process_main(path: Path) -> None:
     texts = [sweep.case_text(c) for c in sweep.cases]
     warm_up()
     run_case(0, texts[0])  # the first case's one-off costs (imports, caches)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for case, text in zip(sweep.cases, texts, strict=True):
         row = run_case(case.index, text)
         assert row["status"] == "completed", row["message"]
-    print(time.perf_counter() - start)
+    print(time.perf_counter() - start, time.process_time() - cpu)
 
 
-def on_cluster(client, sweep) -> tuple[float, float]:
-    """``(sweep s, sum of the cases' own wall_s)`` of one sweep on ``client``'s cluster."""
+def on_cluster(client, sweep) -> tuple[float, float, float]:
+    """``(sweep s, sum of the cases' own wall_s, CPU s)`` of one sweep on ``client``'s
+    cluster; the CPU time is that of the workers' processes and of this one (the client,
+    and the local clusters' schedulers, which run in it)."""
+    workers = client.run(time.process_time)
+    cpu = time.process_time()
     with tempfile.TemporaryDirectory() as tmp:
         outcome = run_sweep(client, sweep, Path(tmp), [c.index for c in sweep.cases])
+        cpu = time.process_time() - cpu
+        after = client.run(time.process_time)
+        cpu += sum(after[w] - workers[w] for w in after)
         assert outcome.ran == len(sweep.cases) and not outcome.interrupted
         assert outcome.statuses["completed"] == len(sweep.cases), outcome.statuses
         walls = pq.read_table(Path(tmp) / RESULTS, columns=["wall_s"]).column(0).to_pylist()
-    return outcome.elapsed_s, sum(walls)
+    return outcome.elapsed_s, sum(walls), cpu
 
 
 def main() -> None:
@@ -99,6 +109,7 @@ def main() -> None:
     print(f"{n} cases of scenarios/paper.yaml (400 steps each), {os.cpu_count()} cores")
     times: dict[str, list[float]] = {"in-process": [], "1 worker": [], "2 workers": []}
     busy: dict[str, list[float]] = {"1 worker": [], "2 workers": []}
+    cpu: dict[str, list[float]] = {"in-process": [], "1 worker": [], "2 workers": []}
     with contextlib.ExitStack() as stack:
         start = time.perf_counter()
         clients = {"1 worker": stack.enter_context(connect(None, 1))}
@@ -114,20 +125,25 @@ def main() -> None:
             line = []
             for name in order:
                 if name == "in-process":
-                    t = in_process(path)
+                    t, used = in_process(path)
                 else:
-                    t, wall = on_cluster(clients[name], sweep)
+                    t, wall, used = on_cluster(clients[name], sweep)
                     busy[name].append(wall)
                 times[name].append(t)
+                cpu[name].append(used)
                 line.append(f"{name} {t:.2f} s")
             print(f"repeat {repeat + 1}: " + "; ".join(line), flush=True)
     best = {name: min(values) for name, values in times.items()}
     median = {name: statistics.median(values) for name, values in times.items()}
     print()
-    print("| run | best (s) | median (s) | per case, best (ms) |")
-    print("|---|---|---|---|")
+    least = {name: min(values) for name, values in cpu.items()}
+    print("| run | wall, best (s) | wall, median (s) | per case, best (ms) | CPU, least (s) |")
+    print("|---|---|---|---|---|")
     for name in runs:
-        print(f"| {name} | {best[name]:.2f} | {median[name]:.2f} | {1e3 * best[name] / n:.1f} |")
+        print(
+            f"| {name} | {best[name]:.2f} | {median[name]:.2f} | {1e3 * best[name] / n:.1f} "
+            f"| {least[name]:.2f} |"
+        )
     dispatch = [t - w for t, w in zip(times["1 worker"], busy["1 worker"], strict=True)]
     print()
     print(

@@ -28,7 +28,7 @@ import yaml
 from ..closed_loop import ClosedLoop
 from ..errors import RunAborted
 from ..log_writer import SKIPPED
-from ..records import RunSummary, StepRecord
+from ..records import StepRecord
 from ..scenario import Scenario
 from ..verdict import VerdictTracker
 
@@ -159,34 +159,32 @@ def _run(
     scenario: Scenario, data: Any, text: str | None, index: int, with_log: bool
 ) -> tuple[str, str, _Metrics]:
     """Close the loop over ``scenario`` as ``formcli run`` does; ``(status, message,
-    metrics)``, the metrics holding the log's bytes when ``with_log`` (the log attaches
-    ``text``, or ``data`` as YAML)."""
+    metrics)``, the metrics holding the log's bytes when ``with_log`` (recorded as
+    ``formcli run`` records, attaching ``text``, or ``data`` as YAML)."""
     loop = ClosedLoop(scenario)
     metrics = _Metrics(scenario)
     total = scenario.simulation.steps
     status, message = "completed", ""
     with tempfile.TemporaryDirectory(prefix="formcli-case-") as tmp:
-        writer = None
+        recorder = None
         if with_log:
             text = dump_yaml(data) if text is None else text
-            writer = _writer(scenario, text, index, loop, total, Path(tmp))
+            recorder = _recorder(scenario, text, index, loop, total, Path(tmp))
         try:
             for _ in range(total):
                 record = loop.step()
                 metrics.add(record)
-                if writer is not None:
-                    writer.write_step(record)
+                if recorder is not None:
+                    recorder.record(record)
         except RunAborted as exc:
             if exc.record is not None:
                 metrics.add(exc.record)
-                if writer is not None:
-                    writer.write_step(exc.record)
+            if recorder is not None:
+                recorder.aborted(exc)
             status, message = "aborted", str(exc)
-        if writer is not None:
-            steps = writer.steps_written
-            extra = {**loop.summary(), "formation": metrics.tracker.verdict().to_json()}
-            path = writer.close(RunSummary(status, steps, message, extra=extra))
-            metrics.log = Path(path).read_bytes()
+        if recorder is not None:
+            recorder.close(status, message)
+            metrics.log = recorder.writer.path.read_bytes()
     return status, message, metrics
 
 
@@ -196,13 +194,14 @@ def dump_yaml(data: Any) -> str:
     return yaml.dump(data, Dumper=dumper, sort_keys=False, allow_unicode=True)
 
 
-def _writer(scenario: Scenario, text: str, index: int, loop: ClosedLoop, total: int, tmp: Path):
+def _recorder(scenario: Scenario, text: str, index: int, loop: ClosedLoop, total: int, tmp: Path):
     from ..log_writer import RunLogWriter
+    from ..recording import RunRecorder
     from ..run_info import run_info
 
     name = f"case-{index:04d}"
     info = run_info(scenario, text, Path(f"{name}.yaml"), loop, total)
-    return RunLogWriter(tmp / f"{name}.mcap", info)
+    return RunRecorder(loop, RunLogWriter(tmp / f"{name}.mcap", info))
 
 
 def probe() -> str:
