@@ -68,6 +68,17 @@ def test_an_aborting_case_is_a_row_with_its_log_when_asked(tmp_path):
     assert run_case(0, text, logs="none")["log"] is None
 
 
+def test_logs_all_keeps_the_log_of_a_completed_case(tmp_path, paper_data):
+    paper_data["simulation"]["duration"] = 0.5
+    row = run_case(7, paper_data, logs="all")
+    assert row["status"] == "completed"
+    log = tmp_path / "case.mcap"
+    log.write_bytes(row["log"])
+    kept = read_log(log)
+    assert kept.steps == 10 and kept.result is not None and kept.result.status == "completed"
+    assert "formation" in kept.result.extra
+
+
 def test_a_case_that_raises_is_an_error_row():
     row = run_case(3, "robots: 3")
     assert row["status"] == "error"

@@ -18,6 +18,7 @@ from rich.table import Table
 
 from ..console import console, err_console, fail
 from ..errors import UserError
+from .case import METRIC_COLUMNS
 from .layout import LOGS, RESULTS, SWEEP_COPY
 from .spec import Sweep, read_sweep
 
@@ -28,15 +29,9 @@ if TYPE_CHECKING:
 
 
 QUANTILES = (0.0, 0.1, 0.5, 0.9, 1.0)
-SUMMARY_METRICS = (
-    "max_abs_final_distance_error_m",
-    "max_abs_final_angle_error_deg",
-    "settle_time_s",
-    "max_abs_torque",
-    "solve_time_ms_median",
-    "solve_time_ms_p99",
-    "not_converged",
-    "wall_s",
+#: The numeric metrics whose quantiles the summary prints.
+SUMMARY_METRICS = tuple(
+    c for c in METRIC_COLUMNS if c not in ("status", "message", "formation_reached")
 )
 
 
