@@ -75,21 +75,21 @@ def _in_process_main(path: Path) -> None:
     print(time.perf_counter() - start, time.process_time() - cpu)
 
 
-def on_cluster(client, sweep) -> tuple[float, float, float]:
-    """``(sweep s, sum of the cases' own wall_s, CPU s)`` of one sweep on ``client``'s
-    cluster; the CPU time is that of the workers' processes and of this one (the client,
-    and the local clusters' schedulers, which run in it)."""
+def on_cluster(client, sweep) -> tuple[float, float, float, float]:
+    """``(sweep s, sum of the cases' own wall_s, workers' CPU s, this process's CPU s)`` of
+    one sweep on ``client``'s cluster (this process holds the client and the local
+    clusters' schedulers)."""
     workers = client.run(time.process_time)
     cpu = time.process_time()
     with tempfile.TemporaryDirectory() as tmp:
         outcome = run_sweep(client, sweep, Path(tmp), [c.index for c in sweep.cases])
         cpu = time.process_time() - cpu
         after = client.run(time.process_time)
-        cpu += sum(after[w] - workers[w] for w in after)
+        worker_cpu = sum(after[w] - workers[w] for w in after)
         assert outcome.ran == len(sweep.cases) and not outcome.interrupted
         assert outcome.statuses["completed"] == len(sweep.cases), outcome.statuses
         walls = pq.read_table(Path(tmp) / RESULTS, columns=["wall_s"]).column(0).to_pylist()
-    return outcome.elapsed_s, sum(walls), cpu
+    return outcome.elapsed_s, sum(walls), worker_cpu, cpu
 
 
 def main() -> None:
@@ -110,6 +110,7 @@ def main() -> None:
     times: dict[str, list[float]] = {"in-process": [], "1 worker": [], "2 workers": []}
     busy: dict[str, list[float]] = {"1 worker": [], "2 workers": []}
     cpu: dict[str, list[float]] = {"in-process": [], "1 worker": [], "2 workers": []}
+    client_cpu: dict[str, list[float]] = {"1 worker": [], "2 workers": []}
     with contextlib.ExitStack() as stack:
         start = time.perf_counter()
         clients = {"1 worker": stack.enter_context(connect(None, 1))}
@@ -127,8 +128,9 @@ def main() -> None:
                 if name == "in-process":
                     t, used = in_process(path)
                 else:
-                    t, wall, used = on_cluster(clients[name], sweep)
+                    t, wall, used, here = on_cluster(clients[name], sweep)
                     busy[name].append(wall)
+                    client_cpu[name].append(here)
                 times[name].append(t)
                 cpu[name].append(used)
                 line.append(f"{name} {t:.2f} s")
@@ -137,12 +139,16 @@ def main() -> None:
     median = {name: statistics.median(values) for name, values in times.items()}
     print()
     least = {name: min(values) for name, values in cpu.items()}
-    print("| run | wall, best (s) | wall, median (s) | per case, best (ms) | CPU, least (s) |")
-    print("|---|---|---|---|---|")
+    print(
+        "| run | wall, best (s) | wall, median (s) | per case, best (ms) | CPU of the "
+        "cases' process(es), least (s) | CPU of the client and scheduler, least (s) |"
+    )
+    print("|---|---|---|---|---|---|")
     for name in runs:
+        here = f"{min(client_cpu[name]):.2f}" if name in client_cpu else "-"
         print(
             f"| {name} | {best[name]:.2f} | {median[name]:.2f} | {1e3 * best[name] / n:.1f} "
-            f"| {least[name]:.2f} |"
+            f"| {least[name]:.2f} | {here} |"
         )
     dispatch = [t - w for t, w in zip(times["1 worker"], busy["1 worker"], strict=True)]
     print()
@@ -154,6 +160,13 @@ def main() -> None:
         f"overhead of the sweep on 1 worker against one process: "
         f"{100 * (best['1 worker'] / best['in-process'] - 1):+.1f} % best, "
         f"{100 * (median['1 worker'] / median['in-process'] - 1):+.1f} % median (goal <= 10 %)"
+    )
+    alone = least["in-process"]
+    with_client = least["1 worker"] + min(client_cpu["1 worker"])
+    print(
+        f"CPU time of the worker process on 1 worker against the single process: "
+        f"{100 * (least['1 worker'] / alone - 1):+.1f} %; with the client and "
+        f"scheduler: {100 * (with_client / alone - 1):+.1f} %"
     )
     print(
         f"of which the client and Dask between cases (1 worker's sweep time minus its cases' "

@@ -190,6 +190,8 @@ def run_sweep(
                     continue
                 for future in done:
                     index = pending.pop(future)
+                    if future.status != "finished" and stopped():
+                        continue  # lost to the signal (Ctrl-C reaches local workers too)
                     result = _result(future)
                     log = result.pop("log", None)
                     if log is not None:
