@@ -147,7 +147,7 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path):
             os.killpg(process.pid, signal.SIGKILL)
             process.wait()
     assert process.returncode == 130, err
-    assert "--resume` runs the rest" in err
+    assert "--resume` runs the rest" in err and "Traceback" not in err
     rows = pq.read_table(out / RESULTS).to_pylist()
     assert len(rows) < 30
     assert all(r["status"] == "completed" for r in rows)  # no case lost to the signal is a row

@@ -114,6 +114,7 @@ def sweep_command(
             f"sweep stopped by {stop.name or 'a signal'}: {outcome.ran} cases run now; "
             f"`formcli sweep {sweep_path} --out {out} --resume` runs the rest",
             highlight=False,
+            soft_wrap=True,
         )
         raise typer.Exit(stop.exit_code or 130)
 

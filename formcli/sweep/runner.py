@@ -17,6 +17,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
+import threading
 import time
 import uuid
 from collections import Counter
@@ -79,8 +81,8 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[Any]:
 
     with contextlib.ExitStack() as stack:
         if scheduler is None:
-            cluster = stack.enter_context(
-                LocalCluster(
+            with _ignoring_sigint():  # the workers inherit it: Ctrl-C is the client's
+                cluster = LocalCluster(
                     n_workers=workers or os.cpu_count() or 1,
                     threads_per_worker=1,
                     processes=True,
@@ -88,12 +90,27 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[Any]:
                     dashboard_address=None,
                     silence_logs=logging.ERROR,
                 )
-            )
+            stack.enter_context(cluster)
             client = stack.enter_context(Client(cluster))
         else:
             client = stack.enter_context(_remote(scheduler))
         client.run(case_module.warm_up)
         yield client
+
+
+@contextlib.contextmanager
+def _ignoring_sigint() -> Iterator[None]:
+    """SIGINT ignored while the local cluster starts its processes, which keep ignoring it
+    (Python leaves an inherited ``SIG_IGN`` alone): a terminal's Ctrl-C reaches the whole
+    process group, and the client, not each worker, decides what a Ctrl-C stops."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _remote(scheduler: str) -> Any:
