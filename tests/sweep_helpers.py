@@ -22,10 +22,13 @@ def short_paper(directory: Path, **changes: object) -> Path:
     return path
 
 
-def write_sweep(directory: Path, body: dict, **changes: object) -> Path:
-    """``DIR/sweep.yaml`` over ``short_paper``; ``body`` is the rest of the sweep file."""
+def write_sweep(
+    directory: Path, body: dict, file: str = "sweep-file.yaml", **changes: object
+) -> Path:
+    """``DIR/FILE`` over ``short_paper`` (with ``changes``); ``body`` is the rest of the
+    sweep file."""
     short_paper(directory, **changes)
-    path = directory / "sweep-file.yaml"
+    path = directory / file
     path.write_text(yaml.safe_dump({"scenario": "base.yaml", **body}, sort_keys=False))
     return path
 

@@ -152,7 +152,6 @@ def run_sweep(
     resume: bool = False,
     logs: case_module.LogPolicy = "none",
     stopped: Callable[[], bool] = lambda: False,
-    on_row: Callable[[dict], None] | None = None,
 ) -> SweepOutcome:
     """Run the cases ``todo`` (indices) of ``sweep`` on ``client``'s cluster, writing
     ``DIR/results.parquet``.
@@ -165,8 +164,6 @@ def run_sweep(
         Keep the rows already in ``DIR/results.parquet``.
     stopped : callable
         Polled twice a second; True stops the sweep (finished rows are kept).
-    on_row : callable, optional
-        Called with each row once it is handed to the writer.
     """
     from distributed import wait
 
@@ -215,10 +212,7 @@ def run_sweep(
                         path = log_path(directory, index)
                         path.parent.mkdir(exist_ok=True)
                         path.write_bytes(log)
-                    row = make_row(sweep, index, result, kinds)
-                    writer.add(row)
-                    if on_row is not None:
-                        on_row(row)
+                    writer.add(make_row(sweep, index, result, kinds))
                     outcome.ran += 1
                     outcome.statuses[result["status"]] += 1
                     if result["status"] != "completed":
