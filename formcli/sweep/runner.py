@@ -205,7 +205,7 @@ def run_sweep(
                 for future in done:
                     index = pending.pop(future)
                     if future.status != "finished" and stopped():
-                        continue  # lost to the signal (Ctrl-C reaches local workers too)
+                        continue  # lost while stopping: not a row, --resume runs it
                     result = _result(future)
                     log = result.pop("log", None)
                     if log is not None:
