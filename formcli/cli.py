@@ -20,14 +20,13 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
 
 from . import compare, plot, solvers_command
 from .closed_loop import ClosedLoop
 from .closed_loop import check_solver as probe_solver
-from .console import console, err_console, fail, progress_bar
+from .console import console, err_console, fail, fit_width, progress_bar
 from .errors import RunAborted, SolverSetupError, UserError
 from .live import LiveServer
 from .log_reader import LogError, read_log, summarize
@@ -35,13 +34,20 @@ from .log_writer import RunLogWriter, partial_path
 from .records import RunSummary
 from .run_info import run_info
 from .scenario import Scenario, read_scenario
+from .tables import Column, Group, print_fitted
 
 app = typer.Typer(
-    add_completion=False,
+    add_completion=True,
     no_args_is_help=True,
     help="Model predictive control of leader-follower robot formations, solved by a "
     "simplified dual neural network.",
 )
+
+
+@app.callback()
+def _every_command() -> None:
+    # COLUMNS may be set after import (tests) or differ from the terminal's: read it per run
+    fit_width()
 
 
 @app.command()
@@ -383,25 +389,32 @@ def _fmt_range(pair: list) -> str:
 
 
 def _print_summary(summary: dict, path: Path) -> None:
-    table = Table(title=f"{summary['scenario']} / {summary['solver']}: {summary['steps']} steps")
-    for column in ("robot", "role", "tau_r (N·m)", "tau_l (N·m)", "speed (m/s)", "omega (rad/s)"):
-        table.add_column(column, no_wrap=True)
-    table.add_column("dist. err (m)", justify="right")
-    table.add_column("angle err (deg)", justify="right")
-    for name, robot in summary["robots"].items():
-        d = robot["final_distance_error_m"]
-        a = robot["final_angle_error_deg"]
-        table.add_row(
-            name,
-            robot["role"] if robot["leader"] is None else f"follows {robot['leader']}",
-            _fmt_range(robot["tau_r"]),
-            _fmt_range(robot["tau_l"]),
-            _fmt_range(robot["speed"]),
-            _fmt_range(robot["omega"]),
-            "-" if d is None else f"{d:+.4f}",
-            "-" if a is None else f"{a:+.3f}",
-        )
-    console.print(table)
+    robots = summary["robots"]
+
+    def ranges(key: str, header: str) -> Column:
+        return Column(header, [_fmt_range(r[key]) for r in robots.values()])
+
+    def final(key: str, fmt: str, header: str) -> Column:
+        cells = [("-" if r[key] is None else format(r[key], fmt)) for r in robots.values()]
+        return Column(header, cells, "right")
+
+    roles = [
+        r["role"] if r["leader"] is None else f"follows {r['leader']}" for r in robots.values()
+    ]
+    groups = [
+        Group([Column("role", roles)]),
+        Group([ranges("tau_r", "tau_r (N·m)"), ranges("tau_l", "tau_l (N·m)")], "wheel torques"),
+        Group([ranges("speed", "speed (m/s)"), ranges("omega", "omega (rad/s)")], "speeds"),
+        Group(
+            [
+                final("final_distance_error_m", "+.4f", "dist. err (m)"),
+                final("final_angle_error_deg", "+.3f", "angle err (deg)"),
+            ],
+            "final formation errors",
+        ),
+    ]
+    title = f"{summary['scenario']} / {summary['solver']}: {summary['steps']} steps"
+    print_fitted(console, title, Column("robot", list(robots)), groups)
     stats = summary["solver_stats"]
     t, it = stats["solve_time_ms"], stats["iterations"]
     if t["median"] is not None:

@@ -42,7 +42,6 @@ from typing import Annotated, Any
 
 import numpy as np
 import typer
-from rich.table import Table
 
 from solvers import (
     QP,
@@ -64,6 +63,7 @@ from .log_writer import RunLogWriter
 from .records import RunSummary, StepRecord
 from .run_info import run_info
 from .scenario import Scenario, load_scenario
+from .tables import Column, Group, print_fitted
 
 # A run stopped by the loop (a failed QP under ``on_failure: abort``, a non-finite value).
 _ABORTED: tuple[type[BaseException], ...] = tuple(
@@ -509,58 +509,98 @@ def _g(value: float | None, fmt: str = ".2e") -> str:
 
 
 def print_tables(results: dict[str, Any]) -> None:
-    """The two views as rich tables on standard output."""
+    """The two views as tables on standard output, split to fit the terminal's width."""
     ref = results["reference"]
     solvers = results["solvers"]
-    same = Table(
-        title=f"{results['scenario']}: same QPs as {ref} ({results['steps']} steps, "
-        f"{results['robots']} robots); times in ms"
+    names = list(solvers)
+
+    def column(header: str, cells: Iterable[str], justify: str = "right") -> Column:
+        return Column(header, list(cells), justify)
+
+    same = solvers.values()
+    its = [s["iterations"] for s in same]
+    print_fitted(
+        console,
+        f"{results['scenario']}: same QPs as {ref} ({results['steps']} steps, "
+        f"{results['robots']} robots)",
+        Column("solver", names),
+        [
+            Group(
+                [
+                    column(f"{q} (ms)", (_g(s["solve_time_ms"][q], ".3f") for s in same))
+                    for q in ("median", "p99", "max")
+                ],
+                "solve time",
+            ),
+            Group(
+                [
+                    column(
+                        "iters med/max",
+                        [
+                            "n/a" if i["median"] is None else f"{i['median']:g}/{i['max']}"
+                            for i in its
+                        ],
+                    ),
+                    column("not conv.", (str(s["not_converged"]) for s in same)),
+                ],
+                "iterations",
+            ),
+            Group(
+                [
+                    column(header, (_g(s[key]) for s in same))
+                    for key, header in (
+                        ("max_input_diff", "max |x-x_ref|"),
+                        ("max_primal_residual", "primal res."),
+                        ("max_dual_residual", "dual res."),
+                        ("max_duality_gap", "duality gap"),
+                        ("max_objective_gap", "obj. gap"),
+                    )
+                ],
+                "accuracy against the reference",
+            ),
+        ],
     )
-    for column in ("solver", "median", "p99", "max", "iters med/max", "not conv."):
-        same.add_column(column, justify="right" if column != "solver" else "left", no_wrap=True)
-    for column in ("max |x-x_ref|", "primal res.", "dual res.", "duality gap", "obj. gap"):
-        same.add_column(column, justify="right", no_wrap=True)
-    for name, s in solvers.items():
-        t, it = s["solve_time_ms"], s["iterations"]
-        iters = "n/a" if it["median"] is None else f"{it['median']:g}/{it['max']}"
-        same.add_row(
-            name,
-            _g(t["median"], ".3f"),
-            _g(t["p99"], ".3f"),
-            _g(t["max"], ".3f"),
-            iters,
-            str(s["not_converged"]),
-            _g(s["max_input_diff"]),
-            _g(s["max_primal_residual"]),
-            _g(s["max_dual_residual"]),
-            _g(s["max_duality_gap"]),
-            _g(s["max_objective_gap"]),
-        )
-    console.print(same)
-    loop = Table(title=f"closed loop with each solver; deviation from {ref}'s run")
-    loop.add_column("solver", no_wrap=True)
+    loops = [s["closed_loop"] for s in same]
+    rows = [
+        name if c["status"] == "completed" else f"{name} ({c['status']} after {c['steps']} steps)"
+        for name, c in zip(names, loops, strict=True)
+    ]
     followers = _followers(solvers)
-    for follower in followers:
-        loop.add_column(f"{follower} dist. err (m)", justify="right", no_wrap=True)
-    loop.add_column("max pos. dev. (m)", justify="right", no_wrap=True)
-    loop.add_column("tau_r (N·m)", no_wrap=True)
-    loop.add_column("tau_l (N·m)", no_wrap=True)
-    loop.add_column("not conv.", justify="right", no_wrap=True)
-    for name, s in solvers.items():
-        c = s["closed_loop"]
-        if c["status"] != "completed":
-            name = f"{name} ({c['status']} after {c['steps']} steps)"
-        tau_r = _span(r["tau_r"] for r in c["torque_range_nm"].values())
-        tau_l = _span(r["tau_l"] for r in c["torque_range_nm"].values())
-        loop.add_row(
-            name,
-            *(_g(c["final_distance_error_m"].get(f), "+.2e") for f in followers),
-            _g(c["max_position_deviation_m"]),
-            tau_r,
-            tau_l,
-            str(c["not_converged"]),
-        )
-    console.print(loop)
+    print_fitted(
+        console,
+        f"closed loop with each solver; deviation from {ref}'s run",
+        Column("solver", rows),
+        [
+            Group(
+                [
+                    column(
+                        f"{f} dist. err (m)",
+                        (_g(c["final_distance_error_m"].get(f), "+.2e") for c in loops),
+                    )
+                    for f in followers
+                ],
+                "final distance errors",
+            ),
+            Group(
+                [
+                    column("max pos. dev. (m)", (_g(c["max_position_deviation_m"]) for c in loops)),
+                    column("not conv.", (str(c["not_converged"]) for c in loops)),
+                ],
+                "deviation",
+            ),
+            Group(
+                [
+                    column(
+                        f"{wheel} (N·m)",
+                        (_span(r[wheel] for r in c["torque_range_nm"].values()) for c in loops),
+                        "left",
+                    )
+                    for wheel in ("tau_r", "tau_l")
+                ],
+                "torque ranges, every robot",
+            ),
+        ],
+    )
     notes = []
     for name, s in solvers.items():
         if s["compile_time_s"]:

@@ -2,15 +2,28 @@
 
 from __future__ import annotations
 
+import os
+
 import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.text import Text
 
 console = Console()
-if not console.is_terminal:  # pipes and CI logs: keep a table on one line per robot
-    console = Console(width=140)
 err_console = Console(stderr=True)
+_PIPE_WIDTH = 160  # pipes and CI logs without COLUMNS: wide enough for the full tables
+
+
+def fit_width() -> None:
+    """Size both consoles for this command: ``COLUMNS`` when set, else the terminal's width,
+    else (a pipe) 160 characters. Called when a command starts, so that ``COLUMNS`` set
+    after import (a test's ``CliRunner(env=...)``) counts."""
+    columns = os.environ.get("COLUMNS", "")
+    for each in (console, err_console):
+        if columns.isdigit() and int(columns) > 0:
+            each.width = int(columns)
+        else:
+            each.width = None if each.is_terminal else _PIPE_WIDTH  # type: ignore[assignment]
 
 
 def fail(message: str, code: int = 2) -> typer.Exit:

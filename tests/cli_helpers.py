@@ -9,9 +9,10 @@ from formcli.cli import app
 runner = CliRunner()
 
 
-def invoke(*args: object):
-    """Run ``formcli ARGS...`` in-process; returns typer's ``Result``."""
-    return runner.invoke(app, [str(a) for a in args])
+def invoke(*args: object, env: dict[str, str] | None = None):
+    """Run ``formcli ARGS...`` in-process (with environment variables ``env`` set); returns
+    typer's ``Result``."""
+    return runner.invoke(app, [str(a) for a in args], env=env)
 
 
 def assert_user_error(result, *fragments: str) -> None:

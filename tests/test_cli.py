@@ -251,3 +251,34 @@ def test_the_log_records_the_versions_that_shape_its_numbers(paper_log):
     recorded = read_log(paper_log).info.versions
     assert {"python", "formcli", "numpy", "numba", "osqp", "protobuf"} <= set(recorded)
     assert all(value and value != "not installed" for value in recorded.values())
+
+
+def _summary_numbers(summary: dict) -> list[str]:
+    """Every number the text summary shows, formatted as it shows them."""
+    numbers = []
+    for robot in summary["robots"].values():
+        for key in ("tau_r", "tau_l", "speed", "omega"):
+            numbers += [f"{v:.4f}" for v in robot[key]]
+        if robot["final_distance_error_m"] is not None:
+            numbers.append(f"{robot['final_distance_error_m']:+.4f}")
+            numbers.append(f"{robot['final_angle_error_deg']:+.3f}")
+    return numbers
+
+
+@pytest.mark.parametrize("columns", [80, 200])
+def test_run_summary_fits_the_terminal_without_cutting_a_value(tmp_path, columns):
+    out = tmp_path / "paper.mcap"
+    result = invoke("run", PAPER, "--out", out, "--steps", 20, env={"COLUMNS": str(columns)})
+    assert result.exit_code == 0, result.output
+    text = result.stdout
+    assert "…" not in text
+    assert max(len(line) for line in text.splitlines()) <= columns
+    summary = json.loads(invoke("inspect", out, "--json").stdout)
+    for name in summary["robots"]:
+        assert name in text
+    for number in _summary_numbers(summary):
+        assert number in text, number
+    for header in ("tau_r (N·m)", "omega (rad/s)", "dist. err (m)", "angle err (deg)"):
+        assert header in text
+    # one table when wide, one per concern at 80 columns
+    assert text.count("┏") == (1 if columns == 200 else 3)

@@ -144,3 +144,70 @@ def test_a_solver_that_does_not_converge_is_counted_not_fatal(write_scenario, pa
     assert sdn["not_converged"] > 0 and sdn["closed_loop"]["not_converged"] > 0
     assert sdn["closed_loop"]["status"] == "completed" and sdn["closed_loop"]["steps"] == 3
     assert data["solvers"]["osqp"]["not_converged"] == 0
+
+
+def _results(names: list[str]) -> dict:
+    """A compare result of the documented shape, with values of every magnitude."""
+    solvers = {}
+    for i, name in enumerate(names):
+        solvers[name] = {
+            "solve_time_ms": {"median": 0.0561 + i, "p99": 0.0882 + i, "max": 1.4103 + i},
+            "iterations": {"median": float(i), "max": 2 * i + 1},
+            "iterations_reported": True,
+            "not_converged": i,
+            "max_input_diff": 1.1e-11 * (i + 1),
+            "max_primal_residual": 0.0,
+            "max_dual_residual": 2.2e-12 * (i + 1),
+            "max_duality_gap": 3.3e-13 * (i + 1),
+            "max_objective_gap": 4.4e-14 * (i + 1),
+            "warmup_time_ms": 0.5,
+            "compile_time_s": None,
+            "closed_loop": {
+                "final_distance_error_m": {"follower1": -1.13e-5 * (i + 1), "follower2": 2e-6},
+                "final_angle_error_deg": {"follower1": 0.001, "follower2": -0.002},
+                "max_position_deviation_m": 4.1e-13 * (i + 1),
+                "torque_range_nm": {
+                    "leader": {"tau_r": [-0.1737, 0.2678 + i], "tau_l": [-0.08, 0.2]}
+                },
+                "not_converged": 0,
+                "steps": 400,
+                "status": "completed",
+                "message": "",
+                "log": None,
+            },
+        }
+    return {"reference": "osqp", "scenario": "paper", "steps": 400, "robots": 3, "solvers": solvers}
+
+
+@pytest.mark.parametrize("width", [80, 200])
+def test_tables_fit_the_terminal_without_cutting_a_value(width):
+    import io
+
+    from rich.console import Console
+
+    from formcli import compare as module
+
+    names = ["sdn", "osqp", "proxsuite", "cvxpy", "daqp"]
+    results = _results(names)
+    buffer = io.StringIO()
+    saved = module.console
+    module.console = Console(file=buffer, width=width, color_system=None)
+    try:
+        module.print_tables(results)
+    finally:
+        module.console = saved
+    text = buffer.getvalue()
+    assert "…" not in text
+    assert max(len(line) for line in text.splitlines()) <= width
+    for name, s in results["solvers"].items():
+        assert name in text
+        for q in ("median", "p99", "max"):
+            assert f"{s['solve_time_ms'][q]:.3f}" in text
+        for key in ("max_input_diff", "max_dual_residual", "max_duality_gap"):
+            assert f"{s[key]:.2e}" in text
+        loop = s["closed_loop"]
+        assert f"{loop['final_distance_error_m']['follower1']:+.2e}" in text
+        assert f"{loop['max_position_deviation_m']:.2e}" in text
+        assert f"{loop['torque_range_nm']['leader']['tau_r'][1]:+.4f}" in text
+    tables = text.count("┏")  # one per view when wide; split by concern at 80 columns
+    assert tables == 2 if width == 200 else tables > 2
