@@ -9,6 +9,7 @@ non-finite number), 130 (SIGINT) or 143 (SIGTERM), with its log finalised.
 from __future__ import annotations
 
 import contextlib
+import inspect as inspect_module
 import json
 import math
 import os
@@ -27,10 +28,11 @@ from . import compare, plot, solvers_command
 from .closed_loop import ClosedLoop
 from .closed_loop import check_solver as probe_solver
 from .console import console, err_console, fail, fit_width, progress_bar
-from .errors import RunAborted, SolverSetupError, UserError
+from .errors import RunAborted, SolverSetupError, UserError, unknown_solver
 from .live import LiveServer
 from .log_reader import LogError, read_log, summarize
 from .log_writer import RunLogWriter, partial_path
+from .outputs import require_parent
 from .records import RunSummary
 from .run_info import run_info
 from .scenario import Scenario, read_scenario
@@ -55,7 +57,12 @@ def run(
     scenario_path: Annotated[Path, typer.Argument(metavar="SCENARIO", help="Scenario YAML file.")],
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", help="MCAP log to write [default: SCENARIO-SOLVER.mcap]."),
+        typer.Option(
+            "--out",
+            "-o",
+            help="MCAP log to write (its directory must exist).",
+            show_default="SCENARIO-SOLVER.mcap",
+        ),
     ] = None,
     solver: Annotated[
         str | None, typer.Option("--solver", help="Solver name (overrides the scenario's).")
@@ -83,7 +90,7 @@ def run(
     """Close the formation loop over the scenario and log every step to MCAP.
 
     Exit codes: 0 completed; 2 bad input (nothing run); 3 aborted (a QP not solved under
-    ``on_failure: abort``, or a non-finite number); 130 / 143 stopped by SIGINT / SIGTERM at
+    'on_failure: abort', or a non-finite number); 130 / 143 stopped by SIGINT / SIGTERM at
     the end of a step, the log finalised as "interrupted".
     """
     with _StopSignals() as stop:
@@ -93,8 +100,7 @@ def run(
             raise fail(str(exc)) from None
         scenario = file.scenario
         if solver is not None and solver not in registered_solvers():
-            known = ", ".join(sorted(registered_solvers()))
-            raise fail(f"--solver {solver}: unknown solver; registered solvers: {known}")
+            raise fail(f"--solver {solver}: {unknown_solver(solver, registered_solvers())}")
         total = scenario.simulation.steps if steps is None else steps
         if total > scenario.simulation.steps:
             sim = scenario.simulation
@@ -287,14 +293,8 @@ def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
         raise fail(f"--out {out}: cannot resolve the path ({exc})") from None
     if target.is_dir():
         raise fail(f"--out {out} is a directory; give a file name such as {out / 'run.mcap'}")
+    require_parent("--out", target)
     parent = target.parent
-    if not parent.exists():
-        raise fail(
-            f"--out {out}: the directory {parent} does not exist; create it first (formcli "
-            "does not create directories)"
-        )
-    if not parent.is_dir():
-        raise fail(f"--out {out}: {parent} is not a directory")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise fail(f"--out {out}: the directory {parent} is not writable")
     try:
@@ -345,16 +345,21 @@ def _print_policy(loop: ClosedLoop, summary: dict) -> None:
 
 @app.command()
 def inspect(
-    log: Annotated[Path, typer.Argument(help="MCAP log written by `formcli run`.")],
+    log: Annotated[Path, typer.Argument(metavar="LOG", help="MCAP log written by `formcli run`.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Summarise a run log: ranges per robot, formation errors, solver statistics."""
     if not log.exists():
         raise fail(f"{log}: the file does not exist; check the path")
+    if log.is_dir():
+        raise fail(f"{log} is a directory; give an MCAP log written by `formcli run`")
     try:
         summary = summarize(read_log(log))
-    except LogError as exc:
-        raise fail(f"{log}: {exc}") from None
+    except LogError as exc:  # its message names the file
+        hint = ""
+        if log.suffix in (".yaml", ".yml"):
+            hint = f"; it looks like a scenario: `formcli run {log}` writes its log"
+        raise fail(f"{exc}{hint}") from None
     if as_json:
         typer.echo(json.dumps(summary, indent=2, allow_nan=False, default=_json_default))
     else:
@@ -444,6 +449,20 @@ app.command("compare")(compare.compare_command)
 app.command("solvers")(solvers_command.solvers_command)
 app.command("validate")(validate)
 app.command("plot")(plot.plot_command)
+
+
+def _reflow(doc: str | None) -> str | None:
+    """A docstring as help text: paragraphs kept, their line breaks joined (typer's rich
+    help prints a docstring's line breaks as they are)."""
+    if not doc:
+        return doc
+    paragraphs = inspect_module.cleandoc(doc).split("\n\n")
+    return "\n\n".join(" ".join(line.strip() for line in p.splitlines()) for p in paragraphs)
+
+
+for _info in app.registered_commands:
+    if _info.help is None and _info.callback is not None:
+        _info.help = _reflow(_info.callback.__doc__)
 
 
 def main() -> None:

@@ -53,6 +53,7 @@ from solvers import (
     duality_gap,
     get_solver,
     primal_residual,
+    registered_solvers,
 )
 
 from . import errors
@@ -60,6 +61,7 @@ from .closed_loop import ClosedLoop
 from .console import console, fail, progress_bar
 from .errors import UserError
 from .log_writer import RunLogWriter
+from .outputs import require_parent
 from .records import RunSummary, StepRecord
 from .run_info import run_info
 from .scenario import Scenario, load_scenario
@@ -384,7 +386,10 @@ def compare_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
     out_dir: Annotated[
         Path | None,
-        typer.Option("--out-dir", help="Write each closed-loop MCAP log and a PNG here."),
+        typer.Option(
+            "--out-dir",
+            help="Write each closed-loop MCAP log and a PNG here (created; its parent must exist).",
+        ),
     ] = None,
     steps: Annotated[
         int | None, typer.Option("--steps", min=1, help="Run only this many control steps.")
@@ -405,7 +410,9 @@ def compare_command(
         for name in checked:
             try:
                 get_solver(name, **solver_options(scenario, name))
-            except (UnknownSolver, SolverUnavailable) as exc:
+            except UnknownSolver:
+                raise fail(f"{flag}: {errors.unknown_solver(name, registered_solvers())}") from None
+            except SolverUnavailable as exc:
                 raise fail(f"{flag}: {exc}") from None
             except (TypeError, ValueError) as exc:
                 raise fail(f"{flag}: {name}: {scenario_path}: solver.options: {exc}") from None
@@ -419,6 +426,8 @@ def compare_command(
     if out_dir is not None:
         if out_dir.exists() and not out_dir.is_dir():
             raise fail(f"--out-dir {out_dir} is a file; give a directory")
+        if not out_dir.exists():
+            require_parent("--out-dir", out_dir)
         logs = {name: out_dir / f"{scenario_path.stem}-{name}.mcap" for name in names}
         existing = [str(p) for p in [*logs.values(), _png_path(out_dir, scenario_path)]]
         existing = [p for p in existing if Path(p).exists()]

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import difflib
 import re
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Callable, Hashable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -162,6 +162,21 @@ def problems_from_validation(
     return list(merged.values())
 
 
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """`` (did you mean 'CLOSEST'?)`` for the choice closest to a misspelt ``word``, or ""
+    when none is close (difflib's ratio >= 0.6)."""
+    close = difflib.get_close_matches(word, list(choices), n=1)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+def unknown_solver(name: str, known: Iterable[str]) -> str:
+    """The message for a solver name that is not registered, with the closest one."""
+    known = sorted(known)
+    return f"unknown solver '{name}'{did_you_mean(name, known)}; registered solvers: " + (
+        ", ".join(known)
+    )
+
+
 def _rest(problem: Problem) -> tuple[str, int | None, int | None]:
     return problem.location, problem.line, problem.column
 
@@ -174,8 +189,7 @@ def _describe(err: Any, message: str, file_path: tuple, known_keys: KnownKeys | 
         text = "unknown key; remove it or check its spelling against `formcli schema`"
         allowed = known_keys(tuple(file_path[:-1])) if known_keys else None
         if allowed:
-            close = difflib.get_close_matches(str(file_path[-1]), list(allowed), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            hint = did_you_mean(str(file_path[-1]), allowed)
             text = f"unknown key{hint}; expected one of: {', '.join(allowed)}"
         return text
     if kind == "missing":

@@ -26,6 +26,7 @@ import typer
 
 from .console import console, fail
 from .log_reader import LogError, RunLog, read_log
+from .outputs import require_parent
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -212,11 +213,14 @@ def _solver_stats(fig: Figure, log: RunLog) -> None:
 
 
 def plot_command(
-    log: Annotated[Path, typer.Argument(help="MCAP log written by `formcli run`.")],
+    log: Annotated[Path, typer.Argument(metavar="LOG", help="MCAP log written by `formcli run`.")],
     out: Annotated[
         Path | None,
         typer.Option(
-            "--out", "-o", help="Directory for the PNG files [default: LOG-STEM-plots/ beside LOG]."
+            "--out",
+            "-o",
+            help="Directory for the PNG files (created; its parent must exist).",
+            show_default="LOG-STEM-plots/ beside LOG",
         ),
     ] = None,
 ) -> None:
@@ -228,6 +232,8 @@ def plot_command(
     target = default_out_dir(log) if out is None else out
     if target.exists() and not target.is_dir():
         raise fail(f"--out {target} is a file; give a directory for the figures")
+    if not target.exists():
+        require_parent("--out", target)
     try:
         written = plot_log(log, target)
     except LogError as exc:  # its message names the file

@@ -282,3 +282,70 @@ def test_run_summary_fits_the_terminal_without_cutting_a_value(tmp_path, columns
         assert header in text
     # one table when wide, one per concern at 80 columns
     assert text.count("┏") == (1 if columns == 200 else 3)
+
+
+HELP_COMMANDS = ["run", "validate", "inspect", "plot", "compare", "solvers", "schema"]
+
+
+@pytest.mark.parametrize("command", HELP_COMMANDS)
+def test_help_reads_cleanly_at_80_columns(command):
+    result = invoke(command, "--help", env={"COLUMNS": "80"})
+    assert result.exit_code == 0, result.output
+    text = result.output
+    assert " ." not in text  # a default swallowed as markup left "... write ."
+    assert "``" not in text  # raw reST markup
+    assert max(len(line) for line in text.splitlines()) <= 80
+    # argument names in one style: upper case, as in the README (SCENARIO, LOG)
+    for name in re.findall(r"Usage: \S+ \S+ \[OPTIONS\] (.*)", text)[0].split():
+        assert name.strip("{}[].").isupper(), name
+
+
+def test_help_paragraphs_are_reflowed_not_broken_at_source_lines():
+    from formcli.cli import app
+
+    for info in app.registered_commands:
+        if info.hidden:
+            continue
+        for paragraph in (info.help or "").split("\n\n"):
+            assert "\n" not in paragraph, (info.name, paragraph)
+    text = " ".join(invoke("run", "--help", env={"COLUMNS": "200"}).output.split())
+    assert "3 aborted (a QP not solved under 'on_failure: abort', or a non-finite number)" in text
+
+
+@pytest.mark.parametrize("command", ["run", "plot"])
+def test_out_help_shows_its_default(command):
+    text = " ".join(invoke(command, "--help", env={"COLUMNS": "200"}).output.split())
+    default = "SCENARIO-SOLVER.mcap" if command == "run" else "LOG-STEM-plots/ beside LOG"
+    assert f"[default: ({default})]" in text
+
+
+def test_shell_completion_is_offered():
+    from cli_helpers import runner
+
+    from formcli.cli import app
+
+    script = runner.invoke(app, ["--show-completion", "bash"], prog_name="formcli")
+    assert script.exit_code == 0, script.output
+    assert "_FORMCLI_COMPLETE=complete_bash" in script.output
+    env = {"_FORMCLI_COMPLETE": "complete_bash", "COMP_WORDS": "formcli ru", "COMP_CWORD": "1"}
+    completed = runner.invoke(app, [], prog_name="formcli", env=env)
+    assert completed.output.split() == ["run"]
+    assert "--install-completion" in invoke("--help").output
+
+
+def test_a_misspelt_solver_name_gets_a_suggestion(tmp_path):
+    result = invoke("run", PAPER, "--solver", "osq", "--out", tmp_path / "x.mcap")
+    assert_user_error(result, "--solver osq", "did you mean 'osqp'?", "registered solvers")
+    assert not list(tmp_path.iterdir())
+
+
+def test_inspect_names_the_file_once_and_points_a_scenario_to_run():
+    result = invoke("inspect", PAPER)
+    assert_user_error(result, "is not an MCAP file", f"formcli run {PAPER}")
+    first_line = result.output.splitlines()[0]
+    assert first_line.count(str(PAPER)) == 2  # the file, then the `formcli run` hint
+    assert f"{PAPER}: {PAPER}" not in result.output
+
+
+def test_inspect_a_directory_exits_2(tmp_path):
+    assert_user_error(invoke("inspect", tmp_path), "is a directory")

@@ -93,7 +93,7 @@ def test_axes_are_labelled_with_units(tmp_path: Path, monkeypatch) -> None:
 
 def test_out_dir_and_overwrite(tmp_path: Path) -> None:
     log = synthetic_log(tmp_path / "run.mcap")
-    out = tmp_path / "figs" / "nested"
+    out = tmp_path / "figs"  # created; a missing parent is an error (test below)
     assert invoke("plot", log, "--out", out).exit_code == 0
     first = (out / "fig3_right_torques.png").stat().st_mtime_ns
     (out / "notes.txt").write_text("mine")
@@ -122,3 +122,15 @@ def test_out_that_is_a_file_exits_2(tmp_path: Path) -> None:
     (tmp_path / "taken").write_text("")
     result = invoke("plot", log, "--out", tmp_path / "taken")
     assert result.exit_code == 2 and "is a file" in result.output
+
+
+def test_out_needs_its_parent_like_every_command(tmp_path: Path) -> None:
+    """One rule for outputs: the directory itself is created, missing parents are not."""
+    log = synthetic_log(tmp_path / "run.mcap")
+    result = invoke("plot", log, "--out", tmp_path / "a" / "b" / "c")
+    assert result.exit_code == 2, result.output
+    assert "does not exist; create it first" in result.output
+    assert not (tmp_path / "a").exists()
+    result = invoke("plot", log, "--out", tmp_path / "c")
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "c" / FIGURES[0]).exists()
