@@ -29,6 +29,7 @@ from .closed_loop import ClosedLoop
 from .closed_loop import check_solver as probe_solver
 from .console import console, err_console, fail, fit_width, progress_bar
 from .errors import RunAborted, SolverSetupError, UserError, unknown_solver
+from .kernels import KernelWarmup
 from .live import LiveServer
 from .log_reader import LogError, read_log, summarize
 from .log_writer import RunLogWriter, partial_path
@@ -93,7 +94,7 @@ def run(
     'on_failure: abort', or a non-finite number); 130 / 143 stopped by SIGINT / SIGTERM at
     the end of a step, the log finalised as "interrupted".
     """
-    with _StopSignals() as stop:
+    with _StopSignals() as stop, KernelWarmup(err_console) as warmup:
         try:
             file = read_scenario(scenario_path, check_solvers=True, solver_override=solver)
         except UserError as exc:
@@ -112,6 +113,7 @@ def run(
         if out is None:
             out = Path(f"{scenario_path.stem}-{solver or scenario.solver.name}.mcap")
         target = _check_output(out, scenario_path, force)
+        warmup.start()  # the solver's kernels compile when it is made, the model's at step 1
         try:
             loop = ClosedLoop(scenario, solver=solver)
         except SolverSetupError as exc:
@@ -119,8 +121,10 @@ def run(
                 raise fail(f"--solver {solver}: {exc.message}") from None
             raise fail(str(file.error(exc.loc, exc.message))) from None
         except KeyboardInterrupt:
+            warmup.finish()
             raise fail("stopped before the first step; no log was written", 130) from None
         if stop.signum is not None:
+            warmup.finish()
             raise fail(
                 f"stopped by {stop.name} before the first step; no log was written",
                 stop.exit_code,
@@ -146,16 +150,12 @@ def run(
                     "WebSocket)",
                     highlight=False,
                 )
-            outcome = _drive(loop, writer, total, stop, server)
+            outcome = _drive(loop, writer, total, stop, server, warmup)
     summary = summarize(read_log(target))
     _print_summary(summary, out)
     _print_policy(loop, summary)
-    compile_time = getattr(loop.agents[0].solver, "compile_time", 0.0)
-    if compile_time:
-        console.print(
-            f"solver kernel compiled or loaded once in {compile_time:.2f} s (not in solve times)",
-            highlight=False,
-        )
+    if warmup.report():
+        console.print(warmup.report(), highlight=False)
     if outcome.code == 3:
         raise fail(
             f"run aborted: {outcome.message} The log {out} holds the run up to this step.", 3
@@ -246,20 +246,35 @@ def _drive(
     total: int,
     stop: _StopSignals,
     live: LiveServer | None = None,
+    warmup: KernelWarmup | None = None,
 ) -> _Outcome:
     """Run up to ``total`` steps into ``writer`` and finalise the log; stop between steps when
-    a signal came, at once for a second one (the log then stays ``.NAME.partial``)."""
+    a signal came, at once for a second one (the log then stays ``.NAME.partial``). The first
+    step (which compiles the model's kernels on a first run) is taken under ``warmup``'s
+    spinner, the others under the progress bar."""
     outcome = _Outcome("completed", "", 0)
+
+    def step() -> None:
+        record = loop.step()
+        writer.write_step(record)
+        if live is not None:
+            live.publish(record)
+
     try:
+        done = 0
+        if warmup is not None and total and stop.signum is None:
+            try:
+                step()
+                done = 1
+            finally:
+                warmup.finish()
         with progress_bar() as progress:
-            task = progress.add_task(f"{loop.scenario.name} / {loop.solver_name}", total=total)
-            for _ in range(total):
+            name = f"{loop.scenario.name} / {loop.solver_name}"
+            task = progress.add_task(name, total=total, completed=done)
+            for _ in range(done, total):
                 if stop.signum is not None:
                     break
-                record = loop.step()
-                writer.write_step(record)
-                if live is not None:
-                    live.publish(record)
+                step()
                 progress.advance(task)
     except RunAborted as exc:
         if exc.record is not None:
