@@ -2,14 +2,22 @@
 
 Figures (file names in :data:`FIGURES`), every robot of the log in each, time in seconds:
 
-- ``fig2_trajectories.png``: formation trajectories in the x-y plane (m), with the root
-  leader's reference path and the followers' desired positions (paper Fig. 2);
+- ``fig2_trajectories.png``: formation trajectories in the x-y plane (m), each inside a
+  pale band of its desired path (the root leader's reference, the followers' slots), the
+  formation links at five instants and the largest distance from the desired path (paper
+  Fig. 2);
 - ``fig3_right_torques.png``, ``fig4_left_torques.png``: right and left wheel torques (N·m;
-  paper Figs. 3 and 4), with the torque limits as dashed lines when they are near the data;
+  paper Figs. 3 and 4), with the torque limits as dashed lines when they are near the data
+  (always in the legend, "off the scale" when far);
 - ``fig5_angular_speeds.png``: angular speeds omega (rad/s; paper Fig. 5);
 - ``fig6_linear_speeds.png``: linear speeds u (m/s; paper Fig. 6);
 - ``formation_errors.png``: each follower's distance error (m) and angle error (deg);
-- ``solver_stats.png``: each robot's QP iterations, residual and solve time (ms) per step.
+- ``solver_stats.png``: each robot's QP iterations, residual and solve time (ms) per step
+  (a residual of exactly 0 is a tick at the bottom of the log axis, not a fake value).
+
+Time series show the start transient (first :data:`TRANSIENT_S` s) in a panel of its own
+beside the whole run; robots differ in colour, line style and markers, so that curves that
+coincide (the mirror-image followers) stay visible; legends sit under the axes.
 
 The figures are drawn with matplotlib's Agg renderer (no display needed). They are
 regenerable from the log, so existing files of these names in the output directory are
@@ -45,7 +53,12 @@ FIGURES: tuple[str, ...] = (
 
 _SIZE = (7.0, 4.2)  # inches
 _DPI = 120
-_RESIDUAL_FLOOR = 1e-16  # residuals of exactly 0 are drawn at this value on the log axis
+TRANSIENT_S = 2.0
+"""Length (s) of the start-transient panel beside each time series (runs over 3x as long)."""
+_STYLES = ("-", "--", "-.", ":")
+_MARKERS = ("", "o", "s", "^", "D", "v", "P", "X")
+_LEGEND_MAX = 12  # robots; more get no per-robot legend
+_LEGEND_COLUMNS = 3
 
 
 def default_out_dir(log: Path) -> Path:
@@ -108,10 +121,6 @@ def plot_log(log_path: str | Path, out_dir: str | Path | None = None) -> list[Pa
     for name, title, draw in zip(FIGURES, titles, drawers, strict=True):
         tall = name in ("formation_errors.png", "solver_stats.png")
         fig = Figure(figsize=(_SIZE[0], 6.5 if tall else _SIZE[1]), dpi=_DPI)
-        # fixed margins: a layout engine would draw every figure twice
-        fig.subplots_adjust(left=0.14, right=0.97, bottom=0.1 if tall else 0.13, top=0.92)
-        if tall:
-            fig.subplots_adjust(hspace=0.12)
         draw(fig, log)
         fig.suptitle(f"{title} ({log.info.scenario_name}, {log.info.solver})")
         path = out / name
@@ -120,96 +129,292 @@ def plot_log(log_path: str | Path, out_dir: str | Path | None = None) -> list[Pa
     return written
 
 
-def _colors(log: RunLog) -> dict[str, str]:
-    return {name: f"C{i % 10}" for i, name in enumerate(log.robots)}
+def _style(index: int) -> dict:
+    """Colour, line style, width and markers of the ``index``-th robot: robots that move
+    alike (the mirror-image followers) stay distinguishable where their curves coincide."""
+    return {
+        "color": f"C{index % 10}",
+        "ls": _STYLES[index % len(_STYLES)],
+        "lw": max(2.2 - 0.45 * (index % len(_STYLES)), 0.9),
+        "marker": _MARKERS[index % len(_MARKERS)],
+        "markersize": 4,
+        "markerfacecolor": "none",
+        # markers spaced along the drawn curve, shifted per robot so that they never coincide
+        "markevery": (0.02 + 0.031 * (index % 3), 0.093),
+    }
 
 
-def _legend(ax: Axes) -> None:
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="best", fontsize="small")
+def _styles(log: RunLog) -> dict[str, dict]:
+    return {name: _style(i) for i, name in enumerate(log.robots)}
+
+
+def _legend_below(fig: Figure, handles: list, labels: list[str], bottom: float) -> None:
+    """The figure's legend in a row under the axes (it hides no data); ``bottom`` is where
+    the axes end (fraction of the figure)."""
+    if not handles:
+        return
+    if len(handles) > _LEGEND_MAX + 2:
+        fig.text(0.5, 0.01, f"{len(handles)} series (legend omitted)", ha="center", va="bottom")
+        return
+    fig.legend(
+        handles,
+        labels,
+        loc="lower center",
+        ncol=min(len(handles), _LEGEND_COLUMNS),
+        frameon=False,
+        fontsize="small",
+        bbox_to_anchor=(0.5, 0.0),
+        handlelength=3.0,
+    )
+
+
+def _legend_rows(count: int) -> int:
+    return 0 if count == 0 or count > _LEGEND_MAX + 2 else -(-count // _LEGEND_COLUMNS)
+
+
+def _split_time(fig: Figure, log: RunLog, rows: int = 1, extra_legend: int = 0):
+    """Axes in ``rows`` rows: the start transient (first :data:`TRANSIENT_S` s) on the left
+    and the whole run on the right, or the whole run alone for a short run. Returns
+    ``(transient, whole)``, lists of one axes per row (``transient`` empty when alone)."""
+    duration = max(float(r.time[-1]) for r in log.robots.values()) + log.info.dt
+    rows_of_legend = _legend_rows(len(log.robots) + extra_legend)
+    bottom = 0.08 + 0.05 * rows_of_legend + (0.05 if rows == 1 else 0.0)
+    top = 0.86 if rows == 1 else 0.9
+    fig.subplots_adjust(left=0.12, right=0.97, top=top, bottom=bottom, wspace=0.22, hspace=0.15)
+    if duration < 3 * TRANSIENT_S:
+        whole = [fig.add_subplot(rows, 1, i + 1) for i in range(rows)]
+        for ax in whole[1:]:
+            ax.sharex(whole[0])
+        return [], whole, duration
+    grid = fig.add_gridspec(rows, 2, width_ratios=(1, 2))
+    transient = [fig.add_subplot(grid[i, 0]) for i in range(rows)]
+    whole = [fig.add_subplot(grid[i, 1]) for i in range(rows)]
+    for axes in (transient, whole):
+        for ax in axes[1:]:
+            ax.sharex(axes[0])
+    for t_ax, w_ax in zip(transient, whole, strict=True):
+        t_ax.set_xlim(0.0, TRANSIENT_S)
+        w_ax.axvspan(0.0, TRANSIENT_S, color="0.85", alpha=0.6, lw=0, zorder=0)
+    transient[0].set_title(f"start: first {TRANSIENT_S:g} s", fontsize="small")
+    whole[0].set_title("whole run (start shaded)", fontsize="small")
+    return transient, whole, duration
+
+
+def _finish_time_axes(transient: list, whole: list) -> None:
+    for axes in (transient, whole):
+        for ax in axes:
+            ax.grid(True, alpha=0.3)
+        if axes:
+            for ax in axes[:-1]:
+                ax.tick_params(labelbottom=False)
+            axes[-1].set_xlabel("time (s)")
+
+
+def _fit_transient_y(ax: Axes, series: list[tuple[np.ndarray, np.ndarray]]) -> None:
+    """y range of the transient panel from its own samples (sharing the whole run's range
+    would hide the detail the panel is for)."""
+    values = [v[(t <= TRANSIENT_S) & np.isfinite(v)] for t, v in series]
+    values = [v for v in values if v.size]
+    if not values:
+        return
+    low = min(float(v.min()) for v in values)
+    high = max(float(v.max()) for v in values)
+    pad = 0.06 * (high - low) if high > low else max(abs(high), 1e-12) * 0.1
+    ax.set_ylim(low - pad, high + pad)
 
 
 def _trajectories(fig: Figure, log: RunLog) -> None:
+    from matplotlib.lines import Line2D
+
+    styles = _styles(log)
+    xs = np.concatenate([r.state[:, 0] for r in log.robots.values()])
+    ys = np.concatenate([r.state[:, 1] for r in log.robots.values()])
+    span_x = float(np.ptp(xs)) or 1.0
+    span_y = float(np.ptp(ys)) or 1.0
+    # the axes take the data's own aspect (equal scales): no empty band above and below
+    width = _SIZE[0]
+    axes_w = 0.83 * width
+    rows = _legend_rows(len(log.robots) + 2)
+    height = min(max(axes_w * (span_y * 1.15) / (span_x * 1.05) + 1.4 + 0.25 * rows, 3.0), 7.0)
+    fig.set_size_inches(width, height)
+    bottom = (0.55 + 0.25 * rows) / height
+    fig.subplots_adjust(left=0.12, right=0.97, top=1 - 0.45 / height, bottom=bottom)
     ax = fig.add_subplot()
-    colors = _colors(log)
+    handles, labels = [], []
+    band = {"lw": 7, "alpha": 0.25, "solid_capstyle": "round"}
+    worst = (0.0, "")
     for name, r in log.robots.items():
+        style = styles[name]
         x, y = r.state[:, 0], r.state[:, 1]
-        ax.plot(x, y, color=colors[name], label=name)
-        ax.plot(x[:1], y[:1], "o", color=colors[name], markersize=4)
-        if r.leader is None:
-            ax.plot(
-                r.reference[:, 0], r.reference[:, 1], "--", color="0.4", lw=1, label="reference"
-            )
-        else:
-            ax.plot(
-                r.reference[:, 0],
-                r.reference[:, 1],
-                ":",
-                color=colors[name],
-                lw=1,
-                label=f"{name} desired",
-            )
+        rx, ry = r.reference[:, 0], r.reference[:, 1]
+        # the desired path as a wide pale band: the actual path runs inside it, both visible
+        ax.plot(rx, ry, color=style["color"], **band)
+        (line,) = ax.plot(x, y, color=style["color"], lw=1.2, ls=style["ls"])
+        ax.plot(x[:1], y[:1], "o", color=style["color"], markersize=5)
+        handles.append(line)
+        labels.append(name)
+        gap = float(np.nanmax(np.hypot(x - rx, y - ry), initial=0.0))
+        if gap > worst[0]:
+            worst = (gap, name)
+    # the formation at a few instants: each follower linked to its leader
+    steps = len(next(iter(log.robots.values())).time)
+    for k in np.linspace(0, steps - 1, 5).astype(int):
+        for r in log.robots.values():
+            if r.leader is not None and r.leader in log.robots:
+                lead = log.robots[r.leader].state[k, :2]
+                ax.plot([r.state[k, 0], lead[0]], [r.state[k, 1], lead[1]], color="0.55", lw=0.7)
+    handles.append(Line2D([], [], color="0.5", **band))
+    labels.append("desired path")
+    handles.append(Line2D([], [], color="0.55", lw=0.7))
+    labels.append("formation at 5 instants")
+    ax.text(
+        0.01,
+        0.97,
+        f"largest distance from the desired path: {1e3 * worst[0]:.2g} mm ({worst[1]})",
+        transform=ax.transAxes,
+        va="top",
+        fontsize="small",
+    )
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal", adjustable="datalim")
+    ax.margins(0.03, 0.08)
     ax.grid(True, alpha=0.3)
-    _legend(ax)
+    _legend_below(fig, handles, labels, bottom)
 
 
 def _signal(fig: Figure, log: RunLog, values, ylabel: str, wheel: int | None = None) -> None:
-    ax = fig.add_subplot()
-    colors = _colors(log)
+    from matplotlib.lines import Line2D
+
+    limits = wheel is not None and log.torque_limits is not None
+    transient, whole, _ = _split_time(fig, log, extra_legend=int(limits))
+    styles = _styles(log)
     peak = 0.0
+    series = []
+    handles, labels = [], []
     for name, r in log.robots.items():
         v = values(r)
-        ax.plot(r.time, v, color=colors[name], label=name)
+        series.append((r.time, v))
+        for ax in (*transient, *whole):
+            # only the first axes carries the labels (the figure legend is built from them)
+            label = name if ax is (transient or whole)[0] else None
+            (line,) = ax.plot(r.time, v, label=label, **styles[name])
+        handles.append(line)
+        labels.append(name)
         finite = v[np.isfinite(v)]
         if finite.size:
             peak = max(peak, float(np.max(np.abs(finite))))
-    if wheel is not None and log.torque_limits is not None:
-        for bound in (log.torque_limits[0][wheel], log.torque_limits[1][wheel]):
-            # a limit far outside the data would squash the curves; show it when near
-            if np.isfinite(bound) and abs(bound) <= 1.5 * peak:
-                ax.axhline(bound, ls="--", color="0.3", lw=1)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel(ylabel)
-    ax.grid(True, alpha=0.3)
-    _legend(ax)
+    if limits:
+        bounds = [log.torque_limits[0][wheel], log.torque_limits[1][wheel]]
+        bounds = [float(b) for b in bounds if np.isfinite(b)]
+        if len(bounds) == 2 and bounds[0] == -bounds[1]:
+            text = f"±{abs(bounds[0]):g} N·m"
+        else:
+            text = ", ".join(f"{b:+g}" for b in bounds) + " N·m"
+        style = {"ls": (0, (6, 3)), "color": "0.15", "lw": 1.0}
+        near = [b for b in bounds if abs(b) <= 1.5 * peak]
+        for b in near:  # a limit far outside the data would squash the curves
+            for ax in (*transient, *whole):
+                ax.axhline(b, **style)
+        if bounds:
+            far = len(near) < len(bounds)
+            handles.append(Line2D([], [], **style))
+            labels.append(f"torque limits {text}" + (" (off the scale)" if far else ""))
+    for ax in transient:
+        _fit_transient_y(ax, series)
+    (transient or whole)[0].set_ylabel(ylabel)
+    _finish_time_axes(transient, whole)
+    _legend_below(fig, handles, labels, 0)
 
 
 def _formation_errors(fig: Figure, log: RunLog) -> None:
-    top, bottom = fig.subplots(2, 1, sharex=True)
-    colors = _colors(log)
     followers = [r for r in log.robots.values() if r.leader is not None]
-    for r in followers:
-        label = f"{r.name} (to {r.leader})"
-        top.plot(r.time, r.distance_error, color=colors[r.name], label=label)
-        bottom.plot(r.time, r.angle_error_deg, color=colors[r.name], label=label)
+    transient, whole, _ = _split_time(fig, log, rows=2)
+    styles = _styles(log)
+    first = (transient or whole)[0]
     if not followers:
-        top.text(0.5, 0.5, "no followers in this run", ha="center", transform=top.transAxes)
-    top.set_ylabel("distance error (m)")
-    bottom.set_ylabel("angle error (deg)")
-    bottom.set_xlabel("time (s)")
-    for ax in (top, bottom):
-        ax.grid(True, alpha=0.3)
-    _legend(top)
+        first.text(0.5, 0.5, "no followers in this run", ha="center", transform=first.transAxes)
+    handles, labels = [], []
+    for row, (key, ylabel) in enumerate(
+        (("distance_error", "distance error (m)"), ("angle_error_deg", "angle error (deg)"))
+    ):
+        series = []
+        for r in followers:
+            v = getattr(r, key)
+            series.append((r.time, v))
+            for ax in (*transient[row : row + 1], whole[row]):
+                label = f"{r.name} (to {r.leader})"
+                (line,) = ax.plot(r.time, v, label=label, **styles[r.name])
+            if row == 0:
+                handles.append(line)
+                labels.append(f"{r.name} (to {r.leader})")
+        for ax in transient[row : row + 1]:
+            _fit_transient_y(ax, series)
+        (transient or whole)[row].set_ylabel(ylabel)
+    _finish_time_axes(transient, whole)
+    _legend_below(fig, handles, labels, 0)
 
 
 def _solver_stats(fig: Figure, log: RunLog) -> None:
+    from matplotlib.lines import Line2D
+    from matplotlib.transforms import blended_transform_factory
+
+    rows = _legend_rows(len(log.robots) + 1)
+    fig.subplots_adjust(left=0.14, right=0.97, top=0.92, bottom=0.09 + 0.035 * rows, hspace=0.12)
     iters, residual, times = fig.subplots(3, 1, sharex=True)
-    colors = _colors(log)
+    styles = _styles(log)
+    handles, labels = [], []
+    at_bottom = blended_transform_factory(residual.transData, residual.transAxes)
+    zeros = 0
+    positive = []
     for name, r in log.robots.items():
-        iters.step(r.time, r.iterations, where="post", color=colors[name], label=name)
-        res = np.where(r.residual > 0, r.residual, _RESIDUAL_FLOOR)
-        residual.semilogy(r.time, res, color=colors[name], label=name)
-        times.plot(r.time, r.solve_time_ms, color=colors[name], label=name)
+        style = styles[name]
+        (line,) = iters.step(r.time, r.iterations, where="post", label=name, **style)
+        handles.append(line)
+        labels.append(name)
+        res = np.asarray(r.residual, dtype=float)
+        shown = np.where(res > 0, res, np.nan)  # log axis: a zero has no place on it
+        positive.append(res[res > 0])
+        if np.isfinite(shown).any():  # markers spaced along an empty path would fail
+            residual.semilogy(r.time, shown, **style)
+        exact = res == 0
+        zeros += int(exact.sum())
+        if exact.any() and not exact.all():
+            residual.plot(
+                r.time[exact],
+                np.full(int(exact.sum()), 0.04),
+                "|",
+                color=style["color"],
+                markersize=6,
+                transform=at_bottom,
+                clip_on=False,
+            )
+        times.plot(r.time, r.solve_time_ms, **style)
+    total = sum(len(r.residual) for r in log.robots.values())
+    residual.set_yscale("log")
+    if not any(p.size for p in positive):  # nothing to draw on a log axis: say so
+        residual.set_ylim(1e-16, 1e-8)
+        residual.text(
+            0.5,
+            0.5,
+            f"every residual is exactly 0 ({zeros} of {total} QPs)",
+            transform=residual.transAxes,
+            ha="center",
+            va="center",
+        )
+    elif zeros:
+        handles.append(Line2D([], [], color="0.3", ls="none", marker="|", markersize=8))
+        labels.append("residual exactly 0 (ticks at the bottom)")
     iters.set_ylabel("iterations (-)")
-    residual.set_ylabel(f"residual (solver units;\n0 drawn at {_RESIDUAL_FLOOR:g})")
+    iters.yaxis.get_major_locator().set_params(integer=True)
+    most = max((int(np.max(r.iterations, initial=0)) for r in log.robots.values()), default=0)
+    iters.set_ylim(-0.5, most + 0.5 + 0.05 * most)
+    residual.set_ylabel("residual\n(solver units)")
     times.set_ylabel("solve time (ms)")
     times.set_xlabel("time (s)")
     for ax in (iters, residual, times):
         ax.grid(True, alpha=0.3)
-    _legend(iters)
+    _legend_below(fig, handles, labels, 0)
 
 
 def plot_command(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from log_records import make_info, make_step
 from matplotlib.figure import Figure
@@ -134,3 +135,96 @@ def test_out_needs_its_parent_like_every_command(tmp_path: Path) -> None:
     result = invoke("plot", log, "--out", tmp_path / "c")
     assert result.exit_code == 0, result.output
     assert (tmp_path / "c" / FIGURES[0]).exists()
+
+
+def _figures(tmp_path: Path, monkeypatch, log: Path) -> dict[str, Figure]:
+    figures: dict[str, Figure] = {}
+    save = Figure.savefig
+
+    def keep(self: Figure, path, *args, **kwargs):
+        figures[Path(path).name] = self
+        return save(self, path, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", keep)
+    plot_log(log, tmp_path / "figs")
+    return figures
+
+
+@pytest.fixture(scope="module")
+def long_log(tmp_path_factory) -> Path:
+    """A run long enough (8 s) for the start-transient panels."""
+    out = tmp_path_factory.mktemp("long") / "paper.mcap"
+    result = invoke(
+        "run", PAPER_LOG.parents[2] / "scenarios" / "paper.yaml", "--out", out, "--steps", 160
+    )
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def _legend_labels(fig: Figure) -> list[str]:
+    return [t.get_text() for legend in fig.legends for t in legend.get_texts()]
+
+
+def test_time_series_show_the_start_transient_beside_the_whole_run(
+    tmp_path: Path, monkeypatch, long_log: Path
+) -> None:
+    from formcli.plot import TRANSIENT_S
+
+    figures = _figures(tmp_path, monkeypatch, long_log)
+    for name in FIGURES[1:6]:
+        axes = figures[name].get_axes()
+        rows = 2 if name == "formation_errors.png" else 1
+        assert len(axes) == 2 * rows, name
+        transient, whole = axes[0], axes[rows]
+        assert transient.get_xlim() == (0.0, TRANSIENT_S), name
+        assert whole.get_xlim()[1] > 7.0, name
+
+
+def test_overlapping_robots_differ_in_style_and_legends_sit_outside_the_axes(
+    tmp_path: Path, monkeypatch, long_log: Path
+) -> None:
+    figures = _figures(tmp_path, monkeypatch, long_log)
+    for name, fig in figures.items():
+        for ax in fig.get_axes():
+            assert ax.get_legend() is None, name  # no legend over the data
+        assert fig.legends, name
+    lines = figures["fig6_linear_speeds.png"].get_axes()[0].get_lines()[:3]
+    styles = {(line.get_linestyle(), line.get_marker()) for line in lines}
+    assert len(styles) == 3  # the mirror-image followers' equal speeds stay visible
+
+
+def test_torque_limits_are_in_the_legend_even_off_the_scale(
+    tmp_path: Path, monkeypatch, long_log: Path
+) -> None:
+    figures = _figures(tmp_path, monkeypatch, long_log)
+    for name in ("fig3_right_torques.png", "fig4_left_torques.png"):
+        labels = _legend_labels(figures[name])
+        assert "torque limits ±0.5 N·m (off the scale)" in labels, labels
+
+
+def test_desired_paths_are_visible_around_the_actual_ones(
+    tmp_path: Path, monkeypatch, long_log: Path
+) -> None:
+    fig = _figures(tmp_path, monkeypatch, long_log)["fig2_trajectories.png"]
+    assert "desired path" in _legend_labels(fig)
+    (ax,) = fig.get_axes()
+    widths = sorted({line.get_linewidth() for line in ax.get_lines()})
+    assert widths[-1] >= 4 * widths[0]  # a wide band under a thin line
+    texts = [t.get_text() for t in ax.texts]
+    assert any(t.startswith("largest distance from the desired path:") for t in texts)
+    # the axes follow the data's aspect: little empty y range
+    data = np.concatenate([line.get_xydata() for line in ax.get_lines() if len(line.get_xdata())])
+    span = np.ptp(data, axis=0)
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    assert (y1 - y0) / span[1] < 1.4 and (x1 - x0) / span[0] < 1.4
+
+
+def test_a_residual_of_zero_is_not_drawn_as_a_value(tmp_path: Path, monkeypatch) -> None:
+    fig = _figures(tmp_path, monkeypatch, PAPER_LOG)["solver_stats.png"]
+    residual = fig.get_axes()[1]
+    assert residual.get_yscale() == "log"
+    for line in residual.get_lines():  # no fake floor value (was 1e-16)
+        y = np.asarray(line.get_ydata(), dtype=float)
+        assert not np.any(np.isclose(y[np.isfinite(y)], 1e-16)), y
+    texts = " ".join(t.get_text() for t in residual.texts)
+    assert "exactly 0" in texts
