@@ -623,8 +623,17 @@ def print_tables(results: dict[str, Any]) -> None:
         console.print(f"plot: {results['plot']}", highlight=False)
 
 
+_ACCURACY = (
+    ("max_input_diff", "max |x - x_ref|", "N·m, torque increments"),
+    ("max_primal_residual", "largest primal residual", "row units: N·m"),
+    ("max_dual_residual", "largest dual residual", "cost units per N·m"),
+    ("max_duality_gap", "largest duality gap", "cost units"),
+)
+
+
 def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -> Path:
-    """Write the PNG: solve-time distributions (left) and accuracy per solver (right).
+    """Write the PNG: solve-time distributions (left) and accuracy per solver (right, one
+    panel per quantity, each with its unit; a value of exactly 0 is written as "0").
 
     Parameters
     ----------
@@ -636,42 +645,85 @@ def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -
         PNG to write (its directory is created).
     """
     from matplotlib.figure import Figure  # Agg canvas, no pyplot state; imported when asked
+    from matplotlib.ticker import FuncFormatter
 
     names = list(results["solvers"])
-    fig = Figure(figsize=(11, 4.5), layout="constrained")
-    left, right = fig.subplots(1, 2)
+    fig = Figure(figsize=(11, 5.6), layout="constrained")
+    grid = fig.add_gridspec(2, 3, width_ratios=(1.25, 1, 1))
+    left = fig.add_subplot(grid[:, 0])
     data = [np.maximum(times_ms[name], 1e-6) for name in names]
     left.boxplot(data, whis=(1, 99), showfliers=True, flierprops={"markersize": 2})
     left.set_xticks(range(1, len(names) + 1), names)
     left.set_yscale("log")
+    plain = FuncFormatter(lambda value, _: f"{value:g}")
+    left.yaxis.set_major_formatter(plain)
+    left.yaxis.set_minor_formatter(plain)
+    left.tick_params(axis="y", which="minor", labelsize="x-small")
     left.set_ylabel("solve time per QP (ms)")
-    left.set_title(f"solve times, {results['steps']} steps x {results['robots']} robots")
-    left.grid(True, which="both", axis="y", alpha=0.3)
-    metrics = (
-        ("max_input_diff", "max |x - x_ref|"),
-        ("max_primal_residual", "primal residual"),
-        ("max_dual_residual", "dual residual"),
-        ("max_duality_gap", "duality gap"),
+    left.set_title(
+        f"solve times, {results['steps']} steps x {results['robots']} robots\n"
+        "box: 25-75 %, line: median, whiskers: 1-99 %, dots: beyond",
+        fontsize="medium",
     )
-    floor = 1e-18
-    width = 0.8 / len(metrics)
-    for i, (key, label) in enumerate(metrics):
-        values = []
-        for name in names:
-            v = results["solvers"][name][key]
-            values.append(floor if v is None or not math.isfinite(v) or v <= floor else v)
-        positions = np.arange(len(names)) + (i - (len(metrics) - 1) / 2) * width
-        right.bar(positions, values, width, label=label)
-    right.set_xticks(range(len(names)), names)
-    right.set_yscale("log")
-    right.set_ylim(bottom=floor)
-    right.set_title(f"accuracy on the same QPs (reference {results['reference']})")
-    right.set_ylabel(f"largest over the QPs (zero drawn as {floor:g})")
-    right.legend(fontsize="small")
-    right.grid(True, which="both", axis="y", alpha=0.3)
+    for i, values in enumerate(data, start=1):
+        median = float(np.median(values)) if values.size else math.nan
+        if math.isfinite(median):
+            left.annotate(
+                f"{median:.3g}",
+                (i + 0.3, median),
+                fontsize="small",
+                va="center",
+                ha="left",
+            )
+    left.grid(True, which="both", axis="y", alpha=0.3)
+    for i, (key, title, unit) in enumerate(_ACCURACY):
+        ax = fig.add_subplot(grid[i // 2, 1 + i % 2])
+        values = [results["solvers"][name][key] for name in names]
+        _accuracy_bars(ax, names, values)
+        ax.set_title(f"{title}\n({unit})", fontsize="medium")
+    fig.suptitle(
+        f"{results['scenario']}: the same QPs solved by each solver; accuracy against "
+        f"{results['reference']}",
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
+
+
+def _accuracy_bars(ax: Any, names: list[str], values: list[float | None]) -> None:
+    """Bars on a log axis with their values written on them; 0, missing and infinite values
+    have no bar and are written at the bottom ("0", "n/a", "inf")."""
+    finite = [v for v in values if v is not None and math.isfinite(v) and v > 0]
+    if finite:
+        low, high = min(finite) / 30, max(finite) * 30
+    else:
+        low, high = 1e-16, 1e-8
+    ax.set_yscale("log")
+    ax.set_ylim(low, high)
+    positions = np.arange(len(names))
+    heights = [v if v is not None and math.isfinite(v) and v > 0 else np.nan for v in values]
+    ax.bar(positions, np.nan_to_num(heights, nan=low) - low, 0.6, bottom=low, color="C0")
+    for x, v in zip(positions, values, strict=True):
+        if v is None:
+            text, y = "n/a", low
+        elif not math.isfinite(v):
+            text, y = "inf", low
+        elif v <= 0:
+            text, y = "0", low
+        else:
+            text, y = f"{v:.1e}", v
+        ax.annotate(
+            text,
+            (x, y),
+            xytext=(0, 2),
+            textcoords="offset points",
+            ha="center",
+            va="bottom",
+            fontsize="small",
+            fontweight="bold" if text == "0" else "normal",
+        )
+    ax.set_xticks(positions, names, fontsize="small")
+    ax.grid(True, which="major", axis="y", alpha=0.3)
 
 
 def _followers(solvers: dict[str, Any]) -> list[str]:

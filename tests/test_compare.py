@@ -211,3 +211,30 @@ def test_tables_fit_the_terminal_without_cutting_a_value(width):
         assert f"{loop['torque_range_nm']['leader']['tau_r'][1]:+.4f}" in text
     tables = text.count("┏")  # one per view when wide; split by concern at 80 columns
     assert tables == 2 if width == 200 else tables > 2
+
+
+def test_figure_has_one_axis_per_quantity_with_units_and_writes_zeros(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    from formcli.compare import plot
+
+    kept = []
+    save = Figure.savefig
+    monkeypatch.setattr(
+        Figure, "savefig", lambda fig, *a, **k: (kept.append(fig), save(fig, *a, **k))
+    )
+    results = _results(["sdn", "osqp", "daqp"])
+    results["solvers"]["daqp"]["max_input_diff"] = 0.0  # the reference-like exact answer
+    times = {name: np.full(10, 0.05 * (i + 1)) for i, name in enumerate(results["solvers"])}
+    path = plot(results, times, tmp_path / "c.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    (fig,) = kept
+    left, *accuracy = fig.get_axes()
+    assert "whiskers: 1-99 %" in left.get_title() and "(ms)" in left.get_ylabel()
+    assert len(accuracy) == 4
+    titles = [ax.get_title() for ax in accuracy]
+    for title, unit in zip(titles, ("N·m", "N·m)", "per N·m)", "(cost units)"), strict=True):
+        assert unit in title, titles
+    written = [[t.get_text() for t in ax.texts] for ax in accuracy]
+    assert written[0] == ["1.1e-11", "2.2e-11", "0"]  # 0 written, not an invisible bar
+    assert written[1] == ["0", "0", "0"]  # every primal residual of _results is 0
