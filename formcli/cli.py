@@ -21,12 +21,10 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-
-from solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
+from rich.markup import escape
 
 from . import compare, plot, solvers_command
 from .closed_loop import ClosedLoop
-from .closed_loop import check_solver as probe_solver
 from .console import console, err_console, fail, fit_width, progress_bar
 from .errors import RunAborted, SolverSetupError, UserError, unknown_solver
 from .kernels import KernelWarmup
@@ -34,10 +32,14 @@ from .live import LiveServer
 from .log_reader import LogError, read_log, summarize
 from .log_writer import RunLogWriter, partial_path
 from .outputs import require_parent
+from .recording import RunRecorder
 from .records import RunSummary
 from .run_info import run_info
 from .scenario import Scenario, read_scenario
+from .solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
+from .solvers.registry import check_solver as probe_solver
 from .tables import Column, Group, print_fitted
+from .verdict import FormationVerdict
 
 app = typer.Typer(
     add_completion=True,
@@ -87,12 +89,21 @@ def run(
             "--live-speed", min=0.0, help="With --live: simulated s per wall s (0: no pacing)."
         ),
     ] = 1.0,
+    strict: Annotated[
+        bool,
+        typer.Option(
+            "--strict",
+            help="Exit 4 when the run completes but the formation was not reached and held "
+            "(formation.tolerance).",
+        ),
+    ] = False,
 ) -> None:
     """Close the formation loop over the scenario and log every step to MCAP.
 
     Exit codes: 0 completed; 2 bad input (nothing run); 3 aborted (a QP not solved under
-    'on_failure: abort', or a non-finite number); 130 / 143 stopped by SIGINT / SIGTERM at
-    the end of a step, the log finalised as "interrupted".
+    'on_failure: abort', or a non-finite number); 4 with --strict, completed but the
+    formation not reached; 130 / 143 stopped by SIGINT / SIGTERM at the end of a step, the
+    log finalised as "interrupted".
     """
     with _StopSignals() as stop, KernelWarmup(err_console) as warmup:
         try:
@@ -163,6 +174,16 @@ def run(
     if outcome.code:
         err_console.print(f"{outcome.message}; the log {out} holds them", highlight=False)
         raise typer.Exit(outcome.code)
+    if strict and not summary["formation"]["reached"]:
+        raise fail(
+            f"--strict: the formation was not reached and held (formation.tolerance); the log "
+            f"{out} holds the run",
+            STRICT_EXIT,
+        )
+
+
+#: Exit code of ``run --strict`` when the run completed but the formation was not reached.
+STRICT_EXIT = 4
 
 
 def validate(
@@ -253,10 +274,10 @@ def _drive(
     step (which compiles the model's kernels on a first run) is taken under ``warmup``'s
     spinner, the others under the progress bar."""
     outcome = _Outcome("completed", "", 0)
+    recorder = RunRecorder(loop, writer)
 
     def step() -> None:
-        record = loop.step()
-        writer.write_step(record)
+        record = recorder.step()
         if live is not None:
             live.publish(record)
 
@@ -277,8 +298,7 @@ def _drive(
                 step()
                 progress.advance(task)
     except RunAborted as exc:
-        if exc.record is not None:
-            writer.write_step(exc.record)
+        recorder.aborted(exc)
         outcome = _Outcome("aborted", str(exc), exc.exit_code)
     except KeyboardInterrupt:
         raise fail(
@@ -292,9 +312,7 @@ def _drive(
     if outcome.code == 0 and stop.signum is not None and writer.steps_written < total:
         message = f"interrupted by {stop.name} after {writer.steps_written} of {total} steps"
         outcome = _Outcome("interrupted", message, stop.exit_code)
-    writer.close(
-        RunSummary(outcome.status, writer.steps_written, outcome.message, extra=loop.summary())
-    )
+    recorder.close(outcome.status, outcome.message)
     return outcome
 
 
@@ -408,6 +426,11 @@ def _fmt_range(pair: list) -> str:
     return f"[{pair[0]:.4f}, {pair[1]:.4f}]"
 
 
+def _end_time(summary: dict) -> float:
+    """Time of the last step a summary covers (s)."""
+    return (summary["steps"] - 1) * summary["dt"] if summary["steps"] else 0.0
+
+
 def _print_summary(summary: dict, path: Path) -> None:
     robots = summary["robots"]
 
@@ -447,6 +470,10 @@ def _print_summary(summary: dict, path: Path) -> None:
     if stats.get("policy_uses"):
         uses = ", ".join(f"{name} x{count}" for name, count in stats["policy_uses"].items())
         console.print(f"failure policy used: {uses}", highlight=False)
+    formation = summary.get("formation")
+    if formation is not None:
+        verdict = FormationVerdict.from_json(formation, _end_time(summary))
+        console.print(escape(verdict.line()), highlight=False)
     status = summary["status"]
     if status == "unfinished":
         status = (

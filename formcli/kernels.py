@@ -16,7 +16,7 @@ from typing import Any
 
 from rich.console import Console
 
-_PACKAGES = ("formcli", "solvers")
+_PACKAGES = ("formcli",)  # its solvers install as formcli.solvers
 
 
 def _dispatchers() -> Iterator[Any]:
