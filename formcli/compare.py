@@ -654,9 +654,8 @@ def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -
     left.boxplot(data, whis=(1, 99), showfliers=True, flierprops={"markersize": 2})
     left.set_xticks(range(1, len(names) + 1), names)
     left.set_yscale("log")
-    plain = FuncFormatter(lambda value, _: f"{value:g}")
-    left.yaxis.set_major_formatter(plain)
-    left.yaxis.set_minor_formatter(plain)
+    left.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+    left.yaxis.set_minor_formatter(FuncFormatter(_two_and_five))
     left.tick_params(axis="y", which="minor", labelsize="x-small")
     left.set_ylabel("solve time per QP (ms)")
     left.set_title(
@@ -687,6 +686,14 @@ def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
+
+
+def _two_and_five(value: float, _: object) -> str:
+    """Minor tick label of a log axis: only at 2 and 5 times a power of ten."""
+    if value <= 0:
+        return ""
+    mantissa = round(value / 10 ** math.floor(math.log10(value)), 6)
+    return f"{value:g}" if mantissa in (2.0, 5.0) else ""
 
 
 def _accuracy_bars(ax: Any, names: list[str], values: list[float | None]) -> None:
