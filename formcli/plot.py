@@ -53,7 +53,7 @@ FIGURES: tuple[str, ...] = (
 
 _SIZE = (7.0, 4.2)  # inches
 _DPI = 120
-TRANSIENT_S = 2.0
+TRANSIENT_S = 1.5
 """Length (s) of the start-transient panel beside each time series (runs over 3x as long)."""
 _STYLES = ("-", "--", "-.", ":")
 _MARKERS = ("", "o", "s", "^", "D", "v", "P", "X")
