@@ -58,7 +58,7 @@ def test_the_paper_figures_are_named_as_in_the_paper() -> None:
     )
 
 
-def test_axes_are_labelled_with_units(tmp_path: Path, monkeypatch) -> None:
+def _figures(tmp_path: Path, monkeypatch, log: Path) -> dict[str, Figure]:
     figures: dict[str, Figure] = {}
     save = Figure.savefig
 
@@ -67,8 +67,13 @@ def test_axes_are_labelled_with_units(tmp_path: Path, monkeypatch) -> None:
         return save(self, path, *args, **kwargs)
 
     monkeypatch.setattr(Figure, "savefig", keep)
-    written = plot_log(PAPER_LOG, tmp_path / "figs")
-    assert [p.name for p in written] == list(FIGURES)
+    plot_log(log, tmp_path / "figs")
+    return figures
+
+
+def test_axes_are_labelled_with_units(tmp_path: Path, monkeypatch) -> None:
+    figures = _figures(tmp_path, monkeypatch, PAPER_LOG)
+    assert list(figures) == list(FIGURES)  # written in this order
     units = {
         "fig2_trajectories.png": ["(m)"],
         "fig3_right_torques.png": ["(N·m)"],
@@ -135,19 +140,6 @@ def test_out_needs_its_parent_like_every_command(tmp_path: Path) -> None:
     result = invoke("plot", log, "--out", tmp_path / "c")
     assert result.exit_code == 0, result.output
     assert (tmp_path / "c" / FIGURES[0]).exists()
-
-
-def _figures(tmp_path: Path, monkeypatch, log: Path) -> dict[str, Figure]:
-    figures: dict[str, Figure] = {}
-    save = Figure.savefig
-
-    def keep(self: Figure, path, *args, **kwargs):
-        figures[Path(path).name] = self
-        return save(self, path, *args, **kwargs)
-
-    monkeypatch.setattr(Figure, "savefig", keep)
-    plot_log(log, tmp_path / "figs")
-    return figures
 
 
 @pytest.fixture(scope="module")
