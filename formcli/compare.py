@@ -45,8 +45,9 @@ import typer
 
 from . import errors
 from .closed_loop import ClosedLoop
-from .console import console, fail, progress_bar
+from .console import console, err_console, fail, progress_bar
 from .errors import UserError
+from .kernels import KernelWarmup
 from .log_writer import RunLogWriter
 from .outputs import require_parent
 from .records import RunSummary, StepRecord
@@ -405,21 +406,9 @@ def compare_command(
         scenario, text = load_scenario(scenario_path)
     except UserError as exc:
         raise fail(str(exc)) from None
-    for flag, checked in (("--solvers", names), ("--reference", [reference])):
-        for name in checked:
-            try:
-                get_solver(name, **solver_options(scenario, name))
-            except UnknownSolver:
-                raise fail(f"{flag}: {errors.unknown_solver(name, registered_solvers())}") from None
-            except SolverUnavailable as exc:
-                raise fail(f"{flag}: {exc}") from None
-            except (TypeError, ValueError) as exc:
-                raise fail(f"{flag}: {name}: {scenario_path}: solver.options: {exc}") from None
-            except Exception as exc:  # a plugin's constructor: its bug, reported, not a crash
-                raise fail(
-                    f"{flag}: solver '{name}' failed to start ({type(exc).__name__}: {exc}); "
-                    "fix or uninstall the package that provides it"
-                ) from None
+    with KernelWarmup(err_console) as warmup:  # making the SDN compiles its kernels
+        warmup.start()
+        _check_solvers(names, reference, scenario, scenario_path)
     total = scenario.simulation.steps if steps is None else steps
     logs = None
     if out_dir is not None:
@@ -455,6 +444,27 @@ def compare_command(
         typer.echo(json.dumps(_finite(results), indent=2, allow_nan=False))
     else:
         print_tables(results)
+
+
+def _check_solvers(
+    names: list[str], reference: str, scenario: Scenario, scenario_path: Path
+) -> None:
+    """Fail (exit 2) unless every solver of ``--solvers`` and ``--reference`` can be made."""
+    for flag, checked in (("--solvers", names), ("--reference", [reference])):
+        for name in checked:
+            try:
+                get_solver(name, **solver_options(scenario, name))
+            except UnknownSolver:
+                raise fail(f"{flag}: {errors.unknown_solver(name, registered_solvers())}") from None
+            except SolverUnavailable as exc:
+                raise fail(f"{flag}: {exc}") from None
+            except (TypeError, ValueError) as exc:
+                raise fail(f"{flag}: {name}: {scenario_path}: solver.options: {exc}") from None
+            except Exception as exc:  # a plugin's constructor: its bug, reported, not a crash
+                raise fail(
+                    f"{flag}: solver '{name}' failed to start ({type(exc).__name__}: {exc}); "
+                    "fix or uninstall the package that provides it"
+                ) from None
 
 
 def _names(text: str) -> list[str]:
