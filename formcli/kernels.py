@@ -34,8 +34,8 @@ def _dispatchers() -> Iterator[Any]:
 
 
 def cache_state() -> str:
-    """``"cold"`` when some kernel has nothing in numba's cache (it will be compiled),
-    ``"warm"`` when every kernel has a cache entry, ``"none"`` without numba kernels, and
+    """``"cold"`` when the kernels of some module have nothing in numba's cache (they will be
+    compiled), ``"warm"`` when every module's have, ``"none"`` without numba kernels, and
     ``"unknown"`` when numba's cache cannot be read (its internals differ in this version).
 
     A warm index can still miss (another CPU, another signature): :meth:`KernelWarmup.report`
@@ -44,13 +44,17 @@ def cache_state() -> str:
     kernels = list(_dispatchers())
     if not kernels:
         return "none"
+    # Per module: kernels called only from other kernels never get a cache entry of their
+    # own, and a changed source file empties the entries of all its kernels. So a module is
+    # cold when none of its kernels has an entry.
+    cached: dict[str, bool] = {}
     try:
         for kernel in kernels:
-            if not kernel._cache._cache_file._load_index():  # numba's internals, guarded
-                return "cold"
+            entry = bool(kernel._cache._cache_file._load_index())  # numba's internals, guarded
+            cached[kernel.__module__] = cached.get(kernel.__module__, False) or entry
     except Exception:
         return "unknown"
-    return "warm"
+    return "warm" if all(cached.values()) else "cold"
 
 
 def _counts() -> tuple[int, int]:

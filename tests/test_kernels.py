@@ -85,3 +85,26 @@ def test_kernels_already_in_memory_are_not_reported(probe):
         module.plus_one(3)
     assert warmup.compiled is False and warmup.loaded is False
     assert warmup.report() is None
+
+
+def test_a_helper_called_only_from_another_kernel_does_not_make_the_cache_cold(
+    tmp_path, monkeypatch
+):
+    (tmp_path / "kernel_pair.py").write_text(
+        SOURCE
+        + """
+
+@njit(cache=True)
+def plus_two(x):
+    return plus_one(plus_one(x))
+"""
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(kernels, "_PACKAGES", ("kernel_pair",))
+    try:
+        assert importlib.import_module("kernel_pair").plus_two(1) == 3
+        sys.modules.pop("kernel_pair")
+        importlib.import_module("kernel_pair")
+        assert kernels.cache_state() == "warm"
+    finally:
+        sys.modules.pop("kernel_pair", None)
