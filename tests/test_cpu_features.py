@@ -33,7 +33,9 @@ SENSITIVE = (
     "tests/test_closed_loop.py",
     "tests/test_mpc.py",
 )
-TIMEOUT_S = 85  # the subprocess takes 10-40 s (40 when numba compiles for the generic CPU)
+# The subprocess takes 10-40 s on a quiet 2-core machine (40 when numba compiles for the generic
+# CPU) and past 85 s on one loaded by other work: the bound stops a hang, not a slow machine.
+TIMEOUT_S = 300
 
 
 def _dispatched() -> list[str]:
