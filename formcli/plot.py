@@ -242,7 +242,8 @@ def _trajectories(fig: Figure, log: RunLog) -> None:
     ax = fig.add_subplot()
     handles, labels = [], []
     band = {"lw": 7, "alpha": 0.25, "solid_capstyle": "round"}
-    worst = (0.0, "")
+    worst = (0.0, "", 0.0)  # m, robot, s
+    final = 0.0  # m, largest distance at the last step
     for name, r in log.robots.items():
         style = styles[name]
         x, y = r.state[:, 0], r.state[:, 1]
@@ -253,9 +254,12 @@ def _trajectories(fig: Figure, log: RunLog) -> None:
         ax.plot(x[:1], y[:1], "o", color=style["color"], markersize=5)
         handles.append(line)
         labels.append(name)
-        gap = float(np.nanmax(np.hypot(x - rx, y - ry), initial=0.0))
-        if gap > worst[0]:
-            worst = (gap, name)
+        distance = np.hypot(x - rx, y - ry)
+        if np.isfinite(distance).any():
+            k = int(np.nanargmax(distance))
+            if distance[k] > worst[0]:
+                worst = (float(distance[k]), name, float(r.time[k]))
+            final = max(final, float(np.nan_to_num(distance[-1])))
     # the formation at a few instants: each follower linked to its leader
     steps = len(next(iter(log.robots.values())).time)
     for k in np.linspace(0, steps - 1, 5).astype(int):
@@ -270,7 +274,8 @@ def _trajectories(fig: Figure, log: RunLog) -> None:
     ax.text(
         0.01,
         0.97,
-        f"largest distance from the desired path: {1e3 * worst[0]:.2g} mm ({worst[1]})",
+        f"distance from the desired path: at most {1e3 * worst[0]:.2g} mm ({worst[1]}, "
+        f"t = {worst[2]:.2f} s), at the end {1e3 * final:.2g} mm",
         transform=ax.transAxes,
         va="top",
         fontsize="small",

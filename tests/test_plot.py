@@ -203,7 +203,7 @@ def test_desired_paths_are_visible_around_the_actual_ones(
     widths = sorted({line.get_linewidth() for line in ax.get_lines()})
     assert widths[-1] >= 4 * widths[0]  # a wide band under a thin line
     texts = [t.get_text() for t in ax.texts]
-    assert any(t.startswith("largest distance from the desired path:") for t in texts)
+    assert any(t.startswith("distance from the desired path: at most") for t in texts)
     # the axes follow the data's aspect: little empty y range
     data = np.concatenate([line.get_xydata() for line in ax.get_lines() if len(line.get_xdata())])
     span = np.ptp(data, axis=0)
