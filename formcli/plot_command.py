@@ -10,6 +10,7 @@ import typer
 
 from . import plot
 from .console import console, fail
+from .outputs import require_parent
 from .sweep.layout import RESULTS, is_sweep_dir
 
 
@@ -54,6 +55,8 @@ def plot_command(
 
     if out is not None and out.exists() and not out.is_dir():
         raise fail(f"--out {out} is a file; give a directory for the figures")
+    if out is not None and not out.exists():
+        require_parent("--out", out)
     try:
         written = plot_sweep(path, out, metric or DEFAULT_METRIC)
     except SweepPlotError as exc:

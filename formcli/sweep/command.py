@@ -18,6 +18,7 @@ from rich.table import Table
 
 from ..console import console, err_console, fail
 from ..errors import UserError
+from ..outputs import require_parent
 from .case import METRIC_COLUMNS
 from .layout import LOGS, RESULTS, SWEEP_COPY
 from .spec import Sweep, read_sweep
@@ -126,11 +127,7 @@ def _check_out(out: Path, sweep: Sweep, resume: bool, force: bool) -> set[int]:
 
     if out.exists() and not out.is_dir():
         raise fail(f"--out {out} is a file; give a directory for the sweep's results")
-    if not out.parent.is_dir():
-        raise fail(
-            f"--out {out}: the directory {out.parent} does not exist; create it first "
-            "(formcli does not create parent directories)"
-        )
+    require_parent("--out", out)
     if out.is_dir() and any(out.iterdir()) and not (resume or force):
         raise fail(
             f"--out {out} exists and is not empty; pass --resume to run the cases missing "

@@ -120,8 +120,8 @@ def plot_sweep(
     directory : str or Path
         Written by ``formcli sweep --out DIR``.
     out_dir : str or Path, optional
-        Directory of the PNG files (created if missing), default ``DIR/plots``; files of
-        the same names are overwritten.
+        Directory of the PNG files (created if missing; its parent must exist), default
+        ``DIR/plots``; files of the same names are overwritten.
     metric : str
         The results column that colours the map and the line.
 
@@ -155,7 +155,7 @@ def plot_sweep(
     failed = np.array([s != "completed" for s in columns["status"]], dtype=bool)
     values = _floats(columns[metric])
     out = directory / "plots" if out_dir is None else Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out.mkdir(exist_ok=True)  # its parent exists: DIR, or checked by the command
     written: list[Path] = []
     numeric_grid = [p for p in grid if _is_numeric(table.schema.field(p).type)]
     if len(numeric_grid) >= 2:
