@@ -26,15 +26,17 @@ def plot_command(
         typer.Option(
             "--out",
             "-o",
-            help="Directory for the PNG files [default: LOG-STEM-plots/ beside LOG; DIR/plots].",
+            help="Directory for the PNG files (created; its parent must exist); a sweep's "
+            "default is DIR/plots.",
+            show_default="LOG-STEM-plots/ beside LOG",
         ),
     ] = None,
     metric: Annotated[
         str | None,
         typer.Option(
             "--metric",
-            help="Sweep directories: the results column of the map and line "
-            "[default: formation_reached, the region of attraction].",
+            help="Sweep directories: the results column of the map and the line.",
+            show_default="formation_reached, the region of attraction",
         ),
     ] = None,
 ) -> None:

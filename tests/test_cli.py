@@ -284,7 +284,7 @@ def test_run_summary_fits_the_terminal_without_cutting_a_value(tmp_path, columns
     assert text.count("┏") == (1 if columns == 200 else 3)
 
 
-HELP_COMMANDS = ["run", "validate", "inspect", "plot", "compare", "solvers", "schema"]
+HELP_COMMANDS = ["run", "validate", "inspect", "plot", "compare", "solvers", "schema", "sweep"]
 
 
 @pytest.mark.parametrize("command", HELP_COMMANDS)

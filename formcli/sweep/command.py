@@ -37,20 +37,24 @@ SUMMARY_METRICS = tuple(
 
 
 def sweep_command(
-    sweep_path: Annotated[Path, typer.Argument(metavar="SWEEP.yaml", help="Sweep file.")],
+    sweep_path: Annotated[Path, typer.Argument(metavar="SWEEP", help="Sweep file (YAML).")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Directory of the results.")],
     scheduler: Annotated[
         str | None,
         typer.Option(
             "--scheduler",
             metavar="ADDRESS",
-            help="Dask scheduler to use (tcp://HOST:PORT); default: a local cluster.",
+            help="Dask scheduler to use (tcp://HOST:PORT).",
+            show_default="a local cluster",
         ),
     ] = None,
     workers: Annotated[
         int | None,
         typer.Option(
-            "--workers", min=1, help="Worker processes of the local cluster [default: cores]."
+            "--workers",
+            min=1,
+            help="Worker processes of the local cluster.",
+            show_default="the number of cores",
         ),
     ] = None,
     resume: Annotated[
