@@ -527,7 +527,9 @@ class Noise(_Model):
     heading_deg: NonNegativeFloat = Field(
         0.0, description="Standard deviation of the noise on the heading, >= 0 (deg)."
     )
-    seed: int = Field(0, ge=0, description="Seed of the noise's random draws, >= 0.")
+    seed: int = Field(
+        0, ge=0, description="Seed of the noise's random draws, >= 0 (integer, no unit)."
+    )
 
 
 class Disturbance(_Model):
@@ -541,7 +543,9 @@ class Disturbance(_Model):
     bias_nm: tuple[float, float] = Field(
         (0.0, 0.0), description="Constant torque added to [right, left] wheels (N·m)."
     )
-    seed: int = Field(0, ge=0, description="Seed of the disturbance's random draws, >= 0.")
+    seed: int = Field(
+        0, ge=0, description="Seed of the disturbance's random draws, >= 0 (integer, no unit)."
+    )
 
 
 class Scenario(_Model):
