@@ -188,3 +188,111 @@ def step_measures(
         out[b, 0] = np.hypot(dx, dy)
         out[b, 1] = np.pi - np.mod(np.pi - bearing, 2 * np.pi)
     return out
+
+
+# ------------------------------------------------------------ references of the new controller
+# Each works on the references of F followers at once, shape (F, N + 1, 3): row 0 the pose to
+# be at now, rows 1..N the poses to track at steps k+1..k+N (the closed loop's layout).
+
+
+def plan_references(
+    leader_now: np.ndarray,
+    leader_plans: np.ndarray,
+    distances: np.ndarray,
+    angles: np.ndarray,
+    convention: Convention,
+) -> np.ndarray:
+    """Slots of the leaders' own predicted poses (``formation.information: plan``).
+
+    Parameters
+    ----------
+    leader_now : ndarray, shape (F, 3)
+        Each follower's leader's measured pose.
+    leader_plans : ndarray, shape (F, N, 3)
+        The poses each leader's MPC of this step predicts at steps k+1..k+N (its solved plan).
+    distances, angles : ndarray, shape (F,)
+        Formation geometry (m, rad).
+
+    Returns
+    -------
+    ndarray, shape (F, N + 1, 3)
+        The slot now and over the horizon, with the leader's heading.
+    """
+    poses = np.concatenate([leader_now[:, None, :], leader_plans], axis=1)
+    bearing = poses[:, :, 2] + (angles + _OFFSET_ANGLE[convention])[:, None]
+    out = poses.copy()
+    out[:, :, 0] += distances[:, None] * np.cos(bearing)
+    out[:, :, 1] += distances[:, None] * np.sin(bearing)
+    return out
+
+
+#: A slot moving slower than this along its leader's heading (m/s) keeps the leader's heading.
+MIN_TRAVEL_SPEED = 0.05
+
+
+def travel_headings(references: np.ndarray, dt: float) -> np.ndarray:
+    """References (F, N + 1, 3) whose headings are the slots' directions of travel.
+
+    A slot beside or behind a turning leader does not move along the leader's heading (a slot
+    2 m behind a leader on a 10 m circle moves 11 deg off it), and a robot that cannot move
+    sideways can hold that slot only heading where it moves. Every row's heading gains the
+    mean, over the horizon, of the angle between the leader's heading and the slot's step
+    from row j-1 to j (a step moving forward slower than :data:`MIN_TRAVEL_SPEED` counts as
+    0). The mean, not each step's angle: the angle follows the leader's turn rate, and
+    passing every wiggle of it on to the follower's heading amplifies them down a chain
+    (measured: a column of six turned at 0.55 rad/s with per-step angles, 0.07 with the
+    mean). Returns a new array.
+    """
+    step = np.diff(references[:, :, :2], axis=1)  # (F, N, 2)
+    base = references[:, 1:, 2]
+    cos_b, sin_b = np.cos(base), np.sin(base)
+    along = step[..., 0] * cos_b + step[..., 1] * sin_b
+    across = -step[..., 0] * sin_b + step[..., 1] * cos_b
+    offset = np.where(along > MIN_TRAVEL_SPEED * dt, np.arctan2(across, along), 0.0)
+    out = references.copy()
+    out[:, :, 2] += np.mean(offset, axis=1)[:, None]
+    return out
+
+
+def approach_references(
+    references: np.ndarray,
+    poses: np.ndarray,
+    dt: float,
+    time_constant: float,
+    beyond: float,
+    max_angle: float,
+) -> np.ndarray:
+    """References (F, N + 1, 3) that lead each follower to its slot instead of asking for it.
+
+    In the frame of the slot now (along its heading, across to its left) the follower at
+    ``poses`` (F, 3) is ``(a, c)`` off. The part of each beyond ``beyond`` m (toward zero,
+    ``a' = sign(a) max(|a| - beyond, 0)``) is added back to the slots over the horizon,
+    decaying as ``exp(-t / T)``; the heading gains the angle of that approach,
+    ``atan2(dc/dt, v + da/dt)`` with ``v`` the slot's speed. ``T`` is ``time_constant`` (s),
+    or longer where the approach angle would exceed ``max_angle`` (rad): the robot turns at
+    about 1 rad/s^2 only, and a steep approach asks for a turn it cannot make. The decay is
+    memoryless, so recomputing it at the next step from where the follower then is asks for
+    the same path. Within ``beyond`` of the slot the references are the slots. Returns a new
+    array.
+    """
+    now = references[:, 0]
+    d = poses[:, :2] - now[:, :2]
+    cos0, sin0 = np.cos(now[:, 2]), np.sin(now[:, 2])
+    along = cos0 * d[:, 0] + sin0 * d[:, 1]
+    across = -sin0 * d[:, 0] + cos0 * d[:, 1]
+    along = np.sign(along) * np.maximum(np.abs(along) - beyond, 0.0)
+    across = np.sign(across) * np.maximum(np.abs(across) - beyond, 0.0)
+    step = np.diff(references[:, :, :2], axis=1)
+    speed = np.maximum(np.min(np.hypot(step[..., 0], step[..., 1]), axis=1) / dt, 0.2)  # (F,)
+    tau = np.maximum(time_constant, np.abs(across) / (speed * np.tan(max_angle)))
+    t = dt * np.arange(references.shape[1])[None, :]
+    decay = np.exp(-t / tau[:, None])  # (F, N + 1)
+    off_along, off_across = along[:, None] * decay, across[:, None] * decay
+    heading = references[:, :, 2]
+    cos_h, sin_h = np.cos(heading), np.sin(heading)
+    out = references.copy()
+    out[:, :, 0] += cos_h * off_along - sin_h * off_across
+    out[:, :, 1] += sin_h * off_along + cos_h * off_across
+    rate_along, rate_across = -off_along / tau[:, None], -off_across / tau[:, None]
+    out[:, :, 2] += np.arctan2(rate_across, np.maximum(speed[:, None] + rate_along, 0.2))
+    return out

@@ -46,7 +46,7 @@ output rows are one-sided (the lower and upper rows differ in the sign of ``s``)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -82,6 +82,24 @@ class MPCSettings:
         on the squared slack (see the module docstring).
     slack_linear_penalty : float
         Weight on the sum of the slacks (soft limits only), >= 0.
+    move_starts : tuple of int or None
+        Steps of the horizon at which the Nu moves (increments) take effect, the input held
+        between them (move blocking): ``0 = s_0 < s_1 < ... < s_{Nu-1} < N``. None: steps
+        ``0 .. Nu-1`` (no blocking, the paper's). :func:`spread_starts` spreads them.
+    error_frame : {"world", "slot"}
+        ``world``: ``Q`` weighs the x, y and heading errors. ``slot``: ``Q`` weighs the
+        along-track, cross-track and heading errors in the frame of each reference pose.
+    speed_weights : ndarray, shape (2,)
+        Weights on the speed and turn-rate errors (1/(m/s)², 1/(rad/s)²) at every step of
+        the horizon, against the reference's own (finite differences of its poses).
+    terminal_weights : ndarray, shape (5,)
+        Extra weights on the last predicted state: the pose errors (in ``error_frame``),
+        the speed and the turn-rate errors.
+    sqp_iterations : int
+        QPs per step: after the first, the step's QP is built again about the new plan
+        until its answer changes no torque by more than ``sqp_tolerance`` (N·m).
+    sqp_tolerance : float
+        N·m.
     """
 
     horizon: int
@@ -97,6 +115,12 @@ class MPCSettings:
     linearise: str = "shifted"
     slack_penalty: float | None = None
     slack_linear_penalty: float = 0.0
+    move_starts: tuple[int, ...] | None = None
+    error_frame: str = "world"
+    speed_weights: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    terminal_weights: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    sqp_iterations: int = 1
+    sqp_tolerance: float = 1e-4
 
     def __post_init__(self) -> None:
         # Everything of the QP that depends on the settings alone, built once: the per-step
@@ -123,7 +147,25 @@ class MPCSettings:
         static = [derived["cumulative"]] if derived["tau_rows"] else []
         static += [np.eye(Nu * m)] if derived["dtau_rows"] else []
         derived["static_E"] = np.vstack(static) if static else np.zeros((0, Nu * m))
+        starts = tuple(range(Nu)) if self.move_starts is None else tuple(self.move_starts)
+        if len(starts) != Nu or starts[0] != 0 or any(np.diff(starts) <= 0):
+            raise ValueError(f"move_starts must be {Nu} increasing steps from 0 (got {starts})")
+        if starts[-1] >= N:
+            raise ValueError(f"move_starts must be below the horizon {N} (got {starts})")
+        derived["starts"] = np.array(starts, dtype=np.int64)
+        derived["shift"] = _shift_ranges(starts)
+        derived["shaped"] = bool(
+            self.error_frame != "world"
+            or np.any(self.speed_weights)
+            or np.any(self.terminal_weights)
+            or self.move_starts is not None
+        )
         object.__setattr__(self, "_derived", derived)
+
+    @property
+    def shift(self) -> np.ndarray | None:
+        """``derived["shift"]`` with move blocking, None without (``nominal_increments``)."""
+        return None if self.move_starts is None else self._derived["shift"]
 
     @property
     def derived(self) -> dict:
@@ -279,11 +321,48 @@ def _soft_output_rows(
             upper.append(settings.y_max[j] - y0[out])
 
 
-def nominal_increments(plans: np.ndarray, linearise: str) -> np.ndarray:
-    """``du0`` of plans (..., Nu*2): each shifted by one step, or zeros for "hold"."""
+def spread_starts(horizon: int, moves: int) -> tuple[int, ...]:
+    """``moves`` steps spread over the first half of a ``horizon`` with doubling gaps.
+
+    ``s_i = round(N/2 (2^i - 1) / (2^(Nu-1) - 1))``, each at least one after the one before:
+    short blocks where the plan is applied soon, long ones where it is only a forecast.
+    N = 60, Nu = 6 gives (0, 1, 3, 7, 15, 30).
+    """
+    if moves == 1:
+        return (0,)
+    starts: list[int] = []
+    for i in range(moves):
+        s = round(horizon / 2 * (2**i - 1) / (2 ** (moves - 1) - 1))
+        starts.append(max(s, starts[-1] + 1) if starts else 0)
+    return tuple(min(s, horizon - moves + i) for i, s in enumerate(starts))
+
+
+def _shift_ranges(starts: tuple[int, ...]) -> np.ndarray:
+    """For each move b of the next step, the moves ``(first, last]`` of the last plan whose
+    sum is its nominal increment: the last plan shifted by one step and sampled at the
+    starts, ``U0_b = U_prev(s_b + 1)``. Shape (Nu, 2)."""
+    block = [int(np.searchsorted(starts, s + 1, side="right") - 1) for s in starts]
+    first = [0] + block[:-1]
+    return np.array(list(zip(first, block, strict=True)), dtype=np.int64)
+
+
+def nominal_increments(
+    plans: np.ndarray, linearise: str, shift: np.ndarray | None = None
+) -> np.ndarray:
+    """``du0`` of plans (..., Nu*2): each shifted by one step, or zeros for "hold".
+
+    ``shift`` (``MPCSettings.derived["shift"]``) for move blocking: move b's nominal is the
+    sum of the last plan's moves ``first+1 .. last``; None is the unblocked shift.
+    """
     shifted = np.zeros_like(plans)
-    if linearise != "hold":
+    if linearise == "hold":
+        return shifted
+    if shift is None:
         shifted[..., :-INPUT_SIZE] = plans[..., INPUT_SIZE:]
+        return shifted
+    for b, (first, last) in enumerate(shift):
+        for i in range(first + 1, last + 1):
+            shifted[..., 2 * b : 2 * b + 2] += plans[..., 2 * i : 2 * i + 2]
     return shifted
 
 
@@ -310,7 +389,7 @@ class MPCController:
 
     def nominal_increments(self) -> np.ndarray:
         """``du0``, shape (Nu*2,): the last plan shifted by one step, or zeros for "hold"."""
-        return nominal_increments(self.plan, self.settings.linearise)
+        return nominal_increments(self.plan, self.settings.linearise, self.settings.shift)
 
     def prepare(self, state: np.ndarray, reference: np.ndarray) -> Prediction:
         """The QP at ``state`` (5,) for ``reference`` poses (N, 3) at steps k+1..k+N."""

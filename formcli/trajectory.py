@@ -10,7 +10,14 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    NonNegativeFloat,
+    PositiveFloat,
+    model_validator,
+)
 
 from .angles import wrap
 
@@ -111,24 +118,44 @@ class Circle(_Reference):
 class Waypoints(_Reference):
     """Straight segments through ``points`` at constant ``speed``; it stops at the last one.
 
-    The heading is that of the current segment (it turns in a step at each corner) and stays
-    at the last segment's heading once the path is finished.
+    ``turn_radius = 0`` (default): the heading is that of the current segment (it turns in a
+    step at each corner). ``turn_radius > 0``: every corner is replaced by the circular arc
+    of that radius tangent to both segments (the path no longer passes through the inner
+    points), so that the heading turns at ``speed / turn_radius`` rad/s; a formation of
+    width ``w`` needs ``turn_radius > w / 2`` or its inner robots must stop or reverse at the
+    corners. Each segment must be long enough for the arcs at its two ends. The heading stays
+    at the last segment's once the path is finished.
     """
 
     type: Literal["waypoints"] = "waypoints"
     points: list[tuple[float, float]] = Field(min_length=2)  # m
     speed: PositiveFloat = 1.0  # m/s
+    turn_radius: NonNegativeFloat = 0.0  # m, 0: sharp corners
 
     @model_validator(mode="after")
     def _distinct(self) -> Waypoints:
         pts = np.asarray(self.points)
         if np.any(np.linalg.norm(np.diff(pts, axis=0), axis=1) == 0):
             raise ValueError("consecutive waypoints must differ")
+        if self.turn_radius > 0:
+            _, cuts = _corners(pts, self.turn_radius)
+            lengths = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+            need = cuts[:-1] + cuts[1:]  # tangent lengths at both ends of each segment
+            short = np.flatnonzero(need > lengths * (1 + 1e-12))
+            if short.size:
+                i = int(short[0])
+                raise ValueError(
+                    f"segment {i} ({lengths[i]:g} m) is shorter than its two corner arcs of "
+                    f"turn_radius {self.turn_radius:g} m need ({need[i]:.3g} m); use a smaller "
+                    "turn_radius or fewer points"
+                )
         return self
 
     def poses(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)
         pts = np.asarray(self.points, dtype=float)
+        if self.turn_radius > 0:
+            return self._rounded(t, pts)
         seg = np.diff(pts, axis=0)
         lengths = np.linalg.norm(seg, axis=1)
         arc = np.concatenate([[0.0], np.cumsum(lengths)])
@@ -138,6 +165,58 @@ class Waypoints(_Reference):
         xy = pts[i] + frac[:, None] * seg[i]
         heading = np.unwrap(np.arctan2(seg[:, 1], seg[:, 0]))
         return np.column_stack([xy, heading[i]])
+
+    def _rounded(self, t: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        """Poses on the path of straight pieces and corner arcs (``turn_radius > 0``)."""
+        radius = self.turn_radius
+        turns, cuts = _corners(pts, radius)
+        seg = np.diff(pts, axis=0)
+        lengths = np.linalg.norm(seg, axis=1)
+        heading = np.unwrap(np.arctan2(seg[:, 1], seg[:, 0]))
+        # pieces: line of segment i (shortened by the arcs), then the arc of corner i + 1
+        starts, lines = [], []
+        s0 = 0.0
+        for i in range(len(seg)):
+            line = lengths[i] - cuts[i] - cuts[i + 1]
+            begin = pts[i] + cuts[i] * seg[i] / lengths[i]
+            starts.append(s0)
+            lines.append((begin, heading[i], line, 0.0))
+            s0 += line
+            if i + 1 < len(seg):
+                arc = radius * abs(turns[i + 1])
+                starts.append(s0)
+                end = begin + line * seg[i] / lengths[i]
+                lines.append((end, heading[i], arc, np.sign(turns[i + 1]) / radius))
+                s0 += arc
+        s = np.clip(self.speed * t, 0.0, s0)
+        piece = np.clip(np.searchsorted(np.array(starts), s, side="right") - 1, 0, len(lines) - 1)
+        out = np.empty((t.size, 3))
+        for j, (begin, psi0, _, kappa) in enumerate(lines):
+            sel = piece == j
+            if not np.any(sel):
+                continue
+            sigma = s[sel] - starts[j]
+            if kappa == 0.0:
+                out[sel, 0] = begin[0] + sigma * np.cos(psi0)
+                out[sel, 1] = begin[1] + sigma * np.sin(psi0)
+                out[sel, 2] = psi0
+            else:
+                psi = psi0 + kappa * sigma
+                out[sel, 0] = begin[0] + (np.sin(psi) - np.sin(psi0)) / kappa
+                out[sel, 1] = begin[1] - (np.cos(psi) - np.cos(psi0)) / kappa
+                out[sel, 2] = psi
+        return out
+
+
+def _corners(pts: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Turn angle (rad, counter-clockwise positive) at each point, and the tangent length
+    ``radius tan(|turn| / 2)`` (m) its arc cuts from the segments on either side; both 0 at
+    the end points. Shapes (P,)."""
+    seg = np.diff(pts, axis=0)
+    heading = np.arctan2(seg[:, 1], seg[:, 0])
+    turns = np.zeros(len(pts))
+    turns[1:-1] = wrap(np.diff(heading))
+    return turns, radius * np.tan(np.abs(turns) / 2)
 
 
 LeaderReference = Annotated[

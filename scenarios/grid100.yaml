@@ -511,6 +511,9 @@ robots:
     speed: 0.85
 formation:
   convention: lateral
+  information: positions
+  approach: null
+  slot_heading: leader
   followers:
   - name: r01c01
     leader: leader
@@ -937,6 +940,18 @@ mpc:
     - 0.5
     - 0.5
   linearise: shifted
+  move_blocking: none
+  error_frame: world
+  speed_weights:
+  - 0.0
+  - 0.0
+  terminal_weights:
+  - 0.0
+  - 0.0
+  - 0.0
+  - 0.0
+  - 0.0
+  sqp_iterations: 1
 simulation:
   dt: 0.05
   duration: 10.0

@@ -27,6 +27,12 @@ formation:
   # CHOICE: angles measured from the leader's lateral axis (a symmetric wedge, followers
   # 0.6 m behind and 2.0 m to either side).
   convention: lateral
+  # The paper's information and references, pinned (the defaults are the controller of
+  # docs/FORMATIONS.md): followers extrapolate their leader from its measured positions and
+  # track their slots as they are, with the leader's heading.
+  information: positions
+  approach: null
+  slot_heading: leader
   followers:
     - {name: follower1, leader: leader, distance: 2.1, angle_deg: 16.7}
     - {name: follower2, leader: leader, distance: 2.1, angle_deg: 163.3}
@@ -47,6 +53,13 @@ mpc:
   R: [0.1, 0.1]           # Table I
   torque_limits: {min: [-0.5, -0.5], max: [0.5, 0.5]}  # N m, CHOICE
   linearise: shifted
+  # The paper's QP, pinned: world x/y/heading errors, Nu consecutive moves, no speed or
+  # terminal terms, one QP per step (real-time iteration).
+  move_blocking: none
+  error_frame: world
+  speed_weights: [0.0, 0.0]
+  terminal_weights: [0.0, 0.0, 0.0, 0.0, 0.0]
+  sqp_iterations: 1
 
 simulation:
   dt: 0.05        # s, paper

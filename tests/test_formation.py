@@ -8,7 +8,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from formcli.angles import wrap
-from formcli.formation import desired_poses, measure, predict_leader
+from formcli.formation import (
+    approach_references,
+    desired_poses,
+    measure,
+    plan_references,
+    predict_leader,
+    travel_headings,
+)
 
 L = 2.1
 PSI1, PSI2 = np.deg2rad(16.7), np.deg2rad(163.3)
@@ -158,3 +165,88 @@ def test_predict_leader_standing_still():
     pose = np.array([1.0, 2.0, 0.5])
     out = predict_leader(pose, pose, 0.05, 4)
     np.testing.assert_allclose(out, np.tile(pose, (4, 1)))
+
+
+# ------------------------------------------------- references of the new controller
+
+
+def _circle_slots(radius, speed, offset, steps, dt):
+    """Slots at body offset ``offset`` (dx, dy) of a leader on a circle, (1, steps + 1, 3)."""
+    t = dt * np.arange(steps + 1)
+    theta = speed * t / radius
+    heading = theta + np.pi / 2
+    leader = np.column_stack([radius * np.cos(theta), radius * np.sin(theta), heading])
+    dx, dy = offset
+    out = leader.copy()
+    out[:, 0] += dx * np.cos(heading) - dy * np.sin(heading)
+    out[:, 1] += dx * np.sin(heading) + dy * np.cos(heading)
+    return out[None]
+
+
+def test_plan_references_are_the_slots_of_the_plan():
+    rng = np.random.default_rng(3)
+    now = rng.normal(size=(4, 3))
+    plans = rng.normal(size=(4, 7, 3))
+    distances = rng.uniform(0.5, 3.0, 4)
+    angles = rng.uniform(-np.pi, np.pi, 4)
+    for convention in ("lateral", "heading"):
+        out = plan_references(now, plans, distances, angles, convention)
+        assert out.shape == (4, 8, 3)
+        for f in range(4):
+            expected = desired_poses(
+                np.vstack([now[f], plans[f]]), distances[f], angles[f], convention
+            )
+            np.testing.assert_allclose(out[f], expected, atol=1e-14)
+
+
+def test_travel_headings_point_along_a_slot_behind_a_turning_leader():
+    # 2 m behind a leader on a 10 m circle: the slot moves atan(0.2) = 11.3 deg off the
+    # leader's heading, toward the centre
+    dt, radius = 0.05, 10.0
+    slots = _circle_slots(radius, 1.0, (-2.0, 0.0), 40, dt)
+    out = travel_headings(slots, dt)
+    offset = wrap(out[0, :, 2] - slots[0, :, 2])
+    np.testing.assert_allclose(offset, -np.arctan(2.0 / radius), atol=3e-3)
+    # a slot straight ahead of a leader on a line keeps the leader's heading exactly
+    line = np.zeros((1, 5, 3))
+    line[0, :, 0] = 0.05 * np.arange(5)
+    np.testing.assert_array_equal(travel_headings(line, dt), line)
+
+
+def test_travel_headings_keep_the_leader_heading_of_a_slot_not_moving_forward():
+    slots = np.zeros((1, 4, 3))  # standing still
+    np.testing.assert_array_equal(travel_headings(slots, 0.05), slots)
+    backward = np.zeros((1, 4, 3))
+    backward[0, :, 0] = -0.05 * np.arange(4)  # moving against its heading
+    np.testing.assert_array_equal(travel_headings(backward, 0.05), backward)
+
+
+def test_approach_is_the_slot_near_it_and_decays_from_far():
+    dt, N = 0.05, 60
+    slots = np.zeros((2, N + 1, 3))
+    slots[:, :, 0] = dt * np.arange(N + 1)  # 1 m/s along x, heading 0
+    poses = np.array([[0.1, 0.15, 0.0], [0.0, 1.2, 0.0]])  # within 0.2 m; 1 m beyond it
+    out = approach_references(slots, poses, dt, 1.0, 0.2, np.deg2rad(30))
+    np.testing.assert_array_equal(out[0], slots[0])
+    # 1.0 m of cross-track error beyond the 0.2 m; the angle cap asks for T >= 1/tan(30 deg)
+    tau = 1.0 / np.tan(np.deg2rad(30))
+    t = dt * np.arange(N + 1)
+    np.testing.assert_allclose(out[1, :, 1], np.exp(-t / tau), atol=1e-12)
+    np.testing.assert_allclose(out[1, :, 0], slots[1, :, 0], atol=1e-12)
+    # heading toward the slot (down), never steeper than the cap
+    assert np.all(out[1, :, 2] < 0)
+    assert np.max(np.abs(out[1, :, 2])) <= np.deg2rad(30) + 1e-12
+
+
+@given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-np.pi, np.pi))
+@settings(max_examples=40, deadline=None)
+def test_approach_never_asks_for_more_than_the_offset(dx, dy, heading):
+    dt, N = 0.05, 20
+    slots = np.zeros((1, N + 1, 3))
+    slots[0, :, 0] = dt * np.arange(N + 1) * np.cos(heading)
+    slots[0, :, 1] = dt * np.arange(N + 1) * np.sin(heading)
+    slots[0, :, 2] = heading
+    out = approach_references(slots, np.array([[dx, dy, heading]]), dt, 1.0, 0.2, 0.5)
+    gap = np.hypot(*(out[0, :, :2] - slots[0, :, :2]).T)
+    assert np.all(np.diff(gap) <= 1e-12)  # the approach only closes in
+    assert gap[0] <= np.hypot(dx, dy) + 1e-12

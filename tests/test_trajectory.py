@@ -188,3 +188,32 @@ def test_references_reject_unknown_keys_and_non_finite():
         Circle(radius=float("inf"))
     with pytest.raises(ValidationError):
         StraightQuadratic(speed_x=0.0)
+
+
+def test_rounded_waypoints_turn_on_arcs_of_the_radius():
+    ref = Waypoints(points=[(0, 0), (10, 0), (10, 10)], speed=1.0, turn_radius=2.0)
+    dt = 1e-3
+    out = ref.poses(np.arange(0.0, 20.0, dt))
+    speed = np.hypot(*np.diff(out[:, :2], axis=0).T) / dt
+    np.testing.assert_allclose(speed[: int(16.0 / dt)], 1.0, rtol=1e-6)  # before the end
+    turn = np.diff(out[:, 2]) / dt
+    assert np.max(turn) == pytest.approx(1.0 / 2.0, rel=1e-6)  # speed / radius
+    assert np.all(turn >= -1e-9)
+    # the arc is tangent to both segments: the path leaves x = 8, meets x = 10 at y = 2
+    on_arc = (out[:, 0] > 8.0 + 1e-9) & (out[:, 1] < 2.0 - 1e-9)
+    centre = np.array([8.0, 2.0])
+    np.testing.assert_allclose(np.hypot(*(out[on_arc, :2] - centre).T), 2.0, atol=1e-9)
+    np.testing.assert_allclose(out[-1], [10.0, 10.0, np.pi / 2], atol=1e-9)  # stops at the end
+
+
+def test_rounded_waypoints_need_room_for_their_arcs():
+    with pytest.raises(ValidationError, match="turn_radius"):
+        Waypoints(points=[(0, 0), (1, 0), (1, 1)], turn_radius=5.0)
+
+
+def test_zero_turn_radius_is_the_sharp_path():
+    pts = [(0, 0), (2, 0), (2, 3), (-1, 3)]
+    t = np.linspace(0, 20, 401)
+    np.testing.assert_array_equal(
+        Waypoints(points=pts, turn_radius=0.0).poses(t), Waypoints(points=pts).poses(t)
+    )

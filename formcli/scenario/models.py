@@ -31,7 +31,7 @@ from pydantic import (
 )
 
 from ..formation import Convention
-from ..mpc import MPCSettings
+from ..mpc import MPCSettings, spread_starts
 from ..robot import RobotParams
 from ..trajectory import LeaderReference, StraightQuadratic
 from ..verdict import Tolerance
@@ -101,10 +101,28 @@ class FormationTolerance(_Model):
         return Tolerance(self.distance_m, self.angle_deg, self.hold_s)
 
 
+class Approach(_Model):
+    """An approach reference that leads a follower far from its slot toward it
+    (``formation.approach_references``): the part of its along- and cross-track offset
+    beyond ``beyond_m`` decays as ``exp(-t / time_constant_s)`` over the horizon, the
+    approach angle at most ``max_angle_deg``."""
+
+    time_constant_s: PositiveFloat = 1.0  # s
+    beyond_m: NonNegativeFloat = 0.2  # m, within this of its slot a follower tracks the slot
+    max_angle_deg: float = Field(30.0, gt=0.0, lt=90.0)  # deg
+
+
 class Formation(_Model):
     convention: Convention = "lateral"
     followers: list[Follower] = []
     tolerance: FormationTolerance = FormationTolerance()
+    # positions: a follower extrapolates its leader from its two last measured poses (the
+    # paper). plan: each leader, solved first, passes the poses its MPC predicts over the
+    # horizon to its followers (string-stable chains).
+    information: Literal["plan", "positions"] = "plan"
+    approach: Approach | None = Approach()  # None: followers track their slots as they are
+    # leader: a slot's heading is its leader's. travel: its direction of travel.
+    slot_heading: Literal["leader", "travel"] = "travel"
 
 
 class Limits(_Model):
@@ -172,9 +190,17 @@ class SoftOutputLimits(_Model):
 class MPC(_Model):
     """MPC settings shared by every robot."""
 
-    horizon: PositiveInt = 10  # N, steps
-    control_horizon: PositiveInt = 3  # Nu, steps
-    Q: tuple[float, float, float] = (100.0, 500.0, 0.1)  # weights on x, y, psi errors
+    horizon: PositiveInt = 60  # N, steps (3 s at dt = 0.05 s: see docs/FORMATIONS.md)
+    control_horizon: PositiveInt | None = None  # Nu, moves; None: 6, or N if shorter
+    # spread: the Nu moves spread over the horizon (mpc.spread_starts); none: steps 0..Nu-1
+    move_blocking: Literal["spread", "none"] = "spread"
+    # slot: Q weighs along-track, cross-track and heading errors; world: x, y and heading
+    error_frame: Literal["slot", "world"] = "slot"
+    Q: tuple[float, float, float] = (100.0, 500.0, 50.0)  # weights on the pose errors
+    speed_weights: tuple[float, float] = (30.0, 1.0)  # on speed and turn-rate errors
+    terminal_weights: tuple[float, float, float, float, float] = (0.0,) * 5  # last state
+    sqp_iterations: PositiveInt = 1  # QPs per step, 1: real-time iteration
+    sqp_tolerance: PositiveFloat = 1e-4  # N m, an iteration changing less ends the step
     R: tuple[float, float] = (0.1, 0.1)  # weights on torque increments
     torque_limits: Limits = Limits(min=[-0.5, -0.5], max=[0.5, 0.5])  # N m (right, left)
     torque_increment_limits: Limits = _unbounded(2)  # N m per step
@@ -188,9 +214,9 @@ class MPC(_Model):
 
     @field_validator("control_horizon")
     @classmethod
-    def _check_control_horizon(cls, value: int, info: ValidationInfo) -> int:
+    def _check_control_horizon(cls, value: int | None, info: ValidationInfo) -> int | None:
         horizon = info.data.get("horizon")  # absent when the horizon is not valid itself
-        if horizon is not None and value > horizon:
+        if value is not None and horizon is not None and value > horizon:
             _raise("MPC", [((), f"must be <= horizon (N = {horizon}; found {value})")])
         return value
 
@@ -206,6 +232,24 @@ class MPC(_Model):
             issues.append(((), "at least one weight must be > 0, or nothing is tracked"))
         _raise("MPC", issues)
         return value
+
+    @field_validator("speed_weights", "terminal_weights")
+    @classmethod
+    def _check_weights(cls, value: tuple[float, ...]) -> tuple[float, ...]:
+        _raise(
+            "MPC",
+            [
+                ((i,), f"every weight must be >= 0 (found {_num(q)})")
+                for i, q in enumerate(value)
+                if q < 0
+            ],
+        )
+        return value
+
+    @property
+    def moves(self) -> int:
+        """Nu: ``control_horizon``, or 6 (at most N) when it is not given."""
+        return min(6, self.horizon) if self.control_horizon is None else self.control_horizon
 
     @field_validator("R")
     @classmethod
@@ -274,9 +318,10 @@ class MPC(_Model):
         dtau_lo, dtau_hi = self.torque_increment_limits.arrays(2, "torque_increment_limits")
         y_lo, y_hi = self.output_limits.arrays(3, "output_limits")
         soft = self.soft_output_limits
+        moves = self.moves
         return MPCSettings(
             horizon=self.horizon,
-            control_horizon=self.control_horizon,
+            control_horizon=moves,
             Q=np.array(self.Q, dtype=float),
             R=np.array(self.R, dtype=float),
             tau_min=tau_lo,
@@ -288,6 +333,14 @@ class MPC(_Model):
             linearise=self.linearise,
             slack_penalty=None if soft is None else soft.penalty,
             slack_linear_penalty=0.0 if soft is None else soft.linear_penalty,
+            move_starts=None
+            if self.move_blocking == "none"
+            else spread_starts(self.horizon, moves),
+            error_frame=self.error_frame,
+            speed_weights=np.array(self.speed_weights, dtype=float),
+            terminal_weights=np.array(self.terminal_weights, dtype=float),
+            sqp_iterations=self.sqp_iterations,
+            sqp_tolerance=self.sqp_tolerance,
         )
 
 

@@ -1,0 +1,122 @@
+"""String stability: does a column of followers amplify its leader's transients?
+
+    python benchmarks/bench_string_stability.py          # depths 1, 2, 5, 10, both modes
+    python benchmarks/bench_string_stability.py --json out.json
+
+A column of ``depth`` followers, each 1 m behind the robot ahead (``angle_deg: 90`` in the
+lateral convention), follows a leader that starts at 0.6 m/s and accelerates to its
+reference's 1 m/s while the reference turns onto the parabola ``y = 0.02 (x - 3)^2`` (turn
+rate up to 0.04 rad/s, growing speed along the path). Every robot starts in its slot at
+0.6 m/s. The scenario has no ``mpc`` section (the default controller); only
+``formation.information`` changes between the two runs of each depth:
+
+- ``positions``: each follower extrapolates its leader from its two last measured poses
+  (the paper);
+- ``plan``: each leader passes the poses its MPC of the same step predicts to its followers.
+
+Printed per depth and mode, for the last robot of the column after the first 2 s (the start
+transient of the leader's own acceleration): the peak deviation of its speed from the
+leader's speed at the same time (m/s) and the peak |distance error| to the robot ahead (m).
+String-stable: the peaks do not grow with the depth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from formcli.closed_loop import ClosedLoop
+from formcli.scenario import Scenario
+
+DEPTHS = (1, 2, 5, 10)
+MODES = ("positions", "plan")
+SETTLE_S = 2.0
+DURATION_S = 15.0
+START_SPEED = 0.6  # m/s
+
+
+def column(depth: int, information: str) -> Scenario:
+    """The column scenario of ``depth`` followers."""
+    robots = [{"name": "leader", "initial_state": {"x": 0.0, "speed": START_SPEED}}]
+    followers = []
+    for i in range(1, depth + 1):
+        robots.append({"name": f"c{i}", "initial_state": {"x": -float(i), "speed": START_SPEED}})
+        ahead = "leader" if i == 1 else f"c{i - 1}"
+        followers.append({"name": f"c{i}", "leader": ahead, "distance": 1.0, "angle_deg": 90.0})
+    return Scenario.model_validate(
+        {
+            "name": f"column{depth}-{information}",
+            "robots": robots,
+            "formation": {"followers": followers, "information": information},
+            "leader_reference": {
+                "type": "straight_quadratic",
+                "speed_x": 1.0,
+                "curve_start_x": 3.0,
+                "curvature": 0.02,
+            },
+            "simulation": {"dt": 0.05, "duration": DURATION_S},
+        }
+    )
+
+
+def peaks(depth: int, information: str) -> dict:
+    """Peak speed deviation (m/s) and peak |distance error| (m) of the column's last robot
+    after the first ``SETTLE_S`` seconds, with the run's wall time (s)."""
+    loop = ClosedLoop(column(depth, information))
+    last = f"c{depth}"
+    speed_gap, distance_error, omega = [], [], []
+    start = time.perf_counter()
+    for record in loop.run():
+        by_name = {r.name: r for r in record.robots}
+        omega.append(max(abs(r.state[4]) for r in record.robots))
+        if record.time < SETTLE_S - 1e-9:
+            continue
+        speed_gap.append(abs(by_name[last].state[3] - by_name["leader"].state[3]))
+        distance_error.append(abs(by_name[last].distance - by_name[last].desired_distance))
+    return {
+        "peak_speed_deviation": float(np.max(speed_gap)),
+        "peak_distance_error": float(np.max(distance_error)),
+        "peak_abs_omega": float(np.max(omega)),
+        "wall_s": time.perf_counter() - start,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", help="also write the figures to this JSON file")
+    parser.add_argument("--depths", default=",".join(map(str, DEPTHS)))
+    args = parser.parse_args(argv)
+    depths = [int(d) for d in args.depths.split(",")]
+    table: dict = {mode: {} for mode in MODES}
+    print(
+        "| information | depth | peak speed deviation (m/s) | peak distance error (m) | "
+        "peak abs(omega) (rad/s) |"
+    )
+    print("|---|---|---|---|---|")
+    for mode in MODES:
+        for depth in depths:
+            row = peaks(depth, mode)
+            table[mode][depth] = row
+            print(
+                f"| {mode} | {depth} | {row['peak_speed_deviation']:.4f} | "
+                f"{row['peak_distance_error']:.4f} | {row['peak_abs_omega']:.3f} |",
+                flush=True,
+            )
+    plan = table["plan"]
+    if 1 in plan and 10 in plan:
+        stable = all(
+            plan[10][key] <= plan[1][key] for key in ("peak_speed_deviation", "peak_distance_error")
+        )
+        print(f"plan, depth 10 against depth 1: {'not larger' if stable else 'LARGER'}")
+    if args.json:
+        with open(args.json, "w") as out:
+            json.dump(table, out, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
