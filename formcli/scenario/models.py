@@ -311,7 +311,7 @@ class MPC(_Model):
     sqp_iterations: PositiveInt = Field(
         1,
         description="QPs per control step: 1, the real-time iteration; more rebuilds the "
-        "step's QP about its new plan until it changes no torque by sqp_tolerance.",
+        "step's QP about its new plan until it changes no torque by sqp_tolerance (QPs).",
     )
     sqp_tolerance: PositiveFloat = Field(
         1e-4, description="A QP changing no torque by more than this ends the step (N·m)."
