@@ -917,4 +917,4 @@ leader_reference:
   type: straight_quadratic
 simulation:
   dt: 0.05
-  duration: 20.0
+  duration: 12.0

@@ -294,7 +294,7 @@ class MPC(_Model):
         "heading in the frame of each reference pose; 'world', x, y and heading (the paper's).",
     )
     Q: tuple[float, float, float] = Field(
-        (100.0, 500.0, 50.0),
+        (100.0, 500.0, 300.0),
         description="Diagonal weight of the pose errors in error_frame ([along, cross, psi] "
         "or [x, y, psi]), each >= 0, not all 0 (1/m², 1/m², 1/rad²).",
     )
