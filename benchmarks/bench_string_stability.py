@@ -37,6 +37,7 @@ MODES = ("positions", "plan")
 SETTLE_S = 2.0
 DURATION_S = 15.0
 START_SPEED = 0.6  # m/s
+CURVATURE = 0.02  # 1/m
 
 
 def column(depth: int, information: str) -> Scenario:
@@ -56,7 +57,7 @@ def column(depth: int, information: str) -> Scenario:
                 "type": "straight_quadratic",
                 "speed_x": 1.0,
                 "curve_start_x": 3.0,
-                "curvature": 0.02,
+                "curvature": CURVATURE,
             },
             "simulation": {"dt": 0.05, "duration": DURATION_S},
         }

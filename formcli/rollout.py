@@ -95,7 +95,7 @@ def euler_step(
 
 
 @njit(cache=True)
-def rollout_blocks(
+def rollout(
     mass: float,
     wheel_radius: float,
     half_axle: float,
@@ -110,7 +110,7 @@ def rollout_blocks(
 
     Move i (increment ``v_i``) takes effect at step ``starts[i]`` and stays applied: the
     input of step t is that of the last move started at or before t (held after the last).
-    ``starts = 0, 1, ..., Nu-1`` is the unblocked prediction of ``rollout``.
+    ``starts = 0, 1, ..., Nu-1`` is the paper's unblocked prediction.
 
     Parameters
     ----------
@@ -199,26 +199,6 @@ def rollout_blocks(
 
 
 @njit(cache=True)
-def rollout(
-    mass: float,
-    wheel_radius: float,
-    half_axle: float,
-    inertia: float,
-    dt: float,
-    state: np.ndarray,
-    nominal_inputs: np.ndarray,
-    horizon: int,
-) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """Nominal poses ``y0`` (3N,) and their sensitivities ``Phi`` (3N, 2Nu) to the increments
-    of moves at steps 0..Nu-1 (``rollout_blocks`` without blocking)."""
-    starts = np.arange(nominal_inputs.shape[0])
-    Phi, y0, _, _ = rollout_blocks(
-        mass, wheel_radius, half_axle, inertia, dt, state, nominal_inputs, horizon, starts
-    )
-    return Phi, y0
-
-
-@njit(cache=True)
 def tracking_cost(
     Phi: np.ndarray,
     y0: np.ndarray,
@@ -301,7 +281,7 @@ def shaped_cost(
     Parameters
     ----------
     Phi, y0 : ndarray, shapes (3N, n), (3N,)
-        Pose sensitivities and nominal poses (``rollout_blocks``).
+        Pose sensitivities and nominal poses (``rollout``).
     Phi_rates, rates0 : ndarray, shapes (2N, n), (2N,)
         Speed and turn-rate sensitivities and nominal values.
     reference : ndarray, shape (N + 1, 3)
@@ -404,7 +384,7 @@ def step_qps(
     tau_rows, dtau_rows : bool
         Whether the torque and increment row groups are present.
     starts : ndarray of int, shape (Nu,)
-        Steps of the moves (``rollout_blocks``).
+        Steps of the moves (``rollout``).
     shaped : bool
         ``shaped_cost`` (with ``slot``, ``q``, ``speed_w``, ``terminal_w``, ``omega_clip``)
         instead of ``tracking_cost`` (``q_diag``).
@@ -438,7 +418,7 @@ def step_qps(
                 acc_l += du0[b, 2 * i + 1]
             nominal[i, 0] = u_prev[b, 0] + acc_r
             nominal[i, 1] = u_prev[b, 1] + acc_l
-        Phi, y0, Phi_rates, rates0 = rollout_blocks(
+        Phi, y0, Phi_rates, rates0 = rollout(
             consts[b, 0],
             consts[b, 1],
             consts[b, 2],
