@@ -198,6 +198,33 @@ def rollout(
     return Phi, y0, Phi_rates, rates0
 
 
+@njit(cache=True, inline="always")
+def _add_row(
+    W: np.ndarray, c: np.ndarray, row: np.ndarray, error: float, weight: float
+) -> None:  # pragma: no cover - compiled
+    """Add ``weight (error - row v)^2`` to the cost: ``W``'s upper triangle and ``c``."""
+    n = row.shape[0]
+    for i in range(n):
+        a = weight * row[i]
+        c[i] -= 2.0 * a * error
+        for j in range(i, n):
+            W[i, j] += 2.0 * a * row[j]
+
+
+@njit(cache=True, inline="always")
+def _add_increments(
+    W: np.ndarray, c: np.ndarray, r_diag: np.ndarray, du0: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """Add the increment penalty ``(du0 + v)' R (du0 + v)`` and mirror ``W``'s upper
+    triangle into its lower one."""
+    n = r_diag.shape[0]
+    for i in range(n):
+        W[i, i] += 2.0 * r_diag[i]
+        c[i] += 2.0 * r_diag[i] * du0[i]
+        for j in range(i):
+            W[i, j] = W[j, i]
+
+
 @njit(cache=True)
 def tracking_cost(
     Phi: np.ndarray,
@@ -225,30 +252,9 @@ def tracking_cost(
         qk = q_diag[k]
         if qk == 0.0:
             continue
-        for i in range(n):
-            a = qk * Phi[k, i]
-            c[i] -= 2.0 * a * error[k]
-            for j in range(i, n):
-                W[i, j] += 2.0 * a * Phi[k, j]
-    for i in range(n):
-        W[i, i] += 2.0 * r_diag[i]
-        c[i] += 2.0 * r_diag[i] * du0[i]
-        for j in range(i):
-            W[i, j] = W[j, i]
+        _add_row(W, c, Phi[k], error[k], qk)
+    _add_increments(W, c, r_diag, du0)
     return W, c
-
-
-@njit(cache=True, inline="always")
-def _add_row(
-    W: np.ndarray, c: np.ndarray, row: np.ndarray, error: float, weight: float
-) -> None:  # pragma: no cover - compiled
-    """Add ``weight (error - row v)^2`` to the cost: ``W``'s upper triangle and ``c``."""
-    n = row.shape[0]
-    for i in range(n):
-        a = weight * row[i]
-        c[i] -= 2.0 * a * error
-        for j in range(i, n):
-            W[i, j] += 2.0 * a * row[j]
 
 
 @njit(cache=True)
@@ -331,11 +337,7 @@ def shaped_cost(
                 _add_row(W, c, Phi_rates[2 * t], speed - rates0[2 * t], weight)
             else:
                 _add_row(W, c, Phi_rates[2 * t + 1], rate - rates0[2 * t + 1], weight)
-    for i in range(n):
-        W[i, i] += 2.0 * r_diag[i]
-        c[i] += 2.0 * r_diag[i] * du0[i]
-        for j in range(i):
-            W[i, j] = W[j, i]
+    _add_increments(W, c, r_diag, du0)
     return W, c
 
 
