@@ -2,11 +2,14 @@
 
     python examples/gallery.py                           # table only
     python examples/gallery.py --figure docs/figures/gallery.png
+    python examples/gallery.py --variants                # one option changed at a time
 
 Prints, per scenario, the verdict's settle time (the latest follower's ``settled_at_s``), the
 peak wheel torque, the peak |omega|, the lowest speed and the wall time of the run, as the
 Markdown table of docs/FORMATIONS.md; ``--figure`` draws every robot's trajectory (circles:
-the start, crosses: the end).
+the start, crosses: the end). ``--variants`` runs the first four scenarios again with one
+option of the defaults changed at a time (the table of docs/FORMATIONS.md that chose them):
+settle time, peak |omega| (rad/s) and lowest speed (m/s) per cell.
 """
 
 from __future__ import annotations
@@ -19,16 +22,59 @@ from pathlib import Path
 import numpy as np
 
 from formcli.closed_loop import ClosedLoop
-from formcli.scenario import load_scenario
+from formcli.scenario import Scenario, load_scenario
 from formcli.verdict import VerdictTracker
 
 ROOT = Path(__file__).resolve().parents[1]
 GALLERY = ("offslot", "column6", "diamond-circle", "v7-waypoints", "grid100-curve")
 
 
-def run(name: str) -> dict:
-    """One gallery scenario run to its end: its verdict, peaks and trajectories."""
+#: One option changed from the defaults at a time: the sections' fields to override.
+PAPER_CONTROLLER = {
+    "mpc": {
+        "horizon": 20,
+        "control_horizon": 3,
+        "move_blocking": "none",
+        "error_frame": "world",
+        "Q": [100, 500, 0.1],
+        "speed_weights": [0, 0],
+    },
+    "formation": {"information": "positions", "approach": None, "slot_heading": "leader"},
+}
+VARIANTS = {
+    "defaults": {},
+    "the paper's controller": PAPER_CONTROLLER,
+    "N = 20, Nu = 3, no blocking": {
+        "mpc": {"horizon": 20, "control_horizon": 3, "move_blocking": "none"}
+    },
+    "N = 60, Nu = 6, no blocking": {"mpc": {"move_blocking": "none"}},
+    "`error_frame: world`": {"mpc": {"error_frame": "world"}},
+    "heading weight 50 (`Q: [100, 500, 50]`)": {"mpc": {"Q": [100, 500, 50]}},
+    "`speed_weights: [0, 0]`": {"mpc": {"speed_weights": [0, 0]}},
+    "`terminal_weights: [1000, 1000, 100, 10, 100]`": {
+        "mpc": {"terminal_weights": [1000, 1000, 100, 10, 100]}
+    },
+    "`sqp_iterations: 3`": {"mpc": {"sqp_iterations": 3}},
+    "`information: positions`": {"formation": {"information": "positions"}},
+    "`approach: null`": {"formation": {"approach": None}},
+    "`slot_heading: leader`": {"formation": {"slot_heading": "leader"}},
+}
+
+
+def load(name: str, override: dict | None = None) -> Scenario:
+    """Gallery scenario ``name`` with the sections' fields of ``override`` replaced."""
     scenario, _ = load_scenario(ROOT / "scenarios" / f"{name}.yaml")
+    if not override:
+        return scenario
+    data = scenario.model_dump()
+    for section, fields in override.items():
+        data[section].update(fields)
+    return Scenario.model_validate(data)
+
+
+def run(name: str, override: dict | None = None) -> dict:
+    """One gallery scenario run to its end: its verdict, peaks and trajectories."""
+    scenario = load(name, override)
     loop = ClosedLoop(scenario)
     tracker = VerdictTracker(
         [f.name for f in scenario.formation.followers],
@@ -75,6 +121,23 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def variants() -> str:
+    """The table of one option changed at a time over the first four scenarios."""
+    names = GALLERY[:4]
+    lines = [
+        "| variant (from the defaults) | " + " | ".join(f"`{n}`" for n in names) + " |",
+        "|---|" + "---|" * len(names),
+    ]
+    for label, override in VARIANTS.items():
+        cells = []
+        for name in names:
+            r = run(name, override)
+            settled = "not reached" if not r["reached"] else f"{r['settled']:.1f} s"
+            cells.append(f"{settled}, {r['omega']:.2f}, {r['speed']:+.2f}")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def figure(rows: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -112,7 +175,13 @@ def figure(rows: list[dict], path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--figure", type=Path, help="write the trajectories' picture here")
+    parser.add_argument(
+        "--variants", action="store_true", help="one option changed at a time (slow)"
+    )
     args = parser.parse_args(argv)
+    if args.variants:
+        print(variants())
+        return 0
     rows = [run(name) for name in GALLERY]
     print(table(rows))
     if args.figure:
