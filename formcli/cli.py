@@ -450,8 +450,8 @@ def _print_summary(summary: dict, path: Path) -> None:
         Group([ranges("speed", "speed (m/s)"), ranges("omega", "omega (rad/s)")], "speeds"),
         Group(
             [
-                final("final_distance_error_m", "+.4f", "dist. err (m)"),
-                final("final_angle_error_deg", "+.3f", "angle err (deg)"),
+                final("final_distance_error_m", "+.2e", "dist. err (m)"),
+                final("final_angle_error_deg", "+.2e", "angle err (deg)"),
             ],
             "final formation errors",
         ),

@@ -260,8 +260,8 @@ def _summary_numbers(summary: dict) -> list[str]:
         for key in ("tau_r", "tau_l", "speed", "omega"):
             numbers += [f"{v:.4f}" for v in robot[key]]
         if robot["final_distance_error_m"] is not None:
-            numbers.append(f"{robot['final_distance_error_m']:+.4f}")
-            numbers.append(f"{robot['final_angle_error_deg']:+.3f}")
+            numbers.append(f"{robot['final_distance_error_m']:+.2e}")
+            numbers.append(f"{robot['final_angle_error_deg']:+.2e}")
     return numbers
 
 
