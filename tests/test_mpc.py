@@ -3,12 +3,14 @@ grouping of E and the heading unwrap of the reference."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import cvxpy as cp
 import numpy as np
 import pytest
 from formcli.solvers import get_solver
 
-from formcli.mpc import MPCController, MPCSettings, predict
+from formcli.mpc import MPCController, MPCSettings, nominal_increments, predict, spread_starts
 from formcli.robot import RobotParams, step, step_jacobians
 
 PARAMS = RobotParams()
@@ -349,3 +351,132 @@ def test_prediction_heading_far_from_zero():
     ref[:, 2] = ref[:, 2] - 10 * np.pi  # the same headings, wrapped
     pred2 = predict(PARAMS, settings, DT, state, np.zeros(2), np.zeros(4), ref)
     np.testing.assert_allclose(pred2.qp.c, 0.0, atol=1e-9)
+
+
+# ------------------------------------------- (3) move blocking and the formation cost
+
+
+def blocked_states(state, u_prev, increments, N, starts):
+    """Nonlinear plant with move i applied from step starts[i] on: states (N, 5)."""
+    values = u_prev + np.cumsum(increments.reshape(len(starts), 2), axis=0)
+    s = np.asarray(state, float)
+    out = []
+    for t in range(N):
+        s = step(PARAMS, s, values[np.searchsorted(starts, t, side="right") - 1], DT)
+        out.append(s)
+    return np.array(out)
+
+
+def shaped_settings(N=30, Nu=4, frame="slot", speed=(30.0, 1.0), terminal=(0.0,) * 5):
+    return dataclasses.replace(
+        make_settings(N, Nu, tau=(-0.5, 0.5)),
+        Q=np.array([100.0, 500.0, 300.0]),
+        move_starts=spread_starts(N, Nu),
+        error_frame=frame,
+        speed_weights=np.array(speed),
+        terminal_weights=np.array(terminal),
+    )
+
+
+def test_spread_starts_double_and_stay_inside_the_horizon():
+    assert spread_starts(60, 6) == (0, 1, 3, 7, 15, 30)
+    assert spread_starts(20, 3) == (0, 3, 10)
+    assert spread_starts(5, 3) == (0, 1, 2)
+    assert spread_starts(8, 8) == tuple(range(8))
+    assert spread_starts(7, 1) == (0,)
+    for N in range(1, 40):
+        for Nu in range(1, N + 1):
+            starts = spread_starts(N, Nu)
+            assert starts[0] == 0 and len(starts) == Nu and starts[-1] < N
+            assert all(b > a for a, b in zip(starts, starts[1:], strict=False))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_blocked_prediction_matches_the_nonlinear_plant(seed):
+    rng = np.random.default_rng(seed)
+    settings = shaped_settings()
+    starts = settings.derived["starts"]
+    state, u_prev, du0 = random_case(rng, 4)
+    pred = predict(PARAMS, settings, DT, state, u_prev, du0, rng.normal(size=(30, 3)))
+    poses = blocked_states(state, u_prev, du0, 30, starts)[:, :3].reshape(-1)
+    np.testing.assert_allclose(pred.y0, poses, atol=1e-12)
+    eps = 1e-6
+    for i in range(8):
+        d = np.zeros(8)
+        d[i] = eps
+        fd = (
+            blocked_states(state, u_prev, du0 + d, 30, starts)[:, :3]
+            - blocked_states(state, u_prev, du0 - d, 30, starts)[:, :3]
+        ).reshape(-1) / (2 * eps)
+        np.testing.assert_allclose(pred.Phi[:, i], fd, atol=1e-7)
+
+
+def test_unblocked_starts_are_the_paper_prediction_bit_for_bit():
+    rng = np.random.default_rng(5)
+    plain = make_settings(8, 3)
+    blocked = dataclasses.replace(plain, move_starts=(0, 1, 2))
+    state, u_prev, du0 = random_case(rng, 3)
+    reference = rng.normal(size=(8, 3))
+    a = predict(PARAMS, plain, DT, state, u_prev, du0, reference)
+    b = predict(PARAMS, blocked, DT, state, u_prev, du0, reference)
+    for field in ("W", "c", "E", "l", "h"):
+        np.testing.assert_array_equal(getattr(a.qp, field), getattr(b.qp, field))
+
+
+def formation_cost(settings, state, u_prev, du0, v, pred, references):
+    """The cost of docs/FORMATIONS.md written out, for the linear prediction of the poses
+    (``y0 + Phi v``) and the plant's speeds (affine in the torques, so exact)."""
+    N = settings.horizon
+    y = (pred.y0 + pred.Phi @ v).reshape(N, 3)
+    rates = blocked_states(state, u_prev, du0 + v, N, settings.derived["starts"])[:, 3:]
+    total = 0.0
+    for j in range(N):
+        r, before = references[j + 1], references[j]
+        e = r - y[j]
+        e[2] = np.angle(np.exp(1j * e[2]))
+        if settings.error_frame == "slot":
+            c, s = np.cos(r[2]), np.sin(r[2])
+            e[:2] = [c * e[0] + s * e[1], -s * e[0] + c * e[1]]
+        speed = ((r[:2] - before[:2]) @ [np.cos(before[2]), np.sin(before[2])]) / DT
+        rate = np.clip(np.angle(np.exp(1j * (r[2] - before[2]))) / DT, -1.0, 1.0)
+        errors = np.array([*e, speed - rates[j, 0], rate - rates[j, 1]])
+        weights = np.array([*settings.Q, *settings.speed_weights])
+        if j == N - 1:
+            weights = weights + settings.terminal_weights
+        total += float(weights @ errors**2)
+    total += float(np.tile(settings.R, settings.control_horizon) @ (du0 + v) ** 2)
+    return total
+
+
+@pytest.mark.parametrize("frame", ["slot", "world"])
+@pytest.mark.parametrize("terminal", [(0.0,) * 5, (1000.0, 1000.0, 100.0, 10.0, 100.0)])
+def test_formation_cost_is_the_qp(frame, terminal):
+    rng = np.random.default_rng(11)
+    settings = shaped_settings(frame=frame, terminal=terminal)
+    state, u_prev, du0 = random_case(rng, 4)
+    t = np.arange(31) * DT
+    references = np.column_stack([np.cos(0.3 * t) + t, np.sin(0.5 * t), 0.2 + 0.4 * t])
+    references[7:, 2] += 0.5  # a corner: a turn rate beyond the 1 rad/s clip
+    many = predict(PARAMS, settings, DT, state, u_prev, du0, references)
+    base = formation_cost(settings, state, u_prev, du0, np.zeros(8), many, references)
+    for _ in range(3):
+        v = rng.normal(scale=0.05, size=8)
+        quadratic = 0.5 * v @ many.qp.W @ v + many.qp.c @ v
+        expected = formation_cost(settings, state, u_prev, du0, v, many, references) - base
+        assert quadratic == pytest.approx(expected, rel=1e-8, abs=1e-8)
+    assert many.qp.W.shape == (8, 8)
+
+
+def test_blocked_nominal_is_the_last_plan_one_step_later():
+    settings = shaped_settings(N=60, Nu=6)
+    starts = np.array(settings.derived["starts"])
+    rng = np.random.default_rng(2)
+    plan = rng.normal(size=12)
+    u_prev = rng.normal(size=2)
+    values = u_prev + np.cumsum(plan.reshape(6, 2), axis=0)  # the last plan's moves
+    applied = values[0]  # what the last step applied: the next step's u(k-1)
+    du0 = nominal_increments(plan, "shifted", settings.shift)
+    nominal = applied + np.cumsum(du0.reshape(6, 2), axis=0)
+    for b, s in enumerate(starts):
+        expected = values[np.searchsorted(starts, s + 1, side="right") - 1]
+        np.testing.assert_allclose(nominal[b], expected, atol=1e-14)

@@ -31,7 +31,7 @@ from pydantic import (
 )
 
 from ..formation import Convention
-from ..mpc import MPCSettings
+from ..mpc import MPCSettings, spread_starts
 from ..robot import RobotParams
 from ..trajectory import LeaderReference, StraightQuadratic
 from ..verdict import Tolerance
@@ -135,8 +135,31 @@ class FormationTolerance(_Model):
         return Tolerance(self.distance_m, self.angle_deg, self.hold_s)
 
 
+class Approach(_Model):
+    """An approach reference that leads a follower far from its slot toward it
+    (``formation.approach_references``): the part of its along- and cross-track offset
+    beyond ``beyond_m`` decays as ``exp(-t / time_constant_s)`` over the horizon, the
+    approach angle at most ``max_angle_deg``."""
+
+    time_constant_s: PositiveFloat = Field(
+        1.0, description="Time constant of the approach's decay, > 0 (s)."
+    )
+    beyond_m: NonNegativeFloat = Field(
+        0.2,
+        description="Offsets (along, across) up to this are tracked as they are; only the "
+        "part beyond it is approached (m).",
+    )
+    max_angle_deg: float = Field(
+        30.0,
+        gt=0.0,
+        lt=90.0,
+        description="Largest angle of the approach to the slot's heading (deg); the decay "
+        "slows down to keep it.",
+    )
+
+
 class Formation(_Model):
-    """Who follows whom, at which distance and angle."""
+    """Who follows whom, at which distance and angle, and what each follower knows."""
 
     convention: Convention = Field(
         "lateral",
@@ -151,6 +174,23 @@ class Formation(_Model):
     tolerance: FormationTolerance = Field(
         FormationTolerance(),
         description="When a follower counts as in its slot, for the run's formation verdict.",
+    )
+    information: Literal["plan", "positions"] = Field(
+        "plan",
+        description="What a follower knows of its leader: 'plan', the poses the leader's MPC "
+        "of the same step predicts (leaders are solved first; string-stable chains); "
+        "'positions', its two last measured poses, extrapolated (the paper's).",
+    )
+    approach: Approach | None = Field(
+        Approach(),
+        description="A reference that leads a follower far from its slot toward it; null: "
+        "followers track their slots as they are.",
+    )
+    slot_heading: Literal["travel", "leader"] = Field(
+        "travel",
+        description="Heading of a slot: 'travel', its direction of travel (the leader's "
+        "heading plus the mean angle of the slot's motion over the horizon); 'leader', the "
+        "leader's heading (the paper's).",
     )
 
 
@@ -232,16 +272,49 @@ class SoftOutputLimits(_Model):
 class MPC(_Model):
     """MPC settings shared by every robot."""
 
-    horizon: PositiveInt = Field(10, description="Prediction horizon N, >= 1 (steps).")
-    control_horizon: PositiveInt = Field(
-        3,
-        description="Control horizon Nu, 1 <= Nu <= N: torque increments chosen, the "
-        "torques held after (steps).",
+    horizon: PositiveInt = Field(
+        60,
+        description="Prediction horizon N, >= 1 (steps); 60 is 3 s at dt = 0.05 s, what this "
+        "robot needs to turn toward a slot 0.8 m aside and back (docs/FORMATIONS.md).",
+    )
+    control_horizon: PositiveInt | None = Field(
+        None,
+        description="Nu, 1 <= Nu <= N: torque increments (moves) chosen, the torques held "
+        "between and after them; null: 6, or N if shorter.",
+    )
+    move_blocking: Literal["spread", "none"] = Field(
+        "spread",
+        description="Steps the Nu moves take effect at: 'spread' over the first half of the "
+        "horizon with doubling gaps (N = 60, Nu = 6: 0, 1, 3, 7, 15, 30); 'none', steps "
+        "0..Nu-1 (the paper's).",
+    )
+    error_frame: Literal["slot", "world"] = Field(
+        "slot",
+        description="Frame of the pose errors Q weighs: 'slot', along-track, cross-track and "
+        "heading in the frame of each reference pose; 'world', x, y and heading (the paper's).",
     )
     Q: tuple[float, float, float] = Field(
-        (100.0, 500.0, 0.1),
-        description="Diagonal weight of the [x, y, psi] tracking errors, each >= 0, not all 0 "
-        "(1/m², 1/m², 1/rad²).",
+        (100.0, 500.0, 300.0),
+        description="Diagonal weight of the pose errors in error_frame ([along, cross, psi] "
+        "or [x, y, psi]), each >= 0, not all 0 (1/m², 1/m², 1/rad²).",
+    )
+    speed_weights: tuple[float, float] = Field(
+        (30.0, 1.0),
+        description="Weights of the speed and turn-rate errors at every step of the horizon, "
+        "against the reference's own, each >= 0 (1/(m/s)², 1/(rad/s)²).",
+    )
+    terminal_weights: tuple[float, float, float, float, float] = Field(
+        (0.0, 0.0, 0.0, 0.0, 0.0),
+        description="Extra weights on the last predicted state: the pose errors (in "
+        "error_frame), speed and turn-rate errors, each >= 0.",
+    )
+    sqp_iterations: PositiveInt = Field(
+        1,
+        description="QPs per control step: 1, the real-time iteration; more rebuilds the "
+        "step's QP about its new plan until it changes no torque by sqp_tolerance (QPs).",
+    )
+    sqp_tolerance: PositiveFloat = Field(
+        1e-4, description="A QP changing no torque by more than this ends the step (N·m)."
     )
     R: tuple[float, float] = Field(
         (0.1, 0.1),
@@ -277,9 +350,9 @@ class MPC(_Model):
 
     @field_validator("control_horizon")
     @classmethod
-    def _check_control_horizon(cls, value: int, info: ValidationInfo) -> int:
+    def _check_control_horizon(cls, value: int | None, info: ValidationInfo) -> int | None:
         horizon = info.data.get("horizon")  # absent when the horizon is not valid itself
-        if horizon is not None and value > horizon:
+        if value is not None and horizon is not None and value > horizon:
             _raise("MPC", [((), f"must be <= horizon (N = {horizon}; found {value})")])
         return value
 
@@ -295,6 +368,24 @@ class MPC(_Model):
             issues.append(((), "at least one weight must be > 0, or nothing is tracked"))
         _raise("MPC", issues)
         return value
+
+    @field_validator("speed_weights", "terminal_weights")
+    @classmethod
+    def _check_weights(cls, value: tuple[float, ...]) -> tuple[float, ...]:
+        _raise(
+            "MPC",
+            [
+                ((i,), f"every weight must be >= 0 (found {_num(q)})")
+                for i, q in enumerate(value)
+                if q < 0
+            ],
+        )
+        return value
+
+    @property
+    def moves(self) -> int:
+        """Nu: ``control_horizon``, or 6 (at most N) when it is not given."""
+        return min(6, self.horizon) if self.control_horizon is None else self.control_horizon
 
     @field_validator("R")
     @classmethod
@@ -363,9 +454,10 @@ class MPC(_Model):
         dtau_lo, dtau_hi = self.torque_increment_limits.arrays(2, "torque_increment_limits")
         y_lo, y_hi = self.output_limits.arrays(3, "output_limits")
         soft = self.soft_output_limits
+        moves = self.moves
         return MPCSettings(
             horizon=self.horizon,
-            control_horizon=self.control_horizon,
+            control_horizon=moves,
             Q=np.array(self.Q, dtype=float),
             R=np.array(self.R, dtype=float),
             tau_min=tau_lo,
@@ -377,6 +469,14 @@ class MPC(_Model):
             linearise=self.linearise,
             slack_penalty=None if soft is None else soft.penalty,
             slack_linear_penalty=0.0 if soft is None else soft.linear_penalty,
+            move_starts=None
+            if self.move_blocking == "none"
+            else spread_starts(self.horizon, moves),
+            error_frame=self.error_frame,
+            speed_weights=np.array(self.speed_weights, dtype=float),
+            terminal_weights=np.array(self.terminal_weights, dtype=float),
+            sqp_iterations=self.sqp_iterations,
+            sqp_tolerance=self.sqp_tolerance,
         )
 
 
