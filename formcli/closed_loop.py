@@ -178,7 +178,14 @@ class ClosedLoop:
         self._table = scenario.leader_reference.pose_table(
             np.arange(scenario.simulation.steps + self.horizon + 1) * self.dt
         )
-        self._fleet = _Fleet.make(self.agents, settings, self.convention)
+        shape = scenario.formation
+        staged = (
+            shape.information == "plan"
+            or shape.approach is not None
+            or shape.slot_heading == "travel"
+            or settings.sqp_iterations > 1
+        )
+        self._fleet = _Fleet.make(self.agents, settings, self.convention, staged)
         self._perturb = perturbations(scenario, list(scenario.control_order()))
         self._plant_consts = (
             self._fleet.consts if self._perturb is None else self._perturb.plant_consts
@@ -260,20 +267,25 @@ class ClosedLoop:
         references = self._references(seen)
         u_prev = np.array([a.controller.u_prev for a in agents], dtype=float)
         plans = np.array([a.controller.plan for a in agents], dtype=float)
-        du0 = nominal_increments(plans, fleet.settings.linearise)
-        qps = predict_many(fleet.consts, fleet.settings, self.dt, own, u_prev, du0, references)
-        ready = len(agents) if qps.finite.all() else int(np.argmin(qps.finite))
-        results = self._solve(qps, ready)
+        du0 = nominal_increments(plans, fleet.settings.linearise, fleet.settings.shift)
+        if fleet.levels is None:  # every reference is known before any QP is solved
+            qps = predict_many(fleet.consts, fleet.settings, self.dt, own, u_prev, du0, references)
+            predictions, finite, shown = qps.predictions, qps.finite, references
+            ready = len(agents) if finite.all() else int(np.argmin(finite))
+            results = self._solve(qps, ready)
+        else:  # (the robots' own measurements, for their QPs and their leaders' plans)
+            predictions, finite, results, shown = self._solve_levels(own, u_prev, du0, references)
+            ready = len(agents) if finite.all() else int(np.argmin(finite))
         context = _StepContext(
-            references, formation.step_measures(states, fleet.leaders, fleet.offset).tolist()
+            shown, formation.step_measures(states, fleet.leaders, fleet.offset).tolist()
         )
         records: list[RobotStep] = []
         torques = np.empty((len(agents), INPUT_SIZE))
         for index in range(ready):
-            prediction = qps.predictions[index]
+            prediction = predictions[index]
             torques[index] = self._conclude(index, prediction, results[index], context, records)
         if ready < len(agents):
-            self._refuse(agents[ready], states[ready], references[ready], qps.predictions[ready])
+            self._refuse(agents[ready], states[ready], references[ready], predictions[ready])
         record = StepRecord(index=self.k, time=self.k * self.dt, robots=tuple(records))
         applied = torques if self._perturb is None else self._perturb.applied(torques)
         new_states = plant_steps(self._plant_consts, states, applied, self.dt)
@@ -282,6 +294,115 @@ class ClosedLoop:
             agent.state = new_states[index]
         self.k += 1
         return record
+
+    def _solve_levels(
+        self, states: np.ndarray, u_prev: np.ndarray, du0: np.ndarray, references: np.ndarray
+    ) -> tuple[list[Prediction], np.ndarray, list[Result | None], np.ndarray]:
+        """Every robot's QP and result of the step, level by level (a leader's level before its
+        followers'), with the formation's references and the SQP iterations.
+
+        ``references`` (R, N + 1, 3) are those of ``_references`` (the root's poses, the slots
+        of the leaders' extrapolated poses); with ``information: plan`` a follower's are
+        rebuilt from its leader's solved plan of this step; then ``slot_heading: travel`` and
+        ``approach`` reshape them. With ``sqp_iterations > 1`` the QPs of a level are built
+        again about their new plans until no torque of the level changes by more than
+        ``sqp_tolerance`` (every QP of the level must have been solved). Returns the
+        predictions and results in control order (None where a QP was not finite and so not
+        solved), whether each QP was finite, and the references the records show (the slots,
+        before the approach).
+        """
+        fleet, settings, scenario = self._fleet, self._fleet.settings, self.scenario.formation
+        count = len(self.agents)
+        predictions: list[Prediction | None] = [None] * count
+        results: list[Result | None] = [None] * count
+        finite = np.ones(count, dtype=bool)
+        shown = references.copy()
+        for level in fleet.levels:
+            followers = level[fleet.leaders[level] >= 0]
+            if followers.size:
+                leads = fleet.leaders[followers]
+                slots = references[followers]
+                if scenario.information == "plan":
+                    plans = np.array([_planned_poses(predictions[i], results[i]) for i in leads])
+                    slots = formation.plan_references(
+                        states[leads, :3],
+                        plans,
+                        fleet.distances[followers],
+                        fleet.angles[followers],
+                        self.convention,
+                    )
+                if scenario.slot_heading == "travel":
+                    slots = formation.travel_headings(slots, self.dt)
+                shown[followers] = slots
+                approach = scenario.approach
+                if approach is not None:
+                    slots = formation.approach_references(
+                        slots,
+                        states[followers, :3],
+                        self.dt,
+                        approach.time_constant_s,
+                        approach.beyond_m,
+                        np.deg2rad(approach.max_angle_deg),
+                    )
+                references[followers] = slots
+            nominal = du0[level]
+            warm = None
+            for iteration in range(settings.sqp_iterations):
+                qps = predict_many(
+                    fleet.consts[level],
+                    settings,
+                    self.dt,
+                    states[level],
+                    u_prev[level],
+                    nominal,
+                    references[level],
+                )
+                solved = self._solve_some(qps, level, warm)
+                if iteration + 1 == settings.sqp_iterations or not all(
+                    r is not None and _usable(r, p)
+                    for r, p in zip(solved, qps.predictions, strict=True)
+                ):
+                    break
+                change = np.array(
+                    [p.increments(r) for p, r in zip(qps.predictions, solved, strict=True)]
+                )
+                if np.max(np.abs(change)) <= settings.sqp_tolerance:
+                    break
+                nominal = nominal + change
+                warm = solved
+            for j, index in enumerate(level):
+                predictions[index] = qps.predictions[j]
+                results[index] = solved[j]
+                finite[index] = qps.finite[j]
+        return predictions, finite, results, shown
+
+    def _solve_some(
+        self, qps: StepQPs, indices: np.ndarray, warm: list[Result] | None
+    ) -> list[Result | None]:
+        """The primary solver's results of the robots ``indices`` (their QPs ``qps``), None
+        for a QP that is not finite; warm-started from ``warm`` (the last SQP iteration's)
+        or the robots' last results."""
+        agents = [self.agents[i] for i in indices]
+        ok = np.flatnonzero(qps.finite)
+        out: list[Result | None] = [None] * len(agents)
+        if not ok.size:
+            return out
+        one_by_one = not self._fleet.sdn or any("solve" in vars(a.solver) for a in agents)
+        if one_by_one:
+            for j in ok:
+                last = None if warm is None else warm[j]
+                out[j] = _solve(agents[j].solver, qps.predictions[j], agents[j], last)
+            return out
+        W, c, E, lower, upper = (np.ascontiguousarray(a[ok]) for a in qps.stacked(len(agents)))
+        z0 = np.zeros(lower.shape)
+        for row, j in enumerate(ok):
+            last = agents[j].controller.last_result if warm is None else warm[j]
+            if last is not None and last.z.shape == z0.shape[1:] and _finite(last.z):
+                z0[row] = last.z
+        solved = agents[0].solver.solve_stacked(W, c, E, lower, upper, z0)
+        for row, result in zip(ok, solved, strict=True):
+            out[row] = result
+        return out
 
     def _solve(self, qps: StepQPs, count: int) -> list[Result]:
         """The primary solver's results of the first ``count`` robots: in one call when they
@@ -471,13 +592,19 @@ class ClosedLoop:
         )
 
 
-def _solve(solver: Solver | None, prediction: Prediction, agent: _Agent) -> Result:
-    """The solver's result; an exception inside a backend is a failed result, not a crash."""
+def _solve(
+    solver: Solver | None,
+    prediction: Prediction,
+    agent: _Agent,
+    last: Result | None = None,
+) -> Result:
+    """The solver's result; an exception inside a backend is a failed result, not a crash.
+    ``last``: the result whose multipliers warm-start it (default: the robot's last)."""
     qp = prediction.qp
     if solver is None:  # pragma: no cover - a fallback policy always has its solver
         raise RuntimeError(f"robot '{agent.name}' has no fallback solver")
     try:
-        return solver.solve(qp, warm_start=_warm(agent, prediction, solver))
+        return solver.solve(qp, warm_start=_warm(agent, prediction, solver, last))
     except Exception as exc:  # a third-party backend's bug must not lose the run
         text = f"{type(exc).__name__}: {exc}"
         return Result(
@@ -514,8 +641,10 @@ def _show(values: np.ndarray, names: tuple[str, ...]) -> str:
     return "(" + ", ".join(f"{n} = {v:g}" for n, v in zip(names, values, strict=False)) + ")"
 
 
-def _warm(agent: _Agent, prediction: Prediction, solver: Solver) -> Result | None:
-    last = agent.controller.last_result
+def _warm(
+    agent: _Agent, prediction: Prediction, solver: Solver, last: Result | None = None
+) -> Result | None:
+    last = agent.controller.last_result if last is None else last
     if last is None or not solver.supports_warm_start:
         return None
     # The new QP's v is measured against the shifted plan, so the old solution maps to zero
@@ -551,10 +680,18 @@ class _Fleet:
     offset: float  # rad, formation.offset_angle
     sdn: bool  # every robot's solver is an "implicit" SDN of one configuration
     no_previous: np.ndarray  # (R, 3), stands for the previous poses at step 0
+    # indices of each level of the tree (roots first, then their followers, ...), each in
+    # control order; None when the QPs of a step need no leader's answer nor reshaped
+    # references (the paper's formation: one batch)
+    levels: list[np.ndarray] | None
 
     @classmethod
-    def make(cls, agents: list[_Agent], settings: MPCSettings, convention: str) -> _Fleet:
+    def make(
+        cls, agents: list[_Agent], settings: MPCSettings, convention: str, staged: bool = False
+    ) -> _Fleet:
+        """``staged``: solve level by level (``ClosedLoop._solve_levels``)."""
         index = {a.name: i for i, a in enumerate(agents)}
+        leaders = np.array([-1 if a.leader is None else index[a.leader] for a in agents])
         first = agents[0].solver
         sdn = all(
             type(a.solver) is SDNSolver
@@ -565,11 +702,30 @@ class _Fleet:
         return cls(
             settings=settings,
             consts=np.array([a.params.constants() for a in agents], dtype=float),
-            leaders=np.array([-1 if a.leader is None else index[a.leader] for a in agents]),
+            leaders=leaders,
             roots=[i for i, a in enumerate(agents) if a.leader is None],
             distances=np.array([a.distance for a in agents], dtype=float),
             angles=np.array([a.angle for a in agents], dtype=float),
             offset=formation.offset_angle(convention),
             sdn=sdn,
             no_previous=np.zeros((len(agents), 3)),
+            levels=_levels(leaders) if staged else None,
         )
+
+
+def _levels(leaders: np.ndarray) -> list[np.ndarray]:
+    """Robot indices by depth in the tree (``leaders[i]``: robot i's leader, -1 for a root;
+    every leader before its followers), each level in control order."""
+    depth = np.zeros(len(leaders), dtype=int)
+    for i, lead in enumerate(leaders):
+        depth[i] = 0 if lead < 0 else depth[lead] + 1
+    return [np.flatnonzero(depth == d) for d in range(int(depth.max()) + 1)]
+
+
+def _planned_poses(prediction: Prediction, result: Result | None) -> np.ndarray:
+    """The poses (N, 3) a robot's MPC predicts for its plan: ``y0 + Phi v`` of its solved QP,
+    or the nominal ``y0`` when the QP was not solved."""
+    y = prediction.y0
+    if result is not None and _usable(result, prediction):
+        y = y + prediction.Phi @ prediction.increments(result)
+    return y.reshape(-1, 3)

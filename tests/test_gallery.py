@@ -1,0 +1,85 @@
+"""The gallery of scenarios/: each formation forms and holds with the default controller.
+
+Every gallery file gives robots, formation, leader reference and simulation only (no ``mpc``
+section). Each is run in full, with its own duration, and must be judged reached by the
+verdict (every follower within 0.01 m and 0.5 deg of its slot at least 2 s before the end),
+every QP solved, no robot spinning (|omega| <= 1 rad/s) or reversing (speed >= -0.2 m/s)
+at any step, and the torques within the default limits. ``grid100-curve`` (101 robots) is
+the slowest, about a third of this file's time.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+from paths import SCENARIOS
+
+from formcli.closed_loop import ClosedLoop
+from formcli.scenario import Scenario, load_scenario
+from formcli.verdict import VerdictTracker
+
+GALLERY = ("offslot", "column6", "diamond-circle", "v7-waypoints", "grid100-curve")
+OMEGA_MAX = 1.0  # rad/s
+SPEED_MIN = -0.2  # m/s
+TORQUE_MAX = 0.5  # N m, the default limits
+# The SDN meets the torque rows to its tolerance (1e-9 absolute and relative on the
+# residual), so an applied torque may exceed its limit by a few 1e-9 N m.
+TORQUE_SLACK = 1e-8  # N m
+
+
+def judge(scenario: Scenario) -> dict:
+    """Run ``scenario`` to its end: the verdict, the peaks and whether every QP converged."""
+    loop = ClosedLoop(scenario)
+    followers = [f.name for f in scenario.formation.followers]
+    tracker = VerdictTracker(followers, scenario.formation.tolerance.to_tolerance())
+    omega = torque = 0.0
+    speed = np.inf
+    converged = True
+    end = 0.0
+    for record in loop.run():
+        tracker.add_step(record)
+        states = np.array([r.state for r in record.robots])
+        omega = max(omega, float(np.max(np.abs(states[:, 4]))))
+        speed = min(speed, float(np.min(states[:, 3])))
+        torque = max(torque, max(float(np.max(np.abs(r.torque))) for r in record.robots))
+        converged = converged and all(r.solve.converged for r in record.robots)
+        end = record.time
+    return {
+        "verdict": tracker.verdict(end),
+        "omega": omega,
+        "speed": speed,
+        "torque": torque,
+        "converged": converged,
+    }
+
+
+@pytest.mark.parametrize("name", GALLERY)
+def test_gallery_scenario_forms_with_the_defaults(name):
+    path = SCENARIOS / f"{name}.yaml"
+    assert "mpc" not in yaml.safe_load(path.read_text(encoding="utf-8"))
+    scenario, _ = load_scenario(path)
+    outcome = judge(scenario)
+    verdict = outcome["verdict"]
+    assert verdict.reached, verdict.line()
+    assert outcome["converged"]
+    assert outcome["omega"] <= OMEGA_MAX, outcome
+    assert outcome["speed"] >= SPEED_MIN, outcome
+    assert outcome["torque"] <= TORQUE_MAX + TORQUE_SLACK, outcome
+
+
+def test_an_unreachable_formation_is_not_reached_with_the_defaults():
+    """A follower 6 m off its slot with torques of +-0.05 N m for 4 s cannot get there, and
+    the verdict says so (the default controller, not only the paper's)."""
+    data = yaml.safe_load((SCENARIOS / "offslot.yaml").read_text(encoding="utf-8"))
+    data["simulation"]["duration"] = 4.0
+    data["mpc"] = {"torque_limits": {"min": [-0.05, -0.05], "max": [0.05, 0.05]}}
+    for robot in data["robots"]:
+        if robot["name"] == "follower2":
+            robot["initial_state"] = {"x": -0.6, "y": -8.01, "speed": 0.85}
+    outcome = judge(Scenario.model_validate(data))
+    verdict = outcome["verdict"]
+    assert not verdict.reached
+    assert "follower2" in verdict.unsettled()
+    assert verdict.robots["follower2"].settled_at_s is None
+    assert outcome["torque"] <= 0.05 + TORQUE_SLACK
