@@ -113,3 +113,13 @@ def test_the_plant_steps_with_its_own_constants_and_disturbed_torques(paper_data
             np.testing.assert_allclose(then.state, expected, rtol=1e-12, atol=1e-15)
     assert summary["perturbations"]["plant"] == {"follower1": {"mass": 2.6, "inertia": 0.7}}
     assert summary["perturbations"]["disturbance"]["bias_nm"] == [0.02, -0.01]
+
+
+def test_noise_reaches_the_level_by_level_path_too(paper_data):
+    paper_data["formation"]["information"] = "plan"  # QPs solved a level at a time
+    nominal, _ = run(paper_data, steps=15)
+    noisy_data = {**paper_data, "noise": {"position_m": 0.01, "seed": 3}}
+    noisy, _ = run(noisy_data, steps=15)
+    again, _ = run(noisy_data, steps=15)
+    np.testing.assert_array_equal(positions(noisy, "follower2"), positions(again, "follower2"))
+    assert not np.allclose(positions(noisy, "follower2"), positions(nominal, "follower2"))
