@@ -48,7 +48,7 @@ from typing import Any
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from formcli.log_writer import RESULT_METADATA, RUN_METADATA
+from formcli.log_topics import RESULT_METADATA, RUN_METADATA
 
 ROOT = Path(__file__).resolve().parents[1]
 """The source tree this module is in (holds ``scenarios/`` and ``tests/golden/``)."""

@@ -1,7 +1,7 @@
 """Live view: serve a run's topics over the Foxglove WebSocket protocol while it runs.
 
 :class:`LiveServer` advertises exactly the channels of the run's MCAP log (same topics, same
-protobuf schemas, same message bytes: both come from :class:`formcli.log_writer.StepEncoder`)
+protobuf schemas, same message bytes: both come from :class:`formcli.log_encoders.StepEncoder`)
 through ``foxglove-sdk``'s WebSocket server (the Foxglove WebSocket protocol, subprotocol
 ``foxglove.sdk.v1``: see :data:`SUBPROTOCOLS`). Foxglove connects with *Open connection* ->
 *Foxglove WebSocket* -> ``ws://127.0.0.1:8765``.
@@ -30,7 +30,9 @@ import foxglove
 from foxglove.websocket import Capability
 
 from formcli import __version__
-from formcli.log_writer import STATIC_SCENE_TOPIC, StepEncoder, schema_data, sim_ns
+from formcli.log_encoders import StepEncoder
+from formcli.log_mcap import schema_data
+from formcli.log_topics import STATIC_SCENE_TOPIC, sim_ns
 from formcli.records import RunInfo, StepRecord
 
 DEFAULT_HOST = "127.0.0.1"

@@ -24,7 +24,7 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
 
-from formcli.log_writer import (
+from formcli.log_topics import (
     RESULT_METADATA,
     RUN_METADATA,
     SCENARIO_ATTACHMENT,

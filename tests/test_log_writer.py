@@ -17,7 +17,8 @@ from log_records import DT, decode_all, make_info, make_step
 from mcap.reader import make_reader
 from paths import PAPER
 
-from formcli import log_schema, log_writer
+import formcli.log_encoders.scene
+from formcli import log_schema
 from formcli.log_writer import (
     LINK_ERROR_SCALE,
     RunLogWriter,
@@ -238,7 +239,7 @@ def test_scene_entities_are_stable_and_placed(tmp_path: Path) -> None:
 
 
 def test_trails_are_decimated_and_bounded(tmp_path: Path, monkeypatch) -> None:
-    monkeypatch.setattr(log_writer, "TRAIL_POINTS", 4)
+    monkeypatch.setattr(formcli.log_encoders.scene, "TRAIL_POINTS", 4)
     path = tmp_path / "run.mcap"
     info = write_log(path, 40)
     trails = by_topic(path)["/scene/trails"]

@@ -1,0 +1,145 @@
+"""Encoders of a run log's topics, one module per concern, and :class:`StepEncoder` over them.
+
+- :mod:`.records`: ``/robots/<name>/state`` and ``/robots/<name>/solver`` (plot records);
+- :mod:`.transforms`: ``/tf``;
+- :mod:`.scene`: ``/scene/static``, ``/scene`` and ``/scene/trails``;
+- :mod:`.events`: ``/events``;
+- :mod:`.metadata`: the ``formcli.run`` metadata record.
+
+The file's life cycle (``.partial``, locking, finalising) is :mod:`formcli.log_writer`'s.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+from formcli import log_schema
+from formcli.log_encoders.events import LIMIT_TOLERANCE, EventEncoder
+from formcli.log_encoders.metadata import parse_scenario, run_metadata, torque_limits
+from formcli.log_encoders.records import RobotRecords
+from formcli.log_encoders.scene import (
+    BODY_SIZE,
+    LINK_ERROR_SCALE,
+    PATH_POINTS,
+    TRAIL_PERIOD,
+    TRAIL_POINTS,
+    SceneEncoder,
+    link_color,
+)
+from formcli.log_encoders.transforms import TransformEncoder
+from formcli.log_topics import (
+    EVENTS_TOPIC,
+    SCENE_TOPIC,
+    STATIC_SCENE_TOPIC,
+    TF_TOPIC,
+    TRAILS_TOPIC,
+    sim_ns,
+)
+from formcli.records import RunInfo, StepRecord
+
+
+class StepEncoder:
+    """Encode a run's steps into the messages of its log: topic, schema and serialized bytes.
+
+    One encoder serves one run (it keeps the trails and the torque-limit state between steps):
+    :class:`formcli.log_writer.RunLogWriter` writes its output to MCAP and
+    :class:`formcli.live.LiveServer` sends the same bytes over the Foxglove WebSocket protocol.
+
+    Parameters
+    ----------
+    info : RunInfo
+        The run; its scenario text gives the reference path and the torque limits.
+    """
+
+    def __init__(self, info: RunInfo) -> None:
+        self.info = info
+        scenario = parse_scenario(info)
+        self.torque_limits = torque_limits(scenario)
+        self._records = {r.name: RobotRecords(r.name) for r in info.robots}
+        self._tf = TransformEncoder([r.name for r in info.robots])
+        self._scene = SceneEncoder(info, scenario)
+        self._events = EventEncoder(self.torque_limits)
+
+    def channels(self) -> list[tuple[str, Any]]:
+        """``(topic, message class)`` of every channel, in registration order."""
+        out: list[tuple[str, Any]] = []
+        for r in self._records.values():
+            out.append((r.state_topic, log_schema.RobotStep))
+            out.append((r.solver_topic, log_schema.SolverStep))
+        out += [
+            (TF_TOPIC, FrameTransforms),
+            (SCENE_TOPIC, SceneUpdate),
+            (TRAILS_TOPIC, SceneUpdate),
+            (STATIC_SCENE_TOPIC, SceneUpdate),
+            (EVENTS_TOPIC, Log),
+        ]
+        return out
+
+    def static_messages(self) -> list[tuple[str, bytes]]:
+        """Messages logged once at log time 0: ``[(STATIC_SCENE_TOPIC, bytes)]``."""
+        return [(STATIC_SCENE_TOPIC, self._scene.static)]
+
+    def encode(self, step: StepRecord) -> list[tuple[str, bytes]]:
+        """Encode one control step; call it for every step, in order.
+
+        Parameters
+        ----------
+        step : StepRecord
+            Every robot at this step; robots must be in the run info.
+
+        Returns
+        -------
+        list of (str, bytes)
+            Topic and serialized message: state and solver messages in the step's robot
+            order, then ``/tf``, ``/scene``, ``/scene/trails`` (every ``TRAIL_PERIOD``) and
+            any ``/events``.
+
+        Raises
+        ------
+        KeyError
+            A robot of the step is not in the run info.
+        """
+        ns = sim_ns(step.time)
+        seconds, nanos = divmod(ns, 1_000_000_000)
+        index = int(step.index)
+        out: list[tuple[str, bytes]] = []
+        events: list[Log] = []
+        poses = []
+        for robot in step.robots:
+            records = self._records.get(robot.name)
+            if records is None:
+                raise KeyError(f"robot {robot.name!r} is not in the run info")
+            x, y, psi, ref_x, ref_y, ref_psi, error, tau_r, tau_l, policy = records.encode(
+                robot, index, step.time, out
+            )
+            self._tf.update(robot.name, x, y, psi, seconds, nanos)
+            poses.append((robot.name, x, y, ref_x, ref_y, ref_psi, error))
+            self._events.robot(events, robot, index, step.time, tau_r, tau_l, policy)
+        scene, trails = self._scene.encode(poses, index, seconds, nanos)
+        out.append((TF_TOPIC, self._tf.serialize()))
+        out.append((SCENE_TOPIC, scene))
+        if trails is not None:
+            out.append((TRAILS_TOPIC, trails))
+        for event in events:
+            event.timestamp.seconds = seconds
+            event.timestamp.nanos = nanos
+            out.append((EVENTS_TOPIC, event.SerializeToString()))
+        return out
+
+
+__all__ = [
+    "BODY_SIZE",
+    "LIMIT_TOLERANCE",
+    "LINK_ERROR_SCALE",
+    "PATH_POINTS",
+    "TRAIL_PERIOD",
+    "TRAIL_POINTS",
+    "StepEncoder",
+    "link_color",
+    "run_metadata",
+    "torque_limits",
+]

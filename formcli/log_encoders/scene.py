@@ -1,0 +1,344 @@
+"""Encoder of the 3D scene: ``/scene/static``, ``/scene`` and ``/scene/trails``.
+
+Entity ids are stable and lifetimes 0 (until replaced), so a viewer updates entities in place;
+every message of a topic holds all of that topic's entities, so seeking shows the right state.
+
+``/scene/static`` (once, at log time 0):
+
+``robot/<name>``
+    the body (cube ``BODY_SIZE``, orange for the root leader, blue for followers), a black
+    heading arrow along the robot's x axis and the robot's name, in frame ``<name>`` with
+    ``frame_locked`` true: it moves with the robot's ``/tf`` transform, so it never needs
+    sending again.
+``path/<root>``
+    line strip in ``world`` through the root leader's reference path over the planned run
+    (at most ``PATH_POINTS`` points); absent when the scenario text cannot be read.
+
+``/scene`` (every step):
+
+``trail-head/<name>``
+    line in ``world`` from the last stored trail point (``/scene/trails``) to the robot.
+``reference/<root>``
+    sphere in ``world`` at the point of the path the root leader tracks now.
+``desired/<name>`` (followers)
+    a translucent body and arrow in ``world`` at the follower's desired pose (its formation
+    slot about its leader's current pose).
+``link/<name>`` (followers)
+    line from the follower to its leader, coloured by the follower's formation position error
+    ``e = |(x, y) - (ref_x, ref_y)|``: green at 0, yellow at ``LINK_ERROR_SCALE / 2``, red at
+    ``LINK_ERROR_SCALE`` (0.05 m) and above.
+
+``/scene/trails`` (one message every ``TRAIL_PERIOD``, 0.25 s rounded to whole steps; the
+first at step 0): entities ``trail/<name>``, line strips in ``world`` through each robot's
+positions at those times (the last ``TRAIL_POINTS``), so a trail costs a few bytes per step.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from foxglove_schemas_protobuf.ArrowPrimitive_pb2 import ArrowPrimitive
+from foxglove_schemas_protobuf.CubePrimitive_pb2 import CubePrimitive
+from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+from foxglove_schemas_protobuf.Point3_pb2 import Point3
+from foxglove_schemas_protobuf.Pose_pb2 import Pose
+from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from foxglove_schemas_protobuf.TextPrimitive_pb2 import TextPrimitive
+from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+
+from formcli.log_encoders.primitives import color, timestamp, yaw
+from formcli.log_topics import WORLD_FRAME
+from formcli.records import RunInfo
+
+BODY_SIZE = (0.2, 0.15, 0.1)
+"""Body cube size (m): length along heading, width, height."""
+
+TRAIL_PERIOD = 0.25
+"""Time between two stored points of a robot's trail (s); rounded to whole steps."""
+
+TRAIL_POINTS = 240
+"""Most stored points of one trail (the most recent ones; 60 s at ``TRAIL_PERIOD``)."""
+
+PATH_POINTS = 1000
+"""Most points of the static reference path."""
+
+LINK_ERROR_SCALE = 0.05
+"""Formation position error (m) at and above which a follower's link is drawn red."""
+
+_LEADER_COLOR = (0.95, 0.55, 0.1, 1.0)
+_FOLLOWER_COLOR = (0.15, 0.45, 0.9, 1.0)
+_ARROW_COLOR = (0.1, 0.1, 0.1, 1.0)
+_TEXT_COLOR = (1.0, 1.0, 1.0, 1.0)
+_REFERENCE_COLOR = (0.5, 0.5, 0.5, 0.8)
+_PATH_COLOR = (0.6, 0.6, 0.6, 0.8)
+_GHOST_ALPHA = 0.3
+_TRAIL_ALPHA = 0.7
+_TRAIL_Z = 0.0
+_TRAIL_THICKNESS = 0.015
+_LINK_Z = 0.05
+_NAN_COLOR = (0.5, 0.5, 0.5, 1.0)
+
+
+def link_color(error: float) -> tuple[float, float, float, float]:
+    """RGBA colour of a follower's link for a formation position error (m).
+
+    Green at 0, yellow at ``LINK_ERROR_SCALE / 2``, red at ``LINK_ERROR_SCALE`` and above,
+    linear in between; grey when the error is not finite.
+    """
+    if not math.isfinite(error):
+        return _NAN_COLOR
+    t = min(abs(error) / LINK_ERROR_SCALE, 1.0)
+    if t <= 0.5:
+        return (0.1 + 1.8 * t, 0.8, 0.1, 1.0)
+    return (1.0, 1.6 * (1.0 - t), 0.1, 1.0)
+
+
+def _arrow(height: float, rgba: tuple, alpha: float | None = None) -> ArrowPrimitive:
+    return ArrowPrimitive(
+        pose=Pose(position=Vector3(x=0.0, y=0.0, z=height), orientation=yaw(0.0)),
+        shaft_length=0.25,
+        shaft_diameter=0.02,
+        head_length=0.08,
+        head_diameter=0.05,
+        color=color(rgba, alpha),
+    )
+
+
+class _RobotScene:
+    """Handles on one robot's parts of the persistent scene messages, updated in place.
+
+    Sub-message handles are kept because fetching one from its parent costs more than setting
+    a field (upb); a handle stays valid while its parent lives.
+    """
+
+    def __init__(self, name: str, leader: str | None) -> None:
+        self.name = name
+        self.leader = leader
+        self.stamps: list[Any] = []  # Timestamp handles of the entities on /scene
+        self.trail: Any = None  # repeated Point3 of the stored trail (on TRAILS_TOPIC)
+        self.trail_stamp: Any = None
+        self.head: tuple[Any, Any] | None = None  # last stored point and current position
+        self.reference: Any = None  # root leader: position of the reference sphere
+        self.desired: tuple[Any, Any, Any, Any] | None = None  # follower: ghost poses
+        self.link: tuple[Any, Any, Any] | None = None  # follower: link ends and colour
+        self.position = (math.nan, math.nan)
+
+
+class SceneEncoder:
+    """The three scene topics of one run; keeps the trails between steps.
+
+    Parameters
+    ----------
+    info : RunInfo
+        The run (robots, ``dt`` and planned steps).
+    scenario : Scenario or None
+        The run's scenario model, for the reference path; None leaves the path out.
+    """
+
+    def __init__(self, info: RunInfo, scenario: Any) -> None:
+        self.info = info
+        self._trail_every = max(1, int(round(TRAIL_PERIOD / float(info.dt))))
+        self._scene = SceneUpdate()
+        self._trails = SceneUpdate()
+        self._static_scene = SceneUpdate()
+        self._robots: dict[str, _RobotScene] = {}
+        for robot in info.robots:
+            self._robots[robot.name] = self._build_robot(robot.name, robot.leader)
+        self._root = next((r.name for r in info.robots if r.leader is None), None)
+        self.static = self._build_static(scenario)
+
+    # -- construction (once per run) ------------------------------------------------------
+
+    def _build_robot(self, name: str, leader: str | None) -> _RobotScene:
+        r = _RobotScene(name, leader)
+        rgba = _LEADER_COLOR if leader is None else _FOLLOWER_COLOR
+        length, width, height = BODY_SIZE
+        body = self._static_scene.entities.add(
+            id=f"robot/{name}", frame_id=name, frame_locked=True, timestamp=timestamp(0)
+        )
+        body.cubes.append(
+            CubePrimitive(
+                pose=Pose(position=Vector3(x=0.0, y=0.0, z=height / 2), orientation=yaw(0.0)),
+                size=Vector3(x=length, y=width, z=height),
+                color=color(rgba),
+            )
+        )
+        body.arrows.append(_arrow(height, _ARROW_COLOR))
+        body.texts.append(
+            TextPrimitive(
+                pose=Pose(position=Vector3(x=0.0, y=0.0, z=2.5 * height), orientation=yaw(0.0)),
+                billboard=True,
+                font_size=14.0,
+                scale_invariant=True,
+                color=color(_TEXT_COLOR),
+                text=name,
+            )
+        )
+        trail = self._trails.entities.add(
+            id=f"trail/{name}", frame_id=WORLD_FRAME, timestamp=timestamp(0)
+        )
+        r.trail_stamp = trail.timestamp
+        r.trail = trail.lines.add(
+            type=LinePrimitive.LINE_STRIP,
+            pose=Pose(position=Vector3(), orientation=yaw(0.0)),
+            thickness=_TRAIL_THICKNESS,
+            color=color(rgba, _TRAIL_ALPHA),
+        ).points
+        head = self._entity(r, f"trail-head/{name}")
+        line = head.lines.add(
+            type=LinePrimitive.LINE_STRIP,
+            pose=Pose(position=Vector3(), orientation=yaw(0.0)),
+            thickness=_TRAIL_THICKNESS,
+            points=[Point3(z=_TRAIL_Z), Point3(z=_TRAIL_Z)],
+            color=color(rgba, _TRAIL_ALPHA),
+        )
+        r.head = (line.points[0], line.points[1])
+        if leader is None:
+            ref = self._entity(r, f"reference/{name}")
+            sphere = ref.spheres.add(
+                pose=Pose(position=Vector3(z=0.03), orientation=yaw(0.0)),
+                size=Vector3(x=0.06, y=0.06, z=0.06),
+                color=color(_REFERENCE_COLOR),
+            )
+            r.reference = sphere.pose.position
+        else:
+            ghost = self._entity(r, f"desired/{name}")
+            cube = ghost.cubes.add(
+                pose=Pose(position=Vector3(z=height / 2), orientation=yaw(0.0)),
+                size=Vector3(x=length, y=width, z=height),
+                color=color(rgba, _GHOST_ALPHA),
+            )
+            arrow = ghost.arrows.add()
+            arrow.CopyFrom(_arrow(height, _ARROW_COLOR, _GHOST_ALPHA))
+            r.desired = (
+                cube.pose.position,
+                cube.pose.orientation,
+                arrow.pose.position,
+                arrow.pose.orientation,
+            )
+            link = self._entity(r, f"link/{name}")
+            line = link.lines.add(
+                type=LinePrimitive.LINE_STRIP,
+                pose=Pose(position=Vector3(), orientation=yaw(0.0)),
+                thickness=0.02,
+                points=[Point3(z=_LINK_Z), Point3(z=_LINK_Z)],
+                color=color(_NAN_COLOR),
+            )
+            r.link = (line.points[0], line.points[1], line.color)
+        return r
+
+    def _entity(self, r: _RobotScene, entity_id: str) -> SceneEntity:
+        entity = self._scene.entities.add(
+            id=entity_id, frame_id=WORLD_FRAME, frame_locked=False, timestamp=timestamp(0)
+        )
+        r.stamps.append(entity.timestamp)
+        return entity
+
+    def _build_static(self, scenario: Any) -> bytes:
+        msg = self._static_scene  # holds the robots' bodies already
+        if scenario is not None and self._root is not None:
+            end = float(self.info.steps) * float(self.info.dt)
+            n = min(int(self.info.steps) + 1, PATH_POINTS)
+            times = np.linspace(0.0, end, max(n, 2))
+            poses = scenario.leader_reference.poses(times)
+            msg.entities.append(
+                SceneEntity(
+                    timestamp=timestamp(0),
+                    frame_id=WORLD_FRAME,
+                    id=f"path/{self._root}",
+                    lines=[
+                        LinePrimitive(
+                            type=LinePrimitive.LINE_STRIP,
+                            pose=Pose(position=Vector3(), orientation=yaw(0.0)),
+                            thickness=0.01,
+                            points=[Point3(x=float(p[0]), y=float(p[1]), z=0.0) for p in poses],
+                            color=color(_PATH_COLOR),
+                        )
+                    ],
+                )
+            )
+        return msg.SerializeToString()
+
+    # -- every step -----------------------------------------------------------------------
+
+    def encode(
+        self,
+        poses: list[tuple[str, float, float, float, float, float, float]],
+        index: int,
+        seconds: int,
+        nanos: int,
+    ) -> tuple[bytes, bytes | None]:
+        """Update the scene for one step and serialize it.
+
+        Parameters
+        ----------
+        poses : list of tuple
+            ``(name, x, y, ref_x, ref_y, ref_psi, tracking error)`` (m, rad) of every robot
+            of the step, in the step's order.
+        index : int
+            Step index (trail points are stored every ``TRAIL_PERIOD``).
+        seconds, nanos : int
+            Log time of the step.
+
+        Returns
+        -------
+        tuple
+            The ``/scene`` message and the ``/scene/trails`` message, the latter None when no
+            trail point was stored at this step.
+        """
+        robots = self._robots
+        for name, x, y, *_ in poses:
+            robots[name].position = (x, y)
+        stored = False
+        for name, x, y, ref_x, ref_y, ref_psi, error in poses:
+            r = robots[name]
+            for stamp in r.stamps:
+                stamp.seconds = seconds
+                stamp.nanos = nanos
+            stored = self._update_trail(r, index, x, y, seconds, nanos) or stored
+            if r.reference is not None:
+                r.reference.x = ref_x
+                r.reference.y = ref_y
+            if r.desired is not None:
+                qz, qw = math.sin(ref_psi / 2.0), math.cos(ref_psi / 2.0)
+                for position, orientation in (r.desired[:2], r.desired[2:]):
+                    position.x = ref_x
+                    position.y = ref_y
+                    orientation.z = qz
+                    orientation.w = qw
+            if r.link is not None:
+                leader = robots.get(r.leader) if r.leader is not None else None
+                lx, ly = leader.position if leader is not None else (math.nan, math.nan)
+                a, b, rgba = r.link
+                a.x = x
+                a.y = y
+                b.x = lx
+                b.y = ly
+                rgba.r, rgba.g, rgba.b, rgba.a = link_color(error)
+        scene = self._scene.SerializeToString()
+        return scene, (self._trails.SerializeToString() if stored else None)
+
+    def _update_trail(
+        self, r: _RobotScene, index: int, x: float, y: float, seconds: int, nanos: int
+    ) -> bool:
+        """Store (x, y) in the trail every ``TRAIL_PERIOD``; True when it did.
+
+        The head segment (on ``/scene``) runs from the last stored point to (x, y).
+        """
+        assert r.head is not None
+        start, end = r.head
+        end.x = x
+        end.y = y
+        if index % self._trail_every != 0 and len(r.trail):
+            return False
+        r.trail.add(x=x, y=y, z=_TRAIL_Z)
+        if len(r.trail) > TRAIL_POINTS:
+            del r.trail[0]
+        r.trail_stamp.seconds = seconds
+        r.trail_stamp.nanos = nanos
+        start.x = x
+        start.y = y
+        return True

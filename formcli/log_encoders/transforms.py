@@ -1,0 +1,53 @@
+"""Encoder of ``/tf``: one ``foxglove.FrameTransforms`` a step, ``world`` -> ``<name>``.
+
+Each robot's transform has translation ``(x, y, 0)`` and rotation ``psi`` about z.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+
+from formcli.log_encoders.primitives import timestamp, yaw
+from formcli.log_topics import WORLD_FRAME
+
+
+class TransformEncoder:
+    """The ``/tf`` message of a run, updated in place every step.
+
+    Parameters
+    ----------
+    names : list of str
+        The robots, in the run info's order (the order of the transforms).
+    """
+
+    def __init__(self, names: list[str]) -> None:
+        self.message = FrameTransforms()
+        self._handles: dict[str, tuple[Any, Any, Any]] = {}
+        for name in names:
+            t = self.message.transforms.add(
+                parent_frame_id=WORLD_FRAME,
+                child_frame_id=name,
+                translation=Vector3(),
+                rotation=yaw(0.0),
+                timestamp=timestamp(0),
+            )
+            # Sub-message handles: fetching one from its parent costs more than setting a field.
+            self._handles[name] = (t.translation, t.rotation, t.timestamp)
+
+    def update(self, name: str, x: float, y: float, psi: float, seconds: int, nanos: int) -> None:
+        """Set robot ``name``'s transform to pose ``(x, y, psi)`` (m, rad) at the given time."""
+        translation, rotation, stamp = self._handles[name]
+        stamp.seconds = seconds
+        stamp.nanos = nanos
+        translation.x = x
+        translation.y = y
+        rotation.z = math.sin(psi / 2.0)
+        rotation.w = math.cos(psi / 2.0)
+
+    def serialize(self) -> bytes:
+        """The message as it stands."""
+        return self.message.SerializeToString()
