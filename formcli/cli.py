@@ -3,7 +3,8 @@
 Every error a user can fix (missing file, bad YAML, failed validation, unknown solver, an
 output file that exists) is printed as one paragraph on stderr with exit code 2, no traceback.
 A run that stops early exits 3 (aborted: a QP not solved under ``on_failure: abort``, or a
-non-finite number), 130 (SIGINT) or 143 (SIGTERM), with its log finalised.
+non-finite number), 130 (SIGINT) or 143 (SIGTERM), with its log finalised; 4 when the log
+cannot be written (disk full, file-size limit, I/O error).
 """
 
 from __future__ import annotations
@@ -27,11 +28,12 @@ from solvers import SolverUnavailable, UnknownSolver, get_solver, registered_sol
 from . import compare, plot, solvers_command
 from .closed_loop import ClosedLoop
 from .closed_loop import check_solver as probe_solver
-from .console import console, err_console, fail, progress_bar
+from .console import console, err_console, fail, progress_bar, warn
 from .errors import RunAborted, SolverSetupError, UserError
 from .live import LiveServer
-from .log_reader import LogError, read_log, summarize
-from .log_writer import RunLogWriter, partial_path
+from .log_files import OutputPathError, check_name, check_output
+from .log_reader import LogError, log_path_problem, summarize_file
+from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
 from .records import RunSummary
 from .run_info import run_info
 from .scenario import Scenario, read_scenario
@@ -106,8 +108,6 @@ def run(
             if exc.loc is None:
                 raise fail(f"--solver {solver}: {exc.message}") from None
             raise fail(str(file.error(exc.loc, exc.message))) from None
-        except KeyboardInterrupt:
-            raise fail("stopped before the first step; no log was written", 130) from None
         if stop.signum is not None:
             raise fail(
                 f"stopped by {stop.name} before the first step; no log was written",
@@ -116,6 +116,10 @@ def run(
         info = run_info(scenario, file.text, scenario_path, loop, total)
         try:
             writer = RunLogWriter(target, info, force=force)
+        except LogWriteError as exc:
+            raise fail(str(exc), LOG_WRITE_FAILED) from None
+        except OutputPathError as exc:
+            raise fail(str(exc)) from None
         except OSError as exc:
             raise fail(f"--out {out}: cannot write the log ({exc})") from None
         with contextlib.ExitStack() as stack:
@@ -135,15 +139,17 @@ def run(
                     highlight=False,
                 )
             outcome = _drive(loop, writer, total, stop, server)
-    summary = summarize(read_log(target))
-    _print_summary(summary, out)
-    _print_policy(loop, summary)
-    compile_time = getattr(loop.agents[0].solver, "compile_time", 0.0)
-    if compile_time:
-        console.print(
-            f"solver kernel compiled or loaded once in {compile_time:.2f} s (not in solve times)",
-            highlight=False,
-        )
+        stop.after = True
+        summary = summarize_file(target)
+        _print_summary(summary, out)
+        _print_policy(loop, summary)
+        compile_time = getattr(loop.agents[0].solver, "compile_time", 0.0)
+        if compile_time:
+            console.print(
+                f"solver kernel compiled or loaded once in {compile_time:.2f} s (not in solve "
+                "times)",
+                highlight=False,
+            )
     if outcome.code == 3:
         raise fail(
             f"run aborted: {outcome.message} The log {out} holds the run up to this step.", 3
@@ -185,13 +191,21 @@ def validate(
 
 
 class _StopSignals:
-    """SIGINT and SIGTERM during ``run``: the first asks the loop to stop at the end of the
-    current step (``signum`` is set); a second one stops at once (``KeyboardInterrupt``),
-    leaving the unfinished ``.NAME.partial`` log. Handlers are installed in the main thread
-    only, and the previous ones restored on exit."""
+    """SIGINT and SIGTERM during ``run``.
+
+    Before the first step and after the last (``writer`` None, or ``after`` set) a signal
+    stops at once. While steps run, the first asks the loop to stop at the end of the
+    current step (``signum`` is set) and a second one stops at once (``KeyboardInterrupt``
+    between two steps: the writer holds signals back while it writes). Stopping at once
+    still finalises an open log as "interrupted", and every stop says what was kept and
+    where, with exit code 128 + the signal number. Handlers are installed in the main
+    thread only, and the previous ones restored on exit."""
 
     def __init__(self) -> None:
         self.signum: int | None = None
+        self.writer: RunLogWriter | None = None
+        self.after = False
+        self._finalising = False
         self._previous: dict[int, object] = {}
 
     def __enter__(self) -> _StopSignals:
@@ -201,15 +215,44 @@ class _StopSignals:
                 signal.signal(sig, self._handle)
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)  # type: ignore[arg-type]
-        self._previous.clear()
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        try:
+            if isinstance(exc, KeyboardInterrupt):
+                self._finalising = True  # further signals are recorded, not raised
+                message = self._stopped_at_once()
+                raise fail(message, self.exit_code or 130) from None
+        finally:
+            for sig, handler in self._previous.items():
+                signal.signal(sig, handler)  # type: ignore[arg-type]
+            self._previous.clear()
+
+    def _stopped_at_once(self) -> str:
+        """Finalise the open log, if any; say what was kept and where."""
+        name = self.name or "SIGINT"
+        writer = self.writer
+        if writer is None:
+            return f"stopped by {name} before the first step; no log was written"
+        if not writer.closed:
+            steps = writer.steps_written
+            try:
+                writer.close(RunSummary("interrupted", steps, f"stopped at once by {name}"))
+            except (LogWriteError, OutputPathError) as exc:
+                return f"stopped at once by {name}; {exc}"
+        if writer.published is None:
+            return f"stopped by {name}; no finished log was written"
+        return (
+            f"stopped by {name}; the log {writer.published} holds {writer.steps_written} steps "
+            "(finalised)"
+        )
 
     def _handle(self, signum: int, frame: object) -> None:
-        if self.signum is not None:
+        if self._finalising:
+            self.signum = self.signum or signum
+            return
+        first = self.signum is None
+        self.signum = self.signum or signum
+        if not first or self.writer is None or self.after:
             raise KeyboardInterrupt
-        self.signum = signum
 
     @property
     def name(self) -> str:
@@ -236,8 +279,9 @@ def _drive(
     live: LiveServer | None = None,
 ) -> _Outcome:
     """Run up to ``total`` steps into ``writer`` and finalise the log; stop between steps when
-    a signal came, at once for a second one (the log then stays ``.NAME.partial``)."""
+    a signal came (a second one stops at once: :class:`_StopSignals`)."""
     outcome = _Outcome("completed", "", 0)
+    stop.writer = writer
     try:
         with progress_bar() as progress:
             task = progress.add_task(f"{loop.scenario.name} / {loop.solver_name}", total=total)
@@ -254,29 +298,36 @@ def _drive(
             writer.write_step(exc.record)
         outcome = _Outcome("aborted", str(exc), exc.exit_code)
     except KeyboardInterrupt:
-        raise fail(
-            f"stopped at once by a second {stop.name or 'SIGINT'}; the unfinished log is "
-            f"{writer.partial_path} (`formcli inspect` reads it)",
-            stop.exit_code or 130,
-        ) from None
+        raise  # _StopSignals finalises the log and says so
+    except LogWriteError as exc:
+        raise fail(str(exc), LOG_WRITE_FAILED) from None
     except BaseException as exc:  # a bug: keep what was logged, then let it surface
         writer.close(RunSummary("aborted", writer.steps_written, f"{type(exc).__name__}: {exc}"))
         raise
     if outcome.code == 0 and stop.signum is not None and writer.steps_written < total:
         message = f"interrupted by {stop.name} after {writer.steps_written} of {total} steps"
         outcome = _Outcome("interrupted", message, stop.exit_code)
-    writer.close(
-        RunSummary(outcome.status, writer.steps_written, outcome.message, extra=loop.summary())
-    )
+    summary = RunSummary(outcome.status, writer.steps_written, outcome.message, loop.summary())
+    try:
+        writer.close(summary)
+    except LogWriteError as exc:
+        raise fail(str(exc), LOG_WRITE_FAILED) from None
+    except OutputPathError as exc:
+        raise fail(str(exc)) from None
     return outcome
 
 
 def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
-    """The log's resolved path, checked before anything runs: its directory exists and is
-    writable, it is not a directory, not the scenario, and neither it nor its ``.partial``
-    file exists unless ``force``."""
+    """The log's path (its directory resolved, the name kept: a link there is refused),
+    checked before anything runs: its directory exists and is writable, and the rules of
+    :func:`formcli.log_files.check_output` hold (name length, no link, not a directory, an
+    existing log or ``.partial`` replaced only with ``force``, never one being written)."""
     try:
-        target = out.expanduser().resolve()
+        check_name(out)  # first: a name too long makes every other check fail
+        target = out.expanduser()
+        target = target.parent.resolve() / target.name
+    except OutputPathError as exc:
+        raise fail(str(exc)) from None
     except (OSError, RuntimeError) as exc:
         raise fail(f"--out {out}: cannot resolve the path ({exc})") from None
     if target.is_dir():
@@ -298,18 +349,10 @@ def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
         raise fail(f"--out {out}: cannot create files in {parent} ({exc})") from None
     if target == scenario_path.expanduser().resolve():
         raise fail(f"--out {out} is the scenario file itself; choose another log name")
-    if target.exists():
-        if not force:
-            raise fail(f"{out} exists; pass --force to overwrite it or choose --out PATH")
-        if not target.is_file():
-            raise fail(f"--out {out} exists and is not a regular file; formcli replaces files only")
-    partial = partial_path(target)
-    if partial.exists() and not force:
-        raise fail(
-            f"{partial} exists: the unfinished log of a run that was killed or is still "
-            f"running (`formcli inspect {partial}` reads it); remove it, or pass --force to "
-            "replace it"
-        )
+    try:
+        check_output(target, force)
+    except OutputPathError as exc:
+        raise fail(str(exc)) from None
     return target
 
 
@@ -343,12 +386,17 @@ def inspect(
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Summarise a run log: ranges per robot, formation errors, solver statistics."""
-    if not log.exists():
-        raise fail(f"{log}: the file does not exist; check the path")
+    problem = log_path_problem(log)
+    if problem is not None:
+        raise fail(problem)
     try:
-        summary = summarize(read_log(log))
+        summary = summarize_file(log)
     except LogError as exc:
-        raise fail(f"{log}: {exc}") from None
+        raise fail(str(exc)) from None
+    if summary["problems"] and not summary["steps"]:
+        raise fail(f"{log}: no step could be read; " + "; ".join(summary["problems"]))
+    for text in summary["problems"]:
+        warn(f"{log}: {text}")
     if as_json:
         typer.echo(json.dumps(summary, indent=2, allow_nan=False, default=_json_default))
     else:

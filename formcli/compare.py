@@ -60,7 +60,8 @@ from . import errors
 from .closed_loop import ClosedLoop
 from .console import console, fail, progress_bar
 from .errors import UserError
-from .log_writer import RunLogWriter
+from .log_files import OutputPathError, check_output
+from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
 from .records import RunSummary, StepRecord
 from .run_info import run_info
 from .scenario import Scenario, load_scenario
@@ -424,6 +425,11 @@ def compare_command(
         existing = [p for p in existing if Path(p).exists()]
         if existing and not force:
             raise fail(f"--out-dir: {', '.join(existing)} exist; pass --force to overwrite")
+        try:  # the rules of `run --out` for each log: partial files, links, locks, names
+            for path in logs.values():
+                check_output(path, force, "--out-dir")
+        except OutputPathError as exc:
+            raise fail(str(exc)) from None
     with progress_bar() as progress:
         task = progress.add_task(f"{scenario.name}: compare", total=total * (1 + len(names)))
         try:
@@ -437,6 +443,8 @@ def compare_command(
                 scenario_path,
                 lambda: progress.advance(task),
             )
+        except LogWriteError as exc:
+            raise fail(str(exc), LOG_WRITE_FAILED) from None
         except OSError as exc:
             raise fail(f"--out-dir {out_dir}: cannot write ({exc})") from None
         except _ABORTED as exc:  # only the reference's run (view 1) stops the comparison

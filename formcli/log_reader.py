@@ -9,19 +9,21 @@ quietly at the truncated tail and reports ``finished=False``.
 
 from __future__ import annotations
 
-import io
+import contextlib
 import json
+import math
+import os
+import stat
 from collections import Counter
-from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 from mcap.decoder import DecoderFactory as McapDecoderFactory
-from mcap.reader import make_reader
-from mcap.records import Attachment, Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.exceptions import EndOfFile
+from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_protobuf.decoder import DecoderFactory
 
 from formcli.log_topics import (
@@ -147,6 +149,7 @@ class RunLog:
     robots: dict[str, RobotLog]
     topics: dict[str, str]
     torque_limits: tuple[np.ndarray, np.ndarray] | None = None
+    problems: tuple[str, ...] = ()
 
     @property
     def steps(self) -> int:
@@ -156,10 +159,21 @@ class RunLog:
 
 @dataclass
 class _Collected:
+    """What a scan of a file found besides the messages."""
+
     metadata: dict[str, dict[str, str]]
     attachments: dict[str, bytes]
     topics: dict[str, str]
-    messages: dict[str, dict[int, Any]]
+    complete: bool = False  # the footer was read: the file was closed by its writer
+    problems: list[str] = field(default_factory=list)
+
+
+_STATE_FIELDS = (
+    "step time x y psi u omega tau_r tau_l ref_x ref_y ref_psi distance desired_distance "
+    "distance_error angle_deg desired_angle_deg angle_error_deg"
+).split()
+_SOLVER_FIELDS = ("step", "status", "converged", "iterations", "residual", "solve_time_ms")
+_STRING_FIELDS = {"status", "policy"}
 
 
 def _is_numeric(topic: str, schema_name: str) -> bool:
@@ -169,69 +183,69 @@ def _is_numeric(topic: str, schema_name: str) -> bool:
     )
 
 
-def _ends_with_magic(stream: IO[bytes]) -> bool:
-    stream.seek(0, io.SEEK_END)
-    if stream.tell() < 2 * len(MCAP_MAGIC):
-        return False
-    stream.seek(-len(MCAP_MAGIC), io.SEEK_END)
-    return stream.read(len(MCAP_MAGIC)) == MCAP_MAGIC
+def _schema_problem(topic: str, message: Any) -> str | None:
+    """Why a decoded record of ``topic`` cannot be used (missing or mistyped fields), or None."""
+    wanted = _STATE_FIELDS if topic.endswith("/state") else _SOLVER_FIELDS
+    fields = message.DESCRIPTOR.fields_by_name
+    missing = [f for f in wanted if f not in fields]
+    if missing:
+        return f"lacks the fields {', '.join(missing)}"
+    for name in wanted:
+        f = fields[name]
+        is_string = f.cpp_type == f.CPPTYPE_STRING
+        if is_string != (name in _STRING_FIELDS) or f.cpp_type == f.CPPTYPE_MESSAGE:
+            return f"has the field {name} of another type"
+        if getattr(f, "is_repeated", False) or getattr(f, "label", 0) == f.LABEL_REPEATED:
+            return f"has the field {name} repeated"
+    return None
 
 
-def _collect_seeking(stream: IO[bytes]) -> _Collected | None:
-    """Read a complete file through its summary; None when it has no valid summary."""
-    if not _ends_with_magic(stream):
-        return None
-    stream.seek(0)
+def _scan(path: Path, on_record: Any, col: _Collected | None = None) -> _Collected:
+    """Read a log linearly, in file order, calling ``on_record(topic, step, message)`` for
+    every readable per-robot record; memory does not grow with the file.
+
+    Metadata, attachments and channels are collected; what cannot be read (a message that
+    does not decode, a channel with another program's schema, a corrupt part of the file)
+    is skipped and said in ``problems``. A truncated tail (a killed run) ends the scan
+    quietly with ``complete`` false.
+
+    Raises
+    ------
+    LogError
+        The file cannot be opened, or it is not an MCAP file.
+    """
     try:
-        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-        summary = reader.get_summary()
-        if summary is None:
-            return None
-        topics = {}
-        for channel in summary.channels.values():
-            schema = summary.schemas.get(channel.schema_id)
-            topics[channel.topic] = schema.name if schema is not None else ""
-        col = _Collected(
-            metadata={m.name: dict(m.metadata) for m in reader.iter_metadata()},
-            attachments={a.name: a.data for a in reader.iter_attachments()},
-            topics=topics,
-            messages={},
-        )
-        wanted = sorted(t for t, name in topics.items() if _is_numeric(t, name))
-        if wanted:
-            for _, channel, _, decoded in reader.iter_decoded_messages(
-                topics=wanted, log_time_order=False
-            ):
-                col.messages.setdefault(channel.topic, {})[int(decoded.step)] = decoded
-    except Exception:  # no usable summary or index: read linearly instead
-        return None
-    return col
-
-
-def _records_until_tail(stream: IO[bytes]) -> Iterator[Any]:
-    """Records of a stream in file order, stopping quietly where the file is cut short."""
-    it = iter(StreamReader(stream, skip_magic=False).records)
-    while True:
+        stream = path.open("rb")
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read the log ({exc.strerror or exc})") from None
+    with stream:
         try:
-            record = next(it)
-        except StopIteration:
-            return
-        except Exception:  # truncated or garbled tail (EndOfFile, struct or zstd errors)
-            return
-        yield record
+            head = stream.read(len(MCAP_MAGIC))
+            size = os.fstat(stream.fileno()).st_size
+        except OSError as exc:
+            raise LogError(f"{path}: cannot read the log ({exc.strerror or exc})") from None
+        if head != MCAP_MAGIC:
+            raise LogError(f"{path} is not an MCAP file")
+        stream.seek(0)
+        col = col if col is not None else _Collected(metadata={}, attachments={}, topics={})
+        _scan_stream(stream, size, on_record, col)
+        return col
 
 
-def _collect_streaming(stream: IO[bytes]) -> _Collected:
-    """Read a file linearly, as far as it goes."""
+def _scan_stream(stream: IO[bytes], size: int, on_record: Any, col: _Collected) -> None:
     factory: McapDecoderFactory = DecoderFactory()
-    col = _Collected(metadata={}, attachments={}, topics={}, messages={})
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     decoders: dict[int, Any] = {}
-    for record in _records_until_tail(stream):
+    checked: set[int] = set()  # channels whose schema was checked on a decoded message
+    undecodable: Counter[str] = Counter()
+    bad_chunks: list[int] = []
+    for record in _records(stream, size, col, bad_chunks):
         if isinstance(record, Schema):
             schemas[record.id] = record
         elif isinstance(record, Channel):
+            if record.id in channels:
+                continue  # repeated in the summary section
             channels[record.id] = record
             schema = schemas.get(record.schema_id)
             col.topics[record.topic] = schema.name if schema is not None else ""
@@ -239,25 +253,117 @@ def _collect_streaming(stream: IO[bytes]) -> _Collected:
             col.metadata[record.name] = dict(record.metadata)
         elif isinstance(record, Attachment):
             col.attachments[record.name] = record.data
+        elif isinstance(record, Footer):
+            col.complete = True
         elif isinstance(record, Message):
             channel = channels.get(record.channel_id)
             if channel is None or not _is_numeric(channel.topic, col.topics[channel.topic]):
                 continue
             if channel.id not in decoders:
-                decoders[channel.id] = factory.decoder_for(
-                    channel.message_encoding, schemas.get(channel.schema_id)
-                )
+                decoders[channel.id] = _decoder(factory, channel, schemas, col.problems)
             decoder = decoders[channel.id]
             if decoder is None:
                 continue
-            decoded = decoder(record.data)
-            col.messages.setdefault(channel.topic, {})[int(decoded.step)] = decoded
-    return col
+            try:
+                decoded = decoder(record.data)
+                step = int(decoded.step)
+            except Exception:  # a corrupt message: skip it, count it
+                undecodable[channel.topic] += 1
+                continue
+            if channel.id not in checked:
+                problem = _schema_problem(channel.topic, decoded)
+                if problem is not None:
+                    col.problems.append(
+                        f"{channel.topic}: its schema {problem} (another program's log?); its "
+                        "messages are skipped"
+                    )
+                    decoders[channel.id] = None
+                    continue
+                checked.add(channel.id)
+            on_record(channel.topic, step, decoded)
+    for topic, n in sorted(undecodable.items()):
+        col.problems.append(f"{n} message(s) of {topic} could not be decoded and were skipped")
+    if bad_chunks:
+        col.problems.append(
+            f"{len(bad_chunks)} corrupt chunk(s) (the first at about byte {bad_chunks[0]}) could "
+            "not be read; their steps are missing"
+        )
+
+
+def _records(stream: IO[bytes], size: int, col: _Collected, bad_chunks: list[int]) -> Any:
+    """The records of a file in order, those of each chunk in place of the chunk; a corrupt
+    chunk is skipped (its offset put in ``bad_chunks``), a truncated tail ends quietly and
+    garbled framing ends with a problem said in ``col.problems``."""
+    reader = StreamReader(
+        stream,
+        skip_magic=False,
+        emit_chunks=True,
+        validate_crcs=True,
+        record_size_limit=max(size, 1 << 20),
+    )
+    records = iter(reader.records)
+    while True:
+        try:
+            record = next(records)
+        except StopIteration:
+            return
+        except EndOfFile:  # a killed run: the tail is cut short
+            return
+        except Exception as exc:  # garbled framing: keep what came before it
+            col.problems.append(
+                f"the file is unreadable from about byte {stream.tell()} of {size} "
+                f"({_short(exc)}); what comes before it is used"
+            )
+            return
+        if not isinstance(record, Chunk):
+            yield record
+            continue
+        try:
+            inner = breakup_chunk(record, validate_crc=True)
+        except Exception:  # bad compression or checksum: skip this chunk only
+            bad_chunks.append(stream.tell())
+            continue
+        yield from inner
+
+
+def _decoder(
+    factory: McapDecoderFactory, channel: Channel, schemas: dict[int, Schema], problems: list
+) -> Any:
+    try:
+        decoder = factory.decoder_for(channel.message_encoding, schemas.get(channel.schema_id))
+    except Exception as exc:  # a schema that does not parse
+        problems.append(f"{channel.topic}: its schema cannot be read ({_short(exc)}); skipped")
+        return None
+    if decoder is None:
+        problems.append(f"{channel.topic}: no decoder for its encoding; skipped")
+    return decoder
+
+
+def _short(exc: BaseException, limit: int = 160) -> str:
+    """``Type: message`` of an exception, cut to ``limit`` characters."""
+    text = f"{type(exc).__name__}: {exc}"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _scenario_text(col: _Collected) -> str:
+    data = col.attachments.get(SCENARIO_ATTACHMENT, b"")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        col.problems.append(
+            f"the {SCENARIO_ATTACHMENT} attachment is not UTF-8 text (byte {exc.start}); "
+            "undecodable bytes are replaced"
+        )
+        return data.decode("utf-8", errors="replace")
 
 
 def _run_info(col: _Collected, path: Path) -> RunInfo:
     run = col.metadata.get(RUN_METADATA)
     if run is None:
+        if col.problems:
+            raise LogError(
+                f"{path}: no {RUN_METADATA} metadata could be read; " + "; ".join(col.problems)
+            )
         raise LogError(f"{path} is an MCAP file but not a formcli run log (no {RUN_METADATA})")
     try:
         robots = tuple(
@@ -274,7 +380,7 @@ def _run_info(col: _Collected, path: Path) -> RunInfo:
         )
         return RunInfo(
             scenario_name=run["scenario_name"],
-            scenario_text=col.attachments.get(SCENARIO_ATTACHMENT, b"").decode("utf-8"),
+            scenario_text=_scenario_text(col),
             scenario_path=run["scenario_path"],
             solver=run["solver"],
             solver_options=json.loads(run["solver_options"]),
@@ -284,7 +390,7 @@ def _run_info(col: _Collected, path: Path) -> RunInfo:
             versions=dict(col.metadata.get(VERSIONS_METADATA, {})),
         )
     except (KeyError, TypeError, ValueError) as exc:
-        raise LogError(f"{path}: malformed {RUN_METADATA} metadata ({exc!r})") from exc
+        raise LogError(f"{path}: malformed {RUN_METADATA} metadata ({_short(exc)})") from exc
 
 
 def _run_summary(col: _Collected, path: Path) -> RunSummary | None:
@@ -300,7 +406,7 @@ def _run_summary(col: _Collected, path: Path) -> RunSummary | None:
             extra=extra,
         )
     except (KeyError, TypeError, ValueError) as exc:
-        raise LogError(f"{path}: malformed {RESULT_METADATA} metadata ({exc!r})") from exc
+        raise LogError(f"{path}: malformed {RESULT_METADATA} metadata ({_short(exc)})") from exc
 
 
 def _robot_log(info: RobotInfo, steps: list[int], states: dict, solves: dict) -> RobotLog:
@@ -356,6 +462,28 @@ def _torque_limits(col: _Collected) -> tuple[np.ndarray, np.ndarray] | None:
     return lo, hi
 
 
+def log_path_problem(path: Path) -> str | None:
+    """Why ``path`` cannot be read as a log (missing, a directory, a FIFO, a name too long
+    ...), as one sentence naming it; None when it is a regular file."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return f"{path}: the file does not exist; check the path"
+    except OSError as exc:
+        return f"{path}: cannot read the log ({exc.strerror or exc})"
+    if stat.S_ISDIR(st.st_mode):
+        return f"{path} is a directory; give an MCAP log written by `formcli run`"
+    if not stat.S_ISREG(st.st_mode):
+        return f"{path} is not a regular file; give an MCAP log written by `formcli run`"
+    return None
+
+
+def _dt_problem(info: RunInfo) -> list[str]:
+    if math.isfinite(info.dt) and info.dt > 0:
+        return []
+    return [f"{RUN_METADATA} metadata: dt {info.dt!r} is not a positive number of seconds"]
+
+
 def read_log(path: str | Path) -> RunLog:
     """Read a formcli run log.
 
@@ -368,31 +496,29 @@ def read_log(path: str | Path) -> RunLog:
     -------
     RunLog
         Metadata, result and per-robot arrays. Only steps logged for every robot (state and
-        solver) are kept, so all arrays have the same length ``k``.
+        solver) are kept, so all arrays have the same length ``k``. What could not be read
+        (corrupt messages or parts of the file, another program's schemas) is skipped and
+        listed in ``problems``.
 
     Raises
     ------
     LogError
-        The file is not an MCAP file, or not a formcli run log.
+        The file cannot be read, is not an MCAP file, or not a formcli run log.
     """
     path = Path(path)
-    with path.open("rb") as stream:
-        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-            raise LogError(f"{path} is not an MCAP file")
-        stream.seek(0)
-        col = _collect_seeking(stream)
-        complete = col is not None
-        if col is None:
-            stream.seek(0)
-            col = _collect_streaming(stream)
+    messages: dict[str, dict[int, Any]] = {}
+
+    def keep(topic: str, step: int, message: Any) -> None:
+        messages.setdefault(topic, {})[step] = message
+
+    col = _scan(path, keep)
     info = _run_info(col, path)
-    result = _run_summary(col, path) if complete else None
+    result = _run_summary(col, path) if col.complete else None
     finished = result is not None
 
     names = [r.name for r in info.robots]
     per_robot = {
-        n: (col.messages.get(state_topic(n), {}), col.messages.get(solver_topic(n), {}))
-        for n in names
+        n: (messages.get(state_topic(n), {}), messages.get(solver_topic(n), {})) for n in names
     }
     common: set[int] | None = None
     for states, solves in per_robot.values():
@@ -408,24 +534,217 @@ def read_log(path: str | Path) -> RunLog:
         robots=robots,
         topics=col.topics,
         torque_limits=_torque_limits(col),
+        problems=tuple(col.problems + _dt_problem(info)),
     )
 
 
-def _range(values: np.ndarray) -> list[float | None]:
-    finite = values[np.isfinite(values)]
-    if finite.size == 0:
-        return [None, None]
-    return [float(finite.min()), float(finite.max())]
+EXACT_VALUES = 1 << 16
+"""Solve times kept exactly per summary; beyond, quantiles come from a histogram."""
+
+QUANTILE_RELATIVE_ERROR = 1e-3
+"""Largest relative error of a solve-time quantile once more than ``EXACT_VALUES`` are seen."""
+
+_GAMMA = (1 + QUANTILE_RELATIVE_ERROR) / (1 - QUANTILE_RELATIVE_ERROR)
+_LOW, _HIGH = 1e-9, 1e9  # histogram range (ms); values outside are clipped to it
+_BINS = int(math.ceil(math.log(_HIGH / _LOW) / math.log(_GAMMA))) + 1
 
 
-def _last(values: np.ndarray) -> float | None:
-    if values.size == 0 or not np.isfinite(values[-1]):
-        return None
-    return float(values[-1])
+class _Quantiles:
+    """Median, 99th percentile and maximum of a stream of non-negative numbers (ms).
+
+    Exact (numpy's median and linear percentile) up to ``EXACT_VALUES`` values; beyond, a
+    histogram of logarithmic bins of relative width ``QUANTILE_RELATIVE_ERROR``, so memory
+    stays bounded however many values come.
+    """
+
+    def __init__(self) -> None:
+        self._parts: list[np.ndarray] = []
+        self._n = 0
+        self._counts: np.ndarray | None = None
+        self._zeros = 0
+        self._nan = False
+        self._min = math.inf
+        self._max = -math.inf
+
+    def add(self, values: np.ndarray) -> None:
+        values = np.asarray(values, dtype=float)
+        if values.size == 0:
+            return
+        self._n += values.size
+        finite = values[~np.isnan(values)]
+        self._nan |= finite.size < values.size
+        if finite.size:
+            self._min = min(self._min, float(finite.min()))
+            self._max = max(self._max, float(finite.max()))
+        if self._counts is None:
+            self._parts.append(values)
+            if self._n > EXACT_VALUES:
+                parts, self._parts = self._parts, []
+                self._counts = np.zeros(_BINS, dtype=np.int64)
+                for part in parts:
+                    self._bin(part)
+        else:
+            self._bin(values)
+
+    def _bin(self, values: np.ndarray) -> None:
+        assert self._counts is not None
+        values = values[~np.isnan(values)]
+        positive = values[values > 0]
+        self._zeros += values.size - positive.size
+        index = np.floor(np.log(np.clip(positive, _LOW, _HIGH) / _LOW) / math.log(_GAMMA))
+        np.add.at(self._counts, np.clip(index.astype(np.int64), 0, _BINS - 1), 1)
+
+    def _at_rank(self, k: int, cumulative: np.ndarray) -> float:
+        if k < self._zeros:
+            return 0.0
+        b = int(np.searchsorted(cumulative, k - self._zeros, side="right"))
+        value = _LOW * _GAMMA**b * (1 + _GAMMA) / 2  # the bin's middle
+        return min(max(value, self._min), self._max)
+
+    def quantile(self, q: float) -> float | None:
+        """The ``q`` quantile (0..1), numpy's linear method; None without values."""
+        if self._n == 0:
+            return None
+        if self._counts is None:
+            values = np.concatenate(self._parts)
+            return float(np.median(values) if q == 0.5 else np.percentile(values, 100 * q))
+        if self._nan:
+            return math.nan
+        cumulative = np.cumsum(self._counts)
+        n = int(cumulative[-1]) + self._zeros
+        pos = (n - 1) * q
+        lo, hi = int(math.floor(pos)), int(math.ceil(pos))
+        a, b = self._at_rank(lo, cumulative), self._at_rank(hi, cumulative)
+        return a + (b - a) * (pos - lo)
+
+    def maximum(self) -> float | None:
+        if self._n == 0:
+            return None
+        if self._counts is None:
+            return float(np.max(np.concatenate(self._parts)))
+        return math.nan if self._nan else self._max
 
 
-def _stat(values: np.ndarray, fn: Any) -> float | None:
-    return float(fn(values)) if values.size else None
+class _RobotSummary:
+    """Ranges and final formation errors of one robot, fed in step order."""
+
+    def __init__(self, info: RobotInfo) -> None:
+        self.info = info
+        self.ranges = {key: [math.inf, -math.inf] for key in ("tau_r", "tau_l", "speed", "omega")}
+        self.final = (math.nan, math.nan)  # distance error (m), angle error (deg)
+
+    def add(self, columns: dict[str, np.ndarray], distance_error: float, angle: float) -> None:
+        for key, values in columns.items():
+            finite = values[np.isfinite(values)]
+            if finite.size:
+                r = self.ranges[key]
+                r[0] = min(r[0], float(finite.min()))
+                r[1] = max(r[1], float(finite.max()))
+        self.final = (distance_error, angle)
+
+    def result(self) -> dict:
+        root = self.info.leader is None
+
+        def pair(key: str) -> list[float | None]:
+            lo, hi = self.ranges[key]
+            return [None, None] if lo > hi else [lo, hi]
+
+        def last(value: float) -> float | None:
+            return float(value) if math.isfinite(value) else None
+
+        return {
+            "role": self.info.role,
+            "leader": self.info.leader,
+            "tau_r": pair("tau_r"),
+            "tau_l": pair("tau_l"),
+            "speed": pair("speed"),
+            "omega": pair("omega"),
+            "final_distance_error_m": None if root else last(self.final[0]),
+            "final_angle_error_deg": None if root else last(self.final[1]),
+        }
+
+
+class _Summary:
+    """The summary of a run log, fed per robot with blocks of consecutive steps."""
+
+    def __init__(self, info: RunInfo) -> None:
+        self.info = info
+        self.robots = {r.name: _RobotSummary(r) for r in info.robots}
+        self.steps = 0
+        self.times = _Quantiles()
+        self.iterations: Counter[int] = Counter()
+        self.not_converged = 0
+        self.policy_uses: Counter[str] = Counter()
+
+    def add(
+        self,
+        name: str,
+        state: np.ndarray,
+        converged: np.ndarray,
+        iterations: np.ndarray,
+        solve_time_ms: np.ndarray,
+        status: list[str],
+        policy: list[str],
+    ) -> None:
+        """One robot's block: ``state`` shape (k, 6) tau_r, tau_l, u, omega, distance error
+        (m), angle error (deg); the others shape (k,)."""
+        if state.shape[0] == 0:
+            return
+        columns = dict(zip(("tau_r", "tau_l", "speed", "omega"), state.T[:4], strict=True))
+        self.robots[name].add(
+            columns,
+            float(state[-1, 4]),
+            float(state[-1, 5]),
+        )
+        solved = np.array([s != SKIPPED for s in status], dtype=bool)
+        self.times.add(solve_time_ms[solved])
+        values, counts = np.unique(iterations[solved], return_counts=True)
+        self.iterations.update(dict(zip(values.tolist(), counts.tolist(), strict=True)))
+        self.not_converged += int(np.count_nonzero(~converged[solved]))
+        used = (p for p, s in zip(policy, status, strict=True) if p and s != SKIPPED)
+        self.policy_uses.update(used)  # older logs gave skipped robots "abort": not counted
+
+    def _iterations_median(self) -> float | None:
+        n = sum(self.iterations.values())
+        if n == 0:
+            return None
+        wanted = ((n - 1) // 2, n // 2)
+        found: list[int] = []
+        seen = 0
+        for value in sorted(self.iterations):
+            count = self.iterations[value]
+            for rank in wanted:
+                if seen <= rank < seen + count:
+                    found.append(value)
+            seen += count
+        return (found[0] + found[1]) / 2
+
+    def result(self, log_result: RunSummary | None, finished: bool, problems: list[str]) -> dict:
+        dt = float(self.info.dt)
+        return {
+            "scenario": self.info.scenario_name,
+            "solver": self.info.solver,
+            "steps": int(self.steps),
+            "dt": dt if math.isfinite(dt) else None,
+            "status": log_result.status if log_result is not None else "unfinished",
+            "finished": bool(finished),
+            "robots": {name: r.result() for name, r in self.robots.items()},
+            "solver_stats": {
+                "solve_time_ms": {
+                    "median": self.times.quantile(0.5),
+                    "p99": self.times.quantile(0.99),
+                    "max": self.times.maximum(),
+                },
+                "iterations": {
+                    "median": self._iterations_median(),
+                    "max": max(self.iterations) if self.iterations else None,
+                },
+                "not_converged": self.not_converged,
+                "policy_uses": dict(sorted(self.policy_uses.items())),
+            },
+            "message": log_result.message if log_result is not None else "",
+            "problems": list(problems),
+        }
 
 
 def summarize(log: RunLog) -> dict:
@@ -439,73 +758,132 @@ def summarize(log: RunLog) -> dict:
     Returns
     -------
     dict
-        Keys ``scenario``, ``solver``, ``steps`` (steps read), ``dt`` (s), ``status``
-        (``"completed"``, ``"interrupted"``, ``"aborted"`` or ``"unfinished"``), ``finished``,
-        ``robots`` (per robot: ``role``, ``leader``, ``tau_r``/``tau_l`` [min, max] (N·m),
-        ``speed`` [min, max] (m/s), ``omega`` [min, max] (rad/s), ``final_distance_error_m``,
-        ``final_angle_error_deg``; the final errors are None for the root leader) and
-        ``solver_stats`` pooled over every robot's QP of every step (``solve_time_ms``:
-        ``median``, ``p99``, ``max``; ``iterations``: ``median``, ``max``; ``not_converged``;
-        ``policy_uses``: policy -> robot-steps). Robots a solver did not run for (status
-        ``"skipped"``: after the robot whose failure aborted the run) are left out of
-        ``solver_stats``. Statistics of an empty log are None.
+        Keys ``scenario``, ``solver``, ``steps`` (steps read), ``dt`` (s; None when the log's
+        is not a number), ``status`` (``"completed"``, ``"interrupted"``, ``"aborted"`` or
+        ``"unfinished"``), ``finished``, ``robots`` (per robot: ``role``, ``leader``,
+        ``tau_r``/``tau_l`` [min, max] (N·m), ``speed`` [min, max] (m/s), ``omega`` [min,
+        max] (rad/s), ``final_distance_error_m``, ``final_angle_error_deg``; the final errors
+        are None for the root leader) and ``solver_stats`` pooled over every robot's QP of
+        every step (``solve_time_ms``: ``median``, ``p99``, ``max``; ``iterations``:
+        ``median``, ``max``; ``not_converged``; ``policy_uses``: policy -> robot-steps),
+        ``message`` and ``problems`` (what could not be read). Robots a solver did not run
+        for (status ``"skipped"``: after the robot whose failure aborted the run) are left out
+        of ``solver_stats``. Statistics of an empty log are None. Solve-time quantiles are
+        exact up to ``EXACT_VALUES`` QPs, within ``QUANTILE_RELATIVE_ERROR`` beyond.
     """
-    robots: dict[str, dict] = {}
+    summary = _Summary(log.info)
+    summary.steps = log.steps
     for name, r in log.robots.items():
-        root = r.leader is None
-        robots[name] = {
-            "role": r.role,
-            "leader": r.leader,
-            "tau_r": _range(r.torque[:, 0]),
-            "tau_l": _range(r.torque[:, 1]),
-            "speed": _range(r.state[:, 3]),
-            "omega": _range(r.state[:, 4]),
-            "final_distance_error_m": None if root else _last(r.distance_error),
-            "final_angle_error_deg": None if root else _last(r.angle_error_deg),
-        }
-    all_robots = list(log.robots.values())
-    solved = [np.array([s != SKIPPED for s in r.status], dtype=bool) for r in all_robots]
-
-    def pooled(values: list[np.ndarray], dtype: type) -> np.ndarray:
-        """One robot field of every QP a solver ran for, all robots in a row."""
-        kept = [v[m] for v, m in zip(values, solved, strict=True)]
-        return np.concatenate(kept or [np.zeros(0, dtype=dtype)])
-
-    times = pooled([r.solve_time_ms for r in all_robots], float)
-    iters = pooled([r.iterations for r in all_robots], np.int64)
-    converged = pooled([r.converged for r in all_robots], bool)
-    return {
-        "scenario": log.info.scenario_name,
-        "solver": log.info.solver,
-        "steps": int(log.steps),
-        "dt": float(log.info.dt),
-        "status": log.result.status if log.result is not None else "unfinished",
-        "finished": bool(log.finished),
-        "robots": robots,
-        "solver_stats": {
-            "solve_time_ms": {
-                "median": _stat(times, np.median),
-                "p99": _stat(times, lambda v: np.percentile(v, 99)),
-                "max": _stat(times, np.max),
-            },
-            "iterations": {
-                "median": _stat(iters, np.median),
-                "max": int(iters.max()) if iters.size else None,
-            },
-            "not_converged": int(np.count_nonzero(~converged)),
-            "policy_uses": dict(
-                sorted(
-                    Counter(
-                        p
-                        for r in all_robots
-                        for p, status in zip(r.policy, r.status, strict=True)
-                        if p and status != SKIPPED  # older logs gave skipped robots "abort"
-                    ).items()
-                )
-            ),
-        },
-        "message": log.result.message if log.result is not None else "",
-    }
+        columns = np.column_stack(
+            [r.torque, r.state[:, 3], r.state[:, 4], r.distance_error, r.angle_error_deg]
+        )
+        summary.add(name, columns, r.converged, r.iterations, r.solve_time_ms, r.status, r.policy)
+    return summary.result(log.result, log.finished, list(log.problems))
 
 
-__all__ = ["LogError", "RobotLog", "RunLog", "read_log", "summarize"]
+_BLOCK = 4096
+"""Steps gathered before they are added to a streamed summary."""
+
+_PENDING = 64
+"""Most steps awaiting the records of every robot (a truncated or reordered file)."""
+
+
+class _StepStream:
+    """Group a file's records into complete steps (every robot's state and solver record)
+    and add them to a :class:`_Summary` in blocks; memory is bounded by ``_BLOCK`` steps."""
+
+    def __init__(self) -> None:
+        self.summary: _Summary | None = None
+        self.pending: dict[int, dict[str, Any]] = {}
+        self.last = -1
+        self.block: list[dict[str, Any]] = []
+
+    def record(self, topic: str, step: int, message: Any) -> None:
+        if self.summary is None or step <= self.last or topic not in self.wanted_topics:
+            return  # no run info yet (not a formcli log), or a step already summarised
+        records = self.pending.setdefault(step, {})
+        records[topic] = message
+        if len(records) == self.wanted:
+            del self.pending[step]
+            if all(k < step for k in self.pending):  # steps come in order: older ones are gone
+                self.pending.clear()
+            self.last = step
+            self.block.append(records)
+            if len(self.block) >= _BLOCK:
+                self.flush()
+        elif len(self.pending) > _PENDING:
+            del self.pending[min(self.pending)]
+
+    def start(self, info: RunInfo) -> None:
+        self.summary = _Summary(info)
+        self.topics = [(r.name, state_topic(r.name), solver_topic(r.name)) for r in info.robots]
+        self.wanted_topics = {t for _, st, so in self.topics for t in (st, so)}
+        self.wanted = len(self.wanted_topics)
+
+    def flush(self) -> None:
+        block, self.block = self.block, []
+        if not block or self.summary is None:
+            return
+        self.summary.steps += len(block)
+        for name, st_topic, so_topic in self.topics:
+            st = [records[st_topic] for records in block]
+            so = [records[so_topic] for records in block]
+            state = np.array(
+                [(m.tau_r, m.tau_l, m.u, m.omega, m.distance_error, m.angle_error_deg) for m in st],
+                dtype=float,
+            ).reshape(len(st), 6)
+            self.summary.add(
+                name,
+                state,
+                np.array([bool(m.converged) for m in so], dtype=bool),
+                np.array([int(m.iterations) for m in so], dtype=np.int64),
+                np.array([float(m.solve_time_ms) for m in so], dtype=float),
+                [str(m.status) for m in so],
+                [str(getattr(m, "policy", "")) for m in so],
+            )
+
+
+def summarize_file(path: str | Path) -> dict:
+    """:func:`summarize` of the log at ``path``, read in one pass with bounded memory.
+
+    The same dict as ``summarize(read_log(path))`` (solve-time quantiles as stated there),
+    without holding the log: memory does not grow with the number of steps. Records before
+    the ``formcli.run`` metadata (never in formcli's own logs) are not summarised.
+
+    Raises
+    ------
+    LogError
+        As :func:`read_log`.
+    """
+    path = Path(path)
+    stream = _StepStream()
+    col = _Collected(metadata={}, attachments={}, topics={})
+    tried = False
+
+    def record(topic: str, step: int, message: Any) -> None:
+        nonlocal tried
+        if not tried and RUN_METADATA in col.metadata:
+            tried = True
+            with contextlib.suppress(LogError):  # raised again below, after the scan
+                stream.start(_run_info(col, path))
+        stream.record(topic, step, message)
+
+    _scan(path, record, col)
+    info = _run_info(col, path)
+    if stream.summary is None:
+        stream.start(info)
+    stream.flush()
+    assert stream.summary is not None
+    result = _run_summary(col, path) if col.complete else None
+    return stream.summary.result(result, result is not None, col.problems + _dt_problem(info))
+
+
+__all__ = [
+    "LogError",
+    "RobotLog",
+    "RunLog",
+    "log_path_problem",
+    "read_log",
+    "summarize",
+    "summarize_file",
+]

@@ -34,8 +34,11 @@ development machine a step of the paper's three robots costs about 0.07 ms to en
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
+from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
 from typing import IO
@@ -55,6 +58,14 @@ from formcli.log_encoders import (
     link_color,
     run_metadata,
     torque_limits,
+)
+from formcli.log_files import (
+    OutputPathError,
+    check_name,
+    check_target,
+    create_partial,
+    partial_path,
+    publish,
 )
 from formcli.log_mcap import FastWriter, schema_data
 from formcli.log_topics import (
@@ -79,9 +90,40 @@ CHUNK_SIZE = 64 * 1024
 """Uncompressed chunk size (bytes) after which a chunk is compressed and written."""
 
 
-def partial_path(path: Path) -> Path:
-    """Temporary path ``.<name>.partial`` beside ``path`` used while the run is written."""
-    return path.with_name(f".{path.name}.partial")
+LOG_WRITE_FAILED = 4
+"""Exit code of a command whose log could not be written (disk full, file-size limit, I/O)."""
+
+
+class LogWriteError(OSError):
+    """The log file could not be written (disk full, file-size limit, I/O error).
+
+    ``str()`` says what failed and what was kept; ``kept`` is the partial file left with the
+    steps written before the failure, or None when nothing was kept.
+    """
+
+    def __init__(self, message: str, kept: Path | None) -> None:
+        super().__init__(message)
+        self.kept = kept
+
+
+@contextlib.contextmanager
+def signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back while the block runs (they are delivered after it).
+
+    A step or the finalisation is then written whole or not at all: a signal's
+    ``KeyboardInterrupt`` can only come between two of them.
+    """
+    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+_HELD = {signal.SIGINT, signal.SIGTERM}
 
 
 class RunLogWriter:
@@ -90,13 +132,16 @@ class RunLogWriter:
     Parameters
     ----------
     path : Path
-        Target file. While running, data goes to ``.<name>.partial`` in the same directory;
+        Target file. While running, data goes to ``.<name>.partial`` in the same directory
+        (created exclusively, never through a link, and locked: :mod:`formcli.log_files`);
         :meth:`close` renames it to ``path``. The parent directory is created if missing.
     info : RunInfo
         What is known before the first step; written as metadata and attachment at once.
     force : bool
-        Overwrite ``path`` if it exists. Without it an existing ``path`` raises
-        ``FileExistsError`` before anything is written.
+        Replace an existing ``path`` and a partial file left by an ended run. Without it an
+        existing ``path`` or partial file raises ``FileExistsError``
+        (:class:`formcli.log_files.OutputExists`) before anything is written. A partial file
+        another run is writing raises :class:`formcli.log_files.OutputBusy` either way.
     fast : bool
         Use the cheaper message writer (the default; same bytes as mcap's own, which
         ``fast=False`` uses).
@@ -107,22 +152,28 @@ class RunLogWriter:
     status ``"aborted"`` (``"interrupted"`` for ``KeyboardInterrupt``) and still publishes it;
     leaving the block normally without :meth:`close` closes it as ``"completed"``. The step
     count is then the number of steps written.
+
+    A write that fails (disk full ...) raises :class:`LogWriteError`: the partial file is kept
+    when at least one step was written before (it is readable up to its last whole chunk),
+    removed otherwise; the writer is then closed. SIGINT and SIGTERM are held back while a
+    step or the finalisation is written (:func:`signals_held`).
     """
 
     def __init__(self, path: Path, info: RunInfo, force: bool = False, fast: bool = True) -> None:
         self.path = Path(path)
-        if self.path.is_dir():
-            raise IsADirectoryError(f"log path {self.path} is a directory")
-        if self.path.exists() and not force:
-            raise FileExistsError(f"log file {self.path} exists (use --force to overwrite)")
+        check_name(self.path)
+        check_target(self.path, force)
+        self.force = force
         self.partial_path = partial_path(self.path)
         self.info = info
         self.steps_written = 0
+        self.published: Path | None = None
         self._closed = False
         self._event_sequence = 0
         self._encoder = StepEncoder(info)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: IO[bytes] = open(self.partial_path, "wb")
+        fd, _ = create_partial(self.path, force)
+        self._file: IO[bytes] = os.fdopen(fd, "wb")
         try:
             self._writer = FastWriter(
                 self._file, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD
@@ -144,10 +195,32 @@ class RunLogWriter:
             static = [(self._channels[t], 0, data) for t, data in self._encoder.static_messages()]
             self._writer.add_messages(static, 0)
             self._file.flush()
+        except OSError as exc:
+            raise self._failed(exc, "start") from None
         except BaseException:
-            self._file.close()
+            self._closed = True
+            with contextlib.suppress(OSError):
+                self._file.close()
             self.partial_path.unlink(missing_ok=True)
             raise
+
+    def _failed(self, exc: OSError, doing: str) -> LogWriteError:
+        """Close after a failed write; keep the partial file if it holds steps."""
+        self._closed = True
+        with contextlib.suppress(OSError, ValueError):
+            self._file.close()
+        reason = exc.strerror or str(exc)
+        if self.steps_written:
+            kept: Path | None = self.partial_path
+            what = (
+                f"the unfinished log {self.partial_path} is kept with the steps that reached "
+                f"the disk (of {self.steps_written} written; `formcli inspect` reads it)"
+            )
+        else:
+            kept = None
+            self.partial_path.unlink(missing_ok=True)
+            what = "nothing was kept"
+        return LogWriteError(f"cannot {doing} the log {self.path}: {reason}; {what}", kept)
 
     def _register_channels(self) -> dict[str, int]:
         schema_ids: dict[str, int] = {}
@@ -175,6 +248,8 @@ class RunLogWriter:
         ------
         KeyError
             A robot of the step is not in the run info (nothing of the step is written).
+        LogWriteError
+            The file could not be written; the writer is closed.
         """
         if self._closed:
             raise RuntimeError(f"run log {self.path} is closed")
@@ -188,10 +263,14 @@ class RunLogWriter:
                 messages.append((channels[topic], self._event_sequence, data))
             else:
                 messages.append((channels[topic], seq, data))
-        self._writer.add_messages(messages, ns)
-        self.steps_written += 1
-        # Completed chunks go to the OS at once, so a killed run loses at most one chunk.
-        self._file.flush()
+        with signals_held():
+            try:
+                self._writer.add_messages(messages, ns)
+                # Completed chunks go to the OS at once, so a killed run loses at most one chunk.
+                self._file.flush()
+            except OSError as exc:
+                raise self._failed(exc, "write") from None
+            self.steps_written += 1
 
     def close(self, summary: RunSummary) -> Path:
         """Write the ``formcli.result`` record and the index, then publish the file.
@@ -205,11 +284,19 @@ class RunLogWriter:
         -------
         Path
             The published log file.
+
+        Raises
+        ------
+        LogWriteError
+            The file could not be finished (disk full ...); see the class notes.
+        formcli.log_files.OutputExists
+            Without ``force``, the target was created by someone else while the run went;
+            the finished log stays as the partial file.
         """
         if self._closed:
             raise RuntimeError(f"run log {self.path} is already closed")
-        self._closed = True
-        try:
+        with signals_held():
+            self._closed = True
             result = {
                 "status": str(summary.status),
                 "steps": str(int(summary.steps)),
@@ -217,18 +304,24 @@ class RunLogWriter:
             }
             if summary.extra:
                 result["extra"] = json.dumps(summary.extra, sort_keys=True, default=str)
-            self._writer.add_metadata(RESULT_METADATA, result)
-            self._writer.finish()
-            self._file.flush()
-            os.fsync(self._file.fileno())
-        finally:
-            self._file.close()
-        os.replace(self.partial_path, self.path)
+            try:
+                self._writer.add_metadata(RESULT_METADATA, result)
+                self._writer.finish()
+                self._file.flush()
+                os.fsync(self._file.fileno())
+                publish(self._file.fileno(), self.partial_path, self.path, self.force)
+            except OutputPathError:
+                self._file.close()
+                raise
+            except OSError as exc:
+                raise self._failed(exc, "finish") from None
+            self._file.close()  # after publishing: the lock is held until then
+            self.published = self.path
         return self.path
 
     @property
     def closed(self) -> bool:
-        """Whether :meth:`close` has been called."""
+        """Whether :meth:`close` has been called (or a write failed)."""
         return self._closed
 
     def __enter__(self) -> RunLogWriter:
@@ -254,6 +347,8 @@ class RunLogWriter:
 __all__ = [
     "BODY_SIZE",
     "CHUNK_SIZE",
+    "LOG_WRITE_FAILED",
+    "LogWriteError",
     "EVENTS_TOPIC",
     "LIMIT_TOLERANCE",
     "LINK_ERROR_SCALE",
@@ -276,6 +371,7 @@ __all__ = [
     "partial_path",
     "run_metadata",
     "schema_data",
+    "signals_held",
     "sim_ns",
     "solver_topic",
     "state_topic",

@@ -18,14 +18,15 @@ overwritten; other files there are left alone.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 import typer
 
-from .console import console, fail
-from .log_reader import LogError, RunLog, read_log
+from .console import console, fail, warn
+from .log_reader import LogError, RunLog, log_path_problem, read_log
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -52,7 +53,11 @@ def default_out_dir(log: Path) -> Path:
     return log.with_name(f"{log.stem}-plots")
 
 
-def plot_log(log_path: str | Path, out_dir: str | Path | None = None) -> list[Path]:
+def plot_log(
+    log_path: str | Path,
+    out_dir: str | Path | None = None,
+    on_problem: Callable[[str], None] | None = None,
+) -> list[Path]:
     """Draw every figure of :data:`FIGURES` from a run log.
 
     Parameters
@@ -62,6 +67,8 @@ def plot_log(log_path: str | Path, out_dir: str | Path | None = None) -> list[Pa
     out_dir : str or Path, optional
         Directory for the PNG files (created if missing); default ``<log stem>-plots/`` beside
         the log. Files of the same names are overwritten.
+    on_problem : callable, optional
+        Called with each sentence on what of the log could not be read (``RunLog.problems``).
 
     Returns
     -------
@@ -76,7 +83,11 @@ def plot_log(log_path: str | Path, out_dir: str | Path | None = None) -> list[Pa
     log_path = Path(log_path)
     log = read_log(log_path)
     if log.steps == 0:
-        raise LogError(f"{log_path} has no complete step to plot")
+        why = "".join(f"; {p}" for p in log.problems)
+        raise LogError(f"{log_path} has no complete step to plot{why}")
+    for problem in log.problems:
+        if on_problem is not None:
+            on_problem(f"{log_path}: {problem}")
     out = default_out_dir(log_path) if out_dir is None else Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     drawers = (
@@ -221,15 +232,17 @@ def plot_command(
     ] = None,
 ) -> None:
     """Draw the paper's figures (Figs. 2-6), formation errors and solver stats from a log."""
-    if not log.exists():
-        raise fail(f"{log}: the file does not exist; check the path")
-    if log.is_dir():
-        raise fail(f"{log} is a directory; give an MCAP log written by `formcli run`")
+    problem = log_path_problem(log)
+    if problem is not None:
+        raise fail(problem)
     target = default_out_dir(log) if out is None else out
-    if target.exists() and not target.is_dir():
-        raise fail(f"--out {target} is a file; give a directory for the figures")
     try:
-        written = plot_log(log, target)
+        if target.exists() and not target.is_dir():
+            raise fail(f"--out {target} is a file; give a directory for the figures")
+    except OSError as exc:
+        raise fail(f"--out {target}: cannot use it for the figures ({exc.strerror})") from None
+    try:
+        written = plot_log(log, target, on_problem=warn)
     except LogError as exc:  # its message names the file
         raise fail(str(exc)) from None
     except OSError as exc:

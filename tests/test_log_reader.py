@@ -13,7 +13,7 @@ from log_records import DT, INSPECT_ROBOT_KEYS, make_info, make_step
 from mcap.writer import Writer
 from paths import PAPER
 
-from formcli.log_reader import LogError, read_log, summarize
+from formcli.log_reader import LogError, read_log, summarize, summarize_file
 from formcli.log_writer import RunLogWriter, partial_path
 from formcli.records import RunInfo, RunSummary, StepRecord
 
@@ -161,7 +161,10 @@ def test_summarize(tmp_path: Path) -> None:
         "robots",
         "solver_stats",
         "message",
+        "problems",
     }
+    assert s["problems"] == []  # every record was readable
+    assert summarize_file(path) == s  # the streamed summary is the same
     assert s["message"] == "all steps"  # the run's closing message
     assert s["solver_stats"]["policy_uses"] == {}  # no step used a failure policy
 
