@@ -13,6 +13,8 @@ import sys
 
 
 def _stopped(signum: int, frame: object) -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):  # more signals while exiting are ignored
+        signal.signal(sig, signal.SIG_IGN)
     name = signal.Signals(signum).name
     sys.stderr.write(f"formcli: stopped by {name} while starting; nothing was written\n")
     sys.stderr.flush()

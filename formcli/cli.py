@@ -223,7 +223,9 @@ class _StopSignals:
                 raise fail(message, self.exit_code or 130) from None
         finally:
             for sig, handler in self._previous.items():
-                signal.signal(sig, handler)  # type: ignore[arg-type]
+                # Ending because of a signal: ignore more while the process exits (a Python
+                # handler would be reset to the default, which kills, at interpreter exit).
+                signal.signal(sig, handler if self.signum is None else signal.SIG_IGN)  # type: ignore[arg-type]
             self._previous.clear()
 
     def _stopped_at_once(self) -> str:

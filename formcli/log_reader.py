@@ -781,7 +781,7 @@ def summarize(log: RunLog) -> dict:
     return summary.result(log.result, log.finished, list(log.problems))
 
 
-_BLOCK = 4096
+_BLOCK = 256
 """Steps gathered before they are added to a streamed summary."""
 
 _PENDING = 64

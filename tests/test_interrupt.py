@@ -136,3 +136,53 @@ def test_killed_run_leaves_a_readable_partial_log(tmp_path):
     )
     assert again.returncode == 2 and "unfinished log" in again.stderr
     assert "Traceback" not in again.stderr
+
+
+@pytest.mark.parametrize("gap", [0.0, 0.01, 0.1, 0.5])
+def test_a_second_signal_still_finalises_the_log_and_says_so(tmp_path, gap):
+    """Issue 11 row 14: a second SIGINT soon after the first (during the last step, the
+    finalisation or the summary) stops at once, yet the log is published whole and the
+    message says where it is."""
+    process, out, partial, stderr = _start(tmp_path)
+    process.send_signal(signal.SIGINT)
+    time.sleep(gap)
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    assert _finish(process) == 130
+    message = stderr.read_text()
+    assert "Traceback" not in message
+    assert str(out) in message or out.name in message, message
+    assert out.exists() and not partial.exists()
+    log = read_log(out)
+    assert log.finished and log.result is not None and log.result.status == "interrupted"
+    assert log.result.steps == log.steps > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["long.mcap", "long.yaml", "stderr.txt"]
+
+
+@pytest.mark.parametrize("delay", [0.15, 0.4, 0.8, 1.6])
+def test_ctrl_c_during_start_up_is_clean(tmp_path, delay):
+    """Issue 11 row 15: SIGINT while the modules load, the scenario is read or the kernels
+    compile: one line, exit 130, no traceback, no partial log left."""
+    scenario = tmp_path / "long.yaml"
+    scenario.write_text(yaml.safe_dump(LONG))
+    out = tmp_path / "long.mcap"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "formcli", "run", str(scenario), "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
+    time.sleep(delay)
+    process.send_signal(signal.SIGINT)
+    try:
+        _, message = process.communicate(timeout=TIMEOUT)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        raise
+    assert process.returncode == 130, message
+    assert "Traceback" not in message and "KeyboardInterrupt" not in message
+    assert "stopped by SIGINT" in message or "interrupted by SIGINT" in message, message
+    assert not (tmp_path / ".long.mcap.partial").exists()
+    if out.exists():  # the signal came once steps ran: the log is finalised
+        assert read_log(out).finished

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import assert_user_error, invoke
+from foreign_logs import foreign_schema, write_foreign_log
 from log_records import DT, INSPECT_ROBOT_KEYS, make_info, make_step
 from mcap.writer import Writer
 from paths import PAPER
@@ -246,3 +249,110 @@ def test_summarize_leaves_out_robots_skipped_by_an_abort(
     times = [s.solve_time * 1e3 for s in solved]
     assert stats["solve_time_ms"]["median"] == pytest.approx(np.median(times))
     assert stats["solve_time_ms"]["max"] == pytest.approx(max(times))
+
+
+# -- corrupt, foreign and huge logs (issue 11 rows 8 and 16) --------------------------------
+
+
+def test_one_corrupt_message_is_skipped_and_said(tmp_path: Path) -> None:
+    path = write_foreign_log(tmp_path / "other.mcap", 10, {("/robots/follower1/state", 4)})
+    log = read_log(path)
+    assert log.steps == 9 and 4 not in log.robots["leader"].step
+    assert log.problems == (
+        "1 message(s) of /robots/follower1/state could not be decoded and were skipped",
+    )
+    summary = summarize_file(path)
+    assert summary["steps"] == 9 and summary["problems"] == list(log.problems)
+    result = invoke("inspect", path)
+    assert result.exit_code == 0 and "could not be decoded" in result.output
+    assert "Traceback" not in result.output
+
+
+def test_a_foreign_schema_is_skipped_and_nothing_readable_exits_2(tmp_path: Path) -> None:
+    path = write_foreign_log(tmp_path / "other.mcap", 5, state_schema=foreign_schema())
+    log = read_log(path)
+    assert log.steps == 0
+    assert any("lacks the fields" in p and "/state" in p for p in log.problems)
+    for command in ("inspect", "plot"):
+        assert_user_error(invoke(command, path), str(path), "lacks the fields")
+
+
+def test_a_schema_with_mistyped_fields_is_refused(tmp_path: Path) -> None:
+    from google.protobuf.descriptor_pb2 import FieldDescriptorProto
+
+    from formcli.log_reader import _STATE_FIELDS
+
+    text = FieldDescriptorProto.TYPE_STRING
+    schema = foreign_schema(fields=tuple(_STATE_FIELDS), kind=text)  # every field, as text
+    path = write_foreign_log(tmp_path / "other.mcap", 3, state_schema=schema)
+    assert any("of another type" in p for p in read_log(path).problems)
+
+
+@pytest.mark.parametrize("dt", ["nan", "-1", "inf"])
+def test_a_bad_dt_in_the_metadata_is_said_not_fatal(tmp_path: Path, dt: str) -> None:
+    path = write_foreign_log(tmp_path / "other.mcap", 4, metadata={"dt": dt})
+    result = invoke("inspect", path, "--json")
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert summary["dt"] is None if dt != "-1" else summary["dt"] == -1.0
+    assert summary["steps"] == 4 and "not a positive number" in summary["problems"][0]
+    plotted = invoke("plot", path, "--out", tmp_path / "plots")
+    assert plotted.exit_code == 0 and "not a positive number" in plotted.output
+
+
+@pytest.mark.parametrize("what", ["dir", "fifo", "missing", "empty", "text"])
+def test_inspect_of_what_is_not_a_log(tmp_path: Path, what: str) -> None:
+    path = tmp_path / "thing"
+    if what == "dir":
+        path.mkdir()
+    elif what == "fifo":
+        os.mkfifo(path)
+    elif what == "empty":
+        path.write_bytes(b"")
+    elif what == "text":
+        path.write_text("robots: []\n")
+    for command in ("inspect", "plot"):
+        assert_user_error(invoke(command, path), str(path))
+
+
+def test_summary_memory_does_not_grow_with_steps(tmp_path: Path, monkeypatch) -> None:
+    """Issue 11 row 8: the streamed summary's peak memory is the same for a log 4 times
+    longer (a small exact-quantile budget makes the test's logs exceed it), while the
+    array reader's grows: the measure can see growth."""
+    import tracemalloc
+
+    from formcli import log_reader
+
+    monkeypatch.setattr(log_reader, "EXACT_VALUES", 256)
+    peaks = {}
+    for n in (500, 2000):
+        path = tmp_path / f"run{n}.mcap"
+        write_log(path, n)
+        for name, fn in (("stream", summarize_file), ("arrays", read_log)):
+            tracemalloc.start()
+            fn(path)
+            peaks[name, n] = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+    assert peaks["stream", 2000] < 1.2 * peaks["stream", 500], peaks
+    assert peaks["arrays", 2000] > 2.5 * peaks["arrays", 500], peaks  # the measure works
+    # beyond the exact budget, quantiles stay within the stated relative error
+    exact = summarize(read_log(tmp_path / "run2000.mcap"))["solver_stats"]["solve_time_ms"]
+    streamed = summarize_file(tmp_path / "run2000.mcap")["solver_stats"]["solve_time_ms"]
+    for key in ("median", "p99"):
+        assert streamed[key] == pytest.approx(exact[key], rel=log_reader.QUANTILE_RELATIVE_ERROR)
+    assert streamed["max"] == exact["max"]
+
+
+def test_histogram_quantiles_match_numpy_within_the_stated_error(monkeypatch) -> None:
+    from formcli import log_reader
+
+    monkeypatch.setattr(log_reader, "EXACT_VALUES", 100)
+    rng = np.random.default_rng(3)
+    values = np.concatenate([rng.lognormal(-2.0, 1.0, 5000), np.zeros(40)])
+    q = log_reader._Quantiles()
+    for part in np.array_split(values, 7):
+        q.add(part)
+    rel = log_reader.QUANTILE_RELATIVE_ERROR
+    assert q.quantile(0.5) == pytest.approx(np.median(values), rel=rel)
+    assert q.quantile(0.99) == pytest.approx(np.percentile(values, 99), rel=rel)
+    assert q.maximum() == values.max()

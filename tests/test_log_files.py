@@ -1,0 +1,342 @@
+"""Tests of formcli.log_files and the log's life cycle: links never followed, one run per log,
+names that fit, nothing replaced without --force, and a full disk ending cleanly.
+
+Each class is tried through the writer and through the command line (exit 2 for a path the
+user can change, 4 for a log that cannot be written), and each checks that no other file
+was created, changed or removed.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import resource
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+from cli_helpers import assert_user_error, invoke
+from log_records import make_info, make_step
+from paths import PAPER
+
+from formcli import log_writer
+from formcli.log_files import (
+    PARTIAL_EXTRA,
+    OutputBusy,
+    OutputExists,
+    OutputPathError,
+    check_output,
+    create_partial,
+    name_max,
+    partial_path,
+    publish,
+)
+from formcli.log_reader import read_log
+from formcli.log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
+from formcli.records import RunSummary
+
+
+def _listing(folder: Path) -> dict[str, str]:
+    """Every entry of ``folder``: name -> what it is (a link's target, a file's bytes)."""
+    out = {}
+    for entry in sorted(folder.iterdir()):
+        if entry.is_symlink():
+            out[entry.name] = f"link -> {os.readlink(entry)}"
+        elif entry.is_file():
+            out[entry.name] = entry.read_bytes()[:64].hex()
+        else:
+            out[entry.name] = "dir"
+    return out
+
+
+def _write(path: Path, n: int = 3, **kw: object) -> Path:
+    info = make_info(n)
+    with RunLogWriter(path, info, **kw) as w:
+        for k in range(n):
+            w.write_step(make_step(k, info))
+    return path
+
+
+# -- links ---------------------------------------------------------------------------------
+
+
+def test_a_partial_link_is_never_followed(tmp_path: Path) -> None:
+    """Issue 11 row 11: ``ln -s precious.txt .r.mcap.partial`` then ``run --force``."""
+    precious = tmp_path / "precious.txt"
+    precious.write_text("precious")
+    partial = tmp_path / ".r.mcap.partial"
+    partial.symlink_to(precious.name)
+    out = tmp_path / "r.mcap"
+    assert_user_error(invoke("run", PAPER, "--out", out, "--steps", "2"), "unfinished log")
+    assert partial.is_symlink()  # refused without --force: nothing touched
+    result = invoke("run", PAPER, "--out", out, "--steps", "2", "--force")
+    assert result.exit_code == 0, result.output
+    assert precious.read_text() == "precious"
+    assert out.is_file() and not out.is_symlink()
+    assert not os.path.lexists(partial)  # --force replaced the link itself
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["precious.txt", "r.mcap"]
+
+
+def test_a_dangling_partial_link_creates_nothing_elsewhere(tmp_path: Path) -> None:
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    work = tmp_path / "work"
+    work.mkdir()
+    target = elsewhere / "created.bin"
+    partial = partial_path(work / "r.mcap")
+    partial.symlink_to(target)
+    with pytest.raises(OutputExists):
+        RunLogWriter(work / "r.mcap", make_info())
+    _write(work / "r.mcap", force=True)
+    assert not target.exists() and list(elsewhere.iterdir()) == []
+    assert read_log(work / "r.mcap").steps == 3
+
+
+def test_a_target_link_is_refused_even_with_force(tmp_path: Path) -> None:
+    precious = tmp_path / "precious.txt"
+    precious.write_text("precious")
+    link = tmp_path / "link.mcap"
+    link.symlink_to(precious.name)
+    before = _listing(tmp_path)
+    result = invoke("run", PAPER, "--out", link, "--steps", "2", "--force")
+    assert_user_error(result, "symbolic link", str(link))
+    with pytest.raises(OutputPathError, match="symbolic link"):
+        RunLogWriter(link, make_info(), force=True)
+    assert _listing(tmp_path) == before
+
+
+def test_partial_is_created_exclusively(tmp_path: Path) -> None:
+    """The primitive itself: an existing name (file or link) is never opened."""
+    path = tmp_path / "r.mcap"
+    partial_path(path).symlink_to(tmp_path / "nowhere")
+    with pytest.raises(OutputExists):
+        create_partial(path, force=False)
+    fd, partial = create_partial(path, force=True)
+    try:
+        assert not partial.is_symlink() and partial.is_file()
+        assert not (tmp_path / "nowhere").exists()
+    finally:
+        os.close(fd)
+
+
+# -- one run per log -----------------------------------------------------------------------
+
+
+def test_a_second_writer_refuses_a_log_being_written(tmp_path: Path) -> None:
+    path = tmp_path / "r.mcap"
+    info = make_info()
+    first = RunLogWriter(path, info)
+    first.write_step(make_step(0, info))
+    for force in (False, True):
+        with pytest.raises(OutputBusy, match="another formcli run"):
+            RunLogWriter(path, info, force=force)
+        with pytest.raises(OutputBusy):
+            check_output(path, force)
+    first.close(RunSummary("completed", 1))
+    assert read_log(path).steps == 1  # the first run's log is whole
+
+
+_HOLDER = textwrap.dedent(
+    """
+    import sys, time
+    sys.path.insert(0, {tests!r})
+    from log_records import make_info, make_step
+    from formcli.log_writer import RunLogWriter
+    from formcli.records import RunSummary
+    info = make_info(2)
+    w = RunLogWriter({path!r}, info)
+    w.write_step(make_step(0, info))
+    print("writing", flush=True)
+    sys.stdin.readline()  # hold the log open until told
+    w.write_step(make_step(1, info))
+    w.close(RunSummary("completed", 2, "first run"))
+    """
+)
+
+
+def test_two_processes_on_one_out(tmp_path: Path) -> None:
+    """Issue 11 row 12: the second run refuses with exit 2 while the first writes; the first
+    run's log is published whole."""
+    out = tmp_path / "r.mcap"
+    code = _HOLDER.format(tests=str(Path(__file__).parent), path=str(out))
+    holder = subprocess.Popen(
+        [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "writing"
+        for extra in ((), ("--force",)):
+            result = invoke("run", PAPER, "--out", out, "--steps", "2", *extra)
+            assert_user_error(result, "another formcli run is writing this log")
+        assert not out.exists()
+    finally:
+        holder.communicate("go\n", timeout=60)
+    assert holder.returncode == 0
+    log = read_log(out)
+    assert log.finished and log.result.message == "first run" and log.steps == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.mcap"]
+
+
+def test_publish_without_force_keeps_a_target_created_meanwhile(tmp_path: Path) -> None:
+    path = tmp_path / "r.mcap"
+    fd, partial = create_partial(path, force=False)
+    try:
+        os.write(fd, b"finished log")
+        path.write_bytes(b"someone else's")
+        with pytest.raises(OutputExists, match="kept as"):
+            publish(fd, partial, path, force=False)
+        assert path.read_bytes() == b"someone else's"
+        assert partial.read_bytes() == b"finished log"
+    finally:
+        os.close(fd)
+
+
+# -- names ---------------------------------------------------------------------------------
+
+
+def test_names_too_long_for_the_partial_file(tmp_path: Path) -> None:
+    """Issue 11 row 13: the longest name that fits works, one byte more is a clean error."""
+    limit = name_max(tmp_path) - PARTIAL_EXTRA
+    fits = tmp_path / ("a" * (limit - 5) + ".mcap")
+    _write(fits)
+    assert read_log(fits).steps == 3
+    for size in (limit + 1, 250 + 5, 300):
+        long = tmp_path / ("b" * (size - 5) + ".mcap")
+        with pytest.raises(OutputPathError, match=f"at most {limit} fit"):
+            RunLogWriter(long, make_info())
+        result = invoke("run", PAPER, "--out", long, "--steps", "2")
+        assert_user_error(result, "file name is", "choose a shorter name")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [fits.name]
+
+
+@pytest.mark.parametrize("command", ["inspect", "plot"])
+def test_readers_report_long_paths(tmp_path: Path, command: str) -> None:
+    long = tmp_path / ("c" * 300 + ".mcap")
+    assert_user_error(invoke(command, long), "File name too long", long.name[:50])
+    deep = tmp_path.joinpath(*["d" * 200] * 25, "r.mcap")  # a path longer than PATH_MAX
+    result = invoke(command, deep)
+    assert result.exit_code == 2 and "Traceback" not in result.output
+
+
+def test_plot_reports_an_output_directory_name_too_long(tmp_path: Path) -> None:
+    log = tmp_path / ("e" * 250 + ".mcap")  # 255 bytes: LOG-STEM-plots/ would be 256
+    _write(tmp_path / "r.mcap").rename(log)
+    result = invoke("plot", log)
+    assert_user_error(result, "cannot")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [log.name]
+
+
+# -- disk full -----------------------------------------------------------------------------
+
+
+class _FullDisk:
+    """A file that accepts ``room`` bytes, then fails every write with ENOSPC."""
+
+    def __init__(self, raw, room: int) -> None:
+        self._raw = raw
+        self.room = room
+
+    def write(self, data) -> int:
+        if len(data) > self.room:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.room -= len(data)
+        return self._raw.write(data)
+
+    def __getattr__(self, name: str):
+        return getattr(self._raw, name)
+
+
+def _full_disk(monkeypatch, room: int) -> None:
+    real = os.fdopen
+    monkeypatch.setattr(log_writer.os, "fdopen", lambda *a, **k: _FullDisk(real(*a, **k), room))
+
+
+def test_disk_full_while_steps_are_written_keeps_the_partial(tmp_path, monkeypatch) -> None:
+    _full_disk(monkeypatch, 40_000)
+    path = tmp_path / "r.mcap"
+    info = make_info(2000)
+    w = RunLogWriter(path, info)
+    with pytest.raises(LogWriteError, match="No space left on device") as caught:
+        for k in range(2000):
+            w.write_step(make_step(k, info))
+    assert w.closed and caught.value.kept == partial_path(path)
+    assert "is kept" in str(caught.value) and str(partial_path(path)) in str(caught.value)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [partial_path(path).name]
+    assert read_log(partial_path(path)).steps > 0  # what reached the disk is readable
+    w.__exit__(None, None, None)  # a closed writer's context exit does nothing more
+
+
+def test_disk_full_at_the_start_keeps_nothing(tmp_path, monkeypatch) -> None:
+    _full_disk(monkeypatch, 100)
+    with pytest.raises(LogWriteError, match="nothing was kept") as caught:
+        RunLogWriter(tmp_path / "r.mcap", make_info())
+    assert caught.value.kept is None
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_disk_full_while_finishing(tmp_path, monkeypatch) -> None:
+    path = tmp_path / "r.mcap"
+    info = make_info(3)
+    _full_disk(monkeypatch, 10**9)
+    w = RunLogWriter(path, info)
+    for k in range(3):
+        w.write_step(make_step(k, info))
+    w._file.room = 0  # the disk fills up before the index is written
+    with pytest.raises(LogWriteError, match="cannot finish"):
+        w.close(RunSummary("completed", 3))
+    assert not path.exists() and partial_path(path).exists()
+
+
+def _limit_file_size(limit: int):
+    def apply() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writes then fail with EFBIG
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    return apply
+
+
+@pytest.mark.skipif(not hasattr(resource, "RLIMIT_FSIZE"), reason="no file-size limit")
+@pytest.mark.parametrize(("limit", "kept"), [(60_000, True), (2_000, False)])
+def test_run_on_a_full_disk_exits_4(tmp_path: Path, limit: int, kept: bool) -> None:
+    """Issue 11 row 10, through the command line of a real process: a file-size limit makes
+    the log's writes fail as a full disk does. One error line, exit 4, no traceback; the
+    partial log kept when it holds steps, else removed; no other file."""
+    out = tmp_path / "r.mcap"
+    result = subprocess.run(
+        [sys.executable, "-m", "formcli", "run", str(PAPER), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        preexec_fn=_limit_file_size(limit),
+    )
+    assert result.returncode == LOG_WRITE_FAILED, result.stderr
+    assert "Traceback" not in result.stderr
+    assert "cannot" in result.stderr and str(out) in result.stderr
+    assert not out.exists()
+    names = sorted(p.name for p in tmp_path.iterdir())
+    if kept:
+        assert names == [partial_path(out).name] and "is kept" in result.stderr
+        assert read_log(partial_path(out)).steps > 0
+    else:
+        assert names == [] and "nothing was kept" in result.stderr
+
+
+# -- compare --out-dir ---------------------------------------------------------------------
+
+
+def test_compare_out_dir_follows_the_rules_of_run(tmp_path: Path) -> None:
+    """Issue 11 row 20: a partial log in --out-dir is not replaced without --force."""
+    partial = tmp_path / ".paper-sdn.mcap.partial"
+    partial.write_bytes(b"left by a killed run")
+    args = ("compare", PAPER, "--solvers", "sdn", "--steps", "2", "--out-dir", tmp_path)
+    assert_user_error(invoke(*args), "unfinished log", str(partial))
+    assert partial.read_bytes() == b"left by a killed run"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [partial.name]
+    link = tmp_path / "paper-sdn.mcap"
+    partial.unlink()
+    link.symlink_to("elsewhere.mcap")
+    assert_user_error(invoke(*args, "--force"), "symbolic link")
+    assert not (tmp_path / "elsewhere.mcap").exists()
