@@ -31,6 +31,7 @@ from .closed_loop import check_solver as probe_solver
 from .console import console, err_console, fail, progress_bar, warn
 from .errors import RunAborted, SolverSetupError, UserError
 from .live import LiveServer
+from .log_epoch import run_epoch_ns
 from .log_files import OutputPathError, check_name, check_output
 from .log_reader import LogError, log_path_problem, summarize_file
 from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
@@ -115,7 +116,9 @@ def run(
             )
         info = run_info(scenario, file.text, scenario_path, loop, total)
         try:
-            writer = RunLogWriter(target, info, force=force)
+            writer = RunLogWriter(target, info, force=force, epoch_ns=run_epoch_ns())
+        except UserError as exc:  # FORMCLI_EPOCH
+            raise fail(str(exc)) from None
         except LogWriteError as exc:
             raise fail(str(exc), LOG_WRITE_FAILED) from None
         except OutputPathError as exc:
@@ -127,7 +130,9 @@ def run(
             if live:
                 try:
                     server = stack.enter_context(
-                        LiveServer(info, port=live_port, speed=live_speed or None)
+                        LiveServer(
+                            info, port=live_port, speed=live_speed or None, epoch_ns=writer.epoch_ns
+                        )
                     )
                 except RuntimeError as exc:
                     writer.close(RunSummary("aborted", 0, f"--live: {exc}"))

@@ -60,6 +60,7 @@ from . import errors
 from .closed_loop import ClosedLoop
 from .console import console, fail, progress_bar
 from .errors import UserError
+from .log_epoch import run_epoch_ns
 from .log_files import OutputPathError, check_output
 from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
 from .records import RunSummary, StepRecord
@@ -293,7 +294,8 @@ def closed_loop(
         if log is not None:
             path, text, scenario_path = log
             info = run_info(scenario, text, scenario_path, loop, steps)
-            writer = stack.enter_context(RunLogWriter(path, info, force=True))
+            epoch = run_epoch_ns()
+            writer = stack.enter_context(RunLogWriter(path, info, force=True, epoch_ns=epoch))
             trajectory.log = str(path)
         try:
             for record in loop.run(steps):
@@ -428,7 +430,8 @@ def compare_command(
         try:  # the rules of `run --out` for each log: partial files, links, locks, names
             for path in logs.values():
                 check_output(path, force, "--out-dir")
-        except OutputPathError as exc:
+            run_epoch_ns()  # FORMCLI_EPOCH, checked before anything runs
+        except (OutputPathError, UserError) as exc:
             raise fail(str(exc)) from None
     with progress_bar() as progress:
         task = progress.add_task(f"{scenario.name}: compare", total=total * (1 + len(names)))

@@ -5,14 +5,19 @@ golden test re-runs each case the same way and calls :func:`compare_logs`, which
 this order, and stops at the first difference:
 
 1. the channels: the same topics with the same schema names and encodings;
-2. per topic, the same number of messages with the same log times (exactly);
+2. per topic, the same number of messages with the same log times (exactly), each taken
+   relative to its log's epoch (``log_epoch_ns`` of ``formcli.run``; 0 in logs written
+   before it existed), so a golden written at one epoch checks a run at another;
 3. every message, in file order, decoded with the schemas stored in each file: every field
    equal, floating-point fields within ``|a - b| <= abs_tol + rel_tol * max(|a|, |b|)``
    (NaN equals NaN), every other field (integers such as ``iterations``, strings, booleans,
    enums, repeated-field lengths) exactly; wall-clock fields (``SolverStep.solve_time_ms``) are
    skipped;
-4. the ``formcli.run`` metadata (but for ``scenario_path``) and ``formcli.result``; the package
-   versions are not compared.
+4. the ``formcli.run`` metadata (but for ``scenario_path`` and ``log_epoch_ns``) and
+   ``formcli.result``; the package versions are not compared.
+
+Golden runs use the fixed epoch :data:`GOLDEN_EPOCH` (``FORMCLI_EPOCH``), so a regenerated
+golden is deterministic and still shows a real date in Foxglove.
 
 Tolerance: ``abs_tol = 1e-9``, ``rel_tol = 1e-7``. On one machine a run is bit-for-bit
 repeatable (but for the solve times), so any tolerance only has to absorb floating-point
@@ -48,12 +53,18 @@ from typing import Any
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from formcli.log_topics import RESULT_METADATA, RUN_METADATA
+from formcli.log_epoch import EPOCH_ENV
+from formcli.log_topics import LOG_EPOCH_KEY, RESULT_METADATA, RUN_METADATA, log_epoch_ns
 
 ROOT = Path(__file__).resolve().parents[1]
 """The source tree this module is in (holds ``scenarios/`` and ``tests/golden/``)."""
 
 GOLDEN_DIR = ROOT / "tests" / "golden"
+
+_TIMESTAMP = "google.protobuf.Timestamp"
+
+GOLDEN_EPOCH = "2026-01-01T00:00:00Z"
+"""``FORMCLI_EPOCH`` of the golden runs: a fixed date keeps their log times deterministic."""
 
 
 @dataclass(frozen=True)
@@ -138,7 +149,7 @@ class Difference:
     step : int or None
         Control step of the message (log time / dt), None outside messages.
     log_time : int or None
-        Log time of the message (ns).
+        Log time of the message (ns) after its log's epoch: the scenario time.
     field : str
         Field path in the message, e.g. ``tau_r`` or ``entities[3].lines[0].points[7].x``.
     golden, actual : object
@@ -234,9 +245,18 @@ def _is_repeated(descriptor: Any) -> bool:
 
 
 def _diff_message(
-    golden: Any, actual: Any, tol: Tolerance, prefix: str = "", skip: frozenset[str] = frozenset()
+    golden: Any,
+    actual: Any,
+    tol: Tolerance,
+    prefix: str = "",
+    skip: frozenset[str] = frozenset(),
+    epochs: tuple[int, int] = (0, 0),
 ) -> tuple[str, Any, Any, str] | None:
-    """First differing field of two decoded messages: ``(path, golden, actual, note)``."""
+    """First differing field of two decoded messages: ``(path, golden, actual, note)``.
+
+    Timestamps (``google.protobuf.Timestamp``) are compared exactly, each after its log's
+    epoch (``epochs``: golden, actual; ns).
+    """
     for name, descriptor, g, a in _fields(golden, actual):
         if name in skip:
             continue
@@ -246,23 +266,27 @@ def _diff_message(
             if len(g) != len(a):
                 return f"{path}.length", len(g), len(a), "lengths differ"
             for i, (gi, ai) in enumerate(zip(g, a, strict=True)):
-                found = _diff_value(descriptor, gi, ai, tol, f"{path}[{i}]")
+                found = _diff_value(descriptor, gi, ai, tol, f"{path}[{i}]", epochs)
                 if found:
                     return found
         else:
-            found = _diff_value(descriptor, g, a, tol, path)
+            found = _diff_value(descriptor, g, a, tol, path, epochs)
             if found:
                 return found
     return None
 
 
 def _diff_value(
-    descriptor: Any, g: Any, a: Any, tol: Tolerance, path: str
+    descriptor: Any, g: Any, a: Any, tol: Tolerance, path: str, epochs: tuple[int, int]
 ) -> tuple[str, Any, Any, str] | None:
     if descriptor.message_type is not None:
         if g is None or a is None:
             return None if g is a else (path, g, a, "present in one log only")
-        return _diff_message(g, a, tol, prefix=f"{path}.")
+        if descriptor.message_type.full_name == _TIMESTAMP:
+            gt = g.seconds * 1_000_000_000 + g.nanos - epochs[0]
+            at = a.seconds * 1_000_000_000 + a.nanos - epochs[1]
+            return None if gt == at else (path, gt, at, "times after the epochs differ (ns)")
+        return _diff_message(g, a, tol, prefix=f"{path}.", epochs=epochs)
     if isinstance(g, float) or isinstance(a, float):
         if not tol.close(float(g), float(a)):
             bound = tol.bound(float(g), float(a))
@@ -296,6 +320,8 @@ def compare_logs(
                 topic, None, None, "schema", g.topics.get(topic), a.topics.get(topic), "channel"
             )
     dt_ns = _dt_ns(g.metadata)
+    g_epoch = log_epoch_ns(g.metadata.get(RUN_METADATA, {}))
+    a_epoch = log_epoch_ns(a.metadata.get(RUN_METADATA, {}))
 
     def step_of(log_time: int) -> int | None:
         return None if dt_ns is None else int(round(log_time / dt_ns))
@@ -303,9 +329,9 @@ def compare_logs(
     g_by_topic: dict[str, list[tuple[int, Any]]] = {}
     a_by_topic: dict[str, list[tuple[int, Any]]] = {}
     for topic, log_time, decoded in g.messages:
-        g_by_topic.setdefault(topic, []).append((log_time, decoded))
+        g_by_topic.setdefault(topic, []).append((log_time - g_epoch, decoded))
     for topic, log_time, decoded in a.messages:
-        a_by_topic.setdefault(topic, []).append((log_time, decoded))
+        a_by_topic.setdefault(topic, []).append((log_time - a_epoch, decoded))
     for topic in sorted(g.topics):
         gm, am = g_by_topic.get(topic, []), a_by_topic.get(topic, [])
         if len(gm) != len(am):
@@ -322,16 +348,20 @@ def compare_logs(
         other = a_by_topic[topic][i][1]
         schema = g.topics[topic][0]
         skip = frozenset(f for s, f in tolerance.skip if s == schema)
-        found = _diff_message(decoded, other, tolerance, skip=skip)
+        found = _diff_message(decoded, other, tolerance, skip=skip, epochs=(g_epoch, a_epoch))
         if found is None:
             continue
         counted[topic] = counted.get(topic, 0) + 1
         if first is None:
             path, gv, av, note = found
-            first = Difference(topic, step_of(log_time), log_time, path, gv, av, note)
+            t = log_time - g_epoch
+            first = Difference(topic, step_of(t), t, path, gv, av, note)
     if first is not None:
         return replace(first, differing_messages=sum(counted.values()))
-    for name, ignore in ((RUN_METADATA, {"scenario_path"}), (RESULT_METADATA, set())):
+    for name, ignore in (
+        (RUN_METADATA, {"scenario_path", LOG_EPOCH_KEY}),
+        (RESULT_METADATA, set()),
+    ):
         gm_, am_ = g.metadata.get(name, {}), a.metadata.get(name, {})
         for key in sorted(set(gm_) | set(am_)):
             if key not in ignore and gm_.get(key) != am_.get(key):
@@ -374,7 +404,7 @@ def run_case(case: GoldenCase, out: Path, scenario: Path | None = None) -> Path:
     path = case.scenario_path() if scenario is None else scenario
     args = ["run", str(path), "--solver", case.solver, "--steps", str(case.steps)]
     args += ["--out", str(out), "--force"]
-    result = CliRunner().invoke(app, args)
+    result = CliRunner().invoke(app, args, env={EPOCH_ENV: GOLDEN_EPOCH})
     if result.exit_code != 0:
         raise RuntimeError(
             f"formcli {' '.join(args)} failed ({result.exit_code}):\n{result.output}"

@@ -32,7 +32,7 @@ from foxglove.websocket import Capability
 from formcli import __version__
 from formcli.log_encoders import StepEncoder
 from formcli.log_mcap import schema_data
-from formcli.log_topics import STATIC_SCENE_TOPIC, sim_ns
+from formcli.log_topics import STATIC_SCENE_TOPIC
 from formcli.records import RunInfo, StepRecord
 
 DEFAULT_HOST = "127.0.0.1"
@@ -76,6 +76,8 @@ class LiveServer:
     speed : float, optional
         Pace :meth:`publish` so that simulation time runs ``speed`` times as fast as the wall
         clock (1.0: real time, so a viewer can follow the run); None (default) never waits.
+    epoch_ns : int
+        Epoch of the log times (ns), as the run's log (:mod:`formcli.log_epoch`).
 
     Notes
     -----
@@ -96,6 +98,7 @@ class LiveServer:
         host: str = DEFAULT_HOST,
         port: int = DEFAULT_PORT,
         speed: float | None = None,
+        epoch_ns: int = 0,
     ) -> None:
         if speed is not None and not speed > 0:
             raise ValueError(f"speed must be > 0 (got {speed!r})")
@@ -103,7 +106,7 @@ class LiveServer:
         self.speed = speed
         self._clock: tuple[float, float] | None = None  # (wall s, simulation s) of step one
         self._host = host
-        self._encoder = StepEncoder(info)
+        self._encoder = StepEncoder(info, epoch_ns)
         self._static_wanted = threading.Event()
         self._closed = False
         self._context = foxglove.Context()
@@ -146,7 +149,7 @@ class LiveServer:
     def _send_static(self) -> None:
         self._static_wanted.clear()
         for topic, data in self._encoder.static_messages():
-            self._channels[topic].log(data, log_time=0)
+            self._channels[topic].log(data, log_time=self._encoder.epoch_ns)
 
     def publish(self, step: StepRecord) -> None:
         """Send every message of one control step (call it for every step, in order).
@@ -154,7 +157,7 @@ class LiveServer:
         Parameters
         ----------
         step : StepRecord
-            Log time of its messages is the simulation time ``round(step.time * 1e9)`` ns.
+            Log time of its messages is ``epoch_ns + round(step.time * 1e9)`` ns.
         """
         if self._closed:
             raise RuntimeError("the live server is closed")
@@ -162,7 +165,7 @@ class LiveServer:
             self._send_static()
         if self.speed is not None:
             self._wait(float(step.time))
-        ns = sim_ns(step.time)
+        ns = self._encoder.log_time(step.time)
         for topic, data in self._encoder.encode(step):
             self._channels[topic].log(data, log_time=ns)
         self._server.broadcast_time(ns)

@@ -32,6 +32,7 @@ from formcli.log_topics import (
     SCENARIO_ATTACHMENT,
     SKIPPED,
     VERSIONS_METADATA,
+    log_epoch_ns,
     solver_topic,
     state_topic,
 )
@@ -140,6 +141,11 @@ class RunLog:
     torque_limits : tuple[np.ndarray, np.ndarray] | None
         ``(min, max)`` wheel torque limits (N·m, shape (2,): right, left; ``-inf``/``inf``
         when unbounded) from the ``formcli.run`` metadata; None when the log does not say.
+    problems : tuple of str
+        What could not be read (corrupt messages or parts, foreign schemas, odd metadata).
+    log_epoch_ns : int
+        The log's epoch (ns since 1970-01-01 UTC): log time = epoch + scenario time; 0 for
+        logs written before the epoch existed. The arrays hold scenario time.
     """
 
     path: Path
@@ -150,6 +156,7 @@ class RunLog:
     topics: dict[str, str]
     torque_limits: tuple[np.ndarray, np.ndarray] | None = None
     problems: tuple[str, ...] = ()
+    log_epoch_ns: int = 0
 
     @property
     def steps(self) -> int:
@@ -535,6 +542,7 @@ def read_log(path: str | Path) -> RunLog:
         topics=col.topics,
         torque_limits=_torque_limits(col),
         problems=tuple(col.problems + _dt_problem(info)),
+        log_epoch_ns=log_epoch_ns(col.metadata.get(RUN_METADATA, {})),
     )
 
 

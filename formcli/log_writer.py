@@ -145,6 +145,10 @@ class RunLogWriter:
     fast : bool
         Use the cheaper message writer (the default; same bytes as mcap's own, which
         ``fast=False`` uses).
+    epoch_ns : int
+        The log's epoch (ns since 1970-01-01 UTC): log time = epoch + scenario time. The
+        commands pass the run's start (:func:`formcli.log_epoch.run_epoch_ns`); the default
+        0 makes log times the scenario time.
 
     Notes
     -----
@@ -159,7 +163,14 @@ class RunLogWriter:
     step or the finalisation is written (:func:`signals_held`).
     """
 
-    def __init__(self, path: Path, info: RunInfo, force: bool = False, fast: bool = True) -> None:
+    def __init__(
+        self,
+        path: Path,
+        info: RunInfo,
+        force: bool = False,
+        fast: bool = True,
+        epoch_ns: int = 0,
+    ) -> None:
         self.path = Path(path)
         check_name(self.path)
         check_target(self.path, force)
@@ -170,7 +181,8 @@ class RunLogWriter:
         self.published: Path | None = None
         self._closed = False
         self._event_sequence = 0
-        self._encoder = StepEncoder(info)
+        self._encoder = StepEncoder(info, epoch_ns)
+        self.epoch_ns = self._encoder.epoch_ns
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, _ = create_partial(self.path, force)
         self._file: IO[bytes] = os.fdopen(fd, "wb")
@@ -180,20 +192,21 @@ class RunLogWriter:
             )
             self._writer.start(profile="", library=f"{LIBRARY_IDENTIFIER} formcli/{__version__}")
             self._writer._fast &= fast
-            self._writer.add_metadata(RUN_METADATA, run_metadata(info, self._encoder.torque_limits))
+            limits = self._encoder.torque_limits
+            self._writer.add_metadata(RUN_METADATA, run_metadata(info, limits, self.epoch_ns))
             self._writer.add_metadata(
                 VERSIONS_METADATA, {str(k): str(v) for k, v in info.versions.items()}
             )
             self._writer.add_attachment(
-                create_time=0,
-                log_time=0,
+                create_time=self.epoch_ns,
+                log_time=self.epoch_ns,
                 name=SCENARIO_ATTACHMENT,
                 media_type="application/yaml",
                 data=info.scenario_text.encode("utf-8"),
             )
             self._channels = self._register_channels()
             static = [(self._channels[t], 0, data) for t, data in self._encoder.static_messages()]
-            self._writer.add_messages(static, 0)
+            self._writer.add_messages(static, self.epoch_ns)
             self._file.flush()
         except OSError as exc:
             raise self._failed(exc, "start") from None
@@ -242,7 +255,7 @@ class RunLogWriter:
         Parameters
         ----------
         step : StepRecord
-            Log time of all its messages is ``round(step.time * 1e9)`` ns (simulation time).
+            Log time of all its messages is ``epoch_ns + round(step.time * 1e9)`` ns.
 
         Raises
         ------
@@ -253,7 +266,7 @@ class RunLogWriter:
         """
         if self._closed:
             raise RuntimeError(f"run log {self.path} is closed")
-        ns = sim_ns(step.time)
+        ns = self._encoder.log_time(step.time)
         seq = int(step.index)
         channels = self._channels
         messages = []

@@ -53,15 +53,19 @@ class StepEncoder:
     ----------
     info : RunInfo
         The run; its scenario text gives the reference path and the torque limits.
+    epoch_ns : int
+        The log's epoch (ns since 1970-01-01 UTC): every timestamp in the messages is the
+        epoch plus the scenario time (:mod:`formcli.log_epoch`).
     """
 
-    def __init__(self, info: RunInfo) -> None:
+    def __init__(self, info: RunInfo, epoch_ns: int = 0) -> None:
         self.info = info
+        self.epoch_ns = int(epoch_ns)
         scenario = parse_scenario(info)
         self.torque_limits = torque_limits(scenario)
         self._records = {r.name: RobotRecords(r.name) for r in info.robots}
         self._tf = TransformEncoder([r.name for r in info.robots])
-        self._scene = SceneEncoder(info, scenario)
+        self._scene = SceneEncoder(info, scenario, self.epoch_ns)
         self._events = EventEncoder(self.torque_limits)
 
     def channels(self) -> list[tuple[str, Any]]:
@@ -79,8 +83,12 @@ class StepEncoder:
         ]
         return out
 
+    def log_time(self, time: float) -> int:
+        """Log time (ns) of scenario time ``time`` (s): the epoch plus ``round(time * 1e9)``."""
+        return self.epoch_ns + sim_ns(time)
+
     def static_messages(self) -> list[tuple[str, bytes]]:
-        """Messages logged once at log time 0: ``[(STATIC_SCENE_TOPIC, bytes)]``."""
+        """Messages logged once at scenario time 0: ``[(STATIC_SCENE_TOPIC, bytes)]``."""
         return [(STATIC_SCENE_TOPIC, self._scene.static)]
 
     def encode(self, step: StepRecord) -> list[tuple[str, bytes]]:
@@ -103,7 +111,7 @@ class StepEncoder:
         KeyError
             A robot of the step is not in the run info.
         """
-        ns = sim_ns(step.time)
+        ns = self.log_time(step.time)
         seconds, nanos = divmod(ns, 1_000_000_000)
         index = int(step.index)
         out: list[tuple[str, bytes]] = []

@@ -10,6 +10,7 @@ from typing import Any
 import yaml
 
 from formcli.log_encoders import events, scene
+from formcli.log_topics import LOG_EPOCH_KEY
 from formcli.records import RunInfo
 
 
@@ -46,11 +47,14 @@ def _limits_json(limits: tuple[list[float], list[float]] | None) -> str:
     return json.dumps({"min": side(limits[0]), "max": side(limits[1])})
 
 
-def run_metadata(info: RunInfo, limits: tuple[list[float], list[float]] | None) -> dict[str, str]:
+def run_metadata(
+    info: RunInfo, limits: tuple[list[float], list[float]] | None, epoch_ns: int = 0
+) -> dict[str, str]:
     """String values of the ``formcli.run`` metadata record.
 
     ``torque_limits`` is JSON ``{"min": [right, left], "max": [right, left]}`` (N·m, ``null``
-    for an unbounded side) or ``null`` when unknown; ``scene`` holds the scene constants.
+    for an unbounded side) or ``null`` when unknown; ``scene`` holds the scene constants;
+    ``log_epoch_ns`` the log's epoch (ns since 1970-01-01 UTC, an integer).
     """
     robots = [asdict(r) for r in info.robots]
     constants = {
@@ -69,4 +73,5 @@ def run_metadata(info: RunInfo, limits: tuple[list[float], list[float]] | None) 
         "robots": json.dumps(robots),
         "torque_limits": _limits_json(limits),
         "scene": json.dumps(constants, sort_keys=True),
+        LOG_EPOCH_KEY: str(int(epoch_ns)),
     }

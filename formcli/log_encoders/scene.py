@@ -136,10 +136,13 @@ class SceneEncoder:
         The run (robots, ``dt`` and planned steps).
     scenario : Scenario or None
         The run's scenario model, for the reference path; None leaves the path out.
+    epoch_ns : int
+        The log's epoch (ns): the time stamp of the messages at scenario time 0.
     """
 
-    def __init__(self, info: RunInfo, scenario: Any) -> None:
+    def __init__(self, info: RunInfo, scenario: Any, epoch_ns: int = 0) -> None:
         self.info = info
+        self._epoch = int(epoch_ns)
         self._trail_every = max(1, int(round(TRAIL_PERIOD / float(info.dt))))
         self._scene = SceneUpdate()
         self._trails = SceneUpdate()
@@ -157,7 +160,7 @@ class SceneEncoder:
         rgba = _LEADER_COLOR if leader is None else _FOLLOWER_COLOR
         length, width, height = BODY_SIZE
         body = self._static_scene.entities.add(
-            id=f"robot/{name}", frame_id=name, frame_locked=True, timestamp=timestamp(0)
+            id=f"robot/{name}", frame_id=name, frame_locked=True, timestamp=timestamp(self._epoch)
         )
         body.cubes.append(
             CubePrimitive(
@@ -178,7 +181,7 @@ class SceneEncoder:
             )
         )
         trail = self._trails.entities.add(
-            id=f"trail/{name}", frame_id=WORLD_FRAME, timestamp=timestamp(0)
+            id=f"trail/{name}", frame_id=WORLD_FRAME, timestamp=timestamp(self._epoch)
         )
         r.trail_stamp = trail.timestamp
         r.trail = trail.lines.add(
@@ -232,7 +235,7 @@ class SceneEncoder:
 
     def _entity(self, r: _RobotScene, entity_id: str) -> SceneEntity:
         entity = self._scene.entities.add(
-            id=entity_id, frame_id=WORLD_FRAME, frame_locked=False, timestamp=timestamp(0)
+            id=entity_id, frame_id=WORLD_FRAME, frame_locked=False, timestamp=timestamp(self._epoch)
         )
         r.stamps.append(entity.timestamp)
         return entity
@@ -246,7 +249,7 @@ class SceneEncoder:
             poses = scenario.leader_reference.poses(times)
             msg.entities.append(
                 SceneEntity(
-                    timestamp=timestamp(0),
+                    timestamp=timestamp(self._epoch),
                     frame_id=WORLD_FRAME,
                     id=f"path/{self._root}",
                     lines=[
