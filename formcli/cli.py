@@ -21,13 +21,11 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.markup import escape
 from rich.table import Table
-
-from solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
 
 from . import compare, plot, solvers_command
 from .closed_loop import ClosedLoop
-from .closed_loop import check_solver as probe_solver
 from .console import console, err_console, fail, progress_bar, warn
 from .errors import RunAborted, SolverSetupError, UserError
 from .live import LiveServer
@@ -35,9 +33,13 @@ from .log_epoch import run_epoch_ns
 from .log_files import OutputPathError, check_name, check_output
 from .log_reader import LogError, log_path_problem, summarize_file
 from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
+from .recording import RunRecorder
 from .records import RunSummary
 from .run_info import run_info
 from .scenario import Scenario, read_scenario
+from .solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
+from .solvers.registry import check_solver as probe_solver
+from .verdict import FormationVerdict
 
 app = typer.Typer(
     add_completion=False,
@@ -76,12 +78,21 @@ def run(
             "--live-speed", min=0.0, help="With --live: simulated s per wall s (0: no pacing)."
         ),
     ] = 1.0,
+    strict: Annotated[
+        bool,
+        typer.Option(
+            "--strict",
+            help="Exit 4 when the run completes but the formation was not reached and held "
+            "(formation.tolerance).",
+        ),
+    ] = False,
 ) -> None:
     """Close the formation loop over the scenario and log every step to MCAP.
 
     Exit codes: 0 completed; 2 bad input (nothing run); 3 aborted (a QP not solved under
-    ``on_failure: abort``, or a non-finite number); 130 / 143 stopped by SIGINT / SIGTERM at
-    the end of a step, the log finalised as "interrupted".
+    ``on_failure: abort``, or a non-finite number); 4 with --strict, completed but the
+    formation not reached; 130 / 143 stopped by SIGINT / SIGTERM at the end of a step, the
+    log finalised as "interrupted".
     """
     with _StopSignals() as stop:
         try:
@@ -162,6 +173,16 @@ def run(
     if outcome.code:
         err_console.print(f"{outcome.message}; the log {out} holds them", highlight=False)
         raise typer.Exit(outcome.code)
+    if strict and not summary["formation"]["reached"]:
+        raise fail(
+            f"--strict: the formation was not reached and held (formation.tolerance); the log "
+            f"{out} holds the run",
+            STRICT_EXIT,
+        )
+
+
+#: Exit code of ``run --strict`` when the run completed but the formation was not reached.
+STRICT_EXIT = 4
 
 
 def validate(
@@ -198,7 +219,7 @@ def validate(
 class _StopSignals:
     """SIGINT and SIGTERM during ``run``.
 
-    Before the first step and after the last (``writer`` None, or ``after`` set) a signal
+    Before the first step and after the last (``recorder`` None, or ``after`` set) a signal
     stops at once. While steps run, the first asks the loop to stop at the end of the
     current step (``signum`` is set) and a second one stops at once (``KeyboardInterrupt``
     between two steps: the writer holds signals back while it writes). Stopping at once
@@ -208,7 +229,7 @@ class _StopSignals:
 
     def __init__(self) -> None:
         self.signum: int | None = None
-        self.writer: RunLogWriter | None = None
+        self.recorder: RunRecorder | None = None
         self.after = False
         self._finalising = False
         self._previous: dict[int, object] = {}
@@ -236,13 +257,12 @@ class _StopSignals:
     def _stopped_at_once(self) -> str:
         """Finalise the open log, if any; say what was kept and where."""
         name = self.name or "SIGINT"
-        writer = self.writer
-        if writer is None:
+        if self.recorder is None:
             return f"stopped by {name} before the first step; no log was written"
+        writer = self.recorder.writer
         if not writer.closed:
-            steps = writer.steps_written
             try:
-                writer.close(RunSummary("interrupted", steps, f"stopped at once by {name}"))
+                self.recorder.close("interrupted", f"stopped at once by {name}")
             except (LogWriteError, OutputPathError) as exc:
                 return f"stopped at once by {name}; {exc}"
         if writer.published is None:
@@ -258,7 +278,7 @@ class _StopSignals:
             return
         first = self.signum is None
         self.signum = self.signum or signum
-        if not first or self.writer is None or self.after:
+        if not first or self.recorder is None or self.after:
             raise KeyboardInterrupt
 
     @property
@@ -288,21 +308,20 @@ def _drive(
     """Run up to ``total`` steps into ``writer`` and finalise the log; stop between steps when
     a signal came (a second one stops at once: :class:`_StopSignals`)."""
     outcome = _Outcome("completed", "", 0)
-    stop.writer = writer
+    recorder = RunRecorder(loop, writer)
+    stop.recorder = recorder
     try:
         with progress_bar() as progress:
             task = progress.add_task(f"{loop.scenario.name} / {loop.solver_name}", total=total)
             for _ in range(total):
                 if stop.signum is not None:
                     break
-                record = loop.step()
-                writer.write_step(record)
+                record = recorder.step()
                 if live is not None:
                     live.publish(record)
                 progress.advance(task)
     except RunAborted as exc:
-        if exc.record is not None:
-            writer.write_step(exc.record)
+        recorder.aborted(exc)
         outcome = _Outcome("aborted", str(exc), exc.exit_code)
     except KeyboardInterrupt:
         raise  # _StopSignals finalises the log and says so
@@ -314,9 +333,8 @@ def _drive(
     if outcome.code == 0 and stop.signum is not None and writer.steps_written < total:
         message = f"interrupted by {stop.name} after {writer.steps_written} of {total} steps"
         outcome = _Outcome("interrupted", message, stop.exit_code)
-    summary = RunSummary(outcome.status, writer.steps_written, outcome.message, loop.summary())
     try:
-        writer.close(summary)
+        recorder.close(outcome.status, outcome.message)
     except LogWriteError as exc:
         raise fail(str(exc), LOG_WRITE_FAILED) from None
     except OutputPathError as exc:
@@ -437,6 +455,13 @@ def _fmt_range(pair: list) -> str:
     return f"[{pair[0]:.4f}, {pair[1]:.4f}]"
 
 
+def _end_time(summary: dict) -> float:
+    """Time of the last step a summary covers (s)."""
+    if not summary["steps"] or summary["dt"] is None:  # dt None: the log's is not a number
+        return 0.0
+    return (summary["steps"] - 1) * summary["dt"]
+
+
 def _print_summary(summary: dict, path: Path) -> None:
     table = Table(title=f"{summary['scenario']} / {summary['solver']}: {summary['steps']} steps")
     for column in ("robot", "role", "tau_r (N·m)", "tau_l (N·m)", "speed (m/s)", "omega (rad/s)"):
@@ -469,6 +494,10 @@ def _print_summary(summary: dict, path: Path) -> None:
     if stats.get("policy_uses"):
         uses = ", ".join(f"{name} x{count}" for name, count in stats["policy_uses"].items())
         console.print(f"failure policy used: {uses}", highlight=False)
+    formation = summary.get("formation")
+    if formation is not None:
+        verdict = FormationVerdict.from_json(formation, _end_time(summary))
+        console.print(escape(verdict.line()), highlight=False)
     status = summary["status"]
     if status == "unfinished":
         status = (

@@ -15,7 +15,7 @@ import math
 import os
 import stat
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
@@ -37,6 +37,7 @@ from formcli.log_topics import (
     state_topic,
 )
 from formcli.records import RobotInfo, RunInfo, RunSummary
+from formcli.verdict import Tolerance, VerdictTracker
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -395,9 +396,21 @@ def _run_info(col: _Collected, path: Path) -> RunInfo:
             steps=int(run["planned_steps"]),
             robots=robots,
             versions=dict(col.metadata.get(VERSIONS_METADATA, {})),
+            tolerance=_tolerance(run),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise LogError(f"{path}: malformed {RUN_METADATA} metadata ({_short(exc)})") from exc
+
+
+def _tolerance(run: dict) -> Tolerance:
+    """The run's formation tolerance; the defaults for logs written before it was recorded."""
+    if "formation_tolerance" not in run:
+        return Tolerance()
+    values = json.loads(run["formation_tolerance"])
+    tolerance = Tolerance(**{k: float(values[k]) for k in asdict(Tolerance())})
+    if not all(math.isfinite(v) and v >= 0 for v in asdict(tolerance).values()):
+        raise ValueError(f"formation_tolerance {values} is not a set of finite values >= 0")
+    return tolerance
 
 
 def _run_summary(col: _Collected, path: Path) -> RunSummary | None:
@@ -683,10 +696,14 @@ class _Summary:
         self.iterations: Counter[int] = Counter()
         self.not_converged = 0
         self.policy_uses: Counter[str] = Counter()
+        followers = [r.name for r in info.robots if r.leader is not None]
+        self.verdict = VerdictTracker(followers, info.tolerance)
+        self.end_s = 0.0  # time of the last step added (s)
 
     def add(
         self,
         name: str,
+        time: np.ndarray,
         state: np.ndarray,
         converged: np.ndarray,
         iterations: np.ndarray,
@@ -694,10 +711,14 @@ class _Summary:
         status: list[str],
         policy: list[str],
     ) -> None:
-        """One robot's block: ``state`` shape (k, 6) tau_r, tau_l, u, omega, distance error
-        (m), angle error (deg); the others shape (k,)."""
+        """One robot's block of consecutive steps: ``time`` (s) shape (k,), ``state`` shape
+        (k, 6) tau_r, tau_l, u, omega, distance error (m), angle error (deg); the others
+        shape (k,)."""
         if state.shape[0] == 0:
             return
+        self.end_s = max(self.end_s, float(time[-1]))
+        for t, d, a in zip(time.tolist(), state[:, 4].tolist(), state[:, 5].tolist(), strict=True):
+            self.verdict.add(t, name, d, a)  # ignores the root leader
         columns = dict(zip(("tau_r", "tau_l", "speed", "omega"), state.T[:4], strict=True))
         self.robots[name].add(
             columns,
@@ -751,6 +772,7 @@ class _Summary:
                 "policy_uses": dict(sorted(self.policy_uses.items())),
             },
             "message": log_result.message if log_result is not None else "",
+            "formation": self.verdict.verdict(self.end_s).to_json(),
             "problems": list(problems),
         }
 
@@ -778,6 +800,9 @@ def summarize(log: RunLog) -> dict:
         for (status ``"skipped"``: after the robot whose failure aborted the run) are left out
         of ``solver_stats``. Statistics of an empty log are None. Solve-time quantiles are
         exact up to ``EXACT_VALUES`` QPs, within ``QUANTILE_RELATIVE_ERROR`` beyond.
+        ``formation`` is the formation verdict of the steps read
+        (``FormationVerdict.to_json``: ``reached``, ``tolerance``, per follower
+        ``settled_at_s``, ``max_distance_error_after_m``, ``max_angle_error_after_deg``).
     """
     summary = _Summary(log.info)
     summary.steps = log.steps
@@ -785,7 +810,9 @@ def summarize(log: RunLog) -> dict:
         columns = np.column_stack(
             [r.torque, r.state[:, 3], r.state[:, 4], r.distance_error, r.angle_error_deg]
         )
-        summary.add(name, columns, r.converged, r.iterations, r.solve_time_ms, r.status, r.policy)
+        summary.add(
+            name, r.time, columns, r.converged, r.iterations, r.solve_time_ms, r.status, r.policy
+        )
     return summary.result(log.result, log.finished, list(log.problems))
 
 
@@ -842,6 +869,7 @@ class _StepStream:
             ).reshape(len(st), 6)
             self.summary.add(
                 name,
+                np.array([float(m.time) for m in st], dtype=float),
                 state,
                 np.array([bool(m.converged) for m in so], dtype=bool),
                 np.array([int(m.iterations) for m in so], dtype=np.int64),

@@ -90,7 +90,7 @@ CHUNK_SIZE = 64 * 1024
 """Uncompressed chunk size (bytes) after which a chunk is compressed and written."""
 
 
-LOG_WRITE_FAILED = 4
+LOG_WRITE_FAILED = 5
 """Exit code of a command whose log could not be written (disk full, file-size limit, I/O)."""
 
 

@@ -73,5 +73,6 @@ def run_metadata(
         "robots": json.dumps(robots),
         "torque_limits": _limits_json(limits),
         "scene": json.dumps(constants, sort_keys=True),
+        "formation_tolerance": json.dumps(asdict(info.tolerance), sort_keys=True),
         LOG_EPOCH_KEY: str(int(epoch_ns)),
     }

@@ -1,0 +1,553 @@
+"""The Pydantic models of a scenario file, with the rules of each field.
+
+Units: metres, seconds, kilograms, newton-metres; angles in degrees in the file (``*_deg``
+fields), radians inside the program. Every model forbids unknown keys and non-finite numbers.
+
+The ``mpc`` rules are field validators, not a check after the whole section: Pydantic skips
+such a check when any field of the section fails, which would hide a problem behind another
+(the ``simulation`` rule reads ``dt`` and ``duration`` only; the rules across sections,
+``checks``, run on the raw data when the file is not valid).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Sequence
+from typing import Annotated, Any, Literal, Union
+
+import numpy as np
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    NonNegativeFloat,
+    PositiveFloat,
+    PositiveInt,
+    Tag,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+
+from ..formation import Convention
+from ..mpc import MPCSettings
+from ..robot import RobotParams
+from ..trajectory import LeaderReference, StraightQuadratic
+from ..verdict import Tolerance
+from .checks import (
+    MAX_STEPS,
+    POSE,
+    TORQUES,
+    Issue,
+    _num,
+    _raise,
+    graph_issues,
+    reference_issues,
+    torque_issues,
+)
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+class InitialState(_Model):
+    """Robot state at t = 0."""
+
+    x: float = Field(0.0, description="Position x in the world frame at t = 0 (m).")
+    y: float = Field(0.0, description="Position y in the world frame at t = 0 (m).")
+    heading_deg: float = Field(
+        0.0, description="Heading at t = 0, counter-clockwise from the world x axis (deg)."
+    )
+    speed: float = Field(0.0, description="Forward speed u at t = 0 (m/s).")
+    omega: float = Field(0.0, description="Turn rate at t = 0, counter-clockwise (rad/s).")
+
+    def vector(self) -> np.ndarray:
+        """``[x, y, psi, u, omega]`` (5,), psi in rad."""
+        return np.array([self.x, self.y, np.deg2rad(self.heading_deg), self.speed, self.omega])
+
+
+class Robot(_Model):
+    """One differential-drive robot (defaults: the paper's robot)."""
+
+    name: str = Field(
+        min_length=1,
+        pattern=r"^[A-Za-z0-9_.-]+$",
+        description="Unique robot name (letters, digits, _ . -), used in topics and in "
+        "formation. Required.",
+    )
+    mass: PositiveFloat = Field(2.0, description="Mass m, > 0 (kg).")
+    wheel_radius: PositiveFloat = Field(0.05, description="Wheel radius r, > 0 (m).")
+    half_axle: PositiveFloat = Field(
+        0.05, description="Half the distance between the wheels b, > 0 (m)."
+    )
+    inertia: PositiveFloat = Field(
+        1.0, description="Moment of inertia I_z about the centre of mass, > 0 (kg·m²)."
+    )
+    initial_state: InitialState = Field(
+        InitialState(),
+        description="State at t = 0; need not lie on the leader's path or in the follower's "
+        "slot (an offset is a transient the MPC closes).",
+    )
+    initial_torque: tuple[float, float] = Field(
+        (0.0, 0.0),
+        description="Torques [right, left] applied before t = 0, the MPC's u(k-1) at the "
+        "first step; inside mpc.torque_limits (N·m).",
+    )
+
+    def params(self) -> RobotParams:
+        return RobotParams(self.mass, self.wheel_radius, self.half_axle, self.inertia)
+
+
+class Follower(_Model):
+    """A follower keeps ``distance`` and ``angle_deg`` to its ``leader``."""
+
+    name: str = Field(description="The follower: one of the robots, listed once. Required.")
+    leader: str = Field(
+        description="The robot it follows: the root leader or another follower. Required."
+    )
+    distance: PositiveFloat = Field(
+        description="Desired distance L_d to its leader, > 0 (m). Required."
+    )
+    angle_deg: float = Field(
+        description="Desired angle Psi_d to its leader, counter-clockwise from the axis that "
+        "formation.convention names (deg). Required."
+    )
+
+
+class FormationTolerance(_Model):
+    """When a follower counts as in its slot, for the run's verdict (``formcli.verdict``)."""
+
+    distance_m: PositiveFloat = Field(
+        0.01, description="Largest |distance error| to its leader that counts as in slot (m)."
+    )
+    angle_deg: PositiveFloat = Field(
+        0.5, description="Largest |angle error| to its leader that counts as in slot (deg)."
+    )
+    hold_s: NonNegativeFloat = Field(
+        2.0,
+        description="How long before the end of the run a follower must have settled for "
+        "the formation to count as reached (s).",
+    )
+
+    def to_tolerance(self) -> Tolerance:
+        return Tolerance(self.distance_m, self.angle_deg, self.hold_s)
+
+
+class Formation(_Model):
+    """Who follows whom, at which distance and angle."""
+
+    convention: Convention = Field(
+        "lateral",
+        description="Axis the followers' angle_deg is measured from, in the leader's frame: "
+        "'lateral' from its left axis (the paper's 16.7 and 163.3 deg are a symmetric wedge), "
+        "'heading' from its heading.",
+    )
+    followers: list[Follower] = Field(
+        [],
+        description="One entry per follower; every robot but the root leader is listed.",
+    )
+    tolerance: FormationTolerance = Field(
+        FormationTolerance(),
+        description="When a follower counts as in its slot, for the run's formation verdict.",
+    )
+
+
+class Limits(_Model):
+    """Lower and upper limits; ``null`` leaves that side unbounded."""
+
+    min: list[float | None] = Field(
+        description="Lower limits, one per input or output, null for none (unit of the "
+        "limited quantity). Required."
+    )
+    max: list[float | None] = Field(
+        description="Upper limits, one per input or output, null for none (unit of the "
+        "limited quantity). Required."
+    )
+
+    def arrays(self, size: int, label: str) -> tuple[np.ndarray, np.ndarray]:
+        if len(self.min) != size or len(self.max) != size:
+            raise ValueError(f"{label} needs {size} values in min and in max")
+        lo = np.array([-np.inf if v is None else v for v in self.min], dtype=float)
+        hi = np.array([np.inf if v is None else v for v in self.max], dtype=float)
+        return lo, hi
+
+    def issues(self, label: str, names: Sequence[str]) -> list[Issue]:
+        """Problems of these limits for values ``names`` (one per input or output)."""
+        size = len(names)
+        found = []
+        for side in ("min", "max"):
+            values = getattr(self, side)
+            if len(values) != size:
+                found.append(
+                    (
+                        (label, side),
+                        f"needs {size} values ({', '.join(names)}), null for no limit "
+                        f"(found {len(values)})",
+                    )
+                )
+        if found:
+            return found
+        for i, (lo, hi) in enumerate(zip(self.min, self.max, strict=True)):
+            if lo is not None and hi is not None and not lo < hi:
+                found.append(
+                    (
+                        (label, "min", i),
+                        f"must be below {label}.max.{i} = {_num(hi)} ({names[i]}; found "
+                        f"{_num(lo)})",
+                    )
+                )
+        return found
+
+
+def _below(issues: list[Issue]) -> list[Issue]:
+    """``issues`` located below their field: the field's name (the first part) dropped."""
+    return [(loc[1:], message) for loc, message in issues]
+
+
+def _unbounded(size: int) -> Limits:
+    return Limits(min=[None] * size, max=[None] * size)
+
+
+class SoftOutputLimits(_Model):
+    """Output limits as soft constraints: slack ``s >= 0`` per output, over the horizon.
+
+    The rows become ``y_min - s <= y <= y_max + s`` and the cost gains
+    ``penalty * ||s||^2 + linear_penalty * sum(s)`` (units of the cost per m² or rad²,
+    compare with Q).
+    """
+
+    penalty: PositiveFloat = Field(
+        description="Weight rho of the squared slack, > 0; compare with Q (cost per m² or "
+        "rad²). Required."
+    )
+    linear_penalty: NonNegativeFloat = Field(
+        0.0,
+        description="Weight of the slack itself, >= 0; large enough, a limit that can be met "
+        "is met exactly (cost per m or rad).",
+    )
+
+
+class MPC(_Model):
+    """MPC settings shared by every robot."""
+
+    horizon: PositiveInt = Field(10, description="Prediction horizon N, >= 1 (steps).")
+    control_horizon: PositiveInt = Field(
+        3,
+        description="Control horizon Nu, 1 <= Nu <= N: torque increments chosen, the "
+        "torques held after (steps).",
+    )
+    Q: tuple[float, float, float] = Field(
+        (100.0, 500.0, 0.1),
+        description="Diagonal weight of the [x, y, psi] tracking errors, each >= 0, not all 0 "
+        "(1/m², 1/m², 1/rad²).",
+    )
+    R: tuple[float, float] = Field(
+        (0.1, 0.1),
+        description="Diagonal weight of the [right, left] torque increments, each > 0 (1/(N·m)²).",
+    )
+    torque_limits: Limits = Field(
+        Limits(min=[-0.5, -0.5], max=[0.5, 0.5]),
+        description="Wheel torque limits {min: [right, left], max: [right, left]} (N·m).",
+    )
+    torque_increment_limits: Limits = Field(
+        _unbounded(2),
+        description="Limits on each step's torque change [right, left]; must allow 0 (N·m "
+        "per step).",
+    )
+    output_limits: Limits = Field(
+        _unbounded(3),
+        description="Limits on the predicted pose [x, y, psi] over the horizon (m, m, rad).",
+    )
+    soft_output_limits: SoftOutputLimits | None = Field(
+        None,
+        description="null: output_limits are hard constraints; a mapping makes them soft, "
+        "with one slack per limited output.",
+    )
+    linearise: Literal["shifted", "hold"] = Field(
+        "shifted",
+        description="Nominal trajectory the QP is linearised about: 'shifted', the previous "
+        "plan shifted by one step; 'hold', u(k-1) held as the paper writes.",
+    )
+
+    # Field validators, not one after-model check: Pydantic skips a model's own checks when
+    # any of its fields fails, and each problem of a file must be reported with the others.
+    # Each raises the problems of its field (locations below the field) at once.
+
+    @field_validator("control_horizon")
+    @classmethod
+    def _check_control_horizon(cls, value: int, info: ValidationInfo) -> int:
+        horizon = info.data.get("horizon")  # absent when the horizon is not valid itself
+        if horizon is not None and value > horizon:
+            _raise("MPC", [((), f"must be <= horizon (N = {horizon}; found {value})")])
+        return value
+
+    @field_validator("Q")
+    @classmethod
+    def _check_Q(cls, value: tuple[float, float, float]) -> tuple[float, float, float]:
+        issues: list[Issue] = [
+            ((i,), f"every weight must be >= 0 (found {_num(q)})")
+            for i, q in enumerate(value)
+            if q < 0
+        ]
+        if max(value) <= 0:
+            issues.append(((), "at least one weight must be > 0, or nothing is tracked"))
+        _raise("MPC", issues)
+        return value
+
+    @field_validator("R")
+    @classmethod
+    def _check_R(cls, value: tuple[float, float]) -> tuple[float, float]:
+        _raise(
+            "MPC",
+            [
+                (
+                    (i,),
+                    "every weight must be > 0 (R > 0 keeps the QP strictly convex; found "
+                    f"{_num(r)})",
+                )
+                for i, r in enumerate(value)
+                if r <= 0
+            ],
+        )
+        return value
+
+    @field_validator("torque_limits", "output_limits")
+    @classmethod
+    def _check_limits(cls, value: Limits, info: ValidationInfo) -> Limits:
+        names = TORQUES if info.field_name == "torque_limits" else POSE
+        _raise("MPC", _below(value.issues(str(info.field_name), names)))
+        return value
+
+    @field_validator("torque_increment_limits")
+    @classmethod
+    def _check_increment_limits(cls, value: Limits) -> Limits:
+        label = "torque_increment_limits"
+        issues = value.issues(label, TORQUES)
+        if not issues:
+            lo, hi = value.arrays(2, label)
+            for i in range(2):
+                for side, bad in (("min", lo[i] > 0), ("max", hi[i] < 0)):
+                    if bad:
+                        found = lo[i] if side == "min" else hi[i]
+                        issues.append(
+                            (
+                                (label, side, i),
+                                "must allow a zero increment (min <= 0 <= max), or holding "
+                                f"the torque is infeasible (found {_num(found)})",
+                            )
+                        )
+        _raise("MPC", _below(issues))
+        return value
+
+    @field_validator("soft_output_limits")
+    @classmethod
+    def _check_soft_output_limits(
+        cls, value: SoftOutputLimits | None, info: ValidationInfo
+    ) -> SoftOutputLimits | None:
+        limits = info.data.get("output_limits")  # absent when the output limits are not valid
+        if value is None or limits is None:
+            return value
+        lo, hi = limits.arrays(3, "output_limits")
+        if not (np.any(np.isfinite(lo)) or np.any(np.isfinite(hi))):
+            message = (
+                "has no effect: every output limit is null; set mpc.output_limits or remove "
+                "soft_output_limits"
+            )
+            _raise("MPC", [((), message)])
+        return value
+
+    def settings(self) -> MPCSettings:
+        tau_lo, tau_hi = self.torque_limits.arrays(2, "torque_limits")
+        dtau_lo, dtau_hi = self.torque_increment_limits.arrays(2, "torque_increment_limits")
+        y_lo, y_hi = self.output_limits.arrays(3, "output_limits")
+        soft = self.soft_output_limits
+        return MPCSettings(
+            horizon=self.horizon,
+            control_horizon=self.control_horizon,
+            Q=np.array(self.Q, dtype=float),
+            R=np.array(self.R, dtype=float),
+            tau_min=tau_lo,
+            tau_max=tau_hi,
+            dtau_min=dtau_lo,
+            dtau_max=dtau_hi,
+            y_min=y_lo,
+            y_max=y_hi,
+            linearise=self.linearise,
+            slack_penalty=None if soft is None else soft.penalty,
+            slack_linear_penalty=0.0 if soft is None else soft.linear_penalty,
+        )
+
+
+class Simulation(_Model):
+    """Sample time and length of the run."""
+
+    dt: PositiveFloat = Field(
+        0.05, description="Sample time h of the MPC and of the plant's Euler step, > 0 (s)."
+    )
+    duration: PositiveFloat = Field(
+        20.0, description="Length of the run, a whole number of steps of dt, > 0 (s)."
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> Simulation:
+        ratio = self.duration / self.dt
+        issues: list[Issue] = []
+        if ratio < 0.5:
+            issues.append(
+                (
+                    ("duration",),
+                    f"must be at least one step of dt = {_num(self.dt)} s "
+                    f"(found {_num(self.duration)})",
+                )
+            )
+        elif abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
+            below = math.floor(ratio) * self.dt
+            issues.append(
+                (
+                    ("duration",),
+                    f"must be a whole number of steps of dt = {_num(self.dt)} s: "
+                    f"{_num(self.duration)} s is {ratio:.4g} steps; use {_num(below)} or "
+                    f"{_num(below + self.dt)}",
+                )
+            )
+        elif round(ratio) > MAX_STEPS:
+            issues.append(
+                (
+                    ("duration",),
+                    f"asks for {round(ratio):,} steps of dt = {_num(self.dt)} s; at most "
+                    f"{MAX_STEPS:,}",
+                )
+            )
+        _raise("Simulation", issues)
+        return self
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+
+SolverOptions = dict[str, float | int | str | bool]
+
+
+class FallbackPolicy(_Model):
+    """Solve a failed step's QP again with another solver (one instance per robot)."""
+
+    fallback: str = Field(
+        min_length=1, description="Solver that solves the failed QP again. Required."
+    )
+    options: SolverOptions = Field({}, description="The fallback solver's options.")
+    then: Literal["abort", "hold"] = Field(
+        "abort", description="What happens when the fallback fails too: 'abort' or 'hold'."
+    )
+
+
+def _policy_variant(value: Any) -> str:
+    return "fallback_mapping" if isinstance(value, dict | FallbackPolicy) else "abort_or_hold"
+
+
+OnFailure = Annotated[
+    Union[  # noqa: UP007 - tagged members need the Union form
+        Annotated[Literal["abort", "hold"], Tag("abort_or_hold")],
+        Annotated[FallbackPolicy, Tag("fallback_mapping")],
+    ],
+    Discriminator(_policy_variant),
+]
+
+
+class SolverChoice(_Model):
+    """The QP solver and what happens when a QP is not solved."""
+
+    name: str = Field(
+        "sdn",
+        description="QP solver: sdn, osqp, proxsuite, cvxpy, a qpsolvers backend or a plugin "
+        "(formcli solvers lists them); run --solver overrides it.",
+    )
+    options: SolverOptions = Field(
+        {},
+        description="Options passed to the solver (for sdn: method, atol, rtol, max_iter, dt0).",
+    )
+    on_failure: OnFailure = Field(
+        "abort",
+        description="When a QP is not solved: 'abort' stops the run (exit 3), 'hold' applies "
+        "the previous torques, {fallback: NAME, options, then} solves it again with NAME.",
+    )
+
+    @property
+    def fallback(self) -> FallbackPolicy | None:
+        """The fallback policy, or None for ``abort`` and ``hold``."""
+        return self.on_failure if isinstance(self.on_failure, FallbackPolicy) else None
+
+    def policy_name(self) -> str:
+        """``"abort"``, ``"hold"`` or ``"fallback:NAME"``."""
+        fallback = self.fallback
+        return str(self.on_failure) if fallback is None else f"fallback:{fallback.fallback}"
+
+
+# ----------------------------------------------------------------- cross-section rules
+
+
+class Scenario(_Model):
+    """A whole run: robots, formation, leader reference, MPC, simulation and solver."""
+
+    name: str = Field(
+        "scenario",
+        description="The scenario's name: shown in titles and the progress bar, stored in "
+        "the log; the default log file is named after the file, not this.",
+    )
+    description: str = Field(
+        "", description="Free text for people; kept in the scenario copy attached to the log."
+    )
+    robots: list[Robot] = Field(
+        min_length=1, description="Every robot of the run, at least one. Required."
+    )
+    formation: Formation = Field(
+        Formation(), description="Who follows whom; exactly one robot follows nobody."
+    )
+    leader_reference: LeaderReference = Field(
+        StraightQuadratic(),
+        description="The root leader's path, chosen by type: straight_quadratic (default), "
+        "line, circle or waypoints.",
+    )
+    mpc: MPC = Field(MPC(), description="Horizons, weights and limits, the same for every robot.")
+    simulation: Simulation = Field(Simulation(), description="Sample time and duration.")
+    solver: SolverChoice = Field(
+        SolverChoice(), description="QP solver, its options and the failure policy."
+    )
+
+    @model_validator(mode="after")
+    def _check_sections(self) -> Scenario:
+        issues = graph_issues([r.name for r in self.robots], self.formation.followers)
+        issues += torque_issues([r.initial_torque for r in self.robots], self.mpc.torque_limits)
+        issues += reference_issues(self.leader_reference, self.simulation, self.mpc.horizon)
+        _raise("Scenario", issues)
+        return self
+
+    @property
+    def root(self) -> str:
+        """Name of the root leader."""
+        followers = {f.name for f in self.formation.followers}
+        return next(r.name for r in self.robots if r.name not in followers)
+
+    def robot(self, name: str) -> Robot:
+        return next(r for r in self.robots if r.name == name)
+
+    def follower(self, name: str) -> Follower | None:
+        return next((f for f in self.formation.followers if f.name == name), None)
+
+    def control_order(self) -> Iterator[Robot]:
+        """Robots with every leader before its followers (root first)."""
+        done: set[str] = set()
+        pending = list(self.robots)
+        while pending:
+            for robot in pending:
+                f = self.follower(robot.name)
+                if f is None or f.leader in done:
+                    done.add(robot.name)
+                    pending.remove(robot)
+                    yield robot
+                    break
+
+
+# ------------------------------------------------------------------------ reading files
