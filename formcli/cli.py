@@ -3,7 +3,7 @@
 Every error a user can fix (missing file, bad YAML, failed validation, unknown solver, an
 output file that exists) is printed as one paragraph on stderr with exit code 2, no traceback.
 A run that stops early exits 3 (aborted: a QP not solved under ``on_failure: abort``, or a
-non-finite number), 130 (SIGINT) or 143 (SIGTERM), with its log finalised; 4 when the log
+non-finite number), 130 (SIGINT) or 143 (SIGTERM), with its log finalised; 5 when the log
 cannot be written (disk full, file-size limit, I/O error).
 """
 
@@ -32,7 +32,7 @@ from .live import LiveServer
 from .log_epoch import run_epoch_ns
 from .log_files import OutputPathError, check_name, check_output
 from .log_reader import LogError, log_path_problem, summarize_file
-from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
+from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter, writing
 from .recording import RunRecorder
 from .records import RunSummary
 from .run_info import run_info
@@ -91,8 +91,8 @@ def run(
 
     Exit codes: 0 completed; 2 bad input (nothing run); 3 aborted (a QP not solved under
     ``on_failure: abort``, or a non-finite number); 4 with --strict, completed but the
-    formation not reached; 130 / 143 stopped by SIGINT / SIGTERM at the end of a step, the
-    log finalised as "interrupted".
+    formation not reached; 5 the log could not be written (disk full, file-size limit);
+    130 / 143 stopped by SIGINT / SIGTERM, the log finalised as "interrupted".
     """
     with _StopSignals() as stop:
         try:
@@ -221,8 +221,8 @@ class _StopSignals:
 
     Before the first step and after the last (``recorder`` None, or ``after`` set) a signal
     stops at once. While steps run, the first asks the loop to stop at the end of the
-    current step (``signum`` is set) and a second one stops at once (``KeyboardInterrupt``
-    between two steps: the writer holds signals back while it writes). Stopping at once
+    current step (``signum`` is set) and a second one stops at once (``KeyboardInterrupt``,
+    but never while the log is written: then at the end of that step). Stopping at once
     still finalises an open log as "interrupted", and every stop says what was kept and
     where, with exit code 128 + the signal number. Handlers are installed in the main
     thread only, and the previous ones restored on exit."""
@@ -278,7 +278,9 @@ class _StopSignals:
             return
         first = self.signum is None
         self.signum = self.signum or signum
-        if not first or self.recorder is None or self.after:
+        if self.recorder is None or self.after:  # no log open: stop at once
+            raise KeyboardInterrupt
+        if not first and not writing():  # in a step, not in its writing: stop at once
             raise KeyboardInterrupt
 
     @property

@@ -106,21 +106,42 @@ class LogWriteError(OSError):
         self.kept = kept
 
 
+_writing = 0  # sections of log writing now running (see writing())
+
+
+def writing() -> bool:
+    """Whether a log is being written now (a step or the finalisation).
+
+    A signal handler that raises (``KeyboardInterrupt``) should not while this is true: a
+    signal the system delivered just before :func:`signals_held` blocked it still runs its
+    Python handler inside the section. ``formcli run``'s handler then defers the stop to
+    the end of the step.
+    """
+    return _writing > 0
+
+
 @contextlib.contextmanager
 def signals_held() -> Iterator[None]:
     """Hold SIGINT and SIGTERM back while the block runs (they are delivered after it).
 
     A step or the finalisation is then written whole or not at all: a signal's
-    ``KeyboardInterrupt`` can only come between two of them.
+    ``KeyboardInterrupt`` comes between two of them (with a handler that checks
+    :func:`writing`; Python's default handler may still fire inside for a signal that came
+    just before the block).
     """
-    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
-        yield
-        return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+    global _writing
+    _writing += 1
     try:
-        yield
+        if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
+            yield
+            return
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+        try:
+            yield
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        _writing -= 1
 
 
 _HELD = {signal.SIGINT, signal.SIGTERM}
@@ -385,6 +406,7 @@ __all__ = [
     "run_metadata",
     "schema_data",
     "signals_held",
+    "writing",
     "sim_ns",
     "solver_topic",
     "state_topic",

@@ -2,7 +2,7 @@
 names that fit, nothing replaced without --force, and a full disk ending cleanly.
 
 Each class is tried through the writer and through the command line (exit 2 for a path the
-user can change, 4 for a log that cannot be written), and each checks that no other file
+user can change, 5 for a log that cannot be written), and each checks that no other file
 was created, changed or removed.
 """
 
@@ -299,9 +299,9 @@ def _limit_file_size(limit: int):
 
 @pytest.mark.skipif(not hasattr(resource, "RLIMIT_FSIZE"), reason="no file-size limit")
 @pytest.mark.parametrize(("limit", "kept"), [(60_000, True), (2_000, False)])
-def test_run_on_a_full_disk_exits_4(tmp_path: Path, limit: int, kept: bool) -> None:
+def test_run_on_a_full_disk_exits_5(tmp_path: Path, limit: int, kept: bool) -> None:
     """Issue 11 row 10, through the command line of a real process: a file-size limit makes
-    the log's writes fail as a full disk does. One error line, exit 4, no traceback; the
+    the log's writes fail as a full disk does. One error line, exit 5, no traceback; the
     partial log kept when it holds steps, else removed; no other file."""
     out = tmp_path / "r.mcap"
     result = subprocess.run(
