@@ -371,7 +371,7 @@ class RunLogWriter:
             return
         if exc is None:
             status, message = "completed", ""
-        elif isinstance(exc, KeyboardInterrupt):
+        elif isinstance(exc, (KeyboardInterrupt, SystemExit)):  # Ctrl-C, a signal's exit
             status, message = "interrupted", "interrupted by the user"
         else:
             status, message = "aborted", f"{type(exc).__name__}: {exc}"
