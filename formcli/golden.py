@@ -9,10 +9,10 @@ this order, and stops at the first difference:
    relative to its log's epoch (``log_epoch_ns`` of ``formcli.run``; 0 in logs written
    before it existed), so a golden written at one epoch checks a run at another;
 3. every message, in file order, decoded with the schemas stored in each file: every field
-   equal, floating-point fields within ``|a - b| <= abs_tol + rel_tol * max(|a|, |b|)``
-   (NaN equals NaN), every other field (integers such as ``iterations``, strings, booleans,
-   enums, repeated-field lengths) exactly; wall-clock fields (``SolverStep.solve_time_ms``) are
-   skipped;
+   equal (timestamps exactly, after each log's epoch), floating-point fields within
+   ``|a - b| <= abs_tol + rel_tol * max(|a|, |b|)`` (NaN equals NaN), every other field
+   (integers such as ``iterations``, strings, booleans, enums, repeated-field lengths)
+   exactly; wall-clock fields (``SolverStep.solve_time_ms``) are skipped;
 4. the ``formcli.run`` metadata (but for ``scenario_path`` and ``log_epoch_ns``) and
    ``formcli.result``; the package versions are not compared.
 
