@@ -54,34 +54,20 @@ class EventEncoder:
         s = robot.solve
         if s.status == SKIPPED:  # no solver ran: only the robot that failed has events
             return
-        bounds = self._bounds
-        if bounds is None:
-            if not s.converged or policy:
-                self._append(events, robot, index, time, tau_r, tau_l, policy, None)
-            return
-        lo_r, lo_l, hi_r, hi_l = bounds
-        states = [
-            "max" if tau_r >= hi_r else ("min" if tau_r <= lo_r else None),
-            "max" if tau_l >= hi_l else ("min" if tau_l <= lo_l else None),
-        ]
-        previous = self._limit_state.get(robot.name, [None, None])
-        if not s.converged or policy or states != previous:
-            self._append(events, robot, index, time, tau_r, tau_l, policy, states)
-
-    def _append(
-        self,
-        events: list[Log],
-        robot: RobotStep,
-        index: int,
-        time: float,
-        tau_r: float,
-        tau_l: float,
-        policy: str,
-        states: list[str | None] | None,
-    ) -> None:
-        """``states`` are the wheels' limit states now (None, "min", "max"), None without limits."""
-        s = robot.solve
         name = robot.name
+        bounds = self._bounds
+        states: list[str | None] | None = None  # per wheel: None, "min", "max"
+        if bounds is None:
+            if s.converged and not policy:
+                return
+        else:
+            lo_r, lo_l, hi_r, hi_l = bounds
+            states = [
+                "max" if tau_r >= hi_r else ("min" if tau_r <= lo_r else None),
+                "max" if tau_l >= hi_l else ("min" if tau_l <= lo_l else None),
+            ]
+            if s.converged and not policy and states == self._limit_state.get(name, [None, None]):
+                return  # the common case: nothing happened
         where = f"step {index} (t = {time:.3f} s)"
         if not s.converged:
             events.append(
