@@ -36,8 +36,9 @@ import numpy as np
 from .closed_loop import ClosedLoop
 from .errors import RunAborted, ScenarioError, SolverSetupError, UserError
 from .log_epoch import run_epoch_ns
+from .log_files import OutputPathError, check_name, check_output
 from .log_reader import RobotLog, RunLog, read_log, summarize
-from .log_writer import RunLogWriter, partial_path
+from .log_writer import RunLogWriter
 from .recording import RunRecorder
 from .records import RunSummary
 from .run_info import run_info
@@ -423,7 +424,12 @@ def _log_target(log: str | os.PathLike | None, force: bool, scenario: Path) -> I
         with tempfile.TemporaryDirectory(prefix="formcli-run-") as folder:
             yield Path(folder) / "run.mcap"
         return
-    target = Path(log).expanduser().resolve()
+    try:
+        check_name(Path(log), "log=")  # first: a name too long makes every other check fail
+    except OutputPathError as exc:
+        raise UserError(str(exc)) from None
+    target = Path(log).expanduser()
+    target = target.parent.resolve() / target.name  # a link at the name is refused below
     if target.is_dir():
         example = Path(log) / "run.mcap"
         raise UserError(f"log={log} is a directory; give a file name such as {example}")
@@ -431,9 +437,10 @@ def _log_target(log: str | os.PathLike | None, force: bool, scenario: Path) -> I
         raise UserError(f"log={log}: the directory {target.parent} does not exist; create it first")
     if target == scenario.expanduser().resolve():
         raise UserError(f"log={log} is the scenario file itself; choose another log name")
-    for existing in (target, partial_path(target)):
-        if existing.exists() and not force:
-            raise UserError(f"log={log}: {existing} exists; pass force=True to replace it")
+    try:  # the rules of `formcli run --out` (formcli.log_files): links, locks, --force
+        check_output(target, force, "log=")
+    except OutputPathError as exc:
+        raise UserError(str(exc).replace("--force", "force=True")) from None
     yield target
 
 

@@ -340,3 +340,28 @@ def test_compare_out_dir_follows_the_rules_of_run(tmp_path: Path) -> None:
     link.symlink_to("elsewhere.mcap")
     assert_user_error(invoke(*args, "--force"), "symbolic link")
     assert not (tmp_path / "elsewhere.mcap").exists()
+
+
+def test_the_api_follows_the_rules_of_run(tmp_path: Path) -> None:
+    """``formcli.api.run(log=...)`` uses the same check: no writing through a link, names
+    that fit, a locked log refused."""
+    from formcli import api
+    from formcli.errors import UserError
+
+    precious = tmp_path / "precious.txt"
+    precious.write_text("precious")
+    link = tmp_path / "link.mcap"
+    link.symlink_to(precious.name)
+    with pytest.raises(UserError, match="symbolic link"):
+        api.run(PAPER, steps=2, log=link, force=True)
+    assert precious.read_text() == "precious" and link.is_symlink()
+    with pytest.raises(UserError, match="choose a shorter name"):
+        api.run(PAPER, steps=2, log=tmp_path / ("f" * 250 + ".mcap"))
+    partial_path(tmp_path / "r.mcap").write_bytes(b"left")
+    with pytest.raises(UserError, match="force=True"):
+        api.run(PAPER, steps=2, log=tmp_path / "r.mcap")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        ".r.mcap.partial",
+        "link.mcap",
+        "precious.txt",
+    ]
