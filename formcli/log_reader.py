@@ -41,6 +41,10 @@ from formcli.verdict import Tolerance, VerdictTracker
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
+MAX_RECORD = 256 << 20
+"""Largest MCAP record read (bytes; formcli's chunks are about 64 KiB): a garbled length
+cannot make the reader load a whole file."""
+
 
 class LogError(ValueError):
     """The file is not an MCAP file, or not a formcli run log."""
@@ -307,7 +311,7 @@ def _records(stream: IO[bytes], size: int, col: _Collected, bad_chunks: list[int
         skip_magic=False,
         emit_chunks=True,
         validate_crcs=True,
-        record_size_limit=max(size, 1 << 20),
+        record_size_limit=min(max(size, 1 << 20), MAX_RECORD),
     )
     records = iter(reader.records)
     while True:
