@@ -27,9 +27,11 @@ flushed as they complete, so a killed run leaves a readable partial file that lo
 Cost: :class:`StepEncoder` builds every message once and afterwards only sets the fields that
 change (fixed geometry, colours and the reference path are never rebuilt), and the MCAP
 records of a step are packed in one pass (:class:`formcli.log_mcap.FastWriter`). On the 2-core
-development machine a step of the paper's three robots costs about 0.07 ms to encode and
-0.04 ms to write (0.11 ms, 45 ms for the 400-step run; opening and closing the file add about
-9 ms); the encoded step is about 2.8 kB before compression (the static scene, once, 8 kB).
+development machine a step of the paper's three robots costs about 0.085 ms to encode and
+0.045 ms to write (0.13 ms, 52 ms for the 400-step run; opening and closing the file add
+about 9 ms): one encoder per topic family costs about 20 % more than the single encoder it
+replaced (measured in one process against it). The encoded step is about 2.8 kB before
+compression (the static scene, once, 8 kB).
 """
 
 from __future__ import annotations
@@ -38,10 +40,9 @@ import contextlib
 import json
 import os
 import signal
-from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
-from typing import IO
+from typing import IO, Any
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
@@ -120,30 +121,41 @@ def writing() -> bool:
     return _writing > 0
 
 
-@contextlib.contextmanager
-def signals_held() -> Iterator[None]:
+class signals_held:  # noqa: N801 - used as a function: ``with signals_held():``
     """Hold SIGINT and SIGTERM back while the block runs (they are delivered after it).
 
     A step or the finalisation is then written whole or not at all: a signal's
-    ``KeyboardInterrupt`` comes between two of them (with a handler that checks
-    :func:`writing`; Python's default handler may still fire inside for a signal that came
-    just before the block).
+    ``KeyboardInterrupt`` comes between two of them. Under Python's default SIGINT handler
+    the signals are masked (a signal that came just before the mask may still fire inside);
+    under another handler, that handler is expected to check :func:`writing` (as
+    ``formcli run``'s does) and nothing is masked. A class, not a generator: it runs at
+    every step.
     """
-    global _writing
-    _writing += 1
-    try:
-        if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
-            yield
-            return
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+
+    __slots__ = ("_previous",)
+
+    def __enter__(self) -> None:
+        global _writing
+        _writing += 1
+        # Python's own SIGINT handler raises anywhere: block it. A handler that checks
+        # writing() (formcli run's) needs no mask, which saves two system calls a step.
+        cooperative = signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+        self._previous = None if cooperative or not _MASK else _block()
+
+    def __exit__(self, *exc: object) -> None:
+        global _writing
         try:
-            yield
+            if self._previous is not None:
+                signal.pthread_sigmask(signal.SIG_SETMASK, self._previous)
         finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-    finally:
-        _writing -= 1
+            _writing -= 1
 
 
+def _block() -> Any:
+    return signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+
+
+_MASK = hasattr(signal, "pthread_sigmask")
 _HELD = {signal.SIGINT, signal.SIGTERM}
 
 

@@ -67,6 +67,10 @@ class StepEncoder:
         self._tf = TransformEncoder([r.name for r in info.robots])
         self._scene = SceneEncoder(info, scenario, self.epoch_ns)
         self._events = EventEncoder(self.torque_limits)
+        self._slots = {  # per robot: its records, transform and scene parts
+            r.name: (self._records[r.name], self._tf.handle(r.name), self._scene.handle(r.name))
+            for r in info.robots
+        }
 
     def channels(self) -> list[tuple[str, Any]]:
         """``(topic, message class)`` of every channel, in registration order."""
@@ -117,16 +121,18 @@ class StepEncoder:
         out: list[tuple[str, bytes]] = []
         events: list[Log] = []
         poses = []
+        robot_events = self._events.robot
         for robot in step.robots:
-            records = self._records.get(robot.name)
-            if records is None:
+            slot = self._slots.get(robot.name)
+            if slot is None:
                 raise KeyError(f"robot {robot.name!r} is not in the run info")
+            records, tf, scene = slot
             x, y, psi, ref_x, ref_y, ref_psi, error, tau_r, tau_l, policy = records.encode(
                 robot, index, step.time, out
             )
-            self._tf.update(robot.name, x, y, psi, seconds, nanos)
-            poses.append((robot.name, x, y, ref_x, ref_y, ref_psi, error))
-            self._events.robot(events, robot, index, step.time, tau_r, tau_l, policy)
+            poses.append((tf, scene, x, y, psi, ref_x, ref_y, ref_psi, error))
+            robot_events(events, robot, index, step.time, tau_r, tau_l, policy)
+        self._tf.update(poses, seconds, nanos)
         scene, trails = self._scene.encode(poses, index, seconds, nanos)
         out.append((TF_TOPIC, self._tf.serialize()))
         out.append((SCENE_TOPIC, scene))

@@ -121,6 +121,7 @@ class _RobotScene:
         self.trail: Any = None  # repeated Point3 of the stored trail (on TRAILS_TOPIC)
         self.trail_stamp: Any = None
         self.head: tuple[Any, Any] | None = None  # last stored point and current position
+        self.leader_scene: _RobotScene | None = None  # the leader's, for the link
         self.reference: Any = None  # root leader: position of the reference sphere
         self.desired: tuple[Any, Any, Any, Any] | None = None  # follower: ghost poses
         self.link: tuple[Any, Any, Any] | None = None  # follower: link ends and colour
@@ -150,6 +151,8 @@ class SceneEncoder:
         self._robots: dict[str, _RobotScene] = {}
         for robot in info.robots:
             self._robots[robot.name] = self._build_robot(robot.name, robot.leader)
+        for r in self._robots.values():
+            r.leader_scene = self._robots.get(r.leader) if r.leader is not None else None
         self._root = next((r.name for r in info.robots if r.leader is None), None)
         self.static = self._build_static(scenario)
 
@@ -267,20 +270,21 @@ class SceneEncoder:
 
     # -- every step -----------------------------------------------------------------------
 
+    def handle(self, name: str) -> _RobotScene:
+        """What :meth:`encode` takes for robot ``name`` (its parts of the scene)."""
+        return self._robots[name]
+
     def encode(
-        self,
-        poses: list[tuple[str, float, float, float, float, float, float]],
-        index: int,
-        seconds: int,
-        nanos: int,
+        self, poses: list[tuple], index: int, seconds: int, nanos: int
     ) -> tuple[bytes, bytes | None]:
         """Update the scene for one step and serialize it.
 
         Parameters
         ----------
         poses : list of tuple
-            ``(name, x, y, ref_x, ref_y, ref_psi, tracking error)`` (m, rad) of every robot
-            of the step, in the step's order.
+            Per robot of the step, in the step's order, ``(_, handle, x, y, psi, ref_x,
+            ref_y, ref_psi, tracking error)``: its :meth:`handle`, pose and reference
+            (m, rad) and formation error (m).
         index : int
             Step index (trail points are stored every ``TRAIL_PERIOD``).
         seconds, nanos : int
@@ -292,12 +296,10 @@ class SceneEncoder:
             The ``/scene`` message and the ``/scene/trails`` message, the latter None when no
             trail point was stored at this step.
         """
-        robots = self._robots
-        for name, x, y, *_ in poses:
-            robots[name].position = (x, y)
+        for _, r, x, y, *_ in poses:
+            r.position = (x, y)
         stored = False
-        for name, x, y, ref_x, ref_y, ref_psi, error in poses:
-            r = robots[name]
+        for _, r, x, y, _, ref_x, ref_y, ref_psi, error in poses:
             for stamp in r.stamps:
                 stamp.seconds = seconds
                 stamp.nanos = nanos
@@ -313,7 +315,7 @@ class SceneEncoder:
                     orientation.z = qz
                     orientation.w = qw
             if r.link is not None:
-                leader = robots.get(r.leader) if r.leader is not None else None
+                leader = r.leader_scene
                 lx, ly = leader.position if leader is not None else (math.nan, math.nan)
                 a, b, rgba = r.link
                 a.x = x

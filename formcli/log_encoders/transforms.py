@@ -38,15 +38,28 @@ class TransformEncoder:
             # Sub-message handles: fetching one from its parent costs more than setting a field.
             self._handles[name] = (t.translation, t.rotation, t.timestamp)
 
-    def update(self, name: str, x: float, y: float, psi: float, seconds: int, nanos: int) -> None:
-        """Set robot ``name``'s transform to pose ``(x, y, psi)`` (m, rad) at the given time."""
-        translation, rotation, stamp = self._handles[name]
-        stamp.seconds = seconds
-        stamp.nanos = nanos
-        translation.x = x
-        translation.y = y
-        rotation.z = math.sin(psi / 2.0)
-        rotation.w = math.cos(psi / 2.0)
+    def handle(self, name: str) -> tuple[Any, Any, Any]:
+        """What :meth:`update` takes for robot ``name`` (its transform's parts)."""
+        return self._handles[name]
+
+    def update(self, poses: list[tuple], seconds: int, nanos: int) -> None:
+        """Set the transforms of one step.
+
+        Parameters
+        ----------
+        poses : list of tuple
+            Per robot of the step ``(handle, _, x, y, psi, ...)``: its :meth:`handle` and
+            pose (m, rad); further items are ignored.
+        seconds, nanos : int
+            Log time of the step.
+        """
+        for (translation, rotation, stamp), _, x, y, psi, *_ in poses:
+            stamp.seconds = seconds
+            stamp.nanos = nanos
+            translation.x = x
+            translation.y = y
+            rotation.z = math.sin(psi / 2.0)
+            rotation.w = math.cos(psi / 2.0)
 
     def serialize(self) -> bytes:
         """The message as it stands."""
