@@ -365,9 +365,21 @@ class RunLogWriter:
             self.published = self.path
         return self.path
 
+    def discard(self) -> None:
+        """Abandon an open log: close it and remove its partial file (nothing is published).
+
+        For a run stopped before its first step, which leaves no log.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        with contextlib.suppress(OSError, ValueError):
+            self._file.close()
+        self.partial_path.unlink(missing_ok=True)
+
     @property
     def closed(self) -> bool:
-        """Whether :meth:`close` has been called (or a write failed)."""
+        """Whether :meth:`close` or :meth:`discard` has been called (or a write failed)."""
         return self._closed
 
     def __enter__(self) -> RunLogWriter:
