@@ -43,8 +43,13 @@ def plot_command(
     """Draw a run log's figures (the paper's Figs. 2-6, formation errors, solver stats), or a
     sweep's: a map over two grid parameters, a line with quantile bands over one, histograms
     of sampled parameters."""
-    if not is_sweep_dir(path):
-        if path.is_dir():
+    try:
+        sweep = is_sweep_dir(path)
+        directory = not sweep and path.is_dir()
+    except OSError:  # a name too long, say: the log plotter reports it
+        sweep = directory = False
+    if not sweep:
+        if directory:
             raise fail(
                 f"{path} is a directory without {RESULTS}; give an MCAP log written by "
                 "`formcli run` or a directory written by `formcli sweep`"

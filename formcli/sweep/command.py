@@ -9,6 +9,8 @@ stopped by SIGINT / SIGTERM, every finished row kept (``--resume`` runs the rest
 from __future__ import annotations
 
 import shutil
+import signal
+import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -75,7 +77,6 @@ def sweep_command(
     Writes DIR/results.parquet (one row per case, as cases finish), DIR/sweep.yaml and, per
     --logs, DIR/logs/case-NNNN.mcap; prints a summary table.
     """
-    from ..cli import _StopSignals
     from .results import read_results
     from .runner import connect, run_sweep  # pyarrow, distributed: imported for a sweep only
 
@@ -111,7 +112,7 @@ def sweep_command(
         except KeyboardInterrupt:
             raise fail(
                 f"stopped at once by a second signal; the finished rows are in {out / RESULTS}",
-                130,
+                stop.exit_code or 130,
             ) from None
     print_summary(read_results(out), outcome, out)
     if outcome.interrupted:
@@ -122,6 +123,43 @@ def sweep_command(
             soft_wrap=True,
         )
         raise typer.Exit(stop.exit_code or 130)
+
+
+class _StopSignals:
+    """SIGINT and SIGTERM during a sweep: the first asks it to stop (``signum`` is set: no
+    case is submitted any more, the finished rows are kept); a second one stops at once
+    (``KeyboardInterrupt``). Installed in the main thread only, the previous handlers put
+    back on exit."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict[int, object] = {}
+
+    def __enter__(self) -> _StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._previous[sig] = signal.getsignal(sig)
+                signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)  # type: ignore[arg-type]
+        self._previous.clear()
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    @property
+    def name(self) -> str:
+        return "" if self.signum is None else signal.Signals(self.signum).name
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal number: 130 for SIGINT, 143 for SIGTERM."""
+        return 0 if self.signum is None else 128 + self.signum
 
 
 def _check_out(out: Path, sweep: Sweep, resume: bool, force: bool) -> set[int]:
