@@ -7,12 +7,20 @@ indices from the top, as a Pydantic error location reads). Error messages can th
 ``file:line:column``.
 
 Duplicate keys (which YAML loaders silently collapse to the last one) are reported as
-problems, and a document whose aliases expand to more than :data:`MAX_NODES` nodes is refused
-before anything walks or validates it.
+problems. Scalars are read with the YAML 1.2 core schema (``true``/``false`` only are booleans,
+``yes``, ``on`` and ``1:20`` are text; ``017`` is 17, octal is ``0o17``) and only its tags are
+constructed (no ``!!timestamp``, ``!!binary``, ``!!set``...). Merge keys (``<<``) are kept.
+
+Hostile documents end in an error, never in a crash or a hang (the limits are in
+:mod:`formcli.limits`): nesting deeper than ``MAX_DEPTH`` (aliases and merges expanded) and
+more than ``MAX_NODES`` nodes (aliases counted at every use) are refused while composing or
+before anything walks, constructs or validates the document; so is an alias that refers to
+its own anchor (``robots: &r [*r]``), which would expand without end.
 """
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field
@@ -20,23 +28,141 @@ from typing import Any
 
 import yaml
 
-MAX_NODES = 200_000
-"""Largest number of nodes (aliases counted at every use) a scenario file may expand to."""
+from .limits import MAX_DEPTH, MAX_NODES
 
 Path_ = tuple[Hashable, ...]
 _MERGE_TAG = "tag:yaml.org,2002:merge"
 
 
-class SafeLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that also reads ``1e3`` and ``1.0e-3`` as numbers (as YAML 1.2 does;
-    YAML 1.1 wants a dot and a signed exponent, and reads them as text otherwise)."""
-
-
-SafeLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
-    list("-+0123456789."),
+_TAG = "tag:yaml.org,2002:"
+_CORE_NULL = re.compile(r"^(?:~|null|Null|NULL|)$")
+_CORE_BOOL = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$")
+_CORE_INT = re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$")
+_CORE_FLOAT = re.compile(
+    r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?"
+    r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"
 )
+
+
+class SafeLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` with the YAML 1.2 core schema for scalars and a bounded composer.
+
+    Implicit types: null (``~``, ``null``, empty), booleans (``true``, ``false`` in three
+    spellings), integers (decimal, ``0o`` octal, ``0x`` hex), floats (``1.5``, ``1e3``,
+    ``.inf``, ``.nan``); everything else is a string (``yes``, ``on``, ``1:20``,
+    ``2024-01-01``). The same rules hold for explicit ``!!bool``, ``!!int`` and ``!!float``
+    tags; tags outside the core schema are refused. Composing refuses nesting deeper than
+    ``MAX_DEPTH`` and more than ``MAX_NODES`` nodes as soon as it meets them.
+    """
+
+    yaml_implicit_resolvers: dict = {}
+    yaml_constructors: dict = {}
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self._depth = 0
+        self._composed = 0
+
+    def compose_node(self, parent: yaml.Node | None, index: object) -> yaml.Node:
+        if self.check_event(yaml.AliasEvent):
+            return super().compose_node(parent, index)
+        mark = self.peek_event().start_mark
+        self._depth += 1
+        self._composed += 1
+        if self._depth > MAX_DEPTH:
+            raise TooLargeError(_too_deep(), Position.of(mark))
+        if self._composed > MAX_NODES:
+            raise TooLargeError(_too_many(), Position.of(mark))
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+
+def _scalar_error(node: yaml.Node, kind: str, rule: str) -> yaml.constructor.ConstructorError:
+    text = (
+        node.value
+        if len(node.value) <= 40
+        else f"{node.value[:30]}... ({len(node.value)} characters)"
+    )
+    return yaml.constructor.ConstructorError(
+        None, None, f"{text!r} is not {kind} ({rule})", node.start_mark
+    )
+
+
+def _construct_bool(loader: SafeLoader, node: yaml.ScalarNode) -> bool:
+    value = loader.construct_scalar(node)
+    if not _CORE_BOOL.match(value):
+        raise _scalar_error(node, "a boolean", "YAML 1.2: true or false")
+    return value.lower() == "true"
+
+
+def _construct_int(loader: SafeLoader, node: yaml.ScalarNode) -> int:
+    value = loader.construct_scalar(node)
+    if not _CORE_INT.match(value):
+        raise _scalar_error(node, "an integer", "YAML 1.2: decimal digits, 0o octal or 0x hex")
+    try:
+        if value.startswith(("0o", "0x")):
+            return int(value[2:], 8 if value[1] == "o" else 16)
+        return int(value)
+    except ValueError as exc:  # more digits than Python converts
+        raise _scalar_error(node, "a usable integer", str(exc)) from None
+
+
+def _construct_float(loader: SafeLoader, node: yaml.ScalarNode) -> float:
+    value = loader.construct_scalar(node)
+    if not _CORE_FLOAT.match(value):
+        raise _scalar_error(node, "a number", "YAML 1.2: such as 1.5, -2e-3, .inf or .nan")
+    if value.lstrip("+-").lower() == ".inf":
+        return -math.inf if value.startswith("-") else math.inf
+    if value.lower() == ".nan":
+        return math.nan
+    return float(value)
+
+
+def _construct_other(loader: SafeLoader, node: yaml.Node) -> None:
+    raise yaml.constructor.ConstructorError(
+        None,
+        None,
+        f"could not determine a constructor for the tag {node.tag!r}: a scenario holds "
+        "only mappings, lists, strings, numbers, booleans and null",
+        node.start_mark,
+    )
+
+
+for _tag, _pattern, _first in (
+    ("null", _CORE_NULL, ["~", "n", "N", ""]),
+    ("bool", _CORE_BOOL, list("tTfF")),
+    ("int", _CORE_INT, list("-+0123456789")),
+    ("float", _CORE_FLOAT, list("-+0123456789.")),
+    ("merge", re.compile(r"^(?:<<)$"), ["<"]),
+):
+    SafeLoader.add_implicit_resolver(_TAG + _tag, _pattern, _first)
+for _tag, _constructor in (
+    ("null", yaml.SafeLoader.construct_yaml_null),
+    ("bool", _construct_bool),
+    ("int", _construct_int),
+    ("float", _construct_float),
+    ("str", yaml.SafeLoader.construct_yaml_str),
+    ("seq", yaml.SafeLoader.construct_yaml_seq),
+    ("map", yaml.SafeLoader.construct_yaml_map),
+    (None, _construct_other),
+):
+    SafeLoader.add_constructor(None if _tag is None else _TAG + _tag, _constructor)
+
+
+def _too_deep() -> str:
+    return (
+        f"nests lists and mappings more than {MAX_DEPTH} deep (aliases and merges expanded); "
+        "a scenario nests 5 deep"
+    )
+
+
+def _too_many() -> str:
+    return (
+        f"expands to more than {MAX_NODES:,} YAML nodes (aliases are counted at every use); "
+        "a scenario is much smaller"
+    )
 
 
 @dataclass(frozen=True)
@@ -61,7 +187,13 @@ class YAMLSyntaxError(ValueError):
 
 
 class TooLargeError(ValueError):
-    """The document expands to more than :data:`MAX_NODES` nodes."""
+    """The document is nested too deep, has or expands to too many nodes, or an alias refers
+    to its own anchor; ``position`` is where (None if unknown)."""
+
+    def __init__(self, message: str, position: Position | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.position = position
 
 
 @dataclass(frozen=True)
@@ -134,10 +266,11 @@ def load(text: str) -> Located:
     Raises
     ------
     YAMLSyntaxError
-        The text is not YAML (or holds more than one document, or a tag the safe loader
-        does not construct).
+        The text is not YAML (or holds more than one document, a tag outside the core
+        schema, a scalar its tag does not read, or a bad merge key such as ``<<: 5``).
     TooLargeError
-        The document expands to more than :data:`MAX_NODES` nodes.
+        The document nests deeper than ``MAX_DEPTH``, has or expands to more than
+        ``MAX_NODES`` nodes, or holds an alias inside its own anchor.
     """
     try:
         loader = SafeLoader(text)
@@ -149,24 +282,67 @@ def load(text: str) -> Located:
     try:
         try:
             node = loader.get_single_node()
+            if node is None:
+                return Located(data=None, values={(): Position(1, 1)})
+            _check_graph(node)
+            located = Located(data=None)
+            _walk(loader, node, (), located)
+            located.data = loader.construct_document(node)
         except yaml.MarkedYAMLError as exc:
             raise YAMLSyntaxError(_describe(exc), _mark(exc)) from None
         except yaml.YAMLError as exc:
             raise YAMLSyntaxError(str(exc), None) from None
-        if node is None:
-            return Located(data=None, values={(): Position(1, 1)})
-        located = Located(data=None)
-        _walk(loader, node, (), located, [0])
-        try:
-            located.data = loader.construct_document(node)
-        except yaml.MarkedYAMLError as exc:
-            raise YAMLSyntaxError(_describe(exc), _mark(exc)) from None
-        except (yaml.YAMLError, TypeError, ValueError) as exc:
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, TooLargeError):
+                raise
             # e.g. a list or mapping used as a mapping key
             raise YAMLSyntaxError(f"cannot be read as data ({exc})", None) from None
+        except RecursionError:  # not expected within MAX_DEPTH; never a traceback
+            raise TooLargeError(_too_deep()) from None
         return located
     finally:
         loader.dispose()
+
+
+def _children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.MappingNode):
+        return [part for pair in node.value for part in pair]
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    return []
+
+
+def _check_graph(root: yaml.Node) -> None:
+    """Refuse a composed document that nests too deep, expands to too many nodes or refers
+    to itself, walking it as it expands (aliases and merges followed) without recursion; the
+    work is bounded by ``MAX_NODES``."""
+    stack = [(root, iter(_children(root)))]
+    on_path = {id(root)}
+    count = 1
+    while stack:
+        node, children = stack[-1]
+        child = next(children, None)
+        if child is None:
+            stack.pop()
+            on_path.discard(id(node))
+            continue
+        where = Position.of(child.start_mark)
+        if id(child) in on_path:
+            anchor = f" &{child.anchor}" if getattr(child, "anchor", None) else ""
+            raise TooLargeError(
+                f"an alias refers to its own anchor{anchor} (the {child.id} at line "
+                f"{where.line}, column {where.column}): the document would expand without end",
+                where,
+            )
+        count += 1
+        if count > MAX_NODES:
+            raise TooLargeError(_too_many(), where)
+        if len(stack) >= MAX_DEPTH:
+            raise TooLargeError(_too_deep(), where)
+        grandchildren = _children(child)
+        if grandchildren:
+            stack.append((child, iter(grandchildren)))
+            on_path.add(id(child))
 
 
 def _mark(exc: yaml.MarkedYAMLError) -> Position | None:
@@ -194,15 +370,8 @@ def _key(loader: yaml.SafeLoader, node: yaml.Node) -> Hashable:
     return f"<{node.id} key at line {node.start_mark.line + 1}>"
 
 
-def _walk(
-    loader: yaml.SafeLoader, node: yaml.Node, path: Path_, out: Located, count: list[int]
-) -> None:
-    count[0] += 1
-    if count[0] > MAX_NODES:
-        raise TooLargeError(
-            f"expands to more than {MAX_NODES} YAML nodes (aliases are counted at every use); "
-            "a scenario is much smaller"
-        )
+def _walk(loader: yaml.SafeLoader, node: yaml.Node, path: Path_, out: Located) -> None:
+    """Record the positions of ``node``'s keys and items (``_check_graph`` bounds its depth)."""
     out.values.setdefault(path, Position.of(node.start_mark))
     if isinstance(node, yaml.MappingNode):
         out.mappings.add(path)
@@ -220,10 +389,10 @@ def _walk(
             child = (*path, _key(loader, key_node))
             out.keys[child] = Position.of(key_node.start_mark)
             out.values[child] = Position.of(value_node.start_mark)
-            _walk(loader, value_node, child, out, count)
+            _walk(loader, value_node, child, out)
     elif isinstance(node, yaml.SequenceNode):
         for index, item in enumerate(node.value):
             child = (*path, index)
             out.keys[child] = Position.of(item.start_mark)
             out.values[child] = Position.of(item.start_mark)
-            _walk(loader, item, child, out, count)
+            _walk(loader, item, child, out)

@@ -1,0 +1,44 @@
+"""The limits formcli puts on its input, in one place (docs/RELIABILITY.md lists them).
+
+Each limit exists so that bad or hostile input ends with a clear error (exit 2) instead of
+a hang, a crash or the machine's memory: a scenario file is read with a bound, parsed with a
+bounded depth and node count, and a problem is refused before its first step when its QPs
+could not be built or solved in reasonable memory and time.
+"""
+
+from __future__ import annotations
+
+MAX_FILE_BYTES = 1 << 20
+"""Largest scenario file read (1 MiB; ``scenarios/paper.yaml`` is about 3 KB). Files are read
+with this bound, so a device or an endless stream is never read whole."""
+
+MAX_NODES = 100_000
+"""Most YAML nodes a scenario file may hold or expand to (aliases counted at every use)."""
+
+MAX_DEPTH = 32
+"""Most nodes on a path from the top of a scenario file to a value, the value included, with
+aliases and merges expanded (a waypoint's coordinate is 5 deep: the file, leader_reference,
+points, the point, the number)."""
+
+MAX_STEPS = 10_000_000
+"""Most control steps a scenario may ask for (duration / dt)."""
+
+MIN_DT = 1e-9
+"""Smallest sample time (s): the log stamps messages in whole nanoseconds, so a shorter step
+would give several steps one log time."""
+
+MAX_HORIZON = 1000
+"""Longest prediction horizon N (steps)."""
+
+MAX_CONTROL_HORIZON = 200
+"""Longest control horizon Nu (steps): the QP has 2 Nu variables."""
+
+MAX_ROBOTS = 1000
+"""Most robots in a scenario."""
+
+MAX_QP_BYTES = 256 << 20
+"""Largest memory one robot's QP and its prediction may take (256 MiB of float64 arrays)."""
+
+MAX_STEP_FLOP = 2e10
+"""Most floating-point operations one control step of every robot may take (about 20 GFLOP:
+seconds per step on one core); a larger problem is refused, stating what it would need."""
