@@ -54,7 +54,8 @@ def read_text(path: str | Path, limit: int = MAX_FILE_BYTES) -> str:
         mode = os.fstat(fd).st_mode
         if not stat.S_ISREG(mode):
             raise InputFileError(
-                f"is {_kind(mode)}, not a regular file; formcli reads scenario files only"
+                f"cannot be read: it is {_kind(mode)}, not a regular file (formcli reads "
+                "scenario files only)"
             )
         chunks, size = [], 0
         while size <= limit:

@@ -10,13 +10,14 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, model_validator
+from pydantic import BaseModel, Field, PositiveFloat, model_validator
 
 from .angles import wrap
+from .strict_types import SCENARIO_CONFIG, Pair
 
 
 class _Reference(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+    model_config = SCENARIO_CONFIG
 
     def poses(self, t: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -44,7 +45,7 @@ class StraightQuadratic(_Reference):
     """
 
     type: Literal["straight_quadratic"] = "straight_quadratic"
-    start: tuple[float, float] = (0.0, 0.0)  # m, (x0, y0)
+    start: Pair = (0.0, 0.0)  # m, (x0, y0)
     speed_x: PositiveFloat = 1.0  # m/s along x
     curve_start_x: float = 5.0  # m, x1
     curvature: float = 0.00625  # 1/m, a
@@ -73,7 +74,7 @@ class StraightLine(_Reference):
     """Constant speed along a fixed heading."""
 
     type: Literal["line"] = "line"
-    start: tuple[float, float] = (0.0, 0.0)  # m
+    start: Pair = (0.0, 0.0)  # m
     heading_deg: float = 0.0  # deg, from the x axis, counter-clockwise
     speed: PositiveFloat = 1.0  # m/s
 
@@ -89,7 +90,7 @@ class Circle(_Reference):
     """Constant speed around a circle; ``clockwise`` picks the direction."""
 
     type: Literal["circle"] = "circle"
-    center: tuple[float, float] = (0.0, 0.0)  # m
+    center: Pair = (0.0, 0.0)  # m
     radius: PositiveFloat = 5.0  # m
     speed: PositiveFloat = 1.0  # m/s
     start_angle_deg: float = -90.0  # deg, polar angle of the start point about the centre
@@ -116,7 +117,7 @@ class Waypoints(_Reference):
     """
 
     type: Literal["waypoints"] = "waypoints"
-    points: list[tuple[float, float]] = Field(min_length=2)  # m
+    points: list[Pair] = Field(min_length=2)  # m
     speed: PositiveFloat = 1.0  # m/s
 
     @model_validator(mode="after")

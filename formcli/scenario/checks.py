@@ -20,8 +20,7 @@ from ..errors import RULE_ERROR
 if TYPE_CHECKING:
     from .models import Follower, Limits, Simulation
 
-MAX_STEPS = 10_000_000
-"""Most control steps a scenario may ask for (duration / dt)."""
+from ..limits import MAX_STEPS  # noqa: F401 - re-exported by formcli.scenario
 
 Loc = tuple[Hashable, ...]
 Issue = tuple[Loc, str]

@@ -23,6 +23,7 @@ from pydantic import BaseModel, Field, PositiveInt, TypeAdapter, ValidationError
 
 from .. import yaml_positions
 from ..errors import Problem, ScenarioError, problems_from_validation
+from ..text_input import InputFileError, read_text
 from ..trajectory import LeaderReference
 from .checks import Issue, Loc, _raise, graph_issues, reference_issues, torque_issues
 from .models import MPC, Follower, Limits, Scenario, Simulation, SolverOptions
@@ -247,21 +248,18 @@ def read_scenario(
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_text(path)
     except FileNotFoundError:
         raise ScenarioError(path, ["the file does not exist; check the path"]) from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError, OSError) as exc:
-        raise ScenarioError(path, [f"cannot be read as a text file ({exc})"]) from None
+    except InputFileError as exc:
+        raise ScenarioError(path, [str(exc)]) from None
     try:
         located = yaml_positions.load(text)
-    except yaml_positions.YAMLSyntaxError as exc:
+    except (yaml_positions.YAMLSyntaxError, yaml_positions.TooLargeError) as exc:
         line = None if exc.position is None else exc.position.line
         column = None if exc.position is None else exc.position.column
-        raise ScenarioError(
-            path, [Problem(f"is not valid YAML: {exc.message}", "", line, column)]
-        ) from None
-    except yaml_positions.TooLargeError as exc:
-        raise ScenarioError(path, [str(exc)]) from None
+        prefix = "is not valid YAML: " if isinstance(exc, yaml_positions.YAMLSyntaxError) else ""
+        raise ScenarioError(path, [Problem(prefix + exc.message, "", line, column)]) from None
     data = located.data
     if not isinstance(data, dict):
         raise ScenarioError(

@@ -18,7 +18,6 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import (
     BaseModel,
-    ConfigDict,
     Discriminator,
     Field,
     NonNegativeFloat,
@@ -33,6 +32,7 @@ from pydantic import (
 from ..formation import Convention
 from ..mpc import MPCSettings
 from ..robot import RobotParams
+from ..strict_types import SCENARIO_CONFIG, Pair, Triple
 from ..trajectory import LeaderReference, StraightQuadratic
 from .checks import (
     MAX_STEPS,
@@ -48,7 +48,7 @@ from .checks import (
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+    model_config = SCENARIO_CONFIG
 
 
 class InitialState(_Model):
@@ -74,7 +74,7 @@ class Robot(_Model):
     half_axle: PositiveFloat = 0.05  # m
     inertia: PositiveFloat = 1.0  # kg m^2
     initial_state: InitialState = InitialState()
-    initial_torque: tuple[float, float] = (0.0, 0.0)  # N m, (right, left) before t = 0
+    initial_torque: Pair = (0.0, 0.0)  # N m, (right, left) before t = 0
 
     def params(self) -> RobotParams:
         return RobotParams(self.mass, self.wheel_radius, self.half_axle, self.inertia)
@@ -161,8 +161,8 @@ class MPC(_Model):
 
     horizon: PositiveInt = 10  # N, steps
     control_horizon: PositiveInt = 3  # Nu, steps
-    Q: tuple[float, float, float] = (100.0, 500.0, 0.1)  # weights on x, y, psi errors
-    R: tuple[float, float] = (0.1, 0.1)  # weights on torque increments
+    Q: Triple = (100.0, 500.0, 0.1)  # weights on x, y, psi errors
+    R: Pair = (0.1, 0.1)  # weights on torque increments
     torque_limits: Limits = Limits(min=[-0.5, -0.5], max=[0.5, 0.5])  # N m (right, left)
     torque_increment_limits: Limits = _unbounded(2)  # N m per step
     output_limits: Limits = _unbounded(3)  # m, m, rad on the pose

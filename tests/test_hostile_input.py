@@ -1,0 +1,144 @@
+"""Hostile scenario files through `formcli validate` (issue 11, §2 rows 1-5, 7, 9): each ends
+with exit 2, one clear error naming the file and the field, no traceback, nothing written.
+
+The loader's own cases are in test_yaml_positions.py and test_text_input.py; these hold the
+whole command to the contract.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+
+import pytest
+from cli_helpers import assert_user_error, invoke
+from paths import PAPER
+
+PAPER_TEXT = PAPER.read_text(encoding="utf-8")
+
+
+def _edit(old: str, new: str, text: str = PAPER_TEXT) -> str:
+    """``text`` with the first ``old`` (a whole value, not a prefix of a longer one) replaced."""
+    pattern = re.compile(re.escape(old) + r"(?![0-9.])")
+    assert pattern.search(text), old
+    return pattern.sub(new.replace("\\", "\\\\"), text, count=1)
+
+
+def _validate(tmp_path, text: str, name: str = "hostile.yaml"):
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    before = sorted(os.listdir(tmp_path))
+    result = invoke("validate", path)
+    assert sorted(os.listdir(tmp_path)) == before  # nothing written
+    return path, result
+
+
+def _one_error(result, path, *fragments: str) -> str:
+    assert_user_error(result, str(path), *fragments)
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert lines[0].startswith("error: "), result.output
+    assert len(lines) == 1, result.output  # one problem, one line
+    return lines[0]
+
+
+# ---------------------------------------------------------------- rows 1-3: YAML structure
+
+
+@pytest.mark.parametrize("depth", [40, 500, 20_000])
+def test_deep_nesting(tmp_path, depth):
+    path, result = _validate(tmp_path, "robots: " + "[" * depth + "]" * depth)
+    _one_error(result, path, "nests lists and mappings more than 32 deep")
+
+
+@pytest.mark.parametrize(
+    "text", ["robots: &r [*r]", "robots:\n  - &a {name: a, initial_state: *a}\n"]
+)
+def test_self_referencing_anchor(tmp_path, text):
+    path, result = _validate(tmp_path, text)
+    _one_error(result, path, "refers to its own anchor")
+
+
+@pytest.mark.parametrize("merge", ["5", "[1, 2]", "text", "[{x: 1}, 3]"])
+def test_bad_merge_key(tmp_path, merge):
+    text = _edit("  - name: leader\n", f"  - name: leader\n    <<: {merge}\n")
+    path, result = _validate(tmp_path, text)
+    line = _one_error(result, path, "for merging")
+    merge_line = text.splitlines().index(f"    <<: {merge}") + 1
+    assert f"{path}:{merge_line}:" in line  # the line of the merge key
+
+
+def test_a_good_merge_key_is_used(tmp_path):
+    text = _edit("robots:\n", "defaults: &robot {mass: 2.5}\nrobots:\n")
+    text = _edit("  - name: follower1\n", "  - name: follower1\n    <<: *robot\n", text)
+    path, result = _validate(tmp_path, text)
+    assert result.exit_code == 2  # `defaults` is not a key of a scenario...
+    assert "defaults: unknown key" in result.output  # ...and is the only problem
+    assert "merging" not in result.output
+
+
+# ------------------------------------------------------------------ row 4: unbounded input
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/zero"), reason="needs /dev/zero")
+def test_a_device(tmp_path):
+    result = invoke("validate", "/dev/zero")
+    assert_user_error(result, "/dev/zero", "character device, not a regular file")
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
+def test_a_fifo_does_not_block(tmp_path):
+    fifo = tmp_path / "pipe.yaml"
+    os.mkfifo(fifo)
+    assert_user_error(invoke("validate", fifo), str(fifo), "FIFO")
+
+
+def test_a_file_over_the_size_limit_is_not_parsed(tmp_path):
+    # 3 million list items: 6 MB, refused before parsing
+    path, result = _validate(tmp_path, "robots: [" + "1, " * 3_000_000 + "]")
+    _one_error(result, path, "larger than 1,048,576 bytes")
+
+
+def test_a_list_over_the_node_limit(tmp_path):
+    path, result = _validate(tmp_path, "robots: [" + "1," * 150_000 + "]")  # 300 KB
+    _one_error(result, path, "more than 100,000 YAML nodes")
+
+
+def test_alias_expansion_over_the_node_limit(tmp_path):
+    lines = ["a0: &a0 [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]"]
+    lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 10)}]" for i in range(1, 9)]
+    path, result = _validate(tmp_path, "\n".join(lines) + "\n" + PAPER_TEXT)
+    _one_error(result, path, "YAML nodes (aliases are counted at every use)")
+
+
+# ------------------------------------------------- row 5: booleans and YAML 1.1 numbers
+
+
+@pytest.mark.parametrize(
+    "old, new, field, found",
+    [
+        ("mass: 2.0", "mass: yes", "robots.0.mass", "'yes'"),
+        ("mass: 2.0", "mass: true", "robots.0.mass", "True"),
+        ("mass: 2.0", "mass: '2.0'", "robots.0.mass", "'2.0'"),
+        ("control_horizon: 3", "control_horizon: true", "mpc.control_horizon", "True"),
+        ("horizon: 20", "horizon: 1:20", "mpc.horizon", "'1:20'"),  # YAML 1.1: 80
+        ("horizon: 20", "horizon: '20'", "mpc.horizon", "'20'"),
+        ("horizon: 20", "horizon: 20.5", "mpc.horizon", "20.5"),
+        ("dt: 0.05", "dt: on", "simulation.dt", "'on'"),
+        ("Q: [100.0, 500.0, 0.1]", "Q: [100.0, yes, 0.1]", "mpc.Q.1", "'yes'"),
+        ("start: [0.0, 0.0]", "start: [0.0, false]", "leader_reference.start.1", "False"),
+        ("distance: 2.1", "distance: '2.1'", "formation.followers.0.distance", "'2.1'"),
+        ("name: paper", "name: 5", "name", "5"),
+        ("name: leader", "name: true", "robots.0.name", "True"),
+        ("convention: lateral", "convention: 1", "formation.convention", "1"),
+    ],
+)
+def test_types_are_strict(tmp_path, old, new, field, found):
+    path, result = _validate(tmp_path, _edit(old, new))
+    line = _one_error(result, path, f"{field}: ", f"(found {found})")
+    assert re.search(re.escape(str(path)) + r":\d+:\d+: ", line), line
+
+
+def test_yaml_1_2_integers(tmp_path):
+    # 017 is 17 in YAML 1.2 (15 in YAML 1.1): within the horizon of 20, so valid
+    path, result = _validate(tmp_path, _edit("control_horizon: 3", "control_horizon: 017"))
+    assert result.exit_code == 0, result.output
