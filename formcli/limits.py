@@ -27,12 +27,6 @@ MIN_DT = 1e-9
 """Smallest sample time (s): the log stamps messages in whole nanoseconds, so a shorter step
 would give several steps one log time."""
 
-MAX_HORIZON = 1000
-"""Longest prediction horizon N (steps)."""
-
-MAX_CONTROL_HORIZON = 200
-"""Longest control horizon Nu (steps): the QP has 2 Nu variables."""
-
 MAX_ROBOTS = 1000
 """Most robots in a scenario."""
 
@@ -40,5 +34,17 @@ MAX_QP_BYTES = 256 << 20
 """Largest memory one robot's QP and its prediction may take (256 MiB of float64 arrays)."""
 
 MAX_STEP_FLOP = 2e10
-"""Most floating-point operations one control step of every robot may take (about 20 GFLOP:
-seconds per step on one core); a larger problem is refused, stating what it would need."""
+"""Most floating-point operations one control step of every robot may take (20 GFLOP, about
+10 s at :data:`FLOP_RATE`); a larger problem is refused, stating what it would need."""
+
+MAX_DURATION = 1e9
+"""Longest simulated duration (s, about 32 years): log times are 64-bit nanoseconds."""
+
+MAX_CONDITION = 1e15
+"""Largest condition number of a robot's first QP Hessian: beyond it, double precision
+leaves the QP's answer without a correct digit and the SDN's Cholesky factorisation fails
+(``not_strictly_convex``)."""
+
+FLOP_RATE = 2e9
+"""Floating-point operations per second assumed to state how long a step would take (one
+core of a laptop running the compiled kernels; a faster machine divides the time)."""

@@ -142,3 +142,68 @@ def test_yaml_1_2_integers(tmp_path):
     # 017 is 17 in YAML 1.2 (15 in YAML 1.1): within the horizon of 20, so valid
     path, result = _validate(tmp_path, _edit("control_horizon: 3", "control_horizon: 017"))
     assert result.exit_code == 0, result.output
+
+
+# ------------------------------------------------------------ row 7: unbounded problem size
+
+
+@pytest.mark.parametrize(
+    "horizon, control_horizon, words",
+    [
+        (1_000_000_000, 3, "GiB of memory per QP"),
+        (10_000, 10_000, "GiB of memory per QP"),
+        (2_000, 2_000, "min at 2 GFLOP/s"),
+        (10_000, 3, "numerically singular"),  # validated before, never solvable
+    ],
+)
+def test_problems_that_cannot_run(tmp_path, horizon, control_horizon, words):
+    text = _edit("horizon: 20", f"horizon: {horizon}")
+    text = _edit("control_horizon: 3", f"control_horizon: {control_horizon}", text)
+    path, result = _validate(tmp_path, text)
+    line = _one_error(result, path, words)
+    assert "mpc" in line
+
+
+@pytest.mark.parametrize("command", [("run", "--steps", "1"), ("compare", "--steps", "1")])
+def test_run_and_compare_refuse_them_before_anything(tmp_path, command):
+    path = tmp_path / "big.yaml"
+    path.write_text(_edit("horizon: 20", "horizon: 1000000000"), encoding="utf-8")
+    before = sorted(os.listdir(tmp_path))
+    result = invoke(command[0], path, *command[1:])
+    assert_user_error(result, str(path), "GiB of memory per QP")
+    assert sorted(os.listdir(tmp_path)) == before
+
+
+# --------------------------------------------------------------- row 9: sub-nanosecond dt
+
+
+@pytest.mark.parametrize("dt", ["1e-300", "5e-10", "9.99e-10"])
+def test_dt_below_the_log_resolution(tmp_path, dt):
+    text = _edit("dt: 0.05", f"dt: {dt}")
+    text = _edit("duration: 20.0", f"duration: {dt}", text)  # one step: only dt is wrong
+    path, result = _validate(tmp_path, text)
+    _one_error(result, path, "simulation.dt: must be at least 1e-09 s", "nanoseconds")
+
+
+def test_dt_of_one_nanosecond_is_allowed(tmp_path):
+    text = _edit("dt: 0.05", "dt: 1e-9")
+    text = _edit("duration: 20.0", "duration: 1e-7", text)
+    path, result = _validate(tmp_path, text)
+    assert result.exit_code == 0, result.output
+
+
+# ------------------------------------------------------------------ huge durations
+
+
+@pytest.mark.parametrize(
+    "duration, words",
+    [
+        ("1e300", "must be at most 1e+09 s"),
+        ("1e8", "asks for 2e+09 steps"),
+        ("5000000.05", "asks for 1e+08 steps"),
+    ],
+)
+def test_huge_durations_read_short(tmp_path, duration, words):
+    path, result = _validate(tmp_path, _edit("duration: 20.0", f"duration: {duration}"))
+    line = _one_error(result, path, "simulation.duration", words)
+    assert len(line) < 300 and not re.search(r"\d{12}", line)

@@ -18,7 +18,7 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 from ..errors import RULE_ERROR
 
 if TYPE_CHECKING:
-    from .models import Follower, Limits, Simulation
+    from .models import MPC, Follower, Limits, Robot, Simulation
 
 from ..limits import MAX_STEPS  # noqa: F401 - re-exported by formcli.scenario
 
@@ -184,3 +184,12 @@ def reference_issues(reference: Any, simulation: Simulation, horizon: int) -> li
             f"horizon reach {last * simulation.dt:g} s); reduce its parameters or the duration",
         )
     ]
+
+
+def problem_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]:
+    """QPs too large or too slow for one step, or numerically singular from the start
+    (``formcli.problem_size``)."""
+    from ..problem_size import conditioning_issues, size_issues
+
+    issues = size_issues(mpc, len(robots))
+    return issues or conditioning_issues(robots, mpc, dt)

@@ -25,8 +25,16 @@ from .. import yaml_positions
 from ..errors import Problem, ScenarioError, problems_from_validation
 from ..text_input import InputFileError, read_text
 from ..trajectory import LeaderReference
-from .checks import Issue, Loc, _raise, graph_issues, reference_issues, torque_issues
-from .models import MPC, Follower, Limits, Scenario, Simulation, SolverOptions
+from .checks import (
+    Issue,
+    Loc,
+    _raise,
+    graph_issues,
+    problem_issues,
+    reference_issues,
+    torque_issues,
+)
+from .models import MPC, Follower, Limits, Robot, Scenario, Simulation, SolverOptions
 
 
 class _Unusable(Exception):
@@ -97,10 +105,18 @@ class _Rule:
     from_data: Callable[[Any], tuple]
 
 
+def _problem_inputs_from_data(data: Any) -> tuple:
+    robots = _valid(list[Robot], _raw(data, "robots"))
+    mpc = _valid(MPC, _raw(data, "mpc", default={}))
+    simulation = _valid(Simulation, _raw(data, "simulation", default={}))
+    return robots, mpc, simulation.dt
+
+
 _CROSS_RULES = (
     _Rule(graph_issues, _graph_inputs_from_data),
     _Rule(torque_issues, _torque_inputs_from_data),
     _Rule(reference_issues, _reference_inputs_from_data),
+    _Rule(problem_issues, _problem_inputs_from_data),
 )
 
 

@@ -30,18 +30,19 @@ from pydantic import (
 )
 
 from ..formation import Convention
+from ..limits import MAX_DURATION, MAX_ROBOTS, MAX_STEPS, MIN_DT
 from ..mpc import MPCSettings
 from ..robot import RobotParams
 from ..strict_types import SCENARIO_CONFIG, Pair, Triple
 from ..trajectory import LeaderReference, StraightQuadratic
 from .checks import (
-    MAX_STEPS,
     POSE,
     TORQUES,
     Issue,
     _num,
     _raise,
     graph_issues,
+    problem_issues,
     reference_issues,
     torque_issues,
 )
@@ -286,12 +287,36 @@ class Simulation(_Model):
     def _check(self) -> Simulation:
         ratio = self.duration / self.dt
         issues: list[Issue] = []
-        if ratio < 0.5:
+        if self.dt < MIN_DT:
+            issues.append(
+                (
+                    ("dt",),
+                    f"must be at least {MIN_DT:g} s: the log stamps messages in whole "
+                    "nanoseconds, so shorter steps would share log times (found "
+                    f"{_num(self.dt)})",
+                )
+            )
+        if self.duration > MAX_DURATION:
+            issues.append(
+                (
+                    ("duration",),
+                    f"must be at most {MAX_DURATION:g} s, the span of the log's 64-bit "
+                    f"nanosecond times (found {_num(self.duration)})",
+                )
+            )
+        elif ratio < 0.5:
             issues.append(
                 (
                     ("duration",),
                     f"must be at least one step of dt = {_num(self.dt)} s "
                     f"(found {_num(self.duration)})",
+                )
+            )
+        elif ratio > MAX_STEPS + 0.5:
+            issues.append(
+                (
+                    ("duration",),
+                    f"asks for {ratio:.4g} steps of dt = {_num(self.dt)} s; at most {MAX_STEPS:,}",
                 )
             )
         elif abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
@@ -302,14 +327,6 @@ class Simulation(_Model):
                     f"must be a whole number of steps of dt = {_num(self.dt)} s: "
                     f"{_num(self.duration)} s is {ratio:.4g} steps; use {_num(below)} or "
                     f"{_num(below + self.dt)}",
-                )
-            )
-        elif round(ratio) > MAX_STEPS:
-            issues.append(
-                (
-                    ("duration",),
-                    f"asks for {round(ratio):,} steps of dt = {_num(self.dt)} s; at most "
-                    f"{MAX_STEPS:,}",
                 )
             )
         _raise("Simulation", issues)
@@ -368,7 +385,7 @@ class Scenario(_Model):
 
     name: str = "scenario"
     description: str = ""
-    robots: list[Robot] = Field(min_length=1)
+    robots: list[Robot] = Field(min_length=1, max_length=MAX_ROBOTS)
     formation: Formation = Formation()
     leader_reference: LeaderReference = StraightQuadratic()
     mpc: MPC = MPC()
@@ -380,6 +397,7 @@ class Scenario(_Model):
         issues = graph_issues([r.name for r in self.robots], self.formation.followers)
         issues += torque_issues([r.initial_torque for r in self.robots], self.mpc.torque_limits)
         issues += reference_issues(self.leader_reference, self.simulation, self.mpc.horizon)
+        issues += problem_issues(list(self.robots), self.mpc, self.simulation.dt)
         _raise("Scenario", issues)
         return self
 

@@ -1,0 +1,155 @@
+"""What a scenario's QPs would cost, and the problems that cannot run (issue 11, row 7).
+
+Checked before the first step (``formcli validate`` and every command that reads a scenario):
+
+- the memory of one robot's QP and the work of one control step of every robot, from the
+  QP's dimensions alone (nothing is allocated): each robot's QP has ``n = 2 Nu (+ slacks)``
+  variables and ``p`` rows (``2 Nu`` torque rows, ``3 N`` output rows or, when soft, ``N``
+  per finite side, ``2 Nu`` increment rows); memory counts the prediction ``Phi``
+  (3N x 2Nu), ``W`` (n x n), ``E`` (p x n) and the SDN's ``B`` (n x p), ``M`` and its
+  active-set matrix (p x p); work counts ``Phi' Q Phi``, the Cholesky factorisations,
+  ``M = E W^-1 E'`` and :data:`ITERATIONS` network steps;
+- the condition number of each robot's first QP Hessian (its prediction from the initial
+  state): a horizon too long for the weights makes the QP numerically singular, and no
+  solver answers it.
+
+The limits are in :mod:`formcli.limits`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .limits import FLOP_RATE, MAX_CONDITION, MAX_QP_BYTES, MAX_STEP_FLOP
+
+if TYPE_CHECKING:
+    from .scenario.models import MPC, Robot
+
+ITERATIONS = 10
+"""Network steps counted per QP in the estimate of the work (the paper's QPs take 0-3)."""
+
+Issue = tuple[tuple, str]
+
+
+@dataclass(frozen=True)
+class QPSize:
+    """One robot's QP at one step: dimensions, memory (bytes) and work (flop)."""
+
+    variables: int
+    rows: int
+    bytes: float
+    flop: float
+
+
+def qp_size(mpc: MPC) -> QPSize:
+    """The size of each robot's QP under ``mpc`` (a valid ``scenario.models.MPC``)."""
+    N, Nu = mpc.horizon, mpc.control_horizon
+    limited = _limited(mpc.output_limits)
+    slacks = limited if mpc.soft_output_limits is not None else 0
+    n = 2 * Nu + slacks
+    p = 0
+    p += 2 * Nu if _limited(mpc.torque_limits) else 0
+    p += 2 * Nu if _limited(mpc.torque_increment_limits) else 0
+    if slacks:  # one-sided rows: one per finite side and step, then s >= 0
+        sides = sum(v is not None for v in [*mpc.output_limits.min, *mpc.output_limits.max])
+        p += sides * N + slacks
+    elif limited:
+        p += 3 * N
+    active = min(p, n)
+    memory = 8.0 * (3 * N * 2 * Nu + n * n + 2 * p * n + 2 * p * p)
+    flop = (
+        2.0 * 3 * N * (2 * Nu) ** 2  # Phi' Q Phi
+        + n**3 / 3  # Cholesky of W
+        + 2.0 * p * n * n  # B = L^-1 E'
+        + 2.0 * n * p * p  # M = B' B
+        + ITERATIONS * (6.0 * p * p + active**3 / 3)  # network steps
+    )
+    return QPSize(n, p, memory, flop)
+
+
+def size_issues(mpc: MPC, robots: int) -> list[Issue]:
+    """QPs whose memory, or whose work for one step of every robot, is beyond the limits."""
+    size = qp_size(mpc)
+    step_flop = size.flop * robots
+    cost = (
+        f"N = {mpc.horizon:,} and Nu = {mpc.control_horizon:,} give each robot's QP "
+        f"{size.variables:,} variables and {size.rows:,} rows: about {_bytes(size.bytes)} of "
+        f"memory per QP, and about {step_flop:.2g} floating-point operations for a step of the "
+        f"{robots} robots ({_seconds(step_flop / FLOP_RATE)} at {FLOP_RATE / 1e9:g} GFLOP/s)"
+    )
+    if size.bytes > MAX_QP_BYTES:
+        limit = f"at most {_bytes(MAX_QP_BYTES)} per QP"
+    elif step_flop > MAX_STEP_FLOP:
+        limit = f"at most {MAX_STEP_FLOP:.2g} operations per step"
+    else:
+        return []
+    return [
+        (
+            ("mpc",),
+            f"the problem is too large to run: {cost}; {limit}. Reduce mpc.horizon or "
+            "mpc.control_horizon (or the number of robots)",
+        )
+    ]
+
+
+def conditioning_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]:
+    """Robots whose first QP's Hessian is numerically singular (one issue for them all).
+
+    Builds each robot's first prediction (its initial state and torques, the plan at zero);
+    robots of equal parameters and start share one computation. Call it only when
+    :func:`size_issues` finds nothing.
+    """
+    from .mpc import predict  # numba-compiled rollout: imported when needed
+
+    settings = mpc.settings()
+    zeros = np.zeros(2 * mpc.control_horizon)
+    reference = np.zeros((mpc.horizon, 3))
+    seen: dict[Any, float] = {}
+    bad: list[tuple[str, float]] = []
+    for robot in robots:
+        key = (robot.params(), robot.initial_state, robot.initial_torque)
+        if key not in seen:
+            state = robot.initial_state.vector()
+            torque = np.asarray(robot.initial_torque, dtype=float)
+            with np.errstate(all="ignore"):
+                W = predict(robot.params(), settings, dt, state, torque, zeros, reference).qp.W
+                finite = bool(np.all(np.isfinite(W)))
+                seen[key] = float(np.linalg.cond(W)) if finite else float("inf")
+        if not seen[key] <= MAX_CONDITION:
+            bad.append((robot.name, seen[key]))
+    if not bad:
+        return []
+    name, condition = bad[0]
+    others = f" (and {len(bad) - 1} more robots)" if len(bad) > 1 else ""
+    return [
+        (
+            ("mpc", "horizon"),
+            f"the first QP of robot '{name}'{others} is numerically singular: its Hessian's "
+            f"condition number is {condition:.2g}, above {MAX_CONDITION:.0e}, so no solver "
+            f"can answer it; a prediction of N dt = {mpc.horizon * dt:g} s is too long for "
+            "these weights: shorten mpc.horizon, or raise mpc.R",
+        )
+    ]
+
+
+def _limited(limits: Any) -> int:
+    """How many of ``limits``' values are limited on either side."""
+    pairs = zip(limits.min, limits.max, strict=False)
+    return sum(lo is not None or hi is not None for lo, hi in pairs)
+
+
+def _bytes(value: float) -> str:
+    for unit, scale in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if value >= scale:
+            return f"{value / scale:.3g} {unit}"
+    return f"{value:.0f} B"
+
+
+def _seconds(value: float) -> str:
+    for unit, scale in (("years", 3.156e7), ("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if value >= scale:
+            return f"about {value / scale:.2g} {unit}"
+    return f"about {value:.2g} s"

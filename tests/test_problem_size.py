@@ -1,0 +1,110 @@
+"""formcli.problem_size: QPs that cannot run are refused before the first step, with what
+they would need (issue 11, row 7)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from paths import PAPER
+
+from formcli.limits import MAX_CONDITION, MAX_QP_BYTES, MAX_STEP_FLOP
+from formcli.mpc import predict
+from formcli.problem_size import conditioning_issues, qp_size, size_issues
+from formcli.scenario import load_scenario
+from formcli.scenario.models import MPC, Robot
+
+
+def _mpc(**fields) -> MPC:
+    return MPC.model_validate(fields)
+
+
+@pytest.mark.parametrize(
+    "fields",
+    [
+        {"horizon": 20, "control_horizon": 3},
+        {
+            "horizon": 30,
+            "control_horizon": 5,
+            "output_limits": {"min": [None, -1, None], "max": [None, 1, None]},
+        },
+        {
+            "horizon": 12,
+            "control_horizon": 4,
+            "torque_increment_limits": {"min": [-0.1, -0.1], "max": [0.1, 0.1]},
+            "output_limits": {"min": [None, -1, None], "max": [None, 1, 0.5]},
+            "soft_output_limits": {"penalty": 10.0},
+        },
+    ],
+)
+def test_the_dimensions_are_those_of_the_qp_the_mpc_builds(fields):
+    scenario, _ = load_scenario(PAPER)
+    mpc = _mpc(**fields)
+    robot = scenario.robots[0]
+    settings = mpc.settings()
+    Nu, N = mpc.control_horizon, mpc.horizon
+    qp = predict(
+        robot.params(),
+        settings,
+        0.05,
+        robot.initial_state.vector(),
+        np.zeros(2),
+        np.zeros(2 * Nu),
+        np.zeros((N, 3)),
+    ).qp
+    size = qp_size(mpc)
+    assert (size.variables, size.rows) == (qp.n, qp.p)
+
+
+def test_the_paper_problem_is_small():
+    scenario, _ = load_scenario(PAPER)
+    size = qp_size(scenario.mpc)
+    assert size.bytes < 1e5 and size.flop < 1e6
+    assert size_issues(scenario.mpc, 3) == []
+    assert conditioning_issues(list(scenario.robots), scenario.mpc, 0.05) == []
+
+
+@pytest.mark.parametrize(
+    "horizon, control_horizon, words",
+    [
+        (10**9, 3, "134 GiB of memory per QP"),  # MemoryError at 22 GiB before
+        (10_000, 10_000, "19.4 GiB of memory per QP"),
+        (2_000, 2_000, "about 17 min at 2 GFLOP/s"),
+    ],
+)
+def test_too_large_problems_say_what_they_would_need(horizon, control_horizon, words):
+    mpc = MPC.model_construct(
+        **{**MPC().__dict__, "horizon": horizon, "control_horizon": control_horizon}
+    )
+    issues = size_issues(mpc, 3)
+    assert len(issues) == 1
+    loc, message = issues[0]
+    assert loc == ("mpc",) and words in message
+    assert f"N = {horizon:,} and Nu = {control_horizon:,}" in message
+    assert "Reduce mpc.horizon or mpc.control_horizon" in message
+
+
+def test_the_work_of_every_robot_counts():
+    mpc = _mpc(horizon=300, control_horizon=100)
+    size = qp_size(mpc)
+    assert size.bytes < MAX_QP_BYTES
+    robots = int(MAX_STEP_FLOP / size.flop)  # just within the limit
+    assert size_issues(mpc, robots) == []
+    ((loc, message),) = size_issues(mpc, robots + 1)
+    assert "operations per step" in message and f"the {robots + 1} robots" in message
+
+
+def test_a_numerically_singular_first_qp_is_refused():
+    robot = Robot(name="r", initial_state={"speed": 0.85})
+    short = _mpc(horizon=20, control_horizon=3)
+    assert conditioning_issues([robot], short, 0.05) == []
+    ((loc, message),) = conditioning_issues(
+        [robot, robot.model_copy(update={"name": "s"})],
+        _mpc(horizon=10_000, control_horizon=3),
+        0.05,
+    )
+    assert loc == ("mpc", "horizon")
+    assert "robot 'r' (and 1 more robots) is numerically singular" in message
+    assert f"above {MAX_CONDITION:.0e}" in message and "N dt = 500 s" in message
+    # the same horizon in time, with a longer step: as singular
+    ((_, message),) = conditioning_issues([robot], _mpc(horizon=1000, control_horizon=3), 0.5)
+    assert "N dt = 500 s" in message
