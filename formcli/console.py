@@ -7,10 +7,15 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.text import Text
 
-console = Console()
+# Nothing formcli prints is markup: scenario and robot names, paths, solver and plugin names
+# and their errors come from users. Rich would read "[/]" or "[bold]" in them as markup (and
+# fail on "[/]" after the run) and ":smile:" as an emoji, so both are off for every print,
+# table cell, table title and progress description; styles are given as arguments instead.
+_PLAIN = {"markup": False, "emoji": False}
+console = Console(**_PLAIN)
 if not console.is_terminal:  # pipes and CI logs: keep a table on one line per robot
-    console = Console(width=140)
-err_console = Console(stderr=True)
+    console = Console(width=140, **_PLAIN)
+err_console = Console(stderr=True, **_PLAIN)
 
 
 def fail(message: str, code: int = 2) -> typer.Exit:
@@ -25,7 +30,7 @@ def fail(message: str, code: int = 2) -> typer.Exit:
 def progress_bar() -> Progress:
     """The progress bar of long commands: on stderr, gone when done (stdout stays clean)."""
     return Progress(
-        TextColumn("[bold]{task.description}"),
+        TextColumn("{task.description}", style="bold", markup=False),
         BarColumn(),
         MofNCompleteColumn(),
         TimeRemainingColumn(),
