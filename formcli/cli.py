@@ -23,8 +23,9 @@ import typer
 from rich.table import Table
 
 from . import compare, plot, solvers_command
+from .cli_checks import steps_to_run
 from .closed_loop import ClosedLoop
-from .console import console, err_console, fail, progress_bar
+from .console import console, err_console, fail, progress_bar, warn
 from .errors import RunAborted, SolverSetupError, UserError
 from .live import LiveServer
 from .log_reader import LogError, read_log, summarize
@@ -34,6 +35,7 @@ from .run_info import run_info
 from .scenario import Scenario, read_scenario
 from .solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
 from .solvers.registry import check_solver as probe_solver
+from .solvers.registry import ignored_plugins
 
 app = typer.Typer(
     add_completion=False,
@@ -88,14 +90,14 @@ def run(
         if solver is not None and solver not in registered_solvers():
             known = ", ".join(sorted(registered_solvers()))
             raise fail(f"--solver {solver}: unknown solver; registered solvers: {known}")
-        total = scenario.simulation.steps if steps is None else steps
-        if total > scenario.simulation.steps:
-            sim = scenario.simulation
-            raise fail(
-                f"--steps {steps}: the scenario has {sim.steps} steps (simulation.duration "
-                f"{sim.duration:g} s / dt {sim.dt:g} s); use at most {sim.steps}, or lengthen "
-                f"simulation.duration in {scenario_path}"
-            )
+        try:
+            total = steps_to_run(steps, scenario.simulation, scenario_path)
+        except UserError as exc:
+            raise fail(str(exc)) from None
+        fallback = scenario.solver.fallback
+        used = [solver or scenario.solver.name] + ([fallback.fallback] if fallback else [])
+        for warning in ignored_plugins(used):
+            warn(warning)
         if out is None:
             out = Path(f"{scenario_path.stem}-{solver or scenario.solver.name}.mcap")
         target = _check_output(out, scenario_path, force)

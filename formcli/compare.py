@@ -45,24 +45,24 @@ import typer
 from rich.table import Table
 
 from . import errors
+from .cli_checks import steps_to_run
 from .closed_loop import ClosedLoop
-from .console import console, fail, progress_bar
-from .errors import UserError
+from .console import console, fail, progress_bar, warn
+from .errors import SolverSetupError, UserError
 from .log_writer import RunLogWriter
 from .records import RunSummary, StepRecord
 from .run_info import run_info
-from .scenario import Scenario, load_scenario
+from .scenario import Scenario, read_scenario
 from .solvers import (
     QP,
     Result,
     Solver,
-    SolverUnavailable,
-    UnknownSolver,
     dual_residual,
     duality_gap,
     get_solver,
     primal_residual,
 )
+from .solvers.registry import check_solver, ignored_plugins
 
 # A run stopped by the loop (a failed QP under ``on_failure: abort``, a non-finite value).
 _ABORTED: tuple[type[BaseException], ...] = tuple(
@@ -397,23 +397,21 @@ def compare_command(
     if not names:
         raise fail("--solvers: give at least one solver name, e.g. --solvers sdn,osqp")
     try:
-        scenario, text = load_scenario(scenario_path)
+        file = read_scenario(scenario_path)
+        scenario, text = file.scenario, file.text
+        total = steps_to_run(steps, scenario.simulation, scenario_path)
     except UserError as exc:
         raise fail(str(exc)) from None
+    for warning in ignored_plugins([*names, reference]):
+        warn(warning)
     for flag, checked in (("--solvers", names), ("--reference", [reference])):
         for name in checked:
-            try:
-                get_solver(name, **solver_options(scenario, name))
-            except (UnknownSolver, SolverUnavailable) as exc:
-                raise fail(f"{flag}: {exc}") from None
-            except (TypeError, ValueError) as exc:
-                raise fail(f"{flag}: {name}: {scenario_path}: solver.options: {exc}") from None
-            except Exception as exc:  # a plugin's constructor: its bug, reported, not a crash
-                raise fail(
-                    f"{flag}: solver '{name}' failed to start ({type(exc).__name__}: {exc}); "
-                    "fix or uninstall the package that provides it"
-                ) from None
-    total = scenario.simulation.steps if steps is None else steps
+            try:  # made and probed as the runs will (options the backend rejects, a bad plugin)
+                options = solver_options(scenario, name)
+                check_solver(name, options, None, _options_loc(scenario, name))
+            except SolverSetupError as exc:
+                where = exc.message if exc.loc is None else str(file.error(exc.loc, exc.message))
+                raise fail(f"{flag}: {where}") from None
     logs = None
     if out_dir is not None:
         if out_dir.exists() and not out_dir.is_dir():
@@ -440,12 +438,19 @@ def compare_command(
             raise fail(f"--out-dir {out_dir}: cannot write ({exc})") from None
         except _ABORTED as exc:  # only the reference's run (view 1) stops the comparison
             raise fail(f"--reference {reference}: its run stopped: {exc}", 3) from None
+        except SolverSetupError as exc:  # e.g. the scenario's fallback solver cannot be made
+            raise fail(str(file.error(exc.loc, exc.message)) if exc.loc else exc.message) from None
     if out_dir is not None:
         results["plot"] = str(plot(results, times_ms, _png_path(out_dir, scenario_path)))
     if as_json:
         typer.echo(json.dumps(_finite(results), indent=2, allow_nan=False))
     else:
         print_tables(results)
+
+
+def _options_loc(scenario: Scenario, name: str) -> tuple | None:
+    """Where ``solver_options(scenario, name)`` come from in the file (None: no options)."""
+    return ("solver", "options") if name == scenario.solver.name else None
 
 
 def _names(text: str) -> list[str]:

@@ -27,6 +27,13 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
+def warn(message: str) -> None:
+    """Print ``message`` as one ``warning:`` paragraph on stderr (plain text, like ``fail``)."""
+    err_console.print(
+        Text.assemble(("warning:", "bold yellow"), " ", message), highlight=False, soft_wrap=True
+    )
+
+
 def progress_bar() -> Progress:
     """The progress bar of long commands: on stderr, gone when done (stdout stays clean)."""
     return Progress(

@@ -10,8 +10,8 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from .console import console
-from .solvers.registry import solver_infos
+from .console import console, warn
+from .solvers.registry import ignored_plugins, solver_infos
 
 
 def solvers_command(
@@ -19,6 +19,8 @@ def solvers_command(
 ) -> None:
     """List the registered QP solvers (built in, qpsolvers backends, plugins)."""
     infos = solver_infos()
+    for warning in ignored_plugins():  # on stderr: the JSON on stdout stays as it is
+        warn(warning)
     if as_json:
         typer.echo(json.dumps({"solvers": [asdict(info) for info in infos]}, indent=2))
         return

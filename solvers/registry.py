@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, entry_points, version
 from typing import Any
@@ -159,6 +159,13 @@ class SolverInfo:
 
 
 def _entries() -> dict[str, SolverEntry]:
+    return _scan()[0]
+
+
+def _scan() -> tuple[dict[str, SolverEntry], list[str]]:
+    """Every registered solver by name, and a warning for each plugin entry point that is
+    ignored because its name is taken (by a built-in, a qpsolvers backend or a plugin found
+    before it)."""
     found = {
         name: SolverEntry(name, target, package, "builtin")
         for name, (target, package) in _BUILTIN.items()
@@ -168,12 +175,36 @@ def _entries() -> dict[str, SolverEntry]:
             found[name] = SolverEntry(
                 name, "formcli.solvers.qpsolvers_:generic", module, "qpsolvers", argument=name
             )
+    ignored: list[str] = []
     for ep in entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name not in found:
-            module = ep.value.partition(":")[0].strip()
-            package = ep.dist.name if ep.dist is not None else module.split(".")[0]
-            found[ep.name] = SolverEntry(ep.name, ep.value, package, "plugin")
-    return found
+        module = ep.value.partition(":")[0].strip()
+        package = ep.dist.name if ep.dist is not None else module.split(".")[0]
+        entry = SolverEntry(ep.name, ep.value, package, "plugin")
+        taken = found.get(ep.name)
+        if taken is None:
+            found[ep.name] = entry
+        elif taken != entry:
+            owner = {
+                "builtin": f"the built-in solver '{ep.name}'",
+                "qpsolvers": f"the qpsolvers backend '{ep.name}'",
+            }.get(
+                taken.source, f"the plugin '{ep.name} = {taken.target}' (package '{taken.package}')"
+            )
+            ignored.append(
+                f"plugin solver '{ep.name}' (entry point '{ep.name} = {ep.value}', package "
+                f"'{package}') is ignored: {owner} has that name and is used instead; give the "
+                "plugin's entry point another name"
+            )
+    return found, ignored
+
+
+def ignored_plugins(names: Collection[str] | None = None) -> list[str]:
+    """Warnings about plugin entry points ignored because their name is taken (all of them,
+    or those of ``names``): ``formcli solvers`` and runs print them."""
+    _, ignored = _scan()
+    if names is None:
+        return ignored
+    return [w for w in ignored if any(w.startswith(f"plugin solver '{n}' ") for n in names)]
 
 
 def registered_solvers() -> dict[str, SolverEntry]:
@@ -275,10 +306,10 @@ def make_solver(
     except (UnknownSolver, SolverUnavailable) as exc:
         raise SolverSetupError(str(exc), name_loc) from None
     except (TypeError, ValueError) as exc:  # options the backend rejects
-        message = f"solver '{name}' rejects these options ({exc})"
+        message = f"solver '{name}' rejects these options ({_one_line(exc)})"
         raise SolverSetupError(message, options_loc) from None
     except Exception as exc:  # a broken third-party backend: not a crash either
-        message = f"solver '{name}' cannot be created ({type(exc).__name__}: {exc})"
+        message = f"solver '{name}' cannot be created ({type(exc).__name__}: {_one_line(exc)})"
         raise SolverSetupError(message, name_loc) from None
 
 
@@ -297,6 +328,11 @@ def check_solver(
     backends only read their options when they first solve. ``factory``, when given, is the
     registry's factory of ``name`` (``get_solver`` looks it up otherwise).
 
+    The probe fails when the solve raises, or when its result says the backend could not
+    work with the options: status ``error`` (a backend's exception, caught by its wrapper),
+    a status naming invalid settings, or no finite answer. A finite answer that did not meet
+    the tolerance (``max_iter: 1``) is a legitimate outcome of valid options and passes.
+
     Raises
     ------
     SolverSetupError
@@ -304,7 +340,35 @@ def check_solver(
     """
     solver = make_solver(name, options, name_loc, options_loc, factory)
     try:
-        solver.solve(PROBE_QP)
+        result = solver.solve(PROBE_QP)
     except Exception as exc:
-        message = f"solver '{name}' fails on a one-variable QP with these options ({exc})"
+        message = (
+            f"solver '{name}' fails on a one-variable QP with these options ({_one_line(exc)})"
+        )
         raise SolverSetupError(message, options_loc) from None
+    problem = _probe_problem(result)
+    if problem:
+        message = f"solver '{name}' cannot solve a one-variable QP with these options ({problem})"
+        raise SolverSetupError(message, options_loc)
+
+
+def _probe_problem(result: Any) -> str:
+    """Why the probe's ``result`` shows unusable options, or "" when it does not."""
+    status = str(getattr(result, "status", ""))
+    info = getattr(result, "info", None) or {}
+    if status.startswith("error"):
+        detail = info.get("error") if isinstance(info, dict) else None
+        return f"status {status}: {_one_line(detail)}" if detail else f"status {status}"
+    if "invalid" in status.lower():
+        return f"status {status}"
+    x = np.asarray(getattr(result, "x", np.nan), dtype=float)
+    if x.shape != (PROBE_QP.n,) or not np.all(np.isfinite(x)):
+        return f"status {status}, no finite answer"
+    return ""
+
+
+def _one_line(error: object, most: int = 300) -> str:
+    """A backend's error text on one line (pybind11 errors span several), at most ``most``
+    characters."""
+    text = " ".join(str(error).split())
+    return text if len(text) <= most else text[: most - 3] + "..."

@@ -239,3 +239,56 @@ def test_solvers_command_lists_broken_plugins_verbatim(broken_plugins):
     listed = {s["name"]: s for s in json.loads(result.stdout)["solvers"]}
     assert not listed["broken"]["available"]
     assert "RuntimeError: plugin bug :x: [red]not markup" in listed["broken"]["reason"]
+
+
+# ------------------------------------------- plugins whose name is taken (issue 11, §2)
+
+
+@pytest.fixture
+def clashing_plugins(plugin, monkeypatch):
+    """The example plugin registered under a built-in's name, and twice under one name."""
+    value = "formcli_example_plugin:ExampleSolver"
+    fake = [
+        importlib.metadata.EntryPoint("osqp", value, registry.ENTRY_POINT_GROUP),
+        importlib.metadata.EntryPoint("twice", value, registry.ENTRY_POINT_GROUP),
+        importlib.metadata.EntryPoint("twice", "formcli_other:Solver", registry.ENTRY_POINT_GROUP),
+    ]
+    real = registry.entry_points
+    monkeypatch.setattr(
+        registry,
+        "entry_points",
+        lambda group: fake if group == registry.ENTRY_POINT_GROUP else real(group=group),
+    )
+
+
+def test_plugins_whose_name_is_taken_are_reported(clashing_plugins):
+    entries = registry.registered_solvers()
+    assert entries["osqp"].source == "builtin"  # the built-in is kept...
+    assert entries["twice"].target == "formcli_example_plugin:ExampleSolver"  # ...and the first
+    warnings = registry.ignored_plugins()
+    assert len(warnings) == 2
+    assert (
+        "plugin solver 'osqp' (entry point 'osqp = formcli_example_plugin:ExampleSolver'"
+        in (warnings[0])
+    )
+    assert "is ignored: the built-in solver 'osqp' has that name" in warnings[0]
+    assert "'twice = formcli_other:Solver'" in warnings[1]
+    assert "the plugin 'twice = formcli_example_plugin:ExampleSolver'" in warnings[1]
+    assert registry.ignored_plugins(["sdn"]) == []
+    assert registry.ignored_plugins(["twice"]) == warnings[1:]
+
+
+def test_solvers_command_and_runs_warn_about_them(clashing_plugins, tmp_path):
+    result = runner.invoke(app, ["solvers", "--json"])
+    assert result.exit_code == 0
+    assert result.stdout.count("warning: plugin solver") == 0  # the JSON stays clean
+    json.loads(result.stdout)
+    assert result.stderr.count("warning: plugin solver") == 2
+    out = tmp_path / "r.mcap"
+    args = ["run", str(PAPER), "--solver", "osqp", "--steps", "1", "--out", str(out)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "warning: plugin solver 'osqp'" in result.stderr
+    assert "the built-in solver 'osqp' has that name and is used instead" in result.stderr
+    result = runner.invoke(app, ["run", str(PAPER), "--steps", "1", "--out", str(out), "--force"])
+    assert "warning" not in result.stderr  # sdn is not concerned
