@@ -190,12 +190,26 @@ class Trajectory:
     log: str | None = None
     status: str = "completed"  # or "aborted"
     message: str = ""
+    tau_min: np.ndarray = field(default_factory=lambda: np.full(2, -np.inf))  # N·m
+    tau_max: np.ndarray = field(default_factory=lambda: np.full(2, np.inf))  # N·m
+    max_limit_excess: float = 0.0  # N·m, largest applied torque beyond the torque limits
+
+    @classmethod
+    def of(cls, solver: str, scenario: Scenario) -> Trajectory:
+        """An empty trajectory of ``solver``'s run, with the scenario's torque limits."""
+        lo, hi = scenario.mpc.torque_limits.arrays(2, "torque_limits")
+        return cls(solver, tau_min=lo, tau_max=hi)
 
     def add(self, record: StepRecord) -> None:
         """Record one step."""
         for robot in record.robots:
             self.positions.setdefault(robot.name, []).append(robot.state[:2].copy())
             self.torques.setdefault(robot.name, []).append(robot.torque.copy())
+            with np.errstate(invalid="ignore"):
+                excess = np.maximum(robot.torque - self.tau_max, self.tau_min - robot.torque)
+            worst = float(np.max(excess, initial=0.0))
+            if not worst <= self.max_limit_excess:  # NaN torques count as unbounded
+                self.max_limit_excess = worst if worst == worst else math.inf
             if not math.isnan(robot.desired_distance):
                 self.final_distance_error[robot.name] = float(robot.distance_error)
                 self.final_angle_error[robot.name] = float(np.rad2deg(robot.angle_error))
@@ -228,6 +242,7 @@ class Trajectory:
             "position_deviation_m": deviation,
             "torque_range_nm": ranges,
             "not_converged": int(self.not_converged),
+            "max_torque_limit_excess_nm": self.max_limit_excess,
             "steps": len(next(iter(self.positions.values()), [])),
             "status": self.status,
             "message": self.message,
@@ -258,7 +273,7 @@ def same_qps(
     """
     hook = SameQPs({name: solver_options(scenario, name) for name in names})
     loop = make_loop(scenario, reference, on_qp=hook)
-    trajectory = Trajectory(reference)
+    trajectory = Trajectory.of(reference, scenario)
     gc.collect()
     enabled = gc.isenabled()
     gc.disable()
@@ -285,7 +300,7 @@ def closed_loop(
     ``Trajectory.status`` "aborted" and the loop's message; its log is closed as aborted.
     """
     loop = make_loop(scenario, name)
-    trajectory = Trajectory(name)
+    trajectory = Trajectory.of(name, scenario)
     with contextlib.ExitStack() as stack:  # the log is finalised even on Ctrl-C
         writer = None
         if log is not None:
@@ -314,7 +329,10 @@ def make_loop(
 
     A comparison runs to the end whatever the scenario's ``solver.on_failure`` says: such an
     answer is applied and counted in ``not_converged`` (``on_failure="apply"``, where the
-    loop has failure policies).
+    loop has failure policies). It is marked, not clamped: ``Trajectory`` records how far the
+    applied torques went beyond ``mpc.torque_limits`` (``max_torque_limit_excess_nm``) and
+    the table calls such a run not valid. Clamping would make a third controller, neither the
+    solver's answer nor the MPC's, and hide the failure the comparison exists to show.
     """
     if "on_failure" in inspect.signature(ClosedLoop).parameters:
         return ClosedLoop(scenario, solver=name, on_qp=on_qp, on_failure="apply")
@@ -541,8 +559,9 @@ def print_tables(results: dict[str, Any]) -> None:
             _g(s["max_objective_gap"]),
         )
     console.print(same)
+    labels = {name: _closed_loop_label(name, s["closed_loop"]) for name, s in solvers.items()}
     loop = Table(title=f"closed loop with each solver; deviation from {ref}'s run")
-    loop.add_column("solver", no_wrap=True)
+    loop.add_column("solver", no_wrap=True, min_width=max(map(len, labels.values())))
     followers = _followers(solvers)
     for follower in followers:
         loop.add_column(f"{follower} dist. err (m)", justify="right", no_wrap=True)
@@ -550,14 +569,16 @@ def print_tables(results: dict[str, Any]) -> None:
     loop.add_column("tau_r (N·m)", no_wrap=True)
     loop.add_column("tau_l (N·m)", no_wrap=True)
     loop.add_column("not conv.", justify="right", no_wrap=True)
+    invalid = []
     for name, s in solvers.items():
         c = s["closed_loop"]
-        if c["status"] != "completed":
-            name = f"{name} ({c['status']} after {c['steps']} steps)"
+        excess = c.get("max_torque_limit_excess_nm") or 0.0
+        if c["not_converged"] or excess > 0:
+            invalid.append(_unconverged_note(name, c["not_converged"], excess))
         tau_r = _span(r["tau_r"] for r in c["torque_range_nm"].values())
         tau_l = _span(r["tau_l"] for r in c["torque_range_nm"].values())
         loop.add_row(
-            name,
+            labels[name],
             *(_g(c["final_distance_error_m"].get(f), "+.2e") for f in followers),
             _g(c["max_position_deviation_m"]),
             tau_r,
@@ -565,6 +586,8 @@ def print_tables(results: dict[str, Any]) -> None:
             str(c["not_converged"]),
         )
     console.print(loop)
+    for note in invalid:
+        console.print(note, highlight=False)
     notes = []
     for name, s in solvers.items():
         if s["compile_time_s"]:
@@ -627,6 +650,31 @@ def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
+
+
+def _closed_loop_label(name: str, run: dict[str, Any]) -> str:
+    """The solver's name in the closed-loop table, with what went wrong in its run."""
+    if run["status"] != "completed":
+        return f"{name} ({run['status']} after {run['steps']} steps)"
+    if (run.get("max_torque_limit_excess_nm") or 0.0) > 0:
+        return f"{name} (NOT VALID)"
+    if run["not_converged"]:
+        return f"{name} (unconverged applied)"
+    return name
+
+
+def _unconverged_note(name: str, not_converged: int, excess: float) -> str:
+    """The plain line under the closed-loop table of a run that applied unsolved answers."""
+    text = (
+        f"{name}: {not_converged} answers that did not converge were applied as they came "
+        "(compare runs every solver to the end, whatever solver.on_failure says)"
+    )
+    if excess > 0:
+        text += (
+            f"; the applied torques exceed mpc.torque_limits by up to {_g(excess, '.3g')} N·m: "
+            "this closed loop is not a valid controller's and its figures compare nothing"
+        )
+    return text + "."
 
 
 def _followers(solvers: dict[str, Any]) -> list[str]:

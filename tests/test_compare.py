@@ -144,3 +144,33 @@ def test_a_solver_that_does_not_converge_is_counted_not_fatal(write_scenario, pa
     assert sdn["not_converged"] > 0 and sdn["closed_loop"]["not_converged"] > 0
     assert sdn["closed_loop"]["status"] == "completed" and sdn["closed_loop"]["steps"] == 3
     assert data["solvers"]["osqp"]["not_converged"] == 0
+
+
+# ------------------------------- unconverged answers in closed loop: marked (issue 11, §2)
+
+INFEASIBLE_LIMITS = {"min": [None, -0.1, None], "max": [None, 0.1, None]}  # followers at y = ±2
+
+
+def test_closed_loop_records_no_torque_limit_excess_when_solved(compared):
+    results, _ = compared
+    for entry in results["solvers"].values():
+        assert entry["closed_loop"]["max_torque_limit_excess_nm"] == 0.0
+
+
+def test_unconverged_answers_applied_are_marked_plainly(write_scenario, paper_data):
+    paper_data["mpc"]["output_limits"] = INFEASIBLE_LIMITS  # hard, cannot be met
+    path = write_scenario(paper_data)
+    result = invoke("compare", path, "--solvers", "sdn", "--steps", 3, "--json")
+    assert result.exit_code == 0, result.output
+    loop = json.loads(result.stdout)["solvers"]["sdn"]["closed_loop"]
+    assert loop["not_converged"] > 0
+    highest = max(
+        max(abs(t) for t in r["tau_r"] + r["tau_l"]) for r in loop["torque_range_nm"].values()
+    )
+    assert loop["max_torque_limit_excess_nm"] == pytest.approx(highest - 0.5)
+    result = invoke("compare", path, "--solvers", "sdn", "--steps", 3)
+    assert result.exit_code == 0, result.output
+    text = " ".join(result.output.split())
+    assert "sdn (NOT VALID)" in text
+    assert "answers that did not converge were applied as they came" in text
+    assert "exceed mpc.torque_limits by up to" in text and "not a valid controller's" in text
