@@ -40,12 +40,13 @@ problem with its line and column, and the solver names and options it asks for).
 """
 
 from .checks import MAX_STEPS
-from .load import ScenarioFile, load_scenario, read_scenario
+from .load import ScenarioFile, load_scenario, read_scenario, scenario_from_data
 from .models import (
     MPC,
     FallbackPolicy,
     Follower,
     Formation,
+    FormationTolerance,
     InitialState,
     Limits,
     Robot,
@@ -62,6 +63,7 @@ __all__ = [
     "FallbackPolicy",
     "Follower",
     "Formation",
+    "FormationTolerance",
     "InitialState",
     "Limits",
     "Robot",
@@ -73,4 +75,5 @@ __all__ = [
     "SolverOptions",
     "load_scenario",
     "read_scenario",
+    "scenario_from_data",
 ]
