@@ -110,29 +110,41 @@ def conditioning_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]
     seen: dict[Any, float] = {}
     bad: list[tuple[str, float]] = []
     for robot in robots:
-        key = (robot.params(), robot.initial_state, robot.initial_torque)
+        start = robot.initial_state
+        # W does not depend on the position: robots that differ only there share it
+        key = (robot.params(), start.heading_deg, start.speed, start.omega, robot.initial_torque)
         if key not in seen:
-            state = robot.initial_state.vector()
+            state = start.vector()
             torque = np.asarray(robot.initial_torque, dtype=float)
             with np.errstate(all="ignore"):
                 W = predict(robot.params(), settings, dt, state, torque, zeros, reference).qp.W
-                finite = bool(np.all(np.isfinite(W)))
-                seen[key] = float(np.linalg.cond(W)) if finite else float("inf")
+                seen[key] = _condition(W)
         if not seen[key] <= MAX_CONDITION:
             bad.append((robot.name, seen[key]))
     if not bad:
         return []
     name, condition = bad[0]
+    measured = f"{condition:.2g}" if np.isfinite(condition) else "beyond double precision"
     others = f" (and {len(bad) - 1} more robots)" if len(bad) > 1 else ""
     return [
         (
             ("mpc", "horizon"),
             f"the first QP of robot '{name}'{others} is numerically singular: its Hessian's "
-            f"condition number is {condition:.2g}, above {MAX_CONDITION:.0e}, so no solver "
+            f"condition number is {measured}, above {MAX_CONDITION:.0e}, so no solver "
             f"can answer it; a prediction of N dt = {mpc.horizon * dt:g} s is too long for "
             "these weights: shorten mpc.horizon, or raise mpc.R",
         )
     ]
+
+
+def _condition(W: np.ndarray) -> float:
+    """The condition number of the symmetric ``W`` (inf when it is not positive definite or
+    not finite)."""
+    if not np.all(np.isfinite(W)):
+        return float("inf")
+    eigenvalues = np.linalg.eigvalsh(0.5 * (W + W.T))
+    lowest, highest = float(eigenvalues[0]), float(eigenvalues[-1])
+    return highest / lowest if lowest > 0 else float("inf")
 
 
 def _limited(limits: Any) -> int:
