@@ -8,6 +8,7 @@ import json
 import sys
 from pathlib import Path
 
+import entry_points
 import formcli.solvers.registry as registry
 import numpy as np
 import pytest
@@ -160,20 +161,7 @@ BROKEN_PLUGINS = {  # entry-point name -> value
 @pytest.fixture
 def broken_plugins(monkeypatch, tmp_path):
     """Entry points of broken plugins, "installed" in the registry's entry-point lookup."""
-    for module, text in BROKEN_MODULES.items():
-        (tmp_path / f"{module}.py").write_text(text)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    importlib.invalidate_caches()
-    fake = [
-        importlib.metadata.EntryPoint(name, value, registry.ENTRY_POINT_GROUP)
-        for name, value in BROKEN_PLUGINS.items()
-    ]
-    real = registry.entry_points
-    monkeypatch.setattr(
-        registry,
-        "entry_points",
-        lambda group: fake if group == registry.ENTRY_POINT_GROUP else real(group=group),
-    )
+    entry_points.install(monkeypatch, list(BROKEN_PLUGINS.items()), BROKEN_MODULES, tmp_path)
     yield
     for module in BROKEN_MODULES:
         sys.modules.pop(module, None)
@@ -248,17 +236,8 @@ def test_solvers_command_lists_broken_plugins_verbatim(broken_plugins):
 def clashing_plugins(plugin, monkeypatch):
     """The example plugin registered under a built-in's name, and twice under one name."""
     value = "formcli_example_plugin:ExampleSolver"
-    fake = [
-        importlib.metadata.EntryPoint("osqp", value, registry.ENTRY_POINT_GROUP),
-        importlib.metadata.EntryPoint("twice", value, registry.ENTRY_POINT_GROUP),
-        importlib.metadata.EntryPoint("twice", "formcli_other:Solver", registry.ENTRY_POINT_GROUP),
-    ]
-    real = registry.entry_points
-    monkeypatch.setattr(
-        registry,
-        "entry_points",
-        lambda group: fake if group == registry.ENTRY_POINT_GROUP else real(group=group),
-    )
+    points = [("osqp", value), ("twice", value), ("twice", "formcli_other:Solver")]
+    entry_points.install(monkeypatch, points)
 
 
 def test_plugins_whose_name_is_taken_are_reported(clashing_plugins):

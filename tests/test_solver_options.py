@@ -8,11 +8,10 @@ probed with a one-variable QP (``registry.check_solver``), whose failure shows i
 
 from __future__ import annotations
 
-import importlib
-import importlib.metadata
 import os
 import sys
 
+import entry_points
 import formcli.solvers.registry as registry
 import pytest
 from cli_helpers import assert_user_error, invoke
@@ -110,20 +109,8 @@ class Solver_(Solver):
 @pytest.fixture
 def raising_plugin(monkeypatch, tmp_path):
     """A plugin whose solve raises, "installed" in the registry's entry-point lookup."""
-    (tmp_path / "formcli_raising_plugin.py").write_text(RAISING_PLUGIN)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    importlib.invalidate_caches()
-    fake = [
-        importlib.metadata.EntryPoint(
-            "raises", "formcli_raising_plugin:Solver_", registry.ENTRY_POINT_GROUP
-        )
-    ]
-    real = registry.entry_points
-    monkeypatch.setattr(
-        registry,
-        "entry_points",
-        lambda group: fake if group == registry.ENTRY_POINT_GROUP else real(group=group),
-    )
+    points = [("raises", "formcli_raising_plugin:Solver_")]
+    entry_points.install(monkeypatch, points, {"formcli_raising_plugin": RAISING_PLUGIN}, tmp_path)
     yield
     sys.modules.pop("formcli_raising_plugin", None)
 
