@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.markup import escape
 from rich.table import Table
 
 from . import compare, plot, solvers_command
@@ -442,7 +441,7 @@ def _print_summary(summary: dict, path: Path) -> None:
     formation = summary.get("formation")
     if formation is not None:
         verdict = FormationVerdict.from_json(formation, _end_time(summary))
-        console.print(escape(verdict.line()), highlight=False)
+        console.print(verdict.line(), highlight=False)  # the consoles read no markup
     status = summary["status"]
     if status == "unfinished":
         status = (
