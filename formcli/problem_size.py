@@ -117,8 +117,12 @@ def conditioning_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]
             state = start.vector()
             torque = np.asarray(robot.initial_torque, dtype=float)
             with np.errstate(all="ignore"):
-                W = predict(robot.params(), settings, dt, state, torque, zeros, reference).qp.W
-                seen[key] = _condition(W)
+                try:
+                    qp = predict(robot.params(), settings, dt, state, torque, zeros, reference).qp
+                except (ValueError, ArithmeticError):  # entries overflow (mass 1e-300 kg...)
+                    seen[key] = float("inf")
+                else:
+                    seen[key] = _condition(qp.W)
         if not seen[key] <= MAX_CONDITION:
             bad.append((robot.name, seen[key]))
     if not bad:
@@ -131,8 +135,9 @@ def conditioning_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]
             ("mpc", "horizon"),
             f"the first QP of robot '{name}'{others} is numerically singular: its Hessian's "
             f"condition number is {measured}, above {MAX_CONDITION:.0e}, so no solver "
-            f"can answer it; a prediction of N dt = {mpc.horizon * dt:g} s is too long for "
-            "these weights: shorten mpc.horizon, or raise mpc.R",
+            f"can answer it: a prediction of N dt = {mpc.horizon * dt:g} s is too long, or the "
+            "robot's mass, wheel_radius, half_axle or inertia too extreme, for these weights; "
+            "shorten mpc.horizon, check the robot, or raise mpc.R",
         )
     ]
 

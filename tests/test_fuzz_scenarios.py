@@ -90,6 +90,12 @@ def _paths(data, prefix=()):
 PAPER_PATHS = list(_paths(PAPER_DATA))
 
 
+def _is_number(data, path) -> bool:
+    for part in path:
+        data = data[part]
+    return isinstance(data, int | float) and not isinstance(data, bool)
+
+
 @st.composite
 def mutated_papers(draw) -> dict:
     """The paper scenario with one to three fields replaced, removed or given a sibling."""
@@ -111,6 +117,25 @@ def mutated_papers(draw) -> dict:
                 parent.append(draw(values))
         except (KeyError, IndexError, TypeError):
             pass  # an earlier mutation removed or replaced this path's parent
+    return data
+
+
+NUMBER_PATHS = [p for p in PAPER_PATHS if _is_number(PAPER_DATA, p)]
+
+
+@st.composite
+def scaled_papers(draw) -> dict:
+    """The paper scenario with one to three of its numbers scaled by 10**-300 .. 10**300 or
+    negated: mostly valid files whose runs meet extreme values."""
+    data = copy.deepcopy(PAPER_DATA)
+    for path in draw(st.lists(st.sampled_from(NUMBER_PATHS), min_size=1, max_size=3)):
+        parent = data
+        for part in path[:-1]:
+            parent = parent[part]
+        exponent = draw(st.sampled_from([-300, -30, -9, -3, 3, 9, 30, 300]))
+        sign = draw(st.sampled_from([1, -1]))
+        value = parent[path[-1]]
+        parent[path[-1]] = sign * (value or 1.0) * 10.0**exponent
     return data
 
 
@@ -192,7 +217,7 @@ def sizes(draw) -> str:
 
 
 @FUZZ
-@given(mutated_papers())
+@given(st.one_of(mutated_papers(), scaled_papers()))
 def test_validate_keeps_the_contract_on_mutated_scenarios(data):
     _check(_dump(data), "validate")
 
@@ -222,6 +247,6 @@ def test_validate_keeps_the_contract_on_bytes(raw):
 
 
 @settings(FUZZ, max_examples=max(EXAMPLES // 8, 4))
-@given(mutated_papers())
+@given(st.one_of(mutated_papers(), scaled_papers()))
 def test_run_one_step_keeps_the_contract(data):
     _check(_dump(data), "run", "--steps", "1", codes=(0, 2, 3))

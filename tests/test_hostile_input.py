@@ -207,3 +207,18 @@ def test_huge_durations_read_short(tmp_path, duration, words):
     path, result = _validate(tmp_path, _edit("duration: 20.0", f"duration: {duration}"))
     line = _one_error(result, path, "simulation.duration", words)
     assert len(line) < 300 and not re.search(r"\d{12}", line)
+
+
+# ------------------------------------------- extreme robot constants (found by the fuzzer)
+
+
+def test_robot_constants_whose_product_underflows(tmp_path):
+    text = _edit("mass: 2.0", "mass: 2e-300")
+    text = _edit("wheel_radius: 0.05", "wheel_radius: 5e-302", text)
+    path, result = _validate(tmp_path, text)
+    _one_error(result, path, "robots.0.mass: mass * wheel_radius is 0 in double precision")
+
+
+def test_robot_constants_that_overflow_the_qp(tmp_path):
+    path, result = _validate(tmp_path, _edit("mass: 2.0", "mass: 2e-300"))
+    _one_error(result, path, "robot 'leader' is numerically singular", "check the robot")

@@ -97,6 +97,27 @@ class Robot(_Model):
         "first step; inside mpc.torque_limits (N·m).",
     )
 
+    @model_validator(mode="after")
+    def _check_gains(self) -> Robot:
+        # The plant divides by m r and r I: products that underflow to 0 leave no usable
+        # model (each value is > 0 on its own, the gains are not finite numbers).
+        issues: list[Issue] = []
+        for field, product, label in (
+            ("mass", self.mass * self.wheel_radius, "mass * wheel_radius"),
+            ("inertia", self.wheel_radius * self.inertia, "wheel_radius * inertia"),
+        ):
+            if not product > 0:
+                issues.append(
+                    (
+                        (field,),
+                        f"{label} is 0 in double precision ({_num(self.mass)} kg, "
+                        f"{_num(self.wheel_radius)} m, {_num(self.inertia)} kg·m²): the torque "
+                        "gains of the model are not finite; use physical values",
+                    )
+                )
+        _raise("Robot", issues)
+        return self
+
     def params(self) -> RobotParams:
         return RobotParams(self.mass, self.wheel_radius, self.half_axle, self.inertia)
 
