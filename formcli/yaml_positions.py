@@ -151,6 +151,21 @@ for _tag, _constructor in (
     SafeLoader.add_constructor(None if _tag is None else _TAG + _tag, _constructor)
 
 
+class SafeDumper(yaml.SafeDumper):
+    """``yaml.SafeDumper`` that quotes every string that :class:`SafeLoader` or a YAML 1.1
+    reader would take for another type (``"0o17"``, ``"1e3"`` as well as ``"yes"``), so
+    that data written with it reads back as the same data."""
+
+
+for _tag, _pattern, _first in (
+    ("null", _CORE_NULL, ["~", "n", "N", ""]),
+    ("bool", _CORE_BOOL, list("tTfF")),
+    ("int", _CORE_INT, list("-+0123456789")),
+    ("float", _CORE_FLOAT, list("-+0123456789.")),
+):
+    SafeDumper.add_implicit_resolver(_TAG + _tag, _pattern, _first)
+
+
 def _too_deep() -> str:
     return (
         f"nests lists and mappings more than {MAX_DEPTH} deep (aliases and merges expanded); "

@@ -222,3 +222,11 @@ def test_robot_constants_whose_product_underflows(tmp_path):
 def test_robot_constants_that_overflow_the_qp(tmp_path):
     path, result = _validate(tmp_path, _edit("mass: 2.0", "mass: 2e-300"))
     _one_error(result, path, "robot 'leader' is numerically singular", "check the robot")
+
+
+def test_data_given_as_python_keeps_its_strings():
+    from formcli.scenario import scenario_from_data
+
+    # written as YAML for the checks: "0o17" and "1e3" must stay text, not become numbers
+    file = scenario_from_data({"name": "0o17", "robots": [{"name": "1e3"}]})
+    assert file.scenario.name == "0o17" and file.scenario.robots[0].name == "1e3"

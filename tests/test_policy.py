@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 import yaml
 from log_records import decode_all
+from pydantic import ValidationError
 from typer.testing import CliRunner
 
+from formcli import problem_size
 from formcli.cli import app
 from formcli.closed_loop import ClosedLoop
 from formcli.errors import NonFiniteValue, SolverFailed
@@ -217,10 +219,20 @@ def test_soft_qp_structure():
 # ---------------------------------------------------------------------- numerical guards
 
 
-def test_non_finite_qp_stops_the_run():
+def _past_validation(monkeypatch) -> None:
+    """Let a file whose first QP is not finite through validation, which refuses it (exit 2,
+    formcli.problem_size): the run-time guard below must still stop a run whose QP turns
+    non-finite, and these tests reach it the short way."""
+    monkeypatch.setattr(problem_size, "conditioning_issues", lambda *args: [])
+
+
+def test_non_finite_qp_stops_the_run(monkeypatch):
     data = copy.deepcopy(INFEASIBLE)
     data["mpc"] = {"horizon": 5, "control_horizon": 2}
     data["robots"][0]["initial_state"]["speed"] = 1e200
+    with pytest.raises(ValidationError, match="numerically singular"):
+        scenario("hold", base=data)  # refused before it runs...
+    _past_validation(monkeypatch)  # ...and stopped if it runs
     loop = ClosedLoop(scenario("hold", base=data))
     with pytest.raises(NonFiniteValue) as info:
         loop.step()
@@ -306,10 +318,14 @@ def test_cli_soft_limits_report_their_use(tmp_path):
     assert "soft output limits exceeded at 10 robot-steps" in result.output
 
 
-def test_cli_non_finite_exits_3(tmp_path):
+def test_cli_non_finite_exits_3(tmp_path, monkeypatch):
     data = copy.deepcopy(INFEASIBLE)
     data["mpc"] = {"horizon": 5, "control_horizon": 2}
     data["robots"][0]["initial_state"]["speed"] = 1e200
+    result, out = _run(tmp_path, data)
+    assert result.exit_code == 2 and "numerically singular" in result.output, result.output
+    assert not out.exists()
+    _past_validation(monkeypatch)
     result, out = _run(tmp_path, data)
     assert result.exit_code == 3, result.output
     assert "step 0" in result.output and "not finite" in result.output

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 
 import pytest
+import yaml
 
 from formcli import yaml_positions
 from formcli.limits import MAX_DEPTH, MAX_NODES
@@ -173,3 +174,13 @@ def test_explicit_core_tags_are_read():
 def test_an_integer_of_too_many_digits_is_a_clear_error():
     error = _refused("a: " + "9" * 5000, Y.YAMLSyntaxError, "not a usable integer", "5000 char")
     assert len(error.message) < 300
+
+
+@pytest.mark.parametrize(
+    "value",
+    ["0o17", "1e3", "017", "yes", "1:20", ".5", "+.inf", "~", "True", "null", "x", 3, 1.5, None],
+)
+def test_the_dumper_writes_what_the_loader_reads_back(value):
+    text = yaml.dump({"a": value}, Dumper=Y.SafeDumper)
+    back = Y.load(text).data["a"]
+    assert back == value and type(back) is type(value)

@@ -316,7 +316,9 @@ def scenario_from_data(
     """
     path = Path(name)
     try:
-        text = yaml.safe_dump(_plain(data), sort_keys=False, allow_unicode=True)
+        text = yaml.dump(
+            _plain(data), Dumper=yaml_positions.SafeDumper, sort_keys=False, allow_unicode=True
+        )
     except yaml.YAMLError as exc:
         raise ScenarioError(path, [f"holds a value that is not plain data ({exc})"]) from None
     located = yaml_positions.load(text)
