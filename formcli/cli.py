@@ -9,6 +9,7 @@ non-finite number), 130 (SIGINT) or 143 (SIGTERM), with its log finalised.
 from __future__ import annotations
 
 import contextlib
+import inspect as inspect_module
 import json
 import math
 import os
@@ -20,16 +21,17 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.table import Table
 
 from . import compare, plot, solvers_command
 from .cli_checks import steps_to_run
 from .closed_loop import ClosedLoop
-from .console import console, err_console, fail, progress_bar, warn
-from .errors import RunAborted, SolverSetupError, UserError
+from .console import console, err_console, fail, fit_width, progress_bar, warn
+from .errors import RunAborted, SolverSetupError, UserError, unknown_solver
+from .kernels import KernelWarmup
 from .live import LiveServer
 from .log_reader import LogError, read_log, summarize
 from .log_writer import RunLogWriter, partial_path
+from .outputs import require_parent
 from .recording import RunRecorder
 from .records import RunSummary
 from .run_info import run_info
@@ -37,14 +39,21 @@ from .scenario import Scenario, read_scenario
 from .solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
 from .solvers.registry import check_solver as probe_solver
 from .solvers.registry import ignored_plugins
+from .tables import Column, Group, print_fitted
 from .verdict import FormationVerdict
 
 app = typer.Typer(
-    add_completion=False,
+    add_completion=True,
     no_args_is_help=True,
     help="Model predictive control of leader-follower robot formations, solved by a "
     "simplified dual neural network.",
 )
+
+
+@app.callback()
+def _every_command() -> None:
+    # COLUMNS may be set after import (tests) or differ from the terminal's: read it per run
+    fit_width()
 
 
 @app.command()
@@ -52,7 +61,12 @@ def run(
     scenario_path: Annotated[Path, typer.Argument(metavar="SCENARIO", help="Scenario YAML file.")],
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", help="MCAP log to write [default: SCENARIO-SOLVER.mcap]."),
+        typer.Option(
+            "--out",
+            "-o",
+            help="MCAP log to write (its directory must exist).",
+            show_default="SCENARIO-SOLVER.mcap",
+        ),
     ] = None,
     solver: Annotated[
         str | None, typer.Option("--solver", help="Solver name (overrides the scenario's).")
@@ -88,19 +102,18 @@ def run(
     """Close the formation loop over the scenario and log every step to MCAP.
 
     Exit codes: 0 completed; 2 bad input (nothing run); 3 aborted (a QP not solved under
-    ``on_failure: abort``, or a non-finite number); 4 with --strict, completed but the
+    'on_failure: abort', or a non-finite number); 4 with --strict, completed but the
     formation not reached; 130 / 143 stopped by SIGINT / SIGTERM at the end of a step, the
     log finalised as "interrupted".
     """
-    with _StopSignals() as stop:
+    with _StopSignals() as stop, KernelWarmup(err_console) as warmup:
         try:
             file = read_scenario(scenario_path, check_solvers=True, solver_override=solver)
         except UserError as exc:
             raise fail(str(exc)) from None
         scenario = file.scenario
         if solver is not None and solver not in registered_solvers():
-            known = ", ".join(sorted(registered_solvers()))
-            raise fail(f"--solver {solver}: unknown solver; registered solvers: {known}")
+            raise fail(f"--solver {solver}: {unknown_solver(solver, registered_solvers())}")
         try:
             total = steps_to_run(steps, scenario.simulation, scenario_path)
         except UserError as exc:
@@ -112,6 +125,7 @@ def run(
         if out is None:
             out = Path(f"{scenario_path.stem}-{solver or scenario.solver.name}.mcap")
         target = _check_output(out, scenario_path, force)
+        warmup.start()  # the solver's kernels compile when it is made, the model's at step 1
         try:
             loop = ClosedLoop(scenario, solver=solver)
         except SolverSetupError as exc:
@@ -119,8 +133,10 @@ def run(
                 raise fail(f"--solver {solver}: {exc.message}") from None
             raise fail(str(file.error(exc.loc, exc.message))) from None
         except KeyboardInterrupt:
+            warmup.finish()
             raise fail("stopped before the first step; no log was written", 130) from None
         if stop.signum is not None:
+            warmup.finish()
             raise fail(
                 f"stopped by {stop.name} before the first step; no log was written",
                 stop.exit_code,
@@ -146,16 +162,12 @@ def run(
                     "WebSocket)",
                     highlight=False,
                 )
-            outcome = _drive(loop, writer, total, stop, server)
+            outcome = _drive(loop, writer, total, stop, server, warmup)
     summary = summarize(read_log(target))
     _print_summary(summary, out)
     _print_policy(loop, summary)
-    compile_time = getattr(loop.agents[0].solver, "compile_time", 0.0)
-    if compile_time:
-        console.print(
-            f"solver kernel compiled or loaded once in {compile_time:.2f} s (not in solve times)",
-            highlight=False,
-        )
+    if warmup.report():
+        console.print(warmup.report(), highlight=False)
     if outcome.code == 3:
         raise fail(
             f"run aborted: {outcome.message} The log {out} holds the run up to this step.", 3
@@ -256,20 +268,35 @@ def _drive(
     total: int,
     stop: _StopSignals,
     live: LiveServer | None = None,
+    warmup: KernelWarmup | None = None,
 ) -> _Outcome:
     """Run up to ``total`` steps into ``writer`` and finalise the log; stop between steps when
-    a signal came, at once for a second one (the log then stays ``.NAME.partial``)."""
+    a signal came, at once for a second one (the log then stays ``.NAME.partial``). The first
+    step (which compiles the model's kernels on a first run) is taken under ``warmup``'s
+    spinner, the others under the progress bar."""
     outcome = _Outcome("completed", "", 0)
     recorder = RunRecorder(loop, writer)
+
+    def step() -> None:
+        record = recorder.step()
+        if live is not None:
+            live.publish(record)
+
     try:
+        done = 0
+        if warmup is not None and total and stop.signum is None:
+            try:
+                step()
+                done = 1
+            finally:
+                warmup.finish()
         with progress_bar() as progress:
-            task = progress.add_task(f"{loop.scenario.name} / {loop.solver_name}", total=total)
-            for _ in range(total):
+            name = f"{loop.scenario.name} / {loop.solver_name}"
+            task = progress.add_task(name, total=total, completed=done)
+            for _ in range(done, total):
                 if stop.signum is not None:
                     break
-                record = recorder.step()
-                if live is not None:
-                    live.publish(record)
+                step()
                 progress.advance(task)
     except RunAborted as exc:
         recorder.aborted(exc)
@@ -300,14 +327,8 @@ def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
         raise fail(f"--out {out}: cannot resolve the path ({exc})") from None
     if target.is_dir():
         raise fail(f"--out {out} is a directory; give a file name such as {out / 'run.mcap'}")
+    require_parent("--out", target)
     parent = target.parent
-    if not parent.exists():
-        raise fail(
-            f"--out {out}: the directory {parent} does not exist; create it first (formcli "
-            "does not create directories)"
-        )
-    if not parent.is_dir():
-        raise fail(f"--out {out}: {parent} is not a directory")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise fail(f"--out {out}: the directory {parent} is not writable")
     try:
@@ -358,16 +379,21 @@ def _print_policy(loop: ClosedLoop, summary: dict) -> None:
 
 @app.command()
 def inspect(
-    log: Annotated[Path, typer.Argument(help="MCAP log written by `formcli run`.")],
+    log: Annotated[Path, typer.Argument(metavar="LOG", help="MCAP log written by `formcli run`.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Summarise a run log: ranges per robot, formation errors, solver statistics."""
     if not log.exists():
         raise fail(f"{log}: the file does not exist; check the path")
+    if log.is_dir():
+        raise fail(f"{log} is a directory; give an MCAP log written by `formcli run`")
     try:
         summary = summarize(read_log(log))
-    except LogError as exc:
-        raise fail(f"{log}: {exc}") from None
+    except LogError as exc:  # its message names the file
+        hint = ""
+        if log.suffix in (".yaml", ".yml"):
+            hint = f"; it looks like a scenario: `formcli run {log}` writes its log"
+        raise fail(f"{exc}{hint}") from None
     if as_json:
         typer.echo(json.dumps(summary, indent=2, allow_nan=False, default=_json_default))
     else:
@@ -407,25 +433,32 @@ def _end_time(summary: dict) -> float:
 
 
 def _print_summary(summary: dict, path: Path) -> None:
-    table = Table(title=f"{summary['scenario']} / {summary['solver']}: {summary['steps']} steps")
-    for column in ("robot", "role", "tau_r (N·m)", "tau_l (N·m)", "speed (m/s)", "omega (rad/s)"):
-        table.add_column(column, no_wrap=True)
-    table.add_column("dist. err (m)", justify="right")
-    table.add_column("angle err (deg)", justify="right")
-    for name, robot in summary["robots"].items():
-        d = robot["final_distance_error_m"]
-        a = robot["final_angle_error_deg"]
-        table.add_row(
-            name,
-            robot["role"] if robot["leader"] is None else f"follows {robot['leader']}",
-            _fmt_range(robot["tau_r"]),
-            _fmt_range(robot["tau_l"]),
-            _fmt_range(robot["speed"]),
-            _fmt_range(robot["omega"]),
-            "-" if d is None else f"{d:+.4f}",
-            "-" if a is None else f"{a:+.3f}",
-        )
-    console.print(table)
+    robots = summary["robots"]
+
+    def ranges(key: str, header: str) -> Column:
+        return Column(header, [_fmt_range(r[key]) for r in robots.values()])
+
+    def final(key: str, fmt: str, header: str) -> Column:
+        cells = [("-" if r[key] is None else format(r[key], fmt)) for r in robots.values()]
+        return Column(header, cells, "right")
+
+    roles = [
+        r["role"] if r["leader"] is None else f"follows {r['leader']}" for r in robots.values()
+    ]
+    groups = [
+        Group([Column("role", roles)]),
+        Group([ranges("tau_r", "tau_r (N·m)"), ranges("tau_l", "tau_l (N·m)")], "wheel torques"),
+        Group([ranges("speed", "speed (m/s)"), ranges("omega", "omega (rad/s)")], "speeds"),
+        Group(
+            [
+                final("final_distance_error_m", "+.2e", "dist. err (m)"),
+                final("final_angle_error_deg", "+.2e", "angle err (deg)"),
+            ],
+            "final formation errors",
+        ),
+    ]
+    title = f"{summary['scenario']} / {summary['solver']}: {summary['steps']} steps"
+    print_fitted(console, title, Column("robot", list(robots)), groups)
     stats = summary["solver_stats"]
     t, it = stats["solve_time_ms"], stats["iterations"]
     if t["median"] is not None:
@@ -459,6 +492,20 @@ app.command("compare")(compare.compare_command)
 app.command("solvers")(solvers_command.solvers_command)
 app.command("validate")(validate)
 app.command("plot")(plot.plot_command)
+
+
+def _reflow(doc: str | None) -> str | None:
+    """A docstring as help text: paragraphs kept, their line breaks joined (typer's rich
+    help prints a docstring's line breaks as they are)."""
+    if not doc:
+        return doc
+    paragraphs = inspect_module.cleandoc(doc).split("\n\n")
+    return "\n\n".join(" ".join(line.strip() for line in p.splitlines()) for p in paragraphs)
+
+
+for _info in app.registered_commands:
+    if _info.help is None and _info.callback is not None:
+        _info.help = _reflow(_info.callback.__doc__)
 
 
 def main() -> None:

@@ -42,14 +42,15 @@ from typing import Annotated, Any
 
 import numpy as np
 import typer
-from rich.table import Table
 
 from . import errors
 from .cli_checks import steps_to_run
 from .closed_loop import ClosedLoop
-from .console import console, fail, progress_bar, warn
+from .console import console, err_console, fail, progress_bar, warn
 from .errors import SolverSetupError, UserError
+from .kernels import KernelWarmup
 from .log_writer import RunLogWriter
+from .outputs import require_parent
 from .records import RunSummary, StepRecord
 from .run_info import run_info
 from .scenario import Scenario, read_scenario
@@ -61,8 +62,10 @@ from .solvers import (
     duality_gap,
     get_solver,
     primal_residual,
+    registered_solvers,
 )
 from .solvers.registry import check_solver, ignored_plugins
+from .tables import Column, Group, print_fitted
 
 # A run stopped by the loop (a failed QP under ``on_failure: abort``, a non-finite value).
 _ABORTED: tuple[type[BaseException], ...] = tuple(
@@ -401,7 +404,10 @@ def compare_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
     out_dir: Annotated[
         Path | None,
-        typer.Option("--out-dir", help="Write each closed-loop MCAP log and a PNG here."),
+        typer.Option(
+            "--out-dir",
+            help="Write each closed-loop MCAP log and a PNG here (created; its parent must exist).",
+        ),
     ] = None,
     steps: Annotated[
         int | None, typer.Option("--steps", min=1, help="Run only this many control steps.")
@@ -422,18 +428,15 @@ def compare_command(
         raise fail(str(exc)) from None
     for warning in ignored_plugins([*names, reference]):
         warn(warning)
-    for flag, checked in (("--solvers", names), ("--reference", [reference])):
-        for name in checked:
-            try:  # made and probed as the runs will (options the backend rejects, a bad plugin)
-                options = solver_options(scenario, name)
-                check_solver(name, options, None, _options_loc(scenario, name))
-            except SolverSetupError as exc:
-                where = exc.message if exc.loc is None else str(file.error(exc.loc, exc.message))
-                raise fail(f"{flag}: {where}") from None
+    with KernelWarmup(err_console) as warmup:  # making the SDN compiles its kernels
+        warmup.start()
+        _check_solvers(names, reference, scenario, file)
     logs = None
     if out_dir is not None:
         if out_dir.exists() and not out_dir.is_dir():
             raise fail(f"--out-dir {out_dir} is a file; give a directory")
+        if not out_dir.exists():
+            require_parent("--out-dir", out_dir)
         logs = {name: out_dir / f"{scenario_path.stem}-{name}.mcap" for name in names}
         existing = [str(p) for p in [*logs.values(), _png_path(out_dir, scenario_path)]]
         existing = [p for p in existing if Path(p).exists()]
@@ -469,6 +472,22 @@ def compare_command(
 def _options_loc(scenario: Scenario, name: str) -> tuple | None:
     """Where ``solver_options(scenario, name)`` come from in the file (None: no options)."""
     return ("solver", "options") if name == scenario.solver.name else None
+
+
+def _check_solvers(names: list[str], reference: str, scenario: Scenario, file: Any) -> None:
+    """Fail (exit 2) unless every solver of ``--solvers`` and ``--reference`` can be made and
+    solves a one-variable QP with its options, as the runs will take them (options the
+    backend rejects, a plugin whose constructor or solve raises)."""
+    for flag, checked in (("--solvers", names), ("--reference", [reference])):
+        for name in checked:
+            if name not in registered_solvers():
+                raise fail(f"{flag}: {errors.unknown_solver(name, registered_solvers())}")
+            try:
+                options = solver_options(scenario, name)
+                check_solver(name, options, None, _options_loc(scenario, name))
+            except SolverSetupError as exc:
+                where = exc.message if exc.loc is None else str(file.error(exc.loc, exc.message))
+                raise fail(f"{flag}: {where}") from None
 
 
 def _names(text: str) -> list[str]:
@@ -531,63 +550,99 @@ def _g(value: float | None, fmt: str = ".2e") -> str:
 
 
 def print_tables(results: dict[str, Any]) -> None:
-    """The two views as rich tables on standard output."""
+    """The two views as tables on standard output, split to fit the terminal's width."""
     ref = results["reference"]
     solvers = results["solvers"]
-    same = Table(
-        title=f"{results['scenario']}: same QPs as {ref} ({results['steps']} steps, "
-        f"{results['robots']} robots); times in ms"
+    names = list(solvers)
+
+    def column(header: str, cells: Iterable[str], justify: str = "right") -> Column:
+        return Column(header, list(cells), justify)
+
+    same = solvers.values()
+    its = [s["iterations"] for s in same]
+    print_fitted(
+        console,
+        f"{results['scenario']}: same QPs as {ref} ({results['steps']} steps, "
+        f"{results['robots']} robots)",
+        Column("solver", names),
+        [
+            Group(
+                [
+                    column(f"{q} (ms)", (_g(s["solve_time_ms"][q], ".3f") for s in same))
+                    for q in ("median", "p99", "max")
+                ],
+                "solve time",
+            ),
+            Group(
+                [
+                    column(
+                        "iters med/max",
+                        [
+                            "n/a" if i["median"] is None else f"{i['median']:g}/{i['max']}"
+                            for i in its
+                        ],
+                    ),
+                    column("not conv.", (str(s["not_converged"]) for s in same)),
+                ],
+                "iterations",
+            ),
+            Group(
+                [
+                    column(header, (_g(s[key]) for s in same))
+                    for key, header in (
+                        ("max_input_diff", "max |x-x_ref|"),
+                        ("max_primal_residual", "primal res."),
+                        ("max_dual_residual", "dual res."),
+                        ("max_duality_gap", "duality gap"),
+                        ("max_objective_gap", "obj. gap"),
+                    )
+                ],
+                "accuracy against the reference",
+            ),
+        ],
     )
-    for column in ("solver", "median", "p99", "max", "iters med/max", "not conv."):
-        same.add_column(column, justify="right" if column != "solver" else "left", no_wrap=True)
-    for column in ("max |x-x_ref|", "primal res.", "dual res.", "duality gap", "obj. gap"):
-        same.add_column(column, justify="right", no_wrap=True)
-    for name, s in solvers.items():
-        t, it = s["solve_time_ms"], s["iterations"]
-        iters = "n/a" if it["median"] is None else f"{it['median']:g}/{it['max']}"
-        same.add_row(
-            name,
-            _g(t["median"], ".3f"),
-            _g(t["p99"], ".3f"),
-            _g(t["max"], ".3f"),
-            iters,
-            str(s["not_converged"]),
-            _g(s["max_input_diff"]),
-            _g(s["max_primal_residual"]),
-            _g(s["max_dual_residual"]),
-            _g(s["max_duality_gap"]),
-            _g(s["max_objective_gap"]),
-        )
-    console.print(same)
-    labels = {name: _closed_loop_label(name, s["closed_loop"]) for name, s in solvers.items()}
-    loop = Table(title=f"closed loop with each solver; deviation from {ref}'s run")
-    loop.add_column("solver", no_wrap=True, min_width=max(map(len, labels.values())))
+    loops = [s["closed_loop"] for s in same]
+    rows = [_closed_loop_label(name, c) for name, c in zip(names, loops, strict=True)]
     followers = _followers(solvers)
-    for follower in followers:
-        loop.add_column(f"{follower} dist. err (m)", justify="right", no_wrap=True)
-    loop.add_column("max pos. dev. (m)", justify="right", no_wrap=True)
-    loop.add_column("tau_r (N·m)", no_wrap=True)
-    loop.add_column("tau_l (N·m)", no_wrap=True)
-    loop.add_column("not conv.", justify="right", no_wrap=True)
-    invalid = []
-    for name, s in solvers.items():
-        c = s["closed_loop"]
+    print_fitted(
+        console,
+        f"closed loop with each solver; deviation from {ref}'s run",
+        Column("solver", rows),
+        [
+            Group(
+                [
+                    column(
+                        f"{f} dist. err (m)",
+                        (_g(c["final_distance_error_m"].get(f), "+.2e") for c in loops),
+                    )
+                    for f in followers
+                ],
+                "final distance errors",
+            ),
+            Group(
+                [
+                    column("max pos. dev. (m)", (_g(c["max_position_deviation_m"]) for c in loops)),
+                    column("not conv.", (str(c["not_converged"]) for c in loops)),
+                ],
+                "deviation",
+            ),
+            Group(
+                [
+                    column(
+                        f"{wheel} (N·m)",
+                        (_span(r[wheel] for r in c["torque_range_nm"].values()) for c in loops),
+                        "left",
+                    )
+                    for wheel in ("tau_r", "tau_l")
+                ],
+                "torque ranges, every robot",
+            ),
+        ],
+    )
+    for name, c in zip(names, loops, strict=True):
         excess = c.get("max_torque_limit_excess_nm") or 0.0
         if c["not_converged"] or excess > 0:
-            invalid.append(_unconverged_note(name, c["not_converged"], excess))
-        tau_r = _span(r["tau_r"] for r in c["torque_range_nm"].values())
-        tau_l = _span(r["tau_l"] for r in c["torque_range_nm"].values())
-        loop.add_row(
-            labels[name],
-            *(_g(c["final_distance_error_m"].get(f), "+.2e") for f in followers),
-            _g(c["max_position_deviation_m"]),
-            tau_r,
-            tau_l,
-            str(c["not_converged"]),
-        )
-    console.print(loop)
-    for note in invalid:
-        console.print(note, highlight=False)
+            console.print(_unconverged_note(name, c["not_converged"], excess), highlight=False)
     notes = []
     for name, s in solvers.items():
         if s["compile_time_s"]:
@@ -601,8 +656,17 @@ def print_tables(results: dict[str, Any]) -> None:
         console.print(f"plot: {results['plot']}", highlight=False)
 
 
+_ACCURACY = (
+    ("max_input_diff", "max |x - x_ref|", "N·m, torque increments"),
+    ("max_primal_residual", "largest primal residual", "row units: N·m"),
+    ("max_dual_residual", "largest dual residual", "cost units per N·m"),
+    ("max_duality_gap", "largest duality gap", "cost units"),
+)
+
+
 def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -> Path:
-    """Write the PNG: solve-time distributions (left) and accuracy per solver (right).
+    """Write the PNG: solve-time distributions (left) and accuracy per solver (right, one
+    panel per quantity, each with its unit; a value of exactly 0 is written as "0").
 
     Parameters
     ----------
@@ -614,39 +678,45 @@ def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -
         PNG to write (its directory is created).
     """
     from matplotlib.figure import Figure  # Agg canvas, no pyplot state; imported when asked
+    from matplotlib.ticker import FuncFormatter
 
     names = list(results["solvers"])
-    fig = Figure(figsize=(11, 4.5), layout="constrained")
-    left, right = fig.subplots(1, 2)
+    fig = Figure(figsize=(11, 5.6), layout="constrained")
+    grid = fig.add_gridspec(2, 3, width_ratios=(1.25, 1, 1))
+    left = fig.add_subplot(grid[:, 0])
     data = [np.maximum(times_ms[name], 1e-6) for name in names]
     left.boxplot(data, whis=(1, 99), showfliers=True, flierprops={"markersize": 2})
     left.set_xticks(range(1, len(names) + 1), names)
     left.set_yscale("log")
+    left.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+    left.yaxis.set_minor_formatter(FuncFormatter(_two_and_five))
+    left.tick_params(axis="y", which="minor", labelsize="x-small")
     left.set_ylabel("solve time per QP (ms)")
-    left.set_title(f"solve times, {results['steps']} steps x {results['robots']} robots")
-    left.grid(True, which="both", axis="y", alpha=0.3)
-    metrics = (
-        ("max_input_diff", "max |x - x_ref|"),
-        ("max_primal_residual", "primal residual"),
-        ("max_dual_residual", "dual residual"),
-        ("max_duality_gap", "duality gap"),
+    left.set_title(
+        f"solve times, {results['steps']} steps x {results['robots']} robots\n"
+        "box: 25-75 %, line: median, whiskers: 1-99 %, dots: beyond",
+        fontsize="medium",
     )
-    floor = 1e-18
-    width = 0.8 / len(metrics)
-    for i, (key, label) in enumerate(metrics):
-        values = []
-        for name in names:
-            v = results["solvers"][name][key]
-            values.append(floor if v is None or not math.isfinite(v) or v <= floor else v)
-        positions = np.arange(len(names)) + (i - (len(metrics) - 1) / 2) * width
-        right.bar(positions, values, width, label=label)
-    right.set_xticks(range(len(names)), names)
-    right.set_yscale("log")
-    right.set_ylim(bottom=floor)
-    right.set_title(f"accuracy on the same QPs (reference {results['reference']})")
-    right.set_ylabel(f"largest over the QPs (zero drawn as {floor:g})")
-    right.legend(fontsize="small")
-    right.grid(True, which="both", axis="y", alpha=0.3)
+    for i, values in enumerate(data, start=1):
+        median = float(np.median(values)) if values.size else math.nan
+        if math.isfinite(median):
+            left.annotate(
+                f"{median:.3g}",
+                (i + 0.3, median),
+                fontsize="small",
+                va="center",
+                ha="left",
+            )
+    left.grid(True, which="both", axis="y", alpha=0.3)
+    for i, (key, title, unit) in enumerate(_ACCURACY):
+        ax = fig.add_subplot(grid[i // 2, 1 + i % 2])
+        values = [results["solvers"][name][key] for name in names]
+        _accuracy_bars(ax, names, values)
+        ax.set_title(f"{title}\n({unit})", fontsize="medium")
+    fig.suptitle(
+        f"{results['scenario']}: the same QPs solved by each solver; accuracy against "
+        f"{results['reference']}",
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
@@ -675,6 +745,50 @@ def _unconverged_note(name: str, not_converged: int, excess: float) -> str:
             "this closed loop is not a valid controller's and its figures compare nothing"
         )
     return text + "."
+
+
+def _two_and_five(value: float, _: object) -> str:
+    """Minor tick label of a log axis: only at 2 and 5 times a power of ten."""
+    if value <= 0:
+        return ""
+    mantissa = round(value / 10 ** math.floor(math.log10(value)), 6)
+    return f"{value:g}" if mantissa in (2.0, 5.0) else ""
+
+
+def _accuracy_bars(ax: Any, names: list[str], values: list[float | None]) -> None:
+    """Bars on a log axis with their values written on them; 0, missing and infinite values
+    have no bar and are written at the bottom ("0", "n/a", "inf")."""
+    finite = [v for v in values if v is not None and math.isfinite(v) and v > 0]
+    if finite:
+        low, high = min(finite) / 30, max(finite) * 30
+    else:
+        low, high = 1e-16, 1e-8
+    ax.set_yscale("log")
+    ax.set_ylim(low, high)
+    positions = np.arange(len(names))
+    heights = [v if v is not None and math.isfinite(v) and v > 0 else np.nan for v in values]
+    ax.bar(positions, np.nan_to_num(heights, nan=low) - low, 0.6, bottom=low, color="C0")
+    for x, v in zip(positions, values, strict=True):
+        if v is None:
+            text, y = "n/a", low
+        elif not math.isfinite(v):
+            text, y = "inf", low
+        elif v <= 0:
+            text, y = "0", low
+        else:
+            text, y = f"{v:.1e}", v
+        ax.annotate(
+            text,
+            (x, y),
+            xytext=(0, 2),
+            textcoords="offset points",
+            ha="center",
+            va="bottom",
+            fontsize="small",
+            fontweight="bold" if text == "0" else "normal",
+        )
+    ax.set_xticks(positions, names, fontsize="small")
+    ax.grid(True, which="major", axis="y", alpha=0.3)
 
 
 def _followers(solvers: dict[str, Any]) -> list[str]:
