@@ -46,7 +46,7 @@ class QPSize:
 
 def qp_size(mpc: MPC) -> QPSize:
     """The size of each robot's QP under ``mpc`` (a valid ``scenario.models.MPC``)."""
-    N, Nu = mpc.horizon, mpc.control_horizon
+    N, Nu = mpc.horizon, mpc.moves
     limited = _limited(mpc.output_limits)
     slacks = limited if mpc.soft_output_limits is not None else 0
     n = 2 * Nu + slacks
@@ -73,12 +73,14 @@ def qp_size(mpc: MPC) -> QPSize:
 def size_issues(mpc: MPC, robots: int) -> list[Issue]:
     """QPs whose memory, or whose work for one step of every robot, is beyond the limits."""
     size = qp_size(mpc)
-    step_flop = size.flop * robots
+    step_flop = size.flop * robots * mpc.sqp_iterations
+    qps = "" if mpc.sqp_iterations == 1 else f", {mpc.sqp_iterations} QPs each"
     cost = (
-        f"N = {mpc.horizon:,} and Nu = {mpc.control_horizon:,} give each robot's QP "
+        f"N = {mpc.horizon:,} and Nu = {mpc.moves:,} give each robot's QP "
         f"{size.variables:,} variables and {size.rows:,} rows: about {_bytes(size.bytes)} of "
         f"memory per QP, and about {step_flop:.2g} floating-point operations for a step of the "
-        f"{robots} robots ({_seconds(step_flop / FLOP_RATE)} at {FLOP_RATE / 1e9:g} GFLOP/s)"
+        f"{robots} robots{qps} ({_seconds(step_flop / FLOP_RATE)} at {FLOP_RATE / 1e9:g} "
+        "GFLOP/s)"
     )
     if size.bytes > MAX_QP_BYTES:
         limit = f"at most {_bytes(MAX_QP_BYTES)} per QP"
@@ -105,8 +107,7 @@ def conditioning_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]
     from .mpc import predict  # numba-compiled rollout: imported when needed
 
     settings = mpc.settings()
-    zeros = np.zeros(2 * mpc.control_horizon)
-    reference = np.zeros((mpc.horizon, 3))
+    zeros = np.zeros(2 * mpc.moves)
     seen: dict[Any, float] = {}
     bad: list[tuple[str, float]] = []
     for robot in robots:
@@ -116,6 +117,7 @@ def conditioning_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]
         if key not in seen:
             state = start.vector()
             torque = np.asarray(robot.initial_torque, dtype=float)
+            reference = np.tile(state[:3], (mpc.horizon + 1, 1))  # the start pose, held
             with np.errstate(all="ignore"):
                 try:
                     qp = predict(robot.params(), settings, dt, state, torque, zeros, reference).qp

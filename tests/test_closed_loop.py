@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 from paths import PAPER, SCENARIOS
 
+from formcli import formation
 from formcli.closed_loop import ClosedLoop
+from formcli.mpc import nominal_increments
 from formcli.scenario import Scenario, load_scenario
 
 
@@ -99,3 +101,71 @@ def test_tight_paper_scenario_keeps_its_binding_limits():
     assert np.max(np.abs(torques)) <= 0.12 + 1e-7
     assert np.isclose(np.max(torques), 0.12, atol=1e-6)  # the limit binds at the start
     assert max(r.solve.iterations for s in steps for r in s.robots) >= 1
+
+
+# ------------------------------------------------ the formation controller's closed loop
+
+
+def _column(depth: int = 3, **formation) -> Scenario:
+    robots = [{"name": "leader", "initial_state": {"speed": 0.6}}]
+    followers = []
+    for i in range(1, depth + 1):
+        robots.append({"name": f"c{i}", "initial_state": {"x": -float(i), "speed": 0.6}})
+        ahead = "leader" if i == 1 else f"c{i - 1}"
+        followers.append({"name": f"c{i}", "leader": ahead, "distance": 1.0, "angle_deg": 90.0})
+    return Scenario.model_validate(
+        {"robots": robots, "formation": {"followers": followers, **formation}}
+    )
+
+
+def test_the_paper_is_one_batch_and_the_defaults_go_level_by_level():
+    paper, _ = load_scenario(PAPER)
+    assert ClosedLoop(paper)._fleet.levels is None
+    levels = ClosedLoop(_column(3))._fleet.levels
+    assert [level.tolist() for level in levels] == [[0], [1], [2], [3]]
+
+
+def test_plan_followers_track_the_slots_of_their_leaders_plans():
+    loop = ClosedLoop(_column(2, approach=None, slot_heading="leader"))
+    for _ in range(5):
+        loop.step()
+    fleet = loop._fleet
+    states = np.array([a.state for a in loop.agents])
+    u_prev = np.array([a.controller.u_prev for a in loop.agents])
+    plans = np.array([a.controller.plan for a in loop.agents])
+    du0 = nominal_increments(plans, fleet.settings.linearise, fleet.settings.shift)
+    references = loop._references(states)
+    predictions, finite, results, shown = loop._solve_levels(states, u_prev, du0, references)
+    assert finite.all()
+    for follower in (1, 2):
+        lead = follower - 1
+        planned = predictions[lead].y0 + predictions[lead].Phi @ predictions[lead].increments(
+            results[lead]
+        )
+        expected = formation.plan_references(
+            states[lead : lead + 1, :3],
+            planned.reshape(1, -1, 3),
+            fleet.distances[follower : follower + 1],
+            fleet.angles[follower : follower + 1],
+            "lateral",
+        )[0]
+        np.testing.assert_allclose(references[follower], expected, atol=1e-12)
+        np.testing.assert_allclose(shown[follower], expected, atol=1e-12)
+
+
+def test_sqp_iterations_end_at_a_plan_the_qp_no_longer_changes():
+    data = _column(1).model_dump()
+    data["robots"][1]["initial_state"].update({"y": 0.8, "heading_deg": 20.0})
+    data["mpc"].update({"sqp_iterations": 30, "sqp_tolerance": 1e-9})
+    loop = ClosedLoop(Scenario.model_validate(data))
+    seen = []
+    loop.on_qp = lambda name, k, qp, result: seen.append((name, result.x.copy()))
+    loop.step()
+    assert {name for name, _ in seen} == {"leader", "c1"}
+    for _, change in seen:  # the applied QP's own answer: (almost) no change left
+        assert np.max(np.abs(change)) <= 1e-6
+    one = ClosedLoop(Scenario.model_validate({**data, "mpc": {**data["mpc"], "sqp_iterations": 1}}))
+    first = []
+    one.on_qp = lambda name, k, qp, result: first.append(np.max(np.abs(result.x)))
+    one.step()
+    assert max(first) > 1e-3  # a real-time iteration leaves a change a second QP would make

@@ -93,18 +93,35 @@ def test_the_work_of_every_robot_counts():
     assert "operations per step" in message and f"the {robots + 1} robots" in message
 
 
+# the paper's MPC (scenarios/paper.yaml): moves at steps 0..Nu-1, world-frame pose errors only
+PAPER_MPC = {
+    "move_blocking": "none",
+    "error_frame": "world",
+    "Q": [100.0, 500.0, 0.1],
+    "speed_weights": [0.0, 0.0],
+}
+
+
 def test_a_numerically_singular_first_qp_is_refused():
     robot = Robot(name="r", initial_state={"speed": 0.85})
-    short = _mpc(horizon=20, control_horizon=3)
+    short = _mpc(horizon=20, control_horizon=3, **PAPER_MPC)
     assert conditioning_issues([robot], short, 0.05) == []
     ((loc, message),) = conditioning_issues(
         [robot, robot.model_copy(update={"name": "s"})],
-        _mpc(horizon=10_000, control_horizon=3),
+        _mpc(horizon=10_000, control_horizon=3, **PAPER_MPC),
         0.05,
     )
     assert loc == ("mpc", "horizon")
     assert "robot 'r' (and 1 more robots) is numerically singular" in message
     assert f"above {MAX_CONDITION:.0e}" in message and "N dt = 500 s" in message
     # the same horizon in time, with a longer step: as singular
-    ((_, message),) = conditioning_issues([robot], _mpc(horizon=1000, control_horizon=3), 0.5)
+    ((_, message),) = conditioning_issues(
+        [robot], _mpc(horizon=1000, control_horizon=3, **PAPER_MPC), 0.5
+    )
     assert "N dt = 500 s" in message
+
+
+def test_the_check_is_of_the_qp_actually_built():
+    # spread moves and speed weights (the default controller) keep the same horizon usable
+    robot = Robot(name="r", initial_state={"speed": 0.85})
+    assert conditioning_issues([robot], _mpc(horizon=10_000, control_horizon=3), 0.05) == []
