@@ -49,7 +49,9 @@ from .closed_loop import ClosedLoop
 from .console import console, err_console, fail, progress_bar, warn
 from .errors import SolverSetupError, UserError
 from .kernels import KernelWarmup
-from .log_writer import RunLogWriter
+from .log_epoch import run_epoch_ns
+from .log_files import OutputPathError, check_output
+from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
 from .outputs import require_parent
 from .records import RunSummary, StepRecord
 from .run_info import run_info
@@ -309,7 +311,8 @@ def closed_loop(
         if log is not None:
             path, text, scenario_path = log
             info = run_info(scenario, text, scenario_path, loop, steps)
-            writer = stack.enter_context(RunLogWriter(path, info, force=True))
+            epoch = run_epoch_ns()
+            writer = stack.enter_context(RunLogWriter(path, info, force=True, epoch_ns=epoch))
             trajectory.log = str(path)
         try:
             for record in loop.run(steps):
@@ -442,6 +445,12 @@ def compare_command(
         existing = [p for p in existing if Path(p).exists()]
         if existing and not force:
             raise fail(f"--out-dir: {', '.join(existing)} exist; pass --force to overwrite")
+        try:  # the rules of `run --out` for each log: partial files, links, locks, names
+            for path in logs.values():
+                check_output(path, force, "--out-dir")
+            run_epoch_ns()  # FORMCLI_EPOCH, checked before anything runs
+        except (OutputPathError, UserError) as exc:
+            raise fail(str(exc)) from None
     with progress_bar() as progress:
         task = progress.add_task(f"{scenario.name}: compare", total=total * (1 + len(names)))
         try:
@@ -455,6 +464,8 @@ def compare_command(
                 scenario_path,
                 lambda: progress.advance(task),
             )
+        except LogWriteError as exc:
+            raise fail(str(exc), LOG_WRITE_FAILED) from None
         except OSError as exc:
             raise fail(f"--out-dir {out_dir}: cannot write ({exc})") from None
         except _ABORTED as exc:  # only the reference's run (view 1) stops the comparison

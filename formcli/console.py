@@ -41,7 +41,7 @@ def fail(message: str, code: int = 2) -> typer.Exit:
 
 
 def warn(message: str) -> None:
-    """Print ``message`` as one ``warning:`` paragraph on stderr (plain text, like ``fail``)."""
+    """Print ``message`` as one ``warning:`` paragraph on stderr (plain text, no markup)."""
     err_console.print(
         Text.assemble(("warning:", "bold yellow"), " ", message), highlight=False, soft_wrap=True
     )
