@@ -22,9 +22,9 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.markup import escape
 
 from . import compare, plot, solvers_command
+from .cli_checks import steps_to_run
 from .closed_loop import ClosedLoop
 from .console import console, err_console, fail, fit_width, progress_bar, warn
 from .errors import RunAborted, SolverSetupError, UserError, unknown_solver
@@ -41,6 +41,7 @@ from .run_info import run_info
 from .scenario import Scenario, read_scenario
 from .solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
 from .solvers.registry import check_solver as probe_solver
+from .solvers.registry import ignored_plugins
 from .tables import Column, Group, print_fitted
 from .verdict import FormationVerdict
 
@@ -116,14 +117,14 @@ def run(
         scenario = file.scenario
         if solver is not None and solver not in registered_solvers():
             raise fail(f"--solver {solver}: {unknown_solver(solver, registered_solvers())}")
-        total = scenario.simulation.steps if steps is None else steps
-        if total > scenario.simulation.steps:
-            sim = scenario.simulation
-            raise fail(
-                f"--steps {steps}: the scenario has {sim.steps} steps (simulation.duration "
-                f"{sim.duration:g} s / dt {sim.dt:g} s); use at most {sim.steps}, or lengthen "
-                f"simulation.duration in {scenario_path}"
-            )
+        try:
+            total = steps_to_run(steps, scenario.simulation, scenario_path)
+        except UserError as exc:
+            raise fail(str(exc)) from None
+        fallback = scenario.solver.fallback
+        used = [solver or scenario.solver.name] + ([fallback.fallback] if fallback else [])
+        for warning in ignored_plugins(used):
+            warn(warning)
         if out is None:
             out = Path(f"{scenario_path.stem}-{solver or scenario.solver.name}.mcap")
         target = _check_output(out, scenario_path, force)
@@ -539,7 +540,7 @@ def _print_summary(summary: dict, path: Path) -> None:
     formation = summary.get("formation")
     if formation is not None:
         verdict = FormationVerdict.from_json(formation, _end_time(summary))
-        console.print(escape(verdict.line()), highlight=False)
+        console.print(verdict.line(), highlight=False)  # the consoles read no markup
     status = summary["status"]
     if status == "unfinished":
         status = (

@@ -10,20 +10,14 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Field,
-    NonNegativeFloat,
-    PositiveFloat,
-    model_validator,
-)
+from pydantic import BaseModel, Field, NonNegativeFloat, PositiveFloat, model_validator
 
 from .angles import wrap
+from .strict_types import SCENARIO_CONFIG, Pair
 
 
 class _Reference(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+    model_config = SCENARIO_CONFIG
 
     def poses(self, t: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -54,7 +48,7 @@ class StraightQuadratic(_Reference):
         "straight_quadratic",
         description="The paper's path: straight along x, then y = y0 + a (x - x1)^2.",
     )
-    start: tuple[float, float] = Field(
+    start: Pair = Field(
         (0.0, 0.0), description="Position [x0, y0] at t = 0; heading along +x there (m)."
     )
     speed_x: PositiveFloat = Field(
@@ -90,7 +84,7 @@ class StraightLine(_Reference):
     """Constant speed along a fixed heading."""
 
     type: Literal["line"] = Field("line", description="A straight line at constant speed.")
-    start: tuple[float, float] = Field((0.0, 0.0), description="Position [x, y] at t = 0 (m).")
+    start: Pair = Field((0.0, 0.0), description="Position [x, y] at t = 0 (m).")
     heading_deg: float = Field(
         0.0, description="Direction, counter-clockwise from the world x axis (deg)."
     )
@@ -108,7 +102,7 @@ class Circle(_Reference):
     """Constant speed around a circle; ``clockwise`` picks the direction."""
 
     type: Literal["circle"] = Field("circle", description="A circle at constant speed.")
-    center: tuple[float, float] = Field((0.0, 0.0), description="Centre [x, y] (m).")
+    center: Pair = Field((0.0, 0.0), description="Centre [x, y] (m).")
     radius: PositiveFloat = Field(5.0, description="Radius, > 0 (m).")
     speed: PositiveFloat = Field(1.0, description="Constant speed along the circle, > 0 (m/s).")
     start_angle_deg: float = Field(
@@ -151,7 +145,7 @@ class Waypoints(_Reference):
         "waypoints",
         description="Straight segments through points; it stops and holds the last point.",
     )
-    points: list[tuple[float, float]] = Field(
+    points: list[Pair] = Field(
         min_length=2,
         description="[[x, y], ...], at least 2, consecutive points distinct; the path starts "
         "at the first (m). Required.",

@@ -26,9 +26,18 @@ from pydantic import BaseModel, Field, PositiveInt, TypeAdapter, ValidationError
 
 from .. import yaml_positions
 from ..errors import Problem, ScenarioError, problems_from_validation
+from ..text_input import InputFileError, read_text
 from ..trajectory import LeaderReference
-from .checks import Issue, Loc, _raise, graph_issues, reference_issues, torque_issues
-from .models import MPC, Follower, Limits, Scenario, Simulation, SolverOptions
+from .checks import (
+    Issue,
+    Loc,
+    _raise,
+    graph_issues,
+    problem_issues,
+    reference_issues,
+    torque_issues,
+)
+from .models import MPC, Follower, Limits, Robot, Scenario, Simulation, SolverOptions
 
 
 class _Unusable(Exception):
@@ -99,10 +108,18 @@ class _Rule:
     from_data: Callable[[Any], tuple]
 
 
+def _problem_inputs_from_data(data: Any) -> tuple:
+    robots = _valid(list[Robot], _raw(data, "robots"))
+    mpc = _valid(MPC, _raw(data, "mpc", default={}))
+    simulation = _valid(Simulation, _raw(data, "simulation", default={}))
+    return robots, mpc, simulation.dt
+
+
 _CROSS_RULES = (
     _Rule(graph_issues, _graph_inputs_from_data),
     _Rule(torque_issues, _torque_inputs_from_data),
     _Rule(reference_issues, _reference_inputs_from_data),
+    _Rule(problem_issues, _problem_inputs_from_data),
 )
 
 
@@ -250,21 +267,18 @@ def read_scenario(
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_text(path)
     except FileNotFoundError:
         raise ScenarioError(path, ["the file does not exist; check the path"]) from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError, OSError) as exc:
-        raise ScenarioError(path, [f"cannot be read as a text file ({exc})"]) from None
+    except InputFileError as exc:
+        raise ScenarioError(path, [str(exc)]) from None
     try:
         located = yaml_positions.load(text)
-    except yaml_positions.YAMLSyntaxError as exc:
+    except (yaml_positions.YAMLSyntaxError, yaml_positions.TooLargeError) as exc:
         line = None if exc.position is None else exc.position.line
         column = None if exc.position is None else exc.position.column
-        raise ScenarioError(
-            path, [Problem(f"is not valid YAML: {exc.message}", "", line, column)]
-        ) from None
-    except yaml_positions.TooLargeError as exc:
-        raise ScenarioError(path, [str(exc)]) from None
+        prefix = "is not valid YAML: " if isinstance(exc, yaml_positions.YAMLSyntaxError) else ""
+        raise ScenarioError(path, [Problem(prefix + exc.message, "", line, column)]) from None
     return _checked(path, text, located, check_solvers, solver_override)
 
 
@@ -302,7 +316,9 @@ def scenario_from_data(
     """
     path = Path(name)
     try:
-        text = yaml.safe_dump(_plain(data), sort_keys=False, allow_unicode=True)
+        text = yaml.dump(
+            _plain(data), Dumper=yaml_positions.SafeDumper, sort_keys=False, allow_unicode=True
+        )
     except yaml.YAMLError as exc:
         raise ScenarioError(path, [f"holds a value that is not plain data ({exc})"]) from None
     located = yaml_positions.load(text)
