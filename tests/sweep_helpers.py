@@ -22,6 +22,14 @@ def short_paper(directory: Path, **changes: object) -> Path:
     return path
 
 
+def tight_torques() -> dict:
+    """The paper's mpc section with torque limits of +-0.12 N·m, which bind at the start: an
+    SDN limited to ``max_iter: 1`` then stops short and the run aborts at step 0."""
+    mpc = yaml.safe_load(PAPER.read_text())["mpc"]
+    mpc["torque_limits"] = {"min": [-0.12, -0.12], "max": [0.12, 0.12]}
+    return mpc
+
+
 def write_sweep(
     directory: Path, body: dict, file: str = "sweep-file.yaml", **changes: object
 ) -> Path:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from sweep_helpers import direct_figures, write_sweep
+from sweep_helpers import direct_figures, tight_torques, write_sweep
 
 from formcli.log_reader import read_log
 from formcli.sweep.case import METRIC_COLUMNS, run_case
@@ -55,11 +55,12 @@ def test_a_case_has_the_figures_of_formcli_run(tmp_path):
 
 
 def test_an_aborting_case_is_a_row_with_its_log_when_asked(tmp_path):
-    sweep = read_sweep(write_sweep(tmp_path, {"grid": {"robots.follower1.mass": [1e-8]}}))
+    body = {"grid": {"solver.options.max_iter": [1]}}
+    sweep = read_sweep(write_sweep(tmp_path, body, mpc=tight_torques()))
     text = sweep.case_text(sweep.cases[0])
     row = run_case(0, text, logs="failed")
     assert row["status"] == "aborted"
-    assert "robot 'follower1'" in row["message"] and "did not solve the QP" in row["message"]
+    assert "robot 'leader'" in row["message"] and "did not solve the QP" in row["message"]
     assert_matches_direct_run(row, direct_figures(tmp_path, text, "aborting"))
     log = tmp_path / "kept.mcap"
     log.write_bytes(row["log"])

@@ -5,14 +5,14 @@ from __future__ import annotations
 import pyarrow.parquet as pq
 import pytest
 from cli_helpers import assert_user_error, invoke
-from sweep_helpers import write_sweep
+from sweep_helpers import tight_torques, write_sweep
 
 from formcli.sweep.layout import RESULTS
 
 COLUMNS = [
     "case",
-    "robots.follower1.mass",
     "mpc.horizon",
+    "solver.options.max_iter",
     "seed",
     "status",
     "message",
@@ -27,13 +27,13 @@ COLUMNS = [
     "wall_s",
 ]
 
-# case 1 and 3: a follower of 1e-8 kg makes its QP not strictly convex: the run aborts
-BODY = {"grid": {"robots.follower1.mass": [2.0, 1e-8], "mpc.horizon": [10, 20]}}
+# cases 1 and 3: an SDN of one iteration does not solve the first QP: the run aborts
+BODY = {"grid": {"mpc.horizon": [10, 20], "solver.options.max_iter": [500, 1]}}
 
 
 @pytest.fixture
 def sweep_file(tmp_path):
-    return write_sweep(tmp_path, BODY)
+    return write_sweep(tmp_path, BODY, mpc=tight_torques())
 
 
 def test_sweep_writes_one_row_per_case_and_aborts_do_not_stop_it(tmp_path, sweep_file):
@@ -44,12 +44,12 @@ def test_sweep_writes_one_row_per_case_and_aborts_do_not_stop_it(tmp_path, sweep
     assert table.column_names == COLUMNS
     rows = table.to_pylist()
     assert [r["case"] for r in rows] == [0, 1, 2, 3]
-    assert [r["status"] for r in rows] == ["completed", "completed", "aborted", "aborted"]
-    assert [r["mpc.horizon"] for r in rows] == [10, 20, 10, 20]
-    assert all("did not solve the QP" in r["message"] for r in rows[2:])
-    assert all(r["formation_reached"] for r in rows[:2])
+    assert [r["status"] for r in rows] == ["completed", "aborted", "completed", "aborted"]
+    assert [r["mpc.horizon"] for r in rows] == [10, 10, 20, 20]
+    assert all("did not solve the QP" in r["message"] for r in rows[1::2])
+    assert [r["formation_reached"] for r in rows] == [True, False, True, False]
     assert (out / "sweep.yaml").read_text() == sweep_file.read_text()
-    assert sorted(p.name for p in (out / "logs").iterdir()) == ["case-0002.mcap", "case-0003.mcap"]
+    assert sorted(p.name for p in (out / "logs").iterdir()) == ["case-0001.mcap", "case-0003.mcap"]
     assert "completed" in result.output and "aborted" in result.output
     assert "formation reached: 2 of 2 completed cases (100.0 %)" in result.output
     assert "max_abs_torque" in result.output

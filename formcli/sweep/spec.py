@@ -49,6 +49,7 @@ from pydantic import (
 from .. import yaml_positions
 from ..errors import Problem, ScenarioError, SolverSetupError, UserError, problems_from_validation
 from ..scenario import Scenario, read_scenario
+from ..text_input import InputFileError, read_text
 from . import paths
 
 MAX_CASES = 1_000_000
@@ -294,29 +295,30 @@ def read_sweep(path: str | Path, check_solvers: bool = True) -> Sweep:
 
 
 def _read_located(path: Path) -> tuple[str, yaml_positions.Located]:
+    """The sweep file's text and parsed document, read as scenario files are (bounded,
+    UTF-8, a safe and strict YAML loader)."""
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_text(path)
     except FileNotFoundError:
         raise SweepError(path, ["the file does not exist; check the path"]) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SweepError(path, [f"cannot be read as a text file ({exc})"]) from None
+    except InputFileError as exc:
+        raise SweepError(path, [str(exc)]) from None
     try:
         located = yaml_positions.load(text)
-    except yaml_positions.YAMLSyntaxError as exc:
+    except (yaml_positions.YAMLSyntaxError, yaml_positions.TooLargeError) as exc:
         where = exc.position
+        prefix = "is not valid YAML: " if isinstance(exc, yaml_positions.YAMLSyntaxError) else ""
         raise SweepError(
             path,
             [
                 Problem(
-                    f"is not valid YAML: {exc.message}",
+                    prefix + exc.message,
                     "",
                     None if where is None else where.line,
                     None if where is None else where.column,
                 )
             ],
         ) from None
-    except yaml_positions.TooLargeError as exc:
-        raise SweepError(path, [str(exc)]) from None
     if not isinstance(located.data, dict):
         raise SweepError(
             path, [Problem("must be a YAML mapping with keys scenario, grid, samples", "", 1, 1)]
