@@ -678,7 +678,7 @@ class Disturbance(_Model):
     torque_nm: NonNegativeFloat = Field(
         0.0, description="Standard deviation of the white noise on each wheel torque (N·m)."
     )
-    bias_nm: tuple[float, float] = Field(
+    bias_nm: Pair = Field(
         (0.0, 0.0), description="Constant torque added to [right, left] wheels (N·m)."
     )
     seed: int = Field(
