@@ -43,10 +43,11 @@ class QP:
     h: np.ndarray
 
     def __post_init__(self) -> None:
-        W = np.asarray(self.W, dtype=float)
-        c = np.asarray(self.c, dtype=float).reshape(-1)
+        # C-contiguous floats (no copy when they already are): what compiled solvers take.
+        W = np.ascontiguousarray(self.W, dtype=float)
+        c = np.ascontiguousarray(self.c, dtype=float).reshape(-1)
         n = c.size
-        E = np.asarray(self.E, dtype=float).reshape(-1, n)
+        E = np.ascontiguousarray(self.E, dtype=float).reshape(-1, n)
         p = E.shape[0]
         l = _vector(self.l, p)
         h = _vector(self.h, p)

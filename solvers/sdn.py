@@ -61,6 +61,7 @@ infinite bounds, ``p = 0``. Needs ``W`` symmetric positive definite (status
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Sequence
 
@@ -70,11 +71,15 @@ import scipy.linalg
 from .base import Solver, WarmStart
 from .problem import QP, Result
 
+# Floating-point reassociation (and fused multiply-add) lets LLVM vectorise the kernel's sums;
+# no other fast-math flag: the bounds hold infinities and the verdict must see NaN.
+_FASTMATH = {"reassoc", "contract"}
+
 try:
     from numba import njit as _numba_njit
 
     def _njit(fn):
-        return _numba_njit(cache=True)(fn)
+        return _numba_njit(cache=True, fastmath=_FASTMATH)(fn)
 
 except ImportError:  # pragma: no cover - numba is optional; pure Python is slow but correct
 
@@ -137,75 +142,105 @@ class SDNSolver(Solver):
         self.rtol = float(rtol)
         self.max_iter = int(max_iter)
         self.dt0 = float(dt0)
-        if method == "implicit":
-            compile_kernel()
 
     @property
     def compile_time(self) -> float:
         """Seconds this process spent compiling (or loading) the numba kernel, once."""
         return _COMPILE_TIME[0]
 
-    def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
-        if warm_start is None:
-            z0 = np.zeros(qp.p)
-        else:
-            z0 = np.ascontiguousarray(warm_start.z, dtype=float)
-        if self.method == "implicit":
-            mu0 = min(max(1.0 / self.dt0, _MU_MIN), _MU_MAX)
-            x, z, iterations, code = _implicit(
-                *(np.ascontiguousarray(a) for a in (qp.W, qp.c, qp.E, qp.l, qp.h, z0)),
-                self.atol,
-                self.rtol,
-                self.max_iter,
-                mu0,
-            )
-            if code == _NOT_CONVEX:
-                return _failed(qp, "not_strictly_convex")
-        else:
-            try:
-                factor = scipy.linalg.cho_factor(qp.W, lower=True, check_finite=False)
-            except np.linalg.LinAlgError:
-                return _failed(qp, "not_strictly_convex")
-            W_inv_Et = scipy.linalg.cho_solve(factor, qp.E.T, check_finite=False)  # (n, p)
-            W_inv_c = scipy.linalg.cho_solve(factor, qp.c, check_finite=False)  # (n,)
-            network = _Network(qp, qp.E @ W_inv_Et, qp.E @ W_inv_c)
-            z, iterations = self._integrate_euler(network, z0)
-            x = W_inv_Et @ z - W_inv_c
-            code = _MAX_ITER
-        # The verdict, always recomputed from the returned point in the original units.
-        verdict = _verdict(qp.W, qp.c, qp.E, qp.l, qp.h, x, z)
-        return self._result(x, z, int(iterations), int(code), *verdict)
+    def solve(self, qp: QP, warm_start: WarmStart | None = None) -> Result:
+        """``Solver.solve`` (see there), in one compiled call for ``implicit``.
 
-    def _result(
-        self,
-        x: np.ndarray,
-        z: np.ndarray,
-        iterations: int,
-        code: int,
-        residual: float,
-        ev_norm: float,
-        primal: float,
-        dual: float,
-    ) -> Result:
-        threshold = self.atol + self.rtol * max(1.0, ev_norm)  # == self.tolerance(E x, z)
-        converged = bool(residual <= threshold)
+        The first ``implicit`` solve of a process compiles (or loads) the kernel before its
+        timer starts. A warm start is used when its ``x`` and ``z`` have the QP's shapes and
+        its ``z`` is finite (the kernel checks; only ``z`` enters the network).
+        """
+        if self.method != "implicit":
+            return super().solve(qp, warm_start)
+        if not _COMPILED[0]:
+            compile_kernel()
+        c = qp.c
+        l = qp.l
+        z0 = _NO_START
+        if warm_start is not None:
+            x_ws = getattr(warm_start, "x", None)
+            z_ws = getattr(warm_start, "z", None)
+            if np.shape(x_ws) == c.shape and np.shape(z_ws) == l.shape:
+                z0 = z_ws
+        start = time.perf_counter()
+        n = c.shape[0]
+        p = l.shape[0]
+        out = np.empty((1, n + p + _TAIL))
+        _implicit_batch(  # (QP keeps C-contiguous float arrays: the kernel's one signature)
+            qp.W[None],
+            c[None],
+            qp.E[None],
+            l[None],
+            qp.h[None],
+            _NO_START if z0 is _NO_START else _c(z0)[None],
+            self.atol,
+            self.rtol,
+            self.max_iter,
+            self._mu0,
+            out,
+        )
+        result = self._result(out[0], n, p)
+        result.solve_time = time.perf_counter() - start
+        return result
+
+    def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
+        if self.method == "implicit":
+            return self.solve(qp, warm_start)  # one compiled call, not the generic wrapper
+        z0 = np.zeros(qp.p) if warm_start is None else np.array(warm_start.z, dtype=float)
+        try:
+            factor = scipy.linalg.cho_factor(qp.W, lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            return _failed(qp, "not_strictly_convex")
+        W_inv_Et = scipy.linalg.cho_solve(factor, qp.E.T, check_finite=False)  # (n, p)
+        W_inv_c = scipy.linalg.cho_solve(factor, qp.c, check_finite=False)  # (n,)
+        network = _Network(qp, qp.E @ W_inv_Et, qp.E @ W_inv_c)
+        z, iterations = self._integrate_euler(network, z0)
+        x = W_inv_Et @ z - W_inv_c
+        # The verdict, always recomputed from the returned point in the original units, by
+        # the Python of the kernel's verdict (no compilation for this comparison method).
+        res, ev_norm, primal, dual = getattr(_verdict, "py_func", _verdict)(
+            qp.W, qp.c, qp.E, qp.l, qp.h, x, z
+        )
+        threshold = self.atol + self.rtol * max(1.0, ev_norm)
+        tail = np.array([iterations, _MAX_ITER, res, threshold, primal, dual], dtype=float)
+        return self._result(np.concatenate([x, z, tail]), qp.n, qp.p)
+
+    @property
+    def _mu0(self) -> float:
+        return min(max(1.0 / self.dt0, _MU_MIN), _MU_MAX)
+
+    def _result(self, row: np.ndarray, n: int, p: int) -> Result:
+        """The ``Result`` of one kernel output row: ``x`` (n), ``z`` (p), then iterations,
+        status code, residual, its threshold, primal and dual residual (see
+        ``_implicit_batch``). ``converged`` is the kernel's verdict: the residual recomputed
+        from the returned point within the threshold."""
+        iterations, code, residual, threshold, primal, dual = row[n + p :].tolist()
+        code = int(code)
+        if code == _NOT_CONVEX:
+            return _failed_shape(n, p, "not_strictly_convex")
+        converged = residual <= threshold  # threshold == self.tolerance(E x, z)
         if converged:
             status = "solved"
         else:
             status = _STATUS[code] if code != _SOLVED else "max_iter"
         return Result(
-            x=x,
-            z=z,
+            x=row[:n],
+            z=row[n : n + p],
             converged=converged,
             status=status,
-            iterations=iterations,
-            residual=float(residual),
+            iterations=int(iterations),
+            residual=residual,
             solve_time=0.0,
             info={
                 "method": self.method,
                 "tolerance": threshold,
-                "primal_residual": float(primal),  # == problem.primal_residual(qp, x)
-                "dual_residual": float(dual),  # == problem.dual_residual(qp, x, z)
+                "primal_residual": primal,  # == problem.primal_residual(qp, x)
+                "dual_residual": dual,  # == problem.dual_residual(qp, x, z)
             },
         )
 
@@ -266,20 +301,16 @@ class SDNSolver(Solver):
         start : float, optional
             ``time.perf_counter()`` the solve times count from; now by default.
         """
+        if not _COMPILED[0]:
+            compile_kernel()  # the first call of a process: before the timer starts
+            start = None
         if start is None:
             start = time.perf_counter()
-        mu0 = min(max(1.0 / self.dt0, _MU_MIN), _MU_MAX)
-        X, Z, its, codes, verdicts = _implicit_batch(
-            W, c, E, l, h, z0, self.atol, self.rtol, self.max_iter, mu0
-        )
-        results = []
-        for i, (it, code, verdict) in enumerate(
-            zip(its.tolist(), codes.tolist(), verdicts.tolist(), strict=True)
-        ):
-            if code == _NOT_CONVEX:
-                results.append(_failed_shape(c.shape[1], l.shape[1], "not_strictly_convex"))
-            else:
-                results.append(self._result(X[i], Z[i], it, code, *verdict))
+        count, n = c.shape
+        p = l.shape[1]
+        out = np.empty((count, n + p + _TAIL))
+        _implicit_batch(W, c, E, l, h, z0, self.atol, self.rtol, self.max_iter, self._mu0, out)
+        results = [self._result(row, n, p) for row in out]
         elapsed = (time.perf_counter() - start) / max(len(results), 1)
         for result in results:
             result.solve_time = elapsed
@@ -318,25 +349,39 @@ class _Network:
         return np.clip(w, self.l, self.h) - Ev, Ev, w
 
 
+_TAIL = 6  # kernel output entries after x and z (see _implicit_batch)
+_NO_START = np.zeros((0, 0))  # z0 of a cold start: no rows
 _COMPILE_TIME = [0.0]
 _COMPILED = [False]
+_COMPILE_LOCK = threading.Lock()
 
 
 def compile_kernel() -> float:
     """Compile (or load from numba's cache) the ``implicit`` kernel; seconds it took.
 
-    Called when the first ``SDNSolver`` is made, so that compilation is never inside a
-    solve's timer; later calls return the time of the first.
+    Called by the first ``implicit`` solve of a process, before its timer starts (so
+    compilation is never inside a solve time), or earlier by whoever wants it out of the
+    way; later calls return the time of the first. There is one compiled entry point,
+    ``_implicit_batch``, for one signature: a single solve is a batch of one.
     """
-    if not _COMPILED[0]:
-        _COMPILED[0] = True  # before the solver below is made: it calls this function
-        start = time.perf_counter()
-        qp = QP(W=np.eye(2), c=np.ones(2), E=np.eye(2), l=[0.0, -np.inf], h=[1.0, np.inf])
-        solver = SDNSolver()
-        solver._solve(qp, solver._solve(qp, None))  # every compiled path a solve takes
-        solver.solve_batch([qp, qp])
-        _COMPILE_TIME[0] = time.perf_counter() - start
+    with _COMPILE_LOCK:
+        if not _COMPILED[0]:
+            start = time.perf_counter()
+            W = np.eye(2)[None]
+            c = np.ones((1, 2))
+            lo = np.array([[0.0, -np.inf]])
+            hi = np.array([[1.0, np.inf]])
+            out = np.empty((1, 2 + 2 + _TAIL))
+            _implicit_batch(W, c, W, lo, hi, _NO_START, 1e-9, 1e-9, 500, 1e-8, out)
+            _COMPILE_TIME[0] = time.perf_counter() - start
+            _COMPILED[0] = True
     return _COMPILE_TIME[0]
+
+
+def _c(a: object) -> np.ndarray:
+    """``a`` as a C-contiguous float array (no copy when it already is one): the kernel's
+    only signature."""
+    return np.ascontiguousarray(a, dtype=float)
 
 
 def _norm(a: np.ndarray) -> float:
@@ -362,21 +407,24 @@ def _verdict(W, c, E, lo, ho, x, z):  # pragma: no cover - compiled
     res = 0.0
     ev_norm = 0.0
     primal = 0.0
+    n = x.size
+    r = np.empty(n)  # W x + c - E' z
+    for j in range(n):
+        t = c[j]
+        for k in range(n):
+            t += W[j, k] * x[k]
+        r[j] = t
     for i in range(E.shape[0]):
         ev = 0.0
-        for j in range(x.size):
+        for j in range(n):
             ev += E[i, j] * x[j]
+            r[j] -= E[i, j] * z[i]
         res = max(res, abs(ev - min(max(ev - z[i], lo[i]), ho[i])))
         ev_norm = max(ev_norm, abs(ev))
         primal = max(primal, lo[i] - ev, ev - ho[i])
     dual = 0.0
-    for j in range(x.size):
-        t = c[j]
-        for k in range(x.size):
-            t += W[j, k] * x[k]
-        for i in range(E.shape[0]):
-            t -= E[i, j] * z[i]
-        dual = max(dual, abs(t))
+    for j in range(n):
+        dual = max(dual, abs(r[j]))
     return res, ev_norm, primal, dual
 
 
@@ -450,69 +498,135 @@ def _converged(y, My, q, s, lo, ho, atol, rtol):  # pragma: no cover - compiled
 
 
 @_njit
+def _mv(Ct, v, out, w):  # pragma: no cover - compiled
+    """``out = Ct' Ct v`` (p,) through ``w = Ct v`` (n,): the scaled ``M v`` without ``M``."""
+    n, p = Ct.shape
+    for i in range(p):
+        out[i] = 0.0
+    for k in range(n):
+        t = 0.0
+        for i in range(p):
+            t += Ct[k, i] * v[i]
+        w[k] = t
+        for i in range(p):
+            out[i] += t * Ct[k, i]
+
+
+@_njit
+def _dot(Ct, i, j):  # pragma: no cover - compiled
+    """``Ct[:, i] . Ct[:, j]``: entry ``(i, j)`` of the scaled ``M``."""
+    t = 0.0
+    for k in range(Ct.shape[0]):
+        t += Ct[k, i] * Ct[k, j]
+    return t
+
+
+@_njit
 def _implicit(W, c, E, lo, ho, z0, atol, rtol, max_iter, mu0):  # pragma: no cover - compiled
-    """Returns ``(x, z, iterations, status code)``."""
+    """Returns ``(x, z, iterations, status code)``.
+
+    ``M`` (p x p) is never formed: with ``L L' = W`` and ``Ct = L^-1 E' S`` (n x p),
+    ``S M S = Ct' Ct``, so a product with it costs ``2 p n`` and an entry ``n``; the
+    implicit step needs only the saturated rows' block. Every long inner loop runs along
+    the rows of ``Ct`` (contiguous, length p).
+    """
     n = c.size
     p = E.shape[0]
     Lw = W.copy()
     if not _chol(Lw, n):
         return np.zeros(n), z0.copy(), 0, _NOT_CONVEX
-    # B = L^-1 E', M = B'B = E W^-1 E', q = B'L^-1 c, x = L^-T (B z - L^-1 c)
-    B = np.empty((n, p))
-    col = np.empty(n)
-    for j in range(p):
-        for i in range(n):
-            col[i] = E[j, i]
-        _forward(Lw, n, col)
-        for i in range(n):
-            B[i, j] = col[i]
+    # Ct = L^-1 E' (forward substitution on all p columns at once; scaled below) and
+    # cb = L^-1 c: E W^-1 E' = Ct' Ct before scaling, q = Ct' cb, x = L^-T (Ct y - cb).
+    Ct = np.empty((n, p))
+    for i in range(n):
+        for j in range(p):
+            Ct[i, j] = E[j, i]
+    for i in range(n):
+        inv = 1.0 / Lw[i, i]
+        for j in range(p):
+            Ct[i, j] *= inv
+        for k in range(i + 1, n):
+            lk = Lw[k, i]
+            for j in range(p):
+                Ct[k, j] -= lk * Ct[i, j]
     cb = c.copy()
     _forward(Lw, n, cb)
+    x = np.empty(n)
     if p == 0:
-        x = -cb
+        for i in range(n):
+            x[i] = -cb[i]
         _backward(Lw, n, x)
         return x, z0.copy(), 0, _SOLVED
-    M = B.T @ B
-    q = B.T @ cb
-    # Row scaling s: unit diagonal, then lambda_max <= min(||.||_F, max row sum) <= _LMAX.
-    s = np.ones(p)
+    # Row scaling s: unit diagonal (Jacobi), then lambda_max(S M S) <= _LMAX, bounded by
+    # min(||G||_F, max row sum of |G|) for G = sum_i s_i^2 c_i c_i' (n x n), which has the
+    # nonzero eigenvalues of S M S.
+    s = np.zeros(p)
+    for k in range(n):
+        for i in range(p):
+            s[i] += Ct[k, i] * Ct[k, i]
     for i in range(p):
-        if M[i, i] > 1e-300:
-            s[i] = 1.0 / np.sqrt(M[i, i])
+        s[i] = 1.0 / np.sqrt(s[i]) if s[i] > 1e-300 else 1.0
+    s2 = s * s
+    G = np.empty((n, n))
+    for k in range(n):
+        for j in range(k + 1):
+            t = 0.0
+            for i in range(p):
+                t += Ct[k, i] * s2[i] * Ct[j, i]
+            G[k, j] = t
     frob = 0.0
     rowsum = 0.0
-    for i in range(p):
+    for k in range(n):
         r = 0.0
-        for j in range(p):
-            v = s[i] * M[i, j] * s[j]
+        for j in range(n):
+            v = G[k, j] if j <= k else G[j, k]
             frob += v * v
             r += abs(v)
         rowsum = max(rowsum, r)
     factor = np.sqrt(_LMAX / max(min(np.sqrt(frob), rowsum), 1e-300))
+    l = np.empty(p)
+    h = np.empty(p)
+    y = np.empty(p)
+    q = np.empty(p)
     for i in range(p):
         s[i] *= factor
+        q[i] = 0.0
+    for k in range(n):
+        for i in range(p):
+            Ct[k, i] *= s[i]
+            q[i] += Ct[k, i] * cb[k]
     for i in range(p):
-        for j in range(p):
-            M[i, j] *= s[i] * s[j]
-    q = q * s
-    l = lo * s
-    h = ho * s
-    y = z0 / s
-    x_free = np.sqrt(cb @ cb)  # ||W^-1 c||_W
+        l[i] = lo[i] * s[i]
+        h[i] = ho[i] * s[i]
+        y[i] = z0[i] / s[i]
+    x_free = 0.0  # ||W^-1 c||_W
+    for i in range(n):
+        x_free += cb[i] * cb[i]
+    x_free = np.sqrt(x_free)
     sigma = 0.95 * (1.0 - _LMAX) / 2.0
 
     A = np.empty((p, p))
+    A0 = np.empty((p, p))
     idx = np.empty(p, np.int64)
     sat = np.zeros(p, np.bool_)
     F = np.empty(p)
     d = np.empty(p)
     rhs = np.empty(p)
+    g = np.empty(p)
+    My = np.empty(p)
+    MF = np.empty(p)
+    Md = np.empty(p)
+    y_try = np.empty(p)
+    My_try = np.empty(p)
+    step = np.empty(p)
+    yd = np.empty(p)
+    w = np.empty(n)
     mu = mu0
     last_certificate = False
     code = _MAX_ITER
     it = 0
     while it < max_iter:
-        My = M @ y
+        _mv(Ct, y, My, w)  # afresh each step (no drift from the line search's updates)
         if _converged(y, My, q, s, lo, ho, atol, rtol):
             code = _SOLVED
             break
@@ -523,11 +637,21 @@ def _implicit(W, c, E, lo, ho, z0, atol, rtol, max_iter, mu0):  # pragma: no cov
             F[i] = min(max(ev - y[i], l[i]), h[i]) - ev
             wr = ev - _RHO * y[i]
             sat[i] = not (l[i] < wr < h[i])
+            yd[i] = 0.0
             if sat[i]:
                 idx[m] = i
                 m += 1
+            else:
+                yd[i] = y[i]
         phi, ff = _envelope(y, My, q, l, h)
-        # Linearly implicit Euler step (dt = 1/mu) on the piece with pattern `sat`.
+        # Linearly implicit Euler step (dt = 1/mu) on the piece with pattern `sat`: d_D =
+        # -y_D / (1 + mu) and (M_SS + mu I) d_S = F_S - M_SD d_D; M_SS and M_SD y_D once.
+        if m:
+            _mv(Ct, yd, g, w)  # g = M y_D (only its saturated rows are used)
+        for a in range(m):
+            ia = idx[a]
+            for b in range(a + 1):
+                A0[a, b] = _dot(Ct, ia, idx[b])
         while True:
             for i in range(p):
                 d[i] = 0.0 if sat[i] else -y[i] / (1.0 + mu)
@@ -535,12 +659,9 @@ def _implicit(W, c, E, lo, ho, z0, atol, rtol, max_iter, mu0):  # pragma: no cov
                 ia = idx[a]
                 ev = My[ia] - q[ia]
                 t = min(max(ev - _RHO * y[ia], l[ia]), h[ia]) - ev
-                for j in range(p):
-                    if not sat[j]:
-                        t -= M[ia, j] * d[j]
-                rhs[a] = t
+                rhs[a] = t + g[ia] / (1.0 + mu)
                 for b in range(a + 1):
-                    A[a, b] = M[ia, idx[b]]
+                    A[a, b] = A0[a, b]
                 A[a, a] += mu
             if _chol(A, m):
                 break
@@ -549,37 +670,39 @@ def _implicit(W, c, E, lo, ho, z0, atol, rtol, max_iter, mu0):  # pragma: no cov
         _backward(A, m, rhs)
         for a in range(m):
             d[idx[a]] = rhs[a]
-        MF = M @ F
-        Md = M @ d
+        _mv(Ct, F, MF, w)
+        _mv(Ct, d, Md, w)
         # Mix with the Euler step until the envelope decreases enough (tau = 0 always does).
         tau = 1.0
         accepted = False
         slack = 1e-13 * max(1.0, abs(phi))
-        y_new = y + F
         for ls in range(_LINE_SEARCH):
-            y_try = y + (1.0 - tau) * F + tau * d
-            My_try = My + (1.0 - tau) * MF + tau * Md
+            for i in range(p):
+                y_try[i] = y[i] + (1.0 - tau) * F[i] + tau * d[i]
+                My_try[i] = My[i] + (1.0 - tau) * MF[i] + tau * Md[i]
             if ls == 0 and _converged(y_try, My_try, q, s, lo, ho, atol, rtol):
                 accepted = True
             else:
                 phi_try, _ = _envelope(y_try, My_try, q, l, h)
                 accepted = phi_try <= phi - sigma * ff + slack
             if accepted:
-                y_new = y_try
                 break
             tau *= 0.5
         if not accepted:
             tau = 0.0
-        step = y_new - y
-        y = y_new
+            for i in range(p):
+                y_try[i] = y[i] + F[i]
+                My_try[i] = My[i] + MF[i]
+        big = 0.0
+        for i in range(p):
+            step[i] = y_try[i] - y[i]
+            big = max(big, abs(step[i]))
+            y[i] = y_try[i]
         if tau == 1.0:
             mu = max(mu * 0.01, _MU_MIN)
         else:
             mu = min(mu * 10.0, _MU_MAX)
         # Stalled, or a Farkas certificate of infeasibility (in the original units)?
-        big = 0.0
-        for i in range(p):
-            big = max(big, abs(step[i]))
         if big == 0.0:
             code = _STALLED
             break
@@ -593,41 +716,60 @@ def _implicit(W, c, E, lo, ho, z0, atol, rtol, max_iter, mu0):  # pragma: no cov
                     kappa += h[i] * di
             certificate = False
             if kappa > 0.0:  # (-inf when a needed bound is infinite)
-                Etu = B @ (s * step / big)  # W^-1/2 E' dz, without cancellation
-                xk = B @ (s * y) - cb
-                bound = _INFEASIBLE_RATIO * (1.0 + x_free + np.sqrt(xk @ xk))
-                certificate = kappa > bound * np.sqrt(Etu @ Etu)
+                etu = 0.0  # ||W^-1/2 E' dz||, without cancellation
+                xk = 0.0  # ||x||_W
+                for k in range(n):
+                    tw = 0.0
+                    ts = -cb[k]
+                    for i in range(p):
+                        tw += Ct[k, i] * step[i]
+                        ts += Ct[k, i] * y[i]
+                    etu += (tw / big) ** 2
+                    xk += ts * ts
+                bound = _INFEASIBLE_RATIO * (1.0 + x_free + np.sqrt(xk))
+                certificate = kappa > bound * np.sqrt(etu)
             if certificate and last_certificate:  # two steps in a row
                 code = _INFEASIBLE
                 break
             last_certificate = certificate
     z = s * y
-    x = B @ z - cb
+    for k in range(n):
+        t = -cb[k]
+        for i in range(p):
+            t += Ct[k, i] * y[i]
+        x[k] = t
     _backward(Lw, n, x)
     return x, z, it, code
 
 
 @_njit
-def _implicit_batch(W, c, E, lo, ho, z0, atol, rtol, max_iter, mu0):  # pragma: no cover
-    """``_implicit`` and ``_verdict`` for each of B stacked QPs (leading axis)."""
+def _implicit_batch(W, c, E, lo, ho, z0, atol, rtol, max_iter, mu0, out):  # pragma: no cover
+    """``_implicit`` and its verdict for each of B stacked QPs (leading axis), into ``out``
+    (B, n + p + 6), made by the caller (returning new arrays costs more than a small solve).
+
+    Row ``b`` of ``out``: ``x`` (n), ``z`` (p), then the iterations, the status code, the
+    residual recomputed from the returned point, its threshold ``atol + rtol max(1,
+    ||E x||_inf)``, the primal and the dual residual. ``z0`` (B, p) holds the warm starts;
+    a non-finite row starts cold, and so does every QP when ``z0`` has no rows.
+    """
     count, n = c.shape
     p = E.shape[1]
-    X = np.empty((count, n))
-    Z = np.empty((count, p))
-    its = np.zeros(count, dtype=np.int64)
-    codes = np.zeros(count, dtype=np.int64)
-    verdicts = np.zeros((count, 4))
     for b in range(count):
-        x, z, it, code = _implicit(
-            W[b], c[b], E[b], lo[b], ho[b], z0[b].copy(), atol, rtol, max_iter, mu0
-        )
-        X[b] = x
-        Z[b] = z
-        its[b] = it
-        codes[b] = code
+        start = np.zeros(p)
+        if z0.shape[0] == count:
+            finite = True
+            for i in range(p):
+                finite = finite and np.isfinite(z0[b, i])
+            if finite:
+                start[:] = z0[b]
+        x, z, it, code = _implicit(W[b], c[b], E[b], lo[b], ho[b], start, atol, rtol, max_iter, mu0)
+        row = out[b]
+        row[:n] = x
+        row[n : n + p] = z
         res, ev_norm, primal, dual = _verdict(W[b], c[b], E[b], lo[b], ho[b], x, z)
-        verdicts[b, 0] = res
-        verdicts[b, 1] = ev_norm
-        verdicts[b, 2] = primal
-        verdicts[b, 3] = dual
-    return X, Z, its, codes, verdicts
+        row[n + p] = it
+        row[n + p + 1] = code
+        row[n + p + 2] = res
+        row[n + p + 3] = atol + rtol * max(1.0, ev_norm)
+        row[n + p + 4] = primal
+        row[n + p + 5] = dual
