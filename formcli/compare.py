@@ -38,7 +38,7 @@ import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
@@ -57,13 +57,13 @@ from solvers import (
 )
 
 from . import errors
-from .closed_loop import ClosedLoop
 from .console import console, fail, progress_bar
 from .errors import UserError
-from .log_writer import RunLogWriter
 from .records import RunSummary, StepRecord
-from .run_info import run_info
-from .scenario import Scenario, load_scenario
+
+if TYPE_CHECKING:  # the loop, the log and the scenario are imported when a comparison runs
+    from .closed_loop import ClosedLoop
+    from .scenario import Scenario
 
 # A run stopped by the loop (a failed QP under ``on_failure: abort``, a non-finite value).
 _ABORTED: tuple[type[BaseException], ...] = tuple(
@@ -159,9 +159,6 @@ class SameQPs:
         if key not in self._instances:
             solver = get_solver(name, **self.options[name])
             self._instances[key] = solver
-            compile_time = getattr(solver, "compile_time", None)
-            if compile_time is not None:
-                self.tallies[name].compile_time = float(compile_time)
         return self._instances[key]
 
     def __call__(self, robot: str, step: int, qp: QP, reference: Result) -> None:
@@ -172,6 +169,9 @@ class SameQPs:
             solver = self.instance(name, robot)
             if key not in self._last:  # warm-up, not counted
                 self.tallies[name].warmup_times.append(_solve(solver, qp, None).solve_time)
+                compile_time = getattr(solver, "compile_time", None)  # known after a solve
+                if compile_time is not None:
+                    self.tallies[name].compile_time = float(compile_time)
             result = _solve(solver, qp, _warm(solver, qp, self._last.get(key)))
             self._last[key] = result
             self.tallies[name].add(qp, result, reference)
@@ -285,6 +285,9 @@ def closed_loop(
     A run the loop stops (``RunAborted``: a non-finite answer) ends there, with
     ``Trajectory.status`` "aborted" and the loop's message; its log is closed as aborted.
     """
+    from .log_writer import RunLogWriter
+    from .run_info import run_info
+
     loop = make_loop(scenario, name)
     trajectory = Trajectory(name)
     with contextlib.ExitStack() as stack:  # the log is finalised even on Ctrl-C
@@ -317,6 +320,8 @@ def make_loop(
     answer is applied and counted in ``not_converged`` (``on_failure="apply"``, where the
     loop has failure policies).
     """
+    from .closed_loop import ClosedLoop
+
     if "on_failure" in inspect.signature(ClosedLoop).parameters:
         return ClosedLoop(scenario, solver=name, on_qp=on_qp, on_failure="apply")
     return ClosedLoop(scenario, solver=name, on_qp=on_qp)
@@ -397,6 +402,8 @@ def compare_command(
     names = _names(solvers)
     if not names:
         raise fail("--solvers: give at least one solver name, e.g. --solvers sdn,osqp")
+    from .scenario import load_scenario  # (pydantic: only when a command reads a scenario)
+
     try:
         scenario, text = load_scenario(scenario_path)
     except UserError as exc:

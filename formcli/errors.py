@@ -16,9 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pydantic import ValidationError
+if TYPE_CHECKING:  # (pydantic is imported by whoever validates, not by every command)
+    from pydantic import ValidationError
 
-if TYPE_CHECKING:
     from .records import StepRecord
     from .yaml_positions import Located
 

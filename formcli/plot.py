@@ -25,11 +25,12 @@ import numpy as np
 import typer
 
 from .console import console, fail
-from .log_reader import LogError, RunLog, read_log
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
+
+    from .log_reader import RunLog
 
 FIGURES: tuple[str, ...] = (
     "fig2_trajectories.png",
@@ -74,6 +75,8 @@ def plot_log(log_path: str | Path, out_dir: str | Path | None = None) -> list[Pa
         The file is not a formcli run log, or it has no complete step.
     """
     log_path = Path(log_path)
+    from .log_reader import LogError, read_log  # (mcap, protobuf: only when plotting)
+
     log = read_log(log_path)
     if log.steps == 0:
         raise LogError(f"{log_path} has no complete step to plot")
@@ -225,6 +228,8 @@ def plot_command(
         raise fail(f"{log}: the file does not exist; check the path")
     if log.is_dir():
         raise fail(f"{log} is a directory; give an MCAP log written by `formcli run`")
+    from .log_reader import LogError
+
     target = default_out_dir(log) if out is None else out
     if target.exists() and not target.is_dir():
         raise fail(f"--out {target} is a file; give a directory for the figures")
