@@ -17,24 +17,21 @@ import tempfile
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.table import Table
-
-from solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
 
 from . import compare, plot, solvers_command
-from .closed_loop import ClosedLoop
-from .closed_loop import check_solver as probe_solver
 from .console import console, err_console, fail, progress_bar
 from .errors import RunAborted, SolverSetupError, UserError
-from .live import LiveServer
-from .log_reader import LogError, read_log, summarize
-from .log_writer import RunLogWriter, partial_path
 from .records import RunSummary
-from .run_info import run_info
-from .scenario import Scenario, read_scenario
+
+# Each command imports what it needs when it runs (the loop pulls in numba, the log mcap and
+# protobuf, the scenario pydantic): `formcli --help` and the light commands start quickly.
+if TYPE_CHECKING:
+    from .closed_loop import ClosedLoop
+    from .live import LiveServer
+    from .log_writer import RunLogWriter
 
 app = typer.Typer(
     add_completion=False,
@@ -80,6 +77,15 @@ def run(
     ``on_failure: abort``, or a non-finite number); 130 / 143 stopped by SIGINT / SIGTERM at
     the end of a step, the log finalised as "interrupted".
     """
+    from solvers import registered_solvers
+
+    from .closed_loop import ClosedLoop
+    from .live import LiveServer
+    from .log_reader import read_log, summarize
+    from .log_writer import RunLogWriter
+    from .run_info import run_info
+    from .scenario import read_scenario
+
     with _StopSignals() as stop:
         try:
             file = read_scenario(scenario_path, check_solvers=True, solver_override=solver)
@@ -161,6 +167,9 @@ def validate(
     Checks the whole schema and its rules, that the solvers it names are installed and that
     they accept their options.
     """
+    from .closed_loop import check_solver as probe_solver
+    from .scenario import read_scenario
+
     try:
         file = read_scenario(scenario_path, check_solvers=True)
         choice = file.scenario.solver
@@ -275,6 +284,8 @@ def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
     """The log's resolved path, checked before anything runs: its directory exists and is
     writable, it is not a directory, not the scenario, and neither it nor its ``.partial``
     file exists unless ``force``."""
+    from .log_writer import partial_path
+
     try:
         target = out.expanduser().resolve()
     except (OSError, RuntimeError) as exc:
@@ -343,6 +354,8 @@ def inspect(
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Summarise a run log: ranges per robot, formation errors, solver statistics."""
+    from .log_reader import LogError, read_log, summarize
+
     if not log.exists():
         raise fail(f"{log}: the file does not exist; check the path")
     try:
@@ -358,12 +371,16 @@ def inspect(
 @app.command()
 def schema() -> None:
     """Print the JSON Schema of scenario files (for editors and validators)."""
+    from .scenario import Scenario
+
     typer.echo(json.dumps(Scenario.model_json_schema(), indent=2))
 
 
 @app.command("check-solver", hidden=True)
 def check_solver(name: str) -> None:
     """Fail with exit 2 when NAME is not a usable solver (used by scripts)."""
+    from solvers import SolverUnavailable, UnknownSolver, get_solver
+
     try:
         get_solver(name)
     except (UnknownSolver, SolverUnavailable) as exc:
@@ -383,6 +400,8 @@ def _fmt_range(pair: list) -> str:
 
 
 def _print_summary(summary: dict, path: Path) -> None:
+    from rich.table import Table
+
     table = Table(title=f"{summary['scenario']} / {summary['solver']}: {summary['steps']} steps")
     for column in ("robot", "role", "tau_r (N·m)", "tau_l (N·m)", "speed (m/s)", "omega (rad/s)"):
         table.add_column(column, no_wrap=True)

@@ -538,6 +538,8 @@ def check_solver(
         Unknown or unavailable solver, or options it rejects (now or at its first solve).
     """
     solver = _make_solver(name, options, name_loc, options_loc, factory)
+    if getattr(solver, "checks_options_when_made", False):
+        return
     try:
         solver.solve(PROBE_QP)
     except Exception as exc:

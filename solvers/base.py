@@ -37,6 +37,9 @@ class Solver:
 
     name: ClassVar[str] = ""
     supports_warm_start: ClassVar[bool] = False
+    #: True when ``__init__`` rejects every bad option itself, so that checking a scenario
+    #: need not solve a probe QP (which, for the SDN, would load its compiled kernel).
+    checks_options_when_made: ClassVar[bool] = False
 
     def __init__(self, **options: Any) -> None:
         self.options = options

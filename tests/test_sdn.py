@@ -210,3 +210,13 @@ def test_euler_is_right_or_says_it_is_not(name, qp, reference):
     else:
         assert r.status == "max_iter" and r.iterations == 3_000
         assert r.residual > r.info["tolerance"]
+
+
+@pytest.mark.parametrize(
+    "options", [{"atol": -1.0}, {"rtol": float("nan")}, {"max_iter": -1}, {"dt0": 0.0}]
+)
+def test_bad_options_are_rejected_when_made(options):
+    # scenario checks rely on it: they make the SDN but do not solve a probe QP with it
+    assert get_solver("sdn").checks_options_when_made
+    with pytest.raises(ValueError, match=next(iter(options))):
+        get_solver("sdn", **options)

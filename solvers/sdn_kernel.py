@@ -1,0 +1,439 @@
+"""The compiled loop of the SDN's ``implicit`` method (see ``solvers.sdn``).
+
+Imported by ``solvers.sdn`` at the first ``implicit`` solve of a process, so that importing
+the solvers (for ``formcli --help``, ``validate``, ``solvers``) does not import numba. Small
+dense linear algebra written out as loops so that numba compiles it without LAPACK calls and
+quickly (no array expressions); every function also runs as plain Python without numba.
+Numba caches the compiled code on disk (``cache=True``): the first process of a fresh
+install compiles, later ones load.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .sdn import (
+    _INFEASIBLE,
+    _INFEASIBLE_RATIO,
+    _LINE_SEARCH,
+    _LMAX,
+    _MAX_ITER,
+    _MU_MAX,
+    _MU_MIN,
+    _NOT_CONVEX,
+    _RHO,
+    _SOLVED,
+    _STALLED,
+)
+
+# Floating-point reassociation (and fused multiply-add) lets LLVM vectorise the kernel's sums;
+# no other fast-math flag: the bounds hold infinities and the verdict must see NaN.
+_FASTMATH = {"reassoc", "contract"}
+
+try:
+    from numba import njit as _numba_njit
+
+    def _njit(fn):
+        return _numba_njit(cache=True, fastmath=_FASTMATH)(fn)
+
+except ImportError:  # pragma: no cover - numba is optional; pure Python is slow but correct
+
+    def _njit(fn):
+        return fn
+
+
+@_njit
+def _verdict(W, c, E, lo, ho, x, z):  # pragma: no cover - compiled
+    """``||E x - clip(E x - z, l, h)||_inf``, ``||E x||_inf``, primal and dual residuals."""
+    res = 0.0
+    ev_norm = 0.0
+    primal = 0.0
+    n = x.size
+    r = np.empty(n)  # W x + c - E' z
+    for j in range(n):
+        t = c[j]
+        for k in range(n):
+            t += W[j, k] * x[k]
+        r[j] = t
+    for i in range(E.shape[0]):
+        ev = 0.0
+        for j in range(n):
+            ev += E[i, j] * x[j]
+            r[j] -= E[i, j] * z[i]
+        res = max(res, abs(ev - min(max(ev - z[i], lo[i]), ho[i])))
+        ev_norm = max(ev_norm, abs(ev))
+        primal = max(primal, lo[i] - ev, ev - ho[i])
+    dual = 0.0
+    for j in range(n):
+        dual = max(dual, abs(r[j]))
+    return res, ev_norm, primal, dual
+
+
+@_njit
+def _chol(A, m):  # pragma: no cover - compiled
+    """In-place lower Cholesky factor of ``A[:m, :m]``; False if not numerically PD."""
+    for j in range(m):
+        s = A[j, j]
+        for k in range(j):
+            s -= A[j, k] * A[j, k]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        A[j, j] = d
+        for i in range(j + 1, m):
+            t = A[i, j]
+            for k in range(j):
+                t -= A[i, k] * A[j, k]
+            A[i, j] = t / d
+    return True
+
+
+@_njit
+def _forward(L, m, b):  # pragma: no cover - compiled
+    for i in range(m):
+        t = b[i]
+        for k in range(i):
+            t -= L[i, k] * b[k]
+        b[i] = t / L[i, i]
+
+
+@_njit
+def _backward(L, m, b):  # pragma: no cover - compiled
+    for i in range(m - 1, -1, -1):
+        t = b[i]
+        for k in range(i + 1, m):
+            t -= L[k, i] * b[k]
+        b[i] = t / L[i, i]
+
+
+@_njit
+def _envelope(y, My, q, l, h):  # pragma: no cover - compiled
+    """Forward-backward envelope (unit step) of the scaled dual at ``y``, and ``||F(y)||_2^2``.
+
+    ``phi = 1/2 y'My - q'y + Ev'F + 1/2 ||F||^2 + sigma(y + F)`` with ``sigma(y + F) =
+    -g'(g - w)`` (``g = clip(w, l, h)``, ``w = Ev - y``; finite even for infinite bounds).
+    """
+    val = 0.0
+    ff = 0.0
+    for i in range(y.size):
+        ev = My[i] - q[i]
+        w = ev - y[i]
+        g = min(max(w, l[i]), h[i])
+        f = g - ev
+        val += 0.5 * y[i] * (ev - q[i]) + ev * f + 0.5 * f * f - g * (g - w)
+        ff += f * f
+    return val, ff
+
+
+@_njit
+def _converged(y, My, q, s, lo, ho, atol, rtol):  # pragma: no cover - compiled
+    """Is ``z = s y`` within tolerance, measured in the original units?"""
+    res = 0.0
+    evmax = 0.0
+    for i in range(y.size):
+        ev = (My[i] - q[i]) / s[i]
+        f = min(max(ev - s[i] * y[i], lo[i]), ho[i]) - ev
+        res = max(res, abs(f))
+        evmax = max(evmax, abs(ev))
+    return res <= atol + rtol * max(1.0, evmax)
+
+
+@_njit
+def _mv(Ct, v, out, w):  # pragma: no cover - compiled
+    """``out = Ct' Ct v`` (p,) through ``w = Ct v`` (n,): the scaled ``M v`` without ``M``."""
+    n, p = Ct.shape
+    for i in range(p):
+        out[i] = 0.0
+    for k in range(n):
+        t = 0.0
+        for i in range(p):
+            t += Ct[k, i] * v[i]
+        w[k] = t
+        for i in range(p):
+            out[i] += t * Ct[k, i]
+
+
+@_njit
+def _dot(Ct, i, j):  # pragma: no cover - compiled
+    """``Ct[:, i] . Ct[:, j]``: entry ``(i, j)`` of the scaled ``M``."""
+    t = 0.0
+    for k in range(Ct.shape[0]):
+        t += Ct[k, i] * Ct[k, j]
+    return t
+
+
+@_njit
+def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, mu0, out):  # pragma: no cover
+    """The ``implicit`` method on each of B stacked QPs (leading axis), into ``out``
+    (B, n + p + 6), made by the caller (returning new arrays costs more than a small solve).
+
+    Row ``b`` of ``out``: ``x`` (n), ``z`` (p), then the iterations, the status code, the
+    residual recomputed from the returned point, its threshold ``atol + rtol max(1,
+    ||E x||_inf)``, the primal and the dual residual (``_finish``). ``z0s`` (B, p) holds the
+    warm starts; a non-finite row starts cold, and so does every QP when ``z0s`` has no rows.
+
+    One function (not a loop calling a compiled solve): numba compiles a compiled callee on
+    its own and again inside its caller, which doubled the first-run compile time.
+
+    ``M`` (p x p) is never formed: with ``L L' = W`` and ``Ct = L^-1 E' S`` (n x p),
+    ``S M S = Ct' Ct``, so a product with it costs ``2 p n`` and an entry ``n``; the
+    implicit step needs only the saturated rows' block. Every long inner loop runs along
+    the rows of ``Ct`` (contiguous, length p).
+    """
+    count, n = cs.shape
+    p = Es.shape[1]
+    for q_index in range(count):
+        W = Ws[q_index]
+        c = cs[q_index]
+        E = Es[q_index]
+        lo = los[q_index]
+        ho = hos[q_index]
+        row = out[q_index]
+        z0 = np.zeros(p)
+        if z0s.shape[0] == count:
+            finite = True
+            for i in range(p):
+                finite = finite and np.isfinite(z0s[q_index, i])
+            if finite:
+                for i in range(p):
+                    z0[i] = z0s[q_index, i]
+        Lw = np.empty((n, n))
+        for i in range(n):
+            for j in range(n):
+                Lw[i, j] = W[i, j]
+        if not _chol(Lw, n):
+            for i in range(n + p):
+                row[i] = np.nan
+            row[n + p] = 0
+            row[n + p + 1] = _NOT_CONVEX
+            continue
+        # Ct = L^-1 E' (forward substitution on all p columns at once; scaled below) and
+        # cb = L^-1 c: E W^-1 E' = Ct' Ct before scaling, q = Ct' cb, x = L^-T (Ct y - cb).
+        Ct = np.empty((n, p))
+        for i in range(n):
+            for j in range(p):
+                Ct[i, j] = E[j, i]
+        for i in range(n):
+            inv = 1.0 / Lw[i, i]
+            for j in range(p):
+                Ct[i, j] *= inv
+            for k in range(i + 1, n):
+                lk = Lw[k, i]
+                for j in range(p):
+                    Ct[k, j] -= lk * Ct[i, j]
+        cb = np.empty(n)
+        for i in range(n):
+            cb[i] = c[i]
+        _forward(Lw, n, cb)
+        x = np.empty(n)
+        if p == 0:
+            for i in range(n):
+                x[i] = -cb[i]
+            _backward(Lw, n, x)
+            _finish(W, c, E, lo, ho, x, z0, 0, _SOLVED, atol, rtol, row)
+            continue
+        # Row scaling s: unit diagonal (Jacobi), then lambda_max(S M S) <= _LMAX, bounded by
+        # min(||G||_F, max row sum of |G|) for G = sum_i s_i^2 c_i c_i' (n x n), which has the
+        # nonzero eigenvalues of S M S.
+        s = np.zeros(p)
+        for k in range(n):
+            for i in range(p):
+                s[i] += Ct[k, i] * Ct[k, i]
+        for i in range(p):
+            s[i] = 1.0 / np.sqrt(s[i]) if s[i] > 1e-300 else 1.0
+        s2 = np.empty(p)
+        for i in range(p):
+            s2[i] = s[i] * s[i]
+        G = np.empty((n, n))
+        for k in range(n):
+            for j in range(k + 1):
+                t = 0.0
+                for i in range(p):
+                    t += Ct[k, i] * s2[i] * Ct[j, i]
+                G[k, j] = t
+        frob = 0.0
+        rowsum = 0.0
+        for k in range(n):
+            r = 0.0
+            for j in range(n):
+                v = G[k, j] if j <= k else G[j, k]
+                frob += v * v
+                r += abs(v)
+            rowsum = max(rowsum, r)
+        factor = np.sqrt(_LMAX / max(min(np.sqrt(frob), rowsum), 1e-300))
+        l = np.empty(p)
+        h = np.empty(p)
+        y = np.empty(p)
+        q = np.empty(p)
+        for i in range(p):
+            s[i] *= factor
+            q[i] = 0.0
+        for k in range(n):
+            for i in range(p):
+                Ct[k, i] *= s[i]
+                q[i] += Ct[k, i] * cb[k]
+        for i in range(p):
+            l[i] = lo[i] * s[i]
+            h[i] = ho[i] * s[i]
+            y[i] = z0[i] / s[i]
+        x_free = 0.0  # ||W^-1 c||_W
+        for i in range(n):
+            x_free += cb[i] * cb[i]
+        x_free = np.sqrt(x_free)
+        sigma = 0.95 * (1.0 - _LMAX) / 2.0
+
+        A = np.empty((p, p))
+        A0 = np.empty((p, p))
+        idx = np.empty(p, np.int64)
+        sat = np.zeros(p, np.bool_)
+        F = np.empty(p)
+        d = np.empty(p)
+        rhs = np.empty(p)
+        g = np.empty(p)
+        My = np.empty(p)
+        MF = np.empty(p)
+        Md = np.empty(p)
+        y_try = np.empty(p)
+        My_try = np.empty(p)
+        step = np.empty(p)
+        yd = np.empty(p)
+        w = np.empty(n)
+        mu = mu0
+        last_certificate = False
+        code = _MAX_ITER
+        it = 0
+        while it < max_iter:
+            _mv(Ct, y, My, w)  # afresh each step (no drift from the line search's updates)
+            if _converged(y, My, q, s, lo, ho, atol, rtol):
+                code = _SOLVED
+                break
+            it += 1
+            m = 0
+            for i in range(p):
+                ev = My[i] - q[i]
+                F[i] = min(max(ev - y[i], l[i]), h[i]) - ev
+                wr = ev - _RHO * y[i]
+                sat[i] = not (l[i] < wr < h[i])
+                yd[i] = 0.0
+                if sat[i]:
+                    idx[m] = i
+                    m += 1
+                else:
+                    yd[i] = y[i]
+            phi, ff = _envelope(y, My, q, l, h)
+            # Linearly implicit Euler step (dt = 1/mu) on the piece with pattern `sat`: d_D =
+            # -y_D / (1 + mu) and (M_SS + mu I) d_S = F_S - M_SD d_D; M_SS and M_SD y_D once.
+            if m:
+                _mv(Ct, yd, g, w)  # g = M y_D (only its saturated rows are used)
+            for a in range(m):
+                ia = idx[a]
+                for b in range(a + 1):
+                    A0[a, b] = _dot(Ct, ia, idx[b])
+            while True:
+                for i in range(p):
+                    d[i] = 0.0 if sat[i] else -y[i] / (1.0 + mu)
+                for a in range(m):
+                    ia = idx[a]
+                    ev = My[ia] - q[ia]
+                    t = min(max(ev - _RHO * y[ia], l[ia]), h[ia]) - ev
+                    rhs[a] = t + g[ia] / (1.0 + mu)
+                    for b in range(a + 1):
+                        A[a, b] = A0[a, b]
+                    A[a, a] += mu
+                if _chol(A, m):
+                    break
+                mu = min(mu * 100.0, 1e300)
+            _forward(A, m, rhs)
+            _backward(A, m, rhs)
+            for a in range(m):
+                d[idx[a]] = rhs[a]
+            _mv(Ct, F, MF, w)
+            _mv(Ct, d, Md, w)
+            # Mix with the Euler step until the envelope decreases enough (tau = 0 always does).
+            tau = 1.0
+            accepted = False
+            slack = 1e-13 * max(1.0, abs(phi))
+            for ls in range(_LINE_SEARCH):
+                for i in range(p):
+                    y_try[i] = y[i] + (1.0 - tau) * F[i] + tau * d[i]
+                    My_try[i] = My[i] + (1.0 - tau) * MF[i] + tau * Md[i]
+                if ls == 0 and _converged(y_try, My_try, q, s, lo, ho, atol, rtol):
+                    accepted = True
+                else:
+                    phi_try, _ = _envelope(y_try, My_try, q, l, h)
+                    accepted = phi_try <= phi - sigma * ff + slack
+                if accepted:
+                    break
+                tau *= 0.5
+            if not accepted:
+                tau = 0.0
+                for i in range(p):
+                    y_try[i] = y[i] + F[i]
+                    My_try[i] = My[i] + MF[i]
+            big = 0.0
+            for i in range(p):
+                step[i] = y_try[i] - y[i]
+                big = max(big, abs(step[i]))
+                y[i] = y_try[i]
+            if tau == 1.0:
+                mu = max(mu * 0.01, _MU_MIN)
+            else:
+                mu = min(mu * 10.0, _MU_MAX)
+            # Stalled, or a Farkas certificate of infeasibility (in the original units)?
+            if big == 0.0:
+                code = _STALLED
+                break
+            if it >= 3:
+                kappa = 0.0
+                for i in range(p):
+                    di = step[i] / big
+                    if di > 0.0:
+                        kappa += l[i] * di
+                    elif di < 0.0:
+                        kappa += h[i] * di
+                certificate = False
+                if kappa > 0.0:  # (-inf when a needed bound is infinite)
+                    etu = 0.0  # ||W^-1/2 E' dz||, without cancellation
+                    xk = 0.0  # ||x||_W
+                    for k in range(n):
+                        tw = 0.0
+                        ts = -cb[k]
+                        for i in range(p):
+                            tw += Ct[k, i] * step[i]
+                            ts += Ct[k, i] * y[i]
+                        etu += (tw / big) ** 2
+                        xk += ts * ts
+                    bound = _INFEASIBLE_RATIO * (1.0 + x_free + np.sqrt(xk))
+                    certificate = kappa > bound * np.sqrt(etu)
+                if certificate and last_certificate:  # two steps in a row
+                    code = _INFEASIBLE
+                    break
+                last_certificate = certificate
+        z = np.empty(p)
+        for i in range(p):
+            z[i] = s[i] * y[i]
+        for k in range(n):
+            t = -cb[k]
+            for i in range(p):
+                t += Ct[k, i] * y[i]
+            x[k] = t
+        _backward(Lw, n, x)
+        _finish(W, c, E, lo, ho, x, z, it, code, atol, rtol, row)
+
+
+@_njit
+def _finish(W, c, E, lo, ho, x, z, it, code, atol, rtol, row):  # pragma: no cover - compiled
+    """Write one QP's answer and its verdict, recomputed from the returned point, to ``row``."""
+    n = x.size
+    p = z.size
+    for i in range(n):
+        row[i] = x[i]
+    for i in range(p):
+        row[n + i] = z[i]
+    res, ev_norm, primal, dual = _verdict(W, c, E, lo, ho, x, z)
+    row[n + p] = it
+    row[n + p + 1] = code
+    row[n + p + 2] = res
+    row[n + p + 3] = atol + rtol * max(1.0, ev_norm)
+    row[n + p + 4] = primal
+    row[n + p + 5] = dual
