@@ -64,6 +64,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Sequence
+from types import ModuleType
 
 import numpy as np
 
@@ -71,22 +72,6 @@ from .base import Solver, WarmStart
 from .problem import QP, Result
 
 METHODS = ("implicit", "euler")
-
-_LMAX = 0.9  # lambda_max of the scaled M is at most this
-_RHO = 1e-3  # weight of z in the activation pattern of the implicit step (scaled units)
-_MU_MIN, _MU_MAX = 1e-12, 1.0
-_LINE_SEARCH = 12
-_INFEASIBLE_RATIO = 1e6
-
-# status codes of the compiled loop
-_SOLVED, _MAX_ITER, _NOT_CONVEX, _INFEASIBLE, _STALLED = range(5)
-_STATUS = {
-    _SOLVED: "solved",
-    _MAX_ITER: "max_iter",
-    _NOT_CONVEX: "not_strictly_convex",
-    _INFEASIBLE: "primal_infeasible",
-    _STALLED: "stalled",
-}
 
 
 class SDNSolver(Solver):
@@ -194,18 +179,20 @@ class SDNSolver(Solver):
         x = W_inv_Et @ z - W_inv_c
         # The verdict, always recomputed from the returned point in the original units, by
         # the Python of the kernel's verdict (no compilation for this comparison method).
-        from .sdn_kernel import _verdict
-
+        _verdict = _kernel()._verdict  # (its Python: nothing is compiled for this method)
         res, ev_norm, primal, dual = getattr(_verdict, "py_func", _verdict)(
             qp.W, qp.c, qp.E, qp.l, qp.h, x, z
         )
         threshold = self.atol + self.rtol * max(1.0, ev_norm)
-        tail = np.array([iterations, _MAX_ITER, res, threshold, primal, dual], dtype=float)
+        tail = np.array(
+            [iterations, _kernel()._MAX_ITER, res, threshold, primal, dual], dtype=float
+        )
         return self._result(np.concatenate([x, z, tail]), qp.n, qp.p)
 
     @property
     def _mu0(self) -> float:
-        return min(max(1.0 / self.dt0, _MU_MIN), _MU_MAX)
+        kernel = _kernel()
+        return min(max(1.0 / self.dt0, kernel._MU_MIN), kernel._MU_MAX)
 
     def _result(self, row: np.ndarray, n: int, p: int) -> Result:
         """The ``Result`` of one kernel output row: ``x`` (n), ``z`` (p), then iterations,
@@ -214,13 +201,14 @@ class SDNSolver(Solver):
         from the returned point within the threshold."""
         iterations, code, residual, threshold, primal, dual = row[n + p :].tolist()
         code = int(code)
-        if code == _NOT_CONVEX:
+        kernel = _kernel()
+        if code == kernel._NOT_CONVEX:
             return _failed_shape(n, p, "not_strictly_convex")
         converged = residual <= threshold  # threshold == self.tolerance(E x, z)
         if converged:
             status = "solved"
         else:
-            status = _STATUS[code] if code != _SOLVED else "max_iter"
+            status = kernel.STATUS_NAMES[code] if code != kernel._SOLVED else "max_iter"
         return Result(
             x=row[:n],
             z=row[n : n + p],
@@ -362,9 +350,7 @@ def compile_kernel() -> float:
     with _COMPILE_LOCK:
         if not _COMPILED[0]:
             start = time.perf_counter()
-            from . import sdn_kernel  # imports numba (kept out of `import solvers`)
-
-            _implicit_batch = sdn_kernel._implicit_batch
+            _implicit_batch = _kernel()._implicit_batch
             W = np.eye(2)[None]
             c = np.ones((1, 2))
             lo = np.array([[0.0, -np.inf]])
@@ -374,6 +360,19 @@ def compile_kernel() -> float:
             _COMPILE_TIME[0] = time.perf_counter() - start
             _COMPILED[0] = True
     return _COMPILE_TIME[0]
+
+
+def _kernel() -> ModuleType:
+    """``solvers.sdn_kernel``, imported on first use: it imports numba, which ``import
+    solvers`` (``formcli --help``, ``validate``) should not pay for."""
+    if not _KERNEL:
+        from . import sdn_kernel
+
+        _KERNEL.append(sdn_kernel)
+    return _KERNEL[0]
+
+
+_KERNEL: list[ModuleType] = []
 
 
 def _c(a: object) -> np.ndarray:

@@ -12,19 +12,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from .sdn import (
-    _INFEASIBLE,
-    _INFEASIBLE_RATIO,
-    _LINE_SEARCH,
-    _LMAX,
-    _MAX_ITER,
-    _MU_MAX,
-    _MU_MIN,
-    _NOT_CONVEX,
-    _RHO,
-    _SOLVED,
-    _STALLED,
-)
+# The constants live here, not in solvers.sdn: numba's cache is invalidated when this
+# file changes, and compiled code holds the globals' values.
+_LMAX = 0.9  # lambda_max of the scaled M is at most this
+_RHO = 1e-3  # weight of z in the activation pattern of the implicit step (scaled units)
+_MU_MIN, _MU_MAX = 1e-12, 1.0
+_LINE_SEARCH = 12
+_INFEASIBLE_RATIO = 1e6
+
+# status codes of the compiled loop
+_SOLVED, _MAX_ITER, _NOT_CONVEX, _INFEASIBLE, _STALLED = range(5)
+STATUS_NAMES = {  # used by solvers.sdn, not by the compiled code
+    _SOLVED: "solved",
+    _MAX_ITER: "max_iter",
+    _NOT_CONVEX: "not_strictly_convex",
+    _INFEASIBLE: "primal_infeasible",
+    _STALLED: "stalled",
+}
 
 # Floating-point reassociation (and fused multiply-add) lets LLVM vectorise the kernel's sums;
 # no other fast-math flag: the bounds hold infinities and the verdict must see NaN.

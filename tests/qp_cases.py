@@ -51,3 +51,19 @@ def generated_set(seed: int = 0) -> list[tuple[str, QP]]:
                 qp = random_qp(rng, n=n, p=p, condition=condition, equality_rows=eq)
                 cases.append((f"cond{condition:.0e}-n{n}-p{p}-eq{eq}-{i}", qp))
     return cases
+
+
+def hard_set(count: int = 40, seed: int = 1) -> list[tuple[str, QP]]:
+    """``count`` larger QPs like an MPC's with output limits: 8-40 variables, up to 120 rows
+    (about 3 per variable), some equality rows and infinite bounds, cond(W) log-uniform
+    in [1, 1e6] (the hardest for a dual method: the rows' scaling spreads with it)."""
+    rng = np.random.default_rng(seed)
+    cases = []
+    for i in range(count):
+        n = int(rng.integers(8, 41))
+        p = min(120, int(rng.integers(2 * n, 3 * n + 1)))
+        eq = int(rng.integers(0, n // 4 + 1))
+        condition = float(10.0 ** rng.uniform(0.0, 6.0))
+        qp = random_qp(rng, n=n, p=p, condition=condition, infinite_fraction=0.1, equality_rows=eq)
+        cases.append((f"hard-{i}-n{n}-p{p}-eq{eq}-cond{condition:.1e}", qp))
+    return cases
