@@ -84,7 +84,9 @@ class SDNSolver(Solver):
     atol, rtol : float
         Absolute and relative tolerance on the equilibrium residual.
     max_iter : int, optional
-        Steps before giving up; 500 for ``implicit``, 100000 for ``euler``.
+        Steps before giving up; 2000 for ``implicit`` (generated QPs of cond(W) up to 1e6,
+        40 variables and 120 rows need up to about 1100; most MPC QPs 0-3), 100000 for
+        ``euler``.
     dt0 : float
         ``implicit`` only: first linearly implicit step size ``1/mu`` (scaled time units).
     """
@@ -104,7 +106,7 @@ class SDNSolver(Solver):
         if method not in METHODS:
             raise ValueError(f"unknown SDN method '{method}'; choose one of {', '.join(METHODS)}")
         if max_iter is None:
-            max_iter = 500 if method == "implicit" else 100_000
+            max_iter = 2000 if method == "implicit" else 100_000
         super().__init__(method=method, atol=atol, rtol=rtol, max_iter=max_iter, dt0=dt0)
         self.method = method
         self.atol = float(atol)

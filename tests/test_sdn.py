@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from qp_cases import generated_set, random_qp
+from qp_cases import generated_set, hard_set, random_qp
 
-from solvers import QP, get_solver
+from solvers import QP, dual_residual, get_solver, primal_residual
 
 CASES = generated_set()
 CHEAP = [(name, qp) for name, qp in CASES if name.startswith(("cond1e+00-n4", "cond1e+02-n4"))]
@@ -220,3 +220,21 @@ def test_bad_options_are_rejected_when_made(options):
     assert get_solver("sdn").checks_options_when_made
     with pytest.raises(ValueError, match=next(iter(options))):
         get_solver("sdn", **options)
+
+
+HARD = hard_set(30)
+
+
+@pytest.mark.parametrize("name, qp", HARD, ids=[n for n, _ in HARD])
+def test_hard_qps_converge_within_the_iteration_limit(name, qp):
+    """8-40 variables, up to 120 rows, equality rows, infinite bounds, cond(W) up to 1e6:
+    every one solved to 1e-6 (primal and dual residual), the same x as DAQP's."""
+    r = get_solver("sdn").solve(qp)
+    assert r.converged and r.status == "solved", (r.status, r.iterations, r.residual)
+    assert r.iterations < r_limit("implicit")
+    assert primal_residual(qp, r.x) <= 1e-6
+    assert dual_residual(qp, r.x, r.z) <= 1e-6
+    _same_residual(qp, r)
+    ref = get_solver("daqp").solve(qp)
+    assert ref.converged
+    assert _close(r.x, ref.x, rel=1e-5), np.max(np.abs(r.x - ref.x))
