@@ -44,14 +44,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "examples"))
 
-from make_grid_formation import grid_formation  # noqa: E402
-
-from formcli.closed_loop import ClosedLoop  # noqa: E402
-from formcli.log_writer import RunLogWriter  # noqa: E402
-from formcli.records import RunSummary  # noqa: E402
-from formcli.run_info import run_info  # noqa: E402
-from formcli.scenario import Scenario, load_scenario  # noqa: E402
-from solvers import (  # noqa: E402
+from formcli.solvers import (  # noqa: E402
     QP,
     SolverUnavailable,
     UnknownSolver,
@@ -59,6 +52,13 @@ from solvers import (  # noqa: E402
     get_solver,
     primal_residual,
 )
+from make_grid_formation import grid_formation  # noqa: E402
+
+from formcli.closed_loop import ClosedLoop  # noqa: E402
+from formcli.log_writer import RunLogWriter  # noqa: E402
+from formcli.records import RunSummary  # noqa: E402
+from formcli.run_info import run_info  # noqa: E402
+from formcli.scenario import Scenario, load_scenario  # noqa: E402
 
 ACCURACY = 1e-6
 #: Options that make each backend stop at (or below) the common accuracy.
@@ -169,7 +169,10 @@ def many_robots(counts: tuple[int, ...], repeat: int = 20) -> list[dict]:
         loop = ClosedLoop(scenario)
         for _ in range(20):
             loop.step()
-        predictions = [a.controller.prepare(a.state, loop.references(a)[1]) for a in loop.agents]
+        references = loop.references()
+        predictions = [
+            a.controller.prepare(a.state, references[i, 1:]) for i, a in enumerate(loop.agents)
+        ]
         qps = [p.qp for p in predictions]
         warm = [a.controller.last_result for a in loop.agents]
         sdn = get_solver("sdn", **SOLVERS["sdn"])

@@ -70,21 +70,29 @@ def run(
             "--live-speed", min=0.0, help="With --live: simulated s per wall s (0: no pacing)."
         ),
     ] = 1.0,
+    strict: Annotated[
+        bool,
+        typer.Option(
+            "--strict",
+            help="Exit 4 when the run completes but the formation was not reached and held "
+            "(formation.tolerance).",
+        ),
+    ] = False,
 ) -> None:
     """Close the formation loop over the scenario and log every step to MCAP.
 
     Exit codes: 0 completed; 2 bad input (nothing run); 3 aborted (a QP not solved under
-    ``on_failure: abort``, or a non-finite number); 130 / 143 stopped by SIGINT / SIGTERM at
-    the end of a step, the log finalised as "interrupted".
+    ``on_failure: abort``, or a non-finite number); 4 with --strict, completed but the
+    formation not reached; 130 / 143 stopped by SIGINT / SIGTERM at the end of a step, the
+    log finalised as "interrupted".
     """
-    from solvers import registered_solvers
-
     from .closed_loop import ClosedLoop
     from .live import LiveServer
     from .log_reader import read_log, summarize
     from .log_writer import RunLogWriter
     from .run_info import run_info
     from .scenario import read_scenario
+    from .solvers import registered_solvers
 
     with _StopSignals() as stop:
         try:
@@ -157,6 +165,16 @@ def run(
     if outcome.code:
         err_console.print(f"{outcome.message}; the log {out} holds them", highlight=False)
         raise typer.Exit(outcome.code)
+    if strict and not summary["formation"]["reached"]:
+        raise fail(
+            f"--strict: the formation was not reached and held (formation.tolerance); the log "
+            f"{out} holds the run",
+            STRICT_EXIT,
+        )
+
+
+#: Exit code of ``run --strict`` when the run completed but the formation was not reached.
+STRICT_EXIT = 4
 
 
 def validate(
@@ -167,8 +185,8 @@ def validate(
     Checks the whole schema and its rules, that the solvers it names are installed and that
     they accept their options.
     """
-    from .closed_loop import check_solver as probe_solver
     from .scenario import read_scenario
+    from .solvers.registry import check_solver as probe_solver
 
     try:
         file = read_scenario(scenario_path, check_solvers=True)
@@ -246,21 +264,22 @@ def _drive(
 ) -> _Outcome:
     """Run up to ``total`` steps into ``writer`` and finalise the log; stop between steps when
     a signal came, at once for a second one (the log then stays ``.NAME.partial``)."""
+    from .recording import RunRecorder
+
     outcome = _Outcome("completed", "", 0)
+    recorder = RunRecorder(loop, writer)
     try:
         with progress_bar() as progress:
             task = progress.add_task(f"{loop.scenario.name} / {loop.solver_name}", total=total)
             for _ in range(total):
                 if stop.signum is not None:
                     break
-                record = loop.step()
-                writer.write_step(record)
+                record = recorder.step()
                 if live is not None:
                     live.publish(record)
                 progress.advance(task)
     except RunAborted as exc:
-        if exc.record is not None:
-            writer.write_step(exc.record)
+        recorder.aborted(exc)
         outcome = _Outcome("aborted", str(exc), exc.exit_code)
     except KeyboardInterrupt:
         raise fail(
@@ -274,9 +293,7 @@ def _drive(
     if outcome.code == 0 and stop.signum is not None and writer.steps_written < total:
         message = f"interrupted by {stop.name} after {writer.steps_written} of {total} steps"
         outcome = _Outcome("interrupted", message, stop.exit_code)
-    writer.close(
-        RunSummary(outcome.status, writer.steps_written, outcome.message, extra=loop.summary())
-    )
+    recorder.close(outcome.status, outcome.message)
     return outcome
 
 
@@ -379,7 +396,7 @@ def schema() -> None:
 @app.command("check-solver", hidden=True)
 def check_solver(name: str) -> None:
     """Fail with exit 2 when NAME is not a usable solver (used by scripts)."""
-    from solvers import SolverUnavailable, UnknownSolver, get_solver
+    from .solvers import SolverUnavailable, UnknownSolver, get_solver
 
     try:
         get_solver(name)
@@ -399,8 +416,16 @@ def _fmt_range(pair: list) -> str:
     return f"[{pair[0]:.4f}, {pair[1]:.4f}]"
 
 
+def _end_time(summary: dict) -> float:
+    """Time of the last step a summary covers (s)."""
+    return (summary["steps"] - 1) * summary["dt"] if summary["steps"] else 0.0
+
+
 def _print_summary(summary: dict, path: Path) -> None:
+    from rich.markup import escape
     from rich.table import Table
+
+    from .verdict import FormationVerdict
 
     table = Table(title=f"{summary['scenario']} / {summary['solver']}: {summary['steps']} steps")
     for column in ("robot", "role", "tau_r (N·m)", "tau_l (N·m)", "speed (m/s)", "omega (rad/s)"):
@@ -433,6 +458,10 @@ def _print_summary(summary: dict, path: Path) -> None:
     if stats.get("policy_uses"):
         uses = ", ".join(f"{name} x{count}" for name, count in stats["policy_uses"].items())
         console.print(f"failure policy used: {uses}", highlight=False)
+    formation = summary.get("formation")
+    if formation is not None:
+        verdict = FormationVerdict.from_json(formation, _end_time(summary))
+        console.print(escape(verdict.line()), highlight=False)
     status = summary["status"]
     if status == "unfinished":
         status = (
