@@ -141,7 +141,7 @@ class SDNSolver(Solver):
         if warm_start is not None:
             x_ws = getattr(warm_start, "x", None)
             z_ws = getattr(warm_start, "z", None)
-            if np.shape(x_ws) == c.shape and np.shape(z_ws) == l.shape:
+            if _shape(x_ws) == c.shape and _shape(z_ws) == l.shape:
                 z0 = z_ws
         start = time.perf_counter()
         n = c.shape[0]
@@ -157,7 +157,7 @@ class SDNSolver(Solver):
             self.atol,
             self.rtol,
             self.max_iter,
-            self._mu0,
+            self.dt0,
             out,
         )
         result = self._result(out[0], n, p)
@@ -191,11 +191,6 @@ class SDNSolver(Solver):
         )
         return self._result(np.concatenate([x, z, tail]), qp.n, qp.p)
 
-    @property
-    def _mu0(self) -> float:
-        kernel = _kernel()
-        return min(max(1.0 / self.dt0, kernel._MU_MIN), kernel._MU_MAX)
-
     def _result(self, row: np.ndarray, n: int, p: int) -> Result:
         """The ``Result`` of one kernel output row: ``x`` (n), ``z`` (p), then iterations,
         status code, residual, its threshold, primal and dual residual (see
@@ -203,7 +198,7 @@ class SDNSolver(Solver):
         from the returned point within the threshold."""
         iterations, code, residual, threshold, primal, dual = row[n + p :].tolist()
         code = int(code)
-        kernel = _kernel()
+        kernel = _KERNEL or _kernel()
         if code == kernel._NOT_CONVEX:
             return _failed_shape(n, p, "not_strictly_convex")
         converged = residual <= threshold  # threshold == self.tolerance(E x, z)
@@ -292,7 +287,7 @@ class SDNSolver(Solver):
         count, n = c.shape
         p = l.shape[1]
         out = np.empty((count, n + p + _TAIL))
-        _implicit_batch(W, c, E, l, h, z0, self.atol, self.rtol, self.max_iter, self._mu0, out)
+        _implicit_batch(W, c, E, l, h, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
         results = [self._result(row, n, p) for row in out]
         elapsed = (time.perf_counter() - start) / max(len(results), 1)
         for result in results:
@@ -367,14 +362,19 @@ def compile_kernel() -> float:
 def _kernel() -> ModuleType:
     """``solvers.sdn_kernel``, imported on first use: it imports numba, which ``import
     solvers`` (``formcli --help``, ``validate``) should not pay for."""
-    if not _KERNEL:
+    global _KERNEL
+    if _KERNEL is None:
         from . import sdn_kernel
 
-        _KERNEL.append(sdn_kernel)
-    return _KERNEL[0]
+        _KERNEL = sdn_kernel
+    return _KERNEL
 
 
-_KERNEL: list[ModuleType] = []
+_KERNEL: ModuleType | None = None
+
+
+def _shape(a: object) -> tuple:
+    return a.shape if type(a) is np.ndarray else np.shape(a)
 
 
 def _c(a: object) -> np.ndarray:

@@ -167,7 +167,7 @@ def _dot(Ct, i, j):  # pragma: no cover - compiled
 
 
 @_njit
-def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, mu0, out):  # pragma: no cover
+def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, dt0, out):  # pragma: no cover
     """The ``implicit`` method on each of B stacked QPs (leading axis), into ``out``
     (B, n + p + 6), made by the caller (returning new arrays costs more than a small solve).
 
@@ -302,7 +302,7 @@ def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, mu0, out): 
         step = np.empty(p)
         yd = np.empty(p)
         w = np.empty(n)
-        mu = mu0
+        mu = min(max(1.0 / dt0, _MU_MIN), _MU_MAX)  # dt0: the first implicit step, 1/mu
         last_certificate = False
         code = _MAX_ITER
         it = 0
