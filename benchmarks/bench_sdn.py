@@ -52,6 +52,7 @@ from formcli.solvers import (  # noqa: E402
     get_solver,
     primal_residual,
 )
+from formcli.solvers.sdn import compile_kernel  # noqa: E402
 from make_grid_formation import grid_formation  # noqa: E402
 
 from formcli.closed_loop import ClosedLoop  # noqa: E402
@@ -237,7 +238,7 @@ def main() -> None:
     )
 
     start = time.perf_counter()
-    compile_s = get_solver("sdn").compile_time
+    compile_s = compile_kernel()  # (the first SDN solve would do it, untimed)
     scenario, text = load_scenario(args.scenario)
     ClosedLoop(scenario).step()  # compiles the rollout kernel too
     print(
