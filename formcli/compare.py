@@ -42,11 +42,12 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
-from rich.table import Table
 
 from . import errors
-from .console import console, fail, progress_bar
+from .console import console, err_console, fail, progress_bar
 from .errors import UserError
+from .kernels import KernelWarmup
+from .outputs import require_parent
 from .records import RunSummary, StepRecord
 from .solvers import (
     QP,
@@ -58,7 +59,9 @@ from .solvers import (
     duality_gap,
     get_solver,
     primal_residual,
+    registered_solvers,
 )
+from .tables import Column, Group, print_fitted
 
 if TYPE_CHECKING:  # the loop, the log and the scenario are imported when a comparison runs
     from .closed_loop import ClosedLoop
@@ -388,7 +391,10 @@ def compare_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
     out_dir: Annotated[
         Path | None,
-        typer.Option("--out-dir", help="Write each closed-loop MCAP log and a PNG here."),
+        typer.Option(
+            "--out-dir",
+            help="Write each closed-loop MCAP log and a PNG here (created; its parent must exist).",
+        ),
     ] = None,
     steps: Annotated[
         int | None, typer.Option("--steps", min=1, help="Run only this many control steps.")
@@ -398,33 +404,29 @@ def compare_command(
     ] = False,
 ) -> None:
     """Compare QP solvers on the scenario's QPs: same QPs, then each solver's closed loop."""
+    from .scenario import load_scenario  # (pydantic: only when a command reads a scenario)
+
     names = _names(solvers)
     if not names:
         raise fail("--solvers: give at least one solver name, e.g. --solvers sdn,osqp")
-    from .scenario import load_scenario  # (pydantic: only when a command reads a scenario)
-
     try:
         scenario, text = load_scenario(scenario_path)
     except UserError as exc:
         raise fail(str(exc)) from None
-    for flag, checked in (("--solvers", names), ("--reference", [reference])):
-        for name in checked:
-            try:
-                get_solver(name, **solver_options(scenario, name))
-            except (UnknownSolver, SolverUnavailable) as exc:
-                raise fail(f"{flag}: {exc}") from None
-            except (TypeError, ValueError) as exc:
-                raise fail(f"{flag}: {name}: {scenario_path}: solver.options: {exc}") from None
-            except Exception as exc:  # a plugin's constructor: its bug, reported, not a crash
-                raise fail(
-                    f"{flag}: solver '{name}' failed to start ({type(exc).__name__}: {exc}); "
-                    "fix or uninstall the package that provides it"
-                ) from None
+    with KernelWarmup(err_console) as warmup:  # the SDN's and the model's kernels
+        warmup.start()
+        _check_solvers(names, reference, scenario, scenario_path)
+        if "sdn" in {*names, reference}:
+            from .solvers.sdn import compile_kernel
+
+            compile_kernel()  # (else at its first solve: untimed, but without the notice)
     total = scenario.simulation.steps if steps is None else steps
     logs = None
     if out_dir is not None:
         if out_dir.exists() and not out_dir.is_dir():
             raise fail(f"--out-dir {out_dir} is a file; give a directory")
+        if not out_dir.exists():
+            require_parent("--out-dir", out_dir)
         logs = {name: out_dir / f"{scenario_path.stem}-{name}.mcap" for name in names}
         existing = [str(p) for p in [*logs.values(), _png_path(out_dir, scenario_path)]]
         existing = [p for p in existing if Path(p).exists()]
@@ -453,6 +455,27 @@ def compare_command(
         typer.echo(json.dumps(_finite(results), indent=2, allow_nan=False))
     else:
         print_tables(results)
+
+
+def _check_solvers(
+    names: list[str], reference: str, scenario: Scenario, scenario_path: Path
+) -> None:
+    """Fail (exit 2) unless every solver of ``--solvers`` and ``--reference`` can be made."""
+    for flag, checked in (("--solvers", names), ("--reference", [reference])):
+        for name in checked:
+            try:
+                get_solver(name, **solver_options(scenario, name))
+            except UnknownSolver:
+                raise fail(f"{flag}: {errors.unknown_solver(name, registered_solvers())}") from None
+            except SolverUnavailable as exc:
+                raise fail(f"{flag}: {exc}") from None
+            except (TypeError, ValueError) as exc:
+                raise fail(f"{flag}: {name}: {scenario_path}: solver.options: {exc}") from None
+            except Exception as exc:  # a plugin's constructor: its bug, reported, not a crash
+                raise fail(
+                    f"{flag}: solver '{name}' failed to start ({type(exc).__name__}: {exc}); "
+                    "fix or uninstall the package that provides it"
+                ) from None
 
 
 def _names(text: str) -> list[str]:
@@ -515,58 +538,98 @@ def _g(value: float | None, fmt: str = ".2e") -> str:
 
 
 def print_tables(results: dict[str, Any]) -> None:
-    """The two views as rich tables on standard output."""
+    """The two views as tables on standard output, split to fit the terminal's width."""
     ref = results["reference"]
     solvers = results["solvers"]
-    same = Table(
-        title=f"{results['scenario']}: same QPs as {ref} ({results['steps']} steps, "
-        f"{results['robots']} robots); times in ms"
+    names = list(solvers)
+
+    def column(header: str, cells: Iterable[str], justify: str = "right") -> Column:
+        return Column(header, list(cells), justify)
+
+    same = solvers.values()
+    its = [s["iterations"] for s in same]
+    print_fitted(
+        console,
+        f"{results['scenario']}: same QPs as {ref} ({results['steps']} steps, "
+        f"{results['robots']} robots)",
+        Column("solver", names),
+        [
+            Group(
+                [
+                    column(f"{q} (ms)", (_g(s["solve_time_ms"][q], ".3f") for s in same))
+                    for q in ("median", "p99", "max")
+                ],
+                "solve time",
+            ),
+            Group(
+                [
+                    column(
+                        "iters med/max",
+                        [
+                            "n/a" if i["median"] is None else f"{i['median']:g}/{i['max']}"
+                            for i in its
+                        ],
+                    ),
+                    column("not conv.", (str(s["not_converged"]) for s in same)),
+                ],
+                "iterations",
+            ),
+            Group(
+                [
+                    column(header, (_g(s[key]) for s in same))
+                    for key, header in (
+                        ("max_input_diff", "max |x-x_ref|"),
+                        ("max_primal_residual", "primal res."),
+                        ("max_dual_residual", "dual res."),
+                        ("max_duality_gap", "duality gap"),
+                        ("max_objective_gap", "obj. gap"),
+                    )
+                ],
+                "accuracy against the reference",
+            ),
+        ],
     )
-    for column in ("solver", "median", "p99", "max", "iters med/max", "not conv."):
-        same.add_column(column, justify="right" if column != "solver" else "left", no_wrap=True)
-    for column in ("max |x-x_ref|", "primal res.", "dual res.", "duality gap", "obj. gap"):
-        same.add_column(column, justify="right", no_wrap=True)
-    for name, s in solvers.items():
-        t, it = s["solve_time_ms"], s["iterations"]
-        iters = "n/a" if it["median"] is None else f"{it['median']:g}/{it['max']}"
-        same.add_row(
-            name,
-            _g(t["median"], ".3f"),
-            _g(t["p99"], ".3f"),
-            _g(t["max"], ".3f"),
-            iters,
-            str(s["not_converged"]),
-            _g(s["max_input_diff"]),
-            _g(s["max_primal_residual"]),
-            _g(s["max_dual_residual"]),
-            _g(s["max_duality_gap"]),
-            _g(s["max_objective_gap"]),
-        )
-    console.print(same)
-    loop = Table(title=f"closed loop with each solver; deviation from {ref}'s run")
-    loop.add_column("solver", no_wrap=True)
+    loops = [s["closed_loop"] for s in same]
+    rows = [
+        name if c["status"] == "completed" else f"{name} ({c['status']} after {c['steps']} steps)"
+        for name, c in zip(names, loops, strict=True)
+    ]
     followers = _followers(solvers)
-    for follower in followers:
-        loop.add_column(f"{follower} dist. err (m)", justify="right", no_wrap=True)
-    loop.add_column("max pos. dev. (m)", justify="right", no_wrap=True)
-    loop.add_column("tau_r (N·m)", no_wrap=True)
-    loop.add_column("tau_l (N·m)", no_wrap=True)
-    loop.add_column("not conv.", justify="right", no_wrap=True)
-    for name, s in solvers.items():
-        c = s["closed_loop"]
-        if c["status"] != "completed":
-            name = f"{name} ({c['status']} after {c['steps']} steps)"
-        tau_r = _span(r["tau_r"] for r in c["torque_range_nm"].values())
-        tau_l = _span(r["tau_l"] for r in c["torque_range_nm"].values())
-        loop.add_row(
-            name,
-            *(_g(c["final_distance_error_m"].get(f), "+.2e") for f in followers),
-            _g(c["max_position_deviation_m"]),
-            tau_r,
-            tau_l,
-            str(c["not_converged"]),
-        )
-    console.print(loop)
+    print_fitted(
+        console,
+        f"closed loop with each solver; deviation from {ref}'s run",
+        Column("solver", rows),
+        [
+            Group(
+                [
+                    column(
+                        f"{f} dist. err (m)",
+                        (_g(c["final_distance_error_m"].get(f), "+.2e") for c in loops),
+                    )
+                    for f in followers
+                ],
+                "final distance errors",
+            ),
+            Group(
+                [
+                    column("max pos. dev. (m)", (_g(c["max_position_deviation_m"]) for c in loops)),
+                    column("not conv.", (str(c["not_converged"]) for c in loops)),
+                ],
+                "deviation",
+            ),
+            Group(
+                [
+                    column(
+                        f"{wheel} (N·m)",
+                        (_span(r[wheel] for r in c["torque_range_nm"].values()) for c in loops),
+                        "left",
+                    )
+                    for wheel in ("tau_r", "tau_l")
+                ],
+                "torque ranges, every robot",
+            ),
+        ],
+    )
     notes = []
     for name, s in solvers.items():
         if s["compile_time_s"]:
@@ -580,8 +643,17 @@ def print_tables(results: dict[str, Any]) -> None:
         console.print(f"plot: {results['plot']}", highlight=False)
 
 
+_ACCURACY = (
+    ("max_input_diff", "max |x - x_ref|", "N·m, torque increments"),
+    ("max_primal_residual", "largest primal residual", "row units: N·m"),
+    ("max_dual_residual", "largest dual residual", "cost units per N·m"),
+    ("max_duality_gap", "largest duality gap", "cost units"),
+)
+
+
 def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -> Path:
-    """Write the PNG: solve-time distributions (left) and accuracy per solver (right).
+    """Write the PNG: solve-time distributions (left) and accuracy per solver (right, one
+    panel per quantity, each with its unit; a value of exactly 0 is written as "0").
 
     Parameters
     ----------
@@ -593,42 +665,92 @@ def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -
         PNG to write (its directory is created).
     """
     from matplotlib.figure import Figure  # Agg canvas, no pyplot state; imported when asked
+    from matplotlib.ticker import FuncFormatter
 
     names = list(results["solvers"])
-    fig = Figure(figsize=(11, 4.5), layout="constrained")
-    left, right = fig.subplots(1, 2)
+    fig = Figure(figsize=(11, 5.6), layout="constrained")
+    grid = fig.add_gridspec(2, 3, width_ratios=(1.25, 1, 1))
+    left = fig.add_subplot(grid[:, 0])
     data = [np.maximum(times_ms[name], 1e-6) for name in names]
     left.boxplot(data, whis=(1, 99), showfliers=True, flierprops={"markersize": 2})
     left.set_xticks(range(1, len(names) + 1), names)
     left.set_yscale("log")
+    left.yaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+    left.yaxis.set_minor_formatter(FuncFormatter(_two_and_five))
+    left.tick_params(axis="y", which="minor", labelsize="x-small")
     left.set_ylabel("solve time per QP (ms)")
-    left.set_title(f"solve times, {results['steps']} steps x {results['robots']} robots")
-    left.grid(True, which="both", axis="y", alpha=0.3)
-    metrics = (
-        ("max_input_diff", "max |x - x_ref|"),
-        ("max_primal_residual", "primal residual"),
-        ("max_dual_residual", "dual residual"),
-        ("max_duality_gap", "duality gap"),
+    left.set_title(
+        f"solve times, {results['steps']} steps x {results['robots']} robots\n"
+        "box: 25-75 %, line: median, whiskers: 1-99 %, dots: beyond",
+        fontsize="medium",
     )
-    floor = 1e-18
-    width = 0.8 / len(metrics)
-    for i, (key, label) in enumerate(metrics):
-        values = []
-        for name in names:
-            v = results["solvers"][name][key]
-            values.append(floor if v is None or not math.isfinite(v) or v <= floor else v)
-        positions = np.arange(len(names)) + (i - (len(metrics) - 1) / 2) * width
-        right.bar(positions, values, width, label=label)
-    right.set_xticks(range(len(names)), names)
-    right.set_yscale("log")
-    right.set_ylim(bottom=floor)
-    right.set_title(f"accuracy on the same QPs (reference {results['reference']})")
-    right.set_ylabel(f"largest over the QPs (zero drawn as {floor:g})")
-    right.legend(fontsize="small")
-    right.grid(True, which="both", axis="y", alpha=0.3)
+    for i, values in enumerate(data, start=1):
+        median = float(np.median(values)) if values.size else math.nan
+        if math.isfinite(median):
+            left.annotate(
+                f"{median:.3g}",
+                (i + 0.3, median),
+                fontsize="small",
+                va="center",
+                ha="left",
+            )
+    left.grid(True, which="both", axis="y", alpha=0.3)
+    for i, (key, title, unit) in enumerate(_ACCURACY):
+        ax = fig.add_subplot(grid[i // 2, 1 + i % 2])
+        values = [results["solvers"][name][key] for name in names]
+        _accuracy_bars(ax, names, values)
+        ax.set_title(f"{title}\n({unit})", fontsize="medium")
+    fig.suptitle(
+        f"{results['scenario']}: the same QPs solved by each solver; accuracy against "
+        f"{results['reference']}",
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
+
+
+def _two_and_five(value: float, _: object) -> str:
+    """Minor tick label of a log axis: only at 2 and 5 times a power of ten."""
+    if value <= 0:
+        return ""
+    mantissa = round(value / 10 ** math.floor(math.log10(value)), 6)
+    return f"{value:g}" if mantissa in (2.0, 5.0) else ""
+
+
+def _accuracy_bars(ax: Any, names: list[str], values: list[float | None]) -> None:
+    """Bars on a log axis with their values written on them; 0, missing and infinite values
+    have no bar and are written at the bottom ("0", "n/a", "inf")."""
+    finite = [v for v in values if v is not None and math.isfinite(v) and v > 0]
+    if finite:
+        low, high = min(finite) / 30, max(finite) * 30
+    else:
+        low, high = 1e-16, 1e-8
+    ax.set_yscale("log")
+    ax.set_ylim(low, high)
+    positions = np.arange(len(names))
+    heights = [v if v is not None and math.isfinite(v) and v > 0 else np.nan for v in values]
+    ax.bar(positions, np.nan_to_num(heights, nan=low) - low, 0.6, bottom=low, color="C0")
+    for x, v in zip(positions, values, strict=True):
+        if v is None:
+            text, y = "n/a", low
+        elif not math.isfinite(v):
+            text, y = "inf", low
+        elif v <= 0:
+            text, y = "0", low
+        else:
+            text, y = f"{v:.1e}", v
+        ax.annotate(
+            text,
+            (x, y),
+            xytext=(0, 2),
+            textcoords="offset points",
+            ha="center",
+            va="bottom",
+            fontsize="small",
+            fontweight="bold" if text == "0" else "normal",
+        )
+    ax.set_xticks(positions, names, fontsize="small")
+    ax.grid(True, which="major", axis="y", alpha=0.3)
 
 
 def _followers(solvers: dict[str, Any]) -> list[str]:
