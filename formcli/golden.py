@@ -12,7 +12,9 @@ this order, and stops at the first difference:
    enums, repeated-field lengths) exactly; wall-clock fields (``SolverStep.solve_time_ms``) are
    skipped;
 4. the ``formcli.run`` metadata (but for ``scenario_path``) and ``formcli.result``; the package
-   versions are not compared.
+   versions are not compared. A value that is a JSON document (the result's ``extra``, with
+   the formation verdict's error maxima) is compared as one: its floats within the tolerance
+   below, the rest exactly.
 
 Tolerance: ``abs_tol = 1e-9``, ``rel_tol = 1e-7``. On one machine a run is bit-for-bit
 repeatable (but for the solve times), so any tolerance only has to absorb floating-point
@@ -334,9 +336,33 @@ def compare_logs(
     for name, ignore in ((RUN_METADATA, {"scenario_path"}), (RESULT_METADATA, set())):
         gm_, am_ = g.metadata.get(name, {}), a.metadata.get(name, {})
         for key in sorted(set(gm_) | set(am_)):
-            if key not in ignore and gm_.get(key) != am_.get(key):
-                return Difference(f"metadata {name}", None, None, key, gm_.get(key), am_.get(key))
+            gv, av = gm_.get(key), am_.get(key)
+            if key not in ignore and gv != av and not _same_json(gv, av, tolerance):
+                return Difference(f"metadata {name}", None, None, key, gv, av)
     return None
+
+
+def _same_json(golden: str | None, actual: str | None, tolerance: Tolerance) -> bool:
+    """Whether two metadata values are the same JSON document, its floats within
+    ``tolerance`` like the messages' (the result's formation verdict holds maxima of the run's
+    errors, which move in the last digits between CPUs); everything else exactly."""
+    try:
+        g, a = json.loads(golden or ""), json.loads(actual or "")
+    except ValueError:
+        return False
+    return _same_value(g, a, tolerance)
+
+
+def _same_value(g: Any, a: Any, tolerance: Tolerance) -> bool:
+    if isinstance(g, dict) and isinstance(a, dict):
+        return g.keys() == a.keys() and all(_same_value(g[k], a[k], tolerance) for k in g)
+    if isinstance(g, list) and isinstance(a, list):
+        return len(g) == len(a) and all(
+            _same_value(x, y, tolerance) for x, y in zip(g, a, strict=True)
+        )
+    if isinstance(g, float) and isinstance(a, float):
+        return tolerance.close(g, a)
+    return type(g) is type(a) and g == a
 
 
 def _dt_ns(metadata: dict[str, dict[str, str]]) -> float | None:

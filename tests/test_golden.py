@@ -192,3 +192,24 @@ def test_nan_equals_nan() -> None:
     assert tol.close(float("inf"), float("inf")) and not tol.close(float("inf"), 1e300)
     assert tol.close(1.0, 1.0 + 5e-8) and not tol.close(1.0, 1.0 + 2e-7)
     assert tol.close(0.0, 5e-10) and not tol.close(0.0, 2e-9)
+
+
+def test_metadata_json_floats_are_within_the_tolerance_the_rest_exact() -> None:
+    import json
+
+    from formcli.golden import _same_json
+
+    tol = Tolerance()
+    doc = {"formation": {"reached": True, "error": 0.4873639586742941}, "uses": {"hold": 2}}
+    moved = json.loads(json.dumps(doc))
+    moved["formation"]["error"] *= 1 + 1e-13  # another CPU's last digits
+    assert _same_json(json.dumps(doc), json.dumps(moved), tol)
+    moved["formation"]["error"] *= 1 + 1e-5  # a real change
+    assert not _same_json(json.dumps(doc), json.dumps(moved), tol)
+    flipped = json.loads(json.dumps(doc))
+    flipped["formation"]["reached"] = False
+    assert not _same_json(json.dumps(doc), json.dumps(flipped), tol)
+    counted = json.loads(json.dumps(doc))
+    counted["uses"]["hold"] = 3
+    assert not _same_json(json.dumps(doc), json.dumps(counted), tol)
+    assert not _same_json("not json", "not json either", tol)
