@@ -43,6 +43,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "examples"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from formcli.solvers import (  # noqa: E402
     QP,
@@ -53,6 +54,7 @@ from formcli.solvers import (  # noqa: E402
     primal_residual,
 )
 from formcli.solvers.sdn import compile_kernel  # noqa: E402
+from machine import cpu  # noqa: E402
 from make_grid_formation import grid_formation  # noqa: E402
 
 from formcli.closed_loop import ClosedLoop  # noqa: E402
@@ -209,16 +211,6 @@ def many_robots(counts: tuple[int, ...], repeat: int = 20) -> list[dict]:
     return rows
 
 
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper.yaml"))
@@ -233,7 +225,7 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=None, help="write the figures here")
     args = parser.parse_args()
     print(
-        f"machine: {_cpu()}, {os.cpu_count()} cores, python {platform.python_version()}, "
+        f"machine: {cpu()}, {os.cpu_count()} cores, python {platform.python_version()}, "
         f"numpy {np.__version__}"
     )
 

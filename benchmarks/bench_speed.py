@@ -46,8 +46,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from formcli.solvers import QP, dual_residual, get_solver, primal_residual  # noqa: E402
+from machine import cpu, load  # noqa: E402
 from qp_cases import hard_set  # noqa: E402
 
 from formcli.closed_loop import ClosedLoop  # noqa: E402
@@ -361,23 +363,6 @@ def closed_loop(repeats: int) -> list[dict]:
     return rows
 
 
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def _load() -> str:
-    try:
-        return ", load average " + " ".join(f"{v:.1f}" for v in os.getloadavg())
-    except OSError:
-        return ""
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer QPs and repeats (~1 min)")
@@ -388,7 +373,7 @@ def main() -> None:
     args = parser.parse_args()
     skip = set(filter(None, args.skip.split(",")))
     print(
-        f"machine: {_cpu()}, {os.cpu_count()} cores{_load()}; python "
+        f"machine: {cpu()}, {os.cpu_count()} cores{load()}; python "
         f"{platform.python_version()}, numpy {np.__version__}"
     )
     figures: dict[str, object] = {}
