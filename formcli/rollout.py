@@ -104,8 +104,13 @@ def rollout(
     state: np.ndarray,
     nominal_inputs: np.ndarray,
     horizon: int,
-) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """Nominal poses and their sensitivities over the horizon.
+    starts: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Nominal states and their sensitivities over the horizon, with move blocking.
+
+    Move i (increment ``v_i``) takes effect at step ``starts[i]`` and stays applied: the
+    input of step t is that of the last move started at or before t (held after the last).
+    ``starts = 0, 1, ..., Nu-1`` is the paper's unblocked prediction.
 
     Parameters
     ----------
@@ -116,9 +121,11 @@ def rollout(
     state : ndarray, shape (5,)
         State at step k.
     nominal_inputs : ndarray, shape (Nu, 2)
-        Nominal torques of input steps 0..Nu-1 (held after).
+        Nominal torques of moves 0..Nu-1 (held after).
     horizon : int
         N.
+    starts : ndarray of int, shape (Nu,)
+        Step of each move, ``0 = s_0 < s_1 < ... < N``.
 
     Returns
     -------
@@ -126,19 +133,27 @@ def rollout(
         d y(k+j) / d v for the increments v (block (j, i)).
     y0 : ndarray, shape (3N,)
         Nominal poses at k+1..k+N.
+    Phi_rates : ndarray, shape (2N, 2Nu)
+        d [u, omega](k+j) / d v.
+    rates0 : ndarray, shape (2N,)
+        Nominal speeds and turn rates at k+1..k+N.
     """
     control_horizon = nominal_inputs.shape[0]
     m = 2 * control_horizon
     sens = np.zeros((5, m))  # d s(k+t) / d v, propagated by A = I + dt d s'/d s, B = dt d s'/d tau
     Phi = np.empty((3 * horizon, m))
     y0 = np.empty(3 * horizon)
+    Phi_rates = np.empty((2 * horizon, m))
+    rates0 = np.empty(2 * horizon)
+    applied = 0
     x, y, psi, u, omega = state[0], state[1], state[2], state[3], state[4]
     for t in range(horizon):
         dxdpsi, dxdu, dydpsi, dydu, gain_speed, gain_turn = rate_jacobian(
             mass, wheel_radius, half_axle, inertia, psi, u
         )
         b_speed, b_turn = dt * gain_speed, dt * gain_turn
-        applied = min(t, control_horizon - 1)
+        while applied + 1 < control_horizon and starts[applied + 1] <= t:
+            applied += 1
         for col in range(m):
             s0, s1, s2, s3, s4 = (
                 sens[0, col],
@@ -175,7 +190,39 @@ def rollout(
         y0[3 * t] = x
         y0[3 * t + 1] = y
         y0[3 * t + 2] = psi
-    return Phi, y0
+        for col in range(m):
+            Phi_rates[2 * t, col] = sens[3, col]
+            Phi_rates[2 * t + 1, col] = sens[4, col]
+        rates0[2 * t] = u
+        rates0[2 * t + 1] = omega
+    return Phi, y0, Phi_rates, rates0
+
+
+@njit(cache=True, inline="always")
+def _add_row(
+    W: np.ndarray, c: np.ndarray, row: np.ndarray, error: float, weight: float
+) -> None:  # pragma: no cover - compiled
+    """Add ``weight (error - row v)^2`` to the cost: ``W``'s upper triangle and ``c``."""
+    n = row.shape[0]
+    for i in range(n):
+        a = weight * row[i]
+        c[i] -= 2.0 * a * error
+        for j in range(i, n):
+            W[i, j] += 2.0 * a * row[j]
+
+
+@njit(cache=True, inline="always")
+def _add_increments(
+    W: np.ndarray, c: np.ndarray, r_diag: np.ndarray, du0: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """Add the increment penalty ``(du0 + v)' R (du0 + v)`` and mirror ``W``'s upper
+    triangle into its lower one."""
+    n = r_diag.shape[0]
+    for i in range(n):
+        W[i, i] += 2.0 * r_diag[i]
+        c[i] += 2.0 * r_diag[i] * du0[i]
+        for j in range(i):
+            W[i, j] = W[j, i]
 
 
 @njit(cache=True)
@@ -205,16 +252,92 @@ def tracking_cost(
         qk = q_diag[k]
         if qk == 0.0:
             continue
-        for i in range(n):
-            a = qk * Phi[k, i]
-            c[i] -= 2.0 * a * error[k]
-            for j in range(i, n):
-                W[i, j] += 2.0 * a * Phi[k, j]
-    for i in range(n):
-        W[i, i] += 2.0 * r_diag[i]
-        c[i] += 2.0 * r_diag[i] * du0[i]
-        for j in range(i):
-            W[i, j] = W[j, i]
+        _add_row(W, c, Phi[k], error[k], qk)
+    _add_increments(W, c, r_diag, du0)
+    return W, c
+
+
+@njit(cache=True)
+def shaped_cost(
+    Phi: np.ndarray,
+    y0: np.ndarray,
+    Phi_rates: np.ndarray,
+    rates0: np.ndarray,
+    reference: np.ndarray,
+    q: np.ndarray,
+    r_diag: np.ndarray,
+    du0: np.ndarray,
+    slot: bool,
+    speed_w: np.ndarray,
+    terminal_w: np.ndarray,
+    dt: float,
+    omega_clip: float,
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """``W``, ``c`` of the formation cost (``MPCSettings``: ``error_frame``, ``speed_weights``,
+    ``terminal_weights``) over the horizon, ``sum_j e_j' Q e_j + ...`` and ``R`` as in
+    ``tracking_cost``.
+
+    Per step j = 1..N: the pose errors ``r_j - y_j`` (heading wrapped), in the world frame or
+    (``slot``) rotated into the frame of ``r_j`` (along-track, cross-track), weighted by
+    ``q`` (3,); the speed and turn-rate errors against the reference's own, the finite
+    differences ``((r_j - r_{j-1}) . heading(r_{j-1})) / dt`` and ``wrap(psi_j - psi_{j-1}) /
+    dt`` (clipped to ``omega_clip`` rad/s: a sharp corner is not a turn rate to track),
+    weighted by ``speed_w`` (2,); at j = N the five errors gain ``terminal_w`` (5,).
+
+    Parameters
+    ----------
+    Phi, y0 : ndarray, shapes (3N, n), (3N,)
+        Pose sensitivities and nominal poses (``rollout``).
+    Phi_rates, rates0 : ndarray, shapes (2N, n), (2N,)
+        Speed and turn-rate sensitivities and nominal values.
+    reference : ndarray, shape (N + 1, 3)
+        Row 0 the pose to be at now, rows 1..N the poses to track.
+    """
+    rows, n = Phi.shape
+    N = rows // 3
+    W = np.zeros((n, n))
+    c = np.zeros(n)
+    along = np.empty(n)
+    across = np.empty(n)
+    for t in range(N):
+        ex = reference[t + 1, 0] - y0[3 * t]
+        ey = reference[t + 1, 1] - y0[3 * t + 1]
+        d = reference[t + 1, 2] - y0[3 * t + 2]
+        e_psi = np.pi - np.mod(np.pi - d, 2 * np.pi)
+        if slot:
+            ch, sh = np.cos(reference[t + 1, 2]), np.sin(reference[t + 1, 2])
+            ea, ec = ch * ex + sh * ey, -sh * ex + ch * ey
+            for i in range(n):
+                along[i] = ch * Phi[3 * t, i] + sh * Phi[3 * t + 1, i]
+                across[i] = -sh * Phi[3 * t, i] + ch * Phi[3 * t + 1, i]
+        else:
+            ea, ec = ex, ey
+            for i in range(n):
+                along[i] = Phi[3 * t, i]
+                across[i] = Phi[3 * t + 1, i]
+        before = reference[t, 2]
+        speed = (
+            (reference[t + 1, 0] - reference[t, 0]) * np.cos(before)
+            + (reference[t + 1, 1] - reference[t, 1]) * np.sin(before)
+        ) / dt
+        turn = reference[t + 1, 2] - before
+        rate = min(max((np.pi - np.mod(np.pi - turn, 2 * np.pi)) / dt, -omega_clip), omega_clip)
+        last = t == N - 1
+        for k in range(5):
+            weight = (q[k] if k < 3 else speed_w[k - 3]) + (terminal_w[k] if last else 0.0)
+            if weight == 0.0:
+                continue
+            if k == 0:
+                _add_row(W, c, along, ea, weight)
+            elif k == 1:
+                _add_row(W, c, across, ec, weight)
+            elif k == 2:
+                _add_row(W, c, Phi[3 * t + 2], e_psi, weight)
+            elif k == 3:
+                _add_row(W, c, Phi_rates[2 * t], speed - rates0[2 * t], weight)
+            else:
+                _add_row(W, c, Phi_rates[2 * t + 1], rate - rates0[2 * t + 1], weight)
+    _add_increments(W, c, r_diag, du0)
     return W, c
 
 
@@ -231,6 +354,13 @@ def step_qps(
     bounds: np.ndarray,
     tau_rows: bool,
     dtau_rows: bool,
+    starts: np.ndarray,
+    shaped: bool,
+    slot: bool,
+    q: np.ndarray,
+    speed_w: np.ndarray,
+    terminal_w: np.ndarray,
+    omega_clip: float,
 ) -> tuple:  # pragma: no cover - compiled
     """Every robot's QP of one step but its output rows: ``rollout``, the tracking cost, then
     the torque and increment bounds in that row order, robot by robot (``mpc.predict_many``
@@ -255,6 +385,11 @@ def step_qps(
         Tiled torque lower/upper and increment lower/upper limits.
     tau_rows, dtau_rows : bool
         Whether the torque and increment row groups are present.
+    starts : ndarray of int, shape (Nu,)
+        Steps of the moves (``rollout``).
+    shaped : bool
+        ``shaped_cost`` (with ``slot``, ``q``, ``speed_w``, ``terminal_w``, ``omega_clip``)
+        instead of ``tracking_cost`` (``q_diag``).
 
     Returns
     -------
@@ -285,10 +420,35 @@ def step_qps(
                 acc_l += du0[b, 2 * i + 1]
             nominal[i, 0] = u_prev[b, 0] + acc_r
             nominal[i, 1] = u_prev[b, 1] + acc_l
-        Phi, y0 = rollout(
-            consts[b, 0], consts[b, 1], consts[b, 2], consts[b, 3], dt, states[b], nominal, horizon
+        Phi, y0, Phi_rates, rates0 = rollout(
+            consts[b, 0],
+            consts[b, 1],
+            consts[b, 2],
+            consts[b, 3],
+            dt,
+            states[b],
+            nominal,
+            horizon,
+            starts,
         )
-        Wb, cb = tracking_cost(Phi, y0, references[b, 1:], q_diag, r_diag, du0[b])
+        if shaped:
+            Wb, cb = shaped_cost(
+                Phi,
+                y0,
+                Phi_rates,
+                rates0,
+                references[b],
+                q,
+                r_diag,
+                du0[b],
+                slot,
+                speed_w,
+                terminal_w,
+                dt,
+                omega_clip,
+            )
+        else:
+            Wb, cb = tracking_cost(Phi, y0, references[b, 1:], q_diag, r_diag, du0[b])
         W[b] = Wb
         c[b] = cb
         y0s[b] = y0
