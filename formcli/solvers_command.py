@@ -16,9 +16,17 @@ from .solvers.registry import solver_infos
 
 def solvers_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print the list as JSON.")] = False,
+    import_backends: Annotated[
+        bool,
+        typer.Option(
+            "--import",
+            help="Import every backend to check that it loads (slow); by default the built-in "
+            "ones are checked as installed, without importing them.",
+        ),
+    ] = False,
 ) -> None:
     """List the registered QP solvers (built in, qpsolvers backends, plugins)."""
-    infos = solver_infos()
+    infos = solver_infos(import_backends)
     if as_json:
         typer.echo(json.dumps({"solvers": [asdict(info) for info in infos]}, indent=2))
         return

@@ -19,11 +19,13 @@ backend's default settings (``qpsolvers_.generic``).
 
 from __future__ import annotations
 
+import ast
 import importlib
 import importlib.util
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, entry_points, version
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -181,13 +183,57 @@ def registered_solvers() -> dict[str, SolverEntry]:
     return _entries()
 
 
-def solver_infos() -> list[SolverInfo]:
+# Warm-start support of the built-in backends, so that listing them need not import them
+# (cvxpy alone takes seconds); tests/test_registry.py checks it against the classes.
+_BUILTIN_WARM_START: dict[str, bool] = {
+    "sdn": True,
+    "osqp": True,
+    "proxsuite": True,
+    "cvxpy": False,
+    "daqp": True,
+    "clarabel": False,
+    "highs": False,
+    "scs": True,
+    "piqp": False,
+    "quadprog": False,
+}
+
+
+def _missing_modules(target: str) -> list[str] | None:
+    """The absolute top-level imports of the module of ``target`` that are not installed
+    (found by ``importlib.util.find_spec``, nothing imported); None when that module itself
+    is not found."""
+    module = target.partition(":")[0]
+    try:
+        spec = importlib.util.find_spec(module)
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None or spec.origin is None:
+        return None
+    tree = ast.parse(Path(spec.origin).read_text(encoding="utf-8"))
+    names = []
+    for node in tree.body:
+        if isinstance(node, ast.Import):
+            names += [alias.name.split(".")[0] for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module != "__future__":
+            names.append(node.module.split(".")[0])
+    return [name for name in dict.fromkeys(names) if not _importable(name)]
+
+
+def solver_infos(import_backends: bool = False) -> list[SolverInfo]:
     """Every registered solver with its availability, version and warm-start support.
 
-    Imports every backend (slow: a second or two), for listings only.
+    Built-in backends are checked without importing them: available when the modules their
+    adapter imports are installed (``find_spec``), with the installed distribution's version.
+    ``import_backends=True`` imports every backend instead (slow: cvxpy alone takes
+    seconds), which also catches an installed package that fails to import. Plugins and
+    the other qpsolvers backends are always imported.
     """
     infos = []
     for name, entry in _entries().items():
+        if not import_backends and entry.source == "builtin" and name in _BUILTIN_WARM_START:
+            infos.append(_builtin_info(name, entry))
+            continue
         try:
             factory = entry.load()
         except Exception as exc:  # a broken plugin must not break the listing
@@ -207,6 +253,19 @@ def solver_infos() -> list[SolverInfo]:
             )
         )
     return infos
+
+
+def _builtin_info(name: str, entry: SolverEntry) -> SolverInfo:
+    missing = _missing_modules(entry.target)
+    if missing is None or missing:
+        what = f"module '{missing[0]}' is not installed" if missing else "its adapter is missing"
+        reason = (
+            f"solver '{name}' needs the Python package '{entry.package}' ({what}); install it "
+            f"with `pip install {entry.package}`"
+        )
+        return SolverInfo(name, entry.source, entry.package, False, None, None, reason)
+    warm = _BUILTIN_WARM_START[name]
+    return SolverInfo(name, entry.source, entry.package, True, entry.version(), warm, "")
 
 
 def _importable(module: str) -> bool:

@@ -239,3 +239,32 @@ def test_solvers_command_lists_broken_plugins_verbatim(broken_plugins):
     listed = {s["name"]: s for s in json.loads(result.stdout)["solvers"]}
     assert not listed["broken"]["available"]
     assert "RuntimeError: plugin bug :x: [red]not markup" in listed["broken"]["reason"]
+
+
+def test_the_listing_without_imports_agrees_with_importing_every_backend():
+    # `formcli solvers` reads the built-in backends' availability from what is installed and
+    # their warm start from a table; importing them must tell the same
+    quick = {i.name: i for i in registry.solver_infos()}
+    slow = {i.name: i for i in registry.solver_infos(import_backends=True)}
+    assert quick.keys() == slow.keys()
+    assert set(registry._BUILTIN_WARM_START) == set(registry._BUILTIN)
+    for name in registry._BUILTIN:
+        assert (quick[name].available, quick[name].version) == (
+            slow[name].available,
+            slow[name].version,
+        ), name
+        if slow[name].available:
+            assert quick[name].warm_start == slow[name].warm_start, name
+
+
+def test_a_builtin_whose_module_is_missing_is_listed_unavailable(monkeypatch):
+    builtin = dict(registry._BUILTIN)
+    builtin["ghost2"] = ("formcli.solvers.osqp_:OSQPSolver", "osqp")
+    monkeypatch.setattr(registry, "_BUILTIN", builtin)
+    monkeypatch.setattr(
+        registry, "_BUILTIN_WARM_START", {**registry._BUILTIN_WARM_START, "ghost2": True}
+    )
+    monkeypatch.setattr(registry, "_importable", lambda module: module != "osqp")
+    info = {i.name: i for i in registry.solver_infos()}["ghost2"]
+    assert not info.available and "module 'osqp' is not installed" in info.reason
+    assert "pip install osqp" in info.reason
