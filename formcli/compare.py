@@ -38,34 +38,36 @@ import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import Annotated, Any
 
 import numpy as np
 import typer
 
 from . import errors
-from .console import console, err_console, fail, progress_bar
-from .errors import UserError
+from .cli_checks import steps_to_run
+from .closed_loop import ClosedLoop
+from .console import console, err_console, fail, progress_bar, warn
+from .errors import SolverSetupError, UserError
 from .kernels import KernelWarmup
+from .log_epoch import run_epoch_ns
+from .log_files import OutputPathError, check_output
+from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
 from .outputs import require_parent
 from .records import RunSummary, StepRecord
+from .run_info import run_info
+from .scenario import Scenario, read_scenario
 from .solvers import (
     QP,
     Result,
     Solver,
-    SolverUnavailable,
-    UnknownSolver,
     dual_residual,
     duality_gap,
     get_solver,
     primal_residual,
     registered_solvers,
 )
+from .solvers.registry import check_solver, ignored_plugins
 from .tables import Column, Group, print_fitted
-
-if TYPE_CHECKING:  # the loop, the log and the scenario are imported when a comparison runs
-    from .closed_loop import ClosedLoop
-    from .scenario import Scenario
 
 # A run stopped by the loop (a failed QP under ``on_failure: abort``, a non-finite value).
 _ABORTED: tuple[type[BaseException], ...] = tuple(
@@ -193,12 +195,26 @@ class Trajectory:
     log: str | None = None
     status: str = "completed"  # or "aborted"
     message: str = ""
+    tau_min: np.ndarray = field(default_factory=lambda: np.full(2, -np.inf))  # N·m
+    tau_max: np.ndarray = field(default_factory=lambda: np.full(2, np.inf))  # N·m
+    max_limit_excess: float = 0.0  # N·m, largest applied torque beyond the torque limits
+
+    @classmethod
+    def of(cls, solver: str, scenario: Scenario) -> Trajectory:
+        """An empty trajectory of ``solver``'s run, with the scenario's torque limits."""
+        lo, hi = scenario.mpc.torque_limits.arrays(2, "torque_limits")
+        return cls(solver, tau_min=lo, tau_max=hi)
 
     def add(self, record: StepRecord) -> None:
         """Record one step."""
         for robot in record.robots:
             self.positions.setdefault(robot.name, []).append(robot.state[:2].copy())
             self.torques.setdefault(robot.name, []).append(robot.torque.copy())
+            with np.errstate(invalid="ignore"):
+                excess = np.maximum(robot.torque - self.tau_max, self.tau_min - robot.torque)
+            worst = float(np.max(excess, initial=0.0))
+            if not worst <= self.max_limit_excess:  # NaN torques count as unbounded
+                self.max_limit_excess = worst if worst == worst else math.inf
             if not math.isnan(robot.desired_distance):
                 self.final_distance_error[robot.name] = float(robot.distance_error)
                 self.final_angle_error[robot.name] = float(np.rad2deg(robot.angle_error))
@@ -231,6 +247,7 @@ class Trajectory:
             "position_deviation_m": deviation,
             "torque_range_nm": ranges,
             "not_converged": int(self.not_converged),
+            "max_torque_limit_excess_nm": self.max_limit_excess,
             "steps": len(next(iter(self.positions.values()), [])),
             "status": self.status,
             "message": self.message,
@@ -261,7 +278,7 @@ def same_qps(
     """
     hook = SameQPs({name: solver_options(scenario, name) for name in names})
     loop = make_loop(scenario, reference, on_qp=hook)
-    trajectory = Trajectory(reference)
+    trajectory = Trajectory.of(reference, scenario)
     gc.collect()
     enabled = gc.isenabled()
     gc.disable()
@@ -287,17 +304,15 @@ def closed_loop(
     A run the loop stops (``RunAborted``: a non-finite answer) ends there, with
     ``Trajectory.status`` "aborted" and the loop's message; its log is closed as aborted.
     """
-    from .log_writer import RunLogWriter
-    from .run_info import run_info
-
     loop = make_loop(scenario, name)
-    trajectory = Trajectory(name)
+    trajectory = Trajectory.of(name, scenario)
     with contextlib.ExitStack() as stack:  # the log is finalised even on Ctrl-C
         writer = None
         if log is not None:
             path, text, scenario_path = log
             info = run_info(scenario, text, scenario_path, loop, steps)
-            writer = stack.enter_context(RunLogWriter(path, info, force=True))
+            epoch = run_epoch_ns()
+            writer = stack.enter_context(RunLogWriter(path, info, force=True, epoch_ns=epoch))
             trajectory.log = str(path)
         try:
             for record in loop.run(steps):
@@ -320,10 +335,11 @@ def make_loop(
 
     A comparison runs to the end whatever the scenario's ``solver.on_failure`` says: such an
     answer is applied and counted in ``not_converged`` (``on_failure="apply"``, where the
-    loop has failure policies).
+    loop has failure policies). It is marked, not clamped: ``Trajectory`` records how far the
+    applied torques went beyond ``mpc.torque_limits`` (``max_torque_limit_excess_nm``) and
+    the table calls such a run not valid. Clamping would make a third controller, neither the
+    solver's answer nor the MPC's, and hide the failure the comparison exists to show.
     """
-    from .closed_loop import ClosedLoop
-
     if "on_failure" in inspect.signature(ClosedLoop).parameters:
         return ClosedLoop(scenario, solver=name, on_qp=on_qp, on_failure="apply")
     return ClosedLoop(scenario, solver=name, on_qp=on_qp)
@@ -404,23 +420,24 @@ def compare_command(
     ] = False,
 ) -> None:
     """Compare QP solvers on the scenario's QPs: same QPs, then each solver's closed loop."""
-    from .scenario import load_scenario  # (pydantic: only when a command reads a scenario)
-
     names = _names(solvers)
     if not names:
         raise fail("--solvers: give at least one solver name, e.g. --solvers sdn,osqp")
     try:
-        scenario, text = load_scenario(scenario_path)
+        file = read_scenario(scenario_path)
+        scenario, text = file.scenario, file.text
+        total = steps_to_run(steps, scenario.simulation, scenario_path)
     except UserError as exc:
         raise fail(str(exc)) from None
+    for warning in ignored_plugins([*names, reference]):
+        warn(warning)
     with KernelWarmup(err_console) as warmup:  # the SDN's and the model's kernels
         warmup.start()
-        _check_solvers(names, reference, scenario, scenario_path)
+        _check_solvers(names, reference, scenario, file)
         if "sdn" in {*names, reference}:
             from .solvers.sdn import compile_kernel
 
             compile_kernel()  # (else at its first solve: untimed, but without the notice)
-    total = scenario.simulation.steps if steps is None else steps
     logs = None
     if out_dir is not None:
         if out_dir.exists() and not out_dir.is_dir():
@@ -432,6 +449,12 @@ def compare_command(
         existing = [p for p in existing if Path(p).exists()]
         if existing and not force:
             raise fail(f"--out-dir: {', '.join(existing)} exist; pass --force to overwrite")
+        try:  # the rules of `run --out` for each log: partial files, links, locks, names
+            for path in logs.values():
+                check_output(path, force, "--out-dir")
+            run_epoch_ns()  # FORMCLI_EPOCH, checked before anything runs
+        except (OutputPathError, UserError) as exc:
+            raise fail(str(exc)) from None
     with progress_bar() as progress:
         task = progress.add_task(f"{scenario.name}: compare", total=total * (1 + len(names)))
         try:
@@ -445,10 +468,14 @@ def compare_command(
                 scenario_path,
                 lambda: progress.advance(task),
             )
+        except LogWriteError as exc:
+            raise fail(str(exc), LOG_WRITE_FAILED) from None
         except OSError as exc:
             raise fail(f"--out-dir {out_dir}: cannot write ({exc})") from None
         except _ABORTED as exc:  # only the reference's run (view 1) stops the comparison
             raise fail(f"--reference {reference}: its run stopped: {exc}", 3) from None
+        except SolverSetupError as exc:  # e.g. the scenario's fallback solver cannot be made
+            raise fail(str(file.error(exc.loc, exc.message)) if exc.loc else exc.message) from None
     if out_dir is not None:
         results["plot"] = str(plot(results, times_ms, _png_path(out_dir, scenario_path)))
     if as_json:
@@ -457,25 +484,25 @@ def compare_command(
         print_tables(results)
 
 
-def _check_solvers(
-    names: list[str], reference: str, scenario: Scenario, scenario_path: Path
-) -> None:
-    """Fail (exit 2) unless every solver of ``--solvers`` and ``--reference`` can be made."""
+def _options_loc(scenario: Scenario, name: str) -> tuple | None:
+    """Where ``solver_options(scenario, name)`` come from in the file (None: no options)."""
+    return ("solver", "options") if name == scenario.solver.name else None
+
+
+def _check_solvers(names: list[str], reference: str, scenario: Scenario, file: Any) -> None:
+    """Fail (exit 2) unless every solver of ``--solvers`` and ``--reference`` can be made and
+    solves a one-variable QP with its options, as the runs will take them (options the
+    backend rejects, a plugin whose constructor or solve raises)."""
     for flag, checked in (("--solvers", names), ("--reference", [reference])):
         for name in checked:
+            if name not in registered_solvers():
+                raise fail(f"{flag}: {errors.unknown_solver(name, registered_solvers())}")
             try:
-                get_solver(name, **solver_options(scenario, name))
-            except UnknownSolver:
-                raise fail(f"{flag}: {errors.unknown_solver(name, registered_solvers())}") from None
-            except SolverUnavailable as exc:
-                raise fail(f"{flag}: {exc}") from None
-            except (TypeError, ValueError) as exc:
-                raise fail(f"{flag}: {name}: {scenario_path}: solver.options: {exc}") from None
-            except Exception as exc:  # a plugin's constructor: its bug, reported, not a crash
-                raise fail(
-                    f"{flag}: solver '{name}' failed to start ({type(exc).__name__}: {exc}); "
-                    "fix or uninstall the package that provides it"
-                ) from None
+                options = solver_options(scenario, name)
+                check_solver(name, options, None, _options_loc(scenario, name))
+            except SolverSetupError as exc:
+                where = exc.message if exc.loc is None else str(file.error(exc.loc, exc.message))
+                raise fail(f"{flag}: {where}") from None
 
 
 def _names(text: str) -> list[str]:
@@ -590,10 +617,7 @@ def print_tables(results: dict[str, Any]) -> None:
         ],
     )
     loops = [s["closed_loop"] for s in same]
-    rows = [
-        name if c["status"] == "completed" else f"{name} ({c['status']} after {c['steps']} steps)"
-        for name, c in zip(names, loops, strict=True)
-    ]
+    rows = [_closed_loop_label(name, c) for name, c in zip(names, loops, strict=True)]
     followers = _followers(solvers)
     print_fitted(
         console,
@@ -630,6 +654,10 @@ def print_tables(results: dict[str, Any]) -> None:
             ),
         ],
     )
+    for name, c in zip(names, loops, strict=True):
+        excess = c.get("max_torque_limit_excess_nm") or 0.0
+        if c["not_converged"] or excess > 0:
+            console.print(_unconverged_note(name, c["not_converged"], excess), highlight=False)
     notes = []
     for name, s in solvers.items():
         if s["compile_time_s"]:
@@ -707,6 +735,31 @@ def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
+
+
+def _closed_loop_label(name: str, run: dict[str, Any]) -> str:
+    """The solver's name in the closed-loop table, with what went wrong in its run."""
+    if run["status"] != "completed":
+        return f"{name} ({run['status']} after {run['steps']} steps)"
+    if (run.get("max_torque_limit_excess_nm") or 0.0) > 0:
+        return f"{name} (NOT VALID)"
+    if run["not_converged"]:
+        return f"{name} (unconverged applied)"
+    return name
+
+
+def _unconverged_note(name: str, not_converged: int, excess: float) -> str:
+    """The plain line under the closed-loop table of a run that applied unsolved answers."""
+    text = (
+        f"{name}: {not_converged} answers that did not converge were applied as they came "
+        "(compare runs every solver to the end, whatever solver.on_failure says)"
+    )
+    if excess > 0:
+        text += (
+            f"; the applied torques exceed mpc.torque_limits by up to {_g(excess, '.3g')} N·m: "
+            "this closed loop is not a valid controller's and its figures compare nothing"
+        )
+    return text + "."
 
 
 def _two_and_five(value: float, _: object) -> str:

@@ -9,8 +9,13 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.text import Text
 
-console = Console()
-err_console = Console(stderr=True)
+# Nothing formcli prints is markup: scenario and robot names, paths, solver and plugin names
+# and their errors come from users. Rich would read "[/]" or "[bold]" in them as markup (and
+# fail on "[/]" after the run) and ":smile:" as an emoji, so both are off for every print,
+# table cell, table title and progress description; styles are given as arguments instead.
+_PLAIN = {"markup": False, "emoji": False}
+console = Console(**_PLAIN)
+err_console = Console(stderr=True, **_PLAIN)
 _PIPE_WIDTH = 160  # pipes and CI logs without COLUMNS: wide enough for the full tables
 
 
@@ -35,10 +40,17 @@ def fail(message: str, code: int = 2) -> typer.Exit:
     return typer.Exit(code)
 
 
+def warn(message: str) -> None:
+    """Print ``message`` as one ``warning:`` paragraph on stderr (plain text, no markup)."""
+    err_console.print(
+        Text.assemble(("warning:", "bold yellow"), " ", message), highlight=False, soft_wrap=True
+    )
+
+
 def progress_bar() -> Progress:
     """The progress bar of long commands: on stderr, gone when done (stdout stays clean)."""
     return Progress(
-        TextColumn("[bold]{task.description}"),
+        TextColumn("{task.description}", style="bold", markup=False),
         BarColumn(),
         MofNCompleteColumn(),
         TimeRemainingColumn(),

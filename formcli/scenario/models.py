@@ -18,7 +18,6 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import (
     BaseModel,
-    ConfigDict,
     Discriminator,
     Field,
     NonNegativeFloat,
@@ -31,25 +30,27 @@ from pydantic import (
 )
 
 from ..formation import Convention
+from ..limits import MAX_DURATION, MAX_ROBOTS, MAX_STEPS, MIN_DT
 from ..mpc import MPCSettings, spread_starts
 from ..robot import RobotParams
+from ..strict_types import SCENARIO_CONFIG, Pair, Quintuple, Triple
 from ..trajectory import LeaderReference, StraightQuadratic
 from ..verdict import Tolerance
 from .checks import (
-    MAX_STEPS,
     POSE,
     TORQUES,
     Issue,
     _num,
     _raise,
     graph_issues,
+    problem_issues,
     reference_issues,
     torque_issues,
 )
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+    model_config = SCENARIO_CONFIG
 
 
 class InitialState(_Model):
@@ -90,11 +91,32 @@ class Robot(_Model):
         description="State at t = 0; need not lie on the leader's path or in the follower's "
         "slot (an offset is a transient the MPC closes).",
     )
-    initial_torque: tuple[float, float] = Field(
+    initial_torque: Pair = Field(
         (0.0, 0.0),
         description="Torques [right, left] applied before t = 0, the MPC's u(k-1) at the "
         "first step; inside mpc.torque_limits (N·m).",
     )
+
+    @model_validator(mode="after")
+    def _check_gains(self) -> Robot:
+        # The plant divides by m r and r I: products that underflow to 0 leave no usable
+        # model (each value is > 0 on its own, the gains are not finite numbers).
+        issues: list[Issue] = []
+        for field, product, label in (
+            ("mass", self.mass * self.wheel_radius, "mass * wheel_radius"),
+            ("inertia", self.wheel_radius * self.inertia, "wheel_radius * inertia"),
+        ):
+            if not product > 0:
+                issues.append(
+                    (
+                        (field,),
+                        f"{label} is 0 in double precision ({_num(self.mass)} kg, "
+                        f"{_num(self.wheel_radius)} m, {_num(self.inertia)} kg·m²): the torque "
+                        "gains of the model are not finite; use physical values",
+                    )
+                )
+        _raise("Robot", issues)
+        return self
 
     def params(self) -> RobotParams:
         return RobotParams(self.mass, self.wheel_radius, self.half_axle, self.inertia)
@@ -293,17 +315,17 @@ class MPC(_Model):
         description="Frame of the pose errors Q weighs: 'slot', along-track, cross-track and "
         "heading in the frame of each reference pose; 'world', x, y and heading (the paper's).",
     )
-    Q: tuple[float, float, float] = Field(
+    Q: Triple = Field(
         (100.0, 500.0, 300.0),
         description="Diagonal weight of the pose errors in error_frame ([along, cross, psi] "
         "or [x, y, psi]), each >= 0, not all 0 (1/m², 1/m², 1/rad²).",
     )
-    speed_weights: tuple[float, float] = Field(
+    speed_weights: Pair = Field(
         (30.0, 1.0),
         description="Weights of the speed and turn-rate errors at every step of the horizon, "
         "against the reference's own, each >= 0 (1/(m/s)², 1/(rad/s)²).",
     )
-    terminal_weights: tuple[float, float, float, float, float] = Field(
+    terminal_weights: Quintuple = Field(
         (0.0, 0.0, 0.0, 0.0, 0.0),
         description="Extra weights on the last predicted state: the pose errors (in "
         "error_frame), speed and turn-rate errors, each >= 0.",
@@ -316,7 +338,7 @@ class MPC(_Model):
     sqp_tolerance: PositiveFloat = Field(
         1e-4, description="A QP changing no torque by more than this ends the step (N·m)."
     )
-    R: tuple[float, float] = Field(
+    R: Pair = Field(
         (0.1, 0.1),
         description="Diagonal weight of the [right, left] torque increments, each > 0 (1/(N·m)²).",
     )
@@ -494,12 +516,36 @@ class Simulation(_Model):
     def _check(self) -> Simulation:
         ratio = self.duration / self.dt
         issues: list[Issue] = []
-        if ratio < 0.5:
+        if self.dt < MIN_DT:
+            issues.append(
+                (
+                    ("dt",),
+                    f"must be at least {MIN_DT:g} s: the log stamps messages in whole "
+                    "nanoseconds, so shorter steps would share log times (found "
+                    f"{_num(self.dt)})",
+                )
+            )
+        if self.duration > MAX_DURATION:
+            issues.append(
+                (
+                    ("duration",),
+                    f"must be at most {MAX_DURATION:g} s, the span of the log's 64-bit "
+                    f"nanosecond times (found {_num(self.duration)})",
+                )
+            )
+        elif ratio < 0.5:
             issues.append(
                 (
                     ("duration",),
                     f"must be at least one step of dt = {_num(self.dt)} s "
                     f"(found {_num(self.duration)})",
+                )
+            )
+        elif ratio > MAX_STEPS + 0.5:
+            issues.append(
+                (
+                    ("duration",),
+                    f"asks for {ratio:.4g} steps of dt = {_num(self.dt)} s; at most {MAX_STEPS:,}",
                 )
             )
         elif abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio):
@@ -510,14 +556,6 @@ class Simulation(_Model):
                     f"must be a whole number of steps of dt = {_num(self.dt)} s: "
                     f"{_num(self.duration)} s is {ratio:.4g} steps; use {_num(below)} or "
                     f"{_num(below + self.dt)}",
-                )
-            )
-        elif round(ratio) > MAX_STEPS:
-            issues.append(
-                (
-                    ("duration",),
-                    f"asks for {round(ratio):,} steps of dt = {_num(self.dt)} s; at most "
-                    f"{MAX_STEPS:,}",
                 )
             )
         _raise("Simulation", issues)
@@ -600,7 +638,9 @@ class Scenario(_Model):
         "", description="Free text for people; kept in the scenario copy attached to the log."
     )
     robots: list[Robot] = Field(
-        min_length=1, description="Every robot of the run, at least one. Required."
+        min_length=1,
+        max_length=MAX_ROBOTS,
+        description=f"Every robot of the run, at least one, at most {MAX_ROBOTS}. Required.",
     )
     formation: Formation = Field(
         Formation(), description="Who follows whom; exactly one robot follows nobody."
@@ -621,6 +661,7 @@ class Scenario(_Model):
         issues = graph_issues([r.name for r in self.robots], self.formation.followers)
         issues += torque_issues([r.initial_torque for r in self.robots], self.mpc.torque_limits)
         issues += reference_issues(self.leader_reference, self.simulation, self.mpc.horizon)
+        issues += problem_issues(list(self.robots), self.mpc, self.simulation.dt)
         _raise("Scenario", issues)
         return self
 
