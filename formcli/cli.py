@@ -19,31 +19,27 @@ import tempfile
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from . import compare, plot, solvers_command
-from .cli_checks import steps_to_run
-from .closed_loop import ClosedLoop
 from .console import console, err_console, fail, fit_width, progress_bar, warn
 from .errors import RunAborted, SolverSetupError, UserError, unknown_solver
 from .kernels import KernelWarmup
-from .live import LiveServer
 from .log_epoch import run_epoch_ns
 from .log_files import OutputPathError, check_name, check_output
-from .log_reader import LogError, log_path_problem, summarize_file
-from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter, writing
 from .outputs import require_parent
-from .recording import RunRecorder
 from .records import RunSummary
-from .run_info import run_info
-from .scenario import Scenario, read_scenario
-from .solvers import SolverUnavailable, UnknownSolver, get_solver, registered_solvers
-from .solvers.registry import check_solver as probe_solver
-from .solvers.registry import ignored_plugins
 from .tables import Column, Group, print_fitted
-from .verdict import FormationVerdict
+
+# Each command imports what it needs when it runs (the loop pulls in numba, the log mcap and
+# protobuf, the scenario pydantic): `formcli --help` and the light commands start quickly.
+if TYPE_CHECKING:
+    from .closed_loop import ClosedLoop
+    from .live import LiveServer
+    from .log_writer import RunLogWriter
+    from .recording import RunRecorder
 
 app = typer.Typer(
     add_completion=True,
@@ -109,6 +105,16 @@ def run(
     formation not reached; 5 the log could not be written (disk full, file-size limit);
     130 / 143 stopped by SIGINT / SIGTERM, the log finalised as "interrupted".
     """
+    from .cli_checks import steps_to_run
+    from .closed_loop import ClosedLoop
+    from .live import LiveServer
+    from .log_reader import summarize_file
+    from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
+    from .run_info import run_info
+    from .scenario import read_scenario
+    from .solvers import registered_solvers
+    from .solvers.registry import ignored_plugins
+
     with _StopSignals() as stop, KernelWarmup(err_console) as warmup:
         try:
             file = read_scenario(scenario_path, check_solvers=True, solver_override=solver)
@@ -205,6 +211,9 @@ def validate(
     Checks the whole schema and its rules, that the solvers it names are installed and that
     they accept their options.
     """
+    from .scenario import read_scenario
+    from .solvers.registry import check_solver as probe_solver
+
     try:
         file = read_scenario(scenario_path, check_solvers=True)
         choice = file.scenario.solver
@@ -270,6 +279,8 @@ class _StopSignals:
 
     def _stopped_at_once(self) -> str:
         """Finalise the open log, if any; say what was kept and where."""
+        from .log_writer import LogWriteError  # (imported by `run` already)
+
         name = self.name or "SIGINT"
         writer = self.writer
         if writer is not None and not writer.closed and writer.steps_written == 0:
@@ -293,6 +304,8 @@ class _StopSignals:
         )
 
     def _handle(self, signum: int, frame: object) -> None:
+        from .log_writer import writing  # (imported by `run` already: a dictionary look-up)
+
         if self._finalising:
             self.signum = self.signum or signum
             return
@@ -334,6 +347,9 @@ def _drive(
     a signal came (a second one stops at once: :class:`_StopSignals`). The first step
     (which compiles the model's kernels on a first run) is taken under ``warmup``'s spinner,
     the others under the progress bar."""
+    from .log_writer import LOG_WRITE_FAILED, LogWriteError
+    from .recording import RunRecorder
+
     outcome = _Outcome("completed", "", 0)
     recorder = RunRecorder(loop, writer)
     stop.recorder = recorder
@@ -444,6 +460,8 @@ def inspect(
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Summarise a run log: ranges per robot, formation errors, solver statistics."""
+    from .log_reader import LogError, log_path_problem, summarize_file
+
     problem = log_path_problem(log)
     if problem is not None:
         raise fail(problem)
@@ -467,12 +485,16 @@ def inspect(
 @app.command()
 def schema() -> None:
     """Print the JSON Schema of scenario files (for editors and validators)."""
+    from .scenario import Scenario
+
     typer.echo(json.dumps(Scenario.model_json_schema(), indent=2))
 
 
 @app.command("check-solver", hidden=True)
 def check_solver(name: str) -> None:
     """Fail with exit 2 when NAME is not a usable solver (used by scripts)."""
+    from .solvers import SolverUnavailable, UnknownSolver, get_solver
+
     try:
         get_solver(name)
     except (UnknownSolver, SolverUnavailable) as exc:
@@ -499,6 +521,8 @@ def _end_time(summary: dict) -> float:
 
 
 def _print_summary(summary: dict, path: Path) -> None:
+    from .verdict import FormationVerdict
+
     robots = summary["robots"]
 
     def ranges(key: str, header: str) -> Column:

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import UserError
-from .scenario import Simulation
+
+if TYPE_CHECKING:  # (the scenario's models import pydantic and numba: not for every command)
+    from .scenario import Simulation
 
 
 def steps_to_run(steps: int | None, simulation: Simulation, scenario_path: Path) -> int:

@@ -38,24 +38,19 @@ import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
 
 from . import errors
-from .cli_checks import steps_to_run
-from .closed_loop import ClosedLoop
 from .console import console, err_console, fail, progress_bar, warn
 from .errors import SolverSetupError, UserError
 from .kernels import KernelWarmup
 from .log_epoch import run_epoch_ns
 from .log_files import OutputPathError, check_output
-from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
 from .outputs import require_parent
 from .records import RunSummary, StepRecord
-from .run_info import run_info
-from .scenario import Scenario, read_scenario
 from .solvers import (
     QP,
     Result,
@@ -68,6 +63,10 @@ from .solvers import (
 )
 from .solvers.registry import check_solver, ignored_plugins
 from .tables import Column, Group, print_fitted
+
+if TYPE_CHECKING:  # the loop, the log and the scenario are imported when a comparison runs
+    from .closed_loop import ClosedLoop
+    from .scenario import Scenario
 
 # A run stopped by the loop (a failed QP under ``on_failure: abort``, a non-finite value).
 _ABORTED: tuple[type[BaseException], ...] = tuple(
@@ -304,6 +303,9 @@ def closed_loop(
     A run the loop stops (``RunAborted``: a non-finite answer) ends there, with
     ``Trajectory.status`` "aborted" and the loop's message; its log is closed as aborted.
     """
+    from .log_writer import RunLogWriter
+    from .run_info import run_info
+
     loop = make_loop(scenario, name)
     trajectory = Trajectory.of(name, scenario)
     with contextlib.ExitStack() as stack:  # the log is finalised even on Ctrl-C
@@ -340,6 +342,8 @@ def make_loop(
     the table calls such a run not valid. Clamping would make a third controller, neither the
     solver's answer nor the MPC's, and hide the failure the comparison exists to show.
     """
+    from .closed_loop import ClosedLoop
+
     if "on_failure" in inspect.signature(ClosedLoop).parameters:
         return ClosedLoop(scenario, solver=name, on_qp=on_qp, on_failure="apply")
     return ClosedLoop(scenario, solver=name, on_qp=on_qp)
@@ -420,6 +424,10 @@ def compare_command(
     ] = False,
 ) -> None:
     """Compare QP solvers on the scenario's QPs: same QPs, then each solver's closed loop."""
+    from .cli_checks import steps_to_run
+    from .log_writer import LOG_WRITE_FAILED, LogWriteError
+    from .scenario import read_scenario
+
     names = _names(solvers)
     if not names:
         raise fail("--solvers: give at least one solver name, e.g. --solvers sdn,osqp")

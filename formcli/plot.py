@@ -34,12 +34,13 @@ import numpy as np
 import typer
 
 from .console import console, fail, warn
-from .log_reader import LogError, RunLog, log_path_problem, read_log
 from .outputs import require_parent
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
+
+    from .log_reader import RunLog
 
 FIGURES: tuple[str, ...] = (
     "fig2_trajectories.png",
@@ -94,6 +95,8 @@ def plot_log(
     LogError
         The file is not a formcli run log, or it has no complete step.
     """
+    from .log_reader import LogError, read_log  # (mcap, protobuf: only when plotting)
+
     log_path = Path(log_path)
     log = read_log(log_path)
     if log.steps == 0:
@@ -446,6 +449,8 @@ def plot_command(
     ] = None,
 ) -> None:
     """Draw the paper's figures (Figs. 2-6), formation errors and solver stats from a log."""
+    from .log_reader import LogError, log_path_problem
+
     problem = log_path_problem(log)
     if problem is not None:
         raise fail(problem)
