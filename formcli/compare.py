@@ -38,24 +38,19 @@ import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 import typer
 
 from . import errors
-from .cli_checks import steps_to_run
-from .closed_loop import ClosedLoop
 from .console import console, err_console, fail, progress_bar, warn
 from .errors import SolverSetupError, UserError
 from .kernels import KernelWarmup
 from .log_epoch import run_epoch_ns
 from .log_files import OutputPathError, check_output
-from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
 from .outputs import require_parent
 from .records import RunSummary, StepRecord
-from .run_info import run_info
-from .scenario import Scenario, read_scenario
 from .solvers import (
     QP,
     Result,
@@ -68,6 +63,10 @@ from .solvers import (
 )
 from .solvers.registry import check_solver, ignored_plugins
 from .tables import Column, Group, print_fitted
+
+if TYPE_CHECKING:  # the loop, the log and the scenario are imported when a comparison runs
+    from .closed_loop import ClosedLoop
+    from .scenario import Scenario
 
 # A run stopped by the loop (a failed QP under ``on_failure: abort``, a non-finite value).
 _ABORTED: tuple[type[BaseException], ...] = tuple(
@@ -163,9 +162,6 @@ class SameQPs:
         if key not in self._instances:
             solver = get_solver(name, **self.options[name])
             self._instances[key] = solver
-            compile_time = getattr(solver, "compile_time", None)
-            if compile_time is not None:
-                self.tallies[name].compile_time = float(compile_time)
         return self._instances[key]
 
     def __call__(self, robot: str, step: int, qp: QP, reference: Result) -> None:
@@ -176,6 +172,9 @@ class SameQPs:
             solver = self.instance(name, robot)
             if key not in self._last:  # warm-up, not counted
                 self.tallies[name].warmup_times.append(_solve(solver, qp, None).solve_time)
+                compile_time = getattr(solver, "compile_time", None)  # known after a solve
+                if compile_time is not None:
+                    self.tallies[name].compile_time = float(compile_time)
             result = _solve(solver, qp, _warm(solver, qp, self._last.get(key)))
             self._last[key] = result
             self.tallies[name].add(qp, result, reference)
@@ -304,6 +303,9 @@ def closed_loop(
     A run the loop stops (``RunAborted``: a non-finite answer) ends there, with
     ``Trajectory.status`` "aborted" and the loop's message; its log is closed as aborted.
     """
+    from .log_writer import RunLogWriter
+    from .run_info import run_info
+
     loop = make_loop(scenario, name)
     trajectory = Trajectory.of(name, scenario)
     with contextlib.ExitStack() as stack:  # the log is finalised even on Ctrl-C
@@ -340,6 +342,8 @@ def make_loop(
     the table calls such a run not valid. Clamping would make a third controller, neither the
     solver's answer nor the MPC's, and hide the failure the comparison exists to show.
     """
+    from .closed_loop import ClosedLoop
+
     if "on_failure" in inspect.signature(ClosedLoop).parameters:
         return ClosedLoop(scenario, solver=name, on_qp=on_qp, on_failure="apply")
     return ClosedLoop(scenario, solver=name, on_qp=on_qp)
@@ -420,6 +424,10 @@ def compare_command(
     ] = False,
 ) -> None:
     """Compare QP solvers on the scenario's QPs: same QPs, then each solver's closed loop."""
+    from .cli_checks import steps_to_run
+    from .log_writer import LOG_WRITE_FAILED, LogWriteError
+    from .scenario import read_scenario
+
     names = _names(solvers)
     if not names:
         raise fail("--solvers: give at least one solver name, e.g. --solvers sdn,osqp")
@@ -431,9 +439,13 @@ def compare_command(
         raise fail(str(exc)) from None
     for warning in ignored_plugins([*names, reference]):
         warn(warning)
-    with KernelWarmup(err_console) as warmup:  # making the SDN compiles its kernels
+    with KernelWarmup(err_console) as warmup:  # the SDN's and the model's kernels
         warmup.start()
         _check_solvers(names, reference, scenario, file)
+        if "sdn" in {*names, reference}:
+            from .solvers.sdn import compile_kernel
+
+            compile_kernel()  # (else at its first solve: untimed, but without the notice)
     logs = None
     if out_dir is not None:
         if out_dir.exists() and not out_dir.is_dir():

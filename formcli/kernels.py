@@ -25,6 +25,9 @@ def _dispatchers() -> Iterator[Any]:
         from numba.core.dispatcher import Dispatcher
     except ImportError:  # numba is optional: pure Python, nothing to compile
         return
+    sdn = sys.modules.get("formcli.solvers.sdn")
+    if sdn is not None:  # its kernel module is imported at its first solve: look at it now
+        sdn._kernel()
     for name, module in list(sys.modules.items()):
         if module is None or name.split(".")[0] not in _PACKAGES:
             continue
