@@ -16,9 +16,17 @@ from .solvers.registry import ignored_plugins, solver_infos
 
 def solvers_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print the list as JSON.")] = False,
+    import_backends: Annotated[
+        bool,
+        typer.Option(
+            "--import",
+            help="Import every backend to check that it loads (slow); by default the built-in "
+            "ones are checked as installed, without importing them.",
+        ),
+    ] = False,
 ) -> None:
     """List the registered QP solvers (built in, qpsolvers backends, plugins)."""
-    infos = solver_infos()
+    infos = solver_infos(import_backends)
     for warning in ignored_plugins():  # on stderr: the JSON on stdout stays as it is
         warn(warning)
     if as_json:

@@ -14,28 +14,25 @@ import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
 import typer
-from rich.table import Table
 
 from ..console import console, err_console, fail
 from ..errors import UserError
 from ..outputs import require_parent
-from .case import METRIC_COLUMNS
 from .layout import LOGS, RESULTS, SWEEP_COPY
-from .spec import Sweep, read_sweep
 
+# The sweep's machinery (the scenario models, the closed loop, pyarrow, distributed) is
+# imported when a sweep runs, not by every formcli command.
 if TYPE_CHECKING:
     import pyarrow as pa
 
     from .runner import SweepOutcome
+    from .spec import Sweep
 
 
 QUANTILES = (0.0, 0.1, 0.5, 0.9, 1.0)
-#: The numeric metrics whose quantiles the summary prints.
-SUMMARY_METRICS = tuple(
-    c for c in METRIC_COLUMNS if c not in ("status", "message", "formation_reached")
-)
+#: Columns of a case that are not metrics with quantiles in the summary.
+_NOT_QUANTILES = ("status", "message", "formation_reached")
 
 
 def sweep_command(
@@ -78,7 +75,8 @@ def sweep_command(
     --logs, DIR/logs/case-NNNN.mcap; prints a summary table.
     """
     from .results import read_results
-    from .runner import connect, run_sweep  # pyarrow, distributed: imported for a sweep only
+    from .runner import connect, run_sweep
+    from .spec import read_sweep
 
     if logs not in ("none", "failed", "all"):
         raise fail(f"--logs {logs}: expected none, failed or all")
@@ -198,6 +196,11 @@ def _prepare(out: Path, sweep: Sweep, done: set[int], force: bool) -> list[int]:
 
 def print_summary(table: pa.Table, outcome: SweepOutcome, out: Path) -> None:
     """Counts by status, the share of completed cases that formed, metric quantiles."""
+    import numpy as np
+    from rich.table import Table
+
+    from .case import METRIC_COLUMNS
+
     statuses = table.column("status").to_pylist()
     counts = Table(title=f"{table.num_rows} cases")
     counts.add_column("status")
@@ -219,7 +222,7 @@ def print_summary(table: pa.Table, outcome: SweepOutcome, out: Path) -> None:
     for q in QUANTILES:
         quantiles.add_column({0.0: "min", 1.0: "max"}.get(q, f"p{round(q * 100)}"), justify="right")
     mask = np.array([s == "completed" for s in statuses], dtype=bool)
-    for name in SUMMARY_METRICS:
+    for name in (c for c in METRIC_COLUMNS if c not in _NOT_QUANTILES):
         values = np.array(table.column(name).to_pylist(), dtype=object)[mask]
         numbers = np.array([v for v in values if v is not None], dtype=float)
         if numbers.size == 0:
