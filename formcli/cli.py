@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from . import compare, plot, solvers_command
+from . import compare, plot_command, solvers_command
 from .console import console, err_console, fail, fit_width, progress_bar, warn
 from .errors import RunAborted, SolverSetupError, UserError, unknown_solver
 from .kernels import KernelWarmup
@@ -31,6 +31,7 @@ from .log_epoch import run_epoch_ns
 from .log_files import OutputPathError, check_name, check_output
 from .outputs import require_parent
 from .records import RunSummary
+from .sweep.command import sweep_command
 from .tables import Column, Group, print_fitted
 
 # Each command imports what it needs when it runs (the loop pulls in numba, the log mcap and
@@ -581,7 +582,8 @@ def _print_summary(summary: dict, path: Path) -> None:
 app.command("compare")(compare.compare_command)
 app.command("solvers")(solvers_command.solvers_command)
 app.command("validate")(validate)
-app.command("plot")(plot.plot_command)
+app.command("plot")(plot_command.plot_command)
+app.command("sweep")(sweep_command)
 
 
 def _reflow(doc: str | None) -> str | None:
