@@ -85,3 +85,16 @@ def test_a_case_that_raises_is_an_error_row():
     assert row["status"] == "error"
     assert row["message"].startswith("ValidationError")
     assert row["formation_reached"] is None and math.isfinite(row["wall_s"])
+
+
+def test_chunks_share_a_task_and_keep_every_case_apart():
+    from formcli.sweep.case import run_cases
+    from formcli.sweep.runner import MAX_CHUNK, chunk_size
+
+    assert chunk_size(40, 2) == 2 and chunk_size(10_000, 400) == 3
+    assert chunk_size(3, 2) == 1 and chunk_size(10**6, 1) == MAX_CHUNK
+    good = {"robots": [{"name": "solo"}], "simulation": {"duration": 0.1}}
+    bad = {"robots": [{"name": "solo", "mass": -1.0}]}  # an invalid case: its own error row
+    rows = run_cases([7, 8], [good, bad])
+    assert [r["status"] for r in rows] == ["completed", "error"]
+    assert rows[0]["wall_s"] > 0 and rows[1]["message"]

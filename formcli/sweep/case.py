@@ -151,6 +151,23 @@ def run_case(index: int, scenario: Mapping | str, logs: LogPolicy = "none") -> d
     return row
 
 
+def run_cases(
+    indices: list[int], scenarios: list[Mapping | str], logs: LogPolicy = "none"
+) -> list[dict[str, Any]]:
+    """Run several cases one after another; the Dask task of a chunk of cases.
+
+    A task costs the client, the scheduler and the worker a few milliseconds whatever it
+    does, as much as a whole short case: a chunk of cases shares that cost. Each case is
+    :func:`run_case` (its own ``wall_s``, an exception in one is that case's row).
+
+    Returns
+    -------
+    list of dict
+        One :func:`run_case` result per index, in order.
+    """
+    return [run_case(i, s, logs) for i, s in zip(indices, scenarios, strict=True)]
+
+
 class _Metrics(CaseMetrics):
     log: bytes | None = None
 

@@ -1,11 +1,13 @@
 """Run a sweep's cases on Dask distributed and stream their rows to the results file.
 
-The client submits at most a window of cases at a time (a few per worker thread), takes each
-result as it comes, writes its row (:class:`results.ResultsWriter`) and its log when one is
-kept, and submits the next: the client's memory is bounded by the window and one row group,
-whatever the number of cases. Workers are a local cluster of worker processes (one thread
+The client submits the cases in chunks (:func:`chunk_size`: a task costs a few milliseconds of
+client, scheduler and worker time, as much as a whole short case, so a chunk shares it), at
+most a window of chunks at a time (a few per worker thread), takes each chunk's rows as they
+come, writes them (:class:`results.ResultsWriter`) with the logs that are kept, and submits
+the next: the client's memory is bounded by the window and one row group, whatever the
+number of cases. Workers are a local cluster of worker processes (one thread
 each) or those of an existing scheduler (``--scheduler tcp://HOST:PORT``), which must have
-formcli installed: a task names ``formcli.sweep.case.run_case``, it does not carry code.
+formcli installed: a task names ``formcli.sweep.case.run_cases``, it does not carry code.
 
 A task that fails on the cluster (a worker that died running it) is a row of status
 ``error``; a signal (Ctrl-C, SIGTERM) stops submitting, cancels what is running and keeps
@@ -15,6 +17,7 @@ every finished row.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import os
 import signal
@@ -36,6 +39,18 @@ from .spec import Sweep
 
 WORKER_WAIT_S = 60.0
 """How long to wait for a first worker of an external scheduler."""
+
+MAX_CHUNK = 8
+"""Most cases in one task."""
+
+CHUNKS_PER_THREAD = 8
+"""Chunks per worker thread that a sweep is cut into at least, so that the last ones balance
+the load (a chunk is at most :data:`MAX_CHUNK` cases)."""
+
+
+def chunk_size(cases: int, threads: int) -> int:
+    """Cases per task for ``cases`` cases on ``threads`` worker threads (1 to MAX_CHUNK)."""
+    return max(1, min(MAX_CHUNK, cases // max(1, CHUNKS_PER_THREAD * threads)))
 
 
 @dataclass
@@ -182,16 +197,22 @@ def run_sweep(
         with progress_bar() as progress:
             task = progress.add_task(f"sweep: {failed} failed", total=len(todo))
 
+            size = chunk_size(len(todo), outcome.workers)
+
             def submit() -> None:
                 while len(pending) < window:
-                    index = next(queue, None)
-                    if index is None:
+                    chunk = list(itertools.islice(queue, size))
+                    if not chunk:
                         return
-                    data = sweep.case_data(sweep.cases[index])
+                    data = [sweep.case_data(sweep.cases[index]) for index in chunk]
                     future = client.submit(
-                        case_module.run_case, index, data, logs, key=f"{run_id}-case-{index}"
+                        case_module.run_cases,
+                        chunk,
+                        data,
+                        logs,
+                        key=f"{run_id}-cases-{chunk[0]}-{chunk[-1]}",
                     )
-                    pending[future] = index
+                    pending[future] = chunk
 
             submit()
             while pending:
@@ -203,21 +224,21 @@ def run_sweep(
                 except TimeoutError:
                     continue
                 for future in done:
-                    index = pending.pop(future)
+                    chunk = pending.pop(future)
                     if future.status != "finished" and stopped():
-                        continue  # lost while stopping: not a row, --resume runs it
-                    result = _result(future)
-                    log = result.pop("log", None)
-                    if log is not None:
-                        path = log_path(directory, index)
-                        path.parent.mkdir(exist_ok=True)
-                        path.write_bytes(log)
-                    writer.add(make_row(sweep, index, result, kinds))
-                    outcome.ran += 1
-                    outcome.statuses[result["status"]] += 1
-                    if result["status"] != "completed":
-                        failed += 1
-                    progress.update(task, advance=1, description=f"sweep: {failed} failed")
+                        continue  # lost while stopping: not rows, --resume runs them
+                    for index, result in zip(chunk, _results(future, len(chunk)), strict=True):
+                        log = result.pop("log", None)
+                        if log is not None:
+                            path = log_path(directory, index)
+                            path.parent.mkdir(exist_ok=True)
+                            path.write_bytes(log)
+                        writer.add(make_row(sweep, index, result, kinds))
+                        outcome.ran += 1
+                        outcome.statuses[result["status"]] += 1
+                        if result["status"] != "completed":
+                            failed += 1
+                    progress.update(task, advance=len(chunk), description=f"sweep: {failed} failed")
                 if not stopped():
                     submit()
             if pending:
@@ -230,8 +251,9 @@ def run_sweep(
     return outcome
 
 
-def _result(future: Any) -> dict[str, Any]:
-    """The task's outcome; a task the cluster failed to run is a row of status ``error``."""
+def _results(future: Any, cases: int) -> list[dict[str, Any]]:
+    """The chunk's rows; a task the cluster failed to run gives each of its ``cases`` a row
+    of status ``error``."""
     if future.status == "finished":
         return future.result()
     try:
@@ -241,4 +263,4 @@ def _result(future: Any) -> dict[str, Any]:
         message = f"the cluster could not run this case ({type(err).__name__})"
     row = {c: None for c in case_module.METRIC_COLUMNS}
     row.update(status="error", message=message)
-    return row
+    return [dict(row) for _ in range(cases)]
