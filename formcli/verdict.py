@@ -125,10 +125,18 @@ class FormationVerdict:
                 parts.append(f"{name} (not within tolerance at the end)")
             else:
                 parts.append(f"{name} (settled only at t = {settled:.2f} s)")
-        return (
+        line = (
             f"formation NOT reached: {', '.join(parts)}; tolerance {within} held for "
             f"{tol.hold_s:g} s before the end ({self.end_s:.2f} s)"
         )
+        if self.end_s + _TIME_SLACK < tol.hold_s:
+            # Otherwise a short run formed from its first step reads as a follower that
+            # settled too late.
+            line += (
+                "; the run is shorter than the hold time, so no formation can be reached: "
+                "run longer or lower formation.tolerance.hold_s"
+            )
+        return line
 
     @classmethod
     def from_json(cls, data: dict, end_s: float = math.nan) -> FormationVerdict:

@@ -44,6 +44,13 @@ def test_a_follower_that_settles_too_late_or_leaves_is_not_reached():
     assert "f (not within tolerance at the end)" in gone.line()
 
 
+def test_a_run_shorter_than_hold_s_says_so():
+    short = _judge([(0, 0)] * 3)  # within tolerance throughout, but ends at 0.5 s < 1 s
+    assert not short.reached
+    assert "the run is shorter than the hold time" in short.line()
+    assert "shorter than the hold time" not in _judge([(1.0, 0)] * 6 + [(0, 0)] * 3).line()
+
+
 def test_exactly_hold_s_counts_and_nan_is_outside():
     exact = _judge([(1, 0)] + [(0, 0)] * 5)  # settled at 0.25 s, end 1.25 s: held 1.0 s
     assert exact.reached
