@@ -62,6 +62,14 @@ _LEGEND_MAX = 12  # robots; more get no per-robot legend
 _LEGEND_COLUMNS = 3
 
 
+def length_text(metres: float) -> str:
+    """A length for a figure's note: metres from 1 m, millimetres below (``1.6 m``,
+    ``310 mm``, ``1.2e-08 mm``), never ``1.6e+03 mm``."""
+    if metres >= 1.0:
+        return f"{metres:.3g} m"
+    return f"{1e3 * metres:.3g} mm" if metres >= 1e-3 else f"{1e3 * metres:.2g} mm"
+
+
 def default_out_dir(log: Path) -> Path:
     """``<log stem>-plots/`` beside the log."""
     return log.with_name(f"{log.stem}-plots")
@@ -285,8 +293,8 @@ def _trajectories(fig: Figure, log: RunLog) -> None:
     ax.text(
         0.01,
         0.97,
-        f"distance from the desired path: at most {1e3 * worst[0]:.2g} mm ({worst[1]}, "
-        f"t = {worst[2]:.2f} s), at the end {1e3 * final:.2g} mm",
+        f"distance from the desired path: at most {length_text(worst[0])} ({worst[1]}, "
+        f"t = {worst[2]:.2f} s), at the end {length_text(final)}",
         transform=ax.transAxes,
         va="top",
         fontsize="small",

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from formcli.cli import app
 from formcli.golden import CASES
 from formcli.log_writer import RunLogWriter
-from formcli.plot import FIGURES, default_out_dir, plot_log
+from formcli.plot import FIGURES, default_out_dir, length_text, plot_log
 from formcli.records import RunSummary
 
 runner = CliRunner()
@@ -220,3 +220,11 @@ def test_a_residual_of_zero_is_not_drawn_as_a_value(tmp_path: Path, monkeypatch)
         assert not np.any(np.isclose(y[np.isfinite(y)], 1e-16)), y
     texts = " ".join(t.get_text() for t in residual.texts)
     assert "exactly 0" in texts
+
+
+def test_the_path_distance_note_reads_as_a_person_writes_lengths() -> None:
+    # metres from 1 m, millimetres below; a 1.6 m start offset once read "1.6e+03 mm"
+    assert length_text(1.6) == "1.6 m"
+    assert length_text(0.31) == "310 mm"
+    assert length_text(0.0094) == "9.4 mm"
+    assert length_text(1.2e-11) == "1.2e-08 mm"
