@@ -16,7 +16,8 @@ from pydantic import (
     Field,
     NonNegativeFloat,
     PositiveFloat,
-    model_validator,
+    ValidationInfo,
+    field_validator,
 )
 
 from .angles import wrap
@@ -163,24 +164,48 @@ class Waypoints(_Reference):
         "0 keeps sharp corners (m). A formation w wide needs more than w / 2.",
     )
 
-    @model_validator(mode="after")
-    def _distinct(self) -> Waypoints:
-        pts = np.asarray(self.points)
-        if np.any(np.linalg.norm(np.diff(pts, axis=0), axis=1) == 0):
-            raise ValueError("consecutive waypoints must differ")
-        if self.turn_radius > 0:
-            _, cuts = _corners(pts, self.turn_radius)
-            lengths = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-            need = cuts[:-1] + cuts[1:]  # tangent lengths at both ends of each segment
-            short = np.flatnonzero(need > lengths * (1 + 1e-12))
-            if short.size:
-                i = int(short[0])
-                raise ValueError(
-                    f"segment {i} ({lengths[i]:g} m) is shorter than its two corner arcs of "
-                    f"turn_radius {self.turn_radius:g} m need ({need[i]:.3g} m); use a smaller "
-                    "turn_radius or fewer points"
-                )
-        return self
+    # Field validators, so that an error points at the field (its line in the file) and
+    # shows that field's value, not the whole leader_reference mapping.
+    @field_validator("points")
+    @classmethod
+    def _distinct(cls, points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        pts = np.asarray(points, dtype=float)
+        same = np.flatnonzero(np.linalg.norm(np.diff(pts, axis=0), axis=1) == 0)
+        if same.size:
+            i = int(same[0])
+            raise ValueError(
+                f"consecutive waypoints must differ: points {i} and {i + 1} are both "
+                f"[{pts[i, 0]:g}, {pts[i, 1]:g}]; remove one of them"
+            )
+        return points
+
+    @field_validator("turn_radius")
+    @classmethod
+    def _room_for_arcs(cls, radius: float, info: ValidationInfo) -> float:
+        if radius <= 0 or "points" not in info.data:  # points already reported
+            return radius
+        pts = np.asarray(info.data["points"], dtype=float)
+        _, cuts = _corners(pts, radius)
+        lengths = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        need = cuts[:-1] + cuts[1:]  # tangent lengths at both ends of each segment
+        short = np.flatnonzero(need > lengths * (1 + 1e-12))
+        if short.size:
+            i = int(short[0])
+            ends = [k for k in (i, i + 1) if cuts[k] > 0]
+            two = len(ends) > 1
+            corners = f"points {ends[0]} and {ends[1]}" if two else f"point {ends[0]}"
+            arcs = "arcs of" if two else "arc of"
+            at = "corners" if two else "corner"
+            # the tangent lengths grow in proportion to the radius
+            with np.errstate(divide="ignore", invalid="ignore"):
+                fits = radius * np.nanmin(np.where(need > 0, lengths / need, np.inf))
+            raise ValueError(
+                f"segment {i} (points {i} to {i + 1}, {lengths[i]:g} m) is shorter than the "
+                f"{arcs} turn_radius {radius:g} m at its {at} "
+                f"({corners}) need ({need[i]:.3g} m); use turn_radius <= {fits:.3g} m, or "
+                "move the points apart"
+            )
+        return radius
 
     def poses(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)

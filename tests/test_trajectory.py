@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from cli_helpers import invoke
 from pydantic import TypeAdapter, ValidationError
 
 from formcli.angles import wrap
@@ -209,6 +210,26 @@ def test_rounded_waypoints_turn_on_arcs_of_the_radius():
 def test_rounded_waypoints_need_room_for_their_arcs():
     with pytest.raises(ValidationError, match="turn_radius"):
         Waypoints(points=[(0, 0), (1, 0), (1, 1)], turn_radius=5.0)
+
+
+def test_waypoint_errors_name_the_points_and_the_radius_that_fits(tmp_path):
+    with pytest.raises(ValidationError, match=r"points 0 and 1 are both \[0, 0\]"):
+        Waypoints(points=[(0, 0), (0, 0), (1, 1)])
+    # an end segment has one corner, a middle one two; the largest radius that fits is given
+    with pytest.raises(ValidationError, match=r"corner \(point 1\).*turn_radius <= 1 m"):
+        Waypoints(points=[(0, 0), (1, 0), (1, 5)], turn_radius=5.0)
+    with pytest.raises(ValidationError, match=r"corners \(points 1 and 2\).*turn_radius <= 0.5 m"):
+        Waypoints(points=[(0, 0), (10, 0), (10, 1), (20, 1)], turn_radius=2.0)
+    # in a file the error points at turn_radius's own line, not at the whole mapping
+    path = tmp_path / "s.yaml"
+    path.write_text(
+        "robots: [{name: leader}]\nleader_reference:\n  type: waypoints\n"
+        "  points: [[0, 0], [1, 0], [1, 5]]\n  turn_radius: 5\n"
+    )
+    result = invoke("validate", str(path))
+    assert result.exit_code == 2
+    assert "s.yaml:5:3: leader_reference.turn_radius:" in result.output
+    assert "Traceback" not in result.output
 
 
 def test_zero_turn_radius_is_the_sharp_path():
