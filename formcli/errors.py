@@ -193,7 +193,18 @@ def _describe(err: Any, message: str, file_path: tuple, known_keys: KnownKeys | 
             text = f"unknown key{hint}; expected one of: {', '.join(allowed)}"
         return text
     if kind == "missing":
+        position = err.get("loc", ())[-1:]
+        if position and isinstance(position[0], int):  # a short [x, y]-like tuple
+            return f"too few values: value {position[0]} (counting from 0) is missing"
         return "required field is missing"
+    if kind in ("too_short", "too_long"):
+        ctx = err.get("ctx", {})
+        bound = ctx.get("min_length") if kind == "too_short" else ctx.get("max_length")
+        most = "at least" if kind == "too_short" else "at most"
+        return (
+            f"should have {most} {bound} item{'s' if bound != 1 else ''} "
+            f"(found {ctx.get('actual_length', '?')})"
+        )
     if kind == "union_tag_invalid":
         ctx = err.get("ctx", {})
         return (

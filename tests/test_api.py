@@ -53,7 +53,7 @@ def test_a_changed_model_is_validated_again() -> None:
     shorter = scenario.model_copy(update={"name": "short"})
     assert formcli.load(shorter).scenario == shorter
     broken = scenario.model_copy(update={"robots": []})  # model_copy does not validate
-    with pytest.raises(ScenarioError, match="robots: List should have at least 1 item"):
+    with pytest.raises(ScenarioError, match=r"robots: should have at least 1 item \(found 0\)"):
         formcli.load(broken)
 
 

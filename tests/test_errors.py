@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from formcli import yaml_positions
 from formcli.errors import (
@@ -170,6 +170,23 @@ def test_a_field_named_first_in_a_model_error_moves_into_the_location():
         M.model_validate({"a": 1})
     (problem,) = problems_from_validation(info.value)
     assert (problem.location, problem.message) == ("a", "must be even")
+
+
+def test_list_lengths_and_short_pairs_read_as_plain_words():
+    class M(BaseModel):
+        points: list[tuple[float, float]] = Field(min_length=2)
+
+    text = "points: [[0, 0], [1]]\n"
+    located = yaml_positions.load(text)
+    with pytest.raises(ValidationError) as info:
+        M.model_validate(located.data)
+    (problem,) = problems_from_validation(info.value, located)
+    assert problem.location == "points.1"
+    assert problem.message == "too few values: value 1 (counting from 0) is missing"
+    with pytest.raises(ValidationError) as info:
+        M.model_validate({"points": [[0, 0]]})
+    (problem,) = problems_from_validation(info.value)
+    assert problem.message == "should have at least 2 items (found 1)"  # not pydantic's "List"
 
 
 def test_run_aborted_carries_robot_step_and_exit_code():

@@ -429,6 +429,19 @@ def test_follower_that_is_not_a_robot(tmp_path):
     assert "'stranger'" in message and "not one of the robots" in message
 
 
+def test_a_misspelt_leader_gets_the_closest_robot(tmp_path):
+    path = _write(tmp_path, _set(("formation", "followers", 0), "leader", "leadr"))
+    message = _error(path)
+    assert "follows 'leadr', which is not a robot (did you mean 'leader'?)" in message
+
+
+def test_an_empty_robot_list_is_one_problem(tmp_path):
+    path = _write(tmp_path, lambda d: (d.update(robots=[]), d.pop("formation")))
+    message = _error(path)
+    assert "robots: should have at least 1 item (found 0)" in message
+    assert "root leader" not in message  # a consequence of the empty list, not a second fault
+
+
 def test_follower_listed_twice(tmp_path):
     def mutate(data):
         data["formation"]["followers"].append(

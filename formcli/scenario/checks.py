@@ -15,7 +15,7 @@ import numpy as np
 from pydantic import ValidationError
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from ..errors import RULE_ERROR
+from ..errors import RULE_ERROR, did_you_mean
 
 if TYPE_CHECKING:
     from .models import Follower, Limits, Simulation
@@ -97,8 +97,8 @@ def graph_issues(robot_names: list[str], formation: list[Follower]) -> list[Issu
             issues.append(
                 (
                     (*where, "leader"),
-                    f"follower '{f.name}' follows '{f.leader}', which is not a robot "
-                    f"({_listing(names)})",
+                    f"follower '{f.name}' follows '{f.leader}', which is not a robot"
+                    f"{did_you_mean(f.leader, names)} ({_listing(names)})",
                 )
             )
     leader_of = {
@@ -126,7 +126,7 @@ def graph_issues(robot_names: list[str], formation: list[Follower]) -> list[Issu
                 break
             chain.append(current)
     roots = [i for i, n in enumerate(robot_names) if n not in followers and first[n] == i]
-    if not roots:
+    if not roots and robot_names:  # an empty robots list is reported on its own
         issues.append(
             (
                 ("formation", "followers"),
