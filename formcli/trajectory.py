@@ -12,7 +12,6 @@ from typing import Annotated, Literal
 import numpy as np
 from pydantic import (
     BaseModel,
-    ConfigDict,
     Field,
     NonNegativeFloat,
     PositiveFloat,
@@ -21,10 +20,11 @@ from pydantic import (
 )
 
 from .angles import wrap
+from .strict_types import SCENARIO_CONFIG, Pair
 
 
 class _Reference(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+    model_config = SCENARIO_CONFIG
 
     def poses(self, t: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -55,7 +55,7 @@ class StraightQuadratic(_Reference):
         "straight_quadratic",
         description="The paper's path: straight along x, then y = y0 + a (x - x1)^2.",
     )
-    start: tuple[float, float] = Field(
+    start: Pair = Field(
         (0.0, 0.0), description="Position [x0, y0] at t = 0; heading along +x there (m)."
     )
     speed_x: PositiveFloat = Field(
@@ -91,7 +91,7 @@ class StraightLine(_Reference):
     """Constant speed along a fixed heading."""
 
     type: Literal["line"] = Field("line", description="A straight line at constant speed.")
-    start: tuple[float, float] = Field((0.0, 0.0), description="Position [x, y] at t = 0 (m).")
+    start: Pair = Field((0.0, 0.0), description="Position [x, y] at t = 0 (m).")
     heading_deg: float = Field(
         0.0, description="Direction, counter-clockwise from the world x axis (deg)."
     )
@@ -109,7 +109,7 @@ class Circle(_Reference):
     """Constant speed around a circle; ``clockwise`` picks the direction."""
 
     type: Literal["circle"] = Field("circle", description="A circle at constant speed.")
-    center: tuple[float, float] = Field((0.0, 0.0), description="Centre [x, y] (m).")
+    center: Pair = Field((0.0, 0.0), description="Centre [x, y] (m).")
     radius: PositiveFloat = Field(5.0, description="Radius, > 0 (m).")
     speed: PositiveFloat = Field(1.0, description="Constant speed along the circle, > 0 (m/s).")
     start_angle_deg: float = Field(
@@ -152,7 +152,7 @@ class Waypoints(_Reference):
         "waypoints",
         description="Straight segments through points; it stops and holds the last point.",
     )
-    points: list[tuple[float, float]] = Field(
+    points: list[Pair] = Field(
         min_length=2,
         description="[[x, y], ...], at least 2, consecutive points distinct; the path starts "
         "at the first (m). Required.",
@@ -168,7 +168,7 @@ class Waypoints(_Reference):
     # shows that field's value, not the whole leader_reference mapping.
     @field_validator("points")
     @classmethod
-    def _distinct(cls, points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    def _distinct(cls, points: list[Pair]) -> list[Pair]:
         pts = np.asarray(points, dtype=float)
         same = np.flatnonzero(np.linalg.norm(np.diff(pts, axis=0), axis=1) == 0)
         if same.size:
