@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from formcli.log_reader import read_log
+from formcli.log_reader import LogError, read_log
 
 LONG = {
     "name": "long",
@@ -55,17 +55,19 @@ def _start(tmp_path: Path) -> tuple[subprocess.Popen, Path, Path, Path]:
 
 
 def _wait_for_steps(process: subprocess.Popen, partial: Path, stderr: Path) -> None:
-    """Until the partial log is larger than its header: some chunks of steps are written."""
+    """Until the partial log holds at least one whole step on disk. (Its size growing past
+    the first size seen is not enough: on a loaded machine the first look can fall between
+    the header's writes, and the rest of the header then reads as steps.)"""
     deadline = time.monotonic() + TIMEOUT
-    header = None
     while time.monotonic() < deadline:
         if process.poll() is not None:
             pytest.fail(f"the run ended early ({process.returncode}): {stderr.read_text()}")
-        size = partial.stat().st_size if partial.exists() else 0
-        if size and header is None:
-            header = size
-        elif header is not None and size > header:
-            return
+        if partial.exists() and partial.stat().st_size:
+            try:
+                if read_log(partial).steps > 0:
+                    return
+            except LogError:  # the header is still being written
+                pass
         time.sleep(0.02)
     process.kill()
     pytest.fail("no step was written in time")
