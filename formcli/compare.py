@@ -68,6 +68,7 @@ from .solvers import (
 )
 from .solvers.registry import check_solver, ignored_plugins
 from .tables import Column, Group, print_fitted
+from .verdict import VerdictTracker
 
 # A run stopped by the loop (a failed QP under ``on_failure: abort``, a non-finite value).
 _ABORTED: tuple[type[BaseException], ...] = tuple(
@@ -198,15 +199,23 @@ class Trajectory:
     tau_min: np.ndarray = field(default_factory=lambda: np.full(2, -np.inf))  # N·m
     tau_max: np.ndarray = field(default_factory=lambda: np.full(2, np.inf))  # N·m
     max_limit_excess: float = 0.0  # N·m, largest applied torque beyond the torque limits
+    verdict: VerdictTracker | None = None  # the formation verdict, as `run` judges it
 
     @classmethod
     def of(cls, solver: str, scenario: Scenario) -> Trajectory:
-        """An empty trajectory of ``solver``'s run, with the scenario's torque limits."""
+        """An empty trajectory of ``solver``'s run, with the scenario's torque limits and
+        formation tolerance."""
         lo, hi = scenario.mpc.torque_limits.arrays(2, "torque_limits")
-        return cls(solver, tau_min=lo, tau_max=hi)
+        formation = scenario.formation
+        verdict = VerdictTracker(
+            [f.name for f in formation.followers], formation.tolerance.to_tolerance()
+        )
+        return cls(solver, tau_min=lo, tau_max=hi, verdict=verdict)
 
     def add(self, record: StepRecord) -> None:
         """Record one step."""
+        if self.verdict is not None:
+            self.verdict.add_step(record)
         for robot in record.robots:
             self.positions.setdefault(robot.name, []).append(robot.state[:2].copy())
             self.torques.setdefault(robot.name, []).append(robot.torque.copy())
@@ -252,6 +261,7 @@ class Trajectory:
             "status": self.status,
             "message": self.message,
             "log": self.log,
+            "formation": None if self.verdict is None else self.verdict.verdict().to_json(),
         }
 
 
@@ -634,6 +644,7 @@ def print_tables(results: dict[str, Any]) -> None:
                 [
                     column("max pos. dev. (m)", (_g(c["max_position_deviation_m"]) for c in loops)),
                     column("not conv.", (str(c["not_converged"]) for c in loops)),
+                    column("formed", (_formed(c.get("formation")) for c in loops)),
                 ],
                 "deviation",
             ),
@@ -731,6 +742,13 @@ def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
+
+
+def _formed(formation: dict[str, Any] | None) -> str:
+    """``yes`` / ``no``: the run's formation verdict (``-`` without followers)."""
+    if not formation or not formation["robots"]:
+        return "-"
+    return "yes" if formation["reached"] else "no"
 
 
 def _closed_loop_label(name: str, run: dict[str, Any]) -> str:

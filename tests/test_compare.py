@@ -81,6 +81,24 @@ def test_out_dir_has_a_log_per_solver_and_the_plot(compared):
     assert_user_error(again, "--out-dir", "--force")
 
 
+def test_each_closed_loop_has_the_verdict_inspect_gives_its_log(compared):
+    data, out_dir = compared
+    for name in SOLVERS.split(","):
+        verdict = data["solvers"][name]["closed_loop"]["formation"]
+        assert verdict == summarize(read_log(out_dir / f"paper-{name}.mcap"))["formation"]
+        assert verdict["reached"] is False  # 20 steps (0.95 s) are shorter than hold_s (2 s)
+
+
+def test_the_table_says_whether_each_closed_loop_formed():
+    result = invoke("compare", PAPER, "--solvers", "sdn", "--steps", 60)  # 2.95 s >= hold 2 s
+    assert result.exit_code == 0, result.output
+    header = next(line for line in result.stdout.splitlines() if "formed" in line)
+    row = next(
+        line for line in result.stdout.splitlines() if line.startswith("│ sdn") and "yes" in line
+    )
+    assert header.index("formed") < len(row)
+
+
 def test_table_output():
     result = invoke("compare", PAPER, "--solvers", "sdn,osqp", "--steps", 3)
     assert result.exit_code == 0, result.output
