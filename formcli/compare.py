@@ -183,6 +183,11 @@ class SameQPs:
         gc.collect(0)
 
 
+#: Applied torques this far beyond ``mpc.torque_limits`` (N·m) are not an excess: converged
+#: solvers meet a bound to their own tolerance (1e-9 class) and may sit that far outside it.
+TORQUE_LIMIT_SLACK_NM = 1e-6
+
+
 @dataclass
 class Trajectory:
     """One closed-loop run: positions per robot and step, torques, final errors."""
@@ -198,7 +203,7 @@ class Trajectory:
     message: str = ""
     tau_min: np.ndarray = field(default_factory=lambda: np.full(2, -np.inf))  # N·m
     tau_max: np.ndarray = field(default_factory=lambda: np.full(2, np.inf))  # N·m
-    max_limit_excess: float = 0.0  # N·m, largest applied torque beyond the torque limits
+    max_limit_excess: float = 0.0  # N·m, largest torque beyond the limits (and the slack)
     verdict: VerdictTracker | None = None  # the formation verdict, as `run` judges it
 
     @classmethod
@@ -222,6 +227,8 @@ class Trajectory:
             with np.errstate(invalid="ignore"):
                 excess = np.maximum(robot.torque - self.tau_max, self.tau_min - robot.torque)
             worst = float(np.max(excess, initial=0.0))
+            if worst <= TORQUE_LIMIT_SLACK_NM:
+                worst = 0.0
             if not worst <= self.max_limit_excess:  # NaN torques count as unbounded
                 self.max_limit_excess = worst if worst == worst else math.inf
             if not math.isnan(robot.desired_distance):

@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 from cli_helpers import assert_user_error, invoke
 from formcli.solvers import QP, get_solver
-from paths import PAPER
+from paths import PAPER, SCENARIOS
 
 from formcli.compare import SameQPs, _warm
 from formcli.log_reader import read_log, summarize
 
+OFFSLOT = SCENARIOS / "offslot.yaml"
 SOLVERS = "sdn,osqp,proxsuite,cvxpy"
 STEPS = 20
 
@@ -267,6 +268,23 @@ def test_closed_loop_records_no_torque_limit_excess_when_solved(compared):
     results, _ = compared
     for entry in results["solvers"].values():
         assert entry["closed_loop"]["max_torque_limit_excess_nm"] == 0.0
+
+
+def test_torques_at_their_limits_to_solver_precision_are_valid():
+    # offslot's follower runs at +-0.5 N·m; converged solvers land up to ~1e-9 beyond it,
+    # which once marked every solver's closed loop NOT VALID
+    result = invoke("compare", OFFSLOT, "--solvers", "sdn", "--steps", 20, "--json")
+    assert result.exit_code == 0, result.output
+    for entry in json.loads(result.stdout)["solvers"].values():
+        loop = entry["closed_loop"]
+        assert loop["not_converged"] == 0
+        highest = max(
+            max(abs(t) for t in r["tau_r"] + r["tau_l"]) for r in loop["torque_range_nm"].values()
+        )
+        assert highest == pytest.approx(0.5, abs=1e-6)  # the limits are reached
+        assert loop["max_torque_limit_excess_nm"] == 0.0
+    table = invoke("compare", OFFSLOT, "--solvers", "sdn", "--steps", 20)
+    assert "NOT VALID" not in table.output
 
 
 def test_unconverged_answers_applied_are_marked_plainly(write_scenario, paper_data):
