@@ -43,6 +43,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "examples"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from formcli.solvers import (  # noqa: E402
     QP,
@@ -52,6 +53,8 @@ from formcli.solvers import (  # noqa: E402
     get_solver,
     primal_residual,
 )
+from formcli.solvers.sdn import compile_kernel  # noqa: E402
+from machine import cpu  # noqa: E402
 from make_grid_formation import grid_formation  # noqa: E402
 
 from formcli.closed_loop import ClosedLoop  # noqa: E402
@@ -208,16 +211,6 @@ def many_robots(counts: tuple[int, ...], repeat: int = 20) -> list[dict]:
     return rows
 
 
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper.yaml"))
@@ -232,12 +225,12 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=None, help="write the figures here")
     args = parser.parse_args()
     print(
-        f"machine: {_cpu()}, {os.cpu_count()} cores, python {platform.python_version()}, "
+        f"machine: {cpu()}, {os.cpu_count()} cores, python {platform.python_version()}, "
         f"numpy {np.__version__}"
     )
 
     start = time.perf_counter()
-    compile_s = get_solver("sdn").compile_time
+    compile_s = compile_kernel()  # (the first SDN solve would do it, untimed)
     scenario, text = load_scenario(args.scenario)
     ClosedLoop(scenario).step()  # compiles the rollout kernel too
     print(

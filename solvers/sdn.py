@@ -61,44 +61,17 @@ infinite bounds, ``p = 0``. Needs ``W`` symmetric positive definite (status
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Sequence
+from types import ModuleType
 
 import numpy as np
-import scipy.linalg
 
 from .base import Solver, WarmStart
 from .problem import QP, Result
 
-try:
-    from numba import njit as _numba_njit
-
-    def _njit(fn):
-        return _numba_njit(cache=True)(fn)
-
-except ImportError:  # pragma: no cover - numba is optional; pure Python is slow but correct
-
-    def _njit(fn):
-        return fn
-
-
 METHODS = ("implicit", "euler")
-
-_LMAX = 0.9  # lambda_max of the scaled M is at most this
-_RHO = 1e-3  # weight of z in the activation pattern of the implicit step (scaled units)
-_MU_MIN, _MU_MAX = 1e-12, 1.0
-_LINE_SEARCH = 12
-_INFEASIBLE_RATIO = 1e6
-
-# status codes of the compiled loop
-_SOLVED, _MAX_ITER, _NOT_CONVEX, _INFEASIBLE, _STALLED = range(5)
-_STATUS = {
-    _SOLVED: "solved",
-    _MAX_ITER: "max_iter",
-    _NOT_CONVEX: "not_strictly_convex",
-    _INFEASIBLE: "primal_infeasible",
-    _STALLED: "stalled",
-}
 
 
 def _check_options(atol: object, rtol: object, max_iter: object, dt0: object) -> None:
@@ -138,13 +111,16 @@ class SDNSolver(Solver):
     atol, rtol : float
         Absolute and relative tolerance on the equilibrium residual.
     max_iter : int, optional
-        Steps before giving up; 500 for ``implicit``, 100000 for ``euler``.
+        Steps before giving up; 2000 for ``implicit`` (generated QPs of cond(W) up to 1e6,
+        40 variables and 120 rows need up to about 1100; most MPC QPs 0-3), 100000 for
+        ``euler``.
     dt0 : float
         ``implicit`` only: first linearly implicit step size ``1/mu`` (scaled time units).
     """
 
     name = "sdn"
     supports_warm_start = True
+    checks_options_when_made = True  # every option is converted (or rejected) in __init__
 
     def __init__(
         self,
@@ -157,7 +133,7 @@ class SDNSolver(Solver):
         if not isinstance(method, str) or method not in METHODS:
             raise ValueError(f"unknown SDN method {method!r}; choose one of {', '.join(METHODS)}")
         if max_iter is None:
-            max_iter = 500 if method == "implicit" else 100_000
+            max_iter = 2000 if method == "implicit" else 100_000
         _check_options(atol, rtol, max_iter, dt0)
         super().__init__(method=method, atol=atol, rtol=rtol, max_iter=max_iter, dt0=dt0)
         self.method = method
@@ -165,75 +141,107 @@ class SDNSolver(Solver):
         self.rtol = float(rtol)
         self.max_iter = int(max_iter)
         self.dt0 = float(dt0)
-        if method == "implicit":
-            compile_kernel()
 
     @property
     def compile_time(self) -> float:
         """Seconds this process spent compiling (or loading) the numba kernel, once."""
         return _COMPILE_TIME[0]
 
-    def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
-        if warm_start is None:
-            z0 = np.zeros(qp.p)
-        else:
-            z0 = np.ascontiguousarray(warm_start.z, dtype=float)
-        if self.method == "implicit":
-            mu0 = min(max(1.0 / self.dt0, _MU_MIN), _MU_MAX)
-            x, z, iterations, code = _implicit(
-                *(np.ascontiguousarray(a) for a in (qp.W, qp.c, qp.E, qp.l, qp.h, z0)),
-                self.atol,
-                self.rtol,
-                self.max_iter,
-                mu0,
-            )
-            if code == _NOT_CONVEX:
-                return _failed(qp, "not_strictly_convex")
-        else:
-            try:
-                factor = scipy.linalg.cho_factor(qp.W, lower=True, check_finite=False)
-            except np.linalg.LinAlgError:
-                return _failed(qp, "not_strictly_convex")
-            W_inv_Et = scipy.linalg.cho_solve(factor, qp.E.T, check_finite=False)  # (n, p)
-            W_inv_c = scipy.linalg.cho_solve(factor, qp.c, check_finite=False)  # (n,)
-            network = _Network(qp, qp.E @ W_inv_Et, qp.E @ W_inv_c)
-            z, iterations = self._integrate_euler(network, z0)
-            x = W_inv_Et @ z - W_inv_c
-            code = _MAX_ITER
-        # The verdict, always recomputed from the returned point in the original units.
-        verdict = _verdict(qp.W, qp.c, qp.E, qp.l, qp.h, x, z)
-        return self._result(x, z, int(iterations), int(code), *verdict)
+    def solve(self, qp: QP, warm_start: WarmStart | None = None) -> Result:
+        """``Solver.solve`` (see there), in one compiled call for ``implicit``.
 
-    def _result(
-        self,
-        x: np.ndarray,
-        z: np.ndarray,
-        iterations: int,
-        code: int,
-        residual: float,
-        ev_norm: float,
-        primal: float,
-        dual: float,
-    ) -> Result:
-        threshold = self.atol + self.rtol * max(1.0, ev_norm)  # == self.tolerance(E x, z)
-        converged = bool(residual <= threshold)
+        The first ``implicit`` solve of a process compiles (or loads) the kernel before its
+        timer starts. A warm start is used when its ``x`` and ``z`` have the QP's shapes and
+        its ``z`` is finite (the kernel checks; only ``z`` enters the network).
+        """
+        if self.method != "implicit":
+            return super().solve(qp, warm_start)
+        if not _COMPILED[0]:
+            compile_kernel()
+        c = qp.c
+        l = qp.l
+        z0 = _NO_START
+        if warm_start is not None:
+            x_ws = getattr(warm_start, "x", None)
+            z_ws = getattr(warm_start, "z", None)
+            if _shape(x_ws) == c.shape and _shape(z_ws) == l.shape:
+                z0 = z_ws
+        start = time.perf_counter()
+        n = c.shape[0]
+        p = l.shape[0]
+        out = np.empty((1, n + p + _TAIL))
+        _implicit_batch(  # (QP keeps C-contiguous float arrays: the kernel's one signature)
+            qp.W[None],
+            c[None],
+            qp.E[None],
+            l[None],
+            qp.h[None],
+            _NO_START if z0 is _NO_START else _c(z0)[None],
+            self.atol,
+            self.rtol,
+            self.max_iter,
+            self.dt0,
+            out,
+        )
+        result = self._result(out[0], n, p)
+        result.solve_time = time.perf_counter() - start
+        return result
+
+    def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
+        if self.method == "implicit":
+            return self.solve(qp, warm_start)  # one compiled call, not the generic wrapper
+        z0 = np.zeros(qp.p) if warm_start is None else np.array(warm_start.z, dtype=float)
+        import scipy.linalg  # (the comparison method only)
+
+        try:
+            factor = scipy.linalg.cho_factor(qp.W, lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            return _failed(qp, "not_strictly_convex")
+        W_inv_Et = scipy.linalg.cho_solve(factor, qp.E.T, check_finite=False)  # (n, p)
+        W_inv_c = scipy.linalg.cho_solve(factor, qp.c, check_finite=False)  # (n,)
+        network = _Network(qp, qp.E @ W_inv_Et, qp.E @ W_inv_c)
+        z, iterations = self._integrate_euler(network, z0)
+        x = W_inv_Et @ z - W_inv_c
+        # The verdict, always recomputed from the returned point in the original units, by
+        # the Python of the kernel's verdict (no compilation for this comparison method).
+        _verdict = _kernel()._verdict  # (its Python: nothing is compiled for this method)
+        res, ev_norm, primal, dual = getattr(_verdict, "py_func", _verdict)(
+            qp.W, qp.c, qp.E, qp.l, qp.h, x, z
+        )
+        threshold = self.atol + self.rtol * max(1.0, ev_norm)
+        tail = np.array(
+            [iterations, _kernel()._MAX_ITER, res, threshold, primal, dual], dtype=float
+        )
+        return self._result(np.concatenate([x, z, tail]), qp.n, qp.p)
+
+    def _result(self, row: np.ndarray, n: int, p: int) -> Result:
+        """The ``Result`` of one kernel output row: ``x`` (n), ``z`` (p), then iterations,
+        status code, residual, its threshold, primal and dual residual (see
+        ``_implicit_batch``). ``converged`` is the kernel's verdict: the residual recomputed
+        from the returned point within the threshold."""
+        iterations, code, residual, threshold, primal, dual = row[n + p :].tolist()
+        code = int(code)
+        kernel = _KERNEL or _kernel()
+        if code == kernel._NOT_CONVEX:
+            return _failed_shape(n, p, "not_strictly_convex")
+        converged = residual <= threshold  # threshold == self.tolerance(E x, z)
         if converged:
             status = "solved"
         else:
-            status = _STATUS[code] if code != _SOLVED else "max_iter"
+            status = kernel.STATUS_NAMES[code] if code != kernel._SOLVED else "max_iter"
         return Result(
-            x=x,
-            z=z,
+            x=row[:n],
+            z=row[n : n + p],
             converged=converged,
             status=status,
-            iterations=iterations,
-            residual=float(residual),
+            iterations=int(iterations),
+            residual=residual,
             solve_time=0.0,
             info={
                 "method": self.method,
                 "tolerance": threshold,
-                "primal_residual": float(primal),  # == problem.primal_residual(qp, x)
-                "dual_residual": float(dual),  # == problem.dual_residual(qp, x, z)
+                "primal_residual": primal,  # == problem.primal_residual(qp, x)
+                "dual_residual": dual,  # == problem.dual_residual(qp, x, z)
             },
         )
 
@@ -294,20 +302,16 @@ class SDNSolver(Solver):
         start : float, optional
             ``time.perf_counter()`` the solve times count from; now by default.
         """
+        if not _COMPILED[0]:
+            compile_kernel()  # the first call of a process: before the timer starts
+            start = None
         if start is None:
             start = time.perf_counter()
-        mu0 = min(max(1.0 / self.dt0, _MU_MIN), _MU_MAX)
-        X, Z, its, codes, verdicts = _implicit_batch(
-            W, c, E, l, h, z0, self.atol, self.rtol, self.max_iter, mu0
-        )
-        results = []
-        for i, (it, code, verdict) in enumerate(
-            zip(its.tolist(), codes.tolist(), verdicts.tolist(), strict=True)
-        ):
-            if code == _NOT_CONVEX:
-                results.append(_failed_shape(c.shape[1], l.shape[1], "not_strictly_convex"))
-            else:
-                results.append(self._result(X[i], Z[i], it, code, *verdict))
+        count, n = c.shape
+        p = l.shape[1]
+        out = np.empty((count, n + p + _TAIL))
+        _implicit_batch(W, c, E, l, h, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
+        results = [self._result(row, n, p) for row in out]
         elapsed = (time.perf_counter() - start) / max(len(results), 1)
         for result in results:
             result.solve_time = elapsed
@@ -346,25 +350,60 @@ class _Network:
         return np.clip(w, self.l, self.h) - Ev, Ev, w
 
 
+_TAIL = 6  # kernel output entries after x and z (see sdn_kernel._implicit_batch)
+_implicit_batch = None  # sdn_kernel._implicit_batch once compile_kernel has run
+_NO_START = np.zeros((0, 0))  # z0 of a cold start: no rows
 _COMPILE_TIME = [0.0]
 _COMPILED = [False]
+_COMPILE_LOCK = threading.Lock()
 
 
 def compile_kernel() -> float:
     """Compile (or load from numba's cache) the ``implicit`` kernel; seconds it took.
 
-    Called when the first ``SDNSolver`` is made, so that compilation is never inside a
-    solve's timer; later calls return the time of the first.
+    Called by the first ``implicit`` solve of a process, before its timer starts (so
+    compilation is never inside a solve time), or earlier by whoever wants it out of the
+    way; later calls return the time of the first. There is one compiled entry point,
+    ``_implicit_batch``, for one signature: a single solve is a batch of one.
     """
-    if not _COMPILED[0]:
-        _COMPILED[0] = True  # before the solver below is made: it calls this function
-        start = time.perf_counter()
-        qp = QP(W=np.eye(2), c=np.ones(2), E=np.eye(2), l=[0.0, -np.inf], h=[1.0, np.inf])
-        solver = SDNSolver()
-        solver._solve(qp, solver._solve(qp, None))  # every compiled path a solve takes
-        solver.solve_batch([qp, qp])
-        _COMPILE_TIME[0] = time.perf_counter() - start
+    global _implicit_batch
+    with _COMPILE_LOCK:
+        if not _COMPILED[0]:
+            start = time.perf_counter()
+            _implicit_batch = _kernel()._implicit_batch
+            W = np.eye(2)[None]
+            c = np.ones((1, 2))
+            lo = np.array([[0.0, -np.inf]])
+            hi = np.array([[1.0, np.inf]])
+            out = np.empty((1, 2 + 2 + _TAIL))
+            _implicit_batch(W, c, W, lo, hi, _NO_START, 1e-9, 1e-9, 500, 1e-8, out)
+            _COMPILE_TIME[0] = time.perf_counter() - start
+            _COMPILED[0] = True
     return _COMPILE_TIME[0]
+
+
+def _kernel() -> ModuleType:
+    """``solvers.sdn_kernel``, imported on first use: it imports numba, which ``import
+    solvers`` (``formcli --help``, ``validate``) should not pay for."""
+    global _KERNEL
+    if _KERNEL is None:
+        from . import sdn_kernel
+
+        _KERNEL = sdn_kernel
+    return _KERNEL
+
+
+_KERNEL: ModuleType | None = None
+
+
+def _shape(a: object) -> tuple:
+    return a.shape if type(a) is np.ndarray else np.shape(a)
+
+
+def _c(a: object) -> np.ndarray:
+    """``a`` as a C-contiguous float array (no copy when it already is one): the kernel's
+    only signature."""
+    return np.ascontiguousarray(a, dtype=float)
 
 
 def _norm(a: np.ndarray) -> float:
@@ -377,285 +416,3 @@ def _failed(qp: QP, status: str) -> Result:
 
 def _failed_shape(n: int, p: int, status: str) -> Result:
     return Result(np.full(n, np.nan), np.full(p, np.nan), False, status, 0, float("inf"), 0.0)
-
-
-# ---------------------------------------------------------------------------------------------
-# The compiled loop of method "implicit". Small dense linear algebra written out so that numba
-# compiles it without LAPACK call overhead; every function also runs as plain Python.
-
-
-@_njit
-def _verdict(W, c, E, lo, ho, x, z):  # pragma: no cover - compiled
-    """``||E x - clip(E x - z, l, h)||_inf``, ``||E x||_inf``, primal and dual residuals."""
-    res = 0.0
-    ev_norm = 0.0
-    primal = 0.0
-    for i in range(E.shape[0]):
-        ev = 0.0
-        for j in range(x.size):
-            ev += E[i, j] * x[j]
-        res = max(res, abs(ev - min(max(ev - z[i], lo[i]), ho[i])))
-        ev_norm = max(ev_norm, abs(ev))
-        primal = max(primal, lo[i] - ev, ev - ho[i])
-    dual = 0.0
-    for j in range(x.size):
-        t = c[j]
-        for k in range(x.size):
-            t += W[j, k] * x[k]
-        for i in range(E.shape[0]):
-            t -= E[i, j] * z[i]
-        dual = max(dual, abs(t))
-    return res, ev_norm, primal, dual
-
-
-@_njit
-def _chol(A, m):  # pragma: no cover - compiled
-    """In-place lower Cholesky factor of ``A[:m, :m]``; False if not numerically PD."""
-    for j in range(m):
-        s = A[j, j]
-        for k in range(j):
-            s -= A[j, k] * A[j, k]
-        if not s > 0.0:
-            return False
-        d = np.sqrt(s)
-        A[j, j] = d
-        for i in range(j + 1, m):
-            t = A[i, j]
-            for k in range(j):
-                t -= A[i, k] * A[j, k]
-            A[i, j] = t / d
-    return True
-
-
-@_njit
-def _forward(L, m, b):  # pragma: no cover - compiled
-    for i in range(m):
-        t = b[i]
-        for k in range(i):
-            t -= L[i, k] * b[k]
-        b[i] = t / L[i, i]
-
-
-@_njit
-def _backward(L, m, b):  # pragma: no cover - compiled
-    for i in range(m - 1, -1, -1):
-        t = b[i]
-        for k in range(i + 1, m):
-            t -= L[k, i] * b[k]
-        b[i] = t / L[i, i]
-
-
-@_njit
-def _envelope(y, My, q, l, h):  # pragma: no cover - compiled
-    """Forward-backward envelope (unit step) of the scaled dual at ``y``, and ``||F(y)||_2^2``.
-
-    ``phi = 1/2 y'My - q'y + Ev'F + 1/2 ||F||^2 + sigma(y + F)`` with ``sigma(y + F) =
-    -g'(g - w)`` (``g = clip(w, l, h)``, ``w = Ev - y``; finite even for infinite bounds).
-    """
-    val = 0.0
-    ff = 0.0
-    for i in range(y.size):
-        ev = My[i] - q[i]
-        w = ev - y[i]
-        g = min(max(w, l[i]), h[i])
-        f = g - ev
-        val += 0.5 * y[i] * (ev - q[i]) + ev * f + 0.5 * f * f - g * (g - w)
-        ff += f * f
-    return val, ff
-
-
-@_njit
-def _converged(y, My, q, s, lo, ho, atol, rtol):  # pragma: no cover - compiled
-    """Is ``z = s y`` within tolerance, measured in the original units?"""
-    res = 0.0
-    evmax = 0.0
-    for i in range(y.size):
-        ev = (My[i] - q[i]) / s[i]
-        f = min(max(ev - s[i] * y[i], lo[i]), ho[i]) - ev
-        res = max(res, abs(f))
-        evmax = max(evmax, abs(ev))
-    return res <= atol + rtol * max(1.0, evmax)
-
-
-@_njit
-def _implicit(W, c, E, lo, ho, z0, atol, rtol, max_iter, mu0):  # pragma: no cover - compiled
-    """Returns ``(x, z, iterations, status code)``."""
-    n = c.size
-    p = E.shape[0]
-    Lw = W.copy()
-    if not _chol(Lw, n):
-        return np.zeros(n), z0.copy(), 0, _NOT_CONVEX
-    # B = L^-1 E', M = B'B = E W^-1 E', q = B'L^-1 c, x = L^-T (B z - L^-1 c)
-    B = np.empty((n, p))
-    col = np.empty(n)
-    for j in range(p):
-        for i in range(n):
-            col[i] = E[j, i]
-        _forward(Lw, n, col)
-        for i in range(n):
-            B[i, j] = col[i]
-    cb = c.copy()
-    _forward(Lw, n, cb)
-    if p == 0:
-        x = -cb
-        _backward(Lw, n, x)
-        return x, z0.copy(), 0, _SOLVED
-    M = B.T @ B
-    q = B.T @ cb
-    # Row scaling s: unit diagonal, then lambda_max <= min(||.||_F, max row sum) <= _LMAX.
-    s = np.ones(p)
-    for i in range(p):
-        if M[i, i] > 1e-300:
-            s[i] = 1.0 / np.sqrt(M[i, i])
-    frob = 0.0
-    rowsum = 0.0
-    for i in range(p):
-        r = 0.0
-        for j in range(p):
-            v = s[i] * M[i, j] * s[j]
-            frob += v * v
-            r += abs(v)
-        rowsum = max(rowsum, r)
-    factor = np.sqrt(_LMAX / max(min(np.sqrt(frob), rowsum), 1e-300))
-    for i in range(p):
-        s[i] *= factor
-    for i in range(p):
-        for j in range(p):
-            M[i, j] *= s[i] * s[j]
-    q = q * s
-    l = lo * s
-    h = ho * s
-    y = z0 / s
-    x_free = np.sqrt(cb @ cb)  # ||W^-1 c||_W
-    sigma = 0.95 * (1.0 - _LMAX) / 2.0
-
-    A = np.empty((p, p))
-    idx = np.empty(p, np.int64)
-    sat = np.zeros(p, np.bool_)
-    F = np.empty(p)
-    d = np.empty(p)
-    rhs = np.empty(p)
-    mu = mu0
-    last_certificate = False
-    code = _MAX_ITER
-    it = 0
-    while it < max_iter:
-        My = M @ y
-        if _converged(y, My, q, s, lo, ho, atol, rtol):
-            code = _SOLVED
-            break
-        it += 1
-        m = 0
-        for i in range(p):
-            ev = My[i] - q[i]
-            F[i] = min(max(ev - y[i], l[i]), h[i]) - ev
-            wr = ev - _RHO * y[i]
-            sat[i] = not (l[i] < wr < h[i])
-            if sat[i]:
-                idx[m] = i
-                m += 1
-        phi, ff = _envelope(y, My, q, l, h)
-        # Linearly implicit Euler step (dt = 1/mu) on the piece with pattern `sat`.
-        while True:
-            for i in range(p):
-                d[i] = 0.0 if sat[i] else -y[i] / (1.0 + mu)
-            for a in range(m):
-                ia = idx[a]
-                ev = My[ia] - q[ia]
-                t = min(max(ev - _RHO * y[ia], l[ia]), h[ia]) - ev
-                for j in range(p):
-                    if not sat[j]:
-                        t -= M[ia, j] * d[j]
-                rhs[a] = t
-                for b in range(a + 1):
-                    A[a, b] = M[ia, idx[b]]
-                A[a, a] += mu
-            if _chol(A, m):
-                break
-            mu = min(mu * 100.0, 1e300)
-        _forward(A, m, rhs)
-        _backward(A, m, rhs)
-        for a in range(m):
-            d[idx[a]] = rhs[a]
-        MF = M @ F
-        Md = M @ d
-        # Mix with the Euler step until the envelope decreases enough (tau = 0 always does).
-        tau = 1.0
-        accepted = False
-        slack = 1e-13 * max(1.0, abs(phi))
-        y_new = y + F
-        for ls in range(_LINE_SEARCH):
-            y_try = y + (1.0 - tau) * F + tau * d
-            My_try = My + (1.0 - tau) * MF + tau * Md
-            if ls == 0 and _converged(y_try, My_try, q, s, lo, ho, atol, rtol):
-                accepted = True
-            else:
-                phi_try, _ = _envelope(y_try, My_try, q, l, h)
-                accepted = phi_try <= phi - sigma * ff + slack
-            if accepted:
-                y_new = y_try
-                break
-            tau *= 0.5
-        if not accepted:
-            tau = 0.0
-        step = y_new - y
-        y = y_new
-        if tau == 1.0:
-            mu = max(mu * 0.01, _MU_MIN)
-        else:
-            mu = min(mu * 10.0, _MU_MAX)
-        # Stalled, or a Farkas certificate of infeasibility (in the original units)?
-        big = 0.0
-        for i in range(p):
-            big = max(big, abs(step[i]))
-        if big == 0.0:
-            code = _STALLED
-            break
-        if it >= 3:
-            kappa = 0.0
-            for i in range(p):
-                di = step[i] / big
-                if di > 0.0:
-                    kappa += l[i] * di
-                elif di < 0.0:
-                    kappa += h[i] * di
-            certificate = False
-            if kappa > 0.0:  # (-inf when a needed bound is infinite)
-                Etu = B @ (s * step / big)  # W^-1/2 E' dz, without cancellation
-                xk = B @ (s * y) - cb
-                bound = _INFEASIBLE_RATIO * (1.0 + x_free + np.sqrt(xk @ xk))
-                certificate = kappa > bound * np.sqrt(Etu @ Etu)
-            if certificate and last_certificate:  # two steps in a row
-                code = _INFEASIBLE
-                break
-            last_certificate = certificate
-    z = s * y
-    x = B @ z - cb
-    _backward(Lw, n, x)
-    return x, z, it, code
-
-
-@_njit
-def _implicit_batch(W, c, E, lo, ho, z0, atol, rtol, max_iter, mu0):  # pragma: no cover
-    """``_implicit`` and ``_verdict`` for each of B stacked QPs (leading axis)."""
-    count, n = c.shape
-    p = E.shape[1]
-    X = np.empty((count, n))
-    Z = np.empty((count, p))
-    its = np.zeros(count, dtype=np.int64)
-    codes = np.zeros(count, dtype=np.int64)
-    verdicts = np.zeros((count, 4))
-    for b in range(count):
-        x, z, it, code = _implicit(
-            W[b], c[b], E[b], lo[b], ho[b], z0[b].copy(), atol, rtol, max_iter, mu0
-        )
-        X[b] = x
-        Z[b] = z
-        its[b] = it
-        codes[b] = code
-        res, ev_norm, primal, dual = _verdict(W[b], c[b], E[b], lo[b], ho[b], x, z)
-        verdicts[b, 0] = res
-        verdicts[b, 1] = ev_norm
-        verdicts[b, 2] = primal
-        verdicts[b, 3] = dual
-    return X, Z, its, codes, verdicts

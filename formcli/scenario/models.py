@@ -69,6 +69,18 @@ class InitialState(_Model):
         return np.array([self.x, self.y, np.deg2rad(self.heading_deg), self.speed, self.omega])
 
 
+class Plant(_Model):
+    """Model mismatch: the constants of the simulated robot where they differ from the
+    robot's nominal ones, which its controller keeps (``null``: the nominal value)."""
+
+    mass: PositiveFloat | None = Field(None, description="Simulated mass, > 0 (kg).")
+    wheel_radius: PositiveFloat | None = Field(None, description="Simulated wheel radius, > 0 (m).")
+    half_axle: PositiveFloat | None = Field(None, description="Simulated half axle, > 0 (m).")
+    inertia: PositiveFloat | None = Field(
+        None, description="Simulated moment of inertia, > 0 (kg·m²)."
+    )
+
+
 class Robot(_Model):
     """One differential-drive robot (defaults: the paper's robot)."""
 
@@ -96,6 +108,11 @@ class Robot(_Model):
         description="Torques [right, left] applied before t = 0, the MPC's u(k-1) at the "
         "first step; inside mpc.torque_limits (N·m).",
     )
+    plant: Plant = Field(
+        Plant(),
+        description="Model mismatch: the simulated robot's constants where they differ from "
+        "the nominal ones above, which the controller keeps (null: the nominal value).",
+    )
 
     @model_validator(mode="after")
     def _check_gains(self) -> Robot:
@@ -119,7 +136,18 @@ class Robot(_Model):
         return self
 
     def params(self) -> RobotParams:
+        """The nominal constants: the controller's model."""
         return RobotParams(self.mass, self.wheel_radius, self.half_axle, self.inertia)
+
+    def plant_params(self) -> RobotParams:
+        """The simulated robot's constants (``plant``, else the nominal ones)."""
+        p = self.plant
+        return RobotParams(
+            self.mass if p.mass is None else p.mass,
+            self.wheel_radius if p.wheel_radius is None else p.wheel_radius,
+            self.half_axle if p.half_axle is None else p.half_axle,
+            self.inertia if p.inertia is None else p.inertia,
+        )
 
 
 class Follower(_Model):
@@ -626,6 +654,38 @@ class SolverChoice(_Model):
 # ----------------------------------------------------------------- cross-section rules
 
 
+class Noise(_Model):
+    """Measurement noise: what each robot measures of its own pose and of its leader's is the
+    true pose plus Gaussian noise, independent per robot, step and coordinate, drawn from
+    ``seed`` (0: off)."""
+
+    position_m: NonNegativeFloat = Field(
+        0.0, description="Standard deviation of the noise on x and on y, >= 0 (m)."
+    )
+    heading_deg: NonNegativeFloat = Field(
+        0.0, description="Standard deviation of the noise on the heading, >= 0 (deg)."
+    )
+    seed: int = Field(
+        0, ge=0, description="Seed of the noise's random draws, >= 0 (integer, no unit)."
+    )
+
+
+class Disturbance(_Model):
+    """Torque disturbances: added to each wheel's torque in the plant, unknown to the
+    controller: a constant ``bias_nm`` (right, left) and Gaussian white noise of standard
+    deviation ``torque_nm``, independent per robot, step and wheel, drawn from ``seed``."""
+
+    torque_nm: NonNegativeFloat = Field(
+        0.0, description="Standard deviation of the white noise on each wheel torque (N·m)."
+    )
+    bias_nm: Pair = Field(
+        (0.0, 0.0), description="Constant torque added to [right, left] wheels (N·m)."
+    )
+    seed: int = Field(
+        0, ge=0, description="Seed of the disturbance's random draws, >= 0 (integer, no unit)."
+    )
+
+
 class Scenario(_Model):
     """A whole run: robots, formation, leader reference, MPC, simulation and solver."""
 
@@ -654,6 +714,12 @@ class Scenario(_Model):
     simulation: Simulation = Field(Simulation(), description="Sample time and duration.")
     solver: SolverChoice = Field(
         SolverChoice(), description="QP solver, its options and the failure policy."
+    )
+    noise: Noise = Field(
+        Noise(), description="Measurement noise on the poses the robots measure (off: 0)."
+    )
+    disturbance: Disturbance = Field(
+        Disturbance(), description="Torque disturbances in the plants (off: 0)."
     )
 
     @model_validator(mode="after")
