@@ -63,6 +63,7 @@ from .solvers import (
 )
 from .solvers.registry import check_solver, ignored_plugins
 from .tables import Column, Group, print_fitted
+from .verdict import VerdictTracker
 
 if TYPE_CHECKING:  # the loop, the log and the scenario are imported when a comparison runs
     from .closed_loop import ClosedLoop
@@ -181,6 +182,11 @@ class SameQPs:
         gc.collect(0)
 
 
+#: Applied torques this far beyond ``mpc.torque_limits`` (N·m) are not an excess: converged
+#: solvers meet a bound to their own tolerance (1e-9 class) and may sit that far outside it.
+TORQUE_LIMIT_SLACK_NM = 1e-6
+
+
 @dataclass
 class Trajectory:
     """One closed-loop run: positions per robot and step, torques, final errors."""
@@ -196,22 +202,32 @@ class Trajectory:
     message: str = ""
     tau_min: np.ndarray = field(default_factory=lambda: np.full(2, -np.inf))  # N·m
     tau_max: np.ndarray = field(default_factory=lambda: np.full(2, np.inf))  # N·m
-    max_limit_excess: float = 0.0  # N·m, largest applied torque beyond the torque limits
+    max_limit_excess: float = 0.0  # N·m, largest torque beyond the limits (and the slack)
+    verdict: VerdictTracker | None = None  # the formation verdict, as `run` judges it
 
     @classmethod
     def of(cls, solver: str, scenario: Scenario) -> Trajectory:
-        """An empty trajectory of ``solver``'s run, with the scenario's torque limits."""
+        """An empty trajectory of ``solver``'s run, with the scenario's torque limits and
+        formation tolerance."""
         lo, hi = scenario.mpc.torque_limits.arrays(2, "torque_limits")
-        return cls(solver, tau_min=lo, tau_max=hi)
+        formation = scenario.formation
+        verdict = VerdictTracker(
+            [f.name for f in formation.followers], formation.tolerance.to_tolerance()
+        )
+        return cls(solver, tau_min=lo, tau_max=hi, verdict=verdict)
 
     def add(self, record: StepRecord) -> None:
         """Record one step."""
+        if self.verdict is not None:
+            self.verdict.add_step(record)
         for robot in record.robots:
             self.positions.setdefault(robot.name, []).append(robot.state[:2].copy())
             self.torques.setdefault(robot.name, []).append(robot.torque.copy())
             with np.errstate(invalid="ignore"):
                 excess = np.maximum(robot.torque - self.tau_max, self.tau_min - robot.torque)
             worst = float(np.max(excess, initial=0.0))
+            if worst <= TORQUE_LIMIT_SLACK_NM:
+                worst = 0.0
             if not worst <= self.max_limit_excess:  # NaN torques count as unbounded
                 self.max_limit_excess = worst if worst == worst else math.inf
             if not math.isnan(robot.desired_distance):
@@ -251,6 +267,7 @@ class Trajectory:
             "status": self.status,
             "message": self.message,
             "log": self.log,
+            "formation": None if self.verdict is None else self.verdict.verdict().to_json(),
         }
 
 
@@ -646,6 +663,7 @@ def print_tables(results: dict[str, Any]) -> None:
                 [
                     column("max pos. dev. (m)", (_g(c["max_position_deviation_m"]) for c in loops)),
                     column("not conv.", (str(c["not_converged"]) for c in loops)),
+                    column("formed", (_formed(c.get("formation")) for c in loops)),
                 ],
                 "deviation",
             ),
@@ -743,6 +761,13 @@ def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
+
+
+def _formed(formation: dict[str, Any] | None) -> str:
+    """``yes`` / ``no``: the run's formation verdict (``-`` without followers)."""
+    if not formation or not formation["robots"]:
+        return "-"
+    return "yes" if formation["reached"] else "no"
 
 
 def _closed_loop_label(name: str, run: dict[str, Any]) -> str:
