@@ -40,6 +40,9 @@ from .spec import Sweep
 WORKER_WAIT_S = 60.0
 """How long to wait for a first worker of an external scheduler."""
 
+LOCAL_WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+"""Dask settings of the local cluster's workers (a remote cluster keeps its own)."""
+
 MAX_CHUNK = 8
 """Most cases in one task."""
 
@@ -92,10 +95,14 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     UserError
         The scheduler cannot be reached, has no worker, or its workers lack formcli.
     """
+    import dask
     from distributed import Client, LocalCluster
 
     with contextlib.ExitStack() as stack:
         if scheduler is None:
+            # The workers' statistical profiler samples the running case's stack every 10 ms:
+            # CPU time the case does not get (the nanny passes this config to its worker).
+            stack.enter_context(dask.config.set(LOCAL_WORKER_CONFIG))
             with _ignoring_sigint():  # the workers inherit it: Ctrl-C is the client's
                 cluster = LocalCluster(
                     n_workers=workers or os.cpu_count() or 1,
