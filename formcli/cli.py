@@ -14,9 +14,7 @@ import inspect as inspect_module
 import json
 import math
 import os
-import signal
 import tempfile
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -31,6 +29,7 @@ from .log_epoch import run_epoch_ns
 from .log_files import OutputPathError, check_name, check_output
 from .outputs import require_parent
 from .records import RunSummary
+from .signals import StopSignals
 from .sweep.command import sweep_command
 from .tables import Column, Group, print_fitted
 
@@ -238,7 +237,7 @@ def validate(
     )
 
 
-class _StopSignals:
+class _StopSignals(StopSignals):
     """SIGINT and SIGTERM during ``run``.
 
     Before the first step is written (start-up, the kernels' compilation in the first step)
@@ -247,23 +246,14 @@ class _StopSignals:
     current step (``signum`` is set) and a second one stops at once (``KeyboardInterrupt``,
     but never while the log is written: then at the end of that step). Stopping at once
     still finalises an open log as "interrupted", and every stop says what was kept and
-    where, with exit code 128 + the signal number. Handlers are installed in the main
-    thread only, and the previous ones restored on exit."""
+    where, with exit code 128 + the signal number."""
 
     def __init__(self) -> None:
-        self.signum: int | None = None
+        super().__init__()
         self.writer: RunLogWriter | None = None  # the log, once created
         self.recorder: RunRecorder | None = None  # its recorder, once steps run
         self.after = False
         self._finalising = False
-        self._previous: dict[int, object] = {}
-
-    def __enter__(self) -> _StopSignals:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._previous[sig] = signal.getsignal(sig)
-                signal.signal(sig, self._handle)
-        return self
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
         try:
@@ -272,11 +262,9 @@ class _StopSignals:
                 message = self._stopped_at_once()
                 raise fail(message, self.exit_code or 130) from None
         finally:
-            for sig, handler in self._previous.items():
-                # Ending because of a signal: ignore more while the process exits (a Python
-                # handler would be reset to the default, which kills, at interpreter exit).
-                signal.signal(sig, handler if self.signum is None else signal.SIG_IGN)  # type: ignore[arg-type]
-            self._previous.clear()
+            # Ending because of a signal: ignore more while the process exits (a Python
+            # handler would be reset to the default, which kills, at interpreter exit).
+            self._restore(ignore=self.signum is not None)
 
     def _stopped_at_once(self) -> str:
         """Finalise the open log, if any; say what was kept and where."""
@@ -318,15 +306,6 @@ class _StopSignals:
             raise KeyboardInterrupt
         if not first and not writing():  # in a step, not in its writing: stop at once
             raise KeyboardInterrupt
-
-    @property
-    def name(self) -> str:
-        return "" if self.signum is None else signal.Signals(self.signum).name
-
-    @property
-    def exit_code(self) -> int:
-        """128 + the signal number: 130 for SIGINT, 143 for SIGTERM."""
-        return 0 if self.signum is None else 128 + self.signum
 
 
 @dataclass(frozen=True)

@@ -9,8 +9,6 @@ stopped by SIGINT / SIGTERM, every finished row kept (``--resume`` runs the rest
 from __future__ import annotations
 
 import shutil
-import signal
-import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -19,6 +17,7 @@ import typer
 from ..console import console, err_console, fail
 from ..errors import UserError
 from ..outputs import require_parent
+from ..signals import StopSignals
 from .layout import LOGS, RESULTS, SWEEP_COPY
 
 # The sweep's machinery (the scenario models, the closed loop, pyarrow, distributed) is
@@ -123,41 +122,10 @@ def sweep_command(
         raise typer.Exit(stop.exit_code or 130)
 
 
-class _StopSignals:
+class _StopSignals(StopSignals):
     """SIGINT and SIGTERM during a sweep: the first asks it to stop (``signum`` is set: no
     case is submitted any more, the finished rows are kept); a second one stops at once
-    (``KeyboardInterrupt``). Installed in the main thread only, the previous handlers put
-    back on exit."""
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self._previous: dict[int, object] = {}
-
-    def __enter__(self) -> _StopSignals:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._previous[sig] = signal.getsignal(sig)
-                signal.signal(sig, self._handle)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)  # type: ignore[arg-type]
-        self._previous.clear()
-
-    def _handle(self, signum: int, frame: object) -> None:
-        if self.signum is not None:
-            raise KeyboardInterrupt
-        self.signum = signum
-
-    @property
-    def name(self) -> str:
-        return "" if self.signum is None else signal.Signals(self.signum).name
-
-    @property
-    def exit_code(self) -> int:
-        """128 + the signal number: 130 for SIGINT, 143 for SIGTERM."""
-        return 0 if self.signum is None else 128 + self.signum
+    (``KeyboardInterrupt``)."""
 
 
 def _check_out(out: Path, sweep: Sweep, resume: bool, force: bool) -> set[int]:
