@@ -186,10 +186,12 @@ class FormationTolerance(_Model):
 
 
 class Approach(_Model):
-    """An approach reference that leads a follower far from its slot toward it
-    (``formation.approach_references``): the part of its along- and cross-track offset
-    beyond ``beyond_m`` decays as ``exp(-t / time_constant_s)`` over the horizon, the
-    approach angle at most ``max_angle_deg``."""
+    """An approach reference that leads a follower far from its slot toward it: the part of
+    its along- and cross-track offset beyond ``beyond_m`` decays as
+    ``exp(-t / time_constant_s)`` over the horizon, the approach angle at most
+    ``max_angle_deg``."""
+
+    # (computed by formation.approach_references)
 
     time_constant_s: PositiveFloat = Field(
         1.0, description="Time constant of the approach's decay, > 0 (s)."
