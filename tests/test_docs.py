@@ -107,7 +107,7 @@ def _repository_files() -> list[Path]:
             check=True,
         ).stdout.split()
     except (OSError, subprocess.CalledProcessError):  # not a git checkout: walk the tree
-        skip = {".git", ".venv", "__pycache__", ".pytest_cache", ".ruff_cache"}
+        skip = {".git", ".venv", ".venv-test", "__pycache__", ".pytest_cache", ".ruff_cache"}
         return [
             p for p in ROOT.rglob("*") if p.is_file() and not skip & set(p.relative_to(ROOT).parts)
         ]
