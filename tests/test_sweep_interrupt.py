@@ -16,6 +16,7 @@ from paths import PAPER
 from formcli.sweep.layout import RESULTS
 
 START_TIMEOUT_S = 60.0
+CASES = 120
 
 
 def test_ctrl_c_keeps_the_finished_rows(tmp_path):
@@ -24,8 +25,11 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path):
     grid = {
         "mpc.horizon": [15, 20, 25, 30, 35],
         "robots.follower1.initial_state.x": [-0.9, -0.8, -0.7, -0.6, -0.5, -0.4],
+        "robots.follower2.initial_state.x": [-0.6, -0.5, -0.4, -0.3],
     }
-    sweep_file = tmp_path / "sweep.yaml"  # 30 cases of the whole paper run
+    # 120 cases of the whole paper run: several seconds on one worker, so that the signal
+    # 1.5 s after the start comes while cases still run (30 once finished before it)
+    sweep_file = tmp_path / "sweep.yaml"
     sweep_file.write_text(yaml.safe_dump({"scenario": str(PAPER), "grid": grid}))
     out = tmp_path / "out"
     formcli = [sys.executable, "-m", "formcli.cli"]
@@ -52,8 +56,8 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path):
     assert process.returncode == 130, err
     assert "--resume` runs the rest" in err and "Traceback" not in err
     rows = pq.read_table(out / RESULTS).to_pylist()
-    assert len(rows) < 30
+    assert len(rows) < CASES
     assert all(r["status"] == "completed" for r in rows)  # no case lost to the signal is a row
     resumed = invoke("sweep", sweep_file, "--out", out, "--workers", "1", "--resume")
     assert resumed.exit_code == 0, resumed.output
-    assert sorted(pq.read_table(out / RESULTS).column("case").to_pylist()) == list(range(30))
+    assert sorted(pq.read_table(out / RESULTS).column("case").to_pylist()) == list(range(CASES))
