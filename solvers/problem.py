@@ -43,7 +43,8 @@ class QP:
     h: np.ndarray
 
     def __post_init__(self) -> None:
-        # C-contiguous floats (no copy when they already are): what compiled solvers take.
+        # Floats, checked, then copied into one C-contiguous block (``pack``), of which the
+        # attributes are views: what compiled solvers take (the SDN takes the block whole).
         W = np.ascontiguousarray(self.W, dtype=float)
         c = np.ascontiguousarray(self.c, dtype=float).reshape(-1)
         n = c.size
@@ -64,11 +65,23 @@ class QP:
             raise ValueError("l and h must not contain NaN")
         if (gap > 0).any():
             raise ValueError("every lower bound l must be <= its upper bound h")
+        packed, W, c, E, l, h = pack(W, c, E, l, h)
+        object.__setattr__(self, "_packed", packed)
         object.__setattr__(self, "W", W)
         object.__setattr__(self, "c", c)
         object.__setattr__(self, "E", E)
         object.__setattr__(self, "l", l)
         object.__setattr__(self, "h", h)
+
+    #: The arrays in one block, shape (1, n n + n + p n + 2 p): ``W``, ``c``, ``E`` (both
+    #: row-major), ``l``, ``h``, of which the five attributes are views (made by ``QP(...)``;
+    #: None for ``QP.trusted``). The SDN's compiled solve takes this block whole.
+    _packed = None
+
+    def __reduce__(self) -> tuple:
+        # (the default would unpickle the views as copies, apart from the block)
+        arrays = (self.W, self.c, self.E, self.l, self.h)
+        return (QP, arrays) if self._packed is not None else (QP.trusted, arrays)
 
     @classmethod
     def trusted(
@@ -99,11 +112,32 @@ class QP:
         return float(0.5 * x @ self.W @ x + self.c @ x)
 
 
+def pack(
+    W: np.ndarray, c: np.ndarray, E: np.ndarray, l: np.ndarray, h: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """``W`` (n, n), ``c`` (n,), ``E`` (p, n), ``l``, ``h`` (p,) copied into one block of
+    shape (1, n n + n + p n + 2 p) (floats, row-major), and views of it shaped as given:
+    ``(block, W, c, E, l, h)``."""
+    n = c.shape[0]
+    p = l.shape[0]
+    block = np.concatenate((W.reshape(-1), c, E.reshape(-1), l, h), dtype=float)
+    row = block.reshape(1, -1)
+    at = n * n + n
+    return (
+        row,
+        block[: n * n].reshape(n, n),
+        block[n * n : at],
+        block[at : at + p * n].reshape(p, n),
+        block[at + p * n : at + p * n + p],
+        block[at + p * n + p :],
+    )
+
+
 def _vector(values: object, size: int) -> np.ndarray:
-    """``values`` as a float vector of ``size`` (a scalar is broadcast), never shared."""
+    """``values`` as a float vector of ``size`` (a scalar is broadcast; ``pack`` copies)."""
     if isinstance(values, np.ndarray) and values.shape == (size,) and values.dtype == float:
-        return values.copy()
-    return np.broadcast_to(np.asarray(values, dtype=float), (size,)).copy()
+        return values
+    return np.broadcast_to(np.asarray(values, dtype=float), (size,))
 
 
 @dataclass

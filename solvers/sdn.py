@@ -69,7 +69,7 @@ from types import ModuleType
 import numpy as np
 
 from .base import Solver, WarmStart
-from .problem import QP, Result
+from .problem import QP, Result, pack
 
 METHODS = ("implicit", "euler")
 
@@ -152,39 +152,32 @@ class SDNSolver(Solver):
 
         The first ``implicit`` solve of a process compiles (or loads) the kernel before its
         timer starts. A warm start is used when its ``x`` and ``z`` have the QP's shapes and
-        its ``z`` is finite (the kernel checks; only ``z`` enters the network).
+        its ``z`` is finite (the kernel checks; only ``z`` enters the network). The timer
+        holds everything else: the warm start's checks, the call and the result.
         """
         if self.method != "implicit":
             return super().solve(qp, warm_start)
-        if not _COMPILED[0]:
+        kernel = _implicit_batch
+        if kernel is None:
             compile_kernel()
+            kernel = _implicit_batch
+        start = _clock()
+        packed = qp._packed  # (1, K): the QP's arrays in one block (QP(...) made it)
         c = qp.c
         l = qp.l
-        z0 = _NO_START
-        if warm_start is not None:
-            x_ws = getattr(warm_start, "x", None)
-            z_ws = getattr(warm_start, "z", None)
-            if _shape(x_ws) == c.shape and _shape(z_ws) == l.shape:
-                z0 = z_ws
-        start = time.perf_counter()
+        if packed is None:  # a QP.trusted
+            packed = pack(qp.W, c, qp.E, l, qp.h)[0]
         n = c.shape[0]
         p = l.shape[0]
+        z0 = _NO_START
+        if warm_start is not None:
+            z_ws = getattr(warm_start, "z", None)
+            if _shape(z_ws) == (p,) and _shape(getattr(warm_start, "x", None)) == (n,):
+                z0 = _c(z_ws)[None]
         out = np.empty((1, n + p + _TAIL))
-        _implicit_batch(  # (QP keeps C-contiguous float arrays: the kernel's one signature)
-            qp.W[None],
-            c[None],
-            qp.E[None],
-            l[None],
-            qp.h[None],
-            _NO_START if z0 is _NO_START else _c(z0)[None],
-            self.atol,
-            self.rtol,
-            self.max_iter,
-            self.dt0,
-            out,
-        )
+        kernel(packed, n, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
         result = self._result(out[0], n, p)
-        result.solve_time = time.perf_counter() - start
+        result.solve_time = _clock() - start
         return result
 
     def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
@@ -220,30 +213,28 @@ class SDNSolver(Solver):
         ``_implicit_batch``). ``converged`` is the kernel's verdict: the residual recomputed
         from the returned point within the threshold."""
         iterations, code, residual, threshold, primal, dual = row[n + p :].tolist()
-        code = int(code)
-        kernel = _KERNEL or _kernel()
-        if code == kernel._NOT_CONVEX:
-            return _failed_shape(n, p, "not_strictly_convex")
-        converged = residual <= threshold  # threshold == self.tolerance(E x, z)
-        if converged:
+        if residual <= threshold:  # threshold == self.tolerance(E x, z)
+            converged = True
             status = "solved"
         else:
-            status = kernel.STATUS_NAMES[code] if code != kernel._SOLVED else "max_iter"
-        return Result(
-            x=row[:n],
-            z=row[n : n + p],
-            converged=converged,
-            status=status,
-            iterations=int(iterations),
-            residual=residual,
-            solve_time=0.0,
-            info={
-                "method": self.method,
-                "tolerance": threshold,
-                "primal_residual": primal,  # == problem.primal_residual(qp, x)
-                "dual_residual": dual,  # == problem.dual_residual(qp, x, z)
-            },
-        )
+            converged = False
+            kernel = _kernel()
+            code = int(code)
+            if code == kernel._NOT_CONVEX:
+                return _failed_shape(n, p, "not_strictly_convex")
+            status = "max_iter" if code == kernel._SOLVED else kernel.STATUS_NAMES[code]
+        result = _new(SDNResult)
+        result.__dict__ = {
+            "x": row[:n],
+            "z": row[n : n + p],
+            "converged": converged,
+            "status": status,
+            "iterations": int(iterations),
+            "residual": residual,
+            "solve_time": 0.0,
+            "_verdict": (self.method, threshold, primal, dual),
+        }
+        return result
 
     def solve_batch(
         self, qps: Sequence[QP], warm_starts: Sequence[WarmStart | None] | None = None
@@ -264,21 +255,16 @@ class SDNSolver(Solver):
         shapes = {(qp.n, qp.p) for qp in qps}
         if self.method != "implicit" or len(shapes) != 1 or not qps:
             return [self.solve(qp, ws) for qp, ws in zip(qps, warm_starts, strict=True)]
-        start = time.perf_counter()
+        start = _clock()
         (n, p) = shapes.pop()
         z0 = np.zeros((len(qps), p))
         for i, ws in enumerate(warm_starts):
             if ws is not None and np.shape(ws.z) == (p,) and np.all(np.isfinite(ws.z)):
                 z0[i] = ws.z
-        return self.solve_stacked(
-            np.stack([qp.W for qp in qps]),
-            np.stack([qp.c for qp in qps]),
-            np.stack([qp.E for qp in qps]).reshape(len(qps), p, n),
-            np.stack([qp.l for qp in qps]).reshape(len(qps), p),
-            np.stack([qp.h for qp in qps]).reshape(len(qps), p),
-            z0,
-            start,
+        data = np.concatenate(
+            [pack(q.W, q.c, q.E, q.l, q.h)[0] if q._packed is None else q._packed for q in qps]
         )
+        return self._run(data, n, p, z0, start)
 
     def solve_stacked(
         self,
@@ -302,17 +288,24 @@ class SDNSolver(Solver):
         start : float, optional
             ``time.perf_counter()`` the solve times count from; now by default.
         """
+        count, n = c.shape
+        data = np.concatenate((W.reshape(count, -1), c, E.reshape(count, -1), l, h), axis=1)
+        return self._run(data, n, l.shape[1], z0, start)
+
+    def _run(
+        self, data: np.ndarray, n: int, p: int, z0: np.ndarray, start: float | None
+    ) -> list[Result]:
+        """The compiled call on packed QPs ``data`` (B, K) (``problem.pack``), warm starts
+        ``z0`` (B, p); one ``Result`` per QP, each with the batch's time per QP."""
         if not _COMPILED[0]:
             compile_kernel()  # the first call of a process: before the timer starts
             start = None
         if start is None:
-            start = time.perf_counter()
-        count, n = c.shape
-        p = l.shape[1]
-        out = np.empty((count, n + p + _TAIL))
-        _implicit_batch(W, c, E, l, h, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
+            start = _clock()
+        out = np.empty((data.shape[0], n + p + _TAIL))
+        _implicit_batch(data, n, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
         results = [self._result(row, n, p) for row in out]
-        elapsed = (time.perf_counter() - start) / max(len(results), 1)
+        elapsed = (_clock() - start) / max(len(results), 1)
         for result in results:
             result.solve_time = elapsed
         return results
@@ -350,7 +343,36 @@ class _Network:
         return np.clip(w, self.l, self.h) - Ev, Ev, w
 
 
+class SDNResult(Result):
+    """The SDN's ``Result``: the same fields, its ``info`` built when first read.
+
+    ``info``: ``method``, ``tolerance`` (the residual's threshold), ``primal_residual`` (==
+    ``problem.primal_residual(qp, x)``) and ``dual_residual`` (== ``problem.dual_residual(qp,
+    x, z)``), all computed by the compiled call from the returned point.
+    """
+
+    @property
+    def info(self) -> dict:
+        d = self.__dict__
+        info = d.get("_info")
+        if info is None:
+            method, threshold, primal, dual = d["_verdict"]
+            info = d["_info"] = {
+                "method": method,
+                "tolerance": threshold,
+                "primal_residual": primal,
+                "dual_residual": dual,
+            }
+        return info
+
+    @info.setter
+    def info(self, value: dict) -> None:
+        self.__dict__["_info"] = value
+
+
 _TAIL = 6  # kernel output entries after x and z (see sdn_kernel._implicit_batch)
+_clock = time.perf_counter
+_new = object.__new__
 _implicit_batch = None  # sdn_kernel._implicit_batch once compile_kernel has run
 _NO_START = np.zeros((0, 0))  # z0 of a cold start: no rows
 _COMPILE_TIME = [0.0]
@@ -370,14 +392,12 @@ def compile_kernel() -> float:
     with _COMPILE_LOCK:
         if not _COMPILED[0]:
             start = time.perf_counter()
-            _implicit_batch = _kernel()._implicit_batch
-            W = np.eye(2)[None]
-            c = np.ones((1, 2))
-            lo = np.array([[0.0, -np.inf]])
-            hi = np.array([[1.0, np.inf]])
+            kernel = _kernel()._implicit_batch
+            data = pack(np.eye(2), np.ones(2), np.eye(2), np.array([0, -np.inf]), np.ones(2))
             out = np.empty((1, 2 + 2 + _TAIL))
-            _implicit_batch(W, c, W, lo, hi, _NO_START, 1e-9, 1e-9, 500, 1e-8, out)
+            kernel(data[0], 2, _NO_START, 1e-9, 1e-9, 500, 1e-8, out)
             _COMPILE_TIME[0] = time.perf_counter() - start
+            _implicit_batch = kernel  # (solve calls it once it is set: compiled by now)
             _COMPILED[0] = True
     return _COMPILE_TIME[0]
 

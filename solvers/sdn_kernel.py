@@ -144,10 +144,15 @@ def _converged(y, My, q, s, lo, ho, atol, rtol):  # pragma: no cover - compiled
 
 @_njit
 def _mv(Ct, v, out, w):  # pragma: no cover - compiled
-    """``out = Ct' Ct v`` (p,) through ``w = Ct v`` (n,): the scaled ``M v`` without ``M``."""
+    """``out = Ct' Ct v`` (p,) through ``w = Ct v`` (n,): the scaled ``M v`` without ``M``.
+    A zero ``v`` (a cold start, no linear rows) gives the same exact zeros without products."""
     n, p = Ct.shape
+    zero = True
     for i in range(p):
         out[i] = 0.0
+        zero = zero and v[i] == 0.0
+    if zero:
+        return
     for k in range(n):
         t = 0.0
         for i in range(p):
@@ -167,41 +172,72 @@ def _dot(Ct, i, j):  # pragma: no cover - compiled
 
 
 @_njit
-def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, dt0, out):  # pragma: no cover
-    """The ``implicit`` method on each of B stacked QPs (leading axis), into ``out``
-    (B, n + p + 6), made by the caller (returning new arrays costs more than a small solve).
+def _implicit_batch(data, n, z0s, atol, rtol, max_iter, dt0, out):  # pragma: no cover
+    """The ``implicit`` method on each of B packed QPs, into ``out`` (B, n + p + 6), made by
+    the caller (returning new arrays costs more than a small solve).
 
+    Row ``b`` of ``data`` (B, n n + n + p n + 2 p) is one QP packed as ``problem.QP`` keeps
+    it: ``W`` (n x n, row-major), ``c`` (n), ``E`` (p x n, row-major), ``l`` (p), ``h`` (p).
     Row ``b`` of ``out``: ``x`` (n), ``z`` (p), then the iterations, the status code, the
     residual recomputed from the returned point, its threshold ``atol + rtol max(1,
     ||E x||_inf)``, the primal and the dual residual (``_finish``). ``z0s`` (B, p) holds the
     warm starts; a non-finite row starts cold, and so does every QP when ``z0s`` has no rows.
 
     One function (not a loop calling a compiled solve): numba compiles a compiled callee on
-    its own and again inside its caller, which doubled the first-run compile time.
+    its own and again inside its caller, which doubled the first-run compile time. One
+    workspace for all of it (one allocation per call, not ~30 per QP).
+
+    Before anything is scaled, the start itself is judged by the verdict (``x = W^-1 (E' z0
+    - c)``): a warm start whose active set is still right is returned after a Cholesky of
+    ``W`` and a few products, with 0 iterations.
 
     ``M`` (p x p) is never formed: with ``L L' = W`` and ``Ct = L^-1 E' S`` (n x p),
     ``S M S = Ct' Ct``, so a product with it costs ``2 p n`` and an entry ``n``; the
     implicit step needs only the saturated rows' block. Every long inner loop runs along
     the rows of ``Ct`` (contiguous, length p).
     """
-    count, n = cs.shape
-    p = Es.shape[1]
+    count = out.shape[0]
+    p = out.shape[1] - n - 6
+    o_c = n * n
+    o_E = o_c + n
+    o_l = o_E + p * n
+    o_h = o_l + p
+    # the workspace: n x n (Lw, G), n x p (Ct), p x p (A, A0), 15 of p, 3 of n
+    ws = np.empty(2 * n * n + n * p + 2 * p * p + 15 * p + 3 * n)
+    Lw = ws[: n * n].reshape((n, n))
+    G = ws[n * n : 2 * n * n].reshape((n, n))
+    at = 2 * n * n
+    Ct = ws[at : at + n * p].reshape((n, p))
+    at += n * p
+    A = ws[at : at + p * p].reshape((p, p))
+    A0 = ws[at + p * p : at + 2 * p * p].reshape((p, p))
+    at += 2 * p * p
+    vec = ws[at : at + 15 * p].reshape((15, p))
+    z0, s, l, h, y, q, F, d = vec[0], vec[1], vec[2], vec[3], vec[4], vec[5], vec[6], vec[7]
+    rhs, g, My, MF, Md, y_try, My_try = vec[8], vec[9], vec[10], vec[11], vec[12], vec[13], vec[14]
+    step = d  # (d is not needed once the step is taken)
+    yd = rhs  # (rhs is filled after yd's last use)
+    at += 15 * p
+    cb = ws[at : at + n]
+    x = ws[at + n : at + 2 * n]
+    w = ws[at + 2 * n : at + 3 * n]
+    idx = np.empty(p, np.int64)
+    sat = np.empty(p, np.bool_)
     for q_index in range(count):
-        W = Ws[q_index]
-        c = cs[q_index]
-        E = Es[q_index]
-        lo = los[q_index]
-        ho = hos[q_index]
+        packed = data[q_index]
+        W = packed[:o_c].reshape((n, n))
+        c = packed[o_c:o_E]
+        E = packed[o_E:o_l].reshape((p, n))
+        lo = packed[o_l:o_h]
+        ho = packed[o_h : o_h + p]
         row = out[q_index]
-        z0 = np.zeros(p)
+        cold = True
         if z0s.shape[0] == count:
-            finite = True
+            cold = False
             for i in range(p):
-                finite = finite and np.isfinite(z0s[q_index, i])
-            if finite:
-                for i in range(p):
-                    z0[i] = z0s[q_index, i]
-        Lw = np.empty((n, n))
+                cold = cold or not np.isfinite(z0s[q_index, i])
+        for i in range(p):
+            z0[i] = 0.0 if cold else z0s[q_index, i]
         for i in range(n):
             for j in range(n):
                 Lw[i, j] = W[i, j]
@@ -210,10 +246,28 @@ def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, dt0, out): 
                 row[i] = np.nan
             row[n + p] = 0
             row[n + p + 1] = _NOT_CONVEX
+            row[n + p + 2] = np.inf  # (never within a threshold)
+            for i in range(n + p + 3, n + p + 6):
+                row[i] = np.nan
             continue
-        # Ct = L^-1 E' (forward substitution on all p columns at once; scaled below) and
-        # cb = L^-1 c: E W^-1 E' = Ct' Ct before scaling, q = Ct' cb, x = L^-T (Ct y - cb).
-        Ct = np.empty((n, p))
+        for i in range(n):
+            cb[i] = c[i]  # cb = L^-1 c
+        _forward(Lw, n, cb)
+        # The start as it is: x = L^-T (L^-1 E' z0 - cb), judged by the verdict.
+        for j in range(n):
+            w[j] = 0.0
+        if not cold:
+            for i in range(p):
+                for j in range(n):
+                    w[j] += E[i, j] * z0[i]
+            _forward(Lw, n, w)
+        for j in range(n):
+            x[j] = w[j] - cb[j]
+        _backward(Lw, n, x)
+        if _finish(W, c, E, lo, ho, x, z0, 0, _SOLVED, atol, rtol, row) or p == 0:
+            continue
+        # Ct = L^-1 E' (forward substitution on all p columns at once; scaled below):
+        # E W^-1 E' = Ct' Ct before scaling, q = Ct' cb, x = L^-T (Ct y - cb).
         for i in range(n):
             for j in range(p):
                 Ct[i, j] = E[j, i]
@@ -225,30 +279,19 @@ def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, dt0, out): 
                 lk = Lw[k, i]
                 for j in range(p):
                     Ct[k, j] -= lk * Ct[i, j]
-        cb = np.empty(n)
-        for i in range(n):
-            cb[i] = c[i]
-        _forward(Lw, n, cb)
-        x = np.empty(n)
-        if p == 0:
-            for i in range(n):
-                x[i] = -cb[i]
-            _backward(Lw, n, x)
-            _finish(W, c, E, lo, ho, x, z0, 0, _SOLVED, atol, rtol, row)
-            continue
         # Row scaling s: unit diagonal (Jacobi), then lambda_max(S M S) <= _LMAX, bounded by
         # min(||G||_F, max row sum of |G|) for G = sum_i s_i^2 c_i c_i' (n x n), which has the
         # nonzero eigenvalues of S M S.
-        s = np.zeros(p)
+        for i in range(p):
+            s[i] = 0.0
         for k in range(n):
             for i in range(p):
                 s[i] += Ct[k, i] * Ct[k, i]
         for i in range(p):
             s[i] = 1.0 / np.sqrt(s[i]) if s[i] > 1e-300 else 1.0
-        s2 = np.empty(p)
+        s2 = g  # (scratch until the iterations)
         for i in range(p):
             s2[i] = s[i] * s[i]
-        G = np.empty((n, n))
         for k in range(n):
             for j in range(k + 1):
                 t = 0.0
@@ -265,10 +308,6 @@ def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, dt0, out): 
                 r += abs(v)
             rowsum = max(rowsum, r)
         factor = np.sqrt(_LMAX / max(min(np.sqrt(frob), rowsum), 1e-300))
-        l = np.empty(p)
-        h = np.empty(p)
-        y = np.empty(p)
-        q = np.empty(p)
         for i in range(p):
             s[i] *= factor
             q[i] = 0.0
@@ -286,29 +325,14 @@ def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, dt0, out): 
         x_free = np.sqrt(x_free)
         sigma = 0.95 * (1.0 - _LMAX) / 2.0
 
-        A = np.empty((p, p))
-        A0 = np.empty((p, p))
-        idx = np.empty(p, np.int64)
-        sat = np.zeros(p, np.bool_)
-        F = np.empty(p)
-        d = np.empty(p)
-        rhs = np.empty(p)
-        g = np.empty(p)
-        My = np.empty(p)
-        MF = np.empty(p)
-        Md = np.empty(p)
-        y_try = np.empty(p)
-        My_try = np.empty(p)
-        step = np.empty(p)
-        yd = np.empty(p)
-        w = np.empty(n)
         mu = min(max(1.0 / dt0, _MU_MIN), _MU_MAX)  # dt0: the first implicit step, 1/mu
         last_certificate = False
         code = _MAX_ITER
         it = 0
         while it < max_iter:
             _mv(Ct, y, My, w)  # afresh each step (no drift from the line search's updates)
-            if _converged(y, My, q, s, lo, ho, atol, rtol):
+            # (the start itself failed the verdict above)
+            if it > 0 and _converged(y, My, q, s, lo, ho, atol, rtol):
                 code = _SOLVED
                 break
             it += 1
@@ -351,29 +375,41 @@ def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, dt0, out): 
             _backward(A, m, rhs)
             for a in range(m):
                 d[idx[a]] = rhs[a]
-            _mv(Ct, F, MF, w)
             _mv(Ct, d, Md, w)
-            # Mix with the Euler step until the envelope decreases enough (tau = 0 always does).
+            # The full step first (tau = 1); then mixes with the Euler step until the
+            # envelope decreases enough (tau = 0 always does), which need M F.
+            for i in range(p):
+                y_try[i] = y[i] + d[i]
+                My_try[i] = My[i] + Md[i]
             tau = 1.0
-            accepted = False
-            slack = 1e-13 * max(1.0, abs(phi))
-            for ls in range(_LINE_SEARCH):
+            accepted = _converged(y_try, My_try, q, s, lo, ho, atol, rtol)
+            if accepted:
+                # judged at once from the returned point (an M y afresh costs as much);
+                # should the verdict differ, the iterations go on from here
                 for i in range(p):
-                    y_try[i] = y[i] + (1.0 - tau) * F[i] + tau * d[i]
-                    My_try[i] = My[i] + (1.0 - tau) * MF[i] + tau * Md[i]
-                if ls == 0 and _converged(y_try, My_try, q, s, lo, ho, atol, rtol):
-                    accepted = True
-                else:
+                    d[i] = s[i] * y_try[i]
+                _point(Ct, y_try, cb, Lw, x)
+                if _finish(W, c, E, lo, ho, x, d, it, _SOLVED, atol, rtol, row):
+                    code = -1
+                    break
+            else:
+                _mv(Ct, F, MF, w)
+                slack = 1e-13 * max(1.0, abs(phi))
+                for ls in range(_LINE_SEARCH):
+                    if ls:
+                        for i in range(p):
+                            y_try[i] = y[i] + (1.0 - tau) * F[i] + tau * d[i]
+                            My_try[i] = My[i] + (1.0 - tau) * MF[i] + tau * Md[i]
                     phi_try, _ = _envelope(y_try, My_try, q, l, h)
                     accepted = phi_try <= phi - sigma * ff + slack
-                if accepted:
-                    break
-                tau *= 0.5
-            if not accepted:
-                tau = 0.0
-                for i in range(p):
-                    y_try[i] = y[i] + F[i]
-                    My_try[i] = My[i] + MF[i]
+                    if accepted:
+                        break
+                    tau *= 0.5
+                if not accepted:
+                    tau = 0.0
+                    for i in range(p):
+                        y_try[i] = y[i] + F[i]
+                        My_try[i] = My[i] + MF[i]
             big = 0.0
             for i in range(p):
                 step[i] = y_try[i] - y[i]
@@ -413,21 +449,30 @@ def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, dt0, out): 
                     code = _INFEASIBLE
                     break
                 last_certificate = certificate
-        z = np.empty(p)
+        if code == -1:  # written above
+            continue
         for i in range(p):
-            z[i] = s[i] * y[i]
-        for k in range(n):
-            t = -cb[k]
-            for i in range(p):
-                t += Ct[k, i] * y[i]
-            x[k] = t
-        _backward(Lw, n, x)
-        _finish(W, c, E, lo, ho, x, z, it, code, atol, rtol, row)
+            d[i] = s[i] * y[i]  # z
+        _point(Ct, y, cb, Lw, x)
+        _finish(W, c, E, lo, ho, x, d, it, code, atol, rtol, row)
+
+
+@_njit
+def _point(Ct, y, cb, Lw, x):  # pragma: no cover - compiled
+    """The network's output ``x = L^-T (Ct y - cb)`` (n) at the scaled state ``y`` (p)."""
+    n, p = Ct.shape
+    for k in range(n):
+        t = -cb[k]
+        for i in range(p):
+            t += Ct[k, i] * y[i]
+        x[k] = t
+    _backward(Lw, n, x)
 
 
 @_njit
 def _finish(W, c, E, lo, ho, x, z, it, code, atol, rtol, row):  # pragma: no cover - compiled
-    """Write one QP's answer and its verdict, recomputed from the returned point, to ``row``."""
+    """Write one QP's answer and its verdict, recomputed from the returned point, to ``row``;
+    True when the residual is within its threshold."""
     n = x.size
     p = z.size
     for i in range(n):
@@ -435,9 +480,11 @@ def _finish(W, c, E, lo, ho, x, z, it, code, atol, rtol, row):  # pragma: no cov
     for i in range(p):
         row[n + i] = z[i]
     res, ev_norm, primal, dual = _verdict(W, c, E, lo, ho, x, z)
+    threshold = atol + rtol * max(1.0, ev_norm)
     row[n + p] = it
     row[n + p + 1] = code
     row[n + p + 2] = res
-    row[n + p + 3] = atol + rtol * max(1.0, ev_norm)
+    row[n + p + 3] = threshold
     row[n + p + 4] = primal
     row[n + p + 5] = dual
+    return res <= threshold
