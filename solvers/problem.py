@@ -73,9 +73,9 @@ class QP:
         object.__setattr__(self, "l", l)
         object.__setattr__(self, "h", h)
 
-    #: The arrays in one block, shape (1, n n + n + p n + 2 p): ``W``, ``c``, ``E`` (both
-    #: row-major), ``l``, ``h``, of which the five attributes are views (made by ``QP(...)``;
-    #: None for ``QP.trusted``). The SDN's compiled solve takes this block whole.
+    #: The arrays in one flat block (``pack``): ``W``, ``c``, ``E`` (both row-major), ``l``,
+    #: ``h``, of which the five attributes are views (made by ``QP(...)``; None for
+    #: ``QP.trusted``). The SDN's compiled solve takes this block whole.
     _packed = None
 
     def __reduce__(self) -> tuple:
@@ -115,16 +115,15 @@ class QP:
 def pack(
     W: np.ndarray, c: np.ndarray, E: np.ndarray, l: np.ndarray, h: np.ndarray
 ) -> tuple[np.ndarray, ...]:
-    """``W`` (n, n), ``c`` (n,), ``E`` (p, n), ``l``, ``h`` (p,) copied into one block of
-    shape (1, n n + n + p n + 2 p) (floats, row-major), and views of it shaped as given:
-    ``(block, W, c, E, l, h)``."""
+    """``W`` (n, n), ``c`` (n,), ``E`` (p, n), ``l``, ``h`` (p,) copied into one flat block
+    of ``n n + n + p n + 2 p`` floats (``W`` and ``E`` row-major), and views of it shaped as
+    given: ``(block, W, c, E, l, h)``."""
     n = c.shape[0]
     p = l.shape[0]
     block = np.concatenate((W.reshape(-1), c, E.reshape(-1), l, h), dtype=float)
-    row = block.reshape(1, -1)
     at = n * n + n
     return (
-        row,
+        block,
         block[: n * n].reshape(n, n),
         block[n * n : at],
         block[at : at + p * n].reshape(p, n),

@@ -162,7 +162,7 @@ class SDNSolver(Solver):
             compile_kernel()
             kernel = _implicit_batch
         start = _clock()
-        packed = qp._packed  # (1, K): the QP's arrays in one block (QP(...) made it)
+        packed = qp._packed  # the QP's arrays in one flat block (QP(...) made it)
         c = qp.c
         l = qp.l
         if packed is None:  # a QP.trusted
@@ -173,10 +173,10 @@ class SDNSolver(Solver):
         if warm_start is not None:
             z_ws = getattr(warm_start, "z", None)
             if _shape(z_ws) == (p,) and _shape(getattr(warm_start, "x", None)) == (n,):
-                z0 = _c(z_ws)[None]
-        out = np.empty((1, n + p + _TAIL))
-        kernel(packed, n, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
-        result = self._result(out[0], n, p)
+                z0 = _c(z_ws)
+        out = np.empty(n + p + _TAIL)
+        kernel(packed, n, p, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
+        result = self._result(out, n, p)
         result.solve_time = _clock() - start
         return result
 
@@ -199,7 +199,7 @@ class SDNSolver(Solver):
         # the Python of the kernel's verdict (no compilation for this comparison method).
         _verdict = _kernel()._verdict  # (its Python: nothing is compiled for this method)
         res, ev_norm, primal, dual = getattr(_verdict, "py_func", _verdict)(
-            qp.W, qp.c, qp.E, qp.l, qp.h, x, z
+            qp.W, qp.c, qp.E, qp.l, qp.h, x, z, np.empty(qp.p), np.empty(qp.n)
         )
         threshold = self.atol + self.rtol * max(1.0, ev_norm)
         tail = np.array(
@@ -264,7 +264,7 @@ class SDNSolver(Solver):
         data = np.concatenate(
             [pack(q.W, q.c, q.E, q.l, q.h)[0] if q._packed is None else q._packed for q in qps]
         )
-        return self._run(data, n, p, z0, start)
+        return self._run(data, n, p, z0.reshape(-1), start)
 
     def solve_stacked(
         self,
@@ -290,21 +290,24 @@ class SDNSolver(Solver):
         """
         count, n = c.shape
         data = np.concatenate((W.reshape(count, -1), c, E.reshape(count, -1), l, h), axis=1)
-        return self._run(data, n, l.shape[1], z0, start)
+        z0 = np.ascontiguousarray(z0, dtype=float).reshape(-1)
+        return self._run(data.reshape(-1), n, l.shape[1], z0, start)
 
     def _run(
         self, data: np.ndarray, n: int, p: int, z0: np.ndarray, start: float | None
     ) -> list[Result]:
-        """The compiled call on packed QPs ``data`` (B, K) (``problem.pack``), warm starts
-        ``z0`` (B, p); one ``Result`` per QP, each with the batch's time per QP."""
+        """The compiled call on B packed QPs ``data`` (B K,) (``problem.pack`` one after the
+        other), warm starts ``z0`` (B p,); one ``Result`` per QP, each with the batch's time
+        per QP."""
         if not _COMPILED[0]:
             compile_kernel()  # the first call of a process: before the timer starts
             start = None
         if start is None:
             start = _clock()
-        out = np.empty((data.shape[0], n + p + _TAIL))
-        _implicit_batch(data, n, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
-        results = [self._result(row, n, p) for row in out]
+        count = data.size // (n * n + n + p * n + 2 * p)
+        out = np.empty(count * (n + p + _TAIL))
+        _implicit_batch(data, n, p, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
+        results = [self._result(row, n, p) for row in out.reshape(count, -1)]
         elapsed = (_clock() - start) / max(len(results), 1)
         for result in results:
             result.solve_time = elapsed
@@ -374,7 +377,7 @@ _TAIL = 6  # kernel output entries after x and z (see sdn_kernel._implicit_batch
 _clock = time.perf_counter
 _new = object.__new__
 _implicit_batch = None  # sdn_kernel._implicit_batch once compile_kernel has run
-_NO_START = np.zeros((0, 0))  # z0 of a cold start: no rows
+_NO_START = np.zeros(0)  # z0 of a cold start: empty
 _COMPILE_TIME = [0.0]
 _COMPILED = [False]
 _COMPILE_LOCK = threading.Lock()
@@ -394,8 +397,7 @@ def compile_kernel() -> float:
             start = time.perf_counter()
             kernel = _kernel()._implicit_batch
             data = pack(np.eye(2), np.ones(2), np.eye(2), np.array([0, -np.inf]), np.ones(2))
-            out = np.empty((1, 2 + 2 + _TAIL))
-            kernel(data[0], 2, _NO_START, 1e-9, 1e-9, 500, 1e-8, out)
+            kernel(data[0], 2, 2, _NO_START, 1e-9, 1e-9, 500, 1e-8, np.empty(2 + 2 + _TAIL))
             _COMPILE_TIME[0] = time.perf_counter() - start
             _implicit_batch = kernel  # (solve calls it once it is set: compiled by now)
             _COMPILED[0] = True

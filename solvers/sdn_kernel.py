@@ -47,26 +47,30 @@ except ImportError:  # pragma: no cover - numba is optional; pure Python is slow
 
 
 @_njit
-def _verdict(W, c, E, lo, ho, x, z):  # pragma: no cover - compiled
-    """``||E x - clip(E x - z, l, h)||_inf``, ``||E x||_inf``, primal and dual residuals."""
+def _verdict(W, c, E, lo, ho, x, z, ev, r):  # pragma: no cover - compiled
+    """``||E x - clip(E x - z, l, h)||_inf``, ``||E x||_inf``, primal and dual residuals;
+    ``E x`` left in ``ev`` (p), ``W x + c - E' z`` in ``r`` (n)."""
     res = 0.0
     ev_norm = 0.0
     primal = 0.0
     n = x.size
-    r = np.empty(n)  # W x + c - E' z
     for j in range(n):
         t = c[j]
         for k in range(n):
             t += W[j, k] * x[k]
         r[j] = t
     for i in range(E.shape[0]):
-        ev = 0.0
+        t = 0.0
         for j in range(n):
-            ev += E[i, j] * x[j]
-            r[j] -= E[i, j] * z[i]
-        res = max(res, abs(ev - min(max(ev - z[i], lo[i]), ho[i])))
-        ev_norm = max(ev_norm, abs(ev))
-        primal = max(primal, lo[i] - ev, ev - ho[i])
+            t += E[i, j] * x[j]
+        ev[i] = t
+        zi = z[i]
+        if zi != 0.0:  # (most rows are inactive; a zero changes no entry of r)
+            for j in range(n):
+                r[j] -= E[i, j] * zi
+        res = max(res, abs(t - min(max(t - zi, lo[i]), ho[i])))
+        ev_norm = max(ev_norm, abs(t))
+        primal = max(primal, lo[i] - t, t - ho[i])
     dual = 0.0
     for j in range(n):
         dual = max(dual, abs(r[j]))
@@ -172,72 +176,75 @@ def _dot(Ct, i, j):  # pragma: no cover - compiled
 
 
 @_njit
-def _implicit_batch(data, n, z0s, atol, rtol, max_iter, dt0, out):  # pragma: no cover
-    """The ``implicit`` method on each of B packed QPs, into ``out`` (B, n + p + 6), made by
-    the caller (returning new arrays costs more than a small solve).
+def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma: no cover
+    """The ``implicit`` method on each of B packed QPs of n variables and p rows, into
+    ``out`` (B (n + p + 6),), made by the caller (returning new arrays costs more than a
+    small solve). Every array is flat (1-D, C-contiguous): a single solve passes the QP's
+    own block, its warm start and its output row without a view made for the call.
 
-    Row ``b`` of ``data`` (B, n n + n + p n + 2 p) is one QP packed as ``problem.QP`` keeps
-    it: ``W`` (n x n, row-major), ``c`` (n), ``E`` (p x n, row-major), ``l`` (p), ``h`` (p).
-    Row ``b`` of ``out``: ``x`` (n), ``z`` (p), then the iterations, the status code, the
-    residual recomputed from the returned point, its threshold ``atol + rtol max(1,
-    ||E x||_inf)``, the primal and the dual residual (``_finish``). ``z0s`` (B, p) holds the
-    warm starts; a non-finite row starts cold, and so does every QP when ``z0s`` has no rows.
+    ``data`` (B K,), ``K = n n + n + p n + 2 p``: one QP after the other, each packed as
+    ``problem.QP`` keeps it: ``W`` (n x n, row-major), ``c`` (n), ``E`` (p x n, row-major),
+    ``l`` (p), ``h`` (p). ``out``, per QP: ``x`` (n), ``z`` (p), then the iterations, the
+    status code, the residual recomputed from the returned point, its threshold ``atol +
+    rtol max(1, ||E x||_inf)``, the primal and the dual residual (``_finish``). ``z0s`` (B
+    p,) holds the warm starts; a QP with a non-finite entry starts cold, and so does every
+    QP when ``z0s`` is empty.
 
     One function (not a loop calling a compiled solve): numba compiles a compiled callee on
-    its own and again inside its caller, which doubled the first-run compile time. One
-    workspace for all of it (one allocation per call, not ~30 per QP).
+    its own and again inside its caller, which doubled the first-run compile time. Two
+    allocations per call (not ~30 per QP): what the start and the trial step need, and the
+    iterations' workspace when a QP needs them.
 
     Before anything is scaled, the start itself is judged by the verdict (``x = W^-1 (E' z0
     - c)``): a warm start whose active set is still right is returned after a Cholesky of
-    ``W`` and a few products, with 0 iterations.
+    ``W`` and a few products, with 0 iterations. Then one linearly implicit step with an
+    infinite step size on the start's piece (see below), kept only when the verdict passes.
 
     ``M`` (p x p) is never formed: with ``L L' = W`` and ``Ct = L^-1 E' S`` (n x p),
     ``S M S = Ct' Ct``, so a product with it costs ``2 p n`` and an entry ``n``; the
     implicit step needs only the saturated rows' block. Every long inner loop runs along
     the rows of ``Ct`` (contiguous, length p).
     """
-    count = out.shape[0]
-    p = out.shape[1] - n - 6
+    width = n + p + 6
+    count = out.size // width
+    size = n * n + n + p * n + 2 * p
     o_c = n * n
     o_E = o_c + n
     o_l = o_E + p * n
     o_h = o_l + p
-    # the workspace: n x n (Lw, G), n x p (Ct), p x p (A, A0), 15 of p, 3 of n
-    ws = np.empty(2 * n * n + n * p + 2 * p * p + 15 * p + 3 * n)
-    Lw = ws[: n * n].reshape((n, n))
-    G = ws[n * n : 2 * n * n].reshape((n, n))
-    at = 2 * n * n
-    Ct = ws[at : at + n * p].reshape((n, p))
-    at += n * p
-    A = ws[at : at + p * p].reshape((p, p))
-    A0 = ws[at + p * p : at + 2 * p * p].reshape((p, p))
-    at += 2 * p * p
-    vec = ws[at : at + 15 * p].reshape((15, p))
-    z0, s, l, h, y, q, F, d = vec[0], vec[1], vec[2], vec[3], vec[4], vec[5], vec[6], vec[7]
-    rhs, g, My, MF, Md, y_try, My_try = vec[8], vec[9], vec[10], vec[11], vec[12], vec[13], vec[14]
-    step = d  # (d is not needed once the step is taken)
-    yd = rhs  # (rhs is filled after yd's last use)
-    at += 15 * p
-    cb = ws[at : at + n]
-    x = ws[at + n : at + 2 * n]
-    w = ws[at + 2 * n : at + 3 * n]
+    # what the start and the trial step need (one allocation), then the iterations'
+    # workspace, made when a QP needs them
+    small = np.empty(3 * n * n + 4 * n + 3 * p)
+    Lw = small[: n * n].reshape((n, n))
+    Vt = small[n * n : 2 * n * n].reshape((n, n))
+    Ms = small[2 * n * n : 3 * n * n].reshape((n, n))
+    at = 3 * n * n
+    cb = small[at : at + n]
+    x = small[at + n : at + 2 * n]
+    w = small[at + 2 * n : at + 3 * n]
+    u = small[at + 3 * n : at + 4 * n]
+    at += 4 * n
+    z0 = small[at : at + p]
+    evs = small[at + p : at + 2 * p]
+    zs = small[at + 2 * p : at + 3 * p]
     idx = np.empty(p, np.int64)
     sat = np.empty(p, np.bool_)
+    work = np.empty(0)
     for q_index in range(count):
-        packed = data[q_index]
+        packed = data[q_index * size : (q_index + 1) * size]
         W = packed[:o_c].reshape((n, n))
         c = packed[o_c:o_E]
         E = packed[o_E:o_l].reshape((p, n))
         lo = packed[o_l:o_h]
         ho = packed[o_h : o_h + p]
-        row = out[q_index]
+        row = out[q_index * width : (q_index + 1) * width]
         cold = True
-        if z0s.shape[0] == count:
+        if z0s.size == count * p:
             cold = False
             for i in range(p):
-                cold = cold or not np.isfinite(z0s[q_index, i])
+                cold = cold or not np.isfinite(z0s[q_index * p + i])
         for i in range(p):
-            z0[i] = 0.0 if cold else z0s[q_index, i]
+            z0[i] = 0.0 if cold else z0s[q_index * p + i]
         for i in range(n):
             for j in range(n):
                 Lw[i, j] = W[i, j]
@@ -258,14 +265,85 @@ def _implicit_batch(data, n, z0s, atol, rtol, max_iter, dt0, out):  # pragma: no
             w[j] = 0.0
         if not cold:
             for i in range(p):
-                for j in range(n):
-                    w[j] += E[i, j] * z0[i]
+                zi = z0[i]
+                if zi != 0.0:  # (a zero changes no entry)
+                    for j in range(n):
+                        w[j] += E[i, j] * zi
             _forward(Lw, n, w)
         for j in range(n):
             x[j] = w[j] - cb[j]
         _backward(Lw, n, x)
-        if _finish(W, c, E, lo, ho, x, z0, 0, _SOLVED, atol, rtol, row) or p == 0:
+        if _finish(W, c, E, lo, ho, x, z0, 0, _SOLVED, atol, rtol, row, evs, u) or p == 0:
             continue
+        # A trial step: the network's linearly implicit Euler step with an infinite step
+        # (dt = 1/mu, mu = 0) on the piece of the start (its saturated rows S: outside
+        # (l, h) at the start, or with a multiplier), which lands on that piece's
+        # equilibrium: z_S += (E_S W^-1 E_S')^-1 (bound_S - E_S x). Kept, as one iteration,
+        # when the verdict passes (the piece was the optimum's); else forgotten.
+        m = 0
+        for i in range(p):
+            zs[i] = z0[i]
+            if evs[i] <= lo[i] or (z0[i] > 0.0 and evs[i] < ho[i]):
+                bound = lo[i]
+            elif evs[i] >= ho[i] or z0[i] < 0.0:
+                bound = ho[i]
+            else:
+                continue
+            if m == n or not np.isfinite(bound):
+                m = n + 1  # (more rows than variables: E_S W^-1 E_S' is singular)
+                break
+            idx[m] = i
+            w[m] = bound - evs[i]
+            m += 1
+        if 0 < m <= n:
+            for a in range(m):
+                for j in range(n):
+                    Vt[a, j] = E[idx[a], j]
+                _forward(Lw, n, Vt[a])  # (L^-1 E_S')'
+                for b in range(a + 1):
+                    t = 0.0
+                    for j in range(n):
+                        t += Vt[a, j] * Vt[b, j]
+                    Ms[a, b] = t
+            if _chol(Ms, m):
+                _forward(Ms, m, w)
+                _backward(Ms, m, w)
+                for a in range(m):
+                    zs[idx[a]] += w[a]
+                for j in range(n):
+                    t = 0.0
+                    for a in range(m):
+                        t += Vt[a, j] * w[a]
+                    u[j] = t
+                _backward(Lw, n, u)
+                for j in range(n):
+                    x[j] += u[j]
+                if _finish(W, c, E, lo, ho, x, zs, 1, _SOLVED, atol, rtol, row, evs, u):
+                    continue
+        # The iterations, from the start.
+        need = n * n + n * p + 2 * p * p + 14 * p
+        if work.size < need:
+            work = np.empty(need)
+        G = work[: n * n].reshape((n, n))
+        at = n * n
+        Ct = work[at : at + n * p].reshape((n, p))
+        at += n * p
+        A = work[at : at + p * p].reshape((p, p))
+        A0 = work[at + p * p : at + 2 * p * p].reshape((p, p))
+        at += 2 * p * p
+        vec = work[at : at + 14 * p].reshape((14, p))
+        s, l, h, y, q, F, d = vec[0], vec[1], vec[2], vec[3], vec[4], vec[5], vec[6]
+        rhs, g, My, MF, Md, y_try, My_try = (
+            vec[7],
+            vec[8],
+            vec[9],
+            vec[10],
+            vec[11],
+            vec[12],
+            vec[13],
+        )
+        step = d  # (d is not needed once the step is taken)
+        yd = rhs  # (rhs is filled after yd's last use)
         # Ct = L^-1 E' (forward substitution on all p columns at once; scaled below):
         # E W^-1 E' = Ct' Ct before scaling, q = Ct' cb, x = L^-T (Ct y - cb).
         for i in range(n):
@@ -389,7 +467,7 @@ def _implicit_batch(data, n, z0s, atol, rtol, max_iter, dt0, out):  # pragma: no
                 for i in range(p):
                     d[i] = s[i] * y_try[i]
                 _point(Ct, y_try, cb, Lw, x)
-                if _finish(W, c, E, lo, ho, x, d, it, _SOLVED, atol, rtol, row):
+                if _finish(W, c, E, lo, ho, x, d, it, _SOLVED, atol, rtol, row, g, w):
                     code = -1
                     break
             else:
@@ -454,7 +532,7 @@ def _implicit_batch(data, n, z0s, atol, rtol, max_iter, dt0, out):  # pragma: no
         for i in range(p):
             d[i] = s[i] * y[i]  # z
         _point(Ct, y, cb, Lw, x)
-        _finish(W, c, E, lo, ho, x, d, it, code, atol, rtol, row)
+        _finish(W, c, E, lo, ho, x, d, it, code, atol, rtol, row, g, w)
 
 
 @_njit
@@ -470,16 +548,17 @@ def _point(Ct, y, cb, Lw, x):  # pragma: no cover - compiled
 
 
 @_njit
-def _finish(W, c, E, lo, ho, x, z, it, code, atol, rtol, row):  # pragma: no cover - compiled
+def _finish(W, c, E, lo, ho, x, z, it, code, atol, rtol, row, ev, r):  # pragma: no cover
     """Write one QP's answer and its verdict, recomputed from the returned point, to ``row``;
-    True when the residual is within its threshold."""
+    True when the residual is within its threshold. ``ev`` (p), ``r`` (n): scratch, left
+    holding ``E x`` and ``W x + c - E' z``."""
     n = x.size
     p = z.size
     for i in range(n):
         row[i] = x[i]
     for i in range(p):
         row[n + i] = z[i]
-    res, ev_norm, primal, dual = _verdict(W, c, E, lo, ho, x, z)
+    res, ev_norm, primal, dual = _verdict(W, c, E, lo, ho, x, z, ev, r)
     threshold = atol + rtol * max(1.0, ev_norm)
     row[n + p] = it
     row[n + p + 1] = code
