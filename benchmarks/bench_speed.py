@@ -85,9 +85,10 @@ class SDN(Direct):
         previous = self.last.get(robot) if warm else None
         start = time.perf_counter()
         r = self.solver.solve(qp, previous)
+        x, z, converged = r.x, r.z, r.converged  # (what a caller reads, inside the timer)
         seconds = time.perf_counter() - start
-        self.last[robot] = r if r.converged else None
-        return seconds, r.x, r.z, r.converged
+        self.last[robot] = r if converged else None
+        return seconds, x, z, converged
 
 
 class DAQP(Direct):
@@ -159,28 +160,49 @@ def make_solvers() -> list[Direct]:
 
 
 def scenario_qps(path: str, max_steps: int) -> list[tuple[str, QP]]:
-    """Every robot's QP of the SDN-driven closed loop, in order: (robot, QP)."""
+    """Every robot's QP of the SDN-driven closed loop, in order: (robot, QP), each made as a
+    user makes one (``QP(...)``, checked; the loop's own are ``QP.trusted``)."""
     scenario, _ = load_scenario(ROOT / path)
     qps: list[tuple[str, QP]] = []
-    loop = ClosedLoop(scenario, solver="sdn", on_qp=lambda name, k, qp, r: qps.append((name, qp)))
+
+    def keep(name: str, k: int, qp: QP, result: object) -> None:
+        qps.append((name, QP(W=qp.W, c=qp.c, E=qp.E, l=qp.l, h=qp.h)))
+
+    loop = ClosedLoop(scenario, solver="sdn", on_qp=keep)
     for _ in loop.run(min(scenario.simulation.steps, max_steps)):
         pass
     return qps
 
 
 def time_qps(qps: list[tuple[str, QP]], warm: bool, solvers: list[Direct]) -> dict[str, dict]:
+    """Median, p10, p90 (us) and solved rate of each solver on ``qps``.
+
+    After an untimed pass, the SDN and DAQP (the goal's pair) are timed interleaved QP by
+    QP, in alternating order, so that each follows the other and itself equally often;
+    OSQP (30-100x slower, and its solve evicts the caches the next call needs) is timed in
+    a pass of its own after them. (Interleaving all three in a rotation made the SDN
+    follow OSQP for 2 of 3 QPs and DAQP for 1 of 3, which inflated the SDN's median.)
+    """
     for s in solvers:  # untimed pass: caches, code paths, OSQP instances
         for robot, qp in qps:
             s.solve(qp, robot, warm)
     times = {s.name: [] for s in solvers}
     solved = {s.name: 0 for s in solvers}
+
+    def run(s: Direct, robot: str, qp: QP) -> None:
+        seconds, x, z, ok = s.solve(qp, robot, warm)
+        times[s.name].append(seconds)
+        accurate = primal_residual(qp, x) <= ACCURACY and dual_residual(qp, x, z) <= ACCURACY
+        solved[s.name] += bool(ok and accurate)
+
+    paired = [s for s in solvers if s.name in ("sdn", "daqp")]
     for k, (robot, qp) in enumerate(qps):
-        shift = k % len(solvers)
-        for s in solvers[shift:] + solvers[:shift]:
-            seconds, x, z, ok = s.solve(qp, robot, warm)
-            times[s.name].append(seconds)
-            accurate = primal_residual(qp, x) <= ACCURACY and dual_residual(qp, x, z) <= ACCURACY
-            solved[s.name] += bool(ok and accurate)
+        for s in paired if k % 2 == 0 else paired[::-1]:
+            run(s, robot, qp)
+    for s in solvers:
+        if s not in paired:
+            for robot, qp in qps:
+                run(s, robot, qp)
     return {
         name: {
             "median_us": 1e6 * float(np.median(t)),

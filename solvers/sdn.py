@@ -172,13 +172,15 @@ class SDNSolver(Solver):
         z0 = _NO_START
         if warm_start is not None:
             z_ws = getattr(warm_start, "z", None)
-            if _shape(z_ws) == (p,) and _shape(getattr(warm_start, "x", None)) == (n,):
+            x_ws = getattr(warm_start, "x", None)
+            if type(z_ws) is _ARRAY and type(x_ws) is _ARRAY:  # (the usual case, quickly)
+                if z_ws.shape == (p,) and x_ws.shape == (n,):
+                    z0 = z_ws if z_ws.dtype is _FLOAT and z_ws.flags.c_contiguous else _c(z_ws)
+            elif np.shape(z_ws) == (p,) and np.shape(x_ws) == (n,):
                 z0 = _c(z_ws)
         out = np.empty(n + p + _TAIL)
         kernel(packed, n, p, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
-        result = self._result(out, n, p)
-        result.solve_time = _clock() - start
-        return result
+        return _result(out, n, p, "implicit", start)
 
     def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
         if self.method == "implicit":
@@ -205,36 +207,7 @@ class SDNSolver(Solver):
         tail = np.array(
             [iterations, _kernel()._MAX_ITER, res, threshold, primal, dual], dtype=float
         )
-        return self._result(np.concatenate([x, z, tail]), qp.n, qp.p)
-
-    def _result(self, row: np.ndarray, n: int, p: int) -> Result:
-        """The ``Result`` of one kernel output row: ``x`` (n), ``z`` (p), then iterations,
-        status code, residual, its threshold, primal and dual residual (see
-        ``_implicit_batch``). ``converged`` is the kernel's verdict: the residual recomputed
-        from the returned point within the threshold."""
-        iterations, code, residual, threshold, primal, dual = row[n + p :].tolist()
-        if residual <= threshold:  # threshold == self.tolerance(E x, z)
-            converged = True
-            status = "solved"
-        else:
-            converged = False
-            kernel = _kernel()
-            code = int(code)
-            if code == kernel._NOT_CONVEX:
-                return _failed_shape(n, p, "not_strictly_convex")
-            status = "max_iter" if code == kernel._SOLVED else kernel.STATUS_NAMES[code]
-        result = _new(SDNResult)
-        result.__dict__ = {
-            "x": row[:n],
-            "z": row[n : n + p],
-            "converged": converged,
-            "status": status,
-            "iterations": int(iterations),
-            "residual": residual,
-            "solve_time": 0.0,
-            "_verdict": (self.method, threshold, primal, dual),
-        }
-        return result
+        return _result(np.concatenate([x, z, tail]), qp.n, qp.p, self.method, None)
 
     def solve_batch(
         self, qps: Sequence[QP], warm_starts: Sequence[WarmStart | None] | None = None
@@ -307,7 +280,7 @@ class SDNSolver(Solver):
         count = data.size // (n * n + n + p * n + 2 * p)
         out = np.empty(count * (n + p + _TAIL))
         _implicit_batch(data, n, p, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
-        results = [self._result(row, n, p) for row in out.reshape(count, -1)]
+        results = [_result(row, n, p, "implicit", None) for row in out.reshape(count, -1)]
         elapsed = (_clock() - start) / max(len(results), 1)
         for result in results:
             result.solve_time = elapsed
@@ -373,7 +346,42 @@ class SDNResult(Result):
         self.__dict__["_info"] = value
 
 
+def _result(row: np.ndarray, n: int, p: int, method: str, start: float | None) -> Result:
+    """The ``Result`` of one kernel output row: ``x`` (n), ``z`` (p), then iterations,
+    status code, residual, its threshold, primal and dual residual (see
+    ``_implicit_batch``). ``converged`` is the kernel's verdict: the residual recomputed
+    from the returned point within the threshold. ``solve_time``: seconds since ``start``
+    (``time.perf_counter``), 0 without one."""
+    iterations, code, residual, threshold, primal, dual = row[n + p :].tolist()
+    if residual <= threshold:  # threshold == SDNSolver.tolerance(E x, z)
+        converged = True
+        status = "solved"
+    else:
+        converged = False
+        kernel = _kernel()
+        code = int(code)
+        if code == kernel._NOT_CONVEX:
+            failed = _failed_shape(n, p, "not_strictly_convex")
+            failed.solve_time = 0.0 if start is None else _clock() - start
+            return failed
+        status = "max_iter" if code == kernel._SOLVED else kernel.STATUS_NAMES[code]
+    result = _new(SDNResult)
+    result.__dict__ = {
+        "x": row[:n],
+        "z": row[n : n + p],
+        "converged": converged,
+        "status": status,
+        "iterations": int(iterations),
+        "residual": residual,
+        "_verdict": (method, threshold, primal, dual),
+        "solve_time": 0.0 if start is None else _clock() - start,
+    }
+    return result
+
+
 _TAIL = 6  # kernel output entries after x and z (see sdn_kernel._implicit_batch)
+_ARRAY = np.ndarray
+_FLOAT = np.dtype(float)
 _clock = time.perf_counter
 _new = object.__new__
 _implicit_batch = None  # sdn_kernel._implicit_batch once compile_kernel has run

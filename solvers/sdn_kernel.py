@@ -227,8 +227,8 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     z0 = small[at : at + p]
     evs = small[at + p : at + 2 * p]
     zs = small[at + 2 * p : at + 3 * p]
-    idx = np.empty(p, np.int64)
-    sat = np.empty(p, np.bool_)
+    idx = np.empty(0, np.int64)  # (made at the first trial step)
+    sat = np.empty(0, np.bool_)  # (made with the iterations' workspace)
     work = np.empty(0)
     for q_index in range(count):
         packed = data[q_index * size : (q_index + 1) * size]
@@ -280,6 +280,8 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
         # (l, h) at the start, or with a multiplier), which lands on that piece's
         # equilibrium: z_S += (E_S W^-1 E_S')^-1 (bound_S - E_S x). Kept, as one iteration,
         # when the verdict passes (the piece was the optimum's); else forgotten.
+        if idx.size < p:
+            idx = np.empty(p, np.int64)
         m = 0
         for i in range(p):
             zs[i] = z0[i]
@@ -324,6 +326,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
         need = n * n + n * p + 2 * p * p + 14 * p
         if work.size < need:
             work = np.empty(need)
+            sat = np.empty(p, np.bool_)
         G = work[: n * n].reshape((n, n))
         at = n * n
         Ct = work[at : at + n * p].reshape((n, p))
