@@ -157,10 +157,10 @@ class SDNSolver(Solver):
         """
         if self.method != "implicit":
             return super().solve(qp, warm_start)
-        kernel = _implicit_batch
+        kernel = _SINGLE[0]
         if kernel is None:
             compile_kernel()
-            kernel = _implicit_batch
+            kernel = _SINGLE[0]
         start = _clock()
         packed = qp._packed  # the QP's arrays in one flat block (QP(...) made it)
         c = qp.c
@@ -332,7 +332,8 @@ class SDNResult(Result):
         d = self.__dict__
         info = d.get("_info")
         if info is None:
-            method, threshold, primal, dual = d["_verdict"]
+            method, row = d["_verdict"]
+            threshold, primal, dual = row[-3:].tolist()
             info = d["_info"] = {
                 "method": method,
                 "tolerance": threshold,
@@ -352,14 +353,15 @@ def _result(row: np.ndarray, n: int, p: int, method: str, start: float | None) -
     ``_implicit_batch``). ``converged`` is the kernel's verdict: the residual recomputed
     from the returned point within the threshold. ``solve_time``: seconds since ``start``
     (``time.perf_counter``), 0 without one."""
-    iterations, code, residual, threshold, primal, dual = row[n + p :].tolist()
-    if residual <= threshold:  # threshold == SDNSolver.tolerance(E x, z)
+    at = n + p
+    residual = row.item(at + 2)
+    if residual <= row.item(at + 3):  # the threshold, == SDNSolver.tolerance(E x, z)
         converged = True
         status = "solved"
     else:
         converged = False
         kernel = _kernel()
-        code = int(code)
+        code = int(row.item(at + 1))
         if code == kernel._NOT_CONVEX:
             failed = _failed_shape(n, p, "not_strictly_convex")
             failed.solve_time = 0.0 if start is None else _clock() - start
@@ -371,9 +373,9 @@ def _result(row: np.ndarray, n: int, p: int, method: str, start: float | None) -
         "z": row[n : n + p],
         "converged": converged,
         "status": status,
-        "iterations": int(iterations),
+        "iterations": int(row.item(at)),
         "residual": residual,
-        "_verdict": (method, threshold, primal, dual),
+        "_verdict": (method, row),  # (info: built from the row's tail when first read)
         "solve_time": 0.0 if start is None else _clock() - start,
     }
     return result
@@ -388,6 +390,7 @@ _implicit_batch = None  # sdn_kernel._implicit_batch once compile_kernel has run
 _NO_START = np.zeros(0)  # z0 of a cold start: empty
 _COMPILE_TIME = [0.0]
 _COMPILED = [False]
+_SINGLE = [None]  # _implicit_batch's compiled code for solve (_entry_point)
 _COMPILE_LOCK = threading.Lock()
 
 
@@ -405,11 +408,29 @@ def compile_kernel() -> float:
             start = time.perf_counter()
             kernel = _kernel()._implicit_batch
             data = pack(np.eye(2), np.ones(2), np.eye(2), np.array([0, -np.inf]), np.ones(2))
-            kernel(data[0], 2, 2, _NO_START, 1e-9, 1e-9, 500, 1e-8, np.empty(2 + 2 + _TAIL))
+            args = (data[0], 2, 2, _NO_START, 1e-9, 1e-9, 500, 1e-8, np.empty(2 + 2 + _TAIL))
+            kernel(*args)
             _COMPILE_TIME[0] = time.perf_counter() - start
+            _SINGLE[0] = _entry_point(kernel, args)
             _implicit_batch = kernel  # (solve calls it once it is set: compiled by now)
             _COMPILED[0] = True
     return _COMPILE_TIME[0]
+
+
+def _entry_point(kernel: object, args: tuple) -> object:
+    """The compiled code behind numba's dispatcher ``kernel`` for the types of ``args``,
+    callable without the dispatcher's type resolution of every argument (about 0.2 us of a
+    few-us solve); ``kernel`` itself without numba, or when numba's internals differ.
+
+    It checks no types: ``solve`` calls it only with the arrays it made or checked (flat,
+    C-contiguous floats), Python ints and the solver's options (floats and an int).
+    """
+    try:
+        from numba import typeof
+
+        return kernel.overloads[tuple(typeof(a) for a in args)].entry_point
+    except Exception:  # pragma: no cover - pure Python, or another numba
+        return kernel
 
 
 def _kernel() -> ModuleType:

@@ -257,21 +257,16 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
             for i in range(n + p + 3, n + p + 6):
                 row[i] = np.nan
             continue
-        for i in range(n):
-            cb[i] = c[i]  # cb = L^-1 c
-        _forward(Lw, n, cb)
-        # The start as it is: x = L^-T (L^-1 E' z0 - cb), judged by the verdict.
+        # The start as it is: x = W^-1 (E' z0 - c), judged by the verdict.
         for j in range(n):
-            w[j] = 0.0
+            x[j] = -c[j]
         if not cold:
             for i in range(p):
                 zi = z0[i]
                 if zi != 0.0:  # (a zero changes no entry)
                     for j in range(n):
-                        w[j] += E[i, j] * zi
-            _forward(Lw, n, w)
-        for j in range(n):
-            x[j] = w[j] - cb[j]
+                        x[j] += E[i, j] * zi
+        _forward(Lw, n, x)
         _backward(Lw, n, x)
         if _finish(W, c, E, lo, ho, x, z0, 0, _SOLVED, atol, rtol, row, evs, u) or p == 0:
             continue
@@ -323,6 +318,9 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                 if _finish(W, c, E, lo, ho, x, zs, 1, _SOLVED, atol, rtol, row, evs, u):
                     continue
         # The iterations, from the start.
+        for i in range(n):
+            cb[i] = c[i]  # cb = L^-1 c
+        _forward(Lw, n, cb)
         need = n * n + n * p + 2 * p * p + 14 * p
         if work.size < need:
             work = np.empty(need)
