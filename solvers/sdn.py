@@ -171,8 +171,11 @@ class SDNSolver(Solver):
         p = l.shape[0]
         z0 = _NO_START
         if warm_start is not None:
-            z_ws = getattr(warm_start, "z", None)
-            x_ws = getattr(warm_start, "x", None)
+            try:
+                z_ws = warm_start.z
+                x_ws = warm_start.x
+            except AttributeError:
+                z_ws = x_ws = None
             if type(z_ws) is _ARRAY and type(x_ws) is _ARRAY:  # (the usual case, quickly)
                 if z_ws.shape == (p,) and x_ws.shape == (n,):
                     z0 = z_ws if z_ws.dtype is _FLOAT and z_ws.flags.c_contiguous else _c(z_ws)
@@ -201,7 +204,7 @@ class SDNSolver(Solver):
         # the Python of the kernel's verdict (no compilation for this comparison method).
         _verdict = _kernel()._verdict  # (its Python: nothing is compiled for this method)
         res, ev_norm, primal, dual = getattr(_verdict, "py_func", _verdict)(
-            qp.W, qp.c, qp.E, qp.l, qp.h, x, z, np.empty(qp.p), np.empty(qp.n)
+            pack(qp.W, qp.c, qp.E, qp.l, qp.h)[0], qp.n, qp.p, x, z, np.empty(qp.p), np.empty(qp.n)
         )
         threshold = self.atol + self.rtol * max(1.0, ev_norm)
         tail = np.array(
@@ -329,13 +332,11 @@ class SDNResult(Result):
 
     @property
     def info(self) -> dict:
-        d = self.__dict__
-        info = d.get("_info")
+        info = self._info
         if info is None:
-            method, row = d["_verdict"]
-            threshold, primal, dual = row[-3:].tolist()
-            info = d["_info"] = {
-                "method": method,
+            threshold, primal, dual = self._row[-3:].tolist()
+            info = self._info = {
+                "method": self._method,
                 "tolerance": threshold,
                 "primal_residual": primal,
                 "dual_residual": dual,
@@ -344,7 +345,7 @@ class SDNResult(Result):
 
     @info.setter
     def info(self, value: dict) -> None:
-        self.__dict__["_info"] = value
+        self._info = value
 
 
 def _result(row: np.ndarray, n: int, p: int, method: str, start: float | None) -> Result:
@@ -367,17 +368,17 @@ def _result(row: np.ndarray, n: int, p: int, method: str, start: float | None) -
             failed.solve_time = 0.0 if start is None else _clock() - start
             return failed
         status = "max_iter" if code == kernel._SOLVED else kernel.STATUS_NAMES[code]
-    result = _new(SDNResult)
-    result.__dict__ = {
-        "x": row[:n],
-        "z": row[n : n + p],
-        "converged": converged,
-        "status": status,
-        "iterations": int(row.item(at)),
-        "residual": residual,
-        "_verdict": (method, row),  # (info: built from the row's tail when first read)
-        "solve_time": 0.0 if start is None else _clock() - start,
-    }
+    result = _new(SDNResult)  # (attributes set one by one: Python keeps them inline)
+    result.x = row[:n]
+    result.z = row[n : n + p]
+    result.converged = converged
+    result.status = status
+    result.iterations = int(row.item(at))
+    result.residual = residual
+    result._row = row  # (info: built from the row's tail when first read)
+    result._method = method
+    result._info = None
+    result.solve_time = 0.0 if start is None else _clock() - start
     return result
 
 

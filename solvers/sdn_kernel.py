@@ -47,30 +47,37 @@ except ImportError:  # pragma: no cover - numba is optional; pure Python is slow
 
 
 @_njit
-def _verdict(W, c, E, lo, ho, x, z, ev, r):  # pragma: no cover - compiled
-    """``||E x - clip(E x - z, l, h)||_inf``, ``||E x||_inf``, primal and dual residuals;
-    ``E x`` left in ``ev`` (p), ``W x + c - E' z`` in ``r`` (n)."""
+def _verdict(qp, n, p, x, z, ev, r):  # pragma: no cover - compiled
+    """``||E x - clip(E x - z, l, h)||_inf``, ``||E x||_inf``, primal and dual residuals of
+    the QP packed in ``qp`` (``problem.pack``; n variables, p rows); ``E x`` left in ``ev``
+    (p), ``W x + c - E' z`` in ``r`` (n)."""
+    o_c = n * n
+    o_E = o_c + n
+    o_l = o_E + p * n
+    o_h = o_l + p
     res = 0.0
     ev_norm = 0.0
     primal = 0.0
-    n = x.size
     for j in range(n):
-        t = c[j]
+        t = qp[o_c + j]
         for k in range(n):
-            t += W[j, k] * x[k]
+            t += qp[j * n + k] * x[k]
         r[j] = t
-    for i in range(E.shape[0]):
+    for i in range(p):
+        row = o_E + i * n
         t = 0.0
         for j in range(n):
-            t += E[i, j] * x[j]
+            t += qp[row + j] * x[j]
         ev[i] = t
         zi = z[i]
         if zi != 0.0:  # (most rows are inactive; a zero changes no entry of r)
             for j in range(n):
-                r[j] -= E[i, j] * zi
-        res = max(res, abs(t - min(max(t - zi, lo[i]), ho[i])))
+                r[j] -= qp[row + j] * zi
+        lo = qp[o_l + i]
+        ho = qp[o_h + i]
+        res = max(res, abs(t - min(max(t - zi, lo), ho)))
         ev_norm = max(ev_norm, abs(t))
-        primal = max(primal, lo[i] - t, t - ho[i])
+        primal = max(primal, lo - t, t - ho)
     dual = 0.0
     for j in range(n):
         dual = max(dual, abs(r[j]))
@@ -227,14 +234,14 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     z0 = small[at : at + p]
     evs = small[at + p : at + 2 * p]
     zs = small[at + 2 * p : at + 3 * p]
-    idx = np.empty(0, np.int64)  # (made at the first trial step)
-    sat = np.empty(0, np.bool_)  # (made with the iterations' workspace)
-    work = np.empty(0)
+    ints = np.empty(2 * p, np.int64)
+    idx = ints[:p]  # rows of the saturated set
+    sat = ints[p:]  # 1 where a row is saturated
+    work = small[:0]  # (no allocation until a QP needs the iterations)
     for q_index in range(count):
-        packed = data[q_index * size : (q_index + 1) * size]
-        W = packed[:o_c].reshape((n, n))
+        packed = data[q_index * size : (q_index + 1) * size]  # W[i, j] at i n + j
         c = packed[o_c:o_E]
-        E = packed[o_E:o_l].reshape((p, n))
+        E = packed[o_E:o_l]  # E[i, j] at i n + j
         lo = packed[o_l:o_h]
         ho = packed[o_h : o_h + p]
         row = out[q_index * width : (q_index + 1) * width]
@@ -247,7 +254,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
             z0[i] = 0.0 if cold else z0s[q_index * p + i]
         for i in range(n):
             for j in range(n):
-                Lw[i, j] = W[i, j]
+                Lw[i, j] = packed[i * n + j]
         if not _chol(Lw, n):
             for i in range(n + p):
                 row[i] = np.nan
@@ -265,18 +272,16 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                 zi = z0[i]
                 if zi != 0.0:  # (a zero changes no entry)
                     for j in range(n):
-                        x[j] += E[i, j] * zi
+                        x[j] += E[i * n + j] * zi
         _forward(Lw, n, x)
         _backward(Lw, n, x)
-        if _finish(W, c, E, lo, ho, x, z0, 0, _SOLVED, atol, rtol, row, evs, u) or p == 0:
+        if _finish(packed, n, p, x, z0, 0, _SOLVED, atol, rtol, row, evs, u) or p == 0:
             continue
         # A trial step: the network's linearly implicit Euler step with an infinite step
         # (dt = 1/mu, mu = 0) on the piece of the start (its saturated rows S: outside
         # (l, h) at the start, or with a multiplier), which lands on that piece's
         # equilibrium: z_S += (E_S W^-1 E_S')^-1 (bound_S - E_S x). Kept, as one iteration,
         # when the verdict passes (the piece was the optimum's); else forgotten.
-        if idx.size < p:
-            idx = np.empty(p, np.int64)
         m = 0
         for i in range(p):
             zs[i] = z0[i]
@@ -295,7 +300,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
         if 0 < m <= n:
             for a in range(m):
                 for j in range(n):
-                    Vt[a, j] = E[idx[a], j]
+                    Vt[a, j] = E[idx[a] * n + j]
                 _forward(Lw, n, Vt[a])  # (L^-1 E_S')'
                 for b in range(a + 1):
                     t = 0.0
@@ -315,7 +320,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                 _backward(Lw, n, u)
                 for j in range(n):
                     x[j] += u[j]
-                if _finish(W, c, E, lo, ho, x, zs, 1, _SOLVED, atol, rtol, row, evs, u):
+                if _finish(packed, n, p, x, zs, 1, _SOLVED, atol, rtol, row, evs, u):
                     continue
         # The iterations, from the start.
         for i in range(n):
@@ -324,7 +329,6 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
         need = n * n + n * p + 2 * p * p + 14 * p
         if work.size < need:
             work = np.empty(need)
-            sat = np.empty(p, np.bool_)
         G = work[: n * n].reshape((n, n))
         at = n * n
         Ct = work[at : at + n * p].reshape((n, p))
@@ -349,7 +353,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
         # E W^-1 E' = Ct' Ct before scaling, q = Ct' cb, x = L^-T (Ct y - cb).
         for i in range(n):
             for j in range(p):
-                Ct[i, j] = E[j, i]
+                Ct[i, j] = E[j * n + i]
         for i in range(n):
             inv = 1.0 / Lw[i, i]
             for j in range(p):
@@ -420,9 +424,10 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                 ev = My[i] - q[i]
                 F[i] = min(max(ev - y[i], l[i]), h[i]) - ev
                 wr = ev - _RHO * y[i]
-                sat[i] = not (l[i] < wr < h[i])
+                saturated = not (l[i] < wr < h[i])
+                sat[i] = saturated
                 yd[i] = 0.0
-                if sat[i]:
+                if saturated:
                     idx[m] = i
                     m += 1
                 else:
@@ -438,7 +443,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                     A0[a, b] = _dot(Ct, ia, idx[b])
             while True:
                 for i in range(p):
-                    d[i] = 0.0 if sat[i] else -y[i] / (1.0 + mu)
+                    d[i] = 0.0 if sat[i] != 0 else -y[i] / (1.0 + mu)
                 for a in range(m):
                     ia = idx[a]
                     ev = My[ia] - q[ia]
@@ -468,7 +473,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                 for i in range(p):
                     d[i] = s[i] * y_try[i]
                 _point(Ct, y_try, cb, Lw, x)
-                if _finish(W, c, E, lo, ho, x, d, it, _SOLVED, atol, rtol, row, g, w):
+                if _finish(packed, n, p, x, d, it, _SOLVED, atol, rtol, row, g, w):
                     code = -1
                     break
             else:
@@ -533,7 +538,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
         for i in range(p):
             d[i] = s[i] * y[i]  # z
         _point(Ct, y, cb, Lw, x)
-        _finish(W, c, E, lo, ho, x, d, it, code, atol, rtol, row, g, w)
+        _finish(packed, n, p, x, d, it, code, atol, rtol, row, g, w)
 
 
 @_njit
@@ -549,17 +554,15 @@ def _point(Ct, y, cb, Lw, x):  # pragma: no cover - compiled
 
 
 @_njit
-def _finish(W, c, E, lo, ho, x, z, it, code, atol, rtol, row, ev, r):  # pragma: no cover
+def _finish(qp, n, p, x, z, it, code, atol, rtol, row, ev, r):  # pragma: no cover - compiled
     """Write one QP's answer and its verdict, recomputed from the returned point, to ``row``;
-    True when the residual is within its threshold. ``ev`` (p), ``r`` (n): scratch, left
-    holding ``E x`` and ``W x + c - E' z``."""
-    n = x.size
-    p = z.size
+    True when the residual is within its threshold. ``qp``: the packed QP (``_verdict``);
+    ``ev`` (p), ``r`` (n): scratch, left holding ``E x`` and ``W x + c - E' z``."""
     for i in range(n):
         row[i] = x[i]
     for i in range(p):
         row[n + i] = z[i]
-    res, ev_norm, primal, dual = _verdict(W, c, E, lo, ho, x, z, ev, r)
+    res, ev_norm, primal, dual = _verdict(qp, n, p, x, z, ev, r)
     threshold = atol + rtol * max(1.0, ev_norm)
     row[n + p] = it
     row[n + p + 1] = code
