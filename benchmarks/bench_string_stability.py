@@ -15,9 +15,19 @@ rate up to 0.04 rad/s, growing speed along the path). Every robot starts in its 
 - ``plan``: each leader passes the poses its MPC of the same step predicts to its followers.
 
 Printed per depth and mode, for the last robot of the column after the first 2 s (the start
-transient of the leader's own acceleration): the peak deviation of its speed from the
-leader's speed at the same time (m/s) and the peak |distance error| to the robot ahead (m).
-String-stable: the peaks do not grow with the depth.
+transient of the leader's own acceleration): the peak deviation of its speed from the speed
+of the robot ahead (m/s), the peak |distance error| to the robot ahead (m), and, for
+reference, the peak deviation of its speed from the leader's (m/s) with that deviation at
+the end of the run. String-stable: the first two, each link's own errors, do not grow with
+the depth; the goal is depth 10's no larger than depth 1's with ``plan``.
+
+Why the robot ahead and not the leader: on a curve, a column of slots each 1 m behind its
+own leader is not a line of robots on one path. Every slot behind a turning robot swings
+out by the turn (its speed is ``sqrt(v^2 + (omega d)^2)``), so in the formed column each
+robot moves a little faster than the one ahead and the tenth about ``10 (omega d)^2 / 2v``
+(~5 mm/s here) faster than the leader, however well it holds its slot: the last column
+(``final speed gap to the leader``) shows it, with every distance error of the column
+below 0.1 mm by then.
 """
 
 from __future__ import annotations
@@ -65,22 +75,26 @@ def column(depth: int, information: str) -> Scenario:
 
 
 def peaks(depth: int, information: str) -> dict:
-    """Peak speed deviation (m/s) and peak |distance error| (m) of the column's last robot
+    """Peak speed deviations (m/s) and peak |distance error| (m) of the column's last robot
     after the first ``SETTLE_S`` seconds, with the run's wall time (s)."""
     loop = ClosedLoop(column(depth, information))
-    last = f"c{depth}"
-    speed_gap, distance_error, omega = [], [], []
+    last, ahead = f"c{depth}", "leader" if depth == 1 else f"c{depth - 1}"
+    gap_ahead, gap_root, distance_error, omega = [], [], [], []
     start = time.perf_counter()
     for record in loop.run():
         by_name = {r.name: r for r in record.robots}
         omega.append(max(abs(r.state[4]) for r in record.robots))
         if record.time < SETTLE_S - 1e-9:
             continue
-        speed_gap.append(abs(by_name[last].state[3] - by_name["leader"].state[3]))
+        speed = by_name[last].state[3]
+        gap_ahead.append(abs(speed - by_name[ahead].state[3]))
+        gap_root.append(speed - by_name["leader"].state[3])
         distance_error.append(abs(by_name[last].distance - by_name[last].desired_distance))
     return {
-        "peak_speed_deviation": float(np.max(speed_gap)),
+        "peak_speed_deviation_ahead": float(np.max(gap_ahead)),
         "peak_distance_error": float(np.max(distance_error)),
+        "peak_speed_deviation": float(np.max(np.abs(gap_root))),
+        "final_speed_gap_root": float(gap_root[-1]),
         "peak_abs_omega": float(np.max(omega)),
         "wall_s": time.perf_counter() - start,
     }
@@ -94,23 +108,26 @@ def main(argv: list[str] | None = None) -> int:
     depths = [int(d) for d in args.depths.split(",")]
     table: dict = {mode: {} for mode in MODES}
     print(
-        "| information | depth | peak speed deviation (m/s) | peak distance error (m) | "
-        "peak abs(omega) (rad/s) |"
+        "| information | depth | peak speed deviation from the robot ahead (m/s) | "
+        "peak distance error (m) | peak speed deviation from the leader (m/s) | "
+        "final speed gap to the leader (m/s) | peak abs(omega) (rad/s) |"
     )
-    print("|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     for mode in MODES:
         for depth in depths:
             row = peaks(depth, mode)
             table[mode][depth] = row
             print(
-                f"| {mode} | {depth} | {row['peak_speed_deviation']:.4f} | "
-                f"{row['peak_distance_error']:.4f} | {row['peak_abs_omega']:.3f} |",
+                f"| {mode} | {depth} | {row['peak_speed_deviation_ahead']:.4f} | "
+                f"{row['peak_distance_error']:.4f} | {row['peak_speed_deviation']:.4f} | "
+                f"{row['final_speed_gap_root']:+.4f} | {row['peak_abs_omega']:.3f} |",
                 flush=True,
             )
     plan = table["plan"]
     if 1 in plan and 10 in plan:
         stable = all(
-            plan[10][key] <= plan[1][key] for key in ("peak_speed_deviation", "peak_distance_error")
+            plan[10][key] <= plan[1][key]
+            for key in ("peak_speed_deviation_ahead", "peak_distance_error")
         )
         print(f"plan, depth 10 against depth 1: {'not larger' if stable else 'LARGER'}")
     if args.json:

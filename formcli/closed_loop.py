@@ -343,6 +343,7 @@ class ClosedLoop:
                         approach.time_constant_s,
                         approach.beyond_m,
                         np.deg2rad(approach.max_angle_deg),
+                        approach.min_speed_fraction,
                     )
                 references[followers] = slots
             nominal = du0[level]

@@ -239,6 +239,7 @@ def approach_references(
     time_constant: float,
     beyond: float,
     max_angle: float,
+    min_speed_fraction: float = 0.0,
 ) -> np.ndarray:
     """References (F, N + 1, 3) that lead each follower to its slot instead of asking for it.
 
@@ -248,7 +249,10 @@ def approach_references(
     decaying as ``exp(-t / T)``; the heading gains the angle of that approach,
     ``atan2(dc/dt, v + da/dt)`` with ``v`` the slot's speed. ``T`` is ``time_constant`` (s),
     or longer where the approach angle would exceed ``max_angle`` (rad): the robot turns at
-    about 1 rad/s^2 only, and a steep approach asks for a turn it cannot make. The decay is
+    about 1 rad/s^2 only, and a steep approach asks for a turn it cannot make. ``T`` also
+    grows so that a follower ahead of its slot is asked to move along at no less than
+    ``min_speed_fraction`` of the slot's speed (``v - a'/T >= f v``): giving a lead back
+    faster would ask it to brake to a stop or reverse. The decay is
     memoryless, so recomputing it at the next step from where the follower then is asks for
     the same path. Within ``beyond`` of the slot the references are the slots. Returns a new
     array.
@@ -263,6 +267,7 @@ def approach_references(
     step = np.diff(references[:, :, :2], axis=1)
     speed = np.maximum(np.min(np.hypot(step[..., 0], step[..., 1]), axis=1) / dt, 0.2)  # (F,)
     tau = np.maximum(time_constant, np.abs(across) / (speed * np.tan(max_angle)))
+    tau = np.maximum(tau, np.maximum(along, 0.0) / (speed * (1.0 - min_speed_fraction)))
     t = dt * np.arange(references.shape[1])[None, :]
     decay = np.exp(-t / tau[:, None])  # (F, N + 1)
     off_along, off_across = along[:, None] * decay, across[:, None] * decay

@@ -238,6 +238,20 @@ def test_approach_is_the_slot_near_it_and_decays_from_far():
     assert np.max(np.abs(out[1, :, 2])) <= np.deg2rad(30) + 1e-12
 
 
+@pytest.mark.parametrize("ahead", [0.5, 1.0, 2.0, 5.0])
+@pytest.mark.parametrize("fraction", [0.0, 0.5, 0.9])
+def test_approach_never_asks_a_follower_ahead_to_go_slower_than_the_fraction(ahead, fraction):
+    dt, N, speed = 0.05, 60, 1.0
+    slots = np.zeros((1, N + 1, 3))
+    slots[0, :, 0] = speed * dt * np.arange(N + 1)
+    poses = np.array([[ahead, 0.0, 0.0]])  # ahead of its slot, on its line
+    out = approach_references(slots, poses, dt, 1.0, 0.05, np.deg2rad(30), fraction)
+    along_speed = np.diff(out[0, :, 0]) / dt
+    # each step averages the decay's rate, steepest at t = 0: v - a'/T >= f v bounds them all
+    assert np.min(along_speed) >= fraction * speed - 1e-12
+    assert out[0, 0, 0] == pytest.approx(ahead - 0.05)
+
+
 @given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-np.pi, np.pi))
 @settings(max_examples=40, deadline=None)
 def test_approach_never_asks_for_more_than_the_offset(dx, dy, heading):

@@ -83,3 +83,47 @@ def test_an_unreachable_formation_is_not_reached_with_the_defaults():
     assert "follower2" in verdict.unsettled()
     assert verdict.robots["follower2"].settled_at_s is None
     assert outcome["torque"] <= 0.05 + TORQUE_SLACK
+
+
+#: Starts off the slot (1 m behind and 1 m to the right of the leader), as (along, across,
+#: heading, speed): m ahead of the slot, m to its left, deg, m/s; the leader at 1 m/s.
+OFF_SLOT_STARTS = [
+    (1.0, 0.0, 0.0, 1.0),
+    (-1.0, 0.0, 0.0, 1.0),
+    (1.0, 0.0, 25.0, 0.3),
+    (0.0, 1.0, 25.0, 0.3),
+    (0.0, -1.0, -25.0, 2.0),
+    (0.7, 0.7, -25.0, 1.0),
+    (-0.7, -0.7, 25.0, 0.6),
+]
+
+
+@pytest.mark.parametrize(("along", "across", "heading", "speed"), OFF_SLOT_STARTS)
+def test_a_follower_off_its_slot_forms_with_the_defaults(along, across, heading, speed):
+    """Up to 1 m and 25 deg off its slot and at other speeds, on the paper's curve: reached,
+    without spinning or reversing."""
+    data = {
+        "name": "off-slot",
+        "robots": [
+            {"name": "leader", "initial_state": {"x": 0.0, "speed": 1.0}},
+            {
+                "name": "f",
+                "initial_state": {
+                    "x": -1.0 + along,
+                    "y": -1.0 + across,
+                    "heading_deg": heading,
+                    "speed": speed,
+                },
+            },
+        ],
+        "formation": {
+            "followers": [{"name": "f", "leader": "leader", "distance": 2**0.5, "angle_deg": 135.0}]
+        },
+        "leader_reference": {"type": "straight_quadratic", "speed_x": 1.0},
+        "simulation": {"dt": 0.05, "duration": 12.0},
+    }
+    outcome = judge(Scenario.model_validate(data))
+    assert outcome["verdict"].reached, outcome["verdict"].line()
+    assert outcome["converged"]
+    assert outcome["omega"] <= OMEGA_MAX, outcome
+    assert outcome["speed"] >= SPEED_MIN, outcome

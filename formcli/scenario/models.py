@@ -189,7 +189,8 @@ class Approach(_Model):
     """An approach reference that leads a follower far from its slot toward it: the part of
     its along- and cross-track offset beyond ``beyond_m`` decays as
     ``exp(-t / time_constant_s)`` over the horizon, the approach angle at most
-    ``max_angle_deg``."""
+    ``max_angle_deg`` and, for a follower ahead of its slot, its speed along at least
+    ``min_speed_fraction`` of the slot's."""
 
     # (computed by formation.approach_references)
 
@@ -197,7 +198,7 @@ class Approach(_Model):
         1.0, description="Time constant of the approach's decay, > 0 (s)."
     )
     beyond_m: NonNegativeFloat = Field(
-        0.2,
+        0.05,
         description="Offsets (along, across) up to this are tracked as they are; only the "
         "part beyond it is approached (m).",
     )
@@ -207,6 +208,13 @@ class Approach(_Model):
         lt=90.0,
         description="Largest angle of the approach to the slot's heading (deg); the decay "
         "slows down to keep it.",
+    )
+    min_speed_fraction: float = Field(
+        0.5,
+        ge=0.0,
+        lt=1.0,
+        description="A follower ahead of its slot is led back at no less than this fraction "
+        "of the slot's speed, 0 <= f < 1 (1: dimensionless); the decay slows down to keep it.",
     )
 
 
@@ -346,12 +354,12 @@ class MPC(_Model):
         "heading in the frame of each reference pose; 'world', x, y and heading (the paper's).",
     )
     Q: Triple = Field(
-        (100.0, 500.0, 300.0),
+        (1000.0, 300.0, 250.0),
         description="Diagonal weight of the pose errors in error_frame ([along, cross, psi] "
         "or [x, y, psi]), each >= 0, not all 0 (1/m², 1/m², 1/rad²).",
     )
     speed_weights: Pair = Field(
-        (30.0, 1.0),
+        (30.0, 10.0),
         description="Weights of the speed and turn-rate errors at every step of the horizon, "
         "against the reference's own, each >= 0 (1/(m/s)², 1/(rad/s)²).",
     )
