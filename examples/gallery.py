@@ -3,6 +3,7 @@
     python examples/gallery.py                           # table only
     python examples/gallery.py --figure docs/figures/gallery.png
     python examples/gallery.py --variants                # one option changed at a time
+    python examples/gallery.py --beyond                  # starts beyond the gallery's
 
 Prints, per scenario, the verdict's settle time (the latest follower's ``settled_at_s``), the
 peak wheel torque, the peak |omega|, the lowest speed and the wall time of the run, as the
@@ -49,7 +50,11 @@ VARIANTS = {
     },
     "N = 60, Nu = 6, no blocking": {"mpc": {"move_blocking": "none"}},
     "`error_frame: world`": {"mpc": {"error_frame": "world"}},
-    "heading weight 50 (`Q: [100, 500, 50]`)": {"mpc": {"Q": [100, 500, 50]}},
+    "along-track weight 100 (`Q: [100, 300, 250]`)": {"mpc": {"Q": [100, 300, 250]}},
+    "heading weight 50 (`Q: [1000, 300, 50]`)": {"mpc": {"Q": [1000, 300, 50]}},
+    "the weights before (`Q: [100, 500, 300]`, `speed_weights: [30, 1]`)": {
+        "mpc": {"Q": [100, 500, 300], "speed_weights": [30, 1]}
+    },
     "`speed_weights: [0, 0]`": {"mpc": {"speed_weights": [0, 0]}},
     "`terminal_weights: [1000, 1000, 100, 10, 100]`": {
         "mpc": {"terminal_weights": [1000, 1000, 100, 10, 100]}
@@ -57,6 +62,8 @@ VARIANTS = {
     "`sqp_iterations: 3`": {"mpc": {"sqp_iterations": 3}},
     "`information: positions`": {"formation": {"information": "positions"}},
     "`approach: null`": {"formation": {"approach": None}},
+    "`approach.beyond_m: 0.2`": {"formation": {"approach": {"beyond_m": 0.2}}},
+    "`approach.min_speed_fraction: 0`": {"formation": {"approach": {"min_speed_fraction": 0}}},
     "`slot_heading: leader`": {"formation": {"slot_heading": "leader"}},
 }
 
@@ -74,7 +81,11 @@ def load(name: str, override: dict | None = None) -> Scenario:
 
 def run(name: str, override: dict | None = None) -> dict:
     """One gallery scenario run to its end: its verdict, peaks and trajectories."""
-    scenario = load(name, override)
+    return run_scenario(load(name, override), name)
+
+
+def run_scenario(scenario: Scenario, name: str) -> dict:
+    """``scenario`` run to its end: its verdict, peaks and trajectories."""
     loop = ClosedLoop(scenario)
     tracker = VerdictTracker(
         [f.name for f in scenario.formation.followers],
@@ -100,6 +111,7 @@ def run(name: str, override: dict | None = None) -> dict:
         "torque": float(np.max(np.abs(torques))),
         "omega": float(np.max(np.abs(states[:, :, 4]))),
         "speed": float(np.min(states[:, :, 3])),
+        "top_speed": float(np.max(states[:, :, 3])),
         "wall": wall,
         "xy": states[:, :, :2],
     }
@@ -135,6 +147,113 @@ def variants() -> str:
             settled = "not reached" if not r["reached"] else f"{r['settled']:.1f} s"
             cells.append(f"{settled}, {r['omega']:.2f}, {r['speed']:+.2f}")
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def off_slot(
+    along: float, across: float, heading_deg: float, speed: float, duration: float = 12.0
+) -> dict:
+    """Scenario data of one follower off its slot (1 m behind and 1 m to the right of a
+    leader at 1 m/s on the paper's curve): ``along`` m ahead of the slot, ``across`` m to its
+    left, heading ``heading_deg`` deg, at ``speed`` m/s."""
+    return {
+        "name": "off-slot",
+        "robots": [
+            {"name": "leader", "initial_state": {"x": 0.0, "speed": 1.0}},
+            {
+                "name": "f",
+                "initial_state": {
+                    "x": -1.0 + along,
+                    "y": -1.0 + across,
+                    "heading_deg": heading_deg,
+                    "speed": speed,
+                },
+            },
+        ],
+        "formation": {
+            "followers": [{"name": "f", "leader": "leader", "distance": 2**0.5, "angle_deg": 135.0}]
+        },
+        "leader_reference": {"type": "straight_quadratic", "speed_x": 1.0},
+        "simulation": {"dt": 0.05, "duration": duration},
+    }
+
+
+def off_slot_column(count: int = 6) -> dict:
+    """Scenario data of a column of ``count`` followers on the paper's path, each starting
+    0.2 m behind and 0.3 m to the left of its slot (1 m behind the robot ahead) at 0.8 m/s."""
+    robots = [{"name": "leader", "initial_state": {"x": 0.0, "speed": 0.8}}]
+    followers = []
+    for i in range(1, count + 1):
+        robots.append(
+            {"name": f"c{i}", "initial_state": {"x": -1.2 * i, "y": 0.3 * i, "speed": 0.8}}
+        )
+        ahead = "leader" if i == 1 else f"c{i - 1}"
+        followers.append({"name": f"c{i}", "leader": ahead, "distance": 1.0, "angle_deg": 90.0})
+    return {
+        "name": f"column{count + 1}-off-slot",
+        "robots": robots,
+        "formation": {"followers": followers},
+        "leader_reference": {"type": "straight_quadratic"},
+        "simulation": {"dt": 0.05, "duration": 20.0},
+    }
+
+
+def light_follower() -> dict:
+    """``off_slot(0, 1, 25, 1)`` with a follower of ``inertia: 0.3`` kg m^2 (turns 3x faster)."""
+    data = off_slot(0.0, 1.0, 25.0, 1.0)
+    data["robots"][1]["inertia"] = 0.3
+    return data
+
+
+def ending_path() -> dict:
+    """The paper's wedge on a waypoint path that ends (its leader stops at the last point)."""
+    scenario, _ = load_scenario(ROOT / "scenarios" / "paper.yaml")
+    data = {
+        "name": "ending-path",
+        "robots": [r.model_dump(include={"name", "initial_state"}) for r in scenario.robots],
+        "formation": {
+            "convention": scenario.formation.convention,
+            "followers": [f.model_dump() for f in scenario.formation.followers],
+        },
+        "leader_reference": {
+            "type": "waypoints",
+            "speed": 1.0,
+            "points": [[0.0, 0.0], [10.0, 0.0]],
+        },
+        "simulation": {"dt": 0.05, "duration": 15.0},
+    }
+    return data
+
+
+#: Starts beyond the gallery's (``--beyond``): label and scenario data.
+BEYOND = {
+    "a follower 1 m ahead of its slot (the paper's curve, leader at 1 m/s)": off_slot(1, 0, 0, 1),
+    "2 m ahead of its slot": off_slot(2, 0, 0, 1),
+    "2 m behind its slot": off_slot(-2, 0, 0, 1),
+    "1 m ahead and 25 deg off at 0.3 m/s": off_slot(1, 0, 25, 0.3),
+    "1 m to the left and 25 deg off at 0.3 m/s": off_slot(0, 1, 25, 0.3),
+    "1 m to the right and -25 deg off at 2 m/s": off_slot(0, -1, -25, 2),
+    "1.2 m to the left and 25 deg off at 1 m/s": off_slot(0, 1.2, 25, 1),
+    "a column of 7, each 0.2 m behind and 0.3 m beside its slot at 0.8 m/s": off_slot_column(),
+    "1 m to the left and 25 deg off, `inertia: 0.3` (turns 3 times faster)": light_follower(),
+    "the paper's wedge on a waypoint path that ends at 10 m": ending_path(),
+}
+
+
+def beyond() -> str:
+    """The table of the starts beyond the gallery."""
+    lines = [
+        "| start | reached | settled at (s) | peak \\|omega\\| (rad/s) | lowest speed (m/s) | "
+        "highest speed (m/s) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for label, data in BEYOND.items():
+        r = run_scenario(Scenario.model_validate(data), label)
+        settled = "never" if r["settled"] is None else f"{r['settled']:.2f}"
+        lines.append(
+            f"| {label} | {'yes' if r['reached'] else 'NO'} | {settled} | {r['omega']:.2f} | "
+            f"{r['speed']:+.2f} | {r['top_speed']:+.2f} |"
+        )
     return "\n".join(lines)
 
 
@@ -178,7 +297,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--variants", action="store_true", help="one option changed at a time (slow)"
     )
+    parser.add_argument(
+        "--beyond", action="store_true", help="the starts beyond the gallery's (docs/FORMATIONS.md)"
+    )
     args = parser.parse_args(argv)
+    if args.beyond:
+        print(beyond())
+        return 0
     if args.variants:
         print(variants())
         return 0

@@ -10,10 +10,12 @@ the slowest, about a third of this file's time.
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
 import yaml
-from paths import SCENARIOS
+from paths import ROOT, SCENARIOS
 
 from formcli.closed_loop import ClosedLoop
 from formcli.scenario import Scenario, load_scenario
@@ -54,18 +56,21 @@ def judge(scenario: Scenario) -> dict:
     }
 
 
+def assert_formed(outcome: dict) -> None:
+    """Reached, every QP converged, no spinning or reversing, the default torque limits."""
+    assert outcome["verdict"].reached, outcome["verdict"].line()
+    assert outcome["converged"]
+    assert outcome["omega"] <= OMEGA_MAX, outcome
+    assert outcome["speed"] >= SPEED_MIN, outcome
+    assert outcome["torque"] <= TORQUE_MAX + TORQUE_SLACK, outcome
+
+
 @pytest.mark.parametrize("name", GALLERY)
 def test_gallery_scenario_forms_with_the_defaults(name):
     path = SCENARIOS / f"{name}.yaml"
     assert "mpc" not in yaml.safe_load(path.read_text(encoding="utf-8"))
     scenario, _ = load_scenario(path)
-    outcome = judge(scenario)
-    verdict = outcome["verdict"]
-    assert verdict.reached, verdict.line()
-    assert outcome["converged"]
-    assert outcome["omega"] <= OMEGA_MAX, outcome
-    assert outcome["speed"] >= SPEED_MIN, outcome
-    assert outcome["torque"] <= TORQUE_MAX + TORQUE_SLACK, outcome
+    assert_formed(judge(scenario))
 
 
 def test_an_unreachable_formation_is_not_reached_with_the_defaults():
@@ -85,8 +90,8 @@ def test_an_unreachable_formation_is_not_reached_with_the_defaults():
     assert outcome["torque"] <= 0.05 + TORQUE_SLACK
 
 
-#: Starts off the slot (1 m behind and 1 m to the right of the leader), as (along, across,
-#: heading, speed): m ahead of the slot, m to its left, deg, m/s; the leader at 1 m/s.
+#: Starts off the slot as (along, across, heading, speed): m ahead of the slot, m to its
+#: left, deg, m/s; the leader at 1 m/s (``examples/gallery.py``'s ``off_slot``).
 OFF_SLOT_STARTS = [
     (1.0, 0.0, 0.0, 1.0),
     (-1.0, 0.0, 0.0, 1.0),
@@ -98,32 +103,23 @@ OFF_SLOT_STARTS = [
 ]
 
 
+@pytest.fixture(scope="module")
+def gallery():
+    path = ROOT / "examples" / "gallery.py"
+    spec = importlib.util.spec_from_file_location("gallery", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 @pytest.mark.parametrize(("along", "across", "heading", "speed"), OFF_SLOT_STARTS)
-def test_a_follower_off_its_slot_forms_with_the_defaults(along, across, heading, speed):
+def test_a_follower_off_its_slot_forms_with_the_defaults(gallery, along, across, heading, speed):
     """Up to 1 m and 25 deg off its slot and at other speeds, on the paper's curve: reached,
     without spinning or reversing."""
-    data = {
-        "name": "off-slot",
-        "robots": [
-            {"name": "leader", "initial_state": {"x": 0.0, "speed": 1.0}},
-            {
-                "name": "f",
-                "initial_state": {
-                    "x": -1.0 + along,
-                    "y": -1.0 + across,
-                    "heading_deg": heading,
-                    "speed": speed,
-                },
-            },
-        ],
-        "formation": {
-            "followers": [{"name": "f", "leader": "leader", "distance": 2**0.5, "angle_deg": 135.0}]
-        },
-        "leader_reference": {"type": "straight_quadratic", "speed_x": 1.0},
-        "simulation": {"dt": 0.05, "duration": 12.0},
-    }
-    outcome = judge(Scenario.model_validate(data))
-    assert outcome["verdict"].reached, outcome["verdict"].line()
-    assert outcome["converged"]
-    assert outcome["omega"] <= OMEGA_MAX, outcome
-    assert outcome["speed"] >= SPEED_MIN, outcome
+    data = gallery.off_slot(along, across, heading, speed)
+    assert_formed(judge(Scenario.model_validate(data)))
+
+
+def test_a_column_off_its_slots_forms_with_the_defaults(gallery):
+    """Seven robots, every follower 0.2 m behind and 0.3 m beside its slot."""
+    assert_formed(judge(Scenario.model_validate(gallery.off_slot_column())))
