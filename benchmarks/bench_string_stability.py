@@ -2,13 +2,16 @@
 
     python benchmarks/bench_string_stability.py          # depths 1, 2, 5, 10, both modes
     python benchmarks/bench_string_stability.py --json out.json
+    python benchmarks/bench_string_stability.py --path circle   # or waypoints
 
 A column of ``depth`` followers, each 1 m behind the robot ahead (``angle_deg: 90`` in the
 lateral convention), follows a leader that starts at 0.6 m/s and accelerates to its
 reference's 1 m/s while the reference turns onto the parabola ``y = 0.02 (x - 3)^2`` (turn
 rate up to 0.04 rad/s, growing speed along the path). Every robot starts in its slot at
 0.6 m/s. The scenario has no ``mpc`` section (the default controller); only
-``formation.information`` changes between the two runs of each depth:
+``formation.information`` changes between the two runs of each depth. ``--path circle``
+(a 10 m circle entered from the start, a step in curvature) and ``--path waypoints`` (an S
+of lines and 6 m arcs) run the same columns on harder paths; the goal is the parabola's.
 
 - ``positions``: each follower extrapolates its leader from its two last measured poses
   (the paper);
@@ -45,13 +48,48 @@ from formcli.scenario import Scenario
 DEPTHS = (1, 2, 5, 10)
 MODES = ("positions", "plan")
 SETTLE_S = 2.0
-DURATION_S = 15.0
 START_SPEED = 0.6  # m/s
 CURVATURE = 0.02  # 1/m
 
+#: The leader's reference and the run's duration (s) of each ``--path``; every path starts
+#: at the origin heading along +x. ``parabola`` is the goal's.
+PATHS = {
+    "parabola": (
+        {
+            "type": "straight_quadratic",
+            "speed_x": 1.0,
+            "curve_start_x": 3.0,
+            "curvature": CURVATURE,
+        },
+        15.0,
+    ),
+    # a 10 m circle entered from the start: a step of 0.1 1/m in curvature
+    "circle": (
+        {
+            "type": "circle",
+            "center": [0.0, 10.0],
+            "radius": 10.0,
+            "speed": 1.0,
+            "start_angle_deg": -90.0,
+        },
+        20.0,
+    ),
+    # an S of straight lines and 6 m arcs
+    "waypoints": (
+        {
+            "type": "waypoints",
+            "speed": 1.0,
+            "turn_radius": 6.0,
+            "points": [[0, 0], [10, 0], [20, 8], [30, 8], [40, 0], [60, 0]],
+        },
+        40.0,
+    ),
+}
 
-def column(depth: int, information: str) -> Scenario:
-    """The column scenario of ``depth`` followers."""
+
+def column(depth: int, information: str, path: str = "parabola") -> Scenario:
+    """The column scenario of ``depth`` followers behind a leader on ``path``."""
+    reference, duration = PATHS[path]
     robots = [{"name": "leader", "initial_state": {"x": 0.0, "speed": START_SPEED}}]
     followers = []
     for i in range(1, depth + 1):
@@ -60,24 +98,19 @@ def column(depth: int, information: str) -> Scenario:
         followers.append({"name": f"c{i}", "leader": ahead, "distance": 1.0, "angle_deg": 90.0})
     return Scenario.model_validate(
         {
-            "name": f"column{depth}-{information}",
+            "name": f"column{depth}-{information}-{path}",
             "robots": robots,
             "formation": {"followers": followers, "information": information},
-            "leader_reference": {
-                "type": "straight_quadratic",
-                "speed_x": 1.0,
-                "curve_start_x": 3.0,
-                "curvature": CURVATURE,
-            },
-            "simulation": {"dt": 0.05, "duration": DURATION_S},
+            "leader_reference": reference,
+            "simulation": {"dt": 0.05, "duration": duration},
         }
     )
 
 
-def peaks(depth: int, information: str) -> dict:
+def peaks(depth: int, information: str, path: str = "parabola") -> dict:
     """Peak speed deviations (m/s) and peak |distance error| (m) of the column's last robot
     after the first ``SETTLE_S`` seconds, with the run's wall time (s)."""
-    loop = ClosedLoop(column(depth, information))
+    loop = ClosedLoop(column(depth, information, path))
     last, ahead = f"c{depth}", "leader" if depth == 1 else f"c{depth - 1}"
     gap_ahead, gap_root, distance_error, omega = [], [], [], []
     start = time.perf_counter()
@@ -104,6 +137,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", help="also write the figures to this JSON file")
     parser.add_argument("--depths", default=",".join(map(str, DEPTHS)))
+    parser.add_argument(
+        "--path", choices=sorted(PATHS), default="parabola", help="the leader's path"
+    )
     args = parser.parse_args(argv)
     depths = [int(d) for d in args.depths.split(",")]
     table: dict = {mode: {} for mode in MODES}
@@ -115,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|---|")
     for mode in MODES:
         for depth in depths:
-            row = peaks(depth, mode)
+            row = peaks(depth, mode, args.path)
             table[mode][depth] = row
             print(
                 f"| {mode} | {depth} | {row['peak_speed_deviation_ahead']:.4f} | "
