@@ -10,12 +10,10 @@ the slowest, about a third of this file's time.
 
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 import pytest
 import yaml
-from paths import ROOT, SCENARIOS
+from paths import SCENARIOS, load_script
 
 from formcli.closed_loop import ClosedLoop
 from formcli.scenario import Scenario, load_scenario
@@ -105,11 +103,7 @@ OFF_SLOT_STARTS = [
 
 @pytest.fixture(scope="module")
 def gallery():
-    path = ROOT / "examples" / "gallery.py"
-    spec = importlib.util.spec_from_file_location("gallery", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("examples/gallery.py")
 
 
 @pytest.mark.parametrize(("along", "across", "heading", "speed"), OFF_SLOT_STARTS)

@@ -8,19 +8,13 @@ peak |distance error|) must be no larger at depth 10 than at depth 1.
 
 from __future__ import annotations
 
-import importlib.util
-
 import pytest
-from paths import ROOT
+from paths import load_script
 
 
 @pytest.fixture(scope="module")
 def bench():
-    path = ROOT / "benchmarks" / "bench_string_stability.py"
-    spec = importlib.util.spec_from_file_location("bench_string_stability", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("benchmarks/bench_string_stability.py")
 
 
 @pytest.mark.parametrize("key", ["peak_speed_deviation_ahead", "peak_distance_error"])
