@@ -193,14 +193,14 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     ``problem.QP`` keeps it: ``W`` (n x n, row-major), ``c`` (n), ``E`` (p x n, row-major),
     ``l`` (p), ``h`` (p). ``out``, per QP: ``x`` (n), ``z`` (p), then the iterations, the
     status code, the residual recomputed from the returned point, its threshold ``atol +
-    rtol max(1, ||E x||_inf)``, the primal and the dual residual (``_finish``). ``z0s`` (B
+    rtol max(1, ||E x||_inf)``, the primal and the dual residual (``_verdict``). ``z0s`` (B
     p,) holds the warm starts; a QP with a non-finite entry starts cold, and so does every
     QP when ``z0s`` is empty.
 
     One function (not a loop calling a compiled solve): numba compiles a compiled callee on
     its own and again inside its caller, which doubled the first-run compile time. Two
-    allocations per call (not ~30 per QP): what the start and the trial step need, and the
-    iterations' workspace when a QP needs them.
+    allocations per call for what the start and the trial step need; the iterations
+    allocate their own arrays (carving them from one block compiled 0.4 s slower).
 
     Before anything is scaled, the start itself is judged by the verdict (``x = W^-1 (E' z0
     - c)``): a warm start whose active set is still right is returned after a Cholesky of
@@ -219,8 +219,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     o_E = o_c + n
     o_l = o_E + p * n
     o_h = o_l + p
-    # what the start and the trial step need (one allocation), then the iterations'
-    # workspace, made when a QP needs them
+    # what the start and the trial step need (one allocation)
     small = np.empty(3 * n * n + 4 * n + 3 * p)
     Lw = small[: n * n].reshape((n, n))
     Vt = small[n * n : 2 * n * n].reshape((n, n))
@@ -237,7 +236,6 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     ints = np.empty(2 * p, np.int64)
     idx = ints[:p]  # rows of the saturated set
     sat = ints[p:]  # 1 where a row is saturated
-    work = small[:0]  # (no allocation until a QP needs the iterations)
     for q_index in range(count):
         packed = data[q_index * size : (q_index + 1) * size]  # W[i, j] at i n + j
         c = packed[o_c:o_E]
@@ -275,217 +273,227 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                         x[j] += E[i * n + j] * zi
         _forward(Lw, n, x)
         _backward(Lw, n, x)
-        if _finish(packed, n, p, x, z0, 0, _SOLVED, atol, rtol, row, evs, u) or p == 0:
-            continue
-        # A trial step: the network's linearly implicit Euler step with an infinite step
-        # (dt = 1/mu, mu = 0) on the piece of the start (its saturated rows S: outside
-        # (l, h) at the start, or with a multiplier), which lands on that piece's
-        # equilibrium: z_S += (E_S W^-1 E_S')^-1 (bound_S - E_S x). Kept, as one iteration,
-        # when the verdict passes (the piece was the optimum's); else forgotten.
-        m = 0
+        # One verdict for every answer: the start, then a trial step, then the iterations,
+        # each tried only when the one before fails it (x, zs: the answer to judge). (The
+        # verdict and the trial step are written out here, not called: numba compiles a
+        # compiled callee on its own and again inside its caller.)
+        it = 0
+        code = _SOLVED
         for i in range(p):
             zs[i] = z0[i]
-            if evs[i] <= lo[i] or (z0[i] > 0.0 and evs[i] < ho[i]):
-                bound = lo[i]
-            elif evs[i] >= ho[i] or z0[i] < 0.0:
-                bound = ho[i]
-            else:
-                continue
-            if m == n or not np.isfinite(bound):
-                m = n + 1  # (more rows than variables: E_S W^-1 E_S' is singular)
-                break
-            idx[m] = i
-            w[m] = bound - evs[i]
-            m += 1
-        if 0 < m <= n:
-            for a in range(m):
-                for j in range(n):
-                    Vt[a, j] = E[idx[a] * n + j]
-                _forward(Lw, n, Vt[a])  # (L^-1 E_S')'
-                for b in range(a + 1):
-                    t = 0.0
-                    for j in range(n):
-                        t += Vt[a, j] * Vt[b, j]
-                    Ms[a, b] = t
-            if _chol(Ms, m):
-                _forward(Ms, m, w)
-                _backward(Ms, m, w)
-                for a in range(m):
-                    zs[idx[a]] += w[a]
-                for j in range(n):
-                    t = 0.0
-                    for a in range(m):
-                        t += Vt[a, j] * w[a]
-                    u[j] = t
-                _backward(Lw, n, u)
-                for j in range(n):
-                    x[j] += u[j]
-                if _finish(packed, n, p, x, zs, 1, _SOLVED, atol, rtol, row, evs, u):
-                    continue
-        # The iterations, from the start.
-        for i in range(n):
-            cb[i] = c[i]  # cb = L^-1 c
-        _forward(Lw, n, cb)
-        need = n * n + n * p + 2 * p * p + 14 * p
-        if work.size < need:
-            work = np.empty(need)
-        G = work[: n * n].reshape((n, n))
-        at = n * n
-        Ct = work[at : at + n * p].reshape((n, p))
-        at += n * p
-        A = work[at : at + p * p].reshape((p, p))
-        A0 = work[at + p * p : at + 2 * p * p].reshape((p, p))
-        at += 2 * p * p
-        vec = work[at : at + 14 * p].reshape((14, p))
-        s, l, h, y, q, F, d = vec[0], vec[1], vec[2], vec[3], vec[4], vec[5], vec[6]
-        rhs, g, My, MF, Md, y_try, My_try = (
-            vec[7],
-            vec[8],
-            vec[9],
-            vec[10],
-            vec[11],
-            vec[12],
-            vec[13],
-        )
-        step = d  # (d is not needed once the step is taken)
-        yd = rhs  # (rhs is filled after yd's last use)
-        # Ct = L^-1 E' (forward substitution on all p columns at once; scaled below):
-        # E W^-1 E' = Ct' Ct before scaling, q = Ct' cb, x = L^-T (Ct y - cb).
-        for i in range(n):
-            for j in range(p):
-                Ct[i, j] = E[j * n + i]
-        for i in range(n):
-            inv = 1.0 / Lw[i, i]
-            for j in range(p):
-                Ct[i, j] *= inv
-            for k in range(i + 1, n):
-                lk = Lw[k, i]
-                for j in range(p):
-                    Ct[k, j] -= lk * Ct[i, j]
-        # Row scaling s: unit diagonal (Jacobi), then lambda_max(S M S) <= _LMAX, bounded by
-        # min(||G||_F, max row sum of |G|) for G = sum_i s_i^2 c_i c_i' (n x n), which has the
-        # nonzero eigenvalues of S M S.
-        for i in range(p):
-            s[i] = 0.0
-        for k in range(n):
+        stage = 0
+        while True:
+            for i in range(n):
+                row[i] = x[i]
             for i in range(p):
-                s[i] += Ct[k, i] * Ct[k, i]
-        for i in range(p):
-            s[i] = 1.0 / np.sqrt(s[i]) if s[i] > 1e-300 else 1.0
-        s2 = g  # (scratch until the iterations)
-        for i in range(p):
-            s2[i] = s[i] * s[i]
-        for k in range(n):
-            for j in range(k + 1):
-                t = 0.0
+                row[n + i] = zs[i]
+            res, ev_norm, primal, dual = _verdict(packed, n, p, x, zs, evs, u)
+            threshold = atol + rtol * max(1.0, ev_norm)
+            row[n + p] = it
+            row[n + p + 1] = code
+            row[n + p + 2] = res
+            row[n + p + 3] = threshold
+            row[n + p + 4] = primal
+            row[n + p + 5] = dual
+            if res <= threshold or p == 0 or stage == 2:
+                break
+            if stage == 0:
+                # A trial step: the network's linearly implicit Euler step with an infinite
+                # step (dt = 1/mu, mu = 0) on the start's piece (its saturated rows S:
+                # outside (l, h) at x, or with a multiplier), which lands on that piece's
+                # equilibrium: z_S += (E_S W^-1 E_S')^-1 (bound_S - E_S x). None when there
+                # is no saturated row, more than n, an infinite bound, or a singular
+                # E_S W^-1 E_S'. Kept as one iteration only when the verdict passes.
+                stage = 1
+                m = np.int64(0)  # (typed, not a literal: one compiled _chol)
                 for i in range(p):
-                    t += Ct[k, i] * s2[i] * Ct[j, i]
-                G[k, j] = t
-        frob = 0.0
-        rowsum = 0.0
-        for k in range(n):
-            r = 0.0
-            for j in range(n):
-                v = G[k, j] if j <= k else G[j, k]
-                frob += v * v
-                r += abs(v)
-            rowsum = max(rowsum, r)
-        factor = np.sqrt(_LMAX / max(min(np.sqrt(frob), rowsum), 1e-300))
-        for i in range(p):
-            s[i] *= factor
-            q[i] = 0.0
-        for k in range(n):
-            for i in range(p):
-                Ct[k, i] *= s[i]
-                q[i] += Ct[k, i] * cb[k]
-        for i in range(p):
-            l[i] = lo[i] * s[i]
-            h[i] = ho[i] * s[i]
-            y[i] = z0[i] / s[i]
-        x_free = 0.0  # ||W^-1 c||_W
-        for i in range(n):
-            x_free += cb[i] * cb[i]
-        x_free = np.sqrt(x_free)
-        sigma = 0.95 * (1.0 - _LMAX) / 2.0
-
-        mu = min(max(1.0 / dt0, _MU_MIN), _MU_MAX)  # dt0: the first implicit step, 1/mu
-        last_certificate = False
-        code = _MAX_ITER
-        it = 0
-        while it < max_iter:
-            _mv(Ct, y, My, w)  # afresh each step (no drift from the line search's updates)
-            # (the start itself failed the verdict above)
-            if it > 0 and _converged(y, My, q, s, lo, ho, atol, rtol):
-                code = _SOLVED
-                break
-            it += 1
-            m = 0
-            for i in range(p):
-                ev = My[i] - q[i]
-                F[i] = min(max(ev - y[i], l[i]), h[i]) - ev
-                wr = ev - _RHO * y[i]
-                saturated = not (l[i] < wr < h[i])
-                sat[i] = saturated
-                yd[i] = 0.0
-                if saturated:
+                    if evs[i] <= lo[i] or (z0[i] > 0.0 and evs[i] < ho[i]):
+                        bound = lo[i]
+                    elif evs[i] >= ho[i] or z0[i] < 0.0:
+                        bound = ho[i]
+                    else:
+                        continue
+                    if m == n or not np.isfinite(bound):
+                        m = n + 1
+                        break
                     idx[m] = i
+                    w[m] = bound - evs[i]  # (evs: E x at the start)
                     m += 1
-                else:
-                    yd[i] = y[i]
-            phi, ff = _envelope(y, My, q, l, h)
-            # Linearly implicit Euler step (dt = 1/mu) on the piece with pattern `sat`: d_D =
-            # -y_D / (1 + mu) and (M_SS + mu I) d_S = F_S - M_SD d_D; M_SS and M_SD y_D once.
-            if m:
-                _mv(Ct, yd, g, w)  # g = M y_D (only its saturated rows are used)
-            for a in range(m):
-                ia = idx[a]
-                for b in range(a + 1):
-                    A0[a, b] = _dot(Ct, ia, idx[b])
-            while True:
+                if 0 < m <= n:
+                    for a in range(m):
+                        for j in range(n):
+                            Vt[a, j] = E[idx[a] * n + j]
+                        _forward(Lw, n, Vt[a])  # (L^-1 E_S')'
+                        for b in range(a + 1):
+                            t = 0.0
+                            for j in range(n):
+                                t += Vt[a, j] * Vt[b, j]
+                            Ms[a, b] = t
+                    if _chol(Ms, m):
+                        _forward(Ms, m, w)
+                        _backward(Ms, m, w)
+                        for a in range(m):
+                            zs[idx[a]] += w[a]
+                        for j in range(n):
+                            t = 0.0
+                            for a in range(m):
+                                t += Vt[a, j] * w[a]
+                            u[j] = t
+                        _backward(Lw, n, u)
+                        for j in range(n):
+                            x[j] += u[j]
+                        it = 1
+                        continue
+            stage = 2
+            # The iterations, from the start.
+            for i in range(n):
+                cb[i] = c[i]  # cb = L^-1 c
+            _forward(Lw, n, cb)
+            G = np.empty((n, n))
+            Ct = np.empty((n, p))
+            A = np.empty((p, p))
+            A0 = np.empty((p, p))
+            s = np.empty(p)
+            l = np.empty(p)
+            h = np.empty(p)
+            y = np.empty(p)
+            q = np.empty(p)
+            F = np.empty(p)
+            d = np.empty(p)
+            rhs = np.empty(p)
+            g = np.empty(p)
+            My = np.empty(p)
+            MF = np.empty(p)
+            Md = np.empty(p)
+            y_try = np.empty(p)
+            My_try = np.empty(p)
+            step = d
+            yd = rhs
+            # Ct = L^-1 E' (forward substitution on all p columns at once; scaled below):
+            # E W^-1 E' = Ct' Ct before scaling, q = Ct' cb, x = L^-T (Ct y - cb).
+            for i in range(n):
+                for j in range(p):
+                    Ct[i, j] = E[j * n + i]
+            for i in range(n):
+                inv = 1.0 / Lw[i, i]
+                for j in range(p):
+                    Ct[i, j] *= inv
+                for k in range(i + 1, n):
+                    lk = Lw[k, i]
+                    for j in range(p):
+                        Ct[k, j] -= lk * Ct[i, j]
+            # Row scaling s: unit diagonal (Jacobi), then lambda_max(S M S) <= _LMAX, bounded by
+            # min(||G||_F, max row sum of |G|) for G = sum_i s_i^2 c_i c_i' (n x n), which has the
+            # nonzero eigenvalues of S M S.
+            for i in range(p):
+                s[i] = 0.0
+            for k in range(n):
                 for i in range(p):
-                    d[i] = 0.0 if sat[i] != 0 else -y[i] / (1.0 + mu)
+                    s[i] += Ct[k, i] * Ct[k, i]
+            for i in range(p):
+                s[i] = 1.0 / np.sqrt(s[i]) if s[i] > 1e-300 else 1.0
+            s2 = g  # (scratch until the iterations)
+            for i in range(p):
+                s2[i] = s[i] * s[i]
+            for k in range(n):
+                for j in range(k + 1):
+                    t = 0.0
+                    for i in range(p):
+                        t += Ct[k, i] * s2[i] * Ct[j, i]
+                    G[k, j] = t
+            frob = 0.0
+            rowsum = 0.0
+            for k in range(n):
+                r = 0.0
+                for j in range(n):
+                    v = G[k, j] if j <= k else G[j, k]
+                    frob += v * v
+                    r += abs(v)
+                rowsum = max(rowsum, r)
+            factor = np.sqrt(_LMAX / max(min(np.sqrt(frob), rowsum), 1e-300))
+            for i in range(p):
+                s[i] *= factor
+                q[i] = 0.0
+            for k in range(n):
+                for i in range(p):
+                    Ct[k, i] *= s[i]
+                    q[i] += Ct[k, i] * cb[k]
+            for i in range(p):
+                l[i] = lo[i] * s[i]
+                h[i] = ho[i] * s[i]
+                y[i] = z0[i] / s[i]
+            x_free = 0.0  # ||W^-1 c||_W
+            for i in range(n):
+                x_free += cb[i] * cb[i]
+            x_free = np.sqrt(x_free)
+            sigma = 0.95 * (1.0 - _LMAX) / 2.0
+
+            mu = min(max(1.0 / dt0, _MU_MIN), _MU_MAX)  # dt0: the first implicit step, 1/mu
+            last_certificate = False
+            code = _MAX_ITER
+            it = 0
+            while it < max_iter:
+                _mv(Ct, y, My, w)  # afresh each step (no drift from the line search's updates)
+                # (the start itself failed the verdict above)
+                if it > 0 and _converged(y, My, q, s, lo, ho, atol, rtol):
+                    code = _SOLVED
+                    break
+                it += 1
+                m = np.int64(0)  # (typed, not a literal: one compiled _chol)
+                for i in range(p):
+                    ev = My[i] - q[i]
+                    F[i] = min(max(ev - y[i], l[i]), h[i]) - ev
+                    wr = ev - _RHO * y[i]
+                    saturated = not (l[i] < wr < h[i])
+                    sat[i] = saturated
+                    yd[i] = 0.0
+                    if saturated:
+                        idx[m] = i
+                        m += 1
+                    else:
+                        yd[i] = y[i]
+                phi, ff = _envelope(y, My, q, l, h)
+                # Linearly implicit Euler step (dt = 1/mu) on the piece with pattern `sat`: d_D =
+                # -y_D / (1 + mu) and (M_SS + mu I) d_S = F_S - M_SD d_D; M_SS and M_SD y_D once.
+                if m:
+                    _mv(Ct, yd, g, w)  # g = M y_D (only its saturated rows are used)
                 for a in range(m):
                     ia = idx[a]
-                    ev = My[ia] - q[ia]
-                    t = min(max(ev - _RHO * y[ia], l[ia]), h[ia]) - ev
-                    rhs[a] = t + g[ia] / (1.0 + mu)
                     for b in range(a + 1):
-                        A[a, b] = A0[a, b]
-                    A[a, a] += mu
-                if _chol(A, m):
-                    break
-                mu = min(mu * 100.0, 1e300)
-            _forward(A, m, rhs)
-            _backward(A, m, rhs)
-            for a in range(m):
-                d[idx[a]] = rhs[a]
-            _mv(Ct, d, Md, w)
-            # The full step first (tau = 1); then mixes with the Euler step until the
-            # envelope decreases enough (tau = 0 always does), which need M F.
-            for i in range(p):
-                y_try[i] = y[i] + d[i]
-                My_try[i] = My[i] + Md[i]
-            tau = 1.0
-            accepted = _converged(y_try, My_try, q, s, lo, ho, atol, rtol)
-            if accepted:
-                # judged at once from the returned point (an M y afresh costs as much);
-                # should the verdict differ, the iterations go on from here
-                for i in range(p):
-                    d[i] = s[i] * y_try[i]
-                _point(Ct, y_try, cb, Lw, x)
-                if _finish(packed, n, p, x, d, it, _SOLVED, atol, rtol, row, g, w):
-                    code = -1
-                    break
-            else:
+                        A0[a, b] = _dot(Ct, ia, idx[b])
+                while True:
+                    for i in range(p):
+                        d[i] = 0.0 if sat[i] != 0 else -y[i] / (1.0 + mu)
+                    for a in range(m):
+                        ia = idx[a]
+                        ev = My[ia] - q[ia]
+                        t = min(max(ev - _RHO * y[ia], l[ia]), h[ia]) - ev
+                        rhs[a] = t + g[ia] / (1.0 + mu)
+                        for b in range(a + 1):
+                            A[a, b] = A0[a, b]
+                        A[a, a] += mu
+                    if _chol(A, m):
+                        break
+                    mu = min(mu * 100.0, 1e300)
+                _forward(A, m, rhs)
+                _backward(A, m, rhs)
+                for a in range(m):
+                    d[idx[a]] = rhs[a]
                 _mv(Ct, F, MF, w)
+                _mv(Ct, d, Md, w)
+                # Mix with the Euler step until the envelope decreases enough (tau = 0 always does).
+                tau = 1.0
+                accepted = False
                 slack = 1e-13 * max(1.0, abs(phi))
                 for ls in range(_LINE_SEARCH):
-                    if ls:
-                        for i in range(p):
-                            y_try[i] = y[i] + (1.0 - tau) * F[i] + tau * d[i]
-                            My_try[i] = My[i] + (1.0 - tau) * MF[i] + tau * Md[i]
-                    phi_try, _ = _envelope(y_try, My_try, q, l, h)
-                    accepted = phi_try <= phi - sigma * ff + slack
+                    for i in range(p):
+                        y_try[i] = y[i] + (1.0 - tau) * F[i] + tau * d[i]
+                        My_try[i] = My[i] + (1.0 - tau) * MF[i] + tau * Md[i]
+                    if ls == 0 and _converged(y_try, My_try, q, s, lo, ho, atol, rtol):
+                        accepted = True
+                    else:
+                        phi_try, _ = _envelope(y_try, My_try, q, l, h)
+                        accepted = phi_try <= phi - sigma * ff + slack
                     if accepted:
                         break
                     tau *= 0.5
@@ -494,80 +502,50 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                     for i in range(p):
                         y_try[i] = y[i] + F[i]
                         My_try[i] = My[i] + MF[i]
-            big = 0.0
-            for i in range(p):
-                step[i] = y_try[i] - y[i]
-                big = max(big, abs(step[i]))
-                y[i] = y_try[i]
-            if tau == 1.0:
-                mu = max(mu * 0.01, _MU_MIN)
-            else:
-                mu = min(mu * 10.0, _MU_MAX)
-            # Stalled, or a Farkas certificate of infeasibility (in the original units)?
-            if big == 0.0:
-                code = _STALLED
-                break
-            if it >= 3:
-                kappa = 0.0
+                big = 0.0
                 for i in range(p):
-                    di = step[i] / big
-                    if di > 0.0:
-                        kappa += l[i] * di
-                    elif di < 0.0:
-                        kappa += h[i] * di
-                certificate = False
-                if kappa > 0.0:  # (-inf when a needed bound is infinite)
-                    etu = 0.0  # ||W^-1/2 E' dz||, without cancellation
-                    xk = 0.0  # ||x||_W
-                    for k in range(n):
-                        tw = 0.0
-                        ts = -cb[k]
-                        for i in range(p):
-                            tw += Ct[k, i] * step[i]
-                            ts += Ct[k, i] * y[i]
-                        etu += (tw / big) ** 2
-                        xk += ts * ts
-                    bound = _INFEASIBLE_RATIO * (1.0 + x_free + np.sqrt(xk))
-                    certificate = kappa > bound * np.sqrt(etu)
-                if certificate and last_certificate:  # two steps in a row
-                    code = _INFEASIBLE
+                    step[i] = y_try[i] - y[i]
+                    big = max(big, abs(step[i]))
+                    y[i] = y_try[i]
+                if tau == 1.0:
+                    mu = max(mu * 0.01, _MU_MIN)
+                else:
+                    mu = min(mu * 10.0, _MU_MAX)
+                # Stalled, or a Farkas certificate of infeasibility (in the original units)?
+                if big == 0.0:
+                    code = _STALLED
                     break
-                last_certificate = certificate
-        if code == -1:  # written above
-            continue
-        for i in range(p):
-            d[i] = s[i] * y[i]  # z
-        _point(Ct, y, cb, Lw, x)
-        _finish(packed, n, p, x, d, it, code, atol, rtol, row, g, w)
-
-
-@_njit
-def _point(Ct, y, cb, Lw, x):  # pragma: no cover - compiled
-    """The network's output ``x = L^-T (Ct y - cb)`` (n) at the scaled state ``y`` (p)."""
-    n, p = Ct.shape
-    for k in range(n):
-        t = -cb[k]
-        for i in range(p):
-            t += Ct[k, i] * y[i]
-        x[k] = t
-    _backward(Lw, n, x)
-
-
-@_njit
-def _finish(qp, n, p, x, z, it, code, atol, rtol, row, ev, r):  # pragma: no cover - compiled
-    """Write one QP's answer and its verdict, recomputed from the returned point, to ``row``;
-    True when the residual is within its threshold. ``qp``: the packed QP (``_verdict``);
-    ``ev`` (p), ``r`` (n): scratch, left holding ``E x`` and ``W x + c - E' z``."""
-    for i in range(n):
-        row[i] = x[i]
-    for i in range(p):
-        row[n + i] = z[i]
-    res, ev_norm, primal, dual = _verdict(qp, n, p, x, z, ev, r)
-    threshold = atol + rtol * max(1.0, ev_norm)
-    row[n + p] = it
-    row[n + p + 1] = code
-    row[n + p + 2] = res
-    row[n + p + 3] = threshold
-    row[n + p + 4] = primal
-    row[n + p + 5] = dual
-    return res <= threshold
+                if it >= 3:
+                    kappa = 0.0
+                    for i in range(p):
+                        di = step[i] / big
+                        if di > 0.0:
+                            kappa += l[i] * di
+                        elif di < 0.0:
+                            kappa += h[i] * di
+                    certificate = False
+                    if kappa > 0.0:  # (-inf when a needed bound is infinite)
+                        etu = 0.0  # ||W^-1/2 E' dz||, without cancellation
+                        xk = 0.0  # ||x||_W
+                        for k in range(n):
+                            tw = 0.0
+                            ts = -cb[k]
+                            for i in range(p):
+                                tw += Ct[k, i] * step[i]
+                                ts += Ct[k, i] * y[i]
+                            etu += (tw / big) ** 2
+                            xk += ts * ts
+                        bound = _INFEASIBLE_RATIO * (1.0 + x_free + np.sqrt(xk))
+                        certificate = kappa > bound * np.sqrt(etu)
+                    if certificate and last_certificate:  # two steps in a row
+                        code = _INFEASIBLE
+                        break
+                    last_certificate = certificate
+            for i in range(p):
+                zs[i] = s[i] * y[i]
+            for k in range(n):
+                t = -cb[k]
+                for i in range(p):
+                    t += Ct[k, i] * y[i]
+                x[k] = t
+            _backward(Lw, n, x)
