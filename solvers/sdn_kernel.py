@@ -262,27 +262,26 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
             for i in range(n + p + 3, n + p + 6):
                 row[i] = np.nan
             continue
-        # The start as it is: x = W^-1 (E' z0 - c), judged by the verdict.
-        for j in range(n):
-            x[j] = -c[j]
-        if not cold:
-            for i in range(p):
-                zi = z0[i]
-                if zi != 0.0:  # (a zero changes no entry)
-                    for j in range(n):
-                        x[j] += E[i * n + j] * zi
-        _forward(Lw, n, x)
-        _backward(Lw, n, x)
         # One verdict for every answer: the start, then a trial step, then the iterations,
-        # each tried only when the one before fails it (x, zs: the answer to judge). (The
-        # verdict and the trial step are written out here, not called: numba compiles a
-        # compiled callee on its own and again inside its caller.)
+        # each tried only when the one before fails it. Each gives the multipliers zs; the
+        # answer is the network's output there, x = W^-1 (E' zs - c). (The verdict and the
+        # trial step are written out here, not called: numba compiles a compiled callee on
+        # its own and again inside its caller.)
         it = 0
         code = _SOLVED
         for i in range(p):
             zs[i] = z0[i]
         stage = 0
         while True:
+            for j in range(n):
+                x[j] = -c[j]
+            for i in range(p):
+                zi = zs[i]
+                if zi != 0.0:  # (most rows are inactive: a zero changes no entry)
+                    for j in range(n):
+                        x[j] += E[i * n + j] * zi
+            _forward(Lw, n, x)
+            _backward(Lw, n, x)
             for i in range(n):
                 row[i] = x[i]
             for i in range(p):
@@ -334,14 +333,6 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                         _backward(Ms, m, w)
                         for a in range(m):
                             zs[idx[a]] += w[a]
-                        for j in range(n):
-                            t = 0.0
-                            for a in range(m):
-                                t += Vt[a, j] * w[a]
-                            u[j] = t
-                        _backward(Lw, n, u)
-                        for j in range(n):
-                            x[j] += u[j]
                         it = 1
                         continue
             stage = 2
@@ -543,9 +534,3 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                     last_certificate = certificate
             for i in range(p):
                 zs[i] = s[i] * y[i]
-            for k in range(n):
-                t = -cb[k]
-                for i in range(p):
-                    t += Ct[k, i] * y[i]
-                x[k] = t
-            _backward(Lw, n, x)
