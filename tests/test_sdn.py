@@ -237,3 +237,82 @@ def test_hard_qps_converge_within_the_iteration_limit(name, qp):
     ref = get_solver("daqp").solve(qp)
     assert ref.converged
     assert _close(r.x, ref.x, rel=1e-5), np.max(np.abs(r.x - ref.x))
+
+
+# ---------------------------------------------------------------- the start and the trial step
+
+
+def test_a_right_warm_start_is_returned_at_once():
+    """The start itself passes the verdict: 0 iterations, its multipliers as they were."""
+    sdn = get_solver("sdn")
+    for _, qp in CASES[::7]:
+        r = sdn.solve(qp)
+        again = sdn.solve(qp, warm_start=r)
+        assert again.converged and again.status == "solved" and again.iterations == 0
+        np.testing.assert_array_equal(again.z, r.z)
+        _same_residual(qp, again)
+
+
+def test_the_trial_step_lands_on_the_optimum_of_one_active_row():
+    # min 1/2 |x - (2, 0)|^2  s.t.  x1 <= 1: the free optimum breaks the row, the trial step
+    # on that row is the optimum (z <= 0 at an upper bound)
+    qp = QP(W=np.eye(2), c=np.array([-2.0, 0.0]), E=np.array([[1.0, 0.0]]), l=[-np.inf], h=[1.0])
+    r = get_solver("sdn").solve(qp)
+    assert r.converged and r.status == "solved" and r.iterations == 1
+    np.testing.assert_allclose(r.x, [1.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(r.z, [-1.0], atol=1e-15)
+    _same_residual(qp, r)
+
+
+def test_a_wrong_trial_piece_is_forgotten_and_the_iterations_go_on():
+    # min 1/2 |x - (2, 2)|^2  s.t.  x1 + x2 <= 2, x1 <= 1.5: the free optimum breaks both
+    # rows, but only the first is active at the optimum (1, 1); the trial step on both rows
+    # gives the second a multiplier of the wrong sign, which the verdict refuses
+    E = np.array([[1.0, 1.0], [1.0, 0.0]])
+    qp = QP(W=np.eye(2), c=np.array([-2.0, -2.0]), E=E, l=[-np.inf, -np.inf], h=[2.0, 1.5])
+    r = get_solver("sdn").solve(qp)
+    assert r.converged and r.status == "solved" and r.iterations > 1
+    np.testing.assert_allclose(r.x, [1.0, 1.0], atol=1e-8)
+    np.testing.assert_allclose(r.z, [-1.0, 0.0], atol=1e-8)
+    _same_residual(qp, r)
+
+
+def test_a_trusted_qp_is_solved_as_the_checked_one():
+    """``QP.trusted`` has no packed block: the solve packs it, into the same compiled call."""
+    sdn = get_solver("sdn")
+    for _, qp in CASES[::6]:
+        trusted = QP.trusted(qp.W.copy(), qp.c.copy(), qp.E.copy(), qp.l.copy(), qp.h.copy())
+        a, b = sdn.solve(qp), sdn.solve(trusted)
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.z, b.z)
+        same = ("status", "iterations", "residual", "info")
+        assert [getattr(a, f) for f in same] == [getattr(b, f) for f in same]
+
+
+def test_a_warm_start_of_another_type_is_converted():
+    sdn = get_solver("sdn")
+    _, qp = CASES[3]
+    r = sdn.solve(qp)
+    listed = sdn.solve(qp, warm_start=type("Start", (), {"x": list(r.x), "z": list(r.z)})())
+    strided = np.repeat(r.z, 2)[::2]  # not contiguous
+    viewed = sdn.solve(qp, warm_start=type("Start", (), {"x": r.x, "z": strided})())
+    for again in (listed, viewed):
+        assert again.converged and again.iterations == 0
+        np.testing.assert_array_equal(again.z, r.z)
+
+
+def test_the_result_is_a_result_with_its_info_built_when_read():
+    import dataclasses
+
+    from formcli.solvers.problem import Result
+
+    _, qp = CASES[2]
+    r = get_solver("sdn").solve(qp)
+    assert isinstance(r, Result)
+    info = r.info
+    assert info is r.info  # built once
+    assert info["method"] == "implicit" and info["tolerance"] >= r.residual
+    assert info["primal_residual"] == pytest.approx(primal_residual(qp, r.x), abs=1e-14)
+    assert info["dual_residual"] == pytest.approx(dual_residual(qp, r.x, r.z), abs=1e-12)
+    copy = dataclasses.replace(r, status="edited")
+    assert copy.status == "edited" and copy.info == info and copy.iterations == r.iterations
