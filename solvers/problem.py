@@ -43,29 +43,29 @@ class QP:
     h: np.ndarray
 
     def __post_init__(self) -> None:
-        # Floats, checked, then copied into one C-contiguous block (``pack``), of which the
-        # attributes are views: what compiled solvers take (the SDN takes the block whole).
-        W = np.ascontiguousarray(self.W, dtype=float)
-        c = np.ascontiguousarray(self.c, dtype=float).reshape(-1)
+        # Floats of consistent shapes, copied into one C-contiguous block (``pack``) of
+        # which the attributes are views (what compiled solvers take; the SDN takes the
+        # block whole), then checked on the block.
+        W = np.asarray(self.W, dtype=float)
+        c = np.asarray(self.c, dtype=float).reshape(-1)
         n = c.size
-        E = np.ascontiguousarray(self.E, dtype=float).reshape(-1, n)
+        E = np.asarray(self.E, dtype=float).reshape(-1, n)
         p = E.shape[0]
         l = _vector(self.l, p)
         h = _vector(self.h, p)
         if W.shape != (n, n):
             raise ValueError(f"W must have shape ({n}, {n}) to match c, got {W.shape}")
-        # One reduction per array (this runs for every robot at every step): a NaN anywhere
-        # makes the sum NaN, an infinity makes it infinite (or NaN).
-        if not np.isfinite(W.sum() + c.sum() + E.sum()) and not (
-            np.all(np.isfinite(W)) and np.all(np.isfinite(c)) and np.all(np.isfinite(E))
-        ):
+        packed, W, c, E, l, h = pack(W, c, E, l, h)
+        # One reduction for W, c and E together (this runs for every robot at every step):
+        # a NaN anywhere makes the sum NaN, an infinity makes it infinite (or NaN).
+        wce = packed[: n * n + n + p * n]
+        if not np.isfinite(wce.sum()) and not np.isfinite(wce).all():
             raise ValueError("W, c and E must be finite")
         gap = l - h  # NaN only where one is NaN, or both are the same infinity
         if np.isnan(gap).any() and (np.isnan(l).any() or np.isnan(h).any()):
             raise ValueError("l and h must not contain NaN")
         if (gap > 0).any():
             raise ValueError("every lower bound l must be <= its upper bound h")
-        packed, W, c, E, l, h = pack(W, c, E, l, h)
         object.__setattr__(self, "_packed", packed)
         object.__setattr__(self, "W", W)
         object.__setattr__(self, "c", c)
