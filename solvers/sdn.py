@@ -32,9 +32,18 @@ Two ways of computing the equilibrium (time in units of ``eps``):
     moves to ``z + (1 - tau) F(z) + tau d`` with the largest ``tau`` in ``{1, 1/2, ..., 2^-11}``
     that decreases ``phi`` by ``sigma ||F||^2``, else takes the plain Euler step (``tau = 0``),
     which always does: globally convergent for every feasible QP. ``mu`` adapts: divided by
-    100 after a full implicit step, multiplied by 10 otherwise (clipped to [1e-12, 1]). A
-    warm start that already has the right activation pattern converges in one step. The loop
-    is compiled with numba when it is installed.
+    100 after a full implicit step, multiplied by 10 otherwise (clipped to [1e-12, 1]).
+
+    Before the iterations, two cheaper answers are tried, each returned only when the
+    verdict below passes for it: the start itself (the warm start's ``z``, or zero), with 0
+    iterations; then one linearly implicit step with an infinite step size (``mu = 0``) on
+    the start's piece (rows outside ``(l, h)`` at the start's output, or with a nonzero
+    multiplier), which lands on that piece's equilibrium, ``z_S += (E_S W^-1 E_S')^-1
+    (bound_S - E_S v)``, in the original units without the scaling, as 1 iteration. A
+    refused trial step is forgotten (not counted) and the iterations run from the start.
+    Most MPC QPs end there: a warm start whose active set is still right in 0 iterations, a
+    cold start whose active rows are those the free optimum breaks in 1. All of it is one
+    call compiled with numba when it is installed.
 ``method="euler"``
     Plain forward-Euler steps ``z += dt F(z)`` with ``dt = 1 / (1 + lambda_max(M))``, the
     textbook simulation. Slow and, on ill-conditioned QPs, often short of the tolerance within
