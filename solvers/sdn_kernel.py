@@ -198,9 +198,9 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     QP when ``z0s`` is empty.
 
     One function (not a loop calling a compiled solve): numba compiles a compiled callee on
-    its own and again inside its caller, which doubled the first-run compile time. Two
-    allocations per call for what the start and the trial step need; the iterations
-    allocate their own arrays (carving them from one block compiled 0.4 s slower).
+    its own and again inside its caller, which doubled the first-run compile time. Each
+    array is allocated on its own: carving them from one block compiled 1.1 s slower (of
+    about 6) and ran no faster.
 
     Before anything is scaled, the start itself is judged by the verdict (``x = W^-1 (E' z0
     - c)``): a warm start whose active set is still right is returned after a Cholesky of
@@ -219,23 +219,19 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     o_E = o_c + n
     o_l = o_E + p * n
     o_h = o_l + p
-    # what the start and the trial step need (one allocation)
-    small = np.empty(3 * n * n + 4 * n + 3 * p)
-    Lw = small[: n * n].reshape((n, n))
-    Vt = small[n * n : 2 * n * n].reshape((n, n))
-    Ms = small[2 * n * n : 3 * n * n].reshape((n, n))
-    at = 3 * n * n
-    cb = small[at : at + n]
-    x = small[at + n : at + 2 * n]
-    w = small[at + 2 * n : at + 3 * n]
-    u = small[at + 3 * n : at + 4 * n]
-    at += 4 * n
-    z0 = small[at : at + p]
-    evs = small[at + p : at + 2 * p]
-    zs = small[at + 2 * p : at + 3 * p]
-    ints = np.empty(2 * p, np.int64)
-    idx = ints[:p]  # rows of the saturated set
-    sat = ints[p:]  # 1 where a row is saturated
+    # what the start and the trial step need, once per call
+    Lw = np.empty((n, n))
+    Vt = np.empty((n, n))
+    Ms = np.empty((n, n))
+    cb = np.empty(n)
+    x = np.empty(n)
+    w = np.empty(n)
+    u = np.empty(n)
+    z0 = np.empty(p)
+    evs = np.empty(p)
+    zs = np.empty(p)
+    idx = np.empty(p, np.int64)
+    sat = np.empty(p, np.int64)
     for q_index in range(count):
         packed = data[q_index * size : (q_index + 1) * size]  # W[i, j] at i n + j
         c = packed[o_c:o_E]
