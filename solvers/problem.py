@@ -120,7 +120,7 @@ def pack(
     given: ``(block, W, c, E, l, h)``."""
     n = c.shape[0]
     p = l.shape[0]
-    block = np.concatenate((W.reshape(-1), c, E.reshape(-1), l, h), dtype=float)
+    block = block_of(W, c, E, l, h)
     at = n * n + n
     return (
         block,
@@ -130,6 +130,13 @@ def pack(
         block[at + p * n : at + p * n + p],
         block[at + p * n + p :],
     )
+
+
+def block_of(
+    W: np.ndarray, c: np.ndarray, E: np.ndarray, l: np.ndarray, h: np.ndarray
+) -> np.ndarray:
+    """The flat block of ``pack`` alone (no views): for a ``QP.trusted``, which has none."""
+    return np.concatenate((W.reshape(-1), c, E.reshape(-1), l, h), dtype=float)
 
 
 def _vector(values: object, size: int) -> np.ndarray:

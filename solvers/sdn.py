@@ -78,7 +78,7 @@ from types import ModuleType
 import numpy as np
 
 from .base import Solver, WarmStart
-from .problem import QP, Result, pack
+from .problem import QP, Result, block_of
 
 METHODS = ("implicit", "euler")
 
@@ -175,7 +175,7 @@ class SDNSolver(Solver):
         c = qp.c
         l = qp.l
         if packed is None:  # a QP.trusted
-            packed = pack(qp.W, c, qp.E, l, qp.h)[0]
+            packed = block_of(qp.W, c, qp.E, l, qp.h)
         n = c.shape[0]
         p = l.shape[0]
         z0 = _NO_START
@@ -213,7 +213,7 @@ class SDNSolver(Solver):
         # the Python of the kernel's verdict (no compilation for this comparison method).
         _verdict = _kernel()._verdict  # (its Python: nothing is compiled for this method)
         res, ev_norm, primal, dual = getattr(_verdict, "py_func", _verdict)(
-            pack(qp.W, qp.c, qp.E, qp.l, qp.h)[0], qp.n, qp.p, x, z, np.empty(qp.p), np.empty(qp.n)
+            block_of(qp.W, qp.c, qp.E, qp.l, qp.h), qp.n, qp.p, x, z, np.empty(qp.p), np.empty(qp.n)
         )
         threshold = self.atol + self.rtol * max(1.0, ev_norm)
         tail = np.array(
@@ -247,7 +247,7 @@ class SDNSolver(Solver):
             if ws is not None and np.shape(ws.z) == (p,) and np.all(np.isfinite(ws.z)):
                 z0[i] = ws.z
         data = np.concatenate(
-            [pack(q.W, q.c, q.E, q.l, q.h)[0] if q._packed is None else q._packed for q in qps]
+            [block_of(q.W, q.c, q.E, q.l, q.h) if q._packed is None else q._packed for q in qps]
         )
         return self._run(data, n, p, z0.reshape(-1), start)
 
@@ -417,8 +417,8 @@ def compile_kernel() -> float:
         if not _COMPILED[0]:
             start = time.perf_counter()
             kernel = _kernel()._implicit_batch
-            data = pack(np.eye(2), np.ones(2), np.eye(2), np.array([0, -np.inf]), np.ones(2))
-            args = (data[0], 2, 2, _NO_START, 1e-9, 1e-9, 500, 1e-8, np.empty(2 + 2 + _TAIL))
+            data = block_of(np.eye(2), np.ones(2), np.eye(2), np.array([0, -np.inf]), np.ones(2))
+            args = (data, 2, 2, _NO_START, 1e-9, 1e-9, 500, 1e-8, np.empty(2 + 2 + _TAIL))
             kernel(*args)
             _COMPILE_TIME[0] = time.perf_counter() - start
             _SINGLE[0] = _entry_point(kernel, args)
