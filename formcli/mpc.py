@@ -136,7 +136,6 @@ class MPCSettings:
         # builder then only fills in vectors (it runs for every robot at every step).
         N, Nu, m = self.horizon, self.control_horizon, INPUT_SIZE
         derived = {
-            "q_diag": np.tile(self.Q, N),
             "r_diag": np.tile(self.R, Nu),
             "cumulative": np.kron(np.tril(np.ones((Nu, Nu))), np.eye(m)),
             "tau_rows": bool(np.any(np.isfinite(self.tau_min) | np.isfinite(self.tau_max))),
@@ -166,11 +165,6 @@ class MPCSettings:
             raise ValueError(f"move_starts must be below the horizon {N} (got {starts})")
         derived["starts"] = np.array(starts, dtype=np.int64)
         derived["shift"] = _shift_ranges(starts)
-        derived["shaped"] = bool(
-            self.error_frame != "world"
-            or np.any(self.speed_weights)
-            or np.any(self.terminal_weights)
-        )
         object.__setattr__(self, "_derived", derived)
 
     @property
@@ -309,13 +303,11 @@ def predict_many(
         u_prev,
         du0,
         references,
-        d["q_diag"],
         d["r_diag"],
         d["bounds"],
         d["tau_rows"],
         d["dtau_rows"],
         d["starts"],
-        d["shaped"],
         settings.error_frame == "slot",
         settings.Q,
         settings.speed_weights,

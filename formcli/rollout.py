@@ -226,38 +226,6 @@ def _add_increments(
 
 
 @njit(cache=True)
-def tracking_cost(
-    Phi: np.ndarray,
-    y0: np.ndarray,
-    reference: np.ndarray,
-    q_diag: np.ndarray,
-    r_diag: np.ndarray,
-    du0: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """``W = 2 (Phi' Q Phi + R)`` and ``c = -2 Phi' Q (r - y0) + 2 R du0`` of cost (9).
-
-    ``reference`` (N, 3) headings are first shifted by whole turns to lie within pi of the
-    predicted headings, so that a wrapped reference does not ask for a full turn.
-    """
-    rows, n = Phi.shape
-    error = np.empty(rows)
-    for t in range(rows // 3):
-        error[3 * t] = reference[t, 0] - y0[3 * t]
-        error[3 * t + 1] = reference[t, 1] - y0[3 * t + 1]
-        d = reference[t, 2] - y0[3 * t + 2]
-        error[3 * t + 2] = np.pi - np.mod(np.pi - d, 2 * np.pi)
-    W = np.zeros((n, n))
-    c = np.zeros(n)
-    for k in range(rows):
-        qk = q_diag[k]
-        if qk == 0.0:
-            continue
-        _add_row(W, c, Phi[k], error[k], qk)
-    _add_increments(W, c, r_diag, du0)
-    return W, c
-
-
-@njit(cache=True)
 def shaped_cost(
     Phi: np.ndarray,
     y0: np.ndarray,
@@ -273,11 +241,18 @@ def shaped_cost(
     dt: float,
     omega_clip: float,
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """``W``, ``c`` of the formation cost (``MPCSettings``: ``error_frame``, ``speed_weights``,
-    ``terminal_weights``) over the horizon, ``sum_j e_j' Q e_j + ...`` and ``R`` as in
-    ``tracking_cost``.
+    """``W``, ``c`` of the MPC's cost over the horizon: ``W = 2 (Phi' Q Phi + R)`` and ``c = -2
+    Phi' Q (r - y0) + 2 R du0`` of cost (9), with the terms of the formation cost
+    (``MPCSettings``: ``error_frame``, ``speed_weights``, ``terminal_weights``).
 
-    Per step j = 1..N: the pose errors ``r_j - y_j`` (heading wrapped), in the world frame or
+    Cost (9) is the case ``slot=False`` with zero speed and terminal weights (a zero weight's
+    row is skipped: nothing of it enters ``W`` or ``c``). One cost function for both, not two:
+    numba compiles both branches of a runtime choice, and each function it compiles costs a
+    first run a fraction of a second to a second.
+
+    Per step j = 1..N: the pose errors ``r_j - y_j`` (the reference's heading first shifted
+    by whole turns to lie within pi of the predicted one, so that a wrapped reference does
+    not ask for a full turn), in the world frame or
     (``slot``) rotated into the frame of ``r_j`` (along-track, cross-track), weighted by
     ``q`` (3,); the speed and turn-rate errors against the reference's own, the finite
     differences ``((r_j - r_{j-1}) . heading(r_{j-1})) / dt`` and ``wrap(psi_j - psi_{j-1}) /
@@ -349,20 +324,18 @@ def step_qps(
     u_prev: np.ndarray,
     du0: np.ndarray,
     references: np.ndarray,
-    q_diag: np.ndarray,
     r_diag: np.ndarray,
     bounds: np.ndarray,
     tau_rows: bool,
     dtau_rows: bool,
     starts: np.ndarray,
-    shaped: bool,
     slot: bool,
     q: np.ndarray,
     speed_w: np.ndarray,
     terminal_w: np.ndarray,
     omega_clip: float,
 ) -> tuple:  # pragma: no cover - compiled
-    """Every robot's QP of one step but its output rows: ``rollout``, the tracking cost, then
+    """Every robot's QP of one step but its output rows: ``rollout``, ``shaped_cost``, then
     the torque and increment bounds in that row order, robot by robot (``mpc.predict_many``
     adds the output rows, which ``y0`` and ``Phi`` give).
 
@@ -378,18 +351,17 @@ def step_qps(
     du0 : ndarray, shape (R, 2Nu)
         Nominal increments.
     references : ndarray, shape (R, N + 1, 3)
-        Row 0 is the pose to be at now (unused here), rows 1..N the poses to track.
-    q_diag, r_diag : ndarray, shape (3N,), (2Nu,)
-        Tiled weights (``MPCSettings.derived``).
+        Row 0 is the pose to be at now (for the speed terms), rows 1..N the poses to track.
+    r_diag : ndarray, shape (2Nu,)
+        Tiled increment weights (``MPCSettings.derived``).
     bounds : ndarray, shape (4, 2Nu)
         Tiled torque lower/upper and increment lower/upper limits.
     tau_rows, dtau_rows : bool
         Whether the torque and increment row groups are present.
     starts : ndarray of int, shape (Nu,)
         Steps of the moves (``rollout``).
-    shaped : bool
-        ``shaped_cost`` (with ``slot``, ``q``, ``speed_w``, ``terminal_w``, ``omega_clip``)
-        instead of ``tracking_cost`` (``q_diag``).
+    slot, q, speed_w, terminal_w, omega_clip
+        The cost's frame and weights (``shaped_cost``).
 
     Returns
     -------
@@ -431,28 +403,31 @@ def step_qps(
             horizon,
             starts,
         )
-        if shaped:
-            Wb, cb = shaped_cost(
-                Phi,
-                y0,
-                Phi_rates,
-                rates0,
-                references[b],
-                q,
-                r_diag,
-                du0[b],
-                slot,
-                speed_w,
-                terminal_w,
-                dt,
-                omega_clip,
-            )
-        else:
-            Wb, cb = tracking_cost(Phi, y0, references[b, 1:], q_diag, r_diag, du0[b])
-        W[b] = Wb
-        c[b] = cb
-        y0s[b] = y0
-        Phis[b] = Phi
+        Wb, cb = shaped_cost(
+            Phi,
+            y0,
+            Phi_rates,
+            rates0,
+            references[b],
+            q,
+            r_diag,
+            du0[b],
+            slot,
+            speed_w,
+            terminal_w,
+            dt,
+            omega_clip,
+        )
+        # element by element: a whole-array assignment (W[b] = Wb) compiles numba's
+        # shape-mismatch error message, string formatting included (4 s of a first run)
+        for i in range(nv):
+            c[b, i] = cb[i]
+            for j in range(nv):
+                W[b, i, j] = Wb[i, j]
+        for i in range(3 * horizon):
+            y0s[b, i] = y0[i]
+            for j in range(nv):
+                Phis[b, i, j] = Phi[i, j]
         row = 0
         if tau_rows:
             for i in range(nv):

@@ -230,12 +230,8 @@ def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, dt0, out): 
             cb[i] = c[i]
         _forward(Lw, n, cb)
         x = np.empty(n)
-        if p == 0:
-            for i in range(n):
-                x[i] = -cb[i]
-            _backward(Lw, n, x)
-            _finish(W, c, E, lo, ho, x, z0, 0, _SOLVED, atol, rtol, row)
-            continue
+        # (p == 0 takes the general path: no rows, no iteration, x = -W^-1 c; one call of
+        # each callee below, as every call site with other argument types compiles anew)
         # Row scaling s: unit diagonal (Jacobi), then lambda_max(S M S) <= _LMAX, bounded by
         # min(||G||_F, max row sum of |G|) for G = sum_i s_i^2 c_i c_i' (n x n), which has the
         # nonzero eigenvalues of S M S.
@@ -312,7 +308,7 @@ def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, dt0, out): 
                 code = _SOLVED
                 break
             it += 1
-            m = 0
+            m = n - n  # an int64 from the start: a literal 0 compiled _chol etc. twice
             for i in range(p):
                 ev = My[i] - q[i]
                 F[i] = min(max(ev - y[i], l[i]), h[i]) - ev
