@@ -5,11 +5,12 @@
     python benchmarks/profile_compile.py --scenario benchmarks/corridor5.yaml
 
 Runs ``formcli run`` in a child process whose ``NUMBA_CACHE_DIR`` is a new empty directory,
-with a listener on numba's ``numba:compile`` events. Per kernel and signature: the wall time
-of its compile *inclusive* of the kernels compiled while typing it (a compiled callee is
-compiled first, on its own) and *exclusive* of them; then the whole process's wall and CPU
-time (``time.process_time``) and the time before the first compile (imports, reading the
-scenario). Times on a shared machine are noisy: compare runs of the same load.
+with a listener on numba's ``numba:compile`` events. Per kernel and signature: the wall and
+CPU time (``time.process_time``) of its compile *inclusive* of the kernels compiled while
+typing it (a compiled callee is compiled first, on its own) and *exclusive* of them, and
+when it started; then the whole process's wall and CPU time and the time before the first
+compile (imports, reading the scenario). Wall times on a shared machine are noisy: compare
+CPU times, or runs of the same load.
 """
 
 from __future__ import annotations
@@ -33,19 +34,23 @@ records, stack = [], []
 
 class Listener(event.Listener):
     def on_start(self, ev):
-        stack.append([time.perf_counter(), 0.0])
+        stack.append([time.perf_counter(), 0.0, time.process_time(), 0.0])
 
     def on_end(self, ev):
-        start, inner = stack.pop()
+        start, inner, cpu_start, cpu_inner = stack.pop()
         seconds = time.perf_counter() - start
+        cpu = time.process_time() - cpu_start
         if stack:
             stack[-1][1] += seconds
+            stack[-1][3] += cpu
         d = ev.data["dispatcher"]
         records.append({
             "kernel": f"{d.py_func.__module__}.{d.py_func.__qualname__}",
             "signature": ", ".join(str(a) for a in ev.data["args"]),
             "inclusive_s": seconds,
             "exclusive_s": seconds - inner,
+            "inclusive_cpu_s": cpu,
+            "exclusive_cpu_s": cpu - cpu_inner,
             "depth": len(stack),
             "at_s": start - t0,
         })
@@ -88,18 +93,23 @@ def main() -> None:
     figures = profile(args.scenario)
     records = figures["records"]
     print(f"formcli run {args.scenario}, empty numba cache (exit {figures['code']})")
-    print(f"  {'kernel':<44} {'signature':<60} {'excl s':>7} {'incl s':>7} {'at s':>6}")
+    print(
+        f"  {'kernel':<44} {'signature':<48} {'excl s':>7} {'incl s':>7} {'CPU excl':>8}"
+        f" {'CPU incl':>8} {'at s':>6}"
+    )
     for r in sorted(records, key=lambda r: r["at_s"]):
         name = "  " * r["depth"] + r["kernel"].removeprefix("formcli.")
-        sig = r["signature"] if len(r["signature"]) <= 60 else r["signature"][:57] + "..."
+        sig = r["signature"] if len(r["signature"]) <= 48 else r["signature"][:45] + "..."
         print(
-            f"  {name:<44} {sig:<60} {r['exclusive_s']:>7.2f} {r['inclusive_s']:>7.2f}"
-            f" {r['at_s']:>6.2f}"
+            f"  {name:<44} {sig:<48} {r['exclusive_s']:>7.2f} {r['inclusive_s']:>7.2f}"
+            f" {r['exclusive_cpu_s']:>8.2f} {r['inclusive_cpu_s']:>8.2f} {r['at_s']:>6.2f}"
         )
     compile_s = sum(r["exclusive_s"] for r in records)
+    compile_cpu = sum(r["exclusive_cpu_s"] for r in records)
     first = min((r["at_s"] for r in records), default=float("nan"))
     print(
-        f"  {len(records)} compiles, {compile_s:.2f} s in all; process {figures['wall_s']:.2f} s "
+        f"  {len(records)} compiles, {compile_s:.2f} s in all ({compile_cpu:.2f} s CPU); process "
+        f"{figures['wall_s']:.2f} s "
         f"wall, {figures['cpu_s']:.2f} s CPU; first compile at {first:.2f} s"
     )
     for line in figures["stdout"].splitlines():

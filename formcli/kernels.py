@@ -1,14 +1,23 @@
 """Telling the user about numba's compilation of the solver and model kernels.
 
 On a machine where numba's cache is empty (a fresh install, or a changed source file) the
-first run compiles every kernel, which takes tens of seconds; later runs load them from the
-cache in about a second. :class:`KernelWarmup` shows a spinner with what is happening while
-the caller makes the solver and takes the first step, and then reports what really
-happened (compiled or loaded, and how long it took), from numba's own cache statistics.
+first run compiles every kernel it uses, which takes seconds; later runs load them from the
+cache in a fraction of a second. :class:`KernelWarmup` shows a spinner with what is happening
+while the caller makes the solver and takes the first step, and then reports what really
+happened (compiled or loaded, and how long it took), from numba's own cache statistics and
+compile events.
+
+When the SDN's kernel is not in numba's cache, :class:`KernelWarmup` has a child process
+compile it into the cache (:class:`_BackgroundCompile`) while this process reads the
+scenario and compiles the model's kernels; the SDN's first solve then loads it from the
+cache. numba compiles one function at a time per process (a global lock), so a thread would
+only wait for the same lock; a second process is the only way to compile two at once.
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
 import time
 from collections.abc import Iterator
@@ -69,6 +78,170 @@ def _counts() -> tuple[int, int]:
     )
 
 
+class _CompileClock:
+    """Seconds numba spent compiling in this process since :meth:`start` (outermost compiles
+    only: a kernel's callees compile while it is typed), from its ``numba:compile`` events."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self._depth = 0
+        self._since = 0.0
+        self._listener: Any = None
+
+    def start(self) -> None:
+        """Listen from now on, if numba is imported (nothing compiles before it is)."""
+        if self._listener is not None or "numba" not in sys.modules:
+            return
+        from numba.core import event
+
+        clock = self
+
+        class Listener(event.Listener):
+            def on_start(self, ev: Any) -> None:
+                if clock._depth == 0:
+                    clock._since = time.perf_counter()
+                clock._depth += 1
+
+            def on_end(self, ev: Any) -> None:
+                clock._depth -= 1
+                if clock._depth == 0:
+                    clock.seconds += time.perf_counter() - clock._since
+
+        self._listener = Listener()
+        event.register("numba:compile", self._listener)
+
+    def stop(self) -> None:
+        if self._listener is not None:
+            from numba.core import event
+
+            event.unregister("numba:compile", self._listener)
+            self._listener = None
+
+
+#: What the child process of :class:`_BackgroundCompile` runs, after taking this process's
+#: ``sys.path`` (``python -c`` would put the working directory first: a checkout's
+#: ``formcli/`` folder is not the installed package).
+_CHILD = "from formcli.solvers.sdn import compile_kernel; compile_kernel()"
+
+
+class _BackgroundCompile:
+    """The SDN's kernel compiled into numba's cache by a child process.
+
+    Started only when the kernel is neither in memory nor in numba's cache. The kernel's
+    dispatcher is made to wait for the child before it looks at the cache for the first time
+    (so this process never compiles it at the same time, and a run that does not use the
+    SDN never waits); when the child fails, this process compiles the kernel itself, as
+    without it.
+    """
+
+    def __init__(self, process: subprocess.Popen, cache: Any) -> None:
+        self.process = process
+        self.waited = 0.0  # s this process waited for the child
+        self._cache = cache
+
+    @classmethod
+    def start(cls) -> _BackgroundCompile | None:
+        if "numba" not in sys.modules or "formcli" not in _PACKAGES:
+            return None
+        if os.environ.get("FORMCLI_BACKGROUND_COMPILE", "1") == "0":
+            return None  # (one process compiles everything: benchmarks, a busy machine)
+        try:  # numba's internals, guarded as in cache_state
+            from .solvers import sdn_kernel
+
+            dispatcher = sdn_kernel._implicit_batch
+            cache = dispatcher._cache
+            if dispatcher.overloads or cache._cache_file._load_index():
+                return None  # in memory, or cached: nothing to compile
+            load = cache.load_overload
+        except Exception:
+            return None
+        try:
+            process = subprocess.Popen(
+                [sys.executable, "-c", f"import sys; sys.path[:] = {sys.path!r}; {_CHILD}"],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                env=os.environ.copy(),
+            )
+        except OSError:
+            return None
+        background = cls(process, cache)
+
+        def load_after_the_child(*args: Any, **kwargs: Any) -> Any:
+            background.wait()
+            return load(*args, **kwargs)
+
+        cache.load_overload = load_after_the_child
+        return background
+
+    def wait(self) -> None:
+        """Wait for the child (once), then let the dispatcher read the cache as usual."""
+        if "load_overload" in vars(self._cache):
+            del self._cache.load_overload
+        start = time.perf_counter()
+        self.process.wait()
+        self.waited += time.perf_counter() - start
+
+    def stop(self) -> None:
+        """End the child if it still runs (its cache writes are atomic: nothing is left
+        half-written), and let the dispatcher read the cache as usual."""
+        if "load_overload" in vars(self._cache):
+            del self._cache.load_overload
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout=5)
+            except subprocess.TimeoutExpired:  # pragma: no cover - a child that ignores TERM
+                self.process.kill()
+                self.process.wait()
+
+    @property
+    def compiled(self) -> bool:
+        """The child compiled the kernel into the cache."""
+        return self.process.poll() == 0
+
+
+def step_kernel_samples() -> list[tuple[Any, tuple]]:
+    """The closed loop's per-step kernels other than the QP's and the solver's, each with
+    arguments of the types ``ClosedLoop.step`` calls it with (only their types matter).
+
+    :meth:`KernelWarmup.start` compiles them while the SDN's kernel compiles in the
+    background; ``tests/test_kernels.py`` checks that a step of the closed loop calls them
+    with no other types (which would only cost a compile at the first step).
+    """
+    import numpy as np
+
+    from . import formation, rollout
+
+    states, poses, consts, torques = (
+        np.zeros((2, 5)),
+        np.zeros((2, 3)),
+        np.ones((2, 4)),
+        np.zeros((2, 2)),
+    )
+    leaders, values = np.array([-1, 0], dtype=np.int64), np.zeros(2)
+    out = np.zeros((2, 3, 3))
+    return [
+        (
+            formation.step_references,
+            (states, poses, leaders, values, values, 0.0, True, 0.05, out),
+        ),
+        (formation.step_measures, (states, leaders, 0.0)),
+        (rollout.plant_steps, (consts, states, torques, 0.05)),
+    ]
+
+
+def _compile_step_kernels() -> None:
+    """Compile (or load) :func:`step_kernel_samples`'s kernels for their sample types."""
+    try:
+        from numba import typeof
+
+        for kernel, args in step_kernel_samples():
+            kernel.compile(tuple(typeof(a) for a in args))
+    except Exception:  # pragma: no cover - only earlier than the first step would
+        pass
+
+
 _NOTICE = {
     "cold": "compiling solver kernels (first run only)",
     "warm": "loading solver kernels from numba's cache",
@@ -79,9 +252,13 @@ _NOTICE = {
 class KernelWarmup:
     """A spinner (on a terminal) or one line (elsewhere) while the kernels are made ready.
 
-    Use as a context manager; call :meth:`start` before making the solver and
-    :meth:`finish` once the first step is done (``__exit__`` finishes too). Nothing is
-    shown where nothing is compiled or loaded.
+    Use as a context manager, entered before the scenario is read; call :meth:`start`
+    before making the solver and :meth:`finish` once the first step is done (``__exit__``
+    finishes too, and ends the child process of a background compile that still runs).
+    Nothing is shown where nothing is compiled or loaded. The time reported for a compile is
+    the time this process spent compiling from ``__enter__`` on (reading the scenario builds
+    a QP, which compiles the model's QP kernel) plus the time it waited for the background
+    compile; for a load, the time from :meth:`start` to :meth:`finish`.
 
     Parameters
     ----------
@@ -96,19 +273,30 @@ class KernelWarmup:
         self.compiled: bool | None = None
         self.loaded: bool | None = None
         self._start: float | None = None
-        self._counts = (0, 0)
+        self._counts: tuple[int, int] | None = None
         self._status: Any = None
+        self._clock = _CompileClock()
+        self._background: _BackgroundCompile | None = None
 
     def __enter__(self) -> KernelWarmup:
+        self._clock.start()
+        self._counts = _counts()
+        self._background = _BackgroundCompile.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.finish()
+        if self._background is not None:
+            self._background.stop()
 
     def start(self) -> KernelWarmup:
         """Look at numba's cache and show what is about to happen."""
+        self._clock.start()
         self.state = cache_state()
-        self._counts = _counts() if self.state != "none" else (0, 0)
+        if self._background is not None and self.state != "none":
+            self.state = "cold"  # the child compiles (and may have written the index already)
+        if self._counts is None:  # not entered as a context manager
+            self._counts = _counts() if self.state != "none" else (0, 0)
         self._start = time.perf_counter()
         notice = _NOTICE.get(self.state)
         if notice is None:
@@ -118,6 +306,8 @@ class KernelWarmup:
             self._status.start()
         elif self.state != "warm":  # a pipe or CI log: say why nothing happens for a while
             self.console.print(notice + "...", highlight=False)
+        if self._background is not None and self._background.process.poll() is None:
+            _compile_step_kernels()  # while the child compiles the SDN's kernel
         return self
 
     def finish(self) -> None:
@@ -127,10 +317,14 @@ class KernelWarmup:
         if self._status is not None:
             self._status.stop()
         self.seconds = time.perf_counter() - self._start
+        self._clock.stop()
         if self.state != "none":
             misses, hits = _counts()
-            self.compiled = misses > self._counts[0]
+            background = self._background
+            self.compiled = misses > self._counts[0] or bool(background and background.compiled)
             self.loaded = hits > self._counts[1]
+            if self.compiled:
+                self.seconds = self._clock.seconds + (background.waited if background else 0.0)
 
     def report(self) -> str | None:
         """What happened, for the run's summary; None when no kernel was compiled or loaded

@@ -27,6 +27,11 @@ except ImportError:  # pragma: no cover - numba is a dependency; pure Python is 
         return (lambda fn: fn) if not args or not callable(args[0]) else args[0]
 
 
+#: Options of a kernel called only from other kernels: no wrappers for calls from Python
+#: (they cost a first run about 0.04 s per function).
+INNER = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
+
+
 @njit(cache=True, inline="always")
 def rates(
     mass: float,
@@ -94,7 +99,7 @@ def euler_step(
     return x + dt * dx, y + dt * dy, psi + dt * dpsi, u + dt * du, omega + dt * domega
 
 
-@njit(cache=True)
+@njit(cache=True, **INNER)
 def rollout(
     mass: float,
     wheel_radius: float,
@@ -225,7 +230,7 @@ def _add_increments(
             W[i, j] = W[j, i]
 
 
-@njit(cache=True)
+@njit(cache=True, **INNER)
 def shaped_cost(
     Phi: np.ndarray,
     y0: np.ndarray,

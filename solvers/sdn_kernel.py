@@ -40,13 +40,22 @@ try:
     def _njit(fn):
         return _numba_njit(cache=True, fastmath=_FASTMATH)(fn)
 
+    def _inner(fn):
+        # Called only from compiled code (``_verdict`` from Python as its ``py_func``): no
+        # wrappers for calls from Python, which cost a first run about 0.04 s per function.
+        return _numba_njit(
+            cache=True, fastmath=_FASTMATH, no_cpython_wrapper=True, no_cfunc_wrapper=True
+        )(fn)
+
 except ImportError:  # pragma: no cover - numba is optional; pure Python is slow but correct
 
     def _njit(fn):
         return fn
 
+    _inner = _njit
 
-@_njit
+
+@_inner
 def _verdict(W, c, E, lo, ho, x, z):  # pragma: no cover - compiled
     """``||E x - clip(E x - z, l, h)||_inf``, ``||E x||_inf``, primal and dual residuals."""
     res = 0.0
@@ -73,7 +82,7 @@ def _verdict(W, c, E, lo, ho, x, z):  # pragma: no cover - compiled
     return res, ev_norm, primal, dual
 
 
-@_njit
+@_inner
 def _chol(A, m):  # pragma: no cover - compiled
     """In-place lower Cholesky factor of ``A[:m, :m]``; False if not numerically PD."""
     for j in range(m):
@@ -92,7 +101,7 @@ def _chol(A, m):  # pragma: no cover - compiled
     return True
 
 
-@_njit
+@_inner
 def _forward(L, m, b):  # pragma: no cover - compiled
     for i in range(m):
         t = b[i]
@@ -101,7 +110,7 @@ def _forward(L, m, b):  # pragma: no cover - compiled
         b[i] = t / L[i, i]
 
 
-@_njit
+@_inner
 def _backward(L, m, b):  # pragma: no cover - compiled
     for i in range(m - 1, -1, -1):
         t = b[i]
@@ -110,7 +119,7 @@ def _backward(L, m, b):  # pragma: no cover - compiled
         b[i] = t / L[i, i]
 
 
-@_njit
+@_inner
 def _envelope(y, My, q, l, h):  # pragma: no cover - compiled
     """Forward-backward envelope (unit step) of the scaled dual at ``y``, and ``||F(y)||_2^2``.
 
@@ -129,7 +138,7 @@ def _envelope(y, My, q, l, h):  # pragma: no cover - compiled
     return val, ff
 
 
-@_njit
+@_inner
 def _converged(y, My, q, s, lo, ho, atol, rtol):  # pragma: no cover - compiled
     """Is ``z = s y`` within tolerance, measured in the original units?"""
     res = 0.0
@@ -142,7 +151,7 @@ def _converged(y, My, q, s, lo, ho, atol, rtol):  # pragma: no cover - compiled
     return res <= atol + rtol * max(1.0, evmax)
 
 
-@_njit
+@_inner
 def _mv(Ct, v, out, w):  # pragma: no cover - compiled
     """``out = Ct' Ct v`` (p,) through ``w = Ct v`` (n,): the scaled ``M v`` without ``M``."""
     n, p = Ct.shape
@@ -157,7 +166,7 @@ def _mv(Ct, v, out, w):  # pragma: no cover - compiled
             out[i] += t * Ct[k, i]
 
 
-@_njit
+@_inner
 def _dot(Ct, i, j):  # pragma: no cover - compiled
     """``Ct[:, i] . Ct[:, j]``: entry ``(i, j)`` of the scaled ``M``."""
     t = 0.0
@@ -421,7 +430,7 @@ def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, dt0, out): 
         _finish(W, c, E, lo, ho, x, z, it, code, atol, rtol, row)
 
 
-@_njit
+@_inner
 def _finish(W, c, E, lo, ho, x, z, it, code, atol, rtol, row):  # pragma: no cover - compiled
     """Write one QP's answer and its verdict, recomputed from the returned point, to ``row``."""
     n = x.size

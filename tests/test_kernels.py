@@ -108,3 +108,90 @@ def plus_two(x):
         assert kernels.cache_state() == "warm"
     finally:
         sys.modules.pop("kernel_pair", None)
+
+
+def test_a_compile_before_start_is_reported(probe):
+    """Reading a scenario builds a QP (compiling the model's kernel) before ``start``: the
+    report counts that compile, from ``__enter__`` on."""
+    module = probe()
+    console, _ = _console()
+    with kernels.KernelWarmup(console) as warmup:
+        assert module.plus_one(1) == 2  # compiled between __enter__ and start
+        warmup.start()
+    assert warmup.compiled is True
+    assert warmup.report().startswith("solver kernels compiled in ")
+
+
+def test_the_step_kernels_samples_have_the_types_of_a_closed_loop_step():
+    """``KernelWarmup`` compiles them early for their sample types: a closed loop's steps
+    (the first one and a later one) call them with no other types."""
+    from numba import typeof
+    from paths import PAPER
+
+    from formcli.closed_loop import ClosedLoop
+    from formcli.scenario import load_scenario
+
+    samples = kernels.step_kernel_samples()
+    for kernel, args in samples:
+        kernel.compile(tuple(typeof(a) for a in args))
+    before = {kernel: set(kernel.signatures) for kernel, _ in samples}
+    scenario, _ = load_scenario(PAPER)
+    loop = ClosedLoop(scenario)
+    loop.step()
+    loop.step()
+    for kernel, _ in samples:
+        assert set(kernel.signatures) == before[kernel], kernel
+
+
+def test_no_background_compile_when_the_sdn_kernel_is_cached():
+    from formcli.solvers.sdn import compile_kernel
+
+    compile_kernel()  # in memory (and so in the cache) in this process
+    assert kernels._BackgroundCompile.start() is None
+
+
+BACKGROUND = """
+import io, json
+from rich.console import Console
+import numba
+from formcli import kernels
+from formcli.solvers import sdn, sdn_kernel
+
+quiet = Console(file=io.StringIO())
+with kernels.KernelWarmup(quiet) as first:  # ended at once: its child is stopped
+    child = first._background.process
+stopped = child.returncode
+index_after_stop = bool(sdn_kernel._implicit_batch._cache._cache_file._load_index())
+with kernels.KernelWarmup(quiet) as warmup:
+    started = warmup._background is not None
+    warmup.start()
+    sdn.compile_kernel()  # waits for the child, then loads what it compiled
+stats = sdn_kernel._implicit_batch.stats
+print(json.dumps({
+    "stopped": stopped, "index_after_stop": index_after_stop, "started": started,
+    "hits": sum(stats.cache_hits.values()), "misses": sum(stats.cache_misses.values()),
+    "child": warmup._background.process.returncode, "report": warmup.report(),
+}))
+"""
+
+
+def test_the_sdn_kernel_compiles_in_a_child_process_and_the_solve_loads_it(tmp_path):
+    """With an empty cache the child compiles the SDN's kernel; this process waits for it
+    and loads it from the cache (no compile of its own), and reports a compile. A warmup
+    ended before the child is done stops it, and nothing is cached."""
+    import json
+    import os
+    import subprocess
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    env.pop("FORMCLI_BACKGROUND_COMPILE", None)
+    done = subprocess.run(
+        [sys.executable, "-c", BACKGROUND], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr
+    figures = json.loads(done.stdout.splitlines()[-1])
+    assert figures["stopped"] not in (None, 0)  # terminated, not finished
+    assert figures["index_after_stop"] is False
+    assert figures["started"] is True and figures["child"] == 0
+    assert figures["hits"] == 1 and figures["misses"] == 0
+    assert figures["report"].startswith("solver kernels compiled in ")
