@@ -22,7 +22,10 @@ closed loop.
    rich"``: ``formcli --help``, ``validate``, ``schema``, ``solvers`` and ``formcli run
    scenarios/paper.yaml`` with a warm kernel cache; medians.
 3. **First run**: ``formcli run scenarios/paper.yaml`` with an empty numba cache
-   (``NUMBA_CACHE_DIR`` set to a new temporary directory), and the SDN's compile alone.
+   (``NUMBA_CACHE_DIR`` set to a new temporary directory): wall and CPU time (user +
+   system, child processes included) and the compile time it prints, with the SDN's kernel
+   compiled in a child process (the default) and in one process
+   (``FORMCLI_BACKGROUND_COMPILE=0``), paired runs; and the SDN's compile alone.
 4. **Closed loop**: the paper and corridor scenarios through the Python API (no log):
    simulated seconds per wall second and wall time per robot-step.
 
@@ -304,32 +307,91 @@ def print_startup(rows: dict, repeats: int) -> None:
 # ----------------------------------------------------------------------------- 3. first run
 
 
+def _first(out_dir: Path, k: int, background: bool) -> dict:
+    """One ``formcli run`` with an empty numba cache: wall and CPU seconds (user + system,
+    its child processes included) and the compile time it prints."""
+    import re
+    import resource
+
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(
+            os.environ, NUMBA_CACHE_DIR=cache, FORMCLI_BACKGROUND_COMPILE=str(int(background))
+        )
+        log = str(out_dir / f"first{k}.mcap")
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        done = subprocess.run(
+            [FORMCLI, "run", "scenarios/paper.yaml", "--out", log, "--force"],
+            capture_output=True,
+            text=True,
+            env=env,
+            cwd=ROOT,
+            check=False,
+        )
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if done.returncode != 0:
+        raise RuntimeError(f"formcli run failed: {done.stderr[-500:]}")
+    said = re.search(r"kernels compiled in ([0-9.]+) s", done.stdout)
+    return {
+        "wall_s": wall,
+        "cpu_s": (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime),
+        "says_compiled_s": float(said.group(1)) if said else None,
+    }
+
+
 def first_run(repeats: int, out_dir: Path) -> dict:
-    """Whole ``formcli run`` with an empty numba cache, and the SDN's compile alone."""
-    runs, sdn = [], []
+    """Whole ``formcli run`` with an empty numba cache, with the SDN's kernel compiled in a
+    child process (the default) and in one process (``FORMCLI_BACKGROUND_COMPILE=0``), runs
+    paired and alternated; and the SDN's compile alone."""
+    runs: dict[str, list[dict]] = {"background": [], "one process": []}
+    sdn = []
     for k in range(repeats):
-        with tempfile.TemporaryDirectory() as cache:
-            env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-            log = str(out_dir / f"first{k}.mcap")
-            runs.append(
-                _wall([FORMCLI, "run", "scenarios/paper.yaml", "--out", log, "--force"], env)
+        order = [True, False] if k % 2 == 0 else [False, True]
+        for background in order:
+            runs["background" if background else "one process"].append(
+                _first(out_dir, k, background)
             )
         with tempfile.TemporaryDirectory() as cache:
             env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-            code = (
-                "from formcli.solvers.sdn import compile_kernel; import time; "
-                "print(compile_kernel())"
-            )
+            code = "from formcli.solvers.sdn import compile_kernel; print(compile_kernel())"
             done = subprocess.run(
                 [PYTHON, "-c", code], capture_output=True, env=env, cwd=ROOT, check=True
             )
             sdn.append(float(done.stdout.split()[-1]))
-    return {
-        "run_median_s": statistics.median(runs),
-        "runs_s": runs,
-        "sdn_compile_median_s": statistics.median(sdn),
-        "sdn_compile_s": sdn,
-    }
+
+    def medians(rows: list[dict]) -> dict:
+        said = [r["says_compiled_s"] for r in rows if r["says_compiled_s"] is not None]
+        return {
+            "wall_median_s": statistics.median(r["wall_s"] for r in rows),
+            "wall_s": [r["wall_s"] for r in rows],
+            "cpu_median_s": statistics.median(r["cpu_s"] for r in rows),
+            "says_compiled_median_s": statistics.median(said) if said else None,
+        }
+
+    figures = {name: medians(rows) for name, rows in runs.items()}
+    figures["sdn_compile_median_s"] = statistics.median(sdn)
+    figures["sdn_compile_s"] = sdn
+    return figures
+
+
+def print_first_run(first: dict) -> None:
+    print(
+        "\n3. first run, empty numba cache: `formcli run scenarios/paper.yaml` as a whole process"
+        " (median [runs]; CPU = user + system, child processes included)"
+    )
+    for name in ("background", "one process"):
+        f = first[name]
+        said = f["says_compiled_median_s"]
+        print(
+            f"  {name:<12} wall {f['wall_median_s']:5.1f} s "
+            f"[{', '.join(f'{s:.1f}' for s in f['wall_s'])}], CPU {f['cpu_median_s']:.1f} s, "
+            f"says compiled in {said if said is None else f'{said:.1f}'} s; goal <= 5 s"
+        )
+    print(
+        f"  the SDN kernel's compile alone {first['sdn_compile_median_s']:.1f} s "
+        f"[{', '.join(f'{s:.1f}' for s in first['sdn_compile_s'])}]"
+    )
 
 
 # ----------------------------------------------------------------------------- 4. closed loop
@@ -387,13 +449,8 @@ def main() -> None:
             figures["startup"] = rows = startup(repeats, Path(tmp))
             print_startup(rows, repeats)
         if "first" not in skip:
-            figures["first_run"] = first = first_run(1 if args.quick else 2, Path(tmp))
-            print(
-                f"\n3. first run, empty numba cache: `formcli run scenarios/paper.yaml` "
-                f"{first['run_median_s']:.1f} s as a whole process (runs: "
-                f"{', '.join(f'{s:.1f}' for s in first['runs_s'])}); the SDN kernel's "
-                f"compile alone {first['sdn_compile_median_s']:.1f} s; goal <= 5 s"
-            )
+            figures["first_run"] = first = first_run(1 if args.quick else 3, Path(tmp))
+            print_first_run(first)
     if "loop" not in skip:
         figures["closed_loop"] = rows = closed_loop(3 if args.quick else 5)
         print("\n4. closed loop through the Python API (no log), median of runs")
