@@ -7,10 +7,10 @@ while the caller makes the solver and takes the first step, and then reports wha
 happened (compiled or loaded, and how long it took), from numba's own cache statistics and
 compile events.
 
-When the SDN's kernel is not in numba's cache, :class:`KernelWarmup` has a child process
-compile it into the cache (:class:`_BackgroundCompile`) while this process reads the
-scenario and compiles the model's kernels; the SDN's first solve then loads it from the
-cache. numba compiles one function at a time per process (a global lock), so a thread would
+When the SDN's kernel is not in numba's cache and a CPU is idle, :class:`KernelWarmup` has
+a child process compile it into the cache (:class:`_BackgroundCompile`) while this process
+reads the scenario and compiles the model's kernels; the SDN's first solve then loads it
+from the cache. numba compiles one function at a time per process (a global lock), so a thread would
 only wait for the same lock; a second process is the only way to compile two at once.
 """
 
@@ -124,6 +124,30 @@ class _CompileClock:
 _CHILD = "from formcli.solvers.sdn import compile_kernel; compile_kernel()"
 
 
+def _cores() -> int:
+    """CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def _background_wanted() -> bool:
+    """``FORMCLI_BACKGROUND_COMPILE``: ``1`` always, ``0`` never; unset (or anything else),
+    when a CPU is idle: at least two CPUs and a load average (last minute) below their number
+    minus one. On a busy machine the child only competes with this process for the same
+    CPU (measured on 2 shared CPUs at load 2-3: 1-3 s slower, 1 s more CPU time)."""
+    wanted = os.environ.get("FORMCLI_BACKGROUND_COMPILE", "")
+    if wanted in ("0", "1"):
+        return wanted == "1"
+    cores = _cores()
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):  # pragma: no cover - no load average (Windows)
+        return cores >= 2
+    return cores >= 2 and load < cores - 1
+
+
 class _BackgroundCompile:
     """The SDN's kernel compiled into numba's cache by a child process.
 
@@ -143,8 +167,8 @@ class _BackgroundCompile:
     def start(cls) -> _BackgroundCompile | None:
         if "numba" not in sys.modules or "formcli" not in _PACKAGES:
             return None
-        if os.environ.get("FORMCLI_BACKGROUND_COMPILE", "1") == "0":
-            return None  # (one process compiles everything: benchmarks, a busy machine)
+        if not _background_wanted():
+            return None
         try:  # numba's internals, guarded as in cache_state
             from .solvers import sdn_kernel
 

@@ -145,7 +145,10 @@ def rollout(
     """
     control_horizon = nominal_inputs.shape[0]
     m = 2 * control_horizon
-    sens = np.zeros((5, m))  # d s(k+t) / d v, propagated by A = I + dt d s'/d s, B = dt d s'/d tau
+    sens = np.empty((5, m))  # d s(k+t) / d v, propagated by A = I + dt d s'/d s, B = dt d s'/d tau
+    for row in range(5):  # (loops, not np.zeros: one allocation routine less to compile)
+        for col in range(m):
+            sens[row, col] = 0.0
     Phi = np.empty((3 * horizon, m))
     y0 = np.empty(3 * horizon)
     Phi_rates = np.empty((2 * horizon, m))
@@ -275,8 +278,12 @@ def shaped_cost(
     """
     rows, n = Phi.shape
     N = rows // 3
-    W = np.zeros((n, n))
-    c = np.zeros(n)
+    W = np.empty((n, n))
+    c = np.empty(n)
+    for i in range(n):  # (loops, not np.zeros: one allocation routine less to compile)
+        c[i] = 0.0
+        for j in range(n):
+            W[i, j] = 0.0
     along = np.empty(n)
     across = np.empty(n)
     for t in range(N):
@@ -424,11 +431,25 @@ def step_qps(
             omega_clip,
         )
         # element by element: a whole-array assignment (W[b] = Wb) compiles numba's
-        # shape-mismatch error message, string formatting included (4 s of a first run)
+        # shape-mismatch error message, string formatting included (4 s of a first run);
+        # ok: QP's checks (finite state, references, W and c; the bounds below), in loops
+        # too (iterating .flat compiles an iterator per array type)
+        ok = True
         for i in range(nv):
             c[b, i] = cb[i]
+            if not np.isfinite(cb[i]):
+                ok = False
             for j in range(nv):
                 W[b, i, j] = Wb[i, j]
+                if not np.isfinite(Wb[i, j]):
+                    ok = False
+        for i in range(states.shape[1]):
+            if not np.isfinite(states[b, i]):
+                ok = False
+        for j in range(horizon + 1):
+            for i in range(3):
+                if not np.isfinite(references[b, j, i]):
+                    ok = False
         for i in range(3 * horizon):
             y0s[b, i] = y0[i]
             for j in range(nv):
@@ -443,7 +464,6 @@ def step_qps(
             for i in range(nv):
                 lower[b, row + i] = bounds[2, i] - du0[b, i]
                 upper[b, row + i] = bounds[3, i] - du0[b, i]
-        ok = _finite(states[b]) and _finite(references[b]) and _finite(Wb) and _finite(cb)
         for i in range(p):
             if not lower[b, i] <= upper[b, i]:  # NaN, or crossed bounds
                 ok = False
@@ -451,21 +471,12 @@ def step_qps(
     return W, c, lower, upper, y0s, Phis, finite
 
 
-@njit(cache=True, inline="always")
-def _finite(values: np.ndarray) -> bool:  # pragma: no cover - compiled
-    """Every entry finite (without the temporary arrays of ``np.isfinite``)."""
-    for value in values.flat:
-        if not np.isfinite(value):
-            return False
-    return True
-
-
 @njit(cache=True)
 def plant_steps(
     consts: np.ndarray, states: np.ndarray, torques: np.ndarray, dt: float
 ) -> np.ndarray:  # pragma: no cover - compiled
     """``euler_step`` of every robot: constants (R, 4), states (R, 5), torques (R, 2) -> (R, 5)."""
-    out = np.empty_like(states)
+    out = np.empty(states.shape)  # (the allocation step_qps compiles; not np.empty_like)
     for b in range(states.shape[0]):
         step = euler_step(
             consts[b, 0],

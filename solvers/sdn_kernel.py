@@ -202,7 +202,9 @@ def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, dt0, out): 
         lo = los[q_index]
         ho = hos[q_index]
         row = out[q_index]
-        z0 = np.zeros(p)
+        z0 = np.empty(p)  # (np.empty and loops, not np.zeros: fewer routines to compile)
+        for i in range(p):
+            z0[i] = 0.0
         if z0s.shape[0] == count:
             finite = True
             for i in range(p):
@@ -244,7 +246,9 @@ def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, dt0, out): 
         # Row scaling s: unit diagonal (Jacobi), then lambda_max(S M S) <= _LMAX, bounded by
         # min(||G||_F, max row sum of |G|) for G = sum_i s_i^2 c_i c_i' (n x n), which has the
         # nonzero eigenvalues of S M S.
-        s = np.zeros(p)
+        s = np.empty(p)
+        for i in range(p):
+            s[i] = 0.0
         for k in range(n):
             for i in range(p):
                 s[i] += Ct[k, i] * Ct[k, i]
@@ -294,7 +298,7 @@ def _implicit_batch(Ws, cs, Es, los, hos, z0s, atol, rtol, max_iter, dt0, out): 
         A = np.empty((p, p))
         A0 = np.empty((p, p))
         idx = np.empty(p, np.int64)
-        sat = np.zeros(p, np.bool_)
+        sat = np.empty(p, np.bool_)  # (every entry is set before it is read)
         F = np.empty(p)
         d = np.empty(p)
         rhs = np.empty(p)

@@ -184,7 +184,7 @@ def test_the_sdn_kernel_compiles_in_a_child_process_and_the_solve_loads_it(tmp_p
     import subprocess
 
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
-    env.pop("FORMCLI_BACKGROUND_COMPILE", None)
+    env["FORMCLI_BACKGROUND_COMPILE"] = "1"  # whatever the machine's load
     done = subprocess.run(
         [sys.executable, "-c", BACKGROUND], env=env, capture_output=True, text=True, timeout=600
     )
@@ -195,3 +195,23 @@ def test_the_sdn_kernel_compiles_in_a_child_process_and_the_solve_loads_it(tmp_p
     assert figures["started"] is True and figures["child"] == 0
     assert figures["hits"] == 1 and figures["misses"] == 0
     assert figures["report"].startswith("solver kernels compiled in ")
+
+
+@pytest.mark.parametrize(
+    ("setting", "cores", "load", "wanted"),
+    [
+        ("0", 8, 0.0, False),
+        ("1", 1, 9.0, True),
+        ("", 2, 0.4, True),
+        ("", 2, 1.5, False),  # the other CPU is busy
+        ("", 1, 0.0, False),
+        ("", 8, 6.5, True),
+    ],
+)
+def test_the_background_compile_runs_when_a_cpu_is_idle_or_when_asked(
+    monkeypatch, setting, cores, load, wanted
+):
+    monkeypatch.setenv("FORMCLI_BACKGROUND_COMPILE", setting)
+    monkeypatch.setattr(kernels, "_cores", lambda: cores)
+    monkeypatch.setattr(kernels.os, "getloadavg", lambda: (load, load, load))
+    assert kernels._background_wanted() is wanted
