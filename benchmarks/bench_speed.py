@@ -355,8 +355,8 @@ def first_run(repeats: int, out_dir: Path) -> dict:
         with tempfile.TemporaryDirectory() as cache:
             env = dict(os.environ, NUMBA_CACHE_DIR=cache)
             code = "from formcli.solvers.sdn import compile_kernel; print(compile_kernel())"
-            done = subprocess.run(
-                [PYTHON, "-c", code], capture_output=True, env=env, cwd=ROOT, check=True
+            done = subprocess.run(  # (not in ROOT: python -c would import its formcli/ folder)
+                [PYTHON, "-c", code], capture_output=True, env=env, cwd=cache, check=True
             )
             sdn.append(float(done.stdout.split()[-1]))
 

@@ -3,14 +3,16 @@
 
     python benchmarks/profile_compile.py                 # the paper run, fresh cache
     python benchmarks/profile_compile.py --scenario benchmarks/corridor5.yaml
+    FORMCLI_BACKGROUND_COMPILE=0 python benchmarks/profile_compile.py   # every kernel here
 
 Runs ``formcli run`` in a child process whose ``NUMBA_CACHE_DIR`` is a new empty directory,
 with a listener on numba's ``numba:compile`` events. Per kernel and signature: the wall and
 CPU time (``time.process_time``) of its compile *inclusive* of the kernels compiled while
 typing it (a compiled callee is compiled first, on its own) and *exclusive* of them, and
 when it started; then the whole process's wall and CPU time and the time before the first
-compile (imports, reading the scenario). Wall times on a shared machine are noisy: compare
-CPU times, or runs of the same load.
+compile (imports, reading the scenario). A kernel compiled by the background child process
+(``formcli.kernels``) is not listed: ``FORMCLI_BACKGROUND_COMPILE=0`` compiles all here. Wall
+times on a shared machine are noisy: compare CPU times, or runs of the same load.
 """
 
 from __future__ import annotations
@@ -69,14 +71,15 @@ json.dump({"records": records, "wall_s": time.perf_counter() - t0,
 
 
 def profile(scenario: str) -> dict:
+    path = str((ROOT / scenario).resolve())
     with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        done = subprocess.run(
-            [sys.executable, "-c", CHILD, "run", scenario, "--out", f"{out}/run.mcap", "--force"],
+        done = subprocess.run(  # (not in ROOT: python -c would import its formcli/ folder)
+            [sys.executable, "-c", CHILD, "run", path, "--out", f"{out}/run.mcap", "--force"],
             capture_output=True,
             text=True,
             env=env,
-            cwd=ROOT,
+            cwd=out,
             check=False,
         )
     tail = done.stderr[done.stderr.rfind('{"records"') :]
