@@ -10,8 +10,9 @@ compile events.
 When the SDN's kernel is not in numba's cache and a CPU is idle, :class:`KernelWarmup` has
 a child process compile it into the cache (:class:`_BackgroundCompile`) while this process
 reads the scenario and compiles the model's kernels; the SDN's first solve then loads it
-from the cache. numba compiles one function at a time per process (a global lock), so a thread would
-only wait for the same lock; a second process is the only way to compile two at once.
+from the cache. numba compiles one function at a time per process (a global lock), so a
+thread would only wait for the same lock; a second process is the only way to compile two
+at once (docs/PERFORMANCE.md, section 3).
 """
 
 from __future__ import annotations
@@ -148,6 +149,11 @@ def _background_wanted() -> bool:
     return cores >= 2 and load < cores - 1
 
 
+#: Seconds the SDN's first solve waits at most for the background compile (a compile takes
+#: 4-5 s on 2 CPUs, tens of seconds on a loaded machine).
+_CHILD_TIMEOUT = 300.0
+
+
 class _BackgroundCompile:
     """The SDN's kernel compiled into numba's cache by a child process.
 
@@ -199,11 +205,15 @@ class _BackgroundCompile:
         return background
 
     def wait(self) -> None:
-        """Wait for the child (once), then let the dispatcher read the cache as usual."""
+        """Wait for the child (once; at most :data:`_CHILD_TIMEOUT`, then it is stopped and
+        this process compiles), then let the dispatcher read the cache as usual."""
         if "load_overload" in vars(self._cache):
             del self._cache.load_overload
         start = time.perf_counter()
-        self.process.wait()
+        try:
+            self.process.wait(timeout=_CHILD_TIMEOUT)
+        except subprocess.TimeoutExpired:  # pragma: no cover - a child that hangs
+            self.stop()
         self.waited += time.perf_counter() - start
 
     def stop(self) -> None:
@@ -262,7 +272,7 @@ def _compile_step_kernels() -> None:
 
         for kernel, args in step_kernel_samples():
             kernel.compile(tuple(typeof(a) for a in args))
-    except Exception:  # pragma: no cover - only earlier than the first step would
+    except Exception:  # pragma: no cover - then the first step compiles them, as without it
         pass
 
 
