@@ -143,9 +143,10 @@ def test_the_step_kernels_samples_have_the_types_of_a_closed_loop_step():
         assert set(kernel.signatures) == before[kernel], kernel
 
 
-def test_no_background_compile_when_the_sdn_kernel_is_cached():
+def test_no_background_compile_when_the_sdn_kernel_is_cached(monkeypatch):
     from formcli.solvers.sdn import compile_kernel
 
+    monkeypatch.setenv("FORMCLI_BACKGROUND_COMPILE", "1")  # wanted, whatever the load
     compile_kernel()  # in memory (and so in the cache) in this process
     assert kernels._BackgroundCompile.start() is None
 
