@@ -21,14 +21,13 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from . import compare, plot_command, solvers_command
+from . import compare_command, plot_command, solvers_command
 from .console import console, err_console, fail, fit_width, progress_bar, warn
 from .errors import RunAborted, SolverSetupError, UserError, unknown_solver
 from .kernels import KernelWarmup
 from .log_epoch import run_epoch_ns
 from .log_files import OutputPathError, check_name, check_output
 from .outputs import require_parent
-from .records import RunSummary
 from .signals import StopSignals
 from .sweep.command import sweep_command
 from .tables import Column, Group, print_fitted
@@ -110,6 +109,7 @@ def run(
     from .live import LiveServer
     from .log_reader import summarize_file
     from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
+    from .records import RunSummary
     from .run_info import run_info
     from .scenario import read_scenario
     from .solvers import registered_solvers
@@ -269,6 +269,7 @@ class _StopSignals(StopSignals):
     def _stopped_at_once(self) -> str:
         """Finalise the open log, if any; say what was kept and where."""
         from .log_writer import LogWriteError  # (imported by `run` already)
+        from .records import RunSummary
 
         name = self.name or "SIGINT"
         writer = self.writer
@@ -329,6 +330,7 @@ def _drive(
     the others under the progress bar."""
     from .log_writer import LOG_WRITE_FAILED, LogWriteError
     from .recording import RunRecorder
+    from .records import RunSummary
 
     outcome = _Outcome("completed", "", 0)
     recorder = RunRecorder(loop, writer)
@@ -558,7 +560,7 @@ def _print_summary(summary: dict, path: Path) -> None:
 
 # Commands that live in modules of their own register here, one line each:
 # app.command("name")(module.function)
-app.command("compare")(compare.compare_command)
+app.command("compare")(compare_command.compare_command)
 app.command("solvers")(solvers_command.solvers_command)
 app.command("validate")(validate)
 app.command("plot")(plot_command.plot_command)

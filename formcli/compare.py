@@ -33,23 +33,17 @@ from __future__ import annotations
 import contextlib
 import gc
 import inspect
-import json
 import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import typer
 
 from . import errors
-from .console import console, err_console, fail, progress_bar, warn
-from .errors import SolverSetupError, UserError
-from .kernels import KernelWarmup
+from .console import console
 from .log_epoch import run_epoch_ns
-from .log_files import OutputPathError, check_output
-from .outputs import require_parent
 from .records import RunSummary, StepRecord
 from .solvers import (
     QP,
@@ -59,9 +53,7 @@ from .solvers import (
     duality_gap,
     get_solver,
     primal_residual,
-    registered_solvers,
 )
-from .solvers.registry import check_solver, ignored_plugins
 from .tables import Column, Group, print_fitted
 from .verdict import VerdictTracker
 
@@ -416,132 +408,6 @@ def compare(
     return out, {name: 1e3 * np.asarray(tallies[name].times) for name in names}
 
 
-def compare_command(
-    scenario_path: Annotated[Path, typer.Argument(metavar="SCENARIO", help="Scenario YAML file.")],
-    solvers: Annotated[
-        str,
-        typer.Option("--solvers", help="Comma-separated solver names, e.g. sdn,osqp,proxsuite."),
-    ] = "sdn,osqp",
-    reference: Annotated[
-        str, typer.Option("--reference", help="Solver that drives the same-QP loop.")
-    ] = "osqp",
-    as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
-    out_dir: Annotated[
-        Path | None,
-        typer.Option(
-            "--out-dir",
-            help="Write each closed-loop MCAP log and a PNG here (created; its parent must exist).",
-        ),
-    ] = None,
-    steps: Annotated[
-        int | None, typer.Option("--steps", min=1, help="Run only this many control steps.")
-    ] = None,
-    force: Annotated[
-        bool, typer.Option("--force", help="Overwrite existing files in --out-dir.")
-    ] = False,
-) -> None:
-    """Compare QP solvers on the scenario's QPs: same QPs, then each solver's closed loop."""
-    from .cli_checks import steps_to_run
-    from .log_writer import LOG_WRITE_FAILED, LogWriteError
-    from .scenario import read_scenario
-
-    names = _names(solvers)
-    if not names:
-        raise fail("--solvers: give at least one solver name, e.g. --solvers sdn,osqp")
-    try:
-        file = read_scenario(scenario_path)
-        scenario, text = file.scenario, file.text
-        total = steps_to_run(steps, scenario.simulation, scenario_path)
-    except UserError as exc:
-        raise fail(str(exc)) from None
-    for warning in ignored_plugins([*names, reference]):
-        warn(warning)
-    with KernelWarmup(err_console) as warmup:  # the SDN's and the model's kernels
-        warmup.start()
-        _check_solvers(names, reference, scenario, file)
-        if "sdn" in {*names, reference}:
-            from .solvers.sdn import compile_kernel
-
-            compile_kernel()  # (else at its first solve: untimed, but without the notice)
-    logs = None
-    if out_dir is not None:
-        if out_dir.exists() and not out_dir.is_dir():
-            raise fail(f"--out-dir {out_dir} is a file; give a directory")
-        if not out_dir.exists():
-            require_parent("--out-dir", out_dir)
-        logs = {name: out_dir / f"{scenario_path.stem}-{name}.mcap" for name in names}
-        existing = [str(p) for p in [*logs.values(), _png_path(out_dir, scenario_path)]]
-        existing = [p for p in existing if Path(p).exists()]
-        if existing and not force:
-            raise fail(f"--out-dir: {', '.join(existing)} exist; pass --force to overwrite")
-        try:  # the rules of `run --out` for each log: partial files, links, locks, names
-            for path in logs.values():
-                check_output(path, force, "--out-dir")
-            run_epoch_ns()  # FORMCLI_EPOCH, checked before anything runs
-        except (OutputPathError, UserError) as exc:
-            raise fail(str(exc)) from None
-    with progress_bar() as progress:
-        task = progress.add_task(f"{scenario.name}: compare", total=total * (1 + len(names)))
-        try:
-            results, times_ms = compare(
-                scenario,
-                names,
-                reference,
-                total,
-                logs,
-                text,
-                scenario_path,
-                lambda: progress.advance(task),
-            )
-        except LogWriteError as exc:
-            raise fail(str(exc), LOG_WRITE_FAILED) from None
-        except OSError as exc:
-            raise fail(f"--out-dir {out_dir}: cannot write ({exc})") from None
-        except _ABORTED as exc:  # only the reference's run (view 1) stops the comparison
-            raise fail(f"--reference {reference}: its run stopped: {exc}", 3) from None
-        except SolverSetupError as exc:  # e.g. the scenario's fallback solver cannot be made
-            raise fail(str(file.error(exc.loc, exc.message)) if exc.loc else exc.message) from None
-    if out_dir is not None:
-        results["plot"] = str(plot(results, times_ms, _png_path(out_dir, scenario_path)))
-    if as_json:
-        typer.echo(json.dumps(_finite(results), indent=2, allow_nan=False))
-    else:
-        print_tables(results)
-
-
-def _options_loc(scenario: Scenario, name: str) -> tuple | None:
-    """Where ``solver_options(scenario, name)`` come from in the file (None: no options)."""
-    return ("solver", "options") if name == scenario.solver.name else None
-
-
-def _check_solvers(names: list[str], reference: str, scenario: Scenario, file: Any) -> None:
-    """Fail (exit 2) unless every solver of ``--solvers`` and ``--reference`` can be made and
-    solves a one-variable QP with its options, as the runs will take them (options the
-    backend rejects, a plugin whose constructor or solve raises)."""
-    for flag, checked in (("--solvers", names), ("--reference", [reference])):
-        for name in checked:
-            if name not in registered_solvers():
-                raise fail(f"{flag}: {errors.unknown_solver(name, registered_solvers())}")
-            try:
-                options = solver_options(scenario, name)
-                check_solver(name, options, None, _options_loc(scenario, name))
-            except SolverSetupError as exc:
-                where = exc.message if exc.loc is None else str(file.error(exc.loc, exc.message))
-                raise fail(f"{flag}: {where}") from None
-
-
-def _names(text: str) -> list[str]:
-    names: list[str] = []
-    for name in (part.strip() for part in text.split(",")):
-        if name and name not in names:
-            names.append(name)
-    return names
-
-
-def _png_path(out_dir: Path, scenario_path: Path) -> Path:
-    return out_dir / f"{scenario_path.stem}-compare.png"
-
-
 def _solve(solver: Solver, qp: QP, warm_start: _WarmStart | None) -> Result:
     """``solver.solve``; an exception (a third-party backend's) becomes a failed result."""
     try:
@@ -568,17 +434,6 @@ class _WarmStart:
 
 def _inf(a: np.ndarray) -> float:
     return float(np.max(np.abs(a), initial=0.0))
-
-
-def _finite(value: Any) -> Any:
-    """``value`` with non-finite floats as None (JSON has no inf or NaN)."""
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def _g(value: float | None, fmt: str = ".2e") -> str:

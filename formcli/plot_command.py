@@ -8,7 +8,6 @@ from typing import Annotated
 
 import typer
 
-from . import plot
 from .console import console, fail
 from .outputs import require_parent
 from .sweep.layout import RESULTS, is_sweep_dir
@@ -56,6 +55,8 @@ def plot_command(
             )
         if metric is not None:
             raise fail("--metric applies to sweep directories; a log's figures are fixed")
+        from . import plot  # (numpy, matplotlib: when a log is plotted)
+
         plot.plot_command(path, out)
         return
     from .sweep.plot import DEFAULT_METRIC, SweepPlotError, plot_sweep

@@ -2,10 +2,15 @@
 
 >>> from formcli.solvers import QP, get_solver, available_solvers
 >>> result = get_solver("sdn").solve(QP(W=..., c=..., E=..., l=..., h=...))
+
+``Solver``, ``QP``, ``Result`` and the residuals (numpy) are imported on first use, so that
+the registry alone (``formcli solvers``, ``formcli --help``) loads no numpy.
 """
 
-from .base import Solver
-from .problem import QP, Result, dual_residual, duality_gap, primal_residual
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
 from .registry import (
     SolverInfo,
     SolverUnavailable,
@@ -15,6 +20,19 @@ from .registry import (
     registered_solvers,
     solver_infos,
 )
+
+if TYPE_CHECKING:
+    from .base import Solver
+    from .problem import QP, Result, dual_residual, duality_gap, primal_residual
+
+_LAZY = {
+    "Solver": "base",
+    "QP": "problem",
+    "Result": "problem",
+    "dual_residual": "problem",
+    "duality_gap": "problem",
+    "primal_residual": "problem",
+}
 
 __all__ = [
     "QP",
@@ -31,3 +49,11 @@ __all__ = [
     "registered_solvers",
     "solver_infos",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        from importlib import import_module
+
+        return getattr(import_module(f"{__name__}.{_LAZY[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -24,15 +24,16 @@ import importlib
 import importlib.util
 from collections.abc import Callable, Collection
 from dataclasses import dataclass
+from functools import cache
 from importlib.metadata import PackageNotFoundError, entry_points, version
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from ..errors import SolverSetupError
-from .base import Solver
-from .problem import QP
+
+if TYPE_CHECKING:  # (numpy, for `formcli solvers` and `--help`, only when a solver is made)
+    from .base import Solver
+    from .problem import QP
 
 ENTRY_POINT_GROUP = "formcli.solvers"
 
@@ -372,8 +373,14 @@ def make_solver(
         raise SolverSetupError(message, name_loc) from None
 
 
-#: A one-variable QP that any solver must solve (x = 0.5).
-PROBE_QP = QP(W=np.eye(1), c=np.array([-1.0]), E=np.eye(1), l=np.array([-1.0]), h=np.array([1.0]))
+@cache
+def probe_qp() -> QP:
+    """A one-variable QP that any solver must solve (x = 0.5)."""
+    import numpy as np
+
+    from .problem import QP
+
+    return QP(W=np.eye(1), c=np.array([-1.0]), E=np.eye(1), l=np.array([-1.0]), h=np.array([1.0]))
 
 
 def check_solver(
@@ -383,7 +390,7 @@ def check_solver(
     options_loc: tuple | None = None,
     factory: Callable[..., Solver] | None = None,
 ) -> None:
-    """Make a solver and solve :data:`PROBE_QP` with it, in an instance of its own: some
+    """Make a solver and solve :func:`probe_qp` with it, in an instance of its own: some
     backends only read their options when they first solve. ``factory``, when given, is the
     registry's factory of ``name`` (``get_solver`` looks it up otherwise).
 
@@ -401,7 +408,7 @@ def check_solver(
     if getattr(solver, "checks_options_when_made", False):
         return  # (its __init__ rejected any bad option; the SDN's probe would load numba)
     try:
-        result = solver.solve(PROBE_QP)
+        result = solver.solve(probe_qp())
     except Exception as exc:
         message = (
             f"solver '{name}' fails on a one-variable QP with these options ({_one_line(exc)})"
@@ -422,8 +429,10 @@ def _probe_problem(result: Any) -> str:
         return f"status {status}: {_one_line(detail)}" if detail else f"status {status}"
     if "invalid" in status.lower():
         return f"status {status}"
+    import numpy as np
+
     x = np.asarray(getattr(result, "x", np.nan), dtype=float)
-    if x.shape != (PROBE_QP.n,) or not np.all(np.isfinite(x)):
+    if x.shape != (probe_qp().n,) or not np.all(np.isfinite(x)):
         return f"status {status}, no finite answer"
     return ""
 

@@ -232,8 +232,8 @@ def probe() -> str:
 def warm_up() -> float:
     """Load the SDN's compiled kernels in this process (numba's cache, or a compile), so
     that no case's ``wall_s`` pays for them; returns the seconds it took."""
-    from ..solvers.registry import PROBE_QP, get_solver
+    from ..solvers.registry import get_solver, probe_qp
 
     start = time.perf_counter()
-    get_solver("sdn").solve(PROBE_QP)
+    get_solver("sdn").solve(probe_qp())
     return time.perf_counter() - start
