@@ -14,7 +14,6 @@ import inspect as inspect_module
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -40,7 +39,30 @@ if TYPE_CHECKING:
     from .log_writer import RunLogWriter
     from .recording import RunRecorder
 
+
+class _FlagsOff:
+    """typer's own flags (``--help``, ``--install-completion``, ``--show-completion``) off
+    unless given: their default None is coerced through a pydantic adapter at every command,
+    which imports pydantic (0.1 s) for ``formcli solvers``; False is what None meant."""
+
+    def get_params(self, ctx):
+        params = super().get_params(ctx)
+        for param in params:
+            if getattr(param, "is_flag", False) and param.default is None:
+                param.default = False
+        return params
+
+
+class _Group(_FlagsOff, typer.core.TyperGroup):
+    pass
+
+
+class _Command(_FlagsOff, typer.core.TyperCommand):
+    pass
+
+
 app = typer.Typer(
+    cls=_Group,
     add_completion=True,
     no_args_is_help=True,
     help="Model predictive control of leader-follower robot formations, solved by a "
@@ -398,6 +420,8 @@ def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
     parent = target.parent
     if not os.access(parent, os.W_OK | os.X_OK):
         raise fail(f"--out {out}: the directory {parent} is not writable")
+    import tempfile
+
     try:
         with tempfile.NamedTemporaryFile(dir=parent, prefix=".formcli-probe-"):
             pass
@@ -577,6 +601,7 @@ def _reflow(doc: str | None) -> str | None:
 
 
 for _info in app.registered_commands:
+    _info.cls = _Command  # (no command sets its own)
     if _info.help is None and _info.callback is not None:
         _info.help = _reflow(_info.callback.__doc__)
 

@@ -18,7 +18,6 @@ from .kernels import KernelWarmup
 from .log_epoch import run_epoch_ns
 from .log_files import OutputPathError, check_output
 from .outputs import require_parent
-from .solvers.registry import check_solver, ignored_plugins, registered_solvers
 
 if TYPE_CHECKING:
     from .scenario import Scenario
@@ -53,6 +52,7 @@ def compare_command(
     from .compare import _ABORTED, compare, plot, print_tables
     from .log_writer import LOG_WRITE_FAILED, LogWriteError
     from .scenario import read_scenario
+    from .solvers.registry import ignored_plugins
 
     names = _names(solvers)
     if not names:
@@ -128,6 +128,7 @@ def _check_solvers(names: list[str], reference: str, scenario: Scenario, file: A
     solves a one-variable QP with its options, as the runs will take them (options the
     backend rejects, a plugin whose constructor or solve raises)."""
     from .compare import solver_options
+    from .solvers.registry import check_solver, registered_solvers
 
     for flag, checked in (("--solvers", names), ("--reference", [reference])):
         for name in checked:

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import os
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.text import Text
+
+if TYPE_CHECKING:  # (rich.progress: imported by the commands that show one)
+    from rich.progress import Progress
 
 # Nothing formcli prints is markup: scenario and robot names, paths, solver and plugin names
 # and their errors come from users. Rich would read "[/]" or "[bold]" in them as markup (and
@@ -49,6 +52,14 @@ def warn(message: str) -> None:
 
 def progress_bar() -> Progress:
     """The progress bar of long commands: on stderr, gone when done (stdout stays clean)."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
     return Progress(
         TextColumn("{task.description}", style="bold", markup=False),
         BarColumn(),

@@ -15,14 +15,12 @@ The follower's desired heading is its leader's heading.
 
 from __future__ import annotations
 
-from typing import Literal
-
 import numpy as np
 
 from .angles import wrap
+from .formation_types import Convention
 from .rollout import njit
 
-Convention = Literal["lateral", "heading"]
 _OFFSET_ANGLE = {"heading": 0.0, "lateral": np.pi / 2}
 _PAIR = np.array([-1, 0])  # ``leaders`` of step_measures for a leader and its follower
 

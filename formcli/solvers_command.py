@@ -11,7 +11,6 @@ from rich.table import Table
 from rich.text import Text
 
 from .console import console, warn
-from .solvers.registry import ignored_plugins, solver_infos
 
 
 def solvers_command(
@@ -26,6 +25,8 @@ def solvers_command(
     ] = False,
 ) -> None:
     """List the registered QP solvers (built in, qpsolvers backends, plugins)."""
+    from .solvers.registry import ignored_plugins, solver_infos  # (entry points: not for --help)
+
     infos = solver_infos(import_backends)
     for warning in ignored_plugins():  # on stderr: the JSON on stdout stays as it is
         warn(warning)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Sequence
-from typing import Annotated, Any, Literal, Union
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Union
 
 import numpy as np
 from pydantic import (
@@ -29,10 +29,8 @@ from pydantic import (
     model_validator,
 )
 
-from ..formation import Convention
+from ..formation_types import Convention
 from ..limits import MAX_DURATION, MAX_ROBOTS, MAX_STEPS, MIN_DT
-from ..mpc import MPCSettings, spread_starts
-from ..robot import RobotParams
 from ..strict_types import SCENARIO_CONFIG, Pair, Quintuple, Triple
 from ..trajectory import LeaderReference, StraightQuadratic
 from ..verdict import Tolerance
@@ -47,6 +45,12 @@ from .checks import (
     reference_issues,
     torque_issues,
 )
+
+# The model's code (numba kernels) is imported by the methods that make its objects, so that
+# the models alone (`formcli schema`) load no numba.
+if TYPE_CHECKING:
+    from ..mpc import MPCSettings
+    from ..robot import RobotParams
 
 
 class _Model(BaseModel):
@@ -137,10 +141,14 @@ class Robot(_Model):
 
     def params(self) -> RobotParams:
         """The nominal constants: the controller's model."""
+        from ..robot import RobotParams
+
         return RobotParams(self.mass, self.wheel_radius, self.half_axle, self.inertia)
 
     def plant_params(self) -> RobotParams:
         """The simulated robot's constants (``plant``, else the nominal ones)."""
+        from ..robot import RobotParams
+
         p = self.plant
         return RobotParams(
             self.mass if p.mass is None else p.mass,
@@ -502,6 +510,8 @@ class MPC(_Model):
         return value
 
     def settings(self) -> MPCSettings:
+        from ..mpc import MPCSettings, spread_starts
+
         tau_lo, tau_hi = self.torque_limits.arrays(2, "torque_limits")
         dtau_lo, dtau_hi = self.torque_increment_limits.arrays(2, "torque_increment_limits")
         y_lo, y_hi = self.output_limits.arrays(3, "output_limits")
