@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
+from typer.core import TyperCommand, TyperGroup
 
 from . import compare_command, plot_command, solvers_command
 from .console import console, err_console, fail, fit_width, progress_bar, warn
@@ -41,23 +42,26 @@ if TYPE_CHECKING:
 
 
 class _FlagsOff:
-    """typer's own flags (``--help``, ``--install-completion``, ``--show-completion``) off
-    unless given: their default None is coerced through a pydantic adapter at every command,
-    which imports pydantic (0.1 s) for ``formcli solvers``; False is what None meant."""
+    """typer's own flags (``--help``, ``--install-completion``, ``--show-completion``)
+    default to False instead of None. typer coerces a None through a pydantic adapter for
+    every command it runs, which imports pydantic (about 0.1 s) even for ``formcli solvers``;
+    a bool is taken as it is. For a flag, False and None both mean "not given"."""
 
-    def get_params(self, ctx):
-        params = super().get_params(ctx)
+    _TYPER_FLAGS = frozenset({"help", "install_completion", "show_completion"})
+
+    def get_params(self, ctx: typer.Context) -> list:
+        params = super().get_params(ctx)  # type: ignore[misc]
         for param in params:
-            if getattr(param, "is_flag", False) and param.default is None:
+            if param.name in self._TYPER_FLAGS and param.default is None:
                 param.default = False
         return params
 
 
-class _Group(_FlagsOff, typer.core.TyperGroup):
+class _Group(_FlagsOff, TyperGroup):
     pass
 
 
-class _Command(_FlagsOff, typer.core.TyperCommand):
+class _Command(_FlagsOff, TyperCommand):
     pass
 
 
@@ -128,7 +132,6 @@ def run(
     """
     from .cli_checks import steps_to_run
     from .closed_loop import ClosedLoop
-    from .live import LiveServer
     from .log_reader import summarize_file
     from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
     from .records import RunSummary
@@ -184,6 +187,8 @@ def run(
         with contextlib.ExitStack() as stack:
             server = None
             if live:
+                from .live import LiveServer  # (the WebSocket server: only with --live)
+
                 try:
                     server = stack.enter_context(
                         LiveServer(

@@ -1,0 +1,99 @@
+"""What the light commands import (issue 13, start-up): a structural check, never a timing.
+
+Each command runs in a fresh interpreter (``python -m formcli`` as a user runs it), and the
+modules it loaded are read back from ``sys.modules``. ``--help``, ``schema`` and ``solvers``
+must start without the heavy libraries: numpy (~0.1 s), numba (~0.4 s), scipy, cvxpy,
+matplotlib, and for ``--help`` and ``solvers`` pydantic. The timings themselves are in
+``benchmarks/bench_speed.py`` (section 2) and docs/PERFORMANCE.md.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from paths import PAPER, ROOT
+
+# Runs the command as `python -m formcli` does, then writes its exit code and loaded modules.
+_PROBE = """
+import json, sys
+out, *args = sys.argv[1:]
+sys.argv = ["formcli", *args]
+from formcli.__main__ import main
+try:
+    main()
+    code = 0
+except SystemExit as exc:
+    code = exc.code or 0
+with open(out, "w") as f:
+    json.dump({"code": code, "modules": sorted(sys.modules)}, f)
+"""
+
+# Libraries no light command may load (the loop, the solvers, the log, the figures, sweeps).
+_NEVER = (
+    "numba",
+    "scipy",
+    "cvxpy",
+    "matplotlib",
+    "osqp",
+    "proxsuite",
+    "qpsolvers",
+    "mcap",
+    "google.protobuf",
+    "pandas",
+    "dask",
+    "pyarrow",
+)
+
+_LIGHT = {
+    ("--help",): ("numpy", "pydantic", "yaml"),
+    ("run", "--help"): ("numpy", "pydantic", "yaml"),
+    ("compare", "--help"): ("numpy", "pydantic", "yaml"),
+    ("solvers",): ("numpy", "pydantic", "yaml"),
+    ("solvers", "--json"): ("numpy", "pydantic", "yaml"),
+    ("schema",): (),  # pydantic builds the schema; numpy and yaml come with the scenario
+}
+
+
+def _loaded(tmp_path, *args: str) -> set[str]:
+    out = tmp_path / "modules.json"
+    done = subprocess.run(
+        [sys.executable, "-c", _PROBE, str(out), *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    report = json.loads(out.read_text())
+    assert report["code"] == 0, done.stdout + done.stderr
+    return set(report["modules"])
+
+
+@pytest.mark.parametrize("args", list(_LIGHT), ids=" ".join)
+def test_light_commands_load_no_heavy_library(tmp_path, args):
+    modules = _loaded(tmp_path, *args)
+    assert "formcli.cli" in modules  # the probe ran the command line
+    for name in (*_NEVER, *_LIGHT[args]):
+        assert name not in modules, f"formcli {' '.join(args)} imports {name}"
+
+
+def test_schema_builds_the_models_without_the_model_code(tmp_path):
+    """``schema`` loads the scenario's models but neither the compiled model (rollout,
+    formation, mpc: numba kernels) nor the loop."""
+    modules = _loaded(tmp_path, "schema")
+    assert "formcli.scenario.models" in modules and "pydantic" in modules
+    for name in ("formcli.rollout", "formcli.formation", "formcli.mpc", "formcli.closed_loop"):
+        assert name not in modules, f"formcli schema imports {name}"
+
+
+def test_validate_loads_the_model_but_no_solver_backend_log_or_loop(tmp_path):
+    """``validate`` builds each robot's first QP (numba's rollout) to check its size and
+    conditioning, and nothing of the run: no closed loop, no log, no reference backend."""
+    modules = _loaded(tmp_path, "validate", str(PAPER))
+    assert "formcli.rollout" in modules  # the conditioning check ran the model
+    for name in ("formcli.closed_loop", "mcap", "cvxpy", "matplotlib", "osqp", "pandas"):
+        assert name not in modules, f"formcli validate imports {name}"
