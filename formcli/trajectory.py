@@ -7,9 +7,8 @@ Each model is also a scenario section (``leader_reference`` in the YAML), told a
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
-import numpy as np
 from pydantic import (
     BaseModel,
     Field,
@@ -19,8 +18,12 @@ from pydantic import (
     field_validator,
 )
 
-from .angles import wrap
 from .strict_types import SCENARIO_CONFIG, Pair
+
+# numpy is imported by the functions that compute, so that the models alone (`formcli
+# schema`) load none of it.
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class _Reference(BaseModel):
@@ -41,6 +44,8 @@ class _Reference(BaseModel):
 
 
 def _poses(x: np.ndarray, y: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
+    import numpy as np
+
     return np.column_stack([x, y, np.unwrap(np.arctan2(dy, dx))])
 
 
@@ -71,6 +76,8 @@ class StraightQuadratic(_Reference):
         return _poses(*self._path(t))
 
     def pose_table(self, t: np.ndarray) -> np.ndarray | None:
+        import numpy as np
+
         x, y, dx, dy = self._path(t)
         # np.unwrap (in ``_poses``) leaves a heading alone when it is within pi of the one
         # before; with no such step anywhere, the unwrap of any window changes nothing either.
@@ -80,6 +87,8 @@ class StraightQuadratic(_Reference):
 
     def _path(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Positions ``x, y`` (m) and velocities ``dx, dy`` (m/s) at times ``t`` (s)."""
+        import numpy as np
+
         t = np.asarray(t, dtype=float)
         x = self.start[0] + self.speed_x * t
         s = np.maximum(x - self.curve_start_x, 0.0)
@@ -98,6 +107,8 @@ class StraightLine(_Reference):
     speed: PositiveFloat = Field(1.0, description="Constant speed, > 0 (m/s).")
 
     def poses(self, t: np.ndarray) -> np.ndarray:
+        import numpy as np
+
         t = np.asarray(t, dtype=float)
         psi = np.deg2rad(self.heading_deg)
         x = self.start[0] + self.speed * t * np.cos(psi)
@@ -124,6 +135,10 @@ class Circle(_Reference):
     )
 
     def poses(self, t: np.ndarray) -> np.ndarray:
+        import numpy as np
+
+        from .angles import wrap
+
         t = np.asarray(t, dtype=float)
         sign = -1.0 if self.clockwise else 1.0
         theta = np.deg2rad(self.start_angle_deg) + sign * self.speed * t / self.radius
@@ -169,6 +184,8 @@ class Waypoints(_Reference):
     @field_validator("points")
     @classmethod
     def _distinct(cls, points: list[Pair]) -> list[Pair]:
+        import numpy as np
+
         pts = np.asarray(points, dtype=float)
         same = np.flatnonzero(np.linalg.norm(np.diff(pts, axis=0), axis=1) == 0)
         if same.size:
@@ -182,6 +199,8 @@ class Waypoints(_Reference):
     @field_validator("turn_radius")
     @classmethod
     def _room_for_arcs(cls, radius: float, info: ValidationInfo) -> float:
+        import numpy as np
+
         if radius <= 0 or "points" not in info.data:  # points already reported
             return radius
         pts = np.asarray(info.data["points"], dtype=float)
@@ -208,6 +227,8 @@ class Waypoints(_Reference):
         return radius
 
     def poses(self, t: np.ndarray) -> np.ndarray:
+        import numpy as np
+
         t = np.asarray(t, dtype=float)
         pts = np.asarray(self.points, dtype=float)
         if self.turn_radius > 0:
@@ -224,6 +245,8 @@ class Waypoints(_Reference):
 
     def _rounded(self, t: np.ndarray, pts: np.ndarray) -> np.ndarray:
         """Poses on the path of straight pieces and corner arcs (``turn_radius > 0``)."""
+        import numpy as np
+
         radius = self.turn_radius
         turns, cuts = _corners(pts, radius)
         seg = np.diff(pts, axis=0)
@@ -268,6 +291,10 @@ def _corners(pts: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Turn angle (rad, counter-clockwise positive) at each point, and the tangent length
     ``radius tan(|turn| / 2)`` (m) its arc cuts from the segments on either side; both 0 at
     the end points. Shapes (P,)."""
+    import numpy as np
+
+    from .angles import wrap
+
     seg = np.diff(pts, axis=0)
     heading = np.arctan2(seg[:, 1], seg[:, 0])
     turns = np.zeros(len(pts))

@@ -3,7 +3,7 @@
 Each command runs in a fresh interpreter (``python -m formcli`` as a user runs it), and the
 modules it loaded are read back from ``sys.modules``. ``--help``, ``schema`` and ``solvers``
 must start without the heavy libraries: numpy (~0.1 s), numba (~0.4 s), scipy, cvxpy,
-matplotlib, and for ``--help`` and ``solvers`` pydantic. The timings themselves are in
+matplotlib, yaml, and for ``--help`` and ``solvers`` pydantic. The timings themselves are in
 ``benchmarks/bench_speed.py`` (section 2) and docs/PERFORMANCE.md.
 """
 
@@ -53,7 +53,7 @@ _LIGHT = {
     ("compare", "--help"): ("numpy", "pydantic", "yaml"),
     ("solvers",): ("numpy", "pydantic", "yaml"),
     ("solvers", "--json"): ("numpy", "pydantic", "yaml"),
-    ("schema",): (),  # pydantic builds the schema; numpy and yaml come with the scenario
+    ("schema",): ("numpy", "yaml"),  # the models alone: pydantic
 }
 
 

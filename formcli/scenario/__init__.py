@@ -39,8 +39,9 @@ The package, by concern: ``models`` (the Pydantic models and their field rules),
 problem with its line and column, and the solver names and options it asks for).
 """
 
+from typing import TYPE_CHECKING, Any
+
 from .checks import MAX_STEPS
-from .load import ScenarioFile, load_scenario, read_scenario, scenario_from_data
 from .models import (
     MPC,
     FallbackPolicy,
@@ -56,6 +57,12 @@ from .models import (
     SolverChoice,
     SolverOptions,
 )
+
+if TYPE_CHECKING:
+    from .load import ScenarioFile, load_scenario, read_scenario, scenario_from_data
+
+# The file reader (yaml, numpy) is imported on first use: `formcli schema` needs the models only.
+_LOAD = ("ScenarioFile", "load_scenario", "read_scenario", "scenario_from_data")
 
 __all__ = [
     "MAX_STEPS",
@@ -77,3 +84,11 @@ __all__ = [
     "read_scenario",
     "scenario_from_data",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LOAD:
+        from . import load
+
+        return getattr(load, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -11,7 +11,6 @@ from __future__ import annotations
 from collections.abc import Hashable
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 from pydantic import ValidationError
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
@@ -166,6 +165,8 @@ def torque_issues(torques: list[tuple[float, float]], limits: Limits) -> list[Is
 
 def reference_issues(reference: Any, simulation: Simulation, horizon: int) -> list[Issue]:
     """Finite reference poses at every time the run and its horizon look at."""
+    import numpy as np
+
     last = simulation.steps + horizon  # the horizon looks past the last step
     if last <= 100_000:
         k = np.arange(last + 1)

@@ -15,7 +15,6 @@ import math
 from collections.abc import Iterator, Sequence
 from typing import TYPE_CHECKING, Annotated, Any, Literal, Union
 
-import numpy as np
 from pydantic import (
     BaseModel,
     Discriminator,
@@ -46,9 +45,11 @@ from .checks import (
     torque_issues,
 )
 
-# The model's code (numba kernels) is imported by the methods that make its objects, so that
-# the models alone (`formcli schema`) load no numba.
+# The model's code (numba kernels) and numpy are imported by the methods that make its
+# objects or compute, so that the models alone (`formcli schema`) load neither.
 if TYPE_CHECKING:
+    import numpy as np
+
     from ..mpc import MPCSettings
     from ..robot import RobotParams
 
@@ -70,6 +71,8 @@ class InitialState(_Model):
 
     def vector(self) -> np.ndarray:
         """``[x, y, psi, u, omega]`` (5,), psi in rad."""
+        import numpy as np
+
         return np.array([self.x, self.y, np.deg2rad(self.heading_deg), self.speed, self.omega])
 
 
@@ -275,6 +278,8 @@ class Limits(_Model):
     )
 
     def arrays(self, size: int, label: str) -> tuple[np.ndarray, np.ndarray]:
+        import numpy as np
+
         if len(self.min) != size or len(self.max) != size:
             raise ValueError(f"{label} needs {size} values in min and in max")
         lo = np.array([-np.inf if v is None else v for v in self.min], dtype=float)
@@ -505,6 +510,8 @@ class MPC(_Model):
     def _check_soft_output_limits(
         cls, value: SoftOutputLimits | None, info: ValidationInfo
     ) -> SoftOutputLimits | None:
+        import numpy as np
+
         limits = info.data.get("output_limits")  # absent when the output limits are not valid
         if value is None or limits is None:
             return value
@@ -518,6 +525,8 @@ class MPC(_Model):
         return value
 
     def settings(self) -> MPCSettings:
+        import numpy as np
+
         from ..mpc import MPCSettings, spread_starts
 
         tau_lo, tau_hi = self.torque_limits.arrays(2, "torque_limits")
