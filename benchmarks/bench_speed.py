@@ -20,7 +20,9 @@ closed loop.
    are <= 1e-6 (``formcli.solvers.problem``).
 2. **Start-up**: whole processes, paired and rotated, against ``python -c "import typer,
    rich"``: ``formcli --help``, ``validate``, ``schema``, ``solvers`` and ``formcli run
-   scenarios/paper.yaml`` with a warm kernel cache; medians.
+   scenarios/paper.yaml`` with a warm kernel cache; medians. Two floors beside them
+   (``startup_floor.py``): a two-command typer app's ``--help``, and numba's import with
+   one kernel loaded from its cache.
 3. **First run**: ``formcli run scenarios/paper.yaml`` with an empty numba cache
    (``NUMBA_CACHE_DIR`` set to a new temporary directory), and the SDN's compile alone.
 4. **Closed loop**: the paper and corridor scenarios through the Python API (no log):
@@ -59,6 +61,7 @@ ACCURACY = 1e-6
 SCENARIOS = ("scenarios/paper.yaml", "scenarios/paper-tight.yaml", "benchmarks/corridor5.yaml")
 PYTHON = sys.executable
 FORMCLI = str(Path(sys.executable).with_name("formcli"))
+FLOOR = str(Path(__file__).resolve().with_name("startup_floor.py"))
 
 
 # ----------------------------------------------------------------------------- 1. per QP
@@ -255,6 +258,9 @@ def startup(repeats: int, out_dir: Path) -> dict:
     log = str(out_dir / "paper.mcap")
     commands: dict[str, list[str]] = {
         "python -c 'import typer, rich'": [PYTHON, "-c", "import typer, rich"],
+        # floors (startup_floor.py): typer's rich help alone; numba and one cached kernel
+        "floor: a typer app's --help": [PYTHON, FLOOR, "typer-help"],
+        "floor: numba + one cached kernel": [PYTHON, FLOOR, "numba-kernel"],
         "formcli --help": [FORMCLI, "--help"],
         "formcli validate paper.yaml": [FORMCLI, "validate", "scenarios/paper.yaml"],
         "formcli schema": [FORMCLI, "schema"],
@@ -268,7 +274,8 @@ def startup(repeats: int, out_dir: Path) -> dict:
             "--force",
         ],
     }
-    _wall(commands["formcli run paper.yaml (warm cache)"])  # the kernel cache is warm
+    _wall(commands["formcli run paper.yaml (warm cache)"])  # the kernel caches are warm
+    _wall(commands["floor: numba + one cached kernel"])
     walls: dict[str, list[float]] = {name: [] for name in commands}
     names = list(commands)
     for k in range(repeats):
