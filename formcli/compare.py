@@ -26,6 +26,9 @@ robot's first QP once; that solve is not counted (it pays one-off costs such as 
 canonicalisation or OSQP's set-up) and is reported as ``warmup_time_ms``. The SDN's kernel is
 compiled (or loaded from numba's cache) when the solver is made, never inside a timer, and
 reported as ``compile_time_s``.
+
+The command line (flags, checks, output) is :mod:`formcli.compare_command`, which imports this
+module when the command runs.
 """
 
 from __future__ import annotations
@@ -62,7 +65,7 @@ if TYPE_CHECKING:  # the loop, the log and the scenario are imported when a comp
     from .scenario import Scenario
 
 # A run stopped by the loop (a failed QP under ``on_failure: abort``, a non-finite value).
-_ABORTED: tuple[type[BaseException], ...] = tuple(
+ABORTED: tuple[type[BaseException], ...] = tuple(
     e for e in (getattr(errors, "RunAborted", None),) if e is not None
 )
 
@@ -331,7 +334,7 @@ def closed_loop(
                     writer.write_step(record)
                 trajectory.add(record)
                 advance()
-        except _ABORTED as exc:
+        except ABORTED as exc:
             trajectory.status, trajectory.message = "aborted", str(exc)
         if writer is not None:
             done = len(next(iter(trajectory.positions.values()), []))

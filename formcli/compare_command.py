@@ -49,7 +49,7 @@ def compare_command(
 ) -> None:
     """Compare QP solvers on the scenario's QPs: same QPs, then each solver's closed loop."""
     from .cli_checks import steps_to_run
-    from .compare import _ABORTED, compare, plot, print_tables
+    from .compare import ABORTED, compare, plot, print_tables
     from .log_writer import LOG_WRITE_FAILED, LogWriteError
     from .scenario import read_scenario
     from .solvers.registry import ignored_plugins
@@ -106,7 +106,7 @@ def compare_command(
             raise fail(str(exc), LOG_WRITE_FAILED) from None
         except OSError as exc:
             raise fail(f"--out-dir {out_dir}: cannot write ({exc})") from None
-        except _ABORTED as exc:  # only the reference's run (view 1) stops the comparison
+        except ABORTED as exc:  # only the reference's run (view 1) stops the comparison
             raise fail(f"--reference {reference}: its run stopped: {exc}", 3) from None
         except SolverSetupError as exc:  # e.g. the scenario's fallback solver cannot be made
             raise fail(str(file.error(exc.loc, exc.message)) if exc.loc else exc.message) from None
