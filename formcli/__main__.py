@@ -1,9 +1,9 @@
 """The ``formcli`` command (``python -m formcli``): stop cleanly even while it starts.
 
-Loading the command's modules (numpy, numba, the solvers ...) takes most of a second; a SIGINT
-or SIGTERM then, or before a command installs its own handling, ends formcli with one line
-and exit code 128 + the signal number (130, 143), no traceback. ``formcli run`` handles
-signals itself from its start (stop at the end of a step and finalise the log).
+Loading a command's modules (numpy, numba, the solvers ... for ``run``) takes most of a
+second; a SIGINT or SIGTERM then, or before a command installs its own handling, ends formcli
+with one line and exit code 128 + the signal number (130, 143), no traceback. ``formcli run``
+handles signals itself from its start (stop at the end of a step and finalise the log).
 """
 
 from __future__ import annotations
