@@ -14,21 +14,20 @@ import inspect as inspect_module
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
+from typer.core import TyperCommand, TyperGroup
 
-from . import compare, plot_command, solvers_command
+from . import compare_command, plot_command, solvers_command
 from .console import console, err_console, fail, fit_width, progress_bar, warn
 from .errors import RunAborted, SolverSetupError, UserError, unknown_solver
 from .kernels import KernelWarmup
 from .log_epoch import run_epoch_ns
 from .log_files import OutputPathError, check_name, check_output
 from .outputs import require_parent
-from .records import RunSummary
 from .signals import StopSignals
 from .sweep.command import sweep_command
 from .tables import Column, Group, print_fitted
@@ -41,7 +40,33 @@ if TYPE_CHECKING:
     from .log_writer import RunLogWriter
     from .recording import RunRecorder
 
+
+class _FlagsOff:
+    """typer's own flags (``--help``, ``--install-completion``, ``--show-completion``)
+    default to False instead of None. typer coerces a None through a pydantic adapter for
+    every command it runs, which imports pydantic (about 0.1 s) even for ``formcli solvers``;
+    a bool is taken as it is. For a flag, False and None both mean "not given"."""
+
+    _TYPER_FLAGS = frozenset({"help", "install_completion", "show_completion"})
+
+    def get_params(self, ctx: typer.Context) -> list:
+        params = super().get_params(ctx)  # type: ignore[misc]
+        for param in params:
+            if param.name in self._TYPER_FLAGS and param.default is None:
+                param.default = False
+        return params
+
+
+class _Group(_FlagsOff, TyperGroup):
+    pass
+
+
+class _Command(_FlagsOff, TyperCommand):
+    pass
+
+
 app = typer.Typer(
+    cls=_Group,
     add_completion=True,
     no_args_is_help=True,
     help="Model predictive control of leader-follower robot formations, solved by a "
@@ -107,9 +132,9 @@ def run(
     """
     from .cli_checks import steps_to_run
     from .closed_loop import ClosedLoop
-    from .live import LiveServer
     from .log_reader import summarize_file
     from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
+    from .records import RunSummary
     from .run_info import run_info
     from .scenario import read_scenario
     from .solvers import registered_solvers
@@ -162,6 +187,8 @@ def run(
         with contextlib.ExitStack() as stack:
             server = None
             if live:
+                from .live import LiveServer  # (the WebSocket server: only with --live)
+
                 try:
                     server = stack.enter_context(
                         LiveServer(
@@ -269,6 +296,7 @@ class _StopSignals(StopSignals):
     def _stopped_at_once(self) -> str:
         """Finalise the open log, if any; say what was kept and where."""
         from .log_writer import LogWriteError  # (imported by `run` already)
+        from .records import RunSummary
 
         name = self.name or "SIGINT"
         writer = self.writer
@@ -329,6 +357,7 @@ def _drive(
     the others under the progress bar."""
     from .log_writer import LOG_WRITE_FAILED, LogWriteError
     from .recording import RunRecorder
+    from .records import RunSummary
 
     outcome = _Outcome("completed", "", 0)
     recorder = RunRecorder(loop, writer)
@@ -396,6 +425,8 @@ def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
     parent = target.parent
     if not os.access(parent, os.W_OK | os.X_OK):
         raise fail(f"--out {out}: the directory {parent} is not writable")
+    import tempfile
+
     try:
         with tempfile.NamedTemporaryFile(dir=parent, prefix=".formcli-probe-"):
             pass
@@ -558,7 +589,7 @@ def _print_summary(summary: dict, path: Path) -> None:
 
 # Commands that live in modules of their own register here, one line each:
 # app.command("name")(module.function)
-app.command("compare")(compare.compare_command)
+app.command("compare")(compare_command.compare_command)
 app.command("solvers")(solvers_command.solvers_command)
 app.command("validate")(validate)
 app.command("plot")(plot_command.plot_command)
@@ -575,6 +606,7 @@ def _reflow(doc: str | None) -> str | None:
 
 
 for _info in app.registered_commands:
+    _info.cls = _Command  # (no command sets its own)
     if _info.help is None and _info.callback is not None:
         _info.help = _reflow(_info.callback.__doc__)
 
