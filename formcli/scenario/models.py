@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Sequence
-from typing import Annotated, Any, Literal, Union
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Union
 
-import numpy as np
 from pydantic import (
     BaseModel,
     Discriminator,
@@ -29,10 +28,8 @@ from pydantic import (
     model_validator,
 )
 
-from ..formation import Convention
+from ..formation_types import Convention
 from ..limits import MAX_DURATION, MAX_ROBOTS, MAX_STEPS, MIN_DT
-from ..mpc import MPCSettings, spread_starts
-from ..robot import RobotParams
 from ..strict_types import SCENARIO_CONFIG, Pair, Quintuple, Triple
 from ..trajectory import LeaderReference, StraightQuadratic
 from ..verdict import Tolerance
@@ -47,6 +44,14 @@ from .checks import (
     reference_issues,
     torque_issues,
 )
+
+# The model's code (numba kernels) and numpy are imported by the methods that make its
+# objects or compute, so that the models alone (`formcli schema`) load neither.
+if TYPE_CHECKING:
+    import numpy as np
+
+    from ..mpc import MPCSettings
+    from ..robot import RobotParams
 
 
 class _Model(BaseModel):
@@ -66,6 +71,8 @@ class InitialState(_Model):
 
     def vector(self) -> np.ndarray:
         """``[x, y, psi, u, omega]`` (5,), psi in rad."""
+        import numpy as np
+
         return np.array([self.x, self.y, np.deg2rad(self.heading_deg), self.speed, self.omega])
 
 
@@ -137,10 +144,14 @@ class Robot(_Model):
 
     def params(self) -> RobotParams:
         """The nominal constants: the controller's model."""
+        from ..robot import RobotParams
+
         return RobotParams(self.mass, self.wheel_radius, self.half_axle, self.inertia)
 
     def plant_params(self) -> RobotParams:
         """The simulated robot's constants (``plant``, else the nominal ones)."""
+        from ..robot import RobotParams
+
         p = self.plant
         return RobotParams(
             self.mass if p.mass is None else p.mass,
@@ -267,6 +278,8 @@ class Limits(_Model):
     )
 
     def arrays(self, size: int, label: str) -> tuple[np.ndarray, np.ndarray]:
+        import numpy as np
+
         if len(self.min) != size or len(self.max) != size:
             raise ValueError(f"{label} needs {size} values in min and in max")
         lo = np.array([-np.inf if v is None else v for v in self.min], dtype=float)
@@ -497,6 +510,8 @@ class MPC(_Model):
     def _check_soft_output_limits(
         cls, value: SoftOutputLimits | None, info: ValidationInfo
     ) -> SoftOutputLimits | None:
+        import numpy as np
+
         limits = info.data.get("output_limits")  # absent when the output limits are not valid
         if value is None or limits is None:
             return value
@@ -510,6 +525,10 @@ class MPC(_Model):
         return value
 
     def settings(self) -> MPCSettings:
+        import numpy as np
+
+        from ..mpc import MPCSettings, spread_starts
+
         tau_lo, tau_hi = self.torque_limits.arrays(2, "torque_limits")
         dtau_lo, dtau_hi = self.torque_increment_limits.arrays(2, "torque_increment_limits")
         y_lo, y_hi = self.output_limits.arrays(3, "output_limits")
