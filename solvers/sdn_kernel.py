@@ -228,19 +228,15 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     o_E = o_c + n
     o_l = o_E + p * n
     o_h = o_l + p
-    # what the start and the trial step need, once per call
+    # what every QP's start needs, once per call (the trial step and the iterations make
+    # their own when a QP needs them)
     Lw = np.empty((n, n))
-    Vt = np.empty((n, n))
-    Ms = np.empty((n, n))
-    cb = np.empty(n)
     x = np.empty(n)
     w = np.empty(n)
     u = np.empty(n)
     z0 = np.empty(p)
     evs = np.empty(p)
     zs = np.empty(p)
-    idx = np.empty(p, np.int64)
-    sat = np.empty(p, np.int64)
     for q_index in range(count):
         packed = data[q_index * size : (q_index + 1) * size]  # W[i, j] at i n + j
         c = packed[o_c:o_E]
@@ -309,6 +305,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                 # is no saturated row, more than n, an infinite bound, or a singular
                 # E_S W^-1 E_S'. Kept as one iteration only when the verdict passes.
                 stage = 1
+                idx = np.empty(p, np.int64)  # rows of S
                 m = np.int64(0)  # (typed, not a literal: one compiled _chol)
                 for i in range(p):
                     if evs[i] <= lo[i] or (z0[i] > 0.0 and evs[i] < ho[i]):
@@ -324,6 +321,8 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                     w[m] = bound - evs[i]  # (evs: E x at the start)
                     m += 1
                 if 0 < m <= n:
+                    Vt = np.empty((m, n))
+                    Ms = np.empty((m, m))
                     for a in range(m):
                         for j in range(n):
                             Vt[a, j] = E[idx[a] * n + j]
@@ -342,6 +341,9 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                         continue
             stage = 2
             # The iterations, from the start.
+            cb = np.empty(n)
+            idx = np.empty(p, np.int64)  # rows of the saturated set
+            sat = np.empty(p, np.int64)  # 1 where a row is saturated
             for i in range(n):
                 cb[i] = c[i]  # cb = L^-1 c
             _forward(Lw, n, cb)
