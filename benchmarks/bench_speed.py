@@ -13,9 +13,11 @@ closed loop.
    bounds, cond(W) up to 1e6). *Cold*: every QP from scratch (OSQP set up for each).
    *Warm* (scenario QPs only): in the loop's order, each robot's solver warm-started from
    its own previous answer (SDN: ``warm_start``; DAQP: the previous multipliers as
-   ``dual_start``; OSQP: one instance per robot, values updated, ``warm_start``). Solvers
-   are interleaved QP by QP after an untimed pass; ``time.perf_counter`` around the call
-   only (DAQP's ``sense`` array and OSQP's sparse matrices are made outside the timer).
+   ``dual_start``; OSQP: one instance per robot, values updated, ``warm_start``). The
+   scenario QPs are made by ``QP(...)``, as a user makes them. After an untimed pass the
+   SDN and DAQP are interleaved QP by QP in alternating order, OSQP timed in its own pass
+   (``time_qps``); ``time.perf_counter`` around the call only (DAQP's ``sense`` array and
+   OSQP's sparse matrices are made outside the timer).
    A QP counts as solved only when the solver says so AND its primal and dual residuals
    are <= 1e-6 (``formcli.solvers.problem``).
 2. **Start-up**: whole processes, paired and rotated, against ``python -c "import typer,
