@@ -24,7 +24,8 @@ def short_paper(directory: Path, **changes: object) -> Path:
 
 def tight_torques() -> dict:
     """The paper's mpc section with torque limits of +-0.12 N·m, which bind at the start: an
-    SDN limited to ``max_iter: 1`` then stops short and the run aborts at step 0."""
+    SDN limited to ``max_iter: 1`` then stops short of a QP within the first steps and the
+    run aborts."""
     mpc = yaml.safe_load(PAPER.read_text())["mpc"]
     mpc["torque_limits"] = {"min": [-0.12, -0.12], "max": [0.12, 0.12]}
     return mpc

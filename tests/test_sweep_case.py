@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 from sweep_helpers import direct_figures, tight_torques, write_sweep
@@ -60,7 +61,9 @@ def test_an_aborting_case_is_a_row_with_its_log_when_asked(tmp_path):
     text = sweep.case_text(sweep.cases[0])
     row = run_case(0, text, logs="failed")
     assert row["status"] == "aborted"
-    assert "robot 'leader'" in row["message"] and "did not solve the QP" in row["message"]
+    # (which robot stops first depends on the SDN: since its trial step solves the leader's
+    # binding-torque QPs in one iteration, a follower's at step 3 is the first it cannot)
+    assert re.search(r"^step \d+ \(t = .*\), robot '\w+': sdn did not solve the QP", row["message"])
     assert_matches_direct_run(row, direct_figures(tmp_path, text, "aborting"))
     log = tmp_path / "kept.mcap"
     log.write_bytes(row["log"])
