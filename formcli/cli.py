@@ -496,9 +496,10 @@ def inspect(
 @app.command()
 def schema() -> None:
     """Print the JSON Schema of scenario files (for editors and validators)."""
-    from .scenario import Scenario
+    # the file made from the models (a test keeps it so): no pydantic, no models to build
+    from .scenario.schema_file import shipped
 
-    typer.echo(json.dumps(Scenario.model_json_schema(), indent=2))
+    typer.echo(shipped(), nl=False)
 
 
 @app.command("check-solver", hidden=True)

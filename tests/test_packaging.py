@@ -47,3 +47,22 @@ def test_the_api_imports_from_formcli_solvers():
 
     assert "sdn" in available_solvers()
     assert callable(get_solver) and QP is not None
+
+
+def test_every_data_file_of_the_packages_is_in_the_wheel():
+    """A file the code reads at run time (``formcli/scenario/schema.json``, printed by
+    ``formcli schema``) ships only when ``[tool.setuptools.package-data]`` names it."""
+    config = _setuptools()
+    listed = config["package-data"]
+    dirs = {
+        name: ROOT / config["package-dir"].get(name, name.replace(".", "/"))
+        for name in config["packages"]
+    }
+    missing = []
+    for name, folder in dirs.items():
+        for path in folder.iterdir():
+            if path.is_file() and path.suffix not in (".py", ".pyc"):
+                if not any(path.match(pattern) for pattern in listed.get(name, [])):
+                    missing.append(f"{name}: {path.name}")
+    assert not missing, f"not in pyproject.toml package-data: {missing}"
+    assert "schema.json" in listed["formcli.scenario"]

@@ -3,8 +3,8 @@
 Each command runs in a fresh interpreter (``python -m formcli`` as a user runs it), and the
 modules it loaded are read back from ``sys.modules``. ``--help``, ``schema`` and ``solvers``
 must start without the heavy libraries: numpy (~0.1 s), numba (~0.4 s), scipy, cvxpy,
-matplotlib, yaml, and for ``--help`` and ``solvers`` pydantic. The timings themselves are in
-``benchmarks/bench_speed.py`` (section 2) and docs/PERFORMANCE.md.
+matplotlib, yaml and pydantic (``schema`` prints the shipped ``schema.json``). The timings
+themselves are in ``benchmarks/bench_speed.py`` (section 2) and docs/PERFORMANCE.md.
 """
 
 from __future__ import annotations
@@ -53,7 +53,8 @@ _LIGHT = {
     ("compare", "--help"): ("numpy", "pydantic", "yaml"),
     ("solvers",): ("numpy", "pydantic", "yaml"),
     ("solvers", "--json"): ("numpy", "pydantic", "yaml"),
-    ("schema",): ("numpy", "yaml"),  # the models alone: pydantic
+    ("schema",): ("numpy", "pydantic", "yaml"),  # the shipped schema.json, as it is
+    ("schema", "--help"): ("numpy", "pydantic", "yaml"),
 }
 
 
@@ -81,12 +82,12 @@ def test_light_commands_load_no_heavy_library(tmp_path, args):
         assert name not in modules, f"formcli {' '.join(args)} imports {name}"
 
 
-def test_schema_builds_the_models_without_the_model_code(tmp_path):
-    """``schema`` loads the scenario's models but neither the compiled model (rollout,
-    formation, mpc: numba kernels) nor the loop."""
+def test_schema_prints_the_shipped_file_without_the_models(tmp_path):
+    """``schema`` reads ``formcli/scenario/schema.json`` (kept equal to the models' schema by
+    tests/test_scenario_schema_file.py) and builds no model."""
     modules = _loaded(tmp_path, "schema")
-    assert "formcli.scenario.models" in modules and "pydantic" in modules
-    for name in ("formcli.rollout", "formcli.formation", "formcli.mpc", "formcli.closed_loop"):
+    assert "formcli.scenario.schema_file" in modules  # the probe printed the shipped file
+    for name in ("formcli.scenario.models", "formcli.scenario.load", "formcli.rollout"):
         assert name not in modules, f"formcli schema imports {name}"
 
 

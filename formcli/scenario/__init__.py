@@ -2,7 +2,8 @@
 
 Units: metres, seconds, kilograms, newton-metres; angles in degrees in the file (``*_deg``
 fields), radians inside the program. Unknown keys and non-finite numbers are errors; an
-unbounded limit is written ``null``. ``formcli schema`` prints the JSON Schema.
+unbounded limit is written ``null``. ``formcli schema`` prints the JSON Schema (shipped as
+``schema.json``, made from the models: :mod:`formcli.scenario.schema_file`).
 
 Files are read with a safe YAML loader only (no tags that build Python objects, nothing is
 evaluated), keeping the line and column of every key, so that each problem is reported as
@@ -35,33 +36,36 @@ such a check when any field of the section fails, which would hide a problem beh
 the raw data when the file is not valid).
 
 The package, by concern: ``models`` (the Pydantic models and their field rules), ``checks``
-(the rules across sections, on validated or raw inputs) and ``load`` (reading a file, every
-problem with its line and column, and the solver names and options it asks for).
+(the rules across sections, on validated or raw inputs), ``load`` (reading a file, every
+problem with its line and column, and the solver names and options it asks for) and
+``schema_file`` (the models' JSON Schema, shipped as ``schema.json``).
 """
 
 from typing import TYPE_CHECKING, Any
 
-from .checks import MAX_STEPS
-from .models import (
-    MPC,
-    FallbackPolicy,
-    Follower,
-    Formation,
-    FormationTolerance,
-    InitialState,
-    Limits,
-    Robot,
-    Scenario,
-    Simulation,
-    SoftOutputLimits,
-    SolverChoice,
-    SolverOptions,
-)
+from ..limits import MAX_STEPS
 
 if TYPE_CHECKING:
     from .load import ScenarioFile, load_scenario, read_scenario, scenario_from_data
+    from .models import (
+        MPC,
+        FallbackPolicy,
+        Follower,
+        Formation,
+        FormationTolerance,
+        InitialState,
+        Limits,
+        Robot,
+        Scenario,
+        Simulation,
+        SoftOutputLimits,
+        SolverChoice,
+        SolverOptions,
+    )
 
-# The file reader (yaml, numpy) is imported on first use: `formcli schema` needs the models only.
+# Every other name is imported on first use: the file reader (yaml, numpy) from `load`, the
+# models (pydantic) from `models`. `formcli schema` prints the shipped schema.json
+# (`schema_file`) and builds no model.
 _LOAD = ("ScenarioFile", "load_scenario", "read_scenario", "scenario_from_data")
 
 __all__ = [
@@ -87,8 +91,11 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    if name in _LOAD:
-        from . import load
+    if name not in __all__:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    from importlib import import_module
 
-        return getattr(load, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module = import_module(".load" if name in _LOAD else ".models", __name__)
+    value = getattr(module, name)
+    globals()[name] = value  # the next lookup is a plain attribute
+    return value

@@ -19,8 +19,6 @@ from ..errors import RULE_ERROR, did_you_mean
 if TYPE_CHECKING:
     from .models import MPC, Follower, Limits, Robot, Simulation
 
-from ..limits import MAX_STEPS  # noqa: F401 - re-exported by formcli.scenario
-
 Loc = tuple[Hashable, ...]
 Issue = tuple[Loc, str]
 
