@@ -28,6 +28,7 @@ from .kernels import KernelWarmup
 from .log_epoch import run_epoch_ns
 from .log_files import OutputPathError, check_name, check_output
 from .outputs import require_parent
+from .rich_help import import_rich_utils
 from .signals import StopSignals
 from .sweep.command import sweep_command
 from .tables import Column, Group, print_fitted
@@ -57,11 +58,20 @@ class _FlagsOff:
         return params
 
 
-class _Group(_FlagsOff, TyperGroup):
+class _LightHelp:
+    """typer's rich help without importing markdown-it and pygments (about 30 ms of every
+    ``--help``; formcli's help is in rich markup, not markdown): see ``rich_help.py``."""
+
+    def format_help(self, ctx: typer.Context, formatter: object) -> None:
+        import_rich_utils()
+        super().format_help(ctx, formatter)  # type: ignore[misc]
+
+
+class _Group(_FlagsOff, _LightHelp, TyperGroup):
     pass
 
 
-class _Command(_FlagsOff, TyperCommand):
+class _Command(_FlagsOff, _LightHelp, TyperCommand):
     pass
 
 

@@ -3,7 +3,9 @@
 Each command runs in a fresh interpreter (``python -m formcli`` as a user runs it), and the
 modules it loaded are read back from ``sys.modules``. ``--help``, ``schema`` and ``solvers``
 must start without the heavy libraries: numpy (~0.1 s), numba (~0.4 s), scipy, cvxpy,
-matplotlib, yaml and pydantic (``schema`` prints the shipped ``schema.json``). The timings
+matplotlib, yaml and pydantic (``schema`` prints the shipped ``schema.json``), nor
+markdown-it and pygments, which typer's rich help imports (formcli's help defers them:
+``formcli/rich_help.py``). The timings
 themselves are in ``benchmarks/bench_speed.py`` (section 2) and docs/PERFORMANCE.md.
 """
 
@@ -47,15 +49,28 @@ _NEVER = (
     "pyarrow",
 )
 
-_LIGHT = {
-    ("--help",): ("numpy", "pydantic", "yaml"),
-    ("run", "--help"): ("numpy", "pydantic", "yaml"),
-    ("compare", "--help"): ("numpy", "pydantic", "yaml"),
-    ("solvers",): ("numpy", "pydantic", "yaml"),
-    ("solvers", "--json"): ("numpy", "pydantic", "yaml"),
-    ("schema",): ("numpy", "pydantic", "yaml"),  # the shipped schema.json, as it is
-    ("schema", "--help"): ("numpy", "pydantic", "yaml"),
-}
+# Nor the scenario's models and file reader (``schema`` prints the shipped schema.json as it
+# is), nor what typer's rich help imports for every --help and formcli's defers (rich_help.py).
+_LIGHT_NEVER = (
+    "numpy",
+    "pydantic",
+    "yaml",
+    "rich.markdown",
+    "markdown_it",
+    "rich.traceback",
+    "rich.syntax",
+    "pygments",
+)
+
+_LIGHT = [
+    ("--help",),
+    ("run", "--help"),
+    ("compare", "--help"),
+    ("schema", "--help"),
+    ("solvers",),
+    ("solvers", "--json"),
+    ("schema",),
+]
 
 
 def _loaded(tmp_path, *args: str) -> set[str]:
@@ -74,11 +89,11 @@ def _loaded(tmp_path, *args: str) -> set[str]:
     return set(report["modules"])
 
 
-@pytest.mark.parametrize("args", list(_LIGHT), ids=" ".join)
+@pytest.mark.parametrize("args", _LIGHT, ids=" ".join)
 def test_light_commands_load_no_heavy_library(tmp_path, args):
     modules = _loaded(tmp_path, *args)
     assert "formcli.cli" in modules  # the probe ran the command line
-    for name in (*_NEVER, *_LIGHT[args]):
+    for name in (*_NEVER, *_LIGHT_NEVER):
         assert name not in modules, f"formcli {' '.join(args)} imports {name}"
 
 
