@@ -10,13 +10,13 @@ traceback, which do use the deferred classes.
 
 from __future__ import annotations
 
-import json
 import re
 import subprocess
 import sys
 
 import pytest
 from paths import ROOT
+from probes import run_probe
 
 from formcli.rich_help import stand_in
 
@@ -75,19 +75,9 @@ _LINK_ID = re.compile(r"\x1b\]8;id=\d+;")
 
 
 def _render(tmp_path, mode: str, color: bool) -> dict:
-    out = tmp_path / f"{mode}-{color}.json"
-    env = {"PATH": "/usr/bin:/bin", "FORCE_COLOR": "1"} if color else {"PATH": "/usr/bin:/bin"}
-    done = subprocess.run(
-        [sys.executable, "-c", _PROBE, str(out), mode],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr
-    report = json.loads(out.read_text())
+    # no COLUMNS, TERMINAL_WIDTH or colour setting from the environment the tests run in
+    env = {"PATH": "/usr/bin:/bin", **({"FORCE_COLOR": "1"} if color else {})}
+    report = run_probe(_PROBE, tmp_path / f"{mode}-{color}.json", mode, env=env)
     for key, (code, text) in report["helps"].items():
         report["helps"][key] = [code, _LINK_ID.sub("\x1b]8;id=N;", text)]
     return report

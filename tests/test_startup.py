@@ -11,12 +11,9 @@ themselves are in ``benchmarks/bench_speed.py`` (section 2) and docs/PERFORMANCE
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
 import pytest
-from paths import PAPER, ROOT
+from paths import PAPER
+from probes import run_probe
 
 # Runs the command as `python -m formcli` does, then writes its exit code and loaded modules.
 _PROBE = """
@@ -74,18 +71,8 @@ _LIGHT = [
 
 
 def _loaded(tmp_path, *args: str) -> set[str]:
-    out = tmp_path / "modules.json"
-    done = subprocess.run(
-        [sys.executable, "-c", _PROBE, str(out), *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr
-    report = json.loads(out.read_text())
-    assert report["code"] == 0, done.stdout + done.stderr
+    report = run_probe(_PROBE, tmp_path / "modules.json", *args)
+    assert report["code"] == 0, f"formcli {' '.join(args)} exited {report['code']}"
     return set(report["modules"])
 
 
