@@ -25,10 +25,10 @@ def solvers_command(
     ] = False,
 ) -> None:
     """List the registered QP solvers (built in, qpsolvers backends, plugins)."""
-    from .solvers.registry import ignored_plugins, solver_infos  # (entry points: not for --help)
+    from .solvers.registry import solver_listing  # (entry points: not for --help)
 
-    infos = solver_infos(import_backends)
-    for warning in ignored_plugins():  # on stderr: the JSON on stdout stays as it is
+    infos, ignored = solver_listing(import_backends)
+    for warning in ignored:  # on stderr: the JSON on stdout stays as it is
         warn(warning)
     if as_json:
         typer.echo(json.dumps({"solvers": [asdict(info) for info in infos]}, indent=2))

@@ -261,8 +261,19 @@ def solver_infos(import_backends: bool = False) -> list[SolverInfo]:
     seconds), which also catches an installed package that fails to import. Plugins and
     the other qpsolvers backends are always imported.
     """
+    return _infos(_entries(), import_backends)
+
+
+def solver_listing(import_backends: bool = False) -> tuple[list[SolverInfo], list[str]]:
+    """``solver_infos`` and ``ignored_plugins`` from one scan of the entry points (what
+    ``formcli solvers`` prints)."""
+    found, ignored = _scan()
+    return _infos(found, import_backends), ignored
+
+
+def _infos(found: dict[str, SolverEntry], import_backends: bool) -> list[SolverInfo]:
     infos = []
-    for name, entry in _entries().items():
+    for name, entry in found.items():
         if not import_backends and entry.source == "builtin" and name in _BUILTIN_WARM_START:
             infos.append(_builtin_info(name, entry))
             continue
