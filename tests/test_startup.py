@@ -3,18 +3,17 @@
 Each command runs in a fresh interpreter (``python -m formcli`` as a user runs it), and the
 modules it loaded are read back from ``sys.modules``. ``--help``, ``schema`` and ``solvers``
 must start without the heavy libraries: numpy (~0.1 s), numba (~0.4 s), scipy, cvxpy,
-matplotlib, yaml, and for ``--help`` and ``solvers`` pydantic. The timings themselves are in
-``benchmarks/bench_speed.py`` (section 2) and docs/PERFORMANCE.md.
+matplotlib, yaml and pydantic (``schema`` prints the shipped ``schema.json``), nor
+markdown-it and pygments, which typer's rich help imports (formcli's help defers them:
+``formcli/rich_help.py``). The timings
+themselves are in ``benchmarks/bench_speed.py`` (section 2) and docs/PERFORMANCE.md.
 """
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
 import pytest
-from paths import PAPER, ROOT
+from paths import PAPER
+from probes import run_probe
 
 # Runs the command as `python -m formcli` does, then writes its exit code and loaded modules.
 _PROBE = """
@@ -47,46 +46,50 @@ _NEVER = (
     "pyarrow",
 )
 
-_LIGHT = {
-    ("--help",): ("numpy", "pydantic", "yaml"),
-    ("run", "--help"): ("numpy", "pydantic", "yaml"),
-    ("compare", "--help"): ("numpy", "pydantic", "yaml"),
-    ("solvers",): ("numpy", "pydantic", "yaml"),
-    ("solvers", "--json"): ("numpy", "pydantic", "yaml"),
-    ("schema",): ("numpy", "yaml"),  # the models alone: pydantic
-}
+# Nor the scenario's models and file reader (``schema`` prints the shipped schema.json as it
+# is), nor what typer's rich help imports for every --help and formcli's defers (rich_help.py).
+_LIGHT_NEVER = (
+    "numpy",
+    "pydantic",
+    "yaml",
+    "rich.markdown",
+    "markdown_it",
+    "rich.traceback",
+    "rich.syntax",
+    "pygments",
+)
+
+_LIGHT = [
+    ("--help",),
+    ("run", "--help"),
+    ("compare", "--help"),
+    ("schema", "--help"),
+    ("solvers",),
+    ("solvers", "--json"),
+    ("schema",),
+]
 
 
 def _loaded(tmp_path, *args: str) -> set[str]:
-    out = tmp_path / "modules.json"
-    done = subprocess.run(
-        [sys.executable, "-c", _PROBE, str(out), *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr
-    report = json.loads(out.read_text())
-    assert report["code"] == 0, done.stdout + done.stderr
+    report = run_probe(_PROBE, tmp_path / "modules.json", *args)
+    assert report["code"] == 0, f"formcli {' '.join(args)} exited {report['code']}"
     return set(report["modules"])
 
 
-@pytest.mark.parametrize("args", list(_LIGHT), ids=" ".join)
+@pytest.mark.parametrize("args", _LIGHT, ids=" ".join)
 def test_light_commands_load_no_heavy_library(tmp_path, args):
     modules = _loaded(tmp_path, *args)
     assert "formcli.cli" in modules  # the probe ran the command line
-    for name in (*_NEVER, *_LIGHT[args]):
+    for name in (*_NEVER, *_LIGHT_NEVER):
         assert name not in modules, f"formcli {' '.join(args)} imports {name}"
 
 
-def test_schema_builds_the_models_without_the_model_code(tmp_path):
-    """``schema`` loads the scenario's models but neither the compiled model (rollout,
-    formation, mpc: numba kernels) nor the loop."""
+def test_schema_prints_the_shipped_file_without_the_models(tmp_path):
+    """``schema`` reads ``formcli/scenario/schema.json`` (kept equal to the models' schema by
+    tests/test_scenario_schema_file.py) and builds no model."""
     modules = _loaded(tmp_path, "schema")
-    assert "formcli.scenario.models" in modules and "pydantic" in modules
-    for name in ("formcli.rollout", "formcli.formation", "formcli.mpc", "formcli.closed_loop"):
+    assert "formcli.scenario.schema_file" in modules  # the probe printed the shipped file
+    for name in ("formcli.scenario.models", "formcli.scenario.load", "formcli.rollout"):
         assert name not in modules, f"formcli schema imports {name}"
 
 
