@@ -43,32 +43,45 @@ class QP:
     h: np.ndarray
 
     def __post_init__(self) -> None:
-        # C-contiguous floats (no copy when they already are): what compiled solvers take.
-        W = np.ascontiguousarray(self.W, dtype=float)
-        c = np.ascontiguousarray(self.c, dtype=float).reshape(-1)
+        # Floats of consistent shapes, copied into one C-contiguous block (``pack``) of
+        # which the attributes are views (what compiled solvers take; the SDN takes the
+        # block whole), then checked on the block.
+        W = np.asarray(self.W, dtype=float)
+        c = np.asarray(self.c, dtype=float).reshape(-1)
         n = c.size
-        E = np.ascontiguousarray(self.E, dtype=float).reshape(-1, n)
+        E = np.asarray(self.E, dtype=float).reshape(-1, n)
         p = E.shape[0]
         l = _vector(self.l, p)
         h = _vector(self.h, p)
         if W.shape != (n, n):
             raise ValueError(f"W must have shape ({n}, {n}) to match c, got {W.shape}")
-        # One reduction per array (this runs for every robot at every step): a NaN anywhere
-        # makes the sum NaN, an infinity makes it infinite (or NaN).
-        if not np.isfinite(W.sum() + c.sum() + E.sum()) and not (
-            np.all(np.isfinite(W)) and np.all(np.isfinite(c)) and np.all(np.isfinite(E))
-        ):
+        packed, W, c, E, l, h = pack(W, c, E, l, h)
+        # One reduction for W, c and E together (this runs for every robot at every step):
+        # a NaN anywhere makes the sum NaN, an infinity makes it infinite (or NaN).
+        wce = packed[: n * n + n + p * n]
+        if not np.isfinite(wce.sum()) and not np.isfinite(wce).all():
             raise ValueError("W, c and E must be finite")
         gap = l - h  # NaN only where one is NaN, or both are the same infinity
         if np.isnan(gap).any() and (np.isnan(l).any() or np.isnan(h).any()):
             raise ValueError("l and h must not contain NaN")
         if (gap > 0).any():
             raise ValueError("every lower bound l must be <= its upper bound h")
+        object.__setattr__(self, "_packed", packed)
         object.__setattr__(self, "W", W)
         object.__setattr__(self, "c", c)
         object.__setattr__(self, "E", E)
         object.__setattr__(self, "l", l)
         object.__setattr__(self, "h", h)
+
+    #: The arrays in one flat block (``pack``): ``W``, ``c``, ``E`` (both row-major), ``l``,
+    #: ``h``, of which the five attributes are views (made by ``QP(...)``; None for
+    #: ``QP.trusted``). The SDN's compiled solve takes this block whole.
+    _packed = None
+
+    def __reduce__(self) -> tuple:
+        # (the default would unpickle the views as copies, apart from the block)
+        arrays = (self.W, self.c, self.E, self.l, self.h)
+        return (QP, arrays) if self._packed is not None else (QP.trusted, arrays)
 
     @classmethod
     def trusted(
@@ -99,11 +112,38 @@ class QP:
         return float(0.5 * x @ self.W @ x + self.c @ x)
 
 
+def pack(
+    W: np.ndarray, c: np.ndarray, E: np.ndarray, l: np.ndarray, h: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """``W`` (n, n), ``c`` (n,), ``E`` (p, n), ``l``, ``h`` (p,) copied into one flat block
+    of ``n n + n + p n + 2 p`` floats (``W`` and ``E`` row-major), and views of it shaped as
+    given: ``(block, W, c, E, l, h)``."""
+    n = c.shape[0]
+    p = l.shape[0]
+    block = block_of(W, c, E, l, h)
+    at = n * n + n
+    return (
+        block,
+        block[: n * n].reshape(n, n),
+        block[n * n : at],
+        block[at : at + p * n].reshape(p, n),
+        block[at + p * n : at + p * n + p],
+        block[at + p * n + p :],
+    )
+
+
+def block_of(
+    W: np.ndarray, c: np.ndarray, E: np.ndarray, l: np.ndarray, h: np.ndarray
+) -> np.ndarray:
+    """The flat block of ``pack`` alone (no views): for a ``QP.trusted``, which has none."""
+    return np.concatenate((W.reshape(-1), c, E.reshape(-1), l, h), dtype=float)
+
+
 def _vector(values: object, size: int) -> np.ndarray:
-    """``values`` as a float vector of ``size`` (a scalar is broadcast), never shared."""
+    """``values`` as a float vector of ``size`` (a scalar is broadcast; ``pack`` copies)."""
     if isinstance(values, np.ndarray) and values.shape == (size,) and values.dtype == float:
-        return values.copy()
-    return np.broadcast_to(np.asarray(values, dtype=float), (size,)).copy()
+        return values
+    return np.broadcast_to(np.asarray(values, dtype=float), (size,))
 
 
 @dataclass

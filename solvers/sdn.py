@@ -32,9 +32,18 @@ Two ways of computing the equilibrium (time in units of ``eps``):
     moves to ``z + (1 - tau) F(z) + tau d`` with the largest ``tau`` in ``{1, 1/2, ..., 2^-11}``
     that decreases ``phi`` by ``sigma ||F||^2``, else takes the plain Euler step (``tau = 0``),
     which always does: globally convergent for every feasible QP. ``mu`` adapts: divided by
-    100 after a full implicit step, multiplied by 10 otherwise (clipped to [1e-12, 1]). A
-    warm start that already has the right activation pattern converges in one step. The loop
-    is compiled with numba when it is installed.
+    100 after a full implicit step, multiplied by 10 otherwise (clipped to [1e-12, 1]).
+
+    Before the iterations, two cheaper answers are tried, each returned only when the
+    verdict below passes for it: the start itself (the warm start's ``z``, or zero), with 0
+    iterations; then one linearly implicit step with an infinite step size (``mu = 0``) on
+    the start's piece (rows outside ``(l, h)`` at the start's output, or with a nonzero
+    multiplier), which lands on that piece's equilibrium, ``z_S += (E_S W^-1 E_S')^-1
+    (bound_S - E_S v)``, in the original units without the scaling, as 1 iteration. A
+    refused trial step is forgotten (not counted) and the iterations run from the start.
+    Most MPC QPs end there: a warm start whose active set is still right in 0 iterations, a
+    cold start whose active rows are those the free optimum breaks in 1. All of it is one
+    call compiled with numba when it is installed.
 ``method="euler"``
     Plain forward-Euler steps ``z += dt F(z)`` with ``dt = 1 / (1 + lambda_max(M))``, the
     textbook simulation. Slow and, on ill-conditioned QPs, often short of the tolerance within
@@ -69,7 +78,7 @@ from types import ModuleType
 import numpy as np
 
 from .base import Solver, WarmStart
-from .problem import QP, Result
+from .problem import QP, Result, block_of
 
 METHODS = ("implicit", "euler")
 
@@ -152,40 +161,38 @@ class SDNSolver(Solver):
 
         The first ``implicit`` solve of a process compiles (or loads) the kernel before its
         timer starts. A warm start is used when its ``x`` and ``z`` have the QP's shapes and
-        its ``z`` is finite (the kernel checks; only ``z`` enters the network).
+        its ``z`` is finite (the kernel checks; only ``z`` enters the network). The timer
+        holds everything else: the warm start's checks, the call and the result.
         """
         if self.method != "implicit":
             return super().solve(qp, warm_start)
-        if not _COMPILED[0]:
+        kernel = _SINGLE[0]
+        if kernel is None:
             compile_kernel()
+            kernel = _SINGLE[0]
+        start = _clock()
+        packed = qp._packed  # the QP's arrays in one flat block (QP(...) made it)
         c = qp.c
         l = qp.l
-        z0 = _NO_START
-        if warm_start is not None:
-            x_ws = getattr(warm_start, "x", None)
-            z_ws = getattr(warm_start, "z", None)
-            if _shape(x_ws) == c.shape and _shape(z_ws) == l.shape:
-                z0 = z_ws
-        start = time.perf_counter()
+        if packed is None:  # a QP.trusted
+            packed = block_of(qp.W, c, qp.E, l, qp.h)
         n = c.shape[0]
         p = l.shape[0]
-        out = np.empty((1, n + p + _TAIL))
-        _implicit_batch(  # (QP keeps C-contiguous float arrays: the kernel's one signature)
-            qp.W[None],
-            c[None],
-            qp.E[None],
-            l[None],
-            qp.h[None],
-            _NO_START if z0 is _NO_START else _c(z0)[None],
-            self.atol,
-            self.rtol,
-            self.max_iter,
-            self.dt0,
-            out,
-        )
-        result = self._result(out[0], n, p)
-        result.solve_time = time.perf_counter() - start
-        return result
+        z0 = _NO_START
+        if warm_start is not None:
+            try:
+                z_ws = warm_start.z
+                x_ws = warm_start.x
+            except AttributeError:
+                z_ws = x_ws = None
+            if type(z_ws) is _ARRAY and type(x_ws) is _ARRAY:  # (the usual case, quickly)
+                if z_ws.shape == (p,) and x_ws.shape == (n,):
+                    z0 = z_ws if z_ws.dtype is _FLOAT and z_ws.flags.c_contiguous else _c(z_ws)
+            elif np.shape(z_ws) == (p,) and np.shape(x_ws) == (n,):
+                z0 = _c(z_ws)
+        out = np.empty(n + p + _TAIL)
+        kernel(packed, n, p, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
+        return _result(out, n, p, "implicit", start)
 
     def _solve(self, qp: QP, warm_start: WarmStart | None) -> Result:
         if self.method == "implicit":
@@ -206,44 +213,13 @@ class SDNSolver(Solver):
         # the Python of the kernel's verdict (no compilation for this comparison method).
         _verdict = _kernel()._verdict  # (its Python: nothing is compiled for this method)
         res, ev_norm, primal, dual = getattr(_verdict, "py_func", _verdict)(
-            qp.W, qp.c, qp.E, qp.l, qp.h, x, z
+            block_of(qp.W, qp.c, qp.E, qp.l, qp.h), qp.n, qp.p, x, z, np.empty(qp.p), np.empty(qp.n)
         )
         threshold = self.atol + self.rtol * max(1.0, ev_norm)
         tail = np.array(
             [iterations, _kernel()._MAX_ITER, res, threshold, primal, dual], dtype=float
         )
-        return self._result(np.concatenate([x, z, tail]), qp.n, qp.p)
-
-    def _result(self, row: np.ndarray, n: int, p: int) -> Result:
-        """The ``Result`` of one kernel output row: ``x`` (n), ``z`` (p), then iterations,
-        status code, residual, its threshold, primal and dual residual (see
-        ``_implicit_batch``). ``converged`` is the kernel's verdict: the residual recomputed
-        from the returned point within the threshold."""
-        iterations, code, residual, threshold, primal, dual = row[n + p :].tolist()
-        code = int(code)
-        kernel = _KERNEL or _kernel()
-        if code == kernel._NOT_CONVEX:
-            return _failed_shape(n, p, "not_strictly_convex")
-        converged = residual <= threshold  # threshold == self.tolerance(E x, z)
-        if converged:
-            status = "solved"
-        else:
-            status = kernel.STATUS_NAMES[code] if code != kernel._SOLVED else "max_iter"
-        return Result(
-            x=row[:n],
-            z=row[n : n + p],
-            converged=converged,
-            status=status,
-            iterations=int(iterations),
-            residual=residual,
-            solve_time=0.0,
-            info={
-                "method": self.method,
-                "tolerance": threshold,
-                "primal_residual": primal,  # == problem.primal_residual(qp, x)
-                "dual_residual": dual,  # == problem.dual_residual(qp, x, z)
-            },
-        )
+        return _result(np.concatenate([x, z, tail]), qp.n, qp.p, self.method, None)
 
     def solve_batch(
         self, qps: Sequence[QP], warm_starts: Sequence[WarmStart | None] | None = None
@@ -264,21 +240,16 @@ class SDNSolver(Solver):
         shapes = {(qp.n, qp.p) for qp in qps}
         if self.method != "implicit" or len(shapes) != 1 or not qps:
             return [self.solve(qp, ws) for qp, ws in zip(qps, warm_starts, strict=True)]
-        start = time.perf_counter()
+        start = _clock()
         (n, p) = shapes.pop()
         z0 = np.zeros((len(qps), p))
         for i, ws in enumerate(warm_starts):
             if ws is not None and np.shape(ws.z) == (p,) and np.all(np.isfinite(ws.z)):
                 z0[i] = ws.z
-        return self.solve_stacked(
-            np.stack([qp.W for qp in qps]),
-            np.stack([qp.c for qp in qps]),
-            np.stack([qp.E for qp in qps]).reshape(len(qps), p, n),
-            np.stack([qp.l for qp in qps]).reshape(len(qps), p),
-            np.stack([qp.h for qp in qps]).reshape(len(qps), p),
-            z0,
-            start,
+        data = np.concatenate(
+            [block_of(q.W, q.c, q.E, q.l, q.h) if q._packed is None else q._packed for q in qps]
         )
+        return self._run(data, n, p, z0.reshape(-1), start)
 
     def solve_stacked(
         self,
@@ -302,17 +273,27 @@ class SDNSolver(Solver):
         start : float, optional
             ``time.perf_counter()`` the solve times count from; now by default.
         """
+        count, n = c.shape
+        data = np.concatenate((W.reshape(count, -1), c, E.reshape(count, -1), l, h), axis=1)
+        z0 = np.ascontiguousarray(z0, dtype=float).reshape(-1)
+        return self._run(data.reshape(-1), n, l.shape[1], z0, start)
+
+    def _run(
+        self, data: np.ndarray, n: int, p: int, z0: np.ndarray, start: float | None
+    ) -> list[Result]:
+        """The compiled call on B packed QPs ``data`` (B K,) (``problem.pack`` one after the
+        other), warm starts ``z0`` (B p,); one ``Result`` per QP, each with the batch's time
+        per QP."""
         if not _COMPILED[0]:
             compile_kernel()  # the first call of a process: before the timer starts
             start = None
         if start is None:
-            start = time.perf_counter()
-        count, n = c.shape
-        p = l.shape[1]
-        out = np.empty((count, n + p + _TAIL))
-        _implicit_batch(W, c, E, l, h, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
-        results = [self._result(row, n, p) for row in out]
-        elapsed = (time.perf_counter() - start) / max(len(results), 1)
+            start = _clock()
+        count = data.size // (n * n + n + p * n + 2 * p)
+        out = np.empty(count * (n + p + _TAIL))
+        _implicit_batch(data, n, p, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
+        results = [_result(row, n, p, "implicit", None) for row in out.reshape(count, -1)]
+        elapsed = (_clock() - start) / max(len(results), 1)
         for result in results:
             result.solve_time = elapsed
         return results
@@ -350,11 +331,76 @@ class _Network:
         return np.clip(w, self.l, self.h) - Ev, Ev, w
 
 
+class SDNResult(Result):
+    """The SDN's ``Result``: the same fields, its ``info`` built when first read.
+
+    ``info``: ``method``, ``tolerance`` (the residual's threshold), ``primal_residual`` (==
+    ``problem.primal_residual(qp, x)``) and ``dual_residual`` (== ``problem.dual_residual(qp,
+    x, z)``), all computed by the compiled call from the returned point.
+    """
+
+    @property
+    def info(self) -> dict:
+        info = self._info
+        if info is None:
+            threshold, primal, dual = self._row[-3:].tolist()
+            info = self._info = {
+                "method": self._method,
+                "tolerance": threshold,
+                "primal_residual": primal,
+                "dual_residual": dual,
+            }
+        return info
+
+    @info.setter
+    def info(self, value: dict) -> None:
+        self._info = value
+
+
+def _result(row: np.ndarray, n: int, p: int, method: str, start: float | None) -> Result:
+    """The ``Result`` of one kernel output row: ``x`` (n), ``z`` (p), then iterations,
+    status code, residual, its threshold, primal and dual residual (see
+    ``_implicit_batch``). ``converged`` is the kernel's verdict: the residual recomputed
+    from the returned point within the threshold. ``solve_time``: seconds since ``start``
+    (``time.perf_counter``), 0 without one."""
+    at = n + p
+    residual = row.item(at + 2)
+    if residual <= row.item(at + 3):  # the threshold, == SDNSolver.tolerance(E x, z)
+        converged = True
+        status = "solved"
+    else:
+        converged = False
+        kernel = _kernel()
+        code = int(row.item(at + 1))
+        if code == kernel._NOT_CONVEX:
+            failed = _failed_shape(n, p, "not_strictly_convex")
+            failed.solve_time = 0.0 if start is None else _clock() - start
+            return failed
+        status = "max_iter" if code == kernel._SOLVED else kernel.STATUS_NAMES[code]
+    result = _new(SDNResult)  # (attributes set one by one: Python keeps them inline)
+    result.x = row[:n]
+    result.z = row[n : n + p]
+    result.converged = converged
+    result.status = status
+    result.iterations = int(row.item(at))
+    result.residual = residual
+    result._row = row  # (info: built from the row's tail when first read)
+    result._method = method
+    result._info = None
+    result.solve_time = 0.0 if start is None else _clock() - start
+    return result
+
+
 _TAIL = 6  # kernel output entries after x and z (see sdn_kernel._implicit_batch)
+_ARRAY = np.ndarray
+_FLOAT = np.dtype(float)
+_clock = time.perf_counter
+_new = object.__new__
 _implicit_batch = None  # sdn_kernel._implicit_batch once compile_kernel has run
-_NO_START = np.zeros((0, 0))  # z0 of a cold start: no rows
+_NO_START = np.zeros(0)  # z0 of a cold start: empty
 _COMPILE_TIME = [0.0]
 _COMPILED = [False]
+_SINGLE = [None]  # _implicit_batch's compiled code for solve (_entry_point)
 _COMPILE_LOCK = threading.Lock()
 
 
@@ -370,16 +416,31 @@ def compile_kernel() -> float:
     with _COMPILE_LOCK:
         if not _COMPILED[0]:
             start = time.perf_counter()
-            _implicit_batch = _kernel()._implicit_batch
-            W = np.eye(2)[None]
-            c = np.ones((1, 2))
-            lo = np.array([[0.0, -np.inf]])
-            hi = np.array([[1.0, np.inf]])
-            out = np.empty((1, 2 + 2 + _TAIL))
-            _implicit_batch(W, c, W, lo, hi, _NO_START, 1e-9, 1e-9, 500, 1e-8, out)
+            kernel = _kernel()._implicit_batch
+            data = block_of(np.eye(2), np.ones(2), np.eye(2), np.array([0, -np.inf]), np.ones(2))
+            args = (data, 2, 2, _NO_START, 1e-9, 1e-9, 500, 1e-8, np.empty(2 + 2 + _TAIL))
+            kernel(*args)
             _COMPILE_TIME[0] = time.perf_counter() - start
+            _SINGLE[0] = _entry_point(kernel, args)
+            _implicit_batch = kernel  # (solve calls it once it is set: compiled by now)
             _COMPILED[0] = True
     return _COMPILE_TIME[0]
+
+
+def _entry_point(kernel: object, args: tuple) -> object:
+    """The compiled code behind numba's dispatcher ``kernel`` for the types of ``args``,
+    callable without the dispatcher's type resolution of every argument (about 0.2 us of a
+    few-us solve); ``kernel`` itself without numba, or when numba's internals differ.
+
+    It checks no types: ``solve`` calls it only with the arrays it made or checked (flat,
+    C-contiguous floats), Python ints and the solver's options (floats and an int).
+    """
+    try:
+        from numba import typeof
+
+        return kernel.overloads[tuple(typeof(a) for a in args)].entry_point
+    except Exception:  # pragma: no cover - pure Python, or another numba
+        return kernel
 
 
 def _kernel() -> ModuleType:
