@@ -30,9 +30,10 @@ def main() -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _stopped)
     from formcli.cli import app
+    from formcli.signals import run_app
 
     _loaded = True
-    app()
+    run_app(app)
 
 
 if __name__ == "__main__":

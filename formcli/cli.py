@@ -143,7 +143,7 @@ def run(
     from .cli_checks import steps_to_run
     from .closed_loop import ClosedLoop
     from .log_reader import summarize_file
-    from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
+    from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter, signals_held
     from .records import RunSummary
     from .run_info import run_info
     from .scenario import read_scenario
@@ -183,17 +183,20 @@ def run(
                 stop.exit_code,
             )
         info = run_info(scenario, file.text, scenario_path, loop, total)
-        try:
-            writer = RunLogWriter(target, info, force=force, epoch_ns=run_epoch_ns())
-        except UserError as exc:  # FORMCLI_EPOCH
-            raise fail(str(exc)) from None
-        except LogWriteError as exc:
-            raise fail(str(exc), LOG_WRITE_FAILED) from None
-        except OutputPathError as exc:
-            raise fail(str(exc)) from None
-        except OSError as exc:
-            raise fail(f"--out {out}: cannot write the log ({exc})") from None
-        stop.writer = writer
+        with signals_held():  # a signal now is handled after: the partial file is never lost
+            try:
+                writer = RunLogWriter(target, info, force=force, epoch_ns=run_epoch_ns())
+            except UserError as exc:  # FORMCLI_EPOCH
+                raise fail(str(exc)) from None
+            except LogWriteError as exc:
+                raise fail(str(exc), LOG_WRITE_FAILED) from None
+            except OutputPathError as exc:
+                raise fail(str(exc)) from None
+            except OSError as exc:
+                raise fail(f"--out {out}: cannot write the log ({exc})") from None
+            stop.writer = writer
+        if stop.signum is not None:  # it came while the log was created
+            raise KeyboardInterrupt  # (stopped at once: the empty log is discarded)
         with contextlib.ExitStack() as stack:
             server = None
             if live:
@@ -338,6 +341,8 @@ class _StopSignals(StopSignals):
             return
         first = self.signum is None
         self.signum = self.signum or signum
+        if self.writer is None and writing():  # the log is being created: stop right after
+            return
         if self.writer is None or self.after:  # no log open: stop at once
             raise KeyboardInterrupt
         if self.writer.steps_written == 0 and not writing():  # still starting: at once
@@ -623,8 +628,11 @@ for _info in app.registered_commands:
 
 
 def main() -> None:
-    """Console-script entry point."""
-    app()
+    """``python -m formcli.cli``: the command line, leaving with its exit code after a
+    signal (``signals.run_app``)."""
+    from .signals import run_app
+
+    run_app(app)
 
 
 if __name__ == "__main__":

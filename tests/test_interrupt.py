@@ -188,3 +188,38 @@ def test_ctrl_c_during_start_up_is_clean(tmp_path, delay):
     assert not (tmp_path / ".long.mcap.partial").exists()
     if out.exists():  # the signal came once steps ran: the log is finalised
         assert read_log(out).finished
+
+
+SIGNAL_WHILE_THE_LOG_IS_CREATED = """
+import os, signal, sys
+from formcli import log_writer
+create = log_writer.create_partial
+
+def create_then_signal(*args, **kwargs):
+    made = create(*args, **kwargs)
+    os.kill(os.getpid(), signal.SIGINT)  # handled at the next line of Python: in the writer
+    return made
+
+log_writer.create_partial = create_then_signal
+from formcli.cli import main
+sys.argv = ["formcli", "run", "long.yaml", "--out", "long.mcap"]
+main()
+"""
+
+
+def test_a_signal_while_the_log_is_created_leaves_no_partial_file(tmp_path):
+    """A SIGINT between the partial file's creation and the writer being known to the run's
+    handler (a window of a few lines) is handled after it: the empty log is discarded."""
+    (tmp_path / "long.yaml").write_text(yaml.safe_dump(LONG))
+    done = subprocess.run(
+        [sys.executable, "-c", SIGNAL_WHILE_THE_LOG_IS_CREATED],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT,
+    )
+    assert done.returncode == 130, done.stderr
+    assert "stopped by SIGINT before the first step; no log was written" in done.stderr
+    assert "Traceback" not in done.stderr
+    assert not (tmp_path / ".long.mcap.partial").exists()
+    assert not (tmp_path / "long.mcap").exists()

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 
 import pytest
 
@@ -30,3 +32,31 @@ def test_restore_can_ignore_the_signals_while_the_process_exits():
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGINT, before)
+
+
+EXEC_INTERRUPTED = """
+import os, signal, sys, threading
+threading.Timer(0.2, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+try:
+    exec("while True: pass")  # as dataclasses and numba run generated code
+except KeyboardInterrupt:
+    pass
+from formcli.signals import run_app
+run_app(lambda: sys.exit(int(sys.argv[1])))
+"""
+
+
+@pytest.mark.parametrize("code", [130, 143])
+def test_run_app_exits_with_the_code_after_an_interrupt_caught_in_exec(tmp_path, code):
+    """A KeyboardInterrupt caught after it passed through ``exec`` makes ``python -m`` die
+    by SIGINT at exit (CPython); ``run_app`` still leaves with the command's exit code."""
+    (tmp_path / "interrupted_module.py").write_text(EXEC_INTERRUPTED)
+    done = subprocess.run(
+        [sys.executable, "-m", "interrupted_module", str(code)],
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == code, done.stderr
