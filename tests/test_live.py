@@ -16,6 +16,7 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from log_records import make_info, make_step
 from mcap.reader import make_reader
 from paths import PAPER
+from websockets.exceptions import WebSocketException
 from websockets.sync.client import connect
 
 from formcli.live import SUBPROTOCOLS, LiveServer
@@ -125,7 +126,11 @@ def test_close_stops_the_server(info) -> None:
     assert live.closed
     with pytest.raises(RuntimeError, match="closed"):
         live.publish(make_step(0, info))
-    with pytest.raises(OSError):
+    # Nothing serves the URL any more. The port is free again: on a busy machine another
+    # socket may take it (or the client's own ephemeral port may be the same and connect to
+    # itself), which fails the handshake instead of refusing the connection; a server still
+    # running would complete it.
+    with pytest.raises((OSError, WebSocketException)):
         connect(url, subprotocols=OFFERED, open_timeout=2).close()
 
 
