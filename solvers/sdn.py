@@ -70,6 +70,7 @@ infinite bounds, ``p = 0``. Needs ``W`` symmetric positive definite (status
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Sequence
@@ -365,7 +366,9 @@ def _result(row: np.ndarray, n: int, p: int, method: str, start: float | None) -
     (``time.perf_counter``), 0 without one."""
     at = n + p
     residual = row.item(at + 2)
-    if residual <= row.item(at + 3):  # the threshold, == SDNSolver.tolerance(E x, z)
+    # (the threshold, == SDNSolver.tolerance(E x, z), is infinite when E x overflowed, and a
+    # non-finite dual residual means x did: neither is an answer)
+    if residual <= row.item(at + 3) < math.inf and row.item(at + 5) < math.inf:
         converged = True
         status = "solved"
     else:

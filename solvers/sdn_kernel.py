@@ -84,12 +84,19 @@ def _verdict(qp, n, p, x, z, ev, r):  # pragma: no cover - compiled
                 r[j] -= qp[row + j] * zi
         lo = qp[o_l + i]
         ho = qp[o_h + i]
-        res = max(res, abs(t - min(max(t - zi, lo), ho)))
-        ev_norm = max(ev_norm, abs(t))
+        # (``not v <= m``, not ``max``: a NaN must carry through, never read as 0)
+        v = abs(t - min(max(t - zi, lo), ho))
+        if not v <= res:
+            res = v
+        v = abs(t)
+        if not v <= ev_norm:
+            ev_norm = v
         primal = max(primal, lo - t, t - ho)
     dual = 0.0
     for j in range(n):
-        dual = max(dual, abs(r[j]))
+        v = abs(r[j])
+        if not v <= dual:
+            dual = v
     return res, ev_norm, primal, dual
 
 
@@ -295,7 +302,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
             row[n + p + 3] = threshold
             row[n + p + 4] = primal
             row[n + p + 5] = dual
-            if res <= threshold or p == 0 or stage == 2:
+            if (res <= threshold < np.inf and dual < np.inf) or p == 0 or stage == 2:
                 break
             if stage == 0:
                 # A trial step: the network's linearly implicit Euler step with an infinite

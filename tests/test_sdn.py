@@ -316,3 +316,18 @@ def test_the_result_is_a_result_with_its_info_built_when_read():
     assert info["dual_residual"] == pytest.approx(dual_residual(qp, r.x, r.z), abs=1e-12)
     copy = dataclasses.replace(r, status="edited")
     assert copy.status == "edited" and copy.info == info and copy.iterations == r.iterations
+
+
+def test_an_answer_that_overflowed_is_never_converged():
+    """A warm start so large that ``E x`` overflows: the residual's threshold is infinite and
+    the dual residual NaN; the verdict must not read that as within tolerance (a NaN dropped
+    by ``max`` read as 0, and ``inf <= inf`` passed)."""
+    from types import SimpleNamespace
+
+    qp = QP(W=np.eye(1), c=np.zeros(1), E=np.array([[2.0], [-2.0]]), l=-np.ones(2), h=np.ones(2))
+    start = SimpleNamespace(x=np.zeros(1), z=np.array([1e308, 1e308]))
+    result = get_solver("sdn").solve(qp, warm_start=start)
+    assert not result.converged
+    assert result.status != "solved"
+    batch = get_solver("sdn").solve_batch([qp], [start])[0]
+    assert not batch.converged
