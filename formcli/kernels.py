@@ -230,6 +230,12 @@ class _BackgroundCompile:
                 self.process.wait()
 
     @property
+    def used(self) -> bool:
+        """The SDN's kernel was asked for since the child started (its first solve waited,
+        or the child was stopped)."""
+        return "load_overload" not in vars(self._cache)
+
+    @property
     def compiled(self) -> bool:
         """The child compiled the kernel into the cache."""
         return self.process.poll() == 0
@@ -319,9 +325,11 @@ class KernelWarmup:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self.finish()
-        if self._background is not None:
-            self._background.stop()
+        try:
+            self.finish()
+        finally:  # (a signal inside finish must not leave the child compiling)
+            if self._background is not None:
+                self._background.stop()
 
     def start(self) -> KernelWarmup:
         """Look at numba's cache and show what is about to happen."""
@@ -352,9 +360,14 @@ class KernelWarmup:
             self._status.stop()
         self.seconds = time.perf_counter() - self._start
         self._clock.stop()
+        background = self._background
+        if background is not None and not background.used:
+            # nothing solved with the SDN by now (the first step is done): another solver,
+            # so its compile would only compete with the run, and it is not this run's
+            background.stop()
+            background = None
         if self.state != "none":
             misses, hits = _counts()
-            background = self._background
             self.compiled = misses > self._counts[0] or bool(background and background.compiled)
             self.loaded = hits > self._counts[1]
             if self.compiled:

@@ -163,6 +163,10 @@ with kernels.KernelWarmup(quiet) as first:  # ended at once: its child is stoppe
     child = first._background.process
 stopped = child.returncode
 index_after_stop = bool(sdn_kernel._implicit_batch._cache._cache_file._load_index())
+with kernels.KernelWarmup(quiet) as unused:  # a first step without the SDN
+    unused.start()
+    unused.finish()
+    stopped_at_finish = unused._background.process.poll()
 with kernels.KernelWarmup(quiet) as warmup:
     started = warmup._background is not None
     warmup.start()
@@ -170,6 +174,7 @@ with kernels.KernelWarmup(quiet) as warmup:
 stats = sdn_kernel._implicit_batch.stats
 print(json.dumps({
     "stopped": stopped, "index_after_stop": index_after_stop, "started": started,
+    "stopped_at_finish": stopped_at_finish,
     "hits": sum(stats.cache_hits.values()), "misses": sum(stats.cache_misses.values()),
     "child": warmup._background.process.returncode, "report": warmup.report(),
 }))
@@ -179,7 +184,8 @@ print(json.dumps({
 def test_the_sdn_kernel_compiles_in_a_child_process_and_the_solve_loads_it(tmp_path):
     """With an empty cache the child compiles the SDN's kernel; this process waits for it
     and loads it from the cache (no compile of its own), and reports a compile. A warmup
-    ended before the child is done stops it, and nothing is cached."""
+    ended before the child is done stops it, and nothing is cached; so does a first step
+    that did not solve with the SDN."""
     import json
     import os
     import subprocess
@@ -193,6 +199,7 @@ def test_the_sdn_kernel_compiles_in_a_child_process_and_the_solve_loads_it(tmp_p
     figures = json.loads(done.stdout.splitlines()[-1])
     assert figures["stopped"] not in (None, 0)  # terminated, not finished
     assert figures["index_after_stop"] is False
+    assert figures["stopped_at_finish"] not in (None, 0)  # no SDN solve by the first step
     assert figures["started"] is True and figures["child"] == 0
     assert figures["hits"] == 1 and figures["misses"] == 0
     assert figures["report"].startswith("solver kernels compiled in ")
