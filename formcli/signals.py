@@ -8,10 +8,7 @@ what a signal does (by default: the first sets ``signum``, a second raises
 
 from __future__ import annotations
 
-import contextlib
-import os
 import signal
-import sys
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -58,26 +55,19 @@ class StopSignals:
         return 0 if self.signum is None else 128 + self.signum
 
 
-#: Exit codes of a command stopped by SIGINT or SIGTERM (128 + the signal number).
-SIGNAL_EXIT_CODES = (128 + signal.SIGINT, 128 + signal.SIGTERM)
-
-
 def run_app(app: Callable[[], object]) -> None:
-    """Run a command line ``app``; a command stopped by a signal exits with its code.
+    """Run a command line ``app`` so that it ends with its own exit code.
 
     CPython remembers a ``KeyboardInterrupt`` that passed through code run by ``exec`` of a
     string (dataclasses, numba and pydantic build code that way while modules load) even
     when it was caught, and a process started with ``python -m`` then kills itself with
-    SIGINT at exit instead of returning the exit code (exit -2 for a caller, not 130). A
-    command stopped by a signal has finalised or discarded its log by the time its exit code
-    is known, so it leaves through ``os._exit`` with that code, its output flushed.
+    SIGINT at exit instead of returning the exit code (exit -2 for a caller, not 130). The
+    flag is cleared by the next such ``exec`` that ends normally, so one runs before the
+    command's exit goes on (an interrupt that escapes the command still kills as Python's).
     """
     try:
         app()
-    except SystemExit as exc:
-        if exc.code in SIGNAL_EXIT_CODES:
-            for stream in (sys.stdout, sys.stderr):
-                with contextlib.suppress(Exception):
-                    stream.flush()
-            os._exit(int(exc.code))
+    except SystemExit:
+        exec("pass")  # noqa: S102 - clears CPython's caught-interrupt flag (see above)
         raise
+    exec("pass")  # noqa: S102

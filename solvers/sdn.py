@@ -460,10 +460,6 @@ def _kernel() -> ModuleType:
 _KERNEL: ModuleType | None = None
 
 
-def _shape(a: object) -> tuple:
-    return a.shape if type(a) is np.ndarray else np.shape(a)
-
-
 def _c(a: object) -> np.ndarray:
     """``a`` as a C-contiguous float array (no copy when it already is one): the kernel's
     only signature."""
