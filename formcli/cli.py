@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import inspect as inspect_module
-import json
 import math
 import os
 from dataclasses import dataclass
@@ -22,24 +21,22 @@ import typer
 from typer.core import TyperCommand, TyperGroup
 
 from . import compare_command, plot_command, solvers_command
-from .console import console, err_console, fail, fit_width, progress_bar, warn
+from .console import fail, fit_width, progress_bar, warn
 from .errors import RunAborted, SolverSetupError, UserError, unknown_solver
-from .kernels import KernelWarmup
-from .log_epoch import run_epoch_ns
-from .log_files import OutputPathError, check_name, check_output
-from .outputs import require_parent
 from .rich_help import import_rich_utils
 from .signals import StopSignals
 from .sweep.command import sweep_command
-from .tables import Column, Group, print_fitted
 
 # Each command imports what it needs when it runs (the loop pulls in numba, the log mcap and
-# protobuf, the scenario pydantic): `formcli --help` and the light commands start quickly.
+# protobuf, the scenario pydantic, the consoles and tables rich.console): `formcli --help`
+# and the light commands start quickly.
 if TYPE_CHECKING:
     from .closed_loop import ClosedLoop
+    from .kernels import KernelWarmup
     from .live import LiveServer
     from .log_writer import RunLogWriter
     from .recording import RunRecorder
+    from .tables import Column
 
 
 class _FlagsOff:
@@ -142,6 +139,10 @@ def run(
     """
     from .cli_checks import steps_to_run
     from .closed_loop import ClosedLoop
+    from .console import console, err_console
+    from .kernels import KernelWarmup
+    from .log_epoch import run_epoch_ns
+    from .log_files import OutputPathError
     from .log_reader import summarize_file
     from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter, signals_held
     from .records import RunSummary
@@ -308,7 +309,8 @@ class _StopSignals(StopSignals):
 
     def _stopped_at_once(self) -> str:
         """Finalise the open log, if any; say what was kept and where."""
-        from .log_writer import LogWriteError  # (imported by `run` already)
+        from .log_files import OutputPathError  # (imported by `run` already)
+        from .log_writer import LogWriteError
         from .records import RunSummary
 
         name = self.name or "SIGINT"
@@ -370,6 +372,7 @@ def _drive(
     a signal came (a second one stops at once: :class:`_StopSignals`). The first step
     (which compiles the model's kernels on a first run) is taken under ``warmup``'s spinner,
     the others under the progress bar."""
+    from .log_files import OutputPathError
     from .log_writer import LOG_WRITE_FAILED, LogWriteError
     from .recording import RunRecorder
     from .records import RunSummary
@@ -426,6 +429,9 @@ def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
     checked before anything runs: its directory exists and is writable, and the rules of
     :func:`formcli.log_files.check_output` hold (name length, no link, not a directory, an
     existing log or ``.partial`` replaced only with ``force``, never one being written)."""
+    from .log_files import OutputPathError, check_name, check_output
+    from .outputs import require_parent
+
     try:
         check_name(out)  # first: a name too long makes every other check fail
         target = out.expanduser()
@@ -458,6 +464,8 @@ def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
 
 def _print_policy(loop: ClosedLoop, summary: dict) -> None:
     """One line on the failure policy and what it did; one on soft output limits if used."""
+    from .console import console
+
     uses = loop.policy_uses
     failures = sum(loop.failures.values())
     if failures:
@@ -503,6 +511,8 @@ def inspect(
     for text in summary["problems"]:
         warn(f"{log}: {text}")
     if as_json:
+        import json
+
         typer.echo(json.dumps(summary, indent=2, allow_nan=False, default=_json_default))
     else:
         _print_summary(summary, log)
@@ -548,6 +558,8 @@ def _end_time(summary: dict) -> float:
 
 
 def _print_summary(summary: dict, path: Path) -> None:
+    from .console import console
+    from .tables import Column, Group, print_fitted
     from .verdict import FormationVerdict
 
     robots = summary["robots"]

@@ -4,7 +4,6 @@ matplotlib are imported when the command runs, so that ``formcli --help`` loads 
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -12,11 +11,8 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from . import errors
-from .console import err_console, fail, progress_bar, warn
+from .console import fail, progress_bar, warn
 from .errors import SolverSetupError, UserError
-from .kernels import KernelWarmup
-from .log_epoch import run_epoch_ns
-from .log_files import OutputPathError, check_output
 from .outputs import require_parent
 
 if TYPE_CHECKING:
@@ -50,6 +46,10 @@ def compare_command(
     """Compare QP solvers on the scenario's QPs: same QPs, then each solver's closed loop."""
     from .cli_checks import steps_to_run
     from .compare import ABORTED, compare, plot, print_tables
+    from .console import err_console
+    from .kernels import KernelWarmup
+    from .log_epoch import run_epoch_ns
+    from .log_files import OutputPathError, check_output
     from .log_writer import LOG_WRITE_FAILED, LogWriteError
     from .scenario import read_scenario
     from .solvers.registry import ignored_plugins
@@ -113,6 +113,8 @@ def compare_command(
     if out_dir is not None:
         results["plot"] = str(plot(results, times_ms, _png_path(out_dir, scenario_path)))
     if as_json:
+        import json
+
         typer.echo(json.dumps(_finite(results), indent=2, allow_nan=False))
     else:
         print_tables(results)

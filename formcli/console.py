@@ -1,33 +1,66 @@
-"""Terminal output shared by the CLI's commands: consoles and the user-error exit."""
+"""Terminal output shared by the CLI's commands: consoles and the user-error exit.
+
+The two consoles (``console`` on stdout, ``err_console`` on stderr) are made on first use,
+with ``rich.console`` (about 20 ms): ``formcli schema`` and a ``validate`` that finds nothing
+print through ``typer.echo`` and never load it. Import them where they print (``from
+.console import console`` inside a function, or in a module that a command imports when it
+runs), not at the top of a module that every command loads.
+"""
 
 from __future__ import annotations
 
 import os
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import typer
-from rich.console import Console
-from rich.text import Text
 
 if TYPE_CHECKING:  # (rich.progress: imported by the commands that show one)
+    from rich.console import Console
     from rich.progress import Progress
+
+    console: Console
+    err_console: Console
 
 # Nothing formcli prints is markup: scenario and robot names, paths, solver and plugin names
 # and their errors come from users. Rich would read "[/]" or "[bold]" in them as markup (and
 # fail on "[/]" after the run) and ":smile:" as an emoji, so both are off for every print,
 # table cell, table title and progress description; styles are given as arguments instead.
 _PLAIN = {"markup": False, "emoji": False}
-console = Console(**_PLAIN)
-err_console = Console(stderr=True, **_PLAIN)
 _PIPE_WIDTH = 160  # pipes and CI logs without COLUMNS: wide enough for the full tables
+_made: dict[str, Console] = {}  # "console", "err_console" once made
+_fitted = False  # fit_width has run: consoles made later are sized the same way
+
+
+def _consoles() -> dict[str, Console]:
+    if not _made:
+        from rich.console import Console
+
+        _made["console"] = Console(**_PLAIN)
+        _made["err_console"] = Console(stderr=True, **_PLAIN)
+        if _fitted:
+            _fit(_made.values())
+    return _made
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("console", "err_console"):
+        return _consoles()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def fit_width() -> None:
     """Size both consoles for this command: ``COLUMNS`` when set, else the terminal's width,
     else (a pipe) 160 characters. Called when a command starts, so that ``COLUMNS`` set
-    after import (a test's ``CliRunner(env=...)``) counts."""
+    after import (a test's ``CliRunner(env=...)``) counts; consoles not made yet are sized
+    when they are made."""
+    global _fitted
+    _fitted = True
+    _fit(_made.values())
+
+
+def _fit(consoles: Any) -> None:
     columns = os.environ.get("COLUMNS", "")
-    for each in (console, err_console):
+    for each in consoles:
         if columns.isdigit() and int(columns) > 0:
             each.width = int(columns)
         else:
@@ -36,8 +69,10 @@ def fit_width() -> None:
 
 def fail(message: str, code: int = 2) -> typer.Exit:
     """Print ``message`` as one ``error:`` paragraph on stderr; return the Exit to raise."""
+    from rich.text import Text
+
     # The message is plain text (it may quote a file or a plugin's error): no markup, no emoji.
-    err_console.print(
+    _consoles()["err_console"].print(
         Text.assemble(("error:", "bold red"), " ", message), highlight=False, soft_wrap=True
     )
     return typer.Exit(code)
@@ -45,7 +80,9 @@ def fail(message: str, code: int = 2) -> typer.Exit:
 
 def warn(message: str) -> None:
     """Print ``message`` as one ``warning:`` paragraph on stderr (plain text, no markup)."""
-    err_console.print(
+    from rich.text import Text
+
+    _consoles()["err_console"].print(
         Text.assemble(("warning:", "bold yellow"), " ", message), highlight=False, soft_wrap=True
     )
 
@@ -65,6 +102,6 @@ def progress_bar() -> Progress:
         BarColumn(),
         MofNCompleteColumn(),
         TimeRemainingColumn(),
-        console=err_console,
+        console=_consoles()["err_console"],
         transient=True,
     )

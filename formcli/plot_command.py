@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from .console import console, fail
+from .console import fail
 from .outputs import require_parent
 from .sweep.layout import RESULTS, is_sweep_dir
 
@@ -71,5 +71,7 @@ def plot_command(
         raise fail(str(exc)) from None
     except OSError as exc:
         raise fail(f"cannot draw the sweep {path} ({exc})") from None
+    from .console import console
+
     for file in written:
         console.print(str(file), highlight=False)

@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict
 from typing import Annotated
 
 import typer
-from rich.table import Table
-from rich.text import Text
 
-from .console import console, warn
+from .console import warn
 
 
 def solvers_command(
@@ -31,8 +28,15 @@ def solvers_command(
     for warning in ignored:  # on stderr: the JSON on stdout stays as it is
         warn(warning)
     if as_json:
+        import json
+
         typer.echo(json.dumps({"solvers": [asdict(info) for info in infos]}, indent=2))
         return
+    from rich.table import Table  # (rich.console and its tables: not for --json)
+    from rich.text import Text
+
+    from .console import console
+
     table = Table(title="QP solvers (use with --solver NAME or compare --solvers A,B)")
     for column in ("name", "source", "available", "version", "warm start", "note"):
         table.add_column(column, no_wrap=column != "note")

@@ -56,3 +56,18 @@ def test_the_consoles_and_the_progress_bar_do_not_read_markup(capsys):
         task = progress.add_task("[/] name", total=1)
         progress.advance(task)
         progress.refresh()  # renders the description: a MarkupError would be raised here
+
+
+@pytest.mark.parametrize("columns", ["50", None])
+def test_consoles_made_after_a_command_started_get_its_width(monkeypatch, columns):
+    """The consoles are made at their first print (formcli/console.py), after the command's
+    ``fit_width``: they take ``COLUMNS``, or 160 characters on a pipe, as made ones do."""
+    import formcli.console as module
+
+    monkeypatch.setattr(module, "_made", {})  # as in a fresh process: none made yet
+    result = invoke("solvers", env={"COLUMNS": columns})
+    assert result.exit_code == 0, result.output
+    assert module._made["console"].width == (50 if columns else 160)
+    assert module._made["err_console"].width == (50 if columns else 160)
+    widths = {len(line) for line in result.output.splitlines() if line.strip()}
+    assert max(widths) <= (50 if columns else 160)

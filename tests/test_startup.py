@@ -94,9 +94,37 @@ def test_schema_prints_the_shipped_file_without_the_models(tmp_path):
 
 
 def test_validate_loads_the_model_but_no_solver_backend_log_or_loop(tmp_path):
-    """``validate`` builds each robot's first QP (numba's rollout) to check its size and
-    conditioning, and nothing of the run: no closed loop, no log, no reference backend."""
+    """``validate`` builds each robot's first QP (the compiled rollout, ``formcli.rollout``)
+    to check its conditioning: the only reason it loads the model's kernels (numba, until
+    they load compiled ahead of time). Nothing of the run: no closed loop, no log, no
+    reference backend, no kernel-compile notice, no tables."""
     modules = _loaded(tmp_path, "validate", str(PAPER))
     assert "formcli.rollout" in modules  # the conditioning check ran the model
-    for name in ("formcli.closed_loop", "mcap", "cvxpy", "matplotlib", "osqp", "pandas"):
+    for name in (
+        "formcli.closed_loop",
+        "formcli.kernels",
+        "formcli.tables",
+        "formcli.log_files",
+        "formcli.compare",
+        "mcap",
+        "google.protobuf",
+        "cvxpy",
+        "matplotlib",
+        "osqp",
+        "qpsolvers",
+        "pandas",
+        "dask",
+    ):
         assert name not in modules, f"formcli validate imports {name}"
+
+
+# Commands whose output is typer.echo alone: the consoles (rich.console, about 20 ms) are made
+# on first use (formcli/console.py), so they never load them.
+_PLAIN_OUTPUT = [("schema",), ("solvers", "--json"), ("validate", str(PAPER))]
+
+
+@pytest.mark.parametrize("args", _PLAIN_OUTPUT, ids=lambda args: args[0] + " " + args[-1][-10:])
+def test_commands_that_print_plain_text_make_no_console(tmp_path, args):
+    modules = _loaded(tmp_path, *args)
+    for name in ("rich.console", "rich.table", "formcli.tables"):
+        assert name not in modules, f"formcli {' '.join(args)} imports {name}"

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from ..console import console, err_console, fail
+from ..console import fail
 from ..errors import UserError
 from ..outputs import require_parent
 from ..signals import StopSignals
@@ -73,6 +73,7 @@ def sweep_command(
     Writes DIR/results.parquet (one row per case, as cases finish), DIR/sweep.yaml and, per
     --logs, DIR/logs/case-NNNN.mcap; prints a summary table.
     """
+    from ..console import err_console
     from .results import read_results
     from .runner import connect, run_sweep
     from .spec import read_sweep
@@ -167,6 +168,7 @@ def print_summary(table: pa.Table, outcome: SweepOutcome, out: Path) -> None:
     import numpy as np
     from rich.table import Table
 
+    from ..console import console
     from .case import METRIC_COLUMNS
 
     statuses = table.column("status").to_pylist()
