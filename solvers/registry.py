@@ -19,7 +19,6 @@ backend's default settings (``qpsolvers_.generic``).
 
 from __future__ import annotations
 
-import ast
 import importlib
 import importlib.util
 from collections.abc import Callable, Collection
@@ -173,8 +172,9 @@ def _scan() -> tuple[dict[str, SolverEntry], list[str]]:
         name: SolverEntry(name, target, package, "builtin")
         for name, (target, package) in _BUILTIN.items()
     }
+    qpsolvers = _importable("qpsolvers")
     for name, module in _QPSOLVERS_OTHERS.items():
-        if _importable(module) and _importable("qpsolvers"):
+        if qpsolvers and _importable(module):
             found[name] = SolverEntry(
                 name, "formcli.solvers.qpsolvers_:generic", module, "qpsolvers", argument=name
             )
@@ -231,17 +231,37 @@ _BUILTIN_WARM_START: dict[str, bool] = {
 }
 
 
-def _missing_modules(target: str) -> list[str] | None:
-    """The absolute top-level imports of the module of ``target`` that are not installed
-    (found by ``importlib.util.find_spec``, nothing imported); None when that module itself
-    is not found."""
-    module = target.partition(":")[0]
+# What `_module_imports` reads from the built-in adapters, so that listing them need not
+# parse ten files (about 6 ms of `formcli solvers`); tests/test_registry.py checks it against
+# the files.
+_ADAPTER_IMPORTS: dict[str, tuple[str, ...]] = {
+    "formcli.solvers.sdn": ("math", "threading", "time", "collections", "types", "numpy"),
+    "formcli.solvers.osqp_": ("numpy", "osqp", "scipy"),
+    "formcli.solvers.proxsuite_": ("typing", "numpy", "proxsuite"),
+    "formcli.solvers.cvxpy_": ("warnings", "typing", "cvxpy", "numpy"),
+    "formcli.solvers.daqp_": ("daqp", "numpy"),
+    "formcli.solvers.clarabel_": ("clarabel", "qpsolvers"),
+    "formcli.solvers.highs_": ("os", "sys", "highspy"),
+    "formcli.solvers.scs_": ("qpsolvers", "scs"),
+    "formcli.solvers.piqp_": ("piqp", "qpsolvers"),
+    "formcli.solvers.quadprog_": ("qpsolvers", "quadprog"),
+}
+
+
+def _module_imports(module: str, known: bool = True) -> tuple[str, ...] | None:
+    """The top-level packages that ``module``'s absolute imports at its top level name, in
+    order (read from its source, nothing imported; ``known``: from ``_ADAPTER_IMPORTS`` when
+    it lists the module); None when the module is not found."""
     try:
         spec = importlib.util.find_spec(module)
     except (ImportError, ValueError):
         spec = None
     if spec is None or spec.origin is None:
         return None
+    if known and module in _ADAPTER_IMPORTS:
+        return _ADAPTER_IMPORTS[module]
+    import ast
+
     tree = ast.parse(Path(spec.origin).read_text(encoding="utf-8"))
     names = []
     for node in tree.body:
@@ -249,7 +269,17 @@ def _missing_modules(target: str) -> list[str] | None:
             names += [alias.name.split(".")[0] for alias in node.names]
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module != "__future__":
             names.append(node.module.split(".")[0])
-    return [name for name in dict.fromkeys(names) if not _importable(name)]
+    return tuple(dict.fromkeys(names))
+
+
+def _missing_modules(target: str) -> list[str] | None:
+    """The absolute top-level imports of the module of ``target`` that are not installed
+    (found by ``importlib.util.find_spec``, nothing imported); None when that module itself
+    is not found."""
+    names = _module_imports(target.partition(":")[0])
+    if names is None:
+        return None
+    return [name for name in names if not _importable(name)]
 
 
 def solver_infos(import_backends: bool = False) -> list[SolverInfo]:

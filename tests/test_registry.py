@@ -245,6 +245,16 @@ def test_the_listing_without_imports_agrees_with_importing_every_backend():
             assert quick[name].warm_start == slow[name].warm_start, name
 
 
+def test_the_adapter_imports_table_is_what_the_adapters_import():
+    # `formcli solvers` reads the built-in adapters' imports from a table instead of parsing
+    # each file; it must name exactly the adapters of _BUILTIN and what their sources import
+    adapters = {target.partition(":")[0] for target, _ in registry._BUILTIN.values()}
+    assert set(registry._ADAPTER_IMPORTS) == adapters
+    for module, names in registry._ADAPTER_IMPORTS.items():
+        assert registry._module_imports(module, known=False) == names, module
+        assert registry._module_imports(module) == names, module
+
+
 def test_a_builtin_whose_module_is_missing_is_listed_unavailable(monkeypatch):
     builtin = dict(registry._BUILTIN)
     builtin["ghost2"] = ("formcli.solvers.osqp_:OSQPSolver", "osqp")
