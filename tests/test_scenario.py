@@ -648,3 +648,21 @@ def test_scenario_file_locates_fields_for_later_errors(tmp_path):
         problems[0].message
     )
     assert read_scenario(bad).solver_problems(override="osqp") == []
+
+
+def test_a_valid_file_is_validated_once(monkeypatch):
+    """read_scenario returns the model its check validated: the rules across sections (each
+    robot's first QP, the reference over the run) run once for a valid file, not twice."""
+    import formcli.problem_size as problem_size
+
+    calls = []
+    check = problem_size.conditioning_issues
+
+    def counted(*args):
+        calls.append(args)
+        return check(*args)
+
+    monkeypatch.setattr(problem_size, "conditioning_issues", counted)
+    file = read_scenario(PAPER)
+    assert len(calls) == 1
+    assert file.scenario == Scenario.model_validate(file.located.data)

@@ -372,14 +372,17 @@ def _checked(
         )
         for d in located.duplicates
     ]
-    problems += _validation_problems(data, located)
+    scenario, invalid = _validated(data, located)
+    problems += invalid
     if check_solvers:
         problems += _solver_name_problems(located, solver_override)
         if problems:  # rejected anyway: the options of its known solvers go with the rest
             problems += _solver_option_problems(located, solver_override)
     if problems:
         raise ScenarioError(path, problems)
-    return ScenarioFile(path, text, Scenario.model_validate(data), located)
+    if scenario is None:  # (never: a failed validation has problems; raises as it did)
+        scenario = Scenario.model_validate(data)
+    return ScenarioFile(path, text, scenario, located)
 
 
 def load_scenario(path: str | Path) -> tuple[Scenario, str]:
@@ -394,8 +397,11 @@ def load_scenario(path: str | Path) -> tuple[Scenario, str]:
     return file.scenario, file.text
 
 
-def _validation_problems(data: dict, located: yaml_positions.Located) -> list[Problem]:
-    """Every problem Pydantic and the rules find in ``data``, or [] when it is valid.
+def _validated(
+    data: dict, located: yaml_positions.Located
+) -> tuple[Scenario | None, list[Problem]]:
+    """The scenario of ``data`` and no problem, or None and every problem Pydantic and the
+    rules find in it (validated once: the rules build each robot's first QP).
 
     Pydantic skips a model's own checks when one of its fields fails, so two more passes
     keep a file's problems together: the data is validated again without its unknown keys
@@ -404,11 +410,9 @@ def _validation_problems(data: dict, located: yaml_positions.Located) -> list[Pr
     """
     known = _known_keys(data)
     try:
-        Scenario.model_validate(data)
+        return Scenario.model_validate(data), []
     except ValidationError as exc:
         first = exc
-    else:
-        return []
     problems = problems_from_validation(first, located, known)
     extra = [e for e in first.errors() if e["type"] == "extra_forbidden"]
     if extra:
@@ -439,7 +443,7 @@ def _validation_problems(data: dict, located: yaml_positions.Located) -> list[Pr
     unique: dict[tuple, Problem] = {}
     for p in problems:
         unique.setdefault((p.location, p.message), p)
-    return list(unique.values())
+    return None, list(unique.values())
 
 
 def _delete(data: Any, path: Loc) -> None:
