@@ -22,9 +22,14 @@ closed loop.
    are <= 1e-6 (``formcli.solvers.problem``).
 2. **Start-up**: whole processes, paired and rotated, against ``python -c "import typer,
    rich"``: ``formcli --help``, ``validate``, ``schema``, ``solvers`` and ``formcli run
-   scenarios/paper.yaml`` with a warm kernel cache; medians. Two floors beside them
-   (``startup_floor.py``): a two-command typer app's ``--help``, and numba's import with
-   one kernel loaded from its cache.
+   scenarios/paper.yaml`` with a warm kernel cache; medians. Four floors beside them
+   (``startup_floor.py``): a two-command typer app's ``--help``, numba's import with one
+   kernel loaded from its cache, the libraries that read and check a scenario (typer, rich,
+   pydantic, yaml, numpy: ``validate`` without the model's kernel), and an entry-point group
+   with ten versions printed as a rich table (``solvers``' libraries). formcli's bytecode
+   is compiled first (``compileall``), as an installed package's is: with
+   ``PYTHONDONTWRITEBYTECODE`` set, a checkout would compile every module it imports from
+   source at each start.
 3. **First run**: ``formcli run scenarios/paper.yaml`` with an empty numba cache
    (``NUMBA_CACHE_DIR`` set to a new temporary directory): wall and CPU time (user +
    system, child processes included) and the compile time it prints, with the SDN's kernel
@@ -39,6 +44,7 @@ Goals are ratios (they hold on any machine); the machine is printed with the fig
 from __future__ import annotations
 
 import argparse
+import compileall
 import json
 import os
 import platform
@@ -285,9 +291,12 @@ def startup(repeats: int, out_dir: Path) -> dict:
     log = str(out_dir / "paper.mcap")
     commands: dict[str, list[str]] = {
         "python -c 'import typer, rich'": [PYTHON, "-c", "import typer, rich"],
-        # floors (startup_floor.py): typer's rich help alone; numba and one cached kernel
+        # floors (startup_floor.py): typer's rich help alone; numba and one cached kernel;
+        # the scenario's libraries (validate's, besides the kernel); solvers' libraries
         "floor: a typer app's --help": [PYTHON, FLOOR, "typer-help"],
         "floor: numba + one cached kernel": [PYTHON, FLOOR, "numba-kernel"],
+        "floor: pydantic, yaml, numpy": [PYTHON, FLOOR, "scenario-libs"],
+        "floor: entry points, a rich table": [PYTHON, FLOOR, "plugin-table"],
         "formcli --help": [FORMCLI, "--help"],
         "formcli validate paper.yaml": [FORMCLI, "validate", "scenarios/paper.yaml"],
         "formcli schema": [FORMCLI, "schema"],
@@ -301,6 +310,8 @@ def startup(repeats: int, out_dir: Path) -> dict:
             "--force",
         ],
     }
+    for package in ("formcli", "solvers"):  # bytecode as installed (see the docstring)
+        compileall.compile_dir(ROOT / package, quiet=1)
     _wall(commands["formcli run paper.yaml (warm cache)"])  # the kernel caches are warm
     _wall(commands["floor: numba + one cached kernel"])
     walls: dict[str, list[float]] = {name: [] for name in commands}

@@ -3,12 +3,19 @@ below with the libraries it needs, timed as whole processes beside formcli's com
 
     python benchmarks/startup_floor.py typer-help     # a two-command typer app's --help
     python benchmarks/startup_floor.py numba-kernel   # typer, rich, numba, one cached kernel
+    python benchmarks/startup_floor.py scenario-libs  # typer, rich, pydantic, yaml, numpy
+    python benchmarks/startup_floor.py plugin-table   # entry points, versions, a rich table
 
 ``typer-help`` is typer's rich help alone (``typer.rich_utils`` imports ``rich.markdown``,
 markdown-it and pygments for every ``--help``; formcli's help defers them,
 ``formcli/rich_help.py``, so it can go below this floor). ``numba-kernel`` is the least any command
 that runs the model pays: numba's import, then, at the first kernel loaded from the cache,
-numba's registries (which import ``scipy.linalg`` to find BLAS).
+numba's registries (which import ``scipy.linalg`` to find BLAS). ``scenario-libs`` is the
+least ``formcli validate`` pays besides the model's kernel: the libraries that read and
+check a scenario, each used once as the validation uses it (``import pydantic`` alone
+imports almost nothing; its first model loads its plugins through ``importlib.metadata``).
+``plugin-table`` is what ``formcli solvers`` needs: the installed packages' entry points of
+one group and ten distributions' versions (``importlib.metadata``), printed as a rich table.
 """
 
 from __future__ import annotations
@@ -44,5 +51,62 @@ def numba_kernel() -> None:
     one()
 
 
+def scenario_libs() -> None:
+    import numpy as np
+    import rich  # noqa: F401
+    import typer  # noqa: F401
+    import yaml
+    from pydantic import BaseModel, ConfigDict
+
+    class Section(BaseModel):
+        model_config = ConfigDict(extra="forbid")
+        dt: float = 0.1
+        poses: list[tuple[float, float, float]] = []
+
+    section = Section.model_validate(yaml.safe_load("dt: 0.05\nposes: [[0, 0, 0]]\n"))
+    np.asarray(section.poses).sum()
+
+
+# the distributions behind formcli's built-in solvers (formcli.solvers.registry._BUILTIN)
+_BACKENDS = (
+    "formcli",
+    "osqp",
+    "proxsuite",
+    "cvxpy",
+    "daqp",
+    "clarabel",
+    "highspy",
+    "scs",
+    "piqp",
+    "quadprog",
+)
+
+
+def plugin_table() -> None:
+    from importlib.metadata import PackageNotFoundError, entry_points, version
+
+    import typer  # noqa: F401
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="plugins")
+    for column in ("name", "source", "version"):
+        table.add_column(column)
+    for ep in entry_points(group="formcli.solvers"):
+        table.add_row(ep.name, "plugin", "?")
+    for package in _BACKENDS:
+        try:
+            table.add_row(package, "builtin", version(package))
+        except PackageNotFoundError:
+            table.add_row(package, "builtin", "-")
+    Console(markup=False, emoji=False).print(table)
+
+
 if __name__ == "__main__":
-    {"typer-help": typer_help, "numba-kernel": numba_kernel}[sys.argv[1]]()
+    floors = {
+        "typer-help": typer_help,
+        "numba-kernel": numba_kernel,
+        "scenario-libs": scenario_libs,
+        "plugin-table": plugin_table,
+    }
+    floors[sys.argv[1]]()
