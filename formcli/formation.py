@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import aot
 from .angles import wrap
 from .formation_types import Convention
 from .rollout import njit
@@ -277,3 +278,7 @@ def approach_references(
     rate_along, rate_across = -off_along / tau[:, None], -off_across / tau[:, None]
     out[:, :, 2] += np.arctan2(rate_across, np.maximum(speed[:, None] + rate_along, 0.2))
     return out
+
+
+if aot.load() is not None:  # the kernels compiled at install (formcli.aot)
+    aot.bind(globals(), __name__)

@@ -30,7 +30,11 @@ _PACKAGES = ("formcli",)  # its solvers install as formcli.solvers
 
 
 def _dispatchers() -> Iterator[Any]:
-    """The cached numba kernels of the modules of formcli (and its solvers) imported now."""
+    """The cached numba kernels of the modules of formcli (and its solvers) imported now;
+    none before numba is imported (the kernels compiled at install, ``formcli.aot``, never
+    import it)."""
+    if "numba" not in sys.modules:
+        return
     try:
         from numba.core.dispatcher import Dispatcher
     except ImportError:  # numba is optional: pure Python, nothing to compile

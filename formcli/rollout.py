@@ -19,12 +19,15 @@ from __future__ import annotations
 
 import numpy as np
 
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a dependency; pure Python is correct too
+from . import aot
 
-    def njit(*args, **kwargs):
-        return (lambda fn: fn) if not args or not callable(args[0]) else args[0]
+if aot.load() is not None:  # the kernels compiled at install: see the end of the file
+    njit = aot.plain
+else:
+    try:
+        from numba import njit
+    except ImportError:  # pragma: no cover - numba is a dependency; pure Python is correct too
+        njit = aot.plain
 
 
 #: Options of a kernel called only from other kernels: no wrappers for calls from Python
@@ -495,3 +498,7 @@ def plant_steps(
         for i in range(5):
             out[b, i] = step[i]
     return out
+
+
+if aot.load() is not None:
+    aot.bind(globals(), __name__)

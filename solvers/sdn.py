@@ -433,11 +433,14 @@ def compile_kernel() -> float:
 def _entry_point(kernel: object, args: tuple) -> object:
     """The compiled code behind numba's dispatcher ``kernel`` for the types of ``args``,
     callable without the dispatcher's type resolution of every argument (about 0.2 us of a
-    few-us solve); ``kernel`` itself without numba, or when numba's internals differ.
+    few-us solve); ``kernel`` itself when it is the function compiled at install, without
+    numba, or when numba's internals differ.
 
     It checks no types: ``solve`` calls it only with the arrays it made or checked (flat,
     C-contiguous floats), Python ints and the solver's options (floats and an int).
     """
+    if not hasattr(kernel, "overloads"):  # the build's function (formcli.aot): no dispatcher
+        return kernel
     try:
         from numba import typeof
 

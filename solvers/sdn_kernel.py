@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from formcli import aot
+
 # The constants live here, not in solvers.sdn: numba's cache is invalidated when this
 # file changes, and compiled code holds the globals' values.
 _LMAX = 0.9  # lambda_max of the scaled M is at most this
@@ -35,6 +37,8 @@ STATUS_NAMES = {  # used by solvers.sdn, not by the compiled code
 _FASTMATH = {"reassoc", "contract"}
 
 try:
+    if aot.load() is not None:  # the kernel compiled at install: see the end of the file
+        raise ImportError
     from numba import njit as _numba_njit
 
     def _njit(fn):
@@ -47,7 +51,7 @@ try:
             cache=True, fastmath=_FASTMATH, no_cpython_wrapper=True, no_cfunc_wrapper=True
         )(fn)
 
-except ImportError:  # pragma: no cover - numba is optional; pure Python is slow but correct
+except ImportError:  # the build's kernel, or no numba (pure Python: slow but correct)
 
     def _njit(fn):
         return fn
@@ -548,3 +552,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                     last_certificate = certificate
             for i in range(p):
                 zs[i] = s[i] * y[i]
+
+
+if aot.load() is not None:  # solvers.sdn passes only the arrays it made or checked
+    aot.bind(globals(), __name__, unchecked=frozenset({"_implicit_batch"}))

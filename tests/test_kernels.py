@@ -9,9 +9,16 @@ import sys
 import pytest
 from rich.console import Console
 
-from formcli import kernels
+from formcli import aot, kernels
 
 pytest.importorskip("numba")
+
+#: Tests of numba's dispatchers of formcli's own kernels: where the kernels compiled at
+#: install are in use there are none, and ``tests/test_aot.py`` runs this file again with
+#: ``FORMCLI_AOT=0``.
+jit_kernels = pytest.mark.skipif(
+    aot.load() is not None, reason="formcli's kernels are the build's; run by test_aot.py"
+)
 
 SOURCE = """
 from numba import njit
@@ -122,6 +129,7 @@ def test_a_compile_before_start_is_reported(probe):
     assert warmup.report().startswith("solver kernels compiled in ")
 
 
+@jit_kernels
 def test_the_step_kernels_samples_have_the_types_of_a_closed_loop_step():
     """``KernelWarmup`` compiles them early for their sample types: a closed loop's steps
     (the first one and a later one) call them with no other types."""
@@ -143,6 +151,7 @@ def test_the_step_kernels_samples_have_the_types_of_a_closed_loop_step():
         assert set(kernel.signatures) == before[kernel], kernel
 
 
+@jit_kernels
 def test_no_background_compile_when_the_sdn_kernel_is_cached(monkeypatch):
     from formcli.solvers.sdn import compile_kernel
 
@@ -190,7 +199,7 @@ def test_the_sdn_kernel_compiles_in_a_child_process_and_the_solve_loads_it(tmp_p
     import os
     import subprocess
 
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), FORMCLI_AOT="0")
     env["FORMCLI_BACKGROUND_COMPILE"] = "1"  # whatever the machine's load
     done = subprocess.run(
         [sys.executable, "-c", BACKGROUND], env=env, capture_output=True, text=True, timeout=600

@@ -1,0 +1,225 @@
+"""The compiled kernels built ahead of time, at install, into the extension ``formcli._aot``.
+
+``pip install`` compiles the kernels that a run calls from Python (listed in
+:data:`KERNELS`) with numba's ahead-of-time compiler for the installing machine's CPU
+(``formcli.aot_build``, run by ``setup.py``). A run then loads them like any extension
+module: it imports neither numba nor llvmlite and compiles nothing, so a fresh install's
+first run is as quick as the later ones. The modules that hold the kernels (``rollout``,
+``formation``, ``solvers.sdn_kernel``) call :func:`load` when they are imported and, when it
+returns the module, take its functions instead of numba's just-in-time dispatchers; the
+kernels they call internally are then never called from Python, so they stay plain Python.
+
+The build is used only when it is the code of the sources next to it and of this CPU;
+otherwise numba compiles the kernels just in time, as without the build, and :func:`status`
+says why. Reasons:
+
+- ``FORMCLI_AOT=0`` in the environment, or numba's own ``NUMBA_DISABLE_JIT``,
+  ``NUMBA_CPU_NAME`` or ``NUMBA_CPU_FEATURES`` (which ask numba's JIT for a target);
+- no build (no C compiler at install, or a source checkout without ``pip install``);
+- a kernel source file changed since the build (an editable install being edited: the build
+  records a digest of its sources);
+- a CPU without every feature of the machine that built it (a copied environment).
+
+The extension's functions check no types. :func:`checked` wraps those called once per control
+step so that an argument of another dtype, dimension or memory layout raises ``TypeError``
+instead of being read as the declared type; the SDN's kernel, called per QP, is called only
+with arrays its caller made (``solvers.sdn``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+#: The kernels the extension holds: name -> (module that defines it, argument types, result
+#: type). ``f8``, ``i8`` and ``b1`` are float64, int64 and bool scalars; ``f8[2]`` is a
+#: C-contiguous float64 array of 2 dimensions. They are the only types the callers use
+#: (``tests/test_kernels.py`` checks the closed loop's calls against them).
+KERNELS: dict[str, tuple[str, tuple[str, ...], str]] = {
+    "step_qps": (
+        "formcli.rollout",
+        (
+            "f8[2]",
+            "f8",
+            "f8[2]",
+            "f8[2]",
+            "f8[2]",
+            "f8[3]",
+            "f8[1]",
+            "f8[2]",
+            "b1",
+            "b1",
+            "i8[1]",
+            "b1",
+            "f8[1]",
+            "f8[1]",
+            "f8[1]",
+            "f8",
+        ),  # fmt: skip
+        "(f8[3], f8[2], f8[2], f8[2], f8[2], f8[3], b1[1])",
+    ),
+    "plant_steps": ("formcli.rollout", ("f8[2]", "f8[2]", "f8[2]", "f8"), "f8[2]"),
+    "rates": ("formcli.rollout", ("f8",) * 9, "(f8, f8, f8, f8, f8)"),
+    "rate_jacobian": ("formcli.rollout", ("f8",) * 6, "(f8, f8, f8, f8, f8, f8)"),
+    "euler_step": ("formcli.rollout", ("f8",) * 12, "(f8, f8, f8, f8, f8)"),
+    "step_references": (
+        "formcli.formation",
+        ("f8[2]", "f8[2]", "i8[1]", "f8[1]", "f8[1]", "f8", "b1", "f8", "f8[3]"),
+        "none",
+    ),
+    "step_measures": ("formcli.formation", ("f8[2]", "i8[1]", "f8"), "f8[2]"),
+    "_implicit_batch": (
+        "formcli.solvers.sdn_kernel",
+        ("f8[1]", "i8", "i8", "f8[1]", "f8", "f8", "i8", "f8", "f8[1]"),
+        "none",
+    ),
+}
+
+#: The files whose code the extension holds, relative to the installed package ``formcli``
+#: (``solvers/`` is ``formcli.solvers``): the build records their digest.
+SOURCES = ("rollout.py", "formation.py", "solvers/sdn_kernel.py", "aot.py", "aot_build.py")
+
+#: The build's record, written next to the extension: ``sources`` (the digest) and ``cpu``
+#: (the building machine's CPU flags, or null where the system does not list them).
+RECORD = "_aot.json"
+
+_PACKAGE = Path(__file__).resolve().parent
+_JIT_SETTINGS = ("NUMBA_DISABLE_JIT", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES")
+_state: dict[str, Any] = {}
+
+
+def source_paths() -> list[Path]:
+    """The files of :data:`SOURCES` as this installation holds them."""
+    solvers = _PACKAGE / "solvers"
+    if not solvers.is_dir():  # a source checkout or an editable install: the top-level folder
+        solvers = _PACKAGE.parent / "solvers"
+    return [
+        solvers / name.removeprefix("solvers/") if name.startswith("solvers/") else _PACKAGE / name
+        for name in SOURCES
+    ]
+
+
+def source_digest(paths: list[Path] | None = None) -> str:
+    """SHA-256 (hex) of the files of :data:`SOURCES`, in that order."""
+    digest = hashlib.sha256()
+    for path in paths if paths is not None else source_paths():
+        digest.update(path.read_bytes())
+        digest.update(b"\0")
+    return digest.hexdigest()
+
+
+def cpu_flags() -> list[str] | None:
+    """This machine's CPU flags (sorted), from ``/proc/cpuinfo``; None where it does not
+    exist (not Linux)."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as cpuinfo:
+            for line in cpuinfo:
+                key, _, value = line.partition(":")
+                if key.strip() in ("flags", "Features"):  # x86, arm
+                    return sorted(set(value.split()))
+    except OSError:
+        return None
+    return None
+
+
+def load() -> ModuleType | None:
+    """The extension ``formcli._aot`` when it may be used here (see the module's docstring),
+    else None; decided once per process."""
+    if "module" not in _state:
+        _state["module"], _state["status"] = _decide()
+    return _state["module"]
+
+
+def status() -> str:
+    """``"ahead-of-time"`` when :func:`load` returns the extension, else why numba compiles
+    the kernels just in time (one sentence)."""
+    load()
+    return _state["status"]
+
+
+def _decide() -> tuple[ModuleType | None, str]:
+    if os.environ.get("FORMCLI_AOT", "") == "0":
+        return None, "just in time: FORMCLI_AOT=0 is set"
+    for name in _JIT_SETTINGS:
+        if os.environ.get(name):
+            return None, f"just in time: {name} is set"
+    try:
+        record = json.loads((_PACKAGE / RECORD).read_text(encoding="utf-8"))
+        sources, cpu = record["sources"], record["cpu"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None, "just in time: no ahead-of-time build is installed"
+    try:
+        digest = source_digest()
+    except OSError:
+        return None, "just in time: a kernel source file cannot be read"
+    if digest != sources:
+        return None, "just in time: the kernel sources changed since the ahead-of-time build"
+    if cpu is not None and not set(cpu) <= set(cpu_flags() or ()):
+        return None, "just in time: this CPU lacks features of the one the build was made for"
+    try:
+        from . import _aot
+    except ImportError:
+        return None, "just in time: the ahead-of-time build cannot be loaded"
+    return _aot, "ahead-of-time"
+
+
+def checked(name: str, kernel: Callable[..., Any]) -> Callable[..., Any]:
+    """``kernel`` (the extension's function ``name``), raising ``TypeError`` for an array
+    argument that is not a C-contiguous array of the dtype and dimension of :data:`KERNELS`
+    (the extension would read its memory as one)."""
+    import numpy as np
+
+    dtypes = {"f8": np.dtype(np.float64), "i8": np.dtype(np.int64), "b1": np.dtype(np.bool_)}
+    arrays = [
+        (i, dtypes[spec[:2]], int(spec[3]))
+        for i, spec in enumerate(KERNELS[name][1])
+        if spec.endswith("]")
+    ]
+    ndarray = np.ndarray
+
+    def call(*args: Any) -> Any:
+        for i, dtype, ndim in arrays:
+            a = args[i]
+            if not (
+                type(a) is ndarray and a.dtype == dtype and a.ndim == ndim and a.flags.c_contiguous
+            ):
+                raise TypeError(
+                    f"{name}: argument {i} must be a C-contiguous {dtype} array of {ndim} "
+                    f"dimensions, not {type(a).__name__} {getattr(a, 'dtype', '')} "
+                    f"{getattr(a, 'shape', '')}"
+                )
+        return kernel(*args)
+
+    call.__name__ = call.__qualname__ = name
+    call.__doc__ = kernel.__doc__
+    call.__wrapped__ = kernel  # type: ignore[attr-defined]
+    return call
+
+
+def plain(*args: Any, **options: Any) -> Any:
+    """A stand-in for ``numba.njit`` (with or without options) that leaves the function
+    plain Python: the kernels' modules decorate with it when :func:`load` returns the
+    extension, whose functions :func:`bind` then puts in place."""
+    if args and callable(args[0]):
+        return args[0]
+    return lambda fn: fn
+
+
+def bind(namespace: dict[str, Any], module: str, unchecked: frozenset[str] = frozenset()) -> None:
+    """Replace the kernels of ``module`` (its ``globals()``, ``namespace``) by the extension's
+    functions: :func:`checked` ones, but for the names in ``unchecked``, whose callers pass
+    only arrays they made."""
+    extension = load()
+    assert extension is not None
+    for name, (owner, args, _) in KERNELS.items():
+        if owner != module:
+            continue
+        kernel = getattr(extension, name)
+        if name not in unchecked and any(a.endswith("]") for a in args):
+            kernel = checked(name, kernel)
+        namespace[name] = kernel

@@ -1,0 +1,189 @@
+"""The kernels compiled at install (``formcli.aot``): when they are used, their type checks,
+the just-in-time fallback, and that a run with them imports no numba."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from paths import PAPER, ROOT
+
+from formcli import aot
+
+BUILT = aot.load() is not None
+
+
+def _fresh_decision(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(aot, "_state", {})
+
+
+def test_the_build_is_used_wherever_it_could_be_made():
+    """An install on a machine with a C compiler has the build, and uses it; an editable
+    install whose kernel sources were edited since falls back (and says so)."""
+    reason = aot.status()
+    if "changed since" in reason:
+        pytest.skip(f"{reason}: `pip install -e .` rebuilds it")
+    if os.environ.get("FORMCLI_AOT") == "0" or any(
+        os.environ.get(name) for name in ("NUMBA_DISABLE_JIT", "NUMBA_CPU_NAME")
+    ):
+        pytest.skip(reason)
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        pytest.skip("no C compiler: the install could not build the kernels")
+    assert reason == "ahead-of-time"
+    assert BUILT
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "says"),
+    [
+        ("FORMCLI_AOT", "0", "FORMCLI_AOT=0 is set"),
+        ("NUMBA_CPU_NAME", "generic", "NUMBA_CPU_NAME is set"),
+        ("NUMBA_DISABLE_JIT", "1", "NUMBA_DISABLE_JIT is set"),
+    ],
+)
+def test_settings_that_ask_for_numbas_jit_are_obeyed(monkeypatch, name, value, says):
+    _fresh_decision(monkeypatch)
+    for other in ("FORMCLI_AOT", "NUMBA_DISABLE_JIT", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES"):
+        monkeypatch.delenv(other, raising=False)
+    monkeypatch.setenv(name, value)
+    assert aot.load() is None
+    assert aot.status() == f"just in time: {says}"
+
+
+def _record(tmp_path, monkeypatch, sources: str, cpu: object) -> None:
+    (tmp_path / aot.RECORD).write_text(json.dumps({"sources": sources, "cpu": cpu}))
+    paths = aot.source_paths()
+    monkeypatch.setattr(aot, "source_paths", lambda: paths)
+    monkeypatch.setattr(aot, "_PACKAGE", tmp_path)  # where the record is
+    _fresh_decision(monkeypatch)
+    for name in ("FORMCLI_AOT", "NUMBA_DISABLE_JIT", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES"):
+        monkeypatch.delenv(name, raising=False)
+
+
+def test_a_build_of_other_sources_is_not_used(tmp_path, monkeypatch):
+    """An edited kernel (an editable install) no longer matches the build's digest."""
+    paths = aot.source_paths()
+    copies = []
+    for path in paths:
+        copy = tmp_path / path.name
+        copy.write_bytes(path.read_bytes())
+        copies.append(copy)
+    digest = aot.source_digest(copies)
+    _record(tmp_path, monkeypatch, digest, None)
+    monkeypatch.setattr(aot, "source_paths", lambda: copies)
+    assert aot.source_digest() == digest
+    copies[0].write_text(copies[0].read_text() + "\n# edited\n")
+    assert aot.load() is None
+    assert aot.status() == (
+        "just in time: the kernel sources changed since the ahead-of-time build"
+    )
+
+
+def test_a_build_for_a_cpu_with_more_features_is_not_used(tmp_path, monkeypatch):
+    _record(tmp_path, monkeypatch, aot.source_digest(), [*(aot.cpu_flags() or []), "warp9"])
+    assert aot.load() is None
+    assert "lacks features" in aot.status()
+
+
+def test_without_a_record_nothing_is_loaded(tmp_path, monkeypatch):
+    monkeypatch.setattr(aot, "_PACKAGE", tmp_path)
+    _fresh_decision(monkeypatch)
+    monkeypatch.delenv("FORMCLI_AOT", raising=False)
+    assert aot.load() is None
+    assert aot.status() == "just in time: no ahead-of-time build is installed"
+
+
+def test_checked_refuses_what_the_extension_would_misread():
+    seen = []
+    kernel = aot.checked("step_measures", lambda *args: seen.append(args) or "ok")
+    states, leaders = np.zeros((3, 5)), np.array([-1, 0, 1], dtype=np.int64)
+    assert kernel(states, leaders, 0.0) == "ok"
+    for bad in (
+        (states.astype(np.float32), leaders),  # another dtype
+        (states[:, :3], leaders),  # not C-contiguous
+        (states[0], leaders),  # another dimension
+        (states, leaders.astype(np.int32)),
+        (states.tolist(), leaders),  # not an array
+    ):
+        with pytest.raises(TypeError, match="step_measures: argument"):
+            kernel(*bad, 0.0)
+    assert len(seen) == 1
+
+
+def test_the_table_matches_the_kernels_signatures():
+    """With the build, each kernel is the extension's; without it, numba's, and it takes as
+    many arguments as :data:`aot.KERNELS` declares."""
+    import inspect
+
+    from formcli.solvers import sdn_kernel
+
+    from formcli import formation, rollout
+
+    modules = {
+        "formcli.rollout": rollout,
+        "formcli.formation": formation,
+        "formcli.solvers.sdn_kernel": sdn_kernel,
+    }
+    for name, (module, args, _) in aot.KERNELS.items():
+        kernel = getattr(modules[module], name)
+        if BUILT:  # the extension's function, checked when it takes arrays (but the SDN's)
+            assert getattr(kernel, "__wrapped__", kernel) is getattr(aot.load(), name)
+            takes_arrays = any(a.endswith("]") for a in args)
+            assert hasattr(kernel, "__wrapped__") is (takes_arrays and name != "_implicit_batch")
+        else:  # numba's dispatcher of the source (test_the_kernel_tests_pass_with_numbas_jit)
+            assert len(inspect.signature(kernel.py_func).parameters) == len(args), name
+
+
+RUN = """
+import json, sys, tempfile, os
+import formcli
+from formcli import aot
+run = formcli.run(sys.argv[1], log=os.path.join(tempfile.mkdtemp(), "run.mcap"))
+print(json.dumps({"status": aot.status(), "numba": "numba" in sys.modules,
+                  "llvmlite": "llvmlite" in sys.modules, "completed": run.completed}))
+"""
+
+
+@pytest.mark.skipif(not BUILT, reason=aot.status())
+def test_a_run_with_the_build_imports_no_numba():
+    done = subprocess.run(
+        [sys.executable, "-c", RUN, str(PAPER)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
+    seen = json.loads(done.stdout.splitlines()[-1])
+    assert seen == {"status": "ahead-of-time", "numba": False, "llvmlite": False, "completed": True}
+
+
+@pytest.mark.skipif(not BUILT, reason="without the build these tests already ran with the JIT")
+def test_the_kernel_tests_pass_with_numbas_jit():
+    """``tests/test_kernels.py`` (numba's dispatchers, cache and background compile) and the
+    robot model's tests, again with the kernels compiled just in time."""
+    command = [
+        sys.executable,
+        "-m",
+        "pytest",
+        "-q",
+        "-x",
+        "-p",
+        "no:cacheprovider",
+        "tests/test_kernels.py",
+        "tests/test_robot.py",
+        "tests/test_aot.py",
+    ]
+    run = subprocess.run(
+        command,
+        cwd=ROOT,
+        env=dict(os.environ, FORMCLI_AOT="0"),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert run.returncode == 0, f"FORMCLI_AOT=0 {' '.join(command)}:\n{run.stdout[-4000:]}"
