@@ -22,14 +22,16 @@ closed loop.
    are <= 1e-6 (``formcli.solvers.problem``).
 2. **Start-up**: whole processes, paired and rotated, against ``python -c "import typer,
    rich"``: ``formcli --help``, ``validate``, ``schema``, ``solvers`` and ``formcli run
-   scenarios/paper.yaml`` with a warm kernel cache; medians. Two floors beside them
-   (``startup_floor.py``): a two-command typer app's ``--help``, and numba's import with
-   one kernel loaded from its cache.
+   scenarios/paper.yaml`` with the kernels the install compiled ahead of time
+   (``formcli.aot``), and again with numba's JIT (``FORMCLI_AOT=0``) and a warm kernel cache;
+   medians. Two floors beside them (``startup_floor.py``): a two-command typer app's
+   ``--help``, and numba's import with one kernel loaded from its cache.
 3. **First run**: ``formcli run scenarios/paper.yaml`` with an empty numba cache
    (``NUMBA_CACHE_DIR`` set to a new temporary directory): wall and CPU time (user +
-   system, child processes included) and the compile time it prints, with the SDN's kernel
-   compiled in a child process (the default) and in one process
-   (``FORMCLI_BACKGROUND_COMPILE=0``), paired runs; and the SDN's compile alone.
+   system, child processes included) and the compile time it prints, with the install's
+   build, and with numba's JIT (``FORMCLI_AOT=0``) with the SDN's kernel compiled in a child
+   process (the default) and in one process (``FORMCLI_BACKGROUND_COMPILE=0``), paired
+   runs; the SDN's JIT compile alone; and the time the build adds to ``pip install``.
 4. **Closed loop**: the paper and corridor scenarios through the Python API (no log):
    simulated seconds per wall second and wall time per robot-step.
 
@@ -59,6 +61,8 @@ from formcli.solvers import QP, dual_residual, get_solver, primal_residual  # no
 from machine import cpu, load  # noqa: E402
 from qp_cases import hard_set  # noqa: E402
 
+from formcli.aot import load as aot_load  # noqa: E402
+from formcli.aot import status as aot_status  # noqa: E402
 from formcli.closed_loop import ClosedLoop  # noqa: E402
 from formcli.scenario import load_scenario  # noqa: E402
 
@@ -66,6 +70,7 @@ ACCURACY = 1e-6
 SCENARIOS = ("scenarios/paper.yaml", "scenarios/paper-tight.yaml", "benchmarks/corridor5.yaml")
 PYTHON = sys.executable
 FORMCLI = str(Path(sys.executable).with_name("formcli"))
+BUILT = aot_load() is not None  # the kernels compiled at install (formcli.aot)
 FLOOR = str(Path(__file__).resolve().with_name("startup_floor.py"))
 
 
@@ -301,14 +306,20 @@ def startup(repeats: int, out_dir: Path) -> dict:
             "--force",
         ],
     }
+    jit = {"formcli run paper.yaml (JIT, warm cache)"}
+    commands["formcli run paper.yaml (JIT, warm cache)"] = commands[
+        "formcli run paper.yaml (warm cache)"
+    ]
+    jit_env = dict(os.environ, FORMCLI_AOT="0")
     _wall(commands["formcli run paper.yaml (warm cache)"])  # the kernel caches are warm
+    _wall(commands["formcli run paper.yaml (JIT, warm cache)"], jit_env)
     _wall(commands["floor: numba + one cached kernel"])
     walls: dict[str, list[float]] = {name: [] for name in commands}
     names = list(commands)
     for k in range(repeats):
         shift = k % len(names)
         for name in names[shift:] + names[:shift]:
-            walls[name].append(_wall(commands[name]))
+            walls[name].append(_wall(commands[name], jit_env if name in jit else None))
     reference = statistics.median(walls[names[0]])
     return {
         name: {
@@ -338,9 +349,10 @@ def print_startup(rows: dict, repeats: int) -> None:
 # ----------------------------------------------------------------------------- 3. first run
 
 
-def _first(out_dir: Path, k: int, background: bool) -> dict:
+def _first(out_dir: Path, k: int, background: bool, jit: bool = True) -> dict:
     """One ``formcli run`` with an empty numba cache: wall and CPU seconds (user + system,
-    its child processes included) and the compile time it prints."""
+    its child processes included) and the compile time it prints; ``jit``: with
+    ``FORMCLI_AOT=0`` (numba compiles the kernels), else with the install's build."""
     import re
     import resource
 
@@ -348,6 +360,7 @@ def _first(out_dir: Path, k: int, background: bool) -> dict:
         env = dict(
             os.environ, NUMBA_CACHE_DIR=cache, FORMCLI_BACKGROUND_COMPILE=str(int(background))
         )
+        env["FORMCLI_AOT"] = "0" if jit else "1"
         log = str(out_dir / f"first{k}.mcap")
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
@@ -375,16 +388,18 @@ def first_run(repeats: int, out_dir: Path) -> dict:
     """Whole ``formcli run`` with an empty numba cache, with the SDN's kernel compiled in a
     child process (the default) and in one process (``FORMCLI_BACKGROUND_COMPILE=0``), runs
     paired and alternated; and the SDN's compile alone."""
-    runs: dict[str, list[dict]] = {"background": [], "one process": []}
+    runs: dict[str, list[dict]] = {"ahead-of-time": [], "background": [], "one process": []}
     sdn = []
     for k in range(repeats):
         order = [True, False] if k % 2 == 0 else [False, True]
+        if BUILT:
+            runs["ahead-of-time"].append(_first(out_dir, k, True, jit=False))
         for background in order:
             runs["background" if background else "one process"].append(
                 _first(out_dir, k, background)
             )
         with tempfile.TemporaryDirectory() as cache:
-            env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+            env = dict(os.environ, NUMBA_CACHE_DIR=cache, FORMCLI_AOT="0")
             code = "from formcli.solvers.sdn import compile_kernel; print(compile_kernel())"
             done = subprocess.run(  # (not in ROOT: python -c would import its formcli/ folder)
                 [PYTHON, "-c", code], capture_output=True, env=env, cwd=cache, check=True
@@ -400,9 +415,19 @@ def first_run(repeats: int, out_dir: Path) -> dict:
             "says_compiled_median_s": statistics.median(said) if said else None,
         }
 
-    figures = {name: medians(rows) for name, rows in runs.items()}
+    figures = {name: medians(rows) for name, rows in runs.items() if rows}
     figures["sdn_compile_median_s"] = statistics.median(sdn)
     figures["sdn_compile_s"] = sdn
+    with tempfile.TemporaryDirectory() as folder:  # what `pip install` adds: the build
+        start = time.perf_counter()
+        subprocess.run(
+            [PYTHON, "-m", "formcli.aot_build", folder],
+            capture_output=True,
+            env=dict(os.environ, NUMBA_CACHE_DIR=folder),
+            cwd=folder,
+            check=True,
+        )
+        figures["aot_build_s"] = time.perf_counter() - start
     return figures
 
 
@@ -411,17 +436,29 @@ def print_first_run(first: dict) -> None:
         "\n3. first run, empty numba cache: `formcli run scenarios/paper.yaml` as a whole process"
         " (median [runs]; CPU = user + system, child processes included)"
     )
-    for name in ("background", "one process"):
+    labels = {
+        "ahead-of-time": "the install's build (formcli._aot)",
+        "background": "JIT (FORMCLI_AOT=0), SDN compiled in a child",
+        "one process": "JIT (FORMCLI_AOT=0), one process",
+    }
+    for name, label in labels.items():
+        if name not in first:
+            print(f"  {label}: not measured ({aot_status()})")
+            continue
         f = first[name]
         said = f["says_compiled_median_s"]
         print(
-            f"  {name:<12} wall {f['wall_median_s']:5.1f} s "
+            f"  {label:<46} wall {f['wall_median_s']:5.1f} s "
             f"[{', '.join(f'{s:.1f}' for s in f['wall_s'])}], CPU {f['cpu_median_s']:.1f} s, "
             f"says compiled in {said if said is None else f'{said:.1f}'} s; goal <= 5 s"
         )
     print(
-        f"  the SDN kernel's compile alone {first['sdn_compile_median_s']:.1f} s "
+        f"  JIT: the SDN kernel's compile alone {first['sdn_compile_median_s']:.1f} s "
         f"[{', '.join(f'{s:.1f}' for s in first['sdn_compile_s'])}]"
+    )
+    print(
+        f"  the build that `pip install` makes (python -m formcli.aot_build): "
+        f"{first['aot_build_s']:.1f} s, once per install"
     )
 
 
@@ -467,9 +504,9 @@ def main() -> None:
     skip = set(filter(None, args.skip.split(",")))
     print(
         f"machine: {cpu()}, {os.cpu_count()} cores{load()}; python "
-        f"{platform.python_version()}, numpy {np.__version__}"
+        f"{platform.python_version()}, numpy {np.__version__}; kernels: {aot_status()}"
     )
-    figures: dict[str, object] = {}
+    figures: dict[str, object] = {"kernels": aot_status()}
     if "qp" not in skip:
         figures["per_qp"] = rows = per_qp(args.quick)
         print_per_qp(rows)

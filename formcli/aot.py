@@ -16,8 +16,8 @@ says why. Reasons:
 - ``FORMCLI_AOT=0`` in the environment, or numba's own ``NUMBA_DISABLE_JIT``,
   ``NUMBA_CPU_NAME`` or ``NUMBA_CPU_FEATURES`` (which ask numba's JIT for a target);
 - no build (no C compiler at install, or a source checkout without ``pip install``);
-- a kernel source file changed since the build (an editable install being edited: the build
-  records a digest of its sources);
+- a kernel source file changed since the build (an editable install being edited: the
+  extension holds a digest of its sources, :data:`RECORD`);
 - a CPU without every feature of the machine that built it (a copied environment).
 
 The extension's functions check no types. :func:`checked` wraps those called once per control
@@ -84,9 +84,10 @@ KERNELS: dict[str, tuple[str, tuple[str, ...], str]] = {
 #: (``solvers/`` is ``formcli.solvers``): the build records their digest.
 SOURCES = ("rollout.py", "formation.py", "solvers/sdn_kernel.py", "aot.py", "aot_build.py")
 
-#: The build's record, written next to the extension: ``sources`` (the digest) and ``cpu``
-#: (the building machine's CPU flags, or null where the system does not list them).
-RECORD = "_aot.json"
+#: The extension's function that returns the build's record, a JSON object: ``sources``
+#: (:func:`source_digest` at the build) and ``cpu`` (the building machine's
+#: :func:`cpu_flags`, or null where the system does not list them).
+RECORD = "_build_record"
 
 _PACKAGE = Path(__file__).resolve().parent
 _JIT_SETTINGS = ("NUMBA_DISABLE_JIT", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES")
@@ -149,10 +150,14 @@ def _decide() -> tuple[ModuleType | None, str]:
         if os.environ.get(name):
             return None, f"just in time: {name} is set"
     try:
-        record = json.loads((_PACKAGE / RECORD).read_text(encoding="utf-8"))
-        sources, cpu = record["sources"], record["cpu"]
-    except (OSError, ValueError, KeyError, TypeError):
+        extension = _import_extension()
+    except ImportError:
         return None, "just in time: no ahead-of-time build is installed"
+    try:
+        record = json.loads(getattr(extension, RECORD)())
+        sources, cpu = record["sources"], record["cpu"]
+    except (AttributeError, ValueError, KeyError, TypeError):
+        return None, "just in time: the ahead-of-time build has no record of its sources"
     try:
         digest = source_digest()
     except OSError:
@@ -161,11 +166,15 @@ def _decide() -> tuple[ModuleType | None, str]:
         return None, "just in time: the kernel sources changed since the ahead-of-time build"
     if cpu is not None and not set(cpu) <= set(cpu_flags() or ()):
         return None, "just in time: this CPU lacks features of the one the build was made for"
-    try:
-        from . import _aot
-    except ImportError:
-        return None, "just in time: the ahead-of-time build cannot be loaded"
-    return _aot, "ahead-of-time"
+    return extension, "ahead-of-time"
+
+
+def _import_extension() -> ModuleType:
+    """``formcli._aot`` (ImportError when it is not built). Importing it runs none of the
+    compiled kernels, so it is safe before the CPU is checked."""
+    from . import _aot
+
+    return _aot
 
 
 def checked(name: str, kernel: Callable[..., Any]) -> Callable[..., Any]:

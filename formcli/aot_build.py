@@ -4,7 +4,7 @@
 and a C compiler (numba's ahead-of-time compiler, ``numba.pycc``, links the module with the
 C toolchain that builds Python extensions). Run by hand from a checkout::
 
-    python -m formcli.aot_build formcli    # writes formcli/_aot*.so and formcli/_aot.json
+    python -m formcli.aot_build formcli    # writes formcli/_aot*.so
 
 Each kernel is exported through a one-line wrapper that calls numba's dispatcher, so that it
 is compiled with its own options (the SDN's ``fastmath`` flags), for this machine's CPU
@@ -37,7 +37,7 @@ def _types() -> dict[str, Any]:
         for code, scalar in scalars.items()
         for ndim in (1, 2, 3)
     }
-    return {**scalars, **arrays, "none": types.none}
+    return {**scalars, **arrays, "none": types.none, "str": types.unicode_type}
 
 
 def _result_type(spec: str, known: dict[str, Any]) -> Any:
@@ -90,8 +90,8 @@ def _host_features() -> None:
 
 def build(output: Path) -> Path:
     """Compile the extension into ``output`` (its file name, e.g. from setuptools'
-    ``get_ext_fullpath``) and write :data:`formcli.aot.RECORD` beside it; returns the
-    record's path."""
+    ``get_ext_fullpath``), with its record (:data:`formcli.aot.RECORD`); returns
+    ``output``."""
     sources = aot.source_paths()
     os.environ.setdefault("NUMBA_CACHE_DIR", tempfile.mkdtemp(prefix="formcli-aot-"))
     with warnings.catch_warnings():
@@ -107,15 +107,18 @@ def build(output: Path) -> Path:
         dispatcher = getattr(modules[module], name)
         signature = _result_type(result, known)(*(known[a] for a in args))
         cc.export(name, signature)(_wrapper(name, dispatcher, len(args)))
+    record = json.dumps({"sources": aot.source_digest(sources), "cpu": aot.cpu_flags()})
+    cc.export(aot.RECORD, known["str"]())(_constant(aot.RECORD, record))
     output.parent.mkdir(parents=True, exist_ok=True)
-    record = output.parent / aot.RECORD
-    record.unlink(missing_ok=True)  # no record of an older build beside a failed one
     cc.compile()
-    record.write_text(
-        json.dumps({"sources": aot.source_digest(sources), "cpu": aot.cpu_flags()}) + "\n",
-        encoding="utf-8",
-    )
-    return record
+    return output
+
+
+def _constant(name: str, value: str) -> Any:
+    """A function of no arguments that returns ``value``."""
+    namespace: dict[str, Any] = {}
+    exec(f"def {name}():\n    return {value!r}\n", namespace)
+    return namespace[name]
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import types
 
 import numpy as np
 import pytest
@@ -55,14 +56,22 @@ def test_settings_that_ask_for_numbas_jit_are_obeyed(monkeypatch, name, value, s
     assert aot.status() == f"just in time: {says}"
 
 
-def _record(tmp_path, monkeypatch, sources: str, cpu: object) -> None:
-    (tmp_path / aot.RECORD).write_text(json.dumps({"sources": sources, "cpu": cpu}))
-    paths = aot.source_paths()
-    monkeypatch.setattr(aot, "source_paths", lambda: paths)
-    monkeypatch.setattr(aot, "_PACKAGE", tmp_path)  # where the record is
+def _record(monkeypatch, sources: str, cpu: object) -> types.ModuleType:
+    """A stand-in for the extension, of this record."""
+    extension = types.ModuleType("formcli._aot")
+    record = json.dumps({"sources": sources, "cpu": cpu})
+    setattr(extension, aot.RECORD, lambda: record)
+    monkeypatch.setattr(aot, "_import_extension", lambda: extension)
     _fresh_decision(monkeypatch)
     for name in ("FORMCLI_AOT", "NUMBA_DISABLE_JIT", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES"):
         monkeypatch.delenv(name, raising=False)
+    return extension
+
+
+def test_the_build_of_these_sources_for_this_cpu_is_used(monkeypatch):
+    extension = _record(monkeypatch, aot.source_digest(), aot.cpu_flags())
+    assert aot.load() is extension
+    assert aot.status() == "ahead-of-time"
 
 
 def test_a_build_of_other_sources_is_not_used(tmp_path, monkeypatch):
@@ -74,7 +83,7 @@ def test_a_build_of_other_sources_is_not_used(tmp_path, monkeypatch):
         copy.write_bytes(path.read_bytes())
         copies.append(copy)
     digest = aot.source_digest(copies)
-    _record(tmp_path, monkeypatch, digest, None)
+    _record(monkeypatch, digest, None)
     monkeypatch.setattr(aot, "source_paths", lambda: copies)
     assert aot.source_digest() == digest
     copies[0].write_text(copies[0].read_text() + "\n# edited\n")
@@ -84,16 +93,23 @@ def test_a_build_of_other_sources_is_not_used(tmp_path, monkeypatch):
     )
 
 
-def test_a_build_for_a_cpu_with_more_features_is_not_used(tmp_path, monkeypatch):
-    _record(tmp_path, monkeypatch, aot.source_digest(), [*(aot.cpu_flags() or []), "warp9"])
+def test_a_build_for_a_cpu_with_more_features_is_not_used(monkeypatch):
+    _record(monkeypatch, aot.source_digest(), [*(aot.cpu_flags() or []), "warp9"])
     assert aot.load() is None
     assert "lacks features" in aot.status()
 
 
-def test_without_a_record_nothing_is_loaded(tmp_path, monkeypatch):
-    monkeypatch.setattr(aot, "_PACKAGE", tmp_path)
+def test_without_the_extension_or_its_record_nothing_is_loaded(monkeypatch):
+    extension = _record(monkeypatch, aot.source_digest(), None)
+    delattr(extension, aot.RECORD)
+    assert aot.load() is None
+    assert aot.status() == "just in time: the ahead-of-time build has no record of its sources"
+
+    def missing() -> types.ModuleType:
+        raise ImportError("No module named 'formcli._aot'")
+
+    monkeypatch.setattr(aot, "_import_extension", missing)
     _fresh_decision(monkeypatch)
-    monkeypatch.delenv("FORMCLI_AOT", raising=False)
     assert aot.load() is None
     assert aot.status() == "just in time: no ahead-of-time build is installed"
 

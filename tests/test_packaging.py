@@ -63,7 +63,7 @@ def test_every_data_file_of_the_packages_is_in_the_wheel():
         for path in folder.iterdir():
             if path.is_file() and path.suffix not in (".py", ".pyc"):
                 if name == "formcli" and path.name.startswith("_aot"):
-                    continue  # the extension and its record: setup.py's build makes them
+                    continue  # the kernels' extension: setup.py's build makes it
                 if not any(path.match(pattern) for pattern in listed.get(name, [])):
                     missing.append(f"{name}: {path.name}")
     assert not missing, f"not in pyproject.toml package-data: {missing}"
