@@ -15,6 +15,8 @@ import pytest
 from paths import PAPER
 from probes import run_probe
 
+from formcli import aot
+
 # Runs the command as `python -m formcli` does, then writes its exit code and loaded modules.
 _PROBE = """
 import json, sys
@@ -95,9 +97,8 @@ def test_schema_prints_the_shipped_file_without_the_models(tmp_path):
 
 def test_validate_loads_the_model_but_no_solver_backend_log_or_loop(tmp_path):
     """``validate`` builds each robot's first QP (the compiled rollout, ``formcli.rollout``)
-    to check its conditioning: the only reason it loads the model's kernels (numba, until
-    they load compiled ahead of time). Nothing of the run: no closed loop, no log, no
-    reference backend, no kernel-compile notice, no tables."""
+    to check its conditioning: the only reason it loads the model's kernels. Nothing of the
+    run: no closed loop, no log, no reference backend, no kernel-compile notice, no tables."""
     modules = _loaded(tmp_path, "validate", str(PAPER))
     assert "formcli.rollout" in modules  # the conditioning check ran the model
     for name in (
@@ -115,6 +116,16 @@ def test_validate_loads_the_model_but_no_solver_backend_log_or_loop(tmp_path):
         "pandas",
         "dask",
     ):
+        assert name not in modules, f"formcli validate imports {name}"
+
+
+@pytest.mark.skipif(aot.load() is None, reason=aot.status())
+def test_validate_with_the_install_s_build_loads_no_numba(tmp_path):
+    """With the kernels compiled at install (``formcli.aot``), the conditioning check runs
+    the build's ``step_qps``: no numba, llvmlite or scipy (numba's registries)."""
+    modules = _loaded(tmp_path, "validate", str(PAPER))
+    assert "formcli._aot" in modules
+    for name in ("numba", "llvmlite", "scipy"):
         assert name not in modules, f"formcli validate imports {name}"
 
 
