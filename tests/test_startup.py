@@ -139,3 +139,32 @@ def test_commands_that_print_plain_text_make_no_console(tmp_path, args):
     modules = _loaded(tmp_path, *args)
     for name in ("rich.console", "rich.table", "formcli.tables"):
         assert name not in modules, f"formcli {' '.join(args)} imports {name}"
+
+
+def test_run_loads_only_what_the_paper_scenario_uses(tmp_path):
+    """``run`` of the paper scenario with the SDN (no noise, no other solver, no --live):
+    no reference backend, figure, table library, sweep machinery or live server, and no
+    random generator (numpy.random: the scenario draws nothing)."""
+    modules = _loaded(
+        tmp_path, "run", str(PAPER), "--steps", "2", "--out", str(tmp_path / "r.mcap")
+    )
+    assert "formcli.closed_loop" in modules and "mcap" in modules  # the probe ran the loop
+    for name in (
+        "cvxpy",
+        "matplotlib",
+        "osqp",
+        "proxsuite",
+        "qpsolvers",
+        "daqp",
+        "pandas",
+        "dask",
+        "pyarrow",
+        "numpy.random",
+        "formcli.compare",
+        "formcli.plot",
+        "formcli.live",
+        "formcli.api",
+        "rich.markdown",
+        "pygments",
+    ):
+        assert name not in modules, f"formcli run imports {name}"
