@@ -7,8 +7,6 @@ non-finite number), 130 (SIGINT) or 143 (SIGTERM), with its log finalised; 5 whe
 cannot be written (disk full, file-size limit, I/O error).
 """
 
-from __future__ import annotations
-
 import contextlib
 import inspect as inspect_module
 import math
@@ -29,14 +27,16 @@ from .sweep.command import sweep_command
 
 # Each command imports what it needs when it runs (the loop pulls in numba, the log mcap and
 # protobuf, the scenario pydantic, the consoles and tables rich.console): `formcli --help`
-# and the light commands start quickly.
+# and the light commands start quickly. The command modules have no `from __future__ import
+# annotations`: typer reads every command's annotations at each start, and as strings it
+# compiles and evaluates each of them (about 4 ms); names imported only for type checking
+# are quoted.
 if TYPE_CHECKING:
     from .closed_loop import ClosedLoop
     from .kernels import KernelWarmup
     from .live import LiveServer
     from .log_writer import RunLogWriter
     from .recording import RunRecorder
-    from .tables import Column
 
 
 class _FlagsOff:
@@ -361,12 +361,12 @@ class _Outcome:
 
 
 def _drive(
-    loop: ClosedLoop,
-    writer: RunLogWriter,
+    loop: "ClosedLoop",
+    writer: "RunLogWriter",
     total: int,
     stop: _StopSignals,
-    live: LiveServer | None = None,
-    warmup: KernelWarmup | None = None,
+    live: "LiveServer | None" = None,
+    warmup: "KernelWarmup | None" = None,
 ) -> _Outcome:
     """Run up to ``total`` steps into ``writer`` and finalise the log; stop between steps when
     a signal came (a second one stops at once: :class:`_StopSignals`). The first step
@@ -462,7 +462,7 @@ def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
     return target
 
 
-def _print_policy(loop: ClosedLoop, summary: dict) -> None:
+def _print_policy(loop: "ClosedLoop", summary: dict) -> None:
     """One line on the failure policy and what it did; one on soft output limits if used."""
     from .console import console
 

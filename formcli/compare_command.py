@@ -2,8 +2,6 @@
 checks before anything runs, the output); the comparison itself, numpy, the loop and
 matplotlib are imported when the command runs, so that ``formcli --help`` loads none of them."""
 
-from __future__ import annotations
-
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -120,12 +118,12 @@ def compare_command(
         print_tables(results)
 
 
-def _options_loc(scenario: Scenario, name: str) -> tuple | None:
+def _options_loc(scenario: "Scenario", name: str) -> tuple | None:
     """Where ``solver_options(scenario, name)`` come from in the file (None: no options)."""
     return ("solver", "options") if name == scenario.solver.name else None
 
 
-def _check_solvers(names: list[str], reference: str, scenario: Scenario, file: Any) -> None:
+def _check_solvers(names: list[str], reference: str, scenario: "Scenario", file: Any) -> None:
     """Fail (exit 2) unless every solver of ``--solvers`` and ``--reference`` can be made and
     solves a one-variable QP with its options, as the runs will take them (options the
     backend rejects, a plugin whose constructor or solve raises)."""

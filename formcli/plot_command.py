@@ -1,8 +1,6 @@
 """``formcli plot PATH``: a run log's figures (:mod:`formcli.plot`), or a sweep directory's
 (:mod:`formcli.sweep.plot`) when PATH is a directory with ``results.parquet``."""
 
-from __future__ import annotations
-
 from pathlib import Path
 from typing import Annotated
 

@@ -1,7 +1,5 @@
 """``formcli solvers``: every registered solver, its availability, version and warm start."""
 
-from __future__ import annotations
-
 from dataclasses import asdict
 from typing import Annotated
 

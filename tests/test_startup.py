@@ -168,3 +168,19 @@ def test_run_loads_only_what_the_paper_scenario_uses(tmp_path):
         "pygments",
     ):
         assert name not in modules, f"formcli run imports {name}"
+
+
+def test_the_commands_annotations_are_objects_not_strings():
+    """typer reads each command's annotations at every start; given as strings (``from
+    __future__ import annotations``) it compiles and evaluates each one, about 4 ms of every
+    command (formcli/cli.py)."""
+    import typer.main
+
+    from formcli.cli import app
+
+    group = typer.main.get_group(app)
+    callbacks = [info.callback for info in app.registered_commands]
+    assert len(callbacks) == len(group.commands)
+    for callback in callbacks:
+        for name, annotation in callback.__annotations__.items():
+            assert not isinstance(annotation, str), f"{callback.__qualname__}: {name}"

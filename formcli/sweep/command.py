@@ -6,8 +6,6 @@ existing DIR without ``--resume`` or ``--force``, an unreachable scheduler); 130
 stopped by SIGINT / SIGTERM, every finished row kept (``--resume`` runs the rest).
 """
 
-from __future__ import annotations
-
 import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -129,7 +127,7 @@ class _StopSignals(StopSignals):
     (``KeyboardInterrupt``)."""
 
 
-def _check_out(out: Path, sweep: Sweep, resume: bool, force: bool) -> set[int]:
+def _check_out(out: Path, sweep: "Sweep", resume: bool, force: bool) -> set[int]:
     """DIR can hold the results (checked before the cluster starts); returns the cases it
     holds already with ``resume``."""
     from .results import ResultsError, finished_cases
@@ -150,7 +148,7 @@ def _check_out(out: Path, sweep: Sweep, resume: bool, force: bool) -> set[int]:
         raise fail(str(exc)) from None
 
 
-def _prepare(out: Path, sweep: Sweep, done: set[int], force: bool) -> list[int]:
+def _prepare(out: Path, sweep: "Sweep", done: set[int], force: bool) -> list[int]:
     """Make DIR (once the cluster is up: nothing is written before); returns the cases to
     run, those not ``done``. An existing DIR's results are replaced only with ``force``."""
     if out.is_dir() and force:
@@ -163,7 +161,7 @@ def _prepare(out: Path, sweep: Sweep, done: set[int], force: bool) -> list[int]:
     return [c.index for c in sweep.cases if c.index not in done]
 
 
-def print_summary(table: pa.Table, outcome: SweepOutcome, out: Path) -> None:
+def print_summary(table: "pa.Table", outcome: "SweepOutcome", out: Path) -> None:
     """Counts by status, the share of completed cases that formed, metric quantiles."""
     import numpy as np
     from rich.table import Table
