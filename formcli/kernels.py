@@ -383,9 +383,13 @@ class KernelWarmup:
         if self.seconds is None or not (self.compiled or self.loaded):
             return None
         if self.compiled:
+            from . import aot
+
+            why = "" if aot.load() else aot.status().removeprefix("just in time: ")
+            why = why and f"; not compiled at install: {why}"
             return (
                 f"solver kernels compiled in {self.seconds:.1f} s (first run on this machine; "
-                "later runs load them from numba's cache); not in the solve times"
+                f"later runs load them from numba's cache{why}); not in the solve times"
             )
         return (
             f"solver kernels loaded from numba's cache in {self.seconds:.2f} s; not in the "

@@ -212,6 +212,7 @@ def test_the_sdn_kernel_compiles_in_a_child_process_and_the_solve_loads_it(tmp_p
     assert figures["started"] is True and figures["child"] == 0
     assert figures["hits"] == 1 and figures["misses"] == 0
     assert figures["report"].startswith("solver kernels compiled in ")
+    assert "not compiled at install: FORMCLI_AOT=0 is set" in figures["report"]
 
 
 @pytest.mark.parametrize(
