@@ -55,7 +55,11 @@ the bound violation on saturated rows and the multiplier of rows that should be 
 network has converged when ``residual <= atol + rtol * max(1, ||E v||_inf)``; the returned
 residual is recomputed from the returned ``z`` (with ``E v = E x``), ``converged`` is never
 True otherwise, and ``status`` is then ``"max_iter"`` (or, ``implicit`` only, ``"stalled"``
-when no step changes ``z`` any more, or ``"primal_infeasible"``).
+when no step changes ``z`` any more, or ``"primal_infeasible"``). ``implicit`` tests its
+iterations in its scaled units; when that test passes and the returned point's does not
+(rounding between the two, on an ill-conditioned ``W``), the iterations go on with their
+own test ten times tighter, at most twice, within ``max_iter``, and the status is
+``"stalled"`` if the returned point still fails.
 
 Infeasible constraints leave the network without an equilibrium (the envelope is unbounded
 below and ``z`` diverges). ``implicit`` reports ``"primal_infeasible"`` when the last step

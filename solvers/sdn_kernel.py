@@ -284,6 +284,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
         for i in range(p):
             zs[i] = z0[i]
         stage = 0
+        tighten = 1.0  # of the iterations' own test (see below)
         while True:
             for j in range(n):
                 x[j] = -c[j]
@@ -306,8 +307,18 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
             row[n + p + 3] = threshold
             row[n + p + 4] = primal
             row[n + p + 5] = dual
-            if (res <= threshold < np.inf and dual < np.inf) or p == 0 or stage == 2:
+            if (res <= threshold < np.inf and dual < np.inf) or p == 0:
                 break
+            if stage == 2:
+                if code != _SOLVED:
+                    break
+                # The iterations' test passed in the scaled units and the returned point's
+                # verdict did not (rounding between the two, on an ill-conditioned W): the
+                # iterations go on from there with a test ten times tighter, at most twice.
+                if it >= max_iter or tighten < 0.05:
+                    row[n + p + 1] = _MAX_ITER if it >= max_iter else _STALLED
+                    break
+                tighten *= 0.1
             if stage == 0:
                 # A trial step: the network's linearly implicit Euler step with an infinite
                 # step (dt = 1/mu, mu = 0) on the start's piece (its saturated rows S:
@@ -350,101 +361,102 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                             zs[idx[a]] += w[a]
                         it = 1
                         continue
-            stage = 2
-            # The iterations, from the start.
-            cb = np.empty(n)
-            idx = np.empty(p, np.int64)  # rows of the saturated set
-            sat = np.empty(p, np.int64)  # 1 where a row is saturated
-            for i in range(n):
-                cb[i] = c[i]  # cb = L^-1 c
-            _forward(Lw, n, cb)
-            G = np.empty((n, n))
-            Ct = np.empty((n, p))
-            A = np.empty((p, p))
-            A0 = np.empty((p, p))
-            s = np.empty(p)
-            l = np.empty(p)
-            h = np.empty(p)
-            y = np.empty(p)
-            q = np.empty(p)
-            F = np.empty(p)
-            d = np.empty(p)
-            rhs = np.empty(p)
-            g = np.empty(p)
-            My = np.empty(p)
-            MF = np.empty(p)
-            Md = np.empty(p)
-            y_try = np.empty(p)
-            My_try = np.empty(p)
-            step = d
-            yd = rhs
-            # Ct = L^-1 E' (forward substitution on all p columns at once; scaled below):
-            # E W^-1 E' = Ct' Ct before scaling, q = Ct' cb, x = L^-T (Ct y - cb).
-            for i in range(n):
-                for j in range(p):
-                    Ct[i, j] = E[j * n + i]
-            for i in range(n):
-                inv = 1.0 / Lw[i, i]
-                for j in range(p):
-                    Ct[i, j] *= inv
-                for k in range(i + 1, n):
-                    lk = Lw[k, i]
+            if stage != 2:  # (else: on from where the iterations stopped)
+                stage = 2
+                # The iterations, from the start.
+                cb = np.empty(n)
+                idx = np.empty(p, np.int64)  # rows of the saturated set
+                sat = np.empty(p, np.int64)  # 1 where a row is saturated
+                for i in range(n):
+                    cb[i] = c[i]  # cb = L^-1 c
+                _forward(Lw, n, cb)
+                G = np.empty((n, n))
+                Ct = np.empty((n, p))
+                A = np.empty((p, p))
+                A0 = np.empty((p, p))
+                s = np.empty(p)
+                l = np.empty(p)
+                h = np.empty(p)
+                y = np.empty(p)
+                q = np.empty(p)
+                F = np.empty(p)
+                d = np.empty(p)
+                rhs = np.empty(p)
+                g = np.empty(p)
+                My = np.empty(p)
+                MF = np.empty(p)
+                Md = np.empty(p)
+                y_try = np.empty(p)
+                My_try = np.empty(p)
+                step = d
+                yd = rhs
+                # Ct = L^-1 E' (forward substitution on all p columns at once; scaled below):
+                # E W^-1 E' = Ct' Ct before scaling, q = Ct' cb, x = L^-T (Ct y - cb).
+                for i in range(n):
                     for j in range(p):
-                        Ct[k, j] -= lk * Ct[i, j]
-            # Row scaling s: unit diagonal (Jacobi), then lambda_max(S M S) <= _LMAX, bounded by
-            # min(||G||_F, max row sum of |G|) for G = sum_i s_i^2 c_i c_i' (n x n), which has the
-            # nonzero eigenvalues of S M S.
-            for i in range(p):
-                s[i] = 0.0
-            for k in range(n):
+                        Ct[i, j] = E[j * n + i]
+                for i in range(n):
+                    inv = 1.0 / Lw[i, i]
+                    for j in range(p):
+                        Ct[i, j] *= inv
+                    for k in range(i + 1, n):
+                        lk = Lw[k, i]
+                        for j in range(p):
+                            Ct[k, j] -= lk * Ct[i, j]
+                # Row scaling s: unit diagonal (Jacobi), then lambda_max(S M S) <= _LMAX, bounded
+                # by min(||G||_F, max row sum of |G|) for G = sum_i s_i^2 c_i c_i' (n x n),
+                # which has the nonzero eigenvalues of S M S.
                 for i in range(p):
-                    s[i] += Ct[k, i] * Ct[k, i]
-            for i in range(p):
-                s[i] = 1.0 / np.sqrt(s[i]) if s[i] > 1e-300 else 1.0
-            s2 = g  # (scratch until the iterations)
-            for i in range(p):
-                s2[i] = s[i] * s[i]
-            for k in range(n):
-                for j in range(k + 1):
-                    t = 0.0
+                    s[i] = 0.0
+                for k in range(n):
                     for i in range(p):
-                        t += Ct[k, i] * s2[i] * Ct[j, i]
-                    G[k, j] = t
-            frob = 0.0
-            rowsum = 0.0
-            for k in range(n):
-                r = 0.0
-                for j in range(n):
-                    v = G[k, j] if j <= k else G[j, k]
-                    frob += v * v
-                    r += abs(v)
-                rowsum = max(rowsum, r)
-            factor = np.sqrt(_LMAX / max(min(np.sqrt(frob), rowsum), 1e-300))
-            for i in range(p):
-                s[i] *= factor
-                q[i] = 0.0
-            for k in range(n):
+                        s[i] += Ct[k, i] * Ct[k, i]
                 for i in range(p):
-                    Ct[k, i] *= s[i]
-                    q[i] += Ct[k, i] * cb[k]
-            for i in range(p):
-                l[i] = lo[i] * s[i]
-                h[i] = ho[i] * s[i]
-                y[i] = z0[i] / s[i]
-            x_free = 0.0  # ||W^-1 c||_W
-            for i in range(n):
-                x_free += cb[i] * cb[i]
-            x_free = np.sqrt(x_free)
-            sigma = 0.95 * (1.0 - _LMAX) / 2.0
+                    s[i] = 1.0 / np.sqrt(s[i]) if s[i] > 1e-300 else 1.0
+                s2 = g  # (scratch until the iterations)
+                for i in range(p):
+                    s2[i] = s[i] * s[i]
+                for k in range(n):
+                    for j in range(k + 1):
+                        t = 0.0
+                        for i in range(p):
+                            t += Ct[k, i] * s2[i] * Ct[j, i]
+                        G[k, j] = t
+                frob = 0.0
+                rowsum = 0.0
+                for k in range(n):
+                    r = 0.0
+                    for j in range(n):
+                        v = G[k, j] if j <= k else G[j, k]
+                        frob += v * v
+                        r += abs(v)
+                    rowsum = max(rowsum, r)
+                factor = np.sqrt(_LMAX / max(min(np.sqrt(frob), rowsum), 1e-300))
+                for i in range(p):
+                    s[i] *= factor
+                    q[i] = 0.0
+                for k in range(n):
+                    for i in range(p):
+                        Ct[k, i] *= s[i]
+                        q[i] += Ct[k, i] * cb[k]
+                for i in range(p):
+                    l[i] = lo[i] * s[i]
+                    h[i] = ho[i] * s[i]
+                    y[i] = z0[i] / s[i]
+                x_free = 0.0  # ||W^-1 c||_W
+                for i in range(n):
+                    x_free += cb[i] * cb[i]
+                x_free = np.sqrt(x_free)
+                sigma = 0.95 * (1.0 - _LMAX) / 2.0
 
-            mu = min(max(1.0 / dt0, _MU_MIN), _MU_MAX)  # dt0: the first implicit step, 1/mu
-            last_certificate = False
+                mu = min(max(1.0 / dt0, _MU_MIN), _MU_MAX)  # dt0: the first implicit step, 1/mu
+                last_certificate = False
+                it = 0
             code = _MAX_ITER
-            it = 0
             while it < max_iter:
                 _mv(Ct, y, My, w)  # afresh each step (no drift from the line search's updates)
                 # (the start itself failed the verdict above)
-                if it > 0 and _converged(y, My, q, s, lo, ho, atol, rtol):
+                if it > 0 and _converged(y, My, q, s, lo, ho, atol * tighten, rtol * tighten):
                     code = _SOLVED
                     break
                 it += 1
@@ -498,7 +510,9 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                     for i in range(p):
                         y_try[i] = y[i] + (1.0 - tau) * F[i] + tau * d[i]
                         My_try[i] = My[i] + (1.0 - tau) * MF[i] + tau * Md[i]
-                    if ls == 0 and _converged(y_try, My_try, q, s, lo, ho, atol, rtol):
+                    if ls == 0 and _converged(
+                        y_try, My_try, q, s, lo, ho, atol * tighten, rtol * tighten
+                    ):
                         accepted = True
                     else:
                         phi_try, _ = _envelope(y_try, My_try, q, l, h)

@@ -331,3 +331,23 @@ def test_an_answer_that_overflowed_is_never_converged():
     assert result.status != "solved"
     batch = get_solver("sdn").solve_batch([qp], [start])[0]
     assert not batch.converged
+
+
+def test_iterations_whose_own_test_passes_before_the_verdict_go_on_until_it_does():
+    """A QP of a five-robot chain on a circle (one robot of mass 3 kg, inertia 0.5 kg m^2;
+    cond(W) = 1.2e9), warm-started from the previous step's multipliers, as the closed loop
+    solved it: the iterations' test in the scaled units passed at 13 iterations while the
+    returned point's residual, 2.04e-9, was just above its threshold, 2.0e-9; the solve
+    returned ``max_iter`` after 13 of 2000 iterations and the run aborted. They now go on
+    with a tighter test of their own, and the answer passes the verdict."""
+    from paths import ROOT
+
+    case = np.load(ROOT / "tests" / "sdn_rounding_case.npz")
+    qp = QP(W=case["W"], c=case["c"], E=case["E"], l=case["l"], h=case["h"])
+    start = type("Start", (), {"x": np.zeros(qp.n), "z": case["z0"]})()
+    sdn = get_solver("sdn")
+    for result in (sdn.solve(qp, warm_start=start), sdn.solve_batch([qp], [start])[0]):
+        assert result.converged and result.status == "solved", (result.status, result.residual)
+        assert result.residual <= result.info["tolerance"]
+        assert result.iterations < sdn.max_iter
+        _same_residual(qp, result)
