@@ -10,6 +10,7 @@ runs), not at the top of a module that every command loads.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 import typer
@@ -58,7 +59,7 @@ def fit_width() -> None:
     _fit(_made.values())
 
 
-def _fit(consoles: Any) -> None:
+def _fit(consoles: Iterable[Console]) -> None:
     columns = os.environ.get("COLUMNS", "")
     for each in consoles:
         if columns.isdigit() and int(columns) > 0:
