@@ -24,8 +24,13 @@ closed loop.
    rich"``: ``formcli --help``, ``validate``, ``schema``, ``solvers`` and ``formcli run
    scenarios/paper.yaml`` with the kernels the install compiled ahead of time
    (``formcli.aot``), and again with numba's JIT (``FORMCLI_AOT=0``) and a warm kernel cache;
-   medians. Two floors beside them (``startup_floor.py``): a two-command typer app's
-   ``--help``, and numba's import with one kernel loaded from its cache.
+   medians. Four floors beside them (``startup_floor.py``): a two-command typer app's
+   ``--help``, numba's import with one kernel loaded from its cache, the libraries that read
+   and check a scenario (typer, rich, pydantic, yaml, numpy: ``validate`` without the
+   model's kernel), and an entry-point group with ten versions printed as a rich table
+   (``solvers``' libraries). formcli's bytecode is compiled first (``compileall``), as an
+   installed package's is: with ``PYTHONDONTWRITEBYTECODE`` set, a checkout would compile
+   every module it imports from source at each start.
 3. **First run**: ``formcli run scenarios/paper.yaml`` with an empty numba cache
    (``NUMBA_CACHE_DIR`` set to a new temporary directory): wall and CPU time (user +
    system, child processes included) and the compile time it prints, with the install's
@@ -41,6 +46,7 @@ Goals are ratios (they hold on any machine); the machine is printed with the fig
 from __future__ import annotations
 
 import argparse
+import compileall
 import json
 import os
 import platform
@@ -290,9 +296,12 @@ def startup(repeats: int, out_dir: Path) -> dict:
     log = str(out_dir / "paper.mcap")
     commands: dict[str, list[str]] = {
         "python -c 'import typer, rich'": [PYTHON, "-c", "import typer, rich"],
-        # floors (startup_floor.py): typer's rich help alone; numba and one cached kernel
+        # floors (startup_floor.py): typer's rich help alone; numba and one cached kernel;
+        # the scenario's libraries (validate's, besides the kernel); solvers' libraries
         "floor: a typer app's --help": [PYTHON, FLOOR, "typer-help"],
         "floor: numba + one cached kernel": [PYTHON, FLOOR, "numba-kernel"],
+        "floor: pydantic, yaml, numpy": [PYTHON, FLOOR, "scenario-libs"],
+        "floor: entry points, a rich table": [PYTHON, FLOOR, "plugin-table"],
         "formcli --help": [FORMCLI, "--help"],
         "formcli validate paper.yaml": [FORMCLI, "validate", "scenarios/paper.yaml"],
         "formcli schema": [FORMCLI, "schema"],
@@ -311,6 +320,8 @@ def startup(repeats: int, out_dir: Path) -> dict:
         "formcli run paper.yaml (warm cache)"
     ]
     jit_env = dict(os.environ, FORMCLI_AOT="0")
+    for package in ("formcli", "solvers"):  # bytecode as installed (see the docstring)
+        compileall.compile_dir(ROOT / package, quiet=1)
     _wall(commands["formcli run paper.yaml (warm cache)"])  # the kernel caches are warm
     _wall(commands["formcli run paper.yaml (JIT, warm cache)"], jit_env)
     _wall(commands["floor: numba + one cached kernel"])

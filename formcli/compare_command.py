@@ -2,9 +2,6 @@
 checks before anything runs, the output); the comparison itself, numpy, the loop and
 matplotlib are imported when the command runs, so that ``formcli --help`` loads none of them."""
 
-from __future__ import annotations
-
-import json
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -12,11 +9,8 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from . import errors
-from .console import err_console, fail, progress_bar, warn
+from .console import fail, progress_bar, warn
 from .errors import SolverSetupError, UserError
-from .kernels import KernelWarmup
-from .log_epoch import run_epoch_ns
-from .log_files import OutputPathError, check_output
 from .outputs import require_parent
 
 if TYPE_CHECKING:
@@ -50,6 +44,10 @@ def compare_command(
     """Compare QP solvers on the scenario's QPs: same QPs, then each solver's closed loop."""
     from .cli_checks import steps_to_run
     from .compare import ABORTED, compare, plot, print_tables
+    from .console import err_console
+    from .kernels import KernelWarmup
+    from .log_epoch import run_epoch_ns
+    from .log_files import OutputPathError, check_output
     from .log_writer import LOG_WRITE_FAILED, LogWriteError
     from .scenario import read_scenario
     from .solvers.registry import ignored_plugins
@@ -113,17 +111,19 @@ def compare_command(
     if out_dir is not None:
         results["plot"] = str(plot(results, times_ms, _png_path(out_dir, scenario_path)))
     if as_json:
+        import json
+
         typer.echo(json.dumps(_finite(results), indent=2, allow_nan=False))
     else:
         print_tables(results)
 
 
-def _options_loc(scenario: Scenario, name: str) -> tuple | None:
+def _options_loc(scenario: "Scenario", name: str) -> tuple | None:
     """Where ``solver_options(scenario, name)`` come from in the file (None: no options)."""
     return ("solver", "options") if name == scenario.solver.name else None
 
 
-def _check_solvers(names: list[str], reference: str, scenario: Scenario, file: Any) -> None:
+def _check_solvers(names: list[str], reference: str, scenario: "Scenario", file: Any) -> None:
     """Fail (exit 2) unless every solver of ``--solvers`` and ``--reference`` can be made and
     solves a one-variable QP with its options, as the runs will take them (options the
     backend rejects, a plugin whose constructor or solve raises)."""

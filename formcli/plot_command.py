@@ -1,14 +1,12 @@
 """``formcli plot PATH``: a run log's figures (:mod:`formcli.plot`), or a sweep directory's
 (:mod:`formcli.sweep.plot`) when PATH is a directory with ``results.parquet``."""
 
-from __future__ import annotations
-
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from .console import console, fail
+from .console import fail
 from .outputs import require_parent
 from .sweep.layout import RESULTS, is_sweep_dir
 
@@ -71,5 +69,7 @@ def plot_command(
         raise fail(str(exc)) from None
     except OSError as exc:
         raise fail(f"cannot draw the sweep {path} ({exc})") from None
+    from .console import console
+
     for file in written:
         console.print(str(file), highlight=False)

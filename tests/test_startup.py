@@ -15,6 +15,8 @@ import pytest
 from paths import PAPER
 from probes import run_probe
 
+from formcli import aot
+
 # Runs the command as `python -m formcli` does, then writes its exit code and loaded modules.
 _PROBE = """
 import json, sys
@@ -94,9 +96,91 @@ def test_schema_prints_the_shipped_file_without_the_models(tmp_path):
 
 
 def test_validate_loads_the_model_but_no_solver_backend_log_or_loop(tmp_path):
-    """``validate`` builds each robot's first QP (numba's rollout) to check its size and
-    conditioning, and nothing of the run: no closed loop, no log, no reference backend."""
+    """``validate`` builds each robot's first QP (the compiled rollout, ``formcli.rollout``)
+    to check its conditioning: the only reason it loads the model's kernels. Nothing of the
+    run: no closed loop, no log, no reference backend, no kernel-compile notice, no tables."""
     modules = _loaded(tmp_path, "validate", str(PAPER))
     assert "formcli.rollout" in modules  # the conditioning check ran the model
-    for name in ("formcli.closed_loop", "mcap", "cvxpy", "matplotlib", "osqp", "pandas"):
+    for name in (
+        "formcli.closed_loop",
+        "formcli.kernels",
+        "formcli.tables",
+        "formcli.log_files",
+        "formcli.compare",
+        "mcap",
+        "google.protobuf",
+        "cvxpy",
+        "matplotlib",
+        "osqp",
+        "qpsolvers",
+        "pandas",
+        "dask",
+    ):
         assert name not in modules, f"formcli validate imports {name}"
+
+
+@pytest.mark.skipif(aot.load() is None, reason=aot.status())
+def test_validate_with_the_install_s_build_loads_no_numba(tmp_path):
+    """With the kernels compiled at install (``formcli.aot``), the conditioning check runs
+    the build's ``step_qps``: no numba, llvmlite or scipy (numba's registries)."""
+    modules = _loaded(tmp_path, "validate", str(PAPER))
+    assert "formcli._aot" in modules
+    for name in ("numba", "llvmlite", "scipy"):
+        assert name not in modules, f"formcli validate imports {name}"
+
+
+# Commands whose output is typer.echo alone: the consoles (rich.console, about 20 ms) are made
+# on first use (formcli/console.py), so they never load them.
+_PLAIN_OUTPUT = [("schema",), ("solvers", "--json"), ("validate", str(PAPER))]
+
+
+@pytest.mark.parametrize("args", _PLAIN_OUTPUT, ids=lambda args: args[0] + " " + args[-1][-10:])
+def test_commands_that_print_plain_text_make_no_console(tmp_path, args):
+    modules = _loaded(tmp_path, *args)
+    for name in ("rich.console", "rich.table", "formcli.tables"):
+        assert name not in modules, f"formcli {' '.join(args)} imports {name}"
+
+
+def test_run_loads_only_what_the_paper_scenario_uses(tmp_path):
+    """``run`` of the paper scenario with the SDN (no noise, no other solver, no --live):
+    no reference backend, figure, table library, sweep machinery or live server, and no
+    random generator (numpy.random: the scenario draws nothing)."""
+    modules = _loaded(
+        tmp_path, "run", str(PAPER), "--steps", "2", "--out", str(tmp_path / "r.mcap")
+    )
+    assert "formcli.closed_loop" in modules and "mcap" in modules  # the probe ran the loop
+    for name in (
+        "cvxpy",
+        "matplotlib",
+        "osqp",
+        "proxsuite",
+        "qpsolvers",
+        "daqp",
+        "pandas",
+        "dask",
+        "pyarrow",
+        "numpy.random",
+        "formcli.compare",
+        "formcli.plot",
+        "formcli.live",
+        "formcli.api",
+        "rich.markdown",
+        "pygments",
+    ):
+        assert name not in modules, f"formcli run imports {name}"
+
+
+def test_the_commands_annotations_are_objects_not_strings():
+    """typer reads each command's annotations at every start; given as strings (``from
+    __future__ import annotations``) it compiles and evaluates each one, about 4 ms of every
+    command (formcli/cli.py)."""
+    import typer.main
+
+    from formcli.cli import app
+
+    group = typer.main.get_group(app)
+    callbacks = [info.callback for info in app.registered_commands]
+    assert len(callbacks) == len(group.commands)
+    for callback in callbacks:
+        for name, annotation in callback.__annotations__.items():
+            assert not isinstance(annotation, str), f"{callback.__qualname__}: {name}"

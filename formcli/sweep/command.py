@@ -6,15 +6,13 @@ existing DIR without ``--resume`` or ``--force``, an unreachable scheduler); 130
 stopped by SIGINT / SIGTERM, every finished row kept (``--resume`` runs the rest).
 """
 
-from __future__ import annotations
-
 import shutil
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from ..console import console, err_console, fail
+from ..console import fail
 from ..errors import UserError
 from ..outputs import require_parent
 from ..signals import StopSignals
@@ -73,6 +71,7 @@ def sweep_command(
     Writes DIR/results.parquet (one row per case, as cases finish), DIR/sweep.yaml and, per
     --logs, DIR/logs/case-NNNN.mcap; prints a summary table.
     """
+    from ..console import err_console
     from .results import read_results
     from .runner import connect, run_sweep
     from .spec import read_sweep
@@ -128,7 +127,7 @@ class _StopSignals(StopSignals):
     (``KeyboardInterrupt``)."""
 
 
-def _check_out(out: Path, sweep: Sweep, resume: bool, force: bool) -> set[int]:
+def _check_out(out: Path, sweep: "Sweep", resume: bool, force: bool) -> set[int]:
     """DIR can hold the results (checked before the cluster starts); returns the cases it
     holds already with ``resume``."""
     from .results import ResultsError, finished_cases
@@ -149,7 +148,7 @@ def _check_out(out: Path, sweep: Sweep, resume: bool, force: bool) -> set[int]:
         raise fail(str(exc)) from None
 
 
-def _prepare(out: Path, sweep: Sweep, done: set[int], force: bool) -> list[int]:
+def _prepare(out: Path, sweep: "Sweep", done: set[int], force: bool) -> list[int]:
     """Make DIR (once the cluster is up: nothing is written before); returns the cases to
     run, those not ``done``. An existing DIR's results are replaced only with ``force``."""
     if out.is_dir() and force:
@@ -162,11 +161,12 @@ def _prepare(out: Path, sweep: Sweep, done: set[int], force: bool) -> list[int]:
     return [c.index for c in sweep.cases if c.index not in done]
 
 
-def print_summary(table: pa.Table, outcome: SweepOutcome, out: Path) -> None:
+def print_summary(table: "pa.Table", outcome: "SweepOutcome", out: Path) -> None:
     """Counts by status, the share of completed cases that formed, metric quantiles."""
     import numpy as np
     from rich.table import Table
 
+    from ..console import console
     from .case import METRIC_COLUMNS
 
     statuses = table.column("status").to_pylist()
