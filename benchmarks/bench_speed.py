@@ -24,11 +24,12 @@ closed loop.
    rich"``: ``formcli --help``, ``validate``, ``schema``, ``solvers`` and ``formcli run
    scenarios/paper.yaml`` with the kernels the install compiled ahead of time
    (``formcli.aot``), and again with numba's JIT (``FORMCLI_AOT=0``) and a warm kernel cache;
-   medians. Four floors beside them (``startup_floor.py``): a two-command typer app's
+   medians. Five floors beside them (``startup_floor.py``): a two-command typer app's
    ``--help``, numba's import with one kernel loaded from its cache, the libraries that read
    and check a scenario (typer, rich, pydantic, yaml, numpy: ``validate`` without the
-   model's kernel), and an entry-point group with ten versions printed as a rich table
-   (``solvers``' libraries). formcli's bytecode is compiled first (``compileall``), as an
+   model's kernel), an entry-point group with ten versions printed as a rich table
+   (``solvers``' libraries), and those of ``validate`` with the log's and a progress bar
+   (``run``'s libraries). formcli's bytecode is compiled first (``compileall``), as an
    installed package's is: with ``PYTHONDONTWRITEBYTECODE`` set, a checkout would compile
    every module it imports from source at each start.
 3. **First run**: ``formcli run scenarios/paper.yaml`` with an empty numba cache
@@ -302,6 +303,7 @@ def startup(repeats: int, out_dir: Path) -> dict:
         "floor: numba + one cached kernel": [PYTHON, FLOOR, "numba-kernel"],
         "floor: pydantic, yaml, numpy": [PYTHON, FLOOR, "scenario-libs"],
         "floor: entry points, a rich table": [PYTHON, FLOOR, "plugin-table"],
+        "floor: run's libraries (log, progress)": [PYTHON, FLOOR, "run-libs"],
         "formcli --help": [FORMCLI, "--help"],
         "formcli validate paper.yaml": [FORMCLI, "validate", "scenarios/paper.yaml"],
         "formcli schema": [FORMCLI, "schema"],
@@ -349,7 +351,7 @@ def print_startup(rows: dict, repeats: int) -> None:
         goal = ""
         if name.startswith("formcli") and "run" not in name:
             goal = "goal <= 2x"
-        elif "run" in name:
+        elif name.startswith("formcli"):
             goal = "goal <= 5x"
         print(
             f"  {name:<38} {r['median_s']:>6.3f} [{r['min_s']:.3f}-{r['max_s']:.3f}]"

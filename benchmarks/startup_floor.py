@@ -5,6 +5,7 @@ below with the libraries it needs, timed as whole processes beside formcli's com
     python benchmarks/startup_floor.py numba-kernel   # typer, rich, numba, one cached kernel
     python benchmarks/startup_floor.py scenario-libs  # typer, rich, pydantic, yaml, numpy
     python benchmarks/startup_floor.py plugin-table   # entry points, versions, a rich table
+    python benchmarks/startup_floor.py run-libs       # scenario-libs, the log's, a progress bar
 
 ``typer-help`` is typer's rich help alone (``typer.rich_utils`` imports ``rich.markdown``,
 markdown-it and pygments for every ``--help``; formcli's help defers them,
@@ -16,6 +17,10 @@ check a scenario, each used once as the validation uses it (``import pydantic`` 
 imports almost nothing; its first model loads its plugins through ``importlib.metadata``).
 ``plugin-table`` is what ``formcli solvers`` needs: the installed packages' entry points of
 one group and ten distributions' versions (``importlib.metadata``), printed as a rich table.
+``run-libs`` is the least ``formcli run`` imports besides the kernels: ``scenario-libs``,
+then the log's libraries (mcap, protobuf, its Foxglove schemas, one message written to an
+MCAP file in memory) and rich's progress bar and table; the run's own work (the loop, the
+log, the summary read back from it) comes on top.
 """
 
 from __future__ import annotations
@@ -67,6 +72,19 @@ def scenario_libs() -> None:
     np.asarray(section.poses).sum()
 
 
+def run_libs() -> None:
+    import io
+
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    from mcap_protobuf.writer import Writer
+    from rich.progress import Progress  # noqa: F401
+    from rich.table import Table  # noqa: F401
+
+    scenario_libs()
+    with Writer(io.BytesIO()) as writer:
+        writer.write_message(topic="/scene", message=SceneUpdate(), log_time=0, publish_time=0)
+
+
 # the distributions behind formcli's built-in solvers (formcli.solvers.registry._BUILTIN)
 _BACKENDS = (
     "formcli",
@@ -108,5 +126,6 @@ if __name__ == "__main__":
         "numba-kernel": numba_kernel,
         "scenario-libs": scenario_libs,
         "plugin-table": plugin_table,
+        "run-libs": run_libs,
     }
     floors[sys.argv[1]]()
