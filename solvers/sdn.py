@@ -271,17 +271,26 @@ class SDNSolver(Solver):
         Parameters
         ----------
         W, c, E, l, h : ndarray
-            Shapes (B, n, n), (B, n), (B, p, n), (B, p), (B, p), C-contiguous floats, each
-            slice a valid ``QP`` (not checked here).
+            Shapes (B, n, n), (B, n), (B, p, n), (B, p), (B, p), each slice a valid ``QP``
+            (not checked here); copied as float64.
         z0 : ndarray, shape (B, p)
-            Finite warm starts of the multipliers (zeros for a cold start).
-        start : float, optional
-            ``time.perf_counter()`` the solve times count from; now by default.
+            Finite warm starts of the multipliers (zeros for a cold start), or empty for cold
+            starts.
+
+        Raises
+        ------
+        ValueError
+            ``z0`` neither empty nor of B p entries.
         """
         count, n = c.shape
-        data = np.concatenate((W.reshape(count, -1), c, E.reshape(count, -1), l, h), axis=1)
+        p = l.shape[1]
+        data = np.concatenate(
+            (W.reshape(count, -1), c, E.reshape(count, -1), l, h), axis=1, dtype=float
+        )
         z0 = np.ascontiguousarray(z0, dtype=float).reshape(-1)
-        return self._run(data.reshape(-1), n, l.shape[1], z0, start)
+        if z0.size not in (0, count * p):
+            raise ValueError(f"z0 has {z0.size} entries; {count} QPs of {p} rows need {count * p}")
+        return self._run(data.reshape(-1), n, p, z0, start)
 
     def _run(
         self, data: np.ndarray, n: int, p: int, z0: np.ndarray, start: float | None

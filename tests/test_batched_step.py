@@ -365,6 +365,19 @@ def test_solve_stacked_is_solve_one_by_one():
         assert a.info == b.info
 
 
+def test_solve_stacked_takes_float32_and_refuses_a_warm_start_of_another_size():
+    """Its arrays are copied as float64 (the compiled kernel reads float64 only), and a
+    warm start of the wrong size is an error, not a silent cold start."""
+    qp = QP(W=np.eye(2), c=np.array([-2.0, 0.0]), E=np.array([[1.0, 0.0]]), l=[-np.inf], h=[1.0])
+    sdn = get_solver("sdn")
+    stacked = [a[None].astype(np.float32) for a in (qp.W, qp.c, qp.E, qp.l, qp.h)]
+    (result,) = sdn.solve_stacked(*stacked, np.zeros(0))
+    assert result.converged
+    np.testing.assert_allclose(result.x, [1.0, 0.0], atol=1e-12)
+    with pytest.raises(ValueError, match="z0 has 2 entries; 1 QPs of 1 rows need 1"):
+        sdn.solve_stacked(*stacked, np.zeros(2))
+
+
 def test_trusted_qp_keeps_its_arrays():
     W, c, E = np.eye(2), np.ones(2), np.ones((1, 2))
     l, h = np.zeros(1), np.ones(1)
