@@ -55,11 +55,18 @@ the bound violation on saturated rows and the multiplier of rows that should be 
 network has converged when ``residual <= atol + rtol * max(1, ||E v||_inf)``; the returned
 residual is recomputed from the returned ``z`` (with ``E v = E x``), ``converged`` is never
 True otherwise, and ``status`` is then ``"max_iter"`` (or, ``implicit`` only, ``"stalled"``
-when no step changes ``z`` any more, or ``"primal_infeasible"``). ``implicit`` tests its
-iterations in its scaled units; when that test passes and the returned point's does not
-(rounding between the two, on an ill-conditioned ``W``), the iterations go on with their
-own test ten times tighter, at most twice, within ``max_iter``, and the status is
-``"stalled"`` if the returned point still fails.
+when no step changes ``z`` any more, or ``"primal_infeasible"``).
+
+``implicit`` tests its iterations on their own ``E v = (M y - q) / s`` (scaled units), and the
+returned point on ``E x`` recomputed from ``x``: the same numbers computed two ways, which
+differ by rounding, by much on an ill-conditioned ``W`` (1e-9 at cond(W) = 1e9). Since the
+residual moves by at most twice that difference, the returned point of iterations whose own
+test passed is held to the threshold plus a **rounding allowance** of ``(2 + rtol)
+||E v - E x||_inf``: no tighter than the arithmetic can resolve. ``info`` reports the
+allowance (0.0 for a start or trial step that passed, and on well-conditioned QPs about
+1e-16), and ``info["tolerance"]`` includes it. A returned point that fails even so sends
+the iterations on with their own test ten times tighter, at most twice, within
+``max_iter``; then the status is ``"stalled"``.
 
 Infeasible constraints leave the network without an equilibrium (the envelope is unbounded
 below and ``z`` diverges). ``implicit`` reports ``"primal_infeasible"`` when the last step
@@ -222,7 +229,7 @@ class SDNSolver(Solver):
         )
         threshold = self.atol + self.rtol * max(1.0, ev_norm)
         tail = np.array(
-            [iterations, _kernel()._MAX_ITER, res, threshold, primal, dual], dtype=float
+            [iterations, _kernel()._MAX_ITER, res, threshold, primal, dual, 0.0], dtype=float
         )
         return _result(np.concatenate([x, z, tail]), qp.n, qp.p, self.method, None)
 
@@ -348,19 +355,22 @@ class _Network:
 class SDNResult(Result):
     """The SDN's ``Result``: the same fields, its ``info`` built when first read.
 
-    ``info``: ``method``, ``tolerance`` (the residual's threshold), ``primal_residual`` (==
-    ``problem.primal_residual(qp, x)``) and ``dual_residual`` (== ``problem.dual_residual(qp,
-    x, z)``), all computed by the compiled call from the returned point.
+    ``info``: ``method``, ``tolerance`` (the residual's threshold, the rounding allowance
+    included), ``rounding_allowance`` (see the module's stopping test; 0.0 but on
+    ill-conditioned QPs), ``primal_residual`` (== ``problem.primal_residual(qp, x)``) and
+    ``dual_residual`` (== ``problem.dual_residual(qp, x, z)``), all computed by the compiled
+    call from the returned point.
     """
 
     @property
     def info(self) -> dict:
         info = self._info
         if info is None:
-            threshold, primal, dual = self._row[-3:].tolist()
+            threshold, primal, dual, allowance = self._row[-4:].tolist()
             info = self._info = {
                 "method": self._method,
                 "tolerance": threshold,
+                "rounding_allowance": allowance,
                 "primal_residual": primal,
                 "dual_residual": dual,
             }
@@ -407,7 +417,7 @@ def _result(row: np.ndarray, n: int, p: int, method: str, start: float | None) -
     return result
 
 
-_TAIL = 6  # kernel output entries after x and z (see sdn_kernel._implicit_batch)
+_TAIL = 7  # kernel output entries after x and z (see sdn_kernel._implicit_batch)
 _ARRAY = np.ndarray
 _FLOAT = np.dtype(float)
 _clock = time.perf_counter

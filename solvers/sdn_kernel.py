@@ -205,7 +205,7 @@ def _dot(Ct, i, j):  # pragma: no cover - compiled
 @_njit
 def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma: no cover
     """The ``implicit`` method on each of B packed QPs of n variables and p rows, into
-    ``out`` (B (n + p + 6),), made by the caller (returning new arrays costs more than a
+    ``out`` (B (n + p + 7),), made by the caller (returning new arrays costs more than a
     small solve). Every array is flat (1-D, C-contiguous): a single solve passes the QP's
     own block, its warm start and its output row without a view made for the call.
 
@@ -213,7 +213,9 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     ``problem.QP`` keeps it: ``W`` (n x n, row-major), ``c`` (n), ``E`` (p x n, row-major),
     ``l`` (p), ``h`` (p). ``out``, per QP: ``x`` (n), ``z`` (p), then the iterations, the
     status code, the residual recomputed from the returned point, its threshold ``atol +
-    rtol max(1, ||E x||_inf)``, the primal and the dual residual (``_verdict``). ``z0s`` (B
+    rtol max(1, ||E x||_inf)`` plus the rounding allowance, the primal and the dual residual
+    (``_verdict``), and the rounding allowance (see below; 0 unless the iterations' own test
+    decided). ``z0s`` (B
     p,) holds the warm starts; a QP with a non-finite entry starts cold, and so does every
     QP when ``z0s`` is empty.
 
@@ -232,7 +234,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     implicit step needs only the saturated rows' block. Every long inner loop runs along
     the rows of ``Ct`` (contiguous, length p).
     """
-    width = n + p + 6
+    width = n + p + 7
     count = out.size // width
     size = n * n + n + p * n + 2 * p
     o_c = n * n
@@ -271,7 +273,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
             row[n + p] = 0
             row[n + p + 1] = _NOT_CONVEX
             row[n + p + 2] = np.inf  # (never within a threshold)
-            for i in range(n + p + 3, n + p + 6):
+            for i in range(n + p + 3, n + p + 7):
                 row[i] = np.nan
             continue
         # One verdict for every answer: the start, then a trial step, then the iterations,
@@ -285,6 +287,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
             zs[i] = z0[i]
         stage = 0
         tighten = 1.0  # of the iterations' own test (see below)
+        My = q = s = zs  # (the iterations' own arrays, made in their set-up: read only after it)
         while True:
             for j in range(n):
                 x[j] = -c[j]
@@ -301,6 +304,22 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                 row[n + i] = zs[i]
             res, ev_norm, primal, dual = _verdict(packed, n, p, x, zs, evs, u)
             threshold = atol + rtol * max(1.0, ev_norm)
+            allowance = 0.0
+            if stage == 2 and code == _SOLVED:
+                # The iterations' own test passed on their E v, (M y - q) / s, and the verdict
+                # is on E x of the returned x: the same numbers computed another way, which
+                # differ by rounding (much, on an ill-conditioned W). The residual moves by at
+                # most twice their difference (the clip is 1-Lipschitz), and the threshold by
+                # rtol times it: the returned point is held to the threshold plus that much,
+                # no tighter than the arithmetic can resolve, and the allowance is reported.
+                delta = 0.0
+                for i in range(p):
+                    v = abs((My[i] - q[i]) / s[i] - evs[i])
+                    if not v <= delta:
+                        delta = v
+                allowance = (2.0 + rtol) * delta
+                threshold += allowance
+            row[n + p + 6] = allowance
             row[n + p] = it
             row[n + p + 1] = code
             row[n + p + 2] = res

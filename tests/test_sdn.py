@@ -351,3 +351,42 @@ def test_iterations_whose_own_test_passes_before_the_verdict_go_on_until_it_does
         assert result.residual <= result.info["tolerance"]
         assert result.iterations < sdn.max_iter
         _same_residual(qp, result)
+
+
+INCREMENT_LIMITS = """
+name: inc-limits
+robots:
+  - {name: leader, initial_state: {speed: 1.0}, initial_torque: [0.5, -0.1]}
+leader_reference: {type: circle, center: [0, 5], radius: 5}
+mpc:
+  torque_limits: {min: [-0.1, -0.1], max: [0.5, 0.5]}
+  torque_increment_limits: {min: [-0.05, -0.05], max: [0.05, 0.05]}
+simulation: {duration: 5}
+"""
+
+
+def test_ill_conditioned_loop_qps_are_solved_within_their_rounding_allowance(tmp_path):
+    """A robot started against its torque-increment limits (cond(W) = 1.1e9): the iterations
+    converged on their own E v, but the returned point's residual could not come below
+    2.0e-9 (2.09e-9 after 853 iterations, 'stalled'; DAQP, quadprog and ProxSuite agree with
+    its x to 2.1e-9) and the run aborted at step 0. Each such QP is now held to the threshold
+    plus its rounding allowance, which is small against the torques (N m) and reported."""
+    from formcli.closed_loop import ClosedLoop
+    from formcli.scenario import load_scenario
+
+    path = tmp_path / "inc-limits.yaml"
+    path.write_text(INCREMENT_LIMITS)
+    scenario, _ = load_scenario(path)
+    seen = []
+    loop = ClosedLoop(scenario, on_qp=lambda name, k, qp, result: seen.append((qp, result)))
+    for _ in loop.run():
+        pass
+    assert len(seen) == scenario.simulation.steps
+    allowances = []
+    for qp, result in seen:
+        assert result.converged and result.status == "solved", (result.status, result.residual)
+        _same_residual(qp, result)
+        info = result.info
+        assert result.residual <= info["tolerance"]
+        allowances.append(info["rounding_allowance"])
+    assert 0.0 <= min(allowances) and max(allowances) < 1e-7
