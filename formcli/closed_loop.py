@@ -76,6 +76,16 @@ SLACK_TOLERANCE = 1e-9
 _STATE_NAMES = ("x", "y", "psi", "u", "omega")
 
 
+def suggested_fallback(failed: str) -> str:
+    """The fallback solver an abort suggests after solver ``failed`` did not solve a QP.
+
+    OSQP (the reference, a core dependency, an ADMM method unlike the SDN's network), unless
+    OSQP is the one that failed: then the SDN, built in and of another method, so that the
+    advice is never to solve the QP again with the solver that just failed on it.
+    """
+    return "sdn" if failed == "osqp" else "osqp"
+
+
 @dataclass
 class _Agent:
     name: str
@@ -495,7 +505,8 @@ class ClosedLoop:
             return agent.controller.apply(prediction, result), result, "apply"
         self.policy_uses["abort"] += 1
         hint = (
-            " Let the run go on with solver.on_failure: hold or {fallback: osqp}."
+            " Let the run go on with solver.on_failure: hold or "
+            f"{{fallback: {suggested_fallback(self.solver_name)}}}."
             if not isinstance(self.on_failure, FallbackPolicy)
             else ""
         )

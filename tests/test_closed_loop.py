@@ -8,6 +8,7 @@ from paths import PAPER, SCENARIOS
 
 from formcli import formation
 from formcli.closed_loop import ClosedLoop
+from formcli.errors import SolverFailed
 from formcli.mpc import nominal_increments
 from formcli.scenario import Scenario, load_scenario
 
@@ -169,3 +170,21 @@ def test_sqp_iterations_end_at_a_plan_the_qp_no_longer_changes():
     one.on_qp = lambda name, k, qp, result: first.append(np.max(np.abs(result.x)))
     one.step()
     assert max(first) > 1e-3  # a real-time iteration leaves a change a second QP would make
+
+
+@pytest.mark.parametrize(("solver", "suggested"), [("osqp", "sdn"), ("sdn", "osqp")])
+def test_an_abort_never_suggests_the_failing_solver_as_its_fallback(solver, suggested):
+    # one iteration: OSQP answers solved_inaccurate, the SDN max_iter, at an early step
+    data = {
+        "robots": [{"name": "solo", "initial_state": {"speed": 0.5}}],
+        "leader_reference": {"type": "line", "speed": 1.0},
+        "simulation": {"dt": 0.05, "duration": 1.0},
+        "solver": {"name": solver, "options": {"max_iter": 1}},
+    }
+    loop = ClosedLoop(Scenario.model_validate(data))
+    with pytest.raises(SolverFailed) as info:
+        list(loop.run())
+    message = str(info.value)
+    assert f"{solver} did not solve the QP" in message
+    assert f"solver.on_failure: hold or {{fallback: {suggested}}}." in message
+    assert f"{{fallback: {solver}}}" not in message
