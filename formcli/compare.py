@@ -262,7 +262,9 @@ class Trajectory:
             "status": self.status,
             "message": self.message,
             "log": self.log,
-            "formation": None if self.verdict is None else self.verdict.verdict().to_json(),
+            "formation": None
+            if self.verdict is None
+            else self.verdict.verdict(status=self.status).to_json(),
         }
 
 

@@ -754,12 +754,13 @@ class _Summary:
 
     def result(self, log_result: RunSummary | None, finished: bool, problems: list[str]) -> dict:
         dt = float(self.info.dt)
+        status = log_result.status if log_result is not None else "unfinished"
         return {
             "scenario": self.info.scenario_name,
             "solver": self.info.solver,
             "steps": int(self.steps),
             "dt": dt if math.isfinite(dt) else None,
-            "status": log_result.status if log_result is not None else "unfinished",
+            "status": status,
             "finished": bool(finished),
             "robots": {name: r.result() for name, r in self.robots.items()},
             "solver_stats": {
@@ -776,7 +777,7 @@ class _Summary:
                 "policy_uses": dict(sorted(self.policy_uses.items())),
             },
             "message": log_result.message if log_result is not None else "",
-            "formation": self.verdict.verdict(self.end_s).to_json(),
+            "formation": self.verdict.verdict(self.end_s, status).to_json(),
             "problems": list(problems),
         }
 

@@ -52,7 +52,8 @@ class RunRecorder:
     def close(self, status: str, message: str = "") -> RunSummary:
         """Finalise the log: ``formcli.result`` with the status, the message, the loop's
         policy counts and the formation verdict of the steps written. Returns what it wrote."""
-        extra = {**self.loop.summary(), "formation": self.verdict.verdict().to_json()}
+        verdict = self.verdict.verdict(status=status)
+        extra = {**self.loop.summary(), "formation": verdict.to_json()}
         summary = RunSummary(status, self.writer.steps_written, message, extra=extra)
         self.writer.close(summary)
         return summary

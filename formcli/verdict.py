@@ -4,9 +4,13 @@ A follower is *within tolerance* at a step when its distance error and its angle
 leader are both within the scenario's ``formation.tolerance`` (``distance_m``, ``angle_deg``;
 a non-finite error is outside). Its ``settled_at_s`` is the time of the first step of the run
 of steps, lasting to the end, in which it stays within tolerance (``None`` when the last step
-is outside). The formation is *reached* when every follower settled at least ``hold_s``
+is outside). The formation is *held* when every follower settled at least ``hold_s``
 before the end of the run (the time of the last step recorded): a follower that only passes
-through its slot, or enters it in the last moments, does not count.
+through its slot, or enters it in the last moments, does not count. It is *reached* when it
+was held and the run completed: a run that aborted, was interrupted or whose log is
+unfinished did not show that its controller forms and keeps the formation, whatever its
+followers did until it stopped, so it never reads as a success (the verdict says how far
+they held, until when, and why the run stopped).
 
 The judgement streams: :class:`VerdictTracker` keeps a few numbers per follower, whatever the
 number of steps, so that ``formcli run`` judges as it goes and ``formcli inspect`` judges a
@@ -25,6 +29,20 @@ if TYPE_CHECKING:
 
 #: Slack on ``hold_s`` for times that are sums of ``dt`` (s).
 _TIME_SLACK = 1e-9
+
+#: The status of a run that went to its end (``RunSummary.status``).
+COMPLETED = "completed"
+
+#: How a run that stopped early stopped, and what its last step was: ``status`` ->
+#: (what happened, the last step's name) for :meth:`FormationVerdict.line`.
+_STOPS = {
+    "aborted": ("the run aborted", "the abort"),
+    "interrupted": ("the run was interrupted", "the interruption"),
+    "unfinished": (
+        "the log is unfinished (the run was killed or is still running)",
+        "its last step",
+    ),
+}
 
 
 @dataclass(frozen=True)
@@ -71,18 +89,35 @@ class FormationVerdict:
     Attributes
     ----------
     reached : bool
-        Every follower settled at least ``tolerance.hold_s`` before ``end_s``.
+        The formation was held (``held``) and the run completed (``status``).
     tolerance : Tolerance
     robots : dict of str to FollowerVerdict
         Per follower, in control order.
     end_s : float
         Time of the last step judged (s).
+    status : str
+        The run's status: ``"completed"``, or ``"aborted"``, ``"interrupted"``,
+        ``"unfinished"`` for a run that stopped before its end.
+    held : bool or None
+        Every follower settled at least ``tolerance.hold_s`` before ``end_s``, whether or not
+        the run completed; None (given) means ``reached``.
     """
 
     reached: bool
     tolerance: Tolerance
     robots: dict[str, FollowerVerdict]
     end_s: float
+    status: str = COMPLETED
+    held: bool | None = None
+
+    def __post_init__(self) -> None:
+        if self.held is None:
+            object.__setattr__(self, "held", self.reached)
+
+    @property
+    def completed(self) -> bool:
+        """The run went to its end (status ``"completed"``)."""
+        return self.status == COMPLETED
 
     def held_s(self, name: str) -> float:
         """How long follower ``name`` stayed within tolerance up to the end (s); 0 if never."""
@@ -99,25 +134,37 @@ class FormationVerdict:
         ]
 
     def to_json(self) -> dict:
-        """``{"reached", "tolerance": {...}, "robots": {NAME: {...}}}`` (JSON-able)."""
+        """``{"reached", "tolerance": {...}, "robots": {NAME: {...}}, "held", "run_status",
+        "reason"}`` (JSON-able); ``reason`` is None when reached, else why not (text)."""
         return {
             "reached": self.reached,
             "tolerance": asdict(self.tolerance),
             "robots": {name: asdict(v) for name, v in self.robots.items()},
+            "held": self.held,
+            "run_status": self.status,
+            "reason": self.reason(),
         }
 
     def line(self) -> str:
-        """One line for a person: reached, or which followers did not settle and how close."""
-        tol = self.tolerance
-        within = f"{tol.distance_m:g} m / {tol.angle_deg:g} deg"
-        if not self.robots:
+        """One line for a person: reached, or which followers did not settle and how close,
+        or how the run stopped before its end."""
+        if not self.robots and self.completed:
             return "formation: no followers to judge"
         if self.reached:
             last = max(v.settled_at_s or 0.0 for v in self.robots.values())
             return (
-                f"formation reached: every follower within {within} from t = {last:.2f} s "
-                f"to the end ({self.end_s:.2f} s)"
+                f"formation reached: every follower within {self._within()} from "
+                f"t = {last:.2f} s to the end ({self.end_s:.2f} s)"
             )
+        return f"formation NOT reached: {self.reason()}"
+
+    def reason(self) -> str | None:
+        """Why the formation was not reached (the end of :meth:`line`); None if it was."""
+        if self.reached:
+            return None
+        if not self.completed:
+            return self._stopped_early()
+        tol = self.tolerance
         parts = []
         for name in self.unsettled():
             settled = self.robots[name].settled_at_s
@@ -125,27 +172,50 @@ class FormationVerdict:
                 parts.append(f"{name} (not within tolerance at the end)")
             else:
                 parts.append(f"{name} (settled only at t = {settled:.2f} s)")
-        line = (
-            f"formation NOT reached: {', '.join(parts)}; tolerance {within} held for "
-            f"{tol.hold_s:g} s before the end ({self.end_s:.2f} s)"
+        reason = (
+            f"{', '.join(parts)}; tolerance {self._within()} held for {tol.hold_s:g} s "
+            f"before the end ({self.end_s:.2f} s)"
         )
         if self.end_s + _TIME_SLACK < tol.hold_s:
             # Otherwise a short run formed from its first step reads as a follower that
             # settled too late.
-            line += (
+            reason += (
                 "; the run is shorter than the hold time, so no formation can be reached: "
                 "run longer or lower formation.tolerance.hold_s"
             )
-        return line
+        return reason
+
+    def _within(self) -> str:
+        return f"{self.tolerance.distance_m:g} m / {self.tolerance.angle_deg:g} deg"
+
+    def _stopped_early(self) -> str:
+        """Why a run that stopped early reached no formation, and how far its followers
+        held until it stopped (no hint on the hold time: the run was meant to be longer)."""
+        what, last_step = _STOPS.get(self.status, (f"the run ended {self.status}", "then"))
+        within = self._within()
+        stop = f"{what} at t = {self.end_s:.2f} s"
+        if not self.robots:
+            return f"{stop}; no followers to judge"
+        outside = [name for name, v in self.robots.items() if v.settled_at_s is None]
+        if outside:
+            return f"{stop}; not within {within} at {last_step}: {', '.join(outside)}"
+        since = max(v.settled_at_s or 0.0 for v in self.robots.values())
+        return (
+            f"{stop}; every follower was within {within} from t = {since:.2f} s until {last_step}"
+        )
 
     @classmethod
     def from_json(cls, data: dict, end_s: float = math.nan) -> FormationVerdict:
-        """The verdict written by :meth:`to_json` (as stored in a log's metadata)."""
+        """The verdict written by :meth:`to_json` (as stored in a log's metadata; a verdict
+        written before ``run_status`` and ``held`` existed is of a completed run)."""
+        reached = bool(data["reached"])
         return cls(
-            reached=bool(data["reached"]),
+            reached=reached,
             tolerance=Tolerance(**data["tolerance"]),
             robots={name: FollowerVerdict(**v) for name, v in data["robots"].items()},
             end_s=end_s,
+            status=str(data.get("run_status", COMPLETED)),
+            held=bool(data.get("held", reached)),
         )
 
 
@@ -198,8 +268,9 @@ class VerdictTracker:
                     math.degrees(robot.angle_error),
                 )
 
-    def verdict(self, end_s: float | None = None) -> FormationVerdict:
-        """The verdict at ``end_s`` (s; default: the last step added)."""
+    def verdict(self, end_s: float | None = None, status: str = COMPLETED) -> FormationVerdict:
+        """The verdict at ``end_s`` (s; default: the last step added) of a run of ``status``
+        (``"completed"``, or how it stopped early: then the formation is not reached)."""
         end = self._end if end_s is None else end_s
         robots = {}
         for name, settled in self._settled.items():
@@ -210,8 +281,9 @@ class VerdictTracker:
                     settled, self._max_distance[name], self._max_angle[name]
                 )
         hold = self.tolerance.hold_s
-        reached = all(
+        held = all(
             v.settled_at_s is not None and end - v.settled_at_s + _TIME_SLACK >= hold
             for v in robots.values()
         )
-        return FormationVerdict(reached, self.tolerance, robots, end)
+        reached = held and status == COMPLETED
+        return FormationVerdict(reached, self.tolerance, robots, end, status, held)

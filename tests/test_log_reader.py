@@ -169,7 +169,14 @@ def test_summarize(tmp_path: Path) -> None:
     }
     assert s["problems"] == []  # every record was readable
     assert summarize_file(path) == s  # the streamed summary is the same
-    assert set(s["formation"]) == {"reached", "tolerance", "robots"}
+    assert set(s["formation"]) == {
+        "reached",
+        "tolerance",
+        "robots",
+        "held",
+        "run_status",
+        "reason",
+    }
     assert list(s["formation"]["robots"]) == ["follower1", "follower2"]  # not the root leader
     assert s["message"] == "all steps"  # the run's closing message
     assert s["solver_stats"]["policy_uses"] == {}  # no step used a failure policy

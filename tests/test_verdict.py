@@ -66,7 +66,9 @@ def test_every_follower_must_settle_and_json_round_trips():
     verdict = tracker.verdict()
     assert not verdict.reached and verdict.unsettled() == ["b"]
     data = json.loads(json.dumps(verdict.to_json()))
-    assert set(data) == {"reached", "tolerance", "robots"}
+    assert set(data) == {"reached", "tolerance", "robots", "held", "run_status", "reason"}
+    assert (data["held"], data["run_status"]) == (False, "completed")
+    assert data["reason"] == verdict.line().removeprefix("formation NOT reached: ")
     assert set(data["robots"]["a"]) == {
         "settled_at_s",
         "max_distance_error_after_m",
@@ -74,6 +76,54 @@ def test_every_follower_must_settle_and_json_round_trips():
     }
     again = FormationVerdict.from_json(data, verdict.end_s)
     assert again == verdict
+
+
+def _held_throughout(steps: int, status: str) -> FormationVerdict:
+    tracker = VerdictTracker(["f"], TOL)
+    for k in range(steps):
+        tracker.add(k * 0.25, "f", 0.0, 0.0)
+    return tracker.verdict(status=status)
+
+
+def test_a_run_that_stopped_early_is_not_reached_even_when_it_held():
+    aborted = _held_throughout(20, "aborted")  # within tolerance 4.75 s, hold_s 1 s
+    assert aborted.held and not aborted.reached and not aborted.completed
+    assert aborted.line() == (
+        "formation NOT reached: the run aborted at t = 4.75 s; every follower was within "
+        "0.01 m / 0.5 deg from t = 0.00 s until the abort"
+    )
+    data = json.loads(json.dumps(aborted.to_json()))
+    assert (data["reached"], data["held"], data["run_status"]) == (False, True, "aborted")
+    assert data["reason"] == aborted.reason() and "the run aborted" in data["reason"]
+    assert FormationVerdict.from_json(data, aborted.end_s) == aborted
+    interrupted = _held_throughout(20, "interrupted").line()
+    assert "the run was interrupted at t = 4.75 s" in interrupted
+    assert "until the interruption" in interrupted
+    assert "log is unfinished" in _held_throughout(20, "unfinished").line()
+    completed = _held_throughout(20, "completed")
+    assert completed.reached and completed.reason() is None
+    assert completed.line().startswith("formation reached")
+
+
+def test_a_run_that_stopped_early_gets_no_hold_time_hint():
+    # aborted at step 0: the run was meant to be longer, so "run longer" is no advice
+    at_once = _held_throughout(1, "aborted")
+    assert not at_once.reached and not at_once.held
+    assert "shorter than the hold time" not in at_once.line()
+    assert "the run aborted at t = 0.00 s" in at_once.line()
+    assert "shorter than the hold time" in _held_throughout(1, "completed").line()
+    tracker = VerdictTracker(["f", "g"], TOL)
+    for k in range(4):
+        tracker.add(k * 0.25, "f", 0.0, 0.0)
+        tracker.add(k * 0.25, "g", 0.5, 0.0)
+    line = tracker.verdict(status="aborted").line()
+    assert line.endswith("not within 0.01 m / 0.5 deg at the abort: g")
+
+
+def test_a_verdict_stored_before_run_status_existed_reads_as_completed():
+    stored = {"reached": True, "tolerance": TOL.__dict__, "robots": {}}
+    verdict = FormationVerdict.from_json(stored, 3.0)
+    assert verdict.completed and verdict.held and verdict.reached
 
 
 def test_a_run_without_followers_has_nothing_to_miss():
@@ -134,3 +184,51 @@ def test_a_scenario_tolerance_is_used_and_validated(write_scenario, paper_data, 
     assert bad.exit_code == 2
     assert "formation.tolerance.distance_m" in bad.output
     assert "formation.tolerance.hold" in bad.output
+
+
+def test_an_aborted_run_that_held_its_formation_reads_as_aborted_everywhere(
+    write_scenario, tmp_path
+):
+    """The one follower starts in its slot and stays there until the SDN, held to one
+    iteration, fails at the first corner: run, inspect, the API and a sweep's row say it
+    was not reached (the run aborted), and how long it held."""
+    import formcli
+    from formcli.sweep.case import run_case
+
+    data = {
+        "name": "corner",
+        "robots": [
+            {"name": "leader", "initial_state": {"speed": 1.0}},
+            {"name": "follower", "initial_state": {"x": -2.0, "speed": 1.0}},
+        ],
+        "formation": {
+            "convention": "heading",
+            "followers": [
+                {"name": "follower", "leader": "leader", "distance": 2.0, "angle_deg": 180.0}
+            ],
+        },
+        "leader_reference": {"type": "waypoints", "points": [[0, 0], [10, 0], [10, 10]]},
+        "simulation": {"dt": 0.05, "duration": 20.0},
+        "solver": {"options": {"max_iter": 1}},
+    }
+    out = tmp_path / "corner.mcap"
+    result = invoke("run", write_scenario(data), "--out", out)
+    assert result.exit_code == 3, result.output
+    assert "formation reached" not in result.output
+    assert "formation NOT reached: the run aborted at t = " in result.output
+    assert "every follower was within 0.01 m / 0.5 deg from t = 0.00 s until the abort" in (
+        result.output
+    )
+    summary = json.loads(invoke("inspect", out, "--json").output)
+    assert summary["status"] == "aborted" and summary["steps"] < 400
+    formation = summary["formation"]
+    assert (formation["reached"], formation["held"]) == (False, True)
+    assert formation["run_status"] == "aborted" and "the run aborted" in formation["reason"]
+    assert read_log(out).result.extra["formation"] == formation  # the run's own verdict
+    assert "formation NOT reached: the run aborted" in invoke("inspect", out).output
+    with pytest.warns(RuntimeWarning, match="the run aborted"):
+        run = formcli.run(data)
+    assert run.verdict.to_json() == formation
+    assert not run.verdict.reached and run.verdict.held
+    row = run_case(0, data)
+    assert row["status"] == "aborted" and row["formation_reached"] is False

@@ -79,12 +79,14 @@ class CaseMetrics:
                 self.solve_times_ms.append(robot.solve.solve_time * 1e3)
                 self.not_converged += not robot.solve.converged
 
-    def row(self) -> dict[str, Any]:
-        """The metric columns of the results row (None where the run gives no value)."""
+    def row(self, status: str = "completed") -> dict[str, Any]:
+        """The metric columns of the results row (None where the run gives no value) of a run
+        of ``status`` (the formation is not reached in a run that did not complete)."""
         followers = set(self.followers)
         last = self.last
         finals = [] if last is None else [r for r in last.robots if r.name in followers]
-        verdict = self.tracker.verdict()  # at the last step recorded, as `formcli run` judges
+        # at the last step recorded, as `formcli run` judges
+        verdict = self.tracker.verdict(status=status)
         settled = [v.settled_at_s for v in verdict.robots.values()]
         times = np.asarray(self.solve_times_ms)
         return {
@@ -136,7 +138,7 @@ def run_case(index: int, scenario: Mapping | str, logs: LogPolicy = "none") -> d
         model = Scenario.model_validate(data)
         text = scenario if isinstance(scenario, str) else None
         status, message, metrics = _run(model, data, text, index, logs == "all")
-        row.update(metrics.row())
+        row.update(metrics.row(status))
         log = metrics.log
         if status != "completed" and logs == "failed":
             log = _run(model, data, text, index, True)[2].log
