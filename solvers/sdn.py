@@ -95,31 +95,57 @@ from .problem import QP, Result, block_of
 METHODS = ("implicit", "euler")
 
 
-def _check_options(atol: object, rtol: object, max_iter: object, dt0: object) -> None:
+def _check_options(
+    method: object, atol: object, rtol: object, max_iter: object, dt0: object
+) -> None:
     """Refuse options of the wrong type or range here, as the solver will take them, rather
-    than at a first solve (``atol: true`` would be 1.0, ``max_iter: 2.5`` would be 2).
+    than at a first solve (``atol: true`` would be 1.0, ``max_iter: 2.5`` would be 2). Every
+    bad option is reported at once, joined by ``; ``.
 
     Raises
     ------
     TypeError
-        A tolerance or ``dt0`` that is not a real number, a ``max_iter`` that is not an
-        integer (booleans are neither).
+        Only options of the wrong type: a tolerance or ``dt0`` that is not a real number, a
+        ``max_iter`` that is not an integer (booleans are neither).
     ValueError
-        A negative or non-finite tolerance, both tolerances zero (nothing would converge),
-        ``max_iter`` below 1, or ``dt0`` not a positive finite number.
+        An unknown ``method``, a negative or non-finite tolerance, both tolerances zero
+        (nothing would converge), ``max_iter`` below 1, or ``dt0`` not a positive finite
+        number (with the type errors, if any).
     """
-    for name, value in (("atol", atol), ("rtol", rtol), ("dt0", dt0)):
-        if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-            raise TypeError(f"{name} must be a number (found {value!r})")
-        if not np.isfinite(value) or value < 0 or (name == "dt0" and value == 0):
-            bound = "> 0" if name == "dt0" else ">= 0"
-            raise ValueError(f"{name} must be a finite number {bound} (found {value!r})")
+    problems: list[tuple[type[Exception], str]] = []  # in the order of the parameters
+    if not isinstance(method, str) or method not in METHODS:
+        problems.append(
+            (ValueError, f"unknown SDN method {method!r} (choose one of {', '.join(METHODS)})")
+        )
+    for name, value in (("atol", atol), ("rtol", rtol), ("max_iter", max_iter), ("dt0", dt0)):
+        problem = _option_problem(name, value)
+        if problem is not None:
+            problems.append(problem)
     if atol == 0 and rtol == 0:
-        raise ValueError("atol and rtol are both 0: no residual would ever pass; set one > 0")
-    if isinstance(max_iter, bool) or not isinstance(max_iter, int | np.integer):
-        raise TypeError(f"max_iter must be a whole number (found {max_iter!r})")
-    if max_iter < 1:
-        raise ValueError(f"max_iter must be at least 1 (found {max_iter!r})")
+        message = "atol and rtol are both 0: no residual would ever pass; set one > 0"
+        problems.append((ValueError, message))
+    if problems:
+        kinds = {kind for kind, _ in problems}
+        raise (TypeError if kinds == {TypeError} else ValueError)(
+            "; ".join(message for _, message in problems)
+        )
+
+
+def _option_problem(name: str, value: object) -> tuple[type[Exception], str] | None:
+    """What is wrong with the SDN option ``name`` (a tolerance, ``max_iter`` or ``dt0``), as
+    (the exception's type, the message), or None."""
+    if name == "max_iter":
+        if isinstance(value, bool) or not isinstance(value, int | np.integer):
+            return TypeError, f"max_iter must be a whole number (found {value!r})"
+        if value < 1:
+            return ValueError, f"max_iter must be at least 1 (found {value!r})"
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        return TypeError, f"{name} must be a number (found {value!r})"
+    if not np.isfinite(value) or value < 0 or (name == "dt0" and value == 0):
+        bound = "> 0" if name == "dt0" else ">= 0"
+        return ValueError, f"{name} must be a finite number {bound} (found {value!r})"
+    return None
 
 
 class SDNSolver(Solver):
@@ -151,11 +177,9 @@ class SDNSolver(Solver):
         max_iter: int | None = None,
         dt0: float = 1e8,
     ) -> None:
-        if not isinstance(method, str) or method not in METHODS:
-            raise ValueError(f"unknown SDN method {method!r}; choose one of {', '.join(METHODS)}")
         if max_iter is None:
-            max_iter = 2000 if method == "implicit" else 100_000
-        _check_options(atol, rtol, max_iter, dt0)
+            max_iter = 100_000 if method == "euler" else 2000
+        _check_options(method, atol, rtol, max_iter, dt0)
         super().__init__(method=method, atol=atol, rtol=rtol, max_iter=max_iter, dt0=dt0)
         self.method = method
         self.atol = float(atol)

@@ -221,6 +221,17 @@ def test_bad_options_are_rejected_when_made(options):
         get_solver("sdn", **options)
 
 
+def test_every_bad_option_is_reported_at_once():
+    with pytest.raises(ValueError) as info:
+        get_solver("sdn", method="rk4", atol=-1, max_iter=2.5)
+    assert str(info.value) == (
+        "unknown SDN method 'rk4' (choose one of implicit, euler); atol must be a finite "
+        "number >= 0 (found -1); max_iter must be a whole number (found 2.5)"
+    )
+    with pytest.raises(TypeError, match=r"^atol must be a number .*; dt0 must be a number"):
+        get_solver("sdn", atol="x", dt0=True)  # type errors only: still a TypeError
+
+
 HARD = hard_set(30)
 
 

@@ -48,6 +48,12 @@ BAD = [
     ("sdn", "max_iter: true", "max_iter must be a whole number (found True)"),
     ("sdn", "dt0: 0", "dt0 must be a finite number > 0"),
     ("sdn", "method: 5", "unknown SDN method 5"),
+    (  # every bad option at once, not only the first
+        "sdn",
+        "method: rk4, atol: -1, max_iter: 2.5",
+        "unknown SDN method 'rk4' (choose one of implicit, euler); atol must be a finite "
+        "number >= 0 (found -1); max_iter must be a whole number (found 2.5)",
+    ),
 ]
 
 
