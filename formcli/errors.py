@@ -27,6 +27,22 @@ _FIELD_PREFIX = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*): (.*)$", re.DOTALL)
 #: Error type of the scenario's own cross-field rules (their messages are complete).
 RULE_ERROR = "scenario_rule"
 
+#: What names (of robots, in topics and in the formation) may be made of.
+NAME_PATTERN = r"^[A-Za-z0-9_.-]+$"
+
+#: A pattern's rule in words, for its errors (Pydantic quotes the regular expression).
+_PATTERN_WORDS = {
+    NAME_PATTERN: "should contain only letters, digits and the characters _ . - "
+    "(no spaces or other characters)",
+}
+
+#: The other forms of a union whose member (by its tag, the scenario models'
+#: ``Tag``) rejected a value: Pydantic's message lists that member's values only.
+_UNION_ALTERNATIVES = {
+    "abort_or_hold": "or a mapping {fallback: NAME} to solve the QP again with solver NAME "
+    "(with optional options and then: abort or hold)",
+}
+
 KnownKeys = Callable[[tuple[Hashable, ...]], Sequence[str] | None]
 
 
@@ -217,7 +233,12 @@ def _describe(err: Any, message: str, file_path: tuple, known_keys: KnownKeys | 
     if kind == "model_type":
         found = _yaml_kind(type(err.get("input")).__name__)
         return f"should be a mapping of `key: value` entries (found a {found})"
+    if kind == "string_pattern_mismatch":
+        message = _PATTERN_WORDS.get(err.get("ctx", {}).get("pattern"), message)
     message = message.replace("Input should be", "should be", 1)
+    tag = err.get("loc", ())[-1:]
+    if kind == "literal_error" and tag and tag[0] in _UNION_ALTERNATIVES:
+        message += f", {_UNION_ALTERNATIVES[tag[0]]}"
     if "input" in err:
         found = repr(err["input"])
         if len(found) <= 60:

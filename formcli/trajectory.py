@@ -213,16 +213,17 @@ class Waypoints(_Reference):
             ends = [k for k in (i, i + 1) if cuts[k] > 0]
             two = len(ends) > 1
             corners = f"points {ends[0]} and {ends[1]}" if two else f"point {ends[0]}"
-            arcs = "arcs of" if two else "arc of"
+            arcs = "arcs" if two else "arc"
             at = "corners" if two else "corner"
+            needs = "need" if two else "needs"
             # the tangent lengths grow in proportion to the radius
             with np.errstate(divide="ignore", invalid="ignore"):
                 fits = radius * np.nanmin(np.where(need > 0, lengths / need, np.inf))
             raise ValueError(
-                f"segment {i} (points {i} to {i + 1}, {lengths[i]:g} m) is shorter than the "
-                f"{arcs} turn_radius {radius:g} m at its {at} "
-                f"({corners}) need ({need[i]:.3g} m); use turn_radius <= {fits:.3g} m, or "
-                "move the points apart"
+                f"segment {i} (points {i} to {i + 1}) is {lengths[i]:g} m long, shorter than "
+                f"the {need[i]:.3g} m that the {arcs} of turn_radius {radius:g} m at its {at} "
+                f"({corners}) {needs}; use turn_radius <= {fits:.3g} m, or move the points "
+                "apart"
             )
         return radius
 

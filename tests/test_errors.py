@@ -189,6 +189,22 @@ def test_list_lengths_and_short_pairs_read_as_plain_words():
     assert problem.message == "should have at least 2 items (found 1)"  # not pydantic's "List"
 
 
+def test_a_name_pattern_and_the_failure_policy_read_as_words():
+    from formcli.scenario import Scenario
+
+    data = {"robots": [{"name": "lead er"}], "solver": {"on_failure": "retry"}}
+    with pytest.raises(ValidationError) as info:
+        Scenario.model_validate(data)
+    messages = {p.location: p.message for p in problems_from_validation(info.value)}
+    assert messages["robots.0.name"] == (
+        "should contain only letters, digits and the characters _ . - (no spaces or other "
+        "characters) (found 'lead er')"
+    )  # not the regular expression
+    policy = next(m for loc, m in messages.items() if loc.startswith("solver.on_failure"))
+    assert policy.startswith("should be 'abort' or 'hold', or a mapping {fallback: NAME}")
+    assert policy.endswith("(found 'retry')")
+
+
 def test_run_aborted_carries_robot_step_and_exit_code():
     error = SolverFailed("it failed", "leader", 7)
     assert isinstance(error, RunAborted) and not isinstance(error, UserError)

@@ -232,6 +232,22 @@ def test_waypoint_errors_name_the_points_and_the_radius_that_fits(tmp_path):
     assert "Traceback" not in result.output
 
 
+def test_a_segment_too_short_for_its_arcs_is_said_in_a_sentence():
+    with pytest.raises(ValidationError) as one:
+        Waypoints(points=[(0, 0), (2, 0), (2, 2)], turn_radius=5.0)
+    assert (
+        "segment 0 (points 0 to 1) is 2 m long, shorter than the 5 m that the arc of "
+        "turn_radius 5 m at its corner (point 1) needs; use turn_radius <= 2 m, or move the "
+        "points apart"
+    ) in str(one.value)
+    with pytest.raises(ValidationError) as two:
+        Waypoints(points=[(0, 0), (10, 0), (10, 1), (20, 1)], turn_radius=2.0)
+    assert (
+        "segment 1 (points 1 to 2) is 1 m long, shorter than the 4 m that the arcs of "
+        "turn_radius 2 m at its corners (points 1 and 2) need; use turn_radius <= 0.5 m"
+    ) in str(two.value)
+
+
 def test_zero_turn_radius_is_the_sharp_path():
     pts = [(0, 0), (2, 0), (2, 3), (-1, 3)]
     t = np.linspace(0, 20, 401)

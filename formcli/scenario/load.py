@@ -25,7 +25,7 @@ import yaml
 from pydantic import BaseModel, Field, PositiveInt, TypeAdapter, ValidationError
 
 from .. import yaml_positions
-from ..errors import Problem, ScenarioError, problems_from_validation
+from ..errors import NAME_PATTERN, Problem, ScenarioError, problems_from_validation
 from ..text_input import InputFileError, read_text
 from ..trajectory import LeaderReference
 from .checks import (
@@ -67,7 +67,7 @@ def _raw(data: Any, *path: Hashable, default: Any = None) -> Any:
     return data
 
 
-_Name = Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+_Name = Annotated[str, Field(min_length=1, pattern=NAME_PATTERN)]
 _Finite = Annotated[float, Field(allow_inf_nan=False)]
 _Torque = tuple[_Finite, _Finite]
 

@@ -28,6 +28,7 @@ from pydantic import (
     model_validator,
 )
 
+from ..errors import NAME_PATTERN
 from ..formation_types import Convention
 from ..limits import MAX_DURATION, MAX_ROBOTS, MAX_STEPS, MIN_DT
 from ..strict_types import SCENARIO_CONFIG, Pair, Quintuple, Triple
@@ -93,7 +94,7 @@ class Robot(_Model):
 
     name: str = Field(
         min_length=1,
-        pattern=r"^[A-Za-z0-9_.-]+$",
+        pattern=NAME_PATTERN,
         description="Unique robot name (letters, digits, _ . -), used in topics and in "
         "formation. Required.",
     )
@@ -644,6 +645,7 @@ def _policy_variant(value: Any) -> str:
 
 OnFailure = Annotated[
     Union[  # noqa: UP007 - tagged members need the Union form
+        # (errors.py names the mapping form in this member's errors, by its tag)
         Annotated[Literal["abort", "hold"], Tag("abort_or_hold")],
         Annotated[FallbackPolicy, Tag("fallback_mapping")],
     ],
