@@ -97,51 +97,103 @@ def size_issues(mpc: MPC, robots: int) -> list[Issue]:
     ]
 
 
+#: The robot's constants that enter its model, with their units (``scenario.models.Robot``).
+_CONSTANTS = {"mass": "kg", "wheel_radius": "m", "half_axle": "m", "inertia": "kg·m²"}
+
+
 def conditioning_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]:
     """Robots whose first QP's Hessian is numerically singular (one issue for them all).
 
     Builds each robot's first prediction (its initial state and torques, the plan at zero);
     robots of equal parameters and start share one computation. Call it only when
-    :func:`size_issues` finds nothing.
+    :func:`size_issues` finds nothing. The issue is located at the robot's constant that
+    causes it, when putting that constant back to its default makes the QP well conditioned
+    (``mass: 1e-12``), else at ``mpc.horizon``.
     """
-    from .mpc import predict  # numba-compiled rollout: imported when needed
-
     settings = mpc.settings()
-    zeros = np.zeros(2 * mpc.moves)
     seen: dict[Any, float] = {}
-    bad: list[tuple[str, float]] = []
-    for robot in robots:
+
+    def condition(robot: Robot) -> float:
         start = robot.initial_state
         # W does not depend on the position: robots that differ only there share it
         key = (robot.params(), start.heading_deg, start.speed, start.omega, robot.initial_torque)
         if key not in seen:
-            state = start.vector()
-            torque = np.asarray(robot.initial_torque, dtype=float)
-            reference = np.tile(state[:3], (mpc.horizon + 1, 1))  # the start pose, held
-            with np.errstate(all="ignore"):
-                try:
-                    qp = predict(robot.params(), settings, dt, state, torque, zeros, reference).qp
-                except (ValueError, ArithmeticError):  # entries overflow (mass 1e-300 kg...)
-                    seen[key] = float("inf")
-                else:
-                    seen[key] = _condition(qp.W)
-        if not seen[key] <= MAX_CONDITION:
-            bad.append((robot.name, seen[key]))
+            seen[key] = _first_condition(robot, mpc, settings, dt)
+        return seen[key]
+
+    bad = [
+        (index, robot)
+        for index, robot in enumerate(robots)
+        if not condition(robot) <= MAX_CONDITION
+    ]
     if not bad:
         return []
-    name, condition = bad[0]
-    measured = f"{condition:.2g}" if np.isfinite(condition) else "beyond double precision"
+    index, robot = bad[0]
+    measured = condition(robot)
+    measured_text = f"{measured:.2g}" if np.isfinite(measured) else "beyond double precision"
     others = f" (and {len(bad) - 1} more robots)" if len(bad) > 1 else ""
+    singular = (
+        f"the first QP of robot '{robot.name}'{others} is numerically singular: its Hessian's "
+        f"condition number is {measured_text}, above {MAX_CONDITION:.0e}, so no solver can "
+        "answer it"
+    )
+    culprits = _culprit_constants(robot, condition)
+    if culprits:
+        fields = type(robot).model_fields
+        values = " and ".join(
+            f"{name} {getattr(robot, name):g} {_CONSTANTS[name]}" for name in culprits
+        )
+        defaults = " and ".join(
+            f"{name} {fields[name].default:g} {_CONSTANTS[name]}" for name in culprits
+        )
+        verb = "is" if len(culprits) == 1 else "are"
+        return [
+            (
+                ("robots", index, culprits[0]),
+                f"{singular}: its {values} {verb} too extreme for this model (with the "
+                f"default {defaults} the QP is well conditioned); check the robot's "
+                f"{' and '.join(culprits)}",
+            )
+        ]
     return [
         (
             ("mpc", "horizon"),
-            f"the first QP of robot '{name}'{others} is numerically singular: its Hessian's "
-            f"condition number is {measured}, above {MAX_CONDITION:.0e}, so no solver "
-            f"can answer it: a prediction of N dt = {mpc.horizon * dt:g} s is too long, or the "
+            f"{singular}: a prediction of N dt = {mpc.horizon * dt:g} s is too long, or the "
             "robot's mass, wheel_radius, half_axle or inertia too extreme, for these weights; "
             "shorten mpc.horizon, check the robot, or raise mpc.R",
         )
     ]
+
+
+def _first_condition(robot: Robot, mpc: MPC, settings: Any, dt: float) -> float:
+    """The condition number of ``robot``'s first QP Hessian (inf when not usable)."""
+    from .mpc import predict  # numba-compiled rollout: imported when needed
+
+    state = robot.initial_state.vector()
+    torque = np.asarray(robot.initial_torque, dtype=float)
+    reference = np.tile(state[:3], (mpc.horizon + 1, 1))  # the start pose, held
+    zeros = np.zeros(2 * mpc.moves)
+    with np.errstate(all="ignore"):
+        try:
+            qp = predict(robot.params(), settings, dt, state, torque, zeros, reference).qp
+        except (ValueError, ArithmeticError):  # entries overflow (mass 1e-300 kg...)
+            return float("inf")
+    return _condition(qp.W)
+
+
+def _culprit_constants(robot: Robot, condition: Any) -> list[str]:
+    """The constants of ``robot`` (set away from their defaults) that make its first QP
+    singular: the one whose default alone makes it well conditioned, else all of them if
+    their defaults together do; [] when the robot's constants are not the cause."""
+    fields = type(robot).model_fields
+    changed = [name for name in _CONSTANTS if getattr(robot, name) != fields[name].default]
+    if not changed:
+        return []
+    for name in changed:
+        if condition(robot.model_copy(update={name: fields[name].default})) <= MAX_CONDITION:
+            return [name]
+    defaults = {name: fields[name].default for name in changed}
+    return changed if condition(robot.model_copy(update=defaults)) <= MAX_CONDITION else []
 
 
 def _condition(W: np.ndarray) -> float:
