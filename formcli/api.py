@@ -44,6 +44,7 @@ from .records import RunSummary
 from .run_info import run_info
 from .scenario import Scenario, ScenarioFile, read_scenario, scenario_from_data
 from .verdict import FormationVerdict
+from .wording import counted
 
 if TYPE_CHECKING:  # pandas is imported when a frame is asked for, not with formcli
     import pandas as pd
@@ -353,7 +354,7 @@ def run(
     if not 1 <= total <= available:
         sim = scenario.simulation
         raise UserError(
-            f"steps={steps}: the scenario has {available} steps (simulation.duration "
+            f"steps={steps}: the scenario has {counted(available, 'step')} (simulation.duration "
             f"{sim.duration:g} s / dt {sim.dt:g} s); use 1 to {available}, or lengthen "
             f"simulation.duration in {file.path}"
         )
@@ -407,7 +408,7 @@ def _drive(loop: ClosedLoop, writer: RunLogWriter, total: int) -> RunSummary:
         return recorder.close("aborted", str(exc))
     except KeyboardInterrupt:
         done = recorder.steps_written
-        recorder.close("interrupted", f"interrupted after {done} of {total} steps")
+        recorder.close("interrupted", f"interrupted after {done} of {counted(total, 'step')}")
         raise
     except BaseException as exc:  # a bug: keep what was logged, then let it surface
         writer.close(RunSummary("aborted", writer.steps_written, f"{type(exc).__name__}: {exc}"))

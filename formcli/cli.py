@@ -24,6 +24,7 @@ from .errors import RunAborted, SolverSetupError, UserError, unknown_solver
 from .rich_help import import_rich_utils
 from .signals import StopSignals
 from .sweep.command import sweep_command
+from .wording import counted
 
 # Each command imports what it needs when it runs (the loop pulls in numba, the log mcap and
 # protobuf, the scenario pydantic, the consoles and tables rich.console): `formcli --help`
@@ -272,8 +273,9 @@ def validate(
     scenario = file.scenario
     sim = scenario.simulation
     typer.echo(
-        f"OK: {scenario_path}: scenario '{scenario.name}', {len(scenario.robots)} robots (root "
-        f"leader '{scenario.root}'), {sim.steps} steps of {sim.dt:g} s, solver "
+        f"OK: {scenario_path}: scenario '{scenario.name}', "
+        f"{counted(len(scenario.robots), 'robot')} (root leader '{scenario.root}'), "
+        f"{counted(sim.steps, 'step')} of {sim.dt:g} s, solver "
         f"{scenario.solver.name}, on_failure {scenario.solver.policy_name()}"
     )
 
@@ -331,8 +333,8 @@ class _StopSignals(StopSignals):
         if writer.published is None:
             return f"stopped by {name}; no finished log was written"
         return (
-            f"stopped by {name}; the log {writer.published} holds {writer.steps_written} steps "
-            "(finalised)"
+            f"stopped by {name}; the log {writer.published} holds "
+            f"{counted(writer.steps_written, 'step')} (finalised)"
         )
 
     def _handle(self, signum: int, frame: object) -> None:
@@ -413,7 +415,8 @@ def _drive(
         writer.close(RunSummary("aborted", writer.steps_written, f"{type(exc).__name__}: {exc}"))
         raise
     if outcome.code == 0 and stop.signum is not None and writer.steps_written < total:
-        message = f"interrupted by {stop.name} after {writer.steps_written} of {total} steps"
+        done = writer.steps_written
+        message = f"interrupted by {stop.name} after {done} of {counted(total, 'step')}"
         outcome = _Outcome("interrupted", message, stop.exit_code)
     try:
         recorder.close(outcome.status, outcome.message)
@@ -472,7 +475,7 @@ def _print_policy(loop: "ClosedLoop", summary: dict) -> None:
         statuses = ", ".join(f"{s} {n}" for s, n in sorted(loop.failures.items()))
         used = ", ".join(f"{p} {n}" for p, n in sorted(uses.items()))
         console.print(
-            f"failure policy {loop.policy_name}: {failures} QPs not solved by "
+            f"failure policy {loop.policy_name}: {counted(failures, 'QP')} not solved by "
             f"{loop.solver_name} ({statuses}); policy used: {used}",
             highlight=False,
         )
@@ -586,7 +589,7 @@ def _print_summary(summary: dict, path: Path) -> None:
             "final formation errors",
         ),
     ]
-    title = f"{summary['scenario']} / {summary['solver']}: {summary['steps']} steps"
+    title = f"{summary['scenario']} / {summary['solver']}: {counted(summary['steps'], 'step')}"
     print_fitted(console, title, Column("robot", list(robots)), groups)
     stats = summary["solver_stats"]
     t, it = stats["solve_time_ms"], stats["iterations"]
@@ -608,7 +611,7 @@ def _print_summary(summary: dict, path: Path) -> None:
     if status == "unfinished":
         status = (
             f"unfinished (the run was killed or is still running); showing the "
-            f"{summary['steps']} steps it holds"
+            f"{counted(summary['steps'], 'step')} it holds"
         )
     elif summary.get("message"):
         status += f" ({summary['message']})"

@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .errors import UserError
+from .wording import counted
 
 if TYPE_CHECKING:  # (the scenario's models import pydantic and numba: not for every command)
     from .scenario import Simulation
@@ -24,7 +25,8 @@ def steps_to_run(steps: int | None, simulation: Simulation, scenario_path: Path)
         return simulation.steps
     if steps > simulation.steps:
         raise UserError(
-            f"--steps {steps}: the scenario has {simulation.steps} steps (simulation.duration "
+            f"--steps {steps}: the scenario has {counted(simulation.steps, 'step')} "
+            "(simulation.duration "
             f"{simulation.duration:g} s / dt {simulation.dt:g} s); use at most "
             f"{simulation.steps}, or lengthen simulation.duration in {scenario_path}"
         )

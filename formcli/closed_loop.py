@@ -69,6 +69,7 @@ from .scenario import FallbackPolicy, Scenario
 from .solvers import QP, Result, Solver
 from .solvers.registry import check_solver, make_solver, solver_factory
 from .solvers.sdn import SDNSolver
+from .wording import counted
 
 SLACK_TOLERANCE = 1e-9
 """A soft output limit counts as exceeded when its slack is above this (m or rad)."""
@@ -644,8 +645,8 @@ def _finite(values: np.ndarray) -> bool:
 
 def _report(result: Result) -> str:
     return (
-        f"status {result.status}, residual {result.residual:.3g} after {result.iterations} "
-        "iterations"
+        f"status {result.status}, residual {result.residual:.3g} after "
+        f"{counted(result.iterations, 'iteration')}"
     )
 
 

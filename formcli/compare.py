@@ -59,6 +59,7 @@ from .solvers import (
 )
 from .tables import Column, Group, print_fitted
 from .verdict import VerdictTracker
+from .wording import counted
 
 if TYPE_CHECKING:  # the loop, the log and the scenario are imported when a comparison runs
     from .closed_loop import ClosedLoop
@@ -462,8 +463,8 @@ def print_tables(results: dict[str, Any]) -> None:
     its = [s["iterations"] for s in same]
     print_fitted(
         console,
-        f"{results['scenario']}: same QPs as {ref} ({results['steps']} steps, "
-        f"{results['robots']} robots)",
+        f"{results['scenario']}: same QPs as {ref} ({counted(results['steps'], 'step')}, "
+        f"{counted(results['robots'], 'robot')})",
         Column("solver", names),
         [
             Group(
@@ -594,7 +595,8 @@ def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -
     left.tick_params(axis="y", which="minor", labelsize="x-small")
     left.set_ylabel("solve time per QP (ms)")
     left.set_title(
-        f"solve times, {results['steps']} steps x {results['robots']} robots\n"
+        f"solve times, {counted(results['steps'], 'step')} x "
+        f"{counted(results['robots'], 'robot')}\n"
         "box: 25-75 %, line: median, whiskers: 1-99 %, dots: beyond",
         fontsize="medium",
     )
@@ -633,7 +635,7 @@ def _formed(formation: dict[str, Any] | None) -> str:
 def _closed_loop_label(name: str, run: dict[str, Any]) -> str:
     """The solver's name in the closed-loop table, with what went wrong in its run."""
     if run["status"] != "completed":
-        return f"{name} ({run['status']} after {run['steps']} steps)"
+        return f"{name} ({run['status']} after {counted(run['steps'], 'step')})"
     if (run.get("max_torque_limit_excess_nm") or 0.0) > 0:
         return f"{name} (NOT VALID)"
     if run["not_converged"]:
@@ -643,8 +645,10 @@ def _closed_loop_label(name: str, run: dict[str, Any]) -> str:
 
 def _unconverged_note(name: str, not_converged: int, excess: float) -> str:
     """The plain line under the closed-loop table of a run that applied unsolved answers."""
+    were, they = ("was", "it") if not_converged == 1 else ("were", "they")
     text = (
-        f"{name}: {not_converged} answers that did not converge were applied as they came "
+        f"{name}: {counted(not_converged, 'answer')} that did not converge {were} applied "
+        f"as {they} came "
         "(compare runs every solver to the end, whatever solver.on_failure says)"
     )
     if excess > 0:

@@ -57,6 +57,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from formcli.log_epoch import EPOCH_ENV
 from formcli.log_topics import LOG_EPOCH_KEY, RESULT_METADATA, RUN_METADATA, log_epoch_ns
+from formcli.wording import counted
 
 ROOT = Path(__file__).resolve().parents[1]
 """The source tree this module is in (holds ``scenarios/`` and ``tests/golden/``)."""
@@ -183,7 +184,8 @@ class Difference:
         if self.note:
             text += f" ({self.note})"
         if self.differing_messages:
-            text += f"; {self.differing_messages} messages differ in all"
+            differ = "differs" if self.differing_messages == 1 else "differ"
+            text += f"; {counted(self.differing_messages, 'message')} {differ} in all"
         return text
 
 

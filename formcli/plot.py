@@ -35,6 +35,7 @@ import typer
 
 from .console import console, fail, warn
 from .outputs import require_parent
+from .wording import counted
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -424,7 +425,7 @@ def _solver_stats(fig: Figure, log: RunLog) -> None:
         residual.text(
             0.5,
             0.5,
-            f"every residual is exactly 0 ({zeros} of {total} QPs)",
+            f"every residual is exactly 0 ({zeros} of {counted(total, 'QP')})",
             transform=residual.transAxes,
             ha="center",
             va="center",

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .limits import FLOP_RATE, MAX_CONDITION, MAX_QP_BYTES, MAX_STEP_FLOP
+from .wording import counted
 
 if TYPE_CHECKING:
     from .scenario.models import MPC, Robot
@@ -79,8 +80,8 @@ def size_issues(mpc: MPC, robots: int) -> list[Issue]:
         f"N = {mpc.horizon:,} and Nu = {mpc.moves:,} give each robot's QP "
         f"{size.variables:,} variables and {size.rows:,} rows: about {_bytes(size.bytes)} of "
         f"memory per QP, and about {step_flop:.2g} floating-point operations for a step of the "
-        f"{robots} robots{qps} ({_seconds(step_flop / FLOP_RATE)} at {FLOP_RATE / 1e9:g} "
-        "GFLOP/s)"
+        f"{counted(robots, 'robot')}{qps} ({_seconds(step_flop / FLOP_RATE)} at "
+        f"{FLOP_RATE / 1e9:g} GFLOP/s)"
     )
     if size.bytes > MAX_QP_BYTES:
         limit = f"at most {_bytes(MAX_QP_BYTES)} per QP"
@@ -131,7 +132,7 @@ def conditioning_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]
     index, robot = bad[0]
     measured = condition(robot)
     measured_text = f"{measured:.2g}" if np.isfinite(measured) else "beyond double precision"
-    others = f" (and {len(bad) - 1} more robots)" if len(bad) > 1 else ""
+    others = f" (and {counted(len(bad) - 1, 'more robot', 'more robots')})" if len(bad) > 1 else ""
     singular = (
         f"the first QP of robot '{robot.name}'{others} is numerically singular: its Hessian's "
         f"condition number is {measured_text}, above {MAX_CONDITION:.0e}, so no solver can "

@@ -128,6 +128,29 @@ def test_validate_ok_is_one_line():
     assert "400 steps of 0.05 s" in lines[0] and "on_failure abort" in lines[0]
 
 
+def test_counts_of_one_are_singular(write_scenario, tmp_path):
+    """'1 robot', '1 step', '1 QP', '1 iteration': not '1 robots' (validate, run, abort)."""
+    one = {
+        "name": "one",
+        "robots": [{"name": "solo", "initial_state": {"speed": 0.5}}],
+        "leader_reference": {"type": "line", "speed": 1.0},
+        "simulation": {"dt": 0.05, "duration": 0.05},
+    }
+    result = invoke("validate", write_scenario(one))
+    assert result.exit_code == 0, result.output
+    assert "'one', 1 robot (root leader 'solo'), 1 step of 0.05 s" in result.output
+    # OSQP stopped after one iteration answers solved_inaccurate: one QP not solved
+    one["solver"] = {"name": "osqp", "options": {"max_iter": 1}}
+    one["simulation"]["duration"] = 0.5
+    run = invoke("run", write_scenario(one, "abort.yaml"), "--out", tmp_path / "a.mcap")
+    assert run.exit_code == 3, run.output
+    text = " ".join(run.output.split())  # (rich wraps long lines)
+    assert "after 1 iteration)" in text and "1 iterations" not in text
+    assert "1 QP not solved by osqp" in text
+    assert re.search(r"one / osqp: \d+ steps?\b", text)
+    assert "1 steps" not in text and "1 robots" not in text and "1 QPs" not in text
+
+
 def test_validate_reports_every_problem_with_its_line(write_scenario):
     text = (
         PAPER.read_text()

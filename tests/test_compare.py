@@ -304,3 +304,15 @@ def test_unconverged_answers_applied_are_marked_plainly(write_scenario, paper_da
     assert "sdn (NOT VALID)" in text
     assert "answers that did not converge were applied as they came" in text
     assert "exceed mpc.torque_limits by up to" in text and "not a valid controller's" in text
+
+
+def test_counts_of_one_in_the_tables_and_notes_are_singular():
+    from formcli.compare import _closed_loop_label, _unconverged_note
+
+    one = _unconverged_note("sdn", 1, 0.0)
+    assert one.startswith("sdn: 1 answer that did not converge was applied as it came")
+    many = _unconverged_note("sdn", 2, 0.0)
+    assert many.startswith("sdn: 2 answers that did not converge were applied as they came")
+    assert _closed_loop_label("osqp", {"status": "aborted", "steps": 1}) == (
+        "osqp (aborted after 1 step)"
+    )

@@ -112,7 +112,7 @@ def test_a_numerically_singular_first_qp_is_refused():
         0.05,
     )
     assert loc == ("mpc", "horizon")
-    assert "robot 'r' (and 1 more robots) is numerically singular" in message
+    assert "robot 'r' (and 1 more robot) is numerically singular" in message
     assert f"above {MAX_CONDITION:.0e}" in message and "N dt = 500 s" in message
     # the same horizon in time, with a longer step: as singular
     ((_, message),) = conditioning_issues(

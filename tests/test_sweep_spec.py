@@ -98,7 +98,7 @@ def test_an_invalid_case_names_the_case_its_values_and_the_problem(tmp_path):
         f"{path}:3:3: grid.mpc.horizon: case 1 (mpc.horizon = 0, robots.follower1.mass = 2): "
         "mpc.horizon: should be greater than 0 (found 0)"
     ) in text
-    assert "1 of the 2 cases are invalid; nothing was run" in text
+    assert "1 of the 2 cases is invalid; nothing was run" in text  # (singular verb)
 
 
 def test_file_problems_are_located(tmp_path):

@@ -13,6 +13,7 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 
 from formcli.log_topics import SKIPPED
 from formcli.records import RobotStep
+from formcli.wording import counted
 
 LIMIT_TOLERANCE = 1e-6
 """A wheel torque within this distance (N·m) of a torque limit counts as at the limit."""
@@ -75,7 +76,7 @@ class EventEncoder:
                     level=Log.WARNING,
                     name=name,
                     message=f"{name}: QP not converged at {where}: status {s.status}, "
-                    f"{int(s.iterations)} iterations, residual {float(s.residual):.3g}",
+                    f"{counted(int(s.iterations), 'iteration')}, residual {float(s.residual):.3g}",
                 )
             )
         if policy:

@@ -16,6 +16,7 @@ from ..console import fail
 from ..errors import UserError
 from ..outputs import require_parent
 from ..signals import StopSignals
+from ..wording import counted
 from .layout import LOGS, RESULTS, SWEEP_COPY
 
 # The sweep's machinery (the scenario models, the closed loop, pyarrow, distributed) is
@@ -113,7 +114,7 @@ def sweep_command(
     print_summary(read_results(out), outcome, out)
     if outcome.interrupted:
         err_console.print(
-            f"sweep stopped by {stop.name or 'a signal'}: {outcome.ran} cases run now; "
+            f"sweep stopped by {stop.name or 'a signal'}: {counted(outcome.ran, 'case')} run now; "
             f"`formcli sweep {sweep_path} --out {out} --resume` runs the rest",
             highlight=False,
             soft_wrap=True,
@@ -170,7 +171,7 @@ def print_summary(table: "pa.Table", outcome: "SweepOutcome", out: Path) -> None
     from .case import METRIC_COLUMNS
 
     statuses = table.column("status").to_pylist()
-    counts = Table(title=f"{table.num_rows} cases")
+    counts = Table(title=counted(table.num_rows, "case"))
     counts.add_column("status")
     counts.add_column("cases", justify="right")
     for status in sorted(set(statuses)):
@@ -199,7 +200,8 @@ def print_summary(table: "pa.Table", outcome: "SweepOutcome", out: Path) -> None
         quantiles.add_row(name, *(f"{v:.4g}" for v in np.quantile(numbers, QUANTILES)))
     console.print(quantiles)
     console.print(
-        f"ran {outcome.ran} cases in {outcome.elapsed_s:.1f} s on {outcome.workers} workers"
+        f"ran {counted(outcome.ran, 'case')} in {outcome.elapsed_s:.1f} s on "
+        f"{counted(outcome.workers, 'worker')}"
         + (f" ({outcome.skipped} already done)" if outcome.skipped else "")
         + f"; results: {out / RESULTS}",
         highlight=False,

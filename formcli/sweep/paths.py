@@ -13,6 +13,8 @@ import copy
 from collections.abc import Mapping
 from typing import Any
 
+from ..wording import counted
+
 MISSING: Any = object()
 """What :func:`get_path` returns for a path the data does not have."""
 
@@ -41,8 +43,8 @@ def _item(items: list, part: str, where: str) -> int:
     if part.isdigit() and int(part) < len(items):
         return int(part)
     raise PathError(
-        f"{where} is a list of {len(items)} values: '{part}' should be an index from 0 to "
-        f"{len(items) - 1}"
+        f"{where} is a list of {counted(len(items), 'value')}: '{part}' should be an index "
+        f"from 0 to {len(items) - 1}"
     )
 
 

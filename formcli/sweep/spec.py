@@ -50,6 +50,7 @@ from .. import yaml_positions
 from ..errors import Problem, ScenarioError, SolverSetupError, UserError, problems_from_validation
 from ..scenario import Scenario, read_scenario
 from ..text_input import InputFileError, read_text
+from ..wording import counted
 from . import paths
 
 MAX_CASES = 1_000_000
@@ -416,7 +417,8 @@ def _check_cases(sweep: Sweep, located: yaml_positions.Located, check_solvers: b
                 problem = Problem(message, "solver")
                 problems.append(_case_problem(sweep, located, case, problem, index_form))
     if problems:
-        note = f"{invalid} of the {len(sweep.cases)} cases are invalid"
+        are = "is" if invalid == 1 else "are"
+        note = f"{invalid} of the {counted(len(sweep.cases), 'case')} {are} invalid"
         if invalid > len(problems):
             note += f" ({len(problems)} shown)"
         raise SweepError(sweep.path, problems, note + "; nothing was run")
