@@ -23,6 +23,7 @@ class BuildKernels(build_ext):
     """``build_ext`` for the one extension ``formcli._aot``, made by numba, not from C sources."""
 
     def build_extension(self, ext: Extension) -> None:
+        Path(self.get_ext_fullpath(ext.name)).unlink(missing_ok=True)  # never an older build's
         if os.environ.get("FORMCLI_AOT", "") == "0":
             print("formcli: FORMCLI_AOT=0: kernels left to numba's JIT", file=sys.stderr)
             return

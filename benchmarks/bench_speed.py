@@ -463,7 +463,8 @@ def print_first_run(first: dict) -> None:
         print(
             f"  {label:<46} wall {f['wall_median_s']:5.1f} s "
             f"[{', '.join(f'{s:.1f}' for s in f['wall_s'])}], CPU {f['cpu_median_s']:.1f} s, "
-            f"says compiled in {said if said is None else f'{said:.1f}'} s; goal <= 5 s"
+            f"{'compiles nothing' if said is None else f'says compiled in {said:.1f} s'}; "
+            "goal <= 5 s"
         )
     print(
         f"  JIT: the SDN kernel's compile alone {first['sdn_compile_median_s']:.1f} s "

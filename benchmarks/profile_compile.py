@@ -73,7 +73,7 @@ json.dump({"records": records, "wall_s": time.perf_counter() - t0,
 def profile(scenario: str) -> dict:
     path = str((ROOT / scenario).resolve())
     with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, FORMCLI_AOT="0")  # (numba's JIT)
         done = subprocess.run(  # (not in ROOT: python -c would import its formcli/ folder)
             [sys.executable, "-c", CHILD, "run", path, "--out", f"{out}/run.mcap", "--force"],
             capture_output=True,

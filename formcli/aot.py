@@ -31,6 +31,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
@@ -86,11 +87,19 @@ SOURCES = ("rollout.py", "formation.py", "solvers/sdn_kernel.py", "aot.py", "aot
 
 #: The extension's function that returns the build's record, a JSON object: ``sources``
 #: (:func:`source_digest` at the build) and ``cpu`` (the building machine's
-#: :func:`cpu_flags`, or null where the system does not list them).
+#: :func:`cpu_features`). :func:`load` reads it from the file (:func:`_read_record`).
 RECORD = "_build_record"
 
 _PACKAGE = Path(__file__).resolve().parent
-_JIT_SETTINGS = ("NUMBA_DISABLE_JIT", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES")
+#: numba's settings that ask its JIT for a target, and their values that do not
+_JIT_SETTINGS = {
+    "NUMBA_DISABLE_JIT": ("", "0"),
+    "NUMBA_CPU_NAME": ("", "host"),
+    "NUMBA_CPU_FEATURES": ("",),
+}
+#: How the record's text begins in the extension's file (``formcli.aot_build``)
+_RECORD_START = b'{"formcli_aot_record": 1, '
+
 _state: dict[str, Any] = {}
 
 
@@ -114,18 +123,34 @@ def source_digest(paths: list[Path] | None = None) -> str:
     return digest.hexdigest()
 
 
-def cpu_flags() -> list[str] | None:
-    """This machine's CPU flags (sorted), from ``/proc/cpuinfo``; None where it does not
-    exist (not Linux)."""
+#: /proc/cpuinfo flags of instruction-set extensions (x86): what LLVM may use for a CPU model
+#: and its features. Other flags (``hypervisor``, ``pti``, ...) change with the kernel or the
+#: virtual machine's host, not with what the code can run.
+_ISA_FLAGS = re.compile(
+    r"^(sse|ssse3|avx|fma|f16c|bmi|adx|abm|lzcnt|movbe|popcnt|aes|pclmul|sha|vaes|vpclmul"
+    r"|gfni|amx|rdrand|rdseed|xsave|cx16|fsgsbase|3dnowprefetch|clflushopt|clwb|movdir"
+    r"|serialize|cldemote|waitpkg|asimd|sve|fp|neon)"
+)
+
+
+def cpu_features() -> list[str]:
+    """This CPU's instruction-set features (sorted): those numpy detects (``numpy:AVX2``, on
+    every system) and, on Linux, the instruction-set flags of ``/proc/cpuinfo``."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__
+    except ImportError:  # numpy < 2
+        from numpy.core._multiarray_umath import __cpu_features__
+    features = {f"numpy:{name}" for name, present in __cpu_features__.items() if present}
     try:
         with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as cpuinfo:
             for line in cpuinfo:
                 key, _, value = line.partition(":")
                 if key.strip() in ("flags", "Features"):  # x86, arm
-                    return sorted(set(value.split()))
+                    features.update(f for f in value.split() if _ISA_FLAGS.match(f))
+                    break
     except OSError:
-        return None
-    return None
+        pass
+    return sorted(features)
 
 
 def load() -> ModuleType | None:
@@ -146,17 +171,15 @@ def status() -> str:
 def _decide() -> tuple[ModuleType | None, str]:
     if os.environ.get("FORMCLI_AOT", "") == "0":
         return None, "just in time: FORMCLI_AOT=0 is set"
-    for name in _JIT_SETTINGS:
-        if os.environ.get(name):
+    for name, harmless in _JIT_SETTINGS.items():
+        if os.environ.get(name, "") not in harmless:
             return None, f"just in time: {name} is set"
     try:
-        extension = _import_extension()
-    except ImportError:
-        return None, "just in time: no ahead-of-time build is installed"
-    try:
-        record = json.loads(getattr(extension, RECORD)())
+        record = _read_record()
         sources, cpu = record["sources"], record["cpu"]
-    except (AttributeError, ValueError, KeyError, TypeError):
+    except FileNotFoundError:
+        return None, "just in time: no ahead-of-time build is installed"
+    except (OSError, ValueError, KeyError, TypeError):
         return None, "just in time: the ahead-of-time build has no record of its sources"
     try:
         digest = source_digest()
@@ -164,14 +187,32 @@ def _decide() -> tuple[ModuleType | None, str]:
         return None, "just in time: a kernel source file cannot be read"
     if digest != sources:
         return None, "just in time: the kernel sources changed since the ahead-of-time build"
-    if cpu is not None and not set(cpu) <= set(cpu_flags() or ()):
+    if not set(cpu) <= set(cpu_features()):
         return None, "just in time: this CPU lacks features of the one the build was made for"
+    try:
+        extension = _import_extension()
+    except ImportError:
+        return None, "just in time: the ahead-of-time build cannot be loaded"
     return extension, "ahead-of-time"
 
 
+def _read_record() -> dict[str, Any]:
+    """The build's record (:data:`RECORD`), read from the extension's file, not called: the
+    extension's code is for the building CPU, and may not run on this one before it is
+    checked. FileNotFoundError when there is no extension."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("formcli._aot")  # (found, not imported)
+    if spec is None or not spec.origin:
+        raise FileNotFoundError("formcli._aot")
+    data = Path(spec.origin).read_bytes()
+    at = data.index(_RECORD_START)  # ValueError without one
+    record, _ = json.JSONDecoder().raw_decode(data[at : at + (1 << 16)].decode("latin-1"))
+    return record
+
+
 def _import_extension() -> ModuleType:
-    """``formcli._aot`` (ImportError when it is not built). Importing it runs none of the
-    compiled kernels, so it is safe before the CPU is checked."""
+    """``formcli._aot``, imported once the record allows it."""
     from . import _aot
 
     return _aot

@@ -92,8 +92,21 @@ def build(output: Path) -> Path:
     """Compile the extension into ``output`` (its file name, e.g. from setuptools'
     ``get_ext_fullpath``), with its record (:data:`formcli.aot.RECORD`); returns
     ``output``."""
+    with tempfile.TemporaryDirectory(prefix="formcli-aot-") as cache:
+        saved = {name: os.environ.get(name) for name in ("NUMBA_CACHE_DIR", "FORMCLI_AOT")}
+        os.environ.setdefault("NUMBA_CACHE_DIR", cache)  # nothing of an older compile is linked
+        try:
+            return _build(output)
+        finally:
+            for name, value in saved.items():
+                if value is None:
+                    os.environ.pop(name, None)
+                else:
+                    os.environ[name] = value
+
+
+def _build(output: Path) -> Path:
     sources = aot.source_paths()
-    os.environ.setdefault("NUMBA_CACHE_DIR", tempfile.mkdtemp(prefix="formcli-aot-"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # numba.pycc is pending deprecation
         from numba.pycc import CC
@@ -107,7 +120,10 @@ def build(output: Path) -> Path:
         dispatcher = getattr(modules[module], name)
         signature = _result_type(result, known)(*(known[a] for a in args))
         cc.export(name, signature)(_wrapper(name, dispatcher, len(args)))
-    record = json.dumps({"sources": aot.source_digest(sources), "cpu": aot.cpu_flags()})
+    record = json.dumps(
+        {"formcli_aot_record": 1, "sources": aot.source_digest(sources), "cpu": aot.cpu_features()}
+    )
+    assert record.encode().startswith(aot._RECORD_START)
     cc.export(aot.RECORD, known["str"]())(_constant(aot.RECORD, record))
     output.parent.mkdir(parents=True, exist_ok=True)
     cc.compile()

@@ -692,7 +692,9 @@ class _Fleet:
     ) -> _Fleet:
         """``staged``: solve level by level (``ClosedLoop._solve_levels``)."""
         index = {a.name: i for i, a in enumerate(agents)}
-        leaders = np.array([-1 if a.leader is None else index[a.leader] for a in agents])
+        leaders = np.array(
+            [-1 if a.leader is None else index[a.leader] for a in agents], dtype=np.int64
+        )
         first = agents[0].solver
         sdn = all(
             type(a.solver) is SDNSolver

@@ -56,11 +56,10 @@ def test_settings_that_ask_for_numbas_jit_are_obeyed(monkeypatch, name, value, s
     assert aot.status() == f"just in time: {says}"
 
 
-def _record(monkeypatch, sources: str, cpu: object) -> types.ModuleType:
+def _record(monkeypatch, sources: str, cpu: list[str]) -> types.ModuleType:
     """A stand-in for the extension, of this record."""
     extension = types.ModuleType("formcli._aot")
-    record = json.dumps({"sources": sources, "cpu": cpu})
-    setattr(extension, aot.RECORD, lambda: record)
+    monkeypatch.setattr(aot, "_read_record", lambda: {"sources": sources, "cpu": cpu})
     monkeypatch.setattr(aot, "_import_extension", lambda: extension)
     _fresh_decision(monkeypatch)
     for name in ("FORMCLI_AOT", "NUMBA_DISABLE_JIT", "NUMBA_CPU_NAME", "NUMBA_CPU_FEATURES"):
@@ -69,7 +68,7 @@ def _record(monkeypatch, sources: str, cpu: object) -> types.ModuleType:
 
 
 def test_the_build_of_these_sources_for_this_cpu_is_used(monkeypatch):
-    extension = _record(monkeypatch, aot.source_digest(), aot.cpu_flags())
+    extension = _record(monkeypatch, aot.source_digest(), aot.cpu_features())
     assert aot.load() is extension
     assert aot.status() == "ahead-of-time"
 
@@ -83,7 +82,7 @@ def test_a_build_of_other_sources_is_not_used(tmp_path, monkeypatch):
         copy.write_bytes(path.read_bytes())
         copies.append(copy)
     digest = aot.source_digest(copies)
-    _record(monkeypatch, digest, None)
+    _record(monkeypatch, digest, aot.cpu_features())
     monkeypatch.setattr(aot, "source_paths", lambda: copies)
     assert aot.source_digest() == digest
     copies[0].write_text(copies[0].read_text() + "\n# edited\n")
@@ -94,24 +93,59 @@ def test_a_build_of_other_sources_is_not_used(tmp_path, monkeypatch):
 
 
 def test_a_build_for_a_cpu_with_more_features_is_not_used(monkeypatch):
-    _record(monkeypatch, aot.source_digest(), [*(aot.cpu_flags() or []), "warp9"])
+    _record(monkeypatch, aot.source_digest(), [*aot.cpu_features(), "numpy:WARP9"])
     assert aot.load() is None
     assert "lacks features" in aot.status()
 
 
 def test_without_the_extension_or_its_record_nothing_is_loaded(monkeypatch):
-    extension = _record(monkeypatch, aot.source_digest(), None)
-    delattr(extension, aot.RECORD)
-    assert aot.load() is None
-    assert aot.status() == "just in time: the ahead-of-time build has no record of its sources"
+    _record(monkeypatch, aot.source_digest(), aot.cpu_features())
 
-    def missing() -> types.ModuleType:
-        raise ImportError("No module named 'formcli._aot'")
+    def without(error: Exception):
+        def read() -> dict:
+            raise error
 
-    monkeypatch.setattr(aot, "_import_extension", missing)
-    _fresh_decision(monkeypatch)
-    assert aot.load() is None
-    assert aot.status() == "just in time: no ahead-of-time build is installed"
+        monkeypatch.setattr(aot, "_read_record", read)
+        _fresh_decision(monkeypatch)
+        assert aot.load() is None
+        return aot.status()
+
+    assert without(FileNotFoundError("formcli._aot")) == (
+        "just in time: no ahead-of-time build is installed"
+    )
+    assert without(ValueError("no record")) == (
+        "just in time: the ahead-of-time build has no record of its sources"
+    )
+
+
+def test_the_record_is_read_from_the_file_without_running_the_extension(tmp_path, monkeypatch):
+    """The extension's code is the building CPU's: its record is found in the file's bytes
+    (where the build's string constant is), before anything of it runs."""
+    import importlib.machinery
+
+    fake = tmp_path / "_aot.so"
+    fake.write_bytes(b"\x7fELF junk " + aot._RECORD_START + b'"sources": "abc", "cpu": []} tail')
+    spec = importlib.machinery.ModuleSpec("formcli._aot", None, origin=str(fake))
+    monkeypatch.setattr("importlib.util.find_spec", lambda name: spec)
+    assert aot._read_record() == {"formcli_aot_record": 1, "sources": "abc", "cpu": []}
+    if BUILT:  # and the real one's record is this machine's, of these sources
+        monkeypatch.undo()
+        record = aot._read_record()
+        assert record["sources"] == aot.source_digest()
+        assert set(record["cpu"]) <= set(aot.cpu_features())
+
+
+def test_harmless_numba_settings_keep_the_build(monkeypatch):
+    _record(monkeypatch, aot.source_digest(), aot.cpu_features())
+    monkeypatch.setenv("NUMBA_DISABLE_JIT", "0")
+    monkeypatch.setenv("NUMBA_CPU_NAME", "host")
+    assert aot.status() == "ahead-of-time"
+
+
+def test_cpu_features_are_instruction_sets_only():
+    features = aot.cpu_features()
+    assert any(f.startswith("numpy:") for f in features)
+    assert not {"hypervisor", "pti", "tsc_known_freq", "arch_capabilities"} & set(features)
 
 
 def test_checked_refuses_what_the_extension_would_misread():
@@ -155,6 +189,38 @@ def test_the_table_matches_the_kernels_signatures():
             assert len(inspect.signature(kernel.py_func).parameters) == len(args), name
 
 
+@pytest.mark.skipif(BUILT, reason="the JIT's dispatchers: run by the test below")
+def test_the_callers_use_only_the_tables_types():
+    """Under the JIT, every signature numba compiled for a kernel, after a closed loop with
+    a follower and every Python caller of the model, is the one :data:`aot.KERNELS` gives it
+    (the build has only that one)."""
+    from formcli.solvers import sdn_kernel
+    from paths import SCENARIOS
+
+    from formcli import aot_build, formation, robot, rollout
+    from formcli.closed_loop import ClosedLoop
+    from formcli.scenario import load_scenario
+
+    scenario, _ = load_scenario(SCENARIOS / "offslot.yaml")
+    list(ClosedLoop(scenario).run(3))
+    params = robot.RobotParams()
+    robot.step(params, np.zeros(5), np.zeros(2), 0.05)
+    robot.step_jacobians(params, np.zeros(5), 0.05)
+    robot.derivative(params, np.zeros(5), np.zeros(2))
+    params.input_matrix()
+    formation.measure(np.zeros(3), np.ones(3), "lateral")
+    known = aot_build._types()
+    modules = {
+        "formcli.rollout": rollout,
+        "formcli.formation": formation,
+        "formcli.solvers.sdn_kernel": sdn_kernel,
+    }
+    for name, (module, args, _) in aot.KERNELS.items():
+        compiled = getattr(modules[module], name).signatures
+        assert compiled, name
+        assert set(compiled) == {tuple(known[a] for a in args)}, (name, compiled)
+
+
 RUN = """
 import json, sys, tempfile, os
 import formcli
@@ -180,8 +246,10 @@ def test_a_run_with_the_build_imports_no_numba():
 
 @pytest.mark.skipif(not BUILT, reason="without the build these tests already ran with the JIT")
 def test_the_kernel_tests_pass_with_numbas_jit():
-    """``tests/test_kernels.py`` (numba's dispatchers, cache and background compile) and the
-    robot model's tests, again with the kernels compiled just in time."""
+    """``tests/test_kernels.py`` (numba's dispatchers, cache and background compile), the
+    robot model's and the SDN's tests and this file's, again with the kernels compiled just
+    in time (``tests/test_cpu_features.py`` runs the loop's and the golden logs' tests under
+    the JIT for a generic CPU)."""
     command = [
         sys.executable,
         "-m",
@@ -192,6 +260,7 @@ def test_the_kernel_tests_pass_with_numbas_jit():
         "no:cacheprovider",
         "tests/test_kernels.py",
         "tests/test_robot.py",
+        "tests/test_sdn.py",
         "tests/test_aot.py",
     ]
     run = subprocess.run(
