@@ -62,7 +62,8 @@ returned point on ``E x`` recomputed from ``x``: the same numbers computed two w
 differ by rounding, by much on an ill-conditioned ``W`` (1e-9 at cond(W) = 1e9). Since the
 residual moves by at most twice that difference, the returned point of iterations whose own
 test passed is held to the threshold plus a **rounding allowance** of ``(2 + rtol)
-||E v - E x||_inf``: no tighter than the arithmetic can resolve. ``info`` reports the
+||E v - E x||_inf``: no tighter than the arithmetic can resolve, and at most 1000 times the
+threshold (a QP whose arithmetic cannot resolve that is not solved). ``info`` reports the
 allowance (0.0 for a start or trial step that passed, and on well-conditioned QPs about
 1e-16), and ``info["tolerance"]`` includes it. A returned point that fails even so sends
 the iterations on with their own test ten times tighter, at most twice, within

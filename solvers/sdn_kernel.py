@@ -21,6 +21,7 @@ _RHO = 1e-3  # weight of z in the activation pattern of the implicit step (scale
 _MU_MIN, _MU_MAX = 1e-12, 1.0
 _LINE_SEARCH = 12
 _INFEASIBLE_RATIO = 1e6
+_ALLOWANCE_MAX = 1e3  # the rounding allowance's bound, in thresholds (see _implicit_batch)
 
 # status codes of the compiled loop
 _SOLVED, _MAX_ITER, _NOT_CONVEX, _INFEASIBLE, _STALLED = range(5)
@@ -312,12 +313,14 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                 # most twice their difference (the clip is 1-Lipschitz), and the threshold by
                 # rtol times it: the returned point is held to the threshold plus that much,
                 # no tighter than the arithmetic can resolve, and the allowance is reported.
+                # At most _ALLOWANCE_MAX thresholds: a QP whose arithmetic cannot resolve
+                # that is not solved (it goes on, then stalls).
                 delta = 0.0
                 for i in range(p):
                     v = abs((My[i] - q[i]) / s[i] - evs[i])
                     if not v <= delta:
                         delta = v
-                allowance = (2.0 + rtol) * delta
+                allowance = min((2.0 + rtol) * delta, _ALLOWANCE_MAX * threshold)
                 threshold += allowance
             row[n + p + 6] = allowance
             row[n + p] = it
