@@ -90,6 +90,8 @@ from types import ModuleType
 
 import numpy as np
 
+from formcli.wording import counted
+
 from .base import Solver, WarmStart
 from .problem import QP, Result, block_of
 
@@ -321,7 +323,10 @@ class SDNSolver(Solver):
         )
         z0 = np.ascontiguousarray(z0, dtype=float).reshape(-1)
         if z0.size not in (0, count * p):
-            raise ValueError(f"z0 has {z0.size} entries; {count} QPs of {p} rows need {count * p}")
+            raise ValueError(
+                f"z0 has {counted(z0.size, 'entry', 'entries')}; {counted(count, 'QP')} of "
+                f"{counted(p, 'row')} {'needs' if count == 1 else 'need'} {count * p}"
+            )
         return self._run(data.reshape(-1), n, p, z0, start)
 
     def _run(

@@ -374,7 +374,7 @@ def test_solve_stacked_takes_float32_and_refuses_a_warm_start_of_another_size():
     (result,) = sdn.solve_stacked(*stacked, np.zeros(0))
     assert result.converged
     np.testing.assert_allclose(result.x, [1.0, 0.0], atol=1e-12)
-    with pytest.raises(ValueError, match="z0 has 2 entries; 1 QPs of 1 rows need 1"):
+    with pytest.raises(ValueError, match="z0 has 2 entries; 1 QP of 1 row needs 1"):
         sdn.solve_stacked(*stacked, np.zeros(2))
 
 

@@ -125,7 +125,7 @@ def test_a_grid_sweep_through_an_external_scheduler_matches_direct_runs(tmp_path
     out = tmp_path / "out"
     result = invoke("sweep", sweep_file, "--out", out, "--scheduler", cluster)
     assert result.exit_code == 0, result.output
-    assert "on 1 workers" in result.output
+    assert "on 1 worker;" in result.output
     rows = pq.read_table(out / RESULTS).sort_by("case").to_pylist()
     sweep = read_sweep(sweep_file)
     assert len(rows) == len(sweep.cases) == 4
