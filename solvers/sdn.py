@@ -90,8 +90,6 @@ from types import ModuleType
 
 import numpy as np
 
-from formcli.wording import counted
-
 from .base import Solver, WarmStart
 from .problem import QP, Result, block_of
 
@@ -323,9 +321,12 @@ class SDNSolver(Solver):
         )
         z0 = np.ascontiguousarray(z0, dtype=float).reshape(-1)
         if z0.size not in (0, count * p):
+            # (the solvers import nothing of formcli's: formcli.wording's counts, inline)
+            entries = "entry" if z0.size == 1 else "entries"
+            qps, need = ("QP", "needs") if count == 1 else ("QPs", "need")
             raise ValueError(
-                f"z0 has {counted(z0.size, 'entry', 'entries')}; {counted(count, 'QP')} of "
-                f"{counted(p, 'row')} {'needs' if count == 1 else 'need'} {count * p}"
+                f"z0 has {z0.size} {entries}; {count} {qps} of {p} row{'' if p == 1 else 's'} "
+                f"{need} {count * p}"
             )
         return self._run(data.reshape(-1), n, p, z0, start)
 
