@@ -91,7 +91,8 @@ def load(source: ScenarioSource, solver: str | None = None) -> ScenarioFile:
         A scenario file, or its content as Python data (``{"robots": [...], "mpc": {...}}``;
         tuples and numpy values are taken as lists and numbers). A ``Scenario`` model (for
         example one changed with ``model_copy(update=...)``, which does not validate) is
-        validated again as its data. A ``ScenarioFile`` is returned as it is.
+        validated again as its data (``Scenario.file_data``: a horizon the file left unset
+        follows a changed ``simulation.dt``). A ``ScenarioFile`` is returned as it is.
     solver : str, optional
         The solver that will replace the scenario's ``solver.name`` (as ``--solver``): the
         scenario's own name is then not checked.
@@ -111,7 +112,7 @@ def load(source: ScenarioSource, solver: str | None = None) -> ScenarioFile:
     if isinstance(source, ScenarioFile):
         return source
     if isinstance(source, Scenario):
-        source = source.model_dump(mode="json")
+        source = source.file_data()
     if isinstance(source, Mapping):
         return scenario_from_data(source, check_solvers=True, solver_override=solver)
     return read_scenario(source, check_solvers=True, solver_override=solver)

@@ -167,6 +167,8 @@ def run(
         used = [solver or scenario.solver.name] + ([fallback.fallback] if fallback else [])
         for warning in ignored_plugins(used):
             warn(warning)
+        for doubt in file.warnings():
+            warn(doubt.format(scenario_path))
         if out is None:
             out = Path(f"{scenario_path.stem}-{solver or scenario.solver.name}.mcap")
         target = _check_output(out, scenario_path, force)
@@ -249,6 +251,9 @@ def validate(
 ) -> None:
     """Check a scenario file without running it: one line OK (exit 0), or every problem (exit 2).
 
+    A doubtful setting that is not an error (a dt coarse for the default controller) is a
+    warning line on stderr before the OK.
+
     Checks the whole schema and its rules, that the solvers it names are installed and that
     they accept their options.
     """
@@ -271,6 +276,8 @@ def validate(
         raise fail(str(exc)) from None
     scenario = file.scenario
     sim = scenario.simulation
+    for doubt in file.warnings():  # on stderr: doubtful, not wrong (exit 0)
+        warn(doubt.format(scenario_path))
     typer.echo(
         f"OK: {scenario_path}: scenario '{scenario.name}', {len(scenario.robots)} robots (root "
         f"leader '{scenario.root}'), {sim.steps} steps of {sim.dt:g} s, solver "

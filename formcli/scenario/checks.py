@@ -8,6 +8,7 @@ data are valid on their own (``load``): one problem never hides another.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Hashable
 from typing import TYPE_CHECKING, Any
 
@@ -181,6 +182,84 @@ def reference_issues(reference: Any, simulation: Simulation, horizon: int) -> li
             ("leader_reference",),
             f"the reference pose is not a finite number at t = {t:g} s (the run and its "
             f"horizon reach {last * simulation.dt:g} s); reduce its parameters or the duration",
+        )
+    ]
+
+
+# ------------------------------------------------------ the default horizon follows dt
+
+DEFAULT_HORIZON_S = 3.0
+"""Look-ahead of the default controller (s): ``mpc.horizon`` unset is this many seconds of
+steps of ``simulation.dt`` (60 at 0.05 s, the dt it was tuned at; docs/FORMATIONS.md)."""
+
+DEFAULT_MOVES = 6
+"""Moves (``mpc.control_horizon``) of the default controller when unset, at most N."""
+
+MIN_HORIZON_STEPS = 3
+"""Fewest steps a horizon needs to steer a robot sideways: a torque changes the turn rate of
+the next step, the heading of the one after and the cross-track position of the third
+(forward Euler), so a shorter prediction sees no effect of any torque on it."""
+
+
+def default_horizon(dt: float) -> int:
+    """``mpc.horizon`` when the file does not set it: :data:`DEFAULT_HORIZON_S` in steps of
+    ``dt`` (s), rounded half up (at least 1)."""
+    return max(1, math.floor(DEFAULT_HORIZON_S / dt + 0.5))
+
+
+def _finest_dt(steps: int) -> float:
+    """The dt (s) whose default horizon is exactly ``steps`` steps (any shorter dt has more)."""
+    return DEFAULT_HORIZON_S / steps
+
+
+def horizon_issues(horizon: int | None, control_horizon: int | None, dt: float) -> list[Issue]:
+    """An unset horizon (``horizon`` None) too short in steps at ``dt`` (s) to steer, or
+    shorter than a ``control_horizon`` that is set. A horizon set in the file is checked by
+    its own field rules, in steps, whatever dt."""
+    if horizon is not None:
+        return []
+    steps = default_horizon(dt)
+    default = (
+        f"with mpc.horizon not set, the horizon is {DEFAULT_HORIZON_S:g} s, {steps} "
+        f"step{'s' if steps > 1 else ''} of dt = {_num(dt)} s"
+    )
+    if steps < MIN_HORIZON_STEPS:
+        return [
+            (
+                ("simulation", "dt"),
+                f"is too coarse for the default controller: {default}, but a torque moves a "
+                f"robot's cross-track position only {MIN_HORIZON_STEPS} steps later (turn "
+                "rate, heading, then position), so the MPC could not steer any robot onto "
+                f"its path or slot; use dt <= {_finest_dt(MIN_HORIZON_STEPS):g} s, or set "
+                f"mpc.horizon (steps, at least {MIN_HORIZON_STEPS})",
+            )
+        ]
+    if control_horizon is not None and control_horizon > steps:
+        return [
+            (
+                ("mpc", "control_horizon"),
+                f"must be <= the horizon N (found {control_horizon}): {default}; set "
+                "mpc.horizon or lower mpc.control_horizon",
+            )
+        ]
+    return []
+
+
+def horizon_warnings(horizon: int | None, dt: float) -> list[Issue]:
+    """Doubtful, not wrong: an unset horizon at a ``dt`` (s) that leaves it fewer steps than
+    the default controller's moves (each move one step, no blocking left), beyond what its
+    tuning was measured at."""
+    steps = default_horizon(dt)
+    if horizon is not None or not MIN_HORIZON_STEPS <= steps < DEFAULT_MOVES:
+        return []
+    return [
+        (
+            ("simulation", "dt"),
+            f"is coarse for the default controller: its {DEFAULT_HORIZON_S:g} s horizon is "
+            f"{steps} steps of dt = {_num(dt)} s, fewer than the {DEFAULT_MOVES} moves it was "
+            "tuned with (at dt = 0.05 s), so every move is one step and a formation forms "
+            f"more slowly; dt <= {_finest_dt(DEFAULT_MOVES):g} s keeps the tuning's move "
+            "blocking, or set mpc.horizon and mpc.control_horizon",
         )
     ]
 

@@ -32,7 +32,9 @@ from .checks import (
     Issue,
     Loc,
     _raise,
+    default_horizon,
     graph_issues,
+    horizon_issues,
     problem_issues,
     reference_issues,
     torque_issues,
@@ -91,11 +93,18 @@ def _torque_inputs_from_data(data: Any) -> tuple:
     return torques, _valid(Limits, limits)
 
 
+def _horizon_inputs_from_data(data: Any) -> tuple:
+    horizon = _valid(PositiveInt | None, _raw(data, "mpc", "horizon"))
+    control_horizon = _valid(PositiveInt | None, _raw(data, "mpc", "control_horizon"))
+    simulation = _valid(Simulation, _raw(data, "simulation", default={}))
+    return horizon, control_horizon, simulation.dt
+
+
 def _reference_inputs_from_data(data: Any) -> tuple:
     reference = _valid(LeaderReference, _raw(data, "leader_reference", default={}))
     simulation = _valid(Simulation, _raw(data, "simulation", default={}))
-    horizon = _valid(PositiveInt, _raw(data, "mpc", "horizon", default=MPC().horizon))
-    return reference, simulation, horizon
+    horizon = _valid(PositiveInt | None, _raw(data, "mpc", "horizon"))
+    return reference, simulation, horizon or default_horizon(simulation.dt)
 
 
 @dataclass(frozen=True)
@@ -112,12 +121,15 @@ def _problem_inputs_from_data(data: Any) -> tuple:
     robots = _valid(list[Robot], _raw(data, "robots"))
     mpc = _valid(MPC, _raw(data, "mpc", default={}))
     simulation = _valid(Simulation, _raw(data, "simulation", default={}))
-    return robots, mpc, simulation.dt
+    if horizon_issues(mpc.horizon, mpc.control_horizon, simulation.dt):
+        raise _Unusable  # no horizon to size the QPs with (the horizon's rule reports it)
+    return robots, mpc.at_dt(simulation.dt), simulation.dt
 
 
 _CROSS_RULES = (
     _Rule(graph_issues, _graph_inputs_from_data),
     _Rule(torque_issues, _torque_inputs_from_data),
+    _Rule(horizon_issues, _horizon_inputs_from_data),
     _Rule(reference_issues, _reference_inputs_from_data),
     _Rule(problem_issues, _problem_inputs_from_data),
 )
@@ -156,6 +168,11 @@ class ScenarioFile:
     def error(self, loc: Sequence[Hashable], message: str) -> ScenarioError:
         """A ``ScenarioError`` with one problem about the field at ``loc``."""
         return ScenarioError(self.path, [self.problem(loc, message)])
+
+    def warnings(self) -> list[Problem]:
+        """Doubtful settings that are not errors (``Scenario.warnings``), located in the file;
+        ``formcli validate`` and ``run`` print each as a ``warning:`` line."""
+        return [self.problem(loc, message) for loc, message in self.scenario.warnings()]
 
     def solver_problems(self, override: str | None = None) -> list[Problem]:
         """Solver names of the file that no installed solver has (built in or entry point).

@@ -34,12 +34,16 @@ from ..strict_types import SCENARIO_CONFIG, Pair, Quintuple, Triple
 from ..trajectory import LeaderReference, StraightQuadratic
 from ..verdict import Tolerance
 from .checks import (
+    DEFAULT_MOVES,
     POSE,
     TORQUES,
     Issue,
     _num,
     _raise,
+    default_horizon,
     graph_issues,
+    horizon_issues,
+    horizon_warnings,
     problem_issues,
     reference_issues,
     torque_issues,
@@ -345,10 +349,11 @@ class SoftOutputLimits(_Model):
 class MPC(_Model):
     """MPC settings shared by every robot."""
 
-    horizon: PositiveInt = Field(
-        60,
-        description="Prediction horizon N, >= 1 (steps); 60 is 3 s at dt = 0.05 s, what this "
-        "robot needs to turn toward a slot 0.8 m aside and back (docs/FORMATIONS.md).",
+    horizon: PositiveInt | None = Field(
+        None,
+        description="Prediction horizon N, >= 1 (steps), at any dt; null: 3 s of steps of "
+        "simulation.dt, round(3 / dt) (60 at dt = 0.05 s), what this robot needs to turn "
+        "toward a slot 0.8 m aside and back (docs/FORMATIONS.md).",
     )
     control_horizon: PositiveInt | None = Field(
         None,
@@ -358,8 +363,9 @@ class MPC(_Model):
     move_blocking: Literal["spread", "none"] = Field(
         "spread",
         description="Steps the Nu moves take effect at: 'spread' over the first half of the "
-        "horizon with doubling gaps (N = 60, Nu = 6: 0, 1, 3, 7, 15, 30); 'none', steps "
-        "0..Nu-1 (the paper's).",
+        "horizon with doubling gaps, at least one step apart (N = 60, Nu = 6: 0, 1, 3, 7, 15, "
+        "30; with the default horizon the last is at 1.5 s at any dt); 'none', steps 0..Nu-1 "
+        "(the paper's).",
     )
     error_frame: Literal["slot", "world"] = Field(
         "slot",
@@ -456,9 +462,27 @@ class MPC(_Model):
         return value
 
     @property
+    def steps(self) -> int:
+        """N: ``horizon``; a scenario's ``mpc`` always has it (:meth:`at_dt` sets the default)."""
+        if self.horizon is None:
+            raise ValueError("mpc.horizon is not set: take the MPC of a Scenario, or at_dt(dt)")
+        return self.horizon
+
+    @property
     def moves(self) -> int:
         """Nu: ``control_horizon``, or 6 (at most N) when it is not given."""
-        return min(6, self.horizon) if self.control_horizon is None else self.control_horizon
+        if self.control_horizon is None:
+            return min(DEFAULT_MOVES, self.steps)
+        return self.control_horizon
+
+    def at_dt(self, dt: float) -> MPC:
+        """These settings with an unset ``horizon`` given its default at sample time ``dt``
+        (s), ``checks.default_horizon``; ``horizon`` stays out of ``model_fields_set``, so
+        :meth:`Scenario.file_data` leaves it unset. Check ``checks.horizon_issues`` first."""
+        if self.horizon is not None:
+            return self
+        values = {**dict(self), "horizon": default_horizon(dt)}
+        return MPC.model_construct(_fields_set=self.model_fields_set - {"horizon"}, **values)
 
     @field_validator("R")
     @classmethod
@@ -535,7 +559,7 @@ class MPC(_Model):
         soft = self.soft_output_limits
         moves = self.moves
         return MPCSettings(
-            horizon=self.horizon,
+            horizon=self.steps,
             control_horizon=moves,
             Q=np.array(self.Q, dtype=float),
             R=np.array(self.R, dtype=float),
@@ -548,9 +572,7 @@ class MPC(_Model):
             linearise=self.linearise,
             slack_penalty=None if soft is None else soft.penalty,
             slack_linear_penalty=0.0 if soft is None else soft.linear_penalty,
-            move_starts=None
-            if self.move_blocking == "none"
-            else spread_starts(self.horizon, moves),
+            move_starts=None if self.move_blocking == "none" else spread_starts(self.steps, moves),
             error_frame=self.error_frame,
             speed_weights=np.array(self.speed_weights, dtype=float),
             terminal_weights=np.array(self.terminal_weights, dtype=float),
@@ -753,12 +775,37 @@ class Scenario(_Model):
 
     @model_validator(mode="after")
     def _check_sections(self) -> Scenario:
+        dt = self.simulation.dt
+        horizon = horizon_issues(self.mpc.horizon, self.mpc.control_horizon, dt)
+        if not horizon:
+            # The default horizon follows dt (checks.default_horizon). The model is frozen
+            # and validated: its mpc is replaced once here, before anything reads it.
+            object.__setattr__(self, "mpc", self.mpc.at_dt(dt))
         issues = graph_issues([r.name for r in self.robots], self.formation.followers)
         issues += torque_issues([r.initial_torque for r in self.robots], self.mpc.torque_limits)
-        issues += reference_issues(self.leader_reference, self.simulation, self.mpc.horizon)
-        issues += problem_issues(list(self.robots), self.mpc, self.simulation.dt)
+        issues += horizon
+        steps = self.mpc.horizon or default_horizon(dt)
+        issues += reference_issues(self.leader_reference, self.simulation, steps)
+        if not horizon:
+            issues += problem_issues(list(self.robots), self.mpc, dt)
         _raise("Scenario", issues)
         return self
+
+    def warnings(self) -> list[Issue]:
+        """Doubtful settings that are not errors, as ``(location, message)``: a ``dt`` too
+        coarse for the default controller's tuning (``checks.horizon_warnings``)."""
+        given = "horizon" in self.mpc.model_fields_set  # (``MPC.at_dt``)
+        return horizon_warnings(self.mpc.horizon if given else None, self.simulation.dt)
+
+    def file_data(self) -> dict[str, Any]:
+        """The scenario as the data of a file (JSON types), with ``mpc.horizon`` null where
+        the file left it unset: validated again, after ``simulation.dt`` changed too, the
+        default horizon follows the new dt (a plain ``model_dump`` holds the steps of this
+        one)."""
+        data = self.model_dump(mode="json")
+        if "horizon" not in self.mpc.model_fields_set:  # (``MPC.at_dt``)
+            data["mpc"]["horizon"] = None
+        return data
 
     @property
     def root(self) -> str:
