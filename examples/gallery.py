@@ -4,13 +4,16 @@
     python examples/gallery.py --figure docs/figures/gallery.png
     python examples/gallery.py --variants                # one option changed at a time
     python examples/gallery.py --beyond                  # starts beyond the gallery's
+    python examples/gallery.py --sample-times            # other dt, 60 steps or 3 s
 
 Prints, per scenario, the verdict's settle time (the latest follower's ``settled_at_s``), the
 peak wheel torque, the peak |omega|, the lowest speed and the wall time of the run, as the
 Markdown table of docs/FORMATIONS.md; ``--figure`` draws every robot's trajectory (circles:
 the start, crosses: the end). ``--variants`` runs the first four scenarios again with one
 option of the defaults changed at a time (the table of docs/FORMATIONS.md that chose them):
-settle time, peak |omega| (rad/s) and lowest speed (m/s) per cell.
+settle time, peak |omega| (rad/s) and lowest speed (m/s) per cell. ``--sample-times`` runs
+``offslot`` and a follower behind its slot at other ``dt``, with a horizon of 60 steps (the
+default before it followed dt) and with the default, 3 s of steps.
 """
 
 from __future__ import annotations
@@ -73,7 +76,7 @@ def load(name: str, override: dict | None = None) -> Scenario:
     scenario, _ = load_scenario(ROOT / "scenarios" / f"{name}.yaml")
     if not override:
         return scenario
-    data = scenario.model_dump()
+    data = scenario.file_data()  # (an unset horizon stays unset: it follows dt)
     for section, fields in override.items():
         data[section].update(fields)
     return Scenario.model_validate(data)
@@ -225,6 +228,60 @@ def ending_path() -> dict:
     return data
 
 
+def pair_behind() -> dict:
+    """Scenario data of a follower 2 m behind and 0.5 m beside its slot, 1 m behind a leader
+    on a line at 1 m/s, for 30 s."""
+    return {
+        "name": "pair-behind",
+        "robots": [
+            {"name": "leader", "initial_state": {"speed": 1.0}},
+            {"name": "f", "initial_state": {"x": -3.0, "y": 0.5, "speed": 1.0}},
+        ],
+        "formation": {
+            "followers": [{"name": "f", "leader": "leader", "distance": 1.0, "angle_deg": 90.0}]
+        },
+        "leader_reference": {"type": "line", "speed": 1.0},
+        "simulation": {"dt": 0.05, "duration": 30.0},
+    }
+
+
+def at_dt(data: dict, dt: float, mpc: dict | None = None) -> Scenario:
+    """Scenario ``data`` at sample time ``dt`` (s), its duration kept, ``mpc`` fields set."""
+    data = {**data, "simulation": {**data.get("simulation", {}), "dt": dt}}
+    if mpc:
+        data["mpc"] = {**data.get("mpc", {}), **mpc}
+    return Scenario.model_validate(data)
+
+
+#: ``--sample-times``: the sample times (s) and the scenarios' data.
+SAMPLE_TIMES = (0.05, 0.1, 0.2, 0.5, 1.0)
+SAMPLE_TIME_CASES = {
+    "offslot": lambda: load("offslot").file_data(),
+    "pair": pair_behind,
+}
+
+
+def sample_times() -> str:
+    """The table of ``SAMPLE_TIME_CASES`` at ``SAMPLE_TIMES``: 60 steps, and the default."""
+    lines = [
+        "| scenario | `dt` (s) | default N | 60 steps at every `dt` (the default before) | "
+        "the default, 3 s |",
+        "|---|---|---|---|---|",
+    ]
+    for name, data in SAMPLE_TIME_CASES.items():
+        for dt in SAMPLE_TIMES:
+            cells = []
+            for mpc in ({"horizon": 60}, None):
+                scenario = at_dt(data(), dt, mpc)
+                r = run_scenario(scenario, name)
+                settled = "not reached" if not r["reached"] else f"{r['settled']:.2f} s"
+                cells.append(f"{settled}, {r['omega']:.2f}, {r['speed']:+.2f}")
+            lines.append(
+                f"| `{name}` | {dt:g} | {scenario.mpc.horizon} | " + " | ".join(cells) + " |"
+            )
+    return "\n".join(lines)
+
+
 #: Starts beyond the gallery's (``--beyond``): label and scenario data.
 BEYOND = {
     "a follower 1 m ahead of its slot (the paper's curve, leader at 1 m/s)": off_slot(1, 0, 0, 1),
@@ -300,7 +357,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--beyond", action="store_true", help="the starts beyond the gallery's (docs/FORMATIONS.md)"
     )
+    parser.add_argument(
+        "--sample-times",
+        action="store_true",
+        help="offslot and a follower behind its slot at other dt (docs/FORMATIONS.md)",
+    )
     args = parser.parse_args(argv)
+    if args.sample_times:
+        print(sample_times())
+        return 0
     if args.beyond:
         print(beyond())
         return 0

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from cli_helpers import assert_user_error, invoke
 from log_records import INSPECT_ROBOT_KEYS
-from paths import PAPER
+from paths import PAPER, SCENARIOS
 
 
 @pytest.fixture(scope="module")
@@ -349,3 +349,25 @@ def test_inspect_names_the_file_once_and_points_a_scenario_to_run():
 
 def test_inspect_a_directory_exits_2(tmp_path):
     assert_user_error(invoke("inspect", tmp_path), "is a directory")
+
+
+def test_validate_and_run_say_when_dt_is_coarse_for_the_default_horizon(tmp_path, write_scenario):
+    """No mpc.horizon: at dt = 1 s (3 steps) a warning line and exit 0; at dt = 1.5 s
+    (2 steps, nothing can steer) exit 2 naming simulation.dt and the fix."""
+    text = (SCENARIOS / "offslot.yaml").read_text(encoding="utf-8")
+    assert "\nmpc:" not in text and "dt: 0.05, duration: 20.0" in text
+    path = write_scenario(text.replace("dt: 0.05, duration: 20.0", "dt: 1.0, duration: 20.0"))
+    line = next(i + 1 for i, t in enumerate(text.splitlines()) if t.startswith("simulation:"))
+    result = invoke("validate", path)
+    assert result.exit_code == 0, result.output
+    assert result.stdout.startswith(f"OK: {path}:") and len(result.stdout.splitlines()) == 1
+    assert f"warning: {path}:{line}:" in result.stderr and "simulation.dt:" in result.stderr
+    assert "3 steps of dt = 1 s" in result.stderr
+    result = invoke("run", path, "--out", tmp_path / "coarse.mcap", "--steps", "2")
+    assert result.exit_code == 0, result.output
+    assert "3 steps of dt = 1 s" in result.stderr
+    path = write_scenario(text.replace("dt: 0.05, duration: 20.0", "dt: 1.5, duration: 21.0"))
+    assert_user_error(
+        invoke("validate", path), f"{path}:{line}:", "simulation.dt:", "use dt <= 1 s"
+    )
+    assert invoke("validate", SCENARIOS / "offslot.yaml").stderr == ""  # dt = 0.05 s: silent

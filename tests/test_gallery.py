@@ -5,7 +5,8 @@ section). Each is run in full, with its own duration, and must be judged reached
 verdict (every follower within 0.01 m and 0.5 deg of its slot at least 2 s before the end),
 every QP solved, no robot spinning (|omega| <= 1 rad/s) or reversing (speed >= -0.2 m/s)
 at any step, and the torques within the default limits. ``grid100-curve`` (101 robots) is
-the slowest, about a third of this file's time.
+the slowest, about a third of this file's time. Two of them also form at coarser sample
+times, the default horizon following dt.
 """
 
 from __future__ import annotations
@@ -117,3 +118,22 @@ def test_a_follower_off_its_slot_forms_with_the_defaults(gallery, along, across,
 def test_a_column_off_its_slots_forms_with_the_defaults(gallery):
     """Seven robots, every follower 0.2 m behind and 0.3 m beside its slot."""
     assert_formed(judge(Scenario.model_validate(gallery.off_slot_column())))
+
+
+@pytest.mark.parametrize("dt", [0.1, 0.2, 0.5])
+@pytest.mark.parametrize("case", ["offslot", "pair"])
+def test_the_defaults_form_at_other_sample_times(gallery, case, dt):
+    """The default horizon is 3 s of steps of dt (30, 15, 6 steps), as tuned at 0.05 s:
+    ``offslot`` and a follower 2 m behind and 0.5 m beside its slot form."""
+    scenario = gallery.at_dt(gallery.SAMPLE_TIME_CASES[case](), dt)
+    assert scenario.mpc.horizon == round(3.0 / dt)
+    assert_formed(judge(scenario))
+
+
+def test_a_horizon_set_in_steps_keeps_them_at_another_dt(gallery):
+    """60 steps set in the file are 12 s at dt = 0.2 s: offslot is not reached (what the
+    default did before it followed dt)."""
+    offslot = gallery.SAMPLE_TIME_CASES["offslot"]()
+    scenario = gallery.at_dt(offslot, 0.2, {"horizon": 60})
+    assert scenario.mpc.horizon == 60
+    assert not judge(scenario)["verdict"].reached

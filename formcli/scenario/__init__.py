@@ -20,7 +20,9 @@ Rules beyond the field types (each error names the field it is about):
   one value per input or output, every ``min`` below its ``max``; the increment limits allow a
   zero increment; ``soft_output_limits`` needs a finite output limit;
 - simulation: ``dt`` and ``duration`` > 0, the duration a whole number of steps (at most
-  10,000,000 steps);
+  10,000,000 steps); an unset ``mpc.horizon`` is 3 s of steps of ``dt``
+  (``checks.default_horizon``), at least 3 steps (``dt`` <= 1.2 s), and a ``dt`` that leaves
+  it fewer than 6 steps is a warning (``Scenario.warnings``);
 - leader_reference: finite poses over the whole run, horizon included. A ``waypoints`` path
   shorter than ``duration * speed`` is allowed: the reference stops at the last point and
   holds it, at the last segment's heading;

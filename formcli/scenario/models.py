@@ -364,8 +364,8 @@ class MPC(_Model):
         "spread",
         description="Steps the Nu moves take effect at: 'spread' over the first half of the "
         "horizon with doubling gaps, at least one step apart (N = 60, Nu = 6: 0, 1, 3, 7, 15, "
-        "30; with the default horizon the last is at 1.5 s at any dt); 'none', steps 0..Nu-1 "
-        "(the paper's).",
+        "30; N = 15: 0, 1, 2, 3, 4, 8): fractions of N, so they follow the default horizon's "
+        "dt; 'none', steps 0..Nu-1 (the paper's).",
     )
     error_frame: Literal["slot", "world"] = Field(
         "slot",
