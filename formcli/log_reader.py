@@ -36,7 +36,7 @@ from formcli.log_topics import (
     solver_topic,
     state_topic,
 )
-from formcli.records import RobotInfo, RunInfo, RunSummary
+from formcli.records import RobotInfo, RunInfo, RunSummary, solver_failed
 from formcli.verdict import Tolerance, VerdictTracker
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -733,7 +733,11 @@ class _Summary:
         self.times.add(solve_time_ms[solved])
         values, counts = np.unique(iterations[solved], return_counts=True)
         self.iterations.update(dict(zip(values.tolist(), counts.tolist(), strict=True)))
-        self.not_converged += int(np.count_nonzero(~converged[solved]))
+        self.not_converged += sum(
+            solver_failed(bool(c), p)
+            for c, p, s in zip(converged.tolist(), policy, status, strict=True)
+            if s != SKIPPED
+        )
         used = (p for p, s in zip(policy, status, strict=True) if p and s != SKIPPED)
         self.policy_uses.update(used)  # older logs gave skipped robots "abort": not counted
 
@@ -799,7 +803,9 @@ def summarize(log: RunLog) -> dict:
         max] (rad/s), ``final_distance_error_m``, ``final_angle_error_deg``; the final errors
         are None for the root leader) and ``solver_stats`` pooled over every robot's QP of
         every step (``solve_time_ms``: ``median``, ``p99``, ``max``; ``iterations``:
-        ``median``, ``max``; ``not_converged``; ``policy_uses``: policy -> robot-steps),
+        ``median``, ``max``; ``not_converged``: QPs the run's solver did not solve, those a
+        fallback solved for it included, ``records.solver_failed``; ``policy_uses``: policy
+        -> robot-steps),
         ``message`` and ``problems`` (what could not be read). Robots a solver did not run
         for (status ``"skipped"``: after the robot whose failure aborted the run) are left out
         of ``solver_stats``. Statistics of an empty log are None. Solve-time quantiles are

@@ -53,6 +53,22 @@ class SolveRecord:
     solve_time: float  # s, wall clock (not deterministic)
     policy: str = ""  # failure policy used at this step: "", "hold", "fallback:NAME", "abort"
 
+    @property
+    def solver_failed(self) -> bool:
+        """Whether the run's own solver did not solve this QP (``solver_failed``)."""
+        return solver_failed(self.converged, self.policy)
+
+
+def solver_failed(converged: bool, policy: str) -> bool:
+    """Whether the run's solver did not solve a QP, under every failure policy alike.
+
+    The record holds the answer the policy used: the solver's own (``""``, ``hold``,
+    ``abort``, ``apply``: not converged when it failed) or, under ``fallback:NAME``, the
+    fallback's converged answer, recorded in place of the solver's failed one. Both are the
+    run's solver failing, so both count in ``not_converged``.
+    """
+    return not converged or policy.startswith("fallback:")
+
 
 @dataclass(frozen=True)
 class RobotStep:

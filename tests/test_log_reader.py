@@ -225,6 +225,29 @@ def test_summarize_counts_failure_policy_uses(tmp_path: Path) -> None:
     assert uses == {"fallback:osqp": 1, "hold": 2}
 
 
+def test_summarize_counts_an_answer_a_fallback_gave_as_not_converged(tmp_path: Path) -> None:
+    # The record of a fallback step is the fallback's converged answer; the run's solver still
+    # failed that QP, as it did a "hold" step's (whose record is its own failed answer).
+    info = make_info(6)
+    steps = []
+    for k in range(1, 5):  # make_step: every QP of steps 1-4 converged
+        step = make_step(k, info)
+        solve = step.robots[1].solve
+        if k == 2:
+            solve = replace(solve, policy="fallback:osqp")
+        elif k == 3:
+            solve = replace(solve, status="max_iter", converged=False, policy="hold")
+        robots = tuple(replace(r, solve=solve) if i == 1 else r for i, r in enumerate(step.robots))
+        steps.append(replace(step, robots=robots))
+    path = tmp_path / "fallback.mcap"
+    with RunLogWriter(path, info) as writer:
+        for step in steps:
+            writer.write_step(step)
+    stats = summarize(read_log(path))["solver_stats"]
+    assert stats["not_converged"] == 2
+    assert stats["policy_uses"] == {"fallback:osqp": 1, "hold": 1}
+
+
 @pytest.mark.parametrize("skipped_policy", ["", "abort"])  # "abort": logs of formcli <= 0.1.0
 def test_summarize_leaves_out_robots_skipped_by_an_abort(
     tmp_path: Path, skipped_policy: str

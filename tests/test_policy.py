@@ -7,6 +7,7 @@ A QP made infeasible on purpose: one robot on the line y = 0 with the output lim
 from __future__ import annotations
 
 import copy
+import re
 
 import numpy as np
 import pytest
@@ -331,3 +332,42 @@ def test_cli_non_finite_exits_3(tmp_path, monkeypatch):
     assert "step 0" in result.output and "not finite" in result.output
     log = read_log(out)
     assert log.result.status == "aborted" and log.steps == 0
+
+
+# A primary that fails whenever a torque limit binds (3 explicit-Euler steps) and a fallback
+# that solves those QPs: the summary counts the primary's failures under every policy.
+FALLS_SHORT = {
+    "name": "falls-short",
+    "robots": [{"name": "solo", "initial_state": {"speed": 0.3}}],
+    "leader_reference": {"type": "line", "speed": 1.0},
+    "mpc": {
+        "horizon": 10,
+        "control_horizon": 2,
+        "torque_limits": {"min": [-0.05, -0.05], "max": [0.05, 0.05]},
+    },
+    "simulation": {"dt": 0.05, "duration": 1.0},
+    "solver": {"name": "sdn", "options": {"method": "euler", "max_iter": 3}},
+}
+
+
+@pytest.mark.parametrize(
+    "on_failure, policy",
+    [("hold", "hold"), ({"fallback": "osqp"}, "fallback:osqp")],
+)
+def test_cli_not_converged_counts_the_solvers_failures_under_every_policy(
+    tmp_path, on_failure, policy
+):
+    # With a fallback, the logged record is the fallback's converged answer; the summary's
+    # `not converged` once said 0 there while `hold` counted the same failures.
+    data = copy.deepcopy(FALLS_SHORT)
+    data["solver"]["on_failure"] = on_failure
+    result, out = _run(tmp_path, data)
+    assert result.exit_code == 0, result.output
+    log = read_log(out)
+    failed = log.robots["solo"].policy.count(policy)
+    assert failed > 0 and set(log.robots["solo"].policy) <= {"", policy}
+    assert f"{failed} QPs not solved by sdn" in result.output
+    stats = summarize(log)["solver_stats"]
+    assert stats["not_converged"] == failed
+    assert stats["policy_uses"] == {policy: failed}
+    assert re.search(rf"not converged: {failed}\b", result.output), result.output

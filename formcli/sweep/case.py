@@ -77,7 +77,7 @@ class CaseMetrics:
                 self.max_abs_torque = torque
             if robot.solve.status != SKIPPED:
                 self.solve_times_ms.append(robot.solve.solve_time * 1e3)
-                self.not_converged += not robot.solve.converged
+                self.not_converged += robot.solve.solver_failed
 
     def row(self) -> dict[str, Any]:
         """The metric columns of the results row (None where the run gives no value)."""
