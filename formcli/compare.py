@@ -11,7 +11,11 @@ the reference's answer ``x_ref`` on the same QP: ``max_input_diff`` is the large
 ``||x - x_ref||_inf`` (N·m, the torque increments), ``max_objective_gap`` the largest
 ``|f(x) - f(x_ref)|``; the residuals are qpbenchmark's (``formcli.solvers.problem``): primal (bound
 violation, row units), dual (``||W x + c - E' z||_inf``) and the duality gap, all computed here
-the same way for every solver from the ``x`` and ``z`` it returned.
+the same way for every solver from the ``x`` and ``z`` it returned. The reference's own
+answers are judged by the same residuals on every QP, and the QPs on which it answered less
+accurately than a solver are counted (:mod:`formcli.compare_reference`, JSON
+``reference_accuracy``, a line under the table): those solvers' differences from ``x_ref``
+are then partly the reference's error.
 
 **Closed loop.** The whole scenario is run again with each solver driving
 (``ClosedLoop(scenario, solver=NAME)``): final formation errors per follower, torque ranges,
@@ -45,18 +49,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import errors
+from .compare_reference import ReferenceTally, Residuals, reference_note, residuals
 from .console import console
 from .log_epoch import run_epoch_ns
 from .records import RunSummary, StepRecord
-from .solvers import (
-    QP,
-    Result,
-    Solver,
-    dual_residual,
-    duality_gap,
-    get_solver,
-    primal_residual,
-)
+from .solvers import QP, Result, Solver, get_solver
 from .tables import Column, Group, print_fitted
 from .verdict import VerdictTracker
 
@@ -87,24 +84,28 @@ class SolverTally:
     warmup_times: list[float] = field(default_factory=list)  # s, one per robot
     compile_time: float | None = None  # s
 
-    def add(self, qp: QP, result: Result, reference: Result) -> None:
-        """Count one QP's ``result`` against the reference solver's answer."""
+    def add(self, qp: QP, result: Result, reference: Result) -> Residuals:
+        """Count one QP's ``result`` against the reference solver's answer; returns the
+        residuals of ``result`` (``compare_reference.residuals``)."""
         self.times.append(result.solve_time)
         self.iterations.append(int(result.iterations))
         if not result.info.get("iterations_reported", True):
             self.iterations_reported = False
         self.not_converged += not result.converged
-        x, z = np.asarray(result.x, dtype=float), np.asarray(result.z, dtype=float)
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(z))):
+        found = residuals(qp, result)
+        primal, dual, gap = found.values
+        if not found.finite:
             self.max_input_diff = self.max_primal_residual = math.inf
             self.max_dual_residual = self.max_duality_gap = self.max_objective_gap = math.inf
-            return
+            return found
+        x = np.asarray(result.x, dtype=float)
         self.max_input_diff = max(self.max_input_diff, _inf(x - reference.x))
-        self.max_primal_residual = max(self.max_primal_residual, primal_residual(qp, x))
-        self.max_dual_residual = max(self.max_dual_residual, dual_residual(qp, x, z))
-        self.max_duality_gap = max(self.max_duality_gap, duality_gap(qp, x, z))
+        self.max_primal_residual = max(self.max_primal_residual, primal)
+        self.max_dual_residual = max(self.max_dual_residual, dual)
+        self.max_duality_gap = max(self.max_duality_gap, gap)
         gap = abs(qp.objective(x) - qp.objective(reference.x))
         self.max_objective_gap = max(self.max_objective_gap, gap)
+        return found
 
     def summary(self) -> dict[str, Any]:
         """The JSON block of this solver's same-QP statistics."""
@@ -142,12 +143,15 @@ class SameQPs:
     ----------
     solvers : dict
         Solver name -> backend options.
+    reference : ReferenceTally, optional
+        Where the reference's own answers are judged (default: one named "reference").
     """
 
-    def __init__(self, solvers: dict[str, dict]) -> None:
+    def __init__(self, solvers: dict[str, dict], reference: ReferenceTally | None = None) -> None:
         self.options = solvers
         self.names = list(solvers)
         self.tallies = {name: SolverTally(name) for name in self.names}
+        self.reference = ReferenceTally("reference") if reference is None else reference
         self._instances: dict[tuple[str, str], Solver] = {}
         self._last: dict[tuple[str, str], Result] = {}
         self._count = 0
@@ -163,6 +167,7 @@ class SameQPs:
     def __call__(self, robot: str, step: int, qp: QP, reference: Result) -> None:
         shift = self._count % len(self.names)
         self._count += 1
+        judged = self.reference.add(qp, reference)
         for name in self.names[shift:] + self.names[:shift]:
             key = (name, robot)
             solver = self.instance(name, robot)
@@ -173,7 +178,7 @@ class SameQPs:
                     self.tallies[name].compile_time = float(compile_time)
             result = _solve(solver, qp, _warm(solver, qp, self._last.get(key)))
             self._last[key] = result
-            self.tallies[name].add(qp, result, reference)
+            self.reference.judge(name, judged, self.tallies[name].add(qp, result, reference))
         gc.collect(0)
 
 
@@ -228,7 +233,7 @@ class Trajectory:
             if not math.isnan(robot.desired_distance):
                 self.final_distance_error[robot.name] = float(robot.distance_error)
                 self.final_angle_error[robot.name] = float(np.rad2deg(robot.angle_error))
-            self.not_converged += not robot.solve.converged
+            self.not_converged += robot.solve.solver_failed
 
     def deviation(self, reference: Trajectory) -> dict[str, float]:
         """Largest position distance (m) per robot from ``reference`` at the same step."""
@@ -277,7 +282,7 @@ def same_qps(
     reference: str,
     steps: int,
     advance: Callable[[], None] = lambda: None,
-) -> tuple[dict[str, SolverTally], Trajectory]:
+) -> tuple[dict[str, SolverTally], Trajectory, ReferenceTally]:
     """Run view 1: the reference drives, every listed solver solves the same QPs.
 
     Returns
@@ -286,9 +291,13 @@ def same_qps(
         Solver name -> its ``SolverTally``.
     trajectory : Trajectory
         The reference's closed loop (the trajectory of view 2's deviations).
+    judged : ReferenceTally
+        The reference's own answers, judged by the same residuals as the solvers'.
     """
-    hook = SameQPs({name: solver_options(scenario, name) for name in names})
+    judged = ReferenceTally(reference)
+    hook = SameQPs({name: solver_options(scenario, name) for name in names}, judged)
     loop = make_loop(scenario, reference, on_qp=hook)
+    judged.options = _options_of(loop)
     trajectory = Trajectory.of(reference, scenario)
     gc.collect()
     enabled = gc.isenabled()
@@ -300,7 +309,21 @@ def same_qps(
     finally:
         if enabled:
             gc.enable()
-    return hook.tallies, trajectory
+    return hook.tallies, trajectory, judged
+
+
+def _options_of(loop: ClosedLoop) -> dict[str, Any]:
+    """The options the loop's solver runs with, its defaults merged in (``settings`` of a
+    reference backend, with its ``audit_tol``; else the options it was made with)."""
+    agents = getattr(loop, "agents", [])
+    if not agents:
+        return {}
+    solver = agents[0].solver
+    settings = getattr(solver, "settings", None)
+    options = dict(getattr(solver, "options", {}) or {})
+    if isinstance(settings, dict):
+        return {**options, **settings}
+    return options
 
 
 def closed_loop(
@@ -394,13 +417,14 @@ def compare(
     times_ms : dict
         Solver name -> solve time of each counted QP of view 1 (ms), shape (steps * robots,).
     """
-    tallies, reference_run = same_qps(scenario, names, reference, steps, advance)
+    tallies, reference_run, judged = same_qps(scenario, names, reference, steps, advance)
     out: dict[str, Any] = {
         "reference": reference,
         "scenario": scenario.name,
         "steps": steps,
         "robots": len(scenario.robots),
         "solvers": {},
+        "reference_accuracy": judged.summary(),
     }
     for name in names:
         log = None if logs is None else (logs[name], scenario_text, scenario_path)
@@ -499,6 +523,7 @@ def print_tables(results: dict[str, Any]) -> None:
             ),
         ],
     )
+    console.print(reference_note(results["reference_accuracy"], _g), highlight=False)
     loops = [s["closed_loop"] for s in same]
     rows = [_closed_loop_label(name, c) for name, c in zip(names, loops, strict=True)]
     followers = _followers(solvers)

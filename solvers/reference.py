@@ -99,14 +99,26 @@ def audit(qp: QP, x: np.ndarray, z: np.ndarray, tol: float) -> tuple[float, floa
     primal = primal_residual(qp, x)
     dual = dual_residual(qp, x, z)
     gap = duality_gap(qp, x, z)
+    primal_scale, dual_scale, gap_scale = kkt_scales(qp, x, z)
+    passed = primal <= tol * primal_scale and dual <= tol * dual_scale and gap <= tol * gap_scale
+    return primal, dual, gap, bool(passed)
+
+
+def kkt_scales(qp: QP, x: np.ndarray, z: np.ndarray) -> tuple[float, float, float]:
+    """The magnitudes the audit's tolerance is relative to, for the primal residual (row
+    units), the dual residual (cost per variable unit) and the duality gap (cost units)::
+
+        max(1, ||E x||_inf)
+        max(1, ||W x||_inf, ||c||_inf, ||E' z||_inf)
+        max(1, |x' W x|, |c' x|, |l' z+ - h' z-|)
+    """
     zp, zm = np.maximum(z, 0.0), np.maximum(-z, 0.0)
     with np.errstate(invalid="ignore"):
         bound = np.sum(np.where(zp > 0, qp.l * zp, 0.0)) - np.sum(np.where(zm > 0, qp.h * zm, 0.0))
     primal_scale = max(1.0, _inf(qp.E @ x))
     dual_scale = max(1.0, _inf(qp.W @ x), _inf(qp.c), _inf(qp.E.T @ z))
     gap_scale = max(1.0, abs(float(x @ qp.W @ x)), abs(float(qp.c @ x)), abs(float(bound)))
-    passed = primal <= tol * primal_scale and dual <= tol * dual_scale and gap <= tol * gap_scale
-    return primal, dual, gap, bool(passed)
+    return primal_scale, dual_scale, gap_scale
 
 
 def _inf(a: np.ndarray) -> float:

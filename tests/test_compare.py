@@ -11,6 +11,14 @@ from formcli.solvers import QP, get_solver
 from paths import PAPER, SCENARIOS
 
 from formcli.compare import SameQPs, _warm
+from formcli.compare_reference import (
+    ACCURACY,
+    ReferenceTally,
+    Residuals,
+    less_accurate,
+    reference_note,
+    residuals,
+)
 from formcli.log_reader import read_log, summarize
 
 OFFSLOT = SCENARIOS / "offslot.yaml"
@@ -195,7 +203,16 @@ def _results(names: list[str]) -> dict:
                 "log": None,
             },
         }
-    return {"reference": "osqp", "scenario": "paper", "steps": 400, "robots": 3, "solvers": solvers}
+    judged = ReferenceTally("osqp", {"eps_abs": 1e-9}, qps=1200)
+    judged.less_accurate_than = {name: 0 for name in names}
+    return {
+        "reference": "osqp",
+        "scenario": "paper",
+        "steps": 400,
+        "robots": 3,
+        "solvers": solvers,
+        "reference_accuracy": judged.summary(),
+    }
 
 
 @pytest.mark.parametrize("width", [80, 200])
@@ -304,3 +321,104 @@ def test_unconverged_answers_applied_are_marked_plainly(write_scenario, paper_da
     assert "sdn (NOT VALID)" in text
     assert "answers that did not converge were applied as they came" in text
     assert "exceed mpc.torque_limits by up to" in text and "not a valid controller's" in text
+
+
+# ------------------------------------------- the reference judged by the same residuals
+
+
+def _residuals(primal: float, dual: float, gap: float, floor: float = ACCURACY) -> Residuals:
+    return Residuals((primal, dual, gap), (floor, floor, floor))
+
+
+# offslot's numbers at cond(W) 1e9-1e11: OSQP "converged" with a dual residual of 5.8e-2
+OSQP_ILL = _residuals(1.95e-9, 5.83e-2, 4.63e-2)
+SDN_ILL = _residuals(7.2e-9, 6.7e-8, 2.7e-4)
+
+
+def test_less_accurate_needs_a_residual_well_beyond_and_none_the_other_way():
+    assert less_accurate(OSQP_ILL, SDN_ILL) and not less_accurate(SDN_ILL, OSQP_ILL)
+    # each worse on one residual: neither is the less accurate
+    mixed = _residuals(1e-3, 1e-9, 1e-9)
+    assert not less_accurate(mixed, OSQP_ILL) and not less_accurate(OSQP_ILL, mixed)
+    # within the accuracy floor, or within the factor: rounding, not a difference
+    assert not less_accurate(_residuals(9e-7, 0.0, 0.0), _residuals(1e-15, 0.0, 0.0))
+    assert not less_accurate(_residuals(5e-3, 0.0, 0.0), _residuals(1e-3, 0.0, 0.0))
+    # a floor of ROUNDING x the QP's magnitude: DAQP's 2.5e-6 at ||W x|| 1e7 is rounding
+    assert not less_accurate(_residuals(0.0, 2.5e-6, 1e-6, floor=1e-5), SDN_ILL)
+    unusable = Residuals((np.inf,) * 3, (ACCURACY,) * 3, False)
+    assert less_accurate(unusable, SDN_ILL) and not less_accurate(SDN_ILL, unusable)
+
+
+def test_residuals_are_the_tables_and_infinite_for_a_non_finite_answer():
+    qp = QP(W=np.eye(2), c=[-3.0, 1.0], E=np.eye(2), l=[-1.0, -1.0], h=[1.0, 1.0])
+    exact = get_solver("osqp").solve(qp)
+    found = residuals(qp, exact)
+    assert found.finite and max(found.values) < 1e-9
+    assert found.floors == (ACCURACY, ACCURACY, ACCURACY)  # a QP of magnitude 1
+    exact.x = np.array([np.nan, 0.0])
+    assert not residuals(qp, exact).finite and residuals(qp, exact).values[0] == np.inf
+
+
+def test_same_qps_judges_the_reference_on_every_qp():
+    qp = QP(W=np.eye(2), c=[-3.0, 1.0], E=np.eye(2), l=[-1.0, -1.0], h=[1.0, 1.0])
+    exact = get_solver("osqp").solve(qp)
+    off = get_solver("osqp").solve(qp)
+    off.x = off.x + np.array([0.0, 1e-3])  # W x + c - E' z = 1e-3: a dual residual
+    for reference, worse in ((exact, 0), (off, 6)):
+        judged = ReferenceTally("osqp")
+        hook = SameQPs({"sdn": {}, "osqp": {}}, judged)
+        for step in range(3):
+            for robot in ("a", "b"):
+                hook(robot, step, qp, reference)
+        assert judged.qps == 6 and judged.less_accurate_than == {"sdn": worse, "osqp": worse}
+        assert judged.max_dual_residual == pytest.approx(1e-3 if worse else 0.0, abs=1e-9)
+        assert judged.beyond_accuracy == worse
+    note = reference_note(judged.summary(), lambda v: f"{v:.2e}")
+    assert "LESS ACCURATE than sdn's on 6, osqp's on 6 of the 6 QPs" in note
+    assert "dual res. 1.00e-03" in note and "--reference sdn" in note
+
+
+@pytest.fixture(scope="module")
+def ill_conditioned(tmp_path_factory):
+    """offslot linearised about u(k-1) held: MPC QPs of cond(W) 1e9-1e11."""
+    path = tmp_path_factory.mktemp("ill") / "offslot-hold.yaml"
+    path.write_text(OFFSLOT.read_text() + "mpc: {linearise: hold}\n")
+    return path
+
+
+def test_a_reference_less_accurate_than_the_sdn_is_said_so(ill_conditioned):
+    # OSQP counts answers off by 1e-2 as converged here (its relative test); the table's
+    # max |x-x_ref| then showed the SDN 3e-2 "off" with nothing saying whose error it was
+    pytest.importorskip("daqp")
+    result = invoke("compare", ill_conditioned, "--solvers", "sdn", "--steps", 60, "--json")
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    judged, sdn = data["reference_accuracy"], data["solvers"]["sdn"]
+    assert data["reference"] == judged["solver"] == "osqp"  # the default is kept
+    assert judged["options"]["eps_abs"] == judged["options"]["eps_rel"] == 1e-9  # tight
+    assert judged["qps"] == sdn["qps"] == 180
+    assert judged["less_accurate_than"]["sdn"] > 0
+    assert judged["max_dual_residual"] > 1e4 * sdn["max_dual_residual"]
+    assert sdn["max_input_diff"] > 1e-3  # the reference's error, as the note says
+    table = invoke("compare", ill_conditioned, "--solvers", "sdn", "--steps", 60)
+    text = " ".join(table.output.split())
+    assert "reference osqp (audit_tol=1e-07, eps_abs=1e-09, eps_rel=1e-09" in text
+    assert f"LESS ACCURATE than sdn's on {judged['less_accurate_than']['sdn']} of the 180" in text
+    # an exact active-set reference: the SDN within 1e-6 and nothing said against DAQP
+    result = invoke(
+        "compare", ill_conditioned, "--solvers", "sdn", "--reference", "daqp", "--steps", 60,
+        "--json",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert data["reference_accuracy"]["less_accurate_than"] == {"sdn": 0}
+    assert data["solvers"]["sdn"]["max_input_diff"] < 1e-6
+
+
+def test_an_accurate_reference_is_judged_and_cleared(compared):
+    data, _ = compared
+    judged = data["reference_accuracy"]
+    assert judged["solver"] == "osqp" and judged["qps"] == STEPS * 3
+    assert judged["not_converged"] == 0 and judged["qps_beyond_accuracy"] == 0
+    assert judged["less_accurate_than"] == {name: 0 for name in SOLVERS.split(",")}
+    assert 0 <= judged["max_dual_residual"] < ACCURACY
