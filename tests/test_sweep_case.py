@@ -6,12 +6,14 @@ import math
 import re
 
 import pytest
+import yaml
 from sweep_helpers import direct_figures, tight_torques, write_sweep
 
 from formcli.log_reader import read_log
 from formcli.sweep.case import METRIC_COLUMNS, run_case
 from formcli.sweep.spec import read_sweep
 
+TIGHT = {"min": [-0.05, -0.05], "max": [0.05, 0.05]}  # N·m: binds at the start
 REL = 1e-9  # same code, other process: equal up to this relative tolerance
 
 
@@ -101,3 +103,26 @@ def test_chunks_share_a_task_and_keep_every_case_apart():
     rows = run_cases([7, 8], [good, bad])
     assert [r["status"] for r in rows] == ["completed", "error"]
     assert rows[0]["wall_s"] > 0 and rows[1]["message"]
+
+
+def test_a_case_counts_the_qps_a_fallback_solved_as_not_converged(tmp_path):
+    # 3 explicit-Euler steps fall short whenever a torque limit binds; OSQP then solves the
+    # QP and its answer is the record: the row still counts the SDN's failure, as `inspect`
+    text = yaml.safe_dump(
+        {
+            "name": "falls-short",
+            "robots": [{"name": "solo", "initial_state": {"speed": 0.3}}],
+            "leader_reference": {"type": "line", "speed": 1.0},
+            "mpc": {"horizon": 10, "control_horizon": 2, "torque_limits": TIGHT},
+            "simulation": {"dt": 0.05, "duration": 1.0},
+            "solver": {
+                "name": "sdn",
+                "options": {"method": "euler", "max_iter": 3},
+                "on_failure": {"fallback": "osqp"},
+            },
+        }
+    )
+    row = run_case(0, text)
+    stats = direct_figures(tmp_path, text, "falls-short")["solver_stats"]
+    assert row["not_converged"] == stats["not_converged"] == stats["policy_uses"]["fallback:osqp"]
+    assert row["not_converged"] > 0
