@@ -206,6 +206,14 @@ def test_summarize(tmp_path: Path) -> None:
     assert stats["not_converged"] == sum(not x.converged for x in solves) == 12
 
 
+def _written(path: Path, info: RunInfo, steps: list[StepRecord]) -> Path:
+    """``path``, a log of ``steps``."""
+    with RunLogWriter(path, info) as writer:
+        for step in steps:
+            writer.write_step(step)
+    return path
+
+
 def test_summarize_counts_failure_policy_uses(tmp_path: Path) -> None:
     info = make_info(6)
     steps = []
@@ -217,10 +225,7 @@ def test_summarize_counts_failure_policy_uses(tmp_path: Path) -> None:
             for i, r in enumerate(step.robots)
         )
         steps.append(replace(step, robots=robots))
-    path = tmp_path / "policies.mcap"
-    with RunLogWriter(path, info) as writer:
-        for step in steps:
-            writer.write_step(step)
+    path = _written(tmp_path / "policies.mcap", info, steps)
     uses = summarize(read_log(path))["solver_stats"]["policy_uses"]
     assert uses == {"fallback:osqp": 1, "hold": 2}
 
@@ -239,10 +244,7 @@ def test_summarize_counts_an_answer_a_fallback_gave_as_not_converged(tmp_path: P
             solve = replace(solve, status="max_iter", converged=False, policy="hold")
         robots = tuple(replace(r, solve=solve) if i == 1 else r for i, r in enumerate(step.robots))
         steps.append(replace(step, robots=robots))
-    path = tmp_path / "fallback.mcap"
-    with RunLogWriter(path, info) as writer:
-        for step in steps:
-            writer.write_step(step)
+    path = _written(tmp_path / "fallback.mcap", info, steps)
     stats = summarize(read_log(path))["solver_stats"]
     assert stats["not_converged"] == 2
     assert stats["policy_uses"] == {"fallback:osqp": 1, "hold": 1}
@@ -262,10 +264,7 @@ def test_summarize_leaves_out_robots_skipped_by_an_abort(
         *(replace(r, solve=replace(skipped, policy=skipped_policy)) for r in last.robots[1:]),
     )
     steps[-1] = replace(last, robots=robots)
-    path = tmp_path / "aborted.mcap"
-    with RunLogWriter(path, info) as writer:
-        for step in steps:
-            writer.write_step(step)
+    path = _written(tmp_path / "aborted.mcap", info, steps)
     stats = summarize(read_log(path))["solver_stats"]
     assert stats["not_converged"] == 1
     assert stats["policy_uses"] == {"abort": 1}

@@ -107,20 +107,24 @@ def test_hold_applies_the_previous_torques_and_counts_every_use():
     assert loop.summary()["policy_uses"] == {"hold": 10}
 
 
+# The explicit-Euler network stops after 3 steps: short of its tolerance whenever a torque
+# limit binds, QPs that OSQP solves.
+FALLS_SHORT = {
+    "name": "falls-short",
+    "robots": [{"name": "solo", "initial_state": {"speed": 0.3}}],
+    "leader_reference": {"type": "line", "speed": 1.0},
+    "mpc": {
+        "horizon": 10,
+        "control_horizon": 2,
+        "torque_limits": {"min": [-0.05, -0.05], "max": [0.05, 0.05]},
+    },
+    "simulation": {"dt": 0.05, "duration": 1.0},
+    "solver": {"name": "sdn", "options": {"method": "euler", "max_iter": 3}},
+}
+
+
 def test_fallback_solves_what_the_primary_cannot():
-    # The explicit-Euler network stops after 3 steps: short of its tolerance whenever a
-    # torque limit binds, which OSQP then solves.
-    base = {
-        "robots": [{"name": "solo", "initial_state": {"speed": 0.3}}],
-        "leader_reference": {"type": "line", "speed": 1.0},
-        "mpc": {
-            "horizon": 10,
-            "control_horizon": 2,
-            "torque_limits": {"min": [-0.05, -0.05], "max": [0.05, 0.05]},
-        },  # fmt: skip
-        "simulation": {"dt": 0.05, "duration": 1.0},
-    }
-    s = scenario({"fallback": "osqp"}, base=base, options={"method": "euler", "max_iter": 3})
+    s = scenario({"fallback": "osqp"}, base=FALLS_SHORT)
     loop = ClosedLoop(s)
     records = list(loop.run())
     policies = [r.robots[0].solve.policy for r in records]
@@ -332,22 +336,6 @@ def test_cli_non_finite_exits_3(tmp_path, monkeypatch):
     assert "step 0" in result.output and "not finite" in result.output
     log = read_log(out)
     assert log.result.status == "aborted" and log.steps == 0
-
-
-# A primary that fails whenever a torque limit binds (3 explicit-Euler steps) and a fallback
-# that solves those QPs: the summary counts the primary's failures under every policy.
-FALLS_SHORT = {
-    "name": "falls-short",
-    "robots": [{"name": "solo", "initial_state": {"speed": 0.3}}],
-    "leader_reference": {"type": "line", "speed": 1.0},
-    "mpc": {
-        "horizon": 10,
-        "control_horizon": 2,
-        "torque_limits": {"min": [-0.05, -0.05], "max": [0.05, 0.05]},
-    },
-    "simulation": {"dt": 0.05, "duration": 1.0},
-    "solver": {"name": "sdn", "options": {"method": "euler", "max_iter": 3}},
-}
 
 
 @pytest.mark.parametrize(
