@@ -23,7 +23,7 @@ from .formation_types import Convention
 from .rollout import njit
 
 _OFFSET_ANGLE = {"heading": 0.0, "lateral": np.pi / 2}
-_PAIR = np.array([-1, 0], dtype=np.int64)  # ``leaders`` of step_measures for a leader and its follower
+_PAIR = np.array([-1, 0], dtype=np.int64)  # step_measures' ``leaders`` of a leader and follower
 
 
 def offset_angle(convention: Convention) -> float:
