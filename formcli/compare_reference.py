@@ -29,6 +29,7 @@ import numpy as np
 
 from .solvers import QP, Result, dual_residual, duality_gap, primal_residual
 from .solvers.reference import kkt_scales
+from .wording import counted
 
 #: Residuals at or below this (absolute, each in its own units: row units, cost per
 #: variable unit, cost units) never make an answer the less accurate one.
@@ -153,7 +154,8 @@ def reference_note(block: dict[str, Any], fmt: Any) -> str:
     )
     text = (
         f"reference {name}" + (f" ({options})" if options else "") + ", judged by the same "
-        f"residuals on its own answers: not converged {block['not_converged']} of {qps} QPs, "
+        f"residuals on its own answers: not converged {block['not_converged']} of "
+        f"{counted(qps, 'QP')}, "
         f"residuals beyond rounding on {block['qps_beyond_accuracy']}; worst primal res. "
         f"{fmt(block['max_primal_residual'])}, dual res. {fmt(block['max_dual_residual'])}, "
         f"duality gap {fmt(block['max_duality_gap'])}"
@@ -163,7 +165,8 @@ def reference_note(block: dict[str, Any], fmt: Any) -> str:
         return text + "; less accurate than no solver on any QP."
     counts = ", ".join(f"{s}'s on {n}" for s, n in worse.items())
     text = (
-        f"{text}. Its answer was LESS ACCURATE than {counts} of the {qps} QPs (a residual "
+        f"{text}. Its answer was LESS ACCURATE than {counts} of the {counted(qps, 'QP')} (a "
+        "residual "
         f"over {block['accuracy_factor']:g}x the solver's and beyond rounding, none of the "
         f"solver's so): on those QPs the differences from the reference (max |x-x_ref|, obj. "
         f"gap) include {name}'s own error"

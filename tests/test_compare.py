@@ -427,6 +427,12 @@ def test_an_accurate_reference_is_judged_and_cleared(compared):
 def test_counts_of_one_in_the_tables_and_notes_are_singular():
     from formcli.compare import _closed_loop_label, _unconverged_note
 
+    qp = QP(W=np.eye(1), c=[-3.0], E=np.eye(1), l=[-1.0], h=[1.0])
+    judged = ReferenceTally("osqp")
+    SameQPs({"osqp": {}}, judged)("a", 0, qp, get_solver("osqp").solve(qp))
+    note = reference_note(judged.summary(), lambda v: f"{v:.2e}")
+    assert "not converged 0 of 1 QP," in note and "1 QPs" not in note
+
     one = _unconverged_note("sdn", 1, 0.0)
     assert one.startswith("sdn: 1 answer that did not converge was applied as it came")
     many = _unconverged_note("sdn", 2, 0.0)
