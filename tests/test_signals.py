@@ -36,6 +36,9 @@ def test_restore_can_ignore_the_signals_while_the_process_exits():
 
 EXEC_INTERRUPTED = """
 import os, signal, sys, threading
+# (Python's own handler, even when this process inherited SIGINT ignored: a shell's
+# background job, `cmd &` without job control, starts that way)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 threading.Timer(0.2, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
 try:
     exec("while True: pass")  # as dataclasses and numba run generated code
