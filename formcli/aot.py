@@ -134,13 +134,16 @@ _ISA_FLAGS = re.compile(
 
 
 def cpu_features() -> list[str]:
-    """This CPU's instruction-set features (sorted): those numpy detects (``numpy:AVX2``, on
-    every system) and, on Linux, the instruction-set flags of ``/proc/cpuinfo``."""
+    """This CPU's instruction-set features (sorted): the single features numpy detects
+    (``numpy:AVX2``, on every system) and, on Linux, the instruction-set flags of
+    ``/proc/cpuinfo``."""
     try:
         from numpy._core._multiarray_umath import __cpu_features__
     except ImportError:  # numpy < 2
         from numpy.core._multiarray_umath import __cpu_features__
-    features = {f"numpy:{name}" for name, present in __cpu_features__.items() if present}
+    # (its groups, ``X86_V4``, ``AVX512_SKX``, ..., read False when NPY_DISABLE_CPU_FEATURES
+    # turns numpy's own kernels for them off; the single features are the CPU's)
+    features = {f"numpy:{name}" for name, on in __cpu_features__.items() if on and "_" not in name}
     try:
         with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as cpuinfo:
             for line in cpuinfo:

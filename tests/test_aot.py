@@ -146,6 +146,22 @@ def test_cpu_features_are_instruction_sets_only():
     features = aot.cpu_features()
     assert any(f.startswith("numpy:") for f in features)
     assert not {"hypervisor", "pti", "tsc_known_freq", "arch_capabilities"} & set(features)
+    # numpy's dispatch groups read False when NPY_DISABLE_CPU_FEATURES turns them off
+    assert not any(f.startswith("numpy:") and "_" in f[6:] for f in features)
+
+
+def test_numpys_disabled_kernels_do_not_change_the_cpus_features():
+    """``NPY_DISABLE_CPU_FEATURES`` (tests/test_cpu_features.py) turns numpy's own AVX-512
+    kernels off, not the CPU's: the build stays usable under it."""
+    code = "import json; from formcli import aot; print(json.dumps(aot.cpu_features()))"
+    seen = []
+    for disabled in ("", "X86_V4 AVX512_ICL AVX512_SPR"):
+        env = dict(os.environ, NPY_DISABLE_CPU_FEATURES=disabled)
+        done = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+        )
+        seen.append(json.loads(done.stdout.splitlines()[-1]))
+    assert seen[0] == seen[1]
 
 
 def test_checked_refuses_what_the_extension_would_misread():
