@@ -53,7 +53,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -288,7 +288,7 @@ class ClosedLoop:
             predictions, finite, results, shown = self._solve_levels(own, u_prev, du0, references)
             ready = len(agents) if finite.all() else int(np.argmin(finite))
         context = _StepContext(
-            shown, formation.step_measures(states, fleet.leaders, fleet.offset).tolist()
+            shown, formation.step_measures(states, fleet.leaders, fleet.offset).tolist(), u_prev
         )
         records: list[RobotStep] = []
         torques = np.empty((len(agents), INPUT_SIZE))
@@ -520,6 +520,11 @@ class ClosedLoop:
             )
         abort_record = self._record(index, agent.controller.u_prev.copy(), result, context, "abort")
         rest = [self._skipped(other, context) for other in range(index + 1, len(self.agents))]
+        # (the robots concluded before it keep their solver reports, but none of their new
+        # torques is applied: their records hold the torques of the step before)
+        records = [
+            replace(r, torque=context.torques_before[i].copy()) for i, r in enumerate(records)
+        ]
         raise SolverFailed(
             f"{self._where(agent)}: {failed}; solver.on_failure is abort, so the run stops "
             f"and nothing of this step is applied.{hint}",
@@ -678,6 +683,7 @@ class _StepContext(NamedTuple):
 
     references: np.ndarray  # (R, N + 1, 3), ClosedLoop.references()
     measured: list  # R pairs: formation distance (m) and angle (rad), NaN for a root
+    torques_before: np.ndarray  # (R, 2): every robot's torques before this step (N m)
 
 
 @dataclass

@@ -188,3 +188,31 @@ def test_an_abort_never_suggests_the_failing_solver_as_its_fallback(solver, sugg
     assert f"{solver} did not solve the QP" in message
     assert f"solver.on_failure: hold or {{fallback: {suggested}}}." in message
     assert f"{{fallback: {solver}}}" not in message
+
+
+def test_an_abort_applies_nothing_of_its_step_and_its_record_says_so():
+    """The leader's QP is solved, then a follower's is not (the explicit-Euler network,
+    short of its tolerance): the aborted step's record keeps every robot's torques of the
+    step before, not the leader's new answer, which was never applied; the leader's solver
+    report stays."""
+    data = {
+        "robots": [
+            {"name": "leader", "initial_state": {"speed": 0.85}, "initial_torque": [0.01, 0.02]},
+            {"name": "f", "initial_state": {"x": -1.4, "y": 2.61, "heading_deg": 25.0}},
+        ],
+        "formation": {"followers": [{"name": "f", "leader": "leader", "distance": 2.1,
+                                      "angle_deg": 16.7}]},
+        "simulation": {"dt": 0.05, "duration": 1.0},
+        "solver": {"name": "sdn", "options": {"method": "euler"}},
+    }  # fmt: skip
+    loop = ClosedLoop(Scenario.model_validate(data))
+    applied = [np.array([[0.01, 0.02], [0.0, 0.0]])]  # the torques before step 0
+    with pytest.raises(SolverFailed) as info:
+        for record in loop.run():
+            applied.append(np.array([robot.torque for robot in record.robots]))
+    leader, follower = info.value.record.robots
+    assert info.value.step == len(applied) - 1 and info.value.robot == "f"
+    assert leader.solve.converged and leader.solve.status == "solved"
+    np.testing.assert_array_equal(leader.torque, applied[-1][0])
+    np.testing.assert_array_equal(follower.torque, applied[-1][1])
+    assert follower.solve.policy == "abort"
