@@ -18,7 +18,9 @@ says why. Reasons:
 - no build (no C compiler at install, or a source checkout without ``pip install``);
 - a kernel source file changed since the build (an editable install being edited: the
   extension holds a digest of its sources, :data:`RECORD`);
-- a CPU without every feature of the machine that built it (a copied environment).
+- a CPU without every instruction-set feature of the machine that built it (a copied
+  environment); the record is read from the extension's file, so none of its code runs
+  before this is checked.
 
 The extension's functions check no types. :func:`checked` wraps those called once per control
 step so that an argument of another dtype, dimension or memory layout raises ``TypeError``
@@ -40,7 +42,7 @@ from typing import Any
 #: The kernels the extension holds: name -> (module that defines it, argument types, result
 #: type). ``f8``, ``i8`` and ``b1`` are float64, int64 and bool scalars; ``f8[2]`` is a
 #: C-contiguous float64 array of 2 dimensions. They are the only types the callers use
-#: (``tests/test_kernels.py`` checks the closed loop's calls against them).
+#: (``tests/test_aot.py`` checks numba's compiled signatures against them).
 KERNELS: dict[str, tuple[str, tuple[str, ...], str]] = {
     "step_qps": (
         "formcli.rollout",
@@ -87,7 +89,8 @@ SOURCES = ("rollout.py", "formation.py", "solvers/sdn_kernel.py", "aot.py", "aot
 
 #: The extension's function that returns the build's record, a JSON object: ``sources``
 #: (:func:`source_digest` at the build) and ``cpu`` (the building machine's
-#: :func:`cpu_features`). :func:`load` reads it from the file (:func:`_read_record`).
+#: :func:`cpu_features`). Exporting it keeps the record's text in the file, where
+#: :func:`load` reads it (:func:`_read_record`) without calling the extension.
 RECORD = "_build_record"
 
 _PACKAGE = Path(__file__).resolve().parent
