@@ -129,7 +129,7 @@ class _CompileClock:
 _CHILD = "from formcli.solvers.sdn import compile_kernel; compile_kernel()"
 
 
-def _cores() -> int:
+def usable_cores() -> int:
     """CPUs this process may run on."""
     try:
         return len(os.sched_getaffinity(0))
@@ -145,7 +145,7 @@ def _background_wanted() -> bool:
     wanted = os.environ.get("FORMCLI_BACKGROUND_COMPILE", "")
     if wanted in ("0", "1"):
         return wanted == "1"
-    cores = _cores()
+    cores = usable_cores()
     try:
         load = os.getloadavg()[0]
     except (AttributeError, OSError):  # pragma: no cover - no load average (Windows)

@@ -230,6 +230,6 @@ def test_the_background_compile_runs_when_a_cpu_is_idle_or_when_asked(
     monkeypatch, setting, cores, load, wanted
 ):
     monkeypatch.setenv("FORMCLI_BACKGROUND_COMPILE", setting)
-    monkeypatch.setattr(kernels, "_cores", lambda: cores)
+    monkeypatch.setattr(kernels, "usable_cores", lambda: cores)
     monkeypatch.setattr(kernels.os, "getloadavg", lambda: (load, load, load))
     assert kernels._background_wanted() is wanted

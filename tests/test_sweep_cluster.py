@@ -7,6 +7,7 @@ the figures of `formcli run` on the same case's scenario.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -17,7 +18,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
-from cli_helpers import invoke
+from cli_helpers import assert_user_error, invoke
 from sweep_helpers import direct_figures, write_sweep
 from test_sweep_case import assert_matches_direct_run
 
@@ -154,3 +155,89 @@ def test_an_unreachable_scheduler_is_a_user_error(tmp_path):
     assert result.exit_code == 2, result.output
     assert "cannot connect" in result.output
     assert not (tmp_path / "out").exists()
+
+
+# ----------------------------------------------- schedulers that are not (issue 24)
+
+
+def _sweep_in_thread(args: list, limit_s: float):
+    """``invoke(*args)`` in a thread; its result, or None when it did not end in ``limit_s``
+    (a hang must fail the test, not the suite)."""
+    import threading
+
+    results = []
+    thread = threading.Thread(target=lambda: results.append(invoke(*args)), daemon=True)
+    thread.start()
+    thread.join(limit_s)
+    return results[0] if results else None
+
+
+def test_a_scheduler_port_that_never_answers_is_an_error_in_bounded_time(tmp_path, monkeypatch):
+    import socket
+
+    from formcli.sweep import runner
+
+    monkeypatch.setattr(runner, "SCHEDULER_ANSWER_S", 2.0)
+    sweep_file = write_sweep(tmp_path, {"grid": {"mpc.horizon": [10]}})
+    with socket.socket() as silent:  # the kernel accepts connections; nobody answers
+        silent.bind(("127.0.0.1", 0))
+        silent.listen(8)
+        port = silent.getsockname()[1]
+        out = tmp_path / "out"
+        result = _sweep_in_thread(
+            ["sweep", sweep_file, "--out", out, "--scheduler", f"tcp://127.0.0.1:{port}"], 60
+        )
+    assert result is not None, "the sweep still waited after 60 s"
+    assert_user_error(result, f"tcp://127.0.0.1:{port}: no answer within 2 s")
+    assert not out.exists()
+
+
+def test_a_scheduler_address_of_an_http_server_is_an_error(tmp_path):
+    import socket
+    import threading
+
+    def answer_http(server: socket.socket) -> None:
+        # what a web server says to bytes that are not HTTP, at once
+        with contextlib.suppress(OSError):
+            while True:
+                conn, _ = server.accept()
+                with conn:
+                    conn.recv(65536)
+                    conn.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n")
+
+    sweep_file = write_sweep(tmp_path, {"grid": {"mpc.horizon": [10]}})
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen(8)
+        threading.Thread(target=answer_http, args=(server,), daemon=True).start()
+        port = server.getsockname()[1]
+        out = tmp_path / "out"
+        result = _sweep_in_thread(
+            ["sweep", sweep_file, "--out", out, "--scheduler", f"127.0.0.1:{port}"], 60
+        )
+    assert result is not None, "the sweep still waited after 60 s"
+    assert_user_error(result, "is not a Dask scheduler")
+    assert "MemoryError" not in result.output and not out.exists()
+
+
+@pytest.mark.parametrize(
+    "address", ["ucx://127.0.0.1:8786", "tls://127.0.0.1:8786", "inproc://x", "ws://h:1"]
+)
+def test_unsupported_scheduler_protocols_are_refused_by_name(tmp_path, address):
+    sweep_file = write_sweep(tmp_path, {"grid": {"mpc.horizon": [10]}})
+    out = tmp_path / "out"
+    result = invoke("sweep", sweep_file, "--out", out, "--scheduler", address)
+    scheme = address.split("://")[0]
+    assert_user_error(result, f"the protocol {scheme}:// is not supported", "tcp://HOST:PORT")
+    assert not out.exists()
+
+
+def test_more_workers_than_cores_needs_oversubscribe(tmp_path, monkeypatch):
+    from formcli import kernels
+
+    monkeypatch.setattr(kernels, "usable_cores", lambda: 2)
+    sweep_file = write_sweep(tmp_path, {"grid": {"mpc.horizon": [10]}})
+    out = tmp_path / "out"
+    result = invoke("sweep", sweep_file, "--out", out, "--workers", "1000")
+    assert_user_error(result, "--workers 1000: this machine has 2 cores", "--oversubscribe")
+    assert not out.exists()

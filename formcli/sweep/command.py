@@ -54,6 +54,13 @@ def sweep_command(
             show_default="the number of cores",
         ),
     ] = None,
+    oversubscribe: Annotated[
+        bool,
+        typer.Option(
+            "--oversubscribe",
+            help="Allow --workers above the number of cores (each worker is a process).",
+        ),
+    ] = False,
     resume: Annotated[
         bool, typer.Option("--resume", help="Run only the cases missing from DIR's results.")
     ] = False,
@@ -73,8 +80,9 @@ def sweep_command(
     --logs, DIR/logs/case-NNNN.mcap; prints a summary table.
     """
     from ..console import err_console
+    from ..kernels import usable_cores
     from .results import read_results
-    from .runner import connect, run_sweep
+    from .runner import check_scheduler_address, connect, run_sweep
     from .spec import read_sweep
 
     if logs not in ("none", "failed", "all"):
@@ -83,6 +91,18 @@ def sweep_command(
         raise fail(
             "--workers sets the size of the local cluster; with --scheduler the cluster's own "
             "workers run the cases: give one of the two"
+        )
+    if scheduler is not None:
+        try:
+            check_scheduler_address(scheduler)
+        except UserError as exc:
+            raise fail(str(exc)) from None
+    cores = usable_cores()
+    if workers is not None and workers > cores and not oversubscribe:
+        raise fail(
+            f"--workers {workers}: this machine has {counted(cores, 'core')}; each worker is a "
+            f"process of its own (about 100 MB), so more workers than cores only share them. "
+            f"Give --workers {cores} or less, or add --oversubscribe to start {workers} anyway"
         )
     if resume and force:
         raise fail("--resume keeps DIR's results and --force replaces them: give one of the two")

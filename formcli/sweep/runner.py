@@ -19,7 +19,6 @@ from __future__ import annotations
 import contextlib
 import itertools
 import logging
-import os
 import signal
 import threading
 import time
@@ -32,6 +31,7 @@ from typing import Any
 
 from ..console import progress_bar
 from ..errors import UserError
+from ..kernels import usable_cores
 from . import case as case_module
 from .layout import log_path
 from .results import ResultsWriter, make_row, schema
@@ -39,6 +39,15 @@ from .spec import Sweep
 
 WORKER_WAIT_S = 60.0
 """How long to wait for a first worker of an external scheduler."""
+
+SCHEDULER_ANSWER_S = 20.0
+"""How long an external scheduler has to accept the connection and answer who it is (s); a
+port that accepts and never answers is an error after this time, not a hang."""
+
+SCHEDULER_PROTOCOLS = ("tcp",)
+"""The address schemes ``--scheduler`` takes (``HOST:PORT`` is ``tcp://HOST:PORT``).
+``tls://`` needs certificates and ``ucx://`` a UCX installation that a sweep's command line
+cannot configure; ``inproc://`` is another process's memory."""
 
 LOCAL_WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
 """Dask settings of the local cluster's workers (a remote cluster keeps its own)."""
@@ -105,7 +114,7 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[Any]:
             stack.enter_context(dask.config.set(LOCAL_WORKER_CONFIG))
             with _ignoring_sigint():  # the workers inherit it: Ctrl-C is the client's
                 cluster = LocalCluster(
-                    n_workers=workers or os.cpu_count() or 1,
+                    n_workers=workers or usable_cores(),
                     threads_per_worker=1,
                     processes=True,
                     host="127.0.0.1",
@@ -135,12 +144,86 @@ def _ignoring_sigint() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
+def check_scheduler_address(scheduler: str) -> str:
+    """``scheduler`` as a ``tcp://HOST:PORT`` address.
+
+    Raises
+    ------
+    UserError
+        Another protocol (named in the message), or no host and port.
+    """
+    scheme, sep, rest = scheduler.partition("://")
+    if not sep:
+        scheme, rest = "tcp", scheduler
+    if scheme.lower() not in SCHEDULER_PROTOCOLS:
+        raise UserError(
+            f"--scheduler {scheduler}: the protocol {scheme}:// is not supported; give the "
+            "scheduler's tcp://HOST:PORT address (`dask scheduler` prints it)"
+        )
+    host, colon, port = rest.rpartition(":")
+    if not colon or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise UserError(
+            f"--scheduler {scheduler}: expected tcp://HOST:PORT with a port from 1 to 65535"
+        )
+    return f"tcp://{rest}"
+
+
+def _identify(address: str) -> None:
+    """Ask the process at ``address`` who it is, within :data:`SCHEDULER_ANSWER_S` in all; a
+    ``distributed.Client`` would wait forever for a port that accepts and never answers, and
+    a server of another protocol (HTTP) can answer bytes that it reads as a frame of EiB.
+
+    Raises
+    ------
+    UserError
+        No answer within the time, no connection, or an answer that is not a Dask
+        scheduler's.
+    """
+    import asyncio
+
+    from distributed.comm import connect
+
+    timeout_s = SCHEDULER_ANSWER_S
+
+    async def identity() -> Any:
+        # refused connections are retried until this timeout: before the whole wait's end,
+        # so that a port nothing listens on reads as "cannot connect"
+        comm = await connect(address, timeout=0.75 * timeout_s)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    try:
+        answer = asyncio.run(asyncio.wait_for(identity(), timeout_s))
+    except (TimeoutError, asyncio.TimeoutError):
+        raise UserError(
+            f"--scheduler {address}: no answer within {timeout_s:g} s; is a Dask "
+            "scheduler listening there (`dask scheduler` prints its tcp://HOST:PORT)?"
+        ) from None
+    except OSError as exc:
+        raise UserError(
+            f"--scheduler {address}: cannot connect ({exc}); start it with `dask scheduler` "
+            "and give its tcp://HOST:PORT address"
+        ) from None
+    except (Exception, MemoryError) as exc:  # another protocol's bytes read as Dask frames
+        answer = exc
+    if not (isinstance(answer, dict) and answer.get("type") == "Scheduler"):
+        raise UserError(
+            f"--scheduler {address}: the server there is not a Dask scheduler (it answered "
+            "something else); give the address `dask scheduler` prints"
+        )
+
+
 def _remote(scheduler: str) -> Any:
     """A client of an existing scheduler with at least one worker that can run cases."""
     from distributed import Client
 
+    address = check_scheduler_address(scheduler)
+    _identify(address)
     try:
-        client = Client(scheduler, timeout="10s")
+        client = Client(address, timeout=f"{SCHEDULER_ANSWER_S:g}s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise UserError(
             f"--scheduler {scheduler}: cannot connect ({exc}); start it with `dask scheduler` "
