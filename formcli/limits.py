@@ -48,3 +48,29 @@ leaves the QP's answer without a correct digit and the SDN's Cholesky factorisat
 FLOP_RATE = 2e9
 """Floating-point operations per second assumed to state how long a step would take (one
 core of a laptop running the compiled kernels; a faster machine divides the time)."""
+
+MAX_SEED = 2**63 - 1
+"""Largest random seed (noise, disturbance, a sweep's draws and case seeds): seeds are
+64-bit integers in the log and in a sweep's results."""
+
+MAX_HORIZON = 10**12
+"""Longest prediction horizon N (steps): a much shorter one is refused as too large to run
+(by its memory and work, stated); this bound keeps N and the steps it looks at 64-bit
+integers."""
+
+MAX_SQP_ITERATIONS = 1000
+"""Most QPs per control step (``mpc.sqp_iterations``)."""
+
+ROBOT_RANGES = {
+    "mass": (1e-3, 1e5),
+    "wheel_radius": (1e-4, 10.0),
+    "half_axle": (1e-4, 10.0),
+    "inertia": (1e-9, 1e7),
+}
+"""Physical range of each robot constant (kg, m, m, kg·m²), nominal and plant alike: from a
+1 g micro-robot with 0.1 mm wheels to a 100 t vehicle of 10 m wheels and axle (docs/SCENARIOS.md
+says why). Outside them the model's gains under- or overflow double precision."""
+
+R_RANGE = (1e-9, 1e9)
+"""Range of each torque-increment weight ``mpc.R`` (1/(N·m)²): R keeps the QP strictly
+convex, and its ratio to the pose weights sets the Hessian's conditioning."""

@@ -95,6 +95,10 @@ from .problem import QP, Result, block_of
 
 METHODS = ("implicit", "euler")
 
+MAX_ITER = 10**9
+"""Largest ``max_iter``: the compiled kernels count iterations in 64-bit integers, and a
+billion network steps of one QP already take hours."""
+
 
 def _check_options(
     method: object, atol: object, rtol: object, max_iter: object, dt0: object
@@ -140,6 +144,8 @@ def _option_problem(name: str, value: object) -> tuple[type[Exception], str] | N
             return TypeError, f"max_iter must be a whole number (found {value!r})"
         if value < 1:
             return ValueError, f"max_iter must be at least 1 (found {value!r})"
+        if value > MAX_ITER:
+            return ValueError, f"max_iter must be at most {MAX_ITER:,} (found {value:.3g})"
         return None
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
         return TypeError, f"{name} must be a number (found {value!r})"

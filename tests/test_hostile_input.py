@@ -213,15 +213,48 @@ def test_huge_durations_read_short(tmp_path, duration, words):
 
 
 def test_robot_constants_whose_product_underflows(tmp_path):
+    # (the model's gains m r and r I were 0 in double precision; the ranges refuse both)
     text = _edit("mass: 2.0", "mass: 2e-300")
     text = _edit("wheel_radius: 0.05", "wheel_radius: 5e-302", text)
     path, result = _validate(tmp_path, text)
-    _one_error(result, path, "robots.0.mass: mass * wheel_radius is 0 in double precision")
+    assert_user_error(
+        result,
+        f"{path}:11:5: robots.0.mass: must be 0.001 to 100000 kg",
+        f"{path}:12:5: robots.0.wheel_radius: must be 0.0001 to 10 m",
+    )
 
 
 def test_robot_constants_that_overflow_the_qp(tmp_path):
-    path, result = _validate(tmp_path, _edit("mass: 2.0", "mass: 2e-300"))
+    # inside the physical range, yet the QP of this robot is singular
+    path, result = _validate(tmp_path, _edit("inertia: 1.0", "inertia: 1e-9"))
     _one_error(result, path, "robot 'leader' is numerically singular", "check the robot")
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "location", "words"),
+    [
+        ("mass: 2.0", "mass: 1e308", "robots.0.mass", "must be 0.001 to 100000 kg"),
+        ("inertia: 1.0", "inertia: 1e300", "robots.0.inertia", "must be 1e-09 to 1e+07 kg·m²"),
+        ("wheel_radius: 0.05", "wheel_radius: 1e300", "robots.0.wheel_radius", "0.0001 to 10 m"),
+        ("half_axle: 0.05", "half_axle: 1e-300", "robots.0.half_axle", "0.0001 to 10 m"),
+        ("R: [0.1, 0.1]", "R: [0.1, 1e-300]", "mpc.R.1", "must be 1e-09 to 1e+09"),
+        ("horizon: 20", "horizon: 10000000000000000000000", "mpc.horizon", "less than or equal"),
+        ("sqp_iterations: 1", "sqp_iterations: 10000000000", "mpc.sqp_iterations", "1000"),
+    ],
+)
+def test_physically_absurd_values_are_refused(tmp_path, old, new, location, words):
+    path, result = _validate(tmp_path, _edit(old, new))
+    _one_error(result, path, f"{location}: ", words)
+
+
+def test_every_shipped_scenario_is_inside_the_ranges():
+    from paths import ROOT
+
+    shipped = [*ROOT.glob("scenarios/*.yaml"), *ROOT.glob("benchmarks/*.yaml")]
+    assert len(shipped) >= 8
+    for scenario in shipped:
+        result = invoke("validate", scenario)
+        assert result.exit_code == 0, result.output
 
 
 def test_data_given_as_python_keeps_its_strings():

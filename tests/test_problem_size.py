@@ -124,12 +124,14 @@ def test_a_numerically_singular_first_qp_is_refused():
 def test_a_singular_qp_caused_by_a_robot_constant_is_located_at_it():
     mpc = _mpc(horizon=20, control_horizon=3, **PAPER_MPC)
     fine = Robot(name="a", initial_state={"speed": 0.85})
-    tiny = Robot(name="b", mass=1e-12, initial_state={"speed": 0.85})
+    # (inside the constants' physical range, docs/SCENARIOS.md)
+    tiny = Robot(name="b", inertia=1e-9, initial_state={"speed": 0.85})
     ((loc, message),) = conditioning_issues([fine, tiny], mpc, 0.05)
-    assert loc == ("robots", 1, "mass")  # not mpc.horizon, which the file may not have
+    assert loc == ("robots", 1, "inertia")  # not mpc.horizon, which the file may not have
     assert "robot 'b' is numerically singular" in message
-    assert "its mass 1e-12 kg is too extreme" in message and "default mass 2 kg" in message
-    assert "check the robot's mass" in message and "horizon" not in message
+    assert "its inertia 1e-09 kg·m² is too extreme" in message
+    assert "default inertia 1 kg·m²" in message
+    assert "check the robot's inertia" in message and "horizon" not in message
     # constants at their defaults: the horizon is the cause, as before
     ((loc, _),) = conditioning_issues(
         [fine], _mpc(horizon=10_000, control_horizon=3, **PAPER_MPC), 0.05
@@ -137,17 +139,17 @@ def test_a_singular_qp_caused_by_a_robot_constant_is_located_at_it():
     assert loc == ("mpc", "horizon")
 
 
-def test_validate_locates_a_singular_qp_at_the_robots_mass(tmp_path):
+def test_validate_locates_a_singular_qp_at_the_robots_constant(tmp_path):
     from cli_helpers import invoke
 
     path = tmp_path / "d5.yaml"
     path.write_text(
-        "name: d5\nrobots:\n  - name: leader\n    mass: 1e-12\n"
+        "name: d5\nrobots:\n  - name: leader\n    inertia: 1e-9\n"
         "simulation: {dt: 0.05, duration: 1.0}\n"
     )
     result = invoke("validate", path)
     assert result.exit_code == 2 and "Traceback" not in result.output
-    assert "d5.yaml:4:5: robots.0.mass: the first QP of robot 'leader'" in result.output
+    assert "d5.yaml:4:5: robots.0.inertia: the first QP of robot 'leader'" in result.output
 
 
 def test_the_check_is_of_the_qp_actually_built():

@@ -146,3 +146,62 @@ def test_a_sweep_seed_sets_each_case_s_perturbation_seeds(tmp_path):
     assert [varied.case_data(c)["noise"]["seed"] for c in varied.cases] == [3, 4]
     assert [varied.case_data(c)["disturbance"]["seed"] for c in varied.cases] == [9, 10]
     assert [varied.case_seed(c) for c in varied.cases] == [3, 4]
+
+
+# --------------------------------------------- values that overflow or are not typed (issue 24)
+
+_DRAW = {"robots.follower1.initial_state.x": {"uniform": [-1.0, 1.0]}}
+
+
+@pytest.mark.parametrize(
+    ("body", "location", "words"),
+    [
+        (
+            {"samples": {"n": 2, "seed": 2**70, "params": _DRAW}},
+            "samples.seed",
+            "less than or equal to 9223372036854775807",
+        ),
+        (
+            {"samples": {"n": 2, "seed": -1, "params": _DRAW}},
+            "samples.seed",
+            "greater than or equal to 0",
+        ),
+        ({"grid": {"noise.seed": [2**70]}}, "grid.noise.seed", "case 0"),
+        ({"grid": {"disturbance.seed": [2**70]}}, "grid.disturbance.seed", "case 0"),
+        (
+            {"grid": {"mpc.horizon": [20, 30]}, "seed": 2**63 - 1},
+            "seed",
+            "at most 9223372036854775806",
+        ),
+        ({"grid": {"solver.options.max_iter": [10**30]}}, "solver", "max_iter must be at most"),
+        (
+            {
+                "samples": {
+                    "n": 2,
+                    "params": {"robots.follower1.initial_state.x": {"uniform": [-1e308, 1e308]}},
+                }
+            },
+            "uniform",
+            "beyond double precision",
+        ),
+        ({"samples": {"n": "3", "params": _DRAW}}, "samples.n", "valid integer"),
+        (
+            {"samples": {"n": 2, "params": {"mpc.horizon": {"randint": ["10", "20"]}}}},
+            "randint.0",
+            "valid integer",
+        ),
+        (
+            {"samples": {"n": 2, "params": {"mpc.Q.0": {"normal": ["1", 0.1]}}}},
+            "normal.0",
+            "valid number",
+        ),
+        ({"grid": {"mpc.horizon": [20]}, "seed": "5"}, "seed", "valid integer"),
+        ({"grid": {"mpc.Q.00": [1.0]}}, "grid.mpc.Q.00", "'00' should be an index"),
+    ],
+)
+def test_values_that_overflow_or_have_another_type_are_errors(tmp_path, body, location, words):
+    sweep_file = write_sweep(tmp_path, body)
+    out = tmp_path / "out"
+    result = invoke("sweep", sweep_file, "--out", out)
+    assert_user_error(result, str(sweep_file), location, words)
+    assert "Traceback" not in result.output and not out.exists()

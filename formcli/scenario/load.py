@@ -22,7 +22,7 @@ from typing import Annotated, Any, Union, get_args, get_origin
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, Field, PositiveInt, TypeAdapter, ValidationError
+from pydantic import BaseModel, Field, TypeAdapter, ValidationError
 
 from .. import yaml_positions
 from ..errors import NAME_PATTERN, Problem, ScenarioError, problems_from_validation
@@ -39,7 +39,7 @@ from .checks import (
     reference_issues,
     torque_issues,
 )
-from .models import MPC, Follower, Limits, Robot, Scenario, Simulation, SolverOptions
+from .models import MPC, Follower, Horizon, Limits, Robot, Scenario, Simulation, SolverOptions
 
 
 class _Unusable(Exception):
@@ -94,8 +94,8 @@ def _torque_inputs_from_data(data: Any) -> tuple:
 
 
 def _horizon_inputs_from_data(data: Any) -> tuple:
-    horizon = _valid(PositiveInt | None, _raw(data, "mpc", "horizon"))
-    control_horizon = _valid(PositiveInt | None, _raw(data, "mpc", "control_horizon"))
+    horizon = _valid(Horizon | None, _raw(data, "mpc", "horizon"))
+    control_horizon = _valid(Horizon | None, _raw(data, "mpc", "control_horizon"))
     simulation = _valid(Simulation, _raw(data, "simulation", default={}))
     return horizon, control_horizon, simulation.dt
 
@@ -103,7 +103,7 @@ def _horizon_inputs_from_data(data: Any) -> tuple:
 def _reference_inputs_from_data(data: Any) -> tuple:
     reference = _valid(LeaderReference, _raw(data, "leader_reference", default={}))
     simulation = _valid(Simulation, _raw(data, "simulation", default={}))
-    horizon = _valid(PositiveInt | None, _raw(data, "mpc", "horizon"))
+    horizon = _valid(Horizon | None, _raw(data, "mpc", "horizon"))
     return reference, simulation, horizon or default_horizon(simulation.dt)
 
 

@@ -16,6 +16,7 @@ from collections.abc import Iterator, Sequence
 from typing import TYPE_CHECKING, Annotated, Any, Literal, Union
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     Discriminator,
     Field,
@@ -30,7 +31,17 @@ from pydantic import (
 
 from ..errors import NAME_PATTERN
 from ..formation_types import Convention
-from ..limits import MAX_DURATION, MAX_ROBOTS, MAX_STEPS, MIN_DT
+from ..limits import (
+    MAX_DURATION,
+    MAX_HORIZON,
+    MAX_ROBOTS,
+    MAX_SEED,
+    MAX_SQP_ITERATIONS,
+    MAX_STEPS,
+    MIN_DT,
+    R_RANGE,
+    ROBOT_RANGES,
+)
 from ..strict_types import SCENARIO_CONFIG, Pair, Quintuple, Triple
 from ..trajectory import LeaderReference, StraightQuadratic
 from ..verdict import Tolerance
@@ -81,15 +92,52 @@ class InitialState(_Model):
         return np.array([self.x, self.y, np.deg2rad(self.heading_deg), self.speed, self.omega])
 
 
+def _bounded(name: str, unit: str) -> Any:
+    """A float within ``ROBOT_RANGES[name]`` (both ends included), in ``unit``."""
+    low, high = ROBOT_RANGES[name]
+
+    def check(value: float) -> float:
+        if value <= 0:
+            raise ValueError(f"should be greater than 0 ({low:g} to {high:g} {unit})")
+        if not low <= value <= high:
+            raise ValueError(
+                f"must be {low:g} to {high:g} {unit}, the range of the robots this model is "
+                "for (docs/SCENARIOS.md)"
+            )
+        return value
+
+    return Annotated[
+        float, AfterValidator(check), Field(json_schema_extra={"minimum": low, "maximum": high})
+    ]
+
+
+def _range(name: str, unit: str) -> str:
+    low, high = ROBOT_RANGES[name]
+    return f"{low:g} to {high:g} ({unit})"
+
+
+Mass = _bounded("mass", "kg")
+WheelRadius = _bounded("wheel_radius", "m")
+HalfAxle = _bounded("half_axle", "m")
+Inertia = _bounded("inertia", "kg·m²")
+Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
+Horizon = Annotated[PositiveInt, Field(le=MAX_HORIZON)]
+"""A horizon (N or Nu) in steps."""
+
+
 class Plant(_Model):
     """Model mismatch: the constants of the simulated robot where they differ from the
     robot's nominal ones, which its controller keeps (``null``: the nominal value)."""
 
-    mass: PositiveFloat | None = Field(None, description="Simulated mass, > 0 (kg).")
-    wheel_radius: PositiveFloat | None = Field(None, description="Simulated wheel radius, > 0 (m).")
-    half_axle: PositiveFloat | None = Field(None, description="Simulated half axle, > 0 (m).")
-    inertia: PositiveFloat | None = Field(
-        None, description="Simulated moment of inertia, > 0 (kg·m²)."
+    mass: Mass | None = Field(None, description=f"Simulated mass, {_range('mass', 'kg')}.")
+    wheel_radius: WheelRadius | None = Field(
+        None, description=f"Simulated wheel radius, {_range('wheel_radius', 'm')}."
+    )
+    half_axle: HalfAxle | None = Field(
+        None, description=f"Simulated half axle, {_range('half_axle', 'm')}."
+    )
+    inertia: Inertia | None = Field(
+        None, description=f"Simulated moment of inertia, {_range('inertia', 'kg·m²')}."
     )
 
 
@@ -102,13 +150,17 @@ class Robot(_Model):
         description="Unique robot name (letters, digits, _ . -), used in topics and in "
         "formation. Required.",
     )
-    mass: PositiveFloat = Field(2.0, description="Mass m, > 0 (kg).")
-    wheel_radius: PositiveFloat = Field(0.05, description="Wheel radius r, > 0 (m).")
-    half_axle: PositiveFloat = Field(
-        0.05, description="Half the distance between the wheels b, > 0 (m)."
+    mass: Mass = Field(2.0, description=f"Mass m, {_range('mass', 'kg')}.")
+    wheel_radius: WheelRadius = Field(
+        0.05, description=f"Wheel radius r, {_range('wheel_radius', 'm')}."
     )
-    inertia: PositiveFloat = Field(
-        1.0, description="Moment of inertia I_z about the centre of mass, > 0 (kg·m²)."
+    half_axle: HalfAxle = Field(
+        0.05, description=f"Half the distance between the wheels b, {_range('half_axle', 'm')}."
+    )
+    inertia: Inertia = Field(
+        1.0,
+        description="Moment of inertia I_z about the centre of mass, "
+        f"{_range('inertia', 'kg·m²')}.",
     )
     initial_state: InitialState = Field(
         InitialState(),
@@ -125,27 +177,6 @@ class Robot(_Model):
         description="Model mismatch: the simulated robot's constants where they differ from "
         "the nominal ones above, which the controller keeps (null: the nominal value).",
     )
-
-    @model_validator(mode="after")
-    def _check_gains(self) -> Robot:
-        # The plant divides by m r and r I: products that underflow to 0 leave no usable
-        # model (each value is > 0 on its own, the gains are not finite numbers).
-        issues: list[Issue] = []
-        for field, product, label in (
-            ("mass", self.mass * self.wheel_radius, "mass * wheel_radius"),
-            ("inertia", self.wheel_radius * self.inertia, "wheel_radius * inertia"),
-        ):
-            if not product > 0:
-                issues.append(
-                    (
-                        (field,),
-                        f"{label} is 0 in double precision ({_num(self.mass)} kg, "
-                        f"{_num(self.wheel_radius)} m, {_num(self.inertia)} kg·m²): the torque "
-                        "gains of the model are not finite; use physical values",
-                    )
-                )
-        _raise("Robot", issues)
-        return self
 
     def params(self) -> RobotParams:
         """The nominal constants: the controller's model."""
@@ -350,13 +381,13 @@ class SoftOutputLimits(_Model):
 class MPC(_Model):
     """MPC settings shared by every robot."""
 
-    horizon: PositiveInt | None = Field(
+    horizon: Horizon | None = Field(
         None,
-        description="Prediction horizon N, >= 1 (steps), at any dt; null: 3 s of steps of "
-        "simulation.dt, round(3 / dt) (60 at dt = 0.05 s), what this robot needs to turn "
-        "toward a slot 0.8 m aside and back (docs/FORMATIONS.md).",
+        description=f"Prediction horizon N, 1 to {MAX_HORIZON:,} (steps), at any dt; null: 3 "
+        "s of steps of simulation.dt, round(3 / dt) (60 at dt = 0.05 s), what this robot "
+        "needs to turn toward a slot 0.8 m aside and back (docs/FORMATIONS.md).",
     )
-    control_horizon: PositiveInt | None = Field(
+    control_horizon: Horizon | None = Field(
         None,
         description="Nu, 1 <= Nu <= N: torque increments (moves) chosen, the torques held "
         "between and after them; null: 6, or N if shorter.",
@@ -388,17 +419,19 @@ class MPC(_Model):
         description="Extra weights on the last predicted state: the pose errors (in "
         "error_frame), speed and turn-rate errors, each >= 0.",
     )
-    sqp_iterations: PositiveInt = Field(
+    sqp_iterations: Annotated[PositiveInt, Field(le=MAX_SQP_ITERATIONS)] = Field(
         1,
-        description="QPs per control step: 1, the real-time iteration; more rebuilds the "
-        "step's QP about its new plan until it changes no torque by sqp_tolerance (QPs).",
+        description=f"QPs per control step, 1 to {MAX_SQP_ITERATIONS}: 1, the real-time "
+        "iteration; more rebuilds the step's QP about its new plan until it changes no torque "
+        "by sqp_tolerance (QPs).",
     )
     sqp_tolerance: PositiveFloat = Field(
         1e-4, description="A QP changing no torque by more than this ends the step (N·m)."
     )
     R: Pair = Field(
         (0.1, 0.1),
-        description="Diagonal weight of the [right, left] torque increments, each > 0 (1/(N·m)²).",
+        description="Diagonal weight of the [right, left] torque increments, each "
+        f"{R_RANGE[0]:g} to {R_RANGE[1]:g} (1/(N·m)²).",
     )
     torque_limits: Limits = Field(
         Limits(min=[-0.5, -0.5], max=[0.5, 0.5]),
@@ -498,6 +531,15 @@ class MPC(_Model):
                 )
                 for i, r in enumerate(value)
                 if r <= 0
+            ]
+            + [
+                (
+                    (i,),
+                    f"must be {R_RANGE[0]:g} to {R_RANGE[1]:g} (found {_num(r)}): R sets the "
+                    "QP's conditioning against the pose weights Q; scale R and Q together",
+                )
+                for i, r in enumerate(value)
+                if r > 0 and not R_RANGE[0] <= r <= R_RANGE[1]
             ],
         )
         return value
@@ -718,8 +760,8 @@ class Noise(_Model):
     heading_deg: NonNegativeFloat = Field(
         0.0, description="Standard deviation of the noise on the heading, >= 0 (deg)."
     )
-    seed: int = Field(
-        0, ge=0, description="Seed of the noise's random draws, >= 0 (integer, no unit)."
+    seed: Seed = Field(
+        0, description=f"Seed of the noise's random draws, 0 to {MAX_SEED} (integer, no unit)."
     )
 
 
@@ -734,8 +776,9 @@ class Disturbance(_Model):
     bias_nm: Pair = Field(
         (0.0, 0.0), description="Constant torque added to [right, left] wheels (N·m)."
     )
-    seed: int = Field(
-        0, ge=0, description="Seed of the disturbance's random draws, >= 0 (integer, no unit)."
+    seed: Seed = Field(
+        0,
+        description=f"Seed of the disturbance's random draws, 0 to {MAX_SEED} (integer, no unit).",
     )
 
 

@@ -40,7 +40,9 @@ def _item(items: list, part: str, where: str) -> int:
                 return i
         names = ", ".join(str(items[i]["name"]) for i in named)
         raise PathError(f"{where} has no item named '{part}' (names: {names})")
-    if part.isdigit() and int(part) < len(items):
+    # one spelling per item: 0, 12; not 00, 012 or other scripts' digits (two spellings of
+    # one path would vary one field twice)
+    if part.isascii() and part.isdigit() and part == str(int(part)) and int(part) < len(items):
         return int(part)
     raise PathError(
         f"{where} is a list of {counted(len(items), 'value')}: '{part}' should be an index "

@@ -37,18 +37,20 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import (
     BaseModel,
-    ConfigDict,
     Field,
     NonNegativeFloat,
     PositiveFloat,
     PositiveInt,
+    Strict,
     ValidationError,
     model_validator,
 )
 
 from .. import yaml_positions
 from ..errors import Problem, ScenarioError, SolverSetupError, UserError, problems_from_validation
+from ..limits import MAX_SEED
 from ..scenario import Scenario, read_scenario
+from ..strict_types import SCENARIO_CONFIG
 from ..text_input import InputFileError, read_text
 from ..wording import counted
 from . import paths
@@ -63,16 +65,24 @@ _SHOWN_CASES = 5  # invalid cases listed in full in an error
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+    # strict as the scenario's models: `n: "5"` or `randint: ["1", "5"]` are errors, not 5
+    model_config = SCENARIO_CONFIG
+
+
+Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
+"""A random seed: a 64-bit integer (the results' and the log's type)."""
 
 
 class Draw(_Model):
     """One random distribution; exactly one key."""
 
-    uniform: tuple[float, float] | None = None  # [low, high)
-    loguniform: tuple[PositiveFloat, PositiveFloat] | None = None  # log-uniform on [low, high)
-    normal: tuple[float, NonNegativeFloat] | None = None  # [mean, standard deviation]
-    randint: tuple[int, int] | None = None  # integers in [low, high], both included
+    uniform: Annotated[tuple[float, float], Strict(False)] | None = None  # [low, high)
+    # log-uniform on [low, high)
+    loguniform: Annotated[tuple[PositiveFloat, PositiveFloat], Strict(False)] | None = None
+    # [mean, standard deviation]
+    normal: Annotated[tuple[float, NonNegativeFloat], Strict(False)] | None = None
+    # integers in [low, high], both included
+    randint: Annotated[tuple[int, int], Strict(False)] | None = None
     choice: Annotated[list[Any], Field(min_length=1)] | None = None  # equally likely values
 
     @model_validator(mode="after")
@@ -85,6 +95,13 @@ class Draw(_Model):
             bounds = getattr(self, kind)
             if bounds is not None and not bounds[0] < bounds[1]:
                 raise ValueError(f"{kind}: the low bound must be below the high bound")
+        if self.uniform is not None and not math.isfinite(self.uniform[1] - self.uniform[0]):
+            raise ValueError(
+                "uniform: high - low is beyond double precision; give bounds less than "
+                "about 1e308 apart"
+            )
+        if self.randint is not None and not -(2**63) <= self.randint[0] <= self.randint[1] < 2**63:
+            raise ValueError("randint: the bounds must be 64-bit integers (below 2**63 in size)")
         return self
 
     @property
@@ -110,7 +127,7 @@ class Samples(_Model):
     """``n`` random cases drawn from ``seed``, one value per parameter and case."""
 
     n: PositiveInt
-    seed: int = 0
+    seed: Seed = 0
     combine: Literal["cross", "add"] = "cross"
     params: Annotated[dict[str, Draw], Field(min_length=1)]
 
@@ -121,7 +138,7 @@ class SweepSpec(_Model):
     scenario: str = Field(min_length=1)  # the base scenario, relative to the sweep file
     grid: dict[str, Annotated[list[Any], Field(min_length=1)]] = {}
     samples: Samples | None = None
-    seed: int | None = None  # case i's perturbation seeds are seed + i
+    seed: Seed | None = None  # case i's perturbation seeds are seed + i
 
     @model_validator(mode="after")
     def _something(self) -> SweepSpec:
@@ -289,6 +306,18 @@ def read_sweep(path: str | Path, check_solvers: bool = True) -> Sweep:
         raise SweepError(
             path,
             [_problem(located, ("grid",), f"expands to {count:,} cases; at most {MAX_CASES:,}")],
+        )
+    if spec.seed is not None and spec.seed + count - 1 > MAX_SEED:
+        raise SweepError(
+            path,
+            [
+                _problem(
+                    located,
+                    ("seed",),
+                    f"seed + case number must stay a 64-bit seed (at most {MAX_SEED}); with "
+                    f"{counted(count, 'case')} give a seed of at most {MAX_SEED - count + 1}",
+                )
+            ],
         )
     sweep = Sweep(path, text, spec, base_path, base, varied, list(_cases(spec)))
     _check_cases(sweep, located, check_solvers)
