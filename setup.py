@@ -1,5 +1,5 @@
 """The kernels compiled ahead of time into ``formcli._aot`` while ``pip install`` builds the
-package (``formcli/aot_build.py``; everything else is in ``pyproject.toml``).
+package (``formcli/compiled/build.py``; everything else is in ``pyproject.toml``).
 
 The extension is optional: without numba's ahead-of-time compiler or a C compiler, or with
 ``FORMCLI_AOT=0`` in the environment, the build goes on without it and numba compiles the
@@ -30,7 +30,7 @@ class BuildKernels(build_ext):
         sys.path.insert(0, str(ROOT))  # formcli's own modules, as this tree holds them
         start = time.perf_counter()
         try:
-            from formcli.aot_build import build
+            from formcli.compiled.build import build
 
             build(Path(self.get_ext_fullpath(ext.name)))
         except Exception as exc:  # the install goes on: numba compiles them at the first run

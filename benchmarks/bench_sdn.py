@@ -57,10 +57,10 @@ from formcli.solvers.sdn import compile_kernel  # noqa: E402
 from machine import cpu  # noqa: E402
 from make_grid_formation import grid_formation  # noqa: E402
 
-from formcli.closed_loop import ClosedLoop  # noqa: E402
-from formcli.log_writer import RunLogWriter  # noqa: E402
+from formcli.log.run_info import run_info  # noqa: E402
+from formcli.log.writer import RunLogWriter  # noqa: E402
+from formcli.loop.closed_loop import ClosedLoop  # noqa: E402
 from formcli.records import RunSummary  # noqa: E402
-from formcli.run_info import run_info  # noqa: E402
 from formcli.scenario import Scenario, load_scenario  # noqa: E402
 
 ACCURACY = 1e-6

@@ -23,7 +23,8 @@ closed loop.
 2. **Start-up**: whole processes, paired and rotated, against ``python -c "import typer,
    rich"``: ``formcli --help``, ``validate``, ``schema``, ``solvers`` and ``formcli run
    scenarios/paper.yaml`` with the kernels the install compiled ahead of time
-   (``formcli.aot``), and again with numba's JIT (``FORMCLI_AOT=0``) and a warm kernel cache;
+   (``formcli.compiled.aot``), and again with numba's JIT (``FORMCLI_AOT=0``) and a warm kernel
+   cache;
    medians. Five floors beside them (``startup_floor.py``): a two-command typer app's
    ``--help``, numba's import with one kernel loaded from its cache, the libraries that read
    and check a scenario (typer, rich, pydantic, yaml, numpy: ``validate`` without the
@@ -68,16 +69,16 @@ from formcli.solvers import QP, dual_residual, get_solver, primal_residual  # no
 from machine import cpu, load  # noqa: E402
 from qp_cases import hard_set  # noqa: E402
 
-from formcli.aot import load as aot_load  # noqa: E402
-from formcli.aot import status as aot_status  # noqa: E402
-from formcli.closed_loop import ClosedLoop  # noqa: E402
+from formcli.compiled.aot import load as aot_load  # noqa: E402
+from formcli.compiled.aot import status as aot_status  # noqa: E402
+from formcli.loop.closed_loop import ClosedLoop  # noqa: E402
 from formcli.scenario import load_scenario  # noqa: E402
 
 ACCURACY = 1e-6
 SCENARIOS = ("scenarios/paper.yaml", "scenarios/paper-tight.yaml", "benchmarks/corridor5.yaml")
 PYTHON = sys.executable
 FORMCLI = str(Path(sys.executable).with_name("formcli"))
-BUILT = aot_load() is not None  # the kernels compiled at install (formcli.aot)
+BUILT = aot_load() is not None  # the kernels compiled at install (formcli.compiled.aot)
 FLOOR = str(Path(__file__).resolve().with_name("startup_floor.py"))
 
 
@@ -434,7 +435,7 @@ def first_run(repeats: int, out_dir: Path) -> dict:
     with tempfile.TemporaryDirectory() as folder:  # what `pip install` adds: the build
         start = time.perf_counter()
         subprocess.run(
-            [PYTHON, "-m", "formcli.aot_build", folder],
+            [PYTHON, "-m", "formcli.compiled.build", folder],
             capture_output=True,
             env=dict(os.environ, NUMBA_CACHE_DIR=folder),
             cwd=folder,
@@ -471,7 +472,7 @@ def print_first_run(first: dict) -> None:
         f"[{', '.join(f'{s:.1f}' for s in first['sdn_compile_s'])}]"
     )
     print(
-        f"  the build that `pip install` makes (python -m formcli.aot_build): "
+        f"  the build that `pip install` makes (python -m formcli.compiled.build): "
         f"{first['aot_build_s']:.1f} s, once per install"
     )
 

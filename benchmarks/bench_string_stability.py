@@ -42,7 +42,7 @@ import time
 
 import numpy as np
 
-from formcli.closed_loop import ClosedLoop
+from formcli.loop.closed_loop import ClosedLoop
 from formcli.scenario import Scenario
 
 DEPTHS = (1, 2, 5, 10)

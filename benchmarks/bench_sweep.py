@@ -32,8 +32,8 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import yaml
 
+from formcli.sweep import RESULTS
 from formcli.sweep.case import run_case, warm_up
-from formcli.sweep.layout import RESULTS
 from formcli.sweep.runner import connect, run_sweep
 from formcli.sweep.spec import read_sweep
 

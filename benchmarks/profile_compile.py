@@ -11,7 +11,8 @@ CPU time (``time.process_time``) of its compile *inclusive* of the kernels compi
 typing it (a compiled callee is compiled first, on its own) and *exclusive* of them, and
 when it started; then the whole process's wall and CPU time and the time before the first
 compile (imports, reading the scenario). A kernel compiled by the background child process
-(``formcli.kernels``) is not listed: ``FORMCLI_BACKGROUND_COMPILE=0`` compiles all here. Wall
+(``formcli.terminal.warmup``) is not listed: ``FORMCLI_BACKGROUND_COMPILE=0`` compiles all
+here. Wall
 times on a shared machine are noisy: compare CPU times, or runs of the same load.
 """
 

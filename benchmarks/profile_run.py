@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CHILD = """
 import contextlib, io, json, sys, time
 start = time.perf_counter()
-import formcli.cli as cli
+import formcli.cli.main as cli
 imported = time.perf_counter()
 from formcli import log_reader
 phases = {}
@@ -51,7 +51,7 @@ with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.St
         pass
 command = time.perf_counter() - imported
 phases["scenario, loop set-up and their imports"] = command - sum(phases.values())
-print(json.dumps({"import formcli.cli": imported - start, "run command": command, **phases}))
+print(json.dumps({"import formcli.cli.main": imported - start, "run command": command, **phases}))
 """
 
 
@@ -72,7 +72,7 @@ def main() -> None:
                 check=True,
             )
             rows.append(json.loads(done.stdout.splitlines()[-1]))
-    from formcli.aot import status
+    from formcli.compiled.aot import status
 
     print(f"formcli run {args.scenario}: median of {args.repeats} processes; kernels: {status()}")
     for name in rows[0]:

@@ -9,7 +9,8 @@ below with the libraries it needs, timed as whole processes beside formcli's com
 
 ``typer-help`` is typer's rich help alone (``typer.rich_utils`` imports ``rich.markdown``,
 markdown-it and pygments for every ``--help``; formcli's help defers them,
-``formcli/rich_help.py``, so it can go below this floor). ``numba-kernel`` is the least any command
+``formcli/cli/rich_help.py``, so it can go below this floor). ``numba-kernel`` is the least any
+command
 that runs the model pays: numba's import, then, at the first kernel loaded from the cache,
 numba's registries (which import ``scipy.linalg`` to find BLAS). ``scenario-libs`` is the
 least ``formcli validate`` pays besides the model's kernel: the libraries that read and

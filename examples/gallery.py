@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from formcli.closed_loop import ClosedLoop
+from formcli.loop.closed_loop import ClosedLoop
 from formcli.scenario import Scenario, load_scenario
 from formcli.verdict import VerdictTracker
 

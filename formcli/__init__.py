@@ -10,7 +10,11 @@ from __future__ import annotations
 
 from typing import Any
 
+from formcli import _moved
+
 __version__ = "0.1.0"
+
+_moved.install()  # the modules' old names (formcli.closed_loop, ...) for one release
 
 _API = ("FormationVerdict", "Run", "ScenarioError", "SolverStats", "load", "read_run", "run")
 
@@ -19,7 +23,7 @@ __all__ = ["__version__", *_API]
 
 def __getattr__(name: str) -> Any:
     if name in _API:
-        from . import api
+        from formcli import api
 
         return getattr(api, name)
     raise AttributeError(f"module 'formcli' has no attribute '{name}'")

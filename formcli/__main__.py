@@ -29,8 +29,8 @@ def main() -> None:
     global _loaded
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _stopped)
-    from formcli.cli import app
-    from formcli.signals import run_app
+    from formcli.cli.main import app
+    from formcli.terminal.signals import run_app
 
     _loaded = True
     run_app(app)

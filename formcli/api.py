@@ -33,18 +33,17 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .closed_loop import ClosedLoop
-from .errors import RunAborted, ScenarioError, SolverSetupError, UserError
-from .log_epoch import run_epoch_ns
-from .log_files import OutputPathError, check_name, check_output
-from .log_reader import RobotLog, RunLog, read_log, summarize
-from .log_writer import RunLogWriter
-from .recording import RunRecorder
-from .records import RunSummary
-from .run_info import run_info
-from .scenario import Scenario, ScenarioFile, read_scenario, scenario_from_data
-from .verdict import FormationVerdict
-from .wording import counted
+from formcli.errors import RunAborted, ScenarioError, SolverSetupError, UserError, counted
+from formcli.log.epoch import run_epoch_ns
+from formcli.log.files import OutputPathError, check_name, check_output
+from formcli.log.reader import RobotLog, RunLog, read_log, summarize
+from formcli.log.recording import RunRecorder
+from formcli.log.run_info import run_info
+from formcli.log.writer import RunLogWriter
+from formcli.loop.closed_loop import ClosedLoop
+from formcli.records import RunSummary
+from formcli.scenario import Scenario, ScenarioFile, read_scenario, scenario_from_data
+from formcli.verdict import FormationVerdict
 
 if TYPE_CHECKING:  # pandas is imported when a frame is asked for, not with formcli
     import pandas as pd
@@ -54,7 +53,7 @@ ScenarioSource = str | os.PathLike | Mapping[str, Any] | Scenario | ScenarioFile
 ``Scenario`` model, or the result of :func:`load`."""
 
 #: Columns of :meth:`Run.frame` after ``robot``, ``step`` and ``time``: the log's field
-#: names (units in ``formcli/log_schema.py`` and docs/API.md) and how to get each from a
+#: names (units in ``formcli/log/schema.py`` and docs/API.md) and how to get each from a
 #: ``RobotLog``.
 _COLUMNS: tuple[tuple[str, Any], ...] = (
     ("x", lambda r: r.state[:, 0]),
@@ -151,7 +150,7 @@ class SolverStats:
 
     @classmethod
     def from_summary(cls, stats: Mapping[str, Any]) -> SolverStats:
-        """From the ``solver_stats`` of :func:`formcli.log_reader.summarize`."""
+        """From the ``solver_stats`` of :func:`formcli.log.reader.summarize`."""
         times, iterations = stats["solve_time_ms"], stats["iterations"]
         return cls(
             solve_time_ms_median=times["median"],
@@ -221,7 +220,7 @@ class Run:
 
     @classmethod
     def from_log(cls, log: RunLog, log_path: Path | None) -> Run:
-        """The ``Run`` of a log read by :func:`formcli.log_reader.read_log`."""
+        """The ``Run`` of a log read by :func:`formcli.log.reader.read_log`."""
         summary = summarize(log)
         end_s = max((float(r.time[-1]) for r in log.robots.values() if r.time.size), default=0.0)
         return cls(
@@ -439,7 +438,7 @@ def _log_target(log: str | os.PathLike | None, force: bool, scenario: Path) -> I
         raise UserError(f"log={log}: the directory {target.parent} does not exist; create it first")
     if target == scenario.expanduser().resolve():
         raise UserError(f"log={log} is the scenario file itself; choose another log name")
-    try:  # the rules of `formcli run --out` (formcli.log_files): links, locks, --force
+    try:  # the rules of `formcli run --out` (formcli.log.files): links, locks, --force
         check_output(target, force, "log=")
     except OutputPathError as exc:
         raise UserError(str(exc).replace("--force", "force=True")) from None

@@ -5,6 +5,10 @@ every problem of a scenario file as ``FILE:LINE:COLUMN: field.path: what is wron
 ``RunAborted`` (exit 3): a run that started and had to stop (a QP the solver did not solve
 under ``on_failure: abort``, a non-finite number); the log is finalised with status
 ``"aborted"``.
+
+Messages count in words: :func:`counted` (``1 step``, ``2 steps``) is the one place for the
+singular and the plural. The module imports nothing of formcli at run time: every layer
+raises these errors.
 """
 
 from __future__ import annotations
@@ -19,8 +23,31 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:  # (pydantic is imported by whoever validates, not by every command)
     from pydantic import ValidationError
 
-    from .records import StepRecord
-    from .yaml_positions import Located
+    from formcli.records import StepRecord
+    from formcli.scenario.yaml_positions import Located
+
+
+def counted(count: int, noun: str, plural: str | None = None, grouped: bool = False) -> str:
+    """``count`` followed by ``noun``, in the plural unless ``count`` is 1.
+
+    Parameters
+    ----------
+    count : int
+    noun : str
+        The singular (``"step"``, ``"QP"``).
+    plural : str, optional
+        The plural when it is not ``noun + "s"`` (``"entries"``).
+    grouped : bool
+        Write the count with thousands separators (``12,000``).
+
+    Examples
+    --------
+    >>> counted(1, "step"), counted(0, "robot"), counted(12000, "case", grouped=True)
+    ('1 step', '0 robots', '12,000 cases')
+    """
+    word = noun if count == 1 else (plural or f"{noun}s")
+    return f"{count:,} {word}" if grouped else f"{count} {word}"
+
 
 _FIELD_PREFIX = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*): (.*)$", re.DOTALL)
 

@@ -55,9 +55,9 @@ from typing import Any
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from formcli.log_epoch import EPOCH_ENV
-from formcli.log_topics import LOG_EPOCH_KEY, RESULT_METADATA, RUN_METADATA, log_epoch_ns
-from formcli.wording import counted
+from formcli.errors import counted
+from formcli.log.epoch import EPOCH_ENV
+from formcli.log.topics import LOG_EPOCH_KEY, RESULT_METADATA, RUN_METADATA, log_epoch_ns
 
 ROOT = Path(__file__).resolve().parents[1]
 """The source tree this module is in (holds ``scenarios/`` and ``tests/golden/``)."""
@@ -427,7 +427,7 @@ def run_case(case: GoldenCase, out: Path, scenario: Path | None = None) -> Path:
     """
     from typer.testing import CliRunner
 
-    from formcli.cli import app
+    from formcli.cli.main import app
 
     path = case.scenario_path() if scenario is None else scenario
     args = ["run", str(path), "--solver", case.solver, "--steps", str(case.steps)]

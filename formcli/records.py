@@ -1,6 +1,9 @@
-"""Plain records of one closed-loop run: what the loop produces and the log stores.
+"""Plain records of one closed-loop run: what the loop produces and the log stores, the
+tolerance its formation is judged by (:mod:`formcli.verdict` judges), and the angle helpers
+they are written with.
 
-Angles are radians, positions metres, speeds m/s and rad/s, torques N·m, times seconds.
+Angles are radians, positions metres, speeds m/s and rad/s, torques N·m, times seconds. The
+module imports nothing of formcli: every layer reads and writes these records.
 """
 
 from __future__ import annotations
@@ -9,8 +12,34 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .angles import wrap
-from .verdict import Tolerance
+
+def wrap(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap an angle (rad) to ``(-pi, pi]``."""
+    return np.pi - np.mod(np.pi - angle, 2 * np.pi)
+
+
+def unwrap_near(angle: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """Shift ``angle`` by whole turns so that each entry lies within pi of ``near``."""
+    return near + wrap(angle - near)
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """How close a follower must stay to its slot, and for how long.
+
+    Attributes
+    ----------
+    distance_m : float
+        Largest ``|distance - desired distance|`` to its leader (m).
+    angle_deg : float
+        Largest ``|angle - desired angle|`` (deg, wrapped to (-180, 180]).
+    hold_s : float
+        How long before the end of the run it must have settled (s).
+    """
+
+    distance_m: float = 0.01
+    angle_deg: float = 0.5
+    hold_s: float = 2.0
 
 
 @dataclass(frozen=True)

@@ -24,8 +24,10 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING
 
+from formcli.records import Tolerance
+
 if TYPE_CHECKING:
-    from .records import StepRecord
+    from formcli.records import StepRecord
 
 #: Slack on ``hold_s`` for times that are sums of ``dt`` (s).
 _TIME_SLACK = 1e-9
@@ -43,25 +45,6 @@ _STOPS = {
         "its last step",
     ),
 }
-
-
-@dataclass(frozen=True)
-class Tolerance:
-    """How close a follower must stay to its slot, and for how long.
-
-    Attributes
-    ----------
-    distance_m : float
-        Largest ``|distance - desired distance|`` to its leader (m).
-    angle_deg : float
-        Largest ``|angle - desired angle|`` (deg, wrapped to (-180, 180]).
-    hold_s : float
-        How long before the end of the run it must have settled (s).
-    """
-
-    distance_m: float = 0.01
-    angle_deg: float = 0.5
-    hold_s: float = 2.0
 
 
 @dataclass(frozen=True)

@@ -216,7 +216,7 @@ def registered_solvers() -> dict[str, SolverEntry]:
 
 
 # Warm-start support of the built-in backends, so that listing them need not import them
-# (cvxpy alone takes seconds); tests/test_registry.py checks it against the classes.
+# (cvxpy alone takes seconds); tests/solvers/test_registry.py checks it against the classes.
 _BUILTIN_WARM_START: dict[str, bool] = {
     "sdn": True,
     "osqp": True,
@@ -232,8 +232,8 @@ _BUILTIN_WARM_START: dict[str, bool] = {
 
 
 # What `_module_imports` reads from the built-in adapters, so that listing them need not
-# parse ten files (about 6 ms of `formcli solvers`); tests/test_registry.py checks it against
-# the files.
+# parse ten files (about 6 ms of `formcli solvers`); tests/solvers/test_registry.py checks it
+# against the files.
 _ADAPTER_IMPORTS: dict[str, tuple[str, ...]] = {
     "formcli.solvers.sdn": ("math", "threading", "time", "collections", "types", "numpy"),
     "formcli.solvers.osqp_": ("numpy", "osqp", "scipy"),

@@ -321,7 +321,7 @@ class SDNSolver(Solver):
         )
         z0 = np.ascontiguousarray(z0, dtype=float).reshape(-1)
         if z0.size not in (0, count * p):
-            # (the solvers import nothing of formcli's: formcli.wording's counts, inline)
+            # (the solvers import nothing of formcli's: formcli.errors.counted, inline)
             entries = "entry" if z0.size == 1 else "entries"
             qps, need = ("QP", "needs") if count == 1 else ("QPs", "need")
             raise ValueError(
@@ -493,7 +493,7 @@ def _entry_point(kernel: object, args: tuple) -> object:
     It checks no types: ``solve`` calls it only with the arrays it made or checked (flat,
     C-contiguous floats), Python ints and the solver's options (floats and an int).
     """
-    if not hasattr(kernel, "overloads"):  # the build's function (formcli.aot): no dispatcher
+    if not hasattr(kernel, "overloads"):  # the build's function (compiled.aot): no dispatcher
         return kernel
     try:
         from numba import typeof

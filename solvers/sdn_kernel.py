@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from formcli import aot
+from formcli.compiled import aot
 
 # The constants live here, not in solvers.sdn: numba's cache is invalidated when this
 # file changes, and compiled code holds the globals' values.

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typer.testing import CliRunner
 
-from formcli.cli import app
+from formcli.cli.main import app
 
 runner = CliRunner()
 

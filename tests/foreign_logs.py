@@ -10,9 +10,9 @@ from log_records import make_info, make_step
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
-from formcli.log_encoders import StepEncoder, run_metadata
-from formcli.log_mcap import schema_data
-from formcli.log_topics import RUN_METADATA, sim_ns
+from formcli.log.encoders import StepEncoder, run_metadata
+from formcli.log.mcap import schema_data
+from formcli.log.topics import RUN_METADATA, sim_ns
 
 
 def foreign_schema(

@@ -28,10 +28,10 @@ from paths import ROOT
 #: The modules whose results depend on floating-point details: the closed loop's one path
 #: against the robot-by-robot loop, the golden logs, the loop itself and the MPC's QPs.
 SENSITIVE = (
-    "tests/test_batched_step.py",
+    "tests/loop/test_batched_step.py",
     "tests/test_golden.py",
-    "tests/test_closed_loop.py",
-    "tests/test_mpc.py",
+    "tests/loop/test_closed_loop.py",
+    "tests/model/test_mpc.py",
 )
 # The subprocess takes 10-40 s on a quiet 2-core machine (40 when numba compiles for the generic
 # CPU) and past 85 s on one loaded by other work: the bound stops a hang, not a slow machine.

@@ -1,11 +1,10 @@
-"""Tests of formcli.errors and formcli.yaml_positions: where a problem is, how it reads."""
+"""Tests of formcli.errors and formcli.scenario.yaml_positions: where a problem is, how it reads."""
 
 from __future__ import annotations
 
 import pytest
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from formcli import yaml_positions
 from formcli.errors import (
     NonFiniteValue,
     Problem,
@@ -15,6 +14,7 @@ from formcli.errors import (
     UserError,
     problems_from_validation,
 )
+from formcli.scenario import yaml_positions
 
 TEXT = """\
 base: &base

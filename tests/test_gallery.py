@@ -16,7 +16,7 @@ import pytest
 import yaml
 from paths import SCENARIOS, load_script
 
-from formcli.closed_loop import ClosedLoop
+from formcli.loop.closed_loop import ClosedLoop
 from formcli.scenario import Scenario, load_scenario
 from formcli.verdict import VerdictTracker
 

@@ -17,7 +17,7 @@ from paths import PAPER
 
 from formcli import golden
 from formcli.golden import CASES, DEFAULT_TOLERANCE, Difference, Tolerance, compare_logs
-from formcli.log_writer import RunLogWriter
+from formcli.log.writer import RunLogWriter
 from formcli.records import RunSummary
 
 

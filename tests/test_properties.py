@@ -22,8 +22,8 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from formcli.cli import app
-from formcli.log_reader import read_log
+from formcli.cli.main import app
+from formcli.log.reader import read_log
 
 runner = CliRunner()
 FAST = settings(

@@ -5,7 +5,7 @@ modules it loaded are read back from ``sys.modules``. ``--help``, ``schema`` and
 must start without the heavy libraries: numpy (~0.1 s), numba (~0.4 s), scipy, cvxpy,
 matplotlib, yaml and pydantic (``schema`` prints the shipped ``schema.json``), nor
 markdown-it and pygments, which typer's rich help imports (formcli's help defers them:
-``formcli/rich_help.py``). The timings
+``formcli/cli/rich_help.py``). The timings
 themselves are in ``benchmarks/bench_speed.py`` (section 2) and docs/PERFORMANCE.md.
 """
 
@@ -15,7 +15,7 @@ import pytest
 from paths import PAPER
 from probes import run_probe
 
-from formcli import aot
+from formcli.compiled import aot
 
 # Runs the command as `python -m formcli` does, then writes its exit code and loaded modules.
 _PROBE = """
@@ -81,32 +81,32 @@ def _loaded(tmp_path, *args: str) -> set[str]:
 @pytest.mark.parametrize("args", _LIGHT, ids=" ".join)
 def test_light_commands_load_no_heavy_library(tmp_path, args):
     modules = _loaded(tmp_path, *args)
-    assert "formcli.cli" in modules  # the probe ran the command line
+    assert "formcli.cli.main" in modules  # the probe ran the command line
     for name in (*_NEVER, *_LIGHT_NEVER):
         assert name not in modules, f"formcli {' '.join(args)} imports {name}"
 
 
 def test_schema_prints_the_shipped_file_without_the_models(tmp_path):
     """``schema`` reads ``formcli/scenario/schema.json`` (kept equal to the models' schema by
-    tests/test_scenario_schema_file.py) and builds no model."""
+    tests/scenario/test_schema_file.py) and builds no model."""
     modules = _loaded(tmp_path, "schema")
     assert "formcli.scenario.schema_file" in modules  # the probe printed the shipped file
-    for name in ("formcli.scenario.models", "formcli.scenario.load", "formcli.rollout"):
+    for name in ("formcli.scenario.models", "formcli.scenario.load", "formcli.model.rollout"):
         assert name not in modules, f"formcli schema imports {name}"
 
 
 def test_validate_loads_the_model_but_no_solver_backend_log_or_loop(tmp_path):
-    """``validate`` builds each robot's first QP (the compiled rollout, ``formcli.rollout``)
+    """``validate`` builds each robot's first QP (the compiled rollout, ``formcli.model.rollout``)
     to check its conditioning: the only reason it loads the model's kernels. Nothing of the
     run: no closed loop, no log, no reference backend, no kernel-compile notice, no tables."""
     modules = _loaded(tmp_path, "validate", str(PAPER))
-    assert "formcli.rollout" in modules  # the conditioning check ran the model
+    assert "formcli.model.rollout" in modules  # the conditioning check ran the model
     for name in (
-        "formcli.closed_loop",
-        "formcli.kernels",
-        "formcli.tables",
-        "formcli.log_files",
-        "formcli.compare",
+        "formcli.loop.closed_loop",
+        "formcli.terminal.warmup",
+        "formcli.terminal.tables",
+        "formcli.log.files",
+        "formcli.compare.comparison",
         "mcap",
         "google.protobuf",
         "cvxpy",
@@ -121,7 +121,7 @@ def test_validate_loads_the_model_but_no_solver_backend_log_or_loop(tmp_path):
 
 @pytest.mark.skipif(aot.load() is None, reason=aot.status())
 def test_validate_with_the_install_s_build_loads_no_numba(tmp_path):
-    """With the kernels compiled at install (``formcli.aot``), the conditioning check runs
+    """With the kernels compiled at install (``formcli.compiled.aot``), the conditioning check runs
     the build's ``step_qps``: no numba, llvmlite or scipy (numba's registries)."""
     modules = _loaded(tmp_path, "validate", str(PAPER))
     assert "formcli._aot" in modules
@@ -130,14 +130,14 @@ def test_validate_with_the_install_s_build_loads_no_numba(tmp_path):
 
 
 # Commands whose output is typer.echo alone: the consoles (rich.console, about 20 ms) are made
-# on first use (formcli/console.py), so they never load them.
+# on first use (formcli/terminal/console.py), so they never load them.
 _PLAIN_OUTPUT = [("schema",), ("solvers", "--json"), ("validate", str(PAPER))]
 
 
 @pytest.mark.parametrize("args", _PLAIN_OUTPUT, ids=lambda args: args[0] + " " + args[-1][-10:])
 def test_commands_that_print_plain_text_make_no_console(tmp_path, args):
     modules = _loaded(tmp_path, *args)
-    for name in ("rich.console", "rich.table", "formcli.tables"):
+    for name in ("rich.console", "rich.table", "formcli.terminal.tables"):
         assert name not in modules, f"formcli {' '.join(args)} imports {name}"
 
 
@@ -148,7 +148,7 @@ def test_run_loads_only_what_the_paper_scenario_uses(tmp_path):
     modules = _loaded(
         tmp_path, "run", str(PAPER), "--steps", "2", "--out", str(tmp_path / "r.mcap")
     )
-    assert "formcli.closed_loop" in modules and "mcap" in modules  # the probe ran the loop
+    assert "formcli.loop.closed_loop" in modules and "mcap" in modules  # the probe ran the loop
     for name in (
         "cvxpy",
         "matplotlib",
@@ -160,9 +160,9 @@ def test_run_loads_only_what_the_paper_scenario_uses(tmp_path):
         "dask",
         "pyarrow",
         "numpy.random",
-        "formcli.compare",
-        "formcli.plot",
-        "formcli.live",
+        "formcli.compare.comparison",
+        "formcli.log.plot",
+        "formcli.log.live",
         "formcli.api",
         "rich.markdown",
         "pygments",
@@ -173,10 +173,10 @@ def test_run_loads_only_what_the_paper_scenario_uses(tmp_path):
 def test_the_commands_annotations_are_objects_not_strings():
     """typer reads each command's annotations at every start; given as strings (``from
     __future__ import annotations``) it compiles and evaluates each one, about 4 ms of every
-    command (formcli/cli.py)."""
+    command (formcli/cli/main.py)."""
     import typer.main
 
-    from formcli.cli import app
+    from formcli.cli.main import app
 
     group = typer.main.get_group(app)
     callbacks = [info.callback for info in app.registered_commands]

@@ -10,7 +10,7 @@ import yaml
 from cli_helpers import invoke
 from paths import PAPER
 
-from formcli.log_reader import read_log
+from formcli.log.reader import read_log
 from formcli.verdict import FormationVerdict, Tolerance, VerdictTracker
 
 TOL = Tolerance(distance_m=0.01, angle_deg=0.5, hold_s=1.0)

@@ -1,8 +1,8 @@
-"""formcli.wording: counts in messages take the singular at 1."""
+"""formcli.errors: counts in messages take the singular at 1."""
 
 from __future__ import annotations
 
-from formcli.wording import counted
+from formcli.errors import counted
 
 
 def test_one_is_singular_and_every_other_count_plural():

@@ -1,5 +1,5 @@
-"""``formcli compare SCENARIO``: the command line of :mod:`formcli.compare` (its flags, the
-checks before anything runs, the output); the comparison itself, numpy, the loop and
+"""``formcli compare SCENARIO``: the command line of :mod:`formcli.compare.comparison` (its
+flags, the checks before anything runs, the output); the comparison itself, numpy, the loop and
 matplotlib are imported when the command runs, so that ``formcli --help`` loads none of them."""
 
 import math
@@ -8,13 +8,12 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from . import errors
-from .console import fail, progress_bar, warn
-from .errors import SolverSetupError, UserError
-from .outputs import require_parent
+from formcli import errors
+from formcli.errors import SolverSetupError, UserError
+from formcli.terminal.console import fail, progress_bar, require_parent, warn
 
 if TYPE_CHECKING:
-    from .scenario import Scenario
+    from formcli.scenario import Scenario
 
 
 def compare_command(
@@ -42,15 +41,15 @@ def compare_command(
     ] = False,
 ) -> None:
     """Compare QP solvers on the scenario's QPs: same QPs, then each solver's closed loop."""
-    from .cli_checks import steps_to_run
-    from .compare import ABORTED, compare, plot, print_tables
-    from .console import err_console
-    from .kernels import KernelWarmup
-    from .log_epoch import run_epoch_ns
-    from .log_files import OutputPathError, check_output
-    from .log_writer import LOG_WRITE_FAILED, LogWriteError
-    from .scenario import read_scenario
-    from .solvers.registry import ignored_plugins
+    from formcli.compare.comparison import ABORTED, compare, plot, print_tables
+    from formcli.log.epoch import run_epoch_ns
+    from formcli.log.files import OutputPathError, check_output
+    from formcli.log.writer import LOG_WRITE_FAILED, LogWriteError
+    from formcli.scenario import read_scenario
+    from formcli.scenario.checks import steps_to_run
+    from formcli.solvers.registry import ignored_plugins
+    from formcli.terminal.console import err_console
+    from formcli.terminal.warmup import KernelWarmup
 
     names = _names(solvers)
     if not names:
@@ -67,7 +66,7 @@ def compare_command(
         warmup.start()
         _check_solvers(names, reference, scenario, file)
         if "sdn" in {*names, reference}:
-            from .solvers.sdn import compile_kernel
+            from formcli.solvers.sdn import compile_kernel
 
             compile_kernel()  # (else at its first solve: untimed, but without the notice)
     logs = None
@@ -127,8 +126,8 @@ def _check_solvers(names: list[str], reference: str, scenario: "Scenario", file:
     """Fail (exit 2) unless every solver of ``--solvers`` and ``--reference`` can be made and
     solves a one-variable QP with its options, as the runs will take them (options the
     backend rejects, a plugin whose constructor or solve raises)."""
-    from .compare import solver_options
-    from .solvers.registry import check_solver, registered_solvers
+    from formcli.compare.comparison import solver_options
+    from formcli.solvers.registry import check_solver, registered_solvers
 
     for flag, checked in (("--solvers", names), ("--reference", [reference])):
         for name in checked:

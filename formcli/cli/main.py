@@ -18,13 +18,14 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from typer.core import TyperCommand, TyperGroup
 
-from . import compare_command, plot_command, solvers_command
-from .console import fail, fit_width, progress_bar, warn
-from .errors import RunAborted, SolverSetupError, UserError, unknown_solver
-from .rich_help import import_rich_utils
-from .signals import StopSignals
-from .sweep.command import sweep_command
-from .wording import counted
+import formcli.cli.compare as compare_command
+import formcli.cli.plot as plot_command
+import formcli.cli.solvers as solvers_command
+from formcli.cli.rich_help import import_rich_utils
+from formcli.cli.sweep import sweep_command
+from formcli.errors import RunAborted, SolverSetupError, UserError, counted, unknown_solver
+from formcli.terminal.console import fail, fit_width, progress_bar, warn
+from formcli.terminal.signals import StopSignals
 
 # Each command imports what it needs when it runs (the loop pulls in numba, the log mcap and
 # protobuf, the scenario pydantic, the consoles and tables rich.console): `formcli --help`
@@ -33,11 +34,11 @@ from .wording import counted
 # compiles and evaluates each of them (about 4 ms); names imported only for type checking
 # are quoted.
 if TYPE_CHECKING:
-    from .closed_loop import ClosedLoop
-    from .kernels import KernelWarmup
-    from .live import LiveServer
-    from .log_writer import RunLogWriter
-    from .recording import RunRecorder
+    from formcli.log.live import LiveServer
+    from formcli.log.recording import RunRecorder
+    from formcli.log.writer import RunLogWriter
+    from formcli.loop.closed_loop import ClosedLoop
+    from formcli.terminal.warmup import KernelWarmup
 
 
 class _FlagsOff:
@@ -138,19 +139,19 @@ def run(
     formation not reached; 5 the log could not be written (disk full, file-size limit);
     130 / 143 stopped by SIGINT / SIGTERM, the log finalised as "interrupted".
     """
-    from .cli_checks import steps_to_run
-    from .closed_loop import ClosedLoop
-    from .console import console, err_console
-    from .kernels import KernelWarmup
-    from .log_epoch import run_epoch_ns
-    from .log_files import OutputPathError
-    from .log_reader import summarize_file
-    from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter, signals_held
-    from .records import RunSummary
-    from .run_info import run_info
-    from .scenario import read_scenario
-    from .solvers import registered_solvers
-    from .solvers.registry import ignored_plugins
+    from formcli.log.epoch import run_epoch_ns
+    from formcli.log.files import OutputPathError
+    from formcli.log.reader import summarize_file
+    from formcli.log.run_info import run_info
+    from formcli.log.writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter, signals_held
+    from formcli.loop.closed_loop import ClosedLoop
+    from formcli.records import RunSummary
+    from formcli.scenario import read_scenario
+    from formcli.scenario.checks import steps_to_run
+    from formcli.solvers import registered_solvers
+    from formcli.solvers.registry import ignored_plugins
+    from formcli.terminal.console import console, err_console
+    from formcli.terminal.warmup import KernelWarmup
 
     with _StopSignals() as stop, KernelWarmup(err_console) as warmup:
         try:
@@ -204,7 +205,7 @@ def run(
         with contextlib.ExitStack() as stack:
             server = None
             if live:
-                from .live import LiveServer  # (the WebSocket server: only with --live)
+                from formcli.log.live import LiveServer  # (the WebSocket server: only with --live)
 
                 try:
                     server = stack.enter_context(
@@ -258,8 +259,8 @@ def validate(
     Checks the whole schema and its rules, that the solvers it names are installed and that
     they accept their options.
     """
-    from .scenario import read_scenario
-    from .solvers.registry import check_solver as probe_solver
+    from formcli.scenario import read_scenario
+    from formcli.solvers.registry import check_solver as probe_solver
 
     try:
         file = read_scenario(scenario_path, check_solvers=True)
@@ -318,9 +319,9 @@ class _StopSignals(StopSignals):
 
     def _stopped_at_once(self) -> str:
         """Finalise the open log, if any; say what was kept and where."""
-        from .log_files import OutputPathError  # (imported by `run` already)
-        from .log_writer import LogWriteError
-        from .records import RunSummary
+        from formcli.log.files import OutputPathError  # (imported by `run` already)
+        from formcli.log.writer import LogWriteError
+        from formcli.records import RunSummary
 
         name = self.name or "SIGINT"
         writer = self.writer
@@ -345,7 +346,7 @@ class _StopSignals(StopSignals):
         )
 
     def _handle(self, signum: int, frame: object) -> None:
-        from .log_writer import writing  # (imported by `run` already: a dictionary look-up)
+        from formcli.log.writer import writing  # (imported by `run` already: a dictionary look-up)
 
         if self._finalising:
             self.signum = self.signum or signum
@@ -381,10 +382,10 @@ def _drive(
     a signal came (a second one stops at once: :class:`_StopSignals`). The first step
     (which compiles the model's kernels on a first run) is taken under ``warmup``'s spinner,
     the others under the progress bar."""
-    from .log_files import OutputPathError
-    from .log_writer import LOG_WRITE_FAILED, LogWriteError
-    from .recording import RunRecorder
-    from .records import RunSummary
+    from formcli.log.files import OutputPathError
+    from formcli.log.recording import RunRecorder
+    from formcli.log.writer import LOG_WRITE_FAILED, LogWriteError
+    from formcli.records import RunSummary
 
     outcome = _Outcome("completed", "", 0)
     recorder = RunRecorder(loop, writer)
@@ -437,10 +438,10 @@ def _drive(
 def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
     """The log's path (its directory resolved, the name kept: a link there is refused),
     checked before anything runs: its directory exists and is writable, and the rules of
-    :func:`formcli.log_files.check_output` hold (name length, no link, not a directory, an
+    :func:`formcli.log.files.check_output` hold (name length, no link, not a directory, an
     existing log or ``.partial`` replaced only with ``force``, never one being written)."""
-    from .log_files import OutputPathError, check_name, check_output
-    from .outputs import require_parent
+    from formcli.log.files import OutputPathError, check_name, check_output
+    from formcli.terminal.console import require_parent
 
     try:
         check_name(out)  # first: a name too long makes every other check fail
@@ -474,7 +475,7 @@ def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
 
 def _print_policy(loop: "ClosedLoop", summary: dict) -> None:
     """One line on the failure policy and what it did; one on soft output limits if used."""
-    from .console import console
+    from formcli.terminal.console import console
 
     uses = loop.policy_uses
     failures = sum(loop.failures.values())
@@ -504,7 +505,7 @@ def inspect(
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Summarise a run log: ranges per robot, formation errors, solver statistics."""
-    from .log_reader import LogError, log_path_problem, summarize_file
+    from formcli.log.reader import LogError, log_path_problem, summarize_file
 
     problem = log_path_problem(log)
     if problem is not None:
@@ -532,7 +533,7 @@ def inspect(
 def schema() -> None:
     """Print the JSON Schema of scenario files (for editors and validators)."""
     # the file made from the models (a test keeps it so): no pydantic, no models to build
-    from .scenario.schema_file import shipped
+    from formcli.scenario.schema_file import shipped
 
     typer.echo(shipped(), nl=False)
 
@@ -540,7 +541,7 @@ def schema() -> None:
 @app.command("check-solver", hidden=True)
 def check_solver(name: str) -> None:
     """Fail with exit 2 when NAME is not a usable solver (used by scripts)."""
-    from .solvers import SolverUnavailable, UnknownSolver, get_solver
+    from formcli.solvers import SolverUnavailable, UnknownSolver, get_solver
 
     try:
         get_solver(name)
@@ -568,9 +569,9 @@ def _end_time(summary: dict) -> float:
 
 
 def _print_summary(summary: dict, path: Path) -> None:
-    from .console import console
-    from .tables import Column, Group, print_fitted
-    from .verdict import FormationVerdict
+    from formcli.terminal.console import console
+    from formcli.terminal.tables import Column, Group, print_fitted
+    from formcli.verdict import FormationVerdict
 
     robots = summary["robots"]
 
@@ -650,9 +651,9 @@ for _info in app.registered_commands:
 
 
 def main() -> None:
-    """``python -m formcli.cli``: the command line, leaving with its exit code after a
+    """``python -m formcli.cli.main``: the command line, leaving with its exit code after a
     signal (``signals.run_app``)."""
-    from .signals import run_app
+    from formcli.terminal.signals import run_app
 
     run_app(app)
 

@@ -1,4 +1,4 @@
-"""``formcli plot PATH``: a run log's figures (:mod:`formcli.plot`), or a sweep directory's
+"""``formcli plot PATH``: a run log's figures (:mod:`formcli.log.plot`), or a sweep directory's
 (:mod:`formcli.sweep.plot`) when PATH is a directory with ``results.parquet``."""
 
 from pathlib import Path
@@ -6,9 +6,8 @@ from typing import Annotated
 
 import typer
 
-from .console import fail
-from .outputs import require_parent
-from .sweep.layout import RESULTS, is_sweep_dir
+from formcli.sweep import RESULTS, is_sweep_dir
+from formcli.terminal.console import fail, require_parent
 
 
 def plot_command(
@@ -53,11 +52,11 @@ def plot_command(
             )
         if metric is not None:
             raise fail("--metric applies to sweep directories; a log's figures are fixed")
-        from . import plot  # (numpy, matplotlib: when a log is plotted)
+        from formcli.log import plot  # (numpy, matplotlib: when a log is plotted)
 
         plot.plot_command(path, out)
         return
-    from .sweep.plot import DEFAULT_METRIC, SweepPlotError, plot_sweep
+    from formcli.sweep.plot import DEFAULT_METRIC, SweepPlotError, plot_sweep
 
     if out is not None and out.exists() and not out.is_dir():
         raise fail(f"--out {out} is a file; give a directory for the figures")
@@ -69,7 +68,7 @@ def plot_command(
         raise fail(str(exc)) from None
     except OSError as exc:
         raise fail(f"cannot draw the sweep {path} ({exc})") from None
-    from .console import console
+    from formcli.terminal.console import console
 
     for file in written:
         console.print(str(file), highlight=False)

@@ -14,7 +14,7 @@ to it, so ``Markdown(text)`` is a real ``rich.markdown.Markdown`` and
 in ``sys.modules``; they are removed right after, so any later ``import rich.markdown``
 imports the real module. When ``typer.rich_utils`` (or either rich module) is already
 imported, nothing is replaced. The help's text, layout and colours are typer's own:
-``tests/test_rich_help.py`` compares every command's help with the one typer prints when it
+``tests/cli/test_rich_help.py`` compares every command's help with the one typer prints when it
 imports everything itself.
 """
 

@@ -5,7 +5,7 @@ from typing import Annotated
 
 import typer
 
-from .console import warn
+from formcli.terminal.console import warn
 
 
 def solvers_command(
@@ -20,7 +20,7 @@ def solvers_command(
     ] = False,
 ) -> None:
     """List the registered QP solvers (built in, qpsolvers backends, plugins)."""
-    from .solvers.registry import solver_listing  # (entry points: not for --help)
+    from formcli.solvers.registry import solver_listing  # (entry points: not for --help)
 
     infos, ignored = solver_listing(import_backends)
     for warning in ignored:  # on stderr: the JSON on stdout stays as it is
@@ -33,7 +33,7 @@ def solvers_command(
     from rich.table import Table  # (rich.console and its tables: not for --json)
     from rich.text import Text
 
-    from .console import console
+    from formcli.terminal.console import console
 
     table = Table(title="QP solvers (use with --solver NAME or compare --solvers A,B)")
     for column in ("name", "source", "available", "version", "warm start", "note"):

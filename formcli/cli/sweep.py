@@ -12,20 +12,18 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from ..console import fail
-from ..errors import UserError
-from ..outputs import require_parent
-from ..signals import StopSignals
-from ..wording import counted
-from .layout import LOGS, RESULTS, SWEEP_COPY
+from formcli.errors import UserError, counted
+from formcli.sweep import LOGS, RESULTS, SWEEP_COPY
+from formcli.terminal.console import fail, require_parent
+from formcli.terminal.signals import StopSignals
 
 # The sweep's machinery (the scenario models, the closed loop, pyarrow, distributed) is
 # imported when a sweep runs, not by every formcli command.
 if TYPE_CHECKING:
     import pyarrow as pa
 
-    from .runner import SweepOutcome
-    from .spec import Sweep
+    from formcli.sweep.runner import SweepOutcome
+    from formcli.sweep.spec import Sweep
 
 
 QUANTILES = (0.0, 0.1, 0.5, 0.9, 1.0)
@@ -72,10 +70,10 @@ def sweep_command(
     Writes DIR/results.parquet (one row per case, as cases finish), DIR/sweep.yaml and, per
     --logs, DIR/logs/case-NNNN.mcap; prints a summary table.
     """
-    from ..console import err_console
-    from .results import read_results
-    from .runner import connect, run_sweep
-    from .spec import read_sweep
+    from formcli.sweep.results import read_results
+    from formcli.sweep.runner import connect, run_sweep
+    from formcli.sweep.spec import read_sweep
+    from formcli.terminal.console import err_console
 
     if logs not in ("none", "failed", "all"):
         raise fail(f"--logs {logs}: expected none, failed or all")
@@ -131,7 +129,7 @@ class _StopSignals(StopSignals):
 def _check_out(out: Path, sweep: "Sweep", resume: bool, force: bool) -> set[int]:
     """DIR can hold the results (checked before the cluster starts); returns the cases it
     holds already with ``resume``."""
-    from .results import ResultsError, finished_cases
+    from formcli.sweep.results import ResultsError, finished_cases
 
     if out.exists() and not out.is_dir():
         raise fail(f"--out {out} is a file; give a directory for the sweep's results")
@@ -167,8 +165,8 @@ def print_summary(table: "pa.Table", outcome: "SweepOutcome", out: Path) -> None
     import numpy as np
     from rich.table import Table
 
-    from ..console import console
-    from .case import METRIC_COLUMNS
+    from formcli.sweep.case import METRIC_COLUMNS
+    from formcli.terminal.console import console
 
     statuses = table.column("status").to_pylist()
     counts = Table(title=counted(table.num_rows, "case"))

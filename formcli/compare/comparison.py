@@ -13,7 +13,7 @@ the reference's answer ``x_ref`` on the same QP: ``max_input_diff`` is the large
 violation, row units), dual (``||W x + c - E' z||_inf``) and the duality gap, all computed here
 the same way for every solver from the ``x`` and ``z`` it returned. The reference's own
 answers are judged by the same residuals on every QP, and the QPs on which it answered less
-accurately than a solver are counted (:mod:`formcli.compare_reference`, JSON
+accurately than a solver are counted (:mod:`formcli.compare.reference`, JSON
 ``reference_accuracy``, a line under the table): those solvers' differences from ``x_ref``
 are then partly the reference's error.
 
@@ -31,7 +31,7 @@ canonicalisation or OSQP's set-up) and is reported as ``warmup_time_ms``. The SD
 compiled (or loaded from numba's cache) when the solver is made, never inside a timer, and
 reported as ``compile_time_s``.
 
-The command line (flags, checks, output) is :mod:`formcli.compare_command`, which imports this
+The command line (flags, checks, output) is :mod:`formcli.cli.compare`, which imports this
 module when the command runs.
 """
 
@@ -48,19 +48,19 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import errors
-from .compare_reference import ReferenceTally, Residuals, reference_note, residuals
-from .console import console
-from .log_epoch import run_epoch_ns
-from .records import RunSummary, StepRecord
-from .solvers import QP, Result, Solver, get_solver
-from .tables import Column, Group, print_fitted
-from .verdict import VerdictTracker
-from .wording import counted
+from formcli import errors
+from formcli.compare.reference import ReferenceTally, Residuals, reference_note, residuals
+from formcli.errors import counted
+from formcli.log.epoch import run_epoch_ns
+from formcli.records import RunSummary, StepRecord
+from formcli.solvers import QP, Result, Solver, get_solver
+from formcli.terminal.console import console
+from formcli.terminal.tables import Column, Group, print_fitted
+from formcli.verdict import VerdictTracker
 
 if TYPE_CHECKING:  # the loop, the log and the scenario are imported when a comparison runs
-    from .closed_loop import ClosedLoop
-    from .scenario import Scenario
+    from formcli.loop.closed_loop import ClosedLoop
+    from formcli.scenario import Scenario
 
 # A run stopped by the loop (a failed QP under ``on_failure: abort``, a non-finite value).
 ABORTED: tuple[type[BaseException], ...] = tuple(
@@ -341,8 +341,8 @@ def closed_loop(
     A run the loop stops (``RunAborted``: a non-finite answer) ends there, with
     ``Trajectory.status`` "aborted" and the loop's message; its log is closed as aborted.
     """
-    from .log_writer import RunLogWriter
-    from .run_info import run_info
+    from formcli.log.run_info import run_info
+    from formcli.log.writer import RunLogWriter
 
     loop = make_loop(scenario, name)
     trajectory = Trajectory.of(name, scenario)
@@ -380,7 +380,7 @@ def make_loop(
     the table calls such a run not valid. Clamping would make a third controller, neither the
     solver's answer nor the MPC's, and hide the failure the comparison exists to show.
     """
-    from .closed_loop import ClosedLoop
+    from formcli.loop.closed_loop import ClosedLoop
 
     if "on_failure" in inspect.signature(ClosedLoop).parameters:
         return ClosedLoop(scenario, solver=name, on_qp=on_qp, on_failure="apply")

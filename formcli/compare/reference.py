@@ -27,9 +27,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .solvers import QP, Result, dual_residual, duality_gap, primal_residual
-from .solvers.reference import kkt_scales
-from .wording import counted
+from formcli.errors import counted
+from formcli.solvers import QP, Result, dual_residual, duality_gap, primal_residual
+from formcli.solvers.reference import kkt_scales
 
 #: Residuals at or below this (absolute, each in its own units: row units, cost per
 #: variable unit, cost units) never make an answer the less accurate one.

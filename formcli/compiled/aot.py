@@ -2,7 +2,7 @@
 
 ``pip install`` compiles the kernels that a run calls from Python (listed in
 :data:`KERNELS`) with numba's ahead-of-time compiler for the installing machine's CPU
-(``formcli.aot_build``, run by ``setup.py``). A run then loads them like any extension
+(``formcli.compiled.build``, run by ``setup.py``). A run then loads them like any extension
 module: it imports neither numba nor llvmlite and compiles nothing, so a fresh install's
 first run is as quick as the later ones. The modules that hold the kernels (``rollout``,
 ``formation``, ``solvers.sdn_kernel``) call :func:`load` when they are imported and, when it
@@ -42,10 +42,10 @@ from typing import Any
 #: The kernels the extension holds: name -> (module that defines it, argument types, result
 #: type). ``f8``, ``i8`` and ``b1`` are float64, int64 and bool scalars; ``f8[2]`` is a
 #: C-contiguous float64 array of 2 dimensions. They are the only types the callers use
-#: (``tests/test_aot.py`` checks numba's compiled signatures against them).
+#: (``tests/compiled/test_aot.py`` checks numba's compiled signatures against them).
 KERNELS: dict[str, tuple[str, tuple[str, ...], str]] = {
     "step_qps": (
-        "formcli.rollout",
+        "formcli.model.rollout",
         (
             "f8[2]",
             "f8",
@@ -66,16 +66,16 @@ KERNELS: dict[str, tuple[str, tuple[str, ...], str]] = {
         ),  # fmt: skip
         "(f8[3], f8[2], f8[2], f8[2], f8[2], f8[3], b1[1])",
     ),
-    "plant_steps": ("formcli.rollout", ("f8[2]", "f8[2]", "f8[2]", "f8"), "f8[2]"),
-    "rates": ("formcli.rollout", ("f8",) * 9, "(f8, f8, f8, f8, f8)"),
-    "rate_jacobian": ("formcli.rollout", ("f8",) * 6, "(f8, f8, f8, f8, f8, f8)"),
-    "euler_step": ("formcli.rollout", ("f8",) * 12, "(f8, f8, f8, f8, f8)"),
+    "plant_steps": ("formcli.model.rollout", ("f8[2]", "f8[2]", "f8[2]", "f8"), "f8[2]"),
+    "rates": ("formcli.model.rollout", ("f8",) * 9, "(f8, f8, f8, f8, f8)"),
+    "rate_jacobian": ("formcli.model.rollout", ("f8",) * 6, "(f8, f8, f8, f8, f8, f8)"),
+    "euler_step": ("formcli.model.rollout", ("f8",) * 12, "(f8, f8, f8, f8, f8)"),
     "step_references": (
-        "formcli.formation",
+        "formcli.model.formation",
         ("f8[2]", "f8[2]", "i8[1]", "f8[1]", "f8[1]", "f8", "b1", "f8", "f8[3]"),
         "none",
     ),
-    "step_measures": ("formcli.formation", ("f8[2]", "i8[1]", "f8"), "f8[2]"),
+    "step_measures": ("formcli.model.formation", ("f8[2]", "i8[1]", "f8"), "f8[2]"),
     "_implicit_batch": (
         "formcli.solvers.sdn_kernel",
         ("f8[1]", "i8", "i8", "f8[1]", "f8", "f8", "i8", "f8", "f8[1]"),
@@ -85,7 +85,13 @@ KERNELS: dict[str, tuple[str, tuple[str, ...], str]] = {
 
 #: The files whose code the extension holds, relative to the installed package ``formcli``
 #: (``solvers/`` is ``formcli.solvers``): the build records their digest.
-SOURCES = ("rollout.py", "formation.py", "solvers/sdn_kernel.py", "aot.py", "aot_build.py")
+SOURCES = (
+    "model/rollout.py",
+    "model/formation.py",
+    "solvers/sdn_kernel.py",
+    "compiled/aot.py",
+    "compiled/build.py",
+)
 
 #: The extension's function that returns the build's record, a JSON object: ``sources``
 #: (:func:`source_digest` at the build) and ``cpu`` (the building machine's
@@ -93,14 +99,14 @@ SOURCES = ("rollout.py", "formation.py", "solvers/sdn_kernel.py", "aot.py", "aot
 #: :func:`load` reads it (:func:`_read_record`) without calling the extension.
 RECORD = "_build_record"
 
-_PACKAGE = Path(__file__).resolve().parent
+_PACKAGE = Path(__file__).resolve().parents[1]  # formcli/, this module's folder's parent
 #: numba's settings that ask its JIT for a target, and their values that do not
 _JIT_SETTINGS = {
     "NUMBA_DISABLE_JIT": ("", "0"),
     "NUMBA_CPU_NAME": ("", "host"),
     "NUMBA_CPU_FEATURES": ("",),
 }
-#: How the record's text begins in the extension's file (``formcli.aot_build``)
+#: How the record's text begins in the extension's file (``formcli.compiled.build``)
 _RECORD_START = b'{"formcli_aot_record": 1, '
 
 _state: dict[str, Any] = {}
@@ -219,7 +225,7 @@ def _read_record() -> dict[str, Any]:
 
 def _import_extension() -> ModuleType:
     """``formcli._aot``, imported once the record allows it."""
-    from . import _aot
+    from formcli import _aot
 
     return _aot
 

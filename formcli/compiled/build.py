@@ -1,20 +1,22 @@
-"""Build-time only: compile :data:`formcli.aot.KERNELS` into the extension ``formcli._aot``.
+"""Build-time only: compile :data:`formcli.compiled.aot.KERNELS` into the extension
+``formcli._aot``.
 
 ``setup.py`` calls :func:`build` while ``pip install`` builds the package; it needs numba
 and a C compiler (numba's ahead-of-time compiler, ``numba.pycc``, links the module with the
 C toolchain that builds Python extensions). Run by hand from a checkout::
 
-    python -m formcli.aot_build formcli    # writes formcli/_aot*.so
+    python -m formcli.compiled.build formcli    # writes formcli/_aot*.so
 
 Each kernel is exported through a one-line wrapper that calls numba's dispatcher, so that it
 is compiled with its own options (the SDN's ``fastmath`` flags), for this machine's CPU
 model and features exactly as numba's just-in-time compiler targets it: both compile the same
 code the same way, and the extension is used only on a CPU with every feature of this one
-(:mod:`formcli.aot`).
+(:mod:`formcli.compiled.aot`).
 """
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 import json
 import os
@@ -25,7 +27,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from . import aot
+from formcli.compiled import aot
 
 
 def _types() -> dict[str, Any]:
@@ -49,23 +51,33 @@ def _result_type(spec: str, known: dict[str, Any]) -> Any:
 
 
 def _kernel_modules(sources: list[Path]) -> dict[str, ModuleType]:
-    """The kernels' modules, imported for numba's JIT (never from an older build)."""
-    os.environ["FORMCLI_AOT"] = "0"
-    from . import formation, rollout
+    """The kernels' modules, imported for numba's JIT (never from an older build).
 
-    sdn_kernel = sys.modules.get("formcli.solvers.sdn_kernel")
-    if sdn_kernel is None:  # a source checkout: solvers/ is not installed as formcli.solvers
-        spec = importlib.util.spec_from_file_location("formcli_build_sdn_kernel", sources[2])
-        assert spec is not None and spec.loader is not None
-        sdn_kernel = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(sdn_kernel)
+    They are imported by the names :data:`formcli.compiled.aot.KERNELS` gives them: this
+    folder sits below the model and the solvers whose kernels it compiles, and knows them by
+    the table alone (docs/ARCHITECTURE.md, "Layers").
+    """
+    os.environ["FORMCLI_AOT"] = "0"
+    modules: dict[str, ModuleType] = {}
+    for name in dict.fromkeys(module for module, _, _ in aot.KERNELS.values()):
+        if name.startswith("formcli.solvers."):
+            module = sys.modules.get(name)
+            if module is None:  # a source checkout: solvers/ is not installed as formcli.solvers
+                file = name.removeprefix("formcli.").replace(".", "/") + ".py"
+                source = sources[aot.SOURCES.index(file)]
+                spec = importlib.util.spec_from_file_location(
+                    "formcli_build_" + name.rsplit(".", 1)[1], source
+                )
+                assert spec is not None and spec.loader is not None
+                module = importlib.util.module_from_spec(spec)
+                spec.loader.exec_module(module)
+        else:
+            module = importlib.import_module(name)
+        modules[name] = module
+    rollout = modules[aot.KERNELS["step_qps"][0]]
     if aot.load() is not None or not hasattr(rollout.step_qps, "py_func"):
         raise RuntimeError("the kernels' modules were imported from a build, not for numba's JIT")
-    return {
-        "formcli.rollout": rollout,
-        "formcli.formation": formation,
-        "formcli.solvers.sdn_kernel": sdn_kernel,
-    }
+    return modules
 
 
 def _wrapper(name: str, dispatcher: Any, arity: int) -> Any:
@@ -90,7 +102,7 @@ def _host_features() -> None:
 
 def build(output: Path) -> Path:
     """Compile the extension into ``output`` (its file name, e.g. from setuptools'
-    ``get_ext_fullpath``), with its record (:data:`formcli.aot.RECORD`); returns
+    ``get_ext_fullpath``), with its record (:data:`formcli.compiled.aot.RECORD`); returns
     ``output``."""
     with tempfile.TemporaryDirectory(prefix="formcli-aot-") as cache:
         saved = {name: os.environ.get(name) for name in ("NUMBA_CACHE_DIR", "FORMCLI_AOT")}
@@ -113,7 +125,7 @@ def _build(output: Path) -> Path:
     _host_features()
     modules = _kernel_modules(sources)
     known = _types()
-    cc = CC("_aot", source_module=modules["formcli.rollout"])
+    cc = CC("_aot", source_module=modules["formcli.model.rollout"])
     cc.target_cpu = "host"
     cc.output_dir, cc.output_file = str(output.parent), output.name
     for name, (module, args, result) in aot.KERNELS.items():
@@ -140,5 +152,5 @@ def _constant(name: str, value: str) -> Any:
 if __name__ == "__main__":
     from importlib.machinery import EXTENSION_SUFFIXES
 
-    folder = Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).parent)
+    folder = Path(sys.argv[1] if len(sys.argv) > 1 else Path(__file__).parents[1])
     print(build(folder / f"_aot{EXTENSION_SUFFIXES[0]}"))

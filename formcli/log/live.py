@@ -1,7 +1,7 @@
 """Live view: serve a run's topics over the Foxglove WebSocket protocol while it runs.
 
 :class:`LiveServer` advertises exactly the channels of the run's MCAP log (same topics, same
-protobuf schemas, same message bytes: both come from :class:`formcli.log_encoders.StepEncoder`)
+protobuf schemas, same message bytes: both come from :class:`formcli.log.encoders.StepEncoder`)
 through ``foxglove-sdk``'s WebSocket server (the Foxglove WebSocket protocol, subprotocol
 ``foxglove.sdk.v1``: see :data:`SUBPROTOCOLS`). Foxglove connects with *Open connection* ->
 *Foxglove WebSocket* -> ``ws://127.0.0.1:8765``.
@@ -30,9 +30,9 @@ import foxglove
 from foxglove.websocket import Capability
 
 from formcli import __version__
-from formcli.log_encoders import StepEncoder
-from formcli.log_mcap import schema_data
-from formcli.log_topics import STATIC_SCENE_TOPIC
+from formcli.log.encoders import StepEncoder
+from formcli.log.mcap import schema_data
+from formcli.log.topics import STATIC_SCENE_TOPIC
 from formcli.records import RunInfo, StepRecord
 
 DEFAULT_HOST = "127.0.0.1"
@@ -77,7 +77,7 @@ class LiveServer:
         Pace :meth:`publish` so that simulation time runs ``speed`` times as fast as the wall
         clock (1.0: real time, so a viewer can follow the run); None (default) never waits.
     epoch_ns : int
-        Epoch of the log times (ns), as the run's log (:mod:`formcli.log_epoch`).
+        Epoch of the log times (ns), as the run's log (:mod:`formcli.log.epoch`).
 
     Notes
     -----

@@ -57,7 +57,7 @@ class FastWriter(Writer):
     message indexes pack one number at a time (together about 8 us a message);
     :meth:`add_messages` packs each record with one ``struct`` call and keeps the same
     statistics, chunk times and message indexes, so the file is byte for byte the same
-    (``tests/test_log_writer.py`` checks it). It reaches into the writer's private state, so
+    (``tests/log/test_writer.py`` checks it). It reaches into the writer's private state, so
     :meth:`start` checks that state and, when it is not as expected, :meth:`add_messages` uses
     the library's ``add_message``.
     """

@@ -33,15 +33,14 @@ from typing import TYPE_CHECKING, Annotated
 import numpy as np
 import typer
 
-from .console import console, fail, warn
-from .outputs import require_parent
-from .wording import counted
+from formcli.errors import counted
+from formcli.terminal.console import console, fail, require_parent, warn
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from .log_reader import RunLog
+    from formcli.log.reader import RunLog
 
 FIGURES: tuple[str, ...] = (
     "fig2_trajectories.png",
@@ -104,7 +103,7 @@ def plot_log(
     LogError
         The file is not a formcli run log, or it has no complete step.
     """
-    from .log_reader import LogError, read_log  # (mcap, protobuf: only when plotting)
+    from formcli.log.reader import LogError, read_log  # (mcap, protobuf: only when plotting)
 
     log_path = Path(log_path)
     log = read_log(log_path)
@@ -458,7 +457,7 @@ def plot_command(
     ] = None,
 ) -> None:
     """Draw the paper's figures (Figs. 2-6), formation errors and solver stats from a log."""
-    from .log_reader import LogError, log_path_problem
+    from formcli.log.reader import LogError, log_path_problem
 
     problem = log_path_problem(log)
     if problem is not None:

@@ -26,7 +26,7 @@ from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, 
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_protobuf.decoder import DecoderFactory
 
-from formcli.log_topics import (
+from formcli.log.topics import (
     RESULT_METADATA,
     RUN_METADATA,
     SCENARIO_ATTACHMENT,
@@ -514,7 +514,7 @@ def read_log(path: str | Path) -> RunLog:
     Parameters
     ----------
     path : str or Path
-        An MCAP file written by :class:`formcli.log_writer.RunLogWriter`, finished or not.
+        An MCAP file written by :class:`formcli.log.writer.RunLogWriter`, finished or not.
 
     Returns
     -------

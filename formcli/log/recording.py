@@ -4,11 +4,11 @@ record through this one class, so their logs say the same things."""
 
 from __future__ import annotations
 
-from .closed_loop import ClosedLoop
-from .errors import RunAborted
-from .log_writer import RunLogWriter
-from .records import RunSummary, StepRecord
-from .verdict import VerdictTracker
+from formcli.errors import RunAborted
+from formcli.log.writer import RunLogWriter
+from formcli.loop.closed_loop import ClosedLoop
+from formcli.records import RunSummary, StepRecord
+from formcli.verdict import VerdictTracker
 
 
 class RunRecorder:

@@ -6,11 +6,11 @@ import sys
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-from . import __version__
-from .closed_loop import ClosedLoop
-from .records import RobotInfo, RunInfo
-from .scenario import Scenario
-from .solvers import registered_solvers
+from formcli import __version__
+from formcli.loop.closed_loop import ClosedLoop
+from formcli.records import RobotInfo, RunInfo
+from formcli.scenario import Scenario
+from formcli.solvers import registered_solvers
 
 #: Packages whose versions can change a run's numbers or its log, stored in every log. The
 #: solver's own package is added by ``run_info``.

@@ -3,7 +3,7 @@
 The message types are built at import time from a ``FileDescriptorProto`` (file
 ``formcli/records.proto``, proto package ``formcli``), so no ``protoc`` step is needed. The
 writer stores the full descriptor set of every schema in the MCAP file, so readers (Foxglove,
-``formcli.log_reader``) decode the log from the file alone.
+``formcli.log.reader``) decode the log from the file alone.
 
 Topics and field paths are what Foxglove's Plot panel shows, e.g.
 ``/robots/follower1/state.tau_r`` or ``/robots/leader/solver.solve_time_ms``.

@@ -5,7 +5,7 @@ Log times: a message's log (and publish) time is the log's epoch plus its scenar
 (``log_epoch_ns``; absent in logs written before it existed, meaning 0); every message also
 carries its scenario time (``RobotStep.time``), so readers never need the epoch.
 
-Topics of a run log (see :mod:`formcli.log_writer` for what each holds):
+Topics of a run log (see :mod:`formcli.log.writer` for what each holds):
 ``/robots/<name>/state``, ``/robots/<name>/solver``, ``/tf``, ``/scene``, ``/scene/trails``,
 ``/scene/static`` and ``/events``.
 """
@@ -29,7 +29,7 @@ LOG_EPOCH_KEY = "log_epoch_ns"
 SKIPPED = "skipped"
 """Solver status of a robot whose QP was not solved because an ``abort`` of a robot before it
 stopped the step (its policy is ""). Such a record has no ``/events`` message and is left out
-of the log summary's solver statistics (:func:`formcli.log_reader.summarize`)."""
+of the log summary's solver statistics (:func:`formcli.log.reader.summarize`)."""
 
 
 def state_topic(name: str) -> str:

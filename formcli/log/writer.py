@@ -13,12 +13,12 @@ Topics (log and publish times are simulation time in integer nanoseconds):
   (frame-locked to their frames) and the root leader's reference path;
 - ``/events`` ``foxglove.Log``, solver events, only when they happen.
 
-Each topic family has its encoder in :mod:`formcli.log_encoders` (``records``, ``transforms``,
+Each topic family has its encoder in :mod:`formcli.log.encoders` (``records``, ``transforms``,
 ``scene``, ``events``, ``metadata``; the scene's entities and the events are described
 there); this module owns the file: where it is written, when it is published, what is kept.
 
 Metadata records: ``formcli.run`` and ``formcli.versions`` at open, ``formcli.result`` at close;
-attachment ``scenario.yaml`` holds the scenario text. See :mod:`formcli.log_schema` for fields.
+attachment ``scenario.yaml`` holds the scenario text. See :mod:`formcli.log.schema` for fields.
 
 The file is written to ``.<name>.partial`` beside the target and renamed to the target on
 :meth:`RunLogWriter.close`, so a finished log appears atomically; chunks are small (64 KiB) and
@@ -26,7 +26,7 @@ flushed as they complete, so a killed run leaves a readable partial file that lo
 
 Cost: :class:`StepEncoder` builds every message once and afterwards only sets the fields that
 change (fixed geometry, colours and the reference path are never rebuilt), and the MCAP
-records of a step are packed in one pass (:class:`formcli.log_mcap.FastWriter`). On the 2-core
+records of a step are packed in one pass (:class:`formcli.log.mcap.FastWriter`). On the 2-core
 development machine a step of the paper's three robots costs about 0.085 ms to encode and
 0.045 ms to write (0.13 ms, 52 ms for the 400-step run; opening and closing the file add
 about 9 ms): one encoder per topic family costs about 20 % more than the single encoder it
@@ -48,7 +48,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
 
 from formcli import __version__
-from formcli.log_encoders import (
+from formcli.log.encoders import (
     BODY_SIZE,
     LIMIT_TOLERANCE,
     LINK_ERROR_SCALE,
@@ -60,7 +60,7 @@ from formcli.log_encoders import (
     run_metadata,
     torque_limits,
 )
-from formcli.log_files import (
+from formcli.log.files import (
     OutputPathError,
     check_name,
     check_target,
@@ -68,8 +68,8 @@ from formcli.log_files import (
     partial_path,
     publish,
 )
-from formcli.log_mcap import FastWriter, schema_data
-from formcli.log_topics import (
+from formcli.log.mcap import FastWriter, schema_data
+from formcli.log.topics import (
     EVENTS_TOPIC,
     RESULT_METADATA,
     RUN_METADATA,
@@ -166,21 +166,21 @@ class RunLogWriter:
     ----------
     path : Path
         Target file. While running, data goes to ``.<name>.partial`` in the same directory
-        (created exclusively, never through a link, and locked: :mod:`formcli.log_files`);
+        (created exclusively, never through a link, and locked: :mod:`formcli.log.files`);
         :meth:`close` renames it to ``path``. The parent directory is created if missing.
     info : RunInfo
         What is known before the first step; written as metadata and attachment at once.
     force : bool
         Replace an existing ``path`` and a partial file left by an ended run. Without it an
         existing ``path`` or partial file raises ``FileExistsError``
-        (:class:`formcli.log_files.OutputExists`) before anything is written. A partial file
-        another run is writing raises :class:`formcli.log_files.OutputBusy` either way.
+        (:class:`formcli.log.files.OutputExists`) before anything is written. A partial file
+        another run is writing raises :class:`formcli.log.files.OutputBusy` either way.
     fast : bool
         Use the cheaper message writer (the default; same bytes as mcap's own, which
         ``fast=False`` uses).
     epoch_ns : int
         The log's epoch (ns since 1970-01-01 UTC): log time = epoch + scenario time. The
-        commands pass the run's start (:func:`formcli.log_epoch.run_epoch_ns`); the default
+        commands pass the run's start (:func:`formcli.log.epoch.run_epoch_ns`); the default
         0 makes log times the scenario time.
 
     Notes
@@ -335,7 +335,7 @@ class RunLogWriter:
         ------
         LogWriteError
             The file could not be finished (disk full ...); see the class notes.
-        formcli.log_files.OutputExists
+        formcli.log.files.OutputExists
             Without ``force``, the target was created by someone else while the run went;
             the finished log stays as the partial file.
         """

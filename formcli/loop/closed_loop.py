@@ -34,7 +34,7 @@ is recorded in ``SolveRecord.policy`` and counted (``ClosedLoop.policy_uses``):
 Numerical guards: a non-finite state, reference, QP entry or torque raises ``NonFiniteValue``
 naming the robot and the step, before anything non-finite is applied or logged.
 
-Perturbations (``formcli.perturbations``: measurement noise, torque disturbances, a plant
+Perturbations (``formcli.loop.perturbations``: measurement noise, torque disturbances, a plant
 that differs from the model), when the scenario has any: the MPC and the references see the
 measured states, the plants step with their own constants and the disturbed torques; the
 records keep the true states and the commanded torques.
@@ -58,18 +58,24 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import formation
-from .errors import NonFiniteValue, SolverFailed
-from .mpc import MPCController, MPCSettings, Prediction, StepQPs, nominal_increments, predict_many
-from .perturbations import perturbations
-from .records import RobotStep, SolveRecord, StepRecord
-from .robot import INPUT_SIZE, RobotParams
-from .rollout import plant_steps
-from .scenario import FallbackPolicy, Scenario
-from .solvers import QP, Result, Solver
-from .solvers.registry import check_solver, make_solver, solver_factory
-from .solvers.sdn import SDNSolver
-from .wording import counted
+from formcli.errors import NonFiniteValue, SolverFailed, counted
+from formcli.loop.perturbations import perturbations
+from formcli.model import formation
+from formcli.model.mpc import (
+    MPCController,
+    MPCSettings,
+    Prediction,
+    StepQPs,
+    nominal_increments,
+    predict_many,
+)
+from formcli.model.robot import INPUT_SIZE, RobotParams
+from formcli.model.rollout import plant_steps
+from formcli.records import RobotStep, SolveRecord, StepRecord
+from formcli.scenario import FallbackPolicy, Scenario
+from formcli.solvers import QP, Result, Solver
+from formcli.solvers.registry import check_solver, make_solver, solver_factory
+from formcli.solvers.sdn import SDNSolver
 
 SLACK_TOLERANCE = 1e-9
 """A soft output limit counts as exceeded when its slack is above this (m or rad)."""

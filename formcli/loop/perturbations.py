@@ -28,7 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .scenario.models import Robot, Scenario
+from formcli.scenario.models import Robot, Scenario
 
 _POSE = 3  # x, y, psi
 

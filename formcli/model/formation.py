@@ -17,10 +17,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import aot
-from .angles import wrap
-from .formation_types import Convention
-from .rollout import njit
+from formcli.compiled import aot
+from formcli.model import Convention
+from formcli.model.rollout import njit
+from formcli.records import wrap
 
 _OFFSET_ANGLE = {"heading": 0.0, "lateral": np.pi / 2}
 _PAIR = np.array([-1, 0], dtype=np.int64)  # step_measures' ``leaders`` of a leader and follower
@@ -90,7 +90,7 @@ def step_references(
 ) -> None:  # pragma: no cover - compiled
     """Every follower's desired pose now and over the horizon at one step, written into
     ``out``: ``desired_poses`` of the leader's measured pose and of ``predict_leader``'s
-    extrapolation, computed in one pass (``tests/test_batched_step.py`` holds it to them).
+    extrapolation, computed in one pass (``tests/loop/test_batched_step.py`` holds it to them).
 
     Parameters
     ----------
@@ -280,5 +280,5 @@ def approach_references(
     return out
 
 
-if aot.load() is not None:  # the kernels compiled at install (formcli.aot)
+if aot.load() is not None:  # the kernels compiled at install (formcli.compiled.aot)
     aot.bind(globals(), __name__)

@@ -55,9 +55,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .robot import INPUT_SIZE, OUTPUT_SIZE, RobotParams
-from .rollout import step_qps
-from .solvers import QP, Result
+from formcli.model.robot import INPUT_SIZE, OUTPUT_SIZE, RobotParams
+from formcli.model.rollout import step_qps
+from formcli.solvers import QP, Result
 
 #: Largest reference turn rate the speed terms track (rad/s): a sharp corner of a waypoint
 #: path is a step of the heading, not a turn rate to follow.

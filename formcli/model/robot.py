@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .rollout import euler_step, rate_jacobian, rates
+from formcli.model.rollout import euler_step, rate_jacobian, rates
 
 STATE_SIZE = 5
 INPUT_SIZE = 2

@@ -11,15 +11,15 @@ not of functions it imports from other files.
 
 ``rollout`` builds the nominal trajectory of the plant and the sensitivity ``Phi`` of its
 predicted poses to the increments (``mpc.predict``); written with numpy per sample this was
-90 % of a closed-loop step. ``tests/test_mpc.py`` holds it to finite differences of the
-nonlinear model, ``tests/test_robot.py`` the Jacobian to finite differences of the step.
+90 % of a closed-loop step. ``tests/model/test_mpc.py`` holds it to finite differences of the
+nonlinear model, ``tests/model/test_robot.py`` the Jacobian to finite differences of the step.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import aot
+from formcli.compiled import aot
 
 if aot.load() is not None:  # the kernels compiled at install: see the end of the file
     njit = aot.plain

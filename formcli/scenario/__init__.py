@@ -45,11 +45,11 @@ problem with its line and column, and the solver names and options it asks for) 
 
 from typing import TYPE_CHECKING, Any
 
-from ..limits import MAX_STEPS
+from formcli.scenario.limits import MAX_STEPS
 
 if TYPE_CHECKING:
-    from .load import ScenarioFile, load_scenario, read_scenario, scenario_from_data
-    from .models import (
+    from formcli.scenario.load import ScenarioFile, load_scenario, read_scenario, scenario_from_data
+    from formcli.scenario.models import (
         MPC,
         FallbackPolicy,
         Follower,

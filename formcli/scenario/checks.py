@@ -3,22 +3,24 @@
 Each rule takes plain inputs (robot names, follower entries, limits, the reference...) and
 returns ``(location, message)`` issues, so that it runs both on a validated scenario
 (``models.Scenario``) and, when the file as a whole is not valid, on whatever parts of the raw
-data are valid on their own (``load``): one problem never hides another.
+data are valid on their own (``load``): one problem never hides another. :func:`steps_to_run`
+checks a command's ``--steps`` against the scenario (``run``, ``compare``).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Hashable
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pydantic import ValidationError
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from ..errors import RULE_ERROR, did_you_mean
+from formcli.errors import RULE_ERROR, UserError, counted, did_you_mean
 
 if TYPE_CHECKING:
-    from .models import MPC, Follower, Limits, Robot, Simulation
+    from formcli.scenario.models import MPC, Follower, Limits, Robot, Simulation
 
 Loc = tuple[Hashable, ...]
 Issue = tuple[Loc, str]
@@ -266,8 +268,29 @@ def horizon_warnings(horizon: int | None, dt: float) -> list[Issue]:
 
 def problem_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]:
     """QPs too large or too slow for one step, or numerically singular from the start
-    (``formcli.problem_size``)."""
-    from ..problem_size import conditioning_issues, size_issues
+    (``formcli.scenario.problem_size``)."""
+    from formcli.scenario.problem_size import conditioning_issues, size_issues
 
     issues = size_issues(mpc, len(robots))
     return issues or conditioning_issues(robots, mpc, dt)
+
+
+def steps_to_run(steps: int | None, simulation: Simulation, scenario_path: Path) -> int:
+    """The control steps a command runs: the scenario's, or ``--steps N`` within them.
+
+    Raises
+    ------
+    UserError
+        ``steps`` is beyond the scenario's duration (the message names the flag, the
+        scenario's steps and the fix).
+    """
+    if steps is None:
+        return simulation.steps
+    if steps > simulation.steps:
+        raise UserError(
+            f"--steps {steps}: the scenario has {counted(simulation.steps, 'step')} "
+            "(simulation.duration "
+            f"{simulation.duration:g} s / dt {simulation.dt:g} s); use at most "
+            f"{simulation.steps}, or lengthen simulation.duration in {scenario_path}"
+        )
+    return steps

@@ -24,11 +24,9 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, Field, PositiveInt, TypeAdapter, ValidationError
 
-from .. import yaml_positions
-from ..errors import NAME_PATTERN, Problem, ScenarioError, problems_from_validation
-from ..text_input import InputFileError, read_text
-from ..trajectory import LeaderReference
-from .checks import (
+from formcli.errors import NAME_PATTERN, Problem, ScenarioError, problems_from_validation
+from formcli.scenario import yaml_positions
+from formcli.scenario.checks import (
     Issue,
     Loc,
     _raise,
@@ -39,7 +37,17 @@ from .checks import (
     reference_issues,
     torque_issues,
 )
-from .models import MPC, Follower, Limits, Robot, Scenario, Simulation, SolverOptions
+from formcli.scenario.models import (
+    MPC,
+    Follower,
+    Limits,
+    Robot,
+    Scenario,
+    Simulation,
+    SolverOptions,
+)
+from formcli.scenario.text_input import InputFileError, read_text
+from formcli.scenario.trajectory import LeaderReference
 
 
 class _Unusable(Exception):
@@ -185,7 +193,7 @@ class ScenarioFile:
 
 def _solver_name_problems(located: yaml_positions.Located, override: str | None) -> list[Problem]:
     """Unknown solver names at ``solver.name`` and ``solver.on_failure.fallback`` (raw data)."""
-    from ..solvers import registered_solvers
+    from formcli.solvers import registered_solvers
 
     known = registered_solvers()
     listing = ", ".join(sorted(known))
@@ -219,9 +227,9 @@ def _solver_option_problems(located: yaml_positions.Located, override: str | Non
     Makes each named solver and solves a one-variable QP with it, so it is only called for a
     file that is rejected anyway: a valid file's solvers are checked when the run sets them up.
     """
-    from ..errors import SolverSetupError
-    from ..solvers import registered_solvers
-    from ..solvers.registry import check_solver
+    from formcli.errors import SolverSetupError
+    from formcli.solvers import registered_solvers
+    from formcli.solvers.registry import check_solver
 
     solver = located.data.get("solver") if isinstance(located.data, dict) else None
     if not isinstance(solver, dict):

@@ -28,13 +28,10 @@ from pydantic import (
     model_validator,
 )
 
-from ..errors import NAME_PATTERN
-from ..formation_types import Convention
-from ..limits import MAX_DURATION, MAX_ROBOTS, MAX_STEPS, MIN_DT
-from ..strict_types import SCENARIO_CONFIG, Pair, Quintuple, Triple
-from ..trajectory import LeaderReference, StraightQuadratic
-from ..verdict import Tolerance
-from .checks import (
+from formcli.errors import NAME_PATTERN
+from formcli.model import Convention
+from formcli.records import Tolerance
+from formcli.scenario.checks import (
     DEFAULT_MOVES,
     POSE,
     TORQUES,
@@ -49,14 +46,23 @@ from .checks import (
     reference_issues,
     torque_issues,
 )
+from formcli.scenario.limits import MAX_DURATION, MAX_ROBOTS, MAX_STEPS, MIN_DT
+from formcli.scenario.trajectory import (
+    SCENARIO_CONFIG,
+    LeaderReference,
+    Pair,
+    Quintuple,
+    StraightQuadratic,
+    Triple,
+)
 
 # The model's code (numba kernels) and numpy are imported by the methods that make its
 # objects or compute, so that the models alone (`formcli schema`) load neither.
 if TYPE_CHECKING:
     import numpy as np
 
-    from ..mpc import MPCSettings
-    from ..robot import RobotParams
+    from formcli.model.mpc import MPCSettings
+    from formcli.model.robot import RobotParams
 
 
 class _Model(BaseModel):
@@ -149,13 +155,13 @@ class Robot(_Model):
 
     def params(self) -> RobotParams:
         """The nominal constants: the controller's model."""
-        from ..robot import RobotParams
+        from formcli.model.robot import RobotParams
 
         return RobotParams(self.mass, self.wheel_radius, self.half_axle, self.inertia)
 
     def plant_params(self) -> RobotParams:
         """The simulated robot's constants (``plant``, else the nominal ones)."""
-        from ..robot import RobotParams
+        from formcli.model.robot import RobotParams
 
         p = self.plant
         return RobotParams(
@@ -552,7 +558,7 @@ class MPC(_Model):
     def settings(self) -> MPCSettings:
         import numpy as np
 
-        from ..mpc import MPCSettings, spread_starts
+        from formcli.model.mpc import MPCSettings, spread_starts
 
         tau_lo, tau_hi = self.torque_limits.arrays(2, "torque_limits")
         dtau_lo, dtau_hi = self.torque_increment_limits.arrays(2, "torque_increment_limits")

@@ -13,7 +13,7 @@ Checked before the first step (``formcli validate`` and every command that reads
   state): a horizon too long for the weights makes the QP numerically singular, and no
   solver answers it.
 
-The limits are in :mod:`formcli.limits`.
+The limits are in :mod:`formcli.scenario.limits`.
 """
 
 from __future__ import annotations
@@ -23,11 +23,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .limits import FLOP_RATE, MAX_CONDITION, MAX_QP_BYTES, MAX_STEP_FLOP
-from .wording import counted
+from formcli.errors import counted
+from formcli.scenario.limits import FLOP_RATE, MAX_CONDITION, MAX_QP_BYTES, MAX_STEP_FLOP
 
 if TYPE_CHECKING:
-    from .scenario.models import MPC, Robot
+    from formcli.scenario.models import MPC, Robot
 
 ITERATIONS = 10
 """Network steps counted per QP in the estimate of the work (the paper's QPs take 0-3)."""
@@ -168,7 +168,7 @@ def conditioning_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]
 
 def _first_condition(robot: Robot, mpc: MPC, settings: Any, dt: float) -> float:
     """The condition number of ``robot``'s first QP Hessian (inf when not usable)."""
-    from .mpc import predict  # numba-compiled rollout: imported when needed
+    from formcli.model.mpc import predict  # numba-compiled rollout: imported when needed
 
     state = robot.initial_state.vector()
     torque = np.asarray(robot.initial_torque, dtype=float)

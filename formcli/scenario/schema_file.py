@@ -2,7 +2,7 @@
 
 ``formcli schema`` prints the file as it is, without importing pydantic or building the
 models (about 0.15 s of its start-up). The file is made from the models by :func:`generate`;
-``tests/test_scenario_schema_file.py`` regenerates it and fails when it differs, so a change
+``tests/scenario/test_schema_file.py`` regenerates it and fails when it differs, so a change
 to a model must come with the regenerated file. Regenerate it (from the repository root)::
 
     python -m formcli.scenario.schema_file --write
@@ -34,7 +34,7 @@ def shipped() -> str:
 def generate() -> str:
     """The schema made from the models now (imports pydantic and builds them), as
     :func:`shipped` stores it."""
-    from .models import Scenario
+    from formcli.scenario.models import Scenario
 
     return json.dumps(Scenario.model_json_schema(), indent=2) + "\n"
 

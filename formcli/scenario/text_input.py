@@ -12,7 +12,7 @@ import os
 import stat
 from pathlib import Path
 
-from .limits import MAX_FILE_BYTES
+from formcli.scenario.limits import MAX_FILE_BYTES
 
 
 class InputFileError(ValueError):

@@ -3,6 +3,15 @@
 Each model is also a scenario section (``leader_reference`` in the YAML), told apart by its
 ``type``. ``poses(t)`` takes times in seconds, shape (k,), and returns poses ``[x, y, psi]``
 (m, m, rad), shape (k, 3), with ``psi`` the direction of travel, continuous in time.
+
+The module also holds the strict types every model of a scenario file shares
+(:data:`SCENARIO_CONFIG`, :data:`Pair`, :data:`Triple`, :data:`Quintuple`): the reference's
+models are the first to need them, and ``models`` imports them from here. Pydantic's lax mode
+would read ``mass: "2"`` as 2.0 kg, ``mpc.control_horizon: true`` as 1 and ``mass: true`` as
+1.0: a scenario's numbers must be numbers and its booleans booleans. Strict mode does that (an
+integer is still a valid float), but it also wants a tuple where YAML can only give a list:
+the tuple fields are therefore :data:`Pair`, :data:`Triple` and :data:`Quintuple`, lax for the
+container, strict for the numbers inside.
 """
 
 from __future__ import annotations
@@ -11,19 +20,31 @@ from typing import TYPE_CHECKING, Annotated, Literal
 
 from pydantic import (
     BaseModel,
+    ConfigDict,
     Field,
     NonNegativeFloat,
     PositiveFloat,
+    Strict,
     ValidationInfo,
     field_validator,
 )
-
-from .strict_types import SCENARIO_CONFIG, Pair
 
 # numpy is imported by the functions that compute, so that the models alone (`formcli
 # schema`) load none of it.
 if TYPE_CHECKING:
     import numpy as np
+
+SCENARIO_CONFIG = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True, strict=True)
+"""Unknown keys, non-finite numbers and values of another type are errors."""
+
+Pair = Annotated[tuple[float, float], Strict(False)]
+"""Two numbers, written as a YAML list."""
+
+Triple = Annotated[tuple[float, float, float], Strict(False)]
+"""Three numbers, written as a YAML list."""
+
+Quintuple = Annotated[tuple[float, float, float, float, float], Strict(False)]
+"""Five numbers, written as a YAML list."""
 
 
 class _Reference(BaseModel):
@@ -137,7 +158,7 @@ class Circle(_Reference):
     def poses(self, t: np.ndarray) -> np.ndarray:
         import numpy as np
 
-        from .angles import wrap
+        from formcli.records import wrap
 
         t = np.asarray(t, dtype=float)
         sign = -1.0 if self.clockwise else 1.0
@@ -294,7 +315,7 @@ def _corners(pts: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     the end points. Shapes (P,)."""
     import numpy as np
 
-    from .angles import wrap
+    from formcli.records import wrap
 
     seg = np.diff(pts, axis=0)
     heading = np.arctan2(seg[:, 1], seg[:, 0])

@@ -12,7 +12,7 @@ problems. Scalars are read with the YAML 1.2 core schema (``true``/``false`` onl
 constructed (no ``!!timestamp``, ``!!binary``, ``!!set``...). Merge keys (``<<``) are kept.
 
 Hostile documents end in an error, never in a crash or a hang (the limits are in
-:mod:`formcli.limits`): nesting deeper than ``MAX_DEPTH`` (aliases and merges expanded) and
+:mod:`formcli.scenario.limits`): nesting deeper than ``MAX_DEPTH`` (aliases and merges expanded) and
 more than ``MAX_NODES`` nodes (aliases counted at every use) are refused while composing or
 before anything walks, constructs or validates the document; so is an alias that refers to
 its own anchor (``robots: &r [*r]``), which would expand without end.
@@ -28,7 +28,7 @@ from typing import Any
 
 import yaml
 
-from .limits import MAX_DEPTH, MAX_NODES
+from formcli.scenario.limits import MAX_DEPTH, MAX_NODES
 
 Path_ = tuple[Hashable, ...]
 _MERGE_TAG = "tag:yaml.org,2002:merge"

@@ -25,12 +25,12 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
-from ..closed_loop import ClosedLoop
-from ..errors import RunAborted
-from ..log_writer import SKIPPED
-from ..records import StepRecord
-from ..scenario import Scenario
-from ..verdict import VerdictTracker
+from formcli.errors import RunAborted
+from formcli.log.writer import SKIPPED
+from formcli.loop.closed_loop import ClosedLoop
+from formcli.records import StepRecord
+from formcli.scenario import Scenario
+from formcli.verdict import VerdictTracker
 
 LogPolicy = Literal["none", "failed", "all"]
 
@@ -214,9 +214,9 @@ def dump_yaml(data: Any) -> str:
 
 
 def _recorder(scenario: Scenario, text: str, index: int, loop: ClosedLoop, total: int, tmp: Path):
-    from ..log_writer import RunLogWriter
-    from ..recording import RunRecorder
-    from ..run_info import run_info
+    from formcli.log.recording import RunRecorder
+    from formcli.log.run_info import run_info
+    from formcli.log.writer import RunLogWriter
 
     name = f"case-{index:04d}"
     info = run_info(scenario, text, Path(f"{name}.yaml"), loop, total)
@@ -226,7 +226,7 @@ def _recorder(scenario: Scenario, text: str, index: int, loop: ClosedLoop, total
 def probe() -> str:
     """What a worker answers before cases are sent to it: formcli's version (the import of
     this module proves that the worker has formcli and its dependencies)."""
-    from .. import __version__
+    from formcli import __version__
 
     return __version__
 
@@ -234,7 +234,7 @@ def probe() -> str:
 def warm_up() -> float:
     """Load the SDN's compiled kernels in this process (numba's cache, or a compile), so
     that no case's ``wall_s`` pays for them; returns the seconds it took."""
-    from ..solvers.registry import get_solver, probe_qp
+    from formcli.solvers.registry import get_solver, probe_qp
 
     start = time.perf_counter()
     get_solver("sdn").solve(probe_qp())

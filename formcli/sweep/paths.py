@@ -13,7 +13,7 @@ import copy
 from collections.abc import Mapping
 from typing import Any
 
-from ..wording import counted
+from formcli.errors import counted
 
 MISSING: Any = object()
 """What :func:`get_path` returns for a path the data does not have."""

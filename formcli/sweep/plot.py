@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import yaml
 
-from .layout import RESULTS, SWEEP_COPY
+from formcli.sweep import RESULTS, SWEEP_COPY
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

@@ -24,9 +24,9 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from .case import METRIC_COLUMNS
-from .layout import RESULTS
-from .spec import Sweep
+from formcli.sweep import RESULTS
+from formcli.sweep.case import METRIC_COLUMNS
+from formcli.sweep.spec import Sweep
 
 METADATA_KEY = b"formcli.sweep"
 

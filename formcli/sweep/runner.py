@@ -30,12 +30,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..console import progress_bar
-from ..errors import UserError
-from . import case as case_module
-from .layout import log_path
-from .results import ResultsWriter, make_row, schema
-from .spec import Sweep
+from formcli.errors import UserError
+from formcli.sweep import case as case_module
+from formcli.sweep import log_path
+from formcli.sweep.results import ResultsWriter, make_row, schema
+from formcli.sweep.spec import Sweep
+from formcli.terminal.console import progress_bar
 
 WORKER_WAIT_S = 60.0
 """How long to wait for a first worker of an external scheduler."""

@@ -46,12 +46,17 @@ from pydantic import (
     model_validator,
 )
 
-from .. import yaml_positions
-from ..errors import Problem, ScenarioError, SolverSetupError, UserError, problems_from_validation
-from ..scenario import Scenario, read_scenario
-from ..text_input import InputFileError, read_text
-from ..wording import counted
-from . import paths
+from formcli.errors import (
+    Problem,
+    ScenarioError,
+    SolverSetupError,
+    UserError,
+    counted,
+    problems_from_validation,
+)
+from formcli.scenario import Scenario, read_scenario, yaml_positions
+from formcli.scenario.text_input import InputFileError, read_text
+from formcli.sweep import paths
 
 MAX_CASES = 1_000_000
 """Most cases a sweep may expand to."""
@@ -221,7 +226,7 @@ class Sweep:
 
 def case_yaml(sweep: Sweep, case: Case) -> str:
     header = f"# case {case.index} of sweep {sweep.path.name}: {describe(case.values)}\n"
-    from .case import dump_yaml
+    from formcli.sweep.case import dump_yaml
 
     return header + dump_yaml(sweep.case_data(case))
 
@@ -475,7 +480,7 @@ def _index_path(base: dict, varied_path: str) -> str:
 
 def _solver_problem(choice: Any) -> str | None:
     """Why the solver configuration cannot be used, or None."""
-    from ..solvers.registry import check_solver, registered_solvers
+    from formcli.solvers.registry import check_solver, registered_solvers
 
     known = registered_solvers()
     checks = [(choice.name, dict(choice.options))]

@@ -1,16 +1,18 @@
-"""Terminal output shared by the CLI's commands: consoles and the user-error exit.
+"""Terminal output shared by the CLI's commands: consoles, the user-error exit and the one
+rule for output paths.
 
 The two consoles (``console`` on stdout, ``err_console`` on stderr) are made on first use,
 with ``rich.console`` (about 20 ms): ``formcli schema`` and a ``validate`` that finds nothing
 print through ``typer.echo`` and never load it. Import them where they print (``from
-.console import console`` inside a function, or in a module that a command imports when it
-runs), not at the top of a module that every command loads.
+formcli.terminal.console import console`` inside a function, or in a module that a command
+imports when it runs), not at the top of a module that every command loads.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Iterable
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import typer
@@ -106,3 +108,29 @@ def progress_bar() -> Progress:
         console=_consoles()["err_console"],
         transient=True,
     )
+
+
+def require_parent(flag: str, path: Path) -> None:
+    """Fail (exit 2) unless ``path``'s parent directory exists: the one rule for output
+    paths of every command.
+
+    The directory an output goes into must exist: ``run --out a/b/run.mcap`` needs ``a/b/``;
+    ``plot --out a/b/c`` and ``compare --out-dir a/b/c`` create ``c`` (the directory they are
+    asked to fill) but need ``a/b/``. A mistyped path then fails before anything runs instead
+    of growing a tree of directories.
+
+    Parameters
+    ----------
+    flag : str
+        The option that named ``path`` (``--out``), for the message.
+    path : Path
+        The output file, or the output directory to be created.
+    """
+    parent = path.expanduser().absolute().parent
+    if not parent.exists():
+        raise fail(
+            f"{flag} {path}: the directory {parent} does not exist; create it first (formcli "
+            "creates no missing parent directories)"
+        )
+    if not parent.is_dir():
+        raise fail(f"{flag} {path}: {parent} is not a directory")

@@ -31,7 +31,7 @@ _PACKAGES = ("formcli",)  # its solvers install as formcli.solvers
 
 def _dispatchers() -> Iterator[Any]:
     """The cached numba kernels of the modules of formcli (and its solvers) imported now;
-    none before numba is imported (the kernels compiled at install, ``formcli.aot``, never
+    none before numba is imported (the kernels compiled at install, ``formcli.compiled.aot``, never
     import it)."""
     if "numba" not in sys.modules:
         return
@@ -180,7 +180,7 @@ class _BackgroundCompile:
         if not _background_wanted():
             return None
         try:  # numba's internals, guarded as in cache_state
-            from .solvers import sdn_kernel
+            from formcli.solvers import sdn_kernel
 
             dispatcher = sdn_kernel._implicit_batch
             cache = dispatcher._cache
@@ -250,12 +250,12 @@ def step_kernel_samples() -> list[tuple[Any, tuple]]:
     arguments of the types ``ClosedLoop.step`` calls it with (only their types matter).
 
     :meth:`KernelWarmup.start` compiles them while the SDN's kernel compiles in the
-    background; ``tests/test_kernels.py`` checks that a step of the closed loop calls them
+    background; ``tests/terminal/test_warmup.py`` checks that a step of the closed loop calls them
     with no other types (which would only cost a compile at the first step).
     """
     import numpy as np
 
-    from . import formation, rollout
+    from formcli.model import formation, rollout
 
     states, poses, consts, torques = (
         np.zeros((2, 5)),
@@ -383,7 +383,7 @@ class KernelWarmup:
         if self.seconds is None or not (self.compiled or self.loaded):
             return None
         if self.compiled:
-            from . import aot
+            from formcli.compiled import aot
 
             why = "" if aot.load() else aot.status().removeprefix("just in time: ")
             why = why and f"; not compiled at install: {why}"

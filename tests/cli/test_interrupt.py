@@ -1,7 +1,7 @@
 """Runs stopped from outside: SIGINT and SIGTERM finalise the log; SIGKILL leaves a readable
 ``.NAME.partial`` file that ``formcli inspect`` reports as unfinished.
 
-Each test starts ``python -m formcli.cli run`` on a scenario far too long to finish, waits
+Each test starts ``python -m formcli.cli.main run`` on a scenario far too long to finish, waits
 until the log has grown past its header (at least one chunk of steps is on disk), and then
 sends the signal.
 """
@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from formcli.log_reader import LogError, read_log
+from formcli.log.reader import LogError, read_log
 
 LONG = {
     "name": "long",
@@ -45,7 +45,7 @@ def _start(tmp_path: Path) -> tuple[subprocess.Popen, Path, Path, Path]:
     stderr = tmp_path / "stderr.txt"
     with stderr.open("wb") as err:
         process = subprocess.Popen(
-            [sys.executable, "-m", "formcli.cli", "run", str(scenario), "--out", str(out)],
+            [sys.executable, "-m", "formcli.cli.main", "run", str(scenario), "--out", str(out)],
             stdout=subprocess.DEVNULL,
             stderr=err,
             cwd=tmp_path,
@@ -111,7 +111,7 @@ def test_killed_run_leaves_a_readable_partial_log(tmp_path):
     assert not log.finished and log.result is None
     assert log.steps > 0
     inspect = subprocess.run(
-        [sys.executable, "-m", "formcli.cli", "inspect", str(partial), "--json"],
+        [sys.executable, "-m", "formcli.cli.main", "inspect", str(partial), "--json"],
         capture_output=True,
         text=True,
         timeout=TIMEOUT,
@@ -126,7 +126,7 @@ def test_killed_run_leaves_a_readable_partial_log(tmp_path):
         [
             sys.executable,
             "-m",
-            "formcli.cli",
+            "formcli.cli.main",
             "run",
             str(tmp_path / "long.yaml"),
             "--out",
@@ -201,7 +201,7 @@ def create_then_signal(*args, **kwargs):
     return made
 
 log_writer.create_partial = create_then_signal
-from formcli.cli import main
+from formcli.cli.main import main
 sys.argv = ["formcli", "run", "long.yaml", "--out", "long.mcap"]
 main()
 """

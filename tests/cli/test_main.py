@@ -245,7 +245,7 @@ def test_unknown_solver_on_the_command_line(tmp_path):
 
 
 def test_output_directory_not_writable_by_this_user(tmp_path, monkeypatch):
-    import formcli.cli as cli
+    import formcli.cli.main as cli
 
     access = os.access
     monkeypatch.setattr(cli.os, "access", lambda p, mode: not mode & os.W_OK and access(p, mode))
@@ -269,7 +269,7 @@ def test_steps_beyond_the_scenarios_duration_is_an_error(tmp_path):
 
 
 def test_the_log_records_the_versions_that_shape_its_numbers(paper_log):
-    from formcli.log_reader import read_log
+    from formcli.log.reader import read_log
 
     recorded = read_log(paper_log).info.versions
     assert {"python", "formcli", "numpy", "numba", "osqp", "protobuf"} <= set(recorded)
@@ -324,7 +324,7 @@ def test_help_reads_cleanly_at_80_columns(command):
 
 
 def test_help_paragraphs_are_reflowed_not_broken_at_source_lines():
-    from formcli.cli import app
+    from formcli.cli.main import app
 
     for info in app.registered_commands:
         if info.hidden:
@@ -345,7 +345,7 @@ def test_out_help_shows_its_default(command):
 def test_shell_completion_is_offered():
     from cli_helpers import runner
 
-    from formcli.cli import app
+    from formcli.cli.main import app
 
     script = runner.invoke(app, ["--show-completion", "bash"], prog_name="formcli")
     assert script.exit_code == 0, script.output

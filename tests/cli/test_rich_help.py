@@ -1,4 +1,4 @@
-"""Tests of formcli.rich_help: typer's help without markdown-it and pygments looks the same.
+"""Tests of formcli.cli.rich_help: typer's help without markdown-it and pygments looks the same.
 
 The help of every command is rendered twice, each in a fresh interpreter: once as formcli
 runs (``typer.rich_utils`` imported by :func:`import_rich_utils`, ``Markdown`` and
@@ -18,7 +18,7 @@ import pytest
 from paths import ROOT
 from probes import run_probe
 
-from formcli.rich_help import stand_in
+from formcli.cli.rich_help import stand_in
 
 # argv: out.json, "real" | "deferred". Renders every help through typer's CliRunner.
 _PROBE = """
@@ -28,7 +28,7 @@ if mode == "real":
     import typer.rich_utils  # typer imports markdown and traceback itself
 import typer
 from typer.testing import CliRunner
-from formcli.cli import app
+from formcli.cli.main import app
 
 heavy = ("rich.markdown", "rich.traceback", "markdown_it", "pygments")
 runner = CliRunner()
@@ -120,7 +120,7 @@ def test_a_stand_in_makes_and_is_read_as_the_real_class():
 
 def test_import_leaves_no_placeholder_module(tmp_path):
     code = (
-        "import sys; from formcli.rich_help import import_rich_utils; import_rich_utils()\n"
+        "import sys; from formcli.cli.rich_help import import_rich_utils; import_rich_utils()\n"
         "assert 'typer.rich_utils' in sys.modules\n"
         "assert 'rich.markdown' not in sys.modules and 'rich.traceback' not in sys.modules\n"
         "import rich.markdown, rich.traceback\n"

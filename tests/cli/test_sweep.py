@@ -7,7 +7,7 @@ import pytest
 from cli_helpers import assert_user_error, invoke
 from sweep_helpers import tight_torques, write_sweep
 
-from formcli.sweep.layout import RESULTS
+from formcli.sweep import RESULTS
 
 COLUMNS = [
     "case",

@@ -10,8 +10,8 @@ from cli_helpers import assert_user_error, invoke
 from formcli.solvers import QP, get_solver
 from paths import PAPER, SCENARIOS
 
-from formcli.compare import SameQPs, _warm
-from formcli.compare_reference import (
+from formcli.compare.comparison import SameQPs, _warm
+from formcli.compare.reference import (
     ACCURACY,
     ReferenceTally,
     Residuals,
@@ -19,7 +19,7 @@ from formcli.compare_reference import (
     reference_note,
     residuals,
 )
-from formcli.log_reader import read_log, summarize
+from formcli.log.reader import read_log, summarize
 
 OFFSLOT = SCENARIOS / "offslot.yaml"
 SOLVERS = "sdn,osqp,proxsuite,cvxpy"
@@ -221,7 +221,7 @@ def test_tables_fit_the_terminal_without_cutting_a_value(width):
 
     from rich.console import Console
 
-    from formcli import compare as module
+    from formcli.compare import comparison as module
 
     names = ["sdn", "osqp", "proxsuite", "cvxpy", "daqp"]
     results = _results(names)
@@ -252,7 +252,7 @@ def test_tables_fit_the_terminal_without_cutting_a_value(width):
 def test_figure_has_one_axis_per_quantity_with_units_and_writes_zeros(tmp_path, monkeypatch):
     from matplotlib.figure import Figure
 
-    from formcli.compare import plot
+    from formcli.compare.comparison import plot
 
     kept = []
     save = Figure.savefig
@@ -425,7 +425,7 @@ def test_an_accurate_reference_is_judged_and_cleared(compared):
 
 
 def test_counts_of_one_in_the_tables_and_notes_are_singular():
-    from formcli.compare import _closed_loop_label, _unconverged_note
+    from formcli.compare.comparison import _closed_loop_label, _unconverged_note
 
     qp = QP(W=np.eye(1), c=[-3.0], E=np.eye(1), l=[-1.0], h=[1.0])
     judged = ReferenceTally("osqp")

@@ -1,5 +1,5 @@
-"""The kernels compiled at install (``formcli.aot``): when they are used, their type checks,
-the just-in-time fallback, and that a run with them imports no numba."""
+"""The kernels compiled at install (``formcli.compiled.aot``): when they are used, their type
+checks, the just-in-time fallback, and that a run with them imports no numba."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from paths import PAPER, ROOT
 
-from formcli import aot
+from formcli.compiled import aot
 
 BUILT = aot.load() is not None
 
@@ -188,11 +188,11 @@ def test_the_table_matches_the_kernels_signatures():
 
     from formcli.solvers import sdn_kernel
 
-    from formcli import formation, rollout
+    from formcli.model import formation, rollout
 
     modules = {
-        "formcli.rollout": rollout,
-        "formcli.formation": formation,
+        "formcli.model.rollout": rollout,
+        "formcli.model.formation": formation,
         "formcli.solvers.sdn_kernel": sdn_kernel,
     }
     for name, (module, args, _) in aot.KERNELS.items():
@@ -213,8 +213,9 @@ def test_the_callers_use_only_the_tables_types():
     from formcli.solvers import sdn_kernel
     from paths import SCENARIOS
 
-    from formcli import aot_build, formation, robot, rollout
-    from formcli.closed_loop import ClosedLoop
+    from formcli.compiled import build as aot_build
+    from formcli.loop.closed_loop import ClosedLoop
+    from formcli.model import formation, robot, rollout
     from formcli.scenario import load_scenario
 
     scenario, _ = load_scenario(SCENARIOS / "offslot.yaml")
@@ -227,8 +228,8 @@ def test_the_callers_use_only_the_tables_types():
     formation.measure(np.zeros(3), np.ones(3), "lateral")
     known = aot_build._types()
     modules = {
-        "formcli.rollout": rollout,
-        "formcli.formation": formation,
+        "formcli.model.rollout": rollout,
+        "formcli.model.formation": formation,
         "formcli.solvers.sdn_kernel": sdn_kernel,
     }
     for name, (module, args, _) in aot.KERNELS.items():
@@ -262,7 +263,7 @@ def test_a_run_with_the_build_imports_no_numba():
 
 @pytest.mark.skipif(not BUILT, reason="without the build these tests already ran with the JIT")
 def test_the_kernel_tests_pass_with_numbas_jit():
-    """``tests/test_kernels.py`` (numba's dispatchers, cache and background compile), the
+    """``tests/terminal/test_warmup.py`` (numba's dispatchers, cache and background compile), the
     robot model's and the SDN's tests and this file's, again with the kernels compiled just
     in time (``tests/test_cpu_features.py`` runs the loop's and the golden logs' tests under
     the JIT for a generic CPU)."""
@@ -274,10 +275,10 @@ def test_the_kernel_tests_pass_with_numbas_jit():
         "-x",
         "-p",
         "no:cacheprovider",
-        "tests/test_kernels.py",
-        "tests/test_robot.py",
-        "tests/test_sdn.py",
-        "tests/test_aot.py",
+        "tests/terminal/test_warmup.py",
+        "tests/model/test_robot.py",
+        "tests/solvers/test_sdn.py",
+        "tests/compiled/test_aot.py",
     ]
     run = subprocess.run(
         command,

@@ -1,4 +1,4 @@
-"""Tests of formcli.log_epoch and of log times: epoch + scenario time, old logs still read."""
+"""Tests of formcli.log.epoch and of log times: epoch + scenario time, old logs still read."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ from mcap.reader import make_reader
 from paths import PAPER
 
 from formcli.golden import compare_logs
-from formcli.log_epoch import EPOCH_ENV, EpochError, parse_epoch, run_epoch_ns
-from formcli.log_reader import read_log, summarize_file
-from formcli.log_writer import RunLogWriter
+from formcli.log.epoch import EPOCH_ENV, EpochError, parse_epoch, run_epoch_ns
+from formcli.log.reader import read_log, summarize_file
+from formcli.log.writer import RunLogWriter
 from formcli.records import RunSummary
 
 NEW_YEAR_2026 = 1_767_225_600  # 2026-01-01T00:00:00Z in s
@@ -119,6 +119,6 @@ def test_a_bad_formcli_epoch_is_a_user_error(tmp_path: Path) -> None:
 def invoke_env(env: dict[str, str], *args: object):
     from cli_helpers import runner
 
-    from formcli.cli import app
+    from formcli.cli.main import app
 
     return runner.invoke(app, [str(a) for a in args], env=env)

@@ -1,4 +1,4 @@
-"""Tests of formcli.log_files and the log's life cycle: links never followed, one run per log,
+"""Tests of formcli.log.files and the log's life cycle: links never followed, one run per log,
 names that fit, nothing replaced without --force, and a full disk ending cleanly.
 
 Each class is tried through the writer and through the command line (exit 2 for a path the
@@ -22,8 +22,8 @@ from cli_helpers import assert_user_error, invoke
 from log_records import make_info, make_step
 from paths import PAPER
 
-from formcli import log_writer
-from formcli.log_files import (
+from formcli.log import writer as log_writer
+from formcli.log.files import (
     PARTIAL_EXTRA,
     OutputBusy,
     OutputExists,
@@ -34,8 +34,8 @@ from formcli.log_files import (
     partial_path,
     publish,
 )
-from formcli.log_reader import read_log
-from formcli.log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
+from formcli.log.reader import read_log
+from formcli.log.writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter
 from formcli.records import RunSummary
 
 
@@ -144,7 +144,7 @@ _HOLDER = textwrap.dedent(
     import sys, time
     sys.path.insert(0, {tests!r})
     from log_records import make_info, make_step
-    from formcli.log_writer import RunLogWriter
+    from formcli.log.writer import RunLogWriter
     from formcli.records import RunSummary
     info = make_info(2)
     w = RunLogWriter({path!r}, info)
@@ -161,7 +161,7 @@ def test_two_processes_on_one_out(tmp_path: Path) -> None:
     """Issue 11 row 12: the second run refuses with exit 2 while the first writes; the first
     run's log is published whole."""
     out = tmp_path / "r.mcap"
-    code = _HOLDER.format(tests=str(Path(__file__).parent), path=str(out))
+    code = _HOLDER.format(tests=str(Path(__file__).parents[1]), path=str(out))
     holder = subprocess.Popen(
         [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
     )

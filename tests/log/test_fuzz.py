@@ -19,7 +19,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from log_records import make_info, make_step
 
-from formcli.log_writer import RunLogWriter, partial_path
+from formcli.log.writer import RunLogWriter, partial_path
 from formcli.records import RunSummary
 
 FUZZ = settings(

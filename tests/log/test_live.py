@@ -1,4 +1,4 @@
-"""formcli.live.LiveServer: a WebSocket client connects and gets the log's channels and data."""
+"""formcli.log.live.LiveServer: a WebSocket client connects and gets the log's channels and data."""
 
 from __future__ import annotations
 
@@ -19,8 +19,8 @@ from paths import PAPER
 from websockets.exceptions import WebSocketException
 from websockets.sync.client import connect
 
-from formcli.live import SUBPROTOCOLS, LiveServer
-from formcli.log_writer import RunLogWriter
+from formcli.log.live import SUBPROTOCOLS, LiveServer
+from formcli.log.writer import RunLogWriter
 
 # the SDK's name for the Foxglove WebSocket protocol first, the older name second
 OFFERED = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
@@ -154,7 +154,7 @@ def test_speed_paces_publishing(info) -> None:
 
 def test_formcli_run_live_serves_the_run(tmp_path: Path) -> None:
     out = tmp_path / "live.mcap"
-    command = [sys.executable, "-m", "formcli.cli", "run", str(PAPER), "--out", str(out)]
+    command = [sys.executable, "-m", "formcli.cli.main", "run", str(PAPER), "--out", str(out)]
     command += ["--steps", "120", "--live", "--live-port", "0", "--live-speed", "2"]
     process = subprocess.Popen(
         command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True

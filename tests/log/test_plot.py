@@ -10,10 +10,10 @@ from log_records import make_info, make_step
 from matplotlib.figure import Figure
 from typer.testing import CliRunner
 
-from formcli.cli import app
+from formcli.cli.main import app
 from formcli.golden import CASES
-from formcli.log_writer import RunLogWriter
-from formcli.plot import FIGURES, default_out_dir, length_text, plot_log
+from formcli.log.plot import FIGURES, default_out_dir, length_text, plot_log
+from formcli.log.writer import RunLogWriter
 from formcli.records import RunSummary
 
 runner = CliRunner()
@@ -160,7 +160,7 @@ def _legend_labels(fig: Figure) -> list[str]:
 def test_time_series_show_the_start_transient_beside_the_whole_run(
     tmp_path: Path, monkeypatch, long_log: Path
 ) -> None:
-    from formcli.plot import TRANSIENT_S
+    from formcli.log.plot import TRANSIENT_S
 
     figures = _figures(tmp_path, monkeypatch, long_log)
     for name in FIGURES[1:6]:

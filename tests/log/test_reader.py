@@ -1,4 +1,4 @@
-"""Tests of formcli.log_reader: round trip, unfinished files, errors and summary."""
+"""Tests of formcli.log.reader: round trip, unfinished files, errors and summary."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from log_records import DT, INSPECT_ROBOT_KEYS, make_info, make_step
 from mcap.writer import Writer
 from paths import PAPER
 
-from formcli.log_reader import LogError, read_log, summarize, summarize_file
-from formcli.log_writer import RunLogWriter, partial_path
+from formcli.log.reader import LogError, read_log, summarize, summarize_file
+from formcli.log.writer import RunLogWriter, partial_path
 from formcli.records import RunInfo, RunSummary, StepRecord
 
 
@@ -312,7 +312,7 @@ def test_a_foreign_schema_is_skipped_and_nothing_readable_exits_2(tmp_path: Path
 def test_a_schema_with_mistyped_fields_is_refused(tmp_path: Path) -> None:
     from google.protobuf.descriptor_pb2 import FieldDescriptorProto
 
-    from formcli.log_reader import _STATE_FIELDS
+    from formcli.log.reader import _STATE_FIELDS
 
     text = FieldDescriptorProto.TYPE_STRING
     schema = foreign_schema(fields=tuple(_STATE_FIELDS), kind=text)  # every field, as text
@@ -353,7 +353,7 @@ def test_summary_memory_does_not_grow_with_steps(tmp_path: Path, monkeypatch) ->
     array reader's grows: the measure can see growth."""
     import tracemalloc
 
-    from formcli import log_reader
+    from formcli.log import reader as log_reader
 
     monkeypatch.setattr(log_reader, "EXACT_VALUES", 256)
     peaks = {}
@@ -376,7 +376,7 @@ def test_summary_memory_does_not_grow_with_steps(tmp_path: Path, monkeypatch) ->
 
 
 def test_histogram_quantiles_match_numpy_within_the_stated_error(monkeypatch) -> None:
-    from formcli import log_reader
+    from formcli.log import reader as log_reader
 
     monkeypatch.setattr(log_reader, "EXACT_VALUES", 100)
     rng = np.random.default_rng(3)

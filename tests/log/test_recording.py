@@ -1,15 +1,15 @@
-"""Tests of formcli.recording: every step written and judged, the log finalised with the
+"""Tests of formcli.log.recording: every step written and judged, the log finalised with the
 loop's counts and the formation verdict."""
 
 from __future__ import annotations
 
 from paths import PAPER
 
-from formcli.closed_loop import ClosedLoop
-from formcli.log_reader import read_log, summarize
-from formcli.log_writer import RunLogWriter
-from formcli.recording import RunRecorder
-from formcli.run_info import run_info
+from formcli.log.reader import read_log, summarize
+from formcli.log.recording import RunRecorder
+from formcli.log.run_info import run_info
+from formcli.log.writer import RunLogWriter
+from formcli.loop.closed_loop import ClosedLoop
 from formcli.scenario import read_scenario
 
 

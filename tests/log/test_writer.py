@@ -1,4 +1,4 @@
-"""Tests of formcli.log_writer: topics, schemas, times, the 3D scene, events, metadata, files.
+"""Tests of formcli.log.writer: topics, schemas, times, the 3D scene, events, metadata, files.
 
 Every message is decoded with the ``mcap`` reader and the protobuf schemas stored in the file
 (``log_records.decode_all``), never with the writer's classes.
@@ -17,9 +17,9 @@ from log_records import DT, decode_all, make_info, make_step
 from mcap.reader import make_reader
 from paths import PAPER
 
-import formcli.log_encoders.scene
-from formcli import log_schema
-from formcli.log_writer import (
+import formcli.log.encoders.scene
+from formcli.log import schema as log_schema
+from formcli.log.writer import (
     LINK_ERROR_SCALE,
     RunLogWriter,
     StepEncoder,
@@ -239,7 +239,7 @@ def test_scene_entities_are_stable_and_placed(tmp_path: Path) -> None:
 
 
 def test_trails_are_decimated_and_bounded(tmp_path: Path, monkeypatch) -> None:
-    monkeypatch.setattr(formcli.log_encoders.scene, "TRAIL_POINTS", 4)
+    monkeypatch.setattr(formcli.log.encoders.scene, "TRAIL_POINTS", 4)
     path = tmp_path / "run.mcap"
     info = write_log(path, 40)
     trails = by_topic(path)["/scene/trails"]

@@ -24,13 +24,13 @@ import yaml
 from formcli.solvers import QP, get_solver
 from paths import PAPER, SCENARIOS
 
-from formcli import formation
-from formcli.closed_loop import ClosedLoop
 from formcli.errors import NonFiniteValue
-from formcli.robot import RobotParams, step
-from formcli.rollout import plant_steps
+from formcli.loop.closed_loop import ClosedLoop
+from formcli.model import formation
+from formcli.model.robot import RobotParams, step
+from formcli.model.rollout import plant_steps
 from formcli.scenario import Scenario
-from formcli.trajectory import Circle, StraightLine, StraightQuadratic, Waypoints
+from formcli.scenario.trajectory import Circle, StraightLine, StraightQuadratic, Waypoints
 
 PAPER_DATA = yaml.safe_load(PAPER.read_text(encoding="utf-8"))
 

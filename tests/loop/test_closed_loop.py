@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from paths import PAPER, SCENARIOS
 
-from formcli import formation
-from formcli.closed_loop import ClosedLoop
 from formcli.errors import SolverFailed
-from formcli.mpc import nominal_increments
+from formcli.loop.closed_loop import ClosedLoop
+from formcli.model import formation
+from formcli.model.mpc import nominal_increments
 from formcli.scenario import Scenario, load_scenario
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formcli.perturbations import Perturbations, perturbations
+from formcli.loop.perturbations import Perturbations, perturbations
 from formcli.scenario import Scenario
 
 
@@ -70,7 +70,7 @@ def test_plant_mismatch_changes_the_plant_not_the_model(paper_data):
 
 
 def run(data: dict, steps: int = 30) -> tuple[list, dict]:
-    from formcli.closed_loop import ClosedLoop
+    from formcli.loop.closed_loop import ClosedLoop
 
     loop = ClosedLoop(Scenario.model_validate(data))
     return [loop.step() for _ in range(steps)], loop.summary()
@@ -98,7 +98,7 @@ def test_noise_perturbs_the_run_deterministically_and_the_records_stay_true(pape
 
 
 def test_the_plant_steps_with_its_own_constants_and_disturbed_torques(paper_data):
-    from formcli.robot import step
+    from formcli.model.robot import step
 
     paper_data["robots"][1]["plant"] = {"mass": 2.6, "inertia": 0.7}
     data = {**paper_data, "disturbance": {"bias_nm": [0.02, -0.01]}}

@@ -16,15 +16,14 @@ from log_records import decode_all
 from pydantic import ValidationError
 from typer.testing import CliRunner
 
-from formcli import problem_size
-from formcli.cli import app
-from formcli.closed_loop import ClosedLoop
+from formcli.cli.main import app
 from formcli.errors import NonFiniteValue, SolverFailed
-from formcli.log_reader import read_log, summarize
-from formcli.log_writer import EVENTS_TOPIC
-from formcli.mpc import predict
-from formcli.robot import RobotParams
-from formcli.scenario import Scenario
+from formcli.log.reader import read_log, summarize
+from formcli.log.writer import EVENTS_TOPIC
+from formcli.loop.closed_loop import ClosedLoop
+from formcli.model.mpc import predict
+from formcli.model.robot import RobotParams
+from formcli.scenario import Scenario, problem_size
 
 runner = CliRunner()
 
@@ -226,7 +225,7 @@ def test_soft_qp_structure():
 
 def _past_validation(monkeypatch) -> None:
     """Let a file whose first QP is not finite through validation, which refuses it (exit 2,
-    formcli.problem_size): the run-time guard below must still stop a run whose QP turns
+    formcli.scenario.problem_size): the run-time guard below must still stop a run whose QP turns
     non-finite, and these tests reach it the short way."""
     monkeypatch.setattr(problem_size, "conditioning_issues", lambda *args: [])
 

@@ -1,4 +1,4 @@
-"""Tests of formcli.formation: the paper's formation slots, measure, leader prediction."""
+"""Tests of formcli.model.formation: the paper's formation slots, measure, leader prediction."""
 
 from __future__ import annotations
 
@@ -7,8 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from formcli.angles import wrap
-from formcli.formation import (
+from formcli.model.formation import (
     approach_references,
     desired_poses,
     measure,
@@ -16,6 +15,7 @@ from formcli.formation import (
     predict_leader,
     travel_headings,
 )
+from formcli.records import wrap
 
 L = 2.1
 PSI1, PSI2 = np.deg2rad(16.7), np.deg2rad(163.3)

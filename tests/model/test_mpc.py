@@ -1,4 +1,4 @@
-"""Tests of formcli.mpc: the prediction, the QP against an independent CVXPY model, the row
+"""Tests of formcli.model.mpc: the prediction, the QP against an independent CVXPY model, the row
 grouping of E and the heading unwrap of the reference."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from formcli.solvers import get_solver
 
-from formcli.mpc import MPCController, MPCSettings, nominal_increments, predict, spread_starts
-from formcli.robot import RobotParams, step, step_jacobians
+from formcli.model.mpc import MPCController, MPCSettings, nominal_increments, predict, spread_starts
+from formcli.model.robot import RobotParams, step, step_jacobians
 
 PARAMS = RobotParams()
 DT = 0.05

@@ -1,11 +1,12 @@
-"""Tests of formcli.robot: the equations of docs/DESIGN.md §1, the Euler step and its Jacobians."""
+"""Tests of formcli.model.robot: the equations of docs/DESIGN.md §1, the Euler step and its
+Jacobians."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from formcli.robot import C, RobotParams, derivative, step, step_jacobians
+from formcli.model.robot import C, RobotParams, derivative, step, step_jacobians
 
 PAPER = RobotParams()  # m = 2, r = 0.05, b = 0.05, I_z = 1: 1/(m r) = 10, b/(r I_z) = 1
 OTHER = RobotParams(mass=4.0, wheel_radius=0.1, half_axle=0.2, inertia=0.5)  # 2.5 and 4

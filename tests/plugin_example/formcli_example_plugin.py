@@ -2,7 +2,7 @@
 
 ``formcli_example_plugin-0.1.0.dist-info/entry_points.txt`` registers ``ExampleSolver`` as
 ``example`` in the entry-point group ``formcli.solvers``; putting this directory on
-``sys.path`` "installs" it (``tests/test_registry.py``). The solver wraps the built-in OSQP
+``sys.path`` "installs" it (``tests/solvers/test_registry.py``). The solver wraps the built-in OSQP
 backend under its own name and counts its calls.
 """
 

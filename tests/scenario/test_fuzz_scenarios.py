@@ -9,7 +9,7 @@ and the contract of docs/RELIABILITY.md is asserted for each:
 - nothing is written but the log of a ``run`` that ran.
 
 The number of examples per test is bounded (the whole file takes well under 30 s);
-``FORMCLI_FUZZ_EXAMPLES=2000 pytest tests/test_fuzz_scenarios.py`` searches longer.
+``FORMCLI_FUZZ_EXAMPLES=2000 pytest tests/scenario/test_fuzz_scenarios.py`` searches longer.
 """
 
 from __future__ import annotations

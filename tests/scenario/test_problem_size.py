@@ -1,4 +1,4 @@
-"""formcli.problem_size: QPs that cannot run are refused before the first step, with what
+"""formcli.scenario.problem_size: QPs that cannot run are refused before the first step, with what
 they would need (issue 11, row 7)."""
 
 from __future__ import annotations
@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from paths import PAPER
 
-from formcli.limits import MAX_CONDITION, MAX_QP_BYTES, MAX_STEP_FLOP
-from formcli.mpc import predict
-from formcli.problem_size import conditioning_issues, qp_size, size_issues
+from formcli.model.mpc import predict
 from formcli.scenario import load_scenario
+from formcli.scenario.limits import MAX_CONDITION, MAX_QP_BYTES, MAX_STEP_FLOP
 from formcli.scenario.models import MPC, Robot
+from formcli.scenario.problem_size import conditioning_issues, qp_size, size_issues
 
 
 def _mpc(**fields) -> MPC:

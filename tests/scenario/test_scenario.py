@@ -15,9 +15,9 @@ import yaml
 
 from formcli.errors import ScenarioError, UserError
 from formcli.scenario import FallbackPolicy, Scenario, load_scenario, read_scenario
-from formcli.trajectory import StraightQuadratic, Waypoints
+from formcli.scenario.trajectory import StraightQuadratic, Waypoints
 
-PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.yaml"
+PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper.yaml"
 PAPER_TEXT = PAPER.read_text(encoding="utf-8")
 PAPER_DATA = yaml.safe_load(PAPER_TEXT)
 
@@ -653,7 +653,7 @@ def test_scenario_file_locates_fields_for_later_errors(tmp_path):
 def test_a_valid_file_is_validated_once(monkeypatch):
     """read_scenario returns the model its check validated: the rules across sections (each
     robot's first QP, the reference over the run) run once for a valid file, not twice."""
-    import formcli.problem_size as problem_size
+    import formcli.scenario.problem_size as problem_size
 
     calls = []
     check = problem_size.conditioning_issues

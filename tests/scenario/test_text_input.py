@@ -1,4 +1,4 @@
-"""formcli.text_input: regular files only, read with a bound (issue 11, row 4)."""
+"""formcli.scenario.text_input: regular files only, read with a bound (issue 11, row 4)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from formcli.text_input import InputFileError, read_text
+from formcli.scenario.text_input import InputFileError, read_text
 
 
 def test_reads_a_regular_file(tmp_path):

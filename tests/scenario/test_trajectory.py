@@ -1,4 +1,4 @@
-"""Tests of formcli.trajectory: the leader reference types."""
+"""Tests of formcli.scenario.trajectory: the leader reference types."""
 
 from __future__ import annotations
 
@@ -7,8 +7,14 @@ import pytest
 from cli_helpers import invoke
 from pydantic import TypeAdapter, ValidationError
 
-from formcli.angles import wrap
-from formcli.trajectory import Circle, LeaderReference, StraightLine, StraightQuadratic, Waypoints
+from formcli.records import wrap
+from formcli.scenario.trajectory import (
+    Circle,
+    LeaderReference,
+    StraightLine,
+    StraightQuadratic,
+    Waypoints,
+)
 
 ALL = [
     StraightQuadratic(),

@@ -1,6 +1,6 @@
-"""Hostile YAML for formcli.yaml_positions: every document ends in data or in an error with a
-position, never in a RecursionError, a ConstructorError traceback or an endless expansion
-(issue 11, rows 1-3 and 5). The limits are formcli.limits'."""
+"""Hostile YAML for formcli.scenario.yaml_positions: every document ends in data or in an error
+with a position, never in a RecursionError, a ConstructorError traceback or an endless expansion
+(issue 11, rows 1-3 and 5). The limits are formcli.scenario.limits'."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import math
 import pytest
 import yaml
 
-from formcli import yaml_positions
-from formcli.limits import MAX_DEPTH, MAX_NODES
+from formcli.scenario import yaml_positions
+from formcli.scenario.limits import MAX_DEPTH, MAX_NODES
 
 Y = yaml_positions
 

@@ -17,10 +17,10 @@ from formcli.solvers import QP, SolverUnavailable, UnknownSolver, available_solv
 from paths import PAPER
 from typer.testing import CliRunner
 
-from formcli.cli import app
-from formcli.log_reader import read_log, summarize
+from formcli.cli.main import app
+from formcli.log.reader import read_log, summarize
 
-PLUGIN_DIR = Path(__file__).parent / "plugin_example"
+PLUGIN_DIR = Path(__file__).parents[1] / "plugin_example"
 runner = CliRunner()
 
 

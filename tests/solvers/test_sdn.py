@@ -382,7 +382,7 @@ def test_ill_conditioned_loop_qps_are_solved_within_their_rounding_allowance(tmp
     2.0e-9 (2.09e-9 after 853 iterations, 'stalled'; DAQP, quadprog and ProxSuite agree with
     its x to 2.1e-9) and the run aborted at step 0. Each such QP is now held to the threshold
     plus its rounding allowance, which is small against the torques (N m) and reported."""
-    from formcli.closed_loop import ClosedLoop
+    from formcli.loop.closed_loop import ClosedLoop
     from formcli.scenario import load_scenario
 
     path = tmp_path / "inc-limits.yaml"

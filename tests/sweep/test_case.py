@@ -9,7 +9,7 @@ import pytest
 import yaml
 from sweep_helpers import direct_figures, tight_torques, write_sweep
 
-from formcli.log_reader import read_log
+from formcli.log.reader import read_log
 from formcli.sweep.case import METRIC_COLUMNS, run_case
 from formcli.sweep.spec import read_sweep
 

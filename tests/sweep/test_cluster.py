@@ -21,7 +21,7 @@ from cli_helpers import invoke
 from sweep_helpers import direct_figures, write_sweep
 from test_sweep_case import assert_matches_direct_run
 
-from formcli.sweep.layout import RESULTS
+from formcli.sweep import RESULTS
 from formcli.sweep.spec import read_sweep
 
 START_TIMEOUT_S = 60.0  # for the scheduler file and the worker to appear

@@ -13,7 +13,7 @@ import yaml
 from cli_helpers import invoke
 from paths import PAPER
 
-from formcli.sweep.layout import RESULTS
+from formcli.sweep import RESULTS
 
 START_TIMEOUT_S = 60.0
 CASES = 120
@@ -32,7 +32,7 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path):
     sweep_file = tmp_path / "sweep.yaml"
     sweep_file.write_text(yaml.safe_dump({"scenario": str(PAPER), "grid": grid}))
     out = tmp_path / "out"
-    formcli = [sys.executable, "-m", "formcli.cli"]
+    formcli = [sys.executable, "-m", "formcli.cli.main"]
     process = subprocess.Popen(
         [*formcli, "sweep", str(sweep_file), "--out", str(out), "--workers", "1"],
         stdout=subprocess.PIPE,

@@ -7,8 +7,8 @@ import pytest
 from cli_helpers import assert_user_error, invoke
 from sweep_helpers import write_sweep
 
+from formcli.sweep import SWEEP_COPY
 from formcli.sweep.case import run_case
-from formcli.sweep.layout import SWEEP_COPY
 from formcli.sweep.plot import axis_label, plot_sweep, unit_of
 from formcli.sweep.results import ResultsWriter, make_row, schema
 from formcli.sweep.spec import read_sweep

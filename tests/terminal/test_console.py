@@ -1,4 +1,4 @@
-"""formcli.console: names and paths are printed as they are, never read as Rich markup or
+"""formcli.terminal.console: names and paths are printed as they are, never read as Rich markup or
 emoji (issue 11, row 6): a scenario named "[/]" and a log path with "[/]" in it used to end
 the run with a MarkupError, and `inspect` of that log crashed."""
 
@@ -8,7 +8,7 @@ import pytest
 from cli_helpers import invoke
 from paths import PAPER
 
-from formcli.console import console, err_console, fail, progress_bar
+from formcli.terminal.console import console, err_console, fail, progress_bar
 
 HOSTILE = ["[/]", "[bold red]loud[/bold red]", ":smile:", "[link=http://x]y[/link]", "a\\[b"]
 
@@ -60,9 +60,9 @@ def test_the_consoles_and_the_progress_bar_do_not_read_markup(capsys):
 
 @pytest.mark.parametrize("columns", ["50", None])
 def test_consoles_made_after_a_command_started_get_its_width(monkeypatch, columns):
-    """The consoles are made at their first print (formcli/console.py), after the command's
+    """The consoles are made at their first print (formcli/terminal/console.py), after the command's
     ``fit_width``: they take ``COLUMNS``, or 160 characters on a pipe, as made ones do."""
-    import formcli.console as module
+    import formcli.terminal.console as module
 
     monkeypatch.setattr(module, "_made", {})  # as in a fresh process: none made yet
     result = invoke("solvers", env={"COLUMNS": columns})

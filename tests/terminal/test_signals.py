@@ -1,4 +1,5 @@
-"""Tests of formcli.signals: one handler for SIGINT and SIGTERM, the previous ones restored."""
+"""Tests of formcli.terminal.signals: one handler for SIGINT and SIGTERM, the previous ones
+restored."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import sys
 
 import pytest
 
-from formcli.signals import StopSignals
+from formcli.terminal.signals import StopSignals
 
 
 def test_first_signal_asks_to_stop_second_stops_at_once_and_handlers_come_back():
@@ -44,7 +45,7 @@ try:
     exec("while True: pass")  # as dataclasses and numba run generated code
 except KeyboardInterrupt:
     pass
-from formcli.signals import run_app
+from formcli.terminal.signals import run_app
 run_app(lambda: sys.exit(int(sys.argv[1])))
 """
 

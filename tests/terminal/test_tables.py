@@ -7,7 +7,7 @@ import io
 import pytest
 from rich.console import Console
 
-from formcli.tables import Column, Group, fit_tables, print_fitted
+from formcli.terminal.tables import Column, Group, fit_tables, print_fitted
 
 KEY = Column("robot", ["leader", "follower1", "follower2"])
 GROUPS = [

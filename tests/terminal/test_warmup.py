@@ -9,12 +9,13 @@ import sys
 import pytest
 from rich.console import Console
 
-from formcli import aot, kernels
+from formcli.compiled import aot
+from formcli.terminal import warmup as kernels
 
 pytest.importorskip("numba")
 
 #: Tests of numba's dispatchers of formcli's own kernels: where the kernels compiled at
-#: install are in use there are none, and ``tests/test_aot.py`` runs this file again with
+#: install are in use there are none, and ``tests/compiled/test_aot.py`` runs this file again with
 #: ``FORMCLI_AOT=0``.
 jit_kernels = pytest.mark.skipif(
     aot.load() is not None, reason="formcli's kernels are the build's; run by test_aot.py"
@@ -136,7 +137,7 @@ def test_the_step_kernels_samples_have_the_types_of_a_closed_loop_step():
     from numba import typeof
     from paths import PAPER
 
-    from formcli.closed_loop import ClosedLoop
+    from formcli.loop.closed_loop import ClosedLoop
     from formcli.scenario import load_scenario
 
     samples = kernels.step_kernel_samples()

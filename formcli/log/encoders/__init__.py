@@ -6,7 +6,7 @@
 - :mod:`.events`: ``/events``;
 - :mod:`.metadata`: the ``formcli.run`` metadata record.
 
-The file's life cycle (``.partial``, locking, finalising) is :mod:`formcli.log_writer`'s.
+The file's life cycle (``.partial``, locking, finalising) is :mod:`formcli.log.writer`'s.
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
-from formcli import log_schema
-from formcli.log_encoders.events import LIMIT_TOLERANCE, EventEncoder
-from formcli.log_encoders.metadata import parse_scenario, run_metadata, torque_limits
-from formcli.log_encoders.records import RobotRecords
-from formcli.log_encoders.scene import (
+from formcli.log import schema as log_schema
+from formcli.log.encoders.events import LIMIT_TOLERANCE, EventEncoder
+from formcli.log.encoders.metadata import parse_scenario, run_metadata, torque_limits
+from formcli.log.encoders.records import RobotRecords
+from formcli.log.encoders.scene import (
     BODY_SIZE,
     LINK_ERROR_SCALE,
     PATH_POINTS,
@@ -30,8 +30,8 @@ from formcli.log_encoders.scene import (
     SceneEncoder,
     link_color,
 )
-from formcli.log_encoders.transforms import TransformEncoder
-from formcli.log_topics import (
+from formcli.log.encoders.transforms import TransformEncoder
+from formcli.log.topics import (
     EVENTS_TOPIC,
     SCENE_TOPIC,
     STATIC_SCENE_TOPIC,
@@ -46,8 +46,8 @@ class StepEncoder:
     """Encode a run's steps into the messages of its log: topic, schema and serialized bytes.
 
     One encoder serves one run (it keeps the trails and the torque-limit state between steps):
-    :class:`formcli.log_writer.RunLogWriter` writes its output to MCAP and
-    :class:`formcli.live.LiveServer` sends the same bytes over the Foxglove WebSocket protocol.
+    :class:`formcli.log.writer.RunLogWriter` writes its output to MCAP and
+    :class:`formcli.log.live.LiveServer` sends the same bytes over the Foxglove WebSocket protocol.
 
     Parameters
     ----------
@@ -55,7 +55,7 @@ class StepEncoder:
         The run; its scenario text gives the reference path and the torque limits.
     epoch_ns : int
         The log's epoch (ns since 1970-01-01 UTC): every timestamp in the messages is the
-        epoch plus the scenario time (:mod:`formcli.log_epoch`).
+        epoch plus the scenario time (:mod:`formcli.log.epoch`).
     """
 
     def __init__(self, info: RunInfo, epoch_ns: int = 0) -> None:

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from foxglove_schemas_protobuf.Log_pb2 import Log
 
-from formcli.log_topics import SKIPPED
+from formcli.errors import counted
+from formcli.log.topics import SKIPPED
 from formcli.records import RobotStep
-from formcli.wording import counted
 
 LIMIT_TOLERANCE = 1e-6
 """A wheel torque within this distance (N·m) of a torque limit counts as at the limit."""

@@ -9,8 +9,8 @@ from typing import Any
 
 import yaml
 
-from formcli.log_encoders import events, scene
-from formcli.log_topics import LOG_EPOCH_KEY
+from formcli.log.encoders import events, scene
+from formcli.log.topics import LOG_EPOCH_KEY
 from formcli.records import RunInfo
 
 

@@ -29,7 +29,7 @@ def color(rgba: tuple[float, float, float, float], alpha: float | None = None) -
 
 
 def wrap(angle: float) -> float:
-    """``angle`` (rad) wrapped to ``(-pi, pi]``, as :func:`formcli.angles.wrap`."""
+    """``angle`` (rad) wrapped to ``(-pi, pi]``, as :func:`formcli.records.wrap`."""
     return math.pi - (math.pi - angle) % _TWO_PI
 
 

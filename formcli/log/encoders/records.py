@@ -1,16 +1,16 @@
 """Encoder of the plot records: ``formcli.RobotStep`` and ``formcli.SolverStep`` per robot.
 
 These are the topics ``/robots/<name>/state`` and ``/robots/<name>/solver`` that plots,
-``inspect`` and the Python readers use; see :mod:`formcli.log_schema` for the fields.
+``inspect`` and the Python readers use; see :mod:`formcli.log.schema` for the fields.
 """
 
 from __future__ import annotations
 
 import math
 
-from formcli import log_schema
-from formcli.log_encoders.primitives import floats, wrap
-from formcli.log_topics import solver_topic, state_topic
+from formcli.log import schema as log_schema
+from formcli.log.encoders.primitives import floats, wrap
+from formcli.log.topics import solver_topic, state_topic
 from formcli.records import RobotStep
 
 

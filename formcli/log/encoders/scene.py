@@ -49,8 +49,8 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.TextPrimitive_pb2 import TextPrimitive
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 
-from formcli.log_encoders.primitives import color, timestamp, yaw
-from formcli.log_topics import WORLD_FRAME
+from formcli.log.encoders.primitives import color, timestamp, yaw
+from formcli.log.topics import WORLD_FRAME
 from formcli.records import RunInfo
 
 BODY_SIZE = (0.2, 0.15, 0.1)

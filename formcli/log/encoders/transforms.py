@@ -11,8 +11,8 @@ from typing import Any
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 
-from formcli.log_encoders.primitives import timestamp, yaw
-from formcli.log_topics import WORLD_FRAME
+from formcli.log.encoders.primitives import timestamp, yaw
+from formcli.log.topics import WORLD_FRAME
 
 
 class TransformEncoder:
