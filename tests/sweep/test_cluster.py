@@ -19,10 +19,11 @@ import pyarrow.parquet as pq
 import pytest
 from cli_helpers import invoke
 from sweep_helpers import direct_figures, write_sweep
-from test_sweep_case import assert_matches_direct_run
 
 from formcli.sweep import RESULTS
 from formcli.sweep.spec import read_sweep
+
+from .test_case import assert_matches_direct_run
 
 START_TIMEOUT_S = 60.0  # for the scheduler file and the worker to appear
 STOP_TIMEOUT_S = 10.0
