@@ -5,6 +5,10 @@
 
 ``Solver``, ``QP``, ``Result`` and the residuals (numpy) are imported on first use, so that
 the registry alone (``formcli solvers``, ``formcli --help``) loads no numpy.
+
+May import of formcli: :mod:`formcli.compiled` only (the SDN's kernel asks
+``compiled.aot.load()`` for its compiled build); a solver plugin needs nothing else of
+formcli either (docs/ARCHITECTURE.md, "Layers").
 """
 
 from __future__ import annotations

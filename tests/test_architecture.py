@@ -181,3 +181,33 @@ def test_the_walk_sees_lazy_imports_and_skips_type_checking_ones():
     assert ("formcli.loop.closed_loop", False) in found  # in `run`, not at module level
     assert ("formcli.terminal.console", True) in found
     assert ("formcli.log.live", True) not in found  # under TYPE_CHECKING (and lazy in `run`)
+
+
+def _named_modules(path: Path) -> list[tuple[str, int]]:
+    """``(dotted name, line)`` of every module or module attribute an import of ``path``
+    names absolutely (``from formcli.x import y`` gives ``formcli.x`` and ``formcli.x.y``)."""
+    named = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            named += [(alias.name, node.lineno) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            named.append((node.module, node.lineno))
+            named += [(f"{node.module}.{alias.name}", node.lineno) for alias in node.names]
+    return named
+
+
+def test_no_code_imports_a_moved_module_by_its_old_name():
+    """The old names (formcli/_moved.py) are for users' code, for one release: formcli's own
+    code, tests, benchmarks and examples import the new ones (an old name would also slip
+    past the layer check, which sees it as the package itself)."""
+    from formcli._moved import new_name
+
+    wrong = []
+    for folder in ("formcli", "solvers", "tests", "benchmarks", "examples"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            if "__pycache__" in path.parts or path.name == "test_moved.py":
+                continue
+            for name, line in _named_modules(path):
+                if name.startswith("formcli.") and new_name(name) is not None:
+                    wrong.append(f"{path.relative_to(ROOT)}:{line}: {name} is {new_name(name)}")
+    assert not wrong, "old module names:\n" + "\n".join(wrong)

@@ -37,10 +37,18 @@ such a check when any field of the section fails, which would hide a problem beh
 (the ``simulation`` rule reads ``dt`` and ``duration`` only; the rules across sections run on
 the raw data when the file is not valid).
 
-The package, by concern: ``models`` (the Pydantic models and their field rules), ``checks``
-(the rules across sections, on validated or raw inputs), ``load`` (reading a file, every
-problem with its line and column, and the solver names and options it asks for) and
-``schema_file`` (the models' JSON Schema, shipped as ``schema.json``).
+The package, by concern: ``models`` (the Pydantic models and their field rules),
+``trajectory`` (the leader's reference paths, and the strict types every model shares),
+``checks`` (the rules across sections, on validated or raw inputs, and a command's
+``--steps``), ``problem_size`` (QPs too large or too ill-conditioned to run), ``load``
+(reading a file, every problem with its line and column, and the solver names and options it
+asks for), ``yaml_positions`` (the safe YAML reader that keeps them), ``text_input`` (files
+read with a bound), ``limits`` (every limit on the input, in one place) and ``schema_file``
+(the models' JSON Schema, shipped as ``schema.json``).
+
+May import: the model (in the methods that make its objects, and the size check's first
+QP), the solvers, the compiled kernels, :mod:`formcli.records`, :mod:`formcli.verdict` and
+:mod:`formcli.errors`; never the loop or anything above it (docs/ARCHITECTURE.md, "Layers").
 """
 
 from typing import TYPE_CHECKING, Any
