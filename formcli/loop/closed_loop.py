@@ -1,0 +1,758 @@
+"""The closed formation loop: every robot's MPC, solved each step, applied to its plant.
+
+At step k every robot measures its state. In leader-before-follower order each robot builds
+its reference over the horizon, solves its QP and fixes its torques; then every plant takes one
+forward-Euler step. References:
+
+- the root leader tracks ``leader_reference`` at times (k+1..k+N) dt;
+- a follower tracks the desired poses (formation geometry) of its leader's *predicted* poses.
+  It uses its leader's measured poses only (positions and heading, no velocities, as in the
+  paper): the leader's speed and turn rate are finite differences of its last two poses, held
+  constant over the horizon (``formation.predict_leader``). At k = 0, with one measurement
+  only, the follower assumes its leader moves at the follower's own speed and turn rate.
+
+A QP the solver did not solve (``converged`` False, a non-finite answer, or an exception in a
+third-party backend) is handled by the scenario's ``solver.on_failure`` policy, and every use
+is recorded in ``SolveRecord.policy`` and counted (``ClosedLoop.policy_uses``):
+
+``abort`` (default)
+    Stop: ``step`` raises ``SolverFailed`` naming the robot, the step and the solver's status.
+    Its ``record`` is the failed step as far as it went (every robot's state at the start of
+    the step; the failing robot's solver report with policy ``"abort"``; robots after it in
+    control order, whose QPs were not solved, with status ``"skipped"`` and policy ``""``
+    (``converged`` False, 0 iterations, NaN residual, 0 solve time: no solver ran for them, so
+    the log summary, its solver statistics and ``/events`` leave them out and ``abort`` is
+    counted once); torques are the previous ones, nothing of the step applied).
+``hold``
+    Apply the previous torques (``MPCController.hold``) and go on; policy ``"hold"``.
+``{fallback: NAME, options, then}``
+    Solve the same QP with solver NAME (one instance per robot, warm-started like the
+    primary); its answer is applied and recorded (status, iterations, residual; the solve
+    time is both solvers'), policy ``"fallback:NAME"``. If the fallback fails too, ``then``
+    (``abort`` or ``hold``) decides.
+
+Numerical guards: a non-finite state, reference, QP entry or torque raises ``NonFiniteValue``
+naming the robot and the step, before anything non-finite is applied or logged.
+
+Perturbations (``formcli.loop.perturbations``: measurement noise, torque disturbances, a plant
+that differs from the model), when the scenario has any: the MPC and the references see the
+measured states, the plants step with their own constants and the disturbed torques; the
+records keep the true states and the commanded torques.
+
+One step path for every scenario and solver: the references of every robot come from one
+compiled call (``formation.step_references``), their QPs from another (``mpc.predict_many``,
+which also builds a single robot's QP), the SDN solves them in one call when every robot has
+the same plain SDN (``SDNSolver.solve_stacked``, else each robot's solver in turn), each robot
+is then concluded in control order, and every plant steps (``rollout.plant_steps``). Every QP
+of step k depends on the states measured at k only, so building and solving them together
+changes no number.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
+from typing import NamedTuple
+
+import numpy as np
+
+from formcli.errors import NonFiniteValue, SolverFailed, counted
+from formcli.loop.perturbations import perturbations
+from formcli.model import formation
+from formcli.model.mpc import (
+    MPCController,
+    MPCSettings,
+    Prediction,
+    StepQPs,
+    nominal_increments,
+    predict_many,
+)
+from formcli.model.robot import INPUT_SIZE, RobotParams
+from formcli.model.rollout import plant_steps
+from formcli.records import RobotStep, SolveRecord, StepRecord
+from formcli.scenario import FallbackPolicy, Scenario
+from formcli.solvers import QP, Result, Solver
+from formcli.solvers.registry import check_solver, make_solver, solver_factory
+from formcli.solvers.sdn import SDNSolver
+
+SLACK_TOLERANCE = 1e-9
+"""A soft output limit counts as exceeded when its slack is above this (m or rad)."""
+
+_STATE_NAMES = ("x", "y", "psi", "u", "omega")
+
+
+def suggested_fallback(failed: str) -> str:
+    """The fallback solver an abort suggests after solver ``failed`` did not solve a QP.
+
+    OSQP (the reference, a core dependency, an ADMM method unlike the SDN's network), unless
+    OSQP is the one that failed: then the SDN, built in and of another method, so that the
+    advice is never to solve the QP again with the solver that just failed on it.
+    """
+    return "sdn" if failed == "osqp" else "osqp"
+
+
+@dataclass
+class _Agent:
+    name: str
+    params: RobotParams
+    controller: MPCController
+    solver: Solver
+    fallback: Solver | None
+    state: np.ndarray
+    previous_pose: np.ndarray  # as its followers measured it one sample before
+    leader: str | None
+    distance: float
+    angle: float
+
+
+class ClosedLoop:
+    """Runs a scenario step by step.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    solver : str, optional
+        Solver name; defaults to the scenario's.
+    solver_options : dict, optional
+        Solver options; defaults to the scenario's (only when the solver is the scenario's).
+    on_qp : callable, optional
+        Called as ``on_qp(robot_name, step, qp, result)`` after each QP is solved by the
+        primary solver, before the failure policy or the answer is applied (``formcli
+        compare`` solves the same QP with other solvers there).
+    on_failure : {"abort", "hold", "apply"} or FallbackPolicy, optional
+        Overrides the scenario's ``solver.on_failure``. ``"apply"`` (for comparisons only,
+        not a scenario value) applies an answer that did not converge, as long as it is
+        finite, and records policy ``"apply"``.
+
+    Raises
+    ------
+    SolverSetupError
+        A solver (or the fallback) is unknown, not installed, or rejects its options.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        solver: str | None = None,
+        solver_options: dict | None = None,
+        on_qp: Callable[[str, int, QP, Result], None] | None = None,
+        on_failure: str | FallbackPolicy | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.solver_name = solver or scenario.solver.name
+        from_file = solver is None or solver == scenario.solver.name
+        if solver_options is None:
+            solver_options = dict(scenario.solver.options) if from_file else {}
+        self.solver_options = solver_options
+        self.on_qp = on_qp
+        self.on_failure = scenario.solver.on_failure if on_failure is None else on_failure
+        fallback = self.on_failure if isinstance(self.on_failure, FallbackPolicy) else None
+        primary_locs = (("solver", "name"), ("solver", "options")) if from_file else (None, None)
+        fallback_locs = (("solver", "on_failure", "fallback"), ("solver", "on_failure", "options"))
+        primary = solver_factory(self.solver_name, primary_locs[0])
+        check_solver(self.solver_name, self.solver_options, *primary_locs, factory=primary)
+        if fallback is not None:
+            second = solver_factory(fallback.fallback, fallback_locs[0])
+            check_solver(fallback.fallback, dict(fallback.options), *fallback_locs, factory=second)
+        self.policy_uses: Counter[str] = Counter()  # policy -> robot-steps it was used at
+        self.failures: Counter[str] = Counter()  # primary solver status -> robot-steps
+        self.slack_exceeded = 0  # robot-steps whose soft output limits were exceeded
+        self.max_slack = 0.0  # largest slack applied (m or rad)
+        self.dt = scenario.simulation.dt
+        self.convention = scenario.formation.convention
+        settings = scenario.mpc.settings()
+        self.horizon = settings.horizon
+        self.agents: list[_Agent] = []
+        for robot in scenario.control_order():
+            follower = scenario.follower(robot.name)
+            state = robot.initial_state.vector()
+            self.agents.append(
+                _Agent(
+                    name=robot.name,
+                    params=robot.params(),
+                    controller=MPCController(
+                        robot.params(), settings, self.dt, np.array(robot.initial_torque)
+                    ),
+                    # one solver per robot: a backend may keep its set-up between steps
+                    solver=make_solver(
+                        self.solver_name, self.solver_options, *primary_locs, factory=primary
+                    ),
+                    fallback=None
+                    if fallback is None
+                    else make_solver(
+                        fallback.fallback, dict(fallback.options), *fallback_locs, factory=second
+                    ),
+                    state=state,
+                    previous_pose=state[:3].copy(),
+                    leader=None if follower is None else follower.leader,
+                    distance=np.nan if follower is None else follower.distance,
+                    angle=np.nan if follower is None else np.deg2rad(follower.angle_deg),
+                )
+            )
+        self.k = 0
+        self._table = scenario.leader_reference.pose_table(
+            np.arange(scenario.simulation.steps + self.horizon + 1) * self.dt
+        )
+        shape = scenario.formation
+        staged = (
+            shape.information == "plan"
+            or shape.approach is not None
+            or shape.slot_heading == "travel"
+            or settings.sqp_iterations > 1
+        )
+        self._fleet = _Fleet.make(self.agents, settings, self.convention, staged)
+        self._perturb = perturbations(scenario, list(scenario.control_order()))
+        self._plant_consts = (
+            self._fleet.consts if self._perturb is None else self._perturb.plant_consts
+        )
+
+    def references(self) -> np.ndarray:
+        """Every robot's references of step k, (R, N + 1, 3) in control order: row 0 the pose
+        to be at now, rows 1..N the poses to track over steps k+1..k+N."""
+        return self._references(np.array([a.state for a in self.agents], dtype=float))
+
+    def _references(self, states: np.ndarray) -> np.ndarray:
+        fleet = self._fleet
+        out = np.empty((len(self.agents), self.horizon + 1, 3))
+        for index in fleet.roots:
+            out[index] = self._leader_poses()
+        first = self.k == 0
+        formation.step_references(
+            states,
+            fleet.no_previous if first else np.array([a.previous_pose for a in self.agents]),
+            fleet.leaders,
+            fleet.distances,
+            fleet.angles,
+            fleet.offset,
+            first,
+            self.dt,
+            out,
+        )
+        return out
+
+    def _leader_poses(self) -> np.ndarray:
+        """The root leader's reference poses at steps k..k+N, (N + 1, 3)."""
+        end = self.k + self.horizon + 1
+        reference = self.scenario.leader_reference
+        if self._table is not None and end > len(self._table):  # run past the duration
+            self._table = reference.pose_table(np.arange(2 * end) * self.dt)
+        if self._table is None:
+            return reference.poses((self.k + np.arange(self.horizon + 1)) * self.dt)
+        return self._table[self.k : end]
+
+    @property
+    def policy_name(self) -> str:
+        """The failure policy in force: ``"abort"``, ``"hold"``, ``"fallback:NAME"``..."""
+        policy = self.on_failure
+        return f"fallback:{policy.fallback}" if isinstance(policy, FallbackPolicy) else policy
+
+    def summary(self) -> dict:
+        """Failure-policy and soft-limit counts of the steps so far, and the perturbations
+        when the scenario has any (JSON-able)."""
+        summary = {
+            "on_failure": self.policy_name,
+            "policy_uses": dict(sorted(self.policy_uses.items())),
+            "solver_failures": dict(sorted(self.failures.items())),
+            "soft_output_limits_exceeded": self.slack_exceeded,
+            "max_slack": self.max_slack,
+        }
+        if self._perturb is not None:
+            summary["perturbations"] = self._perturb.summary()
+        return summary
+
+    def step(self) -> StepRecord:
+        """Solve every robot's QP, apply the torques, advance the plants one sample.
+
+        Every QP of step k depends on the states measured at k only, so all are built in one
+        compiled call (``mpc.predict_many``) and, when every robot has the same SDN, solved in
+        one (``SDNSolver.solve_stacked``); then each robot is concluded in control order
+        (hook, failure policy, guards, record) and every plant takes its step.
+
+        Raises
+        ------
+        SolverFailed
+            A QP was not solved and the policy is ``abort`` (or the fallback failed too).
+        NonFiniteValue
+            A state, reference, QP entry or torque is not finite; the robots before it in
+            control order are concluded first, and nothing of the step is applied.
+        """
+        agents, fleet = self.agents, self._fleet
+        states = np.array([a.state for a in agents], dtype=float)
+        own, seen = (states, states) if self._perturb is None else self._perturb.measure(states)
+        references = self._references(seen)
+        u_prev = np.array([a.controller.u_prev for a in agents], dtype=float)
+        plans = np.array([a.controller.plan for a in agents], dtype=float)
+        du0 = nominal_increments(plans, fleet.settings.linearise, fleet.settings.shift)
+        if fleet.levels is None:  # every reference is known before any QP is solved
+            qps = predict_many(fleet.consts, fleet.settings, self.dt, own, u_prev, du0, references)
+            predictions, finite, shown = qps.predictions, qps.finite, references
+            ready = len(agents) if finite.all() else int(np.argmin(finite))
+            results = self._solve(qps, ready)
+        else:  # (the robots' own measurements, for their QPs and their leaders' plans)
+            predictions, finite, results, shown = self._solve_levels(own, u_prev, du0, references)
+            ready = len(agents) if finite.all() else int(np.argmin(finite))
+        context = _StepContext(
+            shown, formation.step_measures(states, fleet.leaders, fleet.offset).tolist(), u_prev
+        )
+        records: list[RobotStep] = []
+        torques = np.empty((len(agents), INPUT_SIZE))
+        for index in range(ready):
+            prediction = predictions[index]
+            torques[index] = self._conclude(index, prediction, results[index], context, records)
+        if ready < len(agents):
+            self._refuse(agents[ready], states[ready], references[ready], predictions[ready])
+        record = StepRecord(index=self.k, time=self.k * self.dt, robots=tuple(records))
+        applied = torques if self._perturb is None else self._perturb.applied(torques)
+        new_states = plant_steps(self._plant_consts, states, applied, self.dt)
+        for index, agent in enumerate(agents):
+            agent.previous_pose = seen[index, :3]
+            agent.state = new_states[index]
+        self.k += 1
+        return record
+
+    def _solve_levels(
+        self, states: np.ndarray, u_prev: np.ndarray, du0: np.ndarray, references: np.ndarray
+    ) -> tuple[list[Prediction], np.ndarray, list[Result | None], np.ndarray]:
+        """Every robot's QP and result of the step, level by level (a leader's level before its
+        followers'), with the formation's references and the SQP iterations.
+
+        ``references`` (R, N + 1, 3) are those of ``_references`` (the root's poses, the slots
+        of the leaders' extrapolated poses); with ``information: plan`` a follower's are
+        rebuilt from its leader's solved plan of this step; then ``slot_heading: travel`` and
+        ``approach`` reshape them. With ``sqp_iterations > 1`` the QPs of a level are built
+        again about their new plans until no torque of the level changes by more than
+        ``sqp_tolerance`` (every QP of the level must have been solved). Returns the
+        predictions and results in control order (None where a QP was not finite and so not
+        solved), whether each QP was finite, and the references the records show (the slots,
+        before the approach).
+        """
+        fleet, settings, scenario = self._fleet, self._fleet.settings, self.scenario.formation
+        count = len(self.agents)
+        predictions: list[Prediction | None] = [None] * count
+        results: list[Result | None] = [None] * count
+        finite = np.ones(count, dtype=bool)
+        shown = references.copy()
+        for level in fleet.levels:
+            followers = level[fleet.leaders[level] >= 0]
+            if followers.size:
+                leads = fleet.leaders[followers]
+                slots = references[followers]
+                if scenario.information == "plan":
+                    plans = np.array([_planned_poses(predictions[i], results[i]) for i in leads])
+                    slots = formation.plan_references(
+                        states[leads, :3],
+                        plans,
+                        fleet.distances[followers],
+                        fleet.angles[followers],
+                        self.convention,
+                    )
+                if scenario.slot_heading == "travel":
+                    slots = formation.travel_headings(slots, self.dt)
+                shown[followers] = slots
+                approach = scenario.approach
+                if approach is not None:
+                    slots = formation.approach_references(
+                        slots,
+                        states[followers, :3],
+                        self.dt,
+                        approach.time_constant_s,
+                        approach.beyond_m,
+                        np.deg2rad(approach.max_angle_deg),
+                        approach.min_speed_fraction,
+                    )
+                references[followers] = slots
+            nominal = du0[level]
+            warm = None
+            for iteration in range(settings.sqp_iterations):
+                qps = predict_many(
+                    fleet.consts[level],
+                    settings,
+                    self.dt,
+                    states[level],
+                    u_prev[level],
+                    nominal,
+                    references[level],
+                )
+                solved = self._solve_some(qps, level, warm)
+                if iteration + 1 == settings.sqp_iterations or not all(
+                    r is not None and _usable(r, p)
+                    for r, p in zip(solved, qps.predictions, strict=True)
+                ):
+                    break
+                change = np.array(
+                    [p.increments(r) for p, r in zip(qps.predictions, solved, strict=True)]
+                )
+                if np.max(np.abs(change)) <= settings.sqp_tolerance:
+                    break
+                nominal = nominal + change
+                warm = solved
+            for j, index in enumerate(level):
+                predictions[index] = qps.predictions[j]
+                results[index] = solved[j]
+                finite[index] = qps.finite[j]
+        return predictions, finite, results, shown
+
+    def _solve_some(
+        self, qps: StepQPs, indices: np.ndarray, warm: list[Result] | None
+    ) -> list[Result | None]:
+        """The primary solver's results of the robots ``indices`` (their QPs ``qps``), None
+        for a QP that is not finite; warm-started from ``warm`` (the last SQP iteration's)
+        or the robots' last results."""
+        agents = [self.agents[i] for i in indices]
+        ok = np.flatnonzero(qps.finite)
+        out: list[Result | None] = [None] * len(agents)
+        if not ok.size:
+            return out
+        one_by_one = not self._fleet.sdn or any("solve" in vars(a.solver) for a in agents)
+        if one_by_one:
+            for j in ok:
+                last = None if warm is None else warm[j]
+                out[j] = _solve(agents[j].solver, qps.predictions[j], agents[j], last)
+            return out
+        W, c, E, lower, upper = (np.ascontiguousarray(a[ok]) for a in qps.stacked(len(agents)))
+        z0 = np.zeros(lower.shape)
+        for row, j in enumerate(ok):
+            last = agents[j].controller.last_result if warm is None else warm[j]
+            if last is not None and last.z.shape == z0.shape[1:] and _finite(last.z):
+                z0[row] = last.z
+        solved = agents[0].solver.solve_stacked(W, c, E, lower, upper, z0)
+        for row, result in zip(ok, solved, strict=True):
+            out[row] = result
+        return out
+
+    def _solve(self, qps: StepQPs, count: int) -> list[Result]:
+        """The primary solver's results of the first ``count`` robots: in one call when they
+        all have the same plain SDN, else robot by robot."""
+        agents = self.agents[:count]
+        if not (count and self._fleet.sdn) or any("solve" in vars(a.solver) for a in agents):
+            # (a solve replaced on an instance, as tests do, must be called)
+            return [_solve(a.solver, qps.predictions[i], a) for i, a in enumerate(agents)]
+        W, c, E, lower, upper = qps.stacked(count)
+        z0 = np.zeros(lower.shape)
+        for index, agent in enumerate(agents):
+            last = agent.controller.last_result  # the warm start of ``_warm``
+            if last is not None and last.z.shape == z0.shape[1:] and _finite(last.z):
+                z0[index] = last.z
+        return agents[0].solver.solve_stacked(W, c, E, lower, upper, z0)
+
+    def _refuse(
+        self, agent: _Agent, state: np.ndarray, reference: np.ndarray, prediction: Prediction
+    ) -> None:
+        """Raise ``NonFiniteValue`` for the robot whose state, reference or QP is not finite."""
+        self._guard(agent, "state", state, _STATE_NAMES)
+        self._guard(agent, "reference", reference, ("x", "y", "psi"))
+        qp = prediction.qp
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):  # sums of infinities
+                QP(W=qp.W, c=qp.c, E=qp.E, l=qp.l, h=qp.h)
+            problem = "not all finite"  # pragma: no cover - QP checks what step_qps checks
+        except ValueError as exc:
+            problem = str(exc)
+        raise NonFiniteValue(
+            f"{self._where(agent)}: its QP has entries that are not finite numbers "
+            f"({problem}) at the state {_show(state, _STATE_NAMES)}; the run stops "
+            "here. Check the robot's constants, initial state and the MPC weights.",
+            agent.name,
+            self.k,
+        )
+
+    def _conclude(
+        self,
+        index: int,
+        prediction: Prediction,
+        result: Result,
+        context: _StepContext,
+        records: list[RobotStep],
+    ) -> np.ndarray:
+        """Hook, failure policy, torque guard and counts of robot ``index`` (control order);
+        appends its record and returns its torques (2,)."""
+        agent = self.agents[index]
+        if self.on_qp is not None:
+            self.on_qp(agent.name, self.k, prediction.qp, result)
+        policy = ""
+        if _usable(result, prediction):
+            tau = agent.controller.apply(prediction, result)
+        else:
+            tau, result, policy = self._on_failure(index, prediction, result, context, records)
+        self._guard(agent, "torque", tau, ("tau_r", "tau_l"))
+        if policy:
+            self.policy_uses[policy] += 1
+        if policy in ("", "apply") or policy.startswith("fallback:"):
+            self._count_slack(prediction, result)
+        records.append(self._record(index, tau, result, context, policy))
+        return tau
+
+    def _on_failure(
+        self,
+        index: int,
+        prediction: Prediction,
+        result: Result,
+        context: _StepContext,
+        records: list[RobotStep],
+    ) -> tuple[np.ndarray, Result, str]:
+        """Apply the failure policy to a QP the primary solver did not solve."""
+        agent = self.agents[index]
+        self.failures[result.status] += 1
+        action = self.on_failure
+        failed = f"{self.solver_name} did not solve the QP ({_report(result)})"
+        if isinstance(action, FallbackPolicy):
+            second = _solve(agent.fallback, prediction, agent)
+            second.solve_time += result.solve_time
+            if _usable(second, prediction):
+                tau = agent.controller.apply(prediction, second)
+                return tau, second, f"fallback:{action.fallback}"
+            self.policy_uses[f"fallback:{action.fallback} failed"] += 1
+            failed += f", nor did the fallback {action.fallback} ({_report(second)})"
+            result, action = second, action.then
+        if action == "hold":
+            return agent.controller.hold(), result, "hold"
+        if action == "apply" and np.all(np.isfinite(prediction.increments(result))):
+            return agent.controller.apply(prediction, result), result, "apply"
+        self.policy_uses["abort"] += 1
+        hint = (
+            " Let the run go on with solver.on_failure: hold or "
+            f"{{fallback: {suggested_fallback(self.solver_name)}}}."
+            if not isinstance(self.on_failure, FallbackPolicy)
+            else ""
+        )
+        limits = agent.controller.settings
+        has_output_limits = np.any(np.isfinite(limits.y_min) | np.isfinite(limits.y_max))
+        if has_output_limits and "infeasible" in result.status:
+            hint += (
+                " The constraints cannot all be met at this step: mpc.soft_output_limits "
+                "{penalty: ...} keeps the QP feasible when the output limits conflict."
+            )
+        abort_record = self._record(index, agent.controller.u_prev.copy(), result, context, "abort")
+        rest = [self._skipped(other, context) for other in range(index + 1, len(self.agents))]
+        # (the robots concluded before it keep their solver reports, but none of their new
+        # torques is applied: their records hold the torques of the step before)
+        records = [
+            replace(r, torque=context.torques_before[i].copy()) for i, r in enumerate(records)
+        ]
+        raise SolverFailed(
+            f"{self._where(agent)}: {failed}; solver.on_failure is abort, so the run stops "
+            f"and nothing of this step is applied.{hint}",
+            agent.name,
+            self.k,
+            StepRecord(index=self.k, time=self.k * self.dt, robots=(*records, abort_record, *rest)),
+        )
+
+    def _skipped(self, index: int, context: _StepContext) -> RobotStep:
+        """The record of a robot whose QP an abort before it left unsolved.
+
+        Status ``"skipped"`` and no policy: the policy was used by the robot that failed.
+        """
+        skipped = Result(
+            x=np.zeros(0),
+            z=np.zeros(0),
+            converged=False,
+            status="skipped",
+            iterations=0,
+            residual=float("nan"),
+            solve_time=0.0,
+        )
+        u_prev = self.agents[index].controller.u_prev.copy()
+        return self._record(index, u_prev, skipped, context)
+
+    def _count_slack(self, prediction: Prediction, result: Result) -> None:
+        slack = prediction.slack(result)
+        if slack.size:
+            largest = float(np.max(slack))
+            self.max_slack = max(self.max_slack, largest)
+            if largest > SLACK_TOLERANCE:
+                self.slack_exceeded += 1
+
+    def _where(self, agent: _Agent) -> str:
+        return f"step {self.k} (t = {self.k * self.dt:g} s), robot '{agent.name}'"
+
+    def _guard(self, agent: _Agent, what: str, values: np.ndarray, names: tuple[str, ...]) -> None:
+        if _finite(values):
+            return
+        shown = _show(values, names) if np.ndim(values) == 1 else "(over the horizon)"
+        raise NonFiniteValue(
+            f"{self._where(agent)}: its {what} is not finite {shown}; the run stops here. "
+            "Check the robot's constants, initial state and the MPC weights and limits.",
+            agent.name,
+            self.k,
+        )
+
+    def run(self, steps: int | None = None) -> Iterator[StepRecord]:
+        """Yield a record per step for ``steps`` steps (default: the scenario's duration)."""
+        total = self.scenario.simulation.steps if steps is None else steps
+        for _ in range(total):
+            yield self.step()
+
+    def _record(
+        self,
+        index: int,
+        tau: np.ndarray,
+        result: Result,
+        context: _StepContext,
+        policy: str = "",
+    ) -> RobotStep:
+        """Robot ``index``'s record of the step: its state at the start of the step, the
+        torques ``tau`` (2,), its reference now and measured formation geometry."""
+        agent = self.agents[index]
+        distance, angle = context.measured[index]
+        return RobotStep(
+            name=agent.name,
+            state=agent.state.copy(),
+            torque=tau.copy(),
+            reference=context.references[index, 0].copy(),
+            distance=distance,
+            desired_distance=agent.distance,
+            angle=angle,
+            desired_angle=agent.angle,
+            solve=SolveRecord(
+                status=result.status,
+                converged=result.converged,
+                iterations=result.iterations,
+                residual=result.residual,
+                solve_time=result.solve_time,
+                policy=policy,
+            ),
+        )
+
+
+def _solve(
+    solver: Solver | None,
+    prediction: Prediction,
+    agent: _Agent,
+    last: Result | None = None,
+) -> Result:
+    """The solver's result; an exception inside a backend is a failed result, not a crash.
+    ``last``: the result whose multipliers warm-start it (default: the robot's last)."""
+    qp = prediction.qp
+    if solver is None:  # pragma: no cover - a fallback policy always has its solver
+        raise RuntimeError(f"robot '{agent.name}' has no fallback solver")
+    try:
+        return solver.solve(qp, warm_start=_warm(agent, prediction, solver, last))
+    except Exception as exc:  # a third-party backend's bug must not lose the run
+        text = f"{type(exc).__name__}: {exc}"
+        return Result(
+            x=np.full(qp.n, np.nan),
+            z=np.full(qp.p, np.nan),
+            converged=False,
+            status=f"error ({text[:200]})",
+            iterations=0,
+            residual=float("inf"),
+            solve_time=0.0,
+        )
+
+
+def _usable(result: Result, prediction: Prediction) -> bool:
+    x = np.asarray(result.x)
+    return bool(result.converged) and x.shape == (prediction.qp.n,) and _finite(x)
+
+
+def _finite(values: np.ndarray) -> bool:
+    """Every entry finite: a NaN or an infinity makes the sum non-finite (and an overflowing
+    sum of finite entries is caught by the second test)."""
+    values = np.asarray(values)
+    return math.isfinite(np.add.reduce(values, axis=None)) or bool(np.all(np.isfinite(values)))
+
+
+def _report(result: Result) -> str:
+    return (
+        f"status {result.status}, residual {result.residual:.3g} after "
+        f"{counted(result.iterations, 'iteration')}"
+    )
+
+
+def _show(values: np.ndarray, names: tuple[str, ...]) -> str:
+    return "(" + ", ".join(f"{n} = {v:g}" for n, v in zip(names, values, strict=False)) + ")"
+
+
+def _warm(
+    agent: _Agent, prediction: Prediction, solver: Solver, last: Result | None = None
+) -> Result | None:
+    last = agent.controller.last_result if last is None else last
+    if last is None or not solver.supports_warm_start:
+        return None
+    # The new QP's v is measured against the shifted plan, so the old solution maps to zero
+    # change; its multipliers are the useful part of the warm start.
+    if last.z.shape != (prediction.qp.p,) or not np.all(np.isfinite(last.z)):
+        return None
+    return _WarmStart(np.zeros(prediction.qp.n), last.z)
+
+
+@dataclass(frozen=True)
+class _WarmStart:
+    x: np.ndarray
+    z: np.ndarray
+
+
+class _StepContext(NamedTuple):
+    """What every robot's record of the step in progress reads."""
+
+    references: np.ndarray  # (R, N + 1, 3), ClosedLoop.references()
+    measured: list  # R pairs: formation distance (m) and angle (rad), NaN for a root
+    torques_before: np.ndarray  # (R, 2): every robot's torques before this step (N m)
+
+
+@dataclass
+class _Fleet:
+    """What ``ClosedLoop.step`` needs that does not change between steps."""
+
+    settings: MPCSettings  # every robot's (the scenario's mpc section)
+    consts: np.ndarray  # (R, 4): RobotParams.constants() of each robot
+    leaders: np.ndarray  # (R,) index of each robot's leader, -1 for a root leader
+    roots: list[int]  # indices of the root leaders
+    distances: np.ndarray  # (R,) m
+    angles: np.ndarray  # (R,) rad
+    offset: float  # rad, formation.offset_angle
+    sdn: bool  # every robot's solver is an "implicit" SDN of one configuration
+    no_previous: np.ndarray  # (R, 3), stands for the previous poses at step 0
+    # indices of each level of the tree (roots first, then their followers, ...), each in
+    # control order; None when the QPs of a step need no leader's answer nor reshaped
+    # references (the paper's formation: one batch)
+    levels: list[np.ndarray] | None
+
+    @classmethod
+    def make(
+        cls, agents: list[_Agent], settings: MPCSettings, convention: str, staged: bool = False
+    ) -> _Fleet:
+        """``staged``: solve level by level (``ClosedLoop._solve_levels``)."""
+        index = {a.name: i for i, a in enumerate(agents)}
+        leaders = np.array(
+            [-1 if a.leader is None else index[a.leader] for a in agents], dtype=np.int64
+        )
+        first = agents[0].solver
+        sdn = all(
+            type(a.solver) is SDNSolver
+            and a.solver.method == "implicit"
+            and a.solver.options == first.options
+            for a in agents
+        )
+        return cls(
+            settings=settings,
+            consts=np.array([a.params.constants() for a in agents], dtype=float),
+            leaders=leaders,
+            roots=[i for i, a in enumerate(agents) if a.leader is None],
+            distances=np.array([a.distance for a in agents], dtype=float),
+            angles=np.array([a.angle for a in agents], dtype=float),
+            offset=formation.offset_angle(convention),
+            sdn=sdn,
+            no_previous=np.zeros((len(agents), 3)),
+            levels=_levels(leaders) if staged else None,
+        )
+
+
+def _levels(leaders: np.ndarray) -> list[np.ndarray]:
+    """Robot indices by depth in the tree (``leaders[i]``: robot i's leader, -1 for a root;
+    every leader before its followers), each level in control order."""
+    depth = np.zeros(len(leaders), dtype=int)
+    for i, lead in enumerate(leaders):
+        depth[i] = 0 if lead < 0 else depth[lead] + 1
+    return [np.flatnonzero(depth == d) for d in range(int(depth.max()) + 1)]
+
+
+def _planned_poses(prediction: Prediction, result: Result | None) -> np.ndarray:
+    """The poses (N, 3) a robot's MPC predicts for its plan: ``y0 + Phi v`` of its solved QP,
+    or the nominal ``y0`` when the QP was not solved."""
+    y = prediction.y0
+    if result is not None and _usable(result, prediction):
+        y = y + prediction.Phi @ prediction.increments(result)
+    return y.reshape(-1, 3)

@@ -1,0 +1,225 @@
+"""Runs stopped from outside: SIGINT and SIGTERM finalise the log; SIGKILL leaves a readable
+``.NAME.partial`` file that ``formcli inspect`` reports as unfinished.
+
+Each test starts ``python -m formcli.cli.main run`` on a scenario far too long to finish, waits
+until the log has grown past its header (at least one chunk of steps is on disk), and then
+sends the signal.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from formcli.log.reader import LogError, read_log
+
+LONG = {
+    "name": "long",
+    "robots": [
+        {"name": "leader", "initial_state": {"speed": 1.0}},
+        {"name": "f1", "initial_state": {"x": -0.6, "y": 2.01, "speed": 1.0}},
+    ],
+    "formation": {
+        "followers": [{"name": "f1", "leader": "leader", "distance": 2.1, "angle_deg": 16.7}]
+    },
+    "leader_reference": {"type": "line", "speed": 1.0},
+    "mpc": {"horizon": 10, "control_horizon": 3},
+    "simulation": {"dt": 0.05, "duration": 5000.0},  # 100,000 steps: minutes
+}
+TOTAL = 100_000
+TIMEOUT = 120.0
+
+
+def _start(tmp_path: Path) -> tuple[subprocess.Popen, Path, Path, Path]:
+    scenario = tmp_path / "long.yaml"
+    scenario.write_text(yaml.safe_dump(LONG))
+    out = tmp_path / "long.mcap"
+    partial = tmp_path / ".long.mcap.partial"
+    stderr = tmp_path / "stderr.txt"
+    with stderr.open("wb") as err:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "formcli.cli.main", "run", str(scenario), "--out", str(out)],
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            cwd=tmp_path,
+        )
+    _wait_for_steps(process, partial, stderr)
+    return process, out, partial, stderr
+
+
+def _wait_for_steps(process: subprocess.Popen, partial: Path, stderr: Path) -> None:
+    """Until the partial log holds at least one whole step on disk. (Its size growing past
+    the first size seen is not enough: on a loaded machine the first look can fall between
+    the header's writes, and the rest of the header then reads as steps.)"""
+    deadline = time.monotonic() + TIMEOUT
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            pytest.fail(f"the run ended early ({process.returncode}): {stderr.read_text()}")
+        if partial.exists() and partial.stat().st_size:
+            try:
+                if read_log(partial).steps > 0:
+                    return
+            except LogError:  # the header is still being written
+                pass
+        time.sleep(0.02)
+    process.kill()
+    pytest.fail("no step was written in time")
+
+
+def _finish(process: subprocess.Popen) -> int:
+    try:
+        return process.wait(timeout=TIMEOUT)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        raise
+
+
+@pytest.mark.parametrize(
+    ("sig", "code", "name"), [(signal.SIGINT, 130, "SIGINT"), (signal.SIGTERM, 143, "SIGTERM")]
+)
+def test_signal_stops_at_the_end_of_a_step_and_finalises_the_log(tmp_path, sig, code, name):
+    process, out, partial, stderr = _start(tmp_path)
+    process.send_signal(sig)
+    assert _finish(process) == code
+    message = stderr.read_text()
+    assert "Traceback" not in message
+    assert f"interrupted by {name} after" in message
+    assert out.exists() and not partial.exists()
+    log = read_log(out)
+    assert log.finished and log.result is not None and log.result.status == "interrupted"
+    assert 0 < log.steps < TOTAL
+    assert log.result.steps == log.steps
+    assert f"interrupted by {name}" in log.result.message
+    for robot in log.robots.values():  # every step logged whole, in order
+        assert list(robot.step) == list(range(log.steps))
+
+
+def test_killed_run_leaves_a_readable_partial_log(tmp_path):
+    process, out, partial, stderr = _start(tmp_path)
+    process.send_signal(signal.SIGKILL)
+    assert _finish(process) == -signal.SIGKILL
+    assert not out.exists()  # never a half-written file under the target name
+    assert partial.exists()
+    log = read_log(partial)
+    assert not log.finished and log.result is None
+    assert log.steps > 0
+    inspect = subprocess.run(
+        [sys.executable, "-m", "formcli.cli.main", "inspect", str(partial), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT,
+    )
+    assert inspect.returncode == 0, inspect.stderr
+    summary = json.loads(inspect.stdout)
+    assert summary["status"] == "unfinished" and summary["finished"] is False
+    assert summary["steps"] == log.steps
+    assert set(summary["robots"]) == {"leader", "f1"}
+    # a new run refuses to replace the unfinished log without --force
+    again = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "formcli.cli.main",
+            "run",
+            str(tmp_path / "long.yaml"),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT,
+    )
+    assert again.returncode == 2 and "unfinished log" in again.stderr
+    assert "Traceback" not in again.stderr
+
+
+@pytest.mark.parametrize("gap", [0.0, 0.01, 0.1, 0.5])
+def test_a_second_signal_still_finalises_the_log_and_says_so(tmp_path, gap):
+    """Issue 11 row 14: a second SIGINT soon after the first (during the last step, the
+    finalisation or the summary) stops at once, yet the log is published whole and the
+    message says where it is."""
+    process, out, partial, stderr = _start(tmp_path)
+    process.send_signal(signal.SIGINT)
+    time.sleep(gap)
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    assert _finish(process) == 130
+    message = stderr.read_text()
+    assert "Traceback" not in message
+    assert str(out) in message or out.name in message, message
+    assert out.exists() and not partial.exists()
+    log = read_log(out)
+    assert log.finished and log.result is not None and log.result.status == "interrupted"
+    assert log.result.steps == log.steps > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["long.mcap", "long.yaml", "stderr.txt"]
+
+
+@pytest.mark.parametrize("delay", [0.15, 0.4, 0.8, 1.6])
+def test_ctrl_c_during_start_up_is_clean(tmp_path, delay):
+    """Issue 11 row 15: SIGINT while the modules load, the scenario is read or the kernels
+    compile: one line, exit 130, no traceback, no partial log left."""
+    scenario = tmp_path / "long.yaml"
+    scenario.write_text(yaml.safe_dump(LONG))
+    out = tmp_path / "long.mcap"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "formcli", "run", str(scenario), "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
+    time.sleep(delay)
+    process.send_signal(signal.SIGINT)
+    try:
+        _, message = process.communicate(timeout=TIMEOUT)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        raise
+    assert process.returncode == 130, message
+    assert "Traceback" not in message and "KeyboardInterrupt" not in message
+    assert "stopped by SIGINT" in message or "interrupted by SIGINT" in message, message
+    assert not (tmp_path / ".long.mcap.partial").exists()
+    if out.exists():  # the signal came once steps ran: the log is finalised
+        assert read_log(out).finished
+
+
+SIGNAL_WHILE_THE_LOG_IS_CREATED = """
+import os, signal, sys
+from formcli import log_writer
+create = log_writer.create_partial
+
+def create_then_signal(*args, **kwargs):
+    made = create(*args, **kwargs)
+    os.kill(os.getpid(), signal.SIGINT)  # handled at the next line of Python: in the writer
+    return made
+
+log_writer.create_partial = create_then_signal
+from formcli.cli.main import main
+sys.argv = ["formcli", "run", "long.yaml", "--out", "long.mcap"]
+main()
+"""
+
+
+def test_a_signal_while_the_log_is_created_leaves_no_partial_file(tmp_path):
+    """A SIGINT between the partial file's creation and the writer being known to the run's
+    handler (a window of a few lines) is handled after it: the empty log is discarded."""
+    (tmp_path / "long.yaml").write_text(yaml.safe_dump(LONG))
+    done = subprocess.run(
+        [sys.executable, "-c", SIGNAL_WHILE_THE_LOG_IS_CREATED],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT,
+    )
+    assert done.returncode == 130, done.stderr
+    assert "stopped by SIGINT before the first step; no log was written" in done.stderr
+    assert "Traceback" not in done.stderr
+    assert not (tmp_path / ".long.mcap.partial").exists()
+    assert not (tmp_path / "long.mcap").exists()
