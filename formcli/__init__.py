@@ -2,7 +2,8 @@
 
 The Python API (``formcli.api``, documented in docs/API.md) is available from the package:
 ``formcli.load``, ``formcli.run``, ``formcli.read_run``, ``formcli.Run``,
-``formcli.SolverStats``, ``formcli.FormationVerdict`` and ``formcli.ScenarioError``. They are
+``formcli.SolverStats``, ``formcli.FormationVerdict``, ``formcli.ScenarioError`` and
+``formcli.UserError`` (what every bad argument raises). They are
 imported on first use, so that ``import formcli`` alone loads neither the solvers nor pandas.
 """
 
@@ -16,7 +17,16 @@ __version__ = "0.1.0"
 
 _moved.install()  # the modules' old names (formcli.closed_loop, ...) for one release
 
-_API = ("FormationVerdict", "Run", "ScenarioError", "SolverStats", "load", "read_run", "run")
+_API = (
+    "FormationVerdict",
+    "Run",
+    "ScenarioError",
+    "SolverStats",
+    "UserError",
+    "load",
+    "read_run",
+    "run",
+)
 
 __all__ = ["__version__", *_API]
 

@@ -82,6 +82,29 @@ _COLUMNS: tuple[tuple[str, Any], ...] = (
 )
 
 
+def check_argument(name: str, value: Any, accepts: str, *kinds: type) -> None:
+    """Refuse an API argument that is not of one of ``kinds`` (a bool is never an int).
+
+    Raises
+    ------
+    TypeError
+        Naming the argument, what it accepts and what it was given: ``steps=2.5: expected
+        a whole number of steps (int), found float 2.5``.
+    """
+    if isinstance(value, bool) and bool not in kinds:
+        ok = False
+    else:
+        ok = isinstance(value, kinds)
+    if not ok:
+        shown = repr(value)
+        if len(shown) > 60:
+            shown = shown[:57] + "..."
+        raise TypeError(f"{name}={shown}: expected {accepts}, found {type(value).__name__}")
+
+
+_PATH_KINDS = (str, os.PathLike)
+
+
 def load(source: ScenarioSource, solver: str | None = None) -> ScenarioFile:
     """Read and validate a scenario, with the checks and errors of ``formcli run``.
 
@@ -107,8 +130,24 @@ def load(source: ScenarioSource, solver: str | None = None) -> ScenarioFile:
     ------
     ScenarioError
         Every problem of the file or data at once, each as ``FILE:LINE:COLUMN: field.path:
-        what is wrong (found ...)`` (``<dict>: field.path: ...`` for data).
+        what is wrong (found ...)`` (``<dict>: field.path: ...`` for data; data that holds
+        itself is refused at the field where the cycle closes).
+    TypeError
+        ``source`` or ``solver`` of another type (``load(None)``, ``load(3)``), naming the
+        argument and what it accepts.
     """
+    check_argument(
+        "source",
+        source,
+        "a scenario file's path (str or PathLike), its data (a mapping), a Scenario or a "
+        "ScenarioFile",
+        *_PATH_KINDS,
+        Mapping,
+        Scenario,
+        ScenarioFile,
+    )
+    if solver is not None:
+        check_argument("solver", solver, "a solver's name (str) or None", str)
     if isinstance(source, ScenarioFile):
         return source
     if isinstance(source, Scenario):
@@ -344,9 +383,16 @@ def run(
         Bad input, as ``formcli run`` reports it (exit code 2 there): the scenario's
         problems, an unknown solver or options it rejects, ``steps`` beyond the duration,
         a log path that exists (without ``force``) or cannot be written. Nothing has run.
+    TypeError
+        An argument of another type, naming it and what it accepts: ``steps`` must be an
+        int (``True``, ``2.5`` and ``nan`` are refused), ``log`` a path.
     KeyboardInterrupt
         Re-raised after the log, if kept, is finalised with status ``"interrupted"``.
     """
+    if steps is not None:
+        check_argument("steps", steps, "a whole number of steps (int) or None", int, np.integer)
+    if log is not None:
+        check_argument("log", log, "a file path (str or PathLike) or None", *_PATH_KINDS)
     file = load(source, solver)
     scenario = file.scenario
     available = scenario.simulation.steps
@@ -387,9 +433,12 @@ def read_run(path: str | os.PathLike) -> Run:
     ------
     UserError
         The file does not exist.
+    TypeError
+        ``path`` is not a str or PathLike (``read_run(None)``).
     LogError
         It is not an MCAP file, or not a formcli run log.
     """
+    check_argument("path", path, "a log file's path (str or PathLike)", *_PATH_KINDS)
     path = Path(path)
     if not path.exists():
         raise UserError(f"{path}: the file does not exist; check the path")
@@ -451,6 +500,7 @@ __all__ = [
     "ScenarioError",
     "ScenarioSource",
     "SolverStats",
+    "UserError",
     "load",
     "read_run",
     "run",

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import subprocess
 import sys
 import warnings
@@ -228,3 +229,40 @@ def test_the_quickstart_example_runs(tmp_path) -> None:
     assert len(frame) == 3 * 30 and {"robot", "time", "distance_error"} <= set(frame.columns)
     assert (out / "distance_errors.png").stat().st_size > 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # nothing else written
+
+
+# ------------------------------------------------ arguments of another type (issue 24)
+
+
+@pytest.mark.parametrize(
+    ("call", "words"),
+    [
+        (lambda: formcli.load(None), "source=None: expected a scenario file's path"),
+        (lambda: formcli.load(3), "source=3: expected a scenario file's path"),
+        (lambda: formcli.read_run(None), "path=None: expected a log file's path"),
+        (lambda: formcli.run(PAPER, log=3), "log=3: expected a file path"),
+        (lambda: formcli.run(PAPER, steps=True), "steps=True: expected a whole number"),
+        (lambda: formcli.run(PAPER, steps=2.5), "steps=2.5: expected a whole number"),
+        (lambda: formcli.run(PAPER, steps=math.nan), "steps=nan: expected a whole number"),
+    ],
+)
+def test_arguments_of_another_type_are_named(call, words, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(TypeError) as caught:
+        call()
+    assert str(caught.value).startswith(words)
+    assert list(tmp_path.iterdir()) == []  # nothing ran, nothing was written
+
+
+def test_data_that_holds_itself_is_a_user_error():
+    data = yaml.safe_load(PAPER.read_text())
+    data["mpc"]["again"] = data
+    with pytest.raises(formcli.UserError, match=r"<dict>: mpc\.again: holds itself"):
+        formcli.load(data)
+    deep: dict = {}
+    node = deep
+    for _ in range(5000):  # no cycle, but beyond Python's recursion
+        node["a"] = node = {}
+    data = yaml.safe_load(PAPER.read_text())
+    with pytest.raises(formcli.UserError, match="nests deeper than 32 levels"):
+        formcli.load({**data, "deep": deep})

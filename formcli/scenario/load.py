@@ -37,6 +37,7 @@ from formcli.scenario.checks import (
     reference_issues,
     torque_issues,
 )
+from formcli.scenario.limits import MAX_DEPTH
 from formcli.scenario.models import (
     MPC,
     Follower,
@@ -342,8 +343,12 @@ def scenario_from_data(
     """
     path = Path(name)
     try:
+        plain = _plain(data)
+    except _NotATree as exc:
+        raise ScenarioError(path, [Problem(exc.message, ".".join(map(str, exc.where)))]) from None
+    try:
         text = yaml.dump(
-            _plain(data), Dumper=yaml_positions.SafeDumper, sort_keys=False, allow_unicode=True
+            plain, Dumper=yaml_positions.SafeDumper, sort_keys=False, allow_unicode=True
         )
     except yaml.YAMLError as exc:
         raise ScenarioError(path, [f"holds a value that is not plain data ({exc})"]) from None
@@ -356,12 +361,34 @@ def scenario_from_data(
     return _checked(path, text, located, check_solvers, solver_override)
 
 
-def _plain(value: Any) -> Any:
-    """``value`` with mappings as dicts, sequences as lists and numpy scalars as numbers."""
+class _NotATree(Exception):
+    """Data that holds itself, or nests deeper than a scenario file may."""
+
+    def __init__(self, message: str, where: tuple) -> None:
+        super().__init__(message)
+        self.message = message
+        self.where = where
+
+
+def _plain(value: Any, where: tuple = (), inside: frozenset = frozenset()) -> Any:
+    """``value`` with mappings as dicts, sequences as lists and numpy scalars as numbers.
+
+    Raises
+    ------
+    _NotATree
+        A mapping or list that holds itself (a cycle, at ``where``), or nesting deeper than
+        ``MAX_DEPTH`` (what a scenario file may nest).
+    """
+    if isinstance(value, Mapping | list | tuple | np.ndarray):
+        if id(value) in inside:
+            raise _NotATree("holds itself (a cycle): scenario data must be a tree", where)
+        if len(where) >= MAX_DEPTH:
+            raise _NotATree(f"nests deeper than {MAX_DEPTH} levels", where)
+        inside = inside | {id(value)}
     if isinstance(value, Mapping):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [_plain(v) for v in value]
+        return {k: _plain(v, (*where, k), inside) for k, v in value.items()}
+    if isinstance(value, list | tuple | np.ndarray):
+        return [_plain(v, (*where, i), inside) for i, v in enumerate(value)]
     if isinstance(value, np.generic):
         return value.item()
     return value

@@ -104,7 +104,7 @@ def _bounded(name: str, unit: str) -> Any:
 
     def check(value: float) -> float:
         if value <= 0:
-            raise ValueError(f"should be greater than 0 ({low:g} to {high:g} {unit})")
+            raise ValueError("should be greater than 0")
         if not low <= value <= high:
             raise ValueError(
                 f"must be {low:g} to {high:g} {unit}, the range of the robots this model is "
