@@ -30,10 +30,11 @@ def main() -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _stopped)
     from formcli.cli.main import app
+    from formcli.terminal.console import run_guarded
     from formcli.terminal.signals import run_app
 
     _loaded = True
-    run_app(app)
+    run_guarded(lambda: run_app(app))
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ import typer
 
 from formcli import errors
 from formcli.errors import SolverSetupError, UserError
-from formcli.terminal.console import fail, progress_bar, require_parent, warn
+from formcli.terminal.console import fail, printable, progress_bar, require_parent, warn
 
 if TYPE_CHECKING:
     from formcli.scenario import Scenario
@@ -87,7 +87,9 @@ def compare_command(
         except (OutputPathError, UserError) as exc:
             raise fail(str(exc)) from None
     with progress_bar() as progress:
-        task = progress.add_task(f"{scenario.name}: compare", total=total * (1 + len(names)))
+        task = progress.add_task(
+            f"{printable(scenario.name)}: compare", total=total * (1 + len(names))
+        )
         try:
             results, times_ms = compare(
                 scenario,

@@ -24,7 +24,7 @@ import formcli.cli.solvers as solvers_command
 from formcli.cli.rich_help import import_rich_utils
 from formcli.cli.sweep import sweep_command
 from formcli.errors import RunAborted, SolverSetupError, UserError, counted, unknown_solver
-from formcli.terminal.console import fail, fit_width, progress_bar, warn
+from formcli.terminal.console import fail, fit_width, printable, progress_bar, warn
 from formcli.terminal.signals import StopSignals
 
 # Each command imports what it needs when it runs (the loop pulls in numba, the log mcap and
@@ -281,7 +281,7 @@ def validate(
     for doubt in file.warnings():  # on stderr: doubtful, not wrong (exit 0)
         warn(doubt.format(scenario_path))
     typer.echo(
-        f"OK: {scenario_path}: scenario '{scenario.name}', "
+        f"OK: {printable(scenario_path)}: scenario '{printable(scenario.name)}', "
         f"{counted(len(scenario.robots), 'robot')} (root leader '{scenario.root}'), "
         f"{counted(sim.steps, 'step')} of {sim.dt:g} s, solver "
         f"{scenario.solver.name}, on_failure {scenario.solver.policy_name()}"
@@ -405,7 +405,7 @@ def _drive(
             finally:
                 warmup.finish()
         with progress_bar() as progress:
-            name = f"{loop.scenario.name} / {loop.solver_name}"
+            name = f"{printable(loop.scenario.name)} / {loop.solver_name}"
             task = progress.add_task(name, total=total, completed=done)
             for _ in range(done, total):
                 if stop.signum is not None:
@@ -597,8 +597,12 @@ def _print_summary(summary: dict, path: Path) -> None:
             "final formation errors",
         ),
     ]
-    title = f"{summary['scenario']} / {summary['solver']}: {counted(summary['steps'], 'step')}"
-    print_fitted(console, title, Column("robot", list(robots)), groups)
+    # names, messages and paths from the log are shown escaped (printable): a log is input
+    title = (
+        f"{printable(summary['scenario'])} / {printable(summary['solver'])}: "
+        f"{counted(summary['steps'], 'step')}"
+    )
+    print_fitted(console, title, Column("robot", [printable(r) for r in robots]), groups)
     stats = summary["solver_stats"]
     t, it = stats["solve_time_ms"], stats["iterations"]
     if t["median"] is not None:
@@ -609,12 +613,14 @@ def _print_summary(summary: dict, path: Path) -> None:
             highlight=False,
         )
     if stats.get("policy_uses"):
-        uses = ", ".join(f"{name} x{count}" for name, count in stats["policy_uses"].items())
+        uses = ", ".join(
+            f"{printable(name)} x{count}" for name, count in stats["policy_uses"].items()
+        )
         console.print(f"failure policy used: {uses}", highlight=False)
     formation = summary.get("formation")
     if formation is not None:
         verdict = FormationVerdict.from_json(formation, _end_time(summary))
-        console.print(verdict.line(), highlight=False)  # the consoles read no markup
+        console.print(printable(verdict.line()), highlight=False)  # (the consoles read no markup)
     status = summary["status"]
     if status == "unfinished":
         status = (
@@ -622,8 +628,8 @@ def _print_summary(summary: dict, path: Path) -> None:
             f"{counted(summary['steps'], 'step')} it holds"
         )
     elif summary.get("message"):
-        status += f" ({summary['message']})"
-    console.print(f"status: {status}; log: {path}", highlight=False)
+        status += f" ({printable(summary['message'])})"
+    console.print(f"status: {status}; log: {printable(path)}", highlight=False)
 
 
 # Commands that live in modules of their own register here, one line each:
@@ -653,9 +659,10 @@ for _info in app.registered_commands:
 def main() -> None:
     """``python -m formcli.cli.main``: the command line, leaving with its exit code after a
     signal (``signals.run_app``)."""
+    from formcli.terminal.console import run_guarded
     from formcli.terminal.signals import run_app
 
-    run_app(app)
+    run_guarded(lambda: run_app(app))
 
 
 if __name__ == "__main__":

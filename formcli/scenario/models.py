@@ -126,6 +126,21 @@ Mass = _bounded("mass", "kg")
 WheelRadius = _bounded("wheel_radius", "m")
 HalfAxle = _bounded("half_axle", "m")
 Inertia = _bounded("inertia", "kg·m²")
+
+
+def _encodable(value: str) -> str:
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError as exc:
+        raise ValueError(
+            f"holds a lone surrogate ({value[exc.start]!a} at character {exc.start}), which "
+            "is not text: a log stores names as UTF-8"
+        ) from None
+    return value
+
+
+Text = Annotated[str, AfterValidator(_encodable)]
+"""A string that is text (UTF-8 can encode it: no lone surrogate)."""
 Seed = Annotated[int, Field(ge=0, le=MAX_SEED)]
 Horizon = Annotated[PositiveInt, Field(le=MAX_HORIZON)]
 """A horizon (N or Nu) in steps."""
@@ -791,12 +806,12 @@ class Disturbance(_Model):
 class Scenario(_Model):
     """A whole run: robots, formation, leader reference, MPC, simulation and solver."""
 
-    name: str = Field(
+    name: Text = Field(
         "scenario",
         description="The scenario's name: shown in titles and the progress bar, stored in "
         "the log; the default log file is named after the file, not this.",
     )
-    description: str = Field(
+    description: Text = Field(
         "", description="Free text for people; kept in the scenario copy attached to the log."
     )
     robots: list[Robot] = Field(

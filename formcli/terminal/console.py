@@ -10,8 +10,11 @@ imports when it runs), not at the top of a module that every command loads.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import os
-from collections.abc import Iterable
+import sys
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -134,3 +137,75 @@ def require_parent(flag: str, path: Path) -> None:
         )
     if not parent.is_dir():
         raise fail(f"{flag} {path}: {parent} is not a directory")
+
+
+#: errno values of a standard output that cannot take more (a full disk or device, a closed
+#: pipe, an I/O error): the command's output is lost, which is said once on stderr.
+_OUTPUT_ERRNOS = frozenset(
+    getattr(errno, name)
+    for name in ("ENOSPC", "EDQUOT", "EFBIG", "EIO", "EPIPE", "EBADF")
+    if hasattr(errno, name)
+)
+
+OUTPUT_FAILED = 2
+"""Exit code when standard output cannot be written (``> /dev/full``)."""
+
+
+def run_guarded(run: Callable[[], object]) -> None:
+    """Run a command line so that its output never ends in a traceback.
+
+    Both streams escape what their encoding cannot write (``PYTHONIOENCODING=ascii``, a lone
+    surrogate in a name) as ``\\xb7``, ``\\ud800``; a standard output that cannot be written
+    (a full disk, ``/dev/full``, a closed pipe) ends the command with one line on stderr and
+    exit code :data:`OUTPUT_FAILED`, what was still buffered discarded.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is not None:
+            reconfigure(errors="backslashreplace")
+    try:
+        try:
+            run()
+        finally:
+            sys.stdout.flush()
+    except OSError as exc:
+        if exc.errno not in _OUTPUT_ERRNOS:
+            raise
+        _discard_stdout()
+        with contextlib.suppress(OSError):
+            sys.stderr.write(
+                f"error: cannot write the output to standard output ({exc.strerror or exc}); "
+                "what was not written is lost\n"
+            )
+            sys.stderr.flush()
+        raise SystemExit(OUTPUT_FAILED) from None
+
+
+def _discard_stdout() -> None:
+    """Point standard output at the null device, so that the interpreter's last flush of
+    what is still buffered does not fail again at exit."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, sys.stdout.fileno())
+        os.close(null)
+
+
+def printable(text: object) -> str:
+    """``text`` as one line safe for a terminal: control characters (ANSI escapes, newlines,
+    carriage returns, C1 codes, line and paragraph separators) and lone surrogates shown as
+    Python escapes (``\\x1b``, ``\\n``, ``\\ud800``), the rest as it is.
+
+    User-given names (a scenario's ``name``, names read from a log, paths) go through it
+    where they are printed: a name must not clear the screen or forge an ``error:`` line.
+    """
+    text = str(text)
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() or c == " " else _escaped(c) for c in text)
+
+
+def _escaped(char: str) -> str:
+    code = ord(char)
+    if code < 0x100:
+        return {"\n": "\\n", "\r": "\\r", "\t": "\\t"}.get(char, f"\\x{code:02x}")
+    return f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}"

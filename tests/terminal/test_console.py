@@ -4,8 +4,10 @@ the run with a MarkupError, and `inspect` of that log crashed."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
-from cli_helpers import invoke
+from cli_helpers import assert_user_error, invoke
 from paths import PAPER
 
 from formcli.terminal.console import console, err_console, fail, progress_bar
@@ -71,3 +73,97 @@ def test_consoles_made_after_a_command_started_get_its_width(monkeypatch, column
     assert module._made["err_console"].width == (50 if columns else 160)
     widths = {len(line) for line in result.output.splitlines() if line.strip()}
     assert max(widths) <= (50 if columns else 160)
+
+
+# ------------------------------------- control characters and encodings (issue 24)
+
+CONTROL_NAMES = {
+    "ansi": ("pa\x1b[2Jper", "pa\\x1b[2Jper"),  # clears the screen
+    "newline": ("paper\nerror: fake", "paper\\nerror: fake"),  # forges an error line
+    "c1": ("pa\x9b2Jper", "pa\\x9b2Jper"),  # CSI as one C1 character
+}
+
+
+def _named(tmp_path, name: str):
+    # JSON's escapes are YAML's (double-quoted): the characters reach the model as they are
+    text = PAPER.read_text(encoding="utf-8").replace("name: paper", f"name: {json.dumps(name)}", 1)
+    path = tmp_path / "s.yaml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_printable_escapes_control_characters_and_surrogates_only():
+    from formcli.terminal.console import printable
+
+    for name, shown in CONTROL_NAMES.values():
+        assert printable(name) == shown
+    assert printable("pa\ud800per") == "pa\\ud800per"
+    assert printable("é ü 中 N·m a-b_c.d [/]") == "é ü 中 N·m a-b_c.d [/]"
+    assert printable("x\u2028y\tz\r") == "x\\u2028y\\tz\\r"
+
+
+@pytest.mark.parametrize("case", sorted(CONTROL_NAMES))
+def test_control_characters_in_a_name_are_shown_escaped(tmp_path, case):
+    name, shown = CONTROL_NAMES[case]
+    scenario = _named(tmp_path, name)
+    validated = invoke("validate", scenario)
+    assert validated.exit_code == 0, validated.output
+    log = tmp_path / "r.mcap"
+    ran = invoke("run", scenario, "--steps", "2", "--out", log)
+    inspected = invoke("inspect", log)
+    for result in (validated, ran, inspected):
+        assert result.exit_code == 0, result.output
+        assert shown in result.output
+        assert "\x1b[2J" not in result.output and "\x9b" not in result.output
+        assert not any(line.startswith("error: fake") for line in result.output.splitlines())
+
+
+def test_a_lone_surrogate_in_a_name_is_refused_and_shown_escaped(tmp_path):
+    scenario = _named(tmp_path, "pa\ud800per")
+    result = invoke("validate", scenario)
+    assert_user_error(result, "name: holds a lone surrogate ('\\ud800' at character 2)")
+
+
+def _formcli(*args: str, env: dict | None = None, **kwargs):
+    import os
+    import subprocess
+    import sys
+
+    kwargs.setdefault("capture_output", True)
+    return subprocess.run(
+        [sys.executable, "-m", "formcli", *args],
+        text=True,
+        errors="replace",
+        env={**os.environ, **(env or {})},
+        timeout=300,
+        **kwargs,
+    )
+
+
+def test_an_ascii_terminal_gets_escapes_not_a_traceback(tmp_path):
+    log = tmp_path / "r.mcap"
+    ran = _formcli(
+        "run", str(PAPER), "--steps", "2", "--out", str(log), env={"PYTHONIOENCODING": "ascii"}
+    )
+    assert ran.returncode == 0, ran.stderr
+    assert "Traceback" not in ran.stderr + ran.stdout and "UnicodeEncodeError" not in ran.stderr
+    assert "N\\xb7m" in ran.stdout  # (the torque columns: N·m, escaped)
+    inspected = _formcli("inspect", str(log), env={"PYTHONIOENCODING": "ascii"})
+    assert inspected.returncode == 0 and "Traceback" not in inspected.stderr
+
+
+@pytest.mark.parametrize("command", [["validate", str(PAPER)], ["solvers"]])
+def test_a_full_standard_output_is_one_error_line(command):
+    import os
+    import subprocess
+
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full on this system")
+    with open("/dev/full", "w") as full:
+        result = _formcli(*command, stdout=full, stderr=subprocess.PIPE, capture_output=False)
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr and "Exception ignored" not in result.stderr
+    assert result.stderr.strip() == (
+        "error: cannot write the output to standard output (No space left on device); what "
+        "was not written is lost"
+    )
