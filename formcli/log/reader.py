@@ -10,6 +10,7 @@ quietly at the truncated tail and reports ``finished=False``.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import os
@@ -44,6 +45,16 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 MAX_RECORD = 256 << 20
 """Largest MCAP record read (bytes; formcli's chunks are about 64 KiB): a garbled length
 cannot make the reader load a whole file."""
+
+MAX_CHUNK_BYTES = 16 << 20
+"""Largest chunk read once decompressed (16 MiB; formcli's are about 64 KiB, the mcap tools'
+default is 4 MiB): a larger one is reported as a corrupt chunk and skipped, so that a small
+file cannot expand to gigabytes in memory."""
+
+MAX_CHUNK_EXPANSION = 1000
+"""Largest ratio of a chunk's decompressed size to its compressed size, for chunks above
+1 MiB decompressed (formcli's chunks compress about 5:1): a chunk of zeros or of one
+message repeated compresses far beyond it and would cost minutes to read for nothing."""
 
 
 class LogError(ValueError):
@@ -331,11 +342,36 @@ def _records(stream: IO[bytes], size: int, col: _Collected, bad_chunks: list[int
             yield record
             continue
         try:
-            inner = breakup_chunk(record, validate_crc=True)
-        except Exception:  # bad compression or checksum: skip this chunk only
+            inner = breakup_chunk(_decompressed(record), validate_crc=True)
+        except Exception:  # bad compression, checksum or size: skip this chunk only
             bad_chunks.append(stream.tell())
             continue
         yield from inner
+
+
+def _decompressed(chunk: Chunk) -> Chunk:
+    """``chunk`` with its records decompressed, within :data:`MAX_CHUNK_BYTES` and
+    :data:`MAX_CHUNK_EXPANSION` (a ``ValueError`` beyond them, before decompressing)."""
+    size = chunk.uncompressed_size
+    if size > MAX_CHUNK_BYTES:
+        raise ValueError(f"chunk of {size} bytes decompressed; at most {MAX_CHUNK_BYTES}")
+    if size > (1 << 20) and size > MAX_CHUNK_EXPANSION * max(1, len(chunk.data)):
+        raise ValueError(f"chunk expands {size / max(1, len(chunk.data)):.0f} times")
+    if chunk.compression == "zstd":
+        import zstandard
+
+        data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=size)
+    elif chunk.compression == "lz4":
+        import lz4.frame
+
+        data = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=size + 1)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        raise ValueError(f"unknown compression {chunk.compression!r}")
+    if len(data) != size:
+        raise ValueError(f"chunk decompresses to {len(data)} bytes, not the {size} it says")
+    return dataclasses.replace(chunk, compression="", data=data)
 
 
 def _decoder(

@@ -388,3 +388,74 @@ def test_histogram_quantiles_match_numpy_within_the_stated_error(monkeypatch) ->
     assert q.quantile(0.5) == pytest.approx(np.median(values), rel=rel)
     assert q.quantile(0.99) == pytest.approx(np.percentile(values, 99), rel=rel)
     assert q.maximum() == values.max()
+
+
+# ------------------------------------------------ decompression bombs (issue 24)
+
+
+def _bomb_chunk(claimed: int, zeros: int, compression: str = "zstd") -> bytes:
+    """An MCAP chunk record whose ``zeros`` bytes of zeros compress to a few KiB, claiming
+    ``claimed`` bytes decompressed (no CRC: the reader cannot refuse it by its checksum)."""
+    import struct
+
+    import zstandard
+
+    compressor = zstandard.ZstdCompressor(level=19).compressobj()
+    block = bytes(1 << 20)
+    data = b"".join(compressor.compress(block) for _ in range(zeros >> 20)) + compressor.flush()
+    name = compression.encode()
+    body = (
+        struct.pack("<QQQI", 0, 0, claimed, 0)
+        + struct.pack("<I", len(name))
+        + name
+        + struct.pack("<Q", len(data))
+        + data
+    )
+    return b"\x06" + struct.pack("<Q", len(body)) + body
+
+
+def _with_chunk_after_header(log: Path, chunk: bytes, out: Path) -> Path:
+    """``log`` with ``chunk`` inserted after its header record (the file stays readable
+    linearly; its index no longer matches, which the reader does not need)."""
+    import struct
+
+    raw = log.read_bytes()
+    start = 8  # the magic
+    header_end = start + 9 + struct.unpack_from("<Q", raw, start + 1)[0]
+    out.write_bytes(raw[:header_end] + chunk + raw[header_end:])
+    return out
+
+
+@pytest.mark.parametrize("claimed_mib", [1024, 17])
+def test_a_chunk_that_expands_beyond_the_limit_is_a_corrupt_chunk(tmp_path, claimed_mib):
+    import resource
+    import subprocess
+    import sys
+    import time
+
+    from formcli.log.reader import MAX_CHUNK_BYTES
+
+    log = tmp_path / "good.mcap"
+    write_log(log, 6)
+    claimed = claimed_mib << 20
+    assert claimed > MAX_CHUNK_BYTES
+    bomb = _with_chunk_after_header(log, _bomb_chunk(claimed, claimed), tmp_path / "bomb.mcap")
+    assert bomb.stat().st_size < log.stat().st_size + 64 * 1024  # a few KiB of zeros
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    start = time.perf_counter()
+    result = subprocess.run(
+        [sys.executable, "-m", "formcli", "inspect", str(bomb), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    elapsed = time.perf_counter() - start
+    peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["steps"] == 6  # every real step is still read
+    assert any("1 corrupt chunk(s)" in p for p in summary["problems"]), summary["problems"]
+    # bounded: the old reader took 1.1 GB and 114 s for 1 GiB of zeros; the limit's 16 MiB
+    # and a Python start-up are far below these bounds on any machine
+    assert elapsed < 60
+    assert peak_kib < max(before, 600 * 1024), f"{peak_kib} KiB"
