@@ -40,10 +40,13 @@ def write_foreign_log(
     corrupt: set[tuple[str, int]] = frozenset(),
     state_schema: bytes | None = None,
     metadata: dict[str, str] | None = None,
+    step_offset: int = 0,
 ) -> Path:
     """``n`` steps of :func:`log_records.make_step`; messages ``(topic, step)`` in ``corrupt``
     get bytes that are not protobuf; ``state_schema`` replaces the schema of every
-    ``/robots/<name>/state`` channel; ``metadata`` entries override ``formcli.run``'s."""
+    ``/robots/<name>/state`` channel; ``metadata`` entries override ``formcli.run``'s;
+    ``step_offset`` is added to every message's step number (a log of another program that
+    counts from elsewhere)."""
     info = make_info(n)
     encoder = StepEncoder(info)
     with path.open("wb") as f:
@@ -54,6 +57,7 @@ def write_foreign_log(
         w.add_metadata(RUN_METADATA, run)
         schemas: dict[str, int] = {}
         channels = {}
+        classes = dict(encoder.channels())
         for topic, cls in encoder.channels():
             data = schema_data(cls)
             name = cls.DESCRIPTOR.full_name
@@ -71,6 +75,10 @@ def write_foreign_log(
                     data = b"\xff\xff\xff\xff"
                 elif state_schema is not None and topic.endswith("/state"):
                     data = b"\x08" + bytes([k])  # step = k in the foreign message
+                elif step_offset and "step" in classes[topic].DESCRIPTOR.fields_by_name:
+                    message = classes[topic].FromString(data)
+                    message.step += step_offset
+                    data = message.SerializeToString()
                 t = sim_ns(k * 0.05)
                 w.add_message(channels[topic], t, data, t)
         w.finish()

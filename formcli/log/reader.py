@@ -46,6 +46,10 @@ MAX_RECORD = 256 << 20
 """Largest MCAP record read (bytes; formcli's chunks are about 64 KiB): a garbled length
 cannot make the reader load a whole file."""
 
+MAX_STEP_NUMBER = 2**63 - 1
+"""Largest step number read (the messages' ``step`` is a uint64; steps are held as int64):
+a message beyond it is skipped and counted."""
+
 MAX_CHUNK_BYTES = 16 << 20
 """Largest chunk read once decompressed (16 MiB; formcli's are about 64 KiB, the mcap tools'
 default is 4 MiB): a larger one is reported as a corrupt chunk and skipped, so that a small
@@ -262,6 +266,7 @@ def _scan_stream(stream: IO[bytes], size: int, on_record: Any, col: _Collected) 
     decoders: dict[int, Any] = {}
     checked: set[int] = set()  # channels whose schema was checked on a decoded message
     undecodable: Counter[str] = Counter()
+    out_of_range: Counter[str] = Counter()
     bad_chunks: list[int] = []
     for record in _records(stream, size, col, bad_chunks):
         if isinstance(record, Schema):
@@ -293,6 +298,9 @@ def _scan_stream(stream: IO[bytes], size: int, on_record: Any, col: _Collected) 
             except Exception:  # a corrupt message: skip it, count it
                 undecodable[channel.topic] += 1
                 continue
+            if not 0 <= step <= MAX_STEP_NUMBER:  # (a uint64 beyond numpy's int64 steps)
+                out_of_range[channel.topic] += 1
+                continue
             if channel.id not in checked:
                 problem = _schema_problem(channel.topic, decoded)
                 if problem is not None:
@@ -306,6 +314,11 @@ def _scan_stream(stream: IO[bytes], size: int, on_record: Any, col: _Collected) 
             on_record(channel.topic, step, decoded)
     for topic, n in sorted(undecodable.items()):
         col.problems.append(f"{n} message(s) of {topic} could not be decoded and were skipped")
+    for topic, n in sorted(out_of_range.items()):
+        col.problems.append(
+            f"{n} message(s) of {topic} have a step number beyond {MAX_STEP_NUMBER} and were "
+            "skipped"
+        )
     if bad_chunks:
         col.problems.append(
             f"{len(bad_chunks)} corrupt chunk(s) (the first at about byte {bad_chunks[0]}) could "

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import assert_user_error
 from log_records import make_info, make_step
 from matplotlib.figure import Figure
 from typer.testing import CliRunner
@@ -228,3 +229,18 @@ def test_the_path_distance_note_reads_as_a_person_writes_lengths() -> None:
     assert length_text(0.31) == "310 mm"
     assert length_text(0.0094) == "9.4 mm"
     assert length_text(1.2e-11) == "1.2e-08 mm"
+
+
+@pytest.mark.parametrize("offset", [2**64 - 10, 2**63 - 3])
+def test_plot_of_a_log_with_huge_step_numbers_is_not_a_traceback(tmp_path, offset):
+    from foreign_logs import write_foreign_log
+
+    log = write_foreign_log(tmp_path / "huge.mcap", 6, step_offset=offset)
+    out = tmp_path / "plots"
+    result = invoke("plot", log, "--out", out)
+    assert "Traceback" not in result.output and "OverflowError" not in result.output
+    if offset > 2**63 - 1:  # every step beyond int64
+        assert_user_error(result, "has no complete step to plot", "step number beyond")
+    else:  # the steps up to 2**63 - 1 are plotted, the others said
+        assert result.exit_code == 0, result.output
+        assert (out / "formation_errors.png").is_file()
