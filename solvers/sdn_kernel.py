@@ -42,6 +42,8 @@ try:
         raise ImportError
     from numba import njit as _numba_njit
 
+    _numba_njit = aot.without_unwritable_cache(_numba_njit)
+
     def _njit(fn):
         return _numba_njit(cache=True, fastmath=_FASTMATH)(fn)
 

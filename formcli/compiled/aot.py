@@ -34,6 +34,7 @@ import hashlib
 import json
 import os
 import re
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
@@ -270,6 +271,41 @@ def plain(*args: Any, **options: Any) -> Any:
     if args and callable(args[0]):
         return args[0]
     return lambda fn: fn
+
+
+_uncached_said = False  # the one line of `without_unwritable_cache` was printed
+
+
+def without_unwritable_cache(njit: Any) -> Any:
+    """``njit`` (numba's) that compiles a kernel without its disk cache when numba finds no
+    cache directory it can write (a read-only install, an unwritable ``NUMBA_CACHE_DIR``):
+    numba raises ``RuntimeError: cannot cache function`` when the kernel is decorated, and a
+    cache that cannot be written should cost the compile's time at every run, not the run.
+    Says so once per process, in one line on stderr."""
+
+    def decorator(*args: Any, **options: Any) -> Any:
+        if args and callable(args[0]):
+            return decorator(**options)(args[0])
+
+        def decorate(fn: Any) -> Any:
+            global _uncached_said
+            try:
+                return njit(**options)(fn)
+            except RuntimeError as exc:
+                if not options.get("cache") or "cannot cache" not in str(exc):
+                    raise
+            if not _uncached_said:
+                _uncached_said = True
+                sys.stderr.write(
+                    "formcli: numba cannot write its cache of the kernels (a read-only "
+                    "install, or NUMBA_CACHE_DIR not writable); compiling them without a "
+                    "cache, again at every run: set NUMBA_CACHE_DIR to a writable folder\n"
+                )
+            return njit(**{**options, "cache": False})(fn)
+
+        return decorate
+
+    return decorator
 
 
 def bind(namespace: dict[str, Any], module: str, unchecked: frozenset[str] = frozenset()) -> None:

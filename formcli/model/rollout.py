@@ -25,9 +25,11 @@ if aot.load() is not None:  # the kernels compiled at install: see the end of th
     njit = aot.plain
 else:
     try:
-        from numba import njit
+        from numba import njit as _numba_njit
     except ImportError:  # pragma: no cover - numba is a dependency; pure Python is correct too
         njit = aot.plain
+    else:
+        njit = aot.without_unwritable_cache(_numba_njit)
 
 
 #: Options of a kernel called only from other kernels: no wrappers for calls from Python

@@ -289,3 +289,39 @@ def test_the_kernel_tests_pass_with_numbas_jit():
         timeout=600,
     )
     assert run.returncode == 0, f"FORMCLI_AOT=0 {' '.join(command)}:\n{run.stdout[-4000:]}"
+
+
+# ---------------------------------------------------- a cache that cannot be written (issue 24)
+
+_NO_CACHE_DIR = """
+import numba.core.caching as caching
+
+# As on a read-only install with an unwritable NUMBA_CACHE_DIR: numba's one locator left
+# fails (NUMBA_CACHE_DIR lies below a regular file), so it finds no cache directory.
+caching.CacheImpl._locator_classes = [caching.UserProvidedCacheLocator]
+from formcli.model import rollout, formation  # noqa: E402,F401
+from formcli.solvers import sdn_kernel  # noqa: E402,F401
+
+print(rollout.rates(2.0, 0.05, 0.05, 1.0, 0.0, 1.0, 0.0, 0.1, 0.1))
+"""
+
+
+def test_an_unwritable_jit_cache_compiles_without_it_and_says_so_once(tmp_path):
+    import subprocess
+    import sys
+
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    env = dict(os.environ, FORMCLI_AOT="0", NUMBA_CACHE_DIR=str(blocker / "cache"))
+    result = subprocess.run(
+        [sys.executable, "-c", _NO_CACHE_DIR], capture_output=True, text=True, env=env, timeout=300
+    )
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr and "cannot cache function" not in result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert lines == [
+        "formcli: numba cannot write its cache of the kernels (a read-only install, or "
+        "NUMBA_CACHE_DIR not writable); compiling them without a cache, again at every run: "
+        "set NUMBA_CACHE_DIR to a writable folder"
+    ]
+    assert result.stdout.strip().startswith("(")  # the kernel ran, compiled without a cache
