@@ -10,7 +10,6 @@ cannot be written (disk full, file-size limit, I/O error).
 import contextlib
 import inspect as inspect_module
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -441,7 +440,7 @@ def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
     :func:`formcli.log.files.check_output` hold (name length, no link, not a directory, an
     existing log or ``.partial`` replaced only with ``force``, never one being written)."""
     from formcli.log.files import OutputPathError, check_name, check_output
-    from formcli.terminal.console import require_parent
+    from formcli.terminal.console import require_parent, require_writable
 
     try:
         check_name(out)  # first: a name too long makes every other check fail
@@ -454,16 +453,7 @@ def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
     if target.is_dir():
         raise fail(f"--out {out} is a directory; give a file name such as {out / 'run.mcap'}")
     require_parent("--out", target)
-    parent = target.parent
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise fail(f"--out {out}: the directory {parent} is not writable")
-    import tempfile
-
-    try:
-        with tempfile.NamedTemporaryFile(dir=parent, prefix=".formcli-probe-"):
-            pass
-    except OSError as exc:
-        raise fail(f"--out {out}: cannot create files in {parent} ({exc})") from None
+    require_writable("--out", out, target.parent)
     if target == scenario_path.expanduser().resolve():
         raise fail(f"--out {out} is the scenario file itself; choose another log name")
     try:

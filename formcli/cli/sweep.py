@@ -14,7 +14,7 @@ import typer
 
 from formcli.errors import UserError, counted
 from formcli.sweep import LOGS, RESULTS, SWEEP_COPY
-from formcli.terminal.console import fail, require_parent
+from formcli.terminal.console import fail, require_parent, require_writable
 from formcli.terminal.signals import StopSignals
 
 # The sweep's machinery (the scenario models, the closed loop, pyarrow, distributed) is
@@ -154,6 +154,7 @@ def _check_out(out: Path, sweep: "Sweep", resume: bool, force: bool) -> set[int]
     if out.exists() and not out.is_dir():
         raise fail(f"--out {out} is a file; give a directory for the sweep's results")
     require_parent("--out", out)
+    require_writable("--out", out, out if out.is_dir() else out.expanduser().absolute().parent)
     if out.is_dir() and any(out.iterdir()) and not (resume or force):
         raise fail(
             f"--out {out} exists and is not empty; pass --resume to run the cases missing "

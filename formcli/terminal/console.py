@@ -139,6 +139,23 @@ def require_parent(flag: str, path: Path) -> None:
         raise fail(f"{flag} {path}: {parent} is not a directory")
 
 
+def require_writable(flag: str, path: Path, directory: Path) -> None:
+    """Fail (exit 2) unless files can be created in ``directory`` (the output ``path``'s, or
+    the parent a new output directory is made in): its permissions, and a temporary file
+    made and removed, since a read-only file system or a root-owned folder may allow what
+    the bits say it does not, or the reverse. Checked before anything runs, so that a
+    command never stops on a ``PermissionError`` after it started."""
+    import tempfile
+
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise fail(f"{flag} {path}: the directory {directory} is not writable")
+    try:
+        with tempfile.NamedTemporaryFile(dir=directory, prefix=".formcli-probe-"):
+            pass
+    except OSError as exc:
+        raise fail(f"{flag} {path}: cannot create files in {directory} ({exc})") from None
+
+
 #: errno values of a standard output that cannot take more (a full disk or device, a closed
 #: pipe, an I/O error): the command's output is lost, which is said once on stderr.
 _OUTPUT_ERRNOS = frozenset(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pyarrow.parquet as pq
 import pytest
 from cli_helpers import assert_user_error, invoke
@@ -83,3 +85,30 @@ def test_bad_options_are_refused_before_anything_runs(tmp_path, sweep_file):
     assert not out.exists()
     (tmp_path / "file").write_text("x")
     assert_user_error(invoke("sweep", sweep_file, "--out", tmp_path / "file"), "is a file")
+
+
+def _read_only_parent(tmp_path) -> Path:
+    """A directory where files cannot be created: a folder without write permission, or for
+    root (whom permissions do not stop) a read-only file system's folder."""
+    import os
+    import tempfile
+
+    folder = tmp_path / "read-only"
+    folder.mkdir()
+    folder.chmod(0o555)
+    for candidate in (folder, Path("/sys/kernel"), Path("/proc/self")):
+        try:
+            with tempfile.NamedTemporaryFile(dir=candidate):
+                pass
+        except OSError:
+            return candidate
+    os.chmod(folder, 0o755)
+    pytest.skip("no directory here refuses new files")
+
+
+def test_an_out_dir_in_a_read_only_parent_is_refused_before_anything_runs(tmp_path, sweep_file):
+    parent = _read_only_parent(tmp_path)
+    out = parent / "results"
+    result = invoke("sweep", sweep_file, "--out", out, "--workers", "1")
+    assert_user_error(result, f"--out {out}: ", f"{parent}")
+    assert "PermissionError" not in result.output and not out.exists()
