@@ -207,7 +207,7 @@ def _identify(address: str) -> None:
             f"--scheduler {address}: cannot connect ({exc}); start it with `dask scheduler` "
             "and give its tcp://HOST:PORT address"
         ) from None
-    except (Exception, MemoryError) as exc:  # another protocol's bytes read as Dask frames
+    except Exception as exc:  # (MemoryError too) another protocol's bytes read as frames
         answer = exc
     if not (isinstance(answer, dict) and answer.get("type") == "Scheduler"):
         raise UserError(

@@ -248,7 +248,9 @@ def test_output_directory_not_writable_by_this_user(tmp_path, monkeypatch):
     import formcli.terminal.console as console
 
     access = os.access
-    monkeypatch.setattr(console.os, "access", lambda p, mode: not mode & os.W_OK and access(p, mode))
+    monkeypatch.setattr(
+        console.os, "access", lambda p, mode: not mode & os.W_OK and access(p, mode)
+    )
     result = invoke("run", PAPER, "--out", tmp_path / "run.mcap", "--steps", "2")
     assert_user_error(result, "not writable")
     assert not list(tmp_path.iterdir())
