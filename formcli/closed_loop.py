@@ -505,12 +505,20 @@ class ClosedLoop:
         if action == "apply" and np.all(np.isfinite(prediction.increments(result))):
             return agent.controller.apply(prediction, result), result, "apply"
         self.policy_uses["abort"] += 1
-        hint = (
-            " Let the run go on with solver.on_failure: hold or "
-            f"{{fallback: {suggested_fallback(self.solver_name)}}}."
-            if not isinstance(self.on_failure, FallbackPolicy)
-            else ""
-        )
+        if result.status == "not_strictly_convex":
+            # no policy helps a QP that double precision cannot hold: name the likely cause
+            hint = (
+                f" Its Hessian is not positive definite in double precision: mpc.horizon "
+                f"(N = {self.horizon}, {self.horizon * self.dt:g} s) is likely too long for "
+                "mpc.Q and mpc.R; shorten it or raise mpc.R."
+            )
+        elif not isinstance(self.on_failure, FallbackPolicy):
+            hint = (
+                " Let the run go on with solver.on_failure: hold or "
+                f"{{fallback: {suggested_fallback(self.solver_name)}}}."
+            )
+        else:
+            hint = ""
         limits = agent.controller.settings
         has_output_limits = np.any(np.isfinite(limits.y_min) | np.isfinite(limits.y_max))
         if has_output_limits and "infeasible" in result.status:

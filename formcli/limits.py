@@ -45,6 +45,11 @@ MAX_CONDITION = 1e15
 leaves the QP's answer without a correct digit and the SDN's Cholesky factorisation fails
 (``not_strictly_convex``)."""
 
+WARN_CONDITION = 1e10
+"""Condition number of a robot's first QP Hessian above which ``validate`` and ``run`` warn
+(``mpc.horizon``): solvers' answers lose about that many of double precision's 16 digits, and
+at 1e10-1e11 OSQP's were off by 1e-2 (docs/COMPARE.md)."""
+
 FLOP_RATE = 2e9
 """Floating-point operations per second assumed to state how long a step would take (one
 core of a laptop running the compiled kernels; a faster machine divides the time)."""

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .limits import FLOP_RATE, MAX_CONDITION, MAX_QP_BYTES, MAX_STEP_FLOP
+from .limits import FLOP_RATE, MAX_CONDITION, MAX_QP_BYTES, MAX_STEP_FLOP, WARN_CONDITION
 from .wording import counted
 
 if TYPE_CHECKING:
@@ -162,6 +162,33 @@ def conditioning_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]
             f"{singular}: a prediction of N dt = {mpc.horizon * dt:g} s is too long, or the "
             "robot's mass, wheel_radius, half_axle or inertia too extreme, for these weights; "
             "shorten mpc.horizon, check the robot, or raise mpc.R",
+        )
+    ]
+
+
+def conditioning_warnings(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]:
+    """Doubtful, not wrong: robots whose first QP's Hessian has a condition number above
+    :data:`~formcli.limits.WARN_CONDITION` (but within :data:`MAX_CONDITION`, else
+    :func:`conditioning_issues` refuses it), located at ``mpc.horizon``."""
+    settings = mpc.settings()
+    seen: dict[Any, float] = {}
+    worst, name = 0.0, ""
+    for robot in robots:
+        start = robot.initial_state
+        key = (robot.params(), start.heading_deg, start.speed, start.omega, robot.initial_torque)
+        if key not in seen:
+            seen[key] = _first_condition(robot, mpc, settings, dt)
+        if seen[key] > worst:
+            worst, name = seen[key], robot.name
+    if not WARN_CONDITION < worst <= MAX_CONDITION:
+        return []
+    return [
+        (
+            ("mpc", "horizon"),
+            f"makes the QP ill-conditioned: the first QP Hessian of robot '{name}' has a condition "
+            f"number of {worst:.2g} (above {WARN_CONDITION:.0e}), so the solvers' answers lose "
+            f"digits and may not converge; a prediction of N dt = {mpc.horizon * dt:g} s is "
+            "long for these weights: shorten mpc.horizon or raise mpc.R",
         )
     ]
 

@@ -150,7 +150,7 @@ def test_yaml_1_2_integers(tmp_path):
 @pytest.mark.parametrize(
     "horizon, control_horizon, words",
     [
-        (1_000_000_000, 3, "GiB of memory per QP"),
+        (10_000_000, 3, "GiB of memory per QP"),
         (10_000, 10_000, "GiB of memory per QP"),
         (2_000, 2_000, "min at 2 GFLOP/s"),
         (10_000, 3, "numerically singular"),  # validated before, never solvable
@@ -159,6 +159,8 @@ def test_yaml_1_2_integers(tmp_path):
 def test_problems_that_cannot_run(tmp_path, horizon, control_horizon, words):
     text = _edit("horizon: 20", f"horizon: {horizon}")
     text = _edit("control_horizon: 3", f"control_horizon: {control_horizon}", text)
+    # a run as long as the horizon (a longer horizon is an error of its own)
+    text = _edit("duration: 20.0", f"duration: {horizon * 0.05:g}", text)
     path, result = _validate(tmp_path, text)
     line = _one_error(result, path, words)
     assert "mpc" in line
@@ -167,7 +169,8 @@ def test_problems_that_cannot_run(tmp_path, horizon, control_horizon, words):
 @pytest.mark.parametrize("command", [("run", "--steps", "1"), ("compare", "--steps", "1")])
 def test_run_and_compare_refuse_them_before_anything(tmp_path, command):
     path = tmp_path / "big.yaml"
-    path.write_text(_edit("horizon: 20", "horizon: 1000000000"), encoding="utf-8")
+    text = _edit("duration: 20.0", "duration: 5e5", _edit("horizon: 20", "horizon: 10000000"))
+    path.write_text(text, encoding="utf-8")
     before = sorted(os.listdir(tmp_path))
     result = invoke(command[0], path, *command[1:])
     assert_user_error(result, str(path), "GiB of memory per QP")

@@ -245,6 +245,24 @@ def horizon_issues(horizon: int | None, control_horizon: int | None, dt: float) 
     return []
 
 
+def run_length_issues(horizon: int | None, simulation: Simulation) -> list[Issue]:
+    """A horizon set in the file (``horizon`` steps) that looks further ahead than the whole
+    run lasts: such a prediction weighs a future the run never reaches, and long enough it
+    makes the QP numerically singular (no solver answers it)."""
+    if horizon is None or horizon * simulation.dt <= simulation.duration * (1 + 1e-12):
+        return []
+    longest = max(1, simulation.steps)
+    return [
+        (
+            ("mpc", "horizon"),
+            f"looks {_num(horizon * simulation.dt)} s ahead ({horizon:,} steps of dt = "
+            f"{_num(simulation.dt)} s), longer than the run (simulation.duration = "
+            f"{_num(simulation.duration)} s); set mpc.horizon to at most {longest:,} steps, or "
+            f"leave it out for the default {DEFAULT_HORIZON_S:g} s",
+        )
+    ]
+
+
 def horizon_warnings(horizon: int | None, dt: float) -> list[Issue]:
     """Doubtful, not wrong: an unset horizon at a ``dt`` (s) that leaves it fewer steps than
     the default controller's moves (each move one step, no blocking left), beyond what its

@@ -37,6 +37,7 @@ from .checks import (
     horizon_issues,
     problem_issues,
     reference_issues,
+    run_length_issues,
     torque_issues,
 )
 from .models import MPC, Follower, Limits, Robot, Scenario, Simulation, SolverOptions
@@ -100,6 +101,11 @@ def _horizon_inputs_from_data(data: Any) -> tuple:
     return horizon, control_horizon, simulation.dt
 
 
+def _run_length_inputs_from_data(data: Any) -> tuple:
+    horizon = _valid(PositiveInt | None, _raw(data, "mpc", "horizon"))
+    return horizon, _valid(Simulation, _raw(data, "simulation", default={}))
+
+
 def _reference_inputs_from_data(data: Any) -> tuple:
     reference = _valid(LeaderReference, _raw(data, "leader_reference", default={}))
     simulation = _valid(Simulation, _raw(data, "simulation", default={}))
@@ -121,7 +127,9 @@ def _problem_inputs_from_data(data: Any) -> tuple:
     robots = _valid(list[Robot], _raw(data, "robots"))
     mpc = _valid(MPC, _raw(data, "mpc", default={}))
     simulation = _valid(Simulation, _raw(data, "simulation", default={}))
-    if horizon_issues(mpc.horizon, mpc.control_horizon, simulation.dt):
+    if horizon_issues(mpc.horizon, mpc.control_horizon, simulation.dt) or run_length_issues(
+        mpc.horizon, simulation
+    ):
         raise _Unusable  # no horizon to size the QPs with (the horizon's rule reports it)
     return robots, mpc.at_dt(simulation.dt), simulation.dt
 
@@ -130,6 +138,7 @@ _CROSS_RULES = (
     _Rule(graph_issues, _graph_inputs_from_data),
     _Rule(torque_issues, _torque_inputs_from_data),
     _Rule(horizon_issues, _horizon_inputs_from_data),
+    _Rule(run_length_issues, _run_length_inputs_from_data),
     _Rule(reference_issues, _reference_inputs_from_data),
     _Rule(problem_issues, _problem_inputs_from_data),
 )

@@ -47,6 +47,7 @@ from .checks import (
     horizon_warnings,
     problem_issues,
     reference_issues,
+    run_length_issues,
     torque_issues,
 )
 
@@ -779,6 +780,7 @@ class Scenario(_Model):
     def _check_sections(self) -> Scenario:
         dt = self.simulation.dt
         horizon = horizon_issues(self.mpc.horizon, self.mpc.control_horizon, dt)
+        horizon += run_length_issues(self.mpc.horizon, self.simulation)
         if not horizon:
             # The default horizon follows dt (checks.default_horizon). The model is frozen
             # and validated: its mpc is replaced once here, before anything reads it.
@@ -795,9 +797,14 @@ class Scenario(_Model):
 
     def warnings(self) -> list[Issue]:
         """Doubtful settings that are not errors, as ``(location, message)``: a ``dt`` too
-        coarse for the default controller's tuning (``checks.horizon_warnings``)."""
+        coarse for the default controller's tuning (``checks.horizon_warnings``), a first QP
+        that is ill-conditioned (``problem_size.conditioning_warnings``)."""
+        from ..problem_size import conditioning_warnings
+
         given = "horizon" in self.mpc.model_fields_set  # (``MPC.at_dt``)
-        return horizon_warnings(self.mpc.horizon if given else None, self.simulation.dt)
+        dt = self.simulation.dt
+        doubts = horizon_warnings(self.mpc.horizon if given else None, dt)
+        return doubts + conditioning_warnings(list(self.robots), self.mpc, dt)
 
     def file_data(self) -> dict[str, Any]:
         """The scenario as the data of a file (JSON types), with ``mpc.horizon`` null where
