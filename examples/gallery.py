@@ -272,7 +272,11 @@ def sample_times() -> str:
         for dt in SAMPLE_TIMES:
             cells = []
             for mpc in ({"horizon": 60}, None):
-                scenario = at_dt(data(), dt, mpc)
+                case = data()
+                if mpc and 60 * dt > case["simulation"]["duration"]:  # refused by validation
+                    cells.append(f"refused ({60 * dt:g} s, longer than the run)")
+                    continue
+                scenario = at_dt(case, dt, mpc)
                 r = run_scenario(scenario, name)
                 settled = "not reached" if not r["reached"] else f"{r['settled']:.2f} s"
                 cells.append(f"{settled}, {r['omega']:.2f}, {r['speed']:+.2f}")

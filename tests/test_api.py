@@ -103,8 +103,9 @@ def test_a_run_as_numpy_arrays(logged) -> None:
     assert np.all(np.isnan(leader.distance_error)) and leader.leader is None
     assert follower.leader == "leader" and np.all(np.isfinite(follower.distance_error))
     assert np.all(follower.converged)
-    # the paper's followers start in their slots and stay within a few millimetres
-    assert np.max(np.abs(follower.distance_error)) < 5e-3
+    # the paper's followers start in their slots and stay within a few millimetres (3.97 mm
+    # at its largest here: the bounds are far from it, not within rounding)
+    assert 2e-3 < np.max(np.abs(follower.distance_error)) < 8e-3
 
 
 def test_a_run_as_pandas_frames(logged) -> None:

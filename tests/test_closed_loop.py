@@ -32,7 +32,9 @@ def test_paper_run_with_sdn_converges_on_every_qp_and_keeps_the_formation(paper_
 
 def test_paper_run_torques_stay_in_the_papers_magnitudes(paper_run):
     torques = np.array([[r.torque for r in step.robots] for step in paper_run])
-    assert np.max(np.abs(torques)) < 0.35  # the paper reports |tau| <= 0.23 N m
+    # the paper reports |tau| <= 0.23 N m; formcli's peak is 0.268 N m: within a factor of 2
+    # of the paper's, both bounds far from it
+    assert 0.23 / 2 < np.max(np.abs(torques)) < 0.23 * 2
 
 
 def test_leader_tracks_its_reference(paper_run):

@@ -27,27 +27,50 @@ TORQUE_MAX = 0.5  # N m, the default limits
 # The SDN meets the torque rows to its tolerance (1e-9 absolute and relative on the
 # residual), so an applied torque may exceed its limit by a few 1e-9 N m.
 TORQUE_SLACK = 1e-8  # N m
+#: A verdict asserted here lies far from its tolerance, not within rounding of it (another
+#: CPU's last bits move a slowly converging error by ~10 %): a case judged reached stays
+#: within this share of the tolerance over its last ``hold_s`` and settles at least this
+#: share of ``hold_s`` before it must; a case judged not reached leaves the tolerance by
+#: more than its inverse.
+MARGIN = 0.7
 
 
 def judge(scenario: Scenario) -> dict:
-    """Run ``scenario`` to its end: the verdict, the peaks and whether every QP converged."""
+    """Run ``scenario`` to its end: the verdict, the peaks, whether every QP converged, and
+    ``tail``: the largest formation error over the run's last ``hold_s`` as a share of the
+    tolerance (the larger of distance and angle, over every follower; 1 is the threshold)."""
     loop = ClosedLoop(scenario)
     followers = [f.name for f in scenario.formation.followers]
-    tracker = VerdictTracker(followers, scenario.formation.tolerance.to_tolerance())
+    tolerance = scenario.formation.tolerance.to_tolerance()
+    tracker = VerdictTracker(followers, tolerance)
     omega = torque = 0.0
     speed = np.inf
     converged = True
     end = 0.0
+    errors = []  # per step: the largest share of the tolerance over the followers
     for record in loop.run():
         tracker.add_step(record)
+        shares = [
+            max(
+                abs(r.distance_error) / tolerance.distance_m,
+                abs(np.degrees(r.angle_error)) / tolerance.angle_deg,
+            )
+            for r in record.robots
+            if r.name in followers
+        ]
+        errors.append((record.time, max(shares, default=0.0)))
         states = np.array([r.state for r in record.robots])
         omega = max(omega, float(np.max(np.abs(states[:, 4]))))
         speed = min(speed, float(np.min(states[:, 3])))
         torque = max(torque, max(float(np.max(np.abs(r.torque))) for r in record.robots))
         converged = converged and all(r.solve.converged for r in record.robots)
         end = record.time
+    start = end - tolerance.hold_s
     return {
         "verdict": tracker.verdict(end),
+        "tail": max((share for t, share in errors if t >= start - 1e-9), default=0.0),
+        "hold_s": tolerance.hold_s,
+        "end": end,
         "omega": omega,
         "speed": speed,
         "torque": torque,
@@ -56,8 +79,14 @@ def judge(scenario: Scenario) -> dict:
 
 
 def assert_formed(outcome: dict) -> None:
-    """Reached, every QP converged, no spinning or reversing, the default torque limits."""
-    assert outcome["verdict"].reached, outcome["verdict"].line()
+    """Reached with a margin (:data:`MARGIN`), every QP converged, no spinning or reversing,
+    the default torque limits."""
+    verdict = outcome["verdict"]
+    assert verdict.reached, verdict.line()
+    assert outcome["tail"] <= MARGIN, outcome  # within tolerance, not just within it
+    latest = max((f.settled_at_s for f in verdict.robots.values()), default=0.0)
+    deadline = outcome["end"] - outcome["hold_s"]
+    assert latest <= deadline - (1 - MARGIN) * outcome["hold_s"], outcome
     assert outcome["converged"]
     assert outcome["omega"] <= OMEGA_MAX, outcome
     assert outcome["speed"] >= SPEED_MIN, outcome
@@ -84,6 +113,7 @@ def test_an_unreachable_formation_is_not_reached_with_the_defaults():
     outcome = judge(Scenario.model_validate(data))
     verdict = outcome["verdict"]
     assert not verdict.reached
+    assert outcome["tail"] > 1 / MARGIN, outcome
     assert "follower2" in verdict.unsettled()
     assert verdict.robots["follower2"].settled_at_s is None
     assert outcome["torque"] <= 0.05 + TORQUE_SLACK
@@ -131,9 +161,15 @@ def test_the_defaults_form_at_other_sample_times(gallery, case, dt):
 
 
 def test_a_horizon_set_in_steps_keeps_them_at_another_dt(gallery):
-    """60 steps set in the file are 12 s at dt = 0.2 s: offslot is not reached (what the
-    default did before it followed dt)."""
+    """60 steps set in the file are 30 s at dt = 0.5 s (a 40 s run): offslot is not reached,
+    far from the tolerance, its followers spinning (what the default did before it followed
+    dt). At dt = 0.2 s the same 60 steps give an outcome that depends on the CPU's rounding
+    (docs/FORMATIONS.md, "Other sample times"), so that case is not asserted either way."""
     offslot = gallery.SAMPLE_TIME_CASES["offslot"]()
-    scenario = gallery.at_dt(offslot, 0.2, {"horizon": 60})
+    offslot["simulation"]["duration"] = 40.0
+    scenario = gallery.at_dt(offslot, 0.5, {"horizon": 60})
     assert scenario.mpc.horizon == 60
-    assert not judge(scenario)["verdict"].reached
+    outcome = judge(scenario)
+    assert not outcome["verdict"].reached
+    assert outcome["tail"] > 1 / MARGIN, outcome
+    assert outcome["omega"] > 2 * OMEGA_MAX, outcome  # spinning: nowhere near its slot
