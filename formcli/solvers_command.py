@@ -34,18 +34,34 @@ def solvers_command(
     from rich.text import Text
 
     from .console import console
+    from .solvers.registry import BACKENDS_EXTRA, short_note
 
     table = Table(title="QP solvers (use with --solver NAME or compare --solvers A,B)")
     for column in ("name", "source", "available", "version", "warm start", "note"):
         table.add_column(column, no_wrap=column != "note")
+    extra = False
     for info in infos:  # plain Text: names and reasons come from plugins, never markup
         warm = "?" if info.warm_start is None else ("yes" if info.warm_start else "no")
+        note = ""
+        if not info.available:
+            # a built-in's note is short (the whole reason is in --json); a plugin's is its own
+            missing = ("is not installed", "could not be imported")
+            builtin = info.source == "builtin" and any(m in info.reason for m in missing)
+            note = short_note(info.name, info.package) if builtin else info.reason
+            extra = extra or (builtin and info.name in BACKENDS_EXTRA)
         table.add_row(
             Text(info.name),
             info.source,
             "yes" if info.available else Text("no", style="red"),
             Text(info.version or "-"),
             warm,
-            Text(info.reason if not info.available else ""),
+            Text(note),
         )
     console.print(table)
+    if extra:
+        console.print(
+            'The extra [backends] installs them: pip install "formcli[backends]" (from a clone: '
+            'pip install ".[backends]").',
+            highlight=False,
+            markup=False,
+        )

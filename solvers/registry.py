@@ -49,6 +49,26 @@ _BUILTIN: dict[str, tuple[str, str]] = {
     "piqp": ("formcli.solvers.piqp_:PIQPSolver", "piqp"),
     "quadprog": ("formcli.solvers.quadprog_:QuadprogSolver", "quadprog"),
 }
+#: Built-in backends whose package formcli's extra ``backends`` installs (pyproject.toml);
+#: clarabel, highs and scs come with cvxpy, daqp with the base install.
+BACKENDS_EXTRA = frozenset({"piqp", "quadprog"})
+
+
+def install_hint(name: str, package: str) -> str:
+    """How to install the package of solver ``name``: the extra where it is in one."""
+    if name in BACKENDS_EXTRA:
+        return '`pip install "formcli[backends]"` (from a clone: `pip install ".[backends]"`)'
+    return f"`pip install {package}`"
+
+
+def short_note(name: str, package: str) -> str:
+    """The note of a built-in solver that is not installed, in ``formcli solvers``' table
+    (one line at 80 columns; the whole reason is in ``--json``)."""
+    if name in BACKENDS_EXTRA:
+        return "extra [backends]"
+    return f"pip install {package}"
+
+
 # The other qpsolvers (4.13) backends: qpsolvers name -> the module qpsolvers imports for it.
 # Registered only when that module is importable (checked without importing it).
 _QPSOLVERS_OTHERS: dict[str, str] = {
@@ -114,10 +134,13 @@ class SolverEntry:
         except ImportError as exc:
             if self.source == "plugin":
                 raise SolverUnavailable(self._broken(exc)) from exc
-            install = self.package if self.source != "qpsolvers" else f"qpsolvers[{self.name}]"
+            if self.source == "qpsolvers":
+                install = f"`pip install qpsolvers[{self.name}]`"
+            else:
+                install = install_hint(self.name, self.package)
             raise SolverUnavailable(
                 f"solver '{self.name}' needs the Python package '{self.package}', which could "
-                f"not be imported ({exc}); install it with `pip install {install}`"
+                f"not be imported ({exc}); install it with {install}"
             ) from exc
         except Exception as exc:  # a broken backend: raises on import, attribute missing...
             raise SolverUnavailable(self._broken(exc)) from exc
@@ -334,7 +357,7 @@ def _builtin_info(name: str, entry: SolverEntry) -> SolverInfo:
         what = f"module '{missing[0]}' is not installed" if missing else "its adapter is missing"
         reason = (
             f"solver '{name}' needs the Python package '{entry.package}' ({what}); install it "
-            f"with `pip install {entry.package}`"
+            f"with {install_hint(name, entry.package)}"
         )
         return SolverInfo(name, entry.source, entry.package, False, None, None, reason)
     warm = _BUILTIN_WARM_START[name]

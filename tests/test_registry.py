@@ -310,3 +310,34 @@ def test_solvers_command_and_runs_warn_about_them(clashing_plugins, tmp_path):
     assert "the built-in solver 'osqp' has that name and is used instead" in result.stderr
     result = runner.invoke(app, ["run", str(PAPER), "--steps", "1", "--out", str(out), "--force"])
     assert "warning" not in result.stderr  # sdn is not concerned
+
+
+def test_missing_builtin_solvers_get_a_short_note_naming_the_extra(monkeypatch):
+    """At 80 columns each missing solver's note is one line, and the extra that installs it
+    is named (not `pip install piqp` in a seven-line paragraph)."""
+    real = registry._missing_modules
+
+    def missing(target: str):
+        return ["piqp"] if "piqp_" in target else real(target)
+
+    monkeypatch.setattr(registry, "_missing_modules", missing)
+    result = CliRunner().invoke(app, ["solvers"], env={"COLUMNS": "80"})
+    assert result.exit_code == 0, result.output
+    row = [line for line in result.output.splitlines() if line.startswith("│ piqp ")]
+    assert len(row) == 1 and "extra [backends]" in row[0], result.output
+    assert max(len(line) for line in result.output.splitlines()) <= 80
+    assert 'pip install "formcli[backends]"' in " ".join(result.output.split())
+    info = {i.name: i for i in registry.solver_infos()}["piqp"]
+    assert not info.available and "formcli[backends]" in info.reason  # --json: the whole reason
+
+
+def test_daqp_comes_with_the_base_install():
+    """`compare --reference daqp` (README, docs/COMPARE.md) works after `pip install .`."""
+    text = (Path(__file__).parents[1] / "pyproject.toml").read_text(encoding="utf-8")
+    import tomllib
+
+    project = tomllib.loads(text)["project"]
+    assert any(d.startswith("daqp>=") for d in project["dependencies"])
+    assert not any(d.startswith("daqp") for d in project["optional-dependencies"]["backends"])
+    extra = {d.split(">=")[0] for d in project["optional-dependencies"]["backends"]}
+    assert extra == set(registry.BACKENDS_EXTRA)
