@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 from typer.core import TyperCommand, TyperGroup
 
-from . import compare_command, plot_command, solvers_command
+from . import compare_command, layout_command, plot_command, solvers_command
 from .console import fail, fit_width, progress_bar, warn
 from .errors import RunAborted, SolverSetupError, UserError, unknown_solver
 from .rich_help import import_rich_utils
@@ -56,6 +56,26 @@ class _FlagsOff:
         return params
 
 
+class _PlainHelp:
+    """Help that reads like the command line: an on/off flag has no value, so no ``<bool>``
+    after it (``--force``, not ``--force <bool>``: ``--force true`` is refused), and a
+    required argument is its name in the usage line (``SCENARIO``, not ``{SCENARIO}``)."""
+
+    def get_params(self, ctx: typer.Context) -> list:
+        params = super().get_params(ctx)  # type: ignore[misc]
+        for param in params:
+            if getattr(param, "is_flag", False):
+                param.display_type_rich = _no_type  # type: ignore[method-assign]
+            elif param.param_type_name == "argument" and param.required:
+                name = param.display_name_raw
+                param._usage_display_name = lambda name=name: name  # type: ignore[attr-defined]
+        return params
+
+
+def _no_type(ctx: typer.Context) -> None:
+    return None
+
+
 class _LightHelp:
     """typer's rich help without importing markdown-it and pygments (about 30 ms of every
     ``--help``; formcli's help is in rich markup, not markdown): see ``rich_help.py``."""
@@ -65,11 +85,11 @@ class _LightHelp:
         super().format_help(ctx, formatter)  # type: ignore[misc]
 
 
-class _Group(_FlagsOff, _LightHelp, TyperGroup):
+class _Group(_FlagsOff, _PlainHelp, _LightHelp, TyperGroup):
     pass
 
 
-class _Command(_FlagsOff, _LightHelp, TyperCommand):
+class _Command(_FlagsOff, _PlainHelp, _LightHelp, TyperCommand):
     pass
 
 
@@ -78,7 +98,9 @@ app = typer.Typer(
     add_completion=True,
     no_args_is_help=True,
     help="Model predictive control of leader-follower robot formations, solved by a "
-    "simplified dual neural network.",
+    "simplified dual neural network.\n\nCommands in the order of use: check a scenario and "
+    "run it, look at its log (inspect, plot, layout), compare solvers on it, sweep its fields; "
+    "then the listings (solvers, schema).",
 )
 
 
@@ -88,7 +110,6 @@ def _every_command() -> None:
     fit_width()
 
 
-@app.command()
 def run(
     scenario_path: Annotated[Path, typer.Argument(metavar="SCENARIO", help="Scenario YAML file.")],
     out: Annotated[
@@ -224,7 +245,8 @@ def run(
             outcome = _drive(loop, writer, total, stop, server, warmup)
         stop.after = True
         summary = summarize_file(target)
-        _print_summary(summary, out)
+        # an abort's message is the error line below: the status line does not repeat it
+        _print_summary(summary, out, message=outcome.code != 3)
         _print_policy(loop, summary)
         if warmup.report():
             console.print(warmup.report(), highlight=False)
@@ -498,7 +520,6 @@ def _print_policy(loop: "ClosedLoop", summary: dict) -> None:
         )
 
 
-@app.command()
 def inspect(
     log: Annotated[Path, typer.Argument(metavar="LOG", help="MCAP log written by `formcli run`.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
@@ -528,7 +549,6 @@ def inspect(
         _print_summary(summary, log)
 
 
-@app.command()
 def schema() -> None:
     """Print the JSON Schema of scenario files (for editors and validators)."""
     # the file made from the models (a test keeps it so): no pydantic, no models to build
@@ -567,7 +587,7 @@ def _end_time(summary: dict) -> float:
     return (summary["steps"] - 1) * summary["dt"]
 
 
-def _print_summary(summary: dict, path: Path) -> None:
+def _print_summary(summary: dict, path: Path, message: bool = True) -> None:
     from .console import console
     from .tables import Column, Group, print_fitted
     from .verdict import FormationVerdict
@@ -620,18 +640,22 @@ def _print_summary(summary: dict, path: Path) -> None:
             f"unfinished (the run was killed or is still running); showing the "
             f"{counted(summary['steps'], 'step')} it holds"
         )
-    elif summary.get("message"):
+    elif summary.get("message") and message:
         status += f" ({summary['message']})"
     console.print(f"status: {status}; log: {path}", highlight=False)
 
 
-# Commands that live in modules of their own register here, one line each:
-# app.command("name")(module.function)
-app.command("compare")(compare_command.compare_command)
-app.command("solvers")(solvers_command.solvers_command)
+# Every command registers here, one line each (``app.command("name")(function)``), in the
+# order `formcli --help` lists them: the order of use.
 app.command("validate")(validate)
+app.command("run")(run)
+app.command("inspect")(inspect)
 app.command("plot")(plot_command.plot_command)
+app.command("layout")(layout_command.layout_command)
+app.command("compare")(compare_command.compare_command)
 app.command("sweep")(sweep_command)
+app.command("solvers")(solvers_command.solvers_command)
+app.command("schema")(schema)
 
 
 def _reflow(doc: str | None) -> str | None:

@@ -307,7 +307,18 @@ def test_run_summary_fits_the_terminal_without_cutting_a_value(tmp_path, columns
     assert text.count("┏") == (1 if columns == 200 else 3)
 
 
-HELP_COMMANDS = ["run", "validate", "inspect", "plot", "compare", "solvers", "schema", "sweep"]
+#: The commands in the order `formcli --help` lists them: the order of use.
+HELP_COMMANDS = [
+    "validate",
+    "run",
+    "inspect",
+    "plot",
+    "layout",
+    "compare",
+    "sweep",
+    "solvers",
+    "schema",
+]
 
 
 @pytest.mark.parametrize("command", HELP_COMMANDS)
@@ -320,7 +331,19 @@ def test_help_reads_cleanly_at_80_columns(command):
     assert max(len(line) for line in text.splitlines()) <= 80
     # argument names in one style: upper case, as in the README (SCENARIO, LOG)
     for name in re.findall(r"Usage: \S+ \S+ \[OPTIONS\] (.*)", text)[0].split():
-        assert name.strip("{}[].").isupper(), name
+        assert name.strip("[].").isupper(), name
+        assert "{" not in name, name  # not {SCENARIO}
+    # an on/off flag takes no value: no <bool> after it (`--force true` is refused)
+    assert "<bool>" not in text
+
+
+def test_help_lists_the_commands_in_the_order_of_use():
+    result = invoke("--help", env={"COLUMNS": "80"})
+    assert result.exit_code == 0, result.output
+    assert "<bool>" not in result.output
+    listed = re.findall(r"^│ (\w[\w-]*) ", result.output, flags=re.MULTILINE)
+    assert [name for name in listed if name in HELP_COMMANDS] == HELP_COMMANDS
+    assert "order of use" in result.output
 
 
 def test_help_paragraphs_are_reflowed_not_broken_at_source_lines():
@@ -394,3 +417,50 @@ def test_validate_and_run_say_when_dt_is_coarse_for_the_default_horizon(tmp_path
         invoke("validate", path), f"{path}:{line}:", "simulation.dt:", "use dt <= 1 s"
     )
     assert invoke("validate", SCENARIOS / "offslot.yaml").stderr == ""  # dt = 0.05 s: silent
+
+
+def _horizon_line(text: str) -> int:
+    return next(i + 1 for i, t in enumerate(text.splitlines()) if t.strip().startswith("horizon:"))
+
+
+def test_a_horizon_longer_than_the_run_is_refused_at_its_field(write_scenario, paper_data):
+    """`mpc.horizon: 50000` in a 20 s run at dt = 0.05 s (2500 s ahead) validated and then
+    aborted cryptically at the first step: it is an error at the field, with the fix."""
+    paper_data["mpc"]["horizon"] = 50000
+    path = write_scenario(paper_data)
+    line = _horizon_line(path.read_text())
+    for command in ("validate", "run"):
+        assert_user_error(
+            invoke(command, path),
+            f"{path}:{line}:",
+            "mpc.horizon: looks 2500 s ahead (50,000 steps of dt = 0.05 s), longer than the run",
+            "at most 400 steps",
+        )
+    paper_data["mpc"]["horizon"] = 400  # exactly the run: allowed
+    assert invoke("validate", write_scenario(paper_data)).exit_code == 0
+
+
+def test_an_ill_conditioned_first_qp_is_a_warning_at_the_horizon(write_scenario, paper_data):
+    """The paper's robots with N = 400 (20 s): the first Hessian's condition number is about
+    4e11, above 1e10 (and far below the 1e15 that is refused); N = 20 is about 5e5."""
+    paper_data["mpc"]["horizon"] = 400
+    path = write_scenario(paper_data)
+    result = invoke("validate", path)
+    assert result.exit_code == 0, result.output
+    assert f"warning: {path}:{_horizon_line(path.read_text())}:" in result.stderr
+    assert "mpc.horizon: makes the QP ill-conditioned" in result.stderr
+    assert "warning" not in invoke("validate", PAPER).stderr
+
+
+def test_an_abort_says_its_cause_once(write_scenario, paper_data, tmp_path):
+    """The abort's message is the error line; the status line does not repeat it."""
+    paper_data["mpc"]["torque_limits"] = {"min": [-0.12, -0.12], "max": [0.12, 0.12]}
+    paper_data["solver"] = {"name": "sdn", "options": {"max_iter": 1}}
+    out = tmp_path / "abort.mcap"
+    result = invoke("run", write_scenario(paper_data), "--out", out)
+    assert result.exit_code == 3, result.output
+    assert result.output.count("did not solve the QP") == 1, result.output
+    assert result.output.count("solver.on_failure: hold") == 1
+    assert f"status: aborted; log: {out}" in result.output
+    # inspect, which prints no error line, keeps the message on its status line
+    assert "did not solve the QP" in invoke("inspect", out).output
