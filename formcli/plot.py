@@ -12,11 +12,13 @@ Figures (file names in :data:`FIGURES`), every robot of the log in each, time in
 - ``fig5_angular_speeds.png``: angular speeds omega (rad/s; paper Fig. 5);
 - ``fig6_linear_speeds.png``: linear speeds u (m/s; paper Fig. 6);
 - ``formation_errors.png``: each follower's distance error (m) and angle error (deg);
-- ``solver_stats.png``: each robot's QP iterations, residual and solve time (ms) per step
-  (a residual of exactly 0 is a tick at the bottom of the log axis, not a fake value).
+- ``solver_stats.png``: each robot's QP iterations, residual and solve time (ms) per step,
+  residual and time on log axes (a residual of exactly 0 is a tick at the bottom of its
+  axis, not a fake value).
 
 Time series show the start transient (first :data:`TRANSIENT_S` s) in a panel of its own
-beside the whole run; robots differ in colour, line style and markers, so that curves that
+beside the whole run (a start where nothing moves is drawn flat, not scaled to rounding noise;
+tick labels carry no offset); robots differ in colour, line style and markers, so that curves that
 coincide (the mirror-image followers) stay visible; legends sit under the axes.
 
 The figures are drawn with matplotlib's Agg renderer (no display needed). They are
@@ -233,17 +235,87 @@ def _finish_time_axes(transient: list, whole: list) -> None:
             axes[-1].set_xlabel("time (s)")
 
 
-def _fit_transient_y(ax: Axes, series: list[tuple[np.ndarray, np.ndarray]]) -> None:
-    """y range of the transient panel from its own samples (sharing the whole run's range
-    would hide the detail the panel is for)."""
-    values = [v[(t <= TRANSIENT_S) & np.isfinite(v)] for t, v in series]
+QUIET_SHARE = 0.02
+"""A start panel whose values span less than this share of the whole run's span shows that
+share around them (a flat line), not the rounding noise of a signal that does not move."""
+
+
+def _span(values: list[np.ndarray]) -> tuple[float, float] | None:
+    values = [v[np.isfinite(v)] for v in values]
     values = [v for v in values if v.size]
     if not values:
+        return None
+    return min(float(v.min()) for v in values), max(float(v.max()) for v in values)
+
+
+def _quiet_floor(low: float, high: float) -> float:
+    """The least span (units of the data) that a panel of values in [low, high] shows: a
+    signal constant but for rounding (1 + 1e-14, or 1e-16 about 0) is drawn flat at a tenth
+    of its size (or of 1), never autoscaled to the noise."""
+    return (
+        0.2 * max(abs(low), abs(high), 1e-3)
+        if high - low <= 1e-9 * max(abs(low), abs(high), 1.0)
+        else 0.0
+    )
+
+
+def _set_y(ax: Axes, low: float, high: float, least: float) -> None:
+    """y limits around [low, high], padded 6 %, at least ``least`` wide."""
+    least = max(least, _quiet_floor(low, high))
+    if high - low < least:
+        middle = 0.5 * (low + high)
+        low, high = middle - 0.5 * least, middle + 0.5 * least
+        ax.set_ylim(low, high)
         return
-    low = min(float(v.min()) for v in values)
-    high = max(float(v.max()) for v in values)
-    pad = 0.06 * (high - low) if high > low else max(abs(high), 1e-12) * 0.1
+    pad = 0.06 * (high - low)
     ax.set_ylim(low - pad, high + pad)
+
+
+def _fit_y(transient: list, whole: list, series: list[tuple[np.ndarray, np.ndarray]]) -> None:
+    """y ranges of a row of time series: the start panel from its own samples (sharing the
+    whole run's range would hide the detail the panel is for), but at least
+    :data:`QUIET_SHARE` of the whole run's span, and neither panel scaled to rounding noise;
+    plain tick labels (no offset or multiplier, which collide with the panel's subtitle)."""
+    overall = _span([v for _, v in series])
+    if overall is None:
+        return
+    for ax in whole:
+        _set_y(ax, *overall, 0.0)
+    start = _span([v[t <= TRANSIENT_S] for t, v in series])
+    for ax in transient:
+        if start is not None:
+            _set_y(ax, *start, QUIET_SHARE * (overall[1] - overall[0]))
+    for ax in (*transient, *whole):
+        ax.yaxis.set_major_formatter(_PlainTicks())
+
+
+def _plain_tick(value: float, step: float) -> str:
+    """A tick label without offset or multiplier: ``0.0004``, ``1.005``, ``5e-06``; a tick
+    within rounding of 0 (less than a millionth of the tick step) is ``0``."""
+    if abs(value) < 1e-6 * step:
+        return "0"
+    return f"{value:.6g}".replace("-", "\u2212")
+
+
+class _PlainTicks:
+    """A matplotlib formatter for :func:`_plain_tick` (made lazily: matplotlib is imported
+    when plotting)."""
+
+    def __new__(cls):
+        from matplotlib.ticker import Formatter
+
+        class Plain(Formatter):
+            ticks: list[float] = []
+
+            def set_locs(self, locs) -> None:
+                self.ticks = [float(t) for t in locs if np.isfinite(t)]
+
+            def __call__(self, value: float, pos: int | None = None) -> str:
+                ticks = self.ticks
+                step = float(np.min(np.diff(sorted(ticks)))) if len(ticks) > 1 else 1.0
+                return _plain_tick(float(value), abs(step) or 1.0)
+
+        return Plain()
 
 
 def _trajectories(fig: Figure, log: RunLog) -> None:
@@ -332,6 +404,7 @@ def _signal(fig: Figure, log: RunLog, values, ylabel: str, wheel: int | None = N
         finite = v[np.isfinite(v)]
         if finite.size:
             peak = max(peak, float(np.max(np.abs(finite))))
+    near: list[float] = []
     if limits:
         bounds = [log.torque_limits[0][wheel], log.torque_limits[1][wheel]]
         bounds = [float(b) for b in bounds if np.isfinite(b)]
@@ -348,8 +421,9 @@ def _signal(fig: Figure, log: RunLog, values, ylabel: str, wheel: int | None = N
             far = len(near) < len(bounds)
             handles.append(Line2D([], [], **style))
             labels.append(f"torque limits {text}" + (" (off the scale)" if far else ""))
-    for ax in transient:
-        _fit_transient_y(ax, series)
+    # the limits drawn near the data belong to the whole run's range, not the start's
+    limit_series = (np.full(len(near), np.inf), np.array(near, dtype=float))
+    _fit_y(transient, whole, [*series, limit_series])
     (transient or whole)[0].set_ylabel(ylabel)
     _finish_time_axes(transient, whole)
     _legend_below(fig, handles, labels, 0)
@@ -376,15 +450,18 @@ def _formation_errors(fig: Figure, log: RunLog) -> None:
             if row == 0:
                 handles.append(line)
                 labels.append(f"{r.name} (to {r.leader})")
-        for ax in transient[row : row + 1]:
-            _fit_transient_y(ax, series)
+        _fit_y(transient[row : row + 1], whole[row : row + 1], series)
         (transient or whole)[row].set_ylabel(ylabel)
     _finish_time_axes(transient, whole)
     _legend_below(fig, handles, labels, 0)
 
 
 def _solver_stats(fig: Figure, log: RunLog) -> None:
+    """Iterations (integer axis), residual and solve time, both on log axes: a residual of
+    exactly 0 has no place there and is a tick at the bottom (said in the legend only when
+    one is drawn), and one slow solve does not flatten every other to 0 on a linear axis."""
     from matplotlib.lines import Line2D
+    from matplotlib.ticker import MaxNLocator
     from matplotlib.transforms import blended_transform_factory
 
     rows = _legend_rows(len(log.robots) + 1)
@@ -393,7 +470,7 @@ def _solver_stats(fig: Figure, log: RunLog) -> None:
     styles = _styles(log)
     handles, labels = [], []
     at_bottom = blended_transform_factory(residual.transData, residual.transAxes)
-    zeros = 0
+    zeros = ticked = 0
     positive = []
     for name, r in log.robots.items():
         style = styles[name]
@@ -404,10 +481,10 @@ def _solver_stats(fig: Figure, log: RunLog) -> None:
         shown = np.where(res > 0, res, np.nan)  # log axis: a zero has no place on it
         positive.append(res[res > 0])
         if np.isfinite(shown).any():  # markers spaced along an empty path would fail
-            residual.semilogy(r.time, shown, **style)
+            residual.plot(r.time, shown, **style)
         exact = res == 0
         zeros += int(exact.sum())
-        if exact.any() and not exact.all():
+        if exact.any():
             residual.plot(
                 r.time[exact],
                 np.full(int(exact.sum()), 0.04),
@@ -417,26 +494,31 @@ def _solver_stats(fig: Figure, log: RunLog) -> None:
                 transform=at_bottom,
                 clip_on=False,
             )
-        times.plot(r.time, r.solve_time_ms, **style)
+            ticked += int(exact.sum())
+        spent = np.asarray(r.solve_time_ms, dtype=float)
+        spent = np.where(spent > 0, spent, np.nan)  # (a skipped robot's 0: not a time)
+        if np.isfinite(spent).any():
+            times.plot(r.time, spent, **style)
     total = sum(len(r.residual) for r in log.robots.values())
     residual.set_yscale("log")
+    times.set_yscale("log")
     if not any(p.size for p in positive):  # nothing to draw on a log axis: say so
         residual.set_ylim(1e-16, 1e-8)
         residual.text(
             0.5,
             0.5,
-            f"every residual is exactly 0 ({zeros} of {counted(total, 'QP')})",
+            f"every residual is exactly 0 ({zeros} of {counted(total, 'QP')}: ticks at the bottom)",
             transform=residual.transAxes,
             ha="center",
             va="center",
         )
-    elif zeros:
+    if ticked:
         handles.append(Line2D([], [], color="0.3", ls="none", marker="|", markersize=8))
-        labels.append("residual exactly 0 (ticks at the bottom)")
+        labels.append(f"residual exactly 0 ({counted(ticked, 'QP')}: ticks at the bottom)")
     iters.set_ylabel("iterations (-)")
-    iters.yaxis.get_major_locator().set_params(integer=True)
+    iters.yaxis.set_major_locator(MaxNLocator(integer=True, min_n_ticks=1))
     most = max((int(np.max(r.iterations, initial=0)) for r in log.robots.values()), default=0)
-    iters.set_ylim(-0.5, most + 0.5 + 0.05 * most)
+    iters.set_ylim(-0.5, max(most, 1) + 0.5 + 0.05 * most)
     residual.set_ylabel("residual\n(solver units)")
     times.set_ylabel("solve time (ms)")
     times.set_xlabel("time (s)")

@@ -228,3 +228,57 @@ def test_the_path_distance_note_reads_as_a_person_writes_lengths() -> None:
     assert length_text(0.31) == "310 mm"
     assert length_text(0.0094) == "9.4 mm"
     assert length_text(1.2e-11) == "1.2e-08 mm"
+
+
+def _drawn_quiet(tmp_path: Path, start: np.ndarray, whole: np.ndarray) -> Figure:
+    """A row of the time-series figures drawn from a start (first 1.5 s) and the rest."""
+    from formcli.plot import _fit_y
+
+    fig = Figure(figsize=(7, 4))
+    t_ax, w_ax = fig.subplots(1, 2)
+    t = np.arange(len(start) + len(whole)) * 0.05
+    v = np.concatenate([start, whole])
+    for ax in (t_ax, w_ax):
+        ax.plot(t, v)
+    t_ax.set_xlim(0, 1.5)
+    _fit_y([t_ax], [w_ax], [(t, v)])
+    fig.savefig(tmp_path / "quiet.png")  # (draws the tick labels)
+    return fig
+
+
+def test_a_start_where_nothing_moves_is_drawn_flat_not_scaled_to_rounding_noise(tmp_path):
+    """Issue 23: start panels scaled to 1e-16 (an omega of rounding noise about 0) and to
+    1e-14 + 1 (a speed of 1 m/s), the offset label over the panel's subtitle."""
+    rng = np.random.default_rng(0)
+    noise = 1e-16 * rng.standard_normal(30)
+    moving = 0.0125 * np.sin(np.linspace(0, 6, 370))
+    for start, rest, least in (
+        (noise, moving, 0.02 * 0.025),  # the start: at least 2 % of the whole run's span
+        (1.0 + 100 * noise, 1.0 + 100 * noise[:5], 0.1),  # constant: a tenth of its size
+        (noise, noise[:5], 1e-4),  # zero but for rounding: a tenth of 1e-3
+    ):
+        fig = _drawn_quiet(tmp_path, start, rest)
+        for ax in fig.get_axes():
+            low, high = ax.get_ylim()
+            assert high - low >= least * 0.999, (ax, low, high)
+            assert ax.yaxis.get_offset_text().get_text() == ""  # no 1e-16 or 1e-14+1 above it
+            labels = [t.get_text() for t in ax.get_yticklabels()]
+            assert not any("e-1" in text for text in labels), labels
+            assert "−0" not in labels and "-0" not in labels
+
+
+def test_solve_times_are_on_a_log_axis_and_the_legend_matches_what_is_drawn(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """Issue 23: one 2 ms solve set a linear axis that put every other at 0; the legend had a
+    "residual exactly 0" entry for ticks that were not drawn."""
+    fig = _figures(tmp_path, monkeypatch, PAPER_LOG)["solver_stats.png"]
+    iterations, residual, times = fig.get_axes()
+    assert times.get_yscale() == "log"
+    ticks = [line for line in residual.get_lines() if line.get_marker() == "|"]
+    drawn = sum(len(line.get_xdata()) for line in ticks)
+    labels = [label for label in _legend_labels(fig) if "exactly 0" in label]
+    assert (drawn > 0) == bool(labels)
+    if drawn:
+        assert f"{drawn} QP" in labels[0]
+    assert all(float(t).is_integer() for t in iterations.get_yticks())
