@@ -77,3 +77,42 @@ def test_bad_metric_and_plain_directories_are_user_errors(tmp_path):
     assert_user_error(invoke("plot", tmp_path), "without results.parquet")
     with pytest.raises(FileNotFoundError):
         plot_sweep(tmp_path)
+
+
+def test_sweep_figures_are_titled_readable_and_draw_what_their_legends_say(tmp_path):
+    """Issue 23: no title naming the sweep; a line legend with 10-90 % and 25-75 % bands that
+    were not drawn; a map of one green block without cell edges, its y axis at 10-70 for the
+    values 20/40/60, in a red-green colour map."""
+    from matplotlib.figure import Figure
+
+    import formcli.sweep.plot as sweep_plot
+
+    kept: dict[str, Figure] = {}
+    real_save = sweep_plot._save
+
+    def save(fig, path, title):
+        kept[path.name] = fig
+        return real_save(fig, path, title)
+
+    body = {"grid": {"mpc.horizon": [20, 40, 60], "robots.follower1.initial_state.y": [2.0, 2.01]}}
+    out = sweep_dir(tmp_path, body)
+    sweep_plot._save = save
+    try:
+        plot_sweep(out, tmp_path / "map")
+        (tmp_path / "line").mkdir()
+        line_dir = sweep_dir(tmp_path / "line", {"grid": {"mpc.horizon": [20, 40, 60]}})
+        plot_sweep(line_dir, tmp_path / "line-figs", metric="settle_time_s")
+    finally:
+        sweep_plot._save = real_save
+    grid_map, line = kept["map_formation_reached.png"], kept["line_settle_time_s.png"]
+    assert grid_map._suptitle.get_text() == "sweep out of base.yaml"
+    (ax, _colourbar) = grid_map.get_axes()
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["20", "40", "60"]
+    mesh = ax.collections[0]
+    assert mesh.get_cmap().name == sweep_plot.SHARE_CMAP
+    assert len(mesh.get_edgecolor()) and mesh.get_linewidth()[0] > 0  # cell edges
+    (line_ax,) = line.get_axes()
+    labels = [t.get_text() for t in line_ax.get_legend().get_texts()]
+    assert not any("%" in label for label in labels), labels  # one case per value: no band
+    assert len(line_ax.collections) == 0
+    assert [t.get_text() for t in line_ax.get_xticklabels()] == ["20", "40", "60"]

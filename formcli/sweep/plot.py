@@ -7,15 +7,17 @@ From ``DIR/results.parquet`` and ``DIR/sweep.yaml`` (which paths are a grid, whi
   attraction. Other varied paths are pooled (the mean over them is drawn). Cases that
   aborted or raised are crossed out;
 - one grid path: ``line_METRIC.png``, the metric's median against it with 10-90 % and
-  25-75 % quantile bands over the other varied paths (for ``formation_reached``, the share
-  of cases that formed);
+  25-75 % quantile bands over the other varied paths, where they have a width (for
+  ``formation_reached``, the share of cases that formed);
 - no grid path and two or more sampled paths: ``map_METRIC.png`` as a scatter of the cases;
 - sampled paths: ``hist_PATH.png`` for each (cases that formed, did not form, or failed,
   stacked; not for seeds), and ``hist_METRIC.png`` for a metric other than
   ``formation_reached``.
 
 Axis labels carry the units of the scenario field (``robots.follower1.initial_state.x
-(m)``).
+(m)``); a few grid values get a tick each, at the value; every figure is titled with the
+sweep and its scenario; maps use cividis and histograms Okabe and Ito's colours, both
+readable with the common colour blindnesses; map cells have edges.
 """
 
 from __future__ import annotations
@@ -33,6 +35,13 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 DEFAULT_METRIC = "formation_reached"
+#: Colour map of the share of cases that formed: cividis, read alike with the common colour
+#: blindnesses (a red-green map is not) and in grey.
+SHARE_CMAP = "cividis"
+#: Histogram groups in Okabe and Ito's colour-blind-safe palette: formed, not formed, failed.
+GROUP_COLOURS = ("#0072B2", "#E69F00", "#999999")
+#: At most this many grid values get a tick each, at the value.
+_TICKS_AT_VALUES = 15
 _SIZE = (7.0, 5.0)  # inches
 _DPI = 120
 
@@ -154,6 +163,7 @@ def plot_sweep(
     columns = {name: table.column(name).to_pylist() for name in table.column_names}
     failed = np.array([s != "completed" for s in columns["status"]], dtype=bool)
     values = _floats(columns[metric])
+    title = sweep_title(directory)
     out = directory / "plots" if out_dir is None else Path(out_dir)
     out.mkdir(exist_ok=True)  # its parent exists: DIR, or checked by the command
     written: list[Path] = []
@@ -162,23 +172,23 @@ def plot_sweep(
         x, y = numeric_grid[:2]
         pooled = [p for p in (*grid, *sampled) if p not in (x, y)]
         fig = _grid_map(columns, x, y, metric, values, failed, pooled)
-        written.append(_save(fig, out / f"map_{metric}.png"))
+        written.append(_save(fig, out / f"map_{metric}.png", title))
     elif len(numeric_grid) == 1:
         fig = _line(columns, numeric_grid[0], metric, values, failed)
-        written.append(_save(fig, out / f"line_{metric}.png"))
+        written.append(_save(fig, out / f"line_{metric}.png", title))
     numeric_sampled = [p for p in sampled if _is_numeric(table.schema.field(p).type)]
     if not numeric_grid and len(numeric_sampled) >= 2:
         x, y = numeric_sampled[:2]
         fig = _scatter_map(columns, x, y, metric, values, failed)
-        written.append(_save(fig, out / f"map_{metric}.png"))
+        written.append(_save(fig, out / f"map_{metric}.png", title))
     for path in sampled:
         if path.rsplit(".", 1)[-1] == "seed":
             continue  # seeds drawn for replicates: their histogram says nothing
         fig = _histogram(columns, path, failed)
-        written.append(_save(fig, out / f"hist_{path}.png"))
+        written.append(_save(fig, out / f"hist_{path}.png", title))
     if sampled and metric != "formation_reached":
         fig = _metric_histogram(metric, values, failed)
-        written.append(_save(fig, out / f"hist_{metric}.png"))
+        written.append(_save(fig, out / f"hist_{metric}.png", title))
     if not written:
         raise SweepPlotError(
             f"{directory}: nothing to draw (the sweep varies no numeric path: "
@@ -209,10 +219,29 @@ def _figure() -> tuple[Figure, Axes]:
     return fig, fig.add_subplot()
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def sweep_title(directory: Path) -> str:
+    """The figures' title: the sweep (its directory) and its base scenario's file."""
+    try:
+        spec = yaml.safe_load((directory / SWEEP_COPY).read_text(encoding="utf-8")) or {}
+    except (OSError, yaml.YAMLError):
+        spec = {}
+    scenario = spec.get("scenario") if isinstance(spec, dict) else None
+    name = directory.resolve().name
+    return f"sweep {name}" + (f" of {scenario}" if isinstance(scenario, str) else "")
+
+
+def _save(fig: Figure, path: Path, title: str) -> Path:
+    fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     fig.savefig(path)
     return path
+
+
+def _ticks_at_values(ax: Axes, axis: str, values: np.ndarray) -> None:
+    """A tick at each grid value (20, 40, 60; not 10-70 in tens) when there are few."""
+    if 0 < values.size <= _TICKS_AT_VALUES:
+        (ax.set_xticks if axis == "x" else ax.set_yticks)(values)
+        (ax.set_xticklabels if axis == "x" else ax.set_yticklabels)([f"{v:g}" for v in values])
 
 
 def _metric_label(metric: str) -> str:
@@ -247,11 +276,15 @@ def _grid_map(
         _edges(ux),
         _edges(uy),
         cells,
-        cmap="RdYlGn" if formed else "viridis",
+        cmap=SHARE_CMAP if formed else "viridis",
         vmin=0.0 if formed else None,
         vmax=1.0 if formed else None,
         shading="flat",
+        edgecolors="white",  # cell edges: a map where every case formed is not one block
+        linewidth=0.8,
     )
+    _ticks_at_values(ax, "x", ux)
+    _ticks_at_values(ax, "y", uy)
     fig.colorbar(mesh, ax=ax, label=_metric_label(metric))
     for i, j in zip(*np.nonzero(dead), strict=True):
         ax.plot(ux[j], uy[i], marker="x", color="black", markersize=10)
@@ -296,13 +329,23 @@ def _line(columns: dict, x: str, metric: str, values: np.ndarray, failed: np.nda
         ax.plot(ux, share, "o-", color="C2", label="share of completed cases that formed")
         ax.set_ylim(-0.05, 1.05)
     else:
-        ax.fill_between(
-            ux, quantiles[:, 0], quantiles[:, 4], alpha=0.2, color="C0", label="10-90 %"
+        # a band is drawn (and in the legend) only where it has a width: one case per value
+        # (nothing else varied) has none
+        for (low, high), alpha, label in (((0, 4), 0.2, "10-90 %"), ((1, 3), 0.35, "25-75 %")):
+            width = quantiles[:, high] - quantiles[:, low]
+            if np.any(np.isfinite(width) & (width > 0)):
+                ax.fill_between(
+                    ux, quantiles[:, low], quantiles[:, high], alpha=alpha, color="C0", label=label
+                )
+        counted_cases = [int(np.sum((xs == xv) & ~failed & np.isfinite(values))) for xv in ux]
+        single = max(counted_cases, default=0) <= 1
+        ax.plot(
+            ux,
+            quantiles[:, 2],
+            "o-",
+            color="C0",
+            label="value (one case each)" if single else "median",
         )
-        ax.fill_between(
-            ux, quantiles[:, 1], quantiles[:, 3], alpha=0.35, color="C0", label="25-75 %"
-        )
-        ax.plot(ux, quantiles[:, 2], "o-", color="C0", label="median")
         finite = quantiles[np.isfinite(quantiles)]
         if finite.size and finite.min() > 0 and finite.max() / finite.min() > 100:
             ax.set_yscale("log")
@@ -316,6 +359,8 @@ def _line(columns: dict, x: str, metric: str, values: np.ndarray, failed: np.nda
         elif ux.min() == 0:
             ax.set_xscale("symlog", linthresh=float(positive.min()))
             ax.set_xlim(0.0, float(ux.max()) * 1.3)
+    if ax.get_xscale() == "linear":
+        _ticks_at_values(ax, "x", ux)
     ax.set_xlabel(axis_label(x))
     ax.set_ylabel(_metric_label(metric))
     ax.legend(fontsize=8)
@@ -334,7 +379,7 @@ def _scatter_map(
         xs[ok],
         ys[ok],
         c=values[ok],
-        cmap="RdYlGn" if formed else "viridis",
+        cmap=SHARE_CMAP if formed else "viridis",
         vmin=0.0 if formed else None,
         vmax=1.0 if formed else None,
         s=18,
@@ -354,9 +399,9 @@ def _histogram(columns: dict, path: str, failed: np.ndarray) -> Figure:
     values = columns[path]
     reached = np.array([bool(r) for r in columns["formation_reached"]], dtype=bool)
     groups = [
-        ("formed", reached & ~failed, "tab:green"),
-        ("not formed", ~reached & ~failed, "tab:orange"),
-        ("aborted or error", failed, "tab:gray"),
+        ("formed", reached & ~failed, GROUP_COLOURS[0]),
+        ("not formed", ~reached & ~failed, GROUP_COLOURS[1]),
+        ("aborted or error", failed, GROUP_COLOURS[2]),
     ]
     fig, ax = _figure()
     numbers = _floats(values) if all(isinstance(v, int | float) for v in values) else None
