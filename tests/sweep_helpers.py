@@ -52,3 +52,23 @@ def direct_figures(directory: Path, scenario_text: str, name: str) -> dict:
     summary = invoke("inspect", log, "--json")
     assert summary.exit_code == 0, summary.output
     return json.loads(summary.output)
+
+
+def finished_sweep(directory: Path, body: dict | None = None) -> tuple[Path, Path]:
+    """``(sweep file, DIR)``: every case of ``body`` (default: two horizons) in DIR/results."""
+    from formcli.sweep.case import run_case
+    from formcli.sweep.layout import SWEEP_COPY
+    from formcli.sweep.results import ResultsWriter, make_row, schema
+    from formcli.sweep.spec import read_sweep
+
+    sweep_file = write_sweep(directory, body or {"grid": {"mpc.horizon": [20, 40]}})
+    sweep = read_sweep(sweep_file)
+    out = directory / "out"
+    out.mkdir()
+    (out / SWEEP_COPY).write_text(sweep.text)
+    kinds = schema(sweep)
+    writer = ResultsWriter(out, kinds)
+    for case in sweep.cases:
+        writer.add(make_row(sweep, case.index, run_case(case.index, sweep.case_text(case)), kinds))
+    writer.close()
+    return sweep_file, out

@@ -83,3 +83,28 @@ def test_bad_options_are_refused_before_anything_runs(tmp_path, sweep_file):
     assert not out.exists()
     (tmp_path / "file").write_text("x")
     assert_user_error(invoke("sweep", sweep_file, "--out", tmp_path / "file"), "is a file")
+
+
+def test_resume_with_nothing_left_starts_no_cluster_and_fits_80_columns(tmp_path, monkeypatch):
+    """Issue 23: `--resume` with every case done started a Dask cluster (4.6 s to print "ran
+    0 cases"); at 80 columns the metric names were cut (solve_time_ms_m..., _p...)."""
+    from sweep_helpers import finished_sweep
+
+    import formcli.sweep.runner as runner
+
+    sweep_file, out = finished_sweep(tmp_path)
+
+    def no_cluster(*args, **kwargs):
+        raise AssertionError("a cluster was started")
+
+    monkeypatch.setattr(runner, "connect", no_cluster)
+    result = invoke("sweep", sweep_file, "--out", out, "--resume", env={"COLUMNS": "80"})
+    assert result.exit_code == 0, result.output
+    assert "ran 0 cases" in result.output and "already done" in result.output
+    lines = result.output.splitlines()
+    assert max(len(line) for line in lines) <= 80
+    assert "…" not in result.output  # no name cut
+    rows = [line for line in lines if line.startswith("│ solve_time_ms_")]
+    following = [lines[lines.index(row) + 1] for row in rows]
+    assert ["median" in f for f in following] == [True, False]
+    assert ["p99" in f for f in following] == [False, True]

@@ -5,28 +5,14 @@ from __future__ import annotations
 import matplotlib.image as mpimg
 import pytest
 from cli_helpers import assert_user_error, invoke
-from sweep_helpers import write_sweep
+from sweep_helpers import finished_sweep
 
-from formcli.sweep.case import run_case
-from formcli.sweep.layout import SWEEP_COPY
 from formcli.sweep.plot import axis_label, plot_sweep, unit_of
-from formcli.sweep.results import ResultsWriter, make_row, schema
-from formcli.sweep.spec import read_sweep
 
 
 def sweep_dir(tmp_path, body: dict):
     """A sweep directory written in-process (cases run one by one, no cluster)."""
-    sweep = read_sweep(write_sweep(tmp_path, body))
-    out = tmp_path / "out"
-    out.mkdir()
-    (out / SWEEP_COPY).write_text(sweep.text)
-    kinds = schema(sweep)
-    writer = ResultsWriter(out, kinds)
-    for case in sweep.cases:
-        outcome = run_case(case.index, sweep.case_text(case))
-        writer.add(make_row(sweep, case.index, outcome, kinds))
-    writer.close()
-    return out
+    return finished_sweep(tmp_path, body)[1]
 
 
 def test_units_come_from_the_field_names():

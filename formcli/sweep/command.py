@@ -29,6 +29,24 @@ if TYPE_CHECKING:
 
 
 QUANTILES = (0.0, 0.1, 0.5, 0.9, 1.0)
+_NUMBER_WIDTH = 9  # characters of a quantile printed with 4 significant digits (0.0001265)
+
+
+def wrap_name(name: str, width: int) -> str:
+    """``name`` in lines of at most ``width`` characters, broken after underscores (a part
+    longer than ``width`` stays whole on its line)."""
+    lines: list[str] = []
+    for part in name.split("_"):
+        piece = part if not lines else f"_{part}"
+        if lines and len(lines[-1]) + len(piece) <= width:
+            lines[-1] += piece
+        else:
+            lines.append(piece if not lines else part)
+            if len(lines) > 1:
+                lines[-2] += "_"
+    return "\n".join(lines)
+
+
 #: Columns of a case that are not metrics with quantiles in the summary.
 _NOT_QUANTILES = ("status", "message", "formation_reached")
 
@@ -91,6 +109,12 @@ def sweep_command(
     except UserError as exc:
         raise fail(str(exc)) from None
     done = _check_out(out, sweep, resume, force)
+    if resume and all(c.index in done for c in sweep.cases):
+        # nothing left to run: no cluster is started (that alone took 4.6 s)
+        from .runner import SweepOutcome
+
+        print_summary(read_results(out), SweepOutcome(skipped=len(done)), out)
+        return
     with _StopSignals() as stop:
         try:
             with connect(scheduler, workers) as client:
@@ -187,17 +211,24 @@ def print_summary(table: "pa.Table", outcome: "SweepOutcome", out: Path) -> None
             highlight=False,
         )
     quantiles = Table(title="metrics over completed cases")
-    quantiles.add_column("metric")
+    names = [c for c in METRIC_COLUMNS if c not in _NOT_QUANTILES]
+    # the metric names are never cut (solve_time_ms_median and _p99 must stay apart): at a
+    # narrow width they wrap at their underscores
+    room = console.width - len(QUANTILES) * (_NUMBER_WIDTH + 3) - 4
+    quantiles.add_column("metric", no_wrap=True)
     for q in QUANTILES:
-        quantiles.add_column({0.0: "min", 1.0: "max"}.get(q, f"p{round(q * 100)}"), justify="right")
+        quantiles.add_column(
+            {0.0: "min", 1.0: "max"}.get(q, f"p{round(q * 100)}"), justify="right", no_wrap=True
+        )
     mask = np.array([s == "completed" for s in statuses], dtype=bool)
-    for name in (c for c in METRIC_COLUMNS if c not in _NOT_QUANTILES):
+    for name in names:
         values = np.array(table.column(name).to_pylist(), dtype=object)[mask]
         numbers = np.array([v for v in values if v is not None], dtype=float)
+        label = wrap_name(name, max(room, 12))
         if numbers.size == 0:
-            quantiles.add_row(name, *["-"] * len(QUANTILES))
+            quantiles.add_row(label, *["-"] * len(QUANTILES))
             continue
-        quantiles.add_row(name, *(f"{v:.4g}" for v in np.quantile(numbers, QUANTILES)))
+        quantiles.add_row(label, *(f"{v:.4g}" for v in np.quantile(numbers, QUANTILES)))
     console.print(quantiles)
     console.print(
         f"ran {counted(outcome.ran, 'case')} in {outcome.elapsed_s:.1f} s on "
