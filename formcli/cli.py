@@ -24,7 +24,7 @@ from .errors import RunAborted, SolverSetupError, UserError, unknown_solver
 from .rich_help import import_rich_utils
 from .signals import StopSignals
 from .sweep.command import sweep_command
-from .wording import counted
+from .wording import counted, fixed
 
 # Each command imports what it needs when it runs (the loop pulls in numba, the log mcap and
 # protobuf, the scenario pydantic, the consoles and tables rich.console): `formcli --help`
@@ -577,7 +577,7 @@ def _json_default(value: object) -> object:
 def _fmt_range(pair: list) -> str:
     if pair[0] is None:
         return "-"
-    return f"[{pair[0]:.4f}, {pair[1]:.4f}]"
+    return f"[{fixed(pair[0], 4)}, {fixed(pair[1], 4)}]"
 
 
 def _end_time(summary: dict) -> float:

@@ -56,7 +56,7 @@ from .records import RunSummary, StepRecord
 from .solvers import QP, Result, Solver, get_solver
 from .tables import Column, Group, print_fitted
 from .verdict import VerdictTracker
-from .wording import counted
+from .wording import counted, fixed
 
 if TYPE_CHECKING:  # the loop, the log and the scenario are imported when a comparison runs
     from .closed_loop import ClosedLoop
@@ -741,4 +741,5 @@ def _span(pairs: Iterable[list[float]]) -> str:
     pairs = list(pairs)
     if not pairs:
         return "-"
-    return f"[{min(p[0] for p in pairs):+.4f}, {max(p[1] for p in pairs):+.4f}]"
+    low, high = min(p[0] for p in pairs), max(p[1] for p in pairs)
+    return f"[{fixed(low, 4, sign=True)}, {fixed(high, 4, sign=True)}]"

@@ -650,6 +650,24 @@ class _Quantiles:
         return math.nan if self._nan else self._max
 
 
+LIMIT_TOLERANCE_NM = 1e-8
+"""How far (N·m) a torque may pass its limit and still be at it: the SDN meets the torque rows
+to its tolerance (1e-9 absolute and relative on the residual), so an applied torque can
+exceed a 0.5 N·m limit by a few 1e-9 (``inspect --json``'s ``at_torque_limit``)."""
+
+
+def at_limit(
+    ranges: list[float | None], low: float, high: float, tolerance: float = LIMIT_TOLERANCE_NM
+) -> list[bool]:
+    """``[min at the lower limit, max at the upper limit]`` of a torque range: within
+    ``tolerance`` (N·m) of the limit, either side (a limit of ``-inf``/``inf``: never)."""
+    lo, hi = ranges
+    return [
+        lo is not None and math.isfinite(low) and abs(lo - low) <= tolerance,
+        hi is not None and math.isfinite(high) and abs(hi - high) <= tolerance,
+    ]
+
+
 class _RobotSummary:
     """Ranges and final formation errors of one robot, fed in step order."""
 
@@ -667,7 +685,7 @@ class _RobotSummary:
                 r[1] = max(r[1], float(finite.max()))
         self.final = (distance_error, angle)
 
-    def result(self) -> dict:
+    def result(self, limits: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
         root = self.info.leader is None
 
         def pair(key: str) -> list[float | None]:
@@ -677,6 +695,12 @@ class _RobotSummary:
         def last(value: float) -> float | None:
             return float(value) if math.isfinite(value) else None
 
+        extra = {}
+        if limits is not None:
+            extra["at_torque_limit"] = {
+                key: at_limit(pair(key), float(limits[0][i]), float(limits[1][i]))
+                for i, key in enumerate(("tau_r", "tau_l"))
+            }
         return {
             "role": self.info.role,
             "leader": self.info.leader,
@@ -686,6 +710,7 @@ class _RobotSummary:
             "omega": pair("omega"),
             "final_distance_error_m": None if root else last(self.final[0]),
             "final_angle_error_deg": None if root else last(self.final[1]),
+            **extra,
         }
 
 
@@ -756,7 +781,13 @@ class _Summary:
             seen += count
         return (found[0] + found[1]) / 2
 
-    def result(self, log_result: RunSummary | None, finished: bool, problems: list[str]) -> dict:
+    def result(
+        self,
+        log_result: RunSummary | None,
+        finished: bool,
+        problems: list[str],
+        torque_limits: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> dict:
         dt = float(self.info.dt)
         status = log_result.status if log_result is not None else "unfinished"
         return {
@@ -766,7 +797,7 @@ class _Summary:
             "dt": dt if math.isfinite(dt) else None,
             "status": status,
             "finished": bool(finished),
-            "robots": {name: r.result() for name, r in self.robots.items()},
+            "robots": {name: r.result(torque_limits) for name, r in self.robots.items()},
             "solver_stats": {
                 "solve_time_ms": {
                     "median": self.times.quantile(0.5),
@@ -802,11 +833,13 @@ def summarize(log: RunLog) -> dict:
         ``"unfinished"``), ``finished``, ``robots`` (per robot: ``role``, ``leader``,
         ``tau_r``/``tau_l`` [min, max] (N·m), ``speed`` [min, max] (m/s), ``omega`` [min,
         max] (rad/s), ``final_distance_error_m``, ``final_angle_error_deg``; the final errors
-        are None for the root leader) and ``solver_stats`` pooled over every robot's QP of
-        every step (``solve_time_ms``: ``median``, ``p99``, ``max``; ``iterations``:
-        ``median``, ``max``; ``not_converged``: QPs the run's solver did not solve, those a
-        fallback solved for it included, ``records.solver_failed``; ``policy_uses``: policy
-        -> robot-steps),
+        are None for the root leader; ``at_torque_limit`` when the log has torque limits:
+        ``tau_r``/``tau_l`` [min, max] each True when within :data:`LIMIT_TOLERANCE_NM` of
+        its limit, the solver's tolerance, so that 0.5000000013 reads as at 0.5) and
+        ``solver_stats`` pooled over every robot's QP of every step (``solve_time_ms``:
+        ``median``, ``p99``, ``max``; ``iterations``: ``median``, ``max``; ``not_converged``:
+        QPs the run's solver did not solve, those a fallback solved for it included,
+        ``records.solver_failed``; ``policy_uses``: policy -> robot-steps),
         ``message`` and ``problems`` (what could not be read). Robots a solver did not run
         for (status ``"skipped"``: after the robot whose failure aborted the run) are left out
         of ``solver_stats``. Statistics of an empty log are None. Solve-time quantiles are
@@ -824,7 +857,7 @@ def summarize(log: RunLog) -> dict:
         summary.add(
             name, r.time, columns, r.converged, r.iterations, r.solve_time_ms, r.status, r.policy
         )
-    return summary.result(log.result, log.finished, list(log.problems))
+    return summary.result(log.result, log.finished, list(log.problems), log.torque_limits)
 
 
 _BLOCK = 256
@@ -922,7 +955,8 @@ def summarize_file(path: str | Path) -> dict:
     stream.flush()
     assert stream.summary is not None
     result = _run_summary(col, path) if col.complete else None
-    return stream.summary.result(result, result is not None, col.problems + _dt_problem(info))
+    problems = col.problems + _dt_problem(info)
+    return stream.summary.result(result, result is not None, problems, _torque_limits(col))
 
 
 __all__ = [

@@ -23,3 +23,12 @@ def counted(count: int, noun: str, plural: str | None = None, grouped: bool = Fa
     """
     word = noun if count == 1 else (plural or f"{noun}s")
     return f"{count:,} {word}" if grouped else f"{count} {word}"
+
+
+def fixed(value: float, digits: int, sign: bool = False) -> str:
+    """``value`` with ``digits`` decimals, never ``-0.0000`` (a value that rounds to zero is
+    ``0.0000``, or ``+0.0000`` with ``sign``)."""
+    text = f"{value:+.{digits}f}" if sign else f"{value:.{digits}f}"
+    if float(text) == 0.0:
+        text = f"{0.0:+.{digits}f}" if sign else f"{0.0:.{digits}f}"
+    return text

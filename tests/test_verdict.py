@@ -8,7 +8,7 @@ import math
 import pytest
 import yaml
 from cli_helpers import invoke
-from paths import PAPER
+from paths import PAPER, SCENARIOS
 
 from formcli.log_reader import read_log
 from formcli.verdict import FormationVerdict, Tolerance, VerdictTracker
@@ -232,3 +232,27 @@ def test_an_aborted_run_that_held_its_formation_reads_as_aborted_everywhere(
     assert not run.verdict.reached and run.verdict.held
     row = run_case(0, data)
     assert row["status"] == "aborted" and row["formation_reached"] is False
+
+
+def test_inspect_json_says_which_torques_are_at_their_limit_within_the_solver_tolerance(tmp_path):
+    """paper-tight's limits of +-0.12 N m bind at the start: the applied torque may pass the
+    limit by the solver's tolerance (0.5000000012936565 against 0.5 on one machine), and
+    `at_torque_limit` says it is at the limit; the existing keys are unchanged."""
+    from formcli.log_reader import LIMIT_TOLERANCE_NM
+
+    out = tmp_path / "tight.mcap"
+    assert (
+        invoke("run", SCENARIOS / "paper-tight.yaml", "--out", out, "--steps", "60").exit_code == 0
+    )
+    summary = json.loads(invoke("inspect", out, "--json").output)
+    hits = 0
+    for robot in summary["robots"].values():
+        assert set(robot) >= {"tau_r", "tau_l", "final_distance_error_m"}
+        for key in ("tau_r", "tau_l"):
+            low, high = robot[key]
+            at_low, at_high = robot["at_torque_limit"][key]
+            assert at_low == (abs(low + 0.12) <= LIMIT_TOLERANCE_NM)
+            assert at_high == (abs(high - 0.12) <= LIMIT_TOLERANCE_NM)
+            hits += at_low + at_high
+    assert hits >= 1
+    assert "-0.0000" not in invoke("inspect", out).output
