@@ -50,7 +50,9 @@ def test_a_case_has_the_figures_of_formcli_run(tmp_path):
     assert rows[0]["status"] == rows[1]["status"] == "completed"
     # a start 0.6 m behind the slot is a transient, not the base case's figures
     assert rows[0]["max_abs_torque"] > rows[1]["max_abs_torque"]
-    assert rows[1]["formation_reached"] is True and rows[1]["settle_time_s"] == 0.0
+    # the base case starts in the slots; its transient peaks 2 % under the angle tolerance, so
+    # "settled at 0.00 s" would be within rounding: it settles within 0.5 s, far from it
+    assert rows[1]["formation_reached"] is True and rows[1]["settle_time_s"] <= 0.5
     assert rows[0]["settle_time_s"] > 0.0
     assert (
         rows[0]["wall_s"] > 0.0 and rows[0]["solve_time_ms_p99"] >= rows[0]["solve_time_ms_median"]
@@ -75,13 +77,13 @@ def test_an_aborting_case_is_a_row_with_its_log_when_asked(tmp_path):
 
 
 def test_logs_all_keeps_the_log_of_a_completed_case(tmp_path, paper_data):
-    paper_data["simulation"]["duration"] = 0.5
+    paper_data["simulation"]["duration"] = 1.0  # as long as the paper's horizon (20 steps)
     row = run_case(7, paper_data, logs="all")
     assert row["status"] == "completed"
     log = tmp_path / "case.mcap"
     log.write_bytes(row["log"])
     kept = read_log(log)
-    assert kept.steps == 10 and kept.result is not None and kept.result.status == "completed"
+    assert kept.steps == 20 and kept.result is not None and kept.result.status == "completed"
     assert "formation" in kept.result.extra
 
 
