@@ -621,8 +621,12 @@ def _print_summary(summary: dict, path: Path, message: bool = True) -> None:
     stats = summary["solver_stats"]
     t, it = stats["solve_time_ms"], stats["iterations"]
     if t["median"] is not None:
+        # three solve times differ (docs/PERFORMANCE.md, "Three solve times"): say which
+        shared = summary["solver"] == "sdn" and len(robots) > 1
+        how = " (a step's QPs in one SDN call, its time shared)" if shared else ""
         console.print(
-            f"solver: solve time median {t['median']:.3f} ms, p99 {t['p99']:.3f} ms, "
+            f"solver: solve time per QP in the loop{how}: median {t['median']:.3f} ms, "
+            f"p99 {t['p99']:.3f} ms, "
             f"max {t['max']:.3f} ms; iterations median {it['median']:g}, max {it['max']:g}; "
             f"not converged: {stats['not_converged']}",
             highlight=False,

@@ -137,3 +137,58 @@ def test_the_scenario_examples_of_the_docs_are_valid(tmp_path: Path) -> None:
         path = tmp_path / f"example{i}.yaml"
         path.write_text(example, encoding="utf-8")
         read_scenario(path, check_solvers=True)  # raises ScenarioError with every problem
+
+
+# ------------------------------------------------------------------- the README (issue 23)
+
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+def _section(title: str) -> str:
+    """The README's section under ``## title``, up to the next ``## `` heading."""
+    match = re.search(
+        rf"^## {re.escape(title)}\n(.*?)(?=^## |\Z)", README, re.DOTALL | re.MULTILINE
+    )
+    assert match, title
+    return match.group(1)
+
+
+def test_the_readme_is_short_and_starts_with_what_formcli_does():
+    lines = README.splitlines()
+    assert len(lines) < 200
+    first = README.index("## ")
+    assert "formcli" in README[:first] and "formations" in README[:first]
+    assert re.search(r"!\[[^\]]*\]\(docs/figures/[^)]+\.png\)", README[:first])  # a picture
+    assert README.index("## Set-up") < README.index("## Your first scenario")
+    assert "## Gallery" in README  # the place other pages' pictures and tables are linked from
+
+
+def test_the_readme_test_command_is_what_ci_runs():
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").strip().splitlines()[-1]
+    commands = re.findall(r"^python3 -m venv .*$", _section("Set-up"), re.MULTILINE)
+    assert len(commands) == 2 and commands[1] == ci
+    assert commands[0].startswith("python3 -m venv .venv && .venv/bin/pip install .")
+    assert ".venv/bin/formcli" in commands[0]  # no bare formcli before anything is activated
+    assert "source .venv/bin/activate" in _section("Set-up")
+
+
+def test_the_first_scenario_is_short_valid_and_forms(tmp_path):
+    """At most 25 lines, with a sketch of the slot angles; the scenario is valid and its
+    formation is reached, well before the end (not within rounding of the verdict)."""
+    section = _section("Your first scenario")
+    assert len(section.strip().splitlines()) <= 25
+    assert "```text" in section and "45 deg" in section and "135 deg" in section
+    (example,) = re.findall(r"^```yaml\n(.*?)^```", section, re.DOTALL | re.MULTILINE)
+    path = tmp_path / "first.yaml"
+    path.write_text(example, encoding="utf-8")
+    from formcli.api import run
+
+    result = run(path)
+    verdict = result.verdict
+    assert verdict.reached
+    latest = max(f.settled_at_s for f in verdict.robots.values())
+    assert latest < result.time[-1] - 2 * verdict.tolerance.hold_s
+    # the settle time the README quotes, to within a few steps (a step either way is rounding:
+    # the error crosses the tolerance there)
+    (quoted,) = re.findall(r"from t = ([0-9.]+) s to the end", " ".join(section.split()))
+    assert abs(float(quoted) - latest) <= 0.5
