@@ -278,10 +278,12 @@ def test_the_log_records_the_versions_that_shape_its_numbers(paper_log):
 
 def _summary_numbers(summary: dict) -> list[str]:
     """Every number the text summary shows, formatted as it shows them."""
+    from formcli.wording import fixed
+
     numbers = []
     for robot in summary["robots"].values():
         for key in ("tau_r", "tau_l", "speed", "omega"):
-            numbers += [f"{v:.4f}" for v in robot[key]]
+            numbers += [fixed(v, 4) for v in robot[key]]  # (never -0.0000)
         if robot["final_distance_error_m"] is not None:
             numbers.append(f"{robot['final_distance_error_m']:+.2e}")
             numbers.append(f"{robot['final_angle_error_deg']:+.2e}")
@@ -301,6 +303,7 @@ def test_run_summary_fits_the_terminal_without_cutting_a_value(tmp_path, columns
         assert name in text
     for number in _summary_numbers(summary):
         assert number in text, number
+    assert "-0.0000" not in text
     for header in ("tau_r (N·m)", "omega (rad/s)", "dist. err (m)", "angle err (deg)"):
         assert header in text
     # one table when wide, one per concern at 80 columns
