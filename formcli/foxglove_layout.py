@@ -218,11 +218,11 @@ def robots_of(path: Path) -> tuple[str, list[LayoutRobot]]:
         The log is not a formcli run log.
     """
     if path.suffix == ".mcap":
-        from .log_reader import read_log
+        from formcli.log.reader import read_log
 
         info = read_log(path).info
         return info.scenario_name, [LayoutRobot(r.name, r.leader) for r in info.robots]
-    from .scenario import read_scenario
+    from formcli.scenario import read_scenario
 
     scenario = read_scenario(path).scenario
     leaders = {f.name: f.leader for f in scenario.formation.followers}
@@ -231,7 +231,7 @@ def robots_of(path: Path) -> tuple[str, list[LayoutRobot]]:
 
 def write_layout(path: Path, text: str, force: bool) -> None:
     """Write ``text`` to ``path``: never through a link, an existing file replaced only with
-    ``force`` (the log files' rules, ``formcli.log_files``: the text goes to an exclusively
+    ``force`` (the log files' rules, ``formcli.log.files``: the text goes to an exclusively
     created ``.NAME.partial`` that is then published under the name).
 
     Raises
@@ -241,7 +241,7 @@ def write_layout(path: Path, text: str, force: bool) -> None:
     OSError
         The file cannot be written.
     """
-    from .log_files import check_output, create_partial, publish
+    from formcli.log.files import check_output, create_partial, publish
 
     check_output(path, force)
     fd, partial = create_partial(path, force)

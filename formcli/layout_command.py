@@ -6,9 +6,8 @@ from typing import Annotated
 
 import typer
 
-from .console import fail
-from .errors import UserError
-from .outputs import require_parent
+from formcli.errors import UserError
+from formcli.terminal.console import fail, require_parent
 
 
 def layout_command(
@@ -32,9 +31,9 @@ def layout_command(
 ) -> None:
     """Write a Foxglove layout for the run's robots: 3D view, Figs. 3-6, formation error,
     solver statistics and events; import it in Foxglove or Lichtblick (docs/FOXGLOVE.md)."""
-    from .foxglove_layout import layout_text, robots_of, write_layout
-    from .log_files import OutputPathError
-    from .log_reader import LogError, log_path_problem
+    from formcli.foxglove_layout import layout_text, robots_of, write_layout
+    from formcli.log.files import OutputPathError
+    from formcli.log.reader import LogError, log_path_problem
 
     if source.suffix == ".mcap":
         problem = log_path_problem(source)

@@ -10,7 +10,7 @@ import yaml
 from cli_helpers import invoke
 from paths import PAPER, SCENARIOS
 
-from formcli.log_reader import read_log
+from formcli.log.reader import read_log
 from formcli.verdict import FormationVerdict, Tolerance, VerdictTracker
 
 TOL = Tolerance(distance_m=0.01, angle_deg=0.5, hold_s=1.0)
@@ -242,7 +242,7 @@ def test_inspect_json_says_which_torques_are_at_their_limit_within_the_solver_to
     """paper-tight's limits of +-0.12 N m bind at the start: the applied torque may pass the
     limit by the solver's tolerance (0.5000000012936565 against 0.5 on one machine), and
     `at_torque_limit` says it is at the limit; the existing keys are unchanged."""
-    from formcli.log_reader import LIMIT_TOLERANCE_NM
+    from formcli.log.reader import LIMIT_TOLERANCE_NM
 
     out = tmp_path / "tight.mcap"
     assert (
