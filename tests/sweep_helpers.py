@@ -56,8 +56,8 @@ def direct_figures(directory: Path, scenario_text: str, name: str) -> dict:
 
 def finished_sweep(directory: Path, body: dict | None = None) -> tuple[Path, Path]:
     """``(sweep file, DIR)``: every case of ``body`` (default: two horizons) in DIR/results."""
-    from formcli.sweep.case import run_case
     from formcli.sweep import SWEEP_COPY
+    from formcli.sweep.case import run_case
     from formcli.sweep.results import ResultsWriter, make_row, schema
     from formcli.sweep.spec import read_sweep
 

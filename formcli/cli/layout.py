@@ -1,5 +1,5 @@
 """``formcli layout LOG_OR_SCENARIO [--out FILE]``: the Foxglove layout of a run's robots
-(:mod:`formcli.foxglove_layout`), printed or written to a file."""
+(:mod:`formcli.log.foxglove_layout`), printed or written to a file."""
 
 from pathlib import Path
 from typing import Annotated
@@ -31,8 +31,8 @@ def layout_command(
 ) -> None:
     """Write a Foxglove layout for the run's robots: 3D view, Figs. 3-6, formation error,
     solver statistics and events; import it in Foxglove or Lichtblick (docs/FOXGLOVE.md)."""
-    from formcli.foxglove_layout import layout_text, robots_of, write_layout
     from formcli.log.files import OutputPathError
+    from formcli.log.foxglove_layout import layout_text, robots_of, write_layout
     from formcli.log.reader import LogError, log_path_problem
 
     if source.suffix == ".mcap":

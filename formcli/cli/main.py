@@ -19,15 +19,14 @@ import typer
 from typer.core import TyperCommand, TyperGroup
 
 import formcli.cli.compare as compare_command
+import formcli.cli.layout as layout_command
 import formcli.cli.plot as plot_command
 import formcli.cli.solvers as solvers_command
-import formcli.layout_command as layout_command
 from formcli.cli.rich_help import import_rich_utils
 from formcli.cli.sweep import sweep_command
 from formcli.errors import RunAborted, SolverSetupError, UserError, counted, unknown_solver
 from formcli.terminal.console import fail, fit_width, progress_bar, warn
 from formcli.terminal.signals import StopSignals
-from formcli.terminal.tables import fixed
 
 # Each command imports what it needs when it runs (the loop pulls in numba, the log mcap and
 # protobuf, the scenario pydantic, the consoles and tables rich.console): `formcli --help`
@@ -578,6 +577,8 @@ def _json_default(value: object) -> object:
 
 
 def _fmt_range(pair: list) -> str:
+    from formcli.terminal.tables import fixed  # (rich.console: only when a table prints)
+
     if pair[0] is None:
         return "-"
     return f"[{fixed(pair[0], 4)}, {fixed(pair[1], 4)}]"

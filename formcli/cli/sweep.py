@@ -109,7 +109,7 @@ def sweep_command(
     done = _check_out(out, sweep, resume, force)
     if resume and all(c.index in done for c in sweep.cases):
         # nothing left to run: no cluster is started (that alone took 4.6 s)
-        from .runner import SweepOutcome
+        from formcli.sweep.runner import SweepOutcome
 
         print_summary(read_results(out), SweepOutcome(skipped=len(done)), out)
         return

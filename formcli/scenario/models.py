@@ -805,7 +805,7 @@ class Scenario(_Model):
         """Doubtful settings that are not errors, as ``(location, message)``: a ``dt`` too
         coarse for the default controller's tuning (``checks.horizon_warnings``), a first QP
         that is ill-conditioned (``problem_size.conditioning_warnings``)."""
-        from ..problem_size import conditioning_warnings
+        from formcli.scenario.problem_size import conditioning_warnings
 
         given = "horizon" in self.mpc.model_fields_set  # (``MPC.at_dt``)
         dt = self.simulation.dt

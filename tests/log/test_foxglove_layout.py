@@ -1,5 +1,5 @@
 """examples/foxglove-layout.json: settings checked in the Lichtblick viewer, and
-``formcli layout``, which generates it (``formcli/foxglove_layout.py``)."""
+``formcli layout``, which generates it (``formcli/log/foxglove_layout.py``)."""
 
 from __future__ import annotations
 
