@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import qpsolvers
 from formcli.solvers import QP, SolverUnavailable, UnknownSolver, available_solvers, get_solver
-from paths import PAPER
+from paths import PAPER, ROOT
 from typer.testing import CliRunner
 
 from formcli.cli.main import app
@@ -333,7 +333,7 @@ def test_missing_builtin_solvers_get_a_short_note_naming_the_extra(monkeypatch):
 
 def test_daqp_comes_with_the_base_install():
     """`compare --reference daqp` (README, docs/COMPARE.md) works after `pip install .`."""
-    text = (Path(__file__).parents[1] / "pyproject.toml").read_text(encoding="utf-8")
+    text = (ROOT / "pyproject.toml").read_text(encoding="utf-8")
     import tomllib
 
     project = tomllib.loads(text)["project"]
