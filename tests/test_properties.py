@@ -134,7 +134,8 @@ def scenarios(draw) -> dict:
             "torque_limits": {"min": [-limit, -limit], "max": [limit, limit]},
             "linearise": draw(st.sampled_from(["shifted", "hold"])),
         },
-        "simulation": {"dt": dt, "duration": round(dt * draw(st.integers(1, 400)), 10)},
+        # at least as long as the horizon (a longer horizon is an error of its own)
+        "simulation": {"dt": dt, "duration": round(dt * draw(st.integers(horizon, 400)), 10)},
         "solver": {
             "name": "sdn",
             "on_failure": draw(st.sampled_from(["hold", {"fallback": "osqp", "then": "hold"}])),

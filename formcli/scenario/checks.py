@@ -257,10 +257,11 @@ def run_length_issues(horizon: int | None, simulation: Simulation) -> list[Issue
     return [
         (
             ("mpc", "horizon"),
-            f"looks {_num(horizon * simulation.dt)} s ahead ({horizon:,} steps of dt = "
-            f"{_num(simulation.dt)} s), longer than the run (simulation.duration = "
-            f"{_num(simulation.duration)} s); set mpc.horizon to at most {longest:,} steps, or "
-            f"leave it out for the default {DEFAULT_HORIZON_S:g} s",
+            f"looks {_num(horizon * simulation.dt)} s ahead "
+            f"({counted(horizon, 'step', grouped=True)} of dt = {_num(simulation.dt)} s), "
+            f"longer than the run (simulation.duration = {_num(simulation.duration)} s); set "
+            f"mpc.horizon to at most {counted(longest, 'step', grouped=True)}, or leave it out "
+            f"for the default {DEFAULT_HORIZON_S:g} s",
         )
     ]
 

@@ -227,7 +227,7 @@ def sweep_title(directory: Path) -> str:
         spec = {}
     scenario = spec.get("scenario") if isinstance(spec, dict) else None
     name = directory.resolve().name
-    return f"sweep {name}" + (f" of {scenario}" if isinstance(scenario, str) else "")
+    return f"sweep {name}" + (f", scenario {scenario}" if isinstance(scenario, str) else "")
 
 
 def _save(fig: Figure, path: Path, title: str) -> Path:
@@ -241,7 +241,13 @@ def _ticks_at_values(ax: Axes, axis: str, values: np.ndarray) -> None:
     """A tick at each grid value (20, 40, 60; not 10-70 in tens) when there are few."""
     if 0 < values.size <= _TICKS_AT_VALUES:
         (ax.set_xticks if axis == "x" else ax.set_yticks)(values)
-        (ax.set_xticklabels if axis == "x" else ax.set_yticklabels)([f"{v:g}" for v in values])
+        labels = [f"{v:g}" for v in values]
+        span = float(values.max() - values.min())
+        crowded = values.size > 1 and float(np.min(np.diff(np.sort(values)))) < 0.07 * span
+        if axis == "x" and crowded:  # close values (1.8, 2.01, 2.2): slanted, not overlapping
+            ax.set_xticklabels(labels, rotation=45, ha="right", rotation_mode="anchor")
+        else:
+            (ax.set_xticklabels if axis == "x" else ax.set_yticklabels)(labels)
 
 
 def _metric_label(metric: str) -> str:

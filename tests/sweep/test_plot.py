@@ -91,7 +91,7 @@ def test_sweep_figures_are_titled_readable_and_draw_what_their_legends_say(tmp_p
     finally:
         sweep_plot._save = real_save
     grid_map, line = kept["map_formation_reached.png"], kept["line_settle_time_s.png"]
-    assert grid_map._suptitle.get_text() == "sweep out of base.yaml"
+    assert grid_map._suptitle.get_text() == "sweep out, scenario base.yaml"
     (ax, _colourbar) = grid_map.get_axes()
     assert [t.get_text() for t in ax.get_xticklabels()] == ["20", "40", "60"]
     mesh = ax.collections[0]
