@@ -232,7 +232,7 @@ def test_the_path_distance_note_reads_as_a_person_writes_lengths() -> None:
 
 def _drawn_quiet(tmp_path: Path, start: np.ndarray, whole: np.ndarray) -> Figure:
     """A row of the time-series figures drawn from a start (first 1.5 s) and the rest."""
-    from formcli.plot import _fit_y
+    from formcli.log.plot import _fit_y
 
     fig = Figure(figsize=(7, 4))
     t_ax, w_ax = fig.subplots(1, 2)
