@@ -228,10 +228,12 @@ def print_summary(table: "pa.Table", outcome: "SweepOutcome", out: Path) -> None
             continue
         quantiles.add_row(label, *(f"{v:.4g}" for v in np.quantile(numbers, QUANTILES)))
     console.print(quantiles)
-    console.print(
-        f"ran {counted(outcome.ran, 'case')} in {outcome.elapsed_s:.1f} s on "
-        f"{counted(outcome.workers, 'worker')}"
-        + (f" ({outcome.skipped} already done)" if outcome.skipped else "")
-        + f"; results: {out / RESULTS}",
-        highlight=False,
-    )
+    if outcome.ran == 0 and outcome.skipped and not outcome.workers:  # --resume, all done
+        ran = f"ran 0 cases: all {counted(outcome.skipped, 'case')} already done, no cluster started"
+    else:
+        ran = (
+            f"ran {counted(outcome.ran, 'case')} in {outcome.elapsed_s:.1f} s on "
+            f"{counted(outcome.workers, 'worker')}"
+            + (f" ({outcome.skipped} already done)" if outcome.skipped else "")
+        )
+    console.print(f"{ran}; results: {out / RESULTS}", highlight=False)

@@ -100,7 +100,7 @@ def test_resume_with_nothing_left_starts_no_cluster_and_fits_80_columns(tmp_path
     monkeypatch.setattr(runner, "connect", no_cluster)
     result = invoke("sweep", sweep_file, "--out", out, "--resume", env={"COLUMNS": "80"})
     assert result.exit_code == 0, result.output
-    assert "ran 0 cases" in result.output and "already done" in result.output
+    assert "ran 0 cases: all 2 cases already done, no cluster started" in result.output
     lines = result.output.splitlines()
     assert max(len(line) for line in lines) <= 80
     assert "…" not in result.output  # no name cut
