@@ -229,7 +229,8 @@ def print_summary(table: "pa.Table", outcome: "SweepOutcome", out: Path) -> None
         quantiles.add_row(label, *(f"{v:.4g}" for v in np.quantile(numbers, QUANTILES)))
     console.print(quantiles)
     if outcome.ran == 0 and outcome.skipped and not outcome.workers:  # --resume, all done
-        ran = f"ran 0 cases: all {counted(outcome.skipped, 'case')} already done, no cluster started"
+        done = counted(outcome.skipped, "case")
+        ran = f"ran 0 cases: all {done} already done, no cluster started"
     else:
         ran = (
             f"ran {counted(outcome.ran, 'case')} in {outcome.elapsed_s:.1f} s on "
