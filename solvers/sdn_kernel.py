@@ -22,6 +22,12 @@ _MU_MIN, _MU_MAX = 1e-12, 1.0
 _LINE_SEARCH = 12
 _INFEASIBLE_RATIO = 1e6
 _ALLOWANCE_MAX = 1e3  # the rounding allowance's bound, in thresholds (see _implicit_batch)
+# A row depends on the saturated ones when the square of its new pivot is at most this
+# fraction of ||L^-1 E_i'||^2 (the sine of its angle to their span below 1e-5)
+_DEPENDENT = 1e-10
+_COLD_PIECE = 2  # a cold start's first piece: the rows its output breaks, if at most this many
+_PHASE_CAP = 4  # the active-set phase's iterations, at most this many per row (then the
+# accelerated iterations go on from where it stopped)
 
 # status codes of the compiled loop
 _SOLVED, _MAX_ITER, _NOT_CONVEX, _INFEASIBLE, _STALLED = range(5)
@@ -135,11 +141,12 @@ def _forward(L, m, b):  # pragma: no cover - compiled
 
 @_inner
 def _backward(L, m, b):  # pragma: no cover - compiled
+    """``b = L'^-1 b`` (the rows of ``L`` read along, contiguous)."""
     for i in range(m - 1, -1, -1):
-        t = b[i]
-        for k in range(i + 1, m):
-            t -= L[k, i] * b[k]
-        b[i] = t / L[i, i]
+        bi = b[i] / L[i, i]
+        b[i] = bi
+        for k in range(i):
+            b[k] -= L[i, k] * bi
 
 
 @_inner
@@ -203,6 +210,332 @@ def _dot(Ct, i, j):  # pragma: no cover - compiled
     return t
 
 
+@_inner
+def _grow(Lm, m, Vt, v, r):  # pragma: no cover - compiled
+    """``r = Lm^-1 (Vt[:m] v)``: the new row of the Cholesky factor ``Lm`` of the saturated
+    rows' block ``E_S W^-1 E_S'`` when the row with ``L^-1 E_j' = v`` joins them; returns
+    the square of its new diagonal entry, ``v'v - r'r`` (0 when the row depends on the
+    others), and ``v'v``."""
+    n = v.size
+    vv = 0.0
+    for k in range(n):
+        vv += v[k] * v[k]
+    for a in range(m):
+        t = 0.0
+        for k in range(n):
+            t += Vt[a, k] * v[k]
+        r[a] = t
+    _forward(Lm, m, r)
+    rr = 0.0
+    for a in range(m):
+        rr += r[a] * r[a]
+    return vv - rr, vv
+
+
+@_inner
+def _drop(Lm, m, k, Vt, rows, bound, sign, zS, member):  # pragma: no cover - compiled
+    """Release member ``k`` of the ``m`` saturated rows: its row of the factor ``Lm`` of
+    ``E_S W^-1 E_S'`` goes, and Givens rotations of the columns restore the lower-triangular
+    form (``Lm Lm'`` is then the block of the others: O(m^2), no refactoring); its entries
+    of ``Vt``, ``rows``, ``bound``, ``sign`` and ``zS`` go too. Returns ``m - 1``."""
+    n = Vt.shape[1]
+    member[rows[k]] = 0
+    for a in range(k, m - 1):
+        for b in range(a + 2):
+            Lm[a, b] = Lm[a + 1, b]
+        for j in range(n):
+            Vt[a, j] = Vt[a + 1, j]
+        rows[a] = rows[a + 1]
+        bound[a] = bound[a + 1]
+        sign[a] = sign[a + 1]
+        zS[a] = zS[a + 1]
+    for a in range(k, m - 1):  # entry (a, a + 1) of the shifted rows rotated into (a, a)
+        f = Lm[a, a]
+        g = Lm[a, a + 1]
+        rho = np.sqrt(f * f + g * g)
+        cs = f / rho
+        sn = g / rho
+        for b in range(a, m - 1):
+            u = Lm[b, a]
+            w = Lm[b, a + 1]
+            Lm[b, a] = cs * u + sn * w
+            Lm[b, a + 1] = cs * w - sn * u
+        Lm[a, a + 1] = 0.0
+    return m - 1
+
+
+@_inner
+def _row_norm(qp, o_E, n, i, norms):  # pragma: no cover - compiled
+    """``||E_i||_2`` (1 for a zero row), kept in ``norms[i]`` (0 until computed)."""
+    if norms[i] == 0.0:
+        t = 0.0
+        for j in range(n):
+            t += qp[o_E + i * n + j] * qp[o_E + i * n + j]
+        norms[i] = np.sqrt(t) if t > 0.0 else 1.0
+    return norms[i]
+
+
+@_inner
+def _rows_times(qp, o_E, n, p, x, ev):  # pragma: no cover - compiled
+    """``ev = E x`` for the ``E`` (p x n, row-major) at ``qp[o_E:]``."""
+    for i in range(p):
+        t = 0.0
+        for j in range(n):
+            t += qp[o_E + i * n + j] * x[j]
+        ev[i] = t
+
+
+@_inner
+def _piece(qp, n, p, Lw, Lm, m, Vt, bound, cb, zS, xt, x, ev):  # pragma: no cover - compiled
+    """The equilibrium of the linear piece whose saturated rows are the ``m`` of the
+    factor: ``zS = (E_S W^-1 E_S')^-1 (bound_S + E_S W^-1 c)`` (the other multipliers 0),
+    its output ``x = W^-1 (E_S' zS - c)`` (and ``xt = L' x``) and ``ev = E x``."""
+    for a in range(m):
+        t = bound[a]
+        for j in range(n):
+            t += Vt[a, j] * cb[j]
+        zS[a] = t
+    _forward(Lm, m, zS)
+    _backward(Lm, m, zS)
+    for j in range(n):
+        xt[j] = -cb[j]
+    for a in range(m):
+        za = zS[a]
+        for j in range(n):
+            xt[j] += Vt[a, j] * za
+    for j in range(n):
+        x[j] = xt[j]
+    _backward(Lw, n, x)
+    _rows_times(qp, n * n + n, n, p, x, ev)
+
+
+@_inner
+def _workspace(n, p):  # pragma: no cover - compiled
+    """Entries of the float and the int work space of ``_active_set``."""
+    n1 = n + 1
+    return n1 * n1 + n1 * n + 3 * n1 + 4 * n + 3 * p, 2 * n1 + 2 * p
+
+
+@_inner
+def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: no cover
+    """The network's equilibrium found piece by piece (``solvers.sdn``, "the active-set
+    phase"): ``zs`` (p) gets the multipliers it ends at; returns ``(iterations, code)``,
+    code 0 when its own test finds no bound broken by more than half the threshold, 1 when
+    it gave up (``cap`` iterations, or a row it must saturate depends on the saturated ones
+    and no multiplier can be released: infeasible, or degenerate beyond this phase).
+
+    ``Lw``: the Cholesky factor of ``W``; ``ev0``: ``E x`` at the start ``z0``; ``fw``,
+    ``iw``: float and int work space of ``_workspace(n, p)`` entries. Each
+    iteration is one change of the activation pattern: the first lands on the equilibrium
+    of the start's piece; one releases every saturated row whose multiplier has the wrong
+    sign and lands on the equilibrium of the smaller piece; the others move the multipliers
+    along the current piece towards the most broken row's bound, up to the equilibrium of
+    the piece with that row saturated (a full step), or up to the boundary where a
+    saturated row's multiplier reaches zero (a partial step: that row is released, and the
+    move goes on)."""
+    o_E = n * n + n
+    o_l = o_E + p * n
+    o_h = o_l + p
+    # (views of the caller's two blocks: one allocation each per call, not 21 per QP)
+    n1 = n + 1
+    Lm = fw[: n1 * n1].reshape((n1, n1))  # Cholesky factor of E_S W^-1 E_S' (S: saturated)
+    at = n1 * n1
+    Vt = fw[at : at + n1 * n].reshape((n1, n))  # row a: L^-1 E_S[a]'
+    at += n1 * n
+    bound = fw[at : at + n1]
+    zS = fw[at + n1 : at + 2 * n1]
+    r = fw[at + 2 * n1 : at + 3 * n1]
+    at += 3 * n1
+    v = fw[at : at + n]
+    cb = fw[at + n : at + 2 * n]
+    x = fw[at + 2 * n : at + 3 * n]
+    xt = fw[at + 3 * n : at + 4 * n]  # L' x
+    at += 4 * n
+    key = fw[at : at + p]
+    ev = fw[at + p : at + 2 * p]
+    enorm = fw[at + 2 * p : at + 3 * p]
+    rows = iw[:n1]  # S, in the factor's order
+    sign = iw[n1 : 2 * n1]  # +1 lower (z >= 0), -1 upper (z <= 0), 0 equality
+    member = iw[2 * n1 : 2 * n1 + p]
+    order = iw[2 * n1 + p : 2 * n1 + 2 * p]
+    evmax = 0.0
+    for i in range(p):
+        member[i] = 0
+        enorm[i] = 0.0  # ||E_i||, computed when first needed
+        evmax = max(evmax, abs(ev0[i]))
+    for j in range(n):
+        cb[j] = qp[n * n + j]
+    _forward(Lw, n, cb)  # L^-1 c
+    # The start's piece: the rows with a multiplier beyond the threshold (a converged
+    # answer leaves up to that much on inactive rows), or, for a start without any (cold),
+    # the rows the start's output breaks; the largest first.
+    threshold = atol + rtol * max(1.0, evmax)
+    warm = False
+    for i in range(p):
+        warm = warm or abs(z0[i]) > threshold
+    count = 0
+    for i in range(p):
+        lo = qp[o_l + i]
+        ho = qp[o_h + i]
+        if warm:
+            t = abs(z0[i]) * _row_norm(qp, o_E, n, i, enorm)
+            ok = (z0[i] > threshold and lo > -np.inf) or (z0[i] < -threshold and ho < np.inf)
+        else:
+            t = max(lo - ev0[i], ev0[i] - ho)
+            ok = t > 0.0
+            if ok:
+                t /= _row_norm(qp, o_E, n, i, enorm)
+        if ok:
+            a = count  # (insertion: largest first)
+            while a > 0 and key[a - 1] < t:
+                key[a] = key[a - 1]
+                order[a] = order[a - 1]
+                a -= 1
+            key[a] = t
+            order[a] = i
+            count += 1
+    if not warm and count > _COLD_PIECE:
+        count = 0  # (a cold start breaking many rows: from the unconstrained optimum)
+    m = 0
+    for c_index in range(count):
+        if m == n:
+            break
+        i = order[c_index]
+        lo = qp[o_l + i]
+        ho = qp[o_h + i]
+        s = (1 if z0[i] > 0.0 else -1) if warm else (1 if ev0[i] < lo else -1)
+        for j in range(n):
+            v[j] = qp[o_E + i * n + j]
+        _forward(Lw, n, v)
+        d2, vv = _grow(Lm, m, Vt, v, r)
+        if not d2 > _DEPENDENT * vv:
+            continue  # (depends on the rows before it: its bound follows from theirs, or not)
+        for a in range(m):
+            Lm[m, a] = r[a]
+        Lm[m, m] = np.sqrt(d2)
+        for j in range(n):
+            Vt[m, j] = v[j]
+        rows[m] = i
+        member[i] = 1
+        bound[m] = lo if s > 0 else ho
+        sign[m] = 0 if lo == ho else s
+        m += 1
+    it = 0
+    while it < cap:  # the start's piece, and smaller ones until every sign is right
+        it += 1
+        _piece(qp, n, p, Lw, Lm, m, Vt, bound, cb, zS, xt, x, ev)
+        wrong = False
+        for a in range(m):
+            wrong = wrong or sign[a] * zS[a] < 0.0
+        if not wrong:
+            break
+        a = 0
+        while a < m:
+            if sign[a] * zS[a] < 0.0:
+                m = _drop(Lm, m, a, Vt, rows, bound, sign, zS, member)
+            else:
+                a += 1
+    code = 1
+    moved = False  # along a piece since its equilibrium was computed
+    stale = False  # ev no longer E x
+    target = -1  # the row being saturated, or none
+    zt = 0.0  # its multiplier so far
+    bt = 0.0  # its bound
+    et = 0.0  # its row value E_t x
+    st = 0  # its side: +1 lower, -1 upper
+    while it < cap:
+        if target < 0:  # the most broken row outside S (relative to its row's norm)
+            if stale:  # x = L^-T xt, E x
+                for j in range(n):
+                    x[j] = xt[j]
+                _backward(Lw, n, x)
+                _rows_times(qp, o_E, n, p, x, ev)
+                stale = False
+            evmax = 0.0
+            if rtol != 0.0:
+                for i in range(p):
+                    evmax = max(evmax, abs(ev[i]))
+            tol = 0.5 * (atol + rtol * max(1.0, evmax))
+            best = 0.0
+            for i in range(p):
+                t = max(qp[o_l + i] - ev[i], ev[i] - qp[o_h + i])
+                if t > tol and member[i] == 0:
+                    t /= _row_norm(qp, o_E, n, i, enorm)
+                    if t > best:
+                        best = t
+                        target = i
+            if target < 0:
+                code = 0
+                break
+            lo = qp[o_l + target]
+            et = ev[target]
+            st = 1 if et < lo else -1
+            bt = lo if st > 0 else qp[o_h + target]
+            zt = 0.0
+            for j in range(n):
+                v[j] = qp[o_E + target * n + j]
+            _forward(Lw, n, v)
+        it += 1
+        # The move: the target's multiplier grows (on its side st), S's rows stay at their
+        # bounds: dz_S = -(E_S W^-1 E_S')^-1 E_S W^-1 E_t' st and L' dx = Vt_S' dz_S + v st,
+        # so that E_t dx = st (v'v - r'r) = st d2.
+        d2, vv = _grow(Lm, m, Vt, v, r)
+        for a in range(m):
+            key[a] = r[a]
+        _backward(Lm, m, key)  # key[:m] = (E_S W^-1 E_S')^-1 E_S W^-1 E_t'
+        full = np.inf  # the step to the target's bound
+        if d2 > _DEPENDENT * vv:
+            full = max((bt - et) * st / d2, 0.0)
+        part = np.inf  # the step to the first saturated multiplier reaching 0
+        block = -1
+        for a in range(m):
+            da = -key[a] * st
+            if sign[a] * da < 0.0:
+                t = max(-zS[a] / da, 0.0)
+                if t < part:
+                    part = t
+                    block = a
+        if block < 0 and full == np.inf:
+            break  # nothing moves the target's row to its bound
+        t = min(full, part)
+        moved = True
+        stale = True
+        ts = t * st
+        for a in range(m):
+            zS[a] -= ts * key[a]
+            ka = ts * key[a]
+            for j in range(n):
+                xt[j] -= ka * Vt[a, j]
+        for j in range(n):
+            xt[j] += ts * v[j]
+        zt += ts
+        et += ts * d2
+        if full <= part:  # the target joins S
+            for a in range(m):
+                Lm[m, a] = r[a]
+            Lm[m, m] = np.sqrt(d2)
+            for j in range(n):
+                Vt[m, j] = v[j]
+            rows[m] = target
+            member[target] = 1
+            bound[m] = bt
+            sign[m] = 0 if qp[o_l + target] == qp[o_h + target] else st
+            zS[m] = zt
+            m += 1
+            target = -1
+        else:  # the blocking row leaves S, the move goes on
+            m = _drop(Lm, m, block, Vt, rows, bound, sign, zS, member)
+    if code == 0 and moved:  # the final piece's equilibrium afresh: no drift of the moves
+        _piece(qp, n, p, Lw, Lm, m, Vt, bound, cb, zS, xt, x, ev)
+    for i in range(p):
+        zs[i] = 0.0
+    for a in range(m):
+        zs[rows[a]] = zS[a]
+    if target >= 0:
+        zs[target] = zt
+    return it, code
+
+
 @_njit
 def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma: no cover
     """The ``implicit`` method on each of B packed QPs of n variables and p rows, into
@@ -251,6 +584,8 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     z0 = np.empty(p)
     evs = np.empty(p)
     zs = np.empty(p)
+    fw = np.empty(0)  # the active-set phase's work space, made when a QP first needs it
+    iw = np.empty(0, np.int64)
     for q_index in range(count):
         packed = data[q_index * size : (q_index + 1) * size]  # W[i, j] at i n + j
         c = packed[o_c:o_E]
@@ -342,47 +677,18 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                     break
                 tighten *= 0.1
             if stage == 0:
-                # A trial step: the network's linearly implicit Euler step with an infinite
-                # step (dt = 1/mu, mu = 0) on the start's piece (its saturated rows S:
-                # outside (l, h) at x, or with a multiplier), which lands on that piece's
-                # equilibrium: z_S += (E_S W^-1 E_S')^-1 (bound_S - E_S x). None when there
-                # is no saturated row, more than n, an infinite bound, or a singular
-                # E_S W^-1 E_S'. Kept as one iteration only when the verdict passes.
+                # The active-set phase, from the start: the network's equilibrium found
+                # piece by piece (_active_set); its answer goes through the verdict above.
                 stage = 1
-                idx = np.empty(p, np.int64)  # rows of S
-                m = np.int64(0)  # (typed, not a literal: one compiled _chol)
-                for i in range(p):
-                    if evs[i] <= lo[i] or (z0[i] > 0.0 and evs[i] < ho[i]):
-                        bound = lo[i]
-                    elif evs[i] >= ho[i] or z0[i] < 0.0:
-                        bound = ho[i]
-                    else:
-                        continue
-                    if m == n or not np.isfinite(bound):
-                        m = n + 1
-                        break
-                    idx[m] = i
-                    w[m] = bound - evs[i]  # (evs: E x at the start)
-                    m += 1
-                if 0 < m <= n:
-                    Vt = np.empty((m, n))
-                    Ms = np.empty((m, m))
-                    for a in range(m):
-                        for j in range(n):
-                            Vt[a, j] = E[idx[a] * n + j]
-                        _forward(Lw, n, Vt[a])  # (L^-1 E_S')'
-                        for b in range(a + 1):
-                            t = 0.0
-                            for j in range(n):
-                                t += Vt[a, j] * Vt[b, j]
-                            Ms[a, b] = t
-                    if _chol(Ms, m):
-                        _forward(Ms, m, w)
-                        _backward(Ms, m, w)
-                        for a in range(m):
-                            zs[idx[a]] += w[a]
-                        it = 1
-                        continue
+                cap = min(max_iter, _PHASE_CAP * (p + n))
+                if fw.size == 0:
+                    fw = np.empty(_workspace(n, p)[0])
+                    iw = np.empty(_workspace(n, p)[1], np.int64)
+                it, _ = _active_set(packed, n, p, Lw, z0, evs, zs, atol, rtol, cap, fw, iw)
+                continue
+            if it >= max_iter:
+                row[n + p + 1] = _MAX_ITER
+                break
             if stage != 2:  # (else: on from where the iterations stopped)
                 stage = 2
                 # The iterations, from the start.
@@ -464,7 +770,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                 for i in range(p):
                     l[i] = lo[i] * s[i]
                     h[i] = ho[i] * s[i]
-                    y[i] = z0[i] / s[i]
+                    y[i] = zs[i] / s[i]  # (from where the active-set phase ended)
                 x_free = 0.0  # ||W^-1 c||_W
                 for i in range(n):
                     x_free += cb[i] * cb[i]
@@ -473,7 +779,6 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
 
                 mu = min(max(1.0 / dt0, _MU_MIN), _MU_MAX)  # dt0: the first implicit step, 1/mu
                 last_certificate = False
-                it = 0
             code = _MAX_ITER
             while it < max_iter:
                 _mv(Ct, y, My, w)  # afresh each step (no drift from the line search's updates)

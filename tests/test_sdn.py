@@ -332,16 +332,22 @@ def test_the_result_is_a_result_with_its_info_built_when_read():
 def test_an_answer_that_overflowed_is_never_converged():
     """A warm start so large that ``E x`` overflows: the residual's threshold is infinite and
     the dual residual NaN; the verdict must not read that as within tolerance (a NaN dropped
-    by ``max`` read as 0, and ``inf <= inf`` passed)."""
+    by ``max`` read as 0, and ``inf <= inf`` passed). The start is refused (not returned
+    with 0 iterations); the active-set phase then finds the optimum, ``x = 0``, and that
+    finite answer passes the verdict."""
     from types import SimpleNamespace
 
     qp = QP(W=np.eye(1), c=np.zeros(1), E=np.array([[2.0], [-2.0]]), l=-np.ones(2), h=np.ones(2))
     start = SimpleNamespace(x=np.zeros(1), z=np.array([1e308, 1e308]))
-    result = get_solver("sdn").solve(qp, warm_start=start)
-    assert not result.converged
-    assert result.status != "solved"
-    batch = get_solver("sdn").solve_batch([qp], [start])[0]
-    assert not batch.converged
+    for result in (
+        get_solver("sdn").solve(qp, warm_start=start),
+        get_solver("sdn").solve_batch([qp], [start])[0],
+    ):
+        assert result.iterations >= 1  # the overflowed start was not within tolerance
+        assert result.converged and result.status == "solved"
+        assert np.all(np.isfinite(result.x)) and np.all(np.isfinite(result.z))
+        np.testing.assert_allclose(result.x, [0.0], atol=1e-12)
+        _same_residual(qp, result)
 
 
 def test_iterations_whose_own_test_passes_before_the_verdict_go_on_until_it_does():
