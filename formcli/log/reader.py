@@ -1,0 +1,936 @@
+"""Read a formcli run log (MCAP) back into numpy arrays, and summarize it.
+
+Messages are decoded with the protobuf schemas stored in the file
+(``mcap_protobuf.decoder.DecoderFactory``), never with the writer's classes, so any log that
+Foxglove can read can be read here. A file without a valid footer and summary (a killed run,
+usually still named ``.<name>.partial``) is read linearly as far as it goes; the reader stops
+quietly at the truncated tail and reports ``finished=False``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import stat
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from mcap.decoder import DecoderFactory as McapDecoderFactory
+from mcap.exceptions import EndOfFile
+from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap_protobuf.decoder import DecoderFactory
+
+from formcli.log.topics import (
+    RESULT_METADATA,
+    RUN_METADATA,
+    SCENARIO_ATTACHMENT,
+    SKIPPED,
+    VERSIONS_METADATA,
+    log_epoch_ns,
+    solver_topic,
+    state_topic,
+)
+from formcli.records import RobotInfo, RunInfo, RunSummary, solver_failed
+from formcli.verdict import Tolerance, VerdictTracker
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+MAX_RECORD = 256 << 20
+"""Largest MCAP record read (bytes; formcli's chunks are about 64 KiB): a garbled length
+cannot make the reader load a whole file."""
+
+
+class LogError(ValueError):
+    """The file is not an MCAP file, or not a formcli run log."""
+
+
+@dataclass(frozen=True)
+class RobotLog:
+    """Every logged step of one robot; ``k`` is the number of steps read.
+
+    Attributes
+    ----------
+    info : RobotInfo
+        Static description of the robot.
+    step : np.ndarray
+        Shape (k,), int64, step numbers.
+    time : np.ndarray
+        Shape (k,), simulation time (s).
+    state : np.ndarray
+        Shape (k, 5): x (m), y (m), psi (rad), u (m/s), omega (rad/s).
+    torque : np.ndarray
+        Shape (k, 2): tau_r, tau_l (N·m).
+    reference : np.ndarray
+        Shape (k, 3): reference x (m), y (m), psi (rad).
+    distance, desired_distance, distance_error : np.ndarray
+        Shape (k,), metres; NaN for the root leader.
+    angle_deg, desired_angle_deg, angle_error_deg : np.ndarray
+        Shape (k,), degrees; NaN for the root leader.
+    tracking_error : np.ndarray
+        Shape (k,), metres: distance from the position to the reference position (for a
+        follower its formation position error); NaN in logs written before the field existed.
+    converged : np.ndarray
+        Shape (k,), bool.
+    iterations : np.ndarray
+        Shape (k,), int64.
+    residual : np.ndarray
+        Shape (k,), solver residual.
+    solve_time_ms : np.ndarray
+        Shape (k,), wall-clock solve time (ms).
+    status : list[str]
+        Length k, solver status text.
+    policy : list[str]
+        Length k, failure policy used at each step ("" when none).
+    """
+
+    info: RobotInfo
+    step: np.ndarray
+    time: np.ndarray
+    state: np.ndarray
+    torque: np.ndarray
+    reference: np.ndarray
+    distance: np.ndarray
+    desired_distance: np.ndarray
+    distance_error: np.ndarray
+    angle_deg: np.ndarray
+    desired_angle_deg: np.ndarray
+    angle_error_deg: np.ndarray
+    tracking_error: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+    residual: np.ndarray
+    solve_time_ms: np.ndarray
+    status: list[str]
+    policy: list[str]
+
+    @property
+    def name(self) -> str:
+        """Robot name."""
+        return self.info.name
+
+    @property
+    def role(self) -> str:
+        """``"leader"`` or ``"follower"``."""
+        return self.info.role
+
+    @property
+    def leader(self) -> str | None:
+        """Name of the robot it follows; None for the root leader."""
+        return self.info.leader
+
+
+@dataclass(frozen=True)
+class RunLog:
+    """A run log as read from disk.
+
+    Attributes
+    ----------
+    path : Path
+        The file read.
+    info : RunInfo
+        Run metadata (``scenario_text`` from the ``scenario.yaml`` attachment, "" if absent).
+    result : RunSummary | None
+        How the run ended; None when the file is unfinished.
+    finished : bool
+        True when the file has a valid footer and summary and a ``formcli.result`` record.
+    robots : dict[str, RobotLog]
+        Per-robot arrays, in the order of ``info.robots``.
+    topics : dict[str, str]
+        Topic -> schema name, for every channel in the file.
+    torque_limits : tuple[np.ndarray, np.ndarray] | None
+        ``(min, max)`` wheel torque limits (N·m, shape (2,): right, left; ``-inf``/``inf``
+        when unbounded) from the ``formcli.run`` metadata; None when the log does not say.
+    problems : tuple of str
+        What could not be read (corrupt messages or parts, foreign schemas, odd metadata).
+    log_epoch_ns : int
+        The log's epoch (ns since 1970-01-01 UTC): log time = epoch + scenario time; 0 for
+        logs written before the epoch existed. The arrays hold scenario time.
+    """
+
+    path: Path
+    info: RunInfo
+    result: RunSummary | None
+    finished: bool
+    robots: dict[str, RobotLog]
+    topics: dict[str, str]
+    torque_limits: tuple[np.ndarray, np.ndarray] | None = None
+    problems: tuple[str, ...] = ()
+    log_epoch_ns: int = 0
+
+    @property
+    def steps(self) -> int:
+        """Number of control steps read (steps complete for every robot)."""
+        return next((len(r.time) for r in self.robots.values()), 0)
+
+
+@dataclass
+class _Collected:
+    """What a scan of a file found besides the messages."""
+
+    metadata: dict[str, dict[str, str]]
+    attachments: dict[str, bytes]
+    topics: dict[str, str]
+    complete: bool = False  # the footer was read: the file was closed by its writer
+    problems: list[str] = field(default_factory=list)
+
+
+_STATE_FIELDS = (
+    "step time x y psi u omega tau_r tau_l ref_x ref_y ref_psi distance desired_distance "
+    "distance_error angle_deg desired_angle_deg angle_error_deg"
+).split()
+_SOLVER_FIELDS = ("step", "status", "converged", "iterations", "residual", "solve_time_ms")
+_STRING_FIELDS = {"status", "policy"}
+
+
+def _is_numeric(topic: str, schema_name: str) -> bool:
+    """Whether a channel carries the per-robot records the reader turns into arrays."""
+    return (topic.endswith("/state") and schema_name == "formcli.RobotStep") or (
+        topic.endswith("/solver") and schema_name == "formcli.SolverStep"
+    )
+
+
+def _schema_problem(topic: str, message: Any) -> str | None:
+    """Why a decoded record of ``topic`` cannot be used (missing or mistyped fields), or None."""
+    wanted = _STATE_FIELDS if topic.endswith("/state") else _SOLVER_FIELDS
+    fields = message.DESCRIPTOR.fields_by_name
+    missing = [f for f in wanted if f not in fields]
+    if missing:
+        return f"lacks the fields {', '.join(missing)}"
+    for name in wanted:
+        f = fields[name]
+        is_string = f.cpp_type == f.CPPTYPE_STRING
+        if is_string != (name in _STRING_FIELDS) or f.cpp_type == f.CPPTYPE_MESSAGE:
+            return f"has the field {name} of another type"
+        if getattr(f, "is_repeated", False) or getattr(f, "label", 0) == f.LABEL_REPEATED:
+            return f"has the field {name} repeated"
+    return None
+
+
+def _scan(path: Path, on_record: Any, col: _Collected | None = None) -> _Collected:
+    """Read a log linearly, in file order, calling ``on_record(topic, step, message)`` for
+    every readable per-robot record; memory does not grow with the file.
+
+    Metadata, attachments and channels are collected; what cannot be read (a message that
+    does not decode, a channel with another program's schema, a corrupt part of the file)
+    is skipped and said in ``problems``. A truncated tail (a killed run) ends the scan
+    quietly with ``complete`` false.
+
+    Raises
+    ------
+    LogError
+        The file cannot be opened, or it is not an MCAP file.
+    """
+    try:
+        stream = path.open("rb")
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read the log ({exc.strerror or exc})") from None
+    with stream:
+        try:
+            head = stream.read(len(MCAP_MAGIC))
+            size = os.fstat(stream.fileno()).st_size
+        except OSError as exc:
+            raise LogError(f"{path}: cannot read the log ({exc.strerror or exc})") from None
+        if head != MCAP_MAGIC:
+            raise LogError(f"{path} is not an MCAP file")
+        stream.seek(0)
+        col = col if col is not None else _Collected(metadata={}, attachments={}, topics={})
+        _scan_stream(stream, size, on_record, col)
+        return col
+
+
+def _scan_stream(stream: IO[bytes], size: int, on_record: Any, col: _Collected) -> None:
+    factory: McapDecoderFactory = DecoderFactory()
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    decoders: dict[int, Any] = {}
+    checked: set[int] = set()  # channels whose schema was checked on a decoded message
+    undecodable: Counter[str] = Counter()
+    bad_chunks: list[int] = []
+    for record in _records(stream, size, col, bad_chunks):
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            if record.id in channels:
+                continue  # repeated in the summary section
+            channels[record.id] = record
+            schema = schemas.get(record.schema_id)
+            col.topics[record.topic] = schema.name if schema is not None else ""
+        elif isinstance(record, Metadata):
+            col.metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, Attachment):
+            col.attachments[record.name] = record.data
+        elif isinstance(record, Footer):
+            col.complete = True
+        elif isinstance(record, Message):
+            channel = channels.get(record.channel_id)
+            if channel is None or not _is_numeric(channel.topic, col.topics[channel.topic]):
+                continue
+            if channel.id not in decoders:
+                decoders[channel.id] = _decoder(factory, channel, schemas, col.problems)
+            decoder = decoders[channel.id]
+            if decoder is None:
+                continue
+            try:
+                decoded = decoder(record.data)
+                step = int(decoded.step)
+            except Exception:  # a corrupt message: skip it, count it
+                undecodable[channel.topic] += 1
+                continue
+            if channel.id not in checked:
+                problem = _schema_problem(channel.topic, decoded)
+                if problem is not None:
+                    col.problems.append(
+                        f"{channel.topic}: its schema {problem} (another program's log?); its "
+                        "messages are skipped"
+                    )
+                    decoders[channel.id] = None
+                    continue
+                checked.add(channel.id)
+            on_record(channel.topic, step, decoded)
+    for topic, n in sorted(undecodable.items()):
+        col.problems.append(f"{n} message(s) of {topic} could not be decoded and were skipped")
+    if bad_chunks:
+        col.problems.append(
+            f"{len(bad_chunks)} corrupt chunk(s) (the first at about byte {bad_chunks[0]}) could "
+            "not be read; their steps are missing"
+        )
+
+
+def _records(stream: IO[bytes], size: int, col: _Collected, bad_chunks: list[int]) -> Any:
+    """The records of a file in order, those of each chunk in place of the chunk; a corrupt
+    chunk is skipped (its offset put in ``bad_chunks``), a truncated tail ends quietly and
+    garbled framing ends with a problem said in ``col.problems``."""
+    reader = StreamReader(
+        stream,
+        skip_magic=False,
+        emit_chunks=True,
+        validate_crcs=True,
+        record_size_limit=min(max(size, 1 << 20), MAX_RECORD),
+    )
+    records = iter(reader.records)
+    while True:
+        try:
+            record = next(records)
+        except StopIteration:
+            return
+        except EndOfFile:  # a killed run: the tail is cut short
+            return
+        except Exception as exc:  # garbled framing: keep what came before it
+            col.problems.append(
+                f"the file is unreadable from about byte {stream.tell()} of {size} "
+                f"({_short(exc)}); what comes before it is used"
+            )
+            return
+        if not isinstance(record, Chunk):
+            yield record
+            continue
+        try:
+            inner = breakup_chunk(record, validate_crc=True)
+        except Exception:  # bad compression or checksum: skip this chunk only
+            bad_chunks.append(stream.tell())
+            continue
+        yield from inner
+
+
+def _decoder(
+    factory: McapDecoderFactory, channel: Channel, schemas: dict[int, Schema], problems: list
+) -> Any:
+    try:
+        decoder = factory.decoder_for(channel.message_encoding, schemas.get(channel.schema_id))
+    except Exception as exc:  # a schema that does not parse
+        problems.append(f"{channel.topic}: its schema cannot be read ({_short(exc)}); skipped")
+        return None
+    if decoder is None:
+        problems.append(f"{channel.topic}: no decoder for its encoding; skipped")
+    return decoder
+
+
+def _short(exc: BaseException, limit: int = 160) -> str:
+    """``Type: message`` of an exception, cut to ``limit`` characters."""
+    text = f"{type(exc).__name__}: {exc}"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _scenario_text(col: _Collected) -> str:
+    data = col.attachments.get(SCENARIO_ATTACHMENT, b"")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        col.problems.append(
+            f"the {SCENARIO_ATTACHMENT} attachment is not UTF-8 text (byte {exc.start}); "
+            "undecodable bytes are replaced"
+        )
+        return data.decode("utf-8", errors="replace")
+
+
+def _run_info(col: _Collected, path: Path) -> RunInfo:
+    run = col.metadata.get(RUN_METADATA)
+    if run is None:
+        if col.problems:
+            raise LogError(
+                f"{path}: no {RUN_METADATA} metadata could be read; " + "; ".join(col.problems)
+            )
+        raise LogError(f"{path} is an MCAP file but not a formcli run log (no {RUN_METADATA})")
+    try:
+        robots = tuple(
+            RobotInfo(
+                name=str(r["name"]),
+                role=str(r["role"]),
+                leader=None if r["leader"] is None else str(r["leader"]),
+                mass=float(r["mass"]),
+                wheel_radius=float(r["wheel_radius"]),
+                half_axle=float(r["half_axle"]),
+                inertia=float(r["inertia"]),
+            )
+            for r in json.loads(run["robots"])
+        )
+        return RunInfo(
+            scenario_name=run["scenario_name"],
+            scenario_text=_scenario_text(col),
+            scenario_path=run["scenario_path"],
+            solver=run["solver"],
+            solver_options=json.loads(run["solver_options"]),
+            dt=float(run["dt"]),
+            steps=int(run["planned_steps"]),
+            robots=robots,
+            versions=dict(col.metadata.get(VERSIONS_METADATA, {})),
+            tolerance=_tolerance(run),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise LogError(f"{path}: malformed {RUN_METADATA} metadata ({_short(exc)})") from exc
+
+
+def _tolerance(run: dict) -> Tolerance:
+    """The run's formation tolerance; the defaults for logs written before it was recorded."""
+    if "formation_tolerance" not in run:
+        return Tolerance()
+    values = json.loads(run["formation_tolerance"])
+    tolerance = Tolerance(**{k: float(values[k]) for k in asdict(Tolerance())})
+    if not all(math.isfinite(v) and v >= 0 for v in asdict(tolerance).values()):
+        raise ValueError(f"formation_tolerance {values} is not a set of finite values >= 0")
+    return tolerance
+
+
+def _run_summary(col: _Collected, path: Path) -> RunSummary | None:
+    res = col.metadata.get(RESULT_METADATA)
+    if res is None:
+        return None
+    try:
+        extra = json.loads(res["extra"]) if "extra" in res else {}
+        return RunSummary(
+            status=res["status"],
+            steps=int(res["steps"]),
+            message=res.get("message", ""),
+            extra=extra,
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise LogError(f"{path}: malformed {RESULT_METADATA} metadata ({_short(exc)})") from exc
+
+
+def _robot_log(info: RobotInfo, steps: list[int], states: dict, solves: dict) -> RobotLog:
+    st = [states[k] for k in steps]
+    so = [solves[k] for k in steps]
+
+    def col(msgs: list[Any], *fields: str) -> np.ndarray:
+        arr = np.array([[getattr(m, f) for f in fields] for m in msgs], dtype=float)
+        arr = arr.reshape(len(msgs), len(fields))
+        return arr[:, 0] if len(fields) == 1 else arr
+
+    return RobotLog(
+        info=info,
+        step=np.array(steps, dtype=np.int64),
+        time=col(st, "time"),
+        state=col(st, "x", "y", "psi", "u", "omega"),
+        torque=col(st, "tau_r", "tau_l"),
+        reference=col(st, "ref_x", "ref_y", "ref_psi"),
+        distance=col(st, "distance"),
+        desired_distance=col(st, "desired_distance"),
+        distance_error=col(st, "distance_error"),
+        angle_deg=col(st, "angle_deg"),
+        desired_angle_deg=col(st, "desired_angle_deg"),
+        angle_error_deg=col(st, "angle_error_deg"),
+        tracking_error=_tracking_error(st),
+        converged=np.array([bool(m.converged) for m in so], dtype=bool),
+        iterations=np.array([int(m.iterations) for m in so], dtype=np.int64),
+        residual=col(so, "residual"),
+        solve_time_ms=col(so, "solve_time_ms"),
+        status=[str(m.status) for m in so],
+        policy=[str(getattr(m, "policy", "")) for m in so],
+    )
+
+
+def _tracking_error(msgs: list[Any]) -> np.ndarray:
+    if msgs and not any(f.name == "tracking_error" for f in msgs[0].DESCRIPTOR.fields):
+        return np.full(len(msgs), np.nan)
+    return np.array([float(m.tracking_error) for m in msgs], dtype=float)
+
+
+def _torque_limits(col: _Collected) -> tuple[np.ndarray, np.ndarray] | None:
+    text = col.metadata.get(RUN_METADATA, {}).get("torque_limits")
+    if not text:
+        return None
+    try:
+        limits = json.loads(text)
+        if limits is None:
+            return None
+        lo = np.array([-np.inf if v is None else float(v) for v in limits["min"]], dtype=float)
+        hi = np.array([np.inf if v is None else float(v) for v in limits["max"]], dtype=float)
+    except (KeyError, TypeError, ValueError):
+        return None
+    return lo, hi
+
+
+def log_path_problem(path: Path) -> str | None:
+    """Why ``path`` cannot be read as a log (missing, a directory, a FIFO, a name too long
+    ...), as one sentence naming it; None when it is a regular file."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return f"{path}: the file does not exist; check the path"
+    except OSError as exc:
+        return f"{path}: cannot read the log ({exc.strerror or exc})"
+    if stat.S_ISDIR(st.st_mode):
+        return f"{path} is a directory; give an MCAP log written by `formcli run`"
+    if not stat.S_ISREG(st.st_mode):
+        return f"{path} is not a regular file; give an MCAP log written by `formcli run`"
+    return None
+
+
+def _dt_problem(info: RunInfo) -> list[str]:
+    if math.isfinite(info.dt) and info.dt > 0:
+        return []
+    return [f"{RUN_METADATA} metadata: dt {info.dt!r} is not a positive number of seconds"]
+
+
+def read_log(path: str | Path) -> RunLog:
+    """Read a formcli run log.
+
+    Parameters
+    ----------
+    path : str or Path
+        An MCAP file written by :class:`formcli.log.writer.RunLogWriter`, finished or not.
+
+    Returns
+    -------
+    RunLog
+        Metadata, result and per-robot arrays. Only steps logged for every robot (state and
+        solver) are kept, so all arrays have the same length ``k``. What could not be read
+        (corrupt messages or parts of the file, another program's schemas) is skipped and
+        listed in ``problems``.
+
+    Raises
+    ------
+    LogError
+        The file cannot be read, is not an MCAP file, or not a formcli run log.
+    """
+    path = Path(path)
+    messages: dict[str, dict[int, Any]] = {}
+
+    def keep(topic: str, step: int, message: Any) -> None:
+        messages.setdefault(topic, {})[step] = message
+
+    col = _scan(path, keep)
+    info = _run_info(col, path)
+    result = _run_summary(col, path) if col.complete else None
+    finished = result is not None
+
+    names = [r.name for r in info.robots]
+    per_robot = {
+        n: (messages.get(state_topic(n), {}), messages.get(solver_topic(n), {})) for n in names
+    }
+    common: set[int] | None = None
+    for states, solves in per_robot.values():
+        both = set(states) & set(solves)
+        common = both if common is None else common & both
+    steps = sorted(common or ())
+    robots = {r.name: _robot_log(r, steps, *per_robot[r.name]) for r in info.robots}
+    return RunLog(
+        path=path,
+        info=info,
+        result=result,
+        finished=finished,
+        robots=robots,
+        topics=col.topics,
+        torque_limits=_torque_limits(col),
+        problems=tuple(col.problems + _dt_problem(info)),
+        log_epoch_ns=log_epoch_ns(col.metadata.get(RUN_METADATA, {})),
+    )
+
+
+EXACT_VALUES = 1 << 16
+"""Solve times kept exactly per summary; beyond, quantiles come from a histogram."""
+
+QUANTILE_RELATIVE_ERROR = 1e-3
+"""Largest relative error of a solve-time quantile once more than ``EXACT_VALUES`` are seen."""
+
+_GAMMA = (1 + QUANTILE_RELATIVE_ERROR) / (1 - QUANTILE_RELATIVE_ERROR)
+_LOW, _HIGH = 1e-9, 1e9  # histogram range (ms); values outside are clipped to it
+_BINS = int(math.ceil(math.log(_HIGH / _LOW) / math.log(_GAMMA))) + 1
+
+
+class _Quantiles:
+    """Median, 99th percentile and maximum of a stream of non-negative numbers (ms).
+
+    Exact (numpy's median and linear percentile) up to ``EXACT_VALUES`` values; beyond, a
+    histogram of logarithmic bins of relative width ``QUANTILE_RELATIVE_ERROR``, so memory
+    stays bounded however many values come.
+    """
+
+    def __init__(self) -> None:
+        self._parts: list[np.ndarray] = []
+        self._n = 0
+        self._counts: np.ndarray | None = None
+        self._zeros = 0
+        self._nan = False
+        self._min = math.inf
+        self._max = -math.inf
+
+    def add(self, values: np.ndarray) -> None:
+        values = np.asarray(values, dtype=float)
+        if values.size == 0:
+            return
+        self._n += values.size
+        finite = values[~np.isnan(values)]
+        self._nan |= finite.size < values.size
+        if finite.size:
+            self._min = min(self._min, float(finite.min()))
+            self._max = max(self._max, float(finite.max()))
+        if self._counts is None:
+            self._parts.append(values)
+            if self._n > EXACT_VALUES:
+                parts, self._parts = self._parts, []
+                self._counts = np.zeros(_BINS, dtype=np.int64)
+                for part in parts:
+                    self._bin(part)
+        else:
+            self._bin(values)
+
+    def _bin(self, values: np.ndarray) -> None:
+        assert self._counts is not None
+        values = values[~np.isnan(values)]
+        positive = values[values > 0]
+        self._zeros += values.size - positive.size
+        index = np.floor(np.log(np.clip(positive, _LOW, _HIGH) / _LOW) / math.log(_GAMMA))
+        np.add.at(self._counts, np.clip(index.astype(np.int64), 0, _BINS - 1), 1)
+
+    def _at_rank(self, k: int, cumulative: np.ndarray) -> float:
+        if k < self._zeros:
+            return 0.0
+        b = int(np.searchsorted(cumulative, k - self._zeros, side="right"))
+        value = _LOW * _GAMMA**b * (1 + _GAMMA) / 2  # the bin's middle
+        return min(max(value, self._min), self._max)
+
+    def quantile(self, q: float) -> float | None:
+        """The ``q`` quantile (0..1), numpy's linear method; None without values."""
+        if self._n == 0:
+            return None
+        if self._counts is None:
+            values = np.concatenate(self._parts)
+            return float(np.median(values) if q == 0.5 else np.percentile(values, 100 * q))
+        if self._nan:
+            return math.nan
+        cumulative = np.cumsum(self._counts)
+        n = int(cumulative[-1]) + self._zeros
+        pos = (n - 1) * q
+        lo, hi = int(math.floor(pos)), int(math.ceil(pos))
+        a, b = self._at_rank(lo, cumulative), self._at_rank(hi, cumulative)
+        return a + (b - a) * (pos - lo)
+
+    def maximum(self) -> float | None:
+        if self._n == 0:
+            return None
+        if self._counts is None:
+            return float(np.max(np.concatenate(self._parts)))
+        return math.nan if self._nan else self._max
+
+
+class _RobotSummary:
+    """Ranges and final formation errors of one robot, fed in step order."""
+
+    def __init__(self, info: RobotInfo) -> None:
+        self.info = info
+        self.ranges = {key: [math.inf, -math.inf] for key in ("tau_r", "tau_l", "speed", "omega")}
+        self.final = (math.nan, math.nan)  # distance error (m), angle error (deg)
+
+    def add(self, columns: dict[str, np.ndarray], distance_error: float, angle: float) -> None:
+        for key, values in columns.items():
+            finite = values[np.isfinite(values)]
+            if finite.size:
+                r = self.ranges[key]
+                r[0] = min(r[0], float(finite.min()))
+                r[1] = max(r[1], float(finite.max()))
+        self.final = (distance_error, angle)
+
+    def result(self) -> dict:
+        root = self.info.leader is None
+
+        def pair(key: str) -> list[float | None]:
+            lo, hi = self.ranges[key]
+            return [None, None] if lo > hi else [lo, hi]
+
+        def last(value: float) -> float | None:
+            return float(value) if math.isfinite(value) else None
+
+        return {
+            "role": self.info.role,
+            "leader": self.info.leader,
+            "tau_r": pair("tau_r"),
+            "tau_l": pair("tau_l"),
+            "speed": pair("speed"),
+            "omega": pair("omega"),
+            "final_distance_error_m": None if root else last(self.final[0]),
+            "final_angle_error_deg": None if root else last(self.final[1]),
+        }
+
+
+class _Summary:
+    """The summary of a run log, fed per robot with blocks of consecutive steps."""
+
+    def __init__(self, info: RunInfo) -> None:
+        self.info = info
+        self.robots = {r.name: _RobotSummary(r) for r in info.robots}
+        self.steps = 0
+        self.times = _Quantiles()
+        self.iterations: Counter[int] = Counter()
+        self.not_converged = 0
+        self.policy_uses: Counter[str] = Counter()
+        followers = [r.name for r in info.robots if r.leader is not None]
+        self.verdict = VerdictTracker(followers, info.tolerance)
+        self.end_s = 0.0  # time of the last step added (s)
+
+    def add(
+        self,
+        name: str,
+        time: np.ndarray,
+        state: np.ndarray,
+        converged: np.ndarray,
+        iterations: np.ndarray,
+        solve_time_ms: np.ndarray,
+        status: list[str],
+        policy: list[str],
+    ) -> None:
+        """One robot's block of consecutive steps: ``time`` (s) shape (k,), ``state`` shape
+        (k, 6) tau_r, tau_l, u, omega, distance error (m), angle error (deg); the others
+        shape (k,)."""
+        if state.shape[0] == 0:
+            return
+        self.end_s = max(self.end_s, float(time[-1]))
+        for t, d, a in zip(time.tolist(), state[:, 4].tolist(), state[:, 5].tolist(), strict=True):
+            self.verdict.add(t, name, d, a)  # ignores the root leader
+        columns = dict(zip(("tau_r", "tau_l", "speed", "omega"), state.T[:4], strict=True))
+        self.robots[name].add(
+            columns,
+            float(state[-1, 4]),
+            float(state[-1, 5]),
+        )
+        solved = np.array([s != SKIPPED for s in status], dtype=bool)
+        self.times.add(solve_time_ms[solved])
+        values, counts = np.unique(iterations[solved], return_counts=True)
+        self.iterations.update(dict(zip(values.tolist(), counts.tolist(), strict=True)))
+        self.not_converged += sum(
+            solver_failed(bool(c), p)
+            for c, p, s in zip(converged.tolist(), policy, status, strict=True)
+            if s != SKIPPED
+        )
+        used = (p for p, s in zip(policy, status, strict=True) if p and s != SKIPPED)
+        self.policy_uses.update(used)  # older logs gave skipped robots "abort": not counted
+
+    def _iterations_median(self) -> float | None:
+        n = sum(self.iterations.values())
+        if n == 0:
+            return None
+        wanted = ((n - 1) // 2, n // 2)
+        found: list[int] = []
+        seen = 0
+        for value in sorted(self.iterations):
+            count = self.iterations[value]
+            for rank in wanted:
+                if seen <= rank < seen + count:
+                    found.append(value)
+            seen += count
+        return (found[0] + found[1]) / 2
+
+    def result(self, log_result: RunSummary | None, finished: bool, problems: list[str]) -> dict:
+        dt = float(self.info.dt)
+        status = log_result.status if log_result is not None else "unfinished"
+        return {
+            "scenario": self.info.scenario_name,
+            "solver": self.info.solver,
+            "steps": int(self.steps),
+            "dt": dt if math.isfinite(dt) else None,
+            "status": status,
+            "finished": bool(finished),
+            "robots": {name: r.result() for name, r in self.robots.items()},
+            "solver_stats": {
+                "solve_time_ms": {
+                    "median": self.times.quantile(0.5),
+                    "p99": self.times.quantile(0.99),
+                    "max": self.times.maximum(),
+                },
+                "iterations": {
+                    "median": self._iterations_median(),
+                    "max": max(self.iterations) if self.iterations else None,
+                },
+                "not_converged": self.not_converged,
+                "policy_uses": dict(sorted(self.policy_uses.items())),
+            },
+            "message": log_result.message if log_result is not None else "",
+            "formation": self.verdict.verdict(self.end_s, status).to_json(),
+            "problems": list(problems),
+        }
+
+
+def summarize(log: RunLog) -> dict:
+    """Summarize a run log as a JSON-able dict.
+
+    Parameters
+    ----------
+    log : RunLog
+        As returned by :func:`read_log`.
+
+    Returns
+    -------
+    dict
+        Keys ``scenario``, ``solver``, ``steps`` (steps read), ``dt`` (s; None when the log's
+        is not a number), ``status`` (``"completed"``, ``"interrupted"``, ``"aborted"`` or
+        ``"unfinished"``), ``finished``, ``robots`` (per robot: ``role``, ``leader``,
+        ``tau_r``/``tau_l`` [min, max] (N·m), ``speed`` [min, max] (m/s), ``omega`` [min,
+        max] (rad/s), ``final_distance_error_m``, ``final_angle_error_deg``; the final errors
+        are None for the root leader) and ``solver_stats`` pooled over every robot's QP of
+        every step (``solve_time_ms``: ``median``, ``p99``, ``max``; ``iterations``:
+        ``median``, ``max``; ``not_converged``: QPs the run's solver did not solve, those a
+        fallback solved for it included, ``records.solver_failed``; ``policy_uses``: policy
+        -> robot-steps),
+        ``message`` and ``problems`` (what could not be read). Robots a solver did not run
+        for (status ``"skipped"``: after the robot whose failure aborted the run) are left out
+        of ``solver_stats``. Statistics of an empty log are None. Solve-time quantiles are
+        exact up to ``EXACT_VALUES`` QPs, within ``QUANTILE_RELATIVE_ERROR`` beyond.
+        ``formation`` is the formation verdict of the steps read
+        (``FormationVerdict.to_json``: ``reached``, ``tolerance``, per follower
+        ``settled_at_s``, ``max_distance_error_after_m``, ``max_angle_error_after_deg``).
+    """
+    summary = _Summary(log.info)
+    summary.steps = log.steps
+    for name, r in log.robots.items():
+        columns = np.column_stack(
+            [r.torque, r.state[:, 3], r.state[:, 4], r.distance_error, r.angle_error_deg]
+        )
+        summary.add(
+            name, r.time, columns, r.converged, r.iterations, r.solve_time_ms, r.status, r.policy
+        )
+    return summary.result(log.result, log.finished, list(log.problems))
+
+
+_BLOCK = 256
+"""Steps gathered before they are added to a streamed summary."""
+
+_PENDING = 64
+"""Most steps awaiting the records of every robot (a truncated or reordered file)."""
+
+
+class _StepStream:
+    """Group a file's records into complete steps (every robot's state and solver record)
+    and add them to a :class:`_Summary` in blocks; memory is bounded by ``_BLOCK`` steps."""
+
+    def __init__(self) -> None:
+        self.summary: _Summary | None = None
+        self.pending: dict[int, dict[str, Any]] = {}
+        self.last = -1
+        self.block: list[dict[str, Any]] = []
+
+    def record(self, topic: str, step: int, message: Any) -> None:
+        if self.summary is None or step <= self.last or topic not in self.wanted_topics:
+            return  # no run info yet (not a formcli log), or a step already summarised
+        records = self.pending.setdefault(step, {})
+        records[topic] = message
+        if len(records) == self.wanted:
+            del self.pending[step]
+            if all(k < step for k in self.pending):  # steps come in order: older ones are gone
+                self.pending.clear()
+            self.last = step
+            self.block.append(records)
+            if len(self.block) >= _BLOCK:
+                self.flush()
+        elif len(self.pending) > _PENDING:
+            del self.pending[min(self.pending)]
+
+    def start(self, info: RunInfo) -> None:
+        self.summary = _Summary(info)
+        self.topics = [(r.name, state_topic(r.name), solver_topic(r.name)) for r in info.robots]
+        self.wanted_topics = {t for _, st, so in self.topics for t in (st, so)}
+        self.wanted = len(self.wanted_topics)
+
+    def flush(self) -> None:
+        block, self.block = self.block, []
+        if not block or self.summary is None:
+            return
+        self.summary.steps += len(block)
+        for name, st_topic, so_topic in self.topics:
+            st = [records[st_topic] for records in block]
+            so = [records[so_topic] for records in block]
+            state = np.array(
+                [(m.tau_r, m.tau_l, m.u, m.omega, m.distance_error, m.angle_error_deg) for m in st],
+                dtype=float,
+            ).reshape(len(st), 6)
+            self.summary.add(
+                name,
+                np.array([float(m.time) for m in st], dtype=float),
+                state,
+                np.array([bool(m.converged) for m in so], dtype=bool),
+                np.array([int(m.iterations) for m in so], dtype=np.int64),
+                np.array([float(m.solve_time_ms) for m in so], dtype=float),
+                [str(m.status) for m in so],
+                [str(getattr(m, "policy", "")) for m in so],
+            )
+
+
+def summarize_file(path: str | Path) -> dict:
+    """:func:`summarize` of the log at ``path``, read in one pass with bounded memory.
+
+    The same dict as ``summarize(read_log(path))`` (solve-time quantiles as stated there),
+    without holding the log: memory does not grow with the number of steps. Records before
+    the ``formcli.run`` metadata (never in formcli's own logs) are not summarised.
+
+    Raises
+    ------
+    LogError
+        As :func:`read_log`.
+    """
+    path = Path(path)
+    stream = _StepStream()
+    col = _Collected(metadata={}, attachments={}, topics={})
+    tried = False
+
+    def record(topic: str, step: int, message: Any) -> None:
+        nonlocal tried
+        if not tried and RUN_METADATA in col.metadata:
+            tried = True
+            with contextlib.suppress(LogError):  # raised again below, after the scan
+                stream.start(_run_info(col, path))
+        stream.record(topic, step, message)
+
+    _scan(path, record, col)
+    info = _run_info(col, path)
+    if stream.summary is None:
+        stream.start(info)
+    stream.flush()
+    assert stream.summary is not None
+    result = _run_summary(col, path) if col.complete else None
+    return stream.summary.result(result, result is not None, col.problems + _dt_problem(info))
+
+
+__all__ = [
+    "LogError",
+    "RobotLog",
+    "RunLog",
+    "log_path_problem",
+    "read_log",
+    "summarize",
+    "summarize_file",
+]

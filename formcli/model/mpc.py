@@ -1,0 +1,539 @@
+"""The MPC quadratic program for one robot (paper eqs. 8-13 as corrected by docs/DESIGN.md §2).
+
+At step k the controller knows the state ``s(k)`` and the input ``u(k-1)`` applied during the
+previous step, and chooses the increments ``du(k), ..., du(k+Nu-1)`` (the input is held after
+the control horizon). Cost (9)::
+
+    sum_{j=1..N} ||r(k+j) - y(k+j|k)||_Q^2 + sum_{i=0..Nu-1} ||du(k+i|k)||_R^2
+
+The prediction is linearised about a nominal input sequence (successive linearisation):
+
+``linearise="shifted"`` (default)
+    The previous step's optimal increments shifted by one step (real-time iteration). The QP's
+    variable ``v`` is the change of the increments against that nominal ``du0``; the penalty
+    still applies to the whole increment ``du0 + v``.
+``linearise="hold"``
+    ``u(k-1)`` held over the horizon, as the paper writes it (``du0 = 0``).
+
+The nominal trajectory ``s0_j`` is propagated with the nonlinear plant; with
+``A_j = d step/d s`` and ``B = d step/d tau`` at ``s0_j`` the predicted outputs are
+``y_bar = y0 + Phi v``, block (j, i) of ``Phi`` summing ``C A_{j-1} ... A_{t+1} B`` over the
+input steps t at which increment i is applied. The QP, in the solver's form::
+
+    minimise 1/2 v'Wv + c'v  s.t.  l <= E v <= h
+    W = 2 (Phi' Q~ Phi + R~),    c = -2 Phi' Q~ (r_bar - y0) + 2 R~ du0
+
+``E`` stacks the cumulative-input rows (torque limits), the output rows (pose limits) and the
+increment rows (increment limits), two-sided; a group whose limits are all infinite is left
+out, so the network has no neuron that can never act.
+
+Soft output limits (``MPCSettings.slack_penalty`` set): limits on the pose that no input can
+meet make the QP infeasible, and the network then has no equilibrium. With a penalty, every
+output ``j`` with a finite limit gets one slack variable ``s_j`` shared by the whole horizon
+(the largest violation of that output over it), and the QP's variable becomes ``[v, s]``::
+
+    y_min_j - s_j <= y_j(k+i|k) <= y_max_j + s_j   (i = 1..N),   s >= 0
+    cost += rho s's + rho_1 sum(s)     (rho = slack_penalty, rho_1 = slack_linear_penalty)
+
+The quadratic term keeps the QP strictly convex (``W`` gains ``2 rho I``) and the rows can
+always be met, so the network always has its unique equilibrium. ``s_j = 0`` whenever the
+hard limits can be met and ``rho_1`` exceeds the sum of the multipliers of output ``j``'s rows
+in the hard QP (an exact penalty); with ``rho_1 = 0`` an active limit is exceeded by about
+that sum over ``2 rho``, so ``rho`` sets how soft the limit is. The soft
+output rows are one-sided (the lower and upper rows differ in the sign of ``s``) and the
+``s >= 0`` rows come last.
+
+Every QP, of one robot (``predict``) or of a whole formation at one step (``predict_many``),
+is built by the compiled ``rollout.step_qps`` (rollout, cost, torque and increment rows) and,
+when there are output limits, the output rows added here from its ``y0`` and ``Phi``: one
+piece of code, so a robot's QP is the same to the last bit however it is built.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from formcli.model.robot import INPUT_SIZE, OUTPUT_SIZE, RobotParams
+from formcli.model.rollout import step_qps
+from formcli.solvers import QP, Result
+
+#: Largest reference turn rate the speed terms track (rad/s): a sharp corner of a waypoint
+#: path is a step of the heading, not a turn rate to follow.
+OMEGA_REFERENCE_LIMIT = 1.0
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Horizons, weights and limits of one robot's MPC.
+
+    Parameters
+    ----------
+    horizon : int
+        Prediction horizon N (steps).
+    control_horizon : int
+        Control horizon Nu (steps), ``1 <= Nu <= N``.
+    Q : ndarray, shape (3,)
+        Diagonal output weight on ``[x, y, psi]`` errors (1/m², 1/m², 1/rad²).
+    R : ndarray, shape (2,)
+        Diagonal weight on torque increments (1/(N·m)²).
+    tau_min, tau_max : ndarray, shape (2,)
+        Torque limits (N·m), may be infinite.
+    dtau_min, dtau_max : ndarray, shape (2,)
+        Torque increment limits per step (N·m), may be infinite.
+    y_min, y_max : ndarray, shape (3,)
+        Pose limits (m, m, rad), may be infinite.
+    linearise : {"shifted", "hold"}
+        Nominal input sequence for the linearisation.
+    slack_penalty : float or None
+        None: the pose limits are hard. A positive value makes them soft, with this weight
+        on the squared slack (see the module docstring).
+    slack_linear_penalty : float
+        Weight on the sum of the slacks (soft limits only), >= 0.
+    move_starts : tuple of int or None
+        Steps of the horizon at which the Nu moves (increments) take effect, the input held
+        between them (move blocking): ``0 = s_0 < s_1 < ... < s_{Nu-1} < N``. None: steps
+        ``0 .. Nu-1`` (no blocking, the paper's). :func:`spread_starts` spreads them.
+    error_frame : {"world", "slot"}
+        ``world``: ``Q`` weighs the x, y and heading errors. ``slot``: ``Q`` weighs the
+        along-track, cross-track and heading errors in the frame of each reference pose.
+    speed_weights : ndarray, shape (2,)
+        Weights on the speed and turn-rate errors (1/(m/s)², 1/(rad/s)²) at every step of
+        the horizon, against the reference's own (finite differences of its poses).
+    terminal_weights : ndarray, shape (5,)
+        Extra weights on the last predicted state: the pose errors (in ``error_frame``),
+        the speed and the turn-rate errors.
+    sqp_iterations : int
+        QPs per step: after the first, the step's QP is built again about the new plan
+        until its answer changes no torque by more than ``sqp_tolerance`` (N·m).
+    sqp_tolerance : float
+        N·m.
+    """
+
+    horizon: int
+    control_horizon: int
+    Q: np.ndarray
+    R: np.ndarray
+    tau_min: np.ndarray
+    tau_max: np.ndarray
+    dtau_min: np.ndarray
+    dtau_max: np.ndarray
+    y_min: np.ndarray
+    y_max: np.ndarray
+    linearise: str = "shifted"
+    slack_penalty: float | None = None
+    slack_linear_penalty: float = 0.0
+    move_starts: tuple[int, ...] | None = None
+    error_frame: str = "world"
+    speed_weights: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    terminal_weights: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    sqp_iterations: int = 1
+    sqp_tolerance: float = 1e-4
+
+    def __post_init__(self) -> None:
+        # Everything of the QP that depends on the settings alone, built once: the per-step
+        # builder then only fills in vectors (it runs for every robot at every step).
+        N, Nu, m = self.horizon, self.control_horizon, INPUT_SIZE
+        derived = {
+            "r_diag": np.tile(self.R, Nu),
+            "cumulative": np.kron(np.tril(np.ones((Nu, Nu))), np.eye(m)),
+            "tau_rows": bool(np.any(np.isfinite(self.tau_min) | np.isfinite(self.tau_max))),
+            "y_rows": bool(np.any(np.isfinite(self.y_min) | np.isfinite(self.y_max))),
+            "dtau_rows": bool(np.any(np.isfinite(self.dtau_min) | np.isfinite(self.dtau_max))),
+            "tau_bounds": (np.tile(self.tau_min, Nu), np.tile(self.tau_max, Nu)),
+            "y_bounds": (np.tile(self.y_min, N), np.tile(self.y_max, N)),
+            "dtau_bounds": (np.tile(self.dtau_min, Nu), np.tile(self.dtau_max, Nu)),
+        }
+        derived["soft"] = (
+            np.zeros(0, dtype=int)
+            if self.slack_penalty is None
+            else np.flatnonzero(np.isfinite(self.y_min) | np.isfinite(self.y_max))
+        )
+        # Without output rows E does not change between steps; shared by every QP built from
+        # these settings (solvers treat QP arrays as read-only).
+        static = [derived["cumulative"]] if derived["tau_rows"] else []
+        static += [np.eye(Nu * m)] if derived["dtau_rows"] else []
+        derived["static_E"] = np.vstack(static) if static else np.zeros((0, Nu * m))
+        # the torque and increment limits as rollout.step_qps takes them, (4, Nu*m)
+        derived["bounds"] = np.array([*derived["tau_bounds"], *derived["dtau_bounds"]], float)
+        derived["static_E_stacks"] = {}  # R -> static_E stacked R times (predict_many)
+        starts = tuple(range(Nu)) if self.move_starts is None else tuple(self.move_starts)
+        if len(starts) != Nu or starts[0] != 0 or any(np.diff(starts) <= 0):
+            raise ValueError(f"move_starts must be {Nu} increasing steps from 0 (got {starts})")
+        if starts[-1] >= N:
+            raise ValueError(f"move_starts must be below the horizon {N} (got {starts})")
+        derived["starts"] = np.array(starts, dtype=np.int64)
+        derived["shift"] = _shift_ranges(starts)
+        object.__setattr__(self, "_derived", derived)
+
+    @property
+    def shift(self) -> np.ndarray | None:
+        """``derived["shift"]`` with move blocking, None without (``nominal_increments``)."""
+        return None if self.move_starts is None else self._derived["shift"]
+
+    @property
+    def derived(self) -> dict:
+        """Settings-only parts of the QP (weights tiled over the horizons, constant rows)."""
+        return self._derived
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """The QP of one step and what it was built from.
+
+    Attributes
+    ----------
+    qp : QP
+    du0 : ndarray, shape (Nu*2,)
+        Nominal increments the QP's ``v`` is measured against.
+    y0 : ndarray, shape (N*3,)
+        Nominal predicted outputs.
+    Phi : ndarray, shape (N*3, Nu*2)
+        Sensitivity of the predicted outputs to ``v``.
+
+    The QP's variable is ``v`` (Nu*2,), followed by the slacks of soft output limits.
+    """
+
+    qp: QP
+    du0: np.ndarray
+    y0: np.ndarray
+    Phi: np.ndarray
+
+    def increments(self, result: Result) -> np.ndarray:
+        """The change ``v`` of the increments (Nu*2,) in a solver's ``result``."""
+        return result.x[: self.du0.size]
+
+    def slack(self, result: Result) -> np.ndarray:
+        """The slacks of the soft output limits in ``result`` (empty for hard limits)."""
+        return result.x[self.du0.size :]
+
+
+def predict(
+    params: RobotParams,
+    settings: MPCSettings,
+    dt: float,
+    state: np.ndarray,
+    u_prev: np.ndarray,
+    du0: np.ndarray,
+    reference: np.ndarray,
+) -> Prediction:
+    """Build the MPC QP at ``state`` (5,): ``predict_many`` of one robot, its QP checked.
+
+    Parameters
+    ----------
+    params, settings, dt
+        Robot, MPC settings and sample time (s).
+    state : ndarray, shape (5,)
+    u_prev : ndarray, shape (2,)
+        Torques applied during the previous step.
+    du0 : ndarray, shape (Nu*2,)
+        Nominal increments (zeros for ``linearise="hold"``).
+    reference : ndarray, shape (N, 3) or (N + 1, 3)
+        Poses to track at steps k+1 .. k+N, after the pose to be at now when N + 1 rows are
+        given. The speed terms of the formation cost need that pose (the reference's speed
+        over the first step); without it, it is extrapolated back from the first two.
+
+    Raises
+    ------
+    ValueError
+        The QP has entries that are not finite (``QP``'s checks).
+    """
+    reference = np.asarray(reference, dtype=float)
+    references = np.zeros((1, settings.horizon + 1, OUTPUT_SIZE))
+    if len(reference) == settings.horizon + 1:
+        references[0] = reference
+    else:
+        references[0, 1:] = reference
+        if len(reference) > 1:
+            references[0, 0] = 2 * reference[0] - reference[1]
+    (prediction,) = predict_many(
+        np.array([params.constants()]),
+        settings,
+        dt,
+        np.array([state], dtype=float),
+        np.array([u_prev], dtype=float),
+        np.array([du0], dtype=float),
+        references,
+    ).predictions
+    qp = prediction.qp
+    checked = QP(W=qp.W, c=qp.c, E=qp.E, l=qp.l, h=qp.h)
+    return Prediction(checked, prediction.du0, prediction.y0, prediction.Phi)
+
+
+def predict_many(
+    consts: np.ndarray,
+    settings: MPCSettings,
+    dt: float,
+    states: np.ndarray,
+    u_prev: np.ndarray,
+    du0: np.ndarray,
+    references: np.ndarray,
+) -> StepQPs:
+    """The MPC QPs of R robots of one settings at one step, built by one compiled call.
+
+    Every QP, one robot's (``predict``) or a whole formation's (``closed_loop``), is built
+    here, so that both give the same numbers on every CPU.
+
+    Parameters
+    ----------
+    consts : ndarray, shape (R, 4)
+        ``RobotParams.constants()`` of each robot.
+    settings, dt
+        MPC settings and sample time (s).
+    states : ndarray, shape (R, 5)
+    u_prev : ndarray, shape (R, 2)
+        Torques applied during the previous step.
+    du0 : ndarray, shape (R, Nu*2)
+        Nominal increments.
+    references : ndarray, shape (R, N + 1, 3)
+        Row 0 the pose to be at now (only checked to be finite), rows 1..N the poses to
+        track at steps k+1 .. k+N.
+
+    Returns
+    -------
+    StepQPs
+        One prediction per robot, their QPs not checked (``QP.trusted``) but flagged.
+    """
+    d = settings.derived
+    W, c, lower, upper, y0, Phi, finite = step_qps(
+        consts,
+        dt,
+        states,
+        u_prev,
+        du0,
+        references,
+        d["r_diag"],
+        d["bounds"],
+        d["tau_rows"],
+        d["dtau_rows"],
+        d["starts"],
+        settings.error_frame == "slot",
+        settings.Q,
+        settings.speed_weights,
+        settings.terminal_weights,
+        OMEGA_REFERENCE_LIMIT,
+    )
+    if not d["y_rows"] and not d["soft"].size:  # E is the same at every step
+        E = d["static_E"]
+        predictions = [
+            Prediction(QP.trusted(W[i], c[i], E, lower[i], upper[i]), du0[i], y0[i], Phi[i])
+            for i in range(len(W))
+        ]
+        stacks = d["static_E_stacks"]
+        if len(W) not in stacks:
+            stacks[len(W)] = np.ascontiguousarray(np.broadcast_to(E, (len(W), *E.shape)))
+        return StepQPs(predictions, finite, (W, c, stacks[len(W)], lower, upper))
+    predictions = []
+    with np.errstate(invalid="ignore"):  # inf - inf of a robot that is not finite
+        for i in range(len(W)):
+            qp = _with_output_rows(settings, W[i], c[i], lower[i], upper[i], y0[i], Phi[i])
+            finite[i] = finite[i] and _valid_rows(qp)
+            predictions.append(Prediction(qp, du0[i], y0[i], Phi[i]))
+    return StepQPs(predictions, finite, None)
+
+
+@dataclass
+class StepQPs:
+    """The QPs of R robots at one step (``predict_many``).
+
+    Attributes
+    ----------
+    predictions : list of Prediction
+        One per robot, in the order of the inputs; their QPs are not checked.
+    finite : ndarray of bool, shape (R,)
+        Whether each robot's state, references and QP are finite (its QP valid): the QP of a
+        robot with False must not be solved.
+    """
+
+    predictions: list[Prediction]
+    finite: np.ndarray
+    _arrays: tuple | None  # W, c, E, l, h already stacked (when E is static)
+
+    def stacked(self, count: int) -> tuple[np.ndarray, ...]:
+        """``(W, c, E, l, h)`` of the first ``count`` QPs stacked along a leading axis
+        (C-contiguous: ``SDNSolver.solve_stacked``'s input)."""
+        if self._arrays is not None:
+            W, c, E, lower, upper = self._arrays
+            if count == len(W):
+                return W, c, E, lower, upper
+            return W[:count], c[:count], E[:count], lower[:count], upper[:count]
+        qps = [p.qp for p in self.predictions[:count]]
+        return tuple(np.stack([getattr(q, f) for q in qps]) for f in ("W", "c", "E", "l", "h"))
+
+
+def _valid_rows(qp: QP) -> bool:
+    """``QP``'s checks of the rows: finite ``E``, no NaN bound, ``l <= h``."""
+    return bool(
+        np.all(np.isfinite(qp.E))
+        and not np.any(np.isnan(qp.l) | np.isnan(qp.h))
+        and np.all(qp.l <= qp.h)
+    )
+
+
+def _with_output_rows(
+    settings: MPCSettings,
+    W: np.ndarray,
+    c: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    y0: np.ndarray,
+    Phi: np.ndarray,
+) -> QP:
+    """The QP of ``step_qps``'s ``W``, ``c`` and torque/increment bounds with the output rows
+    (hard, or soft with their slack variables) added between the torque and increment rows."""
+    nv = c.size
+    d = settings.derived
+    tau_count = nv if d["tau_rows"] else 0
+    rows, lo, hi = [], [], []
+    if d["tau_rows"]:
+        rows.append(d["cumulative"])
+        lo.append(lower[:nv])
+        hi.append(upper[:nv])
+    soft = d["soft"]
+    if soft.size:
+        _soft_output_rows(settings, soft, y0, Phi, rows, lo, hi)
+    else:
+        rows.append(Phi)
+        lo.append(d["y_bounds"][0] - y0)
+        hi.append(d["y_bounds"][1] - y0)
+    if d["dtau_rows"]:
+        rows.append(np.eye(nv))
+        lo.append(lower[tau_count:])
+        hi.append(upper[tau_count:])
+    if soft.size:  # the slack columns: zero on the other rows, then s >= 0
+        ns = soft.size
+        rows = [r if r.shape[1] > nv else np.pad(r, ((0, 0), (0, ns))) for r in rows]
+        rows.append(np.hstack([np.zeros((ns, nv)), np.eye(ns)]))
+        lo.append(np.zeros(ns))
+        hi.append(np.full(ns, np.inf))
+        W = np.block(
+            [
+                [W, np.zeros((nv, ns))],
+                [np.zeros((ns, nv)), 2.0 * float(settings.slack_penalty) * np.eye(ns)],
+            ]
+        )
+        c = np.concatenate([c, np.full(ns, float(settings.slack_linear_penalty))])
+    return QP.trusted(W, c, np.vstack(rows), np.concatenate(lo), np.concatenate(hi))
+
+
+def _soft_output_rows(
+    settings: MPCSettings,
+    soft: np.ndarray,
+    y0: np.ndarray,
+    Phi: np.ndarray,
+    rows: list,
+    lower: list,
+    upper: list,
+) -> None:
+    """Append the one-sided rows ``Phi_j v + s_j >= y_min_j - y0_j`` and
+    ``Phi_j v - s_j <= y_max_j - y0_j`` of every soft output ``j`` over the horizon."""
+    N = settings.horizon
+    for slot, j in enumerate(soft):
+        out = np.arange(N) * OUTPUT_SIZE + j
+        unit = np.zeros((N, soft.size))
+        unit[:, slot] = 1.0
+        if np.isfinite(settings.y_min[j]):
+            rows.append(np.hstack([Phi[out], unit]))
+            lower.append(settings.y_min[j] - y0[out])
+            upper.append(np.full(N, np.inf))
+        if np.isfinite(settings.y_max[j]):
+            rows.append(np.hstack([Phi[out], -unit]))
+            lower.append(np.full(N, -np.inf))
+            upper.append(settings.y_max[j] - y0[out])
+
+
+def spread_starts(horizon: int, moves: int) -> tuple[int, ...]:
+    """``moves`` steps spread over the first half of a ``horizon`` with doubling gaps.
+
+    ``s_i = round(N/2 (2^i - 1) / (2^(Nu-1) - 1))``, each at least one after the one before:
+    short blocks where the plan is applied soon, long ones where it is only a forecast.
+    N = 60, Nu = 6 gives (0, 1, 3, 7, 15, 30).
+    """
+    if moves == 1:
+        return (0,)
+    starts: list[int] = []
+    for i in range(moves):
+        s = round(horizon / 2 * (2**i - 1) / (2 ** (moves - 1) - 1))
+        starts.append(max(s, starts[-1] + 1) if starts else 0)
+    return tuple(min(s, horizon - moves + i) for i, s in enumerate(starts))
+
+
+def _shift_ranges(starts: tuple[int, ...]) -> np.ndarray:
+    """For each move b of the next step, the moves ``(first, last]`` of the last plan whose
+    sum is its nominal increment: the last plan shifted by one step and sampled at the
+    starts, ``U0_b = U_prev(s_b + 1)``. Shape (Nu, 2)."""
+    block = [int(np.searchsorted(starts, s + 1, side="right") - 1) for s in starts]
+    first = [0] + block[:-1]
+    return np.array(list(zip(first, block, strict=True)), dtype=np.int64)
+
+
+def nominal_increments(
+    plans: np.ndarray, linearise: str, shift: np.ndarray | None = None
+) -> np.ndarray:
+    """``du0`` of plans (..., Nu*2): each shifted by one step, or zeros for "hold".
+
+    ``shift`` (``MPCSettings.derived["shift"]``) for move blocking: move b's nominal is the
+    sum of the last plan's moves ``first+1 .. last``; None is the unblocked shift.
+    """
+    shifted = np.zeros_like(plans)
+    if linearise == "hold":
+        return shifted
+    if shift is None:
+        shifted[..., :-INPUT_SIZE] = plans[..., INPUT_SIZE:]
+        return shifted
+    for b, (first, last) in enumerate(shift):
+        for i in range(first + 1, last + 1):
+            shifted[..., 2 * b : 2 * b + 2] += plans[..., 2 * i : 2 * i + 2]
+    return shifted
+
+
+class MPCController:
+    """One robot's receding-horizon controller.
+
+    ``prepare`` builds the step's QP; ``apply`` takes the solver's answer, returns the torques
+    to apply and remembers the plan for the next step's linearisation and warm start.
+    """
+
+    def __init__(
+        self,
+        params: RobotParams,
+        settings: MPCSettings,
+        dt: float,
+        u_initial: np.ndarray | None = None,
+    ) -> None:
+        self.params = params
+        self.settings = settings
+        self.dt = dt
+        self.u_prev = np.zeros(INPUT_SIZE) if u_initial is None else np.asarray(u_initial, float)
+        self.plan = np.zeros(settings.control_horizon * INPUT_SIZE)  # last optimal increments
+        self.last_result: Result | None = None
+
+    def nominal_increments(self) -> np.ndarray:
+        """``du0``, shape (Nu*2,): the last plan shifted by one step, or zeros for "hold"."""
+        return nominal_increments(self.plan, self.settings.linearise, self.settings.shift)
+
+    def prepare(self, state: np.ndarray, reference: np.ndarray) -> Prediction:
+        """The QP at ``state`` (5,) for ``reference`` poses (N, 3) at steps k+1..k+N."""
+        return predict(
+            self.params,
+            self.settings,
+            self.dt,
+            state,
+            self.u_prev,
+            self.nominal_increments(),
+            reference,
+        )
+
+    def apply(self, prediction: Prediction, result: Result) -> np.ndarray:
+        """Torques (2,) for this step from the solver's ``result`` for ``prediction``."""
+        increments = prediction.du0 + prediction.increments(result)
+        self.plan = increments
+        self.u_prev = self.u_prev + increments[:INPUT_SIZE]
+        self.last_result = result
+        return self.u_prev.copy()
+
+    def hold(self) -> np.ndarray:
+        """Keep the previous torques (2,) and drop the plan (used when no answer is applied)."""
+        self.plan = np.zeros_like(self.plan)
+        return self.u_prev.copy()
