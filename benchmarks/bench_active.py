@@ -50,8 +50,8 @@ from formcli.solvers import QP, dual_residual, get_solver, primal_residual  # no
 from machine import cpu, load  # noqa: E402
 from qp_cases import hard_set  # noqa: E402
 
-from formcli.aot import status as aot_status  # noqa: E402
-from formcli.closed_loop import ClosedLoop  # noqa: E402
+from formcli.compiled.aot import status as aot_status  # noqa: E402
+from formcli.loop.closed_loop import ClosedLoop  # noqa: E402
 from formcli.scenario import load_scenario  # noqa: E402
 
 ACCURACY = 1e-6

@@ -34,16 +34,33 @@ Two ways of computing the equilibrium (time in units of ``eps``):
     which always does: globally convergent for every feasible QP. ``mu`` adapts: divided by
     100 after a full implicit step, multiplied by 10 otherwise (clipped to [1e-12, 1]).
 
-    Before the iterations, two cheaper answers are tried, each returned only when the
-    verdict below passes for it: the start itself (the warm start's ``z``, or zero), with 0
-    iterations; then one linearly implicit step with an infinite step size (``mu = 0``) on
-    the start's piece (rows outside ``(l, h)`` at the start's output, or with a nonzero
-    multiplier), which lands on that piece's equilibrium, ``z_S += (E_S W^-1 E_S')^-1
-    (bound_S - E_S v)``, in the original units without the scaling, as 1 iteration. A
-    refused trial step is forgotten (not counted) and the iterations run from the start.
-    Most MPC QPs end there: a warm start whose active set is still right in 0 iterations, a
-    cold start whose active rows are those the free optimum breaks in 1. All of it is one
-    call compiled with numba when it is installed.
+    Before these iterations the start itself is judged: the warm start's ``z`` (or zero),
+    returned with 0 iterations when the verdict below passes for it. Then the **active-set
+    phase** computes the equilibrium piece by piece. Within one activation pattern (the
+    saturated rows ``S`` at their bounds, the others linear) the network is linear and its
+    equilibrium solves one linear system, ``z_S = (E_S W^-1 E_S')^-1 (bound_S + E_S W^-1
+    c)``, ``z_D = 0`` (the linearly implicit step above with ``mu = 0``: it lands on that
+    piece's equilibrium). The phase starts on the start's piece (the rows with a multiplier
+    beyond the threshold, or for a cold start the rows the unconstrained optimum breaks, if
+    at most two; else none), releases every saturated row whose multiplier has the wrong
+    sign and lands on the smaller piece's equilibrium, until every sign is right; then it
+    takes the row outside ``S`` that the output breaks most (relative to its row's norm),
+    moves the multipliers along the piece towards that row's bound (the row's multiplier
+    grows, ``S`` stays at its bounds) and stops at the first change of pattern: the row's
+    bound (the equilibrium of the piece with that row saturated) or a saturated row's
+    multiplier reaching zero (that row is released; the move goes on). Every change of
+    pattern is one iteration. This is the dual active-set method (Goldfarb & Idnani 1983;
+    DAQP's order of rows), here on the network's own pieces: each move keeps the network's
+    multipliers sign-right and does not lower its dual objective (it raises it on every move
+    of nonzero length), so, but for ties, no pattern repeats and it ends at the equilibrium
+    after finitely many changes. The Cholesky factor of ``E_S W^-1
+    E_S'`` is grown by one row when a row is saturated and shrunk by Givens rotations when
+    one is released (no refactoring); a row that depends on the saturated ones is not
+    saturated. Its answer goes through the same verdict. When the phase gives up (at ``4
+    (p + n)`` iterations, or when no multiplier can move a broken row's value: infeasible
+    or degenerate beyond it) or its answer fails the verdict, the accelerated iterations
+    go on from where it ended, within the same ``max_iter``. All of it is one call
+    compiled with numba when it is installed.
 ``method="euler"``
     Plain forward-Euler steps ``z += dt F(z)`` with ``dt = 1 / (1 + lambda_max(M))``, the
     textbook simulation. Slow and, on ill-conditioned QPs, often short of the tolerance within
@@ -64,7 +81,7 @@ residual moves by at most twice that difference, the returned point of iteration
 test passed is held to the threshold plus a **rounding allowance** of ``(2 + rtol)
 ||E v - E x||_inf``: no tighter than the arithmetic can resolve, and at most 1000 times the
 threshold (a QP whose arithmetic cannot resolve that is not solved). ``info`` reports the
-allowance (0.0 for a start or trial step that passed, and on well-conditioned QPs about
+allowance (0.0 for a start or an active-set answer that passed, and on well-conditioned QPs about
 1e-16), and ``info["tolerance"]`` includes it. A returned point that fails even so sends
 the iterations on with their own test ten times tighter, at most twice, within
 ``max_iter``; then the status is ``"stalled"``.
@@ -159,8 +176,9 @@ class SDNSolver(Solver):
     atol, rtol : float
         Absolute and relative tolerance on the equilibrium residual.
     max_iter : int, optional
-        Steps before giving up; 2000 for ``implicit`` (generated QPs of cond(W) up to 1e6,
-        40 variables and 120 rows need up to about 1100; most MPC QPs 0-3), 100000 for
+        Iterations before giving up (changes of pattern of the active-set phase and
+        accelerated steps, together); 2000 for ``implicit`` (generated QPs of cond(W) up
+        to 1e6, 40 variables and 120 rows need up to about 190; MPC QPs 0-40), 100000 for
         ``euler``.
     dt0 : float
         ``implicit`` only: first linearly implicit step size ``1/mu`` (scaled time units).

@@ -555,13 +555,16 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
 
     One function (not a loop calling a compiled solve): numba compiles a compiled callee on
     its own and again inside its caller, which doubled the first-run compile time. Each
-    array is allocated on its own: carving them from one block compiled 1.1 s slower (of
-    about 6) and ran no faster.
+    array of the scaled iterations is allocated on its own: carving them from one block
+    compiled 1.1 s slower (of about 6) and ran no faster; the active-set phase, which runs
+    on most QPs with active rows, carves its 20 from two blocks (allocations were a
+    measurable part of its small solves).
 
     Before anything is scaled, the start itself is judged by the verdict (``x = W^-1 (E' z0
     - c)``): a warm start whose active set is still right is returned after a Cholesky of
-    ``W`` and a few products, with 0 iterations. Then one linearly implicit step with an
-    infinite step size on the start's piece (see below), kept only when the verdict passes.
+    ``W`` and a few products, with 0 iterations. Then the active-set phase
+    (``_active_set``), whose answer goes through the same verdict; the scaled iterations
+    below only when it fails, from where the phase ended.
 
     ``M`` (p x p) is never formed: with ``L L' = W`` and ``Ct = L^-1 E' S`` (n x p),
     ``S M S = Ct' Ct``, so a product with it costs ``2 p n`` and an entry ``n``; the
@@ -575,7 +578,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     o_E = o_c + n
     o_l = o_E + p * n
     o_h = o_l + p
-    # what every QP's start needs, once per call (the trial step and the iterations make
+    # what every QP's start needs, once per call (the active-set phase and the iterations make
     # their own when a QP needs them)
     Lw = np.empty((n, n))
     x = np.empty(n)
@@ -612,10 +615,10 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
             for i in range(n + p + 3, n + p + 7):
                 row[i] = np.nan
             continue
-        # One verdict for every answer: the start, then a trial step, then the iterations,
-        # each tried only when the one before fails it. Each gives the multipliers zs; the
-        # answer is the network's output there, x = W^-1 (E' zs - c). (The verdict and the
-        # trial step are written out here, not called: numba compiles a compiled callee on
+        # One verdict for every answer: the start, then the active-set phase, then the
+        # iterations, each tried only when the one before fails it. Each gives the
+        # multipliers zs; the answer is the network's output there, x = W^-1 (E' zs - c).
+        # (The verdict is written out here, not called: numba compiles a compiled callee on
         # its own and again inside its caller.)
         it = 0
         code = _SOLVED

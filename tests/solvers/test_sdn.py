@@ -407,3 +407,103 @@ def test_ill_conditioned_loop_qps_are_solved_within_their_rounding_allowance(tmp
         assert result.residual <= info["tolerance"]
         allowances.append(info["rounding_allowance"])
     assert 0.0 <= min(allowances) and max(allowances) < 1e-7
+
+
+# ---------------------------------------------------------------- the active-set phase
+
+
+def test_a_pattern_that_flips_releases_one_row_and_saturates_another():
+    """Warm-started from the optimum of ``x1 <= 1`` active, on a QP whose optimum has
+    ``x2 <= 1`` active instead: the start's piece gives row 1 a multiplier of the wrong
+    sign, which is released, and row 2 is saturated; the answer is the optimum."""
+    E = np.eye(2)
+    first = QP(W=np.eye(2), c=[-2.0, 0.0], E=E, l=[-np.inf, -np.inf], h=[1.0, 1.0])
+    flipped = QP(W=np.eye(2), c=[0.5, -2.0], E=E, l=[-np.inf, -np.inf], h=[1.0, 1.0])
+    sdn = get_solver("sdn")
+    start = sdn.solve(first)
+    np.testing.assert_allclose(start.z, [-1.0, 0.0], atol=1e-12)
+    r = sdn.solve(flipped, warm_start=start)
+    assert r.converged and r.status == "solved" and r.iterations >= 2
+    np.testing.assert_allclose(r.x, [-0.5, 1.0], atol=1e-12)
+    np.testing.assert_allclose(r.z, [0.0, -1.0], atol=1e-12)
+    _same_residual(flipped, r)
+
+
+@pytest.mark.parametrize("warm", [False, True])
+def test_duplicate_dependent_and_weakly_active_rows(warm):
+    """Rows the MPC's QPs have: the same row twice (a first cumulative torque row and the
+    first increment row), a multiple of it, and a row at its bound with a zero multiplier
+    (weakly active). The saturated rows' block stays nonsingular (a dependent row is not
+    saturated), and the answer is the optimum, cold and warm from it."""
+    E = np.array([[1.0, 0.0], [1.0, 0.0], [2.0, 0.0], [0.0, 1.0]])
+    qp = QP(W=np.eye(2), c=[-2.0, 0.0], E=E, l=[-np.inf] * 4, h=[1.0, 1.0, 2.0, 0.0])
+    sdn = get_solver("sdn")
+    r = sdn.solve(qp)
+    if warm:
+        r = sdn.solve(qp, warm_start=r)
+        assert r.iterations == 0
+    assert r.converged and r.status == "solved"
+    np.testing.assert_allclose(r.x, [1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(qp.W @ r.x + qp.c, qp.E.T @ r.z, atol=1e-12)  # W x + c = E'z
+    assert np.all(r.z <= 1e-12)  # upper bounds: z <= 0
+    assert r.z[3] == pytest.approx(0.0, abs=1e-12)  # weakly active: no multiplier
+    _same_residual(qp, r)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_ill_conditioned_qps_with_active_rows(seed):
+    """cond(W) = 1e8, 12 variables, 24 rows (2 of them equalities), 11-12 active at the
+    optimum: solved, to the same x as DAQP (to 1e-6 of its scale), with the residual
+    recomputed from the returned point."""
+    rng = np.random.default_rng(100 + seed)
+    qp = random_qp(rng, n=12, p=24, condition=1e8, equality_rows=2)
+    r = get_solver("sdn").solve(qp)
+    assert r.converged and r.status == "solved", (r.status, r.residual, r.iterations)
+    assert r.residual <= r.info["tolerance"]
+    _same_residual(qp, r)
+    ref = get_solver("daqp").solve(qp)
+    assert ref.converged
+    assert np.count_nonzero(np.abs(ref.z) > 1e-9) >= 3  # constraints bind
+    assert _close(r.x, ref.x, rel=1e-6), np.max(np.abs(r.x - ref.x))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_qps_beyond_the_arithmetic_are_reported_as_they_are(seed):
+    """cond(W) = 1e10 with costs of 1e5 (``random_qp``): on two of these four seeds the
+    residual recomputed from the returned point cannot come below the threshold (1e-6 and
+    1e-5 against 1e-8; the kernel before the active-set phase stopped there too). Whatever
+    the outcome, it is told as it is: ``solved`` only within the tolerance, else the
+    iteration limit with the residual above it."""
+    rng = np.random.default_rng(100 + seed)
+    qp = random_qp(rng, n=12, p=24, condition=1e10, equality_rows=2)
+    r = get_solver("sdn").solve(qp)
+    _same_residual(qp, r)
+    if r.converged:
+        assert r.status == "solved" and r.residual <= r.info["tolerance"]
+    else:
+        assert r.status in ("max_iter", "stalled") and r.residual > r.info["tolerance"]
+
+
+def test_max_iter_inside_the_active_set_phase_is_reported_not_converged():
+    """A generated QP that needs many changes of the pattern, given 3 iterations: the phase
+    stops there and the answer is reported as not converged, with its residual."""
+    name, qp = next((name, qp) for name, qp in HARD if get_solver("sdn").solve(qp).iterations > 10)
+    r = get_solver("sdn", max_iter=3).solve(qp)
+    assert not r.converged and r.status == "max_iter" and r.iterations == 3
+    assert r.residual > r.info["tolerance"]
+    _same_residual(qp, r)
+
+
+def test_every_iteration_limit_gives_the_optimum_or_says_it_did_not():
+    """From 1 to 40 iterations on a hard QP: never a half-converged answer called solved."""
+    _, qp = HARD[5]
+    ref = get_solver("daqp").solve(qp)
+    for limit in range(1, 41):
+        r = get_solver("sdn", max_iter=limit).solve(qp)
+        _same_residual(qp, r)
+        if r.converged:
+            assert r.residual <= r.info["tolerance"] and r.iterations <= limit
+            assert _close(r.x, ref.x, rel=1e-5)
+        else:
+            assert r.status == "max_iter" and r.iterations == limit
+            assert r.residual > r.info["tolerance"]
