@@ -319,10 +319,11 @@ def _workspace(n, p):  # pragma: no cover - compiled
 @_inner
 def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: no cover
     """The network's equilibrium found piece by piece (``solvers.sdn``, "the active-set
-    phase"): ``zs`` (p) gets the multipliers it ends at; returns ``(iterations, code)``,
-    code 0 when its own test finds no bound broken by more than half the threshold, 1 when
-    it gave up (``cap`` iterations, or a row it must saturate depends on the saturated ones
-    and no multiplier can be released: infeasible, or degenerate beyond this phase).
+    phase"): ``zs`` (p) gets the multipliers it ends at; returns ``(iterations, final)``,
+    ``final`` the number of saturated rows for ``_refresh`` when its own test found no
+    bound broken by more than half the threshold after moves, else -1 (also when it gave
+    up: ``cap`` iterations, or a row it must saturate depends on the saturated ones and no
+    multiplier can be released: infeasible, or degenerate beyond this phase).
 
     ``Lw``: the Cholesky factor of ``W``; ``ev0``: ``E x`` at the start ``z0``; ``fw``,
     ``iw``: float and int work space of ``_workspace(n, p)`` entries. Each
@@ -525,15 +526,44 @@ def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: 
             target = -1
         else:  # the blocking row leaves S, the move goes on
             m = _drop(Lm, m, block, Vt, rows, bound, sign, zS, member)
-    if code == 0 and moved:  # the final piece's equilibrium afresh: no drift of the moves
-        _piece(qp, n, p, Lw, Lm, m, Vt, bound, cb, zS, xt, x, ev)
     for i in range(p):
         zs[i] = 0.0
     for a in range(m):
         zs[rows[a]] = zS[a]
     if target >= 0:
         zs[target] = zt
-    return it, code
+    # (the moves' multipliers: the final piece is solved afresh by _refresh only when they
+    # fail the verdict, which on ill-conditioned QPs their accumulated rounding can)
+    return it, m if code == 0 and moved else -1
+
+
+@_inner
+def _refresh(qp, n, p, Lw, m, fw, iw, zs):  # pragma: no cover - compiled
+    """``zs`` (p): the equilibrium of the final piece of ``_active_set`` (its ``m``
+    saturated rows, left in the work space ``fw``, ``iw``) solved afresh."""
+    n1 = n + 1
+    at = n1 * n1 + n1 * n
+    x = fw[at + 3 * n1 + 2 * n : at + 3 * n1 + 3 * n]
+    _piece(
+        qp,
+        n,
+        p,
+        Lw,
+        fw[: n1 * n1].reshape((n1, n1)),
+        m,
+        fw[n1 * n1 : at].reshape((n1, n)),
+        fw[at : at + n1],
+        fw[at + 3 * n1 + n : at + 3 * n1 + 2 * n],
+        fw[at + n1 : at + 2 * n1],
+        fw[at + 3 * n1 + 3 * n : at + 3 * n1 + 4 * n],
+        x,
+        fw[at + 3 * n1 + 4 * n + p : at + 3 * n1 + 4 * n + 2 * p],
+    )
+    zS = fw[at + n1 : at + 2 * n1]
+    for i in range(p):
+        zs[i] = 0.0
+    for a in range(m):
+        zs[iw[a]] = zS[a]
 
 
 @_njit
@@ -625,6 +655,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
         for i in range(p):
             zs[i] = z0[i]
         stage = 0
+        final = -1  # the active-set phase's saturated rows, when its answer may be refreshed
         tighten = 1.0  # of the iterations' own test (see below)
         My = q = s = zs  # (the iterations' own arrays, made in their set-up: read only after it)
         while True:
@@ -687,7 +718,11 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                 if fw.size == 0:
                     fw = np.empty(_workspace(n, p)[0])
                     iw = np.empty(_workspace(n, p)[1], np.int64)
-                it, _ = _active_set(packed, n, p, Lw, z0, evs, zs, atol, rtol, cap, fw, iw)
+                it, final = _active_set(packed, n, p, Lw, z0, evs, zs, atol, rtol, cap, fw, iw)
+                continue
+            if stage == 1 and final >= 0:  # its final piece solved afresh, the same iteration
+                _refresh(packed, n, p, Lw, final, fw, iw, zs)
+                final = -1
                 continue
             if it >= max_iter:
                 row[n + p + 1] = _MAX_ITER
