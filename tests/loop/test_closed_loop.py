@@ -174,12 +174,14 @@ def test_sqp_iterations_end_at_a_plan_the_qp_no_longer_changes():
 
 @pytest.mark.parametrize(("solver", "suggested"), [("osqp", "sdn"), ("sdn", "osqp")])
 def test_an_abort_never_suggests_the_failing_solver_as_its_fallback(solver, suggested):
-    # one iteration: OSQP answers solved_inaccurate, the SDN max_iter, at an early step
+    # one iteration: OSQP answers solved_inaccurate, the SDN max_iter, at an early step (the
+    # SDN's plain Euler steps: its default method solves each QP of this run in one)
+    options = {"max_iter": 1} if solver == "osqp" else {"method": "euler", "max_iter": 1}
     data = {
         "robots": [{"name": "solo", "initial_state": {"speed": 0.5}}],
         "leader_reference": {"type": "line", "speed": 1.0},
         "simulation": {"dt": 0.05, "duration": 1.0},
-        "solver": {"name": solver, "options": {"max_iter": 1}},
+        "solver": {"name": solver, "options": options},
     }
     loop = ClosedLoop(Scenario.model_validate(data))
     with pytest.raises(SolverFailed) as info:
