@@ -43,6 +43,7 @@ closed loop.
    simulated seconds per wall second and wall time per robot-step.
 
 Goals are ratios (they hold on any machine); the machine is printed with the figures.
+QPs whose constraints bind, per bin of active rows: ``benchmarks/bench_active.py``.
 """
 
 from __future__ import annotations
