@@ -100,3 +100,12 @@ def _width(console: Console, key: Column, groups: Sequence[Group]) -> int:
     # measured without the console's limit: Measurement.get clamps to the options' width
     options = console.options.update_width(1_000_000)
     return Measurement.get(console, options, table).maximum
+
+
+def fixed(value: float, digits: int, sign: bool = False) -> str:
+    """``value`` with ``digits`` decimals, never ``-0.0000`` (a value that rounds to zero is
+    ``0.0000``, or ``+0.0000`` with ``sign``)."""
+    text = f"{value:+.{digits}f}" if sign else f"{value:.{digits}f}"
+    if float(text) == 0.0:
+        text = f"{0.0:+.{digits}f}" if sign else f"{0.0:.{digits}f}"
+    return text
