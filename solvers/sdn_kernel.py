@@ -233,6 +233,23 @@ def _grow(Lm, m, Vt, v, r):  # pragma: no cover - compiled
 
 
 @_inner
+def _join(Lm, m, Vt, v, r, d2, rows, member, bound, sign, i, lo, ho, side):  # pragma: no cover
+    """Saturate row ``i`` at its lower (``side`` +1) or upper (-1) bound ``lo`` / ``ho``
+    as member ``m`` of the saturated set: the factor ``Lm`` of ``E_S W^-1 E_S'`` gains the
+    row ``[r, sqrt(d2)]`` (``_grow``), ``Vt`` the row ``v = L^-1 E_i'``. Returns ``m + 1``."""
+    for a in range(m):
+        Lm[m, a] = r[a]
+    Lm[m, m] = np.sqrt(d2)
+    for j in range(v.size):
+        Vt[m, j] = v[j]
+    rows[m] = i
+    member[i] = 1
+    bound[m] = lo if side > 0 else ho
+    sign[m] = 0 if lo == ho else side
+    return m + 1
+
+
+@_inner
 def _drop(Lm, m, k, Vt, rows, bound, sign, zS, member):  # pragma: no cover - compiled
     """Release member ``k`` of the ``m`` saturated rows: its row of the factor ``Lm`` of
     ``E_S W^-1 E_S'`` goes, and Givens rotations of the columns restore the lower-triangular
@@ -411,16 +428,7 @@ def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: 
         d2, vv = _grow(Lm, m, Vt, v, r)
         if not d2 > _DEPENDENT * vv:
             continue  # (depends on the rows before it: its bound follows from theirs, or not)
-        for a in range(m):
-            Lm[m, a] = r[a]
-        Lm[m, m] = np.sqrt(d2)
-        for j in range(n):
-            Vt[m, j] = v[j]
-        rows[m] = i
-        member[i] = 1
-        bound[m] = lo if s > 0 else ho
-        sign[m] = 0 if lo == ho else s
-        m += 1
+        m = _join(Lm, m, Vt, v, r, d2, rows, member, bound, sign, i, lo, ho, s)
     it = 0
     while it < cap:  # the start's piece, and smaller ones until every sign is right
         it += 1
@@ -512,17 +520,10 @@ def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: 
         zt += ts
         et += ts * d2
         if full <= part:  # the target joins S
-            for a in range(m):
-                Lm[m, a] = r[a]
-            Lm[m, m] = np.sqrt(d2)
-            for j in range(n):
-                Vt[m, j] = v[j]
-            rows[m] = target
-            member[target] = 1
-            bound[m] = bt
-            sign[m] = 0 if qp[o_l + target] == qp[o_h + target] else st
             zS[m] = zt
-            m += 1
+            lo = qp[o_l + target]
+            ho = qp[o_h + target]
+            m = _join(Lm, m, Vt, v, r, d2, rows, member, bound, sign, target, lo, ho, st)
             target = -1
         else:  # the blocking row leaves S, the move goes on
             m = _drop(Lm, m, block, Vt, rows, bound, sign, zS, member)
