@@ -591,7 +591,9 @@ _ACCURACY = (
 )
 
 
-def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -> Path:
+def plot(
+    results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path, force: bool = False
+) -> Path:
     """Write the PNG: solve-time distributions (left) and accuracy per solver (right, one
     panel per quantity, each with its unit; a value of exactly 0 is written as "0").
 
@@ -602,10 +604,15 @@ def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -
     times_ms : dict
         Solver name -> solve times (ms), shape (qps,).
     path : Path
-        PNG to write (its directory is created).
+        PNG to write (its directory must exist), under the rules of every output
+        (:class:`formcli.log_files.OutputFile`: never through a link, partial file, lock).
+    force : bool
+        Replace an existing file at ``path``.
     """
     from matplotlib.figure import Figure  # Agg canvas, no pyplot state; imported when asked
     from matplotlib.ticker import FuncFormatter
+
+    from .log_files import OutputFile
 
     names = list(results["solvers"])
     fig = Figure(figsize=(11, 5.6), layout="constrained")
@@ -645,8 +652,8 @@ def plot(results: dict[str, Any], times_ms: dict[str, np.ndarray], path: Path) -
         f"{results['scenario']}: the same QPs solved by each solver; accuracy against "
         f"{results['reference']}",
     )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    with OutputFile(path, force, "--out-dir", "figure") as file:
+        fig.savefig(file.file, format="png", dpi=110)
     return path
 
 

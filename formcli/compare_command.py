@@ -3,6 +3,7 @@ checks before anything runs, the output); the comparison itself, numpy, the loop
 matplotlib are imported when the command runs, so that ``formcli --help`` loads none of them."""
 
 import math
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -11,7 +12,6 @@ import typer
 from . import errors
 from .console import fail, progress_bar, warn
 from .errors import SolverSetupError, UserError
-from .outputs import require_parent
 
 if TYPE_CHECKING:
     from .scenario import Scenario
@@ -47,7 +47,7 @@ def compare_command(
     from .console import err_console
     from .kernels import KernelWarmup
     from .log_epoch import run_epoch_ns
-    from .log_files import OutputPathError, check_output
+    from .log_files import OutputPathError, check_output, output_dir
     from .log_writer import LOG_WRITE_FAILED, LogWriteError
     from .scenario import read_scenario
     from .solvers.registry import ignored_plugins
@@ -72,19 +72,19 @@ def compare_command(
             compile_kernel()  # (else at its first solve: untimed, but without the notice)
     logs = None
     if out_dir is not None:
-        if out_dir.exists() and not out_dir.is_dir():
-            raise fail(f"--out-dir {out_dir} is a file; give a directory")
-        if not out_dir.exists():
-            require_parent("--out-dir", out_dir)
         logs = {name: out_dir / f"{scenario_path.stem}-{name}.mcap" for name in names}
-        existing = [str(p) for p in [*logs.values(), _png_path(out_dir, scenario_path)]]
-        existing = [p for p in existing if Path(p).exists()]
+        png = _png_path(out_dir, scenario_path)
+        existing = [str(p) for p in [*logs.values(), png] if os.path.lexists(p)]
         if existing and not force:
             raise fail(f"--out-dir: {', '.join(existing)} exist; pass --force to overwrite")
-        try:  # the rules of `run --out` for each log: partial files, links, locks, names
+        try:  # the rules of every output (formcli.log_files): partial files, links, locks
+            if os.path.lexists(out_dir):
+                output_dir(out_dir, "--out-dir", "logs and the figure")
             for path in logs.values():
                 check_output(path, force, "--out-dir")
+            check_output(png, force, "--out-dir", "figure")
             run_epoch_ns()  # FORMCLI_EPOCH, checked before anything runs
+            output_dir(out_dir, "--out-dir", "logs and the figure")
         except (OutputPathError, UserError) as exc:
             raise fail(str(exc)) from None
     with progress_bar() as progress:
@@ -109,7 +109,10 @@ def compare_command(
         except SolverSetupError as exc:  # e.g. the scenario's fallback solver cannot be made
             raise fail(str(file.error(exc.loc, exc.message)) if exc.loc else exc.message) from None
     if out_dir is not None:
-        results["plot"] = str(plot(results, times_ms, _png_path(out_dir, scenario_path)))
+        try:
+            results["plot"] = str(plot(results, times_ms, _png_path(out_dir, scenario_path), force))
+        except OutputPathError as exc:  # (made meanwhile) the logs are written: say so
+            raise fail(f"{exc}; the logs are in {out_dir}") from None
     if as_json:
         import json
 

@@ -26,6 +26,7 @@ overwritten; other files there are left alone.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -81,6 +82,7 @@ def plot_log(
     log_path: str | Path,
     out_dir: str | Path | None = None,
     on_problem: Callable[[str], None] | None = None,
+    force: bool = False,
 ) -> list[Path]:
     """Draw every figure of :data:`FIGURES` from a run log.
 
@@ -89,10 +91,14 @@ def plot_log(
     log_path : str or Path
         MCAP log written by ``formcli run`` (an unfinished log is plotted as far as it goes).
     out_dir : str or Path, optional
-        Directory for the PNG files (created if missing); default ``<log stem>-plots/`` beside
-        the log. Files of the same names are overwritten.
+        Directory for the PNG files (created if missing, its parent must exist; never a
+        link); default ``<log stem>-plots/`` beside the log.
     on_problem : callable, optional
         Called with each sentence on what of the log could not be read (``RunLog.problems``).
+    force : bool
+        Replace figures of the same names. Each figure is written as a run log is
+        (:mod:`formcli.log_files`): never through a link, to ``.NAME.partial`` first, locked,
+        then renamed; without ``force`` an existing figure is refused before any is drawn.
 
     Returns
     -------
@@ -103,7 +109,11 @@ def plot_log(
     ------
     LogError
         The file is not a formcli run log, or it has no complete step.
+    formcli.log_files.OutputPathError
+        The directory or a figure's name cannot be written (a link, exists without
+        ``force``, another formcli process writing it); nothing was written.
     """
+    from .log_files import OutputFile, check_output, output_dir
     from .log_reader import LogError, read_log  # (mcap, protobuf: only when plotting)
 
     log_path = Path(log_path)
@@ -115,7 +125,11 @@ def plot_log(
         if on_problem is not None:
             on_problem(f"{log_path}: {problem}")
     out = default_out_dir(log_path) if out_dir is None else Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if os.path.lexists(out):
+        output_dir(out)
+        for name in FIGURES:  # every figure's name before any is drawn
+            check_output(out / name, force, "--out", "figure")
+    output_dir(out)
     drawers = (
         _trajectories,
         lambda fig, log: _signal(
@@ -147,7 +161,8 @@ def plot_log(
         draw(fig, log)
         fig.suptitle(f"{title} ({log.info.scenario_name}, {log.info.solver})")
         path = out / name
-        fig.savefig(path)
+        with OutputFile(path, force, "--out", "figure") as file:
+            fig.savefig(file.file, format="png")
         written.append(path)
     return written
 
@@ -456,8 +471,10 @@ def plot_command(
             show_default="LOG-STEM-plots/ beside LOG",
         ),
     ] = None,
+    force: bool = False,
 ) -> None:
     """Draw the paper's figures (Figs. 2-6), formation errors and solver stats from a log."""
+    from .log_files import OutputPathError
     from .log_reader import LogError, log_path_problem
 
     problem = log_path_problem(log)
@@ -472,8 +489,10 @@ def plot_command(
     except OSError as exc:
         raise fail(f"--out {target}: cannot use it for the figures ({exc.strerror})") from None
     try:
-        written = plot_log(log, target, on_problem=warn)
+        written = plot_log(log, target, on_problem=warn, force=force)
     except LogError as exc:  # its message names the file
+        raise fail(str(exc)) from None
+    except OutputPathError as exc:
         raise fail(str(exc)) from None
     except OSError as exc:
         raise fail(f"--out {target}: cannot write the figures ({exc})") from None

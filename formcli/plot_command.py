@@ -36,6 +36,9 @@ def plot_command(
             show_default="formation_reached, the region of attraction",
         ),
     ] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace figures of the same names in the directory.")
+    ] = False,
 ) -> None:
     """Draw a run log's figures (the paper's Figs. 2-6, formation errors, solver stats), or a
     sweep's: a map over two grid parameters, a line with quantile bands over one, histograms
@@ -55,8 +58,9 @@ def plot_command(
             raise fail("--metric applies to sweep directories; a log's figures are fixed")
         from . import plot  # (numpy, matplotlib: when a log is plotted)
 
-        plot.plot_command(path, out)
+        plot.plot_command(path, out, force)
         return
+    from .log_files import OutputPathError
     from .sweep.plot import DEFAULT_METRIC, SweepPlotError, plot_sweep
 
     if out is not None and out.exists() and not out.is_dir():
@@ -64,8 +68,8 @@ def plot_command(
     if out is not None and not out.exists():
         require_parent("--out", out)
     try:
-        written = plot_sweep(path, out, metric or DEFAULT_METRIC)
-    except SweepPlotError as exc:
+        written = plot_sweep(path, out, metric or DEFAULT_METRIC, force)
+    except (SweepPlotError, OutputPathError) as exc:
         raise fail(str(exc)) from None
     except OSError as exc:
         raise fail(f"cannot draw the sweep {path} ({exc})") from None

@@ -365,3 +365,106 @@ def test_the_api_follows_the_rules_of_run(tmp_path: Path) -> None:
         "link.mcap",
         "precious.txt",
     ]
+
+
+# -- every writer: plot, compare's figure, sweeps (issue 24, "Writers other than the log") ---
+
+
+def _victims(tmp_path: Path) -> tuple[Path, Path]:
+    """A file outside the output directory, and where a dangling link would create one."""
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    precious = outside / "precious.png"
+    precious.write_bytes(b"precious")
+    return precious, outside / "created.png"
+
+
+def _assert_victims_untouched(precious: Path, created: Path) -> None:
+    assert precious.read_bytes() == b"precious"
+    assert not created.exists()
+    assert sorted(p.name for p in precious.parent.iterdir()) == ["precious.png"]
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_plot_never_writes_through_a_figure_link(tmp_path: Path, force: bool) -> None:
+    """``plot LOG --out DIR`` with ``DIR/fig2_trajectories.png`` a link (to a file outside
+    DIR, or dangling): exit 2 naming the link, nothing written, the link's target untouched."""
+    from formcli.plot import FIGURES
+
+    log = _write(tmp_path / "r.mcap", 5)
+    precious, created = _victims(tmp_path)
+    for name, target in (("link", precious), ("dangling", created)):
+        out = tmp_path / f"figs-{name}-{force}"
+        out.mkdir()
+        (out / FIGURES[0]).symlink_to(target)
+        result = invoke("plot", log, "--out", out, *(["--force"] if force else []))
+        assert_user_error(result, "symbolic link", FIGURES[0])
+        assert sorted(p.name for p in out.iterdir()) == [FIGURES[0]]  # no figure drawn
+        _assert_victims_untouched(precious, created)
+
+
+def test_plot_replaces_figures_only_with_force_and_never_one_being_written(
+    tmp_path: Path,
+) -> None:
+    """The rules of ``run --out`` for each figure: an existing one needs ``--force``, one
+    that another formcli process is writing (its ``.NAME.partial`` locked) is refused either
+    way, and an output directory that is a link is refused."""
+    from formcli.plot import FIGURES
+
+    log = _write(tmp_path / "r.mcap", 5)
+    out = tmp_path / "figs"
+    assert invoke("plot", log, "--out", out).exit_code == 0
+    drawn = {name: (out / name).read_bytes() for name in FIGURES}
+    assert_user_error(invoke("plot", log, "--out", out), "exists", "--force")
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    for folder in (out, fresh):
+        fd, partial = create_partial(folder / FIGURES[3], force=False)
+        try:
+            for extra in ((), ("--force",)) if folder == fresh else (("--force",),):
+                result = invoke("plot", log, "--out", folder, *extra)
+                assert_user_error(result, "another formcli run is writing this figure")
+        finally:
+            os.close(fd)
+            partial.unlink()
+    assert {name: (out / name).read_bytes() for name in FIGURES} == drawn
+    assert list(fresh.iterdir()) == []
+    assert invoke("plot", log, "--out", out, "--force").exit_code == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(FIGURES)
+    linked = tmp_path / "linked-figs"
+    linked.symlink_to(out)
+    assert_user_error(invoke("plot", log, "--out", linked, "--force"), "symbolic link")
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_compare_never_writes_its_figure_through_a_link(tmp_path: Path, force: bool) -> None:
+    """``compare --out-dir DIR`` with ``DIR/paper-compare.png`` a link or a dangling link:
+    exit 2 before anything runs, with or without ``--force``."""
+    precious, created = _victims(tmp_path)
+    for name, target in (("link", precious), ("dangling", created)):
+        out = tmp_path / f"out-{name}"
+        out.mkdir()
+        (out / "paper-compare.png").symlink_to(target)
+        args = ("compare", PAPER, "--solvers", "sdn", "--steps", "2", "--out-dir", out)
+        result = invoke(*args, *(["--force"] if force else []))
+        if force:
+            assert_user_error(result, "symbolic link", "paper-compare.png")
+        else:
+            assert_user_error(result, "paper-compare.png")
+        assert sorted(p.name for p in out.iterdir()) == ["paper-compare.png"]
+        _assert_victims_untouched(precious, created)
+
+
+def test_compare_refuses_a_figure_being_written(tmp_path: Path) -> None:
+    """A second writer of ``compare.png`` (its partial file locked): exit 2 with or without
+    ``--force``, before anything runs."""
+    out = tmp_path / "out"
+    out.mkdir()
+    fd, partial = create_partial(out / "paper-compare.png", force=False)
+    try:
+        args = ("compare", PAPER, "--solvers", "sdn", "--steps", "2", "--out-dir", out)
+        for extra in ((), ("--force",)):
+            assert_user_error(invoke(*args, *extra), "another formcli run is writing")
+        assert sorted(p.name for p in out.iterdir()) == [partial.name]
+    finally:
+        os.close(fd)

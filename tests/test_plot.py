@@ -59,16 +59,17 @@ def test_the_paper_figures_are_named_as_in_the_paper() -> None:
 
 
 def _figures(tmp_path: Path, monkeypatch, log: Path) -> dict[str, Figure]:
-    figures: dict[str, Figure] = {}
+    figures: list[Figure] = []  # saved to partial files: named by the order of FIGURES
     save = Figure.savefig
 
     def keep(self: Figure, path, *args, **kwargs):
-        figures[Path(path).name] = self
+        figures.append(self)
         return save(self, path, *args, **kwargs)
 
     monkeypatch.setattr(Figure, "savefig", keep)
-    plot_log(log, tmp_path / "figs")
-    return figures
+    written = plot_log(log, tmp_path / "figs")
+    assert [p.name for p in written] == list(FIGURES)
+    return dict(zip(FIGURES, figures, strict=True))
 
 
 def test_axes_are_labelled_with_units(tmp_path: Path, monkeypatch) -> None:
@@ -103,7 +104,9 @@ def test_out_dir_and_overwrite(tmp_path: Path) -> None:
     assert invoke("plot", log, "--out", out).exit_code == 0
     first = (out / "fig3_right_torques.png").stat().st_mtime_ns
     (out / "notes.txt").write_text("mine")
-    result = invoke("plot", log, "--out", out)  # figures are regenerable: overwritten
+    refused = invoke("plot", log, "--out", out)  # the rule of every output: --force replaces
+    assert refused.exit_code == 2 and "pass --force" in refused.output, refused.output
+    result = invoke("plot", log, "--out", out, "--force")
     assert result.exit_code == 0, result.output
     assert (out / "fig3_right_torques.png").stat().st_mtime_ns >= first
     assert (out / "notes.txt").read_text() == "mine"

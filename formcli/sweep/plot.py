@@ -20,6 +20,8 @@ Axis labels carry the units of the scenario field (``robots.follower1.initial_st
 
 from __future__ import annotations
 
+import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -111,7 +113,10 @@ def varied_paths(directory: Path) -> tuple[list[str], list[str]]:
 
 
 def plot_sweep(
-    directory: str | Path, out_dir: str | Path | None = None, metric: str = DEFAULT_METRIC
+    directory: str | Path,
+    out_dir: str | Path | None = None,
+    metric: str = DEFAULT_METRIC,
+    force: bool = False,
 ) -> list[Path]:
     """Draw the figures of a sweep directory.
 
@@ -120,10 +125,13 @@ def plot_sweep(
     directory : str or Path
         Written by ``formcli sweep --out DIR``.
     out_dir : str or Path, optional
-        Directory of the PNG files (created if missing; its parent must exist), default
-        ``DIR/plots``; files of the same names are overwritten.
+        Directory of the PNG files (created if missing; its parent must exist; never a
+        link), default ``DIR/plots``.
     metric : str
         The results column that colours the map and the line.
+    force : bool
+        Replace figures of the same names; without it an existing one is refused before any
+        is drawn. Each figure is written under the rules of :mod:`formcli.log_files`.
 
     Returns
     -------
@@ -134,8 +142,12 @@ def plot_sweep(
     ------
     SweepPlotError
         No results, an unknown metric, or nothing varied that can be drawn.
+    formcli.log_files.OutputPathError
+        A figure's name or the directory cannot be written (nothing was written).
     """
     import pyarrow.parquet as pq
+
+    from ..log_files import OutputFile, check_output, output_dir
 
     directory = Path(directory)
     table = pq.read_table(directory / RESULTS).sort_by("case")
@@ -155,35 +167,49 @@ def plot_sweep(
     failed = np.array([s != "completed" for s in columns["status"]], dtype=bool)
     values = _floats(columns[metric])
     out = directory / "plots" if out_dir is None else Path(out_dir)
-    out.mkdir(exist_ok=True)  # its parent exists: DIR, or checked by the command
-    written: list[Path] = []
+    figures: list[tuple[str, Callable[[], Figure]]] = []  # drawn once every name is checked
     numeric_grid = [p for p in grid if _is_numeric(table.schema.field(p).type)]
     if len(numeric_grid) >= 2:
         x, y = numeric_grid[:2]
         pooled = [p for p in (*grid, *sampled) if p not in (x, y)]
-        fig = _grid_map(columns, x, y, metric, values, failed, pooled)
-        written.append(_save(fig, out / f"map_{metric}.png"))
+        figures.append(
+            (
+                f"map_{metric}.png",
+                lambda: _grid_map(columns, x, y, metric, values, failed, pooled),
+            )
+        )
     elif len(numeric_grid) == 1:
-        fig = _line(columns, numeric_grid[0], metric, values, failed)
-        written.append(_save(fig, out / f"line_{metric}.png"))
+        line = numeric_grid[0]
+        figures.append((f"line_{metric}.png", lambda: _line(columns, line, metric, values, failed)))
     numeric_sampled = [p for p in sampled if _is_numeric(table.schema.field(p).type)]
     if not numeric_grid and len(numeric_sampled) >= 2:
-        x, y = numeric_sampled[:2]
-        fig = _scatter_map(columns, x, y, metric, values, failed)
-        written.append(_save(fig, out / f"map_{metric}.png"))
+        sx, sy = numeric_sampled[:2]
+        figures.append(
+            (f"map_{metric}.png", lambda: _scatter_map(columns, sx, sy, metric, values, failed))
+        )
     for path in sampled:
         if path.rsplit(".", 1)[-1] == "seed":
             continue  # seeds drawn for replicates: their histogram says nothing
-        fig = _histogram(columns, path, failed)
-        written.append(_save(fig, out / f"hist_{path}.png"))
+        figures.append((f"hist_{path}.png", lambda path=path: _histogram(columns, path, failed)))
     if sampled and metric != "formation_reached":
-        fig = _metric_histogram(metric, values, failed)
-        written.append(_save(fig, out / f"hist_{metric}.png"))
-    if not written:
+        figures.append((f"hist_{metric}.png", lambda: _metric_histogram(metric, values, failed)))
+    if not figures:
         raise SweepPlotError(
             f"{directory}: nothing to draw (the sweep varies no numeric path: "
             f"{', '.join(grid + sampled) or 'none'})"
         )
+    if os.path.lexists(out):  # the rules of every output (formcli.log_files), before drawing
+        output_dir(out)
+        for name, _ in figures:
+            check_output(out / name, force, "--out", "figure")
+    output_dir(out)
+    written: list[Path] = []
+    for name, draw in figures:
+        fig = draw()
+        fig.tight_layout()
+        with OutputFile(out / name, force, "--out", "figure") as file:
+            fig.savefig(file.file, format="png")
+        written.append(out / name)
     return written
 
 
@@ -207,12 +233,6 @@ def _figure() -> tuple[Figure, Axes]:
 
     fig = Figure(figsize=_SIZE, dpi=_DPI)
     return fig, fig.add_subplot()
-
-
-def _save(fig: Figure, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path)
-    return path
 
 
 def _metric_label(metric: str) -> str:
