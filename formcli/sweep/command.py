@@ -2,18 +2,28 @@
 
 Exit codes: 0 the sweep ran (cases that aborted or raised are rows with their status); 2 bad
 input (nothing run, nothing written: an invalid sweep file, base scenario or case, an
-existing DIR without ``--resume`` or ``--force``, an unreachable scheduler); 130 / 143
+existing DIR without ``--resume`` or ``--force``, a results file whose rows are not the
+sweep's, a link in DIR, another sweep writing DIR, an unreachable scheduler); 130 / 143
 stopped by SIGINT / SIGTERM, every finished row kept (``--resume`` runs the rest).
+
+DIR's files are written under the rules of every output (:mod:`formcli.log_files`): never
+through a link, each to ``.NAME.partial`` first, then renamed; the sweep holds a lock on DIR
+itself from the moment it writes there to its end, so a second sweep on DIR refuses.
 """
 
+import contextlib
+import os
 import shutil
+import stat
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from ..console import fail
+from ..console import fail, warn
 from ..errors import UserError
+from ..log_files import OutputPathError
 from ..outputs import require_parent
 from ..signals import StopSignals
 from ..wording import counted
@@ -27,6 +37,10 @@ if TYPE_CHECKING:
     from .runner import SweepOutcome
     from .spec import Sweep
 
+
+OUTPUT_FAILED = 5
+"""Exit code when rows could not be stored (the others are in DIR/results.parquet), as
+``formcli run``'s when its log cannot be written."""
 
 QUANTILES = (0.0, 0.1, 0.5, 0.9, 1.0)
 #: Columns of a case that are not metrics with quantiles in the summary.
@@ -73,7 +87,7 @@ def sweep_command(
     --logs, DIR/logs/case-NNNN.mcap; prints a summary table.
     """
     from ..console import err_console
-    from .results import read_results
+    from .results import ResultsError, read_results
     from .runner import connect, run_sweep
     from .spec import read_sweep
 
@@ -90,11 +104,11 @@ def sweep_command(
         sweep = read_sweep(sweep_path)
     except UserError as exc:
         raise fail(str(exc)) from None
-    done = _check_out(out, sweep, resume, force)
+    _check_out(out, sweep, resume, force)
     with _StopSignals() as stop:
         try:
-            with connect(scheduler, workers) as client:
-                todo = _prepare(out, sweep, done, force)
+            with connect(scheduler, workers) as client, _locked(out):
+                todo = _prepare(out, sweep, resume, force)
                 outcome = run_sweep(
                     client,
                     sweep,
@@ -104,13 +118,17 @@ def sweep_command(
                     logs=logs,  # type: ignore[arg-type]
                     stopped=lambda: stop.signum is not None,
                 )
-        except UserError as exc:
+        except (UserError, OutputPathError) as exc:
             raise fail(str(exc)) from None
+        except ResultsError as exc:  # rows that could not be stored; the others are kept
+            raise fail(str(exc), OUTPUT_FAILED) from None
         except KeyboardInterrupt:
             raise fail(
                 f"stopped at once by a second signal; the finished rows are in {out / RESULTS}",
                 stop.exit_code or 130,
             ) from None
+    for line in outcome.unkept_logs:
+        warn(line)
     print_summary(read_results(out), outcome, out)
     if outcome.interrupted:
         err_console.print(
@@ -128,37 +146,109 @@ class _StopSignals(StopSignals):
     (``KeyboardInterrupt``)."""
 
 
-def _check_out(out: Path, sweep: "Sweep", resume: bool, force: bool) -> set[int]:
-    """DIR can hold the results (checked before the cluster starts); returns the cases it
-    holds already with ``resume``."""
+def _check_out(
+    out: Path, sweep: "Sweep", resume: bool, force: bool, held: bool = False
+) -> set[int]:
+    """DIR can hold the results (checked before the cluster starts, and again under DIR's
+    lock); returns the cases it holds already with ``resume``.
+
+    Refused (exit 2): DIR a file or a link, a missing parent, a non-empty DIR without
+    ``--resume`` or ``--force``, another sweep holding DIR's lock, a link among DIR's
+    files (with ``--force`` a link at ``DIR/logs`` is removed itself), an output file being
+    written by another formcli process, and with ``--resume`` a results file whose rows are
+    not the sweep's cases exactly once. ``held``: this process holds DIR's lock."""
+    from ..log_files import check_output, dir_is_locked
     from .results import ResultsError, finished_cases
 
+    require_parent("--out", out)
+    if os.path.islink(out):
+        raise fail(
+            f"--out {out} is a symbolic link; formcli never writes through links: give the "
+            "directory itself"
+        )
     if out.exists() and not out.is_dir():
         raise fail(f"--out {out} is a file; give a directory for the sweep's results")
-    require_parent("--out", out)
-    if out.is_dir() and any(out.iterdir()) and not (resume or force):
+    if not out.is_dir():
+        return set()
+    if not held and dir_is_locked(out):
+        raise fail(
+            f"--out {out}: another formcli sweep is writing this directory now; wait for it to "
+            "finish or choose another --out"
+        )
+    if any(out.iterdir()) and not (resume or force):
         raise fail(
             f"--out {out} exists and is not empty; pass --resume to run the cases missing "
             "from its results, --force to replace them, or choose another --out"
         )
-    if not (resume and out.is_dir()):
-        return set()
     try:
+        for name in (RESULTS, SWEEP_COPY):
+            check_output(out / name, True, "--out", "sweep file")
+        _check_logs(out / LOGS, force)
+        if not resume:
+            return set()
         return finished_cases(out, sweep)
-    except ResultsError as exc:
+    except (ResultsError, OutputPathError) as exc:
         raise fail(str(exc)) from None
 
 
-def _prepare(out: Path, sweep: "Sweep", done: set[int], force: bool) -> list[int]:
-    """Make DIR (once the cluster is up: nothing is written before); returns the cases to
-    run, those not ``done``. An existing DIR's results are replaced only with ``force``."""
-    if out.is_dir() and force:
+def _check_logs(logs: Path, force: bool) -> None:
+    """``DIR/logs`` is a directory, never a link (even with ``force``, as every output's
+    target), whose entries are no links (with ``force`` it is replaced whole: links inside
+    are removed, never followed).
+
+    Raises
+    ------
+    OutputPathError
+        A link, not a directory, or links inside without ``force``.
+    """
+    try:
+        mode = os.lstat(logs).st_mode
+    except FileNotFoundError:
+        return
+    if stat.S_ISLNK(mode):
+        raise OutputPathError(
+            f"--out: {logs} is a symbolic link; formcli never writes through links, with or "
+            "without --force: remove the link"
+        )
+    if not stat.S_ISDIR(mode):
+        raise OutputPathError(f"--out: {logs} is not a directory; remove it")
+    if force:
+        return
+    links = sorted(e.name for e in os.scandir(logs) if e.is_symlink())
+    if links:
+        raise OutputPathError(
+            f"--out: {logs} holds symbolic links ({', '.join(links[:5])}); formcli never "
+            "writes through links: remove them, or pass --force to replace the logs"
+        )
+
+
+@contextlib.contextmanager
+def _locked(out: Path) -> Iterator[int]:
+    """DIR, created if missing (never through a link), locked for this sweep while the block
+    runs (:func:`formcli.log_files.lock_dir`)."""
+    from ..log_files import lock_dir, output_dir
+
+    output_dir(out, "--out", "sweep's results")
+    fd = lock_dir(out, "--out", "sweep")
+    try:
+        yield fd
+    finally:
+        os.close(fd)
+
+
+def _prepare(out: Path, sweep: "Sweep", resume: bool, force: bool) -> list[int]:
+    """DIR's checks again under its lock, then DIR made ready (once the cluster is up:
+    nothing is written before); returns the cases to run. An existing DIR's results are
+    replaced only with ``force``; a link there is removed itself, never followed."""
+    from ..log_files import write_output
+
+    done = _check_out(out, sweep, resume, force, held=True)
+    if force:
         for name in (RESULTS, f".{RESULTS}.partial", SWEEP_COPY):
-            (out / name).unlink(missing_ok=True)
+            (out / name).unlink(missing_ok=True)  # (checked: no links, none being written)
         if (out / LOGS).is_dir():
-            shutil.rmtree(out / LOGS)
-    out.mkdir(exist_ok=True)
-    (out / SWEEP_COPY).write_text(sweep.text, encoding="utf-8")
+            shutil.rmtree(out / LOGS)  # (not a link; links inside are removed, not followed)
+    write_output(out / SWEEP_COPY, sweep.text.encode("utf-8"), True, "--out", "sweep file")
     return [c.index for c in sweep.cases if c.index not in done]
 
 

@@ -7,15 +7,18 @@ are stored as JSON text.
 
 Rows are buffered and written as Parquet row groups (:class:`ResultsWriter`), so that the
 client holds at most a row group in memory whatever the number of cases. They go to
-``DIR/.results.parquet.partial`` and the file is renamed to ``results.parquet`` when closed,
-which happens on every way out but a hard kill: a previous ``results.parquet`` is never
-left half written. ``--resume`` copies the rows of the previous file first (batch by batch).
+``DIR/.results.parquet.partial`` (created exclusively, never through a link, locked:
+:class:`formcli.log_files.OutputFile`) and the file is renamed to ``results.parquet`` when
+closed, which happens on every way out but a hard kill: a previous ``results.parquet`` is
+never left half written. ``--resume`` copies the rows of the previous file first (batch by
+batch), once it has checked that they are the sweep's cases, each once
+(:func:`finished_cases`). A row that cannot be stored is reported by its case, never at the
+cost of the other rows.
 """
 
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections.abc import Iterable
 from pathlib import Path
@@ -24,6 +27,8 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ..log_files import OutputFile
+from ..wording import counted
 from .case import METRIC_COLUMNS
 from .layout import RESULTS
 from .spec import Sweep
@@ -105,7 +110,9 @@ def finished_cases(directory: Path, sweep: Sweep) -> set[int]:
     Raises
     ------
     ResultsError
-        The file is not readable Parquet, or it holds another sweep's cases.
+        The file is not readable Parquet, it holds another sweep's cases, or its rows are not
+        the sweep's cases exactly once (a case the sweep does not have, a case twice: the
+        message names them).
     """
     path = directory / RESULTS
     if not path.exists():
@@ -123,7 +130,39 @@ def finished_cases(directory: Path, sweep: Sweep) -> set[int]:
             f"{sweep.path}'s); --resume continues the same sweep only: pass --force to start "
             "again, or choose another --out"
         )
-    return set(file.read(columns=["case"]).column("case").to_pylist())
+    try:
+        cases = file.read(columns=["case"]).column("case").to_pylist()
+    except Exception as exc:  # a damaged row group
+        raise ResultsError(
+            f"{path} cannot be read as Parquet ({exc}); pass --force to run the sweep again"
+        ) from None
+    known = range(len(sweep.cases))
+    seen: dict[int, int] = {}
+    for case in cases:
+        seen[case] = seen.get(case, 0) + 1
+    unknown = sorted(c for c in seen if c is None or c not in known)
+    twice = sorted((c, n) for c, n in seen.items() if n > 1 and c in known)
+    if unknown or twice:
+        what = []
+        if unknown:
+            what.append(
+                f"{counted(len(unknown), 'case')} the sweep does not have ({_listed(unknown)}; "
+                f"its cases are 0 to {len(sweep.cases) - 1})"
+            )
+        if twice:
+            listed = _listed([f"{c} ({n} rows)" for c, n in twice])
+            what.append(f"{counted(len(twice), 'case')} more than once ({listed})")
+        raise ResultsError(
+            f"{path} holds {' and '.join(what)}: a sweep's results hold each case once; nothing "
+            "was changed: pass --force to run the sweep again, or choose another --out"
+        )
+    return set(seen)
+
+
+def _listed(items: list, most: int = 10) -> str:
+    """``items`` for a message, the first ``most`` of them."""
+    shown = ", ".join(str(i) for i in items[:most])
+    return shown + (f" and {len(items) - most} more" if len(items) > most else "")
 
 
 class ResultsWriter:
@@ -134,9 +173,16 @@ class ResultsWriter:
     directory : Path
     schema : pyarrow.Schema
     keep_previous : bool
-        Copy the rows of an existing ``results.parquet`` first (``--resume``).
+        Copy the rows of an existing ``results.parquet`` first (``--resume``); it is then
+        replaced when the writer closes.
     rows_per_group : int
         Rows buffered before a row group is written (also written every ``seconds``).
+
+    Raises
+    ------
+    formcli.log_files.OutputPathError
+        The results file or its partial file cannot be written (a link, another sweep
+        writing it, a partial file left without ``keep_previous``).
     """
 
     def __init__(
@@ -148,19 +194,26 @@ class ResultsWriter:
         seconds: float = 10.0,
     ) -> None:
         self.path = directory / RESULTS
-        self.partial = directory / f".{RESULTS}.partial"
         self.schema = schema
         self.rows_per_group = rows_per_group
         self.seconds = seconds
         self._rows: list[dict] = []
         self._last = time.monotonic()
         self.written = 0
-        self._writer = pq.ParquetWriter(self.partial, schema)
-        if keep_previous and self.path.exists():
-            for batch in pq.ParquetFile(self.path).iter_batches(batch_size=rows_per_group):
-                table = pa.Table.from_batches([batch]).cast(schema)
-                self._writer.write_table(table)
-                self.written += table.num_rows
+        self.lost: list[tuple[int, str]] = []
+        """Cases whose row could not be stored, with why (:meth:`close` raises on them)."""
+        self._output = OutputFile(self.path, keep_previous, "--out", "results file")
+        self.partial = self._output.partial
+        try:
+            self._writer = pq.ParquetWriter(self._output.file, schema)
+            if keep_previous and self.path.exists():
+                for batch in pq.ParquetFile(self.path).iter_batches(batch_size=rows_per_group):
+                    table = pa.Table.from_batches([batch]).cast(schema)
+                    self._writer.write_table(table)
+                    self.written += table.num_rows
+        except BaseException:
+            self._output.discard()
+            raise
 
     def add(self, row: dict) -> None:
         """Buffer one row; write a row group when the buffer is full or old."""
@@ -169,17 +222,51 @@ class ResultsWriter:
             self.flush()
 
     def flush(self) -> None:
-        if self._rows:
-            self._writer.write_table(pa.Table.from_pylist(self._rows, schema=self.schema))
-            self.written += len(self._rows)
-            self._rows.clear()
+        """Write the buffered rows; a row that cannot be stored (a value its column's type
+        does not hold) is left out and counted in :attr:`lost`, the others are written."""
+        rows, self._rows = self._rows, []
         self._last = time.monotonic()
+        if not rows:
+            return
+        try:
+            table = pa.Table.from_pylist(rows, schema=self.schema)
+        except (pa.ArrowException, OverflowError, TypeError, ValueError):
+            kept = []
+            for row in rows:  # which rows: each one alone
+                try:
+                    pa.Table.from_pylist([row], schema=self.schema)
+                except (pa.ArrowException, OverflowError, TypeError, ValueError) as exc:
+                    self.lost.append((int(row["case"]), f"{type(exc).__name__}: {exc}"))
+                else:
+                    kept.append(row)
+            if not kept:
+                return
+            table = pa.Table.from_pylist(kept, schema=self.schema)
+        self._writer.write_table(table)
+        self.written += table.num_rows
 
     def close(self) -> Path:
-        """Write what is buffered, close the file and put it in place; returns its path."""
-        self.flush()
-        self._writer.close()
-        os.replace(self.partial, self.path)
+        """Write what is buffered, close the file and put it in place; returns its path.
+
+        Raises
+        ------
+        ResultsError
+            Some rows could not be stored (after the others were published); names them.
+        """
+        try:
+            self.flush()
+            self._writer.close()
+        except BaseException:
+            self._output.discard()  # (the previous results.parquet is left as it was)
+            raise
+        self._output.publish()
+        if self.lost:
+            cases = _listed([case for case, _ in self.lost])
+            raise ResultsError(
+                f"{counted(len(self.lost), 'row')} could not be stored in {self.path} (cases "
+                f"{cases}: {self.lost[0][1]}); the other rows are there, `--resume` runs "
+                "these cases again"
+            )
         return self.path
 
 

@@ -40,7 +40,10 @@ from .spec import Sweep
 WORKER_WAIT_S = 60.0
 """How long to wait for a first worker of an external scheduler."""
 
-LOCAL_WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+LOCAL_WORKER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.multiprocessing-method": "forkserver",
+}
 """Dask settings of the local cluster's workers (a remote cluster keeps its own)."""
 
 MAX_CHUNK = 8
@@ -64,6 +67,8 @@ class SweepOutcome:
     ----------
     ran : int
         Cases run now.
+    unkept_logs : list of str
+        Why a case's log was not kept (a link at its name ...), one line per case.
     skipped : int
         Cases already in the results (``--resume``).
     statuses : Counter
@@ -77,6 +82,7 @@ class SweepOutcome:
     """
 
     ran: int = 0
+    unkept_logs: list[str] = field(default_factory=list)
     skipped: int = 0
     statuses: Counter = field(default_factory=Counter)
     interrupted: bool = False
@@ -103,15 +109,17 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[Any]:
             # The workers' statistical profiler samples the running case's stack every 10 ms:
             # CPU time the case does not get (the nanny passes this config to its worker).
             stack.enter_context(dask.config.set(LOCAL_WORKER_CONFIG))
-            with _ignoring_sigint():  # the workers inherit it: Ctrl-C is the client's
-                cluster = LocalCluster(
-                    n_workers=workers or os.cpu_count() or 1,
-                    threads_per_worker=1,
-                    processes=True,
-                    host="127.0.0.1",
-                    dashboard_address=None,
-                    silence_logs=logging.ERROR,
-                )
+            _start_workers_ignoring_sigint()
+            cluster = LocalCluster(
+                n_workers=workers or os.cpu_count() or 1,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                # a worker's failure is its cases' rows; its log lines (a heartbeat to a
+                # scheduler that is stopping after a Ctrl-C) are no message for the user
+                silence_logs=logging.CRITICAL,
+            )
             stack.enter_context(cluster)
             client = stack.enter_context(Client(cluster))
         else:
@@ -120,17 +128,26 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         yield client
 
 
-@contextlib.contextmanager
-def _ignoring_sigint() -> Iterator[None]:
-    """SIGINT ignored while the local cluster starts its processes, which keep ignoring it
-    (Python leaves an inherited ``SIG_IGN`` alone): a terminal's Ctrl-C reaches the whole
-    process group, and the client, not each worker, decides what a Ctrl-C stops."""
+def _start_workers_ignoring_sigint() -> None:
+    """Make the local cluster's worker processes ignore SIGINT: a terminal's Ctrl-C reaches
+    the whole process group, and the client, not each worker, decides what a Ctrl-C stops.
+
+    The workers are forked by multiprocessing's fork server, which gives each the SIGINT
+    disposition it was started with: it is started here with SIGINT ignored, for the few
+    milliseconds of its start (ignoring SIGINT for the whole start of the cluster, seconds,
+    lost a Ctrl-C that came meanwhile: the sweep ran to its end and exited 0). Every worker
+    the cluster starts later (a restart) ignores it too. Main thread only."""
+    import multiprocessing.forkserver
+
+    from distributed.utils import get_mp_context
+
+    get_mp_context()  # (sets the fork server's preloaded modules: distributed)
     if threading.current_thread() is not threading.main_thread():
-        yield
+        multiprocessing.forkserver.ensure_running()
         return
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        yield
+        multiprocessing.forkserver.ensure_running()
     finally:
         signal.signal(signal.SIGINT, previous)
 
@@ -237,9 +254,7 @@ def run_sweep(
                     for index, result in zip(chunk, _results(future, len(chunk)), strict=True):
                         log = result.pop("log", None)
                         if log is not None:
-                            path = log_path(directory, index)
-                            path.parent.mkdir(exist_ok=True)
-                            path.write_bytes(log)
+                            _keep_log(directory, index, log, outcome)
                         writer.add(make_row(sweep, index, result, kinds))
                         outcome.ran += 1
                         outcome.statuses[result["status"]] += 1
@@ -256,6 +271,21 @@ def run_sweep(
             future.cancel()
         writer.close()
     return outcome
+
+
+def _keep_log(directory: Path, index: int, log: bytes, outcome: SweepOutcome) -> None:
+    """Write case ``index``'s log to ``DIR/logs`` under the rules of every output (never
+    through a link; a log of an earlier, unfinished sweep of the same DIR is replaced); a
+    log that cannot be written is said in ``outcome``, the sweep goes on."""
+    from ..log_files import OutputPathError, output_dir, write_output
+
+    path = log_path(directory, index)
+    try:
+        output_dir(path.parent, "--out", "logs")
+        write_output(path, log, True, "--logs", "case log")
+    except OSError as exc:  # OutputPathError (a link ...), a full disk
+        reason = str(exc) if isinstance(exc, OutputPathError) else f"{path}: {exc}"
+        outcome.unkept_logs.append(f"case {index}: its log was not kept: {reason}")
 
 
 def _results(future: Any, cases: int) -> list[dict[str, Any]]:
