@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from cli_helpers import assert_user_error, invoke
@@ -83,3 +86,136 @@ def test_bad_options_are_refused_before_anything_runs(tmp_path, sweep_file):
     assert not out.exists()
     (tmp_path / "file").write_text("x")
     assert_user_error(invoke("sweep", sweep_file, "--out", tmp_path / "file"), "is a file")
+
+
+# -- exactly once, never through a link, one sweep per DIR (issue 24) -----------------------
+
+SMALL = {"grid": {"mpc.horizon": [10, 20]}}
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A sweep file of 2 cases and a DIR holding its results with their logs."""
+    folder = tmp_path_factory.mktemp("finished")
+    sweep = write_sweep(folder, SMALL)
+    out = folder / "out"
+    result = invoke("sweep", sweep, "--out", out, "--workers", "1", "--logs", "all")
+    assert result.exit_code == 0, result.output
+    return sweep, out
+
+
+def _copy(finished, tmp_path, cases: list[int] | None = None):
+    """The finished sweep's file and DIR copied to ``tmp_path``; ``cases``: the rows kept
+    (and repeated) in the copy's results, in order."""
+    import shutil
+
+    sweep, out = finished
+    shutil.copy(sweep, tmp_path / sweep.name)
+    shutil.copy(sweep.parent / "base.yaml", tmp_path / "base.yaml")
+    copy = tmp_path / "out"
+    shutil.copytree(out, copy, symlinks=True)
+    if cases is not None:
+        table = pq.read_table(out / RESULTS)
+        rows = {r["case"]: r for r in table.to_pylist()}
+        made = [dict(rows.get(c, rows[0]), case=c) for c in cases]
+        pq.write_table(pa.Table.from_pylist(made, schema=table.schema), copy / RESULTS)
+    return tmp_path / sweep.name, copy
+
+
+def _snapshot(folder) -> dict:
+    return {
+        str(p.relative_to(folder)): (os.readlink(p) if p.is_symlink() else p.read_bytes())
+        for p in sorted(folder.rglob("*"))
+        if p.is_symlink() or p.is_file()
+    }
+
+
+@pytest.mark.parametrize(
+    ("cases", "fragments"),
+    [
+        ([0, 0, 0, 1], ["1 case more than once", "0 (3 rows)"]),
+        ([0, 1, 5, 999999], ["2 cases the sweep does not have", "5, 999999", "0 to 1"]),
+    ],
+)
+def test_resume_refuses_rows_that_are_not_the_sweep_s_cases_once(
+    tmp_path, finished, cases, fragments
+):
+    """``--resume`` on results holding case 0 three times, or cases 5 and 999999 that the
+    sweep does not have: exit 2 naming them, nothing changed (it kept them, exit 0)."""
+    sweep, out = _copy(finished, tmp_path, cases)
+    before = _snapshot(out)
+    result = invoke("sweep", sweep, "--out", out, "--workers", "1", "--resume")
+    assert_user_error(result, str(out / RESULTS), "nothing was changed", *fragments)
+    assert _snapshot(out) == before
+
+
+@pytest.mark.parametrize("dangling", [False, True])
+@pytest.mark.parametrize("name", ["sweep.yaml", ".results.parquet.partial", "logs"])
+def test_resume_never_writes_through_a_link(tmp_path, finished, name, dangling):
+    """``--resume`` with ``DIR/sweep.yaml``, ``DIR/.results.parquet.partial`` or
+    ``DIR/logs`` a link (to a file or directory outside DIR, or dangling): the victims were
+    overwritten. Now a link at a target is exit 2 before anything runs, nothing changed; a
+    partial file is a killed sweep's, which --resume replaces as ``run --force`` does: the
+    link itself, never its target."""
+    sweep, out = _copy(finished, tmp_path, [0])
+    victim = tmp_path / "victim"
+    if name == "logs":
+        import shutil
+
+        shutil.rmtree(out / "logs")
+        if not dangling:
+            victim.mkdir()
+            (victim / "mine.txt").write_text("mine")
+    else:
+        (out / name).unlink(missing_ok=True)
+        if not dangling:
+            victim.write_text("precious")
+    (out / name).symlink_to(victim)
+    before, outside = _snapshot(out), _snapshot(victim) if victim.is_dir() else {}
+    args = ("sweep", sweep, "--out", out, "--workers", "1", "--logs", "all", "--resume")
+    result = invoke(*args)
+    if name.endswith(".partial"):
+        assert result.exit_code == 0, result.output
+        assert not os.path.lexists(out / name)
+        assert sorted(pq.read_table(out / RESULTS).column("case").to_pylist()) == [0, 1]
+    else:
+        assert_user_error(result, "symbolic link", name)
+        assert _snapshot(out) == before
+    if dangling:
+        assert not os.path.lexists(victim)
+    elif victim.is_dir():
+        assert _snapshot(victim) == outside
+    else:
+        assert victim.read_text() == "precious"
+
+
+def test_a_case_log_link_is_never_written_through(tmp_path, finished):
+    """``DIR/logs/case-0001.mcap`` a link: refused before anything runs (``--resume``);
+    with ``--force`` the logs directory is replaced whole, the link's target untouched."""
+    sweep, out = _copy(finished, tmp_path, [0])
+    victim = tmp_path / "victim.mcap"
+    victim.write_bytes(b"precious")
+    (out / "logs" / "case-0001.mcap").unlink()
+    (out / "logs" / "case-0001.mcap").symlink_to(victim)
+    args = ("sweep", sweep, "--out", out, "--workers", "1", "--logs", "all")
+    assert_user_error(invoke(*args, "--resume"), "symbolic links", "case-0001.mcap")
+    result = invoke(*args, "--force")
+    assert result.exit_code == 0, result.output
+    assert victim.read_bytes() == b"precious"
+    assert not (out / "logs" / "case-0001.mcap").is_symlink()
+    assert sorted(pq.read_table(out / RESULTS).column("case").to_pylist()) == [0, 1]
+
+
+def test_force_with_the_logs_directory_a_link_is_refused_cleanly(tmp_path, finished):
+    """``--force`` with ``DIR/logs`` a link: ``OSError: Cannot call rmtree on a symbolic
+    link``; now exit 2 naming it (a link is never written through, even with --force)."""
+    import shutil
+
+    sweep, out = _copy(finished, tmp_path)
+    elsewhere = tmp_path / "elsewhere"
+    shutil.move(out / "logs", elsewhere)
+    (out / "logs").symlink_to(elsewhere)
+    before = _snapshot(elsewhere)
+    result = invoke("sweep", sweep, "--out", out, "--workers", "1", "--force")
+    assert_user_error(result, "symbolic link", str(out / "logs"))
+    assert _snapshot(elsewhere) == before and (out / "logs").is_symlink()
