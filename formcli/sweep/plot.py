@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import yaml
 
-from .layout import RESULTS, SWEEP_COPY
+from formcli.sweep import RESULTS, SWEEP_COPY
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -147,7 +147,7 @@ def plot_sweep(
     """
     import pyarrow.parquet as pq
 
-    from ..log_files import OutputFile, check_output, output_dir
+    from formcli.log.files import OutputFile, check_output, output_dir
 
     directory = Path(directory)
     table = pq.read_table(directory / RESULTS).sort_by("case")

@@ -27,11 +27,11 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..log_files import OutputFile
-from ..wording import counted
-from .case import METRIC_COLUMNS
-from .layout import RESULTS
-from .spec import Sweep
+from formcli.errors import counted
+from formcli.log.files import OutputFile
+from formcli.sweep import RESULTS
+from formcli.sweep.case import METRIC_COLUMNS
+from formcli.sweep.spec import Sweep
 
 METADATA_KEY = b"formcli.sweep"
 

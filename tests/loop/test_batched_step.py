@@ -1,0 +1,388 @@
+"""The closed loop's one step path: every robot's QP built (and, for the SDN, solved) in one
+compiled call.
+
+Two kinds of check, chosen per pair of computations:
+
+- *The same compiled code* (a robot's QP built alone or with the formation, both by
+  ``rollout.step_qps``; ``robot.step`` and ``rollout.plant_steps``, both ``euler_step``; the
+  stacked SDN and the one-by-one SDN, both ``sdn._implicit``): equal to the last bit on every
+  CPU, asserted bit for bit.
+- *Different code* (the loop against a robot-by-robot loop written here from the numpy
+  formulas of ``formation`` and ``trajectory``; the compiled kernels against those formulas):
+  numpy's transcendental functions (AVX-512 ``arctan2``, ``cos``, ``sin``) and numba's may
+  differ in the last place, so these compare with a stated tolerance.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import yaml
+from formcli.solvers import QP, get_solver
+from paths import PAPER, SCENARIOS
+
+from formcli.errors import NonFiniteValue
+from formcli.loop.closed_loop import ClosedLoop
+from formcli.model import formation
+from formcli.model.robot import RobotParams, step
+from formcli.model.rollout import plant_steps
+from formcli.scenario import Scenario
+from formcli.scenario.trajectory import Circle, StraightLine, StraightQuadratic, Waypoints
+
+PAPER_DATA = yaml.safe_load(PAPER.read_text(encoding="utf-8"))
+
+#: The loop and the robot-by-robot loop below differ only in the last bits of the references
+#: (numpy against numba transcendental functions); the MPC loop is contracting, so states and
+#: torques stay within this of each other (they differ by about 1e-15; the golden logs are
+#: compared at 1e-7 relative).
+LOOP_RTOL, LOOP_ATOL = 1e-9, 1e-11
+
+
+def _fields(record) -> list:
+    """Every field of a step record but the (wall-clock) solve times."""
+    out = [record.index, record.time]
+    for r in record.robots:
+        s = r.solve
+        out += [r.name, r.state, r.torque, r.reference, r.distance, r.angle]
+        out += [s.status, s.converged, s.iterations, s.residual, s.policy]
+    return out
+
+
+def _assert_same(a: list, b: list) -> None:
+    """Bit for bit, for records of the same compiled code."""
+    assert len(a) == len(b)
+    for ra, rb in zip(a, b, strict=True):
+        for fa, fb in zip(_fields(ra), _fields(rb), strict=True):
+            if isinstance(fa, np.ndarray):
+                np.testing.assert_array_equal(fa, fb)
+            else:
+                assert fa == fb or (fa != fa and fb != fb), (fa, fb)
+
+
+def _assert_close(loop: list, expected: list) -> None:
+    """Within ``LOOP_RTOL``/``LOOP_ATOL`` for the numbers of the robots' motion and formation;
+    names, statuses, convergence and policies exactly."""
+    assert len(loop) == len(expected)
+    for ra, rb in zip(loop, expected, strict=True):
+        assert (ra.index, ra.time) == (rb.index, rb.time)
+        for a, b in zip(ra.robots, rb.robots, strict=True):
+            assert (a.name, a.solve.status, a.solve.converged, a.solve.policy) == (
+                b.name,
+                b.solve.status,
+                b.solve.converged,
+                b.solve.policy,
+            )
+            for field in ("state", "torque", "reference", "distance", "angle"):
+                np.testing.assert_allclose(
+                    getattr(a, field),
+                    getattr(b, field),
+                    rtol=LOOP_RTOL,
+                    atol=LOOP_ATOL,
+                    err_msg=f"step {ra.index}, {a.name}.{field}",
+                )
+
+
+@dataclass(frozen=True)
+class _Warm:
+    x: np.ndarray
+    z: np.ndarray
+
+
+def _robot_by_robot(scenario: Scenario, steps: int, solver: str | None = None) -> list:
+    """The closed loop as its module docstring states it, one robot after the other, from the
+    single-robot pieces and numpy formulas (``MPCController.prepare``/``apply``,
+    ``Solver.solve``, ``robot.step``, ``formation.predict_leader``/``desired_poses``/
+    ``measure``, ``trajectory.poses``): what ``ClosedLoop`` must compute."""
+    from formcli.records import RobotStep, SolveRecord, StepRecord
+
+    loop = ClosedLoop(scenario, solver=solver)  # its robots only; never stepped
+    agents, dt, N = loop.agents, loop.dt, loop.horizon
+    convention = scenario.formation.convention
+    by_name = {a.name: a for a in agents}
+    previous = {a.name: a.state[:3].copy() for a in agents}
+    records = []
+    for k in range(steps):
+        robots, torques = [], []
+        for agent in agents:
+            if agent.leader is None:
+                reference = scenario.leader_reference.poses((k + np.arange(N + 1)) * dt)
+                distance = angle = np.nan
+            else:
+                lead = by_name[agent.leader].state[:3]
+                if k == 0:  # a leader at the follower's own speed and turn rate
+                    psi = lead[2] - dt * agent.state[4]
+                    speed = agent.state[3]
+                    before = lead - [dt * speed * np.cos(psi), dt * speed * np.sin(psi), 0]
+                    before[2] = psi
+                else:
+                    before = previous[agent.leader]
+                poses = np.vstack([lead, formation.predict_leader(lead, before, dt, N)])
+                reference = formation.desired_poses(poses, agent.distance, agent.angle, convention)
+                distance, angle = formation.measure(lead, agent.state[:3], convention)
+            ctl = agent.controller
+            prediction = ctl.prepare(agent.state, reference[1:])
+            last = ctl.last_result
+            warm = None
+            if last is not None and agent.solver.supports_warm_start:
+                if last.z.shape == (prediction.qp.p,) and np.all(np.isfinite(last.z)):
+                    warm = _Warm(np.zeros(prediction.qp.n), last.z)
+            result = agent.solver.solve(prediction.qp, warm_start=warm)
+            assert result.converged
+            tau = ctl.apply(prediction, result)
+            torques.append(tau)
+            robots.append(
+                RobotStep(
+                    name=agent.name,
+                    state=agent.state.copy(),
+                    torque=tau.copy(),
+                    reference=reference[0].copy(),
+                    distance=distance,
+                    desired_distance=agent.distance,
+                    angle=angle,
+                    desired_angle=agent.angle,
+                    solve=SolveRecord(
+                        result.status,
+                        result.converged,
+                        result.iterations,
+                        result.residual,
+                        result.solve_time,
+                        "",
+                    ),
+                )
+            )
+        records.append(StepRecord(index=k, time=k * dt, robots=tuple(robots)))
+        for agent, tau in zip(agents, torques, strict=True):
+            previous[agent.name] = agent.state[:3].copy()
+            agent.state = step(agent.params, agent.state, tau, dt)
+    return records
+
+
+def _paper(**mpc) -> Scenario:
+    data = copy.deepcopy(PAPER_DATA)
+    data["mpc"].update(mpc)
+    return Scenario.model_validate(data)
+
+
+VARIANTS = {
+    "paper": {},
+    "hold": {"linearise": "hold"},
+    "increment-limits": {"torque_increment_limits": {"min": [-0.01, -0.01], "max": [0.01, 0.01]}},
+    "no-rows": {"torque_limits": {"min": [None, None], "max": [None, None]}},
+    "output-limits": {"output_limits": {"min": [None, -10.0, None], "max": [None, 10.0, None]}},
+    "soft-output-limits": {
+        "output_limits": {"min": [None, -10.0, None], "max": [None, 10.0, None]},
+        "soft_output_limits": {"penalty": 1e4},
+    },
+}
+
+
+@pytest.mark.parametrize("mpc", VARIANTS.values(), ids=VARIANTS.keys())
+def test_the_loop_is_the_robot_by_robot_loop(mpc):
+    scenario = _paper(**mpc)
+    loop = ClosedLoop(scenario)
+    assert loop._fleet.sdn  # every robot's QP solved in one stacked call
+    _assert_close(list(loop.run(120)), _robot_by_robot(scenario, 120))
+
+
+def test_the_loop_with_another_solver_is_the_robot_by_robot_loop():
+    scenario = _paper()
+    _assert_close(
+        list(ClosedLoop(scenario, solver="osqp").run(40)), _robot_by_robot(scenario, 40, "osqp")
+    )
+
+
+def test_the_loop_with_chained_followers_is_the_robot_by_robot_loop():
+    scenario = Scenario.model_validate(yaml.safe_load((SCENARIOS / "grid100.yaml").read_text()))
+    _assert_close(list(ClosedLoop(scenario).run(3)), _robot_by_robot(scenario, 3))
+
+
+@pytest.mark.parametrize("mpc", VARIANTS.values(), ids=VARIANTS.keys())
+def test_stacked_sdn_solve_is_the_one_by_one_solve_bit_for_bit(mpc):
+    """``solve_stacked`` and ``solve`` both run ``sdn._implicit``: the same compiled code."""
+    scenario = _paper(**mpc)
+    one_by_one = ClosedLoop(scenario)
+    for agent in one_by_one.agents:  # an instance's own solve is always called robot by robot
+        agent.solver.solve = agent.solver.solve
+    _assert_same(list(ClosedLoop(scenario).run(60)), list(one_by_one.run(60)))
+
+
+@pytest.mark.parametrize("mpc", VARIANTS.values(), ids=VARIANTS.keys())
+def test_on_qp_sees_every_robot_in_order_with_its_controllers_qp_bit_for_bit(mpc):
+    """The loop's QPs and ``MPCController.prepare``'s are built by the same compiled call
+    (``mpc.predict_many``), for a formation or for one robot."""
+    seen = []
+
+    def check(name: str, k: int, qp: QP, result) -> None:
+        index = [a.name for a in loop.agents].index(name)
+        agent = loop.agents[index]
+        alone = agent.controller.prepare(agent.state, loop.references()[index, 1:]).qp
+        for field in ("W", "c", "E", "l", "h"):
+            np.testing.assert_array_equal(getattr(qp, field), getattr(alone, field))
+        seen.append((name, k))
+
+    loop = ClosedLoop(_paper(**mpc), on_qp=check)
+    list(loop.run(3))
+    assert seen == [(name, k) for k in range(3) for name in ("leader", "follower1", "follower2")]
+
+
+def test_a_non_finite_state_stops_the_run_after_the_robots_before_it():
+    seen = []
+    loop = ClosedLoop(_paper(), on_qp=lambda name, k, qp, result: seen.append((name, k)))
+    loop.step()
+    loop.agents[2].state[3] = np.nan
+    with pytest.raises(NonFiniteValue) as info:
+        loop.step()
+    assert (info.value.robot, info.value.step) == ("follower2", 1)
+    assert "state is not finite" in str(info.value)
+    assert seen[3:] == [("leader", 1), ("follower1", 1)]  # concluded in control order
+
+
+# ------------------------------------------------------------------------------ kernels
+
+#: The kernels against numpy's formulas: the same arithmetic but numpy's transcendental
+#: functions (and a dot product) round differently in the last place; poses of a few metres.
+KERNEL_ATOL = 1e-12
+
+
+def test_step_references_are_the_formation_formulas():
+    rng = np.random.default_rng(3)
+    count, horizon, dt = 6, 20, 0.05
+    leaders = np.array([-1, 0, 0, 1, 2, 1])
+    for first in (True, False):
+        for _ in range(50):
+            states = rng.normal(size=(count, 5)) * [5, 5, 4, 1, 0.5]
+            previous = states[:, :3] + rng.normal(size=(count, 3)) * 0.05
+            distances = rng.uniform(0.5, 3, count)
+            angles = rng.uniform(-np.pi, np.pi, count)
+            for convention in ("lateral", "heading"):
+                out = np.zeros((count, horizon + 1, 3))
+                formation.step_references(
+                    states,
+                    previous,
+                    leaders,
+                    distances,
+                    angles,
+                    formation.offset_angle(convention),
+                    first,
+                    dt,
+                    out,
+                )
+                for b in range(1, count):
+                    lead = states[leaders[b], :3]
+                    if first:  # the leader at this follower's speed and turn rate
+                        psi = lead[2] - dt * states[b, 4]
+                        before = lead - dt * states[b, 3] * np.array([np.cos(psi), np.sin(psi), 0])
+                        before[2] = psi
+                    else:
+                        before = previous[leaders[b]]
+                    poses = np.vstack([lead, formation.predict_leader(lead, before, dt, horizon)])
+                    expected = formation.desired_poses(poses, distances[b], angles[b], convention)
+                    np.testing.assert_allclose(out[b], expected, rtol=0, atol=KERNEL_ATOL)
+                np.testing.assert_array_equal(out[0], 0.0)  # a root's rows are left alone
+
+
+def test_step_measures_are_measure():
+    """``measure`` is ``step_measures`` of one pair: the same compiled code."""
+    rng = np.random.default_rng(4)
+    leaders = np.array([-1, 0, 1, 0])
+    for _ in range(200):
+        states = rng.normal(size=(4, 5)) * [5, 5, 10, 1, 1]
+        for convention in ("lateral", "heading"):
+            out = formation.step_measures(states, leaders, formation.offset_angle(convention))
+            assert np.all(np.isnan(out[0]))
+            for b in (1, 2, 3):
+                expected = formation.measure(states[leaders[b], :3], states[b, :3], convention)
+                assert tuple(out[b]) == expected
+
+
+def test_plant_steps_are_robot_step():
+    """Both are ``rollout.euler_step``: the same compiled code."""
+    rng = np.random.default_rng(5)
+    params = [RobotParams(), RobotParams(mass=3.0, wheel_radius=0.07, inertia=0.5)]
+    consts = np.array([p.constants() for p in params])
+    for _ in range(100):
+        states = rng.normal(size=(2, 5)) * [5, 5, 4, 1, 1]
+        torques = rng.normal(size=(2, 2))
+        out = plant_steps(consts, states, torques, 0.05)
+        for b, p in enumerate(params):
+            np.testing.assert_array_equal(out[b], step(p, states[b], torques[b], 0.05))
+
+
+@pytest.mark.parametrize(
+    "reference",
+    [
+        StraightQuadratic(),
+        StraightLine(heading_deg=170.0),
+        Circle(radius=2.0, clockwise=True),
+        Waypoints(points=[(0, 0), (3, 0), (3, -3), (-1, -1)]),
+    ],
+    ids=lambda r: r.type,
+)
+def test_pose_table_windows_are_poses(reference):
+    dt, horizon = 0.05, 20
+    table = reference.pose_table(np.arange(500) * dt)
+    assert table is not None
+    for k in range(0, 500 - horizon, 7):
+        window = reference.poses((k + np.arange(horizon + 1)) * dt)
+        np.testing.assert_array_equal(table[k : k + horizon + 1], window)
+
+
+def test_loop_runs_past_its_table():
+    scenario = _paper()
+    loop = ClosedLoop(scenario)
+    length = len(loop._table)
+    records = list(loop.run(length + 5))
+    assert len(loop._table) > length + 5
+    expected = scenario.leader_reference.poses(np.array([(length + 4) * scenario.simulation.dt]))
+    np.testing.assert_array_equal(records[-1].robots[0].reference, expected[0])
+
+
+# ------------------------------------------------------------------------------ solvers
+
+
+def test_solve_stacked_is_solve_one_by_one():
+    scenario = _paper()
+    kept = []
+    list(ClosedLoop(scenario, on_qp=lambda *args: kept.append(args[2])).run(5))
+    qps = [QP(W=q.W, c=q.c, E=q.E, l=q.l, h=q.h) for q in kept[-3:]]
+    sdn = get_solver("sdn")
+    one = [sdn.solve(qp) for qp in qps]
+    stacked = sdn.solve_stacked(
+        np.stack([q.W for q in qps]),
+        np.stack([q.c for q in qps]),
+        np.stack([q.E for q in qps]),
+        np.stack([q.l for q in qps]),
+        np.stack([q.h for q in qps]),
+        np.zeros((3, qps[0].p)),
+    )
+    for a, b in zip(one, stacked, strict=True):
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.z, b.z)
+        assert (a.status, a.iterations, a.residual) == (b.status, b.iterations, b.residual)
+        assert a.info == b.info
+
+
+def test_solve_stacked_takes_float32_and_refuses_a_warm_start_of_another_size():
+    """Its arrays are copied as float64 (the compiled kernel reads float64 only), and a
+    warm start of the wrong size is an error, not a silent cold start."""
+    qp = QP(W=np.eye(2), c=np.array([-2.0, 0.0]), E=np.array([[1.0, 0.0]]), l=[-np.inf], h=[1.0])
+    sdn = get_solver("sdn")
+    stacked = [a[None].astype(np.float32) for a in (qp.W, qp.c, qp.E, qp.l, qp.h)]
+    (result,) = sdn.solve_stacked(*stacked, np.zeros(0))
+    assert result.converged
+    np.testing.assert_allclose(result.x, [1.0, 0.0], atol=1e-12)
+    with pytest.raises(ValueError, match="z0 has 2 entries; 1 QP of 1 row needs 1"):
+        sdn.solve_stacked(*stacked, np.zeros(2))
+
+
+def test_trusted_qp_keeps_its_arrays():
+    W, c, E = np.eye(2), np.ones(2), np.ones((1, 2))
+    l, h = np.zeros(1), np.ones(1)
+    qp = QP.trusted(W, c, E, l, h)
+    assert qp.W is W and qp.c is c and qp.E is E and qp.l is l and qp.h is h
+    assert (qp.n, qp.p) == (2, 1)
+    with pytest.raises(AttributeError):
+        qp.W = W  # frozen like any QP
