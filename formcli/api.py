@@ -22,6 +22,7 @@ very numbers ``formcli inspect`` and Foxglove show, whether it comes from ``run`
 from __future__ import annotations
 
 import math
+import numbers
 import os
 import tempfile
 import warnings
@@ -344,9 +345,13 @@ def run(
         Bad input, as ``formcli run`` reports it (exit code 2 there): the scenario's
         problems, an unknown solver or options it rejects, ``steps`` beyond the duration,
         a log path that exists (without ``force``) or cannot be written. Nothing has run.
+    TypeError
+        ``steps`` is not an int (or None; ``True``, ``2.5``, ``"3"`` and NaN are refused), or
+        ``force`` not a bool: nothing has run.
     KeyboardInterrupt
         Re-raised after the log, if kept, is finalised with status ``"interrupted"``.
     """
+    _check_run_arguments(steps, force)
     file = load(source, solver)
     scenario = file.scenario
     available = scenario.simulation.steps
@@ -375,6 +380,21 @@ def run(
     if summary.status == "aborted":
         warnings.warn(f"the run aborted: {summary.message}", RuntimeWarning, stacklevel=2)
     return result
+
+
+def _check_run_arguments(steps: object, force: object) -> None:
+    """``steps`` an int or None, ``force`` a bool: a value of another type is a mistake
+    (``force="no"`` is true, ``steps=2.5`` and ``steps=True`` are not counts), never
+    converted."""
+    if not isinstance(force, bool):
+        raise TypeError(
+            f"run(force=...) must be True or False, not {type(force).__name__} {force!r}"
+        )
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, numbers.Integral)):
+        raise TypeError(
+            f"run(steps=...) must be an int (a number of control steps) or None, not "
+            f"{type(steps).__name__} {steps!r}"
+        )
 
 
 def read_run(path: str | os.PathLike) -> Run:

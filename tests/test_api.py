@@ -228,3 +228,24 @@ def test_the_quickstart_example_runs(tmp_path) -> None:
     assert len(frame) == 3 * 30 and {"robot", "time", "distance_error"} <= set(frame.columns)
     assert (out / "distance_errors.png").stat().st_size > 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # nothing else written
+
+
+@pytest.mark.parametrize("force", ["no", 1, None, 0.0])
+def test_force_must_be_a_bool_and_nothing_is_overwritten(tmp_path, force):
+    """Issue 25: ``formcli.run(src, log="existing.mcap", force="no")`` overwrote the file
+    ("no" is true). Now a ``TypeError`` naming ``force``, the file as it was."""
+    existing = tmp_path / "existing.mcap"
+    existing.write_bytes(b"mine")
+    with pytest.raises(TypeError, match=r"run\(force=\.\.\.\) must be True or False"):
+        formcli.run(PAPER, steps=2, log=existing, force=force)
+    assert existing.read_bytes() == b"mine"
+
+
+@pytest.mark.parametrize("steps", [True, 2.5, "3", float("nan"), 3.0])
+def test_steps_must_be_an_int(tmp_path, steps):
+    """Issue 25: ``steps=True`` and ``steps=2.5`` were accepted, ``"3"`` and NaN crashed
+    deep inside. Now a ``TypeError`` naming ``steps``; numpy integers are ints."""
+    with pytest.raises(TypeError, match=r"run\(steps=\.\.\.\) must be an int"):
+        formcli.run(PAPER, steps=steps, log=tmp_path / "r.mcap")
+    assert list(tmp_path.iterdir()) == []
+    assert formcli.run(PAPER, steps=np.int64(2)).steps == 2

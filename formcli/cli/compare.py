@@ -56,7 +56,7 @@ def compare_command(
     if not names:
         raise fail("--solvers: give at least one solver name, e.g. --solvers sdn,osqp")
     try:
-        file = read_scenario(scenario_path)
+        file = read_scenario(scenario_path, check_solvers=True)  # as `run` checks it
         scenario, text = file.scenario, file.text
         total = steps_to_run(steps, scenario.simulation, scenario_path)
     except UserError as exc:

@@ -120,7 +120,9 @@ def run(
     live_speed: Annotated[
         float,
         typer.Option(
-            "--live-speed", min=0.0, help="With --live: simulated s per wall s (0: no pacing)."
+            "--live-speed",
+            min=0.0,
+            help="With --live: simulated s per wall s, 0.001 to 1000 (0: no pacing).",
         ),
     ] = 1.0,
     strict: Annotated[
@@ -145,14 +147,19 @@ def run(
     from formcli.log.run_info import run_info
     from formcli.log.writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter, signals_held
     from formcli.loop.closed_loop import ClosedLoop
-    from formcli.records import RunSummary
     from formcli.scenario import read_scenario
     from formcli.scenario.checks import steps_to_run
+    from formcli.scenario.limits import LIVE_SPEEDS
     from formcli.solvers import registered_solvers
     from formcli.solvers.registry import ignored_plugins
     from formcli.terminal.console import console, err_console
     from formcli.terminal.warmup import KernelWarmup
 
+    if live_speed and not LIVE_SPEEDS[0] <= live_speed <= LIVE_SPEEDS[1]:
+        raise fail(
+            f"--live-speed {live_speed:g}: give 0 (no pacing) or a speed from "
+            f"{LIVE_SPEEDS[0]:g} to {LIVE_SPEEDS[1]:g} simulated s per wall s"
+        )
     with _StopSignals() as stop, KernelWarmup(err_console) as warmup:
         try:
             file = read_scenario(scenario_path, check_solvers=True, solver_override=solver)
@@ -188,35 +195,43 @@ def run(
                 stop.exit_code,
             )
         info = run_info(scenario, file.text, scenario_path, loop, total)
-        with signals_held():  # a signal now is handled after: the partial file is never lost
+        with contextlib.ExitStack() as stack:
             try:
-                writer = RunLogWriter(target, info, force=force, epoch_ns=run_epoch_ns())
+                epoch_ns = run_epoch_ns()
             except UserError as exc:  # FORMCLI_EPOCH
                 raise fail(str(exc)) from None
-            except LogWriteError as exc:
-                raise fail(str(exc), LOG_WRITE_FAILED) from None
-            except OutputPathError as exc:
-                raise fail(str(exc)) from None
-            except OSError as exc:
-                raise fail(f"--out {out}: cannot write the log ({exc})") from None
-            stop.writer = writer
-        if stop.signum is not None:  # it came while the log was created
-            raise KeyboardInterrupt  # (stopped at once: the empty log is discarded)
-        with contextlib.ExitStack() as stack:
             server = None
-            if live:
+            if live:  # served before the log is created: a busy port leaves every file alone
                 from formcli.log.live import LiveServer  # (the WebSocket server: only with --live)
 
                 try:
                     server = stack.enter_context(
                         LiveServer(
-                            info, port=live_port, speed=live_speed or None, epoch_ns=writer.epoch_ns
+                            info,
+                            port=live_port,
+                            speed=live_speed or None,
+                            epoch_ns=epoch_ns,
+                            stopped=lambda: stop.signum is not None,
                         )
                     )
                 except RuntimeError as exc:
-                    writer.close(RunSummary("aborted", 0, f"--live: {exc}"))
-                    target.unlink(missing_ok=True)
-                    raise fail(f"--live-port {live_port}: cannot serve the run ({exc})") from None
+                    raise fail(
+                        f"--live-port {live_port}: cannot serve the run ({exc}); nothing was "
+                        "written"
+                    ) from None
+            with signals_held():  # a signal now is handled after: the partial file is kept
+                try:
+                    writer = RunLogWriter(target, info, force=force, epoch_ns=epoch_ns)
+                except LogWriteError as exc:
+                    raise fail(str(exc), LOG_WRITE_FAILED) from None
+                except OutputPathError as exc:
+                    raise fail(str(exc)) from None
+                except OSError as exc:
+                    raise fail(f"--out {out}: cannot write the log ({exc})") from None
+                stop.writer = writer
+            if stop.signum is not None:  # it came while the log was created
+                raise KeyboardInterrupt  # (stopped at once: the empty log is discarded)
+            if server is not None:
                 err_console.print(
                     f"live: Foxglove can connect to {server.url} (Open connection -> Foxglove "
                     "WebSocket)",

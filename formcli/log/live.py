@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from types import TracebackType
 from typing import Any
 
@@ -34,6 +35,9 @@ from formcli.log.encoders import StepEncoder
 from formcli.log.mcap import schema_data
 from formcli.log.topics import STATIC_SCENE_TOPIC
 from formcli.records import RunInfo, StepRecord
+
+PACE_POLL_S = 0.1
+"""Longest single sleep of the pacing (s): a stop is seen within it."""
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -99,11 +103,13 @@ class LiveServer:
         port: int = DEFAULT_PORT,
         speed: float | None = None,
         epoch_ns: int = 0,
+        stopped: Callable[[], bool] | None = None,
     ) -> None:
         if speed is not None and not speed > 0:
             raise ValueError(f"speed must be > 0 (got {speed!r})")
         self.info = info
         self.speed = speed
+        self._stopped = stopped
         self._clock: tuple[float, float] | None = None  # (wall s, simulation s) of step one
         self._host = host
         self._encoder = StepEncoder(info, epoch_ns)
@@ -177,8 +183,9 @@ class LiveServer:
             return
         assert self.speed is not None
         due = self._clock[0] + (sim_time - self._clock[1]) / self.speed
-        if due > now:
-            time.sleep(due - now)
+        while due > now and not (self._stopped is not None and self._stopped()):
+            time.sleep(min(due - now, PACE_POLL_S))  # (never one long sleep: signals)
+            now = time.monotonic()
 
     def close(self) -> None:
         """Stop the server (idempotent)."""

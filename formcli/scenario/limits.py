@@ -48,3 +48,8 @@ leaves the QP's answer without a correct digit and the SDN's Cholesky factorisat
 FLOP_RATE = 2e9
 """Floating-point operations per second assumed to state how long a step would take (one
 core of a laptop running the compiled kernels; a faster machine divides the time)."""
+
+LIVE_SPEEDS = (1e-3, 1e3)
+"""Smallest and largest ``run --live-speed`` (simulated s per wall s) besides 0 (no pacing):
+at 1e-3 a step of 0.05 s is shown for 50 s; beyond these a pace is no use to a viewer, and
+1e-300 overflowed the clock (a signal still ends a paced run within 1 s at any speed)."""

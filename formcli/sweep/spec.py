@@ -296,8 +296,58 @@ def read_sweep(path: str | Path, check_solvers: bool = True) -> Sweep:
             [_problem(located, ("grid",), f"expands to {count:,} cases; at most {MAX_CASES:,}")],
         )
     sweep = Sweep(path, text, spec, base_path, base, varied, list(_cases(spec)))
+    problems = value_problems(sweep, located)
+    if problems:
+        raise SweepError(path, problems, "nothing was run")
     _check_cases(sweep, located, check_solvers)
     return sweep
+
+
+INT64 = (-(2**63), 2**63 - 1)
+"""The integers a results column holds (Parquet int64): a varied value or a seed beyond them
+could not be stored, and every result of the sweep was lost at the first row group."""
+
+
+def value_problems(sweep: Sweep, located: yaml_positions.Located) -> list[Problem]:
+    """The sweep's values that no case could run with or store, each located at its key:
+    the one place for checks of the values themselves (before any case is built).
+
+    Checked: an integer (a varied value, the sweep's ``seed`` and the seeds it gives the
+    cases, a base scenario's ``noise.seed`` or ``disturbance.seed``) beyond the 64-bit
+    integers of the results' columns (:data:`INT64`).
+    """
+    low, high = INT64
+    problems: list[Problem] = []
+
+    def beyond(value: Any) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool) and not low <= value <= high
+
+    def refuse(loc: tuple, what: str, value: int) -> None:
+        problems.append(
+            _problem(
+                located,
+                loc,
+                f"{what} {value} is beyond the 64-bit integers the results store ({low} to "
+                f"{high}); choose a smaller value",
+            )
+        )
+
+    for varied_path in sweep.varied:
+        for case in sweep.cases:
+            value = case.values.get(varied_path)
+            if beyond(value):
+                refuse(_key_loc(sweep.spec, varied_path), f"{varied_path}:", value)
+                break
+    seed = sweep.spec.seed
+    if seed is not None:
+        last = seed + max(len(sweep.cases) - 1, 0)
+        if beyond(seed) or beyond(last):
+            refuse(("seed",), "seed: the cases' seeds reach", seed if beyond(seed) else last)
+    for seed_path in PERTURBATION_SEEDS:
+        value = paths.get_path(sweep.base, seed_path)
+        if beyond(value) and seed_path not in sweep.varied and seed is None:
+            refuse(("scenario",), f"{sweep.base_path}: {seed_path}:", value)
+    return problems
 
 
 def _read_located(path: Path) -> tuple[str, yaml_positions.Located]:

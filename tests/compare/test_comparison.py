@@ -440,3 +440,14 @@ def test_counts_of_one_in_the_tables_and_notes_are_singular():
     assert _closed_loop_label("osqp", {"status": "aborted", "steps": 1}) == (
         "osqp (aborted after 1 step)"
     )
+
+
+def test_compare_refuses_what_validate_and_run_refuse(write_scenario, paper_data):
+    """Issue 25: a scenario with ``solver.on_failure: {fallback: nope}`` was run by
+    ``compare`` (exit 0) though ``validate`` and ``run`` refuse it; now the same exit 2."""
+    paper_data["solver"]["on_failure"] = {"fallback": "nope"}
+    path = write_scenario(paper_data)
+    for command in (("validate", path), ("run", path, "--steps", "1")):
+        assert_user_error(invoke(*command), "solver.on_failure.fallback", "nope")
+    result = invoke("compare", path, "--solvers", "sdn", "--steps", "2", "--json")
+    assert_user_error(result, "solver.on_failure.fallback", "unknown solver 'nope'")

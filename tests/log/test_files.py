@@ -468,3 +468,46 @@ def test_compare_refuses_a_figure_being_written(tmp_path: Path) -> None:
         assert sorted(p.name for p in out.iterdir()) == [partial.name]
     finally:
         os.close(fd)
+
+
+def test_an_output_named_as_another_run_s_partial_file_is_refused(tmp_path: Path) -> None:
+    """Issue 25: run A writing ``a.mcap``, run B ``--out .a.mcap.partial --force``: B exited
+    0 and A ended "was replaced while the run was written; the log is lost". Now B is exit 2
+    with or without --force, and A's log is published whole."""
+    info = make_info(2)
+    first = RunLogWriter(tmp_path / "a.mcap", info)
+    first.write_step(make_step(0, info))
+    partial = partial_path(tmp_path / "a.mcap")
+    for extra in ((), ("--force",)):
+        result = invoke("run", PAPER, "--out", partial, "--steps", "2", *extra)
+        assert_user_error(result, "unfinished file of", "never writes to another output's")
+    with pytest.raises(OutputPathError, match="partial file"):
+        RunLogWriter(partial, info, force=True)
+    first.write_step(make_step(1, info))
+    first.close(RunSummary("completed", 2))
+    assert read_log(tmp_path / "a.mcap").steps == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.mcap"]
+
+
+def test_a_file_another_process_holds_locked_is_refused_as_a_target(tmp_path: Path) -> None:
+    """An output path whose file another formcli process holds the lock of (a partial file
+    renamed, say) is refused, with or without --force."""
+    import fcntl
+
+    held = tmp_path / "held.mcap"
+    held.write_bytes(b"being written")
+    fd = os.open(held, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        code = (
+            "import sys; from pathlib import Path; from formcli.log.files import check_output\n"
+            "try:\n    check_output(Path(sys.argv[1]), True)\n"
+            "except OSError as exc:\n    print(type(exc).__name__, exc)\n"
+        )
+        done = subprocess.run(
+            [sys.executable, "-c", code, str(held)], capture_output=True, text=True, timeout=60
+        )
+    finally:
+        os.close(fd)
+    assert done.stdout.startswith("OutputBusy"), done.stdout + done.stderr
+    assert held.read_bytes() == b"being written"

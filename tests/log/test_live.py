@@ -177,3 +177,92 @@ def test_formcli_run_live_serves_the_run(tmp_path: Path) -> None:
         process.kill()
         process.wait()
     assert out.exists()
+
+
+def test_run_live_on_a_busy_port_leaves_the_existing_log(tmp_path: Path) -> None:
+    """Issue 25: ``run --out old.mcap --force --live`` with the port held by another
+    program: exit 2 "nothing changed", but old.mcap was gone. Now the server is started
+    before any file is touched: exit 2, old.mcap as it was, nothing else written."""
+    import socket
+
+    from cli_helpers import assert_user_error, invoke
+
+    old = tmp_path / "old.mcap"
+    assert invoke("run", PAPER, "--out", old, "--steps", "2").exit_code == 0
+    before = old.read_bytes()
+    with socket.socket() as holder:
+        holder.bind(("127.0.0.1", 0))
+        holder.listen()
+        port = holder.getsockname()[1]
+        args = ("run", PAPER, "--out", old, "--steps", "2", "--force", "--live")
+        result = invoke(*args, "--live-port", port)
+    assert_user_error(result, f"--live-port {port}", "nothing was written")
+    assert old.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.mcap"]
+
+
+@pytest.mark.parametrize("speed", ["1e-300", "0.0005", "1e9", "inf"])
+def test_live_speeds_outside_the_documented_range_are_refused(tmp_path: Path, speed) -> None:
+    """Issue 25: ``--live-speed 1e-300`` ended in ``OverflowError`` and an aborted log; now
+    a speed outside 0.001-1000 (0: no pacing) is exit 2 before anything runs."""
+    from cli_helpers import assert_user_error, invoke
+
+    out = tmp_path / "r.mcap"
+    result = invoke("run", PAPER, "--out", out, "--live", "--live-port", "0", "--live-speed", speed)
+    assert_user_error(result, "--live-speed", "0.001 to 1000")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_stop_ends_the_slowest_pacing_within_a_second(info) -> None:
+    """Issue 25: at ``--live-speed 0.001`` each step slept dt / speed (50 s) in one sleep,
+    so SIGTERM took 21-30 s to act. Now the pacing polls its stop (formcli run's signal)
+    at least every PACE_POLL_S: publishing returns within 1 s of the stop."""
+    import threading
+
+    from formcli.log.live import PACE_POLL_S
+
+    stop = threading.Event()
+    with LiveServer(info, port=0, speed=1e-3, stopped=stop.is_set) as live:
+        live.publish(make_step(0, info))  # sets the clock
+        threading.Timer(0.3, stop.set).start()
+        start = time.monotonic()
+        live.publish(make_step(1, info))  # due 50 s later
+        waited = time.monotonic() - start
+    assert PACE_POLL_S <= 0.1
+    assert 0.25 <= waited < 1.0, waited
+
+
+def test_sigterm_stops_a_slow_live_run_at_once(tmp_path: Path) -> None:
+    """Issue 25: ``formcli run --live --live-speed 0.001`` then SIGTERM stopped 21-30 s
+    later. Now: exit 143, the log finalised as interrupted, within a few seconds (the
+    pacing itself within 1 s: the test above)."""
+    import signal
+
+    from formcli.log.reader import read_log
+
+    out = tmp_path / "slow.mcap"
+    command = [sys.executable, "-m", "formcli.cli.main", "run", str(PAPER), "--out", str(out)]
+    command += ["--live", "--live-port", "0", "--live-speed", "0.001"]
+    process = subprocess.Popen(
+        command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        assert process.stderr is not None
+        deadline = time.monotonic() + 120
+        for line in process.stderr:  # the server is up, the first steps follow
+            if "live: Foxglove can connect" in line:
+                break
+            assert time.monotonic() < deadline
+        time.sleep(2.0)  # well into the second step's 50 s wait
+        sent = time.monotonic()
+        process.send_signal(signal.SIGTERM)
+        code = process.wait(timeout=60)
+        took = time.monotonic() - sent
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert code == 143
+    assert took < 10.0, took  # 21-30 s before; the margin is for a loaded machine
+    log = read_log(out)
+    assert log.finished and log.result.status == "interrupted"

@@ -146,3 +146,25 @@ def test_a_sweep_seed_sets_each_case_s_perturbation_seeds(tmp_path):
     assert [varied.case_data(c)["noise"]["seed"] for c in varied.cases] == [3, 4]
     assert [varied.case_data(c)["disturbance"]["seed"] for c in varied.cases] == [9, 10]
     assert [varied.case_seed(c) for c in varied.cases] == [3, 4]
+
+
+@pytest.mark.parametrize(
+    ("body", "changes", "where"),
+    [
+        ({"grid": {"noise.seed": [99999999999999999999999]}}, {}, "grid.noise.seed"),
+        ({"grid": {"mpc.horizon": [10, 20]}, "seed": 2**63 - 1}, {}, "seed"),
+        ({"grid": {"solver.options.max_iter": [10**30]}}, {}, "grid.solver.options.max_iter"),
+        ({"grid": {"mpc.horizon": [10]}}, {"noise": {"seed": 2**64}}, "scenario"),
+    ],
+)
+def test_integers_beyond_int64_are_refused_before_any_case_runs(tmp_path, body, changes, where):
+    """Issue 25: an integer beyond int64 in a sweep (a grid over ``noise.seed``, a
+    top-level ``seed`` whose cases' seeds overflow, a grid over ``solver.options.max_iter``)
+    ran every case, then ``OverflowError`` in ``ResultsWriter.flush`` lost every result.
+    Now exit 2 at validation, located at the key, nothing written."""
+    path = write_sweep(tmp_path, body, **changes)
+    out = tmp_path / "out"
+    result = invoke("sweep", path, "--out", out, "--workers", "1")
+    assert_user_error(result, "beyond the 64-bit integers the results store", str(path))
+    assert f": {where}:" in result.output or f"{where}: " in result.output, result.output
+    assert not out.exists()
