@@ -8,6 +8,7 @@ handles signals itself from its start (stop at the end of a step and finalise th
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 
@@ -21,6 +22,14 @@ def _stopped(signum: int, frame: object) -> None:
     where = "" if _loaded else " while starting; nothing was written"
     sys.stderr.write(f"formcli: stopped by {name}{where}\n")
     sys.stderr.flush()
+    if not _loaded:
+        # Nothing is written yet and the modules are half loaded: leave now. A SystemExit
+        # raised here can be swallowed by the import machinery ("Exception ignored in
+        # _get_module_lock"), and the command then ran and exited 0.
+        os._exit(128 + signum)
+    from formcli.terminal.signals import stopped_while_starting
+
+    stopped_while_starting(128 + signum)  # (the code stands if the exit is swallowed)
     raise SystemExit(128 + signum)
 
 

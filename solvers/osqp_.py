@@ -68,6 +68,11 @@ class OSQPSolver(ReferenceSolver):
             self._solver.warm_start(x=warm_start.x, y=-np.asarray(warm_start.z))
         res = self._solver.solve(raise_error=False)
         status = str(res.info.status)
+        if status == "interrupted":
+            # OSQP catches SIGINT itself while it solves (its own handler replaces Python's)
+            # and returns this status: the user's Ctrl-C, not a solver failure. Raised as
+            # Python's SIGINT would be, so that a run stops as at any other moment.
+            raise KeyboardInterrupt
         converged = status == "solved"
         x = np.asarray(res.x, dtype=float)
         z = -np.asarray(res.y, dtype=float)

@@ -12,6 +12,7 @@ import typer
 from formcli import errors
 from formcli.errors import SolverSetupError, UserError
 from formcli.terminal.console import fail, progress_bar, warn
+from formcli.terminal.signals import StopSignals
 
 if TYPE_CHECKING:
     from formcli.scenario import Scenario
@@ -87,38 +88,69 @@ def compare_command(
             output_dir(out_dir, "--out-dir", "logs and the figure")
         except (OutputPathError, UserError) as exc:
             raise fail(str(exc)) from None
-    with progress_bar() as progress:
-        task = progress.add_task(f"{scenario.name}: compare", total=total * (1 + len(names)))
+    with _CompareStop() as stop:
         try:
-            results, times_ms = compare(
-                scenario,
-                names,
-                reference,
-                total,
-                logs,
-                text,
-                scenario_path,
-                lambda: progress.advance(task),
-            )
-        except LogWriteError as exc:
-            raise fail(str(exc), LOG_WRITE_FAILED) from None
-        except OSError as exc:
-            raise fail(f"--out-dir {out_dir}: cannot write ({exc})") from None
-        except ABORTED as exc:  # only the reference's run (view 1) stops the comparison
-            raise fail(f"--reference {reference}: its run stopped: {exc}", 3) from None
-        except SolverSetupError as exc:  # e.g. the scenario's fallback solver cannot be made
-            raise fail(str(file.error(exc.loc, exc.message)) if exc.loc else exc.message) from None
-    if out_dir is not None:
-        try:
-            results["plot"] = str(plot(results, times_ms, _png_path(out_dir, scenario_path), force))
-        except OutputPathError as exc:  # (made meanwhile) the logs are written: say so
-            raise fail(f"{exc}; the logs are in {out_dir}") from None
+            with progress_bar() as progress:
+                task = progress.add_task(
+                    f"{scenario.name}: compare", total=total * (1 + len(names))
+                )
+                try:
+                    results, times_ms = compare(
+                        scenario,
+                        names,
+                        reference,
+                        total,
+                        logs,
+                        text,
+                        scenario_path,
+                        lambda: progress.advance(task),
+                    )
+                except LogWriteError as exc:
+                    raise fail(str(exc), LOG_WRITE_FAILED) from None
+                except OSError as exc:
+                    raise fail(f"--out-dir {out_dir}: cannot write ({exc})") from None
+                except ABORTED as exc:  # only the reference's run (view 1) stops the comparison
+                    raise fail(f"--reference {reference}: its run stopped: {exc}", 3) from None
+                except (
+                    SolverSetupError
+                ) as exc:  # e.g. the scenario's fallback solver cannot be made
+                    raise fail(
+                        str(file.error(exc.loc, exc.message)) if exc.loc else exc.message
+                    ) from None
+            if out_dir is not None:
+                try:
+                    results["plot"] = str(
+                        plot(results, times_ms, _png_path(out_dir, scenario_path), force)
+                    )
+                except OutputPathError as exc:  # (made meanwhile) the logs are written: say so
+                    raise fail(f"{exc}; the logs are in {out_dir}") from None
+        except KeyboardInterrupt:  # SIGINT, SIGTERM (a solver's own Ctrl-C handling too)
+            kept = f"; the logs written so far in {out_dir} are finalised" if out_dir else ""
+            raise fail(
+                f"compare stopped by {stop.name or 'SIGINT'}; no results{kept}",
+                stop.exit_code or 130,
+            ) from None
     if as_json:
         import json
 
         typer.echo(json.dumps(_finite(results), indent=2, allow_nan=False))
     else:
         print_tables(results)
+
+
+class _CompareStop(StopSignals):
+    """SIGINT and SIGTERM during ``compare``: the first stops at once (``KeyboardInterrupt``;
+    the closed loops' logs are finalised as interrupted), exit 128 + the signal number;
+    further signals are ignored while it exits. A comparison is not worth a step's end."""
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.signum is not None:
+            return
+        self.signum = signum
+        raise KeyboardInterrupt
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        self._restore(ignore=self.signum is not None)
 
 
 def _options_loc(scenario: "Scenario", name: str) -> tuple | None:

@@ -13,6 +13,23 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
+_stopped_while_starting: int | None = None  # the exit code of a start-up signal (__main__)
+
+
+def stopped_while_starting(code: int) -> None:
+    """Note that a signal came while formcli started (``__main__``'s handler): its exit
+    ``code`` stands even if the ``SystemExit`` raised for it is swallowed (CPython ignores
+    an exception raised in some callbacks of the import machinery, ``_get_module_lock``, and
+    the command went on to exit 0)."""
+    global _stopped_while_starting
+    _stopped_while_starting = _stopped_while_starting or code
+
+
+def exit_if_stopped_while_starting() -> None:
+    """Raise ``SystemExit`` with the code of a start-up signal, if one came."""
+    if _stopped_while_starting is not None:
+        raise SystemExit(_stopped_while_starting)
+
 
 class StopSignals:
     """SIGINT and SIGTERM: the first asks to stop (``signum`` is set), a second one stops at
@@ -23,6 +40,7 @@ class StopSignals:
         self._previous: dict[int, Any] = {}
 
     def __enter__(self) -> StopSignals:
+        exit_if_stopped_while_starting()  # (a swallowed start-up stop: never run the command)
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._previous[sig] = signal.getsignal(sig)
@@ -63,11 +81,35 @@ def run_app(app: Callable[[], object]) -> None:
     when it was caught, and a process started with ``python -m`` then kills itself with
     SIGINT at exit instead of returning the exit code (exit -2 for a caller, not 130). The
     flag is cleared by the next such ``exec`` that ends normally, so one runs before the
-    command's exit goes on (an interrupt that escapes the command still kills as Python's).
+    command's exit goes on.
+
+    An interrupt that escapes the command (a command without its own handling, or one that
+    came after the command's handling ended) is one line and exit 130, never death by the
+    signal; once the command is over, SIGINT and SIGTERM are ignored while the process
+    exits, so its exit code stands. A start-up signal whose ``SystemExit`` was swallowed
+    (:func:`stopped_while_starting`) still ends with its code, never 0.
     """
     try:
-        app()
-    except SystemExit:
+        try:
+            app()
+        except KeyboardInterrupt:
+            import sys
+
+            sys.stderr.write("formcli: stopped by SIGINT\n")
+            raise SystemExit(130) from None
+    except SystemExit as exc:
+        _ignore_signals()
         exec("pass")  # noqa: S102 - clears CPython's caught-interrupt flag (see above)
+        if _stopped_while_starting is not None and exc.code in (0, None):
+            raise SystemExit(_stopped_while_starting) from None
         raise
+    _ignore_signals()
     exec("pass")  # noqa: S102
+    exit_if_stopped_while_starting()
+
+
+def _ignore_signals() -> None:
+    """SIGINT and SIGTERM ignored from now on (main thread only): the command is over."""
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)

@@ -64,3 +64,65 @@ def test_run_app_exits_with_the_code_after_an_interrupt_caught_in_exec(tmp_path,
         timeout=60,
     )
     assert done.returncode == code, done.stderr
+
+
+SWALLOWED_START_UP_STOP = """
+import signal, sys, weakref
+import formcli.__main__ as entry
+
+class Module:
+    pass
+
+held = Module()
+# the import machinery ignores an exception raised in such a callback (_get_module_lock's
+# weakref callback: "Exception ignored in ... SystemExit: 130"), and the start went on
+ref = weakref.ref(held, lambda _: entry._stopped(signal.SIGINT, None))
+del held
+print("the start went on", flush=True)
+sys.exit(0)
+"""
+
+
+def test_a_start_up_stop_is_never_swallowed(tmp_path):
+    """Issue 24: SIGINT while modules load, under load: exit 0 instead of 130, with
+    "Exception ignored in ... _get_module_lock ... SystemExit: 130" (the handler's
+    SystemExit was raised where CPython ignores exceptions). Now the start-up handler leaves
+    at once: exit 130, one line."""
+    done = subprocess.run(
+        [sys.executable, "-c", SWALLOWED_START_UP_STOP],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 130, (done.returncode, done.stdout, done.stderr)
+    assert "the start went on" not in done.stdout
+    assert "stopped by SIGINT while starting" in done.stderr
+    assert "Exception ignored" not in done.stderr
+
+
+LATE_INTERRUPT = """
+import os, signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)  # (a background job ignores it)
+from formcli.terminal.signals import run_app
+
+def command():  # its own handling is over: the summary is printed, the process exits
+    os.kill(os.getpid(), signal.SIGINT)
+    for _ in range(10**7):
+        pass
+    if sys.argv[1] == "late":
+        os.kill(os.getpid(), signal.SIGTERM)  # (a second, while the exit goes on)
+
+run_app(command)
+"""
+
+
+@pytest.mark.parametrize("when", ["in", "late"])
+def test_an_interrupt_after_the_command_s_handling_exits_130(when):
+    """Issue 24: ``formcli run`` with SIGINT just after the summary: 1 of 24 runs died by
+    the signal (status -2, no message). Now an interrupt that escapes a command is one line
+    and exit 130, and signals after it do not change that."""
+    done = subprocess.run(
+        [sys.executable, "-c", LATE_INTERRUPT, when], capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 130, (done.returncode, done.stderr)
+    assert "stopped by SIGINT" in done.stderr and "Traceback" not in done.stderr
