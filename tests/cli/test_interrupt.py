@@ -223,3 +223,71 @@ def test_a_signal_while_the_log_is_created_leaves_no_partial_file(tmp_path):
     assert "Traceback" not in done.stderr
     assert not (tmp_path / ".long.mcap.partial").exists()
     assert not (tmp_path / "long.mcap").exists()
+
+
+def _long_paper(tmp_path: Path, horizon: int = 150) -> Path:
+    """The paper scenario with a long horizon and duration: OSQP's solves take most of each
+    step (the issue's h150)."""
+    from paths import PAPER
+
+    data = yaml.safe_load(PAPER.read_text())
+    data["mpc"]["horizon"] = horizon
+    data["simulation"]["duration"] = 2000.0
+    data["solver"]["on_failure"] = "hold"  # (OSQP is inaccurate on some of these QPs)
+    path = tmp_path / "h150.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_a_ctrl_c_inside_osqp_is_an_interrupt_not_a_solver_failure(tmp_path):
+    """Issue 25: SIGINT while OSQP solves (it catches SIGINT itself) gave exit 3 "osqp did
+    not solve the QP (status interrupted)" and a log ``aborted``. Now exit 130, the log
+    ``interrupted``."""
+    scenario = _long_paper(tmp_path)
+    out = tmp_path / "o.mcap"
+    stderr = tmp_path / "stderr.txt"
+    with stderr.open("wb") as err:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "formcli.cli.main", "run", str(scenario), "--solver", "osqp"]
+            + ["--out", str(out)],
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            cwd=tmp_path,
+        )
+    _wait_for_steps(process, tmp_path / ".o.mcap.partial", stderr)
+    process.send_signal(signal.SIGINT)
+    assert _finish(process) == 130, stderr.read_text()
+    assert "Traceback" not in stderr.read_text()
+    log = read_log(out)
+    assert log.finished and log.result.status == "interrupted", log.result
+
+
+def test_compare_stopped_by_a_signal_exits_with_its_code(tmp_path):
+    """Issue 24/25: ``compare --out-dir DIR`` with SIGINT at 3 s exited 0 ("Solver
+    interrupted"); ``compare --json`` swallowed the signal, ran on, exited 0. Now exit 130
+    (143 for SIGTERM), no JSON on stdout, no traceback, each log written finalised."""
+    scenario = _long_paper(tmp_path, horizon=60)
+    out_dir = tmp_path / "out"
+    for sig, code in ((signal.SIGINT, 130), (signal.SIGTERM, 143)):
+        process = subprocess.Popen(
+            [sys.executable, "-m", "formcli.cli.main", "compare", str(scenario), "--json"]
+            + ["--solvers", "sdn,osqp", "--out-dir", str(out_dir), "--force"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=tmp_path,
+        )
+        try:
+            time.sleep(4.0)  # the issue's 3 s, with a margin for the start on a loaded machine
+            process.send_signal(sig)
+            stdout, message = process.communicate(timeout=TIMEOUT)
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+        assert process.returncode == code, message
+        assert "{" not in stdout, stdout  # no (partial) JSON
+        assert "Traceback" not in message and "compare stopped by" in message, message
+        for log in out_dir.glob("*.mcap"):
+            assert read_log(log).result.status == "interrupted"
+        assert not list(out_dir.glob(".*.partial"))

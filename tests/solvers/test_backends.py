@@ -245,3 +245,37 @@ def test_a_qp_without_rows(name):
     r = get_solver(name).solve(qp)
     assert r.converged and r.z.shape == (0,)
     np.testing.assert_allclose(r.x, -np.linalg.solve(W, qp.c), atol=1e-7)
+
+
+def test_a_ctrl_c_inside_osqp_is_a_keyboard_interrupt():
+    """Issue 25: OSQP catches SIGINT itself while it solves and returns status
+    ``interrupted``, which formcli reported as a solver failure (``run`` exit 3, ``compare``
+    went on and exited 0). Now the backend raises ``KeyboardInterrupt`` as Python would.
+
+    The QP is large and asked for 1e-15 accuracy, so that its solve outlasts the signal 3 s
+    after the start by far (OSQP's setup, in Python's hands, takes under a second)."""
+    import os
+    import signal
+    import threading
+
+    rng = np.random.default_rng(0)
+    n, p = 400, 800
+    a = rng.standard_normal((n, n))
+    e = rng.standard_normal((p, n))
+    qp = QP(
+        a @ a.T + np.eye(n),
+        rng.standard_normal(n),
+        e,
+        -np.abs(rng.standard_normal(p)),
+        0.01 * np.abs(rng.standard_normal(p)),
+    )
+    solver = get_solver("osqp", eps_abs=1e-15, eps_rel=1e-15, max_iter=10**8, polishing=False)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    timer = threading.Timer(3.0, lambda: os.kill(os.getpid(), signal.SIGINT))
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            solver.solve(qp)
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, previous)
