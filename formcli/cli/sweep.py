@@ -22,7 +22,6 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from formcli.errors import UserError, counted
-from formcli.log.files import OutputPathError
 from formcli.sweep import LOGS, RESULTS, SWEEP_COPY
 from formcli.terminal.console import fail, require_parent, warn
 from formcli.terminal.signals import StopSignals
@@ -84,6 +83,7 @@ def sweep_command(
     Writes DIR/results.parquet (one row per case, as cases finish), DIR/sweep.yaml and, per
     --logs, DIR/logs/case-NNNN.mcap; prints a summary table.
     """
+    from formcli.log.files import OutputPathError
     from formcli.sweep.results import ResultsError, read_results
     from formcli.sweep.runner import connect, run_sweep
     from formcli.sweep.spec import read_sweep
@@ -155,7 +155,7 @@ def _check_out(
     files (with ``--force`` a link at ``DIR/logs`` is removed itself), an output file being
     written by another formcli process, and with ``--resume`` a results file whose rows are
     not the sweep's cases exactly once. ``held``: this process holds DIR's lock."""
-    from formcli.log.files import check_output, dir_is_locked
+    from formcli.log.files import OutputPathError, check_output, dir_is_locked
     from formcli.sweep.results import ResultsError, finished_cases
 
     require_parent("--out", out)
@@ -199,6 +199,8 @@ def _check_logs(logs: Path, force: bool) -> None:
     OutputPathError
         A link, not a directory, or links inside without ``force``.
     """
+    from formcli.log.files import OutputPathError
+
     try:
         mode = os.lstat(logs).st_mode
     except FileNotFoundError:
