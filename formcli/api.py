@@ -384,13 +384,12 @@ def run(
         problems, an unknown solver or options it rejects, ``steps`` beyond the duration,
         a log path that exists (without ``force``) or cannot be written. Nothing has run.
     TypeError
-        An argument of another type, naming it and what it accepts: ``steps`` must be an
-        int (``True``, ``2.5`` and ``nan`` are refused), ``log`` a path.
+        ``steps`` is not an int (or None; ``True``, ``2.5``, ``"3"`` and NaN are refused), or
+        ``force`` not a bool: nothing has run.
     KeyboardInterrupt
         Re-raised after the log, if kept, is finalised with status ``"interrupted"``.
     """
-    if steps is not None:
-        check_argument("steps", steps, "a whole number of steps (int) or None", int, np.integer)
+    _check_run_arguments(steps, force)
     if log is not None:
         check_argument("log", log, "a file path (str or PathLike) or None", *_PATH_KINDS)
     file = load(source, solver)
@@ -421,6 +420,18 @@ def run(
     if summary.status == "aborted":
         warnings.warn(f"the run aborted: {summary.message}", RuntimeWarning, stacklevel=2)
     return result
+
+
+def _check_run_arguments(steps: object, force: object) -> None:
+    """``steps`` an int or None, ``force`` a bool: a value of another type is a mistake
+    (``force="no"`` is true, ``steps=2.5`` and ``steps=True`` are not counts), never
+    converted."""
+    if not isinstance(force, bool):
+        raise TypeError(
+            f"run(force=...) must be True or False, not {type(force).__name__} {force!r}"
+        )
+    if steps is not None:
+        check_argument("steps", steps, "a whole number of steps (int) or None", int, np.integer)
 
 
 def read_run(path: str | os.PathLike) -> Run:

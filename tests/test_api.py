@@ -267,3 +267,24 @@ def test_data_that_holds_itself_is_a_user_error():
     data = yaml.safe_load(PAPER.read_text())
     with pytest.raises(formcli.UserError, match="nests deeper than 32 levels"):
         formcli.load({**data, "deep": deep})
+
+
+@pytest.mark.parametrize("force", ["no", 1, None, 0.0])
+def test_force_must_be_a_bool_and_nothing_is_overwritten(tmp_path, force):
+    """Issue 25: ``formcli.run(src, log="existing.mcap", force="no")`` overwrote the file
+    ("no" is true). Now a ``TypeError`` naming ``force``, the file as it was."""
+    existing = tmp_path / "existing.mcap"
+    existing.write_bytes(b"mine")
+    with pytest.raises(TypeError, match=r"run\(force=\.\.\.\) must be True or False"):
+        formcli.run(PAPER, steps=2, log=existing, force=force)
+    assert existing.read_bytes() == b"mine"
+
+
+@pytest.mark.parametrize("steps", [True, 2.5, "3", float("nan"), 3.0])
+def test_steps_must_be_an_int(tmp_path, steps):
+    """Issue 25: ``steps=True`` and ``steps=2.5`` were accepted, ``"3"`` and NaN crashed
+    deep inside. Now a ``TypeError`` naming ``steps``; numpy integers are ints."""
+    with pytest.raises(TypeError, match=r"^steps=.*: expected a whole number of steps \(int\)"):
+        formcli.run(PAPER, steps=steps, log=tmp_path / "r.mcap")
+    assert list(tmp_path.iterdir()) == []
+    assert formcli.run(PAPER, steps=np.int64(2)).steps == 2

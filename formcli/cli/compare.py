@@ -3,6 +3,7 @@ flags, the checks before anything runs, the output); the comparison itself, nump
 matplotlib are imported when the command runs, so that ``formcli --help`` loads none of them."""
 
 import math
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -10,7 +11,8 @@ import typer
 
 from formcli import errors
 from formcli.errors import SolverSetupError, UserError
-from formcli.terminal.console import fail, printable, progress_bar, require_parent, warn
+from formcli.terminal.console import fail, printable, progress_bar, warn
+from formcli.terminal.signals import StopSignals
 
 if TYPE_CHECKING:
     from formcli.scenario import Scenario
@@ -43,7 +45,7 @@ def compare_command(
     """Compare QP solvers on the scenario's QPs: same QPs, then each solver's closed loop."""
     from formcli.compare.comparison import ABORTED, compare, plot, print_tables
     from formcli.log.epoch import run_epoch_ns
-    from formcli.log.files import OutputPathError, check_output
+    from formcli.log.files import OutputPathError, check_output, output_dir
     from formcli.log.writer import LOG_WRITE_FAILED, LogWriteError
     from formcli.scenario import read_scenario
     from formcli.scenario.checks import steps_to_run
@@ -55,7 +57,7 @@ def compare_command(
     if not names:
         raise fail("--solvers: give at least one solver name, e.g. --solvers sdn,osqp")
     try:
-        file = read_scenario(scenario_path)
+        file = read_scenario(scenario_path, check_solvers=True)  # as `run` checks it
         scenario, text = file.scenario, file.text
         total = steps_to_run(steps, scenario.simulation, scenario_path)
     except UserError as exc:
@@ -71,52 +73,84 @@ def compare_command(
             compile_kernel()  # (else at its first solve: untimed, but without the notice)
     logs = None
     if out_dir is not None:
-        if out_dir.exists() and not out_dir.is_dir():
-            raise fail(f"--out-dir {out_dir} is a file; give a directory")
-        if not out_dir.exists():
-            require_parent("--out-dir", out_dir)
         logs = {name: out_dir / f"{scenario_path.stem}-{name}.mcap" for name in names}
-        existing = [str(p) for p in [*logs.values(), _png_path(out_dir, scenario_path)]]
-        existing = [p for p in existing if Path(p).exists()]
+        png = _png_path(out_dir, scenario_path)
+        existing = [str(p) for p in [*logs.values(), png] if os.path.lexists(p)]
         if existing and not force:
             raise fail(f"--out-dir: {', '.join(existing)} exist; pass --force to overwrite")
-        try:  # the rules of `run --out` for each log: partial files, links, locks, names
+        try:  # the rules of every output (formcli.log_files): partial files, links, locks
+            if os.path.lexists(out_dir):
+                output_dir(out_dir, "--out-dir", "logs and the figure")
             for path in logs.values():
                 check_output(path, force, "--out-dir")
+            check_output(png, force, "--out-dir", "figure")
             run_epoch_ns()  # FORMCLI_EPOCH, checked before anything runs
+            output_dir(out_dir, "--out-dir", "logs and the figure")
         except (OutputPathError, UserError) as exc:
             raise fail(str(exc)) from None
-    with progress_bar() as progress:
-        task = progress.add_task(
-            f"{printable(scenario.name)}: compare", total=total * (1 + len(names))
-        )
+    with _CompareStop() as stop:
         try:
-            results, times_ms = compare(
-                scenario,
-                names,
-                reference,
-                total,
-                logs,
-                text,
-                scenario_path,
-                lambda: progress.advance(task),
-            )
-        except LogWriteError as exc:
-            raise fail(str(exc), LOG_WRITE_FAILED) from None
-        except OSError as exc:
-            raise fail(f"--out-dir {out_dir}: cannot write ({exc})") from None
-        except ABORTED as exc:  # only the reference's run (view 1) stops the comparison
-            raise fail(f"--reference {reference}: its run stopped: {exc}", 3) from None
-        except SolverSetupError as exc:  # e.g. the scenario's fallback solver cannot be made
-            raise fail(str(file.error(exc.loc, exc.message)) if exc.loc else exc.message) from None
-    if out_dir is not None:
-        results["plot"] = str(plot(results, times_ms, _png_path(out_dir, scenario_path)))
+            with progress_bar() as progress:
+                task = progress.add_task(
+                    f"{printable(scenario.name)}: compare", total=total * (1 + len(names))
+                )
+                try:
+                    results, times_ms = compare(
+                        scenario,
+                        names,
+                        reference,
+                        total,
+                        logs,
+                        text,
+                        scenario_path,
+                        lambda: progress.advance(task),
+                    )
+                except LogWriteError as exc:
+                    raise fail(str(exc), LOG_WRITE_FAILED) from None
+                except OSError as exc:
+                    raise fail(f"--out-dir {out_dir}: cannot write ({exc})") from None
+                except ABORTED as exc:  # only the reference's run (view 1) stops the comparison
+                    raise fail(f"--reference {reference}: its run stopped: {exc}", 3) from None
+                except (
+                    SolverSetupError
+                ) as exc:  # e.g. the scenario's fallback solver cannot be made
+                    raise fail(
+                        str(file.error(exc.loc, exc.message)) if exc.loc else exc.message
+                    ) from None
+            if out_dir is not None:
+                try:
+                    results["plot"] = str(
+                        plot(results, times_ms, _png_path(out_dir, scenario_path), force)
+                    )
+                except OutputPathError as exc:  # (made meanwhile) the logs are written: say so
+                    raise fail(f"{exc}; the logs are in {out_dir}") from None
+        except KeyboardInterrupt:  # SIGINT, SIGTERM (a solver's own Ctrl-C handling too)
+            kept = f"; the logs written so far in {out_dir} are finalised" if out_dir else ""
+            raise fail(
+                f"compare stopped by {stop.name or 'SIGINT'}; no results{kept}",
+                stop.exit_code or 130,
+            ) from None
     if as_json:
         import json
 
         typer.echo(json.dumps(_finite(results), indent=2, allow_nan=False))
     else:
         print_tables(results)
+
+
+class _CompareStop(StopSignals):
+    """SIGINT and SIGTERM during ``compare``: the first stops at once (``KeyboardInterrupt``;
+    the closed loops' logs are finalised as interrupted), exit 128 + the signal number;
+    further signals are ignored while it exits. A comparison is not worth a step's end."""
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.signum is not None:
+            return
+        self.signum = signum
+        raise KeyboardInterrupt
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        self._restore(ignore=self.signum is not None)
 
 
 def _options_loc(scenario: "Scenario", name: str) -> tuple | None:

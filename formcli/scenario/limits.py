@@ -79,3 +79,8 @@ says why). Outside them the model's gains under- or overflow double precision.""
 R_RANGE = (1e-9, 1e9)
 """Range of each torque-increment weight ``mpc.R`` (1/(N·m)²): R keeps the QP strictly
 convex, and its ratio to the pose weights sets the Hessian's conditioning."""
+
+LIVE_SPEEDS = (1e-3, 1e3)
+"""Smallest and largest ``run --live-speed`` (simulated s per wall s) besides 0 (no pacing):
+at 1e-3 a step of 0.05 s is shown for 50 s; beyond these a pace is no use to a viewer, and
+1e-300 overflowed the clock (a signal still ends a paced run within 1 s at any speed)."""

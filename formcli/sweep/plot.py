@@ -22,6 +22,8 @@ readable with the common colour blindnesses; map cells have edges.
 
 from __future__ import annotations
 
+import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -120,7 +122,10 @@ def varied_paths(directory: Path) -> tuple[list[str], list[str]]:
 
 
 def plot_sweep(
-    directory: str | Path, out_dir: str | Path | None = None, metric: str = DEFAULT_METRIC
+    directory: str | Path,
+    out_dir: str | Path | None = None,
+    metric: str = DEFAULT_METRIC,
+    force: bool = False,
 ) -> list[Path]:
     """Draw the figures of a sweep directory.
 
@@ -129,10 +134,13 @@ def plot_sweep(
     directory : str or Path
         Written by ``formcli sweep --out DIR``.
     out_dir : str or Path, optional
-        Directory of the PNG files (created if missing; its parent must exist), default
-        ``DIR/plots``; files of the same names are overwritten.
+        Directory of the PNG files (created if missing; its parent must exist; never a
+        link), default ``DIR/plots``.
     metric : str
         The results column that colours the map and the line.
+    force : bool
+        Replace figures of the same names; without it an existing one is refused before any
+        is drawn. Each figure is written under the rules of :mod:`formcli.log_files`.
 
     Returns
     -------
@@ -143,8 +151,12 @@ def plot_sweep(
     ------
     SweepPlotError
         No results, an unknown metric, or nothing varied that can be drawn.
+    formcli.log_files.OutputPathError
+        A figure's name or the directory cannot be written (nothing was written).
     """
     import pyarrow.parquet as pq
+
+    from formcli.log.files import check_output, output_dir
 
     directory = Path(directory)
     table = pq.read_table(directory / RESULTS).sort_by("case")
@@ -165,35 +177,45 @@ def plot_sweep(
     values = _floats(columns[metric])
     title = sweep_title(directory)
     out = directory / "plots" if out_dir is None else Path(out_dir)
-    out.mkdir(exist_ok=True)  # its parent exists: DIR, or checked by the command
-    written: list[Path] = []
+    figures: list[tuple[str, Callable[[], Figure]]] = []  # drawn once every name is checked
     numeric_grid = [p for p in grid if _is_numeric(table.schema.field(p).type)]
     if len(numeric_grid) >= 2:
         x, y = numeric_grid[:2]
         pooled = [p for p in (*grid, *sampled) if p not in (x, y)]
-        fig = _grid_map(columns, x, y, metric, values, failed, pooled)
-        written.append(_save(fig, out / f"map_{metric}.png", title))
+        figures.append(
+            (
+                f"map_{metric}.png",
+                lambda: _grid_map(columns, x, y, metric, values, failed, pooled),
+            )
+        )
     elif len(numeric_grid) == 1:
-        fig = _line(columns, numeric_grid[0], metric, values, failed)
-        written.append(_save(fig, out / f"line_{metric}.png", title))
+        line = numeric_grid[0]
+        figures.append((f"line_{metric}.png", lambda: _line(columns, line, metric, values, failed)))
     numeric_sampled = [p for p in sampled if _is_numeric(table.schema.field(p).type)]
     if not numeric_grid and len(numeric_sampled) >= 2:
-        x, y = numeric_sampled[:2]
-        fig = _scatter_map(columns, x, y, metric, values, failed)
-        written.append(_save(fig, out / f"map_{metric}.png", title))
+        sx, sy = numeric_sampled[:2]
+        figures.append(
+            (f"map_{metric}.png", lambda: _scatter_map(columns, sx, sy, metric, values, failed))
+        )
     for path in sampled:
         if path.rsplit(".", 1)[-1] == "seed":
             continue  # seeds drawn for replicates: their histogram says nothing
-        fig = _histogram(columns, path, failed)
-        written.append(_save(fig, out / f"hist_{path}.png", title))
+        figures.append((f"hist_{path}.png", lambda path=path: _histogram(columns, path, failed)))
     if sampled and metric != "formation_reached":
-        fig = _metric_histogram(metric, values, failed)
-        written.append(_save(fig, out / f"hist_{metric}.png", title))
-    if not written:
+        figures.append((f"hist_{metric}.png", lambda: _metric_histogram(metric, values, failed)))
+    if not figures:
         raise SweepPlotError(
             f"{directory}: nothing to draw (the sweep varies no numeric path: "
             f"{', '.join(grid + sampled) or 'none'})"
         )
+    if os.path.lexists(out):  # the rules of every output (formcli.log_files), before drawing
+        output_dir(out)
+        for name, _ in figures:
+            check_output(out / name, force, "--out", "figure")
+    output_dir(out)
+    written: list[Path] = []
+    for name, draw in figures:
+        written.append(_save(draw(), out / name, title, force=force))
     return written
 
 
@@ -230,10 +252,15 @@ def sweep_title(directory: Path) -> str:
     return f"sweep {name}" + (f", scenario {scenario}" if isinstance(scenario, str) else "")
 
 
-def _save(fig: Figure, path: Path, title: str) -> Path:
+def _save(fig: Figure, path: Path, title: str, force: bool = False) -> Path:
+    """Title ``fig`` and write it to ``path`` under the rules of every output
+    (:class:`formcli.log.files.OutputFile`)."""
+    from formcli.log.files import OutputFile
+
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
-    fig.savefig(path)
+    with OutputFile(path, force, "--out", "figure") as file:
+        fig.savefig(file.file, format="png")
     return path
 
 

@@ -365,3 +365,149 @@ def test_the_api_follows_the_rules_of_run(tmp_path: Path) -> None:
         "link.mcap",
         "precious.txt",
     ]
+
+
+# -- every writer: plot, compare's figure, sweeps (issue 24, "Writers other than the log") ---
+
+
+def _victims(tmp_path: Path) -> tuple[Path, Path]:
+    """A file outside the output directory, and where a dangling link would create one."""
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    precious = outside / "precious.png"
+    precious.write_bytes(b"precious")
+    return precious, outside / "created.png"
+
+
+def _assert_victims_untouched(precious: Path, created: Path) -> None:
+    assert precious.read_bytes() == b"precious"
+    assert not created.exists()
+    assert sorted(p.name for p in precious.parent.iterdir()) == ["precious.png"]
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_plot_never_writes_through_a_figure_link(tmp_path: Path, force: bool) -> None:
+    """``plot LOG --out DIR`` with ``DIR/fig2_trajectories.png`` a link (to a file outside
+    DIR, or dangling): exit 2 naming the link, nothing written, the link's target untouched."""
+    from formcli.log.plot import FIGURES
+
+    log = _write(tmp_path / "r.mcap", 5)
+    precious, created = _victims(tmp_path)
+    for name, target in (("link", precious), ("dangling", created)):
+        out = tmp_path / f"figs-{name}-{force}"
+        out.mkdir()
+        (out / FIGURES[0]).symlink_to(target)
+        result = invoke("plot", log, "--out", out, *(["--force"] if force else []))
+        assert_user_error(result, "symbolic link", FIGURES[0])
+        assert sorted(p.name for p in out.iterdir()) == [FIGURES[0]]  # no figure drawn
+        _assert_victims_untouched(precious, created)
+
+
+def test_plot_replaces_figures_only_with_force_and_never_one_being_written(
+    tmp_path: Path,
+) -> None:
+    """The rules of ``run --out`` for each figure: an existing one needs ``--force``, one
+    that another formcli process is writing (its ``.NAME.partial`` locked) is refused either
+    way, and an output directory that is a link is refused."""
+    from formcli.log.plot import FIGURES
+
+    log = _write(tmp_path / "r.mcap", 5)
+    out = tmp_path / "figs"
+    assert invoke("plot", log, "--out", out).exit_code == 0
+    drawn = {name: (out / name).read_bytes() for name in FIGURES}
+    assert_user_error(invoke("plot", log, "--out", out), "exists", "--force")
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    for folder in (out, fresh):
+        fd, partial = create_partial(folder / FIGURES[3], force=False)
+        try:
+            for extra in ((), ("--force",)) if folder == fresh else (("--force",),):
+                result = invoke("plot", log, "--out", folder, *extra)
+                assert_user_error(result, "another formcli run is writing this figure")
+        finally:
+            os.close(fd)
+            partial.unlink()
+    assert {name: (out / name).read_bytes() for name in FIGURES} == drawn
+    assert list(fresh.iterdir()) == []
+    assert invoke("plot", log, "--out", out, "--force").exit_code == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(FIGURES)
+    linked = tmp_path / "linked-figs"
+    linked.symlink_to(out)
+    assert_user_error(invoke("plot", log, "--out", linked, "--force"), "symbolic link")
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_compare_never_writes_its_figure_through_a_link(tmp_path: Path, force: bool) -> None:
+    """``compare --out-dir DIR`` with ``DIR/paper-compare.png`` a link or a dangling link:
+    exit 2 before anything runs, with or without ``--force``."""
+    precious, created = _victims(tmp_path)
+    for name, target in (("link", precious), ("dangling", created)):
+        out = tmp_path / f"out-{name}"
+        out.mkdir()
+        (out / "paper-compare.png").symlink_to(target)
+        args = ("compare", PAPER, "--solvers", "sdn", "--steps", "2", "--out-dir", out)
+        result = invoke(*args, *(["--force"] if force else []))
+        if force:
+            assert_user_error(result, "symbolic link", "paper-compare.png")
+        else:
+            assert_user_error(result, "paper-compare.png")
+        assert sorted(p.name for p in out.iterdir()) == ["paper-compare.png"]
+        _assert_victims_untouched(precious, created)
+
+
+def test_compare_refuses_a_figure_being_written(tmp_path: Path) -> None:
+    """A second writer of ``compare.png`` (its partial file locked): exit 2 with or without
+    ``--force``, before anything runs."""
+    out = tmp_path / "out"
+    out.mkdir()
+    fd, partial = create_partial(out / "paper-compare.png", force=False)
+    try:
+        args = ("compare", PAPER, "--solvers", "sdn", "--steps", "2", "--out-dir", out)
+        for extra in ((), ("--force",)):
+            assert_user_error(invoke(*args, *extra), "another formcli run is writing")
+        assert sorted(p.name for p in out.iterdir()) == [partial.name]
+    finally:
+        os.close(fd)
+
+
+def test_an_output_named_as_another_run_s_partial_file_is_refused(tmp_path: Path) -> None:
+    """Issue 25: run A writing ``a.mcap``, run B ``--out .a.mcap.partial --force``: B exited
+    0 and A ended "was replaced while the run was written; the log is lost". Now B is exit 2
+    with or without --force, and A's log is published whole."""
+    info = make_info(2)
+    first = RunLogWriter(tmp_path / "a.mcap", info)
+    first.write_step(make_step(0, info))
+    partial = partial_path(tmp_path / "a.mcap")
+    for extra in ((), ("--force",)):
+        result = invoke("run", PAPER, "--out", partial, "--steps", "2", *extra)
+        assert_user_error(result, "unfinished file of", "never writes to another output's")
+    with pytest.raises(OutputPathError, match="partial file"):
+        RunLogWriter(partial, info, force=True)
+    first.write_step(make_step(1, info))
+    first.close(RunSummary("completed", 2))
+    assert read_log(tmp_path / "a.mcap").steps == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.mcap"]
+
+
+def test_a_file_another_process_holds_locked_is_refused_as_a_target(tmp_path: Path) -> None:
+    """An output path whose file another formcli process holds the lock of (a partial file
+    renamed, say) is refused, with or without --force."""
+    import fcntl
+
+    held = tmp_path / "held.mcap"
+    held.write_bytes(b"being written")
+    fd = os.open(held, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        code = (
+            "import sys; from pathlib import Path; from formcli.log.files import check_output\n"
+            "try:\n    check_output(Path(sys.argv[1]), True)\n"
+            "except OSError as exc:\n    print(type(exc).__name__, exc)\n"
+        )
+        done = subprocess.run(
+            [sys.executable, "-c", code, str(held)], capture_output=True, text=True, timeout=60
+        )
+    finally:
+        os.close(fd)
+    assert done.stdout.startswith("OutputBusy"), done.stdout + done.stderr
+    assert held.read_bytes() == b"being written"

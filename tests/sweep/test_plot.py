@@ -76,9 +76,9 @@ def test_sweep_figures_are_titled_readable_and_draw_what_their_legends_say(tmp_p
     kept: dict[str, Figure] = {}
     real_save = sweep_plot._save
 
-    def save(fig, path, title):
+    def save(fig, path, title, **options):
         kept[path.name] = fig
-        return real_save(fig, path, title)
+        return real_save(fig, path, title, **options)
 
     body = {"grid": {"mpc.horizon": [20, 40, 60], "robots.follower1.initial_state.y": [2.0, 2.01]}}
     out = sweep_dir(tmp_path, body)

@@ -205,3 +205,25 @@ def test_values_that_overflow_or_have_another_type_are_errors(tmp_path, body, lo
     result = invoke("sweep", sweep_file, "--out", out)
     assert_user_error(result, str(sweep_file), location, words)
     assert "Traceback" not in result.output and not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("body", "changes", "where"),
+    [
+        ({"grid": {"noise.seed": [99999999999999999999999]}}, {}, "grid.noise.seed"),
+        ({"grid": {"mpc.horizon": [10, 20]}, "seed": 2**63 - 1}, {}, "seed"),
+        ({"grid": {"solver.options.max_iter": [10**30]}}, {}, "grid.solver.options.max_iter"),
+        ({"grid": {"mpc.horizon": [10]}}, {"noise": {"seed": 2**64}}, "scenario"),
+    ],
+)
+def test_integers_beyond_int64_are_refused_before_any_case_runs(tmp_path, body, changes, where):
+    """Issue 25: an integer beyond int64 in a sweep (a grid over ``noise.seed``, a
+    top-level ``seed`` whose cases' seeds overflow, a grid over ``solver.options.max_iter``)
+    ran every case, then ``OverflowError`` in ``ResultsWriter.flush`` lost every result.
+    Now exit 2 at validation, located at the key, nothing written."""
+    path = write_sweep(tmp_path, body, **changes)
+    out = tmp_path / "out"
+    result = invoke("sweep", path, "--out", out, "--workers", "1")
+    assert_user_error(result, "beyond the 64-bit integers the results store", str(path))
+    assert f": {where}:" in result.output or f"{where}: " in result.output, result.output
+    assert not out.exists()
