@@ -186,9 +186,18 @@ class ClosedLoop:
                 )
             )
         self.k = 0
-        self._table = scenario.leader_reference.pose_table(
-            np.arange(scenario.simulation.steps + self.horizon + 1) * self.dt
-        )
+        # each root leader's reference and its pose table (None: poses per window)
+        self._root_references = {
+            index: scenario.reference_of(agent.name)
+            for index, agent in enumerate(self.agents)
+            if agent.leader is None
+        }
+        self._tables = {
+            index: reference.pose_table(
+                np.arange(scenario.simulation.steps + self.horizon + 1) * self.dt
+            )
+            for index, reference in self._root_references.items()
+        }
         shape = scenario.formation
         staged = (
             shape.information == "plan"
@@ -211,7 +220,7 @@ class ClosedLoop:
         fleet = self._fleet
         out = np.empty((len(self.agents), self.horizon + 1, 3))
         for index in fleet.roots:
-            out[index] = self._leader_poses()
+            out[index] = self._leader_poses(index)
         first = self.k == 0
         formation.step_references(
             states,
@@ -226,15 +235,16 @@ class ClosedLoop:
         )
         return out
 
-    def _leader_poses(self) -> np.ndarray:
-        """The root leader's reference poses at steps k..k+N, (N + 1, 3)."""
+    def _leader_poses(self, index: int) -> np.ndarray:
+        """Root leader ``index``'s reference poses at steps k..k+N, (N + 1, 3)."""
         end = self.k + self.horizon + 1
-        reference = self.scenario.leader_reference
-        if self._table is not None and end > len(self._table):  # run past the duration
-            self._table = reference.pose_table(np.arange(2 * end) * self.dt)
-        if self._table is None:
+        reference = self._root_references[index]
+        table = self._tables[index]
+        if table is not None and end > len(table):  # run past the duration
+            table = self._tables[index] = reference.pose_table(np.arange(2 * end) * self.dt)
+        if table is None:
             return reference.poses((self.k + np.arange(self.horizon + 1)) * self.dt)
-        return self._table[self.k : end]
+        return table[self.k : end]
 
     @property
     def policy_name(self) -> str:

@@ -288,6 +288,49 @@ class Waypoints(_Reference):
         return out
 
 
+class Goal(_Reference):
+    """Straight from ``start`` to ``point`` at constant ``speed``; it stops there and holds it.
+
+    For a robot that is its own group (a root leader with ``robots[].reference``), ``start``
+    is left out: it is the robot's initial position (``Scenario.reference_of``). The heading
+    is that of the straight line (``heading_deg`` when the start is the point itself).
+    """
+
+    type: Literal["goal"] = Field(
+        "goal", description="Drive straight to a point at constant speed and stop there."
+    )
+    point: Pair = Field(description="The goal [x, y] (m). Required.")
+    speed: PositiveFloat = Field(1.0, description="Constant speed on the way, > 0 (m/s).")
+    start: Pair | None = Field(
+        None,
+        description="Where the path starts at t = 0 (m); null: the robot's initial position "
+        "(as leader_reference: [0, 0]).",
+    )
+    heading_deg: float = Field(
+        0.0,
+        description="Heading held when the start is the goal itself, counter-clockwise from "
+        "the world x axis (deg).",
+    )
+
+    def poses(self, t: np.ndarray) -> np.ndarray:
+        import numpy as np
+
+        t = np.asarray(t, dtype=float)
+        start = np.zeros(2) if self.start is None else np.asarray(self.start, dtype=float)
+        way = np.asarray(self.point, dtype=float) - start
+        length = float(np.hypot(*way))
+        if length == 0.0:
+            psi = np.deg2rad(self.heading_deg)
+            return np.column_stack([np.full((t.size, 2), start), np.full(t.size, psi)])
+        s = np.clip(self.speed * t, 0.0, length)
+        xy = start + (s / length)[:, None] * way
+        return np.column_stack([xy, np.full(t.size, np.arctan2(way[1], way[0]))])
+
+    def from_start(self, start: tuple[float, float]) -> Goal:
+        """This goal with ``start`` (m) where it has none."""
+        return self if self.start is not None else self.model_copy(update={"start": start})
+
+
 def _corners(pts: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Turn angle (rad, counter-clockwise positive) at each point, and the tangent length
     ``radius tan(|turn| / 2)`` (m) its arc cuts from the segments on either side; both 0 at
@@ -304,5 +347,21 @@ def _corners(pts: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 LeaderReference = Annotated[
-    StraightQuadratic | StraightLine | Circle | Waypoints, Field(discriminator="type")
+    StraightQuadratic | StraightLine | Circle | Waypoints | Goal, Field(discriminator="type")
 ]
+
+
+def peak_speed(reference: _Reference, duration: float, dt: float) -> tuple[float, float]:
+    """The largest speed (m/s) of ``reference`` between consecutive samples ``dt`` (s) apart
+    over ``[0, duration]`` (s), and the time (s) it starts at."""
+    import numpy as np
+
+    count = min(int(round(duration / dt)), 100_000)
+    t = np.linspace(0.0, duration, count + 1)
+    with np.errstate(all="ignore"):
+        xy = reference.poses(t)[:, :2]
+        speeds = np.hypot(*np.diff(xy, axis=0).T) / np.diff(t)
+    if not speeds.size or not np.all(np.isfinite(speeds)):
+        return 0.0, 0.0
+    i = int(np.argmax(speeds))
+    return float(speeds[i]), float(t[i])

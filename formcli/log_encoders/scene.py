@@ -153,7 +153,7 @@ class SceneEncoder:
             self._robots[robot.name] = self._build_robot(robot.name, robot.leader)
         for r in self._robots.values():
             r.leader_scene = self._robots.get(r.leader) if r.leader is not None else None
-        self._root = next((r.name for r in info.robots if r.leader is None), None)
+        self._roots = [r.name for r in info.robots if r.leader is None]
         self.static = self._build_static(scenario)
 
     # -- construction (once per run) ------------------------------------------------------
@@ -245,16 +245,16 @@ class SceneEncoder:
 
     def _build_static(self, scenario: Any) -> bytes:
         msg = self._static_scene  # holds the robots' bodies already
-        if scenario is not None and self._root is not None:
+        for root in self._roots if scenario is not None else []:
             end = float(self.info.steps) * float(self.info.dt)
             n = min(int(self.info.steps) + 1, PATH_POINTS)
             times = np.linspace(0.0, end, max(n, 2))
-            poses = scenario.leader_reference.poses(times)
+            poses = scenario.reference_of(root).poses(times)
             msg.entities.append(
                 SceneEntity(
                     timestamp=timestamp(self._epoch),
                     frame_id=WORLD_FRAME,
-                    id=f"path/{self._root}",
+                    id=f"path/{root}",
                     lines=[
                         LinePrimitive(
                             type=LinePrimitive.LINE_STRIP,

@@ -14,8 +14,11 @@ Rules beyond the field types (each error names the field it is about):
 - robots: unique names; mass, wheel radius, half axle and inertia > 0; initial torques
   inside ``mpc.torque_limits``;
 - formation: each follower is a robot, listed once, whose leader is another robot; no cycles;
-  exactly one robot, the root leader, follows nobody (several roots are an error: add the
-  others to ``formation.followers``);
+  at least one robot, a root leader, follows nobody, and at most one root leader tracks
+  ``leader_reference`` (the others have their own ``robots[].reference``; a follower has none);
+- robots: ``speed_limits`` allow standing still (min <= 0 < max); a root leader's reference is
+  no faster than its robot's top speed; no body starts overlapping an obstacle;
+- obstacles: polygons convex, a wall's two points distinct;
 - mpc: ``1 <= control_horizon <= horizon``; Q >= 0 and not all zero, R > 0; each limit has
   one value per input or output, every ``min`` below its ``max``; the increment limits allow a
   zero increment; ``soft_output_limits`` needs a finite output limit;

@@ -55,8 +55,12 @@ def _listing(names: set[str], most: int = 8) -> str:
     return f"robots: {shown}" + (f" and {more} more" if more > 0 else "")
 
 
-def graph_issues(robot_names: list[str], formation: list[Follower]) -> list[Issue]:
-    """Unique names, followers that are robots with a leader that is one, no cycles, one root."""
+def graph_issues(
+    robot_names: list[str], formation: list[Follower], own_reference: list[bool] | None = None
+) -> list[Issue]:
+    """Unique names, followers that are robots with a leader that is one, no cycles, at least
+    one root leader, and at most one root leader tracking ``leader_reference`` (the others
+    need their own ``robots[].reference``; ``own_reference[i]``: robot i has one)."""
     issues: list[Issue] = []
     first: dict[str, int] = {}
     for i, name in enumerate(robot_names):
@@ -127,19 +131,32 @@ def graph_issues(robot_names: list[str], formation: list[Follower]) -> list[Issu
         issues.append(
             (
                 ("formation", "followers"),
-                "exactly one robot must be the root leader (not listed as a follower); found 0",
+                "at least one robot must be a root leader (not listed as a follower); found 0",
             )
         )
-    for i in roots[1:]:
+    own = own_reference or [False] * len(robot_names)
+    shared = [i for i in roots if not own[i]]
+    for i in shared[1:]:
         issues.append(
             (
                 ("robots", i, "name"),
-                f"exactly one robot must be the root leader (not listed as a follower); found "
-                f"{len(roots)}: {', '.join(robot_names[k] for k in roots)}. Add "
-                f"'{robot_names[i]}' to formation.followers with its leader, distance and "
-                "angle_deg",
+                "at most one root leader (a robot not listed as a follower) may track "
+                f"leader_reference, or they drive the same path; found {len(shared)}: "
+                f"{', '.join(robot_names[k] for k in shared)}. Add '{robot_names[i]}' to "
+                "formation.followers with its leader, distance and angle_deg, or give it "
+                "its own robots[].reference",
             )
         )
+    for i, name in enumerate(robot_names):
+        if own[i] and name in followers:
+            issues.append(
+                (
+                    ("robots", i, "reference"),
+                    f"'{name}' follows a leader (formation.followers.{followers[name]}), so "
+                    "it tracks its slot, not a reference of its own; remove robots."
+                    f"{i}.reference, or remove '{name}' from formation.followers",
+                )
+            )
     return issues
 
 
@@ -184,6 +201,92 @@ def reference_issues(reference: Any, simulation: Simulation, horizon: int) -> li
             f"horizon reach {last * simulation.dt:g} s); reduce its parameters or the duration",
         )
     ]
+
+
+# --------------------------------------------------------- bodies, limits, obstacles
+
+DEFAULT_RADIUS = 0.1
+"""Body radius of the default robot (m): its wheels (radius 0.05 m) sit 0.05 m from its
+centre, so a disc of 0.1 m covers them."""
+
+DEFAULT_SPEED_LIMITS = (-0.2, 2.0)
+"""Forward speed limits of the default robot (m/s): slow reversing, twice the shipped
+scenarios' 1 m/s cruise."""
+
+DEFAULT_TURN_RATE_LIMIT = 1.0
+"""|turn rate| limit of the default robot (rad/s); the paper's robots turn at most ~0.03."""
+
+DEFAULT_MARGIN = 0.05
+"""Clearance kept beyond the bodies (m)."""
+
+DEFAULT_PENALTY = 1e4
+"""L1 weight of the safety rows' slack (docs/SAFETY.md: how large it must be)."""
+
+DEFAULT_MAX_NEIGHBOURS = 6
+"""Most neighbours with separation rows in one robot's QP."""
+
+DEFAULT_LOOKAHEAD_S = 2.0
+"""How far ahead (s) the separation and obstacle rows look."""
+
+
+def root_reference_issues(
+    robots: list[Robot], formation: list[Follower], leader_reference: Any, simulation: Simulation
+) -> list[Issue]:
+    """Every root leader's reference no faster than its robot's top speed; finite poses of
+    every root's own reference."""
+    from ..trajectory import Goal, peak_speed
+
+    followers = {f.name for f in formation}
+    issues: list[Issue] = []
+    for i, robot in enumerate(robots):
+        if robot.name in followers:
+            continue
+        own = robot.reference
+        reference = leader_reference if own is None else own
+        where: Loc = ("leader_reference",) if own is None else ("robots", i, "reference")
+        if isinstance(reference, Goal) and reference.start is None:
+            start = robot.initial_state
+            reference = reference.from_start((start.x, start.y))
+        if own is not None:
+            issues += [
+                (where, message) for _, message in reference_issues(reference, simulation, 0)
+            ]
+        peak, at = peak_speed(reference, simulation.duration, simulation.dt)
+        top = robot.speed_limits[1]
+        if peak > top * (1 + 1e-9):
+            issues.append(
+                (
+                    where,
+                    f"asks root leader '{robot.name}' for {peak:.3g} m/s (at t = {at:g} s), "
+                    f"faster than its speed limit robots.{i}.speed_limits max = {_num(top)} "
+                    "m/s; slow the reference down or raise the limit",
+                )
+            )
+    return issues
+
+
+def obstacle_issues(robots: list[Robot], obstacles: list[Any]) -> list[Issue]:
+    """No robot's body starts overlapping an obstacle (moving ones at t = 0)."""
+    import numpy as np
+
+    if not obstacles or not robots:
+        return []
+    points = np.array([[r.initial_state.x, r.initial_state.y] for r in robots], dtype=float)
+    radii = np.array([r.radius for r in robots])
+    issues: list[Issue] = []
+    for j, obstacle in enumerate(obstacles):
+        distance, _ = obstacle.distance_and_normal(points, np.zeros(len(robots)))
+        for i in np.flatnonzero(distance < radii):
+            robot = robots[i]
+            inside = "inside" if distance[i] < 0 else f"{distance[i]:.3g} m from"
+            issues.append(
+                (
+                    ("robots", int(i), "initial_state"),
+                    f"robot '{robot.name}' starts {inside} obstacles.{j} ({obstacle.type}), "
+                    f"closer than its radius {_num(robot.radius)} m; move it out",
+                )
+            )
+    return issues
 
 
 # ------------------------------------------------------ the default horizon follows dt

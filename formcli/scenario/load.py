@@ -26,6 +26,7 @@ from pydantic import BaseModel, Field, PositiveInt, TypeAdapter, ValidationError
 
 from .. import yaml_positions
 from ..errors import NAME_PATTERN, Problem, ScenarioError, problems_from_validation
+from ..obstacles import Obstacle
 from ..text_input import InputFileError, read_text
 from ..trajectory import LeaderReference
 from .checks import (
@@ -35,8 +36,10 @@ from .checks import (
     default_horizon,
     graph_issues,
     horizon_issues,
+    obstacle_issues,
     problem_issues,
     reference_issues,
+    root_reference_issues,
     torque_issues,
 )
 from .models import MPC, Follower, Limits, Robot, Scenario, Simulation, SolverOptions
@@ -82,9 +85,23 @@ def _raw_robots(data: Any) -> list:
 
 
 def _graph_inputs_from_data(data: Any) -> tuple:
-    names = [_valid(_Name, r.get("name")) for r in _raw_robots(data)]
+    robots = _raw_robots(data)
+    names = [_valid(_Name, r.get("name")) for r in robots]
     followers = _valid(list[Follower], _raw(data, "formation", "followers", default=[]))
-    return names, followers
+    return names, followers, [r.get("reference") is not None for r in robots]
+
+
+def _root_reference_inputs_from_data(data: Any) -> tuple:
+    robots = _valid(list[Robot], _raw(data, "robots"))
+    followers = _valid(list[Follower], _raw(data, "formation", "followers", default=[]))
+    reference = _valid(LeaderReference, _raw(data, "leader_reference", default={}))
+    simulation = _valid(Simulation, _raw(data, "simulation", default={}))
+    return robots, followers, reference, simulation
+
+
+def _obstacle_inputs_from_data(data: Any) -> tuple:
+    robots = _valid(list[Robot], _raw(data, "robots"))
+    return robots, _valid(list[Obstacle], _raw(data, "obstacles", default=[]))
 
 
 def _torque_inputs_from_data(data: Any) -> tuple:
@@ -132,6 +149,8 @@ _CROSS_RULES = (
     _Rule(horizon_issues, _horizon_inputs_from_data),
     _Rule(reference_issues, _reference_inputs_from_data),
     _Rule(problem_issues, _problem_inputs_from_data),
+    _Rule(root_reference_issues, _root_reference_inputs_from_data),
+    _Rule(obstacle_issues, _obstacle_inputs_from_data),
 )
 
 

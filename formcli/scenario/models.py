@@ -31,11 +31,19 @@ from pydantic import (
 from ..errors import NAME_PATTERN
 from ..formation_types import Convention
 from ..limits import MAX_DURATION, MAX_ROBOTS, MAX_STEPS, MIN_DT
+from ..obstacles import Obstacle
 from ..strict_types import SCENARIO_CONFIG, Pair, Quintuple, Triple
 from ..trajectory import LeaderReference, StraightQuadratic
 from ..verdict import Tolerance
 from .checks import (
+    DEFAULT_LOOKAHEAD_S,
+    DEFAULT_MARGIN,
+    DEFAULT_MAX_NEIGHBOURS,
     DEFAULT_MOVES,
+    DEFAULT_PENALTY,
+    DEFAULT_RADIUS,
+    DEFAULT_SPEED_LIMITS,
+    DEFAULT_TURN_RATE_LIMIT,
     POSE,
     TORQUES,
     Issue,
@@ -45,8 +53,10 @@ from .checks import (
     graph_issues,
     horizon_issues,
     horizon_warnings,
+    obstacle_issues,
     problem_issues,
     reference_issues,
+    root_reference_issues,
     torque_issues,
 )
 
@@ -125,6 +135,41 @@ class Robot(_Model):
         description="Model mismatch: the simulated robot's constants where they differ from "
         "the nominal ones above, which the controller keeps (null: the nominal value).",
     )
+    radius: PositiveFloat = Field(
+        DEFAULT_RADIUS,
+        description="Radius of the robot's body, a disc about its centre, > 0 (m); the "
+        "default fits the default robot (wheels of radius 0.05 m, 0.05 m from the centre).",
+    )
+    speed_limits: Pair = Field(
+        DEFAULT_SPEED_LIMITS,
+        description="Forward speed limits [min, max], min <= 0 < max; the MPC keeps its "
+        "predicted speeds inside them (soft: safety.penalty) (m/s).",
+    )
+    turn_rate_limit: PositiveFloat = Field(
+        DEFAULT_TURN_RATE_LIMIT,
+        description="Largest |turn rate|, > 0; the MPC keeps its predicted turn rates inside "
+        "[-limit, limit] (soft: safety.penalty) (rad/s).",
+    )
+    reference: LeaderReference | None = Field(
+        None,
+        description="A root leader's own reference, chosen by type like leader_reference "
+        "(a goal's start is the robot's initial position); null: leader_reference. Only for "
+        "robots that follow nobody.",
+    )
+
+    @field_validator("speed_limits")
+    @classmethod
+    def _check_speed_limits(cls, value: tuple[float, float]) -> tuple[float, float]:
+        low, high = value
+        issues: list[Issue] = []
+        if low > 0:
+            message = f"must be <= 0: the robot must be able to stop (found {_num(low)})"
+            issues.append(((0,), message))
+        if high <= 0:
+            message = f"must be > 0: the robot must be able to drive forward (found {_num(high)})"
+            issues.append(((1,), message))
+        _raise("Robot", issues)
+        return value
 
     @model_validator(mode="after")
     def _check_gains(self) -> Robot:
@@ -739,6 +784,63 @@ class Disturbance(_Model):
     )
 
 
+class Safety(_Model):
+    """What each robot's MPC keeps clear: the other robots and the obstacles (docs/SAFETY.md).
+
+    Every safety row is soft with an exact L1 penalty: a slack ``s >= 0`` per kind of row
+    (speed, turn rate, robots, obstacles) enters the rows and the cost ``penalty * s +
+    s^2``; ``s`` stays 0 whenever the rows can be met and ``penalty`` exceeds their
+    multipliers, and a slack in use is counted and logged.
+    """
+
+    avoid_robots: bool = Field(
+        True,
+        description="Keep every robot's predicted body clear of its neighbours' by margin_m "
+        "(false: robots may pass through each other, as before this section existed).",
+    )
+    avoid_obstacles: bool = Field(
+        True, description="Keep every robot's predicted body clear of the obstacles by margin_m."
+    )
+    margin_m: NonNegativeFloat = Field(
+        DEFAULT_MARGIN,
+        description="Clearance kept beyond the sum of the bodies' radii (robots) or the body's "
+        "radius (obstacles), >= 0 (m).",
+    )
+    penalty: PositiveFloat = Field(
+        DEFAULT_PENALTY,
+        description="Weight of the L1 penalty on the slack of the soft safety and limit rows, "
+        "> 0 (cost per m, m/s or rad/s); it must exceed the rows' multipliers, which grow "
+        "with Q and the tracking error (docs/SAFETY.md), or a row that could be met is not.",
+    )
+    neighbour_radius_m: PositiveFloat | None = Field(
+        None,
+        description="Robots whose centres are closer than this at the start of a step are "
+        "its neighbours, with separation rows (m); null: twice the largest speed limit times "
+        "the avoidance look-ahead, plus the largest two radii and the margin.",
+    )
+    max_neighbours: PositiveInt = Field(
+        DEFAULT_MAX_NEIGHBOURS,
+        description="Most neighbours (the nearest) with separation rows in one robot's QP, >= 1.",
+    )
+    lookahead_s: PositiveFloat = Field(
+        DEFAULT_LOOKAHEAD_S,
+        description="How far ahead over the horizon the separation and obstacle rows look, "
+        "> 0; a horizon shorter than this is looked at whole (s).",
+    )
+
+    def neighbour_radius(self, robots: Sequence[Robot]) -> float:
+        """``neighbour_radius_m``, or its default for ``robots`` (m)."""
+        if self.neighbour_radius_m is not None:
+            return self.neighbour_radius_m
+        fastest = max(r.speed_limits[1] for r in robots)
+        radii = sorted((r.radius for r in robots), reverse=True)[:2]
+        return 2 * fastest * self.lookahead_s + sum(radii) + self.margin_m
+
+    def lookahead_steps(self, horizon: int, dt: float) -> int:
+        """Steps of the horizon (``horizon`` steps of ``dt`` s) the rows look at, >= 1."""
+        return max(1, min(horizon, math.floor(self.lookahead_s / dt + 0.5)))
+
+
 class Scenario(_Model):
     """A whole run: robots, formation, leader reference, MPC, simulation and solver."""
 
@@ -756,12 +858,14 @@ class Scenario(_Model):
         description=f"Every robot of the run, at least one, at most {MAX_ROBOTS}. Required.",
     )
     formation: Formation = Field(
-        Formation(), description="Who follows whom; exactly one robot follows nobody."
+        Formation(),
+        description="Who follows whom; a robot that follows nobody is a root leader, "
+        "tracking its own robots[].reference or leader_reference.",
     )
     leader_reference: LeaderReference = Field(
         StraightQuadratic(),
-        description="The root leader's path, chosen by type: straight_quadratic (default), "
-        "line, circle or waypoints.",
+        description="The path of every root leader without its own robots[].reference, "
+        "chosen by type: straight_quadratic (default), line, circle, waypoints or goal.",
     )
     mpc: MPC = Field(MPC(), description="Horizons, weights and limits, the same for every robot.")
     simulation: Simulation = Field(Simulation(), description="Sample time and duration.")
@@ -774,6 +878,14 @@ class Scenario(_Model):
     disturbance: Disturbance = Field(
         Disturbance(), description="Torque disturbances in the plants (off: 0)."
     )
+    safety: Safety = Field(
+        Safety(), description="Avoidance of robots and obstacles, and the soft rows' penalty."
+    )
+    obstacles: list[Obstacle] = Field(
+        [],
+        description="Obstacles every robot keeps clear of, chosen by type: circle, polygon "
+        "(convex), wall, moving_circle.",
+    )
 
     @model_validator(mode="after")
     def _check_sections(self) -> Scenario:
@@ -783,11 +895,19 @@ class Scenario(_Model):
             # The default horizon follows dt (checks.default_horizon). The model is frozen
             # and validated: its mpc is replaced once here, before anything reads it.
             object.__setattr__(self, "mpc", self.mpc.at_dt(dt))
-        issues = graph_issues([r.name for r in self.robots], self.formation.followers)
+        issues = graph_issues(
+            [r.name for r in self.robots],
+            self.formation.followers,
+            [r.reference is not None for r in self.robots],
+        )
         issues += torque_issues([r.initial_torque for r in self.robots], self.mpc.torque_limits)
         issues += horizon
         steps = self.mpc.horizon or default_horizon(dt)
         issues += reference_issues(self.leader_reference, self.simulation, steps)
+        issues += root_reference_issues(
+            list(self.robots), self.formation.followers, self.leader_reference, self.simulation
+        )
+        issues += obstacle_issues(list(self.robots), list(self.obstacles))
         if not horizon:
             issues += problem_issues(list(self.robots), self.mpc, dt)
         _raise("Scenario", issues)
@@ -811,9 +931,26 @@ class Scenario(_Model):
 
     @property
     def root(self) -> str:
-        """Name of the root leader."""
+        """Name of the first root leader (in file order)."""
+        return self.roots[0]
+
+    @property
+    def roots(self) -> list[str]:
+        """Names of the root leaders, the robots that follow nobody, in file order."""
         followers = {f.name for f in self.formation.followers}
-        return next(r.name for r in self.robots if r.name not in followers)
+        return [r.name for r in self.robots if r.name not in followers]
+
+    def reference_of(self, name: str) -> LeaderReference:
+        """The reference root leader ``name`` tracks: its own ``reference`` (a goal starting
+        at its initial position unless the goal says otherwise), else ``leader_reference``."""
+        from ..trajectory import Goal
+
+        robot = self.robot(name)
+        reference = self.leader_reference if robot.reference is None else robot.reference
+        if isinstance(reference, Goal):
+            start = robot.initial_state
+            return reference.from_start((start.x, start.y))
+        return reference
 
     def robot(self, name: str) -> Robot:
         return next(r for r in self.robots if r.name == name)

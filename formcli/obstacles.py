@@ -1,0 +1,208 @@
+"""Obstacles of a scenario (the top-level ``obstacles:`` list) and their geometry.
+
+Each model is a scenario entry told apart by its ``type``: ``circle`` (``center``,
+``radius``), ``polygon`` (convex, ``points`` counter-clockwise or clockwise), ``wall`` (a
+segment ``points: [[x0, y0], [x1, y1]]`` with a ``thickness``: every point within half the
+thickness of the segment, so its ends are rounded) and ``moving_circle`` (``center`` at t = 0,
+``radius``, ``velocity`` in m/s, straight on forever). Units: metres, seconds.
+
+Every shape is convex, so the distance from a point to it is a convex function of the point
+outside it, and its linearisation ``d(p) >= d(p0) + n . (p - p0)`` (``n`` the unit normal of
+:meth:`_Obstacle.distance_and_normal` at ``p0``) never claims a point clear that is not: the
+MPC keeps each predicted body out of the half-plane behind that line (``mpc``).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Annotated, Literal
+
+from pydantic import BaseModel, Field, PositiveFloat, field_validator
+
+from .strict_types import SCENARIO_CONFIG, Pair
+
+if TYPE_CHECKING:
+    import numpy as np
+
+
+class _Obstacle(BaseModel):
+    model_config = SCENARIO_CONFIG
+
+    def distance_and_normal(
+        self, points: np.ndarray, times: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - abstract
+        """Signed distance (m) from ``points`` (k, 2) at ``times`` (k,) (s) to the shape
+        (negative inside), shape (k,), and the unit normal (k, 2) pointing away from it: the
+        gradient of the distance there."""
+        raise NotImplementedError
+
+    def moves(self) -> bool:
+        return False
+
+
+def _unit(vectors: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lengths (k,) and unit vectors (k, 2) of ``vectors``; ``fallback`` where a length is 0."""
+    import numpy as np
+
+    length = np.hypot(vectors[:, 0], vectors[:, 1])
+    safe = length > 1e-12
+    unit = np.where(safe[:, None], vectors / np.where(safe, length, 1.0)[:, None], fallback)
+    return length, unit
+
+
+def _circle(points: np.ndarray, centers: np.ndarray, radius: float) -> tuple:
+    import numpy as np
+
+    length, unit = _unit(points - centers, np.array([1.0, 0.0]))
+    return length - radius, unit
+
+
+def _segment(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple:
+    """Distance (k,) from ``points`` to segment ``a``-``b`` and the unit normal (k, 2)."""
+    import numpy as np
+
+    ab = b - a
+    t = np.clip(((points - a) @ ab) / float(ab @ ab), 0.0, 1.0)
+    nearest = a + t[:, None] * ab
+    side = np.array([-ab[1], ab[0]]) / float(np.hypot(*ab))
+    return _unit(points - nearest, side)
+
+
+class CircleObstacle(_Obstacle):
+    """A fixed disc."""
+
+    type: Literal["circle"] = Field(description="A fixed disc. Required.")
+    center: Pair = Field(description="Centre [x, y] (m). Required.")
+    radius: PositiveFloat = Field(description="Radius, > 0 (m). Required.")
+
+    def distance_and_normal(self, points: np.ndarray, times: np.ndarray) -> tuple:
+        import numpy as np
+
+        return _circle(points, np.asarray(self.center, dtype=float), self.radius)
+
+
+class MovingCircle(_Obstacle):
+    """A disc moving at constant velocity: centre ``center + velocity t``."""
+
+    type: Literal["moving_circle"] = Field(
+        description="A disc moving at constant velocity. Required."
+    )
+    center: Pair = Field(description="Centre [x, y] at t = 0 (m). Required.")
+    radius: PositiveFloat = Field(description="Radius, > 0 (m). Required.")
+    velocity: Pair = Field(description="Velocity [vx, vy] of the centre (m/s). Required.")
+
+    def centers(self, times: np.ndarray) -> np.ndarray:
+        """Centres (k, 2) at ``times`` (k,) (s)."""
+        import numpy as np
+
+        t = np.asarray(times, dtype=float)[:, None]
+        return np.asarray(self.center, dtype=float) + t * np.asarray(self.velocity, dtype=float)
+
+    def distance_and_normal(self, points: np.ndarray, times: np.ndarray) -> tuple:
+        return _circle(points, self.centers(times), self.radius)
+
+    def moves(self) -> bool:
+        return self.velocity != (0.0, 0.0)
+
+
+class Wall(_Obstacle):
+    """A straight wall: every point within ``thickness / 2`` of the segment (rounded ends)."""
+
+    type: Literal["wall"] = Field(description="A straight wall of a thickness. Required.")
+    points: list[Pair] = Field(
+        min_length=2,
+        max_length=2,
+        description="The wall's centre line [[x0, y0], [x1, y1]], two distinct points (m). "
+        "Required.",
+    )
+    thickness: PositiveFloat = Field(
+        0.1, description="Thickness, > 0; half of it on either side of the line (m)."
+    )
+
+    @field_validator("points")
+    @classmethod
+    def _distinct(cls, points: list[Pair]) -> list[Pair]:
+        if tuple(points[0]) == tuple(points[1]):
+            raise ValueError(
+                f"the wall's two points must differ (both are [{points[0][0]:g}, "
+                f"{points[0][1]:g}]); for a round obstacle use type: circle"
+            )
+        return points
+
+    def distance_and_normal(self, points: np.ndarray, times: np.ndarray) -> tuple:
+        import numpy as np
+
+        a, b = (np.asarray(p, dtype=float) for p in self.points)
+        distance, normal = _segment(points, a, b)
+        return distance - self.thickness / 2, normal
+
+
+class Polygon(_Obstacle):
+    """A fixed convex polygon."""
+
+    type: Literal["polygon"] = Field(description="A fixed convex polygon. Required.")
+    points: list[Pair] = Field(
+        min_length=3,
+        description="Corners [[x, y], ...], at least 3, in order around the polygon "
+        "(either direction); the polygon must be convex (m). Required.",
+    )
+
+    @field_validator("points")
+    @classmethod
+    def _convex(cls, points: list[Pair]) -> list[Pair]:
+        import numpy as np
+
+        pts = np.asarray(points, dtype=float)
+        edges = np.roll(pts, -1, axis=0) - pts
+        if np.any(np.hypot(edges[:, 0], edges[:, 1]) == 0):
+            i = int(np.flatnonzero(np.hypot(edges[:, 0], edges[:, 1]) == 0)[0])
+            raise ValueError(
+                f"consecutive corners must differ: points {i} and {(i + 1) % len(pts)} are "
+                "the same; remove one of them"
+            )
+        nxt = np.roll(edges, -1, axis=0)
+        cross = edges[:, 0] * nxt[:, 1] - edges[:, 1] * nxt[:, 0]
+        scale = np.hypot(edges[:, 0], edges[:, 1]) * np.hypot(nxt[:, 0], nxt[:, 1])
+        turns = cross / scale
+        if np.all(np.abs(turns) < 1e-12):
+            raise ValueError("the corners lie on one line: the polygon has no area")
+        sign = np.sign(turns[np.argmax(np.abs(turns))])
+        bad = np.flatnonzero(turns * sign < -1e-12)
+        heading = np.arctan2(edges[:, 1], edges[:, 0])
+        winding = np.sum(np.angle(np.exp(1j * (np.roll(heading, -1) - heading))))
+        if bad.size or abs(abs(winding) - 2 * np.pi) > 1e-6:
+            corner = (int(bad[0]) + 1) % len(pts) if bad.size else 0
+            raise ValueError(
+                f"the polygon is not convex (it turns the other way at point {corner}, "
+                f"[{pts[corner, 0]:g}, {pts[corner, 1]:g}], or crosses itself); split it "
+                "into convex polygons, each its own obstacle"
+            )
+        return points
+
+    def distance_and_normal(self, points: np.ndarray, times: np.ndarray) -> tuple:
+        import numpy as np
+
+        pts = np.asarray(self.points, dtype=float)
+        k = len(points)
+        best = np.full(k, np.inf)
+        normal = np.zeros((k, 2))
+        for a, b in zip(pts, np.roll(pts, -1, axis=0), strict=True):
+            d, n = _segment(points, a, b)
+            closer = d < best
+            best = np.where(closer, d, best)
+            normal[closer] = n[closer]
+        # inside: the distance is minus that to the nearest edge, the normal that edge's outward
+        edges = np.roll(pts, -1, axis=0) - pts
+        area = np.sum(pts[:, 0] * np.roll(pts[:, 1], -1) - np.roll(pts[:, 0], -1) * pts[:, 1])
+        outward = np.column_stack([edges[:, 1], -edges[:, 0]]) * np.sign(area)
+        outward /= np.hypot(outward[:, 0], outward[:, 1])[:, None]
+        offsets = np.einsum("kej,ej->ke", points[:, None, :] - pts[None, :, :], outward)
+        inside = np.all(offsets <= 0, axis=1)
+        if np.any(inside):
+            edge = np.argmax(offsets[inside], axis=1)
+            best[inside] = offsets[inside, edge]
+            normal[inside] = outward[edge]
+        return best, normal
+
+
+Obstacle = Annotated[CircleObstacle | Polygon | Wall | MovingCircle, Field(discriminator="type")]
+"""One entry of the scenario's ``obstacles`` list, chosen by ``type``."""
