@@ -64,7 +64,7 @@ KERNELS: dict[str, tuple[str, tuple[str, ...], str]] = {
             "f8[1]",
             "f8",
         ),  # fmt: skip
-        "(f8[3], f8[2], f8[2], f8[2], f8[2], f8[3], b1[1])",
+        "(f8[3], f8[2], f8[2], f8[2], f8[2], f8[3], f8[2], f8[3], b1[1])",
     ),
     "plant_steps": ("formcli.rollout", ("f8[2]", "f8[2]", "f8[2]", "f8"), "f8[2]"),
     "rates": ("formcli.rollout", ("f8",) * 9, "(f8, f8, f8, f8, f8)"),

@@ -80,6 +80,10 @@ _COLUMNS: tuple[tuple[str, Any], ...] = (
     ("solve_time_ms", lambda r: r.solve_time_ms),
     ("status", lambda r: np.array(r.status, dtype=object)),
     ("policy", lambda r: np.array(r.policy, dtype=object)),
+    ("speed_slack_mps", lambda r: r.slack[:, 0]),
+    ("turn_slack_radps", lambda r: r.slack[:, 1]),
+    ("robots_slack_m", lambda r: r.slack[:, 2]),
+    ("obstacles_slack_m", lambda r: r.slack[:, 3]),
 )
 
 
@@ -286,8 +290,10 @@ class Run:
             (m), ``ref_psi`` (rad), ``distance``, ``desired_distance``, ``distance_error``
             (m), ``angle_deg``, ``desired_angle_deg``, ``angle_error_deg`` (deg),
             ``tracking_error`` (m), ``converged``, ``iterations``, ``residual``,
-            ``solve_time_ms`` (ms), ``status``, ``policy``. Formation columns are NaN for the
-            root leader.
+            ``solve_time_ms`` (ms), ``status``, ``policy``, the safety slacks
+            ``speed_slack_mps``, ``turn_slack_radps``, ``robots_slack_m``,
+            ``obstacles_slack_m`` (0 where kept). Formation columns are NaN for the root
+            leader.
 
         Raises
         ------

@@ -59,6 +59,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import formation
+from .avoidance import FleetSafety
 from .errors import NonFiniteValue, SolverFailed
 from .mpc import MPCController, MPCSettings, Prediction, StepQPs, nominal_increments, predict_many
 from .perturbations import perturbations
@@ -99,6 +100,7 @@ class _Agent:
     leader: str | None
     distance: float
     angle: float
+    plan_xy: np.ndarray | None = None  # (N, 2) positions its last applied plan predicted (m)
 
 
 class ClosedLoop:
@@ -186,6 +188,15 @@ class ClosedLoop:
                 )
             )
         self.k = 0
+        self._safety = FleetSafety.make(
+            scenario,
+            list(scenario.control_order()),
+            settings.horizon,
+            settings.derived["starts"],
+            self.dt,
+        )
+        self.safety_slack_uses: Counter[str] = Counter()  # slack group -> robot-steps in use
+        self.max_safety_slack: dict[str, float] = dict.fromkeys(self._safety.kinds, 0.0)
         # each root leader's reference and its pose table (None: poses per window)
         self._root_references = {
             index: scenario.reference_of(agent.name)
@@ -261,6 +272,13 @@ class ClosedLoop:
             "solver_failures": dict(sorted(self.failures.items())),
             "soft_output_limits_exceeded": self.slack_exceeded,
             "max_slack": self.max_slack,
+            "safety_slack": {
+                kind: {
+                    "robot_steps": self.safety_slack_uses[kind],
+                    "max": self.max_safety_slack.get(kind, 0.0),
+                }
+                for kind in self._safety.kinds
+            },
         }
         if self._perturb is not None:
             summary["perturbations"] = self._perturb.summary()
@@ -289,13 +307,19 @@ class ClosedLoop:
         u_prev = np.array([a.controller.u_prev for a in agents], dtype=float)
         plans = np.array([a.controller.plan for a in agents], dtype=float)
         du0 = nominal_increments(plans, fleet.settings.linearise, fleet.settings.shift)
+        predicted = self._predicted_positions(own)
         if fleet.levels is None:  # every reference is known before any QP is solved
-            qps = predict_many(fleet.consts, fleet.settings, self.dt, own, u_prev, du0, references)
+            safety = self._safety.step(self.k, own[:, :2], predicted, np.arange(len(agents)))
+            qps = predict_many(
+                fleet.consts, fleet.settings, self.dt, own, u_prev, du0, references, safety
+            )
             predictions, finite, shown = qps.predictions, qps.finite, references
             ready = len(agents) if finite.all() else int(np.argmin(finite))
             results = self._solve(qps, ready)
         else:  # (the robots' own measurements, for their QPs and their leaders' plans)
-            predictions, finite, results, shown = self._solve_levels(own, u_prev, du0, references)
+            predictions, finite, results, shown = self._solve_levels(
+                own, u_prev, du0, references, predicted
+            )
             ready = len(agents) if finite.all() else int(np.argmin(finite))
         context = _StepContext(
             shown, formation.step_measures(states, fleet.leaders, fleet.offset).tolist(), u_prev
@@ -316,8 +340,33 @@ class ClosedLoop:
         self.k += 1
         return record
 
+    def _predicted_positions(self, states: np.ndarray) -> np.ndarray:
+        """Every robot's positions at steps k+1..k+N as the others see them before it is
+        solved, (R, N, 2): its last applied plan shifted by one step (the last position
+        extrapolated) and moved to where it is now; at the first step, or after a plan was
+        dropped, its current speed and heading held."""
+        N, dt = self.horizon, self.dt
+        out = np.empty((len(self.agents), N, 2))
+        ahead = np.arange(1, N + 1) * dt
+        for index, agent in enumerate(self.agents):
+            x, y, psi, u = states[index, :4]
+            plan = agent.plan_xy
+            if plan is None:
+                out[index, :, 0] = x + u * np.cos(psi) * ahead
+                out[index, :, 1] = y + u * np.sin(psi) * ahead
+                continue
+            out[index, :-1] = plan[1:]
+            out[index, -1] = 2 * plan[-1] - plan[-2] if N > 1 else plan[-1]
+            out[index] += states[index, :2] - plan[0]
+        return out
+
     def _solve_levels(
-        self, states: np.ndarray, u_prev: np.ndarray, du0: np.ndarray, references: np.ndarray
+        self,
+        states: np.ndarray,
+        u_prev: np.ndarray,
+        du0: np.ndarray,
+        references: np.ndarray,
+        predicted: np.ndarray,
     ) -> tuple[list[Prediction], np.ndarray, list[Result | None], np.ndarray]:
         """Every robot's QP and result of the step, level by level (a leader's level before its
         followers'), with the formation's references and the SQP iterations.
@@ -330,7 +379,9 @@ class ClosedLoop:
         ``sqp_tolerance`` (every QP of the level must have been solved). Returns the
         predictions and results in control order (None where a QP was not finite and so not
         solved), whether each QP was finite, and the references the records show (the slots,
-        before the approach).
+        before the approach). ``predicted`` (R, N, 2): every robot's predicted positions for
+        the separation rows (``_predicted_positions``); each level's are replaced by its plans
+        of this step once it is solved, for the levels after it.
         """
         fleet, settings, scenario = self._fleet, self._fleet.settings, self.scenario.formation
         count = len(self.agents)
@@ -369,6 +420,7 @@ class ClosedLoop:
                 references[followers] = slots
             nominal = du0[level]
             warm = None
+            safety = self._safety.step(self.k, states[:, :2], predicted, level)
             for iteration in range(settings.sqp_iterations):
                 qps = predict_many(
                     fleet.consts[level],
@@ -378,6 +430,7 @@ class ClosedLoop:
                     u_prev[level],
                     nominal,
                     references[level],
+                    safety,
                 )
                 solved = self._solve_some(qps, level, warm)
                 if iteration + 1 == settings.sqp_iterations or not all(
@@ -396,6 +449,8 @@ class ClosedLoop:
                 predictions[index] = qps.predictions[j]
                 results[index] = solved[j]
                 finite[index] = qps.finite[j]
+                if finite[index]:
+                    predicted[index] = _planned_poses(qps.predictions[j], solved[j])[:, :2]
         return predictions, finite, results, shown
 
     def _solve_some(
@@ -415,6 +470,12 @@ class ClosedLoop:
                 last = None if warm is None else warm[j]
                 out[j] = _solve(agents[j].solver, qps.predictions[j], agents[j], last)
             return out
+        if not qps.same_shape(len(agents)):
+            lasts = [agents[j].controller.last_result if warm is None else warm[j] for j in ok]
+            solved = _solve_by_shape(agents[0].solver, [qps.predictions[j] for j in ok], lasts)
+            for row, result in zip(ok, solved, strict=True):
+                out[row] = result
+            return out
         W, c, E, lower, upper = (np.ascontiguousarray(a[ok]) for a in qps.stacked(len(agents)))
         z0 = np.zeros(lower.shape)
         for row, j in enumerate(ok):
@@ -433,6 +494,9 @@ class ClosedLoop:
         if not (count and self._fleet.sdn) or any("solve" in vars(a.solver) for a in agents):
             # (a solve replaced on an instance, as tests do, must be called)
             return [_solve(a.solver, qps.predictions[i], a) for i, a in enumerate(agents)]
+        if not qps.same_shape(count):
+            lasts = [a.controller.last_result for a in agents]
+            return _solve_by_shape(agents[0].solver, qps.predictions[:count], lasts)
         W, c, E, lower, upper = qps.stacked(count)
         z0 = np.zeros(lower.shape)
         for index, agent in enumerate(agents):
@@ -483,9 +547,14 @@ class ClosedLoop:
         self._guard(agent, "torque", tau, ("tau_r", "tau_l"))
         if policy:
             self.policy_uses[policy] += 1
+        slack: dict[str, float] = {}
         if policy in ("", "apply") or policy.startswith("fallback:"):
             self._count_slack(prediction, result)
-        records.append(self._record(index, tau, result, context, policy))
+            slack = self._count_safety_slack(prediction, result)
+            agent.plan_xy = _planned_poses(prediction, result)[:, :2]
+        else:
+            agent.plan_xy = None  # its plan was dropped (hold): the others extrapolate it
+        records.append(self._record(index, tau, result, context, policy, slack))
         return tau
 
     def _on_failure(
@@ -568,6 +637,15 @@ class ClosedLoop:
             if largest > SLACK_TOLERANCE:
                 self.slack_exceeded += 1
 
+    def _count_safety_slack(self, prediction: Prediction, result: Result) -> dict[str, float]:
+        """The safety slacks of ``result`` (group -> slack), counted where in use."""
+        slack = prediction.safety_slack(result)
+        for kind, value in slack.items():
+            self.max_safety_slack[kind] = max(self.max_safety_slack.get(kind, 0.0), value)
+            if value > SLACK_TOLERANCE:
+                self.safety_slack_uses[kind] += 1
+        return slack
+
     def _where(self, agent: _Agent) -> str:
         return f"step {self.k} (t = {self.k * self.dt:g} s), robot '{agent.name}'"
 
@@ -595,6 +673,7 @@ class ClosedLoop:
         result: Result,
         context: _StepContext,
         policy: str = "",
+        slack: dict[str, float] | None = None,
     ) -> RobotStep:
         """Robot ``index``'s record of the step: its state at the start of the step, the
         torques ``tau`` (2,), its reference now and measured formation geometry."""
@@ -616,6 +695,7 @@ class ClosedLoop:
                 residual=result.residual,
                 solve_time=result.solve_time,
                 policy=policy,
+                **{f"{kind}_slack": value for kind, value in (slack or {}).items()},
             ),
         )
 
@@ -644,6 +724,31 @@ def _solve(
             residual=float("inf"),
             solve_time=0.0,
         )
+
+
+def _solve_by_shape(
+    solver: Solver, predictions: list[Prediction], lasts: list[Result | None]
+) -> list[Result]:
+    """``solver.solve_stacked`` (an SDN) of QPs of several shapes: one call per shape (a
+    robot's QP leaves out the safety slacks its rows do not use), each warm-started from
+    ``lasts`` (the multipliers of the robot's last result, when of the same size)."""
+    groups: dict[tuple[int, int], list[int]] = {}
+    for j, prediction in enumerate(predictions):
+        groups.setdefault((prediction.qp.n, prediction.qp.p), []).append(j)
+    out: list[Result | None] = [None] * len(predictions)
+    for members in groups.values():
+        qps = [predictions[j].qp for j in members]
+        W, c, E, lower, upper = (
+            np.stack([getattr(q, f) for q in qps]) for f in ("W", "c", "E", "l", "h")
+        )
+        z0 = np.zeros(lower.shape)
+        for row, j in enumerate(members):
+            last = lasts[j]
+            if last is not None and last.z.shape == z0.shape[1:] and _finite(last.z):
+                z0[row] = last.z
+        for j, result in zip(members, solver.solve_stacked(W, c, E, lower, upper, z0), strict=True):
+            out[j] = result
+    return out  # type: ignore[return-value]
 
 
 def _usable(result: Result, prediction: Prediction) -> bool:

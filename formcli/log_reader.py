@@ -87,6 +87,9 @@ class RobotLog:
         Length k, solver status text.
     policy : list[str]
         Length k, failure policy used at each step ("" when none).
+    slack : np.ndarray
+        Shape (k, 4): the slacks of the QP's safety rows, speed (m/s), turn rate (rad/s),
+        robots (m) and obstacles (m), 0 where kept (and in logs written before them).
     """
 
     info: RobotInfo
@@ -108,6 +111,7 @@ class RobotLog:
     solve_time_ms: np.ndarray
     status: list[str]
     policy: list[str]
+    slack: np.ndarray
 
     @property
     def name(self) -> str:
@@ -186,6 +190,9 @@ _STATE_FIELDS = (
 ).split()
 _SOLVER_FIELDS = ("step", "status", "converged", "iterations", "residual", "solve_time_ms")
 _STRING_FIELDS = {"status", "policy"}
+
+SLACK_FIELDS = ("speed_slack_mps", "turn_slack_radps", "robots_slack_m", "obstacles_slack_m")
+"""The safety slacks of ``formcli.SolverStep``, the columns of ``RobotLog.slack``."""
 
 
 def _is_numeric(topic: str, schema_name: str) -> bool:
@@ -462,6 +469,9 @@ def _robot_log(info: RobotInfo, steps: list[int], states: dict, solves: dict) ->
         solve_time_ms=col(so, "solve_time_ms"),
         status=[str(m.status) for m in so],
         policy=[str(getattr(m, "policy", "")) for m in so],
+        slack=np.array(
+            [[getattr(m, f, 0.0) for f in SLACK_FIELDS] for m in so], dtype=float
+        ).reshape(len(so), len(SLACK_FIELDS)),
     )
 
 

@@ -48,6 +48,12 @@ residual             double   final residual reported by the solver (solver unit
 solve_time_ms        double   wall-clock solve time (ms); the only non-deterministic field
 policy               string   failure policy used at this step: "" (none), "hold",
                               "fallback:NAME" or "abort"
+speed_slack_mps      double   slack of the QP's speed-limit rows: how far its plan exceeds
+                              the robot's speed limits (m/s); 0 when kept (formcli.avoidance)
+turn_slack_radps     double   the same for the turn-rate limit (rad/s)
+robots_slack_m       double   how far its plan comes closer to a neighbour than the bodies'
+                              radii plus safety.margin_m (m); 0 when kept
+obstacles_slack_m    double   the same for the obstacles (m)
 ==================== ======== =========================================================
 
 Fields are only ever appended (numbers 1, 2, ... in the order of the tables), so a reader
@@ -98,6 +104,10 @@ SOLVER_STEP_FIELDS: tuple[tuple[str, int], ...] = (
     ("residual", _DOUBLE),
     ("solve_time_ms", _DOUBLE),
     ("policy", _STRING),
+    ("speed_slack_mps", _DOUBLE),
+    ("turn_slack_radps", _DOUBLE),
+    ("robots_slack_m", _DOUBLE),
+    ("obstacles_slack_m", _DOUBLE),
 )
 """Fields of ``formcli.SolverStep`` as (name, protobuf type), numbered 1, 2, ... in order."""
 

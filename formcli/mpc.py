@@ -43,6 +43,12 @@ that sum over ``2 rho``, so ``rho`` sets how soft the limit is. The soft
 output rows are one-sided (the lower and upper rows differ in the sign of ``s``) and the
 ``s >= 0`` rows come last.
 
+Safety rows (``predict_many``'s ``safety``, built by ``avoidance``): the speed and turn-rate
+limits, the separation from the neighbours and the clearance from the obstacles, after the
+increment rows, each group with one slack of exact L1 penalty; a robot's QP carries only the
+slack columns its rows use (a row its nominal plan meets stays hard), so QPs of one step may
+differ in size. ``avoidance``'s docstring has the rows.
+
 Every QP, of one robot (``predict``) or of a whole formation at one step (``predict_many``),
 is built by the compiled ``rollout.step_qps`` (rollout, cost, torque and increment rows) and,
 when there are output limits, the output rows added here from its ``y0`` and ``Phi``: one
@@ -52,12 +58,16 @@ piece of code, so a robot's QP is the same to the last bit however it is built.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .robot import INPUT_SIZE, OUTPUT_SIZE, RobotParams
 from .rollout import step_qps
 from .solvers import QP, Result
+
+if TYPE_CHECKING:
+    from .avoidance import StepSafety
 
 #: Largest reference turn rate the speed terms track (rad/s): a sharp corner of a waypoint
 #: path is a step of the heading, not a turn rate to follow.
@@ -199,6 +209,7 @@ class Prediction:
     du0: np.ndarray
     y0: np.ndarray
     Phi: np.ndarray
+    slack_kinds: tuple[str, ...] = ()  # each slack column's group: "output" or avoidance.KINDS
 
     def increments(self, result: Result) -> np.ndarray:
         """The change ``v`` of the increments (Nu*2,) in a solver's ``result``."""
@@ -206,7 +217,18 @@ class Prediction:
 
     def slack(self, result: Result) -> np.ndarray:
         """The slacks of the soft output limits in ``result`` (empty for hard limits)."""
-        return result.x[self.du0.size :]
+        start = self.du0.size
+        return result.x[start : start + self.slack_kinds.count("output")]
+
+    def safety_slack(self, result: Result) -> dict[str, float]:
+        """The slack of each safety row group in ``result`` (``avoidance.KINDS``; m/s, rad/s,
+        m, m), only the groups this QP has."""
+        start = self.du0.size
+        return {
+            kind: float(result.x[start + i])
+            for i, kind in enumerate(self.slack_kinds)
+            if kind != "output"
+        }
 
 
 def predict(
@@ -217,6 +239,7 @@ def predict(
     u_prev: np.ndarray,
     du0: np.ndarray,
     reference: np.ndarray,
+    safety: StepSafety | None = None,
 ) -> Prediction:
     """Build the MPC QP at ``state`` (5,): ``predict_many`` of one robot, its QP checked.
 
@@ -233,6 +256,8 @@ def predict(
         Poses to track at steps k+1 .. k+N, after the pose to be at now when N + 1 rows are
         given. The speed terms of the formation cost need that pose (the reference's speed
         over the first step); without it, it is extrapolated back from the first two.
+    safety : StepSafety, optional
+        The safety rows' inputs of this one robot (``avoidance``); None: no safety rows.
 
     Raises
     ------
@@ -255,10 +280,13 @@ def predict(
         np.array([u_prev], dtype=float),
         np.array([du0], dtype=float),
         references,
+        safety,
     ).predictions
     qp = prediction.qp
     checked = QP(W=qp.W, c=qp.c, E=qp.E, l=qp.l, h=qp.h)
-    return Prediction(checked, prediction.du0, prediction.y0, prediction.Phi)
+    return Prediction(
+        checked, prediction.du0, prediction.y0, prediction.Phi, prediction.slack_kinds
+    )
 
 
 def predict_many(
@@ -269,6 +297,7 @@ def predict_many(
     u_prev: np.ndarray,
     du0: np.ndarray,
     references: np.ndarray,
+    safety: StepSafety | None = None,
 ) -> StepQPs:
     """The MPC QPs of R robots of one settings at one step, built by one compiled call.
 
@@ -289,6 +318,8 @@ def predict_many(
     references : ndarray, shape (R, N + 1, 3)
         Row 0 the pose to be at now (only checked to be finite), rows 1..N the poses to
         track at steps k+1 .. k+N.
+    safety : StepSafety, optional
+        The safety rows' inputs of these R robots (``avoidance.FleetSafety.step``).
 
     Returns
     -------
@@ -296,7 +327,7 @@ def predict_many(
         One prediction per robot, their QPs not checked (``QP.trusted``) but flagged.
     """
     d = settings.derived
-    W, c, lower, upper, y0, Phi, finite = step_qps(
+    W, c, lower, upper, y0, Phi, rates0, Phi_rates, finite = step_qps(
         consts,
         dt,
         states,
@@ -314,7 +345,7 @@ def predict_many(
         settings.terminal_weights,
         OMEGA_REFERENCE_LIMIT,
     )
-    if not d["y_rows"] and not d["soft"].size:  # E is the same at every step
+    if not d["y_rows"] and not d["soft"].size and safety is None:  # E is the same at every step
         E = d["static_E"]
         predictions = [
             Prediction(QP.trusted(W[i], c[i], E, lower[i], upper[i]), du0[i], y0[i], Phi[i])
@@ -324,13 +355,45 @@ def predict_many(
         if len(W) not in stacks:
             stacks[len(W)] = np.ascontiguousarray(np.broadcast_to(E, (len(W), *E.shape)))
         return StepQPs(predictions, finite, (W, c, stacks[len(W)], lower, upper))
-    predictions = []
     with np.errstate(invalid="ignore"):  # inf - inf of a robot that is not finite
-        for i in range(len(W)):
-            qp = _with_output_rows(settings, W[i], c[i], lower[i], upper[i], y0[i], Phi[i])
-            finite[i] = finite[i] and _valid_rows(qp)
-            predictions.append(Prediction(qp, du0[i], y0[i], Phi[i]))
-    return StepQPs(predictions, finite, None)
+        arrays, kinds, used = _with_rows(
+            settings, W, c, lower, upper, y0, Phi, rates0, Phi_rates, safety
+        )
+        W, c, E, lower, upper = arrays
+        finite &= (
+            np.all(np.isfinite(E), axis=(1, 2))
+            & ~np.any(np.isnan(lower) | np.isnan(upper), axis=1)
+            & np.all(lower <= upper, axis=1)
+        )
+    nv = du0.shape[1]
+    predictions = []
+    for i in range(len(W)):
+        if used[i].all():
+            qp = QP.trusted(W[i], c[i], E[i], lower[i], upper[i])
+            own = kinds
+        else:  # the slack columns its rows use, and their s >= 0 rows
+            cols = np.concatenate([np.arange(nv), nv + np.flatnonzero(used[i])])
+            rows = np.concatenate(
+                [
+                    np.arange(E.shape[1] - len(kinds)),
+                    E.shape[1] - len(kinds) + np.flatnonzero(used[i]),
+                ]
+            )
+            qp = QP.trusted(
+                np.ascontiguousarray(W[i][np.ix_(cols, cols)]),
+                c[i][cols],
+                np.ascontiguousarray(E[i][np.ix_(rows, cols)]),
+                lower[i][rows],
+                upper[i][rows],
+            )
+            own = tuple(k for k, u in zip(kinds, used[i], strict=True) if u)
+        predictions.append(Prediction(qp, du0[i], y0[i], Phi[i], own))
+    same = bool(np.all(used == used[:1]))
+    if same and not used[:1].all():
+        arrays = tuple(
+            np.stack([getattr(p.qp, f) for p in predictions]) for f in "W c E l h".split()
+        )
+    return StepQPs(predictions, finite, arrays if same else None)
 
 
 @dataclass
@@ -348,7 +411,7 @@ class StepQPs:
 
     predictions: list[Prediction]
     finite: np.ndarray
-    _arrays: tuple | None  # W, c, E, l, h already stacked (when E is static)
+    _arrays: tuple | None  # W, c, E, l, h already stacked (every QP of the same shape)
 
     def stacked(self, count: int) -> tuple[np.ndarray, ...]:
         """``(W, c, E, l, h)`` of the first ``count`` QPs stacked along a leading axis
@@ -361,17 +424,14 @@ class StepQPs:
         qps = [p.qp for p in self.predictions[:count]]
         return tuple(np.stack([getattr(q, f) for q in qps]) for f in ("W", "c", "E", "l", "h"))
 
-
-def _valid_rows(qp: QP) -> bool:
-    """``QP``'s checks of the rows: finite ``E``, no NaN bound, ``l <= h``."""
-    return bool(
-        np.all(np.isfinite(qp.E))
-        and not np.any(np.isnan(qp.l) | np.isnan(qp.h))
-        and np.all(qp.l <= qp.h)
-    )
+    def same_shape(self, count: int) -> bool:
+        """Whether the first ``count`` QPs have one shape (``stacked`` needs it)."""
+        if self._arrays is not None:
+            return True
+        return len({(p.qp.n, p.qp.p) for p in self.predictions[:count]}) <= 1
 
 
-def _with_output_rows(
+def _with_rows(
     settings: MPCSettings,
     W: np.ndarray,
     c: np.ndarray,
@@ -379,68 +439,101 @@ def _with_output_rows(
     upper: np.ndarray,
     y0: np.ndarray,
     Phi: np.ndarray,
-) -> QP:
-    """The QP of ``step_qps``'s ``W``, ``c`` and torque/increment bounds with the output rows
-    (hard, or soft with their slack variables) added between the torque and increment rows."""
-    nv = c.size
+    rates0: np.ndarray,
+    Phi_rates: np.ndarray,
+    safety: StepSafety | None,
+) -> tuple[tuple[np.ndarray, ...], tuple[str, ...]]:
+    """The QPs (stacked, R first) of ``step_qps``'s ``W``, ``c`` and torque/increment bounds
+    with the output rows (hard, or soft with their slacks) between the torque and increment
+    rows, then the safety rows (``avoidance``), then ``s >= 0`` of every slack.
+
+    One piece of code for every soft row: a block is ``lo <= A v + S s <= hi``, ``S`` the
+    block's coefficients of the slack columns; the output slacks come first (weights
+    ``slack_penalty``, ``slack_linear_penalty``), then the safety groups' (``SLACK_QUADRATIC``,
+    ``safety.penalty``). Element-wise arithmetic only, so a robot's QP is the same to the last
+    bit in a batch of any size. Returns ``(W, c, E, l, h)``, the slack columns' kinds and
+    which of them each robot's rows use, (R, columns) bool: a safety slack no row of a robot
+    uses is left out of its QP (``predict_many``), as an unused slack with its large penalty
+    only slows solvers down (OSQP took thousands of iterations more on the paper's QPs).
+    """
+    from .avoidance import SLACK_QUADRATIC
+
+    count, nv = c.shape
     d = settings.derived
-    tau_count = nv if d["tau_rows"] else 0
-    rows, lo, hi = [], [], []
-    if d["tau_rows"]:
-        rows.append(d["cumulative"])
-        lo.append(lower[:nv])
-        hi.append(upper[:nv])
     soft = d["soft"]
+    blocks: list[tuple] = []  # (A (R, q, nv), S (R, q, columns) or None, lo (R, q), hi (R, q))
+    if d["tau_rows"]:
+        cumulative = np.broadcast_to(d["cumulative"], (count, nv, nv))
+        blocks.append((cumulative, None, lower[:, :nv], upper[:, :nv]))
+    kinds: list[str] = ["output"] * soft.size
+    linear = [float(settings.slack_linear_penalty)] * soft.size
+    quadratic = [float(settings.slack_penalty or 0.0)] * soft.size
     if soft.size:
-        _soft_output_rows(settings, soft, y0, Phi, rows, lo, hi)
-    else:
-        rows.append(Phi)
-        lo.append(d["y_bounds"][0] - y0)
-        hi.append(d["y_bounds"][1] - y0)
+        _soft_output_rows(settings, soft, y0, Phi, blocks)
+    elif d["y_rows"]:
+        blocks.append((Phi, None, d["y_bounds"][0] - y0, d["y_bounds"][1] - y0))
     if d["dtau_rows"]:
-        rows.append(np.eye(nv))
-        lo.append(lower[tau_count:])
-        hi.append(upper[tau_count:])
-    if soft.size:  # the slack columns: zero on the other rows, then s >= 0
-        ns = soft.size
-        rows = [r if r.shape[1] > nv else np.pad(r, ((0, 0), (0, ns))) for r in rows]
-        rows.append(np.hstack([np.zeros((ns, nv)), np.eye(ns)]))
-        lo.append(np.zeros(ns))
-        hi.append(np.full(ns, np.inf))
-        W = np.block(
-            [
-                [W, np.zeros((nv, ns))],
-                [np.zeros((ns, nv)), 2.0 * float(settings.slack_penalty) * np.eye(ns)],
-            ]
+        tau_count = nv if d["tau_rows"] else 0
+        eye = np.broadcast_to(np.eye(nv), (count, nv, nv))
+        blocks.append((eye, None, lower[:, tau_count:], upper[:, tau_count:]))
+    if safety is not None:
+        A, S, lo, hi = safety.blocks(y0, Phi, rates0, Phi_rates)
+        S = np.concatenate([np.zeros((count, S.shape[1], soft.size)), S], axis=2)
+        blocks.append((A, S, lo, hi))
+        kinds += safety.fleet.kinds
+        linear += [safety.fleet.penalty] * len(safety.fleet.kinds)
+        quadratic += [SLACK_QUADRATIC] * len(safety.fleet.kinds)
+    ns = len(kinds)
+    rows, lo_all, hi_all = [], [], []
+    for A, S, lo, hi in blocks:
+        if ns:
+            S = np.zeros((count, A.shape[1], ns)) if S is None else S
+            if S.shape[2] < ns:  # the output slacks' rows: zero in the safety columns
+                S = np.concatenate([S, np.zeros((count, S.shape[1], ns - S.shape[2]))], axis=2)
+            A = np.concatenate([A, S], axis=2)
+        rows.append(A)
+        lo_all.append(lo)
+        hi_all.append(hi)
+    if ns:  # s >= 0
+        rows.append(
+            np.broadcast_to(np.hstack([np.zeros((ns, nv)), np.eye(ns)]), (count, ns, nv + ns))
         )
-        c = np.concatenate([c, np.full(ns, float(settings.slack_linear_penalty))])
-    return QP.trusted(W, c, np.vstack(rows), np.concatenate(lo), np.concatenate(hi))
+        lo_all.append(np.zeros((count, ns)))
+        hi_all.append(np.full((count, ns), np.inf))
+        full = np.zeros((count, nv + ns, nv + ns))
+        full[:, :nv, :nv] = W
+        full[:, np.arange(nv, nv + ns), np.arange(nv, nv + ns)] = 2.0 * np.array(quadratic)
+        W = full
+        c = np.concatenate([c, np.broadcast_to(np.array(linear), (count, ns))], axis=1)
+    E = np.ascontiguousarray(np.concatenate(rows, axis=1)) if rows else np.zeros((count, 0, nv))
+    lo_cat = np.concatenate(lo_all, axis=1) if lo_all else np.zeros((count, 0))
+    hi_cat = np.concatenate(hi_all, axis=1) if hi_all else np.zeros((count, 0))
+    used = np.ones((count, ns), dtype=bool)
+    if safety is not None:
+        used[:, soft.size :] = np.any(blocks[-1][1][:, :, soft.size :] != 0, axis=1)
+    return (W, np.ascontiguousarray(c), E, lo_cat, hi_cat), tuple(kinds), used
 
 
 def _soft_output_rows(
-    settings: MPCSettings,
-    soft: np.ndarray,
-    y0: np.ndarray,
-    Phi: np.ndarray,
-    rows: list,
-    lower: list,
-    upper: list,
+    settings: MPCSettings, soft: np.ndarray, y0: np.ndarray, Phi: np.ndarray, blocks: list
 ) -> None:
     """Append the one-sided rows ``Phi_j v + s_j >= y_min_j - y0_j`` and
-    ``Phi_j v - s_j <= y_max_j - y0_j`` of every soft output ``j`` over the horizon."""
+    ``Phi_j v - s_j <= y_max_j - y0_j`` of every soft output ``j`` over the horizon (stacked
+    over robots, R first)."""
     N = settings.horizon
+    count = len(y0)
     for slot, j in enumerate(soft):
         out = np.arange(N) * OUTPUT_SIZE + j
-        unit = np.zeros((N, soft.size))
-        unit[:, slot] = 1.0
+        unit = np.zeros((count, N, soft.size))
+        unit[:, :, slot] = 1.0
         if np.isfinite(settings.y_min[j]):
-            rows.append(np.hstack([Phi[out], unit]))
-            lower.append(settings.y_min[j] - y0[out])
-            upper.append(np.full(N, np.inf))
+            blocks.append(
+                (Phi[:, out], unit, settings.y_min[j] - y0[:, out], np.full((count, N), np.inf))
+            )
         if np.isfinite(settings.y_max[j]):
-            rows.append(np.hstack([Phi[out], -unit]))
-            lower.append(np.full(N, -np.inf))
-            upper.append(settings.y_max[j] - y0[out])
+            blocks.append(
+                (Phi[:, out], -unit, np.full((count, N), -np.inf), settings.y_max[j] - y0[:, out])
+            )
 
 
 def spread_starts(horizon: int, moves: int) -> tuple[int, ...]:
@@ -513,8 +606,11 @@ class MPCController:
         """``du0``, shape (Nu*2,): the last plan shifted by one step, or zeros for "hold"."""
         return nominal_increments(self.plan, self.settings.linearise, self.settings.shift)
 
-    def prepare(self, state: np.ndarray, reference: np.ndarray) -> Prediction:
-        """The QP at ``state`` (5,) for ``reference`` poses (N, 3) at steps k+1..k+N."""
+    def prepare(
+        self, state: np.ndarray, reference: np.ndarray, safety: StepSafety | None = None
+    ) -> Prediction:
+        """The QP at ``state`` (5,) for ``reference`` poses (N, 3) at steps k+1..k+N, with
+        the safety rows of ``safety`` (this robot's, ``avoidance``) when given."""
         return predict(
             self.params,
             self.settings,
@@ -523,6 +619,7 @@ class MPCController:
             self.u_prev,
             self.nominal_increments(),
             reference,
+            safety,
         )
 
     def apply(self, prediction: Prediction, result: Result) -> np.ndarray:

@@ -380,8 +380,10 @@ def step_qps(
 
     Returns
     -------
-    W, c, lower, upper, y0, Phi : ndarray
-        Shapes (R, 2Nu, 2Nu), (R, 2Nu), (R, p), (R, p), (R, 3N), (R, 3N, 2Nu).
+    W, c, lower, upper, y0, Phi, rates0, Phi_rates : ndarray
+        Shapes (R, 2Nu, 2Nu), (R, 2Nu), (R, p), (R, p), (R, 3N), (R, 3N, 2Nu), (R, 2N),
+        (R, 2N, 2Nu): ``rates0`` and ``Phi_rates`` the nominal speeds and turn rates and their
+        sensitivities (``rollout``), for the speed and turn-rate limits.
     finite : ndarray of bool, shape (R,)
         True for a robot whose state, references, ``W`` and ``c`` are finite, whose bounds
         are not NaN and whose every lower bound is at most its upper bound (``QP``'s checks).
@@ -396,6 +398,8 @@ def step_qps(
     upper = np.empty((count, p))
     y0s = np.empty((count, 3 * horizon))
     Phis = np.empty((count, 3 * horizon, nv))
+    rates0s = np.empty((count, 2 * horizon))
+    Phi_ratess = np.empty((count, 2 * horizon, nv))
     finite = np.empty(count, dtype=np.bool_)
     nominal = np.empty((control_horizon, 2))
     for b in range(count):
@@ -457,6 +461,10 @@ def step_qps(
             y0s[b, i] = y0[i]
             for j in range(nv):
                 Phis[b, i, j] = Phi[i, j]
+        for i in range(2 * horizon):
+            rates0s[b, i] = rates0[i]
+            for j in range(nv):
+                Phi_ratess[b, i, j] = Phi_rates[i, j]
         row = 0
         if tau_rows:
             for i in range(nv):
@@ -471,7 +479,7 @@ def step_qps(
             if not lower[b, i] <= upper[b, i]:  # NaN, or crossed bounds
                 ok = False
         finite[b] = ok
-    return W, c, lower, upper, y0s, Phis, finite
+    return W, c, lower, upper, y0s, Phis, rates0s, Phi_ratess, finite
 
 
 @njit(cache=True)

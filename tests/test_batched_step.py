@@ -103,10 +103,32 @@ def _robot_by_robot(scenario: Scenario, steps: int, solver: str | None = None) -
     convention = scenario.formation.convention
     by_name = {a.name: a for a in agents}
     previous = {a.name: a.state[:3].copy() for a in agents}
+    fleet = loop._safety  # the safety rows' constants (radii, limits, check steps)
+    depth = {a.name: 0 if a.leader is None else None for a in agents}
+    for a in agents:  # control order: every leader before its followers
+        if a.leader is not None:
+            depth[a.name] = depth[a.leader] + 1
+    staged = loop._fleet.levels is not None
+    plans: dict[str, np.ndarray | None] = {a.name: None for a in agents}  # last applied plan
     records = []
     for k in range(steps):
         robots, torques = [], []
-        for agent in agents:
+        # where each robot will be as the others see it before it is solved: its last plan
+        # shifted by one step and moved to where it is now, or its speed held
+        seen = {}
+        for a in agents:
+            x, y, psi, u = a.state[:4]
+            plan = plans[a.name]
+            if plan is None:
+                ahead = np.arange(1, N + 1) * dt
+                seen[a.name] = np.column_stack(
+                    [x + u * np.cos(psi) * ahead, y + u * np.sin(psi) * ahead]
+                )
+            else:
+                shifted = np.vstack([plan[1:], 2 * plan[-1] - plan[-2]])
+                seen[a.name] = shifted + (a.state[:2] - plan[0])
+        solved_now: dict[str, np.ndarray] = {}
+        for index, agent in enumerate(agents):
             if agent.leader is None:
                 reference = scenario.leader_reference.poses((k + np.arange(N + 1)) * dt)
                 distance = angle = np.nan
@@ -122,8 +144,13 @@ def _robot_by_robot(scenario: Scenario, steps: int, solver: str | None = None) -
                 poses = np.vstack([lead, formation.predict_leader(lead, before, dt, N)])
                 reference = formation.desired_poses(poses, agent.distance, agent.angle, convention)
                 distance, angle = formation.measure(lead, agent.state[:3], convention)
+            safety = None
+            if fleet is not None:
+                safety = _robot_safety(
+                    fleet, index, agent, agents, k, seen, solved_now, depth, staged
+                )
             ctl = agent.controller
-            prediction = ctl.prepare(agent.state, reference[1:])
+            prediction = ctl.prepare(agent.state, reference[1:], safety)
             last = ctl.last_result
             warm = None
             if last is not None and agent.solver.supports_warm_start:
@@ -132,6 +159,10 @@ def _robot_by_robot(scenario: Scenario, steps: int, solver: str | None = None) -
             result = agent.solver.solve(prediction.qp, warm_start=warm)
             assert result.converged
             tau = ctl.apply(prediction, result)
+            planned = (prediction.y0 + prediction.Phi @ prediction.increments(result)).reshape(
+                -1, 3
+            )
+            plans[agent.name] = solved_now[agent.name] = planned[:, :2]
             torques.append(tau)
             robots.append(
                 RobotStep(
@@ -158,6 +189,29 @@ def _robot_by_robot(scenario: Scenario, steps: int, solver: str | None = None) -
             previous[agent.name] = agent.state[:3].copy()
             agent.state = step(agent.params, agent.state, tau, dt)
     return records
+
+
+def _robot_safety(fleet, index, agent, agents, k, seen, solved_now, depth, staged):
+    """Robot ``index``'s safety rows' inputs as ``avoidance`` states them, by brute force:
+    its nearest neighbours within the radius, each at the plan of this step when solved at
+    an earlier level, else where the others see it (``seen``)."""
+    from formcli.avoidance import StepSafety
+
+    P = len(fleet.checks)
+    others = np.zeros((1, fleet.neighbours, P, 2))
+    need = np.full((1, fleet.neighbours), np.nan)
+    gaps = [
+        (np.hypot(*(b.state[:2] - agent.state[:2])), j) for j, b in enumerate(agents) if j != index
+    ]
+    near = [j for d, j in sorted(gaps) if d <= fleet.radius][: fleet.neighbours]
+    for slot, j in enumerate(near):
+        b = agents[j]
+        earlier = staged and depth[b.name] < depth[agent.name]
+        path = solved_now[b.name] if earlier else seen[b.name]
+        others[0, slot] = path[fleet.checks - 1]
+        need[0, slot] = fleet.radii[index] + fleet.radii[j] + fleet.margin
+    chosen = np.zeros((1, fleet.obstacle_rows), dtype=np.int64)  # (no obstacles here)
+    return StepSafety(fleet, np.array([index]), k, others, need, chosen)
 
 
 def _paper(**mpc) -> Scenario:
@@ -214,11 +268,16 @@ def test_on_qp_sees_every_robot_in_order_with_its_controllers_qp_bit_for_bit(mpc
     """The loop's QPs and ``MPCController.prepare``'s are built by the same compiled call
     (``mpc.predict_many``), for a formation or for one robot."""
     seen = []
+    before: dict[int, np.ndarray] = {}  # step -> every robot's predicted positions then
 
     def check(name: str, k: int, qp: QP, result) -> None:
         index = [a.name for a in loop.agents].index(name)
         agent = loop.agents[index]
-        alone = agent.controller.prepare(agent.state, loop.references()[index, 1:]).qp
+        states = np.array([a.state for a in loop.agents])
+        if k not in before:  # (the first robot's hook runs before any plan of step k is kept)
+            before[k] = loop._predicted_positions(states)
+        safety = loop._safety.step(k, states[:, :2], before[k], np.array([index]))
+        alone = agent.controller.prepare(agent.state, loop.references()[index, 1:], safety).qp
         for field in ("W", "c", "E", "l", "h"):
             np.testing.assert_array_equal(getattr(qp, field), getattr(alone, field))
         seen.append((name, k))
@@ -333,9 +392,9 @@ def test_pose_table_windows_are_poses(reference):
 def test_loop_runs_past_its_table():
     scenario = _paper()
     loop = ClosedLoop(scenario)
-    length = len(loop._table)
+    length = len(loop._tables[0])  # the root leader, first in control order
     records = list(loop.run(length + 5))
-    assert len(loop._table) > length + 5
+    assert len(loop._tables[0]) > length + 5
     expected = scenario.leader_reference.poses(np.array([(length + 4) * scenario.simulation.dt]))
     np.testing.assert_array_equal(records[-1].robots[0].reference, expected[0])
 

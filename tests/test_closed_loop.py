@@ -136,7 +136,10 @@ def test_plan_followers_track_the_slots_of_their_leaders_plans():
     plans = np.array([a.controller.plan for a in loop.agents])
     du0 = nominal_increments(plans, fleet.settings.linearise, fleet.settings.shift)
     references = loop._references(states)
-    predictions, finite, results, shown = loop._solve_levels(states, u_prev, du0, references)
+    predicted = loop._predicted_positions(states)
+    predictions, finite, results, shown = loop._solve_levels(
+        states, u_prev, du0, references, predicted
+    )
     assert finite.all()
     for follower in (1, 2):
         lead = follower - 1

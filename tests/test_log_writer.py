@@ -96,7 +96,10 @@ def test_every_message_decodes_from_the_schemas_in_the_file(tmp_path: Path) -> N
     assert fields == [name for name, _ in log_schema.ROBOT_STEP_FIELDS]
     assert "tracking_error" in fields
     solver = next(d.message for d in messages if d.schema == "formcli.SolverStep")
-    assert [f.name for f in solver.DESCRIPTOR.fields][-1] == "policy"
+    assert [f.name for f in solver.DESCRIPTOR.fields] == [
+        name for name, _ in log_schema.SOLVER_STEP_FIELDS
+    ]
+    assert [f.name for f in solver.DESCRIPTOR.fields][-1] == "obstacles_slack_m"
 
 
 def test_log_times_are_simulation_ns(tmp_path: Path) -> None:

@@ -85,5 +85,9 @@ class RobotRecords:
         sm.solve_time_ms = float(s.solve_time) * 1e3
         policy = str(getattr(s, "policy", "") or "")
         sm.policy = policy
+        sm.speed_slack_mps = float(s.speed_slack)
+        sm.turn_slack_radps = float(s.turn_slack)
+        sm.robots_slack_m = float(s.robots_slack)
+        sm.obstacles_slack_m = float(s.obstacles_slack)
         out.append((self.solver_topic, sm.SerializeToString()))
         return x, y, psi, ref_x, ref_y, ref_psi, error, tau_r, tau_l, policy

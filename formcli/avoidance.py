@@ -1,0 +1,303 @@
+"""The safety rows of every robot's QP: speed and turn-rate limits, separation from the
+neighbours and clearance from the obstacles, each soft with an exact L1 penalty.
+
+Rows, all on the QP's variable ``v`` (the change of the increments) and linearised about the
+robot's nominal prediction ``y0``/``rates0`` of the step (``rollout``):
+
+speed and turn-rate limits
+    At the end of every move block (steps ``s_1, ..., s_{Nu-1}`` and ``N``). Between moves the
+    torques are held, so the speed and the turn rate change linearly (``u' = (tau_r + tau_l) /
+    (m r)``, ``omega' = b (tau_r - tau_l) / (r I_z)``, independent of the state): limits at
+    the block ends hold over the whole horizon, exactly, with ``Nu`` points instead of ``N``.
+separation
+    At the check steps (:func:`check_steps`: dense near, sparse far, up to ``lookahead_s``), for
+    each of the nearest ``max_neighbours`` robots within ``neighbour_radius_m`` (a k-d tree,
+    ``scipy.spatial.cKDTree``, so a step costs about ``R log R``, not ``R^2``)::
+
+        n . (p(t) - q(t)) >= r_i + r_j + margin,   n = (p0(t) - q(t)) / |p0(t) - q(t)|
+
+    with ``p0`` the robot's nominal position, ``p = p0 + Phi_xy v`` and ``q`` the neighbour's
+    predicted position: its plan of this step when it was solved earlier in the step (a
+    leader, solved level by level before its followers), otherwise its plan of the step before,
+    shifted by one step and moved to where it is now (its nominal trajectory). The half-plane
+    is the separating one between the two predicted bodies (sequential convex programming);
+    each robot keeps the whole distance itself, so a pair stays apart even if one of them
+    does not yield (buffered Voronoi cells split it in two and need both to obey).
+obstacles
+    At the same check steps, for the ``max_obstacles`` obstacles nearest now::
+
+        d(p0) + n . (p - p0) >= r_i + margin
+
+    with ``d`` and ``n`` the distance and outward normal of the obstacle at ``p0`` (at the
+    step's time, for a moving circle): every obstacle is convex, so this half-plane never
+    lets the body into it.
+
+Every group has one slack ``s >= 0`` (per QP), in its rows as ``row + s >= lower`` or
+``row - s <= upper``, and costs ``penalty s + s^2``: ``s = 0`` whenever the rows can be met
+and ``penalty`` exceeds their multipliers (the L1 penalty is exact), and the QP is always
+feasible, so the network always has its equilibrium. A slack above ``SLACK_TOLERANCE`` is a
+limit or a clearance the plan does not keep: counted and recorded (``SolveRecord``).
+
+A row group with nothing to hold (no neighbour near, fewer obstacles than ``max_obstacles``)
+keeps its rows as zero rows with infinite bounds, so every robot's QP has the same shape (the
+SDN solves them stacked) and such a row's multiplier stays 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+KINDS = ("speed", "turn", "robots", "obstacles")
+"""The slack groups, in the order of their slack columns."""
+
+SLACK_QUADRATIC = 1.0
+"""Weight of ``s^2`` of every safety slack (keeps the QP strictly convex)."""
+
+MAX_CHECK_POINTS = 8
+"""Most steps of the horizon with separation and obstacle rows."""
+
+MAX_OBSTACLES = 4
+
+FIRST_CHECK = 3
+"""Most obstacles (the nearest) with rows in one robot's QP."""
+
+
+def check_steps(lookahead: int, points: int = MAX_CHECK_POINTS) -> np.ndarray:
+    """Steps ``1..lookahead`` that carry separation and obstacle rows: roughly geometric, so
+    the steps the next QPs re-plan are dense and the far ones sparse; always ``1`` and
+    ``lookahead``. Shape (P,), int."""
+    first = min(FIRST_CHECK, lookahead)
+    count = min(points, lookahead - first + 1)
+    steps = np.unique(np.round(np.geomspace(first, lookahead, count)).astype(int))
+    return steps
+
+
+def limit_steps(starts: np.ndarray, horizon: int) -> np.ndarray:
+    """Indices into the rates of a prediction (0: step k+1) of the ends of the move blocks:
+    ``s_1 - 1, ..., s_{Nu-1} - 1, N - 1``. Shape (Nu,), int."""
+    return np.array([*(int(s) - 1 for s in starts[1:]), horizon - 1], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class FleetSafety:
+    """What the safety rows of a run need that does not change between steps.
+
+    Attributes (R robots in control order)
+    ----------
+    radii : (R,) m; speed_limits : (R, 2) m/s; turn_limits : (R,) rad/s
+    margin : m; penalty : L1 weight of every slack
+    neighbours : most neighbours per robot, 0 without separation rows
+    radius : neighbour search radius (m)
+    obstacles : the scenario's obstacles that have rows (empty when avoid_obstacles is off)
+    obstacle_rows : most obstacles per robot
+    checks : (P,) steps 1..L with separation and obstacle rows
+    limits : (Nu,) indices of the limit rows (``limit_steps``)
+    dt : s
+    """
+
+    radii: np.ndarray
+    speed_limits: np.ndarray
+    turn_limits: np.ndarray
+    margin: float
+    penalty: float
+    neighbours: int
+    radius: float
+    obstacles: tuple
+    obstacle_rows: int
+    checks: np.ndarray
+    limits: np.ndarray
+    dt: float
+
+    @classmethod
+    def make(cls, scenario, robots: list, horizon: int, starts: np.ndarray, dt: float):
+        """The safety of ``scenario`` for ``robots`` (its Robot models in control order)."""
+        safety = scenario.safety
+        count = len(robots)
+        obstacles = tuple(scenario.obstacles) if safety.avoid_obstacles else ()
+        neighbours = min(safety.max_neighbours, count - 1) if safety.avoid_robots else 0
+        return cls(
+            radii=np.array([r.radius for r in robots], dtype=float),
+            speed_limits=np.array([r.speed_limits for r in robots], dtype=float),
+            turn_limits=np.array([r.turn_rate_limit for r in robots], dtype=float),
+            margin=float(safety.margin_m),
+            penalty=float(safety.penalty),
+            neighbours=neighbours,
+            radius=float(safety.neighbour_radius(robots)),
+            obstacles=obstacles,
+            obstacle_rows=min(MAX_OBSTACLES, len(obstacles)),
+            checks=check_steps(safety.lookahead_steps(horizon, dt)),
+            limits=limit_steps(starts, horizon),
+            dt=dt,
+        )
+
+    @property
+    def kinds(self) -> tuple[str, ...]:
+        """The slack groups of these QPs, in column order."""
+        kinds = ["speed", "turn"]
+        if self.neighbours:
+            kinds.append("robots")
+        if self.obstacle_rows:
+            kinds.append("obstacles")
+        return tuple(kinds)
+
+    def rows(self, horizon: int) -> int:
+        """Rows per QP (without the slacks' ``s >= 0`` rows)."""
+        P = len(self.checks)
+        return 4 * len(self.limits) + P * (self.neighbours + self.obstacle_rows)
+
+    def step(
+        self, k: int, positions: np.ndarray, predicted: np.ndarray, indices: np.ndarray
+    ) -> StepSafety:
+        """The rows' inputs of robots ``indices`` at step ``k``.
+
+        Parameters
+        ----------
+        positions : (R, 2) every robot's position now (m)
+        predicted : (R, N, 2) every robot's predicted positions at steps k+1..k+N (m)
+        indices : (r,) the robots whose QPs are built
+        """
+        count = len(indices)
+        P = len(self.checks)
+        others = np.zeros((count, self.neighbours, P, 2))
+        need = np.full((count, self.neighbours), np.nan)
+        if self.neighbours:
+            from scipy.spatial import cKDTree
+
+            tree = cKDTree(positions)
+            found = min(self.neighbours + 1, len(positions))
+            _, near = tree.query(positions[indices], k=found, distance_upper_bound=self.radius)
+            near = near.reshape(count, found)
+            for row, i in enumerate(indices):
+                js = [j for j in near[row] if j < len(positions) and j != i][: self.neighbours]
+                for slot, j in enumerate(js):
+                    others[row, slot] = predicted[j, self.checks - 1]
+                    need[row, slot] = self.radii[i] + self.radii[j] + self.margin
+        chosen = np.full((count, self.obstacle_rows), -1, dtype=np.int64)
+        if self.obstacle_rows:
+            now = np.full(count, k * self.dt)
+            clear = np.array(
+                [o.distance_and_normal(positions[indices], now)[0] for o in self.obstacles]
+            ).T  # (r, O)
+            order = np.argsort(clear, axis=1, kind="stable")[:, : self.obstacle_rows]
+            near_enough = np.take_along_axis(clear, order, axis=1) <= self.radius
+            chosen = np.where(near_enough, order, -1)
+        return StepSafety(self, np.asarray(indices), k, others, need, chosen)
+
+
+@dataclass(frozen=True)
+class StepSafety:
+    """The safety rows' inputs of some robots at one step (``FleetSafety.step``)."""
+
+    fleet: FleetSafety
+    indices: np.ndarray  # (r,) robots in control order
+    k: int
+    others: np.ndarray  # (r, K, P, 2) neighbours' predicted positions at the check steps
+    need: np.ndarray  # (r, K) distance to keep from each (m), NaN for no neighbour
+    obstacles: np.ndarray  # (r, M) obstacle indices, -1 for none
+
+    def subset(self, rows: np.ndarray) -> StepSafety:
+        """These inputs for the robots at positions ``rows`` of ``indices``."""
+        return StepSafety(
+            self.fleet,
+            self.indices[rows],
+            self.k,
+            self.others[rows],
+            self.need[rows],
+            self.obstacles[rows],
+        )
+
+    def blocks(
+        self, y0: np.ndarray, Phi: np.ndarray, rates0: np.ndarray, Phi_rates: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The soft rows of these robots' QPs, ``lo <= A v + S s <= hi``.
+
+        Parameters
+        ----------
+        y0, Phi : (r, 3N), (r, 3N, n) nominal poses and their sensitivities
+        rates0, Phi_rates : (r, 2N), (r, 2N, n) nominal speeds and turn rates, sensitivities
+
+        Returns
+        -------
+        A : (r, q, n); S : (r, q, len(kinds)); lo, hi : (r, q)
+        """
+        fleet = self.fleet
+        kinds = fleet.kinds
+        count, _, n = Phi.shape
+        column = {kind: i for i, kind in enumerate(kinds)}
+        A, S, lo, hi = [], [], [], []
+
+        def add(rows, kind, sign, lower, upper):
+            slack = np.zeros((*rows.shape[:2], len(kinds)))
+            slack[:, :, column[kind]] = sign
+            A.append(rows)
+            S.append(slack)
+            lo.append(lower)
+            hi.append(upper)
+
+        idx = self.indices
+        for kind, offset, limits in (
+            ("speed", 0, fleet.speed_limits[idx]),
+            ("turn", 1, np.column_stack([-fleet.turn_limits[idx], fleet.turn_limits[idx]])),
+        ):
+            at = 2 * fleet.limits + offset
+            rows = Phi_rates[:, at]
+            value = rates0[:, at]
+            inf = np.full(value.shape, np.inf)
+            add(rows, kind, 1.0, limits[:, :1] - value, inf)
+            add(rows, kind, -1.0, -inf, limits[:, 1:] - value)
+        checks = fleet.checks - 1
+        px = Phi[:, 3 * checks]  # (r, P, n)
+        py = Phi[:, 3 * checks + 1]
+        own = np.stack([y0[:, 3 * checks], y0[:, 3 * checks + 1]], axis=-1)  # (r, P, 2)
+        P = len(checks)
+        if fleet.neighbours:
+            K = fleet.neighbours
+            gap = own[:, None] - self.others  # (r, K, P, 2)
+            length = np.hypot(gap[..., 0], gap[..., 1])
+            safe = length > 1e-9
+            nx = np.where(safe, gap[..., 0] / np.where(safe, length, 1.0), 1.0)
+            ny = np.where(safe, gap[..., 1] / np.where(safe, length, 1.0), 0.0)
+            rows = nx[..., None] * px[:, None] + ny[..., None] * py[:, None]  # (r, K, P, n)
+            active = np.isfinite(self.need)[:, :, None] & np.ones((1, 1, P), dtype=bool)
+            lower = np.where(active, np.nan_to_num(self.need)[:, :, None] - length, -np.inf)
+            rows = np.where(active[..., None], rows, 0.0)
+            sign = np.where(active, 1.0, 0.0).reshape(count, K * P)
+            slack = np.zeros((count, K * P, len(kinds)))
+            slack[:, :, column["robots"]] = sign
+            A.append(rows.reshape(count, K * P, n))
+            S.append(slack)
+            lo.append(lower.reshape(count, K * P))
+            hi.append(np.full((count, K * P), np.inf))
+        if fleet.obstacle_rows:
+            M = fleet.obstacle_rows
+            times = (self.k + fleet.checks) * fleet.dt
+            distance = np.full((count, M, P), np.nan)
+            normal = np.zeros((count, M, P, 2))
+            for o, obstacle in enumerate(fleet.obstacles):
+                robot, slot = np.nonzero(self.obstacles == o)
+                if not robot.size:
+                    continue
+                points = own[robot].reshape(-1, 2)
+                d, nrm = obstacle.distance_and_normal(points, np.tile(times, robot.size))
+                distance[robot, slot] = d.reshape(robot.size, P)
+                normal[robot, slot] = nrm.reshape(robot.size, P, 2)
+            active = np.isfinite(distance)
+            need = fleet.radii[idx][:, None, None] + fleet.margin
+            rows = normal[..., :1] * px[:, None] + normal[..., 1:] * py[:, None]
+            rows = np.where(active[..., None], rows, 0.0)
+            lower = np.where(active, need - np.nan_to_num(distance), -np.inf)
+            slack = np.zeros((count, M * P, len(kinds)))
+            slack[:, :, column["obstacles"]] = np.where(active, 1.0, 0.0).reshape(count, M * P)
+            A.append(rows.reshape(count, M * P, n))
+            S.append(slack)
+            lo.append(lower.reshape(count, M * P))
+            hi.append(np.full((count, M * P), np.inf))
+        A, S = np.concatenate(A, axis=1), np.concatenate(S, axis=1)
+        lo, hi = np.concatenate(lo, axis=1), np.concatenate(hi, axis=1)
+        # A row met by the nominal plan (v = 0) is kept hard: v = 0 meets every such row and
+        # the torque rows together, so the QP stays feasible, and a robot never plans into a
+        # violation it does not have. Only rows the nominal plan breaks get their slack.
+        broken = (lo > 0) | (hi < 0)
+        return A, S * broken[..., None], lo, hi
