@@ -12,17 +12,22 @@ speed and turn-rate limits
 separation
     At the check steps (:func:`check_steps`: dense near, sparse far, up to ``lookahead_s``), for
     each of the nearest ``max_neighbours`` robots within ``neighbour_radius_m`` (a k-d tree,
-    ``scipy.spatial.cKDTree``, so a step costs about ``R log R``, not ``R^2``)::
+    ``scipy.spatial.cKDTree``, so a step costs about ``R log R``, not ``R^2``), a half-plane
+    with normal ``n = (p0(t) - q(t)) / |p0(t) - q(t)|`` between the robot's nominal position
+    ``p0`` (``p = p0 + Phi_xy v``) and the neighbour's predicted one ``q``:
 
-        n . (p(t) - q(t)) >= r_i + r_j + margin,   n = (p0(t) - q(t)) / |p0(t) - q(t)|
-
-    with ``p0`` the robot's nominal position, ``p = p0 + Phi_xy v`` and ``q`` the neighbour's
-    predicted position: its plan of this step when it was solved earlier in the step (a
-    leader, solved level by level before its followers), otherwise its plan of the step before,
-    shifted by one step and moved to where it is now (its nominal trajectory). The half-plane
-    is the separating one between the two predicted bodies (sequential convex programming);
-    each robot keeps the whole distance itself, so a pair stays apart even if one of them
-    does not yield (buffered Voronoi cells split it in two and need both to obey).
+    - a neighbour solved earlier in the step (a leader: levels are solved in turn) passes its
+      plan of this step, which will not change: the robot keeps the whole distance,
+      ``n . (p(t) - q(t)) >= r_i + r_j + margin`` (the separating hyperplane of sequential
+      convex programming);
+    - a neighbour solved at the same time passes its last plan, shifted by one step and moved
+      to where it is now, and re-plans too. Both keeping the whole distance from the other's
+      old plan let the pair come closer than it in the same step (measured on the swapping
+      wedge: 0.24 m against 0.25 m kept, both plans meeting their rows), so each keeps its side
+      of the plane through the midpoint, buffered by its own radius and half the margin,
+      ``n . (p(t) - m(t)) >= r_i + margin / 2`` with ``m = (p0 + q) / 2`` (buffered Voronoi
+      cells along the horizon): two robots that both keep it stay ``r_i + r_j + margin``
+      apart.
 obstacles
     At the same check steps, for the ``max_obstacles`` obstacles nearest now::
 
@@ -60,7 +65,7 @@ MAX_CHECK_POINTS = 8
 
 MAX_OBSTACLES = 4
 
-FIRST_CHECK = 3
+FIRST_CHECK = 2
 """Most obstacles (the nearest) with rows in one robot's QP."""
 
 
@@ -148,7 +153,12 @@ class FleetSafety:
         return 4 * len(self.limits) + P * (self.neighbours + self.obstacle_rows)
 
     def step(
-        self, k: int, positions: np.ndarray, predicted: np.ndarray, indices: np.ndarray
+        self,
+        k: int,
+        positions: np.ndarray,
+        predicted: np.ndarray,
+        indices: np.ndarray,
+        final: np.ndarray | None = None,
     ) -> StepSafety:
         """The rows' inputs of robots ``indices`` at step ``k``.
 
@@ -157,11 +167,15 @@ class FleetSafety:
         positions : (R, 2) every robot's position now (m)
         predicted : (R, N, 2) every robot's predicted positions at steps k+1..k+N (m)
         indices : (r,) the robots whose QPs are built
+        final : (R,) bool, optional
+            Robots whose ``predicted`` is their plan of this step (solved earlier in it);
+            default none.
         """
         count = len(indices)
         P = len(self.checks)
         others = np.zeros((count, self.neighbours, P, 2))
         need = np.full((count, self.neighbours), np.nan)
+        split = np.ones((count, self.neighbours), dtype=bool)
         if self.neighbours:
             from scipy.spatial import cKDTree
 
@@ -174,6 +188,7 @@ class FleetSafety:
                 for slot, j in enumerate(js):
                     others[row, slot] = predicted[j, self.checks - 1]
                     need[row, slot] = self.radii[i] + self.radii[j] + self.margin
+                    split[row, slot] = final is None or not final[j]
         chosen = np.full((count, self.obstacle_rows), -1, dtype=np.int64)
         if self.obstacle_rows:
             now = np.full(count, k * self.dt)
@@ -183,7 +198,7 @@ class FleetSafety:
             order = np.argsort(clear, axis=1, kind="stable")[:, : self.obstacle_rows]
             near_enough = np.take_along_axis(clear, order, axis=1) <= self.radius
             chosen = np.where(near_enough, order, -1)
-        return StepSafety(self, np.asarray(indices), k, others, need, chosen)
+        return StepSafety(self, np.asarray(indices), k, others, need, split, chosen)
 
 
 @dataclass(frozen=True)
@@ -195,6 +210,7 @@ class StepSafety:
     k: int
     others: np.ndarray  # (r, K, P, 2) neighbours' predicted positions at the check steps
     need: np.ndarray  # (r, K) distance to keep from each (m), NaN for no neighbour
+    split: np.ndarray  # (r, K) bool: keep the own side of the midpoint plane (re-plans too)
     obstacles: np.ndarray  # (r, M) obstacle indices, -1 for none
 
     def subset(self, rows: np.ndarray) -> StepSafety:
@@ -205,6 +221,7 @@ class StepSafety:
             self.k,
             self.others[rows],
             self.need[rows],
+            self.split[rows],
             self.obstacles[rows],
         )
 
@@ -261,7 +278,11 @@ class StepSafety:
             ny = np.where(safe, gap[..., 1] / np.where(safe, length, 1.0), 0.0)
             rows = nx[..., None] * px[:, None] + ny[..., None] * py[:, None]  # (r, K, P, n)
             active = np.isfinite(self.need)[:, :, None] & np.ones((1, 1, P), dtype=bool)
-            lower = np.where(active, np.nan_to_num(self.need)[:, :, None] - length, -np.inf)
+            need = np.nan_to_num(self.need)[:, :, None]
+            own_share = fleet.radii[idx][:, None, None] + fleet.margin / 2
+            # n . (p - q) >= need, or n . (p - q) >= |p0 - q| / 2 + r_i + margin / 2
+            bound = np.where(self.split[:, :, None], own_share - length / 2, need - length)
+            lower = np.where(active, bound, -np.inf)
             rows = np.where(active[..., None], rows, 0.0)
             sign = np.where(active, 1.0, 0.0).reshape(count, K * P)
             slack = np.zeros((count, K * P, len(kinds)))

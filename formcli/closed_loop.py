@@ -389,6 +389,7 @@ class ClosedLoop:
         results: list[Result | None] = [None] * count
         finite = np.ones(count, dtype=bool)
         shown = references.copy()
+        final = np.zeros(count, dtype=bool)  # robots whose ``predicted`` is this step's plan
         for level in fleet.levels:
             followers = level[fleet.leaders[level] >= 0]
             if followers.size:
@@ -420,7 +421,7 @@ class ClosedLoop:
                 references[followers] = slots
             nominal = du0[level]
             warm = None
-            safety = self._safety.step(self.k, states[:, :2], predicted, level)
+            safety = self._safety.step(self.k, states[:, :2], predicted, level, final)
             for iteration in range(settings.sqp_iterations):
                 qps = predict_many(
                     fleet.consts[level],
@@ -451,6 +452,7 @@ class ClosedLoop:
                 finite[index] = qps.finite[j]
                 if finite[index]:
                     predicted[index] = _planned_poses(qps.predictions[j], solved[j])[:, :2]
+                    final[index] = True
         return predictions, finite, results, shown
 
     def _solve_some(

@@ -200,6 +200,7 @@ def _robot_safety(fleet, index, agent, agents, k, seen, solved_now, depth, stage
     P = len(fleet.checks)
     others = np.zeros((1, fleet.neighbours, P, 2))
     need = np.full((1, fleet.neighbours), np.nan)
+    split = np.ones((1, fleet.neighbours), dtype=bool)
     gaps = [
         (np.hypot(*(b.state[:2] - agent.state[:2])), j) for j, b in enumerate(agents) if j != index
     ]
@@ -210,8 +211,9 @@ def _robot_safety(fleet, index, agent, agents, k, seen, solved_now, depth, stage
         path = solved_now[b.name] if earlier else seen[b.name]
         others[0, slot] = path[fleet.checks - 1]
         need[0, slot] = fleet.radii[index] + fleet.radii[j] + fleet.margin
+        split[0, slot] = not earlier  # a plan that will change this step: half the gap each
     chosen = np.zeros((1, fleet.obstacle_rows), dtype=np.int64)  # (no obstacles here)
-    return StepSafety(fleet, np.array([index]), k, others, need, chosen)
+    return StepSafety(fleet, np.array([index]), k, others, need, split, chosen)
 
 
 def _paper(**mpc) -> Scenario:

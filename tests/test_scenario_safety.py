@@ -31,9 +31,9 @@ def test_defaults_fit_the_default_robot_and_the_paper():
         assert robot.reference is None
     safety = scenario.safety
     assert safety.avoid_robots and safety.avoid_obstacles
-    assert safety.margin_m == 0.05 and safety.penalty > 0
+    assert safety.margin_m == 0.1 and safety.penalty > 0
     # default neighbour radius: both robots at top speed over the look-ahead, plus bodies
-    expected = 2 * 2.0 * safety.lookahead_s + 0.2 + 0.05
+    expected = 2 * 2.0 * safety.lookahead_s + 0.2 + 0.1
     assert safety.neighbour_radius(scenario.robots) == pytest.approx(expected)
     assert scenario.obstacles == []
     # the paper's leader reference stays well inside the default speed limit

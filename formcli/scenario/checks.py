@@ -216,8 +216,10 @@ scenarios' 1 m/s cruise."""
 DEFAULT_TURN_RATE_LIMIT = 1.0
 """|turn rate| limit of the default robot (rad/s); the paper's robots turn at most ~0.03."""
 
-DEFAULT_MARGIN = 0.05
-"""Clearance kept beyond the bodies (m)."""
+DEFAULT_MARGIN = 0.1
+"""Clearance kept beyond the bodies (m): twice the 0.05 m that issue 20's goals count as
+safe, so that a plan keeping it exactly (rows active) still leaves room for the prediction's
+linearisation and for neighbours that re-plan."""
 
 DEFAULT_PENALTY = 1e4
 """L1 weight of the safety rows' slack (docs/SAFETY.md: how large it must be)."""
