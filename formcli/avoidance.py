@@ -85,6 +85,33 @@ def limit_steps(starts: np.ndarray, horizon: int) -> np.ndarray:
     return np.array([*(int(s) - 1 for s in starts[1:]), horizon - 1], dtype=np.int64)
 
 
+KEEP_RIGHT = 0.5
+"""How far a normal that points against the direction of travel turns to the robot's right
+(the tangent of the turn when head-on): see :func:`_keep_right`."""
+
+
+def _keep_right(
+    nx: np.ndarray, ny: np.ndarray, heading: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The unit normals ``(nx, ny)`` turned toward the robot's right by ``KEEP_RIGHT`` times
+    how much they point against its direction of travel ``heading`` (..., 2), unit.
+
+    A neighbour or an obstacle dead ahead gives a normal straight back: its half-plane only
+    brakes the robot, which the reference then pulls on (with two robots meeting head-on,
+    or eight swapping through one point, neither can pass). Turned to the right, the plane
+    lets it pass with the other on its left, and two robots meeting head-on both turn right,
+    so their planes stay parallel (the rule of the road; ORCA-style symmetry breaking). A
+    normal across or along the travel is left alone. The turned plane still supports the
+    obstacle (``highest``) or splits the pair, so it never admits a point inside.
+    """
+    hx, hy = heading[..., 0], heading[..., 1]
+    against = np.clip(-(nx * hx + ny * hy), 0.0, 1.0)
+    tx = nx + KEEP_RIGHT * against * hy  # right of the heading: (hy, -hx)
+    ty = ny - KEEP_RIGHT * against * hx
+    length = np.hypot(tx, ty)
+    return tx / length, ty / length
+
+
 @dataclass(frozen=True)
 class FleetSafety:
     """What the safety rows of a run need that does not change between steps.
@@ -268,6 +295,8 @@ class StepSafety:
         px = Phi[:, 3 * checks]  # (r, P, n)
         py = Phi[:, 3 * checks + 1]
         own = np.stack([y0[:, 3 * checks], y0[:, 3 * checks + 1]], axis=-1)  # (r, P, 2)
+        psi = y0[:, 3 * checks + 2]
+        heading = np.stack([np.cos(psi), np.sin(psi)], axis=-1)  # (r, P, 2)
         P = len(checks)
         if fleet.neighbours:
             K = fleet.neighbours
@@ -276,7 +305,9 @@ class StepSafety:
             safe = length > 1e-9
             nx = np.where(safe, gap[..., 0] / np.where(safe, length, 1.0), 1.0)
             ny = np.where(safe, gap[..., 1] / np.where(safe, length, 1.0), 0.0)
+            nx, ny = _keep_right(nx, ny, heading[:, None])
             rows = nx[..., None] * px[:, None] + ny[..., None] * py[:, None]  # (r, K, P, n)
+            length = nx * gap[..., 0] + ny * gap[..., 1]  # the gap along the (turned) normal
             active = np.isfinite(self.need)[:, :, None] & np.ones((1, 1, P), dtype=bool)
             need = np.nan_to_num(self.need)[:, :, None]
             own_share = fleet.radii[idx][:, None, None] + fleet.margin / 2
@@ -301,9 +332,14 @@ class StepSafety:
                 if not robot.size:
                     continue
                 points = own[robot].reshape(-1, 2)
-                d, nrm = obstacle.distance_and_normal(points, np.tile(times, robot.size))
+                at = np.tile(times, robot.size)
+                _, nrm = obstacle.distance_and_normal(points, at)
+                nx, ny = _keep_right(nrm[:, 0], nrm[:, 1], heading[robot].reshape(-1, 2))
+                turned = np.column_stack([nx, ny])
+                # the clearance along the turned normal: its supporting line of the obstacle
+                d = np.einsum("kj,kj->k", turned, points) - obstacle.highest(turned, at)
                 distance[robot, slot] = d.reshape(robot.size, P)
-                normal[robot, slot] = nrm.reshape(robot.size, P, 2)
+                normal[robot, slot] = turned.reshape(robot.size, P, 2)
             active = np.isfinite(distance)
             need = fleet.radii[idx][:, None, None] + fleet.margin
             rows = normal[..., :1] * px[:, None] + normal[..., 1:] * py[:, None]

@@ -35,6 +35,15 @@ class _Obstacle(BaseModel):
         gradient of the distance there."""
         raise NotImplementedError
 
+    def highest(
+        self, normals: np.ndarray, times: np.ndarray
+    ) -> np.ndarray:  # pragma: no cover - abstract
+        """``max n . x`` over the points ``x`` of the shape (its support function), for each
+        unit normal ``n`` of ``normals`` (k, 2) at ``times`` (k,) (s), shape (k,) (m): the
+        line ``n . p = highest`` supports the shape, which lies on its side
+        ``n . p <= highest``."""
+        raise NotImplementedError
+
     def moves(self) -> bool:
         return False
 
@@ -79,6 +88,11 @@ class CircleObstacle(_Obstacle):
 
         return _circle(points, np.asarray(self.center, dtype=float), self.radius)
 
+    def highest(self, normals: np.ndarray, times: np.ndarray) -> np.ndarray:
+        import numpy as np
+
+        return normals @ np.asarray(self.center, dtype=float) + self.radius
+
 
 class MovingCircle(_Obstacle):
     """A disc moving at constant velocity: centre ``center + velocity t``."""
@@ -99,6 +113,11 @@ class MovingCircle(_Obstacle):
 
     def distance_and_normal(self, points: np.ndarray, times: np.ndarray) -> tuple:
         return _circle(points, self.centers(times), self.radius)
+
+    def highest(self, normals: np.ndarray, times: np.ndarray) -> np.ndarray:
+        import numpy as np
+
+        return np.einsum("kj,kj->k", normals, self.centers(times)) + self.radius
 
     def moves(self) -> bool:
         return self.velocity != (0.0, 0.0)
@@ -134,6 +153,12 @@ class Wall(_Obstacle):
         a, b = (np.asarray(p, dtype=float) for p in self.points)
         distance, normal = _segment(points, a, b)
         return distance - self.thickness / 2, normal
+
+    def highest(self, normals: np.ndarray, times: np.ndarray) -> np.ndarray:
+        import numpy as np
+
+        ends = np.asarray(self.points, dtype=float)  # (2, 2)
+        return np.max(normals @ ends.T, axis=1) + self.thickness / 2
 
 
 class Polygon(_Obstacle):
@@ -202,6 +227,11 @@ class Polygon(_Obstacle):
             best[inside] = offsets[inside, edge]
             normal[inside] = outward[edge]
         return best, normal
+
+    def highest(self, normals: np.ndarray, times: np.ndarray) -> np.ndarray:
+        import numpy as np
+
+        return np.max(normals @ np.asarray(self.points, dtype=float).T, axis=1)
 
 
 Obstacle = Annotated[CircleObstacle | Polygon | Wall | MovingCircle, Field(discriminator="type")]

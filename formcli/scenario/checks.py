@@ -221,7 +221,7 @@ DEFAULT_MARGIN = 0.1
 safe, so that a plan keeping it exactly (rows active) still leaves room for the prediction's
 linearisation and for neighbours that re-plan."""
 
-DEFAULT_PENALTY = 1e4
+DEFAULT_PENALTY = 1e5
 """L1 weight of the safety rows' slack (docs/SAFETY.md: how large it must be)."""
 
 DEFAULT_MAX_NEIGHBOURS = 6
