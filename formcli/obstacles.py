@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Annotated, Literal
 
 from pydantic import BaseModel, Field, PositiveFloat, field_validator
 
-from .strict_types import SCENARIO_CONFIG, Pair
+from formcli.scenario.trajectory import SCENARIO_CONFIG, Pair
 
 if TYPE_CHECKING:
     import numpy as np

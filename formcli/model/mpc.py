@@ -1,0 +1,636 @@
+"""The MPC quadratic program for one robot (paper eqs. 8-13 as corrected by docs/DESIGN.md §2).
+
+At step k the controller knows the state ``s(k)`` and the input ``u(k-1)`` applied during the
+previous step, and chooses the increments ``du(k), ..., du(k+Nu-1)`` (the input is held after
+the control horizon). Cost (9)::
+
+    sum_{j=1..N} ||r(k+j) - y(k+j|k)||_Q^2 + sum_{i=0..Nu-1} ||du(k+i|k)||_R^2
+
+The prediction is linearised about a nominal input sequence (successive linearisation):
+
+``linearise="shifted"`` (default)
+    The previous step's optimal increments shifted by one step (real-time iteration). The QP's
+    variable ``v`` is the change of the increments against that nominal ``du0``; the penalty
+    still applies to the whole increment ``du0 + v``.
+``linearise="hold"``
+    ``u(k-1)`` held over the horizon, as the paper writes it (``du0 = 0``).
+
+The nominal trajectory ``s0_j`` is propagated with the nonlinear plant; with
+``A_j = d step/d s`` and ``B = d step/d tau`` at ``s0_j`` the predicted outputs are
+``y_bar = y0 + Phi v``, block (j, i) of ``Phi`` summing ``C A_{j-1} ... A_{t+1} B`` over the
+input steps t at which increment i is applied. The QP, in the solver's form::
+
+    minimise 1/2 v'Wv + c'v  s.t.  l <= E v <= h
+    W = 2 (Phi' Q~ Phi + R~),    c = -2 Phi' Q~ (r_bar - y0) + 2 R~ du0
+
+``E`` stacks the cumulative-input rows (torque limits), the output rows (pose limits) and the
+increment rows (increment limits), two-sided; a group whose limits are all infinite is left
+out, so the network has no neuron that can never act.
+
+Soft output limits (``MPCSettings.slack_penalty`` set): limits on the pose that no input can
+meet make the QP infeasible, and the network then has no equilibrium. With a penalty, every
+output ``j`` with a finite limit gets one slack variable ``s_j`` shared by the whole horizon
+(the largest violation of that output over it), and the QP's variable becomes ``[v, s]``::
+
+    y_min_j - s_j <= y_j(k+i|k) <= y_max_j + s_j   (i = 1..N),   s >= 0
+    cost += rho s's + rho_1 sum(s)     (rho = slack_penalty, rho_1 = slack_linear_penalty)
+
+The quadratic term keeps the QP strictly convex (``W`` gains ``2 rho I``) and the rows can
+always be met, so the network always has its unique equilibrium. ``s_j = 0`` whenever the
+hard limits can be met and ``rho_1`` exceeds the sum of the multipliers of output ``j``'s rows
+in the hard QP (an exact penalty); with ``rho_1 = 0`` an active limit is exceeded by about
+that sum over ``2 rho``, so ``rho`` sets how soft the limit is. The soft
+output rows are one-sided (the lower and upper rows differ in the sign of ``s``) and the
+``s >= 0`` rows come last.
+
+Safety rows (``predict_many``'s ``safety``, built by ``avoidance``): the speed and turn-rate
+limits, the separation from the neighbours and the clearance from the obstacles, after the
+increment rows, each group with one slack of exact L1 penalty; a robot's QP carries only the
+slack columns its rows use (a row its nominal plan meets stays hard), so QPs of one step may
+differ in size. ``avoidance``'s docstring has the rows.
+
+Every QP, of one robot (``predict``) or of a whole formation at one step (``predict_many``),
+is built by the compiled ``rollout.step_qps`` (rollout, cost, torque and increment rows) and,
+when there are output limits, the output rows added here from its ``y0`` and ``Phi``: one
+piece of code, so a robot's QP is the same to the last bit however it is built.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from formcli.model.robot import INPUT_SIZE, OUTPUT_SIZE, RobotParams
+from formcli.model.rollout import step_qps
+from formcli.solvers import QP, Result
+
+if TYPE_CHECKING:
+    from formcli.avoidance import StepSafety
+
+#: Largest reference turn rate the speed terms track (rad/s): a sharp corner of a waypoint
+#: path is a step of the heading, not a turn rate to follow.
+OMEGA_REFERENCE_LIMIT = 1.0
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Horizons, weights and limits of one robot's MPC.
+
+    Parameters
+    ----------
+    horizon : int
+        Prediction horizon N (steps).
+    control_horizon : int
+        Control horizon Nu (steps), ``1 <= Nu <= N``.
+    Q : ndarray, shape (3,)
+        Diagonal output weight on ``[x, y, psi]`` errors (1/m², 1/m², 1/rad²).
+    R : ndarray, shape (2,)
+        Diagonal weight on torque increments (1/(N·m)²).
+    tau_min, tau_max : ndarray, shape (2,)
+        Torque limits (N·m), may be infinite.
+    dtau_min, dtau_max : ndarray, shape (2,)
+        Torque increment limits per step (N·m), may be infinite.
+    y_min, y_max : ndarray, shape (3,)
+        Pose limits (m, m, rad), may be infinite.
+    linearise : {"shifted", "hold"}
+        Nominal input sequence for the linearisation.
+    slack_penalty : float or None
+        None: the pose limits are hard. A positive value makes them soft, with this weight
+        on the squared slack (see the module docstring).
+    slack_linear_penalty : float
+        Weight on the sum of the slacks (soft limits only), >= 0.
+    move_starts : tuple of int or None
+        Steps of the horizon at which the Nu moves (increments) take effect, the input held
+        between them (move blocking): ``0 = s_0 < s_1 < ... < s_{Nu-1} < N``. None: steps
+        ``0 .. Nu-1`` (no blocking, the paper's). :func:`spread_starts` spreads them.
+    error_frame : {"world", "slot"}
+        ``world``: ``Q`` weighs the x, y and heading errors. ``slot``: ``Q`` weighs the
+        along-track, cross-track and heading errors in the frame of each reference pose.
+    speed_weights : ndarray, shape (2,)
+        Weights on the speed and turn-rate errors (1/(m/s)², 1/(rad/s)²) at every step of
+        the horizon, against the reference's own (finite differences of its poses).
+    terminal_weights : ndarray, shape (5,)
+        Extra weights on the last predicted state: the pose errors (in ``error_frame``),
+        the speed and the turn-rate errors.
+    sqp_iterations : int
+        QPs per step: after the first, the step's QP is built again about the new plan
+        until its answer changes no torque by more than ``sqp_tolerance`` (N·m).
+    sqp_tolerance : float
+        N·m.
+    """
+
+    horizon: int
+    control_horizon: int
+    Q: np.ndarray
+    R: np.ndarray
+    tau_min: np.ndarray
+    tau_max: np.ndarray
+    dtau_min: np.ndarray
+    dtau_max: np.ndarray
+    y_min: np.ndarray
+    y_max: np.ndarray
+    linearise: str = "shifted"
+    slack_penalty: float | None = None
+    slack_linear_penalty: float = 0.0
+    move_starts: tuple[int, ...] | None = None
+    error_frame: str = "world"
+    speed_weights: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    terminal_weights: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    sqp_iterations: int = 1
+    sqp_tolerance: float = 1e-4
+
+    def __post_init__(self) -> None:
+        # Everything of the QP that depends on the settings alone, built once: the per-step
+        # builder then only fills in vectors (it runs for every robot at every step).
+        N, Nu, m = self.horizon, self.control_horizon, INPUT_SIZE
+        derived = {
+            "r_diag": np.tile(self.R, Nu),
+            "cumulative": np.kron(np.tril(np.ones((Nu, Nu))), np.eye(m)),
+            "tau_rows": bool(np.any(np.isfinite(self.tau_min) | np.isfinite(self.tau_max))),
+            "y_rows": bool(np.any(np.isfinite(self.y_min) | np.isfinite(self.y_max))),
+            "dtau_rows": bool(np.any(np.isfinite(self.dtau_min) | np.isfinite(self.dtau_max))),
+            "tau_bounds": (np.tile(self.tau_min, Nu), np.tile(self.tau_max, Nu)),
+            "y_bounds": (np.tile(self.y_min, N), np.tile(self.y_max, N)),
+            "dtau_bounds": (np.tile(self.dtau_min, Nu), np.tile(self.dtau_max, Nu)),
+        }
+        derived["soft"] = (
+            np.zeros(0, dtype=int)
+            if self.slack_penalty is None
+            else np.flatnonzero(np.isfinite(self.y_min) | np.isfinite(self.y_max))
+        )
+        # Without output rows E does not change between steps; shared by every QP built from
+        # these settings (solvers treat QP arrays as read-only).
+        static = [derived["cumulative"]] if derived["tau_rows"] else []
+        static += [np.eye(Nu * m)] if derived["dtau_rows"] else []
+        derived["static_E"] = np.vstack(static) if static else np.zeros((0, Nu * m))
+        # the torque and increment limits as rollout.step_qps takes them, (4, Nu*m)
+        derived["bounds"] = np.array([*derived["tau_bounds"], *derived["dtau_bounds"]], float)
+        derived["static_E_stacks"] = {}  # R -> static_E stacked R times (predict_many)
+        starts = tuple(range(Nu)) if self.move_starts is None else tuple(self.move_starts)
+        if len(starts) != Nu or starts[0] != 0 or any(np.diff(starts) <= 0):
+            raise ValueError(f"move_starts must be {Nu} increasing steps from 0 (got {starts})")
+        if starts[-1] >= N:
+            raise ValueError(f"move_starts must be below the horizon {N} (got {starts})")
+        derived["starts"] = np.array(starts, dtype=np.int64)
+        derived["shift"] = _shift_ranges(starts)
+        object.__setattr__(self, "_derived", derived)
+
+    @property
+    def shift(self) -> np.ndarray | None:
+        """``derived["shift"]`` with move blocking, None without (``nominal_increments``)."""
+        return None if self.move_starts is None else self._derived["shift"]
+
+    @property
+    def derived(self) -> dict:
+        """Settings-only parts of the QP (weights tiled over the horizons, constant rows)."""
+        return self._derived
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """The QP of one step and what it was built from.
+
+    Attributes
+    ----------
+    qp : QP
+    du0 : ndarray, shape (Nu*2,)
+        Nominal increments the QP's ``v`` is measured against.
+    y0 : ndarray, shape (N*3,)
+        Nominal predicted outputs.
+    Phi : ndarray, shape (N*3, Nu*2)
+        Sensitivity of the predicted outputs to ``v``.
+
+    The QP's variable is ``v`` (Nu*2,), followed by the slacks of soft output limits.
+    """
+
+    qp: QP
+    du0: np.ndarray
+    y0: np.ndarray
+    Phi: np.ndarray
+    slack_kinds: tuple[str, ...] = ()  # each slack column's group: "output" or avoidance.KINDS
+
+    def increments(self, result: Result) -> np.ndarray:
+        """The change ``v`` of the increments (Nu*2,) in a solver's ``result``."""
+        return result.x[: self.du0.size]
+
+    def slack(self, result: Result) -> np.ndarray:
+        """The slacks of the soft output limits in ``result`` (empty for hard limits)."""
+        start = self.du0.size
+        return result.x[start : start + self.slack_kinds.count("output")]
+
+    def safety_slack(self, result: Result) -> dict[str, float]:
+        """The slack of each safety row group in ``result`` (``avoidance.KINDS``; m/s, rad/s,
+        m, m), only the groups this QP has."""
+        start = self.du0.size
+        return {
+            kind: float(result.x[start + i])
+            for i, kind in enumerate(self.slack_kinds)
+            if kind != "output"
+        }
+
+
+def predict(
+    params: RobotParams,
+    settings: MPCSettings,
+    dt: float,
+    state: np.ndarray,
+    u_prev: np.ndarray,
+    du0: np.ndarray,
+    reference: np.ndarray,
+    safety: StepSafety | None = None,
+) -> Prediction:
+    """Build the MPC QP at ``state`` (5,): ``predict_many`` of one robot, its QP checked.
+
+    Parameters
+    ----------
+    params, settings, dt
+        Robot, MPC settings and sample time (s).
+    state : ndarray, shape (5,)
+    u_prev : ndarray, shape (2,)
+        Torques applied during the previous step.
+    du0 : ndarray, shape (Nu*2,)
+        Nominal increments (zeros for ``linearise="hold"``).
+    reference : ndarray, shape (N, 3) or (N + 1, 3)
+        Poses to track at steps k+1 .. k+N, after the pose to be at now when N + 1 rows are
+        given. The speed terms of the formation cost need that pose (the reference's speed
+        over the first step); without it, it is extrapolated back from the first two.
+    safety : StepSafety, optional
+        The safety rows' inputs of this one robot (``avoidance``); None: no safety rows.
+
+    Raises
+    ------
+    ValueError
+        The QP has entries that are not finite (``QP``'s checks).
+    """
+    reference = np.asarray(reference, dtype=float)
+    references = np.zeros((1, settings.horizon + 1, OUTPUT_SIZE))
+    if len(reference) == settings.horizon + 1:
+        references[0] = reference
+    else:
+        references[0, 1:] = reference
+        if len(reference) > 1:
+            references[0, 0] = 2 * reference[0] - reference[1]
+    (prediction,) = predict_many(
+        np.array([params.constants()]),
+        settings,
+        dt,
+        np.array([state], dtype=float),
+        np.array([u_prev], dtype=float),
+        np.array([du0], dtype=float),
+        references,
+        safety,
+    ).predictions
+    qp = prediction.qp
+    checked = QP(W=qp.W, c=qp.c, E=qp.E, l=qp.l, h=qp.h)
+    return Prediction(
+        checked, prediction.du0, prediction.y0, prediction.Phi, prediction.slack_kinds
+    )
+
+
+def predict_many(
+    consts: np.ndarray,
+    settings: MPCSettings,
+    dt: float,
+    states: np.ndarray,
+    u_prev: np.ndarray,
+    du0: np.ndarray,
+    references: np.ndarray,
+    safety: StepSafety | None = None,
+) -> StepQPs:
+    """The MPC QPs of R robots of one settings at one step, built by one compiled call.
+
+    Every QP, one robot's (``predict``) or a whole formation's (``closed_loop``), is built
+    here, so that both give the same numbers on every CPU.
+
+    Parameters
+    ----------
+    consts : ndarray, shape (R, 4)
+        ``RobotParams.constants()`` of each robot.
+    settings, dt
+        MPC settings and sample time (s).
+    states : ndarray, shape (R, 5)
+    u_prev : ndarray, shape (R, 2)
+        Torques applied during the previous step.
+    du0 : ndarray, shape (R, Nu*2)
+        Nominal increments.
+    references : ndarray, shape (R, N + 1, 3)
+        Row 0 the pose to be at now (only checked to be finite), rows 1..N the poses to
+        track at steps k+1 .. k+N.
+    safety : StepSafety, optional
+        The safety rows' inputs of these R robots (``avoidance.FleetSafety.step``).
+
+    Returns
+    -------
+    StepQPs
+        One prediction per robot, their QPs not checked (``QP.trusted``) but flagged.
+    """
+    d = settings.derived
+    W, c, lower, upper, y0, Phi, rates0, Phi_rates, finite = step_qps(
+        consts,
+        dt,
+        states,
+        u_prev,
+        du0,
+        references,
+        d["r_diag"],
+        d["bounds"],
+        d["tau_rows"],
+        d["dtau_rows"],
+        d["starts"],
+        settings.error_frame == "slot",
+        settings.Q,
+        settings.speed_weights,
+        settings.terminal_weights,
+        OMEGA_REFERENCE_LIMIT,
+    )
+    if not d["y_rows"] and not d["soft"].size and safety is None:  # E is the same at every step
+        E = d["static_E"]
+        predictions = [
+            Prediction(QP.trusted(W[i], c[i], E, lower[i], upper[i]), du0[i], y0[i], Phi[i])
+            for i in range(len(W))
+        ]
+        stacks = d["static_E_stacks"]
+        if len(W) not in stacks:
+            stacks[len(W)] = np.ascontiguousarray(np.broadcast_to(E, (len(W), *E.shape)))
+        return StepQPs(predictions, finite, (W, c, stacks[len(W)], lower, upper))
+    with np.errstate(invalid="ignore"):  # inf - inf of a robot that is not finite
+        arrays, kinds, used = _with_rows(
+            settings, W, c, lower, upper, y0, Phi, rates0, Phi_rates, safety
+        )
+        W, c, E, lower, upper = arrays
+        finite &= (
+            np.all(np.isfinite(E), axis=(1, 2))
+            & ~np.any(np.isnan(lower) | np.isnan(upper), axis=1)
+            & np.all(lower <= upper, axis=1)
+        )
+    nv = du0.shape[1]
+    predictions = []
+    for i in range(len(W)):
+        if used[i].all():
+            qp = QP.trusted(W[i], c[i], E[i], lower[i], upper[i])
+            own = kinds
+        else:  # the slack columns its rows use, and their s >= 0 rows
+            cols = np.concatenate([np.arange(nv), nv + np.flatnonzero(used[i])])
+            rows = np.concatenate(
+                [
+                    np.arange(E.shape[1] - len(kinds)),
+                    E.shape[1] - len(kinds) + np.flatnonzero(used[i]),
+                ]
+            )
+            qp = QP.trusted(
+                np.ascontiguousarray(W[i][np.ix_(cols, cols)]),
+                c[i][cols],
+                np.ascontiguousarray(E[i][np.ix_(rows, cols)]),
+                lower[i][rows],
+                upper[i][rows],
+            )
+            own = tuple(k for k, u in zip(kinds, used[i], strict=True) if u)
+        predictions.append(Prediction(qp, du0[i], y0[i], Phi[i], own))
+    same = bool(np.all(used == used[:1]))
+    if same and not used[:1].all():
+        arrays = tuple(
+            np.stack([getattr(p.qp, f) for p in predictions]) for f in "W c E l h".split()
+        )
+    return StepQPs(predictions, finite, arrays if same else None)
+
+
+@dataclass
+class StepQPs:
+    """The QPs of R robots at one step (``predict_many``).
+
+    Attributes
+    ----------
+    predictions : list of Prediction
+        One per robot, in the order of the inputs; their QPs are not checked.
+    finite : ndarray of bool, shape (R,)
+        Whether each robot's state, references and QP are finite (its QP valid): the QP of a
+        robot with False must not be solved.
+    """
+
+    predictions: list[Prediction]
+    finite: np.ndarray
+    _arrays: tuple | None  # W, c, E, l, h already stacked (every QP of the same shape)
+
+    def stacked(self, count: int) -> tuple[np.ndarray, ...]:
+        """``(W, c, E, l, h)`` of the first ``count`` QPs stacked along a leading axis
+        (C-contiguous: ``SDNSolver.solve_stacked``'s input)."""
+        if self._arrays is not None:
+            W, c, E, lower, upper = self._arrays
+            if count == len(W):
+                return W, c, E, lower, upper
+            return W[:count], c[:count], E[:count], lower[:count], upper[:count]
+        qps = [p.qp for p in self.predictions[:count]]
+        return tuple(np.stack([getattr(q, f) for q in qps]) for f in ("W", "c", "E", "l", "h"))
+
+    def same_shape(self, count: int) -> bool:
+        """Whether the first ``count`` QPs have one shape (``stacked`` needs it)."""
+        if self._arrays is not None:
+            return True
+        return len({(p.qp.n, p.qp.p) for p in self.predictions[:count]}) <= 1
+
+
+def _with_rows(
+    settings: MPCSettings,
+    W: np.ndarray,
+    c: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    y0: np.ndarray,
+    Phi: np.ndarray,
+    rates0: np.ndarray,
+    Phi_rates: np.ndarray,
+    safety: StepSafety | None,
+) -> tuple[tuple[np.ndarray, ...], tuple[str, ...]]:
+    """The QPs (stacked, R first) of ``step_qps``'s ``W``, ``c`` and torque/increment bounds
+    with the output rows (hard, or soft with their slacks) between the torque and increment
+    rows, then the safety rows (``avoidance``), then ``s >= 0`` of every slack.
+
+    One piece of code for every soft row: a block is ``lo <= A v + S s <= hi``, ``S`` the
+    block's coefficients of the slack columns; the output slacks come first (weights
+    ``slack_penalty``, ``slack_linear_penalty``), then the safety groups' (``SLACK_QUADRATIC``,
+    ``safety.penalty``). Element-wise arithmetic only, so a robot's QP is the same to the last
+    bit in a batch of any size. Returns ``(W, c, E, l, h)``, the slack columns' kinds and
+    which of them each robot's rows use, (R, columns) bool: a safety slack no row of a robot
+    uses is left out of its QP (``predict_many``), as an unused slack with its large penalty
+    only slows solvers down (OSQP took thousands of iterations more on the paper's QPs).
+    """
+    from formcli.avoidance import SLACK_QUADRATIC
+
+    count, nv = c.shape
+    d = settings.derived
+    soft = d["soft"]
+    blocks: list[tuple] = []  # (A (R, q, nv), S (R, q, columns) or None, lo (R, q), hi (R, q))
+    if d["tau_rows"]:
+        cumulative = np.broadcast_to(d["cumulative"], (count, nv, nv))
+        blocks.append((cumulative, None, lower[:, :nv], upper[:, :nv]))
+    kinds: list[str] = ["output"] * soft.size
+    linear = [float(settings.slack_linear_penalty)] * soft.size
+    quadratic = [float(settings.slack_penalty or 0.0)] * soft.size
+    if soft.size:
+        _soft_output_rows(settings, soft, y0, Phi, blocks)
+    elif d["y_rows"]:
+        blocks.append((Phi, None, d["y_bounds"][0] - y0, d["y_bounds"][1] - y0))
+    if d["dtau_rows"]:
+        tau_count = nv if d["tau_rows"] else 0
+        eye = np.broadcast_to(np.eye(nv), (count, nv, nv))
+        blocks.append((eye, None, lower[:, tau_count:], upper[:, tau_count:]))
+    if safety is not None:
+        A, S, lo, hi = safety.blocks(y0, Phi, rates0, Phi_rates)
+        S = np.concatenate([np.zeros((count, S.shape[1], soft.size)), S], axis=2)
+        blocks.append((A, S, lo, hi))
+        kinds += safety.fleet.kinds
+        linear += [safety.fleet.penalty] * len(safety.fleet.kinds)
+        quadratic += [SLACK_QUADRATIC] * len(safety.fleet.kinds)
+    ns = len(kinds)
+    rows, lo_all, hi_all = [], [], []
+    for A, S, lo, hi in blocks:
+        if ns:
+            S = np.zeros((count, A.shape[1], ns)) if S is None else S
+            if S.shape[2] < ns:  # the output slacks' rows: zero in the safety columns
+                S = np.concatenate([S, np.zeros((count, S.shape[1], ns - S.shape[2]))], axis=2)
+            A = np.concatenate([A, S], axis=2)
+        rows.append(A)
+        lo_all.append(lo)
+        hi_all.append(hi)
+    if ns:  # s >= 0
+        rows.append(
+            np.broadcast_to(np.hstack([np.zeros((ns, nv)), np.eye(ns)]), (count, ns, nv + ns))
+        )
+        lo_all.append(np.zeros((count, ns)))
+        hi_all.append(np.full((count, ns), np.inf))
+        full = np.zeros((count, nv + ns, nv + ns))
+        full[:, :nv, :nv] = W
+        full[:, np.arange(nv, nv + ns), np.arange(nv, nv + ns)] = 2.0 * np.array(quadratic)
+        W = full
+        c = np.concatenate([c, np.broadcast_to(np.array(linear), (count, ns))], axis=1)
+    E = np.ascontiguousarray(np.concatenate(rows, axis=1)) if rows else np.zeros((count, 0, nv))
+    lo_cat = np.concatenate(lo_all, axis=1) if lo_all else np.zeros((count, 0))
+    hi_cat = np.concatenate(hi_all, axis=1) if hi_all else np.zeros((count, 0))
+    used = np.ones((count, ns), dtype=bool)
+    if safety is not None:
+        used[:, soft.size :] = np.any(blocks[-1][1][:, :, soft.size :] != 0, axis=1)
+    return (W, np.ascontiguousarray(c), E, lo_cat, hi_cat), tuple(kinds), used
+
+
+def _soft_output_rows(
+    settings: MPCSettings, soft: np.ndarray, y0: np.ndarray, Phi: np.ndarray, blocks: list
+) -> None:
+    """Append the one-sided rows ``Phi_j v + s_j >= y_min_j - y0_j`` and
+    ``Phi_j v - s_j <= y_max_j - y0_j`` of every soft output ``j`` over the horizon (stacked
+    over robots, R first)."""
+    N = settings.horizon
+    count = len(y0)
+    for slot, j in enumerate(soft):
+        out = np.arange(N) * OUTPUT_SIZE + j
+        unit = np.zeros((count, N, soft.size))
+        unit[:, :, slot] = 1.0
+        if np.isfinite(settings.y_min[j]):
+            blocks.append(
+                (Phi[:, out], unit, settings.y_min[j] - y0[:, out], np.full((count, N), np.inf))
+            )
+        if np.isfinite(settings.y_max[j]):
+            blocks.append(
+                (Phi[:, out], -unit, np.full((count, N), -np.inf), settings.y_max[j] - y0[:, out])
+            )
+
+
+def spread_starts(horizon: int, moves: int) -> tuple[int, ...]:
+    """``moves`` steps spread over the first half of a ``horizon`` with doubling gaps.
+
+    ``s_i = round(N/2 (2^i - 1) / (2^(Nu-1) - 1))``, each at least one after the one before:
+    short blocks where the plan is applied soon, long ones where it is only a forecast.
+    N = 60, Nu = 6 gives (0, 1, 3, 7, 15, 30).
+    """
+    if moves == 1:
+        return (0,)
+    starts: list[int] = []
+    for i in range(moves):
+        s = round(horizon / 2 * (2**i - 1) / (2 ** (moves - 1) - 1))
+        starts.append(max(s, starts[-1] + 1) if starts else 0)
+    return tuple(min(s, horizon - moves + i) for i, s in enumerate(starts))
+
+
+def _shift_ranges(starts: tuple[int, ...]) -> np.ndarray:
+    """For each move b of the next step, the moves ``(first, last]`` of the last plan whose
+    sum is its nominal increment: the last plan shifted by one step and sampled at the
+    starts, ``U0_b = U_prev(s_b + 1)``. Shape (Nu, 2)."""
+    block = [int(np.searchsorted(starts, s + 1, side="right") - 1) for s in starts]
+    first = [0] + block[:-1]
+    return np.array(list(zip(first, block, strict=True)), dtype=np.int64)
+
+
+def nominal_increments(
+    plans: np.ndarray, linearise: str, shift: np.ndarray | None = None
+) -> np.ndarray:
+    """``du0`` of plans (..., Nu*2): each shifted by one step, or zeros for "hold".
+
+    ``shift`` (``MPCSettings.derived["shift"]``) for move blocking: move b's nominal is the
+    sum of the last plan's moves ``first+1 .. last``; None is the unblocked shift.
+    """
+    shifted = np.zeros_like(plans)
+    if linearise == "hold":
+        return shifted
+    if shift is None:
+        shifted[..., :-INPUT_SIZE] = plans[..., INPUT_SIZE:]
+        return shifted
+    for b, (first, last) in enumerate(shift):
+        for i in range(first + 1, last + 1):
+            shifted[..., 2 * b : 2 * b + 2] += plans[..., 2 * i : 2 * i + 2]
+    return shifted
+
+
+class MPCController:
+    """One robot's receding-horizon controller.
+
+    ``prepare`` builds the step's QP; ``apply`` takes the solver's answer, returns the torques
+    to apply and remembers the plan for the next step's linearisation and warm start.
+    """
+
+    def __init__(
+        self,
+        params: RobotParams,
+        settings: MPCSettings,
+        dt: float,
+        u_initial: np.ndarray | None = None,
+    ) -> None:
+        self.params = params
+        self.settings = settings
+        self.dt = dt
+        self.u_prev = np.zeros(INPUT_SIZE) if u_initial is None else np.asarray(u_initial, float)
+        self.plan = np.zeros(settings.control_horizon * INPUT_SIZE)  # last optimal increments
+        self.last_result: Result | None = None
+
+    def nominal_increments(self) -> np.ndarray:
+        """``du0``, shape (Nu*2,): the last plan shifted by one step, or zeros for "hold"."""
+        return nominal_increments(self.plan, self.settings.linearise, self.settings.shift)
+
+    def prepare(
+        self, state: np.ndarray, reference: np.ndarray, safety: StepSafety | None = None
+    ) -> Prediction:
+        """The QP at ``state`` (5,) for ``reference`` poses (N, 3) at steps k+1..k+N, with
+        the safety rows of ``safety`` (this robot's, ``avoidance``) when given."""
+        return predict(
+            self.params,
+            self.settings,
+            self.dt,
+            state,
+            self.u_prev,
+            self.nominal_increments(),
+            reference,
+            safety,
+        )
+
+    def apply(self, prediction: Prediction, result: Result) -> np.ndarray:
+        """Torques (2,) for this step from the solver's ``result`` for ``prediction``."""
+        increments = prediction.du0 + prediction.increments(result)
+        self.plan = increments
+        self.u_prev = self.u_prev + increments[:INPUT_SIZE]
+        self.last_result = result
+        return self.u_prev.copy()
+
+    def hold(self) -> np.ndarray:
+        """Keep the previous torques (2,) and drop the plan (used when no answer is applied)."""
+        self.plan = np.zeros_like(self.plan)
+        return self.u_prev.copy()
