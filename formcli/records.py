@@ -81,7 +81,7 @@ class SolveRecord:
     residual: float
     solve_time: float  # s, wall clock (not deterministic)
     policy: str = ""  # failure policy used at this step: "", "hold", "fallback:NAME", "abort"
-    # slack of the QP's safety rows (formcli.avoidance), 0 when unused or absent: how far the
+    # slack of the QP's safety rows (formcli.model.avoidance), 0 when unused or absent: how far the
     # plan exceeds a speed limit (m/s), a turn-rate limit (rad/s), or comes closer than the
     # clearance to a neighbour or an obstacle (m) over the horizon
     speed_slack: float = 0.0

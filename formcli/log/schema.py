@@ -49,7 +49,7 @@ solve_time_ms        double   wall-clock solve time (ms); the only non-determini
 policy               string   failure policy used at this step: "" (none), "hold",
                               "fallback:NAME" or "abort"
 speed_slack_mps      double   slack of the QP's speed-limit rows: how far its plan exceeds
-                              the robot's speed limits (m/s); 0 when kept (formcli.avoidance)
+                              the robot's speed limits (m/s); 0 when kept (formcli.model.avoidance)
 turn_slack_radps     double   the same for the turn-rate limit (rad/s)
 robots_slack_m       double   how far its plan comes closer to a neighbour than the bodies'
                               radii plus safety.margin_m (m); 0 when kept

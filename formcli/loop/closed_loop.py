@@ -60,8 +60,8 @@ import numpy as np
 
 from formcli.errors import NonFiniteValue, SolverFailed, counted
 from formcli.loop.perturbations import perturbations
-from formcli.avoidance import FleetSafety
 from formcli.model import formation
+from formcli.model.avoidance import FleetSafety
 from formcli.model.mpc import (
     MPCController,
     MPCSettings,

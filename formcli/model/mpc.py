@@ -67,7 +67,7 @@ from formcli.model.rollout import step_qps
 from formcli.solvers import QP, Result
 
 if TYPE_CHECKING:
-    from formcli.avoidance import StepSafety
+    from formcli.model.avoidance import StepSafety
 
 #: Largest reference turn rate the speed terms track (rad/s): a sharp corner of a waypoint
 #: path is a step of the heading, not a turn rate to follow.
@@ -456,7 +456,7 @@ def _with_rows(
     uses is left out of its QP (``predict_many``), as an unused slack with its large penalty
     only slows solvers down (OSQP took thousands of iterations more on the paper's QPs).
     """
-    from formcli.avoidance import SLACK_QUADRATIC
+    from formcli.model.avoidance import SLACK_QUADRATIC
 
     count, nv = c.shape
     d = settings.derived

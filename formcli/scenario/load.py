@@ -26,7 +26,6 @@ from pydantic import BaseModel, Field, PositiveInt, TypeAdapter, ValidationError
 
 from formcli.errors import NAME_PATTERN, Problem, ScenarioError, problems_from_validation
 from formcli.scenario import yaml_positions
-from formcli.obstacles import Obstacle
 from formcli.scenario.checks import (
     Issue,
     Loc,
@@ -49,6 +48,7 @@ from formcli.scenario.models import (
     Simulation,
     SolverOptions,
 )
+from formcli.scenario.obstacles import Obstacle
 from formcli.scenario.text_input import InputFileError, read_text
 from formcli.scenario.trajectory import LeaderReference
 

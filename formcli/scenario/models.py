@@ -31,7 +31,6 @@ from pydantic import (
 from formcli.errors import NAME_PATTERN
 from formcli.model import Convention
 from formcli.records import Tolerance
-from formcli.obstacles import Obstacle
 from formcli.scenario.checks import (
     DEFAULT_LOOKAHEAD_S,
     DEFAULT_MARGIN,
@@ -57,6 +56,7 @@ from formcli.scenario.checks import (
     torque_issues,
 )
 from formcli.scenario.limits import MAX_DURATION, MAX_ROBOTS, MAX_STEPS, MIN_DT
+from formcli.scenario.obstacles import Obstacle
 from formcli.scenario.trajectory import (
     SCENARIO_CONFIG,
     LeaderReference,
@@ -949,7 +949,7 @@ class Scenario(_Model):
     def reference_of(self, name: str) -> LeaderReference:
         """The reference root leader ``name`` tracks: its own ``reference`` (a goal starting
         at its initial position unless the goal says otherwise), else ``leader_reference``."""
-        from ..trajectory import Goal
+        from formcli.scenario.trajectory import Goal
 
         robot = self.robot(name)
         reference = self.leader_reference if robot.reference is None else robot.reference

@@ -195,7 +195,7 @@ def _robot_safety(fleet, index, agent, agents, k, seen, solved_now, depth, stage
     """Robot ``index``'s safety rows' inputs as ``avoidance`` states them, by brute force:
     its nearest neighbours within the radius, each at the plan of this step when solved at
     an earlier level, else where the others see it (``seen``)."""
-    from formcli.avoidance import StepSafety
+    from formcli.model.avoidance import StepSafety
 
     P = len(fleet.checks)
     others = np.zeros((1, fleet.neighbours, P, 2))

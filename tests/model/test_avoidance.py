@@ -1,12 +1,13 @@
-"""Tests of formcli.avoidance: the safety rows of the QPs, and the obstacles' geometry they use."""
+"""Tests of formcli.model.avoidance, the safety rows of the QPs, and of the obstacles'
+geometry they use."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from formcli.avoidance import _keep_right, check_steps, limit_steps
-from formcli.obstacles import CircleObstacle, MovingCircle, Polygon, Wall
+from formcli.model.avoidance import _keep_right, check_steps, limit_steps
+from formcli.scenario.obstacles import CircleObstacle, MovingCircle, Polygon, Wall
 
 SHAPES = [
     CircleObstacle(type="circle", center=(1.0, 2.0), radius=0.5),

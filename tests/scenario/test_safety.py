@@ -1,5 +1,5 @@
 """Tests of the safety fields of a scenario: bodies, limits, obstacles, several root leaders
-and the goal reference (formcli.scenario, formcli.obstacles, formcli.trajectory.Goal)."""
+and the goal reference (formcli.scenario: models, obstacles, trajectory.Goal)."""
 
 from __future__ import annotations
 
@@ -8,12 +8,13 @@ import copy
 import numpy as np
 import pytest
 import yaml
-from test_scenario import PAPER_DATA, _assert_at, _error, _line, _write
 
-from formcli.obstacles import CircleObstacle, MovingCircle, Polygon, Wall
 from formcli.scenario import load_scenario
 from formcli.scenario.models import Scenario
-from formcli.trajectory import Goal, peak_speed
+from formcli.scenario.obstacles import CircleObstacle, MovingCircle, Polygon, Wall
+from formcli.scenario.trajectory import Goal, peak_speed
+
+from .test_scenario import PAPER_DATA, _assert_at, _error, _line, _write
 
 
 def _scenario(**changes) -> Scenario:
