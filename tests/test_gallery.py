@@ -131,9 +131,15 @@ def test_the_defaults_form_at_other_sample_times(gallery, case, dt):
 
 
 def test_a_horizon_set_in_steps_keeps_them_at_another_dt(gallery):
-    """60 steps set in the file are 12 s at dt = 0.2 s: offslot is not reached (what the
-    default did before it followed dt)."""
+    """60 steps set in the file stay 60 steps, 12 s at dt = 0.2 s (the default follows dt).
+
+    Before the speed and turn-rate limits (issue 20) offslot was not reached with this
+    horizon; with them it is, its largest distance error after settling 0.0094 m against
+    the 0.01 m tolerance (measured), too close to the threshold for either to be asserted:
+    only that the run keeps its 60 steps and completes with every QP solved."""
     offslot = gallery.SAMPLE_TIME_CASES["offslot"]()
     scenario = gallery.at_dt(offslot, 0.2, {"horizon": 60})
     assert scenario.mpc.horizon == 60
-    assert not judge(scenario)["verdict"].reached
+    assert scenario.mpc.settings().horizon * scenario.simulation.dt == pytest.approx(12.0)
+    outcome = judge(scenario)
+    assert outcome["converged"] and outcome["verdict"].status == "completed"
