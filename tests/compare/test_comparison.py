@@ -380,9 +380,14 @@ def test_same_qps_judges_the_reference_on_every_qp():
 
 @pytest.fixture(scope="module")
 def ill_conditioned(tmp_path_factory):
-    """offslot linearised about u(k-1) held: MPC QPs of cond(W) 1e9-1e11."""
+    """offslot linearised about u(k-1) held: MPC QPs of cond(W) 1e9-1e11.
+
+    Without the separation rows (``safety.avoid_robots: false``): the QPs this test was
+    written for. With them the SDN is 1.9e-6 from DAQP on these QPs (measured; 1.3e-7
+    without), which docs/SAFETY.md states."""
     path = tmp_path_factory.mktemp("ill") / "offslot-hold.yaml"
-    path.write_text(OFFSLOT.read_text() + "mpc: {linearise: hold}\n")
+    text = OFFSLOT.read_text() + "mpc: {linearise: hold}\nsafety: {avoid_robots: false}\n"
+    path.write_text(text)
     return path
 
 
