@@ -1,0 +1,696 @@
+"""The safety verdict: did the robots' bodies stay apart and clear of the obstacles, and
+within their speed and turn-rate limits?
+
+Each robot is a disc of its ``radius`` (m) about its position. At every logged step (the
+state at the start of the step) the judgement looks at
+
+- every pair of robots: their *gap* is the distance between the centres minus the sum of the
+  radii; a gap below zero is an overlap (a collision);
+- every robot and every obstacle: its *clearance* is the signed distance from the robot's
+  centre to the obstacle's shape (negative inside) minus the robot's radius; below zero is a
+  collision too (a moving circle is where its ``center + velocity * t`` puts it);
+- every robot's forward speed ``u`` against its ``speed_limits`` ``[min, max]`` (m/s) and its
+  turn rate against ``[-turn_rate_limit, turn_rate_limit]`` (rad/s): a step outside by more
+  than ``SPEED_TOLERANCE`` / ``TURN_RATE_TOLERANCE`` is a limit violation (the controller's
+  limits are soft, so a violation within the solver's tolerance is not counted).
+
+A run is *safe* when no step had a collision and no robot-step exceeded a limit.
+
+The judgement streams (:class:`SafetyTracker` keeps a few numbers per robot whatever the number
+of steps) and costs about linear in the robots per step: small fleets are judged all pairs at
+once per block of steps, larger ones (more than ``ALL_PAIRS_ROBOTS``) with a k-d tree
+(``scipy.spatial.cKDTree``) that finds each robot's nearest neighbour and the pairs close
+enough to overlap or to be the closest pair.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+DEFAULT_RADIUS_M = 0.1
+"""Body radius of a robot whose log does not give one (m): the default robot's wheels, of
+radius 0.05 m, 0.05 m from its centre, fit in it."""
+
+SPEED_TOLERANCE = 0.005
+"""A forward speed more than this beyond a speed limit (m/s) is a violation."""
+
+TURN_RATE_TOLERANCE = 0.005
+"""A turn rate more than this beyond the turn-rate limit (rad/s) is a violation."""
+
+ALL_PAIRS_ROBOTS = 48
+"""Up to this many robots every pair is measured (in blocks of steps); beyond, a k-d tree."""
+
+OBSTACLE_KINDS = ("circle", "polygon", "wall", "moving_circle")
+
+
+@dataclass(frozen=True)
+class Body:
+    """One robot's body and motion limits, as the safety verdict judges them.
+
+    Attributes
+    ----------
+    name : str
+    radius : float
+        Body radius (m).
+    speed_limits : tuple of two floats, or None
+        ``(min, max)`` forward speed (m/s); None when unknown (not judged).
+    turn_rate_limit : float or None
+        Largest ``|omega|`` (rad/s); None when unknown (not judged).
+    """
+
+    name: str
+    radius: float = DEFAULT_RADIUS_M
+    speed_limits: tuple[float, float] | None = None
+    turn_rate_limit: float | None = None
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """One obstacle of the scene (a top-level ``obstacles:`` entry).
+
+    Attributes
+    ----------
+    kind : str
+        ``"circle"``, ``"polygon"`` (convex), ``"wall"`` (a segment with a thickness) or
+        ``"moving_circle"``.
+    center : tuple of two floats
+        Circle centre (m); a moving circle's at t = 0.
+    radius : float
+        Circle radius (m).
+    points : tuple of (x, y)
+        Polygon corners, or a wall's two ends (m).
+    thickness : float
+        Wall thickness (m), centred on the segment.
+    velocity : tuple of two floats
+        A moving circle's velocity (m/s).
+    """
+
+    kind: str
+    center: tuple[float, float] = (0.0, 0.0)
+    radius: float = 0.0
+    points: tuple[tuple[float, float], ...] = ()
+    thickness: float = 0.0
+    velocity: tuple[float, float] = (0.0, 0.0)
+
+    def to_json(self) -> dict:
+        """The obstacle as the log's ``formcli.run`` metadata holds it (JSON-able)."""
+        data: dict[str, Any] = {"type": self.kind}
+        if self.kind in ("circle", "moving_circle"):
+            data["center"] = list(self.center)
+            data["radius"] = self.radius
+        if self.kind == "moving_circle":
+            data["velocity"] = list(self.velocity)
+        if self.kind in ("polygon", "wall"):
+            data["points"] = [list(p) for p in self.points]
+        if self.kind == "wall":
+            data["thickness"] = self.thickness
+        return data
+
+    @classmethod
+    def from_json(cls, data: dict) -> Obstacle:
+        """The obstacle :meth:`to_json` wrote (``ValueError`` for an unknown type)."""
+        kind = str(data["type"])
+        if kind not in OBSTACLE_KINDS:
+            raise ValueError(f"unknown obstacle type {kind!r}")
+        return cls(
+            kind=kind,
+            center=_pair(data.get("center", (0.0, 0.0))),
+            radius=float(data.get("radius", 0.0)),
+            points=tuple(_pair(p) for p in data.get("points", ())),
+            thickness=float(data.get("thickness", 0.0)),
+            velocity=_pair(data.get("velocity", (0.0, 0.0))),
+        )
+
+    def center_at(self, time_s: np.ndarray | float) -> np.ndarray:
+        """Centre (m) at ``time_s`` (s): shape ``time_s.shape + (2,)``; fixed but for a moving
+        circle."""
+        t = np.asarray(time_s, dtype=float)[..., None]
+        return np.asarray(self.center) + t * np.asarray(self.velocity)
+
+    def signed_distance(self, xy: np.ndarray, time_s: np.ndarray) -> np.ndarray:
+        """Signed distance (m) from points to the shape, negative inside.
+
+        Parameters
+        ----------
+        xy : np.ndarray
+            Shape (k, n, 2): n points at each of k steps (m).
+        time_s : np.ndarray
+            Shape (k,): the steps' times (s), for a moving circle.
+
+        Returns
+        -------
+        np.ndarray
+            Shape (k, n).
+        """
+        if self.kind in ("circle", "moving_circle"):
+            center = self.center_at(time_s)[:, None, :]  # (k, 1, 2)
+            return np.hypot(*np.moveaxis(xy - center, -1, 0)) - self.radius
+        pts = np.asarray(self.points, dtype=float)
+        if self.kind == "wall":
+            return _segment_distance(xy, pts[0], pts[1]) - self.thickness / 2
+        return _convex_signed_distance(xy, pts)
+
+    def label(self, index: int) -> str:
+        """How messages name it: ``obstacles[2] (circle)``."""
+        return f"obstacles[{index}] ({self.kind.replace('_', ' ')})"
+
+
+def _pair(value: Any) -> tuple[float, float]:
+    x, y = value
+    return (float(x), float(y))
+
+
+def _segment_distance(xy: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance (m) from points ``xy`` (..., 2) to the segment a-b."""
+    ab = b - a
+    length2 = float(ab @ ab)
+    ap = xy - a
+    s = np.zeros(xy.shape[:-1]) if length2 == 0.0 else np.clip((ap @ ab) / length2, 0.0, 1.0)
+    d = ap - s[..., None] * ab
+    return np.hypot(d[..., 0], d[..., 1])
+
+
+def _convex_signed_distance(xy: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """Signed distance (m) from points ``xy`` (..., 2) to a convex polygon (either winding):
+    inside, the largest signed distance to its edges' lines (negative); outside, the distance
+    to its nearest edge."""
+    a = corners
+    b = np.roll(corners, -1, axis=0)
+    edge = b - a
+    area2 = float(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))
+    sign = 1.0 if area2 >= 0 else -1.0  # counter-clockwise: the outward normal is (ey, -ex)
+    normal = sign * np.stack([edge[:, 1], -edge[:, 0]], axis=1)
+    normal /= np.maximum(np.hypot(normal[:, 0], normal[:, 1]), 1e-300)[:, None]
+    line = np.einsum("...j,ej->...e", xy, normal) - np.sum(a * normal, axis=1)  # (..., e)
+    inside = line.max(axis=-1)
+    outside = np.min(
+        np.stack([_segment_distance(xy, a[e], b[e]) for e in range(len(a))], axis=-1), axis=-1
+    )
+    return np.where(inside <= 0.0, inside, outside)
+
+
+@dataclass
+class RobotSafety:
+    """One robot's safety record (what :meth:`SafetyVerdict.to_json` lists per robot).
+
+    Attributes
+    ----------
+    radius_m : float
+    collision_steps : int
+        Steps at which its body overlapped another robot's or an obstacle.
+    min_distance_m : float or None
+        Smallest centre distance to another robot (m); None with one robot.
+    nearest : str or None
+        That robot.
+    min_obstacle_clearance_m : float or None
+        Smallest clearance to an obstacle (m, negative when inside); None without obstacles.
+    speed : list of two floats or None
+        Smallest and largest forward speed (m/s).
+    max_abs_omega : float or None
+        Largest ``|omega|`` (rad/s).
+    speed_limits : list of two floats or None
+    turn_rate_limit : float or None
+    speed_violations, turn_rate_violations : int
+        Steps over the speed and the turn-rate limit.
+    """
+
+    radius_m: float
+    collision_steps: int = 0
+    min_distance_m: float | None = None
+    nearest: str | None = None
+    min_obstacle_clearance_m: float | None = None
+    speed: list[float] | None = None
+    max_abs_omega: float | None = None
+    speed_limits: list[float] | None = None
+    turn_rate_limit: float | None = None
+    speed_violations: int = 0
+    turn_rate_violations: int = 0
+
+
+@dataclass
+class SafetyVerdict:
+    """Whether the run was safe, and the numbers that say so.
+
+    Attributes
+    ----------
+    collisions : int
+        Steps at which two bodies, or a body and an obstacle, overlapped.
+    min_pair_distance_m : float or None
+        Centre distance of the closest pair (m): the pair of the smallest gap (centre distance
+        minus the sum of their radii); None with fewer than two robots.
+    min_pair : dict or None
+        ``{"robots": [a, b], "time_s", "gap_m"}`` of that pair (first time it was closest).
+    min_obstacle_clearance_m : float or None
+        Smallest clearance of any body to any obstacle (m); None without obstacles.
+    min_obstacle : dict or None
+        ``{"robot", "obstacle" (index), "time_s"}`` of it.
+    first_collision : dict or None
+        ``{"robots": [a, b]}`` or ``{"robots": [a], "obstacle": index}``, with ``time_s`` and
+        ``overlap_m`` (how deep, m), of the first step that had a collision (its deepest).
+    robot_pairs_overlapping : int
+        Robot-pair-steps that overlapped (a pair counted once per step).
+    obstacle_contacts : int
+        Robot-obstacle-steps that overlapped.
+    limit_violations : dict
+        ``{"speed": robot-steps, "turn_rate": robot-steps}`` over a limit.
+    first_limit_violation : dict or None
+        ``{"robot", "kind", "value", "limit", "time_s"}`` of the first one.
+    robots : dict of str to RobotSafety
+    obstacles : list of str
+        The obstacles' labels (``obstacles[0] (circle)``), by index.
+    steps : int
+        Steps judged.
+    """
+
+    collisions: int = 0
+    min_pair_distance_m: float | None = None
+    min_pair: dict | None = None
+    min_obstacle_clearance_m: float | None = None
+    min_obstacle: dict | None = None
+    first_collision: dict | None = None
+    robot_pairs_overlapping: int = 0
+    obstacle_contacts: int = 0
+    limit_violations: dict = field(default_factory=lambda: {"speed": 0, "turn_rate": 0})
+    first_limit_violation: dict | None = None
+    robots: dict[str, RobotSafety] = field(default_factory=dict)
+    obstacles: list[str] = field(default_factory=list)
+    steps: int = 0
+
+    @property
+    def safe(self) -> bool:
+        """No collision and no limit violation."""
+        return self.collisions == 0 and not any(self.limit_violations.values())
+
+    def to_json(self) -> dict:
+        """``{"safe", "collisions", "min_pair_distance_m", "min_pair",
+        "min_obstacle_clearance_m", "limit_violations", "robots": {NAME: {...}}, ...}``."""
+        return {
+            "safe": self.safe,
+            "collisions": self.collisions,
+            "min_pair_distance_m": self.min_pair_distance_m,
+            "min_pair": self.min_pair,
+            "min_obstacle_clearance_m": self.min_obstacle_clearance_m,
+            "min_obstacle": self.min_obstacle,
+            "first_collision": self.first_collision,
+            "robot_pairs_overlapping": self.robot_pairs_overlapping,
+            "obstacle_contacts": self.obstacle_contacts,
+            "limit_violations": dict(self.limit_violations),
+            "first_limit_violation": self.first_limit_violation,
+            "robots": {name: dict(vars(r)) for name, r in self.robots.items()},
+            "obstacles": list(self.obstacles),
+            "steps": self.steps,
+            "tolerances": {
+                "speed_mps": SPEED_TOLERANCE,
+                "turn_rate_radps": TURN_RATE_TOLERANCE,
+            },
+        }
+
+    @classmethod
+    def from_json(cls, data: dict) -> SafetyVerdict:
+        """The verdict :meth:`to_json` wrote."""
+        return cls(
+            collisions=int(data["collisions"]),
+            min_pair_distance_m=data.get("min_pair_distance_m"),
+            min_pair=data.get("min_pair"),
+            min_obstacle_clearance_m=data.get("min_obstacle_clearance_m"),
+            min_obstacle=data.get("min_obstacle"),
+            first_collision=data.get("first_collision"),
+            robot_pairs_overlapping=int(data.get("robot_pairs_overlapping", 0)),
+            obstacle_contacts=int(data.get("obstacle_contacts", 0)),
+            limit_violations=dict(data.get("limit_violations", {"speed": 0, "turn_rate": 0})),
+            first_limit_violation=data.get("first_limit_violation"),
+            robots={name: RobotSafety(**r) for name, r in data.get("robots", {}).items()},
+            obstacles=list(data.get("obstacles", [])),
+            steps=int(data.get("steps", 0)),
+        )
+
+    def line(self) -> str:
+        """One line for a person: ``no collision; closest pair a-b 0.41 m at t = 3.20 s``
+        or ``COLLISION: a and b overlap at t = 2.95 s, 4 steps``, then the smallest obstacle
+        clearance and the limits."""
+        parts = [self._collision_part()]
+        if self.min_obstacle_clearance_m is not None and self.min_obstacle is not None:
+            o = self.min_obstacle
+            parts.append(
+                f"smallest obstacle clearance {self.min_obstacle_clearance_m:.2f} m "
+                f"({o['robot']} to {self.obstacles[o['obstacle']]} at t = {o['time_s']:.2f} s)"
+            )
+        parts.append(self._limits_part())
+        return "; ".join(p for p in parts if p)
+
+    def _collision_part(self) -> str:
+        closest = ""
+        if self.min_pair is not None and self.min_pair_distance_m is not None:
+            a, b = self.min_pair["robots"]
+            closest = (
+                f"closest pair {a}-{b} {self.min_pair_distance_m:.2f} m at "
+                f"t = {self.min_pair['time_s']:.2f} s"
+            )
+        if self.collisions == 0:
+            return "no collision" + (f"; {closest}" if closest else "")
+        first = self.first_collision or {}
+        robots = list(first.get("robots", []))
+        if "obstacle" in first:
+            robots.append(self.obstacles[first["obstacle"]])
+        steps = "1 step" if self.collisions == 1 else f"{self.collisions} steps"
+        text = f"COLLISION: {' and '.join(robots)} overlap at t = {first.get('time_s', 0):.2f} s"
+        text += f", {steps}"
+        counts = []
+        if self.robot_pairs_overlapping:
+            counts.append(f"{self.robot_pairs_overlapping} pair-steps of robots")
+        if self.obstacle_contacts:
+            counts.append(f"{self.obstacle_contacts} robot-steps in obstacles")
+        text += f" ({', '.join(counts)})" if counts else ""
+        return text + (f"; {closest}" if closest else "")
+
+    def _limits_part(self) -> str:
+        judged = [r for r in self.robots.values() if r.speed_limits or r.turn_rate_limit]
+        if not judged:
+            return ""
+        speed, turn = self.limit_violations["speed"], self.limit_violations["turn_rate"]
+        if not speed and not turn:
+            return "speeds and turn rates within their limits"
+        counts = []
+        if speed:
+            counts.append(f"speed at {speed} robot-step{'s' if speed != 1 else ''}")
+        if turn:
+            counts.append(f"turn rate at {turn} robot-step{'s' if turn != 1 else ''}")
+        text = f"LIMIT exceeded: {' and '.join(counts)}"
+        first = self.first_limit_violation
+        if first is not None:
+            unit = "m/s" if first["kind"] == "speed" else "rad/s"
+            text += (
+                f" (first {first['robot']} {first['kind'].replace('_', ' ')} "
+                f"{first['value']:.2f} {unit} against {first['limit']:g} at "
+                f"t = {first['time_s']:.2f} s)"
+            )
+        return text
+
+
+class SafetyTracker:
+    """Judges a run's safety step by step, in memory independent of the number of steps.
+
+    Parameters
+    ----------
+    bodies : sequence of Body
+        Every robot, in the order of the positions given to :meth:`add`.
+    obstacles : sequence of Obstacle
+    """
+
+    def __init__(self, bodies: Sequence[Body], obstacles: Sequence[Obstacle] = ()) -> None:
+        self.bodies = tuple(bodies)
+        self.obstacles = tuple(obstacles)
+        self.names = [b.name for b in self.bodies]
+        n = len(self.bodies)
+        self.radius = np.array([b.radius for b in self.bodies], dtype=float)
+        self.speed_lo = np.array(
+            [-math.inf if b.speed_limits is None else b.speed_limits[0] for b in self.bodies]
+        )
+        self.speed_hi = np.array(
+            [math.inf if b.speed_limits is None else b.speed_limits[1] for b in self.bodies]
+        )
+        self.turn_limit = np.array(
+            [math.inf if b.turn_rate_limit is None else b.turn_rate_limit for b in self.bodies]
+        )
+        self._collision_steps = np.zeros(n, dtype=np.int64)
+        self._nearest_d = np.full(n, math.inf)
+        self._nearest = np.full(n, -1, dtype=np.int64)
+        self._clearance = np.full(n, math.inf)
+        self._speed_min = np.full(n, math.inf)
+        self._speed_max = np.full(n, -math.inf)
+        self._omega_max = np.full(n, -math.inf)
+        self._speed_viol = np.zeros(n, dtype=np.int64)
+        self._turn_viol = np.zeros(n, dtype=np.int64)
+        self.verdict_so_far = SafetyVerdict(obstacles=[o.label(i) for i, o in enumerate(obstacles)])
+        self._min_gap = math.inf
+
+    def add_step(self, time_s: float, state: np.ndarray) -> None:
+        """One step: ``state`` shape (n, 5) (x, y, psi, u, omega per robot, in body order)."""
+        state = np.asarray(state, dtype=float)
+        self.add(
+            np.array([time_s]), state[None, :, :2], state[None, :, 3], state[None, :, 4]
+        )
+
+    def add(
+        self, time_s: np.ndarray, xy: np.ndarray, speed: np.ndarray, omega: np.ndarray
+    ) -> None:
+        """A block of consecutive steps, in time order.
+
+        Parameters
+        ----------
+        time_s : np.ndarray
+            Shape (k,), s.
+        xy : np.ndarray
+            Shape (k, n, 2): positions (m), robots in body order.
+        speed, omega : np.ndarray
+            Shape (k, n): forward speed (m/s) and turn rate (rad/s).
+        """
+        time_s = np.asarray(time_s, dtype=float)
+        k = time_s.shape[0]
+        if k == 0:
+            return
+        n = len(self.bodies)
+        v = self.verdict_so_far
+        v.steps += k
+        colliding = np.zeros((k, n), dtype=bool)
+        step_collides = np.zeros(k, dtype=bool)
+        first: tuple[float, int, dict] | None = None  # (depth, step, what)
+        if n >= 2:
+            first = self._pairs(time_s, xy, colliding, step_collides)
+        if self.obstacles and n:
+            found = self._obstacles(time_s, xy, colliding, step_collides)
+            if found is not None and (first is None or found[1] < first[1]):
+                first = found
+        if v.first_collision is None and first is not None:
+            v.first_collision = first[2]
+        v.collisions += int(step_collides.sum())
+        self._collision_steps += colliding.sum(axis=0)
+        self._limits(time_s, np.asarray(speed, dtype=float), np.asarray(omega, dtype=float))
+
+    # -- pairs ----------------------------------------------------------------------------
+
+    def _pairs(
+        self, time_s: np.ndarray, xy: np.ndarray, colliding: np.ndarray, step_collides: np.ndarray
+    ) -> tuple[float, int, dict] | None:
+        """Closest pair, nearest neighbours and overlaps of robots; the first overlap."""
+        n = len(self.bodies)
+        first = None
+        if n <= ALL_PAIRS_ROBOTS:
+            steps = self._all_pairs(xy)
+        else:
+            steps = (self._tree_pairs(xy[s]) for s in range(xy.shape[0]))
+        for s, (nearest_d, nearest, i, j, gap) in enumerate(steps):
+            better = nearest_d < self._nearest_d
+            self._nearest_d = np.where(better, nearest_d, self._nearest_d)
+            self._nearest = np.where(better, nearest, self._nearest)
+            if gap.size == 0:
+                continue
+            m = int(np.argmin(gap))
+            if gap[m] < self._min_gap:
+                self._min_gap = float(gap[m])
+                a, b = int(i[m]), int(j[m])
+                v = self.verdict_so_far
+                v.min_pair_distance_m = float(gap[m] + self.radius[a] + self.radius[b])
+                v.min_pair = {
+                    "robots": [self.names[a], self.names[b]],
+                    "time_s": float(time_s[s]),
+                    "gap_m": float(gap[m]),
+                }
+            over = gap < 0.0
+            if np.any(over):
+                step_collides[s] = True
+                colliding[s, i[over]] = True
+                colliding[s, j[over]] = True
+                self.verdict_so_far.robot_pairs_overlapping += int(over.sum())
+                if first is None:
+                    a, b = int(i[m]), int(j[m])
+                    first = (
+                        float(gap[m]),
+                        s,
+                        {
+                            "robots": [self.names[a], self.names[b]],
+                            "time_s": float(time_s[s]),
+                            "overlap_m": float(-gap[m]),
+                        },
+                    )
+        return first
+
+    def _all_pairs(self, xy: np.ndarray) -> list[tuple]:
+        """Every pair of every step of a block (n small): per step, each robot's nearest
+        centre distance and neighbour, and every pair's indices and gap."""
+        n = xy.shape[1]
+        i, j = np.triu_indices(n, 1)
+        d = np.hypot(*np.moveaxis(xy[:, i, :] - xy[:, j, :], -1, 0))  # (k, pairs)
+        gap = d - (self.radius[i] + self.radius[j])
+        full = np.full((xy.shape[0], n, n), math.inf)
+        full[:, i, j] = d
+        full[:, j, i] = d
+        full = np.where(np.isnan(full), math.inf, full)
+        nearest = np.argmin(full, axis=2)
+        nearest_d = np.take_along_axis(full, nearest[:, :, None], axis=2)[:, :, 0]
+        out = []
+        for s in range(xy.shape[0]):
+            ok = ~np.isnan(gap[s])
+            out.append((nearest_d[s], nearest[s], i[ok], j[ok], gap[s][ok]))
+        return out
+
+    def _tree_pairs(self, xy: np.ndarray) -> tuple:
+        """One step of a large fleet with a k-d tree: each robot's nearest neighbour, then only
+        the pairs close enough to overlap or to hold the smallest gap."""
+        from scipy.spatial import cKDTree
+
+        n = xy.shape[0]
+        finite = np.all(np.isfinite(xy), axis=1)
+        index = np.flatnonzero(finite)
+        nearest_d = np.full(n, math.inf)
+        nearest = np.full(n, -1, dtype=np.int64)
+        empty = np.zeros(0, dtype=np.int64)
+        if index.size < 2:
+            return nearest_d, nearest, empty, empty, np.zeros(0)
+        points = xy[index]
+        tree = cKDTree(points)
+        d, idx = tree.query(points, k=2)
+        nearest_d[index] = d[:, 1]
+        nearest[index] = index[idx[:, 1]]
+        radius = self.radius[index]
+        r_max, r_min = float(radius.max()), float(radius.min())
+        # The smallest gap is at most d* - 2 r_min (the nearest pair's); a pair beyond
+        # d* + 2 (r_max - r_min) cannot beat it, and none beyond 2 r_max can overlap.
+        reach = max(2 * r_max, float(d[:, 1].min()) + 2 * (r_max - r_min))
+        pairs = tree.query_pairs(reach * (1 + 1e-9) + 1e-12, output_type="ndarray")
+        if pairs.size == 0:
+            return nearest_d, nearest, empty, empty, np.zeros(0)
+        a, b = index[pairs[:, 0]], index[pairs[:, 1]]
+        swap = a > b
+        a, b = np.where(swap, b, a), np.where(swap, a, b)
+        gap = np.hypot(*(xy[a] - xy[b]).T) - (self.radius[a] + self.radius[b])
+        return nearest_d, nearest, a, b, gap
+
+    # -- obstacles ------------------------------------------------------------------------
+
+    def _obstacles(
+        self, time_s: np.ndarray, xy: np.ndarray, colliding: np.ndarray, step_collides: np.ndarray
+    ) -> tuple[float, int, dict] | None:
+        clear = np.stack(
+            [o.signed_distance(xy, time_s) for o in self.obstacles], axis=-1
+        ) - self.radius[None, :, None]  # (k, n, m)
+        clear = np.where(np.isnan(clear), math.inf, clear)
+        inside = clear < 0.0
+        v = self.verdict_so_far
+        v.obstacle_contacts += int(inside.sum())
+        any_inside = inside.any(axis=2)
+        colliding |= any_inside
+        step_collides |= any_inside.any(axis=1)
+        per_robot = clear.min(axis=2)  # (k, n)
+        self._clearance = np.minimum(self._clearance, per_robot.min(axis=0))
+        flat = int(np.argmin(clear))
+        s, r, o = np.unravel_index(flat, clear.shape)
+        value = float(clear[s, r, o])
+        if v.min_obstacle_clearance_m is None or value < v.min_obstacle_clearance_m:
+            v.min_obstacle_clearance_m = value
+            v.min_obstacle = {
+                "robot": self.names[int(r)],
+                "obstacle": int(o),
+                "time_s": float(time_s[s]),
+            }
+        if not any_inside.any():
+            return None
+        s = int(np.argmax(any_inside.any(axis=1)))
+        r, o = np.unravel_index(int(np.argmin(clear[s])), clear[s].shape)
+        return (
+            float(clear[s, r, o]),
+            s,
+            {
+                "robots": [self.names[int(r)]],
+                "obstacle": int(o),
+                "time_s": float(time_s[s]),
+                "overlap_m": float(-clear[s, r, o]),
+            },
+        )
+
+    # -- limits ---------------------------------------------------------------------------
+
+    def _limits(self, time_s: np.ndarray, speed: np.ndarray, omega: np.ndarray) -> None:
+        with np.errstate(invalid="ignore"):
+            self._speed_min = np.fmin(self._speed_min, np.nanmin(speed, axis=0, initial=math.inf))
+            self._speed_max = np.fmax(
+                self._speed_max, np.nanmax(speed, axis=0, initial=-math.inf)
+            )
+            self._omega_max = np.fmax(
+                self._omega_max, np.nanmax(np.abs(omega), axis=0, initial=-math.inf)
+            )
+            slow = speed < self.speed_lo - SPEED_TOLERANCE
+            fast = speed > self.speed_hi + SPEED_TOLERANCE
+            turn = np.abs(omega) > self.turn_limit + TURN_RATE_TOLERANCE
+        over_speed = slow | fast
+        self._speed_viol += over_speed.sum(axis=0)
+        self._turn_viol += turn.sum(axis=0)
+        v = self.verdict_so_far
+        v.limit_violations["speed"] += int(over_speed.sum())
+        v.limit_violations["turn_rate"] += int(turn.sum())
+        if v.first_limit_violation is not None or not (over_speed.any() or turn.any()):
+            return
+        s = int(np.argmax((over_speed | turn).any(axis=1)))
+        r = int(np.argmax(over_speed[s] | turn[s]))
+        if over_speed[s, r]:
+            value = float(speed[s, r])
+            limit = float(self.speed_hi[r] if fast[s, r] else self.speed_lo[r])
+            kind = "speed"
+        else:
+            value, limit, kind = float(abs(omega[s, r])), float(self.turn_limit[r]), "turn_rate"
+        v.first_limit_violation = {
+            "robot": self.names[r],
+            "kind": kind,
+            "value": value,
+            "limit": limit,
+            "time_s": float(time_s[s]),
+        }
+
+    # -- the verdict ----------------------------------------------------------------------
+
+    def verdict(self) -> SafetyVerdict:
+        """The verdict of the steps added so far."""
+        v = self.verdict_so_far
+        robots = {}
+        for r, body in enumerate(self.bodies):
+            near = int(self._nearest[r])
+            seen = math.isfinite(self._speed_min[r])
+            robots[body.name] = RobotSafety(
+                radius_m=float(body.radius),
+                collision_steps=int(self._collision_steps[r]),
+                min_distance_m=_finite(self._nearest_d[r]),
+                nearest=self.names[near] if near >= 0 and math.isfinite(self._nearest_d[r]) else None,
+                min_obstacle_clearance_m=_finite(self._clearance[r]) if self.obstacles else None,
+                speed=[float(self._speed_min[r]), float(self._speed_max[r])] if seen else None,
+                max_abs_omega=_finite(self._omega_max[r]),
+                speed_limits=None if body.speed_limits is None else list(body.speed_limits),
+                turn_rate_limit=body.turn_rate_limit,
+                speed_violations=int(self._speed_viol[r]),
+                turn_rate_violations=int(self._turn_viol[r]),
+            )
+        return SafetyVerdict(
+            collisions=v.collisions,
+            min_pair_distance_m=v.min_pair_distance_m,
+            min_pair=None if v.min_pair is None else dict(v.min_pair),
+            min_obstacle_clearance_m=v.min_obstacle_clearance_m,
+            min_obstacle=None if v.min_obstacle is None else dict(v.min_obstacle),
+            first_collision=None if v.first_collision is None else dict(v.first_collision),
+            robot_pairs_overlapping=v.robot_pairs_overlapping,
+            obstacle_contacts=v.obstacle_contacts,
+            limit_violations=dict(v.limit_violations),
+            first_limit_violation=(
+                None if v.first_limit_violation is None else dict(v.first_limit_violation)
+            ),
+            robots=robots,
+            obstacles=list(v.obstacles),
+            steps=v.steps,
+        )
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
