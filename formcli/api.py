@@ -10,6 +10,7 @@
     df = run.frame()                      # pandas: one row per robot and step
     run.solver_stats.solve_time_ms_median # the numbers of `formcli inspect --json`
     run.verdict.reached                   # the formation verdict (formation.tolerance)
+    run.safety.safe                       # the safety verdict (collisions, limits)
     again = formcli.read_run("paper-sdn.mcap")  # the same object, from a log
 
 A run always goes through a log: ``run`` writes the MCAP log that ``formcli run`` writes (to
@@ -42,6 +43,7 @@ from .log_writer import RunLogWriter
 from .recording import RunRecorder
 from .records import RunSummary
 from .run_info import run_info
+from .safety import SafetyVerdict, verdict_lines
 from .scenario import Scenario, ScenarioFile, read_scenario, scenario_from_data
 from .verdict import FormationVerdict
 from .wording import counted
@@ -204,6 +206,11 @@ class Run:
         The log the run was read from; None when :func:`run` wrote it to a temporary file.
     log : RunLog
         Everything read from the log (metadata, versions, the scenario text).
+    safety : SafetyVerdict
+        Whether the run was safe (docs/SAFETY.md): ``safe``, ``collisions`` (steps with
+        bodies overlapping), the closest pair, the smallest obstacle clearance, the limit
+        violations and per robot its record; ``line()`` for a person; the ``safety`` of
+        ``formcli inspect --json``.
     """
 
     scenario: str
@@ -218,6 +225,7 @@ class Run:
     summary: dict
     log_path: Path | None
     log: RunLog
+    safety: SafetyVerdict = field(default_factory=SafetyVerdict)
 
     @classmethod
     def from_log(cls, log: RunLog, log_path: Path | None) -> Run:
@@ -237,7 +245,14 @@ class Run:
             summary=summary,
             log_path=log_path,
             log=log,
+            safety=SafetyVerdict.from_json(summary["safety"]),
         )
+
+    def verdict_lines(self) -> list[str]:
+        """The formation and the safety line, as ``formcli run`` and ``inspect`` print them
+        (``formation reached`` only for a safe run that kept its formation once settled)."""
+        end_s = float(self.time[-1]) if self.time.size else 0.0
+        return verdict_lines(self.summary["formation"], self.summary["safety"], end_s)
 
     @property
     def completed(self) -> bool:

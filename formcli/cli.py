@@ -127,7 +127,8 @@ def run(
         typer.Option(
             "--strict",
             help="Exit 4 when the run completes but the formation was not reached and held "
-            "(formation.tolerance).",
+            "(formation.tolerance), or it was not safe (bodies overlapped, or a speed or "
+            "turn-rate limit was exceeded: docs/SAFETY.md).",
         ),
     ] = False,
 ) -> None:
@@ -135,8 +136,9 @@ def run(
 
     Exit codes: 0 completed; 2 bad input (nothing run); 3 aborted (a QP not solved under
     'on_failure: abort', or a non-finite number); 4 with --strict, completed but the
-    formation not reached; 5 the log could not be written (disk full, file-size limit);
-    130 / 143 stopped by SIGINT / SIGTERM, the log finalised as "interrupted".
+    formation not reached or the run not safe (a collision, a limit exceeded); 5 the log
+    could not be written (disk full, file-size limit); 130 / 143 stopped by SIGINT /
+    SIGTERM, the log finalised as "interrupted".
     """
     from .cli_checks import steps_to_run
     from .closed_loop import ClosedLoop
@@ -148,6 +150,7 @@ def run(
     from .log_writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter, signals_held
     from .records import RunSummary
     from .run_info import run_info
+    from .safety import unsafe
     from .scenario import read_scenario
     from .solvers import registered_solvers
     from .solvers.registry import ignored_plugins
@@ -235,16 +238,30 @@ def run(
     if outcome.code:
         err_console.print(f"{outcome.message}; the log {out} holds them", highlight=False)
         raise typer.Exit(outcome.code)
-    if strict and not summary["formation"]["reached"]:
-        raise fail(
-            f"--strict: the formation was not reached and held (formation.tolerance); the log "
-            f"{out} holds the run",
-            STRICT_EXIT,
-        )
+    if strict and (not summary["formation"]["reached"] or unsafe(summary)):
+        failed = []
+        if not summary["formation"]["reached"]:
+            failed.append("the formation was not reached and held (formation.tolerance)")
+        if unsafe(summary):
+            failed.append(_unsafe_reason(summary["safety"]))
+        raise fail(f"--strict: {'; '.join(failed)}; the log {out} holds the run", STRICT_EXIT)
 
 
-#: Exit code of ``run --strict`` when the run completed but the formation was not reached.
+#: Exit code of ``run --strict`` when the run completed but the formation was not reached,
+#: or the run was not safe (a collision, a speed or turn-rate limit exceeded).
 STRICT_EXIT = 4
+
+
+def _unsafe_reason(safety: dict) -> str:
+    """Why ``--strict`` judges a run not safe, in words."""
+    parts = []
+    if safety["collisions"]:
+        parts.append(f"bodies overlapped at {counted(safety['collisions'], 'step')}")
+    over = safety["limit_violations"]
+    for kind, what in (("speed", "a speed limit"), ("turn_rate", "a turn-rate limit")):
+        if over.get(kind):
+            parts.append(f"{what} was exceeded at {counted(over[kind], 'robot-step')}")
+    return "the run was not safe: " + ", ".join(parts)
 
 
 def validate(
@@ -569,8 +586,8 @@ def _end_time(summary: dict) -> float:
 
 def _print_summary(summary: dict, path: Path) -> None:
     from .console import console
+    from .safety import verdict_lines
     from .tables import Column, Group, print_fitted
-    from .verdict import FormationVerdict
 
     robots = summary["robots"]
 
@@ -610,10 +627,8 @@ def _print_summary(summary: dict, path: Path) -> None:
     if stats.get("policy_uses"):
         uses = ", ".join(f"{name} x{count}" for name, count in stats["policy_uses"].items())
         console.print(f"failure policy used: {uses}", highlight=False)
-    formation = summary.get("formation")
-    if formation is not None:
-        verdict = FormationVerdict.from_json(formation, _end_time(summary))
-        console.print(verdict.line(), highlight=False)  # the consoles read no markup
+    for line in verdict_lines(summary.get("formation"), summary.get("safety"), _end_time(summary)):
+        console.print(line, highlight=False)  # the consoles read no markup
     status = summary["status"]
     if status == "unfinished":
         status = (

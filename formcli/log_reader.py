@@ -37,6 +37,7 @@ from formcli.log_topics import (
     state_topic,
 )
 from formcli.records import RobotInfo, RunInfo, RunSummary, solver_failed
+from formcli.safety import DEFAULT_RADIUS_M, Obstacle, SafetyTracker, bodies
 from formcli.verdict import Tolerance, VerdictTracker
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -387,6 +388,7 @@ def _run_info(col: _Collected, path: Path) -> RunInfo:
                 wheel_radius=float(r["wheel_radius"]),
                 half_axle=float(r["half_axle"]),
                 inertia=float(r["inertia"]),
+                **_body_fields(r),
             )
             for r in json.loads(run["robots"])
         )
@@ -401,9 +403,22 @@ def _run_info(col: _Collected, path: Path) -> RunInfo:
             robots=robots,
             versions=dict(col.metadata.get(VERSIONS_METADATA, {})),
             tolerance=_tolerance(run),
+            obstacles=tuple(Obstacle.from_json(o) for o in json.loads(run.get("obstacles", "[]"))),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise LogError(f"{path}: malformed {RUN_METADATA} metadata ({_short(exc)})") from exc
+
+
+def _body_fields(robot: dict) -> dict:
+    """A robot's ``radius`` (m), ``speed_limits`` (m/s) and ``turn_rate_limit`` (rad/s) from
+    the log; logs written before they existed give the default radius and no limits."""
+    limits = robot.get("speed_limits")
+    turn = robot.get("turn_rate_limit")
+    return {
+        "radius": float(robot.get("radius", DEFAULT_RADIUS_M)),
+        "speed_limits": None if limits is None else (float(limits[0]), float(limits[1])),
+        "turn_rate_limit": None if turn is None else float(turn),
+    }
 
 
 def _tolerance(run: dict) -> Tolerance:
@@ -702,7 +717,16 @@ class _Summary:
         self.policy_uses: Counter[str] = Counter()
         followers = [r.name for r in info.robots if r.leader is not None]
         self.verdict = VerdictTracker(followers, info.tolerance)
+        self.safety = SafetyTracker(bodies(info), info.obstacles)
         self.end_s = 0.0  # time of the last step added (s)
+
+    def add_positions(
+        self, time: np.ndarray, xy: np.ndarray, speed: np.ndarray, omega: np.ndarray
+    ) -> None:
+        """Every robot's positions of a block of consecutive steps, for the safety verdict:
+        ``time`` (k,) s, ``xy`` (k, n, 2) m, ``speed`` and ``omega`` (k, n) m/s and rad/s,
+        robots in the run info's order."""
+        self.safety.add(time, xy, speed, omega)
 
     def add(
         self,
@@ -782,6 +806,7 @@ class _Summary:
             },
             "message": log_result.message if log_result is not None else "",
             "formation": self.verdict.verdict(self.end_s, status).to_json(),
+            "safety": self.safety.verdict().to_json(),
             "problems": list(problems),
         }
 
@@ -817,6 +842,13 @@ def summarize(log: RunLog) -> dict:
     """
     summary = _Summary(log.info)
     summary.steps = log.steps
+    robots = list(log.robots.values())
+    for start in range(0, log.steps, _BLOCK):
+        block = slice(start, start + _BLOCK)
+        states = np.stack([r.state[block] for r in robots], axis=1)  # (k, n, 5)
+        summary.add_positions(
+            robots[0].time[block], states[:, :, :2], states[:, :, 3], states[:, :, 4]
+        )
     for name, r in log.robots.items():
         columns = np.column_stack(
             [r.torque, r.state[:, 3], r.state[:, 4], r.distance_error, r.angle_error_deg]
@@ -865,12 +897,15 @@ class _StepStream:
         self.topics = [(r.name, state_topic(r.name), solver_topic(r.name)) for r in info.robots]
         self.wanted_topics = {t for _, st, so in self.topics for t in (st, so)}
         self.wanted = len(self.wanted_topics)
+        self._column = {r.name: i for i, r in enumerate(info.robots)}
 
     def flush(self) -> None:
         block, self.block = self.block, []
         if not block or self.summary is None:
             return
         self.summary.steps += len(block)
+        positions = np.empty((len(block), len(self.topics), 4))  # x, y, u, omega
+        times = np.zeros(len(block))
         for name, st_topic, so_topic in self.topics:
             st = [records[st_topic] for records in block]
             so = [records[so_topic] for records in block]
@@ -878,9 +913,12 @@ class _StepStream:
                 [(m.tau_r, m.tau_l, m.u, m.omega, m.distance_error, m.angle_error_deg) for m in st],
                 dtype=float,
             ).reshape(len(st), 6)
+            column = self._column[name]
+            positions[:, column] = [(m.x, m.y, m.u, m.omega) for m in st]
+            times = np.array([float(m.time) for m in st], dtype=float)
             self.summary.add(
                 name,
-                np.array([float(m.time) for m in st], dtype=float),
+                times,
                 state,
                 np.array([bool(m.converged) for m in so], dtype=bool),
                 np.array([int(m.iterations) for m in so], dtype=np.int64),
@@ -888,6 +926,9 @@ class _StepStream:
                 [str(m.status) for m in so],
                 [str(getattr(m, "policy", "")) for m in so],
             )
+        self.summary.add_positions(
+            times, positions[:, :, :2], positions[:, :, 2], positions[:, :, 3]
+        )
 
 
 def summarize_file(path: str | Path) -> dict:

@@ -1,5 +1,5 @@
 """Recording a closed loop into its log: every step written and judged, the log finalised
-with the loop's counts and the formation verdict. ``formcli run`` and ``formcli.api.run``
+with the loop's counts, the formation verdict and the safety verdict. ``formcli run`` and ``formcli.api.run``
 record through this one class, so their logs say the same things."""
 
 from __future__ import annotations
@@ -7,7 +7,10 @@ from __future__ import annotations
 from .closed_loop import ClosedLoop
 from .errors import RunAborted
 from .log_writer import RunLogWriter
+import numpy as np
+
 from .records import RunSummary, StepRecord
+from .safety import SafetyTracker, bodies
 from .verdict import VerdictTracker
 
 
@@ -27,6 +30,7 @@ class RunRecorder:
         formation = loop.scenario.formation
         followers = [f.name for f in formation.followers]
         self.verdict = VerdictTracker(followers, formation.tolerance.to_tolerance())
+        self.safety = SafetyTracker(bodies(writer.info), writer.info.obstacles)
 
     @property
     def steps_written(self) -> int:
@@ -43,6 +47,8 @@ class RunRecorder:
         """Write one step to the log and add it to the verdict."""
         self.writer.write_step(record)
         self.verdict.add_step(record)
+        states = {robot.name: robot.state for robot in record.robots}  # (control order)
+        self.safety.add_step(record.time, np.array([states[n] for n in self.safety.names]))
 
     def aborted(self, exc: RunAborted) -> None:
         """Record the failed step an abort carries, when it has one."""
@@ -51,9 +57,14 @@ class RunRecorder:
 
     def close(self, status: str, message: str = "") -> RunSummary:
         """Finalise the log: ``formcli.result`` with the status, the message, the loop's
-        policy counts and the formation verdict of the steps written. Returns what it wrote."""
+        policy counts, the formation verdict and the safety verdict of the steps written.
+        Returns what it wrote."""
         verdict = self.verdict.verdict(status=status)
-        extra = {**self.loop.summary(), "formation": verdict.to_json()}
+        extra = {
+            **self.loop.summary(),
+            "formation": verdict.to_json(),
+            "safety": self.safety.verdict().to_json(),
+        }
         summary = RunSummary(status, self.writer.steps_written, message, extra=extra)
         self.writer.close(summary)
         return summary

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .angles import wrap
+from .safety import DEFAULT_RADIUS_M, Obstacle
 from .verdict import Tolerance
 
 
@@ -24,6 +25,9 @@ class RobotInfo:
     wheel_radius: float  # m
     half_axle: float  # m
     inertia: float  # kg m^2
+    radius: float = DEFAULT_RADIUS_M  # m, its body (a disc about its centre)
+    speed_limits: tuple[float, float] | None = None  # m/s, [min, max]; None: not known
+    turn_rate_limit: float | None = None  # rad/s, largest |omega|; None: not known
 
 
 @dataclass(frozen=True)
@@ -40,6 +44,7 @@ class RunInfo:
     robots: tuple[RobotInfo, ...]
     versions: dict  # package -> version string
     tolerance: Tolerance = Tolerance()  # the formation verdict's (formation.tolerance)
+    obstacles: tuple[Obstacle, ...] = ()  # the scenario's obstacles, for the safety verdict
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ from pathlib import Path
 from . import __version__
 from .closed_loop import ClosedLoop
 from .records import RobotInfo, RunInfo
+from .safety import Obstacle
 from .scenario import Scenario
 from .solvers import registered_solvers
 
@@ -54,6 +55,9 @@ def run_info(scenario: Scenario, text: str, path: Path, loop: ClosedLoop, steps:
                 wheel_radius=robot.wheel_radius,
                 half_axle=robot.half_axle,
                 inertia=robot.inertia,
+                radius=robot.radius,
+                speed_limits=(float(robot.speed_limits[0]), float(robot.speed_limits[1])),
+                turn_rate_limit=float(robot.turn_rate_limit),
             )
         )
     return RunInfo(
@@ -67,6 +71,7 @@ def run_info(scenario: Scenario, text: str, path: Path, loop: ClosedLoop, steps:
         robots=tuple(robots),
         versions=versions(_solver_packages(loop)),
         tolerance=scenario.formation.tolerance.to_tolerance(),
+        obstacles=tuple(Obstacle.from_json(o.model_dump()) for o in scenario.obstacles),
     )
 
 

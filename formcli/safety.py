@@ -694,3 +694,40 @@ class SafetyTracker:
 
 def _finite(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
+
+
+def bodies(info: Any) -> list[Body]:
+    """The bodies of a run's robots (``RunInfo.robots``: ``radius``, ``speed_limits``,
+    ``turn_rate_limit``), in its order."""
+    return [
+        Body(
+            r.name,
+            float(getattr(r, "radius", DEFAULT_RADIUS_M)),
+            getattr(r, "speed_limits", None),
+            getattr(r, "turn_rate_limit", None),
+        )
+        for r in info.robots
+    ]
+
+
+def verdict_lines(formation: dict | None, safety: dict | None, end_s: float) -> list[str]:
+    """The lines ``formcli run`` and ``inspect`` print for a summary's ``formation`` and
+    ``safety`` (either None when the summary has none): the formation line, which reads
+    ``formation reached`` only for a safe run that never broke its formation after it first
+    settled (``FormationVerdict.line``), then the safety line (:meth:`SafetyVerdict.line`)."""
+    from .verdict import FormationVerdict
+
+    judged = None if safety is None else SafetyVerdict.from_json(safety)
+    lines = []
+    if formation is not None:
+        verdict = FormationVerdict.from_json(formation, end_s)
+        lines.append(verdict.line(safe=judged is None or judged.safe))
+    if judged is not None:
+        lines.append(judged.line())
+    return lines
+
+
+def unsafe(summary: dict) -> bool:
+    """Whether a summary's safety verdict says the run was not safe (False without one)."""
+    safety = summary.get("safety")
+    return safety is not None and not safety["safe"]

@@ -75,11 +75,29 @@ class FollowerVerdict:
     max_distance_error_after_m, max_angle_error_after_deg : float or None
         Largest ``|distance error|`` (m) and ``|angle error|`` (deg) from ``settled_at_s``
         on; None when it did not settle.
+    first_settled_at_s : float or None
+        Start (s) of the first stay within tolerance that lasted ``hold_s`` (to the end or
+        not), else of the stay to the end (``settled_at_s``); None when neither.
+    max_distance_error_after_first_settle_m, max_angle_error_after_first_settle_deg : float
+    or None
+        Largest errors (m, deg) from ``first_settled_at_s`` to the end: above the tolerance
+        when the formation broke after it first settled; None when it never settled.
     """
 
     settled_at_s: float | None
     max_distance_error_after_m: float | None
     max_angle_error_after_deg: float | None
+    first_settled_at_s: float | None = None
+    max_distance_error_after_first_settle_m: float | None = None
+    max_angle_error_after_first_settle_deg: float | None = None
+
+    def broke(self, tolerance: Tolerance) -> bool:
+        """It left the tolerance after it first settled (for ``hold_s``)."""
+        d = self.max_distance_error_after_first_settle_m
+        a = self.max_angle_error_after_first_settle_deg
+        return (d is not None and d > tolerance.distance_m) or (
+            a is not None and a > tolerance.angle_deg
+        )
 
 
 @dataclass(frozen=True)
@@ -143,20 +161,50 @@ class FormationVerdict:
             "held": self.held,
             "run_status": self.status,
             "reason": self.reason(),
+            "broken_after_settling": self.broken(),
         }
 
-    def line(self) -> str:
+    def broken(self) -> list[str]:
+        """Followers that left the tolerance after they first settled, in control order."""
+        return [name for name, v in self.robots.items() if v.broke(self.tolerance)]
+
+    def line(self, safe: bool = True) -> str:
         """One line for a person: reached, or which followers did not settle and how close,
-        or how the run stopped before its end."""
+        or how the run stopped before its end.
+
+        ``formation reached`` starts the line only for a formation held at the end that
+        never broke after it first settled, in a run that was ``safe`` (the safety verdict,
+        :mod:`formcli.safety`); a formation held at the end of a run that broke it mid-run
+        or was not safe reads ``formation held at the end only, ...`` (docs/SAFETY.md).
+        """
         if not self.robots and self.completed:
             return "formation: no followers to judge"
         if self.reached:
             last = max(v.settled_at_s or 0.0 for v in self.robots.values())
-            return (
-                f"formation reached: every follower within {self._within()} from "
-                f"t = {last:.2f} s to the end ({self.end_s:.2f} s)"
-            )
+            held = f"every follower within {self._within()} from t = {last:.2f} s to the end ({self.end_s:.2f} s)"
+            broken = self.broken()
+            if not broken and safe:
+                return f"formation reached: {held}"
+            buts = []
+            if broken:
+                buts.append(f"it broke mid-run ({self._breaks(broken)})")
+            if not safe:
+                buts.append("the run was NOT safe (the safety line)")
+            return f"formation held at the end only, {' and '.join(buts)}: {held}"
         return f"formation NOT reached: {self.reason()}"
+
+    def _breaks(self, names: list[str]) -> str:
+        """``b up to 0.31 m / 33.0 deg after settling at t = 12.30 s`` per follower."""
+        parts = []
+        for name in names:
+            v = self.robots[name]
+            d = v.max_distance_error_after_first_settle_m or 0.0
+            a = v.max_angle_error_after_first_settle_deg or 0.0
+            parts.append(
+                f"{name} up to {d:.3g} m / {a:.3g} deg off after settling at "
+                f"t = {v.first_settled_at_s or 0.0:.2f} s"
+            )
+        return "; ".join(parts)
 
     def reason(self) -> str | None:
         """Why the formation was not reached (the end of :meth:`line`); None if it was."""
@@ -234,6 +282,10 @@ class VerdictTracker:
         self._settled: dict[str, float | None] = {name: None for name in followers}
         self._max_distance: dict[str, float] = {name: 0.0 for name in followers}
         self._max_angle: dict[str, float] = {name: 0.0 for name in followers}
+        # since the first stay within tolerance that lasted hold_s: its start, the maxima
+        self._first: dict[str, float | None] = {name: None for name in followers}
+        self._first_distance: dict[str, float] = {name: 0.0 for name in followers}
+        self._first_angle: dict[str, float] = {name: 0.0 for name in followers}
         self._end = math.nan
 
     def add(
@@ -245,16 +297,24 @@ class VerdictTracker:
         self._end = time_s if math.isnan(self._end) else max(self._end, time_s)
         d, a = abs(distance_error_m), abs(angle_error_deg)
         tol = self.tolerance
+        if self._first[name] is not None:  # (a NaN error, of a run that stops, is left out)
+            self._first_distance[name] = max(self._first_distance[name], d)
+            self._first_angle[name] = max(self._first_angle[name], a)
         if not (d <= tol.distance_m and a <= tol.angle_deg):  # NaN is outside too
             self._settled[name] = None
             return
-        if self._settled[name] is None:
-            self._settled[name] = time_s
+        settled = self._settled[name]
+        if settled is None:
+            settled = self._settled[name] = time_s
             self._max_distance[name] = d
             self._max_angle[name] = a
         else:
             self._max_distance[name] = max(self._max_distance[name], d)
             self._max_angle[name] = max(self._max_angle[name], a)
+        if self._first[name] is None and time_s - settled + _TIME_SLACK >= tol.hold_s:
+            self._first[name] = settled
+            self._first_distance[name] = self._max_distance[name]
+            self._first_angle[name] = self._max_angle[name]
 
     def add_step(self, record: StepRecord) -> None:
         """Every follower of one closed-loop step (robots skipped by an abort included: their
@@ -274,11 +334,17 @@ class VerdictTracker:
         end = self._end if end_s is None else end_s
         robots = {}
         for name, settled in self._settled.items():
+            first = self._first[name]
+            if first is None and settled is not None:  # settled less than hold_s ago
+                first, d_first, a_first = settled, self._max_distance[name], self._max_angle[name]
+            else:
+                d_first, a_first = self._first_distance[name], self._first_angle[name]
+            after_first = (first, d_first, a_first) if first is not None else (None, None, None)
             if settled is None:
-                robots[name] = FollowerVerdict(None, None, None)
+                robots[name] = FollowerVerdict(None, None, None, *after_first)
             else:
                 robots[name] = FollowerVerdict(
-                    settled, self._max_distance[name], self._max_angle[name]
+                    settled, self._max_distance[name], self._max_angle[name], *after_first
                 )
         hold = self.tolerance.hold_s
         held = all(

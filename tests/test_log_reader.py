@@ -165,6 +165,7 @@ def test_summarize(tmp_path: Path) -> None:
         "solver_stats",
         "message",
         "formation",
+        "safety",
         "problems",
     }
     assert s["problems"] == []  # every record was readable

@@ -39,7 +39,14 @@ def test_a_follower_that_settles_too_late_or_leaves_is_not_reached():
     assert late.unsettled() == ["f"]
     assert "settled only at t = 1.50 s" in late.line()
     gone = _judge([(0, 0)] * 8 + [(0.0, 0.6)])  # leaves at the last step
-    assert gone.robots["f"] == gone.robots["f"].__class__(None, None, None)
+    f = gone.robots["f"]
+    assert (f.settled_at_s, f.max_distance_error_after_m, f.max_angle_error_after_deg) == (
+        None,
+        None,
+        None,
+    )
+    # it had settled (2 s within tolerance from t = 0) and left it: the verdict keeps that
+    assert f.first_settled_at_s == 0.0 and f.max_angle_error_after_first_settle_deg == 0.6
     assert not gone.reached
     assert "f (not within tolerance at the end)" in gone.line()
 
@@ -66,13 +73,24 @@ def test_every_follower_must_settle_and_json_round_trips():
     verdict = tracker.verdict()
     assert not verdict.reached and verdict.unsettled() == ["b"]
     data = json.loads(json.dumps(verdict.to_json()))
-    assert set(data) == {"reached", "tolerance", "robots", "held", "run_status", "reason"}
+    assert set(data) == {
+        "reached",
+        "tolerance",
+        "robots",
+        "held",
+        "run_status",
+        "reason",
+        "broken_after_settling",
+    }
     assert (data["held"], data["run_status"]) == (False, "completed")
     assert data["reason"] == verdict.line().removeprefix("formation NOT reached: ")
     assert set(data["robots"]["a"]) == {
         "settled_at_s",
         "max_distance_error_after_m",
         "max_angle_error_after_deg",
+        "first_settled_at_s",
+        "max_distance_error_after_first_settle_m",
+        "max_angle_error_after_first_settle_deg",
     }
     again = FormationVerdict.from_json(data, verdict.end_s)
     assert again == verdict

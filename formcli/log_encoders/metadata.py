@@ -54,7 +54,9 @@ def run_metadata(
 
     ``torque_limits`` is JSON ``{"min": [right, left], "max": [right, left]}`` (N·m, ``null``
     for an unbounded side) or ``null`` when unknown; ``scene`` holds the scene constants;
-    ``log_epoch_ns`` the log's epoch (ns since 1970-01-01 UTC, an integer).
+    ``log_epoch_ns`` the log's epoch (ns since 1970-01-01 UTC, an integer); ``obstacles``
+    the scenario's obstacles (JSON list, ``safety.Obstacle.to_json``); ``robots`` each
+    robot's ``radius`` (m), ``speed_limits`` (m/s) and ``turn_rate_limit`` (rad/s) too.
     """
     robots = [asdict(r) for r in info.robots]
     constants = {
@@ -74,5 +76,6 @@ def run_metadata(
         "torque_limits": _limits_json(limits),
         "scene": json.dumps(constants, sort_keys=True),
         "formation_tolerance": json.dumps(asdict(info.tolerance), sort_keys=True),
+        "obstacles": json.dumps([o.to_json() for o in info.obstacles]),
         LOG_EPOCH_KEY: str(int(epoch_ns)),
     }
