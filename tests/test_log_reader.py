@@ -177,6 +177,7 @@ def test_summarize(tmp_path: Path) -> None:
         "held",
         "run_status",
         "reason",
+        "broken_after_settling",
     }
     assert list(s["formation"]["robots"]) == ["follower1", "follower2"]  # not the root leader
     assert s["message"] == "all steps"  # the run's closing message
