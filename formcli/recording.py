@@ -1,14 +1,14 @@
 """Recording a closed loop into its log: every step written and judged, the log finalised
-with the loop's counts, the formation verdict and the safety verdict. ``formcli run`` and ``formcli.api.run``
-record through this one class, so their logs say the same things."""
+with the loop's counts, the formation verdict and the safety verdict. ``formcli run`` and
+``formcli.api.run`` record through this one class, so their logs say the same things."""
 
 from __future__ import annotations
+
+import numpy as np
 
 from .closed_loop import ClosedLoop
 from .errors import RunAborted
 from .log_writer import RunLogWriter
-import numpy as np
-
 from .records import RunSummary, StepRecord
 from .safety import SafetyTracker, bodies
 from .verdict import VerdictTracker

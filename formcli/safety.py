@@ -432,13 +432,9 @@ class SafetyTracker:
     def add_step(self, time_s: float, state: np.ndarray) -> None:
         """One step: ``state`` shape (n, 5) (x, y, psi, u, omega per robot, in body order)."""
         state = np.asarray(state, dtype=float)
-        self.add(
-            np.array([time_s]), state[None, :, :2], state[None, :, 3], state[None, :, 4]
-        )
+        self.add(np.array([time_s]), state[None, :, :2], state[None, :, 3], state[None, :, 4])
 
-    def add(
-        self, time_s: np.ndarray, xy: np.ndarray, speed: np.ndarray, omega: np.ndarray
-    ) -> None:
+    def add(self, time_s: np.ndarray, xy: np.ndarray, speed: np.ndarray, omega: np.ndarray) -> None:
         """A block of consecutive steps, in time order.
 
         Parameters
@@ -571,14 +567,47 @@ class SafetyTracker:
         gap = np.hypot(*(xy[a] - xy[b]).T) - (self.radius[a] + self.radius[b])
         return nearest_d, nearest, a, b, gap
 
+    def contacts(
+        self, time_s: float, xy: np.ndarray
+    ) -> tuple[list[tuple[int, int, float]], list[tuple[int, int, float]]]:
+        """The overlaps of one step, without adding it: ``(robot pairs [(i, j, gap m)],
+        robots in obstacles [(i, obstacle index, clearance m)])``, ``xy`` shape (n, 2)."""
+        xy = np.asarray(xy, dtype=float)
+        pairs: list[tuple[int, int, float]] = []
+        if len(self.bodies) >= 2:
+            if len(self.bodies) <= ALL_PAIRS_ROBOTS:
+                _, _, i, j, gap = self._all_pairs(xy[None])[0]
+            else:
+                _, _, i, j, gap = self._tree_pairs(xy)
+            over = np.flatnonzero(gap < 0.0)
+            pairs = [(int(i[m]), int(j[m]), float(gap[m])) for m in over]
+        inside: list[tuple[int, int, float]] = []
+        if self.obstacles and len(self.bodies):
+            t = np.array([time_s], dtype=float)
+            for o, obstacle in enumerate(self.obstacles):
+                clear = obstacle.signed_distance(xy[None], t)[0] - self.radius
+                inside += [(int(r), o, float(clear[r])) for r in np.flatnonzero(clear < 0.0)]
+        return pairs, inside
+
+    def over_limits(self, speed: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Which robots of one step are over a speed limit and over the turn-rate limit
+        (bool arrays, shape (n,)), beyond the tolerances."""
+        with np.errstate(invalid="ignore"):
+            fast = (speed < self.speed_lo - SPEED_TOLERANCE) | (
+                speed > self.speed_hi + SPEED_TOLERANCE
+            )
+            turn = np.abs(omega) > self.turn_limit + TURN_RATE_TOLERANCE
+        return fast, turn
+
     # -- obstacles ------------------------------------------------------------------------
 
     def _obstacles(
         self, time_s: np.ndarray, xy: np.ndarray, colliding: np.ndarray, step_collides: np.ndarray
     ) -> tuple[float, int, dict] | None:
-        clear = np.stack(
-            [o.signed_distance(xy, time_s) for o in self.obstacles], axis=-1
-        ) - self.radius[None, :, None]  # (k, n, m)
+        clear = (
+            np.stack([o.signed_distance(xy, time_s) for o in self.obstacles], axis=-1)
+            - self.radius[None, :, None]
+        )  # (k, n, m)
         clear = np.where(np.isnan(clear), math.inf, clear)
         inside = clear < 0.0
         v = self.verdict_so_far
@@ -618,16 +647,11 @@ class SafetyTracker:
     def _limits(self, time_s: np.ndarray, speed: np.ndarray, omega: np.ndarray) -> None:
         with np.errstate(invalid="ignore"):
             self._speed_min = np.fmin(self._speed_min, np.nanmin(speed, axis=0, initial=math.inf))
-            self._speed_max = np.fmax(
-                self._speed_max, np.nanmax(speed, axis=0, initial=-math.inf)
-            )
+            self._speed_max = np.fmax(self._speed_max, np.nanmax(speed, axis=0, initial=-math.inf))
             self._omega_max = np.fmax(
                 self._omega_max, np.nanmax(np.abs(omega), axis=0, initial=-math.inf)
             )
-            slow = speed < self.speed_lo - SPEED_TOLERANCE
-            fast = speed > self.speed_hi + SPEED_TOLERANCE
-            turn = np.abs(omega) > self.turn_limit + TURN_RATE_TOLERANCE
-        over_speed = slow | fast
+        over_speed, turn = self.over_limits(speed, omega)
         self._speed_viol += over_speed.sum(axis=0)
         self._turn_viol += turn.sum(axis=0)
         v = self.verdict_so_far
@@ -639,7 +663,7 @@ class SafetyTracker:
         r = int(np.argmax(over_speed[s] | turn[s]))
         if over_speed[s, r]:
             value = float(speed[s, r])
-            limit = float(self.speed_hi[r] if fast[s, r] else self.speed_lo[r])
+            limit = float(self.speed_hi[r] if value > self.speed_hi[r] else self.speed_lo[r])
             kind = "speed"
         else:
             value, limit, kind = float(abs(omega[s, r])), float(self.turn_limit[r]), "turn_rate"
@@ -664,7 +688,9 @@ class SafetyTracker:
                 radius_m=float(body.radius),
                 collision_steps=int(self._collision_steps[r]),
                 min_distance_m=_finite(self._nearest_d[r]),
-                nearest=self.names[near] if near >= 0 and math.isfinite(self._nearest_d[r]) else None,
+                nearest=self.names[near]
+                if near >= 0 and math.isfinite(self._nearest_d[r])
+                else None,
                 min_obstacle_clearance_m=_finite(self._clearance[r]) if self.obstacles else None,
                 speed=[float(self._speed_min[r]), float(self._speed_max[r])] if seen else None,
                 max_abs_omega=_finite(self._omega_max[r]),

@@ -181,7 +181,10 @@ class FormationVerdict:
             return "formation: no followers to judge"
         if self.reached:
             last = max(v.settled_at_s or 0.0 for v in self.robots.values())
-            held = f"every follower within {self._within()} from t = {last:.2f} s to the end ({self.end_s:.2f} s)"
+            held = (
+                f"every follower within {self._within()} from t = {last:.2f} s to the end "
+                f"({self.end_s:.2f} s)"
+            )
             broken = self.broken()
             if not broken and safe:
                 return f"formation reached: {held}"

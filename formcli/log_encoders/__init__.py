@@ -3,7 +3,8 @@
 - :mod:`.records`: ``/robots/<name>/state`` and ``/robots/<name>/solver`` (plot records);
 - :mod:`.transforms`: ``/tf``;
 - :mod:`.scene`: ``/scene/static``, ``/scene`` and ``/scene/trails``;
-- :mod:`.events`: ``/events``;
+- :mod:`.events`: ``/events`` (solver, policy and torque-limit events; collisions and
+  speed or turn-rate limits exceeded);
 - :mod:`.metadata`: the ``formcli.run`` metadata record.
 
 The file's life cycle (``.partial``, locking, finalising) is :mod:`formcli.log_writer`'s.
@@ -18,7 +19,7 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
 from formcli import log_schema
-from formcli.log_encoders.events import LIMIT_TOLERANCE, EventEncoder
+from formcli.log_encoders.events import LIMIT_TOLERANCE, EventEncoder, SafetyEventEncoder
 from formcli.log_encoders.metadata import parse_scenario, run_metadata, torque_limits
 from formcli.log_encoders.records import RobotRecords
 from formcli.log_encoders.scene import (
@@ -67,6 +68,7 @@ class StepEncoder:
         self._tf = TransformEncoder([r.name for r in info.robots])
         self._scene = SceneEncoder(info, scenario, self.epoch_ns)
         self._events = EventEncoder(self.torque_limits)
+        self._safety_events = SafetyEventEncoder(info)
         self._slots = {  # per robot: its records, transform and scene parts
             r.name: (self._records[r.name], self._tf.handle(r.name), self._scene.handle(r.name))
             for r in info.robots
@@ -132,8 +134,9 @@ class StepEncoder:
             )
             poses.append((tf, scene, x, y, psi, ref_x, ref_y, ref_psi, error))
             robot_events(events, robot, index, step.time, tau_r, tau_l, policy)
+        self._safety_events.step(events, step)
         self._tf.update(poses, seconds, nanos)
-        scene, trails = self._scene.encode(poses, index, seconds, nanos)
+        scene, trails = self._scene.encode(poses, index, seconds, nanos, step.time)
         out.append((TF_TOPIC, self._tf.serialize()))
         out.append((SCENE_TOPIC, scene))
         if trails is not None:

@@ -5,14 +5,21 @@
 torque limit and when it leaves it (within ``LIMIT_TOLERANCE``); none for a robot ``SKIPPED``
 by an abort (only the robot that failed has its events). Without torque limits (the scenario
 text cannot be read) there are no limit events.
+
+Safety events (:class:`SafetyEventEncoder`): ``ERROR`` when two bodies, or a body and an
+obstacle, start to overlap (``COLLISION: a and b overlap by 0.123 m at step k (t = ...)``),
+``WARNING`` when a robot's speed or turn rate goes beyond its limit (by more than the safety
+verdict's tolerances, :mod:`formcli.safety`), and ``INFO`` when each ends.
 """
 
 from __future__ import annotations
 
+import numpy as np
 from foxglove_schemas_protobuf.Log_pb2 import Log
 
 from formcli.log_topics import SKIPPED
-from formcli.records import RobotStep
+from formcli.records import RobotStep, RunInfo, StepRecord
+from formcli.safety import SafetyTracker, bodies
 from formcli.wording import counted
 
 LIMIT_TOLERANCE = 1e-6
@@ -106,3 +113,102 @@ class EventEncoder:
                 text = f"{label} torque off its {previous} limit ({tau:.4f} N·m)"
             events.append(Log(level=Log.INFO, name=name, message=f"{name}: {where}: {text}"))
         self._limit_state[name] = states
+
+
+class SafetyEventEncoder:
+    """The safety events of a run: when two bodies start and stop overlapping, a body enters
+    and leaves an obstacle, a robot goes over and back within its speed or turn-rate limit
+    (the judgement of :class:`formcli.safety.SafetyTracker`). A collision is ``ERROR``, a
+    limit exceeded ``WARNING``, each end ``INFO``; ``name`` is the (first) robot.
+
+    Parameters
+    ----------
+    info : RunInfo
+        The run: its robots' bodies and limits, its obstacles.
+    """
+
+    def __init__(self, info: RunInfo) -> None:
+        self._tracker = SafetyTracker(bodies(info), info.obstacles)
+        self._names = self._tracker.names
+        self._labels = [o.label(i) for i, o in enumerate(info.obstacles)]
+        self._index = {name: i for i, name in enumerate(self._names)}
+        # (robot, other, "robot"/"obstacle") -> (first step, deepest overlap m)
+        self._touching: dict[tuple[int, int, str], tuple[int, float]] = {}
+        self._over: dict[tuple[int, str], int] = {}  # (robot, "speed"/"turn rate") -> since
+
+    def step(self, events: list[Log], step: StepRecord) -> None:
+        """Append the safety events of ``step`` to ``events`` (timestamps left to set)."""
+        n = len(self._names)
+        state = np.full((n, 5), np.nan)
+        for robot in step.robots:
+            i = self._index.get(robot.name)
+            if i is not None:
+                state[i] = robot.state
+        where = f"step {int(step.index)} (t = {step.time:.3f} s)"
+        pairs, inside = self._tracker.contacts(step.time, state[:, :2])
+        now: dict[tuple[int, int, str], float] = {(i, j, "robot"): g for i, j, g in pairs}
+        now.update({(i, o, "obstacle"): c for i, o, c in inside})
+        for key, gap in now.items():
+            if key in self._touching:
+                since, deepest = self._touching[key]
+                self._touching[key] = (since, max(deepest, -gap))
+                continue
+            self._touching[key] = (int(step.index), -gap)
+            i, other, kind = key
+            what = self._names[other] if kind == "robot" else self._labels[other]
+            events.append(
+                Log(
+                    level=Log.ERROR,
+                    name=self._names[i],
+                    message=f"COLLISION: {self._names[i]} and {what} overlap by "
+                    f"{-gap:.3g} m at {where}",
+                )
+            )
+        for key in [k for k in self._touching if k not in now]:
+            since, deepest = self._touching.pop(key)
+            i, other, kind = key
+            what = self._names[other] if kind == "robot" else self._labels[other]
+            events.append(
+                Log(
+                    level=Log.INFO,
+                    name=self._names[i],
+                    message=f"{self._names[i]} and {what} apart again at {where}, after "
+                    f"{counted(int(step.index) - since, 'step')} overlapping (at most by "
+                    f"{deepest:.3g} m)",
+                )
+            )
+        fast, turn = self._tracker.over_limits(state[:, 3], state[:, 4])
+        for kind, over, values, unit in (
+            ("speed", fast, state[:, 3], "m/s"),
+            ("turn rate", turn, state[:, 4], "rad/s"),
+        ):
+            for i in range(n):
+                key = (i, kind)
+                name = self._names[i]
+                if over[i] and key not in self._over:
+                    self._over[key] = int(step.index)
+                    limit = self._limit_text(i, kind)
+                    events.append(
+                        Log(
+                            level=Log.WARNING,
+                            name=name,
+                            message=f"{name}: {kind} {values[i]:.3f} {unit} beyond its limit "
+                            f"{limit} at {where}",
+                        )
+                    )
+                elif not over[i] and key in self._over:
+                    since = self._over.pop(key)
+                    events.append(
+                        Log(
+                            level=Log.INFO,
+                            name=name,
+                            message=f"{name}: {kind} back within its limit at {where}, after "
+                            f"{counted(int(step.index) - since, 'step')} beyond it",
+                        )
+                    )
+
+    def _limit_text(self, i: int, kind: str) -> str:
+        body = self._tracker.bodies[i]
+        if kind == "speed" and body.speed_limits is not None:
+            return f"[{body.speed_limits[0]:g}, {body.speed_limits[1]:g}] m/s"
+        return f"+-{body.turn_rate_limit:g} rad/s"

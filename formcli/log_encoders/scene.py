@@ -9,7 +9,12 @@ every message of a topic holds all of that topic's entities, so seeking shows th
     the body (cube ``BODY_SIZE``, orange for the root leader, blue for followers), a black
     heading arrow along the robot's x axis and the robot's name, in frame ``<name>`` with
     ``frame_locked`` true: it moves with the robot's ``/tf`` transform, so it never needs
-    sending again.
+    sending again; under it a translucent disc of the robot's ``radius``, the body the
+    safety verdict judges (:mod:`formcli.safety`).
+``obstacle/<i>``
+    obstacle ``i`` of the scenario's ``obstacles`` list in ``world`` (dark red, 0.3 m high):
+    a cylinder for a circle, a box with rounded ends for a wall, a top face and outline for a
+    polygon; a moving circle is on ``/scene`` instead, at its centre of each step.
 ``path/<root>``
     line strip in ``world`` through the root leader's reference path over the planned run
     (at most ``PATH_POINTS`` points); absent when the scenario text cannot be read.
@@ -18,6 +23,8 @@ every message of a topic holds all of that topic's entities, so seeking shows th
 
 ``trail-head/<name>``
     line in ``world`` from the last stored trail point (``/scene/trails``) to the robot.
+``obstacle/<i>`` (moving circles)
+    the cylinder at ``center + velocity * t``.
 ``reference/<root>``
     sphere in ``world`` at the point of the path the root leader tracks now.
 ``desired/<name>`` (followers)
@@ -41,6 +48,7 @@ from typing import Any
 import numpy as np
 from foxglove_schemas_protobuf.ArrowPrimitive_pb2 import ArrowPrimitive
 from foxglove_schemas_protobuf.CubePrimitive_pb2 import CubePrimitive
+from foxglove_schemas_protobuf.CylinderPrimitive_pb2 import CylinderPrimitive
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
 from foxglove_schemas_protobuf.Point3_pb2 import Point3
 from foxglove_schemas_protobuf.Pose_pb2 import Pose
@@ -52,6 +60,7 @@ from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from formcli.log_encoders.primitives import color, timestamp, yaw
 from formcli.log_topics import WORLD_FRAME
 from formcli.records import RunInfo
+from formcli.safety import Obstacle
 
 BODY_SIZE = (0.2, 0.15, 0.1)
 """Body cube size (m): length along heading, width, height."""
@@ -80,6 +89,10 @@ _TRAIL_Z = 0.0
 _TRAIL_THICKNESS = 0.015
 _LINK_Z = 0.05
 _NAN_COLOR = (0.5, 0.5, 0.5, 1.0)
+_BODY_ALPHA = 0.25  # the body disc at the robot's radius, under the cube
+_BODY_DISC_HEIGHT = 0.02
+_OBSTACLE_COLOR = (0.55, 0.2, 0.2, 0.85)
+_OBSTACLE_HEIGHT = 0.3
 
 
 def link_color(error: float) -> tuple[float, float, float, float]:
@@ -149,16 +162,20 @@ class SceneEncoder:
         self._trails = SceneUpdate()
         self._static_scene = SceneUpdate()
         self._robots: dict[str, _RobotScene] = {}
+        self._stamps_extra: list[Any] = []  # timestamps of the moving obstacles on /scene
         for robot in info.robots:
-            self._robots[robot.name] = self._build_robot(robot.name, robot.leader)
+            self._robots[robot.name] = self._build_robot(robot.name, robot.leader, robot.radius)
         for r in self._robots.values():
             r.leader_scene = self._robots.get(r.leader) if r.leader is not None else None
         self._roots = [r.name for r in info.robots if r.leader is None]
+        self._moving: list[tuple[Obstacle, Any]] = []  # moving circles, their centres
+        for i, obstacle in enumerate(info.obstacles):
+            self._add_obstacle(i, obstacle)
         self.static = self._build_static(scenario)
 
     # -- construction (once per run) ------------------------------------------------------
 
-    def _build_robot(self, name: str, leader: str | None) -> _RobotScene:
+    def _build_robot(self, name: str, leader: str | None, radius: float) -> _RobotScene:
         r = _RobotScene(name, leader)
         rgba = _LEADER_COLOR if leader is None else _FOLLOWER_COLOR
         length, width, height = BODY_SIZE
@@ -170,6 +187,15 @@ class SceneEncoder:
                 pose=Pose(position=Vector3(x=0.0, y=0.0, z=height / 2), orientation=yaw(0.0)),
                 size=Vector3(x=length, y=width, z=height),
                 color=color(rgba),
+            )
+        )
+        body.cylinders.append(
+            CylinderPrimitive(  # the body the safety verdict judges: a disc of its radius
+                pose=Pose(position=Vector3(z=_BODY_DISC_HEIGHT / 2), orientation=yaw(0.0)),
+                size=Vector3(x=2 * radius, y=2 * radius, z=_BODY_DISC_HEIGHT),
+                bottom_scale=1.0,
+                top_scale=1.0,
+                color=color(rgba, _BODY_ALPHA),
             )
         )
         body.arrows.append(_arrow(height, _ARROW_COLOR))
@@ -243,6 +269,59 @@ class SceneEncoder:
         r.stamps.append(entity.timestamp)
         return entity
 
+    def _add_obstacle(self, index: int, obstacle: Obstacle) -> None:
+        """Obstacle ``index`` as entity ``obstacle/<index>``: on ``/scene/static``, or on
+        ``/scene`` for a moving circle (its centre updated every step)."""
+        moving = obstacle.kind == "moving_circle" and obstacle.velocity != (0.0, 0.0)
+        message = self._scene if moving else self._static_scene
+        entity = message.entities.add(
+            id=f"obstacle/{index}", frame_id=WORLD_FRAME, timestamp=timestamp(self._epoch)
+        )
+        rgba = color(_OBSTACLE_COLOR)
+        h = _OBSTACLE_HEIGHT
+
+        def disc(x: float, y: float, diameter: float) -> Any:
+            return entity.cylinders.add(
+                pose=Pose(position=Vector3(x=x, y=y, z=h / 2), orientation=yaw(0.0)),
+                size=Vector3(x=diameter, y=diameter, z=h),
+                bottom_scale=1.0,
+                top_scale=1.0,
+                color=rgba,
+            )
+
+        if obstacle.kind in ("circle", "moving_circle"):
+            cylinder = disc(*obstacle.center, 2 * obstacle.radius)
+            if moving:
+                self._moving.append((obstacle, cylinder.pose.position))
+                self._stamps_extra.append(entity.timestamp)
+        elif obstacle.kind == "wall":
+            (x0, y0), (x1, y1) = obstacle.points
+            length = math.hypot(x1 - x0, y1 - y0)
+            entity.cubes.add(
+                pose=Pose(
+                    position=Vector3(x=(x0 + x1) / 2, y=(y0 + y1) / 2, z=h / 2),
+                    orientation=yaw(math.atan2(y1 - y0, x1 - x0)),
+                ),
+                size=Vector3(x=length, y=obstacle.thickness, z=h),
+                color=rgba,
+            )
+            for x, y in obstacle.points:  # its rounded ends
+                disc(x, y, obstacle.thickness)
+        else:  # a convex polygon: its top face as a fan of triangles, and its outline
+            corners = [Point3(x=x, y=y, z=h) for x, y in obstacle.points]
+            triangles = entity.triangles.add(
+                pose=Pose(position=Vector3(), orientation=yaw(0.0)), color=rgba
+            )
+            for a, b in zip(corners[1:-1], corners[2:], strict=True):
+                triangles.points.extend([corners[0], a, b])
+            entity.lines.add(
+                type=LinePrimitive.LINE_LOOP,
+                pose=Pose(position=Vector3(), orientation=yaw(0.0)),
+                thickness=0.02,
+                points=[Point3(x=x, y=y, z=0.0) for x, y in obstacle.points] + corners,
+                color=rgba,
+            )
+
     def _build_static(self, scenario: Any) -> bytes:
         msg = self._static_scene  # holds the robots' bodies already
         for root in self._roots if scenario is not None else []:
@@ -275,7 +354,7 @@ class SceneEncoder:
         return self._robots[name]
 
     def encode(
-        self, poses: list[tuple], index: int, seconds: int, nanos: int
+        self, poses: list[tuple], index: int, seconds: int, nanos: int, time_s: float = 0.0
     ) -> tuple[bytes, bytes | None]:
         """Update the scene for one step and serialize it.
 
@@ -289,6 +368,8 @@ class SceneEncoder:
             Step index (trail points are stored every ``TRAIL_PERIOD``).
         seconds, nanos : int
             Log time of the step.
+        time_s : float
+            Scenario time of the step (s): where the moving obstacles are.
 
         Returns
         -------
@@ -323,6 +404,11 @@ class SceneEncoder:
                 b.x = lx
                 b.y = ly
                 rgba.r, rgba.g, rgba.b, rgba.a = link_color(error)
+        for stamp in self._stamps_extra:
+            stamp.seconds = seconds
+            stamp.nanos = nanos
+        for obstacle, position in self._moving:
+            position.x, position.y = (float(v) for v in obstacle.center_at(time_s))
         scene = self._scene.SerializeToString()
         return scene, (self._trails.SerializeToString() if stored else None)
 

@@ -915,9 +915,13 @@ class Scenario(_Model):
 
     def warnings(self) -> list[Issue]:
         """Doubtful settings that are not errors, as ``(location, message)``: a ``dt`` too
-        coarse for the default controller's tuning (``checks.horizon_warnings``)."""
+        coarse for the default controller's tuning (``checks.horizon_warnings``), and what
+        the robots cannot do safely (``safety_checks.safety_warnings``)."""
+        from .safety_checks import safety_warnings
+
         given = "horizon" in self.mpc.model_fields_set  # (``MPC.at_dt``)
-        return horizon_warnings(self.mpc.horizon if given else None, self.simulation.dt)
+        issues = horizon_warnings(self.mpc.horizon if given else None, self.simulation.dt)
+        return issues + safety_warnings(self)
 
     def file_data(self) -> dict[str, Any]:
         """The scenario as the data of a file (JSON types), with ``mpc.horizon`` null where
