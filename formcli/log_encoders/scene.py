@@ -314,13 +314,14 @@ class SceneEncoder:
             )
             for a, b in zip(corners[1:-1], corners[2:], strict=True):
                 triangles.points.extend([corners[0], a, b])
-            entity.lines.add(
-                type=LinePrimitive.LINE_LOOP,
-                pose=Pose(position=Vector3(), orientation=yaw(0.0)),
-                thickness=0.02,
-                points=[Point3(x=x, y=y, z=0.0) for x, y in obstacle.points] + corners,
-                color=rgba,
-            )
+            for z in (0.0, h):  # its outline on the ground and at the top
+                entity.lines.add(
+                    type=LinePrimitive.LINE_LOOP,
+                    pose=Pose(position=Vector3(), orientation=yaw(0.0)),
+                    thickness=0.02,
+                    points=[Point3(x=x, y=y, z=z) for x, y in obstacle.points],
+                    color=rgba,
+                )
 
     def _build_static(self, scenario: Any) -> bytes:
         msg = self._static_scene  # holds the robots' bodies already
