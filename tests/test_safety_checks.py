@@ -1,0 +1,96 @@
+"""Tests of formcli.scenario.safety_checks: the warnings before a run."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from cli_helpers import invoke
+from paths import ROOT
+
+from formcli.scenario import load_scenario
+
+DOUBTFUL = {
+    "name": "doubtful",
+    "robots": [
+        {"name": "leader", "initial_state": {"x": -3.0, "speed": 1.0}},
+        {"name": "f1", "initial_state": {"x": -4.0, "y": 0.5, "speed": 1.0}},
+        {"name": "f2", "initial_state": {"x": -4.0, "y": 0.6, "speed": 1.0}},
+        {"name": "f3", "initial_state": {"x": -6.0, "y": 1.0, "speed": 1.0}},
+    ],
+    "formation": {
+        "convention": "heading",
+        "followers": [
+            {"name": "f1", "leader": "leader", "distance": 1.0, "angle_deg": 150.0},
+            {"name": "f2", "leader": "leader", "distance": 1.0, "angle_deg": 155.0},
+            {"name": "f3", "leader": "f1", "distance": 2.0, "angle_deg": 180.0},
+        ],
+    },
+    "leader_reference": {"type": "waypoints", "points": [[0, 0], [10, 0], [10, 10]]},
+    "obstacles": [
+        {"type": "circle", "center": [-6.0, 0.45], "radius": 0.2},
+        {"type": "circle", "center": [10.0, 5.0], "radius": 0.5},
+    ],
+    "simulation": {"dt": 0.05, "duration": 20.0},
+}
+"""Every warning at once: f1's and f2's slots 0.09 m apart (bodies of 0.1 m), a formation
+2.9 m long behind a 90 deg corner without an arc, the leader 3 m from its path's start,
+obstacles.0 on f3's slot at t = 0 and obstacles.1 on the leader's path."""
+
+
+def _warnings(output: str) -> list[str]:
+    return [line for line in output.splitlines() if line.startswith("warning:")]
+
+
+def test_every_warning_at_once_with_its_location(write_scenario):
+    path = write_scenario(DOUBTFUL)
+    result = invoke("validate", path)
+    assert result.exit_code == 0, result.output
+    assert "OK:" in result.output
+    lines = _warnings(result.output)
+    assert len(lines) == 5, result.output
+    text = "\n".join(lines)
+    assert "formation.followers.1: the slots of 'f1' and 'f2' are 0.0872 m apart" in text
+    assert "leader_reference.turn_radius: the path of 'leader' turns 90 deg at points.1" in text
+    assert "robots.0.initial_state: root leader 'leader' starts 3 m from the start" in text
+    assert "obstacles.0: covers the start of 'f3''s path" in text
+    assert "obstacles.1: lies on the path of root leader 'leader'" in text
+    assert all(f"{path}:" in line for line in lines)  # each with its line and column
+    run = invoke("run", path, "--out", path.with_suffix(".mcap"), "--steps", "2")
+    assert run.exit_code == 0, run.output
+    assert _warnings(run.output) == lines  # run warns the same before it runs
+
+
+def test_a_formation_wider_than_its_arcs_is_warned(write_scenario):
+    data = json.loads(json.dumps(DOUBTFUL))
+    data["robots"] = [
+        {"name": "leader", "initial_state": {"speed": 1.0}},
+        {"name": "l", "initial_state": {"y": 2.0, "speed": 1.0}},
+        {"name": "r", "initial_state": {"y": -2.0, "speed": 1.0}},
+    ]
+    data["formation"]["followers"] = [
+        {"name": "l", "leader": "leader", "distance": 2.0, "angle_deg": 90.0},
+        {"name": "r", "leader": "leader", "distance": 2.0, "angle_deg": -90.0},
+    ]
+    data["leader_reference"] = {
+        "type": "waypoints",
+        "points": [[0, 0], [10, 0], [10, 10]],
+        "turn_radius": 1.5,
+    }
+    data["obstacles"] = []
+    result = invoke("validate", write_scenario(data))
+    assert result.exit_code == 0, result.output
+    lines = _warnings(result.output)
+    assert len(lines) == 1, result.output
+    assert "leader_reference.turn_radius: the formation of 'leader' is 4 m wide" in lines[0]
+    assert "raise turn_radius above 2 m" in lines[0]
+    data["leader_reference"]["turn_radius"] = 4.0  # 2 * 4 > 4 m wide, and longer than 2 m
+    assert _warnings(invoke("validate", write_scenario(data)).output) == []
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in (ROOT / "scenarios").glob("*.yaml")))
+def test_the_shipped_scenarios_have_no_safety_warning(name):
+    scenario, _ = load_scenario(ROOT / "scenarios" / name)
+    from formcli.scenario.safety_checks import safety_warnings
+
+    assert safety_warnings(scenario) == []
