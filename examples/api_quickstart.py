@@ -1,6 +1,6 @@
 """A short run of the paper's experiment through the Python API (docs/API.md).
 
-Prints each follower's final formation errors, the formation verdict and the solver
+Prints each follower's final formation errors, the formation and safety verdicts and the solver
 statistics. With ``--out DIR`` it also saves every robot's time series as ``DIR/paper.csv``
 and a figure of the followers' distance errors as ``DIR/distance_errors.png``; without it,
 nothing is written.
@@ -28,7 +28,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{run.scenario} / {run.solver}: {run.steps} steps of {run.dt} s, {run.status}")
     for name, (distance_m, angle_deg) in run.final_errors().items():
         print(f"  {name}: final errors {distance_m:+.2e} m and {angle_deg:+.2e} deg")
-    print(run.verdict.line())
+    for line in run.verdict_lines():  # the formation line, then the safety line
+        print(line)
     stats = run.solver_stats
     print(
         f"solver: median {stats.solve_time_ms_median:.3f} ms per QP, at most "

@@ -224,6 +224,7 @@ def test_the_quickstart_example_runs(tmp_path) -> None:
     assert result.returncode == 0, result.stderr
     assert "paper / sdn: 30 steps of 0.05 s, completed" in result.stdout
     assert "follower1: final errors" in result.stdout and "formation" in result.stdout
+    assert "no collision; closest pair " in result.stdout  # the safety line
     frame = pd.read_csv(out / "paper.csv")
     assert len(frame) == 3 * 30 and {"robot", "time", "distance_error"} <= set(frame.columns)
     assert (out / "distance_errors.png").stat().st_size > 0

@@ -26,6 +26,9 @@ Rules beyond the field types (each error names the field it is about):
   10,000,000 steps); an unset ``mpc.horizon`` is 3 s of steps of ``dt``
   (``checks.default_horizon``), at least 3 steps (``dt`` <= 1.2 s), and a ``dt`` that leaves
   it fewer than 6 steps is a warning (``Scenario.warnings``);
+- safety warnings (``safety_checks``): slots closer than their bodies, a formation too wide
+  or too long for its waypoint path's corners, a root leader far from its path, an obstacle
+  on a path (docs/SAFETY.md);
 - leader_reference: finite poses over the whole run, horizon included. A ``waypoints`` path
   shorter than ``duration * speed`` is allowed: the reference stops at the last point and
   holds it, at the last segment's heading;
