@@ -503,3 +503,72 @@ def test_example_layout_addresses_the_logs_topics_and_fields() -> None:
         ("solver", "residual"),
         ("solver", "solve_time_ms"),
     } <= plotted
+
+
+SAFETY_SCENE = {
+    "name": "safety-scene",
+    "robots": [
+        {"name": "leader", "initial_state": {"speed": 1.0}, "radius": 0.25},
+        {"name": "follower1", "initial_state": {"x": -1.0, "speed": 1.0}},
+        {
+            "name": "follower2",
+            "initial_state": {"x": -2.0, "speed": 1.5},
+            "speed_limits": [-0.2, 1.2],
+        },
+    ],
+    "formation": {
+        "convention": "heading",
+        "followers": [
+            {"name": "follower1", "leader": "leader", "distance": 1.0, "angle_deg": 180.0},
+            {"name": "follower2", "leader": "follower1", "distance": 1.0, "angle_deg": 180.0},
+        ],
+    },
+    "leader_reference": {"type": "line", "speed": 1.0},
+    "safety": {"avoid_obstacles": False},
+    "obstacles": [
+        {"type": "circle", "center": [3.0, 0.0], "radius": 0.3},
+        {"type": "polygon", "points": [[5, -3], [7, -3], [7, -2]]},
+        {"type": "wall", "points": [[0, 2], [6, 2]], "thickness": 0.2},
+        {"type": "moving_circle", "center": [2.0, -5.0], "radius": 0.3, "velocity": [0.0, 0.5]},
+    ],
+    "simulation": {"dt": 0.05, "duration": 6.0},
+}
+"""A column driven through a circle on its path (obstacle avoidance off), follower2 starting
+above its speed limit, one obstacle of every kind."""
+
+
+def test_bodies_obstacles_and_safety_events_in_the_log(write_scenario, tmp_path: Path) -> None:
+    from cli_helpers import invoke
+
+    out = tmp_path / "safety.mcap"
+    result = invoke("run", write_scenario(SAFETY_SCENE), "--out", out)
+    assert result.exit_code == 0, result.output
+    topics = by_topic(out)
+    (static,) = topics["/scene/static"]
+    entities = scene_entities(static.message)
+    for name, radius in (("leader", 0.25), ("follower1", 0.1)):
+        (disc,) = entities[f"robot/{name}"].cylinders
+        assert (disc.size.x, disc.size.y) == pytest.approx((2 * radius, 2 * radius))
+        assert disc.color.a < 1  # translucent: the cube shows through it
+    circle = entities["obstacle/0"].cylinders[0]
+    assert (circle.pose.position.x, circle.pose.position.y, circle.size.x) == (3.0, 0.0, 0.6)
+    assert len(entities["obstacle/1"].triangles[0].points) == 3  # one triangle
+    wall = entities["obstacle/2"]
+    assert wall.cubes[0].size.x == pytest.approx(6.0) and len(wall.cylinders) == 2
+    assert "obstacle/3" not in entities  # it moves: on /scene
+    for k in (0, 40):  # at center + velocity * t
+        moving = scene_entities(topics["/scene"][k].message)["obstacle/3"].cylinders[0]
+        assert moving.pose.position.x == 2.0
+        assert moving.pose.position.y == pytest.approx(-5.0 + 0.5 * k * DT)
+    events = [(e.message.level, e.message.name, e.message.message) for e in topics["/events"]]
+    collisions = [e for e in events if e[2].startswith("COLLISION")]
+    assert [name for _, name, _ in collisions] == ["leader", "follower1", "follower2"]
+    assert all(level == 4 and "obstacles[0] (circle)" in text for level, _, text in collisions)
+    apart = [e for e in events if "apart again" in e[2]]
+    assert len(apart) == 3 and all(level == 2 for level, _, _ in apart)
+    (over,) = [e for e in events if "beyond its limit" in e[2]]
+    assert over[:2] == (3, "follower2") and "speed 1.500 m/s" in over[2] and "step 0" in over[2]
+    from formcli.log_reader import read_log
+
+    safety = read_log(out).result.extra["safety"]  # the verdict in the result metadata
+    assert not safety["safe"] and safety["obstacle_contacts"] >= 3
