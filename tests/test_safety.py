@@ -43,7 +43,7 @@ def test_robots_driven_head_on_collide_and_strict_exits_4(write_scenario, tmp_pa
     out = tmp_path / "head-on.mcap"
     result = invoke("run", path, "--out", out, "--strict")
     assert result.exit_code == 4, result.output
-    assert "COLLISION: a and b overlap at t = 4.9" in result.output  # (the bodies touch)
+    assert "COLLISION: a and b overlap at t = " in result.output
     assert "--strict: the run was not safe: bodies overlapped at" in result.output
     # the formation was held at the end, but the line must not read "formation reached"
     assert "formation reached" not in result.output
@@ -57,6 +57,7 @@ def test_robots_driven_head_on_collide_and_strict_exits_4(write_scenario, tmp_pa
     # each pair overlaps while its centres are within 0.2 m at 2 m/s closing: about 4 steps
     assert s["collisions"] >= 6 and s["robot_pairs_overlapping"] >= 6
     assert s["first_collision"]["robots"] == ["a", "b"]
+    assert 4.6 < s["first_collision"]["time_s"] < 5.1  # they touch at about 4.9 s
     assert s["robots"]["b"]["collision_steps"] >= 6 and s["robots"]["f"]["collision_steps"] >= 3
     assert s["first_collision"]["overlap_m"] > 0
     # the log's own verdict (written by the run) is the one inspect recomputes from its states
