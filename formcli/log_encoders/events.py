@@ -148,64 +148,51 @@ class SafetyEventEncoder:
         pairs, inside = self._tracker.contacts(step.time, state[:, :2])
         now: dict[tuple[int, int, str], float] = {(i, j, "robot"): g for i, j, g in pairs}
         now.update({(i, o, "obstacle"): c for i, o, c in inside})
+        index = int(step.index)
         for key, gap in now.items():
             if key in self._touching:
                 since, deepest = self._touching[key]
                 self._touching[key] = (since, max(deepest, -gap))
                 continue
-            self._touching[key] = (int(step.index), -gap)
-            i, other, kind = key
-            what = self._names[other] if kind == "robot" else self._labels[other]
-            events.append(
-                Log(
-                    level=Log.ERROR,
-                    name=self._names[i],
-                    message=f"COLLISION: {self._names[i]} and {what} overlap by "
-                    f"{-gap:.3g} m at {where}",
-                )
-            )
+            self._touching[key] = (index, -gap)
+            name, what = self._contact(key)
+            text = f"COLLISION: {name} and {what} overlap by {-gap:.3g} m at {where}"
+            events.append(Log(level=Log.ERROR, name=name, message=text))
         for key in [k for k in self._touching if k not in now]:
             since, deepest = self._touching.pop(key)
-            i, other, kind = key
-            what = self._names[other] if kind == "robot" else self._labels[other]
-            events.append(
-                Log(
-                    level=Log.INFO,
-                    name=self._names[i],
-                    message=f"{self._names[i]} and {what} apart again at {where}, after "
-                    f"{counted(int(step.index) - since, 'step')} overlapping (at most by "
-                    f"{deepest:.3g} m)",
-                )
+            name, what = self._contact(key)
+            text = (
+                f"{name} and {what} apart again at {where}, after "
+                f"{counted(index - since, 'step')} overlapping (at most by {deepest:.3g} m)"
             )
+            events.append(Log(level=Log.INFO, name=name, message=text))
         fast, turn = self._tracker.over_limits(state[:, 3], state[:, 4])
         for kind, over, values, unit in (
             ("speed", fast, state[:, 3], "m/s"),
             ("turn rate", turn, state[:, 4], "rad/s"),
         ):
-            for i in range(n):
-                key = (i, kind)
+            ongoing = {i for i, k in self._over if k == kind}
+            for i in sorted(ongoing | {int(i) for i in np.flatnonzero(over)}):
                 name = self._names[i]
-                if over[i] and key not in self._over:
-                    self._over[key] = int(step.index)
-                    limit = self._limit_text(i, kind)
-                    events.append(
-                        Log(
-                            level=Log.WARNING,
-                            name=name,
-                            message=f"{name}: {kind} {values[i]:.3f} {unit} beyond its limit "
-                            f"{limit} at {where}",
-                        )
+                if over[i] and i not in ongoing:
+                    self._over[(i, kind)] = index
+                    text = (
+                        f"{name}: {kind} {values[i]:.3f} {unit} beyond its limit "
+                        f"{self._limit_text(i, kind)} at {where}"
                     )
-                elif not over[i] and key in self._over:
-                    since = self._over.pop(key)
-                    events.append(
-                        Log(
-                            level=Log.INFO,
-                            name=name,
-                            message=f"{name}: {kind} back within its limit at {where}, after "
-                            f"{counted(int(step.index) - since, 'step')} beyond it",
-                        )
+                    events.append(Log(level=Log.WARNING, name=name, message=text))
+                elif not over[i]:
+                    since = self._over.pop((i, kind))
+                    text = (
+                        f"{name}: {kind} back within its limit at {where}, after "
+                        f"{counted(index - since, 'step')} beyond it"
                     )
+                    events.append(Log(level=Log.INFO, name=name, message=text))
+
+    def _contact(self, key: tuple[int, int, str]) -> tuple[str, str]:
+        """The robot and what it touches (a robot, or ``obstacles[i] (kind)``) of a contact."""
+        i, other, kind = key
+        return self._names[i], self._names[other] if kind == "robot" else self._labels[other]
 
     def _limit_text(self, i: int, kind: str) -> str:
         body = self._tracker.bodies[i]
