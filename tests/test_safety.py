@@ -278,3 +278,34 @@ def test_the_cost_per_robot_stays_flat_for_large_fleets():
     tracker._tree_pairs = counting
     tracker.add(time_s, xy, speed, omega)
     assert measured and max(measured) < 5 * 2000  # against 2 million pairs
+
+
+def test_a_wedge_whose_wings_swap_without_avoidance_collides(write_scenario, tmp_path):
+    """The issue's first row: two followers start on each other's side of their leader.
+    Mirror images of each other, they meet on the leader's line (measured: 0.02 m apart,
+    against the 0.2 m their bodies need)."""
+    data = {
+        "name": "swap",
+        "robots": [
+            {"name": "leader", "initial_state": {"speed": 1.0}},
+            {"name": "l", "initial_state": {"x": -1.0, "y": -1.0, "speed": 1.0}},
+            {"name": "r", "initial_state": {"x": -1.0, "y": 1.0, "speed": 1.0}},
+        ],
+        "formation": {
+            "convention": "heading",
+            "followers": [
+                {"name": "l", "leader": "leader", "distance": 1.4142, "angle_deg": 135.0},
+                {"name": "r", "leader": "leader", "distance": 1.4142, "angle_deg": -135.0},
+            ],
+        },
+        "leader_reference": {"type": "line", "speed": 1.0},
+        "safety": {"avoid_robots": False},
+        "simulation": {"dt": 0.05, "duration": 15.0},
+    }
+    out = tmp_path / "swap.mcap"
+    result = invoke("run", write_scenario(data), "--out", out, "--strict")
+    assert result.exit_code == 4, result.output
+    assert "COLLISION: l and r overlap at t = " in result.output
+    assert "formation reached" not in result.output
+    s = json.loads(invoke("inspect", out, "--json").output)["safety"]
+    assert sorted(s["min_pair"]["robots"]) == ["l", "r"] and s["min_pair_distance_m"] < 0.1

@@ -170,7 +170,7 @@ def _corner_issues(scenario: Scenario) -> list[Issue]:
                 (
                     loc,
                     f"the path of '{root}' turns {turn:.0f} deg at points.{corner} with a "
-                    f"turn radius of {_num(radius)} m, shorter than its formation's "
+                    f"turn radius of {_num(radius)} m, shorter than its formation's length, "
                     f"{length:.3g} m: the robots behind the leader swing outward at that "
                     "corner and leave their slots for a while; a turn_radius of at least "
                     f"{length:.3g} m keeps them closer",
