@@ -1,17 +1,127 @@
-"""Plain records of one closed-loop run: what the loop produces and the log stores.
+"""Plain records of one closed-loop run: what the loop produces and the log stores, the
+tolerance its formation is judged by (:mod:`formcli.verdict` judges), and the angle helpers
+they are written with.
 
-Angles are radians, positions metres, speeds m/s and rad/s, torques N·m, times seconds.
+Angles are radians, positions metres, speeds m/s and rad/s, torques N·m, times seconds. The
+module imports nothing of formcli: every layer reads and writes these records.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from .angles import wrap
-from .safety import DEFAULT_RADIUS_M, Obstacle
-from .verdict import Tolerance
+
+def wrap(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap an angle (rad) to ``(-pi, pi]``."""
+    return np.pi - np.mod(np.pi - angle, 2 * np.pi)
+
+
+def unwrap_near(angle: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """Shift ``angle`` by whole turns so that each entry lies within pi of ``near``."""
+    return near + wrap(angle - near)
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """How close a follower must stay to its slot, and for how long.
+
+    Attributes
+    ----------
+    distance_m : float
+        Largest ``|distance - desired distance|`` to its leader (m).
+    angle_deg : float
+        Largest ``|angle - desired angle|`` (deg, wrapped to (-180, 180]).
+    hold_s : float
+        How long before the end of the run it must have settled (s).
+    """
+
+    distance_m: float = 0.01
+    angle_deg: float = 0.5
+    hold_s: float = 2.0
+
+
+DEFAULT_RADIUS_M = 0.1
+"""Body radius of a robot whose log does not give one (m): the default robot's wheels, of
+radius 0.05 m, 0.05 m from its centre, fit in it."""
+
+OBSTACLE_KINDS = ("circle", "polygon", "wall", "moving_circle")
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """One obstacle of the scene (a top-level ``obstacles:`` entry), as the log holds it; its
+    geometry is :func:`formcli.safety.signed_distance`.
+
+    Attributes
+    ----------
+    kind : str
+        ``"circle"``, ``"polygon"`` (convex), ``"wall"`` (a segment with a thickness) or
+        ``"moving_circle"``.
+    center : tuple of two floats
+        Circle centre (m); a moving circle's at t = 0.
+    radius : float
+        Circle radius (m).
+    points : tuple of (x, y)
+        Polygon corners, or a wall's two ends (m).
+    thickness : float
+        Wall thickness (m), centred on the segment.
+    velocity : tuple of two floats
+        A moving circle's velocity (m/s).
+    """
+
+    kind: str
+    center: tuple[float, float] = (0.0, 0.0)
+    radius: float = 0.0
+    points: tuple[tuple[float, float], ...] = ()
+    thickness: float = 0.0
+    velocity: tuple[float, float] = (0.0, 0.0)
+
+    def to_json(self) -> dict:
+        """The obstacle as the log's ``formcli.run`` metadata holds it (JSON-able)."""
+        data: dict[str, Any] = {"type": self.kind}
+        if self.kind in ("circle", "moving_circle"):
+            data["center"] = list(self.center)
+            data["radius"] = self.radius
+        if self.kind == "moving_circle":
+            data["velocity"] = list(self.velocity)
+        if self.kind in ("polygon", "wall"):
+            data["points"] = [list(p) for p in self.points]
+        if self.kind == "wall":
+            data["thickness"] = self.thickness
+        return data
+
+    @classmethod
+    def from_json(cls, data: dict) -> Obstacle:
+        """The obstacle :meth:`to_json` wrote (``ValueError`` for an unknown type)."""
+        kind = str(data["type"])
+        if kind not in OBSTACLE_KINDS:
+            raise ValueError(f"unknown obstacle type {kind!r}")
+        return cls(
+            kind=kind,
+            center=_pair(data.get("center", (0.0, 0.0))),
+            radius=float(data.get("radius", 0.0)),
+            points=tuple(_pair(p) for p in data.get("points", ())),
+            thickness=float(data.get("thickness", 0.0)),
+            velocity=_pair(data.get("velocity", (0.0, 0.0))),
+        )
+
+    def center_at(self, time_s: np.ndarray | float) -> np.ndarray:
+        """Centre (m) at ``time_s`` (s): shape ``time_s.shape + (2,)``; fixed but for a moving
+        circle."""
+        t = np.asarray(time_s, dtype=float)[..., None]
+        return np.asarray(self.center) + t * np.asarray(self.velocity)
+
+    def label(self, index: int) -> str:
+        """How messages name it: ``obstacles[2] (circle)``."""
+        return f"obstacles[{index}] ({self.kind.replace('_', ' ')})"
+
+
+def _pair(value: Any) -> tuple[float, float]:
+    x, y = value
+    return (float(x), float(y))
 
 
 @dataclass(frozen=True)

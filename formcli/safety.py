@@ -32,9 +32,7 @@ from typing import Any
 
 import numpy as np
 
-DEFAULT_RADIUS_M = 0.1
-"""Body radius of a robot whose log does not give one (m): the default robot's wheels, of
-radius 0.05 m, 0.05 m from its centre, fit in it."""
+from formcli.records import DEFAULT_RADIUS_M, Obstacle
 
 SPEED_TOLERANCE = 0.005
 """A forward speed more than this beyond a speed limit (m/s) is a violation."""
@@ -44,8 +42,6 @@ TURN_RATE_TOLERANCE = 0.005
 
 ALL_PAIRS_ROBOTS = 48
 """Up to this many robots every pair is measured (in blocks of steps); beyond, a k-d tree."""
-
-OBSTACLE_KINDS = ("circle", "polygon", "wall", "moving_circle")
 
 
 @dataclass(frozen=True)
@@ -69,100 +65,29 @@ class Body:
     turn_rate_limit: float | None = None
 
 
-@dataclass(frozen=True)
-class Obstacle:
-    """One obstacle of the scene (a top-level ``obstacles:`` entry).
+def signed_distance(obstacle: Obstacle, xy: np.ndarray, time_s: np.ndarray) -> np.ndarray:
+    """Signed distance (m) from points to an obstacle's shape, negative inside.
 
-    Attributes
+    Parameters
     ----------
-    kind : str
-        ``"circle"``, ``"polygon"`` (convex), ``"wall"`` (a segment with a thickness) or
-        ``"moving_circle"``.
-    center : tuple of two floats
-        Circle centre (m); a moving circle's at t = 0.
-    radius : float
-        Circle radius (m).
-    points : tuple of (x, y)
-        Polygon corners, or a wall's two ends (m).
-    thickness : float
-        Wall thickness (m), centred on the segment.
-    velocity : tuple of two floats
-        A moving circle's velocity (m/s).
+    obstacle : Obstacle
+    xy : np.ndarray
+        Shape (k, n, 2): n points at each of k steps (m).
+    time_s : np.ndarray
+        Shape (k,): the steps' times (s), for a moving circle.
+
+    Returns
+    -------
+    np.ndarray
+        Shape (k, n).
     """
-
-    kind: str
-    center: tuple[float, float] = (0.0, 0.0)
-    radius: float = 0.0
-    points: tuple[tuple[float, float], ...] = ()
-    thickness: float = 0.0
-    velocity: tuple[float, float] = (0.0, 0.0)
-
-    def to_json(self) -> dict:
-        """The obstacle as the log's ``formcli.run`` metadata holds it (JSON-able)."""
-        data: dict[str, Any] = {"type": self.kind}
-        if self.kind in ("circle", "moving_circle"):
-            data["center"] = list(self.center)
-            data["radius"] = self.radius
-        if self.kind == "moving_circle":
-            data["velocity"] = list(self.velocity)
-        if self.kind in ("polygon", "wall"):
-            data["points"] = [list(p) for p in self.points]
-        if self.kind == "wall":
-            data["thickness"] = self.thickness
-        return data
-
-    @classmethod
-    def from_json(cls, data: dict) -> Obstacle:
-        """The obstacle :meth:`to_json` wrote (``ValueError`` for an unknown type)."""
-        kind = str(data["type"])
-        if kind not in OBSTACLE_KINDS:
-            raise ValueError(f"unknown obstacle type {kind!r}")
-        return cls(
-            kind=kind,
-            center=_pair(data.get("center", (0.0, 0.0))),
-            radius=float(data.get("radius", 0.0)),
-            points=tuple(_pair(p) for p in data.get("points", ())),
-            thickness=float(data.get("thickness", 0.0)),
-            velocity=_pair(data.get("velocity", (0.0, 0.0))),
-        )
-
-    def center_at(self, time_s: np.ndarray | float) -> np.ndarray:
-        """Centre (m) at ``time_s`` (s): shape ``time_s.shape + (2,)``; fixed but for a moving
-        circle."""
-        t = np.asarray(time_s, dtype=float)[..., None]
-        return np.asarray(self.center) + t * np.asarray(self.velocity)
-
-    def signed_distance(self, xy: np.ndarray, time_s: np.ndarray) -> np.ndarray:
-        """Signed distance (m) from points to the shape, negative inside.
-
-        Parameters
-        ----------
-        xy : np.ndarray
-            Shape (k, n, 2): n points at each of k steps (m).
-        time_s : np.ndarray
-            Shape (k,): the steps' times (s), for a moving circle.
-
-        Returns
-        -------
-        np.ndarray
-            Shape (k, n).
-        """
-        if self.kind in ("circle", "moving_circle"):
-            center = self.center_at(time_s)[:, None, :]  # (k, 1, 2)
-            return np.hypot(*np.moveaxis(xy - center, -1, 0)) - self.radius
-        pts = np.asarray(self.points, dtype=float)
-        if self.kind == "wall":
-            return _segment_distance(xy, pts[0], pts[1]) - self.thickness / 2
-        return _convex_signed_distance(xy, pts)
-
-    def label(self, index: int) -> str:
-        """How messages name it: ``obstacles[2] (circle)``."""
-        return f"obstacles[{index}] ({self.kind.replace('_', ' ')})"
-
-
-def _pair(value: Any) -> tuple[float, float]:
-    x, y = value
-    return (float(x), float(y))
+    if obstacle.kind in ("circle", "moving_circle"):
+        center = np.asarray(obstacle.center_at(time_s))[:, None, :]  # (k, 1, 2)
+        return np.hypot(*np.moveaxis(xy - center, -1, 0)) - obstacle.radius
+    pts = np.asarray(obstacle.points, dtype=float)
+    if obstacle.kind == "wall":
+        return _segment_distance(xy, pts[0], pts[1]) - obstacle.thickness / 2
+    return _convex_signed_distance(xy, pts)
 
 
 def _segment_distance(xy: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -585,7 +510,7 @@ class SafetyTracker:
         if self.obstacles and len(self.bodies):
             t = np.array([time_s], dtype=float)
             for o, obstacle in enumerate(self.obstacles):
-                clear = obstacle.signed_distance(xy[None], t)[0] - self.radius
+                clear = signed_distance(obstacle, xy[None], t)[0] - self.radius
                 inside += [(int(r), o, float(clear[r])) for r in np.flatnonzero(clear < 0.0)]
         return pairs, inside
 
@@ -605,7 +530,7 @@ class SafetyTracker:
         self, time_s: np.ndarray, xy: np.ndarray, colliding: np.ndarray, step_collides: np.ndarray
     ) -> tuple[float, int, dict] | None:
         clear = (
-            np.stack([o.signed_distance(xy, time_s) for o in self.obstacles], axis=-1)
+            np.stack([signed_distance(o, xy, time_s) for o in self.obstacles], axis=-1)
             - self.radius[None, :, None]
         )  # (k, n, m)
         clear = np.where(np.isnan(clear), math.inf, clear)
@@ -741,7 +666,7 @@ def verdict_lines(formation: dict | None, safety: dict | None, end_s: float) -> 
     ``safety`` (either None when the summary has none): the formation line, which reads
     ``formation reached`` only for a safe run that never broke its formation after it first
     settled (``FormationVerdict.line``), then the safety line (:meth:`SafetyVerdict.line`)."""
-    from .verdict import FormationVerdict
+    from formcli.verdict import FormationVerdict
 
     judged = None if safety is None else SafetyVerdict.from_json(safety)
     lines = []

@@ -10,9 +10,9 @@ from cli_helpers import invoke
 
 import formcli
 from formcli import safety
-from formcli.log_reader import read_log, summarize, summarize_file
+from formcli.log.reader import read_log, summarize, summarize_file
 from formcli.obstacles import CircleObstacle, MovingCircle, Polygon, Wall
-from formcli.safety import Body, Obstacle, SafetyTracker, SafetyVerdict
+from formcli.safety import Body, Obstacle, SafetyTracker, SafetyVerdict, signed_distance
 
 HEAD_ON = {
     "name": "head-on",
@@ -223,7 +223,7 @@ def test_obstacle_distances_agree_with_the_scenario_models():
         want, _ = model.distance_and_normal(points, times)
         got = np.array(
             [
-                obstacle.signed_distance(p[None, None, :], np.array([t]))[0, 0]
+                signed_distance(obstacle, p[None, None, :], np.array([t]))[0, 0]
                 for p, t in zip(points, times, strict=True)
             ]
         )

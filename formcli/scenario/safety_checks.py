@@ -8,8 +8,8 @@ located at the field to change (docs/SAFETY.md):
   or reverse on the arcs), or longer than the ``turn_radius`` at a corner of at least
   ``SHARP_CORNER_DEG``: the robots behind the leader swing outward there;
 - a root leader that starts more than ``FAR_START_M`` from the start of its path;
-- an obstacle at the start of a robot's path (its reference or slot at t = 0), or on a root
-  leader's path over the run.
+- an obstacle at the start of a robot's path (its reference or slot at t = 0). An obstacle
+  further along a path is what the avoidance is for (docs/SAFETY.md), not a warning.
 
 (A root leader's reference faster than its robot's speed limit is an error, not a warning:
 ``checks.root_reference_issues``.)
@@ -20,19 +20,16 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any
 
-from .checks import Issue, Loc, _num
+from formcli.scenario.checks import Issue, Loc, _num
 
 if TYPE_CHECKING:
-    from .models import Scenario
+    from formcli.scenario.models import Scenario
 
 FAR_START_M = 1.0
 """A root leader starting farther than this from its path's start (m) is warned about."""
 
 SHARP_CORNER_DEG = 30.0
 """A waypoint corner turning at least this much (deg) swings a formation's robots outward."""
-
-PATH_SAMPLES = 2000
-"""Most points of a root leader's path checked against the obstacles."""
 
 
 def safety_warnings(scenario: Scenario) -> list[Issue]:
@@ -67,7 +64,7 @@ def _groups(scenario: Scenario) -> dict[str, str]:
 def _nominal_slots(scenario: Scenario) -> dict[str, tuple[float, float]]:
     """Every robot's place in its formation with its root at the origin heading along x:
     (forward, left) offsets (m)."""
-    from ..formation import offset_angle
+    from formcli.model.formation import offset_angle
 
     convention = offset_angle(scenario.formation.convention)
     place: dict[str, tuple[float, float]] = {root: (0.0, 0.0) for root in scenario.roots}
@@ -92,7 +89,7 @@ def _start_slots(scenario: Scenario) -> dict[str, tuple[float, float]]:
     its leader's initial pose (m)."""
     import numpy as np
 
-    from ..formation import desired_poses
+    from formcli.model.formation import desired_poses
 
     starts: dict[str, tuple[float, float]] = {}
     for root in scenario.roots:
@@ -139,7 +136,7 @@ def _slot_issues(scenario: Scenario, starts: dict[str, tuple[float, float]]) -> 
 
 def _corner_issues(scenario: Scenario) -> list[Issue]:
     """A formation too wide for a waypoint path's arcs, or too long for its sharp corners."""
-    from ..trajectory import Waypoints
+    from formcli.scenario.trajectory import Waypoints
 
     place = _nominal_slots(scenario)
     root_of = _groups(scenario)
@@ -217,13 +214,12 @@ def _start_issues(scenario: Scenario) -> list[Issue]:
 
 
 def _obstacle_issues(scenario: Scenario, starts: dict[str, tuple[float, float]]) -> list[Issue]:
-    """An obstacle on a robot's path start, or on a root leader's path over the run."""
+    """An obstacle on a robot's path start."""
     import numpy as np
 
     if not scenario.obstacles:
         return []
     issues: list[Issue] = []
-    sim = scenario.simulation
     for j, obstacle in enumerate(scenario.obstacles):
         loc = ("obstacles", j)
         for robot in scenario.robots:
@@ -237,21 +233,6 @@ def _obstacle_issues(scenario: Scenario, starts: dict[str, tuple[float, float]])
                         f"{'reference' if robot.name in scenario.roots else 'slot'} at t = 0): "
                         "its body cannot be there, so it starts off its path; move the "
                         "obstacle or the path",
-                    )
-                )
-        for root in scenario.roots:
-            times = np.linspace(0.0, sim.duration, min(sim.steps + 1, PATH_SAMPLES))
-            poses = scenario.reference_of(root).poses(times)
-            d, _ = obstacle.distance_and_normal(poses[:, :2], times)
-            hit = np.flatnonzero(d < scenario.robot(root).radius)
-            if hit.size and hit[0] > 0:  # (a path start inside is said above)
-                t = float(times[hit[0]])
-                issues.append(
-                    (
-                        loc,
-                        f"lies on the path of root leader '{root}' (its reference reaches it "
-                        f"at t = {t:.3g} s): the leader must leave its path to pass it, and its "
-                        "formation with it; route the path around it",
                     )
                 )
     return issues

@@ -1,0 +1,512 @@
+"""The robot model and the compiled kernels of the closed loop (numba).
+
+The forward-Euler plant is written once, here: ``rates`` (the continuous dynamics of
+``robot``'s docstring), its Jacobian ``rate_jacobian`` next to it, and ``euler_step``. Every
+user calls these compiled functions: ``robot.step`` and ``robot.step_jacobians`` (Python), the
+MPC prediction ``rollout`` (through ``step_qps``, which builds every robot's QP of a control
+step, ``mpc.predict_many``) and the plant of every robot ``plant_steps`` (``closed_loop``). A
+change of the model is an edit of ``rates`` and ``rate_jacobian``. They live in this file, not
+in ``robot.py``, because numba's cache notices changes of the file a kernel is written in but
+not of functions it imports from other files.
+
+``rollout`` builds the nominal trajectory of the plant and the sensitivity ``Phi`` of its
+predicted poses to the increments (``mpc.predict``); written with numpy per sample this was
+90 % of a closed-loop step. ``tests/model/test_mpc.py`` holds it to finite differences of the
+nonlinear model, ``tests/model/test_robot.py`` the Jacobian to finite differences of the step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formcli.compiled import aot
+
+if aot.load() is not None:  # the kernels compiled at install: see the end of the file
+    njit = aot.plain
+else:
+    try:
+        from numba import njit
+    except ImportError:  # pragma: no cover - numba is a dependency; pure Python is correct too
+        njit = aot.plain
+
+
+#: Options of a kernel called only from other kernels: no wrappers for calls from Python
+#: (they cost a first run about 0.04 s per function).
+INNER = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
+
+
+@njit(cache=True, inline="always")
+def rates(
+    mass: float,
+    wheel_radius: float,
+    half_axle: float,
+    inertia: float,
+    psi: float,
+    u: float,
+    omega: float,
+    tau_r: float,
+    tau_l: float,
+) -> tuple[float, float, float, float, float]:  # pragma: no cover - compiled
+    """The continuous dynamics ``s' = (x', y', psi', u', omega')`` (m/s, m/s, rad/s, m/s²,
+    rad/s²) of a robot of constants (kg, m, m, kg·m²) at heading ``psi``, speed ``u`` and turn
+    rate ``omega`` under wheel torques ``tau_r``, ``tau_l`` (N·m)."""
+    return (
+        u * np.cos(psi),
+        u * np.sin(psi),
+        omega,
+        (tau_r + tau_l) / (mass * wheel_radius),
+        half_axle * (tau_r - tau_l) / (wheel_radius * inertia),
+    )
+
+
+@njit(cache=True, inline="always")
+def rate_jacobian(
+    mass: float, wheel_radius: float, half_axle: float, inertia: float, psi: float, u: float
+) -> tuple[float, float, float, float, float, float]:  # pragma: no cover - compiled
+    """The non-constant entries of ``d s'/d s`` and ``d s'/d tau`` of ``rates``.
+
+    Returns ``(dx'/dpsi, dx'/du, dy'/dpsi, dy'/du, du'/dtau_r, domega'/dtau_r)``; besides
+    these ``dpsi'/domega = 1``, ``du'/dtau_l = du'/dtau_r`` and
+    ``domega'/dtau_l = -domega'/dtau_r``, every other entry is zero.
+    """
+    cos_psi, sin_psi = np.cos(psi), np.sin(psi)
+    return (
+        -u * sin_psi,
+        cos_psi,
+        u * cos_psi,
+        sin_psi,
+        1.0 / (mass * wheel_radius),
+        half_axle / (wheel_radius * inertia),
+    )
+
+
+@njit(cache=True, inline="always")
+def euler_step(
+    mass: float,
+    wheel_radius: float,
+    half_axle: float,
+    inertia: float,
+    dt: float,
+    x: float,
+    y: float,
+    psi: float,
+    u: float,
+    omega: float,
+    tau_r: float,
+    tau_l: float,
+) -> tuple[float, float, float, float, float]:  # pragma: no cover - compiled
+    """The plant's forward-Euler step ``s + dt s'`` over ``dt`` (s): the next state."""
+    dx, dy, dpsi, du, domega = rates(
+        mass, wheel_radius, half_axle, inertia, psi, u, omega, tau_r, tau_l
+    )
+    return x + dt * dx, y + dt * dy, psi + dt * dpsi, u + dt * du, omega + dt * domega
+
+
+@njit(cache=True, **INNER)
+def rollout(
+    mass: float,
+    wheel_radius: float,
+    half_axle: float,
+    inertia: float,
+    dt: float,
+    state: np.ndarray,
+    nominal_inputs: np.ndarray,
+    horizon: int,
+    starts: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Nominal states and their sensitivities over the horizon, with move blocking.
+
+    Move i (increment ``v_i``) takes effect at step ``starts[i]`` and stays applied: the
+    input of step t is that of the last move started at or before t (held after the last).
+    ``starts = 0, 1, ..., Nu-1`` is the paper's unblocked prediction.
+
+    Parameters
+    ----------
+    mass, wheel_radius, half_axle, inertia : float
+        Robot constants (kg, m, m, kg·m²).
+    dt : float
+        Sample time (s).
+    state : ndarray, shape (5,)
+        State at step k.
+    nominal_inputs : ndarray, shape (Nu, 2)
+        Nominal torques of moves 0..Nu-1 (held after).
+    horizon : int
+        N.
+    starts : ndarray of int, shape (Nu,)
+        Step of each move, ``0 = s_0 < s_1 < ... < N``.
+
+    Returns
+    -------
+    Phi : ndarray, shape (3N, 2Nu)
+        d y(k+j) / d v for the increments v (block (j, i)).
+    y0 : ndarray, shape (3N,)
+        Nominal poses at k+1..k+N.
+    Phi_rates : ndarray, shape (2N, 2Nu)
+        d [u, omega](k+j) / d v.
+    rates0 : ndarray, shape (2N,)
+        Nominal speeds and turn rates at k+1..k+N.
+    """
+    control_horizon = nominal_inputs.shape[0]
+    m = 2 * control_horizon
+    sens = np.empty((5, m))  # d s(k+t) / d v, propagated by A = I + dt d s'/d s, B = dt d s'/d tau
+    for row in range(5):  # (loops, not np.zeros: one allocation routine less to compile)
+        for col in range(m):
+            sens[row, col] = 0.0
+    Phi = np.empty((3 * horizon, m))
+    y0 = np.empty(3 * horizon)
+    Phi_rates = np.empty((2 * horizon, m))
+    rates0 = np.empty(2 * horizon)
+    applied = 0
+    x, y, psi, u, omega = state[0], state[1], state[2], state[3], state[4]
+    for t in range(horizon):
+        dxdpsi, dxdu, dydpsi, dydu, gain_speed, gain_turn = rate_jacobian(
+            mass, wheel_radius, half_axle, inertia, psi, u
+        )
+        b_speed, b_turn = dt * gain_speed, dt * gain_turn
+        while applied + 1 < control_horizon and starts[applied + 1] <= t:
+            applied += 1
+        for col in range(m):
+            s0, s1, s2, s3, s4 = (
+                sens[0, col],
+                sens[1, col],
+                sens[2, col],
+                sens[3, col],
+                sens[4, col],
+            )
+            sens[0, col] = s0 + dt * (dxdpsi * s2 + dxdu * s3)
+            sens[1, col] = s1 + dt * (dydpsi * s2 + dydu * s3)
+            sens[2, col] = s2 + dt * s4
+        for block in range(applied + 1):
+            sens[3, 2 * block] += b_speed
+            sens[3, 2 * block + 1] += b_speed
+            sens[4, 2 * block] += b_turn
+            sens[4, 2 * block + 1] -= b_turn
+        x, y, psi, u, omega = euler_step(
+            mass,
+            wheel_radius,
+            half_axle,
+            inertia,
+            dt,
+            x,
+            y,
+            psi,
+            u,
+            omega,
+            nominal_inputs[applied, 0],
+            nominal_inputs[applied, 1],
+        )
+        for row in range(3):
+            for col in range(m):
+                Phi[3 * t + row, col] = sens[row, col]
+        y0[3 * t] = x
+        y0[3 * t + 1] = y
+        y0[3 * t + 2] = psi
+        for col in range(m):
+            Phi_rates[2 * t, col] = sens[3, col]
+            Phi_rates[2 * t + 1, col] = sens[4, col]
+        rates0[2 * t] = u
+        rates0[2 * t + 1] = omega
+    return Phi, y0, Phi_rates, rates0
+
+
+@njit(cache=True, inline="always")
+def _add_row(
+    W: np.ndarray, c: np.ndarray, row: np.ndarray, error: float, weight: float
+) -> None:  # pragma: no cover - compiled
+    """Add ``weight (error - row v)^2`` to the cost: ``W``'s upper triangle and ``c``."""
+    n = row.shape[0]
+    for i in range(n):
+        a = weight * row[i]
+        c[i] -= 2.0 * a * error
+        for j in range(i, n):
+            W[i, j] += 2.0 * a * row[j]
+
+
+@njit(cache=True, inline="always")
+def _add_increments(
+    W: np.ndarray, c: np.ndarray, r_diag: np.ndarray, du0: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """Add the increment penalty ``(du0 + v)' R (du0 + v)`` and mirror ``W``'s upper
+    triangle into its lower one."""
+    n = r_diag.shape[0]
+    for i in range(n):
+        W[i, i] += 2.0 * r_diag[i]
+        c[i] += 2.0 * r_diag[i] * du0[i]
+        for j in range(i):
+            W[i, j] = W[j, i]
+
+
+@njit(cache=True, **INNER)
+def shaped_cost(
+    Phi: np.ndarray,
+    y0: np.ndarray,
+    Phi_rates: np.ndarray,
+    rates0: np.ndarray,
+    reference: np.ndarray,
+    q: np.ndarray,
+    r_diag: np.ndarray,
+    du0: np.ndarray,
+    slot: bool,
+    speed_w: np.ndarray,
+    terminal_w: np.ndarray,
+    dt: float,
+    omega_clip: float,
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """``W``, ``c`` of the MPC's cost over the horizon: ``W = 2 (Phi' Q Phi + R)`` and ``c = -2
+    Phi' Q (r - y0) + 2 R du0`` of cost (9), with the terms of the formation cost
+    (``MPCSettings``: ``error_frame``, ``speed_weights``, ``terminal_weights``).
+
+    Cost (9) is the case ``slot=False`` with zero speed and terminal weights (a zero weight's
+    row is skipped: nothing of it enters ``W`` or ``c``). One cost function for both, not two:
+    numba compiles both branches of a runtime choice, and each function it compiles costs a
+    first run a fraction of a second to a second.
+
+    Per step j = 1..N: the pose errors ``r_j - y_j`` (the reference's heading first shifted
+    by whole turns to lie within pi of the predicted one, so that a wrapped reference does
+    not ask for a full turn), in the world frame or
+    (``slot``) rotated into the frame of ``r_j`` (along-track, cross-track), weighted by
+    ``q`` (3,); the speed and turn-rate errors against the reference's own, the finite
+    differences ``((r_j - r_{j-1}) . heading(r_{j-1})) / dt`` and ``wrap(psi_j - psi_{j-1}) /
+    dt`` (clipped to ``omega_clip`` rad/s: a sharp corner is not a turn rate to track),
+    weighted by ``speed_w`` (2,); at j = N the five errors gain ``terminal_w`` (5,).
+
+    Parameters
+    ----------
+    Phi, y0 : ndarray, shapes (3N, n), (3N,)
+        Pose sensitivities and nominal poses (``rollout``).
+    Phi_rates, rates0 : ndarray, shapes (2N, n), (2N,)
+        Speed and turn-rate sensitivities and nominal values.
+    reference : ndarray, shape (N + 1, 3)
+        Row 0 the pose to be at now, rows 1..N the poses to track.
+    """
+    rows, n = Phi.shape
+    N = rows // 3
+    W = np.empty((n, n))
+    c = np.empty(n)
+    for i in range(n):  # (loops, not np.zeros: one allocation routine less to compile)
+        c[i] = 0.0
+        for j in range(n):
+            W[i, j] = 0.0
+    along = np.empty(n)
+    across = np.empty(n)
+    for t in range(N):
+        ex = reference[t + 1, 0] - y0[3 * t]
+        ey = reference[t + 1, 1] - y0[3 * t + 1]
+        d = reference[t + 1, 2] - y0[3 * t + 2]
+        e_psi = np.pi - np.mod(np.pi - d, 2 * np.pi)
+        if slot:
+            ch, sh = np.cos(reference[t + 1, 2]), np.sin(reference[t + 1, 2])
+            ea, ec = ch * ex + sh * ey, -sh * ex + ch * ey
+            for i in range(n):
+                along[i] = ch * Phi[3 * t, i] + sh * Phi[3 * t + 1, i]
+                across[i] = -sh * Phi[3 * t, i] + ch * Phi[3 * t + 1, i]
+        else:
+            ea, ec = ex, ey
+            for i in range(n):
+                along[i] = Phi[3 * t, i]
+                across[i] = Phi[3 * t + 1, i]
+        before = reference[t, 2]
+        speed = (
+            (reference[t + 1, 0] - reference[t, 0]) * np.cos(before)
+            + (reference[t + 1, 1] - reference[t, 1]) * np.sin(before)
+        ) / dt
+        turn = reference[t + 1, 2] - before
+        rate = min(max((np.pi - np.mod(np.pi - turn, 2 * np.pi)) / dt, -omega_clip), omega_clip)
+        last = t == N - 1
+        for k in range(5):
+            weight = (q[k] if k < 3 else speed_w[k - 3]) + (terminal_w[k] if last else 0.0)
+            if weight == 0.0:
+                continue
+            if k == 0:
+                _add_row(W, c, along, ea, weight)
+            elif k == 1:
+                _add_row(W, c, across, ec, weight)
+            elif k == 2:
+                _add_row(W, c, Phi[3 * t + 2], e_psi, weight)
+            elif k == 3:
+                _add_row(W, c, Phi_rates[2 * t], speed - rates0[2 * t], weight)
+            else:
+                _add_row(W, c, Phi_rates[2 * t + 1], rate - rates0[2 * t + 1], weight)
+    _add_increments(W, c, r_diag, du0)
+    return W, c
+
+
+@njit(cache=True)
+def step_qps(
+    consts: np.ndarray,
+    dt: float,
+    states: np.ndarray,
+    u_prev: np.ndarray,
+    du0: np.ndarray,
+    references: np.ndarray,
+    r_diag: np.ndarray,
+    bounds: np.ndarray,
+    tau_rows: bool,
+    dtau_rows: bool,
+    starts: np.ndarray,
+    slot: bool,
+    q: np.ndarray,
+    speed_w: np.ndarray,
+    terminal_w: np.ndarray,
+    omega_clip: float,
+) -> tuple:  # pragma: no cover - compiled
+    """Every robot's QP of one step but its output rows: ``rollout``, ``shaped_cost``, then
+    the torque and increment bounds in that row order, robot by robot (``mpc.predict_many``
+    adds the output rows, which ``y0`` and ``Phi`` give).
+
+    Parameters
+    ----------
+    consts : ndarray, shape (R, 4)
+        Mass, wheel radius, half axle and inertia of each robot.
+    dt : float
+        Sample time (s).
+    states : ndarray, shape (R, 5)
+    u_prev : ndarray, shape (R, 2)
+        Torques applied during the previous step.
+    du0 : ndarray, shape (R, 2Nu)
+        Nominal increments.
+    references : ndarray, shape (R, N + 1, 3)
+        Row 0 is the pose to be at now (for the speed terms), rows 1..N the poses to track.
+    r_diag : ndarray, shape (2Nu,)
+        Tiled increment weights (``MPCSettings.derived``).
+    bounds : ndarray, shape (4, 2Nu)
+        Tiled torque lower/upper and increment lower/upper limits.
+    tau_rows, dtau_rows : bool
+        Whether the torque and increment row groups are present.
+    starts : ndarray of int, shape (Nu,)
+        Steps of the moves (``rollout``).
+    slot, q, speed_w, terminal_w, omega_clip
+        The cost's frame and weights (``shaped_cost``).
+
+    Returns
+    -------
+    W, c, lower, upper, y0, Phi, rates0, Phi_rates : ndarray
+        Shapes (R, 2Nu, 2Nu), (R, 2Nu), (R, p), (R, p), (R, 3N), (R, 3N, 2Nu), (R, 2N),
+        (R, 2N, 2Nu): ``rates0`` and ``Phi_rates`` the nominal speeds and turn rates and their
+        sensitivities (``rollout``), for the speed and turn-rate limits.
+    finite : ndarray of bool, shape (R,)
+        True for a robot whose state, references, ``W`` and ``c`` are finite, whose bounds
+        are not NaN and whose every lower bound is at most its upper bound (``QP``'s checks).
+    """
+    count, nv = du0.shape
+    control_horizon = nv // 2
+    horizon = references.shape[1] - 1
+    p = (nv if tau_rows else 0) + (nv if dtau_rows else 0)
+    W = np.empty((count, nv, nv))
+    c = np.empty((count, nv))
+    lower = np.empty((count, p))
+    upper = np.empty((count, p))
+    y0s = np.empty((count, 3 * horizon))
+    Phis = np.empty((count, 3 * horizon, nv))
+    rates0s = np.empty((count, 2 * horizon))
+    Phi_ratess = np.empty((count, 2 * horizon, nv))
+    finite = np.empty(count, dtype=np.bool_)
+    nominal = np.empty((control_horizon, 2))
+    for b in range(count):
+        # u_prev + cumsum(du0): the nominal inputs, also the nominal of the torque rows
+        acc_r, acc_l = du0[b, 0], du0[b, 1]
+        for i in range(control_horizon):
+            if i:
+                acc_r += du0[b, 2 * i]
+                acc_l += du0[b, 2 * i + 1]
+            nominal[i, 0] = u_prev[b, 0] + acc_r
+            nominal[i, 1] = u_prev[b, 1] + acc_l
+        Phi, y0, Phi_rates, rates0 = rollout(
+            consts[b, 0],
+            consts[b, 1],
+            consts[b, 2],
+            consts[b, 3],
+            dt,
+            states[b],
+            nominal,
+            horizon,
+            starts,
+        )
+        Wb, cb = shaped_cost(
+            Phi,
+            y0,
+            Phi_rates,
+            rates0,
+            references[b],
+            q,
+            r_diag,
+            du0[b],
+            slot,
+            speed_w,
+            terminal_w,
+            dt,
+            omega_clip,
+        )
+        # element by element: a whole-array assignment (W[b] = Wb) compiles numba's
+        # shape-mismatch error message, string formatting included (4 s of a first run);
+        # ok: QP's checks (finite state, references, W and c; the bounds below), in loops
+        # too (iterating .flat compiles an iterator per array type)
+        ok = True
+        for i in range(nv):
+            c[b, i] = cb[i]
+            if not np.isfinite(cb[i]):
+                ok = False
+            for j in range(nv):
+                W[b, i, j] = Wb[i, j]
+                if not np.isfinite(Wb[i, j]):
+                    ok = False
+        for i in range(states.shape[1]):
+            if not np.isfinite(states[b, i]):
+                ok = False
+        for j in range(horizon + 1):
+            for i in range(3):
+                if not np.isfinite(references[b, j, i]):
+                    ok = False
+        for i in range(3 * horizon):
+            y0s[b, i] = y0[i]
+            for j in range(nv):
+                Phis[b, i, j] = Phi[i, j]
+        for i in range(2 * horizon):
+            rates0s[b, i] = rates0[i]
+            for j in range(nv):
+                Phi_ratess[b, i, j] = Phi_rates[i, j]
+        row = 0
+        if tau_rows:
+            for i in range(nv):
+                lower[b, i] = bounds[0, i] - nominal[i // 2, i % 2]
+                upper[b, i] = bounds[1, i] - nominal[i // 2, i % 2]
+            row = nv
+        if dtau_rows:
+            for i in range(nv):
+                lower[b, row + i] = bounds[2, i] - du0[b, i]
+                upper[b, row + i] = bounds[3, i] - du0[b, i]
+        for i in range(p):
+            if not lower[b, i] <= upper[b, i]:  # NaN, or crossed bounds
+                ok = False
+        finite[b] = ok
+    return W, c, lower, upper, y0s, Phis, rates0s, Phi_ratess, finite
+
+
+@njit(cache=True)
+def plant_steps(
+    consts: np.ndarray, states: np.ndarray, torques: np.ndarray, dt: float
+) -> np.ndarray:  # pragma: no cover - compiled
+    """``euler_step`` of every robot: constants (R, 4), states (R, 5), torques (R, 2) -> (R, 5)."""
+    out = np.empty(states.shape)  # (the allocation step_qps compiles; not np.empty_like)
+    for b in range(states.shape[0]):
+        step = euler_step(
+            consts[b, 0],
+            consts[b, 1],
+            consts[b, 2],
+            consts[b, 3],
+            dt,
+            states[b, 0],
+            states[b, 1],
+            states[b, 2],
+            states[b, 3],
+            states[b, 4],
+            torques[b, 0],
+            torques[b, 1],
+        )
+        for i in range(5):
+            out[b, i] = step[i]
+    return out
+
+
+if aot.load() is not None:
+    aot.bind(globals(), __name__)

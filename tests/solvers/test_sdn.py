@@ -1,0 +1,403 @@
+"""The SDN solver against OSQP at 1e-10 on the generated QPs, its residual and its statuses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from formcli.solvers import QP, dual_residual, get_solver, primal_residual
+from qp_cases import generated_set, hard_set, random_qp
+
+CASES = generated_set()
+CHEAP = [(name, qp) for name, qp in CASES if name.startswith(("cond1e+00-n4", "cond1e+02-n4"))]
+
+
+@pytest.fixture(scope="module")
+def reference():
+    osqp = get_solver("osqp", eps_abs=1e-10, eps_rel=1e-10)
+    return {name: osqp.solve(qp) for name, qp in CASES}
+
+
+def _residual(qp: QP, x: np.ndarray, z: np.ndarray) -> float:
+    Ev = qp.E @ x
+    return float(np.max(np.abs(Ev - np.clip(Ev - z, qp.l, qp.h)), initial=0.0))
+
+
+def _same_residual(qp, r):
+    # independent recomputation; only the summation order of E @ x differs
+    scale = max(1.0, float(np.max(np.abs(qp.E @ r.x), initial=0.0)))
+    assert abs(r.residual - _residual(qp, r.x, r.z)) <= 1e-13 * scale
+
+
+def _close(x, x_ref, rel=1e-5) -> bool:
+    return float(np.max(np.abs(x - x_ref))) <= rel * max(1.0, float(np.max(np.abs(x_ref))))
+
+
+def _check(qp, r, ref):
+    assert r.converged and r.status == "solved"
+    assert _close(r.x, ref.x), np.max(np.abs(r.x - ref.x))
+    _same_residual(qp, r)
+    assert r.residual <= r.info["tolerance"]
+    assert set(r.info) >= {"method", "tolerance", "primal_residual", "dual_residual"}
+    assert r.info["dual_residual"] <= 1e-6 * max(1.0, float(np.max(np.abs(qp.c))))
+
+
+@pytest.mark.parametrize("name, qp", CASES, ids=[n for n, _ in CASES])
+def test_implicit_matches_osqp(name, qp, reference):
+    ref = reference[name]
+    r = get_solver("sdn").solve(qp)
+    _check(qp, r, ref)
+    # multipliers: unique here (active rows are independent), SDN z == -OSQP y
+    assert _close(r.z, ref.z, rel=1e-4)
+
+
+@pytest.mark.parametrize("name, qp", CHEAP, ids=[n for n, _ in CHEAP])
+def test_euler_matches_osqp_on_cheap_cases(name, qp, reference):
+    r = get_solver("sdn", method="euler", max_iter=400_000).solve(qp)
+    _check(qp, r, reference[name])
+
+
+def test_euler_with_few_steps_is_not_solved():
+    _, qp = CASES[-1]  # cond 1e6
+    r = get_solver("sdn", method="euler", max_iter=50).solve(qp)
+    assert not r.converged and r.status != "solved"
+    assert r.residual > r.info["tolerance"]
+    _same_residual(qp, r)
+
+
+def test_implicit_with_one_step_is_not_solved():
+    _, qp = CASES[-1]
+    r = get_solver("sdn", max_iter=1).solve(qp)
+    assert not r.converged and r.status == "max_iter" and r.iterations == 1
+    assert r.residual > r.info["tolerance"]
+
+
+def r_limit(method: str) -> int:
+    """The SDN's default iteration limit for ``method``."""
+    return get_solver("sdn", method=method).max_iter
+
+
+@pytest.mark.parametrize("method", ["implicit", "euler"])
+def test_contradicting_equality_rows(method):
+    E = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    qp = QP(W=np.eye(3), c=np.ones(3), E=E, l=[1.0, 2.0, -1.0], h=[1.0, 2.0, 1.0])
+    r = get_solver("sdn", method=method, max_iter=None if method == "implicit" else 2000).solve(qp)
+    assert not r.converged and r.status != "solved"
+    assert r.residual > r.info["tolerance"]
+    if method == "implicit":  # detected, not run to the iteration limit
+        assert r.status == "primal_infeasible" and r.iterations < r_limit("implicit")
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_empty_box(seed):
+    rng = np.random.default_rng(seed)
+    qp0 = random_qp(rng, n=5, p=8, condition=1e3)
+    # x1 + x2 >= 1, x1 <= 0, x2 <= 0 cannot hold together
+    E = np.vstack([qp0.E, [[1, 1, 0, 0, 0], [1, 0, 0, 0, 0], [0, 1, 0, 0, 0]]])
+    l = np.concatenate([qp0.l, [1.0, -np.inf, -np.inf]])
+    h = np.concatenate([qp0.h, [np.inf, 0.0, 0.0]])
+    qp = QP(W=qp0.W, c=qp0.c, E=E, l=l, h=h)
+    r = get_solver("sdn").solve(qp)
+    assert not r.converged and r.status != "solved"
+    assert r.residual > r.info["tolerance"]
+    assert r.status == "primal_infeasible" or r.iterations == r_limit("implicit")
+
+
+@pytest.mark.parametrize("name, qp", CASES[::5], ids=[n for n, _ in CASES[::5]])
+def test_warm_start_from_solution(name, qp):
+    sdn = get_solver("sdn")
+    r = sdn.solve(qp)
+    again = sdn.solve(qp, warm_start=r)
+    assert again.converged and again.iterations <= 2
+    assert _close(again.x, r.x, rel=1e-8)
+
+
+def test_warm_start_after_small_change():
+    rng = np.random.default_rng(7)
+    sdn = get_solver("sdn")
+    for _, qp in CASES[::4]:
+        r = sdn.solve(qp)
+        qp2 = QP(W=qp.W, c=qp.c * (1 + 1e-3 * rng.standard_normal(qp.n)), E=qp.E, l=qp.l, h=qp.h)
+        warm, cold = sdn.solve(qp2, warm_start=r), sdn.solve(qp2)
+        assert warm.converged and cold.converged
+        assert warm.iterations <= cold.iterations
+        assert _close(warm.x, cold.x, rel=1e-7)
+
+
+@pytest.mark.parametrize("method", ["implicit", "euler"])
+def test_no_constraints(method):
+    W = np.array([[4.0, 1.0], [1.0, 3.0]])
+    c = np.array([1.0, -2.0])
+    qp = QP(W=W, c=c, E=np.zeros((0, 2)), l=np.zeros(0), h=np.zeros(0))
+    r = get_solver("sdn", method=method).solve(qp)
+    assert r.converged and r.z.shape == (0,)
+    np.testing.assert_allclose(r.x, np.linalg.solve(W, -c), rtol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["implicit", "euler"])
+def test_only_infinite_bounds(method):
+    W = np.diag([1.0, 10.0])
+    c = np.array([1.0, 1.0])
+    qp = QP(W=W, c=c, E=np.eye(2), l=[-np.inf, -np.inf], h=[np.inf, np.inf])
+    r = get_solver("sdn", method=method).solve(qp)
+    assert r.converged
+    np.testing.assert_allclose(r.x, [-1.0, -0.1], rtol=1e-9)
+    np.testing.assert_array_equal(r.z, 0.0)
+
+
+def test_equality_rows_and_sign_convention():
+    # min 1/2 |x|^2 - x1 - x2 + x3  s.t.  x1 + x2 + x3 = 1,  x1 <= 0.2 (upper active),
+    # x3 >= 0.1 (lower active), -5 <= x2 <= 5 (inactive)
+    E = np.array([[1.0, 1.0, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    qp = QP(
+        W=np.eye(3), c=[-1.0, -1.0, 1.0], E=E, l=[1.0, -np.inf, 0.1, -5.0], h=[1.0, 0.2, np.inf, 5]
+    )
+    r = get_solver("sdn").solve(qp)
+    assert r.converged
+    np.testing.assert_allclose(r.x, [0.2, 0.7, 0.1], atol=1e-9)
+    np.testing.assert_allclose(qp.W @ r.x + qp.c, qp.E.T @ r.z, atol=1e-9)  # W v + c = E'z
+    assert r.z[1] < 0  # upper bound active
+    assert r.z[2] > 0  # lower bound active
+    assert r.z[3] == pytest.approx(0.0, abs=1e-12)  # inactive
+    ref = get_solver("osqp", eps_abs=1e-10, eps_rel=1e-10).solve(qp)
+    np.testing.assert_allclose(r.z, ref.z, atol=1e-6)
+
+
+def test_not_strictly_convex():
+    qp = QP(W=np.diag([1.0, -1.0]), c=np.zeros(2), E=np.eye(2), l=-np.ones(2), h=np.ones(2))
+    for method in ("implicit", "euler"):
+        r = get_solver("sdn", method=method).solve(qp)
+        assert not r.converged and r.status == "not_strictly_convex"
+
+
+def test_unknown_method():
+    with pytest.raises(ValueError):
+        get_solver("sdn", method="rk4")
+
+
+def test_solve_batch_equals_solving_one_by_one():
+    rng = np.random.default_rng(7)
+    qps = [random_qp(rng, n=6, p=12, condition=1e4, equality_rows=1) for _ in range(8)]
+    solver = get_solver("sdn")
+    single = [solver.solve(qp) for qp in qps]
+    warm = [solver.solve(qp, r) for qp, r in zip(qps, single, strict=True)]
+    batch = solver.solve_batch(qps)
+    batch_warm = solver.solve_batch(qps, single)
+    for a, b in zip(single + warm, batch + batch_warm, strict=True):
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.z, b.z)
+        assert (a.status, a.iterations, a.converged) == (b.status, b.iterations, b.converged)
+        assert a.residual == b.residual
+
+
+def test_solve_batch_with_mixed_shapes_falls_back_to_single_solves():
+    rng = np.random.default_rng(8)
+    qps = [random_qp(rng, n=4, p=6), random_qp(rng, n=5, p=7)]
+    results = get_solver("sdn").solve_batch(qps)
+    assert [r.x.shape for r in results] == [(4,), (5,)]
+    assert all(r.converged for r in results)
+
+
+@pytest.mark.parametrize("name, qp", CASES, ids=[n for n, _ in CASES])
+def test_euler_is_right_or_says_it_is_not(name, qp, reference):
+    """On every generated QP the plain simulation either reaches the optimum (and says
+    "solved") or stops at max_iter with a residual above its tolerance: never a
+    half-converged answer reported as solved."""
+    r = get_solver("sdn", method="euler", max_iter=3_000).solve(qp)
+    _same_residual(qp, r)
+    if r.converged:
+        _check(qp, r, reference[name])
+    else:
+        assert r.status == "max_iter" and r.iterations == 3_000
+        assert r.residual > r.info["tolerance"]
+
+
+@pytest.mark.parametrize(
+    "options", [{"atol": -1.0}, {"rtol": float("nan")}, {"max_iter": -1}, {"dt0": 0.0}]
+)
+def test_bad_options_are_rejected_when_made(options):
+    # scenario checks rely on it: they make the SDN but do not solve a probe QP with it
+    assert get_solver("sdn").checks_options_when_made
+    with pytest.raises(ValueError, match=next(iter(options))):
+        get_solver("sdn", **options)
+
+
+def test_every_bad_option_is_reported_at_once():
+    with pytest.raises(ValueError) as info:
+        get_solver("sdn", method="rk4", atol=-1, max_iter=2.5)
+    assert str(info.value) == (
+        "unknown SDN method 'rk4' (choose one of implicit, euler); atol must be a finite "
+        "number >= 0 (found -1); max_iter must be a whole number (found 2.5)"
+    )
+    with pytest.raises(TypeError, match=r"^atol must be a number .*; dt0 must be a number"):
+        get_solver("sdn", atol="x", dt0=True)  # type errors only: still a TypeError
+
+
+HARD = hard_set(30)
+
+
+@pytest.mark.parametrize("name, qp", HARD, ids=[n for n, _ in HARD])
+def test_hard_qps_converge_within_the_iteration_limit(name, qp):
+    """8-40 variables, up to 120 rows, equality rows, infinite bounds, cond(W) up to 1e6:
+    every one solved to 1e-6 (primal and dual residual), the same x as DAQP's."""
+    r = get_solver("sdn").solve(qp)
+    assert r.converged and r.status == "solved", (r.status, r.iterations, r.residual)
+    assert r.iterations < r_limit("implicit")
+    assert primal_residual(qp, r.x) <= 1e-6
+    assert dual_residual(qp, r.x, r.z) <= 1e-6
+    _same_residual(qp, r)
+    ref = get_solver("daqp").solve(qp)
+    assert ref.converged
+    assert _close(r.x, ref.x, rel=1e-5), np.max(np.abs(r.x - ref.x))
+
+
+# ---------------------------------------------------------------- the start and the trial step
+
+
+def test_a_right_warm_start_is_returned_at_once():
+    """The start itself passes the verdict: 0 iterations, its multipliers as they were."""
+    sdn = get_solver("sdn")
+    for _, qp in CASES[::7]:
+        r = sdn.solve(qp)
+        again = sdn.solve(qp, warm_start=r)
+        assert again.converged and again.status == "solved" and again.iterations == 0
+        np.testing.assert_array_equal(again.z, r.z)
+        _same_residual(qp, again)
+
+
+def test_the_trial_step_lands_on_the_optimum_of_one_active_row():
+    # min 1/2 |x - (2, 0)|^2  s.t.  x1 <= 1: the free optimum breaks the row, the trial step
+    # on that row is the optimum (z <= 0 at an upper bound)
+    qp = QP(W=np.eye(2), c=np.array([-2.0, 0.0]), E=np.array([[1.0, 0.0]]), l=[-np.inf], h=[1.0])
+    r = get_solver("sdn").solve(qp)
+    assert r.converged and r.status == "solved" and r.iterations == 1
+    np.testing.assert_allclose(r.x, [1.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(r.z, [-1.0], atol=1e-15)
+    _same_residual(qp, r)
+
+
+def test_a_wrong_trial_piece_is_forgotten_and_the_iterations_go_on():
+    # min 1/2 |x - (2, 2)|^2  s.t.  x1 + x2 <= 2, x1 <= 1.5: the free optimum breaks both
+    # rows, but only the first is active at the optimum (1, 1); the trial step on both rows
+    # gives the second a multiplier of the wrong sign, which the verdict refuses
+    E = np.array([[1.0, 1.0], [1.0, 0.0]])
+    qp = QP(W=np.eye(2), c=np.array([-2.0, -2.0]), E=E, l=[-np.inf, -np.inf], h=[2.0, 1.5])
+    r = get_solver("sdn").solve(qp)
+    assert r.converged and r.status == "solved" and r.iterations > 1
+    np.testing.assert_allclose(r.x, [1.0, 1.0], atol=1e-8)
+    np.testing.assert_allclose(r.z, [-1.0, 0.0], atol=1e-8)
+    _same_residual(qp, r)
+
+
+def test_a_trusted_qp_is_solved_as_the_checked_one():
+    """``QP.trusted`` has no packed block: the solve packs it, into the same compiled call."""
+    sdn = get_solver("sdn")
+    for _, qp in CASES[::6]:
+        trusted = QP.trusted(qp.W.copy(), qp.c.copy(), qp.E.copy(), qp.l.copy(), qp.h.copy())
+        a, b = sdn.solve(qp), sdn.solve(trusted)
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.z, b.z)
+        same = ("status", "iterations", "residual", "info")
+        assert [getattr(a, f) for f in same] == [getattr(b, f) for f in same]
+
+
+def test_a_warm_start_of_another_type_is_converted():
+    sdn = get_solver("sdn")
+    _, qp = CASES[3]
+    r = sdn.solve(qp)
+    listed = sdn.solve(qp, warm_start=type("Start", (), {"x": list(r.x), "z": list(r.z)})())
+    strided = np.repeat(r.z, 2)[::2]  # not contiguous
+    viewed = sdn.solve(qp, warm_start=type("Start", (), {"x": r.x, "z": strided})())
+    for again in (listed, viewed):
+        assert again.converged and again.iterations == 0
+        np.testing.assert_array_equal(again.z, r.z)
+
+
+def test_the_result_is_a_result_with_its_info_built_when_read():
+    import dataclasses
+
+    from formcli.solvers.problem import Result
+
+    _, qp = CASES[2]
+    r = get_solver("sdn").solve(qp)
+    assert isinstance(r, Result)
+    info = r.info
+    assert info is r.info  # built once
+    assert info["method"] == "implicit" and info["tolerance"] >= r.residual
+    assert info["primal_residual"] == pytest.approx(primal_residual(qp, r.x), abs=1e-14)
+    assert info["dual_residual"] == pytest.approx(dual_residual(qp, r.x, r.z), abs=1e-12)
+    copy = dataclasses.replace(r, status="edited")
+    assert copy.status == "edited" and copy.info == info and copy.iterations == r.iterations
+
+
+def test_an_answer_that_overflowed_is_never_converged():
+    """A warm start so large that ``E x`` overflows: the residual's threshold is infinite and
+    the dual residual NaN; the verdict must not read that as within tolerance (a NaN dropped
+    by ``max`` read as 0, and ``inf <= inf`` passed)."""
+    from types import SimpleNamespace
+
+    qp = QP(W=np.eye(1), c=np.zeros(1), E=np.array([[2.0], [-2.0]]), l=-np.ones(2), h=np.ones(2))
+    start = SimpleNamespace(x=np.zeros(1), z=np.array([1e308, 1e308]))
+    result = get_solver("sdn").solve(qp, warm_start=start)
+    assert not result.converged
+    assert result.status != "solved"
+    batch = get_solver("sdn").solve_batch([qp], [start])[0]
+    assert not batch.converged
+
+
+def test_iterations_whose_own_test_passes_before_the_verdict_go_on_until_it_does():
+    """A QP of a five-robot chain on a circle (one robot of mass 3 kg, inertia 0.5 kg m^2;
+    cond(W) = 1.2e9), warm-started from the previous step's multipliers, as the closed loop
+    solved it: the iterations' test in the scaled units passed at 13 iterations while the
+    returned point's residual, 2.04e-9, was just above its threshold, 2.0e-9; the solve
+    returned ``max_iter`` after 13 of 2000 iterations and the run aborted. They now go on
+    with a tighter test of their own, and the answer passes the verdict."""
+    from paths import ROOT
+
+    case = np.load(ROOT / "tests" / "sdn_rounding_case.npz")
+    qp = QP(W=case["W"], c=case["c"], E=case["E"], l=case["l"], h=case["h"])
+    start = type("Start", (), {"x": np.zeros(qp.n), "z": case["z0"]})()
+    sdn = get_solver("sdn")
+    for result in (sdn.solve(qp, warm_start=start), sdn.solve_batch([qp], [start])[0]):
+        assert result.converged and result.status == "solved", (result.status, result.residual)
+        assert result.residual <= result.info["tolerance"]
+        assert result.iterations < sdn.max_iter
+        _same_residual(qp, result)
+
+
+INCREMENT_LIMITS = """
+name: inc-limits
+robots:
+  - {name: leader, initial_state: {speed: 1.0}, initial_torque: [0.5, -0.1]}
+leader_reference: {type: circle, center: [0, 5], radius: 5}
+mpc:
+  torque_limits: {min: [-0.1, -0.1], max: [0.5, 0.5]}
+  torque_increment_limits: {min: [-0.05, -0.05], max: [0.05, 0.05]}
+simulation: {duration: 5}
+"""
+
+
+def test_ill_conditioned_loop_qps_are_solved_within_their_rounding_allowance(tmp_path):
+    """A robot started against its torque-increment limits (cond(W) = 1.1e9): the iterations
+    converged on their own E v, but the returned point's residual could not come below
+    2.0e-9 (2.09e-9 after 853 iterations, 'stalled'; DAQP, quadprog and ProxSuite agree with
+    its x to 2.1e-9) and the run aborted at step 0. Each such QP is now held to the threshold
+    plus its rounding allowance, which is small against the torques (N m) and reported."""
+    from formcli.loop.closed_loop import ClosedLoop
+    from formcli.scenario import load_scenario
+
+    path = tmp_path / "inc-limits.yaml"
+    path.write_text(INCREMENT_LIMITS)
+    scenario, _ = load_scenario(path)
+    seen = []
+    loop = ClosedLoop(scenario, on_qp=lambda name, k, qp, result: seen.append((qp, result)))
+    for _ in loop.run():
+        pass
+    assert len(seen) == scenario.simulation.steps
+    allowances = []
+    for qp, result in seen:
+        assert result.converged and result.status == "solved", (result.status, result.residual)
+        _same_residual(qp, result)
+        info = result.info
+        assert result.residual <= info["tolerance"]
+        allowances.append(info["rounding_allowance"])
+    assert 0.0 <= min(allowances) and max(allowances) < 1e-7
