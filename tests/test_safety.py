@@ -11,8 +11,8 @@ from cli_helpers import invoke
 import formcli
 from formcli import safety
 from formcli.log.reader import read_log, summarize, summarize_file
-from formcli.obstacles import CircleObstacle, MovingCircle, Polygon, Wall
 from formcli.safety import Body, Obstacle, SafetyTracker, SafetyVerdict, signed_distance
+from formcli.scenario.obstacles import CircleObstacle, MovingCircle, Polygon, Wall
 
 HEAD_ON = {
     "name": "head-on",
@@ -207,7 +207,7 @@ def test_closest_pair_and_overlaps_match_a_brute_force_count():
 
 
 def test_obstacle_distances_agree_with_the_scenario_models():
-    """The verdict's signed distances against the models' own (``formcli.obstacles``, the
+    """The verdict's signed distances against the models' own (``formcli.scenario.obstacles``, the
     MPC's rows), on points inside, outside and near every shape."""
     models = [
         CircleObstacle(type="circle", center=(5.0, 5.0), radius=1.0),

@@ -1,7 +1,8 @@
 """The safety gallery of scenarios/: each run, with the defaults, is formed and safe.
 
-Each scenario is run in full through ``formcli.run`` and judged from its log (``Run``):
-the formation verdict reached, the safety verdict safe (no collision, no limit exceeded), every QP solved, no two bodies closer than their radii plus
+Each scenario is run in full through ``formcli.run`` and judged from its log (``Run``): the
+formation verdict reached, the safety verdict safe (no collision, no limit exceeded), every
+QP solved, and, from the states, no two bodies closer than their radii plus
 ``SAFE_GAP`` (the defaults keep 0.1 m beyond them; measured 0.30-0.31 m between centres, 0.3
 planned), no body closer to an obstacle than ``SAFE_GAP`` beyond its radius (measured 0.10),
 and every speed and turn rate inside the robots' limits. The limits are active in these runs
