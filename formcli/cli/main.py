@@ -19,6 +19,7 @@ import typer
 from typer.core import TyperCommand, TyperGroup
 
 import formcli.cli.compare as compare_command
+import formcli.cli.layout as layout_command
 import formcli.cli.plot as plot_command
 import formcli.cli.solvers as solvers_command
 from formcli.cli.rich_help import import_rich_utils
@@ -57,6 +58,26 @@ class _FlagsOff:
         return params
 
 
+class _PlainHelp:
+    """Help that reads like the command line: an on/off flag has no value, so no ``<bool>``
+    after it (``--force``, not ``--force <bool>``: ``--force true`` is refused), and a
+    required argument is its name in the usage line (``SCENARIO``, not ``{SCENARIO}``)."""
+
+    def get_params(self, ctx: typer.Context) -> list:
+        params = super().get_params(ctx)  # type: ignore[misc]
+        for param in params:
+            if getattr(param, "is_flag", False):
+                param.display_type_rich = _no_type  # type: ignore[method-assign]
+            elif param.param_type_name == "argument" and param.required:
+                name = param.display_name_raw
+                param._usage_display_name = lambda name=name: name  # type: ignore[attr-defined]
+        return params
+
+
+def _no_type(ctx: typer.Context) -> None:
+    return None
+
+
 class _LightHelp:
     """typer's rich help without importing markdown-it and pygments (about 30 ms of every
     ``--help``; formcli's help is in rich markup, not markdown): see ``rich_help.py``."""
@@ -66,11 +87,11 @@ class _LightHelp:
         super().format_help(ctx, formatter)  # type: ignore[misc]
 
 
-class _Group(_FlagsOff, _LightHelp, TyperGroup):
+class _Group(_FlagsOff, _PlainHelp, _LightHelp, TyperGroup):
     pass
 
 
-class _Command(_FlagsOff, _LightHelp, TyperCommand):
+class _Command(_FlagsOff, _PlainHelp, _LightHelp, TyperCommand):
     pass
 
 
@@ -79,7 +100,9 @@ app = typer.Typer(
     add_completion=True,
     no_args_is_help=True,
     help="Model predictive control of leader-follower robot formations, solved by a "
-    "simplified dual neural network.",
+    "simplified dual neural network.\n\nCommands in the order of use: check a scenario and "
+    "run it, look at its log (inspect, plot, layout), compare solvers on it, sweep its fields; "
+    "then the listings (solvers, schema).",
 )
 
 
@@ -89,7 +112,6 @@ def _every_command() -> None:
     fit_width()
 
 
-@app.command()
 def run(
     scenario_path: Annotated[Path, typer.Argument(metavar="SCENARIO", help="Scenario YAML file.")],
     out: Annotated[
@@ -228,7 +250,8 @@ def run(
             outcome = _drive(loop, writer, total, stop, server, warmup)
         stop.after = True
         summary = summarize_file(target)
-        _print_summary(summary, out)
+        # an abort's message is the error line below: the status line does not repeat it
+        _print_summary(summary, out, message=outcome.code != 3)
         _print_policy(loop, summary)
         if warmup.report():
             console.print(warmup.report(), highlight=False)
@@ -516,7 +539,6 @@ def _print_policy(loop: "ClosedLoop", summary: dict) -> None:
         )
 
 
-@app.command()
 def inspect(
     log: Annotated[Path, typer.Argument(metavar="LOG", help="MCAP log written by `formcli run`.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
@@ -546,7 +568,6 @@ def inspect(
         _print_summary(summary, log)
 
 
-@app.command()
 def schema() -> None:
     """Print the JSON Schema of scenario files (for editors and validators)."""
     # the file made from the models (a test keeps it so): no pydantic, no models to build
@@ -573,9 +594,11 @@ def _json_default(value: object) -> object:
 
 
 def _fmt_range(pair: list) -> str:
+    from formcli.terminal.tables import fixed  # (rich.console: only when a table prints)
+
     if pair[0] is None:
         return "-"
-    return f"[{pair[0]:.4f}, {pair[1]:.4f}]"
+    return f"[{fixed(pair[0], 4)}, {fixed(pair[1], 4)}]"
 
 
 def _end_time(summary: dict) -> float:
@@ -585,7 +608,7 @@ def _end_time(summary: dict) -> float:
     return (summary["steps"] - 1) * summary["dt"]
 
 
-def _print_summary(summary: dict, path: Path) -> None:
+def _print_summary(summary: dict, path: Path, message: bool = True) -> None:
     from formcli.safety import verdict_lines
     from formcli.terminal.console import console
     from formcli.terminal.tables import Column, Group, print_fitted
@@ -619,8 +642,12 @@ def _print_summary(summary: dict, path: Path) -> None:
     stats = summary["solver_stats"]
     t, it = stats["solve_time_ms"], stats["iterations"]
     if t["median"] is not None:
+        # three solve times differ (docs/PERFORMANCE.md, "Three solve times"): say which
+        shared = summary["solver"] == "sdn" and len(robots) > 1
+        how = " (a step's QPs in one SDN call, its time shared)" if shared else ""
         console.print(
-            f"solver: solve time median {t['median']:.3f} ms, p99 {t['p99']:.3f} ms, "
+            f"solver: solve time per QP in the loop{how}: median {t['median']:.3f} ms, "
+            f"p99 {t['p99']:.3f} ms, "
             f"max {t['max']:.3f} ms; iterations median {it['median']:g}, max {it['max']:g}; "
             f"not converged: {stats['not_converged']}",
             highlight=False,
@@ -636,18 +663,22 @@ def _print_summary(summary: dict, path: Path) -> None:
             f"unfinished (the run was killed or is still running); showing the "
             f"{counted(summary['steps'], 'step')} it holds"
         )
-    elif summary.get("message"):
+    elif summary.get("message") and message:
         status += f" ({summary['message']})"
     console.print(f"status: {status}; log: {path}", highlight=False)
 
 
-# Commands that live in modules of their own register here, one line each:
-# app.command("name")(module.function)
-app.command("compare")(compare_command.compare_command)
-app.command("solvers")(solvers_command.solvers_command)
+# Every command registers here, one line each (``app.command("name")(function)``), in the
+# order `formcli --help` lists them: the order of use.
 app.command("validate")(validate)
+app.command("run")(run)
+app.command("inspect")(inspect)
 app.command("plot")(plot_command.plot_command)
+app.command("layout")(layout_command.layout_command)
+app.command("compare")(compare_command.compare_command)
 app.command("sweep")(sweep_command)
+app.command("solvers")(solvers_command.solvers_command)
+app.command("schema")(schema)
 
 
 def _reflow(doc: str | None) -> str | None:
