@@ -12,7 +12,8 @@ speed and turn-rate limits
 separation
     At the check steps (:func:`check_steps`: dense near, sparse far, up to ``lookahead_s``), for
     each of the nearest ``max_neighbours`` robots within ``neighbour_radius_m`` (a k-d tree,
-    ``scipy.spatial.cKDTree``, so a step costs about ``R log R``, not ``R^2``), a half-plane
+    ``scipy.spatial.cKDTree``, beyond ``BRUTE_FORCE_ROBOTS`` robots, so a step costs about
+    ``R log R``, not ``R^2``), a half-plane
     with normal ``n = (p0(t) - q(t)) / |p0(t) - q(t)|`` between the robot's nominal position
     ``p0`` (``p = p0 + Phi_xy v``) and the neighbour's predicted one ``q``:
 
@@ -112,6 +113,30 @@ def _keep_right(
     return tx / length, ty / length
 
 
+BRUTE_FORCE_ROBOTS = 64
+"""Up to this many robots the neighbours are found by comparing every pair (numpy): no tree
+to build, and ``formcli run`` of a small scenario does not import scipy (nor, through it,
+numpy's random generators)."""
+
+
+def _nearest(positions: np.ndarray, indices: np.ndarray, count: int, radius: float) -> np.ndarray:
+    """The ``count`` robots nearest to each of ``indices`` within ``radius`` (m), the robot
+    itself among them, nearest first (ties by index): shape (r, count), ``len(positions)``
+    where fewer are that near (``cKDTree.query``'s convention)."""
+    total = len(positions)
+    count = min(count, total)
+    if total > BRUTE_FORCE_ROBOTS:
+        from scipy.spatial import cKDTree
+
+        _, near = cKDTree(positions).query(positions[indices], k=count, distance_upper_bound=radius)
+        return np.asarray(near).reshape(len(indices), count)
+    gaps = positions[indices][:, None] - positions[None]
+    distance = np.hypot(gaps[..., 0], gaps[..., 1])
+    order = np.argsort(distance, axis=1, kind="stable")[:, :count]
+    far = np.take_along_axis(distance, order, axis=1) > radius
+    return np.where(far, total, order)
+
+
 @dataclass(frozen=True)
 class FleetSafety:
     """What the safety rows of a run need that does not change between steps.
@@ -204,12 +229,7 @@ class FleetSafety:
         need = np.full((count, self.neighbours), np.nan)
         split = np.ones((count, self.neighbours), dtype=bool)
         if self.neighbours:
-            from scipy.spatial import cKDTree
-
-            tree = cKDTree(positions)
-            found = min(self.neighbours + 1, len(positions))
-            _, near = tree.query(positions[indices], k=found, distance_upper_bound=self.radius)
-            near = near.reshape(count, found)
+            near = _nearest(positions, np.asarray(indices), self.neighbours + 1, self.radius)
             for row, i in enumerate(indices):
                 js = [j for j in near[row] if j < len(positions) and j != i][: self.neighbours]
                 for slot, j in enumerate(js):

@@ -56,3 +56,22 @@ def test_limit_rows_sit_at_the_ends_of_the_move_blocks():
     assert steps[0] == 2 and steps[-1] == 40 and len(steps) <= 8
     assert np.all(np.diff(steps) > 0)
     assert list(check_steps(1)) == [1]
+
+
+def test_small_fleets_find_the_same_neighbours_as_the_tree():
+    """Up to ``BRUTE_FORCE_ROBOTS`` every pair is compared; beyond, a k-d tree: the same
+    neighbours (positions without ties)."""
+    from formcli.model import avoidance
+
+    rng = np.random.default_rng(5)
+    positions = rng.uniform(0, 10, (60, 2))
+    indices = np.arange(0, 60, 7)
+    pairs = avoidance._nearest(positions, indices, 7, 3.0)
+    limit = avoidance.BRUTE_FORCE_ROBOTS
+    try:
+        avoidance.BRUTE_FORCE_ROBOTS = 0
+        tree = avoidance._nearest(positions, indices, 7, 3.0)
+    finally:
+        avoidance.BRUTE_FORCE_ROBOTS = limit
+    np.testing.assert_array_equal(pairs, tree)
+    assert np.any(pairs == len(positions)) and np.all(pairs[:, 0] == indices)
