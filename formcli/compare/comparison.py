@@ -55,7 +55,7 @@ from formcli.log.epoch import run_epoch_ns
 from formcli.records import RunSummary, StepRecord
 from formcli.solvers import QP, Result, Solver, get_solver
 from formcli.terminal.console import console
-from formcli.terminal.tables import Column, Group, print_fitted
+from formcli.terminal.tables import Column, Group, fixed, print_fitted
 from formcli.verdict import VerdictTracker
 
 if TYPE_CHECKING:  # the loop, the log and the scenario are imported when a comparison runs
@@ -741,4 +741,5 @@ def _span(pairs: Iterable[list[float]]) -> str:
     pairs = list(pairs)
     if not pairs:
         return "-"
-    return f"[{min(p[0] for p in pairs):+.4f}, {max(p[1] for p in pairs):+.4f}]"
+    low, high = min(p[0] for p in pairs), max(p[1] for p in pairs)
+    return f"[{fixed(low, 4, sign=True)}, {fixed(high, 4, sign=True)}]"

@@ -53,6 +53,7 @@ from formcli.scenario.checks import (
     problem_issues,
     reference_issues,
     root_reference_issues,
+    run_length_issues,
     torque_issues,
 )
 from formcli.scenario.limits import MAX_DURATION, MAX_ROBOTS, MAX_STEPS, MIN_DT
@@ -897,6 +898,7 @@ class Scenario(_Model):
     def _check_sections(self) -> Scenario:
         dt = self.simulation.dt
         horizon = horizon_issues(self.mpc.horizon, self.mpc.control_horizon, dt)
+        horizon += run_length_issues(self.mpc.horizon, self.simulation)
         if not horizon:
             # The default horizon follows dt (checks.default_horizon). The model is frozen
             # and validated: its mpc is replaced once here, before anything reads it.
@@ -921,13 +923,18 @@ class Scenario(_Model):
 
     def warnings(self) -> list[Issue]:
         """Doubtful settings that are not errors, as ``(location, message)``: a ``dt`` too
-        coarse for the default controller's tuning (``checks.horizon_warnings``), and what
-        the robots cannot do safely (``safety_checks.safety_warnings``)."""
+        coarse for the default controller's tuning (``checks.horizon_warnings``), a first QP
+        that is ill-conditioned (``problem_size.conditioning_warnings``), and what the robots
+        cannot do safely (``safety_checks.safety_warnings``)."""
+        from formcli.scenario.problem_size import conditioning_warnings
         from formcli.scenario.safety_checks import safety_warnings
 
         given = "horizon" in self.mpc.model_fields_set  # (``MPC.at_dt``)
-        issues = horizon_warnings(self.mpc.horizon if given else None, self.simulation.dt)
-        return issues + safety_warnings(self)
+        dt = self.simulation.dt
+        doubts = horizon_warnings(self.mpc.horizon if given else None, dt)
+        return (
+            doubts + conditioning_warnings(list(self.robots), self.mpc, dt) + safety_warnings(self)
+        )
 
     def file_data(self) -> dict[str, Any]:
         """The scenario as the data of a file (JSON types), with ``mpc.horizon`` null where
