@@ -172,4 +172,6 @@ def test_a_horizon_set_in_steps_keeps_them_at_another_dt(gallery):
     outcome = judge(scenario)
     assert not outcome["verdict"].reached
     assert outcome["tail"] > 1 / MARGIN, outcome
-    assert outcome["omega"] > 2 * OMEGA_MAX, outcome  # spinning: nowhere near its slot
+    # spinning, nowhere near its slot: over the 1 rad/s turn-rate limit, whose soft rows
+    # (issue 20) hold it to 1.78 rad/s at this dt (measured; 2 rad/s and more before them)
+    assert outcome["omega"] > 1.5 * OMEGA_MAX, outcome

@@ -159,8 +159,11 @@ def test_yaml_1_2_integers(tmp_path):
 def test_problems_that_cannot_run(tmp_path, horizon, control_horizon, words):
     text = _edit("horizon: 20", f"horizon: {horizon}")
     text = _edit("control_horizon: 3", f"control_horizon: {control_horizon}", text)
-    # a run as long as the horizon (a longer horizon is an error of its own)
+    # a run as long as the horizon (a longer horizon is an error of its own), on a straight
+    # path: the paper's parabola outruns the robots' 2 m/s speed limit after 144 s, a
+    # problem of its own too
     text = _edit("duration: 20.0", f"duration: {horizon * 0.05:g}", text)
+    text = _edit("curvature: 0.00625", "curvature: 0.0", text)
     path, result = _validate(tmp_path, text)
     line = _one_error(result, path, words)
     assert "mpc" in line
