@@ -163,8 +163,7 @@ def test_the_defaults_form_at_other_sample_times(gallery, case, dt):
 def test_a_horizon_set_in_steps_keeps_them_at_another_dt(gallery):
     """60 steps set in the file are 30 s at dt = 0.5 s (a 40 s run): offslot is not reached,
     far from the tolerance, its followers spinning (what the default did before it followed
-    dt), now held near their soft turn-rate limit of 1 rad/s (issue 20; measured peak 1.78
-    rad/s at this coarse dt, against more than 2 rad/s without the limit). At dt = 0.2 s the same 60 steps give an outcome that depends on the CPU's rounding
+    dt). At dt = 0.2 s the same 60 steps give an outcome that depends on the CPU's rounding
     (docs/FORMATIONS.md, "Other sample times"), so that case is not asserted either way."""
     offslot = gallery.SAMPLE_TIME_CASES["offslot"]()
     offslot["simulation"]["duration"] = 40.0
