@@ -33,8 +33,10 @@ from formcli.scenario.checks import (
     default_horizon,
     graph_issues,
     horizon_issues,
+    obstacle_issues,
     problem_issues,
     reference_issues,
+    root_reference_issues,
     run_length_issues,
     torque_issues,
 )
@@ -49,6 +51,7 @@ from formcli.scenario.models import (
     Simulation,
     SolverOptions,
 )
+from formcli.scenario.obstacles import Obstacle
 from formcli.scenario.text_input import InputFileError, read_text
 from formcli.scenario.trajectory import LeaderReference
 
@@ -93,9 +96,23 @@ def _raw_robots(data: Any) -> list:
 
 
 def _graph_inputs_from_data(data: Any) -> tuple:
-    names = [_valid(_Name, r.get("name")) for r in _raw_robots(data)]
+    robots = _raw_robots(data)
+    names = [_valid(_Name, r.get("name")) for r in robots]
     followers = _valid(list[Follower], _raw(data, "formation", "followers", default=[]))
-    return names, followers
+    return names, followers, [r.get("reference") is not None for r in robots]
+
+
+def _root_reference_inputs_from_data(data: Any) -> tuple:
+    robots = _valid(list[Robot], _raw(data, "robots"))
+    followers = _valid(list[Follower], _raw(data, "formation", "followers", default=[]))
+    reference = _valid(LeaderReference, _raw(data, "leader_reference", default={}))
+    simulation = _valid(Simulation, _raw(data, "simulation", default={}))
+    return robots, followers, reference, simulation
+
+
+def _obstacle_inputs_from_data(data: Any) -> tuple:
+    robots = _valid(list[Robot], _raw(data, "robots"))
+    return robots, _valid(list[Obstacle], _raw(data, "obstacles", default=[]))
 
 
 def _torque_inputs_from_data(data: Any) -> tuple:
@@ -151,6 +168,8 @@ _CROSS_RULES = (
     _Rule(run_length_issues, _run_length_inputs_from_data),
     _Rule(reference_issues, _reference_inputs_from_data),
     _Rule(problem_issues, _problem_inputs_from_data),
+    _Rule(root_reference_issues, _root_reference_inputs_from_data),
+    _Rule(obstacle_issues, _obstacle_inputs_from_data),
 )
 
 

@@ -165,6 +165,7 @@ def test_summarize(tmp_path: Path) -> None:
         "solver_stats",
         "message",
         "formation",
+        "safety",
         "problems",
     }
     assert s["problems"] == []  # every record was readable
@@ -176,6 +177,7 @@ def test_summarize(tmp_path: Path) -> None:
         "held",
         "run_status",
         "reason",
+        "broken_after_settling",
     }
     assert list(s["formation"]["robots"]) == ["follower1", "follower2"]  # not the root leader
     assert s["message"] == "all steps"  # the run's closing message
