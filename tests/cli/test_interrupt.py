@@ -227,12 +227,13 @@ def test_a_signal_while_the_log_is_created_leaves_no_partial_file(tmp_path):
 
 def _long_paper(tmp_path: Path, horizon: int = 150) -> Path:
     """The paper scenario with a long horizon and duration: OSQP's solves take most of each
-    step (the issue's h150)."""
+    step (the issue's h150). 100 s: beyond about 144 s the paper's parabola asks the leader
+    for more than its 2 m/s speed limit, which validation refuses."""
     from paths import PAPER
 
     data = yaml.safe_load(PAPER.read_text())
     data["mpc"]["horizon"] = horizon
-    data["simulation"]["duration"] = 2000.0
+    data["simulation"]["duration"] = 100.0
     data["solver"]["on_failure"] = "hold"  # (OSQP is inaccurate on some of these QPs)
     path = tmp_path / "h150.yaml"
     path.write_text(yaml.safe_dump(data))
