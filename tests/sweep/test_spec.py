@@ -166,14 +166,24 @@ _DRAW = {"robots.follower1.initial_state.x": {"uniform": [-1.0, 1.0]}}
             "samples.seed",
             "greater than or equal to 0",
         ),
-        ({"grid": {"noise.seed": [2**70]}}, "grid.noise.seed", "case 0"),
-        ({"grid": {"disturbance.seed": [2**70]}}, "grid.disturbance.seed", "case 0"),
+        # (a grid value beyond int64 is refused by the results' own check, which comes first)
+        ({"grid": {"noise.seed": [2**70]}}, "grid.noise.seed", "beyond the 64-bit integers"),
+        (
+            {"grid": {"disturbance.seed": [2**70]}},
+            "grid.disturbance.seed",
+            "beyond the 64-bit integers",
+        ),
         (
             {"grid": {"mpc.horizon": [20, 30]}, "seed": 2**63 - 1},
             "seed",
             "at most 9223372036854775806",
         ),
-        ({"grid": {"solver.options.max_iter": [10**30]}}, "solver", "max_iter must be at most"),
+        (
+            {"grid": {"solver.options.max_iter": [10**30]}},
+            "grid.solver.options.max_iter",
+            "beyond the 64-bit integers",
+        ),
+        ({"grid": {"solver.options.max_iter": [10**12]}}, "solver", "max_iter must be at most"),
         (
             {
                 "samples": {
@@ -208,15 +218,37 @@ def test_values_that_overflow_or_have_another_type_are_errors(tmp_path, body, lo
 
 
 @pytest.mark.parametrize(
-    ("body", "changes", "where"),
+    ("body", "changes", "where", "words"),
     [
-        ({"grid": {"noise.seed": [99999999999999999999999]}}, {}, "grid.noise.seed"),
-        ({"grid": {"mpc.horizon": [10, 20]}, "seed": 2**63 - 1}, {}, "seed"),
-        ({"grid": {"solver.options.max_iter": [10**30]}}, {}, "grid.solver.options.max_iter"),
-        ({"grid": {"mpc.horizon": [10]}}, {"noise": {"seed": 2**64}}, "scenario"),
+        (
+            {"grid": {"noise.seed": [99999999999999999999999]}},
+            {},
+            "grid.noise.seed",
+            "beyond the 64-bit integers the results store",
+        ),
+        (
+            {"grid": {"mpc.horizon": [10, 20]}, "seed": 2**63 - 1},
+            {},
+            "seed",
+            "seed + case number must stay a 64-bit seed",
+        ),
+        (
+            {"grid": {"solver.options.max_iter": [10**30]}},
+            {},
+            "grid.solver.options.max_iter",
+            "beyond the 64-bit integers the results store",
+        ),
+        (
+            {"grid": {"mpc.horizon": [10]}},
+            {"noise": {"seed": 2**64}},
+            "noise.seed",
+            "should be less than or equal to 9223372036854775807",
+        ),
     ],
 )
-def test_integers_beyond_int64_are_refused_before_any_case_runs(tmp_path, body, changes, where):
+def test_integers_beyond_int64_are_refused_before_any_case_runs(
+    tmp_path, body, changes, where, words
+):
     """Issue 25: an integer beyond int64 in a sweep (a grid over ``noise.seed``, a
     top-level ``seed`` whose cases' seeds overflow, a grid over ``solver.options.max_iter``)
     ran every case, then ``OverflowError`` in ``ResultsWriter.flush`` lost every result.
@@ -224,6 +256,6 @@ def test_integers_beyond_int64_are_refused_before_any_case_runs(tmp_path, body, 
     path = write_sweep(tmp_path, body, **changes)
     out = tmp_path / "out"
     result = invoke("sweep", path, "--out", out, "--workers", "1")
-    assert_user_error(result, "beyond the 64-bit integers the results store", str(path))
+    assert_user_error(result, words, str(path) if where != "noise.seed" else "base.yaml")
     assert f": {where}:" in result.output or f"{where}: " in result.output, result.output
     assert not out.exists()
