@@ -142,6 +142,8 @@ class StepRecord:
     index: int  # step number k, from 0
     time: float  # s, k * dt
     robots: tuple[RobotStep, ...]
+    events: tuple[str, ...] = ()  # formation changes at this step (``/events``)
+    phase: int = 0  # the formation schedule's phase of the step (0: formation.followers)
 
 
 @dataclass

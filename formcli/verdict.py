@@ -270,3 +270,64 @@ class VerdictTracker:
         )
         reached = held and status == COMPLETED
         return FormationVerdict(reached, self.tolerance, robots, end, status, held)
+
+
+class PhaseTracker:
+    """Judges each phase of a formation schedule on its own (issue 21): a follower's
+    ``settled_at_s`` in a phase is the start of its last stretch within tolerance before the
+    phase ends, its ``settle_time_s`` that time after the phase began, and the phase is
+    *settled* when every follower settled at least ``hold_s`` before the phase's end (the
+    next change, or the run's last step). Steps come in order, each with its ``phase``.
+
+    Parameters
+    ----------
+    followers : sequence of str
+    tolerance : Tolerance
+    """
+
+    def __init__(self, followers: Sequence[str], tolerance: Tolerance) -> None:
+        self.followers = list(followers)
+        self.tolerance = tolerance
+        self._phases: list[tuple[int, float, VerdictTracker]] = []
+        self._last = math.nan
+
+    def add_step(self, record: StepRecord) -> None:
+        """Every follower of one step, judged in the step's phase."""
+        phase = int(getattr(record, "phase", 0))
+        if not self._phases or self._phases[-1][0] != phase:
+            self._phases.append(
+                (phase, float(record.time), VerdictTracker(self.followers, self.tolerance))
+            )
+        self._phases[-1][2].add_step(record)
+        self._last = float(record.time)
+
+    def to_json(self, changes: Sequence[dict] = ()) -> list[dict]:
+        """Per phase: ``{"phase", "start_s", "end_s", "at", "settled", "settle_time_s",
+        "robots": {NAME: {"settled_at_s", "settle_time_s"}}}``; ``at`` from ``changes``
+        (``Change.to_json`` of the loop's schedule), ``settle_time_s`` the latest
+        follower's (None when one did not settle)."""
+        at = {c["phase"]: c["at"] for c in changes}
+        out = []
+        for j, (phase, start, tracker) in enumerate(self._phases):
+            end = self._phases[j + 1][1] if j + 1 < len(self._phases) else self._last
+            verdict = tracker.verdict(end)
+            robots = {
+                name: {
+                    "settled_at_s": v.settled_at_s,
+                    "settle_time_s": None if v.settled_at_s is None else v.settled_at_s - start,
+                }
+                for name, v in verdict.robots.items()
+            }
+            times = [r["settle_time_s"] for r in robots.values()]
+            out.append(
+                {
+                    "phase": phase,
+                    "start_s": start,
+                    "end_s": end,
+                    "at": at.get(phase, "start"),
+                    "settled": bool(verdict.held),
+                    "settle_time_s": None if None in times else max(times, default=0.0),
+                    "robots": robots,
+                }
+            )
+        return out

@@ -791,9 +791,18 @@ class _Summary:
                 "policy_uses": dict(sorted(self.policy_uses.items())),
             },
             "message": log_result.message if log_result is not None else "",
-            "formation": self.verdict.verdict(self.end_s, status).to_json(),
+            "formation": self._formation(log_result, status),
             "problems": list(problems),
         }
+
+    def _formation(self, log_result: RunSummary | None, status: str) -> dict:
+        """The verdict judged from the records, with the phases of a formation schedule as
+        the run judged them (its result metadata: ``phases``) when it had one."""
+        out = self.verdict.verdict(self.end_s, status).to_json()
+        stored = {} if log_result is None else log_result.extra.get("formation", {})
+        if isinstance(stored, dict) and "phases" in stored:
+            out["phases"] = stored["phases"]
+        return out
 
 
 def summarize(log: RunLog) -> dict:

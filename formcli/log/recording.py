@@ -8,7 +8,7 @@ from formcli.errors import RunAborted
 from formcli.log.writer import RunLogWriter
 from formcli.loop.closed_loop import ClosedLoop
 from formcli.records import RunSummary, StepRecord
-from formcli.verdict import VerdictTracker
+from formcli.verdict import PhaseTracker, VerdictTracker
 
 
 class RunRecorder:
@@ -27,6 +27,7 @@ class RunRecorder:
         formation = loop.scenario.formation
         followers = [f.name for f in formation.followers]
         self.verdict = VerdictTracker(followers, formation.tolerance.to_tolerance())
+        self.phases = PhaseTracker(followers, formation.tolerance.to_tolerance())
 
     @property
     def steps_written(self) -> int:
@@ -43,6 +44,7 @@ class RunRecorder:
         """Write one step to the log and add it to the verdict."""
         self.writer.write_step(record)
         self.verdict.add_step(record)
+        self.phases.add_step(record)
 
     def aborted(self, exc: RunAborted) -> None:
         """Record the failed step an abort carries, when it has one."""
@@ -54,6 +56,10 @@ class RunRecorder:
         policy counts and the formation verdict of the steps written. Returns what it wrote."""
         verdict = self.verdict.verdict(status=status)
         extra = {**self.loop.summary(), "formation": verdict.to_json()}
+        changes = [change.to_json() for change in self.loop.schedule.changes]
+        if self.loop.schedule.changes_formation:  # (a run without changes: as before)
+            extra["formation"]["phases"] = self.phases.to_json(changes)
+            extra["formation_changes"] = changes
         summary = RunSummary(status, self.writer.steps_written, message, extra=extra)
         self.writer.close(summary)
         return summary

@@ -60,6 +60,7 @@ import numpy as np
 
 from formcli.errors import NonFiniteValue, SolverFailed, counted
 from formcli.loop.perturbations import perturbations
+from formcli.loop.schedule import Schedule, Slot
 from formcli.model import formation
 from formcli.model.avoidance import FleetSafety
 from formcli.model.mpc import (
@@ -106,6 +107,7 @@ class _Agent:
     leader: str | None
     distance: float
     angle: float
+    mode: str = "rigid"  # formation.followers[].mode: "rigid" or "trail"
     plan_xy: np.ndarray | None = None  # (N, 2) positions its last applied plan predicted (m)
 
 
@@ -191,9 +193,13 @@ class ClosedLoop:
                     leader=None if follower is None else follower.leader,
                     distance=np.nan if follower is None else follower.distance,
                     angle=np.nan if follower is None else np.deg2rad(follower.angle_deg),
+                    mode="rigid" if follower is None else follower.mode,
                 )
             )
         self.k = 0
+        self.schedule = Schedule(scenario)
+        if self.schedule.changes_formation:
+            self._take(self.schedule.start({a.name: a.state for a in self.agents}))
         self._safety = FleetSafety.make(
             scenario,
             list(scenario.control_order()),
@@ -224,6 +230,7 @@ class ClosedLoop:
         )
         self._fleet = _Fleet.make(self.agents, settings, self.convention, staged)
         self._perturb = perturbations(scenario, list(scenario.control_order()))
+        self._trail = _Trail.make(self.agents, self._fleet, self.convention, scenario)
         self._plant_consts = (
             self._fleet.consts if self._perturb is None else self._perturb.plant_consts
         )
@@ -250,6 +257,22 @@ class ClosedLoop:
             self.dt,
             out,
         )
+        trail = self._trail
+        if trail is not None:  # on the leaders' extrapolated paths (``information: positions``)
+            ahead = np.empty_like(out)
+            formation.step_references(
+                states,
+                fleet.no_previous if first else np.array([a.previous_pose for a in self.agents]),
+                fleet.leaders,
+                np.zeros(len(self.agents)),
+                fleet.angles,
+                fleet.offset,
+                first,
+                self.dt,
+                ahead,
+            )
+            for b in trail.followers:
+                out[b] = trail.references(b, fleet.leaders[b], ahead[b])
         return out
 
     def _leader_poses(self, index: int) -> np.ndarray:
@@ -308,6 +331,7 @@ class ClosedLoop:
         """
         agents, fleet = self.agents, self._fleet
         states = np.array([a.state for a in agents], dtype=float)
+        events = self._change_formation(states)
         own, seen = (states, states) if self._perturb is None else self._perturb.measure(states)
         references = self._references(seen)
         u_prev = np.array([a.controller.u_prev for a in agents], dtype=float)
@@ -328,7 +352,10 @@ class ClosedLoop:
             )
             ready = len(agents) if finite.all() else int(np.argmin(finite))
         context = _StepContext(
-            shown, formation.step_measures(states, fleet.leaders, fleet.offset).tolist(), u_prev
+            shown,
+            formation.step_measures(states, fleet.leaders, fleet.offset).tolist(),
+            u_prev,
+            self._desired(states, shown),
         )
         records: list[RobotStep] = []
         torques = np.empty((len(agents), INPUT_SIZE))
@@ -337,14 +364,60 @@ class ClosedLoop:
             torques[index] = self._conclude(index, prediction, results[index], context, records)
         if ready < len(agents):
             self._refuse(agents[ready], states[ready], references[ready], predictions[ready])
-        record = StepRecord(index=self.k, time=self.k * self.dt, robots=tuple(records))
+        record = StepRecord(
+            index=self.k,
+            time=self.k * self.dt,
+            robots=tuple(records),
+            events=events,
+            phase=self.schedule.phase,
+        )
         applied = torques if self._perturb is None else self._perturb.applied(torques)
         new_states = plant_steps(self._plant_consts, states, applied, self.dt)
         for index, agent in enumerate(agents):
             agent.previous_pose = seen[index, :3]
             agent.state = new_states[index]
+        if self._trail is not None:
+            self._trail.record(seen)
         self.k += 1
         return record
+
+    def _take(self, slots: list[Slot]) -> None:
+        """Every follower's leader, distance, angle and mode from ``slots``."""
+        by_name = {slot.name: slot for slot in slots}
+        for agent in self.agents:
+            slot = by_name.get(agent.name)
+            if slot is not None:
+                agent.leader, agent.distance, agent.angle = slot.leader, slot.distance, slot.angle
+                agent.mode = slot.mode
+
+    def _change_formation(self, states: np.ndarray) -> tuple[str, ...]:
+        """Begin the schedule's next phase when it is due at this step (the fleet's geometry,
+        levels and trail followers follow); the events of the step: the change, and the
+        assignment at the start."""
+        schedule = self.schedule
+        if not schedule.changes_formation:
+            return ()
+        root = self._fleet.roots[0]
+        before = len(schedule.changes)
+        if schedule.due(self.k, self.dt, states[root, :2]):
+            poses = {a.name: states[i] for i, a in enumerate(self.agents)}
+            self._take(schedule.advance(self.k, self.dt, poses))
+            self._fleet.retake(self.agents)
+            if self._trail is not None:
+                self._trail.retake(self.agents, self._fleet, self.convention)
+        changes = schedule.changes[before:] if self.k else schedule.changes
+        return tuple(change.message() for change in changes)
+
+    def _desired(self, states: np.ndarray, shown: np.ndarray) -> list[tuple[float, float]]:
+        """Every robot's desired formation distance (m) and angle (rad) of the step: its
+        slot's, fixed for a rigid follower; for a trail follower, those of its reference now
+        (``shown[b, 0]``) measured from its leader as ``step_measures`` measures it."""
+        out = [(a.distance, a.angle) for a in self.agents]
+        if self._trail is not None:
+            leaders, offset = self._fleet.leaders, self._fleet.offset
+            for b in self._trail.followers:
+                out[b] = formation.slot_measures(states[leaders[b], :3], shown[b, 0], offset)
+        return out
 
     def _predicted_positions(self, states: np.ndarray) -> np.ndarray:
         """Every robot's positions at steps k+1..k+N as the others see them before it is
@@ -401,6 +474,10 @@ class ClosedLoop:
             if followers.size:
                 leads = fleet.leaders[followers]
                 slots = references[followers]
+                trail = self._trail
+                on_path = (
+                    np.zeros(len(followers), dtype=bool) if trail is None else trail.mask[followers]
+                )
                 if scenario.information == "plan":
                     plans = np.array([_planned_poses(predictions[i], results[i]) for i in leads])
                     slots = formation.plan_references(
@@ -410,8 +487,13 @@ class ClosedLoop:
                         fleet.angles[followers],
                         self.convention,
                     )
+                    for j in np.flatnonzero(on_path):  # on the leader's travelled path and plan
+                        ahead = np.concatenate([states[leads[j], None, :3], plans[j]])
+                        slots[j] = trail.references(followers[j], leads[j], ahead)
                 if scenario.slot_heading == "travel":
-                    slots = formation.travel_headings(slots, self.dt)
+                    # (a trail slot's heading is its leader's there: already where it travels)
+                    traveled = formation.travel_headings(slots, self.dt)
+                    slots = np.where(on_path[:, None, None], slots, traveled)
                 shown[followers] = slots
                 approach = scenario.approach
                 if approach is not None:
@@ -687,15 +769,16 @@ class ClosedLoop:
         torques ``tau`` (2,), its reference now and measured formation geometry."""
         agent = self.agents[index]
         distance, angle = context.measured[index]
+        desired_distance, desired_angle = context.desired[index]
         return RobotStep(
             name=agent.name,
             state=agent.state.copy(),
             torque=tau.copy(),
             reference=context.references[index, 0].copy(),
             distance=distance,
-            desired_distance=agent.distance,
+            desired_distance=desired_distance,
             angle=angle,
-            desired_angle=agent.angle,
+            desired_angle=desired_angle,
             solve=SolveRecord(
                 status=result.status,
                 converged=result.converged,
@@ -807,6 +890,7 @@ class _StepContext(NamedTuple):
     references: np.ndarray  # (R, N + 1, 3), ClosedLoop.references()
     measured: list  # R pairs: formation distance (m) and angle (rad), NaN for a root
     torques_before: np.ndarray  # (R, 2): every robot's torques before this step (N m)
+    desired: list  # R pairs: desired formation distance (m) and angle (rad), NaN for a root
 
 
 @dataclass
@@ -826,6 +910,17 @@ class _Fleet:
     # control order; None when the QPs of a step need no leader's answer nor reshaped
     # references (the paper's formation: one batch)
     levels: list[np.ndarray] | None
+
+    def retake(self, agents: list[_Agent]) -> None:
+        """The agents' new leaders, distances and angles (a formation change)."""
+        index = {a.name: i for i, a in enumerate(agents)}
+        self.leaders = np.array(
+            [-1 if a.leader is None else index[a.leader] for a in agents], dtype=np.int64
+        )
+        self.distances = np.array([a.distance for a in agents], dtype=float)
+        self.angles = np.array([a.angle for a in agents], dtype=float)
+        if self.levels is not None:
+            self.levels = _levels(self.leaders)
 
     @classmethod
     def make(
@@ -857,12 +952,80 @@ class _Fleet:
         )
 
 
+@dataclass
+class _Trail:
+    """The ``trail`` followers' travelled paths of their leaders (issue 21)."""
+
+    followers: np.ndarray  # indices of the trail followers, control order
+    mask: np.ndarray  # (R,) bool: robot i is a trail follower
+    along: np.ndarray  # (R,) m: the slot's offset along its leader's heading (<= 0)
+    across: np.ndarray  # (R,) m: to the leader's left
+    histories: dict[int, formation.PathHistory]  # leader index -> its travelled path
+
+    #: Path kept behind a leader beyond its farthest trail slot (m): room for the approach.
+    SPARE_M = 2.0
+
+    @classmethod
+    def make(
+        cls, agents: list[_Agent], fleet: _Fleet, convention: str, scenario: Scenario
+    ) -> _Trail | None:
+        """None without a trail follower in any phase; else the paths of every robot that
+        may lead one (with ``assign: optimal`` or a schedule, any robot)."""
+        shape = scenario.formation
+        phases = [shape.followers] + [entry.followers for entry in shape.schedule]
+        trail = [f for followers in phases for f in followers if f.mode == "trail"]
+        if not trail:
+            return None
+        behind = max(
+            -formation.trail_offsets(
+                np.array([f.distance]), np.deg2rad(np.array([f.angle_deg])), convention
+            )[0][0]
+            for f in trail
+        )
+        changes = shape.assign == "optimal" or len(phases) > 1
+        leads = (
+            range(len(agents))
+            if changes
+            else {int(fleet.leaders[i]) for i, a in enumerate(agents) if a.mode == "trail"}
+        )
+        histories = {
+            lead: formation.PathHistory(agents[lead].state[:3], behind + cls.SPARE_M)
+            for lead in sorted(leads)
+        }
+        out = cls(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=bool), None, None, histories)
+        out.retake(agents, fleet, convention)
+        return out
+
+    def retake(self, agents: list[_Agent], fleet: _Fleet, convention: str) -> None:
+        """The trail followers and their offsets of the agents' formation now."""
+        self.mask = np.array([a.mode == "trail" for a in agents], dtype=bool)
+        self.followers = np.flatnonzero(self.mask)
+        self.along, self.across = formation.trail_offsets(
+            np.nan_to_num(fleet.distances), np.nan_to_num(fleet.angles), convention
+        )
+
+    def references(self, follower: int, leader: int, ahead: np.ndarray) -> np.ndarray:
+        """Follower ``follower``'s references (N + 1, 3) on leader ``leader``'s path, ahead of
+        its history continued by ``ahead`` (N + 1, 3): its pose now and predicted poses."""
+        return formation.trail_references(
+            self.histories[leader].poses, ahead, self.along[follower], self.across[follower]
+        )
+
+    def record(self, seen: np.ndarray) -> None:
+        """Add each leader's measured pose of the step (``seen`` (R, 5)) to its path."""
+        for lead, history in self.histories.items():
+            history.add(seen[lead, :3])
+
+
 def _levels(leaders: np.ndarray) -> list[np.ndarray]:
     """Robot indices by depth in the tree (``leaders[i]``: robot i's leader, -1 for a root;
-    every leader before its followers), each level in control order."""
+    a formation change may put a leader after its follower), each level in control order."""
     depth = np.zeros(len(leaders), dtype=int)
-    for i, lead in enumerate(leaders):
-        depth[i] = 0 if lead < 0 else depth[lead] + 1
+    for i in range(len(leaders)):
+        lead = leaders[i]
+        while lead >= 0:
+            depth[i] += 1
+            lead = leaders[lead]
     return [np.flatnonzero(depth == d) for d in range(int(depth.max()) + 1)]
 
 

@@ -280,5 +280,98 @@ def approach_references(
     return out
 
 
+# ------------------------------------------------------------------ trail following (issue 21)
+
+
+def trail_offsets(
+    distances: np.ndarray, angles: np.ndarray, convention: Convention
+) -> tuple[np.ndarray, np.ndarray]:
+    """A slot's rigid offset in its leader's frame, ``(along, across)`` (m each, shape (F,)):
+    the arc length (``-along``, behind) and the lateral offset (``across``, to the left) a
+    ``trail`` follower keeps on its leader's path. On a straight path the trail slot is the
+    rigid one."""
+    bearing = angles + _OFFSET_ANGLE[convention]
+    return distances * np.cos(bearing), distances * np.sin(bearing)
+
+
+class PathHistory:
+    """A bounded record of one leader's travelled path: its measured poses, oldest first.
+
+    A pose is kept only when it moved at least :attr:`SPACING` m from the last one, and the
+    oldest are dropped once the path behind the second oldest is ``keep_m`` long, so the
+    record holds at most about ``keep_m / SPACING + 2`` poses whatever the run's length. At
+    the start the leader is taken to have come straight along its initial heading (a column
+    that starts in a line is then on its leader's path at once).
+
+    Parameters
+    ----------
+    pose : ndarray, shape (3,)
+        The leader's measured pose at the start (m, m, rad).
+    keep_m : float
+        Arc length of path kept behind the newest pose (m).
+    """
+
+    SPACING = 1e-3  # m
+
+    def __init__(self, pose: np.ndarray, keep_m: float) -> None:
+        self.keep_m = float(keep_m)
+        back = np.array([pose[0], pose[1], pose[2]], dtype=float)
+        back[:2] -= self.keep_m * np.array([np.cos(pose[2]), np.sin(pose[2])])
+        self.poses = np.array([back, pose[:3]], dtype=float)
+
+    def add(self, pose: np.ndarray) -> None:
+        """Append measured pose ``pose`` (3,) and drop what lies beyond ``keep_m``."""
+        last = self.poses[-1]
+        if np.hypot(pose[0] - last[0], pose[1] - last[1]) < self.SPACING:
+            return
+        poses = np.vstack([self.poses, pose[None, :3]])
+        steps = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+        behind = np.cumsum(steps[::-1])[::-1]  # arc length from each pose to the newest
+        # keep the newest pose whose path behind reaches keep_m, and everything after it
+        start = int(np.flatnonzero(behind >= self.keep_m)[-1]) if behind[0] >= self.keep_m else 0
+        self.poses = poses[start:]
+
+
+def trail_references(
+    history: np.ndarray, ahead: np.ndarray, along: float, across: float
+) -> np.ndarray:
+    """A ``trail`` follower's references (N + 1, 3) on its leader's path.
+
+    The path is the leader's travelled poses ``history`` (H, 3), oldest first, continued by
+    ``ahead`` (N + 1, 3): its pose now (row 0) and its predicted poses over the horizon. At
+    row j the reference is the point of that path ``-along`` m of arc length behind where the
+    leader is at row j (so a reference that runs past the history's end lies on the
+    predicted part), moved ``across`` m to the left of the path, with the leader's
+    (interpolated) heading there. Behind the history's start the path goes on straight
+    along its first heading.
+    """
+    path = np.concatenate([history, ahead], axis=0)
+    steps = np.hypot(*np.diff(path[:, :2], axis=0).T)
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
+    heading = np.unwrap(path[:, 2])
+    target = arc[len(history) :] + along  # (N + 1,)
+    x = np.interp(target, arc, path[:, 0])
+    y = np.interp(target, arc, path[:, 1])
+    h = np.interp(target, arc, heading)
+    before = target < 0.0  # behind the kept path: straight along its first heading
+    if np.any(before):
+        x[before] = path[0, 0] + target[before] * np.cos(heading[0])
+        y[before] = path[0, 1] + target[before] * np.sin(heading[0])
+        h[before] = heading[0]
+    out = np.empty((len(target), 3))
+    out[:, 0] = x - across * np.sin(h)
+    out[:, 1] = y + across * np.cos(h)
+    out[:, 2] = h
+    return out
+
+
+def slot_measures(leader: np.ndarray, slot: np.ndarray, offset: float) -> tuple[float, float]:
+    """``(distance m, angle rad)`` of pose ``slot`` (3,) from pose ``leader`` (3,), as
+    ``step_measures`` measures a follower: the desired geometry of a trail slot now."""
+    dx, dy = slot[0] - leader[0], slot[1] - leader[1]
+    bearing = np.arctan2(dy, dx) - leader[2] - offset
+    return float(np.hypot(dx, dy)), float(np.pi - np.mod(np.pi - bearing, 2 * np.pi))
+
+
 if aot.load() is not None:  # the kernels compiled at install (formcli.compiled.aot)
     aot.bind(globals(), __name__)

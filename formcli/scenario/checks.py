@@ -399,3 +399,79 @@ def steps_to_run(steps: int | None, simulation: Simulation, scenario_path: Path)
             f"{simulation.steps}, or lengthen simulation.duration in {scenario_path}"
         )
     return steps
+
+
+# ------------------------------------------------------------ formations that change (issue 21)
+
+
+def trail_issues(followers: list[Any], convention: str) -> list[Issue]:
+    """A ``trail`` slot ahead of its leader: the path ahead is only predicted, so a trail
+    follower keeps a slot behind or beside its leader (``formation.followers[i].angle_deg``)."""
+    axis = 0.0 if convention == "heading" else math.pi / 2  # (model.formation.offset_angle)
+    issues: list[Issue] = []
+    for i, f in enumerate(followers):
+        along = f.distance * math.cos(math.radians(f.angle_deg) + axis)
+        if f.mode == "trail" and along > 1e-9 * f.distance:
+            issues.append(
+                (
+                    ("formation", "followers", i, "angle_deg"),
+                    f"follower '{f.name}' is in trail mode but its slot is {along:.3g} m ahead "
+                    f"of its leader '{f.leader}' (angle_deg {f.angle_deg:g}, convention "
+                    f"{convention}); a trail slot lies on the path behind its leader: choose an "
+                    "angle that puts it behind or beside, or mode: rigid",
+                )
+            )
+    return issues
+
+
+def schedule_issues(
+    robot_names: list[str], formation: Any, root_reference: Any, own_reference: list[bool]
+) -> list[Issue]:
+    """Each ``formation.schedule`` entry a whole formation (``graph_issues`` of its
+    followers, trail slots behind their leaders) with the same followers as
+    ``formation.followers`` (the root leaders keep their references), and a ``waypoint``
+    trigger on a waypoints reference of the root leader that has that point."""
+    issues: list[Issue] = []
+    before = sorted(f.name for f in formation.followers)
+    for e, entry in enumerate(formation.schedule):
+        where = ("formation", "schedule", e)
+        for loc, message in graph_issues(robot_names, entry.followers, own_reference) + (
+            trail_issues(entry.followers, formation.convention)
+        ):
+            if loc[:2] == ("formation", "followers"):
+                loc = (*where, *loc[1:])
+            issues.append((loc, message.replace("formation.followers.", f"{_dotted(where)}.")))
+        names = sorted(f.name for f in entry.followers)
+        if names != before:
+            issues.append(
+                (
+                    (*where, "followers"),
+                    f"the formation from this change on lists the followers {_listing(names)}, "
+                    f"but formation.followers lists {_listing(before)}; every phase has the same "
+                    "followers (and root leaders): list each of them once",
+                )
+            )
+        waypoint = entry.at.waypoint
+        if waypoint is not None and root_reference is not None:
+            points = getattr(root_reference, "points", None)
+            if getattr(root_reference, "type", None) != "waypoints" or points is None:
+                issues.append(
+                    (
+                        (*where, "at", "waypoint"),
+                        "a change at a waypoint needs the root leader to track a waypoints "
+                        "reference; use at: {time_s: ...} or {distance_m: ...} instead",
+                    )
+                )
+            elif waypoint >= len(points):
+                issues.append(
+                    (
+                        (*where, "at", "waypoint"),
+                        f"waypoint {waypoint} is past the reference's last point (it has "
+                        f"{len(points)}, numbered from 0)",
+                    )
+                )
+    return issues
+
+
+def _dotted(loc: tuple) -> str:
+    return ".".join(str(part) for part in loc)

@@ -20,6 +20,7 @@ from pydantic import (
     Discriminator,
     Field,
     NonNegativeFloat,
+    NonNegativeInt,
     PositiveFloat,
     PositiveInt,
     Tag,
@@ -53,7 +54,9 @@ from formcli.scenario.checks import (
     problem_issues,
     reference_issues,
     root_reference_issues,
+    schedule_issues,
     torque_issues,
+    trail_issues,
 )
 from formcli.scenario.limits import MAX_DURATION, MAX_ROBOTS, MAX_STEPS, MIN_DT
 from formcli.scenario.obstacles import Obstacle
@@ -217,7 +220,23 @@ class Robot(_Model):
         )
 
 
-class Follower(_Model):
+class FollowerMode(_Model):
+    """How a follower's slot is placed (issue 21): its own class, so that the fields of
+    formation changes stay apart from the others in merges."""
+
+    mode: Literal["rigid", "trail"] = Field(
+        "rigid",
+        description="'rigid': the slot is the point at distance and angle_deg fixed in the "
+        "leader's frame (it swings outward behind a turning leader); 'trail': the slot's "
+        "offset in the leader's frame, (along, across), is laid along the leader's travelled "
+        "path: the point -along m of arc length behind the leader on its path, across m to "
+        "the left of the path there, with the leader's heading there (a column: angle_deg "
+        "straight behind, the point distance m back along the path). A trail slot must not "
+        "be ahead of its leader.",
+    )
+
+
+class Follower(FollowerMode):
     """A follower keeps ``distance`` and ``angle_deg`` to its ``leader``."""
 
     name: str = Field(description="The follower: one of the robots, listed once. Required.")
@@ -285,7 +304,60 @@ class Approach(_Model):
     )
 
 
-class Formation(_Model):
+class ScheduleAt(_Model):
+    """When a formation change happens: exactly one of its fields."""
+
+    time_s: NonNegativeFloat | None = Field(None, description="At this time of the run (s).")
+    waypoint: NonNegativeInt | None = Field(
+        None,
+        description="When the root leader's waypoints reference reaches points[waypoint] (0: "
+        "the first point), at its length along the sharp-cornered path over its speed.",
+    )
+    distance_m: NonNegativeFloat | None = Field(
+        None,
+        description="Once the first root leader has travelled this far, measured along its "
+        "positions (m).",
+    )
+
+    @model_validator(mode="after")
+    def _one(self) -> ScheduleAt:
+        given = [k for k in ("time_s", "waypoint", "distance_m") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(
+                "give exactly one of time_s, waypoint or distance_m"
+                + (f" (given: {', '.join(given)})" if given else "")
+            )
+        return self
+
+
+class ScheduleEntry(_Model):
+    """A formation change: from ``at`` on, ``followers`` is the formation."""
+
+    at: ScheduleAt = Field(description="When: {time_s}, {waypoint} or {distance_m}. Required.")
+    followers: list[Follower] = Field(
+        description="The whole formation from then on, as formation.followers (every robot "
+        "but the root leaders listed once). Required.",
+    )
+
+
+class FormationChanges(_Model):
+    """Formations that change during a run and who takes which slot (issue 21): the fields
+    of their own class, so that merges keep them apart from the others."""
+
+    schedule: list[ScheduleEntry] = Field(
+        [],
+        description="Formation changes in the order they happen, each {at, followers}; before "
+        "the first, formation.followers holds.",
+    )
+    assign: Literal["fixed", "optimal"] = Field(
+        "fixed",
+        description="Who takes which slot: 'fixed', the names given; 'optimal', at the start "
+        "and at every change the followers take the slots of least total squared distance "
+        "(every follower named in a slot, and every leader that is a follower, is a slot).",
+    )
+
+
+class Formation(FormationChanges):
     """Who follows whom, at which distance and angle, and what each follower knows."""
 
     convention: Convention = Field(
@@ -914,6 +986,13 @@ class Scenario(_Model):
             list(self.robots), self.formation.followers, self.leader_reference, self.simulation
         )
         issues += obstacle_issues(list(self.robots), list(self.obstacles))
+        issues += trail_issues(self.formation.followers, self.formation.convention)
+        issues += schedule_issues(
+            [r.name for r in self.robots],
+            self.formation,
+            self.reference_of(self.root) if not issues else None,
+            [r.reference is not None for r in self.robots],
+        )
         if not horizon:
             issues += problem_issues(list(self.robots), self.mpc, dt)
         _raise("Scenario", issues)

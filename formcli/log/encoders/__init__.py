@@ -132,6 +132,8 @@ class StepEncoder:
             )
             poses.append((tf, scene, x, y, psi, ref_x, ref_y, ref_psi, error))
             robot_events(events, robot, index, step.time, tau_r, tau_l, policy)
+        for text in step.events:  # formation changes (formcli.loop.schedule)
+            events.append(Log(level=Log.INFO, name="formation", message=text))
         self._tf.update(poses, seconds, nanos)
         scene, trails = self._scene.encode(poses, index, seconds, nanos)
         out.append((TF_TOPIC, self._tf.serialize()))
