@@ -183,8 +183,10 @@ CASES = {
     "column4-rigid": lambda: column("rigid"),
     "column4-trail": lambda: column("trail"),
     "line-to-wedge": lambda: gallery("line-to-wedge"),
-    "line-to-wedge-fixed": lambda: gallery("line-to-wedge", name="line-to-wedge-fixed")
-    | {"formation": gallery("line-to-wedge")["formation"] | {"assign": "fixed"}},
+    "line-to-wedge-fixed": lambda: (
+        gallery("line-to-wedge", name="line-to-wedge-fixed")
+        | {"formation": gallery("line-to-wedge")["formation"] | {"assign": "fixed"}}
+    ),
     "trail-column8": lambda: gallery("trail-column8"),
     "doorway": lambda: gallery("doorway"),
 }

@@ -264,3 +264,57 @@ def test_approach_never_asks_for_more_than_the_offset(dx, dy, heading):
     gap = np.hypot(*(out[0, :, :2] - slots[0, :, :2]).T)
     assert np.all(np.diff(gap) <= 1e-12)  # the approach only closes in
     assert gap[0] <= np.hypot(dx, dy) + 1e-12
+
+
+# ------------------------------------------------------------------ trail following (issue 21)
+
+
+def test_a_trail_slot_on_a_straight_path_is_the_rigid_slot():
+    from formcli.model.formation import PathHistory, trail_offsets, trail_references
+
+    leader = np.array([2.0, 1.0, 0.3])
+    history = PathHistory(leader, keep_m=5.0)
+    ahead = np.array([leader + [0.1 * j * np.cos(0.3), 0.1 * j * np.sin(0.3), 0] for j in range(4)])
+    for convention, angle in (("lateral", 2.0), ("heading", 2.8)):
+        along, across = trail_offsets(np.array([1.5]), np.array([angle]), convention)
+        trail = trail_references(history.poses, ahead, along[0], across[0])
+        rigid = desired_poses(ahead, 1.5, angle, convention)
+        np.testing.assert_allclose(trail, rigid, atol=1e-12)
+
+
+def test_a_trail_slot_lies_on_the_path_behind_a_corner():
+    """The leader went east to (5, 0), then north to (5, 2): 3 m behind it along the path
+    is (4, 0), heading east, where a rigid slot would be (5, -1), off the path."""
+    from formcli.model.formation import trail_references
+
+    history = np.array([[0.0, 0.0, 0.0], [5.0, 0.0, 0.0], [5.0, 1.0, np.pi / 2]])
+    ahead = np.array([[5.0, 2.0, np.pi / 2], [5.0, 3.0, np.pi / 2]])
+    out = trail_references(history, ahead, along=-3.0, across=0.0)
+    np.testing.assert_allclose(out[0], [4.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(out[1], [5.0, 0.0, 0.0], atol=1e-12)  # a row ahead: 1 m on
+    left = trail_references(history, ahead, along=-3.0, across=0.5)
+    np.testing.assert_allclose(left[0], [4.0, 0.5, 0.0], atol=1e-12)
+
+
+def test_a_trail_slot_past_the_history_lies_on_the_predicted_path():
+    from formcli.model.formation import trail_references
+
+    history = np.array([[0.0, 0.0, 0.0]])
+    ahead = np.array([[0.5, 0.0, 0.0], [2.5, 0.0, 0.0], [2.5, 3.0, np.pi / 2]])
+    out = trail_references(history, ahead, along=-1.0, across=0.0)
+    np.testing.assert_allclose(out[:, :2], [[-0.5, 0.0], [1.5, 0.0], [2.5, 2.0]], atol=1e-12)
+
+
+def test_the_path_history_stays_bounded():
+    from formcli.model.formation import PathHistory
+
+    history = PathHistory(np.array([0.0, 0.0, 0.0]), keep_m=2.0)
+    for k in range(5000):  # 250 m along a circle of 10 m, 5 cm apart
+        angle = 0.005 * k
+        history.add(np.array([10 * np.sin(angle), 10 - 10 * np.cos(angle), angle]))
+    steps = np.hypot(*np.diff(history.poses[:, :2], axis=0).T)
+    assert 2.0 <= steps.sum() < 2.0 + 0.06
+    assert len(history.poses) <= 2.0 / 0.05 + 3
+    for _ in range(100):  # standing still adds nothing
+        history.add(history.poses[-1].copy())
+    assert len(history.poses) <= 2.0 / 0.05 + 3
