@@ -8,12 +8,11 @@ import copy
 
 import numpy as np
 import pytest
+from scenario.test_scenario import _error, _write
 
 from formcli.loop.closed_loop import ClosedLoop
 from formcli.loop.schedule import Schedule, optimal_assignment, slot_positions
 from formcli.scenario.models import Follower, Scenario
-
-from scenario.test_scenario import _error, _write
 
 LINE = {
     "name": "line",
