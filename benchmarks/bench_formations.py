@@ -142,6 +142,31 @@ def assignment_costs(run, change: dict) -> tuple[float, float]:
     return taken, best
 
 
+def wall_clearance(run, data: dict) -> float:
+    """The smallest gap (m) between a body and an obstacle over the run (each obstacle's
+    ``distance_and_normal`` from the scenario, minus the robot's radius)."""
+    from formcli.scenario import Scenario
+
+    scenario = Scenario.model_validate(data)
+    radii = radii_of(data)
+    worst = np.inf
+    for name, robot in run.robots.items():
+        for obstacle in scenario.obstacles:
+            distance, _ = obstacle.distance_and_normal(robot.state[:, :2], robot.time)
+            worst = min(worst, float(np.min(distance)) - radii[name])
+    return worst
+
+
+def last_past(run, data: dict) -> float:
+    """The first time (s) every robot is past the scenario's walls (their largest x, plus
+    half their thickness and the robot's radius)."""
+    walls = [o for o in data.get("obstacles", []) if o["type"] == "wall"]
+    beyond = max(max(p[0] for p in w["points"]) + w.get("thickness", 0.1) / 2 for w in walls)
+    radii = radii_of(data)
+    past = np.all([r.state[:, 0] > beyond + radii[name] for name, r in run.robots.items()], axis=0)
+    return float(run.time[int(np.argmax(past))])
+
+
 def radii_of(data: dict) -> dict[str, float]:
     from formcli.scenario import Scenario
 
@@ -176,6 +201,9 @@ def measure(data: dict, settle_s: float = 10.0) -> dict:
         "assignments": [assignment_costs(run, c) for c in changes if c["phase"] > 0],
         "run": run,
     }
+    if data.get("obstacles"):
+        out["clearance"] = wall_clearance(run, data)
+        out["passed_s"] = last_past(run, data)
     return out
 
 

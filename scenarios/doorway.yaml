@@ -1,7 +1,8 @@
-# Gallery (issue 21): a wedge of five meets a wall with a 1.2 m opening. After 6 m it becomes
+# Gallery (issue 21): a wedge of five meets a wall with a 1.2 m opening. After 3 m it becomes
 # a column in trail mode (each robot 1 m behind the one ahead, on its path), passes the
-# opening, and re-forms the wedge once the leader has travelled 22 m. Slots are assigned
-# optimally at every change. No mpc section: the defaults.
+# opening, and re-forms the wedge once the leader has travelled 18.5 m (the last robot is
+# then past the wall). Slots are assigned optimally at every change. No mpc section: the
+# defaults.
 name: doorway
 description: A wedge of five becomes a column to pass a 1.2 m opening in a wall, then re-forms.
 robots:
@@ -18,13 +19,13 @@ formation:
     - {name: w3, leader: leader, distance: 3.0, angle_deg: 45.0}
     - {name: w4, leader: leader, distance: 3.0, angle_deg: 135.0}
   schedule:
-    - at: {distance_m: 6.0}
+    - at: {distance_m: 3.0}
       followers:  # a column, each robot 1 m behind the one ahead along its path
         - {name: w1, leader: leader, distance: 1.0, angle_deg: 90.0, mode: trail}
         - {name: w2, leader: w1, distance: 1.0, angle_deg: 90.0, mode: trail}
         - {name: w3, leader: w2, distance: 1.0, angle_deg: 90.0, mode: trail}
         - {name: w4, leader: w3, distance: 1.0, angle_deg: 90.0, mode: trail}
-    - at: {distance_m: 22.0}
+    - at: {distance_m: 18.5}
       followers: *wedge
 obstacles:  # the wall at x = 14 m, its opening 1.2 m wide between y = -0.6 and 0.6
   - {type: wall, points: [[14.0, -6.0], [14.0, -0.65]], thickness: 0.1}

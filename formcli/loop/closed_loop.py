@@ -405,6 +405,7 @@ class ClosedLoop:
             self._fleet.retake(self.agents)
             if self._trail is not None:
                 self._trail.retake(self.agents, self._fleet, self.convention)
+                self._trail.restart(states)
         changes = schedule.changes[before:] if self.k else schedule.changes
         return tuple(change.message() for change in changes)
 
@@ -1010,6 +1011,13 @@ class _Trail:
         return formation.trail_references(
             self.histories[leader].poses, ahead, self.along[follower], self.across[follower]
         )
+
+    def restart(self, states: np.ndarray) -> None:
+        """At a formation change: every path starts again, straight behind each robot's pose
+        in ``states`` (R, 5); the paths the robots travelled in the formation before, to
+        places the new one does not hold, are not the new formation's."""
+        for lead, history in self.histories.items():
+            history.restart(states[lead, :3])
 
     def record(self, seen: np.ndarray) -> None:
         """Add each leader's measured pose of the step (``seen`` (R, 5)) to its path."""

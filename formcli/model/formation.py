@@ -315,6 +315,10 @@ class PathHistory:
 
     def __init__(self, pose: np.ndarray, keep_m: float) -> None:
         self.keep_m = float(keep_m)
+        self.restart(pose)
+
+    def restart(self, pose: np.ndarray) -> None:
+        """Forget the path: the leader at ``pose`` (3,) came straight along its heading."""
         back = np.array([pose[0], pose[1], pose[2]], dtype=float)
         back[:2] -= self.keep_m * np.array([np.cos(pose[2]), np.sin(pose[2])])
         self.poses = np.array([back, pose[:3]], dtype=float)
