@@ -244,8 +244,20 @@ def main(names: list[str]) -> None:
         "vs best | run (s) |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
+    walls = []
     for name in chosen:
-        print(_row(measure(CASES[name]())), flush=True)
+        m = measure(CASES[name]())
+        print(_row(m), flush=True)
+        if "clearance" in m:
+            walls.append(m)
+    for m in walls:
+        last = m["phases"][-1]
+        reformed = max((r["settled_at_s"] or np.nan) for r in last["robots"].values())
+        print(
+            f"\n{m['name']}: closest body to an obstacle {m['clearance']:.3f} m; every robot "
+            f"past the wall at t = {m['passed_s']:.2f} s; the last formation re-formed at "
+            f"t = {reformed:.2f} s, {reformed - m['passed_s']:.2f} s later"
+        )
 
 
 if __name__ == "__main__":
