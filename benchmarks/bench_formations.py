@@ -123,23 +123,28 @@ def slot_error(run, start_s: float, end_s: float) -> float:
     return worst
 
 
-def assignment_costs(run, change: dict) -> tuple[float, float]:
+def assignment_costs(run, data: dict, change: dict) -> tuple[float, float]:
     """At a formation change: the total distance (m) from the robots to the slots they took
-    and the least total distance of any assignment (every permutation; the slots are the
-    records' references of the first step of the phase)."""
+    and the least total distance of any assignment (every permutation). The slots are where
+    the loop places them for the assignment (``formcli.loop.schedule.slot_positions``, the
+    phase's ideal poses about the root leaders' logged poses at the change's step)."""
+    from formcli.loop.schedule import slot_positions
+    from formcli.scenario import Scenario
+
+    shape = Scenario.model_validate(data).formation
+    followers = ([shape.followers] + [e.followers for e in shape.schedule])[change["phase"]]
     k = int(change["step"])
+    states = {name: r.state[k] for name, r in run.robots.items()}
+    place = slot_positions(followers, states, shape.convention)
     assignment = change["assignment"]  # slot -> robot
     robots = list(assignment.values())
-    here = {name: run.robots[name].state[k, :2] for name in robots}
-    slot_of = {robot: slot for slot, robot in assignment.items()}
-    place = {slot_of[name]: run.robots[name].reference[k, :2] for name in robots}
-    taken = sum(float(np.hypot(*(here[r] - place[s]))) for s, r in assignment.items())
-    slots = list(place)
-    best = min(
-        sum(float(np.hypot(*(here[r] - place[s]))) for s, r in zip(slots, perm, strict=True))
-        for perm in itertools.permutations(robots)
-    )
-    return taken, best
+
+    def total(pairs) -> float:
+        return sum(float(np.hypot(*(states[r][:2] - place[s][:2]))) for s, r in pairs)
+
+    slots = list(assignment)
+    best = min(total(zip(slots, perm, strict=True)) for perm in itertools.permutations(robots))
+    return total(assignment.items()), best
 
 
 def wall_clearance(run, data: dict) -> float:
@@ -198,7 +203,7 @@ def measure(data: dict, settle_s: float = 10.0) -> dict:
         "min_speed": float(np.min(states[:, 3])),
         "max_omega": float(np.max(np.abs(states[:, 4]))),
         "deviation": path_deviation(run, settle_s),
-        "assignments": [assignment_costs(run, c) for c in changes if c["phase"] > 0],
+        "assignments": [assignment_costs(run, data, c) for c in changes if c["phase"] > 0],
         "run": run,
     }
     if data.get("obstacles"):
