@@ -148,7 +148,9 @@ def _corner_issues(scenario: Scenario) -> list[Issue]:
             continue
         lateral = [place[n][1] for n in members]
         width = max(lateral) - min(lateral)
-        length = max(math.hypot(*place[n]) for n in members)
+        # (trail followers keep to the path behind a corner: issue 21)
+        rigid = [n for n in members if getattr(scenario.follower(n), "mode", "") != "trail"]
+        length = max((math.hypot(*place[n]) for n in rigid), default=0.0)
         radius = reference.turn_radius
         loc = (*_reference_loc(scenario, root), "turn_radius")
         corner, turn = _sharpest_corner(reference.points)

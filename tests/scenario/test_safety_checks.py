@@ -94,3 +94,25 @@ def test_the_shipped_scenarios_have_no_safety_warning(name):
     from formcli.scenario.safety_checks import safety_warnings
 
     assert safety_warnings(scenario) == []
+
+
+def test_a_trail_column_behind_a_sharp_corner_is_not_warned(write_scenario):
+    """Trail followers keep to the path at a corner (issue 21): no swing to warn of."""
+    data = json.loads(json.dumps(DOUBTFUL))
+    data["robots"] = [
+        {"name": "leader", "initial_state": {"speed": 1.0}},
+        {"name": "a", "initial_state": {"x": -1.5, "speed": 1.0}},
+        {"name": "b", "initial_state": {"x": -3.0, "speed": 1.0}},
+    ]
+    data["formation"] = {
+        "followers": [
+            {"name": "a", "leader": "leader", "distance": 1.5, "angle_deg": 90.0},
+            {"name": "b", "leader": "a", "distance": 1.5, "angle_deg": 90.0},
+        ]
+    }
+    data["obstacles"] = []
+    rigid = _warnings(invoke("validate", write_scenario(data)).output)
+    assert len(rigid) == 1 and "swing outward" in rigid[0]
+    for f in data["formation"]["followers"]:
+        f["mode"] = "trail"
+    assert _warnings(invoke("validate", write_scenario(data)).output) == []
