@@ -54,3 +54,12 @@ def test_a_group_too_wide_on_its_own_is_split_by_column():
     narrow = Console(file=io.StringIO(), width=45)
     tables = fit_tables(narrow, "title", KEY, GROUPS[:1])
     assert len(tables) == 2
+
+
+def test_a_value_that_rounds_to_zero_prints_without_a_minus_sign():
+    from formcli.terminal.tables import fixed
+
+    assert fixed(-1e-9, 4) == "0.0000"  # not -0.0000 (issue 23: tables printed [-0.0000, ...])
+    assert fixed(-0.0, 4) == "0.0000"
+    assert fixed(-1e-9, 4, sign=True) == "+0.0000"
+    assert fixed(-0.00005, 4) == "-0.0001" and fixed(0.25, 2, sign=True) == "+0.25"
