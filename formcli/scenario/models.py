@@ -1011,7 +1011,9 @@ class Scenario(_Model):
         given = "horizon" in self.mpc.model_fields_set  # (``MPC.at_dt``)
         dt = self.simulation.dt
         doubts = horizon_warnings(self.mpc.horizon if given else None, dt)
-        return doubts + conditioning_warnings(list(self.robots), self.mpc, dt) + safety_warnings(self)
+        return (
+            doubts + conditioning_warnings(list(self.robots), self.mpc, dt) + safety_warnings(self)
+        )
 
     def file_data(self) -> dict[str, Any]:
         """The scenario as the data of a file (JSON types), with ``mpc.horizon`` null where
