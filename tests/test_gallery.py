@@ -161,15 +161,17 @@ def test_the_defaults_form_at_other_sample_times(gallery, case, dt):
 
 
 def test_a_horizon_set_in_steps_keeps_them_at_another_dt(gallery):
-    """60 steps set in the file stay 60 steps, 12 s at dt = 0.2 s (the default follows dt).
-
-    Before the speed and turn-rate limits (issue 20) offslot was not reached with this
-    horizon; with them it is, its largest distance error after settling 0.0094 m against
-    the 0.01 m tolerance (measured), too close to the threshold for either to be asserted:
-    only that the run keeps its 60 steps and completes with every QP solved."""
+    """60 steps set in the file are 30 s at dt = 0.5 s (a 40 s run): offslot is not reached,
+    far from the tolerance, its followers spinning (what the default did before it followed
+    dt). At dt = 0.2 s the same 60 steps give an outcome that depends on the CPU's rounding
+    (docs/FORMATIONS.md, "Other sample times"), so that case is not asserted either way."""
     offslot = gallery.SAMPLE_TIME_CASES["offslot"]()
-    scenario = gallery.at_dt(offslot, 0.2, {"horizon": 60})
+    offslot["simulation"]["duration"] = 40.0
+    scenario = gallery.at_dt(offslot, 0.5, {"horizon": 60})
     assert scenario.mpc.horizon == 60
-    assert scenario.mpc.settings().horizon * scenario.simulation.dt == pytest.approx(12.0)
     outcome = judge(scenario)
-    assert outcome["converged"] and outcome["verdict"].status == "completed"
+    assert not outcome["verdict"].reached
+    assert outcome["tail"] > 1 / MARGIN, outcome
+    # spinning, nowhere near its slot: over the 1 rad/s turn-rate limit, whose soft rows
+    # (issue 20) hold it to 1.78 rad/s at this dt (measured; 2 rad/s and more before them)
+    assert outcome["omega"] > 1.5 * OMEGA_MAX, outcome
