@@ -11,7 +11,7 @@ from formcli.log.writer import RunLogWriter
 from formcli.loop.closed_loop import ClosedLoop
 from formcli.records import RunSummary, StepRecord
 from formcli.safety import SafetyTracker, bodies
-from formcli.verdict import VerdictTracker
+from formcli.verdict import PhaseTracker, VerdictTracker
 
 
 class RunRecorder:
@@ -30,6 +30,7 @@ class RunRecorder:
         formation = loop.scenario.formation
         followers = [f.name for f in formation.followers]
         self.verdict = VerdictTracker(followers, formation.tolerance.to_tolerance())
+        self.phases = PhaseTracker(followers, formation.tolerance.to_tolerance())
         self.safety = SafetyTracker(bodies(writer.info), writer.info.obstacles)
 
     @property
@@ -47,6 +48,7 @@ class RunRecorder:
         """Write one step to the log and add it to the verdict."""
         self.writer.write_step(record)
         self.verdict.add_step(record)
+        self.phases.add_step(record)
         states = {robot.name: robot.state for robot in record.robots}  # (control order)
         self.safety.add_step(record.time, np.array([states[n] for n in self.safety.names]))
 
@@ -65,6 +67,10 @@ class RunRecorder:
             "formation": verdict.to_json(),
             "safety": self.safety.verdict().to_json(),
         }
+        changes = [change.to_json() for change in self.loop.schedule.changes]
+        if self.loop.schedule.changes_formation:  # (a run without changes: as before)
+            extra["formation"]["phases"] = self.phases.to_json(changes)
+            extra["formation_changes"] = changes
         summary = RunSummary(status, self.writer.steps_written, message, extra=extra)
         self.writer.close(summary)
         return summary
