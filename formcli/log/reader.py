@@ -511,45 +511,102 @@ def _run_summary(col: _Collected, path: Path) -> RunSummary | None:
         raise LogError(f"{path}: malformed {RESULT_METADATA} metadata ({_short(exc)})") from exc
 
 
-def _robot_log(info: RobotInfo, steps: list[int], states: dict, solves: dict) -> RobotLog:
-    st = [states[k] for k in steps]
-    so = [solves[k] for k in steps]
+_STATE_COLUMNS = (
+    "time x y psi u omega tau_r tau_l ref_x ref_y ref_psi distance desired_distance "
+    "distance_error angle_deg desired_angle_deg angle_error_deg tracking_error"
+).split()
+_SOLVER_COLUMNS = ("converged", "residual", "solve_time_ms", *SLACK_FIELDS)
 
-    def col(msgs: list[Any], *fields: str) -> np.ndarray:
-        arr = np.array([[getattr(m, f) for f in fields] for m in msgs], dtype=float)
-        arr = arr.reshape(len(msgs), len(fields))
-        return arr[:, 0] if len(fields) == 1 else arr
+
+class _Rows:
+    """One topic's records as rows of numbers, kept as they are read: a decoded message
+    takes about 1 KB, its row 8 bytes a value (``read_log``'s memory is that of the arrays it
+    returns, not of the messages). A step logged twice keeps its last record."""
+
+    def __init__(self, is_state: bool, first: Any) -> None:
+        fields = first.DESCRIPTOR.fields_by_name
+        columns = _STATE_COLUMNS if is_state else _SOLVER_COLUMNS
+        # (fields older logs lack: tracking_error NaN, the slacks 0)
+        self.columns = [(name, name in fields) for name in columns]
+        self.missing = math.nan if is_state else 0.0
+        self.is_state = is_state
+        self.steps: list[int] = []
+        self.values = np.empty((64, len(columns)))
+        self.status: list[str] = []
+        self.policy: list[str] = []
+        self.iterations: list[int] = []  # (exact: a uint64 count need not fit a float)
+
+    def add(self, step: int, message: Any) -> None:
+        n = len(self.steps)
+        if n == len(self.values):
+            self.values = np.concatenate([self.values, np.empty_like(self.values)])
+        missing = self.missing
+        self.values[n] = [getattr(message, f) if has else missing for f, has in self.columns]
+        self.steps.append(step)
+        if not self.is_state:
+            self.status.append(str(message.status))
+            self.policy.append(str(getattr(message, "policy", "")))
+            self.iterations.append(int(message.iterations))
+
+    def last_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """The steps logged, sorted, and the row of each step's last record."""
+        steps = np.asarray(self.steps, dtype=np.int64)
+        unique, first_from_end = np.unique(steps[::-1], return_index=True)
+        return unique, len(steps) - 1 - first_from_end
+
+
+def _steps_of(rows: _Rows | None) -> np.ndarray:
+    return np.zeros(0, dtype=np.int64) if rows is None else rows.last_rows()[0]
+
+
+def _select(rows: _Rows | None, steps: np.ndarray, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """The values (k, width) of the records of ``steps`` (sorted, all logged) and their
+    rows."""
+    if rows is None or not steps.size:
+        return np.zeros((0, width)), np.zeros(0, dtype=np.int64)
+    unique, last = rows.last_rows()
+    picked = last[np.searchsorted(unique, steps)]
+    return rows.values[picked], picked
+
+
+def _robot_log(
+    info: RobotInfo, steps: np.ndarray, states: _Rows | None, solves: _Rows | None
+) -> RobotLog:
+    st, _ = _select(states, steps, len(_STATE_COLUMNS))
+    so, picked = _select(solves, steps, len(_SOLVER_COLUMNS))
+    status = [] if solves is None else [solves.status[i] for i in picked.tolist()]
+    policy = [] if solves is None else [solves.policy[i] for i in picked.tolist()]
+    iterations = [] if solves is None else [solves.iterations[i] for i in picked.tolist()]
+
+    def col(*fields: str) -> np.ndarray:
+        out = st[:, [_STATE_COLUMNS.index(f) for f in fields]]
+        return np.ascontiguousarray(out[:, 0] if len(fields) == 1 else out)
+
+    def solver(field_name: str) -> np.ndarray:
+        return np.ascontiguousarray(so[:, _SOLVER_COLUMNS.index(field_name)])
 
     return RobotLog(
         info=info,
-        step=np.array(steps, dtype=np.int64),
-        time=col(st, "time"),
-        state=col(st, "x", "y", "psi", "u", "omega"),
-        torque=col(st, "tau_r", "tau_l"),
-        reference=col(st, "ref_x", "ref_y", "ref_psi"),
-        distance=col(st, "distance"),
-        desired_distance=col(st, "desired_distance"),
-        distance_error=col(st, "distance_error"),
-        angle_deg=col(st, "angle_deg"),
-        desired_angle_deg=col(st, "desired_angle_deg"),
-        angle_error_deg=col(st, "angle_error_deg"),
-        tracking_error=_tracking_error(st),
-        converged=np.array([bool(m.converged) for m in so], dtype=bool),
-        iterations=np.array([int(m.iterations) for m in so], dtype=np.int64),
-        residual=col(so, "residual"),
-        solve_time_ms=col(so, "solve_time_ms"),
-        status=[str(m.status) for m in so],
-        policy=[str(getattr(m, "policy", "")) for m in so],
-        slack=np.array(
-            [[getattr(m, f, 0.0) for f in SLACK_FIELDS] for m in so], dtype=float
-        ).reshape(len(so), len(SLACK_FIELDS)),
+        step=steps.astype(np.int64, copy=True),
+        time=col("time"),
+        state=col("x", "y", "psi", "u", "omega"),
+        torque=col("tau_r", "tau_l"),
+        reference=col("ref_x", "ref_y", "ref_psi"),
+        distance=col("distance"),
+        desired_distance=col("desired_distance"),
+        distance_error=col("distance_error"),
+        angle_deg=col("angle_deg"),
+        desired_angle_deg=col("desired_angle_deg"),
+        angle_error_deg=col("angle_error_deg"),
+        tracking_error=col("tracking_error"),
+        converged=solver("converged").astype(bool),
+        iterations=np.array(iterations, dtype=np.int64),
+        residual=solver("residual"),
+        solve_time_ms=solver("solve_time_ms"),
+        status=status,
+        policy=policy,
+        slack=np.ascontiguousarray(so[:, len(_SOLVER_COLUMNS) - len(SLACK_FIELDS) :]),
     )
-
-
-def _tracking_error(msgs: list[Any]) -> np.ndarray:
-    if msgs and not any(f.name == "tracking_error" for f in msgs[0].DESCRIPTOR.fields):
-        return np.full(len(msgs), np.nan)
-    return np.array([float(m.tracking_error) for m in msgs], dtype=float)
 
 
 def _torque_limits(col: _Collected) -> tuple[np.ndarray, np.ndarray] | None:
@@ -611,10 +668,13 @@ def read_log(path: str | Path) -> RunLog:
         The file cannot be read, is not an MCAP file, or not a formcli run log.
     """
     path = Path(path)
-    messages: dict[str, dict[int, Any]] = {}
+    rows: dict[str, _Rows] = {}
 
     def keep(topic: str, step: int, message: Any) -> None:
-        messages.setdefault(topic, {})[step] = message
+        found = rows.get(topic)
+        if found is None:
+            found = rows[topic] = _Rows(topic.endswith("/state"), message)
+        found.add(step, message)
 
     col = _scan(path, keep)
     info = _run_info(col, path)
@@ -622,14 +682,12 @@ def read_log(path: str | Path) -> RunLog:
     finished = result is not None
 
     names = [r.name for r in info.robots]
-    per_robot = {
-        n: (messages.get(state_topic(n), {}), messages.get(solver_topic(n), {})) for n in names
-    }
-    common: set[int] | None = None
+    per_robot = {n: (rows.get(state_topic(n)), rows.get(solver_topic(n))) for n in names}
+    common: np.ndarray | None = None
     for states, solves in per_robot.values():
-        both = set(states) & set(solves)
-        common = both if common is None else common & both
-    steps = sorted(common or ())
+        both = np.intersect1d(_steps_of(states), _steps_of(solves))
+        common = both if common is None else np.intersect1d(common, both)
+    steps = np.zeros(0, dtype=np.int64) if common is None else common
     robots = {r.name: _robot_log(r, steps, *per_robot[r.name]) for r in info.robots}
     return RunLog(
         path=path,

@@ -43,8 +43,9 @@ def versions(extra: tuple[str, ...] = ()) -> dict[str, str]:
 def run_info(scenario: Scenario, text: str, path: Path, loop: ClosedLoop, steps: int) -> RunInfo:
     """The log's header for ``loop`` running ``scenario`` (read from ``path`` as ``text``)."""
     robots = []
+    followers = scenario.followers_by_name()
     for robot in scenario.robots:
-        follower = scenario.follower(robot.name)
+        follower = followers.get(robot.name)
         robots.append(
             RobotInfo(
                 name=robot.name,
@@ -71,6 +72,7 @@ def run_info(scenario: Scenario, text: str, path: Path, loop: ClosedLoop, steps:
         versions=versions(_solver_packages(loop)),
         tolerance=scenario.formation.tolerance.to_tolerance(),
         obstacles=tuple(Obstacle.from_json(o.model_dump()) for o in scenario.obstacles),
+        scenario=scenario,
     )
 
 

@@ -169,8 +169,10 @@ class ClosedLoop:
         settings = scenario.mpc.settings()
         self.horizon = settings.horizon
         self.agents: list[_Agent] = []
-        for robot in scenario.control_order():
-            follower = scenario.follower(robot.name)
+        order = list(scenario.control_order())
+        followers = scenario.followers_by_name()
+        for robot in order:
+            follower = followers.get(robot.name)
             state = robot.initial_state.vector()
             self.agents.append(
                 _Agent(
@@ -202,7 +204,7 @@ class ClosedLoop:
             self._take(self.schedule.start({a.name: a.state for a in self.agents}))
         self._safety = FleetSafety.make(
             scenario,
-            list(scenario.control_order()),
+            order,
             settings.horizon,
             settings.derived["starts"],
             self.dt,
@@ -229,7 +231,7 @@ class ClosedLoop:
             or settings.sqp_iterations > 1
         )
         self._fleet = _Fleet.make(self.agents, settings, self.convention, staged)
-        self._perturb = perturbations(scenario, list(scenario.control_order()))
+        self._perturb = perturbations(scenario, order)
         self._trail = _Trail.make(self.agents, self._fleet, self.convention, scenario)
         self._plant_consts = (
             self._fleet.consts if self._perturb is None else self._perturb.plant_consts

@@ -8,11 +8,11 @@ could not be built or solved in reasonable memory and time.
 
 from __future__ import annotations
 
-MAX_FILE_BYTES = 1 << 20
+MAX_FILE_BYTES = 16 << 20
 """Largest scenario file read (1 MiB; ``scenarios/paper.yaml`` is about 3 KB). Files are read
 with this bound, so a device or an endless stream is never read whole."""
 
-MAX_NODES = 100_000
+MAX_NODES = 1_000_000
 """Most YAML nodes a scenario file may hold or expand to (aliases counted at every use)."""
 
 MAX_DEPTH = 32
@@ -27,7 +27,7 @@ MIN_DT = 1e-9
 """Smallest sample time (s): the log stamps messages in whole nanoseconds, so a shorter step
 would give several steps one log time."""
 
-MAX_ROBOTS = 1000
+MAX_ROBOTS = 10_000
 """Most robots in a scenario."""
 
 MAX_QP_BYTES = 256 << 20

@@ -11,6 +11,7 @@ such a check when any field of the section fails, which would hide a problem beh
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Iterator, Sequence
 from typing import TYPE_CHECKING, Annotated, Any, Literal, Union
@@ -1110,20 +1111,34 @@ class Scenario(_Model):
         return next(r for r in self.robots if r.name == name)
 
     def follower(self, name: str) -> Follower | None:
+        """Robot ``name``'s entry of ``formation.followers``, None for a root leader (a scan
+        of the list: in a loop over the robots, use :meth:`followers_by_name`)."""
         return next((f for f in self.formation.followers if f.name == name), None)
 
+    def followers_by_name(self) -> dict[str, Follower]:
+        """Follower name -> its entry of ``formation.followers`` (made anew at each call, in
+        one pass: the model is frozen but ``model_copy(update=...)`` may change its lists)."""
+        return {f.name: f for f in self.formation.followers}
+
     def control_order(self) -> Iterator[Robot]:
-        """Robots with every leader before its followers (root first)."""
-        done: set[str] = set()
-        pending = list(self.robots)
-        while pending:
-            for robot in pending:
-                f = self.follower(robot.name)
-                if f is None or f.leader in done:
-                    done.add(robot.name)
-                    pending.remove(robot)
-                    yield robot
-                    break
+        """Robots with every leader before its followers (root first): at each place the
+        first robot in file order whose leader is already placed. In O(R log R): the robots
+        whose leader is placed wait in a heap by file index."""
+        leader_of = {f.name: f.leader for f in self.formation.followers}
+        followers: dict[str, list[int]] = {}
+        ready: list[int] = []
+        for i, robot in enumerate(self.robots):
+            leader = leader_of.get(robot.name)
+            if leader is None:
+                ready.append(i)
+            else:
+                followers.setdefault(leader, []).append(i)
+        heapq.heapify(ready)
+        while ready:
+            robot = self.robots[heapq.heappop(ready)]
+            yield robot
+            for i in followers.get(robot.name, ()):
+                heapq.heappush(ready, i)
 
 
 # ------------------------------------------------------------------------ reading files

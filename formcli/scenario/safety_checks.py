@@ -95,8 +95,9 @@ def _start_slots(scenario: Scenario) -> dict[str, tuple[float, float]]:
     for root in scenario.roots:
         pose = scenario.reference_of(root).poses(np.zeros(1))[0]
         starts[root] = (float(pose[0]), float(pose[1]))
+    robots = {r.name: r for r in scenario.robots}
     for f in scenario.formation.followers:
-        leader = scenario.robot(f.leader).initial_state
+        leader = robots[f.leader].initial_state
         pose = np.array([[leader.x, leader.y, math.radians(leader.heading_deg)]])
         slot = desired_poses(
             pose, f.distance, math.radians(f.angle_deg), scenario.formation.convention
@@ -112,26 +113,42 @@ def _slot_issues(scenario: Scenario, starts: dict[str, tuple[float, float]]) -> 
     where = {f.name: j for j, f in enumerate(scenario.formation.followers)}
     robots = [r for r in scenario.robots if r.name in place]
     issues: list[Issue] = []
-    for a_index, a in enumerate(robots):
-        for b in robots[a_index + 1 :]:
-            if root_of[a.name] != root_of[b.name]:
-                continue
-            (ax, ay), (bx, by) = place[a.name], place[b.name]
-            gap = math.hypot(ax - bx, ay - by)
-            reach = a.radius + b.radius
-            if gap >= reach:
-                continue
-            later = b.name if b.name in where else a.name
-            issues.append(
-                (
-                    ("formation", "followers", where[later]),
-                    f"the slots of '{a.name}' and '{b.name}' are {gap:.3g} m apart, closer "
-                    f"than the sum of their bodies' radii ({_num(a.radius)} + {_num(b.radius)}"
-                    " m): they cannot both hold them without overlapping; move the slots "
-                    f"at least {_num(reach)} m apart",
-                )
+    for a_index, b_index in _close_pairs(robots, place):
+        a, b = robots[a_index], robots[b_index]
+        if root_of[a.name] != root_of[b.name]:
+            continue
+        (ax, ay), (bx, by) = place[a.name], place[b.name]
+        gap = math.hypot(ax - bx, ay - by)
+        reach = a.radius + b.radius
+        if gap >= reach:
+            continue
+        later = b.name if b.name in where else a.name
+        issues.append(
+            (
+                ("formation", "followers", where[later]),
+                f"the slots of '{a.name}' and '{b.name}' are {gap:.3g} m apart, closer "
+                f"than the sum of their bodies' radii ({_num(a.radius)} + {_num(b.radius)}"
+                " m): they cannot both hold them without overlapping; move the slots "
+                f"at least {_num(reach)} m apart",
             )
+        )
     return issues
+
+
+def _close_pairs(robots: list[Any], place: dict[str, tuple[float, float]]) -> list[tuple[int, int]]:
+    """Index pairs ``(i, j)``, ``i < j``, in order, of the robots whose slots in ``place`` are
+    closer than the two largest radii together: the only pairs that can overlap, found with a
+    k-d tree (a fleet of 10,000 has 5e7 pairs)."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    if len(robots) < 2:
+        return []
+    points = np.array([place[r.name] for r in robots], dtype=float)
+    radii = sorted(r.radius for r in robots)
+    reach = (radii[-1] + radii[-2]) * (1 + 1e-9)  # (a margin for the tree's rounding)
+    pairs = cKDTree(points).query_pairs(reach, output_type="ndarray")
+    return sorted(map(tuple, pairs.tolist()))
 
 
 def _corner_issues(scenario: Scenario) -> list[Issue]:
@@ -149,7 +166,8 @@ def _corner_issues(scenario: Scenario) -> list[Issue]:
         lateral = [place[n][1] for n in members]
         width = max(lateral) - min(lateral)
         # (trail followers keep to the path behind a corner: issue 21)
-        rigid = [n for n in members if getattr(scenario.follower(n), "mode", "") != "trail"]
+        followers = scenario.followers_by_name()
+        rigid = [n for n in members if getattr(followers.get(n), "mode", "") != "trail"]
         length = max((math.hypot(*place[n]) for n in rigid), default=0.0)
         radius = reference.turn_radius
         loc = (*_reference_loc(scenario, root), "turn_radius")
@@ -196,8 +214,9 @@ def _start_issues(scenario: Scenario) -> list[Issue]:
     import numpy as np
 
     issues: list[Issue] = []
+    roots = set(scenario.roots)
     for i, robot in enumerate(scenario.robots):
-        if robot.name not in scenario.roots:
+        if robot.name not in roots:
             continue
         start = scenario.reference_of(robot.name).poses(np.zeros(1))[0]
         state = robot.initial_state

@@ -151,6 +151,37 @@ for _tag, _constructor in (
     SafeLoader.add_constructor(None if _tag is None else _TAG + _tag, _constructor)
 
 
+try:
+    from yaml.cyaml import CParser as _CParser  # PyYAML built with libyaml
+except ImportError:  # pragma: no cover - wheels ship libyaml
+    _CParser = None
+
+
+class _LibyamlLoader(SafeLoader):
+    """:class:`SafeLoader` reading its events from libyaml (``yaml.CParser``), 20-40 times
+    faster than PyYAML's own scanner and parser (a 10,000-robot scenario is 200,000 nodes):
+    the composing (its bounds), the positions and the construction stay :class:`SafeLoader`'s.
+    A document libyaml refuses is read again by :class:`SafeLoader`, whose message is the
+    one reported."""
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)  # (its reader refuses the characters YAML does not allow)
+        self._events = _CParser(stream)
+
+    def check_event(self, *choices: type) -> bool:
+        return self._events.check_event(*choices)
+
+    def peek_event(self) -> yaml.Event:
+        return self._events.peek_event()
+
+    def get_event(self) -> yaml.Event:
+        return self._events.get_event()
+
+    def dispose(self) -> None:
+        self._events.dispose()
+        super().dispose()
+
+
 class SafeDumper(yaml.SafeDumper):
     """``yaml.SafeDumper`` that quotes every string that :class:`SafeLoader` or a YAML 1.1
     reader would take for another type (``"0o17"``, ``"1e3"`` as well as ``"yes"``), so
@@ -287,8 +318,18 @@ def load(text: str) -> Located:
         The document nests deeper than ``MAX_DEPTH``, has or expands to more than
         ``MAX_NODES`` nodes, or holds an alias inside its own anchor.
     """
+    if _CParser is not None:
+        try:
+            return _load(_LibyamlLoader, text)
+        except YAMLSyntaxError:
+            pass  # PyYAML's own message below
+    return _load(SafeLoader, text)
+
+
+def _load(kind: type[SafeLoader], text: str) -> Located:
+    """:func:`load` with the loader ``kind``."""
     try:
-        loader = SafeLoader(text)
+        loader = kind(text)
     except yaml.reader.ReaderError as exc:  # a character YAML does not allow
         before = text[: exc.position]
         where = Position(before.count("\n") + 1, len(before) - before.rfind("\n"))

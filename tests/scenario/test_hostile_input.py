@@ -14,6 +14,8 @@ import pytest
 from cli_helpers import assert_user_error, invoke
 from paths import PAPER
 
+from formcli.scenario.limits import MAX_FILE_BYTES, MAX_NODES
+
 PAPER_TEXT = PAPER.read_text(encoding="utf-8")
 
 
@@ -93,14 +95,19 @@ def test_a_fifo_does_not_block(tmp_path):
 
 
 def test_a_file_over_the_size_limit_is_not_parsed(tmp_path):
-    # 3 million list items: 6 MB, refused before parsing
-    path, result = _validate(tmp_path, "robots: [" + "1, " * 3_000_000 + "]")
-    _one_error(result, path, "larger than 1,048,576 bytes")
+    # a list of more items than MAX_NODES, in more bytes than MAX_FILE_BYTES: refused before
+    # parsing, by its size
+    items = MAX_FILE_BYTES // 3 + 1
+    assert items > MAX_NODES
+    path, result = _validate(tmp_path, "robots: [" + "1, " * items + "]")
+    _one_error(result, path, f"larger than {MAX_FILE_BYTES:,} bytes")
 
 
 def test_a_list_over_the_node_limit(tmp_path):
-    path, result = _validate(tmp_path, "robots: [" + "1," * 150_000 + "]")  # 300 KB
-    _one_error(result, path, "more than 100,000 YAML nodes")
+    items = MAX_NODES + MAX_NODES // 2  # 3 MB at 1,000,000 nodes, within MAX_FILE_BYTES
+    assert 2 * items + 10 < MAX_FILE_BYTES
+    path, result = _validate(tmp_path, "robots: [" + "1," * items + "]")
+    _one_error(result, path, f"more than {MAX_NODES:,} YAML nodes")
 
 
 def test_alias_expansion_over_the_node_limit(tmp_path):

@@ -15,7 +15,10 @@ from formcli.records import RunInfo
 
 
 def parse_scenario(info: RunInfo) -> Any:
-    """The run's scenario model from its text, or None when the text is not a valid scenario."""
+    """The run's scenario model: the run's own (``info.scenario``), else parsed from its
+    text; None when the text is not a valid scenario."""
+    if info.scenario is not None:
+        return info.scenario
     from formcli.scenario import Scenario  # imported here: the scenario module is heavier
 
     try:
