@@ -40,7 +40,7 @@ from formcli.scenario.checks import (
     run_length_issues,
     torque_issues,
 )
-from formcli.scenario.limits import MAX_DEPTH
+from formcli.scenario.limits import MAX_DEPTH, MAX_ROBOTS
 from formcli.scenario.models import (
     MPC,
     Follower,
@@ -441,6 +441,24 @@ def _checked(
                     "",
                     1,
                     1,
+                )
+            ],
+        )
+    robots = data.get("robots")
+    if isinstance(robots, list) and len(robots) > MAX_ROBOTS:
+        # alone: every rule across the robots would run on a fleet too large, and say so
+        # once per robot (82 s and 10,001 problems at one robot past the limit)
+        position = located.position(("robots",))
+        raise ScenarioError(
+            path,
+            [
+                Problem(
+                    f"lists {len(robots):,} robots, more than the {MAX_ROBOTS:,} formcli runs "
+                    "in one scenario (the memory and time of a step grow with the robots: "
+                    "docs/PERFORMANCE.md); split the fleet into several scenarios",
+                    "robots",
+                    None if position is None else position.line,
+                    None if position is None else position.column,
                 )
             ],
         )

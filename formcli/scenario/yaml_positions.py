@@ -24,7 +24,7 @@ import math
 import re
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import yaml
 
@@ -66,13 +66,12 @@ class SafeLoader(yaml.SafeLoader):
     def compose_node(self, parent: yaml.Node | None, index: object) -> yaml.Node:
         if self.check_event(yaml.AliasEvent):
             return super().compose_node(parent, index)
-        mark = self.peek_event().start_mark
         self._depth += 1
         self._composed += 1
         if self._depth > MAX_DEPTH:
-            raise TooLargeError(_too_deep(), Position.of(mark))
+            raise TooLargeError(_too_deep(), Position.of(self.peek_event().start_mark))
         if self._composed > MAX_NODES:
-            raise TooLargeError(_too_many(), Position.of(mark))
+            raise TooLargeError(_too_many(), Position.of(self.peek_event().start_mark))
         try:
             return super().compose_node(parent, index)
         finally:
@@ -167,15 +166,11 @@ class _LibyamlLoader(SafeLoader):
     def __init__(self, stream: str) -> None:
         super().__init__(stream)  # (its reader refuses the characters YAML does not allow)
         self._events = _CParser(stream)
-
-    def check_event(self, *choices: type) -> bool:
-        return self._events.check_event(*choices)
-
-    def peek_event(self) -> yaml.Event:
-        return self._events.peek_event()
-
-    def get_event(self) -> yaml.Event:
-        return self._events.get_event()
+        # the parser's own methods, bound: a Python method around each would cost a frame
+        # per event (a third of the whole load)
+        self.check_event = self._events.check_event
+        self.peek_event = self._events.peek_event
+        self.get_event = self._events.get_event
 
     def dispose(self) -> None:
         self._events.dispose()
@@ -211,9 +206,10 @@ def _too_many() -> str:
     )
 
 
-@dataclass(frozen=True)
-class Position:
-    """A place in the text: 1-based ``line`` and ``column``."""
+class Position(NamedTuple):
+    """A place in the text: 1-based ``line`` and ``column`` (a named tuple: a file of
+    10,000 robots has 600,000 of them, and a tuple is made five times faster than a frozen
+    dataclass)."""
 
     line: int
     column: int

@@ -377,6 +377,30 @@ def test_summary_memory_does_not_grow_with_steps(tmp_path: Path, monkeypatch) ->
     assert streamed["max"] == exact["max"]
 
 
+def test_read_log_holds_the_arrays_it_returns_not_the_messages(tmp_path: Path) -> None:
+    """Issue 22: ``read_log`` (the API's read-back) keeps each record as a row of numbers
+    while it reads: its peak memory grows with the steps by little more than the arrays it
+    returns (a decoded protobuf message per record took about 1 KB)."""
+    import tracemalloc
+
+    peaks, held = {}, {}
+    for n in (300, 1200):
+        path = tmp_path / f"run{n}.mcap"
+        write_log(path, n)
+        tracemalloc.start()
+        log = read_log(path)
+        peaks[n] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        held[n] = sum(
+            a.nbytes + 16 * len(r.status)  # (and the two lists of string references)
+            for r in log.robots.values()
+            for a in vars(r).values()
+            if isinstance(a, np.ndarray)
+        )
+    growth, arrays = peaks[1200] - peaks[300], held[1200] - held[300]
+    assert arrays > 0 and growth < 3 * arrays, (growth, arrays)
+
+
 def test_histogram_quantiles_match_numpy_within_the_stated_error(monkeypatch) -> None:
     from formcli.log import reader as log_reader
 

@@ -3,7 +3,7 @@ loop's counts and the formation verdict."""
 
 from __future__ import annotations
 
-from paths import PAPER
+from paths import PAPER, load_script
 
 from formcli.log.reader import read_log, summarize
 from formcli.log.recording import RunRecorder
@@ -29,3 +29,49 @@ def test_the_recorder_writes_judges_and_finalises(tmp_path) -> None:
     # the verdict judged as the steps came equals the one judged from the log afterwards
     assert log.result.extra["formation"] == summarize(log)["formation"]
     assert set(log.result.extra["formation"]["robots"]) == {"follower1", "follower2"}
+
+
+def _set_up_lookups(tmp_path, monkeypatch, rows: int, columns: int) -> dict[str, int]:
+    """Calls of the scenario's look-ups while a grid's warnings, loop, log header, writer
+    and recorder are made; the scenario text must not be parsed again."""
+    import yaml
+
+    from formcli.log.encoders import metadata
+    from formcli.scenario import Scenario, scenario_from_data
+
+    grid = load_script("examples/make_grid_formation.py").grid_formation(rows, columns)
+    scenario = scenario_from_data(grid).scenario
+    calls = {"follower": 0, "robot": 0, "control_order": 0}
+    with monkeypatch.context() as patch:
+        for name in calls:
+            original = getattr(Scenario, name)
+
+            def counted(self, *args, _name=name, _original=original):
+                calls[_name] += 1
+                return _original(self, *args)
+
+            patch.setattr(Scenario, name, counted)
+
+        def no_second_parse(*args, **kwargs):
+            raise AssertionError("the scenario text was parsed again")
+
+        patch.setattr(metadata.yaml, "load", no_second_parse)
+        scenario.warnings()
+        loop = ClosedLoop(scenario)
+        folder = tmp_path / f"grid{rows}x{columns}"
+        folder.mkdir()
+        info = run_info(scenario, yaml.safe_dump(grid), folder / "grid.yaml", loop, 3)
+        RunRecorder(loop, RunLogWriter(folder / "grid.mcap", info)).close("completed")
+    return calls
+
+
+def test_set_up_scans_no_robot_list_per_robot(tmp_path, monkeypatch):
+    """Issue 22: set-up is linear in the robots. Reading the scenario's warnings, building
+    the loop, the log's header, its writer and the recorder look robots up by scanning the
+    lists (``Scenario.follower``, ``robot``) as often for 61 robots as for 11 (once per root
+    here and there, never per robot), order the robots once, and never parse the scenario
+    text again (the log's encoders take the run's model)."""
+    small = _set_up_lookups(tmp_path, monkeypatch, 2, 5)
+    large = _set_up_lookups(tmp_path, monkeypatch, 6, 10)
+    assert small == large, (small, large)
+    assert large["follower"] == 0 and large["control_order"] == 1, large

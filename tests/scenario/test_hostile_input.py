@@ -14,7 +14,7 @@ import pytest
 from cli_helpers import assert_user_error, invoke
 from paths import PAPER
 
-from formcli.scenario.limits import MAX_FILE_BYTES, MAX_NODES
+from formcli.scenario.limits import MAX_FILE_BYTES, MAX_NODES, MAX_ROBOTS
 
 PAPER_TEXT = PAPER.read_text(encoding="utf-8")
 
@@ -276,3 +276,19 @@ def test_data_given_as_python_keeps_its_strings():
     # written as YAML for the checks: "0o17" and "1e3" must stay text, not become numbers
     file = scenario_from_data({"name": "0o17", "robots": [{"name": "1e3"}]})
     assert file.scenario.name == "0o17" and file.scenario.robots[0].name == "1e3"
+
+
+def test_a_fleet_over_the_robot_limit_is_one_error(tmp_path):
+    """One problem at ``robots`` naming the limit and the fix, not one per robot (the rules
+    across robots ran on all of them: 10,001 problems and 82 s)."""
+    robots = "".join(f"- name: r{i}\n" for i in range(MAX_ROBOTS + 1))
+    path, result = _validate(tmp_path, "robots:\n" + robots)
+    _one_error(result, path, f"lists {MAX_ROBOTS + 1:,} robots", f"the {MAX_ROBOTS:,}", "split")
+    assert ":2:" not in result.output  # located at the key robots (line 1), not an item
+
+
+def test_the_limits_hold_a_fleet_of_ten_thousand():
+    """Issue 22: 10,000 robots, and a file that lists them (a grid of
+    examples/make_grid_formation.py: about 150 bytes and 20 nodes a robot) fit the limits."""
+    assert MAX_ROBOTS >= 10_000
+    assert MAX_FILE_BYTES >= 10_000 * 150 * 4 and MAX_NODES >= 10_000 * 20 * 4

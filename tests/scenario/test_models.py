@@ -7,6 +7,7 @@ import json
 import re
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
 from cli_helpers import invoke
 from pydantic import ValidationError
@@ -212,3 +213,46 @@ def test_a_coarse_dt_is_reported_with_the_other_problems() -> None:
     found = {p.location: p.message for p in caught.value.problems}
     assert set(found) == {"robots.0.mass", "simulation.dt"}
     assert "use dt <= 1 s" in found["simulation.dt"]
+
+
+def _control_order_by_scans(scenario: Scenario) -> list[str]:
+    """The control order as it was computed before issue 22: the first robot in file
+    order whose leader is placed, found by scanning the list again after each placement."""
+    done: set[str] = set()
+    pending = list(scenario.robots)
+    order = []
+    while pending:
+        for robot in pending:
+            f = scenario.follower(robot.name)
+            if f is None or f.leader in done:
+                done.add(robot.name)
+                pending.remove(robot)
+                order.append(robot.name)
+                break
+    return order
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_control_order_is_that_of_the_scans_on_random_trees(seed):
+    """The one-pass order (a heap by file index) is the order of the old scans, robot for
+    robot, on random trees of 1-3 roots listed in random file order."""
+    rng = np.random.default_rng(seed)
+    count = int(rng.integers(2, 40))
+    roots = int(rng.integers(1, min(3, count) + 1))
+    leaders = {i: int(rng.integers(0, i)) for i in range(roots, count)}  # a leader comes first
+    names = [f"r{i}" for i in range(count)]
+    file_order = rng.permutation(count)
+    data = {
+        "robots": [{"name": names[i], "initial_state": {"x": 3.0 * i}} for i in file_order],
+        "formation": {
+            "followers": [
+                {"name": names[i], "leader": names[j], "distance": 1.0, "angle_deg": 90.0}
+                for i, j in leaders.items()
+            ]
+        },
+        "leader_reference": {"type": "line", "start": [0.0, 0.0], "heading_deg": 0.0},
+    }
+    for i in range(1, roots):  # the other roots track goals of their own
+        data["robots"][list(file_order).index(i)]["reference"] = {"type": "goal", "point": [50.0, 0.0]}
+    scenario = Scenario.model_validate(data)
+    assert [r.name for r in scenario.control_order()] == _control_order_by_scans(scenario)

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from typing import Any
 
 import yaml
 
 from formcli.log.encoders import events, scene
 from formcli.log.topics import LOG_EPOCH_KEY
-from formcli.records import RunInfo
+from formcli.records import RobotInfo, RunInfo
 
 
 def parse_scenario(info: RunInfo) -> Any:
@@ -61,7 +61,9 @@ def run_metadata(
     the scenario's obstacles (JSON list, ``safety.Obstacle.to_json``); ``robots`` each
     robot's ``radius`` (m), ``speed_limits`` (m/s) and ``turn_rate_limit`` (rad/s) too.
     """
-    robots = [asdict(r) for r in info.robots]
+    names = [f.name for f in fields(RobotInfo)]
+    robots = [{name: getattr(r, name) for name in names} for r in info.robots]  # (asdict
+    # copies every field deeply: a second per 3,000 robots; their fields are plain values)
     constants = {
         "trail_period_s": scene.TRAIL_PERIOD,
         "trail_points": scene.TRAIL_POINTS,
