@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
+import gc
 import types
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass
@@ -298,6 +300,26 @@ def _solver_option_problems(located: yaml_positions.Located, override: str | Non
     return problems
 
 
+def _gc_paused(read: Callable[..., ScenarioFile]) -> Callable[..., ScenarioFile]:
+    """``read`` with Python's cyclic garbage collector paused: reading a file builds
+    hundreds of thousands of objects (nodes, positions, models), none of them garbage in a
+    cycle, and each full collection walks them all again, which made a 10,000-robot file
+    take twice as long to read as linear growth from 1,000 would (5.5 s against 2.9 s)."""
+
+    @functools.wraps(read)
+    def paused(*args: Any, **kwargs: Any) -> ScenarioFile:
+        if not gc.isenabled():
+            return read(*args, **kwargs)
+        gc.disable()
+        try:
+            return read(*args, **kwargs)
+        finally:
+            gc.enable()
+
+    return paused
+
+
+@_gc_paused
 def read_scenario(
     path: str | Path, check_solvers: bool = False, solver_override: str | None = None
 ) -> ScenarioFile:
@@ -337,6 +359,7 @@ def read_scenario(
     return _checked(path, text, located, check_solvers, solver_override)
 
 
+@_gc_paused
 def scenario_from_data(
     data: Mapping[str, Any],
     name: str = "<dict>",

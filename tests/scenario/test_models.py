@@ -253,6 +253,9 @@ def test_control_order_is_that_of_the_scans_on_random_trees(seed):
         "leader_reference": {"type": "line", "start": [0.0, 0.0], "heading_deg": 0.0},
     }
     for i in range(1, roots):  # the other roots track goals of their own
-        data["robots"][list(file_order).index(i)]["reference"] = {"type": "goal", "point": [50.0, 0.0]}
+        data["robots"][list(file_order).index(i)]["reference"] = {
+            "type": "goal",
+            "point": [50.0, 0.0],
+        }
     scenario = Scenario.model_validate(data)
     assert [r.name for r in scenario.control_order()] == _control_order_by_scans(scenario)
