@@ -1,7 +1,7 @@
 """Fleets of up to 10,000 robots (issue 22, goal 2 and its share of goal 3), in one run.
 
-    python benchmarks/bench_fleet.py             # about 4 minutes on 2 shared cores
-    python benchmarks/bench_fleet.py --quick     # about a minute: up to 3,000 robots
+    python benchmarks/bench_fleet.py             # about 5 minutes on 2 shared cores
+    python benchmarks/bench_fleet.py --quick     # about 2 minutes: up to 3,000 robots
     python benchmarks/bench_fleet.py --json out.json
 
 Grid formations of ``examples/make_grid_formation.py`` (a leader and ROWS x COLUMNS
@@ -9,22 +9,26 @@ followers in a two-level tree, the paper's controller, a straight line), written
 temporary folder. Each fleet size runs in its own process (``--one``), so that its peak
 memory is its own, and prints:
 
+Times are CPU seconds of the process (``time.process_time``) beside the wall clock
+(``time.perf_counter``): on 2 cores shared by several sessions the wall clock was 2-5 times
+the CPU time. A reference loop (10 million Python additions) says how fast the machine is
+during the run.
+
 1. **Set-up**: read and validate the file (``read_scenario``), build the loop
    (``ClosedLoop``), the log's header and its writer (``run_info``, ``RunLogWriter``), the
    recorder; seconds, and seconds per 1,000 robots (linear: the same at every size).
    Target: <= 3 s at 10,000 robots.
 2. **Per robot-step**: the recorded loop (``RunRecorder.step``: every QP, the plants, the
-   log, the verdicts), wall time after ``WARM`` steps, divided by robots x steps. Target:
+   log, the verdicts) for 3 steps after ``WARM``, divided by robots x steps. Target:
    <= 10 us, flat within 1.5x from 100 to 10,000 robots. With the defaults (the avoidance
    rows of ``safety.avoid_robots`` on) and with ``safety.avoid_robots: false``; the largest
    size also with a cProfile of the steps, its top functions by own time.
 3. **Read-back**: ``summarize_file`` (``inspect``, ``run``'s summary) and ``read_log`` (the
-   API's ``read_run``) of one log, each in a new process: peak memory (ru_maxrss) of the
-   same fleet logged for S and 3 S steps; the growth per robot-step is the memory the
-   read-back holds per step (``read_log`` returns arrays of ~35 numbers per robot-step:
-   about 300 bytes).
+   API's ``read_run``) of a 100-robot log of S and 3 S steps, each in a new process: the
+   peak memory Python allocates (``tracemalloc``); its growth per robot-step is what the
+   read-back holds per step (``read_log`` returns arrays of about 30 numbers a robot-step).
 4. **Limits**: ``scenario/limits.py``'s MAX_ROBOTS, MAX_FILE_BYTES and MAX_NODES beside the
-   10,000-robot file's size and nodes.
+   10,000-robot file's size.
 5. **Start-up** (goal 3): ``formcli --help`` against ``python -c "import typer, rich"``,
    paired, medians. Target: <= 2x.
 
@@ -85,7 +89,7 @@ def one(path: Path, steps: int, profile: bool) -> dict:
     out = path.with_suffix(".mcap")
     out.unlink(missing_ok=True)
     marks = {}
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     file = read_scenario(path, check_solvers=True)
     marks["read"] = time.perf_counter() - start
     loop = ClosedLoop(file.scenario)
@@ -94,15 +98,16 @@ def one(path: Path, steps: int, profile: bool) -> dict:
     writer = RunLogWriter(out, info, False, epoch_ns=run_epoch_ns())
     recorder = RunRecorder(loop, writer)
     marks["setup"] = time.perf_counter() - start
+    marks["setup_cpu"] = time.process_time() - cpu_start
     for _ in range(WARM):
         recorder.step()
     profiler = cProfile.Profile() if profile else None
     if profiler is not None:
         profiler.enable()
-    begin = time.perf_counter()
+    begin, cpu_begin = time.perf_counter(), time.process_time()
     for _ in range(steps):
         recorder.step()
-    elapsed = time.perf_counter() - begin
+    elapsed, cpu = time.perf_counter() - begin, time.process_time() - cpu_begin
     if profiler is not None:
         profiler.disable()
     recorder.close("completed")
@@ -113,7 +118,9 @@ def one(path: Path, steps: int, profile: bool) -> dict:
         "read_s": marks["read"],
         "loop_s": marks["loop"] - marks["read"],
         "setup_s": marks["setup"],
+        "setup_cpu_s": marks["setup_cpu"],
         "us_per_robot_step": elapsed / steps / robots * 1e6,
+        "cpu_us_per_robot_step": cpu / steps / robots * 1e6,
         "log": str(out),
         "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
@@ -127,20 +134,32 @@ def one(path: Path, steps: int, profile: bool) -> dict:
 
 
 def read_back(log: Path, how: str) -> dict:
-    """Peak memory of reading ``log`` back in this process (``summarize`` or ``read``)."""
+    """Peak memory Python allocates (tracemalloc) reading ``log`` back in this process
+    (``summarize`` or ``read``)."""
+    import tracemalloc
+
     from formcli.log.reader import read_log, summarize_file
 
-    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    tracemalloc.start()
     start = time.perf_counter()
     if how == "summarize":
         summarize_file(log)
     else:
         read_log(log)
-    return {
-        "seconds": time.perf_counter() - start,
-        "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-        "base_mib": base,
-    }
+    seconds = time.perf_counter() - start
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return {"seconds": seconds, "peak_mib": peak / 2**20}
+
+
+def reference_loop() -> float:
+    """CPU seconds of a plain Python loop of 10 million additions: the machine's speed
+    now (about 0.4 s on an idle core of this EPYC; shared cores under load take longer)."""
+    start = time.process_time()
+    total = 0
+    for i in range(10_000_000):
+        total += i
+    return time.process_time() - start
 
 
 def _child(*args: object) -> dict:
@@ -172,6 +191,16 @@ def _verdict(ok: bool, distance: str = "") -> str:
     return "met" if ok else f"NOT met ({distance})"
 
 
+def _line(row: dict, avoid: bool) -> str:
+    return (
+        f"  {row['robots']:6d} robots, avoid_robots {str(avoid).lower():5s}: set-up "
+        f"{row['setup_s']:6.2f} s wall / {row['setup_cpu_s']:6.2f} s CPU (read {row['read_s']:.2f},"
+        f" loop {row['loop_s']:.2f}); {row['us_per_robot_step']:6.1f} us wall / "
+        f"{row['cpu_us_per_robot_step']:6.1f} us CPU per robot-step; peak {row['peak_mib']:.0f}"
+        f" MiB; file {row['bytes'] / 2**20:.2f} MiB"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="up to 3,000 robots, fewer steps")
@@ -186,9 +215,10 @@ def main() -> None:
         print(json.dumps(read_back(Path(args.read[0]), args.read[1])))
         return
     sizes = [100, 1000, 3000] if args.quick else [100, 1000, 10000]
-    steps = 4 if args.quick else 6
-    print(f"machine: {cpu()}{load()}")
-    figures: dict = {"sizes": sizes}
+    steps = 3
+    reference = reference_loop()
+    print(f"machine: {cpu()}{load()}; reference loop {reference:.2f} s CPU (idle: about 0.4)")
+    figures: dict = {"sizes": sizes, "reference_loop_s": reference}
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         folder = Path(tmp)
         rows = {}
@@ -197,74 +227,76 @@ def main() -> None:
                 path = write_grid(folder, n, avoid, duration=10.0)
                 profile = avoid and n == sizes[-1]
                 rows[(n, avoid)] = row = _child("--one", path, steps, int(profile))
-                print(
-                    f"  {row['robots']:6d} robots, avoid_robots {str(avoid).lower():5s}: "
-                    f"set-up {row['setup_s']:6.2f} s (read {row['read_s']:.2f}, loop "
-                    f"{row['loop_s']:.2f}), {row['us_per_robot_step']:6.1f} us/robot-step, "
-                    f"peak {row['peak_mib']:.0f} MiB, file {row['bytes'] / 1e6:.2f} MB",
-                    flush=True,
-                )
+                print(_line(row, avoid), flush=True)
         figures["runs"] = [dict(v, avoid=k[1]) for k, v in rows.items()]
         big = rows[(sizes[-1], True)]
-        small = rows[(sizes[0], True)]
 
-        print("\n1. set-up (read, validate, loop, log header, writer)")
-        per_k = [rows[(n, True)]["setup_s"] / rows[(n, True)]["robots"] * 1000 for n in sizes]
-        print("   s per 1,000 robots: " + ", ".join(f"{n}: {v:.3f}" for n, v in zip(sizes, per_k)))
+        print("\n1. set-up (read, validate, loop, log header, writer, recorder), CPU")
+        per_k = [rows[(n, True)]["setup_cpu_s"] / rows[(n, True)]["robots"] * 1e3 for n in sizes]
+        print(
+            "   s per 1,000 robots: "
+            + ", ".join(f"{n}: {v:.3f}" for n, v in zip(sizes, per_k, strict=True))
+        )
         growth = per_k[-1] / per_k[1]
         print(
             f"   linear (s per 1,000 robots at {sizes[-1]} / at {sizes[1]}: {growth:.2f}, "
             f"target <= 1.5): {_verdict(growth <= 1.5, f'{growth:.2f}x')}"
         )
-        at = big["setup_s"] * 10000 / big["robots"]
+        at = big["setup_cpu_s"] * 10000 / big["robots"]
+        scaled = f" (scaled from {big['robots']})" if sizes[-1] < 10000 else ""
         print(
-            f"   at 10,000 robots{' (scaled from ' + str(big['robots']) + ')' if sizes[-1] < 10000 else ''}"
-            f": {at:.2f} s, target <= 3 s: {_verdict(at <= 3.0, f'{at / 3:.2f}x the target')}"
+            f"   at 10,000 robots{scaled}: {at:.2f} s CPU ({big['setup_s']:.2f} s wall), target"
+            f" <= 3 s: {_verdict(at <= 3.0, f'{at / 3:.2f}x the target')}"
         )
 
-        print("\n2. per robot-step, recorded loop with the log, steady state")
+        print("\n2. per robot-step, recorded loop with the log, steady state (CPU)")
         for avoid in (True, False):
-            values = [rows[(n, avoid)]["us_per_robot_step"] for n in sizes]
+            values = [rows[(n, avoid)]["cpu_us_per_robot_step"] for n in sizes]
             spread = max(values) / min(values)
             worst = max(values)
+            listed = ", ".join(f"{n}: {v:.1f} us" for n, v in zip(sizes, values, strict=True))
             print(
-                f"   avoid_robots {str(avoid).lower():5s}: "
-                + ", ".join(f"{n}: {v:.1f} us" for n, v in zip(sizes, values))
-                + f"; <= 10 us: {_verdict(worst <= 10, f'{worst / 10:.1f}x the target')}"
-                f"; flat (max/min {spread:.2f}, <= 1.5): {_verdict(spread <= 1.5)}"
+                f"   avoid_robots {str(avoid).lower():5s}: {listed}; <= 10 us: "
+                f"{_verdict(worst <= 10, f'{worst / 10:.1f}x the target')}; flat (max/min "
+                f"{spread:.2f}, <= 1.5): {_verdict(spread <= 1.5, f'{spread:.2f}x')}"
             )
         print(f"   profile of {big['robots']} robots' steps (own time):")
         for line in big.get("profile", []):
             print("     " + line[:150])
 
-        print("\n3. read-back memory: the same fleet logged for S and 3 S steps")
-        n_read = sizes[1]
+        print("\n3. read-back memory (tracemalloc peak): 100 robots logged for S and 3 S steps")
+        short = 30 if args.quick else 60
         reads = {}
-        for count in (steps, 3 * steps):
-            path = write_grid(folder, n_read, True, duration=10.0)
+        for count in (short, 3 * short):
+            path = write_grid(folder, 100, True, duration=10.0)
             run = _child("--one", path, count, 0)
-            log = Path(run["log"])
             for how in ("summarize", "read"):
-                reads[(how, count)] = _child("--read", log, how)
-        robot_steps = 2 * steps * rows[(n_read, True)]["robots"]
+                reads[(how, count)] = _child("--read", run["log"], how)
+        robot_steps = 2 * short * rows[(100, True)]["robots"]
         figures["read_back"] = {f"{k[0]}-{k[1]}": v for k, v in reads.items()}
-        for how, what in (("summarize", "summarize_file (inspect, run)"), ("read", "read_log (API)")):
-            a, b = reads[(how, steps)], reads[(how, 3 * steps)]
-            per = (b["peak_mib"] - a["peak_mib"]) * 1024 * 1024 / robot_steps
+        for how, what, bound in (
+            ("summarize", "summarize_file (inspect, run's summary)", 0),
+            ("read", "read_log (the API's read_run)", 400),
+        ):
+            a, b = reads[(how, short)], reads[(how, 3 * short)]
+            per = (b["peak_mib"] - a["peak_mib"]) * 2**20 / robot_steps
+            target = "none (streamed)" if bound == 0 else f"<= {bound} (its arrays)"
             print(
-                f"   {what}: peak {a['peak_mib']:.0f} MiB ({steps} steps) -> {b['peak_mib']:.0f}"
-                f" MiB ({3 * steps} steps): {per:.0f} bytes per robot-step more; "
-                f"{b['seconds']:.2f} s for {3 * steps + WARM} steps"
+                f"   {what}: {a['peak_mib']:.1f} MiB ({short + WARM} steps) -> "
+                f"{b['peak_mib']:.1f} MiB ({3 * short + WARM} steps): {per:.0f} bytes per "
+                f"robot-step more, target {target}: "
+                f"{_verdict(per <= max(bound, 20), f'{per:.0f} bytes')}"
             )
 
     print("\n4. limits (formcli/scenario/limits.py)")
     from formcli.scenario import limits
 
     big_file = big["bytes"] * 10000 / big["robots"]
+    holds = limits.MAX_ROBOTS >= 10000 and limits.MAX_FILE_BYTES > big_file
     print(
         f"   MAX_ROBOTS {limits.MAX_ROBOTS:,}, MAX_FILE_BYTES {limits.MAX_FILE_BYTES / 2**20:.0f}"
-        f" MiB (a 10,000-robot grid: {big_file / 2**20:.1f} MiB), MAX_NODES {limits.MAX_NODES:,}"
-        f": >= 10,000 robots: {_verdict(limits.MAX_ROBOTS >= 10000 and limits.MAX_FILE_BYTES > big_file)}"
+        f" MiB (a 10,000-robot grid: {big_file / 2**20:.1f} MiB), MAX_NODES "
+        f"{limits.MAX_NODES:,}: 10,000 robots fit: {_verdict(holds)}"
     )
 
     print("\n5. start-up (goal 3)")

@@ -1026,7 +1026,11 @@ def summarize(log: RunLog) -> dict:
 
 
 _BLOCK = 256
-"""Steps gathered before they are added to a streamed summary."""
+"""Most steps gathered before they are added to a streamed summary."""
+
+_BLOCK_RECORDS = 1 << 14
+"""Most robot-steps gathered before they are added (a decoded record takes about 1 KB: at
+10,000 robots, 256 steps would hold 5 GB); a block holds at least one step."""
 
 _PENDING = 64
 """Most steps awaiting the records of every robot (a truncated or reordered file)."""
@@ -1034,7 +1038,8 @@ _PENDING = 64
 
 class _StepStream:
     """Group a file's records into complete steps (every robot's state and solver record)
-    and add them to a :class:`_Summary` in blocks; memory is bounded by ``_BLOCK`` steps."""
+    and add them to a :class:`_Summary` in blocks; memory is bounded by ``_BLOCK`` steps
+    and ``_BLOCK_RECORDS`` robot-steps."""
 
     def __init__(self) -> None:
         self.summary: _Summary | None = None
@@ -1053,7 +1058,7 @@ class _StepStream:
                 self.pending.clear()
             self.last = step
             self.block.append(records)
-            if len(self.block) >= _BLOCK:
+            if len(self.block) >= self.block_steps:
                 self.flush()
         elif len(self.pending) > _PENDING:
             del self.pending[min(self.pending)]
@@ -1063,6 +1068,7 @@ class _StepStream:
         self.topics = [(r.name, state_topic(r.name), solver_topic(r.name)) for r in info.robots]
         self.wanted_topics = {t for _, st, so in self.topics for t in (st, so)}
         self.wanted = len(self.wanted_topics)
+        self.block_steps = max(1, min(_BLOCK, _BLOCK_RECORDS // max(1, len(self.topics))))
         self._column = {r.name: i for i, r in enumerate(info.robots)}
 
     def flush(self) -> None:

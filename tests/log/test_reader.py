@@ -377,6 +377,29 @@ def test_summary_memory_does_not_grow_with_steps(tmp_path: Path, monkeypatch) ->
     assert streamed["max"] == exact["max"]
 
 
+def test_the_streamed_summary_blocks_by_robot_steps(tmp_path: Path, monkeypatch) -> None:
+    """Issue 22: a streamed summary holds at most ``_BLOCK_RECORDS`` robot-steps of decoded
+    records (256 steps of 10,000 robots were 5 GB); blocks of one step or of many give the
+    same summary."""
+    from formcli.log import reader as log_reader
+
+    path = tmp_path / "run.mcap"
+    info, _ = write_log(path, 40)
+    whole = summarize_file(path)
+    robots = len(info.robots)
+    monkeypatch.setattr(log_reader, "_BLOCK_RECORDS", robots)  # one step a block
+    blocks: list[int] = []
+    flush = log_reader._StepStream.flush
+
+    def counted(self):
+        blocks.append(len(self.block))
+        flush(self)
+
+    monkeypatch.setattr(log_reader._StepStream, "flush", counted)
+    assert summarize_file(path) == whole
+    assert max(blocks) == 1 and sum(blocks) == 40
+
+
 def test_read_log_holds_the_arrays_it_returns_not_the_messages(tmp_path: Path) -> None:
     """Issue 22: ``read_log`` (the API's read-back) keeps each record as a row of numbers
     while it reads: its peak memory grows with the steps by little more than the arrays it
