@@ -24,7 +24,7 @@ during the run.
    rows of ``safety.avoid_robots`` on) and with ``safety.avoid_robots: false``; the largest
    size also with a cProfile of the steps, its top functions by own time.
 3. **Read-back**: ``summarize_file`` (``inspect``, ``run``'s summary) and ``read_log`` (the
-   API's ``read_run``) of a 100-robot log of S and 3 S steps, each in a new process: the
+   API's ``read_run``) of a 1,000-robot log of S and 3 S steps, each in a new process: the
    peak memory Python allocates (``tracemalloc``); its growth per robot-step is what the
    read-back holds per step (``read_log`` returns arrays of about 30 numbers a robot-step).
 4. **Limits**: ``scenario/limits.py``'s MAX_ROBOTS, MAX_FILE_BYTES and MAX_NODES beside the
@@ -264,23 +264,26 @@ def main() -> None:
         for line in big.get("profile", []):
             print("     " + line[:150])
 
-        print("\n3. read-back memory (tracemalloc peak): 100 robots logged for S and 3 S steps")
-        short = 30 if args.quick else 60
+        # (1,000 robots: the streamed summary's blocks are 16 steps, fewer than S)
+        print("\n3. read-back memory (tracemalloc peak): 1,000 robots logged for S and 3 S steps")
+        short = 20
         reads = {}
         for count in (short, 3 * short):
-            path = write_grid(folder, 100, True, duration=10.0)
+            path = write_grid(folder, 1000, True, duration=10.0)
             run = _child("--one", path, count, 0)
             for how in ("summarize", "read"):
                 reads[(how, count)] = _child("--read", run["log"], how)
-        robot_steps = 2 * short * rows[(100, True)]["robots"]
+        robot_steps = 2 * short * rows[(1000, True)]["robots"]
         figures["read_back"] = {f"{k[0]}-{k[1]}": v for k, v in reads.items()}
         for how, what, bound in (
             ("summarize", "summarize_file (inspect, run's summary)", 0),
-            ("read", "read_log (the API's read_run)", 400),
+            # (the arrays read_log returns take about 233 bytes a robot-step; while reading it
+            # holds rows of them too, and the decoded messages took 1.5-1.9 KB before)
+            ("read", "read_log (the API's read_run)", 700),
         ):
             a, b = reads[(how, short)], reads[(how, 3 * short)]
             per = (b["peak_mib"] - a["peak_mib"]) * 2**20 / robot_steps
-            target = "none (streamed)" if bound == 0 else f"<= {bound} (its arrays)"
+            target = "none (streamed)" if bound == 0 else f"<= {bound} (3x its arrays)"
             print(
                 f"   {what}: {a['peak_mib']:.1f} MiB ({short + WARM} steps) -> "
                 f"{b['peak_mib']:.1f} MiB ({3 * short + WARM} steps): {per:.0f} bytes per "
