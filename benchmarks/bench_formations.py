@@ -22,9 +22,13 @@ import itertools
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import yaml
+
+if TYPE_CHECKING:
+    from formcli.api import Run
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -179,13 +183,16 @@ def radii_of(data: dict) -> dict[str, float]:
     return {r.name: r.radius for r in scenario.robots}
 
 
-def measure(data: dict, settle_s: float = 10.0) -> dict:
-    """Run ``data`` (a scenario mapping) and measure the goals from its log."""
+def measure(data: dict, settle_s: float = 10.0, run: Run | None = None) -> dict:
+    """Run ``data`` (a scenario mapping) and measure the goals from its log; ``run``: its
+    run, already made (``seconds`` is then None)."""
     from formcli import api
 
-    started = time.perf_counter()
-    run = api.run(data)
-    seconds = time.perf_counter() - started
+    seconds = None
+    if run is None:
+        started = time.perf_counter()
+        run = api.run(data)
+        seconds = time.perf_counter() - started
     formation = run.summary["formation"]
     phases = formation.get("phases", [])
     changes = run.log.result.extra.get("formation_changes", []) if run.log.result else []

@@ -33,6 +33,10 @@ SENSITIVE = (
     "tests/loop/test_closed_loop.py",
     "tests/model/test_mpc.py",
 )
+#: Not run again there: every shipped scenario in full (about a minute) asserts errors of
+#: 0.05 m and 2 deg, which no CPU's last bits move; the sensitive comparisons of the same
+#: loop are the golden logs' and the batched step's.
+NOT_AGAIN = ("tests/loop/test_closed_loop.py::test_every_shipped_scenario_validates_and_runs",)
 # The subprocess takes 10-40 s on a quiet 2-core machine (40 when numba compiles for the generic
 # CPU) and past 85 s on one loaded by other work: the bound stops a hang, not a slow machine.
 TIMEOUT_S = 300
@@ -92,6 +96,7 @@ def test_the_second_feature_set_is_in_force():
 )
 def test_sensitive_tests_pass_without_avx512_and_for_a_generic_cpu():
     command = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *SENSITIVE]
+    command += [f"--deselect={test}" for test in NOT_AGAIN]
     run = subprocess.run(
         command,
         cwd=ROOT,

@@ -11,13 +11,17 @@ times, the default horizon following dt.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 import pytest
 import yaml
 from paths import SCENARIOS, load_script
+from shipped_runs import shipped_scenario, shipped_steps
 
 from formcli.loop.closed_loop import ClosedLoop
-from formcli.scenario import Scenario, load_scenario
+from formcli.records import StepRecord
+from formcli.scenario import Scenario
 from formcli.verdict import VerdictTracker
 
 GALLERY = ("offslot", "column6", "diamond-circle", "v7-waypoints", "grid100-curve")
@@ -35,11 +39,13 @@ TORQUE_SLACK = 1e-8  # N m
 MARGIN = 0.7
 
 
-def judge(scenario: Scenario) -> dict:
-    """Run ``scenario`` to its end: the verdict, the peaks, whether every QP converged, and
-    ``tail``: the largest formation error over the run's last ``hold_s`` as a share of the
-    tolerance (the larger of distance and angle, over every follower; 1 is the threshold)."""
-    loop = ClosedLoop(scenario)
+def judge(scenario: Scenario, steps: Iterable[StepRecord] | None = None) -> dict:
+    """Run ``scenario`` to its end (or judge its ``steps``, already run): the verdict, the
+    peaks, whether every QP converged, and ``tail``: the largest formation error over the
+    run's last ``hold_s`` as a share of the tolerance (the larger of distance and angle, over
+    every follower; 1 is the threshold)."""
+    if steps is None:
+        steps = ClosedLoop(scenario).run()
     followers = [f.name for f in scenario.formation.followers]
     tolerance = scenario.formation.tolerance.to_tolerance()
     tracker = VerdictTracker(followers, tolerance)
@@ -48,7 +54,7 @@ def judge(scenario: Scenario) -> dict:
     converged = True
     end = 0.0
     errors = []  # per step: the largest share of the tolerance over the followers
-    for record in loop.run():
+    for record in steps:
         tracker.add_step(record)
         shares = [
             max(
@@ -97,8 +103,7 @@ def assert_formed(outcome: dict) -> None:
 def test_gallery_scenario_forms_with_the_defaults(name):
     path = SCENARIOS / f"{name}.yaml"
     assert "mpc" not in yaml.safe_load(path.read_text(encoding="utf-8"))
-    scenario, _ = load_scenario(path)
-    assert_formed(judge(scenario))
+    assert_formed(judge(shipped_scenario(name), shipped_steps(name)))
 
 
 def test_an_unreachable_formation_is_not_reached_with_the_defaults():

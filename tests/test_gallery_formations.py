@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from log_records import decode_all
 from paths import load_script
+from shipped_runs import shipped_run
 
 bench = load_script("benchmarks/bench_formations.py")
 
@@ -43,7 +44,7 @@ def test_a_trail_column_stays_on_its_leaders_path_where_a_rigid_one_swings_out(c
 
 @pytest.fixture(scope="module")
 def wedge():
-    return bench.measure(bench.gallery("line-to-wedge"))
+    return bench.measure(bench.gallery("line-to-wedge"), run=shipped_run("line-to-wedge"))
 
 
 def test_line_to_wedge_reaches_its_new_slots_without_collision(wedge):
@@ -80,7 +81,7 @@ def test_the_changes_are_events_of_the_log(tmp_path):
 
 def test_a_trail_column_of_eight_keeps_to_its_path(tmp_path):
     """Measured: every follower within 0.062 m of its leader's path from 10 s on."""
-    m = bench.measure(bench.gallery("trail-column8"))
+    m = bench.measure(bench.gallery("trail-column8"), run=shipped_run("trail-column8"))
     assert m["reached"]
     assert max(m["deviation"].values()) < 0.1  # the robots' radius
     assert m["min_speed"] >= SPEED_MIN and m["max_omega"] <= 1.0 + OMEGA_SLACK
@@ -94,7 +95,7 @@ def test_the_doorway_is_passed_in_a_column_and_the_wedge_reformed():
     wall at t = 36.3 s and the wedge re-formed 11.7 s later; the column itself had settled
     only 1.65 s before the wedge's change (less than hold_s), and its phase says so."""
     data = bench.gallery("doorway")
-    m = bench.measure(data)
+    m = bench.measure(data, run=shipped_run("doorway"))
     assert m["reached"]
     assert m["closest"][1] > 0.0  # no two bodies overlap
     run = m["run"]

@@ -15,10 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from paths import SCENARIOS
+from shipped_runs import shipped_run, shipped_scenario
 
 import formcli
-from formcli.scenario import load_scenario
 
 SAFETY_GALLERY = ("swap-wedge", "crossing-wedges", "column-obstacles", "wedge-moving-obstacle")
 SAFE_GAP = 0.05  # m beyond the bodies (issue 20's goal)
@@ -48,10 +47,9 @@ def _obstacle_clearance(run: formcli.Run, scenario, radii: dict[str, float]) -> 
 
 @pytest.mark.parametrize("name", SAFETY_GALLERY)
 def test_safety_gallery_is_formed_and_safe(name):
-    path = SCENARIOS / f"{name}.yaml"
-    scenario, _ = load_scenario(path)
+    scenario = shipped_scenario(name)
     assert "mpc" not in scenario.model_fields_set and "safety" not in scenario.model_fields_set
-    run = formcli.run(path)
+    run = shipped_run(name)
     assert run.status == "completed", run.message
     assert run.verdict.reached, run.verdict.line()
     assert run.solver_stats.not_converged == 0
@@ -70,7 +68,7 @@ def test_safety_gallery_is_formed_and_safe(name):
 def test_swapping_wedge_without_avoidance_collides():
     """``safety.avoid_robots: false`` is the controller before the safety rows: the wings of
     the swapping wedge drive through each other (0.008 m apart, measured)."""
-    scenario, _ = load_scenario(SCENARIOS / "swap-wedge.yaml")
+    scenario = shipped_scenario("swap-wedge")
     data = scenario.file_data()
     data["safety"]["avoid_robots"] = False
     run = formcli.run(data)

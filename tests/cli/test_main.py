@@ -370,12 +370,16 @@ def test_out_help_shows_its_default(command):
     assert f"[default: ({default})]" in text
 
 
-def test_shell_completion_is_offered():
+def test_shell_completion_is_offered(monkeypatch):
+    import shellingham
     from cli_helpers import runner
 
     from formcli.cli.main import app
 
-    script = runner.invoke(app, ["--show-completion", "bash"], prog_name="formcli")
+    # typer finds the shell by its parent processes, which a detached run (no shell above
+    # it) does not have: the shell here is bash, whatever started the tests
+    monkeypatch.setattr(shellingham, "detect_shell", lambda: ("bash", "/bin/bash"))
+    script = runner.invoke(app, ["--show-completion"], prog_name="formcli")
     assert script.exit_code == 0, script.output
     assert "_FORMCLI_COMPLETE=complete_bash" in script.output
     env = {"_FORMCLI_COMPLETE": "complete_bash", "COMP_WORDS": "formcli ru", "COMP_CWORD": "1"}

@@ -279,6 +279,9 @@ def test_the_kernel_tests_pass_with_numbas_jit():
         "tests/model/test_robot.py",
         "tests/solvers/test_sdn.py",
         "tests/compiled/test_aot.py",
+        # (it sets FORMCLI_AOT=0 itself: it has already run with the JIT)
+        "--deselect=tests/terminal/test_warmup.py::"
+        "test_the_sdn_kernel_compiles_in_a_child_process_and_the_solve_loads_it",
     ]
     run = subprocess.run(
         command,

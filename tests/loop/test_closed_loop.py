@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from paths import PAPER, SCENARIOS
+from shipped_runs import LOGGED, shipped_run, shipped_scenario, shipped_steps
 
 from formcli.errors import SolverFailed
 from formcli.loop.closed_loop import ClosedLoop
@@ -15,8 +16,7 @@ from formcli.scenario import Scenario, load_scenario
 
 @pytest.fixture(scope="module")
 def paper_run() -> list:
-    scenario, _ = load_scenario(PAPER)
-    return list(ClosedLoop(scenario).run())
+    return list(shipped_steps("paper"))
 
 
 def test_paper_run_with_sdn_converges_on_every_qp_and_keeps_the_formation(paper_run):
@@ -84,17 +84,29 @@ def test_hold_linearisation_runs_the_paper_path(paper_data):
 
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.yaml")), ids=lambda p: p.name)
 def test_every_shipped_scenario_validates_and_runs(path):
-    """Each shipped scenario in full (paper and paper-tight 400 steps, grid100 200; about 2 s
-    in all): every QP converged, every follower in its slot at the end."""
-    scenario, _ = load_scenario(path)
-    steps = list(ClosedLoop(scenario).run())
-    assert len(steps) == scenario.simulation.steps
-    assert all(r.solve.converged for s in steps for r in s.robots)
-    followers = [r for r in steps[-1].robots if scenario.follower(r.name) is not None]
-    assert len(followers) == len(scenario.formation.followers)
-    for robot in followers:  # paper: 1.8e-5 m, 6.9e-4 deg; grid100 starts in formation
-        assert abs(robot.distance_error) < 0.05, robot.name
-        assert abs(np.degrees(robot.angle_error)) < 2.0, robot.name
+    """Each shipped scenario in full (paper and paper-tight 400 steps, grid100 200): every
+    QP converged, every follower in its slot at the end. The runs are shared with the
+    galleries' tests (``shipped_runs``): those judged from their log run through
+    ``formcli.run``, the others through ``ClosedLoop``."""
+    scenario = shipped_scenario(path.stem)
+    followers = {f.name for f in scenario.formation.followers}
+    if path.stem in LOGGED:
+        run = shipped_run(path.stem)
+        assert run.steps == scenario.simulation.steps
+        assert all(r.converged.all() for r in run.robots.values())
+        final = run.final_errors()
+        assert set(final) == followers
+        errors = [(name, d, a) for name, (d, a) in final.items()]
+    else:
+        steps = shipped_steps(path.stem)
+        assert len(steps) == scenario.simulation.steps
+        assert all(r.solve.converged for s in steps for r in s.robots)
+        last = [r for r in steps[-1].robots if r.name in followers]
+        assert len(last) == len(followers)
+        errors = [(r.name, r.distance_error, np.degrees(r.angle_error)) for r in last]
+    for name, distance, angle in errors:  # paper: 1.8e-5 m, 6.9e-4 deg
+        assert abs(distance) < 0.05, name
+        assert abs(angle) < 2.0, name
 
 
 def test_tight_paper_scenario_keeps_its_binding_limits():
