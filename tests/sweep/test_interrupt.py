@@ -17,30 +17,23 @@ from paths import PAPER
 from formcli.sweep import RESULTS
 
 START_TIMEOUT_S = 60.0
+#: 120 cases of the paper scenario: minutes on one worker, so that every signal comes while
+#: cases still run.
+GRID = {
+    "mpc.horizon": [15, 20, 25, 30, 35],
+    "robots.follower1.initial_state.x": [-0.9, -0.8, -0.7, -0.6, -0.5, -0.4],
+    "robots.follower2.initial_state.x": [-0.6, -0.5, -0.4, -0.3],
+}
 CASES = 120
 
 
 def test_ctrl_c_keeps_the_finished_rows(tmp_path):
     """SIGINT to the whole process group, as a terminal's Ctrl-C: exit 130, the finished
     rows in results.parquet, and --resume runs the rest."""
-    grid = {
-        "mpc.horizon": [15, 20, 25, 30, 35],
-        "robots.follower1.initial_state.x": [-0.9, -0.8, -0.7, -0.6, -0.5, -0.4],
-        "robots.follower2.initial_state.x": [-0.6, -0.5, -0.4, -0.3],
-    }
-    # 120 cases of the whole paper run: several seconds on one worker, so that the signal
-    # 1.5 s after the start comes while cases still run (30 once finished before it)
-    sweep_file = tmp_path / "sweep.yaml"
-    sweep_file.write_text(yaml.safe_dump({"scenario": str(PAPER), "grid": grid}))
-    out = tmp_path / "out"
-    formcli = [sys.executable, "-m", "formcli.cli.main"]
-    process = subprocess.Popen(
-        [*formcli, "sweep", str(sweep_file), "--out", str(out), "--workers", "1"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        start_new_session=True,
-        text=True,
-    )
+    # cut to the paper's first 2 s (40 steps): about 10 s for the 120 cases on a quiet
+    # machine, so that the signal 1.5 s after the start still comes while cases run, and
+    # --resume's rest is short
+    process, sweep_file, out = _sweep_process(tmp_path, duration_s=2.0)
     try:
         deadline = time.monotonic() + START_TIMEOUT_S
         while not (out / "sweep.yaml").exists():  # written once the cluster is up
@@ -49,11 +42,8 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path):
             time.sleep(0.05)
         time.sleep(1.5)
         os.killpg(process.pid, signal.SIGINT)
-        _, err = process.communicate(timeout=60)
     finally:
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait()
+        err = _end(process, timeout=60)
     assert process.returncode == 130, err
     assert "--resume` runs the rest" in err and "Traceback" not in err
     rows = pq.read_table(out / RESULTS).to_pylist()
@@ -64,14 +54,13 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path):
     assert sorted(pq.read_table(out / RESULTS).column("case").to_pylist()) == list(range(CASES))
 
 
-def _sweep_process(tmp_path, *extra: str) -> tuple[subprocess.Popen, object, object]:
-    """``formcli sweep`` of the 120 cases of the paper scenario (one worker) in a session of
-    its own; returns the process, the sweep file and DIR."""
-    grid = {
-        "mpc.horizon": [15, 20, 25, 30, 35],
-        "robots.follower1.initial_state.x": [-0.9, -0.8, -0.7, -0.6, -0.5, -0.4],
-        "robots.follower2.initial_state.x": [-0.6, -0.5, -0.4, -0.3],
-    }
+def _sweep_process(
+    tmp_path, *extra: str, duration_s: float | None = None
+) -> tuple[subprocess.Popen, object, object]:
+    """``formcli sweep`` of the :data:`GRID`'s 120 cases (one worker) in a session of its own,
+    each run for ``duration_s`` (s; the paper's own 20 s by default); returns the process,
+    the sweep file and DIR."""
+    grid = GRID if duration_s is None else {**GRID, "simulation.duration": [duration_s]}
     sweep_file = tmp_path / "sweep.yaml"
     sweep_file.write_text(yaml.safe_dump({"scenario": str(PAPER), "grid": grid}))
     out = tmp_path / "out"
