@@ -54,6 +54,9 @@ class ProxsuiteSolver(ReferenceSolver):
         "eps_primal_inf": 1e-12,
         "max_iter": 10_000,
     }
+    #: For the option probe (``registry.check_solver``): options that keep ProxQP from
+    #: converging (``eps_abs: -1``) ran its defaults' 15 million inner iterations, a minute.
+    probe_settings = {"max_iter": 50, "max_iter_in": 50}
 
     def __init__(self, **settings: Any) -> None:
         super().__init__(**settings)

@@ -458,8 +458,10 @@ def check_solver(
     backends only read their options when they first solve. ``factory``, when given, is the
     registry's factory of ``name`` (``get_solver`` looks it up otherwise).
 
-    The probe fails when the solve raises, or when its result says the backend could not
-    work with the options: status ``error`` (a backend's exception, caught by its wrapper),
+    A backend's ``probe_settings`` (an iteration bound a one-variable QP never reaches) replace
+    its own for the probe where ``options`` do not set them, so that options that keep it
+    from converging cost a second, not a minute. The probe fails when the solve raises, or
+    when its result says the backend could not work with the options: status ``error`` (a backend's exception, caught by its wrapper),
     a status naming invalid settings, or no finite answer. A finite answer that did not meet
     the tolerance (``max_iter: 1``) is a legitimate outcome of valid options and passes.
 
@@ -471,6 +473,9 @@ def check_solver(
     solver = make_solver(name, options, name_loc, options_loc, factory)
     if getattr(solver, "checks_options_when_made", False):
         return  # (its __init__ rejected any bad option; the SDN's probe would load numba)
+    for setting, value in getattr(solver, "probe_settings", {}).items():
+        if setting not in options:
+            solver.settings[setting] = value
     try:
         result = solver.solve(probe_qp())
     except Exception as exc:
