@@ -462,8 +462,9 @@ def check_solver(
     its own for the probe where ``options`` do not set them, so that options that keep it
     from converging cost a second, not a minute. The probe fails when the solve raises, or
     when its result says the backend could not work with the options: status ``error`` (a
-    backend's exception, caught by its wrapper), a status naming invalid settings, or no finite answer. A finite answer that did not meet
-    the tolerance (``max_iter: 1``) is a legitimate outcome of valid options and passes.
+    backend's exception, caught by its wrapper), a status naming invalid settings, or no
+    finite answer. A finite answer that did not meet the tolerance (``max_iter: 1``) is a
+    legitimate outcome of valid options and passes.
 
     Raises
     ------
