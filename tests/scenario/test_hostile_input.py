@@ -103,11 +103,15 @@ def test_a_file_over_the_size_limit_is_not_parsed(tmp_path):
     _one_error(result, path, f"larger than {MAX_FILE_BYTES:,} bytes")
 
 
-def test_a_list_over_the_node_limit(tmp_path):
-    items = MAX_NODES + MAX_NODES // 2  # 3 MB at 1,000,000 nodes, within MAX_FILE_BYTES
-    assert 2 * items + 10 < MAX_FILE_BYTES
-    path, result = _validate(tmp_path, "robots: [" + "1," * items + "]")
-    _one_error(result, path, f"more than {MAX_NODES:,} YAML nodes")
+def test_a_list_over_the_node_limit(tmp_path, monkeypatch):
+    # the composer's bound at 100,000 nodes (composing the real 1,000,000 takes 8 s): the
+    # same code refuses a list past it, within MAX_FILE_BYTES
+    from formcli.scenario import yaml_positions
+
+    monkeypatch.setattr(yaml_positions, "MAX_NODES", 100_000)
+    assert MAX_NODES >= 100_000 and 2 * 150_000 + 10 < MAX_FILE_BYTES
+    path, result = _validate(tmp_path, "robots: [" + "1," * 150_000 + "]")  # 300 KB
+    _one_error(result, path, "more than 100,000 YAML nodes")
 
 
 def test_alias_expansion_over_the_node_limit(tmp_path):
