@@ -10,8 +10,15 @@ leader's travelled path, the slowest forward speed and the largest |omega|, and 
 ``assign: optimal`` change the total distance from robots to slots against the best
 assignment's (every permutation tried).
 
-    python benchmarks/bench_formations.py            # every case
-    python benchmarks/bench_formations.py column4    # the cases named
+    python benchmarks/bench_formations.py                  # every case
+    python benchmarks/bench_formations.py column4-rigid    # the cases named
+    python benchmarks/bench_formations.py trail-cost       # the trail references' share
+
+After the table, the goals of the closing note for the cases whose formation changes
+(settle time per phase, closest pair, the distance to the slots taken against the best
+assignment's, and the detour: the followers' distance travelled beyond their slots' in the
+10 s after each change), and for a scenario with walls, when the last robot passed them and
+when the last formation re-formed.
 
 The gallery's tests (``tests/test_gallery_formations.py``) import the measurements below.
 """
@@ -179,12 +186,30 @@ def radii_of(data: dict) -> dict[str, float]:
     return {r.name: r.radius for r in scenario.robots}
 
 
-def measure(data: dict, settle_s: float = 10.0) -> dict:
-    """Run ``data`` (a scenario mapping) and measure the goals from its log."""
+def excess_path(run, start_s: float, end_s: float) -> float:
+    """The followers' distance travelled (m) over ``[start_s, end_s)`` beyond the distance
+    their references (the slots they track) travelled: the detour of a formation change,
+    summed over the followers (0 for followers that ride along with their slots)."""
+
+    def length(xy: np.ndarray) -> float:
+        return float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
+
+    total = 0.0
+    for robot in run.robots.values():
+        if robot.leader is None:
+            continue
+        window = (robot.time >= start_s - 1e-9) & (robot.time < end_s - 1e-9)
+        total += length(robot.state[window, :2]) - length(robot.reference[window, :2])
+    return total
+
+
+def measure(data: dict, settle_s: float = 10.0, log: Path | None = None) -> dict:
+    """Run ``data`` (a scenario mapping) and measure the goals from its log (kept at ``log``
+    when given)."""
     from formcli import api
 
     started = time.perf_counter()
-    run = api.run(data)
+    run = api.run(data, log=log)
     seconds = time.perf_counter() - started
     formation = run.summary["formation"]
     phases = formation.get("phases", [])
@@ -204,6 +229,7 @@ def measure(data: dict, settle_s: float = 10.0) -> dict:
         "max_omega": float(np.max(np.abs(states[:, 4]))),
         "deviation": path_deviation(run, settle_s),
         "assignments": [assignment_costs(run, data, c) for c in changes if c["phase"] > 0],
+        "excess_path": [excess_path(run, p["start_s"], p["start_s"] + 10.0) for p in phases[1:]],
         "run": run,
     }
     if data.get("obstacles"):
@@ -240,7 +266,68 @@ def _row(m: dict) -> str:
     )
 
 
+def _goals_row(m: dict) -> str:
+    """The closing note's row: settle time per phase, closest pair, distance against the
+    optimum (the assignment's and the detour travelled)."""
+    settle = ", ".join(
+        "not settled" if not p["settled"] else f"{p['settle_time_s']:.2f} s" for p in m["phases"]
+    )
+    distance, gap, pair = m["closest"]
+    cost = "; ".join(
+        f"{a:.3f} vs {b:.3f} m (+{100 * (a / b - 1):.1f} %)" for a, b in m["assignments"]
+    )
+    detour = ", ".join(f"{d:.3f}" for d in m["excess_path"])
+    return (
+        f"| {m['name']} | {settle or '-'} | {pair} {distance:.3f} m ({gap:+.3f}) | "
+        f"{cost or '-'} | {detour or '-'} |"
+    )
+
+
+def trail_cost(duration: float = 16.0) -> None:
+    """The share of a run of ``trail-column8`` (its first ``duration`` s) spent computing
+    the trail references and recording the leaders' paths (time.perf_counter around
+    ``formation.trail_references`` and ``PathHistory.add``)."""
+    from formcli import api
+    from formcli.model import formation
+
+    spent = {"trail_references": 0.0, "PathHistory.add": 0.0}
+    calls = {"trail_references": 0, "PathHistory.add": 0}
+
+    def timed(name, function):
+        def call(*args):
+            started = time.perf_counter()
+            try:
+                return function(*args)
+            finally:
+                spent[name] += time.perf_counter() - started
+                calls[name] += 1
+
+        return call
+
+    references, add = formation.trail_references, formation.PathHistory.add
+    data = gallery("trail-column8", simulation={"dt": 0.05, "duration": duration})
+    api.run(gallery("trail-column8", simulation={"dt": 0.05, "duration": 1.0}))  # compiled
+    formation.trail_references = timed("trail_references", references)
+    formation.PathHistory.add = timed("PathHistory.add", add)
+    try:
+        started = time.perf_counter()
+        api.run(data)
+        total = time.perf_counter() - started
+    finally:
+        formation.trail_references, formation.PathHistory.add = references, add
+    print(f"trail-column8, {duration:g} s of run: {total:.2f} s in all")
+    for name in spent:
+        print(
+            f"  {name}: {spent[name]:.3f} s in {calls[name]} calls "
+            f"({1e6 * spent[name] / max(calls[name], 1):.0f} us each), "
+            f"{100 * spent[name] / total:.1f} % of the run"
+        )
+
+
 def main(names: list[str]) -> None:
+    if names == ["trail-cost"]:
+        trail_cost()
+        return
     chosen = names or [n for n in CASES if n != "doorway" or (SCENARIOS / "doorway.yaml").exists()]
     print(
         "| case | reached | settle time per phase (s after its change) | slot error 10 s after "
@@ -249,13 +336,24 @@ def main(names: list[str]) -> None:
         "vs best | run (s) |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
-    walls = []
+    measured = []
     for name in chosen:
         m = measure(CASES[name]())
         print(_row(m), flush=True)
-        if "clearance" in m:
-            walls.append(m)
-    for m in walls:
+        measured.append(m)
+    changing = [m for m in measured if m["phases"]]
+    if changing:
+        print(
+            "\nGoals: | case | settle time per phase (after its change) | closest pair (gap "
+            "to radii) | distance to the slots taken vs the best assignment | detour travelled "
+            "in the 10 s after each change (m) |"
+        )
+        print("|---|---|---|---|---|")
+        for m in changing:
+            print(_goals_row(m))
+    for m in measured:
+        if "clearance" not in m:
+            continue
         last = m["phases"][-1]
         reformed = max((r["settled_at_s"] or np.nan) for r in last["robots"].values())
         print(

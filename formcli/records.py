@@ -230,6 +230,9 @@ class StepRecord:
     robots: tuple[RobotStep, ...]
     events: tuple[str, ...] = ()  # formation changes at this step (``/events``)
     phase: int = 0  # the formation schedule's phase of the step (0: formation.followers)
+    # at a step whose formation was taken (the start with ``assign: optimal``, every change):
+    # per follower (robot, the slot it took as the scenario names it, the robot it follows)
+    slots: tuple[tuple[str, str, str], ...] = ()
 
 
 @dataclass

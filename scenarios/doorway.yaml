@@ -1,8 +1,11 @@
 # Gallery (issue 21): a wedge of five meets a wall with a 1.2 m opening. After 3 m it becomes
-# a column in trail mode (each robot 1 m behind the one ahead, on its path), passes the
-# opening, and re-forms the wedge once the leader has travelled 18.5 m (the last robot is
+# a column in trail mode (1, 2, 3 and 4 m behind the leader along the leader's path), passes
+# the opening, and re-forms the wedge once the leader has travelled 18.5 m (the last robot is
 # then past the wall). Slots are assigned optimally at every change. No mpc section: the
-# defaults.
+# defaults. Each column slot trails the leader itself, not the robot ahead: a chain of trail
+# slots (w2 behind w1 ...) makes each robot retrace the crossings of every robot ahead of it
+# into the column, and its last robot settled only 29 s after the change and reversed at
+# -0.43 m/s (docs/FORMATIONS.md).
 name: doorway
 description: A wedge of five becomes a column to pass a 1.2 m opening in a wall, then re-forms.
 robots:
@@ -20,11 +23,11 @@ formation:
     - {name: w4, leader: leader, distance: 3.0, angle_deg: 135.0}
   schedule:
     - at: {distance_m: 3.0}
-      followers:  # a column, each robot 1 m behind the one ahead along its path
+      followers:  # a column on the leader's path, 1 m apart
         - {name: w1, leader: leader, distance: 1.0, angle_deg: 90.0, mode: trail}
-        - {name: w2, leader: w1, distance: 1.0, angle_deg: 90.0, mode: trail}
-        - {name: w3, leader: w2, distance: 1.0, angle_deg: 90.0, mode: trail}
-        - {name: w4, leader: w3, distance: 1.0, angle_deg: 90.0, mode: trail}
+        - {name: w2, leader: leader, distance: 2.0, angle_deg: 90.0, mode: trail}
+        - {name: w3, leader: leader, distance: 3.0, angle_deg: 90.0, mode: trail}
+        - {name: w4, leader: leader, distance: 4.0, angle_deg: 90.0, mode: trail}
     - at: {distance_m: 18.5}
       followers: *wedge
 obstacles:  # the wall at x = 14 m, its opening 1.2 m wide between y = -0.6 and 0.6

@@ -2,8 +2,11 @@
 
 Every figure is read back from the MCAP log that ``formcli.api.run`` writes (the positions,
 references and the result metadata), with the measurements of
-``benchmarks/bench_formations.py``, which prints the same goals as a table. The measured
-values the thresholds are far from are in the comments and docs/FORMATIONS.md.
+``benchmarks/bench_formations.py``, which prints the same goals as a table. Each scenario
+runs once per module (a fixture the tests share), at ``dt`` = 0.1 s instead of the files'
+0.05 s (half the steps; the default horizon follows ``dt`` as 3 s of steps) and only as
+long as its assertions need: the suite's time budget. The benchmark measures the files as
+they are; docs/FORMATIONS.md has both, and the thresholds below are far from either.
 """
 
 from __future__ import annotations
@@ -17,38 +20,63 @@ bench = load_script("benchmarks/bench_formations.py")
 
 SPEED_MIN = -0.2  # m/s, no reversal below
 OMEGA_SLACK = 1e-3  # rad/s: the turn-rate limit is a soft row (issue 20)
+DT = 0.1  # s, the tests' sample time (the files': 0.05 s)
+RADIUS = 0.1  # m, every gallery robot's body radius
+
+
+def gallery(stem: str, duration: float | None = None) -> dict:
+    data = bench.gallery(stem)
+    simulation = dict(data["simulation"], dt=DT)
+    if duration is not None:
+        simulation["duration"] = duration
+    return data | {"simulation": simulation}
 
 
 @pytest.fixture(scope="module")
-def column4():
-    return {mode: bench.measure(bench.column(mode)) for mode in ("rigid", "trail")}
-
-
-def test_a_trail_column_stays_on_its_leaders_path_where_a_rigid_one_swings_out(column4):
-    """Four robots 1.5 m apart on a left and a right corner of 90 deg, turn_radius 0. From
-    10 s on, trail followers stay within 0.08 m of their leader's path (their radius is
-    0.1 m); rigid ones are up to 0.9, 1.6 and 2.2 m off it, on the outside of the turns."""
-    trail, rigid = column4["trail"], column4["rigid"]
-    radius = 0.1
-    assert max(trail["deviation"].values()) < radius
-    assert min(rigid["deviation"].values()) > 5 * radius
-    # (trail: measured -0.12 m/s and 1.0 rad/s; rigid reaches the speed limit's -0.2 m/s)
-    assert trail["min_speed"] >= SPEED_MIN
-    assert trail["max_omega"] <= 1.0 + OMEGA_SLACK
-    # the rigid slots swing outward: before the first (left) turn, below the path (y < 0)
-    xy = bench.positions(trail["run"]), bench.positions(rigid["run"])
-    assert np.min(xy[0][:, 1:, 1]) > -radius * 1.5  # trail: the leader's own dip only
-    assert np.min(xy[1][:, 1:, 1]) < -0.5  # rigid: measured -0.98 m and lower
+def column8():
+    """Measured at dt 0.1: every follower within 0.062 m of its leader's path from 10 s
+    on, lowest speed -0.16 m/s, |omega| at the 1 rad/s limit in the corners."""
+    return bench.measure(gallery("trail-column8"))
 
 
 @pytest.fixture(scope="module")
-def wedge():
-    return bench.measure(bench.gallery("line-to-wedge"))
+def rigid4():
+    """The same corners with rigid slots, four robots, to the end of the first corner."""
+    data = bench.column("rigid", duration=26.0)
+    data["simulation"]["dt"] = DT
+    return bench.measure(data)
+
+
+def test_a_trail_column_of_eight_keeps_to_its_path(column8):
+    assert column8["reached"]
+    assert max(column8["deviation"].values()) < RADIUS
+    assert column8["min_speed"] >= SPEED_MIN
+    assert column8["max_omega"] <= 1.0 + OMEGA_SLACK
+    # the SDN's failures are not hidden: the file's fallback (OSQP) solved them, and the log
+    # counts each use
+    uses = column8["run"].summary["solver_stats"]["policy_uses"]
+    assert set(uses) <= {"fallback:osqp"}
+
+
+def test_rigid_slots_swing_out_of_the_path_a_trail_column_keeps(column8, rigid4):
+    """Rigid followers 1.5 m apart are up to 0.9, 1.6 and 2.2 m off their leader's path, on
+    the outside of the turns (below y = 0 before the first, left, turn); the trail
+    column's lowest y is the leader's own dip."""
+    assert min(rigid4["deviation"].values()) > 5 * RADIUS
+    assert np.min(bench.positions(rigid4["run"])[:, 1:, 1]) < -0.5  # measured -0.98 m
+    assert np.min(bench.positions(column8["run"])[:, 1:, 1]) > -1.5 * RADIUS
+
+
+@pytest.fixture(scope="module")
+def wedge(tmp_path_factory):
+    path = tmp_path_factory.mktemp("wedge") / "run.mcap"
+    return bench.measure(gallery("line-to-wedge", duration=36.0), log=path) | {"log": path}
 
 
 def test_line_to_wedge_reaches_its_new_slots_without_collision(wedge):
-    """Measured: every follower 0.024 m from its slot 10 s after the change, the closest
-    pair 1.3 m beyond the sum of the radii, the slots taken exactly the best assignment."""
+    """Measured at dt 0.1: every follower 0.028 m from its slot 10 s after the change, the
+    closest pair 1.3 m beyond the sum of the radii, the slots taken exactly the best
+    assignment."""
     assert wedge["reached"]
     phases = wedge["phases"]
     assert [p["phase"] for p in phases] == [0, 1]
@@ -58,52 +86,58 @@ def test_line_to_wedge_reaches_its_new_slots_without_collision(wedge):
     assert wedge["closest"][1] > 0.0  # gap beyond the sum of the radii
     ((taken, best),) = wedge["assignments"]
     assert taken <= 1.01 * best
-    run = wedge["run"]
-    changes = run.log.result.extra["formation_changes"]
+    changes = wedge["run"].log.result.extra["formation_changes"]
     assert changes[1]["assignment"] == {"b": "a", "a": "b", "c": "c"}  # no one crosses
     assert changes[0]["assignment"] == {"a": "a", "b": "b", "c": "c"}
 
 
-def test_the_changes_are_events_of_the_log(tmp_path):
-    from formcli import api
-
-    data = bench.gallery("line-to-wedge")
-    data["simulation"] = {"dt": 0.05, "duration": 20.5}
-    path = tmp_path / "run.mcap"
-    api.run(data, log=path)
-    events = [d.message for d in decode_all(path) if d.topic == "/events"]
+def test_the_changes_are_events_of_the_log(wedge):
+    events = [d.message for d in decode_all(wedge["log"]) if d.topic == "/events"]
     mine = [e.message for e in events if e.name == "formation"]
     assert len(mine) == 2
     assert mine[0].startswith("formation at step 0") and "a -> a" in mine[0]
-    assert mine[1].startswith("formation change to phase 1 at step 400 (t = 20.000 s")
+    assert mine[1].startswith("formation change to phase 1 at step 200 (t = 20.000 s")
 
 
-def test_a_trail_column_of_eight_keeps_to_its_path(tmp_path):
-    """Measured: every follower within 0.062 m of its leader's path from 10 s on."""
-    m = bench.measure(bench.gallery("trail-column8"))
-    assert m["reached"]
-    assert max(m["deviation"].values()) < 0.1  # the robots' radius
-    assert m["min_speed"] >= SPEED_MIN and m["max_omega"] <= 1.0 + OMEGA_SLACK
-    # the SDN's failures are not hidden: OSQP solved them, and the log counts each
-    uses = m["run"].summary["solver_stats"]["policy_uses"]
-    assert set(uses) <= {"fallback:osqp"}
+def test_foxglove_labels_each_ghost_with_the_slot_it_took(wedge):
+    """After the change the ghost of ``a`` (which took slot ``b``) says so, its link runs
+    to the leader it follows."""
+    scenes = [d for d in decode_all(wedge["log"]) if d.topic == "/scene"]
+    last = {e.id: e for e in scenes[-1].message.entities}
+    assert last["desired/a"].texts[0].text == "b -> leader"
+    assert last["desired/c"].texts[0].text == "c -> leader"
+    leader = wedge["run"].robots["leader"].state[-1, :2]
+    end = last["link/a"].lines[0].points[1]
+    assert (end.x, end.y) == pytest.approx(tuple(leader))
 
 
-def test_the_doorway_is_passed_in_a_column_and_the_wedge_reformed():
-    """Measured: 0.49 m between a body and the wall at its closest, the last robot past the
-    wall at t = 36.3 s and the wedge re-formed 11.7 s later; the column itself had settled
-    only 1.65 s before the wedge's change (less than hold_s), and its phase says so."""
-    data = bench.gallery("doorway")
-    m = bench.measure(data)
-    assert m["reached"]
-    assert m["closest"][1] > 0.0  # no two bodies overlap
-    run = m["run"]
-    clearance = bench.wall_clearance(run, data)
-    assert clearance > 0.0
-    phases = m["phases"]
+@pytest.fixture(scope="module")
+def doorway():
+    """Measured at dt 0.1 (the file's 0.05 s in brackets): the column settled 11.4 s
+    (11.35 s) after its change and the wedge 11.2 s (10.95 s) after its own; the closest
+    pair 0.40 m (0.37 m) beyond the radii, every body 0.50 m from the wall at its closest;
+    the last robot past the wall at t = 36.3 s and the wedge re-formed 11.9 s (11.65 s)
+    later; lowest speed +0.18 m/s (+0.14 m/s)."""
+    data = gallery("doorway", duration=56.0)
+    return bench.measure(data) | {"data": data}
+
+
+def test_the_doorway_is_passed_in_a_column_and_the_wedge_reformed(doorway):
+    assert doorway["reached"]
+    phases = doorway["phases"]
     assert [p["phase"] for p in phases] == [0, 1, 2]
-    assert phases[0]["settled"] and phases[2]["settled"]
-    assert phases[1]["settle_time_s"] is not None  # every follower in the column by its end
+    assert [p["at"] for p in phases[1:]] == ["distance_m 3", "distance_m 18.5"]
+    assert all(p["settled"] for p in phases)  # the column too, and each held for hold_s
+    run, data = doorway["run"], doorway["data"]
     passed = bench.last_past(run, data)
+    assert passed < phases[2]["start_s"]  # the wedge re-forms past the wall
     reformed = max(r["settled_at_s"] for r in phases[2]["robots"].values())
     assert reformed - passed <= 15.0
+
+
+def test_the_doorway_has_no_collision_and_keeps_the_limits(doorway):
+    assert doorway["closest"][1] > 0.0  # no two bodies overlap
+    assert bench.wall_clearance(doorway["run"], doorway["data"]) > 0.0
+    assert doorway["min_speed"] >= SPEED_MIN
+    assert doorway["max_omega"] <= 1.0 + OMEGA_SLACK
+    assert not doorway["run"].summary["solver_stats"]["policy_uses"]  # the SDN solved all

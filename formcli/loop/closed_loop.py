@@ -258,7 +258,10 @@ class ClosedLoop:
             out,
         )
         trail = self._trail
-        if trail is not None:  # on the leaders' extrapolated paths (``information: positions``)
+        replanned = fleet.levels is not None and self.scenario.formation.information == "plan"
+        if trail is not None and not replanned:
+            # on the leaders' extrapolated paths (with ``information: plan`` ``_solve_levels``
+            # puts every follower on its leader's plan of the step instead)
             ahead = np.empty_like(out)
             formation.step_references(
                 states,
@@ -331,7 +334,7 @@ class ClosedLoop:
         """
         agents, fleet = self.agents, self._fleet
         states = np.array([a.state for a in agents], dtype=float)
-        events = self._change_formation(states)
+        events, slots = self._change_formation(states)
         own, seen = (states, states) if self._perturb is None else self._perturb.measure(states)
         references = self._references(seen)
         u_prev = np.array([a.controller.u_prev for a in agents], dtype=float)
@@ -370,6 +373,7 @@ class ClosedLoop:
             robots=tuple(records),
             events=events,
             phase=self.schedule.phase,
+            slots=slots,
         )
         applied = torques if self._perturb is None else self._perturb.applied(torques)
         new_states = plant_steps(self._plant_consts, states, applied, self.dt)
@@ -390,13 +394,16 @@ class ClosedLoop:
                 agent.leader, agent.distance, agent.angle = slot.leader, slot.distance, slot.angle
                 agent.mode = slot.mode
 
-    def _change_formation(self, states: np.ndarray) -> tuple[str, ...]:
+    def _change_formation(
+        self, states: np.ndarray
+    ) -> tuple[tuple[str, ...], tuple[tuple[str, str, str], ...]]:
         """Begin the schedule's next phase when it is due at this step (the fleet's geometry,
-        levels and trail followers follow); the events of the step: the change, and the
-        assignment at the start."""
+        levels and trail followers follow). Returns the events of the step (the change, and
+        the assignment at the start) and, when a formation was taken at this step, who took
+        which slot: (robot, slot, the robot it follows) per follower (``StepRecord.slots``)."""
         schedule = self.schedule
         if not schedule.changes_formation:
-            return ()
+            return (), ()
         root = self._fleet.roots[0]
         before = len(schedule.changes)
         if schedule.due(self.k, self.dt, states[root, :2]):
@@ -407,7 +414,13 @@ class ClosedLoop:
                 self._trail.retake(self.agents, self._fleet, self.convention)
                 self._trail.restart(states)
         changes = schedule.changes[before:] if self.k else schedule.changes
-        return tuple(change.message() for change in changes)
+        if not changes:
+            return (), ()
+        leaders = {a.name: a.leader for a in self.agents}
+        taken = tuple(
+            (robot, slot, leaders[robot]) for slot, robot in changes[-1].assignment.items()
+        )
+        return tuple(change.message() for change in changes), taken
 
     def _desired(self, states: np.ndarray, shown: np.ndarray) -> list[tuple[float, float]]:
         """Every robot's desired formation distance (m) and angle (rad) of the step: its

@@ -575,3 +575,37 @@ def test_bodies_obstacles_and_safety_events_in_the_log(write_scenario, tmp_path:
 
     safety = read_log(out).result.extra["safety"]  # the verdict in the result metadata
     assert not safety["safe"] and safety["obstacle_contacts"] >= 3
+
+
+def test_links_and_slot_labels_follow_the_formation_taken(tmp_path: Path) -> None:
+    """A step that takes a formation (``StepRecord.slots``, issue 21) moves the links to the
+    robots now followed and labels the ghosts with the slot taken; before it the scene has
+    the scenario's links and no label."""
+    path = tmp_path / "run.mcap"
+    info = make_info(12)
+    swap = (("follower1", "follower2", "follower2"), ("follower2", "follower1", "leader"))
+    with RunLogWriter(path, info) as w:
+        for k in range(12):
+            step = make_step(k, info)
+            w.write_step(dataclasses.replace(step, slots=swap) if k == 5 else step)
+        w.close(RunSummary(status="completed", steps=12))
+    scenes = [scene_entities(d.message) for d in by_topic(path)["/scene"]]
+
+    def link_end(k: int, name: str) -> tuple[float, float]:
+        (_, end) = scenes[k][f"link/{name}"].lines[0].points
+        return end.x, end.y
+
+    def position(k: int, name: str) -> tuple[float, float]:
+        return tuple(make_step(k, info).robots[NAMES.index(name)].state[:2])
+
+    assert link_end(4, "follower2") == position(4, "follower1")
+    assert not scenes[4]["desired/follower2"].texts
+    for k in (5, 11):
+        assert link_end(k, "follower2") == position(k, "leader")
+        assert link_end(k, "follower1") == position(k, "follower2")
+        ghost = scenes[k]["desired/follower2"]
+        assert ghost.texts[0].text == "follower1 -> leader"
+        reference = make_step(k, info).robots[2].reference
+        label = ghost.texts[0].pose.position
+        assert (label.x, label.y) == tuple(reference[:2])
+    assert scenes[11]["desired/follower1"].texts[0].text == "follower2 -> follower2"

@@ -138,6 +138,8 @@ class StepEncoder:
             events.append(Log(level=Log.INFO, name="formation", message=text))
         self._safety_events.step(events, step)
         self._tf.update(poses, seconds, nanos)
+        if step.slots:
+            self._scene.take_slots(step.slots)
         scene, trails = self._scene.encode(poses, index, seconds, nanos, step.time)
         out.append((TF_TOPIC, self._tf.serialize()))
         out.append((SCENE_TOPIC, scene))

@@ -35,6 +35,12 @@ every message of a topic holds all of that topic's entities, so seeking shows th
     ``e = |(x, y) - (ref_x, ref_y)|``: green at 0, yellow at ``LINK_ERROR_SCALE / 2``, red at
     ``LINK_ERROR_SCALE`` (0.05 m) and above.
 
+A formation that changes (``formation.schedule`` or ``assign: optimal``, issue 21) is drawn
+phase by phase: at every step that takes a formation (``StepRecord.slots``) each link moves
+to the robot the follower now follows, and its ``desired/<name>`` ghost gains a label,
+``<slot> -> <leader>``: the slot it took (as the scenario names it) and whom it follows. A
+run whose formation never changes has no label (its scene is as before).
+
 ``/scene/trails`` (one message every ``TRAIL_PERIOD``, 0.25 s rounded to whole steps; the
 first at step 0): entities ``trail/<name>``, line strips in ``world`` through each robot's
 positions at those times (the last ``TRAIL_POINTS``), so a trail costs a few bytes per step.
@@ -137,6 +143,8 @@ class _RobotScene:
         self.reference: Any = None  # root leader: position of the reference sphere
         self.desired: tuple[Any, Any, Any, Any] | None = None  # follower: ghost poses
         self.link: tuple[Any, Any, Any] | None = None  # follower: link ends and colour
+        self.ghost: SceneEntity | None = None  # follower: the desired pose's entity
+        self.label: Any = None  # its slot label (a text primitive), once a formation is taken
         self.position = (math.nan, math.nan)
 
 
@@ -236,7 +244,7 @@ class SceneEncoder:
             )
             r.reference = sphere.pose.position
         else:
-            ghost = self._entity(r, f"desired/{name}")
+            ghost = r.ghost = self._entity(r, f"desired/{name}")
             cube = ghost.cubes.add(
                 pose=Pose(position=Vector3(z=height / 2), orientation=yaw(0.0)),
                 size=Vector3(x=length, y=width, z=height),
@@ -353,6 +361,26 @@ class SceneEncoder:
         """What :meth:`encode` takes for robot ``name`` (its parts of the scene)."""
         return self._robots[name]
 
+    def take_slots(self, slots: tuple[tuple[str, str, str], ...]) -> None:
+        """A formation taken at this step: per follower ``(robot, slot, leader)``, the slot
+        it took and the robot it follows now (``StepRecord.slots``). Its link goes to that
+        leader and its ghost is labelled ``<slot> -> <leader>``."""
+        for robot, slot, leader in slots:
+            r = self._robots[robot]
+            r.leader = leader
+            r.leader_scene = self._robots.get(leader)
+            if r.ghost is None:
+                continue
+            if r.label is None:
+                r.label = r.ghost.texts.add(
+                    pose=Pose(position=Vector3(z=2.5 * BODY_SIZE[2]), orientation=yaw(0.0)),
+                    billboard=True,
+                    font_size=12.0,
+                    scale_invariant=True,
+                    color=color(_TEXT_COLOR, 0.8),
+                )
+            r.label.text = f"{slot} -> {leader}"
+
     def encode(
         self, poses: list[tuple], index: int, seconds: int, nanos: int, time_s: float = 0.0
     ) -> tuple[bytes, bytes | None]:
@@ -390,6 +418,8 @@ class SceneEncoder:
                 r.reference.y = ref_y
             if r.desired is not None:
                 qz, qw = math.sin(ref_psi / 2.0), math.cos(ref_psi / 2.0)
+                if r.label is not None:
+                    r.label.pose.position.x, r.label.pose.position.y = ref_x, ref_y
                 for position, orientation in (r.desired[:2], r.desired[2:]):
                     position.x = ref_x
                     position.y = ref_y
