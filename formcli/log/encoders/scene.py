@@ -93,6 +93,7 @@ _TRAIL_ALPHA = 0.7
 _TRAIL_Z = 0.0
 _TRAIL_THICKNESS = 0.015
 _LINK_Z = 0.05
+_LABEL_Z = 0.6  # m: a slot label above the robot's name (at 2.5 body heights)
 _NAN_COLOR = (0.5, 0.5, 0.5, 1.0)
 _BODY_ALPHA = 0.25  # the body disc at the robot's radius, under the cube
 _BODY_DISC_HEIGHT = 0.02
@@ -373,7 +374,7 @@ class SceneEncoder:
                 continue
             if r.label is None:
                 r.label = r.ghost.texts.add(
-                    pose=Pose(position=Vector3(z=2.5 * BODY_SIZE[2]), orientation=yaw(0.0)),
+                    pose=Pose(position=Vector3(z=_LABEL_Z), orientation=yaw(0.0)),
                     billboard=True,
                     font_size=12.0,
                     scale_invariant=True,
