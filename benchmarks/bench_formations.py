@@ -16,9 +16,9 @@ assignment's (every permutation tried).
 
 After the table, the goals of the closing note for the cases whose formation changes
 (settle time per phase, closest pair, the distance to the slots taken against the best
-assignment's, and the detour: the followers' distance travelled beyond their slots' in the
-10 s after each change), and for a scenario with walls, when the last robot passed them and
-when the last formation re-formed.
+assignment's, and the distance the followers travelled relative to the leader in each
+phase, the least of which is the best assignment's straight distance), and for a scenario
+with walls, when the last robot passed them and when the last formation re-formed.
 
 The gallery's tests (``tests/test_gallery_formations.py``) import the measurements below.
 """
@@ -186,20 +186,20 @@ def radii_of(data: dict) -> dict[str, float]:
     return {r.name: r.radius for r in scenario.robots}
 
 
-def excess_path(run, start_s: float, end_s: float) -> float:
-    """The followers' distance travelled (m) over ``[start_s, end_s)`` beyond the distance
-    their references (the slots they track) travelled: the detour of a formation change,
-    summed over the followers (0 for followers that ride along with their slots)."""
-
-    def length(xy: np.ndarray) -> float:
-        return float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
-
+def relative_path(run, start_s: float, end_s: float) -> float:
+    """The followers' distance travelled (m) over ``[start_s, end_s)`` relative to the first
+    root leader (the length of each one's path in a frame that moves with the leader,
+    summed): on a straight path at constant speed the slots stand still in that frame, so
+    the least it can be after a change is the straight distance from the robots to the
+    slots they take."""
+    root = next(r for r in run.robots.values() if r.leader is None)
     total = 0.0
     for robot in run.robots.values():
         if robot.leader is None:
             continue
         window = (robot.time >= start_s - 1e-9) & (robot.time < end_s - 1e-9)
-        total += length(robot.state[window, :2]) - length(robot.reference[window, :2])
+        relative = robot.state[window, :2] - root.state[window, :2]
+        total += float(np.sum(np.hypot(*np.diff(relative, axis=0).T)))
     return total
 
 
@@ -229,7 +229,7 @@ def measure(data: dict, settle_s: float = 10.0, log: Path | None = None) -> dict
         "max_omega": float(np.max(np.abs(states[:, 4]))),
         "deviation": path_deviation(run, settle_s),
         "assignments": [assignment_costs(run, data, c) for c in changes if c["phase"] > 0],
-        "excess_path": [excess_path(run, p["start_s"], p["start_s"] + 10.0) for p in phases[1:]],
+        "travelled": [relative_path(run, p["start_s"], p["end_s"] + 1e-6) for p in phases[1:]],
         "run": run,
     }
     if data.get("obstacles"):
@@ -268,7 +268,7 @@ def _row(m: dict) -> str:
 
 def _goals_row(m: dict) -> str:
     """The closing note's row: settle time per phase, closest pair, distance against the
-    optimum (the assignment's and the detour travelled)."""
+    optimum (the assignment's, and the distance travelled against it)."""
     settle = ", ".join(
         "not settled" if not p["settled"] else f"{p['settle_time_s']:.2f} s" for p in m["phases"]
     )
@@ -276,10 +276,13 @@ def _goals_row(m: dict) -> str:
     cost = "; ".join(
         f"{a:.3f} vs {b:.3f} m (+{100 * (a / b - 1):.1f} %)" for a, b in m["assignments"]
     )
-    detour = ", ".join(f"{d:.3f}" for d in m["excess_path"])
+    travelled = "; ".join(
+        f"{t:.3f} m ({t / b:.2f} x)"
+        for t, (_, b) in zip(m["travelled"], m["assignments"], strict=True)
+    )
     return (
         f"| {m['name']} | {settle or '-'} | {pair} {distance:.3f} m ({gap:+.3f}) | "
-        f"{cost or '-'} | {detour or '-'} |"
+        f"{cost or '-'} | {travelled or '-'} |"
     )
 
 
@@ -345,8 +348,8 @@ def main(names: list[str]) -> None:
     if changing:
         print(
             "\nGoals: | case | settle time per phase (after its change) | closest pair (gap "
-            "to radii) | distance to the slots taken vs the best assignment | detour travelled "
-            "in the 10 s after each change (m) |"
+            "to radii) | distance to the slots taken vs the best assignment | distance travelled "
+            "relative to the leader in each phase (times the best assignment's distance) |"
         )
         print("|---|---|---|---|---|")
         for m in changing:

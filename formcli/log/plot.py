@@ -4,8 +4,9 @@ Figures (file names in :data:`FIGURES`), every robot of the log in each, time in
 
 - ``fig2_trajectories.png``: formation trajectories in the x-y plane (m), each inside a
   pale band of its desired path (the root leader's reference, the followers' slots), the
-  formation links at five instants and the largest distance from the desired path (paper
-  Fig. 2);
+  formation links at five instants, the scenario's obstacles (walls, circles, polygons; a
+  moving circle dashed where it starts) and the largest distance from the desired path
+  (paper Fig. 2);
 - ``fig3_right_torques.png``, ``fig4_left_torques.png``: right and left wheel torques (N·m;
   paper Figs. 3 and 4), with the torque limits as dashed lines when they are near the data
   (always in the legend, "off the scale" when far);
@@ -376,6 +377,10 @@ def _trajectories(fig: Figure, log: RunLog) -> None:
             if r.leader is not None and r.leader in log.robots:
                 lead = log.robots[r.leader].state[k, :2]
                 ax.plot([r.state[k, 0], lead[0]], [r.state[k, 1], lead[1]], color="0.55", lw=0.7)
+    if log.info.obstacles:
+        _obstacles(ax, log.info.obstacles)
+        handles.append(Line2D([], [], color=_OBSTACLE_COLOR, lw=4))
+        labels.append("obstacles")
     handles.append(Line2D([], [], color="0.5", **band))
     labels.append("desired path")
     handles.append(Line2D([], [], color="0.55", lw=0.7))
@@ -395,6 +400,46 @@ def _trajectories(fig: Figure, log: RunLog) -> None:
     ax.margins(0.03, 0.08)
     ax.grid(True, alpha=0.3)
     _legend_below(fig, handles, labels, bottom)
+
+
+_OBSTACLE_COLOR = (0.55, 0.2, 0.2)  # the Foxglove scene's obstacle colour
+
+
+def _obstacles(ax: Axes, obstacles: tuple) -> None:
+    """The scenario's obstacles (``RunInfo.obstacles``) on the trajectories: a wall as its
+    segment at its thickness, a circle, a polygon; a moving circle where it starts, dashed."""
+    from matplotlib.patches import Circle, Polygon
+
+    for obstacle in obstacles:
+        if obstacle.kind == "wall":
+            (x0, y0), (x1, y1) = obstacle.points
+            length = float(np.hypot(x1 - x0, y1 - y0)) or 1.0
+            nx, ny = -(y1 - y0) / length, (x1 - x0) / length  # unit normal
+            half = obstacle.thickness / 2
+            corners = [
+                (x0 + half * nx, y0 + half * ny),
+                (x1 + half * nx, y1 + half * ny),
+                (x1 - half * nx, y1 - half * ny),
+                (x0 - half * nx, y0 - half * ny),
+            ]
+            ax.add_patch(Polygon(corners, closed=True, color=_OBSTACLE_COLOR, lw=0.5, zorder=3))
+        elif obstacle.kind == "polygon":
+            ax.add_patch(
+                Polygon(obstacle.points, closed=True, color=_OBSTACLE_COLOR, alpha=0.8, zorder=3)
+            )
+        else:  # a circle, or a moving circle at t = 0
+            moving = obstacle.kind == "moving_circle"
+            ax.add_patch(
+                Circle(
+                    obstacle.center,
+                    obstacle.radius,
+                    facecolor="none" if moving else _OBSTACLE_COLOR,
+                    edgecolor=_OBSTACLE_COLOR,
+                    ls="--" if moving else "-",
+                    alpha=0.8,
+                    zorder=3,
+                )
+            )
 
 
 def _signal(fig: Figure, log: RunLog, values, ylabel: str, wheel: int | None = None) -> None:

@@ -301,3 +301,26 @@ def test_plot_of_a_log_with_huge_step_numbers_is_not_a_traceback(tmp_path, offse
     else:  # the steps up to 2**63 - 1 are plotted, the others said
         assert result.exit_code == 0, result.output
         assert (out / "formation_errors.png").is_file()
+
+
+def test_the_trajectories_draw_the_obstacles() -> None:
+    """A wall is its segment at its thickness, a circle filled, a moving circle dashed where
+    it starts (the doorway's figure in README)."""
+    from formcli.log.plot import _obstacles
+    from formcli.records import Obstacle
+
+    ax = Figure().add_subplot()
+    _obstacles(
+        ax,
+        (
+            Obstacle(kind="wall", points=((14.0, -6.0), (14.0, -0.65)), thickness=0.1),
+            Obstacle(kind="circle", center=(2.0, 1.0), radius=0.5),
+            Obstacle(kind="moving_circle", center=(0.0, 3.0), radius=0.3, velocity=(1.0, 0.0)),
+        ),
+    )
+    wall, circle, moving = ax.patches
+    corners = wall.get_xy()[:4]
+    assert np.allclose(np.sort(corners[:, 0]), [13.95, 13.95, 14.05, 14.05])
+    assert np.allclose(np.sort(corners[:, 1]), [-6.0, -6.0, -0.65, -0.65])
+    assert circle.center == (2.0, 1.0) and circle.radius == 0.5 and circle.get_fill()
+    assert moving.get_linestyle() == "--" and moving.get_facecolor()[3] == 0.0
