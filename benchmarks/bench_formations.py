@@ -216,20 +216,21 @@ def measure(data: dict, settle_s: float = 10.0, log: Path | None = None) -> dict
     changes = run.log.result.extra.get("formation_changes", []) if run.log.result else []
     states = np.concatenate([r.state for r in run.robots.values()])
     distance, gap, pair = closest_pair(run, radii_of(data))
+    # each changed phase's steps: from its change to the next one's (its last step included)
+    ends = [p["start_s"] for p in phases[2:]] + [phases[-1]["end_s"] + 1e-6] if phases else []
+    spans = [(p["start_s"], end) for p, end in zip(phases[1:], ends, strict=True)]
     out = {
         "name": data.get("name", "?"),
         "seconds": seconds,
         "reached": run.verdict.reached,
         "phases": phases,
-        "slot_error_after_10s": [
-            slot_error(run, p["start_s"] + 10.0, p["end_s"] + 1e-6) for p in phases[1:]
-        ],
+        "slot_error_after_10s": [slot_error(run, start + 10.0, end) for start, end in spans],
         "closest": (distance, gap, pair),
         "min_speed": float(np.min(states[:, 3])),
         "max_omega": float(np.max(np.abs(states[:, 4]))),
         "deviation": path_deviation(run, settle_s),
         "assignments": [assignment_costs(run, data, c) for c in changes if c["phase"] > 0],
-        "travelled": [relative_path(run, p["start_s"], p["end_s"] + 1e-6) for p in phases[1:]],
+        "travelled": [relative_path(run, start, end) for start, end in spans],
         "run": run,
     }
     if data.get("obstacles"):
