@@ -29,9 +29,13 @@ import itertools
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import yaml
+
+if TYPE_CHECKING:
+    from formcli.api import Run
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -203,14 +207,18 @@ def relative_path(run, start_s: float, end_s: float) -> float:
     return total
 
 
-def measure(data: dict, settle_s: float = 10.0, log: Path | None = None) -> dict:
+def measure(
+    data: dict, settle_s: float = 10.0, run: Run | None = None, log: Path | None = None
+) -> dict:
     """Run ``data`` (a scenario mapping) and measure the goals from its log (kept at ``log``
-    when given)."""
+    when given); ``run``: its run, already made (``seconds`` is then None)."""
     from formcli import api
 
-    started = time.perf_counter()
-    run = api.run(data, log=log)
-    seconds = time.perf_counter() - started
+    seconds = None
+    if run is None:
+        started = time.perf_counter()
+        run = api.run(data, log=log)
+        seconds = time.perf_counter() - started
     formation = run.summary["formation"]
     phases = formation.get("phases", [])
     changes = run.log.result.extra.get("formation_changes", []) if run.log.result else []

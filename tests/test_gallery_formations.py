@@ -2,11 +2,13 @@
 
 Every figure is read back from the MCAP log that ``formcli.api.run`` writes (the positions,
 references and the result metadata), with the measurements of
-``benchmarks/bench_formations.py``, which prints the same goals as a table. Each scenario
-runs once per module (a fixture the tests share), at ``dt`` = 0.1 s instead of the files'
-0.05 s (half the steps; the default horizon follows ``dt`` as 3 s of steps) and only as
-long as its assertions need: the suite's time budget. The benchmark measures the files as
-they are; docs/FORMATIONS.md has both, and the thresholds below are far from either.
+``benchmarks/bench_formations.py``, which prints the same goals as a table. The gallery's
+files are judged on the runs the session makes once for every shipped scenario
+(``shipped_runs``); what is not a shipped file (the rigid column, a short line-to-wedge
+kept as a log for its events and its scene) runs here, once per module, at ``dt`` = 0.1 s
+(half the steps; the default horizon follows ``dt`` as 3 s of steps) and only as long as
+its assertions need. The measured values the thresholds are far from are in the comments
+and docs/FORMATIONS.md.
 """
 
 from __future__ import annotations
@@ -15,12 +17,13 @@ import numpy as np
 import pytest
 from log_records import decode_all
 from paths import load_script
+from shipped_runs import shipped_run
 
 bench = load_script("benchmarks/bench_formations.py")
 
 SPEED_MIN = -0.2  # m/s, no reversal below
 OMEGA_SLACK = 1e-3  # rad/s: the turn-rate limit is a soft row (issue 20)
-DT = 0.1  # s, the tests' sample time (the files': 0.05 s)
+DT = 0.1  # s, the sample time of the runs made here (the files': 0.05 s)
 RADIUS = 0.1  # m, every gallery robot's body radius
 
 
@@ -32,11 +35,17 @@ def gallery(stem: str, duration: float | None = None) -> dict:
     return data | {"simulation": simulation}
 
 
+def shipped(stem: str) -> dict:
+    """The measurements of the session's run of ``scenarios/STEM.yaml``."""
+    data = bench.gallery(stem)
+    return bench.measure(data, run=shipped_run(stem)) | {"data": data}
+
+
 @pytest.fixture(scope="module")
 def column8():
-    """Measured at dt 0.1: every follower within 0.062 m of its leader's path from 10 s
-    on, lowest speed -0.16 m/s, |omega| at the 1 rad/s limit in the corners."""
-    return bench.measure(gallery("trail-column8"))
+    """Measured: every follower within 0.062 m of its leader's path from 10 s on, lowest
+    speed -0.12 m/s, |omega| at the 1 rad/s limit in the corners."""
+    return shipped("trail-column8")
 
 
 @pytest.fixture(scope="module")
@@ -68,15 +77,20 @@ def test_rigid_slots_swing_out_of_the_path_a_trail_column_keeps(column8, rigid4)
 
 
 @pytest.fixture(scope="module")
-def wedge(tmp_path_factory):
+def wedge():
+    return shipped("line-to-wedge")
+
+
+@pytest.fixture(scope="module")
+def wedge_log(tmp_path_factory):
+    """A short line-to-wedge (to 21 s, dt 0.1) kept as a log: the change at 20 s."""
     path = tmp_path_factory.mktemp("wedge") / "run.mcap"
-    return bench.measure(gallery("line-to-wedge", duration=36.0), log=path) | {"log": path}
+    return bench.measure(gallery("line-to-wedge", duration=21.0), log=path) | {"log": path}
 
 
 def test_line_to_wedge_reaches_its_new_slots_without_collision(wedge):
-    """Measured at dt 0.1: every follower 0.028 m from its slot 10 s after the change, the
-    closest pair 1.3 m beyond the sum of the radii, the slots taken exactly the best
-    assignment."""
+    """Measured: every follower 0.024 m from its slot 10 s after the change, the closest
+    pair 1.3 m beyond the sum of the radii, the slots taken exactly the best assignment."""
     assert wedge["reached"]
     phases = wedge["phases"]
     assert [p["phase"] for p in phases] == [0, 1]
@@ -91,35 +105,33 @@ def test_line_to_wedge_reaches_its_new_slots_without_collision(wedge):
     assert changes[0]["assignment"] == {"a": "a", "b": "b", "c": "c"}
 
 
-def test_the_changes_are_events_of_the_log(wedge):
-    events = [d.message for d in decode_all(wedge["log"]) if d.topic == "/events"]
+def test_the_changes_are_events_of_the_log(wedge_log):
+    events = [d.message for d in decode_all(wedge_log["log"]) if d.topic == "/events"]
     mine = [e.message for e in events if e.name == "formation"]
     assert len(mine) == 2
     assert mine[0].startswith("formation at step 0") and "a -> a" in mine[0]
     assert mine[1].startswith("formation change to phase 1 at step 200 (t = 20.000 s")
 
 
-def test_foxglove_labels_each_ghost_with_the_slot_it_took(wedge):
+def test_foxglove_labels_each_ghost_with_the_slot_it_took(wedge_log):
     """After the change the ghost of ``a`` (which took slot ``b``) says so, its link runs
     to the leader it follows."""
-    scenes = [d for d in decode_all(wedge["log"]) if d.topic == "/scene"]
+    scenes = [d for d in decode_all(wedge_log["log"]) if d.topic == "/scene"]
     last = {e.id: e for e in scenes[-1].message.entities}
     assert last["desired/a"].texts[0].text == "b -> leader"
     assert last["desired/c"].texts[0].text == "c -> leader"
-    leader = wedge["run"].robots["leader"].state[-1, :2]
+    leader = wedge_log["run"].robots["leader"].state[-1, :2]
     end = last["link/a"].lines[0].points[1]
     assert (end.x, end.y) == pytest.approx(tuple(leader))
 
 
 @pytest.fixture(scope="module")
 def doorway():
-    """Measured at dt 0.1 (the file's 0.05 s in brackets): the column settled 11.4 s
-    (11.35 s) after its change and the wedge 11.2 s (10.95 s) after its own; the closest
-    pair 0.40 m (0.37 m) beyond the radii, every body 0.50 m from the wall at its closest;
-    the last robot past the wall at t = 36.3 s and the wedge re-formed 11.9 s (11.65 s)
-    later; lowest speed +0.18 m/s (+0.14 m/s)."""
-    data = gallery("doorway", duration=56.0)
-    return bench.measure(data) | {"data": data}
+    """Measured: the column settled 11.35 s after its change and the wedge 10.95 s after its
+    own; the closest pair 0.37 m beyond the radii, every body 0.50 m from the wall at its
+    closest; the last robot past the wall at t = 36.3 s and the wedge re-formed 11.65 s
+    later; lowest speed +0.14 m/s, |omega| at most 0.86 rad/s."""
+    return shipped("doorway")
 
 
 def test_the_doorway_is_passed_in_a_column_and_the_wedge_reformed(doorway):
