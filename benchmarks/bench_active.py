@@ -1,6 +1,6 @@
 """The SDN against DAQP on QPs whose constraints bind (issue 22, goal 1), per bin of active rows.
 
-    python benchmarks/bench_active.py            # about 1-2 minutes on 2 shared cores
+    python benchmarks/bench_active.py            # a few minutes on 2 shared cores
     python benchmarks/bench_active.py --quick    # fewer steps and repeats, well under a minute
     python benchmarks/bench_active.py --json out.json
 
@@ -9,10 +9,16 @@ on_qp=...)`` and made as a user makes them (``QP(...)``, outside every timer), f
 ``scenarios/paper-tight.yaml`` (torque limits of +-0.12 N m), ``benchmarks/corridor5.yaml``
 (soft output limits) and two scenarios with torque limits of +-0.2 N m, torque-increment
 limits of +-0.05 N m and followers off their slots (``benchmarks/tight-offslot.yaml``,
-``benchmarks/tight-diamond.yaml``); and the generated hard set (``tests/qp_cases.hard_set``:
-8-40 variables, up to 120 rows, cond(W) up to 1e6). Each scenario QP is put in a bin by its
-**active rows at the optimum**: the rows with a nonzero multiplier in DAQP's cold answer
-(its final working set).
+``benchmarks/tight-diamond.yaml``); the safety gallery, whose QPs carry speed and turn-rate
+limits, separation from the neighbours and clearance from obstacles, each group soft with its
+slack (``scenarios/swap-wedge.yaml``, ``crossing-wedges.yaml``, ``column-obstacles.yaml``,
+``wedge-moving-obstacle.yaml``, ``trail-column8.yaml``, ``doorway.yaml``) and
+``benchmarks/antipodal-swap8.yaml`` (eight robots, each its own group, swapping to the
+antipodes of a 4 m circle: many safety rows bind at once); and the generated hard set
+(``tests/qp_cases.hard_set``: 8-40 variables, up to 120 rows, cond(W) up to 1e6). Each
+scenario QP is put in a bin by its **active rows at the optimum**: the rows with a nonzero
+multiplier in DAQP's cold answer (its final working set). The bins are printed twice: over
+every scenario QP, and over the safety scenarios' QPs alone.
 
 **The timing.** The SDN through its whole user API (``get_solver("sdn", atol=1e-7,
 rtol=0).solve``, its result read) against ``daqp.solve`` called directly (its ``sense``
@@ -60,8 +66,17 @@ SCENARIOS = (
     "benchmarks/corridor5.yaml",
     "benchmarks/tight-offslot.yaml",
     "benchmarks/tight-diamond.yaml",
+    # the safety rows (speed and turn-rate limits, separation, obstacles), defaults throughout
+    "scenarios/swap-wedge.yaml",
+    "scenarios/crossing-wedges.yaml",
+    "scenarios/column-obstacles.yaml",
+    "scenarios/wedge-moving-obstacle.yaml",
+    "scenarios/trail-column8.yaml",
+    "scenarios/doorway.yaml",
+    "benchmarks/antipodal-swap8.yaml",
 )
 BINS = ((0, 0, "0"), (1, 2, "1-2"), (3, 5, "3-5"), (6, 10, "6-10"), (11, 10**9, "> 10"))
+SAFETY = SCENARIOS[4:]  # the scenarios whose QPs carry safety rows
 GOAL_BINS = {"0", "1-2", "3-5", "6-10"}  # goal: SDN <= 1.0x DAQP, cold and warm
 HARD_GOAL = 2.0  # goal on the generated hard set: SDN <= 2x DAQP (cold)
 
@@ -234,6 +249,8 @@ def main() -> None:
     qps: list[tuple[str, QP]] = []
     for path in SCENARIOS:
         qps += record(path, max_steps)
+    safety_labels = {Path(path).stem for path in SAFETY}
+    safety = np.array([robot.split("/")[0] in safety_labels for robot, _ in qps])
     shapes = sorted({(qp.n, qp.p) for _, qp in qps})
     print(
         f"{len(qps)} QPs recorded from {', '.join(Path(p).name for p in SCENARIOS)} "
@@ -247,20 +264,35 @@ def main() -> None:
     for lo, hi, label in BINS:
         rows[label] = summarise((active >= lo) & (active <= hi), cold, warm, qps)
     rows["all"] = summarise(np.ones(len(qps), bool), cold, warm, qps)
+    safety_rows = {}
+    for lo, hi, label in BINS:
+        in_bin = (active >= lo) & (active <= hi) & safety
+        safety_rows[label] = summarise(in_bin, cold, warm, qps)
+    safety_rows["all"] = summarise(safety, cold, warm, qps)
     hard = [(f"q{i}", qp) for i, (_, qp) in enumerate(hard_set(hard_count))]
     hard_cold = measure(hard, False, repeats)
     hard_row = summarise(np.ones(len(hard), bool), hard_cold, None, hard)
     hard_row["shapes"] = "n 8-40, p 16-120"
-    print_table(rows, hard_row, hard_count)
+    print("\nEvery scenario QP:")
+    print_bins(rows)
+    print(f"\nThe QPs with safety rows only ({', '.join(Path(p).name for p in SAFETY)}):")
+    print_bins(safety_rows)
+    print_hard(rows, safety_rows, hard_row, hard_count)
     print(f"(benchmark wall time {time.perf_counter() - started:.0f} s)")
     if args.json:
-        figures = {"kernels": aot_status(), "bins": rows, "hard_set": hard_row}
+        figures = {
+            "kernels": aot_status(),
+            "bins": rows,
+            "safety_bins": safety_rows,
+            "hard_set": hard_row,
+        }
         args.json.write_text(json.dumps(figures, indent=2))
 
 
-def print_table(rows: dict, hard: dict, hard_count: int) -> None:
+def print_bins(rows: dict) -> None:
+    """The table of one set's bins, each beside the goal."""
     print(
-        "\n| active rows at the optimum | QPs | SDN iterations cold / warm (median, max) "
+        "| active rows at the optimum | QPs | SDN iterations cold / warm (median, max) "
         "| DAQP iterations cold / warm | SDN / DAQP cold: median [p10-p90] "
         "| SDN / DAQP warm: median [p10-p90] | us cold SDN / DAQP | us warm SDN / DAQP "
         "| solved SDN / DAQP | goal |"
@@ -288,6 +320,10 @@ def print_table(rows: dict, hard: dict, hard_count: int) -> None:
             f"| {w['sdn_us_median']:.1f} / {w['daqp_us_median']:.1f} "
             f"| {solved:.1%} / {solved_daqp:.1%} | {goal} |"
         )
+
+
+def print_hard(rows: dict, safety_rows: dict, hard: dict, hard_count: int) -> None:
+    """The hard set's line beside its goal, and how far the SDN's x is from DAQP's."""
     c = hard["cold"]
     rc = c["ratio_median_p10_p90"]
     met = c["ratio_of_medians"] <= HARD_GOAL and c["sdn_solved"] == 1.0
@@ -301,7 +337,9 @@ def print_table(rows: dict, hard: dict, hard_count: int) -> None:
         f"{'met' if met else 'NOT met'}"
     )
     worst = max(
-        max(r[k]["x_max_difference"] for k in ("cold", "warm")) for r in rows.values() if r["qps"]
+        max(r[k]["x_max_difference"] for k in ("cold", "warm"))
+        for r in (*rows.values(), *safety_rows.values())
+        if r["qps"]
     )
     print(
         f"largest difference of the SDN's x from DAQP's (relative to max(1, |x|)): "
