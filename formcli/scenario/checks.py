@@ -20,7 +20,7 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 from formcli.errors import RULE_ERROR, UserError, counted, did_you_mean
 
 if TYPE_CHECKING:
-    from formcli.scenario.models import MPC, Follower, Limits, Robot, Simulation
+    from formcli.scenario.models import MPC, Follower, Limits, Robot, Safety, Simulation
 
 Loc = tuple[Hashable, ...]
 Issue = tuple[Loc, str]
@@ -390,13 +390,17 @@ def horizon_warnings(horizon: int | None, dt: float) -> list[Issue]:
     ]
 
 
-def problem_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]:
+def problem_issues(
+    robots: list[Robot], mpc: MPC, dt: float, safety: Safety | None = None, obstacles: int = 0
+) -> list[Issue]:
     """QPs too large or too slow for one step, or numerically singular from the start
-    (``formcli.scenario.problem_size``)."""
-    from formcli.scenario.problem_size import conditioning_issues, size_issues
+    (``formcli.scenario.problem_size``), with the safety rows of ``safety`` among
+    ``obstacles`` obstacles (none when ``safety`` is None)."""
+    from formcli.scenario.problem_size import SafetyRows, conditioning_issues, size_issues
 
-    issues = size_issues(mpc, len(robots))
-    return issues or conditioning_issues(robots, mpc, dt)
+    rows = None if safety is None else SafetyRows.of(safety, len(robots), obstacles, mpc, dt)
+    issues = size_issues(mpc, len(robots), rows)
+    return issues or conditioning_issues(robots, mpc, dt, rows)
 
 
 def steps_to_run(steps: int | None, simulation: Simulation, scenario_path: Path) -> int:

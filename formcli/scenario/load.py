@@ -47,6 +47,7 @@ from formcli.scenario.models import (
     Horizon,
     Limits,
     Robot,
+    Safety,
     Scenario,
     Simulation,
     SolverOptions,
@@ -158,7 +159,9 @@ def _problem_inputs_from_data(data: Any) -> tuple:
         mpc.horizon, simulation
     ):
         raise _Unusable  # no horizon to size the QPs with (the horizon's rule reports it)
-    return robots, mpc.at_dt(simulation.dt), simulation.dt
+    safety = _valid(Safety, _raw(data, "safety", default={}))
+    obstacles = _valid(list[Obstacle], _raw(data, "obstacles", default=[]))
+    return robots, mpc.at_dt(simulation.dt), simulation.dt, safety, len(obstacles)
 
 
 _CROSS_RULES = (

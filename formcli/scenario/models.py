@@ -1054,7 +1054,9 @@ class Scenario(_Model):
             [r.reference is not None for r in self.robots],
         )
         if not horizon:
-            issues += problem_issues(list(self.robots), self.mpc, dt)
+            issues += problem_issues(
+                list(self.robots), self.mpc, dt, self.safety, len(self.obstacles)
+            )
         _raise("Scenario", issues)
         return self
 
@@ -1063,14 +1065,18 @@ class Scenario(_Model):
         coarse for the default controller's tuning (``checks.horizon_warnings``), a first QP
         that is ill-conditioned (``problem_size.conditioning_warnings``), and what the robots
         cannot do safely (``safety_checks.safety_warnings``)."""
-        from formcli.scenario.problem_size import conditioning_warnings
+        from formcli.scenario.problem_size import SafetyRows, conditioning_warnings
         from formcli.scenario.safety_checks import safety_warnings
 
         given = "horizon" in self.mpc.model_fields_set  # (``MPC.at_dt``)
         dt = self.simulation.dt
         doubts = horizon_warnings(self.mpc.horizon if given else None, dt)
+        robots, obstacles = len(self.robots), len(self.obstacles)
+        safety_rows = SafetyRows.of(self.safety, robots, obstacles, self.mpc, dt)
         return (
-            doubts + conditioning_warnings(list(self.robots), self.mpc, dt) + safety_warnings(self)
+            doubts
+            + conditioning_warnings(list(self.robots), self.mpc, dt, safety_rows)
+            + safety_warnings(self)
         )
 
     def file_data(self) -> dict[str, Any]:

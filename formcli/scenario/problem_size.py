@@ -5,13 +5,16 @@ Checked before the first step (``formcli validate`` and every command that reads
 - the memory of one robot's QP and the work of one control step of every robot, from the
   QP's dimensions alone (nothing is allocated): each robot's QP has ``n = 2 Nu (+ slacks)``
   variables and ``p`` rows (``2 Nu`` torque rows, ``3 N`` output rows or, when soft, ``N``
-  per finite side, ``2 Nu`` increment rows); memory counts the prediction ``Phi``
+  per finite side, ``2 Nu`` increment rows, then the safety rows of :class:`SafetyRows`:
+  ``4 Nu`` speed and turn-rate rows, ``P (K + O)`` separation and obstacle rows at the ``P``
+  check steps for ``K`` neighbours and ``O`` obstacles, and one slack column per group with
+  its ``s >= 0`` row, counted at their most); memory counts the prediction ``Phi``
   (3N x 2Nu), ``W`` (n x n), ``E`` (p x n) and the SDN's ``B`` (n x p), ``M`` and its
   active-set matrix (p x p); work counts ``Phi' Q Phi``, the Cholesky factorisations,
   ``M = E W^-1 E'`` and :data:`ITERATIONS` network steps;
 - the condition number of each robot's first QP Hessian (its prediction from the initial
-  state): a horizon too long for the weights makes the QP numerically singular, and no
-  solver answers it.
+  state, with the safety slacks' diagonal ``2 SLACK_QUADRATIC``): a horizon too long for the
+  weights makes the QP numerically singular, and no solver answers it.
 
 The limits are in :mod:`formcli.scenario.limits`.
 """
@@ -33,7 +36,7 @@ from formcli.scenario.limits import (
 )
 
 if TYPE_CHECKING:
-    from formcli.scenario.models import MPC, Robot
+    from formcli.scenario.models import MPC, Robot, Safety
 
 ITERATIONS = 10
 """Network steps counted per QP in the estimate of the work (the paper's QPs take 0-3)."""
@@ -51,8 +54,39 @@ class QPSize:
     flop: float
 
 
-def qp_size(mpc: MPC) -> QPSize:
-    """The size of each robot's QP under ``mpc`` (a valid ``scenario.models.MPC``)."""
+@dataclass(frozen=True)
+class SafetyRows:
+    """The safety rows of each robot's QP at their most (``model.avoidance.FleetSafety``):
+    every neighbour and obstacle row in use, every slack group with its column.
+
+    Attributes
+    ----------
+    rows : int
+        Speed, turn-rate, separation and obstacle rows (without the slacks' ``s >= 0``).
+    slacks : int
+        Slack columns, one per group (speed, turn rate, and robots and obstacles when they
+        have rows), each with its ``s >= 0`` row.
+    """
+
+    rows: int
+    slacks: int
+
+    @classmethod
+    def of(cls, safety: Safety, robots: int, obstacles: int, mpc: MPC, dt: float) -> SafetyRows:
+        """The rows of ``robots`` robots among ``obstacles`` obstacles under ``safety`` and
+        ``mpc`` (valid models, ``mpc`` at ``dt`` s), counted as the loop builds them."""
+        from formcli.model.avoidance import MAX_OBSTACLES, check_steps
+
+        checks = len(check_steps(safety.lookahead_steps(mpc.horizon, dt)))
+        neighbours = min(safety.max_neighbours, robots - 1) if safety.avoid_robots else 0
+        obstacle_rows = min(MAX_OBSTACLES, obstacles) if safety.avoid_obstacles else 0
+        rows = 4 * mpc.moves + checks * (neighbours + obstacle_rows)
+        return cls(rows, 2 + (neighbours > 0) + (obstacle_rows > 0))
+
+
+def qp_size(mpc: MPC, safety: SafetyRows | None = None) -> QPSize:
+    """The size of each robot's QP under ``mpc`` (a valid ``scenario.models.MPC``), with the
+    safety rows ``safety`` (none when None)."""
     N, Nu = mpc.horizon, mpc.moves
     limited = _limited(mpc.output_limits)
     slacks = limited if mpc.soft_output_limits is not None else 0
@@ -65,6 +99,9 @@ def qp_size(mpc: MPC) -> QPSize:
         p += sides * N + slacks
     elif limited:
         p += 3 * N
+    if safety is not None:
+        n += safety.slacks
+        p += safety.rows + safety.slacks
     active = min(p, n)
     memory = 8.0 * (3 * N * 2 * Nu + n * n + 2 * p * n + 2 * p * p)
     flop = (
@@ -77,9 +114,10 @@ def qp_size(mpc: MPC) -> QPSize:
     return QPSize(n, p, memory, flop)
 
 
-def size_issues(mpc: MPC, robots: int) -> list[Issue]:
-    """QPs whose memory, or whose work for one step of every robot, is beyond the limits."""
-    size = qp_size(mpc)
+def size_issues(mpc: MPC, robots: int, safety: SafetyRows | None = None) -> list[Issue]:
+    """QPs whose memory, or whose work for one step of every robot, is beyond the limits
+    (with the safety rows ``safety``)."""
+    size = qp_size(mpc, safety)
     step_flop = size.flop * robots * mpc.sqp_iterations
     qps = "" if mpc.sqp_iterations == 1 else f", {mpc.sqp_iterations} QPs each"
     cost = (
@@ -108,7 +146,9 @@ def size_issues(mpc: MPC, robots: int) -> list[Issue]:
 _CONSTANTS = {"mass": "kg", "wheel_radius": "m", "half_axle": "m", "inertia": "kg·m²"}
 
 
-def conditioning_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]:
+def conditioning_issues(
+    robots: list[Robot], mpc: MPC, dt: float, safety: SafetyRows | None = None
+) -> list[Issue]:
     """Robots whose first QP's Hessian is numerically singular (one issue for them all).
 
     Builds each robot's first prediction (its initial state and torques, the plan at zero);
@@ -125,7 +165,7 @@ def conditioning_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]
         # W does not depend on the position: robots that differ only there share it
         key = (robot.params(), start.heading_deg, start.speed, start.omega, robot.initial_torque)
         if key not in seen:
-            seen[key] = _first_condition(robot, mpc, settings, dt)
+            seen[key] = _first_condition(robot, mpc, settings, dt, safety)
         return seen[key]
 
     bad = [
@@ -172,10 +212,13 @@ def conditioning_issues(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]
     ]
 
 
-def conditioning_warnings(robots: list[Robot], mpc: MPC, dt: float) -> list[Issue]:
+def conditioning_warnings(
+    robots: list[Robot], mpc: MPC, dt: float, safety: SafetyRows | None = None
+) -> list[Issue]:
     """Doubtful, not wrong: robots whose first QP's Hessian has a condition number above
     :data:`~formcli.scenario.limits.WARN_CONDITION` (but within :data:`MAX_CONDITION`, else
-    :func:`conditioning_issues` refuses it), located at ``mpc.horizon``."""
+    :func:`conditioning_issues` refuses it), located at ``mpc.horizon``; with the safety
+    slacks of ``safety``."""
     settings = mpc.settings()
     seen: dict[Any, float] = {}
     worst, name = 0.0, ""
@@ -183,7 +226,7 @@ def conditioning_warnings(robots: list[Robot], mpc: MPC, dt: float) -> list[Issu
         start = robot.initial_state
         key = (robot.params(), start.heading_deg, start.speed, start.omega, robot.initial_torque)
         if key not in seen:
-            seen[key] = _first_condition(robot, mpc, settings, dt)
+            seen[key] = _first_condition(robot, mpc, settings, dt, safety)
         if seen[key] > worst:
             worst, name = seen[key], robot.name
     if not WARN_CONDITION < worst <= MAX_CONDITION:
@@ -199,8 +242,12 @@ def conditioning_warnings(robots: list[Robot], mpc: MPC, dt: float) -> list[Issu
     ]
 
 
-def _first_condition(robot: Robot, mpc: MPC, settings: Any, dt: float) -> float:
-    """The condition number of ``robot``'s first QP Hessian (inf when not usable)."""
+def _first_condition(
+    robot: Robot, mpc: MPC, settings: Any, dt: float, safety: SafetyRows | None
+) -> float:
+    """The condition number of ``robot``'s first QP Hessian (inf when not usable), with the
+    safety slacks' columns of ``safety``: ``W`` is block diagonal in them (each adds the
+    eigenvalue ``2 SLACK_QUADRATIC``)."""
     from formcli.model.mpc import predict  # numba-compiled rollout: imported when needed
 
     state = robot.initial_state.vector()
@@ -212,7 +259,11 @@ def _first_condition(robot: Robot, mpc: MPC, settings: Any, dt: float) -> float:
             qp = predict(robot.params(), settings, dt, state, torque, zeros, reference).qp
         except (ValueError, ArithmeticError):  # entries overflow (mass 1e-300 kg...)
             return float("inf")
-    return _condition(qp.W)
+    if safety is None or not safety.slacks:
+        return _condition(qp.W)
+    from formcli.model.avoidance import SLACK_QUADRATIC
+
+    return _condition(qp.W, 2.0 * SLACK_QUADRATIC)
 
 
 def _culprit_constants(robot: Robot, condition: Any) -> list[str]:
@@ -230,13 +281,14 @@ def _culprit_constants(robot: Robot, condition: Any) -> list[str]:
     return changed if condition(robot.model_copy(update=defaults)) <= MAX_CONDITION else []
 
 
-def _condition(W: np.ndarray) -> float:
-    """The condition number of the symmetric ``W`` (inf when it is not positive definite or
-    not finite)."""
+def _condition(W: np.ndarray, *more: float) -> float:
+    """The condition number of the symmetric ``W`` with the diagonal entries ``more`` in a
+    block of their own (inf when it is not positive definite or not finite)."""
     if not np.all(np.isfinite(W)):
         return float("inf")
     eigenvalues = np.linalg.eigvalsh(0.5 * (W + W.T))
-    lowest, highest = float(eigenvalues[0]), float(eigenvalues[-1])
+    lowest = min((float(eigenvalues[0]), *more))
+    highest = max((float(eigenvalues[-1]), *more))
     return highest / lowest if lowest > 0 else float("inf")
 
 

@@ -156,3 +156,46 @@ def test_the_check_is_of_the_qp_actually_built():
     # spread moves and speed weights (the default controller) keep the same horizon usable
     robot = Robot(name="r", initial_state={"speed": 0.85})
     assert conditioning_issues([robot], _mpc(horizon=10_000, control_horizon=3), 0.05) == []
+
+
+@pytest.mark.parametrize("name", ["paper", "column-obstacles", "crossing-wedges"])
+def test_the_safety_rows_are_counted_as_the_loop_builds_them(name):
+    """Each robot's QP of the loop has the sized rows; its slack columns (one per safety
+    group, each with its ``s >= 0`` row) are counted at their most: a QP whose plan needs no
+    slack leaves them out (``model.mpc.predict_many``)."""
+    from paths import SCENARIOS
+
+    from formcli.loop.closed_loop import ClosedLoop
+    from formcli.scenario.problem_size import SafetyRows
+
+    scenario, _ = load_scenario(SCENARIOS / f"{name}.yaml")
+    shapes = set()
+    loop = ClosedLoop(scenario, solver="sdn", on_qp=lambda r, k, qp, res: shapes.add((qp.n, qp.p)))
+    for _ in loop.run(2):
+        pass
+    dt = scenario.simulation.dt
+    rows = SafetyRows.of(
+        scenario.safety, len(scenario.robots), len(scenario.obstacles), scenario.mpc, dt
+    )
+    assert rows.rows > 0 and rows.slacks >= 2
+    size = qp_size(scenario.mpc, rows)
+    bare = qp_size(scenario.mpc)
+    assert (size.variables, size.rows) == (
+        bare.variables + rows.slacks,
+        bare.rows + rows.rows + rows.slacks,
+    )
+    # (no slack in use in the first steps: every slack column left out)
+    assert shapes == {(size.variables - rows.slacks, size.rows - rows.slacks)}
+    assert size.bytes > bare.bytes and size.flop > bare.flop
+
+
+def test_the_condition_counts_the_safety_slacks():
+    """The slacks' diagonal ``2 SLACK_QUADRATIC`` is an eigenvalue of the QP's ``W``: a
+    Hessian whose eigenvalues all lie above it is worse conditioned with the slacks."""
+    from formcli.model.avoidance import SLACK_QUADRATIC
+    from formcli.scenario.problem_size import _condition
+
+    W = np.diag([1e3, 1e4])
+    assert _condition(W) == pytest.approx(10.0)
+    assert _condition(W, 2.0 * SLACK_QUADRATIC) == pytest.approx(1e4 / (2.0 * SLACK_QUADRATIC))
+    assert _condition(np.diag([1.0, 3.0]), 2.0) == pytest.approx(3.0)  # inside: unchanged
