@@ -507,3 +507,59 @@ def test_every_iteration_limit_gives_the_optimum_or_says_it_did_not():
         else:
             assert r.status == "max_iter" and r.iterations == limit
             assert r.residual > r.info["tolerance"]
+
+
+def _crowded_cases() -> list[tuple[str, QP, np.ndarray]]:
+    """The crowded QPs of ``tests/sdn_crowded_qps.npz``: (label, QP, warm start ``z0``, empty
+    for a cold start). Recorded with ``ClosedLoop(..., on_qp=...)``: three of
+    ``scenarios/trail-column8.yaml`` at its corners (13 variables, 85 rows: torque, increment,
+    speed, turn-rate and separation rows, one safety slack whose ``s >= 0`` row carries a
+    multiplier of about the penalty, 1e5; cond(W) 1.1e9-1.3e9), on which the accelerated
+    iterations alone (the SDN before its active-set phase) stop at ``max_iter`` with the
+    residual at 8e-4 to 7e-3 however many iterations they get; and the three QPs of
+    ``benchmarks/antipodal-swap8.yaml`` that need the most iterations, cold (116, 106) and
+    warm from the previous answer (99)."""
+    from paths import ROOT
+
+    data = np.load(ROOT / "tests" / "sdn_crowded_qps.npz")
+    labels = sorted({key.split(".")[0] for key in data.files})
+    cases = []
+    for label in labels:
+        W, c, E, l, h, z0 = (data[f"{label}.{key}"] for key in ("W", "c", "E", "l", "h", "z0"))
+        cases.append((label, QP(W=W, c=c, E=E, l=l, h=h), z0))
+    return cases
+
+
+CROWDED = _crowded_cases()
+
+
+@pytest.mark.parametrize("label, qp, z0", CROWDED, ids=[c[0] for c in CROWDED])
+def test_crowded_safety_qps_are_solved_within_the_iteration_budget(label, qp, z0):
+    """Each crowded QP is solved to DAQP's answer, by the active-set phase (within its cap
+    of 4 (p + n) iterations, far inside the default ``max_iter`` of 2000), single and in a
+    batch."""
+    daqp = pytest.importorskip("daqp")
+    sense = np.where(qp.l == qp.h, 5, 0).astype(np.int32)
+    x_ref, _, flag, _ = daqp.solve(qp.W, qp.c, qp.E, qp.h, qp.l, sense)
+    assert flag == 1
+    sdn = get_solver("sdn")
+    start = None if z0.size == 0 else type("Start", (), {"x": np.zeros(qp.n), "z": z0})()
+    for r in (sdn.solve(qp, start), sdn.solve_batch([qp], [start])[0]):
+        assert r.converged and r.status == "solved", (r.status, r.iterations, r.residual)
+        assert r.iterations <= 4 * (qp.p + qp.n)
+        assert r.residual <= r.info["tolerance"]
+        _same_residual(qp, r)
+        assert primal_residual(qp, r.x) <= 1e-6 and dual_residual(qp, r.x, r.z) <= 1e-6
+        assert _close(r.x, np.asarray(x_ref), rel=1e-6), np.max(np.abs(r.x - x_ref))
+
+
+@pytest.mark.parametrize("label, qp, z0", CROWDED[:2], ids=[c[0] for c in CROWDED[:2]])
+def test_crowded_qps_short_of_their_budget_say_so(label, qp, z0):
+    """With too few iterations for them the answer is not called solved: ``max_iter``, with
+    the residual of the returned point above its threshold."""
+    for max_iter in (1, 3):
+        r = get_solver("sdn", max_iter=max_iter).solve(qp)
+        assert not r.converged and r.status == "max_iter"
+        assert r.iterations == max_iter
+        assert r.residual > r.info["tolerance"]
+        _same_residual(qp, r)
