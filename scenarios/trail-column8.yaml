@@ -1,9 +1,8 @@
 # Gallery (issue 21): a column of eight in trail mode, each robot 1.5 m behind the one ahead
 # along its path, on waypoints with a left and a right corner of 90 deg and no turn radius.
 # Rigid slots would swing outward at each corner (docs/FORMATIONS.md); trail slots lie on the
-# path the robot ahead travelled. No mpc section: the defaults. The SDN does not converge on
-# a few of this column's QPs at the corners (in rigid mode too, and with avoid_robots off):
-# OSQP solves those, and the log counts each use (solver_stats.policy_uses).
+# path the robot ahead travelled. No mpc section and no solver section: the defaults (the
+# SDN solves every QP, the corners' included).
 name: trail-column8
 description: A trail column of eight on 90 deg corners, every follower on its leader's path.
 robots:
@@ -29,4 +28,3 @@ leader_reference:
   points: [[0.0, 0.0], [12.0, 0.0], [12.0, 12.0], [24.0, 12.0]]
   turn_radius: 0.0
 simulation: {dt: 0.05, duration: 48.0}
-solver: {on_failure: {fallback: osqp}}

@@ -61,10 +61,9 @@ def test_a_trail_column_of_eight_keeps_to_its_path(column8):
     assert max(column8["deviation"].values()) < RADIUS
     assert column8["min_speed"] >= SPEED_MIN
     assert column8["max_omega"] <= 1.0 + OMEGA_SLACK
-    # the SDN's failures are not hidden: the file's fallback (OSQP) solved them, and the log
-    # counts each use
-    uses = column8["run"].summary["solver_stats"]["policy_uses"]
-    assert set(uses) <= {"fallback:osqp"}
+    # the SDN solved every QP, the corners' included (no failure policy used)
+    assert column8["run"].solver_stats.not_converged == 0
+    assert not column8["run"].summary["solver_stats"]["policy_uses"]
 
 
 def test_rigid_slots_swing_out_of_the_path_a_trail_column_keeps(column8, rigid4):
