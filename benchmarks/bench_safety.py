@@ -19,8 +19,8 @@ Three parts, each printed as a table:
     [-0.2, 2.0] m/s and at most 2x the reference's, |omega| <= 1 rad/s, reached.
 ``antipodal``
     Eight robots (radius 0.1 m) on a circle of 4 m diameter swap to the opposite points at
-    0.5 m/s (8 s in a straight line): formcli's MPC (each robot its own group with a
-    ``goal``) against IR-SIM's ORCA (``ir-sim`` and ``pyrvo``, optional: ``pip install ir-sim
+    0.5 m/s (8 s in a straight line): formcli's MPC (``scenarios/antipodal8.yaml``, each
+    robot its own group with a re-aimed ``goal``) against IR-SIM's ORCA (``ir-sim`` and ``pyrvo``, optional: ``pip install ir-sim
     pyrvo``; the part says so when they are missing) from the same starts and goals, ORCA
     with the same radius, 0.05 m of safety radius, [-0.2, 0.5] m/s and 1 rad/s. Per method:
     the closest pair's centres (m; goal >= 0.25), the time the last robot is within 0.05 m
@@ -150,32 +150,16 @@ def table_rows() -> list[dict]:
     ]
 
 
-def antipodal(count: int = 8, radius_m: float = 2.0, speed: float = 0.5) -> tuple[dict, list, list]:
-    """The antipodal swap as a scenario (each robot its own group with a goal), with the
+def antipodal() -> tuple[dict, list, list]:
+    """``scenarios/antipodal8.yaml`` (each robot its own group with a re-aimed goal), with the
     starts and goals (x, y, heading) for ORCA."""
-    starts, goals, robots = [], [], []
-    for i in range(count):
-        a = 2 * math.pi * i / count
-        x, y = radius_m * math.cos(a), radius_m * math.sin(a)
-        heading = a + math.pi
-        starts.append([x, y, heading])
-        goals.append([-x, -y, heading])
-        robots.append(
-            {
-                "name": f"r{i}",
-                "initial_state": {"x": x, "y": y, "heading_deg": math.degrees(heading)},
-                "reference": {"type": "goal", "point": [-x, -y], "speed": speed},
-            }
-        )
-    # the SDN stops at max_iter on a few of these crowded QPs (cond(W) ~ 1e9; OSQP too): they
-    # are counted, and daqp's answer applied
-    solver = {"name": "sdn", "on_failure": {"fallback": "daqp"}}
-    scenario = {
-        "name": "antipodal8",
-        "robots": robots,
-        "simulation": {"duration": 16.0},
-        "solver": solver,
-    }
+    scenario = yaml.safe_load((ROOT / "scenarios" / "antipodal8.yaml").read_text())
+    starts, goals = [], []
+    for robot in scenario["robots"]:
+        start = robot["initial_state"]
+        heading = math.radians(start["heading_deg"])
+        starts.append([start["x"], start["y"], heading])
+        goals.append([*robot["reference"]["point"], heading])
     return scenario, starts, goals
 
 
@@ -248,6 +232,8 @@ def judge_rows() -> list[dict]:
 
 def judge_antipodal() -> list[dict]:
     data, starts, goals = antipodal()
+    # a QP the SDN does not solve is counted and daqp's answer applied, so the run goes on
+    data["solver"] = {"name": "sdn", "on_failure": {"fallback": "daqp"}}
     scenario, loop, records, times = _run(data)
     states = np.array([[r.state for r in rec.robots] for rec in records])
     centres, _ = _closest(states, np.full(len(starts), 0.1))

@@ -77,3 +77,40 @@ def test_swapping_wedge_without_avoidance_collides():
     radii = {r.name: r.radius for r in scenario.robots}
     assert _closest_pair(run, radii) < -0.1  # the bodies overlap by more than half
     assert not run.safety.safe and run.safety.collisions > 0
+
+
+ANTIPODAL_ARRIVAL = 0.05  # m from the goal (issue 20's goal)
+ANTIPODAL_DEADLINE_S = 12.0  # 1.5x the straight-line time: 4 m at 0.5 m/s
+
+
+@pytest.fixture(scope="module")
+def antipodal():
+    """One run of ``scenarios/antipodal8.yaml`` for the module, with its scenario."""
+    scenario, _ = load_scenario(SCENARIOS / "antipodal8.yaml")
+    return scenario, formcli.run(SCENARIOS / "antipodal8.yaml")
+
+
+def test_antipodal_swap_is_safe(antipodal):
+    """Eight robots swapping through one point, each its own group, keep their bodies 0.05 m
+    apart (measured 0.36 m between centres, 0.16 m beyond the bodies), every QP solved by
+    the SDN, no limit exceeded."""
+    scenario, run = antipodal
+    assert "mpc" not in scenario.model_fields_set and "safety" not in scenario.model_fields_set
+    assert run.status == "completed", run.message
+    assert run.solver_stats.not_converged == 0
+    assert run.safety.safe and run.safety.collisions == 0, run.safety.line()
+    radii = {r.name: r.radius for r in scenario.robots}
+    assert _closest_pair(run, radii) >= SAFE_GAP
+    assert run.safety.min_pair["gap_m"] >= SAFE_GAP
+
+
+def test_antipodal_swap_arrives_in_time(antipodal):
+    """Every robot is within 0.05 m of its goal from 12 s on (measured: from 9.05 s, 1e-9 m
+    off at the end)."""
+    scenario, run = antipodal
+    dt = scenario.simulation.dt
+    for robot in scenario.robots:
+        state = run.robots[robot.name].state
+        error = np.hypot(*(state[:, :2] - np.asarray(robot.reference.point)).T)
+        late = run.robots[robot.name].time >= ANTIPODAL_DEADLINE_S - dt / 2
+        assert late.any() and error[late].max() <= ANTIPODAL_ARRIVAL, robot.name

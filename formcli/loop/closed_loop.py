@@ -215,6 +215,7 @@ class ClosedLoop:
             for index, agent in enumerate(self.agents)
             if agent.leader is None
         }
+        self._held_headings: dict[int, float] = {}  # re-aimed goals' headings (Goal.reaimed)
         self._tables = {
             index: reference.pose_table(
                 np.arange(scenario.simulation.steps + self.horizon + 1) * self.dt
@@ -279,6 +280,13 @@ class ClosedLoop:
         """Root leader ``index``'s reference poses at steps k..k+N, (N + 1, 3)."""
         end = self.k + self.horizon + 1
         reference = self._root_references[index]
+        if getattr(reference, "reaim", False):  # a goal drawn anew from where the robot is
+            poses, self._held_headings[index] = reference.reaimed(
+                np.asarray(self.agents[index].state[:2], dtype=float),
+                self._held_headings.get(index),
+                np.arange(self.horizon + 1) * self.dt,
+            )
+            return poses
         table = self._tables[index]
         if table is not None and end > len(table):  # run past the duration
             table = self._tables[index] = reference.pose_table(np.arange(2 * end) * self.dt)

@@ -113,6 +113,28 @@ def _keep_right(
     return tx / length, ty / length
 
 
+SEPARATION_TURN_DEG = 20.0
+"""How far every separation normal turns clockwise (deg): see :func:`_turn_right`."""
+
+
+def _turn_right(nx: np.ndarray, ny: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The unit normals ``(nx, ny)`` of the separation planes turned clockwise by
+    ``SEPARATION_TURN_DEG``: the right-hand rule of the road between robots.
+
+    Robots meeting head-on, or eight swapping through one point, have normals straight back
+    along their paths: the planes only brake them, and a symmetric crowd stops at the centre
+    (measured on the antipodal swap with :func:`_keep_right`'s turn alone: bodies 0.13-0.20 m
+    apart, never all at their goals). Turned clockwise, every plane leaves each robot a way
+    past the other on its left, and the crowd turns into a roundabout. One rotation for
+    every pair keeps a pair's two planes parallel: robot j's normal is minus robot i's,
+    turned the same way, so the buffered Voronoi split still keeps the pair
+    ``r_i + r_j + margin`` apart along it, and so at least that far apart.
+    """
+    angle = np.radians(SEPARATION_TURN_DEG)
+    c, s = np.cos(angle), np.sin(angle)
+    return c * nx + s * ny, c * ny - s * nx
+
+
 BRUTE_FORCE_ROBOTS = 64
 """Up to this many robots the neighbours are found by comparing every pair (numpy): no tree
 to build, and ``formcli run`` of a small scenario does not import scipy (nor, through it,
@@ -325,7 +347,7 @@ class StepSafety:
             safe = length > 1e-9
             nx = np.where(safe, gap[..., 0] / np.where(safe, length, 1.0), 1.0)
             ny = np.where(safe, gap[..., 1] / np.where(safe, length, 1.0), 0.0)
-            nx, ny = _keep_right(nx, ny, heading[:, None])
+            nx, ny = _turn_right(nx, ny)
             rows = nx[..., None] * px[:, None] + ny[..., None] * py[:, None]  # (r, K, P, n)
             length = nx * gap[..., 0] + ny * gap[..., 1]  # the gap along the (turned) normal
             active = np.isfinite(self.need)[:, :, None] & np.ones((1, 1, P), dtype=bool)

@@ -309,6 +309,10 @@ class Waypoints(_Reference):
         return out
 
 
+REAIM_HOLD_M = 0.3
+"""Distance (m) from a re-aimed goal within which its heading is held (``Goal.reaimed``)."""
+
+
 class Goal(_Reference):
     """Straight from ``start`` to ``point`` at constant ``speed``; it stops there and holds it.
 
@@ -332,6 +336,35 @@ class Goal(_Reference):
         description="Heading held when the start is the goal itself, counter-clockwise from "
         "the world x axis (deg).",
     )
+
+    reaim: bool = Field(
+        False,
+        description="false: the path is a timetable from start (a late robot is asked to catch "
+        "up); true: every control step it is drawn anew from where the robot is, straight to "
+        "the point at speed, so a robot that gave way is not asked to sprint and one pushed "
+        "aside drives back to the point (its heading held within REAIM_HOLD_M of it).",
+    )
+
+    def reaimed(
+        self, position: np.ndarray, held: float | None, t: np.ndarray
+    ) -> tuple[np.ndarray, float]:
+        """The poses ``t`` (s, (T,), from now) ahead of a robot at ``position`` (m, (2,))
+        driving straight to the point at ``speed``, shape (T, 3), and their heading (rad).
+
+        Within ``REAIM_HOLD_M`` of the point the heading is ``held`` (the last one from
+        farther away, or the line's from the start when the robot started that near): the
+        line's direction from a robot a few millimetres off the point is noise.
+        """
+        import numpy as np
+
+        way = np.asarray(self.point, dtype=float) - position
+        length = float(np.hypot(*way))
+        if held is None or length > REAIM_HOLD_M:
+            held = self.poses(np.zeros(1))[0, 2] if length == 0.0 else float(np.arctan2(*way[::-1]))
+        s = np.minimum(self.speed * np.asarray(t, dtype=float), length)
+        unit = way / length if length > 0.0 else np.zeros(2)
+        xy = position + s[:, None] * unit
+        return np.column_stack([xy, np.full(len(s), held)]), held
 
     def poses(self, t: np.ndarray) -> np.ndarray:
         import numpy as np

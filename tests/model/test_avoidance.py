@@ -6,7 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from formcli.model.avoidance import _keep_right, check_steps, limit_steps
+from formcli.model.avoidance import (
+    SEPARATION_TURN_DEG,
+    _keep_right,
+    _turn_right,
+    check_steps,
+    limit_steps,
+)
 from formcli.scenario.obstacles import CircleObstacle, MovingCircle, Polygon, Wall
 
 SHAPES = [
@@ -75,3 +81,18 @@ def test_small_fleets_find_the_same_neighbours_as_the_tree():
         avoidance.BRUTE_FORCE_ROBOTS = limit
     np.testing.assert_array_equal(pairs, tree)
     assert np.any(pairs == len(positions)) and np.all(pairs[:, 0] == indices)
+
+
+def test_separation_normals_turn_clockwise_and_a_pairs_stay_opposite():
+    rng = np.random.default_rng(3)
+    angle = rng.uniform(-np.pi, np.pi, 16)
+    nx, ny = _turn_right(np.cos(angle), np.sin(angle))
+    turned = np.arctan2(ny, nx)
+    np.testing.assert_allclose(np.hypot(nx, ny), 1.0)
+    np.testing.assert_allclose(
+        np.angle(np.exp(1j * (angle - turned))), np.radians(SEPARATION_TURN_DEG)
+    )
+    # robot j's normal is minus robot i's: turned the same way, the planes stay parallel
+    mx, my = _turn_right(-np.cos(angle), -np.sin(angle))
+    np.testing.assert_allclose(mx, -nx, atol=1e-12)
+    np.testing.assert_allclose(my, -ny, atol=1e-12)

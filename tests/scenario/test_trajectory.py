@@ -260,3 +260,19 @@ def test_zero_turn_radius_is_the_sharp_path():
     np.testing.assert_array_equal(
         Waypoints(points=pts, turn_radius=0.0).poses(t), Waypoints(points=pts).poses(t)
     )
+
+
+def test_a_reaimed_goal_starts_where_the_robot_is_and_holds_its_heading_near_the_point():
+    from formcli.scenario.trajectory import REAIM_HOLD_M, Goal
+
+    goal = Goal(point=(4.0, 0.0), speed=0.5, start=(0.0, 0.0), reaim=True)
+    t = np.arange(5) * 0.5
+    poses, held = goal.reaimed(np.array([1.0, 1.0]), None, t)
+    np.testing.assert_allclose(poses[0], [1.0, 1.0, np.arctan2(-1.0, 3.0)])
+    np.testing.assert_allclose(np.hypot(*np.diff(poses[:, :2], axis=0).T), 0.25)  # 0.5 m/s
+    assert held == poses[0, 2]
+    # near the point the line's direction is noise: the heading is held, the point reached
+    near = np.array([4.0 - REAIM_HOLD_M / 2, 0.01])
+    poses, again = goal.reaimed(near, held, t)
+    assert again == held and np.all(poses[:, 2] == held)
+    np.testing.assert_allclose(poses[-1, :2], [4.0, 0.0])
