@@ -83,40 +83,70 @@ def signed_distance(obstacle: Obstacle, xy: np.ndarray, time_s: np.ndarray) -> n
     """
     if obstacle.kind in ("circle", "moving_circle"):
         center = np.asarray(obstacle.center_at(time_s))[:, None, :]  # (k, 1, 2)
-        return np.hypot(*np.moveaxis(xy - center, -1, 0)) - obstacle.radius
+        return circle_distance(xy, center, obstacle.radius)[0]
     pts = np.asarray(obstacle.points, dtype=float)
     if obstacle.kind == "wall":
-        return _segment_distance(xy, pts[0], pts[1]) - obstacle.thickness / 2
-    return _convex_signed_distance(xy, pts)
+        return segment_distance(xy, pts[0], pts[1])[0] - obstacle.thickness / 2
+    return convex_distance(xy, pts)[0]
 
 
-def _segment_distance(xy: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance (m) from points ``xy`` (..., 2) to the segment a-b."""
+# The shapes' geometry, one for the verdict (above) and the MPC's obstacle rows
+# (formcli.scenario.obstacles): points ``xy`` (..., 2) m; each returns the signed distance
+# (...,) m, negative inside, and the unit normal (..., 2) pointing away from the shape (the
+# distance's gradient).
+
+
+def _unit(vectors: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lengths (...,) and unit vectors (..., 2) of ``vectors``; ``fallback`` where a length
+    is 0."""
+    length = np.hypot(vectors[..., 0], vectors[..., 1])
+    safe = length > 1e-12
+    unit = np.where(safe[..., None], vectors / np.where(safe, length, 1.0)[..., None], fallback)
+    return length, unit
+
+
+def circle_distance(
+    xy: np.ndarray, center: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distance and normal of a disc of ``radius`` (m) about ``center`` (broadcast
+    against ``xy``); the normal is +x at the centre itself."""
+    length, unit = _unit(xy - center, np.array([1.0, 0.0]))
+    return length - radius, unit
+
+
+def segment_distance(xy: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance from ``xy`` to the segment ``a``-``b`` (2,) and the normal; on the segment
+    itself the normal is its left side (+x for a segment of no length)."""
     ab = b - a
     length2 = float(ab @ ab)
-    ap = xy - a
-    s = np.zeros(xy.shape[:-1]) if length2 == 0.0 else np.clip((ap @ ab) / length2, 0.0, 1.0)
-    d = ap - s[..., None] * ab
-    return np.hypot(d[..., 0], d[..., 1])
+    if length2 == 0.0:
+        return _unit(xy - a, np.array([1.0, 0.0]))
+    t = np.clip(((xy - a) @ ab) / length2, 0.0, 1.0)
+    nearest = a + t[..., None] * ab
+    return _unit(xy - nearest, np.array([-ab[1], ab[0]]) / math.sqrt(length2))
 
 
-def _convex_signed_distance(xy: np.ndarray, corners: np.ndarray) -> np.ndarray:
-    """Signed distance (m) from points ``xy`` (..., 2) to a convex polygon (either winding):
-    inside, the largest signed distance to its edges' lines (negative); outside, the distance
-    to its nearest edge."""
-    a = corners
-    b = np.roll(corners, -1, axis=0)
-    edge = b - a
-    area2 = float(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))
-    sign = 1.0 if area2 >= 0 else -1.0  # counter-clockwise: the outward normal is (ey, -ex)
-    normal = sign * np.stack([edge[:, 1], -edge[:, 0]], axis=1)
-    normal /= np.maximum(np.hypot(normal[:, 0], normal[:, 1]), 1e-300)[:, None]
-    line = np.einsum("...j,ej->...e", xy, normal) - np.sum(a * normal, axis=1)  # (..., e)
-    inside = line.max(axis=-1)
-    outside = np.min(
-        np.stack([_segment_distance(xy, a[e], b[e]) for e in range(len(a))], axis=-1), axis=-1
-    )
-    return np.where(inside <= 0.0, inside, outside)
+def convex_distance(xy: np.ndarray, corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distance and normal of a convex polygon of ``corners`` (c, 2), either winding:
+    outside, the distance to its nearest edge (the first of equals); inside, the largest
+    signed distance to its edges' lines (negative) and that edge's outward normal."""
+    best = np.full(xy.shape[:-1], np.inf)
+    normal = np.zeros(xy.shape)
+    ends = np.roll(corners, -1, axis=0)
+    for a, b in zip(corners, ends, strict=True):
+        d, n = segment_distance(xy, a, b)
+        closer = d < best
+        best = np.where(closer, d, best)
+        normal = np.where(closer[..., None], n, normal)
+    edges = ends - corners
+    area2 = float(np.sum(corners[:, 0] * ends[:, 1] - ends[:, 0] * corners[:, 1]))
+    outward = np.column_stack([edges[:, 1], -edges[:, 0]]) * (1.0 if area2 >= 0 else -1.0)
+    outward /= np.maximum(np.hypot(outward[:, 0], outward[:, 1]), 1e-300)[:, None]
+    offsets = np.einsum("...ej,ej->...e", xy[..., None, :] - corners, outward)  # (..., c)
+    edge = np.argmax(offsets, axis=-1)
+    deepest = np.take_along_axis(offsets, edge[..., None], axis=-1)[..., 0]
+    inside = deepest <= 0.0
+    return np.where(inside, deepest, best), np.where(inside[..., None], outward[edge], normal)
 
 
 @dataclass

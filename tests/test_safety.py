@@ -309,3 +309,25 @@ def test_a_wedge_whose_wings_swap_without_avoidance_collides(write_scenario, tmp
     assert "formation reached" not in result.output
     s = json.loads(invoke("inspect", out, "--json").output)["safety"]
     assert sorted(s["min_pair"]["robots"]) == ["l", "r"] and s["min_pair_distance_m"] < 0.1
+
+
+@pytest.mark.parametrize(
+    "shape",
+    [
+        CircleObstacle(type="circle", center=(1.0, -0.5), radius=0.4),
+        MovingCircle(type="moving_circle", center=(0.0, 1.0), radius=0.3, velocity=(0.5, 0.0)),
+        Wall(type="wall", points=[(-1.0, 0.0), (1.0, 1.0)], thickness=0.2),
+        Polygon(type="polygon", points=[(0.0, 0.0), (0.0, 1.0), (1.0, 1.5), (1.5, 0.0)]),
+    ],
+)
+def test_the_rows_and_the_verdict_measure_obstacles_alike(shape):
+    """The MPC's rows (the scenario's shapes) and the verdict (the log's records) share one
+    geometry: the same signed distances inside and outside."""
+    rng = np.random.default_rng(7)
+    xy = rng.uniform(-2.0, 2.5, (6, 40, 2))
+    times = np.linspace(0.0, 3.0, 6)
+    record = Obstacle.from_json(shape.model_dump())
+    verdict = signed_distance(record, xy, times)
+    rows = np.array([shape.distance_and_normal(xy[k], np.full(40, times[k]))[0] for k in range(6)])
+    assert (verdict < 0).any() and (verdict > 0).any()
+    np.testing.assert_allclose(rows, verdict, atol=1e-12)

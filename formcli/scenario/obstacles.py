@@ -9,7 +9,9 @@ thickness of the segment, so its ends are rounded) and ``moving_circle`` (``cent
 Every shape is convex, so the distance from a point to it is a convex function of the point
 outside it, and its linearisation ``d(p) >= d(p0) + n . (p - p0)`` (``n`` the unit normal of
 :meth:`_Obstacle.distance_and_normal` at ``p0``) never claims a point clear that is not: the
-MPC keeps each predicted body out of the half-plane behind that line (``mpc``).
+MPC keeps each predicted body out of the half-plane behind that line (``mpc``). The
+geometry is the safety verdict's (``formcli.safety``: ``circle_distance``,
+``segment_distance``, ``convex_distance``), so the rows and the verdict measure alike.
 """
 
 from __future__ import annotations
@@ -48,34 +50,6 @@ class _Obstacle(BaseModel):
         return False
 
 
-def _unit(vectors: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Lengths (k,) and unit vectors (k, 2) of ``vectors``; ``fallback`` where a length is 0."""
-    import numpy as np
-
-    length = np.hypot(vectors[:, 0], vectors[:, 1])
-    safe = length > 1e-12
-    unit = np.where(safe[:, None], vectors / np.where(safe, length, 1.0)[:, None], fallback)
-    return length, unit
-
-
-def _circle(points: np.ndarray, centers: np.ndarray, radius: float) -> tuple:
-    import numpy as np
-
-    length, unit = _unit(points - centers, np.array([1.0, 0.0]))
-    return length - radius, unit
-
-
-def _segment(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple:
-    """Distance (k,) from ``points`` to segment ``a``-``b`` and the unit normal (k, 2)."""
-    import numpy as np
-
-    ab = b - a
-    t = np.clip(((points - a) @ ab) / float(ab @ ab), 0.0, 1.0)
-    nearest = a + t[:, None] * ab
-    side = np.array([-ab[1], ab[0]]) / float(np.hypot(*ab))
-    return _unit(points - nearest, side)
-
-
 class CircleObstacle(_Obstacle):
     """A fixed disc."""
 
@@ -86,7 +60,9 @@ class CircleObstacle(_Obstacle):
     def distance_and_normal(self, points: np.ndarray, times: np.ndarray) -> tuple:
         import numpy as np
 
-        return _circle(points, np.asarray(self.center, dtype=float), self.radius)
+        from formcli.safety import circle_distance
+
+        return circle_distance(points, np.asarray(self.center, dtype=float), self.radius)
 
     def highest(self, normals: np.ndarray, times: np.ndarray) -> np.ndarray:
         import numpy as np
@@ -112,7 +88,9 @@ class MovingCircle(_Obstacle):
         return np.asarray(self.center, dtype=float) + t * np.asarray(self.velocity, dtype=float)
 
     def distance_and_normal(self, points: np.ndarray, times: np.ndarray) -> tuple:
-        return _circle(points, self.centers(times), self.radius)
+        from formcli.safety import circle_distance
+
+        return circle_distance(points, self.centers(times), self.radius)
 
     def highest(self, normals: np.ndarray, times: np.ndarray) -> np.ndarray:
         import numpy as np
@@ -150,8 +128,10 @@ class Wall(_Obstacle):
     def distance_and_normal(self, points: np.ndarray, times: np.ndarray) -> tuple:
         import numpy as np
 
+        from formcli.safety import segment_distance
+
         a, b = (np.asarray(p, dtype=float) for p in self.points)
-        distance, normal = _segment(points, a, b)
+        distance, normal = segment_distance(points, a, b)
         return distance - self.thickness / 2, normal
 
     def highest(self, normals: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -206,27 +186,9 @@ class Polygon(_Obstacle):
     def distance_and_normal(self, points: np.ndarray, times: np.ndarray) -> tuple:
         import numpy as np
 
-        pts = np.asarray(self.points, dtype=float)
-        k = len(points)
-        best = np.full(k, np.inf)
-        normal = np.zeros((k, 2))
-        for a, b in zip(pts, np.roll(pts, -1, axis=0), strict=True):
-            d, n = _segment(points, a, b)
-            closer = d < best
-            best = np.where(closer, d, best)
-            normal[closer] = n[closer]
-        # inside: the distance is minus that to the nearest edge, the normal that edge's outward
-        edges = np.roll(pts, -1, axis=0) - pts
-        area = np.sum(pts[:, 0] * np.roll(pts[:, 1], -1) - np.roll(pts[:, 0], -1) * pts[:, 1])
-        outward = np.column_stack([edges[:, 1], -edges[:, 0]]) * np.sign(area)
-        outward /= np.hypot(outward[:, 0], outward[:, 1])[:, None]
-        offsets = np.einsum("kej,ej->ke", points[:, None, :] - pts[None, :, :], outward)
-        inside = np.all(offsets <= 0, axis=1)
-        if np.any(inside):
-            edge = np.argmax(offsets[inside], axis=1)
-            best[inside] = offsets[inside, edge]
-            normal[inside] = outward[edge]
-        return best, normal
+        from formcli.safety import convex_distance
+
+        return convex_distance(points, np.asarray(self.points, dtype=float))
 
     def highest(self, normals: np.ndarray, times: np.ndarray) -> np.ndarray:
         import numpy as np
