@@ -678,8 +678,8 @@ def _finite(value: float) -> float | None:
 
 
 def bodies(info: Any) -> list[Body]:
-    """The bodies of a run's robots (``RunInfo.robots``: ``radius``, ``speed_limits``,
-    ``turn_rate_limit``), in its order."""
+    """The bodies of a run's robots (``RunInfo.robots``, or a scenario's ``robots``:
+    ``radius``, ``speed_limits``, ``turn_rate_limit``), in its order."""
     return [
         Body(
             r.name,

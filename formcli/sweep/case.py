@@ -28,7 +28,8 @@ import yaml
 from formcli.errors import RunAborted
 from formcli.log.writer import SKIPPED
 from formcli.loop.closed_loop import ClosedLoop
-from formcli.records import StepRecord
+from formcli.records import Obstacle, StepRecord
+from formcli.safety import SafetyTracker, bodies
 from formcli.scenario import Scenario
 from formcli.verdict import VerdictTracker
 
@@ -47,7 +48,15 @@ METRIC_COLUMNS = (
     "solve_time_ms_p99",
     "not_converged",
     "wall_s",
+    "safe",
+    "collisions",
+    "min_pair_distance_m",
+    "min_obstacle_clearance_m",
+    "limit_violations",
 )
+"""The last five are the safety verdict of the run (``formcli inspect --json``'s ``safety``:
+``safe``, ``collisions``, ``min_pair_distance_m``, ``min_obstacle_clearance_m``, and
+``limit_violations`` as one count, speed and turn-rate robot-steps together)."""
 
 
 class CaseMetrics:
@@ -66,11 +75,16 @@ class CaseMetrics:
         self.max_abs_torque = -math.inf
         self.solve_times_ms: list[float] = []
         self.not_converged = 0
+        self.safety = SafetyTracker(
+            bodies(scenario), [Obstacle.from_json(o.model_dump()) for o in scenario.obstacles]
+        )
 
     def add(self, record: StepRecord) -> None:
         """Take one step's record (every robot)."""
         self.last = record
         self.tracker.add_step(record)
+        states = {robot.name: robot.state for robot in record.robots}
+        self.safety.add_step(record.time, np.array([states[n] for n in self.safety.names]))
         for robot in record.robots:
             torque = float(np.max(np.abs(robot.torque)))
             if torque > self.max_abs_torque:
@@ -89,6 +103,7 @@ class CaseMetrics:
         verdict = self.tracker.verdict(status=status)
         settled = [v.settled_at_s for v in verdict.robots.values()]
         times = np.asarray(self.solve_times_ms)
+        safety = self.safety.verdict()
         return {
             "formation_reached": None if last is None else bool(verdict.reached),
             "max_abs_final_distance_error_m": _max([abs(r.distance_error) for r in finals]),
@@ -102,6 +117,13 @@ class CaseMetrics:
             "solve_time_ms_median": float(np.median(times)) if times.size else None,
             "solve_time_ms_p99": float(np.percentile(times, 99)) if times.size else None,
             "not_converged": self.not_converged,
+            "safe": None if last is None else bool(safety.safe),
+            "collisions": None if last is None else int(safety.collisions),
+            "min_pair_distance_m": safety.min_pair_distance_m,
+            "min_obstacle_clearance_m": safety.min_obstacle_clearance_m,
+            "limit_violations": None
+            if last is None
+            else int(sum(safety.limit_violations.values())),
         }
 
 

@@ -47,6 +47,11 @@ _METRIC_TYPES = {
     "solve_time_ms_p99": pa.float64(),
     "not_converged": pa.int64(),
     "wall_s": pa.float64(),
+    "safe": pa.bool_(),
+    "collisions": pa.int64(),
+    "min_pair_distance_m": pa.float64(),
+    "min_obstacle_clearance_m": pa.float64(),
+    "limit_violations": pa.int64(),
 }
 assert tuple(_METRIC_TYPES) == METRIC_COLUMNS
 

@@ -34,6 +34,11 @@ def assert_matches_direct_run(row: dict, figures: dict) -> None:
         settled = [v["settled_at_s"] for v in verdict["robots"].values()]
         expected = None if None in settled else max(settled)
         assert row["settle_time_s"] == pytest.approx(expected)
+    safety = figures["safety"]
+    assert row["safe"] == safety["safe"] and row["collisions"] == safety["collisions"]
+    assert row["min_pair_distance_m"] == pytest.approx(safety["min_pair_distance_m"], rel=REL)
+    assert row["min_obstacle_clearance_m"] == safety["min_obstacle_clearance_m"]  # None here
+    assert row["limit_violations"] == sum(safety["limit_violations"].values())
 
 
 def test_a_case_has_the_figures_of_formcli_run(tmp_path):
