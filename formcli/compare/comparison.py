@@ -52,7 +52,8 @@ from formcli import errors
 from formcli.compare.reference import ReferenceTally, Residuals, reference_note, residuals
 from formcli.errors import counted
 from formcli.log.epoch import run_epoch_ns
-from formcli.records import RunSummary, StepRecord
+from formcli.records import Obstacle, RunSummary, StepRecord
+from formcli.safety import SafetyTracker, bodies
 from formcli.solvers import QP, Result, Solver, get_solver
 from formcli.terminal.console import console
 from formcli.terminal.tables import Column, Group, fixed, print_fitted
@@ -205,6 +206,7 @@ class Trajectory:
     tau_max: np.ndarray = field(default_factory=lambda: np.full(2, np.inf))  # N·m
     max_limit_excess: float = 0.0  # N·m, largest torque beyond the limits (and the slack)
     verdict: VerdictTracker | None = None  # the formation verdict, as `run` judges it
+    safety: SafetyTracker | None = None  # the safety verdict, as `run` judges it
 
     @classmethod
     def of(cls, solver: str, scenario: Scenario) -> Trajectory:
@@ -215,12 +217,18 @@ class Trajectory:
         verdict = VerdictTracker(
             [f.name for f in formation.followers], formation.tolerance.to_tolerance()
         )
-        return cls(solver, tau_min=lo, tau_max=hi, verdict=verdict)
+        safety = SafetyTracker(
+            bodies(scenario), [Obstacle.from_json(o.model_dump()) for o in scenario.obstacles]
+        )
+        return cls(solver, tau_min=lo, tau_max=hi, verdict=verdict, safety=safety)
 
     def add(self, record: StepRecord) -> None:
         """Record one step."""
         if self.verdict is not None:
             self.verdict.add_step(record)
+        if self.safety is not None:
+            states = {robot.name: robot.state for robot in record.robots}
+            self.safety.add_step(record.time, np.array([states[n] for n in self.safety.names]))
         for robot in record.robots:
             self.positions.setdefault(robot.name, []).append(robot.state[:2].copy())
             self.torques.setdefault(robot.name, []).append(robot.torque.copy())
@@ -271,6 +279,7 @@ class Trajectory:
             "formation": None
             if self.verdict is None
             else self.verdict.verdict(status=self.status).to_json(),
+            "safety": None if self.safety is None else self.safety.verdict().to_json(),
         }
 
 
@@ -550,6 +559,8 @@ def print_tables(results: dict[str, Any]) -> None:
                     column("max pos. dev. (m)", (_g(c["max_position_deviation_m"]) for c in loops)),
                     column("not conv.", (str(c["not_converged"]) for c in loops)),
                     column("formed", (_formed(c.get("formation")) for c in loops)),
+                    column("safe", (_safe(c.get("safety")) for c in loops)),
+                    column("closest pair (m)", (_closest(c.get("safety")) for c in loops)),
                 ],
                 "deviation",
             ),
@@ -662,6 +673,19 @@ def _formed(formation: dict[str, Any] | None) -> str:
     if not formation or not formation["robots"]:
         return "-"
     return "yes" if formation["reached"] else "no"
+
+
+def _safe(safety: dict[str, Any] | None) -> str:
+    """``yes`` / ``NO`` (a collision or a limit exceeded): the run's safety verdict."""
+    if safety is None:
+        return "-"
+    return "yes" if safety["safe"] else "NO"
+
+
+def _closest(safety: dict[str, Any] | None) -> str:
+    """The closest pair's centre distance (m), ``-`` with one robot."""
+    distance = None if safety is None else safety.get("min_pair_distance_m")
+    return "-" if distance is None else f"{distance:.3f}"
 
 
 def _closed_loop_label(name: str, run: dict[str, Any]) -> str:

@@ -96,6 +96,9 @@ def test_each_closed_loop_has_the_verdict_inspect_gives_its_log(compared):
         verdict = data["solvers"][name]["closed_loop"]["formation"]
         assert verdict == summarize(read_log(out_dir / f"paper-{name}.mcap"))["formation"]
         assert verdict["reached"] is False  # 20 steps (0.95 s) are shorter than hold_s (2 s)
+        safety = data["solvers"][name]["closed_loop"]["safety"]
+        assert safety == summarize(read_log(out_dir / f"paper-{name}.mcap"))["safety"]
+        assert safety["safe"] is True and safety["collisions"] == 0
 
 
 def test_the_table_says_whether_each_closed_loop_formed():
