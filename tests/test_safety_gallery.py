@@ -3,7 +3,7 @@
 Each scenario is run in full through ``formcli.run`` and judged from its log (``Run``): the
 formation verdict reached, the safety verdict safe (no collision, no limit exceeded), every
 QP solved, and, from the states, no two bodies closer than their radii plus
-``SAFE_GAP`` (the defaults keep 0.1 m beyond them; measured 0.30-0.31 m between centres, 0.3
+``SAFE_GAP`` (the defaults keep 0.1 m beyond them; measured 0.32-0.36 m between centres, 0.3
 planned), no body closer to an obstacle than ``SAFE_GAP`` beyond its radius (measured 0.10),
 and every speed and turn rate inside the robots' limits. The limits are active in these runs
 (the speed sits at 2.0 or -0.2 m/s while a robot catches up or brakes), so they are checked
