@@ -123,15 +123,11 @@ def table(rows: list[dict]) -> str:
 
 
 def figure(rows: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: no backend, no global figures
 
     columns = 3
-    fig, axes = plt.subplots(
-        math.ceil(len(rows) / columns), columns, figsize=(15, 7.5), squeeze=False
-    )
+    fig = Figure(figsize=(15, 7.5))
+    axes = fig.subplots(math.ceil(len(rows) / columns), columns, squeeze=False)
     for ax, r in zip(axes.flat, rows, strict=False):
         _panel(ax, r)
     for ax in list(axes.flat)[len(rows) :]:
@@ -139,7 +135,6 @@ def figure(rows: list[dict], path: Path) -> None:
     fig.suptitle("Safety gallery, defaults: paths, bodies every 2 s, closest pair (solid)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def _panel(ax, r: dict) -> None:
