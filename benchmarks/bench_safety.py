@@ -21,7 +21,7 @@ Three parts, each printed as a table:
     Eight robots (radius 0.1 m) on a circle of 4 m diameter swap to the opposite points at
     0.5 m/s (8 s in a straight line): formcli's MPC (``scenarios/antipodal8.yaml``, each
     robot its own group with a re-aimed ``goal``) against IR-SIM's ORCA (``ir-sim`` and
-    ``pyrvo``, optional: ``pip install ir-sim pyrvo``; the part says so when they are
+    ``pyrvo``, optional: ``pip install -e ".[safety-bench]"``; the part says so when they are
     missing) from the same starts and goals, ORCA with the same radius, 0.05 m of safety
     radius, [-0.2, 0.5] m/s and 1 rad/s. Per method: the closest pair's centres (m; goal >=
     0.25), the time the last robot is within 0.05 m of its goal (goal <= 12 s, 1.5x the
@@ -270,7 +270,7 @@ def _orca(starts: list, goals: list, dt: float, steps: int) -> dict:
     except ImportError as exc:
         return {
             "method": "IR-SIM ORCA",
-            "skipped": f"not installed ({exc}); pip install ir-sim pyrvo",
+            "skipped": f"not installed ({exc}); pip install -e \".[safety-bench]\"",
         }
     import tempfile
 
