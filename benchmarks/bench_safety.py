@@ -270,7 +270,7 @@ def _orca(starts: list, goals: list, dt: float, steps: int) -> dict:
     except ImportError as exc:
         return {
             "method": "IR-SIM ORCA",
-            "skipped": f"not installed ({exc}); pip install -e \".[safety-bench]\"",
+            "skipped": f'not installed ({exc}); pip install -e ".[safety-bench]"',
         }
     import tempfile
 
