@@ -29,6 +29,11 @@ COLUMNS = [
     "solve_time_ms_p99",
     "not_converged",
     "wall_s",
+    "safe",
+    "collisions",
+    "min_pair_distance_m",
+    "min_obstacle_clearance_m",
+    "limit_violations",
 ]
 
 # cases 1 and 3: an SDN of one iteration does not solve the first QP: the run aborts
