@@ -135,6 +135,13 @@ def finished_cases(directory: Path, sweep: Sweep) -> set[int]:
             f"{sweep.path}'s); --resume continues the same sweep only: pass --force to start "
             "again, or choose another --out"
         )
+    missing = [name for name in schema(sweep).names if name not in file.schema_arrow.names]
+    if missing:  # (an earlier formcli's results: the safety columns came later)
+        raise ResultsError(
+            f"{path} has no column {', '.join(missing)} (written by an earlier formcli); "
+            "--resume cannot fill them in for its rows: pass --force to run the sweep again, "
+            "or choose another --out"
+        )
     try:
         cases = file.read(columns=["case"]).column("case").to_pylist()
     except Exception as exc:  # a damaged row group

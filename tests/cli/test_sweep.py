@@ -207,6 +207,18 @@ def test_resume_refuses_rows_that_are_not_the_sweep_s_cases_once(
     assert _snapshot(out) == before
 
 
+def test_resume_refuses_results_without_the_safety_columns(tmp_path, finished):
+    """Results of a formcli before the safety verdict's columns: ``--resume`` could not cast
+    its rows to the new schema (a traceback); exit 2 naming the columns, nothing changed."""
+    sweep, out = _copy(finished, tmp_path)
+    table = pq.read_table(out / RESULTS)
+    pq.write_table(table.drop_columns(["safe", "limit_violations"]), out / RESULTS)
+    before = _snapshot(out)
+    result = invoke("sweep", sweep, "--out", out, "--workers", "1", "--resume")
+    assert_user_error(result, str(out / RESULTS), "safe, limit_violations", "--force")
+    assert _snapshot(out) == before
+
+
 @pytest.mark.parametrize("dangling", [False, True])
 @pytest.mark.parametrize("name", ["sweep.yaml", ".results.parquet.partial", "logs"])
 def test_resume_never_writes_through_a_link(tmp_path, finished, name, dangling):
