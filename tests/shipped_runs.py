@@ -27,6 +27,7 @@ LOGGED = frozenset(
         "crossing-wedges",
         "column-obstacles",
         "wedge-moving-obstacle",
+        "antipodal8",
         "line-to-wedge",
         "trail-column8",
         "doorway",

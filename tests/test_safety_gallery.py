@@ -84,8 +84,7 @@ ANTIPODAL_DEADLINE_S = 12.0  # 1.5x the straight-line time: 4 m at 0.5 m/s
 @pytest.fixture(scope="module")
 def antipodal():
     """One run of ``scenarios/antipodal8.yaml`` for the module, with its scenario."""
-    scenario, _ = load_scenario(SCENARIOS / "antipodal8.yaml")
-    return scenario, formcli.run(SCENARIOS / "antipodal8.yaml")
+    return shipped_scenario("antipodal8"), shipped_run("antipodal8")
 
 
 def test_antipodal_swap_is_safe(antipodal):
