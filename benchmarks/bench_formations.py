@@ -10,8 +10,15 @@ leader's travelled path, the slowest forward speed and the largest |omega|, and 
 ``assign: optimal`` change the total distance from robots to slots against the best
 assignment's (every permutation tried).
 
-    python benchmarks/bench_formations.py            # every case
-    python benchmarks/bench_formations.py column4    # the cases named
+    python benchmarks/bench_formations.py                  # every case
+    python benchmarks/bench_formations.py column4-rigid    # the cases named
+    python benchmarks/bench_formations.py trail-cost       # the trail references' share
+
+After the table, the goals of the closing note for the cases whose formation changes
+(settle time per phase, closest pair, the distance to the slots taken against the best
+assignment's, and the distance the followers travelled relative to the leader in each
+phase, the least of which is the best assignment's straight distance), and for a scenario
+with walls, when the last robot passed them and when the last formation re-formed.
 
 The gallery's tests (``tests/test_gallery_formations.py``) import the measurements below.
 """
@@ -183,34 +190,55 @@ def radii_of(data: dict) -> dict[str, float]:
     return {r.name: r.radius for r in scenario.robots}
 
 
-def measure(data: dict, settle_s: float = 10.0, run: Run | None = None) -> dict:
-    """Run ``data`` (a scenario mapping) and measure the goals from its log; ``run``: its
-    run, already made (``seconds`` is then None)."""
+def relative_path(run, start_s: float, end_s: float) -> float:
+    """The followers' distance travelled (m) over ``[start_s, end_s)`` relative to the first
+    root leader (the length of each one's path in a frame that moves with the leader,
+    summed): on a straight path at constant speed the slots stand still in that frame, so
+    the least it can be after a change is the straight distance from the robots to the
+    slots they take."""
+    root = next(r for r in run.robots.values() if r.leader is None)
+    total = 0.0
+    for robot in run.robots.values():
+        if robot.leader is None:
+            continue
+        window = (robot.time >= start_s - 1e-9) & (robot.time < end_s - 1e-9)
+        relative = robot.state[window, :2] - root.state[window, :2]
+        total += float(np.sum(np.hypot(*np.diff(relative, axis=0).T)))
+    return total
+
+
+def measure(
+    data: dict, settle_s: float = 10.0, run: Run | None = None, log: Path | None = None
+) -> dict:
+    """Run ``data`` (a scenario mapping) and measure the goals from its log (kept at ``log``
+    when given); ``run``: its run, already made (``seconds`` is then None)."""
     from formcli import api
 
     seconds = None
     if run is None:
         started = time.perf_counter()
-        run = api.run(data)
+        run = api.run(data, log=log)
         seconds = time.perf_counter() - started
     formation = run.summary["formation"]
     phases = formation.get("phases", [])
     changes = run.log.result.extra.get("formation_changes", []) if run.log.result else []
     states = np.concatenate([r.state for r in run.robots.values()])
     distance, gap, pair = closest_pair(run, radii_of(data))
+    # each changed phase's steps: from its change to the next one's (its last step included)
+    ends = [p["start_s"] for p in phases[2:]] + [phases[-1]["end_s"] + 1e-6] if phases else []
+    spans = [(p["start_s"], end) for p, end in zip(phases[1:], ends, strict=True)]
     out = {
         "name": data.get("name", "?"),
         "seconds": seconds,
         "reached": run.verdict.reached,
         "phases": phases,
-        "slot_error_after_10s": [
-            slot_error(run, p["start_s"] + 10.0, p["end_s"] + 1e-6) for p in phases[1:]
-        ],
+        "slot_error_after_10s": [slot_error(run, start + 10.0, end) for start, end in spans],
         "closest": (distance, gap, pair),
         "min_speed": float(np.min(states[:, 3])),
         "max_omega": float(np.max(np.abs(states[:, 4]))),
         "deviation": path_deviation(run, settle_s),
         "assignments": [assignment_costs(run, data, c) for c in changes if c["phase"] > 0],
+        "travelled": [relative_path(run, start, end) for start, end in spans],
         "run": run,
     }
     if data.get("obstacles"):
@@ -247,7 +275,71 @@ def _row(m: dict) -> str:
     )
 
 
+def _goals_row(m: dict) -> str:
+    """The closing note's row: settle time per phase, closest pair, distance against the
+    optimum (the assignment's, and the distance travelled against it)."""
+    settle = ", ".join(
+        "not settled" if not p["settled"] else f"{p['settle_time_s']:.2f} s" for p in m["phases"]
+    )
+    distance, gap, pair = m["closest"]
+    cost = "; ".join(
+        f"{a:.3f} vs {b:.3f} m (+{100 * (a / b - 1):.1f} %)" for a, b in m["assignments"]
+    )
+    travelled = "; ".join(
+        f"{t:.3f} m ({t / b:.2f} x)"
+        for t, (_, b) in zip(m["travelled"], m["assignments"], strict=True)
+    )
+    return (
+        f"| {m['name']} | {settle or '-'} | {pair} {distance:.3f} m ({gap:+.3f}) | "
+        f"{cost or '-'} | {travelled or '-'} |"
+    )
+
+
+def trail_cost(duration: float = 16.0) -> None:
+    """The share of a run of ``trail-column8`` (its first ``duration`` s) spent computing
+    the trail references and recording the leaders' paths (time.perf_counter around
+    ``formation.trail_references`` and ``PathHistory.add``)."""
+    from formcli import api
+    from formcli.model import formation
+
+    spent = {"trail_references": 0.0, "PathHistory.add": 0.0}
+    calls = {"trail_references": 0, "PathHistory.add": 0}
+
+    def timed(name, function):
+        def call(*args):
+            started = time.perf_counter()
+            try:
+                return function(*args)
+            finally:
+                spent[name] += time.perf_counter() - started
+                calls[name] += 1
+
+        return call
+
+    references, add = formation.trail_references, formation.PathHistory.add
+    data = gallery("trail-column8", simulation={"dt": 0.05, "duration": duration})
+    api.run(gallery("trail-column8", simulation={"dt": 0.05, "duration": 1.0}))  # compiled
+    formation.trail_references = timed("trail_references", references)
+    formation.PathHistory.add = timed("PathHistory.add", add)
+    try:
+        started = time.perf_counter()
+        api.run(data)
+        total = time.perf_counter() - started
+    finally:
+        formation.trail_references, formation.PathHistory.add = references, add
+    print(f"trail-column8, {duration:g} s of run: {total:.2f} s in all")
+    for name in spent:
+        print(
+            f"  {name}: {spent[name]:.3f} s in {calls[name]} calls "
+            f"({1e6 * spent[name] / max(calls[name], 1):.0f} us each), "
+            f"{100 * spent[name] / total:.1f} % of the run"
+        )
+
+
 def main(names: list[str]) -> None:
+    if names == ["trail-cost"]:
+        trail_cost()
+        return
     chosen = names or [n for n in CASES if n != "doorway" or (SCENARIOS / "doorway.yaml").exists()]
     print(
         "| case | reached | settle time per phase (s after its change) | slot error 10 s after "
@@ -256,13 +348,24 @@ def main(names: list[str]) -> None:
         "vs best | run (s) |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
-    walls = []
+    measured = []
     for name in chosen:
         m = measure(CASES[name]())
         print(_row(m), flush=True)
-        if "clearance" in m:
-            walls.append(m)
-    for m in walls:
+        measured.append(m)
+    changing = [m for m in measured if m["phases"]]
+    if changing:
+        print(
+            "\nGoals: | case | settle time per phase (after its change) | closest pair (gap "
+            "to radii) | distance to the slots taken vs the best assignment | distance travelled "
+            "relative to the leader in each phase (times the best assignment's distance) |"
+        )
+        print("|---|---|---|---|---|")
+        for m in changing:
+            print(_goals_row(m))
+    for m in measured:
+        if "clearance" not in m:
+            continue
         last = m["phases"][-1]
         reformed = max((r["settled_at_s"] or np.nan) for r in last["robots"].values())
         print(
