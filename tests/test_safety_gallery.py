@@ -3,7 +3,7 @@
 Each scenario is run in full through ``formcli.run`` and judged from its log (``Run``): the
 formation verdict reached, the safety verdict safe (no collision, no limit exceeded), every
 QP solved, and, from the states, no two bodies closer than their radii plus
-``SAFE_GAP`` (the defaults keep 0.1 m beyond them; measured 0.30-0.31 m between centres, 0.3
+``SAFE_GAP`` (the defaults keep 0.1 m beyond them; measured 0.32-0.36 m between centres, 0.3
 planned), no body closer to an obstacle than ``SAFE_GAP`` beyond its radius (measured 0.10),
 and every speed and turn rate inside the robots' limits. The limits are active in these runs
 (the speed sits at 2.0 or -0.2 m/s while a robot catches up or brakes), so they are checked
@@ -75,3 +75,39 @@ def test_swapping_wedge_without_avoidance_collides():
     radii = {r.name: r.radius for r in scenario.robots}
     assert _closest_pair(run, radii) < -0.1  # the bodies overlap by more than half
     assert not run.safety.safe and run.safety.collisions > 0
+
+
+ANTIPODAL_ARRIVAL = 0.05  # m from the goal (issue 20's goal)
+ANTIPODAL_DEADLINE_S = 12.0  # 1.5x the straight-line time: 4 m at 0.5 m/s
+
+
+@pytest.fixture(scope="module")
+def antipodal():
+    """One run of ``scenarios/antipodal8.yaml`` for the module, with its scenario."""
+    return shipped_scenario("antipodal8"), shipped_run("antipodal8")
+
+
+def test_antipodal_swap_is_safe(antipodal):
+    """Eight robots swapping through one point, each its own group, keep their bodies 0.05 m
+    apart (measured 0.36 m between centres, 0.16 m beyond the bodies), every QP solved by
+    the SDN, no limit exceeded."""
+    scenario, run = antipodal
+    assert "mpc" not in scenario.model_fields_set and "safety" not in scenario.model_fields_set
+    assert run.status == "completed", run.message
+    assert run.solver_stats.not_converged == 0
+    assert run.safety.safe and run.safety.collisions == 0, run.safety.line()
+    radii = {r.name: r.radius for r in scenario.robots}
+    assert _closest_pair(run, radii) >= SAFE_GAP
+    assert run.safety.min_pair["gap_m"] >= SAFE_GAP
+
+
+def test_antipodal_swap_arrives_in_time(antipodal):
+    """Every robot is within 0.05 m of its goal from 12 s on (measured: from 9.05 s, 1e-9 m
+    off at the end)."""
+    scenario, run = antipodal
+    dt = scenario.simulation.dt
+    for robot in scenario.robots:
+        state = run.robots[robot.name].state
+        error = np.hypot(*(state[:, :2] - np.asarray(robot.reference.point)).T)
+        late = run.robots[robot.name].time >= ANTIPODAL_DEADLINE_S - dt / 2
+        assert late.any() and error[late].max() <= ANTIPODAL_ARRIVAL, robot.name

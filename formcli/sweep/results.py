@@ -47,6 +47,11 @@ _METRIC_TYPES = {
     "solve_time_ms_p99": pa.float64(),
     "not_converged": pa.int64(),
     "wall_s": pa.float64(),
+    "safe": pa.bool_(),
+    "collisions": pa.int64(),
+    "min_pair_distance_m": pa.float64(),
+    "min_obstacle_clearance_m": pa.float64(),
+    "limit_violations": pa.int64(),
 }
 assert tuple(_METRIC_TYPES) == METRIC_COLUMNS
 
@@ -129,6 +134,13 @@ def finished_cases(directory: Path, sweep: Sweep) -> set[int]:
             f"{path} holds the results of another sweep (its cases or base scenario differ from "
             f"{sweep.path}'s); --resume continues the same sweep only: pass --force to start "
             "again, or choose another --out"
+        )
+    missing = [name for name in schema(sweep).names if name not in file.schema_arrow.names]
+    if missing:  # (an earlier formcli's results: the safety columns came later)
+        raise ResultsError(
+            f"{path} has no column {', '.join(missing)} (written by an earlier formcli); "
+            "--resume cannot fill them in for its rows: pass --force to run the sweep again, "
+            "or choose another --out"
         )
     try:
         cases = file.read(columns=["case"]).column("case").to_pylist()

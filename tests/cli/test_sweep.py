@@ -29,6 +29,11 @@ COLUMNS = [
     "solve_time_ms_p99",
     "not_converged",
     "wall_s",
+    "safe",
+    "collisions",
+    "min_pair_distance_m",
+    "min_obstacle_clearance_m",
+    "limit_violations",
 ]
 
 # cases 1 and 3: an SDN of one iteration does not solve the first QP: the run aborts
@@ -199,6 +204,18 @@ def test_resume_refuses_rows_that_are_not_the_sweep_s_cases_once(
     before = _snapshot(out)
     result = invoke("sweep", sweep, "--out", out, "--workers", "1", "--resume")
     assert_user_error(result, str(out / RESULTS), "nothing was changed", *fragments)
+    assert _snapshot(out) == before
+
+
+def test_resume_refuses_results_without_the_safety_columns(tmp_path, finished):
+    """Results of a formcli before the safety verdict's columns: ``--resume`` could not cast
+    its rows to the new schema (a traceback); exit 2 naming the columns, nothing changed."""
+    sweep, out = _copy(finished, tmp_path)
+    table = pq.read_table(out / RESULTS)
+    pq.write_table(table.drop_columns(["safe", "limit_violations"]), out / RESULTS)
+    before = _snapshot(out)
+    result = invoke("sweep", sweep, "--out", out, "--workers", "1", "--resume")
+    assert_user_error(result, str(out / RESULTS), "safe, limit_violations", "--force")
     assert _snapshot(out) == before
 
 
