@@ -17,7 +17,6 @@ show, not a line from the world origin to every robot.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -230,29 +229,18 @@ def robots_of(path: Path) -> tuple[str, list[LayoutRobot]]:
 
 
 def write_layout(path: Path, text: str, force: bool) -> None:
-    """Write ``text`` to ``path``: never through a link, an existing file replaced only with
-    ``force`` (the log files' rules, ``formcli.log.files``: the text goes to an exclusively
-    created ``.NAME.partial`` that is then published under the name).
+    """Write ``text`` to ``path`` through the one output module (:func:`formcli.log.files.
+    write_output`): never through a link, an existing file replaced only with ``force``, a
+    file another formcli process is writing refused, published whole or not at all.
 
     Raises
     ------
     OutputPathError
-        ``path`` is a link, a directory, exists without ``force``, or its name is too long.
+        ``path`` is a link, a directory, exists without ``force``, is being written by
+        another formcli process, or its name is too long.
     OSError
         The file cannot be written.
     """
-    from formcli.log.files import check_output, create_partial, publish
+    from formcli.log.files import write_output
 
-    check_output(path, force)
-    fd, partial = create_partial(path, force)
-    try:
-        data = text.encode("utf-8")
-        while data:
-            data = data[os.write(fd, data) :]
-        publish(fd, partial, path, force)
-    except BaseException:
-        if os.path.lexists(partial) and os.lstat(partial).st_ino == os.fstat(fd).st_ino:
-            os.unlink(partial)
-        raise
-    finally:
-        os.close(fd)
+    write_output(path, text.encode("utf-8"), force, "--out", "layout")

@@ -470,6 +470,36 @@ def test_compare_refuses_a_figure_being_written(tmp_path: Path) -> None:
         os.close(fd)
 
 
+@pytest.mark.parametrize("force", [False, True])
+def test_layout_never_writes_through_a_link_nor_beside_a_second_writer(
+    tmp_path: Path, force: bool
+) -> None:
+    """``layout --out FILE`` (issue 24, the layouts' writer): FILE a link to a file outside
+    its directory or a dangling link: exit 2 naming the link, the target untouched and
+    nothing created; FILE being written by another formcli process (its partial file
+    locked): exit 2, nothing replaced."""
+    precious, created = _victims(tmp_path)
+    extra = ["--force"] if force else []
+    for name, target in (("link", precious), ("dangling", created)):
+        out = tmp_path / f"out-{name}"
+        out.mkdir()
+        (out / "layout.json").symlink_to(target)
+        result = invoke("layout", PAPER, "--out", out / "layout.json", *extra)
+        assert_user_error(result, "symbolic link", "layout.json")
+        assert sorted(p.name for p in out.iterdir()) == ["layout.json"]
+        _assert_victims_untouched(precious, created)
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    fd, partial = create_partial(busy / "layout.json", force=False)
+    try:
+        result = invoke("layout", PAPER, "--out", busy / "layout.json", *extra)
+        assert_user_error(result, "another formcli run is writing this layout")
+        assert sorted(p.name for p in busy.iterdir()) == [partial.name]
+        assert partial.read_bytes() == b""
+    finally:
+        os.close(fd)
+
+
 def test_an_output_named_as_another_run_s_partial_file_is_refused(tmp_path: Path) -> None:
     """Issue 25: run A writing ``a.mcap``, run B ``--out .a.mcap.partial --force``: B exited
     0 and A ended "was replaced while the run was written; the log is lost". Now B is exit 2
