@@ -27,6 +27,7 @@ from mcap.records import Attachment, Channel, Chunk, Footer, Message, Metadata, 
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_protobuf.decoder import DecoderFactory
 
+from formcli.errors import counted
 from formcli.log.topics import (
     RESULT_METADATA,
     RUN_METADATA,
@@ -205,6 +206,7 @@ class _Collected:
     topics: dict[str, str]
     complete: bool = False  # the footer was read: the file was closed by its writer
     problems: list[str] = field(default_factory=list)
+    bad_chunks: list[int] = field(default_factory=list)  # offsets of chunks that were skipped
 
 
 _STATE_FIELDS = (
@@ -282,8 +284,7 @@ def _scan_stream(stream: IO[bytes], size: int, on_record: Any, col: _Collected) 
     checked: set[int] = set()  # channels whose schema was checked on a decoded message
     undecodable: Counter[str] = Counter()
     out_of_range: Counter[str] = Counter()
-    bad_chunks: list[int] = []
-    for record in _records(stream, size, col, bad_chunks):
+    for record in _records(stream, size, col, col.bad_chunks):
         if isinstance(record, Schema):
             schemas[record.id] = record
         elif isinstance(record, Channel):
@@ -334,11 +335,41 @@ def _scan_stream(stream: IO[bytes], size: int, on_record: Any, col: _Collected) 
             f"{n} message(s) of {topic} have a step number beyond {MAX_STEP_NUMBER} and were "
             "skipped"
         )
-    if bad_chunks:
-        col.problems.append(
-            f"{len(bad_chunks)} corrupt chunk(s) (the first at about byte {bad_chunks[0]}) could "
-            "not be read; their steps are missing"
-        )
+
+
+def _chunk_problems(col: _Collected, read: int, last: int, result: RunSummary | None) -> list[str]:
+    """What the corrupt chunks of a scan cost, said as it is: the chunks skipped, and how
+    many steps are missing (none when the chunks held no step the reader needs).
+
+    Parameters
+    ----------
+    col : _Collected
+        The scan, with the offsets of the chunks it skipped.
+    read : int
+        Steps read whole (every robot's records).
+    last : int
+        The largest step number read whole; -1 when none was.
+    result : RunSummary or None
+        How the run ended (its step count is the steps the log should hold); None for an
+        unfinished log, whose steps after the last one read are not known.
+    """
+    if not col.bad_chunks:
+        return []
+    n = len(col.bad_chunks)
+    skipped = (
+        f"{counted(n, 'corrupt chunk')} (the first at about byte {col.bad_chunks[0]}) could "
+        f"not be read and {'was' if n == 1 else 'were'} skipped"
+    )
+    if result is not None:
+        missing = max(result.steps, last + 1) - read
+        where = f"of the {counted(max(result.steps, last + 1), 'step')} the run logged"
+    else:
+        missing = last + 1 - read
+        where = "up to the last one read (the log is unfinished)"
+    if missing <= 0:
+        return [f"{skipped}; no step {where} is missing"]
+    verb = "is" if missing == 1 else "are"
+    return [f"{skipped}; {counted(missing, 'step')} {where} {verb} missing"]
 
 
 def _records(stream: IO[bytes], size: int, col: _Collected, bad_chunks: list[int]) -> Any:
@@ -639,7 +670,11 @@ def read_log(path: str | Path) -> RunLog:
         robots=robots,
         topics=col.topics,
         torque_limits=_torque_limits(col),
-        problems=tuple(col.problems + _dt_problem(info)),
+        problems=tuple(
+            col.problems
+            + _chunk_problems(col, len(steps), steps[-1] if steps else -1, result)
+            + _dt_problem(info)
+        ),
         log_epoch_ns=log_epoch_ns(col.metadata.get(RUN_METADATA, {})),
     )
 
@@ -1071,7 +1106,8 @@ def summarize_file(path: str | Path) -> dict:
     stream.flush()
     assert stream.summary is not None
     result = _run_summary(col, path) if col.complete else None
-    problems = col.problems + _dt_problem(info)
+    chunks = _chunk_problems(col, stream.summary.steps, stream.last, result)
+    problems = col.problems + chunks + _dt_problem(info)
     return stream.summary.result(result, result is not None, problems, _torque_limits(col))
 
 

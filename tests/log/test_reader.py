@@ -456,8 +456,52 @@ def test_a_chunk_that_expands_beyond_the_limit_is_a_corrupt_chunk(tmp_path, clai
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
     assert summary["steps"] == 6  # every real step is still read
-    assert any("1 corrupt chunk(s)" in p for p in summary["problems"]), summary["problems"]
+    bad = [p for p in summary["problems"] if "1 corrupt chunk " in p]
+    assert bad and bad[0].endswith("no step of the 6 steps the run logged is missing"), bad
     # bounded: the old reader took 1.1 GB and 114 s for 1 GiB of zeros; the limit's 16 MiB
     # and a Python start-up are far below these bounds on any machine
     assert elapsed < 60
     assert peak_kib < max(before, 600 * 1024), f"{peak_kib} KiB"
+
+
+def _chunk_offsets(raw: bytes) -> list[int]:
+    """The offsets of the chunk records of an MCAP file's data section, in file order."""
+    import struct
+
+    offsets, at = [], 8  # after the magic
+    while at + 9 <= len(raw):
+        opcode, length = raw[at], struct.unpack_from("<Q", raw, at + 1)[0]
+        if opcode == 0x06:
+            offsets.append(at)
+        elif opcode == 0x02:  # the footer
+            break
+        at += 9 + length
+    return offsets
+
+
+def test_a_corrupt_chunk_says_how_many_steps_it_took_or_that_none_is_missing(tmp_path):
+    """Issue 24: a corrupt chunk's message said "their steps are missing" even when no step
+    was (a chunk of zeros, above). A chunk that held steps: the count of steps missing, the
+    same from both readers; one that held none: "no step ... is missing"."""
+    n = 300
+    log = tmp_path / "good.mcap"
+    write_log(log, n)
+    raw = bytearray(log.read_bytes())
+    chunks = _chunk_offsets(bytes(raw))
+    assert len(chunks) >= 3, len(chunks)
+    middle = chunks[len(chunks) // 2]
+    raw[middle + 200] ^= 0xFF  # inside its compressed records: the CRC no longer matches
+    broken = tmp_path / "broken.mcap"
+    broken.write_bytes(bytes(raw))
+    read = read_log(broken)
+    assert 0 < read.steps < n
+    missing = n - read.steps
+    said = [p for p in read.problems if "corrupt chunk" in p]
+    assert len(said) == 1 and said[0].startswith("1 corrupt chunk (the first at about byte "), said
+    assert said[0].endswith(
+        f"could not be read and was skipped; {missing} steps of the {n} steps the run logged "
+        "are missing"
+    ), said
+    summary = summarize_file(broken)
+    assert summary["steps"] == read.steps
+    assert [p for p in summary["problems"] if "corrupt chunk" in p] == said
