@@ -85,11 +85,15 @@ def compare_command(
                 check_output(path, force, "--out-dir")
             check_output(png, force, "--out-dir", "figure")
             run_epoch_ns()  # FORMCLI_EPOCH, checked before anything runs
-            output_dir(out_dir, "--out-dir", "logs and the figure")
         except (OutputPathError, UserError) as exc:
             raise fail(str(exc)) from None
     with _CompareStop() as stop:
         try:
+            if out_dir is not None:  # made under compare's own stop: a signal now is its
+                try:
+                    output_dir(out_dir, "--out-dir", "logs and the figure")
+                except OutputPathError as exc:
+                    raise fail(str(exc)) from None
             with progress_bar() as progress:
                 task = progress.add_task(
                     f"{printable(scenario.name)}: compare", total=total * (1 + len(names))

@@ -25,6 +25,11 @@ def stopped_while_starting(code: int) -> None:
     _stopped_while_starting = _stopped_while_starting or code
 
 
+def start_up_code() -> int | None:
+    """The exit code of a start-up signal (:func:`stopped_while_starting`), or None."""
+    return _stopped_while_starting
+
+
 def exit_if_stopped_while_starting() -> None:
     """Raise ``SystemExit`` with the code of a start-up signal, if one came."""
     if _stopped_while_starting is not None:

@@ -9,6 +9,7 @@ sends the signal.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -161,10 +162,38 @@ def test_a_second_signal_still_finalises_the_log_and_says_so(tmp_path, gap):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["long.mcap", "long.yaml", "stderr.txt"]
 
 
-@pytest.mark.parametrize("delay", [0.15, 0.4, 0.8, 1.6])
-def test_ctrl_c_during_start_up_is_clean(tmp_path, delay):
-    """Issue 11 row 15: SIGINT while the modules load, the scenario is read or the kernels
-    compile: one line, exit 130, no traceback, no partial log left."""
+#: Where the start-up signal lands: right after the import of one of these modules ends
+#: (``PYTHONPROFILEIMPORTTIME`` prints a line as each import ends). ``formcli.cli`` is the
+#: first module the entry point imports after installing its handler; then typer while the
+#: command line loads, numpy among ``run``'s own imports (the handler raises inside the
+#: import machinery), the closed loop's modules, the scenario's checks (the scenario is read).
+START_UP_STAGES = ["formcli.cli", "typer", "formcli.cli.main", "numpy", "formcli.loop.closed_loop"]
+START_UP_STAGES += ["formcli.scenario.problem_size"]
+
+
+def _signal_after_import(process: subprocess.Popen, module: str) -> list[str]:
+    """Read ``process``'s stderr until the import of ``module`` ends, then send SIGINT;
+    returns the lines read. An event, not a delay: a loaded machine stretches the start."""
+    lines = []
+    assert process.stderr is not None
+    for line in process.stderr:
+        lines.append(line)
+        if line.startswith("import time:") and line.rsplit("|", 1)[-1].strip() == module:
+            process.send_signal(signal.SIGINT)
+            return lines
+    pytest.fail(f"the run ended ({process.wait()}) before {module} was imported: {lines[-5:]}")
+
+
+@pytest.mark.parametrize("module", START_UP_STAGES)
+def test_ctrl_c_during_start_up_is_clean(tmp_path, module):
+    """Issue 11 row 15, issue 24: SIGINT while the modules load, the scenario is read or the
+    kernels compile: one line, exit 130 (it was 0 under load, with "Exception ignored in
+    ... _get_module_lock ... SystemExit: 130"), no traceback, no partial log left.
+
+    The signal is sent when the import of ``module`` ends, so that it lands at the same
+    point of the start however loaded the machine is (a fixed delay landed in Python's own
+    start-up under load, before formcli's first line ran, where CPython says "Fatal Python
+    error: init_import_site" and exits 1: docs/RELIABILITY.md)."""
     scenario = tmp_path / "long.yaml"
     scenario.write_text(yaml.safe_dump(LONG))
     out = tmp_path / "long.mcap"
@@ -174,16 +203,21 @@ def test_ctrl_c_during_start_up_is_clean(tmp_path, delay):
         stderr=subprocess.PIPE,
         text=True,
         cwd=tmp_path,
+        env={**os.environ, "PYTHONPROFILEIMPORTTIME": "1"},
     )
-    time.sleep(delay)
-    process.send_signal(signal.SIGINT)
     try:
-        _, message = process.communicate(timeout=TIMEOUT)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        raise
+        lines = _signal_after_import(process, module)
+        _, rest = process.communicate(timeout=TIMEOUT)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    message = "".join(
+        line for line in lines + rest.splitlines(True) if not line.startswith("import time:")
+    )
     assert process.returncode == 130, message
-    assert "Traceback" not in message and "KeyboardInterrupt" not in message
+    assert "Traceback" not in message and "KeyboardInterrupt" not in message, message
+    assert "Exception ignored" not in message, message
     assert "stopped by SIGINT" in message or "interrupted by SIGINT" in message, message
     assert not (tmp_path / ".long.mcap.partial").exists()
     if out.exists():  # the signal came once steps ran: the log is finalised
@@ -266,20 +300,30 @@ def test_a_ctrl_c_inside_osqp_is_an_interrupt_not_a_solver_failure(tmp_path):
 def test_compare_stopped_by_a_signal_exits_with_its_code(tmp_path):
     """Issue 24/25: ``compare --out-dir DIR`` with SIGINT at 3 s exited 0 ("Solver
     interrupted"); ``compare --json`` swallowed the signal, ran on, exited 0. Now exit 130
-    (143 for SIGTERM), no JSON on stdout, no traceback, each log written finalised."""
+    (143 for SIGTERM), no JSON on stdout, no traceback, each log written finalised.
+
+    Each signal is sent on an event, not after a delay: SIGINT once DIR exists (compare
+    makes it under its own stop handling, as view 1, the same QPs solved by both solvers,
+    starts: the issue's 3 s), SIGTERM once the first closed loop's log is being written."""
     scenario = _long_paper(tmp_path, horizon=60)
-    out_dir = tmp_path / "out"
-    for sig, code in ((signal.SIGINT, 130), (signal.SIGTERM, 143)):
+    stages = ((signal.SIGINT, 130, lambda out: out.is_dir()),)
+    stages += ((signal.SIGTERM, 143, lambda out: any(out.glob(".*.mcap.partial"))),)
+    for sig, code, started in stages:
+        out_dir = tmp_path / f"out-{code}"
         process = subprocess.Popen(
             [sys.executable, "-m", "formcli.cli.main", "compare", str(scenario), "--json"]
-            + ["--solvers", "sdn,osqp", "--out-dir", str(out_dir), "--force"],
+            + ["--solvers", "sdn,osqp", "--out-dir", str(out_dir), "--steps", "100"],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
             cwd=tmp_path,
         )
         try:
-            time.sleep(4.0)  # the issue's 3 s, with a margin for the start on a loaded machine
+            deadline = time.monotonic() + TIMEOUT
+            while not started(out_dir):
+                assert process.poll() is None, process.communicate()
+                assert time.monotonic() < deadline, "compare did not reach its stage in time"
+                time.sleep(0.01)
             process.send_signal(sig)
             stdout, message = process.communicate(timeout=TIMEOUT)
         finally:
@@ -289,6 +333,8 @@ def test_compare_stopped_by_a_signal_exits_with_its_code(tmp_path):
         assert process.returncode == code, message
         assert "{" not in stdout, stdout  # no (partial) JSON
         assert "Traceback" not in message and "compare stopped by" in message, message
-        for log in out_dir.glob("*.mcap"):
+        logs = list(out_dir.glob("*.mcap"))
+        assert logs or sig == signal.SIGINT  # (SIGTERM came while the first was written)
+        for log in logs:
             assert read_log(log).result.status == "interrupted"
         assert not list(out_dir.glob(".*.partial"))

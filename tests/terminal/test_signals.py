@@ -100,6 +100,51 @@ def test_a_start_up_stop_is_never_swallowed(tmp_path):
     assert "Exception ignored" not in done.stderr
 
 
+SWALLOWED_STOP_IN_A_COMMAND = """
+import os, signal, sys, time, weakref
+import formcli.__main__ as entry
+from formcli.terminal.signals import run_app
+
+class Module:
+    pass
+
+def command():  # loaded, before its own handling: a lazy import's lock is collected
+    entry.install_start_up_handlers()  # (as main() does first)
+    entry._loaded = True
+
+    def collected(_):  # CPython ignores what such a callback raises
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(3):  # the handler runs at one of these lines, inside the callback
+            pass
+
+    held = Module()
+    ref = weakref.ref(held, collected)
+    del held
+    for _ in range(2000):  # the rest of the command: 2 s or more
+        time.sleep(0.001)
+    print("the command ran to its end", flush=True)
+
+run_app(command)
+"""
+
+
+def test_a_stop_swallowed_once_the_modules_are_loaded_is_raised_again():
+    """Issue 24: a SIGINT handled inside a callback whose exceptions CPython ignores (the
+    import machinery's ``_get_module_lock``, as a command imports lazily) printed
+    "Exception ignored ... Traceback ... SystemExit: 130" and the command went on (its exit
+    code was 130 only because ``run_app`` remembered the stop). Now the stop is raised again
+    once out of the callback: exit 130, one line, no traceback, the command cut short."""
+    done = subprocess.run(
+        [sys.executable, "-c", SWALLOWED_STOP_IN_A_COMMAND],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 130, (done.returncode, done.stdout, done.stderr)
+    assert "the command ran to its end" not in done.stdout
+    assert done.stderr == "formcli: stopped by SIGINT\n", done.stderr
+
+
 LATE_INTERRUPT = """
 import os, signal, sys
 signal.signal(signal.SIGINT, signal.default_int_handler)  # (a background job ignores it)
