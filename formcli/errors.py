@@ -78,6 +78,12 @@ class UserError(Exception):
 
     exit_code = 2
 
+    def lines(self) -> list[str]:
+        """The message's lines as the terminal shows them: one, unless a subclass lists
+        several (a newline inside a quoted path or name is part of its line, and the
+        terminal escapes it)."""
+        return [str(self)]
+
 
 class SolverSetupError(UserError):
     """A solver that cannot be made: unknown, not installed, or its options rejected.
@@ -135,11 +141,14 @@ class ScenarioError(UserError):
         super().__init__(self._format())
 
     def _format(self) -> str:
+        return "\n".join(self.lines())
+
+    def lines(self) -> list[str]:
+        """One line per problem, under a heading when there are several."""
         if len(self.problems) == 1:
-            return self.problems[0].format(self.path)
+            return [self.problems[0].format(self.path)]
         lines = [f"{self.path}: {len(self.problems)} problems:"]
-        lines += [f"  {p.format(self.path)}" for p in self.problems]
-        return "\n".join(lines)
+        return lines + [f"  {p.format(self.path)}" for p in self.problems]
 
     @classmethod
     def from_validation(

@@ -61,7 +61,7 @@ def compare_command(
         scenario, text = file.scenario, file.text
         total = steps_to_run(steps, scenario.simulation, scenario_path)
     except UserError as exc:
-        raise fail(str(exc)) from None
+        raise fail(exc) from None
     for warning in ignored_plugins([*names, reference]):
         warn(warning)
     with KernelWarmup(err_console) as warmup:  # the SDN's and the model's kernels
@@ -86,14 +86,14 @@ def compare_command(
             check_output(png, force, "--out-dir", "figure")
             run_epoch_ns()  # FORMCLI_EPOCH, checked before anything runs
         except (OutputPathError, UserError) as exc:
-            raise fail(str(exc)) from None
+            raise fail(exc) from None
     with _CompareStop() as stop:
         try:
             if out_dir is not None:  # made under compare's own stop: a signal now is its
                 try:
                     output_dir(out_dir, "--out-dir", "logs and the figure")
                 except OutputPathError as exc:
-                    raise fail(str(exc)) from None
+                    raise fail(exc) from None
             with progress_bar() as progress:
                 task = progress.add_task(
                     f"{printable(scenario.name)}: compare", total=total * (1 + len(names))
@@ -110,7 +110,7 @@ def compare_command(
                         lambda: progress.advance(task),
                     )
                 except LogWriteError as exc:
-                    raise fail(str(exc), LOG_WRITE_FAILED) from None
+                    raise fail(exc, LOG_WRITE_FAILED) from None
                 except OSError as exc:
                     raise fail(f"--out-dir {out_dir}: cannot write ({exc})") from None
                 except ABORTED as exc:  # only the reference's run (view 1) stops the comparison

@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from formcli.errors import UserError
-from formcli.terminal.console import fail, require_parent
+from formcli.terminal.console import fail, printable, require_parent
 
 
 def layout_command(
@@ -42,7 +42,7 @@ def layout_command(
     try:
         _, robots = robots_of(source)
     except (UserError, LogError) as exc:
-        raise fail(str(exc)) from None
+        raise fail(exc) from None
     text = layout_text(robots)
     if out is None:
         typer.echo(text, nl=False)
@@ -51,7 +51,7 @@ def layout_command(
     try:
         write_layout(out, text, force)
     except OutputPathError as exc:
-        raise fail(str(exc)) from None
+        raise fail(exc) from None
     except OSError as exc:
         raise fail(f"--out {out}: cannot write the layout ({exc})") from None
-    typer.echo(f"{out}: layout for {len(robots)} robots")
+    typer.echo(f"{printable(out)}: layout for {len(robots)} robots")

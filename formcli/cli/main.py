@@ -188,14 +188,14 @@ def run(
         try:
             file = read_scenario(scenario_path, check_solvers=True, solver_override=solver)
         except UserError as exc:
-            raise fail(str(exc)) from None
+            raise fail(exc) from None
         scenario = file.scenario
         if solver is not None and solver not in registered_solvers():
             raise fail(f"--solver {solver}: {unknown_solver(solver, registered_solvers())}")
         try:
             total = steps_to_run(steps, scenario.simulation, scenario_path)
         except UserError as exc:
-            raise fail(str(exc)) from None
+            raise fail(exc) from None
         fallback = scenario.solver.fallback
         used = [solver or scenario.solver.name] + ([fallback.fallback] if fallback else [])
         for warning in ignored_plugins(used):
@@ -211,7 +211,7 @@ def run(
         except SolverSetupError as exc:
             if exc.loc is None:
                 raise fail(f"--solver {solver}: {exc.message}") from None
-            raise fail(str(file.error(exc.loc, exc.message))) from None
+            raise fail(file.error(exc.loc, exc.message)) from None
         if stop.signum is not None:
             warmup.finish()
             raise fail(
@@ -223,7 +223,7 @@ def run(
             try:
                 epoch_ns = run_epoch_ns()
             except UserError as exc:  # FORMCLI_EPOCH
-                raise fail(str(exc)) from None
+                raise fail(exc) from None
             server = None
             if live:  # served before the log is created: a busy port leaves every file alone
                 from formcli.log.live import LiveServer  # (the WebSocket server: only with --live)
@@ -247,9 +247,9 @@ def run(
                 try:
                     writer = RunLogWriter(target, info, force=force, epoch_ns=epoch_ns)
                 except LogWriteError as exc:
-                    raise fail(str(exc), LOG_WRITE_FAILED) from None
+                    raise fail(exc, LOG_WRITE_FAILED) from None
                 except OutputPathError as exc:
-                    raise fail(str(exc)) from None
+                    raise fail(exc) from None
                 except OSError as exc:
                     raise fail(f"--out {out}: cannot write the log ({exc})") from None
                 stop.writer = writer
@@ -274,7 +274,9 @@ def run(
             f"run aborted: {outcome.message} The log {out} holds the run up to this step.", 3
         )
     if outcome.code:
-        err_console.print(f"{outcome.message}; the log {out} holds them", highlight=False)
+        err_console.print(
+            printable(f"{outcome.message}; the log {out} holds them"), highlight=False
+        )
         raise typer.Exit(outcome.code)
     if strict and (not summary["formation"]["reached"] or unsafe(summary)):
         failed = []
@@ -327,9 +329,9 @@ def validate(
                 fallback.fallback, dict(fallback.options), (*where, "fallback"), (*where, "options")
             )
     except SolverSetupError as exc:
-        raise fail(str(file.error(exc.loc, exc.message))) from None
+        raise fail(file.error(exc.loc, exc.message)) from None
     except UserError as exc:
-        raise fail(str(exc)) from None
+        raise fail(exc) from None
     scenario = file.scenario
     sim = scenario.simulation
     for doubt in file.warnings():  # on stderr: doubtful, not wrong (exit 0)
@@ -472,7 +474,7 @@ def _drive(
     except KeyboardInterrupt:
         raise  # _StopSignals finalises the log and says so
     except LogWriteError as exc:
-        raise fail(str(exc), LOG_WRITE_FAILED) from None
+        raise fail(exc, LOG_WRITE_FAILED) from None
     except BaseException as exc:  # a bug: keep what was logged, then let it surface
         writer.close(RunSummary("aborted", writer.steps_written, f"{type(exc).__name__}: {exc}"))
         raise
@@ -483,9 +485,9 @@ def _drive(
     try:
         recorder.close(outcome.status, outcome.message)
     except LogWriteError as exc:
-        raise fail(str(exc), LOG_WRITE_FAILED) from None
+        raise fail(exc, LOG_WRITE_FAILED) from None
     except OutputPathError as exc:
-        raise fail(str(exc)) from None
+        raise fail(exc) from None
     return outcome
 
 
@@ -502,7 +504,7 @@ def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
         target = out.expanduser()
         target = target.parent.resolve() / target.name
     except OutputPathError as exc:
-        raise fail(str(exc)) from None
+        raise fail(exc) from None
     except (OSError, RuntimeError) as exc:
         raise fail(f"--out {out}: cannot resolve the path ({exc})") from None
     if target.is_dir():
@@ -514,7 +516,7 @@ def _check_output(out: Path, scenario_path: Path, force: bool) -> Path:
     try:
         check_output(target, force)
     except OutputPathError as exc:
-        raise fail(str(exc)) from None
+        raise fail(exc) from None
     return target
 
 
@@ -589,7 +591,7 @@ def check_solver(name: str) -> None:
     try:
         get_solver(name)
     except (UnknownSolver, SolverUnavailable) as exc:
-        raise fail(str(exc)) from None
+        raise fail(exc) from None
 
 
 def _json_default(value: object) -> object:

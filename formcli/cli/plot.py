@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from formcli.sweep import RESULTS, is_sweep_dir
-from formcli.terminal.console import fail, require_parent
+from formcli.terminal.console import fail, printable, require_parent
 
 
 def plot_command(
@@ -69,10 +69,10 @@ def plot_command(
     try:
         written = plot_sweep(path, out, metric or DEFAULT_METRIC, force)
     except (SweepPlotError, OutputPathError) as exc:
-        raise fail(str(exc)) from None
+        raise fail(exc) from None
     except OSError as exc:
         raise fail(f"cannot draw the sweep {path} ({exc})") from None
     from formcli.terminal.console import console
 
     for file in written:
-        console.print(str(file), highlight=False)
+        console.print(printable(file), highlight=False)

@@ -23,7 +23,7 @@ import typer
 
 from formcli.errors import UserError, counted
 from formcli.sweep import LOGS, RESULTS, SWEEP_COPY
-from formcli.terminal.console import fail, require_parent, require_writable, warn
+from formcli.terminal.console import fail, printable, require_parent, require_writable, warn
 from formcli.terminal.signals import StopSignals
 
 # The sweep's machinery (the scenario models, the closed loop, pyarrow, distributed) is
@@ -126,7 +126,7 @@ def sweep_command(
         try:
             check_scheduler_address(scheduler)
         except UserError as exc:
-            raise fail(str(exc)) from None
+            raise fail(exc) from None
     cores = usable_cores()
     if workers is not None and workers > cores and not oversubscribe:
         raise fail(
@@ -139,7 +139,7 @@ def sweep_command(
     try:
         sweep = read_sweep(sweep_path)
     except UserError as exc:
-        raise fail(str(exc)) from None
+        raise fail(exc) from None
     done = _check_out(out, sweep, resume, force)
     if resume and all(c.index in done for c in sweep.cases):
         # nothing left to run: no cluster is started (that alone took 4.6 s)
@@ -161,9 +161,9 @@ def sweep_command(
                     stopped=lambda: stop.signum is not None,
                 )
         except (UserError, OutputPathError) as exc:
-            raise fail(str(exc)) from None
+            raise fail(exc) from None
         except ResultsError as exc:  # rows that could not be stored; the others are kept
-            raise fail(str(exc), OUTPUT_FAILED) from None
+            raise fail(exc, OUTPUT_FAILED) from None
         except KeyboardInterrupt:
             raise fail(
                 f"stopped at once by a second signal; the finished rows are in {out / RESULTS}",
@@ -175,7 +175,8 @@ def sweep_command(
     if outcome.interrupted:
         err_console.print(
             f"sweep stopped by {stop.name or 'a signal'}: {counted(outcome.ran, 'case')} run now; "
-            f"`formcli sweep {sweep_path} --out {out} --resume` runs the rest",
+            f"`formcli sweep {printable(sweep_path)} --out {printable(out)} --resume` runs "
+            "the rest",
             highlight=False,
             soft_wrap=True,
         )
@@ -231,7 +232,7 @@ def _check_out(
             return set()
         return finished_cases(out, sweep)
     except (ResultsError, OutputPathError) as exc:
-        raise fail(str(exc)) from None
+        raise fail(exc) from None
 
 
 def _check_logs(logs: Path, force: bool) -> None:
@@ -350,4 +351,4 @@ def print_summary(table: "pa.Table", outcome: "SweepOutcome", out: Path) -> None
             f"{counted(outcome.workers, 'worker')}"
             + (f" ({outcome.skipped} already done)" if outcome.skipped else "")
         )
-    console.print(f"{ran}; results: {out / RESULTS}", highlight=False)
+    console.print(f"{ran}; results: {printable(out / RESULTS)}", highlight=False)

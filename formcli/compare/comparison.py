@@ -54,7 +54,7 @@ from formcli.errors import counted
 from formcli.log.epoch import run_epoch_ns
 from formcli.records import RunSummary, StepRecord
 from formcli.solvers import QP, Result, Solver, get_solver
-from formcli.terminal.console import console
+from formcli.terminal.console import console, printable
 from formcli.terminal.tables import Column, Group, fixed, print_fitted
 from formcli.verdict import VerdictTracker
 
@@ -580,7 +580,7 @@ def print_tables(results: dict[str, Any]) -> None:
     notes.append(f"warm-up solve (not counted), ms: {warm}")
     console.print("; ".join(notes) + ".", highlight=False)
     if "plot" in results:
-        console.print(f"plot: {results['plot']}", highlight=False)
+        console.print(f"plot: {printable(results['plot'])}", highlight=False)
 
 
 _ACCURACY = (

@@ -37,7 +37,7 @@ import numpy as np
 import typer
 
 from formcli.errors import counted
-from formcli.terminal.console import console, fail, require_parent, warn
+from formcli.terminal.console import console, fail, printable, require_parent, warn
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -572,13 +572,13 @@ def plot_command(
     try:
         written = plot_log(log, target, on_problem=warn, force=force)
     except LogError as exc:  # its message names the file
-        raise fail(str(exc)) from None
+        raise fail(exc) from None
     except OutputPathError as exc:
-        raise fail(str(exc)) from None
+        raise fail(exc) from None
     except OSError as exc:
         raise fail(f"--out {target}: cannot write the figures ({exc})") from None
     for path in written:
-        console.print(str(path), highlight=False)
+        console.print(printable(path), highlight=False)
 
 
 __all__ = ["FIGURES", "default_out_dir", "plot_command", "plot_log"]

@@ -269,9 +269,8 @@ class SweepError(ScenarioError):
         self.note = note
         super().__init__(path, problems)
 
-    def _format(self) -> str:
-        text = super()._format()
-        return f"{text}\n  {self.note}" if self.note else text
+    def lines(self) -> list[str]:
+        return super().lines() + ([f"  {self.note}"] if self.note else [])
 
 
 def read_sweep(path: str | Path, check_solvers: bool = True) -> Sweep:

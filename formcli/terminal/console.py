@@ -20,6 +20,8 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
+from formcli.errors import UserError
+
 if TYPE_CHECKING:  # (rich.progress: imported by the commands that show one)
     from rich.console import Console
     from rich.progress import Progress
@@ -73,24 +75,39 @@ def _fit(consoles: Iterable[Console]) -> None:
             each.width = None if each.is_terminal else _PIPE_WIDTH  # type: ignore[assignment]
 
 
-def fail(message: str, code: int = 2) -> typer.Exit:
-    """Print ``message`` as one ``error:`` paragraph on stderr; return the Exit to raise."""
+def fail(message: str | Exception, code: int = 2) -> typer.Exit:
+    """Print ``message`` as one ``error:`` paragraph on stderr; return the Exit to raise.
+
+    The message is escaped (:func:`printable`): a path or name in it with an ANSI escape or
+    a newline cannot clear the screen or forge a line. An exception's message is its
+    ``str()``; a :class:`~formcli.errors.UserError` keeps its own lines (a scenario's
+    problems, one a line), each escaped."""
     from rich.text import Text
 
     # The message is plain text (it may quote a file or a plugin's error): no markup, no emoji.
     _consoles()["err_console"].print(
-        Text.assemble(("error:", "bold red"), " ", message), highlight=False, soft_wrap=True
+        Text.assemble(("error:", "bold red"), " ", _escaped_lines(message)),
+        highlight=False,
+        soft_wrap=True,
     )
     return typer.Exit(code)
 
 
-def warn(message: str) -> None:
-    """Print ``message`` as one ``warning:`` paragraph on stderr (plain text, no markup)."""
+def warn(message: str | Exception) -> None:
+    """Print ``message`` as one ``warning:`` paragraph on stderr (plain text, no markup),
+    escaped as :func:`fail` escapes it."""
     from rich.text import Text
 
     _consoles()["err_console"].print(
-        Text.assemble(("warning:", "bold yellow"), " ", message), highlight=False, soft_wrap=True
+        Text.assemble(("warning:", "bold yellow"), " ", _escaped_lines(message)),
+        highlight=False,
+        soft_wrap=True,
     )
+
+
+def _escaped_lines(message: str | Exception) -> str:
+    lines = message.lines() if isinstance(message, UserError) else [str(message)]
+    return "\n".join(printable(line) for line in lines)
 
 
 def progress_bar() -> Progress:

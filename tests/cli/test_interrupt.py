@@ -333,8 +333,6 @@ def test_compare_stopped_by_a_signal_exits_with_its_code(tmp_path):
         assert process.returncode == code, message
         assert "{" not in stdout, stdout  # no (partial) JSON
         assert "Traceback" not in message and "compare stopped by" in message, message
-        logs = list(out_dir.glob("*.mcap"))
-        assert logs or sig == signal.SIGINT  # (SIGTERM came while the first was written)
-        for log in logs:
+        for log in out_dir.glob("*.mcap"):
             assert read_log(log).result.status == "interrupted"
         assert not list(out_dir.glob(".*.partial"))

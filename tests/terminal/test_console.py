@@ -10,7 +10,7 @@ import pytest
 from cli_helpers import assert_user_error, invoke
 from paths import PAPER
 
-from formcli.terminal.console import console, err_console, fail, progress_bar
+from formcli.terminal.console import console, err_console, fail, printable, progress_bar
 
 HOSTILE = ["[/]", "[bold red]loud[/bold red]", ":smile:", "[link=http://x]y[/link]", "a\\[b"]
 
@@ -116,6 +116,37 @@ def test_control_characters_in_a_name_are_shown_escaped(tmp_path, case):
         assert shown in result.output
         assert "\x1b[2J" not in result.output and "\x9b" not in result.output
         assert not any(line.startswith("error: fake") for line in result.output.splitlines())
+
+
+@pytest.mark.parametrize("case", sorted(CONTROL_NAMES))
+def test_control_characters_in_a_path_are_shown_escaped(tmp_path, case):
+    """Issue 24: a file or directory name with an ANSI escape or a newline, quoted in an
+    error (a missing scenario, a scenario's problems, a missing output directory, a file
+    that is not a log) or in a success line (``layout --out``), cleared the screen or forged
+    an ``error:`` line. Each is escaped now; a scenario's several problems keep their lines."""
+    name, shown = CONTROL_NAMES[case]
+    bad = tmp_path / f"{name}.yaml"
+    bad.write_text("robots: []\nmpc: {horizon: -1}\n", encoding="utf-8")
+    not_a_log = tmp_path / f"{name}.mcap"
+    not_a_log.write_text("not a log", encoding="utf-8")
+    results = {
+        "missing scenario": invoke("validate", tmp_path / f"{name}-missing.yaml"),
+        "problems": invoke("validate", bad),
+        "missing --out directory": invoke(
+            "run", PAPER, "--steps", "1", "--out", tmp_path / name / "r.mcap"
+        ),
+        "not a log": invoke("inspect", not_a_log),
+        "layout written": invoke("layout", PAPER, "--out", tmp_path / f"{name}.json"),
+    }
+    for what, result in results.items():
+        assert result.exit_code == (0 if what == "layout written" else 2), (what, result.output)
+        assert shown in result.output, (what, result.output)
+        assert "\x1b[2J" not in result.output and "\x9b" not in result.output, what
+        lines = result.output.splitlines()
+        assert not any(line.startswith("error: fake") for line in lines), (what, lines)
+    problems = results["problems"].output.splitlines()
+    assert "problems:" in problems[0] and len(problems) >= 3, problems
+    assert all(line.startswith(f"  {printable(bad)}") for line in problems[1:]), problems
 
 
 def test_a_lone_surrogate_in_a_name_is_refused_and_shown_escaped(tmp_path):
