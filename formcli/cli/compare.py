@@ -107,7 +107,7 @@ def compare_command(
                         logs,
                         text,
                         scenario_path,
-                        lambda: progress.advance(task),
+                        lambda: (progress.advance(task), stop.check()),
                     )
                 except LogWriteError as exc:
                     raise fail(exc, LOG_WRITE_FAILED) from None
@@ -121,6 +121,7 @@ def compare_command(
                     raise fail(
                         str(file.error(exc.loc, exc.message)) if exc.loc else exc.message
                     ) from None
+            stop.check()  # (one that came as the last log was finalised)
             if out_dir is not None:
                 try:
                     results["plot"] = str(
@@ -145,12 +146,28 @@ def compare_command(
 class _CompareStop(StopSignals):
     """SIGINT and SIGTERM during ``compare``: the first stops at once (``KeyboardInterrupt``;
     the closed loops' logs are finalised as interrupted), exit 128 + the signal number;
-    further signals are ignored while it exits. A comparison is not worth a step's end."""
+    further signals are ignored while it exits. A comparison is not worth a step's end, but
+    a log being created or written is: the stop then comes at the next step (:meth:`check`),
+    so that the log is finalised whole and no partial file is left."""
+
+    _raised = False
 
     def _handle(self, signum: int, frame: object) -> None:
         if self.signum is not None:
             return
         self.signum = signum
+        from formcli.log.writer import writing
+
+        if not writing():  # (a log being created or written: raised by check() after it)
+            self._raise()
+
+    def check(self) -> None:
+        """Raise the stop that came while a log was written, if one did."""
+        if self.signum is not None and not self._raised:
+            self._raise()
+
+    def _raise(self) -> None:
+        self._raised = True
         raise KeyboardInterrupt
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:

@@ -342,7 +342,7 @@ def closed_loop(
     ``Trajectory.status`` "aborted" and the loop's message; its log is closed as aborted.
     """
     from formcli.log.run_info import run_info
-    from formcli.log.writer import RunLogWriter
+    from formcli.log.writer import RunLogWriter, signals_held
 
     loop = make_loop(scenario, name)
     trajectory = Trajectory.of(name, scenario)
@@ -352,7 +352,10 @@ def closed_loop(
             path, text, scenario_path = log
             info = run_info(scenario, text, scenario_path, loop, steps)
             epoch = run_epoch_ns()
-            writer = stack.enter_context(RunLogWriter(path, info, force=True, epoch_ns=epoch))
+            # a log being created is a log being written: compare's stop waits for the
+            # writer to be on the stack (that finalises it), never leaves its partial file
+            with signals_held():
+                writer = stack.enter_context(RunLogWriter(path, info, force=True, epoch_ns=epoch))
             trajectory.log = str(path)
         try:
             for record in loop.run(steps):

@@ -259,6 +259,46 @@ def test_a_signal_while_the_log_is_created_leaves_no_partial_file(tmp_path):
     assert not (tmp_path / "long.mcap").exists()
 
 
+SIGTERM_WHILE_COMPARE_CREATES_A_LOG = """
+import os, signal, sys
+from formcli.log import writer as log_writer
+create = log_writer.create_partial
+
+def create_then_signal(*args, **kwargs):
+    made = create(*args, **kwargs)
+    os.kill(os.getpid(), signal.SIGTERM)  # compare's stop raises at once: inside the writer
+    return made
+
+log_writer.create_partial = create_then_signal
+from formcli.cli.main import main
+sys.argv = ["formcli", "compare", sys.argv[1], "--solvers", "sdn", "--steps", "3"]
+sys.argv += ["--out-dir", "out"]
+main()
+"""
+
+
+def test_a_signal_while_compare_creates_a_log_leaves_no_partial_file(tmp_path):
+    """Issue 24, found under load: SIGTERM as ``compare`` created a closed loop's log left
+    ``.NAME.partial`` behind (compare's stop raises at once, before the writer was on the
+    stack that finalises it). Now the signal is held until then: exit 143, the log
+    finalised ``interrupted``, no partial file."""
+    from paths import PAPER
+
+    done = subprocess.run(
+        [sys.executable, "-c", SIGTERM_WHILE_COMPARE_CREATES_A_LOG, str(PAPER)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT,
+    )
+    assert done.returncode == 143, done.stderr
+    assert "compare stopped by SIGTERM" in done.stderr and "Traceback" not in done.stderr
+    out = tmp_path / "out"
+    assert not list(out.glob(".*.partial")), sorted(p.name for p in out.iterdir())
+    for log in out.glob("*.mcap"):
+        assert read_log(log).result.status == "interrupted"
+
+
 def _long_paper(tmp_path: Path, horizon: int = 150) -> Path:
     """The paper scenario with a long horizon and duration: OSQP's solves take most of each
     step (the issue's h150). 100 s: beyond about 144 s the paper's parabola asks the leader
