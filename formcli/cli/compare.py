@@ -61,7 +61,7 @@ def compare_command(
         scenario, text = file.scenario, file.text
         total = steps_to_run(steps, scenario.simulation, scenario_path)
     except UserError as exc:
-        raise fail(str(exc)) from None
+        raise fail(exc) from None
     for warning in ignored_plugins([*names, reference]):
         warn(warning)
     with KernelWarmup(err_console) as warmup:  # the SDN's and the model's kernels
@@ -85,11 +85,15 @@ def compare_command(
                 check_output(path, force, "--out-dir")
             check_output(png, force, "--out-dir", "figure")
             run_epoch_ns()  # FORMCLI_EPOCH, checked before anything runs
-            output_dir(out_dir, "--out-dir", "logs and the figure")
         except (OutputPathError, UserError) as exc:
-            raise fail(str(exc)) from None
+            raise fail(exc) from None
     with _CompareStop() as stop:
         try:
+            if out_dir is not None:  # made under compare's own stop: a signal now is its
+                try:
+                    output_dir(out_dir, "--out-dir", "logs and the figure")
+                except OutputPathError as exc:
+                    raise fail(exc) from None
             with progress_bar() as progress:
                 task = progress.add_task(
                     f"{printable(scenario.name)}: compare", total=total * (1 + len(names))
@@ -103,10 +107,10 @@ def compare_command(
                         logs,
                         text,
                         scenario_path,
-                        lambda: progress.advance(task),
+                        lambda: (progress.advance(task), stop.check()),
                     )
                 except LogWriteError as exc:
-                    raise fail(str(exc), LOG_WRITE_FAILED) from None
+                    raise fail(exc, LOG_WRITE_FAILED) from None
                 except OSError as exc:
                     raise fail(f"--out-dir {out_dir}: cannot write ({exc})") from None
                 except ABORTED as exc:  # only the reference's run (view 1) stops the comparison
@@ -117,6 +121,7 @@ def compare_command(
                     raise fail(
                         str(file.error(exc.loc, exc.message)) if exc.loc else exc.message
                     ) from None
+            stop.check()  # (one that came as the last log was finalised)
             if out_dir is not None:
                 try:
                     results["plot"] = str(
@@ -141,12 +146,28 @@ def compare_command(
 class _CompareStop(StopSignals):
     """SIGINT and SIGTERM during ``compare``: the first stops at once (``KeyboardInterrupt``;
     the closed loops' logs are finalised as interrupted), exit 128 + the signal number;
-    further signals are ignored while it exits. A comparison is not worth a step's end."""
+    further signals are ignored while it exits. A comparison is not worth a step's end, but
+    a log being created or written is: the stop then comes at the next step (:meth:`check`),
+    so that the log is finalised whole and no partial file is left."""
+
+    _raised = False
 
     def _handle(self, signum: int, frame: object) -> None:
         if self.signum is not None:
             return
         self.signum = signum
+        from formcli.log.writer import writing
+
+        if not writing():  # (a log being created or written: raised by check() after it)
+            self._raise()
+
+    def check(self) -> None:
+        """Raise the stop that came while a log was written, if one did."""
+        if self.signum is not None and not self._raised:
+            self._raise()
+
+    def _raise(self) -> None:
+        self._raised = True
         raise KeyboardInterrupt
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:

@@ -55,7 +55,7 @@ from formcli.log.epoch import run_epoch_ns
 from formcli.records import Obstacle, RunSummary, StepRecord
 from formcli.safety import SafetyTracker, bodies
 from formcli.solvers import QP, Result, Solver, get_solver
-from formcli.terminal.console import console
+from formcli.terminal.console import console, printable
 from formcli.terminal.tables import Column, Group, fixed, print_fitted
 from formcli.verdict import VerdictTracker
 
@@ -351,7 +351,7 @@ def closed_loop(
     ``Trajectory.status`` "aborted" and the loop's message; its log is closed as aborted.
     """
     from formcli.log.run_info import run_info
-    from formcli.log.writer import RunLogWriter
+    from formcli.log.writer import RunLogWriter, signals_held
 
     loop = make_loop(scenario, name)
     trajectory = Trajectory.of(name, scenario)
@@ -361,7 +361,10 @@ def closed_loop(
             path, text, scenario_path = log
             info = run_info(scenario, text, scenario_path, loop, steps)
             epoch = run_epoch_ns()
-            writer = stack.enter_context(RunLogWriter(path, info, force=True, epoch_ns=epoch))
+            # a log being created is a log being written: compare's stop waits for the
+            # writer to be on the stack (that finalises it), never leaves its partial file
+            with signals_held():
+                writer = stack.enter_context(RunLogWriter(path, info, force=True, epoch_ns=epoch))
             trajectory.log = str(path)
         try:
             for record in loop.run(steps):
@@ -591,7 +594,7 @@ def print_tables(results: dict[str, Any]) -> None:
     notes.append(f"warm-up solve (not counted), ms: {warm}")
     console.print("; ".join(notes) + ".", highlight=False)
     if "plot" in results:
-        console.print(f"plot: {results['plot']}", highlight=False)
+        console.print(f"plot: {printable(results['plot'])}", highlight=False)
 
 
 _ACCURACY = (
