@@ -83,17 +83,19 @@ sys.exit(0)
 """
 
 
+def _python(source: str, *args: str) -> subprocess.CompletedProcess:
+    """``python -c SOURCE ARGS...`` run to its end (at most 60 s), its output captured."""
+    return subprocess.run(
+        [sys.executable, "-c", source, *args], capture_output=True, text=True, timeout=60
+    )
+
+
 def test_a_start_up_stop_is_never_swallowed(tmp_path):
     """Issue 24: SIGINT while modules load, under load: exit 0 instead of 130, with
     "Exception ignored in ... _get_module_lock ... SystemExit: 130" (the handler's
     SystemExit was raised where CPython ignores exceptions). Now the start-up handler leaves
     at once: exit 130, one line."""
-    done = subprocess.run(
-        [sys.executable, "-c", SWALLOWED_START_UP_STOP],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    done = _python(SWALLOWED_START_UP_STOP)
     assert done.returncode == 130, (done.returncode, done.stdout, done.stderr)
     assert "the start went on" not in done.stdout
     assert "stopped by SIGINT while starting" in done.stderr
@@ -134,12 +136,7 @@ def test_a_stop_swallowed_once_the_modules_are_loaded_is_raised_again():
     "Exception ignored ... Traceback ... SystemExit: 130" and the command went on (its exit
     code was 130 only because ``run_app`` remembered the stop). Now the stop is raised again
     once out of the callback: exit 130, one line, no traceback, the command cut short."""
-    done = subprocess.run(
-        [sys.executable, "-c", SWALLOWED_STOP_IN_A_COMMAND],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    done = _python(SWALLOWED_STOP_IN_A_COMMAND)
     assert done.returncode == 130, (done.returncode, done.stdout, done.stderr)
     assert "the command ran to its end" not in done.stdout
     assert done.stderr == "formcli: stopped by SIGINT\n", done.stderr
@@ -166,8 +163,6 @@ def test_an_interrupt_after_the_command_s_handling_exits_130(when):
     """Issue 24: ``formcli run`` with SIGINT just after the summary: 1 of 24 runs died by
     the signal (status -2, no message). Now an interrupt that escapes a command is one line
     and exit 130, and signals after it do not change that."""
-    done = subprocess.run(
-        [sys.executable, "-c", LATE_INTERRUPT, when], capture_output=True, text=True, timeout=60
-    )
+    done = _python(LATE_INTERRUPT, when)
     assert done.returncode == 130, (done.returncode, done.stderr)
     assert "stopped by SIGINT" in done.stderr and "Traceback" not in done.stderr
