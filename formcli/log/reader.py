@@ -730,7 +730,7 @@ def read_log(path: str | Path) -> RunLog:
         torque_limits=_torque_limits(col),
         problems=tuple(
             col.problems
-            + _chunk_problems(col, len(steps), steps[-1] if steps else -1, result)
+            + _chunk_problems(col, steps.size, int(steps[-1]) if steps.size else -1, result)
             + _dt_problem(info)
         ),
         log_epoch_ns=log_epoch_ns(col.metadata.get(RUN_METADATA, {})),
