@@ -135,18 +135,28 @@ def _slot_issues(scenario: Scenario, starts: dict[str, tuple[float, float]]) -> 
     return issues
 
 
+#: Up to this many robots every pair is measured; above, a k-d tree finds the close ones
+#: (scipy costs ``validate`` and ``run`` a tenth of a second of imports).
+ALL_PAIRS_UP_TO = 200
+
+
 def _close_pairs(robots: list[Any], place: dict[str, tuple[float, float]]) -> list[tuple[int, int]]:
     """Index pairs ``(i, j)``, ``i < j``, in order, of the robots whose slots in ``place`` are
     closer than the two largest radii together: the only pairs that can overlap, found with a
-    k-d tree (a fleet of 10,000 has 5e7 pairs)."""
+    k-d tree beyond :data:`ALL_PAIRS_UP_TO` robots (a fleet of 10,000 has 5e7 pairs)."""
     import numpy as np
-    from scipy.spatial import cKDTree
 
     if len(robots) < 2:
         return []
     points = np.array([place[r.name] for r in robots], dtype=float)
     radii = sorted(r.radius for r in robots)
     reach = (radii[-1] + radii[-2]) * (1 + 1e-9)  # (a margin for the tree's rounding)
+    if len(robots) <= ALL_PAIRS_UP_TO:
+        i, j = np.triu_indices(len(robots), k=1)
+        close = np.hypot(*(points[i] - points[j]).T) <= reach
+        return list(zip(i[close].tolist(), j[close].tolist(), strict=True))
+    from scipy.spatial import cKDTree
+
     pairs = cKDTree(points).query_pairs(reach, output_type="ndarray")
     return sorted(map(tuple, pairs.tolist()))
 

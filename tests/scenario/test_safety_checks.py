@@ -116,3 +116,24 @@ def test_a_trail_column_behind_a_sharp_corner_is_not_warned(write_scenario):
     for f in data["formation"]["followers"]:
         f["mode"] = "trail"
     assert _warnings(invoke("validate", write_scenario(data)).output) == []
+
+
+def test_close_slots_are_the_same_pairs_by_all_pairs_and_by_the_tree(monkeypatch):
+    """Small fleets measure every pair (no scipy import), large ones use the k-d tree: both
+    find the same pairs, in the same order."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from formcli.scenario import safety_checks
+
+    rng = np.random.default_rng(3)
+    robots = [
+        SimpleNamespace(name=f"r{i}", radius=float(r))
+        for i, r in enumerate(rng.uniform(0.05, 0.2, 150))
+    ]
+    place = {r.name: tuple(rng.uniform(0.0, 4.0, 2)) for r in robots}
+    by_pairs = safety_checks._close_pairs(robots, place)
+    monkeypatch.setattr(safety_checks, "ALL_PAIRS_UP_TO", 1)
+    by_tree = safety_checks._close_pairs(robots, place)
+    assert len(by_pairs) > 10 and by_pairs == by_tree
