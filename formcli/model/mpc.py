@@ -366,28 +366,33 @@ def predict_many(
             & np.all(lower <= upper, axis=1)
         )
     nv = du0.shape[1]
-    predictions = []
-    for i in range(len(W)):
-        if used[i].all():
-            qp = QP.trusted(W[i], c[i], E[i], lower[i], upper[i])
+    base = E.shape[1] - len(kinds)  # the rows before the slacks' s >= 0 rows
+    predictions: list[Prediction | None] = [None] * len(W)
+    # Robots that use the same slack columns are cut together (a few patterns per step):
+    # one fancy index per pattern instead of one per robot.
+    patterns, which = np.unique(used, axis=0, return_inverse=True)
+    for pattern, mask in zip(
+        patterns, which.reshape(-1)[None] == np.arange(len(patterns))[:, None], strict=True
+    ):
+        idx = np.flatnonzero(mask)
+        if pattern.all():
+            group = (W[idx], c[idx], E[idx], lower[idx], upper[idx])
             own = kinds
         else:  # the slack columns its rows use, and their s >= 0 rows
-            cols = np.concatenate([np.arange(nv), nv + np.flatnonzero(used[i])])
-            rows = np.concatenate(
-                [
-                    np.arange(E.shape[1] - len(kinds)),
-                    E.shape[1] - len(kinds) + np.flatnonzero(used[i]),
-                ]
+            cols = np.concatenate([np.arange(nv), nv + np.flatnonzero(pattern)])
+            rows = np.concatenate([np.arange(base), base + np.flatnonzero(pattern)])
+            group = (
+                np.ascontiguousarray(W[idx][:, cols][:, :, cols]),
+                np.ascontiguousarray(c[idx][:, cols]),
+                np.ascontiguousarray(E[idx][:, rows][:, :, cols]),
+                np.ascontiguousarray(lower[idx][:, rows]),
+                np.ascontiguousarray(upper[idx][:, rows]),
             )
-            qp = QP.trusted(
-                np.ascontiguousarray(W[i][np.ix_(cols, cols)]),
-                c[i][cols],
-                np.ascontiguousarray(E[i][np.ix_(rows, cols)]),
-                lower[i][rows],
-                upper[i][rows],
-            )
-            own = tuple(k for k, u in zip(kinds, used[i], strict=True) if u)
-        predictions.append(Prediction(qp, du0[i], y0[i], Phi[i], own))
+            own = tuple(k for k, u in zip(kinds, pattern, strict=True) if u)
+        Wg, cg, Eg, lg, hg = group
+        for j, i in enumerate(idx.tolist()):
+            qp = QP.trusted(Wg[j], cg[j], Eg[j], lg[j], hg[j])
+            predictions[i] = Prediction(qp, du0[i], y0[i], Phi[i], own)
     same = bool(np.all(used == used[:1]))
     if same and not used[:1].all():
         arrays = tuple(
