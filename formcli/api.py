@@ -45,6 +45,7 @@ from formcli.loop.closed_loop import ClosedLoop
 from formcli.records import RunSummary
 from formcli.safety import SafetyVerdict, verdict_lines
 from formcli.scenario import Scenario, ScenarioFile, read_scenario, scenario_from_data
+from formcli.terminal.signals import interrupted
 from formcli.verdict import FormationVerdict
 
 if TYPE_CHECKING:  # pandas is imported when a frame is asked for, not with formcli
@@ -487,11 +488,11 @@ def _drive(loop: ClosedLoop, writer: RunLogWriter, total: int) -> RunSummary:
     except RunAborted as exc:
         recorder.aborted(exc)
         return recorder.close("aborted", str(exc))
-    except KeyboardInterrupt:
-        done = recorder.steps_written
-        recorder.close("interrupted", f"interrupted after {done} of {counted(total, 'step')}")
-        raise
     except BaseException as exc:  # a bug: keep what was logged, then let it surface
+        if interrupted(exc):  # Ctrl-C (also one that another error wrapped)
+            done = recorder.steps_written
+            recorder.close("interrupted", f"interrupted after {done} of {counted(total, 'step')}")
+            raise
         writer.close(RunSummary("aborted", writer.steps_written, f"{type(exc).__name__}: {exc}"))
         raise
     return recorder.close("completed")

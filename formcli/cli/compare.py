@@ -12,7 +12,7 @@ import typer
 from formcli import errors
 from formcli.errors import SolverSetupError, UserError
 from formcli.terminal.console import fail, printable, progress_bar, warn
-from formcli.terminal.signals import StopSignals
+from formcli.terminal.signals import StopSignals, interrupted
 
 if TYPE_CHECKING:
     from formcli.scenario import Scenario
@@ -129,7 +129,9 @@ def compare_command(
                     )
                 except OutputPathError as exc:  # (made meanwhile) the logs are written: say so
                     raise fail(f"{exc}; the logs are in {out_dir}") from None
-        except KeyboardInterrupt:  # SIGINT, SIGTERM (a solver's own Ctrl-C handling too)
+        except BaseException as exc:  # SIGINT, SIGTERM (a solver's own Ctrl-C handling too)
+            if not interrupted(exc):
+                raise
             kept = f"; the logs written so far in {out_dir} are finalised" if out_dir else ""
             raise fail(
                 f"compare stopped by {stop.name or 'SIGINT'}; no results{kept}",

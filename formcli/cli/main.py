@@ -25,7 +25,7 @@ from formcli.cli.rich_help import import_rich_utils
 from formcli.cli.sweep import sweep_command
 from formcli.errors import RunAborted, SolverSetupError, UserError, counted, unknown_solver
 from formcli.terminal.console import fail, fit_width, printable, progress_bar, warn
-from formcli.terminal.signals import StopSignals
+from formcli.terminal.signals import StopSignals, interrupted
 
 # Each command imports what it needs when it runs (the loop pulls in numba, the log mcap and
 # protobuf, the scenario pydantic, the consoles and tables rich.console): `formcli --help`
@@ -364,7 +364,7 @@ class _StopSignals(StopSignals):
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
         try:
-            if isinstance(exc, KeyboardInterrupt):
+            if interrupted(exc):  # (also one that another error wrapped)
                 self._finalising = True  # further signals are recorded, not raised
                 message = self._stopped_at_once()
                 raise fail(message, self.exit_code or 130) from None
@@ -476,6 +476,8 @@ def _drive(
     except LogWriteError as exc:
         raise fail(exc, LOG_WRITE_FAILED) from None
     except BaseException as exc:  # a bug: keep what was logged, then let it surface
+        if interrupted(exc):
+            raise  # (an interrupt that another error wrapped: as above)
         writer.close(RunSummary("aborted", writer.steps_written, f"{type(exc).__name__}: {exc}"))
         raise
     if outcome.code == 0 and stop.signum is not None and writer.steps_written < total:

@@ -24,7 +24,7 @@ import typer
 from formcli.errors import UserError, counted
 from formcli.sweep import LOGS, RESULTS, SWEEP_COPY
 from formcli.terminal.console import fail, printable, require_parent, require_writable, warn
-from formcli.terminal.signals import StopSignals
+from formcli.terminal.signals import StopSignals, interrupted
 
 # The sweep's machinery (the scenario models, the closed loop, pyarrow, distributed) is
 # imported when a sweep runs, not by every formcli command.
@@ -164,7 +164,9 @@ def sweep_command(
             raise fail(exc) from None
         except ResultsError as exc:  # rows that could not be stored; the others are kept
             raise fail(exc, OUTPUT_FAILED) from None
-        except KeyboardInterrupt:
+        except BaseException as exc:  # a second signal (also wrapped by another error)
+            if not interrupted(exc):
+                raise
             raise fail(
                 f"stopped at once by a second signal; the finished rows are in {out / RESULTS}",
                 stop.exit_code or 130,

@@ -25,6 +25,28 @@ def stopped_while_starting(code: int) -> None:
     _stopped_while_starting = _stopped_while_starting or code
 
 
+def interrupted(exc: object) -> bool:
+    """Whether ``exc`` is a ``KeyboardInterrupt`` or an error raised because of one (never a
+    ``SystemExit``: an exit decided while an interrupt was handled stands).
+
+    A signal handler raises where the main thread happens to be, and some code turns what it
+    raised into another error: an interrupt during a class's creation comes back as
+    ``RuntimeError: Error calling __set_name__`` (dataclasses, while ``rich.progress`` loads),
+    and an import machinery or library may wrap it likewise. The chain is followed as a
+    traceback shows it: ``__cause__``, else ``__context__`` unless suppressed (``raise ...
+    from None``).
+    """
+    if not isinstance(exc, BaseException) or isinstance(exc, SystemExit):
+        return False
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or (None if exc.__suppress_context__ else exc.__context__)
+    return False
+
+
 def start_up_code() -> int | None:
     """The exit code of a start-up signal (:func:`stopped_while_starting`), or None."""
     return _stopped_while_starting
@@ -97,7 +119,9 @@ def run_app(app: Callable[[], object]) -> None:
     try:
         try:
             app()
-        except KeyboardInterrupt:
+        except BaseException as exc:  # (also an interrupt another error wrapped: interrupted())
+            if not interrupted(exc):
+                raise
             import sys
 
             sys.stderr.write("formcli: stopped by SIGINT\n")

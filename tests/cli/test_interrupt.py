@@ -376,3 +376,60 @@ def test_compare_stopped_by_a_signal_exits_with_its_code(tmp_path):
         for log in out_dir.glob("*.mcap"):
             assert read_log(log).result.status == "interrupted"
         assert not list(out_dir.glob(".*.partial"))
+
+
+WRAPPED_INTERRUPT_IN = """
+import os, signal, sys
+import formcli.cli.{module} as command
+shown = command.progress_bar
+
+def progress_bar():  # a signal while rich.progress loads: dataclasses wrap the interrupt
+    try:
+        for _ in range({signals}):
+            os.kill(os.getpid(), signal.SIGINT)  # handled at the next line: inside the try
+    except KeyboardInterrupt as exc:
+        raise RuntimeError("Error calling __set_name__ on 'Field' instance 'fields'") from exc
+    return shown()
+
+command.progress_bar = progress_bar
+from formcli.cli.main import main
+sys.argv = ["formcli", *sys.argv[1:]]
+main()
+"""
+
+
+@pytest.mark.parametrize(
+    ("module", "signals", "args", "said", "logs"),
+    [
+        ("compare", 1, ["compare", "paper.yaml", "--solvers", "sdn", "--out-dir", "out"],
+         "compare stopped by SIGINT; no results; the logs written so far in out", 0),
+        ("main", 2, ["run", "paper.yaml", "--out", "out/paper.mcap"],
+         "stopped by SIGINT; the log", 1),
+    ],
+)  # fmt: skip
+def test_an_interrupt_that_another_error_wrapped_is_still_a_stop(
+    tmp_path, module, signals, args, said, logs
+):
+    """Found by CI: SIGINT as ``compare --out-dir`` imported ``rich.progress`` came back as
+        ``RuntimeError: Error calling __set_name__`` and compare took it for a bug (exit 1, a
+        traceback). An error raised because of the stop's interrupt is the stop: exit 130, its
+        one message, the logs finalised ``interrupted`` (compare makes its bar before them,
+    so none). (``run``: the first signal asks to stop,
+        the second stops at once, both as the progress bar is made after the first step.)"""
+    from paths import PAPER
+
+    (tmp_path / "paper.yaml").write_text(PAPER.read_text())
+    (tmp_path / "out").mkdir()
+    done = subprocess.run(
+        [sys.executable, "-c", WRAPPED_INTERRUPT_IN.format(module=module, signals=signals)] + args,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT,
+    )
+    assert done.returncode == 130, done.stderr
+    assert said in done.stderr and "Traceback" not in done.stderr, done.stderr
+    if logs:
+        assert "paper.mcap holds 1 step (finalised)" in done.stderr, done.stderr
+    kept = list((tmp_path / "out").iterdir())
+    assert len(kept) == logs and all(read_log(p).result.status == "interrupted" for p in kept)

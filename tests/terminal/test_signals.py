@@ -7,10 +7,11 @@ import os
 import signal
 import subprocess
 import sys
+from collections.abc import Callable
 
 import pytest
 
-from formcli.terminal.signals import StopSignals
+from formcli.terminal.signals import StopSignals, interrupted
 
 
 def test_first_signal_asks_to_stop_second_stops_at_once_and_handlers_come_back():
@@ -166,3 +167,61 @@ def test_an_interrupt_after_the_command_s_handling_exits_130(when):
     done = _python(LATE_INTERRUPT, when)
     assert done.returncode == 130, (done.returncode, done.stderr)
     assert "stopped by SIGINT" in done.stderr and "Traceback" not in done.stderr
+
+
+def _raised(make: Callable[[], None]) -> BaseException:
+    try:
+        make()
+    except BaseException as exc:  # (what the command's handling would see)
+        return exc
+    raise AssertionError("nothing was raised")
+
+
+def _wrapped(how: str) -> None:
+    try:
+        raise KeyboardInterrupt
+    except KeyboardInterrupt as exc:
+        if how == "cause":
+            raise RuntimeError("Error calling __set_name__ on 'Field' instance") from exc
+        if how == "context":
+            raise ValueError("raised while the interrupt was handled")  # noqa: B904
+        if how == "suppressed":
+            raise ValueError("a decision of its own") from None
+        raise SystemExit(2)  # noqa: B904
+
+
+@pytest.mark.parametrize(
+    ("how", "expected"),
+    [("cause", True), ("context", True), ("suppressed", False), ("exit", False)],
+)
+def test_interrupted_follows_the_chain_a_traceback_shows(how, expected):
+    """Found by CI: SIGINT as ``compare`` imported ``rich.progress`` came back as
+    ``RuntimeError: Error calling __set_name__`` (dataclasses wrap what a class's creation
+    raised), which the command took for a bug: exit 1 and a traceback. An error raised
+    because of an interrupt is one; ``raise ... from None`` and an exit are not."""
+    assert interrupted(_raised(lambda: _wrapped(how))) is expected
+    assert interrupted(KeyboardInterrupt()) and not interrupted(ValueError("x"))
+    assert not interrupted(None)
+
+
+WRAPPED_INTERRUPT = """
+import os, signal
+signal.signal(signal.SIGINT, signal.default_int_handler)  # (a background job ignores it)
+from formcli.terminal.signals import run_app
+
+def command():
+    try:
+        os.kill(os.getpid(), signal.SIGINT)  # handled at the next line: inside the try
+        for _ in range(10**7):
+            pass
+    except KeyboardInterrupt as exc:
+        raise RuntimeError("Error calling __set_name__") from exc
+
+run_app(command)
+"""
+
+
+def test_an_interrupt_another_error_wrapped_escapes_as_exit_130():
+    done = _python(WRAPPED_INTERRUPT)
+    assert done.returncode == 130, (done.returncode, done.stderr)
+    assert done.stderr == "formcli: stopped by SIGINT\n", done.stderr
