@@ -274,7 +274,7 @@ class SDNSolver(Solver):
         # the Python of the kernel's verdict (no compilation for this comparison method).
         _verdict = _kernel()._verdict  # (its Python: nothing is compiled for this method)
         res, ev_norm, primal, dual = getattr(_verdict, "py_func", _verdict)(
-            block_of(qp.W, qp.c, qp.E, qp.l, qp.h), qp.n, qp.p, x, z, np.empty(qp.p), np.empty(qp.n)
+            qp.W, qp.c, qp.E, qp.l, qp.h, x, z, np.empty(qp.p), np.empty(qp.n)
         )
         threshold = self.atol + self.rtol * max(1.0, ev_norm)
         tail = np.array(

@@ -69,34 +69,36 @@ except ImportError:  # the build's kernel, or no numba (pure Python: slow but co
 
 
 @_inner
-def _verdict(qp, n, p, x, z, ev, r):  # pragma: no cover - compiled
+def _verdict(W, c, E, l, h, x, z, ev, r):  # pragma: no cover - compiled
     """``||E x - clip(E x - z, l, h)||_inf``, ``||E x||_inf``, primal and dual residuals of
-    the QP packed in ``qp`` (``problem.pack``; n variables, p rows); ``E x`` left in ``ev``
-    (p), ``W x + c - E' z`` in ``r`` (n)."""
-    o_c = n * n
-    o_E = o_c + n
-    o_l = o_E + p * n
-    o_h = o_l + p
+    the QP ``W`` (n x n), ``c`` (n), ``E`` (p x n), ``l``, ``h`` (p); ``E x`` left in ``ev``
+    (p), ``W x + c - E' z`` in ``r`` (n).
+
+    The kernels take ``W`` and ``E`` as 2-D views of the packed QP, made once per QP (a
+    view costs about 40 ns), and never index the packed block by a computed flat index:
+    numba must allow for a negative one, and that check keeps LLVM from vectorising the
+    row products (4x slower on the safety QPs' 85-103 rows)."""
+    n = c.size
+    p = l.size
     res = 0.0
     ev_norm = 0.0
     primal = 0.0
     for j in range(n):
-        t = qp[o_c + j]
+        t = c[j]
         for k in range(n):
-            t += qp[j * n + k] * x[k]
+            t += W[j, k] * x[k]
         r[j] = t
     for i in range(p):
-        row = o_E + i * n
         t = 0.0
         for j in range(n):
-            t += qp[row + j] * x[j]
+            t += E[i, j] * x[j]
         ev[i] = t
         zi = z[i]
         if zi != 0.0:  # (most rows are inactive; a zero changes no entry of r)
             for j in range(n):
-                r[j] -= qp[row + j] * zi
-        lo = qp[o_l + i]
-        ho = qp[o_h + i]
+                r[j] -= E[i, j] * zi
+        lo = l[i]
+        ho = h[i]
         # (``not v <= m``, not ``max``: a NaN must carry through, never read as 0)
         v = abs(t - min(max(t - zi, lo), ho))
         if not v <= res:
@@ -284,28 +286,28 @@ def _drop(Lm, m, k, Vt, rows, bound, sign, zS, member):  # pragma: no cover - co
 
 
 @_inner
-def _row_norm(qp, o_E, n, i, norms):  # pragma: no cover - compiled
+def _row_norm(E, n, i, norms):  # pragma: no cover - compiled
     """``||E_i||_2`` (1 for a zero row), kept in ``norms[i]`` (0 until computed)."""
     if norms[i] == 0.0:
         t = 0.0
         for j in range(n):
-            t += qp[o_E + i * n + j] * qp[o_E + i * n + j]
+            t += E[i, j] * E[i, j]
         norms[i] = np.sqrt(t) if t > 0.0 else 1.0
     return norms[i]
 
 
 @_inner
-def _rows_times(qp, o_E, n, p, x, ev):  # pragma: no cover - compiled
-    """``ev = E x`` for the ``E`` (p x n, row-major) at ``qp[o_E:]``."""
+def _rows_times(E, n, p, x, ev):  # pragma: no cover - compiled
+    """``ev = E x`` (``E`` p x n)."""
     for i in range(p):
         t = 0.0
         for j in range(n):
-            t += qp[o_E + i * n + j] * x[j]
+            t += E[i, j] * x[j]
         ev[i] = t
 
 
 @_inner
-def _piece(qp, n, p, Lw, Lm, m, Vt, bound, cb, zS, xt, x, ev):  # pragma: no cover - compiled
+def _piece(E, n, p, Lw, Lm, m, Vt, bound, cb, zS, xt, x, ev):  # pragma: no cover - compiled
     """The equilibrium of the linear piece whose saturated rows are the ``m`` of the
     factor: ``zS = (E_S W^-1 E_S')^-1 (bound_S + E_S W^-1 c)`` (the other multipliers 0),
     its output ``x = W^-1 (E_S' zS - c)`` (and ``xt = L' x``) and ``ev = E x``."""
@@ -325,7 +327,7 @@ def _piece(qp, n, p, Lw, Lm, m, Vt, bound, cb, zS, xt, x, ev):  # pragma: no cov
     for j in range(n):
         x[j] = xt[j]
     _backward(Lw, n, x)
-    _rows_times(qp, n * n + n, n, p, x, ev)
+    _rows_times(E, n, p, x, ev)
 
 
 @_inner
@@ -336,15 +338,16 @@ def _workspace(n, p):  # pragma: no cover - compiled
 
 
 @_inner
-def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: no cover
+def _active_set(E, l, h, c, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: no cover
     """The network's equilibrium found piece by piece (``solvers.sdn``, "the active-set
-    phase"): ``zs`` (p) gets the multipliers it ends at; returns ``(iterations, final)``,
+    phase") of the QP ``E`` (p x n), ``l``, ``h`` (p), ``c`` (n) and ``Lw``, the Cholesky
+    factor of ``W``: ``zs`` (p) gets the multipliers it ends at; returns ``(iterations, final)``,
     ``final`` the number of saturated rows for ``_refresh`` when its own test found no
     bound broken by more than half the threshold after moves, else -1 (also when it gave
     up: ``cap`` iterations, or a row it must saturate depends on the saturated ones and no
     multiplier can be released: infeasible, or degenerate beyond this phase).
 
-    ``Lw``: the Cholesky factor of ``W``; ``ev0``: ``E x`` at the start ``z0``; ``fw``,
+    ``ev0``: ``E x`` at the start ``z0``; ``fw``,
     ``iw``: float and int work space of ``_workspace(n, p)`` entries. Each
     iteration is one change of the activation pattern: the first lands on the equilibrium
     of the start's piece; one releases every saturated row whose multiplier has the wrong
@@ -353,9 +356,7 @@ def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: 
     the piece with that row saturated (a full step), or up to the boundary where a
     saturated row's multiplier reaches zero (a partial step: that row is released, and the
     move goes on)."""
-    o_E = n * n + n
-    o_l = o_E + p * n
-    o_h = o_l + p
+    p, n = E.shape
     # (views of the caller's two blocks: one allocation each per call, not 21 per QP)
     n1 = n + 1
     Lm = fw[: n1 * n1].reshape((n1, n1))  # Cholesky factor of E_S W^-1 E_S' (S: saturated)
@@ -384,7 +385,7 @@ def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: 
         enorm[i] = 0.0  # ||E_i||, computed when first needed
         evmax = max(evmax, abs(ev0[i]))
     for j in range(n):
-        cb[j] = qp[n * n + j]
+        cb[j] = c[j]
     _forward(Lw, n, cb)  # L^-1 c
     # The start's piece: the rows with a multiplier beyond the threshold (a converged
     # answer leaves up to that much on inactive rows), or, for a start without any (cold),
@@ -395,16 +396,16 @@ def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: 
         warm = warm or abs(z0[i]) > threshold
     count = 0
     for i in range(p):
-        lo = qp[o_l + i]
-        ho = qp[o_h + i]
+        lo = l[i]
+        ho = h[i]
         if warm:
-            t = abs(z0[i]) * _row_norm(qp, o_E, n, i, enorm)
+            t = abs(z0[i]) * _row_norm(E, n, i, enorm)
             ok = (z0[i] > threshold and lo > -np.inf) or (z0[i] < -threshold and ho < np.inf)
         else:
             t = max(lo - ev0[i], ev0[i] - ho)
             ok = t > 0.0
             if ok:
-                t /= _row_norm(qp, o_E, n, i, enorm)
+                t /= _row_norm(E, n, i, enorm)
         if ok:
             a = count  # (insertion: largest first)
             while a > 0 and key[a - 1] < t:
@@ -421,11 +422,11 @@ def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: 
         if m == n:
             break
         i = order[c_index]
-        lo = qp[o_l + i]
-        ho = qp[o_h + i]
+        lo = l[i]
+        ho = h[i]
         s = (1 if z0[i] > 0.0 else -1) if warm else (1 if ev0[i] < lo else -1)
         for j in range(n):
-            v[j] = qp[o_E + i * n + j]
+            v[j] = E[i, j]
         _forward(Lw, n, v)
         d2, vv = _grow(Lm, m, Vt, v, r)
         if not d2 > _DEPENDENT * vv:
@@ -434,7 +435,7 @@ def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: 
     it = 0
     while it < cap:  # the start's piece, and smaller ones until every sign is right
         it += 1
-        _piece(qp, n, p, Lw, Lm, m, Vt, bound, cb, zS, xt, x, ev)
+        _piece(E, n, p, Lw, Lm, m, Vt, bound, cb, zS, xt, x, ev)
         wrong = False
         for a in range(m):
             wrong = wrong or sign[a] * zS[a] < 0.0
@@ -460,7 +461,7 @@ def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: 
                 for j in range(n):
                     x[j] = xt[j]
                 _backward(Lw, n, x)
-                _rows_times(qp, o_E, n, p, x, ev)
+                _rows_times(E, n, p, x, ev)
                 stale = False
             evmax = 0.0
             if rtol != 0.0:
@@ -469,22 +470,22 @@ def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: 
             tol = 0.5 * (atol + rtol * max(1.0, evmax))
             best = 0.0
             for i in range(p):
-                t = max(qp[o_l + i] - ev[i], ev[i] - qp[o_h + i])
+                t = max(l[i] - ev[i], ev[i] - h[i])
                 if t > tol and member[i] == 0:
-                    t /= _row_norm(qp, o_E, n, i, enorm)
+                    t /= _row_norm(E, n, i, enorm)
                     if t > best:
                         best = t
                         target = i
             if target < 0:
                 code = 0
                 break
-            lo = qp[o_l + target]
+            lo = l[target]
             et = ev[target]
             st = 1 if et < lo else -1
-            bt = lo if st > 0 else qp[o_h + target]
+            bt = lo if st > 0 else h[target]
             zt = 0.0
             for j in range(n):
-                v[j] = qp[o_E + target * n + j]
+                v[j] = E[target, j]
             _forward(Lw, n, v)
         it += 1
         # The move: the target's multiplier grows (on its side st), S's rows stay at their
@@ -523,8 +524,8 @@ def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: 
         et += ts * d2
         if full <= part:  # the target joins S
             zS[m] = zt
-            lo = qp[o_l + target]
-            ho = qp[o_h + target]
+            lo = l[target]
+            ho = h[target]
             m = _join(Lm, m, Vt, v, r, d2, rows, member, bound, sign, target, lo, ho, st)
             target = -1
         else:  # the blocking row leaves S, the move goes on
@@ -541,14 +542,15 @@ def _active_set(qp, n, p, Lw, z0, ev0, zs, atol, rtol, cap, fw, iw):  # pragma: 
 
 
 @_inner
-def _refresh(qp, n, p, Lw, m, fw, iw, zs):  # pragma: no cover - compiled
+def _refresh(E, Lw, m, fw, iw, zs):  # pragma: no cover - compiled
     """``zs`` (p): the equilibrium of the final piece of ``_active_set`` (its ``m``
     saturated rows, left in the work space ``fw``, ``iw``) solved afresh."""
+    p, n = E.shape
     n1 = n + 1
     at = n1 * n1 + n1 * n
     x = fw[at + 3 * n1 + 2 * n : at + 3 * n1 + 3 * n]
     _piece(
-        qp,
+        E,
         n,
         p,
         Lw,
@@ -589,9 +591,10 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     One function (not a loop calling a compiled solve): numba compiles a compiled callee on
     its own and again inside its caller, which doubled the first-run compile time. Each
     array of the scaled iterations is allocated on its own: carving them from one block
-    compiled 1.1 s slower (of about 6) and ran no faster; the active-set phase, which runs
-    on most QPs with active rows, carves its 20 from two blocks (allocations were a
-    measurable part of its small solves).
+    compiled 1.1 s slower (of about 6) and ran no faster; the start's arrays and the
+    active-set phase's 20, which every QP with active rows needs, are carved from one float
+    and one int block made once per call (allocations were a measurable part of small
+    solves).
 
     Before anything is scaled, the start itself is judged by the verdict (``x = W^-1 (E' z0
     - c)``): a warm start whose active set is still right is returned after a Cholesky of
@@ -613,19 +616,26 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     o_h = o_l + p
     # what every QP's start needs, once per call (the active-set phase and the iterations make
     # their own when a QP needs them)
-    Lw = np.empty((n, n))
-    x = np.empty(n)
-    w = np.empty(n)
-    u = np.empty(n)
-    z0 = np.empty(p)
-    evs = np.empty(p)
-    zs = np.empty(p)
-    fw = np.empty(0)  # the active-set phase's work space, made when a QP first needs it
-    iw = np.empty(0, np.int64)
+    # (carved from one float and one int block, the active-set phase's work space too:
+    # an allocation costs about as much as a small QP's row products)
+    floats, ints = _workspace(n, p)
+    block = np.empty(n * n + 3 * n + 3 * p + floats)
+    iw = np.empty(ints, np.int64)
+    Lw = block[: n * n].reshape((n, n))
+    at = n * n
+    x = block[at : at + n]
+    w = block[at + n : at + 2 * n]
+    u = block[at + 2 * n : at + 3 * n]
+    at += 3 * n
+    z0 = block[at : at + p]
+    evs = block[at + p : at + 2 * p]
+    zs = block[at + 2 * p : at + 3 * p]
+    fw = block[at + 3 * p :]  # the active-set phase's
     for q_index in range(count):
         packed = data[q_index * size : (q_index + 1) * size]  # W[i, j] at i n + j
         c = packed[o_c:o_E]
-        E = packed[o_E:o_l]  # E[i, j] at i n + j
+        E = packed[o_E:o_l].reshape((p, n))  # (2-D views, once per QP: see _verdict)
+        Wq = packed[:o_c].reshape((n, n))
         lo = packed[o_l:o_h]
         ho = packed[o_h : o_h + p]
         row = out[q_index * width : (q_index + 1) * width]
@@ -638,7 +648,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
             z0[i] = 0.0 if cold else z0s[q_index * p + i]
         for i in range(n):
             for j in range(n):
-                Lw[i, j] = packed[i * n + j]
+                Lw[i, j] = Wq[i, j]
         if not _chol(Lw, n):
             for i in range(n + p):
                 row[i] = np.nan
@@ -668,14 +678,14 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                 zi = zs[i]
                 if zi != 0.0:  # (most rows are inactive: a zero changes no entry)
                     for j in range(n):
-                        x[j] += E[i * n + j] * zi
+                        x[j] += E[i, j] * zi
             _forward(Lw, n, x)
             _backward(Lw, n, x)
             for i in range(n):
                 row[i] = x[i]
             for i in range(p):
                 row[n + i] = zs[i]
-            res, ev_norm, primal, dual = _verdict(packed, n, p, x, zs, evs, u)
+            res, ev_norm, primal, dual = _verdict(Wq, c, E, lo, ho, x, zs, evs, u)
             threshold = atol + rtol * max(1.0, ev_norm)
             allowance = 0.0
             if stage == 2 and code == _SOLVED:
@@ -718,13 +728,10 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                 # piece by piece (_active_set); its answer goes through the verdict above.
                 stage = 1
                 cap = min(max_iter, _PHASE_CAP * (p + n))
-                if fw.size == 0:
-                    fw = np.empty(_workspace(n, p)[0])
-                    iw = np.empty(_workspace(n, p)[1], np.int64)
-                it, final = _active_set(packed, n, p, Lw, z0, evs, zs, atol, rtol, cap, fw, iw)
+                it, final = _active_set(E, lo, ho, c, Lw, z0, evs, zs, atol, rtol, cap, fw, iw)
                 continue
             if stage == 1 and final >= 0:  # its final piece solved afresh, the same iteration
-                _refresh(packed, n, p, Lw, final, fw, iw, zs)
+                _refresh(E, Lw, final, fw, iw, zs)
                 final = -1
                 continue
             if it >= max_iter:
@@ -763,7 +770,7 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
                 # E W^-1 E' = Ct' Ct before scaling, q = Ct' cb, x = L^-T (Ct y - cb).
                 for i in range(n):
                     for j in range(p):
-                        Ct[i, j] = E[j * n + i]
+                        Ct[i, j] = E[j, i]
                 for i in range(n):
                     inv = 1.0 / Lw[i, i]
                     for j in range(p):
