@@ -1,4 +1,5 @@
-"""Shared fixtures: a short version of the paper scenario, and the CLI runner."""
+"""Shared fixtures: a short version of the paper scenario, and the CLI runner; the property
+tests' hypothesis profiles."""
 
 from __future__ import annotations
 
@@ -6,7 +7,14 @@ from pathlib import Path
 
 import pytest
 import yaml
+from hypothesis import settings
 from paths import PAPER
+
+# The property tests draw the same examples on every run and machine, so that CI cannot fail
+# on an example no earlier run drew; `pytest --hypothesis-profile=explore` draws new ones.
+settings.register_profile("ci", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile("ci")
 
 
 @pytest.fixture

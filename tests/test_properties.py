@@ -54,15 +54,26 @@ def _between(lo: float, hi: float) -> st.SearchStrategy[float]:
     return st.floats(lo, hi, allow_nan=False, allow_infinity=False)
 
 
+PEAK_SPEED = 1.8
+"""The fastest a reference asks a root leader to go (m/s): clear of the default 2 m/s limit,
+which validation enforces."""
+
+
 @st.composite
-def references(draw) -> dict:
+def references(draw, duration: float) -> dict:
+    """A reference no faster than :data:`PEAK_SPEED` for ``duration`` (s)."""
     kind = draw(st.sampled_from(["straight_quadratic", "line", "circle", "waypoints"]))
     if kind == "straight_quadratic":
+        # speed = speed_x * sqrt(1 + (2 c (x - x0))^2), highest at the end of the run
+        speed_x, start = draw(_between(0.2, 1.5)), draw(_between(-2, 5))
+        bent = max(speed_x * duration - start, 1e-9)
+        steepest = math.sqrt((PEAK_SPEED / speed_x) ** 2 - 1) / (2 * bent)
+        bound = min(0.05, steepest)
         return {
             "type": kind,
-            "speed_x": draw(_between(0.2, 1.5)),
-            "curve_start_x": draw(_between(-2, 5)),
-            "curvature": draw(_between(-0.05, 0.05)),
+            "speed_x": speed_x,
+            "curve_start_x": start,
+            "curvature": draw(_between(-bound, bound)),
         }
     if kind == "line":
         return {
@@ -118,6 +129,8 @@ def scenarios(draw) -> dict:
     ]
     horizon = draw(st.integers(1, 8))
     dt = draw(st.sampled_from([0.02, 0.05, 0.1]))
+    # at least as long as the horizon (a longer horizon is an error of its own)
+    duration = round(dt * draw(st.integers(horizon, 400)), 10)
     return {
         "name": "random",
         "robots": robots,
@@ -125,7 +138,7 @@ def scenarios(draw) -> dict:
             "convention": draw(st.sampled_from(["lateral", "heading"])),
             "followers": followers,
         },
-        "leader_reference": draw(references()),
+        "leader_reference": draw(references(duration)),
         "mpc": {
             "horizon": horizon,
             "control_horizon": draw(st.integers(1, horizon)),
@@ -134,8 +147,7 @@ def scenarios(draw) -> dict:
             "torque_limits": {"min": [-limit, -limit], "max": [limit, limit]},
             "linearise": draw(st.sampled_from(["shifted", "hold"])),
         },
-        # at least as long as the horizon (a longer horizon is an error of its own)
-        "simulation": {"dt": dt, "duration": round(dt * draw(st.integers(horizon, 400)), 10)},
+        "simulation": {"dt": dt, "duration": duration},
         "solver": {
             "name": "sdn",
             "on_failure": draw(st.sampled_from(["hold", {"fallback": "osqp", "then": "hold"}])),
