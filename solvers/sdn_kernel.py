@@ -614,10 +614,9 @@ def _implicit_batch(data, n, p, z0s, atol, rtol, max_iter, dt0, out):  # pragma:
     o_E = o_c + n
     o_l = o_E + p * n
     o_h = o_l + p
-    # what every QP's start needs, once per call (the active-set phase and the iterations make
-    # their own when a QP needs them)
-    # (carved from one float and one int block, the active-set phase's work space too:
-    # an allocation costs about as much as a small QP's row products)
+    # What every QP's start and the active-set phase need, once per call, carved from one
+    # float and one int block (an allocation costs about as much as a small QP's row
+    # products); the iterations make their own when a QP needs them.
     floats, ints = _workspace(n, p)
     block = np.empty(n * n + 3 * n + 3 * p + floats)
     iw = np.empty(ints, np.int64)
