@@ -43,6 +43,19 @@ TURN_RATE_TOLERANCE = 0.005
 ALL_PAIRS_ROBOTS = 48
 """Up to this many robots every pair is measured (in blocks of steps); beyond, a k-d tree."""
 
+TIE_M = 1e-9
+"""Distances (m) within this of each other are a tie, which goes to the first: the robot of
+the lowest index, then the earliest step. Two robots placed symmetrically are at distances
+that differ by rounding only (1e-14 m), and rounding differs between CPUs: it must not choose
+which robot or which step the verdict names."""
+
+
+def _first_least(values: np.ndarray, axis: int | None = None) -> Any:
+    """The index of the first of ``values`` within :data:`TIE_M` of their least, along
+    ``axis`` (``None``: of the flattened array, C order); ``values`` hold no NaN."""
+    least = np.min(values, axis=axis, keepdims=axis is not None)
+    return np.argmax(values <= least + TIE_M, axis=axis)
+
 
 @dataclass(frozen=True)
 class Body:
@@ -436,13 +449,13 @@ class SafetyTracker:
         else:
             steps = (self._tree_pairs(xy[s]) for s in range(xy.shape[0]))
         for s, (nearest_d, nearest, i, j, gap) in enumerate(steps):
-            better = nearest_d < self._nearest_d
+            better = nearest_d < self._nearest_d - TIE_M
             self._nearest_d = np.where(better, nearest_d, self._nearest_d)
             self._nearest = np.where(better, nearest, self._nearest)
             if gap.size == 0:
                 continue
-            m = int(np.argmin(gap))
-            if gap[m] < self._min_gap:
+            m = int(_first_least(gap))
+            if gap[m] < self._min_gap - TIE_M:
                 self._min_gap = float(gap[m])
                 a, b = int(i[m]), int(j[m])
                 v = self.verdict_so_far
@@ -482,7 +495,7 @@ class SafetyTracker:
         full[:, i, j] = d
         full[:, j, i] = d
         full = np.where(np.isnan(full), math.inf, full)
-        nearest = np.argmin(full, axis=2)
+        nearest = _first_least(full, axis=2)
         nearest_d = np.take_along_axis(full, nearest[:, :, None], axis=2)[:, :, 0]
         out = []
         for s in range(xy.shape[0]):
@@ -505,9 +518,13 @@ class SafetyTracker:
             return nearest_d, nearest, empty, empty, np.zeros(0)
         points = xy[index]
         tree = cKDTree(points)
-        d, idx = tree.query(points, k=2)
+        d, idx = tree.query(points, k=min(3, index.size))
+        neighbour = idx[:, 1]
+        if index.size >= 3:  # two neighbours at one distance: the lower index (TIE_M)
+            tie = d[:, 2] <= d[:, 1] + TIE_M
+            neighbour = np.where(tie, np.minimum(idx[:, 1], idx[:, 2]), neighbour)
         nearest_d[index] = d[:, 1]
-        nearest[index] = index[idx[:, 1]]
+        nearest[index] = index[neighbour]
         radius = self.radius[index]
         r_max, r_min = float(radius.max()), float(radius.min())
         # The smallest gap is at most d* - 2 r_min (the nearest pair's); a pair beyond
@@ -519,6 +536,8 @@ class SafetyTracker:
         a, b = index[pairs[:, 0]], index[pairs[:, 1]]
         swap = a > b
         a, b = np.where(swap, b, a), np.where(swap, a, b)
+        order = np.lexsort((b, a))  # the all-pairs order, for the ties' sake
+        a, b = a[order], b[order]
         gap = np.hypot(*(xy[a] - xy[b]).T) - (self.radius[a] + self.radius[b])
         return nearest_d, nearest, a, b, gap
 
@@ -572,10 +591,10 @@ class SafetyTracker:
         step_collides |= any_inside.any(axis=1)
         per_robot = clear.min(axis=2)  # (k, n)
         self._clearance = np.minimum(self._clearance, per_robot.min(axis=0))
-        flat = int(np.argmin(clear))
+        flat = int(_first_least(clear))
         s, r, o = np.unravel_index(flat, clear.shape)
         value = float(clear[s, r, o])
-        if v.min_obstacle_clearance_m is None or value < v.min_obstacle_clearance_m:
+        if v.min_obstacle_clearance_m is None or value < v.min_obstacle_clearance_m - TIE_M:
             v.min_obstacle_clearance_m = value
             v.min_obstacle = {
                 "robot": self.names[int(r)],
@@ -585,7 +604,7 @@ class SafetyTracker:
         if not any_inside.any():
             return None
         s = int(np.argmax(any_inside.any(axis=1)))
-        r, o = np.unravel_index(int(np.argmin(clear[s])), clear[s].shape)
+        r, o = np.unravel_index(int(_first_least(clear[s])), clear[s].shape)
         return (
             float(clear[s, r, o]),
             s,

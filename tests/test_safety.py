@@ -184,6 +184,34 @@ def test_the_k_d_tree_finds_what_every_pair_finds(monkeypatch):
         assert ra["min_distance_m"] == pytest.approx(rb["min_distance_m"], abs=1e-12)
 
 
+@pytest.mark.parametrize("tree", [False, True])
+@pytest.mark.parametrize("rounding", [-1e-13, 1e-13])
+def test_a_tie_within_rounding_names_the_first_robot_and_step(monkeypatch, tree, rounding):
+    """Found in review: the paper's two followers sit symmetrically about their leader, at
+    distances that differ by rounding (3.5e-14 m), so which of them the verdict named the
+    leader's nearest (in the golden log) came down to rounding, which differs between CPUs.
+    Within ``TIE_M`` the first robot and the first step are named, whichever side of the tie
+    rounding falls on."""
+    if tree:
+        monkeypatch.setattr(safety, "ALL_PAIRS_ROBOTS", 2)
+    # leader, then its two followers mirrored about its path (the second off by `rounding`),
+    # then a far robot, so that the tree has a third neighbour to choose from
+    xy = np.array([[0.0, 0.0], [-0.6, 1.04], [-0.6, -1.04 - rounding], [50.0, 50.0]])
+    steps = np.stack([xy, xy])
+    steps[1, 2, 1] += rounding  # the second step closer or farther by rounding only
+    bodies = [Body(name, 0.1) for name in ("lead", "left", "right", "far")]
+    tracker = SafetyTracker(bodies)
+    for s in range(2):
+        tracker.add(np.array([0.05 * s]), steps[s : s + 1], np.zeros((1, 4)), np.zeros((1, 4)))
+    verdict = tracker.verdict().to_json()
+    assert verdict["robots"]["lead"]["nearest"] == "left"
+    assert verdict["min_pair"]["robots"] == ["lead", "left"]
+    assert verdict["min_pair"]["time_s"] == 0.0
+    clear = safety.SafetyTracker(bodies, [Obstacle("circle", center=(-3.0, 0.0), radius=0.5)])
+    clear.add(np.array([0.0]), steps[:1], np.zeros((1, 4)), np.zeros((1, 4)))
+    assert clear.verdict().to_json()["min_obstacle"]["robot"] == "left"
+
+
 def test_closest_pair_and_overlaps_match_a_brute_force_count():
     from scipy.spatial.distance import pdist, squareform
 
