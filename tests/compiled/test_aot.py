@@ -266,7 +266,8 @@ def test_the_kernel_tests_pass_with_numbas_jit():
     """``tests/terminal/test_warmup.py`` (numba's dispatchers, cache and background compile), the
     robot model's and the SDN's tests and this file's, again with the kernels compiled just
     in time (``tests/test_cpu_features.py`` runs the loop's and the golden logs' tests under
-    the JIT for a generic CPU)."""
+    the JIT for a generic CPU). This run compiles for that generic CPU too: numba's cache is
+    keyed on the CPU, so the kernels are compiled once (30-50 s) for both runs, not twice."""
     command = [
         sys.executable,
         "-m",
@@ -286,12 +287,21 @@ def test_the_kernel_tests_pass_with_numbas_jit():
     run = subprocess.run(
         command,
         cwd=ROOT,
-        env=dict(os.environ, FORMCLI_AOT="0"),
+        env=_generic_jit(),
         capture_output=True,
         text=True,
         timeout=600,
     )
-    assert run.returncode == 0, f"FORMCLI_AOT=0 {' '.join(command)}:\n{run.stdout[-4000:]}"
+    assert run.returncode == 0, (
+        f"FORMCLI_AOT=0 NUMBA_CPU_NAME=generic {' '.join(command)}:\n{run.stdout[-4000:]}"
+    )
+
+
+def _generic_jit() -> dict[str, str]:
+    """The environment of a run with the JIT for a generic x86-64 (as test_cpu_features')."""
+    env = dict(os.environ, FORMCLI_AOT="0", NUMBA_CPU_NAME="generic")
+    env.pop("NUMBA_CPU_FEATURES", None)
+    return env
 
 
 # ---------------------------------------------------- a cache that cannot be written (issue 24)
