@@ -108,7 +108,6 @@ class _Agent:
     distance: float
     angle: float
     mode: str = "rigid"  # formation.followers[].mode: "rigid" or "trail"
-    plan_xy: np.ndarray | None = None  # (N, 2) positions its last applied plan predicted (m)
 
 
 class ClosedLoop:
@@ -198,6 +197,9 @@ class ClosedLoop:
                     mode="rigid" if follower is None else follower.mode,
                 )
             )
+        # (R, N, 2) positions each robot's last applied plan predicted (m), where it has one
+        self._plans_xy = np.zeros((len(self.agents), self.horizon, 2))
+        self._has_plan = np.zeros(len(self.agents), dtype=bool)
         self.k = 0
         self.schedule = Schedule(scenario)
         if self.schedule.changes_formation:
@@ -370,11 +372,16 @@ class ClosedLoop:
             u_prev,
             self._desired(states, shown),
         )
-        records: list[RobotStep] = []
         torques = np.empty((len(agents), INPUT_SIZE))
-        for index in range(ready):
-            prediction = predictions[index]
-            torques[index] = self._conclude(index, prediction, results[index], context, records)
+        planned = (qps.y0, qps.Phi) if fleet.levels is None else (None, None)
+        concluded = self._conclude_all(ready, predictions, results, context, states, *planned)
+        if concluded is not None:
+            records, torques[:ready] = concluded
+        else:
+            records = []
+            for index in range(ready):
+                prediction = predictions[index]
+                torques[index] = self._conclude(index, prediction, results[index], context, records)
         if ready < len(agents):
             self._refuse(agents[ready], states[ready], references[ready], predictions[ready])
         record = StepRecord(
@@ -450,17 +457,19 @@ class ClosedLoop:
         dropped, its current speed and heading held."""
         N, dt = self.horizon, self.dt
         out = np.empty((len(self.agents), N, 2))
-        ahead = np.arange(1, N + 1) * dt
-        for index, agent in enumerate(self.agents):
-            x, y, psi, u = states[index, :4]
-            plan = agent.plan_xy
-            if plan is None:
-                out[index, :, 0] = x + u * np.cos(psi) * ahead
-                out[index, :, 1] = y + u * np.sin(psi) * ahead
-                continue
-            out[index, :-1] = plan[1:]
-            out[index, -1] = 2 * plan[-1] - plan[-2] if N > 1 else plan[-1]
-            out[index] += states[index, :2] - plan[0]
+        has, plans = self._has_plan, self._plans_xy
+        if not has.all():
+            x, y, psi, u = (states[~has, i, None] for i in range(4))
+            ahead = np.arange(1, N + 1) * dt
+            out[~has, :, 0] = x + u * np.cos(psi) * ahead
+            out[~has, :, 1] = y + u * np.sin(psi) * ahead
+        if has.any():
+            plan = plans[has]
+            shifted = np.empty_like(plan)
+            shifted[:, :-1] = plan[:, 1:]
+            shifted[:, -1] = 2 * plan[:, -1] - plan[:, -2] if N > 1 else plan[:, -1]
+            shifted += (states[has, :2] - plan[:, 0])[:, None]
+            out[has] = shifted
         return out
 
     def _solve_levels(
@@ -665,11 +674,119 @@ class ClosedLoop:
         if policy in ("", "apply") or policy.startswith("fallback:"):
             self._count_slack(prediction, result)
             slack = self._count_safety_slack(prediction, result)
-            agent.plan_xy = _planned_poses(prediction, result)[:, :2]
+            self._plans_xy[index] = _planned_poses(prediction, result)[:, :2]
+            self._has_plan[index] = True
         else:
-            agent.plan_xy = None  # its plan was dropped (hold): the others extrapolate it
+            self._has_plan[index] = False  # its plan was dropped (hold): the others extrapolate it
         records.append(self._record(index, tau, result, context, policy, slack))
         return tau
+
+    def _conclude_all(
+        self,
+        count: int,
+        predictions: list[Prediction],
+        results: list[Result],
+        context: _StepContext,
+        states: np.ndarray,
+        y0: np.ndarray | None = None,
+        Phi: np.ndarray | None = None,
+    ) -> tuple[list[RobotStep], np.ndarray] | None:
+        """``_conclude`` of the first ``count`` robots at once, when every one's answer is
+        usable and its torques finite and no ``on_qp`` hook looks: the same arithmetic, done
+        on the fleet's arrays (element-wise, and ``Phi @ v`` as a stacked matmul, which is
+        the same to the bit). Returns the records and the torques (count, 2); None (nothing
+        changed) when some robot needs the policy or the guards of ``_conclude``.
+
+        ``y0`` (R, 3N), ``Phi`` (R, 3N, Nu*2): the predictions' own, stacked (``StepQPs``);
+        None: stacked here from the predictions.
+        """
+        if self.on_qp is not None or not count:
+            return None
+        agents, predictions, results = self.agents[:count], predictions[:count], results[:count]
+        if not all(
+            r.converged and np.shape(r.x) == (p.qp.n,)
+            for r, p in zip(results, predictions, strict=True)
+        ):
+            return None
+        answers = [np.asarray(r.x) for r in results]
+        if not _finite(np.concatenate(answers)):
+            return None
+        nv = predictions[0].du0.size
+        v = np.array([x[:nv] for x in answers])
+        increments = np.array([p.du0 for p in predictions]) + v
+        torques = context.torques_before[:count] + increments[:, :INPUT_SIZE]
+        if not _finite(torques):
+            return None
+        outputs = predictions[0].slack_kinds.count("output")  # (first; every robot has them)
+        if outputs:
+            largest = np.max(np.array([x[nv : nv + outputs] for x in answers]), axis=1)
+            self.max_slack = max(self.max_slack, float(np.max(largest)))
+            self.slack_exceeded += int(np.count_nonzero(largest > SLACK_TOLERANCE))
+        slack = self._count_safety_slacks(predictions, answers, nv)
+        if y0 is None or Phi is None:
+            y0 = np.array([p.y0 for p in predictions])
+            Phi = np.array([p.Phi for p in predictions])
+        plans = y0[:count] + np.matmul(Phi[:count], v[:, :, None])[..., 0]
+        self._plans_xy[:count] = plans.reshape(count, -1, 3)[..., :2]
+        self._has_plan[:count] = True
+        for agent, plan, tau, result in zip(agents, increments, torques, results, strict=True):
+            controller = agent.controller
+            controller.plan = plan
+            controller.u_prev = tau
+            controller.last_result = result
+        shown = context.references[:count, 0].copy()
+        kept = states[:count].copy()
+        applied = torques.copy()
+        records = [
+            RobotStep(
+                name=agent.name,
+                state=kept[i],
+                torque=applied[i],
+                reference=shown[i],
+                distance=context.measured[i][0],
+                desired_distance=context.desired[i][0],
+                angle=context.measured[i][1],
+                desired_angle=context.desired[i][1],
+                solve=SolveRecord(
+                    status=r.status,
+                    converged=r.converged,
+                    iterations=r.iterations,
+                    residual=r.residual,
+                    solve_time=r.solve_time,
+                    **slack[i],
+                ),
+            )
+            for i, (agent, r) in enumerate(zip(agents, results, strict=True))
+        ]
+        return records, torques
+
+    def _count_safety_slacks(
+        self, predictions: list[Prediction], answers: list[np.ndarray], nv: int
+    ) -> list[dict[str, float]]:
+        """``_count_safety_slack`` of every robot: each one's safety slacks (its QP's groups,
+        field name -> value), counted where in use; the robots grouped by their QP's slack
+        groups (a few patterns per step)."""
+        out: list[dict[str, float]] = [{}] * len(predictions)
+        groups: dict[tuple[str, ...], list[int]] = {}
+        for i, p in enumerate(predictions):
+            groups.setdefault(p.slack_kinds, []).append(i)
+        for kinds, members in groups.items():
+            columns = [c for c, kind in enumerate(kinds) if kind != "output"]
+            if not columns:
+                continue
+            at = nv + np.array(columns)
+            values = np.array([answers[i][at] for i in members])  # (members, groups)
+            names = [f"{kinds[c]}_slack" for c in columns]
+            for g, c in enumerate(columns):
+                kind = kinds[c]
+                column = values[:, g]
+                self.max_safety_slack[kind] = max(
+                    self.max_safety_slack.get(kind, 0.0), float(np.max(column))
+                )
+                self.safety_slack_uses[kind] += int(np.count_nonzero(column > SLACK_TOLERANCE))
+            for i, row in zip(members, values.tolist(), strict=True):
+                out[i] = dict(zip(names, row, strict=True))
+        return out
 
     def _on_failure(
         self,

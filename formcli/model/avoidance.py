@@ -250,14 +250,21 @@ class FleetSafety:
         others = np.zeros((count, self.neighbours, P, 2))
         need = np.full((count, self.neighbours), np.nan)
         split = np.ones((count, self.neighbours), dtype=bool)
-        if self.neighbours:
-            near = _nearest(positions, np.asarray(indices), self.neighbours + 1, self.radius)
-            for row, i in enumerate(indices):
-                js = [j for j in near[row] if j < len(positions) and j != i][: self.neighbours]
-                for slot, j in enumerate(js):
-                    others[row, slot] = predicted[j, self.checks - 1]
-                    need[row, slot] = self.radii[i] + self.radii[j] + self.margin
-                    split[row, slot] = final is None or not final[j]
+        if self.neighbours and count:
+            indices = np.asarray(indices)
+            near = _nearest(positions, indices, self.neighbours + 1, self.radius)
+            # each row's neighbours nearest first, without the robot itself, the first K
+            # (one stable sort of the rows' kept entries to their front, for every robot)
+            kept = (near < len(positions)) & (near != indices[:, None])
+            front = np.argsort(~kept, axis=1, kind="stable")[:, : self.neighbours]
+            js = np.take_along_axis(near, front, axis=1)
+            has = np.take_along_axis(kept, front, axis=1)  # (r, K): slot holds a neighbour
+            rows, slots = np.nonzero(has)
+            j = js[rows, slots]
+            others[rows, slots] = predicted[j[:, None], self.checks - 1]
+            need[rows, slots] = self.radii[indices[rows]] + self.radii[j] + self.margin
+            if final is not None:
+                split[rows, slots] = ~np.asarray(final, dtype=bool)[j]
         chosen = np.full((count, self.obstacle_rows), -1, dtype=np.int64)
         if self.obstacle_rows:
             now = np.full(count, k * self.dt)

@@ -354,7 +354,7 @@ def predict_many(
         stacks = d["static_E_stacks"]
         if len(W) not in stacks:
             stacks[len(W)] = np.ascontiguousarray(np.broadcast_to(E, (len(W), *E.shape)))
-        return StepQPs(predictions, finite, (W, c, stacks[len(W)], lower, upper))
+        return StepQPs(predictions, finite, (W, c, stacks[len(W)], lower, upper), y0, Phi)
     with np.errstate(invalid="ignore"):  # inf - inf of a robot that is not finite
         arrays, kinds, used = _with_rows(
             settings, W, c, lower, upper, y0, Phi, rates0, Phi_rates, safety
@@ -398,7 +398,7 @@ def predict_many(
         arrays = tuple(
             np.stack([getattr(p.qp, f) for p in predictions]) for f in "W c E l h".split()
         )
-    return StepQPs(predictions, finite, arrays if same else None)
+    return StepQPs(predictions, finite, arrays if same else None, y0, Phi)
 
 
 @dataclass
@@ -417,6 +417,8 @@ class StepQPs:
     predictions: list[Prediction]
     finite: np.ndarray
     _arrays: tuple | None  # W, c, E, l, h already stacked (every QP of the same shape)
+    y0: np.ndarray | None = None  # (R, 3N): every prediction's y0, stacked
+    Phi: np.ndarray | None = None  # (R, 3N, Nu*2): every prediction's Phi, stacked
 
     def stacked(self, count: int) -> tuple[np.ndarray, ...]:
         """``(W, c, E, l, h)`` of the first ``count`` QPs stacked along a leading axis
