@@ -155,6 +155,7 @@ class RunInfo:
     versions: dict  # package -> version string
     tolerance: Tolerance = Tolerance()  # the formation verdict's (formation.tolerance)
     obstacles: tuple[Obstacle, ...] = ()  # the scenario's obstacles, for the safety verdict
+    log_layout: str = "per_robot"  # the log's topics: "per_robot" or "fleet" (one a step)
     # the validated model of ``scenario_text`` when the run made it (a ``Scenario``; None in
     # a log read back): the log's encoders use it instead of parsing the text again, which
     # took as long as reading the file at 10,000 robots; not part of the log

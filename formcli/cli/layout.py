@@ -32,7 +32,7 @@ def layout_command(
     """Write a Foxglove layout for the run's robots: 3D view, Figs. 3-6, formation error,
     solver statistics and events; import it in Foxglove or Lichtblick (docs/FOXGLOVE.md)."""
     from formcli.log.files import OutputPathError
-    from formcli.log.foxglove_layout import layout_text, robots_of, write_layout
+    from formcli.log.foxglove_layout import layout_text, source_of, write_layout
     from formcli.log.reader import LogError, log_path_problem
 
     if source.suffix == ".mcap":
@@ -40,10 +40,10 @@ def layout_command(
         if problem is not None:
             raise fail(problem)
     try:
-        _, robots = robots_of(source)
+        _, robots, fleet = source_of(source)
     except (UserError, LogError) as exc:
         raise fail(exc) from None
-    text = layout_text(robots)
+    text = layout_text(robots, fleet)
     if out is None:
         typer.echo(text, nl=False)
         return

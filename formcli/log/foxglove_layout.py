@@ -60,9 +60,17 @@ _SOLVER_PLOTS = (
 _FORMATION_PLOT = ("formation_error", "Formation distance error (m)", "state.distance_error")
 
 
-def _series(index: int, robot: LayoutRobot, suffix: str) -> dict[str, Any]:
+FLEET_PLOT_ROBOTS = 10
+"""Robots plotted in a fleet log's layout (the first in the run's order; a plot of 10,000
+series is unreadable): edit a series' index ``[i]`` in the viewer for another robot."""
+
+
+def _series(index: int, robot: LayoutRobot, suffix: str, fleet: bool = False) -> dict[str, Any]:
+    # in a fleet log every field is an array over the robots (formcli.log.encoders.fleet)
+    field = suffix.split(".", 1)[1]
+    path = f"/fleet.{field}[{index}]" if fleet else f"/robots/{robot.name}/{suffix}"
     return {
-        "value": f"/robots/{robot.name}/{suffix}",
+        "value": path,
         "enabled": True,
         "timestampMethod": "receiveTime",
         "label": robot.name,
@@ -87,7 +95,16 @@ def _plot(title: str, paths: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def _three_d(root: str) -> dict[str, Any]:
+def _three_d(root: str, fleet: bool = False) -> dict[str, Any]:
+    if fleet:  # no per-robot frames (no /tf): the world, seen from above the start
+        config = {
+            **_three_d(root),
+            "foxglovePanelTitle": "Fleet (/scene: every robot's heading segment)",
+            "followMode": "follow-none",
+            "topics": {"/scene": {"visible": True}, "/scene/static": {"visible": True}},
+        }
+        del config["followTf"]
+        return config
     return {
         "foxglovePanelTitle": f"Formation (follows the {root})"
         if root == "leader"
@@ -152,8 +169,11 @@ def _split(direction: str, first: Any, second: Any, percentage: float) -> dict[s
     }
 
 
-def layout(robots: list[LayoutRobot]) -> dict[str, Any]:
-    """The layout of a run of ``robots`` (in the run's order), as JSON data.
+def layout(robots: list[LayoutRobot], fleet: bool = False) -> dict[str, Any]:
+    """The layout of a run of ``robots`` (in the run's order), as JSON data; ``fleet``: of
+    a fleet log (``log: {layout: fleet}``), its plots of the first ``FLEET_PLOT_ROBOTS``
+    robots' entries of ``/fleet`` and a Raw Messages panel of ``/fleet`` in place of the
+    events' log panel (events are still on ``/events``).
 
     Raises
     ------
@@ -164,20 +184,32 @@ def layout(robots: list[LayoutRobot]) -> dict[str, Any]:
     if not roots:
         raise ValueError("the run has no root leader (every robot follows another)")
     indexed = list(enumerate(robots))
-    config: dict[str, Any] = {"3D!formation": _three_d(roots[0])}
+    shown = indexed[:FLEET_PLOT_ROBOTS] if fleet else indexed
+    config: dict[str, Any] = {"3D!formation": _three_d(roots[0], fleet)}
     for key, title, suffix in _ROBOT_PLOTS:
-        config[f"Plot!{key}"] = _plot(title, [_series(i, r, suffix) for i, r in indexed])
+        config[f"Plot!{key}"] = _plot(title, [_series(i, r, suffix, fleet) for i, r in shown])
     key, title, suffix = _FORMATION_PLOT
-    followers = [_series(i, r, suffix) for i, r in indexed if r.leader is not None]
-    config[f"Plot!{key}"] = _plot(title, followers)
+    followers = [_series(i, r, suffix, fleet) for i, r in indexed if r.leader is not None]
+    config[f"Plot!{key}"] = _plot(title, followers[:FLEET_PLOT_ROBOTS] if fleet else followers)
     for key, title, suffix in _SOLVER_PLOTS:
-        config[f"Plot!{key}"] = _plot(title, [_series(i, r, suffix) for i, r in indexed])
+        config[f"Plot!{key}"] = _plot(title, [_series(i, r, suffix, fleet) for i, r in shown])
     config["RosOut!events"] = {
         "foxglovePanelTitle": "Solver events (/events)",
         "searchTerms": [],
         "minLogLevel": 1,
         "topicToRender": "/events",
     }
+    if fleet:
+        del config["RosOut!events"]
+        config["RawMessages!events"] = {
+            "foxglovePanelTitle": "Every robot's record of the step (/fleet)",
+            "topicPath": "/fleet",
+            "diffEnabled": False,
+            "diffMethod": "custom",
+            "diffTopicPath": "",
+            "showFullMessageForDiff": False,
+            "fontSize": 12,
+        }
     figures = _split(
         "row",
         _split("column", "Plot!fig3_tau_r", "Plot!fig4_tau_l", 50),
@@ -190,7 +222,8 @@ def layout(robots: list[LayoutRobot]) -> dict[str, Any]:
         _split("column", "Plot!solver_residual", "Plot!solver_time", 50),
         33.3,
     )
-    lower = _split("row", solver, _split("column", "Plot!formation_error", "RosOut!events", 40), 50)
+    events = "RawMessages!events" if fleet else "RosOut!events"
+    lower = _split("row", solver, _split("column", "Plot!formation_error", events, 40), 50)
     return {
         "configById": config,
         "globalVariables": {},
@@ -201,9 +234,9 @@ def layout(robots: list[LayoutRobot]) -> dict[str, Any]:
     }
 
 
-def layout_text(robots: list[LayoutRobot]) -> str:
+def layout_text(robots: list[LayoutRobot], fleet: bool = False) -> str:
     """:func:`layout` as the text of a JSON file (indent 2, non-ASCII kept, a final newline)."""
-    return json.dumps(layout(robots), indent=2, ensure_ascii=False) + "\n"
+    return json.dumps(layout(robots, fleet), indent=2, ensure_ascii=False) + "\n"
 
 
 def robots_of(path: Path) -> tuple[str, list[LayoutRobot]]:
@@ -216,16 +249,25 @@ def robots_of(path: Path) -> tuple[str, list[LayoutRobot]]:
     LogError
         The log is not a formcli run log.
     """
+    name, robots, _ = source_of(path)
+    return name, robots
+
+
+def source_of(path: Path) -> tuple[str, list[LayoutRobot], bool]:
+    """:func:`robots_of`, and whether the run's log has the fleet layout (``log: {layout:
+    fleet}``). Raises as :func:`robots_of`."""
     if path.suffix == ".mcap":
         from formcli.log.reader import read_log
 
         info = read_log(path).info
-        return info.scenario_name, [LayoutRobot(r.name, r.leader) for r in info.robots]
+        robots = [LayoutRobot(r.name, r.leader) for r in info.robots]
+        return info.scenario_name, robots, info.log_layout == "fleet"
     from formcli.scenario import read_scenario
 
     scenario = read_scenario(path).scenario
     leaders = {f.name: f.leader for f in scenario.formation.followers}
-    return scenario.name, [LayoutRobot(r.name, leaders.get(r.name)) for r in scenario.robots]
+    robots = [LayoutRobot(r.name, leaders.get(r.name)) for r in scenario.robots]
+    return scenario.name, robots, scenario.log.layout == "fleet"
 
 
 def write_layout(path: Path, text: str, force: bool) -> None:

@@ -15,7 +15,7 @@ import json
 import math
 import os
 import stat
-from collections import Counter
+from collections import Counter, namedtuple
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -207,6 +207,7 @@ class _Collected:
     complete: bool = False  # the footer was read: the file was closed by its writer
     problems: list[str] = field(default_factory=list)
     bad_chunks: list[int] = field(default_factory=list)  # offsets of chunks that were skipped
+    fleet_names: tuple[Any, list[str]] | None = None  # (run metadata, its robots' names)
 
 
 _STATE_FIELDS = (
@@ -220,11 +221,68 @@ SLACK_FIELDS = ("speed_slack_mps", "turn_slack_radps", "robots_slack_m", "obstac
 """The safety slacks of ``formcli.SolverStep``, the columns of ``RobotLog.slack``."""
 
 
+FLEET_TOPIC = "/fleet"
+"""The fleet layout's topic (``formcli.FleetStep``, :mod:`formcli.log.encoders.fleet`)."""
+
+_FLEET_SCHEMA = "formcli.FleetStep"
+
+
 def _is_numeric(topic: str, schema_name: str) -> bool:
-    """Whether a channel carries the per-robot records the reader turns into arrays."""
-    return (topic.endswith("/state") and schema_name == "formcli.RobotStep") or (
-        topic.endswith("/solver") and schema_name == "formcli.SolverStep"
+    """Whether a channel carries the per-robot records the reader turns into arrays (or,
+    in a fleet log, every robot's in one message a step)."""
+    return (
+        (topic.endswith("/state") and schema_name == "formcli.RobotStep")
+        or (topic.endswith("/solver") and schema_name == "formcli.SolverStep")
+        or (topic == FLEET_TOPIC and schema_name == _FLEET_SCHEMA)
     )
+
+
+class _Fields:
+    """What the readers ask of a message's ``DESCRIPTOR``: its fields' names."""
+
+    def __init__(self, names: list[str]) -> None:
+        self.fields_by_name = dict.fromkeys(names)
+
+
+def _view_class(name: str, fields: list[str]) -> type:
+    """A light record of one robot cut out of a ``formcli.FleetStep`` (the attributes of a
+    per-robot message), so that one reading code serves both layouts."""
+    view = namedtuple(name, fields)  # type: ignore[misc]  # noqa: PYI024
+    view.DESCRIPTOR = _Fields(fields)  # type: ignore[attr-defined]
+    return view
+
+
+_STATE_VIEW = _view_class("FleetRobotState", ["step", *_STATE_FIELDS[1:], "tracking_error"])
+_SOLVER_VIEW = _view_class("FleetRobotSolver", [*_SOLVER_FIELDS, "policy", *SLACK_FIELDS])
+
+
+def _fleet_problem(message: Any, robots: int) -> str | None:
+    """Why a decoded ``formcli.FleetStep`` cannot be used (a field missing, arrays not one
+    entry per robot of the run), or None."""
+    fields = message.DESCRIPTOR.fields_by_name
+    wanted = [*_STATE_VIEW._fields[1:], *_SOLVER_VIEW._fields[1:]]
+    missing = [f for f in ("step", *wanted) if f not in fields]
+    if missing:
+        return f"lacks the fields {', '.join(missing)}"
+    wrong = [f for f in wanted if f != "time" and len(getattr(message, f)) != robots]
+    if wrong:
+        found = len(getattr(message, wrong[0]))
+        return f"has {found} entries of {wrong[0]}, not one per robot ({robots})"
+    return None
+
+
+def _fleet_records(message: Any, step: int, names: list[str]) -> Any:
+    """The per-robot records ``(topic, step, record)`` of one ``formcli.FleetStep``: each
+    robot's state then solver record, as the per-robot layout logs them."""
+    count = len(names)
+    time = [float(message.time)] * count
+    steps = [step] * count
+    state = zip(steps, time, *(getattr(message, f) for f in _STATE_VIEW._fields[2:]), strict=True)
+    solver = zip(steps, *(getattr(message, f) for f in _SOLVER_VIEW._fields[1:]), strict=True)
+    make_state, make_solver = _STATE_VIEW._make, _SOLVER_VIEW._make
+    for name, st, so in zip(names, state, solver, strict=True):
+        yield state_topic(name), make_state(st)
+        yield solver_topic(name), make_solver(so)
 
 
 def _schema_problem(topic: str, message: Any) -> str | None:
@@ -284,6 +342,7 @@ def _scan_stream(stream: IO[bytes], size: int, on_record: Any, col: _Collected) 
     checked: set[int] = set()  # channels whose schema was checked on a decoded message
     undecodable: Counter[str] = Counter()
     out_of_range: Counter[str] = Counter()
+    fleet_skipped = 0  # fleet messages that do not fit the run (the first is said)
     for record in _records(stream, size, col, col.bad_chunks):
         if isinstance(record, Schema):
             schemas[record.id] = record
@@ -317,6 +376,18 @@ def _scan_stream(stream: IO[bytes], size: int, on_record: Any, col: _Collected) 
             if not 0 <= step <= MAX_STEP_NUMBER:  # (a uint64 beyond numpy's int64 steps)
                 out_of_range[channel.topic] += 1
                 continue
+            if channel.topic == FLEET_TOPIC:
+                names = _fleet_names(col)
+                problem = None if names is None else _fleet_problem(decoded, len(names))
+                if names is None or problem is not None:
+                    if not fleet_skipped:
+                        why = f"no {RUN_METADATA} metadata before it" if names is None else problem
+                        col.problems.append(f"{channel.topic}: the message of step {step} {why}")
+                    fleet_skipped += 1
+                    continue
+                for topic, view in _fleet_records(decoded, step, names):
+                    on_record(topic, step, view)
+                continue
             if channel.id not in checked:
                 problem = _schema_problem(channel.topic, decoded)
                 if problem is not None:
@@ -328,6 +399,8 @@ def _scan_stream(stream: IO[bytes], size: int, on_record: Any, col: _Collected) 
                     continue
                 checked.add(channel.id)
             on_record(channel.topic, step, decoded)
+    if fleet_skipped:
+        col.problems.append(f"{counted(fleet_skipped, 'message')} of {FLEET_TOPIC} skipped")
     for topic, n in sorted(undecodable.items()):
         col.problems.append(f"{n} message(s) of {topic} could not be decoded and were skipped")
     for topic, n in sorted(out_of_range.items()):
@@ -335,6 +408,22 @@ def _scan_stream(stream: IO[bytes], size: int, on_record: Any, col: _Collected) 
             f"{n} message(s) of {topic} have a step number beyond {MAX_STEP_NUMBER} and were "
             "skipped"
         )
+
+
+def _fleet_names(col: _Collected) -> list[str] | None:
+    """The robots of the run in the order of a ``formcli.FleetStep``'s arrays (the
+    ``formcli.run`` metadata's ``robots``), or None before that metadata (or unreadable)."""
+    run = col.metadata.get(RUN_METADATA)
+    if run is None:
+        return None
+    if col.fleet_names is not None and col.fleet_names[0] is run:
+        return col.fleet_names[1]
+    try:
+        names = [str(r["name"]) for r in json.loads(run["robots"])]
+    except (KeyError, TypeError, ValueError):
+        return None
+    col.fleet_names = (run, names)
+    return names
 
 
 def _chunk_problems(col: _Collected, read: int, last: int, result: RunSummary | None) -> list[str]:
@@ -498,6 +587,7 @@ def _run_info(col: _Collected, path: Path) -> RunInfo:
             versions=dict(col.metadata.get(VERSIONS_METADATA, {})),
             tolerance=_tolerance(run),
             obstacles=tuple(Obstacle.from_json(o) for o in json.loads(run.get("obstacles", "[]"))),
+            log_layout=str(run.get("log_layout", "per_robot")),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise LogError(f"{path}: malformed {RUN_METADATA} metadata ({_short(exc)})") from exc

@@ -72,6 +72,7 @@ def run_info(scenario: Scenario, text: str, path: Path, loop: ClosedLoop, steps:
         versions=versions(_solver_packages(loop)),
         tolerance=scenario.formation.tolerance.to_tolerance(),
         obstacles=tuple(Obstacle.from_json(o.model_dump()) for o in scenario.obstacles),
+        log_layout=scenario.log.layout,
         scenario=scenario,
     )
 

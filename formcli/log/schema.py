@@ -56,6 +56,15 @@ robots_slack_m       double   how far its plan comes closer to a neighbour than 
 obstacles_slack_m    double   the same for the obstacles (m)
 ==================== ======== =========================================================
 
+``formcli.FleetStep`` (topic ``/fleet``, the ``log: {layout: fleet}`` layout of
+``docs/FLEETS.md``), one per control step, every robot at once: ``step`` (uint64) and ``time``
+(double) as above, then every other field of ``RobotStep`` and ``SolverStep`` as a repeated
+field, entry ``i`` of each the robot ``robots[i]`` of the ``formcli.run`` metadata (the
+scenario's file order), with the same names, types and units (``status`` and ``policy``
+repeated strings, ``converged`` repeated bools, ``iterations`` repeated uint64s). Its schema
+is a file of its own (``formcli/fleet.proto``), so the per-robot layout's schema is
+unchanged.
+
 Fields are only ever appended (numbers 1, 2, ... in the order of the tables), so a reader
 of a newer log still decodes an older one: a field the older log lacks reads as its default.
 """
@@ -112,10 +121,25 @@ SOLVER_STEP_FIELDS: tuple[tuple[str, int], ...] = (
 """Fields of ``formcli.SolverStep`` as (name, protobuf type), numbered 1, 2, ... in order."""
 
 
-def _message(name: str, fields: tuple[tuple[str, int], ...]) -> descriptor_pb2.DescriptorProto:
+FLEET_PROTO_FILE = "formcli/fleet.proto"
+
+FLEET_STEP_FIELDS: tuple[tuple[str, int], ...] = (
+    ("step", _UINT64),
+    ("time", _DOUBLE),
+    *(f for f in ROBOT_STEP_FIELDS if f[0] not in ("step", "time")),
+    *(f for f in SOLVER_STEP_FIELDS if f[0] != "step"),
+)
+"""Fields of ``formcli.FleetStep``: every one but ``step`` and ``time`` repeated (one entry
+per robot)."""
+
+
+def _message(
+    name: str, fields: tuple[tuple[str, int], ...], repeated: tuple[str, ...] = ()
+) -> descriptor_pb2.DescriptorProto:
     msg = descriptor_pb2.DescriptorProto(name=name)
     for number, (field_name, field_type) in enumerate(fields, start=1):
-        msg.field.add(name=field_name, number=number, type=field_type, label=_F.LABEL_OPTIONAL)
+        label = _F.LABEL_REPEATED if field_name in repeated else _F.LABEL_OPTIONAL
+        msg.field.add(name=field_name, number=number, type=field_type, label=label)
     return msg
 
 
@@ -133,9 +157,20 @@ def build_file_descriptor() -> descriptor_pb2.FileDescriptorProto:
     return fd
 
 
+def build_fleet_file_descriptor() -> descriptor_pb2.FileDescriptorProto:
+    """Build the ``formcli/fleet.proto`` file descriptor: message ``FleetStep``."""
+    fd = descriptor_pb2.FileDescriptorProto(
+        name=FLEET_PROTO_FILE, package=PROTO_PACKAGE, syntax="proto3"
+    )
+    repeated = tuple(name for name, _ in FLEET_STEP_FIELDS[2:])
+    fd.message_type.append(_message("FleetStep", FLEET_STEP_FIELDS, repeated))
+    return fd
+
+
 # A private pool keeps these types from clashing with anything in the default pool.
 _POOL = descriptor_pool.DescriptorPool()
 _FILE = _POOL.Add(build_file_descriptor())
+_FLEET_FILE = _POOL.Add(build_fleet_file_descriptor())
 
 RobotStep = message_factory.GetMessageClass(_POOL.FindMessageTypeByName("formcli.RobotStep"))
 """Message class ``formcli.RobotStep`` (see the module docstring for fields)."""
@@ -143,7 +178,14 @@ RobotStep = message_factory.GetMessageClass(_POOL.FindMessageTypeByName("formcli
 SolverStep = message_factory.GetMessageClass(_POOL.FindMessageTypeByName("formcli.SolverStep"))
 """Message class ``formcli.SolverStep`` (see the module docstring for fields)."""
 
+FleetStep = message_factory.GetMessageClass(_POOL.FindMessageTypeByName("formcli.FleetStep"))
+"""Message class ``formcli.FleetStep`` (see the module docstring)."""
+
 __all__ = [
+    "FLEET_PROTO_FILE",
+    "FLEET_STEP_FIELDS",
+    "FleetStep",
+    "build_fleet_file_descriptor",
     "PROTO_FILE",
     "PROTO_PACKAGE",
     "ROBOT_STEP_FIELDS",

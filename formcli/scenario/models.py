@@ -979,6 +979,18 @@ class Safety(_Model):
         return max(1, min(horizon, math.floor(self.lookahead_s / dt + 0.5)))
 
 
+class Log(_Model):
+    """How the run's log holds the steps."""
+
+    layout: Literal["per_robot", "fleet"] = Field(
+        "per_robot",
+        description="per_robot (default): two records a robot and step on "
+        "/robots/<name>/state and /solver, /tf and the 3D scene of every robot; fleet: one "
+        "formcli.FleetStep a step on /fleet with every robot's state, torques and solver "
+        "report as arrays, and one scene entity of all robots (large fleets; docs/FLEETS.md).",
+    )
+
+
 class Scenario(_Model):
     """A whole run: robots, formation, leader reference, MPC, simulation and solver."""
 
@@ -1024,6 +1036,7 @@ class Scenario(_Model):
         description="Obstacles every robot keeps clear of, chosen by type: circle, polygon "
         "(convex), wall, moving_circle.",
     )
+    log: Log = Field(Log(), description="How the log holds the steps: per robot or fleet.")
 
     @model_validator(mode="after")
     def _check_sections(self) -> Scenario:

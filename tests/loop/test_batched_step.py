@@ -447,3 +447,39 @@ def test_trusted_qp_keeps_its_arrays():
     assert (qp.n, qp.p) == (2, 1)
     with pytest.raises(AttributeError):
         qp.W = W  # frozen like any QP
+
+
+def test_a_step_concluded_for_the_whole_fleet_is_the_step_concluded_robot_by_robot():
+    """``_conclude_all`` (no hook: every robot at once on the fleet's arrays) against
+    ``_conclude`` (a hook forces it, robot by robot) on a 21-robot grid whose avoidance rows
+    and predicted positions are in use: the same records, torques and counts."""
+    from paths import load_script
+
+    from formcli.scenario import scenario_from_data
+
+    data = load_script("examples/make_grid_formation.py").grid_formation(4, 5, 1.0)
+    scenario = scenario_from_data(data).scenario
+    batched = ClosedLoop(scenario)
+    one_by_one = ClosedLoop(scenario, on_qp=lambda *args: None)
+    a, b = list(batched.run(10)), list(one_by_one.run(10))
+    for ra, rb in zip(a, b, strict=True):
+        for fa, fb in zip(_fields(ra), _fields(rb), strict=True):
+            if isinstance(fa, np.ndarray):  # (Phi @ v stacked or per robot: BLAS either way)
+                np.testing.assert_allclose(fa, fb, rtol=LOOP_RTOL, atol=LOOP_ATOL)
+            else:
+                assert fa == fb or (fa != fa and fb != fb)
+        np.testing.assert_allclose(_slacks(ra), _slacks(rb), rtol=0, atol=1e-12)
+    sa, sb = batched.summary(), one_by_one.summary()
+    assert sa["safety_slack"].keys() == sb["safety_slack"].keys()
+    for kind, counts in sa["safety_slack"].items():
+        assert counts["robot_steps"] == sb["safety_slack"][kind]["robot_steps"]
+        assert counts["max"] == pytest.approx(sb["safety_slack"][kind]["max"], abs=1e-12)
+    assert sa["soft_output_limits_exceeded"] == sb["soft_output_limits_exceeded"]
+    np.testing.assert_allclose(
+        batched._plans_xy, one_by_one._plans_xy, rtol=LOOP_RTOL, atol=LOOP_ATOL
+    )
+
+
+def _slacks(record) -> np.ndarray:
+    kinds = ("speed", "turn", "robots", "obstacles")
+    return np.array([[getattr(r.solve, f"{k}_slack") for k in kinds] for r in record.robots])

@@ -5,7 +5,9 @@
 - :mod:`.scene`: ``/scene/static``, ``/scene`` and ``/scene/trails``;
 - :mod:`.events`: ``/events`` (solver, policy and torque-limit events; collisions and
   speed or turn-rate limits exceeded);
-- :mod:`.metadata`: the ``formcli.run`` metadata record.
+- :mod:`.metadata`: the ``formcli.run`` metadata record;
+- :mod:`.fleet`: ``/fleet`` and its ``/scene``, the fleet layout (``log: {layout: fleet}``)
+  instead of the per-robot records, ``/tf`` and the per-robot scene.
 
 The file's life cycle (``.partial``, locking, finalising) is :mod:`formcli.log.writer`'s.
 """
@@ -20,6 +22,7 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
 from formcli.log import schema as log_schema
 from formcli.log.encoders.events import LIMIT_TOLERANCE, EventEncoder, SafetyEventEncoder
+from formcli.log.encoders.fleet import FLEET_TOPIC, FleetEncoder
 from formcli.log.encoders.metadata import parse_scenario, run_metadata, torque_limits
 from formcli.log.encoders.records import RobotRecords
 from formcli.log.encoders.scene import (
@@ -64,11 +67,15 @@ class StepEncoder:
         self.epoch_ns = int(epoch_ns)
         scenario = parse_scenario(info)
         self.torque_limits = torque_limits(scenario)
+        self._events = EventEncoder(self.torque_limits)
+        self._safety_events = SafetyEventEncoder(info)
+        self._fleet = FleetEncoder(info) if info.log_layout == "fleet" else None
+        if self._fleet is not None:  # the static scene without the bodies; no /tf
+            self._scene = SceneEncoder(info, scenario, self.epoch_ns, bodies=False)
+            return
         self._records = {r.name: RobotRecords(r.name) for r in info.robots}
         self._tf = TransformEncoder([r.name for r in info.robots])
         self._scene = SceneEncoder(info, scenario, self.epoch_ns)
-        self._events = EventEncoder(self.torque_limits)
-        self._safety_events = SafetyEventEncoder(info)
         self._slots = {  # per robot: its records, transform and scene parts
             r.name: (self._records[r.name], self._tf.handle(r.name), self._scene.handle(r.name))
             for r in info.robots
@@ -76,6 +83,13 @@ class StepEncoder:
 
     def channels(self) -> list[tuple[str, Any]]:
         """``(topic, message class)`` of every channel, in registration order."""
+        if self._fleet is not None:
+            return [
+                (FLEET_TOPIC, log_schema.FleetStep),
+                (SCENE_TOPIC, SceneUpdate),
+                (STATIC_SCENE_TOPIC, SceneUpdate),
+                (EVENTS_TOPIC, Log),
+            ]
         out: list[tuple[str, Any]] = []
         for r in self._records.values():
             out.append((r.state_topic, log_schema.RobotStep))
@@ -119,6 +133,8 @@ class StepEncoder:
         """
         ns = self.log_time(step.time)
         seconds, nanos = divmod(ns, 1_000_000_000)
+        if self._fleet is not None:
+            return self._encode_fleet(step, seconds, nanos)
         index = int(step.index)
         out: list[tuple[str, bytes]] = []
         events: list[Log] = []
@@ -145,6 +161,28 @@ class StepEncoder:
         out.append((SCENE_TOPIC, scene))
         if trails is not None:
             out.append((TRAILS_TOPIC, trails))
+        return out + self._stamped(events, seconds, nanos)
+
+    def _encode_fleet(self, step: StepRecord, seconds: int, nanos: int) -> list[tuple[str, bytes]]:
+        """``encode`` in the fleet layout: ``/fleet``, ``/scene``, then any ``/events``."""
+        assert self._fleet is not None
+        fleet, scene = self._fleet.encode(step, seconds, nanos)
+        index = int(step.index)
+        events: list[Log] = []
+        robot_events = self._events.robot
+        for robot in step.robots:
+            tau_r, tau_l = robot.torque.tolist()
+            robot_events(events, robot, index, step.time, tau_r, tau_l, robot.solve.policy or "")
+        for text in step.events:
+            events.append(Log(level=Log.INFO, name="formation", message=text))
+        self._safety_events.step(events, step)
+        out = [(FLEET_TOPIC, fleet), (SCENE_TOPIC, scene)]
+        return out + self._stamped(events, seconds, nanos)
+
+    @staticmethod
+    def _stamped(events: list[Log], seconds: int, nanos: int) -> list[tuple[str, bytes]]:
+        """``/events`` messages of ``events``, stamped with the step's time."""
+        out = []
         for event in events:
             event.timestamp.seconds = seconds
             event.timestamp.nanos = nanos

@@ -59,7 +59,8 @@ def run_metadata(
     for an unbounded side) or ``null`` when unknown; ``scene`` holds the scene constants;
     ``log_epoch_ns`` the log's epoch (ns since 1970-01-01 UTC, an integer); ``obstacles``
     the scenario's obstacles (JSON list, ``safety.Obstacle.to_json``); ``robots`` each
-    robot's ``radius`` (m), ``speed_limits`` (m/s) and ``turn_rate_limit`` (rad/s) too.
+    robot's ``radius`` (m), ``speed_limits`` (m/s) and ``turn_rate_limit`` (rad/s) too;
+    ``log_layout`` ``fleet`` only in a fleet log (absent: per robot).
     """
     names = [f.name for f in fields(RobotInfo)]
     robots = [{name: getattr(r, name) for name in names} for r in info.robots]  # (asdict
@@ -70,7 +71,9 @@ def run_metadata(
         "link_error_scale_m": scene.LINK_ERROR_SCALE,
         "limit_tolerance_nm": events.LIMIT_TOLERANCE,
     }
+    layout = {} if info.log_layout == "per_robot" else {"log_layout": str(info.log_layout)}
     return {
+        **layout,
         "scenario_name": str(info.scenario_name),
         "scenario_path": str(info.scenario_path),
         "solver": str(info.solver),

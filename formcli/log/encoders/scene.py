@@ -160,9 +160,14 @@ class SceneEncoder:
         The run's scenario model, for the reference path; None leaves the path out.
     epoch_ns : int
         The log's epoch (ns): the time stamp of the messages at scenario time 0.
+    bodies : bool
+        Draw the robots (False: the static scene holds the obstacles and the path only, for
+        the fleet layout, :mod:`formcli.log.encoders.fleet`).
     """
 
-    def __init__(self, info: RunInfo, scenario: Any, epoch_ns: int = 0) -> None:
+    def __init__(
+        self, info: RunInfo, scenario: Any, epoch_ns: int = 0, bodies: bool = True
+    ) -> None:
         self.info = info
         self._epoch = int(epoch_ns)
         self._trail_every = max(1, int(round(TRAIL_PERIOD / float(info.dt))))
@@ -171,7 +176,7 @@ class SceneEncoder:
         self._static_scene = SceneUpdate()
         self._robots: dict[str, _RobotScene] = {}
         self._stamps_extra: list[Any] = []  # timestamps of the moving obstacles on /scene
-        for robot in info.robots:
+        for robot in info.robots if bodies else ():
             self._robots[robot.name] = self._build_robot(robot.name, robot.leader, robot.radius)
         for r in self._robots.values():
             r.leader_scene = self._robots.get(r.leader) if r.leader is not None else None
