@@ -21,19 +21,19 @@ during the run.
 2. **Per robot-step**: the recorded loop (``RunRecorder.step``: every QP, the plants, the
    log, the verdicts) for 3 steps after ``WARM``, divided by robots x steps. Target:
    <= 10 us, flat within 1.5x from 100 to 10,000 robots. With the defaults (the avoidance
-   rows of ``safety.avoid_robots`` on) and with ``safety.avoid_robots: false``; the largest
-   size also with a cProfile of the steps, its top functions by own time.
+   rows of ``safety.avoid_robots`` on), with ``safety.avoid_robots: false``, and with the
+   defaults and the fleet log (``log: {layout: fleet}``: one message a step); the largest
+   size of both logs also with a cProfile of the steps, its top functions by own time.
 3. **Read-back**: ``summarize_file`` (``inspect``, ``run``'s summary) and ``read_log`` (the
    API's ``read_run``) of a 1,000-robot log of S and 3 S steps, each in a new process: the
    peak memory Python allocates (``tracemalloc``); its growth per robot-step is what the
    read-back holds per step (``read_log`` returns arrays of about 30 numbers a robot-step).
 4. **Limits**: ``scenario/limits.py``'s MAX_ROBOTS, MAX_FILE_BYTES and MAX_NODES beside the
    10,000-robot file's size.
-5. **Start-up** (goal 3): ``formcli --help`` against ``python -c "import typer, rich"``,
-   paired, medians. Target: <= 2x.
-
-The golden logs (goal 3) are checked by ``pytest tests/test_golden.py``, the 100-robot
-batched step by ``benchmarks/bench_speed.py`` (closed loop section).
+5. **No regression** (goal 3): the 100-robot step of 2. against issue 22's 62 us before
+   the safety rows; the paper's golden logs (``pytest tests/test_golden.py``, run here);
+   start-up, ``formcli --help`` against ``python -c "import typer, rich"``, paired,
+   medians. Target: <= 2x.
 """
 
 from __future__ import annotations
@@ -63,16 +63,30 @@ from make_grid_formation import grid_formation  # noqa: E402
 WARM = 3
 """Steps run before the timed ones (the first steps compile nothing but fill caches)."""
 
+BEFORE_SAFETY_US = 62.0
+"""The 100-robot grid's step, whole process with the log, before the safety rows (issue 22's
+table: 20 us loop CPU, 62 us whole): goal 3's no-regression mark (us per robot-step)."""
+
 GRIDS = {100: (10, 10), 1000: (25, 40), 3000: (50, 60), 10000: (99, 101)}
 """Fleet size -> rows, columns of the grid (with the leader, 9,999 followers make 10,000)."""
 
 
-def write_grid(folder: Path, followers: int, avoid: bool, duration: float) -> Path:
+VARIANTS = ((True, "per_robot"), (False, "per_robot"), (True, "fleet"))
+"""(safety.avoid_robots, log.layout) of the runs of every fleet size."""
+
+
+def write_grid(
+    folder: Path, followers: int, avoid: bool, duration: float, layout: str = "per_robot"
+) -> Path:
     rows, columns = GRIDS[followers]
     data = grid_formation(rows, columns, duration)
     if not avoid:
         data["safety"] = {"avoid_robots": False}
-    path = folder / f"grid{followers}{'' if avoid else '-noavoid'}.yaml"
+    if layout != "per_robot":
+        data["log"] = {"layout": layout}
+    suffix = ("" if avoid else "-noavoid") + ("" if layout == "per_robot" else f"-{layout}")
+    name = f"grid{followers}{suffix}"
+    path = folder / f"{name}.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
 
@@ -191,9 +205,13 @@ def _verdict(ok: bool, distance: str = "") -> str:
     return "met" if ok else f"NOT met ({distance})"
 
 
-def _line(row: dict, avoid: bool) -> str:
+def _label(avoid: bool, layout: str) -> str:
+    return f"avoid_robots {str(avoid).lower():5s}, {layout:9s} log"
+
+
+def _line(row: dict, avoid: bool, layout: str) -> str:
     return (
-        f"  {row['robots']:6d} robots, avoid_robots {str(avoid).lower():5s}: set-up "
+        f"  {row['robots']:6d} robots, {_label(avoid, layout)}: set-up "
         f"{row['setup_s']:6.2f} s wall / {row['setup_cpu_s']:6.2f} s CPU (read {row['read_s']:.2f},"
         f" loop {row['loop_s']:.2f}); {row['us_per_robot_step']:6.1f} us wall / "
         f"{row['cpu_us_per_robot_step']:6.1f} us CPU per robot-step; peak {row['peak_mib']:.0f}"
@@ -222,17 +240,22 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         folder = Path(tmp)
         rows = {}
-        for avoid in (True, False):
+        for avoid, layout in VARIANTS:
             for n in sizes:
-                path = write_grid(folder, n, avoid, duration=10.0)
+                path = write_grid(folder, n, avoid, 10.0, layout)
                 profile = avoid and n == sizes[-1]
-                rows[(n, avoid)] = row = _child("--one", path, steps, int(profile))
-                print(_line(row, avoid), flush=True)
-        figures["runs"] = [dict(v, avoid=k[1]) for k, v in rows.items()]
-        big = rows[(sizes[-1], True)]
+                rows[(n, avoid, layout)] = row = _child("--one", path, steps, int(profile))
+                print(_line(row, avoid, layout), flush=True)
+        figures["runs"] = [dict(v, avoid=k[1], layout=k[2]) for k, v in rows.items()]
+        big = rows[(sizes[-1], True, "per_robot")]
 
         print("\n1. set-up (read, validate, loop, log header, writer, recorder), CPU")
-        per_k = [rows[(n, True)]["setup_cpu_s"] / rows[(n, True)]["robots"] * 1e3 for n in sizes]
+        per_k = [
+            rows[(n, True, "per_robot")]["setup_cpu_s"]
+            / rows[(n, True, "per_robot")]["robots"]
+            * 1e3
+            for n in sizes
+        ]
         print(
             "   s per 1,000 robots: "
             + ", ".join(f"{n}: {v:.3f}" for n, v in zip(sizes, per_k, strict=True))
@@ -250,19 +273,21 @@ def main() -> None:
         )
 
         print("\n2. per robot-step, recorded loop with the log, steady state (CPU)")
-        for avoid in (True, False):
-            values = [rows[(n, avoid)]["cpu_us_per_robot_step"] for n in sizes]
+        for avoid, layout in VARIANTS:
+            values = [rows[(n, avoid, layout)]["cpu_us_per_robot_step"] for n in sizes]
             spread = max(values) / min(values)
             worst = max(values)
             listed = ", ".join(f"{n}: {v:.1f} us" for n, v in zip(sizes, values, strict=True))
             print(
-                f"   avoid_robots {str(avoid).lower():5s}: {listed}; <= 10 us: "
+                f"   {_label(avoid, layout)}: {listed}; <= 10 us: "
                 f"{_verdict(worst <= 10, f'{worst / 10:.1f}x the target')}; flat (max/min "
                 f"{spread:.2f}, <= 1.5): {_verdict(spread <= 1.5, f'{spread:.2f}x')}"
             )
-        print(f"   profile of {big['robots']} robots' steps (own time):")
-        for line in big.get("profile", []):
-            print("     " + line[:150])
+        for layout in ("per_robot", "fleet"):
+            profiled = rows[(sizes[-1], True, layout)]
+            print(f"   profile of {profiled['robots']} robots' steps, {layout} log (own time):")
+            for line in profiled.get("profile", []):
+                print("     " + line[:150])
 
         # (1,000 robots: the streamed summary's blocks are 16 steps, fewer than S)
         print("\n3. read-back memory (tracemalloc peak): 1,000 robots logged for S and 3 S steps")
@@ -273,7 +298,7 @@ def main() -> None:
             run = _child("--one", path, count, 0)
             for how in ("summarize", "read"):
                 reads[(how, count)] = _child("--read", run["log"], how)
-        robot_steps = 2 * short * rows[(1000, True)]["robots"]
+        robot_steps = 2 * short * rows[(1000, True, "per_robot")]["robots"]
         figures["read_back"] = {f"{k[0]}-{k[1]}": v for k, v in reads.items()}
         for how, what, bound in (
             ("summarize", "summarize_file (inspect, run's summary)", 0),
@@ -302,12 +327,35 @@ def main() -> None:
         f"{limits.MAX_NODES:,}: 10,000 robots fit: {_verdict(holds)}"
     )
 
-    print("\n5. start-up (goal 3)")
+    print("\n5. no regression (goal 3)")
+    small = rows[(100, True, "per_robot")] if 100 in sizes else None
+    if small is not None:
+        us = small["cpu_us_per_robot_step"]
+        print(
+            f"   the 100-robot batched step, whole with the log: {us:.1f} us CPU per robot-step,"
+            f" target <= {BEFORE_SAFETY_US:g} us (issue 22's figure before the safety rows): "
+            f"{_verdict(us <= BEFORE_SAFETY_US, f'{us / BEFORE_SAFETY_US:.2f}x')}"
+        )
+    golden = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_golden.py"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    tail = (golden.stdout.strip().splitlines() or ["(no output)"])[-1]
+    print(
+        f"   the paper's golden logs (pytest tests/test_golden.py): {tail}: "
+        f"{_verdict(golden.returncode == 0, 'failed')}"
+    )
+    figures["golden_returncode"] = golden.returncode
+
     start = _median_startup(3 if args.quick else 7)
+    print("   start-up:", end="")
     ratio = start["formcli --help"] / start["import typer, rich"]
     figures["startup"] = start
     print(
-        f"   formcli --help {start['formcli --help'] * 1000:.0f} ms, import typer, rich "
+        f" formcli --help {start['formcli --help'] * 1000:.0f} ms, import typer, rich "
         f"{start['import typer, rich'] * 1000:.0f} ms: {ratio:.2f}x, target <= 2x: "
         f"{_verdict(ratio <= 2, f'{ratio:.2f}x')}"
     )
