@@ -343,7 +343,8 @@ def main() -> None:
         text=True,
         check=False,
     )
-    tail = (golden.stdout.strip().splitlines() or ["(no output)"])[-1]
+    said = [ln for ln in golden.stdout.splitlines() if " passed" in ln or " failed" in ln]
+    tail = said[-1].strip("= ") if said else f"exit code {golden.returncode}"
     print(
         f"   the paper's golden logs (pytest tests/test_golden.py): {tail}: "
         f"{_verdict(golden.returncode == 0, 'failed')}"
