@@ -19,7 +19,9 @@ during the run.
    recorder; seconds, and seconds per 1,000 robots (linear: the same at every size).
    Target: <= 3 s at 10,000 robots.
 2. **Per robot-step**: the recorded loop (``RunRecorder.step``: every QP, the plants, the
-   log, the verdicts) for 3 steps after ``WARM``, divided by robots x steps. Target:
+   log, the verdicts) for 3 steps after ``WARM`` (at least 30,000 robot-steps: 300 steps of
+   100 robots), divided by robots x steps, and the part of it in the log's writer
+   (``RunLogWriter.write_step``: encoding and writing the step). Target:
    <= 10 us, flat within 1.5x from 100 to 10,000 robots. With the defaults (the avoidance
    rows of ``safety.avoid_robots`` on), with ``safety.avoid_robots: false``, and with the
    defaults and the fleet log (``log: {layout: fleet}``: one message a step); the largest
@@ -115,6 +117,15 @@ def one(path: Path, steps: int, profile: bool) -> dict:
     marks["setup_cpu"] = time.process_time() - cpu_start
     for _ in range(WARM):
         recorder.step()
+    writing = [0.0]  # CPU seconds in the log's writer (encoding and writing the step)
+    write_step = writer.write_step
+
+    def timed_write(record) -> None:
+        begin = time.process_time()
+        write_step(record)
+        writing[0] += time.process_time() - begin
+
+    writer.write_step = timed_write  # type: ignore[method-assign]
     profiler = cProfile.Profile() if profile else None
     if profiler is not None:
         profiler.enable()
@@ -135,6 +146,7 @@ def one(path: Path, steps: int, profile: bool) -> dict:
         "setup_cpu_s": marks["setup_cpu"],
         "us_per_robot_step": elapsed / steps / robots * 1e6,
         "cpu_us_per_robot_step": cpu / steps / robots * 1e6,
+        "log_cpu_us_per_robot_step": writing[0] / steps / robots * 1e6,
         "log": str(out),
         "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
@@ -214,7 +226,8 @@ def _line(row: dict, avoid: bool, layout: str) -> str:
         f"  {row['robots']:6d} robots, {_label(avoid, layout)}: set-up "
         f"{row['setup_s']:6.2f} s wall / {row['setup_cpu_s']:6.2f} s CPU (read {row['read_s']:.2f},"
         f" loop {row['loop_s']:.2f}); {row['us_per_robot_step']:6.1f} us wall / "
-        f"{row['cpu_us_per_robot_step']:6.1f} us CPU per robot-step; peak {row['peak_mib']:.0f}"
+        f"{row['cpu_us_per_robot_step']:6.1f} us CPU per robot-step (the log's writer "
+        f"{row['log_cpu_us_per_robot_step']:5.1f}); peak {row['peak_mib']:.0f}"
         f" MiB; file {row['bytes'] / 2**20:.2f} MiB"
     )
 
@@ -244,7 +257,9 @@ def main() -> None:
             for n in sizes:
                 path = write_grid(folder, n, avoid, 10.0, layout)
                 profile = avoid and n == sizes[-1]
-                rows[(n, avoid, layout)] = row = _child("--one", path, steps, int(profile))
+                # (at least 30,000 robot-steps timed: 3 steps of a 100-robot grid are noise)
+                count = max(steps, 30000 // n)
+                rows[(n, avoid, layout)] = row = _child("--one", path, count, int(profile))
                 print(_line(row, avoid, layout), flush=True)
         figures["runs"] = [dict(v, avoid=k[1], layout=k[2]) for k, v in rows.items()]
         big = rows[(sizes[-1], True, "per_robot")]
@@ -283,6 +298,10 @@ def main() -> None:
                 f"{_verdict(worst <= 10, f'{worst / 10:.1f}x the target')}; flat (max/min "
                 f"{spread:.2f}, <= 1.5): {_verdict(spread <= 1.5, f'{spread:.2f}x')}"
             )
+        for avoid, layout in VARIANTS:
+            values = [rows[(n, avoid, layout)]["log_cpu_us_per_robot_step"] for n in sizes]
+            listed = ", ".join(f"{n}: {v:.1f} us" for n, v in zip(sizes, values, strict=True))
+            print(f"   of which the log's writer, {_label(avoid, layout)}: {listed}")
         for layout in ("per_robot", "fleet"):
             profiled = rows[(sizes[-1], True, layout)]
             print(f"   profile of {profiled['robots']} robots' steps, {layout} log (own time):")
@@ -337,7 +356,8 @@ def main() -> None:
             f"{_verdict(us <= BEFORE_SAFETY_US, f'{us / BEFORE_SAFETY_US:.2f}x')}"
         )
     golden = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_golden.py"],
+        [sys.executable, "-m", "pytest", "-q", "-o", "addopts=", "-p", "no:cacheprovider"]
+        + ["tests/test_golden.py"],
         cwd=ROOT,
         capture_output=True,
         text=True,

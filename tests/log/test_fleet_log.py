@@ -104,3 +104,23 @@ def test_an_unknown_layout_is_a_located_error() -> None:
     with pytest.raises(ScenarioError) as info:
         scenario_from_data(_grid("columns"))
     assert "log.layout" in str(info.value) and "fleet" in str(info.value)
+
+
+def test_the_fleet_message_is_what_protobuf_writes_for_its_values() -> None:
+    """The encoder packs the arrays' bytes itself: the same bytes as protobuf's own
+    serialisation of the decoded values (so any protobuf reader, Foxglove's too, reads it)."""
+    from formcli.log import schema
+    from formcli.log.encoders.fleet import FleetEncoder
+
+    file = scenario_from_data(_grid(None))
+    loop = ClosedLoop(file.scenario)
+    encoder = FleetEncoder(run_info(file.scenario, file.text, file.path, loop, 3))
+    loop.step()
+    data, _ = encoder.encode(loop.step(), 0, 0)
+    decoded = schema.FleetStep.FromString(data)
+    again = schema.FleetStep(step=decoded.step, time=decoded.time)
+    for name, _ in schema.FLEET_STEP_FIELDS[2:]:
+        getattr(again, name).extend(getattr(decoded, name))
+        assert len(getattr(decoded, name)) == 21, name
+    assert again.SerializeToString() == data
+    assert decoded.step == 1 and list(decoded.status) == ["solved"] * 21

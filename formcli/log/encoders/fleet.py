@@ -19,6 +19,7 @@ write); a moving circle is not drawn.
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
@@ -26,6 +27,7 @@ from foxglove_schemas_protobuf.Point3_pb2 import Point3
 from foxglove_schemas_protobuf.Pose_pb2 import Pose
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+from google.protobuf.descriptor_pb2 import FieldDescriptorProto
 
 from formcli.log import schema as log_schema
 from formcli.log.encoders.primitives import color, yaw
@@ -38,6 +40,60 @@ FLEET_TOPIC = "/fleet"
 
 SEGMENT_THICKNESS = 0.06
 """Width of a robot's heading segment on ``/scene`` (m)."""
+
+
+def _kind(field_type: int) -> str:
+    if field_type == FieldDescriptorProto.TYPE_DOUBLE:
+        return "double"
+    return "string" if field_type == FieldDescriptorProto.TYPE_STRING else "count"
+
+
+_FIELDS = [
+    (name, number, _kind(kind))
+    for number, (name, kind) in enumerate(log_schema.FLEET_STEP_FIELDS, start=1)
+]
+"""(name, field number, "double" | "count" | "string") of ``formcli.FleetStep``."""
+
+
+def _varint(value: int) -> bytes:
+    out = bytearray()
+    while value > 0x7F:
+        out.append(value & 0x7F | 0x80)
+        value >>= 7
+    out.append(value)
+    return bytes(out)
+
+
+def _key(number: int, wire_type: int) -> bytes:
+    return _varint(number << 3 | wire_type)
+
+
+def _packed(number: int, payload: bytes) -> bytes:
+    """A packed repeated field (wire type 2): what protobuf writes for a proto3 repeated
+    number, built from the array's bytes at once instead of one Python float at a time."""
+    return _key(number, 2) + _varint(len(payload)) + payload if payload else b""
+
+
+def _varints(values: np.ndarray) -> bytes:
+    """Non-negative integers (bools, counts) as consecutive varints."""
+    values = values.astype(np.uint64)
+    if not values.size or int(values.max()) < 0x80:
+        return values.astype(np.uint8).tobytes()
+    return b"".join(_varint(int(v)) for v in values.tolist())
+
+
+def _strings(number: int, values: list[str]) -> bytes:
+    """A repeated string field: one length-delimited record per entry."""
+    key = _key(number, 2)
+    cache: dict[str, bytes] = {}
+    out = []
+    for text in values:
+        record = cache.get(text)
+        if record is None:
+            data = text.encode("utf-8")
+            record = cache[text] = key + _varint(len(data)) + data
+        out.append(record)
+    return b"".join(out)
 
 
 class FleetEncoder:
@@ -114,38 +170,44 @@ class FleetEncoder:
         for i, s in zip(at.tolist(), solves, strict=True):
             status[i] = str(s.status)
             policy[i] = str(s.policy or "")
-        message = log_schema.FleetStep(
-            step=int(step.index),
-            time=float(step.time),
-            x=state[:, 0].tolist(),
-            y=state[:, 1].tolist(),
-            psi=state[:, 2].tolist(),
-            u=state[:, 3].tolist(),
-            omega=state[:, 4].tolist(),
-            tau_r=torque[:, 0].tolist(),
-            tau_l=torque[:, 1].tolist(),
-            ref_x=reference[:, 0].tolist(),
-            ref_y=reference[:, 1].tolist(),
-            ref_psi=reference[:, 2].tolist(),
-            distance=distance.tolist(),
-            desired_distance=desired_distance.tolist(),
-            distance_error=(distance - desired_distance).tolist(),
-            angle_deg=np.degrees(angle).tolist(),
-            desired_angle_deg=np.degrees(desired_angle).tolist(),
-            angle_error_deg=np.degrees(wrap(angle - desired_angle)).tolist(),
-            tracking_error=np.hypot(*(state[:, :2] - reference[:, :2]).T).tolist(),
-            status=status,
-            converged=column([bool(s.converged) for s in solves], 0).astype(bool).tolist(),
-            iterations=column([int(s.iterations) for s in solves], 0).astype(np.int64).tolist(),
-            residual=column([float(s.residual) for s in solves]).tolist(),
-            solve_time_ms=(column([float(s.solve_time) for s in solves]) * 1e3).tolist(),
-            policy=policy,
-            speed_slack_mps=column([float(s.speed_slack) for s in solves], 0.0).tolist(),
-            turn_slack_radps=column([float(s.turn_slack) for s in solves], 0.0).tolist(),
-            robots_slack_m=column([float(s.robots_slack) for s in solves], 0.0).tolist(),
-            obstacles_slack_m=column([float(s.obstacles_slack) for s in solves], 0.0).tolist(),
-        )
-        return message.SerializeToString(), self._scene_of(state, seconds, nanos)
+        doubles = {
+            "x": state[:, 0],
+            "y": state[:, 1],
+            "psi": state[:, 2],
+            "u": state[:, 3],
+            "omega": state[:, 4],
+            "tau_r": torque[:, 0],
+            "tau_l": torque[:, 1],
+            "ref_x": reference[:, 0],
+            "ref_y": reference[:, 1],
+            "ref_psi": reference[:, 2],
+            "distance": distance,
+            "desired_distance": desired_distance,
+            "distance_error": distance - desired_distance,
+            "angle_deg": np.degrees(angle),
+            "desired_angle_deg": np.degrees(desired_angle),
+            "angle_error_deg": np.degrees(wrap(angle - desired_angle)),
+            "tracking_error": np.hypot(*(state[:, :2] - reference[:, :2]).T),
+            "residual": column([float(s.residual) for s in solves]),
+            "solve_time_ms": column([float(s.solve_time) for s in solves]) * 1e3,
+            "speed_slack_mps": column([float(s.speed_slack) for s in solves], 0.0),
+            "turn_slack_radps": column([float(s.turn_slack) for s in solves], 0.0),
+            "robots_slack_m": column([float(s.robots_slack) for s in solves], 0.0),
+            "obstacles_slack_m": column([float(s.obstacles_slack) for s in solves], 0.0),
+        }
+        counts = {
+            "converged": column([bool(s.converged) for s in solves], 0),
+            "iterations": column([int(s.iterations) for s in solves], 0),
+        }
+        out = [_key(1, 0) + _varint(int(step.index)), _key(2, 1) + struct.pack("<d", step.time)]
+        for name, number, kind in _FIELDS[2:]:
+            if kind == "double":
+                out.append(_packed(number, np.ascontiguousarray(doubles[name], "<f8").tobytes()))
+            elif kind == "count":
+                out.append(_packed(number, _varints(counts[name])))
+            else:
+                out.append(_strings(number, status if name == "status" else policy))
+        return b"".join(out), self._scene_of(state, seconds, nanos)
 
     def _scene_of(self, state: np.ndarray, seconds: int, nanos: int) -> bytes:
         """``/scene``: every robot's heading segment, leaders and followers apart."""
