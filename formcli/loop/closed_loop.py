@@ -747,14 +747,7 @@ class ClosedLoop:
                 desired_distance=context.desired[i][0],
                 angle=context.measured[i][1],
                 desired_angle=context.desired[i][1],
-                solve=SolveRecord(
-                    status=r.status,
-                    converged=r.converged,
-                    iterations=r.iterations,
-                    residual=r.residual,
-                    solve_time=r.solve_time,
-                    **slack[i],
-                ),
+                solve=_solve_record(r, "", slack[i]),
             )
             for i, (agent, r) in enumerate(zip(agents, results, strict=True))
         ]
@@ -928,16 +921,23 @@ class ClosedLoop:
             desired_distance=desired_distance,
             angle=angle,
             desired_angle=desired_angle,
-            solve=SolveRecord(
-                status=result.status,
-                converged=result.converged,
-                iterations=result.iterations,
-                residual=result.residual,
-                solve_time=result.solve_time,
-                policy=policy,
-                **{f"{kind}_slack": value for kind, value in (slack or {}).items()},
+            solve=_solve_record(
+                result, policy, {f"{kind}_slack": value for kind, value in (slack or {}).items()}
             ),
         )
+
+
+def _solve_record(result: Result, policy: str, slacks: dict[str, float]) -> SolveRecord:
+    """The record of ``result`` under ``policy``, with its safety slacks (field -> value)."""
+    return SolveRecord(
+        status=result.status,
+        converged=result.converged,
+        iterations=result.iterations,
+        residual=result.residual,
+        solve_time=result.solve_time,
+        policy=policy,
+        **slacks,
+    )
 
 
 def _solve(
