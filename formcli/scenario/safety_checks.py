@@ -4,6 +4,8 @@ Each is doubtful, not wrong (``formcli validate`` and ``run`` print them and go 
 located at the field to change (docs/SAFETY.md):
 
 - two robots of one formation whose slots are closer than the sum of their bodies' radii;
+- two robots that start overlapping (their initial positions closer than the sum of their
+  radii): the run's safety verdict counts a collision from its first step;
 - a formation wider than twice a waypoint path's ``turn_radius`` (its inner robots must stop
   or reverse on the arcs), or longer than the ``turn_radius`` at a corner of at least
   ``SHARP_CORNER_DEG``: the robots behind the leader swing outward there;
@@ -36,6 +38,7 @@ def safety_warnings(scenario: Scenario) -> list[Issue]:
     """Every safety warning of a validated scenario, as ``(location, message)``."""
     slots = _start_slots(scenario)
     issues = _slot_issues(scenario, slots)
+    issues += _overlap_issues(scenario)
     issues += _corner_issues(scenario)
     issues += _start_issues(scenario)
     issues += _obstacle_issues(scenario, slots)
@@ -159,6 +162,29 @@ def _close_pairs(robots: list[Any], place: dict[str, tuple[float, float]]) -> li
 
     pairs = cKDTree(points).query_pairs(reach, output_type="ndarray")
     return sorted(map(tuple, pairs.tolist()))
+
+
+def _overlap_issues(scenario: Scenario) -> list[Issue]:
+    """Two robots whose bodies overlap at their initial positions."""
+    robots = list(scenario.robots)
+    start = {r.name: (r.initial_state.x, r.initial_state.y) for r in robots}
+    issues: list[Issue] = []
+    for a_index, b_index in _close_pairs(robots, start):
+        a, b = robots[a_index], robots[b_index]
+        gap = math.dist(start[a.name], start[b.name])
+        reach = a.radius + b.radius
+        if gap >= reach:
+            continue
+        issues.append(
+            (
+                ("robots", b_index, "initial_state"),
+                f"robots '{a.name}' and '{b.name}' start {gap:.3g} m apart, closer than the "
+                f"sum of their bodies' radii ({_num(a.radius)} + {_num(b.radius)} m): they "
+                "overlap from the first step, which the safety verdict counts as a "
+                f"collision; start them at least {_num(reach)} m apart",
+            )
+        )
+    return issues
 
 
 def _corner_issues(scenario: Scenario) -> list[Issue]:

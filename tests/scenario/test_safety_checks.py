@@ -33,7 +33,8 @@ DOUBTFUL = {
     ],
     "simulation": {"dt": 0.05, "duration": 20.0},
 }
-"""Every warning at once: f1's and f2's slots 0.09 m apart (bodies of 0.1 m), a formation
+"""Every warning at once: f1's and f2's slots 0.09 m apart (bodies of 0.1 m), f1 and f2
+starting 0.1 m apart (they overlap), a formation
 2.9 m long behind a 90 deg corner without an arc, the leader 3 m from its path's start,
 obstacles.0 on f3's slot at t = 0 (obstacles.1, on the leader's path later, is no warning)."""
 
@@ -48,9 +49,10 @@ def test_every_warning_at_once_with_its_location(write_scenario):
     assert result.exit_code == 0, result.output
     assert "OK:" in result.output
     lines = _warnings(result.output)
-    assert len(lines) == 4, result.output
+    assert len(lines) == 5, result.output
     text = "\n".join(lines)
     assert "formation.followers.1: the slots of 'f1' and 'f2' are 0.0872 m apart" in text
+    assert "robots.2.initial_state: robots 'f1' and 'f2' start 0.1 m apart, closer" in text
     assert "leader_reference.turn_radius: the path of 'leader' turns 90 deg at points.1" in text
     assert "robots.0.initial_state: root leader 'leader' starts 3 m from the start" in text
     assert "obstacles.0: covers the start of 'f3''s path" in text
@@ -137,3 +139,26 @@ def test_close_slots_are_the_same_pairs_by_all_pairs_and_by_the_tree(monkeypatch
     monkeypatch.setattr(safety_checks, "ALL_PAIRS_UP_TO", 1)
     by_tree = safety_checks._close_pairs(robots, place)
     assert len(by_pairs) > 10 and by_pairs == by_tree
+
+
+def test_robots_that_start_overlapping_are_warned_and_the_run_counts_the_collision(
+    write_scenario,
+):
+    """Tried as a user: a follower placed 0.07 m from its leader (bodies of 0.1 m) validated
+    with no word, and the run then reported a collision at t = 0. Now ``validate`` warns,
+    located at the second robot's initial state; robots just clear of each other are not."""
+    data = json.loads(json.dumps(DOUBTFUL))
+    data.pop("obstacles")
+    data["leader_reference"] = {"type": "line", "start": [-3.0, 0.0], "speed": 1.0}
+    data["robots"][1]["initial_state"] = {"x": -3.05, "y": 0.05, "speed": 1.0}
+    data["robots"][2]["initial_state"] = {"x": -4.0, "y": -0.5, "speed": 1.0}
+    data["robots"][3]["initial_state"] = {"x": -4.0, "y": -0.25, "speed": 1.0}  # 0.25 m: clear
+    path = write_scenario(data)
+    result = invoke("validate", path)
+    assert result.exit_code == 0, result.output
+    overlaps = [line for line in _warnings(result.output) if ": robots '" in line]
+    assert len(overlaps) == 1, result.output
+    assert "robots.1.initial_state: robots 'leader' and 'f1' start 0.0707 m apart" in overlaps[0]
+    assert "start them at least 0.2 m apart" in overlaps[0]
+    run = invoke("run", path, "--out", path.with_suffix(".mcap"), "--steps", "2")
+    assert run.exit_code == 0 and "COLLISION: leader and f1 overlap at t = 0.00 s" in run.output
