@@ -726,7 +726,7 @@ class ClosedLoop:
         if y0 is None or Phi is None:
             y0 = np.array([p.y0 for p in predictions])
             Phi = np.array([p.Phi for p in predictions])
-        plans = y0[:count] + np.matmul(Phi[:count], v[:, :, None])[..., 0]
+        plans = _poses_of_plans(y0[:count], Phi[:count], v)
         self._plans_xy[:count] = plans.reshape(count, -1, 3)[..., :2]
         self._has_plan[:count] = True
         for agent, plan, tau, result in zip(agents, increments, torques, results, strict=True):
@@ -1190,5 +1190,15 @@ def _planned_poses(prediction: Prediction, result: Result | None) -> np.ndarray:
     or the nominal ``y0`` when the QP was not solved."""
     y = prediction.y0
     if result is not None and _usable(result, prediction):
-        y = y + prediction.Phi @ prediction.increments(result)
+        v = prediction.increments(result)
+        y = _poses_of_plans(y[None], prediction.Phi[None], v[None])[0]
     return y.reshape(-1, 3)
+
+
+def _poses_of_plans(y0: np.ndarray, Phi: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``y0 + Phi v`` of R robots: y0 (R, 3N), Phi (R, 3N, n), v (R, n) -> (R, 3N).
+
+    One stacked matmul, for one robot (``_planned_poses``) as for a fleet (``_conclude_all``):
+    the same call on every slice, so both give the same bits on any CPU (a matrix-vector
+    product and a stacked one may take different BLAS kernels)."""
+    return y0 + np.matmul(Phi, v[:, :, None])[..., 0]
