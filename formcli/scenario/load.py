@@ -13,7 +13,6 @@ rejected anyway, so that they are reported with the rest.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import functools
 import gc
 import types
@@ -409,9 +408,7 @@ def scenario_from_data(
     located = yaml_positions.load(text)
     # The field paths stay (error locations are resolved through them); the positions are
     # those of the text written here, which the user never saw, so they are dropped.
-    located = dataclasses.replace(
-        located, keys=dict.fromkeys(located.keys), values={}, duplicates=[]
-    )
+    located = located.without_positions()
     return _checked(path, text, located, check_solvers, solver_override)
 
 

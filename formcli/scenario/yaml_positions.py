@@ -20,28 +20,24 @@ its own anchor (``robots: &r [*r]``), which would expand without end.
 
 from __future__ import annotations
 
-import math
-import re
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import yaml
 
+from formcli.scenario import yaml_plain
 from formcli.scenario.limits import MAX_DEPTH, MAX_NODES
 
 Path_ = tuple[Hashable, ...]
 _MERGE_TAG = "tag:yaml.org,2002:merge"
 
 
-_TAG = "tag:yaml.org,2002:"
-_CORE_NULL = re.compile(r"^(?:~|null|Null|NULL|)$")
-_CORE_BOOL = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$")
-_CORE_INT = re.compile(r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$")
-_CORE_FLOAT = re.compile(
-    r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?"
-    r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$"
-)
+_TAG = yaml_plain.TAG
+_CORE_NULL = yaml_plain.CORE_NULL
+_CORE_BOOL = yaml_plain.CORE_BOOL
+_CORE_INT = yaml_plain.CORE_INT
+_CORE_FLOAT = yaml_plain.CORE_FLOAT
 
 
 class SafeLoader(yaml.SafeLoader):
@@ -101,9 +97,7 @@ def _construct_int(loader: SafeLoader, node: yaml.ScalarNode) -> int:
     if not _CORE_INT.match(value):
         raise _scalar_error(node, "an integer", "YAML 1.2: decimal digits, 0o octal or 0x hex")
     try:
-        if value.startswith(("0o", "0x")):
-            return int(value[2:], 8 if value[1] == "o" else 16)
-        return int(value)
+        return yaml_plain.core_int(value)
     except ValueError as exc:  # more digits than Python converts
         raise _scalar_error(node, "a usable integer", str(exc)) from None
 
@@ -112,11 +106,7 @@ def _construct_float(loader: SafeLoader, node: yaml.ScalarNode) -> float:
     value = loader.construct_scalar(node)
     if not _CORE_FLOAT.match(value):
         raise _scalar_error(node, "a number", "YAML 1.2: such as 1.5, -2e-3, .inf or .nan")
-    if value.lstrip("+-").lower() == ".inf":
-        return -math.inf if value.startswith("-") else math.inf
-    if value.lower() == ".nan":
-        return math.nan
-    return float(value)
+    return yaml_plain.core_float(value)
 
 
 def _construct_other(loader: SafeLoader, node: yaml.Node) -> None:
@@ -134,7 +124,7 @@ for _tag, _pattern, _first in (
     ("bool", _CORE_BOOL, list("tTfF")),
     ("int", _CORE_INT, list("-+0123456789")),
     ("float", _CORE_FLOAT, list("-+0123456789.")),
-    ("merge", re.compile(r"^(?:<<)$"), ["<"]),
+    ("merge", yaml_plain.CORE_MERGE, ["<"]),
 ):
     SafeLoader.add_implicit_resolver(_TAG + _tag, _pattern, _first)
 for _tag, _constructor in (
@@ -150,10 +140,7 @@ for _tag, _constructor in (
     SafeLoader.add_constructor(None if _tag is None else _TAG + _tag, _constructor)
 
 
-try:
-    from yaml.cyaml import CParser as _CParser  # PyYAML built with libyaml
-except ImportError:  # pragma: no cover - wheels ship libyaml
-    _CParser = None
+_CParser = yaml_plain.CParser  # None for a PyYAML built without libyaml
 
 
 class _LibyamlLoader(SafeLoader):
@@ -301,9 +288,45 @@ class Located:
             path = path[:-1]
         return self.values.get(())
 
+    def without_positions(self) -> Located:
+        """The same document with its field paths but no positions (for data that was not
+        a file: its text was written by formcli, the user never saw its lines)."""
+        return Located(self.data, dict.fromkeys(self.keys), {}, self.mappings, [])
+
+
+class _PlainLocated(Located):
+    """The :class:`Located` of a plain document (:mod:`formcli.scenario.yaml_plain`): its
+    data at once, its positions composed by the full loader when first asked for (an
+    error or a warning to locate), never for a file that validates without one."""
+
+    def __init__(self, data: Any, text: str, positions: bool = True) -> None:
+        self.data = data
+        self.duplicates = []  # (a key given twice is not plain)
+        self._text = text
+        self._positions = positions
+        self._full: Located | None = None
+
+    def _located(self) -> Located:
+        if self._full is None:
+            full = _load_located(self._text)
+            self._full = full if self._positions else full.without_positions()
+        return self._full
+
+    keys = property(lambda self: self._located().keys)  # type: ignore[assignment]
+    values = property(lambda self: self._located().values)  # type: ignore[assignment]
+    mappings = property(lambda self: self._located().mappings)  # type: ignore[assignment]
+
+    def without_positions(self) -> Located:
+        return _PlainLocated(self.data, self._text, positions=False)
+
 
 def load(text: str) -> Located:
     """Parse ``text`` (one YAML document) with the safe loader, keeping positions.
+
+    A plain document (no anchors, tags, merge keys or duplicate keys: most files) is read
+    from libyaml's events at once and its positions only when first asked for
+    (:mod:`formcli.scenario.yaml_plain`); any other is composed into nodes and walked here,
+    and every error is this full loader's.
 
     Raises
     ------
@@ -314,6 +337,15 @@ def load(text: str) -> Located:
         The document nests deeper than ``MAX_DEPTH``, has or expands to more than
         ``MAX_NODES`` nodes, or holds an alias inside its own anchor.
     """
+    data = yaml_plain.read_plain(text, MAX_DEPTH, MAX_NODES)
+    if data is not yaml_plain.NOT_PLAIN:
+        return _PlainLocated(data, text)
+    return _load_located(text)
+
+
+def _load_located(text: str) -> Located:
+    """:func:`load` by the full loader: libyaml's events composed into nodes, their
+    positions walked; PyYAML's own parser when libyaml refuses the text (its message)."""
     if _CParser is not None:
         try:
             return _load(_LibyamlLoader, text)
