@@ -184,6 +184,23 @@ def test_the_k_d_tree_finds_what_every_pair_finds(monkeypatch):
         assert ra["min_distance_m"] == pytest.approx(rb["min_distance_m"], abs=1e-12)
 
 
+def test_the_contacts_of_a_step_by_the_k_d_tree_are_those_of_every_pair(monkeypatch):
+    """``contacts`` (the log's collision events, every step) asks the tree only for the pairs
+    close enough to overlap: the same overlaps, in the same order, as every pair."""
+    time_s, xy, _, _, bodies = _fleet(120, 6)
+    xy[:, 7] = np.nan  # a robot without a position
+    monkeypatch.setattr(safety, "ALL_PAIRS_ROBOTS", 10_000)
+    every = SafetyTracker(bodies, OBSTACLES)
+    expected = [every.contacts(t, xy[s]) for s, t in enumerate(time_s)]
+    monkeypatch.setattr(safety, "ALL_PAIRS_ROBOTS", 10)
+    tree = SafetyTracker(bodies, OBSTACLES)
+    found = [tree.contacts(t, xy[s]) for s, t in enumerate(time_s)]
+    assert sum(len(pairs) for pairs, _ in expected) > 10  # a dense fleet
+    for (pairs_a, inside_a), (pairs_b, inside_b) in zip(expected, found, strict=True):
+        assert [p[:2] for p in pairs_a] == [p[:2] for p in pairs_b] and inside_a == inside_b
+        np.testing.assert_allclose([p[2] for p in pairs_a], [p[2] for p in pairs_b], atol=1e-12)
+
+
 @pytest.mark.parametrize("tree", [False, True])
 @pytest.mark.parametrize("rounding", [-1e-13, 1e-13])
 def test_a_tie_within_rounding_names_the_first_robot_and_step(monkeypatch, tree, rounding):

@@ -11,7 +11,7 @@ import struct
 from typing import Any
 
 from mcap.opcode import Opcode
-from mcap.records import MessageIndex
+from mcap.records import Channel, MessageIndex
 from mcap.writer import LIBRARY_IDENTIFIER, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
@@ -50,6 +50,30 @@ class _MessageIndex(MessageIndex):
         stream.finish_record()
 
 
+class _PackedChannel(Channel):
+    """``Channel`` whose record is packed once (:meth:`FastWriter.register_channels`): the
+    summary section at ``finish`` writes those bytes again instead of packing it anew."""
+
+    packed: bytes = b""
+
+    def write(self, stream: Any) -> None:
+        stream.write(self.packed)
+
+
+def _channel_record(channel_id: int, schema_id: int, topic: str, encoding: str) -> bytes:
+    """An MCAP Channel record without metadata, as ``Channel.write`` packs it."""
+    body = b"".join(
+        (
+            struct.pack("<HHI", channel_id, schema_id, len(topic.encode())),
+            topic.encode(),
+            struct.pack("<I", len(encoding.encode())),
+            encoding.encode(),
+            b"\0\0\0\0",  # no metadata
+        )
+    )
+    return struct.pack("<BQ", int(Opcode.CHANNEL), len(body)) + body
+
+
 class FastWriter(Writer):
     """``mcap.writer.Writer`` with a cheap way to add the messages of one step.
 
@@ -77,6 +101,40 @@ class FastWriter(Writer):
             and isinstance(getattr(self, "_Writer__chunk_size", None), int)
             and callable(getattr(self, "_Writer__finalize_chunk", None))
         )
+
+    def register_channels(self, channels: list[tuple[str, str, int]]) -> list[int]:
+        """``register_channel`` of every ``(topic, message encoding, schema id)`` (no
+        metadata), the same records in the same places (chunks end after the channel that
+        fills one, as the library's do), each packed once: a 10,000-robot log has 20,005
+        channels, which the library's packing took 0.6-0.9 s to register and again to close.
+        Returns the channel ids."""
+        if not self._fast:
+            return [
+                self.register_channel(topic=t, message_encoding=e, schema_id=s)
+                for t, e, s in channels
+            ]
+        known = self._Writer__channels  # type: ignore[attr-defined]
+        stats = self._Writer__statistics  # type: ignore[attr-defined]
+        chunk_size = self._Writer__chunk_size  # type: ignore[attr-defined]
+        ids = []
+        for topic, encoding, schema_id in channels:
+            channel_id = len(known) + 1
+            channel = _PackedChannel(
+                id=channel_id,
+                topic=topic,
+                message_encoding=encoding,
+                schema_id=schema_id,
+                metadata={},
+            )
+            channel.packed = _channel_record(channel_id, schema_id, topic, encoding)
+            known[channel_id] = channel
+            stats.channel_count += 1
+            builder = self._Writer__chunk_builder  # type: ignore[attr-defined]
+            builder.record_writer._buffer.write(channel.packed)
+            if builder.record_writer._buffer.tell() > chunk_size:
+                self._Writer__finalize_chunk()  # type: ignore[attr-defined]
+            ids.append(channel_id)
+        return ids
 
     def add_messages(self, messages: list[tuple[int, int, bytes]], log_time: int) -> None:
         """Add messages ``(channel id, sequence, data)`` with log and publish time ``log_time``."""

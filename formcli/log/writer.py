@@ -271,15 +271,22 @@ class RunLogWriter:
     def _register_channels(self) -> dict[str, int]:
         schema_ids: dict[str, int] = {}
         channels: dict[str, int] = {}
+        pending: list[tuple[str, str, int]] = []  # channels not registered yet, in order
+
+        def register_pending() -> None:
+            ids = self._writer.register_channels(pending)
+            channels.update((topic, i) for (topic, _, _), i in zip(pending, ids, strict=True))
+            pending.clear()
+
         for topic, message_class in self._encoder.channels():
             name = message_class.DESCRIPTOR.full_name
-            if name not in schema_ids:
+            if name not in schema_ids:  # each schema just before its first channel
+                register_pending()
                 schema_ids[name] = self._writer.register_schema(
                     name=name, encoding=SchemaEncoding.Protobuf, data=schema_data(message_class)
                 )
-            channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding=MessageEncoding.Protobuf, schema_id=schema_ids[name]
-            )
+            pending.append((topic, MessageEncoding.Protobuf, schema_ids[name]))
+        register_pending()
         return channels
 
     def write_step(self, step: StepRecord) -> None:

@@ -164,18 +164,20 @@ class StepEncoder:
         return out + self._stamped(events, seconds, nanos)
 
     def _encode_fleet(self, step: StepRecord, seconds: int, nanos: int) -> list[tuple[str, bytes]]:
-        """``encode`` in the fleet layout: ``/fleet``, ``/scene``, then any ``/events``."""
+        """``encode`` in the fleet layout: ``/fleet``, ``/scene``, then any ``/events``; the
+        step's records are read into arrays once (``FleetEncoder.columns``) for all three."""
         assert self._fleet is not None
-        fleet, scene = self._fleet.encode(step, seconds, nanos)
-        index = int(step.index)
+        columns = self._fleet.columns(step)
+        fleet, scene = self._fleet.encode(step, seconds, nanos, columns)
         events: list[Log] = []
-        robot_events = self._events.robot
-        for robot in step.robots:
-            tau_r, tau_l = robot.torque.tolist()
-            robot_events(events, robot, index, step.time, tau_r, tau_l, robot.solve.policy or "")
+        count = len(self._fleet.names)
+        self._events.fleet(
+            events, step, columns.torque, columns.converged, columns.policy, columns.at, count
+        )
         for text in step.events:
             events.append(Log(level=Log.INFO, name="formation", message=text))
-        self._safety_events.step(events, step)
+        state = self._fleet.in_run_order(columns.state, columns.at)
+        self._safety_events.step(events, step, state)
         out = [(FLEET_TOPIC, fleet), (SCENE_TOPIC, scene)]
         return out + self._stamped(events, seconds, nanos)
 

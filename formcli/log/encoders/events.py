@@ -44,6 +44,7 @@ class EventEncoder:
             tol = LIMIT_TOLERANCE
             self._bounds = (lo[0] + tol, lo[1] + tol, hi[0] - tol, hi[1] - tol)
         self._limit_state: dict[str, list[str | None]] = {}  # per wheel: None, "min", "max"
+        self._codes: np.ndarray | None = None  # the same, 0, 1, 2, by run-info index (fleet)
 
     def robot(
         self,
@@ -114,6 +115,56 @@ class EventEncoder:
             events.append(Log(level=Log.INFO, name=name, message=f"{name}: {where}: {text}"))
         self._limit_state[name] = states
 
+    def fleet(
+        self,
+        events: list[Log],
+        step: StepRecord,
+        torque: np.ndarray,
+        converged: np.ndarray,
+        policy: list[str],
+        at: np.ndarray,
+        count: int,
+    ) -> None:
+        """:meth:`robot` for every robot of ``step`` at once: the robots with nothing to
+        report (converged, no policy, each wheel on the same side of its limits as before:
+        the common case) are found by array arithmetic, and :meth:`robot` runs for the
+        others, in the step's order (the same events as robot by robot).
+
+        Parameters
+        ----------
+        torque : (R, 2) N·m; converged : (R,) bool; policy : list of str
+            The step's robots, in its order.
+        at : (R,) int
+            Their indices in the run info, of ``count`` robots.
+        """
+        candidate = ~np.asarray(converged, dtype=bool) | np.fromiter(
+            map(bool, policy), bool, len(policy)
+        )
+        codes = None
+        if self._bounds is not None:
+            lo_r, lo_l, hi_r, hi_l = self._bounds
+            codes = np.zeros(torque.shape, dtype=np.int8)  # 0 none, 1 "min", 2 "max"
+            for wheel, (lo, hi) in enumerate(((lo_r, hi_r), (lo_l, hi_l))):
+                tau = torque[:, wheel]
+                codes[:, wheel] = np.where(tau >= hi, 2, np.where(tau <= lo, 1, 0))
+            if self._codes is None or len(self._codes) != count:
+                self._codes = np.zeros((count, 2), dtype=np.int8)
+            candidate |= (codes != self._codes[at]).any(axis=1)
+        robots = step.robots
+        index, time = int(step.index), step.time
+        skipped = []
+        for i in np.flatnonzero(candidate).tolist():
+            robot = robots[i]
+            if robot.solve.status == SKIPPED:
+                skipped.append(i)
+            tau_r, tau_l = torque[i].tolist()
+            self.robot(events, robot, index, time, tau_r, tau_l, policy[i])
+        if codes is not None and self._codes is not None:
+            keep = at[skipped]  # (a skipped robot's limit state stays: robot() skips it)
+            kept = self._codes[keep]
+            self._codes[at] = codes
+            self._codes[keep] = kept
+
 
 class SafetyEventEncoder:
     """The safety events of a run: when two bodies start and stop overlapping, a body enters
@@ -136,14 +187,19 @@ class SafetyEventEncoder:
         self._touching: dict[tuple[int, int, str], tuple[int, float]] = {}
         self._over: dict[tuple[int, str], int] = {}  # (robot, "speed"/"turn rate") -> since
 
-    def step(self, events: list[Log], step: StepRecord) -> None:
-        """Append the safety events of ``step`` to ``events`` (timestamps left to set)."""
-        n = len(self._names)
-        state = np.full((n, 5), np.nan)
-        for robot in step.robots:
-            i = self._index.get(robot.name)
-            if i is not None:
-                state[i] = robot.state
+    def step(self, events: list[Log], step: StepRecord, state: np.ndarray | None = None) -> None:
+        """Append the safety events of ``step`` to ``events`` (timestamps left to set).
+
+        ``state``: the step's states (n, 5) in the run info's order (NaN for a robot the
+        step lacks), when the caller has them as an array already; read from the step's
+        records otherwise.
+        """
+        if state is None:
+            state = np.full((len(self._names), 5), np.nan)
+            for robot in step.robots:
+                i = self._index.get(robot.name)
+                if i is not None:
+                    state[i] = robot.state
         where = f"step {int(step.index)} (t = {step.time:.3f} s)"
         pairs, inside = self._tracker.contacts(step.time, state[:, :2])
         now: dict[tuple[int, int, str], float] = {(i, j, "robot"): g for i, j, g in pairs}

@@ -19,15 +19,17 @@ write); a moving circle is not drawn.
 from __future__ import annotations
 
 import math
+import operator
 import struct
+from dataclasses import dataclass
 
 import numpy as np
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
-from foxglove_schemas_protobuf.Point3_pb2 import Point3
 from foxglove_schemas_protobuf.Pose_pb2 import Pose
-from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.descriptor_pb2 import FieldDescriptorProto
+from google.protobuf.timestamp_pb2 import Timestamp
 
 from formcli.log import schema as log_schema
 from formcli.log.encoders.primitives import color, yaw
@@ -83,17 +85,98 @@ def _varints(values: np.ndarray) -> bytes:
 
 
 def _strings(number: int, values: list[str]) -> bytes:
-    """A repeated string field: one length-delimited record per entry."""
+    """A repeated string field: one length-delimited record per entry (a fleet has a few
+    distinct strings: each is encoded once)."""
     key = _key(number, 2)
-    cache: dict[str, bytes] = {}
-    out = []
-    for text in values:
-        record = cache.get(text)
-        if record is None:
-            data = text.encode("utf-8")
-            record = cache[text] = key + _varint(len(data)) + data
-        out.append(record)
-    return b"".join(out)
+    records = {}
+    for text in set(values):
+        data = text.encode("utf-8")
+        records[text] = key + _varint(len(data)) + data
+    return b"".join(map(records.__getitem__, values))
+
+
+def _length_delimited(number: int, payload: bytes) -> bytes:
+    """Field ``number`` holding a message (or bytes) ``payload``: key, length, payload."""
+    return _key(number, 2) + _varint(len(payload)) + payload
+
+
+_POINT = np.dtype(
+    [("key", "u1"), ("size", "u1"), ("kx", "u1"), ("x", "<f8"), ("ky", "u1"), ("y", "<f8")]
+    + [("kz", "u1"), ("z", "<f8")]
+)
+"""One ``foxglove.Point3`` as a ``LinePrimitive.points`` entry on the wire (29 bytes, no
+padding): key of field 5 (length-delimited), length 27, then x, y, z each as key and double."""
+
+_POINTS_FIELD = LinePrimitive.DESCRIPTOR.fields_by_name["points"].number
+_LINES_FIELD = SceneEntity.DESCRIPTOR.fields_by_name["lines"].number
+_ENTITIES_FIELD = 2  # foxglove.SceneUpdate.entities
+_TIMESTAMP_FIELD = SceneEntity.DESCRIPTOR.fields_by_name["timestamp"].number
+
+
+def points_bytes(x: np.ndarray, y: np.ndarray, z: float) -> bytes:
+    """``LinePrimitive.points`` entries of the points ``(x[i], y[i], z)`` as protobuf
+    writes them (every coordinate written, zeros too: the same values for any reader),
+    packed by numpy at once instead of one ``Point3`` object per point."""
+    out = np.empty(len(x), _POINT)
+    out["key"] = _POINTS_FIELD << 3 | 2
+    out["size"] = _POINT.itemsize - 2
+    out["kx"], out["ky"], out["kz"] = 0x09, 0x11, 0x19  # fields 1-3, 64-bit
+    out["x"], out["y"], out["z"] = x, y, z
+    return out.tobytes()
+
+
+@dataclass
+class FleetColumns:
+    """The robots of one step as arrays, in the step's (control) order, and where each goes
+    in the run info's order (``at``): what the fleet layout's messages and events are made
+    of, read once from the step's records.
+
+    Attributes
+    ----------
+    at : (R,) int
+        Index of each of the step's robots in the run info.
+    state : (R, 5); torque : (R, 2); reference : (R, 3)
+    distance, desired_distance, angle, desired_angle : (R,) m, m, rad, rad
+    residual, solve_time, speed_slack, turn_slack, robots_slack, obstacles_slack : (R,)
+    converged : (R,) bool; iterations : (R,) int
+    status, policy : list of str
+    """
+
+    at: np.ndarray
+    state: np.ndarray
+    torque: np.ndarray
+    reference: np.ndarray
+    distance: np.ndarray
+    desired_distance: np.ndarray
+    angle: np.ndarray
+    desired_angle: np.ndarray
+    residual: np.ndarray
+    solve_time: np.ndarray
+    speed_slack: np.ndarray
+    turn_slack: np.ndarray
+    robots_slack: np.ndarray
+    obstacles_slack: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+    status: list[str]
+    policy: list[str]
+
+
+_STATE = operator.attrgetter("state")
+_TORQUE = operator.attrgetter("torque")
+_REFERENCE = operator.attrgetter("reference")
+_SOLVE = operator.attrgetter("solve")
+
+
+def _rows(values: list, width: int) -> np.ndarray:
+    """Vectors of ``width`` numbers (arrays or sequences) as one (len, width) array."""
+    if not values:
+        return np.zeros((0, width))
+    return np.concatenate(values).astype(float, copy=False).reshape(-1, width)
+
+
+def _numbers(values: list, dtype: type = float) -> np.ndarray:
+    return np.fromiter(values, dtype, len(values))
 
 
 class FleetEncoder:
@@ -109,23 +192,21 @@ class FleetEncoder:
         self.names = [r.name for r in info.robots]
         self._index = {name: i for i, name in enumerate(self.names)}
         self._leaders = np.array([r.leader is None for r in info.robots], dtype=bool)
-        self._scene = SceneUpdate()
-        self._lines = []
+        self._order: tuple[list[str], np.ndarray] | None = None  # the last step's names, at
+        self._run_order = np.arange(len(self.names))
+        self._entities = []  # per entity: its fields but the time stamp and the line, and
+        # the line's fields but the points, serialized once
         kinds = (("fleet/leaders", _LEADER_COLOR), ("fleet/followers", _FOLLOWER_COLOR))
         for entity_id, rgba in kinds:
-            entity = self._scene.entities.add(id=entity_id, frame_id=WORLD_FRAME)
-            self._lines.append(
-                (
-                    entity,
-                    entity.lines.add(
-                        type=LinePrimitive.LINE_LIST,
-                        pose=Pose(position=Vector3(), orientation=yaw(0.0)),
-                        thickness=SEGMENT_THICKNESS,
-                        scale_invariant=False,
-                        color=color(rgba),
-                    ),
-                )
+            entity = SceneEntity(id=entity_id, frame_id=WORLD_FRAME)
+            line = LinePrimitive(
+                type=LinePrimitive.LINE_LIST,
+                pose=Pose(position=Vector3(), orientation=yaw(0.0)),
+                thickness=SEGMENT_THICKNESS,
+                scale_invariant=False,
+                color=color(rgba),
             )
+            self._entities.append((entity.SerializeToString(), line.SerializeToString()))
 
     def order(self, step: StepRecord) -> np.ndarray:
         """Where each robot of ``step`` goes in the arrays (its index in the run info).
@@ -135,41 +216,62 @@ class FleetEncoder:
         KeyError
             A robot of the step is not in the run info.
         """
+        names = [r.name for r in step.robots]
+        if self._order is not None and self._order[0] == names:
+            return self._order[1]  # (the control order changes only with the formation)
         index = self._index
         try:
-            return np.fromiter((index[r.name] for r in step.robots), np.int64, len(step.robots))
+            at = np.fromiter((index[n] for n in names), np.int64, len(names))
         except KeyError as exc:
             raise KeyError(f"robot {exc.args[0]!r} is not in the run info") from None
+        if np.array_equal(at, self._run_order):
+            at = self._run_order  # (so that in_run_order knows it by identity)
+        self._order = (names, at)
+        return at
 
-    def encode(self, step: StepRecord, seconds: int, nanos: int) -> tuple[bytes, bytes]:
-        """The ``/fleet`` and ``/scene`` messages of ``step`` (its log time ``seconds`` s and
-        ``nanos`` ns). Robots the step lacks (never in formcli's own steps) read as NaN,
-        status ``""``."""
+    def columns(self, step: StepRecord) -> FleetColumns:
+        """The step's robots as arrays, read once (raises ``KeyError`` as :meth:`order`)."""
         robots = step.robots
-        count = len(self.names)
         at = self.order(step)
+        solves = list(map(_SOLVE, robots))
+        return FleetColumns(
+            at=at,
+            state=_rows(list(map(_STATE, robots)), 5),
+            torque=_rows(list(map(_TORQUE, robots)), 2),
+            reference=_rows(list(map(_REFERENCE, robots)), 3),
+            distance=_numbers([r.distance for r in robots]),
+            desired_distance=_numbers([r.desired_distance for r in robots]),
+            angle=_numbers([r.angle for r in robots]),
+            desired_angle=_numbers([r.desired_angle for r in robots]),
+            residual=_numbers([s.residual for s in solves]),
+            solve_time=_numbers([s.solve_time for s in solves]),
+            speed_slack=_numbers([s.speed_slack for s in solves]),
+            turn_slack=_numbers([s.turn_slack for s in solves]),
+            robots_slack=_numbers([s.robots_slack for s in solves]),
+            obstacles_slack=_numbers([s.obstacles_slack for s in solves]),
+            converged=_numbers([s.converged for s in solves], bool),
+            iterations=_numbers([s.iterations for s in solves], np.int64),
+            status=[str(s.status) for s in solves],
+            policy=[str(s.policy or "") for s in solves],
+        )
 
-        def column(values: list, fill: float = math.nan) -> np.ndarray:
-            out = np.full(count, fill)
-            out[at] = values
-            return out
-
-        state = np.full((count, 5), math.nan)
-        state[at] = [r.state for r in robots]
-        torque = np.full((count, 2), math.nan)
-        torque[at] = [r.torque for r in robots]
-        reference = np.full((count, 3), math.nan)
-        reference[at] = [r.reference for r in robots]
-        distance = column([r.distance for r in robots])
-        desired_distance = column([r.desired_distance for r in robots])
-        angle = column([r.angle for r in robots])
-        desired_angle = column([r.desired_angle for r in robots])
-        solves = [r.solve for r in robots]
-        strings = [""] * count
-        status, policy = list(strings), list(strings)
-        for i, s in zip(at.tolist(), solves, strict=True):
-            status[i] = str(s.status)
-            policy[i] = str(s.policy or "")
+    def encode(
+        self, step: StepRecord, seconds: int, nanos: int, columns: FleetColumns | None = None
+    ) -> tuple[bytes, bytes]:
+        """The ``/fleet`` and ``/scene`` messages of ``step`` (its log time ``seconds`` s and
+        ``nanos`` ns), from its :meth:`columns` (read here when not given). Robots the step
+        lacks (never in formcli's own steps) read as NaN, status ``""``."""
+        c = self.columns(step) if columns is None else columns
+        column = self.in_run_order
+        texts = self._texts_in_run_order
+        at = c.at
+        state = column(c.state, at)
+        torque = column(c.torque, at)
+        reference = column(c.reference, at)
+        distance = column(c.distance, at)
+        desired_distance = column(c.desired_distance, at)
+        angle = column(c.angle, at)
+        desired_angle = column(c.desired_angle, at)
         doubles = {
             "x": state[:, 0],
             "y": state[:, 1],
@@ -188,17 +290,18 @@ class FleetEncoder:
             "desired_angle_deg": np.degrees(desired_angle),
             "angle_error_deg": np.degrees(wrap(angle - desired_angle)),
             "tracking_error": np.hypot(*(state[:, :2] - reference[:, :2]).T),
-            "residual": column([float(s.residual) for s in solves]),
-            "solve_time_ms": column([float(s.solve_time) for s in solves]) * 1e3,
-            "speed_slack_mps": column([float(s.speed_slack) for s in solves], 0.0),
-            "turn_slack_radps": column([float(s.turn_slack) for s in solves], 0.0),
-            "robots_slack_m": column([float(s.robots_slack) for s in solves], 0.0),
-            "obstacles_slack_m": column([float(s.obstacles_slack) for s in solves], 0.0),
+            "residual": column(c.residual, at),
+            "solve_time_ms": column(c.solve_time, at) * 1e3,
+            "speed_slack_mps": column(c.speed_slack, at, 0.0),
+            "turn_slack_radps": column(c.turn_slack, at, 0.0),
+            "robots_slack_m": column(c.robots_slack, at, 0.0),
+            "obstacles_slack_m": column(c.obstacles_slack, at, 0.0),
         }
         counts = {
-            "converged": column([bool(s.converged) for s in solves], 0),
-            "iterations": column([int(s.iterations) for s in solves], 0),
+            "converged": column(c.converged, at, 0),
+            "iterations": column(c.iterations, at, 0),
         }
+        strings = {"status": texts(c.status, at), "policy": texts(c.policy, at)}
         out = [_key(1, 0) + _varint(int(step.index)), _key(2, 1) + struct.pack("<d", step.time)]
         for name, number, kind in _FIELDS[2:]:
             if kind == "double":
@@ -206,21 +309,50 @@ class FleetEncoder:
             elif kind == "count":
                 out.append(_packed(number, _varints(counts[name])))
             else:
-                out.append(_strings(number, status if name == "status" else policy))
+                out.append(_strings(number, strings[name]))
         return b"".join(out), self._scene_of(state, seconds, nanos)
 
+    def in_run_order(
+        self, values: np.ndarray, at: np.ndarray, fill: float = math.nan
+    ) -> np.ndarray:
+        """``values`` of the step's robots (first axis) in the run info's order, ``fill``
+        for robots the step lacks; ``values`` itself when the orders agree (the step's
+        control order often is the run info's)."""
+        if at is self._run_order:
+            return values
+        out = np.full((len(self.names), *values.shape[1:]), fill, dtype=values.dtype)
+        out[at] = values
+        return out
+
+    def _texts_in_run_order(self, values: list[str], at: np.ndarray) -> list[str]:
+        if at is self._run_order:
+            return values
+        out = [""] * len(self.names)
+        for i, text in zip(at.tolist(), values, strict=True):
+            out[i] = text
+        return out
+
     def _scene_of(self, state: np.ndarray, seconds: int, nanos: int) -> bytes:
-        """``/scene``: every robot's heading segment, leaders and followers apart."""
+        """``/scene``: every robot's heading segment, leaders and followers apart, its bytes
+        put together here (the entities' fixed fields serialized once, the points packed by
+        numpy: :func:`points_bytes`)."""
         shown = np.isfinite(state[:, :3]).all(axis=1)
         x, y, psi = state[:, 0], state[:, 1], state[:, 2]
         tip_x = x + BODY_SIZE[0] * np.cos(psi)
         tip_y = y + BODY_SIZE[0] * np.sin(psi)
+        stamp = _length_delimited(
+            _TIMESTAMP_FIELD, Timestamp(seconds=seconds, nanos=nanos).SerializeToString()
+        )
+        out = []
         for (entity, line), mask in zip(
-            self._lines, (self._leaders & shown, ~self._leaders & shown), strict=True
+            self._entities, (self._leaders & shown, ~self._leaders & shown), strict=True
         ):
-            entity.timestamp.seconds = seconds
-            entity.timestamp.nanos = nanos
             ends = np.stack([x[mask], y[mask], tip_x[mask], tip_y[mask]], axis=1).reshape(-1, 2)
-            del line.points[:]
-            line.points.extend([Point3(x=a, y=b, z=0.05) for a, b in ends.tolist()])
-        return self._scene.SerializeToString()
+            points = points_bytes(ends[:, 0], ends[:, 1], _SEGMENT_Z)
+            body = stamp + entity + _length_delimited(_LINES_FIELD, line + points)
+            out.append(_length_delimited(_ENTITIES_FIELD, body))
+        return b"".join(out)
+
+
+_SEGMENT_Z = 0.05
+"""Height of the heading segments on ``/scene`` (m)."""

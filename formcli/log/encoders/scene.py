@@ -176,6 +176,7 @@ class SceneEncoder:
         self._static_scene = SceneUpdate()
         self._robots: dict[str, _RobotScene] = {}
         self._stamps_extra: list[Any] = []  # timestamps of the moving obstacles on /scene
+        self._templates: dict[tuple, SceneEntity] = {}  # robot parts by kind (_template)
         for robot in info.robots if bodies else ():
             self._robots[robot.name] = self._build_robot(robot.name, robot.leader, robot.radius)
         for r in self._robots.values():
@@ -189,97 +190,119 @@ class SceneEncoder:
     # -- construction (once per run) ------------------------------------------------------
 
     def _build_robot(self, name: str, leader: str | None, radius: float) -> _RobotScene:
+        """Robot ``name``'s entities, each copied from its kind's template (built once per
+        colour and radius: :meth:`_template`) with the robot's names set, and the handles
+        :meth:`encode` updates."""
         r = _RobotScene(name, leader)
         rgba = _LEADER_COLOR if leader is None else _FOLLOWER_COLOR
-        length, width, height = BODY_SIZE
-        body = self._static_scene.entities.add(
-            id=f"robot/{name}", frame_id=name, frame_locked=True, timestamp=timestamp(self._epoch)
-        )
-        body.cubes.append(
-            CubePrimitive(
-                pose=Pose(position=Vector3(x=0.0, y=0.0, z=height / 2), orientation=yaw(0.0)),
-                size=Vector3(x=length, y=width, z=height),
-                color=color(rgba),
-            )
-        )
-        body.cylinders.append(
-            CylinderPrimitive(  # the body the safety verdict judges: a disc of its radius
-                pose=Pose(position=Vector3(z=_BODY_DISC_HEIGHT / 2), orientation=yaw(0.0)),
-                size=Vector3(x=2 * radius, y=2 * radius, z=_BODY_DISC_HEIGHT),
-                bottom_scale=1.0,
-                top_scale=1.0,
-                color=color(rgba, _BODY_ALPHA),
-            )
-        )
-        body.arrows.append(_arrow(height, _ARROW_COLOR))
-        body.texts.append(
-            TextPrimitive(
-                pose=Pose(position=Vector3(x=0.0, y=0.0, z=2.5 * height), orientation=yaw(0.0)),
-                billboard=True,
-                font_size=14.0,
-                scale_invariant=True,
-                color=color(_TEXT_COLOR),
-                text=name,
-            )
-        )
-        trail = self._trails.entities.add(
-            id=f"trail/{name}", frame_id=WORLD_FRAME, timestamp=timestamp(self._epoch)
-        )
+        body = self._copy(self._static_scene, ("body", rgba, radius), f"robot/{name}")
+        body.frame_id = name
+        body.texts[0].text = name
+        trail = self._copy(self._trails, ("trail", rgba), f"trail/{name}")
         r.trail_stamp = trail.timestamp
-        r.trail = trail.lines.add(
-            type=LinePrimitive.LINE_STRIP,
-            pose=Pose(position=Vector3(), orientation=yaw(0.0)),
-            thickness=_TRAIL_THICKNESS,
-            color=color(rgba, _TRAIL_ALPHA),
-        ).points
-        head = self._entity(r, f"trail-head/{name}")
-        line = head.lines.add(
-            type=LinePrimitive.LINE_STRIP,
-            pose=Pose(position=Vector3(), orientation=yaw(0.0)),
-            thickness=_TRAIL_THICKNESS,
-            points=[Point3(z=_TRAIL_Z), Point3(z=_TRAIL_Z)],
-            color=color(rgba, _TRAIL_ALPHA),
-        )
-        r.head = (line.points[0], line.points[1])
+        r.trail = trail.lines[0].points
+        head = self._copy(self._scene, ("head", rgba), f"trail-head/{name}", r)
+        r.head = (head.lines[0].points[0], head.lines[0].points[1])
         if leader is None:
-            ref = self._entity(r, f"reference/{name}")
-            sphere = ref.spheres.add(
-                pose=Pose(position=Vector3(z=0.03), orientation=yaw(0.0)),
-                size=Vector3(x=0.06, y=0.06, z=0.06),
-                color=color(_REFERENCE_COLOR),
-            )
-            r.reference = sphere.pose.position
+            ref = self._copy(self._scene, ("reference",), f"reference/{name}", r)
+            r.reference = ref.spheres[0].pose.position
         else:
-            ghost = r.ghost = self._entity(r, f"desired/{name}")
-            cube = ghost.cubes.add(
-                pose=Pose(position=Vector3(z=height / 2), orientation=yaw(0.0)),
-                size=Vector3(x=length, y=width, z=height),
-                color=color(rgba, _GHOST_ALPHA),
-            )
-            arrow = ghost.arrows.add()
-            arrow.CopyFrom(_arrow(height, _ARROW_COLOR, _GHOST_ALPHA))
+            ghost = r.ghost = self._copy(self._scene, ("ghost", rgba), f"desired/{name}", r)
+            cube, arrow = ghost.cubes[0], ghost.arrows[0]
             r.desired = (
                 cube.pose.position,
                 cube.pose.orientation,
                 arrow.pose.position,
                 arrow.pose.orientation,
             )
-            link = self._entity(r, f"link/{name}")
-            line = link.lines.add(
+            link = self._copy(self._scene, ("link",), f"link/{name}", r)
+            line = link.lines[0]
+            r.link = (line.points[0], line.points[1], line.color)
+        return r
+
+    def _copy(
+        self, message: SceneUpdate, kind: tuple, entity_id: str, r: _RobotScene | None = None
+    ) -> SceneEntity:
+        """A new entity ``entity_id`` of ``message``, a copy of the template ``kind``; on
+        ``/scene`` (``r`` given) its time stamp is set every step."""
+        template = self._templates.get(kind)
+        if template is None:
+            template = self._templates[kind] = self._template(kind)
+        entity = message.entities.add()
+        entity.CopyFrom(template)
+        entity.id = entity_id
+        if r is not None:
+            r.stamps.append(entity.timestamp)
+        return entity
+
+    def _template(self, kind: tuple) -> SceneEntity:
+        """The entity of one kind of robot part without its id: ``("body", rgba, radius)``
+        (on ``/scene/static``, frame-locked to the robot, which names its frame and text),
+        ``("trail", rgba)``, ``("head", rgba)``, ``("reference",)``, ``("ghost", rgba)``,
+        ``("link",)`` (in ``world``)."""
+        length, width, height = BODY_SIZE
+        stamp = timestamp(self._epoch)
+        name = kind[0]
+        if name == "body":
+            _, rgba, radius = kind
+            body = SceneEntity(frame_locked=True, timestamp=stamp)
+            body.cubes.append(
+                CubePrimitive(
+                    pose=Pose(position=Vector3(x=0.0, y=0.0, z=height / 2), orientation=yaw(0.0)),
+                    size=Vector3(x=length, y=width, z=height),
+                    color=color(rgba),
+                )
+            )
+            body.cylinders.append(
+                CylinderPrimitive(  # the body the safety verdict judges: a disc of its radius
+                    pose=Pose(position=Vector3(z=_BODY_DISC_HEIGHT / 2), orientation=yaw(0.0)),
+                    size=Vector3(x=2 * radius, y=2 * radius, z=_BODY_DISC_HEIGHT),
+                    bottom_scale=1.0,
+                    top_scale=1.0,
+                    color=color(rgba, _BODY_ALPHA),
+                )
+            )
+            body.arrows.append(_arrow(height, _ARROW_COLOR))
+            body.texts.append(
+                TextPrimitive(
+                    pose=Pose(position=Vector3(x=0.0, y=0.0, z=2.5 * height), orientation=yaw(0.0)),
+                    billboard=True,
+                    font_size=14.0,
+                    scale_invariant=True,
+                    color=color(_TEXT_COLOR),
+                )
+            )
+            return body
+        entity = SceneEntity(frame_id=WORLD_FRAME, timestamp=stamp)
+        if name in ("trail", "head"):
+            entity.lines.add(
+                type=LinePrimitive.LINE_STRIP,
+                pose=Pose(position=Vector3(), orientation=yaw(0.0)),
+                thickness=_TRAIL_THICKNESS,
+                points=[Point3(z=_TRAIL_Z), Point3(z=_TRAIL_Z)] if name == "head" else [],
+                color=color(kind[1], _TRAIL_ALPHA),
+            )
+        elif name == "reference":
+            entity.spheres.add(
+                pose=Pose(position=Vector3(z=0.03), orientation=yaw(0.0)),
+                size=Vector3(x=0.06, y=0.06, z=0.06),
+                color=color(_REFERENCE_COLOR),
+            )
+        elif name == "ghost":
+            entity.cubes.add(
+                pose=Pose(position=Vector3(z=height / 2), orientation=yaw(0.0)),
+                size=Vector3(x=length, y=width, z=height),
+                color=color(kind[1], _GHOST_ALPHA),
+            )
+            entity.arrows.add().CopyFrom(_arrow(height, _ARROW_COLOR, _GHOST_ALPHA))
+        else:  # "link"
+            entity.lines.add(
                 type=LinePrimitive.LINE_STRIP,
                 pose=Pose(position=Vector3(), orientation=yaw(0.0)),
                 thickness=0.02,
                 points=[Point3(z=_LINK_Z), Point3(z=_LINK_Z)],
                 color=color(_NAN_COLOR),
             )
-            r.link = (line.points[0], line.points[1], line.color)
-        return r
-
-    def _entity(self, r: _RobotScene, entity_id: str) -> SceneEntity:
-        entity = self._scene.entities.add(
-            id=entity_id, frame_id=WORLD_FRAME, frame_locked=False, timestamp=timestamp(self._epoch)
-        )
-        r.stamps.append(entity.timestamp)
         return entity
 
     def _add_obstacle(self, index: int, obstacle: Obstacle) -> None:
