@@ -38,16 +38,28 @@ _STATISTICS_FIELDS = (
 )
 
 
+_INDEX_OPCODE = int(Opcode.MESSAGE_INDEX)
+_ONE_ENTRY_INDEX = struct.Struct("<BQHIQQ")
+"""Opcode, record length, channel id, entries' length, then one entry (log time, offset)."""
+
+
 class _MessageIndex(MessageIndex):
-    """``MessageIndex`` that packs its entries with one ``struct`` call (same bytes)."""
+    """``MessageIndex`` that packs its record with one or two ``struct`` calls and writes it
+    at once (same bytes as ``MessageIndex.write``, which writes a field at a time and seeks
+    back to fill in the record's length)."""
 
     def write(self, stream: Any) -> None:
         n = len(self.records)
-        stream.start_record(Opcode.MESSAGE_INDEX)
-        stream.write2(self.channel_id)
-        stream.write4(n * 16)
-        stream.write(struct.pack(f"<{2 * n}Q", *itertools.chain.from_iterable(self.records)))
-        stream.finish_record()
+        if n == 1:  # (most of a large fleet's: one message of the channel in the chunk)
+            ((log_time, offset),) = self.records
+            stream.write(
+                _ONE_ENTRY_INDEX.pack(_INDEX_OPCODE, 22, self.channel_id, 16, log_time, offset)
+            )
+            return
+        header = struct.pack("<BQHI", _INDEX_OPCODE, 6 + n * 16, self.channel_id, n * 16)
+        stream.write(
+            header + struct.pack(f"<{2 * n}Q", *itertools.chain.from_iterable(self.records))
+        )
 
 
 class _PackedChannel(Channel):

@@ -21,10 +21,11 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
 from formcli.log import schema as log_schema
+from formcli.log.encoders.columns import StepColumns
 from formcli.log.encoders.events import LIMIT_TOLERANCE, EventEncoder, SafetyEventEncoder
 from formcli.log.encoders.fleet import FLEET_TOPIC, FleetEncoder
 from formcli.log.encoders.metadata import parse_scenario, run_metadata, torque_limits
-from formcli.log.encoders.records import RobotRecords
+from formcli.log.encoders.records import RobotRecords, StepRecords
 from formcli.log.encoders.scene import (
     BODY_SIZE,
     LINK_ERROR_SCALE,
@@ -73,13 +74,22 @@ class StepEncoder:
         if self._fleet is not None:  # the static scene without the bodies; no /tf
             self._scene = SceneEncoder(info, scenario, self.epoch_ns, bodies=False)
             return
-        self._records = {r.name: RobotRecords(r.name) for r in info.robots}
-        self._tf = TransformEncoder([r.name for r in info.robots])
+        names = [r.name for r in info.robots]
+        self._records = {name: RobotRecords(name) for name in names}  # (their topics)
+        self._step_records = StepRecords()
+        self._reader = StepColumns(names)
+        self._tf = TransformEncoder(names)
         self._scene = SceneEncoder(info, scenario, self.epoch_ns)
-        self._slots = {  # per robot: its records, transform and scene parts
-            r.name: (self._records[r.name], self._tf.handle(r.name), self._scene.handle(r.name))
-            for r in info.robots
-        }
+        # per robot, in the run info's order: its topics, transform and scene parts
+        self._slots = [
+            (
+                self._records[name].state_topic,
+                self._records[name].solver_topic,
+                self._tf.handle(name),
+                self._scene.handle(name),
+            )
+            for name in names
+        ]
 
     def channels(self) -> list[tuple[str, Any]]:
         """``(topic, message class)`` of every channel, in registration order."""
@@ -136,23 +146,42 @@ class StepEncoder:
         if self._fleet is not None:
             return self._encode_fleet(step, seconds, nanos)
         index = int(step.index)
+        columns = self._reader.columns(step)  # (KeyError for a robot not in the run info)
+        states, solvers, derived = self._step_records.encode(index, step.time, columns)
+        slots = self._slots
         out: list[tuple[str, bytes]] = []
-        events: list[Log] = []
         poses = []
-        robot_events = self._events.robot
-        for robot in step.robots:
-            slot = self._slots.get(robot.name)
-            if slot is None:
-                raise KeyError(f"robot {robot.name!r} is not in the run info")
-            records, tf, scene = slot
-            x, y, psi, ref_x, ref_y, ref_psi, error, tau_r, tau_l, policy = records.encode(
-                robot, index, step.time, out
-            )
+        state, reference = columns.state, columns.reference
+        for at, state_data, solver_data, x, y, psi, ref_x, ref_y, ref_psi, error in zip(
+            columns.at.tolist(),
+            states,
+            solvers,
+            state[:, 0].tolist(),
+            state[:, 1].tolist(),
+            state[:, 2].tolist(),
+            reference[:, 0].tolist(),
+            reference[:, 1].tolist(),
+            reference[:, 2].tolist(),
+            derived["error"],
+            strict=True,
+        ):
+            state_topic, solver_topic, tf, scene = slots[at]
+            out.append((state_topic, state_data))
+            out.append((solver_topic, solver_data))
             poses.append((tf, scene, x, y, psi, ref_x, ref_y, ref_psi, error))
-            robot_events(events, robot, index, step.time, tau_r, tau_l, policy)
+        events: list[Log] = []
+        self._events.fleet(
+            events,
+            step,
+            columns.torque,
+            columns.converged,
+            columns.policy,
+            columns.at,
+            len(slots),
+        )
         for text in step.events:  # formation changes (formcli.loop.schedule)
             events.append(Log(level=Log.INFO, name="formation", message=text))
-        self._safety_events.step(events, step)
+        self._safety_events.step(events, step, self._reader.in_run_order(columns.state, columns.at))
         self._tf.update(poses, seconds, nanos)
         if step.slots:
             self._scene.take_slots(step.slots)
@@ -176,7 +205,7 @@ class StepEncoder:
         )
         for text in step.events:
             events.append(Log(level=Log.INFO, name="formation", message=text))
-        state = self._fleet.in_run_order(columns.state, columns.at)
+        state = self._fleet.reader.in_run_order(columns.state, columns.at)
         self._safety_events.step(events, step, state)
         out = [(FLEET_TOPIC, fleet), (SCENE_TOPIC, scene)]
         return out + self._stamped(events, seconds, nanos)

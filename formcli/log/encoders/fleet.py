@@ -18,10 +18,7 @@ write); a moving circle is not drawn.
 
 from __future__ import annotations
 
-import math
-import operator
 import struct
-from dataclasses import dataclass
 
 import numpy as np
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
@@ -32,7 +29,8 @@ from google.protobuf.descriptor_pb2 import FieldDescriptorProto
 from google.protobuf.timestamp_pb2 import Timestamp
 
 from formcli.log import schema as log_schema
-from formcli.log.encoders.primitives import color, yaw
+from formcli.log.encoders.columns import FleetColumns, StepColumns
+from formcli.log.encoders.primitives import color, field_key, varint, yaw
 from formcli.log.encoders.scene import _FOLLOWER_COLOR, _LEADER_COLOR, BODY_SIZE
 from formcli.log.topics import WORLD_FRAME
 from formcli.records import RunInfo, StepRecord, wrap
@@ -57,23 +55,10 @@ _FIELDS = [
 """(name, field number, "double" | "count" | "string") of ``formcli.FleetStep``."""
 
 
-def _varint(value: int) -> bytes:
-    out = bytearray()
-    while value > 0x7F:
-        out.append(value & 0x7F | 0x80)
-        value >>= 7
-    out.append(value)
-    return bytes(out)
-
-
-def _key(number: int, wire_type: int) -> bytes:
-    return _varint(number << 3 | wire_type)
-
-
 def _packed(number: int, payload: bytes) -> bytes:
     """A packed repeated field (wire type 2): what protobuf writes for a proto3 repeated
     number, built from the array's bytes at once instead of one Python float at a time."""
-    return _key(number, 2) + _varint(len(payload)) + payload if payload else b""
+    return field_key(number, 2) + varint(len(payload)) + payload if payload else b""
 
 
 def _varints(values: np.ndarray) -> bytes:
@@ -81,23 +66,23 @@ def _varints(values: np.ndarray) -> bytes:
     values = values.astype(np.uint64)
     if not values.size or int(values.max()) < 0x80:
         return values.astype(np.uint8).tobytes()
-    return b"".join(_varint(int(v)) for v in values.tolist())
+    return b"".join(varint(int(v)) for v in values.tolist())
 
 
 def _strings(number: int, values: list[str]) -> bytes:
     """A repeated string field: one length-delimited record per entry (a fleet has a few
     distinct strings: each is encoded once)."""
-    key = _key(number, 2)
+    key = field_key(number, 2)
     records = {}
     for text in set(values):
         data = text.encode("utf-8")
-        records[text] = key + _varint(len(data)) + data
+        records[text] = key + varint(len(data)) + data
     return b"".join(map(records.__getitem__, values))
 
 
 def _length_delimited(number: int, payload: bytes) -> bytes:
     """Field ``number`` holding a message (or bytes) ``payload``: key, length, payload."""
-    return _key(number, 2) + _varint(len(payload)) + payload
+    return field_key(number, 2) + varint(len(payload)) + payload
 
 
 _POINT = np.dtype(
@@ -125,60 +110,6 @@ def points_bytes(x: np.ndarray, y: np.ndarray, z: float) -> bytes:
     return out.tobytes()
 
 
-@dataclass
-class FleetColumns:
-    """The robots of one step as arrays, in the step's (control) order, and where each goes
-    in the run info's order (``at``): what the fleet layout's messages and events are made
-    of, read once from the step's records.
-
-    Attributes
-    ----------
-    at : (R,) int
-        Index of each of the step's robots in the run info.
-    state : (R, 5); torque : (R, 2); reference : (R, 3)
-    distance, desired_distance, angle, desired_angle : (R,) m, m, rad, rad
-    residual, solve_time, speed_slack, turn_slack, robots_slack, obstacles_slack : (R,)
-    converged : (R,) bool; iterations : (R,) int
-    status, policy : list of str
-    """
-
-    at: np.ndarray
-    state: np.ndarray
-    torque: np.ndarray
-    reference: np.ndarray
-    distance: np.ndarray
-    desired_distance: np.ndarray
-    angle: np.ndarray
-    desired_angle: np.ndarray
-    residual: np.ndarray
-    solve_time: np.ndarray
-    speed_slack: np.ndarray
-    turn_slack: np.ndarray
-    robots_slack: np.ndarray
-    obstacles_slack: np.ndarray
-    converged: np.ndarray
-    iterations: np.ndarray
-    status: list[str]
-    policy: list[str]
-
-
-_STATE = operator.attrgetter("state")
-_TORQUE = operator.attrgetter("torque")
-_REFERENCE = operator.attrgetter("reference")
-_SOLVE = operator.attrgetter("solve")
-
-
-def _rows(values: list, width: int) -> np.ndarray:
-    """Vectors of ``width`` numbers (arrays or sequences) as one (len, width) array."""
-    if not values:
-        return np.zeros((0, width))
-    return np.concatenate(values).astype(float, copy=False).reshape(-1, width)
-
-
-def _numbers(values: list, dtype: type = float) -> np.ndarray:
-    return np.fromiter(values, dtype, len(values))
-
-
 class FleetEncoder:
     """The ``/fleet`` and ``/scene`` messages of one run in the fleet layout.
 
@@ -190,10 +121,8 @@ class FleetEncoder:
 
     def __init__(self, info: RunInfo) -> None:
         self.names = [r.name for r in info.robots]
-        self._index = {name: i for i, name in enumerate(self.names)}
+        self.reader = StepColumns(self.names)
         self._leaders = np.array([r.leader is None for r in info.robots], dtype=bool)
-        self._order: tuple[list[str], np.ndarray] | None = None  # the last step's names, at
-        self._run_order = np.arange(len(self.names))
         self._entities = []  # per entity: its fields but the time stamp and the line, and
         # the line's fields but the points, serialized once
         kinds = (("fleet/leaders", _LEADER_COLOR), ("fleet/followers", _FOLLOWER_COLOR))
@@ -209,51 +138,12 @@ class FleetEncoder:
             self._entities.append((entity.SerializeToString(), line.SerializeToString()))
 
     def order(self, step: StepRecord) -> np.ndarray:
-        """Where each robot of ``step`` goes in the arrays (its index in the run info).
-
-        Raises
-        ------
-        KeyError
-            A robot of the step is not in the run info.
-        """
-        names = [r.name for r in step.robots]
-        if self._order is not None and self._order[0] == names:
-            return self._order[1]  # (the control order changes only with the formation)
-        index = self._index
-        try:
-            at = np.fromiter((index[n] for n in names), np.int64, len(names))
-        except KeyError as exc:
-            raise KeyError(f"robot {exc.args[0]!r} is not in the run info") from None
-        if np.array_equal(at, self._run_order):
-            at = self._run_order  # (so that in_run_order knows it by identity)
-        self._order = (names, at)
-        return at
+        """Where each robot of ``step`` goes in the arrays (``StepColumns.order``)."""
+        return self.reader.order(step)
 
     def columns(self, step: StepRecord) -> FleetColumns:
-        """The step's robots as arrays, read once (raises ``KeyError`` as :meth:`order`)."""
-        robots = step.robots
-        at = self.order(step)
-        solves = list(map(_SOLVE, robots))
-        return FleetColumns(
-            at=at,
-            state=_rows(list(map(_STATE, robots)), 5),
-            torque=_rows(list(map(_TORQUE, robots)), 2),
-            reference=_rows(list(map(_REFERENCE, robots)), 3),
-            distance=_numbers([r.distance for r in robots]),
-            desired_distance=_numbers([r.desired_distance for r in robots]),
-            angle=_numbers([r.angle for r in robots]),
-            desired_angle=_numbers([r.desired_angle for r in robots]),
-            residual=_numbers([s.residual for s in solves]),
-            solve_time=_numbers([s.solve_time for s in solves]),
-            speed_slack=_numbers([s.speed_slack for s in solves]),
-            turn_slack=_numbers([s.turn_slack for s in solves]),
-            robots_slack=_numbers([s.robots_slack for s in solves]),
-            obstacles_slack=_numbers([s.obstacles_slack for s in solves]),
-            converged=_numbers([s.converged for s in solves], bool),
-            iterations=_numbers([s.iterations for s in solves], np.int64),
-            status=[str(s.status) for s in solves],
-            policy=[str(s.policy or "") for s in solves],
-        )
+        """The step's robots as arrays (``StepColumns.columns``)."""
+        return self.reader.columns(step)
 
     def encode(
         self, step: StepRecord, seconds: int, nanos: int, columns: FleetColumns | None = None
@@ -262,8 +152,8 @@ class FleetEncoder:
         ``nanos`` ns), from its :meth:`columns` (read here when not given). Robots the step
         lacks (never in formcli's own steps) read as NaN, status ``""``."""
         c = self.columns(step) if columns is None else columns
-        column = self.in_run_order
-        texts = self._texts_in_run_order
+        column = self.reader.in_run_order
+        texts = self.reader.texts_in_run_order
         at = c.at
         state = column(c.state, at)
         torque = column(c.torque, at)
@@ -302,7 +192,10 @@ class FleetEncoder:
             "iterations": column(c.iterations, at, 0),
         }
         strings = {"status": texts(c.status, at), "policy": texts(c.policy, at)}
-        out = [_key(1, 0) + _varint(int(step.index)), _key(2, 1) + struct.pack("<d", step.time)]
+        out = [
+            field_key(1, 0) + varint(int(step.index)),
+            field_key(2, 1) + struct.pack("<d", step.time),
+        ]
         for name, number, kind in _FIELDS[2:]:
             if kind == "double":
                 out.append(_packed(number, np.ascontiguousarray(doubles[name], "<f8").tobytes()))
@@ -311,26 +204,6 @@ class FleetEncoder:
             else:
                 out.append(_strings(number, strings[name]))
         return b"".join(out), self._scene_of(state, seconds, nanos)
-
-    def in_run_order(
-        self, values: np.ndarray, at: np.ndarray, fill: float = math.nan
-    ) -> np.ndarray:
-        """``values`` of the step's robots (first axis) in the run info's order, ``fill``
-        for robots the step lacks; ``values`` itself when the orders agree (the step's
-        control order often is the run info's)."""
-        if at is self._run_order:
-            return values
-        out = np.full((len(self.names), *values.shape[1:]), fill, dtype=values.dtype)
-        out[at] = values
-        return out
-
-    def _texts_in_run_order(self, values: list[str], at: np.ndarray) -> list[str]:
-        if at is self._run_order:
-            return values
-        out = [""] * len(self.names)
-        for i, text in zip(at.tolist(), values, strict=True):
-            out[i] = text
-        return out
 
     def _scene_of(self, state: np.ndarray, seconds: int, nanos: int) -> bytes:
         """``/scene``: every robot's heading segment, leaders and followers apart, its bytes

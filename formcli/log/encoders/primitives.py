@@ -38,3 +38,19 @@ def floats(values: Any) -> list[float]:
     if isinstance(values, np.ndarray) and values.dtype == np.float64:
         return values.tolist()
     return np.asarray(values, dtype=float).tolist()
+
+
+def varint(value: int) -> bytes:
+    """A non-negative integer as a protobuf varint."""
+    out = bytearray()
+    while value > 0x7F:
+        out.append(value & 0x7F | 0x80)
+        value >>= 7
+    out.append(value)
+    return bytes(out)
+
+
+def field_key(number: int, wire_type: int) -> bytes:
+    """The key of protobuf field ``number`` with ``wire_type`` (0 varint, 1 64-bit, 2
+    length-delimited)."""
+    return varint(number << 3 | wire_type)
