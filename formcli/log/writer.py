@@ -24,9 +24,12 @@ The file is written to ``.<name>.partial`` beside the target and renamed to the 
 :meth:`RunLogWriter.close`, so a finished log appears atomically; chunks are small (64 KiB) and
 flushed as they complete, so a killed run leaves a readable partial file that loses little.
 
-Cost: :class:`StepEncoder` builds every message once and afterwards only sets the fields that
-change (fixed geometry, colours and the reference path are never rebuilt), and the MCAP
-records of a step are packed in one pass (:class:`formcli.log.mcap.FastWriter`). On the 2-core
+Cost: :class:`StepEncoder` reads a step's records into arrays once, packs every robot's
+records from them at once, builds the scene and ``/tf`` messages once and afterwards only
+sets the fields that change (fixed geometry, colours and the reference path are never
+rebuilt), and the MCAP records of a step are packed in one pass
+(:class:`formcli.log.mcap.FastWriter`); docs/FLEETS.md has the costs at 100 to 10,000 robots.
+For the paper's run, before those changes: on the 2-core
 development machine a step of the paper's three robots costs about 0.085 ms to encode and
 0.045 ms to write (0.13 ms, 52 ms for the 400-step run; opening and closing the file add
 about 9 ms): one encoder per topic family costs about 20 % more than the single encoder it

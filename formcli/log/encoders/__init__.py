@@ -7,7 +7,9 @@
   speed or turn-rate limits exceeded);
 - :mod:`.metadata`: the ``formcli.run`` metadata record;
 - :mod:`.fleet`: ``/fleet`` and its ``/scene``, the fleet layout (``log: {layout: fleet}``)
-  instead of the per-robot records, ``/tf`` and the per-robot scene.
+  instead of the per-robot records, ``/tf`` and the per-robot scene;
+- :mod:`.columns`: a step's records read into arrays once, which the records, the fleet
+  layout and the events are encoded from (numpy over the fleet, not Python per robot).
 
 The file's life cycle (``.partial``, locking, finalising) is :mod:`formcli.log.writer`'s.
 """

@@ -30,7 +30,7 @@ from google.protobuf.timestamp_pb2 import Timestamp
 
 from formcli.log import schema as log_schema
 from formcli.log.encoders.columns import FleetColumns, StepColumns
-from formcli.log.encoders.primitives import color, field_key, varint, yaw
+from formcli.log.encoders.primitives import color, field_key, length_delimited, varint, yaw
 from formcli.log.encoders.scene import _FOLLOWER_COLOR, _LEADER_COLOR, BODY_SIZE
 from formcli.log.topics import WORLD_FRAME
 from formcli.records import RunInfo, StepRecord, wrap
@@ -78,11 +78,6 @@ def _strings(number: int, values: list[str]) -> bytes:
         data = text.encode("utf-8")
         records[text] = key + varint(len(data)) + data
     return b"".join(map(records.__getitem__, values))
-
-
-def _length_delimited(number: int, payload: bytes) -> bytes:
-    """Field ``number`` holding a message (or bytes) ``payload``: key, length, payload."""
-    return field_key(number, 2) + varint(len(payload)) + payload
 
 
 _POINT = np.dtype(
@@ -213,7 +208,7 @@ class FleetEncoder:
         x, y, psi = state[:, 0], state[:, 1], state[:, 2]
         tip_x = x + BODY_SIZE[0] * np.cos(psi)
         tip_y = y + BODY_SIZE[0] * np.sin(psi)
-        stamp = _length_delimited(
+        stamp = length_delimited(
             _TIMESTAMP_FIELD, Timestamp(seconds=seconds, nanos=nanos).SerializeToString()
         )
         out = []
@@ -222,8 +217,8 @@ class FleetEncoder:
         ):
             ends = np.stack([x[mask], y[mask], tip_x[mask], tip_y[mask]], axis=1).reshape(-1, 2)
             points = points_bytes(ends[:, 0], ends[:, 1], _SEGMENT_Z)
-            body = stamp + entity + _length_delimited(_LINES_FIELD, line + points)
-            out.append(_length_delimited(_ENTITIES_FIELD, body))
+            body = stamp + entity + length_delimited(_LINES_FIELD, line + points)
+            out.append(length_delimited(_ENTITIES_FIELD, body))
         return b"".join(out)
 
 

@@ -54,3 +54,13 @@ def field_key(number: int, wire_type: int) -> bytes:
     """The key of protobuf field ``number`` with ``wire_type`` (0 varint, 1 64-bit, 2
     length-delimited)."""
     return varint(number << 3 | wire_type)
+
+
+def length_delimited(number: int, payload: bytes) -> bytes:
+    """Field ``number`` holding a message (or bytes) ``payload``: key, length, payload."""
+    return field_key(number, 2) + varint(len(payload)) + payload
+
+
+def string_field(number: int, text: str) -> bytes:
+    """A proto3 string field as protobuf writes it: nothing for ``""``."""
+    return length_delimited(number, text.encode("utf-8")) if text else b""

@@ -2,6 +2,11 @@
 
 These are the topics ``/robots/<name>/state`` and ``/robots/<name>/solver`` that plots,
 ``inspect`` and the Python readers use; see :mod:`formcli.log.schema` for the fields.
+
+:class:`StepRecords` writes every robot's two messages of a step at once from the step's
+arrays (:mod:`.columns`); :class:`RobotRecords` writes one robot's with protobuf's own
+message classes: the definition the fast path is held to (``tests/log/test_encoders.py``
+compares their bytes), and the topics of a robot.
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ import numpy as np
 from google.protobuf.descriptor_pb2 import FieldDescriptorProto
 
 from formcli.log import schema as log_schema
-from formcli.log.encoders.primitives import field_key, floats, varint, wrap
+from formcli.log.encoders.primitives import field_key, floats, string_field, varint, wrap
 from formcli.log.topics import solver_topic, state_topic
 from formcli.records import RobotStep
 
@@ -110,11 +115,6 @@ _STATE_DOUBLES = [
 def _varint_field(number: int, value: int) -> bytes:
     """A varint field as protobuf writes it: nothing for 0 (proto3)."""
     return b"" if not value else field_key(number, 0) + varint(value)
-
-
-def _string_field(number: int, text: str) -> bytes:
-    data = text.encode("utf-8")
-    return field_key(number, 2) + varint(len(data)) + data if data else b""
 
 
 class DoubleRows:
@@ -226,13 +226,13 @@ class StepRecords:
             head = heads.get(key)
             if head is None:
                 head = heads[key] = (
-                    _string_field(number["status"], status)
+                    string_field(number["status"], status)
                     + (field_key(number["converged"], 0) + b"\x01" if converged else b"")
                     + _varint_field(number["iterations"], iterations)
                 )
             tail = policies.get(policy)
             if tail is None:
-                tail = policies[policy] = _string_field(number["policy"], policy)
+                tail = policies[policy] = string_field(number["policy"], policy)
             solvers.append(step_field + head + t + tail + s)
         return states, solvers, {"error": error}
 

@@ -63,7 +63,13 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from foxglove_schemas_protobuf.TextPrimitive_pb2 import TextPrimitive
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 
-from formcli.log.encoders.primitives import color, timestamp, yaw
+from formcli.log.encoders.primitives import (
+    color,
+    length_delimited,
+    string_field,
+    timestamp,
+    yaw,
+)
 from formcli.log.topics import WORLD_FRAME
 from formcli.records import Obstacle, RunInfo
 
@@ -99,6 +105,11 @@ _BODY_ALPHA = 0.25  # the body disc at the robot's radius, under the cube
 _BODY_DISC_HEIGHT = 0.02
 _OBSTACLE_COLOR = (0.55, 0.2, 0.2, 0.85)
 _OBSTACLE_HEIGHT = 0.3
+_SCENE_ENTITIES = SceneUpdate.DESCRIPTOR.fields_by_name["entities"].number
+_ENTITY_FRAME = SceneEntity.DESCRIPTOR.fields_by_name["frame_id"].number
+_ENTITY_ID = SceneEntity.DESCRIPTOR.fields_by_name["id"].number
+_ENTITY_TEXTS = SceneEntity.DESCRIPTOR.fields_by_name["texts"].number
+_TEXT_TEXT = TextPrimitive.DESCRIPTOR.fields_by_name["text"].number
 
 
 def link_color(error: float) -> tuple[float, float, float, float]:
@@ -177,6 +188,8 @@ class SceneEncoder:
         self._robots: dict[str, _RobotScene] = {}
         self._stamps_extra: list[Any] = []  # timestamps of the moving obstacles on /scene
         self._templates: dict[tuple, SceneEntity] = {}  # robot parts by kind (_template)
+        self._body_parts: dict[tuple, tuple[bytes, bytes, bytes]] = {}  # (_body)
+        self._bodies: list[bytes] = []  # the robots' entities on /scene/static, serialized
         for robot in info.robots if bodies else ():
             self._robots[robot.name] = self._build_robot(robot.name, robot.leader, robot.radius)
         for r in self._robots.values():
@@ -195,9 +208,7 @@ class SceneEncoder:
         :meth:`encode` updates."""
         r = _RobotScene(name, leader)
         rgba = _LEADER_COLOR if leader is None else _FOLLOWER_COLOR
-        body = self._copy(self._static_scene, ("body", rgba, radius), f"robot/{name}")
-        body.frame_id = name
-        body.texts[0].text = name
+        self._bodies.append(self._body(rgba, radius, name))
         trail = self._copy(self._trails, ("trail", rgba), f"trail/{name}")
         r.trail_stamp = trail.timestamp
         r.trail = trail.lines[0].points
@@ -219,6 +230,33 @@ class SceneEncoder:
             line = link.lines[0]
             r.link = (line.points[0], line.points[1], line.color)
         return r
+
+    def _body(self, rgba: tuple, radius: float, name: str) -> bytes:
+        """Robot ``name``'s body entity on ``/scene/static``, serialized: the bytes protobuf
+        writes for its template with the robot's names set (fields go out in field order:
+        time stamp, frame, id, ..., the text last, and the text's own text last in it), from
+        the template's serialized parts (the static scene is never updated)."""
+        parts = self._body_parts.get((rgba, radius))
+        if parts is None:
+            template = SceneEntity()
+            template.CopyFrom(self._template(("body", rgba, radius)))
+            text = template.texts[0].SerializeToString()
+            del template.texts[:]
+            stamp = SceneEntity(timestamp=template.timestamp).SerializeToString()
+            rest = template.SerializeToString()
+            assert rest.startswith(stamp)
+            parts = self._body_parts[(rgba, radius)] = (stamp, rest[len(stamp) :], text)
+        stamp, middle, text = parts
+        body = b"".join(
+            (
+                stamp,
+                string_field(_ENTITY_FRAME, name),
+                string_field(_ENTITY_ID, f"robot/{name}"),
+                middle,
+                length_delimited(_ENTITY_TEXTS, text + string_field(_TEXT_TEXT, name)),
+            )
+        )
+        return length_delimited(_SCENE_ENTITIES, body)
 
     def _copy(
         self, message: SceneUpdate, kind: tuple, entity_id: str, r: _RobotScene | None = None
@@ -360,7 +398,7 @@ class SceneEncoder:
                 )
 
     def _build_static(self, scenario: Any) -> bytes:
-        msg = self._static_scene  # holds the robots' bodies already
+        msg = self._static_scene  # the obstacles; the bodies are serialized already
         for root in self._roots if scenario is not None else []:
             end = float(self.info.steps) * float(self.info.dt)
             n = min(int(self.info.steps) + 1, PATH_POINTS)
@@ -382,7 +420,7 @@ class SceneEncoder:
                     ],
                 )
             )
-        return msg.SerializeToString()
+        return b"".join(self._bodies) + msg.SerializeToString()  # (the bodies first)
 
     # -- every step -----------------------------------------------------------------------
 
