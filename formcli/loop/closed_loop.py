@@ -31,6 +31,11 @@ is recorded in ``SolveRecord.policy`` and counted (``ClosedLoop.policy_uses``):
     time is both solvers'), policy ``"fallback:NAME"``. If the fallback fails too, ``then``
     (``abort`` or ``hold``) decides.
 
+Safety penalty: a QP whose answer uses a safety slack (``avoidance``) is solved again, by
+its robot's solver, with the slacks' L1 penalty ``PENALTY_STEP`` times larger at a time up to
+``safety.max_penalty``, while the slack stays in use and the solver converges; the answer of
+the largest penalty that converged is applied and recorded (``_raise_penalties``).
+
 Numerical guards: a non-finite state, reference, QP entry or torque raises ``NonFiniteValue``
 naming the robot and the step, before anything non-finite is applied or logged.
 
@@ -75,6 +80,7 @@ from formcli.model.robot import INPUT_SIZE, RobotParams
 from formcli.model.rollout import plant_steps
 from formcli.records import RobotStep, SolveRecord, StepRecord
 from formcli.scenario import FallbackPolicy, Scenario
+from formcli.scenario.checks import PENALTY_STEP
 from formcli.solvers import QP, Result, Solver
 from formcli.solvers.registry import check_solver, make_solver, solver_factory
 from formcli.solvers.sdn import SDNSolver
@@ -213,6 +219,9 @@ class ClosedLoop:
         )
         self.safety_slack_uses: Counter[str] = Counter()  # slack group -> robot-steps in use
         self.max_safety_slack: dict[str, float] = dict.fromkeys(self._safety.kinds, 0.0)
+        self._penalty_range = scenario.safety.penalty_range()
+        self.penalty_raises = 0  # robot-steps whose QP was solved again with a larger penalty
+        self.max_penalty_used = self._penalty_range[0]
         # each root leader's reference and its pose table (None: poses per window)
         self._root_references = {
             index: scenario.reference_of(agent.name)
@@ -316,6 +325,10 @@ class ClosedLoop:
             "solver_failures": dict(sorted(self.failures.items())),
             "soft_output_limits_exceeded": self.slack_exceeded,
             "max_slack": self.max_slack,
+            "safety_penalty": {
+                "raised_robot_steps": self.penalty_raises,
+                "max_used": self.max_penalty_used,
+            },
             "safety_slack": {
                 kind: {
                     "robot_steps": self.safety_slack_uses[kind],
@@ -358,9 +371,10 @@ class ClosedLoop:
             qps = predict_many(
                 fleet.consts, fleet.settings, self.dt, own, u_prev, du0, references, safety
             )
-            predictions, finite, shown = qps.predictions, qps.finite, references
+            finite, shown = qps.finite, references
             ready = len(agents) if finite.all() else int(np.argmin(finite))
-            results = self._solve(qps, ready)
+            qps, results = self._raise_penalties(qps, np.arange(ready), self._solve(qps, ready))
+            predictions = qps.predictions
         else:  # (the robots' own measurements, for their QPs and their leaders' plans)
             predictions, finite, results, shown = self._solve_levels(
                 own, u_prev, du0, references, predicted
@@ -555,6 +569,7 @@ class ClosedLoop:
                     safety,
                 )
                 solved = self._solve_some(qps, level, warm)
+                qps, solved = self._raise_penalties(qps, level, solved)
                 if iteration + 1 == settings.sqp_iterations or not all(
                     r is not None and _usable(r, p)
                     for r, p in zip(solved, qps.predictions, strict=True)
@@ -609,6 +624,58 @@ class ClosedLoop:
         for row, result in zip(ok, solved, strict=True):
             out[row] = result
         return out
+
+    def _raise_penalties(
+        self, qps: StepQPs, indices: np.ndarray, solved: list[Result | None]
+    ) -> tuple[StepQPs, list[Result | None]]:
+        """Solve again, with the safety slacks' penalty raised ``PENALTY_STEP``-fold at a time
+        up to ``safety.max_penalty``, the QPs of the robots ``indices`` whose plan uses a
+        safety slack.
+
+        The L1 penalty is exact only above the rows' multipliers, which grow with ``Q`` and
+        the tracking error a row holds back (a slot on a 14 m lever): below them the plan
+        breaks a row it could meet. A QP stays raised while its slack is in use; the answer of
+        the largest penalty at which the solver converged is kept, with the QP it solves (so
+        ``on_qp`` and the records see that QP), its iterations and solve time the sums of its
+        solves. A slack still in use at ``max_penalty`` is a row the plan cannot meet, or a
+        penalty still too small: logged and counted as before.
+        """
+        penalty, top = self._penalty_range
+        todo = [j for j, r in enumerate(solved) if _uses_safety_slack(qps.predictions[j], r)]
+        if not todo or top <= penalty:
+            return qps, solved
+        predictions, solved = list(qps.predictions), list(solved)
+        arrays = None if qps._arrays is None else list(qps._arrays)
+        raised: set[int] = set()
+        while todo and penalty < top:
+            penalty = min(penalty * PENALTY_STEP, top)
+            still = []
+            for j in todo:
+                agent = self.agents[indices[j]]
+                prediction = _with_safety_penalty(predictions[j], penalty)
+                result = _solve(agent.solver, prediction, agent, solved[j])
+                if not _usable(result, prediction):
+                    continue  # keep the last converged answer; its slack is counted
+                first = solved[j]
+                predictions[j], solved[j] = (
+                    prediction,
+                    replace(
+                        result,
+                        iterations=first.iterations + result.iterations,
+                        solve_time=first.solve_time + result.solve_time,
+                    ),
+                )
+                raised.add(j)
+                self.max_penalty_used = max(self.max_penalty_used, penalty)
+                if arrays is not None:
+                    if arrays[1] is qps._arrays[1]:
+                        arrays[1] = arrays[1].copy()
+                    arrays[1][j] = prediction.qp.c
+                if _uses_safety_slack(prediction, solved[j]):
+                    still.append(j)
+            todo = still
+        self.penalty_raises += len(raised)
+        return replace(qps, predictions=predictions, _arrays=arrays and tuple(arrays)), solved
 
     def _solve(self, qps: StepQPs, count: int) -> list[Result]:
         """The primary solver's results of the first ``count`` robots: in one call when they
@@ -989,6 +1056,22 @@ def _solve_by_shape(
         for j, result in zip(members, solver.solve_stacked(W, c, E, lower, upper, z0), strict=True):
             out[j] = result
     return out  # type: ignore[return-value]
+
+
+def _uses_safety_slack(prediction: Prediction, result: Result | None) -> bool:
+    """Whether ``result`` is a usable answer whose plan uses a safety slack."""
+    if result is None or not _usable(result, prediction):
+        return False
+    return any(value > SLACK_TOLERANCE for value in prediction.safety_slack(result).values())
+
+
+def _with_safety_penalty(prediction: Prediction, penalty: float) -> Prediction:
+    """``prediction`` with its safety slacks' L1 penalty (their entries of ``c``) ``penalty``."""
+    start = prediction.du0.size
+    columns = [start + i for i, kind in enumerate(prediction.slack_kinds) if kind != "output"]
+    c = prediction.qp.c.copy()
+    c[columns] = penalty
+    return replace(prediction, qp=replace(prediction.qp, c=c))
 
 
 def _usable(result: Result, prediction: Prediction) -> bool:

@@ -226,6 +226,14 @@ linearisation and for neighbours that re-plan."""
 DEFAULT_PENALTY = 1e5
 """L1 weight of the safety rows' slack (docs/SAFETY.md: how large it must be)."""
 
+DEFAULT_PENALTY_RANGE = 100.0
+"""``safety.max_penalty`` when not given, as a multiple of ``safety.penalty``: 1e7 by
+default, which kept an 8 x 8 grid whose slots sit 14 m behind their leaders within its limits
+(1e5 alone let a robot reverse at -1.2 m/s), while 1e8 made the SDN miss its tolerance."""
+
+PENALTY_STEP = 10.0
+"""Factor by which the penalty of a QP whose plan uses a safety slack is raised at a time."""
+
 DEFAULT_MAX_NEIGHBOURS = 6
 """Most neighbours with separation rows in one robot's QP."""
 

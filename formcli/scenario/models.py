@@ -40,9 +40,11 @@ from formcli.scenario.checks import (
     DEFAULT_MAX_NEIGHBOURS,
     DEFAULT_MOVES,
     DEFAULT_PENALTY,
+    DEFAULT_PENALTY_RANGE,
     DEFAULT_RADIUS,
     DEFAULT_SPEED_LIMITS,
     DEFAULT_TURN_RATE_LIMIT,
+    PENALTY_STEP,
     POSE,
     TORQUES,
     Issue,
@@ -950,6 +952,14 @@ class Safety(_Model):
         "> 0 (cost per m, m/s or rad/s); it must exceed the rows' multipliers, which grow "
         "with Q and the tracking error (docs/SAFETY.md), or a row that could be met is not.",
     )
+    max_penalty: PositiveFloat | None = Field(
+        None,
+        description="Largest L1 penalty (cost per m, m/s or rad/s): a QP whose plan uses a "
+        f"safety slack is solved again with the penalty raised {PENALTY_STEP:g}-fold at a "
+        "time, up to this, while the slack stays in use and the solver converges (the "
+        f"multipliers can exceed any fixed penalty); null: {DEFAULT_PENALTY_RANGE:g} x "
+        "penalty; equal to penalty: never raised.",
+    )
     neighbour_radius_m: PositiveFloat | None = Field(
         None,
         description="Robots whose centres are closer than this at the start of a step are "
@@ -965,6 +975,21 @@ class Safety(_Model):
         description="How far ahead over the horizon the separation and obstacle rows look, "
         "> 0; a horizon shorter than this is looked at whole (s).",
     )
+
+    @model_validator(mode="after")
+    def _penalty_range(self) -> Safety:
+        if self.max_penalty is not None and self.max_penalty < self.penalty:
+            raise ValueError(
+                f"max_penalty ({self.max_penalty:g}) is below penalty ({self.penalty:g}): give "
+                "a max_penalty of at least the penalty (equal: the penalty is never raised), or "
+                "leave it out"
+            )
+        return self
+
+    def penalty_range(self) -> tuple[float, float]:
+        """The first and the largest L1 penalty of the safety slacks (``max_penalty``)."""
+        top = self.max_penalty
+        return self.penalty, DEFAULT_PENALTY_RANGE * self.penalty if top is None else top
 
     def neighbour_radius(self, robots: Sequence[Robot]) -> float:
         """``neighbour_radius_m``, or its default for ``robots`` (m)."""

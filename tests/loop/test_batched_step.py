@@ -16,6 +16,7 @@ Two kinds of check, chosen per pair of computations:
 from __future__ import annotations
 
 import copy
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -158,6 +159,7 @@ def _robot_by_robot(scenario: Scenario, steps: int, solver: str | None = None) -
                     warm = _Warm(np.zeros(prediction.qp.n), last.z)
             result = agent.solver.solve(prediction.qp, warm_start=warm)
             assert result.converged
+            prediction, result = _raised(scenario, agent.solver, prediction, result)
             tau = ctl.apply(prediction, result)
             planned = (prediction.y0 + prediction.Phi @ prediction.increments(result)).reshape(
                 -1, 3
@@ -189,6 +191,25 @@ def _robot_by_robot(scenario: Scenario, steps: int, solver: str | None = None) -
             previous[agent.name] = agent.state[:3].copy()
             agent.state = step(agent.params, agent.state, tau, dt)
     return records
+
+
+def _raised(scenario, solver, prediction, result):
+    """The QP and answer of a plan that uses a safety slack, solved again with the slacks'
+    weight in ``c`` ten times larger at a time, up to ``safety.max_penalty``, while the solver
+    converges and a slack stays above 1e-9 (warm-started from the last multipliers)."""
+    penalty, top = scenario.safety.penalty_range()
+    start = prediction.du0.size
+    columns = [start + i for i, kind in enumerate(prediction.slack_kinds) if kind != "output"]
+    while penalty < top and columns and np.max(result.x[columns]) > 1e-9:
+        penalty = min(10 * penalty, top)
+        c = prediction.qp.c.copy()
+        c[columns] = penalty
+        raised = dataclasses.replace(prediction, qp=dataclasses.replace(prediction.qp, c=c))
+        again = solver.solve(raised.qp, warm_start=_Warm(np.zeros(raised.qp.n), result.z))
+        if not again.converged:
+            break
+        prediction, result = raised, again
+    return prediction, result
 
 
 def _robot_safety(fleet, index, agent, agents, k, seen, solved_now, depth, staged):
