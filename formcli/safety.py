@@ -57,6 +57,11 @@ def _first_least(values: np.ndarray, axis: int | None = None) -> Any:
     return np.argmax(values <= least + TIE_M, axis=axis)
 
 
+def _first_most(values: np.ndarray) -> Any:
+    """The flat index of the first of ``values`` within :data:`TIE_M` of their largest."""
+    return _first_least(-values)
+
+
 @dataclass(frozen=True)
 class Body:
     """One robot's body and motion limits, as the safety verdict judges them.
@@ -228,6 +233,10 @@ class SafetyVerdict:
         ``{"speed": robot-steps, "turn_rate": robot-steps}`` over a limit.
     first_limit_violation : dict or None
         ``{"robot", "kind", "value", "limit", "time_s"}`` of the first one.
+    worst_limit_violations : dict
+        ``{"speed": {...} or None, "turn_rate": {...} or None}``: of each kind, the one
+        furthest beyond its limit, as ``first_limit_violation`` with ``excess`` (m/s, rad/s;
+        the first robot and step of a tie).
     robots : dict of str to RobotSafety
     obstacles : list of str
         The obstacles' labels (``obstacles[0] (circle)``), by index.
@@ -245,6 +254,7 @@ class SafetyVerdict:
     obstacle_contacts: int = 0
     limit_violations: dict = field(default_factory=lambda: {"speed": 0, "turn_rate": 0})
     first_limit_violation: dict | None = None
+    worst_limit_violations: dict = field(default_factory=lambda: {"speed": None, "turn_rate": None})
     robots: dict[str, RobotSafety] = field(default_factory=dict)
     obstacles: list[str] = field(default_factory=list)
     steps: int = 0
@@ -269,6 +279,7 @@ class SafetyVerdict:
             "obstacle_contacts": self.obstacle_contacts,
             "limit_violations": dict(self.limit_violations),
             "first_limit_violation": self.first_limit_violation,
+            "worst_limit_violations": dict(self.worst_limit_violations),
             "robots": {name: dict(vars(r)) for name, r in self.robots.items()},
             "obstacles": list(self.obstacles),
             "steps": self.steps,
@@ -292,6 +303,9 @@ class SafetyVerdict:
             obstacle_contacts=int(data.get("obstacle_contacts", 0)),
             limit_violations=dict(data.get("limit_violations", {"speed": 0, "turn_rate": 0})),
             first_limit_violation=data.get("first_limit_violation"),
+            worst_limit_violations=dict(
+                data.get("worst_limit_violations", {"speed": None, "turn_rate": None})
+            ),
             robots={name: RobotSafety(**r) for name, r in data.get("robots", {}).items()},
             obstacles=list(data.get("obstacles", [])),
             steps=int(data.get("steps", 0)),
@@ -355,9 +369,23 @@ class SafetyVerdict:
             text += (
                 f" (first {first['robot']} {first['kind'].replace('_', ' ')} "
                 f"{first['value']:.2f} {unit} against {first['limit']:g} at "
-                f"t = {first['time_s']:.2f} s)"
+                f"t = {first['time_s']:.2f} s"
             )
-        return text
+            worst = [
+                w
+                for w in self.worst_limit_violations.values()
+                if w is not None
+                and (w["robot"], w["time_s"], w["kind"])
+                != (first["robot"], first["time_s"], first["kind"])
+            ]
+            for w in worst:
+                unit = "m/s" if w["kind"] == "speed" else "rad/s"
+                text += (
+                    f"; worst {w['robot']} {w['kind'].replace('_', ' ')} {w['value']:.2f} "
+                    f"{unit} against {w['limit']:g} at t = {w['time_s']:.2f} s"
+                )
+            text += ")"
+        return text + "; why and what to change: docs/SAFETY.md (soft rows, safety.max_penalty)"
 
 
 class SafetyTracker:
@@ -631,7 +659,35 @@ class SafetyTracker:
         v = self.verdict_so_far
         v.limit_violations["speed"] += int(over_speed.sum())
         v.limit_violations["turn_rate"] += int(turn.sum())
-        if v.first_limit_violation is not None or not (over_speed.any() or turn.any()):
+        if not (over_speed.any() or turn.any()):
+            return
+        with np.errstate(invalid="ignore"):
+            below = self.speed_lo - speed
+            excess = {
+                "speed": np.where(over_speed, np.fmax(speed - self.speed_hi, below), -math.inf),
+                "turn_rate": np.where(turn, np.abs(omega) - self.turn_limit, -math.inf),
+            }
+        for kind, beyond in excess.items():
+            worst = v.worst_limit_violations.get(kind)
+            s, r = np.unravel_index(int(_first_most(beyond)), beyond.shape)
+            if beyond[s, r] == -math.inf or (
+                worst is not None and beyond[s, r] <= worst["excess"] + TIE_M
+            ):
+                continue
+            value = float(speed[s, r]) if kind == "speed" else float(abs(omega[s, r]))
+            if kind == "speed":
+                limit = float(self.speed_hi[r] if value > self.speed_hi[r] else self.speed_lo[r])
+            else:
+                limit = float(self.turn_limit[r])
+            v.worst_limit_violations[kind] = {
+                "robot": self.names[int(r)],
+                "kind": kind,
+                "value": value,
+                "limit": limit,
+                "time_s": float(time_s[s]),
+                "excess": float(beyond[s, r]),
+            }
+        if v.first_limit_violation is not None:
             return
         s = int(np.argmax((over_speed | turn).any(axis=1)))
         r = int(np.argmax(over_speed[s] | turn[s]))
@@ -686,6 +742,9 @@ class SafetyTracker:
             first_limit_violation=(
                 None if v.first_limit_violation is None else dict(v.first_limit_violation)
             ),
+            worst_limit_violations={
+                kind: None if w is None else dict(w) for kind, w in v.worst_limit_violations.items()
+            },
             robots=robots,
             obstacles=list(v.obstacles),
             steps=v.steps,

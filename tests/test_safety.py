@@ -212,6 +212,32 @@ def test_a_tie_within_rounding_names_the_first_robot_and_step(monkeypatch, tree,
     assert clear.verdict().to_json()["min_obstacle"]["robot"] == "left"
 
 
+def test_the_worst_limit_violation_of_each_kind_is_named_beside_the_first():
+    """Found on an 8 x 8 grid: the line named only the first violation (2.06 m/s), while a
+    robot reversed at -1.19 m/s (limit -0.2) for seconds. Fed in two blocks, as the log's
+    reader feeds it: the worst is the largest excess beyond a limit, either bound, over the
+    whole run; the first robot of a tie."""
+    bodies = [Body(n, 0.1, speed_limits=(-0.2, 2.0), turn_rate_limit=1.0) for n in "abc"]
+    tracker = SafetyTracker(bodies)
+    far = np.array([[[0.0, 0.0], [10.0, 0.0], [20.0, 0.0]]])
+    speeds = [[2.1, 1.0, 1.0], [1.0, -0.9, -0.9], [1.0, 3.0, 1.0], [1.0, 1.0, 1.0]]
+    omegas = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.5], [0.0, -1.5, 0.0]]
+    for block in ((0, 2), (2, 4)):
+        k = np.arange(*block)
+        tracker.add(0.05 * k, np.repeat(far, len(k), 0), np.array(speeds)[k], np.array(omegas)[k])
+    verdict = tracker.verdict()
+    assert verdict.first_limit_violation["value"] == 2.1
+    worst = verdict.worst_limit_violations
+    assert (worst["speed"]["robot"], worst["speed"]["value"]) == ("b", 3.0)
+    assert worst["speed"]["excess"] == pytest.approx(1.0)
+    assert (worst["turn_rate"]["robot"], worst["turn_rate"]["time_s"]) == ("c", 0.1)
+    line = verdict.line()
+    assert "first a speed 2.10 m/s against 2 at t = 0.00 s" in line
+    assert "worst b speed 3.00 m/s against 2 at t = 0.10 s" in line
+    assert "worst c turn rate 1.50 rad/s against 1 at t = 0.10 s" in line
+    assert SafetyVerdict.from_json(verdict.to_json()).line() == line
+
+
 def test_closest_pair_and_overlaps_match_a_brute_force_count():
     from scipy.spatial.distance import pdist, squareform
 
