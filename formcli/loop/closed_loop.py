@@ -88,6 +88,11 @@ from formcli.solvers.sdn import SDNSolver
 SLACK_TOLERANCE = 1e-9
 """A soft output limit counts as exceeded when its slack is above this (m or rad)."""
 
+SLACK_PROGRESS = 0.5
+"""A QP's safety penalty is raised again only while the last raise at least halved its
+largest safety slack: a slack that stays is a row the plan cannot meet, not a penalty below
+its multipliers, and a larger penalty then only worsens the QP's scaling."""
+
 _STATE_NAMES = ("x", "y", "psi", "u", "omega")
 
 
@@ -634,7 +639,8 @@ class ClosedLoop:
 
         The L1 penalty is exact only above the rows' multipliers, which grow with ``Q`` and
         the tracking error a row holds back (a slot on a 14 m lever): below them the plan
-        breaks a row it could meet. A QP stays raised while its slack is in use; the answer of
+        breaks a row it could meet. A QP is raised again while its slack is in use and the
+        last raise at least halved it (``SLACK_PROGRESS``); the answer of
         the largest penalty at which the solver converged is kept, with the QP it solves (so
         ``on_qp`` and the records see that QP), its iterations and solve time the sums of its
         solves. A slack still in use at ``max_penalty`` is a row the plan cannot meet, or a
@@ -671,8 +677,10 @@ class ClosedLoop:
                     if arrays[1] is qps._arrays[1]:
                         arrays[1] = arrays[1].copy()
                     arrays[1][j] = prediction.qp.c
-                if _uses_safety_slack(prediction, solved[j]):
-                    still.append(j)
+                if _uses_safety_slack(prediction, result) and _largest_safety_slack(
+                    prediction, result
+                ) < SLACK_PROGRESS * _largest_safety_slack(prediction, first):
+                    still.append(j)  # the larger penalty bought something: try the next
             todo = still
         self.penalty_raises += len(raised)
         return replace(qps, predictions=predictions, _arrays=arrays and tuple(arrays)), solved
@@ -1063,6 +1071,11 @@ def _uses_safety_slack(prediction: Prediction, result: Result | None) -> bool:
     if result is None or not _usable(result, prediction):
         return False
     return any(value > SLACK_TOLERANCE for value in prediction.safety_slack(result).values())
+
+
+def _largest_safety_slack(prediction: Prediction, result: Result) -> float:
+    """The largest safety slack of ``result`` (m/s, rad/s or m; 0 without one)."""
+    return max(prediction.safety_slack(result).values(), default=0.0)
 
 
 def _with_safety_penalty(prediction: Prediction, penalty: float) -> Prediction:

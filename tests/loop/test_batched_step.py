@@ -196,11 +196,14 @@ def _robot_by_robot(scenario: Scenario, steps: int, solver: str | None = None) -
 def _raised(scenario, solver, prediction, result):
     """The QP and answer of a plan that uses a safety slack, solved again with the slacks'
     weight in ``c`` ten times larger at a time, up to ``safety.max_penalty``, while the solver
-    converges and a slack stays above 1e-9 (warm-started from the last multipliers)."""
+    converges, a slack stays above 1e-9 and the last raise at least halved the largest slack
+    (warm-started from the last multipliers)."""
     penalty, top = scenario.safety.penalty_range()
     start = prediction.du0.size
     columns = [start + i for i, kind in enumerate(prediction.slack_kinds) if kind != "output"]
-    while penalty < top and columns and np.max(result.x[columns]) > 1e-9:
+    before = np.inf
+    while penalty < top and columns and 1e-9 < np.max(result.x[columns]) < 0.5 * before:
+        before = np.max(result.x[columns])
         penalty = min(10 * penalty, top)
         c = prediction.qp.c.copy()
         c[columns] = penalty
