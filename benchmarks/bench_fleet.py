@@ -25,7 +25,8 @@ during the run.
    <= 10 us, flat within 1.5x from 100 to 10,000 robots. With the defaults (the avoidance
    rows of ``safety.avoid_robots`` on), with ``safety.avoid_robots: false``, and with the
    defaults and the fleet log (``log: {layout: fleet}``: one message a step); the largest
-   size of both logs also with a cProfile of the steps, its top functions by own time.
+   size of both logs also with a cProfile of the steps, its top functions by own time (in a
+   run of its own, so that the figures are not the profiled run's).
 3. **Read-back**: ``summarize_file`` (``inspect``, ``run``'s summary) and ``read_log`` (the
    API's ``read_run``) of a 1,000-robot log of S and 3 S steps, each in a new process: the
    peak memory Python allocates (``tracemalloc``); its growth per robot-step is what the
@@ -259,7 +260,9 @@ def main() -> None:
                 profile = avoid and n == sizes[-1]
                 # (at least 30,000 robot-steps timed: 3 steps of a 100-robot grid are noise)
                 count = max(steps, 30000 // n)
-                rows[(n, avoid, layout)] = row = _child("--one", path, count, int(profile))
+                rows[(n, avoid, layout)] = row = _child("--one", path, count, 0)
+                if profile:  # (a run of its own: the profiler slows what it watches)
+                    row["profile"] = _child("--one", path, count, 1)["profile"]
                 print(_line(row, avoid, layout), flush=True)
         figures["runs"] = [dict(v, avoid=k[1], layout=k[2]) for k, v in rows.items()]
         big = rows[(sizes[-1], True, "per_robot")]

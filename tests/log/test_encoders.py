@@ -173,3 +173,29 @@ def test_no_limit_events_without_limits() -> None:
         EventEncoder(None).robot(expected, robot, 1, step.time, tau_r, tau_l, robot.solve.policy)
     assert [e.message for e in said] == [e.message for e in expected]
     assert not [e for e in said if "limit" in e.message]
+
+
+def test_columns_take_the_loops_own_arrays_of_a_step_when_it_gives_them() -> None:
+    """A step the loop concluded at once carries its arrays (``StepRecord.fleet``): the
+    columns are those arrays, the same numbers as read from the records; arrays of another
+    shape are not taken."""
+    from types import SimpleNamespace
+
+    step = _step(3, 40, seed=4)
+    reader = StepColumns([r.name for r in step.robots])
+    fields = ("state", "torque", "reference", "distance", "desired_distance", "angle")
+    fields += ("desired_angle",)
+    arrays = {f: np.array([getattr(r, f) for r in step.robots]) for f in fields}
+    from_records = reader.columns(step)
+    given = SimpleNamespace(index=3, time=step.time, robots=step.robots)
+    given.fleet = SimpleNamespace(names=[r.name for r in step.robots], **arrays)
+    from_arrays = reader.columns(given)  # type: ignore[arg-type]
+    assert from_arrays.state is given.fleet.state or np.shares_memory(
+        from_arrays.state, given.fleet.state
+    )
+    for f in fields:
+        np.testing.assert_array_equal(getattr(from_arrays, f), getattr(from_records, f))
+    given.fleet.torque = arrays["torque"][:5]  # not the step's robots: read the records
+    again = reader.columns(given)  # type: ignore[arg-type]
+    assert not np.shares_memory(again.state, given.fleet.state)
+    np.testing.assert_array_equal(again.torque, from_records.torque)

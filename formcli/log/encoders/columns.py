@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import operator
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -66,6 +67,32 @@ def _numbers(values: list, dtype: type = float) -> np.ndarray:
     return np.fromiter(values, dtype, len(values))
 
 
+_ARRAY_SHAPES = (
+    ("state", 5),
+    ("torque", 2),
+    ("reference", 3),
+    ("distance", 0),
+    ("desired_distance", 0),
+    ("angle", 0),
+    ("desired_angle", 0),
+)
+"""The fields of the loop's step arrays (``StepRecord.fleet``) and their widths (0: (R,))."""
+
+
+def _given_arrays(fleet: Any, count: int) -> tuple[np.ndarray, ...] | None:
+    """The step arrays the loop gave (``StepRecord.fleet``), as float arrays of the expected
+    shapes for ``count`` robots; None when it gave none (or others)."""
+    if fleet is None:
+        return None
+    out = []
+    for name, width in _ARRAY_SHAPES:
+        values = np.asarray(getattr(fleet, name, None), dtype=float)
+        if values.shape != ((count, width) if width else (count,)):
+            return None
+        out.append(values)
+    return tuple(out)
+
+
 class StepColumns:
     """Reads the steps of one run into :class:`FleetColumns`.
 
@@ -107,15 +134,29 @@ class StepColumns:
         robots = step.robots
         at = self.order(step)
         solves = list(map(_SOLVE, robots))
+        # the loop's own arrays of the step, when it concluded the fleet at once (the same
+        # numbers as the records: ``StepRecord.fleet``); else read from the records
+        given = _given_arrays(getattr(step, "fleet", None), len(robots))
+        if given is None:
+            given = (
+                _rows(list(map(_STATE, robots)), 5),
+                _rows(list(map(_TORQUE, robots)), 2),
+                _rows(list(map(_REFERENCE, robots)), 3),
+                _numbers([r.distance for r in robots]),
+                _numbers([r.desired_distance for r in robots]),
+                _numbers([r.angle for r in robots]),
+                _numbers([r.desired_angle for r in robots]),
+            )
+        state, torque, reference, distance, desired_distance, angle, desired_angle = given
         return FleetColumns(
             at=at,
-            state=_rows(list(map(_STATE, robots)), 5),
-            torque=_rows(list(map(_TORQUE, robots)), 2),
-            reference=_rows(list(map(_REFERENCE, robots)), 3),
-            distance=_numbers([r.distance for r in robots]),
-            desired_distance=_numbers([r.desired_distance for r in robots]),
-            angle=_numbers([r.angle for r in robots]),
-            desired_angle=_numbers([r.desired_angle for r in robots]),
+            state=state,
+            torque=torque,
+            reference=reference,
+            distance=distance,
+            desired_distance=desired_distance,
+            angle=angle,
+            desired_angle=desired_angle,
             residual=_numbers([s.residual for s in solves]),
             solve_time=_numbers([s.solve_time for s in solves]),
             speed_slack=_numbers([s.speed_slack for s in solves]),
