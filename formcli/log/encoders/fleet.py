@@ -19,6 +19,7 @@ write); a moving circle is not drawn.
 from __future__ import annotations
 
 import struct
+from types import SimpleNamespace
 
 import numpy as np
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
@@ -31,9 +32,10 @@ from google.protobuf.timestamp_pb2 import Timestamp
 from formcli.log import schema as log_schema
 from formcli.log.encoders.columns import FleetColumns, StepColumns
 from formcli.log.encoders.primitives import color, field_key, length_delimited, varint, yaw
+from formcli.log.encoders.records import robot_step_fields
 from formcli.log.encoders.scene import _FOLLOWER_COLOR, _LEADER_COLOR, BODY_SIZE
 from formcli.log.topics import WORLD_FRAME
-from formcli.records import RunInfo, StepRecord, wrap
+from formcli.records import RunInfo, StepRecord
 
 FLEET_TOPIC = "/fleet"
 """The fleet layout's topic of ``formcli.FleetStep``."""
@@ -150,38 +152,27 @@ class FleetEncoder:
         column = self.reader.in_run_order
         texts = self.reader.texts_in_run_order
         at = c.at
-        state = column(c.state, at)
-        torque = column(c.torque, at)
-        reference = column(c.reference, at)
-        distance = column(c.distance, at)
-        desired_distance = column(c.desired_distance, at)
-        angle = column(c.angle, at)
-        desired_angle = column(c.desired_angle, at)
-        doubles = {
-            "x": state[:, 0],
-            "y": state[:, 1],
-            "psi": state[:, 2],
-            "u": state[:, 3],
-            "omega": state[:, 4],
-            "tau_r": torque[:, 0],
-            "tau_l": torque[:, 1],
-            "ref_x": reference[:, 0],
-            "ref_y": reference[:, 1],
-            "ref_psi": reference[:, 2],
-            "distance": distance,
-            "desired_distance": desired_distance,
-            "distance_error": distance - desired_distance,
-            "angle_deg": np.degrees(angle),
-            "desired_angle_deg": np.degrees(desired_angle),
-            "angle_error_deg": np.degrees(wrap(angle - desired_angle)),
-            "tracking_error": np.hypot(*(state[:, :2] - reference[:, :2]).T),
-            "residual": column(c.residual, at),
-            "solve_time_ms": column(c.solve_time, at) * 1e3,
-            "speed_slack_mps": column(c.speed_slack, at, 0.0),
-            "turn_slack_radps": column(c.turn_slack, at, 0.0),
-            "robots_slack_m": column(c.robots_slack, at, 0.0),
-            "obstacles_slack_m": column(c.obstacles_slack, at, 0.0),
-        }
+        robots = SimpleNamespace(
+            state=column(c.state, at),
+            torque=column(c.torque, at),
+            reference=column(c.reference, at),
+            distance=column(c.distance, at),
+            desired_distance=column(c.desired_distance, at),
+            angle=column(c.angle, at),
+            desired_angle=column(c.desired_angle, at),
+        )
+        state, reference = robots.state, robots.reference
+        with np.errstate(invalid="ignore"):
+            tracking = np.hypot(*(state[:, :2] - reference[:, :2]).T)
+        doubles = robot_step_fields(robots, tracking)
+        doubles.update(
+            residual=column(c.residual, at),
+            solve_time_ms=column(c.solve_time, at) * 1e3,
+            speed_slack_mps=column(c.speed_slack, at, 0.0),
+            turn_slack_radps=column(c.turn_slack, at, 0.0),
+            robots_slack_m=column(c.robots_slack, at, 0.0),
+            obstacles_slack_m=column(c.obstacles_slack, at, 0.0),
+        )
         counts = {
             "converged": column(c.converged, at, 0),
             "iterations": column(c.iterations, at, 0),

@@ -117,6 +117,35 @@ def _varint_field(number: int, value: int) -> bytes:
     return b"" if not value else field_key(number, 0) + varint(value)
 
 
+def robot_step_fields(c: Any, tracking_error: np.ndarray) -> dict[str, np.ndarray]:
+    """The number fields of ``formcli.RobotStep`` but ``step`` and ``time`` for the robots of
+    a step's columns (``encoders.columns.FleetColumns``, or any object with their arrays in
+    one order), given their tracking errors (m): ``math.degrees``'s and ``wrap``'s arithmetic
+    on arrays, the same numbers to the bit."""
+    state, torque, reference = c.state, c.torque, c.reference
+    with np.errstate(invalid="ignore"):  # (NaN and inf are logged as they are)
+        return {
+            "x": state[:, 0],
+            "y": state[:, 1],
+            "psi": state[:, 2],
+            "u": state[:, 3],
+            "omega": state[:, 4],
+            "tau_r": torque[:, 0],
+            "tau_l": torque[:, 1],
+            "ref_x": reference[:, 0],
+            "ref_y": reference[:, 1],
+            "ref_psi": reference[:, 2],
+            "distance": c.distance,
+            "desired_distance": c.desired_distance,
+            "distance_error": c.distance - c.desired_distance,
+            "angle_deg": c.angle * _RAD_TO_DEG,
+            "desired_angle_deg": c.desired_angle * _RAD_TO_DEG,
+            "angle_error_deg": (np.pi - np.mod(np.pi - (c.angle - c.desired_angle), 2 * np.pi))
+            * _RAD_TO_DEG,
+            "tracking_error": tracking_error,
+        }
+
+
 class DoubleRows:
     """Rows of proto3 double fields packed by numpy at once, as protobuf writes them (a field
     whose value is +0.0 is left out; -0.0 and NaN are written), for many messages of one
@@ -175,32 +204,12 @@ class StepRecords:
         """The state and the solver messages of the step's robots (in its order), and the
         derived numbers the other topics take (``error``: each robot's tracking error, m)."""
         with np.errstate(invalid="ignore"):  # (NaN and inf are logged as they are)
-            state, torque, reference = c.state, c.torque, c.reference
+            state, reference = c.state, c.reference
             dx = (state[:, 0] - reference[:, 0]).tolist()
             dy = (state[:, 1] - reference[:, 1]).tolist()
             error = [math.hypot(a, b) for a, b in zip(dx, dy, strict=True)]  # (math's, not libm's)
-            rows = len(state)
-            doubles = {
-                "time": np.full(rows, float(time)),
-                "x": state[:, 0],
-                "y": state[:, 1],
-                "psi": state[:, 2],
-                "u": state[:, 3],
-                "omega": state[:, 4],
-                "tau_r": torque[:, 0],
-                "tau_l": torque[:, 1],
-                "ref_x": reference[:, 0],
-                "ref_y": reference[:, 1],
-                "ref_psi": reference[:, 2],
-                "distance": c.distance,
-                "desired_distance": c.desired_distance,
-                "distance_error": c.distance - c.desired_distance,
-                "angle_deg": c.angle * _RAD_TO_DEG,
-                "desired_angle_deg": c.desired_angle * _RAD_TO_DEG,
-                "angle_error_deg": (np.pi - np.mod(np.pi - (c.angle - c.desired_angle), 2 * np.pi))
-                * _RAD_TO_DEG,
-                "tracking_error": np.array(error, dtype=float),
-            }
+            doubles = robot_step_fields(c, np.array(error, dtype=float))
+            doubles["time"] = np.full(len(state), float(time))
         values = np.column_stack([doubles[name] for name, _ in _STATE_DOUBLES])
         step_field = _varint_field(1, int(index))
         states = _rows_of(step_field, *self._state.pack(values))
