@@ -558,37 +558,16 @@ class SafetyTracker:
         # The smallest gap is at most d* - 2 r_min (the nearest pair's); a pair beyond
         # d* + 2 (r_max - r_min) cannot beat it, and none beyond 2 r_max can overlap.
         reach = max(2 * r_max, float(d[:, 1].min()) + 2 * (r_max - r_min))
-        return (nearest_d, nearest, *self._gaps_within(tree, xy, index, reach))
-
-    def _gaps_within(
-        self, tree: Any, xy: np.ndarray, index: np.ndarray, reach: float
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The pairs ``(a, b, gap)`` of the points of ``tree`` (``xy[index]``) closer than
-        ``reach``, as robot indices ``a < b`` in the all-pairs order, with their gaps."""
         pairs = tree.query_pairs(reach * (1 + 1e-9) + 1e-12, output_type="ndarray")
         if pairs.size == 0:
-            empty = np.zeros(0, dtype=np.int64)
-            return empty, empty, np.zeros(0)
+            return nearest_d, nearest, empty, empty, np.zeros(0)
         a, b = index[pairs[:, 0]], index[pairs[:, 1]]
         swap = a > b
         a, b = np.where(swap, b, a), np.where(swap, a, b)
         order = np.lexsort((b, a))  # the all-pairs order, for the ties' sake
         a, b = a[order], b[order]
         gap = np.hypot(*(xy[a] - xy[b]).T) - (self.radius[a] + self.radius[b])
-        return a, b, gap
-
-    def _tree_overlaps(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The pairs of one step of a large fleet that may overlap (closer than twice the
-        largest radius), by a k-d tree, without the nearest neighbours :meth:`_tree_pairs`
-        finds too (for :meth:`contacts`, which the log's events call every step)."""
-        from scipy.spatial import cKDTree
-
-        index = np.flatnonzero(np.all(np.isfinite(xy), axis=1))
-        if index.size < 2:
-            empty = np.zeros(0, dtype=np.int64)
-            return empty, empty, np.zeros(0)
-        reach = 2 * float(self.radius[index].max())
-        return self._gaps_within(cKDTree(xy[index]), xy, index, reach)
+        return nearest_d, nearest, a, b, gap
 
     def contacts(
         self, time_s: float, xy: np.ndarray
@@ -601,7 +580,7 @@ class SafetyTracker:
             if len(self.bodies) <= ALL_PAIRS_ROBOTS:
                 _, _, i, j, gap = self._all_pairs(xy[None])[0]
             else:
-                i, j, gap = self._tree_overlaps(xy)
+                _, _, i, j, gap = self._tree_pairs(xy)
             over = np.flatnonzero(gap < 0.0)
             pairs = [(int(i[m]), int(j[m]), float(gap[m])) for m in over]
         inside: list[tuple[int, int, float]] = []
