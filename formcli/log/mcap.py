@@ -11,7 +11,7 @@ import struct
 from typing import Any
 
 from mcap.opcode import Opcode
-from mcap.records import Channel, MessageIndex
+from mcap.records import Channel
 from mcap.writer import LIBRARY_IDENTIFIER, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
@@ -43,10 +43,19 @@ _ONE_ENTRY_INDEX = struct.Struct("<BQHIQQ")
 """Opcode, record length, channel id, entries' length, then one entry (log time, offset)."""
 
 
-class _MessageIndex(MessageIndex):
-    """``MessageIndex`` that packs its record with one or two ``struct`` calls and writes it
-    at once (same bytes as ``MessageIndex.write``, which writes a field at a time and seeks
-    back to fill in the record's length)."""
+class _MessageIndex:
+    """A chunk's index of one channel's messages, as ``mcap.records.MessageIndex`` holds it
+    (``channel_id``, ``records``: ``(log time, offset)``), made cheaply (a per-robot log of
+    10,000 robots makes one per channel and chunk, 20,000 a step: the dataclass took 1-2 us
+    each) and written with one or two ``struct`` calls at once (same bytes as
+    ``MessageIndex.write``, which writes a field at a time and seeks back to fill in the
+    record's length)."""
+
+    __slots__ = ("channel_id", "records")
+
+    def __init__(self, channel_id: int, records: list[tuple[int, int]]) -> None:
+        self.channel_id = channel_id
+        self.records = records
 
     def write(self, stream: Any) -> None:
         n = len(self.records)
