@@ -52,7 +52,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
@@ -373,8 +373,8 @@ class ClosedLoop:
             self._desired(states, shown),
         )
         torques = np.empty((len(agents), INPUT_SIZE))
-        planned = (qps.y0, qps.Phi) if fleet.levels is None else (None, None)
-        concluded = self._conclude_all(ready, predictions, results, context, states, *planned)
+        stepped = qps if fleet.levels is None else None
+        concluded = self._conclude_all(ready, predictions, results, context, states, stepped)
         if concluded is not None:
             records, torques[:ready] = concluded
         else:
@@ -600,11 +600,8 @@ class ClosedLoop:
                 out[row] = result
             return out
         W, c, E, lower, upper = (np.ascontiguousarray(a[ok]) for a in qps.stacked(len(agents)))
-        z0 = np.zeros(lower.shape)
-        for row, j in enumerate(ok):
-            last = agents[j].controller.last_result if warm is None else warm[j]
-            if last is not None and last.z.shape == z0.shape[1:] and _finite(last.z):
-                z0[row] = last.z
+        lasts = [agents[j].controller.last_result if warm is None else warm[j] for j in ok]
+        z0 = _warm_starts(lasts, lower.shape[1])
         solved = agents[0].solver.solve_stacked(W, c, E, lower, upper, z0)
         for row, result in zip(ok, solved, strict=True):
             out[row] = result
@@ -621,11 +618,8 @@ class ClosedLoop:
             lasts = [a.controller.last_result for a in agents]
             return _solve_by_shape(agents[0].solver, qps.predictions[:count], lasts)
         W, c, E, lower, upper = qps.stacked(count)
-        z0 = np.zeros(lower.shape)
-        for index, agent in enumerate(agents):
-            last = agent.controller.last_result  # the warm start of ``_warm``
-            if last is not None and last.z.shape == z0.shape[1:] and _finite(last.z):
-                z0[index] = last.z
+        # the warm start of ``_warm``: each robot's last multipliers
+        z0 = _warm_starts([a.controller.last_result for a in agents], lower.shape[1])
         return agents[0].solver.solve_stacked(W, c, E, lower, upper, z0)
 
     def _refuse(
@@ -684,12 +678,11 @@ class ClosedLoop:
     def _conclude_all(
         self,
         count: int,
-        predictions: list[Prediction],
+        predictions: Sequence[Prediction],
         results: list[Result],
         context: _StepContext,
         states: np.ndarray,
-        y0: np.ndarray | None = None,
-        Phi: np.ndarray | None = None,
+        qps: StepQPs | None = None,
     ) -> tuple[list[RobotStep], np.ndarray] | None:
         """``_conclude`` of the first ``count`` robots at once, when every one's answer is
         usable and its torques finite and no ``on_qp`` hook looks: the same arithmetic, done
@@ -697,33 +690,52 @@ class ClosedLoop:
         the same to the bit). Returns the records and the torques (count, 2); None (nothing
         changed) when some robot needs the policy or the guards of ``_conclude``.
 
-        ``y0`` (R, 3N), ``Phi`` (R, 3N, Nu*2): the predictions' own, stacked (``StepQPs``);
-        None: stacked here from the predictions.
+        ``qps``: the step's QPs, whose stacked ``du0``, ``y0``, ``Phi`` and (when every QP has
+        the same) slack kinds are read instead of the predictions (none is made); None: all
+        from ``predictions``.
         """
         if self.on_qp is not None or not count:
             return None
-        agents, predictions, results = self.agents[:count], predictions[:count], results[:count]
+        agents, results = self.agents[:count], results[:count]
+        kinds = None if qps is None else qps.slack_kinds
+        if kinds is None or qps is None or qps.du0 is None:
+            predictions = predictions[:count]
+            du0 = np.array([p.du0 for p in predictions])
+            sizes = [p.qp.n for p in predictions]
+            kinds_of = [p.slack_kinds for p in predictions]
+        else:
+            du0 = qps.du0[:count]
+            sizes = [du0.shape[1] + len(kinds)] * count
+            kinds_of = [kinds] * count
         if not all(
-            r.converged and np.shape(r.x) == (p.qp.n,)
-            for r, p in zip(results, predictions, strict=True)
+            r.converged and np.shape(r.x) == (n,) for r, n in zip(results, sizes, strict=True)
         ):
             return None
-        answers = [np.asarray(r.x) for r in results]
-        if not _finite(np.concatenate(answers)):
+        answers = [r.x for r in results]
+        uniform = len(set(sizes)) == 1
+        stacked = np.array(answers) if uniform else None
+        if not _finite(stacked if uniform else np.concatenate(answers)):
             return None
-        nv = predictions[0].du0.size
-        v = np.array([x[:nv] for x in answers])
-        increments = np.array([p.du0 for p in predictions]) + v
+        nv = du0.shape[1]
+        v = stacked[:, :nv] if stacked is not None else np.array([x[:nv] for x in answers])
+        increments = du0 + v
         torques = context.torques_before[:count] + increments[:, :INPUT_SIZE]
         if not _finite(torques):
             return None
-        outputs = predictions[0].slack_kinds.count("output")  # (first; every robot has them)
+        outputs = kinds_of[0].count("output")  # (first; every robot has them)
         if outputs:
-            largest = np.max(np.array([x[nv : nv + outputs] for x in answers]), axis=1)
+            largest = np.max(
+                stacked[:, nv : nv + outputs]
+                if stacked is not None
+                else np.array([x[nv : nv + outputs] for x in answers]),
+                axis=1,
+            )
             self.max_slack = max(self.max_slack, float(np.max(largest)))
             self.slack_exceeded += int(np.count_nonzero(largest > SLACK_TOLERANCE))
-        slack = self._count_safety_slacks(predictions, answers, nv)
-        if y0 is None or Phi is None:
+        slack = self._count_safety_slacks(kinds_of, answers, nv, stacked)
+        if qps is not None and qps.y0 is not None and qps.Phi is not None:
+            y0, Phi = qps.y0, qps.Phi
+        else:
             y0 = np.array([p.y0 for p in predictions])
             Phi = np.array([p.Phi for p in predictions])
         plans = _poses_of_plans(y0[:count], Phi[:count], v)
@@ -754,21 +766,32 @@ class ClosedLoop:
         return records, torques
 
     def _count_safety_slacks(
-        self, predictions: list[Prediction], answers: list[np.ndarray], nv: int
+        self,
+        kinds_of: list[tuple[str, ...]],
+        answers: list[np.ndarray],
+        nv: int,
+        stacked: np.ndarray | None = None,
     ) -> list[dict[str, float]]:
-        """``_count_safety_slack`` of every robot: each one's safety slacks (its QP's groups,
-        field name -> value), counted where in use; the robots grouped by their QP's slack
-        groups (a few patterns per step)."""
-        out: list[dict[str, float]] = [{}] * len(predictions)
+        """``_count_safety_slack`` of every robot: each one's safety slacks (its QP's slack
+        kinds ``kinds_of``, field name -> value), counted where in use; the robots grouped
+        by their QP's slack groups (a few patterns per step). ``stacked``: the ``answers``
+        as one array (count, n), when of one size."""
+        out: list[dict[str, float]] = [{}] * len(kinds_of)
         groups: dict[tuple[str, ...], list[int]] = {}
-        for i, p in enumerate(predictions):
-            groups.setdefault(p.slack_kinds, []).append(i)
+        if stacked is not None and len(set(kinds_of)) == 1:
+            groups[kinds_of[0]] = list(range(len(kinds_of)))
+        else:
+            for i, kinds in enumerate(kinds_of):
+                groups.setdefault(kinds, []).append(i)
         for kinds, members in groups.items():
             columns = [c for c, kind in enumerate(kinds) if kind != "output"]
             if not columns:
                 continue
             at = nv + np.array(columns)
-            values = np.array([answers[i][at] for i in members])  # (members, groups)
+            if stacked is not None and len(members) == len(kinds_of):
+                values = stacked[:, at]  # (members, groups)
+            else:
+                values = np.array([answers[i][at] for i in members])
             names = [f"{kinds[c]}_slack" for c in columns]
             for g, c in enumerate(columns):
                 kind = kinds[c]
@@ -981,14 +1004,25 @@ def _solve_by_shape(
         W, c, E, lower, upper = (
             np.stack([getattr(q, f) for q in qps]) for f in ("W", "c", "E", "l", "h")
         )
-        z0 = np.zeros(lower.shape)
-        for row, j in enumerate(members):
-            last = lasts[j]
-            if last is not None and last.z.shape == z0.shape[1:] and _finite(last.z):
-                z0[row] = last.z
+        z0 = _warm_starts([lasts[j] for j in members], lower.shape[1])
         for j, result in zip(members, solver.solve_stacked(W, c, E, lower, upper, z0), strict=True):
             out[j] = result
     return out  # type: ignore[return-value]
+
+
+def _warm_starts(lasts: list[Result | None], rows: int) -> np.ndarray:
+    """The multipliers (len(lasts), rows) that warm-start a stacked solve: each last
+    result's ``z`` when it has ``rows`` entries, all finite; zeros (a cold start) otherwise."""
+    z0 = np.zeros((len(lasts), rows))
+    if lasts and all(last is not None and last.z.shape == (rows,) for last in lasts):
+        stacked = np.array([last.z for last in lasts])  # type: ignore[union-attr]
+        usable = np.isfinite(stacked).all(axis=1)
+        z0[usable] = stacked[usable]
+        return z0
+    for row, last in enumerate(lasts):
+        if last is not None and last.z.shape == (rows,) and _finite(last.z):
+            z0[row] = last.z
+    return z0
 
 
 def _usable(result: Result, prediction: Prediction) -> bool:

@@ -57,6 +57,7 @@ piece of code, so a robot's QP is the same to the last bit however it is built.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -347,14 +348,12 @@ def predict_many(
     )
     if not d["y_rows"] and not d["soft"].size and safety is None:  # E is the same at every step
         E = d["static_E"]
-        predictions = [
-            Prediction(QP.trusted(W[i], c[i], E, lower[i], upper[i]), du0[i], y0[i], Phi[i])
-            for i in range(len(W))
-        ]
         stacks = d["static_E_stacks"]
         if len(W) not in stacks:
             stacks[len(W)] = np.ascontiguousarray(np.broadcast_to(E, (len(W), *E.shape)))
-        return StepQPs(predictions, finite, (W, c, stacks[len(W)], lower, upper), y0, Phi)
+        arrays = (W, c, stacks[len(W)], lower, upper)
+        predictions = Predictions(du0, y0, Phi, ((np.arange(len(W)), arrays, ()),))
+        return StepQPs(predictions, finite, arrays, y0, Phi, du0, ())
     with np.errstate(invalid="ignore"):  # inf - inf of a robot that is not finite
         arrays, kinds, used = _with_rows(
             settings, W, c, lower, upper, y0, Phi, rates0, Phi_rates, safety
@@ -367,7 +366,7 @@ def predict_many(
         )
     nv = du0.shape[1]
     base = E.shape[1] - len(kinds)  # the rows before the slacks' s >= 0 rows
-    predictions: list[Prediction | None] = [None] * len(W)
+    groups = []
     # Robots that use the same slack columns are cut together (a few patterns per step):
     # one fancy index per pattern instead of one per robot.
     patterns, which = np.unique(used, axis=0, return_inverse=True)
@@ -389,16 +388,49 @@ def predict_many(
                 np.ascontiguousarray(upper[idx][:, rows]),
             )
             own = tuple(k for k, u in zip(kinds, pattern, strict=True) if u)
-        Wg, cg, Eg, lg, hg = group
-        for j, i in enumerate(idx.tolist()):
-            qp = QP.trusted(Wg[j], cg[j], Eg[j], lg[j], hg[j])
-            predictions[i] = Prediction(qp, du0[i], y0[i], Phi[i], own)
-    same = bool(np.all(used == used[:1]))
-    if same and not used[:1].all():
-        arrays = tuple(
-            np.stack([getattr(p.qp, f) for p in predictions]) for f in "W c E l h".split()
-        )
-    return StepQPs(predictions, finite, arrays if same else None, y0, Phi)
+        groups.append((idx, group, own))
+    predictions = Predictions(du0, y0, Phi, tuple(groups))
+    if len(groups) <= 1:  # every QP of one shape: the group's arrays are the stack
+        arrays, own = (groups[0][1], groups[0][2]) if groups else ((W, c, E, lower, upper), kinds)
+        return StepQPs(predictions, finite, arrays, y0, Phi, du0, own)
+    return StepQPs(predictions, finite, None, y0, Phi, du0, None)
+
+
+class Predictions(Sequence):
+    """The ``Prediction`` of each of R robots (``predict_many``), each made when first read:
+    the fleet's fast path (``ClosedLoop._conclude_all``) reads the stacked arrays instead and
+    makes none.
+
+    ``groups``: (robot indices (r,), their QPs' ``(W, c, E, l, h)`` stacked, the QPs' slack
+    kinds) per shape of QP.
+    """
+
+    def __init__(self, du0: np.ndarray, y0: np.ndarray, Phi: np.ndarray, groups: tuple) -> None:
+        self._du0, self._y0, self._Phi = du0, y0, Phi
+        self._groups = groups
+        self._made: list[Prediction | None] = [None] * len(du0)
+        self._where: list[tuple[int, int]] | None = None  # robot -> (group, row), when asked
+
+    def __len__(self) -> int:
+        return len(self._made)
+
+    def __getitem__(self, index):  # type: ignore[override]
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        made = self._made[index]
+        if made is None:
+            if self._where is None:
+                where: list[tuple[int, int]] = [(0, 0)] * len(self._made)
+                for g, (idx, _, _) in enumerate(self._groups):
+                    for row, i in enumerate(idx.tolist()):
+                        where[i] = (g, row)
+                self._where = where
+            g, row = self._where[index]
+            _, (Wg, cg, Eg, lg, hg), own = self._groups[g]
+            i = index % len(self._made)
+            qp = QP.trusted(Wg[row], cg[row], Eg[row], lg[row], hg[row])
+            made = self._made[index] = Prediction(qp, self._du0[i], self._y0[i], self._Phi[i], own)
+        return made
 
 
 @dataclass
@@ -414,11 +446,13 @@ class StepQPs:
         robot with False must not be solved.
     """
 
-    predictions: list[Prediction]
+    predictions: Sequence[Prediction]
     finite: np.ndarray
     _arrays: tuple | None  # W, c, E, l, h already stacked (every QP of the same shape)
     y0: np.ndarray | None = None  # (R, 3N): every prediction's y0, stacked
     Phi: np.ndarray | None = None  # (R, 3N, Nu*2): every prediction's Phi, stacked
+    du0: np.ndarray | None = None  # (R, Nu*2): every prediction's du0, stacked
+    slack_kinds: tuple[str, ...] | None = None  # every QP's slack kinds, when all alike
 
     def stacked(self, count: int) -> tuple[np.ndarray, ...]:
         """``(W, c, E, l, h)`` of the first ``count`` QPs stacked along a leading axis
