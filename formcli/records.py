@@ -227,6 +227,29 @@ class RobotStep:
 
 
 @dataclass(frozen=True)
+class FleetArrays:
+    """The robots of one step as arrays (R robots, in the order of ``StepRecord.robots``):
+    the fields of their ``RobotStep`` records, the same numbers, for readers that take the
+    fleet at once (the verdict) instead of one record per robot.
+
+    Attributes
+    ----------
+    names : (R,) str
+    state : (R, 5); torque : (R, 2); reference : (R, 3)
+    distance, desired_distance, angle, desired_angle : (R,) m, m, rad, rad
+    """
+
+    names: tuple[str, ...]
+    state: np.ndarray
+    torque: np.ndarray
+    reference: np.ndarray
+    distance: np.ndarray
+    desired_distance: np.ndarray
+    angle: np.ndarray
+    desired_angle: np.ndarray
+
+
+@dataclass(frozen=True)
 class StepRecord:
     """Every robot at one control step."""
 
@@ -238,6 +261,9 @@ class StepRecord:
     # at a step whose formation was taken (the start with ``assign: optimal``, every change):
     # per follower (robot, the slot it took as the scenario names it, the robot it follows)
     slots: tuple[tuple[str, str, str], ...] = ()
+    # ``robots`` as arrays, when the loop concluded the whole fleet at once (its fast path);
+    # None otherwise: read ``robots``
+    fleet: FleetArrays | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass

@@ -24,7 +24,9 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING
 
-from formcli.records import Tolerance
+import numpy as np
+
+from formcli.records import Tolerance, wrap
 
 if TYPE_CHECKING:
     from formcli.records import StepRecord
@@ -256,6 +258,9 @@ class FormationVerdict:
 class VerdictTracker:
     """Judges a run step by step in constant memory.
 
+    Every follower's numbers are arrays, so that a step of the whole fleet is judged by
+    array arithmetic (:meth:`add_step`); :meth:`add` judges one follower the same way.
+
     Parameters
     ----------
     followers : sequence of str
@@ -265,73 +270,111 @@ class VerdictTracker:
 
     def __init__(self, followers: Sequence[str], tolerance: Tolerance) -> None:
         self.tolerance = tolerance
-        self._settled: dict[str, float | None] = {name: None for name in followers}
-        self._max_distance: dict[str, float] = {name: 0.0 for name in followers}
-        self._max_angle: dict[str, float] = {name: 0.0 for name in followers}
+        self._names = list(dict.fromkeys(followers))
+        self._index = {name: i for i, name in enumerate(self._names)}
+        count = len(self._names)
+        # NaN for None: the start of the current stay within tolerance, and its maxima
+        self._settled = np.full(count, np.nan)
+        self._max_distance = np.zeros(count)
+        self._max_angle = np.zeros(count)
         # since the first stay within tolerance that lasted hold_s: its start, the maxima
-        self._first: dict[str, float | None] = {name: None for name in followers}
-        self._first_distance: dict[str, float] = {name: 0.0 for name in followers}
-        self._first_angle: dict[str, float] = {name: 0.0 for name in followers}
+        self._first = np.full(count, np.nan)
+        self._first_distance = np.zeros(count)
+        self._first_angle = np.zeros(count)
         self._end = math.nan
+        self._order: tuple[Sequence[str], np.ndarray, np.ndarray] | None = None
 
     def add(
         self, time_s: float, name: str, distance_error_m: float, angle_error_deg: float
     ) -> None:
         """One follower's errors at one step (times in increasing order)."""
-        if name not in self._settled:
+        at = self._index.get(name)
+        if at is None:
+            return
+        self._add(
+            float(time_s),
+            np.array([at]),
+            np.array([distance_error_m], dtype=float),
+            np.array([angle_error_deg], dtype=float),
+        )
+
+    def _add(
+        self, time_s: float, at: np.ndarray, distance_error: np.ndarray, angle_error: np.ndarray
+    ) -> None:
+        """The errors (m, deg) of the followers ``at`` (indices, each once) at ``time_s``."""
+        if not at.size:
             return
         self._end = time_s if math.isnan(self._end) else max(self._end, time_s)
-        d, a = abs(distance_error_m), abs(angle_error_deg)
+        d, a = np.abs(distance_error), np.abs(angle_error)
         tol = self.tolerance
-        if self._first[name] is not None:  # (a NaN error, of a run that stops, is left out)
-            self._first_distance[name] = max(self._first_distance[name], d)
-            self._first_angle[name] = max(self._first_angle[name], a)
-        if not (d <= tol.distance_m and a <= tol.angle_deg):  # NaN is outside too
-            self._settled[name] = None
-            return
-        settled = self._settled[name]
-        if settled is None:
-            settled = self._settled[name] = time_s
-            self._max_distance[name] = d
-            self._max_angle[name] = a
-        else:
-            self._max_distance[name] = max(self._max_distance[name], d)
-            self._max_angle[name] = max(self._max_angle[name], a)
-        if self._first[name] is None and time_s - settled + _TIME_SLACK >= tol.hold_s:
-            self._first[name] = settled
-            self._first_distance[name] = self._max_distance[name]
-            self._first_angle[name] = self._max_angle[name]
+        # (a NaN error, of a run that stops, is left out of the maxima: fmax)
+        had_first = ~np.isnan(self._first[at])
+        self._first_distance[at] = np.where(
+            had_first, np.fmax(self._first_distance[at], d), self._first_distance[at]
+        )
+        self._first_angle[at] = np.where(
+            had_first, np.fmax(self._first_angle[at], a), self._first_angle[at]
+        )
+        within = (d <= tol.distance_m) & (a <= tol.angle_deg)  # NaN is outside too
+        settled = self._settled[at]
+        new = within & np.isnan(settled)
+        settled = np.where(within, np.where(new, time_s, settled), np.nan)
+        self._settled[at] = settled
+        self._max_distance[at] = np.where(
+            new, d, np.where(within, np.fmax(self._max_distance[at], d), self._max_distance[at])
+        )
+        self._max_angle[at] = np.where(
+            new, a, np.where(within, np.fmax(self._max_angle[at], a), self._max_angle[at])
+        )
+        held = within & ~had_first & (time_s - settled + _TIME_SLACK >= tol.hold_s)
+        if held.any():
+            first = at[held]
+            self._first[first] = settled[held]
+            self._first_distance[first] = self._max_distance[first]
+            self._first_angle[first] = self._max_angle[first]
+
+    def _rows(self, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+        """Which of ``names`` (a step's robots, in order) are followers judged here, and
+        their indices here; kept for the next step with the same names."""
+        order = self._order
+        if order is None or not (order[0] is names or order[0] == names):
+            rows = [j for j, name in enumerate(names) if name in self._index]
+            at = [self._index[names[j]] for j in rows]
+            order = self._order = (names, np.array(rows, dtype=np.int64), np.array(at, np.int64))
+        return order[1], order[2]
 
     def add_step(self, record: StepRecord) -> None:
         """Every follower of one closed-loop step (robots skipped by an abort included: their
         state at the start of the step is measured like the others')."""
-        for robot in record.robots:
-            if robot.name in self._settled:
-                self.add(
-                    record.time,
-                    robot.name,
-                    robot.distance_error,
-                    math.degrees(robot.angle_error),
-                )
+        names, distance_error, angle_error = step_errors(record)
+        rows, at = self._rows(names)
+        self._add(record.time, at, distance_error[rows], angle_error[rows])
 
     def verdict(self, end_s: float | None = None, status: str = COMPLETED) -> FormationVerdict:
         """The verdict at ``end_s`` (s; default: the last step added) of a run of ``status``
         (``"completed"``, or how it stopped early: then the formation is not reached)."""
         end = self._end if end_s is None else end_s
         robots = {}
-        for name, settled in self._settled.items():
-            first = self._first[name]
+        columns = zip(
+            self._names,
+            self._settled.tolist(),
+            self._max_distance.tolist(),
+            self._max_angle.tolist(),
+            self._first.tolist(),
+            self._first_distance.tolist(),
+            self._first_angle.tolist(),
+            strict=True,
+        )
+        for name, settled, d_max, a_max, first, d_first, a_first in columns:
+            settled = None if math.isnan(settled) else settled
+            first = None if math.isnan(first) else first
             if first is None and settled is not None:  # settled less than hold_s ago
-                first, d_first, a_first = settled, self._max_distance[name], self._max_angle[name]
-            else:
-                d_first, a_first = self._first_distance[name], self._first_angle[name]
+                first, d_first, a_first = settled, d_max, a_max
             after_first = (first, d_first, a_first) if first is not None else (None, None, None)
             if settled is None:
                 robots[name] = FollowerVerdict(None, None, None, *after_first)
             else:
-                robots[name] = FollowerVerdict(
-                    settled, self._max_distance[name], self._max_angle[name], *after_first
-                )
+                robots[name] = FollowerVerdict(settled, d_max, a_max, *after_first)
         hold = self.tolerance.hold_s
         held = all(
             v.settled_at_s is not None and end - v.settled_at_s + _TIME_SLACK >= hold
@@ -339,6 +382,26 @@ class VerdictTracker:
         )
         reached = held and status == COMPLETED
         return FormationVerdict(reached, self.tolerance, robots, end, status, held)
+
+
+def step_errors(record: StepRecord) -> tuple[Sequence[str], np.ndarray, np.ndarray]:
+    """Every robot's name, distance error (m) and angle error (deg, wrapped to (-180, 180])
+    of one step, in the record's order: from its ``fleet`` arrays when it has them, else
+    from its robots (``RobotStep.distance_error``, ``angle_error``, element-wise alike)."""
+    fleet = getattr(record, "fleet", None)
+    if fleet is not None:
+        names = fleet.names
+        distance, desired_distance = fleet.distance, fleet.desired_distance
+        angle, desired_angle = fleet.angle, fleet.desired_angle
+    else:
+        robots = record.robots
+        names = [r.name for r in robots]
+        count = len(robots)
+        distance = np.fromiter((r.distance for r in robots), float, count)
+        desired_distance = np.fromiter((r.desired_distance for r in robots), float, count)
+        angle = np.fromiter((r.angle for r in robots), float, count)
+        desired_angle = np.fromiter((r.desired_angle for r in robots), float, count)
+    return names, distance - desired_distance, np.degrees(wrap(angle - desired_angle))
 
 
 class PhaseTracker:

@@ -73,7 +73,7 @@ from formcli.model.mpc import (
 )
 from formcli.model.robot import INPUT_SIZE, RobotParams
 from formcli.model.rollout import plant_steps
-from formcli.records import RobotStep, SolveRecord, StepRecord
+from formcli.records import FleetArrays, RobotStep, SolveRecord, StepRecord
 from formcli.scenario import FallbackPolicy, Scenario
 from formcli.solvers import QP, Result, Solver
 from formcli.solvers.registry import check_solver, make_solver, solver_factory
@@ -197,6 +197,7 @@ class ClosedLoop:
                     mode="rigid" if follower is None else follower.mode,
                 )
             )
+        self._names = tuple(agent.name for agent in self.agents)  # (StepRecord.fleet)
         # (R, N, 2) positions each robot's last applied plan predicted (m), where it has one
         self._plans_xy = np.zeros((len(self.agents), self.horizon, 2))
         self._has_plan = np.zeros(len(self.agents), dtype=bool)
@@ -375,8 +376,11 @@ class ClosedLoop:
         torques = np.empty((len(agents), INPUT_SIZE))
         stepped = qps if fleet.levels is None else None
         concluded = self._conclude_all(ready, predictions, results, context, states, stepped)
+        arrays = None
         if concluded is not None:
-            records, torques[:ready] = concluded
+            records, torques[:ready], arrays = concluded
+            if ready < len(agents):
+                arrays = None
         else:
             records = []
             for index in range(ready):
@@ -391,6 +395,7 @@ class ClosedLoop:
             events=events,
             phase=self.schedule.phase,
             slots=slots,
+            fleet=arrays,
         )
         applied = torques if self._perturb is None else self._perturb.applied(torques)
         new_states = plant_steps(self._plant_consts, states, applied, self.dt)
@@ -683,11 +688,12 @@ class ClosedLoop:
         context: _StepContext,
         states: np.ndarray,
         qps: StepQPs | None = None,
-    ) -> tuple[list[RobotStep], np.ndarray] | None:
+    ) -> tuple[list[RobotStep], np.ndarray, FleetArrays] | None:
         """``_conclude`` of the first ``count`` robots at once, when every one's answer is
         usable and its torques finite and no ``on_qp`` hook looks: the same arithmetic, done
         on the fleet's arrays (element-wise, and ``Phi @ v`` as a stacked matmul, which is
-        the same to the bit). Returns the records and the torques (count, 2); None (nothing
+        the same to the bit). Returns the records, the torques (count, 2) and the records as
+        arrays (``StepRecord.fleet``); None (nothing
         changed) when some robot needs the policy or the guards of ``_conclude``.
 
         ``qps``: the step's QPs, whose stacked ``du0``, ``y0``, ``Phi`` and (when every QP has
@@ -763,7 +769,19 @@ class ClosedLoop:
             )
             for i, (agent, r) in enumerate(zip(agents, results, strict=True))
         ]
-        return records, torques
+        measured = np.array(context.measured[:count], dtype=float).reshape(count, 2)
+        desired = np.array(context.desired[:count], dtype=float).reshape(count, 2)
+        arrays = FleetArrays(
+            self._names[:count] if count < len(self._names) else self._names,
+            kept,
+            applied,
+            shown,
+            measured[:, 0],
+            desired[:, 0],
+            measured[:, 1],
+            desired[:, 1],
+        )
+        return records, torques, arrays
 
     def _count_safety_slacks(
         self,
