@@ -77,6 +77,28 @@ KERNELS: dict[str, tuple[str, tuple[str, ...], str]] = {
         "none",
     ),
     "step_measures": ("formcli.model.formation", ("f8[2]", "i8[1]", "f8"), "f8[2]"),
+    "limit_and_separation_rows": (
+        "formcli.model.safety_rows",
+        (
+            "f8[3]",
+            "f8[2]",
+            "f8[3]",
+            "f8[2]",
+            "i8[1]",
+            "i8[1]",
+            "f8[2]",
+            "f8[1]",
+            "f8[3]",
+            "f8[2]",
+            "b1[2]",
+            "f8[1]",
+            "f8",
+            "f8",
+            "i8[1]",
+            "i8",
+        ),  # fmt: skip
+        "(f8[3], f8[3], f8[2], f8[2])",
+    ),
     "_implicit_batch": (
         "formcli.solvers.sdn_kernel",
         ("f8[1]", "i8", "i8", "f8[1]", "f8", "f8", "i8", "f8", "f8[1]"),
@@ -89,6 +111,7 @@ KERNELS: dict[str, tuple[str, tuple[str, ...], str]] = {
 SOURCES = (
     "model/rollout.py",
     "model/formation.py",
+    "model/safety_rows.py",
     "solvers/sdn_kernel.py",
     "compiled/aot.py",
     "compiled/build.py",

@@ -55,6 +55,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formcli.model.safety_rows import limit_and_separation_rows
+
 KINDS = ("speed", "turn", "robots", "obstacles")
 """The slack groups, in the order of their slack columns."""
 
@@ -319,91 +321,74 @@ class StepSafety:
         kinds = fleet.kinds
         count, _, n = Phi.shape
         column = {kind: i for i, kind in enumerate(kinds)}
-        A, S, lo, hi = [], [], [], []
-
-        def add(rows, kind, sign, lower, upper):
-            slack = np.zeros((*rows.shape[:2], len(kinds)))
-            slack[:, :, column[kind]] = sign
-            A.append(rows)
-            S.append(slack)
-            lo.append(lower)
-            hi.append(upper)
-
         idx = self.indices
-        for kind, offset, limits in (
-            ("speed", 0, fleet.speed_limits[idx]),
-            ("turn", 1, np.column_stack([-fleet.turn_limits[idx], fleet.turn_limits[idx]])),
-        ):
-            at = 2 * fleet.limits + offset
-            rows = Phi_rates[:, at]
-            value = rates0[:, at]
-            inf = np.full(value.shape, np.inf)
-            add(rows, kind, 1.0, limits[:, :1] - value, inf)
-            add(rows, kind, -1.0, -inf, limits[:, 1:] - value)
+        angle = np.radians(SEPARATION_TURN_DEG)  # (_turn_right's rotation, in the kernel)
+        K, P = fleet.neighbours, len(fleet.checks)
+        # the speed and turn-rate limits and the separation rows, in one compiled pass
+        A0, S0, lo0, hi0 = limit_and_separation_rows(
+            np.ascontiguousarray(Phi),
+            np.ascontiguousarray(y0),
+            np.ascontiguousarray(Phi_rates),
+            np.ascontiguousarray(rates0),
+            fleet.limits,
+            fleet.checks - 1,
+            fleet.speed_limits[idx],
+            fleet.turn_limits[idx],
+            np.ascontiguousarray(self.others).reshape(count, K * P, 2),
+            np.ascontiguousarray(self.need, dtype=float),
+            np.ascontiguousarray(self.split, dtype=bool),
+            fleet.radii[idx] + fleet.margin / 2,
+            float(np.cos(angle)),
+            float(np.sin(angle)),
+            np.array([column["speed"], column["turn"], column.get("robots", -1)]),
+            len(kinds),
+        )
+        if not fleet.obstacle_rows:
+            return A0, S0, lo0, hi0
+        A, S, lo, hi = [A0], [S0], [lo0], [hi0]
         checks = fleet.checks - 1
         px = Phi[:, 3 * checks]  # (r, P, n)
         py = Phi[:, 3 * checks + 1]
         own = np.stack([y0[:, 3 * checks], y0[:, 3 * checks + 1]], axis=-1)  # (r, P, 2)
         psi = y0[:, 3 * checks + 2]
         heading = np.stack([np.cos(psi), np.sin(psi)], axis=-1)  # (r, P, 2)
-        P = len(checks)
-        if fleet.neighbours:
-            K = fleet.neighbours
-            gap = own[:, None] - self.others  # (r, K, P, 2)
-            length = np.hypot(gap[..., 0], gap[..., 1])
-            safe = length > 1e-9
-            nx = np.where(safe, gap[..., 0] / np.where(safe, length, 1.0), 1.0)
-            ny = np.where(safe, gap[..., 1] / np.where(safe, length, 1.0), 0.0)
-            nx, ny = _turn_right(nx, ny)
-            rows = nx[..., None] * px[:, None] + ny[..., None] * py[:, None]  # (r, K, P, n)
-            length = nx * gap[..., 0] + ny * gap[..., 1]  # the gap along the (turned) normal
-            active = np.isfinite(self.need)[:, :, None] & np.ones((1, 1, P), dtype=bool)
-            need = np.nan_to_num(self.need)[:, :, None]
-            own_share = fleet.radii[idx][:, None, None] + fleet.margin / 2
-            # n . (p - q) >= need, or n . (p - q) >= |p0 - q| / 2 + r_i + margin / 2
-            bound = np.where(self.split[:, :, None], own_share - length / 2, need - length)
-            lower = np.where(active, bound, -np.inf)
-            rows = np.where(active[..., None], rows, 0.0)
-            sign = np.where(active, 1.0, 0.0).reshape(count, K * P)
-            slack = np.zeros((count, K * P, len(kinds)))
-            slack[:, :, column["robots"]] = sign
-            A.append(rows.reshape(count, K * P, n))
-            S.append(slack)
-            lo.append(lower.reshape(count, K * P))
-            hi.append(np.full((count, K * P), np.inf))
-        if fleet.obstacle_rows:
-            M = fleet.obstacle_rows
-            times = (self.k + fleet.checks) * fleet.dt
-            distance = np.full((count, M, P), np.nan)
-            normal = np.zeros((count, M, P, 2))
-            for o, obstacle in enumerate(fleet.obstacles):
-                robot, slot = np.nonzero(self.obstacles == o)
-                if not robot.size:
-                    continue
-                points = own[robot].reshape(-1, 2)
-                at = np.tile(times, robot.size)
-                _, nrm = obstacle.distance_and_normal(points, at)
-                nx, ny = _keep_right(nrm[:, 0], nrm[:, 1], heading[robot].reshape(-1, 2))
-                turned = np.column_stack([nx, ny])
-                # the clearance along the turned normal: its supporting line of the obstacle
-                d = np.einsum("kj,kj->k", turned, points) - obstacle.highest(turned, at)
-                distance[robot, slot] = d.reshape(robot.size, P)
-                normal[robot, slot] = turned.reshape(robot.size, P, 2)
-            active = np.isfinite(distance)
-            need = fleet.radii[idx][:, None, None] + fleet.margin
-            rows = normal[..., :1] * px[:, None] + normal[..., 1:] * py[:, None]
-            rows = np.where(active[..., None], rows, 0.0)
-            lower = np.where(active, need - np.nan_to_num(distance), -np.inf)
-            slack = np.zeros((count, M * P, len(kinds)))
-            slack[:, :, column["obstacles"]] = np.where(active, 1.0, 0.0).reshape(count, M * P)
-            A.append(rows.reshape(count, M * P, n))
-            S.append(slack)
-            lo.append(lower.reshape(count, M * P))
-            hi.append(np.full((count, M * P), np.inf))
-        A, S = np.concatenate(A, axis=1), np.concatenate(S, axis=1)
-        lo, hi = np.concatenate(lo, axis=1), np.concatenate(hi, axis=1)
-        # A row met by the nominal plan (v = 0) is kept hard: v = 0 meets every such row and
-        # the torque rows together, so the QP stays feasible, and a robot never plans into a
-        # violation it does not have. Only rows the nominal plan breaks get their slack.
-        broken = (lo > 0) | (hi < 0)
-        return A, S * broken[..., None], lo, hi
+        M = fleet.obstacle_rows
+        times = (self.k + fleet.checks) * fleet.dt
+        distance = np.full((count, M, P), np.nan)
+        normal = np.zeros((count, M, P, 2))
+        for o, obstacle in enumerate(fleet.obstacles):
+            robot, slot = np.nonzero(self.obstacles == o)
+            if not robot.size:
+                continue
+            points = own[robot].reshape(-1, 2)
+            at = np.tile(times, robot.size)
+            _, nrm = obstacle.distance_and_normal(points, at)
+            nx, ny = _keep_right(nrm[:, 0], nrm[:, 1], heading[robot].reshape(-1, 2))
+            turned = np.column_stack([nx, ny])
+            # the clearance along the turned normal: its supporting line of the obstacle
+            d = np.einsum("kj,kj->k", turned, points) - obstacle.highest(turned, at)
+            distance[robot, slot] = d.reshape(robot.size, P)
+            normal[robot, slot] = turned.reshape(robot.size, P, 2)
+        active = np.isfinite(distance)
+        need = fleet.radii[idx][:, None, None] + fleet.margin
+        rows = normal[..., :1] * px[:, None] + normal[..., 1:] * py[:, None]
+        rows = np.where(active[..., None], rows, 0.0)
+        lower = np.where(active, need - np.nan_to_num(distance), -np.inf)
+        slack = np.zeros((count, M * P, len(kinds)))
+        slack[:, :, column["obstacles"]] = np.where(active, 1.0, 0.0).reshape(count, M * P)
+        A.append(rows.reshape(count, M * P, n))
+        S.append(slack)
+        lo.append(lower.reshape(count, M * P))
+        hi.append(np.full((count, M * P), np.inf))
+        # A row met by the nominal plan (v = 0) is kept hard: v = 0 meets every such row
+        # and the torque rows together, so the QP stays feasible, and a robot never plans
+        # into a violation it does not have. Only rows the nominal plan breaks get their
+        # slack (the kernel's rows likewise).
+        broken = lower.reshape(count, M * P) > 0
+        S[-1] = S[-1] * broken[..., None]
+        return (
+            np.concatenate(A, axis=1),
+            np.concatenate(S, axis=1),
+            np.concatenate(lo, axis=1),
+            np.concatenate(hi, axis=1),
+        )
