@@ -360,7 +360,7 @@ def predict_many(
         )
         W, c, E, lower, upper = arrays
         finite &= (
-            np.all(np.isfinite(E), axis=(1, 2))
+            _all_finite(E)
             & ~np.any(np.isnan(lower) | np.isnan(upper), axis=1)
             & np.all(lower <= upper, axis=1)
         )
@@ -368,24 +368,30 @@ def predict_many(
     base = E.shape[1] - len(kinds)  # the rows before the slacks' s >= 0 rows
     groups = []
     # Robots that use the same slack columns are cut together (a few patterns per step):
-    # one fancy index per pattern instead of one per robot.
-    patterns, which = np.unique(used, axis=0, return_inverse=True)
-    for pattern, mask in zip(
-        patterns, which.reshape(-1)[None] == np.arange(len(patterns))[:, None], strict=True
-    ):
+    # one gather per pattern instead of one per robot. Patterns in the order of
+    # ``np.unique(used, axis=0)``: each robot's row of ``used`` read as a binary number.
+    code = used.astype(np.int64) @ (1 << np.arange(used.shape[1])[::-1]).astype(np.int64)
+    codes, which = np.unique(code, return_inverse=True)
+    for mask in which.reshape(-1)[None] == np.arange(len(codes))[:, None]:
         idx = np.flatnonzero(mask)
+        pattern = used[idx[0]]
+        whole = len(codes) == 1  # every robot: no rows to pick
         if pattern.all():
-            group = (W[idx], c[idx], E[idx], lower[idx], upper[idx])
+            group = (
+                (W, c, E, lower, upper)
+                if whole
+                else (W[idx], c[idx], E[idx], lower[idx], upper[idx])
+            )
             own = kinds
         else:  # the slack columns its rows use, and their s >= 0 rows
             cols = np.concatenate([np.arange(nv), nv + np.flatnonzero(pattern)])
             rows = np.concatenate([np.arange(base), base + np.flatnonzero(pattern)])
             group = (
-                np.ascontiguousarray(W[idx][:, cols][:, :, cols]),
-                np.ascontiguousarray(c[idx][:, cols]),
-                np.ascontiguousarray(E[idx][:, rows][:, :, cols]),
-                np.ascontiguousarray(lower[idx][:, rows]),
-                np.ascontiguousarray(upper[idx][:, rows]),
+                W[np.ix_(idx, cols, cols)],
+                c[np.ix_(idx, cols)],
+                E[np.ix_(idx, rows, cols)],
+                lower[np.ix_(idx, rows)],
+                upper[np.ix_(idx, rows)],
             )
             own = tuple(k for k, u in zip(kinds, pattern, strict=True) if u)
         groups.append((idx, group, own))
@@ -394,6 +400,18 @@ def predict_many(
         arrays, own = (groups[0][1], groups[0][2]) if groups else ((W, c, E, lower, upper), kinds)
         return StepQPs(predictions, finite, arrays, y0, Phi, du0, own)
     return StepQPs(predictions, finite, None, y0, Phi, du0, None)
+
+
+def _all_finite(E: np.ndarray) -> np.ndarray:
+    """Whether every entry of each of the stacked matrices ``E`` (R, p, n) is finite, (R,)
+    bool: a NaN or an infinity makes a matrix's sum non-finite, and only the matrices whose
+    sum is not (an overflow of finite entries too) are checked entry by entry."""
+    sums = np.add.reduce(E.reshape(len(E), -1), axis=1)
+    ok = np.isfinite(sums)
+    if not ok.all():
+        doubt = ~ok
+        ok[doubt] = np.all(np.isfinite(E[doubt]), axis=(1, 2))
+    return ok
 
 
 class Predictions(Sequence):
@@ -495,7 +513,8 @@ def _with_rows(
     bit in a batch of any size. Returns ``(W, c, E, l, h)``, the slack columns' kinds and
     which of them each robot's rows use, (R, columns) bool: a safety slack no row of a robot
     uses is left out of its QP (``predict_many``), as an unused slack with its large penalty
-    only slows solvers down (OSQP took thousands of iterations more on the paper's QPs).
+    only slows solvers down (OSQP took thousands of iterations more on the paper's QPs); one
+    that no robot's rows use is not built at all (the common case: no row broken).
     """
     from formcli.model.avoidance import SLACK_QUADRATIC
 
@@ -518,27 +537,34 @@ def _with_rows(
         eye = np.broadcast_to(np.eye(nv), (count, nv, nv))
         blocks.append((eye, None, lower[:, tau_count:], upper[:, tau_count:]))
     if safety is not None:
-        A, S, lo, hi = safety.blocks(y0, Phi, rates0, Phi_rates)
-        S = np.concatenate([np.zeros((count, S.shape[1], soft.size)), S], axis=2)
-        blocks.append((A, S, lo, hi))
-        kinds += safety.fleet.kinds
-        linear += [safety.fleet.penalty] * len(safety.fleet.kinds)
-        quadratic += [SLACK_QUADRATIC] * len(safety.fleet.kinds)
+        A, safety_S, lo, hi = safety.blocks(y0, Phi, rates0, Phi_rates)
+        blocks.append((A, None, lo, hi))  # (its slack columns after the output slacks')
+        # the safety slacks some robot's rows use: the others are in no QP of the step
+        safety_used = np.any(safety_S != 0, axis=1)  # (R, groups)
+        keep = safety_used.any(axis=0)
+        if not keep.all():
+            safety_S, safety_used = safety_S[:, :, keep], safety_used[:, keep]
+        kept = [kind for kind, k in zip(safety.fleet.kinds, keep.tolist(), strict=True) if k]
+        kinds += kept
+        linear += [safety.fleet.penalty] * len(kept)
+        quadratic += [SLACK_QUADRATIC] * len(kept)
     ns = len(kinds)
-    rows, lo_all, hi_all = [], [], []
-    for A, S, lo, hi in blocks:
-        if ns:
-            S = np.zeros((count, A.shape[1], ns)) if S is None else S
-            if S.shape[2] < ns:  # the output slacks' rows: zero in the safety columns
-                S = np.concatenate([S, np.zeros((count, S.shape[1], ns - S.shape[2]))], axis=2)
-            A = np.concatenate([A, S], axis=2)
-        rows.append(A)
-        lo_all.append(lo)
-        hi_all.append(hi)
+    # E written block by block into one array (each block's A in the variables' columns, its
+    # S in the slack columns, zeros elsewhere), then the s >= 0 rows
+    heights = [A.shape[1] for A, _, _, _ in blocks]
+    E = np.zeros((count, sum(heights) + ns, nv + ns))
+    top = 0
+    for (A, S, _, _), height in zip(blocks, heights, strict=True):
+        E[:, top : top + height, :nv] = A
+        if S is not None and ns:  # the output slacks' rows: zero in the safety columns
+            E[:, top : top + height, nv : nv + S.shape[2]] = S
+        top += height
+    if safety is not None:  # the last block: its slacks after the output slacks
+        E[:, top - heights[-1] : top, nv + soft.size :] = safety_S
+    lo_all = [lo for _, _, lo, _ in blocks]
+    hi_all = [hi for _, _, _, hi in blocks]
     if ns:  # s >= 0
-        rows.append(
-            np.broadcast_to(np.hstack([np.zeros((ns, nv)), np.eye(ns)]), (count, ns, nv + ns))
-        )
+        E[:, np.arange(top, top + ns), np.arange(nv, nv + ns)] = 1.0
         lo_all.append(np.zeros((count, ns)))
         hi_all.append(np.full((count, ns), np.inf))
         full = np.zeros((count, nv + ns, nv + ns))
@@ -546,12 +572,11 @@ def _with_rows(
         full[:, np.arange(nv, nv + ns), np.arange(nv, nv + ns)] = 2.0 * np.array(quadratic)
         W = full
         c = np.concatenate([c, np.broadcast_to(np.array(linear), (count, ns))], axis=1)
-    E = np.ascontiguousarray(np.concatenate(rows, axis=1)) if rows else np.zeros((count, 0, nv))
     lo_cat = np.concatenate(lo_all, axis=1) if lo_all else np.zeros((count, 0))
     hi_cat = np.concatenate(hi_all, axis=1) if hi_all else np.zeros((count, 0))
     used = np.ones((count, ns), dtype=bool)
     if safety is not None:
-        used[:, soft.size :] = np.any(blocks[-1][1][:, :, soft.size :] != 0, axis=1)
+        used[:, soft.size :] = safety_used
     return (W, np.ascontiguousarray(c), E, lo_cat, hi_cat), tuple(kinds), used
 
 
