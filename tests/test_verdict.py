@@ -278,3 +278,84 @@ def test_inspect_json_says_which_torques_are_at_their_limit_within_the_solver_to
             hits += at_low + at_high
     assert hits >= 1
     assert "-0.0000" not in invoke("inspect", out).output
+
+
+def _scalar_verdicts(followers, steps, tol):
+    """The rules of the module docstring, one follower and one step at a time (the tracker's
+    arithmetic before it judged a step as arrays): (settled, max d, max a, first, first d,
+    first a) per follower, None for not settled."""
+    out = {}
+    for f, name in enumerate(followers):
+        settled = first = None
+        d_max = a_max = d_first = a_first = 0.0
+        for t, distance_errors, angle_errors in steps:
+            d, a = abs(distance_errors[f]), abs(angle_errors[f])
+            if first is not None:
+                d_first, a_first = max(d_first, d), max(a_first, a)
+            if not (d <= tol.distance_m and a <= tol.angle_deg):
+                settled = None
+                continue
+            if settled is None:
+                settled, d_max, a_max = t, d, a
+            else:
+                d_max, a_max = max(d_max, d), max(a_max, a)
+            if first is None and t - settled + 1e-9 >= tol.hold_s:
+                first, d_first, a_first = settled, d_max, a_max
+        out[name] = (settled, d_max, a_max, first, d_first, a_first)
+    return out
+
+
+def test_a_step_judged_as_arrays_is_the_rules_judged_one_follower_at_a_time():
+    """Random errors of 30 followers (some NaN, of a run that stops; many near the
+    tolerance) over 60 steps: every follower's verdict as the scalar rules give it, from
+    ``add_step`` with the records' fields and with their ``fleet`` arrays alike."""
+    import numpy as np
+
+    from formcli.records import FleetArrays, RobotStep, SolveRecord, StepRecord, wrap
+
+    rng = np.random.default_rng(7)
+    names = [f"f{i}" for i in range(30)]
+    solve = SolveRecord("solved", True, 1, 0.0, 0.0)
+    by_fields = VerdictTracker(names, TOL)
+    by_arrays = VerdictTracker(names, TOL)
+    steps = []
+    for k in range(60):
+        d = rng.normal(scale=0.01, size=30) * (k < 20 or rng.uniform() < 0.3)
+        a = np.radians(rng.normal(scale=0.5, size=30))
+        d[rng.uniform(size=30) < 0.02] = np.nan
+        desired = rng.uniform(0.5, 2.0, 30)
+        desired_angle = rng.uniform(-3.0, 3.0, 30)
+        distance, angle = desired + d, desired_angle + a
+        a = angle - desired_angle
+        robots = tuple(
+            RobotStep(n, np.zeros(5), np.zeros(2), np.zeros(3), distance[i], desired[i],
+                      angle[i], desired_angle[i], solve)
+            for i, n in enumerate(names)
+        )  # fmt: skip
+        zeros = np.zeros((30, 1))
+        arrays = FleetArrays(
+            tuple(names), zeros, zeros, zeros, distance, desired, angle, desired_angle
+        )
+        t = k * 0.25
+        by_fields.add_step(StepRecord(k, t, robots))
+        by_arrays.add_step(StepRecord(k, t, robots, fleet=arrays))
+        # (the errors as the tracker takes them: the rules below are exact, abs, max, <=)
+        steps.append((t, (distance - desired).tolist(), np.degrees(wrap(a)).tolist()))
+    expected = _scalar_verdicts(names, steps, TOL)
+    settled = 0
+    for tracker in (by_fields, by_arrays):
+        verdict = tracker.verdict()
+        for name, (s, d_max, a_max, first, d_first, a_first) in expected.items():
+            v = verdict.robots[name]
+            assert v.settled_at_s == s and v.first_settled_at_s == (
+                first if first is not None else s
+            )
+            if s is not None:
+                settled += 1
+                assert v.max_distance_error_after_m == d_max
+                assert v.max_angle_error_after_deg == a_max
+            if first is not None:
+                assert v.max_distance_error_after_first_settle_m == d_first
+                assert v.max_angle_error_after_first_settle_deg == a_first
+    assert 0 < settled < 2 * len(names)  # some settled, some not
+    assert any(e[3] is not None for e in expected.values())  # some held once

@@ -188,11 +188,12 @@ def test_the_table_matches_the_kernels_signatures():
 
     from formcli.solvers import sdn_kernel
 
-    from formcli.model import formation, rollout
+    from formcli.model import formation, rollout, safety_rows
 
     modules = {
         "formcli.model.rollout": rollout,
         "formcli.model.formation": formation,
+        "formcli.model.safety_rows": safety_rows,
         "formcli.solvers.sdn_kernel": sdn_kernel,
     }
     for name, (module, args, _) in aot.KERNELS.items():
@@ -215,7 +216,7 @@ def test_the_callers_use_only_the_tables_types():
 
     from formcli.compiled import build as aot_build
     from formcli.loop.closed_loop import ClosedLoop
-    from formcli.model import formation, robot, rollout
+    from formcli.model import formation, robot, rollout, safety_rows
     from formcli.scenario import load_scenario
 
     scenario, _ = load_scenario(SCENARIOS / "offslot.yaml")
@@ -230,6 +231,7 @@ def test_the_callers_use_only_the_tables_types():
     modules = {
         "formcli.model.rollout": rollout,
         "formcli.model.formation": formation,
+        "formcli.model.safety_rows": safety_rows,
         "formcli.solvers.sdn_kernel": sdn_kernel,
     }
     for name, (module, args, _) in aot.KERNELS.items():

@@ -483,3 +483,55 @@ def test_a_step_concluded_for_the_whole_fleet_is_the_step_concluded_robot_by_rob
 def _slacks(record) -> np.ndarray:
     kinds = ("speed", "turn", "robots", "obstacles")
     return np.array([[getattr(r.solve, f"{k}_slack") for k in kinds] for r in record.robots])
+
+
+def test_the_fleet_arrays_of_a_step_are_its_records_and_the_predictions_are_made_when_read():
+    """On the fast path a step carries its robots as arrays (``StepRecord.fleet``): the same
+    numbers as its records, in their order; the step's QPs made on demand from the stacked
+    arrays are those the solver was given (``StepQPs.stacked``)."""
+    from paths import load_script
+
+    from formcli.model.mpc import predict_many
+    from formcli.scenario import scenario_from_data
+
+    data = load_script("examples/make_grid_formation.py").grid_formation(2, 3, 1.0)
+    loop = ClosedLoop(scenario_from_data(data).scenario)
+    for record in loop.run(3):
+        fleet = record.fleet
+        assert fleet is not None and fleet.names == tuple(r.name for r in record.robots)
+        for field in ("state", "torque", "reference"):
+            np.testing.assert_array_equal(
+                getattr(fleet, field), [getattr(r, field) for r in record.robots]
+            )
+        for field in ("distance", "desired_distance", "angle", "desired_angle"):
+            np.testing.assert_array_equal(
+                getattr(fleet, field), [getattr(r, field) for r in record.robots]
+            )
+    fleet = loop._fleet
+    states = np.array([a.state for a in loop.agents])
+    count = len(states)
+    safety = loop._safety.step(
+        loop.k, states[:, :2], loop._predicted_positions(states), np.arange(count)
+    )
+    for rows in (None, safety):  # (without the safety rows every QP has one shape)
+        qps = predict_many(
+            fleet.consts, fleet.settings, loop.dt, states,
+            np.array([a.controller.u_prev for a in loop.agents]),
+            np.array([a.controller.plan for a in loop.agents]),
+            loop._references(states), rows,
+        )  # fmt: skip
+        made = qps.predictions
+        assert made._made == [None] * count  # nothing made until read
+        if qps.same_shape(count):
+            stacked = qps.stacked(count)
+            for i in (count - 1, 0, 2):
+                qp = made[i].qp
+                for name, array in zip("W c E l h".split(), stacked, strict=True):
+                    np.testing.assert_array_equal(getattr(qp, name), array[i])
+                assert made[i] is made[i] and made[i].slack_kinds == qps.slack_kinds
+                np.testing.assert_array_equal(made[i].du0, qps.du0[i])
+            assert sum(p is not None for p in made._made) == 3 and len(made[1:3]) == 2
+        else:  # a QP per shape: each robot's own, of the columns its rows use
+            for i, prediction in enumerate(made):
+                assert prediction.qp.n == made._du0.shape[1] + len(prediction.slack_kinds)
+                np.testing.assert_array_equal(prediction.y0, qps.y0[i])
