@@ -9,14 +9,27 @@ module imports nothing of formcli: every layer reads and writes these records.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
+
+_Record = TypeVar("_Record")
 
 
 def wrap(angle: np.ndarray | float) -> np.ndarray | float:
     """Wrap an angle (rad) to ``(-pi, pi]``."""
     return np.pi - np.mod(np.pi - angle, 2 * np.pi)
+
+
+def trusted(cls: type[_Record], fields: dict[str, Any]) -> _Record:
+    """A frozen dataclass record ``cls`` of ``fields``, which hold every one of its fields
+    (defaults too): what ``cls(**fields)`` makes, in one step instead of one
+    ``object.__setattr__`` per field (a fleet's step makes two records a robot: the
+    dataclass's ``__init__`` took 4x as long). Nothing is checked: for callers that name
+    every field (``ClosedLoop._conclude_all``)."""
+    record = object.__new__(cls)
+    object.__setattr__(record, "__dict__", fields)
+    return record
 
 
 def unwrap_near(angle: np.ndarray, near: np.ndarray) -> np.ndarray:

@@ -73,7 +73,7 @@ from formcli.model.mpc import (
 )
 from formcli.model.robot import INPUT_SIZE, RobotParams
 from formcli.model.rollout import plant_steps
-from formcli.records import FleetArrays, RobotStep, SolveRecord, StepRecord
+from formcli.records import FleetArrays, RobotStep, SolveRecord, StepRecord, trusted
 from formcli.scenario import FallbackPolicy, Scenario
 from formcli.solvers import QP, Result, Solver
 from formcli.solvers.registry import check_solver, make_solver, solver_factory
@@ -755,17 +755,33 @@ class ClosedLoop:
         shown = context.references[:count, 0].copy()
         kept = states[:count].copy()
         applied = torques.copy()
+        unused = dict.fromkeys(_SLACK_FIELDS, 0.0)  # (SolveRecord's defaults)
         records = [
-            RobotStep(
-                name=agent.name,
-                state=kept[i],
-                torque=applied[i],
-                reference=shown[i],
-                distance=context.measured[i][0],
-                desired_distance=context.desired[i][0],
-                angle=context.measured[i][1],
-                desired_angle=context.desired[i][1],
-                solve=_solve_record(r, "", slack[i]),
+            trusted(
+                RobotStep,
+                {
+                    "name": agent.name,
+                    "state": kept[i],
+                    "torque": applied[i],
+                    "reference": shown[i],
+                    "distance": context.measured[i][0],
+                    "desired_distance": context.desired[i][0],
+                    "angle": context.measured[i][1],
+                    "desired_angle": context.desired[i][1],
+                    "solve": trusted(
+                        SolveRecord,
+                        {
+                            "status": r.status,
+                            "converged": r.converged,
+                            "iterations": r.iterations,
+                            "residual": r.residual,
+                            "solve_time": r.solve_time,
+                            "policy": "",
+                            **unused,
+                            **slack[i],
+                        },
+                    ),
+                },
             )
             for i, (agent, r) in enumerate(zip(agents, results, strict=True))
         ]
@@ -966,6 +982,10 @@ class ClosedLoop:
                 result, policy, {f"{kind}_slack": value for kind, value in (slack or {}).items()}
             ),
         )
+
+
+#: SolveRecord's slack fields (``_conclude_all`` names every field of the records it makes)
+_SLACK_FIELDS = ("speed_slack", "turn_slack", "robots_slack", "obstacles_slack")
 
 
 def _solve_record(result: Result, policy: str, slacks: dict[str, float]) -> SolveRecord:

@@ -496,9 +496,17 @@ def test_the_fleet_arrays_of_a_step_are_its_records_and_the_predictions_are_made
 
     data = load_script("examples/make_grid_formation.py").grid_formation(2, 3, 1.0)
     loop = ClosedLoop(scenario_from_data(data).scenario)
+    from dataclasses import fields
+
+    from formcli.records import RobotStep, SolveRecord
+
     for record in loop.run(3):
         fleet = record.fleet
         assert fleet is not None and fleet.names == tuple(r.name for r in record.robots)
+        for robot in record.robots:  # (made by records.trusted: every field, as __init__ would)
+            for made, cls in ((robot, RobotStep), (robot.solve, SolveRecord)):
+                assert set(vars(made)) == {f.name for f in fields(cls)}
+                assert cls(**vars(made)) == made
         for field in ("state", "torque", "reference"):
             np.testing.assert_array_equal(
                 getattr(fleet, field), [getattr(r, field) for r in record.robots]
