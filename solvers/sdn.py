@@ -368,7 +368,7 @@ class SDNSolver(Solver):
         count = data.size // (n * n + n + p * n + 2 * p)
         out = np.empty(count * (n + p + _TAIL))
         _implicit_batch(data, n, p, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
-        results = [_result(row, n, p, "implicit", None) for row in out.reshape(count, -1)]
+        results = _results(out.reshape(count, -1), n, p, "implicit")
         elapsed = (_clock() - start) / max(len(results), 1)
         for result in results:
             result.solve_time = elapsed
@@ -434,6 +434,36 @@ class SDNResult(Result):
     @info.setter
     def info(self, value: dict) -> None:
         self._info = value
+
+
+def _results(rows: np.ndarray, n: int, p: int, method: str) -> list[Result]:
+    """``_result`` of every kernel output row (B, n + p + tail): the converged rows' verdict
+    read for all at once, their ``SDNResult`` made inline; every other row by ``_result``."""
+    at = n + p
+    residual, threshold, dual = rows[:, at + 2], rows[:, at + 3], rows[:, at + 5]
+    # (as _result: the residual within its finite threshold and a finite dual residual)
+    solved = (residual <= threshold) & (threshold < math.inf) & (dual < math.inf)
+    converged = solved.tolist()
+    iterations = np.where(solved, rows[:, at], 0.0).astype(np.int64).tolist()
+    residuals = residual.tolist()
+    out: list[Result] = []
+    for i, row in enumerate(rows):
+        if not converged[i]:
+            out.append(_result(row, n, p, method, None))
+            continue
+        result = _new(SDNResult)  # (attributes set one by one, as _result sets them)
+        result.x = row[:n]
+        result.z = row[n:at]
+        result.converged = True
+        result.status = "solved"
+        result.iterations = iterations[i]
+        result.residual = residuals[i]
+        result._row = row
+        result._method = method
+        result._info = None
+        result.solve_time = 0.0
+        out.append(result)
+    return out
 
 
 def _result(row: np.ndarray, n: int, p: int, method: str, start: float | None) -> Result:

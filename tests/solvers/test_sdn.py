@@ -563,3 +563,40 @@ def test_crowded_qps_short_of_their_budget_say_so(label, qp, z0):
         assert r.iterations == max_iter
         assert r.residual > r.info["tolerance"]
         _same_residual(qp, r)
+
+
+def test_the_results_of_a_batch_are_each_rows_result():
+    """``_results`` (the batch's converged rows read at once) gives every row the ``Result``
+    that ``_result`` gives it alone: solved, a residual above its threshold (``max_iter``), an
+    infinite threshold (an overflow), a NaN residual, another status code."""
+    from formcli.solvers import sdn, sdn_kernel
+
+    n, p, tail = 3, 2, sdn._TAIL
+    rng = np.random.default_rng(5)
+    rows = rng.normal(size=(6, n + p + tail))
+    at = n + p
+    rows[:, at] = [4, 10, 7, 3, 0, 12]  # iterations
+    rows[:, at + 1] = sdn_kernel._SOLVED
+    rows[:, at + 2] = [1e-8, 1e-3, 1e-8, np.nan, 1e-9, 1e-9]  # residual
+    rows[:, at + 3] = [1e-6, 1e-6, np.inf, 1e-6, 1e-6, 1e-6]  # its threshold
+    rows[:, at + 5] = [0.0, 0.0, 0.0, 0.0, np.inf, 0.0]  # dual residual
+    rows[5, at + 1] = sdn_kernel._STALLED
+    rows[5, at + 2] = 1.0
+    batch = sdn._results(rows, n, p, "implicit")
+    for row, result in zip(rows, batch, strict=True):
+        alone = sdn._result(row, n, p, "implicit", None)
+        for name in ("converged", "status", "iterations", "residual", "solve_time"):
+            a, b = getattr(result, name), getattr(alone, name)
+            assert a == b or (a != a and b != b), name
+            assert type(a) is type(b), name
+        np.testing.assert_array_equal(result.x, alone.x)
+        np.testing.assert_array_equal(result.z, alone.z)
+        assert result.info == alone.info
+    assert [r.status for r in batch] == [
+        "solved",
+        "max_iter",
+        "max_iter",
+        "max_iter",
+        "max_iter",
+        "stalled",
+    ]
