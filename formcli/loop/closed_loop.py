@@ -507,6 +507,7 @@ class ClosedLoop:
         finite = np.ones(count, dtype=bool)
         shown = references.copy()
         final = np.zeros(count, dtype=bool)  # robots whose ``predicted`` is this step's plan
+        near = self._safety.nearest(states[:, :2])  # (every level's neighbours: found once)
         for level in fleet.levels:
             followers = level[fleet.leaders[level] >= 0]
             if followers.size:
@@ -547,7 +548,7 @@ class ClosedLoop:
                 references[followers] = slots
             nominal = du0[level]
             warm = None
-            safety = self._safety.step(self.k, states[:, :2], predicted, level, final)
+            safety = self._safety.step(self.k, states[:, :2], predicted, level, final, near)
             for iteration in range(settings.sqp_iterations):
                 qps = predict_many(
                     fleet.consts[level],

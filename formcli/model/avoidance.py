@@ -228,6 +228,15 @@ class FleetSafety:
         P = len(self.checks)
         return 4 * len(self.limits) + P * (self.neighbours + self.obstacle_rows)
 
+    def nearest(self, positions: np.ndarray) -> np.ndarray | None:
+        """Every robot's nearest robots within the neighbour radius, itself among them (the
+        search of :meth:`step`, for all R robots at once): (R, K + 1) indices, R where
+        fewer are that near; None without separation rows."""
+        if not self.neighbours or not len(positions):
+            return None
+        every = np.arange(len(positions))
+        return _nearest(positions, every, self.neighbours + 1, self.radius)
+
     def step(
         self,
         k: int,
@@ -235,6 +244,7 @@ class FleetSafety:
         predicted: np.ndarray,
         indices: np.ndarray,
         final: np.ndarray | None = None,
+        near: np.ndarray | None = None,
     ) -> StepSafety:
         """The rows' inputs of robots ``indices`` at step ``k``.
 
@@ -246,6 +256,9 @@ class FleetSafety:
         final : (R,) bool, optional
             Robots whose ``predicted`` is their plan of this step (solved earlier in it);
             default none.
+        near : (R, K + 1) int, optional
+            :meth:`nearest` of ``positions`` (every robot's, found once for all the levels
+            of a step); default: found here for ``indices``.
         """
         count = len(indices)
         P = len(self.checks)
@@ -254,7 +267,10 @@ class FleetSafety:
         split = np.ones((count, self.neighbours), dtype=bool)
         if self.neighbours and count:
             indices = np.asarray(indices)
-            near = _nearest(positions, indices, self.neighbours + 1, self.radius)
+            if near is None:
+                near = _nearest(positions, indices, self.neighbours + 1, self.radius)
+            else:
+                near = near[indices]
             # each row's neighbours nearest first, without the robot itself, the first K
             # (one stable sort of the rows' kept entries to their front, for every robot)
             kept = (near < len(positions)) & (near != indices[:, None])
