@@ -396,6 +396,9 @@ class SafetyTracker:
         self._turn_viol = np.zeros(n, dtype=np.int64)
         self.verdict_so_far = SafetyVerdict(obstacles=[o.label(i) for i, o in enumerate(obstacles)])
         self._min_gap = math.inf
+        # the last step's positions and _tree_pairs of them: the run's verdict (add) and the
+        # log's events (contacts) ask for the same step's pairs, one tree serves both
+        self._last_pairs: tuple[np.ndarray, tuple] | None = None
 
     def add_step(self, time_s: float, state: np.ndarray) -> None:
         """One step: ``state`` shape (n, 5) (x, y, psi, u, omega per robot, in body order)."""
@@ -505,7 +508,18 @@ class SafetyTracker:
 
     def _tree_pairs(self, xy: np.ndarray) -> tuple:
         """One step of a large fleet with a k-d tree: each robot's nearest neighbour, then only
-        the pairs close enough to overlap or to hold the smallest gap."""
+        the pairs close enough to overlap or to hold the smallest gap. The same positions as
+        the last call's (a step's verdict and its log's contacts) give the last call's
+        answer (its arrays: read them only)."""
+        last = self._last_pairs
+        if last is not None and last[0].shape == xy.shape and np.array_equal(last[0], xy, True):
+            return last[1]
+        pairs = self._tree_pairs_of(xy)
+        self._last_pairs = (xy.copy(), pairs)
+        return pairs
+
+    def _tree_pairs_of(self, xy: np.ndarray) -> tuple:
+        """:meth:`_tree_pairs`, computed."""
         from scipy.spatial import cKDTree
 
         n = xy.shape[0]

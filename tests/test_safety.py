@@ -359,3 +359,25 @@ def test_the_rows_and_the_verdict_measure_obstacles_alike(shape):
     rows = np.array([shape.distance_and_normal(xy[k], np.full(40, times[k]))[0] for k in range(6)])
     assert (verdict < 0).any() and (verdict > 0).any()
     np.testing.assert_allclose(rows, verdict, atol=1e-12)
+
+
+def test_a_steps_pairs_are_found_once_for_the_verdict_and_the_contacts():
+    """The run's verdict (``add_step``) and the log's contacts of the same step build one
+    k-d tree; the contacts are a fresh tracker's, and other positions build a new tree."""
+    time_s, xy, speed, omega, bodies = _fleet(300, 2, seed=2)
+    tracker = SafetyTracker(bodies)
+    built = []
+    compute = tracker._tree_pairs_of
+
+    def counting(points):
+        built.append(len(points))
+        return compute(points)
+
+    tracker._tree_pairs_of = counting
+    for s in range(2):
+        state = np.column_stack([xy[s], np.zeros(300), speed[s], omega[s]])
+        tracker.add_step(float(time_s[s]), state)
+        contacts = tracker.contacts(float(time_s[s]), xy[s])
+        assert len(built) == s + 1
+        assert contacts == SafetyTracker(bodies).contacts(float(time_s[s]), xy[s])
+    assert contacts[0]  # (random positions: some bodies overlap)
