@@ -43,6 +43,11 @@ TURN_RATE_TOLERANCE = 0.005
 ALL_PAIRS_ROBOTS = 48
 """Up to this many robots every pair is measured (in blocks of steps); beyond, a k-d tree."""
 
+_LAST_PAIRS: list[tuple[np.ndarray, np.ndarray, tuple] | None] = [None]
+"""The radii, positions and :meth:`SafetyTracker._tree_pairs` of its last call: one k-d
+tree a step for the run's verdict and the log's contacts, which judge it apart."""
+
+
 TIE_M = 1e-9
 """Distances (m) within this of each other are a tie, which goes to the first: the robot of
 the lowest index, then the earliest step. Two robots placed symmetrically are at distances
@@ -424,9 +429,6 @@ class SafetyTracker:
         self._turn_viol = np.zeros(n, dtype=np.int64)
         self.verdict_so_far = SafetyVerdict(obstacles=[o.label(i) for i, o in enumerate(obstacles)])
         self._min_gap = math.inf
-        # the last step's positions and _tree_pairs of them: the run's verdict (add) and the
-        # log's events (contacts) ask for the same step's pairs, one tree serves both
-        self._last_pairs: tuple[np.ndarray, tuple] | None = None
 
     def add_step(self, time_s: float, state: np.ndarray) -> None:
         """One step: ``state`` shape (n, 5) (x, y, psi, u, omega per robot, in body order)."""
@@ -536,14 +538,20 @@ class SafetyTracker:
 
     def _tree_pairs(self, xy: np.ndarray) -> tuple:
         """One step of a large fleet with a k-d tree: each robot's nearest neighbour, then only
-        the pairs close enough to overlap or to hold the smallest gap. The same positions as
-        the last call's (a step's verdict and its log's contacts) give the last call's
-        answer (its arrays: read them only)."""
-        last = self._last_pairs
-        if last is not None and last[0].shape == xy.shape and np.array_equal(last[0], xy, True):
-            return last[1]
+        the pairs close enough to overlap or to hold the smallest gap. The same positions and
+        radii as the last call's, of any tracker (a step's verdict and its log's contacts
+        judge the same step with a tracker each), give the last call's answer (its arrays:
+        read them only)."""
+        last = _LAST_PAIRS[0]
+        if (
+            last is not None
+            and last[1].shape == xy.shape
+            and np.array_equal(last[1], xy, equal_nan=True)
+            and np.array_equal(last[0], self.radius)
+        ):
+            return last[2]
         pairs = self._tree_pairs_of(xy)
-        self._last_pairs = (xy.copy(), pairs)
+        _LAST_PAIRS[0] = (self.radius.copy(), xy.copy(), pairs)
         return pairs
 
     def _tree_pairs_of(self, xy: np.ndarray) -> tuple:

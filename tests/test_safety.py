@@ -387,23 +387,27 @@ def test_the_rows_and_the_verdict_measure_obstacles_alike(shape):
     np.testing.assert_allclose(rows, verdict, atol=1e-12)
 
 
-def test_a_steps_pairs_are_found_once_for_the_verdict_and_the_contacts():
-    """The run's verdict (``add_step``) and the log's contacts of the same step build one
-    k-d tree; the contacts are a fresh tracker's, and other positions build a new tree."""
+def test_a_steps_pairs_are_found_once_for_the_verdict_and_the_contacts(monkeypatch):
+    """The run's verdict (``add_step``) and the log's contacts of the same step, each with
+    its own tracker, build one k-d tree; the contacts are those of a tree of their own, and
+    other positions (the next step) or other radii build a new tree."""
     time_s, xy, speed, omega, bodies = _fleet(300, 2, seed=2)
-    tracker = SafetyTracker(bodies)
     built = []
-    compute = tracker._tree_pairs_of
+    compute = SafetyTracker._tree_pairs_of
 
-    def counting(points):
+    def counting(self, points):
         built.append(len(points))
-        return compute(points)
+        return compute(self, points)
 
-    tracker._tree_pairs_of = counting
+    verdict, log = SafetyTracker(bodies), SafetyTracker(bodies)
+    alone = [SafetyTracker(bodies).contacts(float(time_s[s]), xy[s]) for s in range(2)]
+    monkeypatch.setattr(SafetyTracker, "_tree_pairs_of", counting)
     for s in range(2):
         state = np.column_stack([xy[s], np.zeros(300), speed[s], omega[s]])
-        tracker.add_step(float(time_s[s]), state)
-        contacts = tracker.contacts(float(time_s[s]), xy[s])
+        verdict.add_step(float(time_s[s]), state)
+        assert log.contacts(float(time_s[s]), xy[s]) == alone[s]
         assert len(built) == s + 1
-        assert contacts == SafetyTracker(bodies).contacts(float(time_s[s]), xy[s])
-    assert contacts[0]  # (random positions: some bodies overlap)
+    assert alone[1][0]  # (random positions: some bodies overlap)
+    other = [Body(b.name, b.radius + 0.01, b.speed_limits, b.turn_rate_limit) for b in bodies]
+    SafetyTracker(other).contacts(float(time_s[1]), xy[1])
+    assert len(built) == 3
