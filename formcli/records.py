@@ -9,14 +9,27 @@ module imports nothing of formcli: every layer reads and writes these records.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
+
+_Record = TypeVar("_Record")
 
 
 def wrap(angle: np.ndarray | float) -> np.ndarray | float:
     """Wrap an angle (rad) to ``(-pi, pi]``."""
     return np.pi - np.mod(np.pi - angle, 2 * np.pi)
+
+
+def trusted(cls: type[_Record], fields: dict[str, Any]) -> _Record:
+    """A frozen dataclass record ``cls`` of ``fields``, which hold every one of its fields
+    (defaults too): what ``cls(**fields)`` makes, in one step instead of one
+    ``object.__setattr__`` per field (a fleet's step makes two records a robot: the
+    dataclass's ``__init__`` took 4x as long). Nothing is checked: for callers that name
+    every field (``ClosedLoop._conclude_all``)."""
+    record = object.__new__(cls)
+    object.__setattr__(record, "__dict__", fields)
+    return record
 
 
 def unwrap_near(angle: np.ndarray, near: np.ndarray) -> np.ndarray:
@@ -227,6 +240,29 @@ class RobotStep:
 
 
 @dataclass(frozen=True)
+class FleetArrays:
+    """The robots of one step as arrays (R robots, in the order of ``StepRecord.robots``):
+    the fields of their ``RobotStep`` records, the same numbers, for readers that take the
+    fleet at once (the verdict) instead of one record per robot.
+
+    Attributes
+    ----------
+    names : (R,) str
+    state : (R, 5); torque : (R, 2); reference : (R, 3)
+    distance, desired_distance, angle, desired_angle : (R,) m, m, rad, rad
+    """
+
+    names: tuple[str, ...]
+    state: np.ndarray
+    torque: np.ndarray
+    reference: np.ndarray
+    distance: np.ndarray
+    desired_distance: np.ndarray
+    angle: np.ndarray
+    desired_angle: np.ndarray
+
+
+@dataclass(frozen=True)
 class StepRecord:
     """Every robot at one control step."""
 
@@ -238,6 +274,9 @@ class StepRecord:
     # at a step whose formation was taken (the start with ``assign: optimal``, every change):
     # per follower (robot, the slot it took as the scenario names it, the robot it follows)
     slots: tuple[tuple[str, str, str], ...] = ()
+    # ``robots`` as arrays, when the loop concluded the whole fleet at once (its fast path);
+    # None otherwise: read ``robots``
+    fleet: FleetArrays | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass
