@@ -43,6 +43,11 @@ TURN_RATE_TOLERANCE = 0.005
 ALL_PAIRS_ROBOTS = 48
 """Up to this many robots every pair is measured (in blocks of steps); beyond, a k-d tree."""
 
+_LAST_PAIRS: list[tuple[np.ndarray, np.ndarray, tuple] | None] = [None]
+"""The radii, positions and :meth:`SafetyTracker._tree_pairs` of its last call: one k-d
+tree a step for the run's verdict and the log's contacts, which judge it apart."""
+
+
 TIE_M = 1e-9
 """Distances (m) within this of each other are a tie, which goes to the first: the robot of
 the lowest index, then the earliest step. Two robots placed symmetrically are at distances
@@ -533,7 +538,24 @@ class SafetyTracker:
 
     def _tree_pairs(self, xy: np.ndarray) -> tuple:
         """One step of a large fleet with a k-d tree: each robot's nearest neighbour, then only
-        the pairs close enough to overlap or to hold the smallest gap."""
+        the pairs close enough to overlap or to hold the smallest gap. The same positions and
+        radii as the last call's, of any tracker (a step's verdict and its log's contacts
+        judge the same step with a tracker each), give the last call's answer (its arrays:
+        read them only)."""
+        last = _LAST_PAIRS[0]
+        if (
+            last is not None
+            and last[1].shape == xy.shape
+            and np.array_equal(last[1], xy, equal_nan=True)
+            and np.array_equal(last[0], self.radius)
+        ):
+            return last[2]
+        pairs = self._tree_pairs_of(xy)
+        _LAST_PAIRS[0] = (self.radius.copy(), xy.copy(), pairs)
+        return pairs
+
+    def _tree_pairs_of(self, xy: np.ndarray) -> tuple:
+        """:meth:`_tree_pairs`, computed."""
         from scipy.spatial import cKDTree
 
         n = xy.shape[0]

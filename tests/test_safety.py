@@ -402,3 +402,29 @@ def test_the_rows_and_the_verdict_measure_obstacles_alike(shape):
     rows = np.array([shape.distance_and_normal(xy[k], np.full(40, times[k]))[0] for k in range(6)])
     assert (verdict < 0).any() and (verdict > 0).any()
     np.testing.assert_allclose(rows, verdict, atol=1e-12)
+
+
+def test_a_steps_pairs_are_found_once_for_the_verdict_and_the_contacts(monkeypatch):
+    """The run's verdict (``add_step``) and the log's contacts of the same step, each with
+    its own tracker, build one k-d tree; the contacts are those of a tree of their own, and
+    other positions (the next step) or other radii build a new tree."""
+    time_s, xy, speed, omega, bodies = _fleet(300, 2, seed=2)
+    built = []
+    compute = SafetyTracker._tree_pairs_of
+
+    def counting(self, points):
+        built.append(len(points))
+        return compute(self, points)
+
+    verdict, log = SafetyTracker(bodies), SafetyTracker(bodies)
+    alone = [SafetyTracker(bodies).contacts(float(time_s[s]), xy[s]) for s in range(2)]
+    monkeypatch.setattr(SafetyTracker, "_tree_pairs_of", counting)
+    for s in range(2):
+        state = np.column_stack([xy[s], np.zeros(300), speed[s], omega[s]])
+        verdict.add_step(float(time_s[s]), state)
+        assert log.contacts(float(time_s[s]), xy[s]) == alone[s]
+        assert len(built) == s + 1
+    assert alone[1][0]  # (random positions: some bodies overlap)
+    other = [Body(b.name, b.radius + 0.01, b.speed_limits, b.turn_rate_limit) for b in bodies]
+    SafetyTracker(other).contacts(float(time_s[1]), xy[1])
+    assert len(built) == 3

@@ -57,7 +57,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
@@ -78,7 +78,7 @@ from formcli.model.mpc import (
 )
 from formcli.model.robot import INPUT_SIZE, RobotParams
 from formcli.model.rollout import plant_steps
-from formcli.records import RobotStep, SolveRecord, StepRecord
+from formcli.records import FleetArrays, RobotStep, SolveRecord, StepRecord, trusted
 from formcli.scenario import FallbackPolicy, Scenario
 from formcli.scenario.checks import PENALTY_STEP
 from formcli.solvers import QP, Result, Solver
@@ -208,6 +208,7 @@ class ClosedLoop:
                     mode="rigid" if follower is None else follower.mode,
                 )
             )
+        self._names = tuple(agent.name for agent in self.agents)  # (StepRecord.fleet)
         # (R, N, 2) positions each robot's last applied plan predicted (m), where it has one
         self._plans_xy = np.zeros((len(self.agents), self.horizon, 2))
         self._has_plan = np.zeros(len(self.agents), dtype=bool)
@@ -392,10 +393,13 @@ class ClosedLoop:
             self._desired(states, shown),
         )
         torques = np.empty((len(agents), INPUT_SIZE))
-        planned = (qps.y0, qps.Phi) if fleet.levels is None else (None, None)
-        concluded = self._conclude_all(ready, predictions, results, context, states, *planned)
+        stepped = qps if fleet.levels is None else None
+        concluded = self._conclude_all(ready, predictions, results, context, states, stepped)
+        arrays = None
         if concluded is not None:
-            records, torques[:ready] = concluded
+            records, torques[:ready], arrays = concluded
+            if ready < len(agents):
+                arrays = None
         else:
             records = []
             for index in range(ready):
@@ -410,6 +414,7 @@ class ClosedLoop:
             events=events,
             phase=self.schedule.phase,
             slots=slots,
+            fleet=arrays,
         )
         applied = torques if self._perturb is None else self._perturb.applied(torques)
         new_states = plant_steps(self._plant_consts, states, applied, self.dt)
@@ -521,6 +526,7 @@ class ClosedLoop:
         finite = np.ones(count, dtype=bool)
         shown = references.copy()
         final = np.zeros(count, dtype=bool)  # robots whose ``predicted`` is this step's plan
+        near = self._safety.nearest(states[:, :2])  # (every level's neighbours: found once)
         for level in fleet.levels:
             followers = level[fleet.leaders[level] >= 0]
             if followers.size:
@@ -561,7 +567,7 @@ class ClosedLoop:
                 references[followers] = slots
             nominal = du0[level]
             warm = None
-            safety = self._safety.step(self.k, states[:, :2], predicted, level, final)
+            safety = self._safety.step(self.k, states[:, :2], predicted, level, final, near)
             for iteration in range(settings.sqp_iterations):
                 qps = predict_many(
                     fleet.consts[level],
@@ -620,11 +626,8 @@ class ClosedLoop:
                 out[row] = result
             return out
         W, c, E, lower, upper = (np.ascontiguousarray(a[ok]) for a in qps.stacked(len(agents)))
-        z0 = np.zeros(lower.shape)
-        for row, j in enumerate(ok):
-            last = agents[j].controller.last_result if warm is None else warm[j]
-            if last is not None and last.z.shape == z0.shape[1:] and _finite(last.z):
-                z0[row] = last.z
+        lasts = [agents[j].controller.last_result if warm is None else warm[j] for j in ok]
+        z0 = _warm_starts(lasts, lower.shape[1])
         solved = agents[0].solver.solve_stacked(W, c, E, lower, upper, z0)
         for row, result in zip(ok, solved, strict=True):
             out[row] = result
@@ -647,8 +650,12 @@ class ClosedLoop:
         penalty still too small: logged and counted as before.
         """
         penalty, top = self._penalty_range
+        if top <= penalty or (
+            qps.slack_kinds is not None and all(kind == "output" for kind in qps.slack_kinds)
+        ):  # (QPs of one shape without a safety slack: none to raise, no prediction made)
+            return qps, solved
         todo = [j for j, r in enumerate(solved) if _uses_safety_slack(qps.predictions[j], r)]
-        if not todo or top <= penalty:
+        if not todo:
             return qps, solved
         predictions, solved = list(qps.predictions), list(solved)
         arrays = None if qps._arrays is None else list(qps._arrays)
@@ -696,11 +703,8 @@ class ClosedLoop:
             lasts = [a.controller.last_result for a in agents]
             return _solve_by_shape(agents[0].solver, qps.predictions[:count], lasts)
         W, c, E, lower, upper = qps.stacked(count)
-        z0 = np.zeros(lower.shape)
-        for index, agent in enumerate(agents):
-            last = agent.controller.last_result  # the warm start of ``_warm``
-            if last is not None and last.z.shape == z0.shape[1:] and _finite(last.z):
-                z0[index] = last.z
+        # the warm start of ``_warm``: each robot's last multipliers
+        z0 = _warm_starts([a.controller.last_result for a in agents], lower.shape[1])
         return agents[0].solver.solve_stacked(W, c, E, lower, upper, z0)
 
     def _refuse(
@@ -759,46 +763,65 @@ class ClosedLoop:
     def _conclude_all(
         self,
         count: int,
-        predictions: list[Prediction],
+        predictions: Sequence[Prediction],
         results: list[Result],
         context: _StepContext,
         states: np.ndarray,
-        y0: np.ndarray | None = None,
-        Phi: np.ndarray | None = None,
-    ) -> tuple[list[RobotStep], np.ndarray] | None:
+        qps: StepQPs | None = None,
+    ) -> tuple[list[RobotStep], np.ndarray, FleetArrays] | None:
         """``_conclude`` of the first ``count`` robots at once, when every one's answer is
         usable and its torques finite and no ``on_qp`` hook looks: the same arithmetic, done
         on the fleet's arrays (element-wise, and ``Phi @ v`` as a stacked matmul, which is
-        the same to the bit). Returns the records and the torques (count, 2); None (nothing
+        the same to the bit). Returns the records, the torques (count, 2) and the records as
+        arrays (``StepRecord.fleet``); None (nothing
         changed) when some robot needs the policy or the guards of ``_conclude``.
 
-        ``y0`` (R, 3N), ``Phi`` (R, 3N, Nu*2): the predictions' own, stacked (``StepQPs``);
-        None: stacked here from the predictions.
+        ``qps``: the step's QPs, whose stacked ``du0``, ``y0``, ``Phi`` and (when every QP has
+        the same) slack kinds are read instead of the predictions (none is made); None: all
+        from ``predictions``.
         """
         if self.on_qp is not None or not count:
             return None
-        agents, predictions, results = self.agents[:count], predictions[:count], results[:count]
+        agents, results = self.agents[:count], results[:count]
+        kinds = None if qps is None else qps.slack_kinds
+        if kinds is None or qps is None or qps.du0 is None:
+            predictions = predictions[:count]
+            du0 = np.array([p.du0 for p in predictions])
+            sizes = [p.qp.n for p in predictions]
+            kinds_of = [p.slack_kinds for p in predictions]
+        else:
+            du0 = qps.du0[:count]
+            sizes = [du0.shape[1] + len(kinds)] * count
+            kinds_of = [kinds] * count
         if not all(
-            r.converged and np.shape(r.x) == (p.qp.n,)
-            for r, p in zip(results, predictions, strict=True)
+            r.converged and np.shape(r.x) == (n,) for r, n in zip(results, sizes, strict=True)
         ):
             return None
-        answers = [np.asarray(r.x) for r in results]
-        if not _finite(np.concatenate(answers)):
+        answers = [r.x for r in results]
+        uniform = len(set(sizes)) == 1
+        stacked = np.array(answers) if uniform else None
+        if not _finite(stacked if uniform else np.concatenate(answers)):
             return None
-        nv = predictions[0].du0.size
-        v = np.array([x[:nv] for x in answers])
-        increments = np.array([p.du0 for p in predictions]) + v
+        nv = du0.shape[1]
+        v = stacked[:, :nv] if stacked is not None else np.array([x[:nv] for x in answers])
+        increments = du0 + v
         torques = context.torques_before[:count] + increments[:, :INPUT_SIZE]
         if not _finite(torques):
             return None
-        outputs = predictions[0].slack_kinds.count("output")  # (first; every robot has them)
+        outputs = kinds_of[0].count("output")  # (first; every robot has them)
         if outputs:
-            largest = np.max(np.array([x[nv : nv + outputs] for x in answers]), axis=1)
+            largest = np.max(
+                stacked[:, nv : nv + outputs]
+                if stacked is not None
+                else np.array([x[nv : nv + outputs] for x in answers]),
+                axis=1,
+            )
             self.max_slack = max(self.max_slack, float(np.max(largest)))
             self.slack_exceeded += int(np.count_nonzero(largest > SLACK_TOLERANCE))
-        slack = self._count_safety_slacks(predictions, answers, nv)
-        if y0 is None or Phi is None:
+        slack = self._count_safety_slacks(kinds_of, answers, nv, stacked)
+        if qps is not None and qps.y0 is not None and qps.Phi is not None:
+            y0, Phi = qps.y0, qps.Phi
+        else:
             y0 = np.array([p.y0 for p in predictions])
             Phi = np.array([p.Phi for p in predictions])
         plans = _poses_of_plans(y0[:count], Phi[:count], v)
@@ -812,38 +835,77 @@ class ClosedLoop:
         shown = context.references[:count, 0].copy()
         kept = states[:count].copy()
         applied = torques.copy()
+        unused = dict.fromkeys(_SLACK_FIELDS, 0.0)  # (SolveRecord's defaults)
         records = [
-            RobotStep(
-                name=agent.name,
-                state=kept[i],
-                torque=applied[i],
-                reference=shown[i],
-                distance=context.measured[i][0],
-                desired_distance=context.desired[i][0],
-                angle=context.measured[i][1],
-                desired_angle=context.desired[i][1],
-                solve=_solve_record(r, "", slack[i]),
+            trusted(
+                RobotStep,
+                {
+                    "name": agent.name,
+                    "state": kept[i],
+                    "torque": applied[i],
+                    "reference": shown[i],
+                    "distance": context.measured[i][0],
+                    "desired_distance": context.desired[i][0],
+                    "angle": context.measured[i][1],
+                    "desired_angle": context.desired[i][1],
+                    "solve": trusted(
+                        SolveRecord,
+                        {
+                            "status": r.status,
+                            "converged": r.converged,
+                            "iterations": r.iterations,
+                            "residual": r.residual,
+                            "solve_time": r.solve_time,
+                            "policy": "",
+                            **unused,
+                            **slack[i],
+                        },
+                    ),
+                },
             )
             for i, (agent, r) in enumerate(zip(agents, results, strict=True))
         ]
-        return records, torques
+        measured = np.array(context.measured[:count], dtype=float).reshape(count, 2)
+        desired = np.array(context.desired[:count], dtype=float).reshape(count, 2)
+        arrays = FleetArrays(
+            self._names[:count] if count < len(self._names) else self._names,
+            kept,
+            applied,
+            shown,
+            measured[:, 0],
+            desired[:, 0],
+            measured[:, 1],
+            desired[:, 1],
+        )
+        return records, torques, arrays
 
     def _count_safety_slacks(
-        self, predictions: list[Prediction], answers: list[np.ndarray], nv: int
+        self,
+        kinds_of: list[tuple[str, ...]],
+        answers: list[np.ndarray],
+        nv: int,
+        stacked: np.ndarray | None = None,
     ) -> list[dict[str, float]]:
-        """``_count_safety_slack`` of every robot: each one's safety slacks (its QP's groups,
-        field name -> value), counted where in use; the robots grouped by their QP's slack
-        groups (a few patterns per step)."""
-        out: list[dict[str, float]] = [{}] * len(predictions)
+        """``_count_safety_slack`` of every robot: each one's safety slacks (its QP's slack
+        kinds ``kinds_of``, field name -> value), counted where in use; the robots grouped
+        by their QP's slack groups (a few patterns per step). ``stacked``: the ``answers``
+        as one array (count, n), when of one size."""
+        out: list[dict[str, float]] = [{}] * len(kinds_of)
         groups: dict[tuple[str, ...], list[int]] = {}
-        for i, p in enumerate(predictions):
-            groups.setdefault(p.slack_kinds, []).append(i)
+        if stacked is not None and len(set(kinds_of)) == 1:
+            groups[kinds_of[0]] = list(range(len(kinds_of)))
+        else:
+            for i, kinds in enumerate(kinds_of):
+                groups.setdefault(kinds, []).append(i)
         for kinds, members in groups.items():
             columns = [c for c, kind in enumerate(kinds) if kind != "output"]
             if not columns:
                 continue
             at = nv + np.array(columns)
-            values = np.array([answers[i][at] for i in members])  # (members, groups)
+            if stacked is not None and len(members) == len(kinds_of):
+                values = stacked[:, at]  # (members, groups)
+            else:
+                values = np.array([answers[i][at] for i in members])
             names = [f"{kinds[c]}_slack" for c in columns]
             for g, c in enumerate(columns):
                 kind = kinds[c]
@@ -1002,6 +1064,10 @@ class ClosedLoop:
         )
 
 
+#: SolveRecord's slack fields (``_conclude_all`` names every field of the records it makes)
+_SLACK_FIELDS = ("speed_slack", "turn_slack", "robots_slack", "obstacles_slack")
+
+
 def _solve_record(result: Result, policy: str, slacks: dict[str, float]) -> SolveRecord:
     """The record of ``result`` under ``policy``, with its safety slacks (field -> value)."""
     return SolveRecord(
@@ -1056,14 +1122,25 @@ def _solve_by_shape(
         W, c, E, lower, upper = (
             np.stack([getattr(q, f) for q in qps]) for f in ("W", "c", "E", "l", "h")
         )
-        z0 = np.zeros(lower.shape)
-        for row, j in enumerate(members):
-            last = lasts[j]
-            if last is not None and last.z.shape == z0.shape[1:] and _finite(last.z):
-                z0[row] = last.z
+        z0 = _warm_starts([lasts[j] for j in members], lower.shape[1])
         for j, result in zip(members, solver.solve_stacked(W, c, E, lower, upper, z0), strict=True):
             out[j] = result
     return out  # type: ignore[return-value]
+
+
+def _warm_starts(lasts: list[Result | None], rows: int) -> np.ndarray:
+    """The multipliers (len(lasts), rows) that warm-start a stacked solve: each last
+    result's ``z`` when it has ``rows`` entries, all finite; zeros (a cold start) otherwise."""
+    z0 = np.zeros((len(lasts), rows))
+    if lasts and all(last is not None and last.z.shape == (rows,) for last in lasts):
+        stacked = np.array([last.z for last in lasts])  # type: ignore[union-attr]
+        usable = np.isfinite(stacked).all(axis=1)
+        z0[usable] = stacked[usable]
+        return z0
+    for row, last in enumerate(lasts):
+        if last is not None and last.z.shape == (rows,) and _finite(last.z):
+            z0[row] = last.z
+    return z0
 
 
 def _uses_safety_slack(prediction: Prediction, result: Result | None) -> bool:
