@@ -18,22 +18,24 @@ write); a moving circle is not drawn.
 
 from __future__ import annotations
 
-import math
 import struct
+from types import SimpleNamespace
 
 import numpy as np
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
-from foxglove_schemas_protobuf.Point3_pb2 import Point3
 from foxglove_schemas_protobuf.Pose_pb2 import Pose
-from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.descriptor_pb2 import FieldDescriptorProto
+from google.protobuf.timestamp_pb2 import Timestamp
 
 from formcli.log import schema as log_schema
-from formcli.log.encoders.primitives import color, yaw
+from formcli.log.encoders.columns import FleetColumns, StepColumns
+from formcli.log.encoders.primitives import color, field_key, length_delimited, varint, yaw
+from formcli.log.encoders.records import robot_step_fields
 from formcli.log.encoders.scene import _FOLLOWER_COLOR, _LEADER_COLOR, BODY_SIZE
 from formcli.log.topics import WORLD_FRAME
-from formcli.records import RunInfo, StepRecord, wrap
+from formcli.records import RunInfo, StepRecord
 
 FLEET_TOPIC = "/fleet"
 """The fleet layout's topic of ``formcli.FleetStep``."""
@@ -55,23 +57,10 @@ _FIELDS = [
 """(name, field number, "double" | "count" | "string") of ``formcli.FleetStep``."""
 
 
-def _varint(value: int) -> bytes:
-    out = bytearray()
-    while value > 0x7F:
-        out.append(value & 0x7F | 0x80)
-        value >>= 7
-    out.append(value)
-    return bytes(out)
-
-
-def _key(number: int, wire_type: int) -> bytes:
-    return _varint(number << 3 | wire_type)
-
-
 def _packed(number: int, payload: bytes) -> bytes:
     """A packed repeated field (wire type 2): what protobuf writes for a proto3 repeated
     number, built from the array's bytes at once instead of one Python float at a time."""
-    return _key(number, 2) + _varint(len(payload)) + payload if payload else b""
+    return field_key(number, 2) + varint(len(payload)) + payload if payload else b""
 
 
 def _varints(values: np.ndarray) -> bytes:
@@ -79,21 +68,43 @@ def _varints(values: np.ndarray) -> bytes:
     values = values.astype(np.uint64)
     if not values.size or int(values.max()) < 0x80:
         return values.astype(np.uint8).tobytes()
-    return b"".join(_varint(int(v)) for v in values.tolist())
+    return b"".join(varint(int(v)) for v in values.tolist())
 
 
 def _strings(number: int, values: list[str]) -> bytes:
-    """A repeated string field: one length-delimited record per entry."""
-    key = _key(number, 2)
-    cache: dict[str, bytes] = {}
-    out = []
-    for text in values:
-        record = cache.get(text)
-        if record is None:
-            data = text.encode("utf-8")
-            record = cache[text] = key + _varint(len(data)) + data
-        out.append(record)
-    return b"".join(out)
+    """A repeated string field: one length-delimited record per entry (a fleet has a few
+    distinct strings: each is encoded once)."""
+    key = field_key(number, 2)
+    records = {}
+    for text in set(values):
+        data = text.encode("utf-8")
+        records[text] = key + varint(len(data)) + data
+    return b"".join(map(records.__getitem__, values))
+
+
+_POINT = np.dtype(
+    [("key", "u1"), ("size", "u1"), ("kx", "u1"), ("x", "<f8"), ("ky", "u1"), ("y", "<f8")]
+    + [("kz", "u1"), ("z", "<f8")]
+)
+"""One ``foxglove.Point3`` as a ``LinePrimitive.points`` entry on the wire (29 bytes, no
+padding): key of field 5 (length-delimited), length 27, then x, y, z each as key and double."""
+
+_POINTS_FIELD = LinePrimitive.DESCRIPTOR.fields_by_name["points"].number
+_LINES_FIELD = SceneEntity.DESCRIPTOR.fields_by_name["lines"].number
+_ENTITIES_FIELD = 2  # foxglove.SceneUpdate.entities
+_TIMESTAMP_FIELD = SceneEntity.DESCRIPTOR.fields_by_name["timestamp"].number
+
+
+def points_bytes(x: np.ndarray, y: np.ndarray, z: float) -> bytes:
+    """``LinePrimitive.points`` entries of the points ``(x[i], y[i], z)`` as protobuf
+    writes them (every coordinate written, zeros too: the same values for any reader),
+    packed by numpy at once instead of one ``Point3`` object per point."""
+    out = np.empty(len(x), _POINT)
+    out["key"] = _POINTS_FIELD << 3 | 2
+    out["size"] = _POINT.itemsize - 2
+    out["kx"], out["ky"], out["kz"] = 0x09, 0x11, 0x19  # fields 1-3, 64-bit
+    out["x"], out["y"], out["z"] = x, y, z
+    return out.tobytes()
 
 
 class FleetEncoder:
@@ -107,120 +118,100 @@ class FleetEncoder:
 
     def __init__(self, info: RunInfo) -> None:
         self.names = [r.name for r in info.robots]
-        self._index = {name: i for i, name in enumerate(self.names)}
+        self.reader = StepColumns(self.names)
         self._leaders = np.array([r.leader is None for r in info.robots], dtype=bool)
-        self._scene = SceneUpdate()
-        self._lines = []
+        self._entities = []  # per entity: its fields but the time stamp and the line, and
+        # the line's fields but the points, serialized once
         kinds = (("fleet/leaders", _LEADER_COLOR), ("fleet/followers", _FOLLOWER_COLOR))
         for entity_id, rgba in kinds:
-            entity = self._scene.entities.add(id=entity_id, frame_id=WORLD_FRAME)
-            self._lines.append(
-                (
-                    entity,
-                    entity.lines.add(
-                        type=LinePrimitive.LINE_LIST,
-                        pose=Pose(position=Vector3(), orientation=yaw(0.0)),
-                        thickness=SEGMENT_THICKNESS,
-                        scale_invariant=False,
-                        color=color(rgba),
-                    ),
-                )
+            entity = SceneEntity(id=entity_id, frame_id=WORLD_FRAME)
+            line = LinePrimitive(
+                type=LinePrimitive.LINE_LIST,
+                pose=Pose(position=Vector3(), orientation=yaw(0.0)),
+                thickness=SEGMENT_THICKNESS,
+                scale_invariant=False,
+                color=color(rgba),
             )
+            self._entities.append((entity.SerializeToString(), line.SerializeToString()))
 
     def order(self, step: StepRecord) -> np.ndarray:
-        """Where each robot of ``step`` goes in the arrays (its index in the run info).
+        """Where each robot of ``step`` goes in the arrays (``StepColumns.order``)."""
+        return self.reader.order(step)
 
-        Raises
-        ------
-        KeyError
-            A robot of the step is not in the run info.
-        """
-        index = self._index
-        try:
-            return np.fromiter((index[r.name] for r in step.robots), np.int64, len(step.robots))
-        except KeyError as exc:
-            raise KeyError(f"robot {exc.args[0]!r} is not in the run info") from None
+    def columns(self, step: StepRecord) -> FleetColumns:
+        """The step's robots as arrays (``StepColumns.columns``)."""
+        return self.reader.columns(step)
 
-    def encode(self, step: StepRecord, seconds: int, nanos: int) -> tuple[bytes, bytes]:
+    def encode(
+        self, step: StepRecord, seconds: int, nanos: int, columns: FleetColumns | None = None
+    ) -> tuple[bytes, bytes]:
         """The ``/fleet`` and ``/scene`` messages of ``step`` (its log time ``seconds`` s and
-        ``nanos`` ns). Robots the step lacks (never in formcli's own steps) read as NaN,
-        status ``""``."""
-        robots = step.robots
-        count = len(self.names)
-        at = self.order(step)
-
-        def column(values: list, fill: float = math.nan) -> np.ndarray:
-            out = np.full(count, fill)
-            out[at] = values
-            return out
-
-        state = np.full((count, 5), math.nan)
-        state[at] = [r.state for r in robots]
-        torque = np.full((count, 2), math.nan)
-        torque[at] = [r.torque for r in robots]
-        reference = np.full((count, 3), math.nan)
-        reference[at] = [r.reference for r in robots]
-        distance = column([r.distance for r in robots])
-        desired_distance = column([r.desired_distance for r in robots])
-        angle = column([r.angle for r in robots])
-        desired_angle = column([r.desired_angle for r in robots])
-        solves = [r.solve for r in robots]
-        strings = [""] * count
-        status, policy = list(strings), list(strings)
-        for i, s in zip(at.tolist(), solves, strict=True):
-            status[i] = str(s.status)
-            policy[i] = str(s.policy or "")
-        doubles = {
-            "x": state[:, 0],
-            "y": state[:, 1],
-            "psi": state[:, 2],
-            "u": state[:, 3],
-            "omega": state[:, 4],
-            "tau_r": torque[:, 0],
-            "tau_l": torque[:, 1],
-            "ref_x": reference[:, 0],
-            "ref_y": reference[:, 1],
-            "ref_psi": reference[:, 2],
-            "distance": distance,
-            "desired_distance": desired_distance,
-            "distance_error": distance - desired_distance,
-            "angle_deg": np.degrees(angle),
-            "desired_angle_deg": np.degrees(desired_angle),
-            "angle_error_deg": np.degrees(wrap(angle - desired_angle)),
-            "tracking_error": np.hypot(*(state[:, :2] - reference[:, :2]).T),
-            "residual": column([float(s.residual) for s in solves]),
-            "solve_time_ms": column([float(s.solve_time) for s in solves]) * 1e3,
-            "speed_slack_mps": column([float(s.speed_slack) for s in solves], 0.0),
-            "turn_slack_radps": column([float(s.turn_slack) for s in solves], 0.0),
-            "robots_slack_m": column([float(s.robots_slack) for s in solves], 0.0),
-            "obstacles_slack_m": column([float(s.obstacles_slack) for s in solves], 0.0),
-        }
+        ``nanos`` ns), from its :meth:`columns` (read here when not given). Robots the step
+        lacks (never in formcli's own steps) read as NaN, status ``""``."""
+        c = self.columns(step) if columns is None else columns
+        column = self.reader.in_run_order
+        texts = self.reader.texts_in_run_order
+        at = c.at
+        robots = SimpleNamespace(
+            state=column(c.state, at),
+            torque=column(c.torque, at),
+            reference=column(c.reference, at),
+            distance=column(c.distance, at),
+            desired_distance=column(c.desired_distance, at),
+            angle=column(c.angle, at),
+            desired_angle=column(c.desired_angle, at),
+        )
+        state, reference = robots.state, robots.reference
+        with np.errstate(invalid="ignore"):
+            tracking = np.hypot(*(state[:, :2] - reference[:, :2]).T)
+        doubles = robot_step_fields(robots, tracking)
+        doubles.update(
+            residual=column(c.residual, at),
+            solve_time_ms=column(c.solve_time, at) * 1e3,
+            speed_slack_mps=column(c.speed_slack, at, 0.0),
+            turn_slack_radps=column(c.turn_slack, at, 0.0),
+            robots_slack_m=column(c.robots_slack, at, 0.0),
+            obstacles_slack_m=column(c.obstacles_slack, at, 0.0),
+        )
         counts = {
-            "converged": column([bool(s.converged) for s in solves], 0),
-            "iterations": column([int(s.iterations) for s in solves], 0),
+            "converged": column(c.converged, at, 0),
+            "iterations": column(c.iterations, at, 0),
         }
-        out = [_key(1, 0) + _varint(int(step.index)), _key(2, 1) + struct.pack("<d", step.time)]
+        strings = {"status": texts(c.status, at), "policy": texts(c.policy, at)}
+        out = [
+            field_key(1, 0) + varint(int(step.index)),
+            field_key(2, 1) + struct.pack("<d", step.time),
+        ]
         for name, number, kind in _FIELDS[2:]:
             if kind == "double":
                 out.append(_packed(number, np.ascontiguousarray(doubles[name], "<f8").tobytes()))
             elif kind == "count":
                 out.append(_packed(number, _varints(counts[name])))
             else:
-                out.append(_strings(number, status if name == "status" else policy))
+                out.append(_strings(number, strings[name]))
         return b"".join(out), self._scene_of(state, seconds, nanos)
 
     def _scene_of(self, state: np.ndarray, seconds: int, nanos: int) -> bytes:
-        """``/scene``: every robot's heading segment, leaders and followers apart."""
+        """``/scene``: every robot's heading segment, leaders and followers apart, its bytes
+        put together here (the entities' fixed fields serialized once, the points packed by
+        numpy: :func:`points_bytes`)."""
         shown = np.isfinite(state[:, :3]).all(axis=1)
         x, y, psi = state[:, 0], state[:, 1], state[:, 2]
         tip_x = x + BODY_SIZE[0] * np.cos(psi)
         tip_y = y + BODY_SIZE[0] * np.sin(psi)
+        stamp = length_delimited(
+            _TIMESTAMP_FIELD, Timestamp(seconds=seconds, nanos=nanos).SerializeToString()
+        )
+        out = []
         for (entity, line), mask in zip(
-            self._lines, (self._leaders & shown, ~self._leaders & shown), strict=True
+            self._entities, (self._leaders & shown, ~self._leaders & shown), strict=True
         ):
-            entity.timestamp.seconds = seconds
-            entity.timestamp.nanos = nanos
             ends = np.stack([x[mask], y[mask], tip_x[mask], tip_y[mask]], axis=1).reshape(-1, 2)
-            del line.points[:]
-            line.points.extend([Point3(x=a, y=b, z=0.05) for a, b in ends.tolist()])
-        return self._scene.SerializeToString()
+            points = points_bytes(ends[:, 0], ends[:, 1], _SEGMENT_Z)
+            body = stamp + entity + length_delimited(_LINES_FIELD, line + points)
+            out.append(length_delimited(_ENTITIES_FIELD, body))
+        return b"".join(out)
+
+
+_SEGMENT_Z = 0.05
+"""Height of the heading segments on ``/scene`` (m)."""
