@@ -67,15 +67,17 @@ MAX_CHECK_POINTS = 8
 """Most steps of the horizon with separation and obstacle rows."""
 
 MAX_OBSTACLES = 4
+"""Most obstacles (the nearest) with rows in one robot's QP."""
 
 FIRST_CHECK = 2
-"""Most obstacles (the nearest) with rows in one robot's QP."""
+"""The step of the horizon ``check_steps`` spaces its points from (the look-ahead if
+shorter)."""
 
 
 def check_steps(lookahead: int, points: int = MAX_CHECK_POINTS) -> np.ndarray:
     """Steps ``1..lookahead`` that carry separation and obstacle rows: roughly geometric, so
-    the steps the next QPs re-plan are dense and the far ones sparse; always ``1`` and
-    ``lookahead``. Shape (P,), int."""
+    the steps the next QPs re-plan are dense and the far ones sparse; always
+    ``min(FIRST_CHECK, lookahead)`` and ``lookahead``. Shape (P,), int."""
     first = min(FIRST_CHECK, lookahead)
     count = min(points, lookahead - first + 1)
     steps = np.unique(np.round(np.geomspace(first, lookahead, count)).astype(int))
