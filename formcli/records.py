@@ -239,20 +239,18 @@ class RobotStep:
         return float(wrap(self.angle - self.desired_angle))
 
 
-@dataclass(frozen=True)
-class FleetArrays:
-    """The robots of one step as arrays (R robots, in the order of ``StepRecord.robots``):
-    the fields of their ``RobotStep`` records, the same numbers, for readers that take the
-    fleet at once (the verdict) instead of one record per robot.
+@dataclass(frozen=True, kw_only=True)
+class MotionArrays:
+    """The motion fields of R robots' ``RobotStep`` records at one step, as arrays: what the
+    loop's fleet arrays (:class:`FleetArrays`) and the log's step columns
+    (``log.encoders.columns.FleetColumns``) both hold.
 
     Attributes
     ----------
-    names : (R,) str
     state : (R, 5); torque : (R, 2); reference : (R, 3)
     distance, desired_distance, angle, desired_angle : (R,) m, m, rad, rad
     """
 
-    names: tuple[str, ...]
     state: np.ndarray
     torque: np.ndarray
     reference: np.ndarray
@@ -260,6 +258,21 @@ class FleetArrays:
     desired_distance: np.ndarray
     angle: np.ndarray
     desired_angle: np.ndarray
+
+
+@dataclass(frozen=True, kw_only=True)
+class FleetArrays(MotionArrays):
+    """The robots of one step as arrays (R robots, in the order of ``StepRecord.robots``):
+    the fields of their ``RobotStep`` records, the same numbers, for readers that take the
+    fleet at once (the verdict) instead of one record per robot.
+
+    Attributes
+    ----------
+    names : (R,) str
+    and the motion arrays of :class:`MotionArrays`
+    """
+
+    names: tuple[str, ...]
 
 
 @dataclass(frozen=True)

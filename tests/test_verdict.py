@@ -334,7 +334,14 @@ def test_a_step_judged_as_arrays_is_the_rules_judged_one_follower_at_a_time():
         )  # fmt: skip
         zeros = np.zeros((30, 1))
         arrays = FleetArrays(
-            tuple(names), zeros, zeros, zeros, distance, desired, angle, desired_angle
+            names=tuple(names),
+            state=zeros,
+            torque=zeros,
+            reference=zeros,
+            distance=distance,
+            desired_distance=desired,
+            angle=angle,
+            desired_angle=desired_angle,
         )
         t = k * 0.25
         by_fields.add_step(StepRecord(k, t, robots))

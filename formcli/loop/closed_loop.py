@@ -868,14 +868,14 @@ class ClosedLoop:
         measured = np.array(context.measured[:count], dtype=float).reshape(count, 2)
         desired = np.array(context.desired[:count], dtype=float).reshape(count, 2)
         arrays = FleetArrays(
-            self._names[:count] if count < len(self._names) else self._names,
-            kept,
-            applied,
-            shown,
-            measured[:, 0],
-            desired[:, 0],
-            measured[:, 1],
-            desired[:, 1],
+            names=self._names[:count] if count < len(self._names) else self._names,
+            state=kept,
+            torque=applied,
+            reference=shown,
+            distance=measured[:, 0],
+            desired_distance=desired[:, 0],
+            angle=measured[:, 1],
+            desired_angle=desired[:, 1],
         )
         return records, torques, arrays
 

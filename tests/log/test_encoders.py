@@ -199,3 +199,14 @@ def test_columns_take_the_loops_own_arrays_of_a_step_when_it_gives_them() -> Non
     again = reader.columns(given)  # type: ignore[arg-type]
     assert not np.shares_memory(again.state, given.fleet.state)
     np.testing.assert_array_equal(again.torque, from_records.torque)
+
+
+def test_the_step_columns_read_every_motion_array_the_loop_gives():
+    """``_ARRAY_SHAPES`` names the fields of ``records.MotionArrays``, in order: a field
+    added there and not here would be read from the records instead of the loop's arrays."""
+    from dataclasses import fields
+
+    from formcli.log.encoders.columns import _ARRAY_SHAPES
+    from formcli.records import MotionArrays
+
+    assert [name for name, _ in _ARRAY_SHAPES] == [f.name for f in fields(MotionArrays)]

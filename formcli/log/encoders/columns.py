@@ -10,11 +10,11 @@ from typing import Any
 
 import numpy as np
 
-from formcli.records import StepRecord
+from formcli.records import MotionArrays, StepRecord
 
 
-@dataclass
-class FleetColumns:
+@dataclass(frozen=True, kw_only=True)
+class FleetColumns(MotionArrays):
     """The robots of one step as arrays, in the step's (control) order, and where each goes
     in the run info's order (``at``): what the fleet layout's messages and events are made
     of, read once from the step's records.
@@ -23,21 +23,13 @@ class FleetColumns:
     ----------
     at : (R,) int
         Index of each of the step's robots in the run info.
-    state : (R, 5); torque : (R, 2); reference : (R, 3)
-    distance, desired_distance, angle, desired_angle : (R,) m, m, rad, rad
+    the motion arrays of ``records.MotionArrays`` (state, torque, reference, distances, angles)
     residual, solve_time, speed_slack, turn_slack, robots_slack, obstacles_slack : (R,)
     converged : (R,) bool; iterations : (R,) int
     status, policy : list of str
     """
 
     at: np.ndarray
-    state: np.ndarray
-    torque: np.ndarray
-    reference: np.ndarray
-    distance: np.ndarray
-    desired_distance: np.ndarray
-    angle: np.ndarray
-    desired_angle: np.ndarray
     residual: np.ndarray
     solve_time: np.ndarray
     speed_slack: np.ndarray
@@ -147,16 +139,9 @@ class StepColumns:
                 _numbers([r.angle for r in robots]),
                 _numbers([r.desired_angle for r in robots]),
             )
-        state, torque, reference, distance, desired_distance, angle, desired_angle = given
         return FleetColumns(
             at=at,
-            state=state,
-            torque=torque,
-            reference=reference,
-            distance=distance,
-            desired_distance=desired_distance,
-            angle=angle,
-            desired_angle=desired_angle,
+            **{name: values for (name, _), values in zip(_ARRAY_SHAPES, given, strict=True)},
             residual=_numbers([s.residual for s in solves]),
             solve_time=_numbers([s.solve_time for s in solves]),
             speed_slack=_numbers([s.speed_slack for s in solves]),
