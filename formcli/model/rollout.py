@@ -115,8 +115,15 @@ def rollout(
     nominal_inputs: np.ndarray,
     horizon: int,
     starts: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """Nominal states and their sensitivities over the horizon, with move blocking.
+    sens: np.ndarray,
+    Phi: np.ndarray,
+    y0: np.ndarray,
+    Phi_rates: np.ndarray,
+    rates0: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """Nominal states and their sensitivities over the horizon, with move blocking, written
+    into ``Phi``, ``y0``, ``Phi_rates`` and ``rates0`` (one robot's rows of ``step_qps``'s
+    stacked outputs: no array of its own per robot).
 
     Move i (increment ``v_i``) takes effect at step ``starts[i]`` and stays applied: the
     input of step t is that of the last move started at or before t (held after the last).
@@ -136,28 +143,23 @@ def rollout(
         N.
     starts : ndarray of int, shape (Nu,)
         Step of each move, ``0 = s_0 < s_1 < ... < N``.
-
-    Returns
-    -------
-    Phi : ndarray, shape (3N, 2Nu)
+    sens : ndarray, shape (5, 2Nu)
+        Scratch: ``d s(k+t) / d v``, overwritten.
+    Phi : ndarray, shape (3N, 2Nu), written
         d y(k+j) / d v for the increments v (block (j, i)).
-    y0 : ndarray, shape (3N,)
+    y0 : ndarray, shape (3N,), written
         Nominal poses at k+1..k+N.
-    Phi_rates : ndarray, shape (2N, 2Nu)
+    Phi_rates : ndarray, shape (2N, 2Nu), written
         d [u, omega](k+j) / d v.
-    rates0 : ndarray, shape (2N,)
+    rates0 : ndarray, shape (2N,), written
         Nominal speeds and turn rates at k+1..k+N.
     """
     control_horizon = nominal_inputs.shape[0]
     m = 2 * control_horizon
-    sens = np.empty((5, m))  # d s(k+t) / d v, propagated by A = I + dt d s'/d s, B = dt d s'/d tau
+    # sens: d s(k+t) / d v, propagated by A = I + dt d s'/d s, B = dt d s'/d tau
     for row in range(5):  # (loops, not np.zeros: one allocation routine less to compile)
         for col in range(m):
             sens[row, col] = 0.0
-    Phi = np.empty((3 * horizon, m))
-    y0 = np.empty(3 * horizon)
-    Phi_rates = np.empty((2 * horizon, m))
-    rates0 = np.empty(2 * horizon)
     applied = 0
     x, y, psi, u, omega = state[0], state[1], state[2], state[3], state[4]
     for t in range(horizon):
@@ -208,7 +210,6 @@ def rollout(
             Phi_rates[2 * t + 1, col] = sens[4, col]
         rates0[2 * t] = u
         rates0[2 * t + 1] = omega
-    return Phi, y0, Phi_rates, rates0
 
 
 @njit(cache=True, inline="always")
@@ -253,15 +254,20 @@ def shaped_cost(
     terminal_w: np.ndarray,
     dt: float,
     omega_clip: float,
-) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
-    """``W``, ``c`` of the MPC's cost over the horizon: ``W = 2 (Phi' Q Phi + R)`` and ``c = -2
-    Phi' Q (r - y0) + 2 R du0`` of cost (9), with the terms of the formation cost
-    (``MPCSettings``: ``error_frame``, ``speed_weights``, ``terminal_weights``).
+    W: np.ndarray,
+    c: np.ndarray,
+    along: np.ndarray,
+    across: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """``W``, ``c`` of the MPC's cost over the horizon, written into ``W`` and ``c``: ``W = 2
+    (Phi' Q Phi + R)`` and ``c = -2 Phi' Q (r - y0) + 2 R du0`` of cost (9), with the terms of
+    the formation cost (``MPCSettings``: ``error_frame``, ``speed_weights``,
+    ``terminal_weights``).
 
     Cost (9) is the case ``slot=False`` with zero speed and terminal weights (a zero weight's
-    row is skipped: nothing of it enters ``W`` or ``c``). One cost function for both, not two:
-    numba compiles both branches of a runtime choice, and each function it compiles costs a
-    first run a fraction of a second to a second.
+    row is skipped: nothing of it enters ``W`` or ``c``, and its error is not computed). One
+    cost function for both, not two: numba compiles both branches of a runtime choice, and
+    each function it compiles costs a first run a fraction of a second to a second.
 
     Per step j = 1..N: the pose errors ``r_j - y_j`` (the reference's heading first shifted
     by whole turns to lie within pi of the predicted one, so that a wrapped reference does
@@ -280,24 +286,34 @@ def shaped_cost(
         Speed and turn-rate sensitivities and nominal values.
     reference : ndarray, shape (N + 1, 3)
         Row 0 the pose to be at now, rows 1..N the poses to track.
+    W, c : ndarray, shapes (n, n), (n,), written
+    along, across : ndarray, shape (n,)
+        Scratch, overwritten.
     """
     rows, n = Phi.shape
     N = rows // 3
-    W = np.empty((n, n))
-    c = np.empty(n)
     for i in range(n):  # (loops, not np.zeros: one allocation routine less to compile)
         c[i] = 0.0
         for j in range(n):
             W[i, j] = 0.0
-    along = np.empty(n)
-    across = np.empty(n)
+    # the reference's heading (cosine, sine) at step t, for the speed error of step t + 1:
+    # each heading's cosine and sine computed once, for its slot frame and the next speed
+    tracks_speed = speed_w[0] != 0.0 or terminal_w[3] != 0.0
+    if tracks_speed:
+        cos_before, sin_before = np.cos(reference[0, 2]), np.sin(reference[0, 2])
+    else:
+        cos_before, sin_before = 1.0, 0.0
     for t in range(N):
+        last = t == N - 1
         ex = reference[t + 1, 0] - y0[3 * t]
         ey = reference[t + 1, 1] - y0[3 * t + 1]
         d = reference[t + 1, 2] - y0[3 * t + 2]
         e_psi = np.pi - np.mod(np.pi - d, 2 * np.pi)
-        if slot:
+        if slot or tracks_speed:
             ch, sh = np.cos(reference[t + 1, 2]), np.sin(reference[t + 1, 2])
+        else:
+            ch, sh = 1.0, 0.0
+        if slot:
             ea, ec = ch * ex + sh * ey, -sh * ex + ch * ey
             for i in range(n):
                 along[i] = ch * Phi[3 * t, i] + sh * Phi[3 * t + 1, i]
@@ -307,14 +323,6 @@ def shaped_cost(
             for i in range(n):
                 along[i] = Phi[3 * t, i]
                 across[i] = Phi[3 * t + 1, i]
-        before = reference[t, 2]
-        speed = (
-            (reference[t + 1, 0] - reference[t, 0]) * np.cos(before)
-            + (reference[t + 1, 1] - reference[t, 1]) * np.sin(before)
-        ) / dt
-        turn = reference[t + 1, 2] - before
-        rate = min(max((np.pi - np.mod(np.pi - turn, 2 * np.pi)) / dt, -omega_clip), omega_clip)
-        last = t == N - 1
         for k in range(5):
             weight = (q[k] if k < 3 else speed_w[k - 3]) + (terminal_w[k] if last else 0.0)
             if weight == 0.0:
@@ -326,11 +334,19 @@ def shaped_cost(
             elif k == 2:
                 _add_row(W, c, Phi[3 * t + 2], e_psi, weight)
             elif k == 3:
+                speed = (
+                    (reference[t + 1, 0] - reference[t, 0]) * cos_before
+                    + (reference[t + 1, 1] - reference[t, 1]) * sin_before
+                ) / dt
                 _add_row(W, c, Phi_rates[2 * t], speed - rates0[2 * t], weight)
             else:
+                turn = reference[t + 1, 2] - reference[t, 2]
+                rate = min(
+                    max((np.pi - np.mod(np.pi - turn, 2 * np.pi)) / dt, -omega_clip), omega_clip
+                )
                 _add_row(W, c, Phi_rates[2 * t + 1], rate - rates0[2 * t + 1], weight)
+        cos_before, sin_before = ch, sh
     _add_increments(W, c, r_diag, du0)
-    return W, c
 
 
 @njit(cache=True)
@@ -403,7 +419,11 @@ def step_qps(
     rates0s = np.empty((count, 2 * horizon))
     Phi_ratess = np.empty((count, 2 * horizon, nv))
     finite = np.empty(count, dtype=np.bool_)
+    # scratch of one robot at a time; its rollout and cost go straight into the outputs
     nominal = np.empty((control_horizon, 2))
+    sens = np.empty((5, nv))
+    along = np.empty(nv)
+    across = np.empty(nv)
     for b in range(count):
         # u_prev + cumsum(du0): the nominal inputs, also the nominal of the torque rows
         acc_r, acc_l = du0[b, 0], du0[b, 1]
@@ -413,7 +433,7 @@ def step_qps(
                 acc_l += du0[b, 2 * i + 1]
             nominal[i, 0] = u_prev[b, 0] + acc_r
             nominal[i, 1] = u_prev[b, 1] + acc_l
-        Phi, y0, Phi_rates, rates0 = rollout(
+        rollout(
             consts[b, 0],
             consts[b, 1],
             consts[b, 2],
@@ -423,12 +443,17 @@ def step_qps(
             nominal,
             horizon,
             starts,
+            sens,
+            Phis[b],
+            y0s[b],
+            Phi_ratess[b],
+            rates0s[b],
         )
-        Wb, cb = shaped_cost(
-            Phi,
-            y0,
-            Phi_rates,
-            rates0,
+        shaped_cost(
+            Phis[b],
+            y0s[b],
+            Phi_ratess[b],
+            rates0s[b],
             references[b],
             q,
             r_diag,
@@ -438,19 +463,19 @@ def step_qps(
             terminal_w,
             dt,
             omega_clip,
+            W[b],
+            c[b],
+            along,
+            across,
         )
-        # element by element: a whole-array assignment (W[b] = Wb) compiles numba's
-        # shape-mismatch error message, string formatting included (4 s of a first run);
         # ok: QP's checks (finite state, references, W and c; the bounds below), in loops
-        # too (iterating .flat compiles an iterator per array type)
+        # (iterating .flat compiles an iterator per array type)
         ok = True
         for i in range(nv):
-            c[b, i] = cb[i]
-            if not np.isfinite(cb[i]):
+            if not np.isfinite(c[b, i]):
                 ok = False
             for j in range(nv):
-                W[b, i, j] = Wb[i, j]
-                if not np.isfinite(Wb[i, j]):
+                if not np.isfinite(W[b, i, j]):
                     ok = False
         for i in range(states.shape[1]):
             if not np.isfinite(states[b, i]):
@@ -459,14 +484,6 @@ def step_qps(
             for i in range(3):
                 if not np.isfinite(references[b, j, i]):
                     ok = False
-        for i in range(3 * horizon):
-            y0s[b, i] = y0[i]
-            for j in range(nv):
-                Phis[b, i, j] = Phi[i, j]
-        for i in range(2 * horizon):
-            rates0s[b, i] = rates0[i]
-            for j in range(nv):
-                Phi_ratess[b, i, j] = Phi_rates[i, j]
         row = 0
         if tau_rows:
             for i in range(nv):
