@@ -116,14 +116,15 @@ def rollout(
     horizon: int,
     starts: np.ndarray,
     sens: np.ndarray,
+    b: int,
     Phi: np.ndarray,
     y0: np.ndarray,
     Phi_rates: np.ndarray,
     rates0: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """Nominal states and their sensitivities over the horizon, with move blocking, written
-    into ``Phi``, ``y0``, ``Phi_rates`` and ``rates0`` (one robot's rows of ``step_qps``'s
-    stacked outputs: no array of its own per robot).
+    into row ``b`` of ``step_qps``'s stacked ``Phi``, ``y0``, ``Phi_rates`` and ``rates0``
+    (no array of its own per robot, nor a view of them: each costs a reference count).
 
     Move i (increment ``v_i``) takes effect at step ``starts[i]`` and stays applied: the
     input of step t is that of the last move started at or before t (held after the last).
@@ -135,8 +136,8 @@ def rollout(
         Robot constants (kg, m, m, kg·m²).
     dt : float
         Sample time (s).
-    state : ndarray, shape (5,)
-        State at step k.
+    state : ndarray, shape (R, 5)
+        States at step k (row b the robot's).
     nominal_inputs : ndarray, shape (Nu, 2)
         Nominal torques of moves 0..Nu-1 (held after).
     horizon : int
@@ -145,13 +146,15 @@ def rollout(
         Step of each move, ``0 = s_0 < s_1 < ... < N``.
     sens : ndarray, shape (5, 2Nu)
         Scratch: ``d s(k+t) / d v``, overwritten.
-    Phi : ndarray, shape (3N, 2Nu), written
+    b : int
+        The robot's row of the outputs.
+    Phi : ndarray, shape (R, 3N, 2Nu), row b written
         d y(k+j) / d v for the increments v (block (j, i)).
-    y0 : ndarray, shape (3N,), written
+    y0 : ndarray, shape (R, 3N), row b written
         Nominal poses at k+1..k+N.
-    Phi_rates : ndarray, shape (2N, 2Nu), written
+    Phi_rates : ndarray, shape (R, 2N, 2Nu), row b written
         d [u, omega](k+j) / d v.
-    rates0 : ndarray, shape (2N,), written
+    rates0 : ndarray, shape (R, 2N), row b written
         Nominal speeds and turn rates at k+1..k+N.
     """
     control_horizon = nominal_inputs.shape[0]
@@ -161,7 +164,7 @@ def rollout(
         for col in range(m):
             sens[row, col] = 0.0
     applied = 0
-    x, y, psi, u, omega = state[0], state[1], state[2], state[3], state[4]
+    x, y, psi, u, omega = state[b, 0], state[b, 1], state[b, 2], state[b, 3], state[b, 4]
     for t in range(horizon):
         dxdpsi, dxdu, dydpsi, dydu, gain_speed, gain_turn = rate_jacobian(
             mass, wheel_radius, half_axle, inertia, psi, u
@@ -201,51 +204,31 @@ def rollout(
         )
         for row in range(3):
             for col in range(m):
-                Phi[3 * t + row, col] = sens[row, col]
-        y0[3 * t] = x
-        y0[3 * t + 1] = y
-        y0[3 * t + 2] = psi
+                Phi[b, 3 * t + row, col] = sens[row, col]
+        y0[b, 3 * t] = x
+        y0[b, 3 * t + 1] = y
+        y0[b, 3 * t + 2] = psi
         for col in range(m):
-            Phi_rates[2 * t, col] = sens[3, col]
-            Phi_rates[2 * t + 1, col] = sens[4, col]
-        rates0[2 * t] = u
-        rates0[2 * t + 1] = omega
+            Phi_rates[b, 2 * t, col] = sens[3, col]
+            Phi_rates[b, 2 * t + 1, col] = sens[4, col]
+        rates0[b, 2 * t] = u
+        rates0[b, 2 * t + 1] = omega
 
 
-@njit(cache=True, inline="always")
-def _add_row(
-    W: np.ndarray, c: np.ndarray, row: np.ndarray, error: float, weight: float
-) -> None:  # pragma: no cover - compiled
-    """Add ``weight (error - row v)^2`` to the cost: ``W``'s upper triangle and ``c``."""
-    n = row.shape[0]
-    for i in range(n):
-        a = weight * row[i]
-        c[i] -= 2.0 * a * error
-        for j in range(i, n):
-            W[i, j] += 2.0 * a * row[j]
-
-
-@njit(cache=True, inline="always")
-def _add_increments(
-    W: np.ndarray, c: np.ndarray, r_diag: np.ndarray, du0: np.ndarray
-) -> None:  # pragma: no cover - compiled
-    """Add the increment penalty ``(du0 + v)' R (du0 + v)`` and mirror ``W``'s upper
-    triangle into its lower one."""
-    n = r_diag.shape[0]
-    for i in range(n):
-        W[i, i] += 2.0 * r_diag[i]
-        c[i] += 2.0 * r_diag[i] * du0[i]
-        for j in range(i):
-            W[i, j] = W[j, i]
+#: Robots whose costs ``shaped_cost`` sums side by side: one AVX2 register of float64s, so
+#: each multiply and add of the cost is one vector instruction for four robots.
+LANES = 4
 
 
 @njit(cache=True, **INNER)
 def shaped_cost(
+    first: int,
+    lanes: int,
     Phi: np.ndarray,
     y0: np.ndarray,
     Phi_rates: np.ndarray,
     rates0: np.ndarray,
-    reference: np.ndarray,
+    references: np.ndarray,
     q: np.ndarray,
     r_diag: np.ndarray,
     du0: np.ndarray,
@@ -256,12 +239,16 @@ def shaped_cost(
     omega_clip: float,
     W: np.ndarray,
     c: np.ndarray,
-    along: np.ndarray,
-    across: np.ndarray,
+    rows: np.ndarray,
+    errors: np.ndarray,
+    W_lanes: np.ndarray,
+    c_lanes: np.ndarray,
+    lane_scratch: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
-    """``W``, ``c`` of the MPC's cost over the horizon, written into ``W`` and ``c``: ``W = 2
-    (Phi' Q Phi + R)`` and ``c = -2 Phi' Q (r - y0) + 2 R du0`` of cost (9), with the terms of
-    the formation cost (``MPCSettings``: ``error_frame``, ``speed_weights``,
+    """``W``, ``c`` of the MPC's cost over the horizon of robots ``first .. first + lanes -
+    1`` (``lanes <= LANES``), written into their rows of ``W`` and ``c``: ``W = 2 (Phi' Q Phi
+    + R)`` and ``c = -2 Phi' Q (r - y0) + 2 R du0`` of cost (9), with the terms of the
+    formation cost (``MPCSettings``: ``error_frame``, ``speed_weights``,
     ``terminal_weights``).
 
     Cost (9) is the case ``slot=False`` with zero speed and terminal weights (a zero weight's
@@ -278,75 +265,105 @@ def shaped_cost(
     dt`` (clipped to ``omega_clip`` rad/s: a sharp corner is not a turn rate to track),
     weighted by ``speed_w`` (2,); at j = N the five errors gain ``terminal_w`` (5,).
 
+    Each weighted error ``e`` of row ``a`` (``a v`` its change) adds ``2 (w a_i) a_j`` to
+    ``W_ij`` (i <= j, the upper triangle, mirrored at the end) and ``-2 (w a_i) e`` to
+    ``c_i``, in the order of the steps and the five errors: every robot's own sums, in the
+    same order whatever robots share the lanes (a robot's QP does not depend on the batch).
+
     Parameters
     ----------
-    Phi, y0 : ndarray, shapes (3N, n), (3N,)
+    first, lanes : int
+        The robots, ``first .. first + lanes - 1``.
+    Phi, y0 : ndarray, shapes (R, 3N, n), (R, 3N)
         Pose sensitivities and nominal poses (``rollout``).
-    Phi_rates, rates0 : ndarray, shapes (2N, n), (2N,)
+    Phi_rates, rates0 : ndarray, shapes (R, 2N, n), (R, 2N)
         Speed and turn-rate sensitivities and nominal values.
-    reference : ndarray, shape (N + 1, 3)
+    references : ndarray, shape (R, N + 1, 3)
         Row 0 the pose to be at now, rows 1..N the poses to track.
-    W, c : ndarray, shapes (n, n), (n,), written
-    along, across : ndarray, shape (n,)
+    W, c : ndarray, shapes (R, n, n), (R, n), written (the robots' rows)
+    rows, errors, W_lanes, c_lanes, lane_scratch : ndarray, shapes (5, n, LANES), (5,
+        LANES), (n, n, LANES), (n, LANES), (3, LANES)
         Scratch, overwritten.
     """
-    rows, n = Phi.shape
-    N = rows // 3
+    n = Phi.shape[2]
+    N = Phi.shape[1] // 3
     for i in range(n):  # (loops, not np.zeros: one allocation routine less to compile)
-        c[i] = 0.0
+        for lane in range(LANES):
+            c_lanes[i, lane] = 0.0
         for j in range(n):
-            W[i, j] = 0.0
+            for lane in range(LANES):
+                W_lanes[i, j, lane] = 0.0
     # the reference's heading (cosine, sine) at step t, for the speed error of step t + 1:
     # each heading's cosine and sine computed once, for its slot frame and the next speed
     tracks_speed = speed_w[0] != 0.0 or terminal_w[3] != 0.0
+    tracks_turn = speed_w[1] != 0.0 or terminal_w[4] != 0.0
+    cos_before, sin_before, twice = lane_scratch[0], lane_scratch[1], lane_scratch[2]
     if tracks_speed:
-        cos_before, sin_before = np.cos(reference[0, 2]), np.sin(reference[0, 2])
-    else:
-        cos_before, sin_before = 1.0, 0.0
+        for lane in range(lanes):
+            heading = references[first + lane, 0, 2]
+            cos_before[lane], sin_before[lane] = np.cos(heading), np.sin(heading)
     for t in range(N):
         last = t == N - 1
-        ex = reference[t + 1, 0] - y0[3 * t]
-        ey = reference[t + 1, 1] - y0[3 * t + 1]
-        d = reference[t + 1, 2] - y0[3 * t + 2]
-        e_psi = np.pi - np.mod(np.pi - d, 2 * np.pi)
-        if slot or tracks_speed:
-            ch, sh = np.cos(reference[t + 1, 2]), np.sin(reference[t + 1, 2])
-        else:
-            ch, sh = 1.0, 0.0
-        if slot:
-            ea, ec = ch * ex + sh * ey, -sh * ex + ch * ey
+        for lane in range(LANES):
+            b = first + lane if lane < lanes else first  # (a spare lane repeats the first)
+            ex = references[b, t + 1, 0] - y0[b, 3 * t]
+            ey = references[b, t + 1, 1] - y0[b, 3 * t + 1]
+            d = references[b, t + 1, 2] - y0[b, 3 * t + 2]
+            errors[2, lane] = np.pi - np.mod(np.pi - d, 2 * np.pi)
+            if slot or tracks_speed:
+                ch, sh = np.cos(references[b, t + 1, 2]), np.sin(references[b, t + 1, 2])
+            else:
+                ch, sh = 1.0, 0.0
+            if slot:
+                errors[0, lane], errors[1, lane] = ch * ex + sh * ey, -sh * ex + ch * ey
+                for i in range(n):
+                    rows[0, i, lane] = ch * Phi[b, 3 * t, i] + sh * Phi[b, 3 * t + 1, i]
+                    rows[1, i, lane] = -sh * Phi[b, 3 * t, i] + ch * Phi[b, 3 * t + 1, i]
+            else:
+                errors[0, lane], errors[1, lane] = ex, ey
+                for i in range(n):
+                    rows[0, i, lane] = Phi[b, 3 * t, i]
+                    rows[1, i, lane] = Phi[b, 3 * t + 1, i]
             for i in range(n):
-                along[i] = ch * Phi[3 * t, i] + sh * Phi[3 * t + 1, i]
-                across[i] = -sh * Phi[3 * t, i] + ch * Phi[3 * t + 1, i]
-        else:
-            ea, ec = ex, ey
-            for i in range(n):
-                along[i] = Phi[3 * t, i]
-                across[i] = Phi[3 * t + 1, i]
+                rows[2, i, lane] = Phi[b, 3 * t + 2, i]
+            if tracks_speed:
+                speed = (
+                    (references[b, t + 1, 0] - references[b, t, 0]) * cos_before[lane]
+                    + (references[b, t + 1, 1] - references[b, t, 1]) * sin_before[lane]
+                ) / dt
+                errors[3, lane] = speed - rates0[b, 2 * t]
+                for i in range(n):
+                    rows[3, i, lane] = Phi_rates[b, 2 * t, i]
+                cos_before[lane], sin_before[lane] = ch, sh
+            if tracks_turn:
+                turn = references[b, t + 1, 2] - references[b, t, 2]
+                rate = min(
+                    max((np.pi - np.mod(np.pi - turn, 2 * np.pi)) / dt, -omega_clip), omega_clip
+                )
+                errors[4, lane] = rate - rates0[b, 2 * t + 1]
+                for i in range(n):
+                    rows[4, i, lane] = Phi_rates[b, 2 * t + 1, i]
         for k in range(5):
             weight = (q[k] if k < 3 else speed_w[k - 3]) + (terminal_w[k] if last else 0.0)
             if weight == 0.0:
                 continue
-            if k == 0:
-                _add_row(W, c, along, ea, weight)
-            elif k == 1:
-                _add_row(W, c, across, ec, weight)
-            elif k == 2:
-                _add_row(W, c, Phi[3 * t + 2], e_psi, weight)
-            elif k == 3:
-                speed = (
-                    (reference[t + 1, 0] - reference[t, 0]) * cos_before
-                    + (reference[t + 1, 1] - reference[t, 1]) * sin_before
-                ) / dt
-                _add_row(W, c, Phi_rates[2 * t], speed - rates0[2 * t], weight)
-            else:
-                turn = reference[t + 1, 2] - reference[t, 2]
-                rate = min(
-                    max((np.pi - np.mod(np.pi - turn, 2 * np.pi)) / dt, -omega_clip), omega_clip
-                )
-                _add_row(W, c, Phi_rates[2 * t + 1], rate - rates0[2 * t + 1], weight)
-        cos_before, sin_before = ch, sh
-    _add_increments(W, c, r_diag, du0)
+            for i in range(n):
+                for lane in range(LANES):
+                    twice[lane] = 2.0 * (weight * rows[k, i, lane])
+                    c_lanes[i, lane] -= twice[lane] * errors[k, lane]
+                for j in range(i, n):
+                    for lane in range(LANES):
+                        W_lanes[i, j, lane] += twice[lane] * rows[k, j, lane]
+    # the increment penalty (du0 + v)' R (du0 + v), and W's upper triangle mirrored
+    for lane in range(lanes):
+        b = first + lane
+        for i in range(n):
+            c[b, i] = c_lanes[i, lane] + 2.0 * r_diag[i] * du0[b, i]
+            for j in range(i, n):
+                W[b, i, j] = W_lanes[i, j, lane]
+            W[b, i, i] += 2.0 * r_diag[i]
+            for j in range(i):
+                W[b, i, j] = W[b, j, i]
 
 
 @njit(cache=True)
@@ -419,85 +436,100 @@ def step_qps(
     rates0s = np.empty((count, 2 * horizon))
     Phi_ratess = np.empty((count, 2 * horizon, nv))
     finite = np.empty(count, dtype=np.bool_)
-    # scratch of one robot at a time; its rollout and cost go straight into the outputs
+    # scratch of one robot (nominal, sens) or of LANES robots (the cost's) at a time; their
+    # rollouts and costs go straight into the outputs
     nominal = np.empty((control_horizon, 2))
     sens = np.empty((5, nv))
-    along = np.empty(nv)
-    across = np.empty(nv)
-    for b in range(count):
-        # u_prev + cumsum(du0): the nominal inputs, also the nominal of the torque rows
-        acc_r, acc_l = du0[b, 0], du0[b, 1]
-        for i in range(control_horizon):
-            if i:
-                acc_r += du0[b, 2 * i]
-                acc_l += du0[b, 2 * i + 1]
-            nominal[i, 0] = u_prev[b, 0] + acc_r
-            nominal[i, 1] = u_prev[b, 1] + acc_l
-        rollout(
-            consts[b, 0],
-            consts[b, 1],
-            consts[b, 2],
-            consts[b, 3],
-            dt,
-            states[b],
-            nominal,
-            horizon,
-            starts,
-            sens,
-            Phis[b],
-            y0s[b],
-            Phi_ratess[b],
-            rates0s[b],
-        )
+    rows = np.empty((5, nv, LANES))
+    errors = np.empty((5, LANES))
+    W_lanes = np.empty((nv, nv, LANES))
+    c_lanes = np.empty((nv, LANES))
+    lane_scratch = np.empty((3, LANES))
+    for first in range(0, count, LANES):
+        lanes = min(LANES, count - first)
+        for b in range(first, first + lanes):
+            # u_prev + cumsum(du0): the nominal inputs, also the nominal of the torque rows
+            acc_r, acc_l = du0[b, 0], du0[b, 1]
+            for i in range(control_horizon):
+                if i:
+                    acc_r += du0[b, 2 * i]
+                    acc_l += du0[b, 2 * i + 1]
+                nominal[i, 0] = u_prev[b, 0] + acc_r
+                nominal[i, 1] = u_prev[b, 1] + acc_l
+            rollout(
+                consts[b, 0],
+                consts[b, 1],
+                consts[b, 2],
+                consts[b, 3],
+                dt,
+                states,
+                nominal,
+                horizon,
+                starts,
+                sens,
+                b,
+                Phis,
+                y0s,
+                Phi_ratess,
+                rates0s,
+            )
+            # ok: QP's checks (finite state and references; the bounds below; W and c after
+            # the cost), in loops (iterating .flat compiles an iterator per array type)
+            ok = True
+            for i in range(states.shape[1]):
+                if not np.isfinite(states[b, i]):
+                    ok = False
+            for j in range(horizon + 1):
+                for i in range(3):
+                    if not np.isfinite(references[b, j, i]):
+                        ok = False
+            row = 0
+            if tau_rows:
+                for i in range(nv):
+                    lower[b, i] = bounds[0, i] - nominal[i // 2, i % 2]
+                    upper[b, i] = bounds[1, i] - nominal[i // 2, i % 2]
+                row = nv
+            if dtau_rows:
+                for i in range(nv):
+                    lower[b, row + i] = bounds[2, i] - du0[b, i]
+                    upper[b, row + i] = bounds[3, i] - du0[b, i]
+            for i in range(p):
+                if not lower[b, i] <= upper[b, i]:  # NaN, or crossed bounds
+                    ok = False
+            finite[b] = ok
         shaped_cost(
-            Phis[b],
-            y0s[b],
-            Phi_ratess[b],
-            rates0s[b],
-            references[b],
+            first,
+            lanes,
+            Phis,
+            y0s,
+            Phi_ratess,
+            rates0s,
+            references,
             q,
             r_diag,
-            du0[b],
+            du0,
             slot,
             speed_w,
             terminal_w,
             dt,
             omega_clip,
-            W[b],
-            c[b],
-            along,
-            across,
+            W,
+            c,
+            rows,
+            errors,
+            W_lanes,
+            c_lanes,
+            lane_scratch,
         )
-        # ok: QP's checks (finite state, references, W and c; the bounds below), in loops
-        # (iterating .flat compiles an iterator per array type)
-        ok = True
-        for i in range(nv):
-            if not np.isfinite(c[b, i]):
-                ok = False
-            for j in range(nv):
-                if not np.isfinite(W[b, i, j]):
-                    ok = False
-        for i in range(states.shape[1]):
-            if not np.isfinite(states[b, i]):
-                ok = False
-        for j in range(horizon + 1):
-            for i in range(3):
-                if not np.isfinite(references[b, j, i]):
-                    ok = False
-        row = 0
-        if tau_rows:
+        for b in range(first, first + lanes):
+            ok = finite[b]
             for i in range(nv):
-                lower[b, i] = bounds[0, i] - nominal[i // 2, i % 2]
-                upper[b, i] = bounds[1, i] - nominal[i // 2, i % 2]
-            row = nv
-        if dtau_rows:
-            for i in range(nv):
-                lower[b, row + i] = bounds[2, i] - du0[b, i]
-                upper[b, row + i] = bounds[3, i] - du0[b, i]
-        for i in range(p):
-            if not lower[b, i] <= upper[b, i]:  # NaN, or crossed bounds
-                ok = False
-        finite[b] = ok
+                if not np.isfinite(c[b, i]):
+                    ok = False
+                for j in range(nv):
+                    if not np.isfinite(W[b, i, j]):
+                        ok = False
+            finite[b] = ok
     return W, c, lower, upper, y0s, Phis, rates0s, Phi_ratess, finite
 
 
