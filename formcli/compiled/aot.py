@@ -97,7 +97,12 @@ KERNELS: dict[str, tuple[str, tuple[str, ...], str]] = {
             "i8[1]",
             "i8",
         ),  # fmt: skip
-        "(f8[3], f8[3], f8[2], f8[2])",
+        "(f8[3], f8[3], f8[2], f8[2], b1[2])",
+    ),
+    "neighbour_inputs": (
+        "formcli.model.safety_rows",
+        ("i8[2]", "i8[1]", "i8", "i8", "f8[3]", "i8[1]", "f8[1]", "f8", "b1[1]"),
+        "(f8[3], f8[2], b1[2])",
     ),
     "_implicit_batch": (
         "formcli.solvers.sdn_kernel",

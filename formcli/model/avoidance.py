@@ -55,7 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formcli.model.safety_rows import limit_and_separation_rows
+from formcli.model.safety_rows import limit_and_separation_rows, neighbour_inputs
 
 KINDS = ("speed", "turn", "robots", "obstacles")
 """The slack groups, in the order of their slack columns."""
@@ -163,6 +163,10 @@ def _nearest(positions: np.ndarray, indices: np.ndarray, count: int, radius: flo
     return np.where(far, total, order)
 
 
+_NO_FINAL = np.zeros(0, dtype=bool)
+"""``neighbour_inputs``'s ``final`` when no robot of the step is solved yet."""
+
+
 @dataclass(frozen=True)
 class FleetSafety:
     """What the safety rows of a run need that does not change between steps.
@@ -264,27 +268,30 @@ class FleetSafety:
         """
         count = len(indices)
         P = len(self.checks)
-        others = np.zeros((count, self.neighbours, P, 2))
-        need = np.full((count, self.neighbours), np.nan)
-        split = np.ones((count, self.neighbours), dtype=bool)
+        indices = np.asarray(indices, dtype=np.int64)
         if self.neighbours and count:
-            indices = np.asarray(indices)
             if near is None:
                 near = _nearest(positions, indices, self.neighbours + 1, self.radius)
             else:
                 near = near[indices]
-            # each row's neighbours nearest first, without the robot itself, the first K
-            # (one stable sort of the rows' kept entries to their front, for every robot)
-            kept = (near < len(positions)) & (near != indices[:, None])
-            front = np.argsort(~kept, axis=1, kind="stable")[:, : self.neighbours]
-            js = np.take_along_axis(near, front, axis=1)
-            has = np.take_along_axis(kept, front, axis=1)  # (r, K): slot holds a neighbour
-            rows, slots = np.nonzero(has)
-            j = js[rows, slots]
-            others[rows, slots] = predicted[j[:, None], self.checks - 1]
-            need[rows, slots] = self.radii[indices[rows]] + self.radii[j] + self.margin
-            if final is not None:
-                split[rows, slots] = ~np.asarray(final, dtype=bool)[j]
+            # each robot's first K neighbours in its nearest-first row, without itself, in
+            # one compiled pass over the fleet (their positions, distances and sides)
+            others, need, split = neighbour_inputs(
+                np.ascontiguousarray(near, dtype=np.int64),
+                indices,
+                len(positions),
+                self.neighbours,
+                np.ascontiguousarray(predicted, dtype=float),
+                self.checks - 1,
+                self.radii,
+                self.margin,
+                _NO_FINAL if final is None else np.ascontiguousarray(final, dtype=bool),
+            )
+            others = others.reshape(count, self.neighbours, P, 2)
+        else:
+            others = np.zeros((count, self.neighbours, P, 2))
+            need = np.full((count, self.neighbours), np.nan)
+            split = np.ones((count, self.neighbours), dtype=bool)
         chosen = np.full((count, self.obstacle_rows), -1, dtype=np.int64)
         if self.obstacle_rows:
             now = np.full(count, k * self.dt)
@@ -294,7 +301,7 @@ class FleetSafety:
             order = np.argsort(clear, axis=1, kind="stable")[:, : self.obstacle_rows]
             near_enough = np.take_along_axis(clear, order, axis=1) <= self.radius
             chosen = np.where(near_enough, order, -1)
-        return StepSafety(self, np.asarray(indices), k, others, need, split, chosen)
+        return StepSafety(self, indices, k, others, need, split, chosen)
 
 
 @dataclass(frozen=True)
@@ -323,7 +330,7 @@ class StepSafety:
 
     def blocks(
         self, y0: np.ndarray, Phi: np.ndarray, rates0: np.ndarray, Phi_rates: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The soft rows of these robots' QPs, ``lo <= A v + S s <= hi``.
 
         Parameters
@@ -334,6 +341,8 @@ class StepSafety:
         Returns
         -------
         A : (r, q, n); S : (r, q, len(kinds)); lo, hi : (r, q)
+        used : (r, len(kinds)) bool, whether some row of the robot has a coefficient (not 0)
+            in that slack column
         """
         fleet = self.fleet
         kinds = fleet.kinds
@@ -343,7 +352,7 @@ class StepSafety:
         angle = np.radians(SEPARATION_TURN_DEG)  # (_turn_right's rotation, in the kernel)
         K, P = fleet.neighbours, len(fleet.checks)
         # the speed and turn-rate limits and the separation rows, in one compiled pass
-        A0, S0, lo0, hi0 = limit_and_separation_rows(
+        A0, S0, lo0, hi0, used = limit_and_separation_rows(
             np.ascontiguousarray(Phi),
             np.ascontiguousarray(y0),
             np.ascontiguousarray(Phi_rates),
@@ -362,7 +371,7 @@ class StepSafety:
             len(kinds),
         )
         if not fleet.obstacle_rows:
-            return A0, S0, lo0, hi0
+            return A0, S0, lo0, hi0, used
         A, S, lo, hi = [A0], [S0], [lo0], [hi0]
         checks = fleet.checks - 1
         px = Phi[:, 3 * checks]  # (r, P, n)
@@ -404,9 +413,11 @@ class StepSafety:
         # slack (the kernel's rows likewise).
         broken = lower.reshape(count, M * P) > 0
         S[-1] = S[-1] * broken[..., None]
+        used[:, column["obstacles"]] = np.any(broken & active.reshape(count, M * P), axis=1)
         return (
             np.concatenate(A, axis=1),
             np.concatenate(S, axis=1),
             np.concatenate(lo, axis=1),
             np.concatenate(hi, axis=1),
+            used,
         )

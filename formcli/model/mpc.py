@@ -537,10 +537,10 @@ def _with_rows(
         eye = np.broadcast_to(np.eye(nv), (count, nv, nv))
         blocks.append((eye, None, lower[:, tau_count:], upper[:, tau_count:]))
     if safety is not None:
-        A, safety_S, lo, hi = safety.blocks(y0, Phi, rates0, Phi_rates)
+        A, safety_S, lo, hi, safety_used = safety.blocks(y0, Phi, rates0, Phi_rates)
         blocks.append((A, None, lo, hi))  # (its slack columns after the output slacks')
-        # the safety slacks some robot's rows use: the others are in no QP of the step
-        safety_used = np.any(safety_S != 0, axis=1)  # (R, groups)
+        # the safety slacks some robot's rows use (safety_used, (R, groups)): the others
+        # are in no QP of the step
         keep = safety_used.any(axis=0)
         if not keep.all():
             safety_S, safety_used = safety_S[:, :, keep], safety_used[:, keep]
@@ -550,17 +550,21 @@ def _with_rows(
         quadratic += [SLACK_QUADRATIC] * len(kept)
     ns = len(kinds)
     # E written block by block into one array (each block's A in the variables' columns, its
-    # S in the slack columns, zeros elsewhere), then the s >= 0 rows
+    # S in the slack columns, zeros elsewhere), then the s >= 0 rows; without slack columns
+    # (the usual step) the blocks' A one below the other, in one pass and no zeros first
     heights = [A.shape[1] for A, _, _, _ in blocks]
-    E = np.zeros((count, sum(heights) + ns, nv + ns))
-    top = 0
-    for (A, S, _, _), height in zip(blocks, heights, strict=True):
-        E[:, top : top + height, :nv] = A
-        if S is not None and ns:  # the output slacks' rows: zero in the safety columns
-            E[:, top : top + height, nv : nv + S.shape[2]] = S
-        top += height
-    if safety is not None:  # the last block: its slacks after the output slacks
-        E[:, top - heights[-1] : top, nv + soft.size :] = safety_S
+    if not ns:
+        E = np.concatenate([A for A, _, _, _ in blocks], axis=1)
+    else:
+        E = np.zeros((count, sum(heights) + ns, nv + ns))
+        top = 0
+        for (A, S, _, _), height in zip(blocks, heights, strict=True):
+            E[:, top : top + height, :nv] = A
+            if S is not None:  # the output slacks' rows: zero in the safety columns
+                E[:, top : top + height, nv : nv + S.shape[2]] = S
+            top += height
+        if safety is not None:  # the last block: its slacks after the output slacks
+            E[:, top - heights[-1] : top, nv + soft.size :] = safety_S
     lo_all = [lo for _, _, lo, _ in blocks]
     hi_all = [hi for _, _, _, hi in blocks]
     if ns:  # s >= 0

@@ -1,6 +1,8 @@
-"""The compiled kernel of the safety rows that need no geometry of the obstacles: the speed and
-turn-rate limits and the separation from the neighbours of every robot of a step, written in
-one pass per robot (``avoidance.StepSafety.blocks`` calls it; the rows are documented there).
+"""The compiled kernels of the safety rows that need no geometry of the obstacles: the speed
+and turn-rate limits and the separation from the neighbours of every robot of a step, written
+in one pass per robot (``avoidance.StepSafety.blocks`` calls it; the rows are documented
+there), and the separation rows' inputs, every robot's neighbours picked from its nearest
+robots in one pass (``avoidance.FleetSafety.step``).
 
 It does, element by element, the arithmetic that numpy did on the fleet's arrays (the same
 operations in the same order, IEEE multiplies, adds and divides and libm's ``hypot``, no fast
@@ -61,6 +63,8 @@ def limit_and_separation_rows(
     Returns
     -------
     A : (r, 4 Nu + K P, n); S : (r, 4 Nu + K P, slacks); lo, hi : (r, 4 Nu + K P)
+    used : (r, slacks) bool, whether some row of the robot has a slack coefficient (not 0)
+        in that column: the slacks its QP needs (``mpc._with_rows``)
     """
     count, _, n = Phi.shape
     Nu = limits.size
@@ -71,6 +75,7 @@ def limit_and_separation_rows(
     S = np.zeros((count, q, slacks))
     lo = np.empty((count, q))
     hi = np.empty((count, q))
+    used = np.zeros((count, slacks), dtype=np.bool_)
     inf = math.inf
     for i in range(count):
         # speed: lower rows, then upper rows; then turn rate the same way
@@ -96,6 +101,8 @@ def limit_and_separation_rows(
                 broken_up = lo[i, up] > 0.0 or hi[i, up] < 0.0
                 S[i, down, column] = 1.0 * (1.0 if broken_down else 0.0)
                 S[i, up, column] = -1.0 * (1.0 if broken_up else 0.0)
+                if broken_down or broken_up:
+                    used[i, column] = True
         for kk in range(K):
             active = math.isfinite(need[i, kk])
             keep = need[i, kk] if active else 0.0
@@ -124,7 +131,70 @@ def limit_and_separation_rows(
                     lo[i, row] = -inf
                 broken = lo[i, row] > 0.0 or hi[i, row] < 0.0
                 S[i, row, columns[2]] = (1.0 if active else 0.0) * (1.0 if broken else 0.0)
-    return A, S, lo, hi
+                if active and broken:
+                    used[i, columns[2]] = True
+    return A, S, lo, hi, used
+
+
+@njit(cache=True)
+def neighbour_inputs(
+    near: np.ndarray,
+    indices: np.ndarray,
+    total: int,
+    neighbours: int,
+    predicted: np.ndarray,
+    checks: np.ndarray,
+    radii: np.ndarray,
+    margin: float,
+    final: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """The separation rows' inputs of r robots: each one's first ``neighbours`` entries of
+    ``near`` that are robots (below ``total``) other than itself, in ``near``'s order
+    (nearest first), their predicted positions at the check steps, the distance to keep from
+    each and whether to keep the own side of the midpoint plane (``avoidance``'s docstring).
+
+    Parameters
+    ----------
+    near : (r, k) int, each robot's nearest robots (``avoidance._nearest``), ``total`` for
+        none
+    indices : (r,) int, the robots; total : R, the fleet's robots; neighbours : K
+    predicted : (R, N, 2) every robot's predicted positions (m)
+    checks : (P,) int, the steps of the separation rows (0: step k+1)
+    radii : (R,) m; margin : m
+    final : (R,) bool, the robots whose ``predicted`` is their plan of this step (solved
+        earlier in it), or (0,): none
+
+    Returns
+    -------
+    others : (r, K P, 2) the neighbours' positions at the check steps, 0 for an empty slot
+    need : (r, K) ``r_i + r_j + margin`` (m), NaN for an empty slot
+    split : (r, K) bool, not ``final`` of the neighbour (True for an empty slot)
+    """
+    count = indices.size
+    P = checks.size
+    others = np.zeros((count, neighbours * P, 2))
+    need = np.empty((count, neighbours))
+    split = np.empty((count, neighbours), dtype=np.bool_)
+    for i in range(count):
+        for slot in range(neighbours):
+            need[i, slot] = math.nan
+            split[i, slot] = True
+        me = indices[i]
+        slot = 0
+        for e in range(near.shape[1]):
+            j = near[i, e]
+            if j >= total or j == me:
+                continue
+            if slot == neighbours:
+                break
+            for p in range(P):
+                others[i, slot * P + p, 0] = predicted[j, checks[p], 0]
+                others[i, slot * P + p, 1] = predicted[j, checks[p], 1]
+            need[i, slot] = radii[me] + radii[j] + margin
+            if final.size:
+                split[i, slot] = not final[j]
+            slot += 1
+    return others, need, split
 
 
 if aot.load() is not None:

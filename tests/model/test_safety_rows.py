@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from formcli.model.avoidance import SEPARATION_TURN_DEG, _turn_right
-from formcli.model.safety_rows import limit_and_separation_rows
+from formcli.model.safety_rows import limit_and_separation_rows, neighbour_inputs
 
 ANGLE = np.radians(SEPARATION_TURN_DEG)
 
@@ -93,8 +93,9 @@ def test_the_kernel_builds_the_rows_numpy_builds(seed):
     rounding: other code), which entries are zero, infinite or slack the same exactly."""
     args = _inputs(seed)
     columns = np.array([0, 1, 2])
-    A, S, lo, hi = limit_and_separation_rows(*args, np.cos(ANGLE), np.sin(ANGLE), columns, 4)
+    A, S, lo, hi, used = limit_and_separation_rows(*args, np.cos(ANGLE), np.sin(ANGLE), columns, 4)
     A_ref, sign_ref, lo_ref, hi_ref = _reference(*args)
+    np.testing.assert_array_equal(used, np.any(S != 0, axis=1))  # the slacks each QP needs
     np.testing.assert_allclose(A, A_ref, rtol=1e-13, atol=1e-13)
     np.testing.assert_array_equal(A == 0, A_ref == 0)
     np.testing.assert_array_equal(np.isinf(lo), np.isinf(lo_ref))
@@ -117,11 +118,56 @@ def test_rows_of_robots_without_neighbours_and_their_columns():
     Phi, y0, Phi_rates, rates0, limits, checks, speed, turn, _, _, _, share = _inputs(4)
     count = len(Phi)
     empty = np.zeros((count, 0, 2)), np.zeros((count, 0)), np.zeros((count, 0), dtype=bool)
-    A, S, lo, hi = limit_and_separation_rows(
+    A, S, lo, hi, used = limit_and_separation_rows(
         Phi, y0, Phi_rates, rates0, limits, checks, speed, turn, *empty, share,
         np.cos(ANGLE), np.sin(ANGLE), np.array([1, 0, -1]), 2,
     )  # fmt: skip
+    np.testing.assert_array_equal(used, np.any(S != 0, axis=1))
     assert A.shape == (count, 4 * len(limits), Phi.shape[2]) and S.shape[2] == 2
     np.testing.assert_array_equal(A[:, : len(limits)], Phi_rates[:, 2 * limits])
     Nu = len(limits)
     assert not S[:, : 2 * Nu, 0].any() and not S[:, 2 * Nu :, 1].any()  # swapped columns
+
+
+def _reference_neighbours(near, indices, total, K, predicted, checks, radii, margin, final):
+    """The separation rows' inputs as numpy picks them over the fleet: each row's kept entries
+    (robots, not the robot itself) to its front with one stable sort, the first K."""
+    count, P = len(indices), len(checks)
+    others = np.zeros((count, K, P, 2))
+    need = np.full((count, K), np.nan)
+    split = np.ones((count, K), dtype=bool)
+    kept = (near < total) & (near != indices[:, None])
+    front = np.argsort(~kept, axis=1, kind="stable")[:, :K]
+    js = np.take_along_axis(near, front, axis=1)
+    has = np.take_along_axis(kept, front, axis=1)
+    rows, slots = np.nonzero(has)
+    j = js[rows, slots]
+    others[rows, slots] = predicted[j[:, None], checks]
+    need[rows, slots] = radii[indices[rows]] + radii[j] + margin
+    if final.size:
+        split[rows, slots] = ~final[j]
+    return others.reshape(count, K * P, 2), need, split
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("with_final", [False, True])
+def test_the_neighbours_are_the_first_robots_of_each_row_but_itself(seed, with_final):
+    """Rows with empty entries (``total``), the robot itself anywhere, fewer robots than K:
+    the same neighbours, positions, distances and sides as numpy's pick."""
+    rng = np.random.default_rng(seed)
+    total, K, N = 30, 4, 10
+    indices = rng.choice(total, 12, replace=False).astype(np.int64)
+    near = rng.integers(0, total + 1, (12, K + 1)).astype(np.int64)  # total: no robot
+    near[:, rng.integers(0, K + 1)] = indices  # the robot itself, somewhere in its row
+    near[0] = [indices[0], total, total, total, total]  # nobody near
+    predicted = rng.normal(size=(total, N, 2))
+    checks = np.array([0, 2, 5, 9])
+    radii = rng.uniform(0.1, 0.3, total)
+    final = rng.uniform(size=total) < 0.5 if with_final else np.zeros(0, dtype=bool)
+    args = (near, indices, total, K, predicted, checks, radii, 0.05, final)
+    others, need, split = neighbour_inputs(*args)
+    others_ref, need_ref, split_ref = _reference_neighbours(*args)
+    np.testing.assert_array_equal(others, others_ref)  # copies of the predicted positions
+    np.testing.assert_allclose(need, need_ref, rtol=1e-15)  # NaN where numpy has NaN
+    np.testing.assert_array_equal(split, split_ref)
+    assert np.isnan(need[0]).all() and np.isfinite(need).any()
