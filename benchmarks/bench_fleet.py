@@ -31,6 +31,8 @@ during the run.
    API's ``read_run``) of a 1,000-robot log of S and 3 S steps, each in a new process: the
    peak memory Python allocates (``tracemalloc``); its growth per robot-step is what the
    read-back holds per step (``read_log`` returns arrays of about 30 numbers a robot-step).
+   ``summarize_file`` keeps the solve times exactly up to 65,536 of them, then in a
+   histogram of fixed size: S is long enough that both logs pass that.
 4. **Limits**: ``scenario/limits.py``'s MAX_ROBOTS, MAX_FILE_BYTES and MAX_NODES beside the
    10,000-robot file's size.
 5. **No regression** (goal 3): the 100-robot step of 2. against issue 22's 62 us before
@@ -311,12 +313,20 @@ def main() -> None:
             for line in profiled.get("profile", []):
                 print("     " + line[:150])
 
-        # (1,000 robots: the streamed summary's blocks are 16 steps, fewer than S)
-        print("\n3. read-back memory (tracemalloc peak): 1,000 robots logged for S and 3 S steps")
-        short = 20
+        # (1,000 robots: the streamed summary's blocks are 16 steps, fewer than S; the summary
+        # keeps solve times exactly up to reader.EXACT_VALUES (65,536 values, 0.5 MiB), then
+        # in a histogram of fixed size: S steps of 1,001 robots hold more than that, so both
+        # runs are past it and what grows with the steps shows)
+        from formcli.log.reader import EXACT_VALUES
+
+        short = EXACT_VALUES // 1001 + 5
+        print(
+            "\n3. read-back memory (tracemalloc peak): 1,000 robots logged for S and 3 S steps "
+            f"(S = {short}: {short * 1001:,} solve times, past the {EXACT_VALUES:,} kept exactly)"
+        )
         reads = {}
         for count in (short, 3 * short):
-            path = write_grid(folder, 1000, True, duration=10.0)
+            path = write_grid(folder, 1000, True, duration=15.0)
             run = _child("--one", path, count, 0)
             for how in ("summarize", "read"):
                 reads[(how, count)] = _child("--read", run["log"], how)
