@@ -8,28 +8,16 @@ module imports nothing of formcli: every layer reads and writes these records.
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
-
-_Record = TypeVar("_Record")
 
 
 def wrap(angle: np.ndarray | float) -> np.ndarray | float:
     """Wrap an angle (rad) to ``(-pi, pi]``."""
     return np.pi - np.mod(np.pi - angle, 2 * np.pi)
-
-
-def trusted(cls: type[_Record], fields: dict[str, Any]) -> _Record:
-    """A frozen dataclass record ``cls`` of ``fields``, which hold every one of its fields
-    (defaults too): what ``cls(**fields)`` makes, in one step instead of one
-    ``object.__setattr__`` per field (a fleet's step makes two records a robot: the
-    dataclass's ``__init__`` took 4x as long). Nothing is checked: for callers that name
-    every field (``ClosedLoop._conclude_all``)."""
-    record = object.__new__(cls)
-    object.__setattr__(record, "__dict__", fields)
-    return record
 
 
 def unwrap_near(angle: np.ndarray, near: np.ndarray) -> np.ndarray:
@@ -261,18 +249,140 @@ class MotionArrays:
 
 
 @dataclass(frozen=True, kw_only=True)
-class FleetArrays(MotionArrays):
+class SolveArrays:
+    """The ``SolveRecord`` fields of R robots at one step, as arrays: what the loop's fleet
+    arrays (:class:`FleetArrays`) and the log's step columns both hold.
+
+    Attributes
+    ----------
+    residual, solve_time : (R,) float; speed_slack, turn_slack, robots_slack,
+    obstacles_slack : (R,) float (m/s, rad/s, m, m)
+    converged : (R,) bool; iterations : (R,) int
+    status, policy : list of str
+    """
+
+    residual: np.ndarray
+    solve_time: np.ndarray
+    speed_slack: np.ndarray
+    turn_slack: np.ndarray
+    robots_slack: np.ndarray
+    obstacles_slack: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+    status: list[str]
+    policy: list[str]
+
+
+@dataclass(frozen=True, kw_only=True)
+class FleetArrays(MotionArrays, SolveArrays):
     """The robots of one step as arrays (R robots, in the order of ``StepRecord.robots``):
     the fields of their ``RobotStep`` records, the same numbers, for readers that take the
-    fleet at once (the verdict) instead of one record per robot.
+    fleet at once (the verdict, the log) instead of one record per robot.
 
     Attributes
     ----------
     names : (R,) str
-    and the motion arrays of :class:`MotionArrays`
+    and the arrays of :class:`MotionArrays` and :class:`SolveArrays`
     """
 
     names: tuple[str, ...]
+
+    @classmethod
+    def of(cls, robots: Sequence[RobotStep]) -> FleetArrays:
+        """The arrays of the records ``robots`` (read once, robot by robot)."""
+        count = len(robots)
+        solves = [r.solve for r in robots]
+
+        def rows(values: list, width: int) -> np.ndarray:
+            if not values:
+                return np.zeros((0, width))
+            return np.concatenate(values).astype(float, copy=False).reshape(-1, width)
+
+        def numbers(values: Iterator, dtype: type = float) -> np.ndarray:
+            return np.fromiter(values, dtype, count)
+
+        return cls(
+            names=tuple(r.name for r in robots),
+            state=rows([r.state for r in robots], 5),
+            torque=rows([r.torque for r in robots], 2),
+            reference=rows([r.reference for r in robots], 3),
+            distance=numbers(r.distance for r in robots),
+            desired_distance=numbers(r.desired_distance for r in robots),
+            angle=numbers(r.angle for r in robots),
+            desired_angle=numbers(r.desired_angle for r in robots),
+            residual=numbers(s.residual for s in solves),
+            solve_time=numbers(s.solve_time for s in solves),
+            speed_slack=numbers(s.speed_slack for s in solves),
+            turn_slack=numbers(s.turn_slack for s in solves),
+            robots_slack=numbers(s.robots_slack for s in solves),
+            obstacles_slack=numbers(s.obstacles_slack for s in solves),
+            converged=numbers((s.converged for s in solves), bool),
+            iterations=numbers((s.iterations for s in solves), np.int64),
+            status=[str(s.status) for s in solves],
+            policy=[str(s.policy or "") for s in solves],
+        )
+
+    def robot(self, i: int) -> RobotStep:
+        """Robot ``i``'s record (its arrays rows of these, its numbers Python's)."""
+        return RobotStep(
+            name=self.names[i],
+            state=self.state[i],
+            torque=self.torque[i],
+            reference=self.reference[i],
+            distance=self.distance[i].item(),
+            desired_distance=self.desired_distance[i].item(),
+            angle=self.angle[i].item(),
+            desired_angle=self.desired_angle[i].item(),
+            solve=SolveRecord(
+                status=self.status[i],
+                converged=bool(self.converged[i]),
+                iterations=int(self.iterations[i]),
+                residual=self.residual[i].item(),
+                solve_time=self.solve_time[i].item(),
+                policy=self.policy[i],
+                speed_slack=self.speed_slack[i].item(),
+                turn_slack=self.turn_slack[i].item(),
+                robots_slack=self.robots_slack[i].item(),
+                obstacles_slack=self.obstacles_slack[i].item(),
+            ),
+        )
+
+
+class RobotSteps(Sequence[RobotStep]):
+    """The ``RobotStep`` records of a step's :class:`FleetArrays`, each made when first read:
+    a fleet's step is read as arrays by the loop's own readers, so it makes no record a robot
+    unless asked. Compares equal to the tuple of its records.
+    """
+
+    __slots__ = ("_fleet", "_items")
+
+    def __init__(self, fleet: FleetArrays) -> None:
+        self._fleet = fleet
+        self._items: list[RobotStep | None] = [None] * len(fleet.names)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __getitem__(self, index):  # type: ignore[override]
+        if isinstance(index, slice):
+            return tuple(self[i] for i in range(*index.indices(len(self))))
+        item = self._items[index]
+        if item is None:
+            item = self._items[index] = self._fleet.robot(index % len(self))
+        return item
+
+    def __iter__(self) -> Iterator[RobotStep]:
+        return (self[i] for i in range(len(self)))
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, Sequence) and not isinstance(other, str):
+            return tuple(self) == tuple(other)
+        return NotImplemented
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"RobotSteps({tuple(self)!r})"
 
 
 @dataclass(frozen=True)
@@ -281,7 +391,7 @@ class StepRecord:
 
     index: int  # step number k, from 0
     time: float  # s, k * dt
-    robots: tuple[RobotStep, ...]
+    robots: Sequence[RobotStep]  # a tuple, or the fast path's ``RobotSteps`` (as ``fleet``)
     events: tuple[str, ...] = ()  # formation changes at this step (``/events``)
     phase: int = 0  # the formation schedule's phase of the step (0: formation.followers)
     # at a step whose formation was taken (the start with ``assign: optimal``, every change):

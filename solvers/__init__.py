@@ -27,12 +27,13 @@ from .registry import (
 
 if TYPE_CHECKING:
     from .base import Solver
-    from .problem import QP, Result, dual_residual, duality_gap, primal_residual
+    from .problem import QP, Result, ResultBatch, dual_residual, duality_gap, primal_residual
 
 _LAZY = {
     "Solver": "base",
     "QP": "problem",
     "Result": "problem",
+    "ResultBatch": "problem",
     "dual_residual": "problem",
     "duality_gap": "problem",
     "primal_residual": "problem",
@@ -41,6 +42,7 @@ _LAZY = {
 __all__ = [
     "QP",
     "Result",
+    "ResultBatch",
     "Solver",
     "SolverInfo",
     "SolverUnavailable",

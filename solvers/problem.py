@@ -15,6 +15,7 @@ its upper bound ``z[i] <= 0``, an inactive row ``z[i] == 0``. OSQP's ``y`` is ``
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -179,6 +180,87 @@ class Result:
     residual: float
     solve_time: float
     info: dict = field(default_factory=dict)
+
+
+class ResultBatch(Sequence[Result]):
+    """The results of B QPs of one shape solved in one call: a sequence of ``Result`` that
+    holds their fields as arrays and makes each ``Result`` when it is first read (a fleet of
+    10,000 robots reads the arrays, not 10,000 objects a step).
+
+    Parameters
+    ----------
+    x, z : ndarray, shapes (B, n), (B, p)
+        Every QP's primal solution and multipliers (rows of the ``Result`` the same numbers).
+    converged : ndarray of bool, shape (B,)
+    iterations : ndarray of int, shape (B,)
+    residual, solve_time : ndarray, shape (B,)
+        As ``Result``'s fields (s for ``solve_time``).
+    make : callable
+        ``make(i)`` -> the ``Result`` of QP ``i``, with the fields above (called once per
+        ``i``; its ``solve_time`` is set from ``solve_time[i]``).
+
+    The arrays are the items' fields where ``converged`` (whose status is ``"solved"``); read
+    an item for the whole report of any other QP.
+    """
+
+    __slots__ = ("x", "z", "converged", "iterations", "residual", "solve_time", "_make", "_items")
+
+    def __init__(
+        self,
+        x: np.ndarray,
+        z: np.ndarray,
+        converged: np.ndarray,
+        iterations: np.ndarray,
+        residual: np.ndarray,
+        solve_time: np.ndarray,
+        make: Callable[[int], Result],
+    ) -> None:
+        self.x, self.z = x, z
+        self.converged, self.iterations = converged, iterations
+        self.residual, self.solve_time = residual, solve_time
+        self._make = make
+        self._items: list[Result | None] = [None] * len(converged)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __getitem__(self, index):  # type: ignore[override]
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        item = self._items[index]
+        if item is None:
+            item = self._items[index] = self._make(index % len(self))
+            item.solve_time = float(self.solve_time[index])
+        return item
+
+    def __iter__(self) -> Iterator[Result]:
+        return (self[i] for i in range(len(self)))
+
+    def __add__(self, other: Sequence[Result]) -> list[Result]:  # (as a list of results)
+        return [*self, *other]
+
+    def __radd__(self, other: Sequence[Result]) -> list[Result]:
+        return [*other, *self]
+
+    @property
+    def all_converged(self) -> bool:
+        """Whether every QP converged (then every status is ``"solved"``)."""
+        return bool(self.converged.all())
+
+    def replaced(self, results: dict[int, Result]) -> ResultBatch:
+        """This batch with the results at some indices replaced (each of this batch's
+        shape): its arrays copied and their rows rewritten, the other items this batch's."""
+        x, z = self.x.copy(), self.z.copy()
+        columns = [a.copy() for a in (self.converged, self.iterations)]
+        residual, solve_time = self.residual.copy(), self.solve_time.copy()
+        for i, result in results.items():
+            x[i], z[i] = result.x, result.z
+            columns[0][i], columns[1][i] = result.converged, result.iterations
+            residual[i], solve_time[i] = result.residual, result.solve_time
+        out = ResultBatch(x, z, *columns, residual, solve_time, self.__getitem__)
+        for i, result in results.items():
+            out._items[i] = result
+        return out
 
 
 def primal_residual(qp: QP, x: np.ndarray) -> float:

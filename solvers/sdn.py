@@ -108,7 +108,7 @@ from types import ModuleType
 import numpy as np
 
 from .base import Solver, WarmStart
-from .problem import QP, Result, block_of
+from .problem import QP, Result, ResultBatch, block_of
 
 METHODS = ("implicit", "euler")
 
@@ -310,7 +310,7 @@ class SDNSolver(Solver):
         data = np.concatenate(
             [block_of(q.W, q.c, q.E, q.l, q.h) if q._packed is None else q._packed for q in qps]
         )
-        return self._run(data, n, p, z0.reshape(-1), start)
+        return list(self._run(data, n, p, z0.reshape(-1), start))
 
     def solve_stacked(
         self,
@@ -321,7 +321,7 @@ class SDNSolver(Solver):
         h: np.ndarray,
         z0: np.ndarray,
         start: float | None = None,
-    ) -> list[Result]:
+    ) -> ResultBatch:
         """``solve_batch`` of QPs already stacked along a leading axis (``implicit`` only).
 
         Parameters
@@ -332,6 +332,12 @@ class SDNSolver(Solver):
         z0 : ndarray, shape (B, p)
             Finite warm starts of the multipliers (zeros for a cold start), or empty for cold
             starts.
+
+        Returns
+        -------
+        ResultBatch
+            One ``Result`` per QP, made when read, and their fields as arrays (``x`` (B, n),
+            ``z`` (B, p), ``converged``, ``iterations``, ``residual``, ``solve_time``).
 
         Raises
         ------
@@ -356,7 +362,7 @@ class SDNSolver(Solver):
 
     def _run(
         self, data: np.ndarray, n: int, p: int, z0: np.ndarray, start: float | None
-    ) -> list[Result]:
+    ) -> ResultBatch:
         """The compiled call on B packed QPs ``data`` (B K,) (``problem.pack`` one after the
         other), warm starts ``z0`` (B p,); one ``Result`` per QP, each with the batch's time
         per QP."""
@@ -369,9 +375,7 @@ class SDNSolver(Solver):
         out = np.empty(count * (n + p + _TAIL))
         _implicit_batch(data, n, p, z0, self.atol, self.rtol, self.max_iter, self.dt0, out)
         results = _results(out.reshape(count, -1), n, p, "implicit")
-        elapsed = (_clock() - start) / max(len(results), 1)
-        for result in results:
-            result.solve_time = elapsed
+        results.solve_time[:] = (_clock() - start) / max(count, 1)
         return results
 
     def tolerance(self, Ev: np.ndarray, z: np.ndarray) -> float:
@@ -436,34 +440,36 @@ class SDNResult(Result):
         self._info = value
 
 
-def _results(rows: np.ndarray, n: int, p: int, method: str) -> list[Result]:
-    """``_result`` of every kernel output row (B, n + p + tail): the converged rows' verdict
-    read for all at once, their ``SDNResult`` made inline; every other row by ``_result``."""
+def _results(rows: np.ndarray, n: int, p: int, method: str) -> ResultBatch:
+    """The results of every kernel output row (B, n + p + tail) as a ``ResultBatch``: the
+    verdict read for all rows at once; a converged row's ``SDNResult`` made inline when it is
+    read, every other row's by ``_result``."""
     at = n + p
     residual, threshold, dual = rows[:, at + 2], rows[:, at + 3], rows[:, at + 5]
     # (as _result: the residual within its finite threshold and a finite dual residual)
     solved = (residual <= threshold) & (threshold < math.inf) & (dual < math.inf)
-    converged = solved.tolist()
-    iterations = np.where(solved, rows[:, at], 0.0).astype(np.int64).tolist()
-    residuals = residual.tolist()
-    out: list[Result] = []
-    for i, row in enumerate(rows):
-        if not converged[i]:
-            out.append(_result(row, n, p, method, None))
-            continue
+    iterations = rows[:, at].astype(np.int64)
+
+    def make(i: int) -> Result:
+        row = rows[i]
+        if not solved[i]:
+            return _result(row, n, p, method, None)
         result = _new(SDNResult)  # (attributes set one by one, as _result sets them)
         result.x = row[:n]
         result.z = row[n:at]
         result.converged = True
         result.status = "solved"
-        result.iterations = iterations[i]
-        result.residual = residuals[i]
+        result.iterations = int(iterations[i])
+        result.residual = float(residual[i])
         result._row = row
         result._method = method
         result._info = None
         result.solve_time = 0.0
-        out.append(result)
-    return out
+        return result
+
+    return ResultBatch(
+        rows[:, :n], rows[:, n:at], solved, iterations, residual, np.zeros(len(rows)), make
+    )
 
 
 def _result(row: np.ndarray, n: int, p: int, method: str, start: float | None) -> Result:

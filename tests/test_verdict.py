@@ -332,17 +332,7 @@ def test_a_step_judged_as_arrays_is_the_rules_judged_one_follower_at_a_time():
                       angle[i], desired_angle[i], solve)
             for i, n in enumerate(names)
         )  # fmt: skip
-        zeros = np.zeros((30, 1))
-        arrays = FleetArrays(
-            names=tuple(names),
-            state=zeros,
-            torque=zeros,
-            reference=zeros,
-            distance=distance,
-            desired_distance=desired,
-            angle=angle,
-            desired_angle=desired_angle,
-        )
+        arrays = FleetArrays.of(robots)
         t = k * 0.25
         by_fields.add_step(StepRecord(k, t, robots))
         by_arrays.add_step(StepRecord(k, t, robots, fleet=arrays))

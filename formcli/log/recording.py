@@ -32,6 +32,7 @@ class RunRecorder:
         self.verdict = VerdictTracker(followers, formation.tolerance.to_tolerance())
         self.phases = PhaseTracker(followers, formation.tolerance.to_tolerance())
         self.safety = SafetyTracker(bodies(writer.info), writer.info.obstacles)
+        self._checked: tuple[str, ...] | None = None  # fleet names in the tracker's order
 
     @property
     def steps_written(self) -> int:
@@ -49,8 +50,22 @@ class RunRecorder:
         self.writer.write_step(record)
         self.verdict.add_step(record)
         self.phases.add_step(record)
+        self.safety.add_step(record.time, self._states(record))
+
+    def _states(self, record: StepRecord) -> np.ndarray:
+        """The step's states (robots, 5) in the safety tracker's order: the loop's arrays when
+        it gave them in that order (the control order often is), else read robot by robot."""
+        fleet = record.fleet
+        if fleet is not None and self._in_order(fleet.names):
+            return fleet.state
         states = {robot.name: robot.state for robot in record.robots}  # (control order)
-        self.safety.add_step(record.time, np.array([states[n] for n in self.safety.names]))
+        return np.array([states[n] for n in self.safety.names])
+
+    def _in_order(self, names: tuple[str, ...]) -> bool:
+        """Whether ``names`` are the safety tracker's, in its order (checked once per order)."""
+        if names is not self._checked:
+            self._checked = names if list(names) == self.safety.names else None
+        return self._checked is not None
 
     def aborted(self, exc: RunAborted) -> None:
         """Record the failed step an abort carries, when it has one."""

@@ -72,16 +72,17 @@ from formcli.model.mpc import (
     MPCController,
     MPCSettings,
     Prediction,
+    Predictions,
     StepQPs,
     nominal_increments,
     predict_many,
 )
 from formcli.model.robot import INPUT_SIZE, RobotParams
 from formcli.model.rollout import plant_steps
-from formcli.records import FleetArrays, RobotStep, SolveRecord, StepRecord, trusted
+from formcli.records import FleetArrays, RobotStep, RobotSteps, SolveRecord, StepRecord
 from formcli.scenario import FallbackPolicy, Scenario
 from formcli.scenario.checks import PENALTY_STEP
-from formcli.solvers import QP, Result, Solver
+from formcli.solvers import QP, Result, ResultBatch, Solver
 from formcli.solvers.registry import check_solver, make_solver, solver_factory
 from formcli.solvers.sdn import SDNSolver
 
@@ -396,10 +397,11 @@ class ClosedLoop:
         stepped = qps if fleet.levels is None else None
         concluded = self._conclude_all(ready, predictions, results, context, states, stepped)
         arrays = None
+        records: Sequence[RobotStep]
         if concluded is not None:
             records, torques[:ready], arrays = concluded
             if ready < len(agents):
-                arrays = None
+                arrays, records = None, tuple(records)
         else:
             records = []
             for index in range(ready):
@@ -410,7 +412,7 @@ class ClosedLoop:
         record = StepRecord(
             index=self.k,
             time=self.k * self.dt,
-            robots=tuple(records),
+            robots=records if isinstance(records, RobotSteps) else tuple(records),
             events=events,
             phase=self.schedule.phase,
             slots=slots,
@@ -634,8 +636,8 @@ class ClosedLoop:
         return out
 
     def _raise_penalties(
-        self, qps: StepQPs, indices: np.ndarray, solved: list[Result | None]
-    ) -> tuple[StepQPs, list[Result | None]]:
+        self, qps: StepQPs, indices: np.ndarray, solved: Sequence[Result | None]
+    ) -> tuple[StepQPs, Sequence[Result | None]]:
         """Solve again, with the safety slacks' penalty raised ``PENALTY_STEP``-fold at a time
         up to ``safety.max_penalty``, the QPs of the robots ``indices`` whose plan uses a
         safety slack.
@@ -654,23 +656,23 @@ class ClosedLoop:
             qps.slack_kinds is not None and all(kind == "output" for kind in qps.slack_kinds)
         ):  # (QPs of one shape without a safety slack: none to raise, no prediction made)
             return qps, solved
-        todo = [j for j, r in enumerate(solved) if _uses_safety_slack(qps.predictions[j], r)]
+        todo = _safety_slack_users(qps, solved)
         if not todo:
             return qps, solved
-        predictions, solved = list(qps.predictions), list(solved)
+        predictions: dict[int, Prediction] = {}  # (the QPs and results raised so far)
+        results: dict[int, Result] = {}
         arrays = None if qps._arrays is None else list(qps._arrays)
-        raised: set[int] = set()
         while todo and penalty < top:
             penalty = min(penalty * PENALTY_STEP, top)
             still = []
             for j in todo:
                 agent = self.agents[indices[j]]
-                prediction = _with_safety_penalty(predictions[j], penalty)
-                result = _solve(agent.solver, prediction, agent, solved[j])
+                first = results.get(j, solved[j])
+                prediction = _with_safety_penalty(predictions.get(j, qps.predictions[j]), penalty)
+                result = _solve(agent.solver, prediction, agent, first)
                 if not _usable(result, prediction):
                     continue  # keep the last converged answer; its slack is counted
-                first = solved[j]
-                predictions[j], solved[j] = (
+                predictions[j], results[j] = (
                     prediction,
                     replace(
                         result,
@@ -678,7 +680,6 @@ class ClosedLoop:
                         solve_time=first.solve_time + result.solve_time,
                     ),
                 )
-                raised.add(j)
                 self.max_penalty_used = max(self.max_penalty_used, penalty)
                 if arrays is not None:
                     if arrays[1] is qps._arrays[1]:
@@ -689,8 +690,16 @@ class ClosedLoop:
                 ) < SLACK_PROGRESS * _largest_safety_slack(prediction, first):
                     still.append(j)  # the larger penalty bought something: try the next
             todo = still
-        self.penalty_raises += len(raised)
-        return replace(qps, predictions=predictions, _arrays=arrays and tuple(arrays)), solved
+        self.penalty_raises += len(results)
+        if isinstance(solved, ResultBatch):
+            solved = solved.replaced(results)
+        else:
+            solved = [results.get(j, r) for j, r in enumerate(solved)]
+        if isinstance(qps.predictions, Predictions):
+            raised = qps.predictions.replaced(predictions)
+        else:
+            raised = [predictions.get(j, p) for j, p in enumerate(qps.predictions)]
+        return replace(qps, predictions=raised, _arrays=arrays and tuple(arrays)), solved
 
     def _solve(self, qps: StepQPs, count: int) -> list[Result]:
         """The primary solver's results of the first ``count`` robots: in one call when they
@@ -704,7 +713,7 @@ class ClosedLoop:
             return _solve_by_shape(agents[0].solver, qps.predictions[:count], lasts)
         W, c, E, lower, upper = qps.stacked(count)
         # the warm start of ``_warm``: each robot's last multipliers
-        z0 = _warm_starts([a.controller.last_result for a in agents], lower.shape[1])
+        z0 = _last_multipliers([a.controller for a in agents], lower.shape[1])
         return agents[0].solver.solve_stacked(W, c, E, lower, upper, z0)
 
     def _refuse(
@@ -764,25 +773,26 @@ class ClosedLoop:
         self,
         count: int,
         predictions: Sequence[Prediction],
-        results: list[Result],
+        results: Sequence[Result],
         context: _StepContext,
         states: np.ndarray,
         qps: StepQPs | None = None,
-    ) -> tuple[list[RobotStep], np.ndarray, FleetArrays] | None:
+    ) -> tuple[RobotSteps, np.ndarray, FleetArrays] | None:
         """``_conclude`` of the first ``count`` robots at once, when every one's answer is
         usable and its torques finite and no ``on_qp`` hook looks: the same arithmetic, done
         on the fleet's arrays (element-wise, and ``Phi @ v`` as a stacked matmul, which is
-        the same to the bit). Returns the records, the torques (count, 2) and the records as
-        arrays (``StepRecord.fleet``); None (nothing
+        the same to the bit). Returns the records (made from the arrays when read), the
+        torques (count, 2) and the records as arrays (``StepRecord.fleet``); None (nothing
         changed) when some robot needs the policy or the guards of ``_conclude``.
 
         ``qps``: the step's QPs, whose stacked ``du0``, ``y0``, ``Phi`` and (when every QP has
         the same) slack kinds are read instead of the predictions (none is made); None: all
-        from ``predictions``.
+        from ``predictions``. ``results`` as a ``ResultBatch`` of the ``count`` robots: its
+        arrays are read, and no ``Result`` is made.
         """
         if self.on_qp is not None or not count:
             return None
-        agents, results = self.agents[:count], results[:count]
+        agents = self.agents[:count]
         kinds = None if qps is None else qps.slack_kinds
         if kinds is None or qps is None or qps.du0 is None:
             predictions = predictions[:count]
@@ -793,14 +803,21 @@ class ClosedLoop:
             du0 = qps.du0[:count]
             sizes = [du0.shape[1] + len(kinds)] * count
             kinds_of = [kinds] * count
-        if not all(
-            r.converged and np.shape(r.x) == (n,) for r, n in zip(results, sizes, strict=True)
-        ):
-            return None
-        answers = [r.x for r in results]
-        uniform = len(set(sizes)) == 1
-        stacked = np.array(answers) if uniform else None
-        if not _finite(stacked if uniform else np.concatenate(answers)):
+        batch = results if isinstance(results, ResultBatch) and len(results) == count else None
+        if batch is not None and batch.x.shape[1] == sizes[0] and len(set(sizes)) == 1:
+            if not batch.all_converged:
+                return None
+            stacked: np.ndarray | None = batch.x
+            answers: Sequence[np.ndarray] = batch.x
+        else:
+            batch, results = None, list(results[:count])
+            if not all(
+                r.converged and np.shape(r.x) == (n,) for r, n in zip(results, sizes, strict=True)
+            ):
+                return None
+            answers = [r.x for r in results]
+            stacked = np.array(answers) if len(set(sizes)) == 1 else None
+        if not _finite(stacked if stacked is not None else np.concatenate(answers)):
             return None
         nv = du0.shape[1]
         v = stacked[:, :nv] if stacked is not None else np.array([x[:nv] for x in answers])
@@ -827,73 +844,64 @@ class ClosedLoop:
         plans = _poses_of_plans(y0[:count], Phi[:count], v)
         self._plans_xy[:count] = plans.reshape(count, -1, 3)[..., :2]
         self._has_plan[:count] = True
-        for agent, plan, tau, result in zip(agents, increments, torques, results, strict=True):
+        for i, (agent, plan, tau) in enumerate(zip(agents, increments, torques, strict=True)):
             controller = agent.controller
             controller.plan = plan
             controller.u_prev = tau
-            controller.last_result = result
-        shown = context.references[:count, 0].copy()
-        kept = states[:count].copy()
-        applied = torques.copy()
-        unused = dict.fromkeys(_SLACK_FIELDS, 0.0)  # (SolveRecord's defaults)
-        records = [
-            trusted(
-                RobotStep,
-                {
-                    "name": agent.name,
-                    "state": kept[i],
-                    "torque": applied[i],
-                    "reference": shown[i],
-                    "distance": context.measured[i][0],
-                    "desired_distance": context.desired[i][0],
-                    "angle": context.measured[i][1],
-                    "desired_angle": context.desired[i][1],
-                    "solve": trusted(
-                        SolveRecord,
-                        {
-                            "status": r.status,
-                            "converged": r.converged,
-                            "iterations": r.iterations,
-                            "residual": r.residual,
-                            "solve_time": r.solve_time,
-                            "policy": "",
-                            **unused,
-                            **slack[i],
-                        },
-                    ),
-                },
-            )
-            for i, (agent, r) in enumerate(zip(agents, results, strict=True))
-        ]
+            if batch is None:
+                controller.last_result = results[i]
+            else:
+                controller.last_in = (batch, i)
+        if batch is not None:
+            solves = {
+                "status": ["solved"] * count,
+                "converged": batch.converged,
+                "iterations": batch.iterations,
+                "residual": batch.residual,
+                "solve_time": batch.solve_time,
+            }
+        else:
+            solves = {
+                "status": [r.status for r in results],
+                "converged": np.array([r.converged for r in results], dtype=bool),
+                "iterations": np.array([r.iterations for r in results], dtype=np.int64),
+                "residual": np.array([r.residual for r in results], dtype=float),
+                "solve_time": np.array([r.solve_time for r in results], dtype=float),
+            }
         measured = np.array(context.measured[:count], dtype=float).reshape(count, 2)
         desired = np.array(context.desired[:count], dtype=float).reshape(count, 2)
         arrays = FleetArrays(
             names=self._names[:count] if count < len(self._names) else self._names,
-            state=kept,
-            torque=applied,
-            reference=shown,
+            state=states[:count].copy(),
+            torque=torques.copy(),
+            reference=context.references[:count, 0].copy(),
             distance=measured[:, 0],
             desired_distance=desired[:, 0],
             angle=measured[:, 1],
             desired_angle=desired[:, 1],
+            policy=[""] * count,
+            **solves,
+            **slack,
         )
-        return records, torques, arrays
+        return RobotSteps(arrays), torques, arrays
 
     def _count_safety_slacks(
         self,
         kinds_of: list[tuple[str, ...]],
-        answers: list[np.ndarray],
+        answers: Sequence[np.ndarray],
         nv: int,
         stacked: np.ndarray | None = None,
-    ) -> list[dict[str, float]]:
-        """``_count_safety_slack`` of every robot: each one's safety slacks (its QP's slack
-        kinds ``kinds_of``, field name -> value), counted where in use; the robots grouped
-        by their QP's slack groups (a few patterns per step). ``stacked``: the ``answers``
-        as one array (count, n), when of one size."""
-        out: list[dict[str, float]] = [{}] * len(kinds_of)
+    ) -> dict[str, np.ndarray]:
+        """``_count_safety_slack`` of every robot: its safety slacks (its QP's slack kinds
+        ``kinds_of``), counted where in use, as ``SolveRecord``'s fields -> (count,) arrays
+        (0 where a QP has no such slack); the robots grouped by their QP's slack groups (a
+        few patterns per step). ``stacked``: the ``answers`` as one array (count, n), when
+        of one size."""
+        count = len(kinds_of)
+        out = {name: np.zeros(count) for name in _SLACK_FIELDS}
         groups: dict[tuple[str, ...], list[int]] = {}
         if stacked is not None and len(set(kinds_of)) == 1:
-            groups[kinds_of[0]] = list(range(len(kinds_of)))
+            groups[kinds_of[0]] = list(range(count))
         else:
             for i, kinds in enumerate(kinds_of):
                 groups.setdefault(kinds, []).append(i)
@@ -902,11 +910,10 @@ class ClosedLoop:
             if not columns:
                 continue
             at = nv + np.array(columns)
-            if stacked is not None and len(members) == len(kinds_of):
+            if stacked is not None and len(members) == count:
                 values = stacked[:, at]  # (members, groups)
             else:
                 values = np.array([answers[i][at] for i in members])
-            names = [f"{kinds[c]}_slack" for c in columns]
             for g, c in enumerate(columns):
                 kind = kinds[c]
                 column = values[:, g]
@@ -914,8 +921,7 @@ class ClosedLoop:
                     self.max_safety_slack.get(kind, 0.0), float(np.max(column))
                 )
                 self.safety_slack_uses[kind] += int(np.count_nonzero(column > SLACK_TOLERANCE))
-            for i, row in zip(members, values.tolist(), strict=True):
-                out[i] = dict(zip(names, row, strict=True))
+                out[f"{kind}_slack"][members] = column
         return out
 
     def _on_failure(
@@ -1141,6 +1147,40 @@ def _warm_starts(lasts: list[Result | None], rows: int) -> np.ndarray:
         if last is not None and last.z.shape == (rows,) and _finite(last.z):
             z0[row] = last.z
     return z0
+
+
+def _last_multipliers(controllers: list[MPCController], rows: int) -> np.ndarray:
+    """``_warm_starts`` of the controllers' last results (len(controllers), rows), read from
+    the ``ResultBatch`` they hold when each holds its own row of the same one (the fleet's
+    last step concluded at once), so that no ``Result`` is made."""
+    held = [controller.last_in for controller in controllers]
+    first = held[0] if held else None
+    if (
+        first is not None
+        and isinstance(first[0], ResultBatch)
+        and len(first[0]) == len(held)
+        and first[0].z.shape[1] == rows
+        and all(at is not None and at[0] is first[0] and at[1] == i for i, at in enumerate(held))
+    ):
+        z0 = first[0].z.copy()
+        z0[~np.isfinite(z0).all(axis=1)] = 0.0
+        return z0
+    return _warm_starts([controller.last_result for controller in controllers], rows)
+
+
+def _safety_slack_users(qps: StepQPs, solved: Sequence[Result | None]) -> list[int]:
+    """The QPs of ``qps`` whose answer in ``solved`` is usable and uses a safety slack
+    (``_uses_safety_slack``): read from the arrays of a ``ResultBatch`` of QPs of one layout,
+    else answer by answer."""
+    kinds, du0 = qps.slack_kinds, qps.du0
+    if isinstance(solved, ResultBatch) and kinds is not None and du0 is not None:
+        nv = du0.shape[1]
+        x = solved.x
+        if x.shape[1] == nv + len(kinds):
+            columns = [nv + i for i, kind in enumerate(kinds) if kind != "output"]
+            usable = solved.converged & np.isfinite(x).all(axis=1)
+            return np.flatnonzero(usable & (x[:, columns] > SLACK_TOLERANCE).any(axis=1)).tolist()
+    return [j for j, r in enumerate(solved) if _uses_safety_slack(qps.predictions[j], r)]
 
 
 def _uses_safety_slack(prediction: Prediction, result: Result | None) -> bool:

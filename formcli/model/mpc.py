@@ -450,6 +450,16 @@ class Predictions(Sequence):
             made = self._made[index] = Prediction(qp, self._du0[i], self._y0[i], self._Phi[i], own)
         return made
 
+    def replaced(self, predictions: dict[int, Prediction]) -> Predictions:
+        """These predictions with those at some indices ``predictions`` replaced (robot
+        index -> prediction); the others the same, made when read."""
+        out = Predictions(self._du0, self._y0, self._Phi, self._groups)
+        out._made = list(self._made)
+        out._where = self._where
+        for index, prediction in predictions.items():
+            out._made[index] = prediction
+        return out
+
 
 @dataclass
 class StepQPs:
@@ -666,7 +676,23 @@ class MPCController:
         self.dt = dt
         self.u_prev = np.zeros(INPUT_SIZE) if u_initial is None else np.asarray(u_initial, float)
         self.plan = np.zeros(settings.control_horizon * INPUT_SIZE)  # last optimal increments
-        self.last_result: Result | None = None
+        self._last: Result | None = None
+        # (batch, index) of a last result not yet read out of a ``ResultBatch``
+        self.last_in: tuple[Sequence[Result], int] | None = None
+
+    @property
+    def last_result(self) -> Result | None:
+        """The result of the last answer applied (its multipliers warm-start the next QP);
+        None before the first. ``last_in`` = (results, i) sets it lazily to ``results[i]``
+        (a fleet's step keeps its ``ResultBatch``, not one ``Result`` per robot)."""
+        if self.last_in is not None:
+            results, index = self.last_in
+            self._last, self.last_in = results[index], None
+        return self._last
+
+    @last_result.setter
+    def last_result(self, result: Result | None) -> None:
+        self._last, self.last_in = result, None
 
     def nominal_increments(self) -> np.ndarray:
         """``du0``, shape (Nu*2,): the last plan shifted by one step, or zeros for "hold"."""

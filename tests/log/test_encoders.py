@@ -178,35 +178,22 @@ def test_no_limit_events_without_limits() -> None:
 def test_columns_take_the_loops_own_arrays_of_a_step_when_it_gives_them() -> None:
     """A step the loop concluded at once carries its arrays (``StepRecord.fleet``): the
     columns are those arrays, the same numbers as read from the records; arrays of another
-    shape are not taken."""
-    from types import SimpleNamespace
+    size of fleet are not taken."""
+    from dataclasses import fields, replace
+
+    from formcli.records import FleetArrays
 
     step = _step(3, 40, seed=4)
     reader = StepColumns([r.name for r in step.robots])
-    fields = ("state", "torque", "reference", "distance", "desired_distance", "angle")
-    fields += ("desired_angle",)
-    arrays = {f: np.array([getattr(r, f) for r in step.robots]) for f in fields}
     from_records = reader.columns(step)
-    given = SimpleNamespace(index=3, time=step.time, robots=step.robots)
-    given.fleet = SimpleNamespace(names=[r.name for r in step.robots], **arrays)
-    from_arrays = reader.columns(given)  # type: ignore[arg-type]
-    assert from_arrays.state is given.fleet.state or np.shares_memory(
-        from_arrays.state, given.fleet.state
-    )
-    for f in fields:
-        np.testing.assert_array_equal(getattr(from_arrays, f), getattr(from_records, f))
-    given.fleet.torque = arrays["torque"][:5]  # not the step's robots: read the records
-    again = reader.columns(given)  # type: ignore[arg-type]
-    assert not np.shares_memory(again.state, given.fleet.state)
+    given = replace(step, fleet=FleetArrays.of(step.robots))
+    from_arrays = reader.columns(given)
+    assert from_arrays.state is given.fleet.state
+    names = [f.name for f in fields(from_arrays)]
+    assert len(names) == 18  # at, 7 motion arrays, 10 of the solver
+    for name in names:
+        np.testing.assert_array_equal(getattr(from_arrays, name), getattr(from_records, name))
+    other = replace(step, fleet=FleetArrays.of(step.robots[:5]))  # not the step's robots
+    again = reader.columns(other)
+    assert not np.shares_memory(again.state, other.fleet.state)
     np.testing.assert_array_equal(again.torque, from_records.torque)
-
-
-def test_the_step_columns_read_every_motion_array_the_loop_gives():
-    """``_ARRAY_SHAPES`` names the fields of ``records.MotionArrays``, in order: a field
-    added there and not here would be read from the records instead of the loop's arrays."""
-    from dataclasses import fields
-
-    from formcli.log.encoders.columns import _ARRAY_SHAPES
-    from formcli.records import MotionArrays
-
-    assert [name for name, _ in _ARRAY_SHAPES] == [f.name for f in fields(MotionArrays)]

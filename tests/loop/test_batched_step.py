@@ -567,3 +567,36 @@ def test_the_fleet_arrays_of_a_step_are_its_records_and_the_predictions_are_made
             for i, prediction in enumerate(made):
                 assert prediction.qp.n == made._du0.shape[1] + len(prediction.slack_kinds)
                 np.testing.assert_array_equal(prediction.y0, qps.y0[i])
+
+
+def test_a_fleet_step_keeps_its_results_as_one_batch_read_when_asked():
+    """The fast path makes no ``Result`` nor ``RobotStep`` a robot: the step's records are
+    made from its arrays when read, each controller's last result is its row of the step's
+    ``ResultBatch``, and the next step's warm starts are read from that batch as
+    ``_warm_starts`` reads them from the results (a row that is not finite: a cold start)."""
+    from formcli.solvers import ResultBatch
+
+    from formcli.loop.closed_loop import _last_multipliers, _warm_starts
+    from formcli.records import RobotSteps
+
+    loop = ClosedLoop(_paper())
+    loop.step()
+    record = loop.step()
+    assert isinstance(record.robots, RobotSteps) and record.fleet is not None
+    controllers = [a.controller for a in loop.agents]
+    batch = controllers[0].last_in[0]
+    assert isinstance(batch, ResultBatch) and len(batch) == len(controllers)
+    assert [c.last_in[1] for c in controllers] == list(range(len(controllers)))
+    rows = batch.z.shape[1]
+    fast = _last_multipliers(controllers, rows)
+    np.testing.assert_array_equal(fast, batch.z)
+    assert controllers[0].last_in is not None  # (nothing read yet)
+    batch.z[1, 0] = np.nan
+    fast = _last_multipliers(controllers, rows)
+    results = [c.last_result for c in controllers]  # (each made from its row now)
+    assert all(c.last_in is None for c in controllers)
+    assert results[2] is batch[2] and results[2].iterations == batch.iterations[2]
+    np.testing.assert_array_equal(fast, _warm_starts(results, rows))
+    assert not fast[1].any() and fast[0].any() == batch.z[0].any()
+    for robot, name in zip(record.robots, record.fleet.names, strict=True):
+        assert robot.name == name and robot.solve.status == "solved"

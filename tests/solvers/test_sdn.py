@@ -189,6 +189,49 @@ def test_solve_batch_equals_solving_one_by_one():
         assert a.residual == b.residual
 
 
+def test_solve_stacked_holds_its_results_as_arrays_and_makes_each_when_read():
+    """``solve_stacked`` returns a ``ResultBatch``: its arrays are the results' fields (a
+    QP stopped at max_iter among them says so in both), each ``Result`` made once; a
+    batch with some results replaced holds theirs, in its arrays too."""
+    from dataclasses import replace
+
+    from formcli.solvers import ResultBatch
+
+    rng = np.random.default_rng(11)
+    qps = [random_qp(rng, n=6, p=12, condition=1e4, equality_rows=1) for _ in range(6)]
+    # (these take 14-17 iterations; with every row far from its bounds, 0 or 1)
+    far = QP(W=qps[3].W, c=qps[3].c, E=qps[3].E, l=np.full(12, -1e6), h=np.full(12, 1e6))
+    qps[3] = far
+    solver = get_solver("sdn", max_iter=5)  # (the others stop early)
+    W, c, E, l, h = (np.stack([getattr(q, f) for q in qps]) for f in ("W", "c", "E", "l", "h"))
+    batch = solver.solve_stacked(W, c, E, l, h, np.zeros((6, 12)))
+    assert isinstance(batch, ResultBatch) and len(batch) == 6
+    one_by_one = [solver.solve(qp) for qp in qps]
+    assert [r.converged for r in one_by_one] == [False, False, False, True, False, False]
+    assert not batch.all_converged
+    for i, (item, single) in enumerate(zip(batch, one_by_one, strict=True)):
+        assert item is batch[i]
+        assert (item.status, item.converged, item.iterations) == (
+            single.status,
+            single.converged,
+            single.iterations,
+        )
+        assert batch.converged[i] == single.converged
+        np.testing.assert_array_equal(item.x, single.x)
+        if item.converged:
+            np.testing.assert_array_equal(batch.x[i], item.x)
+            np.testing.assert_array_equal(batch.z[i], item.z)
+            assert (batch.iterations[i], batch.residual[i]) == (item.iterations, item.residual)
+        assert batch.solve_time[i] == item.solve_time > 0
+    again = get_solver("sdn").solve(qps[1])
+    assert again.converged
+    swapped = batch.replaced({1: replace(again, iterations=99)})
+    assert swapped[1].iterations == swapped.iterations[1] == 99
+    np.testing.assert_array_equal(swapped.x[1], again.x)
+    assert swapped[0] is batch[0] and swapped.converged[1] and batch.iterations[1] != 99
+    assert [r.status for r in batch + swapped][6 + 1] == "solved"
+
+
 def test_solve_batch_with_mixed_shapes_falls_back_to_single_solves():
     rng = np.random.default_rng(8)
     qps = [random_qp(rng, n=4, p=6), random_qp(rng, n=5, p=7)]

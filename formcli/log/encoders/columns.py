@@ -4,17 +4,15 @@
 from __future__ import annotations
 
 import math
-import operator
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, fields
 
 import numpy as np
 
-from formcli.records import MotionArrays, StepRecord
+from formcli.records import FleetArrays, MotionArrays, SolveArrays, StepRecord
 
 
 @dataclass(frozen=True, kw_only=True)
-class FleetColumns(MotionArrays):
+class FleetColumns(MotionArrays, SolveArrays):
     """The robots of one step as arrays, in the step's (control) order, and where each goes
     in the run info's order (``at``): what the fleet layout's messages and events are made
     of, read once from the step's records.
@@ -24,65 +22,23 @@ class FleetColumns(MotionArrays):
     at : (R,) int
         Index of each of the step's robots in the run info.
     the motion arrays of ``records.MotionArrays`` (state, torque, reference, distances, angles)
-    residual, solve_time, speed_slack, turn_slack, robots_slack, obstacles_slack : (R,)
-    converged : (R,) bool; iterations : (R,) int
-    status, policy : list of str
+    and the solver's of ``records.SolveArrays`` (residual, solve time, slacks, converged,
+    iterations, status, policy)
     """
 
     at: np.ndarray
-    residual: np.ndarray
-    solve_time: np.ndarray
-    speed_slack: np.ndarray
-    turn_slack: np.ndarray
-    robots_slack: np.ndarray
-    obstacles_slack: np.ndarray
-    converged: np.ndarray
-    iterations: np.ndarray
-    status: list[str]
-    policy: list[str]
 
 
-_STATE = operator.attrgetter("state")
-_TORQUE = operator.attrgetter("torque")
-_REFERENCE = operator.attrgetter("reference")
-_SOLVE = operator.attrgetter("solve")
+_FIELDS = tuple(f.name for f in fields(FleetColumns) if f.name != "at")
+"""The fields of the step's arrays (``records.FleetArrays``'s but ``names``)."""
 
 
-def _rows(values: list, width: int) -> np.ndarray:
-    """Vectors of ``width`` numbers (arrays or sequences) as one (len, width) array."""
-    if not values:
-        return np.zeros((0, width))
-    return np.concatenate(values).astype(float, copy=False).reshape(-1, width)
-
-
-def _numbers(values: list, dtype: type = float) -> np.ndarray:
-    return np.fromiter(values, dtype, len(values))
-
-
-_ARRAY_SHAPES = (
-    ("state", 5),
-    ("torque", 2),
-    ("reference", 3),
-    ("distance", 0),
-    ("desired_distance", 0),
-    ("angle", 0),
-    ("desired_angle", 0),
-)
-"""The fields of the loop's step arrays (``StepRecord.fleet``) and their widths (0: (R,))."""
-
-
-def _given_arrays(fleet: Any, count: int) -> tuple[np.ndarray, ...] | None:
-    """The step arrays the loop gave (``StepRecord.fleet``), as float arrays of the expected
-    shapes for ``count`` robots; None when it gave none (or others)."""
-    if fleet is None:
-        return None
-    out = []
-    for name, width in _ARRAY_SHAPES:
-        values = np.asarray(getattr(fleet, name, None), dtype=float)
-        if values.shape != ((count, width) if width else (count,)):
-            return None
-        out.append(values)
-    return tuple(out)
+def _fleet_of(step: StepRecord) -> FleetArrays | None:
+    """The loop's arrays of ``step`` (``StepRecord.fleet``) when they are of its robots."""
+    fleet = getattr(step, "fleet", None)
+    if isinstance(fleet, FleetArrays) and len(fleet.names) == len(step.robots):
+        return fleet
+    return None
 
 
 class StepColumns:
@@ -108,7 +64,8 @@ class StepColumns:
         KeyError
             A robot of the step is not in the run info.
         """
-        names = [r.name for r in step.robots]
+        fleet = _fleet_of(step)
+        names = list(fleet.names) if fleet is not None else [r.name for r in step.robots]
         if self._order is not None and self._order[0] == names:
             return self._order[1]  # (the control order changes only with the formation)
         index = self._index
@@ -122,37 +79,12 @@ class StepColumns:
         return at
 
     def columns(self, step: StepRecord) -> FleetColumns:
-        """The step's robots as arrays, read once (raises ``KeyError`` as :meth:`order`)."""
-        robots = step.robots
+        """The step's robots as arrays, read once (raises ``KeyError`` as :meth:`order`):
+        the loop's own arrays of the step when it concluded the fleet at once (the same
+        numbers as the records, ``StepRecord.fleet``), else read from the records."""
         at = self.order(step)
-        solves = list(map(_SOLVE, robots))
-        # the loop's own arrays of the step, when it concluded the fleet at once (the same
-        # numbers as the records: ``StepRecord.fleet``); else read from the records
-        given = _given_arrays(getattr(step, "fleet", None), len(robots))
-        if given is None:
-            given = (
-                _rows(list(map(_STATE, robots)), 5),
-                _rows(list(map(_TORQUE, robots)), 2),
-                _rows(list(map(_REFERENCE, robots)), 3),
-                _numbers([r.distance for r in robots]),
-                _numbers([r.desired_distance for r in robots]),
-                _numbers([r.angle for r in robots]),
-                _numbers([r.desired_angle for r in robots]),
-            )
-        return FleetColumns(
-            at=at,
-            **{name: values for (name, _), values in zip(_ARRAY_SHAPES, given, strict=True)},
-            residual=_numbers([s.residual for s in solves]),
-            solve_time=_numbers([s.solve_time for s in solves]),
-            speed_slack=_numbers([s.speed_slack for s in solves]),
-            turn_slack=_numbers([s.turn_slack for s in solves]),
-            robots_slack=_numbers([s.robots_slack for s in solves]),
-            obstacles_slack=_numbers([s.obstacles_slack for s in solves]),
-            converged=_numbers([s.converged for s in solves], bool),
-            iterations=_numbers([s.iterations for s in solves], np.int64),
-            status=[str(s.status) for s in solves],
-            policy=[str(s.policy or "") for s in solves],
-        )
+        fleet = _fleet_of(step) or FleetArrays.of(step.robots)
+        return FleetColumns(at=at, **{name: getattr(fleet, name) for name in _FIELDS})
 
     def in_run_order(
         self, values: np.ndarray, at: np.ndarray, fill: float = math.nan
