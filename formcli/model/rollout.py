@@ -32,11 +32,6 @@ else:
         njit = aot.without_unwritable_cache(_numba_njit)
 
 
-#: Options of a kernel called only from other kernels: no wrappers for calls from Python
-#: (they cost a first run about 0.04 s per function).
-INNER = {"no_cpython_wrapper": True, "no_cfunc_wrapper": True}
-
-
 @njit(cache=True, inline="always")
 def rates(
     mass: float,
@@ -104,7 +99,7 @@ def euler_step(
     return x + dt * dx, y + dt * dy, psi + dt * dpsi, u + dt * du, omega + dt * domega
 
 
-@njit(cache=True, **INNER)
+@njit(cache=True, inline="always")
 def rollout(
     mass: float,
     wheel_radius: float,
@@ -220,7 +215,7 @@ def rollout(
 LANES = 4
 
 
-@njit(cache=True, **INNER)
+@njit(cache=True, inline="always")
 def shaped_cost(
     first: int,
     lanes: int,
