@@ -389,7 +389,7 @@ class ClosedLoop:
             ready = len(agents) if finite.all() else int(np.argmin(finite))
         context = _StepContext(
             shown,
-            formation.step_measures(states, fleet.leaders, fleet.offset).tolist(),
+            formation.step_measures(states, fleet.leaders, fleet.offset),
             u_prev,
             self._desired(states, shown),
         )
@@ -465,11 +465,11 @@ class ClosedLoop:
         )
         return tuple(change.message() for change in changes), taken
 
-    def _desired(self, states: np.ndarray, shown: np.ndarray) -> list[tuple[float, float]]:
+    def _desired(self, states: np.ndarray, shown: np.ndarray) -> np.ndarray:
         """Every robot's desired formation distance (m) and angle (rad) of the step: its
         slot's, fixed for a rigid follower; for a trail follower, those of its reference now
         (``shown[b, 0]``) measured from its leader as ``step_measures`` measures it."""
-        out = [(a.distance, a.angle) for a in self.agents]
+        out = np.column_stack((self._fleet.distances, self._fleet.angles))  # (the agents')
         if self._trail is not None:
             leaders, offset = self._fleet.leaders, self._fleet.offset
             for b in self._trail.followers:
@@ -868,8 +868,7 @@ class ClosedLoop:
                 "residual": np.array([r.residual for r in results], dtype=float),
                 "solve_time": np.array([r.solve_time for r in results], dtype=float),
             }
-        measured = np.array(context.measured[:count], dtype=float).reshape(count, 2)
-        desired = np.array(context.desired[:count], dtype=float).reshape(count, 2)
+        measured, desired = context.measured[:count], context.desired[:count]
         arrays = FleetArrays(
             names=self._names[:count] if count < len(self._names) else self._names,
             state=states[:count].copy(),
@@ -1053,8 +1052,8 @@ class ClosedLoop:
         """Robot ``index``'s record of the step: its state at the start of the step, the
         torques ``tau`` (2,), its reference now and measured formation geometry."""
         agent = self.agents[index]
-        distance, angle = context.measured[index]
-        desired_distance, desired_angle = context.desired[index]
+        distance, angle = context.measured[index].tolist()
+        desired_distance, desired_angle = context.desired[index].tolist()
         return RobotStep(
             name=agent.name,
             state=agent.state.copy(),
@@ -1250,9 +1249,9 @@ class _StepContext(NamedTuple):
     """What every robot's record of the step in progress reads."""
 
     references: np.ndarray  # (R, N + 1, 3), ClosedLoop.references()
-    measured: list  # R pairs: formation distance (m) and angle (rad), NaN for a root
+    measured: np.ndarray  # (R, 2): formation distance (m) and angle (rad), NaN for a root
     torques_before: np.ndarray  # (R, 2): every robot's torques before this step (N m)
-    desired: list  # R pairs: desired formation distance (m) and angle (rad), NaN for a root
+    desired: np.ndarray  # (R, 2): desired formation distance (m) and angle (rad), NaN for a root
 
 
 @dataclass
