@@ -155,11 +155,35 @@ def one(path: Path, steps: int, profile: bool) -> dict:
     }
     if profiler is not None:
         text = io.StringIO()
-        pstats.Stats(profiler, stream=text).sort_stats("tottime").print_stats(12)
+        stats = pstats.Stats(profiler, stream=text)
+        stats.sort_stats("tottime").print_stats(12)
         lines = [ln for ln in text.getvalue().splitlines() if ln.strip()]
         start_at = next(i for i, ln in enumerate(lines) if "ncalls" in ln)
         row["profile"] = lines[start_at : start_at + 13]
+        row["split_us"] = _split(stats, robots * steps)
     return row
+
+
+def _split(stats: pstats.Stats, robot_steps: int) -> dict:
+    """The profiled steps' CPU per robot-step (us) in three parts: the compiled kernels
+    (``formcli._aot``'s functions, their own time: the QPs, the safety rows, the SDN, the
+    plants), the log's writer (``RunLogWriter.write_step``, all it calls but those kernels)
+    and the rest (the loop's and the verdicts' Python and numpy)."""
+    table = stats.stats  # type: ignore[attr-defined]
+    total = sum(entry[2] for entry in table.values())
+    kernels = sum(entry[2] for key, entry in table.items() if "formcli._aot." in key[2])
+    writer = sum(
+        entry[3]
+        for key, entry in table.items()
+        if key[0].endswith(str(Path("log", "writer.py"))) and key[2] == "write_step"
+    )
+    scale = 1e6 / robot_steps
+    return {
+        "total": total * scale,
+        "kernels": kernels * scale,
+        "writer": writer * scale,
+        "rest": (total - kernels - writer) * scale,
+    }
 
 
 def read_back(log: Path, how: str) -> dict:
@@ -312,6 +336,14 @@ def main() -> None:
             print(f"   profile of {profiled['robots']} robots' steps, {layout} log (own time):")
             for line in profiled.get("profile", []):
                 print("     " + line[:150])
+            split = profiled.get("split_us")
+            if split:
+                print(
+                    f"     split (profiled, us a robot-step): {split['total']:.1f} = compiled "
+                    f"kernels {split['kernels']:.1f} + the log's writer {split['writer']:.1f} + "
+                    f"the loop's and verdicts' Python and numpy {split['rest']:.1f}; the kernels "
+                    f"alone are {split['kernels'] / 10:.2f}x the 10 us target"
+                )
 
         # (1,000 robots: the streamed summary's blocks are 16 steps, fewer than S; the summary
         # keeps solve times exactly up to reader.EXACT_VALUES (65,536 values, 0.5 MiB), then
