@@ -27,8 +27,9 @@ during the run.
    defaults and the fleet log (``log: {layout: fleet}``: one message a step); the largest
    size of both logs also with a cProfile of the steps, its top functions by own time (in a
    run of its own, so that the figures are not the profiled run's).
-3. **Read-back**: ``summarize_file`` (``inspect``, ``run``'s summary) and ``read_log`` (the
-   API's ``read_run``) of a 1,000-robot log of S and 3 S steps, each in a new process: the
+3. **Read-back**: ``summarize_file`` (``inspect``, ``run``'s summary), the API's
+   ``read_steps`` (a step at a time) and ``read_log`` (the API's ``read_run``, which holds
+   every step) of a 1,000-robot log of S and 3 S steps, each in a new process: the
    peak memory Python allocates (``tracemalloc``); its growth per robot-step is what the
    read-back holds per step (``read_log`` returns arrays of about 30 numbers a robot-step).
    ``summarize_file`` keeps the solve times exactly up to 65,536 of them, then in a
@@ -188,15 +189,19 @@ def _split(stats: pstats.Stats, robot_steps: int) -> dict:
 
 def read_back(log: Path, how: str) -> dict:
     """Peak memory Python allocates (tracemalloc) reading ``log`` back in this process
-    (``summarize`` or ``read``)."""
+    (``summarize``, ``steps`` or ``read``)."""
     import tracemalloc
 
+    from formcli.api import read_steps
     from formcli.log.reader import read_log, summarize_file
 
     tracemalloc.start()
     start = time.perf_counter()
     if how == "summarize":
         summarize_file(log)
+    elif how == "steps":
+        for _ in read_steps(log):
+            pass
     else:
         read_log(log)
     seconds = time.perf_counter() - start
@@ -360,12 +365,13 @@ def main() -> None:
         for count in (short, 3 * short):
             path = write_grid(folder, 1000, True, duration=15.0)
             run = _child("--one", path, count, 0)
-            for how in ("summarize", "read"):
+            for how in ("summarize", "steps", "read"):
                 reads[(how, count)] = _child("--read", run["log"], how)
         robot_steps = 2 * short * rows[(1000, True, "per_robot")]["robots"]
         figures["read_back"] = {f"{k[0]}-{k[1]}": v for k, v in reads.items()}
         for how, what, bound in (
             ("summarize", "summarize_file (inspect, run's summary)", 0),
+            ("steps", "read_steps (the API's read-back a step at a time)", 0),
             # (the arrays read_log returns take about 233 bytes a robot-step; while reading it
             # holds rows of them too, and the decoded messages took 1.5-1.9 KB before)
             ("read", "read_log (the API's read_run)", 700),

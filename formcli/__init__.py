@@ -1,10 +1,10 @@
 """formcli: model predictive control of leader-follower robot formations.
 
 The Python API (``formcli.api``, documented in docs/API.md) is available from the package:
-``formcli.load``, ``formcli.run``, ``formcli.read_run``, ``formcli.Run``,
-``formcli.SolverStats``, ``formcli.FormationVerdict``, ``formcli.ScenarioError`` and
-``formcli.UserError`` (what every bad argument raises). They are
-imported on first use, so that ``import formcli`` alone loads neither the solvers nor pandas.
+``formcli.load``, ``formcli.run``, ``formcli.read_run``, ``formcli.read_steps``,
+``formcli.Run``, ``formcli.SolverStats``, ``formcli.FormationVerdict``,
+``formcli.ScenarioError`` and ``formcli.UserError`` (what every bad argument raises). They
+are imported on first use, so that ``import formcli`` alone loads neither the solvers nor pandas.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ _API = (
     "load",
     "read_run",
     "run",
+    "read_steps",
 )
 
 __all__ = ["__version__", *_API]

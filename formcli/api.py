@@ -12,6 +12,8 @@
     run.verdict.reached                   # the formation verdict (formation.tolerance)
     run.safety.safe                       # the safety verdict (collisions, limits)
     again = formcli.read_run("paper-sdn.mcap")  # the same object, from a log
+    for step in formcli.read_steps("paper-sdn.mcap"):  # one step at a time (large fleets)
+        step.state[:, 0]                  # every robot's x (m) at step.time, shape (R,)
 
 A run always goes through a log: ``run`` writes the MCAP log that ``formcli run`` writes (to
 ``log``, or to a temporary file removed afterwards) and reads it back, so a ``Run`` holds the
@@ -37,7 +39,7 @@ import numpy as np
 from formcli.errors import RunAborted, ScenarioError, SolverSetupError, UserError, counted
 from formcli.log.epoch import run_epoch_ns
 from formcli.log.files import OutputPathError, check_name, check_output
-from formcli.log.reader import RobotLog, RunLog, read_log, summarize
+from formcli.log.reader import LoggedStep, RobotLog, RunLog, iter_steps, read_log, summarize
 from formcli.log.recording import RunRecorder
 from formcli.log.run_info import run_info
 from formcli.log.writer import RunLogWriter
@@ -478,6 +480,33 @@ def read_run(path: str | os.PathLike) -> Run:
     return Run.from_log(read_log(path), path)
 
 
+def read_steps(path: str | os.PathLike) -> Iterator[LoggedStep]:
+    """The steps of a log one at a time, each with every robot's record, in one pass whose
+    memory does not grow with the number of steps (a :class:`Run` holds every step at once:
+    a 10,000-robot run of 100 s is 20 million robot-steps).
+
+    Each ``LoggedStep`` has ``step``, ``time`` (s), ``names`` (the robots, in the scenario's
+    order) and the arrays of ``Run.robots[NAME]`` robot-first: ``state`` (R, 5), ``torque``
+    (R, 2), ``reference`` (R, 3), ``distance_error`` (R,) m, ``angle_error_deg`` (R,),
+    ``converged``, ``iterations``, ``residual``, ``solve_time_ms`` (R,), ... (docs/API.md).
+    The steps are those :func:`read_run` keeps, with the same numbers.
+
+    Raises
+    ------
+    UserError
+        The file does not exist.
+    TypeError
+        ``path`` is not a str or PathLike.
+    LogError
+        It is not an MCAP file, or not a formcli run log (when the iteration reaches it).
+    """
+    check_argument("path", path, "a log file's path (str or PathLike)", *_PATH_KINDS)
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"{path}: the file does not exist; check the path")
+    return iter_steps(path)
+
+
 def _drive(loop: ClosedLoop, writer: RunLogWriter, total: int) -> RunSummary:
     """Run ``total`` steps into ``writer`` and finalise the log as ``formcli run`` does; the
     summary it closed with."""
@@ -537,4 +566,5 @@ __all__ = [
     "load",
     "read_run",
     "run",
+    "read_steps",
 ]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -11,6 +11,7 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from formcli.log.reader import RobotLog, iter_steps, read_log
 from formcli.records import RobotInfo, RobotStep, RunInfo, SolveRecord, StepRecord
 
 #: Keys of each robot in ``formcli inspect --json`` (a public interface).
@@ -117,3 +118,26 @@ def decode_all(path: Path) -> list[Decoded]:
                 )
             )
     return out
+
+
+def assert_steps_are_the_arrays(path: Path) -> int:
+    """``iter_steps`` of ``path`` gives the steps of ``read_log``, every field the same."""
+    log = read_log(path)
+    names = tuple(r.name for r in log.info.robots)
+    count = 0
+    for k, step in enumerate(iter_steps(path)):
+        assert step.names == names
+        first = log.robots[names[0]]
+        assert (step.step, step.time) == (int(first.step[k]), float(first.time[k]))
+        for f in fields(RobotLog):
+            if f.name in ("info", "step", "time"):
+                continue
+            by_robot = [getattr(log.robots[n], f.name)[k] for n in names]
+            got = getattr(step, f.name)
+            if isinstance(got, list):
+                assert got == by_robot, f.name
+            else:
+                np.testing.assert_array_equal(got, np.array(by_robot), err_msg=f.name)
+        count += 1
+    assert count == log.steps
+    return count

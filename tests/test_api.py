@@ -34,7 +34,7 @@ def logged(tmp_path_factory) -> tuple[formcli.Run, Path]:
 
 
 def test_the_api_is_exported_from_the_package() -> None:
-    for name in ("load", "run", "read_run", "Run", "SolverStats", "FormationVerdict"):
+    for name in ("load", "run", "read_run", "read_steps", "Run", "SolverStats", "FormationVerdict"):
         assert name in formcli.__all__ and getattr(formcli, name) is getattr(formcli.api, name)
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         _ = formcli.nope
@@ -135,6 +135,23 @@ def test_read_run_gives_the_same_run(logged) -> None:
     assert again.summary == run.summary
     assert again.solver_stats == run.solver_stats and again.verdict == run.verdict
     pd.testing.assert_frame_equal(again.frame(), run.frame())
+
+
+def test_read_steps_gives_the_runs_steps_one_at_a_time(logged, tmp_path) -> None:
+    run, log = logged
+    steps = formcli.read_steps(log)
+    first = next(steps)
+    assert first.names == tuple(run.robots) and first.step == 0 and first.time == run.time[0]
+    rest = list(steps)
+    assert len(rest) + 1 == run.steps
+    last = rest[-1]
+    for i, robot in enumerate(run.robots.values()):
+        np.testing.assert_array_equal(last.state[i], robot.state[-1])
+        np.testing.assert_array_equal(last.torque[i], robot.torque[-1])
+        assert last.iterations[i] == robot.iterations[-1]
+        assert last.distance_error[i] == robot.distance_error[-1] or robot.role == "leader"
+    with pytest.raises(formcli.UserError, match="does not exist"):
+        formcli.read_steps(tmp_path / "missing.mcap")
 
 
 def test_statistics_and_verdict_are_those_of_inspect(logged) -> None:
@@ -242,6 +259,7 @@ def test_the_quickstart_example_runs(tmp_path) -> None:
         (lambda: formcli.load(None), "source=None: expected a scenario file's path"),
         (lambda: formcli.load(3), "source=3: expected a scenario file's path"),
         (lambda: formcli.read_run(None), "path=None: expected a log file's path"),
+        (lambda: formcli.read_steps(None), "path=None: expected a log file's path"),
         (lambda: formcli.run(PAPER, log=3), "log=3: expected a file path"),
         (lambda: formcli.run(PAPER, steps=True), "steps=True: expected a whole number"),
         (lambda: formcli.run(PAPER, steps=2.5), "steps=2.5: expected a whole number"),

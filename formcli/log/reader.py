@@ -16,6 +16,7 @@ import math
 import os
 import stat
 from collections import Counter, namedtuple
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -304,17 +305,34 @@ def _schema_problem(topic: str, message: Any) -> str | None:
 
 def _scan(path: Path, on_record: Any, col: _Collected | None = None) -> _Collected:
     """Read a log linearly, in file order, calling ``on_record(topic, step, message)`` for
-    every readable per-robot record; memory does not grow with the file.
-
-    Metadata, attachments and channels are collected; what cannot be read (a message that
-    does not decode, a channel with another program's schema, a corrupt part of the file)
-    is skipped and said in ``problems``. A truncated tail (a killed run) ends the scan
-    quietly with ``complete`` false.
+    every readable per-robot record (:func:`_records_of`); memory does not grow with the
+    file.
 
     Raises
     ------
     LogError
         The file cannot be opened, or it is not an MCAP file.
+    """
+    col = col if col is not None else _Collected(metadata={}, attachments={}, topics={})
+    for topic, step, message in _records_of(path, col):
+        on_record(topic, step, message)
+    return col
+
+
+def _records_of(path: Path, col: _Collected) -> Iterator[tuple[str, int, Any]]:
+    """Every readable per-robot record ``(topic, step, message)`` of a log, in file order
+    (a fleet log's ``/fleet`` messages cut into per-robot records), the file open while it
+    is read.
+
+    Metadata, attachments and channels are collected into ``col`` as they come; what cannot
+    be read (a message that does not decode, a channel with another program's schema, a
+    corrupt part of the file) is skipped and said in ``problems``. A truncated tail (a
+    killed run) ends the records quietly with ``complete`` false.
+
+    Raises
+    ------
+    LogError
+        The file cannot be opened, or it is not an MCAP file (at the first record asked).
     """
     try:
         stream = path.open("rb")
@@ -329,12 +347,10 @@ def _scan(path: Path, on_record: Any, col: _Collected | None = None) -> _Collect
         if head != MCAP_MAGIC:
             raise LogError(f"{path} is not an MCAP file")
         stream.seek(0)
-        col = col if col is not None else _Collected(metadata={}, attachments={}, topics={})
-        _scan_stream(stream, size, on_record, col)
-        return col
+        yield from _scan_stream(stream, size, col)
 
 
-def _scan_stream(stream: IO[bytes], size: int, on_record: Any, col: _Collected) -> None:
+def _scan_stream(stream: IO[bytes], size: int, col: _Collected) -> Iterator[tuple[str, int, Any]]:
     factory: McapDecoderFactory = DecoderFactory()
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
@@ -386,7 +402,7 @@ def _scan_stream(stream: IO[bytes], size: int, on_record: Any, col: _Collected) 
                     fleet_skipped += 1
                     continue
                 for topic, view in _fleet_records(decoded, step, names):
-                    on_record(topic, step, view)
+                    yield topic, step, view
                 continue
             if channel.id not in checked:
                 problem = _schema_problem(channel.topic, decoded)
@@ -398,7 +414,7 @@ def _scan_stream(stream: IO[bytes], size: int, on_record: Any, col: _Collected) 
                     decoders[channel.id] = None
                     continue
                 checked.add(channel.id)
-            on_record(channel.topic, step, decoded)
+            yield channel.topic, step, decoded
     if fleet_skipped:
         col.problems.append(f"{counted(fleet_skipped, 'message')} of {FLEET_TOPIC} skipped")
     for topic, n in sorted(undecodable.items()):
@@ -695,9 +711,18 @@ def _robot_log(
 ) -> RobotLog:
     st, _ = _select(states, steps, len(_STATE_COLUMNS))
     so, picked = _select(solves, steps, len(_SOLVER_COLUMNS))
-    status = [] if solves is None else [solves.status[i] for i in picked.tolist()]
-    policy = [] if solves is None else [solves.policy[i] for i in picked.tolist()]
-    iterations = [] if solves is None else [solves.iterations[i] for i in picked.tolist()]
+    rows = picked.tolist()
+    return RobotLog(
+        info=info,
+        step=steps.astype(np.int64, copy=True),
+        **_fields_of(st, so, solves, rows),
+    )
+
+
+def _fields_of(st: np.ndarray, so: np.ndarray, solves: _Rows | None, rows: list[int]) -> dict:
+    """:class:`RobotLog`'s arrays (but ``info`` and ``step``) of the state rows ``st`` (k,
+    state columns) and solver rows ``so`` (k, solver columns), the texts and counts of
+    ``solves``' rows ``rows``; the first axis is a robot's steps or a step's robots."""
 
     def col(*fields: str) -> np.ndarray:
         out = st[:, [_STATE_COLUMNS.index(f) for f in fields]]
@@ -706,28 +731,28 @@ def _robot_log(
     def solver(field_name: str) -> np.ndarray:
         return np.ascontiguousarray(so[:, _SOLVER_COLUMNS.index(field_name)])
 
-    return RobotLog(
-        info=info,
-        step=steps.astype(np.int64, copy=True),
-        time=col("time"),
-        state=col("x", "y", "psi", "u", "omega"),
-        torque=col("tau_r", "tau_l"),
-        reference=col("ref_x", "ref_y", "ref_psi"),
-        distance=col("distance"),
-        desired_distance=col("desired_distance"),
-        distance_error=col("distance_error"),
-        angle_deg=col("angle_deg"),
-        desired_angle_deg=col("desired_angle_deg"),
-        angle_error_deg=col("angle_error_deg"),
-        tracking_error=col("tracking_error"),
-        converged=solver("converged").astype(bool),
-        iterations=np.array(iterations, dtype=np.int64),
-        residual=solver("residual"),
-        solve_time_ms=solver("solve_time_ms"),
-        status=status,
-        policy=policy,
-        slack=np.ascontiguousarray(so[:, len(_SOLVER_COLUMNS) - len(SLACK_FIELDS) :]),
-    )
+    return {
+        "time": col("time"),
+        "state": col("x", "y", "psi", "u", "omega"),
+        "torque": col("tau_r", "tau_l"),
+        "reference": col("ref_x", "ref_y", "ref_psi"),
+        "distance": col("distance"),
+        "desired_distance": col("desired_distance"),
+        "distance_error": col("distance_error"),
+        "angle_deg": col("angle_deg"),
+        "desired_angle_deg": col("desired_angle_deg"),
+        "angle_error_deg": col("angle_error_deg"),
+        "tracking_error": col("tracking_error"),
+        "converged": solver("converged").astype(bool),
+        "iterations": np.array(
+            [] if solves is None else [solves.iterations[i] for i in rows], dtype=np.int64
+        ),
+        "residual": solver("residual"),
+        "solve_time_ms": solver("solve_time_ms"),
+        "status": [] if solves is None else [solves.status[i] for i in rows],
+        "policy": [] if solves is None else [solves.policy[i] for i in rows],
+        "slack": np.ascontiguousarray(so[:, len(_SOLVER_COLUMNS) - len(SLACK_FIELDS) :]),
+    }
 
 
 def _torque_limits(col: _Collected) -> tuple[np.ndarray, np.ndarray] | None:
@@ -1161,20 +1186,21 @@ _PENDING = 64
 """Most steps awaiting the records of every robot (a truncated or reordered file)."""
 
 
-class _StepStream:
-    """Group a file's records into complete steps (every robot's state and solver record)
-    and add them to a :class:`_Summary` in blocks; memory is bounded by ``_BLOCK`` steps
-    and ``_BLOCK_RECORDS`` robot-steps."""
+class _CompleteSteps:
+    """Groups a file's records into complete steps (every robot's state and solver record),
+    in order: each step once, when its last record came; at most ``_PENDING`` steps wait."""
 
-    def __init__(self) -> None:
-        self.summary: _Summary | None = None
+    def __init__(self, info: RunInfo) -> None:
+        self.topics = [(r.name, state_topic(r.name), solver_topic(r.name)) for r in info.robots]
+        self.wanted_topics = {t for _, st, so in self.topics for t in (st, so)}
+        self.wanted = len(self.wanted_topics)
         self.pending: dict[int, dict[str, Any]] = {}
         self.last = -1
-        self.block: list[dict[str, Any]] = []
 
-    def record(self, topic: str, step: int, message: Any) -> None:
-        if self.summary is None or step <= self.last or topic not in self.wanted_topics:
-            return  # no run info yet (not a formcli log), or a step already summarised
+    def add(self, topic: str, step: int, message: Any) -> dict[str, Any] | None:
+        """The records (topic -> message) of ``step`` when ``message`` completes it."""
+        if step <= self.last or topic not in self.wanted_topics:
+            return None  # a step already given, or not a robot of the run
         records = self.pending.setdefault(step, {})
         records[topic] = message
         if len(records) == self.wanted:
@@ -1182,17 +1208,39 @@ class _StepStream:
             if all(k < step for k in self.pending):  # steps come in order: older ones are gone
                 self.pending.clear()
             self.last = step
+            return records
+        if len(self.pending) > _PENDING:
+            del self.pending[min(self.pending)]
+        return None
+
+
+class _StepStream:
+    """Adds a file's complete steps (:class:`_CompleteSteps`) to a :class:`_Summary` in
+    blocks; memory is bounded by ``_BLOCK`` steps and ``_BLOCK_RECORDS`` robot-steps."""
+
+    def __init__(self) -> None:
+        self.summary: _Summary | None = None
+        self.steps: _CompleteSteps | None = None
+        self.block: list[dict[str, Any]] = []
+
+    @property
+    def last(self) -> int:
+        """The last complete step (-1 before the first)."""
+        return -1 if self.steps is None else self.steps.last
+
+    def record(self, topic: str, step: int, message: Any) -> None:
+        if self.steps is None:
+            return  # no run info yet (not a formcli log)
+        records = self.steps.add(topic, step, message)
+        if records is not None:
             self.block.append(records)
             if len(self.block) >= self.block_steps:
                 self.flush()
-        elif len(self.pending) > _PENDING:
-            del self.pending[min(self.pending)]
 
     def start(self, info: RunInfo) -> None:
         self.summary = _Summary(info)
-        self.topics = [(r.name, state_topic(r.name), solver_topic(r.name)) for r in info.robots]
-        self.wanted_topics = {t for _, st, so in self.topics for t in (st, so)}
-        self.wanted = len(self.wanted_topics)
+        self.steps = _CompleteSteps(info)
+        self.topics = self.steps.topics
         self.block_steps = max(1, min(_BLOCK, _BLOCK_RECORDS // max(1, len(self.topics))))
         self._column = {r.name: i for i, r in enumerate(info.robots)}
 
@@ -1265,10 +1313,98 @@ def summarize_file(path: str | Path) -> dict:
     return stream.summary.result(result, result is not None, problems, _torque_limits(col))
 
 
+@dataclass(frozen=True)
+class LoggedStep:
+    """One step of a log with every robot's record: :class:`RobotLog`'s fields robot-first
+    (R robots, in the run's order, ``names``) instead of step-first.
+
+    Attributes
+    ----------
+    step : int
+        The step number.
+    time : float
+        Simulation time (s).
+    names : tuple of str
+        The robots, as ``RunInfo.robots`` orders them.
+    state, torque, reference : np.ndarray
+        Shapes (R, 5), (R, 2), (R, 3), as in :class:`RobotLog`.
+    distance, desired_distance, distance_error, angle_deg, desired_angle_deg,
+    angle_error_deg, tracking_error, converged, iterations, residual, solve_time_ms : np.ndarray
+        Shape (R,), as in :class:`RobotLog`.
+    status, policy : list of str
+        Length R.
+    slack : np.ndarray
+        Shape (R, 4), as in :class:`RobotLog`.
+    """
+
+    step: int
+    time: float
+    names: tuple[str, ...]
+    state: np.ndarray
+    torque: np.ndarray
+    reference: np.ndarray
+    distance: np.ndarray
+    desired_distance: np.ndarray
+    distance_error: np.ndarray
+    angle_deg: np.ndarray
+    desired_angle_deg: np.ndarray
+    angle_error_deg: np.ndarray
+    tracking_error: np.ndarray
+    converged: np.ndarray
+    iterations: np.ndarray
+    residual: np.ndarray
+    solve_time_ms: np.ndarray
+    status: list[str]
+    policy: list[str]
+    slack: np.ndarray
+
+
+def iter_steps(path: str | Path) -> Iterator[LoggedStep]:
+    """The steps of the log at ``path`` one at a time, in order, each with every robot's
+    record: the steps :func:`read_log` keeps (those logged for every robot), with the same
+    numbers, read in one pass with memory that does not grow with the number of steps (the
+    file stays open until the iteration ends).
+
+    Raises
+    ------
+    LogError
+        As :func:`read_log` (when the iteration reaches the problem).
+    """
+    path = Path(path)
+    col = _Collected(metadata={}, attachments={}, topics={})
+    steps: _CompleteSteps | None = None
+    for topic, step, message in _records_of(path, col):
+        if steps is None:
+            if RUN_METADATA not in col.metadata:
+                continue  # (never in formcli's own logs: their records follow it)
+            info = _run_info(col, path)
+            steps = _CompleteSteps(info)
+            names = tuple(r.name for r in info.robots)
+        records = steps.add(topic, step, message)
+        if records is None:
+            continue
+        states = [records[st] for _, st, _ in steps.topics]
+        solves = [records[so] for _, _, so in steps.topics]
+        st_rows, so_rows = _Rows(True, states[0]), _Rows(False, solves[0])
+        for state, solve in zip(states, solves, strict=True):
+            st_rows.add(step, state)
+            so_rows.add(step, solve)
+        count = len(states)
+        fields = _fields_of(
+            st_rows.values[:count], so_rows.values[:count], so_rows, list(range(count))
+        )
+        time = fields.pop("time")
+        yield LoggedStep(step=step, time=float(time[0]), names=names, **fields)
+    if steps is None:
+        _run_info(col, path)  # (LogError: not a formcli run log)
+
+
 __all__ = [
     "LogError",
+    "LoggedStep",
     "RobotLog",
     "RunLog",
+    "iter_steps",
     "log_path_problem",
     "read_log",
     "summarize",

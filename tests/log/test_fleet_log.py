@@ -9,6 +9,7 @@ import json
 
 import numpy as np
 import pytest
+from log_records import assert_steps_are_the_arrays
 from paths import load_script
 
 from formcli.errors import ScenarioError
@@ -124,3 +125,10 @@ def test_the_fleet_message_is_what_protobuf_writes_for_its_values() -> None:
         assert len(getattr(decoded, name)) == 21, name
     assert again.SerializeToString() == data
     assert decoded.step == 1 and list(decoded.status) == ["solved"] * 21
+
+
+def test_a_fleet_log_read_a_step_at_a_time_is_its_arrays(logs) -> None:
+    """``iter_steps`` cuts each ``/fleet`` message into the robots' records as ``read_log``
+    does: the same steps and numbers, in both layouts."""
+    per_robot, fleet = logs
+    assert assert_steps_are_the_arrays(fleet) == assert_steps_are_the_arrays(per_robot) == STEPS

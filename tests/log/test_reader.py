@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from cli_helpers import assert_user_error, invoke
 from foreign_logs import foreign_schema, write_foreign_log
-from log_records import DT, INSPECT_ROBOT_KEYS, make_info, make_step
+from log_records import DT, INSPECT_ROBOT_KEYS, assert_steps_are_the_arrays, make_info, make_step
 from mcap.writer import Writer
 from paths import PAPER
 
@@ -358,6 +358,7 @@ def test_summary_memory_does_not_grow_with_steps(tmp_path: Path, monkeypatch) ->
     from formcli.log import reader as log_reader
 
     monkeypatch.setattr(log_reader, "EXACT_VALUES", 256)
+    _warm_readers(tmp_path)
     peaks = {}
     for n in (500, 2000):
         path = tmp_path / f"run{n}.mcap"
@@ -552,3 +553,67 @@ def test_a_corrupt_chunk_says_how_many_steps_it_took_or_that_none_is_missing(tmp
     summary = summarize_file(broken)
     assert summary["steps"] == read.steps
     assert [p for p in summary["problems"] if "corrupt chunk" in p] == said
+
+
+def _warm_readers(tmp_path: Path) -> None:
+    """Read a small log with every reader once, so that a memory measure that follows does
+    not count what their first call allocates for good (protobuf classes, decoders)."""
+    from formcli.log.reader import iter_steps
+
+    path = tmp_path / "warm.mcap"
+    write_log(path, 20)
+    read_log(path), summarize_file(path), list(iter_steps(path))
+
+
+def test_the_steps_one_at_a_time_are_the_logs_arrays(tmp_path: Path) -> None:
+    """Issue 22: ``iter_steps`` (the API's ``read_steps``) reads a log a step at a time with
+    the numbers of ``read_log``, of a finished log, a killed run's partial file and a cut
+    one (the steps every robot logged)."""
+    killed = tmp_path / ".killed.mcap.partial"
+    path = tmp_path / "run.mcap"
+    _, steps = write_log(path, 300, snapshot=killed)
+    assert assert_steps_are_the_arrays(path) == 300
+    assert 0 < assert_steps_are_the_arrays(killed) <= 300
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: int(path.stat().st_size * 0.6)])
+    assert 0 < assert_steps_are_the_arrays(cut) < 300
+
+
+def test_the_steps_one_at_a_time_hold_one_step(tmp_path: Path) -> None:
+    """The iteration's memory does not grow with the steps, ``read_log``'s does. Its peak
+    depends on where the chunks end (measured 0.36-0.72 MB from 300 to 9,600 steps of this
+    log, not growing), so it is held to a bound twice that, which ``read_log`` passes by
+    3,000 steps (6.7 MB)."""
+    import tracemalloc
+
+    from formcli.log.reader import iter_steps
+
+    _warm_readers(tmp_path)
+    peaks = {}
+    for n in (300, 3000):
+        path = tmp_path / f"run{n}.mcap"
+        write_log(path, n)
+        for name, read in (("steps", lambda p: sum(1 for _ in iter_steps(p))), ("log", read_log)):
+            tracemalloc.start()
+            read(path)
+            peaks[name, n] = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+    assert peaks["log", 3000] > 4e6, peaks  # (the measure works: 10x the steps, arrays held)
+    assert max(peaks["steps", 300], peaks["steps", 3000]) < 1.5e6, peaks
+
+
+def test_the_steps_of_what_is_not_a_formcli_log_are_refused(tmp_path: Path) -> None:
+    from formcli.log.reader import iter_steps
+
+    notes = tmp_path / "notes.mcap"
+    notes.write_text("hello\n")
+    with pytest.raises(LogError, match="not an MCAP file"):
+        next(iter_steps(notes))
+    other = tmp_path / "other.mcap"
+    with other.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        w.add_metadata("something", {"a": "b"})
+        w.finish()
+    with pytest.raises(LogError, match="not a formcli run log"):
+        list(iter_steps(other))
