@@ -527,7 +527,7 @@ def test_the_fleet_arrays_of_a_step_are_its_records_and_the_predictions_are_made
     for record in loop.run(3):
         fleet = record.fleet
         assert fleet is not None and fleet.names == tuple(r.name for r in record.robots)
-        for robot in record.robots:  # (made by records.trusted: every field, as __init__ would)
+        for robot in record.robots:  # (made from the arrays when read: every field set)
             for made, cls in ((robot, RobotStep), (robot.solve, SolveRecord)):
                 assert set(vars(made)) == {f.name for f in fields(cls)}
                 assert cls(**vars(made)) == made
