@@ -27,8 +27,9 @@ during the run.
    defaults and the fleet log (``log: {layout: fleet}``: one message a step); the largest
    size of both logs also with a cProfile of the steps, its top functions by own time (in a
    run of its own, so that the figures are not the profiled run's).
-3. **Read-back**: ``summarize_file`` (``inspect``, ``run``'s summary) and ``read_log`` (the
-   API's ``read_run``) of a 1,000-robot log of S and 3 S steps, each in a new process: the
+3. **Read-back**: ``summarize_file`` (``inspect``, ``run``'s summary), the API's
+   ``read_steps`` (a step at a time) and ``read_log`` (the API's ``read_run``, which holds
+   every step) of a 1,000-robot log of S and 3 S steps, each in a new process: the
    peak memory Python allocates (``tracemalloc``); its growth per robot-step is what the
    read-back holds per step (``read_log`` returns arrays of about 30 numbers a robot-step).
    ``summarize_file`` keeps the solve times exactly up to 65,536 of them, then in a
@@ -155,24 +156,52 @@ def one(path: Path, steps: int, profile: bool) -> dict:
     }
     if profiler is not None:
         text = io.StringIO()
-        pstats.Stats(profiler, stream=text).sort_stats("tottime").print_stats(12)
+        stats = pstats.Stats(profiler, stream=text)
+        stats.sort_stats("tottime").print_stats(12)
         lines = [ln for ln in text.getvalue().splitlines() if ln.strip()]
         start_at = next(i for i, ln in enumerate(lines) if "ncalls" in ln)
         row["profile"] = lines[start_at : start_at + 13]
+        row["split_us"] = _split(stats, robots * steps)
     return row
+
+
+def _split(stats: pstats.Stats, robot_steps: int) -> dict:
+    """The profiled steps' CPU per robot-step (us) in three parts: the compiled kernels
+    (``formcli._aot``'s functions, their own time: the QPs, the safety rows, the SDN, the
+    plants), the log's writer (``RunLogWriter.write_step``, all it calls but those kernels)
+    and the rest (the loop's and the verdicts' Python and numpy)."""
+    table = stats.stats  # type: ignore[attr-defined]
+    total = sum(entry[2] for entry in table.values())
+    kernels = sum(entry[2] for key, entry in table.items() if "formcli._aot." in key[2])
+    writer = sum(
+        entry[3]
+        for key, entry in table.items()
+        if key[0].endswith(str(Path("log", "writer.py"))) and key[2] == "write_step"
+    )
+    scale = 1e6 / robot_steps
+    return {
+        "total": total * scale,
+        "kernels": kernels * scale,
+        "writer": writer * scale,
+        "rest": (total - kernels - writer) * scale,
+    }
 
 
 def read_back(log: Path, how: str) -> dict:
     """Peak memory Python allocates (tracemalloc) reading ``log`` back in this process
-    (``summarize`` or ``read``)."""
+    (``summarize``, ``steps`` or ``read``)."""
     import tracemalloc
 
+    from formcli.api import read_steps
     from formcli.log.reader import read_log, summarize_file
 
     tracemalloc.start()
     start = time.perf_counter()
     if how == "summarize":
         summarize_file(log)
+    elif how == "steps":
+        for _ in read_steps(log):
+            pass
     else:
         read_log(log)
     seconds = time.perf_counter() - start
@@ -312,6 +341,14 @@ def main() -> None:
             print(f"   profile of {profiled['robots']} robots' steps, {layout} log (own time):")
             for line in profiled.get("profile", []):
                 print("     " + line[:150])
+            split = profiled.get("split_us")
+            if split:
+                print(
+                    f"     split (profiled, us a robot-step): {split['total']:.1f} = compiled "
+                    f"kernels {split['kernels']:.1f} + the log's writer {split['writer']:.1f} + "
+                    f"the loop's and verdicts' Python and numpy {split['rest']:.1f}; the kernels "
+                    f"alone are {split['kernels'] / 10:.2f}x the 10 us target"
+                )
 
         # (1,000 robots: the streamed summary's blocks are 16 steps, fewer than S; the summary
         # keeps solve times exactly up to reader.EXACT_VALUES (65,536 values, 0.5 MiB), then
@@ -328,12 +365,13 @@ def main() -> None:
         for count in (short, 3 * short):
             path = write_grid(folder, 1000, True, duration=15.0)
             run = _child("--one", path, count, 0)
-            for how in ("summarize", "read"):
+            for how in ("summarize", "steps", "read"):
                 reads[(how, count)] = _child("--read", run["log"], how)
         robot_steps = 2 * short * rows[(1000, True, "per_robot")]["robots"]
         figures["read_back"] = {f"{k[0]}-{k[1]}": v for k, v in reads.items()}
         for how, what, bound in (
             ("summarize", "summarize_file (inspect, run's summary)", 0),
+            ("steps", "read_steps (the API's read-back a step at a time)", 0),
             # (the arrays read_log returns take about 233 bytes a robot-step; while reading it
             # holds rows of them too, and the decoded messages took 1.5-1.9 KB before)
             ("read", "read_log (the API's read_run)", 700),
