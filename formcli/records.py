@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from formcli.lazy import MadeWhenRead
+
 
 def wrap(angle: np.ndarray | float) -> np.ndarray | float:
     """Wrap an angle (rad) to ``(-pi, pi]``."""
@@ -348,31 +350,21 @@ class FleetArrays(MotionArrays, SolveArrays):
         )
 
 
-class RobotSteps(Sequence[RobotStep]):
+class RobotSteps(MadeWhenRead[RobotStep]):
     """The ``RobotStep`` records of a step's :class:`FleetArrays`, each made when first read:
     a fleet's step is read as arrays by the loop's own readers, so it makes no record a robot
     unless asked. Compares equal to the tuple of its records.
     """
 
-    __slots__ = ("_fleet", "_items")
+    __slots__ = ("_fleet",)
+    _slice = tuple
 
     def __init__(self, fleet: FleetArrays) -> None:
         self._fleet = fleet
-        self._items: list[RobotStep | None] = [None] * len(fleet.names)
+        super().__init__(len(fleet.names))
 
-    def __len__(self) -> int:
-        return len(self._items)
-
-    def __getitem__(self, index):  # type: ignore[override]
-        if isinstance(index, slice):
-            return tuple(self[i] for i in range(*index.indices(len(self))))
-        item = self._items[index]
-        if item is None:
-            item = self._items[index] = self._fleet.robot(index % len(self))
-        return item
-
-    def __iter__(self) -> Iterator[RobotStep]:
-        return (self[i] for i in range(len(self)))
+    def _make(self, index: int) -> RobotStep:
+        return self._fleet.robot(index)
 
     def __eq__(self, other: object) -> bool:
         if isinstance(other, Sequence) and not isinstance(other, str):

@@ -15,10 +15,12 @@ its upper bound ``z[i] <= 0``, an inactive row ``z[i] == 0``. OSQP's ``y`` is ``
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from formcli.lazy import MadeWhenRead
 
 
 @dataclass(frozen=True)
@@ -182,7 +184,7 @@ class Result:
     info: dict = field(default_factory=dict)
 
 
-class ResultBatch(Sequence[Result]):
+class ResultBatch(MadeWhenRead[Result]):
     """The results of B QPs of one shape solved in one call: a sequence of ``Result`` that
     holds their fields as arrays and makes each ``Result`` when it is first read (a fleet of
     10,000 robots reads the arrays, not 10,000 objects a step).
@@ -203,7 +205,7 @@ class ResultBatch(Sequence[Result]):
     an item for the whole report of any other QP.
     """
 
-    __slots__ = ("x", "z", "converged", "iterations", "residual", "solve_time", "_make", "_items")
+    __slots__ = ("x", "z", "converged", "iterations", "residual", "solve_time", "_make_result")
 
     def __init__(
         self,
@@ -218,23 +220,13 @@ class ResultBatch(Sequence[Result]):
         self.x, self.z = x, z
         self.converged, self.iterations = converged, iterations
         self.residual, self.solve_time = residual, solve_time
-        self._make = make
-        self._items: list[Result | None] = [None] * len(converged)
+        self._make_result = make
+        super().__init__(len(converged))
 
-    def __len__(self) -> int:
-        return len(self._items)
-
-    def __getitem__(self, index):  # type: ignore[override]
-        if isinstance(index, slice):
-            return [self[i] for i in range(*index.indices(len(self)))]
-        item = self._items[index]
-        if item is None:
-            item = self._items[index] = self._make(index % len(self))
-            item.solve_time = float(self.solve_time[index])
-        return item
-
-    def __iter__(self) -> Iterator[Result]:
-        return (self[i] for i in range(len(self)))
+    def _make(self, index: int) -> Result:
+        result = self._make_result(index)
+        result.solve_time = float(self.solve_time[index])
+        return result
 
     def __add__(self, other: Sequence[Result]) -> list[Result]:  # (as a list of results)
         return [*self, *other]
@@ -258,8 +250,7 @@ class ResultBatch(Sequence[Result]):
             columns[0][i], columns[1][i] = result.converged, result.iterations
             residual[i], solve_time[i] = result.residual, result.solve_time
         out = ResultBatch(x, z, *columns, residual, solve_time, self.__getitem__)
-        for i, result in results.items():
-            out._items[i] = result
+        out._set(results)
         return out
 
 

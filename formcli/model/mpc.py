@@ -63,6 +63,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from formcli.lazy import MadeWhenRead
 from formcli.model.robot import INPUT_SIZE, OUTPUT_SIZE, RobotParams
 from formcli.model.rollout import step_qps
 from formcli.solvers import QP, Result
@@ -414,7 +415,7 @@ def _all_finite(E: np.ndarray) -> np.ndarray:
     return ok
 
 
-class Predictions(Sequence):
+class Predictions(MadeWhenRead[Prediction]):
     """The ``Prediction`` of each of R robots (``predict_many``), each made when first read:
     the fleet's fast path (``ClosedLoop._conclude_all``) reads the stacked arrays instead and
     makes none.
@@ -423,41 +424,33 @@ class Predictions(Sequence):
     kinds) per shape of QP.
     """
 
+    __slots__ = ("_du0", "_y0", "_Phi", "_groups", "_where")
+
     def __init__(self, du0: np.ndarray, y0: np.ndarray, Phi: np.ndarray, groups: tuple) -> None:
         self._du0, self._y0, self._Phi = du0, y0, Phi
         self._groups = groups
-        self._made: list[Prediction | None] = [None] * len(du0)
         self._where: list[tuple[int, int]] | None = None  # robot -> (group, row), when asked
+        super().__init__(len(du0))
 
-    def __len__(self) -> int:
-        return len(self._made)
-
-    def __getitem__(self, index):  # type: ignore[override]
-        if isinstance(index, slice):
-            return [self[i] for i in range(*index.indices(len(self)))]
-        made = self._made[index]
-        if made is None:
-            if self._where is None:
-                where: list[tuple[int, int]] = [(0, 0)] * len(self._made)
-                for g, (idx, _, _) in enumerate(self._groups):
-                    for row, i in enumerate(idx.tolist()):
-                        where[i] = (g, row)
-                self._where = where
-            g, row = self._where[index]
-            _, (Wg, cg, Eg, lg, hg), own = self._groups[g]
-            i = index % len(self._made)
-            qp = QP.trusted(Wg[row], cg[row], Eg[row], lg[row], hg[row])
-            made = self._made[index] = Prediction(qp, self._du0[i], self._y0[i], self._Phi[i], own)
-        return made
+    def _make(self, index: int) -> Prediction:
+        if self._where is None:
+            where: list[tuple[int, int]] = [(0, 0)] * len(self)
+            for g, (idx, _, _) in enumerate(self._groups):
+                for row, i in enumerate(idx.tolist()):
+                    where[i] = (g, row)
+            self._where = where
+        g, row = self._where[index]
+        _, (Wg, cg, Eg, lg, hg), own = self._groups[g]
+        qp = QP.trusted(Wg[row], cg[row], Eg[row], lg[row], hg[row])
+        return Prediction(qp, self._du0[index], self._y0[index], self._Phi[index], own)
 
     def replaced(self, predictions: dict[int, Prediction]) -> Predictions:
         """These predictions with those at some indices ``predictions`` replaced (robot
         index -> prediction); the others the same, made when read."""
         out = Predictions(self._du0, self._y0, self._Phi, self._groups)
-        out._made = list(self._made)
         out._where = self._where
-        for index, prediction in predictions.items():
-            out._made[index] = prediction
+        out._items = list(self._items)
+        out._set(predictions)
         return out
 
 

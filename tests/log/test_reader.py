@@ -137,15 +137,19 @@ def test_not_mcap(tmp_path: Path) -> None:
         read_log(path)
 
 
-def test_mcap_but_not_formcli(tmp_path: Path) -> None:
-    path = tmp_path / "other.mcap"
+def _other_mcap(path: Path) -> Path:
+    """An MCAP file that is not a formcli log (metadata only)."""
     with path.open("wb") as f:
         w = Writer(f)
         w.start()
         w.add_metadata("something", {"a": "b"})
         w.finish()
+    return path
+
+
+def test_mcap_but_not_formcli(tmp_path: Path) -> None:
     with pytest.raises(LogError, match="not a formcli run log"):
-        read_log(path)
+        read_log(_other_mcap(tmp_path / "other.mcap"))
     assert issubclass(LogError, ValueError)
 
 
@@ -609,11 +613,5 @@ def test_the_steps_of_what_is_not_a_formcli_log_are_refused(tmp_path: Path) -> N
     notes.write_text("hello\n")
     with pytest.raises(LogError, match="not an MCAP file"):
         next(iter_steps(notes))
-    other = tmp_path / "other.mcap"
-    with other.open("wb") as f:
-        w = Writer(f)
-        w.start()
-        w.add_metadata("something", {"a": "b"})
-        w.finish()
     with pytest.raises(LogError, match="not a formcli run log"):
-        list(iter_steps(other))
+        list(iter_steps(_other_mcap(tmp_path / "other.mcap")))

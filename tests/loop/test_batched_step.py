@@ -553,7 +553,7 @@ def test_the_fleet_arrays_of_a_step_are_its_records_and_the_predictions_are_made
             loop._references(states), rows,
         )  # fmt: skip
         made = qps.predictions
-        assert made._made == [None] * count  # nothing made until read
+        assert made._items == [None] * count  # nothing made until read
         if qps.same_shape(count):
             stacked = qps.stacked(count)
             for i in (count - 1, 0, 2):
@@ -562,7 +562,7 @@ def test_the_fleet_arrays_of_a_step_are_its_records_and_the_predictions_are_made
                     np.testing.assert_array_equal(getattr(qp, name), array[i])
                 assert made[i] is made[i] and made[i].slack_kinds == qps.slack_kinds
                 np.testing.assert_array_equal(made[i].du0, qps.du0[i])
-            assert sum(p is not None for p in made._made) == 3 and len(made[1:3]) == 2
+            assert sum(p is not None for p in made._items) == 3 and len(made[1:3]) == 2
         else:  # a QP per shape: each robot's own, of the columns its rows use
             for i, prediction in enumerate(made):
                 assert prediction.qp.n == made._du0.shape[1] + len(prediction.slack_kinds)
