@@ -3,6 +3,7 @@
     python benchmarks/bench_fleet.py             # about 5 minutes on 2 shared cores
     python benchmarks/bench_fleet.py --quick     # about 2 minutes: up to 3,000 robots
     python benchmarks/bench_fleet.py --json out.json
+    python benchmarks/bench_fleet.py --glibc-defaults   # without keep_freed_memory
 
 Grid formations of ``examples/make_grid_formation.py`` (a leader and ROWS x COLUMNS
 followers in a two-level tree, the paper's controller, a straight line), written to a
@@ -26,7 +27,9 @@ during the run.
    rows of ``safety.avoid_robots`` on), with ``safety.avoid_robots: false``, and with the
    defaults and the fleet log (``log: {layout: fleet}``: one message a step); the largest
    size of both logs also with a cProfile of the steps, its top functions by own time (in a
-   run of its own, so that the figures are not the profiled run's).
+   run of its own, so that the figures are not the profiled run's). Each run first calls
+   ``formcli.memory.keep_freed_memory()``, as ``formcli run`` does (``--glibc-defaults``:
+   not, to measure what it saves).
 3. **Read-back**: ``summarize_file`` (``inspect``, ``run``'s summary), the API's
    ``read_steps`` (a step at a time) and ``read_log`` (the API's ``read_run``, which holds
    every step) of a 1,000-robot log of S and 3 S steps, each in a new process: the
@@ -48,6 +51,7 @@ import argparse
 import cProfile
 import io
 import json
+import os
 import pstats
 import resource
 import statistics
@@ -77,6 +81,9 @@ GRIDS = {100: (10, 10), 1000: (25, 40), 3000: (50, 60), 10000: (99, 101)}
 """Fleet size -> rows, columns of the grid (with the leader, 9,999 followers make 10,000)."""
 
 
+GLIBC_DEFAULTS = "BENCH_FLEET_GLIBC_DEFAULTS"
+"""Set (by ``--glibc-defaults``) in the runs' environment: they leave malloc's defaults."""
+
 VARIANTS = ((True, "per_robot"), (False, "per_robot"), (True, "fleet"))
 """(safety.avoid_robots, log.layout) of the runs of every fleet size."""
 
@@ -99,6 +106,9 @@ def write_grid(
 
 def one(path: Path, steps: int, profile: bool) -> dict:
     """Set-up and steps of one scenario file, in this process."""
+    from formcli.memory import keep_freed_memory
+
+    kept = not os.environ.get(GLIBC_DEFAULTS) and keep_freed_memory()
     from formcli.log.epoch import run_epoch_ns
     from formcli.log.recording import RunRecorder
     from formcli.log.run_info import run_info
@@ -133,10 +143,12 @@ def one(path: Path, steps: int, profile: bool) -> dict:
     profiler = cProfile.Profile() if profile else None
     if profiler is not None:
         profiler.enable()
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     begin, cpu_begin = time.perf_counter(), time.process_time()
     for _ in range(steps):
         recorder.step()
     elapsed, cpu = time.perf_counter() - begin, time.process_time() - cpu_begin
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
     if profiler is not None:
         profiler.disable()
     recorder.close("completed")
@@ -153,6 +165,8 @@ def one(path: Path, steps: int, profile: bool) -> dict:
         "log_cpu_us_per_robot_step": writing[0] / steps / robots * 1e6,
         "log": str(out),
         "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "kept_freed_memory": kept,
+        "faults_per_step": faults / steps,
     }
     if profiler is not None:
         text = io.StringIO()
@@ -268,6 +282,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="up to 3,000 robots, fewer steps")
     parser.add_argument("--json", type=Path, help="write the figures to this file")
+    parser.add_argument(
+        "--glibc-defaults", action="store_true", help="runs without keep_freed_memory()"
+    )
     parser.add_argument("--one", nargs=3, help=argparse.SUPPRESS)  # path steps profile
     parser.add_argument("--read", nargs=2, help=argparse.SUPPRESS)  # log how
     args = parser.parse_args()
@@ -277,10 +294,16 @@ def main() -> None:
     if args.read:
         print(json.dumps(read_back(Path(args.read[0]), args.read[1])))
         return
+    if args.glibc_defaults:
+        os.environ[GLIBC_DEFAULTS] = "1"  # (the runs are child processes: they inherit it)
     sizes = [100, 1000, 3000] if args.quick else [100, 1000, 10000]
     steps = 3
     reference = reference_loop()
     print(f"machine: {cpu()}{load()}; reference loop {reference:.2f} s CPU (idle: about 0.4)")
+    print(
+        "malloc: "
+        + ("glibc's defaults" if args.glibc_defaults else "keep_freed_memory(), as formcli run")
+    )
     figures: dict = {"sizes": sizes, "reference_loop_s": reference}
     with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
         folder = Path(tmp)

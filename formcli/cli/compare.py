@@ -47,6 +47,7 @@ def compare_command(
     from formcli.log.epoch import run_epoch_ns
     from formcli.log.files import OutputPathError, check_output, output_dir
     from formcli.log.writer import LOG_WRITE_FAILED, LogWriteError
+    from formcli.memory import keep_freed_memory
     from formcli.scenario import read_scenario
     from formcli.scenario.checks import steps_to_run
     from formcli.solvers.registry import ignored_plugins
@@ -66,6 +67,7 @@ def compare_command(
         warn(warning)
     with KernelWarmup(err_console) as warmup:  # the SDN's and the model's kernels
         warmup.start()
+        keep_freed_memory()  # as `run` does
         _check_solvers(names, reference, scenario, file)
         if "sdn" in {*names, reference}:
             from formcli.solvers.sdn import compile_kernel

@@ -170,6 +170,7 @@ def run(
     from formcli.log.run_info import run_info
     from formcli.log.writer import LOG_WRITE_FAILED, LogWriteError, RunLogWriter, signals_held
     from formcli.loop.closed_loop import ClosedLoop
+    from formcli.memory import keep_freed_memory
     from formcli.safety import unsafe
     from formcli.scenario import read_scenario
     from formcli.scenario.checks import steps_to_run
@@ -206,6 +207,7 @@ def run(
             out = Path(f"{scenario_path.stem}-{solver or scenario.solver.name}.mcap")
         target = _check_output(out, scenario_path, force)
         warmup.start()  # the solver's kernels compile when it is made, the model's at step 1
+        keep_freed_memory()  # (a step's large arrays reused, not page-faulted in again)
         try:
             loop = ClosedLoop(scenario, solver=solver)
         except SolverSetupError as exc:
