@@ -56,6 +56,7 @@ changes no number.
 from __future__ import annotations
 
 import math
+import operator
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
@@ -213,6 +214,7 @@ class ClosedLoop:
         # (R, N, 2) positions each robot's last applied plan predicted (m), where it has one
         self._plans_xy = np.zeros((len(self.agents), self.horizon, 2))
         self._has_plan = np.zeros(len(self.agents), dtype=bool)
+        self._held: dict[str, _HeldRows] = {}  # "state", "u_prev", "plan": rows handed out
         self.k = 0
         self.schedule = Schedule(scenario)
         if self.schedule.changes_formation:
@@ -364,13 +366,13 @@ class ClosedLoop:
             A state, reference, QP entry or torque is not finite; the robots before it in
             control order are concluded first, and nothing of the step is applied.
         """
-        agents, fleet = self.agents, self._fleet
-        states = np.array([a.state for a in agents], dtype=float)
+        agents, fleet, held = self.agents, self._fleet, self._held
+        states = _HeldRows.stack(list(map(_STATE, agents)), held.get("state"))
         events, slots = self._change_formation(states)
         own, seen = (states, states) if self._perturb is None else self._perturb.measure(states)
         references = self._references(seen)
-        u_prev = np.array([a.controller.u_prev for a in agents], dtype=float)
-        plans = np.array([a.controller.plan for a in agents], dtype=float)
+        u_prev = _HeldRows.stack(list(map(_U_PREV, agents)), held.get("u_prev"))
+        plans = _HeldRows.stack(list(map(_PLAN, agents)), held.get("plan"))
         du0 = nominal_increments(plans, fleet.settings.linearise, fleet.settings.shift)
         predicted = self._predicted_positions(own)
         if fleet.levels is None:  # every reference is known before any QP is solved
@@ -419,10 +421,12 @@ class ClosedLoop:
             fleet=arrays,
         )
         applied = torques if self._perturb is None else self._perturb.applied(torques)
-        new_states = plant_steps(self._plant_consts, states, applied, self.dt)
-        for index, agent in enumerate(agents):
-            agent.previous_pose = seen[index, :3]
-            agent.state = new_states[index]
+        held["state"] = new_states = _HeldRows(
+            plant_steps(self._plant_consts, states, applied, self.dt)
+        )
+        for agent, pose, state in zip(agents, seen[:, :3], new_states.rows, strict=True):
+            agent.previous_pose = pose
+            agent.state = state
         if self._trail is not None:
             self._trail.record(seen)
         self.k += 1
@@ -844,7 +848,13 @@ class ClosedLoop:
         plans = _poses_of_plans(y0[:count], Phi[:count], v)
         self._plans_xy[:count] = plans.reshape(count, -1, 3)[..., :2]
         self._has_plan[:count] = True
-        for i, (agent, plan, tau) in enumerate(zip(agents, increments, torques, strict=True)):
+        self._held["plan"], self._held["u_prev"] = plan_rows, tau_rows = (
+            _HeldRows(increments),
+            _HeldRows(torques),
+        )
+        for i, (agent, plan, tau) in enumerate(
+            zip(agents, plan_rows.rows, tau_rows.rows, strict=True)
+        ):
             controller = agent.controller
             controller.plan = plan
             controller.u_prev = tau
@@ -1237,6 +1247,36 @@ def _warm(
     if last.z.shape != (prediction.qp.p,) or not np.all(np.isfinite(last.z)):
         return None
     return _WarmStart(np.zeros(prediction.qp.n), last.z)
+
+
+_STATE = operator.attrgetter("state")
+_U_PREV = operator.attrgetter("controller.u_prev")
+_PLAN = operator.attrgetter("controller.plan")
+
+
+class _HeldRows:
+    """The rows of an (R, ...) array given to R holders as their own arrays (the agents'
+    states, the controllers' plans and last torques), so that the next step stacks them
+    again as a copy of the array while every holder still holds its row (an identity check
+    a holder, not R small arrays read; a holder given another array, or a row changed in
+    place, is read as it is)."""
+
+    __slots__ = ("array", "rows")
+
+    def __init__(self, array: np.ndarray) -> None:
+        self.array, self.rows = array, list(array)
+
+    @staticmethod
+    def stack(held: list[np.ndarray], last: _HeldRows | None) -> np.ndarray:
+        """``np.array(held, dtype=float)``: shape (R, ...)."""
+        if (
+            last is not None
+            and len(last.rows) == len(held)
+            and last.array.dtype == np.float64
+            and all(map(operator.is_, held, last.rows))
+        ):
+            return last.array.copy()
+        return np.array(held, dtype=float)
 
 
 @dataclass(frozen=True)

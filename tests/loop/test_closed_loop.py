@@ -235,3 +235,46 @@ def test_an_abort_applies_nothing_of_its_step_and_its_record_says_so():
     np.testing.assert_array_equal(leader.torque, applied[-1][0])
     np.testing.assert_array_equal(follower.torque, applied[-1][1])
     assert follower.solve.policy == "abort"
+
+
+def test_held_rows_stack_as_the_array_while_held_and_read_what_holders_hold():
+    from formcli.loop.closed_loop import _HeldRows
+
+    rows = _HeldRows(np.arange(12.0).reshape(4, 3))
+    held = list(rows.rows)
+    stacked = _HeldRows.stack(held, rows)
+    np.testing.assert_array_equal(stacked, np.arange(12.0).reshape(4, 3))
+    assert not np.shares_memory(stacked, rows.array)  # a copy: the step may write it
+    held[1][2] = -1.0  # a row changed in place
+    held[3] = np.array([7.0, 8.0, 9.0])  # a holder given another array
+    np.testing.assert_array_equal(
+        _HeldRows.stack(held, rows), [[0, 1, 2], [3, 4, -1], [6, 7, 8], [7, 8, 9]]
+    )
+    np.testing.assert_array_equal(_HeldRows.stack(held[:2], rows), [[0, 1, 2], [3, 4, -1]])
+    np.testing.assert_array_equal(_HeldRows.stack(held, None), _HeldRows.stack(held, rows))
+
+
+@pytest.mark.parametrize("where", ["state", "u_prev", "plan"])
+def test_a_state_or_plan_set_between_steps_is_the_one_the_next_step_reads(where):
+    # the step stacks the agents' states, last torques and plans from the rows it handed
+    # out; one replaced between steps must be read, as a loop that stacks anew reads it
+    scenario, _ = load_scenario(PAPER)  # one batch: the fleet's step concludes at once
+    loops = [ClosedLoop(scenario), ClosedLoop(scenario)]
+    for loop in loops:
+        for _ in range(3):
+            loop.step()
+        agent = loop.agents[2]
+        holder = agent if where == "state" else agent.controller
+        value = getattr(holder, where)
+        setattr(holder, where, value + np.linspace(0.01, 0.02, value.size).reshape(value.shape))
+    loops[1]._held.clear()  # stacks every array anew
+    assert loops[0]._held, "the first loop reads its held rows"
+    for _ in range(3):
+        records = [loop.step() for loop in loops]
+        for a, b in zip(records[0].robots, records[1].robots, strict=True):
+            np.testing.assert_array_equal(a.state, b.state)
+            np.testing.assert_array_equal(a.torque, b.torque)
+    untouched = ClosedLoop(scenario)
+    for _ in range(6):
+        last = untouched.step()
+    assert not np.array_equal(last.robots[2].torque, records[0].robots[2].torque)  # it was read
