@@ -32,7 +32,8 @@ class RunRecorder:
         self.verdict = VerdictTracker(followers, formation.tolerance.to_tolerance())
         self.phases = PhaseTracker(followers, formation.tolerance.to_tolerance())
         self.safety = SafetyTracker(bodies(writer.info), writer.info.obstacles)
-        self._checked: tuple[str, ...] | None = None  # fleet names in the tracker's order
+        # (the last fleet names, where each of the tracker's robots is in them, or None)
+        self._order: tuple[tuple[str, ...], np.ndarray | slice | None] | None = None
 
     @property
     def steps_written(self) -> int:
@@ -53,19 +54,31 @@ class RunRecorder:
         self.safety.add_step(record.time, self._states(record))
 
     def _states(self, record: StepRecord) -> np.ndarray:
-        """The step's states (robots, 5) in the safety tracker's order: the loop's arrays when
-        it gave them in that order (the control order often is), else read robot by robot."""
+        """The step's states (robots, 5) in the safety tracker's order: the loop's arrays,
+        reordered where the control order differs from the run's, else read robot by robot
+        (a step without the fleet's arrays)."""
         fleet = record.fleet
-        if fleet is not None and self._in_order(fleet.names):
-            return fleet.state
+        if fleet is not None:
+            at = self._at(fleet.names)
+            if at is not None:
+                return fleet.state[at]
         states = {robot.name: robot.state for robot in record.robots}  # (control order)
         return np.array([states[n] for n in self.safety.names])
 
-    def _in_order(self, names: tuple[str, ...]) -> bool:
-        """Whether ``names`` are the safety tracker's, in its order (checked once per order)."""
-        if names is not self._checked:
-            self._checked = names if list(names) == self.safety.names else None
-        return self._checked is not None
+    def _at(self, names: tuple[str, ...]) -> np.ndarray | slice | None:
+        """Where each of the tracker's robots is in ``names`` (``slice(None)``: in order);
+        None when ``names`` are not all of them. Worked out once per order (the control
+        order changes only with the formation)."""
+        if self._order is None or self._order[0] is not names:
+            index = {name: i for i, name in enumerate(names)}
+            wanted = self.safety.names
+            at: np.ndarray | slice | None = None
+            if len(index) == len(names) == len(wanted) and all(n in index for n in wanted):
+                at = np.array([index[n] for n in wanted], dtype=np.int64)
+                if np.array_equal(at, np.arange(len(at))):
+                    at = slice(None)  # (the loop's own array, not a copy)
+            self._order = (names, at)
+        return self._order[1]
 
     def aborted(self, exc: RunAborted) -> None:
         """Record the failed step an abort carries, when it has one."""

@@ -3,6 +3,7 @@ loop's counts and the formation verdict."""
 
 from __future__ import annotations
 
+import numpy as np
 from paths import PAPER, load_script
 
 from formcli.log.reader import read_log, summarize
@@ -75,3 +76,32 @@ def test_set_up_scans_no_robot_list_per_robot(tmp_path, monkeypatch):
     large = _set_up_lookups(tmp_path, monkeypatch, 6, 10)
     assert small == large, (small, large)
     assert large["follower"] == 0 and large["control_order"] == 1, large
+
+
+def test_the_safety_verdict_reads_the_fleets_states_in_the_run_order(tmp_path) -> None:
+    # a follower listed before its leader: the control order differs from the run's, and
+    # the tracker gets the loop's arrays reordered, the states of the records, no record made
+    from formcli.records import RobotSteps
+
+    text = PAPER.read_text()
+    file = read_scenario(PAPER)
+    data = file.scenario.model_dump()
+    data["robots"] = data["robots"][::-1]  # followers first
+    from formcli.scenario import Scenario
+
+    scenario = Scenario.model_validate(data)
+    loop = ClosedLoop(scenario)
+    assert [a.name for a in loop.agents] != [r.name for r in scenario.robots]
+    writer = RunLogWriter(tmp_path / "run.mcap", run_info(scenario, text, PAPER, loop, 4))
+    recorder = RunRecorder(loop, writer)
+    seen = []
+    add = recorder.safety.add_step
+    recorder.safety.add_step = lambda t, states: (seen.append(states.copy()), add(t, states))
+    for _ in range(4):
+        record = recorder.step()
+        assert isinstance(record.robots, RobotSteps) and record.robots._items == [None] * 3
+        by_name = {r.name: r.state for r in record.robots}
+        expected = np.array([by_name[n] for n in recorder.safety.names])
+        np.testing.assert_array_equal(seen[-1], expected)
+    assert recorder.safety.names == [r.name for r in scenario.robots]
+    recorder.close("completed")
