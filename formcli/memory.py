@@ -8,8 +8,9 @@ the kernel and returns them when they are freed, so every step page-faults its a
 heap: the next step's arrays reuse them without a fault. The cost is memory the process keeps
 after a step rather than giving back (bounded by ``trim_threshold``).
 
-``formcli run``, ``compare`` and ``sweep`` call :func:`keep_freed_memory` before their loops; a
-program of its own may call it too. The numbers the loop computes do not depend on it (only
+``formcli run`` and ``formcli compare`` call :func:`keep_freed_memory` before their loops; a
+program of its own may call it too. ``formcli sweep`` does not: its cases run in Dask's
+worker processes (which may be a user's own cluster), not in the CLI's. The numbers the loop computes do not depend on it (only
 where arrays lie in memory changes).
 """
 
