@@ -1363,7 +1363,10 @@ def iter_steps(path: str | Path) -> Iterator[LoggedStep]:
     """The steps of the log at ``path`` one at a time, in order, each with every robot's
     record: the steps :func:`read_log` keeps (those logged for every robot), with the same
     numbers, read in one pass with memory that does not grow with the number of steps (the
-    file stays open until the iteration ends).
+    file stays open until the iteration ends). That holds for logs whose steps are each
+    written once and in order, as formcli writes them: a step written again after it was
+    complete, or completed after a later step, is left out here (as the streamed summary,
+    :func:`summarize_file`, leaves it), while :func:`read_log` keeps a step's last records.
 
     Raises
     ------
