@@ -10,8 +10,8 @@ after a step rather than giving back (bounded by ``trim_threshold``).
 
 ``formcli run`` and ``formcli compare`` call :func:`keep_freed_memory` before their loops; a
 program of its own may call it too. ``formcli sweep`` does not: its cases run in Dask's
-worker processes (which may be a user's own cluster), not in the CLI's. The numbers the loop computes do not depend on it (only
-where arrays lie in memory changes).
+worker processes (which may be a user's own cluster), not in the CLI's. The numbers the loop
+computes do not depend on it (only where arrays lie in memory changes).
 """
 
 from __future__ import annotations

@@ -298,6 +298,22 @@ class VerdictTracker:
             np.array([angle_error_deg], dtype=float),
         )
 
+    def add_steps(
+        self,
+        time_s: np.ndarray,
+        names: Sequence[str],
+        distance_error: np.ndarray,
+        angle_error: np.ndarray,
+    ) -> None:
+        """Consecutive steps of the robots ``names`` (a log's, the root leader among them is
+        left out): ``time_s`` (k,) s, ``distance_error`` (k, n) m and ``angle_error`` (k, n)
+        deg, robots in the order of ``names``; the same verdict as :meth:`add` of each
+        robot-step, a step of every follower at once."""
+        rows, at = self._rows(names)
+        distance_error, angle_error = distance_error[:, rows], angle_error[:, rows]
+        for s, t in enumerate(np.asarray(time_s, dtype=float).tolist()):
+            self._add(t, at, distance_error[s], angle_error[s])
+
     def _add(
         self, time_s: float, at: np.ndarray, distance_error: np.ndarray, angle_error: np.ndarray
     ) -> None:

@@ -356,3 +356,29 @@ def test_a_step_judged_as_arrays_is_the_rules_judged_one_follower_at_a_time():
                 assert v.max_angle_error_after_first_settle_deg == a_first
     assert 0 < settled < 2 * len(names)  # some settled, some not
     assert any(e[3] is not None for e in expected.values())  # some held once
+
+
+def test_steps_of_every_follower_at_once_judge_as_each_robot_step_alone():
+    # add_steps (a log's block, a step of every robot at once) against add of each
+    # robot-step, robot after robot as a log was read before: followers that settle, leave
+    # and settle again, NaN errors, and a root leader among the names
+    import numpy as np
+
+    rng = np.random.default_rng(3)
+    names = ("leader", "f1", "f2", "f3")
+    steps = 200
+    time_s = np.arange(steps) * 0.05
+    scale = np.where(rng.random((steps, 4)) < 0.8, 0.002, 0.05)  # mostly within tolerance
+    distance = rng.normal(0.0, 1.0, (steps, 4)) * scale
+    angle = rng.normal(0.0, 1.0, (steps, 4)) * scale * 50.0
+    distance[50:60, 2] = np.nan  # a run that stops measuring one follower for a while
+    one, blocks = VerdictTracker(names[1:], TOL), VerdictTracker(names[1:], TOL)
+    for j, name in enumerate(names):
+        for s in range(steps):
+            one.add(time_s[s], name, distance[s, j], angle[s, j])
+    for start in range(0, steps, 64):
+        block = slice(start, start + 64)
+        blocks.add_steps(time_s[block], names, distance[block], angle[block])
+    expected, got = one.verdict().to_json(), blocks.verdict().to_json()
+    assert got == expected
+    assert any(v["settled_at_s"] is not None for v in expected["robots"].values())

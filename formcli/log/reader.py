@@ -1027,6 +1027,18 @@ class _Summary:
         robots in the run info's order."""
         self.safety.add(time, xy, speed, omega)
 
+    def add_errors(
+        self,
+        time: np.ndarray,
+        names: tuple[str, ...],
+        distance_error: np.ndarray,
+        angle_error: np.ndarray,
+    ) -> None:
+        """The robots' formation errors of a block of consecutive steps, for the formation
+        verdict: ``time`` (k,) s, ``distance_error`` (m) and ``angle_error`` (deg) (k, n),
+        robots in the order of ``names`` (the root leader's are left out)."""
+        self.verdict.add_steps(time, names, distance_error, angle_error)
+
     def add(
         self,
         name: str,
@@ -1040,12 +1052,11 @@ class _Summary:
     ) -> None:
         """One robot's block of consecutive steps: ``time`` (s) shape (k,), ``state`` shape
         (k, 6) tau_r, tau_l, u, omega, distance error (m), angle error (deg); the others
-        shape (k,)."""
+        shape (k,). Its formation errors are judged by :meth:`add_errors`, every robot's
+        block at once."""
         if state.shape[0] == 0:
             return
         self.end_s = max(self.end_s, float(time[-1]))
-        for t, d, a in zip(time.tolist(), state[:, 4].tolist(), state[:, 5].tolist(), strict=True):
-            self.verdict.add(t, name, d, a)  # ignores the root leader
         columns = dict(zip(("tau_r", "tau_l", "speed", "omega"), state.T[:4], strict=True))
         self.robots[name].add(
             columns,
@@ -1159,11 +1170,18 @@ def summarize(log: RunLog) -> dict:
     summary = _Summary(log.info)
     summary.steps = log.steps
     robots = list(log.robots.values())
+    names = tuple(log.robots)
     for start in range(0, log.steps, _BLOCK):
         block = slice(start, start + _BLOCK)
         states = np.stack([r.state[block] for r in robots], axis=1)  # (k, n, 5)
         summary.add_positions(
             robots[0].time[block], states[:, :, :2], states[:, :, 3], states[:, :, 4]
+        )
+        summary.add_errors(
+            robots[0].time[block],
+            names,
+            np.stack([r.distance_error[block] for r in robots], axis=1),
+            np.stack([r.angle_error_deg[block] for r in robots], axis=1),
         )
     for name, r in log.robots.items():
         columns = np.column_stack(
@@ -1243,6 +1261,7 @@ class _StepStream:
         self.topics = self.steps.topics
         self.block_steps = max(1, min(_BLOCK, _BLOCK_RECORDS // max(1, len(self.topics))))
         self._column = {r.name: i for i, r in enumerate(info.robots)}
+        self._names = tuple(r.name for r in info.robots)
 
     def flush(self) -> None:
         block, self.block = self.block, []
@@ -1250,6 +1269,7 @@ class _StepStream:
             return
         self.summary.steps += len(block)
         positions = np.empty((len(block), len(self.topics), 4))  # x, y, u, omega
+        errors = np.empty((len(block), len(self.topics), 2))  # distance (m), angle (deg)
         times = np.zeros(len(block))
         for name, st_topic, so_topic in self.topics:
             st = [records[st_topic] for records in block]
@@ -1260,6 +1280,7 @@ class _StepStream:
             ).reshape(len(st), 6)
             column = self._column[name]
             positions[:, column] = [(m.x, m.y, m.u, m.omega) for m in st]
+            errors[:, column] = state[:, 4:6]
             times = np.array([float(m.time) for m in st], dtype=float)
             self.summary.add(
                 name,
@@ -1274,6 +1295,7 @@ class _StepStream:
         self.summary.add_positions(
             times, positions[:, :, :2], positions[:, :, 2], positions[:, :, 3]
         )
+        self.summary.add_errors(times, self._names, errors[:, :, 0], errors[:, :, 1])
 
 
 def summarize_file(path: str | Path) -> dict:
