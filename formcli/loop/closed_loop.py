@@ -863,12 +863,12 @@ class ClosedLoop:
             else:
                 controller.last_in = (batch, i)
         if batch is not None:
-            solves = {
+            solves = {  # (copies: the records' arrays are the reader's, the batch the results')
                 "status": ["solved"] * count,
-                "converged": batch.converged,
-                "iterations": batch.iterations,
-                "residual": batch.residual,
-                "solve_time": batch.solve_time,
+                "converged": batch.converged.copy(),
+                "iterations": batch.iterations.copy(),
+                "residual": batch.residual.copy(),
+                "solve_time": batch.solve_time.copy(),
             }
         else:
             solves = {

@@ -278,3 +278,19 @@ def test_a_state_or_plan_set_between_steps_is_the_one_the_next_step_reads(where)
     for _ in range(6):
         last = untouched.step()
     assert not np.array_equal(last.robots[2].torque, records[0].robots[2].torque)  # it was read
+
+
+def test_a_records_arrays_changed_by_their_reader_leave_the_results_alone():
+    scenario, _ = load_scenario(PAPER)  # one batch: the records are the batch's arrays
+    loop = ClosedLoop(scenario)
+    record = loop.step()
+    assert record.fleet is not None
+    residual = loop.agents[1].controller.last_result.residual
+    iterations = loop.agents[1].controller.last_result.iterations
+    for name in ("residual", "solve_time", "iterations"):
+        getattr(record.fleet, name)[:] = 99
+    record.fleet.converged[:] = False
+    result = loop.agents[2].controller.last_result  # made after the change
+    assert result.converged and result.residual != 99 and result.iterations != 99
+    assert loop.agents[1].controller.last_result.residual == residual
+    assert loop.agents[1].controller.last_result.iterations == iterations
