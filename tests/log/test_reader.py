@@ -480,9 +480,20 @@ def _with_chunk_after_header(log: Path, chunk: bytes, out: Path) -> Path:
     return out
 
 
+_PEAK_OF_CHILD = """
+import resource, subprocess, sys
+done = subprocess.run([sys.executable, *sys.argv[1:]], capture_output=True, text=True)
+sys.stderr.write(done.stderr)
+sys.stdout.write(done.stdout.rstrip("\\n") + "\\n")
+sys.stdout.write(str(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss))
+sys.exit(done.returncode)
+"""
+"""``python -c _PEAK_OF_CHILD ARGS`` runs ``python ARGS``, prints its output, then its peak
+resident memory (KiB) alone on the last line."""
+
+
 @pytest.mark.parametrize("claimed_mib", [1024, 17])
 def test_a_chunk_that_expands_beyond_the_limit_is_a_corrupt_chunk(tmp_path, claimed_mib):
-    import resource
     import subprocess
     import sys
     import time
@@ -495,25 +506,27 @@ def test_a_chunk_that_expands_beyond_the_limit_is_a_corrupt_chunk(tmp_path, clai
     assert claimed > MAX_CHUNK_BYTES
     bomb = _with_chunk_after_header(log, _bomb_chunk(claimed, claimed), tmp_path / "bomb.mcap")
     assert bomb.stat().st_size < log.stat().st_size + 64 * 1024  # a few KiB of zeros
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     start = time.perf_counter()
+    # (inspect's own peak, reported by a parent of its own: this process's RUSAGE_CHILDREN
+    # is the largest of every child the suite has run so far, which may exceed the bound)
     result = subprocess.run(
-        [sys.executable, "-m", "formcli", "inspect", str(bomb), "--json"],
+        [sys.executable, "-c", _PEAK_OF_CHILD, "-m", "formcli", "inspect", str(bomb), "--json"],
         capture_output=True,
         text=True,
         timeout=120,
     )
     elapsed = time.perf_counter() - start
-    peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     assert result.returncode == 0, result.stderr
-    summary = json.loads(result.stdout)
+    output, _, peak = result.stdout.rpartition("\n")
+    peak_kib = int(peak)
+    summary = json.loads(output)
     assert summary["steps"] == 6  # every real step is still read
     bad = [p for p in summary["problems"] if "1 corrupt chunk " in p]
     assert bad and bad[0].endswith("no step of the 6 steps the run logged is missing"), bad
     # bounded: the old reader took 1.1 GB and 114 s for 1 GiB of zeros; the limit's 16 MiB
     # and a Python start-up are far below these bounds on any machine
     assert elapsed < 60
-    assert peak_kib < max(before, 600 * 1024), f"{peak_kib} KiB"
+    assert peak_kib < 600 * 1024, f"{peak_kib} KiB"
 
 
 def _chunk_offsets(raw: bytes) -> list[int]:
