@@ -214,7 +214,8 @@ class ClosedLoop:
         # (R, N, 2) positions each robot's last applied plan predicted (m), where it has one
         self._plans_xy = np.zeros((len(self.agents), self.horizon, 2))
         self._has_plan = np.zeros(len(self.agents), dtype=bool)
-        self._held: dict[str, _HeldRows] = {}  # "state", "u_prev", "plan": rows handed out
+        # "state", "previous_pose", "u_prev", "plan": rows handed out to the agents
+        self._held: dict[str, _HeldRows] = {}
         self.k = 0
         self.schedule = Schedule(scenario)
         if self.schedule.changes_formation:
@@ -263,6 +264,11 @@ class ClosedLoop:
         to be at now, rows 1..N the poses to track over steps k+1..k+N."""
         return self._references(np.array([a.state for a in self.agents], dtype=float))
 
+    def _previous_poses(self) -> np.ndarray:
+        """Every robot's ``previous_pose``, (R, 3): the rows ``step`` handed out, stacked."""
+        poses = list(map(_PREVIOUS_POSE, self.agents))
+        return _HeldRows.stack(poses, self._held.get("previous_pose"))
+
     def _references(self, states: np.ndarray) -> np.ndarray:
         fleet = self._fleet
         out = np.empty((len(self.agents), self.horizon + 1, 3))
@@ -271,7 +277,7 @@ class ClosedLoop:
         first = self.k == 0
         formation.step_references(
             states,
-            fleet.no_previous if first else np.array([a.previous_pose for a in self.agents]),
+            fleet.no_previous if first else self._previous_poses(),
             fleet.leaders,
             fleet.distances,
             fleet.angles,
@@ -288,7 +294,7 @@ class ClosedLoop:
             ahead = np.empty_like(out)
             formation.step_references(
                 states,
-                fleet.no_previous if first else np.array([a.previous_pose for a in self.agents]),
+                fleet.no_previous if first else self._previous_poses(),
                 fleet.leaders,
                 np.zeros(len(self.agents)),
                 fleet.angles,
@@ -424,7 +430,8 @@ class ClosedLoop:
         held["state"] = new_states = _HeldRows(
             plant_steps(self._plant_consts, states, applied, self.dt)
         )
-        for agent, pose, state in zip(agents, seen[:, :3], new_states.rows, strict=True):
+        held["previous_pose"] = poses = _HeldRows(seen[:, :3])
+        for agent, pose, state in zip(agents, poses.rows, new_states.rows, strict=True):
             agent.previous_pose = pose
             agent.state = state
         if self._trail is not None:
@@ -619,7 +626,7 @@ class ClosedLoop:
         out: list[Result | None] = [None] * len(agents)
         if not ok.size:
             return out
-        one_by_one = not self._fleet.sdn or any("solve" in vars(a.solver) for a in agents)
+        one_by_one = not self._fleet.sdn or _solve_replaced(agents)
         if one_by_one:
             for j in ok:
                 last = None if warm is None else warm[j]
@@ -709,7 +716,7 @@ class ClosedLoop:
         """The primary solver's results of the first ``count`` robots: in one call when they
         all have the same plain SDN, else robot by robot."""
         agents = self.agents[:count]
-        if not (count and self._fleet.sdn) or any("solve" in vars(a.solver) for a in agents):
+        if not (count and self._fleet.sdn) or _solve_replaced(agents):
             # (a solve replaced on an instance, as tests do, must be called)
             return [_solve(a.solver, qps.predictions[i], a) for i, a in enumerate(agents)]
         if not qps.same_shape(count):
@@ -1250,8 +1257,15 @@ def _warm(
 
 
 _STATE = operator.attrgetter("state")
+_PREVIOUS_POSE = operator.attrgetter("previous_pose")
 _U_PREV = operator.attrgetter("controller.u_prev")
 _PLAN = operator.attrgetter("controller.plan")
+
+
+def _solve_replaced(agents: Sequence[_Agent]) -> bool:
+    """Whether some agent's solver has its own ``solve`` (replaced on the instance, as tests
+    do): then it must be called, robot by robot."""
+    return any("solve" in vars(agent.solver) for agent in agents)
 
 
 class _HeldRows:
