@@ -254,17 +254,18 @@ def test_held_rows_stack_as_the_array_while_held_and_read_what_holders_hold():
     np.testing.assert_array_equal(_HeldRows.stack(held, None), _HeldRows.stack(held, rows))
 
 
-@pytest.mark.parametrize("where", ["state", "u_prev", "plan"])
+@pytest.mark.parametrize("where", ["state", "previous_pose", "u_prev", "plan"])
 def test_a_state_or_plan_set_between_steps_is_the_one_the_next_step_reads(where):
-    # the step stacks the agents' states, last torques and plans from the rows it handed
-    # out; one replaced between steps must be read, as a loop that stacks anew reads it
+    # the step stacks the agents' states, previous poses, last torques and plans from the
+    # rows it handed out; one replaced between steps must be read, as a loop that stacks
+    # anew reads it (a previous pose: the leader's, which its followers' references read)
     scenario, _ = load_scenario(PAPER)  # one batch: the fleet's step concludes at once
     loops = [ClosedLoop(scenario), ClosedLoop(scenario)]
     for loop in loops:
         for _ in range(3):
             loop.step()
-        agent = loop.agents[2]
-        holder = agent if where == "state" else agent.controller
+        agent = loop.agents[0 if where == "previous_pose" else 2]
+        holder = agent if where in ("state", "previous_pose") else agent.controller
         value = getattr(holder, where)
         setattr(holder, where, value + np.linspace(0.01, 0.02, value.size).reshape(value.shape))
     loops[1]._held.clear()  # stacks every array anew
