@@ -16,7 +16,8 @@ best of the five, CPU time (``time.process_time``) divided by the calls and the 
   safety rows, ``E`` assembled), of which ``blocks`` (``StepSafety.blocks``: the compiled
   speed, turn-rate and separation rows);
 - ``FleetSafety.step``: the separation rows' inputs (the neighbours, their predicted
-  positions, the distances to keep), of which ``_nearest`` (the k-d tree's search);
+  positions, the distances to keep), of which ``_nearest`` (the neighbours' search,
+  ``proximity.nearest_robots``; a k-d tree before it);
 - ``recorded step``: ``RunRecorder.step`` as a whole (every QP, the solver, the plants, the
   verdicts, the log's writer), ``--steps`` steps after the warm ones.
 

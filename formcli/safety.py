@@ -17,10 +17,9 @@ state at the start of the step) the judgement looks at
 A run is *safe* when no step had a collision and no robot-step exceeded a limit.
 
 The judgement streams (:class:`SafetyTracker` keeps a few numbers per robot whatever the number
-of steps) and costs about linear in the robots per step: small fleets are judged all pairs at
-once per block of steps, larger ones (more than ``ALL_PAIRS_ROBOTS``) with a k-d tree
-(``scipy.spatial.cKDTree``) that finds each robot's nearest neighbour and the pairs close
-enough to overlap or to be the closest pair.
+of steps) and costs about linear in the robots per step: a grid of cells
+(``proximity.closest_pairs``, compiled) finds each robot's nearest neighbour and the pairs
+close enough to overlap or to be the closest pair, exactly as comparing every pair would.
 """
 
 from __future__ import annotations
@@ -32,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from formcli.model.proximity import closest_pairs
 from formcli.records import DEFAULT_RADIUS_M, Obstacle
 
 SPEED_TOLERANCE = 0.005
@@ -40,12 +40,9 @@ SPEED_TOLERANCE = 0.005
 TURN_RATE_TOLERANCE = 0.005
 """A turn rate more than this beyond the turn-rate limit (rad/s) is a violation."""
 
-ALL_PAIRS_ROBOTS = 48
-"""Up to this many robots every pair is measured (in blocks of steps); beyond, a k-d tree."""
-
 _LAST_PAIRS: list[tuple[np.ndarray, np.ndarray, tuple] | None] = [None]
-"""The radii, positions and :meth:`SafetyTracker._tree_pairs` of its last call: one k-d
-tree a step for the run's verdict and the log's contacts, which judge it apart."""
+"""The radii, positions and :meth:`SafetyTracker._step_pairs` of its last call: one search
+a step for the run's verdict and the log's contacts, which judge it apart."""
 
 
 TIE_M = 1e-9
@@ -475,12 +472,11 @@ class SafetyTracker:
         self, time_s: np.ndarray, xy: np.ndarray, colliding: np.ndarray, step_collides: np.ndarray
     ) -> tuple[float, int, dict] | None:
         """Closest pair, nearest neighbours and overlaps of robots; the first overlap."""
-        n = len(self.bodies)
         first = None
-        if n <= ALL_PAIRS_ROBOTS:
-            steps = self._all_pairs(xy)
-        else:
-            steps = (self._tree_pairs(xy[s]) for s in range(xy.shape[0]))
+        # (one step, as a run adds them: the search its log's contacts share; a block, as
+        # the log's reader adds them: no other tracker judges its steps)
+        search = self._step_pairs if xy.shape[0] == 1 else self._step_pairs_of
+        steps = (search(xy[s]) for s in range(xy.shape[0]))
         for s, (nearest_d, nearest, i, j, gap) in enumerate(steps):
             better = nearest_d < self._nearest_d - TIE_M
             self._nearest_d = np.where(better, nearest_d, self._nearest_d)
@@ -517,31 +513,12 @@ class SafetyTracker:
                     )
         return first
 
-    def _all_pairs(self, xy: np.ndarray) -> list[tuple]:
-        """Every pair of every step of a block (n small): per step, each robot's nearest
-        centre distance and neighbour, and every pair's indices and gap."""
-        n = xy.shape[1]
-        i, j = np.triu_indices(n, 1)
-        d = np.hypot(*np.moveaxis(xy[:, i, :] - xy[:, j, :], -1, 0))  # (k, pairs)
-        gap = d - (self.radius[i] + self.radius[j])
-        full = np.full((xy.shape[0], n, n), math.inf)
-        full[:, i, j] = d
-        full[:, j, i] = d
-        full = np.where(np.isnan(full), math.inf, full)
-        nearest = _first_least(full, axis=2)
-        nearest_d = np.take_along_axis(full, nearest[:, :, None], axis=2)[:, :, 0]
-        out = []
-        for s in range(xy.shape[0]):
-            ok = ~np.isnan(gap[s])
-            out.append((nearest_d[s], nearest[s], i[ok], j[ok], gap[s][ok]))
-        return out
-
-    def _tree_pairs(self, xy: np.ndarray) -> tuple:
-        """One step of a large fleet with a k-d tree: each robot's nearest neighbour, then only
-        the pairs close enough to overlap or to hold the smallest gap. The same positions and
-        radii as the last call's, of any tracker (a step's verdict and its log's contacts
-        judge the same step with a tracker each), give the last call's answer (its arrays:
-        read them only)."""
+    def _step_pairs(self, xy: np.ndarray) -> tuple:
+        """One step's ``proximity.closest_pairs``: each robot's nearest centre distance and
+        neighbour, then only the pairs close enough to overlap or to hold the smallest gap,
+        with their gaps. The same positions and radii as the last call's, of any tracker (a
+        step's verdict and its log's contacts judge the same step with a tracker each),
+        give the last call's answer (its arrays: read them only)."""
         last = _LAST_PAIRS[0]
         if (
             last is not None
@@ -550,46 +527,13 @@ class SafetyTracker:
             and np.array_equal(last[0], self.radius)
         ):
             return last[2]
-        pairs = self._tree_pairs_of(xy)
+        pairs = self._step_pairs_of(xy)
         _LAST_PAIRS[0] = (self.radius.copy(), xy.copy(), pairs)
         return pairs
 
-    def _tree_pairs_of(self, xy: np.ndarray) -> tuple:
-        """:meth:`_tree_pairs`, computed."""
-        from scipy.spatial import cKDTree
-
-        n = xy.shape[0]
-        finite = np.all(np.isfinite(xy), axis=1)
-        index = np.flatnonzero(finite)
-        nearest_d = np.full(n, math.inf)
-        nearest = np.full(n, -1, dtype=np.int64)
-        empty = np.zeros(0, dtype=np.int64)
-        if index.size < 2:
-            return nearest_d, nearest, empty, empty, np.zeros(0)
-        points = xy[index]
-        tree = cKDTree(points)
-        d, idx = tree.query(points, k=min(3, index.size))
-        neighbour = idx[:, 1]
-        if index.size >= 3:  # two neighbours at one distance: the lower index (TIE_M)
-            tie = d[:, 2] <= d[:, 1] + TIE_M
-            neighbour = np.where(tie, np.minimum(idx[:, 1], idx[:, 2]), neighbour)
-        nearest_d[index] = d[:, 1]
-        nearest[index] = index[neighbour]
-        radius = self.radius[index]
-        r_max, r_min = float(radius.max()), float(radius.min())
-        # The smallest gap is at most d* - 2 r_min (the nearest pair's); a pair beyond
-        # d* + 2 (r_max - r_min) cannot beat it, and none beyond 2 r_max can overlap.
-        reach = max(2 * r_max, float(d[:, 1].min()) + 2 * (r_max - r_min))
-        pairs = tree.query_pairs(reach * (1 + 1e-9) + 1e-12, output_type="ndarray")
-        if pairs.size == 0:
-            return nearest_d, nearest, empty, empty, np.zeros(0)
-        a, b = index[pairs[:, 0]], index[pairs[:, 1]]
-        swap = a > b
-        a, b = np.where(swap, b, a), np.where(swap, a, b)
-        order = np.lexsort((b, a))  # the all-pairs order, for the ties' sake
-        a, b = a[order], b[order]
-        gap = np.hypot(*(xy[a] - xy[b]).T) - (self.radius[a] + self.radius[b])
-        return nearest_d, nearest, a, b, gap
+    def _step_pairs_of(self, xy: np.ndarray) -> tuple:
+        """:meth:`_step_pairs`, computed."""
+        return closest_pairs(np.ascontiguousarray(xy, dtype=float), self.radius, TIE_M)
 
     def contacts(
         self, time_s: float, xy: np.ndarray
@@ -599,10 +543,7 @@ class SafetyTracker:
         xy = np.asarray(xy, dtype=float)
         pairs: list[tuple[int, int, float]] = []
         if len(self.bodies) >= 2:
-            if len(self.bodies) <= ALL_PAIRS_ROBOTS:
-                _, _, i, j, gap = self._all_pairs(xy[None])[0]
-            else:
-                _, _, i, j, gap = self._tree_pairs(xy)
+            _, _, i, j, gap = self._step_pairs(xy)
             over = np.flatnonzero(gap < 0.0)
             pairs = [(int(i[m]), int(j[m]), float(gap[m])) for m in over]
         inside: list[tuple[int, int, float]] = []

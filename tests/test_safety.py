@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import all_pairs
 import numpy as np
 import pytest
 from cli_helpers import invoke
@@ -164,19 +165,36 @@ OBSTACLES = [
 ]
 
 
-def test_the_k_d_tree_finds_what_every_pair_finds(monkeypatch):
+def _every_pair(monkeypatch) -> None:
+    """From now on trackers judge every pair in numpy (``tests/all_pairs.py``) instead of
+    ``proximity.closest_pairs``; the cache of the last step's pairs is emptied."""
+    monkeypatch.setattr(
+        SafetyTracker,
+        "_step_pairs_of",
+        lambda self, xy: all_pairs.closest_pairs(xy, self.radius, safety.TIE_M),
+    )
+    safety._LAST_PAIRS[0] = None
+
+
+def test_the_verdict_finds_what_every_pair_finds(monkeypatch):
     time_s, xy, speed, omega, bodies = _fleet(120, 12)
-    monkeypatch.setattr(safety, "ALL_PAIRS_ROBOTS", 10_000)
-    every = SafetyTracker(bodies, OBSTACLES)
-    every.add(time_s, xy, speed, omega)
-    monkeypatch.setattr(safety, "ALL_PAIRS_ROBOTS", 10)
-    tree = SafetyTracker(bodies, OBSTACLES)
+    safety._LAST_PAIRS[0] = None  # (the last step searched by another test)
+    cells = SafetyTracker(bodies, OBSTACLES)
     for s in range(len(time_s)):  # one step at a time, as a run adds them
-        tree.add(time_s[s : s + 1], xy[s : s + 1], speed[s : s + 1], omega[s : s + 1])
-    a, b = every.verdict().to_json(), tree.verdict().to_json()
+        cells.add(time_s[s : s + 1], xy[s : s + 1], speed[s : s + 1], omega[s : s + 1])
+    _every_pair(monkeypatch)
+    every = SafetyTracker(bodies, OBSTACLES)
+    every.add(time_s, xy, speed, omega)  # (a block, as the log's reader adds them)
+    a, b = every.verdict().to_json(), cells.verdict().to_json()
     assert a["collisions"] > 0 and a["robot_pairs_overlapping"] > 0  # a dense, unsafe fleet
-    for key in ("collisions", "robot_pairs_overlapping", "min_pair", "limit_violations"):
+    # (distances to 1e-12 m: numpy's hypot and the kernel's libm may differ in the last bit
+    # on some CPUs; every count, name and time exactly)
+    assert a.keys() == b.keys() and a["robots"].keys() == b["robots"].keys()
+    for key in ("collisions", "robot_pairs_overlapping", "limit_violations"):
         assert a[key] == b[key], key
+    gap = a["min_pair"].pop("gap_m")
+    assert gap == pytest.approx(b["min_pair"].pop("gap_m"), abs=1e-12)
+    assert a["min_pair"] == b["min_pair"]
     assert a["min_pair_distance_m"] == pytest.approx(b["min_pair_distance_m"], abs=1e-12)
     for name in a["robots"]:
         ra, rb = a["robots"][name], b["robots"][name]
@@ -184,35 +202,32 @@ def test_the_k_d_tree_finds_what_every_pair_finds(monkeypatch):
         assert ra["min_distance_m"] == pytest.approx(rb["min_distance_m"], abs=1e-12)
 
 
-def test_the_contacts_of_a_step_by_the_k_d_tree_are_those_of_every_pair(monkeypatch):
-    """``contacts`` (the log's collision events, every step) asks the tree only for the pairs
-    close enough to overlap: the same overlaps, in the same order, as every pair."""
+def test_the_contacts_of_a_step_are_those_of_every_pair(monkeypatch):
+    """``contacts`` (the log's collision events, every step) asks for the pairs close enough
+    to overlap only: the same overlaps, in the same order, as every pair."""
     time_s, xy, _, _, bodies = _fleet(120, 6)
     xy[:, 7] = np.nan  # a robot without a position
-    monkeypatch.setattr(safety, "ALL_PAIRS_ROBOTS", 10_000)
+    safety._LAST_PAIRS[0] = None  # (the last step searched by another test)
+    cells = SafetyTracker(bodies, OBSTACLES)
+    found = [cells.contacts(t, xy[s]) for s, t in enumerate(time_s)]
+    _every_pair(monkeypatch)
     every = SafetyTracker(bodies, OBSTACLES)
     expected = [every.contacts(t, xy[s]) for s, t in enumerate(time_s)]
-    monkeypatch.setattr(safety, "ALL_PAIRS_ROBOTS", 10)
-    tree = SafetyTracker(bodies, OBSTACLES)
-    found = [tree.contacts(t, xy[s]) for s, t in enumerate(time_s)]
     assert sum(len(pairs) for pairs, _ in expected) > 10  # a dense fleet
     for (pairs_a, inside_a), (pairs_b, inside_b) in zip(expected, found, strict=True):
         assert [p[:2] for p in pairs_a] == [p[:2] for p in pairs_b] and inside_a == inside_b
         np.testing.assert_allclose([p[2] for p in pairs_a], [p[2] for p in pairs_b], atol=1e-12)
 
 
-@pytest.mark.parametrize("tree", [False, True])
 @pytest.mark.parametrize("rounding", [-1e-13, 1e-13])
-def test_a_tie_within_rounding_names_the_first_robot_and_step(monkeypatch, tree, rounding):
+def test_a_tie_within_rounding_names_the_first_robot_and_step(rounding):
     """Found in review: the paper's two followers sit symmetrically about their leader, at
     distances that differ by rounding (3.5e-14 m), so which of them the verdict named the
     leader's nearest (in the golden log) came down to rounding, which differs between CPUs.
     Within ``TIE_M`` the first robot and the first step are named, whichever side of the tie
     rounding falls on."""
-    if tree:
-        monkeypatch.setattr(safety, "ALL_PAIRS_ROBOTS", 2)
     # leader, then its two followers mirrored about its path (the second off by `rounding`),
-    # then a far robot, so that the tree has a third neighbour to choose from
+    # then a far robot, a third neighbour to choose from
     xy = np.array([[0.0, 0.0], [-0.6, 1.04], [-0.6, -1.04 - rounding], [50.0, 50.0]])
     steps = np.stack([xy, xy])
     steps[1, 2, 1] += rounding  # the second step closer or farther by rounding only
@@ -334,19 +349,19 @@ def test_the_streamed_summary_judges_as_the_whole_log(write_scenario, tmp_path):
 
 
 def test_the_cost_per_robot_stays_flat_for_large_fleets():
-    """The k-d tree: 2000 robots are not judged pair by pair. Counted, not timed: the pairs
-    whose gaps are measured per step stay a few per robot."""
+    """The grid of cells: 2000 robots are not judged pair by pair. Counted, not timed: the
+    pairs whose gaps are kept per step stay a few per robot."""
     time_s, xy, speed, omega, bodies = _fleet(2000, 2, seed=5)
     tracker = SafetyTracker(bodies)
     measured = []
-    original = tracker._tree_pairs
+    original = tracker._step_pairs_of
 
     def counting(points):
         out = original(points)
         measured.append(out[4].size)
         return out
 
-    tracker._tree_pairs = counting
+    tracker._step_pairs_of = counting
     tracker.add(time_s, xy, speed, omega)
     assert measured and max(measured) < 5 * 2000  # against 2 million pairs
 
@@ -406,11 +421,11 @@ def test_the_rows_and_the_verdict_measure_obstacles_alike(shape):
 
 def test_a_steps_pairs_are_found_once_for_the_verdict_and_the_contacts(monkeypatch):
     """The run's verdict (``add_step``) and the log's contacts of the same step, each with
-    its own tracker, build one k-d tree; the contacts are those of a tree of their own, and
-    other positions (the next step) or other radii build a new tree."""
+    its own tracker, search once; the contacts are those of a search of their own, and
+    other positions (the next step) or other radii search again."""
     time_s, xy, speed, omega, bodies = _fleet(300, 2, seed=2)
     built = []
-    compute = SafetyTracker._tree_pairs_of
+    compute = SafetyTracker._step_pairs_of
 
     def counting(self, points):
         built.append(len(points))
@@ -418,7 +433,7 @@ def test_a_steps_pairs_are_found_once_for_the_verdict_and_the_contacts(monkeypat
 
     verdict, log = SafetyTracker(bodies), SafetyTracker(bodies)
     alone = [SafetyTracker(bodies).contacts(float(time_s[s]), xy[s]) for s in range(2)]
-    monkeypatch.setattr(SafetyTracker, "_tree_pairs_of", counting)
+    monkeypatch.setattr(SafetyTracker, "_step_pairs_of", counting)
     for s in range(2):
         state = np.column_stack([xy[s], np.zeros(300), speed[s], omega[s]])
         verdict.add_step(float(time_s[s]), state)

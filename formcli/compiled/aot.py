@@ -104,6 +104,12 @@ KERNELS: dict[str, tuple[str, tuple[str, ...], str]] = {
         ("i8[2]", "i8[1]", "i8", "i8", "f8[3]", "i8[1]", "f8[1]", "f8", "b1[1]"),
         "(f8[3], f8[2], b1[2])",
     ),
+    "nearest_robots": ("formcli.model.proximity", ("f8[2]", "i8[1]", "i8", "f8"), "i8[2]"),
+    "closest_pairs": (
+        "formcli.model.proximity",
+        ("f8[2]", "f8[1]", "f8"),
+        "(f8[1], i8[1], i8[1], i8[1], f8[1])",
+    ),
     "_implicit_batch": (
         "formcli.solvers.sdn_kernel",
         ("f8[1]", "i8", "i8", "f8[1]", "f8", "f8", "i8", "f8", "f8[1]"),
@@ -117,6 +123,7 @@ SOURCES = (
     "model/rollout.py",
     "model/formation.py",
     "model/safety_rows.py",
+    "model/proximity.py",
     "solvers/sdn_kernel.py",
     "compiled/aot.py",
     "compiled/build.py",

@@ -11,9 +11,9 @@ speed and turn-rate limits
     the block ends hold over the whole horizon, exactly, with ``Nu`` points instead of ``N``.
 separation
     At the check steps (:func:`check_steps`: dense near, sparse far, up to ``lookahead_s``), for
-    each of the nearest ``max_neighbours`` robots within ``neighbour_radius_m`` (a k-d tree,
-    ``scipy.spatial.cKDTree``, beyond ``BRUTE_FORCE_ROBOTS`` robots, so a step costs about
-    ``R log R``, not ``R^2``), a half-plane
+    each of the nearest ``max_neighbours`` robots within ``neighbour_radius_m`` (found through
+    a grid of cells, ``proximity.nearest_robots``, so a step costs about ``R``, not ``R^2``;
+    a robot whose position is not finite is no one's neighbour), a half-plane
     with normal ``n = (p0(t) - q(t)) / |p0(t) - q(t)|`` between the robot's nominal position
     ``p0`` (``p = p0 + Phi_xy v``) and the neighbour's predicted one ``q``:
 
@@ -55,6 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formcli.model.proximity import nearest_robots
 from formcli.model.safety_rows import limit_and_separation_rows, neighbour_inputs
 
 KINDS = ("speed", "turn", "robots", "obstacles")
@@ -139,28 +140,16 @@ def _turn_right(nx: np.ndarray, ny: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return c * nx + s * ny, c * ny - s * nx
 
 
-BRUTE_FORCE_ROBOTS = 64
-"""Up to this many robots the neighbours are found by comparing every pair (numpy): no tree
-to build, and ``formcli run`` of a small scenario does not import scipy (nor, through it,
-numpy's random generators)."""
-
-
 def _nearest(positions: np.ndarray, indices: np.ndarray, count: int, radius: float) -> np.ndarray:
     """The ``count`` robots nearest to each of ``indices`` within ``radius`` (m), the robot
     itself among them, nearest first (ties by index): shape (r, count), ``len(positions)``
-    where fewer are that near (``cKDTree.query``'s convention)."""
-    total = len(positions)
-    count = min(count, total)
-    if total > BRUTE_FORCE_ROBOTS:
-        from scipy.spatial import cKDTree
-
-        _, near = cKDTree(positions).query(positions[indices], k=count, distance_upper_bound=radius)
-        return np.asarray(near).reshape(len(indices), count)
-    gaps = positions[indices][:, None] - positions[None]
-    distance = np.hypot(gaps[..., 0], gaps[..., 1])
-    order = np.argsort(distance, axis=1, kind="stable")[:, :count]
-    far = np.take_along_axis(distance, order, axis=1) > radius
-    return np.where(far, total, order)
+    where fewer are that near (``proximity.nearest_robots``)."""
+    return nearest_robots(
+        np.ascontiguousarray(positions, dtype=float),
+        np.ascontiguousarray(indices, dtype=np.int64),
+        min(count, len(positions)),
+        float(radius),
+    )
 
 
 _NO_FINAL = np.zeros(0, dtype=bool)

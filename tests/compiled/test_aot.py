@@ -181,21 +181,26 @@ def test_checked_refuses_what_the_extension_would_misread():
     assert len(seen) == 1
 
 
+def _kernel_modules() -> dict:
+    """The modules that hold the kernels of :data:`aot.KERNELS`, by the names it gives them
+    (``formcli.solvers`` is the top-level ``solvers`` in a source checkout)."""
+    import importlib
+
+    from formcli.solvers import sdn_kernel
+
+    names = {module for module, _, _ in aot.KERNELS.values()}
+    return {
+        name: sdn_kernel if name == "formcli.solvers.sdn_kernel" else importlib.import_module(name)
+        for name in names
+    }
+
+
 def test_the_table_matches_the_kernels_signatures():
     """With the build, each kernel is the extension's; without it, numba's, and it takes as
     many arguments as :data:`aot.KERNELS` declares."""
     import inspect
 
-    from formcli.solvers import sdn_kernel
-
-    from formcli.model import formation, rollout, safety_rows
-
-    modules = {
-        "formcli.model.rollout": rollout,
-        "formcli.model.formation": formation,
-        "formcli.model.safety_rows": safety_rows,
-        "formcli.solvers.sdn_kernel": sdn_kernel,
-    }
+    modules = _kernel_modules()
     for name, (module, args, _) in aot.KERNELS.items():
         kernel = getattr(modules[module], name)
         if BUILT:  # the extension's function, checked when it takes arrays (but the SDN's)
@@ -211,16 +216,17 @@ def test_the_callers_use_only_the_tables_types():
     """Under the JIT, every signature numba compiled for a kernel, after a closed loop with
     a follower and every Python caller of the model, is the one :data:`aot.KERNELS` gives it
     (the build has only that one)."""
-    from formcli.solvers import sdn_kernel
     from paths import SCENARIOS
 
     from formcli.compiled import build as aot_build
     from formcli.loop.closed_loop import ClosedLoop
-    from formcli.model import formation, robot, rollout, safety_rows
+    from formcli.model import formation, robot
+    from formcli.safety import Body, SafetyTracker
     from formcli.scenario import load_scenario
 
     scenario, _ = load_scenario(SCENARIOS / "offslot.yaml")
     list(ClosedLoop(scenario).run(3))
+    SafetyTracker([Body("a", 0.1), Body("b", 0.1)]).add_step(0.0, np.eye(2, 5))
     params = robot.RobotParams()
     robot.step(params, np.zeros(5), np.zeros(2), 0.05)
     robot.step_jacobians(params, np.zeros(5), 0.05)
@@ -228,12 +234,7 @@ def test_the_callers_use_only_the_tables_types():
     params.input_matrix()
     formation.measure(np.zeros(3), np.ones(3), "lateral")
     known = aot_build._types()
-    modules = {
-        "formcli.model.rollout": rollout,
-        "formcli.model.formation": formation,
-        "formcli.model.safety_rows": safety_rows,
-        "formcli.solvers.sdn_kernel": sdn_kernel,
-    }
+    modules = _kernel_modules()
     for name, (module, args, _) in aot.KERNELS.items():
         compiled = getattr(modules[module], name).signatures
         assert compiled, name
@@ -280,6 +281,7 @@ def test_the_kernel_tests_pass_with_numbas_jit():
         "no:cacheprovider",
         "tests/terminal/test_warmup.py",
         "tests/model/test_robot.py",
+        "tests/model/test_proximity.py",
         "tests/solvers/test_sdn.py",
         "tests/compiled/test_aot.py",
         # (it sets FORMCLI_AOT=0 itself: it has already run with the JIT)

@@ -3,6 +3,7 @@ geometry they use."""
 
 from __future__ import annotations
 
+import all_pairs
 import numpy as np
 import pytest
 
@@ -64,22 +65,16 @@ def test_limit_rows_sit_at_the_ends_of_the_move_blocks():
     assert list(check_steps(1)) == [1]
 
 
-def test_small_fleets_find_the_same_neighbours_as_the_tree():
-    """Up to ``BRUTE_FORCE_ROBOTS`` every pair is compared; beyond, a k-d tree: the same
-    neighbours (positions without ties)."""
+def test_the_neighbours_are_the_nearest_of_every_pair():
+    """``_nearest`` (``proximity.nearest_robots``, tested there on harder positions) gives
+    each robot's nearest robots as comparing every pair does, itself first."""
     from formcli.model import avoidance
 
     rng = np.random.default_rng(5)
     positions = rng.uniform(0, 10, (60, 2))
     indices = np.arange(0, 60, 7)
     pairs = avoidance._nearest(positions, indices, 7, 3.0)
-    limit = avoidance.BRUTE_FORCE_ROBOTS
-    try:
-        avoidance.BRUTE_FORCE_ROBOTS = 0
-        tree = avoidance._nearest(positions, indices, 7, 3.0)
-    finally:
-        avoidance.BRUTE_FORCE_ROBOTS = limit
-    np.testing.assert_array_equal(pairs, tree)
+    np.testing.assert_array_equal(pairs, all_pairs.nearest_robots(positions, indices, 7, 3.0))
     assert np.any(pairs == len(positions)) and np.all(pairs[:, 0] == indices)
 
 
