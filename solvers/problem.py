@@ -142,6 +142,70 @@ def block_of(
     return np.concatenate((W.reshape(-1), c, E.reshape(-1), l, h), dtype=float)
 
 
+def pack_stacked(count: int, n: int, p: int) -> tuple[np.ndarray, ...]:
+    """An empty block of ``count`` QPs of ``n`` variables and ``p`` rows, each packed as
+    ``pack`` packs one (a row of ``n n + n + p n + 2 p`` floats), and the stacked views of
+    it to fill: ``(block (count, K), W (count, n, n), c (count, n), E (count, p, n), l,
+    h (count, p))``. Stacked QPs written into these views are the block the SDN's batched
+    solve takes whole (``stacked_block``), with no copy."""
+    nn, pn = n * n, p * n
+    block = np.empty((count, nn + n + pn + 2 * p))
+    return (
+        block,
+        block[:, :nn].reshape(count, n, n),
+        block[:, nn : nn + n],
+        block[:, nn + n : nn + n + pn].reshape(count, p, n),
+        block[:, nn + n + pn : nn + n + pn + p],
+        block[:, nn + n + pn + p :],
+    )
+
+
+def stacked_block(
+    W: np.ndarray, c: np.ndarray, E: np.ndarray, l: np.ndarray, h: np.ndarray
+) -> np.ndarray | None:
+    """The block (count, K) of ``pack_stacked`` of which ``W``, ``c``, ``E``, ``l``, ``h``
+    are the views (or the first rows of them), when they are: each array at its place in
+    every row, of one array's memory; else None (the caller packs them itself)."""
+    arrays = (W, c, E, l, h)
+    if not all(isinstance(a, np.ndarray) and a.dtype == np.float64 for a in arrays):
+        return None
+    if W.ndim != 3 or c.ndim != 2 or E.ndim != 3 or l.ndim != 2 or h.ndim != 2:
+        return None
+    count, n = c.shape
+    p = l.shape[1]
+    if W.shape != (count, n, n) or E.shape != (count, p, n) or h.shape != (count, p):
+        return None
+    if count == 0 or n == 0:
+        return None
+    width = n * n + n + p * n + 2 * p
+    row = width * 8  # (float64)
+    start = W.__array_interface__["data"][0]
+    offsets = (0, n * n, n * n + n, n * n + n + p * n, n * n + n + p * n + p)
+    strides = ((row, n * 8, 8), (row, 8), (row, n * 8, 8), (row, 8), (row, 8))
+    for a, offset, expected in zip(arrays, offsets, strides, strict=True):
+        if a.__array_interface__["data"][0] != start + 8 * offset:
+            return None
+        # (the stride of an axis of length 1 is never used: numpy may set it to anything)
+        if any(s != e for s, e, d in zip(a.strides, expected, a.shape, strict=True) if d > 1):
+            return None
+    root = W
+    while isinstance(root.base, np.ndarray):
+        root = root.base
+    if not (root.flags.c_contiguous and root.dtype == np.float64):
+        return None
+    for a in arrays[1:]:
+        other = a
+        while isinstance(other.base, np.ndarray):
+            other = other.base
+        if other is not root:
+            return None
+    flat = root.reshape(-1)
+    first, rest = divmod(start - flat.__array_interface__["data"][0], 8)
+    if rest or first < 0 or first % width or first + count * width > flat.size:
+        return None
+    return flat[first : first + count * width].reshape(count, width)
+
+
 def _vector(values: object, size: int) -> np.ndarray:
     """``values`` as a float vector of ``size`` (a scalar is broadcast; ``pack`` copies)."""
     if isinstance(values, np.ndarray) and values.shape == (size,) and values.dtype == float:

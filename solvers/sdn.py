@@ -108,7 +108,7 @@ from types import ModuleType
 import numpy as np
 
 from .base import Solver, WarmStart
-from .problem import QP, Result, ResultBatch, block_of
+from .problem import QP, Result, ResultBatch, block_of, stacked_block
 
 METHODS = ("implicit", "euler")
 
@@ -328,7 +328,8 @@ class SDNSolver(Solver):
         ----------
         W, c, E, l, h : ndarray
             Shapes (B, n, n), (B, n), (B, p, n), (B, p), (B, p), each slice a valid ``QP``
-            (not checked here); copied as float64.
+            (not checked here); copied as float64 into one block, unless they are the views
+            of one already (``problem.pack_stacked``), which is then read in place.
         z0 : ndarray, shape (B, p)
             Finite warm starts of the multipliers (zeros for a cold start), or empty for cold
             starts.
@@ -346,9 +347,11 @@ class SDNSolver(Solver):
         """
         count, n = c.shape
         p = l.shape[1]
-        data = np.concatenate(
-            (W.reshape(count, -1), c, E.reshape(count, -1), l, h), axis=1, dtype=float
-        )
+        data = stacked_block(W, c, E, l, h)  # (the loop's QPs: already one block)
+        if data is None:
+            data = np.concatenate(
+                (W.reshape(count, -1), c, E.reshape(count, -1), l, h), axis=1, dtype=float
+            )
         z0 = np.ascontiguousarray(z0, dtype=float).reshape(-1)
         if z0.size not in (0, count * p):
             # (the solvers import nothing of formcli's: formcli.errors.counted, inline)

@@ -67,6 +67,7 @@ from formcli.lazy import MadeWhenRead
 from formcli.model.robot import INPUT_SIZE, OUTPUT_SIZE, RobotParams
 from formcli.model.rollout import step_qps
 from formcli.solvers import QP, Result
+from formcli.solvers.problem import pack_stacked
 
 if TYPE_CHECKING:
     from formcli.model.avoidance import StepSafety
@@ -552,39 +553,38 @@ def _with_rows(
         linear += [safety.fleet.penalty] * len(kept)
         quadratic += [SLACK_QUADRATIC] * len(kept)
     ns = len(kinds)
-    # E written block by block into one array (each block's A in the variables' columns, its
-    # S in the slack columns, zeros elsewhere), then the s >= 0 rows; without slack columns
-    # (the usual step) the blocks' A one below the other, in one pass and no zeros first
+    # Every QP's W, c, E, l and h written straight into one block, each QP's row packed as
+    # the SDN's batched solve takes it (``pack_stacked``: it solves the block in place, no
+    # copy): E block by block (each block's A in the variables' columns, its S in the
+    # slack columns, zeros elsewhere), then the s >= 0 rows.
     heights = [A.shape[1] for A, _, _, _ in blocks]
-    if not ns:
-        E = np.concatenate([A for A, _, _, _ in blocks], axis=1)
-    else:
-        E = np.zeros((count, sum(heights) + ns, nv + ns))
-        top = 0
-        for (A, S, _, _), height in zip(blocks, heights, strict=True):
-            E[:, top : top + height, :nv] = A
-            if S is not None:  # the output slacks' rows: zero in the safety columns
-                E[:, top : top + height, nv : nv + S.shape[2]] = S
-            top += height
-        if safety is not None:  # the last block: its slacks after the output slacks
-            E[:, top - heights[-1] : top, nv + soft.size :] = safety_S
-    lo_all = [lo for _, _, lo, _ in blocks]
-    hi_all = [hi for _, _, _, hi in blocks]
+    p = sum(heights) + ns
+    _, W_all, c_all, E, lo_cat, hi_cat = pack_stacked(count, nv + ns, p)
+    if ns:
+        E[...] = 0.0
+    top = 0
+    for (A, S, lo, hi), height in zip(blocks, heights, strict=True):
+        E[:, top : top + height, :nv] = A
+        if S is not None:  # the output slacks' rows: zero in the safety columns
+            E[:, top : top + height, nv : nv + S.shape[2]] = S
+        lo_cat[:, top : top + height] = lo
+        hi_cat[:, top : top + height] = hi
+        top += height
+    if safety is not None and ns:  # the last block: its slacks after the output slacks
+        E[:, top - heights[-1] : top, nv + soft.size :] = safety_S
     if ns:  # s >= 0
         E[:, np.arange(top, top + ns), np.arange(nv, nv + ns)] = 1.0
-        lo_all.append(np.zeros((count, ns)))
-        hi_all.append(np.full((count, ns), np.inf))
-        full = np.zeros((count, nv + ns, nv + ns))
-        full[:, :nv, :nv] = W
-        full[:, np.arange(nv, nv + ns), np.arange(nv, nv + ns)] = 2.0 * np.array(quadratic)
-        W = full
-        c = np.concatenate([c, np.broadcast_to(np.array(linear), (count, ns))], axis=1)
-    lo_cat = np.concatenate(lo_all, axis=1) if lo_all else np.zeros((count, 0))
-    hi_cat = np.concatenate(hi_all, axis=1) if hi_all else np.zeros((count, 0))
+        lo_cat[:, top:] = 0.0
+        hi_cat[:, top:] = np.inf
+        W_all[...] = 0.0
+        W_all[:, np.arange(nv, nv + ns), np.arange(nv, nv + ns)] = 2.0 * np.array(quadratic)
+        c_all[:, nv:] = np.array(linear)
+    W_all[:, :nv, :nv] = W
+    c_all[:, :nv] = c
     used = np.ones((count, ns), dtype=bool)
     if safety is not None:
         used[:, soft.size :] = safety_used
-    return (W, np.ascontiguousarray(c), E, lo_cat, hi_cat), tuple(kinds), used
+    return (W_all, c_all, E, lo_cat, hi_cat), tuple(kinds), used
 
 
 def _soft_output_rows(

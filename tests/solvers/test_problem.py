@@ -65,3 +65,44 @@ def test_pack_returns_the_block_and_views_shaped_as_given():
     for view, given in zip(views, (W, c, E, l, h), strict=True):
         assert view.shape == given.shape and np.shares_memory(view, block)
         np.testing.assert_array_equal(view, given)
+
+
+def _filled(count: int, n: int, p: int, seed: int = 0) -> tuple:
+    from formcli.solvers.problem import pack_stacked
+
+    block, *views = pack_stacked(count, n, p)
+    block[...] = np.random.default_rng(seed).normal(size=block.shape)
+    return block, views
+
+
+def test_stacked_views_are_found_to_be_their_block():
+    from formcli.solvers.problem import stacked_block
+
+    block, views = _filled(5, 3, 4)
+    W, c, E, l, h = views
+    assert W.shape == (5, 3, 3) and E.shape == (5, 4, 3) and l.shape == h.shape == (5, 4)
+    for b in range(5):  # each row packed as pack packs one QP
+        np.testing.assert_array_equal(block[b], pack(W[b], c[b], E[b], l[b], h[b])[0])
+    found = stacked_block(W, c, E, l, h)
+    assert found is not None and np.shares_memory(found, block)
+    np.testing.assert_array_equal(found, block)
+    first = stacked_block(*(v[:2] for v in views))  # the first rows: the block's first rows
+    assert first is not None and first.shape == (2, block.shape[1])
+    np.testing.assert_array_equal(first, block[:2])
+    one = stacked_block(*(v[3:4] for v in views))  # one row, whose axis 0 stride is unused
+    assert one is not None and np.shares_memory(one, block[3])
+
+
+def test_arrays_that_are_not_one_blocks_views_are_not_taken_for_one():
+    from formcli.solvers.problem import pack_stacked, stacked_block
+
+    _, (W, c, E, l, h) = _filled(5, 3, 4)
+    _, other = _filled(5, 3, 4, seed=1)
+    assert stacked_block(W, c, E, h, l) is None  # l and h swapped
+    assert stacked_block(W.copy(), c, E, l, h) is None  # a copy
+    assert stacked_block(W, c, E, l, other[4]) is None  # another block's h
+    assert stacked_block(W[1:], c[1:], E[1:], l[:-1], h[:-1]) is None  # rows that disagree
+    assert stacked_block(W[::2], c[::2], E[::2], l[::2], h[::2]) is None  # every other row
+    _, wide = pack_stacked(5, 3, 5)[0], pack_stacked(5, 3, 5)[1:]
+    assert stacked_block(wide[0], wide[1], wide[2][:, :4], wide[3][:, :4], wide[4][:, :4]) is None
+    assert stacked_block(*(np.stack(list(v)) for v in (W, c, E, l, h))) is None

@@ -643,3 +643,33 @@ def test_the_results_of_a_batch_are_each_rows_result():
         "max_iter",
         "stalled",
     ]
+
+
+def test_solve_stacked_reads_one_blocks_views_in_place_and_leaves_them_as_they_were(
+    monkeypatch,
+):
+    """QPs written into ``pack_stacked``'s views (as the closed loop writes a step's) are
+    solved from their block, not copied into another: the same answers, to the bit, as the
+    same QPs stacked apart; the block is not changed."""
+    from formcli.solvers import sdn
+    from formcli.solvers.problem import pack_stacked
+
+    rng = np.random.default_rng(12)
+    qps = [random_qp(rng, n=6, p=12, condition=1e3, equality_rows=1) for _ in range(7)]
+    block, *views = pack_stacked(7, 6, 12)
+    for view, field in zip(views, ("W", "c", "E", "l", "h"), strict=True):
+        view[...] = np.stack([getattr(q, field) for q in qps])
+    kept = block.copy()
+    solver = get_solver("sdn")
+    apart = solver.solve_stacked(*(v.copy() for v in views), np.zeros((7, 12)))
+
+    def no_copy(*args, **kwargs):
+        raise AssertionError("the block was copied")
+
+    monkeypatch.setattr(sdn.np, "concatenate", no_copy)
+    in_place = solver.solve_stacked(*views, np.zeros((7, 12)))
+    monkeypatch.undo()
+    assert in_place.all_converged and apart.all_converged
+    for name in ("x", "z", "iterations", "residual", "converged"):
+        np.testing.assert_array_equal(getattr(in_place, name), getattr(apart, name))
+    np.testing.assert_array_equal(block, kept)
