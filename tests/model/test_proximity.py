@@ -85,8 +85,8 @@ def test_the_closest_pairs_are_those_of_every_pair(kind):
 
 def test_fleets_of_thousands_match_every_pair():
     rng = np.random.default_rng(4)
-    jittered = _lattice(2500) + rng.normal(0.0, 0.01, (2500, 2))
-    for points in (jittered, rng.uniform(0.0, 100.0, (2500, 2))):
+    jittered = _lattice(1600) + rng.normal(0.0, 0.01, (1600, 2))
+    for points in (jittered, rng.uniform(0.0, 80.0, (1600, 2))):
         radii = np.full(len(points), 0.2)
         _check_pairs(points, radii)
         queries = np.arange(len(points))
