@@ -43,8 +43,8 @@ def _cells(points: np.ndarray, usable: np.ndarray, size: float) -> tuple:  # pra
     """The usable points sorted into square cells of side ``size`` (m, or larger when the
     points span more than ``_MAX_CELLS_ACROSS`` such cells).
 
-    Returns ``(side, x0, y0, cx, cy, order, table, first, last, across)``: the cells' side
-    and origin; each point's cell (``cx``, ``cy``, -1 for an unusable point); the usable
+    Returns ``(side, cx, cy, order, table, first, last, across)``: the cells' side; each
+    point's cell (``cx``, ``cy``, -1 for an unusable point); the usable
     points in cell order; the hash table of the occupied cells (a cell's key at its slot,
     ``_EMPTY`` for none) and, per slot, the range ``order[first:last]`` of its points;
     ``across``, the cells along y (keys are ``cx * across + cy``).
@@ -94,7 +94,7 @@ def _cells(points: np.ndarray, usable: np.ndarray, size: float) -> tuple:  # pra
         slot = _slot(table, key)
         table[slot], first[slot], last[slot] = key, start, end
         start = end
-    return side, x0, y0, cx, cy, order, table, first, last, across
+    return side, cx, cy, order, table, first, last, across
 
 
 @njit(cache=True, inline="always")
@@ -137,7 +137,7 @@ def nearest_robots(
     usable = np.empty(total, np.bool_)
     for i in range(total):
         usable[i] = math.isfinite(points[i, 0]) and math.isfinite(points[i, 1])
-    side, x0, y0, cx, cy, order, table, first, last, across = _cells(points, usable, radius)
+    side, cx, cy, order, table, first, last, across = _cells(points, usable, radius)
     out = np.full((queries.size, count), total, np.int64)
     best_d = np.empty(count)
     ring = np.int64(math.ceil(radius / side))
@@ -237,7 +237,7 @@ def closest_pairs(points: np.ndarray, radii: np.ndarray, tie: float) -> tuple:  
     size = max(spacing, 2.0 * r_max)
     if not size > 0.0:
         size = 1.0
-    side, x0, y0, cx, cy, order, table, first, last, across = _cells(points, usable, size)
+    side, cx, cy, order, table, first, last, across = _cells(points, usable, size)
     widest = max(np.max(cx), np.max(cy)) + 1  # rings beyond it hold no point
     for i in range(n):
         if not usable[i]:
