@@ -150,7 +150,7 @@ def _start_workers_ignoring_sigint() -> None:
     SIGINT is also blocked for those milliseconds: Linux keeps a blocked signal pending even
     while it is ignored, so a Ctrl-C that comes during the fork server's start reaches this
     process's own handler once both are restored, instead of being lost (the interrupt test
-    lost one in one of seven runs here). The fork server and its workers inherit the block
+    lost one in about one run of twenty). The fork server and its workers inherit the block
     with the ignored disposition: a SIGINT stays pending there, never delivered."""
     import multiprocessing.forkserver
 

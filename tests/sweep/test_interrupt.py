@@ -166,7 +166,7 @@ def test_a_second_sweep_on_a_dir_being_written_is_refused(tmp_path):
 
 def test_a_ctrl_c_while_the_fork_server_starts_reaches_the_handler_after(monkeypatch):
     """The fork server starts with SIGINT ignored, so that the workers it forks ignore it;
-    a Ctrl-C in those milliseconds was lost (the test above, one of seven runs here: the
+    a Ctrl-C in those milliseconds was lost (the test above, about one run in twenty: the
     sweep ran to its end and exited 0). Blocked as well as ignored, it stays pending and
     reaches the sweep's handler once both are restored; the fork server, started meanwhile,
     saw SIGINT ignored."""
