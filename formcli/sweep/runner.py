@@ -145,13 +145,7 @@ def _start_workers_ignoring_sigint() -> None:
     disposition it was started with: it is started here with SIGINT ignored, for the few
     milliseconds of its start (ignoring SIGINT for the whole start of the cluster, seconds,
     lost a Ctrl-C that came meanwhile: the sweep ran to its end and exited 0). Every worker
-    the cluster starts later (a restart) ignores it too. Main thread only.
-
-    SIGINT is also blocked for those milliseconds: Linux keeps a blocked signal pending even
-    while it is ignored, so a Ctrl-C that comes during the fork server's start reaches this
-    process's own handler once both are restored, instead of being lost (the interrupt test
-    lost one in about one run of twenty). The fork server and its workers inherit the block
-    with the ignored disposition: a SIGINT stays pending there, never delivered."""
+    the cluster starts later (a restart) ignores it too. Main thread only."""
     import multiprocessing.forkserver
 
     from distributed.utils import get_mp_context
@@ -160,16 +154,11 @@ def _start_workers_ignoring_sigint() -> None:
     if threading.current_thread() is not threading.main_thread():
         multiprocessing.forkserver.ensure_running()
         return
-    blocks = hasattr(signal, "pthread_sigmask")
-    if blocks:
-        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         multiprocessing.forkserver.ensure_running()
     finally:
         signal.signal(signal.SIGINT, previous)
-        if blocks:  # (a SIGINT pending since: delivered to ``previous`` now)
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def check_scheduler_address(scheduler: str) -> str:

@@ -162,33 +162,3 @@ def test_a_second_sweep_on_a_dir_being_written_is_refused(tmp_path):
     assert process.returncode == 130, err
     rows = pq.read_table(out / RESULTS).to_pylist()  # readable: written by the first alone
     assert len(rows) < CASES and all(r["status"] == "completed" for r in rows)
-
-
-def test_a_ctrl_c_while_the_fork_server_starts_reaches_the_handler_after(monkeypatch):
-    """The fork server starts with SIGINT ignored, so that the workers it forks ignore it;
-    a Ctrl-C in those milliseconds was lost (the test above, about one run in twenty: the
-    sweep ran to its end and exited 0). Blocked as well as ignored, it stays pending and
-    reaches the sweep's handler once both are restored; the fork server, started meanwhile,
-    saw SIGINT ignored."""
-    import multiprocessing.forkserver
-
-    from formcli.sweep import runner
-
-    if not hasattr(signal, "pthread_sigmask"):
-        pytest.skip("no signal masks on this platform")
-    seen_by_the_server = []
-
-    def starting() -> None:  # (the fork server's start, with a Ctrl-C in the middle)
-        seen_by_the_server.append(signal.getsignal(signal.SIGINT))
-        os.kill(os.getpid(), signal.SIGINT)
-
-    monkeypatch.setattr(multiprocessing.forkserver, "ensure_running", starting)
-    caught = []
-    previous = signal.signal(signal.SIGINT, lambda *_: caught.append(signal.SIGINT))
-    try:
-        runner._start_workers_ignoring_sigint()
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    assert seen_by_the_server == [signal.SIG_IGN]
-    assert caught == [signal.SIGINT]
-    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, set())  # unblocked
