@@ -3,7 +3,8 @@ Dask distributed, with one results row per case in Parquet, and their plots.
 
 Modules: :mod:`.paths` (dotted paths into a scenario), :mod:`.spec` (sweep files and their
 cases), :mod:`.case` (one case, run by a worker), :mod:`.results` (the Parquet file),
-:mod:`.runner` (the Dask client), :mod:`.plot` (figures of a sweep directory); the command is
+:mod:`.runner` (the Dask client), :mod:`.worker_signals` (the local workers ignore SIGINT),
+:mod:`.plot` (figures of a sweep directory); the command is
 :mod:`formcli.cli.sweep`. The package itself says what a sweep directory holds (``formcli
 sweep --out DIR``), without importing anything heavy: ``formcli plot`` asks it whether a
 directory is a sweep's.

@@ -20,7 +20,6 @@ import contextlib
 import itertools
 import logging
 import signal
-import threading
 import time
 import uuid
 from collections import Counter
@@ -31,7 +30,7 @@ from typing import Any
 
 from formcli.errors import UserError
 from formcli.sweep import case as case_module
-from formcli.sweep import log_path
+from formcli.sweep import log_path, worker_signals
 from formcli.sweep.results import ResultsWriter, make_row, schema
 from formcli.sweep.spec import Sweep
 from formcli.terminal.console import progress_bar
@@ -118,7 +117,7 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[Any]:
             # The workers' statistical profiler samples the running case's stack every 10 ms:
             # CPU time the case does not get (the nanny passes this config to its worker).
             stack.enter_context(dask.config.set(LOCAL_WORKER_CONFIG))
-            _start_workers_ignoring_sigint()
+            start_fork_server()
             cluster = LocalCluster(
                 n_workers=workers or usable_cores(),
                 threads_per_worker=1,
@@ -137,28 +136,36 @@ def connect(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         yield client
 
 
-def _start_workers_ignoring_sigint() -> None:
-    """Make the local cluster's worker processes ignore SIGINT: a terminal's Ctrl-C reaches
-    the whole process group, and the client, not each worker, decides what a Ctrl-C stops.
+def start_fork_server() -> None:
+    """Start multiprocessing's fork server for the local cluster's workers so that they ignore
+    SIGINT: a terminal's Ctrl-C reaches the whole process group, and the client, not each
+    worker, decides what a Ctrl-C stops.
 
-    The workers are forked by multiprocessing's fork server, which gives each the SIGINT
-    disposition it was started with: it is started here with SIGINT ignored, for the few
-    milliseconds of its start (ignoring SIGINT for the whole start of the cluster, seconds,
-    lost a Ctrl-C that came meanwhile: the sweep ran to its end and exited 0). Every worker
-    the cluster starts later (a restart) ignores it too. Main thread only."""
+    The server imports :mod:`formcli.sweep.worker_signals` first, which ignores SIGINT there
+    (the disposition every worker it forks gets, a restart's too). It is started with SIGINT
+    blocked in this thread, which the server inherits until that module unblocks it; this
+    process's own disposition never changes, so a Ctrl-C now reaches the sweep's handler
+    (ignoring it here for the server's start lost a Ctrl-C in those milliseconds: the sweep ran
+    to its end and exited 0). The resource tracker is started before, because its start
+    unblocks SIGINT in the calling thread. A server already running is left as it is."""
     import multiprocessing.forkserver
+    import multiprocessing.resource_tracker
 
     from distributed.utils import get_mp_context
 
-    get_mp_context()  # (sets the fork server's preloaded modules: distributed)
-    if threading.current_thread() is not threading.main_thread():
-        multiprocessing.forkserver.ensure_running()
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    context = get_mp_context()  # (sets Dask's preload list: distributed and its packages)
+    preload = getattr(multiprocessing.forkserver._forkserver, "_preload_modules", [])
+    first = worker_signals.__name__
+    context.set_forkserver_preload([first, *(name for name in preload if name != first)])
+    multiprocessing.resource_tracker.ensure_running()
+    blocked = hasattr(signal, "pthread_sigmask")
+    if blocked:
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         multiprocessing.forkserver.ensure_running()
     finally:
-        signal.signal(signal.SIGINT, previous)
+        if blocked:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def check_scheduler_address(scheduler: str) -> str:
