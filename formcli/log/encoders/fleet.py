@@ -56,11 +56,17 @@ _FIELDS = [
 ]
 """(name, field number, "double" | "count" | "string") of ``formcli.FleetStep``."""
 
+_DOUBLE_FIELDS = [name for name, _, kind in _FIELDS[2:] if kind == "double"]
+"""The repeated double fields of ``formcli.FleetStep``, in field order."""
+
+_PACKED_KEYS = {number: field_key(number, 2) for _, number, _ in _FIELDS}
+"""Each field's key as a packed repeated field (wire type 2)."""
+
 
 def _packed(number: int, payload: bytes) -> bytes:
     """A packed repeated field (wire type 2): what protobuf writes for a proto3 repeated
     number, built from the array's bytes at once instead of one Python float at a time."""
-    return field_key(number, 2) + varint(len(payload)) + payload if payload else b""
+    return _PACKED_KEYS[number] + varint(len(payload)) + payload if payload else b""
 
 
 def _varints(values: np.ndarray) -> bytes:
@@ -182,9 +188,21 @@ class FleetEncoder:
             field_key(1, 0) + varint(int(step.index)),
             field_key(2, 1) + struct.pack("<d", step.time),
         ]
+        # every double field's array in one block, its bytes taken once: a field's payload
+        # is a slice of them (a packed field of n doubles is its key, 8 n, the n doubles)
+        count = len(state)
+        block = np.empty((len(_DOUBLE_FIELDS), count), "<f8")
+        for row, name in enumerate(_DOUBLE_FIELDS):
+            block[row] = doubles[name]
+        payloads = memoryview(block.tobytes())
+        width = 8 * count
+        length = varint(width)
+        row = 0
         for name, number, kind in _FIELDS[2:]:
             if kind == "double":
-                out.append(_packed(number, np.ascontiguousarray(doubles[name], "<f8").tobytes()))
+                if count:
+                    out += (_PACKED_KEYS[number], length, payloads[row * width : (row + 1) * width])
+                row += 1
             elif kind == "count":
                 out.append(_packed(number, _varints(counts[name])))
             else:
