@@ -40,9 +40,9 @@ SPEED_TOLERANCE = 0.005
 TURN_RATE_TOLERANCE = 0.005
 """A turn rate more than this beyond the turn-rate limit (rad/s) is a violation."""
 
-_LAST_PAIRS: list[tuple[np.ndarray, np.ndarray, tuple] | None] = [None]
-"""The radii, positions and :meth:`SafetyTracker._step_pairs` of its last call: one search
-a step for the run's verdict and the log's contacts, which judge it apart."""
+_LAST_PAIRS: list[tuple[bytes, bytes, tuple] | None] = [None]
+"""The radii's and positions' bytes and :meth:`SafetyTracker._step_pairs` of its last call:
+one search a step for the run's verdict and the log's contacts, which judge it apart."""
 
 
 TIE_M = 1e-9
@@ -518,17 +518,16 @@ class SafetyTracker:
         neighbour, then only the pairs close enough to overlap or to hold the smallest gap,
         with their gaps. The same positions and radii as the last call's, of any tracker (a
         step's verdict and its log's contacts judge the same step with a tracker each),
-        give the last call's answer (its arrays: read them only)."""
+        give the last call's answer (its arrays: read them only). The same means the same
+        bytes (robots in the same order, NaN for NaN): cheaper to compare than
+        ``np.array_equal(..., equal_nan=True)``, which took 16 us a call at 100 robots."""
+        xy = np.ascontiguousarray(xy, dtype=float)
+        key = (self.radius.tobytes(), xy.tobytes())
         last = _LAST_PAIRS[0]
-        if (
-            last is not None
-            and last[1].shape == xy.shape
-            and np.array_equal(last[1], xy, equal_nan=True)
-            and np.array_equal(last[0], self.radius)
-        ):
+        if last is not None and last[0] == key[0] and last[1] == key[1]:
             return last[2]
         pairs = self._step_pairs_of(xy)
-        _LAST_PAIRS[0] = (self.radius.copy(), xy.copy(), pairs)
+        _LAST_PAIRS[0] = (*key, pairs)
         return pairs
 
     def _step_pairs_of(self, xy: np.ndarray) -> tuple:
