@@ -609,12 +609,11 @@ class SafetyTracker:
     # -- limits ---------------------------------------------------------------------------
 
     def _limits(self, time_s: np.ndarray, speed: np.ndarray, omega: np.ndarray) -> None:
-        with np.errstate(invalid="ignore"):
-            self._speed_min = np.fmin(self._speed_min, np.nanmin(speed, axis=0, initial=math.inf))
-            self._speed_max = np.fmax(self._speed_max, np.nanmax(speed, axis=0, initial=-math.inf))
-            self._omega_max = np.fmax(
-                self._omega_max, np.nanmax(np.abs(omega), axis=0, initial=-math.inf)
-            )
+        # (fmin/fmax skip NaN, as nanmin/nanmax do, without their Python-level work: a
+        # robot whose values are all NaN keeps what it had)
+        self._speed_min = np.fmin(self._speed_min, np.fmin.reduce(speed, axis=0))
+        self._speed_max = np.fmax(self._speed_max, np.fmax.reduce(speed, axis=0))
+        self._omega_max = np.fmax(self._omega_max, np.fmax.reduce(np.abs(omega), axis=0))
         over_speed, turn = self.over_limits(speed, omega)
         self._speed_viol += over_speed.sum(axis=0)
         self._turn_viol += turn.sum(axis=0)
