@@ -211,7 +211,8 @@ def rollout(
 
 
 #: Robots whose costs ``shaped_cost`` sums side by side: one AVX2 register of float64s, so
-#: each multiply and add of the cost is one vector instruction for four robots.
+#: each multiply and add of the cost is one vector instruction for four robots. (The sums of
+#: ``shaped_cost`` are written out for exactly four lanes.)
 LANES = 4
 
 
@@ -277,7 +278,7 @@ def shaped_cost(
         Row 0 the pose to be at now, rows 1..N the poses to track.
     W, c : ndarray, shapes (R, n, n), (R, n), written (the robots' rows)
     rows, errors, W_lanes, c_lanes, lane_scratch : ndarray, shapes (5, n, LANES), (5,
-        LANES), (n, n, LANES), (n, LANES), (3, LANES)
+        LANES), (n, n, LANES), (n, LANES), (2, LANES)
         Scratch, overwritten.
     """
     n = Phi.shape[2]
@@ -292,7 +293,7 @@ def shaped_cost(
     # each heading's cosine and sine computed once, for its slot frame and the next speed
     tracks_speed = speed_w[0] != 0.0 or terminal_w[3] != 0.0
     tracks_turn = speed_w[1] != 0.0 or terminal_w[4] != 0.0
-    cos_before, sin_before, twice = lane_scratch[0], lane_scratch[1], lane_scratch[2]
+    cos_before, sin_before = lane_scratch[0], lane_scratch[1]
     if tracks_speed:
         for lane in range(lanes):
             heading = references[first + lane, 0, 2]
@@ -342,13 +343,23 @@ def shaped_cost(
             weight = (q[k] if k < 3 else speed_w[k - 3]) + (terminal_w[k] if last else 0.0)
             if weight == 0.0:
                 continue
+            # the lanes written out, each ``2 w a_i`` a scalar: numba's loop over a scratch
+            # array of them reloaded it at every j (it cannot tell the arrays apart)
+            e0, e1, e2, e3 = errors[k, 0], errors[k, 1], errors[k, 2], errors[k, 3]
             for i in range(n):
-                for lane in range(LANES):
-                    twice[lane] = 2.0 * (weight * rows[k, i, lane])
-                    c_lanes[i, lane] -= twice[lane] * errors[k, lane]
+                t0 = 2.0 * (weight * rows[k, i, 0])
+                t1 = 2.0 * (weight * rows[k, i, 1])
+                t2 = 2.0 * (weight * rows[k, i, 2])
+                t3 = 2.0 * (weight * rows[k, i, 3])
+                c_lanes[i, 0] -= t0 * e0
+                c_lanes[i, 1] -= t1 * e1
+                c_lanes[i, 2] -= t2 * e2
+                c_lanes[i, 3] -= t3 * e3
                 for j in range(i, n):
-                    for lane in range(LANES):
-                        W_lanes[i, j, lane] += twice[lane] * rows[k, j, lane]
+                    W_lanes[i, j, 0] += t0 * rows[k, j, 0]
+                    W_lanes[i, j, 1] += t1 * rows[k, j, 1]
+                    W_lanes[i, j, 2] += t2 * rows[k, j, 2]
+                    W_lanes[i, j, 3] += t3 * rows[k, j, 3]
     # the increment penalty (du0 + v)' R (du0 + v), and W's upper triangle mirrored
     for lane in range(lanes):
         b = first + lane
@@ -439,7 +450,7 @@ def step_qps(
     errors = np.empty((5, LANES))
     W_lanes = np.empty((nv, nv, LANES))
     c_lanes = np.empty((nv, LANES))
-    lane_scratch = np.empty((3, LANES))
+    lane_scratch = np.empty((2, LANES))
     for first in range(0, count, LANES):
         lanes = min(LANES, count - first)
         for b in range(first, first + lanes):
