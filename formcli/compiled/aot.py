@@ -97,7 +97,7 @@ KERNELS: dict[str, tuple[str, tuple[str, ...], str]] = {
             "i8[1]",
             "i8",
         ),  # fmt: skip
-        "(f8[3], f8[3], f8[2], f8[2], b1[2])",
+        "(f8[3], f8[3], f8[2], f8[2], b1[2], b1[1])",
     ),
     "neighbour_inputs": (
         "formcli.model.safety_rows",

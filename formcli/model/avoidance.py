@@ -319,7 +319,7 @@ class StepSafety:
 
     def blocks(
         self, y0: np.ndarray, Phi: np.ndarray, rates0: np.ndarray, Phi_rates: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """The soft rows of these robots' QPs, ``lo <= A v + S s <= hi``.
 
         Parameters
@@ -332,6 +332,9 @@ class StepSafety:
         A : (r, q, n); S : (r, q, len(kinds)); lo, hi : (r, q)
         used : (r, len(kinds)) bool, whether some row of the robot has a coefficient (not 0)
             in that slack column
+        finite : (r,) bool, whether the robot's rows pass ``QP``'s checks (finite
+            coefficients, ``lo <= hi``), as the kernel found them; None when there are
+            obstacle rows (not checked here)
         """
         fleet = self.fleet
         kinds = fleet.kinds
@@ -341,7 +344,7 @@ class StepSafety:
         angle = np.radians(SEPARATION_TURN_DEG)  # (_turn_right's rotation, in the kernel)
         K, P = fleet.neighbours, len(fleet.checks)
         # the speed and turn-rate limits and the separation rows, in one compiled pass
-        A0, S0, lo0, hi0, used = limit_and_separation_rows(
+        A0, S0, lo0, hi0, used, finite = limit_and_separation_rows(
             np.ascontiguousarray(Phi),
             np.ascontiguousarray(y0),
             np.ascontiguousarray(Phi_rates),
@@ -360,7 +363,7 @@ class StepSafety:
             len(kinds),
         )
         if not fleet.obstacle_rows:
-            return A0, S0, lo0, hi0, used
+            return A0, S0, lo0, hi0, used, finite
         A, S, lo, hi = [A0], [S0], [lo0], [hi0]
         checks = fleet.checks - 1
         px = Phi[:, 3 * checks]  # (r, P, n)
@@ -409,4 +412,5 @@ class StepSafety:
             np.concatenate(lo, axis=1),
             np.concatenate(hi, axis=1),
             used,
+            None,
         )

@@ -357,15 +357,18 @@ def predict_many(
         predictions = Predictions(du0, y0, Phi, ((np.arange(len(W)), arrays, ()),))
         return StepQPs(predictions, finite, arrays, y0, Phi, du0, ())
     with np.errstate(invalid="ignore"):  # inf - inf of a robot that is not finite
-        arrays, kinds, used = _with_rows(
+        arrays, kinds, used, rows_finite = _with_rows(
             settings, W, c, lower, upper, y0, Phi, rates0, Phi_rates, safety
         )
         W, c, E, lower, upper = arrays
-        finite &= (
-            _all_finite(E)
-            & ~np.any(np.isnan(lower) | np.isnan(upper), axis=1)
-            & np.all(lower <= upper, axis=1)
-        )
+        if rows_finite is not None:  # every row already checked (step_qps, the rows' kernel)
+            finite &= rows_finite
+        else:
+            finite &= (
+                _all_finite(E)
+                & ~np.any(np.isnan(lower) | np.isnan(upper), axis=1)
+                & np.all(lower <= upper, axis=1)
+            )
     nv = du0.shape[1]
     base = E.shape[1] - len(kinds)  # the rows before the slacks' s >= 0 rows
     groups = []
@@ -505,7 +508,7 @@ def _with_rows(
     rates0: np.ndarray,
     Phi_rates: np.ndarray,
     safety: StepSafety | None,
-) -> tuple[tuple[np.ndarray, ...], tuple[str, ...]]:
+) -> tuple[tuple[np.ndarray, ...], tuple[str, ...], np.ndarray, np.ndarray | None]:
     """The QPs (stacked, R first) of ``step_qps``'s ``W``, ``c`` and torque/increment bounds
     with the output rows (hard, or soft with their slacks) between the torque and increment
     rows, then the safety rows (``avoidance``), then ``s >= 0`` of every slack.
@@ -518,7 +521,11 @@ def _with_rows(
     which of them each robot's rows use, (R, columns) bool: a safety slack no row of a robot
     uses is left out of its QP (``predict_many``), as an unused slack with its large penalty
     only slows solvers down (OSQP took thousands of iterations more on the paper's QPs); one
-    that no robot's rows use is not built at all (the common case: no row broken).
+    that no robot's rows use is not built at all (the common case: no row broken). Last,
+    (R,) bool, whether each robot's rows pass ``QP``'s checks, when every row was checked
+    where it was made (the torque and increment rows by ``step_qps``, the safety rows by
+    their kernel, the slacks' rows constants); None when some row was not (the output rows,
+    the obstacle rows): ``predict_many`` then checks the whole QP.
     """
     from formcli.model.avoidance import SLACK_QUADRATIC
 
@@ -526,6 +533,7 @@ def _with_rows(
     d = settings.derived
     soft = d["soft"]
     blocks: list[tuple] = []  # (A (R, q, nv), S (R, q, columns) or None, lo (R, q), hi (R, q))
+    rows_finite: np.ndarray | None = None
     if d["tau_rows"]:
         cumulative = np.broadcast_to(d["cumulative"], (count, nv, nv))
         blocks.append((cumulative, None, lower[:, :nv], upper[:, :nv]))
@@ -541,7 +549,7 @@ def _with_rows(
         eye = np.broadcast_to(np.eye(nv), (count, nv, nv))
         blocks.append((eye, None, lower[:, tau_count:], upper[:, tau_count:]))
     if safety is not None:
-        A, safety_S, lo, hi, safety_used = safety.blocks(y0, Phi, rates0, Phi_rates)
+        A, safety_S, lo, hi, safety_used, rows_finite = safety.blocks(y0, Phi, rates0, Phi_rates)
         blocks.append((A, None, lo, hi))  # (its slack columns after the output slacks')
         # the safety slacks some robot's rows use (safety_used, (R, groups)): the others
         # are in no QP of the step
@@ -584,7 +592,8 @@ def _with_rows(
     used = np.ones((count, ns), dtype=bool)
     if safety is not None:
         used[:, soft.size :] = safety_used
-    return (W_all, c_all, E, lo_cat, hi_cat), tuple(kinds), used
+    checked = safety is not None and not soft.size and not d["y_rows"]
+    return (W_all, c_all, E, lo_cat, hi_cat), tuple(kinds), used, rows_finite if checked else None
 
 
 def _soft_output_rows(

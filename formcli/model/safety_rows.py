@@ -39,7 +39,7 @@ def limit_and_separation_rows(
     turn_sin: float,
     columns: np.ndarray,
     slacks: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The rows ``lo <= A v + S s <= hi`` of r robots' speed and turn-rate limits (at the
     prediction steps ``limits``) and of their separation from K neighbours (at the check
     steps ``checks``), each row's slack coefficient kept only where the nominal plan
@@ -65,6 +65,8 @@ def limit_and_separation_rows(
     A : (r, 4 Nu + K P, n); S : (r, 4 Nu + K P, slacks); lo, hi : (r, 4 Nu + K P)
     used : (r, slacks) bool, whether some row of the robot has a slack coefficient (not 0)
         in that column: the slacks its QP needs (``mpc._with_rows``)
+    finite : (r,) bool, whether every coefficient of the robot's rows is finite and every
+        row's ``lo <= hi`` (neither NaN): ``QP``'s checks of them
     """
     count, _, n = Phi.shape
     Nu = limits.size
@@ -76,6 +78,7 @@ def limit_and_separation_rows(
     lo = np.empty((count, q))
     hi = np.empty((count, q))
     used = np.zeros((count, slacks), dtype=np.bool_)
+    finite = np.empty(count, dtype=np.bool_)
     inf = math.inf
     for i in range(count):
         # speed: lower rows, then upper rows; then turn rate the same way
@@ -133,7 +136,15 @@ def limit_and_separation_rows(
                 S[i, row, columns[2]] = (1.0 if active else 0.0) * (1.0 if broken else 0.0)
                 if active and broken:
                     used[i, columns[2]] = True
-    return A, S, lo, hi, used
+        ok = True  # (``QP``'s checks of these rows, so that the caller need not pass over them)
+        for row in range(q):
+            if not lo[i, row] <= hi[i, row]:  # NaN, or crossed bounds
+                ok = False
+            for j in range(n):
+                if not math.isfinite(A[i, row, j]):
+                    ok = False
+        finite[i] = ok
+    return A, S, lo, hi, used, finite
 
 
 @njit(cache=True)

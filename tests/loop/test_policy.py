@@ -244,6 +244,27 @@ def test_non_finite_qp_stops_the_run(monkeypatch):
     assert "its QP has entries that are not finite" in str(info.value)
 
 
+def test_a_non_finite_safety_row_stops_the_run(monkeypatch):
+    """The safety rows' kernel checks its rows itself (``predict_many`` then skips the QP's
+    pass over them): a robot whose neighbour's predicted path is not finite gets a separation
+    row that is not, and the run stops at that robot, not at the one whose plan it is."""
+    loop = ClosedLoop(Scenario.model_validate(two_robots(mpc={"horizon": 5})))
+    assert loop._safety is not None  # (robots keep apart by default)
+    loop.step()
+    predicted = loop._predicted_positions
+
+    def spoilt(states):
+        out = predicted(states).copy()
+        out[1] = np.inf  # "mate"'s path, as "solo" sees it (its follower: solved after it)
+        return out
+
+    monkeypatch.setattr(loop, "_predicted_positions", spoilt)
+    with pytest.raises(NonFiniteValue) as info:
+        loop.step()
+    assert (info.value.robot, info.value.step) == ("solo", 1)
+    assert "its QP has entries that are not finite" in str(info.value)
+
+
 def test_non_finite_state_stops_the_run():
     loop = ClosedLoop(Scenario.model_validate(two_robots(mpc={"horizon": 5})))
     loop.step()

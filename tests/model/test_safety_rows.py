@@ -93,9 +93,12 @@ def test_the_kernel_builds_the_rows_numpy_builds(seed):
     rounding: other code), which entries are zero, infinite or slack the same exactly."""
     args = _inputs(seed)
     columns = np.array([0, 1, 2])
-    A, S, lo, hi, used = limit_and_separation_rows(*args, np.cos(ANGLE), np.sin(ANGLE), columns, 4)
+    A, S, lo, hi, used, checked = limit_and_separation_rows(
+        *args, np.cos(ANGLE), np.sin(ANGLE), columns, 4
+    )
     A_ref, sign_ref, lo_ref, hi_ref = _reference(*args)
     np.testing.assert_array_equal(used, np.any(S != 0, axis=1))  # the slacks each QP needs
+    assert checked.all()  # every row finite, no NaN bound
     np.testing.assert_allclose(A, A_ref, rtol=1e-13, atol=1e-13)
     np.testing.assert_array_equal(A == 0, A_ref == 0)
     np.testing.assert_array_equal(np.isinf(lo), np.isinf(lo_ref))
@@ -113,12 +116,56 @@ def test_the_kernel_builds_the_rows_numpy_builds(seed):
     assert sign_ref.any() and (sign_ref == 0).any()  # broken and kept-hard rows both occur
 
 
+@pytest.mark.parametrize(
+    "spoil",
+    [
+        "inf Phi_rates",  # a limit row's coefficient
+        "nan rates0",  # a limit row's bound
+        "nan speed limit",
+        "inf Phi",  # a separation row's coefficient
+        "nan y0",  # a separation row's normal and bound
+        "inf neighbour",
+        "nan share",  # a split row's bound
+    ],
+)
+def test_the_kernel_flags_each_robot_whose_rows_fail_the_qps_checks(spoil):
+    """``finite``: False for the robot whose rows have a non-finite coefficient or a NaN
+    bound (``QP``'s checks, which ``predict_many`` then skips), True for every other; the
+    inputs are spoilt where the rows read them (the first limit step, the first check step,
+    a neighbour that is present)."""
+    args = list(_inputs(5))
+    Phi, y0, Phi_rates, rates0, limits, checks, speed, turn, others, need, split, share = args
+    need[:] = 0.3  # every neighbour present
+    split[:] = spoil == "nan share"
+    robot, at, check = 2, 2 * limits[0], 3 * checks[0]
+    if spoil == "inf Phi_rates":
+        Phi_rates[robot, at, 1] = np.inf
+    elif spoil == "nan rates0":
+        rates0[robot, at] = np.nan
+    elif spoil == "nan speed limit":
+        speed[robot, 0] = np.nan
+    elif spoil == "inf Phi":
+        Phi[robot, check, 0] = -np.inf
+    elif spoil == "nan y0":
+        y0[robot, check + 1] = np.nan
+    elif spoil == "inf neighbour":
+        others[robot, 0, 0] = np.inf
+    else:
+        share[robot] = np.nan
+    *_, checked = limit_and_separation_rows(
+        *args, np.cos(ANGLE), np.sin(ANGLE), np.array([0, 1, 2]), 3
+    )
+    expected = np.ones(len(Phi), dtype=bool)
+    expected[robot] = False
+    np.testing.assert_array_equal(checked, expected)
+
+
 def test_rows_of_robots_without_neighbours_and_their_columns():
     """K = 0: the limit rows alone; a group with no slack column (-1) is never written."""
     Phi, y0, Phi_rates, rates0, limits, checks, speed, turn, _, _, _, share = _inputs(4)
     count = len(Phi)
     empty = np.zeros((count, 0, 2)), np.zeros((count, 0)), np.zeros((count, 0), dtype=bool)
-    A, S, lo, hi, used = limit_and_separation_rows(
+    A, S, lo, hi, used, _ = limit_and_separation_rows(
         Phi, y0, Phi_rates, rates0, limits, checks, speed, turn, *empty, share,
         np.cos(ANGLE), np.sin(ANGLE), np.array([1, 0, -1]), 2,
     )  # fmt: skip
