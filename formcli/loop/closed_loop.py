@@ -55,6 +55,7 @@ changes no number.
 
 from __future__ import annotations
 
+import itertools
 import math
 import operator
 from collections import Counter
@@ -69,6 +70,7 @@ from formcli.loop.perturbations import perturbations
 from formcli.loop.schedule import Schedule, Slot
 from formcli.model import formation
 from formcli.model.avoidance import FleetSafety
+from formcli.model.held_rows import HeldRow, HeldRows
 from formcli.model.mpc import (
     MPCController,
     MPCSettings,
@@ -115,8 +117,10 @@ class _Agent:
     controller: MPCController
     solver: Solver
     fallback: Solver | None
-    state: np.ndarray
-    previous_pose: np.ndarray  # as its followers measured it one sample before
+    # (5,), and (3,) as its followers measured it one sample before: once the loop steps,
+    # rows of its arrays (``HeldRows``); set, the agent's own
+    state: np.ndarray = HeldRow()  # type: ignore[assignment]
+    previous_pose: np.ndarray = HeldRow()  # type: ignore[assignment]
     leader: str | None
     distance: float
     angle: float
@@ -214,8 +218,15 @@ class ClosedLoop:
         # (R, N, 2) positions each robot's last applied plan predicted (m), where it has one
         self._plans_xy = np.zeros((len(self.agents), self.horizon, 2))
         self._has_plan = np.zeros(len(self.agents), dtype=bool)
-        # "state", "previous_pose", "u_prev", "plan": rows handed out to the agents
-        self._held: dict[str, _HeldRows] = {}
+        # the agents' and controllers' values held as rows of the fleet's arrays
+        controllers = [agent.controller for agent in self.agents]
+        self._held = {
+            "state": HeldRows(self.agents, "state"),
+            "previous_pose": HeldRows(self.agents, "previous_pose"),
+            "u_prev": HeldRows(controllers, "u_prev"),
+            "plan": HeldRows(controllers, "plan"),
+            "last_result": HeldRows(controllers, "last_result"),
+        }
         self.k = 0
         self.schedule = Schedule(scenario)
         if self.schedule.changes_formation:
@@ -266,8 +277,7 @@ class ClosedLoop:
 
     def _previous_poses(self) -> np.ndarray:
         """Every robot's ``previous_pose``, (R, 3): the rows ``step`` handed out, stacked."""
-        poses = list(map(_PREVIOUS_POSE, self.agents))
-        return _HeldRows.stack(poses, self._held.get("previous_pose"))
+        return self._held["previous_pose"].stacked()
 
     def _references(self, states: np.ndarray) -> np.ndarray:
         fleet = self._fleet
@@ -373,12 +383,12 @@ class ClosedLoop:
             control order are concluded first, and nothing of the step is applied.
         """
         agents, fleet, held = self.agents, self._fleet, self._held
-        states = _HeldRows.stack(list(map(_STATE, agents)), held.get("state"))
+        states = held["state"].stacked()
         events, slots = self._change_formation(states)
         own, seen = (states, states) if self._perturb is None else self._perturb.measure(states)
         references = self._references(seen)
-        u_prev = _HeldRows.stack(list(map(_U_PREV, agents)), held.get("u_prev"))
-        plans = _HeldRows.stack(list(map(_PLAN, agents)), held.get("plan"))
+        u_prev = held["u_prev"].stacked()
+        plans = held["plan"].stacked()
         du0 = nominal_increments(plans, fleet.settings.linearise, fleet.settings.shift)
         predicted = self._predicted_positions(own)
         if fleet.levels is None:  # every reference is known before any QP is solved
@@ -427,13 +437,8 @@ class ClosedLoop:
             fleet=arrays,
         )
         applied = torques if self._perturb is None else self._perturb.applied(torques)
-        held["state"] = new_states = _HeldRows(
-            plant_steps(self._plant_consts, states, applied, self.dt)
-        )
-        held["previous_pose"] = poses = _HeldRows(seen[:, :3])
-        for agent, pose, state in zip(agents, poses.rows, new_states.rows, strict=True):
-            agent.previous_pose = pose
-            agent.state = state
+        held["state"].hand_out(plant_steps(self._plant_consts, states, applied, self.dt))
+        held["previous_pose"].hand_out(seen[:, :3])
         if self._trail is not None:
             self._trail.record(seen)
         self.k += 1
@@ -724,7 +729,7 @@ class ClosedLoop:
             return _solve_by_shape(agents[0].solver, qps.predictions[:count], lasts)
         W, c, E, lower, upper = qps.stacked(count)
         # the warm start of ``_warm``: each robot's last multipliers
-        z0 = _last_multipliers([a.controller for a in agents], lower.shape[1])
+        z0 = _last_multipliers(self._held["last_result"], agents, lower.shape[1])
         return agents[0].solver.solve_stacked(W, c, E, lower, upper, z0)
 
     def _refuse(
@@ -855,20 +860,20 @@ class ClosedLoop:
         plans = _poses_of_plans(y0[:count], Phi[:count], v)
         self._plans_xy[:count] = plans.reshape(count, -1, 3)[..., :2]
         self._has_plan[:count] = True
-        self._held["plan"], self._held["u_prev"] = plan_rows, tau_rows = (
-            _HeldRows(increments),
-            _HeldRows(torques),
-        )
-        for i, (agent, plan, tau) in enumerate(
-            zip(agents, plan_rows.rows, tau_rows.rows, strict=True)
-        ):
-            controller = agent.controller
-            controller.plan = plan
-            controller.u_prev = tau
-            if batch is None:
-                controller.last_result = results[i]
+        held = self._held
+        if count == len(self.agents):  # every robot's values: its rows of the step's arrays
+            held["plan"].hand_out(increments)
+            held["u_prev"].hand_out(torques)
+            if batch is not None:
+                held["last_result"].hand_out(batch)
             else:
-                controller.last_in = (batch, i)
+                for agent, result in zip(agents, results, strict=True):
+                    agent.controller.last_result = result
+        else:  # (a robot after these is refused: each its own)
+            for i, agent in enumerate(agents):
+                controller = agent.controller
+                controller.plan, controller.u_prev = increments[i], torques[i]
+                controller.last_result = results[i] if batch is None else batch[i]
         if batch is not None:
             solves = {  # (copies: the records' arrays are the reader's, the batch the results')
                 "status": ["solved"] * count,
@@ -1165,23 +1170,22 @@ def _warm_starts(lasts: list[Result | None], rows: int) -> np.ndarray:
     return z0
 
 
-def _last_multipliers(controllers: list[MPCController], rows: int) -> np.ndarray:
-    """``_warm_starts`` of the controllers' last results (len(controllers), rows), read from
-    the ``ResultBatch`` they hold when each holds its own row of the same one (the fleet's
-    last step concluded at once), so that no ``Result`` is made."""
-    held = [controller.last_in for controller in controllers]
-    first = held[0] if held else None
+def _last_multipliers(held: HeldRows, agents: list[_Agent], rows: int) -> np.ndarray:
+    """``_warm_starts`` of the agents' controllers' last results (len(agents), rows), read
+    from the ``ResultBatch`` ``held`` (the controllers' ``last_result``) holds when every
+    controller's is its row of it (the fleet's last step concluded at once), so that no
+    ``Result`` is made."""
+    batch = held.array
     if (
-        first is not None
-        and isinstance(first[0], ResultBatch)
-        and len(first[0]) == len(held)
-        and first[0].z.shape[1] == rows
-        and all(at is not None and at[0] is first[0] and at[1] == i for i, at in enumerate(held))
+        held.whole
+        and isinstance(batch, ResultBatch)
+        and len(batch) == len(agents)
+        and batch.z.shape[1] == rows
     ):
-        z0 = first[0].z.copy()
+        z0 = batch.z.copy()
         z0[~np.isfinite(z0).all(axis=1)] = 0.0
         return z0
-    return _warm_starts([controller.last_result for controller in controllers], rows)
+    return _warm_starts([agent.controller.last_result for agent in agents], rows)
 
 
 def _safety_slack_users(qps: StepQPs, solved: Sequence[Result | None]) -> list[int]:
@@ -1256,41 +1260,14 @@ def _warm(
     return _WarmStart(np.zeros(prediction.qp.n), last.z)
 
 
-_STATE = operator.attrgetter("state")
-_PREVIOUS_POSE = operator.attrgetter("previous_pose")
-_U_PREV = operator.attrgetter("controller.u_prev")
-_PLAN = operator.attrgetter("controller.plan")
+_SOLVER = operator.attrgetter("solver")
 
 
 def _solve_replaced(agents: Sequence[_Agent]) -> bool:
     """Whether some agent's solver has its own ``solve`` (replaced on the instance, as tests
     do): then it must be called, robot by robot."""
-    return any("solve" in vars(agent.solver) for agent in agents)
-
-
-class _HeldRows:
-    """The rows of an (R, ...) array given to R holders as their own arrays (the agents'
-    states, the controllers' plans and last torques), so that the next step stacks them
-    again as a copy of the array while every holder still holds its row (an identity check
-    a holder, not R small arrays read; a holder given another array, or a row changed in
-    place, is read as it is)."""
-
-    __slots__ = ("array", "rows")
-
-    def __init__(self, array: np.ndarray) -> None:
-        self.array, self.rows = array, list(array)
-
-    @staticmethod
-    def stack(held: list[np.ndarray], last: _HeldRows | None) -> np.ndarray:
-        """``np.array(held, dtype=float)``: shape (R, ...)."""
-        if (
-            last is not None
-            and len(last.rows) == len(held)
-            and last.array.dtype == np.float64
-            and all(map(operator.is_, held, last.rows))
-        ):
-            return last.array.copy()
-        return np.array(held, dtype=float)
+    dicts = map(vars, map(_SOLVER, agents))  # (no Python-level pass over the robots)
+    return any(map(operator.contains, dicts, itertools.repeat("solve")))
 
 
 @dataclass(frozen=True)

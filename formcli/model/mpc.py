@@ -64,6 +64,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from formcli.lazy import MadeWhenRead
+from formcli.model.held_rows import HeldRow
 from formcli.model.robot import INPUT_SIZE, OUTPUT_SIZE, RobotParams
 from formcli.model.rollout import step_qps
 from formcli.solvers import QP, Result
@@ -668,7 +669,25 @@ class MPCController:
 
     ``prepare`` builds the step's QP; ``apply`` takes the solver's answer, returns the torques
     to apply and remembers the plan for the next step's linearisation and warm start.
+
+    Attributes
+    ----------
+    u_prev : ndarray, shape (2,)
+        Torques applied during the last step (N m).
+    plan : ndarray, shape (Nu*2,)
+        The last optimal increments.
+    last_result : Result or None
+        The result of the last answer applied (its multipliers warm-start the next QP);
+        None before the first.
+
+    A closed loop of many robots holds the three as the rows of its fleet's arrays and its
+    step's ``ResultBatch`` (``formcli.model.held_rows``): read, they are the robot's row;
+    set, the robot's own.
     """
+
+    u_prev = HeldRow()
+    plan = HeldRow()
+    last_result = HeldRow()
 
     def __init__(
         self,
@@ -682,23 +701,7 @@ class MPCController:
         self.dt = dt
         self.u_prev = np.zeros(INPUT_SIZE) if u_initial is None else np.asarray(u_initial, float)
         self.plan = np.zeros(settings.control_horizon * INPUT_SIZE)  # last optimal increments
-        self._last: Result | None = None
-        # (batch, index) of a last result not yet read out of a ``ResultBatch``
-        self.last_in: tuple[Sequence[Result], int] | None = None
-
-    @property
-    def last_result(self) -> Result | None:
-        """The result of the last answer applied (its multipliers warm-start the next QP);
-        None before the first. ``last_in`` = (results, i) sets it lazily to ``results[i]``
-        (a fleet's step keeps its ``ResultBatch``, not one ``Result`` per robot)."""
-        if self.last_in is not None:
-            results, index = self.last_in
-            self._last, self.last_in = results[index], None
-        return self._last
-
-    @last_result.setter
-    def last_result(self, result: Result | None) -> None:
-        self._last, self.last_in = result, None
+        self.last_result: Result | None = None
 
     def nominal_increments(self) -> np.ndarray:
         """``du0``, shape (Nu*2,): the last plan shifted by one step, or zeros for "hold"."""

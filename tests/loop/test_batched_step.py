@@ -584,17 +584,17 @@ def test_a_fleet_step_keeps_its_results_as_one_batch_read_when_asked():
     record = loop.step()
     assert isinstance(record.robots, RobotSteps) and record.fleet is not None
     controllers = [a.controller for a in loop.agents]
-    batch = controllers[0].last_in[0]
-    assert isinstance(batch, ResultBatch) and len(batch) == len(controllers)
-    assert [c.last_in[1] for c in controllers] == list(range(len(controllers)))
+    held = loop._held["last_result"]
+    batch = held.array
+    assert isinstance(batch, ResultBatch) and len(batch) == len(controllers) and held.whole
+    assert batch._items.count(None) == len(batch)  # (no Result made yet)
     rows = batch.z.shape[1]
-    fast = _last_multipliers(controllers, rows)
+    fast = _last_multipliers(held, loop.agents, rows)
     np.testing.assert_array_equal(fast, batch.z)
-    assert controllers[0].last_in is not None  # (nothing read yet)
     batch.z[1, 0] = np.nan
-    fast = _last_multipliers(controllers, rows)
+    fast = _last_multipliers(held, loop.agents, rows)
     results = [c.last_result for c in controllers]  # (each made from its row now)
-    assert all(c.last_in is None for c in controllers)
+    assert held.whole  # (reading a value leaves it the row)
     assert results[2] is batch[2] and results[2].iterations == batch.iterations[2]
     np.testing.assert_array_equal(fast, _warm_starts(results, rows))
     assert not fast[1].any() and fast[0].any() == batch.z[0].any()

@@ -237,23 +237,6 @@ def test_an_abort_applies_nothing_of_its_step_and_its_record_says_so():
     assert follower.solve.policy == "abort"
 
 
-def test_held_rows_stack_as_the_array_while_held_and_read_what_holders_hold():
-    from formcli.loop.closed_loop import _HeldRows
-
-    rows = _HeldRows(np.arange(12.0).reshape(4, 3))
-    held = list(rows.rows)
-    stacked = _HeldRows.stack(held, rows)
-    np.testing.assert_array_equal(stacked, np.arange(12.0).reshape(4, 3))
-    assert not np.shares_memory(stacked, rows.array)  # a copy: the step may write it
-    held[1][2] = -1.0  # a row changed in place
-    held[3] = np.array([7.0, 8.0, 9.0])  # a holder given another array
-    np.testing.assert_array_equal(
-        _HeldRows.stack(held, rows), [[0, 1, 2], [3, 4, -1], [6, 7, 8], [7, 8, 9]]
-    )
-    np.testing.assert_array_equal(_HeldRows.stack(held[:2], rows), [[0, 1, 2], [3, 4, -1]])
-    np.testing.assert_array_equal(_HeldRows.stack(held, None), _HeldRows.stack(held, rows))
-
-
 @pytest.mark.parametrize("where", ["state", "previous_pose", "u_prev", "plan"])
 def test_a_state_or_plan_set_between_steps_is_the_one_the_next_step_reads(where):
     # the step stacks the agents' states, previous poses, last torques and plans from the
@@ -268,8 +251,12 @@ def test_a_state_or_plan_set_between_steps_is_the_one_the_next_step_reads(where)
         holder = agent if where in ("state", "previous_pose") else agent.controller
         value = getattr(holder, where)
         setattr(holder, where, value + np.linspace(0.01, 0.02, value.size).reshape(value.shape))
-    loops[1]._held.clear()  # stacks every array anew
-    assert loops[0]._held, "the first loop reads its held rows"
+    for agent in loops[1].agents:  # every value the agents' own: stacked one by one
+        agent.state, agent.previous_pose = agent.state.copy(), agent.previous_pose.copy()
+        agent.controller.u_prev = agent.controller.u_prev.copy()
+        agent.controller.plan = agent.controller.plan.copy()
+    assert not any(rows.whole for name, rows in loops[1]._held.items() if name != "last_result")
+    assert sum(not rows.whole for rows in loops[0]._held.values()) == 1, "one value replaced"
     for _ in range(3):
         records = [loop.step() for loop in loops]
         for a, b in zip(records[0].robots, records[1].robots, strict=True):
