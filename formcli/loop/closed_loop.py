@@ -506,12 +506,14 @@ class ClosedLoop:
             out[~has, :, 0] = x + u * np.cos(psi) * ahead
             out[~has, :, 1] = y + u * np.sin(psi) * ahead
         if has.any():
-            plan = plans[has]
-            shifted = np.empty_like(plan)
+            every = has.all()  # (the usual case: written in place, no gather nor scatter)
+            plan = plans if every else plans[has]
+            shifted = out if every else np.empty_like(plan)
             shifted[:, :-1] = plan[:, 1:]
             shifted[:, -1] = 2 * plan[:, -1] - plan[:, -2] if N > 1 else plan[:, -1]
-            shifted += (states[has, :2] - plan[:, 0])[:, None]
-            out[has] = shifted
+            shifted += ((states if every else states[has])[:, :2] - plan[:, 0])[:, None]
+            if not every:
+                out[has] = shifted
         return out
 
     def _solve_levels(
