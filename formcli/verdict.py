@@ -282,7 +282,7 @@ class VerdictTracker:
         self._first_distance = np.zeros(count)
         self._first_angle = np.zeros(count)
         self._end = math.nan
-        self._order: tuple[Sequence[str], np.ndarray, np.ndarray] | None = None
+        self._order: tuple[Sequence[str], np.ndarray | slice, np.ndarray | slice] | None = None
 
     def add(
         self, time_s: float, name: str, distance_error_m: float, angle_error_deg: float
@@ -315,10 +315,15 @@ class VerdictTracker:
             self._add(t, at, distance_error[s], angle_error[s])
 
     def _add(
-        self, time_s: float, at: np.ndarray, distance_error: np.ndarray, angle_error: np.ndarray
+        self,
+        time_s: float,
+        at: np.ndarray | slice,
+        distance_error: np.ndarray,
+        angle_error: np.ndarray,
     ) -> None:
-        """The errors (m, deg) of the followers ``at`` (indices, each once) at ``time_s``."""
-        if not at.size:
+        """The errors (m, deg) of the followers ``at`` (indices, each once, or a slice of
+        them: ``_rows``) at ``time_s``."""
+        if isinstance(at, np.ndarray) and not at.size:
             return
         self._end = time_s if math.isnan(self._end) else max(self._end, time_s)
         d, a = np.abs(distance_error), np.abs(angle_error)
@@ -344,19 +349,21 @@ class VerdictTracker:
         )
         held = within & ~had_first & (time_s - settled + _TIME_SLACK >= tol.hold_s)
         if held.any():
-            first = at[held]
+            first = at[held] if isinstance(at, np.ndarray) else at.start + np.flatnonzero(held)
             self._first[first] = settled[held]
             self._first_distance[first] = self._max_distance[first]
             self._first_angle[first] = self._max_angle[first]
 
-    def _rows(self, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    def _rows(self, names: Sequence[str]) -> tuple[np.ndarray | slice, np.ndarray | slice]:
         """Which of ``names`` (a step's robots, in order) are followers judged here, and
-        their indices here; kept for the next step with the same names."""
+        their indices here, each as a slice when it is a run of consecutive indices (a
+        fleet's followers in order: views and in-place writes instead of gathers and
+        scatters); kept for the next step with the same names."""
         order = self._order
         if order is None or not (order[0] is names or order[0] == names):
             rows = [j for j, name in enumerate(names) if name in self._index]
             at = [self._index[names[j]] for j in rows]
-            order = self._order = (names, np.array(rows, dtype=np.int64), np.array(at, np.int64))
+            order = self._order = (names, _run_or_index(rows), _run_or_index(at))
         return order[1], order[2]
 
     def add_step(self, record: StepRecord) -> None:
@@ -418,6 +425,13 @@ def step_errors(record: StepRecord) -> tuple[Sequence[str], np.ndarray, np.ndarr
         angle = np.fromiter((r.angle for r in robots), float, count)
         desired_angle = np.fromiter((r.desired_angle for r in robots), float, count)
     return names, distance - desired_distance, np.degrees(wrap(angle - desired_angle))
+
+
+def _run_or_index(index: list[int]) -> np.ndarray | slice:
+    """``index`` as ``slice(a, a + len(index))`` when it is ``a, a + 1, ...``, else an array."""
+    if index and index == list(range(index[0], index[0] + len(index))):
+        return slice(index[0], index[0] + len(index))
+    return np.array(index, dtype=np.int64)
 
 
 class PhaseTracker:

@@ -308,7 +308,8 @@ def _scalar_verdicts(followers, steps, tol):
 def test_a_step_judged_as_arrays_is_the_rules_judged_one_follower_at_a_time():
     """Random errors of 30 followers (some NaN, of a run that stops; many near the
     tolerance) over 60 steps: every follower's verdict as the scalar rules give it, from
-    ``add_step`` with the records' fields and with their ``fleet`` arrays alike."""
+    ``add_step`` with the records' fields and with their ``fleet`` arrays alike, and with
+    the followers in the tracker's order (read as slices) or in another (as indices)."""
     import numpy as np
 
     from formcli.records import FleetArrays, RobotStep, SolveRecord, StepRecord, wrap
@@ -318,6 +319,7 @@ def test_a_step_judged_as_arrays_is_the_rules_judged_one_follower_at_a_time():
     solve = SolveRecord("solved", True, 1, 0.0, 0.0)
     by_fields = VerdictTracker(names, TOL)
     by_arrays = VerdictTracker(names, TOL)
+    by_indices = VerdictTracker(names[::-1], TOL)
     steps = []
     for k in range(60):
         d = rng.normal(scale=0.01, size=30) * (k < 20 or rng.uniform() < 0.3)
@@ -336,11 +338,14 @@ def test_a_step_judged_as_arrays_is_the_rules_judged_one_follower_at_a_time():
         t = k * 0.25
         by_fields.add_step(StepRecord(k, t, robots))
         by_arrays.add_step(StepRecord(k, t, robots, fleet=arrays))
+        by_indices.add_step(StepRecord(k, t, robots, fleet=arrays))
         # (the errors as the tracker takes them: the rules below are exact, abs, max, <=)
         steps.append((t, (distance - desired).tolist(), np.degrees(wrap(a)).tolist()))
     expected = _scalar_verdicts(names, steps, TOL)
     settled = 0
-    for tracker in (by_fields, by_arrays):
+    assert isinstance(by_arrays._order[2], slice)
+    assert isinstance(by_indices._order[2], np.ndarray)
+    for tracker in (by_fields, by_arrays, by_indices):
         verdict = tracker.verdict()
         for name, (s, d_max, a_max, first, d_first, a_first) in expected.items():
             v = verdict.robots[name]
@@ -354,7 +359,7 @@ def test_a_step_judged_as_arrays_is_the_rules_judged_one_follower_at_a_time():
             if first is not None:
                 assert v.max_distance_error_after_first_settle_m == d_first
                 assert v.max_angle_error_after_first_settle_deg == a_first
-    assert 0 < settled < 2 * len(names)  # some settled, some not
+    assert 0 < settled < 3 * len(names)  # some settled, some not
     assert any(e[3] is not None for e in expected.values())  # some held once
 
 
