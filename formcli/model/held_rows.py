@@ -42,7 +42,10 @@ class HeldRow:
         if at is not None:
             rows, i = at
             return rows.array[i]
-        return values[self._own]
+        try:
+            return values[self._own]
+        except KeyError:  # (never set: as a plain attribute, so that hasattr says False)
+            raise AttributeError(self._own[1:-4]) from None
 
     def __set__(self, obj: Any, value: Any) -> None:
         values = obj.__dict__

@@ -70,3 +70,4 @@ def test_rows_of_a_sequence_and_the_class_attribute():
     assert [h.value for h in holders] == ["a", "b"]
     with pytest.raises(AttributeError):
         _Holder.value  # noqa: B018  (no default: a dataclass field of it has none)
+    assert not hasattr(_Holder.__new__(_Holder), "value")  # never set: no value, as plain
