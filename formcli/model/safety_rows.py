@@ -73,7 +73,7 @@ def limit_and_separation_rows(
     P = checks.size
     K = need.shape[1]
     q = 4 * Nu + K * P
-    A = np.zeros((count, q, n))
+    A = np.empty((count, q, n))
     S = np.zeros((count, q, slacks))
     lo = np.empty((count, q))
     hi = np.empty((count, q))
@@ -131,6 +131,8 @@ def limit_and_separation_rows(
                     else:
                         lo[i, row] = keep - along
                 else:
+                    for j in range(n):
+                        A[i, row, j] = 0.0
                     lo[i, row] = -inf
                 broken = lo[i, row] > 0.0 or hi[i, row] < 0.0
                 S[i, row, columns[2]] = (1.0 if active else 0.0) * (1.0 if broken else 0.0)
