@@ -162,14 +162,28 @@ def _option_problem(name: str, value: object) -> tuple[type[Exception], str] | N
         if value < 1:
             return ValueError, f"max_iter must be at least 1 (found {value!r})"
         if value > MAX_ITER:
-            return ValueError, f"max_iter must be at most {MAX_ITER:,} (found {value:.3g})"
+            return ValueError, f"max_iter must be at most {MAX_ITER:,} (found {_shown(value)})"
         return None
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
         return TypeError, f"{name} must be a number (found {value!r})"
-    if not np.isfinite(value) or value < 0 or (name == "dt0" and value == 0):
+    try:
+        number = float(value)
+        found = repr(value)
+    except OverflowError:  # a whole number beyond any float
+        number, found = math.inf, _shown(value)
+    if not math.isfinite(number) or number < 0 or (name == "dt0" and number == 0):
         bound = "> 0" if name == "dt0" else ">= 0"
-        return ValueError, f"{name} must be a finite number {bound} (found {value!r})"
+        return ValueError, f"{name} must be a finite number {bound} (found {found})"
     return None
+
+
+def _shown(value: int | np.integer) -> str:
+    """A whole number as an option's message shows it: 3 significant digits, or its count
+    of digits when no float holds it."""
+    try:
+        return f"{value:.3g}"
+    except OverflowError:
+        return f"a whole number of {len(str(abs(int(value))))} digits"
 
 
 class SDNSolver(Solver):

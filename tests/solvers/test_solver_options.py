@@ -47,6 +47,22 @@ BAD = [
     ("sdn", "max_iter: 0", "max_iter must be at least 1 (found 0)"),
     ("sdn", "max_iter: true", "max_iter must be a whole number (found True)"),
     ("sdn", "dt0: 0", "dt0 must be a finite number > 0"),
+    # whole numbers no float holds (YAML reads them as Python ints): said, not numpy's words
+    (
+        "sdn",
+        f"atol: 1{'0' * 400}",
+        "atol must be a finite number >= 0 (found a whole number of 401 digits)",
+    ),
+    (
+        "sdn",
+        f"dt0: -1{'0' * 400}",
+        "dt0 must be a finite number > 0 (found a whole number of 401 digits)",
+    ),
+    (
+        "sdn",
+        f"max_iter: 1{'0' * 400}",
+        "max_iter must be at most 1,000,000,000 (found a whole number of 401 digits)",
+    ),
     ("sdn", "method: 5", "unknown SDN method 5"),
     (  # every bad option at once, not only the first
         "sdn",
