@@ -20,8 +20,9 @@ during the run.
    recorder; seconds, and seconds per 1,000 robots (linear: the same at every size).
    Target: <= 3 s at 10,000 robots.
 2. **Per robot-step**: the recorded loop (``RunRecorder.step``: every QP, the plants, the
-   log, the verdicts) for 3 steps after ``WARM`` (at least 30,000 robot-steps: 300 steps of
-   100 robots), divided by robots x steps, and the part of it in the log's writer
+   log, the verdicts) for 5 steps after ``WARM`` (at least 30,000 robot-steps: 300 steps of
+   100 robots), in ``BLOCKS`` blocks, the median block's CPU divided by robots x steps (and
+   the fastest and slowest block's), and the part of it in the log's writer
    (``RunLogWriter.write_step``: encoding and writing the step). Target:
    <= 10 us, flat within 1.5x from 100 to 10,000 robots. With the defaults (the avoidance
    rows of ``safety.avoid_robots`` on), with ``safety.avoid_robots: false``, and with the
@@ -72,6 +73,12 @@ from make_grid_formation import grid_formation  # noqa: E402
 
 WARM = 3
 """Steps run before the timed ones (the first steps compile nothing but fill caches)."""
+
+BLOCKS = 5
+"""Blocks the timed steps are cut into: the per robot-step figures are the median of the
+blocks' (each block's CPU over its steps), printed with the fastest and slowest block, so
+that a few seconds of another process on the shared cores move the spread, not the
+verdict; the mean over all steps stays in ``--json`` (``cpu_us_per_robot_step``)."""
 
 BEFORE_SAFETY_US = 62.0
 """The 100-robot grid's step, whole process with the log, before the safety rows (issue 22's
@@ -145,8 +152,12 @@ def one(path: Path, steps: int, profile: bool) -> dict:
         profiler.enable()
     faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     begin, cpu_begin = time.perf_counter(), time.process_time()
-    for _ in range(steps):
-        recorder.step()
+    blocks = []  # CPU seconds of each block of steps (BLOCKS blocks, as even as they divide)
+    for size in (len(b) for b in _split_steps(steps, BLOCKS)):
+        block_begin = time.process_time()
+        for _ in range(size):
+            recorder.step()
+        blocks.append((time.process_time() - block_begin) / size)
     elapsed, cpu = time.perf_counter() - begin, time.process_time() - cpu_begin
     faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
     if profiler is not None:
@@ -162,6 +173,8 @@ def one(path: Path, steps: int, profile: bool) -> dict:
         "setup_cpu_s": marks["setup_cpu"],
         "us_per_robot_step": elapsed / steps / robots * 1e6,
         "cpu_us_per_robot_step": cpu / steps / robots * 1e6,
+        "cpu_us_per_robot_step_blocks": [b / robots * 1e6 for b in blocks],
+        "cpu_us_per_robot_step_median": statistics.median(blocks) / robots * 1e6,
         "log_cpu_us_per_robot_step": writing[0] / steps / robots * 1e6,
         "log": str(out),
         "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -177,6 +190,14 @@ def one(path: Path, steps: int, profile: bool) -> dict:
         row["profile"] = lines[start_at : start_at + 13]
         row["split_us"] = _split(stats, robots * steps)
     return row
+
+
+def _split_steps(steps: int, blocks: int) -> list[range]:
+    """``range(steps)`` cut into ``min(blocks, steps)`` consecutive blocks of sizes that
+    differ by at most one."""
+    count = min(blocks, steps)
+    edges = [round(i * steps / count) for i in range(count + 1)]
+    return [range(a, b) for a, b in zip(edges, edges[1:], strict=False)]
 
 
 def _split(stats: pstats.Stats, robot_steps: int) -> dict:
@@ -297,7 +318,7 @@ def main() -> None:
     if args.glibc_defaults:
         os.environ[GLIBC_DEFAULTS] = "1"  # (the runs are child processes: they inherit it)
     sizes = [100, 1000, 3000] if args.quick else [100, 1000, 10000]
-    steps = 3
+    steps = BLOCKS  # (at least one step a block, also for the largest fleet)
     reference = reference_loop()
     print(f"machine: {cpu()}{load()}; reference loop {reference:.2f} s CPU (idle: about 0.4)")
     print(
@@ -344,12 +365,20 @@ def main() -> None:
             f" <= 3 s: {_verdict(at <= 3.0, f'{at / 3:.2f}x the target')}"
         )
 
-        print("\n2. per robot-step, recorded loop with the log, steady state (CPU)")
+        print(
+            "\n2. per robot-step, recorded loop with the log, steady state (CPU; the median of"
+            f" {BLOCKS} blocks of steps [fastest-slowest block])"
+        )
         for avoid, layout in VARIANTS:
-            values = [rows[(n, avoid, layout)]["cpu_us_per_robot_step"] for n in sizes]
+            runs = [rows[(n, avoid, layout)] for n in sizes]
+            values = [r["cpu_us_per_robot_step_median"] for r in runs]
             spread = max(values) / min(values)
             worst = max(values)
-            listed = ", ".join(f"{n}: {v:.1f} us" for n, v in zip(sizes, values, strict=True))
+            listed = ", ".join(
+                f"{n}: {v:.1f} us [{min(r['cpu_us_per_robot_step_blocks']):.1f}-"
+                f"{max(r['cpu_us_per_robot_step_blocks']):.1f}]"
+                for n, v, r in zip(sizes, values, runs, strict=True)
+            )
             print(
                 f"   {_label(avoid, layout)}: {listed}; <= 10 us: "
                 f"{_verdict(worst <= 10, f'{worst / 10:.1f}x the target')}; flat (max/min "
@@ -423,9 +452,10 @@ def main() -> None:
     print("\n5. no regression (goal 3)")
     small = rows[(100, True, "per_robot")] if 100 in sizes else None
     if small is not None:
-        us = small["cpu_us_per_robot_step"]
+        us = small["cpu_us_per_robot_step_median"]
         print(
-            f"   the 100-robot batched step, whole with the log: {us:.1f} us CPU per robot-step,"
+            f"   the 100-robot batched step, whole with the log: {us:.1f} us CPU per robot-step"
+            " (median block),"
             f" target <= {BEFORE_SAFETY_US:g} us (issue 22's figure before the safety rows): "
             f"{_verdict(us <= BEFORE_SAFETY_US, f'{us / BEFORE_SAFETY_US:.2f}x')}"
         )
