@@ -81,6 +81,7 @@ def limit_and_separation_rows(
     finite = np.empty(count, dtype=np.bool_)
     inf = math.inf
     for i in range(count):
+        probe = 0.0  # (see the checks at the end)
         # speed: lower rows, then upper rows; then turn rate the same way
         for kind in range(2):
             if kind == 0:
@@ -93,8 +94,10 @@ def limit_and_separation_rows(
                 down = 2 * kind * Nu + b
                 up = down + Nu
                 for j in range(n):
-                    A[i, down, j] = Phi_rates[i, at, j]
-                    A[i, up, j] = Phi_rates[i, at, j]
+                    coefficient = Phi_rates[i, at, j]
+                    A[i, down, j] = coefficient
+                    A[i, up, j] = coefficient
+                    probe += coefficient * 0.0
                 lo[i, down] = low - value
                 hi[i, down] = inf
                 lo[i, up] = -inf
@@ -125,7 +128,9 @@ def limit_and_separation_rows(
                 hi[i, row] = inf
                 if active:
                     for j in range(n):
-                        A[i, row, j] = tx * Phi[i, at, j] + ty * Phi[i, at + 1, j]
+                        coefficient = tx * Phi[i, at, j] + ty * Phi[i, at + 1, j]
+                        A[i, row, j] = coefficient
+                        probe += coefficient * 0.0
                     if split[i, kk]:
                         lo[i, row] = own_share[i] - along / 2
                     else:
@@ -138,13 +143,13 @@ def limit_and_separation_rows(
                 S[i, row, columns[2]] = (1.0 if active else 0.0) * (1.0 if broken else 0.0)
                 if active and broken:
                     used[i, columns[2]] = True
-        ok = True  # (``QP``'s checks of these rows, so that the caller need not pass over them)
+        # ``QP``'s checks of these rows, so that the caller need not pass over them: every
+        # coefficient finite (``probe`` adds each one times zero: NaN after an inf or a NaN;
+        # a second pass over A cost 0.3 us a robot of about 1.1) and every lo <= hi
+        ok = probe == 0.0
         for row in range(q):
             if not lo[i, row] <= hi[i, row]:  # NaN, or crossed bounds
                 ok = False
-            for j in range(n):
-                if not math.isfinite(A[i, row, j]):
-                    ok = False
         finite[i] = ok
     return A, S, lo, hi, used, finite
 
