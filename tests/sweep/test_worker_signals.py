@@ -40,6 +40,9 @@ FORK_SERVER_SCRIPT = textwrap.dedent(
         print("worker", signal.getsignal(signal.SIGINT) == signal.SIG_IGN, flush=True)
 
     if __name__ == "__main__":
+        # Python's own handler, as a terminal starts it: a process started from a background
+        # job of a non-interactive shell inherits SIGINT ignored, and Python then keeps that
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         dask.config.set(LOCAL_WORKER_CONFIG)  # (as the sweep's local cluster)
         start_fork_server()
         os.kill(multiprocessing.forkserver._forkserver._forkserver_pid, signal.SIGINT)
