@@ -100,6 +100,7 @@ infinite bounds, ``p = 0``. Needs ``W`` symmetric positive definite (status
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -183,7 +184,12 @@ def _shown(value: int | np.integer) -> str:
     try:
         return f"{value:.3g}"
     except OverflowError:
-        return f"a whole number of {len(str(abs(int(value))))} digits"
+        pass
+    try:
+        digits = f"{len(str(abs(int(value)))):,}"
+    except ValueError:  # past Python's limit of digits for an int's string (the API's)
+        digits = f"more than {sys.get_int_max_str_digits():,}"
+    return f"a whole number of {digits} digits"
 
 
 class SDNSolver(Solver):

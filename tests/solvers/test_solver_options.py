@@ -104,6 +104,14 @@ def test_the_sdn_checks_its_options_when_made():
     for options, kind in (({"atol": -1}, ValueError), ({"max_iter": 2.5}, TypeError)):
         with pytest.raises(kind):
             get_solver("sdn", **options)
+    # a whole number past Python's limit of digits for an int's string (no YAML reads one;
+    # the API takes it): refused in the options' words, not int-to-string's
+    huge = 10 ** (sys.get_int_max_str_digits() + 10)
+    for name, words in (("atol", "a finite number >= 0"), ("max_iter", "at most 1,000,000,000")):
+        with pytest.raises(
+            ValueError, match=f"{name} must be {words} .found a whole number of more"
+        ):
+            get_solver("sdn", **{name: huge})
     solver = get_solver("sdn", atol=1e-8, rtol=0, max_iter=3, dt0=1.0)
     assert (solver.atol, solver.rtol, solver.max_iter, solver.dt0) == (1e-8, 0.0, 3, 1.0)
 
