@@ -258,7 +258,7 @@ _BUILTIN_WARM_START: dict[str, bool] = {
 # parse ten files (about 6 ms of `formcli solvers`); tests/solvers/test_registry.py checks it
 # against the files.
 _ADAPTER_IMPORTS: dict[str, tuple[str, ...]] = {
-    "formcli.solvers.sdn": ("math", "threading", "time", "collections", "types", "numpy"),
+    "formcli.solvers.sdn": ("math", "sys", "threading", "time", "collections", "types", "numpy"),
     "formcli.solvers.osqp_": ("numpy", "osqp", "scipy"),
     "formcli.solvers.proxsuite_": ("typing", "numpy", "proxsuite"),
     "formcli.solvers.cvxpy_": ("warnings", "typing", "cvxpy", "numpy"),
