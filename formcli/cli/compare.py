@@ -152,9 +152,9 @@ class _CompareStop(StopSignals):
     the closed loops' logs are finalised as interrupted), exit 128 + the signal number;
     further signals are ignored while it exits. A comparison is not worth a step's end, but
     a log being created or written is: the stop then comes at the next step (:meth:`check`),
-    so that the log is finalised whole and no partial file is left."""
-
-    _raised = False
+    so that the log is finalised whole and no partial file is left. A stop raised where
+    CPython swallows exceptions (a weakref callback of the import machinery) is raised again
+    at the next step: the comparison never runs on to exit 0 after a signal."""
 
     def _handle(self, signum: int, frame: object) -> None:
         if self.signum is not None:
@@ -166,12 +166,12 @@ class _CompareStop(StopSignals):
             self._raise()
 
     def check(self) -> None:
-        """Raise the stop that came while a log was written, if one did."""
-        if self.signum is not None and not self._raised:
+        """Raise the stop, if a signal came: one that came while a log was written, or one
+        raised and swallowed (the comparison went on, so it was not delivered)."""
+        if self.signum is not None:
             self._raise()
 
     def _raise(self) -> None:
-        self._raised = True
         raise KeyboardInterrupt
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
