@@ -30,7 +30,12 @@ class RunRecorder:
         formation = loop.scenario.formation
         followers = [f.name for f in formation.followers]
         self.verdict = VerdictTracker(followers, formation.tolerance.to_tolerance())
-        self.phases = PhaseTracker(followers, formation.tolerance.to_tolerance())
+        # (a run whose formation never changes has one phase, judged by ``verdict``)
+        self.phases = (
+            PhaseTracker(followers, formation.tolerance.to_tolerance())
+            if loop.schedule.changes_formation
+            else None
+        )
         self.safety = SafetyTracker(bodies(writer.info), writer.info.obstacles)
         # (the last fleet names, where each of the tracker's robots is in them, or None)
         self._order: tuple[tuple[str, ...], np.ndarray | slice | None] | None = None
@@ -50,7 +55,8 @@ class RunRecorder:
         """Write one step to the log and add it to the verdict."""
         self.writer.write_step(record)
         self.verdict.add_step(record)
-        self.phases.add_step(record)
+        if self.phases is not None:
+            self.phases.add_step(record)
         self.safety.add_step(record.time, self._states(record))
 
     def _states(self, record: StepRecord) -> np.ndarray:
@@ -96,7 +102,7 @@ class RunRecorder:
             "safety": self.safety.verdict().to_json(),
         }
         changes = [change.to_json() for change in self.loop.schedule.changes]
-        if self.loop.schedule.changes_formation:  # (a run without changes: as before)
+        if self.phases is not None:  # (a run without changes: as before)
             extra["formation"]["phases"] = self.phases.to_json(changes)
             extra["formation_changes"] = changes
         summary = RunSummary(status, self.writer.steps_written, message, extra=extra)
