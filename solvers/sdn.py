@@ -366,12 +366,30 @@ class SDNSolver(Solver):
             ``z0`` neither empty nor of B p entries.
         """
         count, n = c.shape
-        p = l.shape[1]
         data = stacked_block(W, c, E, l, h)  # (the loop's QPs: already one block)
         if data is None:
             data = np.concatenate(
                 (W.reshape(count, -1), c, E.reshape(count, -1), l, h), axis=1, dtype=float
             )
+        return self.solve_packed(data, n, l.shape[1], z0, start)
+
+    def solve_packed(
+        self, block: np.ndarray, n: int, p: int, z0: np.ndarray, start: float | None = None
+    ) -> ResultBatch:
+        """``solve_stacked`` of QPs already packed into one block, read in place: the
+        block that ``problem.pack_stacked`` made and whose views the caller filled (the
+        loop's QPs), so that it need not be found again from the views.
+
+        Parameters
+        ----------
+        block : ndarray, shape (B, n n + n + p n + 2 p)
+            C-contiguous float64, each row one QP as ``problem.pack`` packs it (not checked).
+        n, p : int
+            Variables and rows of every QP.
+        z0, start
+            As ``solve_stacked``.
+        """
+        count = len(block)
         z0 = np.ascontiguousarray(z0, dtype=float).reshape(-1)
         if z0.size not in (0, count * p):
             # (the solvers import nothing of formcli's: formcli.errors.counted, inline)
@@ -381,7 +399,7 @@ class SDNSolver(Solver):
                 f"z0 has {z0.size} {entries}; {count} {qps} of {p} row{'' if p == 1 else 's'} "
                 f"{need} {count * p}"
             )
-        return self._run(data.reshape(-1), n, p, z0, start)
+        return self._run(block.reshape(-1), n, p, z0, start)
 
     def _run(
         self, data: np.ndarray, n: int, p: int, z0: np.ndarray, start: float | None

@@ -673,3 +673,25 @@ def test_solve_stacked_reads_one_blocks_views_in_place_and_leaves_them_as_they_w
     for name in ("x", "z", "iterations", "residual", "converged"):
         np.testing.assert_array_equal(getattr(in_place, name), getattr(apart, name))
     np.testing.assert_array_equal(block, kept)
+
+
+def test_solve_packed_solves_the_block_whose_views_were_filled_as_solve_stacked_does():
+    """``solve_packed`` takes ``pack_stacked``'s block itself (the loop's QPs): the same
+    answers, to the bit, as ``solve_stacked`` of its views, and the same refusal of a warm
+    start of another size."""
+    from formcli.solvers.problem import pack_stacked
+
+    rng = np.random.default_rng(31)
+    qps = [random_qp(rng, n=6, p=12, condition=1e3, equality_rows=1) for _ in range(5)]
+    block, *views = pack_stacked(5, 6, 12)
+    for view, field in zip(views, ("W", "c", "E", "l", "h"), strict=True):
+        view[...] = np.stack([getattr(q, field) for q in qps])
+    solver = get_solver("sdn")
+    z0 = rng.uniform(-1.0, 1.0, (5, 12))
+    stacked = solver.solve_stacked(*views, z0)
+    packed = solver.solve_packed(block, 6, 12, z0)
+    assert packed.all_converged and len(packed) == 5
+    for name in ("x", "z", "iterations", "residual", "converged"):
+        np.testing.assert_array_equal(getattr(packed, name), getattr(stacked, name))
+    with pytest.raises(ValueError, match="z0 has 11 entries; 5 QPs of 12 rows need 60"):
+        solver.solve_packed(block, 6, 12, np.zeros(11))
