@@ -717,7 +717,9 @@ class ClosedLoop:
             raised = qps.predictions.replaced(predictions)
         else:
             raised = [predictions.get(j, p) for j, p in enumerate(qps.predictions)]
-        return replace(qps, predictions=raised, _arrays=arrays and tuple(arrays)), solved
+        # (a raised QP's c is a copy: the arrays are no longer the views of the block)
+        stepped = replace(qps, predictions=raised, _arrays=arrays and tuple(arrays), block=None)
+        return stepped, solved
 
     def _solve(self, qps: StepQPs, count: int) -> list[Result]:
         """The primary solver's results of the first ``count`` robots: in one call when they
@@ -732,6 +734,8 @@ class ClosedLoop:
         W, c, E, lower, upper = qps.stacked(count)
         # the warm start of ``_warm``: each robot's last multipliers
         z0 = _last_multipliers(self._held["last_result"], agents, lower.shape[1])
+        if qps.block is not None:  # (W .. upper its views)
+            return agents[0].solver.solve_packed(qps.block[:count], c.shape[1], E.shape[1], z0)
         return agents[0].solver.solve_stacked(W, c, E, lower, upper, z0)
 
     def _refuse(

@@ -358,7 +358,7 @@ def predict_many(
         predictions = Predictions(du0, y0, Phi, ((np.arange(len(W)), arrays, ()),))
         return StepQPs(predictions, finite, arrays, y0, Phi, du0, ())
     with np.errstate(invalid="ignore"):  # inf - inf of a robot that is not finite
-        arrays, kinds, used, rows_finite = _with_rows(
+        arrays, kinds, used, rows_finite, block = _with_rows(
             settings, W, c, lower, upper, y0, Phi, rates0, Phi_rates, safety
         )
         W, c, E, lower, upper = arrays
@@ -370,6 +370,9 @@ def predict_many(
                 & ~np.any(np.isnan(lower) | np.isnan(upper), axis=1)
                 & np.all(lower <= upper, axis=1)
             )
+    if used.all():  # every robot's rows use every slack built (the common case): one group
+        predictions = Predictions(du0, y0, Phi, ((np.arange(len(W)), arrays, kinds),))
+        return StepQPs(predictions, finite, arrays, y0, Phi, du0, kinds, block)
     nv = du0.shape[1]
     base = E.shape[1] - len(kinds)  # the rows before the slacks' s >= 0 rows
     groups = []
@@ -479,6 +482,9 @@ class StepQPs:
     Phi: np.ndarray | None = None  # (R, 3N, Nu*2): every prediction's Phi, stacked
     du0: np.ndarray | None = None  # (R, Nu*2): every prediction's du0, stacked
     slack_kinds: tuple[str, ...] | None = None  # every QP's slack kinds, when all alike
+    # (R, K): the ``pack_stacked`` block whose views ``_arrays`` are, when they are
+    # (``SDNSolver.solve_packed`` reads it in place)
+    block: np.ndarray | None = None
 
     def stacked(self, count: int) -> tuple[np.ndarray, ...]:
         """``(W, c, E, l, h)`` of the first ``count`` QPs stacked along a leading axis
@@ -509,7 +515,7 @@ def _with_rows(
     rates0: np.ndarray,
     Phi_rates: np.ndarray,
     safety: StepSafety | None,
-) -> tuple[tuple[np.ndarray, ...], tuple[str, ...], np.ndarray, np.ndarray | None]:
+) -> tuple[tuple[np.ndarray, ...], tuple[str, ...], np.ndarray, np.ndarray | None, np.ndarray]:
     """The QPs (stacked, R first) of ``step_qps``'s ``W``, ``c`` and torque/increment bounds
     with the output rows (hard, or soft with their slacks) between the torque and increment
     rows, then the safety rows (``avoidance``), then ``s >= 0`` of every slack.
@@ -526,7 +532,8 @@ def _with_rows(
     (R,) bool, whether each robot's rows pass ``QP``'s checks, when every row was checked
     where it was made (the torque and increment rows by ``step_qps``, the safety rows by
     their kernel, the slacks' rows constants); None when some row was not (the output rows,
-    the obstacle rows): ``predict_many`` then checks the whole QP.
+    the obstacle rows): ``predict_many`` then checks the whole QP. Last, the block (R, K)
+    of ``pack_stacked`` that ``W`` .. ``h`` are the views of.
     """
     from formcli.model.avoidance import SLACK_QUADRATIC
 
@@ -535,9 +542,10 @@ def _with_rows(
     soft = d["soft"]
     blocks: list[tuple] = []  # (A (R, q, nv), S (R, q, columns) or None, lo (R, q), hi (R, q))
     rows_finite: np.ndarray | None = None
+    # (a block's A is (R, q, nv), or (q, nv) when every robot's is the same: it is only
+    # written into E, which broadcasts it)
     if d["tau_rows"]:
-        cumulative = np.broadcast_to(d["cumulative"], (count, nv, nv))
-        blocks.append((cumulative, None, lower[:, :nv], upper[:, :nv]))
+        blocks.append((d["cumulative"], None, lower[:, :nv], upper[:, :nv]))
     kinds: list[str] = ["output"] * soft.size
     linear = [float(settings.slack_linear_penalty)] * soft.size
     quadratic = [float(settings.slack_penalty or 0.0)] * soft.size
@@ -547,8 +555,7 @@ def _with_rows(
         blocks.append((Phi, None, d["y_bounds"][0] - y0, d["y_bounds"][1] - y0))
     if d["dtau_rows"]:
         tau_count = nv if d["tau_rows"] else 0
-        eye = np.broadcast_to(np.eye(nv), (count, nv, nv))
-        blocks.append((eye, None, lower[:, tau_count:], upper[:, tau_count:]))
+        blocks.append((np.eye(nv), None, lower[:, tau_count:], upper[:, tau_count:]))
     if safety is not None:
         A, safety_S, lo, hi, safety_used, rows_finite = safety.blocks(y0, Phi, rates0, Phi_rates)
         blocks.append((A, None, lo, hi))  # (its slack columns after the output slacks')
@@ -566,9 +573,9 @@ def _with_rows(
     # the SDN's batched solve takes it (``pack_stacked``: it solves the block in place, no
     # copy): E block by block (each block's A in the variables' columns, its S in the
     # slack columns, zeros elsewhere), then the s >= 0 rows.
-    heights = [A.shape[1] for A, _, _, _ in blocks]
+    heights = [A.shape[-2] for A, _, _, _ in blocks]
     p = sum(heights) + ns
-    _, W_all, c_all, E, lo_cat, hi_cat = pack_stacked(count, nv + ns, p)
+    block, W_all, c_all, E, lo_cat, hi_cat = pack_stacked(count, nv + ns, p)
     if ns:
         E[...] = 0.0
     top = 0
@@ -594,7 +601,13 @@ def _with_rows(
     if safety is not None:
         used[:, soft.size :] = safety_used
     checked = safety is not None and not soft.size and not d["y_rows"]
-    return (W_all, c_all, E, lo_cat, hi_cat), tuple(kinds), used, rows_finite if checked else None
+    return (
+        (W_all, c_all, E, lo_cat, hi_cat),
+        tuple(kinds),
+        used,
+        rows_finite if checked else None,
+        block,
+    )
 
 
 def _soft_output_rows(

@@ -600,3 +600,41 @@ def test_a_fleet_step_keeps_its_results_as_one_batch_read_when_asked():
     assert not fast[1].any() and fast[0].any() == batch.z[0].any()
     for robot, name in zip(record.robots, record.fleet.names, strict=True):
         assert robot.name == name and robot.solve.status == "solved"
+
+
+def test_a_step_of_one_shape_is_solved_from_the_block_its_qps_were_written_into(monkeypatch):
+    """The loop's QPs with safety rows are written into one ``pack_stacked`` block; the step
+    hands that block to ``SDNSolver.solve_packed`` (no search for it from the views, no
+    ``solve_stacked``), and the answers are those of ``solve_stacked`` of the views, to the
+    bit."""
+    from formcli.solvers.problem import stacked_block
+    from formcli.solvers.sdn import SDNSolver
+
+    seen = []
+    packed = SDNSolver.solve_packed
+
+    def solve_packed(self, block, n, p, z0, start=None):
+        seen.append((block.copy(), n, p, np.array(z0, copy=True)))
+        return packed(self, block, n, p, z0, start)
+
+    def solve_stacked(*args, **kwargs):
+        raise AssertionError("solve_stacked called")
+
+    loop = ClosedLoop(_paper())
+    monkeypatch.setattr(SDNSolver, "solve_packed", solve_packed)
+    monkeypatch.setattr(SDNSolver, "solve_stacked", solve_stacked)
+    on_qp = []
+    loop.on_qp = lambda name, k, qp, result: on_qp.append((qp, result))
+    for _ in range(3):
+        loop.step()
+    assert len(seen) == 3
+    monkeypatch.undo()
+    block, n, p, z0 = seen[-1]
+    robots = len(loop.agents)
+    assert block.shape[0] == robots and p > 2 * n  # (the safety rows are in)
+    qps = [qp for qp, _ in on_qp[-robots:]]
+    views = [np.stack([getattr(q, f) for q in qps]) for f in ("W", "c", "E", "l", "h")]
+    again = get_solver("sdn").solve_stacked(*views, z0)
+    for (_, result), x in zip(on_qp[-robots:], again.x, strict=True):
+        np.testing.assert_array_equal(result.x, x)
+    assert stacked_block(*views) is None  # (copies: not the block, solved apart)
