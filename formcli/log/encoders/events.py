@@ -143,10 +143,9 @@ class EventEncoder:
         codes = None
         if self._bounds is not None:
             lo_r, lo_l, hi_r, hi_l = self._bounds
-            codes = np.zeros(torque.shape, dtype=np.int8)  # 0 none, 1 "min", 2 "max"
-            for wheel, (lo, hi) in enumerate(((lo_r, hi_r), (lo_l, hi_l))):
-                tau = torque[:, wheel]
-                codes[:, wheel] = np.where(tau >= hi, 2, np.where(tau <= lo, 1, 0))
+            # 0 none, 1 "min", 2 "max", both wheels at once (NaN: none)
+            codes = (torque <= (lo_r, lo_l)).view(np.int8)
+            codes[torque >= (hi_r, hi_l)] = 2
             if self._codes is None or len(self._codes) != count:
                 self._codes = np.zeros((count, 2), dtype=np.int8)
             candidate |= (codes != self._codes[at]).any(axis=1)

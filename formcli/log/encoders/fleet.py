@@ -71,6 +71,8 @@ def _packed(number: int, payload: bytes) -> bytes:
 
 def _varints(values: np.ndarray) -> bytes:
     """Non-negative integers (bools, counts) as consecutive varints."""
+    if values.dtype == np.bool_:  # (each a one-byte varint, 0 or 1)
+        return values.view(np.uint8).tobytes()
     values = values.astype(np.uint64)
     if not values.size or int(values.max()) < 0x80:
         return values.astype(np.uint8).tobytes()
@@ -105,12 +107,17 @@ def points_bytes(x: np.ndarray, y: np.ndarray, z: float) -> bytes:
     """``LinePrimitive.points`` entries of the points ``(x[i], y[i], z)`` as protobuf
     writes them (every coordinate written, zeros too: the same values for any reader),
     packed by numpy at once instead of one ``Point3`` object per point."""
-    out = np.empty(len(x), _POINT)
+    return _points(x, y, z).tobytes()
+
+
+def _points(x: np.ndarray, y: np.ndarray, z: float) -> np.ndarray:
+    """:func:`points_bytes`'s entries as an array of ``_POINT`` shaped as ``x``."""
+    out = np.empty(np.shape(x), _POINT)
     out["key"] = _POINTS_FIELD << 3 | 2
     out["size"] = _POINT.itemsize - 2
     out["kx"], out["ky"], out["kz"] = 0x09, 0x11, 0x19  # fields 1-3, 64-bit
     out["x"], out["y"], out["z"] = x, y, z
-    return out.tobytes()
+    return out
 
 
 class FleetEncoder:
@@ -215,8 +222,11 @@ class FleetEncoder:
         numpy: :func:`points_bytes`)."""
         shown = np.isfinite(state[:, :3]).all(axis=1)
         x, y, psi = state[:, 0], state[:, 1], state[:, 2]
-        tip_x = x + BODY_SIZE[0] * np.cos(psi)
-        tip_y = y + BODY_SIZE[0] * np.sin(psi)
+        ends = np.empty((len(state), 2, 2))  # per robot: its position, then its tip
+        ends[:, 0] = state[:, :2]
+        ends[:, 1, 0] = x + BODY_SIZE[0] * np.cos(psi)
+        ends[:, 1, 1] = y + BODY_SIZE[0] * np.sin(psi)
+        points = _points(ends[..., 0], ends[..., 1], _SEGMENT_Z)  # (robots, 2)
         stamp = length_delimited(
             _TIMESTAMP_FIELD, Timestamp(seconds=seconds, nanos=nanos).SerializeToString()
         )
@@ -224,9 +234,7 @@ class FleetEncoder:
         for (entity, line), mask in zip(
             self._entities, (self._leaders & shown, ~self._leaders & shown), strict=True
         ):
-            ends = np.stack([x[mask], y[mask], tip_x[mask], tip_y[mask]], axis=1).reshape(-1, 2)
-            points = points_bytes(ends[:, 0], ends[:, 1], _SEGMENT_Z)
-            body = stamp + entity + length_delimited(_LINES_FIELD, line + points)
+            body = stamp + entity + length_delimited(_LINES_FIELD, line + points[mask].tobytes())
             out.append(length_delimited(_ENTITIES_FIELD, body))
         return b"".join(out)
 
