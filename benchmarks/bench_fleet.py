@@ -30,7 +30,9 @@ during the run.
    size of both logs also with a cProfile of the steps, its top functions by own time (in a
    run of its own, so that the figures are not the profiled run's). Each run first calls
    ``formcli.memory.keep_freed_memory()``, as ``formcli run`` does (``--glibc-defaults``:
-   not, to measure what it saves).
+   not, to measure what it saves). Beside them, the step of a 10-robot grid (``FLOOR``,
+   fleet log, 3,000 steps) in ms: the cost of a step that does not grow with the robots,
+   which the 100-robot figure carries ten times over.
 3. **Read-back**: ``summarize_file`` (``inspect``, ``run``'s summary), the API's
    ``read_steps`` (a step at a time) and ``read_log`` (the API's ``read_run``, which holds
    every step) of a 1,000-robot log of S and 3 S steps, each in a new process: the
@@ -84,8 +86,14 @@ BEFORE_SAFETY_US = 62.0
 """The 100-robot grid's step, whole process with the log, before the safety rows (issue 22's
 table: 20 us loop CPU, 62 us whole): goal 3's no-regression mark (us per robot-step)."""
 
-GRIDS = {100: (10, 10), 1000: (25, 40), 3000: (50, 60), 10000: (99, 101)}
+GRIDS = {9: (3, 3), 100: (10, 10), 1000: (25, 40), 3000: (50, 60), 10000: (99, 101)}
 """Fleet size -> rows, columns of the grid (with the leader, 9,999 followers make 10,000)."""
+
+FLOOR = 9
+"""The grid whose step, fleet log, measures what a step costs that does not grow with the
+robots (10 robots: the per-robot work is a tenth of the 100-robot grid's): at 100 robots
+this cost alone is its milliseconds times 10 us a robot-step, which decides goal 2's
+flatness there."""
 
 
 GLIBC_DEFAULTS = "BENCH_FLEET_GLIBC_DEFAULTS"
@@ -280,6 +288,12 @@ def _median_startup(repeats: int) -> dict:
     return {k: statistics.median(v) for k, v in times.items()}
 
 
+def _blocks_ms(row: dict) -> str:
+    """The fastest and slowest block of ``row``'s steps, ms a step."""
+    blocks = [b * row["robots"] / 1e3 for b in row["cpu_us_per_robot_step_blocks"]]
+    return f"{min(blocks):.2f}-{max(blocks):.2f}"
+
+
 def _verdict(ok: bool, distance: str = "") -> str:
     return "met" if ok else f"NOT met ({distance})"
 
@@ -340,6 +354,8 @@ def main() -> None:
                     row["profile"] = _child("--one", path, count, 1)["profile"]
                 print(_line(row, avoid, layout), flush=True)
         figures["runs"] = [dict(v, avoid=k[1], layout=k[2]) for k, v in rows.items()]
+        floor = _child("--one", write_grid(folder, FLOOR, True, 10.0, "fleet"), 3000, 0)
+        figures["floor"] = floor
         big = rows[(sizes[-1], True, "per_robot")]
 
         print("\n1. set-up (read, validate, loop, log header, writer, recorder), CPU")
@@ -384,6 +400,12 @@ def main() -> None:
                 f"{_verdict(worst <= 10, f'{worst / 10:.1f}x the target')}; flat (max/min "
                 f"{spread:.2f}, <= 1.5): {_verdict(spread <= 1.5, f'{spread:.2f}x')}"
             )
+        step_ms = floor["cpu_us_per_robot_step_median"] * floor["robots"] / 1e3
+        print(
+            f"   what a step costs that does not grow with the robots ({floor['robots']}-robot"
+            f" grid, fleet log): {step_ms:.2f} ms a step [{_blocks_ms(floor)}], "
+            f"{step_ms * 10:.1f} us a robot-step of the 100-robot grid's"
+        )
         for avoid, layout in VARIANTS:
             values = [rows[(n, avoid, layout)]["log_cpu_us_per_robot_step"] for n in sizes]
             listed = ", ".join(f"{n}: {v:.1f} us" for n, v in zip(sizes, values, strict=True))
