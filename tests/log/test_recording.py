@@ -4,7 +4,7 @@ loop's counts and the formation verdict."""
 from __future__ import annotations
 
 import numpy as np
-from paths import PAPER, load_script
+from paths import PAPER, SCENARIOS, load_script
 
 from formcli.log.reader import read_log, summarize
 from formcli.log.recording import RunRecorder
@@ -30,6 +30,23 @@ def test_the_recorder_writes_judges_and_finalises(tmp_path) -> None:
     # the verdict judged as the steps came equals the one judged from the log afterwards
     assert log.result.extra["formation"] == summarize(log)["formation"]
     assert set(log.result.extra["formation"]["robots"]) == {"follower1", "follower2"}
+    # one phase, whose verdict is the run's: judged once, no phases written
+    assert recorder.phases is None and "phases" not in log.result.extra["formation"]
+
+
+def test_a_run_whose_formation_changes_is_judged_by_phase_too(tmp_path) -> None:
+    path = SCENARIOS / "line-to-wedge.yaml"
+    file = read_scenario(path)
+    loop = ClosedLoop(file.scenario)
+    assert loop.schedule.changes_formation
+    target = tmp_path / "run.mcap"
+    writer = RunLogWriter(target, run_info(file.scenario, file.text, path, loop, 4))
+    recorder = RunRecorder(loop, writer)
+    for _ in range(4):
+        recorder.step()
+    extra = recorder.close("completed").extra
+    assert recorder.phases is not None and [p["phase"] for p in extra["formation"]["phases"]] == [0]
+    assert extra["formation_changes"] == read_log(target).result.extra["formation_changes"]
 
 
 def _set_up_lookups(tmp_path, monkeypatch, rows: int, columns: int) -> dict[str, int]:
