@@ -4,6 +4,7 @@
     python benchmarks/bench_fleet.py --quick     # about 2 minutes: up to 3,000 robots
     python benchmarks/bench_fleet.py --json out.json
     python benchmarks/bench_fleet.py --glibc-defaults   # without keep_freed_memory
+    python benchmarks/bench_fleet.py --floor     # 10 seconds: the 10-robot grid's step only
 
 Grid formations of ``examples/make_grid_formation.py`` (a leader and ROWS x COLUMNS
 followers in a two-level tree, the paper's controller, a straight line), written to a
@@ -288,10 +289,21 @@ def _median_startup(repeats: int) -> dict:
     return {k: statistics.median(v) for k, v in times.items()}
 
 
-def _blocks_ms(row: dict) -> str:
-    """The fastest and slowest block of ``row``'s steps, ms a step."""
+def _floor(folder: Path) -> dict:
+    """The ``one`` run of the ``FLOOR`` grid, fleet log, 3,000 steps."""
+    return _child("--one", write_grid(folder, FLOOR, True, 10.0, "fleet"), 3000, 0)
+
+
+def _floor_line(row: dict) -> str:
+    """What :func:`_floor`'s run says: ms a step (median [fastest-slowest block]), and that
+    cost spread over the 100-robot grid's robots."""
+    step_ms = row["cpu_us_per_robot_step_median"] * row["robots"] / 1e3
     blocks = [b * row["robots"] / 1e3 for b in row["cpu_us_per_robot_step_blocks"]]
-    return f"{min(blocks):.2f}-{max(blocks):.2f}"
+    return (
+        f"what a step costs that does not grow with the robots ({row['robots']}-robot grid,"
+        f" fleet log): {step_ms:.2f} ms a step [{min(blocks):.2f}-{max(blocks):.2f}], "
+        f"{step_ms * 10:.1f} us a robot-step of the 100-robot grid's"
+    )
 
 
 def _verdict(ok: bool, distance: str = "") -> str:
@@ -320,6 +332,9 @@ def main() -> None:
     parser.add_argument(
         "--glibc-defaults", action="store_true", help="runs without keep_freed_memory()"
     )
+    parser.add_argument(
+        "--floor", action="store_true", help="only the step of the 10-robot grid (FLOOR)"
+    )
     parser.add_argument("--one", nargs=3, help=argparse.SUPPRESS)  # path steps profile
     parser.add_argument("--read", nargs=2, help=argparse.SUPPRESS)  # log how
     args = parser.parse_args()
@@ -331,6 +346,10 @@ def main() -> None:
         return
     if args.glibc_defaults:
         os.environ[GLIBC_DEFAULTS] = "1"  # (the runs are child processes: they inherit it)
+    if args.floor:
+        with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
+            print(_floor_line(_floor(Path(tmp))))
+        return
     sizes = [100, 1000, 3000] if args.quick else [100, 1000, 10000]
     steps = BLOCKS  # (at least one step a block, also for the largest fleet)
     reference = reference_loop()
@@ -354,8 +373,7 @@ def main() -> None:
                     row["profile"] = _child("--one", path, count, 1)["profile"]
                 print(_line(row, avoid, layout), flush=True)
         figures["runs"] = [dict(v, avoid=k[1], layout=k[2]) for k, v in rows.items()]
-        floor = _child("--one", write_grid(folder, FLOOR, True, 10.0, "fleet"), 3000, 0)
-        figures["floor"] = floor
+        figures["floor"] = floor = _floor(folder)
         big = rows[(sizes[-1], True, "per_robot")]
 
         print("\n1. set-up (read, validate, loop, log header, writer, recorder), CPU")
@@ -400,12 +418,7 @@ def main() -> None:
                 f"{_verdict(worst <= 10, f'{worst / 10:.1f}x the target')}; flat (max/min "
                 f"{spread:.2f}, <= 1.5): {_verdict(spread <= 1.5, f'{spread:.2f}x')}"
             )
-        step_ms = floor["cpu_us_per_robot_step_median"] * floor["robots"] / 1e3
-        print(
-            f"   what a step costs that does not grow with the robots ({floor['robots']}-robot"
-            f" grid, fleet log): {step_ms:.2f} ms a step [{_blocks_ms(floor)}], "
-            f"{step_ms * 10:.1f} us a robot-step of the 100-robot grid's"
-        )
+        print("   " + _floor_line(floor))
         for avoid, layout in VARIANTS:
             values = [rows[(n, avoid, layout)]["log_cpu_us_per_robot_step"] for n in sizes]
             listed = ", ".join(f"{n}: {v:.1f} us" for n, v in zip(sizes, values, strict=True))
