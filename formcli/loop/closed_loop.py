@@ -926,9 +926,9 @@ class ClosedLoop:
         of one size."""
         count = len(kinds_of)
         out = {name: np.zeros(count) for name in _SLACK_FIELDS}
-        groups: dict[tuple[str, ...], list[int]] = {}
+        groups: dict[tuple[str, ...], list[int] | slice] = {}
         if stacked is not None and len(set(kinds_of)) == 1:
-            groups[kinds_of[0]] = list(range(count))
+            groups[kinds_of[0]] = slice(None)  # (every robot: no index list to convert)
         else:
             for i, kinds in enumerate(kinds_of):
                 groups.setdefault(kinds, []).append(i)
@@ -937,7 +937,7 @@ class ClosedLoop:
             if not columns:
                 continue
             at = nv + np.array(columns)
-            if stacked is not None and len(members) == count:
+            if isinstance(members, slice) and stacked is not None:
                 values = stacked[:, at]  # (members, groups)
             else:
                 values = np.array([answers[i][at] for i in members])

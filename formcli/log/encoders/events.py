@@ -222,6 +222,8 @@ class SafetyEventEncoder:
             )
             events.append(Log(level=Log.INFO, name=name, message=text))
         fast, turn = self._tracker.over_limits(state[:, 3], state[:, 4])
+        if not self._over and not (fast.any() or turn.any()):  # (the common case)
+            return
         for kind, over, values, unit in (
             ("speed", fast, state[:, 3], "m/s"),
             ("turn rate", turn, state[:, 4], "rad/s"),
