@@ -21,9 +21,11 @@ during the run.
    recorder; seconds, and seconds per 1,000 robots (linear: the same at every size).
    Target: <= 3 s at 10,000 robots.
 2. **Per robot-step**: the recorded loop (``RunRecorder.step``: every QP, the plants, the
-   log, the verdicts) for 5 steps after ``WARM`` (at least 30,000 robot-steps: 300 steps of
-   100 robots), in ``BLOCKS`` blocks, the median block's CPU divided by robots x steps (and
-   the fastest and slowest block's), and the part of it in the log's writer
+   log, the verdicts) for 2 steps after ``WARM`` (at least 30,000 robot-steps in all: 60
+   steps of 100 robots a round), in ``ROUNDS`` rounds that run every size in turn, each in
+   a process of its own (so every size's figures span the same minutes of the machine), the
+   median round's CPU divided by robots x steps (and the fastest and slowest round's, and
+   the ratio of the sizes within each round), and the part of it in the log's writer
    (``RunLogWriter.write_step``: encoding and writing the step). Target:
    <= 10 us, flat within 1.5x from 100 to 10,000 robots. With the defaults (the avoidance
    rows of ``safety.avoid_robots`` on), with ``safety.avoid_robots: false``, and with the
@@ -81,7 +83,16 @@ BLOCKS = 5
 """Blocks the timed steps are cut into: the per robot-step figures are the median of the
 blocks' (each block's CPU over its steps), printed with the fastest and slowest block, so
 that a few seconds of another process on the shared cores move the spread, not the
-verdict; the mean over all steps stays in ``--json`` (``cpu_us_per_robot_step``)."""
+verdict; the mean over all steps stays in ``--json`` (``cpu_us_per_robot_step``). In the
+per robot-step runs of 2. each block is a round of its own (``ROUNDS``)."""
+
+ROUNDS = BLOCKS
+"""Rounds of 2.'s runs: each round runs every fleet size once, in its own process, for one
+block of steps, the sizes in turn (reversed every other round), so that every size's blocks
+are spread over the same minutes. On these shared cores the same process's step moved by up
+to 1.9x within a minute (10-robot blocks of the 1,001-robot grid: 10.1 to 19.7 us a
+robot-step, in one run): sizes timed one after the other, minutes apart, compared one noise
+level with another, which decided the flatness verdict."""
 
 BEFORE_SAFETY_US = 62.0
 """The 100-robot grid's step, whole process with the log, before the safety rows (issue 22's
@@ -120,8 +131,9 @@ def write_grid(
     return path
 
 
-def one(path: Path, steps: int, profile: bool) -> dict:
-    """Set-up and steps of one scenario file, in this process."""
+def one(path: Path, steps: int, profile: bool, blocks: int = BLOCKS) -> dict:
+    """Set-up and steps of one scenario file, in this process: ``steps`` timed steps in
+    ``blocks`` blocks."""
     from formcli.memory import keep_freed_memory
 
     kept = not os.environ.get(GLIBC_DEFAULTS) and keep_freed_memory()
@@ -161,12 +173,12 @@ def one(path: Path, steps: int, profile: bool) -> dict:
         profiler.enable()
     faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     begin, cpu_begin = time.perf_counter(), time.process_time()
-    blocks = []  # CPU seconds of each block of steps (BLOCKS blocks, as even as they divide)
-    for size in (len(b) for b in _split_steps(steps, BLOCKS)):
+    times = []  # CPU seconds of each block of steps (``blocks``, as even as they divide)
+    for size in (len(b) for b in _split_steps(steps, blocks)):
         block_begin = time.process_time()
         for _ in range(size):
             recorder.step()
-        blocks.append((time.process_time() - block_begin) / size)
+        times.append((time.process_time() - block_begin) / size)
     elapsed, cpu = time.perf_counter() - begin, time.process_time() - cpu_begin
     faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults
     if profiler is not None:
@@ -182,8 +194,8 @@ def one(path: Path, steps: int, profile: bool) -> dict:
         "setup_cpu_s": marks["setup_cpu"],
         "us_per_robot_step": elapsed / steps / robots * 1e6,
         "cpu_us_per_robot_step": cpu / steps / robots * 1e6,
-        "cpu_us_per_robot_step_blocks": [b / robots * 1e6 for b in blocks],
-        "cpu_us_per_robot_step_median": statistics.median(blocks) / robots * 1e6,
+        "cpu_us_per_robot_step_blocks": [b / robots * 1e6 for b in times],
+        "cpu_us_per_robot_step_median": statistics.median(times) / robots * 1e6,
         "log_cpu_us_per_robot_step": writing[0] / steps / robots * 1e6,
         "log": str(out),
         "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
@@ -207,6 +219,32 @@ def _split_steps(steps: int, blocks: int) -> list[range]:
     count = min(blocks, steps)
     edges = [round(i * steps / count) for i in range(count + 1)]
     return [range(a, b) for a, b in zip(edges, edges[1:], strict=False)]
+
+
+def _rounds(runs: list[dict]) -> dict:
+    """One size's figures from its ``ROUNDS`` runs of one block each: the blocks are the
+    rounds'; set-up the median round's; the means over all steps the rounds' means (their
+    steps are as many); peak memory the largest."""
+    row = dict(runs[-1])
+    for key in ("read_s", "loop_s", "setup_s", "setup_cpu_s"):
+        row[key] = statistics.median(r[key] for r in runs)
+    for key in ("us_per_robot_step", "cpu_us_per_robot_step", "log_cpu_us_per_robot_step"):
+        row[key] = statistics.fmean(r[key] for r in runs)
+    row["faults_per_step"] = statistics.fmean(r["faults_per_step"] for r in runs)
+    row["cpu_us_per_robot_step_blocks"] = blocks = [
+        b for r in runs for b in r["cpu_us_per_robot_step_blocks"]
+    ]
+    row["cpu_us_per_robot_step_median"] = statistics.median(blocks)
+    row["peak_mib"] = max(r["peak_mib"] for r in runs)
+    row["kept_freed_memory"] = all(r["kept_freed_memory"] for r in runs)
+    return row
+
+
+def _paired_flatness(rows: dict, sizes: list[int], avoid: bool, layout: str) -> list[float]:
+    """Per round, the largest of the sizes' blocks over the smallest (the sizes' blocks of one
+    round ran within seconds of each other)."""
+    blocks = [rows[(n, avoid, layout)]["cpu_us_per_robot_step_blocks"] for n in sizes]
+    return [max(values) / min(values) for values in zip(*blocks, strict=True)]
 
 
 def _split(stats: pstats.Stats, robot_steps: int) -> dict:
@@ -336,10 +374,12 @@ def main() -> None:
         "--floor", action="store_true", help="only the step of the 10-robot grid (FLOOR)"
     )
     parser.add_argument("--one", nargs=3, help=argparse.SUPPRESS)  # path steps profile
+    parser.add_argument("--blocks", type=int, default=BLOCKS, help=argparse.SUPPRESS)
     parser.add_argument("--read", nargs=2, help=argparse.SUPPRESS)  # log how
     args = parser.parse_args()
     if args.one:
-        print(json.dumps(one(Path(args.one[0]), int(args.one[1]), args.one[2] == "1")))
+        one_run = one(Path(args.one[0]), int(args.one[1]), args.one[2] == "1", args.blocks)
+        print(json.dumps(one_run))
         return
     if args.read:
         print(json.dumps(read_back(Path(args.read[0]), args.read[1])))
@@ -351,7 +391,6 @@ def main() -> None:
             print(_floor_line(_floor(Path(tmp))))
         return
     sizes = [100, 1000, 3000] if args.quick else [100, 1000, 10000]
-    steps = BLOCKS  # (at least one step a block, also for the largest fleet)
     reference = reference_loop()
     print(f"machine: {cpu()}{load()}; reference loop {reference:.2f} s CPU (idle: about 0.4)")
     print(
@@ -363,14 +402,18 @@ def main() -> None:
         folder = Path(tmp)
         rows = {}
         for avoid, layout in VARIANTS:
+            paths = {n: write_grid(folder, n, avoid, 10.0, layout) for n in sizes}
+            # (at least 30,000 robot-steps timed: 3 steps of a 100-robot grid are noise; a
+            # round's block at least 2 steps)
+            counts = {n: max(2, 30000 // n // ROUNDS) for n in sizes}
+            by_size: dict[int, list[dict]] = {n: [] for n in sizes}
+            for turn in range(ROUNDS):
+                for n in sizes if turn % 2 == 0 else sizes[::-1]:
+                    by_size[n].append(_child("--one", paths[n], counts[n], 0, "--blocks", 1))
             for n in sizes:
-                path = write_grid(folder, n, avoid, 10.0, layout)
-                profile = avoid and n == sizes[-1]
-                # (at least 30,000 robot-steps timed: 3 steps of a 100-robot grid are noise)
-                count = max(steps, 30000 // n)
-                rows[(n, avoid, layout)] = row = _child("--one", path, count, 0)
-                if profile:  # (a run of its own: the profiler slows what it watches)
-                    row["profile"] = _child("--one", path, count, 1)["profile"]
+                rows[(n, avoid, layout)] = row = _rounds(by_size[n])
+                if avoid and n == sizes[-1]:  # (a run of its own: the profiler slows it)
+                    row["profile"] = _child("--one", paths[n], counts[n] * ROUNDS, 1)["profile"]
                 print(_line(row, avoid, layout), flush=True)
         figures["runs"] = [dict(v, avoid=k[1], layout=k[2]) for k, v in rows.items()]
         figures["floor"] = floor = _floor(folder)
@@ -401,7 +444,8 @@ def main() -> None:
 
         print(
             "\n2. per robot-step, recorded loop with the log, steady state (CPU; the median of"
-            f" {BLOCKS} blocks of steps [fastest-slowest block])"
+            f" {ROUNDS} rounds' blocks of steps [fastest-slowest block]; the sizes' blocks of a"
+            " round ran in turn, so their ratio in each round is paired in time)"
         )
         for avoid, layout in VARIANTS:
             runs = [rows[(n, avoid, layout)] for n in sizes]
@@ -417,6 +461,12 @@ def main() -> None:
                 f"   {_label(avoid, layout)}: {listed}; <= 10 us: "
                 f"{_verdict(worst <= 10, f'{worst / 10:.1f}x the target')}; flat (max/min "
                 f"{spread:.2f}, <= 1.5): {_verdict(spread <= 1.5, f'{spread:.2f}x')}"
+            )
+            paired = _paired_flatness(rows, sizes, avoid, layout)
+            figures.setdefault("paired_flatness", {})[f"{avoid}-{layout}"] = paired
+            print(
+                f"     max/min of each round's blocks: median {statistics.median(paired):.2f}"
+                f" [{min(paired):.2f}-{max(paired):.2f}]"
             )
         print("   " + _floor_line(floor))
         for avoid, layout in VARIANTS:
