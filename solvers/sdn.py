@@ -383,12 +383,20 @@ class SDNSolver(Solver):
         Parameters
         ----------
         block : ndarray, shape (B, n n + n + p n + 2 p)
-            C-contiguous float64, each row one QP as ``problem.pack`` packs it (not checked).
+            C-contiguous float64, each row one QP as ``problem.pack`` packs it (its values
+            are not checked; its shape is: ValueError for a row of another length).
         n, p : int
             Variables and rows of every QP.
         z0, start
             As ``solve_stacked``.
         """
+        width = n * n + n + p * n + 2 * p
+        if block.ndim != 2 or block.shape[1] != width:
+            # (the kernel would read the rows as QPs of another size, or as fewer of them)
+            raise ValueError(
+                f"block has shape {block.shape}; QPs of {n} variables and {p} rows are packed "
+                f"as rows of {width} numbers (problem.pack_stacked)"
+            )
         count = len(block)
         z0 = np.ascontiguousarray(z0, dtype=float).reshape(-1)
         if z0.size not in (0, count * p):

@@ -695,3 +695,8 @@ def test_solve_packed_solves_the_block_whose_views_were_filled_as_solve_stacked_
         np.testing.assert_array_equal(getattr(packed, name), getattr(stacked, name))
     with pytest.raises(ValueError, match="z0 has 11 entries; 5 QPs of 12 rows need 60"):
         solver.solve_packed(block, 6, 12, np.zeros(11))
+    # a block of other QPs' rows, or flattened, is refused instead of read as these QPs
+    with pytest.raises(ValueError, match=r"shape \(5, 138\); QPs of 6 variables and 11 rows"):
+        solver.solve_packed(block, 6, 11, np.zeros(0))
+    with pytest.raises(ValueError, match=r"shape \(690,\); .* rows of 138 numbers"):
+        solver.solve_packed(block.reshape(-1), 6, 12, np.zeros(0))
