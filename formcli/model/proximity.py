@@ -37,6 +37,10 @@ decides. (inf * inf * _SCREEN is inf: before a first candidate, every one passes
 _EMPTY = -1
 """A free slot of the cells' hash table."""
 
+_MAX_RINGS = 4
+"""``nearest_robots``'s cells are at least the radius over this wide: at most this many rings
+of cells around a robot's own (81 cells) hold every point within the radius."""
+
 
 @njit(cache=True, inline="always")
 def _cells(points: np.ndarray, usable: np.ndarray, size: float) -> tuple:  # pragma: no cover
@@ -135,12 +139,27 @@ def nearest_robots(
     """
     total = points.shape[0]
     usable = np.empty(total, np.bool_)
+    used = 0
+    x0, y0, x1, y1 = math.inf, math.inf, -math.inf, -math.inf
     for i in range(total):
         usable[i] = math.isfinite(points[i, 0]) and math.isfinite(points[i, 1])
-    side, cx, cy, order, table, first, last, across = _cells(points, usable, radius)
+        if usable[i]:
+            used += 1
+            x0, x1 = min(x0, points[i, 0]), max(x1, points[i, 0])
+            y0, y1 = min(y0, points[i, 1]), max(y1, points[i, 1])
+    # Cells about as wide as the disc that holds ``count`` robots at the fleet's spacing (the
+    # area's share of one robot), between a quarter of the radius and the radius: the rings
+    # around a robot are searched nearest first and the search stops once its ``count``
+    # nearest are known, so a dense fleet looks at a few cells, not at every robot within
+    # the radius (8 m cells held 150 robots of a 2 m grid to find 7).
+    size = radius
+    if used > 1 and x1 > x0 and y1 > y0:
+        spacing = math.sqrt((x1 - x0) * (y1 - y0) / used)
+        size = min(radius, max(radius / _MAX_RINGS, spacing * math.sqrt(count)))
+    side, cx, cy, order, table, first, last, across = _cells(points, usable, size)
     out = np.full((queries.size, count), total, np.int64)
     best_d = np.empty(count)
-    ring = np.int64(math.ceil(radius / side))
+    rings = np.int64(math.ceil(radius / side))
     screen = radius * radius * _SCREEN
     for q in range(queries.size):
         me = queries[q]
@@ -148,37 +167,44 @@ def nearest_robots(
             continue
         kept = 0
         px, py = points[me, 0], points[me, 1]
-        for ix in range(cx[me] - ring, cx[me] + ring + 1):
-            if ix < 0:
-                continue
-            for iy in range(cy[me] - ring, cy[me] + ring + 1):
-                if iy < 0 or iy >= across:
+        for ring in range(rings + 1):
+            # after rings 0..ring - 1 every point not yet seen is at least (ring - 1) cells'
+            # sides away (less a rounding of the cell's index): farther than the farthest
+            # kept, it can neither enter nor tie
+            if kept == count and (ring - 1) * side * (1.0 - 1e-9) > best_d[count - 1]:
+                break
+            for ix in range(cx[me] - ring, cx[me] + ring + 1):
+                if ix < 0:
                     continue
-                slot = _slot(table, ix * across + iy)
-                if table[slot] == _EMPTY:
-                    continue
-                for e in range(first[slot], last[slot]):
-                    j = order[e]
-                    gx, gy = px - points[j, 0], py - points[j, 1]
-                    squares = gx * gx + gy * gy
-                    if squares > screen:
+                edge = ix == cx[me] - ring or ix == cx[me] + ring
+                for iy in range(cy[me] - ring, cy[me] + ring + 1, 1 if edge else max(1, 2 * ring)):
+                    if iy < 0 or iy >= across:
                         continue
-                    if kept == count and squares > best_d[count - 1] ** 2 * _SCREEN:
-                        continue  # (farther than the farthest kept)
-                    d = math.hypot(gx, gy)
-                    if d > radius:
+                    slot = _slot(table, ix * across + iy)
+                    if table[slot] == _EMPTY:
                         continue
-                    # insert (d, j) into the sorted best list of ``kept`` entries
-                    at = kept
-                    while at > 0 and (
-                        best_d[at - 1] > d or (best_d[at - 1] == d and out[q, at - 1] > j)
-                    ):
+                    for e in range(first[slot], last[slot]):
+                        j = order[e]
+                        gx, gy = px - points[j, 0], py - points[j, 1]
+                        squares = gx * gx + gy * gy
+                        if squares > screen:
+                            continue
+                        if kept == count and squares > best_d[count - 1] ** 2 * _SCREEN:
+                            continue  # (farther than the farthest kept)
+                        d = math.hypot(gx, gy)
+                        if d > radius:
+                            continue
+                        # insert (d, j) into the sorted best list of ``kept`` entries
+                        at = kept
+                        while at > 0 and (
+                            best_d[at - 1] > d or (best_d[at - 1] == d and out[q, at - 1] > j)
+                        ):
+                            if at < count:
+                                best_d[at], out[q, at] = best_d[at - 1], out[q, at - 1]
+                            at -= 1
                         if at < count:
-                            best_d[at], out[q, at] = best_d[at - 1], out[q, at - 1]
-                        at -= 1
-                    if at < count:
-                        best_d[at], out[q, at] = d, j
-                        kept = min(kept + 1, count)
+                            best_d[at], out[q, at] = d, j
+                            kept = min(kept + 1, count)
     return out
 
 

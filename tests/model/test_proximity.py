@@ -96,6 +96,23 @@ def test_fleets_of_thousands_match_every_pair():
         )
 
 
+@pytest.mark.parametrize("count, radius", [(7, 8.3), (7, 30.0), (2, 8.0), (25, 12.0)])
+def test_a_search_that_stops_before_the_radius_finds_what_every_pair_finds(count, radius):
+    """A radius several spacings wide (the separation rows' search: 8.3 m on a 2 m grid):
+    the rings stop once the nearest are known, with the lattice's exact ties at the ring
+    where they stop, a jittered lattice and a lattice with a hole and a far robot."""
+    rng = np.random.default_rng(count)
+    lattice = _lattice(900)
+    holed = np.delete(lattice, np.arange(400, 480), axis=0)
+    holed[0] = (500.0, 500.0)
+    for points in (lattice, lattice + rng.normal(0.0, 0.3, lattice.shape), holed):
+        queries = np.arange(len(points))
+        np.testing.assert_array_equal(
+            nearest_robots(points, queries, count, radius),
+            all_pairs.nearest_robots(points, queries, count, radius),
+        )
+
+
 def _check_pairs(points: np.ndarray, radii: np.ndarray) -> None:
     """The same neighbours and nearest distances; the pairs a subset of every pair's, in its
     order, holding every overlap and the same first smallest gap. (Distances to 1e-12 m:
