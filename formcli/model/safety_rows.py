@@ -5,9 +5,11 @@ there), and the separation rows' inputs, every robot's neighbours picked from it
 robots in one pass (``avoidance.FleetSafety.step``).
 
 It does, element by element, the arithmetic that numpy did on the fleet's arrays (the same
-operations in the same order, IEEE multiplies, adds and divides and libm's ``hypot``, no fast
-math), so a robot's rows do not depend on how many robots are built with it; what it saves
-is numpy's dozen passes over (robots, neighbours, check steps, variables) temporaries. Compiled
+operations in the same order, IEEE multiplies, adds, divides and square roots, no fast math;
+a gap's length is the square root of its squares, libm's ``hypot`` only where they over- or
+underflow), so a robot's rows do not depend on how many robots are built with it; what it
+saves is numpy's dozen passes over (robots, neighbours, check steps, variables)
+temporaries. Compiled
 at install with the other kernels (``formcli.compiled.aot``).
 """
 
@@ -117,7 +119,13 @@ def limit_and_separation_rows(
                 at = 3 * checks[p]
                 gx = y0[i, at] - others[i, kk * P + p, 0]
                 gy = y0[i, at + 1] - others[i, kk * P + p, 1]
-                length = math.hypot(gx, gy)
+                squares = gx * gx + gy * gy
+                # (sqrt of the squares: libm's hypot was a third of the kernel's time; it
+                # decides only where the squares over- or underflow, far beyond any fleet)
+                if 1e-280 < squares < 1e280:
+                    length = math.sqrt(squares)
+                else:
+                    length = math.hypot(gx, gy)
                 if length > 1e-9:
                     nx, ny = gx / length, gy / length
                 else:

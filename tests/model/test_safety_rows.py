@@ -116,6 +116,27 @@ def test_the_kernel_builds_the_rows_numpy_builds(seed):
     assert sign_ref.any() and (sign_ref == 0).any()  # broken and kept-hard rows both occur
 
 
+def test_a_gap_whose_squares_overflow_has_the_rows_of_its_direction():
+    """A neighbour 1e200 m away (its squares overflow a double) and one 1e-7 m away: the
+    rows of the direction to them, as numpy's ``hypot`` gives it."""
+    args = _inputs(3)
+    Phi, y0, *_, checks, _, _, others, need, split, share = args
+    need[:] = 0.3
+    split[:] = False
+    at = 3 * checks[0]
+    others[1, 0] = y0[1, at] - 1e200, y0[1, at + 1] + 3e199
+    others[2, 0] = y0[2, at] + 1e-7, y0[2, at + 1]
+    A, S, lo, hi, _, checked = limit_and_separation_rows(
+        *args, np.cos(ANGLE), np.sin(ANGLE), np.array([0, 1, 2]), 4
+    )
+    A_ref, _, lo_ref, _ = _reference(*args)
+    assert checked[1] and checked[2]
+    np.testing.assert_allclose(A[1:3], A_ref[1:3], rtol=1e-13, atol=1e-13)
+    row = 4 * len(args[4])  # the first separation row: neighbour 0 at the first check
+    assert A[1, row].any() and lo[1, row] < -1e199
+    np.testing.assert_allclose(lo[2, row], lo_ref[2, row], rtol=1e-13)
+
+
 @pytest.mark.parametrize(
     "spoil",
     [
