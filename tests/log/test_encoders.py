@@ -134,6 +134,35 @@ def test_the_fleet_scene_is_the_scene_protobuf_builds() -> None:
         assert (tip.x, tip.y, tip.z) == (1.0 + 0.2 * math.cos(0.5), 2.0 + 0.2 * math.sin(0.5), 0.05)
 
 
+def test_a_fleet_encoders_steps_are_each_its_own_values() -> None:
+    """One encoder over steps whose statuses, policies and shown robots change and repeat:
+    each step's ``/fleet`` strings and ``/scene`` segments are its own (the encoder keeps
+    the last strings' bytes and the segments' array between steps)."""
+    from formcli.log import schema
+
+    info = make_info()
+    names = [r.name for r in info.robots]
+    encoder = FleetEncoder(info)
+    for index, seed in enumerate([1, 1, 2, 3, 3, 4, 1]):
+        step = _step(index, len(names), seed=seed)
+        hidden = seed % 3  # (robot 0 to 2 not shown: a NaN position, at seeds 1 and 4 none)
+        robots = []
+        for i, (robot, name) in enumerate(zip(step.robots, names, strict=True)):
+            state = np.array([i + 1.0, 2.0 * seed, 0.5, 0.0, 0.0])
+            if seed in (2, 3) and i == hidden:
+                state[0] = math.nan
+            robots.append(RobotStep(**{**robot.__dict__, "name": name, "state": state}))
+        step = StepRecord(index=index, time=index * 0.05, robots=tuple(robots))
+        data, scene = encoder.encode(step, index, 0)
+        decoded = schema.FleetStep.FromString(data)
+        assert list(decoded.status) == [r.solve.status for r in robots]
+        assert list(decoded.policy) == [r.solve.policy for r in robots]
+        points = [line.points for e in SceneUpdate.FromString(scene).entities for line in e.lines]
+        shown = [r for r in robots if math.isfinite(r.state[0])]
+        starts = [(p.x, p.y) for group in points for p in group[::2]]
+        assert sorted(starts) == sorted((r.state[0], r.state[1]) for r in shown)
+
+
 def test_the_events_of_a_fleet_at_once_are_those_robot_by_robot() -> None:
     limits = ([-1.0, -1.0], [1.0, 1.0])
     one, fleet = EventEncoder(limits), EventEncoder(limits)

@@ -120,6 +120,14 @@ def _points(x: np.ndarray, y: np.ndarray, z: float) -> np.ndarray:
     return out
 
 
+def _rows(indices: np.ndarray) -> slice | np.ndarray:
+    """``indices`` (sorted) as the slice they make when they are consecutive, else as they
+    are."""
+    if indices.size and indices[-1] - indices[0] == indices.size - 1:
+        return slice(int(indices[0]), int(indices[-1]) + 1)
+    return indices
+
+
 class FleetEncoder:
     """The ``/fleet`` and ``/scene`` messages of one run in the fleet layout.
 
@@ -146,6 +154,17 @@ class FleetEncoder:
                 color=color(rgba),
             )
             self._entities.append((entity.SerializeToString(), line.SerializeToString()))
+        self._last_texts: dict[int, tuple[list[str], bytes]] = {}  # field -> values, bytes
+        # every robot's segment (its position, then its tip) as ``/scene`` writes it, the
+        # keys and the height written once: a step writes the coordinates alone
+        self._ends = _points(
+            np.zeros((len(self.names), 2)), np.zeros((len(self.names), 2)), _SEGMENT_Z
+        )
+        # the leaders' and the followers' rows of it when every robot is shown (a slice
+        # when they are consecutive, as they are in a run info: a view, not a copy)
+        self._groups = tuple(
+            _rows(np.flatnonzero(kind)) for kind in (self._leaders, ~self._leaders)
+        )
 
     def order(self, step: StepRecord) -> np.ndarray:
         """Where each robot of ``step`` goes in the arrays (``StepColumns.order``)."""
@@ -213,28 +232,40 @@ class FleetEncoder:
             elif kind == "count":
                 out.append(_packed(number, _varints(counts[name])))
             else:
-                out.append(_strings(number, strings[name]))
+                out.append(self._texts(number, strings[name]))
         return b"".join(out), self._scene_of(state, seconds, nanos)
+
+    def _texts(self, number: int, values: list[str]) -> bytes:
+        """:func:`_strings` of field ``number``, the last step's bytes when its values are the
+        same (statuses and policies seldom change: comparing them costs a tenth of encoding
+        them)."""
+        last = self._last_texts.get(number)
+        if last is not None and last[0] == values:
+            return last[1]
+        data = _strings(number, values)
+        self._last_texts[number] = (list(values), data)
+        return data
 
     def _scene_of(self, state: np.ndarray, seconds: int, nanos: int) -> bytes:
         """``/scene``: every robot's heading segment, leaders and followers apart, its bytes
         put together here (the entities' fixed fields serialized once, the points packed by
-        numpy: :func:`points_bytes`)."""
-        shown = np.isfinite(state[:, :3]).all(axis=1)
+        numpy as :func:`points_bytes` packs them, into one array kept between steps)."""
         x, y, psi = state[:, 0], state[:, 1], state[:, 2]
-        ends = np.empty((len(state), 2, 2))  # per robot: its position, then its tip
-        ends[:, 0] = state[:, :2]
-        ends[:, 1, 0] = x + BODY_SIZE[0] * np.cos(psi)
-        ends[:, 1, 1] = y + BODY_SIZE[0] * np.sin(psi)
-        points = _points(ends[..., 0], ends[..., 1], _SEGMENT_Z)  # (robots, 2)
+        ends = self._ends
+        ends["x"][:, 0] = x
+        ends["y"][:, 0] = y
+        ends["x"][:, 1] = x + BODY_SIZE[0] * np.cos(psi)
+        ends["y"][:, 1] = y + BODY_SIZE[0] * np.sin(psi)
+        groups = self._groups
+        shown = np.isfinite(state[:, :3]).all(axis=1)
+        if not shown.all():
+            groups = (np.flatnonzero(self._leaders & shown), np.flatnonzero(~self._leaders & shown))
         stamp = length_delimited(
             _TIMESTAMP_FIELD, Timestamp(seconds=seconds, nanos=nanos).SerializeToString()
         )
         out = []
-        for (entity, line), mask in zip(
-            self._entities, (self._leaders & shown, ~self._leaders & shown), strict=True
-        ):
-            body = stamp + entity + length_delimited(_LINES_FIELD, line + points[mask].tobytes())
+        for (entity, line), rows in zip(self._entities, groups, strict=True):
+            body = stamp + entity + length_delimited(_LINES_FIELD, line + ends[rows].tobytes())
             out.append(length_delimited(_ENTITIES_FIELD, body))
         return b"".join(out)
 
