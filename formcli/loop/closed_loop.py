@@ -81,7 +81,7 @@ from formcli.model.mpc import (
     predict_many,
 )
 from formcli.model.robot import INPUT_SIZE, RobotParams
-from formcli.model.rollout import plant_steps
+from formcli.model.rollout import plan_poses, plant_steps
 from formcli.records import FleetArrays, RobotStep, RobotSteps, SolveRecord, StepRecord
 from formcli.scenario import FallbackPolicy, Scenario
 from formcli.scenario.checks import PENALTY_STEP
@@ -863,8 +863,7 @@ class ClosedLoop:
         else:
             y0 = np.array([p.y0 for p in predictions])
             Phi = np.array([p.Phi for p in predictions])
-        plans = _poses_of_plans(y0[:count], Phi[:count], v)
-        self._plans_xy[:count] = plans.reshape(count, -1, 3)[..., :2]
+        _poses_of_plans(y0[:count], Phi[:count], v, self._plans_xy[:count])
         self._has_plan[:count] = True
         held = self._held
         if count == len(self.agents):  # every robot's values: its rows of the step's arrays
@@ -1440,14 +1439,26 @@ def _planned_poses(prediction: Prediction, result: Result | None) -> np.ndarray:
     y = prediction.y0
     if result is not None and _usable(result, prediction):
         v = prediction.increments(result)
-        y = _poses_of_plans(y[None], prediction.Phi[None], v[None])[0]
+        return _poses_of_plans(y[None], prediction.Phi[None], v[None])[0]
     return y.reshape(-1, 3)
 
 
-def _poses_of_plans(y0: np.ndarray, Phi: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``y0 + Phi v`` of R robots: y0 (R, 3N), Phi (R, 3N, n), v (R, n) -> (R, 3N).
+def _poses_of_plans(
+    y0: np.ndarray, Phi: np.ndarray, v: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
+    """``y0 + Phi v`` of R robots as poses: y0 (R, 3N), Phi (R, 3N, n), v (R, n) -> out
+    (R, N, k), by default (R, N, 3); an ``out`` of k = 2 (C-contiguous) gets the positions
+    alone, written in place.
 
-    One stacked matmul, for one robot (``_planned_poses``) as for a fleet (``_conclude_all``):
-    the same call on every slice, so both give the same bits on any CPU (a matrix-vector
-    product and a stacked one may take different BLAS kernels)."""
-    return y0 + np.matmul(Phi, v[:, :, None])[..., 0]
+    One compiled call (``rollout.plan_poses``), for one robot (``_planned_poses``) as for a
+    fleet (``_conclude_all``): the same sums on every robot, so both give the same bits on
+    any CPU (a matrix-vector product and a stacked one may take different BLAS kernels)."""
+    if out is None:
+        out = np.empty((len(y0), y0.shape[1] // 3, 3))
+    plan_poses(
+        np.ascontiguousarray(y0, dtype=float),
+        np.ascontiguousarray(Phi, dtype=float),
+        np.ascontiguousarray(v, dtype=float),
+        out,
+    )
+    return out

@@ -565,5 +565,26 @@ def plant_steps(
     return out
 
 
+@njit(cache=True)
+def plan_poses(
+    y0: np.ndarray, Phi: np.ndarray, v: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """The first ``k`` coordinates of every pose of R robots' plans, ``y0 + Phi v``, written
+    into ``out``: y0 (R, 3N), Phi (R, 3N, n), v (R, n), out (R, N, k), k <= 3 (2: the
+    positions alone). Each entry is ``y0`` plus the sum of ``Phi v`` in the order of the
+    variables, whatever the number of robots (one robot's plan is the same number alone or
+    in a fleet)."""
+    count, n = v.shape
+    horizon, k = out.shape[1], out.shape[2]
+    for b in range(count):
+        for t in range(horizon):
+            for c in range(k):
+                row = 3 * t + c
+                total = 0.0
+                for j in range(n):
+                    total += Phi[b, row, j] * v[b, j]
+                out[b, t, c] = y0[b, row] + total
+
+
 if aot.load() is not None:
     aot.bind(globals(), __name__)

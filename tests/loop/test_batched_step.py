@@ -4,7 +4,8 @@ compiled call.
 Two kinds of check, chosen per pair of computations:
 
 - *The same compiled code* (a robot's QP built alone or with the formation, both by
-  ``rollout.step_qps``; ``robot.step`` and ``rollout.plant_steps``, both ``euler_step``; the
+  ``rollout.step_qps``; its plan's poses ``y0 + Phi v``, both by ``rollout.plan_poses``;
+  ``robot.step`` and ``rollout.plant_steps``, both ``euler_step``; the
   stacked SDN and the one-by-one SDN, both ``sdn._implicit``): equal to the last bit on every
   CPU, asserted bit for bit.
 - *Different code* (the loop against a robot-by-robot loop written here from the numpy
@@ -29,7 +30,7 @@ from formcli.errors import NonFiniteValue
 from formcli.loop.closed_loop import ClosedLoop
 from formcli.model import formation
 from formcli.model.robot import RobotParams, step
-from formcli.model.rollout import plant_steps
+from formcli.model.rollout import plan_poses, plant_steps
 from formcli.scenario import Scenario
 from formcli.scenario.trajectory import Circle, StraightLine, StraightQuadratic, Waypoints
 
@@ -161,10 +162,15 @@ def _robot_by_robot(scenario: Scenario, steps: int, solver: str | None = None) -
             assert result.converged
             prediction, result = _raised(scenario, agent.solver, prediction, result)
             tau = ctl.apply(prediction, result)
-            planned = (prediction.y0 + prediction.Phi @ prediction.increments(result)).reshape(
-                -1, 3
-            )
-            plans[agent.name] = solved_now[agent.name] = planned[:, :2]
+            # y0 + Phi v by the loop's own kernel: its sums differ from numpy's matmul in
+            # the last bits, which move a saturated torque by the SDN's tolerance
+            # (tests/model/test_mpc.py holds the kernel to y0 + Phi v)
+            planned = np.empty((1, N, 2))
+            plan_poses(
+                prediction.y0[None], prediction.Phi[None], prediction.increments(result)[None],
+                planned,
+            )  # fmt: skip
+            plans[agent.name] = solved_now[agent.name] = planned[0]
             torques.append(tau)
             robots.append(
                 RobotStep(

@@ -12,6 +12,7 @@ from formcli.solvers import get_solver
 
 from formcli.model.mpc import MPCController, MPCSettings, nominal_increments, predict, spread_starts
 from formcli.model.robot import RobotParams, step, step_jacobians
+from formcli.model.rollout import plan_poses
 
 PARAMS = RobotParams()
 DT = 0.05
@@ -480,3 +481,25 @@ def test_blocked_nominal_is_the_last_plan_one_step_later():
     for b, s in enumerate(starts):
         expected = values[np.searchsorted(starts, s + 1, side="right") - 1]
         np.testing.assert_allclose(nominal[b], expected, atol=1e-14)
+
+
+def test_plan_poses_are_y0_plus_phi_v_the_same_alone_or_in_a_fleet():
+    """``rollout.plan_poses``: the poses ``y0 + Phi v`` (numpy's within rounding), the
+    positions alone the poses' first two coordinates exactly, and each robot's the same bits
+    computed alone as among 37 others."""
+    rng = np.random.default_rng(7)
+    R, N, n = 37, 20, 6
+    y0 = rng.normal(size=(R, 3 * N)) * 10
+    Phi = rng.normal(size=(R, 3 * N, n))
+    v = rng.normal(size=(R, n))
+    poses = np.empty((R, N, 3))
+    plan_poses(y0, Phi, v, poses)
+    expected = (y0 + np.einsum("rij,rj->ri", Phi, v)).reshape(R, N, 3)
+    np.testing.assert_allclose(poses, expected, rtol=1e-13, atol=1e-12)
+    positions = np.empty((R, N, 2))
+    plan_poses(y0, Phi, v, positions)
+    np.testing.assert_array_equal(positions, poses[..., :2])
+    for b in (0, 17, R - 1):
+        alone = np.empty((1, N, 3))
+        plan_poses(y0[b : b + 1], Phi[b : b + 1], v[b : b + 1], alone)
+        np.testing.assert_array_equal(alone[0], poses[b])
