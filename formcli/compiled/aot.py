@@ -69,6 +69,7 @@ KERNELS: dict[str, tuple[str, tuple[str, ...], str]] = {
     ),
     "plant_steps": ("formcli.model.rollout", ("f8[2]", "f8[2]", "f8[2]", "f8"), "f8[2]"),
     "plan_poses": ("formcli.model.rollout", ("f8[2]", "f8[3]", "f8[2]", "f8[3]"), "none"),
+    "shifted_plans": ("formcli.model.rollout", ("f8[3]", "f8[2]", "b1[1]", "f8[3]"), "none"),
     "rates": ("formcli.model.rollout", ("f8",) * 9, "(f8, f8, f8, f8, f8)"),
     "rate_jacobian": ("formcli.model.rollout", ("f8",) * 6, "(f8, f8, f8, f8, f8, f8)"),
     "euler_step": ("formcli.model.rollout", ("f8",) * 12, "(f8, f8, f8, f8, f8)"),

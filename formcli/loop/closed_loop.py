@@ -81,7 +81,7 @@ from formcli.model.mpc import (
     predict_many,
 )
 from formcli.model.robot import INPUT_SIZE, RobotParams
-from formcli.model.rollout import plan_poses, plant_steps
+from formcli.model.rollout import plan_poses, plant_steps, shifted_plans
 from formcli.records import FleetArrays, RobotStep, RobotSteps, SolveRecord, StepRecord
 from formcli.scenario import FallbackPolicy, Scenario
 from formcli.scenario.checks import PENALTY_STEP
@@ -505,15 +505,7 @@ class ClosedLoop:
             ahead = np.arange(1, N + 1) * dt
             out[~has, :, 0] = x + u * np.cos(psi) * ahead
             out[~has, :, 1] = y + u * np.sin(psi) * ahead
-        if has.any():
-            every = has.all()  # (the usual case: written in place, no gather nor scatter)
-            plan = plans if every else plans[has]
-            shifted = out if every else np.empty_like(plan)
-            shifted[:, :-1] = plan[:, 1:]
-            shifted[:, -1] = 2 * plan[:, -1] - plan[:, -2] if N > 1 else plan[:, -1]
-            shifted += ((states if every else states[has])[:, :2] - plan[:, 0])[:, None]
-            if not every:
-                out[has] = shifted
+        shifted_plans(plans, np.ascontiguousarray(states, dtype=float), has, out)
         return out
 
     def _solve_levels(

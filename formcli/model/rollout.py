@@ -586,5 +586,29 @@ def plan_poses(
                 out[b, t, c] = y0[b, row] + total
 
 
+@njit(cache=True)
+def shifted_plans(
+    plans: np.ndarray, states: np.ndarray, has: np.ndarray, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """Each robot's last plan as the others see it one step later, for the robots with one
+    (``has``): its positions (R, N, 2) shifted by one step, the last one extrapolated
+    (``2 p[N-1] - p[N-2]``), and moved by where the robot is now (``states`` (R, 5)) less
+    where the plan began, written into ``out`` (R, N, 2); the other robots' rows are left
+    as they are. The operations of the numpy expression they replace, in its order."""
+    count, horizon = plans.shape[0], plans.shape[1]
+    for b in range(count):
+        if not has[b]:
+            continue
+        for c in range(2):
+            offset = states[b, c] - plans[b, 0, c]
+            for t in range(horizon - 1):
+                out[b, t, c] = plans[b, t + 1, c] + offset
+            if horizon > 1:
+                last = 2 * plans[b, horizon - 1, c] - plans[b, horizon - 2, c]
+            else:
+                last = plans[b, horizon - 1, c]
+            out[b, horizon - 1, c] = last + offset
+
+
 if aot.load() is not None:
     aot.bind(globals(), __name__)

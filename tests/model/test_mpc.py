@@ -12,7 +12,7 @@ from formcli.solvers import get_solver
 
 from formcli.model.mpc import MPCController, MPCSettings, nominal_increments, predict, spread_starts
 from formcli.model.robot import RobotParams, step, step_jacobians
-from formcli.model.rollout import plan_poses
+from formcli.model.rollout import plan_poses, shifted_plans
 
 PARAMS = RobotParams()
 DT = 0.05
@@ -503,3 +503,23 @@ def test_plan_poses_are_y0_plus_phi_v_the_same_alone_or_in_a_fleet():
         alone = np.empty((1, N, 3))
         plan_poses(y0[b : b + 1], Phi[b : b + 1], v[b : b + 1], alone)
         np.testing.assert_array_equal(alone[0], poses[b])
+
+
+@pytest.mark.parametrize("N", [1, 2, 20])
+def test_shifted_plans_are_the_numpy_shift_bit_for_bit(N):
+    """``rollout.shifted_plans``: the plans shifted one step, the last position extrapolated,
+    moved to where each robot is now, the numpy expression's bits; robots without a plan
+    left as they were."""
+    rng = np.random.default_rng(N)
+    R = 23
+    plans = rng.normal(size=(R, N, 2)) * 50
+    states = rng.normal(size=(R, 5)) * 50
+    has = rng.uniform(size=R) < 0.7
+    out = np.full((R, N, 2), -7.0)
+    shifted_plans(plans, states, has, out)
+    expected = np.empty_like(plans)
+    expected[:, :-1] = plans[:, 1:]
+    expected[:, -1] = 2 * plans[:, -1] - plans[:, -2] if N > 1 else plans[:, -1]
+    expected += (states[:, :2] - plans[:, 0])[:, None]
+    np.testing.assert_array_equal(out[has], expected[has])
+    assert (out[~has] == -7.0).all()
