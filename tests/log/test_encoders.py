@@ -226,3 +226,15 @@ def test_columns_take_the_loops_own_arrays_of_a_step_when_it_gives_them() -> Non
     again = reader.columns(other)
     assert not np.shares_memory(again.state, other.fleet.state)
     np.testing.assert_array_equal(again.torque, from_records.torque)
+
+
+def test_varints_are_protobufs_own() -> None:
+    """``primitives.varint`` (one-byte values from a table, longer ones built) as protobuf
+    writes them, on each side of every byte boundary."""
+    from google.protobuf.internal.encoder import _VarintBytes
+
+    from formcli.log.encoders.primitives import varint
+
+    values = [0, 1, 0x7F, 0x80, 0x3FFF, 0x4000, 2**31, 2**35 - 1, 2**63 - 1]
+    for value in values + list(range(0, 400, 7)):
+        assert varint(value) == _VarintBytes(value), value

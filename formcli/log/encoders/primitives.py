@@ -40,8 +40,14 @@ def floats(values: Any) -> list[float]:
     return np.asarray(values, dtype=float).tolist()
 
 
+_ONE_BYTE = [bytes([value]) for value in range(0x80)]
+"""The varints of 0..127 (one byte each: field keys, short lengths, counts)."""
+
+
 def varint(value: int) -> bytes:
     """A non-negative integer as a protobuf varint."""
+    if 0 <= value < 0x80:
+        return _ONE_BYTE[value]
     out = bytearray()
     while value > 0x7F:
         out.append(value & 0x7F | 0x80)
