@@ -330,13 +330,27 @@ class VerdictTracker:
         tol = self.tolerance
         # (a NaN error, of a run that stops, is left out of the maxima: fmax)
         had_first = ~np.isnan(self._first[at])
+        within = (d <= tol.distance_m) & (a <= tol.angle_deg)  # NaN is outside too
+        if isinstance(at, slice) and had_first.all() and within.all():
+            # The steady state of a formation held: every follower within tolerance since a
+            # stay that lasted, and still within. Its stay goes on (settled unchanged, no new
+            # first stay): only the maxima grow, written in place into the views.
+            settled = self._settled[at]
+            if not np.isnan(settled).any():
+                for maxima, error in (
+                    (self._first_distance, d),
+                    (self._first_angle, a),
+                    (self._max_distance, d),
+                    (self._max_angle, a),
+                ):
+                    np.fmax(maxima[at], error, out=maxima[at])
+                return
         self._first_distance[at] = np.where(
             had_first, np.fmax(self._first_distance[at], d), self._first_distance[at]
         )
         self._first_angle[at] = np.where(
             had_first, np.fmax(self._first_angle[at], a), self._first_angle[at]
         )
-        within = (d <= tol.distance_m) & (a <= tol.angle_deg)  # NaN is outside too
         settled = self._settled[at]
         new = within & np.isnan(settled)
         settled = np.where(within, np.where(new, time_s, settled), np.nan)

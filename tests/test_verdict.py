@@ -363,6 +363,51 @@ def test_a_step_judged_as_arrays_is_the_rules_judged_one_follower_at_a_time():
     assert any(e[3] is not None for e in expected.values())  # some held once
 
 
+def test_a_formation_held_by_every_follower_is_judged_as_the_rules_judge_it():
+    """Every follower within tolerance for long after its first stay that lasted (the
+    held formation's steps, judged in place on the tracker's views), errors that grow, then
+    one follower that leaves and comes back: the scalar rules' verdict, and the held steps
+    are most of the run."""
+    import numpy as np
+
+    from formcli.records import FleetArrays, RobotStep, SolveRecord, StepRecord, wrap
+
+    rng = np.random.default_rng(11)
+    names = [f"f{i}" for i in range(12)]
+    solve = SolveRecord("solved", True, 1, 0.0, 0.0)
+    tracker = VerdictTracker(names, TOL)
+    steps, held = [], 0
+    for k in range(400):
+        d = rng.uniform(-1.0, 1.0, 12) * TOL.distance_m * min(0.9, 0.2 + k / 400)
+        a = rng.uniform(-1.0, 1.0, 12) * TOL.angle_deg * 0.5
+        if 250 <= k < 260:
+            d[3] = 2 * TOL.distance_m  # f3 leaves, then comes back
+        robots = tuple(
+            RobotStep(n, np.zeros(5), np.zeros(2), np.zeros(3), 1.0 + d[i], 1.0,
+                      np.radians(a[i]), 0.0, solve)
+            for i, n in enumerate(names)
+        )  # fmt: skip
+        fleet = FleetArrays.of(robots)
+        was_first = ~np.isnan(tracker._first)
+        tracker.add_step(StepRecord(k, k * 0.05, robots, fleet=fleet))
+        held += bool(was_first.all() and (np.abs(d) <= TOL.distance_m).all())
+        angle = np.degrees(wrap(fleet.angle - fleet.desired_angle))
+        steps.append((k * 0.05, (fleet.distance - fleet.desired_distance).tolist(), angle.tolist()))
+    assert isinstance(tracker._order[2], slice)
+    assert held > 250  # (the held formation's steps)
+    verdict = tracker.verdict()
+    for name, (s, d_max, a_max, first, d_first, a_first) in _scalar_verdicts(
+        names, steps, TOL
+    ).items():
+        v = verdict.robots[name]
+        assert (v.settled_at_s, v.first_settled_at_s) == (s, first)
+        assert v.max_distance_error_after_m == d_max
+        assert v.max_angle_error_after_deg == a_max
+        assert v.max_distance_error_after_first_settle_m == d_first
+        assert v.max_angle_error_after_first_settle_deg == a_first
+    assert verdict.robots["f3"].settled_at_s > verdict.robots["f2"].settled_at_s
+
+
 def test_steps_of_every_follower_at_once_judge_as_each_robot_step_alone():
     # add_steps (a log's block, a step of every robot at once) against add of each
     # robot-step, robot after robot as a log was read before: followers that settle, leave
