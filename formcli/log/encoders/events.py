@@ -137,9 +137,9 @@ class EventEncoder:
         at : (R,) int
             Their indices in the run info, of ``count`` robots.
         """
-        candidate = ~np.asarray(converged, dtype=bool) | np.fromiter(
-            map(bool, policy), bool, len(policy)
-        )
+        candidate = ~np.asarray(converged, dtype=bool)
+        if any(policy):  # (no policy at most steps: no pass over the strings into an array)
+            candidate |= np.fromiter(map(bool, policy), bool, len(policy))
         codes = None
         if self._bounds is not None:
             lo_r, lo_l, hi_r, hi_l = self._bounds
@@ -149,10 +149,13 @@ class EventEncoder:
             if self._codes is None or len(self._codes) != count:
                 self._codes = np.zeros((count, 2), dtype=np.int8)
             candidate |= (codes != self._codes[at]).any(axis=1)
+        found = np.flatnonzero(candidate).tolist()
+        if not found:  # (nothing to report: every robot's codes are those it had)
+            return
         robots = step.robots
         index, time = int(step.index), step.time
         skipped = []
-        for i in np.flatnonzero(candidate).tolist():
+        for i in found:
             robot = robots[i]
             if robot.solve.status == SKIPPED:
                 skipped.append(i)
