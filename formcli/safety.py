@@ -462,8 +462,9 @@ class SafetyTracker:
                 first = found
         if v.first_collision is None and first is not None:
             v.first_collision = first[2]
-        v.collisions += int(step_collides.sum())
-        self._collision_steps += colliding.sum(axis=0)
+        if step_collides.any():  # (no step of most blocks collides: nothing to count)
+            v.collisions += int(step_collides.sum())
+            self._collision_steps += colliding.sum(axis=0)
         self._limits(time_s, np.asarray(speed, dtype=float), np.asarray(omega, dtype=float))
 
     # -- pairs ----------------------------------------------------------------------------
@@ -479,11 +480,12 @@ class SafetyTracker:
         steps = (search(xy[s]) for s in range(xy.shape[0]))
         for s, (nearest_d, nearest, i, j, gap) in enumerate(steps):
             better = nearest_d < self._nearest_d - TIE_M
-            self._nearest_d = np.where(better, nearest_d, self._nearest_d)
-            self._nearest = np.where(better, nearest, self._nearest)
+            np.copyto(self._nearest_d, nearest_d, where=better)
+            np.copyto(self._nearest, nearest, where=better)
             if gap.size == 0:
                 continue
-            m = int(_first_least(gap))
+            least = gap.min()
+            m = int(np.argmax(gap <= least + TIE_M))  # (_first_least, its least kept)
             if gap[m] < self._min_gap - TIE_M:
                 self._min_gap = float(gap[m])
                 a, b = int(i[m]), int(j[m])
@@ -494,8 +496,8 @@ class SafetyTracker:
                     "time_s": float(time_s[s]),
                     "gap_m": float(gap[m]),
                 }
-            over = gap < 0.0
-            if np.any(over):
+            if least < 0.0:  # (some pair overlaps)
+                over = gap < 0.0
                 step_collides[s] = True
                 colliding[s, i[over]] = True
                 colliding[s, j[over]] = True
@@ -611,17 +613,24 @@ class SafetyTracker:
     def _limits(self, time_s: np.ndarray, speed: np.ndarray, omega: np.ndarray) -> None:
         # (fmin/fmax skip NaN, as nanmin/nanmax do, without their Python-level work: a
         # robot whose values are all NaN keeps what it had)
-        self._speed_min = np.fmin(self._speed_min, np.fmin.reduce(speed, axis=0))
-        self._speed_max = np.fmax(self._speed_max, np.fmax.reduce(speed, axis=0))
-        self._omega_max = np.fmax(self._omega_max, np.fmax.reduce(np.abs(omega), axis=0))
+        # (one step, as a run adds them: its row, no reduction)
+        one = speed.shape[0] == 1
+        np.fmin(
+            self._speed_min, speed[0] if one else np.fmin.reduce(speed, axis=0), out=self._speed_min
+        )
+        np.fmax(
+            self._speed_max, speed[0] if one else np.fmax.reduce(speed, axis=0), out=self._speed_max
+        )
+        turning = np.abs(omega[0]) if one else np.fmax.reduce(np.abs(omega), axis=0)
+        np.fmax(self._omega_max, turning, out=self._omega_max)
         over_speed, turn = self.over_limits(speed, omega)
+        if not (over_speed.any() or turn.any()):  # (the common case: nothing to count)
+            return
         self._speed_viol += over_speed.sum(axis=0)
         self._turn_viol += turn.sum(axis=0)
         v = self.verdict_so_far
         v.limit_violations["speed"] += int(over_speed.sum())
         v.limit_violations["turn_rate"] += int(turn.sum())
-        if not (over_speed.any() or turn.any()):
-            return
         with np.errstate(invalid="ignore"):
             below = self.speed_lo - speed
             excess = {
