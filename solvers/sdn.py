@@ -213,6 +213,15 @@ class SDNSolver(Solver):
     name = "sdn"
     supports_warm_start = True
     checks_options_when_made = True  # every option is converted (or rejected) in __init__
+    solve_replaced_anywhere = False
+    """Set once some instance's ``solve`` was replaced (``solver.solve = ...``, as tests do
+    with ``monkeypatch``) and never reset: while it is False, a fleet of SDN solvers is
+    known to be solved in one call without looking at each of its 10,000 instances."""
+
+    def __setattr__(self, name: str, value: object) -> None:
+        if name == "solve":
+            SDNSolver.solve_replaced_anywhere = True
+        super().__setattr__(name, value)
 
     def __init__(
         self,

@@ -644,3 +644,38 @@ def test_a_step_of_one_shape_is_solved_from_the_block_its_qps_were_written_into(
     for (_, result), x in zip(on_qp[-robots:], again.x, strict=True):
         np.testing.assert_array_equal(result.x, x)
     assert stacked_block(*views) is None  # (copies: not the block, solved apart)
+
+
+def test_a_solve_replaced_in_the_middle_of_a_run_is_called_for_its_robot():
+    """The fleet's one call stands only while no ``SDNSolver`` instance has its own
+    ``solve``; once one has (here after two steps, in a process where none had), that
+    robot's solve is called at every step."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent(
+        f"""
+        import yaml
+        from formcli.loop.closed_loop import ClosedLoop
+        from formcli.scenario import Scenario
+        from formcli.solvers.sdn import SDNSolver
+
+        text = open({str(SCENARIOS / "grid100.yaml")!r}).read()
+        loop = ClosedLoop(Scenario.model_validate(yaml.safe_load(text)))
+        assert loop._fleet.sdn and not SDNSolver.solve_replaced_anywhere
+        list(loop.run(2))
+        solver = loop.agents[7].solver
+        calls = []
+        own = solver.solve
+        def counted(qp, warm_start=None):
+            calls.append(qp.n)
+            return own(qp, warm_start)
+        solver.solve = counted
+        assert SDNSolver.solve_replaced_anywhere
+        list(loop.run(3))
+        print(len(calls))
+        """
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["3"]
