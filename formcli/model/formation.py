@@ -114,39 +114,64 @@ def step_references(
         Row 0 the desired pose now, rows 1..N over the horizon.
     """
     steps = out.shape[1] - 1
+    # the leader's path over the horizon, kept for the next follower of the same leader
+    # (followers of one leader are mostly consecutive: a grid's hundred share each path)
+    path = np.empty((steps + 1, 3))
+    last = -1  # the leader whose path ``path`` holds (never one at ``first``)
     for b in range(states.shape[0]):
         lead = leaders[b]
         if lead < 0:
             continue
-        now0, now1, now2 = states[lead, 0], states[lead, 1], states[lead, 2]
-        if first:  # one sample before, for a leader at the follower's speed and turn rate
-            before2 = now2 - dt * states[b, 4]
-            before0 = now0 - dt * states[b, 3] * np.cos(before2)
-            before1 = now1 - dt * states[b, 3] * np.sin(before2)
-        else:
-            before0, before1, before2 = previous[lead, 0], previous[lead, 1], previous[lead, 2]
-        delta0, delta1 = now0 - before0, now1 - before1
-        speed = (delta0 * np.cos(before2) + delta1 * np.sin(before2)) / dt
-        turn = now2 - before2
-        turn_rate = (np.pi - np.mod(np.pi - turn, 2 * np.pi)) / dt
+        if lead != last:
+            _leader_path(states, previous, lead, b, first, dt, path)
+            last = -1 if first else lead  # (at ``first`` the path is the follower's own)
         poses = out[b]
-        poses[0, 0], poses[0, 1], poses[0, 2] = now0, now1, now2
-        sum_cos = 0.0
-        sum_sin = 0.0
-        for j in range(steps):
-            heading = now2 + dt * turn_rate * j  # heading during sample j
-            if j:
-                sum_cos += np.cos(heading)
-                sum_sin += np.sin(heading)
-            else:
-                sum_cos, sum_sin = np.cos(heading), np.sin(heading)
-            poses[j + 1, 0] = now0 + dt * speed * sum_cos
-            poses[j + 1, 1] = now1 + dt * speed * sum_sin
-            poses[j + 1, 2] = now2 + dt * turn_rate * (j + 1)
         for j in range(steps + 1):
-            bearing = poses[j, 2] + angles[b] + offset
-            poses[j, 0] += distances[b] * np.cos(bearing)
-            poses[j, 1] += distances[b] * np.sin(bearing)
+            bearing = path[j, 2] + angles[b] + offset
+            poses[j, 0] = path[j, 0] + distances[b] * np.cos(bearing)
+            poses[j, 1] = path[j, 1] + distances[b] * np.sin(bearing)
+            poses[j, 2] = path[j, 2]
+
+
+@njit(cache=True, inline="always")
+def _leader_path(
+    states: np.ndarray,
+    previous: np.ndarray,
+    lead: int,
+    b: int,
+    first: bool,
+    dt: float,
+    path: np.ndarray,
+) -> None:  # pragma: no cover - compiled
+    """``predict_leader``'s extrapolation of robot ``lead``'s pose now and over the horizon
+    (its measured pose, then its speed and turn rate of the last sample held), written into
+    ``path`` (N + 1, 3); at ``first`` from a leader at follower ``b``'s speed and turn rate
+    (``step_references``)."""
+    steps = path.shape[0] - 1
+    now0, now1, now2 = states[lead, 0], states[lead, 1], states[lead, 2]
+    if first:  # one sample before, for a leader at the follower's speed and turn rate
+        before2 = now2 - dt * states[b, 4]
+        before0 = now0 - dt * states[b, 3] * np.cos(before2)
+        before1 = now1 - dt * states[b, 3] * np.sin(before2)
+    else:
+        before0, before1, before2 = previous[lead, 0], previous[lead, 1], previous[lead, 2]
+    delta0, delta1 = now0 - before0, now1 - before1
+    speed = (delta0 * np.cos(before2) + delta1 * np.sin(before2)) / dt
+    turn = now2 - before2
+    turn_rate = (np.pi - np.mod(np.pi - turn, 2 * np.pi)) / dt
+    path[0, 0], path[0, 1], path[0, 2] = now0, now1, now2
+    sum_cos = 0.0
+    sum_sin = 0.0
+    for j in range(steps):
+        heading = now2 + dt * turn_rate * j  # heading during sample j
+        if j:
+            sum_cos += np.cos(heading)
+            sum_sin += np.sin(heading)
+        else:
+            sum_cos, sum_sin = np.cos(heading), np.sin(heading)
+        path[j + 1, 0] = now0 + dt * speed * sum_cos
+        path[j + 1, 1] = now1 + dt * speed * sum_sin
+        path[j + 1, 2] = now2 + dt * turn_rate * (j + 1)
 
 
 @njit(cache=True)

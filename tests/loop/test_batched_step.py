@@ -372,6 +372,22 @@ def test_step_references_are_the_formation_formulas():
                     poses = np.vstack([lead, formation.predict_leader(lead, before, dt, horizon)])
                     expected = formation.desired_poses(poses, distances[b], angles[b], convention)
                     np.testing.assert_allclose(out[b], expected, rtol=0, atol=KERNEL_ATOL)
+                    # the same bits alone (followers of one leader share its path)
+                    only = np.full(count, -1)
+                    only[b] = leaders[b]
+                    alone = np.zeros_like(out)
+                    formation.step_references(
+                        states,
+                        previous,
+                        only,
+                        distances,
+                        angles,
+                        formation.offset_angle(convention),
+                        first,
+                        dt,
+                        alone,
+                    )
+                    np.testing.assert_array_equal(alone[b], out[b])
                 np.testing.assert_array_equal(out[0], 0.0)  # a root's rows are left alone
 
 
