@@ -415,6 +415,12 @@ class SafetyTracker:
         self.turn_limit = np.array(
             [math.inf if b.turn_rate_limit is None else b.turn_rate_limit for b in self.bodies]
         )
+        # what over_limits compares with, the tolerances added once (inf stays inf)
+        self._beyond = (
+            self.speed_lo - SPEED_TOLERANCE,
+            self.speed_hi + SPEED_TOLERANCE,
+            self.turn_limit + TURN_RATE_TOLERANCE,
+        )
         self._collision_steps = np.zeros(n, dtype=np.int64)
         self._nearest_d = np.full(n, math.inf)
         self._nearest = np.full(n, -1, dtype=np.int64)
@@ -558,11 +564,10 @@ class SafetyTracker:
     def over_limits(self, speed: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Which robots of one step are over a speed limit and over the turn-rate limit
         (bool arrays, shape (n,)), beyond the tolerances."""
-        with np.errstate(invalid="ignore"):
-            fast = (speed < self.speed_lo - SPEED_TOLERANCE) | (
-                speed > self.speed_hi + SPEED_TOLERANCE
-            )
-            turn = np.abs(omega) > self.turn_limit + TURN_RATE_TOLERANCE
+        # (a comparison with NaN is False and warns of nothing: no errstate, 2 us a call)
+        below, above, turning = self._beyond
+        fast = (speed < below) | (speed > above)
+        turn = np.abs(omega) > turning
         return fast, turn
 
     # -- obstacles ------------------------------------------------------------------------

@@ -270,6 +270,34 @@ def test_the_worst_limit_violation_of_each_kind_is_named_beside_the_first():
     assert SafetyVerdict.from_json(verdict.to_json()).line() == line
 
 
+def test_over_limits_reads_nan_as_within_and_infinities_as_beyond_without_a_warning():
+    """A robot without limits is never over; NaN (a robot a step lacks) is not over either,
+    and comparing it warns of nothing (warnings are errors here)."""
+    import warnings
+
+    bodies = [
+        Body("a", 0.1, speed_limits=(-0.2, 2.0), turn_rate_limit=1.0),
+        Body("b", 0.1),
+        Body("c", 0.1, speed_limits=(-0.2, 2.0), turn_rate_limit=1.0),
+        Body("d", 0.1, speed_limits=(-0.2, 2.0), turn_rate_limit=1.0),
+    ]
+    tracker = SafetyTracker(bodies)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fast, turn = tracker.over_limits(
+            np.array([np.nan, 1e300, -np.inf, 2.0 + 0.5 * safety.SPEED_TOLERANCE]),
+            np.array([np.nan, -1e300, np.inf, -1.0 - 0.5 * safety.TURN_RATE_TOLERANCE]),
+        )
+    assert fast.tolist() == [False, False, True, False]
+    assert turn.tolist() == [False, False, True, False]
+    fast, turn = tracker.over_limits(
+        np.array([2.0 + 2 * safety.SPEED_TOLERANCE, 0.0, -0.2 - 2 * safety.SPEED_TOLERANCE, 0.0]),
+        np.array([0.0, 0.0, 0.0, 1.0 + 2 * safety.TURN_RATE_TOLERANCE]),
+    )
+    assert fast.tolist() == [True, False, True, False]
+    assert turn.tolist() == [False, False, False, True]
+
+
 def test_closest_pair_and_overlaps_match_a_brute_force_count():
     from scipy.spatial.distance import pdist, squareform
 
