@@ -1171,7 +1171,9 @@ def _last_multipliers(held: HeldRows, agents: list[_Agent], rows: int) -> np.nda
     """``_warm_starts`` of the agents' controllers' last results (len(agents), rows), read
     from the ``ResultBatch`` ``held`` (the controllers' ``last_result``) holds when every
     controller's is its row of it (the fleet's last step concluded at once), so that no
-    ``Result`` is made."""
+    ``Result`` is made. Read there, a row with a non-finite entry is left as it is, not
+    zeroed: the SDN starts that QP cold, as from zeros (its callers' solver; tested), and
+    ``solve_packed`` makes the one copy the kernel reads."""
     batch = held.array
     if (
         held.whole
@@ -1179,9 +1181,7 @@ def _last_multipliers(held: HeldRows, agents: list[_Agent], rows: int) -> np.nda
         and len(batch) == len(agents)
         and batch.z.shape[1] == rows
     ):
-        z0 = batch.z.copy()
-        z0[~np.isfinite(z0).all(axis=1)] = 0.0
-        return z0
+        return batch.z
     return _warm_starts([agent.controller.last_result for agent in agents], rows)
 
 

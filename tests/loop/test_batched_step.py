@@ -595,7 +595,9 @@ def test_a_fleet_step_keeps_its_results_as_one_batch_read_when_asked():
     """The fast path makes no ``Result`` nor ``RobotStep`` a robot: the step's records are
     made from its arrays when read, each controller's last result is its row of the step's
     ``ResultBatch``, and the next step's warm starts are read from that batch as
-    ``_warm_starts`` reads them from the results (a row that is not finite: a cold start)."""
+    ``_warm_starts`` reads them from the results, but for a row that is not finite: that
+    one is left as it is, where ``_warm_starts`` zeroes it, and the SDN starts it cold, as
+    from zeros (``tests/solvers/test_sdn.py``)."""
     from formcli.solvers import ResultBatch
 
     from formcli.loop.closed_loop import _last_multipliers, _warm_starts
@@ -618,8 +620,11 @@ def test_a_fleet_step_keeps_its_results_as_one_batch_read_when_asked():
     results = [c.last_result for c in controllers]  # (each made from its row now)
     assert held.whole  # (reading a value leaves it the row)
     assert results[2] is batch[2] and results[2].iterations == batch.iterations[2]
-    np.testing.assert_array_equal(fast, _warm_starts(results, rows))
-    assert not fast[1].any() and fast[0].any() == batch.z[0].any()
+    slow = _warm_starts(results, rows)
+    finite = np.isfinite(fast).all(axis=1)
+    assert finite.tolist() == [True] + [False] + [True] * (len(batch) - 2)
+    np.testing.assert_array_equal(fast[finite], slow[finite])
+    assert np.isnan(fast[1, 0]) and not slow[1].any() and fast[0].any() == batch.z[0].any()
     for robot, name in zip(record.robots, record.fleet.names, strict=True):
         assert robot.name == name and robot.solve.status == "solved"
 

@@ -675,6 +675,30 @@ def test_solve_stacked_reads_one_blocks_views_in_place_and_leaves_them_as_they_w
     np.testing.assert_array_equal(block, kept)
 
 
+def test_a_warm_start_row_with_a_non_finite_entry_starts_its_qp_cold():
+    """The loop hands the fleet's last multipliers over as they are (a view of the last
+    results, NaN rows included): a row with a NaN or an infinity solves as from zeros, to the
+    bit, and the other rows keep their warm start."""
+    from formcli.solvers.problem import pack_stacked
+
+    rng = np.random.default_rng(37)
+    qps = [random_qp(rng, n=6, p=12, condition=1e3, equality_rows=1) for _ in range(4)]
+    block, *views = pack_stacked(4, 6, 12)
+    for view, field in zip(views, ("W", "c", "E", "l", "h"), strict=True):
+        view[...] = np.stack([getattr(q, field) for q in qps])
+    solver = get_solver("sdn")
+    wide = rng.uniform(-1.0, 1.0, (4, 20))
+    wide[1, 3], wide[2, 11] = np.nan, np.inf
+    z0 = wide[:, 2:14]  # (a strided view, as the last results' z)
+    cold = z0.copy()
+    cold[1:3] = 0.0
+    given = solver.solve_packed(block, 6, 12, z0)
+    zeroed = solver.solve_packed(block, 6, 12, cold)
+    assert given.all_converged
+    for name in ("x", "z", "iterations", "residual"):
+        np.testing.assert_array_equal(getattr(given, name), getattr(zeroed, name))
+
+
 def test_solve_packed_solves_the_block_whose_views_were_filled_as_solve_stacked_does():
     """``solve_packed`` takes ``pack_stacked``'s block itself (the loop's QPs): the same
     answers, to the bit, as ``solve_stacked`` of its views, and the same refusal of a warm
