@@ -675,17 +675,24 @@ def test_solve_stacked_reads_one_blocks_views_in_place_and_leaves_them_as_they_w
     np.testing.assert_array_equal(block, kept)
 
 
+def _packed_random_qps(rng: np.random.Generator, count: int) -> tuple[np.ndarray, list]:
+    """``count`` random QPs of 6 variables and 12 rows written into ``pack_stacked``'s block,
+    as the loop writes its QPs: the block and its views (W, c, E, l, h)."""
+    from formcli.solvers.problem import pack_stacked
+
+    qps = [random_qp(rng, n=6, p=12, condition=1e3, equality_rows=1) for _ in range(count)]
+    block, *views = pack_stacked(count, 6, 12)
+    for view, field in zip(views, ("W", "c", "E", "l", "h"), strict=True):
+        view[...] = np.stack([getattr(q, field) for q in qps])
+    return block, views
+
+
 def test_a_warm_start_row_with_a_non_finite_entry_starts_its_qp_cold():
     """The loop hands the fleet's last multipliers over as they are (a view of the last
     results, NaN rows included): a row with a NaN or an infinity solves as from zeros, to the
     bit, and the other rows keep their warm start."""
-    from formcli.solvers.problem import pack_stacked
-
     rng = np.random.default_rng(37)
-    qps = [random_qp(rng, n=6, p=12, condition=1e3, equality_rows=1) for _ in range(4)]
-    block, *views = pack_stacked(4, 6, 12)
-    for view, field in zip(views, ("W", "c", "E", "l", "h"), strict=True):
-        view[...] = np.stack([getattr(q, field) for q in qps])
+    block, _ = _packed_random_qps(rng, 4)
     solver = get_solver("sdn")
     wide = rng.uniform(-1.0, 1.0, (4, 20))
     wide[1, 3], wide[2, 11] = np.nan, np.inf
@@ -703,13 +710,8 @@ def test_solve_packed_solves_the_block_whose_views_were_filled_as_solve_stacked_
     """``solve_packed`` takes ``pack_stacked``'s block itself (the loop's QPs): the same
     answers, to the bit, as ``solve_stacked`` of its views, and the same refusal of a warm
     start of another size."""
-    from formcli.solvers.problem import pack_stacked
-
     rng = np.random.default_rng(31)
-    qps = [random_qp(rng, n=6, p=12, condition=1e3, equality_rows=1) for _ in range(5)]
-    block, *views = pack_stacked(5, 6, 12)
-    for view, field in zip(views, ("W", "c", "E", "l", "h"), strict=True):
-        view[...] = np.stack([getattr(q, field) for q in qps])
+    block, views = _packed_random_qps(rng, 5)
     solver = get_solver("sdn")
     z0 = rng.uniform(-1.0, 1.0, (5, 12))
     stacked = solver.solve_stacked(*views, z0)
