@@ -52,10 +52,12 @@ that differ by rounding only (1e-14 m), and rounding differs between CPUs: it mu
 which robot or which step the verdict names."""
 
 
-def _first_least(values: np.ndarray, axis: int | None = None) -> Any:
+def _first_least(values: np.ndarray, axis: int | None = None, least: Any = None) -> Any:
     """The index of the first of ``values`` within :data:`TIE_M` of their least, along
-    ``axis`` (``None``: of the flattened array, C order); ``values`` hold no NaN."""
-    least = np.min(values, axis=axis, keepdims=axis is not None)
+    ``axis`` (``None``: of the flattened array, C order); ``values`` hold no NaN. ``least``:
+    their least, when the caller has it already (``axis`` None)."""
+    if least is None:
+        least = np.min(values, axis=axis, keepdims=axis is not None)
     return np.argmax(values <= least + TIE_M, axis=axis)
 
 
@@ -491,7 +493,7 @@ class SafetyTracker:
             if gap.size == 0:
                 continue
             least = gap.min()
-            m = int(np.argmax(gap <= least + TIE_M))  # (_first_least, its least kept)
+            m = int(_first_least(gap, least=least))  # (its least kept for the overlaps)
             if gap[m] < self._min_gap - TIE_M:
                 self._min_gap = float(gap[m])
                 a, b = int(i[m]), int(j[m])
