@@ -39,6 +39,7 @@ compression (the static scene, once, 8 kB).
 
 from __future__ import annotations
 
+import _signal
 import contextlib
 import json
 import os
@@ -142,24 +143,29 @@ class signals_held:  # noqa: N801 - used as a function: ``with signals_held():``
         _writing += 1
         # Python's own SIGINT handler raises anywhere: block it. A handler that checks
         # writing() (formcli run's) needs no mask, which saves two system calls a step.
-        cooperative = signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+        cooperative = _getsignal(_SIGINT) is not signal.default_int_handler
         self._previous = None if cooperative or not _MASK else _block()
 
     def __exit__(self, *exc: object) -> None:
         global _writing
         try:
             if self._previous is not None:
-                signal.pthread_sigmask(signal.SIG_SETMASK, self._previous)
+                _signal.pthread_sigmask(signal.SIG_SETMASK, self._previous)
         finally:
             _writing -= 1
 
 
 def _block() -> Any:
-    return signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+    return _signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
 
 
-_MASK = hasattr(signal, "pthread_sigmask")
-_HELD = {signal.SIGINT, signal.SIGTERM}
+# (signal's own getsignal and pthread_sigmask wrap the C functions of _signal and turn what
+# they return into enums: getsignal by raising and catching a ValueError for a handler that
+# is a function: 3.9 of the 5.5 us that holding the signals cost a step)
+_getsignal = _signal.getsignal
+_SIGINT = int(signal.SIGINT)
+_MASK = hasattr(_signal, "pthread_sigmask")
+_HELD = {int(signal.SIGINT), int(signal.SIGTERM)}
 
 
 class RunLogWriter:
