@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -609,3 +610,27 @@ def test_links_and_slot_labels_follow_the_formation_taken(tmp_path: Path) -> Non
         label = ghost.texts[0].pose.position
         assert (label.x, label.y) == tuple(reference[:2])
     assert scenes[11]["desired/follower1"].texts[0].text == "follower2 -> follower2"
+
+
+@pytest.mark.skipif(not hasattr(signal, "pthread_sigmask"), reason="no signal masks here")
+def test_a_step_is_written_with_sigint_and_sigterm_held_under_pythons_own_handler() -> None:
+    """Under Python's default SIGINT handler ``signals_held`` masks SIGINT and SIGTERM for
+    the block and restores the mask after it; under another handler (``formcli run``'s,
+    which checks ``writing()``) it masks nothing."""
+    from formcli.log.writer import signals_held, writing
+
+    def mask() -> set:
+        return set(signal.pthread_sigmask(signal.SIG_BLOCK, []))
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        before = mask()
+        assert signal.SIGINT not in before and not writing()
+        with signals_held():
+            assert {signal.SIGINT, signal.SIGTERM} <= mask() and writing()
+        assert mask() == before and not writing()
+        signal.signal(signal.SIGINT, lambda *_: None)
+        with signals_held():
+            assert mask() == before and writing()
+    finally:
+        signal.signal(signal.SIGINT, previous)
