@@ -250,6 +250,12 @@ class ClosedLoop:
             if agent.leader is None
         }
         self._held_headings: dict[int, float] = {}  # re-aimed goals' headings (Goal.reaimed)
+        # (read once: a pydantic model without the field answers getattr through an
+        # AttributeError raised and caught, 3 us a step)
+        self._reaims = {
+            index: bool(getattr(reference, "reaim", False))
+            for index, reference in self._root_references.items()
+        }
         self._tables = {
             index: reference.pose_table(
                 np.arange(scenario.simulation.steps + self.horizon + 1) * self.dt
@@ -321,7 +327,7 @@ class ClosedLoop:
         """Root leader ``index``'s reference poses at steps k..k+N, (N + 1, 3)."""
         end = self.k + self.horizon + 1
         reference = self._root_references[index]
-        if getattr(reference, "reaim", False):  # a goal drawn anew from where the robot is
+        if self._reaims[index]:  # a goal drawn anew from where the robot is
             poses, self._held_headings[index] = reference.reaimed(
                 np.asarray(self.agents[index].state[:2], dtype=float),
                 self._held_headings.get(index),

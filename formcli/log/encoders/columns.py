@@ -86,6 +86,12 @@ class StepColumns:
         fleet = _fleet_of(step) or FleetArrays.of(step.robots)
         return FleetColumns(at=at, **{name: getattr(fleet, name) for name in _FIELDS})
 
+    @property
+    def run_order(self) -> np.ndarray:
+        """``order``'s answer for a step in the run info's order (that very array: compare it
+        with ``is``)."""
+        return self._run_order
+
     def in_run_order(
         self, values: np.ndarray, at: np.ndarray, fill: float = math.nan
     ) -> np.ndarray:

@@ -19,7 +19,6 @@ write); a moving circle is not drawn.
 from __future__ import annotations
 
 import struct
-from types import SimpleNamespace
 
 import numpy as np
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
@@ -32,7 +31,7 @@ from google.protobuf.timestamp_pb2 import Timestamp
 from formcli.log import schema as log_schema
 from formcli.log.encoders.columns import FleetColumns, StepColumns
 from formcli.log.encoders.primitives import color, field_key, length_delimited, varint, yaw
-from formcli.log.encoders.records import robot_step_fields
+from formcli.log.encoders.records import _RAD_TO_DEG, angle_error_deg
 from formcli.log.encoders.scene import _FOLLOWER_COLOR, _LEADER_COLOR, BODY_SIZE
 from formcli.log.topics import WORLD_FRAME
 from formcli.records import RunInfo, StepRecord
@@ -61,6 +60,50 @@ _DOUBLE_FIELDS = [name for name, _, kind in _FIELDS[2:] if kind == "double"]
 
 _PACKED_KEYS = {number: field_key(number, 2) for _, number, _ in _FIELDS}
 """Each field's key as a packed repeated field (wire type 2)."""
+
+_STEP_KEY, _TIME_KEY = field_key(1, 0), field_key(2, 1)
+"""The keys of ``step`` (varint) and ``time`` (64-bit)."""
+
+_ROW = {name: row for row, name in enumerate(_DOUBLE_FIELDS)}
+"""Each double field's row in :func:`_double_rows`'s block."""
+
+_STATE_ROWS = [_ROW[name] for name in ("x", "y", "psi")]
+_SLACK_ROWS = [_ROW[name] for name in _DOUBLE_FIELDS if name.endswith(("_mps", "_radps", "_m"))]
+
+
+def _double_rows(c: FleetColumns, block: np.ndarray) -> np.ndarray:
+    """The step's double fields (rows in field order, robots in the step's order) written
+    into ``block`` (F, S): each column copied or computed by one numpy call into its row,
+    ``robot_step_fields``'s arithmetic in its order (the same numbers to the bit)."""
+    for name, values in (
+        ("x", c.state[:, 0]),
+        ("y", c.state[:, 1]),
+        ("psi", c.state[:, 2]),
+        ("u", c.state[:, 3]),
+        ("omega", c.state[:, 4]),
+        ("tau_r", c.torque[:, 0]),
+        ("tau_l", c.torque[:, 1]),
+        ("ref_x", c.reference[:, 0]),
+        ("ref_y", c.reference[:, 1]),
+        ("ref_psi", c.reference[:, 2]),
+        ("distance", c.distance),
+        ("desired_distance", c.desired_distance),
+        ("residual", c.residual),
+        ("speed_slack_mps", c.speed_slack),
+        ("turn_slack_radps", c.turn_slack),
+        ("robots_slack_m", c.robots_slack),
+        ("obstacles_slack_m", c.obstacles_slack),
+    ):
+        block[_ROW[name]] = values
+    with np.errstate(invalid="ignore"):  # (NaN and inf are logged as they are)
+        np.subtract(c.distance, c.desired_distance, out=block[_ROW["distance_error"]])
+        np.multiply(c.angle, _RAD_TO_DEG, out=block[_ROW["angle_deg"]])
+        np.multiply(c.desired_angle, _RAD_TO_DEG, out=block[_ROW["desired_angle_deg"]])
+        angle_error_deg(c.angle, c.desired_angle, out=block[_ROW["angle_error_deg"]])
+        error = block[_ROW["tracking_error"]]
+        np.hypot(c.state[:, 0] - c.reference[:, 0], c.state[:, 1] - c.reference[:, 1], out=error)
+        np.multiply(c.solve_time, 1e3, out=block[_ROW["solve_time_ms"]])
+    return block
 
 
 def _packed(number: int, payload: bytes) -> bytes:
@@ -155,6 +198,7 @@ class FleetEncoder:
             )
             self._entities.append((entity.SerializeToString(), line.SerializeToString()))
         self._last_texts: dict[int, tuple[list[str], bytes]] = {}  # field -> values, bytes
+        self._block = np.empty((len(_DOUBLE_FIELDS), 0), "<f8")  # the step's doubles, kept
         # every robot's segment (its position, then its tip) as ``/scene`` writes it, the
         # keys and the height written once: a step writes the coordinates alone
         self._ends = _points(
@@ -181,59 +225,46 @@ class FleetEncoder:
         ``nanos`` ns), from its :meth:`columns` (read here when not given). Robots the step
         lacks (never in formcli's own steps) read as NaN, status ``""``."""
         c = self.columns(step) if columns is None else columns
+        count = len(self.names)
+        block = self._block
+        if block.shape[1] != count:
+            block = self._block = np.empty((len(_DOUBLE_FIELDS), count), "<f8")
+        if c.at is self.reader.run_order:  # (the step's order is the run's: no copy)
+            _double_rows(c, block)
+        else:  # robots the step lacks: NaN, their slacks 0.0 (as in_run_order fills them)
+            block[...] = np.nan
+            block[_SLACK_ROWS] = 0.0
+            block[:, c.at] = _double_rows(c, np.empty((len(_DOUBLE_FIELDS), len(c.at))))
         column = self.reader.in_run_order
         texts = self.reader.texts_in_run_order
-        at = c.at
-        robots = SimpleNamespace(
-            state=column(c.state, at),
-            torque=column(c.torque, at),
-            reference=column(c.reference, at),
-            distance=column(c.distance, at),
-            desired_distance=column(c.desired_distance, at),
-            angle=column(c.angle, at),
-            desired_angle=column(c.desired_angle, at),
-        )
-        state, reference = robots.state, robots.reference
-        with np.errstate(invalid="ignore"):
-            tracking = np.hypot(*(state[:, :2] - reference[:, :2]).T)
-        doubles = robot_step_fields(robots, tracking)
-        doubles.update(
-            residual=column(c.residual, at),
-            solve_time_ms=column(c.solve_time, at) * 1e3,
-            speed_slack_mps=column(c.speed_slack, at, 0.0),
-            turn_slack_radps=column(c.turn_slack, at, 0.0),
-            robots_slack_m=column(c.robots_slack, at, 0.0),
-            obstacles_slack_m=column(c.obstacles_slack, at, 0.0),
-        )
         counts = {
-            "converged": column(c.converged, at, 0),
-            "iterations": column(c.iterations, at, 0),
+            "converged": column(c.converged, c.at, 0),
+            "iterations": column(c.iterations, c.at, 0),
         }
-        strings = {"status": texts(c.status, at), "policy": texts(c.policy, at)}
-        out = [
-            field_key(1, 0) + varint(int(step.index)),
-            field_key(2, 1) + struct.pack("<d", step.time),
-        ]
-        # every double field's array in one block, its bytes taken once: a field's payload
-        # is a slice of them (a packed field of n doubles is its key, 8 n, the n doubles)
-        count = len(state)
-        block = np.empty((len(_DOUBLE_FIELDS), count), "<f8")
-        for row, name in enumerate(_DOUBLE_FIELDS):
-            block[row] = doubles[name]
-        payloads = memoryview(block.tobytes())
+        strings = {"status": texts(c.status, c.at), "policy": texts(c.policy, c.at)}
+        out = [self._header(step.index, step.time)]
+        # every double field's payload is a row of the block (a packed field of n doubles
+        # is its key, 8 n, the n doubles): the join copies them, once
+        rows = memoryview(block.reshape(-1).view(np.uint8)) if count else None
         width = 8 * count
         length = varint(width)
         row = 0
         for name, number, kind in _FIELDS[2:]:
             if kind == "double":
-                if count:
-                    out += (_PACKED_KEYS[number], length, payloads[row * width : (row + 1) * width])
+                if rows is not None:
+                    out += (_PACKED_KEYS[number], length, rows[row * width : (row + 1) * width])
                 row += 1
             elif kind == "count":
                 out.append(_packed(number, _varints(counts[name])))
             else:
                 out.append(self._texts(number, strings[name]))
-        return b"".join(out), self._scene_of(state, seconds, nanos)
+        state = block[_STATE_ROWS]  # (x, y, psi of every robot, run order)
+        return b"".join(out), self._scene_of(state[0], state[1], state[2], seconds, nanos)
+
+    @staticmethod
+    def _header(index: int, time: float) -> bytes:
+        """The message's ``step`` and ``time`` fields, both always written."""
+        return _STEP_KEY + varint(int(index)) + _TIME_KEY + struct.pack("<d", time)
 
     def _texts(self, number: int, values: list[str]) -> bytes:
         """:func:`_strings` of field ``number``, the last step's bytes when its values are the
@@ -246,18 +277,19 @@ class FleetEncoder:
         self._last_texts[number] = (list(values), data)
         return data
 
-    def _scene_of(self, state: np.ndarray, seconds: int, nanos: int) -> bytes:
+    def _scene_of(
+        self, x: np.ndarray, y: np.ndarray, psi: np.ndarray, seconds: int, nanos: int
+    ) -> bytes:
         """``/scene``: every robot's heading segment, leaders and followers apart, its bytes
         put together here (the entities' fixed fields serialized once, the points packed by
         numpy as :func:`points_bytes` packs them, into one array kept between steps)."""
-        x, y, psi = state[:, 0], state[:, 1], state[:, 2]
         ends = self._ends
         ends["x"][:, 0] = x
         ends["y"][:, 0] = y
         ends["x"][:, 1] = x + BODY_SIZE[0] * np.cos(psi)
         ends["y"][:, 1] = y + BODY_SIZE[0] * np.sin(psi)
         groups = self._groups
-        shown = np.isfinite(state[:, :3]).all(axis=1)
+        shown = np.isfinite(x) & np.isfinite(y) & np.isfinite(psi)
         if not shown.all():
             groups = (np.flatnonzero(self._leaders & shown), np.flatnonzero(~self._leaders & shown))
         stamp = length_delimited(

@@ -117,6 +117,18 @@ def _varint_field(number: int, value: int) -> bytes:
     return b"" if not value else field_key(number, 0) + varint(value)
 
 
+def angle_error_deg(
+    angle: np.ndarray, desired: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
+    """``wrap(angle - desired)`` in degrees (``angle``, ``desired`` in rad): the angle error
+    of ``formcli.RobotStep``, written into ``out`` when given."""
+    error = np.subtract(angle, desired, out=out)
+    np.subtract(np.pi, error, out=error)
+    np.mod(error, 2 * np.pi, out=error)
+    np.subtract(np.pi, error, out=error)
+    return np.multiply(error, _RAD_TO_DEG, out=error)
+
+
 def robot_step_fields(c: Any, tracking_error: np.ndarray) -> dict[str, np.ndarray]:
     """The number fields of ``formcli.RobotStep`` but ``step`` and ``time`` for the robots of
     a step's columns (``encoders.columns.FleetColumns``, or any object with their arrays in
@@ -140,8 +152,7 @@ def robot_step_fields(c: Any, tracking_error: np.ndarray) -> dict[str, np.ndarra
             "distance_error": c.distance - c.desired_distance,
             "angle_deg": c.angle * _RAD_TO_DEG,
             "desired_angle_deg": c.desired_angle * _RAD_TO_DEG,
-            "angle_error_deg": (np.pi - np.mod(np.pi - (c.angle - c.desired_angle), 2 * np.pi))
-            * _RAD_TO_DEG,
+            "angle_error_deg": angle_error_deg(c.angle, c.desired_angle),
             "tracking_error": tracking_error,
         }
 
