@@ -681,11 +681,12 @@ class ClosedLoop:
         while todo and penalty < top:
             penalty = min(penalty * PENALTY_STEP, top)
             still = []
-            for j in todo:
-                agent = self.agents[indices[j]]
-                first = results.get(j, solved[j])
-                prediction = _with_safety_penalty(predictions.get(j, qps.predictions[j]), penalty)
-                result = _solve(agent.solver, prediction, agent, first)
+            firsts = [results.get(j, solved[j]) for j in todo]
+            raised = [
+                _with_safety_penalty(predictions.get(j, qps.predictions[j]), penalty) for j in todo
+            ]
+            answers = self._solve_raised([indices[j] for j in todo], raised, firsts)
+            for j, first, prediction, result in zip(todo, firsts, raised, answers, strict=True):
                 if not _usable(result, prediction):
                     continue  # keep the last converged answer; its slack is counted
                 predictions[j], results[j] = (
@@ -728,6 +729,13 @@ class ClosedLoop:
             return [_solve(a.solver, qps.predictions[i], a) for i, a in enumerate(agents)]
         if not qps.same_shape(count):
             lasts = [a.controller.last_result for a in agents]
+            shapes = (
+                qps.predictions.by_shape(count)
+                if isinstance(qps.predictions, Predictions)
+                else None
+            )
+            if shapes is not None:  # (the QPs as predict_many stacked them: none made)
+                return _solve_stacks(agents[0].solver, shapes, lasts, count)
             return _solve_by_shape(agents[0].solver, qps.predictions[:count], lasts)
         W, c, E, lower, upper = qps.stacked(count)
         # the warm start of ``_warm``: each robot's last multipliers
@@ -735,6 +743,21 @@ class ClosedLoop:
         if qps.block is not None:  # (W .. upper its views)
             return agents[0].solver.solve_packed(qps.block[:count], c.shape[1], E.shape[1], z0)
         return agents[0].solver.solve_stacked(W, c, E, lower, upper, z0)
+
+    def _solve_raised(
+        self, robots: list[int], raised: list[Prediction], firsts: list[Result]
+    ) -> list[Result]:
+        """The primary solver's answers to the raised QPs ``raised`` of the robots ``robots``
+        (their control-order indices), each warm-started from its answer in ``firsts``: in one
+        call per shape when every robot has the same plain SDN (the same kernel and numbers
+        as a solve each), else robot by robot."""
+        agents = [self.agents[i] for i in robots]
+        if not self._fleet.sdn or _solve_replaced(agents):
+            return [
+                _solve(a.solver, p, a, first)
+                for a, p, first in zip(agents, raised, firsts, strict=True)
+            ]
+        return _solve_by_shape(agents[0].solver, raised, firsts)
 
     def _refuse(
         self, agent: _Agent, state: np.ndarray, reference: np.ndarray, prediction: Prediction
@@ -814,7 +837,15 @@ class ClosedLoop:
             return None
         agents = self.agents[:count]
         kinds = None if qps is None else qps.slack_kinds
-        if kinds is None or qps is None or qps.du0 is None:
+        layouts = (
+            predictions.layouts(count)
+            if kinds is None and isinstance(predictions, Predictions) and qps is not None
+            else None
+        )
+        if layouts is not None and qps is not None and qps.du0 is not None:
+            du0 = qps.du0[:count]  # (QPs of several slack patterns: none made)
+            sizes, kinds_of = layouts
+        elif kinds is None or qps is None or qps.du0 is None:
             predictions = predictions[:count]
             du0 = np.array([p.du0 for p in predictions])
             sizes = [p.qp.n for p in predictions]
@@ -1158,6 +1189,23 @@ def _solve_by_shape(
     return out  # type: ignore[return-value]
 
 
+def _solve_stacks(
+    solver: Solver,
+    shapes: list[tuple[np.ndarray, tuple[np.ndarray, ...]]],
+    lasts: list[Result | None],
+    count: int,
+) -> list[Result]:
+    """``_solve_by_shape`` of QPs already stacked by shape (``Predictions.by_shape``): per
+    shape, the robots' indices and their ``(W, c, E, l, h)``; ``count`` robots in all."""
+    out: list[Result | None] = [None] * count
+    for idx, (W, c, E, lower, upper) in shapes:
+        members = idx.tolist()
+        z0 = _warm_starts([lasts[j] for j in members], lower.shape[1])
+        for j, result in zip(members, solver.solve_stacked(W, c, E, lower, upper, z0), strict=True):
+            out[j] = result
+    return out  # type: ignore[return-value]
+
+
 def _warm_starts(lasts: list[Result | None], rows: int) -> np.ndarray:
     """The multipliers (len(lasts), rows) that warm-start a stacked solve: each last
     result's ``z`` when it has ``rows`` entries, all finite; zeros (a cold start) otherwise."""
@@ -1203,7 +1251,25 @@ def _safety_slack_users(qps: StepQPs, solved: Sequence[Result | None]) -> list[i
             columns = [nv + i for i, kind in enumerate(kinds) if kind != "output"]
             usable = solved.converged & np.isfinite(x).all(axis=1)
             return np.flatnonzero(usable & (x[:, columns] > SLACK_TOLERANCE).any(axis=1)).tolist()
-    return [j for j, r in enumerate(solved) if _uses_safety_slack(qps.predictions[j], r)]
+    patterns = qps.predictions.patterns() if isinstance(qps.predictions, Predictions) else None
+    if patterns is None or du0 is None:
+        return [j for j, r in enumerate(solved) if _uses_safety_slack(qps.predictions[j], r)]
+    # (QPs of several slack patterns: each pattern's columns, no prediction made)
+    nv = du0.shape[1]
+    users = []
+    for idx, own in patterns:
+        columns = [nv + i for i, kind in enumerate(own) if kind != "output"]
+        if not columns:
+            continue
+        width = nv + len(own)
+        for j in idx.tolist():
+            result = solved[j] if j < len(solved) else None
+            if result is None or not result.converged:
+                continue
+            x = np.asarray(result.x)
+            if x.shape == (width,) and _finite(x) and np.any(x[columns] > SLACK_TOLERANCE):
+                users.append(j)
+    return sorted(users)
 
 
 def _uses_safety_slack(prediction: Prediction, result: Result | None) -> bool:
@@ -1222,9 +1288,12 @@ def _with_safety_penalty(prediction: Prediction, penalty: float) -> Prediction:
     """``prediction`` with its safety slacks' L1 penalty (their entries of ``c``) ``penalty``."""
     start = prediction.du0.size
     columns = [start + i for i, kind in enumerate(prediction.slack_kinds) if kind != "output"]
-    c = prediction.qp.c.copy()
+    qp = prediction.qp
+    c = qp.c.copy()
     c[columns] = penalty
-    return replace(prediction, qp=replace(prediction.qp, c=c))
+    # (the QP its prediction holds passed QP's checks, and a finite penalty keeps c finite:
+    # not checked and packed again, a third of a raise's Python)
+    return replace(prediction, qp=QP.trusted(qp.W, c, qp.E, qp.l, qp.h))
 
 
 def _usable(result: Result, prediction: Prediction) -> bool:

@@ -432,22 +432,80 @@ class Predictions(MadeWhenRead[Prediction]):
     kinds) per shape of QP.
     """
 
-    __slots__ = ("_du0", "_y0", "_Phi", "_groups", "_where")
+    __slots__ = ("_du0", "_y0", "_Phi", "_groups", "_where", "_replaced", "_relaid")
 
     def __init__(self, du0: np.ndarray, y0: np.ndarray, Phi: np.ndarray, groups: tuple) -> None:
         self._du0, self._y0, self._Phi = du0, y0, Phi
         self._groups = groups
         self._where: list[tuple[int, int]] | None = None  # robot -> (group, row), when asked
+        self._replaced = False  # some prediction is not its group's (``replaced``)
+        self._relaid = False  # some prediction's variables or slacks are not its group's
         super().__init__(len(du0))
 
-    def _make(self, index: int) -> Prediction:
+    def patterns(self) -> list[tuple[np.ndarray, tuple[str, ...]]] | None:
+        """Per group of QPs with the same slack columns, the robots' indices (r,) and the
+        slacks' kinds; None when a prediction of another layout replaced one (``replaced``)."""
+        if self._relaid:
+            return None
+        return [(idx, kinds) for idx, _, kinds in self._groups]
+
+    def layouts(self, count: int) -> tuple[list[int], list[tuple[str, ...]]] | None:
+        """The first ``count`` QPs' numbers of variables and slack kinds, robot by robot,
+        read from the groups (no prediction made); None when a prediction of another layout
+        replaced one (``replaced``)."""
+        if self._relaid:
+            return None
+        sizes, kinds_of = [0] * count, [()] * count
+        for idx, arrays, kinds in self._groups:
+            n = arrays[0].shape[1]
+            for j in idx[idx < count].tolist():
+                sizes[j], kinds_of[j] = n, kinds
+        return sizes, kinds_of
+
+    def by_shape(self, count: int) -> list[tuple[np.ndarray, tuple[np.ndarray, ...]]] | None:
+        """The QPs of the first ``count`` robots stacked by shape, read from the groups (no
+        prediction made): per (n, p), the robots' indices (r,) and their ``(W, c, E, l, h)``
+        stacked in that order (the groups of one shape, which differ in their slacks' kinds
+        alone, joined). None when some prediction was replaced (``replaced``)."""
+        if self._replaced:
+            return None
+        shapes: dict[tuple[int, int], list[tuple[np.ndarray, tuple[np.ndarray, ...]]]] = {}
+        for idx, arrays, _ in self._groups:
+            keep = idx < count
+            if not keep.all():
+                idx, arrays = idx[keep], tuple(a[keep] for a in arrays)
+            if idx.size:
+                shapes.setdefault((arrays[0].shape[1], arrays[2].shape[1]), []).append(
+                    (idx, arrays)
+                )
+        return [
+            parts[0]
+            if len(parts) == 1
+            else (
+                np.concatenate([idx for idx, _ in parts]),
+                tuple(np.concatenate([a[f] for _, a in parts]) for f in range(5)),
+            )
+            for parts in shapes.values()
+        ]
+
+    def _layout(self, index: int) -> tuple[int, tuple[str, ...]]:
+        """Robot ``index``'s group's number of variables and slack kinds."""
+        g, _ = self._whereabouts()[index]
+        _, arrays, kinds = self._groups[g]
+        return arrays[0].shape[1], kinds
+
+    def _whereabouts(self) -> list[tuple[int, int]]:
+        """Robot -> (group, row in it), worked out when first asked."""
         if self._where is None:
             where: list[tuple[int, int]] = [(0, 0)] * len(self)
             for g, (idx, _, _) in enumerate(self._groups):
                 for row, i in enumerate(idx.tolist()):
                     where[i] = (g, row)
             self._where = where
-        g, row = self._where[index]
+        return self._where
+
+    def _make(self, index: int) -> Prediction:
+        g, row = self._whereabouts()[index]
         _, (Wg, cg, Eg, lg, hg), own = self._groups[g]
         qp = QP.trusted(Wg[row], cg[row], Eg[row], lg[row], hg[row])
         return Prediction(qp, self._du0[index], self._y0[index], self._Phi[index], own)
@@ -459,6 +517,10 @@ class Predictions(MadeWhenRead[Prediction]):
         out._where = self._where
         out._items = list(self._items)
         out._set(predictions)
+        out._replaced = self._replaced or bool(predictions)
+        out._relaid = self._relaid or any(
+            self._layout(i) != (p.qp.n, p.slack_kinds) for i, p in predictions.items()
+        )
         return out
 
 
@@ -501,6 +563,10 @@ class StepQPs:
         """Whether the first ``count`` QPs have one shape (``stacked`` needs it)."""
         if self._arrays is not None:
             return True
+        if isinstance(self.predictions, Predictions):
+            shapes = self.predictions.by_shape(count)
+            if shapes is not None:
+                return len(shapes) <= 1
         return len({(p.qp.n, p.qp.p) for p in self.predictions[:count]}) <= 1
 
 

@@ -700,3 +700,54 @@ def test_a_solve_replaced_in_the_middle_of_a_run_is_called_for_its_robot():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["3"]
+
+
+def test_a_fleet_whose_qps_have_several_slack_patterns_is_solved_as_robot_by_robot(
+    monkeypatch,
+):
+    """Followers started off their slots: the QPs of a step leave out different safety
+    slacks (several shapes, solved by shape from ``predict_many``'s groups) and some plans
+    use a slack (their QPs raised and solved again, by shape); all of it gives the numbers,
+    iterations and slacks of each robot's QP solved on its own, bit for bit."""
+    from paths import load_script
+
+    import formcli.loop.closed_loop as closed_loop
+
+    data = load_script("examples/make_grid_formation.py").grid_formation(5, 5, 4.0)
+    for i, robot in enumerate(data["robots"][1:]):  # (0.5 m off, in turn all around)
+        start = robot["initial_state"]
+        start["x"] += 0.5 * np.cos(2.4 * i)
+        start["y"] += 0.5 * np.sin(2.4 * i)
+    scenario = Scenario.model_validate(data)
+    fleet, one_by_one = ClosedLoop(scenario), ClosedLoop(scenario)
+    for agent in one_by_one.agents:  # (an instance's own solve: every QP solved alone)
+        agent.solver.solve = agent.solver.solve
+    patterns = []  # (the slack patterns of each step's QPs)
+    original = closed_loop.predict_many
+
+    def counted(*args, **kwargs):
+        qps = original(*args, **kwargs)
+        patterns.append(len(qps.predictions._groups))
+        return qps
+
+    users = closed_loop._safety_slack_users
+
+    def checked_users(qps, solved):  # (read from the groups: as answer by answer)
+        found = users(qps, solved)
+        assert found == [
+            j for j, r in enumerate(solved) if closed_loop._uses_safety_slack(qps.predictions[j], r)
+        ]
+        return found
+
+    monkeypatch.setattr(closed_loop, "predict_many", counted)
+    monkeypatch.setattr(closed_loop, "_safety_slack_users", checked_users)
+    a = list(fleet.run(60))
+    monkeypatch.undo()
+    b = list(one_by_one.run(60))
+    assert max(patterns) >= 3 and fleet.penalty_raises >= 5  # (what this test is about)
+    assert fleet.penalty_raises == one_by_one.penalty_raises
+    _assert_same(a, b)
+    for ra, rb in zip(a, b, strict=True):
+        for x, y in zip(ra.robots, rb.robots, strict=True):
+            slacks = ("speed_slack", "turn_slack", "robots_slack", "obstacles_slack")
+            assert [getattr(x.solve, s) for s in slacks] == [getattr(y.solve, s) for s in slacks]
