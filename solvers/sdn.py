@@ -135,6 +135,9 @@ def _check_options(
         (nothing would converge), ``max_iter`` below 1, or ``dt0`` not a positive finite
         number (with the type errors, if any).
     """
+    key = _options_key(method, atol, rtol, max_iter, dt0)
+    if key is not None and key in _CHECKED_OPTIONS:  # (a fleet's 10,000 solvers: once)
+        return
     problems: list[tuple[type[Exception], str]] = []  # in the order of the parameters
     if not isinstance(method, str) or method not in METHODS:
         problems.append(
@@ -152,6 +155,21 @@ def _check_options(
         raise (TypeError if kinds == {TypeError} else ValueError)(
             "; ".join(message for _, message in problems)
         )
+    if key is not None and len(_CHECKED_OPTIONS) < 64:
+        _CHECKED_OPTIONS.add(key)
+
+
+_CHECKED_OPTIONS: set[tuple] = set()
+"""Options ``_check_options`` found good, as ``_options_key`` gives them."""
+
+
+def _options_key(*options: object) -> tuple | None:
+    """The options as a key of ``_CHECKED_OPTIONS``: each value with its exact type (so
+    that ``True`` is not ``1``, nor ``1.0``), None when one is of a type of its own
+    (another type's ``==`` and hash could call an option good that is not)."""
+    if not all(type(v) in (str, int, float) for v in options):
+        return None
+    return tuple((type(v), v) for v in options)
 
 
 def _option_problem(name: str, value: object) -> tuple[type[Exception], str] | None:

@@ -275,6 +275,20 @@ def test_every_bad_option_is_reported_at_once():
         get_solver("sdn", atol="x", dt0=True)  # type errors only: still a TypeError
 
 
+def test_options_found_good_once_are_taken_again_but_their_lookalikes_are_checked():
+    """A fleet's solvers share their options, checked once (``_CHECKED_OPTIONS``); a value
+    equal to a good one but of another type (``True`` for 1, ``1.0`` for 1) is checked as
+    itself."""
+    get_solver("sdn", max_iter=1, atol=1e-6)
+    get_solver("sdn", max_iter=1, atol=1e-6)  # (taken from the checked ones)
+    with pytest.raises(TypeError, match="max_iter must be a whole number"):
+        get_solver("sdn", max_iter=True, atol=1e-6)
+    with pytest.raises(TypeError, match="max_iter must be a whole number"):
+        get_solver("sdn", max_iter=1.0, atol=1e-6)
+    with pytest.raises(ValueError, match="max_iter must be at least 1"):
+        get_solver("sdn", max_iter=np.int64(0), atol=1e-6)
+
+
 HARD = hard_set(30)
 
 
