@@ -5,6 +5,7 @@
     python benchmarks/bench_fleet.py --json out.json
     python benchmarks/bench_fleet.py --glibc-defaults   # without keep_freed_memory
     python benchmarks/bench_fleet.py --floor     # 10 seconds: the 10-robot grid's step only
+    python benchmarks/bench_fleet.py --constrained   # 20 seconds: followers off their slots
 
 Grid formations of ``examples/make_grid_formation.py`` (a leader and ROWS x COLUMNS
 followers in a two-level tree, the paper's controller, a straight line), written to a
@@ -35,7 +36,10 @@ during the run.
    ``formcli.memory.keep_freed_memory()``, as ``formcli run`` does (``--glibc-defaults``:
    not, to measure what it saves). Beside them, the step of a 10-robot grid (``FLOOR``,
    fleet log, 3,000 steps) in ms: the cost of a step that does not grow with the robots,
-   which the 100-robot figure carries ten times over.
+   which the 100-robot figure carries ten times over; and where the constraints bind: the
+   100-robot grid with every follower ``OFF_SLOTS`` from its slot (fleet log, its first
+   ``CONSTRAINED_STEPS`` steps after ``WARM``), whose QPs iterate, use their slacks and
+   are raised, against the same target.
 3. **Read-back**: ``summarize_file`` (``inspect``, ``run``'s summary), the API's
    ``read_steps`` (a step at a time) and ``read_log`` (the API's ``read_run``, which holds
    every step) of a 1,000-robot log of S and 3 S steps, each in a new process: the
@@ -57,6 +61,7 @@ import argparse
 import cProfile
 import io
 import json
+import math
 import os
 import pstats
 import resource
@@ -116,15 +121,25 @@ VARIANTS = ((True, "per_robot"), (False, "per_robot"), (True, "fleet"))
 
 
 def write_grid(
-    folder: Path, followers: int, avoid: bool, duration: float, layout: str = "per_robot"
+    folder: Path,
+    followers: int,
+    avoid: bool,
+    duration: float,
+    layout: str = "per_robot",
+    off: float = 0.0,
 ) -> Path:
     rows, columns = GRIDS[followers]
     data = grid_formation(rows, columns, duration)
+    for i, robot in enumerate(data["robots"][1:]):  # (``off`` m from the slot, all around)
+        start = robot["initial_state"]
+        start["x"] = round(start["x"] + off * math.cos(2.4 * i), 6)
+        start["y"] = round(start["y"] + off * math.sin(2.4 * i), 6)
     if not avoid:
         data["safety"] = {"avoid_robots": False}
     if layout != "per_robot":
         data["log"] = {"layout": layout}
     suffix = ("" if avoid else "-noavoid") + ("" if layout == "per_robot" else f"-{layout}")
+    suffix += f"-off{off:g}" if off else ""
     name = f"grid{followers}{suffix}"
     path = folder / f"{name}.yaml"
     path.write_text(yaml.safe_dump(data, sort_keys=False))
@@ -327,6 +342,35 @@ def _median_startup(repeats: int) -> dict:
     return {k: statistics.median(v) for k, v in times.items()}
 
 
+OFF_SLOTS = 0.5
+"""How far (m) every follower of the constrained run's grid starts from its slot: its QPs'
+rows bind (torque and speed limits, the safety rows and their slacks, penalties raised),
+where the grid started on its slots solves nearly every QP in 0 iterations."""
+
+CONSTRAINED_STEPS = 60
+"""Steps of the constrained run timed (after ``WARM``): its first 3 s, while the followers
+close on their slots, in ``BLOCKS`` blocks."""
+
+
+def _constrained(folder: Path) -> dict:
+    """The ``one`` run of the 100-robot grid with its followers ``OFF_SLOTS`` from their
+    slots, fleet log."""
+    path = write_grid(folder, 100, True, 10.0, "fleet", OFF_SLOTS)
+    return _child("--one", path, CONSTRAINED_STEPS, 0)
+
+
+def _constrained_line(row: dict) -> str:
+    """What :func:`_constrained`'s run says, beside the 10 us target."""
+    blocks = row["cpu_us_per_robot_step_blocks"]
+    median = row["cpu_us_per_robot_step_median"]
+    return (
+        f"where the constraints bind ({row['robots']}-robot grid, followers {OFF_SLOTS:g} m "
+        f"off their slots, fleet log, its first {CONSTRAINED_STEPS} steps after {WARM}): "
+        f"{median:.1f} us [{min(blocks):.1f}-{max(blocks):.1f}]; <= 10 us: "
+        f"{_verdict(median <= 10, f'{median / 10:.1f}x the target')}"
+    )
+
+
 def _floor(folder: Path) -> dict:
     """The ``one`` run of the ``FLOOR`` grid, fleet log, 3,000 steps."""
     return _child("--one", write_grid(folder, FLOOR, True, 10.0, "fleet"), 3000, 0)
@@ -373,6 +417,11 @@ def main() -> None:
     parser.add_argument(
         "--floor", action="store_true", help="only the step of the 10-robot grid (FLOOR)"
     )
+    parser.add_argument(
+        "--constrained",
+        action="store_true",
+        help="only the 100-robot grid with its followers off their slots",
+    )
     parser.add_argument("--one", nargs=3, help=argparse.SUPPRESS)  # path steps profile
     parser.add_argument("--blocks", type=int, default=BLOCKS, help=argparse.SUPPRESS)
     parser.add_argument("--read", nargs=2, help=argparse.SUPPRESS)  # log how
@@ -389,6 +438,10 @@ def main() -> None:
     if args.floor:
         with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
             print(_floor_line(_floor(Path(tmp))))
+        return
+    if args.constrained:
+        with tempfile.TemporaryDirectory(prefix="bench-fleet-") as tmp:
+            print(_constrained_line(_constrained(Path(tmp))))
         return
     sizes = [100, 1000, 3000] if args.quick else [100, 1000, 10000]
     reference = reference_loop()
@@ -417,6 +470,7 @@ def main() -> None:
                 print(_line(row, avoid, layout), flush=True)
         figures["runs"] = [dict(v, avoid=k[1], layout=k[2]) for k, v in rows.items()]
         figures["floor"] = floor = _floor(folder)
+        figures["constrained"] = constrained = _constrained(folder)
         big = rows[(sizes[-1], True, "per_robot")]
 
         print("\n1. set-up (read, validate, loop, log header, writer, recorder), CPU")
@@ -469,6 +523,7 @@ def main() -> None:
                 f" [{min(paired):.2f}-{max(paired):.2f}]"
             )
         print("   " + _floor_line(floor))
+        print("   " + _constrained_line(constrained))
         for avoid, layout in VARIANTS:
             values = [rows[(n, avoid, layout)]["log_cpu_us_per_robot_step"] for n in sizes]
             listed = ", ".join(f"{n}: {v:.1f} us" for n, v in zip(sizes, values, strict=True))
