@@ -202,7 +202,7 @@ class SafetyEventEncoder:
                 i = self._index.get(robot.name)
                 if i is not None:
                     state[i] = robot.state
-        where = f"step {int(step.index)} (t = {step.time:.3f} s)"
+        where = _Where(step)  # (the step's text, made only for an event)
         pairs, inside = self._tracker.contacts(step.time, state[:, :2])
         now: dict[tuple[int, int, str], float] = {(i, j, "robot"): g for i, j, g in pairs}
         now.update({(i, o, "obstacle"): c for i, o, c in inside})
@@ -259,3 +259,16 @@ class SafetyEventEncoder:
         if kind == "speed" and body.speed_limits is not None:
             return f"[{body.speed_limits[0]:g}, {body.speed_limits[1]:g}] m/s"
         return f"+-{body.turn_rate_limit:g} rad/s"
+
+
+class _Where:
+    """``step N (t = T s)`` of a step, formatted when an event's text asks for it (most
+    steps have no safety event: formatting it every step took 2 us)."""
+
+    __slots__ = ("_step",)
+
+    def __init__(self, step: StepRecord) -> None:
+        self._step = step
+
+    def __format__(self, spec: str) -> str:
+        return f"step {int(self._step.index)} (t = {self._step.time:.3f} s)"
