@@ -9,9 +9,11 @@ Hashed (SHA-256), in order, for ``--steps`` steps of each scenario: every call o
 compiled batch kernel (the packed QPs, the warm starts, the output rows: x, z, iterations,
 status, residuals) and every robot's record of the step (name, state, torque, reference,
 formation measures, iterations, residual, safety slacks, status, converged, policy), then
-the states after the last step. Bit-exact, so only runs of the same machine and numpy
-compare (docs/PERFORMANCE.md, "The step with less per-robot Python"). To hash an older
-commit, run this file with that commit's tree first on ``PYTHONPATH``.
+the states after the last step; ``answers``, the records and states alone, the same when
+only the way the QPs are grouped into kernel calls changed. Bit-exact, so only runs of the
+same machine and numpy compare (docs/PERFORMANCE.md, "The step with less per-robot
+Python"). To hash an older commit, run this file with that commit's tree first on
+``PYTHONPATH``.
 """
 
 from __future__ import annotations
@@ -88,6 +90,7 @@ def main() -> None:
     sdn.compile_kernel()
     kernel = sdn._implicit_batch
     digest = hashlib.sha256()
+    answers = hashlib.sha256()  # (the records and states alone: not how the QPs were batched)
     calls = [0]
 
     def hashed(data, n, p, z0, atol, rtol, max_iter, dt0, out):  # noqa: ANN001, ANN202
@@ -101,21 +104,25 @@ def main() -> None:
         for path in args.files or default_files(Path(folder)):
             loop = ClosedLoop(read_scenario(path).scenario)
             digest.update(b"case")
+            answers.update(b"case")
             for _ in range(args.steps):
                 record = loop.step()
                 for r in record.robots:
                     s = r.solve
-                    digest.update(r.name.encode())
                     numbers = [r.distance, r.desired_distance, r.angle, r.desired_angle]
                     numbers += [s.iterations, s.residual, s.speed_slack, s.turn_slack]
                     numbers += [s.robots_slack, s.obstacles_slack]
-                    digest.update(np.concatenate([r.state, r.torque, r.reference, numbers]))
-                    digest.update(f"{s.status}{s.converged}{s.policy}".encode())
-            digest.update(np.array([a.state for a in loop.agents]).tobytes())
+                    for d in (digest, answers):
+                        d.update(r.name.encode())
+                        d.update(np.concatenate([r.state, r.torque, r.reference, numbers]))
+                        d.update(f"{s.status}{s.converged}{s.policy}".encode())
+            for d in (digest, answers):
+                d.update(np.array([a.state for a in loop.agents]).tobytes())
             levels = "by levels" if loop._fleet.levels is not None else "at once"
             robots = len(loop.agents)
             print(f"{path.name}: {robots} robots, solved {levels}; kernel calls {calls[0]}")
     print("hash", digest.hexdigest())
+    print("answers", answers.hexdigest())
 
 
 if __name__ == "__main__":
