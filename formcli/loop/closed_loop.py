@@ -1177,16 +1177,12 @@ def _solve_by_shape(
     groups: dict[tuple[int, int], list[int]] = {}
     for j, prediction in enumerate(predictions):
         groups.setdefault((prediction.qp.n, prediction.qp.p), []).append(j)
-    out: list[Result | None] = [None] * len(predictions)
+    shapes = []
     for members in groups.values():
         qps = [predictions[j].qp for j in members]
-        W, c, E, lower, upper = (
-            np.stack([getattr(q, f) for q in qps]) for f in ("W", "c", "E", "l", "h")
-        )
-        z0 = _warm_starts([lasts[j] for j in members], lower.shape[1])
-        for j, result in zip(members, solver.solve_stacked(W, c, E, lower, upper, z0), strict=True):
-            out[j] = result
-    return out  # type: ignore[return-value]
+        stacked = tuple(np.stack([getattr(q, f) for q in qps]) for f in ("W", "c", "E", "l", "h"))
+        shapes.append((np.array(members), stacked))
+    return _solve_stacks(solver, shapes, lasts, len(predictions))
 
 
 def _solve_stacks(
@@ -1248,7 +1244,7 @@ def _safety_slack_users(qps: StepQPs, solved: Sequence[Result | None]) -> list[i
         nv = du0.shape[1]
         x = solved.x
         if x.shape[1] == nv + len(kinds):
-            columns = [nv + i for i, kind in enumerate(kinds) if kind != "output"]
+            columns = _safety_columns(nv, kinds)
             usable = solved.converged & np.isfinite(x).all(axis=1)
             return np.flatnonzero(usable & (x[:, columns] > SLACK_TOLERANCE).any(axis=1)).tolist()
     patterns = qps.predictions.patterns() if isinstance(qps.predictions, Predictions) else None
@@ -1258,25 +1254,34 @@ def _safety_slack_users(qps: StepQPs, solved: Sequence[Result | None]) -> list[i
     nv = du0.shape[1]
     users = []
     for idx, own in patterns:
-        columns = [nv + i for i, kind in enumerate(own) if kind != "output"]
-        if not columns:
-            continue
-        width = nv + len(own)
-        for j in idx.tolist():
-            result = solved[j] if j < len(solved) else None
-            if result is None or not result.converged:
-                continue
-            x = np.asarray(result.x)
-            if x.shape == (width,) and _finite(x) and np.any(x[columns] > SLACK_TOLERANCE):
-                users.append(j)
+        columns = _safety_columns(nv, own)
+        if columns:
+            users += [
+                j
+                for j in idx.tolist()
+                if j < len(solved) and _slack_in_use(solved[j], nv + len(own), columns)
+            ]
     return sorted(users)
+
+
+def _safety_columns(nv: int, kinds: Sequence[str]) -> list[int]:
+    """The safety slacks' columns of a QP of ``nv`` increments and slacks ``kinds``."""
+    return [nv + i for i, kind in enumerate(kinds) if kind != "output"]
 
 
 def _uses_safety_slack(prediction: Prediction, result: Result | None) -> bool:
     """Whether ``result`` is a usable answer whose plan uses a safety slack."""
-    if result is None or not _usable(result, prediction):
+    columns = _safety_columns(prediction.du0.size, prediction.slack_kinds)
+    return _slack_in_use(result, prediction.qp.n, columns)
+
+
+def _slack_in_use(result: Result | None, n: int, columns: list[int]) -> bool:
+    """Whether ``result`` is a usable answer of a QP of ``n`` variables (converged, of its
+    size, finite) with one of its entries ``columns`` above ``SLACK_TOLERANCE``."""
+    if result is None or not columns or not result.converged:
         return False
-    return any(value > SLACK_TOLERANCE for value in prediction.safety_slack(result).values())
+    x = np.asarray(result.x)
+    return x.shape == (n,) and _finite(x) and bool(np.any(x[columns] > SLACK_TOLERANCE))
 
 
 def _largest_safety_slack(prediction: Prediction, result: Result) -> float:
@@ -1286,8 +1291,7 @@ def _largest_safety_slack(prediction: Prediction, result: Result) -> float:
 
 def _with_safety_penalty(prediction: Prediction, penalty: float) -> Prediction:
     """``prediction`` with its safety slacks' L1 penalty (their entries of ``c``) ``penalty``."""
-    start = prediction.du0.size
-    columns = [start + i for i, kind in enumerate(prediction.slack_kinds) if kind != "output"]
+    columns = _safety_columns(prediction.du0.size, prediction.slack_kinds)
     qp = prediction.qp
     c = qp.c.copy()
     c[columns] = penalty

@@ -488,6 +488,19 @@ class Predictions(MadeWhenRead[Prediction]):
             for parts in shapes.values()
         ]
 
+    def shape_count(self, count: int) -> int | None:
+        """How many shapes the first ``count`` QPs have (``by_shape``'s length, nothing
+        stacked); None when some prediction was replaced."""
+        if self._replaced:
+            return None
+        return len(
+            {
+                (arrays[0].shape[1], arrays[2].shape[1])
+                for idx, arrays, _ in self._groups
+                if idx.size and idx.min() < count
+            }
+        )
+
     def _layout(self, index: int) -> tuple[int, tuple[str, ...]]:
         """Robot ``index``'s group's number of variables and slack kinds."""
         g, _ = self._whereabouts()[index]
@@ -564,9 +577,9 @@ class StepQPs:
         if self._arrays is not None:
             return True
         if isinstance(self.predictions, Predictions):
-            shapes = self.predictions.by_shape(count)
+            shapes = self.predictions.shape_count(count)
             if shapes is not None:
-                return len(shapes) <= 1
+                return shapes <= 1
         return len({(p.qp.n, p.qp.p) for p in self.predictions[:count]}) <= 1
 
 
