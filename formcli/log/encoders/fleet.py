@@ -68,7 +68,11 @@ _ROW = {name: row for row, name in enumerate(_DOUBLE_FIELDS)}
 """Each double field's row in :func:`_double_rows`'s block."""
 
 _STATE_ROWS = [_ROW[name] for name in ("x", "y", "psi")]
-_SLACK_ROWS = [_ROW[name] for name in _DOUBLE_FIELDS if name.endswith(("_mps", "_radps", "_m"))]
+_SLACK_ROWS = [
+    _ROW[name]
+    for name in ("speed_slack_mps", "turn_slack_radps", "robots_slack_m", "obstacles_slack_m")
+]
+"""The rows of the safety slacks, which read 0.0 (not NaN) for a robot the step lacks."""
 
 
 def _double_rows(c: FleetColumns, block: np.ndarray) -> np.ndarray:
